@@ -1,0 +1,77 @@
+"""The plate: geometry and material of a simply supported rectangular plate."""
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ._validation import check_open_interval, check_positive
+
+
+def _as_float(x) -> Array:
+    return jnp.asarray(x, dtype=float)
+
+
+class Plate(eqx.Module):
+    """A simply supported rectangular plate `[0, a] x [0, b]`, SI units.
+
+    Defaults are the seed's steel plate: `E = 2e11 Pa`, `rho = 7800 kg/m^3`,
+    `nu = 0.3`, `h = 0.02 m`, `a = b = 0.5 m`.
+
+    Every field is an array leaf, so `jax.grad` of any result with respect to the
+    plate gives derivatives with respect to all of them.
+
+    **Arguments:**
+
+    - `a`: length along the flow (`x`), m.
+    - `b`: width across the flow (`y`), m.
+    - `h`: thickness, m.
+    - `E`: Young's modulus, Pa.
+    - `nu`: Poisson ratio, in `(-1, 0.5)`.
+    - `rho`: density, kg/m^3.
+
+    **Raises:**
+
+    `ValueError` naming the argument when a value is non-finite, a length or
+    modulus is not positive, or `nu` lies outside `(-1, 0.5)`.
+    """
+
+    a: Float[Array, ""] = eqx.field(default=0.5, converter=_as_float)
+    b: Float[Array, ""] = eqx.field(default=0.5, converter=_as_float)
+    h: Float[Array, ""] = eqx.field(default=0.02, converter=_as_float)
+    E: Float[Array, ""] = eqx.field(default=2e11, converter=_as_float)
+    nu: Float[Array, ""] = eqx.field(default=0.3, converter=_as_float)
+    rho: Float[Array, ""] = eqx.field(default=7800.0, converter=_as_float)
+
+    def __check_init__(self):
+        check_positive("a", self.a, "m")
+        check_positive("b", self.b, "m")
+        check_positive("h", self.h, "m")
+        check_positive("E", self.E, "Pa")
+        check_open_interval("nu", self.nu, -1.0, 0.5)
+        check_positive("rho", self.rho, "kg/m^3")
+
+    @property
+    def D(self) -> Float[Array, ""]:
+        """Flexural rigidity `E h^3 / (12 (1 - nu^2))`, N m."""
+        return self.E * self.h**3 / (12.0 * (1.0 - self.nu**2))
+
+    @property
+    def mass_per_area(self) -> Float[Array, ""]:
+        """`rho h`, kg/m^2."""
+        return self.rho * self.h
+
+    def wavenumbers_squared(self, modes: int) -> Float[Array, " modes*modes"]:
+        """`k_rs^2 = (r pi/a)^2 + (s pi/b)^2` for modes `(r, s)`, index `(r-1)*modes + (s-1)`."""
+        r = np.arange(1, modes + 1)
+        kx2 = (r * jnp.pi / self.a) ** 2
+        ky2 = (r * jnp.pi / self.b) ** 2
+        return (kx2[:, None] + ky2[None, :]).reshape(-1)
+
+    def dry_frequencies(self, modes: int) -> Float[Array, " modes*modes"]:
+        """Natural frequencies in vacuo, rad/s (closed form, not sorted).
+
+        `omega_rs = pi^2 (r^2/a^2 + s^2/b^2) sqrt(D / (rho h))`, mode `(r, s)` at
+        index `(r-1)*modes + (s-1)`.
+        """
+        return self.wavenumbers_squared(modes) * jnp.sqrt(self.D / self.mass_per_area)

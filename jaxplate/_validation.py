@@ -1,0 +1,91 @@
+"""Input checks shared by the physical objects and the analyses.
+
+Checks run only on concrete values: under `jax.jit`, `jax.grad` or `jax.vmap` the
+values are tracers and are left alone (those paths are for users who already built
+a valid object once).
+"""
+
+import math
+
+import jax
+import numpy as np
+
+
+def is_concrete(x) -> bool:
+    """True when `x` holds real numbers (not a JAX tracer)."""
+    leaves = jax.tree_util.tree_leaves(x)
+    return not any(isinstance(leaf, jax.core.Tracer) for leaf in leaves)
+
+
+def _fmt(value) -> str:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return repr(value)
+    return repr(float(arr)) if arr.ndim == 0 else np.array2string(arr)
+
+
+def _values(name: str, value) -> np.ndarray | None:
+    if not is_concrete(value):
+        return None
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"`{name}` must be a real number, got {_fmt(value)} of type "
+            f"{type(value).__name__}."
+        ) from None
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"`{name}` must be finite, got {_fmt(value)}.")
+    return arr
+
+
+def check_positive(name: str, value, unit: str = "") -> None:
+    """Raise `ValueError` unless `value` is finite and > 0."""
+    arr = _values(name, value)
+    if arr is not None and not np.all(arr > 0):
+        u = f" {unit}" if unit else ""
+        raise ValueError(
+            f"`{name}` must be positive, got {_fmt(value)}{u}. Pass a value > 0 in SI "
+            "units."
+        )
+
+
+def check_nonnegative(name: str, value, unit: str = "") -> None:
+    """Raise `ValueError` unless `value` is finite and >= 0."""
+    arr = _values(name, value)
+    if arr is not None and not np.all(arr >= 0):
+        u = f" {unit}" if unit else ""
+        raise ValueError(f"`{name}` must be >= 0, got {_fmt(value)}{u}.")
+
+
+def check_finite(name: str, value) -> None:
+    """Raise `ValueError` unless `value` is finite."""
+    _values(name, value)
+
+
+def check_open_interval(name: str, value, lo: float, hi: float) -> None:
+    """Raise `ValueError` unless lo < value < hi."""
+    arr = _values(name, value)
+    if arr is not None and not np.all((arr > lo) & (arr < hi)):
+        raise ValueError(
+            f"`{name}` must lie strictly between {lo} and {hi}, got {_fmt(value)}."
+        )
+
+
+def check_mode_count(name: str, value) -> int:
+    """Return `value` as an int >= 1, else raise `ValueError`."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+            value = int(value)
+        else:
+            raise ValueError(
+                f"`{name}` must be a whole number of modes (an int >= 1), got "
+                f"{value!r}."
+            )
+    if value < 1:
+        raise ValueError(
+            f"`{name}` must be at least 1 (the number of sine modes per direction), "
+            f"got {value}."
+        )
+    return int(value)
