@@ -1,0 +1,1 @@
+"""Fluid models: one family behind `AbstractFluid` (base.py), one file per model."""

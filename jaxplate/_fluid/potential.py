@@ -1,0 +1,125 @@
+"""Incompressible potential flow on both sides of the plate (the seed model).
+
+The plate carries a potential jump `gamma = phi_+ - phi_-`; kinematics on both sides
+`dphi/dz = V w_x + w_t`, a double-layer potential with the hypersingular integral
+equation `V w_x + w_t = (1/4 pi) f.p. int_S gamma / r^3 dS`, and the linearised
+Bernoulli load `q = p_- - p_+ = rho_w (gamma_t + V gamma_x)` (DESIGN.md section 1).
+"""
+
+import equinox as eqx
+import jax.numpy as jnp
+import jax.scipy.linalg as jsl
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._basis import derivative_matrix, overlap_matrix
+from .._kernels import hypersingular_matrix
+from .._plate import Plate
+from .._validation import check_mode_count, check_positive
+from .base import AbstractFluid, FluidMatrices
+
+
+def _as_float(x) -> Array:
+    return jnp.asarray(x, dtype=float)
+
+
+class PotentialFlow(AbstractFluid):
+    """Two-sided incompressible, inviscid, irrotational flow along `x` (the seed).
+
+    **Arguments:**
+
+    - `rho`: fluid density, kg/m^3 (default water, 1000).
+    - `modes`: `N1`, circulation modes per direction (`N1 x N1` modes for `gamma`).
+      The fluid converges more slowly than the plate: use `N1 >= 2 Ns`.
+    - `sound_speed`: m/s, only to label speeds by a Mach number (default 1480,
+      water); the model itself is incompressible.
+
+    **Raises:** `ValueError` for non-positive `rho` or `sound_speed`, `modes < 1`.
+    """
+
+    rho: Float[Array, ""] = eqx.field(default=1000.0, converter=_as_float)
+    modes: int = eqx.field(default=12, static=True)
+    sound_speed: Float[Array, ""] = eqx.field(default=1480.0, converter=_as_float)
+
+    def __check_init__(self):
+        check_positive("rho", self.rho, "kg/m^3")
+        check_mode_count("modes", self.modes)
+        check_positive("sound_speed", self.sound_speed, "m/s")
+
+    @property
+    def density(self) -> Float[Array, ""]:
+        return self.rho
+
+    def _kinematics(self, plate: Plate, modes: int):
+        """`A`, `P` and `B` of the projected kinematics `A C = P theta' + V B theta`."""
+        a_mat = hypersingular_matrix(plate.a, plate.b, self.modes)
+        p_mat = overlap_matrix(plate.a, plate.b, self.modes, modes)
+        b_mat = derivative_matrix(plate.a, plate.b, self.modes, modes)
+        return a_mat, p_mat, b_mat
+
+    def matrices(self, plate: Plate, modes: int) -> FluidMatrices:
+        """Added mass, gyroscopic and flow-stiffness matrices (DESIGN.md section 3).
+
+        Eliminating `C = A^-1 (P theta' + V B theta)` from the load, with
+        `<psi_s, d/dx psi_l> = -B^T` (integration by parts; the modes vanish on the
+        edge), gives `Ma = -rho P^T A^-1 P` (SPD), `G = -rho (P^T A^-1 B - B^T A^-1 P)`
+        (skew) and `Kf = -rho B^T A^-1 B` (PSD); the model is
+        `(Ms + Ma) th'' + V G th' + (Ks - V^2 Kf) th = 0`.
+        """
+        modes = check_mode_count("modes", modes)
+        a_mat, p_mat, b_mat = self._kinematics(plate, modes)
+        # -A is symmetric positive definite.
+        factor = jsl.cho_factor(-a_mat)
+        ainv_p = -jsl.cho_solve(factor, p_mat)
+        ainv_b = -jsl.cho_solve(factor, b_mat)
+        added_mass = -self.rho * p_mat.T @ ainv_p
+        coupling = p_mat.T @ ainv_b
+        gyroscopic = -self.rho * (coupling - coupling.T)
+        flow_stiffness = -self.rho * b_mat.T @ ainv_b
+        # Symmetrise what is symmetric in exact arithmetic.
+        return FluidMatrices(
+            added_mass=0.5 * (added_mass + added_mass.T),
+            speed_damping=gyroscopic,
+            speed_stiffness=-0.5 * (flow_stiffness + flow_stiffness.T),
+            conservative=True,
+        )
+
+    def matrices_seed_route(self, plate: Plate, modes: int) -> FluidMatrices:
+        """The same matrices by the seed's route (its eqs. 9-13), for checking.
+
+        Solve for the circulation per unit velocity `phi_bar = A^-1 P` and per unit
+        slope-times-speed `phi_bbar = A^-1 B`, then project the load
+        `rho (gamma_t + V gamma_x)` on the plate modes with `<psi_s, d/dx psi_l>`
+        evaluated by Gauss-Legendre quadrature (not by integration by parts).
+        """
+        modes = check_mode_count("modes", modes)
+        a_mat, p_mat, b_mat = self._kinematics(plate, modes)
+        phi_bar = jnp.linalg.solve(a_mat, p_mat)
+        phi_bbar = jnp.linalg.solve(a_mat, b_mat)
+        load_derivative = _load_derivative_by_quadrature(plate, modes, self.modes)
+        added_mass = -self.rho * p_mat.T @ phi_bar
+        gyroscopic = -self.rho * (p_mat.T @ phi_bbar + load_derivative @ phi_bar)
+        flow_stiffness = self.rho * load_derivative @ phi_bbar
+        return FluidMatrices(
+            added_mass=added_mass,
+            speed_damping=gyroscopic,
+            speed_stiffness=-flow_stiffness,
+            conservative=True,
+        )
+
+
+def _load_derivative_by_quadrature(plate: Plate, n_plate: int, n_fluid: int):
+    """`<psi_s, d/dx psi_l>` for plate modes `s` and fluid modes `l`, by quadrature.
+
+    Gauss-Legendre with enough points to integrate the trigonometric products
+    exactly to round-off.
+    """
+    x, w = np.polynomial.legendre.leggauss(2 * (n_plate + n_fluid) + 20)
+    t = 0.5 * (x + 1.0)
+    w = 0.5 * w
+    s = np.arange(1, n_plate + 1)[:, None]
+    el = np.arange(1, n_fluid + 1)[:, None]
+    # x-factor, dimensionless: int_0^1 sin(s pi t) (l pi) cos(l pi t) dt.
+    dx = (np.sin(np.pi * s * t) * w) @ (el * np.pi * np.cos(np.pi * el * t)).T
+    yy = (np.sin(np.pi * s * t) * w) @ np.sin(np.pi * el * t).T
+    return jnp.kron(jnp.asarray(dx), plate.b * jnp.asarray(yy))

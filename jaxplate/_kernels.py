@@ -1,0 +1,182 @@
+"""The kernel integrals: Galerkin matrix of the hypersingular operator of the fluid.
+
+The operator is the normal derivative of the double-layer potential of the potential
+jump `gamma` across the plate, `(1/4 pi) f.p. int_S gamma(xi) / |x - xi|^3 dS_xi`.
+Its Galerkin matrix in the sine basis `psi_(i,j) = sin(i pi x/a) sin(j pi y/b)` is
+
+    A[p, q] = (1/4 pi) f.p. int_S int_S psi_p(x) psi_q(xi) / |x - xi|^3 dS dS.
+
+Three exact steps make it cheap (DESIGN.md section 2):
+
+1. Weak form (Maue 1949; Nedelec 2001, Acoustic and Electromagnetic Equations,
+   Thm. 3.4.2). The modes vanish on the edge, so two integrations by parts remove
+   the hypersingularity: `A[p, q] = -(1/4 pi) int int grad psi_p . grad psi_q / r`.
+2. 4-D to 2-D. The kernel depends on `(u, v) = x - xi` only and every mode is a
+   product of 1-D functions, so with the 1-D correlations
+   `c[f, g](u) = int f(x) g(x - u) dx` (closed-form trigonometric polynomials)
+   `A = -(1/4 pi) int int (cx(u) sy(v) + sx(u) cy(v)) / sqrt(u^2 + v^2) du dv`.
+   Reflection `x -> L - x` gives `c(-u) = (-1)^(p+q) c(u)`: modes of opposite
+   parity do not couple, and the four quadrants of `(u, v)` fold onto one.
+   For equal parity the correlation is also symmetric in `(p, q)`.
+3. Polar Gauss-Legendre on the two triangles of the quadrant. In polar coordinates
+   about the origin the `1/r` cancels against the Jacobian and the integrand is
+   analytic, so tensor Gauss-Legendre converges exponentially. With the
+   correlation tables laid out as `(pairs, points)` the whole matrix is two matrix
+   products.
+
+Size scaling `A(s a, s b) = s A(a, b)` means only the aspect ratio `b / a` is
+computed; results for concrete inputs are cached by aspect ratio and mode counts.
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ._validation import check_mode_count, check_positive, is_concrete
+
+
+def default_order(n1: int, n2: int) -> int:
+    """Gauss points per direction and triangle that reach round-off (measured)."""
+    return 3 * max(n1, n2) + 10
+
+
+def _interval_cos_integral(kappa, c, lo, hi):
+    """`int_lo^hi cos(kappa x + c) dx`, smooth through `kappa = 0`.
+
+    `(sin(kappa hi + c) - sin(kappa lo + c)) / kappa` written as
+    `(hi - lo) cos(kappa (hi + lo)/2 + c) sinc(kappa (hi - lo)/2)`.
+    """
+    half = 0.5 * kappa * (hi - lo)
+    return (hi - lo) * jnp.cos(0.5 * kappa * (hi + lo) + c) * jnp.sinc(half / jnp.pi)
+
+
+def _correlations(p, q, length, u):
+    """Sine and cosine-derivative correlations on `[0, L]` for `0 <= u <= L`.
+
+    `s[p, q](u) = int_u^L sin(kp x) sin(kq (x - u)) dx`,
+    `c[p, q](u) = kp kq int_u^L cos(kp x) cos(kq (x - u)) dx`, `k = n pi / L`.
+
+    **Arguments:** `p, q` integer arrays of shape `(P,)`; `length` scalar; `u` of
+    shape `(Q,)`. **Returns:** `(s, c)`, each of shape `(P, Q)`.
+    """
+    kp = (p * jnp.pi / length)[:, None]
+    kq = (q * jnp.pi / length)[:, None]
+    u = u[None, :]
+    diff = _interval_cos_integral(kp - kq, kq * u, u, length)
+    summ = _interval_cos_integral(kp + kq, -kq * u, u, length)
+    return 0.5 * (diff - summ), 0.5 * kp * kq * (diff + summ)
+
+
+def _polar_rule(beta, order: int):
+    """Gauss-Legendre points and weights on the quadrant `[0, 1] x [0, beta]`.
+
+    Two triangles split at the diagonal, polar coordinates about the origin; the
+    weights include the Jacobian `r` divided by the kernel's `r`, i.e. they are for
+    `int int g(u, v) / r du dv`.
+    """
+    x, w = np.polynomial.legendre.leggauss(order)
+    x = jnp.asarray(0.5 * (x + 1.0))
+    w = jnp.asarray(0.5 * w)
+    theta_star = jnp.arctan(beta)
+    # Triangle below the diagonal: theta in [0, theta*], r in [0, 1/cos(theta)].
+    th1 = theta_star * x
+    rmax1 = 1.0 / jnp.cos(th1)
+    # Triangle above: theta in [theta*, pi/2], r in [0, beta/sin(theta)].
+    th2 = theta_star + (0.5 * jnp.pi - theta_star) * x
+    rmax2 = beta / jnp.sin(th2)
+    th = jnp.concatenate([th1, th2])
+    rmax = jnp.concatenate([rmax1, rmax2])
+    wth = jnp.concatenate([theta_star * w, (0.5 * jnp.pi - theta_star) * w])
+    r = rmax[:, None] * x[None, :]
+    u = (r * jnp.cos(th)[:, None]).reshape(-1)
+    v = (r * jnp.sin(th)[:, None]).reshape(-1)
+    weights = ((wth * rmax)[:, None] * w[None, :]).reshape(-1)
+    return u, v, weights
+
+
+def _parity_pairs(n: int):
+    """Mode pairs `p <= q` of equal parity, and the gather map from all `(p, q)`.
+
+    **Returns:** `(p, q, index, mask)`: `p, q` of shape `(P,)` (1-based), `index`
+    of shape `(n, n)` giving the pair of `(p, q)` or `(q, p)`, and `mask` of shape
+    `(n, n)`, 1 where `p + q` is even.
+    """
+    pairs = [(i, j) for i in range(1, n + 1) for j in range(i, n + 1, 2)]
+    lookup = {pair: k for k, pair in enumerate(pairs)}
+    index = np.zeros((n, n), dtype=np.int32)
+    mask = np.zeros((n, n))
+    for i in range(1, n + 1):
+        for j in range(1, n + 1):
+            if (i + j) % 2 == 0:
+                index[i - 1, j - 1] = lookup[(min(i, j), max(i, j))]
+                mask[i - 1, j - 1] = 1.0
+    p = np.array([pq[0] for pq in pairs])
+    q = np.array([pq[1] for pq in pairs])
+    return p, q, index, mask
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3))
+def _unit_matrix(beta, n1: int, n2: int, order: int) -> Float[Array, "n n"]:
+    """The matrix for the plate `[0, 1] x [0, beta]` (`n = n1 * n2`)."""
+    u, v, weights = _polar_rule(beta, order)
+    px, qx, ix, mx = _parity_pairs(n1)
+    py, qy, iy, my = _parity_pairs(n2)
+    sx, cx = _correlations(px, qx, 1.0, u)
+    sy, cy = _correlations(py, qy, beta, v)
+    # Folded quadrants: -(1/4 pi) * 4 = -(1/pi).
+    pair_matrix = -(1.0 / jnp.pi) * ((cx * weights) @ sy.T + (sx * weights) @ cy.T)
+    full = pair_matrix[ix[:, :, None, None], iy[None, None, :, :]]
+    full = full * (mx[:, :, None, None] * my[None, None, :, :])
+    # (i, l, j, m) -> (i, j, l, m): row (i, j), column (l, m).
+    return full.transpose(0, 2, 1, 3).reshape(n1 * n2, n1 * n2)
+
+
+@functools.lru_cache(maxsize=64)
+def _cached_unit_matrix(beta: float, n1: int, n2: int, order: int):
+    return _unit_matrix(jnp.asarray(beta, dtype=float), n1, n2, order)
+
+
+def hypersingular_matrix(
+    a, b, n1: int, n2: int | None = None, *, order: int | None = None
+) -> Float[Array, "n1*n2 n1*n2"]:
+    """Galerkin matrix of the hypersingular operator on the plate `[0, a] x [0, b]`.
+
+    `A[p, q] = (1/4 pi) f.p. int_S int_S psi_p(x) psi_q(xi) / |x - xi|^3 dS dS`,
+    `psi_(i,j) = sin(i pi x / a) sin(j pi y / b)`, mode `(i, j)` (1-based) at index
+    `(i - 1) * n2 + (j - 1)`. Computed from the weak form by polar Gauss-Legendre
+    quadrature of the 1-D correlation functions (module docstring). The matrix is
+    symmetric and negative definite, has units of length, and scales as
+    `A(s a, s b) = s A(a, b)`.
+
+    Differentiable in `a` and `b`. Concrete inputs are cached by aspect ratio,
+    mode counts and order.
+
+    **Arguments:**
+
+    - `a`, `b`: plate side lengths (m).
+    - `n1`: sine modes along `x`; `n2`: along `y` (default `n1`).
+    - `order`: Gauss points per direction on each triangle; default
+      `default_order(n1, n2)`, which reaches round-off (about 1e-13 relative).
+
+    **Returns:** array of shape `(n1 * n2, n1 * n2)`.
+
+    **Raises:** `ValueError` for non-positive or non-finite `a`, `b`, or mode
+    counts below 1.
+    """
+    check_positive("a", a, "m")
+    check_positive("b", b, "m")
+    n1 = check_mode_count("n1", n1)
+    n2 = n1 if n2 is None else check_mode_count("n2", n2)
+    if order is None:
+        order = default_order(n1, n2)
+    order = check_mode_count("order", order)
+    a = jnp.asarray(a, dtype=float)
+    beta = jnp.asarray(b, dtype=float) / a
+    if is_concrete(beta) and beta.ndim == 0:
+        unit = _cached_unit_matrix(float(beta), n1, n2, order)
+    else:
+        unit = _unit_matrix(beta, n1, n2, order)
+    return a * unit

@@ -1,0 +1,172 @@
+"""The linear reduced model `M theta'' + (C + V Cv) theta' + (Ks + V^2 Kv) theta = 0`."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jax.scipy.linalg as jsl
+from jaxtyping import Array, Complex, Float
+
+from ._fluid.base import AbstractFluid
+from ._plate import Plate
+from ._structure import structural_mass, structural_stiffness
+from ._validation import check_mode_count
+
+
+def symmetric_generalized_eigh(k, m):
+    """Eigenpairs of `k x = mu m x` for symmetric `k` and SPD `m`, ascending `mu`.
+
+    By Cholesky `m = L L^T`: `mu` are the eigenvalues of `L^-1 k L^-T`; the returned
+    vectors are `m`-orthonormal. Differentiable for distinct eigenvalues.
+    """
+    chol = jnp.linalg.cholesky(m)
+    half = jsl.solve_triangular(chol, k, lower=True)
+    sym = jsl.solve_triangular(chol, half.T, lower=True)
+    mu, y = jnp.linalg.eigh(0.5 * (sym + sym.T))
+    x = jsl.solve_triangular(chol.T, y, lower=False)
+    return mu, x
+
+
+class LinearModel(eqx.Module):
+    """The linear model of the plate in its fluid, in SI modal coordinates.
+
+    `M theta'' + (C + V Cv) theta' + (Ks + V^2 Kv) theta = 0` with `M = Ms + Ma`.
+    For the seed's two-sided potential flow `Cv = G` is skew and `Kv = -Kf`
+    (DESIGN.md section 3), so the model is gyroscopic and conservative.
+
+    Build it with `linear_model(plate, fluid, modes)`.
+
+    **Fields:** `mass`, `damping` (structural, zero unless given), `stiffness`
+    (`Ks`), `speed_damping` (`Cv`), `speed_stiffness` (`Kv`), `plate`, `fluid` (or
+    None in vacuo), `modes` (`Ns`), `conservative`.
+    """
+
+    mass: Float[Array, "n n"]
+    damping: Float[Array, "n n"]
+    stiffness: Float[Array, "n n"]
+    speed_damping: Float[Array, "n n"]
+    speed_stiffness: Float[Array, "n n"]
+    plate: Plate
+    fluid: AbstractFluid | None
+    modes: int = eqx.field(static=True)
+    conservative: bool = eqx.field(static=True)
+
+    @property
+    def size(self) -> int:
+        """Number of plate modes `Ns^2`."""
+        return self.modes * self.modes
+
+    @property
+    def reference_frequency(self) -> Float[Array, ""]:
+        """First dry frequency `omega_11` (rad/s): the time scale of the eigen solves."""
+        return self.plate.dry_frequencies(1)[0]
+
+    def damping_at(self, speed) -> Float[Array, "n n"]:
+        """`C + V Cv`."""
+        return self.damping + speed * self.speed_damping
+
+    def stiffness_at(self, speed) -> Float[Array, "n n"]:
+        """`Ks + V^2 Kv`."""
+        return self.stiffness + speed**2 * self.speed_stiffness
+
+    def first_order_matrix(self, speed) -> Float[Array, "2n 2n"]:
+        """`Gamma = [[0, I], [-M^-1 K(V), -M^-1 C(V)]]` for `z = (theta, theta')`, 1/s."""
+        n = self.size
+        minv_k = jnp.linalg.solve(self.mass, self.stiffness_at(speed))
+        minv_c = jnp.linalg.solve(self.mass, self.damping_at(speed))
+        top = jnp.concatenate([jnp.zeros((n, n)), jnp.eye(n)], axis=1)
+        bottom = jnp.concatenate([-minv_k, -minv_c], axis=1)
+        return jnp.concatenate([top, bottom], axis=0)
+
+    def eigenvalues(self, speed) -> Complex[Array, " 2n"]:
+        """Eigenvalues `lambda` (1/s) of `Gamma(V)`, with `theta ~ exp(lambda t)`.
+
+        Solved in time scaled by `omega_11` and the state `(theta, theta'/omega_11)`,
+        which balances the matrix. Not differentiable (LAPACK `geev`); the critical
+        speeds have their own differentiable routes.
+        """
+        w = self.reference_frequency
+        n = self.size
+        minv_k = jnp.linalg.solve(self.mass, self.stiffness_at(speed)) / w**2
+        minv_c = jnp.linalg.solve(self.mass, self.damping_at(speed)) / w
+        top = jnp.concatenate([jnp.zeros((n, n)), jnp.eye(n)], axis=1)
+        bottom = jnp.concatenate([-minv_k, -minv_c], axis=1)
+        gamma = jax.lax.stop_gradient(jnp.concatenate([top, bottom], axis=0))
+        return w * jnp.linalg.eigvals(gamma)
+
+    def natural_frequencies(self) -> Float[Array, " n"]:
+        """Undamped natural frequencies at rest (rad/s, ascending): `Ks x = w^2 M x`."""
+        mu, _ = symmetric_generalized_eigh(self.stiffness, self.mass)
+        return jnp.sqrt(mu)
+
+    def dry_frequencies(self) -> Float[Array, " n"]:
+        """In-vacuo frequencies of the same modes (rad/s, ascending, closed form)."""
+        return jnp.sort(self.plate.dry_frequencies(self.modes))
+
+    def divergence_speeds(self) -> Float[Array, " k"]:
+        """All divergence speeds (m/s, ascending): `Ks x = V^2 Kf x` (`Kf = -Kv`).
+
+        `Kf x = mu Ks x` with `mu = 1/V^2` (Ks is SPD); modes with `mu <= 0` (no
+        divergence) come out as `inf`. Differentiable (`jax.grad` of any entry).
+        Only meaningful for a conservative model.
+        """
+        mu, _ = symmetric_generalized_eigh(-self.speed_stiffness, self.stiffness)
+        mu = mu[::-1]
+        positive = mu > 1e-13 * jnp.max(jnp.abs(mu))
+        return jnp.where(positive, 1.0 / jnp.sqrt(jnp.where(positive, mu, 1.0)), jnp.inf)
+
+    def dynamic_pressure_parameter(self, speed) -> Float[Array, "..."]:
+        """`lambda = rho_w V^2 a^3 / D` (dimensionless)."""
+        if self.fluid is None:
+            return jnp.zeros_like(jnp.asarray(speed, dtype=float))
+        return self.fluid.density * jnp.asarray(speed) ** 2 * self.plate.a**3 / self.plate.D
+
+    def mass_ratio(self) -> Float[Array, ""]:
+        """`rho_w a / (rho_p h)`."""
+        if self.fluid is None:
+            return jnp.zeros(())
+        return self.fluid.density * self.plate.a / self.plate.mass_per_area
+
+
+def linear_model(
+    plate: Plate, fluid: AbstractFluid | None = None, modes: int = 4
+) -> LinearModel:
+    """Assemble the linear model of `plate` in `fluid` with `modes x modes` plate modes.
+
+    In vacuo (`fluid=None`) no fluid kernel is built.
+
+    **Arguments:**
+
+    - `plate`: a `jaxplate.Plate`.
+    - `fluid`: a fluid model such as `jaxplate.PotentialFlow`, or None for vacuum.
+    - `modes`: `Ns`, plate sine modes per direction.
+
+    **Returns:** a `LinearModel`.
+
+    **Raises:** `ValueError` if `modes < 1` or `plate`/`fluid` have the wrong type.
+    """
+    if not isinstance(plate, Plate):
+        raise ValueError(f"`plate` must be a jaxplate.Plate, got {type(plate).__name__}.")
+    if fluid is not None and not isinstance(fluid, AbstractFluid):
+        raise ValueError(
+            "`fluid` must be a jaxplate fluid model (e.g. jaxplate.PotentialFlow()) or "
+            f"None for vacuum, got {type(fluid).__name__}."
+        )
+    modes = check_mode_count("modes", modes)
+    ms = structural_mass(plate, modes)
+    ks = structural_stiffness(plate, modes)
+    n = modes * modes
+    zero = jnp.zeros((n, n))
+    if fluid is None:
+        return LinearModel(ms, zero, ks, zero, zero, plate, None, modes, True)
+    fm = fluid.matrices(plate, modes)
+    return LinearModel(
+        ms + fm.added_mass,
+        zero,
+        ks,
+        fm.speed_damping,
+        fm.speed_stiffness,
+        plate,
+        fluid,
+        modes,
+        fm.conservative,
+    )

@@ -1,0 +1,273 @@
+"""Linear stability against flow speed: eigenvalue sweeps and the stability map.
+
+For the seed's gyroscopic conservative model (DESIGN.md section 3) the spectrum is
+symmetric about both axes. It loses stability in two ways:
+
+- divergence: a real pair passes through zero where `Ks - V^2 Kf` is singular; the
+  speeds are exact from the symmetric problem `Ks x = V^2 Kf x`
+  (`LinearModel.divergence_speeds`). Past a second divergence speed gyroscopic
+  coupling may restabilise the plate;
+- coupled-mode flutter: two imaginary pairs collide (a Krein collision) and leave
+  the axis. Located here by bisection on the count of unstable eigenvalues.
+
+Every interval of the speed range is reported with its number of real and complex
+unstable eigenvalues (eigenvalues, not pairs: a complex flutter pair counts 2).
+"""
+
+import dataclasses
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._linear import LinearModel
+from ._validation import check_finite, check_mode_count, check_nonnegative
+
+# Thresholds in time scaled by omega_11. Near a flutter onset Re(lambda)/omega_11
+# grows like c sqrt(V/V_f - 1) with c ~ 1 for the seed, while round-off at the
+# double eigenvalue is ~sqrt(eps) ~ 1e-8: a threshold of 1e-6 separates the two and
+# puts the located onset within (1e-6 / c)^2 ~ 1e-12 relative of the true one.
+GROWTH_TOL = 1e-6
+IMAG_TOL = 1e-7
+
+
+@eqx.filter_jit
+def _sweep(model: LinearModel, speeds):
+    return jax.vmap(model.eigenvalues)(speeds)
+
+
+def eigenvalue_sweep(model: LinearModel, speeds) -> np.ndarray:
+    """Eigenvalues (1/s) of the first-order matrix at each speed.
+
+    **Arguments:** `model`, a `LinearModel`; `speeds`, 1-D array of flow speeds, m/s.
+
+    **Returns:** complex array of shape `(len(speeds), 2 * Ns^2)`.
+    """
+    speeds = np.asarray(speeds, dtype=float)
+    if speeds.ndim != 1 or speeds.size == 0:
+        raise ValueError("`speeds` must be a non-empty 1-D array of flow speeds (m/s).")
+    check_finite("speeds", speeds)
+    return np.asarray(_sweep(model, jnp.asarray(speeds)))
+
+
+def _counts(eigs: np.ndarray, omega: float) -> tuple[int, int]:
+    re = eigs.real / omega
+    im = eigs.imag / omega
+    unstable = re > GROWTH_TOL
+    real = np.abs(im) <= IMAG_TOL
+    return int(np.sum(unstable & real)), int(np.sum(unstable & ~real))
+
+
+@dataclasses.dataclass(frozen=True)
+class StabilityInterval:
+    """A speed interval with a constant number of unstable eigenvalues."""
+
+    v_from: float
+    v_to: float
+    real_unstable: int
+    complex_unstable: int
+
+    @property
+    def stable(self) -> bool:
+        return self.real_unstable == 0 and self.complex_unstable == 0
+
+
+@dataclasses.dataclass(frozen=True)
+class Transition:
+    """A change of the unstable counts at `speed` (m/s).
+
+    `kind` is one of `"divergence"` (a real pair through zero, increasing the real
+    count), `"restabilisation"` (a real pair back through zero onto the imaginary
+    axis), `"flutter"` (coupled-mode flutter onset: imaginary pairs collide and
+    leave the axis), `"flutter_end"` (the reverse), `"real_to_complex"` /
+    `"complex_to_real"` (collisions off the imaginary axis), or `"other"`.
+    `frequency` (rad/s) is that of the colliding pair for flutter kinds, else 0.
+    """
+
+    speed: float
+    kind: str
+    before: tuple[int, int]
+    after: tuple[int, int]
+    frequency: float = 0.0
+
+
+def _classify(before, after, at_divergence: bool) -> str:
+    dr = after[0] - before[0]
+    dc = after[1] - before[1]
+    if at_divergence and dc == 0:
+        return "divergence" if dr > 0 else "restabilisation"
+    if dr == 0 and dc > 0:
+        return "flutter"
+    if dr == 0 and dc < 0:
+        return "flutter_end"
+    if dr < 0 and dc > 0:
+        return "real_to_complex"
+    if dr > 0 and dc < 0:
+        return "complex_to_real"
+    return "other"
+
+
+@dataclasses.dataclass(frozen=True)
+class StabilityMap:
+    """Result of `stability_map`: intervals, transitions and the sweep behind them.
+
+    **Fields:** `intervals` (list of `StabilityInterval`, covering the speed range),
+    `transitions` (list of `Transition`, ascending), `divergence_speeds` (all exact
+    divergence speeds in the range, m/s), `speeds` and `eigenvalues` (the sweep grid,
+    for V-f / V-g plots), `rtol` (relative width to which transitions found by
+    bisection are located).
+    """
+
+    intervals: list
+    transitions: list
+    divergence_speeds: list
+    speeds: np.ndarray
+    eigenvalues: np.ndarray
+    rtol: float
+
+    @property
+    def flutter_speed(self) -> float | None:
+        """First coupled-mode flutter onset (m/s), or None in the range."""
+        for t in self.transitions:
+            if t.kind == "flutter":
+                return t.speed
+        return None
+
+    @property
+    def first_instability(self) -> Transition | None:
+        """The first transition out of stability, or None if stable throughout."""
+        return self.transitions[0] if self.transitions else None
+
+    def to_dict(self) -> dict:
+        """Plain-Python form for JSON."""
+        return {
+            "stability_map": [dataclasses.asdict(i) for i in self.intervals],
+            "transitions": [
+                {
+                    "speed": t.speed,
+                    "kind": t.kind,
+                    "before": {"real_unstable": t.before[0], "complex_unstable": t.before[1]},
+                    "after": {"real_unstable": t.after[0], "complex_unstable": t.after[1]},
+                    "frequency_hz": t.frequency / (2 * math.pi),
+                }
+                for t in self.transitions
+            ],
+            "bisection_rtol": self.rtol,
+        }
+
+
+def stability_map(
+    model: LinearModel,
+    v_max: float | None = None,
+    *,
+    v_min: float = 0.0,
+    num: int = 201,
+    rtol: float = 1e-10,
+) -> StabilityMap:
+    """Every stability interval of `model` on `[v_min, v_max]`, transitions located.
+
+    The range is sampled at `num` speeds. Divergence speeds in the range are exact
+    (symmetric eigenproblem); every other change of the unstable counts between
+    samples is located by bisection to relative width `rtol`. Two transitions
+    closer together than the sampling step can be missed: raise `num` to check.
+
+    **Arguments:**
+
+    - `model`: a `LinearModel` (in vacuo it is stable at every speed).
+    - `v_max`: top of the range, m/s; default twice the first divergence speed (or
+      1000 m/s if there is none).
+    - `v_min`: bottom of the range, m/s (default 0).
+    - `num`: samples of the sweep (default 201).
+    - `rtol`: relative location accuracy of bisected transitions (default 1e-10).
+
+    **Returns:** a `StabilityMap`.
+
+    **Raises:** `ValueError` for a negative, non-finite or empty speed range, or
+    `num < 2`.
+    """
+    vdiv_all = np.asarray(model.divergence_speeds())
+    vdiv_all = vdiv_all[np.isfinite(vdiv_all)]
+    if v_max is None:
+        v_max = 2.0 * float(vdiv_all[0]) if vdiv_all.size else 1000.0
+    check_nonnegative("v_min", v_min, "m/s")
+    check_nonnegative("v_max", v_max, "m/s")
+    v_min, v_max = float(v_min), float(v_max)
+    if not v_max > v_min:
+        raise ValueError(
+            f"`v_max` ({v_max} m/s) must exceed `v_min` ({v_min} m/s): give a speed "
+            "range with v_min < v_max."
+        )
+    num = check_mode_count("num", num)
+    if num < 2:
+        raise ValueError("`num` must be at least 2 sweep samples.")
+    if not 0 < rtol < 1e-2:
+        raise ValueError(f"`rtol` must lie in (0, 1e-2), got {rtol}.")
+    omega = float(model.reference_frequency)
+
+    def counts_at(speeds):
+        eigs = eigenvalue_sweep(model, speeds)
+        return [_counts(e, omega) for e in eigs], eigs
+
+    speeds = np.linspace(v_min, v_max, num)
+    counts, eigs = counts_at(speeds)
+    vdiv = [float(v) for v in vdiv_all if v_min < v < v_max]
+
+    # Samples: the grid plus both sides of every divergence speed.
+    eps = 1e-7
+    points = list(zip(speeds.tolist(), counts))
+    if vdiv:
+        sides = np.concatenate([[v * (1 - eps), v * (1 + eps)] for v in vdiv])
+        side_counts, _ = counts_at(sides)
+        points += list(zip(sides.tolist(), side_counts))
+    points.sort(key=lambda p: p[0])
+    div_pairs = {(v * (1 - eps), v * (1 + eps)): v for v in vdiv}
+
+    transitions = []
+
+    def bisect(lo, hi, c_lo, c_hi):
+        while hi - lo > rtol * max(abs(hi), 1e-300):
+            mid = 0.5 * (lo + hi)
+            (c_mid,), _ = counts_at(np.array([mid]))
+            if c_mid != c_lo and c_mid != c_hi:
+                bisect(lo, mid, c_lo, c_mid)
+                lo, c_lo = mid, c_mid
+                continue
+            if c_mid == c_lo:
+                lo = mid
+            else:
+                hi = mid
+        transitions.append(_transition(model, 0.5 * (lo + hi), c_lo, c_hi, omega, hi))
+
+    for (v0, c0), (v1, c1) in zip(points[:-1], points[1:]):
+        if c0 == c1:
+            continue
+        vd = div_pairs.get((v0, v1))
+        if vd is not None:
+            kind = _classify(c0, c1, at_divergence=True)
+            transitions.append(Transition(vd, kind, c0, c1))
+        else:
+            bisect(v0, v1, c0, c1)
+    transitions.sort(key=lambda t: t.speed)
+
+    intervals = []
+    start, current = v_min, points[0][1]
+    for t in transitions:
+        intervals.append(StabilityInterval(start, t.speed, *current))
+        start, current = t.speed, t.after
+    intervals.append(StabilityInterval(start, v_max, *current))
+    return StabilityMap(intervals, transitions, vdiv, speeds, eigs, rtol)
+
+
+def _transition(model, speed, before, after, omega, v_after) -> Transition:
+    kind = _classify(before, after, at_divergence=False)
+    frequency = 0.0
+    if kind in ("flutter", "flutter_end"):
+        # The colliding pair: on the unstable side, the least unstable eigenvalue
+        # above the threshold (it has just left the axis).
+        side = v_after if kind == "flutter" else speed * (1 - 1e-9)
+        eigs = eigenvalue_sweep(model, np.array([side]))[0]
+        growth = np.where(eigs.real > GROWTH_TOL * omega, eigs.real, np.inf)
+        frequency = float(abs(eigs[np.argmin(growth)].imag))
+    return Transition(float(speed), kind, before, after, frequency)
