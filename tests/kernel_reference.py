@@ -104,8 +104,9 @@ def correlation_by_quad(L: float, i: int, l: int, u: float, derivative: bool):
         def f(x):
             return math.sin(al * x) * math.sin(be * (x - u))
 
-    val, _ = si.quad(f, max(0.0, u), min(L, L + u), epsabs=1e-14, epsrel=1e-13,
-                     limit=200)
+    scale = al * be if derivative else 1.0
+    val, _ = si.quad(f, max(0.0, u), min(L, L + u), epsabs=1e-13 * scale * L,
+                     epsrel=1e-12, limit=200)
     return val
 
 
@@ -262,8 +263,8 @@ def fourier_entry(
     j: int,
     l: int,
     m: int,
-    kmax_periods: float = 60.0,
-    nodes_per_half_period: int = 12,
+    kmax_periods: float = 40.0,
+    nodes_per_half_period: int = 8,
     return_parts: bool = False,
 ):
     """`A[(i,j),(l,m)] = -1/(2 (2pi)^2) int_{R^2} |k| conj(psi_ij^) psi_lm^ dk`.
@@ -281,7 +282,10 @@ def fourier_entry(
     `kx` axis contributes `-Y1 int_{|kx|>K} Fx` to leading order (since
     `R ~ -|ky|` there), and likewise for the `ky` axis.
 
-    Accuracy about 1e-8 relative for low modes with the defaults.
+    The tail estimate leaves an error that fell like `K^-4.5` in checks
+    against (a): about 1e-7 relative for low modes (`<= 3`) with the
+    defaults, 1e-6 with `kmax_periods=20`. Quadrature in `k` uses 8
+    Gauss points per half oscillation period; 12 changed nothing.
     """
     a = float(a)
     b = float(b)

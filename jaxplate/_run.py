@@ -1,0 +1,72 @@
+"""Run a scene: its analyses, a results folder (JSON, figures) and a summary."""
+
+import json
+import pathlib
+
+from ._analyses import linear_stability
+from ._plotting import plot_vf_vg
+from ._scene import Scene, Workspace
+
+
+def _fmt_speed(v) -> str:
+    return "none in range" if v is None else f"{v:.6g} m/s"
+
+
+def linear_summary(results: dict) -> str:
+    lines = []
+    dry = results["frequencies_dry_hz"][:3]
+    wet = results["frequencies_wet_hz"][:3]
+    lines.append("first frequencies in vacuo [Hz]: " + ", ".join(f"{f:.2f}" for f in dry))
+    if results["first_divergence"] is not None or results["mass_ratio"] > 0:
+        lines.append("first frequencies in fluid [Hz]: " + ", ".join(f"{f:.2f}" for f in wet))
+    div = results["first_divergence"]
+    if div is not None:
+        lines.append(
+            f"first divergence: {div['speed']:.6g} m/s (lambda = {div['lambda']:.5g})"
+        )
+    fl = results["first_flutter"]
+    if fl is not None:
+        lines.append(
+            f"first coupled-mode flutter onset: {fl['speed']:.8g} m/s "
+            f"(lambda = {fl['lambda']:.5g}, {results['flutter_frequency_hz']:.2f} Hz)"
+        )
+    else:
+        lines.append("coupled-mode flutter: none in range")
+    lines.append("stability map [m/s]:")
+    for iv in results["stability_map"]:
+        state = (
+            "stable"
+            if iv["real_unstable"] == 0 and iv["complex_unstable"] == 0
+            else f"unstable: {iv['real_unstable']} real, {iv['complex_unstable']} complex"
+        )
+        lines.append(f"  {iv['v_from']:10.4f} - {iv['v_to']:10.4f}  {state}")
+    return "\n".join(lines)
+
+
+def run_scene(scene: Scene, out_dir=None, *, figures: bool = True) -> dict:
+    """Run every analysis of `scene`; write `results.json` and figures to `out_dir`.
+
+    **Returns:** dict with `scene`, `inputs` and one entry per analysis; and the
+    summary text under `summary`.
+    """
+    ws = Workspace(scene)
+    out = {"scene": scene.to_dict(), "inputs": scene.inputs()}
+    summary = [f"scene {scene.name!r}"]
+    files = []
+    if "linear" in scene.analyses:
+        v_min, v_max = scene.speed_range
+        res, smap = linear_stability(ws, v_min=v_min, v_max=v_max, num=scene.samples)
+        out["linear"] = res
+        summary.append(linear_summary(res))
+        if figures and out_dir is not None:
+            files += plot_vf_vg(
+                smap, float(ws.linear_model.reference_frequency), out_dir, scene.name
+            )
+    if out_dir is not None:
+        out_dir = pathlib.Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "results.json").write_text(json.dumps(out, indent=2))
+        files.append(out_dir / "results.json")
+        summary.append("wrote: " + ", ".join(str(f) for f in files))
+    out["summary"] = "\n".join(summary)
+    return out

@@ -1,0 +1,149 @@
+"""Scenes: a plate, its fluid, mode counts and the analyses to run on them.
+
+A scene is plain data (it round-trips through JSON). Running it builds a
+`Workspace` whose models are built lazily, on first use by an analysis, so a
+linear scene never builds cubic terms and an in-vacuo scene never builds the fluid
+kernel.
+"""
+
+import dataclasses
+import functools
+import json
+import pathlib
+from typing import Any
+
+from ._fluid.potential import PotentialFlow
+from ._linear import LinearModel, linear_model
+from ._plate import Plate
+from ._validation import check_mode_count
+
+PLATE_KEYS = ("a", "b", "h", "E", "nu", "rho")
+KNOWN_ANALYSES = ("linear",)
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """What to compute, in SI units.
+
+    **Fields:**
+
+    - `name`: used for the results folder.
+    - `plate`: dict of `Plate` arguments (`a, b, h, E, nu, rho`); missing keys take
+      the seed's defaults.
+    - `fluid`: dict of `PotentialFlow` arguments (`rho`, `modes`, `sound_speed`), or
+      None for vacuum.
+    - `modes`: `Ns`, plate modes per direction.
+    - `speed_range`: `[v_min, v_max]` in m/s; `v_max` None picks twice the first
+      divergence speed.
+    - `samples`: speeds in the eigenvalue sweep.
+    - `analyses`: names of the analyses to run, from `KNOWN_ANALYSES`.
+    """
+
+    name: str = "seed-water"
+    plate: dict = dataclasses.field(default_factory=dict)
+    fluid: dict | None = dataclasses.field(default_factory=lambda: {"modes": 16})
+    modes: int = 4
+    speed_range: tuple = (0.0, None)
+    samples: int = 201
+    analyses: tuple = ("linear",)
+
+    def __post_init__(self):
+        unknown = set(self.plate) - set(PLATE_KEYS)
+        if unknown:
+            raise ValueError(
+                f"scene `plate` has unknown keys {sorted(unknown)}; use {list(PLATE_KEYS)}."
+            )
+        if self.fluid is not None:
+            unknown = set(self.fluid) - {"rho", "modes", "sound_speed"}
+            if unknown:
+                raise ValueError(
+                    f"scene `fluid` has unknown keys {sorted(unknown)}; use rho, modes, "
+                    "sound_speed (or null for vacuum)."
+                )
+        check_mode_count("modes", self.modes)
+        check_mode_count("samples", self.samples)
+        if len(self.speed_range) != 2:
+            raise ValueError("scene `speed_range` must be [v_min, v_max] (v_max may be null).")
+        bad = [a for a in self.analyses if a not in KNOWN_ANALYSES]
+        if bad:
+            raise ValueError(
+                f"scene `analyses` has unknown names {bad}; choose from {list(KNOWN_ANALYSES)}."
+            )
+        # Build the physical objects once to validate their values.
+        self.build_plate()
+        self.build_fluid()
+
+    def build_plate(self) -> Plate:
+        return Plate(**self.plate)
+
+    def build_fluid(self) -> PotentialFlow | None:
+        return None if self.fluid is None else PotentialFlow(**self.fluid)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["speed_range"] = list(self.speed_range)
+        d["analyses"] = list(self.analyses)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Scene":
+        d = dict(d)
+        unknown = set(d) - {f.name for f in dataclasses.fields(cls)}
+        if unknown:
+            raise ValueError(f"scene has unknown keys {sorted(unknown)}.")
+        if "speed_range" in d:
+            d["speed_range"] = tuple(d["speed_range"])
+        if "analyses" in d:
+            d["analyses"] = tuple(d["analyses"])
+        return cls(**d)
+
+    @classmethod
+    def from_json(cls, path) -> "Scene":
+        path = pathlib.Path(path)
+        if not path.exists():
+            raise ValueError(f"scene file {str(path)!r} does not exist.")
+        try:
+            data = json.loads(path.read_text())
+        except json.JSONDecodeError as e:
+            raise ValueError(f"scene file {str(path)!r} is not valid JSON: {e}") from None
+        return cls.from_dict(data)
+
+    def inputs(self) -> dict[str, Any]:
+        """The physical inputs actually used (defaults filled in), for results files."""
+        plate = self.build_plate()
+        fluid = self.build_fluid()
+        out = {
+            "plate": {k: float(getattr(plate, k)) for k in PLATE_KEYS},
+            "plate_modes": self.modes,
+            "fluid": None,
+        }
+        if fluid is not None:
+            out["fluid"] = {
+                "model": "two-sided incompressible potential flow",
+                "rho": float(fluid.rho),
+                "circulation_modes": fluid.modes,
+                "sound_speed": float(fluid.sound_speed),
+            }
+        return out
+
+
+class Workspace:
+    """Lazily built models of a scene: each is built on first use, then reused."""
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+
+    @functools.cached_property
+    def plate(self) -> Plate:
+        return self.scene.build_plate()
+
+    @functools.cached_property
+    def fluid(self) -> PotentialFlow | None:
+        return self.scene.build_fluid()
+
+    @functools.cached_property
+    def linear_model(self) -> LinearModel:
+        return linear_model(self.plate, self.fluid, self.scene.modes)
+
+
+DEFAULT_SCENE = Scene()
