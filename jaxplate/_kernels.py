@@ -29,6 +29,7 @@ computed; results for concrete inputs are cached by aspect ratio and mode counts
 """
 
 import functools
+import math
 
 import jax
 import jax.numpy as jnp
@@ -39,8 +40,13 @@ from ._validation import check_mode_count, check_positive, is_concrete
 
 
 def default_order(n1: int, n2: int) -> int:
-    """Gauss points per direction and triangle that reach round-off (measured)."""
-    return 3 * max(n1, n2) + 10
+    """Gauss points per direction and panel that reach round-off.
+
+    Measured (benchmarks/results/kernel.md, tests/test_kernels.py): `2 n + 10`
+    reaches the round-off floor (1e-13 to 2e-12 relative to the largest entry for
+    `n = 4 ... 32`) at every aspect ratio from 1/30 to 10; `n + 10` is at 0.2.
+    """
+    return 2 * max(n1, n2) + 12
 
 
 def _interval_cos_integral(kappa, c, lo, hi):
@@ -70,26 +76,57 @@ def _correlations(p, q, length, u):
     return 0.5 * (diff - summ), 0.5 * kp * kq * (diff + summ)
 
 
-def _polar_rule(beta, order: int):
+def panel_counts(beta: float) -> tuple[int, int]:
+    """Angular panels for the triangles below and above the diagonal.
+
+    The far edge `r = 1/cos(theta)` (below) or `r = beta/sin(theta)` (above) is
+    analytic in `theta` with a pole at `pi/2` or `0`. When the aspect ratio is far
+    from 1 that pole is close to the angular interval; panels graded geometrically
+    (ratio at most 3) towards it keep Gauss-Legendre converging at the same rate
+    for every aspect ratio.
+    """
+    theta_star = float(np.arctan(beta))
+    above = math.log(0.5 * math.pi / theta_star) / math.log(3.0)
+    below = math.log(0.5 * math.pi / (0.5 * math.pi - theta_star)) / math.log(3.0)
+    return max(1, math.ceil(below - 1e-9)), max(1, math.ceil(above - 1e-9))
+
+
+def _graded_panels(start, end, panels: int, x, w):
+    """Gauss points on `[start, end]` in `panels` panels graded towards `start`.
+
+    Breakpoints `start * q^k`, `q = (end / start)^(1/panels)`, for `0 < start`.
+    **Returns:** points and weights, each of shape `(panels * len(x),)`.
+    """
+    ratio = (end / start) ** (1.0 / panels)
+    k = jnp.arange(panels + 1, dtype=float)
+    edges = start * ratio**k
+    lo, length = edges[:-1, None], (edges[1:] - edges[:-1])[:, None]
+    return (lo + length * x[None, :]).reshape(-1), (length * w[None, :]).reshape(-1)
+
+
+def _polar_rule(beta, order: int, panels: tuple[int, int]):
     """Gauss-Legendre points and weights on the quadrant `[0, 1] x [0, beta]`.
 
     Two triangles split at the diagonal, polar coordinates about the origin; the
     weights include the Jacobian `r` divided by the kernel's `r`, i.e. they are for
-    `int int g(u, v) / r du dv`.
+    `int int g(u, v) / r du dv`. Angular panels from `panel_counts`.
     """
     x, w = np.polynomial.legendre.leggauss(order)
     x = jnp.asarray(0.5 * (x + 1.0))
     w = jnp.asarray(0.5 * w)
+    half_pi = 0.5 * jnp.pi
     theta_star = jnp.arctan(beta)
-    # Triangle below the diagonal: theta in [0, theta*], r in [0, 1/cos(theta)].
-    th1 = theta_star * x
+    # Below the diagonal: theta in [0, theta*], r in [0, 1/cos(theta)]; graded in
+    # phi = pi/2 - theta towards phi* = pi/2 - theta*.
+    phi1, wth1 = _graded_panels(half_pi - theta_star, half_pi, panels[0], x, w)
+    th1 = half_pi - phi1
     rmax1 = 1.0 / jnp.cos(th1)
-    # Triangle above: theta in [theta*, pi/2], r in [0, beta/sin(theta)].
-    th2 = theta_star + (0.5 * jnp.pi - theta_star) * x
+    # Above: theta in [theta*, pi/2], r in [0, beta/sin(theta)], graded towards theta*.
+    th2, wth2 = _graded_panels(theta_star, half_pi, panels[1], x, w)
     rmax2 = beta / jnp.sin(th2)
     th = jnp.concatenate([th1, th2])
     rmax = jnp.concatenate([rmax1, rmax2])
-    wth = jnp.concatenate([theta_star * w, (0.5 * jnp.pi - theta_star) * w])
+    wth = jnp.concatenate([wth1, wth2])
     r = rmax[:, None] * x[None, :]
     u = (r * jnp.cos(th)[:, None]).reshape(-1)
     v = (r * jnp.sin(th)[:, None]).reshape(-1)
@@ -118,25 +155,34 @@ def _parity_pairs(n: int):
     return p, q, index, mask
 
 
-@functools.partial(jax.jit, static_argnums=(1, 2, 3))
-def _unit_matrix(beta, n1: int, n2: int, order: int) -> Float[Array, "n n"]:
+@functools.partial(jax.jit, static_argnums=(1, 2, 3, 4))
+def _unit_matrix(
+    beta, n1: int, n2: int, order: int, panels: tuple[int, int] = (1, 1)
+) -> Float[Array, "n n"]:
     """The matrix for the plate `[0, 1] x [0, beta]` (`n = n1 * n2`)."""
-    u, v, weights = _polar_rule(beta, order)
+    u, v, weights = _polar_rule(beta, order, panels)
     px, qx, ix, mx = _parity_pairs(n1)
     py, qy, iy, my = _parity_pairs(n2)
     sx, cx = _correlations(px, qx, 1.0, u)
     sy, cy = _correlations(py, qy, beta, v)
     # Folded quadrants: -(1/4 pi) * 4 = -(1/pi).
-    pair_matrix = -(1.0 / jnp.pi) * ((cx * weights) @ sy.T + (sx * weights) @ cy.T)
+    pair_matrix = -(1.0 / jnp.pi) * ((cx * weights[None, :]) @ sy.T + (sx * weights[None, :]) @ cy.T)
     full = pair_matrix[ix[:, :, None, None], iy[None, None, :, :]]
     full = full * (mx[:, :, None, None] * my[None, None, :, :])
     # (i, l, j, m) -> (i, j, l, m): row (i, j), column (l, m).
     return full.transpose(0, 2, 1, 3).reshape(n1 * n2, n1 * n2)
 
 
+# Panels used when the aspect ratio is traced (unknown at trace time): enough for
+# 1/50 <= b/a <= 50; the grading is continuous in b/a, so extra panels only cost.
+TRACED_PANELS = (4, 4)
+
+
 @functools.lru_cache(maxsize=64)
 def _cached_unit_matrix(beta: float, n1: int, n2: int, order: int):
-    return _unit_matrix(jnp.asarray(beta, dtype=float), n1, n2, order)
+    return _unit_matrix(
+        jnp.asarray(beta, dtype=float), n1, n2, order, panel_counts(beta)
+    )
 
 
 def hypersingular_matrix(
@@ -159,7 +205,8 @@ def hypersingular_matrix(
     - `a`, `b`: plate side lengths (m).
     - `n1`: sine modes along `x`; `n2`: along `y` (default `n1`).
     - `order`: Gauss points per direction on each triangle; default
-      `default_order(n1, n2)`, which reaches round-off (about 1e-13 relative).
+      `default_order(n1, n2)`, which reaches round-off (1e-13 to 2e-12 relative
+      to the largest entry).
 
     **Returns:** array of shape `(n1 * n2, n1 * n2)`.
 
@@ -178,5 +225,5 @@ def hypersingular_matrix(
     if is_concrete(beta) and beta.ndim == 0:
         unit = _cached_unit_matrix(float(beta), n1, n2, order)
     else:
-        unit = _unit_matrix(beta, n1, n2, order)
+        unit = _unit_matrix(beta, n1, n2, order, TRACED_PANELS)
     return a * unit

@@ -124,7 +124,8 @@ def weak_form_entry_scipy(
     m: int,
     epsabs: float = 1e-13,
     epsrel: float = 1e-11,
-) -> tuple[float, float]:
+    full_output: bool = False,
+):
     """`A[(i,j),(l,m)]` from the weak form, reduced to 2-D, by `dblquad`.
 
     `A = -(1/4pi) int_{-a}^{a} int_{-b}^{b} (cx(u) sy(v) + sx(u) cy(v)) / r`,
@@ -135,7 +136,10 @@ def weak_form_entry_scipy(
     `u > 0` and on `u < 0`).
 
     **Returns:** `(value, error_estimate)`; the estimate is the sum of the
-    eight `dblquad` estimates times `1/4pi`.
+    eight `dblquad` estimates times `1/4pi`. `IntegrationWarning`s are
+    caught (they occur for entries that vanish by parity, where the pieces
+    cancel); with `full_output=True` the return is
+    `(value, error_estimate, warning_messages)`.
     """
     a = float(a)
     b = float(b)
@@ -147,6 +151,18 @@ def weak_form_entry_scipy(
             + sine_correlation(a, i, l, u) * derivative_correlation(b, j, m, v)
         )
 
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", si.IntegrationWarning)
+        total, err = _eight_triangles(F, a, b, t_diag, epsabs, epsrel)
+    messages = [str(w.message) for w in caught
+                if issubclass(w.category, si.IntegrationWarning)]
+    c = -1.0 / (4.0 * math.pi)
+    if full_output:
+        return c * total, abs(c) * err, messages
+    return c * total, abs(c) * err
+
+
+def _eight_triangles(F, a, b, t_diag, epsabs, epsrel):
     total = 0.0
     err = 0.0
     for su in (1.0, -1.0):
@@ -167,8 +183,7 @@ def weak_form_entry_scipy(
             )
             total += v1 + v2
             err += e1 + e2
-    c = -1.0 / (4.0 * math.pi)
-    return c * total, abs(c) * err
+    return total, err
 
 
 # ---------------------------------------------------------------------------
@@ -316,14 +331,15 @@ def fourier_entry(
         c = np.cos(t)[None, :]
         s = np.sin(t)[None, :]
         Rfac = kk * (1.0 - c - s)  # |k| - |kx| - |ky| in every quadrant
-        for sx in (1.0, -1.0):
-            for sy in (1.0, -1.0):
-                kx = sx * kk * c
-                ky = sy * kk * s
-                Fx = np.conj(sine_transform_1d(a, i, kx)) * sine_transform_1d(a, l, kx)
-                Gy = np.conj(sine_transform_1d(b, j, ky)) * sine_transform_1d(b, m, ky)
-                val = np.real(Rfac * Fx * Gy)
-                rem += np.sum(rw[:, None] * kk * val * tw[None, :])
+        # Quadrants (-kx, -ky) give the complex conjugate of (kx, ky) (real
+        # modes), so two quadrants, doubled, cover the plane.
+        kx = kk * c
+        Fx = np.conj(sine_transform_1d(a, i, kx)) * sine_transform_1d(a, l, kx)
+        for sy in (1.0, -1.0):
+            ky = sy * kk * s
+            Gy = np.conj(sine_transform_1d(b, j, ky)) * sine_transform_1d(b, m, ky)
+            val = np.real(Rfac * Fx * Gy)
+            rem += 2.0 * np.sum(rw[:, None] * kk * val * tw[None, :])
     # R = |k| - |kx| - |ky| ~ -|ky| + ky^2 / (2 |kx|) in the band along the
     # kx axis, so the tail there is -Y1 int Fx + (Y2/2) int Fx/|kx| over
     # |kx| > K (and the same with x and y swapped); error O(K^-5 log K).

@@ -1,0 +1,691 @@
+"""The von Karman membrane terms: cubic (plate) and quadratic/linear (shallow shell).
+
+For `w = sum theta_ij psi_ij`, `psi_ij = sin(i pi x/a) sin(j pi y/b)`, the Airy
+stress function `F` solves the compatibility equation (von Karman 1910;
+Marguerre/Donnell form for a shallow shell, Chia 1980, "Nonlinear analysis of
+plates", ch. 1 and 6)
+
+    (1/(E h)) lap^2 F = w_xy^2 - w_xx w_yy - kx w_yy - ky w_xx,
+
+and loads the plate through
+
+    D lap^2 w + rho h w_tt = q + L(F, w) + kx F_yy + ky F_xx,
+    L(F, w) = F_yy w_xx - 2 F_xy w_xy + F_xx w_yy.
+
+The Galerkin restoring force is `R_nm = -int int (L(F, w) + kx F_yy + ky F_xx)
+psi_nm dx dy`, so the ROM reads `Ms theta'' + Ks theta + R(theta) = Q`.
+
+Sign conventions. `w`, `q` and the curvatures share the `+z` axis: `kx`, `ky`
+are the second derivatives of the initial rise `z0(x, y)` of the middle surface,
+`kx = z0_xx`, `ky = z0_yy` (Marguerre's `2 z0_xy w_xy - z0_xx w_yy - z0_yy w_xx`
+with `z0_xy = 0` gives the source above), i.e. `kx > 0` when the centre of
+curvature lies on the `+z` side. Equivalently Donnell's strains
+`eps_x = u_x + w_x^2/2 - kx w`, `eps_y = v_y + w_y^2/2 - ky w`,
+`gamma = u_y + v_x + w_x w_y` (Ventsel & Krauthammer 2001, sec. 17.3, with
+`k1 = kx`, `k2 = ky`). `F` gives the membrane forces `Nx = F_yy`, `Ny = F_xx`,
+`Nxy = -F_xy` (positive in tension).
+
+The stress function (the seed's particular solution `F_p`):
+
+- the quadratic source `S_c = w_xy^2 - w_xx w_yy` is a finite cosine series
+  `sum S_pq cos(p pi x/a) cos(q pi y/b)`, `p, q = 0..2 Ns`, with `S_00 = 0`
+  (it integrates to zero on a simply supported plate), so
+  `F_c = E h sum S_pq / k_pq^4 cos cos`, `k_pq^2 = (p pi/a)^2 + (q pi/b)^2`
+  (Chu & Herrmann 1956, eq. 14; Chia 1980, eq. 3.2.8).
+- the linear shell source `-kx w_yy - ky w_xx = sum c_ij theta_ij psi_ij`,
+  `c_ij = kx (j pi/b)^2 + ky (i pi/a)^2`, is a sine series with the Navier
+  solution `F_s = E h sum c_ij theta_ij / k_ij^4 psi_ij` (Navier solution of
+  the shallow shell, Ventsel & Krauthammer 2001, sec. 17.5).
+
+Edges (in-plane conditions):
+
+- `"movable"`: `F = F_p`. Cosine `F_c` has `F_xy = 0` on every edge (no shear)
+  and no net normal force on any edge; the edges stay straight (see below).
+- `"immovable"` (plates only): add uniform forces, `F_g = Nx y^2/2 + Ny x^2/2`.
+  The mean strains follow from the Airy forces,
+  `int int eps_x = a b (Nx - nu Ny)/(E h)` (the `F_c` terms integrate to
+  `[F_c,y]` and `[F_c,x]`, zero on the edges), and from the kinematics,
+  `int int eps_x = int int (u_x + w_x^2/2)`. Zero mean displacement between
+  opposite edges, `int int u_x = int int v_y = 0`, gives
+  `Nx - nu Ny = E h ex`, `Ny - nu Nx = E h ey` with
+  `ex = (1/(a b)) int int w_x^2/2 = (1/8) sum theta_ij^2 (i pi/a)^2` (and `ey`
+  alike), so `Nx = E h (ex + nu ey)/(1 - nu^2)`, `Ny = E h (ey + nu ex)/(1 - nu^2)`
+  (Chu & Herrmann 1956). The x-average of the compatibility equation shows that
+  `u(a, y) - u(0, y)` does not depend on `y` for the cosine `F_c`, so the edges
+  stay straight and the averaged condition holds pointwise. Their load is
+  `Nx w_xx + Ny w_yy`, i.e. `R += (a b/4) (Nx (i pi/a)^2 + Ny (j pi/b)^2) theta`.
+
+Potential. For a plate `R = grad U`, `U = (E h/2) sum_pq n_pq S_pq^2/k_pq^4
+(+ (a b E h/(2 (1 - nu^2))) (ex^2 + 2 nu ex ey + ey^2) for immovable edges)`,
+`n_pq = int int cos^2 cos^2 = (a b/4)(1 + [p = 0])(1 + [q = 0])`: the identity
+`int int F dS_c[w; v] = -int int L(F, w) v` holds for any `F` because every
+boundary term carries a factor that vanishes on the edges. `U >= 0`.
+
+Shells. With the two particular solutions above the strong form is not a
+gradient: its quadratic part `-int int kx F_c,yy + ky F_c,xx` pairs the cosine
+`F_c` with sine modes and breaks Betti's reciprocity by edge terms (the
+multi-mode Jacobian is not symmetric). jaxplate uses the conservative form with
+potential `U = 1/2 <F_c, S_c> + <F_s, S_c> + 1/2 <F_s, S_s>`, whose gradient is
+
+    R = -int int (L(F_c + F_s, w) + kx F_s,yy + ky F_s,xx) psi_nm
+        + (E h c_nm / k_nm^4) int int S_c psi_nm,
+
+i.e. the strong form with the shell-load coupling of `F_c` replaced by its
+reciprocal (edge terms of Betti's theorem dropped). The linear part is Navier's,
+`K_nm = (a b/4) E h c_nm^2 / k_nm^4` on the diagonal; the cubic part is the
+plate's. The shell `U` is not guaranteed non-negative.
+"""
+
+import functools
+import math
+from typing import Literal
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ._plate import Plate
+from ._validation import check_finite, check_mode_count, is_concrete
+
+Edges = Literal["movable", "immovable"]
+Method = Literal["auto", "dense", "matrix_free"]
+
+_EDGES = ("movable", "immovable")
+_METHODS = ("auto", "dense", "matrix_free")
+
+#: `method="auto"` forms the dense tensor for `modes <= DENSE_MAX_MODES` (from
+#: `benchmarks/bench_vonkarman.py`: beyond it the matrix-free call is faster and
+#: the `N^4` tensor grows past tens of MB).
+DENSE_MAX_MODES = 4
+
+
+# ----------------------------------------------------------------- validation
+
+
+def _check_edges(edges) -> str:
+    if edges not in _EDGES:
+        raise ValueError(
+            f"`edges` must be one of {_EDGES}, got {edges!r}. Use 'movable' for the "
+            "seed's particular solution, 'immovable' to add the uniform membrane "
+            "forces of edges held at zero mean in-plane displacement."
+        )
+    return edges
+
+
+def _check_method(method) -> str:
+    if method not in _METHODS:
+        raise ValueError(f"`method` must be one of {_METHODS}, got {method!r}.")
+    return method
+
+
+def _check_curvature(curvature) -> tuple[Array, bool]:
+    """Return `(kx, ky)` as a float array and whether shell terms are needed."""
+    try:
+        n = len(curvature)
+    except TypeError:
+        n = -1
+    if n != 2:
+        raise ValueError(
+            f"`curvature` must be a pair `(kx, ky)` in 1/m, got {curvature!r}."
+        )
+    check_finite("curvature", curvature)
+    k = jnp.stack([jnp.asarray(c, dtype=float) for c in curvature])
+    if k.shape != (2,):
+        raise ValueError(
+            f"`curvature` must hold two scalars `(kx, ky)`, got shape {k.shape}."
+        )
+    shell = not (is_concrete(k) and bool(np.all(np.asarray(k) == 0.0)))
+    return k, shell
+
+
+def _check_immovable_plate(edges: str, shell: bool, k: Array) -> Array:
+    if edges == "immovable" and shell:
+        if is_concrete(k):
+            raise ValueError(
+                "`edges='immovable'` is implemented for plates only (`curvature` "
+                "must be (0, 0)): the Navier shell stress function carries mean "
+                "in-plane strains that the uniform forces do not cancel "
+                "consistently with a potential. Use edges='movable' for shells."
+            )
+        k = eqx.error_if(
+            k, jnp.any(k != 0), "`edges='immovable'` needs `curvature == (0, 0)`."
+        )
+    return k
+
+
+def _theta_modes(theta) -> int:
+    """Mode count per direction of `theta` shaped `(Ns, Ns)` or `(Ns^2,)`."""
+    shape = jnp.shape(theta)
+    if len(shape) == 2 and shape[0] == shape[1] and shape[0] >= 1:
+        return shape[0]
+    if len(shape) == 1 and shape[0] >= 1:
+        ns = math.isqrt(shape[0])
+        if ns * ns == shape[0]:
+            return ns
+    raise ValueError(
+        f"`theta` must have shape (Ns, Ns) or (Ns*Ns,) with Ns >= 1 modes per "
+        f"direction, got shape {shape}."
+    )
+
+
+# ------------------------------------------------------------- shared physics
+
+
+def _wavenumbers(plate: Plate, n: int) -> tuple[Array, Array]:
+    """`(i pi/a, i pi/b)` for `i = 1..n` (or `0..n-1` when called with offsets)."""
+    i = np.arange(1, n + 1, dtype=float)
+    return i * jnp.pi / plate.a, i * jnp.pi / plate.b
+
+
+def _inv_biharmonic(plate: Plate, ns: int) -> Array:
+    """`1/k_pq^4` on the cosine indices `p, q = 0..2 Ns`, with the `(0,0)` entry 0."""
+    p = np.arange(0, 2 * ns + 1, dtype=float)
+    kx2 = (p * jnp.pi / plate.a) ** 2
+    ky2 = (p * jnp.pi / plate.b) ** 2
+    k2 = kx2[:, None] + ky2[None, :]
+    zero = np.zeros((2 * ns + 1, 2 * ns + 1), dtype=bool)
+    zero[0, 0] = True
+    return jnp.where(zero, 0.0, 1.0 / jnp.where(zero, 1.0, k2) ** 2)
+
+
+def _cos_norms(plate: Plate, ns: int) -> Array:
+    """`int int cos^2(p pi x/a) cos^2(q pi y/b) dx dy`."""
+    f = np.where(np.arange(2 * ns + 1) == 0, 2.0, 1.0)
+    return plate.a * plate.b / 4.0 * (f[:, None] * f[None, :])
+
+
+@functools.lru_cache(maxsize=None)
+def _cos_sin_integrals(ns: int) -> np.ndarray:
+    """`J[p, m] = int_0^pi cos(p t) sin(m t) dt`, `p = 0..2 Ns`, `m = 1..Ns`."""
+    p = np.arange(0, 2 * ns + 1)[:, None]
+    m = np.arange(1, ns + 1)[None, :]
+    odd = (m + p) % 2 == 1
+    den = np.where(odd, m * m - p * p, 1)
+    return np.where(odd, 2.0 * m / den, 0.0)
+
+
+def _shell_coefficients(plate: Plate, k: Array, ns: int) -> tuple[Array, Array]:
+    """`c_ij = kx beta_j^2 + ky alpha_i^2` and `1/k_ij^4` on the sine modes."""
+    al, be = _wavenumbers(plate, ns)
+    c = k[0] * (be**2)[None, :] + k[1] * (al**2)[:, None]
+    k4 = ((al**2)[:, None] + (be**2)[None, :]) ** 2
+    return c, 1.0 / k4
+
+
+def _linear_diagonal(plate: Plate, k: Array, ns: int) -> Array:
+    """Navier stiffness `(a b/4) E h c_ij^2 / k_ij^4`, shape `(Ns, Ns)`."""
+    c, ik4 = _shell_coefficients(plate, k, ns)
+    return plate.a * plate.b / 4.0 * plate.E * plate.h * c**2 * ik4
+
+
+def _mean_strains(plate: Plate, theta: Array) -> tuple[Array, Array]:
+    """`ex, ey = (1/(a b)) int int w_x^2/2, w_y^2/2` (plate)."""
+    al, be = _wavenumbers(plate, theta.shape[0])
+    t2 = theta**2
+    return jnp.sum(t2 * (al**2)[:, None]) / 8.0, jnp.sum(t2 * (be**2)[None, :]) / 8.0
+
+
+def _immovable_forces(plate: Plate, theta: Array) -> tuple[Array, Array]:
+    ex, ey = _mean_strains(plate, theta)
+    c = plate.E * plate.h / (1.0 - plate.nu**2)
+    return c * (ex + plate.nu * ey), c * (ey + plate.nu * ex)
+
+
+def _immovable_force(plate: Plate, theta: Array) -> Array:
+    al, be = _wavenumbers(plate, theta.shape[0])
+    nx, ny = _immovable_forces(plate, theta)
+    ab4 = plate.a * plate.b / 4.0
+    return ab4 * (nx * (al**2)[:, None] + ny * (be**2)[None, :]) * theta
+
+
+def _immovable_potential(plate: Plate, theta: Array) -> Array:
+    ex, ey = _mean_strains(plate, theta)
+    c = plate.a * plate.b * plate.E * plate.h / (2.0 * (1.0 - plate.nu**2))
+    return c * (ex**2 + 2.0 * plate.nu * ex * ey + ey**2)
+
+
+# ----------------------------------------------------- matrix-free (spectral)
+
+
+@functools.lru_cache(maxsize=None)
+def _grid_tables(ns: int) -> dict[str, np.ndarray]:
+    """Exact transforms on `t_j = j pi / M`, `j = 0..M`, `M = 2 Ns + 1`.
+
+    `M > 2 Ns` makes the trapezoidal rule exact for every product that occurs:
+    the cosine analysis of `S_c` (degree `<= 2 Ns`, times `cos(p t)`, `p <= 2 Ns`)
+    and the sine projection of `L(F_c, w)` (degree `<= 3 Ns`, times `sin(m t)`,
+    `m <= Ns`) only meet `cos(r t)` with `0 < r <= 4 Ns < 2 M`, which the rule
+    integrates exactly (no aliasing).
+    """
+    m = 2 * ns + 1
+    t = np.arange(m + 1) * np.pi / m
+    wts = np.full(m + 1, np.pi / m)
+    wts[[0, -1]] *= 0.5
+    i = np.arange(1, ns + 1)
+    p = np.arange(0, 2 * ns + 1)
+    cos_norm = np.where(p == 0, 1.0 / np.pi, 2.0 / np.pi)
+    return {
+        "sin_i": np.sin(np.outer(t, i)),  # (M+1, Ns)
+        "cos_i": np.cos(np.outer(t, i)),
+        "cos_p": np.cos(np.outer(t, p)),  # (M+1, P)
+        "sin_p": np.sin(np.outer(t, p)),
+        # cosine coefficients: f_p = (2/pi)/(1+[p=0]) int_0^pi f cos(p t) dt
+        "dct": cos_norm[:, None] * np.cos(np.outer(p, t)) * wts[None, :],
+        # int_0^pi f sin(m t) dt
+        "dst": np.sin(np.outer(i, t)) * wts[None, :],
+        "J": _cos_sin_integrals(ns),
+    }
+
+
+def _w_second_derivatives(plate, theta, tab):
+    al, be = _wavenumbers(plate, theta.shape[0])
+    sx, cx = tab["sin_i"], tab["cos_i"]
+    wxx = -sx @ ((al**2)[:, None] * theta) @ sx.T
+    wyy = -sx @ (theta * (be**2)[None, :]) @ sx.T
+    wxy = cx @ (al[:, None] * theta * be[None, :]) @ cx.T
+    return wxx, wyy, wxy
+
+
+def _mf_source(plate, theta, tab):
+    """Grid derivatives of `w` and the cosine coefficients `S_pq` of `S_c`."""
+    wxx, wyy, wxy = _w_second_derivatives(plate, theta, tab)
+    s = wxy**2 - wxx * wyy
+    return (wxx, wyy, wxy), tab["dct"] @ s @ tab["dct"].T
+
+
+def _cos_pair_wavenumbers(plate, ns):
+    p = np.arange(0, 2 * ns + 1, dtype=float)
+    return p * jnp.pi / plate.a, p * jnp.pi / plate.b
+
+
+def _mf_cubic(plate: Plate, theta: Array, edges: str) -> Array:
+    ns = theta.shape[0]
+    tab = _grid_tables(ns)
+    (wxx, wyy, wxy), s_hat = _mf_source(plate, theta, tab)
+    f_hat = plate.E * plate.h * s_hat * _inv_biharmonic(plate, ns)
+    px, qy = _cos_pair_wavenumbers(plate, ns)
+    cp, sp = tab["cos_p"], tab["sin_p"]
+    fxx = -cp @ ((px**2)[:, None] * f_hat) @ cp.T
+    fyy = -cp @ (f_hat * (qy**2)[None, :]) @ cp.T
+    fxy = sp @ (px[:, None] * f_hat * qy[None, :]) @ sp.T
+    lfw = fyy * wxx - 2.0 * fxy * wxy + fxx * wyy
+    scale = plate.a * plate.b / jnp.pi**2
+    r = -scale * (tab["dst"] @ lfw @ tab["dst"].T)
+    if edges == "immovable":
+        r = r + _immovable_force(plate, theta)
+    return r
+
+
+def _mf_quadratic(plate: Plate, k: Array, theta: Array) -> Array:
+    ns = theta.shape[0]
+    tab = _grid_tables(ns)
+    (wxx, wyy, wxy), s_hat = _mf_source(plate, theta, tab)
+    al, be = _wavenumbers(plate, ns)
+    c, ik4 = _shell_coefficients(plate, k, ns)
+    eh = plate.E * plate.h
+    phi = eh * c * ik4 * theta  # F_s coefficients on the sine modes
+    sx, cx = tab["sin_i"], tab["cos_i"]
+    fxx = -sx @ ((al**2)[:, None] * phi) @ sx.T
+    fyy = -sx @ (phi * (be**2)[None, :]) @ sx.T
+    fxy = cx @ (al[:, None] * phi * be[None, :]) @ cx.T
+    lfw = fyy * wxx - 2.0 * fxy * wxy + fxx * wyy  # a cosine series, degree 2 Ns
+    l_hat = tab["dct"] @ lfw @ tab["dct"].T
+    jm = tab["J"]
+    scale = plate.a * plate.b / jnp.pi**2
+    proj_l = scale * (jm.T @ l_hat @ jm)  # int int L(F_s, w) psi_nm
+    proj_s = scale * (jm.T @ s_hat @ jm)  # int int S_c psi_nm
+    return -proj_l + eh * c * ik4 * proj_s
+
+
+def _mf_potential(plate: Plate, k: Array, theta: Array, edges: str, shell: bool):
+    ns = theta.shape[0]
+    tab = _grid_tables(ns)
+    _, s_hat = _mf_source(plate, theta, tab)
+    w = _cos_norms(plate, ns) * _inv_biharmonic(plate, ns)
+    eh = plate.E * plate.h
+    u = 0.5 * eh * jnp.sum(w * s_hat**2)
+    if edges == "immovable":
+        u = u + _immovable_potential(plate, theta)
+    if shell:
+        c, ik4 = _shell_coefficients(plate, k, ns)
+        jm = tab["J"]
+        proj_s = plate.a * plate.b / jnp.pi**2 * (jm.T @ s_hat @ jm)
+        u = u + jnp.sum(eh * c * ik4 * theta * proj_s)
+        u = u + 0.5 * jnp.sum(_linear_diagonal(plate, k, ns) * theta**2)
+    return u
+
+
+# ------------------------------------------------------------- dense tensors
+
+
+@functools.lru_cache(maxsize=None)
+def _pair_tables(ns: int):
+    """For 1-D pairs `(i, k)`: indices `|i-k|`, `i+k` and the signs of `-` part.
+
+    `cos_i cos_k = (C_|i-k| + C_i+k)/2` and `sin_i sin_k = (C_|i-k| - C_i+k)/2`.
+    """
+    i = np.arange(1, ns + 1)
+    idx = np.stack([np.abs(i[:, None] - i[None, :]), i[:, None] + i[None, :]])
+    plus = np.full((2, ns, ns), 0.5)
+    minus = np.stack([np.full((ns, ns), 0.5), np.full((ns, ns), -0.5)])
+    return idx, plus, minus
+
+
+def _dense_source_matrices(plate: Plate, ns: int):
+    """`S_pq = theta^T G_pq theta`: dense `G` `(P, P, N, N)` and its sparse form.
+
+    The sparse form lists, for each pair `(a, b)` of flattened modes, the four
+    cosine indices `(p_s, q_t)` that it feeds and the values there.
+    """
+    al, be = _wavenumbers(plate, ns)
+    idx, plus, minus = _pair_tables(ns)
+    n = ns * ns
+    # values for combo (s, t): x pair (i, k) with index idx[s], y pair (j, l) idx[t]
+    axk = al[:, None] * al[None, :]  # alpha_i alpha_k
+    byl = be[:, None] * be[None, :]
+    a2i = jnp.broadcast_to((al**2)[:, None], (ns, ns))  # alpha_i^2 over (i, k)
+    a2k = a2i.T
+    b2j = jnp.broadcast_to((be**2)[:, None], (ns, ns))  # beta_j^2 over (j, l)
+    b2l = b2j.T
+    vals, pidx, qidx = [], [], []
+    for s in range(2):
+        for t in range(2):
+            xp, xm = plus[s] * axk, minus[s]
+            yp, ym = plus[t] * byl, minus[t]
+            v = jnp.einsum("ik,jl->ijkl", xp, yp) - 0.5 * (
+                jnp.einsum("ik,jl->ijkl", xm * a2i, ym * b2l)
+                + jnp.einsum("ik,jl->ijkl", xm * a2k, ym * b2j)
+            )
+            vals.append(v.reshape(n, n))
+            pi_ = np.broadcast_to(idx[s][:, None, :, None], (ns, ns, ns, ns))
+            qi_ = np.broadcast_to(idx[t][None, :, None, :], (ns, ns, ns, ns))
+            pidx.append(pi_.reshape(n, n))
+            qidx.append(qi_.reshape(n, n))
+    p_count = 2 * ns + 1
+    g = jnp.zeros((p_count, p_count, n, n), dtype=vals[0].dtype)
+    ab = np.indices((n, n))
+    for v, pi_, qi_ in zip(vals, pidx, qidx):
+        g = g.at[pi_, qi_, ab[0], ab[1]].add(v)
+    return g, vals, pidx, qidx
+
+
+def _dense_cubic_tensor(plate: Plate, ns: int, edges: str) -> Array:
+    n = ns * ns
+    g, vals, pidx, qidx = _dense_source_matrices(plate, ns)
+    wg = (_cos_norms(plate, ns) * _inv_biharmonic(plate, ns))[:, :, None, None] * g
+    m = jnp.zeros((n, n, n, n), dtype=g.dtype)
+    for v, pi_, qi_ in zip(vals, pidx, qidx):
+        m = m + v[:, :, None, None] * wg[pi_, qi_]
+    # U = (E h/2) M q^4 = (1/4) T q^4 with T = 2 E h Sym(M)
+    t = (2.0 * plate.E * plate.h / 3.0) * (
+        m + m.transpose(0, 2, 1, 3) + m.transpose(0, 2, 3, 1)
+    )
+    if edges == "immovable":
+        al, be = _wavenumbers(plate, ns)
+        ax = jnp.broadcast_to((al**2)[:, None] / 8.0, (ns, ns)).reshape(n)
+        ay = jnp.broadcast_to((be**2)[None, :] / 8.0, (ns, ns)).reshape(n)
+        nu = plate.nu
+        c = plate.a * plate.b * plate.E * plate.h / (2.0 * (1.0 - nu**2))
+        wq = c * (
+            ax[:, None] * ax[None, :]
+            + nu * (ax[:, None] * ay[None, :] + ay[:, None] * ax[None, :])
+            + ay[:, None] * ay[None, :]
+        )
+        eye = jnp.eye(n, dtype=t.dtype)
+        # U_g = sum_ab wq_ab q_a^2 q_b^2; its symmetric quartic tensor, times 4
+        t = t + (4.0 / 3.0) * (
+            jnp.einsum("ab,cd,ac->abcd", eye, eye, wq)
+            + jnp.einsum("ac,bd,ab->abcd", eye, eye, wq)
+            + jnp.einsum("ad,bc,ab->abcd", eye, eye, wq)
+        )
+    return t
+
+
+def _dense_quadratic_tensor(plate: Plate, k: Array, ns: int) -> Array:
+    """Symmetric `Q` with `<F_s, S_c> = (1/3) Q q^3`."""
+    n = ns * ns
+    _, vals, pidx, qidx = _dense_source_matrices(plate, ns)
+    jm = _cos_sin_integrals(ns)
+    # <psi_d, C_p C_q> = (a b/pi^2) J[p, m_d] J[q, n_d]
+    jj = (plate.a * plate.b / jnp.pi**2) * jnp.einsum("pm,qn->pqmn", jm, jm).reshape(
+        2 * ns + 1, 2 * ns + 1, n
+    )
+    h = jnp.zeros((n, n, n), dtype=vals[0].dtype)  # h[a, b, d] = <psi_d, G_ab>
+    for v, pi_, qi_ in zip(vals, pidx, qidx):
+        h = h + v[:, :, None] * jj[pi_, qi_]
+    c, ik4 = _shell_coefficients(plate, k, ns)
+    e = (plate.E * plate.h * c * ik4).reshape(n)
+    t1 = e[:, None, None] * h.transpose(2, 0, 1)  # e_a H_a,bc
+    return t1 + t1.transpose(1, 0, 2) + t1.transpose(1, 2, 0)
+
+
+@functools.partial(jax.jit, static_argnames=("ns", "edges", "shell"))
+def _dense_build(plate, k, ns, edges, shell):
+    n = ns * ns
+    t = _dense_cubic_tensor(plate, ns, edges)
+    if shell:
+        q = _dense_quadratic_tensor(plate, k, ns)
+        lin = jnp.diag(_linear_diagonal(plate, k, ns).reshape(n))
+    else:
+        q = None
+        lin = jnp.zeros((n, n), dtype=t.dtype)
+    return t, q, lin
+
+
+# ------------------------------------------------------------------ public API
+
+
+class VonKarmanTerms(eqx.Module):
+    """The von Karman membrane terms of a Galerkin ROM, ready to evaluate.
+
+    Built by [`jaxplate.vonkarman_terms`][]. For flattened modal coordinates
+    `q` (index `(i-1)*Ns + (j-1)`, shape `(N,)`, `N = Ns^2`; `(Ns, Ns)` is also
+    accepted and the output keeps the input's shape) the restoring force is
+    `R(q) = K q + Q(q, q) + T(q, q, q)`, the gradient of the potential
+    `U(q) = q.K.q/2 + Q q^3/3 + T q^4/4` (module docstring: Chu & Herrmann 1956,
+    Chia 1980). For a plate `K = 0`, `Q = 0` and `U >= 0`.
+
+    With `method="dense"` the fully symmetrised tensors are held
+    (`cubic_tensor` `(N, N, N, N)`, `quadratic_tensor` `(N, N, N)`); with
+    `"matrix_free"` nothing of size `N^4` is formed and every call samples the
+    trigonometric products on an exact (dealiased) grid.
+    """
+
+    plate: Plate
+    curvature: Float[Array, "2"]
+    cubic_tensor: Float[Array, "N N N N"] | None
+    quadratic_tensor: Float[Array, "N N N"] | None
+    linear_matrix: Float[Array, "N N"] | None
+    modes: int = eqx.field(static=True)
+    edges: str = eqx.field(static=True)
+    method: str = eqx.field(static=True)
+    shell: bool = eqx.field(static=True)
+
+    def _theta(self, q) -> tuple[Array, tuple[int, ...]]:
+        q = jnp.asarray(q)
+        if _theta_modes(q) != self.modes:
+            raise ValueError(
+                f"`q` must have shape ({self.modes * self.modes},) or "
+                f"({self.modes}, {self.modes}) for these terms, got {q.shape}."
+            )
+        dtype = jnp.result_type(q.dtype, float)
+        return q.astype(dtype).reshape(self.modes, self.modes), q.shape
+
+    @property
+    def linear(self) -> Float[Array, "N N"]:
+        """Linear stiffness `K` `(N, N)` (Navier's shell term; zero for a plate)."""
+        if self.linear_matrix is not None:
+            return self.linear_matrix
+        n = self.modes * self.modes
+        if not self.shell:
+            return jnp.zeros((n, n))
+        return jnp.diag(_linear_diagonal(self.plate, self.curvature, self.modes).ravel())
+
+    def _linear_force(self, theta):
+        if not self.shell:
+            return jnp.zeros_like(theta)
+        return _linear_diagonal(self.plate, self.curvature, self.modes) * theta
+
+    @eqx.filter_jit
+    def quadratic(self, q) -> Array:
+        """Quadratic force `Q(q, q)` (zero for a plate)."""
+        theta, shape = self._theta(q)
+        if not self.shell:
+            return jnp.zeros(shape, theta.dtype)
+        if self.method == "dense":
+            flat = theta.reshape(-1)
+            r = (self.quadratic_tensor @ flat) @ flat
+        else:
+            r = _mf_quadratic(self.plate, self.curvature, theta)
+        return r.reshape(shape)
+
+    @eqx.filter_jit
+    def cubic(self, q) -> Array:
+        """Cubic force `T(q, q, q)` (the plate's von Karman term)."""
+        theta, shape = self._theta(q)
+        if self.method == "dense":
+            flat = theta.reshape(-1)
+            r = ((self.cubic_tensor @ flat) @ flat) @ flat
+        else:
+            r = _mf_cubic(self.plate, theta, self.edges)
+        return r.reshape(shape)
+
+    @eqx.filter_jit
+    def __call__(self, q) -> Array:
+        """Total restoring force `R(q)`, same shape as `q`."""
+        theta, shape = self._theta(q)
+        r = self.cubic(theta) + self._linear_force(theta)
+        if self.shell:
+            r = r + self.quadratic(theta)
+        return r.reshape(shape)
+
+    @eqx.filter_jit
+    def potential(self, q) -> Float[Array, ""]:
+        """The potential `U(q)` with `grad U = R` (membrane energy for a plate)."""
+        theta, _ = self._theta(q)
+        if self.method == "dense":
+            flat = theta.reshape(-1)
+            u = 0.25 * (((self.cubic_tensor @ flat) @ flat) @ flat) @ flat
+            u = u + 0.5 * flat @ (self.linear @ flat)
+            if self.shell:
+                u = u + ((self.quadratic_tensor @ flat) @ flat) @ flat / 3.0
+            return u
+        return _mf_potential(self.plate, self.curvature, theta, self.edges, self.shell)
+
+    @eqx.filter_jit
+    def jacobian(self, q) -> Float[Array, "N N"]:
+        """Exact Jacobian `dR/dq` `(N, N)` (forward-mode autodiff), symmetric."""
+        theta, _ = self._theta(q)
+        flat = theta.reshape(-1)
+        return jax.jacfwd(lambda x: self(x))(flat)
+
+
+def vonkarman_terms(
+    plate: Plate,
+    modes: int,
+    *,
+    edges: Edges = "movable",
+    curvature=(0.0, 0.0),
+    method: Method = "auto",
+) -> VonKarmanTerms:
+    """Build the von Karman membrane terms for `modes x modes` sine modes.
+
+    The dense tensor is the seed's `alpha^(n1,n2)_{lm r1r2 p1p2}` (Chu & Herrmann
+    1956, eq. 16; Chia 1980, sec. 3.2), built from the exact cosine coefficients
+    of the compatibility source and fully symmetrised, so that
+    `U = T q^4/4` and `R = T q^3`; it has `N^4` entries, `N = modes^2`. The
+    matrix-free variant holds only the plate and evaluates by exact grid
+    transforms, `O(modes^3)` per call. Both agree to round-off. See the module
+    docstring for the equations, sign conventions and edge conditions.
+
+    **Arguments:**
+
+    - `plate`: the [`jaxplate.Plate`][].
+    - `modes`: sine modes per direction `Ns >= 1`.
+    - `edges`: `"movable"` (the seed's `F = F_p`) or `"immovable"` (uniform
+      membrane forces from zero mean in-plane edge displacement; plates only).
+    - `curvature`: `(kx, ky)` of a shallow shell, 1/m (`kx = z0_xx`).
+    - `method`: `"dense"`, `"matrix_free"`, or `"auto"` (dense for
+      `modes <= DENSE_MAX_MODES`).
+
+    **Returns:**
+
+    A [`jaxplate.VonKarmanTerms`][].
+
+    **Raises:**
+
+    `ValueError` naming the argument for an unknown `edges` or `method`, `modes`
+    below 1, a non-finite or malformed `curvature`, or immovable edges on a
+    curved shell.
+    """
+    ns = check_mode_count("modes", modes)
+    edges = _check_edges(edges)
+    method = _check_method(method)
+    k, shell = _check_curvature(curvature)
+    k = _check_immovable_plate(edges, shell, k)
+    if method == "auto":
+        method = "dense" if ns <= DENSE_MAX_MODES else "matrix_free"
+    if method == "dense":
+        t, q, lin = _dense_build(plate, k, ns, edges, shell)
+    else:
+        t = q = lin = None
+    return VonKarmanTerms(
+        plate=plate,
+        curvature=k,
+        cubic_tensor=t,
+        quadratic_tensor=q,
+        linear_matrix=lin,
+        modes=ns,
+        edges=edges,
+        method=method,
+        shell=shell,
+    )
+
+
+def vonkarman_force(
+    plate: Plate,
+    theta,
+    *,
+    edges: Edges = "movable",
+    curvature=(0.0, 0.0),
+    method: Method = "auto",
+) -> Array:
+    """Generalised von Karman restoring force `R(theta)` of a plate or shallow shell.
+
+    `R_nm = -int int (L(F, w) + kx F_yy + ky F_xx) psi_nm dx dy` with the Airy
+    function `F` of the compatibility equation (von Karman 1910; Chu & Herrmann
+    1956; Chia 1980), in its conservative form for shells (module docstring).
+    For a plate `R` is a homogeneous cubic; the single mode `(1, 1)` gives
+    `R_11 = (a b/4)(E h pi^4/16)(1/a^4 + 1/b^4) theta^3`.
+
+    jit-compatible and differentiable with respect to `theta`, the plate fields
+    and `curvature`. `"auto"` evaluates matrix-free: forming the dense tensor for
+    one call costs far more than the call.
+
+    **Arguments:**
+
+    - `plate`: the [`jaxplate.Plate`][].
+    - `theta`: modal amplitudes `theta[i-1, j-1]`, shape `(Ns, Ns)`, or
+      flattened `(Ns*Ns,)`, m.
+    - `edges`, `curvature`, `method`: as in [`jaxplate.vonkarman_terms`][].
+
+    **Returns:**
+
+    `R`, N/m^2 times m^2 (a generalised force), same shape as `theta`.
+
+    **Raises:**
+
+    `ValueError` naming the argument for a `theta` not shaped `(Ns, Ns)` or
+    `(Ns*Ns,)`, or the errors of [`jaxplate.vonkarman_terms`][].
+    """
+    theta = jnp.asarray(theta)
+    ns = _theta_modes(theta)
+    method = _check_method(method)
+    if method == "auto":
+        method = "matrix_free"
+    terms = vonkarman_terms(
+        plate, ns, edges=edges, curvature=curvature, method=method
+    )
+    return terms(theta)

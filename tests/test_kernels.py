@@ -1,0 +1,120 @@
+import jax
+import numpy as np
+import pytest
+
+import jaxplate as jp
+from jaxplate._kernels import _unit_matrix, panel_counts
+
+
+@pytest.mark.parametrize("a, b, n1, n2", [(0.5, 0.5, 6, None), (1.0, 0.4, 5, 3)])
+def test_symmetric_negative_definite(a, b, n1, n2):
+    A = np.asarray(jp.hypersingular_matrix(a, b, n1, n2))
+    n = n1 * (n2 or n1)
+    assert A.shape == (n, n)
+    np.testing.assert_allclose(A, A.T, rtol=0, atol=1e-15 * np.abs(A).max())
+    assert np.linalg.eigvalsh(A).max() < 0
+
+
+def test_condition_number_grows_about_linearly():
+    # Symbol -|k|/2: eigenvalues spread like the largest wavenumber, ~ n1.
+    conds = []
+    ns = [4, 8, 16]
+    for n in ns:
+        ev = np.linalg.eigvalsh(np.asarray(jp.hypersingular_matrix(1.0, 1.0, n)))
+        conds.append(ev.min() / ev.max())
+    slope = np.polyfit(np.log(ns), np.log(conds), 1)[0]
+    assert 0.8 < slope < 1.2
+
+
+def test_exact_size_scaling():
+    A1 = np.asarray(jp.hypersingular_matrix(0.6, 0.9, 4, 3))
+    A2 = np.asarray(jp.hypersingular_matrix(0.6 * 3.7, 0.9 * 3.7, 4, 3))
+    np.testing.assert_allclose(A2, 3.7 * A1, rtol=1e-13, atol=1e-15)
+
+
+def test_parity_decoupling():
+    n1, n2 = 5, 4
+    A = np.asarray(jp.hypersingular_matrix(1.0, 0.7, n1, n2)).reshape(n1, n2, n1, n2)
+    i = np.arange(1, n1 + 1)[:, None, None, None]
+    j = np.arange(1, n2 + 1)[None, :, None, None]
+    k = np.arange(1, n1 + 1)[None, None, :, None]
+    m = np.arange(1, n2 + 1)[None, None, None, :]
+    opposite = ((i + k) % 2 == 1) | ((j + m) % 2 == 1)
+    assert np.all(A[opposite] == 0.0)
+    assert np.all(A[~opposite] != 0.0)
+
+
+def test_swapping_axes_transposes_the_modes():
+    # A(a, b) with modes (i, j) equals A(b, a) with modes (j, i): an independent
+    # geometric check of the two-triangle rule (different triangles do the work).
+    n1, n2 = 4, 3
+    A = np.asarray(jp.hypersingular_matrix(1.0, 0.45, n1, n2)).reshape(n1, n2, n1, n2)
+    B = np.asarray(jp.hypersingular_matrix(0.45, 1.0, n2, n1)).reshape(n2, n1, n2, n1)
+    np.testing.assert_allclose(A, B.transpose(1, 0, 3, 2), rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("beta", [1.0, 0.08, 6.0])
+def test_quadrature_converges_exponentially(beta):
+    n = 6
+    panels = panel_counts(beta)
+    ref = np.asarray(_unit_matrix(np.float64(beta), n, n, 80, panels))
+    orders = np.array([4, 7, 10, 13, 16, 24])
+    errs = []
+    for q in orders:
+        A = np.asarray(_unit_matrix(np.float64(beta), n, n, int(q), panels))
+        errs.append(np.abs(A - ref).max() / np.abs(ref).max())
+    errs = np.array(errs)
+    # Geometric decay until round-off: fit log(err) on the pre-round-off part.
+    pre = errs > 1e-13
+    assert pre.sum() >= 4
+    slope = np.polyfit(orders[pre], np.log10(errs[pre]), 1)[0]
+    assert slope < -0.4  # at least 0.4 digits per extra point, at every aspect ratio
+    assert errs[-1] < 1e-12
+    # The default order is at round-off.
+    A = np.asarray(jp.hypersingular_matrix(1.0, beta, n))
+    assert np.abs(A - ref).max() / np.abs(ref).max() < 1e-12
+
+
+def test_default_order_reaches_round_off_n16():
+    n = 16
+    A = np.asarray(jp.hypersingular_matrix(1.0, 1.0, n))
+    ref = np.asarray(jp.hypersingular_matrix(1.0, 1.0, n, order=4 * n + 20))
+    assert np.abs(A - ref).max() / np.abs(ref).max() < 1e-12
+
+
+def test_first_entry_against_direct_polar_quadrature():
+    # A[(1,1),(1,1)] on the unit square from the weak form, by a plain numpy
+    # tensor Gauss rule on the four quadrants with the correlations computed by
+    # numerical (not closed-form) integration.
+    x, w = np.polynomial.legendre.leggauss(60)
+    t, wt = 0.5 * (x + 1), 0.5 * w
+
+    def corr(f, g, u):  # int_u^1 f(x) g(x - u) dx for u >= 0
+        xs = u + (1 - u) * t
+        return (1 - u) * np.sum(wt * f(xs) * g(xs - u))
+
+    s = lambda z: np.sin(np.pi * z)  # noqa: E731
+    c = lambda z: np.pi * np.cos(np.pi * z)  # noqa: E731
+    total = 0.0
+    for lo, hi, rmax in ((0.0, np.pi / 4, lambda th: 1 / np.cos(th)),
+                         (np.pi / 4, np.pi / 2, lambda th: 1 / np.sin(th))):
+        for th, wth in zip(lo + (hi - lo) * t, (hi - lo) * wt):
+            R = rmax(th)
+            for r, wr in zip(R * t, R * wt):
+                u, v = r * np.cos(th), r * np.sin(th)
+                total += wth * wr * (corr(c, c, u) * corr(s, s, v) + corr(s, s, u) * corr(c, c, v))
+    ref = -total / np.pi  # four quadrants times -(1/4 pi)
+    A = np.asarray(jp.hypersingular_matrix(1.0, 1.0, 1))
+    np.testing.assert_allclose(A[0, 0], ref, rtol=1e-11)
+
+
+def test_differentiable_in_a_and_b():
+    def f(a, b):
+        return jp.hypersingular_matrix(a, b, 3)[0, 2] + jp.hypersingular_matrix(a, b, 3)[4, 4]
+
+    ga, gb = jax.grad(f, argnums=(0, 1))(0.5, 0.8)
+    e = 1e-6
+    fa = (f(0.5 + e, 0.8) - f(0.5 - e, 0.8)) / (2 * e)
+    fb = (f(0.5, 0.8 + e) - f(0.5, 0.8 - e)) / (2 * e)
+    np.testing.assert_allclose(ga, fa, rtol=1e-7)
+    np.testing.assert_allclose(gb, fb, rtol=1e-7)
