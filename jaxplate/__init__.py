@@ -2,22 +2,20 @@
 
 import importlib.metadata
 
-from ._fluid.base import AbstractFluid as AbstractFluid, FluidMatrices as FluidMatrices
+from ._fluid.base import AbstractFluid as AbstractFluid
+from ._fluid.base import FluidMatrices as FluidMatrices
 from ._fluid.potential import PotentialFlow as PotentialFlow
 from ._kernels import hypersingular_matrix as hypersingular_matrix
-from ._linear import LinearModel as LinearModel, linear_model as linear_model
+from ._linear import LinearModel as LinearModel
+from ._linear import linear_model as linear_model
 from ._plate import Plate as Plate
-from ._stability import (
-    eigenvalue_sweep as eigenvalue_sweep,
-    StabilityInterval as StabilityInterval,
-    StabilityMap as StabilityMap,
-    stability_map as stability_map,
-    Transition as Transition,
-)
-from ._structure import (
-    structural_mass as structural_mass,
-    structural_stiffness as structural_stiffness,
-)
+from ._stability import StabilityInterval as StabilityInterval
+from ._stability import StabilityMap as StabilityMap
+from ._stability import Transition as Transition
+from ._stability import eigenvalue_sweep as eigenvalue_sweep
+from ._stability import stability_map as stability_map
+from ._structure import structural_mass as structural_mass
+from ._structure import structural_stiffness as structural_stiffness
 
 try:
     __version__ = importlib.metadata.version("jaxplate")

@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ._custom_types import as_real
 from ._validation import check_mode_count, check_positive, is_concrete
 
 
@@ -98,7 +99,7 @@ def _graded_panels(start, end, panels: int, x, w):
     **Returns:** points and weights, each of shape `(panels * len(x),)`.
     """
     ratio = (end / start) ** (1.0 / panels)
-    k = jnp.arange(panels + 1, dtype=float)
+    k = as_real(jnp.arange(panels + 1))
     edges = start * ratio**k
     lo, length = edges[:-1, None], (edges[1:] - edges[:-1])[:, None]
     return (lo + length * x[None, :]).reshape(-1), (length * w[None, :]).reshape(-1)
@@ -166,7 +167,8 @@ def _unit_matrix(
     sx, cx = _correlations(px, qx, 1.0, u)
     sy, cy = _correlations(py, qy, beta, v)
     # Folded quadrants: -(1/4 pi) * 4 = -(1/pi).
-    pair_matrix = -(1.0 / jnp.pi) * ((cx * weights[None, :]) @ sy.T + (sx * weights[None, :]) @ cy.T)
+    w = weights[None, :]
+    pair_matrix = -(1.0 / jnp.pi) * ((cx * w) @ sy.T + (sx * w) @ cy.T)
     full = pair_matrix[ix[:, :, None, None], iy[None, None, :, :]]
     full = full * (mx[:, :, None, None] * my[None, None, :, :])
     # (i, l, j, m) -> (i, j, l, m): row (i, j), column (l, m).
@@ -181,7 +183,7 @@ TRACED_PANELS = (4, 4)
 @functools.lru_cache(maxsize=64)
 def _cached_unit_matrix(beta: float, n1: int, n2: int, order: int):
     return _unit_matrix(
-        jnp.asarray(beta, dtype=float), n1, n2, order, panel_counts(beta)
+        as_real(beta), n1, n2, order, panel_counts(beta)
     )
 
 
@@ -220,8 +222,8 @@ def hypersingular_matrix(
     if order is None:
         order = default_order(n1, n2)
     order = check_mode_count("order", order)
-    a = jnp.asarray(a, dtype=float)
-    beta = jnp.asarray(b, dtype=float) / a
+    a = as_real(a)
+    beta = as_real(b) / a
     if is_concrete(beta) and beta.ndim == 0:
         unit = _cached_unit_matrix(float(beta), n1, n2, order)
     else:

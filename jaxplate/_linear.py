@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 from jaxtyping import Array, Complex, Float
 
+from ._custom_types import as_real
 from ._fluid.base import AbstractFluid
 from ._plate import Plate
 from ._structure import structural_mass, structural_stiffness
@@ -117,7 +118,7 @@ class LinearModel(eqx.Module):
     def dynamic_pressure_parameter(self, speed) -> Float[Array, "..."]:
         """`lambda = rho_w V^2 a^3 / D` (dimensionless)."""
         if self.fluid is None:
-            return jnp.zeros_like(jnp.asarray(speed, dtype=float))
+            return jnp.zeros_like(as_real(speed))
         return self.fluid.density * jnp.asarray(speed) ** 2 * self.plate.a**3 / self.plate.D
 
     def mass_ratio(self) -> Float[Array, ""]:

@@ -5,11 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ._custom_types import as_real
 from ._validation import check_open_interval, check_positive
 
-
-def _as_float(x) -> Array:
-    return jnp.asarray(x, dtype=float)
+_as_float = as_real
 
 
 class Plate(eqx.Module):

@@ -196,7 +196,7 @@ def _cos_norms(plate: Plate, ns: int) -> Array:
     return plate.a * plate.b / 4.0 * (f[:, None] * f[None, :])
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _cos_sin_integrals(ns: int) -> np.ndarray:
     """`J[p, m] = int_0^pi cos(p t) sin(m t) dt`, `p = 0..2 Ns`, `m = 1..Ns`."""
     p = np.arange(0, 2 * ns + 1)[:, None]
@@ -249,7 +249,7 @@ def _immovable_potential(plate: Plate, theta: Array) -> Array:
 # ----------------------------------------------------- matrix-free (spectral)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _grid_tables(ns: int) -> dict[str, np.ndarray]:
     """Exact transforms on `t_j = j pi / M`, `j = 0..M`, `M = 2 Ns + 1`.
 
@@ -360,7 +360,7 @@ def _mf_potential(plate: Plate, k: Array, theta: Array, edges: str, shell: bool)
 # ------------------------------------------------------------- dense tensors
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _pair_tables(ns: int):
     """For 1-D pairs `(i, k)`: indices `|i-k|`, `i+k` and the signs of `-` part.
 

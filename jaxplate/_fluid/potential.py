@@ -13,14 +13,13 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._basis import derivative_matrix, overlap_matrix
+from .._custom_types import as_real
 from .._kernels import hypersingular_matrix
 from .._plate import Plate
 from .._validation import check_mode_count, check_positive
 from .base import AbstractFluid, FluidMatrices
 
-
-def _as_float(x) -> Array:
-    return jnp.asarray(x, dtype=float)
+_as_float = as_real
 
 
 class PotentialFlow(AbstractFluid):

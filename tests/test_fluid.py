@@ -1,0 +1,104 @@
+import numpy as np
+import pytest
+
+import jaxplate as jp
+from jaxplate._basis import derivative_matrix, overlap_matrix
+
+
+def _rigid_added_mass(n1, a=1.0, b=1.0, rho=1.0):
+    """m_a = -rho sum_n gamma_n int psi_n, gamma = A^-1 p (unit normal velocity)."""
+    A = np.asarray(jp.hypersingular_matrix(a, b, n1))
+    i = np.arange(1, n1 + 1)
+    px = np.where(i % 2 == 1, 2 * a / (i * np.pi), 0.0)
+    py = np.where(i % 2 == 1, 2 * b / (i * np.pi), 0.0)
+    p = np.outer(px, py).reshape(-1)
+    return -rho * p @ np.linalg.solve(A, p)
+
+
+def test_rigid_plate_added_mass_dnv():
+    # DNV-RP-C205: square plate, m_a = C_A rho (pi/4) a^2 b with C_A = 0.579.
+    # The sine basis converges from below, monotonically, about O(1/N1).
+    ns = [7, 11, 15, 19, 23]
+    ca = np.array([_rigid_added_mass(n) / (np.pi / 4) for n in ns])
+    assert np.all(np.diff(ca) > 0) and np.all(ca < 0.579)
+    # O(1/N1): the successive differences shrink like 1/N1^2.
+    d = np.diff(ca) / np.diff(1.0 / np.array(ns))
+    assert np.all(d < 0) and np.std(d) / abs(np.mean(d)) < 0.2
+    # Richardson extrapolation in 1/N1 (quadratic in 1/N1 through the last three).
+    h = 1.0 / np.array(ns[-3:])
+    extrapolated = np.polyval(np.polyfit(h, ca[-3:], 2), 0.0)
+    assert abs(extrapolated - 0.579) / 0.579 < 0.01
+    # Size scaling of the added mass: rho a^3.
+    np.testing.assert_allclose(
+        _rigid_added_mass(7, 0.3, 0.3, 1000.0), 1000.0 * 0.027 * ca[0] * np.pi / 4, rtol=1e-12
+    )
+
+
+def _gauss_inner_products(a, b, n_rows, n_cols, q=80):
+    x, w = np.polynomial.legendre.leggauss(q)
+    t, wt = 0.5 * (x + 1), 0.5 * w
+    m = np.arange(1, n_rows + 1)[:, None]
+    n = np.arange(1, n_cols + 1)[:, None]
+    xs, ys = a * t, b * t
+    sx_r, sx_c = np.sin(m * np.pi * xs / a), np.sin(n * np.pi * xs / a)
+    dx_c = n * np.pi / a * np.cos(n * np.pi * xs / a)
+    sy_r, sy_c = np.sin(m * np.pi * ys / b), np.sin(n * np.pi * ys / b)
+    gx = (sx_r * a * wt) @ sx_c.T
+    bx = (sx_r * a * wt) @ dx_c.T
+    gy = (sy_r * b * wt) @ sy_c.T
+    return np.kron(gx, gy), np.kron(bx, gy)
+
+
+def test_basis_inner_products_against_quadrature():
+    a, b = 0.7, 0.3
+    P, B = _gauss_inner_products(a, b, 5, 3)
+    np.testing.assert_allclose(overlap_matrix(a, b, 5, 3), P, atol=1e-14)
+    np.testing.assert_allclose(derivative_matrix(a, b, 5, 3), B, atol=1e-13)
+
+
+@pytest.fixture(scope="module")
+def seed_matrices():
+    plate = jp.Plate()
+    fluid = jp.PotentialFlow(modes=8)
+    return plate, fluid, fluid.matrices(plate, 3)
+
+
+def test_fluid_matrix_structure(seed_matrices):
+    plate, fluid, fm = seed_matrices
+    Ma, G, Kf = (np.asarray(x) for x in (fm.added_mass, fm.gyroscopic, fm.flow_stiffness))
+    np.testing.assert_allclose(Ma, Ma.T, atol=1e-15 * np.abs(Ma).max())
+    assert np.linalg.eigvalsh(Ma).min() > 0
+    np.testing.assert_allclose(G, -G.T, atol=1e-15 * np.abs(G).max())
+    assert np.abs(G).max() > 0
+    np.testing.assert_allclose(Kf, Kf.T, atol=1e-15 * np.abs(Kf).max())
+    assert np.linalg.eigvalsh(Kf).min() > -1e-13 * np.abs(Kf).max()
+    assert fm.conservative
+
+
+def test_seed_route_agrees(seed_matrices):
+    plate, fluid, fm = seed_matrices
+    seed = fluid.matrices_seed_route(plate, 3)
+    for name in ("added_mass", "speed_damping", "speed_stiffness"):
+        x, y = np.asarray(getattr(fm, name)), np.asarray(getattr(seed, name))
+        np.testing.assert_allclose(y, x, rtol=0, atol=1e-13 * np.abs(x).max())
+
+
+def test_wet_frequencies_below_dry_and_decrease_with_density():
+    plate = jp.Plate()
+    dry = np.asarray(jp.linear_model(plate, None, 3).natural_frequencies())
+    wet = np.asarray(jp.linear_model(plate, jp.PotentialFlow(modes=8), 3).natural_frequencies())
+    heavy = np.asarray(
+        jp.linear_model(plate, jp.PotentialFlow(rho=2000.0, modes=8), 3).natural_frequencies()
+    )
+    assert np.all(wet < dry) and np.all(heavy < wet)
+    # Seed plate in water: the first frequency drops from 385 Hz to about 234 Hz.
+    assert 225 < wet[0] / (2 * np.pi) < 240
+
+
+def test_added_mass_grows_with_fluid_modes():
+    # Variational: -P^T A^-1 P is a max over the circulation space, so enlarging
+    # the space can only increase it (Loewner order).
+    plate = jp.Plate(a=0.6, b=0.4)
+    m4 = np.asarray(jp.PotentialFlow(modes=4).matrices(plate, 2).added_mass)
+    m8 = np.asarray(jp.PotentialFlow(modes=8).matrices(plate, 2).added_mass)
+    assert np.linalg.eigvalsh(m8 - m4).min() > -1e-12 * np.abs(m8).max()

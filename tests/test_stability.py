@@ -1,0 +1,149 @@
+import jax
+import numpy as np
+import pytest
+
+import jaxplate as jp
+from jaxplate._stability import _counts
+
+
+@pytest.fixture(scope="module")
+def seed_model():
+    return jp.linear_model(jp.Plate(), jp.PotentialFlow(modes=8), 3)
+
+
+@pytest.fixture(scope="module")
+def seed_map(seed_model):
+    return jp.stability_map(seed_model, 800.0, num=161)
+
+
+def test_divergence_speeds_make_the_stiffness_singular(seed_model):
+    vd = np.asarray(seed_model.divergence_speeds())
+    assert np.all(np.diff(vd[np.isfinite(vd)]) >= 0)
+    for v in vd[:3]:
+        k = np.asarray(seed_model.stiffness_at(v))
+        ks = np.asarray(seed_model.stiffness)
+        # Smallest eigenvalue of Ks^-1/2 K(V) Ks^-1/2 is zero at a divergence speed.
+        d = 1 / np.sqrt(np.diag(ks))
+        ev = np.linalg.eigvalsh(d[:, None] * k * d[None, :])
+        assert np.abs(ev).min() < 1e-12
+        assert np.abs(ev).min() < 1e-6 * np.abs(ev).max()
+    # One real eigenvalue of the first-order matrix passes through zero.
+    omega = float(seed_model.reference_frequency)
+    below = _counts(np.asarray(seed_model.eigenvalues(vd[0] * 0.999)), omega)
+    above = _counts(np.asarray(seed_model.eigenvalues(vd[0] * 1.001)), omega)
+    assert below == (0, 0) and above == (1, 0)
+
+
+def test_stability_map_covers_the_range_and_matches_the_spectrum(seed_model, seed_map):
+    ivs = seed_map.intervals
+    assert ivs[0].v_from == 0.0 and ivs[-1].v_to == 800.0
+    for i0, i1 in zip(ivs[:-1], ivs[1:]):
+        assert i0.v_to == i1.v_from
+        assert (i0.real_unstable, i0.complex_unstable) != (i1.real_unstable, i1.complex_unstable)
+    omega = float(seed_model.reference_frequency)
+    for iv in ivs:
+        mid = 0.5 * (iv.v_from + iv.v_to)
+        eigs = np.asarray(seed_model.eigenvalues(mid))
+        # Independent count: Hamiltonian quadruplets, growth > 1e-6 omega_11.
+        grow = eigs.real > 1e-6 * omega
+        real = eigs.imag == 0
+        assert (iv.real_unstable, iv.complex_unstable) == (
+            int(np.sum(grow & real)), int(np.sum(grow & ~real))
+        )
+    # The seed picture: divergence, gyroscopic restabilisation, coupled-mode flutter.
+    kinds = [t.kind for t in seed_map.transitions]
+    assert kinds[:3] == ["divergence", "restabilisation", "flutter"]
+    assert ivs[0].stable and ivs[2].stable and not ivs[1].stable
+    vd = np.asarray(seed_model.divergence_speeds())
+    assert seed_map.transitions[0].speed == vd[0]
+    assert seed_map.transitions[1].speed == vd[1]
+
+
+def test_flutter_onset_is_a_collision_located_to_1e8(seed_model, seed_map):
+    vf = seed_map.flutter_speed
+    ft = [t for t in seed_map.transitions if t.kind == "flutter"][0]
+    # Independent location: below onset the two colliding frequencies approach
+    # each other with (w1 - w2)^2 linear in V (a square-root fold); extrapolate
+    # the squared gap from four speeds just below onset to zero.
+    deltas = np.array([2e-6, 4e-6, 6e-6, 8e-6])
+    speeds = vf * (1 - deltas)
+    gaps = []
+    for v in speeds:
+        w = np.sort(np.abs(np.asarray(seed_model.eigenvalues(v)).imag))
+        w = np.unique(np.round(w, 9))
+        k = np.argsort(np.abs(w - ft.frequency))[:2]
+        gaps.append((w[k[0]] - w[k[1]]) ** 2)
+    fit = np.polyfit(speeds - vf, gaps, 2)
+    roots = np.roots(fit).real + vf
+    v_collision = roots[np.argmin(np.abs(roots - vf))]
+    assert abs(v_collision - vf) / vf < 1e-8
+    # The merged pair leaves the axis just above onset with the collision frequency.
+    eigs = np.asarray(seed_model.eigenvalues(vf * (1 + 1e-6)))
+    k = np.argmax(eigs.real)
+    assert eigs.real[k] > 0
+    np.testing.assert_allclose(abs(eigs.imag[k]), ft.frequency, rtol=1e-3)
+
+
+def test_vacuum_is_stable_at_every_speed():
+    model = jp.linear_model(jp.Plate(), None, 2)
+    smap = jp.stability_map(model, 500.0, num=11)
+    assert len(smap.intervals) == 1 and smap.intervals[0].stable
+    assert smap.flutter_speed is None
+    assert np.all(np.isinf(np.asarray(model.divergence_speeds())))
+
+
+def test_divergence_converges_monotonically_in_both_mode_counts():
+    # Rayleigh-Ritz: enlarging the plate space (Ns) or the circulation space (N1)
+    # can only lower the first divergence speed (Kf grows in Loewner order).
+    plate = jp.Plate()
+
+    def vd(ns, n1):
+        return float(jp.linear_model(plate, jp.PotentialFlow(modes=n1), ns).divergence_speeds()[0])
+
+    by_n1 = np.array([vd(3, n1) for n1 in (4, 8, 12, 16)])
+    by_ns = np.array([vd(ns, 12) for ns in (1, 2, 3, 4)])
+    for seq in (by_n1, by_ns):
+        assert np.all(np.diff(seq) <= 1e-12 * seq[0])
+    # Converging: the N1 increments shrink, and the N1 = 16 value is within 1.5 %
+    # of the N1 = 12 value.
+    inc = -np.diff(by_n1)
+    assert inc[-1] < inc[0]
+    assert (by_n1[-2] - by_n1[-1]) / by_n1[-1] < 0.015
+
+
+def test_divergence_speed_gradient_matches_finite_differences():
+    def vd(h, a):
+        plate = jp.Plate(h=h, a=a)
+        return jp.linear_model(plate, jp.PotentialFlow(modes=6), 2).divergence_speeds()[0]
+
+    gh, ga = jax.grad(vd, argnums=(0, 1))(0.02, 0.5)
+    for x0, g, i in ((0.02, gh, 0), (0.5, ga, 1)):
+        e = 1e-5 * x0
+        args_p, args_m = [0.02, 0.5], [0.02, 0.5]
+        args_p[i] += e
+        args_m[i] -= e
+        fd = (vd(*args_p) - vd(*args_m)) / (2 * e)
+        np.testing.assert_allclose(g, fd, rtol=1e-7)
+    # Physics: thicker plates diverge later (V ~ h^(3/2) for a fixed fluid).
+    assert gh > 0
+    np.testing.assert_allclose(gh * 0.02 / vd(0.02, 0.5), 1.5, rtol=1e-6)
+
+
+def test_bad_speed_ranges():
+    model = jp.linear_model(jp.Plate(), None, 1)
+    with pytest.raises(ValueError, match="v_max"):
+        jp.stability_map(model, 10.0, v_min=20.0)
+    with pytest.raises(ValueError, match="v_max"):
+        jp.stability_map(model, float("nan"))
+    with pytest.raises(ValueError, match="v_min"):
+        jp.stability_map(model, 10.0, v_min=-1.0)
+    with pytest.raises(ValueError, match="speeds"):
+        jp.eigenvalue_sweep(model, [0.0, float("nan")])
+
+
+def test_float32_smoke():
+    with jax.enable_x64(False):
+        model = jp.linear_model(jp.Plate(), jp.PotentialFlow(modes=4), 2)
+        vd = float(model.divergence_speeds()[0])
+    ref = float(jp.linear_model(jp.Plate(), jp.PotentialFlow(modes=4), 2).divergence_speeds()[0])
+    assert abs(vd - ref) / ref < 1e-4
