@@ -103,17 +103,26 @@ class LinearModel(eqx.Module):
         """In-vacuo frequencies of the same modes (rad/s, ascending, closed form)."""
         return jnp.sort(self.plate.dry_frequencies(self.modes))
 
-    def divergence_speeds(self) -> Float[Array, " k"]:
-        """All divergence speeds (m/s, ascending): `Ks x = V^2 Kf x` (`Kf = -Kv`).
+    def divergence_modes(self) -> tuple[Float[Array, " k"], Float[Array, "n k"]]:
+        """Divergence speeds (m/s, ascending) and their mode shapes (columns).
 
-        `Kf x = mu Ks x` with `mu = 1/V^2` (Ks is SPD); modes with `mu <= 0` (no
-        divergence) come out as `inf`. Differentiable (`jax.grad` of any entry).
-        Only meaningful for a conservative model.
+        `Ks x = V^2 Kf x` (`Kf = -Kv`), solved as `Kf x = mu Ks x` with
+        `mu = 1/V^2` (Ks is SPD); modes with `mu <= 0` (no divergence) come out as
+        `inf`. Shapes are `Ks`-orthonormal. Differentiable for distinct speeds.
+        A divergence speed of a damped model is the same: damping does not enter.
         """
-        mu, _ = symmetric_generalized_eigh(-self.speed_stiffness, self.stiffness)
-        mu = mu[::-1]
+        mu, x = symmetric_generalized_eigh(-self.speed_stiffness, self.stiffness)
+        mu, x = mu[::-1], x[:, ::-1]
         positive = mu > 1e-13 * jnp.max(jnp.abs(mu))
-        return jnp.where(positive, 1.0 / jnp.sqrt(jnp.where(positive, mu, 1.0)), jnp.inf)
+        speeds = jnp.where(positive, 1.0 / jnp.sqrt(jnp.where(positive, mu, 1.0)), jnp.inf)
+        return speeds, x
+
+    def divergence_speeds(self) -> Float[Array, " k"]:
+        """All divergence speeds (m/s, ascending); see `divergence_modes`.
+
+        Differentiable (`jax.grad` of any entry).
+        """
+        return self.divergence_modes()[0]
 
     def dynamic_pressure_parameter(self, speed) -> Float[Array, "..."]:
         """`lambda = rho_w V^2 a^3 / D` (dimensionless)."""
@@ -128,8 +137,29 @@ class LinearModel(eqx.Module):
         return self.fluid.density * self.plate.a / self.plate.mass_per_area
 
 
+def structural_damping(plate: Plate, modes: int, ratios) -> Float[Array, "n n"]:
+    """Modal structural damping `C = diag(2 zeta_rs omega_rs Ms)` on the dry modes.
+
+    The sine modes are the plate's in-vacuo modes, so a damping ratio per dry mode
+    is diagonal in them (ratios of the structure, not of the wet system).
+
+    **Arguments:** `ratios`, a scalar or an array of shape `(modes*modes,)` in the
+    basis order, each `>= 0`.
+    """
+    from ._validation import check_nonnegative
+
+    check_nonnegative("damping_ratios", ratios)
+    zeta = jnp.broadcast_to(as_real(ratios), (modes * modes,))
+    ms = plate.mass_per_area * 0.25 * plate.a * plate.b
+    return jnp.diag(2.0 * zeta * plate.dry_frequencies(modes) * ms)
+
+
 def linear_model(
-    plate: Plate, fluid: AbstractFluid | None = None, modes: int = 4
+    plate: Plate,
+    fluid: AbstractFluid | None = None,
+    modes: int = 4,
+    *,
+    damping_ratios=None,
 ) -> LinearModel:
     """Assemble the linear model of `plate` in `fluid` with `modes x modes` plate modes.
 
@@ -140,6 +170,8 @@ def linear_model(
     - `plate`: a `jaxplate.Plate`.
     - `fluid`: a fluid model such as `jaxplate.PotentialFlow`, or None for vacuum.
     - `modes`: `Ns`, plate sine modes per direction.
+    - `damping_ratios`: optional modal structural damping ratios of the dry modes
+      (`structural_damping`); None for an undamped structure.
 
     **Returns:** a `LinearModel`.
 
@@ -157,12 +189,13 @@ def linear_model(
     ks = structural_stiffness(plate, modes)
     n = modes * modes
     zero = jnp.zeros((n, n))
+    damping = zero if damping_ratios is None else structural_damping(plate, modes, damping_ratios)
     if fluid is None:
-        return LinearModel(ms, zero, ks, zero, zero, plate, None, modes, True)
+        return LinearModel(ms, damping, ks, zero, zero, plate, None, modes, True)
     fm = fluid.matrices(plate, modes)
     return LinearModel(
         ms + fm.added_mass,
-        zero,
+        damping,
         ks,
         fm.speed_damping,
         fm.speed_stiffness,

@@ -1,0 +1,168 @@
+"""The nonlinear reduced model (the seed's eq. 17) in nondimensional form.
+
+SI form, `theta` the modal amplitudes (m):
+
+    M theta'' + (C + V Cv) theta' + (Ks + Kshell + V^2 Kv) theta + R_nl(theta) = 0,
+
+with `M = Ms + Ma` and the fluid terms of `LinearModel`, `Kshell` the shallow
+shell's linear membrane stiffness and `R_nl` the von Karman quadratic + cubic force
+(`VonKarmanTerms`). jaxplate integrates and solves it in nondimensional variables
+
+    tau = omega_11 t,    q = theta / h,    p = dq/dtau,
+
+with `omega_11` the first dry frequency and `h` the thickness, dividing the
+equations by `m_ref h omega_11^2`, `m_ref = rho_p h a b / 4` (the generalised mass
+of one mode). Then
+
+    Mh q'' + Ch(V) q' + Kh(V) q + Nh(q) = 0,
+    Mh = M / m_ref,  Ch = (C + V Cv) / (m_ref omega),  Kh = K(V) / (m_ref omega^2),
+    Nh(q) = R_nl(h q) / (m_ref h omega^2),
+
+and in first-order form `z' = Gamma z + N(z)`, `z = (q, p)`,
+`Gamma = [[0, I], [-Mh^-1 Kh, -Mh^-1 Ch]]`, `N = (0, -Mh^-1 Nh(q))`.
+For the undamped seed model the energy
+`H = p.Mh.p/2 + q.Kh(V).q/2 + Uh(q)` is conserved (the gyroscopic force does no
+work), `Uh(q) = U(h q) / (m_ref h^2 omega^2)`.
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ._linear import LinearModel
+from ._vonkarman import VonKarmanTerms
+
+
+class ReducedModel(eqx.Module):
+    """The nonlinear ROM: a `LinearModel` plus von Karman terms, nondimensional.
+
+    Build with `reduced_model(linear, nonlinear)`. All methods take and return
+    nondimensional quantities (module docstring) except `to_si`/`from_si` and the
+    speed `V`, which stays in m/s.
+
+    **Fields:** `linear` (the SI `LinearModel`), `nonlinear` (`VonKarmanTerms` or
+    None for a linear ROM), `mass_inv` (`Mh^-1`).
+    """
+
+    linear: LinearModel
+    nonlinear: VonKarmanTerms | None
+    mass_inv: Float[Array, "n n"]
+
+    @property
+    def size(self) -> int:
+        return self.linear.size
+
+    @property
+    def omega(self) -> Float[Array, ""]:
+        """Time scale `omega_11`, rad/s."""
+        return self.linear.reference_frequency
+
+    @property
+    def length(self) -> Float[Array, ""]:
+        """Displacement scale `h`, m."""
+        return self.linear.plate.h
+
+    @property
+    def mass_scale(self) -> Float[Array, ""]:
+        p = self.linear.plate
+        return p.mass_per_area * 0.25 * p.a * p.b
+
+    def _shell_stiffness(self):
+        if self.nonlinear is None:
+            return 0.0
+        return self.nonlinear.linear
+
+    def mass(self) -> Float[Array, "n n"]:
+        return self.linear.mass / self.mass_scale
+
+    def damping(self, speed) -> Float[Array, "n n"]:
+        return self.linear.damping_at(speed) / (self.mass_scale * self.omega)
+
+    def stiffness(self, speed) -> Float[Array, "n n"]:
+        k = self.linear.stiffness_at(speed) + self._shell_stiffness()
+        return k / (self.mass_scale * self.omega**2)
+
+    def nonlinear_force(self, q) -> Float[Array, " n"]:
+        """`Nh(q)`: quadratic + cubic von Karman force, nondimensional."""
+        if self.nonlinear is None:
+            return jnp.zeros_like(q)
+        theta = self.length * q
+        r = self.nonlinear.cubic(theta)
+        if self.nonlinear.shell:
+            r = r + self.nonlinear.quadratic(theta)
+        return r / (self.mass_scale * self.length * self.omega**2)
+
+    def nonlinear_potential(self, q) -> Float[Array, ""]:
+        """`Uh(q)` with `grad Uh = Nh` (the linear shell part is in `stiffness`)."""
+        if self.nonlinear is None:
+            return jnp.zeros(())
+        theta = self.length * q
+        u = self.nonlinear.potential(theta)
+        u = u - 0.5 * theta @ (self.nonlinear.linear @ theta)
+        return u / (self.mass_scale * self.length**2 * self.omega**2)
+
+    def static_residual(self, q, speed) -> Float[Array, " n"]:
+        """`Kh(V) q + Nh(q)`: zero at a static equilibrium."""
+        return self.stiffness(speed) @ q + self.nonlinear_force(q)
+
+    def vector_field(self, tau, z, speed) -> Float[Array, " 2n"]:
+        """`z' = Gamma z + N(z)` for `z = (q, p)`; signature `(t, y, args)` for diffrax."""
+        del tau
+        n = self.size
+        q, p = z[:n], z[n:]
+        force = self.damping(speed) @ p + self.static_residual(q, speed)
+        return jnp.concatenate([p, -self.mass_inv @ force])
+
+    def first_order_matrix(self, speed) -> Float[Array, "2n 2n"]:
+        """`Gamma(V)`, the linear part of `vector_field` (nondimensional)."""
+        n = self.size
+        top = jnp.concatenate([jnp.zeros((n, n)), jnp.eye(n)], axis=1)
+        bottom = jnp.concatenate(
+            [-self.mass_inv @ self.stiffness(speed), -self.mass_inv @ self.damping(speed)],
+            axis=1,
+        )
+        return jnp.concatenate([top, bottom], axis=0)
+
+    def jacobian(self, z, speed) -> Float[Array, "2n 2n"]:
+        """Exact Jacobian of `vector_field` at `z` (forward-mode autodiff)."""
+        return jax.jacfwd(lambda y: self.vector_field(0.0, y, speed))(z)
+
+    def energy(self, z, speed) -> Float[Array, ""]:
+        """`H = p.Mh.p/2 + q.Kh(V).q/2 + Uh(q)`; conserved when undamped and conservative."""
+        n = self.size
+        q, p = z[:n], z[n:]
+        return (
+            0.5 * p @ (self.mass() @ p)
+            + 0.5 * q @ (self.stiffness(speed) @ q)
+            + self.nonlinear_potential(q)
+        )
+
+    def to_si(self, z) -> tuple[Array, Array]:
+        """`(theta [m], theta' [m/s])` from nondimensional `z = (q, p)` (last axis)."""
+        n = self.size
+        return self.length * z[..., :n], self.length * self.omega * z[..., n:]
+
+    def from_si(self, theta, theta_dot) -> Float[Array, "... 2n"]:
+        """Nondimensional `z` from `theta` (m) and `theta'` (m/s)."""
+        q = jnp.asarray(theta) / self.length
+        p = jnp.asarray(theta_dot) / (self.length * self.omega)
+        return jnp.concatenate([q, p], axis=-1)
+
+
+def reduced_model(linear: LinearModel, nonlinear: VonKarmanTerms | None) -> ReducedModel:
+    """Combine a `LinearModel` and its von Karman terms into a `ReducedModel`.
+
+    **Raises:** `ValueError` if their mode counts differ.
+    """
+    if not isinstance(linear, LinearModel):
+        raise ValueError(f"`linear` must be a LinearModel, got {type(linear).__name__}.")
+    if nonlinear is not None and nonlinear.modes != linear.modes:
+        raise ValueError(
+            f"`nonlinear` has {nonlinear.modes} modes per direction but `linear` has "
+            f"{linear.modes}: build both with the same `modes`."
+        )
+    p = linear.plate
+    m_ref = p.mass_per_area * 0.25 * p.a * p.b
+    mass_inv = jnp.linalg.inv(linear.mass / m_ref)
+    return ReducedModel(linear, nonlinear, 0.5 * (mass_inv + mass_inv.T))

@@ -1,0 +1,126 @@
+"""Time integration of the reduced model with diffrax."""
+
+import diffrax
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float, Int
+
+from ._custom_types import as_real
+from ._rom import ReducedModel
+from ._validation import check_finite, check_mode_count, check_positive, is_concrete
+
+
+class Simulation(eqx.Module):
+    """Saved states of a `simulate` run, in SI units.
+
+    **Fields:** `ts` (s), `theta` (m, shape `(T, N)`), `theta_dot` (m/s), `z`
+    (nondimensional states `(T, 2N)`), `speed` (m/s), `result` (diffrax's
+    `RESULTS` code; `successful` tells), `num_steps`, `num_rejected_steps`.
+    """
+
+    ts: Float[Array, " T"]
+    theta: Float[Array, "T n"]
+    theta_dot: Float[Array, "T n"]
+    z: Float[Array, "T 2n"]
+    speed: Float[Array, ""]
+    result: diffrax.RESULTS
+    num_steps: Int[Array, ""]
+    num_rejected_steps: Int[Array, ""]
+
+    @property
+    def successful(self):
+        return self.result == diffrax.RESULTS.successful
+
+
+@eqx.filter_jit
+def _solve(model, speed, z0, tau1, num_saves, solver, controller, max_steps, dt0):
+    ts = jnp.linspace(0.0, tau1, num_saves)
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(model.vector_field),
+        solver,
+        t0=0.0,
+        t1=tau1,
+        dt0=dt0,
+        y0=z0,
+        args=speed,
+        saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=controller,
+        max_steps=max_steps,
+        throw=False,
+    )
+    return sol
+
+
+def simulate(
+    model: ReducedModel,
+    speed,
+    theta0,
+    theta_dot0,
+    duration,
+    *,
+    num_saves: int = 1001,
+    solver: diffrax.AbstractSolver | None = None,
+    stepsize_controller: diffrax.AbstractStepSizeController | None = None,
+    rtol: float = 1e-8,
+    atol: float = 1e-10,
+    max_steps: int = 1_000_000,
+    dt0=None,
+) -> Simulation:
+    """Integrate the reduced model from `(theta0, theta_dot0)` for `duration` seconds.
+
+    Integration runs in the nondimensional time `tau = omega_11 t` and state
+    `z = (theta/h, theta'/(h omega_11))` (`jaxplate._rom`); results come back in SI.
+    `jax.vmap` over `speed`, `theta0` or `theta_dot0` works (the call is
+    jit-compiled once per shape).
+
+    **Arguments:**
+
+    - `model`: a `ReducedModel`.
+    - `speed`: flow speed, m/s.
+    - `theta0`, `theta_dot0`: initial modal amplitudes (m) and velocities (m/s),
+      shape `(Ns^2,)`.
+    - `duration`: end time, s.
+    - `num_saves`: equally spaced saved times in `[0, duration]`.
+    - `solver`: a diffrax solver (default `Tsit5()`).
+    - `stepsize_controller`: default `PIDController(rtol, atol)` (tolerances on the
+      nondimensional state, where unit amplitude is one thickness).
+    - `max_steps`, `dt0`: passed to `diffrax.diffeqsolve`.
+
+    **Returns:** a `Simulation`. A failed solve (too many steps, blow-up) is
+    reported in `result`, not raised.
+
+    **Raises:** `ValueError` for wrong shapes or non-positive `duration`.
+    """
+    n = model.size
+    theta0 = as_real(theta0)
+    theta_dot0 = as_real(theta_dot0)
+    for name, x in (("theta0", theta0), ("theta_dot0", theta_dot0)):
+        if x.shape[-1:] != (n,):
+            raise ValueError(
+                f"`{name}` must have shape ({n},) (Ns^2 modal values), got {x.shape}."
+            )
+        check_finite(name, x)
+    check_positive("duration", duration, "s")
+    check_finite("speed", speed)
+    num_saves = check_mode_count("num_saves", num_saves)
+    if is_concrete(speed) and jnp.ndim(speed) != 0:
+        raise ValueError("`speed` must be a scalar; use jax.vmap for several speeds.")
+    solver = diffrax.Tsit5() if solver is None else solver
+    if stepsize_controller is None:
+        stepsize_controller = diffrax.PIDController(rtol=rtol, atol=atol)
+    speed = as_real(speed)
+    z0 = model.from_si(theta0, theta_dot0)
+    tau1 = as_real(duration) * model.omega
+    sol = _solve(model, speed, z0, tau1, num_saves, solver, stepsize_controller, max_steps, dt0)
+    z = sol.ys
+    theta, theta_dot = model.to_si(z)
+    return Simulation(
+        ts=sol.ts / model.omega,
+        theta=theta,
+        theta_dot=theta_dot,
+        z=z,
+        speed=speed,
+        result=sol.result,
+        num_steps=sol.stats["num_steps"],
+        num_rejected_steps=sol.stats["num_rejected_steps"],
+    )
