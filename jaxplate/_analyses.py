@@ -60,3 +60,41 @@ def linear_stability(
         },
     }
     return results, smap
+
+
+def equilibria(ws: Workspace, v_max: float | None = None, num: int = 40) -> tuple[dict, list]:
+    """Buckled states born at the first divergence speed, both members of the pair.
+
+    Speeds from just above `V_d` to `v_max` (default `2 V_d`), spaced
+    quadratically (finer near onset, where the amplitude grows like a square root). Builds the von Karman
+    terms (and only this analysis does).
+
+    **Returns:** `(results, branches)`: a JSON-ready dict and the two
+    `EquilibriumBranch`es (`+`, `-`), or `({"divergence_speed": None}, [])` when the
+    model has no divergence.
+    """
+    from ._equilibria import equilibrium_branch
+
+    model = ws.linear_model
+    vdiv = np.asarray(model.divergence_speeds())
+    if not np.isfinite(vdiv[0]):
+        return {"divergence_speed": None, "branches": []}, []
+    vd = float(vdiv[0])
+    top = 2.0 * vd if v_max is None else float(v_max)
+    if top <= vd * 1.001:
+        return {"divergence_speed": vd, "branches": [],
+                "note": "speed range ends below the first divergence speed"}, []
+    speeds = vd + (top - vd) * np.linspace(0.01, 1.0, num) ** 2
+    rom = ws.reduced_model
+    branches = [equilibrium_branch(rom, speeds, sign=s) for s in (1, -1)]
+    b = branches[0]
+    d = b.speeds[:4] - vd
+    exponent = float(np.polyfit(np.log(d), np.log(b.max_deflection[:4]), 1)[0])
+    results = {
+        "divergence_speed": vd,
+        "thickness": float(ws.plate.h),
+        "amplitude_exponent_near_onset": exponent,
+        "branches": [br.to_dict() for br in branches],
+        "units": {"speeds": "m/s", "max_deflection": "m", "theta": "m (modal amplitudes)"},
+    }
+    return results, branches

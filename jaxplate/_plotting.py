@@ -55,3 +55,67 @@ def plot_vf_vg(smap: StabilityMap, omega_ref: float, out_dir, title: str = "") -
         plt.close(fig)
         paths.append(path)
     return paths
+
+
+def plot_equilibria(branches, smap: StabilityMap | None, thickness: float, out_dir,
+                    title: str = "") -> pathlib.Path:
+    """Write `equilibria.png`: largest deflection / h of the static states vs speed.
+
+    Solid where a state is stable, dashed where not; the flat state (w = 0) is drawn
+    along the axis, solid where the stability map says stable.
+    """
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120)
+    for br, color in zip(branches, ("tab:blue", "tab:orange")):
+        amp = br.sign * br.max_deflection / thickness
+        stable = br.stable & br.converged
+        for mask, ls, lab in ((stable, "-", "stable"), (~stable, "--", "unstable")):
+            y = np.where(mask, amp, np.nan)
+            ax.plot(br.speeds, y, ls, color=color, label=f"buckled ({'+-'[br.sign < 0]}) {lab}")
+    if smap is not None:
+        for iv in smap.intervals:
+            ax.plot([iv.v_from, iv.v_to], [0, 0], "-" if iv.stable else ":", color="k", lw=1.5)
+    ax.set_xlabel("flow speed V [m/s]")
+    ax.set_ylabel("signed max |w| / h")
+    ax.set_title(title + "  static states (flat: black, dotted where unstable)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = out_dir / "equilibria.png"
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plot_simulation(sim, out_dir, modes_to_show: int = 3, title: str = "") -> list:
+    """Write `time_history.png` and `phase.png` for a `Simulation`."""
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ts = np.asarray(sim.ts)
+    theta = np.asarray(sim.theta)
+    theta_dot = np.asarray(sim.theta_dot)
+    order = np.argsort(-np.abs(theta).max(axis=0))[:modes_to_show]
+    ns = int(round(np.sqrt(theta.shape[1])))
+    label = lambda k: f"theta_({k // ns + 1},{k % ns + 1})"  # noqa: E731
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
+    for k in order:
+        ax.plot(ts * 1e3, theta[:, k] * 1e3, lw=0.8, label=label(k))
+    ax.set_xlabel("t [ms]")
+    ax.set_ylabel("modal amplitude [mm]")
+    ax.set_title(f"{title} V = {float(sim.speed):.4g} m/s")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    p1 = out_dir / "time_history.png"
+    fig.savefig(p1)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(5, 5), dpi=120)
+    k = order[0]
+    ax.plot(theta[:, k] * 1e3, theta_dot[:, k], lw=0.6)
+    ax.set_xlabel(f"{label(k)} [mm]")
+    ax.set_ylabel(f"d/dt {label(k)} [m/s]")
+    ax.set_title("phase portrait")
+    fig.tight_layout()
+    p2 = out_dir / "phase.png"
+    fig.savefig(p2)
+    plt.close(fig)
+    return [p1, p2]

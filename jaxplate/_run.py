@@ -3,8 +3,10 @@
 import json
 import pathlib
 
-from ._analyses import linear_stability
-from ._plotting import plot_vf_vg
+import numpy as np
+
+from ._analyses import equilibria, linear_stability
+from ._plotting import plot_equilibria, plot_vf_vg
 from ._scene import Scene, Workspace
 
 
@@ -43,6 +45,25 @@ def linear_summary(results: dict) -> str:
     return "\n".join(lines)
 
 
+def equilibria_summary(res: dict) -> str:
+    if res["divergence_speed"] is None:
+        return "buckled states: none (no divergence)"
+    if not res["branches"]:
+        return "buckled states: none in the speed range"
+    b = res["branches"][0]
+    wmax = b["max_deflection"]
+    h = res["thickness"]
+    lines = [
+        f"buckled states (pitchfork at {res['divergence_speed']:.6g} m/s, amplitude ~ "
+        f"(V - V_d)^{res['amplitude_exponent_near_onset']:.3f}):"
+    ]
+    for k in np.unique(np.linspace(0, len(wmax) - 1, 5).round().astype(int)):
+        state = "stable" if b["stable"][k] else "unstable"
+        ok = "" if b["converged"][k] else " (Newton failed)"
+        lines.append(f"  V = {b['speeds'][k]:9.3f} m/s: max |w| = {wmax[k] / h:.4f} h, {state}{ok}")
+    return "\n".join(lines)
+
+
 def run_scene(scene: Scene, out_dir=None, *, figures: bool = True) -> dict:
     """Run every analysis of `scene`; write `results.json` and figures to `out_dir`.
 
@@ -53,8 +74,9 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True) -> dict:
     out = {"scene": scene.to_dict(), "inputs": scene.inputs()}
     summary = [f"scene {scene.name!r}"]
     files = []
+    v_min, v_max = scene.speed_range
+    smap = None
     if "linear" in scene.analyses:
-        v_min, v_max = scene.speed_range
         res, smap = linear_stability(ws, v_min=v_min, v_max=v_max, num=scene.samples)
         out["linear"] = res
         summary.append(linear_summary(res))
@@ -62,6 +84,12 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True) -> dict:
             files += plot_vf_vg(
                 smap, float(ws.linear_model.reference_frequency), out_dir, scene.name
             )
+    if "equilibria" in scene.analyses:
+        res, branches = equilibria(ws, v_max=v_max)
+        out["equilibria"] = res
+        summary.append(equilibria_summary(res))
+        if figures and out_dir is not None and branches:
+            files.append(plot_equilibria(branches, smap, float(ws.plate.h), out_dir, scene.name))
     if out_dir is not None:
         out_dir = pathlib.Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)

@@ -15,10 +15,13 @@ from typing import Any
 from ._fluid.potential import PotentialFlow
 from ._linear import LinearModel, linear_model
 from ._plate import Plate
-from ._validation import check_mode_count
+from ._rom import ReducedModel, reduced_model
+from ._validation import check_mode_count, check_nonnegative
+from ._vonkarman import VonKarmanTerms, vonkarman_terms
 
 PLATE_KEYS = ("a", "b", "h", "E", "nu", "rho")
-KNOWN_ANALYSES = ("linear",)
+NONLINEAR_KEYS = ("edges", "curvature", "method")
+KNOWN_ANALYSES = ("linear", "equilibria")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,6 +36,9 @@ class Scene:
     - `fluid`: dict of `PotentialFlow` arguments (`rho`, `modes`, `sound_speed`), or
       None for vacuum.
     - `modes`: `Ns`, plate modes per direction.
+    - `nonlinear`: dict of `vonkarman_terms` options (`edges`, `curvature`,
+      `method`), used only by nonlinear analyses.
+    - `damping_ratio`: modal structural damping ratio of the dry modes (0: none).
     - `speed_range`: `[v_min, v_max]` in m/s; `v_max` None picks twice the first
       divergence speed.
     - `samples`: speeds in the eigenvalue sweep.
@@ -43,9 +49,11 @@ class Scene:
     plate: dict = dataclasses.field(default_factory=dict)
     fluid: dict | None = dataclasses.field(default_factory=lambda: {"modes": 16})
     modes: int = 4
+    nonlinear: dict = dataclasses.field(default_factory=dict)
+    damping_ratio: float = 0.0
     speed_range: tuple = (0.0, None)
     samples: int = 201
-    analyses: tuple = ("linear",)
+    analyses: tuple = ("linear", "equilibria")
 
     def __post_init__(self):
         unknown = set(self.plate) - set(PLATE_KEYS)
@@ -60,7 +68,14 @@ class Scene:
                     f"scene `fluid` has unknown keys {sorted(unknown)}; use rho, modes, "
                     "sound_speed (or null for vacuum)."
                 )
+        unknown = set(self.nonlinear) - set(NONLINEAR_KEYS)
+        if unknown:
+            raise ValueError(
+                f"scene `nonlinear` has unknown keys {sorted(unknown)}; use "
+                f"{list(NONLINEAR_KEYS)}."
+            )
         check_mode_count("modes", self.modes)
+        check_nonnegative("damping_ratio", self.damping_ratio)
         check_mode_count("samples", self.samples)
         if len(self.speed_range) != 2:
             raise ValueError("scene `speed_range` must be [v_min, v_max] (v_max may be null).")
@@ -83,6 +98,8 @@ class Scene:
         d = dataclasses.asdict(self)
         d["speed_range"] = list(self.speed_range)
         d["analyses"] = list(self.analyses)
+        if "curvature" in d["nonlinear"]:
+            d["nonlinear"]["curvature"] = list(d["nonlinear"]["curvature"])
         return d
 
     @classmethod
@@ -115,8 +132,14 @@ class Scene:
         out = {
             "plate": {k: float(getattr(plate, k)) for k in PLATE_KEYS},
             "plate_modes": self.modes,
+            "damping_ratio": self.damping_ratio,
             "fluid": None,
         }
+        if "equilibria" in self.analyses:
+            out["nonlinear"] = {
+                "edges": self.nonlinear.get("edges", "movable"),
+                "curvature": list(self.nonlinear.get("curvature", (0.0, 0.0))),
+            }
         if fluid is not None:
             out["fluid"] = {
                 "model": "two-sided incompressible potential flow",
@@ -143,7 +166,18 @@ class Workspace:
 
     @functools.cached_property
     def linear_model(self) -> LinearModel:
-        return linear_model(self.plate, self.fluid, self.scene.modes)
+        zeta = self.scene.damping_ratio
+        return linear_model(
+            self.plate, self.fluid, self.scene.modes, damping_ratios=zeta or None
+        )
+
+    @functools.cached_property
+    def nonlinear_terms(self) -> VonKarmanTerms:
+        return vonkarman_terms(self.plate, self.scene.modes, **self.scene.nonlinear)
+
+    @functools.cached_property
+    def reduced_model(self) -> ReducedModel:
+        return reduced_model(self.linear_model, self.nonlinear_terms)
 
 
 DEFAULT_SCENE = Scene()

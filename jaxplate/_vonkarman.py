@@ -21,7 +21,7 @@ are the second derivatives of the initial rise `z0(x, y)` of the middle surface,
 with `z0_xy = 0` gives the source above), i.e. `kx > 0` when the centre of
 curvature lies on the `+z` side. Equivalently Donnell's strains
 `eps_x = u_x + w_x^2/2 - kx w`, `eps_y = v_y + w_y^2/2 - ky w`,
-`gamma = u_y + v_x + w_x w_y` (Ventsel & Krauthammer 2001, sec. 17.3, with
+`gamma = u_y + v_x + w_x w_y` (Ventsel & Krauthammer 2001, shallow shells, with
 `k1 = kx`, `k2 = ky`). `F` gives the membrane forces `Nx = F_yy`, `Ny = F_xx`,
 `Nxy = -F_xy` (positive in tension).
 
@@ -31,11 +31,11 @@ The stress function (the seed's particular solution `F_p`):
   `sum S_pq cos(p pi x/a) cos(q pi y/b)`, `p, q = 0..2 Ns`, with `S_00 = 0`
   (it integrates to zero on a simply supported plate), so
   `F_c = E h sum S_pq / k_pq^4 cos cos`, `k_pq^2 = (p pi/a)^2 + (q pi/b)^2`
-  (Chu & Herrmann 1956, eq. 14; Chia 1980, eq. 3.2.8).
+  (Chu & Herrmann 1956; Chia 1980, ch. 3).
 - the linear shell source `-kx w_yy - ky w_xx = sum c_ij theta_ij psi_ij`,
   `c_ij = kx (j pi/b)^2 + ky (i pi/a)^2`, is a sine series with the Navier
   solution `F_s = E h sum c_ij theta_ij / k_ij^4 psi_ij` (Navier solution of
-  the shallow shell, Ventsel & Krauthammer 2001, sec. 17.5).
+  the shallow shell with shear-diaphragm edges).
 
 Edges (in-plane conditions):
 
@@ -95,9 +95,10 @@ Method = Literal["auto", "dense", "matrix_free"]
 _EDGES = ("movable", "immovable")
 _METHODS = ("auto", "dense", "matrix_free")
 
-#: `method="auto"` forms the dense tensor for `modes <= DENSE_MAX_MODES` (from
-#: `benchmarks/bench_vonkarman.py`: beyond it the matrix-free call is faster and
-#: the `N^4` tensor grows past tens of MB).
+#: `method="auto"` forms the dense tensor for `modes <= DENSE_MAX_MODES`. From
+#: `benchmarks/bench_vonkarman.py` (per call inside a jitted loop, 2 CPU cores):
+#: dense is faster for Ns <= 3, tied at Ns = 4 (0.5 MB tensor), and slower from
+#: Ns = 5 on (3 MB, then 100x slower at Ns = 8); matrix-free is 0.44 ms at Ns = 30.
 DENSE_MAX_MODES = 4
 
 
@@ -127,15 +128,11 @@ def _check_curvature(curvature) -> tuple[Array, bool]:
     except TypeError:
         n = -1
     if n != 2:
-        raise ValueError(
-            f"`curvature` must be a pair `(kx, ky)` in 1/m, got {curvature!r}."
-        )
+        raise ValueError(f"`curvature` must be a pair `(kx, ky)` in 1/m, got {curvature!r}.")
     check_finite("curvature", curvature)
     k = jnp.stack([jnp.asarray(c, dtype=float) for c in curvature])
     if k.shape != (2,):
-        raise ValueError(
-            f"`curvature` must hold two scalars `(kx, ky)`, got shape {k.shape}."
-        )
+        raise ValueError(f"`curvature` must hold two scalars `(kx, ky)`, got shape {k.shape}.")
     shell = not (is_concrete(k) and bool(np.all(np.asarray(k) == 0.0)))
     return k, shell
 
@@ -149,9 +146,7 @@ def _check_immovable_plate(edges: str, shell: bool, k: Array) -> Array:
                 "in-plane strains that the uniform forces do not cancel "
                 "consistently with a potential. Use edges='movable' for shells."
             )
-        k = eqx.error_if(
-            k, jnp.any(k != 0), "`edges='immovable'` needs `curvature == (0, 0)`."
-        )
+        k = eqx.error_if(k, jnp.any(k != 0), "`edges='immovable'` needs `curvature == (0, 0)`.")
     return k
 
 
@@ -419,9 +414,7 @@ def _dense_cubic_tensor(plate: Plate, ns: int, edges: str) -> Array:
     for v, pi_, qi_ in zip(vals, pidx, qidx):
         m = m + v[:, :, None, None] * wg[pi_, qi_]
     # U = (E h/2) M q^4 = (1/4) T q^4 with T = 2 E h Sym(M)
-    t = (2.0 * plate.E * plate.h / 3.0) * (
-        m + m.transpose(0, 2, 1, 3) + m.transpose(0, 2, 3, 1)
-    )
+    t = (2.0 * plate.E * plate.h / 3.0) * (m + m.transpose(0, 2, 1, 3) + m.transpose(0, 2, 3, 1))
     if edges == "immovable":
         al, be = _wavenumbers(plate, ns)
         ax = jnp.broadcast_to((al**2)[:, None] / 8.0, (ns, ns)).reshape(n)
@@ -593,7 +586,7 @@ def vonkarman_terms(
     """Build the von Karman membrane terms for `modes x modes` sine modes.
 
     The dense tensor is the seed's `alpha^(n1,n2)_{lm r1r2 p1p2}` (Chu & Herrmann
-    1956, eq. 16; Chia 1980, sec. 3.2), built from the exact cosine coefficients
+    1956; Chia 1980), built from the exact cosine coefficients
     of the compatibility source and fully symmetrised, so that
     `U = T q^4/4` and `R = T q^3`; it has `N^4` entries, `N = modes^2`. The
     matrix-free variant holds only the plate and evaluates by exact grid
@@ -685,7 +678,5 @@ def vonkarman_force(
     method = _check_method(method)
     if method == "auto":
         method = "matrix_free"
-    terms = vonkarman_terms(
-        plate, ns, edges=edges, curvature=curvature, method=method
-    )
+    terms = vonkarman_terms(plate, ns, edges=edges, curvature=curvature, method=method)
     return terms(theta)

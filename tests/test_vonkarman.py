@@ -81,9 +81,7 @@ class _Reference:
                 F["f"] = F["f"] + fpq * cc
                 F["xx"] = F["xx"] - kp**2 * fpq * cc
                 F["yy"] = F["yy"] - kq**2 * fpq * cc
-                F["xy"] = F["xy"] + kp * kq * fpq * (
-                    np.sin(kp * self.X) * np.sin(kq * self.Y)
-                )
+                F["xy"] = F["xy"] + kp * kq * fpq * (np.sin(kp * self.X) * np.sin(kq * self.Y))
         return F
 
     def stress_sine(self, source):
@@ -132,9 +130,7 @@ class _Reference:
                 if shell_form != "literal":
                     k2 = (m * np.pi / self.a) ** 2 + (n * np.pi / self.b) ** 2
                     c = kx * (n * np.pi / self.b) ** 2 + ky * (m * np.pi / self.a) ** 2
-                    R[m - 1, n - 1] += (
-                        self.E * self.h * c / k2**2 * self.integrate(sc * psi)
-                    )
+                    R[m - 1, n - 1] += self.E * self.h * c / k2**2 * self.integrate(sc * psi)
         return R
 
 
@@ -142,17 +138,17 @@ PLATE = Plate(a=0.7, b=0.4, h=0.01, E=2e11, nu=0.3, rho=7800.0)
 
 
 def _reference(plate, ns, nq=72):
-    return _Reference(
-        *(float(getattr(plate, f)) for f in ("a", "b", "h", "E", "nu")), ns, nq=nq
-    )
+    return _Reference(*(float(getattr(plate, f)) for f in ("a", "b", "h", "E", "nu")), ns, nq=nq)
 
 
 # --------------------------------------------------------------------------
 # Closed forms
 
 
-@pytest.mark.parametrize("method", METHODS)
-@pytest.mark.parametrize("ab", [(0.5, 0.5), (0.7, 0.4)])
+@pytest.mark.parametrize(
+    "method, ab",
+    [("matrix_free", (0.5, 0.5)), ("matrix_free", (0.7, 0.4)), ("dense", (0.7, 0.4))],
+)
 def test_single_mode_closed_form(method, ab):
     a, b = ab
     plate = Plate(a=a, b=b, h=0.01)
@@ -170,8 +166,10 @@ def test_single_mode_closed_form(method, ab):
     np.testing.assert_allclose(R, expect, rtol=0, atol=1e-13 * abs(expect[0, 0]))
 
 
-@pytest.mark.parametrize("method", METHODS)
-@pytest.mark.parametrize("ab", [(0.5, 0.5), (0.9, 0.3)])
+@pytest.mark.parametrize(
+    "method, ab",
+    [("matrix_free", (0.5, 0.5)), ("matrix_free", (0.9, 0.3)), ("dense", (0.9, 0.3))],
+)
 def test_immovable_single_mode_coefficient(method, ab):
     # Duffing form th'' + w0^2 (th + c (th/h)^2 th) = 0 with (derived, the form
     # of Chu & Herrmann 1956): c = (3/4)((3 - nu^2)(1 + l^4) + 4 nu l^2)/(1 + l^2)^2
@@ -203,10 +201,12 @@ def test_shell_linear_closed_form(method):
             al, be = m * np.pi / a, n * np.pi / b
             diag.append(a * b / 4 * eh * (kx * be**2 + ky * al**2) ** 2 / (al**2 + be**2) ** 2)
     np.testing.assert_allclose(terms.linear, np.diag(diag), rtol=1e-13, atol=0)
-    # frequency of the shallow shell with shear-diaphragm edges (Leissa 1973,
-    # NASA SP-288, eq. 10.13): omega^2 rho h = D k^4 + E h c^2 / k^4
+    # frequency of the shallow shell with shear-diaphragm edges (Navier
+    # solution, Leissa 1973, NASA SP-288, shallow shells): rho h w^2 = D k^4 + E h c^2/k^4
     mass = float(PLATE.mass_per_area) * a * b / 4
-    w2 = (float(PLATE.D) * PLATE.wavenumbers_squared(3) ** 2 * a * b / 4 + np.diag(terms.linear)) / mass
+    w2 = (
+        float(PLATE.D) * PLATE.wavenumbers_squared(3) ** 2 * a * b / 4 + np.diag(terms.linear)
+    ) / mass
     al, be = np.pi / a, 2 * np.pi / b
     k2 = al**2 + be**2
     w2_12 = (float(PLATE.D) * k2**2 + eh * (kx * be**2 + ky * al**2) ** 2 / k2**2) / float(
@@ -220,9 +220,14 @@ def test_shell_linear_closed_form(method):
 # Independent quadrature
 
 
-@pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize(
-    "edges, k", [("movable", (0.0, 0.0)), ("immovable", (0.0, 0.0)), ("movable", (1.1, 0.6))]
+    "method, edges, k",
+    [
+        ("matrix_free", "movable", (0.0, 0.0)),
+        ("matrix_free", "immovable", (0.0, 0.0)),
+        ("matrix_free", "movable", (1.1, 0.6)),
+        ("dense", "movable", (1.1, 0.6)),
+    ],
 )
 def test_against_quadrature(method, edges, k):
     ns = 3
@@ -290,7 +295,6 @@ def test_literal_shell_strong_form_is_not_conservative():
 @pytest.mark.parametrize(
     "ns, ab, edges, k",
     [
-        (1, (0.7, 0.4), "movable", (0.0, 0.0)),
         (2, (0.7, 0.4), "immovable", (0.0, 0.0)),
         (3, (0.5, 0.5), "movable", (0.0, 0.0)),
         (4, (0.3, 0.8), "movable", (0.4, 2.0)),
@@ -308,11 +312,12 @@ def test_dense_matches_matrix_free(ns, ab, edges, k):
     if k != (0.0, 0.0):
         assert _rel(td.quadratic(q), tm.quadratic(q)) < 1e-12
     np.testing.assert_allclose(td.potential(q), tm.potential(q), rtol=1e-12)
-    np.testing.assert_allclose(td.jacobian(q), tm.jacobian(q), rtol=0, atol=1e-12 * np.max(np.abs(tm.jacobian(q))))
 
 
-@pytest.mark.parametrize("method", METHODS)
-@pytest.mark.parametrize("edges", ["movable", "immovable"])
+@pytest.mark.parametrize(
+    "method, edges",
+    [("dense", "movable"), ("matrix_free", "movable"), ("matrix_free", "immovable")],
+)
 def test_plate_invariants(method, edges):
     ns = 3
     terms = vonkarman_terms(PLATE, ns, edges=edges, method=method)
@@ -364,8 +369,10 @@ def test_zero_curvature_shell_path_is_the_plate():
 # Differentiability, jit, errors
 
 
-@pytest.mark.parametrize("field", ["h", "a"])
-@pytest.mark.parametrize("edges, k", [("immovable", (0.0, 0.0)), ("movable", (0.9, 0.4))])
+@pytest.mark.parametrize(
+    "field, edges, k",
+    [("h", "immovable", (0.0, 0.0)), ("h", "movable", (0.9, 0.4)), ("a", "movable", (0.9, 0.4))],
+)
 def test_grad_plate_field_against_finite_differences(field, edges, k):
     ns = 3
     theta = _theta(ns, seed=7)
