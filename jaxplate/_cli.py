@@ -62,6 +62,100 @@ def _cmd_stability(args) -> int:
     return 0
 
 
+def _nonlinear_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("von Karman terms")
+    g.add_argument("--edges", choices=("movable", "immovable"), default="movable",
+                   help="in-plane edge condition (default: the seed's movable edges)")
+    g.add_argument("--curvature", type=float, nargs=2, default=(0.0, 0.0),
+                   metavar=("KX", "KY"), help="shallow-shell curvatures, 1/m")
+    g.add_argument("--damping-ratio", type=float, default=0.0,
+                   help="modal structural damping ratio of the dry modes")
+
+
+def _nonlinear_scene(args, name, analyses):
+    from ._scene import Scene
+
+    base = _scene_from_args(args)
+    return Scene(
+        name=name, plate=base.plate, fluid=base.fluid, modes=base.modes,
+        nonlinear={"edges": args.edges, "curvature": tuple(args.curvature)},
+        damping_ratio=args.damping_ratio, speed_range=base.speed_range,
+        samples=base.samples, analyses=analyses,
+    )
+
+
+def _cmd_equilibria(args) -> int:
+    from ._analyses import equilibria
+    from ._plotting import plot_equilibria
+    from ._run import equilibria_summary
+    from ._scene import Workspace
+
+    scene = _nonlinear_scene(args, "equilibria", ("equilibria",))
+    ws = Workspace(scene)
+    res, branches = equilibria(ws, v_max=args.v_max, num=args.points)
+    if args.plot is not None:
+        from ._stability import stability_map
+
+        smap = stability_map(ws.linear_model, max(b.speeds[-1] for b in branches)
+                             if branches else args.v_max, num=args.samples)
+        plot_equilibria(branches, smap, float(ws.plate.h), args.plot, "equilibria")
+        pathlib.Path(args.plot, "equilibria.json").write_text(
+            json.dumps({"inputs": scene.inputs(), **res}, indent=2))
+    if args.json:
+        print(json.dumps({"inputs": scene.inputs(), **res}, indent=2))
+    else:
+        print(equilibria_summary(res))
+    return 0
+
+
+def _cmd_simulate(args) -> int:
+    import numpy as np
+
+    from ._plotting import plot_simulation
+    from ._scene import Workspace
+    from ._simulate import simulate
+
+    scene = _nonlinear_scene(args, "simulate", ())
+    ws = Workspace(scene)
+    rom = ws.reduced_model if not args.linear else ws.linear_rom
+    n = rom.size
+    if not 0 <= args.mode < n:
+        raise ValueError(f"`--mode` must be in [0, {n}), got {args.mode}.")
+    theta0 = np.zeros(n)
+    theta0[args.mode] = args.amplitude * float(ws.plate.h)
+    f1 = float(ws.linear_model.natural_frequencies()[0]) / (2 * np.pi)
+    duration = args.periods / f1
+    sim = simulate(rom, args.speed, theta0, np.zeros(n), duration, num_saves=args.saves,
+                   rtol=args.rtol, atol=args.rtol * 1e-2)
+    if not bool(sim.successful):
+        raise ValueError(
+            f"integration failed ({sim.result}); the motion may grow without bound at "
+            "this speed (check `jaxplate stability`) or need more steps: shorten "
+            "--periods or loosen --rtol."
+        )
+    out = {
+        "inputs": scene.inputs(), "speed": args.speed, "duration_s": duration,
+        "initial_mode": args.mode, "initial_amplitude_h": args.amplitude,
+        "num_steps": int(sim.num_steps),
+        "max_abs_theta": np.abs(np.asarray(sim.theta)).max(axis=0).tolist(),
+    }
+    if args.npz:
+        pathlib.Path(args.npz).parent.mkdir(parents=True, exist_ok=True)
+        np.savez(args.npz, t=np.asarray(sim.ts), theta=np.asarray(sim.theta),
+                 theta_dot=np.asarray(sim.theta_dot), speed=args.speed)
+        out["npz"] = args.npz
+    if args.plot is not None:
+        out["figures"] = [str(p) for p in plot_simulation(sim, args.plot, title="simulate")]
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"integrated {duration * 1e3:.3f} ms ({args.periods} periods of the first wet "
+              f"mode at rest) at V = {args.speed} m/s in {int(sim.num_steps)} steps")
+        print("max |theta| per mode [m]: "
+              + ", ".join(f"{x:.3e}" for x in out["max_abs_theta"][:6]))
+    return 0
+
+
 def _cmd_run(args) -> int:
     from ._run import run_scene
     from ._scene import DEFAULT_SCENE, Scene
@@ -85,6 +179,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="DIR", default=None,
                    help="write V-f and V-g figures and results.json to DIR")
     p.set_defaults(func=_cmd_stability)
+    p = sub.add_parser("equilibria", help="buckled states past divergence, with stability")
+    _add_physics(p)
+    _nonlinear_args(p)
+    p.add_argument("--points", type=int, default=40, help="speeds on the branch")
+    p.add_argument("--json", action="store_true", help="print results as JSON")
+    p.add_argument("--plot", metavar="DIR", default=None,
+                   help="write equilibria.png and equilibria.json to DIR")
+    p.set_defaults(func=_cmd_equilibria)
+    p = sub.add_parser("simulate", help="integrate the nonlinear model in time (diffrax)")
+    _add_physics(p)
+    _nonlinear_args(p)
+    p.add_argument("--speed", type=float, required=True, help="flow speed, m/s")
+    p.add_argument("--mode", type=int, default=0,
+                   help="index of the plate mode displaced initially (0 = (1,1))")
+    p.add_argument("--amplitude", type=float, default=0.5,
+                   help="initial amplitude of that mode, in thicknesses")
+    p.add_argument("--periods", type=float, default=50.0,
+                   help="duration in periods of the first wet mode")
+    p.add_argument("--saves", type=int, default=2001, help="saved time points")
+    p.add_argument("--rtol", type=float, default=1e-8, help="integrator tolerance")
+    p.add_argument("--linear", action="store_true", help="drop the von Karman terms")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.add_argument("--npz", default=None, help="save t, theta, theta_dot to this NPZ file")
+    p.add_argument("--plot", metavar="DIR", default=None,
+                   help="write time_history.png and phase.png to DIR")
+    p.set_defaults(func=_cmd_simulate)
     p = sub.add_parser("run", help="run a scene (default: the seed plate in water)")
     p.add_argument("scene", nargs="?", default=None, help="scene JSON file")
     p.add_argument("--out", default=None, help="results folder (default results/NAME)")

@@ -179,5 +179,10 @@ class Workspace:
     def reduced_model(self) -> ReducedModel:
         return reduced_model(self.linear_model, self.nonlinear_terms)
 
+    @functools.cached_property
+    def linear_rom(self) -> ReducedModel:
+        """The reduced model without von Karman terms (never builds them)."""
+        return reduced_model(self.linear_model, None)
+
 
 DEFAULT_SCENE = Scene()
