@@ -1,7 +1,9 @@
-"""jaxplate: differentiable flutter analysis of plates and shallow shells in moving fluid."""
+"""jaxplate: differentiable flutter analysis of plates and shallow shells in flow."""
 
 import importlib.metadata
 
+from ._equilibria import EquilibriumBranch as EquilibriumBranch
+from ._equilibria import equilibrium_branch as equilibrium_branch
 from ._fluid.base import AbstractFluid as AbstractFluid
 from ._fluid.base import FluidMatrices as FluidMatrices
 from ._fluid.potential import PotentialFlow as PotentialFlow
@@ -9,6 +11,11 @@ from ._kernels import hypersingular_matrix as hypersingular_matrix
 from ._linear import LinearModel as LinearModel
 from ._linear import linear_model as linear_model
 from ._plate import Plate as Plate
+from ._rom import ReducedModel as ReducedModel
+from ._rom import reduced_model as reduced_model
+from ._scene import Scene as Scene
+from ._simulate import Simulation as Simulation
+from ._simulate import simulate as simulate
 from ._stability import StabilityInterval as StabilityInterval
 from ._stability import StabilityMap as StabilityMap
 from ._stability import Transition as Transition
@@ -16,6 +23,9 @@ from ._stability import eigenvalue_sweep as eigenvalue_sweep
 from ._stability import stability_map as stability_map
 from ._structure import structural_mass as structural_mass
 from ._structure import structural_stiffness as structural_stiffness
+from ._vonkarman import VonKarmanTerms as VonKarmanTerms
+from ._vonkarman import vonkarman_force as vonkarman_force
+from ._vonkarman import vonkarman_terms as vonkarman_terms
 
 try:
     __version__ = importlib.metadata.version("jaxplate")

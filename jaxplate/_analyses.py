@@ -66,8 +66,8 @@ def equilibria(ws: Workspace, v_max: float | None = None, num: int = 40) -> tupl
     """Buckled states born at the first divergence speed, both members of the pair.
 
     Speeds from just above `V_d` to `v_max` (default `2 V_d`), spaced
-    quadratically (finer near onset, where the amplitude grows like a square root). Builds the von Karman
-    terms (and only this analysis does).
+    quadratically (finer near onset, where the amplitude grows like a square
+    root). Builds the von Karman terms (and only this analysis does).
 
     **Returns:** `(results, branches)`: a JSON-ready dict and the two
     `EquilibriumBranch`es (`+`, `-`), or `({"divergence_speed": None}, [])` when the
