@@ -181,10 +181,9 @@ TRACED_PANELS = (4, 4)
 
 
 @functools.lru_cache(maxsize=64)
-def _cached_unit_matrix(beta: float, n1: int, n2: int, order: int):
-    return _unit_matrix(
-        as_real(beta), n1, n2, order, panel_counts(beta)
-    )
+def _cached_unit_matrix(beta: float, n1: int, n2: int, order: int, dtype):
+    del dtype  # part of the key only: float32 and float64 results differ
+    return _unit_matrix(as_real(beta), n1, n2, order, panel_counts(beta))
 
 
 def hypersingular_matrix(
@@ -225,7 +224,8 @@ def hypersingular_matrix(
     a = as_real(a)
     beta = as_real(b) / a
     if is_concrete(beta) and beta.ndim == 0:
-        unit = _cached_unit_matrix(float(beta), n1, n2, order)
+        dtype = jax.dtypes.canonicalize_dtype(float)
+        unit = _cached_unit_matrix(float(beta), n1, n2, order, dtype)
     else:
         unit = _unit_matrix(beta, n1, n2, order, TRACED_PANELS)
     return a * unit
