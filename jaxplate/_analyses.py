@@ -27,7 +27,7 @@ def linear_stability(
     flutter = smap.flutter_speed
     flutter_frequency = None
     for t in smap.transitions:
-        if t.kind == "flutter":
+        if t.kind in ("flutter", "hopf"):
             flutter_frequency = t.frequency / TWO_PI
             break
     fluid = ws.fluid

@@ -9,7 +9,13 @@ from jaxtyping import Array, Complex, Float
 from ._custom_types import as_real
 from ._fluid.base import AbstractFluid
 from ._plate import Plate
-from ._structure import structural_mass, structural_stiffness
+from ._structure import (
+    geometric_stiffness,
+    rayleigh_damping,
+    structural_damping,
+    structural_mass,
+    structural_stiffness,
+)
 from ._validation import check_mode_count
 
 
@@ -111,6 +117,11 @@ class LinearModel(eqx.Module):
         `inf`. Shapes are `Ks`-orthonormal. Differentiable for distinct speeds.
         A divergence speed of a damped model is the same: damping does not enter.
         """
+        if not self.conservative:
+            raise ValueError(
+                "divergence speeds from the symmetric problem need a conservative model; "
+                "for this fluid use stability_map (or jaxplate.critical_points)."
+            )
         mu, x = symmetric_generalized_eigh(-self.speed_stiffness, self.stiffness)
         mu, x = mu[::-1], x[:, ::-1]
         positive = mu > 1e-13 * jnp.max(jnp.abs(mu))
@@ -125,10 +136,13 @@ class LinearModel(eqx.Module):
         return self.divergence_modes()[0]
 
     def dynamic_pressure_parameter(self, speed) -> Float[Array, "..."]:
-        """`lambda = rho_w V^2 a^3 / D` (dimensionless)."""
+        """The fluid's nondimensional dynamic pressure `lambda` at `speed`.
+
+        `rho_w V^2 a^3 / D` for two-sided potential flow; zero in vacuo.
+        """
         if self.fluid is None:
             return jnp.zeros_like(as_real(speed))
-        return self.fluid.density * jnp.asarray(speed) ** 2 * self.plate.a**3 / self.plate.D
+        return self.fluid.dynamic_pressure_parameter(self.plate, speed)
 
     def mass_ratio(self) -> Float[Array, ""]:
         """`rho_w a / (rho_p h)`."""
@@ -137,29 +151,14 @@ class LinearModel(eqx.Module):
         return self.fluid.density * self.plate.a / self.plate.mass_per_area
 
 
-def structural_damping(plate: Plate, modes: int, ratios) -> Float[Array, "n n"]:
-    """Modal structural damping `C = diag(2 zeta_rs omega_rs Ms)` on the dry modes.
-
-    The sine modes are the plate's in-vacuo modes, so a damping ratio per dry mode
-    is diagonal in them (ratios of the structure, not of the wet system).
-
-    **Arguments:** `ratios`, a scalar or an array of shape `(modes*modes,)` in the
-    basis order, each `>= 0`.
-    """
-    from ._validation import check_nonnegative
-
-    check_nonnegative("damping_ratios", ratios)
-    zeta = jnp.broadcast_to(as_real(ratios), (modes * modes,))
-    ms = plate.mass_per_area * 0.25 * plate.a * plate.b
-    return jnp.diag(2.0 * zeta * plate.dry_frequencies(modes) * ms)
-
-
 def linear_model(
     plate: Plate,
     fluid: AbstractFluid | None = None,
     modes: int = 4,
     *,
     damping_ratios=None,
+    rayleigh=None,
+    inplane_loads=None,
 ) -> LinearModel:
     """Assemble the linear model of `plate` in `fluid` with `modes x modes` plate modes.
 
@@ -172,6 +171,11 @@ def linear_model(
     - `modes`: `Ns`, plate sine modes per direction.
     - `damping_ratios`: optional modal structural damping ratios of the dry modes
       (`structural_damping`); None for an undamped structure.
+    - `rayleigh`: optional `(c_m, c_k)` of Rayleigh damping `c_m Ms + c_k Ks`
+      (`rayleigh_damping`), added to any modal damping.
+    - `inplane_loads`: optional `(Nx, Ny)`, uniform in-plane forces per length
+      (N/m, tension positive), added to the stiffness (`geometric_stiffness`).
+      The plate must not be buckled at rest (`Ks + Kg` positive definite).
 
     **Returns:** a `LinearModel`.
 
@@ -190,6 +194,10 @@ def linear_model(
     n = modes * modes
     zero = jnp.zeros((n, n))
     damping = zero if damping_ratios is None else structural_damping(plate, modes, damping_ratios)
+    if rayleigh is not None:
+        damping = damping + rayleigh_damping(plate, modes, *rayleigh)
+    if inplane_loads is not None:
+        ks = ks + geometric_stiffness(plate, modes, *inplane_loads)
     if fluid is None:
         return LinearModel(ms, damping, ks, zero, zero, plate, None, modes, True)
     fm = fluid.matrices(plate, modes)

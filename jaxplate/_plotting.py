@@ -43,7 +43,7 @@ def plot_vf_vg(smap: StabilityMap, omega_ref: float, out_dir, title: str = "") -
         for t in smap.transitions:
             if t.kind == "divergence":
                 ax.axvline(t.speed, color="k", ls="--", lw=0.8)
-            elif t.kind == "flutter":
+            elif t.kind in ("flutter", "hopf"):
                 ax.axvline(t.speed, color="tab:red", lw=0.8)
         ax.set_xlabel("flow speed V [m/s]")
         ax.set_ylabel(ylabel)

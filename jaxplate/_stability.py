@@ -78,10 +78,11 @@ class StabilityInterval:
 class Transition:
     """A change of the unstable counts at `speed` (m/s).
 
-    `kind` is one of `"divergence"` (a real pair through zero, increasing the real
-    count), `"restabilisation"` (a real pair back through zero onto the imaginary
-    axis), `"flutter"` (coupled-mode flutter onset: imaginary pairs collide and
-    leave the axis), `"flutter_end"` (the reverse), `"real_to_complex"` /
+    `kind` is one of `"divergence"` (a real eigenvalue through zero, increasing the
+    real count), `"restabilisation"` (the reverse), `"flutter"` (coupled-mode
+    flutter onset of an undamped model: imaginary pairs collide and leave the
+    axis), `"flutter_end"` (the reverse), `"hopf"` / `"hopf_end"` (a complex pair
+    crossing the imaginary axis in a damped model), `"real_to_complex"` /
     `"complex_to_real"` (collisions off the imaginary axis), or `"other"`.
     `frequency` (rad/s) is that of the colliding pair for flutter kinds, else 0.
     """
@@ -93,15 +94,15 @@ class Transition:
     frequency: float = 0.0
 
 
-def _classify(before, after, at_divergence: bool) -> str:
+def _classify(before, after, at_divergence: bool, damped: bool = False) -> str:
     dr = after[0] - before[0]
     dc = after[1] - before[1]
-    if at_divergence and dc == 0:
+    if dc == 0 and (at_divergence or dr != 0):
         return "divergence" if dr > 0 else "restabilisation"
     if dr == 0 and dc > 0:
-        return "flutter"
+        return "hopf" if damped else "flutter"
     if dr == 0 and dc < 0:
-        return "flutter_end"
+        return "hopf_end" if damped else "flutter_end"
     if dr < 0 and dc > 0:
         return "real_to_complex"
     if dr > 0 and dc < 0:
@@ -129,9 +130,9 @@ class StabilityMap:
 
     @property
     def flutter_speed(self) -> float | None:
-        """First coupled-mode flutter onset (m/s), or None in the range."""
+        """First oscillatory onset (coupled-mode flutter or Hopf), m/s, or None."""
         for t in self.transitions:
-            if t.kind == "flutter":
+            if t.kind in ("flutter", "hopf"):
                 return t.speed
         return None
 
@@ -187,8 +188,14 @@ def stability_map(
     **Raises:** `ValueError` for a negative, non-finite or empty speed range, or
     `num < 2`.
     """
-    vdiv_all = np.asarray(model.divergence_speeds())
-    vdiv_all = vdiv_all[np.isfinite(vdiv_all)]
+    if model.conservative:
+        vdiv_all = np.asarray(model.divergence_speeds())
+        vdiv_all = vdiv_all[np.isfinite(vdiv_all)]
+    else:  # no symmetric divergence problem: every transition is bisected
+        vdiv_all = np.zeros(0)
+    damped = bool(np.any(np.asarray(model.damping) != 0)) or (
+        not model.conservative and bool(np.any(np.asarray(model.speed_damping) != 0))
+    )
     if v_max is None:
         v_max = 2.0 * float(vdiv_all[0]) if vdiv_all.size else 1000.0
     check_nonnegative("v_min", v_min, "m/s")
@@ -238,14 +245,14 @@ def stability_map(
                 lo = mid
             else:
                 hi = mid
-        transitions.append(_transition(model, 0.5 * (lo + hi), c_lo, c_hi, omega, hi))
+        transitions.append(_transition(model, 0.5 * (lo + hi), c_lo, c_hi, omega, hi, damped))
 
     for (v0, c0), (v1, c1) in zip(points[:-1], points[1:]):
         if c0 == c1:
             continue
         vd = div_pairs.get((v0, v1))
         if vd is not None:
-            kind = _classify(c0, c1, at_divergence=True)
+            kind = _classify(c0, c1, at_divergence=True, damped=damped)
             transitions.append(Transition(vd, kind, c0, c1))
         else:
             bisect(v0, v1, c0, c1)
@@ -260,13 +267,13 @@ def stability_map(
     return StabilityMap(intervals, transitions, vdiv, speeds, eigs, rtol)
 
 
-def _transition(model, speed, before, after, omega, v_after) -> Transition:
-    kind = _classify(before, after, at_divergence=False)
+def _transition(model, speed, before, after, omega, v_after, damped) -> Transition:
+    kind = _classify(before, after, at_divergence=False, damped=damped)
     frequency = 0.0
-    if kind in ("flutter", "flutter_end"):
-        # The colliding pair: on the unstable side, the least unstable eigenvalue
-        # above the threshold (it has just left the axis).
-        side = v_after if kind == "flutter" else speed * (1 - 1e-9)
+    if kind in ("flutter", "flutter_end", "hopf", "hopf_end"):
+        # The pair that goes unstable: on the unstable side, the least unstable
+        # eigenvalue above the threshold (it has just left the axis).
+        side = v_after if kind in ("flutter", "hopf") else speed * (1 - 1e-9)
         eigs = eigenvalue_sweep(model, np.array([side]))[0]
         growth = np.where(eigs.real > GROWTH_TOL * omega, eigs.real, np.inf)
         frequency = float(abs(eigs[np.argmin(growth)].imag))

@@ -3,7 +3,9 @@
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from ._custom_types import as_real
 from ._plate import Plate
+from ._validation import check_finite, check_nonnegative
 
 
 def structural_mass(plate: Plate, modes: int) -> Float[Array, "n n"]:
@@ -20,3 +22,49 @@ def structural_stiffness(plate: Plate, modes: int) -> Float[Array, "n n"]:
     """
     k2 = plate.wavenumbers_squared(modes)
     return jnp.diag(plate.D * 0.25 * plate.a * plate.b * k2**2)
+
+
+def structural_damping(plate: Plate, modes: int, ratios) -> Float[Array, "n n"]:
+    """Modal structural damping `C = diag(2 zeta_rs omega_rs Ms)` on the dry modes.
+
+    The sine modes are the plate's in-vacuo modes, so a damping ratio per dry mode
+    is diagonal in them (ratios of the structure, not of the wet system).
+
+    **Arguments:** `ratios`, a scalar or an array of shape `(modes*modes,)` in the
+    basis order, each `>= 0`.
+    """
+    check_nonnegative("damping_ratios", ratios)
+    zeta = jnp.broadcast_to(as_real(ratios), (modes * modes,))
+    ms = plate.mass_per_area * 0.25 * plate.a * plate.b
+    return jnp.diag(2.0 * zeta * plate.dry_frequencies(modes) * ms)
+
+
+def rayleigh_damping(plate: Plate, modes: int, mass_coeff, stiffness_coeff):
+    """Rayleigh damping `C = c_m Ms + c_k Ks` (`c_m` in 1/s, `c_k` in s, both >= 0).
+
+    Modal ratio of dry mode `r`: `zeta_r = c_m / (2 omega_r) + c_k omega_r / 2`.
+    """
+    check_nonnegative("rayleigh mass coefficient", mass_coeff, "1/s")
+    check_nonnegative("rayleigh stiffness coefficient", stiffness_coeff, "s")
+    return mass_coeff * structural_mass(plate, modes) + stiffness_coeff * structural_stiffness(
+        plate, modes
+    )
+
+
+def geometric_stiffness(plate: Plate, modes: int, nx, ny) -> Float[Array, "n n"]:
+    """Stiffness of uniform in-plane forces `Nx`, `Ny` (N/m, tension positive).
+
+    The load `Nx w_xx + Ny w_yy` projected on the modes gives
+    `Kg = (a b / 4) diag(Nx (r pi/a)^2 + Ny (s pi/b)^2)`: tension stiffens,
+    compression softens, and `Ks + Kg` loses definiteness at static buckling
+    (Timoshenko & Gere 1961, sec. 9.2). In nondimensional form `Rx = Nx a^2 / D`.
+    """
+    check_finite("Nx", nx)
+    check_finite("Ny", ny)
+    import numpy as np
+
+    r = np.arange(1, modes + 1)
+    kx2 = ((r * jnp.pi / plate.a) ** 2)[:, None] * jnp.ones((1, modes))
+    ky2 = jnp.ones((modes, 1)) * ((r * jnp.pi / plate.b) ** 2)[None, :]
+    diag = (nx * kx2 + ny * ky2).reshape(-1)
+    return jnp.diag(0.25 * plate.a * plate.b * diag)

@@ -54,3 +54,7 @@ class AbstractFluid(eqx.Module):
     @abc.abstractmethod
     def density(self) -> Float[Array, ""]:
         """Fluid density, kg/m^3."""
+
+    @abc.abstractmethod
+    def dynamic_pressure_parameter(self, plate: Plate, speed) -> Float[Array, "..."]:
+        """The nondimensional dynamic pressure `lambda` at flow speed `speed` (m/s)."""

@@ -49,6 +49,10 @@ class PotentialFlow(AbstractFluid):
     def density(self) -> Float[Array, ""]:
         return self.rho
 
+    def dynamic_pressure_parameter(self, plate: Plate, speed) -> Float[Array, "..."]:
+        """`lambda = rho_w V^2 a^3 / D`."""
+        return self.rho * jnp.asarray(speed) ** 2 * plate.a**3 / plate.D
+
     def _kinematics(self, plate: Plate, modes: int):
         """`A`, `P` and `B` of the projected kinematics `A C = P theta' + V B theta`."""
         a_mat = hypersingular_matrix(plate.a, plate.b, self.modes)
