@@ -1,0 +1,371 @@
+"""Critical points (divergence, flutter, Hopf) by Newton on regular defining systems.
+
+Every defining system here is written with one bordered scalar (Govaerts 2000,
+"Numerical Methods for Bifurcations of Dynamical Equilibria", sec. 3.3): for a
+matrix `A` and fixed borders `b`, `c`,
+
+    [[A, b], [c^H, 0]] [x; g] = [0; 1],
+
+`g(A) = 0` exactly when `A` is singular (`x` is then the normalised null vector
+`c^H x = 1`), and `g` is smooth through the singularity, so Newton on `g` needs
+no eigen-decomposition. The borders are the null vectors of `A` at the initial
+guess. Four defining systems, all in time scaled by `omega_11` and speed scaled
+by the initial guess:
+
+- divergence: `g(K(V)) = 0`, one equation in `V`;
+- coupled-mode flutter of the gyroscopic conservative model (the seed):
+  `H(w, V) = -w^2 M + i w V G + K(V)` is Hermitian, so `g` is real with `b = c`;
+  flutter onset is the fold of the frequency curve, `g = 0`, `dg/dw = 0`
+  (DESIGN.md section 3) - equivalent to `H phi = 0`, `phi^H dH/dw phi = 0`;
+- generic Hopf of a damped model: `P(iw) = -w^2 M + i w C(V) + K(V)` singular:
+  `Re g = Im g = 0` in `(w, V)`;
+- coalescence flutter of an undamped non-conservative model (piston theory with
+  no aerodynamic damping): `K(V) - s M` singular with a double real root `s = w^2`:
+  `g = 0`, `dg/ds = 0`.
+
+Newton is optimistix's (autodiff Jacobian, quadratic convergence on these
+regular systems); the solution is differentiable in every array of the model by
+implicit differentiation (`optx.ImplicitAdjoint`), so `jax.grad` of a critical
+speed with respect to the plate and fluid parameters just works.
+"""
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import lineax as lx
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Complex, Float
+
+from ._linear import LinearModel
+from ._validation import is_concrete
+
+KINDS = ("divergence", "coupled_mode_flutter", "hopf", "coalescence_flutter")
+
+
+class CriticalPoint(eqx.Module):
+    """A critical point found by Newton.
+
+    **Fields:**
+
+    - `speed`: m/s (differentiable).
+    - `frequency`: rad/s (0 for divergence; differentiable).
+    - `mode_shape`: complex modal vector `(N,)`, normalised to unit norm with its
+      largest component real.
+    - `kind`: one of `KINDS`.
+    - `residual_history`: residual norms, initial guess first (nondimensional);
+      under `jax.vmap`/`jax.jit` only the first and the last.
+    - `num_steps`: Newton iterations.
+    - `converged`: True when Newton met its tolerance.
+    - `transversality`: reciprocal condition number of the defining system's
+      Jacobian at the solution (for divergence `|dg/dV|` over `2 |Kv|`); ~0 for a
+      singular (non-transversal) point.
+    """
+
+    speed: Float[Array, ""]
+    frequency: Float[Array, ""]
+    mode_shape: Complex[Array, " n"]
+    residual_history: Float[Array, " k"]
+    num_steps: Array
+    converged: Array
+    transversality: Float[Array, ""]
+    kind: str = eqx.field(static=True)
+
+    @property
+    def status(self) -> str:
+        """A one-line verdict with what to try when Newton failed (concrete points)."""
+        if not bool(self.converged):
+            return (
+                f"{self.kind}: Newton did not converge in {int(self.num_steps)} steps; start "
+                "closer (a finer stability_map sweep) or check that the model has this "
+                "kind of instability."
+            )
+        if float(self.transversality) < 1e-8:
+            return (
+                f"{self.kind}: converged, but the defining system is nearly singular "
+                f"(transversality {self.transversality:.1e}): the crossing is not "
+                "transversal (a degenerate point); treat speed and derivatives with care."
+            )
+        return f"{self.kind}: converged in {int(self.num_steps)} Newton steps"
+
+
+def _bordered(a, b, c):
+    """`g` and `x` of `[[A, b], [c^H, 0]] [x; g] = [0; 1]` (LU via lineax)."""
+    n = a.shape[0]
+    top = jnp.concatenate([a, b[:, None]], axis=1)
+    bottom = jnp.concatenate([jnp.conj(c)[None, :], jnp.zeros((1, 1), a.dtype)], axis=1)
+    big = jnp.concatenate([top, bottom], axis=0)
+    rhs = jnp.zeros(n + 1, a.dtype).at[n].set(1.0)
+    sol = lx.linear_solve(lx.MatrixLinearOperator(big), rhs, solver=lx.LU()).value
+    return sol[n], sol[:n]
+
+
+class _Scaled(eqx.Module):
+    """The model's matrices in time scaled by `omega` and speed scaled by `v_scale`."""
+
+    mass: Array
+    damping: Array
+    stiffness: Array
+    speed_damping: Array
+    speed_stiffness: Array
+    omega: Array
+    v_scale: Array
+
+    def damping_at(self, v):
+        return self.damping + v * self.speed_damping
+
+    def stiffness_at(self, v):
+        return self.stiffness + v**2 * self.speed_stiffness
+
+
+def _scaled(model: LinearModel, v_scale) -> _Scaled:
+    w = model.reference_frequency
+    m = jnp.mean(jnp.diag(model.mass))
+    return _Scaled(
+        mass=model.mass / m,
+        damping=model.damping / (m * w),
+        stiffness=model.stiffness / (m * w**2),
+        speed_damping=model.speed_damping * v_scale / (m * w),
+        speed_stiffness=model.speed_stiffness * v_scale**2 / (m * w**2),
+        omega=w,
+        v_scale=jnp.asarray(v_scale, dtype=model.mass.dtype),
+    )
+
+
+# Matrix functions A(y) of the defining systems, y nondimensional.
+
+
+def _divergence_matrix(y, s: _Scaled):
+    return s.stiffness_at(y[0])
+
+
+def _pencil(w, v, s: _Scaled):
+    """`P(i w) = -w^2 M + i w C(V) + K(V)` (Hermitian when the model is conservative
+    and undamped)."""
+    return -(w**2) * s.mass + 1j * w * s.damping_at(v) + s.stiffness_at(v)
+
+
+def _coalescence_matrix(sq, v, s: _Scaled):
+    return s.stiffness_at(v) - sq * s.mass
+
+
+def _residual(kind: str, y, args):
+    s, b, c = args
+    if kind == "divergence":
+        g, _ = _bordered(_divergence_matrix(y, s), b, c)
+        return jnp.stack([g])
+    if kind == "hopf":
+        g, _ = _bordered(_pencil(y[0], y[1], s), b, c)
+        return jnp.stack([g.real, g.imag])
+    if kind == "coupled_mode_flutter":
+        matrix = _pencil
+    else:
+        matrix = _coalescence_matrix
+
+    def gfun(p):
+        return _bordered(matrix(p, y[1], s), b, c)[0].real
+
+    g, dg = jax.jvp(gfun, (y[0],), (jnp.ones_like(y[0]),))
+    return jnp.stack([g, dg])
+
+
+def _matrix_at(kind, y, s):
+    if kind == "divergence":
+        return _divergence_matrix(y, s)
+    if kind == "coalescence_flutter":
+        return _coalescence_matrix(y[0], y[1], s)
+    return _pencil(y[0], y[1], s)
+
+
+def _borders(kind, y0, s):
+    """Left and right null vectors (smallest singular value) at the guess."""
+    a = _matrix_at(kind, y0, s)
+    u, _, vh = jnp.linalg.svd(a)
+    right = jnp.conj(vh[-1])
+    left = u[:, -1]
+    if kind == "coupled_mode_flutter":
+        left = right  # Hermitian: b = c keeps g real
+    return jax.lax.stop_gradient(left), jax.lax.stop_gradient(right)
+
+
+@eqx.filter_jit
+def _newton_step(fn, solver, y, args, state):
+    f = lambda yy, aa: (fn(yy, aa), None)  # noqa: E731
+    y, state, _ = solver.step(f, y, args, {}, state, frozenset())
+    done, result = solver.terminate(f, y, args, {}, state, frozenset())
+    return y, state, done, result, fn(y, args)
+
+
+def _newton_history(fn, solver, y0, args, max_steps):
+    f = lambda yy, aa: (fn(yy, aa), None)  # noqa: E731
+    f_struct = jax.eval_shape(lambda: fn(y0, args))
+    state = solver.init(f, y0, args, {}, f_struct, None, frozenset())
+    y = y0
+    history = [float(jnp.linalg.norm(fn(y0, args)))]
+    done = False
+    steps = 0
+    while not done and steps < max_steps:
+        y, state, done, result, r = _newton_step(fn, solver, y, args, state)
+        history.append(float(jnp.linalg.norm(r)))
+        steps += 1
+        done = bool(done)
+        if not np.isfinite(history[-1]):
+            break
+    ok = done and bool(result == optx.RESULTS.successful) and np.isfinite(history[-1])
+    return y, np.array(history), steps, ok
+
+
+def solve_critical_point(
+    model: LinearModel,
+    kind: str,
+    speed_guess,
+    frequency_guess=0.0,
+    *,
+    rtol: float = 1e-13,
+    atol: float = 1e-13,
+    max_steps: int = 30,
+) -> CriticalPoint:
+    """Newton on the defining system of `kind`, from an initial guess.
+
+    **Arguments:**
+
+    - `model`: a `LinearModel`. Its arrays may be traced by `jax.grad` /
+      `jax.jacfwd` (the guess must be concrete): the result's `speed` and
+      `frequency` are then differentiable by implicit differentiation.
+    - `kind`: `"divergence"`, `"coupled_mode_flutter"` (conservative undamped
+      models), `"hopf"` (damped models), `"coalescence_flutter"` (undamped
+      non-conservative models).
+    - `speed_guess` (m/s), `frequency_guess` (rad/s; ignored for divergence):
+      e.g. from `stability_map` transitions.
+    - `rtol`, `atol`, `max_steps`: Newton settings on the scaled unknowns.
+
+    **Returns:** a `CriticalPoint` (check `converged` / `status`).
+
+    **Raises:** `ValueError` for an unknown `kind`, a kind that does not fit the
+    model, or a non-positive or non-finite guess.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"`kind` must be one of {KINDS}, got {kind!r}.")
+    if kind == "coupled_mode_flutter" and not model.conservative:
+        raise ValueError(
+            "coupled_mode_flutter needs a conservative (gyroscopic) model; for a "
+            "non-conservative undamped model use kind='coalescence_flutter', for a "
+            "damped one kind='hopf'."
+        )
+    v0 = float(jax.lax.stop_gradient(speed_guess))
+    w0 = float(jax.lax.stop_gradient(frequency_guess))
+    if not (math.isfinite(v0) and v0 > 0):
+        raise ValueError(f"`speed_guess` must be a positive speed in m/s, got {v0}.")
+    if kind != "divergence" and not (math.isfinite(w0) and w0 > 0):
+        raise ValueError(
+            f"`frequency_guess` must be a positive frequency in rad/s for {kind}, got {w0}."
+        )
+    scaled = _scaled(model, v0)
+    frozen = jax.lax.stop_gradient(scaled)
+    p0 = w0 / frozen.omega
+    if kind == "coalescence_flutter":
+        p0 = p0**2
+    one = jnp.ones((), frozen.mass.dtype)
+    y0 = jnp.stack([one]) if kind == "divergence" else jnp.stack([p0 * one, one])
+    b, c = _borders(kind, y0, frozen)
+
+    def fn(y, args):
+        return _residual(kind, y, args)
+
+    solver = optx.Newton(rtol=rtol, atol=atol)
+    frozen_args = (frozen, b, c)
+    if is_concrete(frozen):
+        y_hist, history, steps, ok = _newton_history(fn, solver, y0, frozen_args, max_steps)
+        # Differentiable solve from the converged point (one step; implicit adjoint).
+        sol = optx.root_find(
+            fn, solver, jax.lax.stop_gradient(jnp.asarray(y_hist)), args=(scaled, b, c),
+            max_steps=max_steps, throw=False,
+        )
+        history = jnp.asarray(history)
+        steps = jnp.asarray(steps)
+        ok = jnp.asarray(ok)
+    else:  # under jax.vmap / jax.jit: a plain traced Newton solve
+        sol = optx.root_find(fn, solver, y0, args=(scaled, b, c), max_steps=max_steps,
+                             throw=False)
+        steps = sol.stats["num_steps"]
+        ok = sol.result == optx.RESULTS.successful
+        history = jnp.stack([jnp.linalg.norm(fn(y0, frozen_args)),
+                             jnp.linalg.norm(fn(jax.lax.stop_gradient(sol.value), frozen_args))])
+    y = sol.value
+    jac = jax.jacfwd(fn)(jax.lax.stop_gradient(y), frozen_args)
+    if jac.size == 1:  # dg/dV against the speed-stiffness scale
+        kv = jnp.linalg.norm(frozen.speed_stiffness, 2)
+        transversality = jnp.abs(jac[0, 0]) / (2 * kv + 1e-300)
+    else:
+        sv = jnp.linalg.svd(jac, compute_uv=False)
+        transversality = jnp.where(jnp.all(jnp.isfinite(sv)), sv[-1] / sv[0], 0.0)
+    if kind == "divergence":
+        speed = y[0] * scaled.v_scale
+        frequency = jnp.zeros_like(speed)
+    else:
+        speed = y[1] * scaled.v_scale
+        p = y[0]
+        frequency = (jnp.sqrt(p) if kind == "coalescence_flutter" else p) * scaled.omega
+    ys = jax.lax.stop_gradient(y)
+    _, x = _bordered(_matrix_at(kind, ys, frozen), b, c)
+    x = x / jnp.linalg.norm(x)
+    k = jnp.argmax(jnp.abs(x))
+    x = x * jnp.conj(x[k]) / jnp.abs(x[k])
+    return CriticalPoint(
+        speed=speed,
+        frequency=frequency,
+        mode_shape=jnp.asarray(x, dtype=jnp.result_type(x.dtype, jnp.complex64)),
+        residual_history=history,
+        num_steps=steps,
+        converged=ok,
+        transversality=jax.lax.stop_gradient(transversality),
+        kind=kind,
+    )
+
+
+def _kind_for(transition_kind: str, model: LinearModel) -> str | None:
+    if transition_kind in ("divergence", "restabilisation"):
+        return "divergence"
+    if transition_kind in ("hopf", "hopf_end"):
+        return "hopf"
+    if transition_kind in ("flutter", "flutter_end"):
+        return "coupled_mode_flutter" if model.conservative else "coalescence_flutter"
+    return None
+
+
+def critical_points(
+    model: LinearModel,
+    v_max: float | None = None,
+    *,
+    v_min: float = 0.0,
+    num: int = 201,
+    stability=None,
+) -> list[tuple[object, CriticalPoint]]:
+    """Every divergence, flutter and Hopf point in a speed range, refined by Newton.
+
+    The eigenvalue sweep (`stability_map`) finds and classifies the transitions;
+    each is then solved on its defining system. Collisions off the imaginary axis
+    (`real_to_complex`, ...) have no defining system here and are left as the
+    sweep located them.
+
+    **Arguments:** as `stability_map`; `stability`, an existing `StabilityMap` of
+    the same model to reuse.
+
+    **Returns:** list of `(transition, point)` pairs in ascending speed, `point` a
+    `CriticalPoint` (or None for transitions without a defining system).
+    """
+    from ._stability import stability_map
+
+    smap = stability if stability is not None else stability_map(model, v_max, v_min=v_min,
+                                                                  num=num)
+    out = []
+    for t in smap.transitions:
+        kind = _kind_for(t.kind, model)
+        if kind is None:
+            out.append((t, None))
+            continue
+        point = solve_critical_point(model, kind, t.speed, t.frequency)
+        out.append((t, point))
+    return out

@@ -1,0 +1,158 @@
+"""First-order supersonic piston theory (quasi-steady, linear), flow along `x`.
+
+The gas flows with speed `U` and Mach number `M > 1` over the `+z` face of the
+plate (one-sided, as for a skin panel over a closed cavity). The pressure on that
+face, relative to the free stream, is (Ashley & Zartarian 1956, J. Aeronaut. Sci.
+23(12); Dowell, *Aeroelasticity of Plates and Shells*, 1975, ch. 2-3)
+
+    p - p_inf = (2 q_d / beta) (w_x + ((M^2 - 2) / (M^2 - 1)) w_t / U),
+
+`q_d = rho U^2 / 2`, `beta = sqrt(M^2 - 1)`, so the net load on the plate in `+z`
+is `q = -(p - p_inf)`. A face that tilts into the flow (`w_x > 0`) is compressed
+and pushed back; the `w_t` term is aerodynamic damping (positive for `M > sqrt 2`).
+"""
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from .._basis import derivative_matrix, overlap_matrix
+from .._custom_types import as_real
+from .._plate import Plate
+from .._validation import (
+    check_finite,
+    check_mode_count,
+    check_nonnegative,
+    check_positive,
+    is_concrete,
+)
+from .base import AbstractFluid, FluidMatrices
+
+_as_float = as_real
+
+
+class PistonTheory(AbstractFluid):
+    """First-order piston theory for a supersonic gas flowing along `x`.
+
+    With the speed parameter `V = U` (m/s) of `FluidMatrices`, projecting
+    `q = -(rho U^2 / beta) w_x - (rho U / beta) ((M^2 - 2)/(M^2 - 1)) w_t` on the
+    sine modes `psi_s` gives
+
+    - `speed_stiffness Kv = (rho / beta) <psi_s, d/dx psi_r>`, skew-symmetric
+      (integration by parts; the modes vanish on the edges): `V^2 Kv` is the
+      aerodynamic stiffness, a non-conservative (circulatory) force;
+    - `speed_damping Cv = (rho / beta) ((M^2 - 2)/(M^2 - 1)) <psi_s, psi_r>`,
+      symmetric, positive definite for `M > sqrt 2` (zero when
+      `aerodynamic_damping=False`);
+    - `added_mass = 0` (piston theory is quasi-steady).
+
+    The model is not conservative: there is no divergence in this model (the
+    stiffness is skew), and the panel loses stability by coupled-mode flutter (no
+    aerodynamic damping) or at a generic Hopf point (with damping). Critical values
+    in `lambda = 2 q_d a^3 / (beta D) = rho U^2 a^3 / (beta D)`: 343.3 for a 2-D
+    panel and 512.6 for a square plate (Dowell 1975, undamped, converged in the
+    chordwise modes). Under piston theory modes of different spanwise index do not
+    couple (`d/dx` keeps the `y` factor), so each spanwise index is an independent
+    chordwise problem; spanwise index 1 is the critical one.
+
+    `M` and `U` are independent parameters here, as in Dowell's `lambda`, mass
+    ratio and `M` (the free-stream speed of sound would tie them: `U = M c`).
+    Piston theory is accurate for roughly `M > 1.6`; for `1 < M < sqrt 2` the damping
+    coefficient is negative (the formula's own limit, kept as is).
+
+    **Arguments:**
+
+    - `mach`: Mach number `M`, must exceed 1.
+    - `rho`: gas density, kg/m^3 (default 1.225, sea-level air).
+    - `aerodynamic_damping`: keep the `w_t` term (default True). False gives the
+      classical undamped problem of the published `lambda_cr`.
+    - `one_sided`: flow on the `+z` face only (default True, Dowell's panel). False
+      puts the same flow on both faces: the load doubles, so the model equals the
+      one-sided one with `2 rho`; `lambda` and `mass_ratio` stay per face.
+
+    **Raises:** `ValueError` naming the argument for a non-finite or non-scalar
+    `mach`/`rho`, `mach <= 1`, `rho <= 0`, or non-bool flags.
+    """
+
+    mach: Float[Array, ""] = eqx.field(converter=_as_float)
+    rho: Float[Array, ""] = eqx.field(default=1.225, converter=_as_float)
+    aerodynamic_damping: bool = eqx.field(default=True, static=True)
+    one_sided: bool = eqx.field(default=True, static=True)
+
+    def __check_init__(self):
+        for name in ("mach", "rho"):
+            if jnp.ndim(getattr(self, name)) != 0:
+                raise ValueError(
+                    f"`{name}` must be a scalar, got shape {jnp.shape(getattr(self, name))}; "
+                    "use jax.vmap over PistonTheory for a parameter sweep."
+                )
+        check_finite("mach", self.mach)
+        if is_concrete(self.mach) and not float(self.mach) > 1.0:
+            raise ValueError(
+                f"`mach` must exceed 1 (piston theory is supersonic), got {float(self.mach)}. "
+                "For subsonic or incompressible flow use jaxplate.PotentialFlow."
+            )
+        check_positive("rho", self.rho, "kg/m^3")
+        for name in ("aerodynamic_damping", "one_sided"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(
+                    f"`{name}` must be True or False, got {getattr(self, name)!r}."
+                )
+
+    @property
+    def density(self) -> Float[Array, ""]:
+        return self.rho
+
+    @property
+    def beta(self) -> Float[Array, ""]:
+        """`sqrt(M^2 - 1)`."""
+        return jnp.sqrt(self.mach**2 - 1.0)
+
+    @property
+    def damping_factor(self) -> Float[Array, ""]:
+        """`(M^2 - 2) / (M^2 - 1)`, the factor of the `w_t / U` term."""
+        return (self.mach**2 - 2.0) / (self.mach**2 - 1.0)
+
+    def dynamic_pressure_parameter(self, plate: Plate, speed) -> Float[Array, "..."]:
+        """`lambda = 2 q_d a^3 / (beta D) = rho U^2 a^3 / (beta D)` (Dowell 1975).
+
+        Per face: with `one_sided=False` the load is `2 lambda`.
+        """
+        return self.rho * jnp.asarray(speed) ** 2 * plate.a**3 / (self.beta * plate.D)
+
+    def speed_for_lambda(self, plate: Plate, lam) -> Float[Array, "..."]:
+        """The flow speed `U = sqrt(lambda beta D / (rho a^3))` (m/s) of a given `lambda`.
+
+        **Raises:** `ValueError` for a negative or non-finite `lam`.
+        """
+        check_nonnegative("lam", lam)
+        return jnp.sqrt(as_real(lam) * self.beta * plate.D / (self.rho * plate.a**3))
+
+    def mass_ratio(self, plate: Plate) -> Float[Array, ""]:
+        """`mu = rho a / (rho_p h)` (Dowell 1975); the nondimensional damping is
+        `((M^2 - 2)/(M^2 - 1)) sqrt(lambda mu / beta)` in time scaled by
+        `sqrt(rho_p h a^4 / D)`."""
+        return self.rho * plate.a / plate.mass_per_area
+
+    def matrices(self, plate: Plate, modes: int) -> FluidMatrices:
+        """`Kv` (skew), `Cv` (symmetric) and zero added mass; see the class docstring.
+
+        `<psi_s, d/dx psi_r>` is `derivative_matrix`, `<psi_s, psi_r>` is
+        `overlap_matrix` (closed forms, `_basis.py`).
+        """
+        modes = check_mode_count("modes", modes)
+        n = modes * modes
+        sides = 1.0 if self.one_sided else 2.0
+        scale = sides * self.rho / self.beta
+        stiffness = scale * derivative_matrix(plate.a, plate.b, modes, modes)
+        if self.aerodynamic_damping:
+            damping = scale * self.damping_factor * overlap_matrix(plate.a, plate.b, modes, modes)
+        else:
+            damping = jnp.zeros((n, n))
+        return FluidMatrices(
+            added_mass=jnp.zeros((n, n)),
+            speed_damping=damping,
+            speed_stiffness=stiffness,
+            conservative=False,
+        )
+

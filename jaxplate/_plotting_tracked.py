@@ -1,0 +1,82 @@
+"""Figures of tracked branches: V-f and V-g lines coloured per branch."""
+
+import pathlib
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ._tracking import TrackedBranches  # noqa: E402
+
+_COLOURED = 10
+
+
+def plot_tracked(tracked: TrackedBranches, out_dir, title: str = "") -> list:
+    """Write `vf_tracked.png` and `vg_tracked.png`; return their paths.
+
+    One line per branch of `track_branches`. The `10` branches lowest in frequency
+    at the first speed get a colour and a legend entry with their mode label; a
+    branch born at a divergence (the decaying `-sigma`) takes its parent's colour,
+    dashed; all others are thin grey. Where a branch grows (`Re > GROWTH_TOL
+    omega_11`, as in `stability_map`) it is drawn thick with dots. Vertical lines
+    mark the collisions: dashed black divergence / restabilisation, red flutter.
+    """
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    v = tracked.speeds
+    unstable = tracked.unstable()
+    roots = [k for k in range(tracked.num_branches) if tracked.parent[k] < 0]
+    start = [np.nan_to_num(tracked.frequency_hz[k][np.isfinite(tracked.frequency_hz[k])][0])
+             for k in roots]
+    ranked = [roots[i] for i in np.argsort(start, kind="stable")]
+    cmap = plt.get_cmap("tab10")
+    colour = {k: cmap(i) for i, k in enumerate(ranked[:_COLOURED])}
+
+    def style(k):
+        root = k
+        while tracked.parent[root] >= 0:
+            root = tracked.parent[root]
+        if root in colour:
+            return colour[root], ("--" if root != k else "-"), 1.4
+        return "0.6", "-", 0.8
+
+    paths = []
+    for key, data, ylabel in (
+        ("vf", tracked.frequency_hz, "frequency Im(lambda)/2pi [Hz]"),
+        ("vg", tracked.growth, "growth rate Re(lambda) [1/s]"),
+    ):
+        fig, ax = plt.subplots(figsize=(7.5, 4.8), dpi=120)
+        grey_done = False
+        for k in [*ranked, *(k for k in range(tracked.num_branches) if k not in ranked)]:
+            c, ls, lw = style(k)
+            coloured = c != "0.6"
+            if coloured:
+                lab = tracked.label_text(k)
+            else:
+                lab = None if grey_done else "other branches"
+                grey_done = True
+            ax.plot(v, data[k], ls, color=c, lw=lw, label=lab, zorder=3 if coloured else 2)
+            y_u = np.where(unstable[k], data[k], np.nan)
+            if np.any(np.isfinite(y_u)):
+                # Under the thin lines, so a partner at the same frequency shows.
+                ax.plot(v, y_u, "-", color=c, lw=4, marker="o", ms=3, markevery=4,
+                        alpha=0.7, zorder=2.5)
+        for col in tracked.collisions:
+            vc = 0.5 * (col.v_from + col.v_to)
+            if col.kind in ("divergence", "restabilisation"):
+                ax.axvline(vc, color="k", ls="--", lw=0.7, zorder=1)
+            elif col.kind == "flutter":
+                ax.axvline(vc, color="tab:red", lw=0.7, zorder=1)
+        ax.set_xlabel("flow speed V [m/s]")
+        ax.set_ylabel(ylabel)
+        ax.set_title((title + "  " if title else "") + "tracked branches (thick: growing)",
+                     fontsize=10)
+        ax.legend(fontsize=7, ncol=2, loc="best")
+        fig.tight_layout()
+        path = out_dir / f"{key}_tracked.png"
+        fig.savefig(path)
+        plt.close(fig)
+        paths.append(path)
+    return paths

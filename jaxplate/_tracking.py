@@ -1,0 +1,412 @@
+"""Mode tracking against flow speed by eigenvector correlation (MAC).
+
+The eigenvalues of `eigenvalue_sweep` come out of LAPACK in no particular order, so
+the curves of a V-f / V-g diagram are not defined by the sweep. Here each
+eigenvalue is followed from speed to speed by the correlation of its mode shape,
+the modal assurance criterion of Allemang & Brown (Proc. IMAC 1982),
+
+    MAC(phi1, phi2) = |phi1^H phi2|^2 / (|phi1|^2 |phi2|^2),
+
+of the displacement part `phi` of the state eigenvector `z = (theta, theta')`.
+Sorting by frequency would swap two modes where their frequencies cross; the MAC
+does not, because uncoupled modes keep orthogonal shapes through the crossing.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+
+from ._stability import GROWTH_TOL, IMAG_TOL
+
+# Two eigenvalues closer than this (time scaled by omega_11) are one degenerate
+# eigenvalue: LAPACK then returns an arbitrary basis of its eigenspace, which is
+# rotated onto the shapes of the previous speed (or the sine modes at the start).
+_CLUSTER_TOL = 1e-8
+# Weight of the eigenvalue distance (in omega_11) against 1 - MAC in the
+# assignment cost: a tie-breaker where shapes coincide (at collisions).
+_DIST_WEIGHT = 0.1
+# Column / row biases far below any real difference of cost: they only decide the
+# ties of a birth (the growing member +sigma continues the branch) and of a death
+# (the younger branch ends).
+_BIAS = 1e-9
+
+_IMAG, _REAL, _COMPLEX = "imaginary", "real", "complex"
+_KINDS = {
+    (_IMAG, _REAL): "divergence",
+    (_REAL, _IMAG): "restabilisation",
+    (_IMAG, _COMPLEX): "flutter",
+    (_COMPLEX, _IMAG): "flutter_end",
+    (_REAL, _COMPLEX): "real_to_complex",
+    (_COMPLEX, _REAL): "complex_to_real",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Collision:
+    """Branches changing type (imaginary / real / complex) between two speeds.
+
+    `kind` is as for `jaxplate.Transition` (`"divergence"`, `"restabilisation"`,
+    `"flutter"`, `"flutter_end"`, `"real_to_complex"`, `"complex_to_real"`);
+    the collision lies in `[v_from, v_to]` (m/s), consecutive points of the
+    refined grid. `branches` are the indices of the branches involved, including
+    one born (divergence) or ended (restabilisation) in that interval.
+    """
+
+    v_from: float
+    v_to: float
+    kind: str
+    branches: tuple
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class TrackedBranches:
+    """Result of `track_branches`: eigenvalue branches on a refined speed grid.
+
+    **Fields:**
+
+    - `speeds`: the refined grid, m/s, shape `(S,)`.
+    - `eigenvalues`: complex, 1/s, shape `(B, S)`; NaN where a branch does not
+      exist (before its birth or after its end).
+    - `frequency_hz`: `Im(lambda) / 2 pi`, shape `(B, S)`; `growth`: `Re(lambda)`,
+      1/s, shape `(B, S)`.
+    - `label`: `(i, j)` per branch, shape `(B, 2)`: the sine mode that dominates
+      the branch's shape where it starts.
+    - `parent`: per branch, the branch it split from at a divergence, or -1 for a
+      branch present at the first speed.
+    - `mac`: MAC between consecutive points of each branch, `(B, S)` (NaN at the
+      branch's first point); `min_mac`: its minimum, `(B,)`.
+    - `collisions`: tuple of `Collision`, ascending in speed.
+    - `reference_frequency`: `omega_11`, rad/s (the scale of `GROWTH_TOL`).
+    - `refinements`: speeds added to the given grid by adaptive refinement.
+    """
+
+    speeds: np.ndarray
+    eigenvalues: np.ndarray
+    frequency_hz: np.ndarray
+    growth: np.ndarray
+    label: np.ndarray
+    parent: np.ndarray
+    mac: np.ndarray
+    min_mac: np.ndarray
+    collisions: tuple
+    reference_frequency: float
+    refinements: int
+
+    @property
+    def num_branches(self) -> int:
+        return int(self.eigenvalues.shape[0])
+
+    def label_text(self, k: int) -> str:
+        """`"(i,j)"`, primed for a branch born at a divergence."""
+        i, j = self.label[k]
+        return f"({i},{j})" + ("'" if self.parent[k] >= 0 else "")
+
+    def find(self, i: int, j: int) -> int:
+        """Index of the first branch (present at the first speed) labelled `(i, j)`.
+
+        **Raises:** `ValueError` if there is none.
+        """
+        for k in range(self.num_branches):
+            if self.parent[k] < 0 and tuple(self.label[k]) == (i, j):
+                return k
+        raise ValueError(
+            f"no branch labelled ({i},{j}); labels are "
+            f"{[self.label_text(k) for k in range(self.num_branches)]}."
+        )
+
+    def unstable(self) -> np.ndarray:
+        """Boolean `(B, S)`: growth above `GROWTH_TOL * omega_11` (as `stability_map`)."""
+        with np.errstate(invalid="ignore"):
+            return self.growth > GROWTH_TOL * self.reference_frequency
+
+    def to_dict(self) -> dict:
+        """Plain-Python form for JSON (NaN as None)."""
+
+        def clean(row):
+            return [None if not math.isfinite(x) else float(x) for x in row]
+
+        return {
+            "speeds": [float(v) for v in self.speeds],
+            "reference_frequency": self.reference_frequency,
+            "refinements": self.refinements,
+            "branches": [
+                {
+                    "label": [int(self.label[k, 0]), int(self.label[k, 1])],
+                    "name": self.label_text(k),
+                    "parent": int(self.parent[k]),
+                    "min_mac": float(self.min_mac[k]),
+                    "frequency_hz": clean(self.frequency_hz[k]),
+                    "growth": clean(self.growth[k]),
+                }
+                for k in range(self.num_branches)
+            ],
+            "collisions": [dataclasses.asdict(c) | {"branches": list(c.branches)}
+                           for c in self.collisions],
+        }
+
+
+def _scaled_operators(model):
+    """`M^-1 K` and `M^-1 C` split into their speed powers, scaled as in
+    `LinearModel.eigenvalues` (time by `omega_11`)."""
+    w = float(model.reference_frequency)
+    m = np.asarray(model.mass, dtype=float)
+    parts = [model.stiffness, model.speed_stiffness, model.damping, model.speed_damping]
+    k0, k2, c0, c1 = (np.linalg.solve(m, np.asarray(p, dtype=float)) for p in parts)
+    return w, k0 / w**2, k2 / w**2, c0 / w, c1 / w
+
+
+def _eigenpairs(ops, speeds):
+    """Per speed: the members (upper half-plane and real eigenvalues, scaled) and the
+    normalised displacement parts of their eigenvectors (columns)."""
+    _, k0, k2, c0, c1 = ops
+    n = k0.shape[0]
+    v = np.asarray(speeds, dtype=float)[:, None, None]
+    gamma = np.zeros((v.shape[0], 2 * n, 2 * n))
+    gamma[:, :n, n:] = np.eye(n)
+    gamma[:, n:, :n] = -(k0 + v**2 * k2)
+    gamma[:, n:, n:] = -(c0 + v * c1)
+    lam, z = np.linalg.eig(gamma)
+    out = []
+    for lam_s, z_s in zip(lam, z):
+        keep = lam_s.imag >= -IMAG_TOL
+        lam_s = lam_s[keep]
+        lam_s = np.where(np.abs(lam_s.imag) <= IMAG_TOL, lam_s.real + 0j, lam_s)
+        phi = z_s[:n, keep]
+        norm = np.linalg.norm(phi, axis=0)
+        out.append((lam_s, phi / np.where(norm > 0, norm, 1.0)))
+    return out
+
+
+def _resolve_clusters(lam, phi, ref):
+    """Replace the arbitrary basis LAPACK returns for a degenerate eigenvalue by the
+    projections of the reference shapes (columns of `ref`) that lie most in its
+    eigenspace, one per member, greedily."""
+    phi = phi.copy()
+    done = np.zeros(lam.size, dtype=bool)
+    for k in range(lam.size):
+        if done[k]:
+            continue
+        members = np.flatnonzero(np.abs(lam - lam[k]) <= _CLUSTER_TOL * max(1.0, abs(lam[k])))
+        done[members] = True
+        if members.size < 2:
+            continue
+        u, s, _ = np.linalg.svd(phi[:, members], full_matrices=False)
+        q = u[:, s > 1e-6 * s[0]]
+        available = np.ones(ref.shape[1], dtype=bool)
+        for m in members[: q.shape[1]]:
+            proj = q.conj().T @ ref
+            score = np.where(available, np.sum(np.abs(proj) ** 2, axis=0), -1.0)
+            best = int(np.argmax(score))
+            available[best] = False
+            vec = q @ proj[:, best]
+            vec = vec / np.linalg.norm(vec)
+            phi[:, m] = vec
+            # Deflate: the other members take the rest of the eigenspace.
+            q = q - np.outer(vec, vec.conj() @ q)
+            u, s, _ = np.linalg.svd(q, full_matrices=False)
+            q = u[:, s > 1e-6] if s.size else q[:, :0]
+    return phi
+
+
+def _assign(cost):
+    """Row/column pairs minimising total cost (rectangular allowed)."""
+    try:
+        from scipy.optimize import linear_sum_assignment
+    except ImportError:  # greedy fallback: cheapest remaining pair first
+        rows, cols = [], []
+        c = cost.copy()
+        for _ in range(min(c.shape)):
+            i, j = np.unravel_index(np.argmin(c), c.shape)
+            rows.append(i)
+            cols.append(j)
+            c[i, :] = np.inf
+            c[:, j] = np.inf
+        order = np.argsort(rows)
+        return np.asarray(rows)[order], np.asarray(cols)[order]
+    return linear_sum_assignment(cost)
+
+
+def _kind_of(lam) -> str:
+    if abs(lam.imag) <= IMAG_TOL:
+        return _REAL
+    return _IMAG if abs(lam.real) <= GROWTH_TOL else _COMPLEX
+
+
+def _label(phi, modes):
+    k = int(np.argmax(np.abs(phi)))
+    return (k // modes + 1, k % modes + 1)
+
+
+def track_branches(
+    model,
+    speeds,
+    *,
+    max_step: float | None = None,
+    mac_threshold: float = 0.8,
+    max_refinements: int = 6,
+) -> TrackedBranches:
+    """Follow every eigenvalue of `model` across `speeds` by its mode shape.
+
+    At each speed the first-order matrix, scaled as in `LinearModel.eigenvalues`, is
+    solved for eigenpairs; of each conjugate pair only the member with `Im >= 0` is
+    kept, and real eigenvalues are all kept (a real pair `+-sigma` is two members).
+    Members at consecutive speeds are matched by an assignment on the cost
+    `1 - MAC + 0.1 |lambda_pred - lambda| / omega_11`, with `lambda_pred` the linear
+    extrapolation of the branch. A step is halved (at most `max_refinements` times
+    from a grid interval) while some matched MAC is below `mac_threshold` or a
+    branch changes type (imaginary / real / complex), so collisions are located
+    to the grid step over `2^max_refinements`.
+
+    **Through collisions.** Where eigenvalues collide their shapes coincide, and
+    which outgoing eigenvalue continues which incoming branch has no physical
+    meaning; the rules here keep each branch continuous in its eigenvalue:
+
+    - divergence (an imaginary pair meets at 0, DESIGN.md section 3): the branch
+      continues as the growing real eigenvalue `+sigma`, and `-sigma` starts a new
+      branch whose `parent` is that branch (label primed in `label_text`);
+    - restabilisation (`+-sigma` meet at 0 and leave along the imaginary axis):
+      the older branch continues on the axis, the younger one ends;
+    - coupled-mode flutter (two imaginary pairs collide, a Krein collision): both
+      branches continue, now `+-sigma + i omega` with one shared frequency; which
+      one takes the growing member is decided by the MAC and is arbitrary.
+
+    Each such interval is reported as a `Collision`. Labels are those at the first
+    speed: after a collision a branch still carries its label at the start, even
+    where another sine mode dominates its shape.
+
+    **Arguments:**
+
+    - `model`: a `LinearModel` (any object with its matrix fields, `modes` and
+      `reference_frequency`).
+    - `speeds`: strictly increasing 1-D flow speeds, m/s (at least 2).
+    - `max_step`: if given, the grid is first subdivided to steps `<= max_step`.
+    - `mac_threshold`: refine while a matched MAC is below this (default 0.8).
+    - `max_refinements`: halvings allowed per grid interval (default 6).
+
+    **Returns:** a `TrackedBranches`.
+
+    **Raises:** `ValueError` for a bad speed grid or option.
+    """
+    speeds = np.asarray(speeds, dtype=float)
+    if speeds.ndim != 1 or speeds.size < 2:
+        raise ValueError("`speeds` must be a 1-D array of at least 2 flow speeds (m/s).")
+    if not np.all(np.isfinite(speeds)) or not np.all(np.diff(speeds) > 0):
+        raise ValueError("`speeds` must be finite and strictly increasing (m/s).")
+    if max_step is not None:
+        if not max_step > 0:
+            raise ValueError(f"`max_step` must be a positive speed step (m/s), got {max_step}.")
+        pieces = [np.linspace(v0, v1, int(np.ceil((v1 - v0) / max_step)) + 1)[:-1]
+                  for v0, v1 in zip(speeds[:-1], speeds[1:])]
+        speeds = np.concatenate(pieces + [speeds[-1:]])
+    if not 0 < mac_threshold < 1:
+        raise ValueError(f"`mac_threshold` must lie in (0, 1), got {mac_threshold}.")
+    if int(max_refinements) != max_refinements or max_refinements < 0:
+        raise ValueError(f"`max_refinements` must be an integer >= 0, got {max_refinements}.")
+    modes = int(model.modes)
+    ops = _scaled_operators(model)
+    omega = ops[0]
+
+    grid = _eigenpairs(ops, speeds)
+    lam0, phi0 = grid[0]
+    phi0 = _resolve_clusters(lam0, phi0, np.eye(phi0.shape[0]))
+    order = np.lexsort((lam0.real, lam0.imag))
+    # Per branch: list of (point index, scaled eigenvalue, mac) and the last shape.
+    hist = [[(0, lam0[j], np.nan)] for j in order]
+    shape = [phi0[:, j] for j in order]
+    label = [_label(phi0[:, j], modes) for j in order]
+    parent = [-1] * len(order)
+    alive = list(range(len(order)))
+
+    points = [speeds[0]]
+    collisions = []
+    # Pending targets as (speed, depth, cached eigenpairs), nearest last.
+    pending = [(v, 0, g) for v, g in zip(speeds[:0:-1], grid[:0:-1])]
+    depth = 0
+    while pending:
+        v_new, d_new, pairs = pending[-1]
+        if pairs is None:
+            pairs = _eigenpairs(ops, [v_new])[0]
+        v_old = points[-1]
+        lam, phi = pairs
+        ref = np.stack([shape[b] for b in alive], axis=1)
+        phi = _resolve_clusters(lam, phi, ref)
+        mac = np.abs(ref.conj().T @ phi) ** 2
+        pred = []
+        for b in alive:
+            h = hist[b]
+            if len(h) >= 2:
+                (i1, l1, _), (i2, l2, _) = h[-2], h[-1]
+                v1, v2 = points[i1], points[i2]
+                pred.append(l2 + (l2 - l1) * (v_new - v2) / (v2 - v1))
+            else:
+                pred.append(h[-1][1])
+        dist = np.abs(np.asarray(pred)[:, None] - lam[None, :])
+        cost = 1.0 - mac + _DIST_WEIGHT * dist
+        cost = cost - _BIAS * lam.real[None, :] / (1.0 + np.abs(lam[None, :]))
+        cost = cost + _BIAS * np.arange(len(alive))[:, None] / len(alive)
+        rows, cols = _assign(cost)
+        matched = mac[rows, cols]
+        changed = len(rows) != len(alive) or len(cols) != lam.size or any(
+            _kind_of(hist[alive[r]][-1][1]) != _kind_of(lam[c]) for r, c in zip(rows, cols)
+        )
+        refine = matched.size and matched.min() < mac_threshold or changed
+        if refine and max(depth, d_new) < max_refinements:
+            pending.append((0.5 * (v_old + v_new), max(depth, d_new) + 1, None))
+            continue
+        pending.pop()
+        depth = d_new
+        points.append(v_new)
+        p = len(points) - 1
+        events = {}
+        for r, c in zip(rows, cols):
+            b = alive[r]
+            before, after = _kind_of(hist[b][-1][1]), _kind_of(lam[c])
+            hist[b].append((p, lam[c], mac[r, c]))
+            shape[b] = phi[:, c]
+            if before != after:
+                events.setdefault(_KINDS[(before, after)], []).append(b)
+        ended = [alive[r] for r in set(range(len(alive))) - set(rows.tolist())]
+        born = []
+        for c in sorted(set(range(lam.size)) - set(cols.tolist())):
+            # The branch it split from: the matched one nearest in eigenvalue.
+            near = int(np.argmin(np.abs(lam[cols] - lam[c])))
+            b = len(hist)
+            hist.append([(p, lam[c], np.nan)])
+            shape.append(phi[:, c])
+            label.append(_label(phi[:, c], modes))
+            parent.append(alive[rows[near]])
+            born.append(b)
+        # A birth or an end belongs to the collision it takes part in.
+        for extra, default in ((born, "divergence"), (ended, "restabilisation")):
+            if extra:
+                kind = next(iter(events)) if len(events) == 1 else default
+                events.setdefault(kind, []).extend(extra)
+        for kind, branches in events.items():
+            collisions.append(Collision(float(v_old), float(v_new), kind, tuple(branches)))
+        alive = [b for b in alive if b not in ended] + born
+
+    points = np.asarray(points)
+    nb, ns = len(hist), points.size
+    eig = np.full((nb, ns), np.nan + 1j * np.nan)
+    macs = np.full((nb, ns), np.nan)
+    for b, h in enumerate(hist):
+        idx = [e[0] for e in h]
+        eig[b, idx] = [e[1] for e in h]
+        macs[b, idx] = [e[2] for e in h]
+    eig = eig * omega
+    with np.errstate(invalid="ignore"):
+        min_mac = np.array([np.nanmin(m) if np.any(np.isfinite(m)) else 1.0 for m in macs])
+    return TrackedBranches(
+        speeds=points,
+        eigenvalues=eig,
+        frequency_hz=eig.imag / (2 * math.pi),
+        growth=eig.real,
+        label=np.asarray(label, dtype=int).reshape(nb, 2),
+        parent=np.asarray(parent, dtype=int),
+        mac=macs,
+        min_mac=min_mac,
+        collisions=tuple(collisions),
+        reference_frequency=omega,
+        refinements=int(ns - speeds.size),
+    )
