@@ -190,6 +190,16 @@ def _borders(kind, y0, s):
     return jax.lax.stop_gradient(left), jax.lax.stop_gradient(right)
 
 
+class _Residual(eqx.Module):
+    """The residual of one kind of defining system; equal instances share compiled
+    code (a fresh closure per call would recompile every time)."""
+
+    kind: str = eqx.field(static=True)
+
+    def __call__(self, y, args):
+        return _residual(self.kind, y, args)
+
+
 @eqx.filter_jit
 def _newton_step(fn, solver, y, args, state):
     f = lambda yy, aa: (fn(yy, aa), None)  # noqa: E731
@@ -271,9 +281,7 @@ def solve_critical_point(
     y0 = jnp.stack([one]) if kind == "divergence" else jnp.stack([p0 * one, one])
     b, c = _borders(kind, y0, frozen)
 
-    def fn(y, args):
-        return _residual(kind, y, args)
-
+    fn = _Residual(kind)
     solver = optx.Newton(rtol=rtol, atol=atol)
     frozen_args = (frozen, b, c)
     if is_concrete(frozen):

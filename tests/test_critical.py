@@ -1,0 +1,152 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxplate as jp
+from jaxplate._critical import critical_points, solve_critical_point
+from jaxplate._sensitivity import (
+    critical_speed_function,
+    elasticities,
+    finite_difference,
+    parameters_of,
+)
+
+PLATE = jp.Plate()
+WATER = jp.PotentialFlow(modes=6)
+NS = 2
+
+
+@pytest.fixture(scope="module")
+def model():
+    return jp.linear_model(PLATE, WATER, NS)
+
+
+@pytest.fixture(scope="module")
+def points(model):
+    smap = jp.stability_map(model, 800.0, num=161)
+    return smap, critical_points(model, stability=smap)
+
+
+def _orders(history):
+    r = np.asarray(history)
+    r = r[(r > 1e-13) & (r < 1e-1)]
+    return np.log(r[2:] / r[1:-1]) / np.log(r[1:-1] / r[:-2])
+
+
+def test_newton_converges_quadratically(points):
+    _, cps = points
+    kinds = set()
+    for _, p in cps:
+        kinds.add(p.kind)
+        assert bool(p.converged), p.status
+        assert float(p.transversality) > 1e-6
+    assert kinds == {"divergence", "coupled_mode_flutter"}
+    # From the sweep's (already accurate) guesses Newton takes one or two steps:
+    # measure the order from coarse guesses instead.
+    model = jp.linear_model(PLATE, WATER, NS)
+    vd = float(model.divergence_speeds()[0])
+    div = solve_critical_point(model, "divergence", 0.9 * vd)
+    t = [p for _, p in cps if p.kind == "coupled_mode_flutter"][0]
+    fl = solve_critical_point(model, "coupled_mode_flutter", 0.97 * float(t.speed),
+                              0.9 * float(t.frequency))
+    for p in (div, fl):
+        assert bool(p.converged)
+        orders = _orders(p.residual_history)
+        assert orders.size >= 1 and orders.max() > 1.8, p.residual_history
+        assert p.residual_history[-1] < 1e-12
+    np.testing.assert_allclose(float(div.speed), vd, rtol=1e-13)
+    np.testing.assert_allclose(float(fl.speed), float(t.speed), rtol=1e-11)
+
+
+def test_newton_agrees_with_the_sweep_and_is_a_collision(model, points):
+    smap, cps = points
+    for t, p in cps:
+        assert abs(float(p.speed) - t.speed) / t.speed < 1e-9
+    t, fl = [(t, p) for t, p in cps if p.kind == "coupled_mode_flutter"][0]
+    vf, wf = float(fl.speed), float(fl.frequency)
+    np.testing.assert_allclose(wf, t.frequency, rtol=1e-3)
+    # The two eigenvalues merge at V_f: a double eigenvalue i w_f, split ~sqrt(eps).
+    eigs = np.asarray(model.eigenvalues(vf))
+    near = np.sort(np.abs(eigs[eigs.imag > 0].imag - wf))
+    assert near[1] < 1e-5 * wf
+    # Hermitian fold: H(w_f, V_f) phi = 0 and phi^H dH/dw phi = 0.
+    m, g, k = (np.asarray(x) for x in (model.mass, model.speed_damping, model.stiffness_at(vf)))
+    H = -wf**2 * m + 1j * wf * vf * g + k
+    dH = -2 * wf * m + 1j * vf * g
+    phi = np.asarray(fl.mode_shape)
+    assert np.linalg.norm(H @ phi) < 1e-9 * np.linalg.norm(H)
+    assert abs(phi.conj() @ dH @ phi) < 1e-9 * np.linalg.norm(dH)
+    np.testing.assert_allclose(H, H.conj().T, atol=1e-12 * np.abs(H).max())
+
+
+def test_structural_damping_gives_no_hopf_and_keeps_divergence(model):
+    damped = jp.linear_model(PLATE, WATER, NS, damping_ratios=0.02)
+    cps = critical_points(damped, 800.0, num=161)
+    kinds = [t.kind for t, _ in cps]
+    assert "hopf" not in kinds and "flutter" not in kinds
+    assert kinds[0] == "divergence"
+    np.testing.assert_allclose(float(cps[0][1].speed), float(model.divergence_speeds()[0]),
+                               rtol=1e-12)
+
+
+def test_failure_is_reported_not_hidden():
+    vacuum = jp.linear_model(PLATE, None, NS)
+    p = solve_critical_point(vacuum, "divergence", 300.0, max_steps=10)
+    assert not bool(p.converged)
+    assert "did not converge" in p.status
+    with pytest.raises(ValueError, match="conservative"):
+        piston_like = jp.LinearModel(vacuum.mass, vacuum.damping, vacuum.stiffness,
+                                     vacuum.speed_damping, vacuum.speed_stiffness, PLATE,
+                                     None, NS, False)
+        solve_critical_point(piston_like, "coupled_mode_flutter", 300.0, 100.0)
+    with pytest.raises(ValueError, match="frequency_guess"):
+        solve_critical_point(vacuum, "hopf", 300.0, -1.0)
+    with pytest.raises(ValueError, match="kind"):
+        solve_critical_point(vacuum, "chaos", 300.0)
+
+
+@pytest.fixture(scope="module")
+def flutter_point(points):
+    return [p for _, p in points[1] if p.kind == "coupled_mode_flutter"][0]
+
+
+def test_flutter_speed_sensitivities_against_finite_differences(flutter_point):
+    params = parameters_of(PLATE, WATER)
+    el = elasticities(flutter_point, params, WATER, NS)
+    f = critical_speed_function(flutter_point, WATER, NS)
+    for name in params:
+        fd = finite_difference(f, params, name, rel_step=1e-6)
+        ad = el[name]["derivative"]
+        assert abs(ad - fd) <= 1e-6 * abs(fd), (name, ad, fd)
+    # Exact consequences of dimensional analysis, V = sqrt(D/(rho_w a^3)) F(mu, b/a)
+    # with mu = rho_w a / (rho_p h):
+    e = {k: v["elasticity"] for k, v in el.items()}
+    nu = float(PLATE.nu)
+    assert abs(e["E"] - 0.5) < 1e-10
+    assert abs(e["nu"] - nu**2 / (1 - nu**2)) < 1e-10
+    assert abs(e["h"] - (1.5 + e["rho"])) < 1e-10
+    assert abs(e["rho_fluid"] - (-0.5 - e["rho"])) < 1e-10
+    assert abs(e["a"] + e["b"] + e["h"]) < 1e-10
+
+
+def test_divergence_sensitivity_to_damping_and_inplane_loads(model):
+    point = solve_critical_point(model, "divergence", float(model.divergence_speeds()[0]))
+    params = parameters_of(PLATE, WATER, damping_ratio=0.01, inplane_loads=(1e5, -2e4))
+    el = elasticities(point, params, WATER, NS)
+    f = critical_speed_function(point, WATER, NS)
+    assert el["damping_ratio"]["derivative"] == 0.0  # damping does not enter divergence
+    for name in ("Nx", "Ny", "h"):
+        fd = finite_difference(f, params, name, rel_step=1e-6)
+        assert abs(el[name]["derivative"] - fd) <= 1e-6 * abs(fd), name
+    # Tension stiffens: divergence later.
+    assert el["Nx"]["derivative"] > 0 and el["Ny"]["derivative"] > 0
+
+
+def test_vmap_over_a_parameter_grid(flutter_point):
+    f = critical_speed_function(flutter_point, WATER, NS)
+    base = parameters_of(PLATE, WATER)
+    hs = jnp.array([0.019, 0.02, 0.021])
+    grid = jax.vmap(lambda h: f({**base, "h": h}))(hs)
+    single = [float(f({**base, "h": jnp.asarray(h)})) for h in hs]
+    np.testing.assert_allclose(np.asarray(grid), single, rtol=1e-12)
