@@ -6,6 +6,7 @@ from ._equilibria import EquilibriumBranch as EquilibriumBranch
 from ._equilibria import equilibrium_branch as equilibrium_branch
 from ._fluid.base import AbstractFluid as AbstractFluid
 from ._fluid.base import FluidMatrices as FluidMatrices
+from ._fluid.piston import PistonTheory as PistonTheory
 from ._fluid.potential import PotentialFlow as PotentialFlow
 from ._kernels import hypersingular_matrix as hypersingular_matrix
 from ._linear import LinearModel as LinearModel
@@ -14,6 +15,9 @@ from ._plate import Plate as Plate
 from ._rom import ReducedModel as ReducedModel
 from ._rom import reduced_model as reduced_model
 from ._scene import Scene as Scene
+from ._sensitivity import critical_speed_function as critical_speed_function
+from ._sensitivity import elasticities as elasticities
+from ._sensitivity import parameters_of as parameters_of
 from ._simulate import Simulation as Simulation
 from ._simulate import simulate as simulate
 from ._stability import StabilityInterval as StabilityInterval

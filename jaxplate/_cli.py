@@ -156,6 +156,81 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
+def _cmd_flutter(args) -> int:
+    import math
+
+    import numpy as np
+
+    from ._critical import critical_points
+    from ._linear import linear_model
+    from ._plate import Plate
+    from ._sensitivity import elasticities, parameters_of
+
+    plate = Plate(**{k: getattr(args, k) for k in ("a", "b", "h", "E", "nu", "rho")})
+    if args.fluid == "piston":
+        from ._fluid.piston import PistonTheory
+
+        fluid = PistonTheory(mach=args.mach, rho=args.air_density,
+                             aerodynamic_damping=not args.no_aero_damping)
+        v_max = args.v_max
+        if v_max is None:
+            v_max = float(fluid.speed_for_lambda(plate, args.lambda_max))
+    else:
+        from ._fluid.potential import PotentialFlow
+
+        fluid = PotentialFlow(rho=args.fluid_density, modes=args.fluid_modes,
+                              sound_speed=args.sound_speed)
+        v_max = args.v_max
+    loads = None if args.nx == 0 and args.ny == 0 else (args.nx, args.ny)
+    zeta = args.damping_ratio if args.damping_ratio > 0 else None
+    model = linear_model(plate, fluid, args.modes, damping_ratios=zeta, inplane_loads=loads)
+    cps = critical_points(model, v_max, v_min=args.v_min, num=args.samples)
+    rows = []
+    for t, p in cps:
+        row = {"transition": t.kind, "sweep_speed": t.speed,
+               "before": list(t.before), "after": list(t.after)}
+        if p is not None:
+            v = float(p.speed)
+            row.update(kind=p.kind, speed=v, lambda_=float(model.dynamic_pressure_parameter(v)),
+                       frequency_hz=float(p.frequency) / (2 * math.pi),
+                       newton_steps=int(p.num_steps), converged=bool(p.converged),
+                       residual_history=np.asarray(p.residual_history).tolist(),
+                       status=p.status)
+        rows.append(row)
+    table = {}
+    if not args.no_sensitivities:
+        params = parameters_of(plate, fluid, damping_ratio=zeta, inplane_loads=loads)
+        firsts = {}
+        for t, p in cps:
+            if p is not None and bool(p.converged) and p.kind not in firsts:
+                if t.kind in ("divergence", "flutter", "hopf"):
+                    firsts[p.kind] = p
+        for kind, p in firsts.items():
+            table[kind] = elasticities(p, params, fluid, args.modes, rayleigh=None)
+    out = {"fluid": args.fluid, "critical_points": [
+        {("lambda" if k == "lambda_" else k): v for k, v in r.items()} for r in rows
+    ], "sensitivities": table, "speed_range": [args.v_min, v_max]}
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"critical points on [{args.v_min:g}, {v_max:.6g}] m/s ({args.fluid}):")
+    for r in rows:
+        if "kind" not in r:
+            print(f"  {r['transition']:>16s} at {r['sweep_speed']:.8g} m/s (sweep only)")
+            continue
+        label = r["transition"] if r["transition"] != r["kind"] else ""
+        label = f"{r['kind']} ({label})" if label else r["kind"]
+        print(f"  {label:>36s}: V = {r['speed']:.10g} m/s, lambda = {r['lambda_']:.6g}, "
+              f"f = {r['frequency_hz']:.4f} Hz, {r['newton_steps']} Newton steps"
+              + ("" if r["converged"] else "  NOT CONVERGED: " + r["status"]))
+    for kind, el in table.items():
+        print(f"elasticities (dV/dp * p/V) of the first {kind} speed:")
+        for name, e in el.items():
+            val = "n/a (p = 0)" if e["elasticity"] is None else f"{e['elasticity']:+.5f}"
+            print(f"  {name:>14s} = {e['value']:<12.6g} {val}")
+    return 0
+
+
 def _cmd_run(args) -> int:
     from ._run import run_scene
     from ._scene import DEFAULT_SCENE, Scene
@@ -205,6 +280,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="DIR", default=None,
                    help="write time_history.png and phase.png to DIR")
     p.set_defaults(func=_cmd_simulate)
+    p = sub.add_parser("flutter", help="critical points by Newton, with sensitivities")
+    _add_physics(p)
+    g = p.add_argument_group("fluid model and loads")
+    g.add_argument("--fluid", choices=("water", "piston"), default="water",
+                   help="two-sided potential flow (water) or supersonic piston theory")
+    g.add_argument("--mach", type=float, default=2.0, help="Mach number (piston)")
+    g.add_argument("--air-density", type=float, default=1.225, help="kg/m^3 (piston)")
+    g.add_argument("--no-aero-damping", action="store_true",
+                   help="drop piston theory's aerodynamic damping (coalescence flutter)")
+    g.add_argument("--lambda-max", type=float, default=1500.0,
+                   help="top of the range in lambda when --v-max is not given (piston)")
+    g.add_argument("--damping-ratio", type=float, default=0.0,
+                   help="modal structural damping ratio of the dry modes")
+    g.add_argument("--nx", type=float, default=0.0, help="in-plane force Nx, N/m (tension +)")
+    g.add_argument("--ny", type=float, default=0.0, help="in-plane force Ny, N/m (tension +)")
+    p.add_argument("--no-sensitivities", action="store_true", help="skip the elasticities")
+    p.add_argument("--json", action="store_true", help="print results as JSON")
+    p.set_defaults(func=_cmd_flutter)
     p = sub.add_parser("run", help="run a scene (default: the seed plate in water)")
     p.add_argument("scene", nargs="?", default=None, help="scene JSON file")
     p.add_argument("--out", default=None, help="results folder (default results/NAME)")
