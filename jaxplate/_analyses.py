@@ -98,3 +98,33 @@ def equilibria(ws: Workspace, v_max: float | None = None, num: int = 40) -> tupl
         "units": {"speeds": "m/s", "max_deflection": "m", "theta": "m (modal amplitudes)"},
     }
     return results, branches
+
+
+def critical(ws: Workspace, smap: StabilityMap) -> dict:
+    """Newton-refined critical points of the map and elasticities of the first
+    divergence and first oscillatory onset (implicit differentiation)."""
+    from ._critical import critical_points
+    from ._sensitivity import elasticities, parameters_of
+
+    model = ws.linear_model
+    cps = critical_points(model, stability=smap)
+    zeta = ws.scene.damping_ratio or None
+    params = parameters_of(ws.plate, ws.fluid, damping_ratio=zeta)
+    points, table = [], {}
+    for t, p in cps:
+        if p is None:
+            continue
+        v = float(p.speed)
+        points.append({
+            "transition": t.kind, "kind": p.kind, "speed": v,
+            "lambda": float(model.dynamic_pressure_parameter(v)),
+            "frequency_hz": float(p.frequency) / TWO_PI, "newton_steps": int(p.num_steps),
+            "converged": bool(p.converged), "sweep_speed": t.speed,
+            "residual_history": np.asarray(p.residual_history).tolist(),
+        })
+        first = t.kind in ("divergence", "flutter", "hopf") and p.kind not in table
+        if first and bool(p.converged):
+            table[p.kind] = elasticities(p, params, ws.fluid, ws.scene.modes)
+    return {"points": points, "elasticities": table,
+            "note": "elasticity = (dV/dp) (p/V), by implicit differentiation of the "
+                    "defining system"}

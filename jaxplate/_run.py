@@ -5,7 +5,7 @@ import pathlib
 
 import numpy as np
 
-from ._analyses import equilibria, linear_stability
+from ._analyses import critical, equilibria, linear_stability
 from ._plotting import plot_equilibria, plot_vf_vg
 from ._scene import Scene, Workspace
 
@@ -45,6 +45,22 @@ def linear_summary(results: dict) -> str:
     return "\n".join(lines)
 
 
+def critical_summary(res: dict) -> str:
+    lines = ["critical points (Newton on the defining systems):"]
+    for p in res["points"]:
+        ok = "" if p["converged"] else "  NOT CONVERGED"
+        lines.append(
+            f"  {p['transition']:>15s} ({p['kind']}): {p['speed']:.10g} m/s, "
+            f"{p['frequency_hz']:.3f} Hz, {p['newton_steps']} Newton steps{ok}"
+        )
+    for kind, table in res["elasticities"].items():
+        items = ", ".join(
+            f"{k} {v['elasticity']:+.3f}" for k, v in table.items() if v["elasticity"] is not None
+        )
+        lines.append(f"  elasticities of the first {kind} speed: {items}")
+    return "\n".join(lines)
+
+
 def equilibria_summary(res: dict) -> str:
     if res["divergence_speed"] is None:
         return "buckled states: none (no divergence)"
@@ -80,10 +96,22 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True) -> dict:
         res, smap = linear_stability(ws, v_min=v_min, v_max=v_max, num=scene.samples)
         out["linear"] = res
         summary.append(linear_summary(res))
+        if "critical" in scene.analyses:
+            out["critical"] = critical(ws, smap)
+            summary.append(critical_summary(out["critical"]))
         if figures and out_dir is not None:
+            from ._plotting_tracked import plot_tracked
+            from ._tracking import track_branches
+
             files += plot_vf_vg(
                 smap, float(ws.linear_model.reference_frequency), out_dir, scene.name
             )
+            tracked = track_branches(ws.linear_model, smap.speeds)
+            files += plot_tracked(tracked, out_dir, scene.name)
+            tracked_path = pathlib.Path(out_dir) / "tracked_branches.json"
+            tracked_path.parent.mkdir(parents=True, exist_ok=True)
+            tracked_path.write_text(json.dumps(tracked.to_dict()))
+            files.append(tracked_path)
     if "equilibria" in scene.analyses:
         res, branches = equilibria(ws, v_max=v_max)
         out["equilibria"] = res

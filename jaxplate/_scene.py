@@ -21,7 +21,7 @@ from ._vonkarman import VonKarmanTerms, vonkarman_terms
 
 PLATE_KEYS = ("a", "b", "h", "E", "nu", "rho")
 NONLINEAR_KEYS = ("edges", "curvature", "method")
-KNOWN_ANALYSES = ("linear", "equilibria")
+KNOWN_ANALYSES = ("linear", "critical", "equilibria")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,7 +42,10 @@ class Scene:
     - `speed_range`: `[v_min, v_max]` in m/s; `v_max` None picks twice the first
       divergence speed.
     - `samples`: speeds in the eigenvalue sweep.
-    - `analyses`: names of the analyses to run, from `KNOWN_ANALYSES`.
+    - `analyses`: names of the analyses to run, from `KNOWN_ANALYSES`:
+      `"linear"` (frequencies, stability map), `"critical"` (Newton-refined
+      critical points and their elasticities; needs `"linear"`), `"equilibria"`
+      (buckled states; builds the von Karman terms).
     """
 
     name: str = "seed-water"
@@ -53,7 +56,7 @@ class Scene:
     damping_ratio: float = 0.0
     speed_range: tuple = (0.0, None)
     samples: int = 201
-    analyses: tuple = ("linear", "equilibria")
+    analyses: tuple = ("linear", "critical", "equilibria")
 
     def __post_init__(self):
         unknown = set(self.plate) - set(PLATE_KEYS)
@@ -83,6 +86,11 @@ class Scene:
         if bad:
             raise ValueError(
                 f"scene `analyses` has unknown names {bad}; choose from {list(KNOWN_ANALYSES)}."
+            )
+        if "critical" in self.analyses and "linear" not in self.analyses:
+            raise ValueError(
+                "scene `analyses`: \"critical\" refines the stability map's transitions; "
+                "add \"linear\" too."
             )
         # Build the physical objects once to validate their values.
         self.build_plate()

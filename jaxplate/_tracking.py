@@ -271,7 +271,11 @@ def track_branches(
       branches continue, now `+-sigma + i omega` with one shared frequency; which
       one takes the growing member is decided by the MAC and is arbitrary.
 
-    Each such interval is reported as a `Collision`. Labels are those at the first
+    Each such interval is reported as a `Collision`. Types are told apart by the
+    thresholds of `stability_map`, so in a damped model, where every member is
+    complex, a collision shows only where a pair reaches the real axis; growth
+    crossing zero (divergence proper, Hopf) is no collision: take those speeds
+    from `stability_map`. Labels are those at the first
     speed: after a collision a branch still carries its label at the start, even
     where another sine mode dominates its shape.
 

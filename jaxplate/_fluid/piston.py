@@ -95,9 +95,7 @@ class PistonTheory(AbstractFluid):
         check_positive("rho", self.rho, "kg/m^3")
         for name in ("aerodynamic_damping", "one_sided"):
             if not isinstance(getattr(self, name), bool):
-                raise ValueError(
-                    f"`{name}` must be True or False, got {getattr(self, name)!r}."
-                )
+                raise ValueError(f"`{name}` must be True or False, got {getattr(self, name)!r}.")
 
     @property
     def density(self) -> Float[Array, ""]:
@@ -155,4 +153,3 @@ class PistonTheory(AbstractFluid):
             speed_stiffness=stiffness,
             conservative=False,
         )
-

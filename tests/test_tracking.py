@@ -1,0 +1,193 @@
+import json
+import math
+import sys
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+import jaxplate as jp
+from jaxplate._linear import LinearModel
+from jaxplate._plotting_tracked import plot_tracked
+from jaxplate._tracking import track_branches
+
+SEED_GRID = np.linspace(0.0, 800.0, 401)
+
+
+@pytest.fixture(scope="module")
+def seed_model():
+    return jp.linear_model(jp.Plate(), jp.PotentialFlow(modes=8), 3)
+
+
+@pytest.fixture(scope="module")
+def seed_tracked(seed_model):
+    return track_branches(seed_model, SEED_GRID)
+
+
+def _dry_hz(i, j, a, b, h=0.02, E=2e11, nu=0.3, rho=7800.0):
+    # omega_ij = pi^2 (i^2/a^2 + j^2/b^2) sqrt(D / (rho h)), Leissa, NASA SP-160 eq. 4.25.
+    d = E * h**3 / (12 * (1 - nu**2))
+    return math.pi**2 * (i**2 / a**2 + j**2 / b**2) * math.sqrt(d / (rho * h)) / (2 * math.pi)
+
+
+def test_vacuum_branches_are_flat_at_the_dry_frequencies():
+    a, b = 0.6, 0.4
+    model = jp.linear_model(jp.Plate(a=a, b=b), None, 3)
+    tb = track_branches(model, np.linspace(0.0, 300.0, 7))
+    assert tb.num_branches == 9 and tb.collisions == ()
+    labels = {tuple(int(x) for x in lab) for lab in tb.label}
+    assert labels == {(i, j) for i in (1, 2, 3) for j in (1, 2, 3)}
+    for k in range(tb.num_branches):
+        i, j = tb.label[k]
+        np.testing.assert_allclose(tb.frequency_hz[k], _dry_hz(i, j, a, b), rtol=1e-10)
+        np.testing.assert_allclose(tb.growth[k], 0.0, atol=1e-9)
+        assert tb.min_mac[k] > 1 - 1e-12
+
+
+def test_branches_partition_the_spectrum(seed_model, seed_tracked):
+    tb = seed_tracked
+    eigs = jp.eigenvalue_sweep(seed_model, tb.speeds)
+    w = tb.reference_frequency
+    for s in range(0, tb.speeds.size, 7):
+        spectrum = eigs[s][eigs[s].imag >= -1e-7 * w]
+        mine = tb.eigenvalues[:, s][np.isfinite(tb.eigenvalues[:, s])]
+        assert mine.size == spectrum.size
+        # Each spectrum member is taken by exactly one branch.
+        dist = np.abs(spectrum[:, None] - mine[None, :])
+        assert np.all(np.sort(dist.min(axis=1)) < 1e-7 * w)
+        assert sorted(dist.argmin(axis=1).tolist()) == list(range(mine.size))
+
+
+def test_seed_11_branch_falls_to_zero_at_divergence(seed_model, seed_tracked):
+    tb = seed_tracked
+    vd = float(seed_model.divergence_speeds()[0])
+    k = tb.find(1, 1)
+    v, f = tb.speeds, tb.frequency_hz[k]
+    below = v < vd
+    assert np.all(np.diff(f[below]) < 0)
+    assert f[below][-1] < 0.01 * f[0]
+    step = SEED_GRID[1] - SEED_GRID[0]
+    just_above = (v > vd) & (v < vd + 20 * step)
+    assert np.all(f[just_above] == 0) and np.all(tb.growth[k][just_above] > 0)
+    div = [c for c in tb.collisions if c.kind == "divergence"]
+    assert div[0].v_from <= vd <= div[0].v_to and div[0].v_to - div[0].v_from <= step
+    assert k in div[0].branches
+    # The decaying partner -sigma is a new branch split from (1,1).
+    (child,) = [b for b in div[0].branches if b != k]
+    assert tb.parent[child] == k
+    np.testing.assert_allclose(tb.growth[child][just_above], -tb.growth[k][just_above])
+
+
+def test_seed_branches_are_continuous_away_from_collisions(seed_tracked):
+    tb = seed_tracked
+    v = tb.speeds
+    dv = np.diff(v)
+    centres = [0.5 * (c.v_from + c.v_to) for c in tb.collisions]
+    away = np.ones(dv.size, dtype=bool)
+    for vc in centres:
+        away &= (np.abs(v[:-1] - vc) > 5.0) & (np.abs(v[1:] - vc) > 5.0)
+    # Away from collisions no branch slope exceeds ~5 Hz per m/s (measured);
+    # swapping two branches at a 2 m/s step would jump by their gap.
+    slope_bound = 10.0
+    for k in range(tb.num_branches):
+        df = np.abs(np.diff(tb.frequency_hz[k]))
+        ok = np.isfinite(df) & away
+        assert np.all(df[ok] <= slope_bound * dv[ok]), tb.label_text(k)
+        assert np.nanmin(tb.mac[k][1:][ok]) > 0.9
+
+
+def test_seed_flutter_branches_share_frequency(seed_model, seed_tracked):
+    tb = seed_tracked
+    smap = jp.stability_map(seed_model, 800.0, num=161)
+    vf = smap.flutter_speed
+    (col,) = [c for c in tb.collisions if c.kind == "flutter"]
+    assert col.v_from <= vf <= col.v_to
+    assert len(col.branches) == 2
+    b1, b2 = col.branches
+    # Flow along x couples modes of opposite x-parity: (1,1) with (2,1).
+    assert {tuple(tb.label[b1]), tuple(tb.label[b2])} == {(1, 1), (2, 1)}
+    after = np.flatnonzero(tb.speeds >= col.v_to)[:40]
+    before = np.flatnonzero(tb.speeds <= col.v_from)[-40:]
+    f1, f2 = tb.frequency_hz[b1], tb.frequency_hz[b2]
+    np.testing.assert_allclose(f1[after], f2[after], rtol=1e-9)
+    np.testing.assert_allclose(tb.growth[b1][after], -tb.growth[b2][after], rtol=1e-7)
+    assert np.all(np.abs(f1[before] - f2[before]) > 0)
+    # The gap closes at the onset, at the frequency stability_map reports.
+    flutter = [t for t in smap.transitions if t.kind == "flutter"][0]
+    np.testing.assert_allclose(f1[after[0]], flutter.frequency / (2 * math.pi), rtol=1e-3)
+    assert abs(f1[before[-1]] - f2[before[-1]]) < 0.05 * abs(f1[before[0]] - f2[before[0]])
+
+
+def _crossing_model():
+    """Four uncoupled oscillators; (1,1) stiffens with V and (1,2) softens.
+
+    `omega^2 / w^2 = 1 + k V^2, 4 - k V^2, 9, 16` with `k = 6e-4 (m/s)^-2`: (1,1)
+    and (1,2) cross exactly at `V = 50` m/s and have swapped values at
+    `V = 50 sqrt(2)`.
+    """
+    plate = jp.Plate()
+    w2 = float(plate.dry_frequencies(1)[0]) ** 2
+    # Written in rotated coordinates, so the shapes are not unit vectors and LAPACK
+    # returns an arbitrary basis of the double eigenvalue at V = 50.
+    skew = np.array([[0, 1, -2, 1], [-1, 0, 1, 2], [2, -1, 0, -1], [-1, -2, 1, 0.0]])
+    q = scipy.linalg.expm(0.15 * skew)
+    eye = np.eye(4)
+    zero = np.zeros((4, 4))
+    ks = w2 * q @ np.diag([1.0, 4.0, 9.0, 16.0]) @ q.T
+    kv = w2 * q @ np.diag([6e-4, -6e-4, 0.0, 0.0]) @ q.T
+    return LinearModel(eye, zero, ks, zero, kv, plate, None, 2, True), w2
+
+
+@pytest.mark.parametrize("greedy", [False, True])
+@pytest.mark.parametrize("coarse", [False, True])
+def test_crossing_is_followed_by_shape_not_by_frequency(coarse, greedy, monkeypatch):
+    if greedy:  # the fallback without scipy
+        monkeypatch.setitem(sys.modules, "scipy.optimize", None)
+    model, w2 = _crossing_model()
+    if coarse:
+        # One unrefined step to where (1,1) and (1,2) have traded values: matching
+        # by eigenvalue alone would swap them; only the shapes tell them apart.
+        speeds = np.array([0.0, 50 * math.sqrt(2), 80.0])
+        tb = track_branches(model, speeds, max_refinements=0)
+    else:
+        speeds = np.linspace(0.0, 80.0, 17)
+        assert 50.0 in speeds  # the exact double eigenvalue
+        tb = track_branches(model, speeds)
+    assert tb.speeds.size == speeds.size and tb.collisions == ()
+    v = tb.speeds
+    exact = {
+        (1, 1): np.sqrt(w2 * (1 + 6e-4 * v**2)) / (2 * math.pi),
+        (1, 2): np.sqrt(w2 * (4 - 6e-4 * v**2)) / (2 * math.pi),
+        (2, 1): np.full(v.size, math.sqrt(9 * w2) / (2 * math.pi)),
+        (2, 2): np.full(v.size, math.sqrt(16 * w2) / (2 * math.pi)),
+    }
+    for (i, j), f in exact.items():
+        np.testing.assert_allclose(tb.frequency_hz[tb.find(i, j)], f, rtol=1e-10)
+    assert np.all(tb.min_mac > 1 - 1e-10)
+    # A frequency sort follows the lowest curve instead, which leaves (1,1) at the
+    # crossing.
+    eigs = jp.eigenvalue_sweep(model, v)
+    lowest = np.sort(np.abs(eigs.imag), axis=1)[:, 0] / (2 * math.pi)
+    assert np.max(np.abs(lowest - exact[(1, 1)]) / exact[(1, 1)]) > 0.3
+
+
+def test_to_dict_and_figures(seed_tracked, tmp_path):
+    d = json.loads(json.dumps(seed_tracked.to_dict()))
+    assert len(d["branches"]) == seed_tracked.num_branches
+    assert d["branches"][0]["name"] == "(1,1)"
+    assert [c["kind"] for c in d["collisions"]] == ["divergence", "restabilisation", "flutter"]
+    paths = plot_tracked(seed_tracked, tmp_path, title="seed")
+    assert [p.name for p in paths] == ["vf_tracked.png", "vg_tracked.png"]
+    assert all(p.stat().st_size > 10_000 for p in paths)
+
+
+def test_bad_grid_raises(seed_model):
+    with pytest.raises(ValueError, match="strictly increasing"):
+        track_branches(seed_model, [0.0, 10.0, 5.0])
+    with pytest.raises(ValueError, match="max_step"):
+        track_branches(seed_model, [0.0, 10.0], max_step=0.0)
+
+
+def test_max_step_subdivides(seed_model):
+    tb = track_branches(seed_model, [0.0, 100.0], max_step=10.0)
+    np.testing.assert_allclose(tb.speeds, np.linspace(0.0, 100.0, 11))
