@@ -75,11 +75,15 @@ class LinearModel(eqx.Module):
         """`Ks + V^2 Kv`."""
         return self.stiffness + speed**2 * self.speed_stiffness
 
-    def first_order_matrix(self, speed) -> Float[Array, "2n 2n"]:
-        """`Gamma = [[0, I], [-M^-1 K(V), -M^-1 C(V)]]` for `z = (theta, theta')`, 1/s."""
+    def first_order_matrix(self, speed, time_scale=1.0) -> Float[Array, "2n 2n"]:
+        """`Gamma = [[0, I], [-M^-1 K(V), -M^-1 C(V)]]` for `z = (theta, theta')`, 1/s.
+
+        With `time_scale = w`: the same in time `w t` and state `(theta, theta'/w)`,
+        i.e. `Gamma / w` up to the state scaling (better balanced for eigen-solves).
+        """
         n = self.size
-        minv_k = jnp.linalg.solve(self.mass, self.stiffness_at(speed))
-        minv_c = jnp.linalg.solve(self.mass, self.damping_at(speed))
+        minv_k = jnp.linalg.solve(self.mass, self.stiffness_at(speed)) / time_scale**2
+        minv_c = jnp.linalg.solve(self.mass, self.damping_at(speed)) / time_scale
         top = jnp.concatenate([jnp.zeros((n, n)), jnp.eye(n)], axis=1)
         bottom = jnp.concatenate([-minv_k, -minv_c], axis=1)
         return jnp.concatenate([top, bottom], axis=0)
@@ -92,12 +96,7 @@ class LinearModel(eqx.Module):
         speeds have their own differentiable routes.
         """
         w = self.reference_frequency
-        n = self.size
-        minv_k = jnp.linalg.solve(self.mass, self.stiffness_at(speed)) / w**2
-        minv_c = jnp.linalg.solve(self.mass, self.damping_at(speed)) / w
-        top = jnp.concatenate([jnp.zeros((n, n)), jnp.eye(n)], axis=1)
-        bottom = jnp.concatenate([-minv_k, -minv_c], axis=1)
-        gamma = jax.lax.stop_gradient(jnp.concatenate([top, bottom], axis=0))
+        gamma = jax.lax.stop_gradient(self.first_order_matrix(speed, w))
         return w * jnp.linalg.eigvals(gamma)
 
     def natural_frequencies(self) -> Float[Array, " n"]:
