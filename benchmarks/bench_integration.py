@@ -8,6 +8,8 @@ in the same run: SciPy DOP853 and RK45. The reference solution is DOP853 at
 rtol = 1e-12, checked against diffrax Tsit5 at rtol = 1e-12.
 
 Error: max over 201 saved times of |theta - theta_ref| / max |theta_ref|.
+diffrax runs Tsit5 and Dopri8 on `ReducedModel.frozen_vector_field` (Gamma formed
+once per speed, the cubic tensor in symmetric-reduced form with M^-1 folded in).
 Times: diffrax warm (compiled once per tolerance, compile reported separately),
 minimum of 3 repeats; SciPy single run (they take seconds).
 Also: throughput of jax.vmap over 64 flow speeds against a Python loop.
@@ -23,6 +25,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+import diffrax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
@@ -96,24 +99,32 @@ def main():
     print(f"  reference vs diffrax rtol 1e-12: {ref_check:.2e}")
 
     rows = []
-    for rtol in (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10):
-        t0 = time.perf_counter()
-        sim = jp.simulate(rom, V, theta0, np.zeros(n), duration, num_saves=SAVES, rtol=rtol,
-                          atol=rtol * 1e-2, max_steps=10_000_000)
-        sim.theta.block_until_ready()
-        first = time.perf_counter() - t0
-        times = []
-        for _ in range(3):
+    for name, solver, tols in (
+        ("diffrax Tsit5", diffrax.Tsit5(), (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)),
+        ("diffrax Dopri8", diffrax.Dopri8(), (1e-6, 1e-8, 1e-10, 1e-11)),
+    ):
+        for rtol in tols:
+            def run():
+                sim = jp.simulate(rom, V, theta0, np.zeros(n), duration, num_saves=SAVES,
+                                  rtol=rtol, atol=rtol * 1e-2, max_steps=10_000_000,
+                                  solver=solver)
+                sim.theta.block_until_ready()
+                return sim
+
             t0 = time.perf_counter()
-            sim = jp.simulate(rom, V, theta0, np.zeros(n), duration, num_saves=SAVES,
-                              rtol=rtol, atol=rtol * 1e-2, max_steps=10_000_000)
-            sim.theta.block_until_ready()
-            times.append(time.perf_counter() - t0)
-        err = float(np.abs(np.asarray(sim.theta) - ref_theta).max() / amp)
-        rows.append({"solver": "diffrax Tsit5", "rtol": rtol, "seconds": min(times),
-                     "compile_s": first - min(times), "error": err,
-                     "steps": int(sim.num_steps)})
-        print(rows[-1], flush=True)
+            sim = run()
+            first = time.perf_counter() - t0
+            times = []
+            for _ in range(3):
+                t0 = time.perf_counter()
+                sim = run()
+                times.append(time.perf_counter() - t0)
+            assert sim.successful
+            err = float(np.abs(np.asarray(sim.theta) - ref_theta).max() / amp)
+            rows.append({"solver": name, "rtol": rtol, "seconds": min(times),
+                         "compile_s": first - min(times), "error": err,
+                         "steps": int(sim.num_steps)})
+            print(rows[-1], flush=True)
     for method, tols in (("DOP853", (1e-6, 1e-8, 1e-10)), ("RK45", (1e-5, 1e-6, 1e-7))):
         for rtol in tols:
             secs, y, nfev = scipy_run(rhs, y0, duration, method, rtol)
@@ -128,15 +139,17 @@ def main():
         return np.log10([x["error"] for x in r]), np.log10([x["seconds"] for x in r])
 
     speedups = {}
-    ex, tx = curve("diffrax Tsit5")
-    for name in ("scipy DOP853", "scipy RK45"):
-        e, t = curve(name)
-        lo, hi = max(e.min(), ex.min()), min(e.max(), ex.max())
-        if lo < hi:
-            grid = np.linspace(lo, hi, 5)
-            ratio = 10 ** (np.interp(grid, e, t) - np.interp(grid, ex, tx))
-            speedups[name] = {"error_range": [10**lo, 10**hi], "min": float(ratio.min()),
-                              "max": float(ratio.max())}
+    for mine in ("diffrax Tsit5", "diffrax Dopri8"):
+        ex, tx = curve(mine)
+        for name in ("scipy DOP853", "scipy RK45"):
+            e, t = curve(name)
+            lo, hi = max(e.min(), ex.min()), min(e.max(), ex.max())
+            if lo < hi:
+                grid = np.linspace(lo, hi, 5)
+                ratio = 10 ** (np.interp(grid, e, t) - np.interp(grid, ex, tx))
+                speedups[f"{mine} vs {name}"] = {
+                    "error_range": [10**lo, 10**hi], "min": float(ratio.min()),
+                    "max": float(ratio.max())}
 
     # vmap throughput over 64 speeds (shorter run: 20 periods).
     speeds = jnp.linspace(50.0, 350.0, 64)
@@ -188,7 +201,7 @@ def main():
                      f"{r['seconds']:.3f} | {r['compile_s']:.2f} | {work} |")
     lines += ["", "Speed-up of diffrax at equal error (interpolated on the log-log curves):", ""]
     for name, s in speedups.items():
-        lines.append(f"- vs {name}: {s['min']:.0f}x to {s['max']:.0f}x for errors "
+        lines.append(f"- {name}: {s['min']:.1f}x to {s['max']:.1f}x for errors "
                      f"{s['error_range'][0]:.1e} to {s['error_range'][1]:.1e}")
     lines += ["", f"vmap over 64 speeds ({PERIODS // 10} periods each, rtol 1e-8): "
               f"{vmap['vmap_seconds']:.2f} s warm ({vmap['per_trajectory_vmap'] * 1e3:.1f} ms "

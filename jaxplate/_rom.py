@@ -25,9 +25,13 @@ For the undamped seed model the energy
 work), `Uh(q) = U(h q) / (m_ref h^2 omega^2)`.
 """
 
+import itertools
+import math
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from ._linear import LinearModel
@@ -114,6 +118,27 @@ class ReducedModel(eqx.Module):
         force = self.damping(speed) @ p + self.static_residual(q, speed)
         return jnp.concatenate([p, -self.mass_inv @ force])
 
+    def frozen_vector_field(self, speed) -> "FrozenVectorField":
+        """The vector field at one speed with everything speed-independent folded in.
+
+        `Gamma(V)` is formed once, and for dense von Karman tensors `Mh^-1` and the
+        nondimensional scales are folded into the tensors, so each evaluation is one
+        matrix-vector product plus one tensor contraction (what `simulate`
+        integrates; same values as `vector_field`).
+        """
+        n = self.size
+        gamma = self.first_order_matrix(speed)
+        cubic = quadratic = None
+        nl = self.nonlinear
+        if nl is not None and nl.method == "dense":
+            scale = self.mass_scale * self.length * self.omega**2
+            tensor = jnp.tensordot(self.mass_inv, nl.cubic_tensor, axes=(1, 0))
+            cubic = _symmetric_reduction(tensor * (self.length**3 / scale), 3)
+            if nl.shell:
+                tensor = jnp.tensordot(self.mass_inv, nl.quadratic_tensor, axes=(1, 0))
+                quadratic = _symmetric_reduction(tensor * (self.length**2 / scale), 2)
+        return FrozenVectorField(gamma, cubic, quadratic, self, n)
+
     def first_order_matrix(self, speed) -> Float[Array, "2n 2n"]:
         """`Gamma(V)`, the linear part of `vector_field` (nondimensional)."""
         n = self.size
@@ -166,3 +191,47 @@ def reduced_model(linear: LinearModel, nonlinear: VonKarmanTerms | None) -> Redu
     m_ref = p.mass_per_area * 0.25 * p.a * p.b
     mass_inv = jnp.linalg.inv(linear.mass / m_ref)
     return ReducedModel(linear, nonlinear, 0.5 * (mass_inv + mass_inv.T))
+
+
+def _symmetric_reduction(tensor, order: int):
+    """`(coefficients (n, C), indices (order, C))` of a tensor symmetric in its last
+    `order` indices: `T q...q = coefficients @ prod_k q[indices[k]]`, one column per
+    multiset `j <= k (<= l)` with its multiplicity folded in (`C = n(n+1)(n+2)/6`
+    for cubic terms instead of `n^3`)."""
+    n = tensor.shape[0]
+    combos = list(itertools.combinations_with_replacement(range(n), order))
+    idx = np.array(combos, dtype=np.int32).T
+    mult = np.array([math.factorial(order) / np.prod([math.factorial(c)
+                     for c in np.unique(t, return_counts=True)[1]]) for t in combos])
+    coeffs = tensor[(slice(None),) + tuple(idx)] * jnp.asarray(mult)[None, :]
+    return coeffs, jnp.asarray(idx)
+
+
+class FrozenVectorField(eqx.Module):
+    """`z' = Gamma z + N(z)` at a fixed speed; see `ReducedModel.frozen_vector_field`.
+
+    Dense terms are held in symmetric-reduced form (`_symmetric_reduction`):
+    about 6x fewer cubic coefficients than the `n^4` tensor.
+    """
+
+    gamma: Float[Array, "2n 2n"]
+    cubic: tuple | None
+    quadratic: tuple | None
+    model: ReducedModel
+    size: int = eqx.field(static=True)
+
+    def __call__(self, tau, z, args=None):
+        del tau, args
+        n = self.size
+        q = z[:n]
+        if self.cubic is not None:
+            coeffs, idx = self.cubic
+            force = coeffs @ (q[idx[0]] * q[idx[1]] * q[idx[2]])
+            if self.quadratic is not None:
+                coeffs, idx = self.quadratic
+                force = force + coeffs @ (q[idx[0]] * q[idx[1]])
+        elif self.model.nonlinear is not None:
+            force = self.model.mass_inv @ self.model.nonlinear_force(q)
+        else:
+            force = jnp.zeros_like(q)
+        return self.gamma @ z - jnp.concatenate([jnp.zeros_like(q), force])

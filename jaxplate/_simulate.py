@@ -36,13 +36,12 @@ class Simulation(eqx.Module):
 def _solve(model, speed, z0, tau1, num_saves, solver, controller, max_steps, dt0):
     ts = jnp.linspace(0.0, tau1, num_saves)
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(model.vector_field),
+        diffrax.ODETerm(model.frozen_vector_field(speed)),
         solver,
         t0=0.0,
         t1=tau1,
         dt0=dt0,
         y0=z0,
-        args=speed,
         saveat=diffrax.SaveAt(ts=ts),
         stepsize_controller=controller,
         max_steps=max_steps,
