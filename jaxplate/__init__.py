@@ -2,6 +2,9 @@
 
 import importlib.metadata
 
+from ._critical import CriticalPoint as CriticalPoint
+from ._critical import critical_points as critical_points
+from ._critical import solve_critical_point as solve_critical_point
 from ._equilibria import EquilibriumBranch as EquilibriumBranch
 from ._equilibria import equilibrium_branch as equilibrium_branch
 from ._fluid.base import AbstractFluid as AbstractFluid
@@ -25,8 +28,13 @@ from ._stability import StabilityMap as StabilityMap
 from ._stability import Transition as Transition
 from ._stability import eigenvalue_sweep as eigenvalue_sweep
 from ._stability import stability_map as stability_map
+from ._structure import geometric_stiffness as geometric_stiffness
+from ._structure import rayleigh_damping as rayleigh_damping
+from ._structure import structural_damping as structural_damping
 from ._structure import structural_mass as structural_mass
 from ._structure import structural_stiffness as structural_stiffness
+from ._tracking import TrackedBranches as TrackedBranches
+from ._tracking import track_branches as track_branches
 from ._vonkarman import VonKarmanTerms as VonKarmanTerms
 from ._vonkarman import vonkarman_force as vonkarman_force
 from ._vonkarman import vonkarman_terms as vonkarman_terms

@@ -150,3 +150,60 @@ def test_vmap_over_a_parameter_grid(flutter_point):
     grid = jax.vmap(lambda h: f({**base, "h": h}))(hs)
     single = [float(f({**base, "h": jnp.asarray(h)})) for h in hs]
     np.testing.assert_allclose(np.asarray(grid), single, rtol=1e-12)
+
+
+# Piston theory (non-conservative): coalescence and Hopf by Newton.
+ALU = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
+
+
+def test_coalescence_newton_gives_the_exact_two_mode_lambda():
+    air = jp.PistonTheory(mach=2.0, aerodynamic_damping=False)
+    model = jp.linear_model(ALU, air, 2)
+    lam_exact = 63 * np.pi**4 / 16
+    v_exact = float(air.speed_for_lambda(ALU, lam_exact))
+    cps = critical_points(model, 1.5 * v_exact, v_min=0.5 * v_exact, num=11)
+    t, p = cps[0]
+    assert t.kind == "flutter" and p.kind == "coalescence_flutter"
+    assert bool(p.converged)
+    lam = float(air.dynamic_pressure_parameter(ALU, p.speed))
+    assert abs(lam - lam_exact) / lam_exact < 1e-11
+    # From a 5 % guess Newton converges quadratically.
+    far = solve_critical_point(model, "coalescence_flutter", 0.95 * v_exact,
+                               0.9 * float(p.frequency))
+    assert _orders(far.residual_history).max() > 1.8
+    np.testing.assert_allclose(float(far.speed), v_exact, rtol=1e-11)
+
+
+def test_hopf_newton_is_on_the_axis_and_matches_the_sweep():
+    air = jp.PistonTheory(mach=2.0)
+    model = jp.linear_model(ALU, air, 3, damping_ratios=0.005)
+    lam_hi = 800.0
+    cps = critical_points(model, float(air.speed_for_lambda(ALU, lam_hi)),
+                          v_min=float(air.speed_for_lambda(ALU, 300.0)), num=41)
+    t, p = [(t, p) for t, p in cps if t.kind == "hopf"][0]
+    assert p.kind == "hopf" and bool(p.converged)
+    # The sweep's bisection is biased by its growth threshold at a linear crossing
+    # (~1e-7); Newton is exact: a pair i w on the axis at V_h.
+    assert abs(float(p.speed) - t.speed) / t.speed < 1e-6
+    eigs = np.asarray(model.eigenvalues(float(p.speed)))
+    k = np.argmin(np.abs(eigs - 1j * float(p.frequency)))
+    assert abs(eigs[k].real) < 1e-9 * float(p.frequency)
+    assert np.max(eigs.real) < 1e-9 * float(p.frequency)  # it is the first to cross
+    later = np.asarray(model.eigenvalues(float(p.speed) * 1.001))
+    assert np.max(later.real) > 0  # transversal
+
+
+def test_hopf_speed_sensitivities_to_damping_and_inplane_load():
+    air = jp.PistonTheory(mach=2.0)
+    kw = dict(damping_ratio=0.005, inplane_loads=(200.0, 0.0))
+    model = jp.linear_model(ALU, air, 2, damping_ratios=0.005, inplane_loads=(200.0, 0.0))
+    v_lo, v_hi = (float(air.speed_for_lambda(ALU, x)) for x in (200.0, 600.0))
+    p = [p for t, p in critical_points(model, v_hi, v_min=v_lo, num=41) if t.kind == "hopf"][0]
+    params = jp.parameters_of(ALU, air, **kw)
+    el = jp.elasticities(p, params, air, 2)
+    f = jp.critical_speed_function(p, air, 2)
+    for name in ("damping_ratio", "Nx", "h", "rho_fluid"):
+        fd = finite_difference(f, params, name, rel_step=1e-6)
+        assert abs(el[name]["derivative"] - fd) <= 1e-6 * abs(fd), name
+    assert el["damping_ratio"]["derivative"] > 0  # structural damping delays the Hopf
+    assert el["Nx"]["derivative"] > 0  # so does tension

@@ -46,12 +46,13 @@ class PistonTheory(AbstractFluid):
       `aerodynamic_damping=False`);
     - `added_mass = 0` (piston theory is quasi-steady).
 
-    The model is not conservative: there is no divergence in this model (the
-    stiffness is skew), and the panel loses stability by coupled-mode flutter (no
-    aerodynamic damping) or at a generic Hopf point (with damping). Critical values
-    in `lambda = 2 q_d a^3 / (beta D) = rho U^2 a^3 / (beta D)`: 343.3 for a 2-D
-    panel and 512.6 for a square plate (Dowell 1975, undamped, converged in the
-    chordwise modes). Under piston theory modes of different spanwise index do not
+    The model is not conservative. It has no static divergence (`x^T (Ks + V^2 Kv) x
+    = x^T Ks x > 0` for skew `Kv`); the panel loses stability by coupled-mode flutter
+    (no aerodynamic damping) or at a generic Hopf point, slightly later (with
+    damping). Critical values in `lambda = 2 q_d a^3 / (beta D) = rho U^2 a^3 /
+    (beta D)`: 343.3 for a 2-D panel and 512.6 for a square plate (Dowell 1975,
+    undamped, converged in the chordwise modes; this basis converges, alternating,
+    to 343.36 and 512.65). Under piston theory modes of different spanwise index do not
     couple (`d/dx` keeps the `y` factor), so each spanwise index is an independent
     chordwise problem; spanwise index 1 is the critical one.
 

@@ -1,0 +1,17 @@
+import jaxplate as jp
+
+PUBLIC = """CriticalPoint critical_points solve_critical_point EquilibriumBranch
+equilibrium_branch AbstractFluid FluidMatrices PistonTheory PotentialFlow
+hypersingular_matrix LinearModel linear_model Plate ReducedModel reduced_model Scene
+critical_speed_function elasticities parameters_of Simulation simulate
+StabilityInterval StabilityMap Transition eigenvalue_sweep stability_map
+geometric_stiffness rayleigh_damping structural_damping structural_mass
+structural_stiffness TrackedBranches track_branches VonKarmanTerms vonkarman_force
+vonkarman_terms""".split()
+
+
+def test_public_names_are_exported():
+    # The README's API sketch uses these names.
+    missing = [name for name in PUBLIC if not hasattr(jp, name)]
+    assert missing == []
+    assert jp.__version__ != "0.0.0"
