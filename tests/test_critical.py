@@ -30,7 +30,7 @@ def points(model):
 
 def _orders(history):
     r = np.asarray(history)
-    r = r[(r > 1e-13) & (r < 1e-1)]
+    r = r[(r > 1e-14) & (r < 0.5)]
     return np.log(r[2:] / r[1:-1]) / np.log(r[1:-1] / r[:-2])
 
 
