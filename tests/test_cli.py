@@ -82,3 +82,25 @@ def test_vacuum_scene_never_builds_the_fluid_kernel(monkeypatch):
     # ... while a scene with fluid does call it (the check above can fail).
     with pytest.raises(AssertionError, match="kernel was built"):
         run_scene(Scene(fluid={"modes": 4}, modes=2, speed_range=(0.0, 100.0), samples=5))
+
+
+def test_flutter_command_water_and_piston(capsys):
+    rc = main(["flutter", "--json", "--modes", "2", "--fluid-modes", "6", "--v-max", "800",
+               "--samples", "81"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    kinds = [p.get("kind") for p in out["critical_points"]]
+    assert kinds[0] == "divergence" and "coupled_mode_flutter" in kinds
+    flutter = [p for p in out["critical_points"] if p.get("kind") == "coupled_mode_flutter"][0]
+    assert flutter["converged"] and flutter["newton_steps"] >= 1
+    el = out["sensitivities"]["coupled_mode_flutter"]
+    assert abs(el["E"]["elasticity"] - 0.5) < 1e-9
+    # Piston theory, undamped, two modes: the exact 63 pi^4 / 16 of a square plate.
+    rc = main(["flutter", "--json", "--fluid", "piston", "--no-aero-damping", "--modes", "2",
+               "--a", "0.5", "--b", "0.5", "--h", "0.001", "--E", "7e10", "--rho", "2700",
+               "--lambda-max", "600", "--samples", "41", "--no-sensitivities"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    p = out["critical_points"][0]
+    assert p["kind"] == "coalescence_flutter"
+    assert abs(p["lambda"] - 63 * np.pi**4 / 16) < 1e-8 * p["lambda"]
