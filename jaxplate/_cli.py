@@ -214,6 +214,9 @@ def _cmd_flutter(args) -> int:
         print(json.dumps(out, indent=2))
         return 0
     print(f"critical points on [{args.v_min:g}, {v_max:.6g}] m/s ({args.fluid}):")
+    if not rows:
+        hint = "--lambda-max" if args.fluid == "piston" else "--v-max"
+        print(f"  none: the plate is stable on this range; raise {hint} to look further.")
     for r in rows:
         if "kind" not in r:
             print(f"  {r['transition']:>16s} at {r['sweep_speed']:.8g} m/s (sweep only)")
