@@ -1,7 +1,8 @@
 """Critical points: Newton on the defining systems against bisection on sweeps,
 and one gradient of the flutter speed against finite differences.
 
-Seed plate in water, Ns = 3, N1 = 8 (the sizes the tests use, for speed).
+Seed plate in water (Ns = 3, N1 = 8 and Ns = 6, N1 = 16) and a damped piston-theory
+panel (Ns = 6, Hopf).
 
 1. Flutter onset to 1e-10 relative: both start from the same coarse sweep (41
    speeds on [0, 800] m/s); bisection halves the bracketing interval of the
@@ -58,34 +59,50 @@ def timed(fn, repeats=5):
     return out, best
 
 
-def main():
-    plate = jp.Plate()
-    water = jp.PotentialFlow(modes=8)
-    model = jp.linear_model(plate, water, 3)
-    coarse = jp.stability_map(model, 800.0, num=41, rtol=1e-3)
-    t = [t for t in coarse.transitions if t.kind == "flutter"][0]
-    step = 800.0 / 40
+def flutter_case(name, model, v_max, kind, transition_kind):
+    """Bisection and Newton from the same coarse-sweep bracket (41 speeds)."""
+    coarse = jp.stability_map(model, v_max, num=41, rtol=1e-3)
+    t = [t for t in coarse.transitions if t.kind == transition_kind][0]
+    step = v_max / 40
     lo, hi = t.speed - step, t.speed + step  # the sweep's bracket
     omega = float(model.reference_frequency)
     assert _counts(eigenvalue_sweep(model, [lo])[0], omega) != _counts(
         eigenvalue_sweep(model, [hi])[0], omega)
     (v_bis, nbis), t_bis = timed(lambda: bisect(model, lo, hi, 1e-10))
-    guess_w = t.frequency
 
     def newton():
-        p = jp.solve_critical_point(model, "coupled_mode_flutter", 0.5 * (lo + hi), guess_w)
+        p = jp.solve_critical_point(model, kind, 0.5 * (lo + hi), t.frequency)
         return float(p.speed), int(p.num_steps), p
 
     (v_new, nnew, point), t_new = timed(newton)
-    assert abs(v_new - v_bis) / v_new < 2e-10, (v_new, v_bis)
-    part1 = {"bisection_seconds": t_bis, "bisection_steps": nbis, "newton_seconds": t_new,
-             "newton_steps": nnew, "speed_newton": v_new, "speed_bisection": v_bis,
-             "relative_difference": abs(v_new - v_bis) / v_new,
-             "newton_residuals": np.asarray(point.residual_history).tolist()}
-    print(part1, flush=True)
+    assert bool(point.converged)
+    row = {"case": name, "modes": model.modes, "kind": kind, "bisection_seconds": t_bis,
+           "bisection_steps": nbis, "newton_seconds": t_new, "newton_steps": nnew,
+           "speed_newton": v_new, "speed_bisection": v_bis,
+           "relative_difference": abs(v_new - v_bis) / v_new,
+           "newton_residuals": np.asarray(point.residual_history).tolist()}
+    print(row, flush=True)
+    return row, point
+
+
+def main():
+    plate = jp.Plate()
+    water = jp.PotentialFlow(modes=8)
+    model = jp.linear_model(plate, water, 3)
+    rows = []
+    row, point = flutter_case("seed, water", model, 800.0, "coupled_mode_flutter", "flutter")
+    rows.append(row)
+    big = jp.linear_model(plate, jp.PotentialFlow(modes=16), 6)
+    rows.append(flutter_case("seed, water", big, 800.0, "coupled_mode_flutter", "flutter")[0])
+    alu = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
+    air = jp.PistonTheory(mach=2.0)
+    hopf_model = jp.linear_model(alu, air, 6, damping_ratios=0.005)
+    rows.append(flutter_case("piston, damped", hopf_model,
+                             float(air.speed_for_lambda(alu, 800.0)), "hopf", "hopf")[0])
+    part1 = rows
 
     params = jp.parameters_of(plate, water)
-    f = jp.critical_speed_function(point, water, 3)
+    f = jp.critical_speed_function(point, water, 3)  # the Ns = 3 seed flutter point
     grad = jax.grad(f)
     t0 = time.perf_counter()
     g = grad(params)
@@ -105,21 +122,34 @@ def main():
              "ad_seconds": t_grad, "ad_first_call_seconds": t_grad_first,
              "finite_differences": fd_rows}
     OUT.mkdir(exist_ok=True)
-    (OUT / "critical.json").write_text(json.dumps({"flutter_point": part1, "gradient": part2},
+    (OUT / "critical.json").write_text(json.dumps({"onsets": part1, "gradient": part2},
                                                   indent=2))
     lines = [
         "# Critical points: Newton against bisection; AD gradient against finite differences",
         "",
-        "Seed plate in water, Ns = 3, N1 = 8. Warm times (after compilation), min of repeats.",
+        "Warm times (after compilation), min of repeats. Gradient: seed, Ns = 3, N1 = 8.",
         "",
-        "| flutter onset to 1e-10 | seconds | steps |",
-        "|---|---:|---:|",
-        f"| bisection on the unstable count | {t_bis:.3f} | {nbis} eigen-solves |",
-        f"| Newton on the Hermitian fold | {t_new:.3f} | {nnew} Newton steps |",
+        "Onset to 1e-10 relative from the same coarse-sweep bracket: bisection of the",
+        "unstable count (one eigen-solve of the 2N x 2N first-order matrix per step)",
+        "against Newton on the defining system (`solve_critical_point`, Python-level",
+        "steps with the residual history, then one implicit-adjoint solve).",
         "",
-        f"Both give V_f = {v_new:.12g} m/s "
-        f"(relative difference {part1['relative_difference']:.1e}); "
-        f"Newton residuals {', '.join(f'{r:.1e}' for r in part1['newton_residuals'])}.",
+        "| case | Ns | kind | bisection s (steps) | Newton s (steps) | V Newton | "
+        "bisection - Newton |",
+        "|---|---:|---|---:|---:|---:|---:|",
+    ]
+    for r in part1:
+        lines.append(
+            f"| {r['case']} | {r['modes']} | {r['kind']} | {r['bisection_seconds']:.3f} "
+            f"({r['bisection_steps']}) | {r['newton_seconds']:.3f} ({r['newton_steps']}) | "
+            f"{r['speed_newton']:.10g} | {r['relative_difference']:.1e} |"
+        )
+    lines += [
+        "",
+        "At a collision (coupled-mode flutter) bisection of the count reaches the onset to",
+        "its bracket width; at a generic Hopf point the growth rate rises linearly and the",
+        "count threshold (1e-6 omega_11) biases bisection, whatever its bracket width.",
+        "Newton's point is exact: quadratic residuals, eigenvalue on the axis.",
         "",
         f"Gradient of V_f with respect to {len(params)} parameters: reverse-mode AD "
         f"(implicit differentiation) {t_grad:.2f} s warm ({t_grad_first:.1f} s first call, "

@@ -80,7 +80,9 @@ def simulate(
       shape `(Ns^2,)`.
     - `duration`: end time, s.
     - `num_saves`: equally spaced saved times in `[0, duration]`.
-    - `solver`: a diffrax solver (default `Tsit5()`).
+    - `solver`: a diffrax solver (default `Dopri8()`: at the default tolerance it
+      is twice as fast as `Tsit5()` for the same error, and 19-21x faster than
+      SciPy's DOP853; `benchmarks/results/integration.md`).
     - `stepsize_controller`: default `PIDController(rtol, atol)` (tolerances on the
       nondimensional state, where unit amplitude is one thickness).
     - `max_steps`, `dt0`: passed to `diffrax.diffeqsolve`.
@@ -104,7 +106,7 @@ def simulate(
     num_saves = check_mode_count("num_saves", num_saves)
     if is_concrete(speed) and jnp.ndim(speed) != 0:
         raise ValueError("`speed` must be a scalar; use jax.vmap for several speeds.")
-    solver = diffrax.Tsit5() if solver is None else solver
+    solver = diffrax.Dopri8() if solver is None else solver
     if stepsize_controller is None:
         stepsize_controller = diffrax.PIDController(rtol=rtol, atol=atol)
     speed = as_real(speed)

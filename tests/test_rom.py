@@ -1,3 +1,4 @@
+import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -38,7 +39,8 @@ def test_energy_conserved_to_the_integrator_tolerance(seed_rom):
     drift = {}
     for rtol in (1e-6, 1e-9):
         sim = jp.simulate(seed_rom, v, theta0, dtheta0, 100 * _period(seed_rom),
-                          num_saves=2001, rtol=rtol, atol=1e-2 * rtol)
+                          num_saves=2001, rtol=rtol, atol=1e-2 * rtol,
+                          solver=diffrax.Tsit5())
         assert sim.successful
         energy = np.asarray(jax.vmap(lambda z: seed_rom.energy(z, v))(sim.z))
         err = np.abs(energy - energy[0]) / energy[0]
