@@ -227,6 +227,13 @@ def _newton_history(fn, solver, y0, args, max_steps):
     return y, np.array(history), steps, ok
 
 
+def _as_guess(x) -> float:
+    """A concrete float from a number or a (grad-)traced value's primal."""
+    if isinstance(x, (int, float, np.number, np.ndarray)):
+        return float(x)
+    return float(jax.lax.stop_gradient(x))
+
+
 def solve_critical_point(
     model: LinearModel,
     kind: str,
@@ -264,8 +271,7 @@ def solve_critical_point(
             "non-conservative undamped model use kind='coalescence_flutter', for a "
             "damped one kind='hopf'."
         )
-    v0 = float(jax.lax.stop_gradient(speed_guess))
-    w0 = float(jax.lax.stop_gradient(frequency_guess))
+    v0, w0 = _as_guess(speed_guess), _as_guess(frequency_guess)
     if not (math.isfinite(v0) and v0 > 0):
         raise ValueError(f"`speed_guess` must be a positive speed in m/s, got {v0}.")
     if kind != "divergence" and not (math.isfinite(w0) and w0 > 0):
