@@ -20,7 +20,7 @@ import optimistix as optx
 
 from ._rom import ReducedModel
 from ._stability import _counts
-from ._validation import check_mode_count
+from ._validation import check_count
 
 
 @eqx.filter_jit
@@ -141,7 +141,7 @@ def equilibrium_branch(
         raise ValueError(
             f"`speeds` must start above the divergence speed {vd:.6g} m/s, got {speeds[0]}."
         )
-    check_mode_count("max_steps", max_steps)
+    check_count("max_steps", max_steps, "Newton steps")
 
     # Predictor from the pitchfork's normal form (module docstring), nondimensional.
     x = jnp.asarray(shapes[:, mode])

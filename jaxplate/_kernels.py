@@ -37,7 +37,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from ._custom_types import as_real
-from ._validation import check_mode_count, check_positive, is_concrete
+from ._validation import check_count, check_mode_count, check_positive, is_concrete
 
 
 def default_order(n1: int, n2: int) -> int:
@@ -220,7 +220,7 @@ def hypersingular_matrix(
     n2 = n1 if n2 is None else check_mode_count("n2", n2)
     if order is None:
         order = default_order(n1, n2)
-    order = check_mode_count("order", order)
+    order = check_count("order", order, "Gauss points per direction")
     a = as_real(a)
     beta = as_real(b) / a
     if is_concrete(beta) and beta.ndim == 0:

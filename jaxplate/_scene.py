@@ -16,7 +16,7 @@ from ._fluid.potential import PotentialFlow
 from ._linear import LinearModel, linear_model
 from ._plate import Plate
 from ._rom import ReducedModel, reduced_model
-from ._validation import check_mode_count, check_nonnegative
+from ._validation import check_count, check_mode_count, check_nonnegative
 from ._vonkarman import VonKarmanTerms, vonkarman_terms
 
 PLATE_KEYS = ("a", "b", "h", "E", "nu", "rho")
@@ -79,7 +79,7 @@ class Scene:
             )
         check_mode_count("modes", self.modes)
         check_nonnegative("damping_ratio", self.damping_ratio)
-        check_mode_count("samples", self.samples)
+        check_count("samples", self.samples, "speeds in the sweep")
         if len(self.speed_range) != 2:
             raise ValueError("scene `speed_range` must be [v_min, v_max] (v_max may be null).")
         bad = [a for a in self.analyses if a not in KNOWN_ANALYSES]

@@ -7,7 +7,7 @@ from jaxtyping import Array, Float, Int
 
 from ._custom_types import as_real
 from ._rom import ReducedModel
-from ._validation import check_finite, check_mode_count, check_positive, is_concrete
+from ._validation import check_count, check_finite, check_positive, is_concrete
 
 
 class Simulation(eqx.Module):
@@ -103,7 +103,7 @@ def simulate(
         check_finite(name, x)
     check_positive("duration", duration, "s")
     check_finite("speed", speed)
-    num_saves = check_mode_count("num_saves", num_saves)
+    num_saves = check_count("num_saves", num_saves, "saved times")
     if is_concrete(speed) and jnp.ndim(speed) != 0:
         raise ValueError("`speed` must be a scalar; use jax.vmap for several speeds.")
     solver = diffrax.Dopri8() if solver is None else solver

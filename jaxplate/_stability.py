@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._linear import LinearModel
-from ._validation import check_finite, check_mode_count, check_nonnegative
+from ._validation import check_count, check_finite, check_nonnegative
 
 # Thresholds in time scaled by omega_11. Near a flutter onset (a collision)
 # Re(lambda)/omega_11 grows like c sqrt(V/V_f - 1) with c ~ 1 for the seed, while
@@ -209,7 +209,7 @@ def stability_map(
             f"`v_max` ({v_max} m/s) must exceed `v_min` ({v_min} m/s): give a speed "
             "range with v_min < v_max."
         )
-    num = check_mode_count("num", num)
+    num = check_count("num", num, "speeds in the sweep")
     if num < 2:
         raise ValueError("`num` must be at least 2 sweep samples.")
     if not 0 < rtol < 1e-2:

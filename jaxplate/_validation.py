@@ -73,19 +73,18 @@ def check_open_interval(name: str, value, lo: float, hi: float) -> None:
         )
 
 
-def check_mode_count(name: str, value) -> int:
-    """Return `value` as an int >= 1, else raise `ValueError`."""
+def check_count(name: str, value, what: str = "a whole number") -> int:
+    """Return `value` as an int >= 1, else raise `ValueError` naming `what` it counts."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         if isinstance(value, float) and math.isfinite(value) and value.is_integer():
             value = int(value)
         else:
-            raise ValueError(
-                f"`{name}` must be a whole number of modes (an int >= 1), got "
-                f"{value!r}."
-            )
+            raise ValueError(f"`{name}` must be {what} (an int >= 1), got {value!r}.")
     if value < 1:
-        raise ValueError(
-            f"`{name}` must be at least 1 (the number of sine modes per direction), "
-            f"got {value}."
-        )
+        raise ValueError(f"`{name}` must be at least 1 ({what}), got {value}.")
     return int(value)
+
+
+def check_mode_count(name: str, value) -> int:
+    """Return `value` as an int >= 1 sine modes per direction, else raise `ValueError`."""
+    return check_count(name, value, "the number of sine modes per direction")
