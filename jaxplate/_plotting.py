@@ -12,6 +12,14 @@ import numpy as np  # noqa: E402
 from ._stability import GROWTH_TOL, StabilityMap  # noqa: E402
 
 
+def save_figure(fig, path: pathlib.Path) -> pathlib.Path:
+    """Lay out, write and close `fig`; return `path`."""
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def plot_vf_vg(smap: StabilityMap, omega_ref: float, out_dir, title: str = "") -> list:
     """Write `vf.png` and `vg.png` for a stability map; return their paths.
 
@@ -49,11 +57,7 @@ def plot_vf_vg(smap: StabilityMap, omega_ref: float, out_dir, title: str = "") -
         ax.set_ylabel(ylabel)
         ax.set_title(title + ("  (dashed: divergence, red: flutter onset)"))
         ax.legend(loc="upper left", markerscale=3)
-        fig.tight_layout()
-        path = out_dir / f"{key}.png"
-        fig.savefig(path)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save_figure(fig, out_dir / f"{key}.png"))
     return paths
 
 
@@ -80,11 +84,7 @@ def plot_equilibria(branches, smap: StabilityMap | None, thickness: float, out_d
     ax.set_ylabel("signed max |w| / h")
     ax.set_title(title + "  static states (flat: black, dotted where unstable)")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = out_dir / "equilibria.png"
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out_dir / "equilibria.png")
 
 
 def plot_simulation(sim, out_dir, modes_to_show: int = 3, title: str = "") -> list:
@@ -104,18 +104,12 @@ def plot_simulation(sim, out_dir, modes_to_show: int = 3, title: str = "") -> li
     ax.set_ylabel("modal amplitude [mm]")
     ax.set_title(f"{title} V = {float(sim.speed):.4g} m/s")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    p1 = out_dir / "time_history.png"
-    fig.savefig(p1)
-    plt.close(fig)
+    p1 = save_figure(fig, out_dir / "time_history.png")
     fig, ax = plt.subplots(figsize=(5, 5), dpi=120)
     k = order[0]
     ax.plot(theta[:, k] * 1e3, theta_dot[:, k], lw=0.6)
     ax.set_xlabel(f"{label(k)} [mm]")
     ax.set_ylabel(f"d/dt {label(k)} [m/s]")
     ax.set_title("phase portrait")
-    fig.tight_layout()
-    p2 = out_dir / "phase.png"
-    fig.savefig(p2)
-    plt.close(fig)
+    p2 = save_figure(fig, out_dir / "phase.png")
     return [p1, p2]

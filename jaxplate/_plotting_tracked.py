@@ -8,6 +8,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ._plotting import save_figure  # noqa: E402
 from ._tracking import TrackedBranches  # noqa: E402
 
 _COLOURED = 10
@@ -74,9 +75,5 @@ def plot_tracked(tracked: TrackedBranches, out_dir, title: str = "") -> list:
         ax.set_title((title + "  " if title else "") + "tracked branches (thick: growing)",
                      fontsize=10)
         ax.legend(fontsize=7, ncol=2, loc="best")
-        fig.tight_layout()
-        path = out_dir / f"{key}_tracked.png"
-        fig.savefig(path)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save_figure(fig, out_dir / f"{key}_tracked.png"))
     return paths

@@ -9,7 +9,6 @@ reverse-mode autodiff of the kernel integrals, fluid and structural matrices.
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from ._critical import CriticalPoint, solve_critical_point
 from ._custom_types import as_real
@@ -91,4 +90,3 @@ def finite_difference(f, params: dict, name: str, rel_step: float = 1e-6, abs_st
 
 
 __all__ = ["critical_speed_function", "elasticities", "finite_difference", "parameters_of"]
-_ = np

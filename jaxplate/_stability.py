@@ -30,7 +30,7 @@ from ._validation import check_count, check_finite, check_nonnegative
 # round-off at the double eigenvalue is ~sqrt(eps) ~ 1e-8: a threshold of 1e-6
 # separates the two and puts the located onset within (1e-6 / c)^2 ~ 1e-12 relative
 # of the true one. At a generic Hopf point (damped models) Re grows linearly, so the
-# located onset is biased by 1e-6 omega_11 / (dRe/dlnV), measured ~1e-7 relative
+# located onset is biased by 1e-6 omega_11 / (dRe/dlnV), measured 1e-7 to 2e-7 relative
 # for piston theory: critical_points refines every transition by Newton.
 GROWTH_TOL = 1e-6
 IMAG_TOL = 1e-7
