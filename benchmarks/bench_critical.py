@@ -28,8 +28,8 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 import jaxplate as jp  # noqa: E402
-from jaxplate._sensitivity import finite_difference  # noqa: E402
-from jaxplate._stability import _counts, eigenvalue_sweep  # noqa: E402
+from jaxplate._analyses.sensitivity import finite_difference  # noqa: E402
+from jaxplate._analyses.stability import _counts, eigenvalue_sweep  # noqa: E402
 
 OUT = pathlib.Path(__file__).parent / "results"
 

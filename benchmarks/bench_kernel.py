@@ -33,7 +33,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxplate  # noqa: E402
-from jaxplate._kernels import default_order  # noqa: E402
+from jaxplate._physics.kernels import default_order  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "tests"))
@@ -55,7 +55,7 @@ def orders_for(n1):
 def _clear_cache():
     # The public function caches concrete results by aspect ratio; clear that
     # cache so every timed call does the work (the compiled XLA program stays).
-    cached = getattr(jaxplate._kernels, "_cached_unit_matrix", None)
+    cached = getattr(jaxplate._physics.kernels, "_cached_unit_matrix", None)
     if cached is not None:
         cached.cache_clear()
 

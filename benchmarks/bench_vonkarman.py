@@ -25,8 +25,8 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxplate._plate import Plate  # noqa: E402
-from jaxplate._vonkarman import (  # noqa: E402
+from jaxplate._physics.plate import Plate  # noqa: E402
+from jaxplate._physics.vonkarman import (  # noqa: E402
     _dense_build,
     _grid_tables,
     vonkarman_terms,

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 import jaxplate as jp
-import jaxplate._fluid.potential as potential
-from jaxplate._cli import main
-from jaxplate._run import run_scene
-from jaxplate._scene import Scene
+import jaxplate._physics.fluid.potential as potential
+from jaxplate._app.cli import main
+from jaxplate._app.run import run_scene
+from jaxplate._app.scene import Scene
 
 
 def test_stability_json(capsys, tmp_path):

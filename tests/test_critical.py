@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import jaxplate as jp
-from jaxplate._critical import critical_points, solve_critical_point
-from jaxplate._sensitivity import (
+from jaxplate._analyses.critical import critical_points, solve_critical_point
+from jaxplate._analyses.sensitivity import (
     critical_speed_function,
     elasticities,
     finite_difference,

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 import jaxplate as jp
-from jaxplate._basis import derivative_matrix, overlap_matrix
+from jaxplate._physics.basis import derivative_matrix, overlap_matrix
 
 
 def _rigid_added_mass(n1, a=1.0, b=1.0, rho=1.0):

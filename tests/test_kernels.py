@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import jaxplate as jp
-from jaxplate._kernels import _unit_matrix, panel_counts
+from jaxplate._physics.kernels import _unit_matrix, panel_counts
 
 
 @pytest.mark.parametrize("a, b, n1, n2", [(0.5, 0.5, 6, None), (1.0, 0.4, 5, 3)])

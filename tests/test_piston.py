@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import jaxplate as jp
-from jaxplate._fluid.piston import PistonTheory
+from jaxplate._physics.fluid.piston import PistonTheory
 
 PI = np.pi
 # An aluminium skin panel: mu = rho a / (rho_p h) = 0.227 at sea-level density.

@@ -6,8 +6,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import jaxplate as jp
-import jaxplate._scene as scene_mod
-from jaxplate._run import run_scene
+import jaxplate._app.scene as scene_mod
+from jaxplate._app.run import run_scene
 
 
 @pytest.fixture(scope="module")

@@ -7,9 +7,9 @@ import pytest
 import scipy.linalg
 
 import jaxplate as jp
-from jaxplate._linear import LinearModel
-from jaxplate._plotting_tracked import plot_tracked
-from jaxplate._tracking import track_branches
+from jaxplate._analyses.tracking import track_branches
+from jaxplate._app.plotting_tracked import plot_tracked
+from jaxplate._models.linear import LinearModel
 
 SEED_GRID = np.linspace(0.0, 800.0, 401)
 

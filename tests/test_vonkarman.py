@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplate._plate import Plate
-from jaxplate._vonkarman import (
+from jaxplate._physics.plate import Plate
+from jaxplate._physics.vonkarman import (
     _immovable_forces,
     vonkarman_force,
     vonkarman_terms,

@@ -36,8 +36,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._custom_types import as_real
-from ._validation import check_count, check_mode_count, check_positive, is_concrete
+from .._custom_types import as_real
+from .._validation import check_count, check_mode_count, check_positive, is_concrete
 
 
 def default_order(n1: int, n2: int) -> int:

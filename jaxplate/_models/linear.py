@@ -6,17 +6,17 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 from jaxtyping import Array, Complex, Float
 
-from ._custom_types import as_real
-from ._fluid.base import AbstractFluid
-from ._plate import Plate
-from ._structure import (
+from .._custom_types import as_real
+from .._physics.fluid.base import AbstractFluid
+from .._physics.plate import Plate
+from .._physics.structure import (
     geometric_stiffness,
     rayleigh_damping,
     structural_damping,
     structural_mass,
     structural_stiffness,
 )
-from ._validation import check_mode_count
+from .._validation import check_mode_count
 
 
 def symmetric_generalized_eigh(k, m):

@@ -5,9 +5,9 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
-from ._custom_types import as_real
-from ._rom import ReducedModel
-from ._validation import check_count, check_finite, check_positive, is_concrete
+from .._custom_types import as_real
+from .._models.reduced import ReducedModel
+from .._validation import check_count, check_finite, check_positive, is_concrete
 
 
 class Simulation(eqx.Module):

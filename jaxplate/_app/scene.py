@@ -12,12 +12,12 @@ import json
 import pathlib
 from typing import Any
 
-from ._fluid.potential import PotentialFlow
-from ._linear import LinearModel, linear_model
-from ._plate import Plate
-from ._rom import ReducedModel, reduced_model
-from ._validation import check_count, check_mode_count, check_nonnegative
-from ._vonkarman import VonKarmanTerms, vonkarman_terms
+from .._models.linear import LinearModel, linear_model
+from .._models.reduced import ReducedModel, reduced_model
+from .._physics.fluid.potential import PotentialFlow
+from .._physics.plate import Plate
+from .._physics.vonkarman import VonKarmanTerms, vonkarman_terms
+from .._validation import check_count, check_mode_count, check_nonnegative
 
 PLATE_KEYS = ("a", "b", "h", "E", "nu", "rho")
 NONLINEAR_KEYS = ("edges", "curvature", "method")

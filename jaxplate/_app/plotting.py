@@ -9,7 +9,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ._stability import GROWTH_TOL, StabilityMap  # noqa: E402
+from .._analyses.stability import GROWTH_TOL, StabilityMap  # noqa: E402
 
 
 def save_figure(fig, path: pathlib.Path) -> pathlib.Path:

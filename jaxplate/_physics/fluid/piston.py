@@ -16,16 +16,16 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .._basis import derivative_matrix, overlap_matrix
-from .._custom_types import as_real
-from .._plate import Plate
-from .._validation import (
+from ..._custom_types import as_real
+from ..._validation import (
     check_finite,
     check_mode_count,
     check_nonnegative,
     check_positive,
     is_concrete,
 )
+from ..basis import derivative_matrix, overlap_matrix
+from ..plate import Plate
 from .base import AbstractFluid, FluidMatrices
 
 _as_float = as_real

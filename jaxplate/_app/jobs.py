@@ -4,8 +4,8 @@ import math
 
 import numpy as np
 
-from ._scene import Workspace
-from ._stability import StabilityMap, stability_map
+from .._analyses.stability import StabilityMap, stability_map
+from .scene import Workspace
 
 TWO_PI = 2.0 * math.pi
 
@@ -73,7 +73,7 @@ def equilibria(ws: Workspace, v_max: float | None = None, num: int = 40) -> tupl
     `EquilibriumBranch`es (`+`, `-`), or `({"divergence_speed": None}, [])` when the
     model has no divergence.
     """
-    from ._equilibria import equilibrium_branch
+    from .._analyses.equilibria import equilibrium_branch
 
     model = ws.linear_model
     vdiv = np.asarray(model.divergence_speeds())
@@ -103,8 +103,8 @@ def equilibria(ws: Workspace, v_max: float | None = None, num: int = 40) -> tupl
 def critical(ws: Workspace, smap: StabilityMap) -> dict:
     """Newton-refined critical points of the map and elasticities of the first
     divergence and first oscillatory onset (implicit differentiation)."""
-    from ._critical import critical_points
-    from ._sensitivity import elasticities, parameters_of
+    from .._analyses.critical import critical_points
+    from .._analyses.sensitivity import elasticities, parameters_of
 
     model = ws.linear_model
     cps = critical_points(model, stability=smap)

@@ -8,8 +8,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ._plotting import save_figure  # noqa: E402
-from ._tracking import TrackedBranches  # noqa: E402
+from .._analyses.tracking import TrackedBranches  # noqa: E402
+from .plotting import save_figure  # noqa: E402
 
 _COLOURED = 10
 

@@ -86,8 +86,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._plate import Plate
-from ._validation import check_finite, check_mode_count, is_concrete
+from .._validation import check_finite, check_mode_count, is_concrete
+from .plate import Plate
 
 Edges = Literal["movable", "immovable"]
 Method = Literal["auto", "dense", "matrix_free"]

@@ -10,10 +10,10 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ._critical import CriticalPoint, solve_critical_point
-from ._custom_types import as_real
-from ._linear import linear_model
-from ._plate import Plate
+from .._custom_types import as_real
+from .._models.linear import linear_model
+from .._physics.plate import Plate
+from .critical import CriticalPoint, solve_critical_point
 
 PLATE_PARAMETERS = ("h", "a", "b", "E", "nu", "rho")
 

@@ -34,8 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._linear import LinearModel
-from ._vonkarman import VonKarmanTerms
+from .._physics.vonkarman import VonKarmanTerms
+from .linear import LinearModel
 
 
 class ReducedModel(eqx.Module):

@@ -5,9 +5,9 @@ import pathlib
 
 import numpy as np
 
-from ._analyses import critical, equilibria, linear_stability
-from ._plotting import plot_equilibria, plot_vf_vg
-from ._scene import Scene, Workspace
+from .jobs import critical, equilibria, linear_stability
+from .plotting import plot_equilibria, plot_vf_vg
+from .scene import Scene, Workspace
 
 
 def _fmt_speed(v) -> str:
@@ -100,8 +100,8 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True) -> dict:
             out["critical"] = critical(ws, smap)
             summary.append(critical_summary(out["critical"]))
         if figures and out_dir is not None:
-            from ._plotting_tracked import plot_tracked
-            from ._tracking import track_branches
+            from .._analyses.tracking import track_branches
+            from .plotting_tracked import plot_tracked
 
             files += plot_vf_vg(
                 smap, float(ws.linear_model.reference_frequency), out_dir, scene.name

@@ -31,7 +31,7 @@ def _add_physics(p: argparse.ArgumentParser) -> None:
 
 
 def _scene_from_args(args):
-    from ._scene import Scene
+    from .scene import Scene
 
     fluid = None
     if not args.vacuum:
@@ -50,7 +50,7 @@ def _scene_from_args(args):
 
 
 def _cmd_stability(args) -> int:
-    from ._run import run_scene
+    from .run import run_scene
 
     scene = _scene_from_args(args)
     out = run_scene(scene, args.plot, figures=args.plot is not None)
@@ -73,7 +73,7 @@ def _nonlinear_args(p: argparse.ArgumentParser) -> None:
 
 
 def _nonlinear_scene(args, name, analyses):
-    from ._scene import Scene
+    from .scene import Scene
 
     base = _scene_from_args(args)
     return Scene(
@@ -85,16 +85,16 @@ def _nonlinear_scene(args, name, analyses):
 
 
 def _cmd_equilibria(args) -> int:
-    from ._analyses import equilibria
-    from ._plotting import plot_equilibria
-    from ._run import equilibria_summary
-    from ._scene import Workspace
+    from .jobs import equilibria
+    from .plotting import plot_equilibria
+    from .run import equilibria_summary
+    from .scene import Workspace
 
     scene = _nonlinear_scene(args, "equilibria", ("equilibria",))
     ws = Workspace(scene)
     res, branches = equilibria(ws, v_max=args.v_max, num=args.points)
     if args.plot is not None:
-        from ._stability import stability_map
+        from .._analyses.stability import stability_map
 
         smap = stability_map(ws.linear_model, max(b.speeds[-1] for b in branches)
                              if branches else args.v_max, num=args.samples)
@@ -111,9 +111,9 @@ def _cmd_equilibria(args) -> int:
 def _cmd_simulate(args) -> int:
     import numpy as np
 
-    from ._plotting import plot_simulation
-    from ._scene import Workspace
-    from ._simulate import simulate
+    from .._analyses.simulate import simulate
+    from .plotting import plot_simulation
+    from .scene import Workspace
 
     scene = _nonlinear_scene(args, "simulate", ())
     ws = Workspace(scene)
@@ -161,14 +161,14 @@ def _cmd_flutter(args) -> int:
 
     import numpy as np
 
-    from ._critical import critical_points
-    from ._linear import linear_model
-    from ._plate import Plate
-    from ._sensitivity import elasticities, parameters_of
+    from .._analyses.critical import critical_points
+    from .._analyses.sensitivity import elasticities, parameters_of
+    from .._models.linear import linear_model
+    from .._physics.plate import Plate
 
     plate = Plate(**{k: getattr(args, k) for k in ("a", "b", "h", "E", "nu", "rho")})
     if args.fluid == "piston":
-        from ._fluid.piston import PistonTheory
+        from .._physics.fluid.piston import PistonTheory
 
         fluid = PistonTheory(mach=args.mach, rho=args.air_density,
                              aerodynamic_damping=not args.no_aero_damping)
@@ -176,7 +176,7 @@ def _cmd_flutter(args) -> int:
         if v_max is None:
             v_max = float(fluid.speed_for_lambda(plate, args.lambda_max))
     else:
-        from ._fluid.potential import PotentialFlow
+        from .._physics.fluid.potential import PotentialFlow
 
         fluid = PotentialFlow(rho=args.fluid_density, modes=args.fluid_modes,
                               sound_speed=args.sound_speed)
@@ -235,8 +235,8 @@ def _cmd_flutter(args) -> int:
 
 
 def _cmd_run(args) -> int:
-    from ._run import run_scene
-    from ._scene import DEFAULT_SCENE, Scene
+    from .run import run_scene
+    from .scene import DEFAULT_SCENE, Scene
 
     scene = DEFAULT_SCENE if args.scene is None else Scene.from_json(args.scene)
     out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("results") / scene.name

@@ -3,9 +3,9 @@
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ._custom_types import as_real
-from ._plate import Plate
-from ._validation import check_finite, check_nonnegative
+from .._custom_types import as_real
+from .._validation import check_finite, check_nonnegative
+from .plate import Plate
 
 
 def structural_mass(plate: Plate, modes: int) -> Float[Array, "n n"]:

@@ -22,8 +22,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._linear import LinearModel
-from ._validation import check_count, check_finite, check_nonnegative
+from .._models.linear import LinearModel
+from .._validation import check_count, check_finite, check_nonnegative
 
 # Thresholds in time scaled by omega_11. Near a flutter onset (a collision)
 # Re(lambda)/omega_11 grows like c sqrt(V/V_f - 1) with c ~ 1 for the seed, while

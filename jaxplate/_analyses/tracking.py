@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from ._stability import GROWTH_TOL, IMAG_TOL
+from .stability import GROWTH_TOL, IMAG_TOL
 
 # Two eigenvalues closer than this (time scaled by omega_11) are one degenerate
 # eigenvalue: LAPACK then returns an arbitrary basis of its eigenspace, which is

@@ -5,7 +5,7 @@ import abc
 import equinox as eqx
 from jaxtyping import Array, Float
 
-from .._plate import Plate
+from ..plate import Plate
 
 
 class FluidMatrices(eqx.Module):

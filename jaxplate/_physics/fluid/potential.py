@@ -12,11 +12,11 @@ import jax.scipy.linalg as jsl
 import numpy as np
 from jaxtyping import Array, Float
 
-from .._basis import derivative_matrix, overlap_matrix
-from .._custom_types import as_real
-from .._kernels import hypersingular_matrix
-from .._plate import Plate
-from .._validation import check_mode_count, check_positive
+from ..._custom_types import as_real
+from ..._validation import check_mode_count, check_positive
+from ..basis import derivative_matrix, overlap_matrix
+from ..kernels import hypersingular_matrix
+from ..plate import Plate
 from .base import AbstractFluid, FluidMatrices
 
 _as_float = as_real

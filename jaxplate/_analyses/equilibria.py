@@ -18,9 +18,9 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from ._rom import ReducedModel
-from ._stability import _counts
-from ._validation import check_count
+from .._models.reduced import ReducedModel
+from .._validation import check_count
+from .stability import _counts
 
 
 @eqx.filter_jit

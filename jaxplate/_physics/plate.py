@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._custom_types import as_real
-from ._validation import check_open_interval, check_positive
+from .._custom_types import as_real
+from .._validation import check_open_interval, check_positive
 
 _as_float = as_real
 

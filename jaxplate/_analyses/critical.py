@@ -39,8 +39,8 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Complex, Float
 
-from ._linear import LinearModel
-from ._validation import is_concrete
+from .._models.linear import LinearModel
+from .._validation import is_concrete
 
 KINDS = ("divergence", "coupled_mode_flutter", "hopf", "coalescence_flutter")
 
@@ -370,7 +370,7 @@ def critical_points(
     **Returns:** list of `(transition, point)` pairs in ascending speed, `point` a
     `CriticalPoint` (or None for transitions without a defining system).
     """
-    from ._stability import stability_map
+    from .stability import stability_map
 
     smap = stability if stability is not None else stability_map(model, v_max, v_min=v_min,
                                                                   num=num)

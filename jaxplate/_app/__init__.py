@@ -1,0 +1,1 @@
+"""Internal: see the package docstring for the layers."""

@@ -1,0 +1,124 @@
+"""One vocabulary for results: solver outcomes and event kinds.
+
+Every result Module of jaxplate carries a `result` from `RESULTS` (what happened
+to the computation, with a message that says what to try) and names the events
+it found with `EVENTS` (what happened to the plate). Both are
+`equinox.Enumeration`s, as `optimistix.RESULTS` and `diffrax.RESULTS`: an item
+is a JAX array under the hood, so it survives `jit` and `vmap`, and
+`item.error_if(token, pred)` raises its message at run time.
+
+Static metadata (the kind of a defining system, the kind of a transition found on
+the host) is held as the member's *name*, a plain string checked against the
+enumeration by `event_name`; `EVENTS[name]`-style lookups go through
+`event_item`.
+"""
+
+import equinox as eqx
+import numpy as np
+
+
+class RESULTS(eqx.Enumeration):
+    """Outcomes of a jaxplate computation. `successful` has no message."""
+
+    successful = ""
+    max_steps_reached = (
+        "The iteration reached its maximum number of steps without converging: start "
+        "closer (a finer stability_map sweep, a smaller continuation step) or raise "
+        "`max_steps`."
+    )
+    singular_jacobian = (
+        "The Jacobian of the defining system is singular or not finite at the iterate: "
+        "the point is degenerate (not transversal) or the start lies far from any root; "
+        "start from a sweep transition."
+    )
+    nonfinite = (
+        "A non-finite value (NaN or inf) appeared: check the inputs (speeds, thickness, "
+        "loads) and that the plate is not buckled at rest."
+    )
+    no_crossing_in_range = (
+        "No crossing of this kind lies in the speed range: widen the range (`v_max`) or "
+        "check that the model has this kind of instability."
+    )
+    non_transversal = (
+        "Converged, but the crossing is not transversal (the defining system is nearly "
+        "singular at the solution): treat the speed and its derivatives with care."
+    )
+    spurious_root = (
+        "Newton converged to a root of the defining system that is not the requested "
+        "event (for example a zero frequency, which every divergence point satisfies): "
+        "start from a sweep transition of this kind."
+    )
+    integration_failed = (
+        "The time integration failed (too many steps or blow-up): the motion may grow "
+        "without bound at this speed (check the stability map), or loosen the "
+        "tolerances / raise `max_steps`."
+    )
+    step_size_too_small = (
+        "Continuation stopped: the step size fell below its minimum after repeated "
+        "corrector failures. Start closer to the branch or lower `ds_min`."
+    )
+    left_parameter_range = ""  # a continuation that ended at its parameter bound
+
+
+class EVENTS(eqx.Enumeration):
+    """Kinds of events: changes of stability and bifurcations."""
+
+    divergence = "a real eigenvalue through zero (static instability)"
+    restabilisation = "a real eigenvalue back through zero (gyroscopic restabilisation)"
+    coupled_mode_flutter = (
+        "two imaginary pairs collide and leave the axis (Krein collision of a "
+        "conservative gyroscopic system)"
+    )
+    flutter_end = "a complex unstable pair returns to the imaginary axis"
+    hopf = "a complex pair crosses the imaginary axis (damped, non-conservative model)"
+    hopf_end = "a complex pair crosses back into the stable half-plane"
+    coalescence_flutter = (
+        "two imaginary pairs coalesce and leave the axis (undamped non-conservative "
+        "model, a non-semisimple double eigenvalue)"
+    )
+    real_to_complex = "two real unstable eigenvalues collide into a complex pair"
+    complex_to_real = "a complex unstable pair splits into two real eigenvalues"
+    fold = "a fold (limit point) of a branch: the parameter turns back"
+    branch_point = "a branch point: another branch crosses this one"
+    period_doubling = "a Floquet multiplier through -1"
+    torus = "a complex pair of Floquet multipliers through the unit circle"
+    other = "a change of the unstable counts of no recognised kind"
+
+
+def _names(enum) -> tuple[str, ...]:
+    return tuple(enum._name_to_item)
+
+
+EVENT_NAMES = _names(EVENTS)
+RESULT_NAMES = _names(RESULTS)
+
+
+def event_name(name: str) -> str:
+    """`name` checked to be a member of `EVENTS` (for static kinds)."""
+    if name not in EVENT_NAMES:
+        raise ValueError(f"unknown event kind {name!r}; kinds are {list(EVENT_NAMES)}.")
+    return name
+
+
+def event_item(name: str):
+    """The `EVENTS` item of a kind name."""
+    return getattr(EVENTS, event_name(name))
+
+
+def result_name(item) -> str:
+    """The member name of a concrete `RESULTS` item (e.g. `"successful"`)."""
+    value = int(np.asarray(item._value))
+    for name, it in RESULTS._name_to_item.items():
+        if int(np.asarray(it._value)) == value:
+            return name
+    raise ValueError(f"not a RESULTS item: {item!r}")
+
+
+def result_message(item) -> str:
+    """The message of a concrete `RESULTS` item (empty when successful)."""
+    return RESULTS[item]
+
+
+def is_successful(item) -> bool:
+    """True for a concrete `RESULTS.successful` (or `left_parameter_range`)."""
+    return result_name(item) in ("successful", "left_parameter_range")
