@@ -85,6 +85,10 @@ class EVENTS(eqx.Enumeration):
     other = "a change of the unstable counts of no recognised kind"
 
 
+ONSET_KINDS = ("coupled_mode_flutter", "coalescence_flutter", "hopf")
+"""Oscillatory onsets: the events that start a flutter (or Hopf) interval."""
+
+
 def _names(enum) -> tuple[str, ...]:
     return tuple(enum._name_to_item)
 

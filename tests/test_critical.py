@@ -84,7 +84,7 @@ def test_structural_damping_gives_no_hopf_and_keeps_divergence(model):
     damped = jp.linear_model(PLATE, WATER, NS, damping_ratios=0.02)
     cps = critical_points(damped, 800.0, num=161)
     kinds = [t.kind for t, _ in cps]
-    assert "hopf" not in kinds and "flutter" not in kinds
+    assert "hopf" not in kinds and "coupled_mode_flutter" not in kinds
     assert kinds[0] == "divergence"
     np.testing.assert_allclose(float(cps[0][1].speed), float(model.divergence_speeds()[0]),
                                rtol=1e-12)
@@ -163,7 +163,7 @@ def test_coalescence_newton_gives_the_exact_two_mode_lambda():
     v_exact = float(air.speed_for_lambda(ALU, lam_exact))
     cps = critical_points(model, 1.5 * v_exact, v_min=0.5 * v_exact, num=11)
     t, p = cps[0]
-    assert t.kind == "flutter" and p.kind == "coalescence_flutter"
+    assert t.kind == "coalescence_flutter" and p.kind == "coalescence_flutter"
     assert bool(p.converged)
     lam = float(air.dynamic_pressure_parameter(ALU, p.speed))
     assert abs(lam - lam_exact) / lam_exact < 1e-11

@@ -183,10 +183,10 @@ def test_two_modes_give_the_exact_critical_lambda():
         (*_onset(PLATE, UNDAMPED, 2, 200.0, 600.0)[:2], 63 * PI**4 / 16),
         (*_onset_2d(2, 200.0, 600.0)[:2], 45 * PI**4 / 16),
     ]:
-        assert t.kind == "flutter" and t.before == (0, 0) and t.after == (0, 2)
+        assert t.kind == "coalescence_flutter" and t.before == (0, 0) and t.after == (0, 2)
         assert abs(lam - m) / m < 1e-8
     lam, t, _, _ = _onset(PLATE, UNDAMPED, 2, 200.0, 600.0)
-    assert full.transitions[0].kind == "flutter"
+    assert full.transitions[0].kind == "coalescence_flutter"
     assert abs(full.transitions[0].speed - t.speed) < 1e-9 * t.speed
     # The pair merges at the mean of the two squared frequencies: (4 + 25) pi^4 / 2.
     np.testing.assert_allclose(t.frequency, np.sqrt(14.5) * PI**2 / _t0(PLATE), rtol=1e-8)
@@ -225,11 +225,11 @@ def convergence():
     for n in range(2, 8):
         lam_2d, t_2d, _, _ = _onset_2d(n, 250.0, 450.0)
         lam_sq, t_sq, _, _ = _onset(PLATE, UNDAMPED, n, 350.0, 650.0)
-        assert t_2d.kind == "flutter" and t_sq.kind == "flutter"
+        assert t_2d.kind == "coalescence_flutter" and t_sq.kind == "coalescence_flutter"
         assert t_2d.before == (0, 0) and t_sq.before == (0, 0)
         panel[n], square[n] = lam_2d, lam_sq
     lam_sq, t_sq, _, _ = _onset(PLATE, UNDAMPED, 8, square[6], square[7])
-    assert t_sq.kind == "flutter" and t_sq.before == (0, 0)
+    assert t_sq.kind == "coalescence_flutter" and t_sq.before == (0, 0)
     square[8] = lam_sq
     return panel, square
 

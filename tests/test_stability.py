@@ -52,7 +52,7 @@ def test_stability_map_covers_the_range_and_matches_the_spectrum(seed_model, see
         )
     # The seed picture: divergence, gyroscopic restabilisation, coupled-mode flutter.
     kinds = [t.kind for t in seed_map.transitions]
-    assert kinds[:3] == ["divergence", "restabilisation", "flutter"]
+    assert kinds[:3] == ["divergence", "restabilisation", "coupled_mode_flutter"]
     assert ivs[0].stable and ivs[2].stable and not ivs[1].stable
     vd = np.asarray(seed_model.divergence_speeds())
     assert seed_map.transitions[0].speed == vd[0]
@@ -61,7 +61,7 @@ def test_stability_map_covers_the_range_and_matches_the_spectrum(seed_model, see
 
 def test_flutter_onset_is_a_collision_located_to_1e8(seed_model, seed_map):
     vf = seed_map.flutter_speed
-    ft = [t for t in seed_map.transitions if t.kind == "flutter"][0]
+    ft = [t for t in seed_map.transitions if t.kind == "coupled_mode_flutter"][0]
     # Independent location: below onset the two colliding frequencies approach
     # each other with (w1 - w2)^2 linear in V (a square-root fold); extrapolate
     # the squared gap from four speeds just below onset to zero.

@@ -100,7 +100,7 @@ def test_seed_flutter_branches_share_frequency(seed_model, seed_tracked):
     tb = seed_tracked
     smap = jp.stability_map(seed_model, 800.0, num=161)
     vf = smap.flutter_speed
-    (col,) = [c for c in tb.collisions if c.kind == "flutter"]
+    (col,) = [c for c in tb.collisions if c.kind == "coupled_mode_flutter"]
     assert col.v_from <= vf <= col.v_to
     assert len(col.branches) == 2
     b1, b2 = col.branches
@@ -113,7 +113,7 @@ def test_seed_flutter_branches_share_frequency(seed_model, seed_tracked):
     np.testing.assert_allclose(tb.growth[b1][after], -tb.growth[b2][after], rtol=1e-7)
     assert np.all(np.abs(f1[before] - f2[before]) > 0)
     # The gap closes at the onset, at the frequency stability_map reports.
-    flutter = [t for t in smap.transitions if t.kind == "flutter"][0]
+    flutter = [t for t in smap.transitions if t.kind == "coupled_mode_flutter"][0]
     np.testing.assert_allclose(f1[after[0]], flutter.frequency / (2 * math.pi), rtol=1e-3)
     assert abs(f1[before[-1]] - f2[before[-1]]) < 0.05 * abs(f1[before[0]] - f2[before[0]])
 
@@ -175,7 +175,8 @@ def test_to_dict_and_figures(seed_tracked, tmp_path):
     d = json.loads(json.dumps(seed_tracked.to_dict()))
     assert len(d["branches"]) == seed_tracked.num_branches
     assert d["branches"][0]["name"] == "(1,1)"
-    assert [c["kind"] for c in d["collisions"]] == ["divergence", "restabilisation", "flutter"]
+    kinds = [c["kind"] for c in d["collisions"]]
+    assert kinds == ["divergence", "restabilisation", "coupled_mode_flutter"]
     paths = plot_tracked(seed_tracked, tmp_path, title="seed")
     assert [p.name for p in paths] == ["vf_tracked.png", "vg_tracked.png"]
     assert all(p.stat().st_size > 10_000 for p in paths)

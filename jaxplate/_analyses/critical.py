@@ -344,7 +344,7 @@ def _kind_for(transition_kind: str, model: LinearModel) -> str | None:
         return "divergence"
     if transition_kind in ("hopf", "hopf_end"):
         return "hopf"
-    if transition_kind in ("flutter", "flutter_end"):
+    if transition_kind in ("coupled_mode_flutter", "coalescence_flutter", "flutter_end"):
         return "coupled_mode_flutter" if model.conservative else "coalescence_flutter"
     return None
 

@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._models.linear import LinearModel
+from .._solution import ONSET_KINDS
 from .._validation import check_count, check_finite, check_nonnegative
 
 # Thresholds in time scaled by omega_11. Near a flutter onset (a collision)
@@ -81,10 +82,11 @@ class StabilityInterval:
 class Transition:
     """A change of the unstable counts at `speed` (m/s).
 
-    `kind` is one of `"divergence"` (a real eigenvalue through zero, increasing the
-    real count), `"restabilisation"` (the reverse), `"flutter"` (coupled-mode
-    flutter onset of an undamped model: imaginary pairs collide and leave the
-    axis), `"flutter_end"` (the reverse), `"hopf"` / `"hopf_end"` (a complex pair
+    `kind` is an `EVENTS` name: `"divergence"` (a real eigenvalue through zero,
+    increasing the real count), `"restabilisation"` (the reverse),
+    `"coupled_mode_flutter"` (conservative) or `"coalescence_flutter"`
+    (non-conservative) for the onset of an undamped model (imaginary pairs collide
+    and leave the axis), `"flutter_end"` (the reverse), `"hopf"` / `"hopf_end"` (a complex pair
     crossing the imaginary axis in a damped model), `"real_to_complex"` /
     `"complex_to_real"` (collisions off the imaginary axis), or `"other"`.
     `frequency` (rad/s) is that of the colliding pair for flutter kinds, else 0.
@@ -97,13 +99,22 @@ class Transition:
     frequency: float = 0.0
 
 
-def _classify(before, after, at_divergence: bool, damped: bool = False) -> str:
+def onset_kind(damped: bool, conservative: bool) -> str:
+    """The `EVENTS` name of an oscillatory onset: `hopf` (damped),
+    `coupled_mode_flutter` (undamped conservative) or `coalescence_flutter`
+    (undamped non-conservative)."""
+    if damped:
+        return "hopf"
+    return "coupled_mode_flutter" if conservative else "coalescence_flutter"
+
+
+def _classify(before, after, at_divergence: bool, damped: bool, conservative: bool) -> str:
     dr = after[0] - before[0]
     dc = after[1] - before[1]
     if dc == 0 and (at_divergence or dr != 0):
         return "divergence" if dr > 0 else "restabilisation"
     if dr == 0 and dc > 0:
-        return "hopf" if damped else "flutter"
+        return onset_kind(damped, conservative)
     if dr == 0 and dc < 0:
         return "hopf_end" if damped else "flutter_end"
     if dr < 0 and dc > 0:
@@ -135,7 +146,7 @@ class StabilityMap:
     def flutter_speed(self) -> float | None:
         """First oscillatory onset (coupled-mode flutter or Hopf), m/s, or None."""
         for t in self.transitions:
-            if t.kind in ("flutter", "hopf"):
+            if t.kind in ONSET_KINDS:
                 return t.speed
         return None
 
@@ -255,7 +266,7 @@ def stability_map(
             continue
         vd = div_pairs.get((v0, v1))
         if vd is not None:
-            kind = _classify(c0, c1, at_divergence=True, damped=damped)
+            kind = _classify(c0, c1, True, damped, model.conservative)
             transitions.append(Transition(vd, kind, c0, c1))
         else:
             bisect(v0, v1, c0, c1)
@@ -271,12 +282,12 @@ def stability_map(
 
 
 def _transition(model, speed, before, after, omega, v_after, damped) -> Transition:
-    kind = _classify(before, after, at_divergence=False, damped=damped)
+    kind = _classify(before, after, False, damped, model.conservative)
     frequency = 0.0
-    if kind in ("flutter", "flutter_end", "hopf", "hopf_end"):
+    if kind in ONSET_KINDS + ("flutter_end", "hopf_end"):
         # The pair that goes unstable: on the unstable side, the least unstable
         # eigenvalue above the threshold (it has just left the axis).
-        side = v_after if kind in ("flutter", "hopf") else speed * (1 - 1e-9)
+        side = v_after if kind in ONSET_KINDS else speed * (1 - 1e-9)
         eigs = eigenvalue_sweep(model, np.array([side]))[0]
         growth = np.where(eigs.real > GROWTH_TOL * omega, eigs.real, np.inf)
         frequency = float(abs(eigs[np.argmin(growth)].imag))

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .stability import GROWTH_TOL, IMAG_TOL
+from .stability import GROWTH_TOL, IMAG_TOL, onset_kind
 
 # Two eigenvalues closer than this (time scaled by omega_11) are one degenerate
 # eigenvalue: LAPACK then returns an arbitrary basis of its eigenspace, which is
@@ -35,7 +35,7 @@ _IMAG, _REAL, _COMPLEX = "imaginary", "real", "complex"
 _KINDS = {
     (_IMAG, _REAL): "divergence",
     (_REAL, _IMAG): "restabilisation",
-    (_IMAG, _COMPLEX): "flutter",
+    (_IMAG, _COMPLEX): None,  # coupled-mode or coalescence flutter: by the model
     (_COMPLEX, _IMAG): "flutter_end",
     (_REAL, _COMPLEX): "real_to_complex",
     (_COMPLEX, _REAL): "complex_to_real",
@@ -46,8 +46,9 @@ _KINDS = {
 class Collision:
     """Branches changing type (imaginary / real / complex) between two speeds.
 
-    `kind` is as for `jaxplate.Transition` (`"divergence"`, `"restabilisation"`,
-    `"flutter"`, `"flutter_end"`, `"real_to_complex"`, `"complex_to_real"`);
+    `kind` is an `EVENTS` name as for `jaxplate.Transition` (`"divergence"`,
+    `"restabilisation"`, `"coupled_mode_flutter"` or `"coalescence_flutter"`,
+    `"flutter_end"`, `"real_to_complex"`, `"complex_to_real"`);
     the collision lies in `[v_from, v_to]` (m/s), consecutive points of the
     refined grid. `branches` are the indices of the branches involved, including
     one born (divergence) or ended (restabilisation) in that interval.
@@ -369,7 +370,8 @@ def track_branches(
             hist[b].append((p, lam[c], mac[r, c]))
             shape[b] = phi[:, c]
             if before != after:
-                events.setdefault(_KINDS[(before, after)], []).append(b)
+                kind = _KINDS[(before, after)] or onset_kind(False, bool(model.conservative))
+                events.setdefault(kind, []).append(b)
         ended = [alive[r] for r in set(range(len(alive))) - set(rows.tolist())]
         born = []
         for c in sorted(set(range(lam.size)) - set(cols.tolist())):

@@ -165,6 +165,7 @@ def _cmd_flutter(args) -> int:
     from .._analyses.sensitivity import elasticities, parameters_of
     from .._models.linear import linear_model
     from .._physics.plate import Plate
+    from .._solution import ONSET_KINDS
 
     plate = Plate(**{k: getattr(args, k) for k in ("a", "b", "h", "E", "nu", "rho")})
     if args.fluid == "piston":
@@ -203,7 +204,7 @@ def _cmd_flutter(args) -> int:
         firsts = {}
         for t, p in cps:
             if p is not None and bool(p.converged) and p.kind not in firsts:
-                if t.kind in ("divergence", "flutter", "hopf"):
+                if t.kind in ("divergence",) + ONSET_KINDS:
                     firsts[p.kind] = p
         for kind, p in firsts.items():
             table[kind] = elasticities(p, params, fluid, args.modes, rayleigh=None)

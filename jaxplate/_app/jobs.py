@@ -5,6 +5,7 @@ import math
 import numpy as np
 
 from .._analyses.stability import StabilityMap, stability_map
+from .._solution import ONSET_KINDS
 from .scene import Workspace
 
 TWO_PI = 2.0 * math.pi
@@ -27,7 +28,7 @@ def linear_stability(
     flutter = smap.flutter_speed
     flutter_frequency = None
     for t in smap.transitions:
-        if t.kind in ("flutter", "hopf"):
+        if t.kind in ONSET_KINDS:
             flutter_frequency = t.frequency / TWO_PI
             break
     fluid = ws.fluid
@@ -122,7 +123,7 @@ def critical(ws: Workspace, smap: StabilityMap) -> dict:
             "converged": bool(p.converged), "sweep_speed": t.speed,
             "residual_history": np.asarray(p.residual_history).tolist(),
         })
-        first = t.kind in ("divergence", "flutter", "hopf") and p.kind not in table
+        first = t.kind in ("divergence",) + ONSET_KINDS and p.kind not in table
         if first and bool(p.converged):
             table[p.kind] = elasticities(p, params, ws.fluid, ws.scene.modes)
     return {"points": points, "elasticities": table,

@@ -10,6 +10,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .._analyses.stability import GROWTH_TOL, StabilityMap  # noqa: E402
+from .._solution import ONSET_KINDS  # noqa: E402
 
 
 def save_figure(fig, path: pathlib.Path) -> pathlib.Path:
@@ -51,7 +52,7 @@ def plot_vf_vg(smap: StabilityMap, omega_ref: float, out_dir, title: str = "") -
         for t in smap.transitions:
             if t.kind == "divergence":
                 ax.axvline(t.speed, color="k", ls="--", lw=0.8)
-            elif t.kind in ("flutter", "hopf"):
+            elif t.kind in ONSET_KINDS:
                 ax.axvline(t.speed, color="tab:red", lw=0.8)
         ax.set_xlabel("flow speed V [m/s]")
         ax.set_ylabel(ylabel)

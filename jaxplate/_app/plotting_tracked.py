@@ -9,6 +9,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .._analyses.tracking import TrackedBranches  # noqa: E402
+from .._solution import ONSET_KINDS  # noqa: E402
 from .plotting import save_figure  # noqa: E402
 
 _COLOURED = 10
@@ -68,7 +69,7 @@ def plot_tracked(tracked: TrackedBranches, out_dir, title: str = "") -> list:
             vc = 0.5 * (col.v_from + col.v_to)
             if col.kind in ("divergence", "restabilisation"):
                 ax.axvline(vc, color="k", ls="--", lw=0.7, zorder=1)
-            elif col.kind == "flutter":
+            elif col.kind in ONSET_KINDS:
                 ax.axvline(vc, color="tab:red", lw=0.7, zorder=1)
         ax.set_xlabel("flow speed V [m/s]")
         ax.set_ylabel(ylabel)
