@@ -87,12 +87,12 @@ def flutter_case(name, model, v_max, kind, transition_kind):
 
 def main():
     plate = jp.Plate()
-    water = jp.PotentialFlow(modes=8)
+    water = jp.PotentialFlow(circulation_modes=8)
     model = jp.linear_model(plate, water, 3)
     rows = []
     row, point = flutter_case("seed, water", model, 800.0, "coupled_mode_flutter", "flutter")
     rows.append(row)
-    big = jp.linear_model(plate, jp.PotentialFlow(modes=16), 6)
+    big = jp.linear_model(plate, jp.PotentialFlow(circulation_modes=16), 6)
     rows.append(flutter_case("seed, water", big, 800.0, "coupled_mode_flutter", "flutter")[0])
     alu = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
     air = jp.PistonTheory(mach=2.0)

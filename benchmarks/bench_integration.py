@@ -40,7 +40,7 @@ SAVES = 201
 
 def build():
     plate = jp.Plate()
-    linear = jp.linear_model(plate, jp.PotentialFlow(modes=12), 4)
+    linear = jp.linear_model(plate, jp.PotentialFlow(circulation_modes=12), 4)
     rom = jp.reduced_model(linear, jp.vonkarman_terms(plate, 4, method="dense"))
     n = rom.size
     theta0 = np.zeros(n)

@@ -33,7 +33,7 @@ def main():
             if n1 < ns:
                 continue
             t0 = time.perf_counter()
-            model = jp.linear_model(plate, jp.PotentialFlow(modes=n1), ns)
+            model = jp.linear_model(plate, jp.PotentialFlow(circulation_modes=n1), ns)
             smap = jp.stability_map(model, 900.0, num=181)
             elapsed = time.perf_counter() - t0
             vd = np.asarray(model.divergence_speeds())

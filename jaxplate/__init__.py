@@ -24,6 +24,8 @@ from ._models.linear import LinearModel as LinearModel
 from ._models.linear import linear_model as linear_model
 from ._models.reduced import ReducedModel as ReducedModel
 from ._models.reduced import reduced_model as reduced_model
+from ._physics.circulation.base import AbstractCirculationBasis as AbstractCirculationBasis
+from ._physics.circulation.sine import SineBasis as SineBasis
 from ._physics.fluid.base import AbstractFluid as AbstractFluid
 from ._physics.fluid.base import FluidMatrices as FluidMatrices
 from ._physics.fluid.piston import PistonTheory as PistonTheory
@@ -38,6 +40,8 @@ from ._physics.structure import structural_stiffness as structural_stiffness
 from ._physics.vonkarman import VonKarmanTerms as VonKarmanTerms
 from ._physics.vonkarman import vonkarman_force as vonkarman_force
 from ._physics.vonkarman import vonkarman_terms as vonkarman_terms
+from ._solution import EVENTS as EVENTS
+from ._solution import RESULTS as RESULTS
 
 try:
     __version__ = importlib.metadata.version("jaxplate")

@@ -23,7 +23,7 @@ def test_stability_json(capsys, tmp_path):
     vd = out["divergence_speeds"]
     assert vd == sorted(vd)
     # Same numbers as the library.
-    model = jp.linear_model(jp.Plate(), jp.PotentialFlow(modes=6), 2)
+    model = jp.linear_model(jp.Plate(), jp.PotentialFlow(circulation_modes=6), 2)
     np.testing.assert_allclose(vd[0], float(model.divergence_speeds()[0]), rtol=1e-14)
     assert out["flutter_speed"] is not None and vd[0] < out["flutter_speed"] < 800
     ivs = out["stability_map"]
@@ -42,8 +42,8 @@ def test_bad_input_exits_with_a_message(capsys):
 
 
 def test_run_scene_file_and_results_folder(tmp_path, capsys):
-    scene = {"name": "small", "modes": 2, "fluid": {"modes": 6}, "speed_range": [0, 700],
-             "samples": 41}
+    scene = {"name": "small", "modes": 2, "fluid": {"circulation_modes": 6},
+             "speed_range": [0, 700], "samples": 41}
     path = tmp_path / "scene.json"
     path.write_text(json.dumps(scene))
     assert main(["run", str(path), "--out", str(tmp_path / "res")]) == 0
@@ -81,7 +81,8 @@ def test_vacuum_scene_never_builds_the_fluid_kernel(monkeypatch):
     ]
     # ... while a scene with fluid does call it (the check above can fail).
     with pytest.raises(AssertionError, match="kernel was built"):
-        run_scene(Scene(fluid={"modes": 4}, modes=2, speed_range=(0.0, 100.0), samples=5))
+        run_scene(Scene(fluid={"circulation_modes": 4}, modes=2, speed_range=(0.0, 100.0),
+                        samples=5))
 
 
 def test_flutter_command_water_and_piston(capsys):

@@ -13,7 +13,7 @@ from jaxplate._analyses.sensitivity import (
 )
 
 PLATE = jp.Plate()
-WATER = jp.PotentialFlow(modes=6)
+WATER = jp.PotentialFlow(circulation_modes=6)
 NS = 2
 
 

@@ -59,7 +59,7 @@ def test_basis_inner_products_against_quadrature():
 @pytest.fixture(scope="module")
 def seed_matrices():
     plate = jp.Plate()
-    fluid = jp.PotentialFlow(modes=8)
+    fluid = jp.PotentialFlow(circulation_modes=8)
     return plate, fluid, fluid.matrices(plate, 3)
 
 
@@ -86,9 +86,13 @@ def test_seed_route_agrees(seed_matrices):
 def test_wet_frequencies_below_dry_and_decrease_with_density():
     plate = jp.Plate()
     dry = np.asarray(jp.linear_model(plate, None, 3).natural_frequencies())
-    wet = np.asarray(jp.linear_model(plate, jp.PotentialFlow(modes=8), 3).natural_frequencies())
+    wet = np.asarray(
+        jp.linear_model(plate, jp.PotentialFlow(circulation_modes=8), 3).natural_frequencies()
+    )
     heavy = np.asarray(
-        jp.linear_model(plate, jp.PotentialFlow(rho=2000.0, modes=8), 3).natural_frequencies()
+        jp.linear_model(
+            plate, jp.PotentialFlow(rho=2000.0, circulation_modes=8), 3
+        ).natural_frequencies()
     )
     assert np.all(wet < dry) and np.all(heavy < wet)
     # Seed plate in water: the first frequency drops from 385 Hz to about 234 Hz.
@@ -99,6 +103,6 @@ def test_added_mass_grows_with_fluid_modes():
     # Variational: -P^T A^-1 P is a max over the circulation space, so enlarging
     # the space can only increase it (Loewner order).
     plate = jp.Plate(a=0.6, b=0.4)
-    m4 = np.asarray(jp.PotentialFlow(modes=4).matrices(plate, 2).added_mass)
-    m8 = np.asarray(jp.PotentialFlow(modes=8).matrices(plate, 2).added_mass)
+    m4 = np.asarray(jp.PotentialFlow(circulation_modes=4).matrices(plate, 2).added_mass)
+    m8 = np.asarray(jp.PotentialFlow(circulation_modes=8).matrices(plate, 2).added_mass)
     assert np.linalg.eigvalsh(m8 - m4).min() > -1e-12 * np.abs(m8).max()

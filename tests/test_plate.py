@@ -47,7 +47,7 @@ def test_bad_fluid_and_mode_inputs():
     with pytest.raises(ValueError, match="`rho`"):
         jp.PotentialFlow(rho=-1.0)
     with pytest.raises(ValueError, match="`modes`"):
-        jp.PotentialFlow(modes=0)
+        jp.PotentialFlow(circulation_modes=0)
     with pytest.raises(ValueError, match="`modes`"):
         jp.linear_model(jp.Plate(), None, 0)
     with pytest.raises(ValueError, match="`modes`"):

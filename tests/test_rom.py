@@ -13,7 +13,7 @@ from jaxplate._app.run import run_scene
 @pytest.fixture(scope="module")
 def seed_rom():
     plate = jp.Plate()
-    linear = jp.linear_model(plate, jp.PotentialFlow(modes=8), 2)
+    linear = jp.linear_model(plate, jp.PotentialFlow(circulation_modes=8), 2)
     return jp.reduced_model(linear, jp.vonkarman_terms(plate, 2, method="dense"))
 
 
@@ -59,7 +59,7 @@ def test_energy_conserved_to_the_integrator_tolerance(seed_rom):
 
 def test_damping_dissipates_energy():
     plate = jp.Plate()
-    linear = jp.linear_model(plate, jp.PotentialFlow(modes=8), 2, damping_ratios=0.02)
+    linear = jp.linear_model(plate, jp.PotentialFlow(circulation_modes=8), 2, damping_ratios=0.02)
     rom = jp.reduced_model(linear, jp.vonkarman_terms(plate, 2))
     theta0, dtheta0 = _initial(rom)
     sim = jp.simulate(rom, 250.0, theta0, dtheta0, 20 * _period(rom), num_saves=401)
@@ -161,7 +161,7 @@ def test_damped_motion_settles_on_a_buckled_state():
     # stability: from a small disturbance past divergence, damped motion ends on
     # one of the Newton states.
     plate = jp.Plate()
-    linear = jp.linear_model(plate, jp.PotentialFlow(modes=8), 2, damping_ratios=0.05)
+    linear = jp.linear_model(plate, jp.PotentialFlow(circulation_modes=8), 2, damping_ratios=0.05)
     rom = jp.reduced_model(linear, jp.vonkarman_terms(plate, 2))
     vd = float(linear.divergence_speeds()[0])
     v = 1.1 * vd
@@ -177,7 +177,7 @@ def test_linear_scene_never_builds_cubic_terms(monkeypatch):
         raise AssertionError("von Karman terms built for a linear analysis")
 
     monkeypatch.setattr(scene_mod, "vonkarman_terms", forbidden)
-    small = dict(fluid={"modes": 4}, modes=2, speed_range=(0.0, 500.0), samples=11)
+    small = dict(fluid={"circulation_modes": 4}, modes=2, speed_range=(0.0, 500.0), samples=11)
     out = run_scene(jp.Scene(analyses=("linear",), **small))
     assert "linear" in out and "equilibria" not in out
     with pytest.raises(AssertionError, match="von Karman terms built"):

@@ -8,7 +8,7 @@ from jaxplate._analyses.stability import _counts
 
 @pytest.fixture(scope="module")
 def seed_model():
-    return jp.linear_model(jp.Plate(), jp.PotentialFlow(modes=8), 3)
+    return jp.linear_model(jp.Plate(), jp.PotentialFlow(circulation_modes=8), 3)
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +48,8 @@ def test_stability_map_covers_the_range_and_matches_the_spectrum(seed_model, see
         grow = eigs.real > 1e-6 * omega
         real = eigs.imag == 0
         assert (iv.real_unstable, iv.complex_unstable) == (
-            int(np.sum(grow & real)), int(np.sum(grow & ~real))
+            int(np.sum(grow & real)),
+            int(np.sum(grow & ~real)),
         )
     # The seed picture: divergence, gyroscopic restabilisation, coupled-mode flutter.
     kinds = [t.kind for t in seed_map.transitions]
@@ -98,7 +99,11 @@ def test_divergence_converges_monotonically_in_both_mode_counts():
     plate = jp.Plate()
 
     def vd(ns, n1):
-        return float(jp.linear_model(plate, jp.PotentialFlow(modes=n1), ns).divergence_speeds()[0])
+        return float(
+            jp.linear_model(plate, jp.PotentialFlow(circulation_modes=n1), ns).divergence_speeds()[
+                0
+            ]
+        )
 
     by_n1 = np.array([vd(3, n1) for n1 in (4, 8, 12, 16)])
     by_ns = np.array([vd(ns, 12) for ns in (1, 2, 3, 4)])
@@ -114,7 +119,9 @@ def test_divergence_converges_monotonically_in_both_mode_counts():
 def test_divergence_speed_gradient_matches_finite_differences():
     def vd(h, a):
         plate = jp.Plate(h=h, a=a)
-        return jp.linear_model(plate, jp.PotentialFlow(modes=6), 2).divergence_speeds()[0]
+        return jp.linear_model(plate, jp.PotentialFlow(circulation_modes=6), 2).divergence_speeds()[
+            0
+        ]
 
     gh, ga = jax.grad(vd, argnums=(0, 1))(0.02, 0.5)
     for x0, g, i in ((0.02, gh, 0), (0.5, ga, 1)):
@@ -143,7 +150,9 @@ def test_bad_speed_ranges():
 
 def test_float32_smoke():
     with jax.enable_x64(False):
-        model = jp.linear_model(jp.Plate(), jp.PotentialFlow(modes=4), 2)
+        model = jp.linear_model(jp.Plate(), jp.PotentialFlow(circulation_modes=4), 2)
         vd = float(model.divergence_speeds()[0])
-    ref = float(jp.linear_model(jp.Plate(), jp.PotentialFlow(modes=4), 2).divergence_speeds()[0])
+    ref = float(
+        jp.linear_model(jp.Plate(), jp.PotentialFlow(circulation_modes=4), 2).divergence_speeds()[0]
+    )
     assert abs(vd - ref) / ref < 1e-4

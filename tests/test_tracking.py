@@ -16,7 +16,7 @@ SEED_GRID = np.linspace(0.0, 800.0, 401)
 
 @pytest.fixture(scope="module")
 def seed_model():
-    return jp.linear_model(jp.Plate(), jp.PotentialFlow(modes=8), 3)
+    return jp.linear_model(jp.Plate(), jp.PotentialFlow(circulation_modes=8), 3)
 
 
 @pytest.fixture(scope="module")

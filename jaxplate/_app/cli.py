@@ -35,7 +35,7 @@ def _scene_from_args(args):
 
     fluid = None
     if not args.vacuum:
-        fluid = {"rho": args.fluid_density, "modes": args.fluid_modes,
+        fluid = {"rho": args.fluid_density, "circulation_modes": args.fluid_modes,
                  "sound_speed": args.sound_speed}
     plate = {k: getattr(args, k) for k in ("a", "b", "h", "E", "nu", "rho")}
     return Scene(
@@ -179,7 +179,7 @@ def _cmd_flutter(args) -> int:
     else:
         from .._physics.fluid.potential import PotentialFlow
 
-        fluid = PotentialFlow(rho=args.fluid_density, modes=args.fluid_modes,
+        fluid = PotentialFlow(rho=args.fluid_density, circulation_modes=args.fluid_modes,
                               sound_speed=args.sound_speed)
         v_max = args.v_max
     loads = None if args.nx == 0 and args.ny == 0 else (args.nx, args.ny)

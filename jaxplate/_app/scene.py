@@ -33,7 +33,8 @@ class Scene:
     - `name`: used for the results folder.
     - `plate`: dict of `Plate` arguments (`a, b, h, E, nu, rho`); missing keys take
       the seed's defaults.
-    - `fluid`: dict of `PotentialFlow` arguments (`rho`, `modes`, `sound_speed`), or
+    - `fluid`: dict of `PotentialFlow` arguments (`rho`, `circulation_modes`,
+      `sound_speed`), or
       None for vacuum.
     - `modes`: `Ns`, plate modes per direction.
     - `nonlinear`: dict of `vonkarman_terms` options (`edges`, `curvature`,
@@ -50,7 +51,7 @@ class Scene:
 
     name: str = "seed-water"
     plate: dict = dataclasses.field(default_factory=dict)
-    fluid: dict | None = dataclasses.field(default_factory=lambda: {"modes": 16})
+    fluid: dict | None = dataclasses.field(default_factory=lambda: {"circulation_modes": 16})
     modes: int = 4
     nonlinear: dict = dataclasses.field(default_factory=dict)
     damping_ratio: float = 0.0
@@ -65,11 +66,11 @@ class Scene:
                 f"scene `plate` has unknown keys {sorted(unknown)}; use {list(PLATE_KEYS)}."
             )
         if self.fluid is not None:
-            unknown = set(self.fluid) - {"rho", "modes", "sound_speed"}
+            unknown = set(self.fluid) - {"rho", "circulation_modes", "sound_speed"}
             if unknown:
                 raise ValueError(
-                    f"scene `fluid` has unknown keys {sorted(unknown)}; use rho, modes, "
-                    "sound_speed (or null for vacuum)."
+                    f"scene `fluid` has unknown keys {sorted(unknown)}; use rho, "
+                    "circulation_modes, sound_speed (or null for vacuum)."
                 )
         unknown = set(self.nonlinear) - set(NONLINEAR_KEYS)
         if unknown:
@@ -152,7 +153,7 @@ class Scene:
             out["fluid"] = {
                 "model": "two-sided incompressible potential flow",
                 "rho": float(fluid.rho),
-                "circulation_modes": fluid.modes,
+                "circulation_modes": fluid.circulation_modes,
                 "sound_speed": float(fluid.sound_speed),
             }
         return out

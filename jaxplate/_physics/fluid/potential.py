@@ -14,8 +14,8 @@ from jaxtyping import Array, Float
 
 from ..._custom_types import as_real
 from ..._validation import check_mode_count, check_positive
-from ..basis import derivative_matrix, overlap_matrix
-from ..kernels import hypersingular_matrix
+from ..circulation.base import AbstractCirculationBasis
+from ..circulation.sine import SineBasis
 from ..plate import Plate
 from .base import AbstractFluid, FluidMatrices
 
@@ -28,8 +28,10 @@ class PotentialFlow(AbstractFluid):
     **Arguments:**
 
     - `rho`: fluid density, kg/m^3 (default water, 1000).
-    - `modes`: `N1`, circulation modes per direction (`N1 x N1` modes for `gamma`).
-      The fluid converges more slowly than the plate: use `N1 >= 2 Ns`.
+    - `circulation_modes`: `N1`, circulation modes per direction (`N1 x N1` modes
+      for `gamma`). The fluid converges more slowly than the plate: use
+      `N1 >= 2 Ns`.
+    - `basis`: the circulation basis (default `SineBasis()`, the seed's).
     - `sound_speed`: m/s, only to label speeds by a Mach number (default 1480,
       water); the model itself is incompressible.
 
@@ -37,12 +39,18 @@ class PotentialFlow(AbstractFluid):
     """
 
     rho: Float[Array, ""] = eqx.field(default=1000.0, converter=_as_float)
-    modes: int = eqx.field(default=12, static=True)
+    circulation_modes: int = eqx.field(default=12, static=True)
     sound_speed: Float[Array, ""] = eqx.field(default=1480.0, converter=_as_float)
+    basis: AbstractCirculationBasis = SineBasis()
 
     def __check_init__(self):
         check_positive("rho", self.rho, "kg/m^3")
-        check_mode_count("modes", self.modes)
+        check_mode_count("circulation_modes", self.circulation_modes)
+        if not isinstance(self.basis, AbstractCirculationBasis):
+            raise ValueError(
+                "`basis` must be a circulation basis such as jaxplate.SineBasis(), got "
+                f"{type(self.basis).__name__}."
+            )
         check_positive("sound_speed", self.sound_speed, "m/s")
 
     @property
@@ -55,10 +63,7 @@ class PotentialFlow(AbstractFluid):
 
     def _kinematics(self, plate: Plate, modes: int):
         """`A`, `P` and `B` of the projected kinematics `A C = P theta' + V B theta`."""
-        a_mat = hypersingular_matrix(plate.a, plate.b, self.modes)
-        p_mat = overlap_matrix(plate.a, plate.b, self.modes, modes)
-        b_mat = derivative_matrix(plate.a, plate.b, self.modes, modes)
-        return a_mat, p_mat, b_mat
+        return self.basis.galerkin_matrices(plate.a, plate.b, self.circulation_modes, modes)
 
     def matrices(self, plate: Plate, modes: int) -> FluidMatrices:
         """Added mass, gyroscopic and flow-stiffness matrices (DESIGN.md section 3).
@@ -96,10 +101,12 @@ class PotentialFlow(AbstractFluid):
         evaluated by Gauss-Legendre quadrature (not by integration by parts).
         """
         modes = check_mode_count("modes", modes)
+        if not isinstance(self.basis, SineBasis):
+            raise ValueError("the seed's route is written for the sine circulation basis.")
         a_mat, p_mat, b_mat = self._kinematics(plate, modes)
         phi_bar = jnp.linalg.solve(a_mat, p_mat)
         phi_bbar = jnp.linalg.solve(a_mat, b_mat)
-        load_derivative = _load_derivative_by_quadrature(plate, modes, self.modes)
+        load_derivative = _load_derivative_by_quadrature(plate, modes, self.circulation_modes)
         added_mass = -self.rho * p_mat.T @ phi_bar
         gyroscopic = -self.rho * (p_mat.T @ phi_bbar + load_derivative @ phi_bar)
         flow_stiffness = self.rho * load_derivative @ phi_bbar
