@@ -38,7 +38,7 @@ def test_bad_input_exits_with_a_message(capsys):
     err = capsys.readouterr().err
     assert "`h` must be positive" in err
     assert main(["stability", "--fluid-modes", "0"]) == 2
-    assert "`modes`" in capsys.readouterr().err
+    assert "`circulation_modes`" in capsys.readouterr().err
 
 
 def test_run_scene_file_and_results_folder(tmp_path, capsys):
