@@ -20,7 +20,7 @@ import optimistix as optx
 
 from .._models.reduced import ReducedModel
 from .._validation import check_count
-from .stability import _counts
+from .stability import unstable_counts as _counts
 
 
 @eqx.filter_jit

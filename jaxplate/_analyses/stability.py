@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._models.linear import LinearModel
+from .._models.system import AbstractSystem
 from .._solution import ONSET_KINDS
 from .._validation import check_count, check_finite, check_nonnegative
 
@@ -38,25 +39,54 @@ IMAG_TOL = 1e-7
 
 
 @eqx.filter_jit
-def _sweep(model: LinearModel, speeds):
-    return jax.vmap(model.eigenvalues)(speeds)
+def _sweep(system: AbstractSystem, speeds, states, vectors: bool):
+    if vectors:
+        return jax.vmap(system.eigenpairs)(speeds, states)
+    return jax.vmap(system.eigenvalues)(speeds, states)
 
 
-def eigenvalue_sweep(model: LinearModel, speeds) -> np.ndarray:
-    """Eigenvalues (1/s) of the first-order matrix at each speed.
+def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
+    """Eigenvalues (1/s) of the linearisation at each speed: the one eigen sweep.
 
-    **Arguments:** `model`, a `LinearModel`; `speeds`, 1-D array of flow speeds, m/s.
+    Every analysis that needs a spectrum along a path (the stability map, mode
+    tracking, the stability of buckled states and continuation points) calls this.
 
-    **Returns:** complex array of shape `(len(speeds), 2 * Ns^2)`.
+    **Arguments:**
+
+    - `model`: a `LinearModel` or any `AbstractSystem` (e.g. a `ReducedModel`).
+    - `speeds`: 1-D array of flow speeds, m/s.
+    - `states`: optional nondimensional states `(S, 2n)` of the system to linearise
+      about, one per speed (default: the flat state, `Gamma(V)`).
+    - `vectors`: also return the eigenvectors.
+
+    **Returns:** complex array `(S, 2n)`; with `vectors`, also `(S, 2n, 2n)`
+    eigenvectors (columns, nondimensional state).
     """
+    system = model.system() if isinstance(model, LinearModel) else model
+    if not isinstance(system, AbstractSystem):
+        raise ValueError(
+            f"`model` must be a LinearModel or a jaxplate system, got {type(model).__name__}."
+        )
     speeds = np.asarray(speeds, dtype=float)
     if speeds.ndim != 1 or speeds.size == 0:
         raise ValueError("`speeds` must be a non-empty 1-D array of flow speeds (m/s).")
     check_finite("speeds", speeds)
-    return np.asarray(_sweep(model, jnp.asarray(speeds)))
+    if states is not None:
+        states = jnp.asarray(states)
+        if states.shape != (speeds.size, 2 * system.size):
+            raise ValueError(
+                f"`states` must have shape ({speeds.size}, {2 * system.size}) (one state "
+                f"per speed), got {states.shape}."
+            )
+    out = _sweep(system, jnp.asarray(speeds), states, vectors)
+    if vectors:
+        return np.asarray(out[0]), np.asarray(out[1])
+    return np.asarray(out)
 
 
-def _counts(eigs: np.ndarray, omega: float) -> tuple[int, int]:
+def unstable_counts(eigs: np.ndarray, omega: float) -> tuple[int, int]:
+    """`(real, complex)` counts of unstable eigenvalues (1/s) against the
+    thresholds `GROWTH_TOL`, `IMAG_TOL` in units of `omega` (rad/s)."""
     re = eigs.real / omega
     im = eigs.imag / omega
     unstable = re > GROWTH_TOL
@@ -229,7 +259,7 @@ def stability_map(
 
     def counts_at(speeds):
         eigs = eigenvalue_sweep(model, speeds)
-        return [_counts(e, omega) for e in eigs], eigs
+        return [unstable_counts(e, omega) for e in eigs], eigs
 
     speeds = np.linspace(v_min, v_max, num)
     counts, eigs = counts_at(speeds)

@@ -1,7 +1,6 @@
 """The linear reduced model `M theta'' + (C + V Cv) theta' + (Ks + V^2 Kv) theta = 0`."""
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 from jaxtyping import Array, Complex, Float
@@ -75,29 +74,19 @@ class LinearModel(eqx.Module):
         """`Ks + V^2 Kv`."""
         return self.stiffness + speed**2 * self.speed_stiffness
 
-    def first_order_matrix(self, speed, time_scale=1.0) -> Float[Array, "2n 2n"]:
-        """`Gamma = [[0, I], [-M^-1 K(V), -M^-1 C(V)]]` for `z = (theta, theta')`, 1/s.
+    def system(self):
+        """This model as a nondimensional `AbstractSystem` (a `ReducedModel` without
+        von Karman terms): time `omega_11 t`, state `(theta/h, theta'/(h omega_11))`.
+        Every eigenvalue sweep and defining system works on it."""
+        # reduced.py builds on this module; imported here to keep the layers one-way.
+        from .reduced import reduced_model
 
-        With `time_scale = w`: the same in time `w t` and state `(theta, theta'/w)`,
-        i.e. `Gamma / w` up to the state scaling (better balanced for eigen-solves).
-        """
-        n = self.size
-        minv_k = jnp.linalg.solve(self.mass, self.stiffness_at(speed)) / time_scale**2
-        minv_c = jnp.linalg.solve(self.mass, self.damping_at(speed)) / time_scale
-        top = jnp.concatenate([jnp.zeros((n, n)), jnp.eye(n)], axis=1)
-        bottom = jnp.concatenate([-minv_k, -minv_c], axis=1)
-        return jnp.concatenate([top, bottom], axis=0)
+        return reduced_model(self, None)
 
     def eigenvalues(self, speed) -> Complex[Array, " 2n"]:
-        """Eigenvalues `lambda` (1/s) of `Gamma(V)`, with `theta ~ exp(lambda t)`.
-
-        Solved in time scaled by `omega_11` and the state `(theta, theta'/omega_11)`,
-        which balances the matrix. Not differentiable (LAPACK `geev`); the critical
-        speeds have their own differentiable routes.
-        """
-        w = self.reference_frequency
-        gamma = jax.lax.stop_gradient(self.first_order_matrix(speed, w))
-        return w * jnp.linalg.eigvals(gamma)
+        """Eigenvalues `lambda` (1/s) at `speed`, `theta ~ exp(lambda t)`
+        (`AbstractSystem.eigenvalues` of `system()`). Not differentiable."""
+        return self.system().eigenvalues(speed)
 
     def natural_frequencies(self) -> Float[Array, " n"]:
         """Undamped natural frequencies at rest (rad/s, ascending): `Ks x = w^2 M x`."""

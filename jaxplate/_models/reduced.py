@@ -29,38 +29,36 @@ import itertools
 import math
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
 from .._physics.vonkarman import VonKarmanTerms
 from .linear import LinearModel
+from .system import AbstractSystem
 
 
-class ReducedModel(eqx.Module):
-    """The nonlinear ROM: a `LinearModel` plus von Karman terms, nondimensional.
+class ReducedModel(AbstractSystem):
+    """The reduced model: a `LinearModel` plus (optionally) von Karman terms, as a
+    nondimensional `AbstractSystem`.
 
-    Build with `reduced_model(linear, nonlinear)`. All methods take and return
-    nondimensional quantities (module docstring) except `to_si`/`from_si` and the
-    speed `V`, which stays in m/s.
+    Build with `reduced_model(linear, nonlinear)` (or `LinearModel.system()` for
+    the linear one). All methods take and return nondimensional quantities (module
+    docstring) except `to_si`/`from_si` and the speed `V`, which stays in m/s.
 
     **Fields:** `linear` (the SI `LinearModel`), `nonlinear` (`VonKarmanTerms` or
-    None for a linear ROM), `mass_inv` (`Mh^-1`).
+    None for a linear ROM), `mass_inv` (`Mh^-1`), `time_scale` (`omega_11`, rad/s).
     """
 
     linear: LinearModel
     nonlinear: VonKarmanTerms | None
     mass_inv: Float[Array, "n n"]
-
-    @property
-    def size(self) -> int:
-        return self.linear.size
+    time_scale: Float[Array, ""]
 
     @property
     def omega(self) -> Float[Array, ""]:
-        """Time scale `omega_11`, rad/s."""
-        return self.linear.reference_frequency
+        """Time scale `omega_11`, rad/s (`time_scale`)."""
+        return self.time_scale
 
     @property
     def length(self) -> Float[Array, ""]:
@@ -69,8 +67,8 @@ class ReducedModel(eqx.Module):
 
     @property
     def mass_scale(self) -> Float[Array, ""]:
-        p = self.linear.plate
-        return p.mass_per_area * 0.25 * p.a * p.b
+        """`m_ref = rho_p h a b / 4`, kg: the generalised mass of one dry mode."""
+        return _mass_scale(self.linear)
 
     def _shell_stiffness(self):
         if self.nonlinear is None:
@@ -106,18 +104,6 @@ class ReducedModel(eqx.Module):
         u = u - 0.5 * theta @ (self.nonlinear.linear @ theta)
         return u / (self.mass_scale * self.length**2 * self.omega**2)
 
-    def static_residual(self, q, speed) -> Float[Array, " n"]:
-        """`Kh(V) q + Nh(q)`: zero at a static equilibrium."""
-        return self.stiffness(speed) @ q + self.nonlinear_force(q)
-
-    def vector_field(self, tau, z, speed) -> Float[Array, " 2n"]:
-        """`z' = Gamma z + N(z)` for `z = (q, p)`; signature `(t, y, args)` for diffrax."""
-        del tau
-        n = self.size
-        q, p = z[:n], z[n:]
-        force = self.damping(speed) @ p + self.static_residual(q, speed)
-        return jnp.concatenate([p, -self.mass_inv @ force])
-
     def frozen_vector_field(self, speed) -> "FrozenVectorField":
         """The vector field at one speed with everything speed-independent folded in.
 
@@ -138,20 +124,6 @@ class ReducedModel(eqx.Module):
                 tensor = jnp.tensordot(self.mass_inv, nl.quadratic_tensor, axes=(1, 0))
                 quadratic = _symmetric_reduction(tensor * (self.length**2 / scale), 2)
         return FrozenVectorField(gamma, cubic, quadratic, self, n)
-
-    def first_order_matrix(self, speed) -> Float[Array, "2n 2n"]:
-        """`Gamma(V)`, the linear part of `vector_field` (nondimensional)."""
-        n = self.size
-        top = jnp.concatenate([jnp.zeros((n, n)), jnp.eye(n)], axis=1)
-        bottom = jnp.concatenate(
-            [-self.mass_inv @ self.stiffness(speed), -self.mass_inv @ self.damping(speed)],
-            axis=1,
-        )
-        return jnp.concatenate([top, bottom], axis=0)
-
-    def jacobian(self, z, speed) -> Float[Array, "2n 2n"]:
-        """Exact Jacobian of `vector_field` at `z` (forward-mode autodiff)."""
-        return jax.jacfwd(lambda y: self.vector_field(0.0, y, speed))(z)
 
     def energy(self, z, speed) -> Float[Array, ""]:
         """`H = p.Mh.p/2 + q.Kh(V).q/2 + Uh(q)`; conserved when undamped and conservative."""
@@ -175,6 +147,11 @@ class ReducedModel(eqx.Module):
         return jnp.concatenate([q, p], axis=-1)
 
 
+def _mass_scale(linear: LinearModel):
+    p = linear.plate
+    return p.mass_per_area * 0.25 * p.a * p.b
+
+
 def reduced_model(linear: LinearModel, nonlinear: VonKarmanTerms | None) -> ReducedModel:
     """Combine a `LinearModel` and its von Karman terms into a `ReducedModel`.
 
@@ -187,10 +164,10 @@ def reduced_model(linear: LinearModel, nonlinear: VonKarmanTerms | None) -> Redu
             f"`nonlinear` has {nonlinear.modes} modes per direction but `linear` has "
             f"{linear.modes}: build both with the same `modes`."
         )
-    p = linear.plate
-    m_ref = p.mass_per_area * 0.25 * p.a * p.b
-    mass_inv = jnp.linalg.inv(linear.mass / m_ref)
-    return ReducedModel(linear, nonlinear, 0.5 * (mass_inv + mass_inv.T))
+    mass_inv = jnp.linalg.inv(linear.mass / _mass_scale(linear))
+    return ReducedModel(
+        linear, nonlinear, 0.5 * (mass_inv + mass_inv.T), linear.reference_frequency
+    )
 
 
 def _symmetric_reduction(tensor, order: int):
