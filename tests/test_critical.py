@@ -3,6 +3,7 @@ import pytest
 
 import jaxplate as jp
 from jaxplate._analyses.critical import critical_points, solve_critical_point
+from jaxplate._solution import result_name
 
 PLATE = jp.Plate()
 WATER = jp.PotentialFlow(circulation_modes=6)
@@ -82,20 +83,44 @@ def test_structural_damping_gives_no_hopf_and_keeps_divergence(model):
                                rtol=1e-12)
 
 
-def test_failure_is_reported_not_hidden():
-    vacuum = jp.linear_model(PLATE, None, NS)
-    p = solve_critical_point(vacuum, "divergence", 300.0, max_steps=10)
+def test_failure_is_reported_not_hidden(model):
+    # One Newton step from far away cannot converge: the outcome says so.
+    p = solve_critical_point(model, "divergence", 50.0, max_steps=1)
     assert not bool(p.converged)
-    assert "did not converge" in p.status
-    with pytest.raises(ValueError, match="conservative"):
-        piston_like = jp.LinearModel(vacuum.mass, vacuum.damping, vacuum.stiffness,
-                                     vacuum.speed_damping, vacuum.speed_stiffness, PLATE,
-                                     None, NS, False)
-        solve_critical_point(piston_like, "coupled_mode_flutter", 300.0, 100.0)
+    assert result_name(p.result) == "max_steps_reached"
+    assert "max_steps" in p.status
+    assert p.to_dict()["result"] == "max_steps_reached"
+
+
+def test_zero_frequency_root_of_the_fold_system_is_not_a_flutter_point(model):
+    # Every divergence point solves the Hermitian fold system at w = 0; a start far
+    # above the range lands there. It must not be reported as converged.
+    p = solve_critical_point(model, "coupled_mode_flutter", 3000.0, 500.0)
+    assert float(p.frequency) < 1e-3 and not bool(p.converged)
+    assert result_name(p.result) == "spurious_root"
+    # The same start near the onset converges to a positive frequency.
+    smap = jp.stability_map(model, 800.0, num=81)
+    t = [t for t in smap.transitions if t.kind == "coupled_mode_flutter"][0]
+    p = solve_critical_point(model, "coupled_mode_flutter", 1.01 * t.speed, t.frequency)
+    assert bool(p.converged) and result_name(p.result) == "successful"
+    assert float(p.frequency) > 0 and abs(float(p.speed) / t.speed - 1) < 1e-8
+
+
+def test_kinds_the_model_cannot_have_are_refused(model):
+    vacuum = jp.linear_model(PLATE, None, NS)
+    with pytest.raises(ValueError, match="in vacuo"):
+        solve_critical_point(vacuum, "divergence", 300.0)
+    with pytest.raises(ValueError, match="'coalescence_flutter'"):
+        solve_critical_point(model, "coalescence_flutter", 300.0, 100.0)
+    with pytest.raises(ValueError, match="'hopf'"):
+        solve_critical_point(model, "hopf", 300.0, 100.0)
+    piston = jp.linear_model(PLATE, jp.PistonTheory(mach=2.0, aerodynamic_damping=False), NS)
+    with pytest.raises(ValueError, match="non-conservative"):
+        solve_critical_point(piston, "coupled_mode_flutter", 300.0, 100.0)
     with pytest.raises(ValueError, match="frequency_guess"):
-        solve_critical_point(vacuum, "hopf", 300.0, -1.0)
+        solve_critical_point(model, "coupled_mode_flutter", 300.0, -1.0)
     with pytest.raises(ValueError, match="kind"):
-        solve_critical_point(vacuum, "chaos", 300.0)
+        solve_critical_point(model, "chaos", 300.0)
 
 
 # Piston theory (non-conservative): coalescence and Hopf by Newton.

@@ -40,6 +40,8 @@ import optimistix as optx
 from jaxtyping import Array, Complex, Float
 
 from .._models.linear import LinearModel
+from .._models.system import AbstractSystem
+from .._solution import RESULTS, result_message, result_name
 from .._validation import is_concrete
 
 KINDS = ("divergence", "coupled_mode_flutter", "hopf", "coalescence_flutter")
@@ -62,6 +64,9 @@ class CriticalPoint(eqx.Module):
     - `transversality`: reciprocal condition number of the defining system's
       Jacobian at the solution (for divergence `|dg/dV|` over `2 |Kv|`); ~0 for a
       singular (non-transversal) point.
+    - `result`: a `jaxplate.RESULTS` item: `successful`, `max_steps_reached`,
+      `nonfinite`, `spurious_root` (a zero-frequency root of a flutter system) or
+      `non_transversal` (converged, nearly singular).
     """
 
     speed: Float[Array, ""]
@@ -71,24 +76,39 @@ class CriticalPoint(eqx.Module):
     num_steps: Array
     converged: Array
     transversality: Float[Array, ""]
+    result: RESULTS
     kind: str = eqx.field(static=True)
 
     @property
     def status(self) -> str:
         """A one-line verdict with what to try when Newton failed (concrete points)."""
-        if not bool(self.converged):
-            return (
-                f"{self.kind}: Newton did not converge in {int(self.num_steps)} steps; start "
-                "closer (a finer stability_map sweep) or check that the model has this "
-                "kind of instability."
-            )
-        if float(self.transversality) < 1e-8:
-            return (
-                f"{self.kind}: converged, but the defining system is nearly singular "
-                f"(transversality {self.transversality:.1e}): the crossing is not "
-                "transversal (a degenerate point); treat speed and derivatives with care."
-            )
-        return f"{self.kind}: converged in {int(self.num_steps)} Newton steps"
+        name = result_name(self.result)
+        if name == "successful":
+            return f"{self.kind}: converged in {int(self.num_steps)} Newton steps"
+        where = f" after {int(self.num_steps)} Newton steps"
+        if name == "non_transversal":
+            where = f" (transversality {float(self.transversality):.1e})"
+        return f"{self.kind}: {name}{where}. {result_message(self.result)}"
+
+    def to_dict(self) -> dict:
+        """Plain-Python form for JSON (concrete points)."""
+        return {
+            "kind": self.kind,
+            "speed": float(self.speed),
+            "frequency_hz": float(self.frequency) / (2 * math.pi),
+            "converged": bool(self.converged),
+            "result": result_name(self.result),
+            "newton_steps": int(self.num_steps),
+            "transversality": float(self.transversality),
+            "residual_history": np.asarray(self.residual_history).tolist(),
+        }
+
+
+# Nondimensional frequency (in omega_11) below which a flutter root is the
+# spurious w = 0 root; a reciprocal condition number below which a point is
+# reported as not transversal.
+_ZERO_FREQUENCY = 1e-6
+_TRANSVERSALITY_TOL = 1e-8
 
 
 def _bordered(a, b, c):
@@ -103,52 +123,38 @@ def _bordered(a, b, c):
 
 
 class _Scaled(eqx.Module):
-    """The model's matrices in time scaled by `omega` and speed scaled by `v_scale`."""
+    """A system with its speed measured in units of `v_scale` (the initial guess), so
+    every unknown of a defining system is of order one. Time and state are the
+    system's own nondimensional ones (`AbstractSystem`)."""
 
-    mass: Array
-    damping: Array
-    stiffness: Array
-    speed_damping: Array
-    speed_stiffness: Array
-    omega: Array
+    system: AbstractSystem
     v_scale: Array
 
-    def damping_at(self, v):
-        return self.damping + v * self.speed_damping
+    def mass(self):
+        return self.system.mass()
 
-    def stiffness_at(self, v):
-        return self.stiffness + v**2 * self.speed_stiffness
+    def damping(self, v):
+        return self.system.damping(v * self.v_scale)
 
-
-def _scaled(model: LinearModel, v_scale) -> _Scaled:
-    w = model.reference_frequency
-    m = jnp.mean(jnp.diag(model.mass))
-    return _Scaled(
-        mass=model.mass / m,
-        damping=model.damping / (m * w),
-        stiffness=model.stiffness / (m * w**2),
-        speed_damping=model.speed_damping * v_scale / (m * w),
-        speed_stiffness=model.speed_stiffness * v_scale**2 / (m * w**2),
-        omega=w,
-        v_scale=jnp.asarray(v_scale, dtype=model.mass.dtype),
-    )
+    def stiffness(self, v):
+        return self.system.stiffness(v * self.v_scale)
 
 
 # Matrix functions A(y) of the defining systems, y nondimensional.
 
 
 def _divergence_matrix(y, s: _Scaled):
-    return s.stiffness_at(y[0])
+    return s.stiffness(y[0])
 
 
 def _pencil(w, v, s: _Scaled):
     """`P(i w) = -w^2 M + i w C(V) + K(V)` (Hermitian when the model is conservative
     and undamped)."""
-    return -(w**2) * s.mass + 1j * w * s.damping_at(v) + s.stiffness_at(v)
+    return -(w**2) * s.mass() + 1j * w * s.damping(v) + s.stiffness(v)
 
 
 def _coalescence_matrix(sq, v, s: _Scaled):
-    return s.stiffness_at(v) - sq * s.mass
+    return s.stiffness(v) - sq * s.mass()
 
 
 def _residual(kind: str, y, args):
@@ -265,12 +271,6 @@ def solve_critical_point(
     """
     if kind not in KINDS:
         raise ValueError(f"`kind` must be one of {KINDS}, got {kind!r}.")
-    if kind == "coupled_mode_flutter" and not model.conservative:
-        raise ValueError(
-            "coupled_mode_flutter needs a conservative (gyroscopic) model; for a "
-            "non-conservative undamped model use kind='coalescence_flutter', for a "
-            "damped one kind='hopf'."
-        )
     v0, w0 = _as_guess(speed_guess), _as_guess(frequency_guess)
     if not (math.isfinite(v0) and v0 > 0):
         raise ValueError(f"`speed_guess` must be a positive speed in m/s, got {v0}.")
@@ -278,12 +278,24 @@ def solve_critical_point(
         raise ValueError(
             f"`frequency_guess` must be a positive frequency in rad/s for {kind}, got {w0}."
         )
-    scaled = _scaled(model, v0)
+    supported = supported_kinds(model)
+    if supported is not None and kind not in supported:
+        what = "in vacuo" if model.fluid is None else (
+            ("conservative" if model.conservative else "non-conservative")
+            + (", damped" if _is_damped(model) else ", undamped")
+        )
+        raise ValueError(
+            f"kind={kind!r} does not exist for this model ({what}); its kinds are "
+            f"{list(supported) or 'none (no flow: nothing depends on the speed)'}."
+        )
+    system = model.system()
+    scaled = _Scaled(system, jnp.asarray(v0, dtype=system.mass_inv.dtype))
     frozen = jax.lax.stop_gradient(scaled)
-    p0 = w0 / frozen.omega
+    omega = frozen.system.time_scale
+    p0 = w0 / omega
     if kind == "coalescence_flutter":
         p0 = p0**2
-    one = jnp.ones((), frozen.mass.dtype)
+    one = jnp.ones((), frozen.system.mass_inv.dtype)
     y0 = jnp.stack([one]) if kind == "divergence" else jnp.stack([p0 * one, one])
     b, c = _borders(kind, y0, frozen)
 
@@ -310,18 +322,36 @@ def solve_critical_point(
     y = sol.value
     jac = jax.jacfwd(fn)(jax.lax.stop_gradient(y), frozen_args)
     if jac.size == 1:  # dg/dV against the speed-stiffness scale
-        kv = jnp.linalg.norm(frozen.speed_stiffness, 2)
+        kv = jnp.linalg.norm(frozen.stiffness(1.0) - frozen.stiffness(0.0), 2)
         transversality = jnp.abs(jac[0, 0]) / (2 * kv + 1e-300)
     else:
         sv = jnp.linalg.svd(jac, compute_uv=False)
         transversality = jnp.where(jnp.all(jnp.isfinite(sv)), sv[-1] / sv[0], 0.0)
+    # The defining systems are even in the speed (and, Hermitian, in the
+    # frequency): a root with V < 0 or w < 0 stands for the same point at |V|, |w|.
     if kind == "divergence":
-        speed = y[0] * scaled.v_scale
+        speed = jnp.abs(y[0]) * scaled.v_scale
         frequency = jnp.zeros_like(speed)
+        spurious = jnp.asarray(False)
     else:
-        speed = y[1] * scaled.v_scale
+        speed = jnp.abs(y[1]) * scaled.v_scale
         p = y[0]
-        frequency = (jnp.sqrt(p) if kind == "coalescence_flutter" else p) * scaled.omega
+        frequency = jnp.abs(jnp.sqrt(p) if kind == "coalescence_flutter" else p)
+        # Every divergence point solves the fold system at w = 0 (H real symmetric,
+        # g even in w): a converged zero frequency is not a flutter point.
+        spurious = jax.lax.stop_gradient(frequency) < _ZERO_FREQUENCY
+        frequency = frequency * scaled.system.time_scale
+    finite = jnp.all(jnp.isfinite(jax.lax.stop_gradient(y)))
+    result = RESULTS.where(
+        ok, RESULTS.successful, RESULTS.where(finite, RESULTS.max_steps_reached,
+                                              RESULTS.nonfinite)
+    )
+    result = RESULTS.where(ok & spurious, RESULTS.spurious_root, result)
+    result = RESULTS.where(
+        ok & ~spurious & (transversality < _TRANSVERSALITY_TOL), RESULTS.non_transversal,
+        result,
+    )
+    ok = ok & ~spurious
     ys = jax.lax.stop_gradient(y)
     _, x = _bordered(_matrix_at(kind, ys, frozen), b, c)
     x = x / jnp.linalg.norm(x)
@@ -335,8 +365,35 @@ def solve_critical_point(
         num_steps=steps,
         converged=ok,
         transversality=jax.lax.stop_gradient(transversality),
+        result=result,
         kind=kind,
     )
+
+
+def _is_damped(model: LinearModel) -> bool:
+    """Structural damping, or a non-conservative speed damping (aerodynamic)."""
+    return bool(np.any(np.asarray(model.damping) != 0)) or (
+        not model.conservative and bool(np.any(np.asarray(model.speed_damping) != 0))
+    )
+
+
+def supported_kinds(model: LinearModel) -> tuple[str, ...] | None:
+    """The defining systems that can have roots for `model` (None when traced).
+
+    In vacuo nothing depends on the speed. A conservative (gyroscopic) model has
+    divergence and coupled-mode flutter, and with damping also the Hopf system
+    (which has no roots for the seed, DESIGN.md section 3, but is well posed); a
+    non-conservative one has no symmetric divergence, and flutters by coalescence
+    when undamped or through a Hopf point when damped.
+    """
+    if not is_concrete(model):
+        return None
+    if model.fluid is None:
+        return ()
+    damped = _is_damped(model)
+    if model.conservative:
+        return ("divergence", "coupled_mode_flutter") + (("hopf",) if damped else ())
+    return ("hopf",) if damped else ("coalescence_flutter",)
 
 
 def _kind_for(transition_kind: str, model: LinearModel) -> str | None:
