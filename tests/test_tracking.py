@@ -5,6 +5,7 @@ import sys
 import numpy as np
 import pytest
 import scipy.linalg
+from scipy.optimize import linear_sum_assignment
 
 import jaxplate as jp
 from jaxplate._analyses.tracking import track_branches
@@ -52,10 +53,25 @@ def test_branches_partition_the_spectrum(seed_model, seed_tracked):
         spectrum = eigs[s][eigs[s].imag >= -1e-7 * w]
         mine = tb.eigenvalues[:, s][np.isfinite(tb.eigenvalues[:, s])]
         assert mine.size == spectrum.size
-        # Each spectrum member is taken by exactly one branch.
+        # Each spectrum member is taken by exactly one branch. At V = 0 the square
+        # plate's (1,2)/(2,1) pair is degenerate, so nearest-member matching is ill
+        # posed: pair them by an optimal assignment, which is a permutation.
         dist = np.abs(spectrum[:, None] - mine[None, :])
-        assert np.all(np.sort(dist.min(axis=1)) < 1e-7 * w)
-        assert sorted(dist.argmin(axis=1).tolist()) == list(range(mine.size))
+        rows, cols = linear_sum_assignment(dist)
+        assert sorted(cols.tolist()) == list(range(mine.size))
+        assert dist[rows, cols].max() < 1e-7 * w
+
+
+def test_labels_partition_the_basis_where_wet_modes_mix():
+    # In water the square plate's (1,3) and (3,1) couple (equal parities) into their
+    # sum and difference, with equal weights: labelling each branch by its largest
+    # component gave (1,3) twice and no (3,1). Every sine mode of the 4 x 4 basis
+    # must label exactly one starting branch.
+    model = jp.linear_model(jp.Plate(), jp.PotentialFlow(circulation_modes=8), 4)
+    tb = track_branches(model, np.linspace(0.0, 100.0, 5))
+    start = [tuple(int(x) for x in tb.label[k]) for k in range(tb.num_branches)
+             if tb.parent[k] < 0]
+    assert sorted(start) == [(i, j) for i in range(1, 5) for j in range(1, 5)]
 
 
 def test_seed_11_branch_falls_to_zero_at_divergence(seed_model, seed_tracked):

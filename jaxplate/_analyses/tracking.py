@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .stability import GROWTH_TOL, IMAG_TOL, onset_kind
+from .stability import GROWTH_TOL, IMAG_TOL, eigenvalue_sweep, onset_kind
 
 # Two eigenvalues closer than this (time scaled by omega_11) are one degenerate
 # eigenvalue: LAPACK then returns an arbitrary basis of its eigenspace, which is
@@ -147,29 +147,15 @@ class TrackedBranches:
         }
 
 
-def _scaled_operators(model):
-    """`M^-1 K` and `M^-1 C` split into their speed powers, scaled as in
-    `LinearModel.eigenvalues` (time by `omega_11`)."""
-    w = float(model.reference_frequency)
-    m = np.asarray(model.mass, dtype=float)
-    parts = [model.stiffness, model.speed_stiffness, model.damping, model.speed_damping]
-    k0, k2, c0, c1 = (np.linalg.solve(m, np.asarray(p, dtype=float)) for p in parts)
-    return w, k0 / w**2, k2 / w**2, c0 / w, c1 / w
-
-
-def _eigenpairs(ops, speeds):
-    """Per speed: the members (upper half-plane and real eigenvalues, scaled) and the
-    normalised displacement parts of their eigenvectors (columns)."""
-    _, k0, k2, c0, c1 = ops
-    n = k0.shape[0]
-    v = np.asarray(speeds, dtype=float)[:, None, None]
-    gamma = np.zeros((v.shape[0], 2 * n, 2 * n))
-    gamma[:, :n, n:] = np.eye(n)
-    gamma[:, n:, :n] = -(k0 + v**2 * k2)
-    gamma[:, n:, n:] = -(c0 + v * c1)
-    lam, z = np.linalg.eig(gamma)
+def _eigenpairs(system, speeds):
+    """Per speed: the members (upper half-plane and real eigenvalues, in units of the
+    system's time scale) and the normalised displacement parts of their eigenvectors
+    (columns), from the one eigenvalue sweep."""
+    n = system.size
+    omega = float(system.time_scale)
+    lam, z = eigenvalue_sweep(system, speeds, vectors=True)
     out = []
-    for lam_s, z_s in zip(lam, z):
+    for lam_s, z_s in zip(lam / omega, z):
         keep = lam_s.imag >= -IMAG_TOL
         lam_s = lam_s[keep]
         lam_s = np.where(np.abs(lam_s.imag) <= IMAG_TOL, lam_s.real + 0j, lam_s)
@@ -239,6 +225,21 @@ def _label(phi, modes):
     return (k // modes + 1, k % modes + 1)
 
 
+def _distinct_labels(phi, modes):
+    """One sine mode per starting branch, maximising the total weight `|phi|^2`.
+
+    In fluid, modes of equal parities couple: the square plate's wet modes near
+    (1,3) and (3,1) are their sum and difference, with equal weights, so labelling
+    each by its largest component can give both the same label. An optimal
+    assignment of modes to branches keeps the labels a partition of the basis.
+    """
+    rows, cols = _assign(-np.abs(phi) ** 2)
+    labels = [None] * phi.shape[1]
+    for r, c in zip(rows, cols):
+        labels[c] = (r // modes + 1, r % modes + 1)
+    return [lab if lab is not None else _label(phi[:, c], modes) for c, lab in enumerate(labels)]
+
+
 def track_branches(
     model,
     speeds,
@@ -249,8 +250,8 @@ def track_branches(
 ) -> TrackedBranches:
     """Follow every eigenvalue of `model` across `speeds` by its mode shape.
 
-    At each speed the first-order matrix, scaled as in `LinearModel.eigenvalues`, is
-    solved for eigenpairs; of each conjugate pair only the member with `Im >= 0` is
+    At each speed the system's first-order matrix (`LinearModel.system()`) is solved
+    for eigenpairs by `eigenvalue_sweep`; of each conjugate pair only the member with `Im >= 0` is
     kept, and real eigenvalues are all kept (a real pair `+-sigma` is two members).
     Members at consecutive speeds are matched by an assignment on the cost
     `1 - MAC + 0.1 |lambda_pred - lambda| / omega_11`, with `lambda_pred` the linear
@@ -282,8 +283,7 @@ def track_branches(
 
     **Arguments:**
 
-    - `model`: a `LinearModel` (any object with its matrix fields, `modes` and
-      `reference_frequency`).
+    - `model`: a `LinearModel`.
     - `speeds`: strictly increasing 1-D flow speeds, m/s (at least 2).
     - `max_step`: if given, the grid is first subdivided to steps `<= max_step`.
     - `mac_threshold`: refine while a matched MAC is below this (default 0.8).
@@ -309,17 +309,18 @@ def track_branches(
     if int(max_refinements) != max_refinements or max_refinements < 0:
         raise ValueError(f"`max_refinements` must be an integer >= 0, got {max_refinements}.")
     modes = int(model.modes)
-    ops = _scaled_operators(model)
-    omega = ops[0]
+    system = model.system()
+    omega = float(system.time_scale)
 
-    grid = _eigenpairs(ops, speeds)
+    grid = _eigenpairs(system, speeds)
     lam0, phi0 = grid[0]
     phi0 = _resolve_clusters(lam0, phi0, np.eye(phi0.shape[0]))
     order = np.lexsort((lam0.real, lam0.imag))
     # Per branch: list of (point index, scaled eigenvalue, mac) and the last shape.
     hist = [[(0, lam0[j], np.nan)] for j in order]
     shape = [phi0[:, j] for j in order]
-    label = [_label(phi0[:, j], modes) for j in order]
+    start_labels = _distinct_labels(phi0, modes)
+    label = [start_labels[j] for j in order]
     parent = [-1] * len(order)
     alive = list(range(len(order)))
 
@@ -331,7 +332,7 @@ def track_branches(
     while pending:
         v_new, d_new, pairs = pending[-1]
         if pairs is None:
-            pairs = _eigenpairs(ops, [v_new])[0]
+            pairs = _eigenpairs(system, [v_new])[0]
         v_old = points[-1]
         lam, phi = pairs
         ref = np.stack([shape[b] for b in alive], axis=1)
