@@ -9,7 +9,6 @@ from ._analyses.equilibria import EquilibriumBranch as EquilibriumBranch
 from ._analyses.equilibria import equilibrium_branch as equilibrium_branch
 from ._analyses.sensitivity import critical_speed_function as critical_speed_function
 from ._analyses.sensitivity import elasticities as elasticities
-from ._analyses.sensitivity import parameters_of as parameters_of
 from ._analyses.simulate import Simulation as Simulation
 from ._analyses.simulate import simulate as simulate
 from ._analyses.stability import StabilityInterval as StabilityInterval
@@ -20,6 +19,8 @@ from ._analyses.stability import stability_map as stability_map
 from ._analyses.tracking import TrackedBranches as TrackedBranches
 from ._analyses.tracking import track_branches as track_branches
 from ._app.scene import Scene as Scene
+from ._models.design import Design as Design
+from ._models.design import build as build
 from ._models.linear import LinearModel as LinearModel
 from ._models.linear import linear_model as linear_model
 from ._models.reduced import ReducedModel as ReducedModel

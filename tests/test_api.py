@@ -3,7 +3,7 @@ import jaxplate as jp
 PUBLIC = """CriticalPoint critical_points solve_critical_point EquilibriumBranch
 equilibrium_branch AbstractFluid FluidMatrices PistonTheory PotentialFlow
 hypersingular_matrix LinearModel linear_model Plate ReducedModel reduced_model Scene
-critical_speed_function elasticities parameters_of Simulation simulate
+critical_speed_function elasticities Design build Simulation simulate
 StabilityInterval StabilityMap Transition eigenvalue_sweep stability_map
 geometric_stiffness rayleigh_damping structural_damping structural_mass
 structural_stiffness TrackedBranches track_branches VonKarmanTerms vonkarman_force

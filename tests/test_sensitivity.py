@@ -1,49 +1,31 @@
-"""Sensitivities of critical speeds (moved from test_critical.py)."""
+"""Sensitivities of critical speeds over a Design, against central differences."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-import jaxplate as jp
-from jaxplate._analyses.critical import critical_points, solve_critical_point
-from jaxplate._analyses.sensitivity import (
-    critical_speed_function,
-    elasticities,
+from helpers import (
+    ALU,
+    NS,
+    PLATE,
+    assert_rel,
     finite_difference,
-    parameters_of,
+    water_design,
+    water_point,
 )
 
-PLATE = jp.Plate()
-WATER = jp.PotentialFlow(circulation_modes=6)
-NS = 2
-ALU = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
+import jaxplate as jp
 
 
-@pytest.fixture(scope="module")
-def model():
-    return jp.linear_model(PLATE, WATER, NS)
-
-
-@pytest.fixture(scope="module")
-def points(model):
-    smap = jp.stability_map(model, 800.0, num=161)
-    return smap, critical_points(model, stability=smap)
-
-
-@pytest.fixture(scope="module")
-def flutter_point(points):
-    return [p for _, p in points[1] if p.kind == "coupled_mode_flutter"][0]
-
-
-def test_flutter_speed_sensitivities_against_finite_differences(flutter_point):
-    params = parameters_of(PLATE, WATER)
-    el = elasticities(flutter_point, params, WATER, NS)
-    f = critical_speed_function(flutter_point, WATER, NS)
-    for name in params:
-        fd = finite_difference(f, params, name, rel_step=1e-6)
-        ad = el[name]["derivative"]
-        assert abs(ad - fd) <= 1e-6 * abs(fd), (name, ad, fd)
+def test_flutter_speed_sensitivities_against_finite_differences():
+    point = water_point("coupled_mode_flutter")
+    design = water_design()
+    el = jp.elasticities(point, design, NS)
+    assert list(el) == ["h", "a", "b", "E", "nu", "rho", "rho_fluid"]
+    f = eqx.filter_jit(jp.critical_speed_function(point, design, NS))
+    for name in el:
+        assert_rel(el[name]["derivative"], finite_difference(f, design, name), 1e-6, name)
     # Exact consequences of dimensional analysis, V = sqrt(D/(rho_w a^3)) F(mu, b/a)
     # with mu = rho_w a / (rho_p h):
     e = {k: v["elasticity"] for k, v in el.items()}
@@ -53,41 +35,73 @@ def test_flutter_speed_sensitivities_against_finite_differences(flutter_point):
     assert abs(e["h"] - (1.5 + e["rho"])) < 1e-10
     assert abs(e["rho_fluid"] - (-0.5 - e["rho"])) < 1e-10
     assert abs(e["a"] + e["b"] + e["h"]) < 1e-10
+    # The values are the design's, the speed the point's.
+    assert el["h"]["value"] == 0.02 and el["rho_fluid"]["value"] == 1000.0
+    assert_rel(f(design), point.speed, 1e-12)
 
 
-def test_divergence_sensitivity_to_damping_and_inplane_loads(model):
-    point = solve_critical_point(model, "divergence", float(model.divergence_speeds()[0]))
-    params = parameters_of(PLATE, WATER, damping_ratio=0.01, inplane_loads=(1e5, -2e4))
-    el = elasticities(point, params, WATER, NS)
-    f = critical_speed_function(point, WATER, NS)
+def test_gradient_is_a_design_of_derivatives():
+    point = water_point("divergence")
+    design = water_design()
+    f = jp.critical_speed_function(point, design, NS)
+    grads = jax.jit(jax.grad(f))(design)
+    assert isinstance(grads, jp.Design)
+    el = jp.elasticities(point, design, NS)
+    v = float(point.speed)
+    for name, g in grads.parameters().items():
+        p = float(design.parameters()[name])
+        assert abs(float(g) * p / v - el[name]["elasticity"]) < 1e-12, name
+    # Divergence is static: no dependence on the plate's density.
+    assert abs(float(grads.plate.rho)) * float(PLATE.rho) < 1e-12 * float(point.speed)
+
+
+def test_divergence_sensitivity_to_damping_and_inplane_loads():
+    design = water_design(damping_ratio=0.01, inplane_loads=(1e5, -2e4))
+    model = jp.build(design, NS)
+    point = jp.solve_critical_point(model, "divergence", float(model.divergence_speeds()[0]))
+    el = jp.elasticities(point, design, NS)
+    assert list(el)[-3:] == ["damping_ratio", "Nx", "Ny"]
+    assert el["Nx"]["value"] == 1e5 and el["Ny"]["value"] == -2e4
+    f = eqx.filter_jit(jp.critical_speed_function(point, design, NS))
     assert el["damping_ratio"]["derivative"] == 0.0  # damping does not enter divergence
     for name in ("Nx", "Ny", "h"):
-        fd = finite_difference(f, params, name, rel_step=1e-6)
-        assert abs(el[name]["derivative"] - fd) <= 1e-6 * abs(fd), name
+        assert_rel(el[name]["derivative"], finite_difference(f, design, name), 1e-6, name)
     # Tension stiffens: divergence later.
     assert el["Nx"]["derivative"] > 0 and el["Ny"]["derivative"] > 0
 
 
-def test_vmap_over_a_parameter_grid(flutter_point):
-    f = critical_speed_function(flutter_point, WATER, NS)
-    base = parameters_of(PLATE, WATER)
-    hs = jnp.array([0.019, 0.02, 0.021])
-    grid = jax.vmap(lambda h: f({**base, "h": h}))(hs)
-    single = [float(f({**base, "h": jnp.asarray(h)})) for h in hs]
+def test_vmap_over_stacked_designs():
+    point = water_point("coupled_mode_flutter")
+    design = water_design()
+    f = jp.critical_speed_function(point, design, NS)
+    hs = [0.019, 0.02, 0.021]
+    designs = [eqx.tree_at(lambda d: d.plate.h, design, jnp.asarray(h)) for h in hs]
+    stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *designs)
+    grid = jax.vmap(f)(stacked)
+    single = [float(eqx.filter_jit(f)(d)) for d in designs]
     np.testing.assert_allclose(np.asarray(grid), single, rtol=1e-12)
+    assert single[0] < single[1] < single[2]  # thicker is stiffer
 
 
-def test_hopf_speed_sensitivities_to_damping_and_inplane_load():
+def test_hopf_speed_sensitivities_to_damping_inplane_load_and_mach():
     air = jp.PistonTheory(mach=2.0)
-    kw = dict(damping_ratio=0.005, inplane_loads=(200.0, 0.0))
-    model = jp.linear_model(ALU, air, 2, damping_ratios=0.005, inplane_loads=(200.0, 0.0))
+    design = jp.Design(ALU, air, damping_ratio=0.005, inplane_loads=(200.0, 0.0))
+    model = jp.build(design, 2)
     v_lo, v_hi = (float(air.speed_for_lambda(ALU, x)) for x in (200.0, 600.0))
-    p = [p for t, p in critical_points(model, v_hi, v_min=v_lo, num=41) if t.kind == "hopf"][0]
-    params = jp.parameters_of(ALU, air, **kw)
-    el = jp.elasticities(p, params, air, 2)
-    f = jp.critical_speed_function(p, air, 2)
-    for name in ("damping_ratio", "Nx", "h", "rho_fluid"):
-        fd = finite_difference(f, params, name, rel_step=1e-6)
-        assert abs(el[name]["derivative"] - fd) <= 1e-6 * abs(fd), name
+    p = [p for t, p in jp.critical_points(model, v_hi, v_min=v_lo, num=41)
+         if t.kind == "hopf"][0]
+    el = jp.elasticities(p, design, 2)
+    assert "mach" in el and el["mach"]["value"] == 2.0
+    f = eqx.filter_jit(jp.critical_speed_function(p, design, 2))
+    for name in ("damping_ratio", "Nx", "h", "rho_fluid", "mach"):
+        assert_rel(el[name]["derivative"], finite_difference(f, design, name), 1e-6, name)
     assert el["damping_ratio"]["derivative"] > 0  # structural damping delays the Hopf
     assert el["Nx"]["derivative"] > 0  # so does tension
+
+
+def test_unknown_inputs_are_named():
+    point = water_point("divergence")
+    with pytest.raises(ValueError, match="`design`"):
+        jp.critical_speed_function(point, {"h": 0.02}, NS)
+    with pytest.raises(ValueError, match="`point`"):
+        jp.elasticities(400.0, water_design(), NS)

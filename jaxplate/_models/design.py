@@ -1,0 +1,180 @@
+"""The design: every physical parameter of a plate in flow, as one pytree.
+
+A `Design` holds the plate, its fluid, structural damping, in-plane loads and the
+shell's edges and curvature. Its array fields are leaves, so one `jax.grad`
+(`eqx.filter_grad`) of any result built from it (`build`) gives the derivatives
+with respect to all of them at once, as a `Design` of derivatives; `jax.vmap`
+maps over a stacked batch of designs; an `optax` update applies to it directly
+(`eqx.apply_updates`). Mode counts are not part of the design: they are the
+discretisation, passed to `build`.
+"""
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._custom_types import as_real
+from .._physics.fluid.base import AbstractFluid
+from .._physics.fluid.piston import PistonTheory
+from .._physics.plate import Plate
+from .._physics.vonkarman import vonkarman_terms
+from .._validation import check_finite, check_nonnegative, is_concrete
+from .linear import LinearModel, linear_model
+from .reduced import ReducedModel, reduced_model
+
+PLATE_PARAMETERS = ("h", "a", "b", "E", "nu", "rho")
+EDGES = ("movable", "immovable")
+
+
+def _optional_real(x):
+    """`x` as a real array, None kept; left as given when it is not numeric (so that
+    `__check_init__` can name the field)."""
+    if x is None:
+        return None
+    try:
+        return as_real(x)
+    except (TypeError, ValueError):
+        return x
+
+
+def _check_shape(name: str, value, shape: tuple, fix: str) -> None:
+    if not hasattr(value, "shape") or value.shape != shape:
+        got = f"shape {value.shape}" if hasattr(value, "shape") else repr(value)
+        raise ValueError(f"`{name}` must {fix}, got {got}.")
+
+
+class Design(eqx.Module):
+    """Every physical parameter of a simply supported plate in flow, SI units.
+
+    **Arguments:**
+
+    - `plate`: the `jaxplate.Plate` (geometry and material).
+    - `fluid`: a fluid model (`jaxplate.PotentialFlow`, `jaxplate.PistonTheory`),
+      or None for a plate in vacuo (default).
+    - `damping_ratio`: modal structural damping ratio of the dry modes, a scalar
+      `>= 0` (`structural_damping`); None (default) for an undamped structure.
+    - `inplane_loads`: `(Nx, Ny)`, uniform in-plane forces per length, N/m, tension
+      positive (`geometric_stiffness`); None (default) for none.
+    - `edges`: in-plane edge condition of the von Karman terms, `"movable"` (the
+      seed's, default) or `"immovable"` (plates only). Static metadata.
+    - `curvature`: `(kx, ky)` of a shallow shell, 1/m; None (default) for a flat
+      plate.
+
+    Array fields (including those of `plate` and `fluid`) are pytree leaves: they
+    are what `jax.grad` differentiates and `jax.vmap` maps over. Mode counts live
+    in `build`, not here.
+
+    **Raises:**
+
+    `ValueError` naming the field for a `plate` that is not a `Plate`, a `fluid`
+    that is not a fluid model, a negative or non-scalar `damping_ratio`, loads or
+    curvature that are not a finite pair, an unknown `edges`, or immovable edges on
+    a curved shell.
+    """
+
+    plate: Plate
+    fluid: AbstractFluid | None = None
+    damping_ratio: Float[Array, ""] | None = eqx.field(default=None, converter=_optional_real)
+    inplane_loads: Float[Array, "2"] | None = eqx.field(default=None, converter=_optional_real)
+    edges: str = eqx.field(default="movable", static=True)
+    curvature: Float[Array, "2"] | None = eqx.field(default=None, converter=_optional_real)
+
+    def __check_init__(self):
+        if not isinstance(self.plate, Plate):
+            raise ValueError(
+                f"`plate` must be a jaxplate.Plate, got {type(self.plate).__name__}; pass "
+                "e.g. jaxplate.Plate(h=0.02)."
+            )
+        if self.fluid is not None and not isinstance(self.fluid, AbstractFluid):
+            raise ValueError(
+                "`fluid` must be a jaxplate fluid model (jaxplate.PotentialFlow(), "
+                f"jaxplate.PistonTheory(mach=...)) or None for vacuum, got "
+                f"{type(self.fluid).__name__}."
+            )
+        if self.damping_ratio is not None:
+            _check_shape("damping_ratio", self.damping_ratio, (),
+                         "be a scalar modal damping ratio (the same for every dry mode)")
+            check_nonnegative("damping_ratio", self.damping_ratio)
+        if self.inplane_loads is not None:
+            _check_shape("inplane_loads", self.inplane_loads, (2,),
+                         "be a pair (Nx, Ny) in N/m, or None for no in-plane loads")
+            check_finite("inplane_loads", self.inplane_loads)
+        if self.edges not in EDGES:
+            raise ValueError(
+                f"`edges` must be one of {EDGES}, got {self.edges!r}: 'movable' for the "
+                "seed's in-plane free edges, 'immovable' for edges held at zero mean "
+                "in-plane displacement."
+            )
+        if self.curvature is not None:
+            _check_shape("curvature", self.curvature, (2,),
+                         "be a pair (kx, ky) in 1/m, or None for a flat plate")
+            check_finite("curvature", self.curvature)
+            # Traced curvature is checked where the terms are built (`eqx.error_if`).
+            if (self.edges == "immovable" and is_concrete(self.curvature)
+                    and np.any(np.asarray(self.curvature) != 0.0)):
+                raise ValueError(
+                    "`edges='immovable'` is implemented for plates only: set `curvature` "
+                    "to None (or (0, 0)), or use edges='movable' for a shell."
+                )
+
+    def parameters(self) -> dict[str, Float[Array, ""]]:
+        """The scalar parameters by name, for tables of values or derivatives.
+
+        `h, a, b, E, nu, rho` (the plate), `rho_fluid` (with a fluid), `mach` (piston
+        theory), `damping_ratio` and `Nx`, `Ny` (when given). On a `Design` of
+        derivatives (from `jax.grad`) the same names give the derivatives.
+        """
+        out = {k: getattr(self.plate, k) for k in PLATE_PARAMETERS}
+        if self.fluid is not None:
+            out["rho_fluid"] = self.fluid.density
+        if isinstance(self.fluid, PistonTheory):
+            out["mach"] = self.fluid.mach
+        if self.damping_ratio is not None:
+            out["damping_ratio"] = self.damping_ratio
+        if self.inplane_loads is not None:
+            out["Nx"], out["Ny"] = self.inplane_loads[0], self.inplane_loads[1]
+        return out
+
+
+def build(
+    design: Design, modes: int, *, nonlinear: bool = False, method: str = "auto"
+) -> LinearModel | ReducedModel:
+    """The model of `design` with `modes x modes` plate sine modes.
+
+    Only what is asked for is built: the fluid kernel only with a fluid, the von
+    Karman terms only with `nonlinear=True`.
+
+    **Arguments:**
+
+    - `design`: a `jaxplate.Design`.
+    - `modes`: `Ns`, plate sine modes per direction.
+    - `nonlinear`: False (default) for the `LinearModel`; True for the
+      `ReducedModel` with von Karman terms (`edges`, `curvature` of the design).
+    - `method`: how the von Karman terms are evaluated (`vonkarman_terms`:
+      `"auto"`, `"dense"`, `"matrix_free"`); only with `nonlinear=True`.
+
+    **Returns:** a `LinearModel` (`linear_model`), or a `ReducedModel`
+    (`reduced_model(linear, vonkarman_terms(...))`).
+
+    **Raises:** `ValueError` if `design` is not a `Design`, or as `linear_model` and
+    `vonkarman_terms` for bad mode counts or options.
+    """
+    if not isinstance(design, Design):
+        raise ValueError(
+            f"`design` must be a jaxplate.Design, got {type(design).__name__}; build one "
+            "with jaxplate.Design(plate=jaxplate.Plate(), fluid=...)."
+        )
+    linear = linear_model(
+        design.plate,
+        design.fluid,
+        modes,
+        damping_ratios=design.damping_ratio,
+        inplane_loads=design.inplane_loads,
+    )
+    if not nonlinear:
+        return linear
+    curvature = jnp.zeros(2) if design.curvature is None else design.curvature
+    terms = vonkarman_terms(design.plate, modes, edges=design.edges, curvature=curvature,
+                            method=method)
+    return reduced_model(linear, terms)
