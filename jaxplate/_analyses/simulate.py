@@ -3,10 +3,12 @@
 import diffrax
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float, Int
 
 from .._custom_types import as_real
 from .._models.reduced import ReducedModel
+from .._solution import RESULTS, result_name
 from .._validation import check_count, check_finite, check_positive, is_concrete
 
 
@@ -14,8 +16,10 @@ class Simulation(eqx.Module):
     """Saved states of a `simulate` run, in SI units.
 
     **Fields:** `ts` (s), `theta` (m, shape `(T, N)`), `theta_dot` (m/s), `z`
-    (nondimensional states `(T, 2N)`), `speed` (m/s), `result` (diffrax's
-    `RESULTS` code; `successful` tells), `num_steps`, `num_rejected_steps`.
+    (nondimensional states `(T, 2N)`), `speed` (m/s), `result` (a
+    `jaxplate.RESULTS` item: `successful` or `integration_failed`),
+    `solver_result` (diffrax's own code, for the details), `num_steps`,
+    `num_rejected_steps`.
     """
 
     ts: Float[Array, " T"]
@@ -23,13 +27,26 @@ class Simulation(eqx.Module):
     theta_dot: Float[Array, "T n"]
     z: Float[Array, "T 2n"]
     speed: Float[Array, ""]
-    result: diffrax.RESULTS
+    result: RESULTS
+    solver_result: diffrax.RESULTS
     num_steps: Int[Array, ""]
     num_rejected_steps: Int[Array, ""]
 
     @property
     def successful(self):
-        return self.result == diffrax.RESULTS.successful
+        return self.result == RESULTS.successful
+
+    def to_dict(self) -> dict:
+        """Plain-Python form for JSON (concrete runs)."""
+        return {
+            "t": np.asarray(self.ts).tolist(),
+            "theta": np.asarray(self.theta).tolist(),
+            "theta_dot": np.asarray(self.theta_dot).tolist(),
+            "speed": float(self.speed),
+            "result": result_name(self.result),
+            "num_steps": int(self.num_steps),
+            "num_rejected_steps": int(self.num_rejected_steps),
+        }
 
 
 @eqx.filter_jit
@@ -121,7 +138,11 @@ def simulate(
         theta_dot=theta_dot,
         z=z,
         speed=speed,
-        result=sol.result,
+        result=RESULTS.where(
+            sol.result == diffrax.RESULTS.successful, RESULTS.successful,
+            RESULTS.integration_failed,
+        ),
+        solver_result=sol.result,
         num_steps=sol.stats["num_steps"],
         num_rejected_steps=sol.stats["num_rejected_steps"],
     )

@@ -14,7 +14,6 @@ Every interval of the speed range is reported with its number of real and comple
 unstable eigenvalues (eigenvalues, not pairs: a complex flutter pair counts 2).
 """
 
-import dataclasses
 import math
 
 import equinox as eqx
@@ -24,7 +23,7 @@ import numpy as np
 
 from .._models.linear import LinearModel
 from .._models.system import AbstractSystem
-from .._solution import ONSET_KINDS
+from .._solution import ONSET_KINDS, RESULTS, event_name, result_name
 from .._validation import check_count, check_finite, check_nonnegative
 
 # Thresholds in time scaled by omega_11. Near a flutter onset (a collision)
@@ -94,22 +93,24 @@ def unstable_counts(eigs: np.ndarray, omega: float) -> tuple[int, int]:
     return int(np.sum(unstable & real)), int(np.sum(unstable & ~real))
 
 
-@dataclasses.dataclass(frozen=True)
-class StabilityInterval:
-    """A speed interval with a constant number of unstable eigenvalues."""
+class StabilityInterval(eqx.Module):
+    """A speed interval (m/s) with a constant number of unstable eigenvalues."""
 
     v_from: float
     v_to: float
-    real_unstable: int
-    complex_unstable: int
+    real_unstable: int = eqx.field(static=True)
+    complex_unstable: int = eqx.field(static=True)
 
     @property
     def stable(self) -> bool:
         return self.real_unstable == 0 and self.complex_unstable == 0
 
+    def to_dict(self) -> dict:
+        return {"v_from": float(self.v_from), "v_to": float(self.v_to),
+                "real_unstable": self.real_unstable, "complex_unstable": self.complex_unstable}
 
-@dataclasses.dataclass(frozen=True)
-class Transition:
+
+class Transition(eqx.Module):
     """A change of the unstable counts at `speed` (m/s).
 
     `kind` is an `EVENTS` name: `"divergence"` (a real eigenvalue through zero,
@@ -123,10 +124,22 @@ class Transition:
     """
 
     speed: float
-    kind: str
-    before: tuple[int, int]
-    after: tuple[int, int]
+    kind: str = eqx.field(static=True)
+    before: tuple[int, int] = eqx.field(static=True)
+    after: tuple[int, int] = eqx.field(static=True)
     frequency: float = 0.0
+
+    def __check_init__(self):
+        event_name(self.kind)
+
+    def to_dict(self) -> dict:
+        return {
+            "speed": float(self.speed),
+            "kind": self.kind,
+            "before": {"real_unstable": self.before[0], "complex_unstable": self.before[1]},
+            "after": {"real_unstable": self.after[0], "complex_unstable": self.after[1]},
+            "frequency_hz": float(self.frequency) / (2 * math.pi),
+        }
 
 
 def onset_kind(damped: bool, conservative: bool) -> str:
@@ -154,15 +167,15 @@ def _classify(before, after, at_divergence: bool, damped: bool, conservative: bo
     return "other"
 
 
-@dataclasses.dataclass(frozen=True)
-class StabilityMap:
+class StabilityMap(eqx.Module):
     """Result of `stability_map`: intervals, transitions and the sweep behind them.
 
     **Fields:** `intervals` (list of `StabilityInterval`, covering the speed range),
     `transitions` (list of `Transition`, ascending), `divergence_speeds` (all exact
     divergence speeds in the range, m/s), `speeds` and `eigenvalues` (the sweep grid,
     for V-f / V-g plots), `rtol` (relative width to which transitions found by
-    bisection are located).
+    bisection are located), `result` (`RESULTS.successful`, or `nonfinite` when
+    the sweep met NaN or infinite eigenvalues: the map is then not to be trusted).
     """
 
     intervals: list
@@ -171,6 +184,7 @@ class StabilityMap:
     speeds: np.ndarray
     eigenvalues: np.ndarray
     rtol: float
+    result: RESULTS
 
     @property
     def flutter_speed(self) -> float | None:
@@ -188,18 +202,10 @@ class StabilityMap:
     def to_dict(self) -> dict:
         """Plain-Python form for JSON."""
         return {
-            "stability_map": [dataclasses.asdict(i) for i in self.intervals],
-            "transitions": [
-                {
-                    "speed": t.speed,
-                    "kind": t.kind,
-                    "before": {"real_unstable": t.before[0], "complex_unstable": t.before[1]},
-                    "after": {"real_unstable": t.after[0], "complex_unstable": t.after[1]},
-                    "frequency_hz": t.frequency / (2 * math.pi),
-                }
-                for t in self.transitions
-            ],
+            "stability_map": [i.to_dict() for i in self.intervals],
+            "transitions": [t.to_dict() for t in self.transitions],
             "bisection_rtol": self.rtol,
+            "result": result_name(self.result),
         }
 
 
@@ -308,7 +314,9 @@ def stability_map(
         intervals.append(StabilityInterval(start, t.speed, *current))
         start, current = t.speed, t.after
     intervals.append(StabilityInterval(start, v_max, *current))
-    return StabilityMap(intervals, transitions, vdiv, speeds, eigs, rtol)
+    finite = bool(np.all(np.isfinite(eigs)))
+    result = RESULTS.successful if finite else RESULTS.nonfinite
+    return StabilityMap(intervals, transitions, vdiv, speeds, eigs, rtol, result)
 
 
 def _transition(model, speed, before, after, omega, v_after, damped) -> Transition:

@@ -12,11 +12,12 @@ Sorting by frequency would swap two modes where their frequencies cross; the MAC
 does not, because uncoupled modes keep orthogonal shapes through the crossing.
 """
 
-import dataclasses
 import math
 
+import equinox as eqx
 import numpy as np
 
+from .._solution import RESULTS, event_name, result_name
 from .stability import GROWTH_TOL, IMAG_TOL, eigenvalue_sweep, onset_kind
 
 # Two eigenvalues closer than this (time scaled by omega_11) are one degenerate
@@ -42,8 +43,7 @@ _KINDS = {
 }
 
 
-@dataclasses.dataclass(frozen=True)
-class Collision:
+class Collision(eqx.Module):
     """Branches changing type (imaginary / real / complex) between two speeds.
 
     `kind` is an `EVENTS` name as for `jaxplate.Transition` (`"divergence"`,
@@ -56,12 +56,18 @@ class Collision:
 
     v_from: float
     v_to: float
-    kind: str
-    branches: tuple
+    kind: str = eqx.field(static=True)
+    branches: tuple = eqx.field(static=True)
+
+    def __check_init__(self):
+        event_name(self.kind)
+
+    def to_dict(self) -> dict:
+        return {"v_from": float(self.v_from), "v_to": float(self.v_to), "kind": self.kind,
+                "branches": [int(b) for b in self.branches]}
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class TrackedBranches:
+class TrackedBranches(eqx.Module):
     """Result of `track_branches`: eigenvalue branches on a refined speed grid.
 
     **Fields:**
@@ -80,6 +86,8 @@ class TrackedBranches:
     - `collisions`: tuple of `Collision`, ascending in speed.
     - `reference_frequency`: `omega_11`, rad/s (the scale of `GROWTH_TOL`).
     - `refinements`: speeds added to the given grid by adaptive refinement.
+    - `result`: `RESULTS.successful`, or `nonfinite` when some eigenvalue was not
+      finite.
     """
 
     speeds: np.ndarray
@@ -93,6 +101,7 @@ class TrackedBranches:
     collisions: tuple
     reference_frequency: float
     refinements: int
+    result: RESULTS
 
     @property
     def num_branches(self) -> int:
@@ -142,8 +151,8 @@ class TrackedBranches:
                 }
                 for k in range(self.num_branches)
             ],
-            "collisions": [dataclasses.asdict(c) | {"branches": list(c.branches)}
-                           for c in self.collisions],
+            "collisions": [c.to_dict() for c in self.collisions],
+            "result": result_name(self.result),
         }
 
 
@@ -395,6 +404,7 @@ def track_branches(
 
     points = np.asarray(points)
     nb, ns = len(hist), points.size
+    finite = bool(np.all(np.isfinite([e[1] for h in hist for e in h])))
     eig = np.full((nb, ns), np.nan + 1j * np.nan)
     macs = np.full((nb, ns), np.nan)
     for b, h in enumerate(hist):
@@ -416,4 +426,5 @@ def track_branches(
         collisions=tuple(collisions),
         reference_frequency=omega,
         refinements=int(ns - speeds.size),
+        result=RESULTS.successful if finite else RESULTS.nonfinite,
     )
