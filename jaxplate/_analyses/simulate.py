@@ -126,8 +126,12 @@ def simulate(
     solver = diffrax.Dopri8() if solver is None else solver
     if stepsize_controller is None:
         stepsize_controller = diffrax.PIDController(rtol=rtol, atol=atol)
-    speed = as_real(speed)
+    # The checks above see concrete values only; these also hold under jit / vmap.
+    speed = eqx.error_if(as_real(speed), ~jnp.isfinite(as_real(speed)),
+                         "`speed` must be finite (m/s).")
     z0 = model.from_si(theta0, theta_dot0)
+    z0 = eqx.error_if(z0, ~jnp.all(jnp.isfinite(z0)),
+                      "`theta0` and `theta_dot0` must be finite.")
     tau1 = as_real(duration) * model.omega
     sol = _solve(model, speed, z0, tau1, num_saves, solver, stepsize_controller, max_steps, dt0)
     z = sol.ys

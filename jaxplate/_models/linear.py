@@ -177,6 +177,7 @@ def linear_model(
             f"None for vacuum, got {type(fluid).__name__}."
         )
     modes = check_mode_count("modes", modes)
+    plate = plate.checked()  # traced values too (eqx.error_if)
     ms = structural_mass(plate, modes)
     ks = structural_stiffness(plate, modes)
     n = modes * modes

@@ -99,13 +99,20 @@ class AbstractSystem(eqx.Module):
         back by `time_scale`. Not differentiable (LAPACK `geev`): critical speeds
         have their own differentiable defining systems.
         """
-        gamma = jax.lax.stop_gradient(self.linearisation(speed, state))
+        gamma = jax.lax.stop_gradient(self.linearisation(_finite_speed(speed), state))
         return self.time_scale * jnp.linalg.eigvals(gamma)
 
     def eigenpairs(
         self, speed, state=None
     ) -> tuple[Complex[Array, " 2n"], Complex[Array, "2n 2n"]]:
         """Eigenvalues (1/s) and eigenvectors (columns, nondimensional state `z`)."""
-        gamma = jax.lax.stop_gradient(self.linearisation(speed, state))
+        gamma = jax.lax.stop_gradient(self.linearisation(_finite_speed(speed), state))
         lam, vec = jnp.linalg.eig(gamma)
         return self.time_scale * lam, vec
+
+
+def _finite_speed(speed):
+    """`speed`, checked finite at run time (also under jit/vmap)."""
+    return eqx.error_if(
+        speed, ~jnp.isfinite(speed), "the flow speed must be finite (got NaN or inf), m/s."
+    )

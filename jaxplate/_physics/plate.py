@@ -50,6 +50,27 @@ class Plate(eqx.Module):
         check_open_interval("nu", self.nu, -1.0, 0.5)
         check_positive("rho", self.rho, "kg/m^3")
 
+    def checked(self) -> "Plate":
+        """The same plate, with its validity checked where values are traced.
+
+        `__check_init__` sees only concrete values; under `jax.jit`, `jax.grad` or
+        `jax.vmap` the fields are tracers, so the same conditions are enforced here
+        with `eqx.error_if` (raised at run time, naming the field). Every model
+        builder calls this.
+        """
+        def need(x, ok, msg):
+            return eqx.error_if(x, ~ok, msg)
+
+        return Plate(
+            a=need(self.a, self.a > 0, "Plate `a` must be positive (m)."),
+            b=need(self.b, self.b > 0, "Plate `b` must be positive (m)."),
+            h=need(self.h, self.h > 0, "Plate `h` (thickness) must be positive (m)."),
+            E=need(self.E, self.E > 0, "Plate `E` must be positive (Pa)."),
+            nu=need(self.nu, (self.nu > -1.0) & (self.nu < 0.5),
+                    "Plate `nu` must lie strictly between -1 and 0.5."),
+            rho=need(self.rho, self.rho > 0, "Plate `rho` must be positive (kg/m^3)."),
+        )
+
     @property
     def D(self) -> Float[Array, ""]:
         """Flexural rigidity `E h^3 / (12 (1 - nu^2))`, N m."""

@@ -1,0 +1,93 @@
+"""Checks that hold where values are traced (jit, grad, vmap), and outcome codes.
+
+`Plate.__check_init__` sees concrete values only; under a transform the same
+conditions are enforced with `eqx.error_if` at run time. Each outcome code of
+`jaxplate.RESULTS` that these analyses return is provoked here (the continuation
+codes in `test_continuation.py`).
+"""
+
+import jax
+import numpy as np
+import pytest
+
+import jaxplate as jp
+from jaxplate._solution import result_name
+
+WATER = jp.PotentialFlow(circulation_modes=4)
+
+
+def _frequencies(h):
+    return jp.linear_model(jp.Plate(h=h), None, 2).natural_frequencies()[0]
+
+
+def test_concrete_bad_thickness_is_a_value_error():
+    with pytest.raises(ValueError, match="`h` must be positive"):
+        jp.Plate(h=-0.01)
+
+
+def test_traced_bad_thickness_raises_under_jit_grad_and_vmap():
+    good = float(jax.jit(_frequencies)(0.02))
+    assert good > 0
+    with pytest.raises(Exception, match="thickness"):
+        jax.block_until_ready(jax.jit(_frequencies)(-0.01))
+    with pytest.raises(Exception, match="thickness"):
+        jax.block_until_ready(jax.grad(_frequencies)(-0.01))
+    with pytest.raises(Exception, match="thickness"):
+        jax.block_until_ready(jax.vmap(_frequencies)(np.array([0.02, 0.0])))
+    # The same batch without the bad member goes through.
+    out = jax.vmap(_frequencies)(np.array([0.02, 0.01]))
+    np.testing.assert_allclose(np.asarray(out)[0], good, rtol=1e-12)
+
+
+def test_traced_poisson_ratio_out_of_range_raises():
+    def f(nu):
+        return jp.linear_model(jp.Plate(nu=nu), WATER, 2).divergence_speeds()[0]
+
+    assert np.isfinite(float(jax.jit(f)(0.3)))
+    with pytest.raises(Exception, match="nu"):
+        jax.block_until_ready(jax.jit(f)(0.7))
+
+
+def test_nan_speed_raises_in_eigenvalues_under_vmap():
+    model = jp.linear_model(jp.Plate(), WATER, 2)
+    eig = jax.vmap(model.eigenvalues)
+    assert np.all(np.isfinite(np.asarray(eig(np.array([0.0, 300.0])))))
+    with pytest.raises(Exception, match="flow speed must be finite"):
+        jax.block_until_ready(eig(np.array([300.0, np.nan])))
+
+
+def test_nan_speed_raises_in_simulate_under_vmap():
+    plate = jp.Plate()
+    rom = jp.reduced_model(jp.linear_model(plate, None, 2), jp.vonkarman_terms(plate, 2))
+    th0 = np.zeros(4)
+    th0[0] = 0.1 * float(plate.h)
+
+    def amplitude(v):
+        sim = jp.simulate(rom, v, th0, 0 * th0, 1e-3, num_saves=3)
+        return sim.theta[-1, 0]
+
+    with pytest.raises(Exception, match="`speed` must be finite"):
+        jax.block_until_ready(jax.vmap(amplitude)(np.array([0.0, np.nan])))
+
+
+def test_integration_failed_is_an_outcome_not_a_crash():
+    plate = jp.Plate()
+    rom = jp.reduced_model(jp.linear_model(plate, None, 2), jp.vonkarman_terms(plate, 2))
+    th0 = np.zeros(4)
+    th0[0] = 0.5 * float(plate.h)
+    sim = jp.simulate(rom, 0.0, th0, 0 * th0, 0.05, max_steps=5)
+    assert not bool(sim.successful)
+    assert result_name(sim.result) == "integration_failed"
+    assert sim.to_dict()["result"] == "integration_failed"
+    ok = jp.simulate(rom, 0.0, th0, 0 * th0, 1e-3)
+    assert bool(ok.successful) and result_name(ok.result) == "successful"
+
+
+def test_stability_map_reports_nonfinite_spectra():
+    model = jp.linear_model(jp.Plate(), WATER, 2)
+    good = jp.stability_map(model, 800.0, num=21)
+    assert result_name(good.result) == "successful"
+    # V^2 overflows: the eigenvalues are not finite, and the map says so.
+    bad = jp.stability_map(model, 1e300, num=5)
+    assert result_name(bad.result) == "nonfinite"
+    assert bad.to_dict()["result"] == "nonfinite"
