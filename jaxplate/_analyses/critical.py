@@ -43,6 +43,7 @@ from .._models.linear import LinearModel
 from .._models.system import AbstractSystem
 from .._solution import RESULTS, result_message, result_name
 from .._validation import is_concrete
+from .stability import stability_map
 
 KINDS = ("divergence", "coupled_mode_flutter", "hopf", "coalescence_flutter")
 
@@ -427,8 +428,6 @@ def critical_points(
     **Returns:** list of `(transition, point)` pairs in ascending speed, `point` a
     `CriticalPoint` (or None for transitions without a defining system).
     """
-    from .stability import stability_map
-
     smap = stability if stability is not None else stability_map(model, v_max, v_min=v_min,
                                                                   num=num)
     out = []

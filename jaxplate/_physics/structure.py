@@ -1,6 +1,7 @@
 """Structural mass and stiffness of the plate in its sine basis (Kirchhoff plate)."""
 
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from .._custom_types import as_real
@@ -61,8 +62,6 @@ def geometric_stiffness(plate: Plate, modes: int, nx, ny) -> Float[Array, "n n"]
     """
     check_finite("Nx", nx)
     check_finite("Ny", ny)
-    import numpy as np
-
     r = np.arange(1, modes + 1)
     kx2 = ((r * jnp.pi / plate.a) ** 2)[:, None] * jnp.ones((1, modes))
     ky2 = jnp.ones((modes, 1)) * ((r * jnp.pi / plate.b) ** 2)[None, :]
