@@ -59,7 +59,8 @@ class Plate(eqx.Module):
         builder calls this.
         """
         def need(x, ok, msg):
-            return eqx.error_if(x, ~ok, msg)
+            # Fields set by `eqx.tree_at` may be plain Python numbers: use arrays.
+            return eqx.error_if(as_real(x), ~jnp.asarray(ok), msg)
 
         return Plate(
             a=need(self.a, self.a > 0, "Plate `a` must be positive (m)."),
