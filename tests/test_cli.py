@@ -1,13 +1,42 @@
 import json
+import math
+import re
 
 import numpy as np
 import pytest
+from helpers import ALU, NS, PLATE, WATER
 
 import jaxplate as jp
-import jaxplate._physics.fluid.potential as potential
+import jaxplate._physics.circulation.sine as sine
 from jaxplate._app.cli import main
 from jaxplate._app.run import run_scene
 from jaxplate._app.scene import Scene
+
+SMALL = ["--modes", "2", "--fluid-modes", "6"]
+
+
+def _numbers(line: str) -> list[float]:
+    """The numbers of a printed line, in order."""
+    return [float(x) for x in re.findall(r"[-+]?\d+\.?\d*(?:e[-+]?\d+)?", line)]
+
+
+def _line(lines: list[str], start: str) -> str:
+    """The one line that starts (after indentation) with `start`."""
+    found = [ln for ln in lines if ln.strip().startswith(start)]
+    assert len(found) == 1, (start, lines)
+    return found[0]
+
+
+def _elasticity_table(lines: list[str], kind: str) -> dict[str, float]:
+    """`{name: elasticity}` of the printed table of the first `kind` speed."""
+    i = lines.index(f"elasticities (dV/dp * p/V) of the first {kind} speed:")
+    table = {}
+    for ln in lines[i + 1:]:
+        if not ln.startswith("  "):
+            break
+        name, rest = ln.split(" = ")
+        table[name.strip()] = float(rest.split()[-1])
+    return table
 
 
 def test_stability_json(capsys, tmp_path):
@@ -47,11 +76,42 @@ def test_run_scene_file_and_results_folder(tmp_path, capsys):
     path = tmp_path / "scene.json"
     path.write_text(json.dumps(scene))
     assert main(["run", str(path), "--out", str(tmp_path / "res")]) == 0
-    printed = capsys.readouterr().out
-    assert "first divergence" in printed and "stability map" in printed
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "scene 'small'"
+    model = jp.linear_model(PLATE, WATER, NS)
+    vd = float(model.divergence_speeds()[0])
+    assert _matches(_numbers(_line(lines, "first divergence:"))[0], vd, 6)
+    assert _line(lines, "stability map [m/s]:")
+    assert _matches(_numbers(_line(lines, "divergence (divergence):"))[0], vd, 10)
+    table = _line(lines, "elasticities of the first divergence speed:").split(": ")[1]
+    e = {k: float(v) for k, v in (item.split() for item in table.split(", "))}
+    assert list(e) == ["h", "a", "b", "E", "nu", "rho", "rho_fluid"]
+    assert (e["h"], e["E"], e["rho_fluid"], abs(e["rho"])) == (1.5, 0.5, -0.5, 0.0)
+    assert lines[-1].startswith("wrote: ") and str(tmp_path / "res" / "results.json") in lines[-1]
     res = json.loads((tmp_path / "res" / "results.json").read_text())
     assert res["scene"]["name"] == "small"
     assert res["linear"]["stability_map"][-1]["v_to"] == 700.0
+
+
+def test_run_piston_scene(tmp_path, capsys):
+    air = jp.PistonTheory(mach=2.0, aerodynamic_damping=False)
+    lam_exact = 63 * np.pi**4 / 16
+    v_top = float(air.speed_for_lambda(ALU, 600.0))
+    plate = {k: float(getattr(ALU, k)) for k in ("a", "b", "h", "E", "nu", "rho")}
+    scene = {"name": "panel", "plate": plate, "modes": 2, "samples": 41,
+             "fluid": {"model": "piston", "mach": 2.0, "aerodynamic_damping": False},
+             "speed_range": [0, v_top], "analyses": ["linear"]}
+    path = tmp_path / "panel.json"
+    path.write_text(json.dumps(scene))
+    assert main(["run", str(path), "--out", str(tmp_path / "res")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    onset = _numbers(_line(lines, "first coalescence flutter onset:"))
+    assert _matches(onset[0], float(air.speed_for_lambda(ALU, lam_exact)), 8)
+    assert _matches(onset[1], lam_exact, 5)
+    res = json.loads((tmp_path / "res" / "results.json").read_text())
+    assert res["inputs"]["fluid"]["mach"] == 2.0
+    assert res["linear"]["flutter_kind"] == "coalescence_flutter"
+    assert "mach" not in res["linear"]["first_flutter"]  # no sound speed under piston theory
 
 
 def test_bad_scene_files(tmp_path):
@@ -73,7 +133,7 @@ def test_vacuum_scene_never_builds_the_fluid_kernel(monkeypatch):
     def forbidden(*args, **kwargs):
         raise AssertionError("the fluid kernel was built for an in-vacuo scene")
 
-    monkeypatch.setattr(potential, "hypersingular_matrix", forbidden)
+    monkeypatch.setattr(sine, "hypersingular_matrix", forbidden)
     out = run_scene(Scene(fluid=None, modes=2, speed_range=(0.0, 100.0), samples=5))
     assert out["linear"]["divergence_speeds"] == []
     assert out["linear"]["stability_map"] == [
@@ -105,3 +165,185 @@ def test_flutter_command_water_and_piston(capsys):
     p = out["critical_points"][0]
     assert p["kind"] == "coalescence_flutter"
     assert abs(p["lambda"] - 63 * np.pi**4 / 16) < 1e-8 * p["lambda"]
+
+
+def _matches(printed: float, value: float, digits: int) -> bool:
+    """`printed` is `value` shown with `digits` significant digits (half a unit in the
+    last digit, with a little slack for the binary representation)."""
+    unit = 10.0 ** (math.floor(math.log10(abs(value))) - digits + 1) if value else 10.0**-digits
+    return abs(printed - value) <= 0.51 * unit
+
+
+def _dry_frequencies_hz(plate, modes):
+    """Closed form `pi^2 (r^2/a^2 + s^2/b^2) sqrt(D / (rho h))`, sorted, Hz."""
+    a, b, h, E, nu, rho = (float(getattr(plate, k)) for k in ("a", "b", "h", "E", "nu", "rho"))
+    D = E * h**3 / (12 * (1 - nu**2))
+    r = np.arange(1, modes + 1)
+    w = np.pi**2 * ((r[:, None] / a) ** 2 + (r[None, :] / b) ** 2) * np.sqrt(D / (rho * h))
+    return np.sort(w.ravel()) / (2 * np.pi), D
+
+
+def test_stability_text(capsys):
+    assert main(["stability", *SMALL, "--v-max", "800", "--samples", "81"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "scene 'stability'"
+    dry, D = _dry_frequencies_hz(PLATE, NS)
+    printed = _numbers(_line(lines, "first frequencies in vacuo [Hz]:"))
+    np.testing.assert_allclose(printed, dry[:3], atol=0.0051)
+    model = jp.linear_model(PLATE, WATER, NS)
+    wet = np.asarray(model.natural_frequencies())[:3] / (2 * np.pi)
+    np.testing.assert_allclose(_numbers(_line(lines, "first frequencies in fluid [Hz]:")), wet,
+                               atol=0.0051)
+    vd, vr = (float(v) for v in model.divergence_speeds()[:2])
+    v, lam = _numbers(_line(lines, "first divergence:"))
+    assert _matches(v, vd, 6) and _matches(lam, 1000.0 * vd**2 * 0.5**3 / D, 5)
+    flutter = _line(lines, "first coupled-mode flutter onset:")
+    t = [t for t in jp.stability_map(model, 800.0, num=81).transitions
+         if t.kind == "coupled_mode_flutter"][0]
+    vf = float(jp.solve_critical_point(model, "coupled_mode_flutter", t.speed, t.frequency).speed)
+    assert _matches(_numbers(flutter)[0], vf, 8), (flutter, vf)
+    # The map: stable, divergence, restabilised, flutter to the end of the range.
+    i = lines.index("stability map [m/s]:")
+    rows = lines[i + 1:]
+    assert len(rows) == 4
+    expected = [(0.0, vd, "stable"), (vd, vr, "unstable: 1 real, 0 complex"),
+                (vr, vf, "stable"), (vf, 800.0, "unstable: 0 real, 2 complex")]
+    for row, (lo, hi, state) in zip(rows, expected):
+        assert row.endswith(state), row
+        np.testing.assert_allclose(_numbers(row)[:2], [lo, hi], atol=5.1e-5)
+
+
+def test_flutter_text_water_default_range(capsys):
+    # No --v-max and no --json: the range is twice the first divergence speed (this
+    # used to crash formatting v_max=None).
+    assert main(["flutter", *SMALL, "--samples", "81"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    model = jp.linear_model(PLATE, WATER, NS)
+    vd, vr = (float(v) for v in model.divergence_speeds()[:2])
+    assert lines[0] == f"critical points on [0, {2 * vd:.6g}] m/s (water):"
+    div = _numbers(_line(lines, "divergence: V ="))
+    assert _matches(div[0], vd, 10) and div[2] == 0.0 and div[3] >= 1  # V, lambda, f, steps
+    assert _matches(div[1], float(model.dynamic_pressure_parameter(vd)), 6)
+    assert _matches(_numbers(_line(lines, "divergence (restabilisation): V ="))[0], vr, 10)
+    fl = _numbers(_line(lines, "coupled_mode_flutter: V ="))
+    p = jp.solve_critical_point(model, "coupled_mode_flutter", 0.97 * fl[0],
+                                0.9 * 2 * np.pi * fl[2])
+    assert _matches(fl[0], float(p.speed), 10)
+    assert abs(fl[2] - float(p.frequency) / (2 * np.pi)) <= 5.1e-5  # printed .4f
+    # Elasticities: exact consequences of V = sqrt(D/(rho_w a^3)) F(mu, b/a).
+    e_nu = 0.3**2 / (1 - 0.3**2)
+    e = _elasticity_table(lines, "divergence")
+    assert list(e) == ["h", "a", "b", "E", "nu", "rho", "rho_fluid"]
+    for name, exact in (("h", 1.5), ("E", 0.5), ("nu", e_nu), ("rho", 0.0), ("rho_fluid", -0.5)):
+        assert abs(e[name] - exact) <= 5.1e-6, name
+    assert abs(e["a"] + e["b"] + 1.5) <= 1.1e-5
+    e = _elasticity_table(lines, "coupled_mode_flutter")
+    assert abs(e["E"] - 0.5) <= 5.1e-6 and abs(e["nu"] - e_nu) <= 5.1e-6
+    assert abs(e["h"] - 1.5 - e["rho"]) <= 1.1e-5
+    assert abs(e["rho_fluid"] + 0.5 + e["rho"]) <= 1.1e-5
+    assert abs(e["a"] + e["b"] + e["h"]) <= 1.6e-5
+    assert e["rho"] < -1e-3  # flutter, unlike divergence, depends on the mass ratio
+
+
+def test_flutter_text_piston(capsys):
+    argv = ["flutter", "--fluid", "piston", "--no-aero-damping", "--modes", "2", "--h", "0.001",
+            "--E", "7e10", "--rho", "2700", "--lambda-max", "600", "--samples", "41"]
+    assert main(argv) == 0
+    lines = capsys.readouterr().out.splitlines()
+    _, D = _dry_frequencies_hz(ALU, NS)
+    beta, rho, a = math.sqrt(2.0**2 - 1), 1.225, 0.5
+
+    def speed(lam):  # lambda = rho U^2 a^3 / (beta D)
+        return math.sqrt(lam * beta * D / (rho * a**3))
+
+    assert lines[0] == f"critical points on [0, {speed(600.0):.6g}] m/s (piston):"
+    lam_exact = 63 * np.pi**4 / 16  # two chordwise modes, square plate
+    v, lam, _, steps = _numbers(_line(lines, "coalescence_flutter: V ="))
+    assert _matches(v, speed(lam_exact), 10) and _matches(lam, lam_exact, 6) and steps >= 1
+    # lambda_cr is a pure number here, so V = sqrt(lambda_cr beta D / (rho a^3)) exactly.
+    e = _elasticity_table(lines, "coalescence_flutter")
+    assert list(e) == ["h", "a", "b", "E", "nu", "rho", "rho_fluid", "mach"]
+    exact = {"h": 1.5, "E": 0.5, "nu": 0.3**2 / (1 - 0.3**2), "rho": 0.0, "rho_fluid": -0.5,
+             "mach": 0.5 * 2.0**2 / (2.0**2 - 1)}
+    for name, value in exact.items():
+        assert abs(e[name] - value) <= 5.1e-6, name
+    assert abs(e["a"] + e["b"] + 1.5) <= 1.1e-5
+
+
+def test_simulate_text(capsys):
+    # At rest in water the (1,1) mode is the only doubly symmetric one of Ns = 2: it
+    # oscillates alone (linear and cubic terms keep the symmetry), its amplitude
+    # bounded by the initial one (energy).
+    argv = ["simulate", "--speed", "0", *SMALL, "--periods", "2", "--saves", "101"]
+    assert main(argv) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 2
+    f1 = float(jp.linear_model(PLATE, WATER, NS).natural_frequencies()[0]) / (2 * np.pi)
+    head = _numbers(lines[0])
+    assert lines[0].startswith("integrated ") and "at V = 0.0 m/s" in lines[0]
+    assert _matches(head[0], 2.0 / f1 * 1e3, 4) and head[1] == 2.0
+    assert head[-1] >= 10 and head[-1] == int(head[-1])  # steps
+    amplitudes = _numbers(lines[1].split(":")[1])
+    assert len(amplitudes) == 4
+    assert amplitudes[0] == 0.5 * 0.02
+    assert max(amplitudes[1:]) < 1e-12
+
+
+def test_scene_fluid_models_and_design():
+    scene = Scene(fluid={"model": "piston", "mach": 2.0, "rho": 1.3,
+                         "aerodynamic_damping": False},
+                  plate={"h": 0.001}, modes=2, damping_ratio=0.02,
+                  inplane_loads=(100.0, -50.0), nonlinear={"edges": "immovable"})
+    d = scene.design
+    assert isinstance(d, jp.Design) and isinstance(d.fluid, jp.PistonTheory)
+    assert float(d.fluid.mach) == 2.0 and float(d.fluid.rho) == 1.3
+    assert d.fluid.aerodynamic_damping is False
+    assert float(d.plate.h) == 0.001 and float(d.damping_ratio) == 0.02
+    assert d.inplane_loads.tolist() == [100.0, -50.0] and d.edges == "immovable"
+    assert list(d.parameters()) == ["h", "a", "b", "E", "nu", "rho", "rho_fluid", "mach",
+                                    "damping_ratio", "Nx", "Ny"]
+    # JSON round trip, and the inputs name the model.
+    again = Scene.from_dict(json.loads(json.dumps(scene.to_dict())))
+    assert again == scene
+    assert again.inputs()["fluid"]["model"] == "first-order supersonic piston theory"
+    assert again.inputs()["inplane_loads"] == [100.0, -50.0]
+    # The workspace builds with `build`: loads and damping are in the model.
+    ws = jp._app.scene.Workspace(scene)
+    np.testing.assert_array_equal(ws.linear_model.stiffness, jp.build(d, 2).stiffness)
+    plain = jp.linear_model(d.plate, d.fluid, 2)
+    kg = jp.geometric_stiffness(d.plate, 2, 100.0, -50.0)
+    np.testing.assert_allclose(ws.linear_model.stiffness, plain.stiffness + kg, rtol=1e-14)
+    assert np.all(np.diag(np.asarray(ws.linear_model.damping)) > 0)
+    # The default scene: the seed in water, undamped (0 means none).
+    d = Scene().design
+    assert isinstance(d.fluid, jp.PotentialFlow) and d.fluid.circulation_modes == 16
+    assert d.damping_ratio is None and d.inplane_loads is None and d.curvature is None
+
+
+def test_scene_unknown_keys_list_the_known_ones():
+    with pytest.raises(ValueError, match=r"unknown keys \['mach'\]; use \['model', 'rho', "
+                                         r"'circulation_modes', 'sound_speed'\]"):
+        Scene(fluid={"model": "potential", "mach": 2.0})
+    with pytest.raises(ValueError, match=r"unknown keys \['circulation_modes'\]; use \['model', "
+                                         r"'mach', 'rho', 'aerodynamic_damping', 'one_sided'\]"):
+        Scene(fluid={"model": "piston", "mach": 2.0, "circulation_modes": 8})
+    with pytest.raises(ValueError, match=r"unknown model 'vortex'; use one of \['potential', "
+                                         r"'piston'\]"):
+        Scene(fluid={"model": "vortex"})
+    with pytest.raises(ValueError, match="needs `mach`"):
+        Scene(fluid={"model": "piston"})
+    with pytest.raises(ValueError, match=r"unknown keys \['plates'\]; use \[.*'inplane_loads'"):
+        Scene.from_dict({"plates": {}})
+    with pytest.raises(ValueError, match="inplane_loads"):
+        Scene.from_dict({"inplane_loads": [1.0, 2.0, 3.0]})
+    with pytest.raises(ValueError, match="`edges`"):
+        Scene(nonlinear={"edges": "clamped"})
+    with pytest.raises(ValueError, match="`mach` must exceed 1"):
+        Scene(fluid={"model": "piston", "mach": 0.8})
+    with pytest.raises(ValueError, match="`damping_ratio` must be >= 0"):
+        Scene(damping_ratio=-0.1)
+
+
+def test_flutter_command_rejects_negative_damping(capsys):
+    assert main(["flutter", *SMALL, "--damping-ratio", "-0.01", "--no-sensitivities"]) == 2
+    assert "`damping_ratio` must be >= 0" in capsys.readouterr().err

@@ -30,22 +30,29 @@ def _add_physics(p: argparse.ArgumentParser) -> None:
     g.add_argument("--samples", type=int, default=201, help="speeds in the sweep")
 
 
-def _scene_from_args(args):
-    from .scene import Scene
+def _fluid_from_args(args) -> dict | None:
+    """The scene's `fluid` dict: water (potential flow), piston theory, or None."""
+    if args.vacuum:
+        return None
+    if getattr(args, "fluid", "water") == "piston":
+        return {"model": "piston", "mach": args.mach, "rho": args.air_density,
+                "aerodynamic_damping": not args.no_aero_damping}
+    return {"model": "potential", "rho": args.fluid_density,
+            "circulation_modes": args.fluid_modes, "sound_speed": args.sound_speed}
 
-    fluid = None
-    if not args.vacuum:
-        fluid = {"rho": args.fluid_density, "circulation_modes": args.fluid_modes,
-                 "sound_speed": args.sound_speed}
-    plate = {k: getattr(args, k) for k in ("a", "b", "h", "E", "nu", "rho")}
+
+def _scene_from_args(args, name="stability", analyses=("linear",), **fields):
+    from .scene import PLATE_KEYS, Scene
+
     return Scene(
-        name="stability",
-        plate=plate,
-        fluid=fluid,
+        name=name,
+        plate={k: getattr(args, k) for k in PLATE_KEYS},
+        fluid=_fluid_from_args(args),
         modes=args.modes,
         speed_range=(args.v_min, args.v_max),
         samples=args.samples,
-        analyses=("linear",),
+        analyses=analyses,
+        **fields,
     )
 
 
@@ -73,14 +80,10 @@ def _nonlinear_args(p: argparse.ArgumentParser) -> None:
 
 
 def _nonlinear_scene(args, name, analyses):
-    from .scene import Scene
-
-    base = _scene_from_args(args)
-    return Scene(
-        name=name, plate=base.plate, fluid=base.fluid, modes=base.modes,
+    return _scene_from_args(
+        args, name, analyses,
         nonlinear={"edges": args.edges, "curvature": tuple(args.curvature)},
-        damping_ratio=args.damping_ratio, speed_range=base.speed_range,
-        samples=base.samples, analyses=analyses,
+        damping_ratio=args.damping_ratio,
     )
 
 
@@ -157,35 +160,28 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_flutter(args) -> int:
+    import dataclasses
     import math
 
     import numpy as np
 
     from .._analyses.critical import critical_points
-    from .._analyses.sensitivity import elasticities, parameters_of
-    from .._models.linear import linear_model
-    from .._physics.plate import Plate
-    from .._solution import ONSET_KINDS
+    from .._analyses.stability import stability_map
+    from .jobs import first_elasticities
+    from .scene import Workspace
 
-    plate = Plate(**{k: getattr(args, k) for k in ("a", "b", "h", "E", "nu", "rho")})
-    if args.fluid == "piston":
-        from .._physics.fluid.piston import PistonTheory
-
-        fluid = PistonTheory(mach=args.mach, rho=args.air_density,
-                             aerodynamic_damping=not args.no_aero_damping)
-        v_max = args.v_max
-        if v_max is None:
-            v_max = float(fluid.speed_for_lambda(plate, args.lambda_max))
-    else:
-        from .._physics.fluid.potential import PotentialFlow
-
-        fluid = PotentialFlow(rho=args.fluid_density, circulation_modes=args.fluid_modes,
-                              sound_speed=args.sound_speed)
-        v_max = args.v_max
     loads = None if args.nx == 0 and args.ny == 0 else (args.nx, args.ny)
-    zeta = args.damping_ratio if args.damping_ratio > 0 else None
-    model = linear_model(plate, fluid, args.modes, damping_ratios=zeta, inplane_loads=loads)
-    cps = critical_points(model, v_max, v_min=args.v_min, num=args.samples)
+    scene = _scene_from_args(args, "flutter", ("linear", "critical"),
+                             damping_ratio=args.damping_ratio, inplane_loads=loads)
+    design = scene.design
+    if args.v_max is None and args.fluid == "piston" and design.fluid is not None:
+        v_top = float(design.fluid.speed_for_lambda(design.plate, args.lambda_max))
+        scene = dataclasses.replace(scene, speed_range=(args.v_min, v_top))
+    ws = Workspace(scene)
+    model = ws.linear_model
+    smap = stability_map(model, scene.speed_range[1], v_min=args.v_min, num=args.samples)
+    v_max = float(smap.speeds[-1])  # the default top (twice the first divergence) resolved
+    cps = critical_points(model, stability=smap)
     rows = []
     for t, p in cps:
         row = {"transition": t.kind, "sweep_speed": t.speed,
@@ -198,23 +194,15 @@ def _cmd_flutter(args) -> int:
                        residual_history=np.asarray(p.residual_history).tolist(),
                        status=p.status)
         rows.append(row)
-    table = {}
-    if not args.no_sensitivities:
-        params = parameters_of(plate, fluid, damping_ratio=zeta, inplane_loads=loads)
-        firsts = {}
-        for t, p in cps:
-            if p is not None and bool(p.converged) and p.kind not in firsts:
-                if t.kind in ("divergence",) + ONSET_KINDS:
-                    firsts[p.kind] = p
-        for kind, p in firsts.items():
-            table[kind] = elasticities(p, params, fluid, args.modes, rayleigh=None)
-    out = {"fluid": args.fluid, "critical_points": [
+    table = {} if args.no_sensitivities else first_elasticities(ws, cps)
+    fluid_name = "vacuum" if design.fluid is None else args.fluid
+    out = {"fluid": fluid_name, "critical_points": [
         {("lambda" if k == "lambda_" else k): v for k, v in r.items()} for r in rows
     ], "sensitivities": table, "speed_range": [args.v_min, v_max]}
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
-    print(f"critical points on [{args.v_min:g}, {v_max:.6g}] m/s ({args.fluid}):")
+    print(f"critical points on [{args.v_min:g}, {v_max:.6g}] m/s ({fluid_name}):")
     if not rows:
         hint = "--lambda-max" if args.fluid == "piston" else "--v-max"
         print(f"  none: the plate is stable on this range; raise {hint} to look further.")

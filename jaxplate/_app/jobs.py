@@ -5,6 +5,7 @@ import math
 import numpy as np
 
 from .._analyses.stability import StabilityMap, stability_map
+from .._physics.fluid.piston import PistonTheory
 from .._solution import ONSET_KINDS
 from .scene import Workspace
 
@@ -24,21 +25,26 @@ def linear_stability(
     """
     model = ws.linear_model
     smap = stability_map(model, v_max, v_min=v_min, num=num)
-    vdiv = [float(v) for v in np.asarray(model.divergence_speeds()) if np.isfinite(v)]
+    if model.conservative:
+        vdiv = [float(v) for v in np.asarray(model.divergence_speeds()) if np.isfinite(v)]
+    else:  # no symmetric divergence problem: the map's divergence transitions
+        vdiv = [t.speed for t in smap.transitions if t.kind == "divergence"]
     flutter = smap.flutter_speed
-    flutter_frequency = None
+    flutter_frequency = flutter_kind = None
     for t in smap.transitions:
         if t.kind in ONSET_KINDS:
             flutter_frequency = t.frequency / TWO_PI
+            flutter_kind = t.kind
             break
     fluid = ws.fluid
+    sound_speed = getattr(fluid, "sound_speed", None)  # piston theory has a fixed Mach
 
     def labels(v):
         if v is None:
             return None
         out = {"speed": v, "lambda": float(model.dynamic_pressure_parameter(v))}
-        if fluid is not None:
-            out["mach"] = v / float(fluid.sound_speed)
+        if sound_speed is not None:
+            out["mach"] = v / float(sound_speed)
         return out
 
     results = {
@@ -46,21 +52,33 @@ def linear_stability(
         "frequencies_wet_hz": _hz(model.natural_frequencies()),
         "divergence_speeds": vdiv,
         "flutter_speed": flutter,
+        "flutter_kind": flutter_kind,
         "flutter_frequency_hz": flutter_frequency,
         "first_divergence": labels(vdiv[0] if vdiv else None),
         "first_flutter": labels(flutter),
         "mass_ratio": float(model.mass_ratio()),
         "speed_range": [float(smap.speeds[0]), float(smap.speeds[-1])],
         **smap.to_dict(),
-        "units": {
-            "speeds": "m/s",
-            "frequencies": "Hz",
-            "lambda": "rho_w V^2 a^3 / D",
-            "mass_ratio": "rho_w a / (rho_p h)",
-            "mach": "V / sound_speed (label only; the fluid is incompressible)",
-        },
+        "units": _units(fluid),
     }
     return results, smap
+
+
+def _units(fluid) -> dict:
+    if isinstance(fluid, PistonTheory):
+        return {
+            "speeds": "m/s",
+            "frequencies": "Hz",
+            "lambda": "rho U^2 a^3 / (beta D), beta = sqrt(M^2 - 1)",
+            "mass_ratio": "rho a / (rho_p h)",
+        }
+    return {
+        "speeds": "m/s",
+        "frequencies": "Hz",
+        "lambda": "rho_w V^2 a^3 / D",
+        "mass_ratio": "rho_w a / (rho_p h)",
+        "mach": "V / sound_speed (label only; the fluid is incompressible)",
+    }
 
 
 def equilibria(ws: Workspace, v_max: float | None = None, num: int = 40) -> tuple[dict, list]:
@@ -101,17 +119,29 @@ def equilibria(ws: Workspace, v_max: float | None = None, num: int = 40) -> tupl
     return results, branches
 
 
+def first_elasticities(ws: Workspace, cps) -> dict:
+    """Elasticities of the first divergence and first oscillatory onset of each kind
+    among `cps` (`critical_points` pairs), by implicit differentiation over the
+    scene's `Design`: `{kind: {name: {"value", "derivative", "elasticity"}}}`."""
+    from .._analyses.sensitivity import elasticities
+
+    table = {}
+    for t, p in cps:
+        if p is None or p.kind in table or not bool(p.converged):
+            continue
+        if t.kind in ("divergence",) + ONSET_KINDS:
+            table[p.kind] = elasticities(p, ws.design, ws.scene.modes)
+    return table
+
+
 def critical(ws: Workspace, smap: StabilityMap) -> dict:
     """Newton-refined critical points of the map and elasticities of the first
     divergence and first oscillatory onset (implicit differentiation)."""
     from .._analyses.critical import critical_points
-    from .._analyses.sensitivity import elasticities, parameters_of
 
     model = ws.linear_model
     cps = critical_points(model, stability=smap)
-    zeta = ws.scene.damping_ratio or None
-    params = parameters_of(ws.plate, ws.fluid, damping_ratio=zeta)
-    points, table = [], {}
+    points = []
     for t, p in cps:
         if p is None:
             continue
@@ -123,9 +153,6 @@ def critical(ws: Workspace, smap: StabilityMap) -> dict:
             "converged": bool(p.converged), "sweep_speed": t.speed,
             "residual_history": np.asarray(p.residual_history).tolist(),
         })
-        first = t.kind in ("divergence",) + ONSET_KINDS and p.kind not in table
-        if first and bool(p.converged):
-            table[p.kind] = elasticities(p, params, ws.fluid, ws.scene.modes)
-    return {"points": points, "elasticities": table,
+    return {"points": points, "elasticities": first_elasticities(ws, cps),
             "note": "elasticity = (dV/dp) (p/V), by implicit differentiation of the "
                     "defining system"}

@@ -9,9 +9,11 @@ from .jobs import critical, equilibria, linear_stability
 from .plotting import plot_equilibria, plot_vf_vg
 from .scene import Scene, Workspace
 
-
-def _fmt_speed(v) -> str:
-    return "none in range" if v is None else f"{v:.6g} m/s"
+ONSET_LABELS = {
+    "coupled_mode_flutter": "coupled-mode flutter",
+    "coalescence_flutter": "coalescence flutter",
+    "hopf": "Hopf (flutter)",
+}
 
 
 def linear_summary(results: dict) -> str:
@@ -28,8 +30,9 @@ def linear_summary(results: dict) -> str:
         )
     fl = results["first_flutter"]
     if fl is not None:
+        kind = ONSET_LABELS.get(results.get("flutter_kind"), "flutter")
         lines.append(
-            f"first coupled-mode flutter onset: {fl['speed']:.8g} m/s "
+            f"first {kind} onset: {fl['speed']:.8g} m/s "
             f"(lambda = {fl['lambda']:.5g}, {results['flutter_frequency_hz']:.2f} Hz)"
         )
     else:

@@ -12,16 +12,24 @@ import json
 import pathlib
 from typing import Any
 
-from .._models.linear import LinearModel, linear_model
+from .._models.design import Design, build
+from .._models.linear import LinearModel
 from .._models.reduced import ReducedModel, reduced_model
+from .._physics.fluid.base import AbstractFluid
+from .._physics.fluid.piston import PistonTheory
 from .._physics.fluid.potential import PotentialFlow
 from .._physics.plate import Plate
-from .._physics.vonkarman import VonKarmanTerms, vonkarman_terms
+from .._physics.vonkarman import VonKarmanTerms
 from .._validation import check_count, check_mode_count, check_nonnegative
 
-PLATE_KEYS = ("a", "b", "h", "E", "nu", "rho")
+PLATE_KEYS = tuple(f.name for f in dataclasses.fields(Plate))
 NONLINEAR_KEYS = ("edges", "curvature", "method")
 KNOWN_ANALYSES = ("linear", "critical", "equilibria")
+#: Fluid models a scene may name (`"model"`, default "potential") and their keys.
+FLUID_MODELS = {
+    "potential": (PotentialFlow, ("rho", "circulation_modes", "sound_speed")),
+    "piston": (PistonTheory, ("mach", "rho", "aerodynamic_damping", "one_sided")),
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,20 +41,27 @@ class Scene:
     - `name`: used for the results folder.
     - `plate`: dict of `Plate` arguments (`a, b, h, E, nu, rho`); missing keys take
       the seed's defaults.
-    - `fluid`: dict of `PotentialFlow` arguments (`rho`, `circulation_modes`,
-      `sound_speed`), or
-      None for vacuum.
+    - `fluid`: dict of fluid-model arguments, or None for vacuum. `"model"` names
+      the model: `"potential"` (default; `PotentialFlow`: `rho`,
+      `circulation_modes`, `sound_speed`) or `"piston"` (`PistonTheory`: `mach`,
+      `rho`, `aerodynamic_damping`, `one_sided`).
     - `modes`: `Ns`, plate modes per direction.
-    - `nonlinear`: dict of `vonkarman_terms` options (`edges`, `curvature`,
-      `method`), used only by nonlinear analyses.
+    - `nonlinear`: dict of von Karman options (`edges`, `curvature`, `method`);
+      `edges` and `curvature` belong to the design, `method` to `build`.
     - `damping_ratio`: modal structural damping ratio of the dry modes (0: none).
+    - `inplane_loads`: `[Nx, Ny]` in N/m (tension positive), or None for none.
     - `speed_range`: `[v_min, v_max]` in m/s; `v_max` None picks twice the first
-      divergence speed.
+      divergence speed (1000 m/s without divergence).
     - `samples`: speeds in the eigenvalue sweep.
     - `analyses`: names of the analyses to run, from `KNOWN_ANALYSES`:
       `"linear"` (frequencies, stability map), `"critical"` (Newton-refined
       critical points and their elasticities; needs `"linear"`), `"equilibria"`
       (buckled states; builds the von Karman terms).
+
+    `design` is the `jaxplate.Design` of the physical fields.
+
+    **Raises:** `ValueError` for unknown keys (listing the known ones) or invalid
+    values, naming the field.
     """
 
     name: str = "seed-water"
@@ -55,31 +70,24 @@ class Scene:
     modes: int = 4
     nonlinear: dict = dataclasses.field(default_factory=dict)
     damping_ratio: float = 0.0
+    inplane_loads: tuple | None = None
     speed_range: tuple = (0.0, None)
     samples: int = 201
     analyses: tuple = ("linear", "critical", "equilibria")
 
     def __post_init__(self):
-        unknown = set(self.plate) - set(PLATE_KEYS)
-        if unknown:
-            raise ValueError(
-                f"scene `plate` has unknown keys {sorted(unknown)}; use {list(PLATE_KEYS)}."
-            )
+        _check_keys("plate", self.plate, PLATE_KEYS)
         if self.fluid is not None:
-            unknown = set(self.fluid) - {"rho", "circulation_modes", "sound_speed"}
-            if unknown:
-                raise ValueError(
-                    f"scene `fluid` has unknown keys {sorted(unknown)}; use rho, "
-                    "circulation_modes, sound_speed (or null for vacuum)."
-                )
-        unknown = set(self.nonlinear) - set(NONLINEAR_KEYS)
-        if unknown:
-            raise ValueError(
-                f"scene `nonlinear` has unknown keys {sorted(unknown)}; use "
-                f"{list(NONLINEAR_KEYS)}."
-            )
+            _fluid_model(self.fluid)
+        _check_keys("nonlinear", self.nonlinear, NONLINEAR_KEYS)
         check_mode_count("modes", self.modes)
-        check_nonnegative("damping_ratio", self.damping_ratio)
+        if self.damping_ratio is not None:
+            check_nonnegative("damping_ratio", self.damping_ratio)
+        if self.inplane_loads is not None and len(self.inplane_loads) != 2:
+            raise ValueError(
+                "scene `inplane_loads` must be [Nx, Ny] in N/m (or null for none), got "
+                f"{list(self.inplane_loads)}."
+            )
         check_count("samples", self.samples, "speeds in the sweep")
         if len(self.speed_range) != 2:
             raise ValueError("scene `speed_range` must be [v_min, v_max] (v_max may be null).")
@@ -93,34 +101,44 @@ class Scene:
                 "scene `analyses`: \"critical\" refines the stability map's transitions; "
                 "add \"linear\" too."
             )
-        # Build the physical objects once to validate their values.
-        self.build_plate()
-        self.build_fluid()
+        # Build the design once to validate the physical values.
+        self.design
+
+    @functools.cached_property
+    def design(self) -> Design:
+        """The `jaxplate.Design` of this scene (plate, fluid, damping, loads, edges,
+        curvature)."""
+        zeta = self.damping_ratio
+        return Design(
+            plate=Plate(**self.plate),
+            fluid=None if self.fluid is None else _build_fluid(self.fluid),
+            damping_ratio=None if not zeta else zeta,
+            inplane_loads=None if self.inplane_loads is None else tuple(self.inplane_loads),
+            edges=self.nonlinear.get("edges", "movable"),
+            curvature=self.nonlinear.get("curvature"),
+        )
 
     def build_plate(self) -> Plate:
-        return Plate(**self.plate)
+        return self.design.plate
 
-    def build_fluid(self) -> PotentialFlow | None:
-        return None if self.fluid is None else PotentialFlow(**self.fluid)
+    def build_fluid(self) -> AbstractFluid | None:
+        return self.design.fluid
 
     def to_dict(self) -> dict:
-        d = dataclasses.asdict(self)
-        d["speed_range"] = list(self.speed_range)
-        d["analyses"] = list(self.analyses)
-        if "curvature" in d["nonlinear"]:
-            d["nonlinear"]["curvature"] = list(d["nonlinear"]["curvature"])
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        d = json.loads(json.dumps(d))  # deep copy; tuples become lists
         return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "Scene":
         d = dict(d)
-        unknown = set(d) - {f.name for f in dataclasses.fields(cls)}
+        known = [f.name for f in dataclasses.fields(cls)]
+        unknown = set(d) - set(known)
         if unknown:
-            raise ValueError(f"scene has unknown keys {sorted(unknown)}.")
-        if "speed_range" in d:
-            d["speed_range"] = tuple(d["speed_range"])
-        if "analyses" in d:
-            d["analyses"] = tuple(d["analyses"])
+            raise ValueError(f"scene has unknown keys {sorted(unknown)}; use {known}.")
+        for key in ("speed_range", "analyses", "inplane_loads"):
+            if d.get(key) is not None:
+                d[key] = tuple(d[key])
         return cls(**d)
 
     @classmethod
@@ -136,57 +154,103 @@ class Scene:
 
     def inputs(self) -> dict[str, Any]:
         """The physical inputs actually used (defaults filled in), for results files."""
-        plate = self.build_plate()
-        fluid = self.build_fluid()
+        design = self.design
+        plate, fluid = design.plate, design.fluid
         out = {
             "plate": {k: float(getattr(plate, k)) for k in PLATE_KEYS},
             "plate_modes": self.modes,
             "damping_ratio": self.damping_ratio,
             "fluid": None,
         }
+        if design.inplane_loads is not None:
+            out["inplane_loads"] = [float(x) for x in design.inplane_loads]
         if "equilibria" in self.analyses:
+            curvature = (0.0, 0.0) if design.curvature is None else design.curvature
             out["nonlinear"] = {
-                "edges": self.nonlinear.get("edges", "movable"),
-                "curvature": list(self.nonlinear.get("curvature", (0.0, 0.0))),
+                "edges": design.edges,
+                "curvature": [float(k) for k in curvature],
             }
-        if fluid is not None:
+        if isinstance(fluid, PotentialFlow):
             out["fluid"] = {
                 "model": "two-sided incompressible potential flow",
                 "rho": float(fluid.rho),
                 "circulation_modes": fluid.circulation_modes,
                 "sound_speed": float(fluid.sound_speed),
             }
+        elif isinstance(fluid, PistonTheory):
+            out["fluid"] = {
+                "model": "first-order supersonic piston theory",
+                "mach": float(fluid.mach),
+                "rho": float(fluid.rho),
+                "aerodynamic_damping": fluid.aerodynamic_damping,
+                "one_sided": fluid.one_sided,
+            }
         return out
 
 
+def _check_keys(field: str, d: dict, known) -> None:
+    if not isinstance(d, dict):
+        raise ValueError(f"scene `{field}` must be a JSON object (dict), got {d!r}.")
+    unknown = set(d) - set(known)
+    if unknown:
+        raise ValueError(f"scene `{field}` has unknown keys {sorted(unknown)}; use {list(known)}.")
+
+
+def _fluid_model(d: dict):
+    """The fluid class a scene's `fluid` dict names, its keys checked."""
+    if not isinstance(d, dict):
+        raise ValueError(
+            f"scene `fluid` must be a JSON object (dict) or null for vacuum, got {d!r}."
+        )
+    name = d.get("model", "potential")
+    if name not in FLUID_MODELS:
+        raise ValueError(
+            f"scene `fluid` has unknown model {name!r}; use one of {list(FLUID_MODELS)}."
+        )
+    cls, keys = FLUID_MODELS[name]
+    _check_keys("fluid", d, ("model",) + keys)
+    if name == "piston" and "mach" not in d:
+        raise ValueError('scene `fluid` of model "piston" needs `mach` (> 1).')
+    return cls
+
+
+def _build_fluid(d: dict) -> AbstractFluid:
+    return _fluid_model(d)(**{k: v for k, v in d.items() if k != "model"})
+
+
 class Workspace:
-    """Lazily built models of a scene: each is built on first use, then reused."""
+    """Lazily built models of a scene's design: each is built (`build`) on first use,
+    then reused."""
 
     def __init__(self, scene: Scene):
         self.scene = scene
 
-    @functools.cached_property
-    def plate(self) -> Plate:
-        return self.scene.build_plate()
+    @property
+    def design(self) -> Design:
+        return self.scene.design
 
-    @functools.cached_property
-    def fluid(self) -> PotentialFlow | None:
-        return self.scene.build_fluid()
+    @property
+    def plate(self) -> Plate:
+        return self.design.plate
+
+    @property
+    def fluid(self) -> AbstractFluid | None:
+        return self.design.fluid
 
     @functools.cached_property
     def linear_model(self) -> LinearModel:
-        zeta = self.scene.damping_ratio
-        return linear_model(
-            self.plate, self.fluid, self.scene.modes, damping_ratios=zeta or None
-        )
-
-    @functools.cached_property
-    def nonlinear_terms(self) -> VonKarmanTerms:
-        return vonkarman_terms(self.plate, self.scene.modes, **self.scene.nonlinear)
+        return build(self.design, self.scene.modes)
 
     @functools.cached_property
     def reduced_model(self) -> ReducedModel:
-        return reduced_model(self.linear_model, self.nonlinear_terms)
+        # Assembles the linear part again (warm, ~30 ms at the seed's sizes) rather
+        # than reaching around `build`.
+        method = self.scene.nonlinear.get("method", "auto")
+        return build(self.design, self.scene.modes, nonlinear=True, method=method)
+
+    @property
+    def nonlinear_terms(self) -> VonKarmanTerms:
+        return self.reduced_model.nonlinear
 
     @functools.cached_property
     def linear_rom(self) -> ReducedModel:
