@@ -85,8 +85,8 @@ def main():
     z = np.asarray(rom.from_si(theta0, 0.3 * theta0))
     f_jax = np.asarray(rom.vector_field(0.0, jnp.asarray(z), V))
     f_np = rhs(0.0, np.concatenate([theta0, 0.3 * theta0]))
-    scale = np.concatenate([np.full(n, float(rom.length) * float(rom.omega)),
-                            np.full(n, float(rom.length) * float(rom.omega) ** 2)])
+    scale = np.concatenate([np.full(n, float(rom.length) * float(rom.time_scale)),
+                            np.full(n, float(rom.length) * float(rom.time_scale) ** 2)])
     assert np.allclose(f_np, f_jax * scale, rtol=1e-12, atol=1e-12 * np.abs(f_np).max())
 
     print("reference (DOP853, rtol 1e-12) ...", flush=True)

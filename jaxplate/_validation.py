@@ -1,8 +1,10 @@
 """Input checks shared by the physical objects and the analyses.
 
-Checks run only on concrete values: under `jax.jit`, `jax.grad` or `jax.vmap` the
-values are tracers and are left alone (those paths are for users who already built
-a valid object once).
+These checks run on concrete values and raise `ValueError` at once, naming the
+argument. Under `jax.jit`, `jax.grad` or `jax.vmap` the values are tracers and are
+skipped here; the conditions that matter there are enforced at run time with
+`eqx.error_if` where the values are used (`Plate.checked`, the spectrum's and
+`simulate`'s finite speeds and states).
 """
 
 import math

@@ -6,7 +6,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import jaxplate as jp
-import jaxplate._app.scene as scene_mod
+import jaxplate._models.design as design_mod
 from jaxplate._app.run import run_scene
 
 
@@ -137,7 +137,7 @@ def test_linear_scene_never_builds_cubic_terms(monkeypatch):
     def forbidden(*args, **kwargs):
         raise AssertionError("von Karman terms built for a linear analysis")
 
-    monkeypatch.setattr(scene_mod, "vonkarman_terms", forbidden)
+    monkeypatch.setattr(design_mod, "vonkarman_terms", forbidden)
     small = dict(fluid={"circulation_modes": 4}, modes=2, speed_range=(0.0, 500.0), samples=11)
     out = run_scene(jp.Scene(analyses=("linear",), **small))
     assert "linear" in out and "equilibria" not in out

@@ -132,12 +132,12 @@ def simulate(
     z0 = model.from_si(theta0, theta_dot0)
     z0 = eqx.error_if(z0, ~jnp.all(jnp.isfinite(z0)),
                       "`theta0` and `theta_dot0` must be finite.")
-    tau1 = as_real(duration) * model.omega
+    tau1 = as_real(duration) * model.time_scale
     sol = _solve(model, speed, z0, tau1, num_saves, solver, stepsize_controller, max_steps, dt0)
     z = sol.ys
     theta, theta_dot = model.to_si(z)
     return Simulation(
-        ts=sol.ts / model.omega,
+        ts=sol.ts / model.time_scale,
         theta=theta,
         theta_dot=theta_dot,
         z=z,

@@ -56,11 +56,6 @@ class ReducedModel(AbstractSystem):
     time_scale: Float[Array, ""]
 
     @property
-    def omega(self) -> Float[Array, ""]:
-        """Time scale `omega_11`, rad/s (`time_scale`)."""
-        return self.time_scale
-
-    @property
     def length(self) -> Float[Array, ""]:
         """Displacement scale `h`, m."""
         return self.linear.plate.h
@@ -79,11 +74,11 @@ class ReducedModel(AbstractSystem):
         return self.linear.mass / self.mass_scale
 
     def damping(self, speed) -> Float[Array, "n n"]:
-        return self.linear.damping_at(speed) / (self.mass_scale * self.omega)
+        return self.linear.damping_at(speed) / (self.mass_scale * self.time_scale)
 
     def stiffness(self, speed) -> Float[Array, "n n"]:
         k = self.linear.stiffness_at(speed) + self._shell_stiffness()
-        return k / (self.mass_scale * self.omega**2)
+        return k / (self.mass_scale * self.time_scale**2)
 
     def nonlinear_force(self, q) -> Float[Array, " n"]:
         """`Nh(q)`: quadratic + cubic von Karman force, nondimensional."""
@@ -93,7 +88,7 @@ class ReducedModel(AbstractSystem):
         r = self.nonlinear.cubic(theta)
         if self.nonlinear.shell:
             r = r + self.nonlinear.quadratic(theta)
-        return r / (self.mass_scale * self.length * self.omega**2)
+        return r / (self.mass_scale * self.length * self.time_scale**2)
 
     def nonlinear_potential(self, q) -> Float[Array, ""]:
         """`Uh(q)` with `grad Uh = Nh` (the linear shell part is in `stiffness`)."""
@@ -102,7 +97,7 @@ class ReducedModel(AbstractSystem):
         theta = self.length * q
         u = self.nonlinear.potential(theta)
         u = u - 0.5 * theta @ (self.nonlinear.linear @ theta)
-        return u / (self.mass_scale * self.length**2 * self.omega**2)
+        return u / (self.mass_scale * self.length**2 * self.time_scale**2)
 
     def frozen_vector_field(self, speed) -> "FrozenVectorField":
         """The vector field at one speed with everything speed-independent folded in.
@@ -117,7 +112,7 @@ class ReducedModel(AbstractSystem):
         cubic = quadratic = None
         nl = self.nonlinear
         if nl is not None and nl.method == "dense":
-            scale = self.mass_scale * self.length * self.omega**2
+            scale = self.mass_scale * self.length * self.time_scale**2
             tensor = jnp.tensordot(self.mass_inv, nl.cubic_tensor, axes=(1, 0))
             cubic = _symmetric_reduction(tensor * (self.length**3 / scale), 3)
             if nl.shell:
@@ -138,12 +133,12 @@ class ReducedModel(AbstractSystem):
     def to_si(self, z) -> tuple[Array, Array]:
         """`(theta [m], theta' [m/s])` from nondimensional `z = (q, p)` (last axis)."""
         n = self.size
-        return self.length * z[..., :n], self.length * self.omega * z[..., n:]
+        return self.length * z[..., :n], self.length * self.time_scale * z[..., n:]
 
     def from_si(self, theta, theta_dot) -> Float[Array, "... 2n"]:
         """Nondimensional `z` from `theta` (m) and `theta'` (m/s)."""
         q = jnp.asarray(theta) / self.length
-        p = jnp.asarray(theta_dot) / (self.length * self.omega)
+        p = jnp.asarray(theta_dot) / (self.length * self.time_scale)
         return jnp.concatenate([q, p], axis=-1)
 
 
