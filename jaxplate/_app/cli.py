@@ -1,4 +1,4 @@
-"""Command line: `jaxplate stability` and `jaxplate run`."""
+"""Command line. Every command builds a `Scene` (a `Design` and its analyses) from its flags."""
 
 import argparse
 import json
