@@ -156,3 +156,22 @@ def test_float32_smoke():
         jp.linear_model(jp.Plate(), jp.PotentialFlow(circulation_modes=4), 2).divergence_speeds()[0]
     )
     assert abs(vd - ref) / ref < 1e-4
+
+
+def test_float32_stability_map_matches_float64_to_float32_precision():
+    # The float32 spectrum near a collision is off by ~sqrt(eps) (1e-4 omega_11),
+    # far above the growth threshold: a map made of it had hundreds of spurious
+    # "flutter" transitions from 16 m/s. The map must be the float64 one to float32
+    # precision.
+    def transitions():
+        model = jp.linear_model(jp.Plate(), jp.PotentialFlow(circulation_modes=8), 4)
+        smap = jp.stability_map(model, 800.0, num=81)
+        return [(t.kind, t.speed) for t in smap.transitions], model.mass.dtype
+
+    with jax.enable_x64(False):
+        single, dtype = transitions()
+    assert dtype == np.float32
+    double, _ = transitions()
+    assert [k for k, _ in single] == [k for k, _ in double]
+    assert [k for k, _ in double] == ["divergence", "restabilisation", "coupled_mode_flutter"]
+    np.testing.assert_allclose([v for _, v in single], [v for _, v in double], rtol=1e-5)

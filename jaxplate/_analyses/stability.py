@@ -44,6 +44,11 @@ def _sweep(system: AbstractSystem, speeds, states, vectors: bool):
     return jax.vmap(system.eigenvalues)(speeds, states)
 
 
+@eqx.filter_jit
+def _linearisations(system: AbstractSystem, speeds, states):
+    return jax.vmap(system.linearisation)(speeds, states)
+
+
 def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
     """Eigenvalues (1/s) of the linearisation at each speed: the one eigen sweep.
 
@@ -77,6 +82,19 @@ def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
                 f"`states` must have shape ({speeds.size}, {2 * system.size}) (one state "
                 f"per speed), got {states.shape}."
             )
+    if jnp.finfo(system.mass_inv.dtype).bits < 64:
+        # In float32 the eigenvalues of Gamma carry errors of ~sqrt(eps) |Gamma| near
+        # collisions (1e-4 to 1e-3 of omega_11), far above GROWTH_TOL: a float32 map
+        # made of them is made up (hundreds of spurious transitions on the seed).
+        # Solve the spectrum of the float32 matrices in float64 on the host instead:
+        # the map is then that of the rounded model, right to float32 precision.
+        gammas = np.asarray(_linearisations(system, jnp.asarray(speeds, system.mass_inv.dtype),
+                                            states), dtype=np.float64)
+        scale = float(system.time_scale)
+        if vectors:
+            lam, vec = np.linalg.eig(gammas)
+            return scale * lam, vec
+        return scale * np.linalg.eigvals(gammas)
     out = _sweep(system, jnp.asarray(speeds), states, vectors)
     if vectors:
         return np.asarray(out[0]), np.asarray(out[1])
