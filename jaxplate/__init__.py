@@ -2,12 +2,18 @@
 
 import importlib.metadata
 
+from ._analyses.continuation import AbstractContinuationProblem as AbstractContinuationProblem
+from ._analyses.continuation import Branch as Branch
+from ._analyses.continuation import BranchEvent as BranchEvent
+from ._analyses.continuation import PseudoArclength as PseudoArclength
+from ._analyses.continuation import continuation as continuation
 from ._analyses.critical import CriticalPoint as CriticalPoint
 from ._analyses.critical import critical_points as critical_points
 from ._analyses.critical import solve_critical_point as solve_critical_point
 from ._analyses.critical_curves import CriticalCurve as CriticalCurve
 from ._analyses.critical_curves import critical_curve as critical_curve
 from ._analyses.equilibria import EquilibriumBranch as EquilibriumBranch
+from ._analyses.equilibria import EquilibriumProblem as EquilibriumProblem
 from ._analyses.equilibria import equilibrium_branch as equilibrium_branch
 from ._analyses.sensitivity import critical_speed_function as critical_speed_function
 from ._analyses.sensitivity import elasticities as elasticities

@@ -7,7 +7,9 @@ critical_speed_function elasticities Design build Simulation simulate
 StabilityInterval StabilityMap Transition eigenvalue_sweep stability_map
 geometric_stiffness rayleigh_damping structural_damping structural_mass
 structural_stiffness TrackedBranches track_branches VonKarmanTerms vonkarman_force
-vonkarman_terms""".split()
+vonkarman_terms
+continuation Branch BranchEvent AbstractContinuationProblem PseudoArclength
+EquilibriumProblem""".split()
 
 
 def test_public_names_are_exported():

@@ -1,46 +1,69 @@
-"""Static equilibria (buckled states) of the reduced model past divergence.
+"""Static equilibria (buckled states) of the reduced model, by arclength continuation.
 
-At a divergence speed `V_d` the flat state loses stability through a pitchfork
-(flat plate: `R(-theta) = -R(theta)`, so buckled states come in pairs `+-theta`).
-Near onset, with `x` the divergence mode and `theta = s x`,
-`x.K(V).x s + x.R(x) s^3 = 0` gives `s^2 = -x.K(V).x / x.R(x) ~ (V - V_d)`: the
-amplitude grows like `sqrt(V - V_d)`. Each state is solved by Newton
-(optimistix) on `Kh(V) q + Nh(q) = 0` with the autodiff Jacobian, continued in
-speed from the previous state; its stability comes from the eigenvalues of the
-linearisation `Mh x'' + Ch x' + (Kh(V) + dNh/dq) x = 0`.
+At a divergence speed `V_d` the flat state loses stability. With `x` the
+divergence mode and `theta = s x`, projecting `Kh(V) q + Nh(q) = 0` on `x` gives
+the normal form
+
+    x.Kh(V).x + x.Q(x) s + x.C(x) s^2 = 0       (s != 0),
+
+`Q` the quadratic (shell) and `C` the cubic von Karman force. For a flat plate
+`Q = 0` (`R(-theta) = -R(theta)`): a pitchfork, buckled states in pairs `+-theta`
+with `s^2 = -x.K(V).x / x.C(x) ~ (V - V_d)`, amplitude growing like
+`sqrt(V - V_d)`. For a shallow shell `Q != 0`: a transcritical bifurcation, whose
+branches may fold back (snap-through).
+
+The branch is followed by pseudo-arclength continuation (`continuation`) of
+`EquilibriumProblem`: `F(q, V) = Kh(V) q + Nh(q)`, parameter `V` in m/s, started
+from the normal form's root of the requested sign at the first speed; folds are
+passed through and reported. Stability at every point comes from the one
+eigenvalue sweep (`eigenvalue_sweep` about the state `z = (q, 0)`) counted by
+`unstable_counts`, as in `stability_map`.
 """
 
-import dataclasses
-
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 
-from .._models.reduced import ReducedModel
+from .._models.linear import symmetric_generalized_eigh
+from .._models.system import AbstractSystem
+from .._solution import RESULTS, result_message, result_name
 from .._validation import check_count
-from .stability import unstable_counts as _counts
+from .continuation import (
+    AbstractContinuationProblem,
+    Branch,
+    PseudoArclength,
+    continuation,
+)
+from .stability import eigenvalue_sweep, onset_kind, unstable_counts
 
 
-@eqx.filter_jit
-def _newton(model: ReducedModel, q0, speed, rtol, atol, max_steps):
-    solver = optx.Newton(rtol=rtol, atol=atol)
-    sol = optx.root_find(
-        lambda q, v: model.static_residual(q, v),
-        solver,
-        q0,
-        args=speed,
-        max_steps=max_steps,
-        throw=False,
-    )
-    return sol.value, sol.result, sol.stats["num_steps"]
+class EquilibriumProblem(AbstractContinuationProblem):
+    """Static equilibria `Kh(V) q + Nh(q) = 0` of a system, continued in `V` (m/s).
+
+    `u = q` is the nondimensional modal state (`theta / h` for a `ReducedModel`);
+    stability is that of the linearisation about `z = (q, 0)`, from
+    `eigenvalue_sweep` and `unstable_counts`.
+
+    **Fields:** `system`, an `AbstractSystem` (e.g. a `ReducedModel`).
+    """
+
+    system: AbstractSystem
+
+    def residual(self, u, p, args):
+        del args
+        return self.system.static_residual(u, p)
+
+    def stability(self, u, p) -> tuple[int, int]:
+        counts = _counts(self.system, np.array([float(p)]), np.asarray(u)[None, :])
+        return counts[0]
 
 
-@eqx.filter_jit
-def _linearised_eigenvalues(model: ReducedModel, q, speed):
-    jac = model.jacobian(jnp.concatenate([q, jnp.zeros_like(q)]), speed)
-    return jnp.linalg.eigvals(jax.lax.stop_gradient(jac))
+def _counts(system: AbstractSystem, speeds, q) -> list[tuple[int, int]]:
+    """Unstable counts about the static states `q` `(S, n)` at `speeds` `(S,)`."""
+    z = np.concatenate([q, np.zeros_like(q)], axis=1)
+    eigs = eigenvalue_sweep(system, speeds, states=z)
+    omega = float(system.time_scale)
+    return [unstable_counts(e, omega) for e in eigs]
 
 
 def _deflection_grid(modes: int, points: int = 41):
@@ -50,15 +73,59 @@ def _deflection_grid(modes: int, points: int = 41):
     return np.einsum("xi,yj->xyij", s, s).reshape(points * points, modes * modes)
 
 
-@dataclasses.dataclass(frozen=True)
-class EquilibriumBranch:
+def max_deflection(theta, modes: int) -> np.ndarray:
+    """Largest `|w|` (m) on a 41 x 41 grid of the plate for modal amplitudes `theta`
+    (m, `(..., modes^2)`)."""
+    theta = np.asarray(theta, dtype=float)
+    return np.max(np.abs(theta @ _deflection_grid(modes).T), axis=-1)
+
+
+def divergence_modes(model) -> tuple[np.ndarray, np.ndarray]:
+    """Divergence speeds (m/s, ascending; `inf` where none) and mode shapes of a
+    conservative `ReducedModel`, shell stiffness included.
+
+    `Kh(V) = K0 + V^2 K2` is singular where `K0 x = V^2 (-K2) x`; this is
+    `LinearModel.divergence_modes` with the shallow shell's linear membrane
+    stiffness added to `K0` (the linear model alone does not have it).
+    """
+    if not model.linear.conservative:
+        raise ValueError(
+            "divergence speeds from the symmetric problem need a conservative model; "
+            "for this fluid use stability_map (or jaxplate.critical_points)."
+        )
+    k0 = model.stiffness(0.0)
+    k2 = model.stiffness(1.0) - k0
+    mu, x = symmetric_generalized_eigh(-0.5 * (k2 + k2.T), 0.5 * (k0 + k0.T))
+    mu, x = np.asarray(mu)[::-1], np.asarray(x)[:, ::-1]
+    positive = mu > 1e-13 * np.max(np.abs(mu))
+    speeds = np.where(positive, 1.0 / np.sqrt(np.where(positive, mu, 1.0)), np.inf)
+    return speeds, x
+
+
+class EquilibriumBranch(eqx.Module):
     """A branch of static states against speed (SI units).
 
-    **Fields:** `speeds` (m/s), `theta` (m, `(S, N)`), `max_deflection` (m, the
-    largest `|w|` on a 41 x 41 grid of the plate), `real_unstable`,
-    `complex_unstable` (counts of the linearisation, as in `stability_map`),
-    `newton_steps`, `converged` (bool per speed), `divergence_speed` (m/s, the
-    pitchfork), `sign` (+1 or -1, which of the pair).
+    The arrays are samples of the continued branch: at every crossing of each
+    requested speed, in arclength order (a speed inside a fold's range appears once
+    per state), or at the continuation points themselves when no speeds were
+    requested. A requested speed the continuation did not reach, or whose Newton
+    solve failed, has `converged = False`, NaN `theta` / `max_deflection` and
+    counts `-1`.
+
+    **Fields:**
+
+    - `speeds` (m/s), `theta` (m, `(S, N)`), `max_deflection` (m, the largest `|w|`
+      on a 41 x 41 grid of the plate);
+    - `real_unstable`, `complex_unstable` (counts of the linearisation, as in
+      `stability_map`), `stable`;
+    - `newton_steps`, `converged` (bool per sample);
+    - `divergence_speed` (m/s, where the branch is born), `sign` (+1 or -1, which
+      root of the normal form);
+    - `branch`: the underlying `Branch` (nondimensional `q = theta / h`, every point
+      a converged corrector), with its `events` (folds, branch points, stability
+      changes);
+    - `result`: the `RESULTS` item of the continuation (`left_parameter_range` when
+      it covered the range).
     """
 
     speeds: np.ndarray
@@ -66,17 +133,50 @@ class EquilibriumBranch:
     max_deflection: np.ndarray
     real_unstable: np.ndarray
     complex_unstable: np.ndarray
+    stable: np.ndarray
     newton_steps: np.ndarray
     converged: np.ndarray
     divergence_speed: float
-    sign: int
+    branch: Branch
+    result: RESULTS
+    length: float
+    modes: int = eqx.field(static=True)
+    sign: int = eqx.field(static=True)
 
     @property
-    def stable(self) -> np.ndarray:
-        return (self.real_unstable == 0) & (self.complex_unstable == 0)
+    def folds(self) -> tuple:
+        """The fold events of the branch (`BranchEvent`s, nondimensional state)."""
+        return self.branch.events_named("fold")
+
+    def path(self) -> dict:
+        """The continuation points themselves in SI units: `speeds`, `theta`,
+        `max_deflection`, `stable` (arclength order; folds included)."""
+        theta = self.branch.states * self.length
+        return {
+            "speeds": self.branch.parameter,
+            "theta": theta,
+            "max_deflection": max_deflection(theta, self.modes),
+            "stable": self.branch.stable,
+        }
+
+    def events(self) -> list[dict]:
+        """The branch's events in SI units (speed, state, largest deflection)."""
+        out = []
+        for e in self.branch.events:
+            theta = np.asarray(e.state) * self.length
+            out.append({
+                "kind": e.name,
+                "speed": float(e.parameter),
+                "max_deflection": float(max_deflection(theta, self.modes)),
+                "theta": theta.tolist(),
+            })
+        return out
 
     def to_dict(self) -> dict:
+        path = self.path()
         return {
+            "result": result_name(self.result),
+            "message": result_message(self.result),
             "divergence_speed": self.divergence_speed,
             "sign": self.sign,
             "speeds": self.speeds.tolist(),
@@ -87,11 +187,114 @@ class EquilibriumBranch:
             "newton_steps": self.newton_steps.tolist(),
             "converged": self.converged.tolist(),
             "theta": self.theta.tolist(),
+            "events": self.events(),
+            "path": {
+                "speeds": path["speeds"].tolist(),
+                "max_deflection": path["max_deflection"].tolist(),
+                "stable": path["stable"].tolist(),
+                "num_rejected": int(self.branch.num_rejected),
+            },
         }
 
 
+def _normal_form_start(model, x, speed, sign):
+    """The root `s` of the requested sign of `a + b s + c s^2 = 0` (module docstring)."""
+    a = float(x @ (model.stiffness(speed) @ x))
+    plus = np.asarray(x @ model.nonlinear_force(x))
+    minus = np.asarray(x @ model.nonlinear_force(-x))
+    b, c = 0.5 * float(plus + minus), 0.5 * float(plus - minus)  # x.Q(x), x.C(x)
+    disc = b * b - 4.0 * a * c
+    if c != 0.0 and disc >= 0.0:
+        roots = [(-b + r * np.sqrt(disc)) / (2.0 * c) for r in (1.0, -1.0)]
+        signed = [s for s in roots if np.sign(s) == sign]
+        if signed:
+            return min(signed, key=abs)
+    return sign * np.sqrt(max(-a / c if c else 0.0, 1e-12))
+
+
+@eqx.filter_jit
+def _correct_at(solver, problem, guess, speed):
+    e_p = jnp.zeros_like(guess).at[-1].set(1.0)
+    x, ok, steps, _ = solver.correct(problem, guess, e_p, speed, None)
+    return x, ok, steps
+
+
+@eqx.filter_jit
+def _tangent_at(solver, problem, x, reference):
+    return solver.tangent(problem, x, reference, None)[0]
+
+
+def _hermite(xa, ta, xb, tb, speed):
+    """Point of the cubic Hermite arc between `(xa, ta)` and `(xb, tb)` (chord
+    parametrised) where `p = speed`, or None if the arc does not reach it."""
+    chord = float(np.linalg.norm(xb - xa))
+    sig = np.linspace(0.0, 1.0, 401)[:, None]
+    h00 = 2 * sig**3 - 3 * sig**2 + 1
+    h10 = sig**3 - 2 * sig**2 + sig
+    h01 = -2 * sig**3 + 3 * sig**2
+    h11 = sig**3 - sig**2
+    arc = h00 * xa + h10 * chord * ta + h01 * xb + h11 * chord * tb
+    g = arc[:, -1] - speed
+    idx = np.nonzero(np.sign(g[:-1]) != np.sign(g[1:]))[0]
+    hit = np.nonzero(g == 0.0)[0]
+    if hit.size:
+        return arc[hit[0]], chord
+    if not idx.size:
+        return None, chord
+    i = idx[0]
+    w = g[i] / (g[i] - g[i + 1])
+    return arc[i] + w * (arc[i + 1] - arc[i]), chord
+
+
+def _sample(solver, problem, branch: Branch, speeds):
+    """States at every crossing of each speed, in arclength order:
+    `[(speed, x, ok, steps)]`."""
+    xs = np.concatenate([branch.states, branch.parameter[:, None]], axis=1)
+    ts = np.asarray(branch.tangents)
+    # Split the segments at the folds: within a piece the parameter is monotone.
+    nodes = [(k, 0.0, xs[k], ts[k]) for k in range(len(xs))]
+    for e in branch.events_named("fold"):
+        x = np.concatenate([np.asarray(e.state), [e.parameter]])
+        t = np.asarray(_tangent_at(solver, problem, jnp.asarray(x), jnp.asarray(ts[e.index])))
+        nodes.append((e.index, float(ts[e.index] @ (x - xs[e.index])), x, t))
+    nodes.sort(key=lambda nd: (nd[0], nd[1]))
+    found = []
+    reached = np.zeros(len(speeds), bool)
+    last = len(nodes) - 2
+    for j, ((_, _, xa, ta), (_, _, xb, tb)) in enumerate(zip(nodes[:-1], nodes[1:])):
+        pa, pb = xa[-1], xb[-1]
+        if pa == pb:
+            continue
+        for i, v in enumerate(speeds):
+            f = (v - pa) / (pb - pa)
+            if not (f >= -1e-9 and (f < 1.0 - 1e-9 or (j == last and f <= 1.0 + 1e-9))):
+                continue
+            if abs(f) <= 1e-9:
+                guess = xa
+            elif abs(f - 1.0) <= 1e-9:
+                guess = xb
+            else:
+                guess, _ = _hermite(xa, ta, xb, tb, v)
+                if guess is None:
+                    guess = xa + f * (xb - xa)
+            guess = np.array(guess)
+            guess[-1] = v
+            x, ok, steps = _correct_at(solver, problem, jnp.asarray(guess), jnp.asarray(v))
+            x = np.asarray(x)
+            # Newton must stay on this branch: within the segment's chord of the guess.
+            chord = float(np.linalg.norm(xb - xa))
+            ok = bool(ok) and float(np.linalg.norm(x - guess)) <= chord
+            found.append((j, f, i, v, x, ok, int(steps)))
+            reached[i] = True
+    found.sort(key=lambda s: (s[0], s[1]))
+    out = [(v, x, ok, steps) for (_, _, _, v, x, ok, steps) in found]
+    n1 = xs.shape[1]
+    out += [(v, np.full(n1, np.nan), False, 0) for i, v in enumerate(speeds) if not reached[i]]
+    return out
+
+
 def equilibrium_branch(
-    model: ReducedModel,
+    model,
     speeds=None,
     *,
     mode: int = 0,
@@ -99,32 +302,45 @@ def equilibrium_branch(
     rtol: float = 1e-11,
     atol: float = 1e-12,
     max_steps: int = 50,
+    ds: float | None = None,
+    max_points: int = 2000,
 ) -> EquilibriumBranch:
-    """Buckled states born at divergence speed number `mode`, continued in speed.
+    """Static states born at divergence speed number `mode`, continued in speed.
+
+    Starts from the normal form's root of sign `sign` at the first speed (module
+    docstring), corrected by Newton at that speed, and follows the branch by
+    pseudo-arclength continuation up to the last speed, through folds.
 
     **Arguments:**
 
-    - `model`: a `ReducedModel` with von Karman terms.
-    - `speeds`: ascending speeds above the divergence speed (m/s); default 40
-      speeds from `1.0001 V_d` to `1.5 V_d`.
+    - `model`: a conservative `ReducedModel` with von Karman terms.
+    - `speeds`: ascending speeds above the divergence speed (m/s) at which to
+      sample the branch; default: the continuation points from `1.0001 V_d` to
+      `1.5 V_d`.
     - `mode`: which divergence speed (0 = the first).
-    - `sign`: `+1` or `-1`, the member of the symmetric pair to follow.
-    - `rtol`, `atol`, `max_steps`: Newton settings (nondimensional state).
+    - `sign`: `+1` or `-1`, the root of the normal form to follow (for a flat plate,
+      the member of the symmetric pair).
+    - `rtol`, `atol`, `max_steps`: Newton settings of every corrector
+      (nondimensional state, speed in m/s).
+    - `ds`: initial arclength step (m/s and `theta / h` units); default 1/50 of the
+      speed range.
+    - `max_points`: most continuation points.
 
-    **Returns:** an `EquilibriumBranch`; speeds where Newton failed have
-    `converged = False` (try a finer speed grid).
+    **Returns:** an `EquilibriumBranch`; samples whose Newton solve failed, or that
+    the continuation did not reach (see `result`), have `converged = False`.
 
-    **Raises:** `ValueError` if the model has no nonlinear terms, `mode` is out of
-    range, or `speeds` is not ascending above the divergence speed.
+    **Raises:** `ValueError` if the model has no nonlinear terms or is not
+    conservative, `mode` is out of range, or `speeds` is not ascending above the
+    divergence speed.
     """
-    if model.nonlinear is None:
+    if getattr(model, "nonlinear", None) is None:
         raise ValueError(
             "`model` has no von Karman terms: build it with reduced_model(linear, "
             "vonkarman_terms(...)) to find buckled states."
         )
     if sign not in (1, -1):
         raise ValueError(f"`sign` must be +1 or -1, got {sign!r}.")
-    vdiv, shapes = (np.asarray(x) for x in model.linear.divergence_modes())
+    vdiv, shapes = divergence_modes(model)
     finite = np.isfinite(vdiv)
     if not 0 <= mode < finite.sum():
         raise ValueError(
@@ -132,8 +348,9 @@ def equilibrium_branch(
             f"divergence speeds), got {mode}."
         )
     vd = float(vdiv[mode])
+    requested = speeds is not None
     if speeds is None:
-        speeds = vd * np.linspace(1.0001, 1.5, 40)
+        speeds = vd * np.array([1.0001, 1.5])
     speeds = np.asarray(speeds, dtype=float)
     if speeds.ndim != 1 or speeds.size == 0 or np.any(np.diff(speeds) <= 0):
         raise ValueError("`speeds` must be a non-empty ascending 1-D array (m/s).")
@@ -141,49 +358,57 @@ def equilibrium_branch(
         raise ValueError(
             f"`speeds` must start above the divergence speed {vd:.6g} m/s, got {speeds[0]}."
         )
-    check_count("max_steps", max_steps, "Newton steps")
+    max_steps = check_count("max_steps", max_steps, "Newton steps")
+    v_lo, v_hi = float(speeds[0]), float(speeds[-1])
+    span = max(v_hi - v_lo, 1e-3 * vd)
+    ds = span / 50.0 if ds is None else float(ds)
 
-    # Predictor from the pitchfork's normal form (module docstring), nondimensional.
     x = jnp.asarray(shapes[:, mode])
     x = x / jnp.max(jnp.abs(x))
-    kxx = float(x @ (model.stiffness(speeds[0]) @ x))
-    rx = float(x @ model.nonlinear_force(x))
-    q = sign * np.sqrt(max(-kxx / rx, 1e-12)) * x
+    q0 = _normal_form_start(model, x, v_lo, sign) * x
 
-    grid = _deflection_grid(model.linear.modes)
-    omega = 1.0  # eigenvalues of the nondimensional linearisation
-    out = {k: [] for k in ("theta", "wmax", "nr", "nc", "steps", "ok")}
-    v_prev = speeds[0]
-    for v in speeds:
-        # Predictor: the normal form's amplitude ~ sqrt(V^2 - V_d^2).
-        q = q * np.sqrt((v**2 - vd**2) / (v_prev**2 - vd**2))
-        q_new, result, steps = _newton(model, q, jnp.asarray(v), rtol, atol, max_steps)
-        q_new = np.asarray(q_new)
-        # A Newton step that falls back onto the flat state is a failure here.
-        ok = (
-            bool(result == optx.RESULTS.successful)
-            and bool(np.all(np.isfinite(q_new)))
-            and np.linalg.norm(q_new) > 0.1 * np.linalg.norm(q)
-        )
-        if ok:
-            q, v_prev = q_new, v
-        eigs = np.asarray(_linearised_eigenvalues(model, q_new, jnp.asarray(v)))
-        nr, nc = _counts(eigs, omega)
-        theta = np.asarray(q_new) * float(model.length)
-        out["theta"].append(theta)
-        out["wmax"].append(float(np.max(np.abs(grid @ theta))))
-        out["nr"].append(nr)
-        out["nc"].append(nc)
-        out["steps"].append(int(steps))
-        out["ok"].append(ok)
+    problem = EquilibriumProblem(model)
+    solver = PseudoArclength(rtol=rtol, atol=atol, max_newton_steps=max_steps)
+    linear = model.linear
+    damped = bool(np.any(np.asarray(linear.damping) != 0))
+    branch = continuation(
+        problem, q0, v_lo, ds=ds, ds_min=1e-9 * span, ds_max=max(ds, span / 20.0),
+        p_min=v_lo, p_max=max(v_hi, v_lo + 1e-9 * vd), max_points=max_points,
+        direction=1, solver=solver, onset=onset_kind(damped, linear.conservative),
+    )
+    length = float(model.length)
+    if requested:
+        samples = _sample(solver, problem, branch, speeds)
+        v = np.array([s[0] for s in samples])
+        xs = np.array([s[1] for s in samples])
+        ok = np.array([s[2] for s in samples], bool)
+        steps = np.array([s[3] for s in samples], int)
+    else:
+        v = branch.parameter
+        xs = np.concatenate([branch.states, v[:, None]], axis=1)
+        ok = np.ones(v.size, bool)
+        steps = branch.newton_steps
+    q = xs[:, :-1]
+    nr = np.full(v.size, -1)
+    nc = np.full(v.size, -1)
+    if ok.any():
+        counts = _counts(model, v[ok], q[ok])
+        nr[ok] = [c[0] for c in counts]
+        nc[ok] = [c[1] for c in counts]
+    theta = np.where(ok[:, None], q * length, np.nan)
     return EquilibriumBranch(
-        speeds=speeds,
-        theta=np.array(out["theta"]),
-        max_deflection=np.array(out["wmax"]),
-        real_unstable=np.array(out["nr"]),
-        complex_unstable=np.array(out["nc"]),
-        newton_steps=np.array(out["steps"]),
-        converged=np.array(out["ok"]),
+        speeds=v,
+        theta=theta,
+        max_deflection=np.where(ok, max_deflection(np.nan_to_num(theta), linear.modes), np.nan),
+        real_unstable=nr,
+        complex_unstable=nc,
+        stable=ok & (nr == 0) & (nc == 0),
+        newton_steps=steps,
+        converged=ok,
         divergence_speed=vd,
+        branch=branch,
+        result=branch.result,
+        length=length,
+        modes=linear.modes,
         sign=sign,
     )

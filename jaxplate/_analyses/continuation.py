@@ -1,0 +1,622 @@
+"""Pseudo-arclength continuation of `F(u, p) = 0`: one engine for every branch.
+
+A branch of solutions of `F(u, p) = 0`, `u` in R^n, `p` a scalar parameter, is
+followed by its arclength (Keller 1977; Allgower & Georg, *Numerical Continuation
+Methods*, 1990, ch. 2 and 9; Doedel, *AUTO* notes, sec. 2):
+
+- tangent: the unit null vector `t` of `[F_u F_p]` (from a QR factorisation of its
+  transpose), oriented so that `<t, t_prev> > 0`;
+- predictor: `x_pred = x + ds t` with `x = (u, p)`;
+- corrector: Newton (optimistix) on the augmented system
+  `F(x) = 0`, `<t, x - x_pred> = 0`, whose Jacobian `[[F_u, F_p], [t^T]]` stays
+  regular at folds, so folds are passed through;
+- step control: a step is rejected (and `ds` halved) when the corrector fails or
+  the tangent turns by more than `max_turn`; after a corrector that converged in
+  few Newton steps `ds` grows, up to `ds_max`. Below `ds_min` the continuation
+  stops (`RESULTS.step_size_too_small`); a step past `[p_min, p_max]` is replaced
+  by the point on the bound (`RESULTS.left_parameter_range`); at `max_points`
+  points it stops with `RESULTS.max_steps_reached`.
+
+Events between consecutive points come from test functions (Allgower & Georg,
+sec. 8.1; Govaerts 2000, sec. 3.1): a fold where the tangent's `p` component
+changes sign, a branch point where `det [[F_u, F_p], [t^T]]` changes sign (it
+keeps its sign through folds). Each is located by a secant (Illinois) iteration on
+the arclength along the segment's tangent, each iterate a corrected point. When
+the problem provides `stability`, changes of its unstable counts are located by
+bisection and named with `EVENTS`.
+
+The solver is `init / step / terminate` (as `optimistix.AbstractIterativeSolver`),
+run by one jitted `lax.while_loop` that fills fixed-size buffers. Event location
+and stability (host-side eigenvalue sweeps) run afterwards, on the host.
+"""
+
+import abc
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Bool, Float, Int
+
+from .._solution import ONSET_KINDS, RESULTS, event_name, result_message, result_name
+from .._validation import check_count, check_finite, check_positive
+from .stability import _classify
+
+
+class AbstractContinuationProblem(eqx.Module):
+    """A problem `F(u, p) = 0` to continue in the scalar parameter `p`.
+
+    **Abstract members:**
+
+    - `residual(u, p, args)`: `F`, shape `(n,)` for `u` of shape `(n,)` and scalar
+      `p`; traceable JAX code (its Jacobians are taken by autodiff).
+    - `stability(u, p)`: `(real_unstable, complex_unstable)` counts at a point of
+      the branch (concrete values, evaluated on the host), or `None` when the
+      problem has no notion of stability.
+    """
+
+    @abc.abstractmethod
+    def residual(self, u, p, args) -> Float[Array, " n"]:
+        """`F(u, p)`."""
+
+    @abc.abstractmethod
+    def stability(self, u, p) -> tuple[int, int] | None:
+        """Unstable counts `(real, complex)` at `(u, p)`, or None."""
+
+
+class BranchEvent(eqx.Module):
+    """An event on a branch, between points `index` and `index + 1`.
+
+    **Fields:** `name` (an `EVENTS` member name, static), `index`, `parameter`
+    (located `p`), `state` (located `u`).
+    """
+
+    index: int
+    parameter: float
+    state: np.ndarray
+    name: str = eqx.field(static=True)
+
+    def __check_init__(self):
+        event_name(self.name)
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "index": int(self.index),
+            "parameter": float(self.parameter),
+            "state": np.asarray(self.state).tolist(),
+        }
+
+
+class Branch(eqx.Module):
+    """A continued branch of `F(u, p) = 0`: the result of `continuation`.
+
+    **Fields:**
+
+    - `parameter`: `(K,)` values of `p` in arclength order.
+    - `states`: `(K, n)` values of `u`.
+    - `tangents`: `(K, n + 1)` unit tangents of `(u, p)`, oriented along the branch.
+    - `newton_steps`: `(K,)` corrector Newton steps of each point.
+    - `real_unstable`, `complex_unstable`, `stable`: `(K,)` from the problem's
+      `stability`, or None when it provides none.
+    - `events`: tuple of `BranchEvent` (folds, branch points, stability changes),
+      in arclength order.
+    - `result`: a `RESULTS` item: why the continuation stopped.
+    - `num_points` (`K`), `num_rejected` (steps rejected by the step control).
+    """
+
+    parameter: np.ndarray
+    states: np.ndarray
+    tangents: np.ndarray
+    newton_steps: np.ndarray
+    real_unstable: np.ndarray | None
+    complex_unstable: np.ndarray | None
+    stable: np.ndarray | None
+    events: tuple
+    result: RESULTS
+    num_points: int
+    num_rejected: int
+
+    def events_named(self, name: str) -> tuple:
+        """The events of one `EVENTS` kind."""
+        event_name(name)
+        return tuple(e for e in self.events if e.name == name)
+
+    def to_dict(self) -> dict:
+        """Plain-Python form for JSON."""
+
+        def opt(a):
+            return None if a is None else np.asarray(a).tolist()
+
+        return {
+            "result": result_name(self.result),
+            "message": result_message(self.result),
+            "num_points": int(self.num_points),
+            "num_rejected": int(self.num_rejected),
+            "parameter": np.asarray(self.parameter).tolist(),
+            "states": np.asarray(self.states).tolist(),
+            "tangents": np.asarray(self.tangents).tolist(),
+            "newton_steps": np.asarray(self.newton_steps).tolist(),
+            "real_unstable": opt(self.real_unstable),
+            "complex_unstable": opt(self.complex_unstable),
+            "stable": opt(self.stable),
+            "events": [e.to_dict() for e in self.events],
+        }
+
+
+# --- the solver -------------------------------------------------------------------
+
+
+class _State(eqx.Module):
+    x: Float[Array, " m"]  # the last accepted point (u, p), m = n + 1
+    tangent: Float[Array, " m"]
+    ds: Float[Array, ""]
+    num_points: Int[Array, ""]
+    num_rejected: Int[Array, ""]
+    overshoot: Float[Array, " m"]  # a corrected point past a bound, else equal to x
+    at_bound: Bool[Array, ""]
+    start: RESULTS  # outcome of the correction of the initial point
+    points: Float[Array, "K m"]
+    tangents: Float[Array, "K m"]
+    dets: Float[Array, " K"]
+    newton_steps: Int[Array, " K"]
+
+
+class _Limits(eqx.Module):
+    p_min: Float[Array, ""]
+    p_max: Float[Array, ""]
+    ds_min: Float[Array, ""]
+    ds_max: Float[Array, ""]
+
+
+def _split(x):
+    return x[:-1], x[-1]
+
+
+class PseudoArclength(eqx.Module):
+    """Pseudo-arclength predictor-corrector with step control (module docstring).
+
+    **Fields:**
+
+    - `rtol`, `atol`: Newton tolerances of the corrector (`optimistix.Newton`, max
+      norm over `(u, p)`; `atol` also bounds the residual).
+    - `max_newton_steps`: corrector iterations before a step is rejected.
+    - `fast_newton_steps`: a step whose corrector took at most this many iterations
+      lets `ds` grow by `growth`.
+    - `growth`: step growth factor (> 1).
+    - `max_turn`: largest angle (radians, in `(0, pi/2)`) between consecutive
+      tangents; a sharper turn rejects the step.
+    """
+
+    rtol: float = 1e-10
+    atol: float = 1e-12
+    max_newton_steps: int = eqx.field(static=True, default=10)
+    fast_newton_steps: int = eqx.field(static=True, default=3)
+    growth: float = 1.5
+    max_turn: float = 0.3
+
+    def __check_init__(self):
+        check_positive("rtol", self.rtol)
+        check_positive("atol", self.atol)
+        check_count("max_newton_steps", self.max_newton_steps, "Newton steps")
+        check_count("fast_newton_steps", self.fast_newton_steps, "Newton steps")
+        if not self.growth > 1.0:
+            raise ValueError(f"`growth` must be > 1 (a step growth factor), got {self.growth}.")
+        if not 0.0 < self.max_turn < 0.5 * math.pi:
+            raise ValueError(
+                f"`max_turn` must lie in (0, pi/2) radians, got {self.max_turn}: larger "
+                "turns cannot be told from a reversal of the tangent."
+            )
+
+    # The pieces, each a pure function of arrays (jitted by the callers).
+
+    def correct(self, problem, guess, normal, offset, args):
+        """Newton on `F(x) = 0`, `<normal, x> = offset` from `guess`.
+
+        **Returns:** `(x, ok, num_steps, finite)`.
+        """
+
+        def fn(x, a):
+            u, p = _split(x)
+            return jnp.concatenate([problem.residual(u, p, a), (normal @ x - offset)[None]])
+
+        sol = optx.root_find(
+            fn,
+            optx.Newton(rtol=self.rtol, atol=self.atol),
+            guess,
+            args=args,
+            max_steps=self.max_newton_steps,
+            throw=False,
+        )
+        x = sol.value
+        finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(fn(x, args)))
+        ok = (sol.result == optx.RESULTS.successful) & finite
+        return x, ok, sol.stats["num_steps"], finite
+
+    def tangent(self, problem, x, reference, args):
+        """Unit null vector of `[F_u F_p]` at `x` oriented by `reference`, and the
+        branch-point test function `det [[F_u, F_p], [t^T]]`."""
+        jac = jax.jacfwd(lambda y: problem.residual(*_split(y), args))(x)
+        q, _ = jnp.linalg.qr(jac.T, mode="complete")
+        t = q[:, -1]
+        t = jnp.where(t @ reference < 0, -t, t)
+        sign, logdet = jnp.linalg.slogdet(jnp.concatenate([jac, t[None, :]], axis=0))
+        return t, sign * jnp.exp(logdet)
+
+    def point_at(self, problem, guess, normal, offset, reference, args):
+        """The branch point in the hyperplane `<normal, y> = offset` nearest `guess`,
+        its tangent (oriented by `reference`) and branch-point test function: the
+        evaluations of event location."""
+        y, ok, _, _ = self.correct(problem, guess, normal, offset, args)
+        ty, det = self.tangent(problem, y, reference, args)
+        return y, ok, ty, det
+
+    def init(self, problem, x0, args, direction, ds, max_points: int) -> _State:
+        m = x0.shape[0]
+        e_p = jnp.zeros(m, x0.dtype).at[-1].set(1.0)
+        x, ok, steps, finite = self.correct(problem, x0, e_p, x0[-1], args)
+        t, det = self.tangent(problem, x, direction * e_p, args)
+        start = RESULTS.where(
+            ok, RESULTS.successful, RESULTS.where(finite, RESULTS.singular_jacobian,
+                                                  RESULTS.nonfinite)
+        )
+        points = jnp.zeros((max_points, m), x0.dtype).at[0].set(x)
+        tangents = jnp.zeros((max_points, m), x0.dtype).at[0].set(t)
+        return _State(
+            x=x,
+            tangent=t,
+            ds=jnp.asarray(ds, x0.dtype),
+            num_points=jnp.array(1),
+            num_rejected=jnp.array(0),
+            overshoot=x,
+            at_bound=jnp.array(False),
+            start=start,
+            points=points,
+            tangents=tangents,
+            dets=jnp.zeros(max_points, x0.dtype).at[0].set(det),
+            newton_steps=jnp.zeros(max_points, int).at[0].set(steps),
+        )
+
+    def step(self, problem, state: _State, args, limits: _Limits) -> _State:
+        x, t, ds = state.x, state.tangent, state.ds
+        e_p = jnp.zeros_like(x).at[-1].set(1.0)
+        # After an attempt that landed past a bound, this attempt solves on the bound
+        # (from the secant between the last point and the overshoot) instead.
+        to_bound = state.overshoot[-1] != x[-1]
+        bound = jnp.where(state.overshoot[-1] > limits.p_max, limits.p_max, limits.p_min)
+        frac = (bound - x[-1]) / jnp.where(to_bound, state.overshoot[-1] - x[-1], 1.0)
+        pred = x + ds * t
+        guess = jnp.where(to_bound, x + frac * (state.overshoot - x), pred)
+        normal = jnp.where(to_bound, e_p, t)
+        offset = jnp.where(to_bound, bound, t @ pred)
+        y, ok, steps, _ = self.correct(problem, guess, normal, offset, args)
+        ty, det = self.tangent(problem, y, t, args)
+        ok = ok & (ty @ t >= math.cos(self.max_turn))
+        outside = ok & ~to_bound & ((y[-1] > limits.p_max) | (y[-1] < limits.p_min))
+        accept = ok & ~outside
+        rejected = ~ok
+
+        k = state.num_points
+        fast = steps <= self.fast_newton_steps
+        ds_next = jnp.where(
+            accept, jnp.where(fast, jnp.minimum(ds * self.growth, limits.ds_max), ds),
+            jnp.where(rejected, 0.5 * ds, ds),
+        )
+
+        def put(buf, value):
+            return jnp.where(accept, buf.at[k].set(value), buf)
+
+        return _State(
+            x=jnp.where(accept, y, x),
+            tangent=jnp.where(accept, ty, t),
+            ds=ds_next,
+            num_points=k + accept.astype(k.dtype),
+            num_rejected=state.num_rejected + rejected.astype(k.dtype),
+            overshoot=jnp.where(outside, y, jnp.where(accept, y, x)),
+            at_bound=accept & to_bound,
+            start=state.start,
+            points=put(state.points, y),
+            tangents=put(state.tangents, ty),
+            dets=put(state.dets, det),
+            newton_steps=put(state.newton_steps, steps),
+        )
+
+    def terminate(self, state: _State, limits: _Limits, max_points: int):
+        result = RESULTS.where(
+            state.start != RESULTS.successful,
+            state.start,
+            RESULTS.where(
+                state.at_bound,
+                RESULTS.left_parameter_range,
+                RESULTS.where(
+                    state.num_points >= max_points,
+                    RESULTS.max_steps_reached,
+                    RESULTS.where(
+                        state.ds < limits.ds_min, RESULTS.step_size_too_small,
+                        RESULTS.successful
+                    ),
+                ),
+            ),
+        )
+        return result != RESULTS.successful, result
+
+
+@eqx.filter_jit
+def _run(solver: PseudoArclength, problem, x0, args, direction, limits, ds, max_points: int):
+    state = solver.init(problem, x0, args, direction, ds, max_points)
+    done, result = solver.terminate(state, limits, max_points)
+
+    def cond(carry):
+        return ~carry[1]
+
+    def body(carry):
+        state, _, _ = carry
+        state = solver.step(problem, state, args, limits)
+        done, result = solver.terminate(state, limits, max_points)
+        return state, done, result
+
+    state, _, result = jax.lax.while_loop(cond, body, (state, done, result))
+    return state, result
+
+
+@eqx.filter_jit
+def _point_at(solver, problem, guess, normal, offset, reference, args):
+    return solver.point_at(problem, guess, normal, offset, reference, args)
+
+
+# --- events (host side) -----------------------------------------------------------
+
+
+def _locate_root(fun, f_lo, f_hi, tol, max_iter=60):
+    """Illinois (modified regula falsi) on `[0, 1]` for a sign change of `fun`
+    (`fun(0) = f_lo`, `fun(1) = f_hi`; None where it cannot be evaluated, then a
+    bisection step).
+
+    **Returns:** the iterate of smallest `|fun|`.
+    """
+    lo, hi = 0.0, 1.0
+    best = (abs(f_lo), lo) if abs(f_lo) <= abs(f_hi) else (abs(f_hi), hi)
+    side = 0
+    for _ in range(max_iter):
+        s = hi - f_hi * (hi - lo) / (f_hi - f_lo)
+        if not lo < s < hi:
+            s = 0.5 * (lo + hi)
+        f = fun(s)
+        if f is None:
+            s = 0.5 * (lo + hi)
+            f = fun(s)
+            if f is None:
+                break
+        best = min(best, (abs(f), s))
+        if f == 0.0:
+            break
+        if np.sign(f) == np.sign(f_hi):
+            hi, f_hi = s, f
+            if side == -1:
+                f_lo *= 0.5
+            side = -1
+        else:
+            lo, f_lo = s, f
+            if side == 1:
+                f_hi *= 0.5
+            side = 1
+        if hi - lo <= tol:
+            break
+    return best[1]
+
+
+def _stability_events(counts_at, c_lo, c_hi, tol):
+    """All changes of the counts on `[0, 1]` by bisection: `[(s, before, after)]`."""
+    s_hi = 1.0
+    out = []
+    lo, c_a = 0.0, c_lo
+    while c_a != c_hi and len(out) < 8:
+        a, b = lo, s_hi
+        c_b = c_hi
+        while b - a > tol:
+            mid = 0.5 * (a + b)
+            c_mid = counts_at(mid)
+            if c_mid is None:
+                break
+            if c_mid == c_a:
+                a = mid
+            else:
+                b, c_b = mid, c_mid
+        out.append((0.5 * (a + b), c_a, c_b))
+        if b >= s_hi:
+            break
+        lo, c_a = b, c_b
+    return out
+
+
+def _events(solver, problem, args, points, tangents, dets, counts, onset):
+    events = []
+    n = points.shape[1] - 1
+    damped = onset == "hopf"
+    conservative = onset == "coupled_mode_flutter"
+
+    for k in range(points.shape[0] - 1):
+        # Points of the segment by local parametrisation (Rheinboldt's PITCON): the
+        # coordinate `i` that changes most along the chord is fixed at
+        # `x_k[i] + sigma chord[i]`, `sigma` in [0, 1], from the chord's point. Unlike
+        # hyperplanes normal to the chord, these do not cut a branch crossing this
+        # one at a branch point (e.g. the trivial branch at a pitchfork's tip).
+        x0 = points[k]
+        chord = points[k + 1] - x0
+        i = int(np.argmax(np.abs(chord)))
+        normal = np.zeros_like(x0)
+        normal[i] = 1.0
+        size = float(np.linalg.norm(chord))
+
+        def at(sigma, x0=x0, chord=chord, i=i, normal=normal, size=size, k=k):
+            guess = x0 + sigma * chord
+            y, ok, t, det = _point_at(
+                solver, problem, jnp.asarray(guess), jnp.asarray(normal),
+                jnp.asarray(guess[i]), jnp.asarray(tangents[k]), args,
+            )
+            y = np.asarray(y)
+            ok = bool(ok) and float(np.linalg.norm(y - guess)) <= size
+            return y, ok, np.asarray(t), float(det)
+
+        found = []
+        tests = (
+            ("fold", tangents[k, -1], tangents[k + 1, -1], lambda t, det: t[-1]),
+            ("branch_point", dets[k], dets[k + 1], lambda t, det: det),
+        )
+        for name, f0, f1, test in tests:
+            if f0 == 0.0 or f1 == 0.0 or np.sign(f0) == np.sign(f1):
+                continue
+
+            def fun(sigma, test=test, at=at):
+                _, ok, t, det = at(sigma)
+                return float(test(t, det)) if ok else None
+
+            found.append((_locate_root(fun, float(f0), float(f1), 1e-13), name))
+        if counts is not None and counts[k] != counts[k + 1]:
+
+            def counts_at(sigma, at=at):
+                y, ok, _, _ = at(sigma)
+                if not ok:
+                    return None
+                return tuple(int(c) for c in problem.stability(y[:n], y[-1]))
+
+            for sigma, before, after in _stability_events(
+                counts_at, counts[k], counts[k + 1], 1e-10
+            ):
+                found.append((sigma, _classify(before, after, False, damped, conservative)))
+        for sigma, name in sorted(found, key=lambda f: f[0]):
+            y, _, _, _ = at(sigma)
+            events.append(BranchEvent(index=k, parameter=float(y[-1]), state=y[:n], name=name))
+    return tuple(events)
+
+
+# --- the public entry -------------------------------------------------------------
+
+
+def continuation(
+    problem: AbstractContinuationProblem,
+    u0,
+    p0,
+    *,
+    ds: float,
+    p_min: float,
+    p_max: float,
+    ds_min: float | None = None,
+    ds_max: float | None = None,
+    max_points: int = 200,
+    direction: int = 1,
+    args=None,
+    solver: PseudoArclength | None = None,
+    onset: str = "hopf",
+) -> Branch:
+    """Follow the branch of `problem.residual(u, p, args) = 0` through `(u0, p0)`.
+
+    `u0` is first corrected at fixed `p0` (Newton), then the branch is followed by
+    pseudo-arclength continuation (module docstring) in the direction of
+    increasing `p` (`direction=+1`) or decreasing `p` (`-1`), through folds, until
+    it leaves `[p_min, p_max]` (the last point lies on the bound), the step size
+    falls below `ds_min`, or `max_points` points are found.
+
+    **Arguments:**
+
+    - `problem`: an `AbstractContinuationProblem`.
+    - `u0`: `(n,)` initial state (near the branch); `p0`: initial parameter.
+    - `ds`: initial arclength step, in the units of `(u, p)` (Euclidean norm).
+    - `p_min`, `p_max`: the parameter range (`p_min <= p0 <= p_max`).
+    - `ds_min`: smallest step (default `1e-6 ds`); `ds_max`: largest (default `10 ds`).
+    - `max_points`: most points on the branch, the initial one included.
+    - `direction`: `+1` or `-1`, the initial sense of `p`.
+    - `args`: passed to `residual`.
+    - `solver`: a `PseudoArclength` (tolerances, step control); default one.
+    - `onset`: the `EVENTS` name of an increase of the complex unstable count:
+      `"hopf"` (default), `"coupled_mode_flutter"` or `"coalescence_flutter"`.
+
+    **Returns:** a `Branch`; `branch.result` says why it stopped
+    (`RESULTS.left_parameter_range` when it reached a bound; `singular_jacobian` or
+    `nonfinite` when the initial correction failed).
+
+    **Raises:** `ValueError` naming the argument for a bad shape, a non-finite or
+    non-positive step, an empty range, `p0` outside it, or a bad `direction`.
+    """
+    if not isinstance(problem, AbstractContinuationProblem):
+        raise ValueError(
+            f"`problem` must be an AbstractContinuationProblem, got {type(problem).__name__}: "
+            "subclass it and implement `residual` and `stability`."
+        )
+    u0 = jnp.asarray(u0)
+    if u0.ndim != 1 or u0.size == 0:
+        raise ValueError(f"`u0` must be a non-empty 1-D state, got shape {u0.shape}.")
+    if not jnp.issubdtype(u0.dtype, jnp.floating):
+        u0 = u0.astype(float)
+    check_finite("u0", u0)
+    check_finite("p0", p0)
+    check_positive("ds", ds)
+    ds = float(ds)
+    ds_min = 1e-6 * ds if ds_min is None else ds_min
+    ds_max = 10.0 * ds if ds_max is None else ds_max
+    check_positive("ds_min", ds_min)
+    check_positive("ds_max", ds_max)
+    if not ds_min <= ds <= ds_max:
+        raise ValueError(
+            f"need ds_min <= ds <= ds_max, got ds_min={ds_min}, ds={ds}, ds_max={ds_max}: "
+            "pass a `ds` inside [ds_min, ds_max]."
+        )
+    check_finite("p_min", p_min)
+    check_finite("p_max", p_max)
+    if not p_min < p_max:
+        raise ValueError(f"`p_min` ({p_min}) must be below `p_max` ({p_max}).")
+    if not p_min <= float(p0) <= p_max:
+        raise ValueError(f"`p0` ({float(p0)}) must lie in [p_min, p_max] = [{p_min}, {p_max}].")
+    max_points = check_count("max_points", max_points, "points on the branch")
+    if max_points < 2:
+        raise ValueError("`max_points` must be at least 2 (the start and one step).")
+    if direction not in (1, -1):
+        raise ValueError(f"`direction` must be +1 or -1, got {direction!r}.")
+    if onset not in ONSET_KINDS:
+        raise ValueError(f"`onset` must be one of {ONSET_KINDS}, got {onset!r}.")
+    solver = PseudoArclength() if solver is None else solver
+    if not isinstance(solver, PseudoArclength):
+        raise ValueError(f"`solver` must be a PseudoArclength, got {type(solver).__name__}.")
+
+    dtype = u0.dtype
+    x0 = jnp.concatenate([u0, jnp.asarray(p0, dtype)[None]])
+    limits = _Limits(*(jnp.asarray(v, dtype) for v in (p_min, p_max, ds_min, ds_max)))
+    state, result = _run(solver, problem, x0, args, jnp.asarray(direction, dtype), limits,
+                         jnp.asarray(ds, dtype), max_points)
+
+    started = bool(state.start == RESULTS.successful)
+    k = int(state.num_points) if started else 0  # a failed start has no point
+    points = np.asarray(state.points[:k])
+    tangents = np.asarray(state.tangents[:k])
+    dets = np.asarray(state.dets[:k])
+    n = points.shape[1] - 1
+    counts = None
+    if started:
+        first = problem.stability(points[0, :n], points[0, -1])
+        if first is not None:
+            counts = [tuple(int(c) for c in first)] + [
+                tuple(int(c) for c in problem.stability(x[:n], x[-1])) for x in points[1:]
+            ]
+    events = _events(solver, problem, args, points, tangents, dets, counts, onset) if started \
+        else ()
+    if counts is not None:
+        real = np.array([c[0] for c in counts])
+        cplx = np.array([c[1] for c in counts])
+        stable = (real == 0) & (cplx == 0)
+    else:
+        real = cplx = stable = None
+    return Branch(
+        parameter=points[:, -1],
+        states=points[:, :n],
+        tangents=tangents,
+        newton_steps=np.asarray(state.newton_steps[:k]),
+        real_unstable=real,
+        complex_unstable=cplx,
+        stable=stable,
+        events=events,
+        result=result,
+        num_points=k,
+        num_rejected=int(state.num_rejected),
+    )
