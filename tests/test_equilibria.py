@@ -1,10 +1,15 @@
 """Static equilibria (buckled states) of the reduced model (moved from test_rom.py)."""
 
+import json
+
+import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import jaxplate as jp
+from jaxplate._solution import result_name
 
 
 @pytest.fixture(scope="module")
@@ -55,3 +60,94 @@ def test_damped_motion_settles_on_a_buckled_state():
     sim = jp.simulate(rom, v, theta0, np.zeros(rom.size), 200 * _period(rom), num_saves=3)
     np.testing.assert_allclose(np.asarray(sim.theta[-1]), branch.theta[0], rtol=1e-5,
                                atol=1e-8 * float(plate.h))
+
+
+def test_equilibrium_branch_result_and_failures(seed_rom):
+    vd = float(seed_rom.linear.divergence_speeds()[0])
+    branch = jp.equilibrium_branch(seed_rom)  # the continuation points themselves
+    assert isinstance(branch, eqx.Module) and isinstance(branch.branch, jp.Branch)
+    assert result_name(branch.result) == "left_parameter_range"
+    assert branch.divergence_speed == pytest.approx(vd, rel=1e-12)
+    np.testing.assert_allclose(branch.speeds[[0, -1]], vd * np.array([1.0001, 1.5]),
+                               rtol=1e-12)
+    assert np.all(np.diff(branch.speeds) > 0) and branch.converged.all()
+    assert branch.branch.events == ()  # supercritical: no fold, no bifurcation
+    json.dumps(branch.to_dict())
+    # A continuation stopped early (max_points): the speeds it did not reach are
+    # failures, not states.
+    speeds = vd * np.array([1.01, 1.1, 1.4])
+    short = jp.equilibrium_branch(seed_rom, speeds, max_points=3)
+    assert result_name(short.result) == "max_steps_reached"
+    assert short.converged.tolist() == [True, False, False]
+    assert np.isnan(short.theta[1:]).all() and not short.stable[1:].any()
+    full = jp.equilibrium_branch(seed_rom, speeds)
+    np.testing.assert_allclose(short.theta[0], full.theta[0], rtol=1e-10)
+
+
+def _shell():
+    plate = jp.Plate(a=0.4, b=0.8, h=0.003, E=70e9, nu=0.33, rho=2700.0)
+    linear = jp.linear_model(plate, jp.PotentialFlow(circulation_modes=6), 2)
+    return jp.reduced_model(linear, jp.vonkarman_terms(plate, 2, curvature=(0.0, 0.5)))
+
+
+def test_shell_snap_through_folds():
+    # Aluminium shallow shell (ky = 0.5 1/m) in water: the buckled branch born at
+    # divergence turns back at a fold, runs down to a second fold below V_d and
+    # climbs again on the large-deflection (snap-through) state: an S-curve.
+    rom = _shell()
+    vd_lin = float(rom.linear.divergence_speeds()[0])
+    speeds = np.array([48.70, 50.0, 55.0])
+    up = jp.equilibrium_branch(rom, speeds, v_min=40.0)
+    vd = up.divergence_speed
+    # The shell's membrane stiffness raises divergence far above the flat plate's;
+    # there Kh(V) is singular.
+    assert vd > 3 * vd_lin
+    k = np.linalg.eigvalsh(np.asarray(rom.stiffness(vd)))
+    assert np.abs(k).min() < 1e-10 * np.abs(k).max()
+
+    assert result_name(up.result) == "left_parameter_range"
+    br = up.branch
+    assert br.parameter[-1] == pytest.approx(55.0, rel=1e-12)
+    # Every point is an equilibrium.
+    for q, v in zip(br.states, br.parameter):
+        res = np.asarray(rom.static_residual(jnp.asarray(q), v))
+        assert np.abs(res).max() < 1e-10 * np.abs(np.asarray(rom.stiffness(0.0)) @ q).max()
+
+    folds = up.folds
+    assert len(folds) == 2
+    upper, lower = folds
+    assert lower.parameter < vd < upper.parameter < speeds[0] + 0.1
+    for fold, extremum in ((upper, np.max), (lower, np.min)):
+        q, v = jnp.asarray(fold.state), fold.parameter
+        res = np.asarray(rom.static_residual(q, v))
+        assert np.abs(res).max() < 1e-10 * np.abs(np.asarray(rom.stiffness(0.0) @ q)).max()
+        # A fold: the static Jacobian Kh(V) + dNh/dq is singular there...
+        jac = np.asarray(jax.jacfwd(lambda x: rom.static_residual(x, v))(q))
+        sv = np.linalg.svd(jac, compute_uv=False)
+        assert sv[-1] < 1e-7 * sv[0]
+        # ... the speed turns (an extremum among the neighbouring points) ...
+        i = fold.index
+        near = br.parameter[max(i - 3, 0): i + 4]
+        assert v == pytest.approx(extremum(np.append(near, v)), abs=1e-12)
+        # ... and one real eigenvalue of the linearisation passes through zero.
+        assert abs(int(br.real_unstable[i + 1]) - int(br.real_unstable[i])) == 1
+
+    # Samples: 48.70 m/s lies inside the hysteresis interval (lower, upper): three
+    # states (small, middle, snapped-through), in arclength order.
+    np.testing.assert_allclose(up.speeds, [48.70, 48.70, 48.70, 50.0, 55.0])
+    assert up.converged.all()
+    assert np.all(np.diff(up.max_deflection[:3]) > 0)
+    assert up.max_deflection[2] > 5 * up.max_deflection[0]
+    assert up.stable[2:].all() and not up.stable[1]  # the middle state is unstable
+    for v, th in zip(up.speeds, up.theta):
+        q = jnp.asarray(th) / rom.length
+        res = np.asarray(rom.static_residual(q, v))
+        assert np.abs(res).max() < 1e-10 * np.abs(np.asarray(rom.stiffness(0.0) @ q)).max()
+
+    # The other root is the mirror image under x -> a - x (theta_ij -> (-1)^(i+1)
+    # theta_ij; the static problem is symmetric): same folds, mirrored states.
+    down = jp.equilibrium_branch(rom, speeds, v_min=40.0, sign=-1)
+    mirror = np.array([(-1.0) ** (m // 2) for m in range(4)])  # i = m // 2 + 1
+    np.testing.assert_allclose(down.theta, up.theta * mirror, rtol=1e-9, atol=1e-15)
+    for a, b in zip(down.folds, up.folds):
+        assert a.parameter == pytest.approx(b.parameter, rel=1e-10)

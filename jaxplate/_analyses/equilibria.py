@@ -21,13 +21,14 @@ eigenvalue sweep (`eigenvalue_sweep` about the state `z = (q, 0)`) counted by
 """
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .._models.linear import symmetric_generalized_eigh
 from .._models.system import AbstractSystem
 from .._solution import RESULTS, result_message, result_name
-from .._validation import check_count
+from .._validation import check_count, check_nonnegative
 from .continuation import (
     AbstractContinuationProblem,
     Branch,
@@ -94,7 +95,9 @@ def divergence_modes(model) -> tuple[np.ndarray, np.ndarray]:
             "for this fluid use stability_map (or jaxplate.critical_points)."
         )
     k0 = model.stiffness(0.0)
-    k2 = model.stiffness(1.0) - k0
+    # K2 = (1/2) d^2 Kh / dV^2 by autodiff: a difference Kh(1) - Kh(0) would lose the
+    # digits of V_d^2 (~1e5) to cancellation.
+    k2 = 0.5 * jax.jacfwd(jax.jacfwd(model.stiffness))(jnp.zeros((), k0.dtype))
     mu, x = symmetric_generalized_eigh(-0.5 * (k2 + k2.T), 0.5 * (k0 + k0.T))
     mu, x = np.asarray(mu)[::-1], np.asarray(x)[:, ::-1]
     positive = mu > 1e-13 * np.max(np.abs(mu))
@@ -304,6 +307,7 @@ def equilibrium_branch(
     max_steps: int = 50,
     ds: float | None = None,
     max_points: int = 2000,
+    v_min: float | None = None,
 ) -> EquilibriumBranch:
     """Static states born at divergence speed number `mode`, continued in speed.
 
@@ -325,6 +329,9 @@ def equilibrium_branch(
     - `ds`: initial arclength step (m/s and `theta / h` units); default 1/50 of the
       speed range.
     - `max_points`: most continuation points.
+    - `v_min`: lower speed bound of the continuation (m/s), default the first speed.
+      A branch that folds back below it ends there; lower it to follow a shell's
+      snap-through (the requested speeds are still the samples).
 
     **Returns:** an `EquilibriumBranch`; samples whose Newton solve failed, or that
     the continuation did not reach (see `result`), have `converged = False`.
@@ -360,6 +367,14 @@ def equilibrium_branch(
         )
     max_steps = check_count("max_steps", max_steps, "Newton steps")
     v_lo, v_hi = float(speeds[0]), float(speeds[-1])
+    if v_min is None:
+        v_min = v_lo
+    check_nonnegative("v_min", v_min, "m/s")
+    if not v_min <= v_lo:
+        raise ValueError(
+            f"`v_min` ({v_min} m/s) must not exceed the first speed ({v_lo} m/s): it is "
+            "the lower bound of the continuation."
+        )
     span = max(v_hi - v_lo, 1e-3 * vd)
     ds = span / 50.0 if ds is None else float(ds)
 
@@ -373,7 +388,7 @@ def equilibrium_branch(
     damped = bool(np.any(np.asarray(linear.damping) != 0))
     branch = continuation(
         problem, q0, v_lo, ds=ds, ds_min=1e-9 * span, ds_max=max(ds, span / 20.0),
-        p_min=v_lo, p_max=max(v_hi, v_lo + 1e-9 * vd), max_points=max_points,
+        p_min=float(v_min), p_max=max(v_hi, v_lo + 1e-9 * vd), max_points=max_points,
         direction=1, solver=solver, onset=onset_kind(damped, linear.conservative),
     )
     length = float(model.length)
