@@ -151,3 +151,32 @@ def test_shell_snap_through_folds():
     np.testing.assert_allclose(down.theta, up.theta * mirror, rtol=1e-9, atol=1e-15)
     for a, b in zip(down.folds, up.folds):
         assert a.parameter == pytest.approx(b.parameter, rel=1e-10)
+
+
+def test_app_reports_folds_and_failures(tmp_path, seed_rom):
+    from jaxplate._app.jobs import equilibria
+    from jaxplate._app.plotting import plot_equilibria
+    from jaxplate._app.run import equilibria_summary
+    from jaxplate._app.scene import Workspace
+
+    shell = jp.Scene(
+        plate=dict(a=0.4, b=0.8, h=0.003, E=70e9, nu=0.33, rho=2700.0),
+        fluid={"circulation_modes": 6}, modes=2, nonlinear={"curvature": (0.0, 0.5)},
+        analyses=("equilibria",),
+    )
+    res, branches = equilibria(Workspace(shell), v_max=55.0, num=8)
+    json.dumps(res)
+    assert res["failed_samples"] == [0, 0]
+    for b in res["branches"]:
+        assert b["result"] == "left_parameter_range"
+        assert [e["kind"] for e in b["events"]].count("fold") == 2
+    assert equilibria_summary(res).count("fold at") == 2
+    assert plot_equilibria(branches, None, 0.003, tmp_path).exists()
+    # Samples without a state are reported as such and left out of the summary's
+    # states.
+    vd = float(seed_rom.linear.divergence_speeds()[0])
+    short = jp.equilibrium_branch(seed_rom, vd * np.array([1.01, 1.1, 1.4]), max_points=3)
+    res = {"divergence_speed": vd, "thickness": 0.02, "amplitude_exponent_near_onset": None,
+           "branches": [short.to_dict()], "failed_samples": [2]}
+    text = equilibria_summary(res)
+    assert text.count("no state") == 2 and "max_steps_reached" in text

@@ -82,38 +82,54 @@ def _units(fluid) -> dict:
 
 
 def equilibria(ws: Workspace, v_max: float | None = None, num: int = 40) -> tuple[dict, list]:
-    """Buckled states born at the first divergence speed, both members of the pair.
+    """Static states born at the first divergence speed, both roots of the normal form.
 
-    Speeds from just above `V_d` to `v_max` (default `2 V_d`), spaced
-    quadratically (finer near onset, where the amplitude grows like a square
-    root). Builds the von Karman terms (and only this analysis does).
+    The divergence speed is the reduced model's (a shell's membrane stiffness
+    included). Samples at speeds from just above `V_d` to `v_max` (default
+    `2 V_d`), spaced quadratically (finer near onset, where a plate's amplitude
+    grows like a square root); each branch is followed by arclength continuation,
+    down to `V_d / 2` where it folds back (a shell's snap-through), and its folds
+    and stability changes are listed under `events`. Samples without a state (a
+    failed Newton solve, or a speed the continuation did not reach) have
+    `converged: false` and are left out of the fitted exponent. Builds the von
+    Karman terms (and only this analysis does).
 
     **Returns:** `(results, branches)`: a JSON-ready dict and the two
     `EquilibriumBranch`es (`+`, `-`), or `({"divergence_speed": None}, [])` when the
     model has no divergence.
     """
-    from .._analyses.equilibria import equilibrium_branch
+    from .._analyses.equilibria import divergence_modes, equilibrium_branch
 
     model = ws.linear_model
     vdiv = np.asarray(model.divergence_speeds())
     if not np.isfinite(vdiv[0]):
         return {"divergence_speed": None, "branches": []}, []
-    vd = float(vdiv[0])
-    top = 2.0 * vd if v_max is None else float(v_max)
+    top = 2.0 * float(vdiv[0]) if v_max is None else float(v_max)
+    if top <= float(vdiv[0]) * 1.001:
+        return {"divergence_speed": float(vdiv[0]), "branches": [],
+                "note": "speed range ends below the first divergence speed"}, []
+    rom = ws.reduced_model
+    vd = float(divergence_modes(rom)[0][0])  # with a shell's membrane stiffness
+    if v_max is None:
+        top = 2.0 * vd
     if top <= vd * 1.001:
         return {"divergence_speed": vd, "branches": [],
                 "note": "speed range ends below the first divergence speed"}, []
     speeds = vd + (top - vd) * np.linspace(0.01, 1.0, num) ** 2
-    rom = ws.reduced_model
-    branches = [equilibrium_branch(rom, speeds, sign=s) for s in (1, -1)]
+    branches = [equilibrium_branch(rom, speeds, sign=s, v_min=0.5 * vd) for s in (1, -1)]
     b = branches[0]
-    d = b.speeds[:4] - vd
-    exponent = float(np.polyfit(np.log(d), np.log(b.max_deflection[:4]), 1)[0])
+    # Fit only samples that are states: the first four converged ones.
+    ok = np.nonzero(b.converged & (b.speeds > vd) & (b.max_deflection > 0))[0][:4]
+    exponent = None
+    if ok.size >= 2:
+        exponent = float(np.polyfit(np.log(b.speeds[ok] - vd), np.log(b.max_deflection[ok]),
+                                    1)[0])
     results = {
         "divergence_speed": vd,
         "thickness": float(ws.plate.h),
         "amplitude_exponent_near_onset": exponent,
         "branches": [br.to_dict() for br in branches],
+        "failed_samples": [int(np.sum(~br.converged)) for br in branches],
         "units": {"speeds": "m/s", "max_deflection": "m", "theta": "m (modal amplitudes)"},
     }
     return results, branches

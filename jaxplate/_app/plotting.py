@@ -66,18 +66,31 @@ def plot_equilibria(branches, smap: StabilityMap | None, thickness: float, out_d
                     title: str = "") -> pathlib.Path:
     """Write `equilibria.png`: largest deflection / h of the static states vs speed.
 
-    Solid where a state is stable, dashed where not; the flat state (w = 0) is drawn
-    along the axis, solid where the stability map says stable.
+    Each branch is drawn along its continuation points (every one a converged
+    corrector; folds followed, marked x), solid where a state is stable, dashed
+    where not; samples without a state are never drawn. The flat state (w = 0) is
+    drawn along the axis, solid where the stability map says stable.
     """
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120)
     for br, color in zip(branches, ("tab:blue", "tab:orange")):
-        amp = br.sign * br.max_deflection / thickness
-        stable = br.stable & br.converged
-        for mask, ls, lab in ((stable, "-", "stable"), (~stable, "--", "unstable")):
-            y = np.where(mask, amp, np.nan)
-            ax.plot(br.speeds, y, ls, color=color, label=f"buckled ({'+-'[br.sign < 0]}) {lab}")
+        path = br.path()
+        amp = br.sign * path["max_deflection"] / thickness
+        stable = np.asarray(path["stable"], bool)
+        # Dashed segments reach into their stable neighbours: no gaps at a change.
+        unstable = ~stable
+        unstable[1:] |= ~stable[:-1]
+        unstable[:-1] |= ~stable[1:]
+        name = f"buckled ({'+-'[br.sign < 0]})"
+        for mask, ls, lab in ((stable, "-", "stable"), (unstable, "--", "unstable")):
+            ax.plot(path["speeds"], np.where(mask, amp, np.nan), ls, color=color,
+                    label=f"{name} {lab}")
+        folds = [e for e in br.events() if e["kind"] == "fold"]
+        if folds:
+            ax.plot([e["speed"] for e in folds],
+                    [br.sign * e["max_deflection"] / thickness for e in folds],
+                    "x", color=color, label=f"{name} folds")
     if smap is not None:
         for iv in smap.intervals:
             ax.plot([iv.v_from, iv.v_to], [0, 0], "-" if iv.stable else ":", color="k", lw=1.5)

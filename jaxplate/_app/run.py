@@ -72,14 +72,27 @@ def equilibria_summary(res: dict) -> str:
     b = res["branches"][0]
     wmax = b["max_deflection"]
     h = res["thickness"]
+    exponent = res["amplitude_exponent_near_onset"]
+    growth = "n/a" if exponent is None else f"{exponent:.3f}"
     lines = [
-        f"buckled states (pitchfork at {res['divergence_speed']:.6g} m/s, amplitude ~ "
-        f"(V - V_d)^{res['amplitude_exponent_near_onset']:.3f}):"
+        f"buckled states (born at divergence, {res['divergence_speed']:.6g} m/s, amplitude ~ "
+        f"(V - V_d)^{growth}):"
     ]
     for k in np.unique(np.linspace(0, len(wmax) - 1, 5).round().astype(int)):
+        if not b["converged"][k]:
+            lines.append(f"  V = {b['speeds'][k]:9.3f} m/s: no state (Newton failed or "
+                         "the continuation did not reach it)")
+            continue
         state = "stable" if b["stable"][k] else "unstable"
-        ok = "" if b["converged"][k] else " (Newton failed)"
-        lines.append(f"  V = {b['speeds'][k]:9.3f} m/s: max |w| = {wmax[k] / h:.4f} h, {state}{ok}")
+        lines.append(f"  V = {b['speeds'][k]:9.3f} m/s: max |w| = {wmax[k] / h:.4f} h, {state}")
+    for e in b["events"]:
+        if e["kind"] in ("fold", "branch_point"):
+            lines.append(f"  {e['kind'].replace('_', ' ')} at {e['speed']:.6g} m/s "
+                         f"(max |w| = {e['max_deflection'] / h:.4f} h)")
+    failed = res.get("failed_samples", [0])[0]
+    if failed or b["result"] != "left_parameter_range":
+        lines.append(f"  continuation: {b['result']} ({failed} of {len(wmax)} samples "
+                     f"without a state) {b['message']}".rstrip())
     return "\n".join(lines)
 
 
