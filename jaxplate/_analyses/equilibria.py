@@ -162,7 +162,7 @@ class EquilibriumBranch(eqx.Module):
             "stable": self.branch.stable,
         }
 
-    def events(self) -> list[dict]:
+    def event_list(self) -> list[dict]:
         """The branch's events in SI units (speed, state, largest deflection)."""
         out = []
         for e in self.branch.events:
@@ -190,7 +190,7 @@ class EquilibriumBranch(eqx.Module):
             "newton_steps": self.newton_steps.tolist(),
             "converged": self.converged.tolist(),
             "theta": self.theta.tolist(),
-            "events": self.events(),
+            "events": self.event_list(),
             "path": {
                 "speeds": path["speeds"].tolist(),
                 "max_deflection": path["max_deflection"].tolist(),

@@ -86,7 +86,7 @@ def plot_equilibria(branches, smap: StabilityMap | None, thickness: float, out_d
         for mask, ls, lab in ((stable, "-", "stable"), (unstable, "--", "unstable")):
             ax.plot(path["speeds"], np.where(mask, amp, np.nan), ls, color=color,
                     label=f"{name} {lab}")
-        folds = [e for e in br.events() if e["kind"] == "fold"]
+        folds = [e for e in br.event_list() if e["kind"] == "fold"]
         if folds:
             ax.plot([e["speed"] for e in folds],
                     [br.sign * e["max_deflection"] / thickness for e in folds],
