@@ -175,3 +175,29 @@ def test_float32_stability_map_matches_float64_to_float32_precision():
     assert [k for k, _ in single] == [k for k, _ in double]
     assert [k for k, _ in double] == ["divergence", "restabilisation", "coupled_mode_flutter"]
     np.testing.assert_allclose([v for _, v in single], [v for _, v in double], rtol=1e-5)
+
+
+def test_windows_narrower_than_the_sampling_step_are_found():
+    # A 0.5 mm plate in water: divergence at 1.6 m/s and flutter windows as narrow as
+    # 0.01 m/s, asked for on [0, 5000] m/s with 201 samples (25 m/s apart). Before,
+    # the window 2.74-3.64 m/s was labelled stable and the flutter speed came out
+    # 70 % high. Against an independent brute-force count on a 1 mm/s grid, every
+    # interval of the map must carry the right unstable counts.
+    model = jp.linear_model(jp.Plate(h=0.0005), jp.PotentialFlow(circulation_modes=8), 3)
+    with pytest.warns(UserWarning, match="first sampling step"):
+        smap = jp.stability_map(model, 5000.0, num=201)
+    grid = np.linspace(0.0, 8.0, 8001)
+    omega = float(model.reference_frequency)
+    brute = [_counts(e, omega) for e in jp.eigenvalue_sweep(model, grid)]
+    edges = np.array([t.speed for t in smap.transitions])
+    assert edges.size > 10
+    checked = 0
+    for v, c in zip(grid, brute):
+        if np.min(np.abs(edges - v)) < 2e-3:
+            continue  # within a grid step of a transition
+        iv = next(i for i in smap.intervals if i.v_from <= v <= i.v_to)
+        assert (iv.real_unstable, iv.complex_unstable) == c, v
+        checked += 1
+    assert checked > 7500
+    first_flutter = min(t.speed for t in smap.transitions if t.kind == "coupled_mode_flutter")
+    assert smap.flutter_speed == first_flutter and 2.0 < first_flutter < 3.0

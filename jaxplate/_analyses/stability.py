@@ -15,6 +15,7 @@ unstable eigenvalues (eigenvalues, not pairs: a complex flutter pair counts 2).
 """
 
 import math
+import warnings
 
 import equinox as eqx
 import jax
@@ -291,13 +292,25 @@ def stability_map(
 
     # Samples: the grid plus both sides of every divergence speed.
     eps = 1e-7
-    points = list(zip(speeds.tolist(), counts))
+    samples = {v: (c, e) for v, c, e in zip(speeds.tolist(), counts, eigs)}
     if vdiv:
         sides = np.concatenate([[v * (1 - eps), v * (1 + eps)] for v in vdiv])
-        side_counts, _ = counts_at(sides)
-        points += list(zip(sides.tolist(), side_counts))
-    points.sort(key=lambda p: p[0])
+        side_counts, side_eigs = counts_at(sides)
+        samples.update(zip(sides.tolist(), zip(side_counts, side_eigs)))
     div_pairs = {(v * (1 - eps), v * (1 + eps)): v for v in vdiv}
+    _refine(samples, div_pairs, counts_at, omega, _REFINE_RTOL * (v_max - v_min))
+    points = [(v, samples[v][0]) for v in sorted(samples)]
+    first_change = next((v1 for (v0, c0), (v1, c1) in zip(points[:-1], points[1:])
+                         if c0 != c1), None)
+    if first_change is not None and first_change < v_min + (speeds[1] - speeds[0]):
+        warnings.warn(
+            f"the first change of stability (near {first_change:.4g} m/s) lies within the "
+            f"first sampling step ({speeds[1] - speeds[0]:.4g} m/s) of the range "
+            f"[{v_min:g}, {v_max:g}] m/s: transitions are still located (the sampling is "
+            "refined), but the stored sweep does not resolve them for plots. Narrow the "
+            "range (`v_max`) or raise `num`.",
+            stacklevel=2,
+        )
 
     transitions = []
 
@@ -335,6 +348,108 @@ def stability_map(
     finite = bool(np.all(np.isfinite(eigs)))
     result = RESULTS.successful if finite else RESULTS.nonfinite
     return StabilityMap(intervals, transitions, vdiv, speeds, eigs, rtol, result)
+
+
+# Sampling is refined until every interval is resolved (`_resolved`) or narrower
+# than this fraction of the range; transitions are then bisected to `rtol`.
+_REFINE_RTOL = 1e-7
+_MAX_LEVELS = 40
+# Distance (in omega_11) below which two eigenvalues are one degenerate eigenvalue.
+_DEGENERATE = 1e-4
+# An interval is resolved when no two eigenvalues move across it by more than this
+# fraction of their distance (`_resolved`).
+_MOTION_FRACTION = 0.5
+
+
+def assignment(cost):
+    """Row/column pairs minimising the total `cost` (rectangular allowed)."""
+    try:
+        from scipy.optimize import linear_sum_assignment
+    except ImportError:  # scipy is optional: cheapest remaining pair first
+        rows, cols = [], []
+        c = np.array(cost, dtype=float)
+        for _ in range(min(c.shape)):
+            i, j = np.unravel_index(np.argmin(c), c.shape)
+            rows.append(i)
+            cols.append(j)
+            c[i, :] = np.inf
+            c[:, j] = np.inf
+        order = np.argsort(rows)
+        return np.asarray(rows)[order], np.asarray(cols)[order]
+    return linear_sum_assignment(cost)
+
+
+def _members(eigs, omega):
+    z = np.asarray(eigs) / omega
+    return z[z.imag >= -IMAG_TOL]
+
+
+def _resolved(e0, e1, omega, near_divergence: bool = False) -> bool:
+    """True when the spectrum moves little across the interval: the same number of
+    members (upper half-plane and real eigenvalues), and no two of them move by
+    more than `_MOTION_FRACTION` of their distance at either end. Eigenvalues
+    cannot then collide in between (on paths that do not curve back), so no
+    transition can hide between two samples with equal counts."""
+    m0, m1 = _members(e0, omega), _members(e1, omega)
+    if m0.size != m1.size:
+        return False
+    if not (np.all(np.isfinite(m0)) and np.all(np.isfinite(m1))):
+        return True  # nothing to resolve; the map reports RESULTS.nonfinite
+    cost = np.abs(m0[:, None] - m1[None, :])
+    rows, cols = assignment(cost)
+    a, b = m0[rows], m1[cols]
+    motion = cost[rows, cols]
+    if near_divergence:
+        # The member that reaches zero at a known (exact) divergence speed, and the
+        # real pair it becomes, move fast near it: they are accounted for exactly;
+        # check the others only.
+        keep = (np.abs(a.imag) > IMAG_TOL) & (np.abs(b.imag) > IMAG_TOL)
+        if np.any(keep):
+            keep[np.flatnonzero(keep)[np.argmin(np.abs(a[keep]))]] = False
+        a, b, motion = a[keep], b[keep], motion[keep]
+    # Two members moving along (nearly) straight paths can only meet if their
+    # motions add up to their distance; a member meets its own conjugate (at a
+    # divergence) only if it moves by its distance to the real axis.
+    reach = motion[:, None] + motion[None, :]
+    for z in (a, b):
+        d = np.abs(z[:, None] - z[None, :])
+        # Members degenerate at a sample (a symmetry, or a collision exactly there)
+        # are seen by the counts at that sample.
+        d[d < _DEGENERATE] = np.inf
+        np.fill_diagonal(d, np.inf)
+        if np.any(reach > _MOTION_FRACTION * d):
+            return False
+        off_axis = np.abs(z.imag) > IMAG_TOL
+        if np.any(off_axis & (motion > _MOTION_FRACTION * np.abs(z.imag))):
+            return False
+    return True
+
+
+def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width) -> None:
+    """Add midpoints (in batches, one sweep per level) to every unresolved interval
+    until all are resolved or narrower than `min_width`; `samples` maps speed to
+    `(counts, eigenvalues)` and is extended in place. Intervals within their own
+    width of a known divergence speed skip the diverging member (its motion there
+    is like a square root, and the speed is exact)."""
+    vdiv = np.array(sorted(div_pairs.values()))
+
+    def near(v0, v1):
+        w = v1 - v0
+        return bool(np.any((vdiv >= v0 - w) & (vdiv <= v1 + w)))
+
+    for _ in range(_MAX_LEVELS):
+        v = sorted(samples)
+        new = [
+            0.5 * (v0 + v1)
+            for v0, v1 in zip(v[:-1], v[1:])
+            if (v0, v1) not in div_pairs
+            and v1 - v0 > min_width
+            and not _resolved(samples[v0][1], samples[v1][1], omega, near(v0, v1))
+        ]
+        if not new:
+            return
+        counts, eigs = counts_at(np.asarray(new))
+        samples.update(zip(new, zip(counts, eigs)))
 
 
 def _transition(model, speed, before, after, omega, v_after, damped) -> Transition:

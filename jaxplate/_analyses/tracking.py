@@ -18,7 +18,7 @@ import equinox as eqx
 import numpy as np
 
 from .._solution import RESULTS, event_name, result_name
-from .stability import GROWTH_TOL, IMAG_TOL, eigenvalue_sweep, onset_kind
+from .stability import GROWTH_TOL, IMAG_TOL, assignment, eigenvalue_sweep, onset_kind
 
 # Two eigenvalues closer than this (time scaled by omega_11) are one degenerate
 # eigenvalue: LAPACK then returns an arbitrary basis of its eigenspace, which is
@@ -205,24 +205,6 @@ def _resolve_clusters(lam, phi, ref):
     return phi
 
 
-def _assign(cost):
-    """Row/column pairs minimising total cost (rectangular allowed)."""
-    try:
-        from scipy.optimize import linear_sum_assignment
-    except ImportError:  # greedy fallback: cheapest remaining pair first
-        rows, cols = [], []
-        c = cost.copy()
-        for _ in range(min(c.shape)):
-            i, j = np.unravel_index(np.argmin(c), c.shape)
-            rows.append(i)
-            cols.append(j)
-            c[i, :] = np.inf
-            c[:, j] = np.inf
-        order = np.argsort(rows)
-        return np.asarray(rows)[order], np.asarray(cols)[order]
-    return linear_sum_assignment(cost)
-
-
 def _kind_of(lam) -> str:
     if abs(lam.imag) <= IMAG_TOL:
         return _REAL
@@ -242,7 +224,7 @@ def _distinct_labels(phi, modes):
     each by its largest component can give both the same label. An optimal
     assignment of modes to branches keeps the labels a partition of the basis.
     """
-    rows, cols = _assign(-np.abs(phi) ** 2)
+    rows, cols = assignment(-np.abs(phi) ** 2)
     labels = [None] * phi.shape[1]
     for r, c in zip(rows, cols):
         labels[c] = (r // modes + 1, r % modes + 1)
@@ -360,7 +342,7 @@ def track_branches(
         cost = 1.0 - mac + _DIST_WEIGHT * dist
         cost = cost - _BIAS * lam.real[None, :] / (1.0 + np.abs(lam[None, :]))
         cost = cost + _BIAS * np.arange(len(alive))[:, None] / len(alive)
-        rows, cols = _assign(cost)
+        rows, cols = assignment(cost)
         matched = mac[rows, cols]
         changed = len(rows) != len(alive) or len(cols) != lam.size or any(
             _kind_of(hist[alive[r]][-1][1]) != _kind_of(lam[c]) for r, c in zip(rows, cols)
