@@ -88,6 +88,7 @@ def test_stability_map_reports_nonfinite_spectra():
     good = jp.stability_map(model, 800.0, num=21)
     assert result_name(good.result) == "successful"
     # V^2 overflows: the eigenvalues are not finite, and the map says so.
-    bad = jp.stability_map(model, 1e300, num=5)
+    with pytest.warns(UserWarning, match="first sampling step"):
+        bad = jp.stability_map(model, 1e300, num=5)
     assert result_name(bad.result) == "nonfinite"
     assert bad.to_dict()["result"] == "nonfinite"

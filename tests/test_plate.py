@@ -46,7 +46,7 @@ def test_bad_plate_inputs_name_the_argument(kwargs, name):
 def test_bad_fluid_and_mode_inputs():
     with pytest.raises(ValueError, match="`rho`"):
         jp.PotentialFlow(rho=-1.0)
-    with pytest.raises(ValueError, match="`modes`"):
+    with pytest.raises(ValueError, match="`circulation_modes`"):
         jp.PotentialFlow(circulation_modes=0)
     with pytest.raises(ValueError, match="`modes`"):
         jp.linear_model(jp.Plate(), None, 0)

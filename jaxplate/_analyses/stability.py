@@ -302,7 +302,10 @@ def stability_map(
     points = [(v, samples[v][0]) for v in sorted(samples)]
     first_change = next((v1 for (v0, c0), (v1, c1) in zip(points[:-1], points[1:])
                          if c0 != c1), None)
-    if first_change is not None and first_change < v_min + (speeds[1] - speeds[0]):
+    # A range far wider than the phenomena in it (the first change within the first
+    # step and below 1 % of the range): plots of the stored sweep will not show them.
+    if (first_change is not None and first_change < v_min + (speeds[1] - speeds[0])
+            and first_change - v_min < 0.01 * (v_max - v_min)):
         warnings.warn(
             f"the first change of stability (near {first_change:.4g} m/s) lies within the "
             f"first sampling step ({speeds[1] - speeds[0]:.4g} m/s) of the range "

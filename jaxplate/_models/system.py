@@ -113,6 +113,7 @@ class AbstractSystem(eqx.Module):
 
 def _finite_speed(speed):
     """`speed`, checked finite at run time (also under jit/vmap)."""
+    speed = jnp.asarray(speed)
     return eqx.error_if(
         speed, ~jnp.isfinite(speed), "the flow speed must be finite (got NaN or inf), m/s."
     )
