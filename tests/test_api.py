@@ -1,6 +1,7 @@
 import jaxplate as jp
 
-PUBLIC = """CriticalPoint CriticalCurve critical_curve critical_points solve_critical_point EquilibriumBranch
+PUBLIC = """CriticalPoint CriticalCurve critical_curve critical_points solve_critical_point
+EquilibriumBranch
 equilibrium_branch AbstractFluid FluidMatrices PistonTheory PotentialFlow
 hypersingular_matrix LinearModel linear_model Plate ReducedModel reduced_model Scene
 critical_speed_function elasticities Design build Simulation simulate
