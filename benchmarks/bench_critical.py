@@ -21,15 +21,17 @@ import json
 import pathlib
 import time
 
+import equinox as eqx
 import jax
+import jax.numpy as jnp
 
 jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
 import jaxplate as jp  # noqa: E402
-from jaxplate._analyses.sensitivity import finite_difference  # noqa: E402
-from jaxplate._analyses.stability import _counts, eigenvalue_sweep  # noqa: E402
+from jaxplate._analyses.stability import eigenvalue_sweep  # noqa: E402
+from jaxplate._analyses.stability import unstable_counts as _counts  # noqa: E402
 
 OUT = pathlib.Path(__file__).parent / "results"
 
@@ -90,10 +92,12 @@ def main():
     water = jp.PotentialFlow(circulation_modes=8)
     model = jp.linear_model(plate, water, 3)
     rows = []
-    row, point = flutter_case("seed, water", model, 800.0, "coupled_mode_flutter", "flutter")
+    row, point = flutter_case("seed, water", model, 800.0, "coupled_mode_flutter",
+                              "coupled_mode_flutter")
     rows.append(row)
     big = jp.linear_model(plate, jp.PotentialFlow(circulation_modes=16), 6)
-    rows.append(flutter_case("seed, water", big, 800.0, "coupled_mode_flutter", "flutter")[0])
+    rows.append(flutter_case("seed, water", big, 800.0, "coupled_mode_flutter",
+                             "coupled_mode_flutter")[0])
     alu = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
     air = jp.PistonTheory(mach=2.0)
     hopf_model = jp.linear_model(alu, air, 6, damping_ratios=0.005)
@@ -101,18 +105,29 @@ def main():
                              float(air.speed_for_lambda(alu, 800.0)), "hopf", "hopf")[0])
     part1 = rows
 
-    params = jp.parameters_of(plate, water)
-    f = jp.critical_speed_function(point, water, 3)  # the Ns = 3 seed flutter point
+    design = jp.Design(plate, water)
+    params = design.parameters()
+    f = jp.critical_speed_function(point, design, 3)  # the Ns = 3 seed flutter point
     grad = jax.grad(f)
     t0 = time.perf_counter()
-    g = grad(params)
+    g = grad(design)
     t_grad_first = time.perf_counter() - t0
-    g, t_grad = timed(lambda: jax.block_until_ready(grad(params)), repeats=3)
-    ad = np.array([float(g[k]) for k in params])
+    g, t_grad = timed(lambda: jax.block_until_ready(grad(design)), repeats=3)
+    ad = np.array([float(v) for v in g.parameters().values()])
+
+    def central(name, rel):
+        getter = (lambda d: d.fluid.rho) if name == "rho_fluid" else (
+            lambda d: getattr(d.plate, name))
+        p0 = float(params[name])
+        h = rel * abs(p0)
+        up = float(f(eqx.tree_at(getter, design, jnp.asarray(p0 + h))))
+        dn = float(f(eqx.tree_at(getter, design, jnp.asarray(p0 - h))))
+        return (up - dn) / (2 * h)
+
     fd_rows = []
     for rel in (1e-4, 1e-6, 1e-8):
         t0 = time.perf_counter()
-        fd = np.array([finite_difference(f, params, k, rel_step=rel) for k in params])
+        fd = np.array([central(k, rel) for k in params])
         secs = time.perf_counter() - t0
         err = np.abs(fd - ad) / np.abs(ad)
         fd_rows.append({"rel_step": rel, "seconds": secs, "max_rel_error_vs_ad": float(err.max()),
