@@ -5,7 +5,7 @@ importing jaxplate from a git worktree: the baseline commit (`--baseline`,
 default the last commit before the refactor) and this checkout. On the seed plate
 (`Ns = 4`, `N1 = 16`), each task is timed cold (first call: tracing, compilation
 and run) and warm (minimum of `--repeats` further calls), and its answer is
-printed beside the time, so a row is comparable only when the answers agree:
+compared (to 1e-9 relative), so a row is comparable only when the answers agree:
 
 - `linear_model`: kernel integrals, fluid and structural matrices;
 - `stability_map`: the default 201-speed sweep with transitions bisected;
@@ -107,6 +107,15 @@ def _run_version(src: pathlib.Path, repeats: int) -> dict:
     return res
 
 
+def _same(a, b, rtol=1e-9) -> bool:
+    """Answers agree (numbers to `rtol` relative, lists entry by entry)."""
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y, rtol) for x, y in zip(a, b))
+    if isinstance(a, float) and isinstance(b, float):
+        return abs(a - b) <= rtol * max(abs(a), abs(b))
+    return a == b
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", default=BASELINE)
@@ -132,7 +141,8 @@ def main() -> None:
         def fmt(x):
             return "" if x is None else f"{x:.3g}"
 
-        same = "yes" if b["answer"] == c["answer"] else f"no: {b['answer']} vs {c['answer']}"
+        same = "yes" if _same(b["answer"], c["answer"]) else \
+            f"no: {b['answer']} vs {c['answer']}"
         rows.append(f"| {task} | {fmt(b['cold_s'])} | {fmt(c['cold_s'])} | "
                     f"{fmt(b['warm_s'])} | {fmt(c['warm_s'])} | {same} |")
     table = "\n".join(rows)

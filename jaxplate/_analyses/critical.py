@@ -320,7 +320,13 @@ def solve_critical_point(
         ok = sol.result == optx.RESULTS.successful
         history = jnp.stack([jnp.linalg.norm(fn(y0, frozen_args)),
                              jnp.linalg.norm(fn(jax.lax.stop_gradient(sol.value), frozen_args))])
-    y = sol.value
+    return _finish(fn, kind, sol.value, scaled, frozen, b, c, frozen_args, ok, history, steps)
+
+
+@eqx.filter_jit
+def _finish(fn, kind, y, scaled, frozen, b, c, frozen_args, ok, history, steps):
+    """The point from Newton's solution: transversality, |V|, |w|, outcome, shape
+    (one compiled function: eager, these small operations cost more than Newton)."""
     jac = jax.jacfwd(fn)(jax.lax.stop_gradient(y), frozen_args)
     if jac.size == 1:  # dg/dV against the speed-stiffness scale
         kv = jnp.linalg.norm(frozen.stiffness(1.0) - frozen.stiffness(0.0), 2)

@@ -96,10 +96,17 @@ def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
             lam, vec = np.linalg.eig(gammas)
             return scale * lam, vec
         return scale * np.linalg.eigvals(gammas)
+    # Batches are padded to a power of two (repeating the last speed), so a caller
+    # that sweeps many small batches of varying size compiles a few shapes only.
+    size = speeds.size
+    padded = 1 << (size - 1).bit_length()
+    speeds = np.concatenate([speeds, np.full(padded - size, speeds[-1])])
+    if states is not None:
+        states = jnp.concatenate([states, jnp.repeat(states[-1:], padded - size, axis=0)])
     out = _sweep(system, jnp.asarray(speeds), states, vectors)
     if vectors:
-        return np.asarray(out[0]), np.asarray(out[1])
-    return np.asarray(out)
+        return np.asarray(out[0])[:size], np.asarray(out[1])[:size]
+    return np.asarray(out)[:size]
 
 
 def unstable_counts(eigs: np.ndarray, omega: float) -> tuple[int, int]:
@@ -282,8 +289,10 @@ def stability_map(
         raise ValueError(f"`rtol` must lie in (0, 1e-2), got {rtol}.")
     omega = float(model.reference_frequency)
 
+    system = model.system()  # built once: every sweep below reuses it
+
     def counts_at(speeds):
-        eigs = eigenvalue_sweep(model, speeds)
+        eigs = eigenvalue_sweep(system, speeds)
         return [unstable_counts(e, omega) for e in eigs], eigs
 
     speeds = np.linspace(v_min, v_max, num)
@@ -329,7 +338,8 @@ def stability_map(
                 lo = mid
             else:
                 hi = mid
-        transitions.append(_transition(model, 0.5 * (lo + hi), c_lo, c_hi, omega, hi, damped))
+        transitions.append(
+            _transition(model, system, 0.5 * (lo + hi), c_lo, c_hi, omega, hi, damped))
 
     for (v0, c0), (v1, c1) in zip(points[:-1], points[1:]):
         if c0 == c1:
@@ -440,29 +450,33 @@ def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width) -> None
         w = v1 - v0
         return bool(np.any((vdiv >= v0 - w) & (vdiv <= v1 + w)))
 
+    v = sorted(samples)
+    todo = list(zip(v[:-1], v[1:]))
     for _ in range(_MAX_LEVELS):
-        v = sorted(samples)
-        new = [
-            0.5 * (v0 + v1)
-            for v0, v1 in zip(v[:-1], v[1:])
+        # Only the intervals made at the last level are checked again.
+        split = [
+            (v0, v1)
+            for v0, v1 in todo
             if (v0, v1) not in div_pairs
             and v1 - v0 > min_width
             and not _resolved(samples[v0][1], samples[v1][1], omega, near(v0, v1))
         ]
-        if not new:
+        if not split:
             return
+        new = [0.5 * (v0 + v1) for v0, v1 in split]
         counts, eigs = counts_at(np.asarray(new))
         samples.update(zip(new, zip(counts, eigs)))
+        todo = [half for (v0, v1), m in zip(split, new) for half in ((v0, m), (m, v1))]
 
 
-def _transition(model, speed, before, after, omega, v_after, damped) -> Transition:
+def _transition(model, system, speed, before, after, omega, v_after, damped) -> Transition:
     kind = _classify(before, after, False, damped, model.conservative)
     frequency = 0.0
     if kind in ONSET_KINDS + ("flutter_end", "hopf_end"):
         # The pair that goes unstable: on the unstable side, the least unstable
         # eigenvalue above the threshold (it has just left the axis).
         side = v_after if kind in ONSET_KINDS else speed * (1 - 1e-9)
-        eigs = eigenvalue_sweep(model, np.array([side]))[0]
+        eigs = eigenvalue_sweep(system, np.array([side]))[0]
         growth = np.where(eigs.real > GROWTH_TOL * omega, eigs.real, np.inf)
         frequency = float(abs(eigs[np.argmin(growth)].imag))
     return Transition(float(speed), kind, before, after, frequency)

@@ -6,7 +6,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._custom_types import as_real
-from .._validation import check_open_interval, check_positive
+from .._validation import check_open_interval, check_positive, is_concrete
 
 _as_float = as_real
 
@@ -58,6 +58,10 @@ class Plate(eqx.Module):
         with `eqx.error_if` (raised at run time, naming the field). Every model
         builder calls this.
         """
+        if is_concrete(self):
+            self.__check_init__()  # concrete (e.g. set by eqx.tree_at): check at once
+            return self
+
         def need(x, ok, msg):
             # Fields set by `eqx.tree_at` may be plain Python numbers: use arrays.
             return eqx.error_if(as_real(x), ~jnp.asarray(ok), msg)
