@@ -15,6 +15,10 @@ from ._analyses.critical_curves import critical_curve as critical_curve
 from ._analyses.equilibria import EquilibriumBranch as EquilibriumBranch
 from ._analyses.equilibria import EquilibriumProblem as EquilibriumProblem
 from ._analyses.equilibria import equilibrium_branch as equilibrium_branch
+from ._analyses.periodic import Backbone as Backbone
+from ._analyses.periodic import PeriodicOrbit as PeriodicOrbit
+from ._analyses.periodic import backbone as backbone
+from ._analyses.periodic import periodic_orbit as periodic_orbit
 from ._analyses.sensitivity import critical_speed_function as critical_speed_function
 from ._analyses.sensitivity import elasticities as elasticities
 from ._analyses.simulate import Simulation as Simulation

@@ -1,6 +1,7 @@
 import jaxplate as jp
 
-PUBLIC = """CriticalPoint CriticalCurve critical_curve critical_points solve_critical_point
+PUBLIC = """PeriodicOrbit periodic_orbit Backbone backbone
+CriticalPoint CriticalCurve critical_curve critical_points solve_critical_point
 EquilibriumBranch
 equilibrium_branch AbstractFluid FluidMatrices PistonTheory PotentialFlow
 hypersingular_matrix LinearModel linear_model Plate ReducedModel reduced_model Scene

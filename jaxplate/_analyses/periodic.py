@@ -1,0 +1,361 @@
+"""Periodic orbits by shooting: Newton on the return map, Floquet multipliers.
+
+A periodic orbit of an autonomous `z' = f(z)` with period `T` is a zero of the
+shooting residual (DESIGN.md section 10; Seydel, *Practical Bifurcation and
+Stability Analysis*, 2010, sec. 7.3)
+
+    r(z0, T) = phi_T(z0) - z0,
+
+where `phi_T` is the flow, integrated with diffrax in the rescaled time
+`s = t / T` over `[0, 1]` so that `T` is an ordinary unknown. `r` alone is
+singular along the orbit (any point of it is a solution): a phase condition
+fixes the point, here a Poincare section `z0[k] = c` (by default `k` a velocity
+coordinate and `c = 0`, "start at a turning point"). The Jacobian of the whole
+system is the monodromy matrix `M = d phi_T / d z0` bordered with `f(phi_T)`,
+obtained exactly by forward-mode autodiff through the integrator
+(`diffrax.ForwardMode`); Newton is optimistix's.
+
+- Isolated orbits (limit cycles of damped, non-conservative models, of van der
+  Pol or the Hopf normal form): `2n` unknowns `(z0 without z0[k], T)` and `2n`
+  equations, a square system solved by `optx.Newton`.
+- Conservative systems (the seed's undamped model, a plate in vacuo) have
+  families of orbits, one per energy: one more condition fixes the family
+  member (an amplitude `z0[j] = A`), and one equation of `r` is then redundant
+  (energy is conserved), so the system is solved in the least-squares sense by
+  `optx.LevenbergMarquardt` (consistent, rank-deficient by one).
+
+The Floquet multipliers are the eigenvalues of `M`; for an autonomous system one
+is always 1 (the phase direction), a built-in accuracy check. An orbit is stable
+when every other multiplier lies inside the unit circle (for a conservative
+system they lie on it: `stable` is then False unless all do, by construction).
+"""
+
+from collections.abc import Callable
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Complex, Float
+
+from .._solution import RESULTS, result_name
+from .._validation import check_count, check_finite, check_positive
+
+
+class PeriodicOrbit(eqx.Module):
+    """A periodic orbit found by shooting.
+
+    **Fields:**
+
+    - `period`: in the vector field's time unit.
+    - `initial_state`: `z0` on the section, shape `(m,)`.
+    - `states`: `(num_saves, m)` states at equally spaced times over one period.
+    - `times`: `(num_saves,)` those times.
+    - `floquet_multipliers`: the `m` eigenvalues of the monodromy matrix, sorted
+      by modulus (descending).
+    - `trivial_multiplier_error`: distance of the multiplier nearest 1 from 1
+      (the phase direction; a measure of the orbit's accuracy).
+    - `stable`: every multiplier but the trivial one (two for a family of a
+      conservative system) strictly inside the unit circle.
+    - `result`: `RESULTS.successful`, `max_steps_reached`, `nonfinite`,
+      `integration_failed`, or `spurious_root` (converged onto an equilibrium,
+      which solves the shooting equations for any period).
+    - `num_steps`: Newton iterations; `residual`: the final shooting residual norm.
+    """
+
+    period: Float[Array, ""]
+    initial_state: Float[Array, " m"]
+    states: Float[Array, "k m"]
+    times: Float[Array, " k"]
+    floquet_multipliers: Complex[Array, " m"]
+    trivial_multiplier_error: Float[Array, ""]
+    stable: Array
+    result: RESULTS
+    num_steps: Array
+    residual: Float[Array, ""]
+
+    def to_dict(self) -> dict:
+        """Plain-Python form for JSON (concrete orbits)."""
+        mult = np.asarray(self.floquet_multipliers)
+        return {
+            "period": float(self.period),
+            "initial_state": np.asarray(self.initial_state).tolist(),
+            "floquet_multipliers_abs": np.abs(mult).tolist(),
+            "floquet_multipliers": [[float(m.real), float(m.imag)] for m in mult],
+            "trivial_multiplier_error": float(self.trivial_multiplier_error),
+            "stable": bool(self.stable),
+            "result": result_name(self.result),
+            "newton_steps": int(self.num_steps),
+            "residual": float(self.residual),
+        }
+
+
+class _Flow(eqx.Module):
+    """`phi_T(z0)` by diffrax in `s = t / T`, forward-mode differentiable."""
+
+    vector_field: Callable  # a function, or a bound method of a system (a pytree)
+    rtol: float = eqx.field(static=True)
+    atol: float = eqx.field(static=True)
+    max_steps: int = eqx.field(static=True)
+
+    def __call__(self, z0, period, args, ts=None):
+        def rescaled(s, z, a):
+            return period * self.vector_field(s * period, z, a)
+
+        saveat = diffrax.SaveAt(t1=True) if ts is None else diffrax.SaveAt(ts=ts)
+        sol = diffrax.diffeqsolve(
+            diffrax.ODETerm(rescaled),
+            diffrax.Dopri8(),
+            t0=0.0,
+            t1=1.0,
+            dt0=None,
+            y0=z0,
+            args=args,
+            saveat=saveat,
+            stepsize_controller=diffrax.PIDController(rtol=self.rtol, atol=self.atol),
+            max_steps=self.max_steps,
+            adjoint=diffrax.ForwardMode(),
+            throw=False,
+        )
+        return sol.ys, sol.result
+
+
+class _Shooting(eqx.Module):
+    """Unknowns `x = (free components of z0, T)`; fixed: `z0[section] = level` and,
+    for a family, `z0[amplitude_index] = amplitude`."""
+
+    flow: _Flow
+    fixed_index: tuple = eqx.field(static=True)
+    size: int = eqx.field(static=True)
+
+    def state(self, x, fixed_values):
+        free = np.asarray([i for i in range(self.size) if i not in self.fixed_index], int)
+        z0 = jnp.zeros(self.size, x.dtype).at[free].set(x[:-1])
+        return z0.at[np.asarray(self.fixed_index, int)].set(fixed_values)
+
+    def __call__(self, x, args):
+        fixed_values, vf_args = args
+        z0 = self.state(x, fixed_values)
+        zt, _ = self.flow(z0, x[-1], vf_args)
+        return zt[-1] - z0
+
+
+@eqx.filter_jit
+def _solve(shooting, x0, args, family: bool, rtol, atol, max_steps):
+    if family:
+        solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
+        sol = optx.least_squares(shooting, solver, x0, args=args, max_steps=max_steps,
+                                 throw=False)
+    else:
+        solver = optx.Newton(rtol=rtol, atol=atol)
+        sol = optx.root_find(shooting, solver, x0, args=args, max_steps=max_steps,
+                             throw=False)
+    return sol.value, sol.result, sol.stats["num_steps"]
+
+
+@eqx.filter_jit
+def _monodromy(flow, z0, period, args):
+    return jax.jacfwd(lambda z: flow(z, period, args)[0][-1])(z0)
+
+
+def periodic_orbit(
+    vector_field: Callable,
+    z0,
+    period,
+    args=None,
+    *,
+    section: int,
+    level: float = 0.0,
+    amplitude_index: int | None = None,
+    rtol: float = 1e-10,
+    atol: float = 1e-12,
+    newton_rtol: float = 1e-9,
+    newton_atol: float = 1e-9,
+    max_steps: int = 40,
+    num_saves: int = 65,
+    integrator_max_steps: int = 100_000,
+) -> PeriodicOrbit:
+    """A periodic orbit of `z' = vector_field(t, z, args)` near `(z0, period)`.
+
+    **Arguments:**
+
+    - `vector_field`: autonomous, diffrax signature `(t, z, args) -> z'`.
+    - `z0`: initial guess of a state on the orbit, `(m,)`; `period`: guess of `T`.
+    - `args`: passed to `vector_field`.
+    - `section`: index `k` of the phase condition `z0[k] = level` (the guess is
+      moved onto the section).
+    - `amplitude_index`: for a conservative family, the index `j` whose value
+      `z0[j]` (from the guess) is held fixed; None for an isolated orbit.
+    - `rtol`, `atol`: integrator tolerances; `newton_rtol`, `newton_atol`,
+      `max_steps`: of Newton (Levenberg-Marquardt for a family).
+    - `num_saves`: states saved over the period; `integrator_max_steps`: diffrax's.
+
+    **Returns:** a `PeriodicOrbit` (check `result`).
+
+    **Raises:** `ValueError` for bad shapes, indices, or non-positive `period`.
+    """
+    z0 = jnp.asarray(z0, dtype=float)
+    if z0.ndim != 1 or z0.size < 2:
+        raise ValueError(f"`z0` must be a 1-D state of size >= 2, got shape {z0.shape}.")
+    check_finite("z0", z0)
+    check_positive("period", period)
+    m = int(z0.size)
+    if not (isinstance(section, int) and 0 <= section < m):
+        raise ValueError(f"`section` must be a state index in [0, {m}), got {section!r}.")
+    if amplitude_index is not None and not (
+        isinstance(amplitude_index, int) and 0 <= amplitude_index < m
+        and amplitude_index != section
+    ):
+        raise ValueError(
+            f"`amplitude_index` must be a state index in [0, {m}) other than `section`, "
+            f"got {amplitude_index!r}."
+        )
+    check_count("max_steps", max_steps, "Newton steps")
+    check_count("num_saves", num_saves, "saved states")
+    family = amplitude_index is not None
+    fixed = (section,) if not family else (section, amplitude_index)
+    fixed_values = jnp.asarray([level] if not family else [level, z0[amplitude_index]])
+    flow = _Flow(vector_field, float(rtol), float(atol), int(integrator_max_steps))
+    shooting = _Shooting(flow, fixed, m)
+    free = np.asarray([i for i in range(m) if i not in fixed], int)
+    x0 = jnp.concatenate([z0[free], jnp.asarray([float(period)])])
+    sol_args = (fixed_values, args)
+    x, newton_result, steps = _solve(shooting, x0, sol_args, family, newton_rtol,
+                                     newton_atol, max_steps)
+    z_star = shooting.state(x, fixed_values)
+    period_star = x[-1]
+    residual = jnp.linalg.norm(shooting(x, sol_args))
+    ts = jnp.linspace(0.0, 1.0, num_saves)
+    states, integ = flow(z_star, period_star, args, ts)
+    mono = _monodromy(flow, z_star, period_star, args)
+    mult = jnp.linalg.eigvals(mono)
+    mult = mult[jnp.argsort(-jnp.abs(mult))]
+    dist = jnp.abs(mult - 1.0)
+    trivial = jnp.min(dist)
+    # The trivial multiplier (two for a family: phase and energy) is not stability.
+    n_trivial = 2 if family else 1
+    others = jnp.sort(dist)[n_trivial:]
+    rest = jnp.abs(mult)[jnp.argsort(dist)][n_trivial:]
+    stable = jnp.all(rest < 1.0 - 1e-9) if others.size else jnp.asarray(True)
+    finite = jnp.all(jnp.isfinite(x)) & jnp.isfinite(residual)
+    ok = (newton_result == optx.RESULTS.successful) & finite & (period_star > 0)
+    # An equilibrium solves the shooting equations for every period: not an orbit.
+    spread = jnp.max(jnp.abs(states - z_star[None, :]))
+    flat = spread <= 1e-8 * (1.0 + jnp.max(jnp.abs(z_star)))
+    result = RESULTS.where(
+        integ == diffrax.RESULTS.successful,
+        RESULTS.where(ok, RESULTS.successful,
+                      RESULTS.where(finite, RESULTS.max_steps_reached, RESULTS.nonfinite)),
+        RESULTS.integration_failed,
+    )
+    result = RESULTS.where(ok & flat, RESULTS.spurious_root, result)
+    return PeriodicOrbit(
+        period=period_star,
+        initial_state=z_star,
+        states=states,
+        times=ts * period_star,
+        floquet_multipliers=mult,
+        trivial_multiplier_error=trivial,
+        stable=stable,
+        result=result,
+        num_steps=steps,
+        residual=residual,
+    )
+
+
+def system_periodic_orbit(
+    system, speed, z0, period, *, section: int | None = None, amplitude_index=None, **kwargs
+) -> PeriodicOrbit:
+    """`periodic_orbit` of a jaxplate system (`ReducedModel`) at flow speed `speed`.
+
+    State and time are the system's nondimensional ones (`tau = omega_11 t`,
+    `z = (theta/h, theta'/(h omega_11))`); `period` likewise. The default
+    section is the first velocity coordinate (`p_0 = 0`: the orbit starts at a
+    turning point of mode 0).
+    """
+    n = system.size
+    section = n if section is None else section
+    return periodic_orbit(system.vector_field, z0, period, speed, section=section,
+                          amplitude_index=amplitude_index, **kwargs)
+
+
+class Backbone(eqx.Module):
+    """Backbone curve of a conservative model: periodic orbits of one family.
+
+    **Fields:** `amplitudes` (m, of the master mode at the turning point),
+    `frequencies` (rad/s), `periods` (s), `orbits` (tuple of `PeriodicOrbit`, in
+    the system's nondimensional units), `master` (flat mode index), `speed` (m/s),
+    `result` (the first failure, else `successful`).
+    """
+
+    amplitudes: np.ndarray
+    frequencies: np.ndarray
+    periods: np.ndarray
+    orbits: tuple
+    master: int = eqx.field(static=True)
+    speed: float
+    result: RESULTS
+
+    def to_dict(self) -> dict:
+        return {
+            "master": self.master,
+            "speed": float(self.speed),
+            "amplitudes_m": self.amplitudes.tolist(),
+            "frequencies_rad_s": self.frequencies.tolist(),
+            "periods_s": self.periods.tolist(),
+            "result": result_name(self.result),
+        }
+
+
+def backbone(rom, speed, amplitudes, *, master=(1, 1), **kwargs) -> Backbone:
+    """Backbone of the conservative `rom` (undamped; vacuum or the seed's
+    gyroscopic flow) at `speed`: for each amplitude of the `master` mode (m, at
+    the turning point where its velocity vanishes) the periodic orbit of that
+    family and its frequency. Each orbit starts from the previous one; the first
+    from the linear mode nearest the master mode, scaled.
+
+    **Arguments:** `rom` (a `ReducedModel`), `speed` (m/s), `amplitudes`
+    (ascending, m), `master` (`(i, j)` sine mode), and `periodic_orbit` options.
+
+    **Returns:** a `Backbone`.
+    """
+    n = rom.size
+    ns = rom.linear.modes
+    i, j = master
+    if not (1 <= i <= ns and 1 <= j <= ns):
+        raise ValueError(f"`master` must be a mode (i, j) with 1 <= i, j <= {ns}, got {master}.")
+    k = (i - 1) * ns + (j - 1)
+    amps = np.asarray(amplitudes, dtype=float)
+    if amps.ndim != 1 or amps.size == 0 or np.any(amps <= 0) or np.any(np.diff(amps) <= 0):
+        raise ValueError("`amplitudes` must be a non-empty ascending array of positive "
+                         "amplitudes (m).")
+    h = float(rom.length)
+    lam, vec = rom.eigenpairs(speed)
+    lam, vec = np.asarray(lam) / float(rom.time_scale), np.asarray(vec)
+    upper = np.flatnonzero(lam.imag > 1e-9)
+    if upper.size == 0:
+        raise ValueError("the linearisation has no oscillatory mode at this speed.")
+    weight = np.abs(vec[k, upper]) / np.linalg.norm(vec[:n, upper], axis=0)
+    best = upper[np.argmax(weight)]
+    omega, v = lam[best].imag, vec[:, best]
+    z = np.real(v / v[k])  # master displacement 1, master velocity 0 at t = 0
+    period = 2 * np.pi / omega
+    orbits, freqs, periods = [], [], []
+    result = RESULTS.successful
+    for a in amps:
+        z0 = z * (a / h) / z[k]
+        orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k,
+                                      amplitude_index=k, **kwargs)
+        orbits.append(orbit)
+        if result_name(orbit.result) != "successful":
+            result = orbit.result
+            freqs.append(np.nan)
+            periods.append(np.nan)
+            continue
+        z, period = np.asarray(orbit.initial_state), float(orbit.period)
+        periods.append(period / float(rom.time_scale))
+        freqs.append(2 * np.pi / periods[-1])
+    return Backbone(amplitudes=amps, frequencies=np.asarray(freqs), periods=np.asarray(periods),
+                    orbits=tuple(orbits), master=k, speed=float(speed), result=result)

@@ -1,0 +1,89 @@
+"""Periodic orbits by shooting (Newton through diffrax, monodromy by forward-mode
+autodiff) against closed forms and published constants."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.special import ellipk
+
+import jaxplate as jp
+from jaxplate._solution import result_name
+
+
+def hopf(t, z, mu):
+    # Hopf normal form: r' = mu r - r^3, theta' = 1: the cycle r = sqrt(mu), T = 2 pi,
+    # non-trivial Floquet multiplier exp(-2 mu T).
+    x, y = z
+    r2 = x * x + y * y
+    return jnp.stack([mu * x - y - x * r2, x + mu * y - y * r2])
+
+
+def van_der_pol(t, z, mu):
+    x, y = z
+    return jnp.stack([y, mu * (1 - x * x) * y - x])
+
+
+def test_hopf_normal_form_cycle_period_and_multipliers():
+    mu = 0.09
+    o = jp.periodic_orbit(hopf, [0.4, 0.05], 6.0, mu, section=1)
+    assert result_name(o.result) == "successful"
+    np.testing.assert_allclose(float(o.period), 2 * np.pi, rtol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(np.asarray(o.states), axis=1), np.sqrt(mu),
+                               rtol=1e-8)
+    mult = np.sort(np.abs(np.asarray(o.floquet_multipliers)))
+    np.testing.assert_allclose(mult, [np.exp(-2 * mu * 2 * np.pi), 1.0], rtol=1e-7)
+    assert float(o.trivial_multiplier_error) < 1e-8 and bool(o.stable)
+    assert o.to_dict()["result"] == "successful"
+
+
+def test_van_der_pol_period_matches_the_published_constant():
+    # T(mu = 1) = 6.663286859323130... and the maximum amplitude 2.00861986...
+    # (e.g. Grasman, *Asymptotic Methods for Relaxation Oscillations*, 1987, table 1.1).
+    o = jp.periodic_orbit(van_der_pol, [2.0, 0.0], 6.5, 1.0, section=1)
+    assert result_name(o.result) == "successful"
+    np.testing.assert_allclose(float(o.period), 6.663286859323130, rtol=1e-10)
+    np.testing.assert_allclose(float(o.initial_state[0]), 2.0086198608, rtol=1e-9)
+    assert bool(o.stable) and float(o.trivial_multiplier_error) < 1e-8
+    # In reversed time the same cycle repels (from a nearby start the flow runs away,
+    # so start from the forward orbit): same period, unstable.
+    back = jp.periodic_orbit(lambda t, z, mu: -van_der_pol(t, z, mu),
+                             np.asarray(o.initial_state) * (1 + 1e-6),
+                             float(o.period) * (1 + 1e-6),
+                             1.0, section=1)
+    assert result_name(back.result) == "successful"
+    np.testing.assert_allclose(float(back.period), 6.663286859323130, rtol=1e-10)
+    assert not bool(back.stable)
+    np.testing.assert_allclose(np.prod(np.abs(np.asarray(back.floquet_multipliers))),
+                               1.0 / np.prod(np.abs(np.asarray(o.floquet_multipliers))),
+                               rtol=1e-6)
+
+
+def test_failure_is_an_outcome():
+    o = jp.periodic_orbit(van_der_pol, [1.0, 0.0], 3.0, 1.0, section=1, max_steps=1)
+    assert result_name(o.result) == "max_steps_reached"
+    # The equilibrium solves the shooting equations for any period: not an orbit.
+    eq = jp.periodic_orbit(van_der_pol, [1e-12, 0.0], 6.0, 1.0, section=1)
+    assert result_name(eq.result) == "spurious_root"
+    with pytest.raises(ValueError, match="section"):
+        jp.periodic_orbit(van_der_pol, [1.0, 0.0], 3.0, 1.0, section=2)
+    with pytest.raises(ValueError, match="period"):
+        jp.periodic_orbit(van_der_pol, [1.0, 0.0], -3.0, 1.0, section=1)
+
+
+def test_single_mode_backbone_is_the_exact_duffing_period():
+    # One mode in vacuo: q'' + q + g q^3 = 0 (tau = omega_11 t, q = theta / h) with
+    # g = E pi^4 h^2 (1/a^4 + 1/b^4) / (16 rho omega_11^2) (DESIGN.md section 4);
+    # period 4 K(m) / sqrt(1 + g A^2), m = g A^2 / (2 (1 + g A^2)) (section 5).
+    plate = jp.Plate(a=0.6, b=0.4)
+    rom = jp.reduced_model(jp.linear_model(plate, None, 1), jp.vonkarman_terms(plate, 1))
+    amps = np.array([0.5, 1.5])
+    bb = jp.backbone(rom, 0.0, amps * float(plate.h))
+    assert result_name(bb.result) == "successful"
+    E, h, rho, a, b = (float(getattr(plate, k)) for k in ("E", "h", "rho", "a", "b"))
+    w = float(rom.time_scale)
+    g = E * np.pi**4 * h**2 * (1 / a**4 + 1 / b**4) / (16 * rho * w**2)
+    m = g * amps**2 / (2 * (1 + g * amps**2))
+    period = 4 * ellipk(m) / np.sqrt(1 + g * amps**2) / w
+    np.testing.assert_allclose(bb.periods, period, rtol=1e-9)
+    np.testing.assert_allclose(bb.frequencies, 2 * np.pi / period, rtol=1e-9)
+    assert bb.to_dict()["master"] == 0
