@@ -16,8 +16,10 @@ from ._analyses.equilibria import EquilibriumBranch as EquilibriumBranch
 from ._analyses.equilibria import EquilibriumProblem as EquilibriumProblem
 from ._analyses.equilibria import equilibrium_branch as equilibrium_branch
 from ._analyses.periodic import Backbone as Backbone
+from ._analyses.periodic import LimitCycle as LimitCycle
 from ._analyses.periodic import PeriodicOrbit as PeriodicOrbit
 from ._analyses.periodic import backbone as backbone
+from ._analyses.periodic import limit_cycle as limit_cycle
 from ._analyses.periodic import periodic_orbit as periodic_orbit
 from ._analyses.sensitivity import critical_speed_function as critical_speed_function
 from ._analyses.sensitivity import elasticities as elasticities

@@ -1,6 +1,6 @@
 import jaxplate as jp
 
-PUBLIC = """PeriodicOrbit periodic_orbit Backbone backbone
+PUBLIC = """PeriodicOrbit periodic_orbit Backbone backbone LimitCycle limit_cycle
 CriticalPoint CriticalCurve critical_curve critical_points solve_critical_point
 EquilibriumBranch
 equilibrium_branch AbstractFluid FluidMatrices PistonTheory PotentialFlow

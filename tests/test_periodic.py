@@ -87,3 +87,34 @@ def test_single_mode_backbone_is_the_exact_duffing_period():
     np.testing.assert_allclose(bb.periods, period, rtol=1e-9)
     np.testing.assert_allclose(bb.frequencies, 2 * np.pi / period, rtol=1e-9)
     assert bb.to_dict()["master"] == 0
+
+
+def test_piston_panel_limit_cycles_grow_like_the_square_root_past_the_hopf_point():
+    # Supersonic square panel, piston theory with aerodynamic damping (mass ratio
+    # 0.1, M = 2): von Karman stretching makes the Hopf point supercritical, so past
+    # it a stable cycle grows like sqrt(lambda - lambda_cr) (DESIGN.md section 6).
+    alu = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
+    air = jp.PistonTheory(mach=2.0, rho=0.54)
+    lin = jp.linear_model(alu, air, 2)
+    rom = jp.reduced_model(lin, jp.vonkarman_terms(alu, 2))
+    cps = jp.critical_points(lin, float(air.speed_for_lambda(alu, 900.0)), num=41)
+    vh = float([p for _, p in cps if p is not None and p.kind == "hopf"][0].speed)
+    lam_c = float(air.dynamic_pressure_parameter(alu, vh))
+    cycles, guess = [], None
+    for f in (1.01, 1.02, 1.04):
+        c = jp.limit_cycle(rom, f * vh, guess=guess)
+        assert result_name(c.result) == "successful" and bool(c.stable)
+        mult = np.sort(np.abs(np.asarray(c.floquet_multipliers)))
+        assert float(c.orbit.trivial_multiplier_error) < 1e-8 and mult[-2] < 1.0
+        cycles.append(c)
+        guess = c
+    # The first cycle was found by direct integration from a small perturbation:
+    # the settled amplitude (the seed's rhombs) lands on the shooting solution.
+    first = cycles[0]
+    assert abs(first.settled_max_deflection / float(first.max_deflection) - 1) < 5e-3
+    lam = np.array([float(air.dynamic_pressure_parameter(alu, c.speed)) for c in cycles])
+    amp = np.array([float(c.max_deflection) for c in cycles])
+    exponent = np.polyfit(np.log(lam - lam_c), np.log(amp), 1)[0]
+    assert abs(exponent - 0.5) < 0.03
+    with pytest.raises(ValueError, match="stable"):
+        jp.limit_cycle(rom, 0.9 * vh)

@@ -42,6 +42,8 @@ from jaxtyping import Array, Complex, Float
 
 from .._solution import RESULTS, result_name
 from .._validation import check_count, check_finite, check_positive
+from .equilibria import max_deflection
+from .simulate import simulate
 
 
 class PeriodicOrbit(eqx.Module):
@@ -359,3 +361,131 @@ def backbone(rom, speed, amplitudes, *, master=(1, 1), **kwargs) -> Backbone:
         freqs.append(2 * np.pi / periods[-1])
     return Backbone(amplitudes=amps, frequencies=np.asarray(freqs), periods=np.asarray(periods),
                     orbits=tuple(orbits), master=k, speed=float(speed), result=result)
+
+
+class LimitCycle(eqx.Module):
+    """A limit cycle of the reduced model at one flow speed, in SI units.
+
+    **Fields:** `speed` (m/s), `period` (s), `frequency` (rad/s),
+    `max_deflection` (m: the largest `|w|` over a 41 x 41 grid of the plate and
+    the saved states of one period), `floquet_multipliers`, `stable`, `result`,
+    `orbit` (the `PeriodicOrbit` in the system's nondimensional units),
+    `settled_max_deflection` (m, from the direct integration that found the start,
+    NaN when a guess was given) and `settling_time` (s).
+    """
+
+    speed: float
+    period: Float[Array, ""]
+    frequency: Float[Array, ""]
+    max_deflection: Float[Array, ""]
+    floquet_multipliers: Complex[Array, " m"]
+    stable: Array
+    result: RESULTS
+    orbit: PeriodicOrbit
+    settled_max_deflection: float
+    settling_time: float
+
+    def to_dict(self) -> dict:
+        return {
+            "speed": float(self.speed),
+            "period_s": float(self.period),
+            "frequency_hz": float(self.frequency) / (2 * np.pi),
+            "max_deflection_m": float(self.max_deflection),
+            "settled_max_deflection_m": float(self.settled_max_deflection),
+            "settling_time_s": float(self.settling_time),
+            "stable": bool(self.stable),
+            "result": result_name(self.result),
+            "floquet_multipliers_abs": np.abs(np.asarray(self.floquet_multipliers)).tolist(),
+        }
+
+
+def _settle(rom, speed, *, chunk_periods=20, max_chunks=60, tol=1e-4):
+    """Direct integration from a small perturbation along the most unstable linear
+    mode until the peak amplitude changes by less than `tol` (relative) from one
+    chunk of `chunk_periods` linear periods to the next (a measured criterion, not
+    a fixed time). **Returns:** `(final nondimensional states of the last chunk,
+    their nondimensional times, elapsed seconds, converged)`."""
+    n = rom.size
+    lam, vec = (np.asarray(x) for x in rom.eigenpairs(speed))
+    k = int(np.argmax(lam.real))
+    if not lam[k].real > 0:
+        raise ValueError(
+            f"the flat state is stable at {float(speed):.6g} m/s: there is no limit cycle to "
+            "settle on from a small perturbation; pass a speed past the Hopf point or a guess."
+        )
+    omega_s = abs(lam[k].imag) if abs(lam[k].imag) > 0 else float(rom.time_scale)
+    v = np.real(vec[:, k] / vec[np.argmax(np.abs(vec[:n, k])), k])
+    z = 0.01 * v / np.max(np.abs(v[:n]))
+    theta, theta_dot = (np.asarray(x) for x in rom.to_si(z))
+    duration = chunk_periods * 2 * np.pi / omega_s
+    prev, elapsed = None, 0.0
+    for _ in range(max_chunks):
+        sim = simulate(rom, speed, theta, theta_dot, duration, num_saves=40 * chunk_periods + 1)
+        if not bool(sim.successful):
+            raise ValueError(
+                f"direct integration failed at {float(speed):.6g} m/s ({result_name(sim.result)}"
+                "): the motion may not settle on a cycle (a subcritical onset or divergence)."
+            )
+        elapsed += duration
+        zs = np.asarray(sim.z)
+        peak = float(np.max(np.abs(zs[-zs.shape[0] // chunk_periods * 2:, :n])))
+        theta, theta_dot = np.asarray(sim.theta[-1]), np.asarray(sim.theta_dot[-1])
+        if prev is not None and abs(peak - prev) <= tol * peak:
+            return zs, np.asarray(sim.ts) * float(rom.time_scale), elapsed, True
+        prev = peak
+    return zs, np.asarray(sim.ts) * float(rom.time_scale), elapsed, False
+
+
+def limit_cycle(rom, speed, guess=None, **kwargs) -> LimitCycle:
+    """The limit cycle of the reduced model `rom` at flow speed `speed` (m/s).
+
+    With no guess, the motion is integrated directly from a small perturbation
+    along the most unstable linear mode until its amplitude settles (`_settle`),
+    and shooting (`periodic_orbit`) refines the cycle from a turning point of the
+    mode with the largest amplitude; the settled amplitude is kept as a check (the
+    seed's "rhombs"). `guess` may be a `LimitCycle` or `PeriodicOrbit` of a nearby
+    speed (continuation by hand).
+
+    **Returns:** a `LimitCycle`.
+
+    **Raises:** `ValueError` when there is nothing to settle on (stable flat state,
+    failed integration) and no guess.
+    """
+    n = rom.size
+    ns = rom.linear.modes
+    settled, settling = float("nan"), float("nan")
+    if guess is None:
+        zs, taus, elapsed, _ = _settle(rom, speed)
+        h = float(rom.length)
+        settled = float(max_deflection(zs[:, :n] * h, ns).max())
+        settling = elapsed
+        k = int(np.argmax(np.max(np.abs(zs[:, :n]), axis=0)))
+        p = zs[:, n + k]
+        turns = np.flatnonzero((p[:-1] > 0) & (p[1:] <= 0))
+        if turns.size < 2:
+            raise ValueError("the settled motion is not oscillatory: no limit cycle found.")
+        period = float(np.mean(np.diff(taus[turns[-3:]])))
+        j = turns[-1]
+        w = p[j] / (p[j] - p[j + 1])
+        z0 = (1 - w) * zs[j] + w * zs[j + 1]
+    else:
+        orbit = guess.orbit if isinstance(guess, LimitCycle) else guess
+        if not isinstance(orbit, PeriodicOrbit):
+            raise ValueError("`guess` must be a LimitCycle or a PeriodicOrbit (or None).")
+        z0, period = np.asarray(orbit.initial_state), float(orbit.period)
+        k = int(np.argmax(np.max(np.abs(np.asarray(orbit.states)[:, :n]), axis=0)))
+    orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
+    w11 = float(rom.time_scale)
+    theta = np.asarray(orbit.states)[:, :n] * float(rom.length)
+    return LimitCycle(
+        speed=float(speed),
+        period=orbit.period / w11,
+        frequency=2 * np.pi * w11 / orbit.period,
+        max_deflection=jnp.asarray(max_deflection(theta, ns).max()),
+        floquet_multipliers=orbit.floquet_multipliers,
+        stable=orbit.stable,
+        result=orbit.result,
+        orbit=orbit,
+        settled_max_deflection=settled,
+        settling_time=settling,
+    )
