@@ -44,6 +44,9 @@ def with_parameter(design: jp.Design, name: str, value) -> jp.Design:
     if name in ("Nx", "Ny"):
         loads = design.inplane_loads.at[{"Nx": 0, "Ny": 1}[name]].set(value)
         return eqx.tree_at(lambda d: d.inplane_loads, design, loads)
+    if name in ("kx", "ky"):
+        k = design.curvature.at[{"kx": 0, "ky": 1}[name]].set(value)
+        return eqx.tree_at(lambda d: d.curvature, design, k)
     getter = _GETTERS.get(name, lambda d: getattr(d.plate, name))
     return eqx.tree_at(getter, design, value)
 

@@ -57,7 +57,7 @@ def test_stability_json(capsys, tmp_path):
     assert out["flutter_speed"] is not None and vd[0] < out["flutter_speed"] < 800
     ivs = out["stability_map"]
     assert ivs[0]["v_from"] == 0.0 and ivs[-1]["v_to"] == 800.0
-    assert all(set(iv) == {"v_from", "v_to", "real_unstable", "complex_unstable"} for iv in ivs)
+    assert all({"v_from", "v_to", "real_unstable", "complex_unstable"} <= set(iv) for iv in ivs)
     assert (tmp_path / "vf.png").stat().st_size > 10_000
     assert (tmp_path / "vg.png").stat().st_size > 10_000
 
@@ -136,7 +136,8 @@ def test_vacuum_scene_never_builds_the_fluid_kernel(monkeypatch):
     monkeypatch.setattr(sine, "hypersingular_matrix", forbidden)
     out = run_scene(Scene(fluid=None, modes=2, speed_range=(0.0, 100.0), samples=5))
     assert out["linear"]["divergence_speeds"] == []
-    assert out["linear"]["stability_map"] == [
+    keys = ("v_from", "v_to", "real_unstable", "complex_unstable")
+    assert [{k: iv[k] for k in keys} for iv in out["linear"]["stability_map"]] == [
         {"v_from": 0.0, "v_to": 100.0, "real_unstable": 0, "complex_unstable": 0}
     ]
     # ... while a scene with fluid does call it (the check above can fail).
@@ -347,3 +348,54 @@ def test_scene_unknown_keys_list_the_known_ones():
 def test_flutter_command_rejects_negative_damping(capsys):
     assert main(["flutter", *SMALL, "--damping-ratio", "-0.01", "--no-sensitivities"]) == 2
     assert "`damping_ratio` must be >= 0" in capsys.readouterr().err
+
+
+SHELL_ARGS = ["--a", "0.4", "--b", "0.8", "--h", "0.003", "--E", "70e9", "--nu", "0.33",
+              "--rho", "2700", *SMALL, "--samples", "41"]
+
+
+def test_curvature_changes_stability_and_flutter(capsys):
+    # The aluminium shell in water: curvature must change the linear results
+    # of `stability` and `flutter`, to the library's numbers.
+    plate = jp.Plate(a=0.4, b=0.8, h=0.003, E=70e9, nu=0.33, rho=2700.0)
+    shell = jp.build(jp.Design(plate, WATER, curvature=(0.0, 0.5)), NS)
+    flat = jp.build(jp.Design(plate, WATER), NS)
+    speeds = {}
+    for name, extra in (("flat", []), ("shell", ["--curvature", "0", "0.5"])):
+        assert main(["stability", *SHELL_ARGS, *extra]) == 0
+        lines = capsys.readouterr().out.splitlines()
+        speeds[name] = _numbers(_line(lines, "first divergence:"))[0]
+        wet = _numbers(_line(lines, "first frequencies in fluid"))
+        model = shell if name == "shell" else flat
+        np.testing.assert_allclose(wet, np.asarray(model.natural_frequencies()[:3])
+                                   / (2 * np.pi), rtol=0, atol=0.005)  # printed .2f
+    assert speeds["shell"] > 3 * speeds["flat"]
+    for name, model in (("flat", flat), ("shell", shell)):
+        assert speeds[name] == pytest.approx(float(model.divergence_speeds()[0]), rel=1e-5)
+    assert main(["flutter", *SHELL_ARGS, "--curvature", "0", "0.5",
+                 "--no-sensitivities"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    first = [ln for ln in lines if ln.strip().startswith("divergence:")][0]
+    assert _numbers(first)[0] == pytest.approx(float(shell.divergence_speeds()[0]), rel=1e-9)
+
+
+def test_equilibria_that_all_fail_exit_nonzero(monkeypatch, capsys, tmp_path):
+    # Every sample a failure (Newton reported not converged): nothing is plotted or
+    # fitted and the command exits 1.
+    import equinox as eqx
+
+    import jaxplate._analyses.equilibria as eqmod
+
+    original = eqmod.equilibrium_branch
+
+    def failing(*args, **kwargs):
+        b = original(*args, **kwargs)
+        return eqx.tree_at(lambda b: b.converged, b, np.zeros_like(b.converged))
+
+    monkeypatch.setattr(eqmod, "equilibrium_branch", failing)
+    rc = main(["equilibria", *SMALL, "--points", "4", "--plot", str(tmp_path)])
+    captured = capsys.readouterr()
+    assert rc == 1
+    assert "analysis failed" in captured.err and "no buckled state" in captured.err
+    assert "(not fitted)" in captured.out
+    assert not (tmp_path / "equilibria.png").exists()

@@ -114,7 +114,8 @@ def test_parameters_name_the_leaves():
 def test_build_builds_only_what_is_asked(monkeypatch):
     d = jp.Design(PLATE, None, damping_ratio=0.01, inplane_loads=(1e4, 0.0),
                   curvature=(0.2, 0.0))
-    expected = jp.linear_model(PLATE, None, NS, damping_ratios=0.01, inplane_loads=(1e4, 0.0))
+    expected = jp.linear_model(PLATE, None, NS, damping_ratios=0.01, inplane_loads=(1e4, 0.0),
+                               curvature=(0.2, 0.0))
 
     def forbidden(*args, **kwargs):
         raise AssertionError("built what was not asked for")

@@ -95,13 +95,16 @@ def test_shell_snap_through_folds():
     # divergence turns back at a fold, runs down to a second fold below V_d and
     # climbs again on the large-deflection (snap-through) state: an S-curve.
     rom = _shell()
-    vd_lin = float(rom.linear.divergence_speeds()[0])
+    flat = jp.linear_model(rom.linear.plate, rom.linear.fluid, rom.linear.modes)
+    vd_flat = float(flat.divergence_speeds()[0])
     speeds = np.array([48.70, 50.0, 55.0])
     up = jp.equilibrium_branch(rom, speeds, v_min=40.0)
     vd = up.divergence_speed
     # The shell's membrane stiffness raises divergence far above the flat plate's;
-    # there Kh(V) is singular.
-    assert vd > 3 * vd_lin
+    # there Kh(V) is singular, and the linear model (which carries the curvature)
+    # gives the same speed.
+    assert vd > 3 * vd_flat
+    assert vd == pytest.approx(float(rom.linear.divergence_speeds()[0]), rel=1e-9)
     k = np.linalg.eigvalsh(np.asarray(rom.stiffness(vd)))
     assert np.abs(k).min() < 1e-10 * np.abs(k).max()
 

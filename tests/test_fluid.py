@@ -1,3 +1,5 @@
+import warnings
+
 import numpy as np
 import pytest
 
@@ -106,3 +108,63 @@ def test_added_mass_grows_with_fluid_modes():
     m4 = np.asarray(jp.PotentialFlow(circulation_modes=4).matrices(plate, 2).added_mass)
     m8 = np.asarray(jp.PotentialFlow(circulation_modes=8).matrices(plate, 2).added_mass)
     assert np.linalg.eigvalsh(m8 - m4).min() > -1e-12 * np.abs(m8).max()
+
+
+# The shell: aluminium 0.4 x 0.8 x 0.003 m, ky = 0.5 1/m.
+SHELL_PLATE = jp.Plate(a=0.4, b=0.8, h=0.003, E=70e9, nu=0.33, rho=2700.0)
+SHELL_K = (0.0, 0.5)
+
+
+def test_curvature_enters_the_linear_model():
+    plate, (kx, ky), ns = SHELL_PLATE, SHELL_K, 3
+    # In vacuo: the Navier frequencies of the shallow shell with shear-diaphragm
+    # edges, rho h w^2 = D k^4 + E h c^2 / k^4, c = kx (s pi/b)^2 + ky (r pi/a)^2
+    # (Leissa 1973, NASA SP-288), written out here independently.
+    a, b, h, E = (float(getattr(plate, k)) for k in ("a", "b", "h", "E"))
+    w2 = []
+    for r in range(1, ns + 1):
+        for s in range(1, ns + 1):
+            al2, be2 = (r * np.pi / a) ** 2, (s * np.pi / b) ** 2
+            c = kx * be2 + ky * al2
+            k4 = (al2 + be2) ** 2
+            w2.append((float(plate.D) * k4 + E * h * c**2 / k4) / float(plate.mass_per_area))
+    dry = jp.linear_model(plate, None, ns, curvature=SHELL_K)
+    np.testing.assert_allclose(np.asarray(dry.natural_frequencies()), np.sqrt(np.sort(w2)),
+                               rtol=1e-12)
+    flat_dry = jp.linear_model(plate, None, ns)
+    assert float(dry.natural_frequencies()[0]) > 3 * float(flat_dry.natural_frequencies()[0])
+    # In water the curvature raises the wet frequencies and the divergence speed ...
+    water = jp.PotentialFlow(circulation_modes=6)
+    flat = jp.linear_model(plate, water, ns)
+    shell = jp.linear_model(plate, water, ns, curvature=SHELL_K)
+    f_flat, f_shell = (np.asarray(m.natural_frequencies()) for m in (flat, shell))
+    assert np.all(f_shell > f_flat) and f_shell[0] > 3 * f_flat[0]
+    v_flat, v_shell = (float(m.divergence_speeds()[0]) for m in (flat, shell))
+    assert v_shell > 3 * v_flat
+    # ... where Ks + Kc - V^2 Kf is singular; the fluid matrices are the flat plate's.
+    np.testing.assert_array_equal(shell.speed_stiffness, flat.speed_stiffness)
+    k = np.linalg.eigvalsh(np.asarray(shell.stiffness_at(v_shell)))
+    assert np.abs(k).min() < 1e-10 * np.abs(k).max()
+    # The Design carries it to `build`, and a zero curvature is the flat plate.
+    built = jp.build(jp.Design(plate, water, curvature=SHELL_K), ns)
+    np.testing.assert_array_equal(built.stiffness, shell.stiffness)
+    zero = jp.linear_model(plate, water, ns, curvature=(0.0, 0.0))
+    np.testing.assert_array_equal(zero.stiffness, flat.stiffness)
+    with pytest.raises(ValueError, match="`curvature`"):
+        jp.linear_model(plate, None, ns, curvature=(0.5,))
+    with pytest.raises(ValueError, match="`curvature`"):
+        jp.linear_model(plate, None, ns, curvature=(np.nan, 0.5))
+
+
+def test_small_circulation_basis_warns():
+    # N1 = 1 against Ns = 4 gives the seed a divergence speed 2.1x the converged one:
+    # the circulation basis must be larger than the plate basis (N1 >= Ns + 2).
+    plate = jp.Plate()
+    with pytest.warns(UserWarning, match="`circulation_modes` = 3 is below `modes` \\+ 2"):
+        jp.linear_model(plate, jp.PotentialFlow(circulation_modes=3), 2)
+    with pytest.warns(UserWarning, match="circulation_modes"):
+        jp.build(jp.Design(plate, jp.PotentialFlow(circulation_modes=1)), 4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        jp.linear_model(plate, jp.PotentialFlow(circulation_modes=4), 2)
+        jp.linear_model(plate, jp.PistonTheory(mach=2.0), 2)  # no circulation basis

@@ -1,3 +1,5 @@
+import re
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -65,3 +67,40 @@ def test_plate_is_differentiable_pytree():
     h = 0.02
     assert jnp.allclose(g.h, 3 * 2e11 * h**2 / (12 * (1 - 0.3**2)), rtol=1e-14)
     assert g.a == 0.0
+
+
+@pytest.mark.parametrize("name", ["h", "a", "E", "nu"])
+def test_string_inputs_are_rejected(name):
+    with pytest.raises(ValueError, match=f"`{name}` must be a real number"):
+        jp.Plate(**{name: "0.02"})
+
+
+def test_wrong_length_damping_ratios_name_the_argument():
+    plate = jp.Plate()
+    c = jp.linear_model(plate, None, 2, damping_ratios=[0.01, 0.02, 0.03, 0.04]).damping
+    np.testing.assert_allclose(np.diag(c) / (2 * np.asarray(plate.dry_frequencies(2))
+                                             * float(plate.mass_per_area) * 0.25 * 0.25),
+                               [0.01, 0.02, 0.03, 0.04], rtol=1e-14)
+    with pytest.raises(ValueError, match=r"`damping_ratios`.*shape \(4,\).*got shape \(3,\)"):
+        jp.linear_model(plate, None, 2, damping_ratios=[0.01, 0.02, 0.03])
+
+
+def test_inplane_loads_that_buckle_the_plate_at_rest_are_refused():
+    # Square plate under Nx: buckles in (1,1) at Nx_cr = -4 pi^2 D / a^2
+    # (Timoshenko & Gere 1961, sec. 9.2).
+    plate = jp.Plate()
+    n_cr = -4 * np.pi**2 * float(plate.D) / float(plate.a) ** 2
+    below = jp.linear_model(plate, jp.PotentialFlow(circulation_modes=6), 2,
+                            inplane_loads=(0.99 * n_cr, 0.0))
+    assert np.all(np.isfinite(np.asarray(below.natural_frequencies())))
+    assert np.isfinite(float(below.divergence_speeds()[0]))
+    with pytest.raises(ValueError, match=r"`inplane_loads`.*buckles at \("
+                       + re.escape(f"{n_cr:.6g}, 0)")):
+        jp.linear_model(plate, None, 2, inplane_loads=(1.01 * n_cr, 0.0))
+
+    def f(nx):
+        return jp.linear_model(plate, None, 2, inplane_loads=(nx, 0.0)).natural_frequencies()
+
+    assert np.all(np.isfinite(np.asarray(jax.jit(f)(0.99 * n_cr))))
+    with pytest.raises(Exception, match="`inplane_loads` buckle the plate"):
+        jax.jit(f)(1.01 * n_cr)

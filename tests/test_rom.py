@@ -143,3 +143,38 @@ def test_linear_scene_never_builds_cubic_terms(monkeypatch):
     assert "linear" in out and "equilibria" not in out
     with pytest.raises(AssertionError, match="von Karman terms built"):
         run_scene(jp.Scene(analyses=("equilibria",), **small))
+
+
+def test_shell_membrane_stiffness_is_counted_once():
+    plate = jp.Plate(a=0.4, b=0.8, h=0.003, E=70e9, nu=0.33, rho=2700.0)
+    k = (0.3, 0.5)
+    water = jp.PotentialFlow(circulation_modes=6)
+    terms = jp.vonkarman_terms(plate, 2, curvature=k, method="dense")
+    shell = jp.linear_model(plate, water, 2, curvature=k)
+    from_shell = jp.reduced_model(shell, terms)
+    # A flat linear model with shell terms gets the terms' curvature, once.
+    from_flat = jp.reduced_model(jp.linear_model(plate, water, 2), terms)
+    np.testing.assert_allclose(from_flat.linear.curvature, k, rtol=0)
+    scale = float(from_shell.mass_scale * from_shell.time_scale**2)
+    for rom in (from_shell, from_flat):
+        np.testing.assert_allclose(rom.stiffness(30.0), shell.stiffness_at(30.0) / scale,
+                                   rtol=1e-14, atol=0)
+        np.testing.assert_allclose(rom.linear.natural_frequencies(),
+                                   shell.natural_frequencies(), rtol=1e-14)
+    # The nonlinear force is the quadratic + cubic part only, its potential consistent.
+    rom = from_shell
+    q = jnp.array([0.7, -0.2, 0.4, 0.1])
+    theta = rom.length * q
+    expect = (terms(theta) - terms.linear @ theta) / (rom.mass_scale * rom.length
+                                                      * rom.time_scale**2)
+    np.testing.assert_allclose(rom.nonlinear_force(q), expect, rtol=1e-12)
+    np.testing.assert_allclose(jax.grad(rom.nonlinear_potential)(q), rom.nonlinear_force(q),
+                               rtol=1e-12)
+    # The energy's quadratic part is the (shell) linear stiffness: H of a small
+    # displacement at rest is q.Kh.q/2 to leading order.
+    z = jnp.concatenate([1e-6 * q, jnp.zeros(4)])
+    h_lin = 0.5 * (1e-6 * q) @ (rom.stiffness(0.0) @ (1e-6 * q))
+    assert abs(float(rom.energy(z, 0.0)) / float(h_lin) - 1) < 1e-5
+    # Curvatures that disagree are refused.
+    with pytest.raises(ValueError, match="`curvature`"):
+        jp.reduced_model(jp.linear_model(plate, water, 2, curvature=(0.3, 0.4)), terms)

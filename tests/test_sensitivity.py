@@ -105,3 +105,20 @@ def test_unknown_inputs_are_named():
         jp.critical_speed_function(point, {"h": 0.02}, NS)
     with pytest.raises(ValueError, match="`point`"):
         jp.elasticities(400.0, water_design(), NS)
+
+
+def test_shell_divergence_sensitivities_to_curvature():
+    # The curvature is in the linear model, so the shell's divergence speed and its
+    # implicit derivatives (kx, ky included) see it.
+    design = water_design(curvature=(0.2, 0.5))
+    model = jp.build(design, NS)
+    flat = jp.build(water_design(), NS)
+    assert float(model.divergence_speeds()[0]) > 1.05 * float(flat.divergence_speeds()[0])
+    point = jp.solve_critical_point(model, "divergence", float(model.divergence_speeds()[0]))
+    el = jp.elasticities(point, design, NS)
+    assert list(el)[-2:] == ["kx", "ky"]
+    f = eqx.filter_jit(jp.critical_speed_function(point, design, NS))
+    assert_rel(f(design), model.divergence_speeds()[0], 1e-10)
+    for name in ("kx", "ky", "h", "E"):
+        assert_rel(el[name]["derivative"], finite_difference(f, design, name), 1e-6, name)
+    assert el["ky"]["derivative"] > 0  # curvature stiffens: divergence later

@@ -105,7 +105,7 @@ def test_divergence_converges_monotonically_in_both_mode_counts():
             ]
         )
 
-    by_n1 = np.array([vd(3, n1) for n1 in (4, 8, 12, 16)])
+    by_n1 = np.array([vd(3, n1) for n1 in (6, 8, 12, 16)])  # N1 >= Ns + 2
     by_ns = np.array([vd(ns, 12) for ns in (1, 2, 3, 4)])
     for seq in (by_n1, by_ns):
         assert np.all(np.diff(seq) <= 1e-12 * seq[0])

@@ -6,6 +6,10 @@ import pathlib
 import sys
 
 
+class AnalysisFailed(Exception):
+    """A whole analysis failed (exit status 1; bad input is status 2)."""
+
+
 def _add_physics(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("plate (SI units; defaults: the seed's steel plate)")
     g.add_argument("--a", type=float, default=0.5, help="length along the flow, m")
@@ -19,6 +23,11 @@ def _add_physics(p: argparse.ArgumentParser) -> None:
     g.add_argument("--sound-speed", type=float, default=1480.0,
                    help="m/s, only for Mach-number labels")
     g.add_argument("--vacuum", action="store_true", help="no fluid")
+    g = p.add_argument_group("shell")
+    g.add_argument("--curvature", type=float, nargs=2, default=(0.0, 0.0),
+                   metavar=("KX", "KY"),
+                   help="shallow-shell curvatures kx = z0_xx, ky = z0_yy, 1/m (0 0: a flat "
+                        "plate); enter the linear model (frequencies, divergence, flutter)")
     g = p.add_argument_group("discretisation and speeds")
     g.add_argument("--modes", type=int, default=4, metavar="NS",
                    help="plate sine modes per direction (NS x NS)")
@@ -44,6 +53,8 @@ def _fluid_from_args(args) -> dict | None:
 def _scene_from_args(args, name="stability", analyses=("linear",), **fields):
     from .scene import PLATE_KEYS, Scene
 
+    if "nonlinear" not in fields and any(k != 0.0 for k in args.curvature):
+        fields["nonlinear"] = {"curvature": tuple(args.curvature)}
     return Scene(
         name=name,
         plate={k: getattr(args, k) for k in PLATE_KEYS},
@@ -73,8 +84,6 @@ def _nonlinear_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("von Karman terms")
     g.add_argument("--edges", choices=("movable", "immovable"), default="movable",
                    help="in-plane edge condition (default: the seed's movable edges)")
-    g.add_argument("--curvature", type=float, nargs=2, default=(0.0, 0.0),
-                   metavar=("KX", "KY"), help="shallow-shell curvatures, 1/m")
     g.add_argument("--damping-ratio", type=float, default=0.0,
                    help="modal structural damping ratio of the dry modes")
 
@@ -96,6 +105,13 @@ def _cmd_equilibria(args) -> int:
     scene = _nonlinear_scene(args, "equilibria", ("equilibria",))
     ws = Workspace(scene)
     res, branches = equilibria(ws, v_max=args.v_max, num=args.points)
+    if res.get("failed"):
+        print(equilibria_summary(res))
+        raise AnalysisFailed(
+            "equilibria: no buckled state was found (every Newton solve failed); nothing "
+            "was plotted or fitted. Try more --points, fewer --modes, or a --v-max closer "
+            "to the divergence speed."
+        )
     if args.plot is not None:
         from .._analyses.stability import stability_map
 
@@ -231,6 +247,8 @@ def _cmd_run(args) -> int:
     out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("results") / scene.name
     out = run_scene(scene, out_dir)
     print(out["summary"])
+    if out["failures"]:
+        raise AnalysisFailed(" ".join(out["failures"]))
     return 0
 
 
@@ -305,6 +323,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
+    except AnalysisFailed as e:
+        print(f"jaxplate: analysis failed: {e}", file=sys.stderr)
+        return 1
     except ValueError as e:
         print(f"jaxplate: error: {e}", file=sys.stderr)
         return 2

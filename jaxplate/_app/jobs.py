@@ -91,8 +91,10 @@ def equilibria(ws: Workspace, v_max: float | None = None, num: int = 40) -> tupl
     down to `V_d / 2` where it folds back (a shell's snap-through), and its folds
     and stability changes are listed under `events`. Samples without a state (a
     failed Newton solve, or a speed the continuation did not reach) have
-    `converged: false` and are left out of the fitted exponent. Builds the von
-    Karman terms (and only this analysis does).
+    `converged: false` and are left out of the fitted exponent (fitted for plates
+    only, on a growing branch: a shell's quadratic terms make no pitchfork);
+    `failed` is true when no sample has a state. Builds the von Karman terms (and
+    only this analysis does).
 
     **Returns:** `(results, branches)`: a JSON-ready dict and the two
     `EquilibriumBranch`es (`+`, `-`), or `({"divergence_speed": None}, [])` when the
@@ -118,18 +120,23 @@ def equilibria(ws: Workspace, v_max: float | None = None, num: int = 40) -> tupl
     speeds = vd + (top - vd) * np.linspace(0.01, 1.0, num) ** 2
     branches = [equilibrium_branch(rom, speeds, sign=s, v_min=0.5 * vd) for s in (1, -1)]
     b = branches[0]
-    # Fit only samples that are states: the first four converged ones.
+    # Fit only samples that are states: the first four converged ones, on a branch
+    # that grows. A shell's branch is not a pitchfork (quadratic terms): no exponent.
+    curvature = ws.design.curvature
+    shell = curvature is not None and bool(np.any(np.asarray(curvature) != 0))
     ok = np.nonzero(b.converged & (b.speeds > vd) & (b.max_deflection > 0))[0][:4]
     exponent = None
-    if ok.size >= 2:
+    if not shell and ok.size >= 2 and np.all(np.diff(b.max_deflection[ok]) > 0):
         exponent = float(np.polyfit(np.log(b.speeds[ok] - vd), np.log(b.max_deflection[ok]),
                                     1)[0])
+    failed = [int(np.sum(~br.converged)) for br in branches]
     results = {
         "divergence_speed": vd,
         "thickness": float(ws.plate.h),
         "amplitude_exponent_near_onset": exponent,
         "branches": [br.to_dict() for br in branches],
-        "failed_samples": [int(np.sum(~br.converged)) for br in branches],
+        "failed_samples": failed,
+        "failed": all(f == br.speeds.size for f, br in zip(failed, branches)),
         "units": {"speeds": "m/s", "max_deflection": "m", "theta": "m (modal amplitudes)"},
     }
     return results, branches

@@ -73,7 +73,7 @@ def equilibria_summary(res: dict) -> str:
     wmax = b["max_deflection"]
     h = res["thickness"]
     exponent = res["amplitude_exponent_near_onset"]
-    growth = "n/a" if exponent is None else f"{exponent:.3f}"
+    growth = "(not fitted)" if exponent is None else f"{exponent:.3f}"
     lines = [
         f"buckled states (born at divergence, {res['divergence_speed']:.6g} m/s, amplitude ~ "
         f"(V - V_d)^{growth}):"
@@ -106,6 +106,7 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True) -> dict:
     out = {"scene": scene.to_dict(), "inputs": scene.inputs()}
     summary = [f"scene {scene.name!r}"]
     files = []
+    failures = []  # analyses that failed as a whole (the CLI exits non-zero)
     v_min, v_max = scene.speed_range
     smap = None
     if "linear" in scene.analyses:
@@ -132,6 +133,11 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True) -> dict:
         res, branches = equilibria(ws, v_max=v_max)
         out["equilibria"] = res
         summary.append(equilibria_summary(res))
+        if res.get("failed"):
+            failures.append("equilibria: no buckled state was found (every Newton solve "
+                            "failed); nothing was plotted. Try more --points, fewer "
+                            "--modes, or a range closer to the divergence speed.")
+            branches = []
         if figures and out_dir is not None and branches:
             files.append(plot_equilibria(branches, smap, float(ws.plate.h), out_dir, scene.name))
     if out_dir is not None:
@@ -141,4 +147,5 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True) -> dict:
         files.append(out_dir / "results.json")
         summary.append("wrote: " + ", ".join(str(f) for f in files))
     out["summary"] = "\n".join(summary)
+    out["failures"] = failures
     return out

@@ -164,7 +164,7 @@ class Scene:
         }
         if design.inplane_loads is not None:
             out["inplane_loads"] = [float(x) for x in design.inplane_loads]
-        if "equilibria" in self.analyses:
+        if "equilibria" in self.analyses or design.curvature is not None:
             curvature = (0.0, 0.0) if design.curvature is None else design.curvature
             out["nonlinear"] = {
                 "edges": design.edges,

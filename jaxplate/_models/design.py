@@ -122,7 +122,7 @@ class Design(eqx.Module):
         """The scalar parameters by name, for tables of values or derivatives.
 
         `h, a, b, E, nu, rho` (the plate), `rho_fluid` (with a fluid), `mach` (piston
-        theory), `damping_ratio` and `Nx`, `Ny` (when given). On a `Design` of
+        theory), `damping_ratio`, `Nx`, `Ny` and `kx`, `ky` (when given). On a `Design` of
         derivatives (from `jax.grad`) the same names give the derivatives.
         """
         out = {k: getattr(self.plate, k) for k in PLATE_PARAMETERS}
@@ -134,6 +134,8 @@ class Design(eqx.Module):
             out["damping_ratio"] = self.damping_ratio
         if self.inplane_loads is not None:
             out["Nx"], out["Ny"] = self.inplane_loads[0], self.inplane_loads[1]
+        if self.curvature is not None:
+            out["kx"], out["ky"] = self.curvature[0], self.curvature[1]
         return out
 
 
@@ -149,7 +151,8 @@ def build(
 
     - `design`: a `jaxplate.Design`.
     - `modes`: `Ns`, plate sine modes per direction.
-    - `nonlinear`: False (default) for the `LinearModel`; True for the
+    - `nonlinear`: False (default) for the `LinearModel` (with the shell's linear
+      membrane stiffness when the design has a `curvature`); True for the
       `ReducedModel` with von Karman terms (`edges`, `curvature` of the design).
     - `method`: how the von Karman terms are evaluated (`vonkarman_terms`:
       `"auto"`, `"dense"`, `"matrix_free"`); only with `nonlinear=True`.
@@ -171,6 +174,7 @@ def build(
         modes,
         damping_ratios=design.damping_ratio,
         inplane_loads=design.inplane_loads,
+        curvature=design.curvature,
     )
     if not nonlinear:
         return linear

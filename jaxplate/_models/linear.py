@@ -1,8 +1,11 @@
 """The linear reduced model `M theta'' + (C + V Cv) theta' + (Ks + V^2 Kv) theta = 0`."""
 
+import warnings
+
 import equinox as eqx
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
+import numpy as np
 from jaxtyping import Array, Complex, Float
 
 from .._custom_types import as_real
@@ -11,11 +14,12 @@ from .._physics.plate import Plate
 from .._physics.structure import (
     geometric_stiffness,
     rayleigh_damping,
+    shell_stiffness,
     structural_damping,
     structural_mass,
     structural_stiffness,
 )
-from .._validation import check_mode_count
+from .._validation import check_finite, check_mode_count, is_concrete
 
 
 def symmetric_generalized_eigh(k, m):
@@ -42,8 +46,10 @@ class LinearModel(eqx.Module):
     Build it with `linear_model(plate, fluid, modes)`.
 
     **Fields:** `mass`, `damping` (structural, zero unless given), `stiffness`
-    (`Ks`), `speed_damping` (`Cv`), `speed_stiffness` (`Kv`), `plate`, `fluid` (or
-    None in vacuo), `modes` (`Ns`), `conservative`.
+    (`Ks`, with in-plane loads and a shell's membrane stiffness when given),
+    `speed_damping` (`Cv`), `speed_stiffness` (`Kv`), `plate`, `fluid` (or None in
+    vacuo), `modes` (`Ns`), `conservative`, `curvature` (`(kx, ky)` of a shallow
+    shell, 1/m, or None for a flat plate).
     """
 
     mass: Float[Array, "n n"]
@@ -55,6 +61,7 @@ class LinearModel(eqx.Module):
     fluid: AbstractFluid | None
     modes: int = eqx.field(static=True)
     conservative: bool = eqx.field(static=True)
+    curvature: Float[Array, "2"] | None = None
 
     @property
     def size(self) -> int:
@@ -147,6 +154,7 @@ def linear_model(
     damping_ratios=None,
     rayleigh=None,
     inplane_loads=None,
+    curvature=None,
 ) -> LinearModel:
     """Assemble the linear model of `plate` in `fluid` with `modes x modes` plate modes.
 
@@ -164,10 +172,22 @@ def linear_model(
     - `inplane_loads`: optional `(Nx, Ny)`, uniform in-plane forces per length
       (N/m, tension positive), added to the stiffness (`geometric_stiffness`).
       The plate must not be buckled at rest (`Ks + Kg` positive definite).
+    - `curvature`: optional `(kx, ky)` of a shallow shell, 1/m (`kx = z0_xx`, as
+      `jaxplate.vonkarman_terms`): its linear membrane stiffness
+      (`shell_stiffness`) is added to `Ks`, so frequencies, divergence and flutter
+      see the curvature. None (default) for a flat plate.
 
     **Returns:** a `LinearModel`.
 
-    **Raises:** `ValueError` if `modes < 1` or `plate`/`fluid` have the wrong type.
+    **Raises:** `ValueError` if `modes < 1`, `plate`/`fluid` have the wrong type,
+    `damping_ratios` has the wrong length, `curvature` is not a finite pair, or
+    `inplane_loads` buckle the plate at rest (the message gives the buckling load;
+    traced loads are checked with `eqx.error_if`).
+
+    **Warns:** `UserWarning` when a potential flow's `circulation_modes` is below
+    `modes + 2`: the circulation basis is then too small for the plate basis and
+    the flow stiffness is badly underestimated (divergence 2.1x too high at
+    `N1 = 1`, README "Convergence").
     """
     if not isinstance(plate, Plate):
         raise ValueError(f"`plate` must be a jaxplate.Plate, got {type(plate).__name__}.")
@@ -177,6 +197,7 @@ def linear_model(
             f"None for vacuum, got {type(fluid).__name__}."
         )
     modes = check_mode_count("modes", modes)
+    _warn_small_circulation_basis(fluid, modes)
     plate = plate.checked()  # traced values too (eqx.error_if)
     ms = structural_mass(plate, modes)
     ks = structural_stiffness(plate, modes)
@@ -185,10 +206,18 @@ def linear_model(
     damping = zero if damping_ratios is None else structural_damping(plate, modes, damping_ratios)
     if rayleigh is not None:
         damping = damping + rayleigh_damping(plate, modes, *rayleigh)
+    if curvature is not None:
+        curvature = _check_curvature(curvature)
+        ks = ks + shell_stiffness(plate, modes, curvature)
     if inplane_loads is not None:
-        ks = ks + geometric_stiffness(plate, modes, *inplane_loads)
+        if len(inplane_loads) != 2:
+            raise ValueError(
+                f"`inplane_loads` must be a pair (Nx, Ny) in N/m, got {inplane_loads!r}."
+            )
+        kg = geometric_stiffness(plate, modes, *inplane_loads)
+        ks = _check_not_buckled(ks, kg, inplane_loads, modes)
     if fluid is None:
-        return LinearModel(ms, damping, ks, zero, zero, plate, None, modes, True)
+        return LinearModel(ms, damping, ks, zero, zero, plate, None, modes, True, curvature)
     fm = fluid.matrices(plate, modes)
     return LinearModel(
         ms + fm.added_mass,
@@ -200,4 +229,60 @@ def linear_model(
         fluid,
         modes,
         fm.conservative,
+        curvature,
+    )
+
+
+def _warn_small_circulation_basis(fluid, modes: int) -> None:
+    n1 = getattr(fluid, "circulation_modes", None)
+    if n1 is not None and n1 < modes + 2:
+        warnings.warn(
+            f"`circulation_modes` = {n1} is below `modes` + 2 = {modes + 2}: the "
+            "circulation basis is too small for the plate basis, so the fluid's added "
+            "mass and flow stiffness are badly underestimated (the seed's divergence "
+            "speed is 2.1x too high at N1 = 1). Use circulation_modes >= modes + 2; the "
+            "fluid converges like 1/N1 (README, Convergence).",
+            UserWarning,
+            stacklevel=3,
+        )
+
+
+def _check_curvature(curvature):
+    try:
+        k = as_real(curvature)
+    except (TypeError, ValueError):
+        k = None
+    if k is None or k.shape != (2,):
+        raise ValueError(
+            f"`curvature` must be a pair (kx, ky) in 1/m, or None for a flat plate, got "
+            f"{curvature!r}."
+        )
+    check_finite("curvature", k)
+    return k
+
+
+def _check_not_buckled(ks, kg, loads, modes: int):
+    """`Ks + Kg`, checked positive definite (both are diagonal in the sine basis)."""
+    total = ks + kg
+    if is_concrete((ks, kg)):
+        d_ks, d_kg, d = (np.diag(np.asarray(x)) for x in (ks, kg, total))
+        if np.any(d <= 0.0):
+            # Proportional loading: the loads times `factor` make mode i neutral.
+            soft = d_kg < 0.0
+            factors = np.where(soft, d_ks / np.where(soft, -d_kg, 1.0), np.inf)
+            i = int(np.argmin(factors))
+            nx, ny = (float(x) for x in loads)
+            f = float(factors[i])
+            raise ValueError(
+                f"`inplane_loads` (Nx, Ny) = ({nx:g}, {ny:g}) N/m buckle the plate at "
+                f"rest: Ks + Kg is not positive definite. Along these loads it buckles "
+                f"at ({f * nx:.6g}, {f * ny:.6g}) N/m ({f:.4g} times the given loads, "
+                f"in mode ({i // modes + 1},{i % modes + 1})); reduce the compression "
+                "below that."
+            )
+        return total
+    return eqx.error_if(
+        total, jnp.any(jnp.diag(total) <= 0.0),
+        "`inplane_loads` buckle the plate at rest (Ks + Kg is not positive definite): "
+        "reduce the compression below the buckling load.",
     )

@@ -2,11 +2,13 @@
 
 SI form, `theta` the modal amplitudes (m):
 
-    M theta'' + (C + V Cv) theta' + (Ks + Kshell + V^2 Kv) theta + R_nl(theta) = 0,
+    M theta'' + (C + V Cv) theta' + (Ks + V^2 Kv) theta + R_nl(theta) = 0,
 
-with `M = Ms + Ma` and the fluid terms of `LinearModel`, `Kshell` the shallow
-shell's linear membrane stiffness and `R_nl` the von Karman quadratic + cubic force
-(`VonKarmanTerms`). jaxplate integrates and solves it in nondimensional variables
+with `M = Ms + Ma` and the fluid terms of `LinearModel`, `Ks` including the shallow
+shell's linear membrane stiffness (`LinearModel.curvature`; counted there once, so
+every linear analysis sees it) and `R_nl` the von Karman quadratic + cubic force
+(`VonKarmanTerms` without its linear part). jaxplate integrates and solves it in
+nondimensional variables
 
     tau = omega_11 t,    q = theta / h,    p = dq/dtau,
 
@@ -33,7 +35,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._physics.structure import shell_stiffness
 from .._physics.vonkarman import VonKarmanTerms
+from .._validation import is_concrete
 from .linear import LinearModel
 from .system import AbstractSystem
 
@@ -65,11 +69,6 @@ class ReducedModel(AbstractSystem):
         """`m_ref = rho_p h a b / 4`, kg: the generalised mass of one dry mode."""
         return _mass_scale(self.linear)
 
-    def _shell_stiffness(self):
-        if self.nonlinear is None:
-            return 0.0
-        return self.nonlinear.linear
-
     def mass(self) -> Float[Array, "n n"]:
         return self.linear.mass / self.mass_scale
 
@@ -77,8 +76,8 @@ class ReducedModel(AbstractSystem):
         return self.linear.damping_at(speed) / (self.mass_scale * self.time_scale)
 
     def stiffness(self, speed) -> Float[Array, "n n"]:
-        k = self.linear.stiffness_at(speed) + self._shell_stiffness()
-        return k / (self.mass_scale * self.time_scale**2)
+        # A shell's linear membrane stiffness is in `linear.stiffness` (reduced_model).
+        return self.linear.stiffness_at(speed) / (self.mass_scale * self.time_scale**2)
 
     def nonlinear_force(self, q) -> Float[Array, " n"]:
         """`Nh(q)`: quadratic + cubic von Karman force, nondimensional."""
@@ -150,7 +149,13 @@ def _mass_scale(linear: LinearModel):
 def reduced_model(linear: LinearModel, nonlinear: VonKarmanTerms | None) -> ReducedModel:
     """Combine a `LinearModel` and its von Karman terms into a `ReducedModel`.
 
-    **Raises:** `ValueError` if their mode counts differ.
+    The shell's linear membrane stiffness belongs to the linear model
+    (`linear_model(..., curvature=...)`). Given a flat `linear` and shell terms, the
+    terms' curvature is added to `linear` here (the returned model's `linear` is the
+    shell's), so it is counted exactly once.
+
+    **Raises:** `ValueError` if their mode counts differ, or if `linear` was built
+    with a curvature other than the terms' (`eqx.error_if` when traced).
     """
     if not isinstance(linear, LinearModel):
         raise ValueError(f"`linear` must be a LinearModel, got {type(linear).__name__}.")
@@ -159,10 +164,36 @@ def reduced_model(linear: LinearModel, nonlinear: VonKarmanTerms | None) -> Redu
             f"`nonlinear` has {nonlinear.modes} modes per direction but `linear` has "
             f"{linear.modes}: build both with the same `modes`."
         )
+    if nonlinear is not None:
+        linear = _with_curvature(linear, nonlinear)
     mass_inv = jnp.linalg.inv(linear.mass / _mass_scale(linear))
     return ReducedModel(
         linear, nonlinear, 0.5 * (mass_inv + mass_inv.T), linear.reference_frequency
     )
+
+
+def _with_curvature(linear: LinearModel, terms: VonKarmanTerms) -> LinearModel:
+    """`linear` with the curvature of `terms` in its stiffness, counted once."""
+    if linear.curvature is None:
+        if not terms.shell:
+            return linear
+        stiffness = linear.stiffness + shell_stiffness(linear.plate, linear.modes,
+                                                       terms.curvature)
+        linear = eqx.tree_at(lambda m: m.stiffness, linear, stiffness)
+        return eqx.tree_at(lambda m: m.curvature, linear, terms.curvature,
+                           is_leaf=lambda x: x is None)
+    message = (
+        "`linear` was built with curvature {} but the von Karman terms with {}: build "
+        "both with the same `curvature` (or the linear model without one)."
+    )
+    if is_concrete((linear.curvature, terms.curvature)):
+        lk, tk = np.asarray(linear.curvature), np.asarray(terms.curvature)
+        if not np.array_equal(lk, tk):
+            raise ValueError(message.format(lk.tolist(), tk.tolist()))
+        return linear
+    differ = jnp.any(linear.curvature != terms.curvature)
+    stiffness = eqx.error_if(linear.stiffness, differ, message.format("(kx, ky)", "another"))
+    return eqx.tree_at(lambda m: m.stiffness, linear, stiffness)
 
 
 def _symmetric_reduction(tensor, order: int):

@@ -8,7 +8,13 @@ from jaxtyping import Array, Float
 from .._custom_types import as_real
 from .._validation import check_open_interval, check_positive, is_concrete
 
-_as_float = as_real
+
+def _as_float(x):
+    """`x` as a real array; a string is kept so that `__check_init__` can name the
+    field (numpy would silently parse `"0.02"`)."""
+    if isinstance(x, (str, bytes)):
+        return x
+    return as_real(x)
 
 
 class Plate(eqx.Module):
@@ -43,6 +49,13 @@ class Plate(eqx.Module):
     rho: Float[Array, ""] = eqx.field(default=7800.0, converter=_as_float)
 
     def __check_init__(self):
+        for name in ("a", "b", "h", "E", "nu", "rho"):
+            value = getattr(self, name)
+            if isinstance(value, (str, bytes)):
+                raise ValueError(
+                    f"`{name}` must be a real number, got the string {value!r}: pass a "
+                    f"number (e.g. {name}=float(...)), not text."
+                )
         check_positive("a", self.a, "m")
         check_positive("b", self.b, "m")
         check_positive("h", self.h, "m")

@@ -33,9 +33,20 @@ def structural_damping(plate: Plate, modes: int, ratios) -> Float[Array, "n n"]:
 
     **Arguments:** `ratios`, a scalar or an array of shape `(modes*modes,)` in the
     basis order, each `>= 0`.
+
+    **Raises:** `ValueError` naming `damping_ratios` for a negative ratio or an
+    array that is neither a scalar nor of length `modes*modes`.
     """
     check_nonnegative("damping_ratios", ratios)
-    zeta = jnp.broadcast_to(as_real(ratios), (modes * modes,))
+    zeta = as_real(ratios)
+    n = modes * modes
+    if zeta.shape not in ((), (n,)):
+        raise ValueError(
+            f"`damping_ratios` must be a scalar or hold one ratio per plate mode, "
+            f"shape ({n},) for modes={modes} (basis order (i-1)*modes + (j-1)), got "
+            f"shape {zeta.shape}."
+        )
+    zeta = jnp.broadcast_to(zeta, (n,))
     ms = plate.mass_per_area * 0.25 * plate.a * plate.b
     return jnp.diag(2.0 * zeta * plate.dry_frequencies(modes) * ms)
 
@@ -66,4 +77,24 @@ def geometric_stiffness(plate: Plate, modes: int, nx, ny) -> Float[Array, "n n"]
     kx2 = ((r * jnp.pi / plate.a) ** 2)[:, None] * jnp.ones((1, modes))
     ky2 = jnp.ones((modes, 1)) * ((r * jnp.pi / plate.b) ** 2)[None, :]
     diag = (nx * kx2 + ny * ky2).reshape(-1)
+    return jnp.diag(0.25 * plate.a * plate.b * diag)
+
+
+def shell_stiffness(plate: Plate, modes: int, curvature) -> Float[Array, "n n"]:
+    """Linear membrane stiffness of a shallow shell with curvatures `(kx, ky)` (1/m).
+
+    The linear part of the Marguerre/Donnell compatibility source,
+    `-kx w_yy - ky w_xx = sum c_rs theta_rs psi_rs` with
+    `c_rs = kx (s pi/b)^2 + ky (r pi/a)^2`, has the Navier solution
+    `F = E h sum c_rs theta_rs / k_rs^4 psi_rs`, whose load `kx F_yy + ky F_xx`
+    gives `Kc = (a b / 4) diag(E h c_rs^2 / k_rs^4)`, N/m (Leissa 1973, NASA
+    SP-288, shallow shells with shear-diaphragm edges; the linear term of
+    `jaxplate.VonKarmanTerms`, see `_physics/vonkarman.py`). Zero for a flat plate.
+    """
+    k = as_real(curvature)
+    r = np.arange(1, modes + 1)
+    ax2 = ((r * jnp.pi / plate.a) ** 2)[:, None] * jnp.ones((1, modes))
+    by2 = jnp.ones((modes, 1)) * ((r * jnp.pi / plate.b) ** 2)[None, :]
+    c = k[0] * by2 + k[1] * ax2
+    diag = (plate.E * plate.h * c**2 / (ax2 + by2) ** 2).reshape(-1)
     return jnp.diag(0.25 * plate.a * plate.b * diag)
