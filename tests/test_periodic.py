@@ -118,3 +118,11 @@ def test_piston_panel_limit_cycles_grow_like_the_square_root_past_the_hopf_point
     assert abs(exponent - 0.5) < 0.03
     with pytest.raises(ValueError, match="stable"):
         jp.limit_cycle(rom, 0.9 * vh)
+    # The Hopf normal form: supercritical, and its law W = K sqrt(lambda - lambda_cr)
+    # meets the exact branch with an error that vanishes linearly at the onset.
+    hopf = [p for _, p in cps if p is not None and p.kind == "hopf"][0]
+    verdict = jp.hopf_verdict(rom, hopf)
+    assert verdict.supercritical and verdict.normal_form.lyapunov < 0
+    err = verdict.max_deflection(lam) / amp - 1
+    assert abs(err[0]) < 5e-3
+    np.testing.assert_allclose(err[1] / err[0], (lam[1] - lam_c) / (lam[0] - lam_c), rtol=0.2)

@@ -1,0 +1,205 @@
+"""The Hopf normal form: first Lyapunov coefficient, verdict and amplitude law.
+
+At a Hopf point of `z' = F(z, mu)` (`F(0, mu) = 0`, `A = D_z F(0, mu_c)` with a
+simple pair `+-i omega_0`), write `F(z) = A z + B(z, z)/2 + C(z, z, z)/6 + ...`
+with `B = D^2 F(0)`, `C = D^3 F(0)` (here by nested forward-mode autodiff, exact).
+With `A q = i omega_0 q`, `A^T p = -i omega_0 p`, `<p, q> = p^H q = 1`, the
+reduced dynamics on the centre manifold in the complex coordinate `w`
+(`z = w q + conj(w q) + ...`) is `w' = (i omega_0 + sigma'(mu - mu_c)) w +
+c1 w |w|^2`, with (Kuznetsov, *Elements of Applied Bifurcation Theory*, 3rd ed.,
+2004, eqs. 3.20 and 5.39)
+
+    c1 = (1/2) <p, C(q, q, qbar) - 2 B(q, A^-1 B(q, qbar))
+                   + B(qbar, (2 i omega_0 - A)^-1 B(q, q))>,
+
+and the first Lyapunov coefficient `l1 = Re(c1) / omega_0`. `l1 < 0`: supercritical
+(a stable cycle is born, `|w| = sqrt(-Re(sigma') (mu - mu_c) / Re(c1))`); `l1 > 0`:
+subcritical. `sigma' = <p, D_mu A q>` is the speed of the crossing.
+"""
+
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._solution import RESULTS, result_name
+from .critical import CriticalPoint
+from .equilibria import _deflection_grid
+
+
+def _derivative(f, order: int):
+    """`D^order f(0)[v_1, ..., v_order]` for real vectors, by nested jvp."""
+
+    def d(x, *vs):
+        if not vs:
+            return f(x)
+        return jax.jvp(lambda y: d(y, *vs[1:]), (x,), (vs[0],))[1]
+
+    return lambda x0, *vs: d(x0, *vs)
+
+
+def _complex_multilinear(real_form, x0, args, conj):
+    """A real symmetric multilinear form at complex arguments, by expanding each
+    argument into real and imaginary parts (`conj[k]` conjugates argument `k`)."""
+    k = len(args)
+    total = 0.0
+    for bits in range(2**k):
+        vecs, coeff = [], 1.0 + 0.0j
+        for j in range(k):
+            if (bits >> j) & 1:
+                vecs.append(jnp.imag(args[j]))
+                coeff *= -1j if conj[j] else 1j
+            else:
+                vecs.append(jnp.real(args[j]))
+        total = total + coeff * real_form(x0, *vecs)
+    return total
+
+
+class HopfNormalForm(eqx.Module):
+    """The Hopf normal form at a Hopf point (`first_lyapunov_coefficient`).
+
+    **Fields:** `omega` (the crossing frequency, in the vector field's time unit),
+    `c1` (complex), `lyapunov` (`l1 = Re(c1) / omega`), `crossing_speed`
+    (`Re(sigma')`, growth rate per unit parameter), `supercritical` (`l1 < 0`),
+    `q`, `p` (eigenvectors, `<p, q> = 1`, `q` of unit norm with its largest entry
+    real), `result`.
+    """
+
+    omega: float
+    c1: complex
+    lyapunov: float
+    crossing_speed: float
+    supercritical: bool
+    q: np.ndarray
+    p: np.ndarray
+    result: RESULTS
+
+    def amplitude(self, delta_mu) -> np.ndarray:
+        """`|w|` of the cycle at `mu - mu_c = delta_mu` (NaN on the side without one)."""
+        r2 = -self.crossing_speed * np.asarray(delta_mu) / self.c1.real
+        return np.sqrt(np.where(r2 >= 0, r2, np.nan))
+
+    def to_dict(self) -> dict:
+        return {"omega": self.omega, "c1": [self.c1.real, self.c1.imag],
+                "first_lyapunov_coefficient": self.lyapunov,
+                "crossing_speed": self.crossing_speed,
+                "supercritical": self.supercritical, "result": result_name(self.result)}
+
+
+def first_lyapunov_coefficient(
+    vector_field: Callable, parameter: float, size: int
+) -> HopfNormalForm:
+    """Hopf normal form of `z' = vector_field(z, mu)` at `mu = parameter`.
+
+    **Arguments:** `vector_field(z, mu)` with `vector_field(0, mu) = 0`; the Hopf
+    parameter `mu_c`; the state size. Every derivative (the 3-jet in `z`, the
+    crossing speed in `mu`) is exact, by autodiff.
+
+    Convention: `|q| = 1`, `<p, q> = 1`, `z = 2 Re(w q)`; for the planar normal
+    form `r' = mu r + a r^3` this gives `l1 = 2 a / omega` (the amplitude law is
+    the same in any convention: `amplitude`).
+
+    **Returns:** a `HopfNormalForm`.
+
+    **Raises:** `ValueError` when the Jacobian has no purely imaginary pair.
+    """
+    x0 = jnp.zeros(size)
+
+    def f(z):
+        return vector_field(z, parameter)
+
+    a = np.asarray(jax.jacfwd(f)(x0))
+    lam, right = np.linalg.eig(a)
+    k = int(np.argmin(np.abs(lam.real) + np.where(lam.imag > 0, 0.0, np.inf)))
+    omega = float(lam[k].imag)
+    if not omega > 0 or abs(lam[k].real) > 1e-6 * max(1.0, abs(lam[k])):
+        raise ValueError(
+            f"no purely imaginary pair at the given parameter (nearest {lam[k]}): pass the "
+            "parameter of a Hopf point (e.g. from jaxplate.solve_critical_point)."
+        )
+    q = right[:, k]
+    q = q / np.linalg.norm(q)
+    q = q * np.conj(q[np.argmax(np.abs(q))]) / np.abs(q[np.argmax(np.abs(q))])
+    lam_l, left = np.linalg.eig(a.T)
+    j = int(np.argmin(np.abs(lam_l - (-1j * omega))))
+    p = left[:, j]
+    p = p / np.conj(np.vdot(p, q))  # <p, q> = p^H q = 1
+    b = _derivative(f, 2)
+    c = _derivative(f, 3)
+    qj = jnp.asarray(q)
+    cqqq = _complex_multilinear(c, x0, (qj, qj, qj), (False, False, True))
+    bqq = _complex_multilinear(b, x0, (qj, qj), (False, False))
+    bqqbar = _complex_multilinear(b, x0, (qj, qj), (False, True))
+    h11 = np.linalg.solve(a, np.asarray(bqqbar))
+    h20 = np.linalg.solve(2j * omega * np.eye(size) - a, np.asarray(bqq))
+    t1 = _complex_multilinear(b, x0, (qj, jnp.asarray(h11)), (False, False))
+    t2 = _complex_multilinear(b, x0, (qj, jnp.asarray(h20)), (True, False))
+    c1 = 0.5 * np.vdot(p, np.asarray(cqqq) - 2 * np.asarray(t1) + np.asarray(t2))
+    da = np.asarray(jax.jacfwd(lambda mu: jax.jacfwd(lambda z: vector_field(z, mu))(x0))(
+        jnp.asarray(float(parameter))))
+    sigma = np.vdot(p, da @ q)
+    result = RESULTS.successful if np.isfinite(c1) else RESULTS.nonfinite
+    return HopfNormalForm(
+        omega=omega, c1=complex(c1), lyapunov=float(c1.real / omega),
+        crossing_speed=float(sigma.real), supercritical=bool(c1.real < 0), q=q, p=p,
+        result=result,
+    )
+
+
+class HopfVerdict(eqx.Module):
+    """Hopf point of a reduced model with its normal form, in SI units.
+
+    **Fields:** `speed` (m/s), `lambda_cr` (the fluid's nondimensional dynamic
+    pressure there), `frequency` (rad/s), `normal_form` (nondimensional, parameter
+    `lambda`), `supercritical`, `amplitude_constant` `K` (m) of the law
+    `W = K sqrt(lambda - lambda_cr)` for the largest plate deflection of the cycle
+    (NaN when subcritical).
+    """
+
+    speed: float
+    lambda_cr: float
+    frequency: float
+    normal_form: HopfNormalForm
+    supercritical: bool
+    amplitude_constant: float
+
+    def max_deflection(self, lam) -> np.ndarray:
+        """The normal form's largest deflection (m) at dynamic pressure `lam`."""
+        return self.amplitude_constant * np.sqrt(np.asarray(lam) - self.lambda_cr)
+
+    def to_dict(self) -> dict:
+        return {"speed": self.speed, "lambda_cr": self.lambda_cr,
+                "frequency_hz": self.frequency / (2 * np.pi),
+                "supercritical": self.supercritical,
+                "amplitude_constant_m": self.amplitude_constant,
+                **self.normal_form.to_dict()}
+
+
+def hopf_verdict(rom, point: CriticalPoint) -> HopfVerdict:
+    """Supercritical or subcritical: the Hopf normal form of the reduced model
+    `rom` at the Hopf point `point` (from `solve_critical_point(..., "hopf", ...)`),
+    with the flow parameter `lambda` (`lambda = lambda_cr (V / V_H)^2`).
+
+    The cycle is `z = 2 Re(w q e^{i omega t})` to leading order, so its largest
+    deflection is `2 |w| max_xy |sum_k q_k psi_k|` times the thickness.
+    """
+    if point.kind != "hopf" or not bool(point.converged):
+        raise ValueError(f"`point` must be a converged Hopf point, got {point.status}")
+    vh = float(point.speed)
+    fluid = rom.linear.fluid
+    lam_c = float(fluid.dynamic_pressure_parameter(rom.linear.plate, vh))
+    n = rom.size
+
+    def vf(z, lam):
+        return rom.vector_field(0.0, z, vh * jnp.sqrt(lam / lam_c))
+
+    nf = first_lyapunov_coefficient(vf, lam_c, 2 * n)
+    grid = _deflection_grid(rom.linear.modes)
+    shape = float(np.max(np.abs(grid @ nf.q[:n])))
+    k = 2 * shape * float(rom.length) * np.sqrt(-nf.crossing_speed / nf.c1.real) \
+        if nf.supercritical else float("nan")
+    return HopfVerdict(speed=vh, lambda_cr=lam_c, frequency=nf.omega * float(rom.time_scale),
+                       normal_form=nf, supercritical=nf.supercritical,
+                       amplitude_constant=float(k))
