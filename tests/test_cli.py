@@ -257,10 +257,24 @@ def test_flutter_text_piston(capsys):
     def speed(lam):  # lambda = rho U^2 a^3 / (beta D)
         return math.sqrt(lam * beta * D / (rho * a**3))
 
-    assert lines[0] == f"critical points on [0, {speed(600.0):.6g}] m/s (piston):"
+    # Piston theory reports lambda, the dynamic pressure and, at the stated sound
+    # speed (default 340 m/s), U = M c and the density at which lambda_cr is reached;
+    # no speed inconsistent with the Mach number.
+    assert lines[0] == "critical points on lambda in [0, 600] (piston theory, M = 2, " \
+        "rho = 1.225 kg/m^3):"
+    assert "U = M c = 680 m/s" in lines[1]
+    assert not any(" m/s" in ln for ln in lines[2:])
     lam_exact = 63 * np.pi**4 / 16  # two chordwise modes, square plate
-    v, lam, _, steps = _numbers(_line(lines, "coalescence_flutter: V ="))
-    assert _matches(v, speed(lam_exact), 10) and _matches(lam, lam_exact, 6) and steps >= 1
+    lam, q, _, rho_c, _, steps = _numbers(_line(lines, "coalescence_flutter: lambda ="))
+    assert _matches(lam, lam_exact, 10) and steps >= 1
+    # lambda = 2 q a^3 / (beta D) = rho_c (M c)^2 a^3 / (beta D)
+    assert _matches(q, lam_exact * beta * D / (2 * a**3), 6)
+    assert _matches(rho_c, lam_exact * beta * D / (680.0**2 * a**3), 6)
+    assert main([*argv, "--sound-speed", "300", "--no-sensitivities"]) == 0
+    other = capsys.readouterr().out.splitlines()
+    assert "U = M c = 600 m/s" in other[1]
+    rho_c = _numbers(_line(other, "coalescence_flutter: lambda ="))[3]
+    assert _matches(rho_c, lam_exact * beta * D / (600.0**2 * a**3), 6)
     # lambda_cr is a pure number here, so V = sqrt(lambda_cr beta D / (rho a^3)) exactly.
     e = _elasticity_table(lines, "coalescence_flutter")
     assert list(e) == ["h", "a", "b", "E", "nu", "rho", "rho_fluid", "mach"]

@@ -5,6 +5,9 @@ import json
 import pathlib
 import sys
 
+WATER_SOUND_SPEED = 1480.0  # m/s
+AIR_SOUND_SPEED = 340.0  # m/s, sea level
+
 
 class AnalysisFailed(Exception):
     """A whole analysis failed (exit status 1; bad input is status 2)."""
@@ -20,8 +23,10 @@ def _add_physics(p: argparse.ArgumentParser) -> None:
     g.add_argument("--rho", type=float, default=7800.0, help="plate density, kg/m^3")
     g = p.add_argument_group("fluid (default: water on both sides)")
     g.add_argument("--fluid-density", type=float, default=1000.0, help="kg/m^3")
-    g.add_argument("--sound-speed", type=float, default=1480.0,
-                   help="m/s, only for Mach-number labels")
+    g.add_argument("--sound-speed", type=float, default=None,
+                   help="m/s (default: 1480 in water, 340 in air under piston theory): "
+                        "Mach-number labels in water; under piston theory the flow speed "
+                        "U = M c at which the critical densities are reported")
     g.add_argument("--vacuum", action="store_true", help="no fluid")
     g = p.add_argument_group("shell")
     g.add_argument("--curvature", type=float, nargs=2, default=(0.0, 0.0),
@@ -46,8 +51,9 @@ def _fluid_from_args(args) -> dict | None:
     if getattr(args, "fluid", "water") == "piston":
         return {"model": "piston", "mach": args.mach, "rho": args.air_density,
                 "aerodynamic_damping": not args.no_aero_damping}
+    c = WATER_SOUND_SPEED if args.sound_speed is None else args.sound_speed
     return {"model": "potential", "rho": args.fluid_density,
-            "circulation_modes": args.fluid_modes, "sound_speed": args.sound_speed}
+            "circulation_modes": args.fluid_modes, "sound_speed": c}
 
 
 def _scene_from_args(args, name="stability", analyses=("linear",), **fields):
@@ -212,25 +218,59 @@ def _cmd_flutter(args) -> int:
         rows.append(row)
     table = {} if args.no_sensitivities else first_elasticities(ws, cps)
     fluid_name = "vacuum" if design.fluid is None else args.fluid
+    piston = fluid_name == "piston"
+    extra = {}
+    if piston:
+        # U and M are independent in piston theory: only lambda (the dynamic pressure
+        # q = rho U^2 / 2 at beta = sqrt(M^2 - 1)) matters. A stated sound speed fixes
+        # U = M c; the critical lambda is reached there at the density rho_c.
+        c = AIR_SOUND_SPEED if args.sound_speed is None else args.sound_speed
+        u_mach = float(design.fluid.mach) * c
+        rho = float(design.fluid.rho)
+        for r in rows:
+            if "kind" in r:
+                r["dynamic_pressure_pa"] = 0.5 * rho * r["speed"] ** 2
+                r["density_at_mach_speed"] = 2.0 * r["dynamic_pressure_pa"] / u_mach**2
+        extra = {"sound_speed": c, "speed_at_mach": u_mach,
+                 "lambda_range": [float(model.dynamic_pressure_parameter(v))
+                                  for v in (args.v_min, v_max)],
+                 "note": "piston theory: U and M are independent; `speed` is the model's "
+                         "U at the given rho. U = M c at the stated sound speed reaches the "
+                         "critical lambda at `density_at_mach_speed`."}
     out = {"fluid": fluid_name, "critical_points": [
         {("lambda" if k == "lambda_" else k): v for k, v in r.items()} for r in rows
-    ], "sensitivities": table, "speed_range": [args.v_min, v_max]}
+    ], "sensitivities": table, "speed_range": [args.v_min, v_max], **extra}
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
-    print(f"critical points on [{args.v_min:g}, {v_max:.6g}] m/s ({fluid_name}):")
+    if piston:
+        lo, hi = extra["lambda_range"]
+        print(f"critical points on lambda in [{lo:.6g}, {hi:.6g}] (piston theory, "
+              f"M = {float(design.fluid.mach):g}, rho = {rho:g} kg/m^3):")
+        print(f"  (U and M are independent here; at c = {c:g} m/s the flow speed is "
+              f"U = M c = {u_mach:.6g} m/s, critical at the density rho_c below)")
+    else:
+        print(f"critical points on [{args.v_min:g}, {v_max:.6g}] m/s ({fluid_name}):")
     if not rows:
         hint = "--lambda-max" if args.fluid == "piston" else "--v-max"
         print(f"  none: the plate is stable on this range; raise {hint} to look further.")
     for r in rows:
         if "kind" not in r:
-            print(f"  {r['transition']:>16s} at {r['sweep_speed']:.8g} m/s (sweep only)")
+            at = (f"lambda = {float(model.dynamic_pressure_parameter(r['sweep_speed'])):.8g}"
+                  if piston else f"{r['sweep_speed']:.8g} m/s")
+            print(f"  {r['transition']:>16s} at {at} (sweep only)")
             continue
         label = r["transition"] if r["transition"] != r["kind"] else ""
         label = f"{r['kind']} ({label})" if label else r["kind"]
+        status = "" if r["converged"] else "  NOT CONVERGED: " + r["status"]
+        if piston:
+            print(f"  {label:>36s}: lambda = {r['lambda_']:.10g}, "
+                  f"q = {r['dynamic_pressure_pa']:.6g} Pa, f = {r['frequency_hz']:.4f} Hz, "
+                  f"rho_c = {r['density_at_mach_speed']:.6g} kg/m^3, "
+                  f"{r['newton_steps']} Newton steps" + status)
+            continue
         print(f"  {label:>36s}: V = {r['speed']:.10g} m/s, lambda = {r['lambda_']:.6g}, "
-              f"f = {r['frequency_hz']:.4f} Hz, {r['newton_steps']} Newton steps"
-              + ("" if r["converged"] else "  NOT CONVERGED: " + r["status"]))
+              f"f = {r['frequency_hz']:.4f} Hz, {r['newton_steps']} Newton steps" + status)
     for kind, el in table.items():
         print(f"elasticities (dV/dp * p/V) of the first {kind} speed:")
         for name, e in el.items():
