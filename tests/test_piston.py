@@ -403,7 +403,7 @@ def test_vmap_over_mach_and_float32_smoke():
         jnp.array([2.0, 3.0])
     )
     np.testing.assert_allclose(kv, 1.225 / np.sqrt([3.0, 8.0]) * 4 / 3 * 0.25, rtol=1e-14)
-    with jax.enable_x64(False):
+    with jax.enable_x64(False), pytest.warns(UserWarning, match="float32"):
         plate = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
         fluid = PistonTheory(mach=2.0, aerodynamic_damping=False)
         model = jp.linear_model(plate, fluid, 2)

@@ -1,4 +1,5 @@
 import re
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -104,3 +105,13 @@ def test_inplane_loads_that_buckle_the_plate_at_rest_are_refused():
     assert np.all(np.isfinite(np.asarray(jax.jit(f)(0.99 * n_cr))))
     with pytest.raises(Exception, match="`inplane_loads` buckle the plate"):
         jax.jit(f)(1.01 * n_cr)
+
+
+def test_float32_is_announced():
+    # Without jax_enable_x64 the API computes in float32: building a model says so.
+    with jax.enable_x64(False), pytest.warns(UserWarning, match="float32"):
+        model = jp.linear_model(jp.Plate(), None, 2)
+    assert model.mass.dtype == np.float32
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert jp.linear_model(jp.Plate(), None, 2).mass.dtype == np.float64

@@ -149,7 +149,7 @@ def test_bad_speed_ranges():
 
 
 def test_float32_smoke():
-    with jax.enable_x64(False):
+    with jax.enable_x64(False), pytest.warns(UserWarning, match="float32"):
         model = jp.linear_model(jp.Plate(), jp.PotentialFlow(circulation_modes=4), 2)
         vd = float(model.divergence_speeds()[0])
     ref = float(
@@ -168,7 +168,7 @@ def test_float32_stability_map_matches_float64_to_float32_precision():
         smap = jp.stability_map(model, 800.0, num=81)
         return [(t.kind, t.speed) for t in smap.transitions], model.mass.dtype
 
-    with jax.enable_x64(False):
+    with jax.enable_x64(False), pytest.warns(UserWarning, match="float32"):
         single, dtype = transitions()
     assert dtype == np.float32
     double, _ = transitions()

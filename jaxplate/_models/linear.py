@@ -3,6 +3,7 @@
 import warnings
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
@@ -184,7 +185,8 @@ def linear_model(
     `inplane_loads` buckle the plate at rest (the message gives the buckling load;
     traced loads are checked with `eqx.error_if`).
 
-    **Warns:** `UserWarning` when a potential flow's `circulation_modes` is below
+    **Warns:** `UserWarning` when float64 is off (`jax_enable_x64`), and when a
+    potential flow's `circulation_modes` is below
     `modes + 2`: the circulation basis is then too small for the plate basis and
     the flow stiffness is badly underestimated (divergence 2.1x too high at
     `N1 = 1`, README "Convergence").
@@ -197,6 +199,7 @@ def linear_model(
             f"None for vacuum, got {type(fluid).__name__}."
         )
     modes = check_mode_count("modes", modes)
+    _warn_float32()
     _warn_small_circulation_basis(fluid, modes)
     plate = plate.checked()  # traced values too (eqx.error_if)
     ms = structural_mass(plate, modes)
@@ -231,6 +234,19 @@ def linear_model(
         fm.conservative,
         curvature,
     )
+
+
+def _warn_float32() -> None:
+    # Python's default filter shows a warning once per call site.
+    if not jax.config.jax_enable_x64:
+        warnings.warn(
+            "jaxplate is computing in float32: jax_enable_x64 is off. Its accuracy "
+            "claims are float64 (spectra near a collision are off by ~sqrt(eps) in "
+            "float32): call jax.config.update('jax_enable_x64', True) before building "
+            "models (the command line does).",
+            UserWarning,
+            stacklevel=3,
+        )
 
 
 def _warn_small_circulation_basis(fluid, modes: int) -> None:
