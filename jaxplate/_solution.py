@@ -58,6 +58,12 @@ class RESULTS(eqx.Enumeration):
         "corrector failures. Start closer to the branch or lower `ds_min`."
     )
     left_parameter_range = ""  # a continuation that ended at its parameter bound
+    not_an_onset = (
+        "Newton converged to a root of the defining system that is not an onset: the "
+        "unstable count of the spectrum does not change across it (or, for coupled-mode "
+        "flutter, no two eigenvalues collide on the axis there). Start from a "
+        "stability_map transition of this kind, or use critical_points."
+    )
 
 
 class EVENTS(eqx.Enumeration):

@@ -92,3 +92,63 @@ def test_stability_map_reports_nonfinite_spectra():
         bad = jp.stability_map(model, 1e300, num=5)
     assert result_name(bad.result) == "nonfinite"
     assert bad.to_dict()["result"] == "nonfinite"
+
+
+# Issue 8, item 6-7: NaN, complex and malformed inputs name the argument.
+
+
+def test_nan_or_complex_theta_in_vonkarman_terms():
+    plate = jp.Plate()
+    th = np.zeros(4)
+    th[0] = 0.01
+    good = np.asarray(jp.vonkarman_force(plate, th))
+    assert np.all(np.isfinite(good)) and good[0] > 0
+    bad = th.copy()
+    bad[1] = np.nan
+    with pytest.raises(ValueError, match="`theta` must be finite"):
+        jp.vonkarman_force(plate, bad)
+    with pytest.raises(ValueError, match="`theta` must be real"):
+        jp.vonkarman_force(plate, th + 0j)
+    terms = jp.vonkarman_terms(plate, 2)
+    with pytest.raises(ValueError, match="`q` must be real"):
+        terms(th + 1j)
+    # Traced (the methods are jitted; and under vmap): a run-time error naming theta.
+    with pytest.raises(Exception, match="theta"):
+        jax.block_until_ready(terms(bad))
+    with pytest.raises(Exception, match="theta"):
+        jax.block_until_ready(jax.vmap(terms)(np.stack([th, bad])))
+    with pytest.raises(Exception, match="theta"):
+        jax.block_until_ready(jax.jit(lambda t: jp.vonkarman_force(plate, t))(bad))
+    np.testing.assert_allclose(np.asarray(terms(th)), good, rtol=1e-12, atol=1e-12 * good[0])
+
+
+def test_simulate_settings_are_checked():
+    plate = jp.Plate()
+    rom = jp.reduced_model(jp.linear_model(plate, None, 2), jp.vonkarman_terms(plate, 2))
+    th0 = np.zeros(4)
+    th0[0] = 0.1 * float(plate.h)
+    for kwargs, name in (({"rtol": -1.0}, "rtol"), ({"atol": 0.0}, "atol"),
+                         ({"atol": -1e-10}, "atol"), ({"max_steps": 0}, "max_steps")):
+        with pytest.raises(ValueError, match=f"`{name}`"):
+            jp.simulate(rom, 0.0, th0, 0 * th0, 1e-3, **kwargs)
+    batch = np.stack([th0, 2 * th0])
+    with pytest.raises(ValueError, match="`theta0`.*jax.vmap"):
+        jp.simulate(rom, 0.0, batch, 0 * batch, 1e-3)
+    # The batch goes through under vmap.
+    sims = jax.vmap(lambda t: jp.simulate(rom, 0.0, t, 0 * t, 1e-3, num_saves=3).theta)(batch)
+    assert sims.shape == (2, 3, 4) and np.all(np.isfinite(np.asarray(sims)))
+
+
+def test_nonfinite_sweep_does_not_label_intervals_stable():
+    model = jp.linear_model(jp.Plate(), WATER, 2)
+    with pytest.warns(UserWarning, match="first sampling step"):
+        bad = jp.stability_map(model, 1e300, num=5)
+    assert result_name(bad.result) == "nonfinite"
+    unknown = [iv for iv in bad.intervals if not iv.finite]
+    assert unknown and all(not iv.stable for iv in unknown)
+    assert all(iv.to_dict()["finite"] is False for iv in unknown)
+    # The finite part of the range keeps its labels: stable below divergence.
+    assert bad.intervals[0].finite and bad.intervals[0].stable
+    good = jp.stability_map(model, 800.0, num=21)
+    assert all(iv.finite for iv in good.intervals)
+    assert good.intervals[0].stable

@@ -162,3 +162,59 @@ def test_hopf_newton_is_on_the_axis_and_matches_the_sweep():
     assert np.max(eigs.real) < 1e-9 * float(p.frequency)  # it is the first to cross
     later = np.asarray(model.eigenvalues(float(p.speed) * 1.001))
     assert np.max(later.real) > 0  # transversal
+
+
+# Issue 8: no silent wrong answers from Newton.
+PISTON_DAMPED = jp.linear_model(ALU, jp.PistonTheory(mach=2.0), 3, damping_ratios=0.005)
+
+
+def test_a_root_that_is_not_an_onset_is_not_converged():
+    # From a start far below the first Hopf point (203.9 m/s, 273.7 rad/s) Newton
+    # converges to a root of the Hopf system at 6.97 m/s where no eigenvalue is on
+    # the axis (a root with negative speed, where the aerodynamic damping changes
+    # sign): before the host check it was reported converged.
+    unchecked = solve_critical_point(PISTON_DAMPED, "hopf", 20.39, 82.1, verify=False)
+    assert bool(unchecked.converged) and float(unchecked.speed) < 10.0
+    eigs = np.asarray(PISTON_DAMPED.eigenvalues(float(unchecked.speed)))
+    assert np.max(eigs.real) < -1.0  # stable, far from the axis: not a Hopf point
+    p = solve_critical_point(PISTON_DAMPED, "hopf", 20.39, 82.1)
+    assert not bool(p.converged)
+    assert result_name(p.result) == "not_an_onset"
+    assert "not an onset" in p.status and p.to_dict()["converged"] is False
+    # A start near the onset still converges and passes the check.
+    good = solve_critical_point(PISTON_DAMPED, "hopf", 200.0, 270.0)
+    assert bool(good.converged) and result_name(good.result) == "successful"
+    assert abs(float(good.speed) - 203.87) < 0.05
+
+
+def test_singular_start_is_an_outcome_not_a_crash():
+    # A start where the bordered system is singular raised inside lineax's
+    # derivative (EquinoxRuntimeError); it is now a failure outcome.
+    model = jp.linear_model(ALU, jp.PistonTheory(mach=2.0, aerodynamic_damping=False), 3)
+    p = solve_critical_point(model, "coalescence_flutter", 19.98, 81.67)
+    assert not bool(p.converged)
+    assert result_name(p.result) == "singular_jacobian"
+
+
+def test_far_divergence_start_reports_which_divergence():
+    model = jp.linear_model(PLATE, jp.PotentialFlow(circulation_modes=16), 4)
+    exact = np.asarray(model.divergence_speeds())
+    p = solve_critical_point(model, "divergence", 1.0)
+    assert bool(p.converged)
+    # It lands on the third divergence (926.2 m/s), and says so.
+    assert int(p.index) == 2 and p.to_dict()["index"] == 2
+    np.testing.assert_allclose(float(p.speed), exact[2], rtol=1e-12)
+    assert "divergence 2 of model.divergence_speeds()" in p.status
+    near = solve_critical_point(model, "divergence", 0.95 * exact[0])
+    assert int(near.index) == 0
+    # Flutter points carry no divergence index.
+    assert int(solve_critical_point(model, "coupled_mode_flutter", 600.0, 1548.0).index) == -1
+
+
+def test_array_or_complex_guess_is_a_value_error(model):
+    with pytest.raises(ValueError, match="`speed_guess` must be a scalar"):
+        solve_critical_point(model, "divergence", np.array([300.0, 400.0]))
+    with pytest.raises(ValueError, match="`frequency_guess` must be a scalar"):
+        solve_critical_point(model, "coupled_mode_flutter", 300.0, np.ones(2))
+    with pytest.raises(ValueError, match="`speed_guess` must be real"):
+        solve_critical_point(model, "divergence", np.complex128(300.0))

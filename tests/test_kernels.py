@@ -118,3 +118,34 @@ def test_differentiable_in_a_and_b():
     fb = (f(0.5, 0.8 + e) - f(0.5, 0.8 - e)) / (2 * e)
     np.testing.assert_allclose(ga, fa, rtol=1e-7)
     np.testing.assert_allclose(gb, fb, rtol=1e-7)
+
+
+def test_order_too_low_for_the_modes_is_refused_or_warned():
+    # Order 20 at n1 = 32: the rule is far from converged (the matrix loses
+    # negative definiteness); refused, as measured in `check_order`.
+    bad = np.asarray(_unit_matrix(np.float64(1.0), 32, 32, 20, panel_counts(1.0)))
+    assert np.linalg.eigvalsh(0.5 * (bad + bad.T)).max() > 0
+    with pytest.raises(ValueError, match="`order` = 20 .* too low"):
+        jp.hypersingular_matrix(1.0, 1.0, 32, order=20)
+    # Between n + 1 and 2n + 5 points the error is measured above 1e-6: warned.
+    n = 6
+    ref = np.asarray(jp.hypersingular_matrix(1.0, 1.0, n))
+    with pytest.warns(UserWarning, match="`order` = 9 .* low"):
+        low = np.asarray(jp.hypersingular_matrix(1.0, 1.0, n, order=9))
+    assert np.abs(low - ref).max() / np.abs(ref).max() > 1e-6
+    ok = np.asarray(jp.hypersingular_matrix(1.0, 1.0, n, order=2 * n + 6))  # no warning
+    assert np.abs(ok - ref).max() / np.abs(ref).max() < 1e-8
+    with pytest.raises(ValueError, match="too low"):
+        jp.hypersingular_matrix(1.0, 1.0, n, order=n)
+
+
+def test_degenerate_side_lengths_are_a_value_error():
+    for a, b in ((1e-300, 1.0), (1.0, 1e-300), (1.0, 1e4)):
+        with pytest.raises(ValueError, match="aspect ratio b / a"):
+            jp.hypersingular_matrix(a, b, 2)
+    with pytest.raises(ValueError, match="aspect ratio"):
+        jp.linear_model(jp.Plate(a=1e-300), jp.PotentialFlow(circulation_modes=4), 2)
+    # 1/30 and 30 are in range.
+    for beta in (1 / 30, 30.0):
+        A = np.asarray(jp.hypersingular_matrix(1.0, beta, 3))
+        assert np.linalg.eigvalsh(A).max() < 0

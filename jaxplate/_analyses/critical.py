@@ -43,7 +43,7 @@ from .._models.linear import LinearModel
 from .._models.system import AbstractSystem
 from .._solution import RESULTS, result_message, result_name
 from .._validation import is_concrete
-from .stability import stability_map
+from .stability import eigenvalue_sweep, stability_map, unstable_counts
 
 KINDS = ("divergence", "coupled_mode_flutter", "hopf", "coalescence_flutter")
 
@@ -66,8 +66,13 @@ class CriticalPoint(eqx.Module):
       Jacobian at the solution (for divergence `|dg/dV|` over `2 |Kv|`); ~0 for a
       singular (non-transversal) point.
     - `result`: a `jaxplate.RESULTS` item: `successful`, `max_steps_reached`,
-      `nonfinite`, `spurious_root` (a zero-frequency root of a flutter system) or
-      `non_transversal` (converged, nearly singular).
+      `nonfinite`, `spurious_root` (a zero-frequency root of a flutter system),
+      `not_an_onset` (a root of a flutter or Hopf system across which the spectrum's
+      unstable count does not change) or `non_transversal` (converged, nearly
+      singular).
+    - `index`: for a converged divergence point of a concrete conservative model,
+      its index in `model.divergence_speeds()` (0 for the first divergence; a
+      start far away may land on a distant one); -1 otherwise.
     """
 
     speed: Float[Array, ""]
@@ -79,13 +84,18 @@ class CriticalPoint(eqx.Module):
     transversality: Float[Array, ""]
     result: RESULTS
     kind: str = eqx.field(static=True)
+    index: Array = eqx.field(default_factory=lambda: jnp.asarray(-1))
 
     @property
     def status(self) -> str:
         """A one-line verdict with what to try when Newton failed (concrete points)."""
         name = result_name(self.result)
         if name == "successful":
-            return f"{self.kind}: converged in {int(self.num_steps)} Newton steps"
+            which = ""
+            if self.kind == "divergence" and int(self.index) >= 0:
+                which = (f" (divergence {int(self.index)} of model.divergence_speeds(), "
+                         "0 the first)")
+            return f"{self.kind}: converged in {int(self.num_steps)} Newton steps{which}"
         where = f" after {int(self.num_steps)} Newton steps"
         if name == "non_transversal":
             where = f" (transversality {float(self.transversality):.1e})"
@@ -101,6 +111,7 @@ class CriticalPoint(eqx.Module):
             "result": result_name(self.result),
             "newton_steps": int(self.num_steps),
             "transversality": float(self.transversality),
+            "index": int(self.index),
             "residual_history": np.asarray(self.residual_history).tolist(),
         }
 
@@ -119,7 +130,10 @@ def _bordered(a, b, c):
     bottom = jnp.concatenate([jnp.conj(c)[None, :], jnp.zeros((1, 1), a.dtype)], axis=1)
     big = jnp.concatenate([top, bottom], axis=0)
     rhs = jnp.zeros(n + 1, a.dtype).at[n].set(1.0)
-    sol = lx.linear_solve(lx.MatrixLinearOperator(big), rhs, solver=lx.LU()).value
+    # throw=False: a singular system gives non-finite values, which Newton reports
+    # (`nonfinite`, `max_steps_reached`) instead of crashing inside lineax.
+    sol = lx.linear_solve(lx.MatrixLinearOperator(big), rhs, solver=lx.LU(),
+                          throw=False).value
     return sol[n], sol[:n]
 
 
@@ -234,11 +248,28 @@ def _newton_history(fn, solver, y0, args, max_steps):
     return y, np.array(history), steps, ok
 
 
-def _as_guess(x) -> float:
+def _as_guess(name: str, x) -> float:
     """A concrete float from a number or a (grad-)traced value's primal."""
-    if isinstance(x, (int, float, np.number, np.ndarray)):
-        return float(x)
-    return float(jax.lax.stop_gradient(x))
+    if not isinstance(x, (int, float, np.number, np.ndarray)):
+        try:
+            x = jax.lax.stop_gradient(x)
+        except TypeError:
+            raise ValueError(
+                f"`{name}` must be a real number, got {type(x).__name__}."
+            ) from None
+    if isinstance(x, jax.core.Tracer):
+        raise ValueError(
+            f"`{name}` must be concrete (a float, not traced by jit or vmap): it only "
+            "starts Newton; pass it outside the transform."
+        )
+    if np.ndim(x) != 0:
+        raise ValueError(
+            f"`{name}` must be a scalar, got an array of shape {np.shape(x)}: solve one "
+            "point per call (or loop over the guesses)."
+        )
+    if np.iscomplexobj(x):
+        raise ValueError(f"`{name}` must be real, got {x!r}.")
+    return float(x)
 
 
 def solve_critical_point(
@@ -250,6 +281,7 @@ def solve_critical_point(
     rtol: float = 1e-13,
     atol: float = 1e-13,
     max_steps: int = 30,
+    verify: bool = True,
 ) -> CriticalPoint:
     """Newton on the defining system of `kind`, from an initial guess.
 
@@ -264,6 +296,13 @@ def solve_critical_point(
     - `speed_guess` (m/s), `frequency_guess` (rad/s; ignored for divergence):
       e.g. from `stability_map` transitions.
     - `rtol`, `atol`, `max_steps`: Newton settings on the scaled unknowns.
+    - `verify`: for a concrete model, check a converged point on the host before
+      calling it converged (default True): a flutter or Hopf point must be an
+      onset (or end) - the complex unstable count of the spectrum changes across
+      it - and a coupled-mode-flutter point a collision of two eigenvalues at
+      `i w` on the axis; a divergence point is matched to its index in
+      `model.divergence_speeds()`. A point that fails is `RESULTS.not_an_onset`
+      with `converged=False`. (`verify=False` only to measure what it catches.)
 
     **Returns:** a `CriticalPoint` (check `converged` / `status`).
 
@@ -272,7 +311,8 @@ def solve_critical_point(
     """
     if kind not in KINDS:
         raise ValueError(f"`kind` must be one of {KINDS}, got {kind!r}.")
-    v0, w0 = _as_guess(speed_guess), _as_guess(frequency_guess)
+    v0 = _as_guess("speed_guess", speed_guess)
+    w0 = _as_guess("frequency_guess", frequency_guess)
     if not (math.isfinite(v0) and v0 > 0):
         raise ValueError(f"`speed_guess` must be a positive speed in m/s, got {v0}.")
     if kind != "divergence" and not (math.isfinite(w0) and w0 > 0):
@@ -304,7 +344,13 @@ def solve_critical_point(
     solver = optx.Newton(rtol=rtol, atol=atol)
     frozen_args = (frozen, b, c)
     if is_concrete(frozen):
-        y_hist, history, steps, ok = _newton_history(fn, solver, y0, frozen_args, max_steps)
+        try:
+            y_hist, history, steps, ok = _newton_history(fn, solver, y0, frozen_args,
+                                                         max_steps)
+        except eqx.EquinoxRuntimeError:
+            # lineax's derivative of a singular bordered solve raises (it always
+            # throws): the start met a degenerate (multiple) singular value.
+            return _singular_start(kind, system)
         # Differentiable solve from the converged point (one step; implicit adjoint).
         sol = optx.root_find(
             fn, solver, jax.lax.stop_gradient(jnp.asarray(y_hist)), args=(scaled, b, c),
@@ -320,7 +366,86 @@ def solve_critical_point(
         ok = sol.result == optx.RESULTS.successful
         history = jnp.stack([jnp.linalg.norm(fn(y0, frozen_args)),
                              jnp.linalg.norm(fn(jax.lax.stop_gradient(sol.value), frozen_args))])
-    return _finish(fn, kind, sol.value, scaled, frozen, b, c, frozen_args, ok, history, steps)
+    point = _finish(fn, kind, sol.value, scaled, frozen, b, c, frozen_args, ok, history, steps)
+    if verify and is_concrete(model) and is_concrete(point.converged) and bool(point.converged):
+        point = _verified(model, system, point)
+    return point
+
+
+def _singular_start(kind: str, system) -> CriticalPoint:
+    """The outcome of a Newton solve whose bordered system was singular."""
+    dtype = system.mass_inv.dtype
+    nan = jnp.asarray(jnp.nan, dtype)
+    return CriticalPoint(
+        speed=nan, frequency=nan,
+        mode_shape=jnp.full(system.size, jnp.nan, jnp.result_type(dtype, jnp.complex64)),
+        residual_history=jnp.full(1, jnp.nan, dtype), num_steps=jnp.asarray(0),
+        converged=jnp.asarray(False), transversality=jnp.zeros((), dtype),
+        result=RESULTS.singular_jacobian, kind=kind,
+    )
+
+
+# Relative speed offsets at which the unstable counts are compared across a point
+# (the smallest that shows a change is used: growth is ~sqrt at a collision,
+# linear and possibly slow at a Hopf point), and the distance (in omega_11) within
+# which two eigenvalues at i w count as a collision.
+_ONSET_OFFSETS = (1e-6, 1e-5, 1e-4)
+_COLLISION_TOL = 1e-4
+
+
+def onset_check(model: LinearModel, kind: str, speed: float, frequency: float,
+                system=None) -> str | None:
+    """Why a root of the `kind` defining system at `speed` (m/s) and `frequency`
+    (rad/s) is not an onset of `model`, or None when it is one (host, concrete).
+
+    The complex unstable count must change between `speed (1 -+ d)` for one of
+    `_ONSET_OFFSETS` (an onset or an end of flutter / Hopf); for coupled-mode
+    flutter two eigenvalues must also meet at `i frequency` on the imaginary axis.
+    """
+    system = model.system() if system is None else system
+    omega = float(model.reference_frequency)
+    if not (math.isfinite(speed) and speed > 0):
+        return f"speed {speed} m/s is not a positive finite speed"
+    change = None
+    for d in _ONSET_OFFSETS:
+        eigs = eigenvalue_sweep(system, np.array([speed * (1 - d), speed * (1 + d)]))
+        before, after = (unstable_counts(e, omega) for e in eigs)
+        if before[1] != after[1]:
+            change = (before, after)
+            break
+    if change is None:
+        return (f"the unstable counts (real, complex) do not change across {speed:.6g} m/s "
+                f"(relative offsets up to {_ONSET_OFFSETS[-1]:g}): not an onset")
+    if kind == "coupled_mode_flutter":
+        eigs = eigenvalue_sweep(system, np.array([speed]))[0]
+        dist = np.sort(np.abs(eigs - 1j * frequency)) / omega
+        if not dist[1] < _COLLISION_TOL:
+            return (f"no two eigenvalues meet at i*{frequency:.6g} rad/s on the axis "
+                    f"(the second nearest is {dist[1]:.1e} omega_11 away)")
+    return None
+
+
+def _verified(model, system, point: CriticalPoint) -> CriticalPoint:
+    """`point` checked on the host: `not_an_onset` if it is none, a divergence
+    point given its index in `model.divergence_speeds()`."""
+    speed = float(point.speed)
+    if point.kind == "divergence":
+        if not model.conservative:
+            return point
+        exact = np.asarray(model.divergence_speeds(), dtype=float)
+        rel = np.abs(exact - speed) / speed
+        k = int(np.argmin(rel)) if exact.size else -1
+        if k < 0 or not rel[k] < 1e-8:
+            return _not_an_onset(point)
+        return eqx.tree_at(lambda p: p.index, point, jnp.asarray(k))
+    if onset_check(model, point.kind, speed, float(point.frequency), system) is None:
+        return point
+    return _not_an_onset(point)
+
+
+def _not_an_onset(point: CriticalPoint) -> CriticalPoint:
+    return eqx.tree_at(lambda p: (p.converged, p.result), point,
+                       (jnp.asarray(False), RESULTS.not_an_onset))
 
 
 @eqx.filter_jit

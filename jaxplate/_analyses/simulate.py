@@ -107,18 +107,28 @@ def simulate(
     **Returns:** a `Simulation`. A failed solve (too many steps, blow-up) is
     reported in `result`, not raised.
 
-    **Raises:** `ValueError` for wrong shapes or non-positive `duration`.
+    **Raises:** `ValueError` for wrong shapes (a batch of initial states outside
+    `jax.vmap` included), non-positive `duration`, `rtol` or `atol`, or
+    `max_steps < 1`.
     """
     n = model.size
     theta0 = as_real(theta0)
     theta_dot0 = as_real(theta_dot0)
     for name, x in (("theta0", theta0), ("theta_dot0", theta_dot0)):
-        if x.shape[-1:] != (n,):
+        if x.shape != (n,):
+            batch = " (several initial states: use jax.vmap)" if x.ndim > 1 else ""
             raise ValueError(
-                f"`{name}` must have shape ({n},) (Ns^2 modal values), got {x.shape}."
+                f"`{name}` must have shape ({n},) (Ns^2 modal values), got "
+                f"{x.shape}{batch}."
             )
         check_finite(name, x)
     check_positive("duration", duration, "s")
+    if stepsize_controller is None:
+        # The tolerances only build the default controller.
+        check_positive("rtol", rtol)
+        check_positive("atol", atol)
+    if max_steps is not None:
+        max_steps = check_count("max_steps", max_steps, "integration steps")
     check_finite("speed", speed)
     num_saves = check_count("num_saves", num_saves, "saved times")
     if is_concrete(speed) and jnp.ndim(speed) != 0:

@@ -120,20 +120,27 @@ def unstable_counts(eigs: np.ndarray, omega: float) -> tuple[int, int]:
 
 
 class StabilityInterval(eqx.Module):
-    """A speed interval (m/s) with a constant number of unstable eigenvalues."""
+    """A speed interval (m/s) with a constant number of unstable eigenvalues.
+
+    `finite` is False when the sweep met NaN or infinite eigenvalues in the interval:
+    its counts are then unknown (a NaN is neither stable nor unstable), and `stable`
+    is False.
+    """
 
     v_from: float
     v_to: float
     real_unstable: int = eqx.field(static=True)
     complex_unstable: int = eqx.field(static=True)
+    finite: bool = eqx.field(static=True, default=True)
 
     @property
     def stable(self) -> bool:
-        return self.real_unstable == 0 and self.complex_unstable == 0
+        return self.finite and self.real_unstable == 0 and self.complex_unstable == 0
 
     def to_dict(self) -> dict:
         return {"v_from": float(self.v_from), "v_to": float(self.v_to),
-                "real_unstable": self.real_unstable, "complex_unstable": self.complex_unstable}
+                "real_unstable": self.real_unstable, "complex_unstable": self.complex_unstable,
+                "finite": self.finite}
 
 
 class Transition(eqx.Module):
@@ -201,7 +208,9 @@ class StabilityMap(eqx.Module):
     divergence speeds in the range, m/s), `speeds` and `eigenvalues` (the sweep grid,
     for V-f / V-g plots), `rtol` (relative width to which transitions found by
     bisection are located), `result` (`RESULTS.successful`, or `nonfinite` when
-    the sweep met NaN or infinite eigenvalues: the map is then not to be trusted).
+    the sweep met NaN or infinite eigenvalues: the map is then not to be trusted,
+    and every interval holding such a sample has `finite=False` and is not
+    `stable`).
     """
 
     intervals: list
@@ -352,13 +361,21 @@ def stability_map(
             bisect(v0, v1, c0, c1)
     transitions.sort(key=lambda t: t.speed)
 
+    # Speeds at which the spectrum was not finite: the intervals holding them are
+    # marked (their counts treat a NaN as stable, which it is not).
+    bad = np.array([v for v in samples if not np.all(np.isfinite(samples[v][1]))])
+
+    def interval(v0, v1, counts):
+        finite = not np.any((bad >= v0) & (bad <= v1))
+        return StabilityInterval(v0, v1, *counts, finite=finite)
+
     intervals = []
     start, current = v_min, points[0][1]
     for t in transitions:
-        intervals.append(StabilityInterval(start, t.speed, *current))
+        intervals.append(interval(start, t.speed, current))
         start, current = t.speed, t.after
-    intervals.append(StabilityInterval(start, v_max, *current))
-    finite = bool(np.all(np.isfinite(eigs)))
+    intervals.append(interval(start, v_max, current))
+    finite = bad.size == 0
     result = RESULTS.successful if finite else RESULTS.nonfinite
     return StabilityMap(intervals, transitions, vdiv, speeds, eigs, rtol, result)
 

@@ -30,6 +30,7 @@ computed; results for concrete inputs are cached by aspect ratio and mode counts
 
 import functools
 import math
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -48,6 +49,35 @@ def default_order(n1: int, n2: int) -> int:
     `n = 4 ... 32`) at every aspect ratio from 1/30 to 10; `n + 10` is at 0.2.
     """
     return 2 * max(n1, n2) + 12
+
+
+def check_order(order: int, n1: int, n2: int) -> int:
+    """`order` checked against the measured convergence of the rule for `n1 x n2`.
+
+    Measured (largest-entry error against order `2 n + 22`, `n = max(n1, n2)` from
+    2 to 32, aspect ratios 1/30, 1 and 30): at `n` points or fewer the error is 0.3
+    to 9 of the largest entry and `A` can lose negative definiteness (order 20 at
+    `n1 = 32`: the 686 % error of issue 8), so such an order is refused; from
+    `n + 1` to `2 n + 5` the error falls from ~0.5 to ~1e-6 (a warning says so);
+    at `2 n + 6` it is at most 6e-9, at `2 n + 8` at most 3.4e-11.
+    """
+    n = max(n1, n2)
+    if order <= n:
+        raise ValueError(
+            f"`order` = {order} Gauss points is too low for {n1} x {n2} modes: at "
+            f"max(n1, n2) = {n} points or fewer the measured error is 0.3 to 9 of the "
+            "largest entry and the matrix can lose negative definiteness. Use order >= "
+            f"{2 * n + 6} (the default, {default_order(n1, n2)}, is at round-off)."
+        )
+    if order < 2 * n + 6:
+        warnings.warn(
+            f"`order` = {order} Gauss points is low for {n1} x {n2} modes: the measured "
+            f"error of the rule from {n + 1} to {2 * n + 5} points falls from ~0.5 to "
+            f"~1e-6 of the largest entry. Use order >= {2 * n + 6} (error below 6e-9), "
+            f"or the default ({default_order(n1, n2)}, at round-off).",
+            stacklevel=3,
+        )
+    return order
 
 
 def _interval_cos_integral(kappa, c, lo, hi):
@@ -175,6 +205,9 @@ def _unit_matrix(
     return full.transpose(0, 2, 1, 3).reshape(n1 * n2, n1 * n2)
 
 
+# Aspect ratios b/a accepted for concrete sides (and their inverses).
+_MIN_ASPECT = 1e-3
+
 # Panels used when the aspect ratio is traced (unknown at trace time): enough for
 # 1/50 <= b/a <= 50; the grading is continuous in b/a, so extra panels only cost.
 TRACED_PANELS = (4, 4)
@@ -211,8 +244,9 @@ def hypersingular_matrix(
 
     **Returns:** array of shape `(n1 * n2, n1 * n2)`.
 
-    **Raises:** `ValueError` for non-positive or non-finite `a`, `b`, or mode
-    counts below 1.
+    **Raises:** `ValueError` for non-positive or non-finite `a`, `b`, mode counts
+    below 1, an aspect ratio `b / a` outside `[1e-3, 1e3]`, or an `order` of at most
+    `max(n1, n2)` (`check_order`; it warns below `2 max(n1, n2) + 6`).
     """
     check_positive("a", a, "m")
     check_positive("b", b, "m")
@@ -220,9 +254,16 @@ def hypersingular_matrix(
     n2 = n1 if n2 is None else check_mode_count("n2", n2)
     if order is None:
         order = default_order(n1, n2)
-    order = check_count("order", order, "Gauss points per direction")
+    order = check_order(check_count("order", order, "Gauss points per direction"), n1, n2)
     a = as_real(a)
     beta = as_real(b) / a
+    if is_concrete(beta) and beta.ndim == 0 and not _MIN_ASPECT <= float(beta) <= 1 / _MIN_ASPECT:
+        raise ValueError(
+            f"the aspect ratio b / a = {float(beta):.3g} (`a` = {float(a):.3g} m, `b` = "
+            f"{float(as_real(b)):.3g} m) is outside [{_MIN_ASPECT:g}, {1 / _MIN_ASPECT:g}]: "
+            "the quadrature is verified for 1/30 to 30 and the sine modes of such a strip "
+            "do not resolve it. Check the side lengths (SI units, m)."
+        )
     if is_concrete(beta) and beta.ndim == 0:
         dtype = jax.dtypes.canonicalize_dtype(float)
         unit = _cached_unit_matrix(float(beta), n1, n2, order, dtype)

@@ -150,6 +150,21 @@ def _check_immovable_plate(edges: str, shell: bool, k: Array) -> Array:
     return k
 
 
+def _real_theta(name: str, theta) -> Array:
+    """`theta` as a real array. Complex amplitudes are refused (the force is that of
+    real deflections; a complex `theta` would silently give a complex force), and so
+    are NaN or inf values when concrete."""
+    if jnp.iscomplexobj(theta):
+        raise ValueError(
+            f"`{name}` must be real modal amplitudes (m), got dtype "
+            f"{jnp.asarray(theta).dtype}; pass the real part if that is meant."
+        )
+    theta = jnp.asarray(theta)
+    if is_concrete(theta) and not bool(jnp.all(jnp.isfinite(theta))):
+        raise ValueError(f"`{name}` must be finite (no NaN or inf modal amplitudes).")
+    return theta
+
+
 def _theta_modes(theta) -> int:
     """Mode count per direction of `theta` shaped `(Ns, Ns)` or `(Ns^2,)`."""
     shape = jnp.shape(theta)
@@ -497,13 +512,16 @@ class VonKarmanTerms(eqx.Module):
     shell: bool = eqx.field(static=True)
 
     def _theta(self, q) -> tuple[Array, tuple[int, ...]]:
-        q = jnp.asarray(q)
+        q = _real_theta("q", q)
         if _theta_modes(q) != self.modes:
             raise ValueError(
                 f"`q` must have shape ({self.modes * self.modes},) or "
                 f"({self.modes}, {self.modes}) for these terms, got {q.shape}."
             )
         dtype = jnp.result_type(q.dtype, float)
+        # The methods are jitted, so values are checked at run time.
+        q = eqx.error_if(q, ~jnp.all(jnp.isfinite(q)),
+                         "`q` (the modal amplitudes theta) must be finite (no NaN or inf).")
         return q.astype(dtype).reshape(self.modes, self.modes), q.shape
 
     @property
@@ -671,12 +689,20 @@ def vonkarman_force(
     **Raises:**
 
     `ValueError` naming the argument for a `theta` not shaped `(Ns, Ns)` or
-    `(Ns*Ns,)`, or the errors of [`jaxplate.vonkarman_terms`][].
+    `(Ns*Ns,)`, complex, or (concrete) not finite; under `jit` a non-finite
+    `theta` raises at run time (`eqx.error_if`); or the errors of
+    [`jaxplate.vonkarman_terms`][].
     """
-    theta = jnp.asarray(theta)
+    theta = _real_theta("theta", theta)
     ns = _theta_modes(theta)
     method = _check_method(method)
     if method == "auto":
         method = "matrix_free"
     terms = vonkarman_terms(plate, ns, edges=edges, curvature=curvature, method=method)
-    return terms(theta)
+    force = terms(theta)
+    if is_concrete(force) and not bool(jnp.all(jnp.isfinite(force))):
+        raise ValueError(
+            "the von Karman force is not finite for a finite `theta`: check the plate "
+            "(`a`, `b`, `h`, `E` in SI units; extreme values overflow)."
+        )
+    return force
