@@ -15,6 +15,8 @@ from ._analyses.critical_curves import critical_curve as critical_curve
 from ._analyses.equilibria import EquilibriumBranch as EquilibriumBranch
 from ._analyses.equilibria import EquilibriumProblem as EquilibriumProblem
 from ._analyses.equilibria import equilibrium_branch as equilibrium_branch
+from ._analyses.nonlinear_mode import NonlinearMode as NonlinearMode
+from ._analyses.nonlinear_mode import nonlinear_mode as nonlinear_mode
 from ._analyses.normal_form import HopfNormalForm as HopfNormalForm
 from ._analyses.normal_form import HopfVerdict as HopfVerdict
 from ._analyses.normal_form import first_lyapunov_coefficient as first_lyapunov_coefficient

@@ -1,7 +1,7 @@
 import jaxplate as jp
 
 PUBLIC = """PeriodicOrbit periodic_orbit Backbone backbone LimitCycle limit_cycle
-HopfNormalForm HopfVerdict first_lyapunov_coefficient hopf_verdict
+HopfNormalForm HopfVerdict first_lyapunov_coefficient hopf_verdict NonlinearMode nonlinear_mode
 CriticalPoint CriticalCurve critical_curve critical_points solve_critical_point
 EquilibriumBranch
 equilibrium_branch AbstractFluid FluidMatrices PistonTheory PotentialFlow
