@@ -18,7 +18,6 @@ Run: python benchmarks/bench_critical.py   (about 3 minutes on 2 cores)
 """
 
 import json
-import pathlib
 import time
 
 import equinox as eqx
@@ -28,12 +27,11 @@ import jax.numpy as jnp
 jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
+from _output import output_dir  # noqa: E402
 
 import jaxplate as jp  # noqa: E402
 from jaxplate._analyses.stability import eigenvalue_sweep  # noqa: E402
 from jaxplate._analyses.stability import unstable_counts as _counts  # noqa: E402
-
-OUT = pathlib.Path(__file__).parent / "results"
 
 
 def bisect(model, lo, hi, rtol):
@@ -88,6 +86,7 @@ def flutter_case(name, model, v_max, kind, transition_kind):
 
 
 def main():
+    out = output_dir()
     plate = jp.Plate()
     water = jp.PotentialFlow(circulation_modes=8)
     model = jp.linear_model(plate, water, 3)
@@ -136,8 +135,7 @@ def main():
     part2 = {"parameters": list(params), "ad_gradient": dict(zip(params, ad.tolist())),
              "ad_seconds": t_grad, "ad_first_call_seconds": t_grad_first,
              "finite_differences": fd_rows}
-    OUT.mkdir(exist_ok=True)
-    (OUT / "critical.json").write_text(json.dumps({"onsets": part1, "gradient": part2},
+    (out / "critical.json").write_text(json.dumps({"onsets": part1, "gradient": part2},
                                                   indent=2))
     lines = [
         "# Critical points: Newton against bisection; AD gradient against finite differences",
@@ -177,7 +175,7 @@ def main():
         lines.append(
             f"| {r['rel_step']:.0e} | {r['seconds']:.2f} | {r['max_rel_error_vs_ad']:.1e} |"
         )
-    (OUT / "critical.md").write_text("\n".join(lines) + "\n")
+    (out / "critical.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

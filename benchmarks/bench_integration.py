@@ -18,7 +18,6 @@ Run: python benchmarks/bench_integration.py  (about 8 minutes on 2 cores)
 """
 
 import json
-import pathlib
 import time
 
 import jax
@@ -28,11 +27,11 @@ jax.config.update("jax_enable_x64", True)
 import diffrax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from _output import output_dir  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 import jaxplate as jp  # noqa: E402
 
-OUT = pathlib.Path(__file__).parent / "results"
 V = 300.0
 PERIODS = 200
 SAVES = 201
@@ -77,6 +76,7 @@ def scipy_run(rhs, y0, duration, method, rtol):
 
 
 def main():
+    out = output_dir()
     rom, theta0, duration = build()
     n = rom.size
     y0 = np.concatenate([theta0, np.zeros(n)])
@@ -177,10 +177,9 @@ def main():
             "per_trajectory_loop": loop_per}
     print(vmap)
 
-    OUT.mkdir(exist_ok=True)
     result = {"rows": rows, "speedup_at_equal_error": speedups, "vmap": vmap,
               "reference_check": ref_check, "reference_seconds": t_ref}
-    (OUT / "integration.json").write_text(json.dumps(result, indent=2))
+    (out / "integration.json").write_text(json.dumps(result, indent=2))
     lines = [
         "# Integration: diffrax against SciPy solve_ivp",
         "",
@@ -208,7 +207,7 @@ def main():
               f"per trajectory) against {vmap['per_trajectory_loop'] * 1e3:.1f} ms per "
               f"trajectory in a Python loop of jitted calls; vmap compile "
               f"{vmap['vmap_compile_s']:.1f} s."]
-    (OUT / "integration.md").write_text("\n".join(lines) + "\n")
+    (out / "integration.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

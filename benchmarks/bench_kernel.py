@@ -14,7 +14,8 @@ For each `n1` (square plate `a = b = 0.5`, `n2 = n1`):
 - time per entry for both and the speed-up ratio.
 
 The answer is checked (against `dblquad` and the high-order evaluation) before a
-time is printed. Writes `benchmarks/results/kernel.json` and `kernel.md`.
+time is printed. Writes `kernel.json` and `kernel.md` to a scratch folder, or to
+`benchmarks/results/` with `--record`.
 
 Run: `python benchmarks/bench_kernel.py` (about 3-5 minutes on 2 cores).
 """
@@ -31,6 +32,7 @@ import time  # noqa: E402
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from _output import output_dir  # noqa: E402
 
 import jaxplate  # noqa: E402
 from jaxplate._physics.kernels import default_order  # noqa: E402
@@ -229,8 +231,7 @@ def main():
         verdict=verdict,
         rows=rows,
     )
-    res = os.path.join(HERE, "results")
-    os.makedirs(res, exist_ok=True)
+    res = str(output_dir())
     with open(os.path.join(res, "kernel.json"), "w") as fh:
         json.dump(out, fh, indent=1)
     with open(os.path.join(res, "kernel.md"), "w") as fh:

@@ -9,8 +9,8 @@ potential (a different code path: cosine coefficients, not the projected
 `L(F, w)`) everywhere. The dense tensor is skipped once it would exceed
 `DENSE_BYTES_MAX` (its build needs about four tensors of memory).
 
-Run `python benchmarks/bench_vonkarman.py`; writes `benchmarks/results/vonkarman.json`
-and `benchmarks/results/vonkarman.md`.
+Run `python benchmarks/bench_vonkarman.py`; writes `vonkarman.json`
+and `vonkarman.md` to a scratch folder, or to `benchmarks/results/` with `--record`.
 """
 
 import json
@@ -24,6 +24,7 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from _output import output_dir  # noqa: E402
 
 from jaxplate._physics.plate import Plate  # noqa: E402
 from jaxplate._physics.vonkarman import (  # noqa: E402
@@ -140,8 +141,8 @@ def main():
         "dense_bytes_max": DENSE_BYTES_MAX,
         "repeats": REPEATS,
     }
-    os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
-    with open(os.path.join(HERE, "results", "vonkarman.json"), "w") as f:
+    res = str(output_dir())
+    with open(os.path.join(res, "vonkarman.json"), "w") as f:
         json.dump({"meta": meta, "rows": rows}, f, indent=1)
     lines = [
         "# von Karman terms: dense tensor vs matrix-free",
@@ -176,7 +177,7 @@ def main():
             f"{r['mf_eval_s'] * 1e3:.4f} | {r['mf_eval_in_loop_s'] * 1e3:.4f} | "
             f"{r['mf_check_grad_potential_rel']:.1e} | " + dense + " |"
         )
-    with open(os.path.join(HERE, "results", "vonkarman.md"), "w") as f:
+    with open(os.path.join(res, "vonkarman.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
 
 

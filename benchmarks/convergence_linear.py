@@ -1,6 +1,7 @@
 """Convergence of the seed plate's linear picture in the mode counts Ns and N1.
 
-Writes benchmarks/results/convergence_linear.{json,md}: first wet frequency, first
+Writes convergence_linear.{json,md} (to a scratch folder; with `--record` to
+benchmarks/results/): first wet frequency, first
 divergence speed, restabilisation speed and coupled-mode flutter onset for each
 (Ns, N1), with the wall time of each model build + stability map.
 
@@ -8,7 +9,6 @@ Run: python benchmarks/convergence_linear.py
 """
 
 import json
-import pathlib
 import time
 
 import jax
@@ -16,16 +16,17 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
+from _output import output_dir  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 import jaxplate as jp  # noqa: E402
 
-OUT = pathlib.Path(__file__).parent / "results"
 NS = (2, 3, 4, 5, 6)
 N1 = (4, 8, 12, 16, 24, 32)
 
 
 def main():
+    out = output_dir()
     plate = jp.Plate()
     rows = []
     for ns in NS:
@@ -46,8 +47,7 @@ def main():
                 "v_flutter": smap.flutter_speed,
                 "seconds": elapsed,
             })
-    OUT.mkdir(exist_ok=True)
-    (OUT / "convergence_linear.json").write_text(json.dumps(rows, indent=2))
+    (out / "convergence_linear.json").write_text(json.dumps(rows, indent=2))
     lines = [
         "# Seed plate in water: convergence in Ns (plate) and N1 (circulation)",
         "",
@@ -63,7 +63,7 @@ def main():
             f"| {r['Ns']} | {r['N1']} | {r['f_wet1_hz']:.3f} | {r['v_div1']:.3f} | "
             f"{fmt(r['v_restab'])} | {fmt(r['v_flutter'])} | {r['seconds']:.2f} |"
         )
-    (OUT / "convergence_linear.md").write_text("\n".join(lines) + "\n")
+    (out / "convergence_linear.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
