@@ -198,8 +198,14 @@ def mode_limit_cycle(mode: NonlinearMode, amplitude_guess: float, period_guess=N
     Not validated yet (internal): on the piston panel, modes built past the Hopf
     point give cycles 9 % (at 1.001 V_H) and 40 % (at 1.01 V_H) larger than the
     exact ones, although the mode built at V_H reproduces the exact amplitude law.
-    Suspected: the graph-style expansion off the critical speed, near the
-    coalescing partner mode; see the session note of issue 10.
+    Measured cause: at V_H the partner of the coalescing pair has the same
+    frequency as the critical pair (eigenvalues -0.159 +- 1.90394i and
+    0 +- 1.90394i: piston damping is proportional to the mass), so the cubic
+    coefficients carry the divisor `lambda_p - (2 lambda + conj(lambda)) =
+    -0.159 - 2 sigma`, which moves by 14 % between V_H and 1.001 V_H as the
+    growth rate `sigma` enters it; the cycle, whose growth is balanced, does not
+    see that. A mode computed with the speed as an unfolding parameter at V_H (or
+    the parametrisation method) is the fix to try.
     """
     rom = mode.rom
     period = 2 * np.pi / abs(mode.eigenvalue.imag) if period_guess is None else period_guess
