@@ -413,3 +413,46 @@ def test_equilibria_that_all_fail_exit_nonzero(monkeypatch, capsys, tmp_path):
     assert "analysis failed" in captured.err and "no buckled state" in captured.err
     assert "(not fitted)" in captured.out
     assert not (tmp_path / "equilibria.png").exists()
+
+
+def test_version_and_defaults_in_help(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    assert capsys.readouterr().out.strip() == f"jaxplate {jp.__version__}"
+    with pytest.raises(SystemExit):
+        main(["flutter", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "thickness, m (default: 0.02)" in text
+    assert "(default: 201)" in text and "(default: 1500.0)" in text  # samples, lambda-max
+    assert "(default: None)" not in text and "(default: False)" not in text
+
+
+def test_stability_plot_writes_a_sol145_flutter_summary(capsys, tmp_path):
+    import csv
+
+    assert main(["stability", *SMALL, "--v-max", "800", "--samples", "81",
+                 "--plot", str(tmp_path)]) == 0
+    assert "flutter_summary.csv" in capsys.readouterr().out  # listed as written
+    with (tmp_path / "flutter_summary.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    text = (tmp_path / "flutter_summary.txt").read_text()
+    assert text.startswith("FLUTTER SUMMARY") and "MODE 1  (1,1)" in text
+    model = jp.linear_model(PLATE, WATER, NS)
+    wet = np.sort(np.asarray(model.natural_frequencies())) / (2 * np.pi)
+    first = sorted(float(r["frequency_hz"]) for r in rows if float(r["speed_m_s"]) == 0.0)
+    np.testing.assert_allclose(first, wet, rtol=1e-8)
+    v_fl = jp.stability_map(model, 800.0, num=81).flutter_speed
+    grows = False
+    for r in rows:
+        v, g, f = (float(r[k]) for k in ("speed_m_s", "damping_g", "frequency_hz"))
+        s = np.asarray(model.eigenvalues(v))
+        if np.isfinite(g):  # an oscillating mode: one eigenvalue s has this g and f
+            s = s[s.imag > 0]  # (past flutter a pair shares f, with g and -g)
+            match = (np.abs(s.imag / (2 * np.pi) - f) <= 1e-6 * max(f, 1.0)) & (
+                np.abs(2 * s.real / s.imag - g) <= 1e-6)
+            assert match.any(), (v, g, f)
+            if v < 300.0:  # conservative and undamped: neutral before divergence
+                assert abs(g) < 1e-6
+            grows |= v > v_fl and g > 1e-3
+    assert grows  # past the coupled-mode flutter onset a pair has g > 0

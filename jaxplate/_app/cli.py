@@ -89,7 +89,7 @@ def _cmd_stability(args) -> int:
 def _nonlinear_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("von Karman terms")
     g.add_argument("--edges", choices=("movable", "immovable"), default="movable",
-                   help="in-plane edge condition (default: the seed's movable edges)")
+                   help="in-plane edge condition (the seed's: movable)")
     g.add_argument("--damping-ratio", type=float, default=0.0,
                    help="modal structural damping ratio of the dry modes")
 
@@ -292,12 +292,30 @@ def _cmd_run(args) -> int:
     return 0
 
 
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows each option's default in `--help`, except flags and None (no default)."""
+
+    def _get_help_string(self, action):
+        if action.default is None or action.default is False:
+            return action.help
+        return super()._get_help_string(action)
+
+
+class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from .. import __version__
+
     parser = argparse.ArgumentParser(
         prog="jaxplate",
         description="Flutter and divergence of a simply supported plate in flow.",
     )
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser.add_argument("--version", action="version", version=f"jaxplate {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     p = sub.add_parser("stability", help="linear stability against flow speed")
     _add_physics(p)
     p.add_argument("--json", action="store_true", help="print results as JSON")

@@ -10,13 +10,15 @@ import numpy as np  # noqa: E402
 
 from .._analyses.tracking import TrackedBranches  # noqa: E402
 from .._solution import ONSET_KINDS  # noqa: E402
+from .flutter_summary import damping_g  # noqa: E402
 from .plotting import save_figure  # noqa: E402
 
 _COLOURED = 10
 
 
 def plot_tracked(tracked: TrackedBranches, out_dir, title: str = "") -> list:
-    """Write `vf_tracked.png` and `vg_tracked.png`; return their paths.
+    """Write `vf_tracked.png` and `vg_tracked.png` (damping `g` against speed);
+    return their paths.
 
     One line per branch of `track_branches`. The `10` branches lowest in frequency
     at the first speed get a colour and a legend entry with their mode label; a
@@ -46,8 +48,9 @@ def plot_tracked(tracked: TrackedBranches, out_dir, title: str = "") -> list:
 
     paths = []
     for key, data, ylabel in (
-        ("vf", tracked.frequency_hz, "frequency Im(lambda)/2pi [Hz]"),
-        ("vg", tracked.growth, "growth rate Re(lambda) [1/s]"),
+        ("vf", tracked.frequency_hz, "frequency Im(s)/2pi [Hz]"),
+        # Damping as in a V-g diagram (NASTRAN's g; undefined on real branches).
+        ("vg", damping_g(tracked.eigenvalues), "damping g = 2 Re(s)/Im(s)"),
     ):
         fig, ax = plt.subplots(figsize=(7.5, 4.8), dpi=120)
         grey_done = False

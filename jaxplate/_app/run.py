@@ -5,6 +5,7 @@ import pathlib
 
 import numpy as np
 
+from .flutter_summary import write_summary
 from .jobs import critical, equilibria, linear_stability
 from .plotting import plot_equilibria, plot_vf_vg
 from .scene import Scene, Workspace
@@ -125,6 +126,7 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True) -> dict:
             )
             tracked = track_branches(ws.linear_model, smap.speeds)
             files += plot_tracked(tracked, out_dir, scene.name)
+            files += write_summary(tracked, out_dir)
             tracked_path = pathlib.Path(out_dir) / "tracked_branches.json"
             tracked_path.parent.mkdir(parents=True, exist_ok=True)
             tracked_path.write_text(json.dumps(tracked.to_dict()))

@@ -1,0 +1,88 @@
+"""A flutter summary in the style of NASTRAN SOL145: per tracked mode, speed,
+damping and frequency.
+
+For an eigenvalue `s = sigma + i omega` of a tracked branch, `g = 2 sigma / omega`
+(the structural-damping-like coefficient of the V-g method, positive when the
+mode grows: the p-k method's `p = omega (gamma + i)`, `g = 2 gamma`, of the MSC
+Nastran Aeroelastic Analysis User's Guide) and the ratio `zeta = -sigma / |s|`
+(positive when it decays). `g` is undefined on a real (divergence) branch; `zeta`
+is `-1` or `+1` there.
+"""
+
+import csv
+import pathlib
+
+import numpy as np
+
+from .._analyses.tracking import TrackedBranches
+
+COLUMNS = ("mode", "label", "speed_m_s", "damping_g", "damping_ratio_zeta", "frequency_hz")
+
+
+def damping_g(eigenvalues) -> np.ndarray:
+    """`g = 2 Re(s) / Im(s)` where `Im(s) > 0`, NaN elsewhere (real eigenvalues)."""
+    s = np.asarray(eigenvalues)
+    omega = np.abs(s.imag)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(omega > 0, 2.0 * s.real / np.where(omega > 0, omega, 1.0), np.nan)
+
+
+def damping_ratio(eigenvalues) -> np.ndarray:
+    """`zeta = -Re(s) / |s|` (NaN where `s = 0` or undefined)."""
+    s = np.asarray(eigenvalues)
+    mag = np.abs(s)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(mag > 0, -s.real / np.where(mag > 0, mag, 1.0), np.nan)
+
+
+def summary_rows(tracked: TrackedBranches, points: int = 21) -> list[dict]:
+    """One row per tracked mode (root branches, in order of frequency at the first
+    speed) and speed, on `points` speeds of the tracked grid spread evenly over it."""
+    v = np.asarray(tracked.speeds)
+    picks = np.unique([int(np.argmin(np.abs(v - x)))
+                       for x in np.linspace(v[0], v[-1], min(points, v.size))])
+    roots = [k for k in range(tracked.num_branches) if tracked.parent[k] < 0]
+    start = [np.nan_to_num(tracked.frequency_hz[k][0]) for k in roots]
+    roots = [roots[i] for i in np.argsort(start, kind="stable")]
+    rows = []
+    for mode, k in enumerate(roots, start=1):
+        s = np.asarray(tracked.eigenvalues[k])[picks]
+        g, zeta = damping_g(s), damping_ratio(s)
+        for i, j in enumerate(picks):
+            if not np.isfinite(s[i]):
+                continue
+            rows.append({"mode": mode, "label": tracked.label_text(k),
+                         "speed_m_s": float(v[j]), "damping_g": float(g[i]),
+                         "damping_ratio_zeta": float(zeta[i]),
+                         "frequency_hz": float(tracked.frequency_hz[k][j])})
+    return rows
+
+
+def summary_text(rows: list[dict]) -> str:
+    """The rows as a SOL145-like text table, one block per mode."""
+    lines = ["FLUTTER SUMMARY (tracked modes; g = 2 Re(s)/Im(s), > 0 grows; "
+             "zeta = -Re(s)/|s|)"]
+    for mode in sorted({r["mode"] for r in rows}):
+        block = [r for r in rows if r["mode"] == mode]
+        lines += ["", f"MODE {mode}  {block[0]['label']}",
+                  f"  {'VELOCITY [m/s]':>15s} {'DAMPING g':>12s} {'ZETA':>10s} "
+                  f"{'FREQUENCY [Hz]':>15s}"]
+        for r in block:
+            g = "n/a (real)" if not np.isfinite(r["damping_g"]) else f"{r['damping_g']:+.5f}"
+            lines.append(f"  {r['speed_m_s']:15.3f} {g:>12s} "
+                         f"{r['damping_ratio_zeta']:+10.5f} {r['frequency_hz']:15.4f}")
+    return "\n".join(lines)
+
+
+def write_summary(tracked: TrackedBranches, out_dir, points: int = 21) -> list[pathlib.Path]:
+    """Write `flutter_summary.csv` and `flutter_summary.txt` to `out_dir`."""
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = summary_rows(tracked, points)
+    csv_path, txt_path = out_dir / "flutter_summary.csv", out_dir / "flutter_summary.txt"
+    with csv_path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    txt_path.write_text(summary_text(rows) + "\n")
+    return [csv_path, txt_path]
