@@ -45,8 +45,9 @@ class RESULTS(eqx.Enumeration):
     )
     spurious_root = (
         "Newton converged to a root of the defining system that is not the requested "
-        "event (for example a zero frequency, which every divergence point satisfies): "
-        "start from a sweep transition of this kind."
+        "event (for example a zero frequency, which every divergence point satisfies, or "
+        "a Hopf point at a negative speed, i.e. of the reversed flow): start from a sweep "
+        "transition of this kind."
     )
     integration_failed = (
         "The time integration failed (too many steps or blow-up): the motion may grow "

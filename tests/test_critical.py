@@ -1,8 +1,14 @@
+import equinox as eqx
 import numpy as np
 import pytest
 
 import jaxplate as jp
-from jaxplate._analyses.critical import critical_points, solve_critical_point
+from jaxplate._analyses.critical import (
+    _verified,
+    critical_points,
+    onset_check,
+    solve_critical_point,
+)
 from jaxplate._solution import result_name
 
 PLATE = jp.Plate()
@@ -168,23 +174,44 @@ def test_hopf_newton_is_on_the_axis_and_matches_the_sweep():
 PISTON_DAMPED = jp.linear_model(ALU, jp.PistonTheory(mach=2.0), 3, damping_ratios=0.005)
 
 
-def test_a_root_that_is_not_an_onset_is_not_converged():
+def test_negative_speed_hopf_root_is_not_converged():
     # From a start far below the first Hopf point (203.9 m/s, 273.7 rad/s) Newton
-    # converges to a root of the Hopf system at 6.97 m/s where no eigenvalue is on
-    # the axis (a root with negative speed, where the aerodynamic damping changes
-    # sign): before the host check it was reported converged.
-    unchecked = solve_critical_point(PISTON_DAMPED, "hopf", 20.39, 82.1, verify=False)
-    assert bool(unchecked.converged) and float(unchecked.speed) < 10.0
-    eigs = np.asarray(PISTON_DAMPED.eigenvalues(float(unchecked.speed)))
-    assert np.max(eigs.real) < -1.0  # stable, far from the axis: not a Hopf point
+    # converges to a root of the Hopf system at V = -6.97 m/s: a Hopf point of the
+    # reversed flow (the aerodynamic damping is odd in V), stable at +6.97 m/s. It
+    # was reported converged at 6.97 m/s.
     p = solve_critical_point(PISTON_DAMPED, "hopf", 20.39, 82.1)
     assert not bool(p.converged)
-    assert result_name(p.result) == "not_an_onset"
-    assert "not an onset" in p.status and p.to_dict()["converged"] is False
+    assert result_name(p.result) == "spurious_root"
+    assert abs(float(p.speed) - 6.9667) < 1e-3
+    eigs = np.asarray(PISTON_DAMPED.eigenvalues(float(p.speed)))
+    assert np.max(eigs.real) < -1.0  # stable at +V: not a Hopf point
+    mirrored = np.asarray(PISTON_DAMPED.eigenvalues(-float(p.speed)))
+    assert np.min(np.abs(mirrored - 1j * float(p.frequency))) < 1e-9 * float(p.frequency)
+    # Also where the model is traced (no host check): the outcome is in the code.
+    traced = eqx.filter_jit(lambda m: solve_critical_point(m, "hopf", 20.39, 82.1))
+    q = traced(PISTON_DAMPED)
+    assert not bool(q.converged) and result_name(q.result) == "spurious_root"
     # A start near the onset still converges and passes the check.
     good = solve_critical_point(PISTON_DAMPED, "hopf", 200.0, 270.0)
     assert bool(good.converged) and result_name(good.result) == "successful"
     assert abs(float(good.speed) - 203.87) < 0.05
+
+
+def test_host_check_refuses_a_point_that_is_not_an_onset(model, points):
+    _, cps = points
+    fl = [p for _, p in cps if p.kind == "coupled_mode_flutter"][0]
+    vf, wf = float(fl.speed), float(fl.frequency)
+    assert onset_check(model, "coupled_mode_flutter", vf, wf) is None
+    # Mid-interval (no change of the counts), and at the onset speed with a
+    # frequency where no two eigenvalues meet.
+    assert "do not change" in onset_check(model, "coupled_mode_flutter", 0.8 * vf, wf)
+    assert "no two eigenvalues" in onset_check(model, "coupled_mode_flutter", vf, 0.7 * wf)
+    # The point of one plate is not an onset of a thicker one: refused, not converged.
+    thick = jp.linear_model(jp.Plate(h=1.1 * float(PLATE.h)), WATER, NS)
+    checked = _verified(thick, thick.system(), fl)
+    assert not bool(checked.converged) and result_name(checked.result) == "not_an_onset"
+    assert "not an onset" in checked.status
+    assert bool(_verified(model, model.system(), fl).converged)
 
 
 def test_singular_start_is_an_outcome_not_a_crash():

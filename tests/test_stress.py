@@ -52,22 +52,21 @@ def test_flutter_newton_from_spread_starts_never_reports_a_wrong_point(seed4):
     assert converged >= 2  # the check does not refuse everything
 
 
-def test_hopf_newton_far_starts_before_and_after_the_onset_check():
-    # Damped piston theory: far starts land on roots of the Hopf system that are
-    # not on the axis (negative-speed roots). Unchecked, several are "converged";
-    # checked, none.
+def test_hopf_newton_far_starts_report_no_wrong_point():
+    # Damped piston theory: far starts land on roots of the Hopf system at negative
+    # speeds (Hopf points of the reversed flow). Before issue 8 two of these three
+    # were reported converged (6.97 m/s and 203.17 m/s; the onset is 203.87 m/s);
+    # now a converged point has an eigenvalue on the axis at i w.
     model = jp.linear_model(ALU, jp.PistonTheory(mach=2.0), 3, damping_ratios=0.005)
-    starts = [(20.39, 82.1), (619.8, 82.1), (200.0, 270.0)]
-    wrong_before = wrong_after = 0
-    for v, w in starts:
-        raw = solve_critical_point(model, "hopf", v, w, verify=False)
-        checked = solve_critical_point(model, "hopf", v, w)
-        eigs = np.asarray(model.eigenvalues(float(raw.speed)))
-        on_axis = np.min(np.abs(eigs - 1j * float(raw.frequency))) < 1e-6 * float(raw.frequency)
-        wrong_before += bool(raw.converged) and not on_axis
-        wrong_after += bool(checked.converged) and not on_axis
-    assert wrong_before == 2  # 6.97 m/s and 203.17 m/s (the onset is 203.87 m/s)
-    assert wrong_after == 0
+    outcomes = []
+    for v, w in [(20.39, 82.1), (619.8, 82.1), (200.0, 270.0)]:
+        p = solve_critical_point(model, "hopf", v, w)
+        outcomes.append(result_name(p.result))
+        if bool(p.converged):
+            eigs = np.asarray(model.eigenvalues(float(p.speed)))
+            gap = np.min(np.abs(eigs - 1j * float(p.frequency)))
+            assert gap < 1e-9 * float(p.frequency)
+    assert outcomes == ["spurious_root", "spurious_root", "successful"]
 
 
 def test_divergence_newton_from_one_metre_per_second(seed4):

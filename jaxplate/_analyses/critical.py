@@ -66,7 +66,8 @@ class CriticalPoint(eqx.Module):
       Jacobian at the solution (for divergence `|dg/dV|` over `2 |Kv|`); ~0 for a
       singular (non-transversal) point.
     - `result`: a `jaxplate.RESULTS` item: `successful`, `max_steps_reached`,
-      `nonfinite`, `spurious_root` (a zero-frequency root of a flutter system),
+      `nonfinite`, `spurious_root` (a zero-frequency root of a flutter system, a
+      negative-speed root of the Hopf system, a non-positive `w^2` of coalescence),
       `not_an_onset` (a root of a flutter or Hopf system across which the spectrum's
       unstable count does not change) or `non_transversal` (converged, nearly
       singular).
@@ -459,8 +460,11 @@ def _finish(fn, kind, y, scaled, frozen, b, c, frozen_args, ok, history, steps):
     else:
         sv = jnp.linalg.svd(jac, compute_uv=False)
         transversality = jnp.where(jnp.all(jnp.isfinite(sv)), sv[-1] / sv[0], 0.0)
-    # The defining systems are even in the speed (and, Hermitian, in the
-    # frequency): a root with V < 0 or w < 0 stands for the same point at |V|, |w|.
+    # The divergence, fold and coalescence systems are even in the speed (and the
+    # pencil P(iw) is conjugated by w -> -w): a root with V < 0 or w < 0 stands for
+    # the same point at |V|, |w|. Not the Hopf system: a damped model's C(V) has a
+    # part odd in V (aerodynamic damping), so its root at V < 0 is a Hopf point of
+    # the reversed flow (measured: 20 of 33 far starts on damped piston theory).
     if kind == "divergence":
         speed = jnp.abs(y[0]) * scaled.v_scale
         frequency = jnp.zeros_like(speed)
@@ -472,6 +476,10 @@ def _finish(fn, kind, y, scaled, frozen, b, c, frozen_args, ok, history, steps):
         # Every divergence point solves the fold system at w = 0 (H real symmetric,
         # g even in w): a converged zero frequency is not a flutter point.
         spurious = jax.lax.stop_gradient(frequency) < _ZERO_FREQUENCY
+        if kind == "hopf":
+            spurious = spurious | (jax.lax.stop_gradient(y[1]) < 0)
+        if kind == "coalescence_flutter":  # s = w^2 <= 0: real pairs meet, no oscillation
+            spurious = spurious | ~(jax.lax.stop_gradient(p) > 0)
         frequency = frequency * scaled.system.time_scale
     finite = jnp.all(jnp.isfinite(jax.lax.stop_gradient(y)))
     result = RESULTS.where(
