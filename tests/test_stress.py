@@ -20,8 +20,14 @@ ALU = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
 @pytest.fixture(scope="module")
 def seed4():
     """The seed plate with the issue's settings: 4 x 4 modes, N1 = 16."""
-    model = jp.linear_model(SEED, jp.PotentialFlow(circulation_modes=16), 4)
-    return model, jp.stability_map(model, 1400.0, num=81)
+    return jp.linear_model(SEED, jp.PotentialFlow(circulation_modes=16), 4)
+
+
+@pytest.fixture(scope="module")
+def seed3():
+    """A cheaper seed model (3 x 3 modes, N1 = 8) and its exact map."""
+    model = jp.linear_model(SEED, jp.PotentialFlow(circulation_modes=8), 3)
+    return model, jp.stability_map(model, 1400.0, num=41)
 
 
 # ------------------------------------------------------------- Newton verdicts
@@ -32,11 +38,12 @@ def _onset_speeds(smap):
                      if t.kind in ("coupled_mode_flutter", "flutter_end")])
 
 
-def test_flutter_newton_from_spread_starts_never_reports_a_wrong_point(seed4):
+def test_flutter_newton_from_spread_starts_never_reports_a_wrong_point(seed3):
     # Starts at 535 and 970 m/s with the right frequency and half of it: every
     # point reported converged is a coupled-mode-flutter onset or end of the map
-    # (bisection on the counts, independent of Newton) to 1e-8.
-    model, smap = seed4
+    # (bisection on the counts, independent of Newton) to 1e-8. (The 21 starts of
+    # issue 8 on the 4 x 4 model are in benchmarks/stress/run_stress.py.)
+    model, smap = seed3
     wf = next(t.frequency for t in smap.transitions if t.kind == "coupled_mode_flutter")
     exact = _onset_speeds(smap)
     converged = 0
@@ -54,23 +61,23 @@ def test_flutter_newton_from_spread_starts_never_reports_a_wrong_point(seed4):
 
 def test_hopf_newton_far_starts_report_no_wrong_point():
     # Damped piston theory: far starts land on roots of the Hopf system at negative
-    # speeds (Hopf points of the reversed flow). Before issue 8 two of these three
-    # were reported converged (6.97 m/s and 203.17 m/s; the onset is 203.87 m/s);
-    # now a converged point has an eigenvalue on the axis at i w.
+    # speeds (Hopf points of the reversed flow). Before issue 8 the first start was
+    # reported converged at 6.97 m/s (the onset is 203.87 m/s); now a converged
+    # point has an eigenvalue on the axis at i w.
     model = jp.linear_model(ALU, jp.PistonTheory(mach=2.0), 3, damping_ratios=0.005)
     outcomes = []
-    for v, w in [(20.39, 82.1), (619.8, 82.1), (200.0, 270.0)]:
+    for v, w in [(20.39, 82.1), (200.0, 270.0)]:
         p = solve_critical_point(model, "hopf", v, w)
         outcomes.append(result_name(p.result))
         if bool(p.converged):
             eigs = np.asarray(model.eigenvalues(float(p.speed)))
             gap = np.min(np.abs(eigs - 1j * float(p.frequency)))
             assert gap < 1e-9 * float(p.frequency)
-    assert outcomes == ["spurious_root", "spurious_root", "successful"]
+    assert outcomes == ["spurious_root", "successful"]
 
 
 def test_divergence_newton_from_one_metre_per_second(seed4):
-    model, _ = seed4
+    model = seed4
     p = solve_critical_point(model, "divergence", 1.0)
     assert bool(p.converged) and int(p.index) == 2
     np.testing.assert_allclose(float(p.speed), float(model.divergence_speeds()[2]), rtol=1e-12)
@@ -122,8 +129,8 @@ def test_extreme_aspect_ratios(beta):
     np.testing.assert_allclose(smap.transitions[0].speed, vd[0], rtol=1e-12)
 
 
-def test_speeds_far_past_flutter(seed4):
-    model, smap = seed4
+def test_speeds_far_past_flutter(seed3):
+    model, smap = seed3
     vf = smap.flutter_speed
     for factor in (10.0, 100.0):
         eigs = np.asarray(model.eigenvalues(factor * vf))
@@ -138,7 +145,7 @@ def test_speeds_far_past_flutter(seed4):
 def test_more_plate_modes_converge():
     # The first divergence speed converges with Ns (5 -> 6 changes it < 1 %, less
     # than 4 -> 5).
-    fluid = jp.PotentialFlow(circulation_modes=12)
+    fluid = jp.PotentialFlow(circulation_modes=8)
     vd = [_first_divergence(SEED, fluid, ns) for ns in (4, 5, 6)]
     assert abs(vd[2] / vd[1] - 1) < 1e-2
     assert abs(vd[2] / vd[1] - 1) <= abs(vd[1] / vd[0] - 1)

@@ -251,26 +251,30 @@ def _newton_history(fn, solver, y0, args, max_steps):
 
 def _as_guess(name: str, x) -> float:
     """A concrete float from a number or a (grad-)traced value's primal."""
-    if not isinstance(x, (int, float, np.number, np.ndarray)):
-        try:
-            x = jax.lax.stop_gradient(x)
-        except TypeError:
-            raise ValueError(
-                f"`{name}` must be a real number, got {type(x).__name__}."
-            ) from None
-    if isinstance(x, jax.core.Tracer):
+    try:
+        shape = np.shape(x)
+    except Exception:  # noqa: BLE001 - anything without a shape is not a number
+        shape = None
+    if shape != ():
+        what = f"an array of shape {shape}" if shape is not None else type(x).__name__
         raise ValueError(
-            f"`{name}` must be concrete (a float, not traced by jit or vmap): it only "
-            "starts Newton; pass it outside the transform."
-        )
-    if np.ndim(x) != 0:
-        raise ValueError(
-            f"`{name}` must be a scalar, got an array of shape {np.shape(x)}: solve one "
-            "point per call (or loop over the guesses)."
+            f"`{name}` must be a scalar, got {what}: solve one point per call (or loop "
+            "over the guesses)."
         )
     if np.iscomplexobj(x):
         raise ValueError(f"`{name}` must be real, got {x!r}.")
-    return float(x)
+    if isinstance(x, jax.core.Tracer):
+        try:
+            return float(jax.lax.stop_gradient(x))
+        except Exception:  # noqa: BLE001 - a jit/vmap tracer has no value
+            raise ValueError(
+                f"`{name}` must be concrete (a float, not traced by jit or vmap): it only "
+                "starts Newton; pass it outside the transform."
+            ) from None
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        raise ValueError(f"`{name}` must be a real number, got {x!r}.") from None
 
 
 def solve_critical_point(
