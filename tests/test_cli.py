@@ -1,6 +1,8 @@
 import json
 import math
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -456,3 +458,17 @@ def test_stability_plot_writes_a_sol145_flutter_summary(capsys, tmp_path):
                 assert abs(g) < 1e-6
             grows |= v > v_fl and g > 1e-3
     assert grows  # past the coupled-mode flutter onset a pair has g > 0
+
+
+def test_default_scene_is_float64_although_jaxplate_was_imported_first():
+    # `jaxplate run` imports the package (x64 off) before main() turns float64 on; a
+    # scene built at import held a float32 plate (h = 0.01999999955) and shifted the
+    # seed's divergence speed by 2e-8.
+    code = (
+        "import jaxplate, jax; from jaxplate._app.scene import default_scene; "
+        "jax.config.update('jax_enable_x64', True); "
+        "print(default_scene().design.plate.h.dtype, repr(float(default_scene().design.plate.h)))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["float64", "0.02"]

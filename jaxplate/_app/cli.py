@@ -281,9 +281,9 @@ def _cmd_flutter(args) -> int:
 
 def _cmd_run(args) -> int:
     from .run import run_scene
-    from .scene import DEFAULT_SCENE, Scene
+    from .scene import Scene, default_scene
 
-    scene = DEFAULT_SCENE if args.scene is None else Scene.from_json(args.scene)
+    scene = default_scene() if args.scene is None else Scene.from_json(args.scene)
     out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("results") / scene.name
     out = run_scene(scene, out_dir)
     print(out["summary"])

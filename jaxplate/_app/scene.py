@@ -258,4 +258,11 @@ class Workspace:
         return reduced_model(self.linear_model, None)
 
 
-DEFAULT_SCENE = Scene()
+def default_scene() -> Scene:
+    """The seed plate in water (`jaxplate run` with no scene file).
+
+    Built on call, not at import: a `Scene` builds its `Design` at once, in the
+    dtype in force then, and `import jaxplate` comes before the command line turns
+    float64 on (a module-level scene held a float32 plate: `h = 0.01999999955`,
+    divergence speed off by 2e-8)."""
+    return Scene()
