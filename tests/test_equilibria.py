@@ -183,3 +183,17 @@ def test_app_reports_folds_and_failures(tmp_path, seed_rom):
            "branches": [short.to_dict()], "failed_samples": [2]}
     text = equilibria_summary(res)
     assert text.count("no state") == 2 and "max_steps_reached" in text
+
+
+def test_a_branch_that_falls_onto_the_flat_state_is_not_reported_as_buckled():
+    # The aluminium shell of issue 9 (ky = 0.5 1/m, 3 x 3 modes): at its transcritical
+    # divergence the continuation starts off the flat state and falls onto it (the flat
+    # state is an equilibrium at every speed). Before, every sample said converged with
+    # max |w| ~ 1e-40 h, printed as buckled states.
+    plate = jp.Plate(a=0.4, b=0.8, h=0.003, E=7e10, nu=0.33, rho=2700.0)
+    design = jp.Design(plate, jp.PotentialFlow(circulation_modes=8), curvature=(0.0, 0.5))
+    rom = jp.build(design, 3, nonlinear=True)
+    branch = jp.equilibrium_branch(rom)
+    flat = np.nanmax(np.abs(np.asarray(branch.theta)), axis=1, initial=0.0) < 1e-9 * 0.003
+    assert result_name(branch.result) == "spurious_root"
+    assert not np.any(np.asarray(branch.converged) & flat)

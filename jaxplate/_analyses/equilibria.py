@@ -67,6 +67,10 @@ def _counts(system: AbstractSystem, speeds, q) -> list[tuple[int, int]]:
     return [unstable_counts(e, omega) for e in eigs]
 
 
+# Largest |q| (in thicknesses) below which a state is the flat one.
+_TRIVIAL = 1e-9
+
+
 def _deflection_grid(modes: int, points: int = 41):
     """`psi_(i,j)` on a `points x points` grid of the unit square, `(points^2, N)`."""
     t = np.linspace(0.0, 1.0, points)
@@ -127,7 +131,9 @@ class EquilibriumBranch(eqx.Module):
     - `branch`: the underlying `Branch` (nondimensional `q = theta / h`, every point
       a converged corrector), with its `events` (folds, branch points, stability
       changes);
-    - `result`: the `RESULTS` item of the continuation (`left_parameter_range` when
+    - `result`: `spurious_root` when some sample fell onto the flat state (which is
+      an equilibrium at every speed; those samples have `converged = False`), else
+      the `RESULTS` item of the continuation (`left_parameter_range` when
       it covered the range).
     """
 
@@ -404,6 +410,10 @@ def equilibrium_branch(
         ok = np.ones(v.size, bool)
         steps = branch.newton_steps
     q = xs[:, :-1]
+    # The flat state is an equilibrium at every speed: a branch that falls onto it
+    # (e.g. through the transcritical crossing of a shell) is not a buckled state.
+    trivial = ok & (np.max(np.abs(q), axis=1) < _TRIVIAL)
+    ok = ok & ~trivial
     nr = np.full(v.size, -1)
     nc = np.full(v.size, -1)
     if ok.any():
@@ -422,7 +432,7 @@ def equilibrium_branch(
         converged=ok,
         divergence_speed=vd,
         branch=branch,
-        result=branch.result,
+        result=RESULTS.spurious_root if trivial.any() else branch.result,
         length=length,
         modes=linear.modes,
         sign=sign,
