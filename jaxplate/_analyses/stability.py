@@ -254,10 +254,15 @@ def stability_map(
 ) -> StabilityMap:
     """Every stability interval of `model` on `[v_min, v_max]`, transitions located.
 
-    The range is sampled at `num` speeds. Divergence speeds in the range are exact
-    (symmetric eigenproblem); every other change of the unstable counts between
-    samples is located by bisection to relative width `rtol`. Two transitions
-    closer together than the sampling step can be missed: raise `num` to check.
+    The range is sampled at `num` speeds, and the sampling is refined (in batches)
+    until no two eigenvalues can meet inside an interval (`_resolved`) or the
+    interval is narrower than 1e-7 of the range, so transitions closer together
+    than the sampling step are found (flutter windows 100x narrower than the step
+    are tested). Divergence speeds in the range are exact (symmetric
+    eigenproblem); every other change of the unstable counts is located by
+    bisection to relative width `rtol`. The stored sweep (`speeds`,
+    `eigenvalues`) is the `num` samples, for plots; a warning says when the range
+    is far wider than the phenomena in it.
 
     **Arguments:**
 
