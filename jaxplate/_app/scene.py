@@ -12,7 +12,7 @@ import json
 import pathlib
 from typing import Any
 
-from .._models.design import Design, build
+from .._models.design import Design, build, nonlinear_terms
 from .._models.linear import LinearModel
 from .._models.reduced import ReducedModel, reduced_model
 from .._physics.fluid.base import AbstractFluid
@@ -243,10 +243,10 @@ class Workspace:
 
     @functools.cached_property
     def reduced_model(self) -> ReducedModel:
-        # Assembles the linear part again (warm, ~30 ms at the seed's sizes) rather
-        # than reaching around `build`.
+        # On the linear model already built (not a second assembly by `build`).
         method = self.scene.nonlinear.get("method", "auto")
-        return build(self.design, self.scene.modes, nonlinear=True, method=method)
+        terms = nonlinear_terms(self.design, self.scene.modes, method=method)
+        return reduced_model(self.linear_model, terms)
 
     @property
     def nonlinear_terms(self) -> VonKarmanTerms:

@@ -18,7 +18,7 @@ from .._custom_types import as_real
 from .._physics.fluid.base import AbstractFluid
 from .._physics.fluid.piston import PistonTheory
 from .._physics.plate import Plate
-from .._physics.vonkarman import vonkarman_terms
+from .._physics.vonkarman import VonKarmanTerms, vonkarman_terms
 from .._validation import check_finite, check_nonnegative, is_concrete
 from .linear import LinearModel, linear_model
 from .reduced import ReducedModel, reduced_model
@@ -178,7 +178,12 @@ def build(
     )
     if not nonlinear:
         return linear
+    return reduced_model(linear, nonlinear_terms(design, modes, method=method))
+
+
+def nonlinear_terms(design: Design, modes: int, *, method: str = "auto") -> VonKarmanTerms:
+    """The von Karman terms of `design` (edges, curvature), for `build` and for a
+    caller that already holds the linear model (`reduced_model(linear, terms)`)."""
     curvature = jnp.zeros(2) if design.curvature is None else design.curvature
-    terms = vonkarman_terms(design.plate, modes, edges=design.edges, curvature=curvature,
-                            method=method)
-    return reduced_model(linear, terms)
+    return vonkarman_terms(design.plate, modes, edges=design.edges, curvature=curvature,
+                           method=method)
