@@ -20,12 +20,20 @@ Three exact steps make it cheap (DESIGN.md section 2):
    For equal parity the correlation is also symmetric in `(p, q)`.
 3. Polar Gauss-Legendre on the two triangles of the quadrant. In polar coordinates
    about the origin the `1/r` cancels against the Jacobian and the integrand is
-   analytic, so tensor Gauss-Legendre converges exponentially. With the
-   correlation tables laid out as `(pairs, points)` the whole matrix is two matrix
-   products.
+   analytic, so tensor Gauss-Legendre converges exponentially.
+4. Few trigonometric evaluations. For `p + q` even every correlation is a fixed
+   combination of `sin(m pi u/L)` and `(1 - u/L) cos(m pi u/L)`, `m <= n`
+   (`_correlation_coefficients`), tabulated by angle addition from one sine and
+   cosine per point; the quadrature is then one `(2 n1, 2 n2)` Gram matrix of
+   those functions, and the pair matrix follows from it by small constant
+   matrices.
 
 Size scaling `A(s a, s b) = s A(a, b)` means only the aspect ratio `b / a` is
 computed; results for concrete inputs are cached by aspect ratio and mode counts.
+The derivative in the aspect ratio is taken in forward mode (a custom JVP), so
+reverse-mode gradients in `a`, `b` never transpose the quadrature; a traced aspect
+ratio selects its panels at run time (`lax.switch`), so the traced path does the
+work of the concrete one.
 """
 
 import functools
@@ -80,31 +88,61 @@ def check_order(order: int, n1: int, n2: int) -> int:
     return order
 
 
-def _interval_cos_integral(kappa, c, lo, hi):
-    """`int_lo^hi cos(kappa x + c) dx`, smooth through `kappa = 0`.
+def _sine_table(t, n: int):
+    """`cos(m pi t)`, `sin(m pi t)` for `m = 1 ... n`, each of shape `(n, Q)`.
 
-    `(sin(kappa hi + c) - sin(kappa lo + c)) / kappa` written as
-    `(hi - lo) cos(kappa (hi + lo)/2 + c) sinc(kappa (hi - lo)/2)`.
+    Two trigonometric evaluations per point; the other angles by angle addition,
+    doubling the table each step (`e^(i (j + m) x) = e^(i j x) e^(i m x)`), so the
+    rounding error grows like `log2(n)` ulps, not like `n`.
     """
-    half = 0.5 * kappa * (hi - lo)
-    return (hi - lo) * jnp.cos(0.5 * kappa * (hi + lo) + c) * jnp.sinc(half / jnp.pi)
+    cos = jnp.cos(jnp.pi * t)[None, :]
+    sin = jnp.sin(jnp.pi * t)[None, :]
+    while cos.shape[0] < n:
+        cm, sm = cos[-1:], sin[-1:]  # angle m = current table size
+        cos, sin = (jnp.concatenate([cos, cos * cm - sin * sm]),
+                    jnp.concatenate([sin, sin * cm + cos * sm]))
+    return cos[:n], sin[:n]
 
 
-def _correlations(p, q, length, u):
-    """Sine and cosine-derivative correlations on `[0, L]` for `0 <= u <= L`.
+def _correlation_basis(t, n: int):
+    """The functions of `t = u / L` that every correlation is a combination of:
+    `sin(m pi t)` and `(1 - t) cos(m pi t)`, `m = 1 ... n`, shape `(2 n, Q)`."""
+    cos, sin = _sine_table(t, n)
+    return jnp.concatenate([sin, (1.0 - t)[None, :] * cos])
 
-    `s[p, q](u) = int_u^L sin(kp x) sin(kq (x - u)) dx`,
-    `c[p, q](u) = kp kq int_u^L cos(kp x) cos(kq (x - u)) dx`, `k = n pi / L`.
 
-    **Arguments:** `p, q` integer arrays of shape `(P,)`; `length` scalar; `u` of
-    shape `(Q,)`. **Returns:** `(s, c)`, each of shape `(P, Q)`.
+def _correlation_coefficients(p, q, n: int):
+    """Closed-form correlations as combinations of `_correlation_basis`.
+
+    With `k = n pi / L`, `t = u / L`, `S_m = sin(m pi t)`, `C_m = cos(m pi t)` and
+    `p + q` even (the only pairs that couple), the integrals of
+    `s[p, q](u) = int_u^L sin(kp x) sin(kq (x - u)) dx` and
+    `c[p, q](u) = kp kq int_u^L cos(kp x) cos(kq (x - u)) dx` are, for `p != q`,
+
+        s = (L / 2 pi) [(S_q - S_p) / (p - q) + (S_q + S_p) / (p + q)],
+        c = (p q pi / 2 L) [(S_q - S_p) / (p - q) - (S_q + S_p) / (p + q)],
+
+    and for `p = q`, `s = (L / 2) [(1 - t) C_q + S_q / (q pi)]`,
+    `c = (q^2 pi^2 / 2 L) [(1 - t) C_q - S_q / (q pi)]`.
+
+    **Returns:** `(ms, mc)`, NumPy arrays of shape `(P, 2 n)` with
+    `s = L ms @ basis` and `c = (mc @ basis) / L`.
     """
-    kp = (p * jnp.pi / length)[:, None]
-    kq = (q * jnp.pi / length)[:, None]
-    u = u[None, :]
-    diff = _interval_cos_integral(kp - kq, kq * u, u, length)
-    summ = _interval_cos_integral(kp + kq, -kq * u, u, length)
-    return 0.5 * (diff - summ), 0.5 * kp * kq * (diff + summ)
+    ms = np.zeros((len(p), 2 * n))
+    mc = np.zeros((len(p), 2 * n))
+    for k, (i, j) in enumerate(zip(p.tolist(), q.tolist())):
+        if i == j:
+            ms[k, n + j - 1] = 0.5
+            ms[k, j - 1] = 0.5 / (j * np.pi)
+            mc[k, n + j - 1] = 0.5 * (j * np.pi) ** 2
+            mc[k, j - 1] = -0.5 * j * np.pi
+        else:
+            dif, tot = 1.0 / (i - j), 1.0 / (i + j)
+            ms[k, j - 1] = (dif + tot) / (2 * np.pi)
+            ms[k, i - 1] = (tot - dif) / (2 * np.pi)
+            mc[k, j - 1] = 0.5 * i * j * np.pi * (dif - tot)
+            mc[k, i - 1] = -0.5 * i * j * np.pi * (dif + tot)
+    return ms, mc
 
 
 def panel_counts(beta: float) -> tuple[int, int]:
@@ -186,31 +224,82 @@ def _parity_pairs(n: int):
     return p, q, index, mask
 
 
-@functools.partial(jax.jit, static_argnums=(1, 2, 3, 4))
-def _unit_matrix(
-    beta, n1: int, n2: int, order: int, panels: tuple[int, int] = (1, 1)
-) -> Float[Array, "n n"]:
-    """The matrix for the plate `[0, 1] x [0, beta]` (`n = n1 * n2`)."""
+def _unit_matrix_impl(beta, n1: int, n2: int, order: int, panels: tuple[int, int]):
     u, v, weights = _polar_rule(beta, order, panels)
     px, qx, ix, mx = _parity_pairs(n1)
     py, qy, iy, my = _parity_pairs(n2)
-    sx, cx = _correlations(px, qx, 1.0, u)
-    sy, cy = _correlations(py, qy, beta, v)
+    msx, mcx = (jnp.asarray(m, dtype=weights.dtype) for m in _correlation_coefficients(px, qx, n1))
+    msy, mcy = (jnp.asarray(m, dtype=weights.dtype) for m in _correlation_coefficients(py, qy, n2))
+    fx = _correlation_basis(u, n1)  # x-side L = 1: t = u
+    fy = _correlation_basis(v / beta, n2)
+    # Every correlation is a fixed combination of the basis functions, so the
+    # quadrature reduces to one small Gram matrix g = fx W fy^T (2 n1 x 2 n2):
+    # sx = msx fx, cx = mcx fx, sy = beta msy fy, cy = mcy fy / beta, and
+    # (cx W) sy^T + (sx W) cy^T = beta mcx g msy^T + msx g mcy^T / beta.
+    g = (fx * weights[None, :]) @ fy.T
     # Folded quadrants: -(1/4 pi) * 4 = -(1/pi).
-    w = weights[None, :]
-    pair_matrix = -(1.0 / jnp.pi) * ((cx * w) @ sy.T + (sx * w) @ cy.T)
+    pair_matrix = -(1.0 / jnp.pi) * (beta * (mcx @ g @ msy.T) + (msx @ g @ mcy.T) / beta)
     full = pair_matrix[ix[:, :, None, None], iy[None, None, :, :]]
     full = full * (mx[:, :, None, None] * my[None, None, :, :])
     # (i, l, j, m) -> (i, j, l, m): row (i, j), column (l, m).
     return full.transpose(0, 2, 1, 3).reshape(n1 * n2, n1 * n2)
 
 
+@functools.partial(jax.custom_jvp, nondiff_argnums=(1, 2, 3, 4))
+def _unit_matrix_fwd(beta, n1: int, n2: int, order: int, panels: tuple[int, int]):
+    return _unit_matrix_impl(beta, n1, n2, order, panels)
+
+
+@_unit_matrix_fwd.defjvp
+def _unit_matrix_jvp(n1, n2, order, panels, primals, tangents):
+    # Forward mode in the one scalar the matrix depends on: the slope dU/dbeta
+    # is a jvp (cheap to compile, about twice the primal to run), and the tangent
+    # slope * dbeta is linear in dbeta, so reverse mode transposes a product
+    # instead of the whole quadrature.
+    (beta,), (dbeta,) = primals, tangents
+    value, slope = jax.jvp(
+        lambda b: _unit_matrix_impl(b, n1, n2, order, panels), (beta,), (jnp.ones_like(beta),)
+    )
+    return value, slope * dbeta
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3, 4))
+def _unit_matrix(
+    beta, n1: int, n2: int, order: int, panels: tuple[int, int] = (1, 1)
+) -> Float[Array, "n n"]:
+    """The matrix for the plate `[0, 1] x [0, beta]` (`n = n1 * n2`)."""
+    return _unit_matrix_fwd(beta, n1, n2, order, panels)
+
+
 # Aspect ratios b/a accepted for concrete sides (and their inverses).
 _MIN_ASPECT = 1e-3
 
-# Panels used when the aspect ratio is traced (unknown at trace time): enough for
-# 1/50 <= b/a <= 50; the grading is continuous in b/a, so extra panels only cost.
-TRACED_PANELS = (4, 4)
+# Panel counts `panel_counts` gives for 1/50 <= b/a <= 50 (at most 4 on a side);
+# a traced aspect ratio picks one of them at run time.
+TRACED_PANELS = ((1, 1), (2, 1), (3, 1), (4, 1), (1, 2), (1, 3), (1, 4))
+
+
+def _traced_panel_index(beta):
+    """Index into `TRACED_PANELS` of `panel_counts(beta)` for a traced `beta`
+    (clipped to 4 panels a side, beyond b/a = 50 or below 1/50)."""
+    theta_star = jnp.arctan(beta)
+    half_pi = 0.5 * jnp.pi
+    log3 = math.log(3.0)
+    below = jnp.ceil(jnp.log(half_pi / (half_pi - theta_star)) / log3 - 1e-9)
+    above = jnp.ceil(jnp.log(half_pi / theta_star) / log3 - 1e-9)
+    below = jnp.clip(below, 1, 4).astype(jnp.int32)
+    above = jnp.clip(above, 1, 4).astype(jnp.int32)
+    return jnp.where(below > 1, below - 1, jnp.where(above > 1, above + 2, 0))
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3))
+def _traced_unit_matrix(beta, n1: int, n2: int, order: int) -> Float[Array, "n n"]:
+    """`_unit_matrix` with the panels of `panel_counts(beta)` chosen at run time."""
+    def branch(panels):
+        return lambda b: _unit_matrix_fwd(b, n1, n2, order, panels)
+
+    branches = [branch(panels) for panels in TRACED_PANELS]
+    return jax.lax.switch(_traced_panel_index(beta), branches, beta)
 
 
 @functools.lru_cache(maxsize=64)
@@ -268,5 +357,5 @@ def hypersingular_matrix(
         dtype = jax.dtypes.canonicalize_dtype(float)
         unit = _cached_unit_matrix(float(beta), n1, n2, order, dtype)
     else:
-        unit = _unit_matrix(beta, n1, n2, order, TRACED_PANELS)
+        unit = _traced_unit_matrix(beta, n1, n2, order)
     return a * unit
