@@ -15,6 +15,8 @@ from ._analyses.critical_curves import critical_curve as critical_curve
 from ._analyses.equilibria import EquilibriumBranch as EquilibriumBranch
 from ._analyses.equilibria import EquilibriumProblem as EquilibriumProblem
 from ._analyses.equilibria import equilibrium_branch as equilibrium_branch
+from ._analyses.hopf_manifold import HopfManifold as HopfManifold
+from ._analyses.hopf_manifold import hopf_manifold as hopf_manifold
 from ._analyses.nonlinear_mode import NonlinearMode as NonlinearMode
 from ._analyses.nonlinear_mode import nonlinear_mode as nonlinear_mode
 from ._analyses.normal_form import HopfNormalForm as HopfNormalForm

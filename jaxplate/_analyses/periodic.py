@@ -444,7 +444,8 @@ def limit_cycle(rom, speed, guess=None, **kwargs) -> LimitCycle:
     and shooting (`periodic_orbit`) refines the cycle from a turning point of the
     mode with the largest amplitude; the settled amplitude is kept as a check (the
     seed's "rhombs"). `guess` may be a `LimitCycle` or `PeriodicOrbit` of a nearby
-    speed (continuation by hand).
+    speed (continuation by hand), or `(z0, period)` in the system's nondimensional
+    units (`HopfManifold.cycle_guess`).
 
     **Returns:** a `LimitCycle`.
 
@@ -468,10 +469,20 @@ def limit_cycle(rom, speed, guess=None, **kwargs) -> LimitCycle:
         j = turns[-1]
         w = p[j] / (p[j] - p[j + 1])
         z0 = (1 - w) * zs[j] + w * zs[j + 1]
+    elif isinstance(guess, tuple):
+        if len(guess) != 2:
+            raise ValueError("a tuple `guess` must be `(z0, period)` (nondimensional).")
+        z0, period = np.asarray(guess[0], float), float(guess[1])
+        if z0.shape != (2 * n,) or not np.all(np.isfinite(z0)) or not period > 0:
+            raise ValueError(f"`guess` = (z0, period) needs a finite state of shape "
+                             f"({2 * n},) and a positive period, got shape {z0.shape} and "
+                             f"period {period}.")
+        k = int(np.argmax(np.abs(z0[:n])))
     else:
         orbit = guess.orbit if isinstance(guess, LimitCycle) else guess
         if not isinstance(orbit, PeriodicOrbit):
-            raise ValueError("`guess` must be a LimitCycle or a PeriodicOrbit (or None).")
+            raise ValueError("`guess` must be a LimitCycle, a PeriodicOrbit, a tuple "
+                             "(z0, period) or None.")
         z0, period = np.asarray(orbit.initial_state), float(orbit.period)
         k = int(np.argmax(np.max(np.abs(np.asarray(orbit.states)[:, :n]), axis=0)))
     orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)

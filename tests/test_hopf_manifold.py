@@ -1,0 +1,147 @@
+"""The nonlinear mode of a Hopf point by the parametrisation method, unfolded in the
+flow parameter: exact normal forms, a centre manifold with a closed-form cycle,
+the invariance residual's order, and the piston panel against exact limit cycles."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxplate as jp
+from jaxplate._analyses.hopf_manifold import HopfManifold, parametrise_hopf
+
+
+def _manifold(par, order, mu_c=0.0):
+    keys = sorted(par["W"], key=lambda k: (k[0] + k[1] + 2 * k[2], k))
+    return HopfManifold(order=order, speed=0.0, lambda_cr=mu_c, omega=par["omega"],
+                        exponents=np.asarray(keys, int),
+                        coefficients=np.stack([par["W"][k] for k in keys]),
+                        normal_form=dict(par["R"]), rom=None)
+
+
+def test_planar_normal_form_to_fifth_order_is_recovered_exactly():
+    # zeta' = zeta (i w + mu + (a + i c) |zeta|^2 + b |zeta|^4), zeta = x + i y. With
+    # |q| = 1 (z = w q + conj(w q), zeta = sqrt(2) w): R_101 = 1, R_210 = 2 (a + i c),
+    # R_320 = 4 b, and nothing else; the manifold is the plane itself.
+    om, a, b, c = 1.3, -0.7, 0.25, 0.4
+
+    def jac(mu):
+        return jnp.array([[mu, -om], [om, mu]])
+
+    def nonlinear(z):
+        zeta = z[0] + 1j * z[1]
+        r2 = z[0] ** 2 + z[1] ** 2
+        f = zeta * ((a + 1j * c) * r2 + b * r2**2)
+        return jnp.stack([f.real, f.imag])
+
+    par = parametrise_hopf(jac, nonlinear, 0.0, 2, 7, degree=5)
+    r = par["R"]
+    np.testing.assert_allclose(par["omega"], om, rtol=1e-14)
+    np.testing.assert_allclose(r[(1, 0, 1)], 1.0, atol=1e-12)
+    np.testing.assert_allclose(r[(2, 1, 0)], 2 * (a + 1j * c), atol=1e-12)
+    np.testing.assert_allclose(r[(3, 2, 0)], 4 * b, atol=1e-12)
+    others = [abs(v) for k, v in r.items() if k not in ((1, 0, 0), (1, 0, 1), (2, 1, 0),
+                                                          (3, 2, 0))]
+    assert max(others, default=0.0) < 1e-12
+    beyond = [np.abs(w).max() for k, w in par["W"].items() if k[0] + k[1] + k[2] > 1]
+    assert max(beyond, default=0.0) < 1e-12
+    # The cycle: |zeta|^2 = s solves mu + a s + b s^2 = 0 (smallest positive root).
+    mode = _manifold(par, 7)
+    mu = 0.05
+    s = (-a - np.sqrt(a * a - 4 * b * mu)) / (2 * b)
+    np.testing.assert_allclose(np.sqrt(2) * mode.amplitude(mu, 5), np.sqrt(s), rtol=1e-12)
+    with pytest.raises(ValueError, match="odd"):
+        parametrise_hopf(jac, nonlinear, 0.0, 2, 4, degree=5)
+
+
+def test_quadratic_centre_manifold_cycle_converges_order_by_order():
+    # x' = mu x - w y - x u, y' = w x + mu y - y u, u' = -k u + x^2: a curved centre
+    # manifold u = h(x, y) through quadratic terms. Against the exact cycle (shooting),
+    # the time average of x^2 + y^2 (spectrally accurate from uniform samples) has an
+    # error falling like mu^((order - 1) / 2) for the truncation of each order.
+    om, kap = 1.0, 0.8
+
+    def jac(mu):
+        return jnp.array([[mu, -om, 0.0], [om, mu, 0.0], [0.0, 0.0, -kap]])
+
+    def nonlinear(z):
+        x, y, u = z
+        return jnp.stack([-x * u, -y * u, x * x])
+
+    def vector_field(t, z, mu):
+        return jac(mu) @ z + nonlinear(z)
+
+    mode = _manifold(parametrise_hopf(jac, nonlinear, 0.0, 3, 7, degree=2), 7)
+    errors = []
+    for mu in (0.01, 0.02):
+        z0, period = mode.cycle_guess(mu)
+        orbit = jp.periodic_orbit(vector_field, z0, period, mu, section=1, rtol=1e-13,
+                                  atol=1e-15, num_saves=129)
+        assert jp.RESULTS.successful == orbit.result
+        s = np.asarray(orbit.states)[:-1]
+        exact = np.mean(s[:, 0] ** 2 + s[:, 1] ** 2)
+        row = []
+        for order in (3, 5, 7):
+            m = mode.states(mu, order, num=128)
+            row.append(abs(np.mean(m[:, 0] ** 2 + m[:, 1] ** 2) / exact - 1))
+        errors.append(row)
+    errors = np.array(errors)
+    slopes = np.log(errors[1] / errors[0]) / np.log(2.0)
+    np.testing.assert_allclose(slopes, [1.0, 2.0, 3.0], atol=0.15)
+    assert np.all(np.diff(errors[0]) < 0) and errors[0, 0] < 0.01
+
+
+@pytest.fixture(scope="module")
+def panel():
+    alu = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
+    air = jp.PistonTheory(mach=2.0, rho=0.54)
+    lin = jp.linear_model(alu, air, 2)
+    rom = jp.reduced_model(lin, jp.vonkarman_terms(alu, 2))
+    cps = jp.critical_points(lin, float(air.speed_for_lambda(alu, 900.0)), num=41)
+    hopf = [p for _, p in cps if p is not None and p.kind == "hopf"][0]
+    return rom, hopf, jp.hopf_manifold(rom, hopf, order=7)
+
+
+def test_cubic_order_is_the_hopf_normal_form(panel):
+    rom, hopf, mode = panel
+    nf = jp.hopf_verdict(rom, hopf).normal_form
+    np.testing.assert_allclose(mode.normal_form[(2, 1, 0)], nf.c1, rtol=1e-9)
+    np.testing.assert_allclose(mode.normal_form[(1, 0, 1)].real, nf.crossing_speed, rtol=1e-9)
+    lam = mode.lambda_cr * 1.003
+    np.testing.assert_allclose(mode.amplitude(lam, 3), nf.amplitude(lam - mode.lambda_cr),
+                               rtol=1e-10)
+
+
+def test_invariance_residual_falls_like_the_first_neglected_order(panel):
+    _, _, mode = panel
+    # (w, lambda - lambda_cr) ~ (eps, eps^2): the residual of order K falls like
+    # eps^(K + 2) (the force is odd, so the even order K + 1 has no terms).
+    for order, scale in ((3, 0.003), (5, 0.003), (7, 0.006)):
+        eps = scale * np.array([1.0, 2.0, 4.0])
+        res = [np.linalg.norm(mode.invariance_residual(e * np.exp(0.3j),
+                                                      mode.lambda_cr + 20 * e**2, order))
+               for e in eps]
+        slope = np.polyfit(np.log(eps), np.log(res), 1)[0]
+        assert abs(slope - (order + 2)) < 0.15, (order, res)
+
+
+def test_orders_converge_to_the_exact_limit_cycle_near_onset(panel):
+    # Master-mode amplitude at the turning point (exact: shooting on the full model).
+    rom, hopf, mode = panel
+    n = rom.size
+    errors = []
+    for f in (1.001, 1.002):
+        lam = f * mode.lambda_cr
+        cycle = jp.limit_cycle(rom, float(hopf.speed) * np.sqrt(f),
+                               guess=mode.cycle_guess(lam), rtol=1e-12, atol=1e-14)
+        assert jp.RESULTS.successful == cycle.result and bool(cycle.stable)
+        z0 = np.asarray(cycle.orbit.initial_state)
+        k = int(np.argmax(np.abs(z0[:n])))
+        errors.append([np.abs(mode.states(lam, o, num=4096)[:, k]).max() / abs(z0[k]) - 1
+                       for o in (3, 5, 7)])
+        np.testing.assert_allclose(mode.frequency(lam, 7), float(cycle.frequency), rtol=1e-7)
+    errors = np.abs(np.array(errors))
+    assert np.all(errors[:, 2] < errors[:, 1]) and np.all(errors[:, 1] < errors[:, 0])
+    assert errors[0, 2] < 1e-5
+    # The cubic law's error is linear in lambda - lambda_cr, the quintic's quadratic.
+    np.testing.assert_allclose(errors[1, 0] / errors[0, 0], 2.0, rtol=0.1)
+    np.testing.assert_allclose(errors[1, 1] / errors[0, 1], 4.0, rtol=0.25)
