@@ -149,3 +149,25 @@ def test_degenerate_side_lengths_are_a_value_error():
     for beta in (1 / 30, 30.0):
         A = np.asarray(jp.hypersingular_matrix(1.0, beta, 3))
         assert np.linalg.eigvalsh(A).max() < 0
+
+
+def test_traced_aspect_ratio_matches_concrete_and_vmaps():
+    # The traced path (more panels, chosen without the value) agrees with the
+    # concrete one to round-off, also batched over the aspect ratio.
+    bs = np.array([0.3, 0.5, 1.7])
+    traced = jax.vmap(lambda b: jp.hypersingular_matrix(0.5, b, 4, 3))(bs)
+    for b, A in zip(bs, np.asarray(traced)):
+        ref = np.asarray(jp.hypersingular_matrix(0.5, float(b), 4, 3))
+        assert np.abs(A - ref).max() < 1e-13 * np.abs(ref).max()
+
+
+def test_second_derivative_in_the_aspect_ratio():
+    # The forward-mode rule is itself differentiable: d2A/db2 by jax against
+    # central differences of the first derivative.
+    def f(b):
+        return jp.hypersingular_matrix(0.5, b, 3)[4, 4]
+
+    d2 = jax.grad(jax.grad(f))(0.8)
+    e = 1e-5
+    fd = (jax.grad(f)(0.8 + e) - jax.grad(f)(0.8 - e)) / (2 * e)
+    np.testing.assert_allclose(d2, fd, rtol=1e-6)

@@ -3,7 +3,9 @@
 A critical speed is a function of the design through the model's matrices and the
 defining system it solves; `jax.grad` differentiates it exactly, by implicit
 differentiation of the Newton solution (`optx.ImplicitAdjoint`) and reverse-mode
-autodiff of the kernel integrals, fluid and structural matrices. The derivative
+autodiff of the fluid and structural matrices; the kernel integrals depend on one
+scalar, the aspect ratio, and carry a forward-mode rule in it
+(`jaxplate._physics.kernels`), so reverse mode never transposes the quadrature. The derivative
 is a `Design` of derivatives, one per array leaf.
 """
 
@@ -72,7 +74,9 @@ def elasticities(point: CriticalPoint, design: Design, modes: int) -> dict:
     derivatives = grads.parameters()
     out = {}
     for k, p in design.parameters().items():
-        g = float(derivatives[k])
+        # + 0.0: an exactly vanishing derivative (the plate density for divergence)
+        # may come out as -0.0 depending on the order of operations; report it as 0.
+        g = float(derivatives[k]) + 0.0
         p = float(p)
         out[k] = {"value": p, "derivative": g, "elasticity": g * p / v if p != 0 else None}
     return out

@@ -31,9 +31,7 @@ Three exact steps make it cheap (DESIGN.md section 2):
 Size scaling `A(s a, s b) = s A(a, b)` means only the aspect ratio `b / a` is
 computed; results for concrete inputs are cached by aspect ratio and mode counts.
 The derivative in the aspect ratio is taken in forward mode (a custom JVP), so
-reverse-mode gradients in `a`, `b` never transpose the quadrature; a traced aspect
-ratio selects its panels at run time (`lax.switch`), so the traced path does the
-work of the concrete one.
+reverse-mode gradients in `a`, `b` never transpose the quadrature.
 """
 
 import functools
@@ -91,17 +89,14 @@ def check_order(order: int, n1: int, n2: int) -> int:
 def _sine_table(t, n: int):
     """`cos(m pi t)`, `sin(m pi t)` for `m = 1 ... n`, each of shape `(n, Q)`.
 
-    Two trigonometric evaluations per point; the other angles by angle addition,
-    doubling the table each step (`e^(i (j + m) x) = e^(i j x) e^(i m x)`), so the
-    rounding error grows like `log2(n)` ulps, not like `n`.
+    `2 n` evaluations per point, against four per point and mode pair of the
+    correlations written out (`n^2 / 2` pairs). Direct evaluation, not angle
+    addition: as fast here (the table is small) and an order of magnitude quicker
+    for XLA to compile (measured 0.05 s against 0.5 s for `n = 16` by doubling,
+    1.5 s by the step-by-step recurrence).
     """
-    cos = jnp.cos(jnp.pi * t)[None, :]
-    sin = jnp.sin(jnp.pi * t)[None, :]
-    while cos.shape[0] < n:
-        cm, sm = cos[-1:], sin[-1:]  # angle m = current table size
-        cos, sin = (jnp.concatenate([cos, cos * cm - sin * sm]),
-                    jnp.concatenate([sin, sin * cm + cos * sm]))
-    return cos[:n], sin[:n]
+    angles = jnp.arange(1, n + 1, dtype=t.dtype)[:, None] * (jnp.pi * t)[None, :]
+    return jnp.cos(angles), jnp.sin(angles)
 
 
 def _correlation_basis(t, n: int):
@@ -274,32 +269,12 @@ def _unit_matrix(
 # Aspect ratios b/a accepted for concrete sides (and their inverses).
 _MIN_ASPECT = 1e-3
 
-# Panel counts `panel_counts` gives for 1/50 <= b/a <= 50 (at most 4 on a side);
-# a traced aspect ratio picks one of them at run time.
-TRACED_PANELS = ((1, 1), (2, 1), (3, 1), (4, 1), (1, 2), (1, 3), (1, 4))
-
-
-def _traced_panel_index(beta):
-    """Index into `TRACED_PANELS` of `panel_counts(beta)` for a traced `beta`
-    (clipped to 4 panels a side, beyond b/a = 50 or below 1/50)."""
-    theta_star = jnp.arctan(beta)
-    half_pi = 0.5 * jnp.pi
-    log3 = math.log(3.0)
-    below = jnp.ceil(jnp.log(half_pi / (half_pi - theta_star)) / log3 - 1e-9)
-    above = jnp.ceil(jnp.log(half_pi / theta_star) / log3 - 1e-9)
-    below = jnp.clip(below, 1, 4).astype(jnp.int32)
-    above = jnp.clip(above, 1, 4).astype(jnp.int32)
-    return jnp.where(below > 1, below - 1, jnp.where(above > 1, above + 2, 0))
-
-
-@functools.partial(jax.jit, static_argnums=(1, 2, 3))
-def _traced_unit_matrix(beta, n1: int, n2: int, order: int) -> Float[Array, "n n"]:
-    """`_unit_matrix` with the panels of `panel_counts(beta)` chosen at run time."""
-    def branch(panels):
-        return lambda b: _unit_matrix_fwd(b, n1, n2, order, panels)
-
-    branches = [branch(panels) for panels in TRACED_PANELS]
-    return jax.lax.switch(_traced_panel_index(beta), branches, beta)
+# Panels used when the aspect ratio is traced (unknown at trace time): enough for
+# 1/50 <= b/a <= 50; the grading is continuous in b/a, so extra panels only cost.
+# (Choosing `panel_counts(b/a)` at run time by `lax.switch` over its seven cases
+# was measured slower for the default job's elasticities: 17 s against 6.6 s,
+# compiling every case.)
+TRACED_PANELS = (4, 4)
 
 
 @functools.lru_cache(maxsize=64)
@@ -357,5 +332,5 @@ def hypersingular_matrix(
         dtype = jax.dtypes.canonicalize_dtype(float)
         unit = _cached_unit_matrix(float(beta), n1, n2, order, dtype)
     else:
-        unit = _traced_unit_matrix(beta, n1, n2, order)
+        unit = _unit_matrix(beta, n1, n2, order, TRACED_PANELS)
     return a * unit
