@@ -71,9 +71,9 @@ def test_exact_size_scaling_and_axis_swap():
     A1 = np.asarray(edge_hypersingular_matrix(0.6, 0.9, 4))
     A2 = np.asarray(edge_hypersingular_matrix(0.6 * 3.7, 0.9 * 3.7, 4))
     np.testing.assert_allclose(A2, 3.7 * A1, rtol=1e-13, atol=1e-15)
-    # A(a, b) with modes (i, j) equals A(b, a) with modes (j, i): the two terms of
-    # the weak form trade places (one carries beta^2, the other not), so this is
-    # a geometric check of the assembly, not an identity of the code.
+    # A(a, b) with modes (i, j) equals A(b, a) with modes (j, i): a check of the
+    # mode layout (index i * n1 + j, the transposition of the pair tables) and of
+    # the kernel at aspect ratios 0.45 and 1/0.45 (different (u, v) nodes).
     n = 4
     A = np.asarray(edge_hypersingular_matrix(1.0, 0.45, n)).reshape(n, n, n, n)
     B = np.asarray(edge_hypersingular_matrix(0.45, 1.0, n)).reshape(n, n, n, n)
