@@ -73,8 +73,8 @@ def test_quadratic_centre_manifold_cycle_converges_order_by_order():
     mode = _manifold(parametrise_hopf(jac, nonlinear, 0.0, 3, 7, degree=2), 7)
     errors = []
     for mu in (0.01, 0.02):
-        z0, period = mode.cycle_guess(mu)
-        orbit = jp.periodic_orbit(vector_field, z0, period, mu, section=1, rtol=1e-13,
+        states, period = mode.cycle_guess(mu)
+        orbit = jp.periodic_orbit(vector_field, states[0], period, mu, section=1, rtol=1e-13,
                                   atol=1e-15, num_saves=129)
         assert jp.RESULTS.successful == orbit.result
         s = np.asarray(orbit.states)[:-1]

@@ -269,8 +269,8 @@ class HopfManifold(eqx.Module):
         return out if np.ndim(lam) else out[0]
 
     def cycle_guess(self, lam, order=None) -> tuple[np.ndarray, float]:
-        """`(z0, period)` in the system's nondimensional units: a start for
-        `limit_cycle(..., guess=...)`."""
+        """`(states, period)` in the system's nondimensional units: samples over the
+        predicted cycle, a start for `limit_cycle(..., guess=...)`."""
         z = self.states(lam, order)
         rho = float(self.amplitude(float(lam), order))
         freq = self.omega + float(np.imag(self.growth(rho**2, float(lam), order)))
@@ -278,7 +278,7 @@ class HopfManifold(eqx.Module):
             raise ValueError(f"the truncated normal form (order {order or self.order}) has "
                              "no cycle at "
                              f"lambda = {float(lam):.6g} (lambda_cr = {self.lambda_cr:.6g}).")
-        return z[0], 2 * np.pi / freq
+        return z, 2 * np.pi / freq
 
     def invariance_residual(self, w: complex, lam: float, order=None) -> np.ndarray:
         """`F(W, lambda) - DW (w', wbar')` at the master coordinate `w` (complex) and

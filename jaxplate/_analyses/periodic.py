@@ -158,6 +158,11 @@ def _solve(shooting, x0, args, family: bool, rtol, atol, max_steps):
 
 
 @eqx.filter_jit
+def _trajectory(flow, z0, period, args, ts):
+    return flow(z0, period, args, ts)
+
+
+@eqx.filter_jit
 def _monodromy(flow, z0, period, args):
     return jax.jacfwd(lambda z: flow(z, period, args)[0][-1])(z0)
 
@@ -228,9 +233,9 @@ def periodic_orbit(
                                      newton_atol, max_steps)
     z_star = shooting.state(x, fixed_values)
     period_star = x[-1]
-    residual = jnp.linalg.norm(shooting(x, sol_args))
+    residual = jnp.linalg.norm(eqx.filter_jit(shooting)(x, sol_args))
     ts = jnp.linspace(0.0, 1.0, num_saves)
-    states, integ = flow(z_star, period_star, args, ts)
+    states, integ = _trajectory(flow, z_star, period_star, args, ts)
     mono = _monodromy(flow, z_star, period_star, args)
     mult = jnp.linalg.eigvals(mono)
     mult = mult[jnp.argsort(-jnp.abs(mult))]
@@ -279,6 +284,8 @@ def system_periodic_orbit(
     """
     n = system.size
     section = n if section is None else section
+    # A traced speed: a Python float would be static under jit (a compile per speed).
+    speed = jnp.asarray(speed, dtype=float)
     return periodic_orbit(system.vector_field, z0, period, speed, section=section,
                           amplitude_index=amplitude_index, **kwargs)
 
@@ -399,23 +406,27 @@ class LimitCycle(eqx.Module):
         }
 
 
-def _settle(rom, speed, *, chunk_periods=20, max_chunks=60, tol=1e-4):
-    """Direct integration from a small perturbation along the most unstable linear
-    mode until the peak amplitude changes by less than `tol` (relative) from one
-    chunk of `chunk_periods` linear periods to the next (a measured criterion, not
-    a fixed time). **Returns:** `(final nondimensional states of the last chunk,
-    their nondimensional times, elapsed seconds, converged)`."""
+def _settle(rom, speed, start=None, *, chunk_periods=20, max_chunks=60, tol=1e-4):
+    """Direct integration until the peak amplitude changes by less than `tol`
+    (relative) from one chunk of `chunk_periods` linear periods to the next (a
+    measured criterion, not a fixed time), from `start` (a nondimensional state, for
+    example a point on a nonlinear mode) or, by default, from a small perturbation
+    along the most unstable linear mode. **Returns:** `(final nondimensional states
+    of the last chunk, their nondimensional times, elapsed seconds, converged)`."""
     n = rom.size
     lam, vec = (np.asarray(x) for x in rom.eigenpairs(speed))
     k = int(np.argmax(lam.real))
-    if not lam[k].real > 0:
+    if start is None and not lam[k].real > 0:
         raise ValueError(
             f"the flat state is stable at {float(speed):.6g} m/s: there is no limit cycle to "
             "settle on from a small perturbation; pass a speed past the Hopf point or a guess."
         )
     omega_s = abs(lam[k].imag) if abs(lam[k].imag) > 0 else float(rom.time_scale)
-    v = np.real(vec[:, k] / vec[np.argmax(np.abs(vec[:n, k])), k])
-    z = 0.01 * v / np.max(np.abs(v[:n]))
+    if start is None:
+        v = np.real(vec[:, k] / vec[np.argmax(np.abs(vec[:n, k])), k])
+        z = 0.01 * v / np.max(np.abs(v[:n]))
+    else:
+        z = np.asarray(start, float)
     theta, theta_dot = (np.asarray(x) for x in rom.to_si(z))
     duration = chunk_periods * 2 * np.pi / omega_s
     prev, elapsed = None, 0.0
@@ -444,8 +455,9 @@ def limit_cycle(rom, speed, guess=None, **kwargs) -> LimitCycle:
     and shooting (`periodic_orbit`) refines the cycle from a turning point of the
     mode with the largest amplitude; the settled amplitude is kept as a check (the
     seed's "rhombs"). `guess` may be a `LimitCycle` or `PeriodicOrbit` of a nearby
-    speed (continuation by hand), or `(z0, period)` in the system's nondimensional
-    units (`HopfManifold.cycle_guess`).
+    speed (continuation by hand), or `(states, period)` in the system's
+    nondimensional units: samples over the guessed cycle, or one state on it
+    (`HopfManifold.cycle_guess`).
 
     **Returns:** a `LimitCycle`.
 
@@ -471,13 +483,15 @@ def limit_cycle(rom, speed, guess=None, **kwargs) -> LimitCycle:
         z0 = (1 - w) * zs[j] + w * zs[j + 1]
     elif isinstance(guess, tuple):
         if len(guess) != 2:
-            raise ValueError("a tuple `guess` must be `(z0, period)` (nondimensional).")
-        z0, period = np.asarray(guess[0], float), float(guess[1])
-        if z0.shape != (2 * n,) or not np.all(np.isfinite(z0)) or not period > 0:
-            raise ValueError(f"`guess` = (z0, period) needs a finite state of shape "
-                             f"({2 * n},) and a positive period, got shape {z0.shape} and "
-                             f"period {period}.")
-        k = int(np.argmax(np.abs(z0[:n])))
+            raise ValueError("a tuple `guess` must be `(states, period)` (nondimensional).")
+        zs, period = np.atleast_2d(np.asarray(guess[0], float)), float(guess[1])
+        if zs.shape[1:] != (2 * n,) or not np.all(np.isfinite(zs)) or not period > 0:
+            raise ValueError(f"`guess` = (states, period) needs finite states of shape "
+                             f"(k, {2 * n}) and a positive period, got shape "
+                             f"{np.shape(guess[0])} and period {period}.")
+        # As for an orbit: the section is the turning point of the largest mode.
+        k = int(np.argmax(np.max(np.abs(zs[:, :n]), axis=0)))
+        z0 = zs[int(np.argmax(zs[:, k]))]
     else:
         orbit = guess.orbit if isinstance(guess, LimitCycle) else guess
         if not isinstance(orbit, PeriodicOrbit):

@@ -279,6 +279,88 @@ def _cmd_flutter(args) -> int:
     return 0
 
 
+def _add_fluid_model(p: argparse.ArgumentParser, lambda_max: float):
+    g = p.add_argument_group("fluid model and loads")
+    g.add_argument("--fluid", choices=("water", "piston"), default="water",
+                   help="two-sided potential flow (water) or supersonic piston theory")
+    g.add_argument("--mach", type=float, default=2.0, help="Mach number (piston)")
+    g.add_argument("--air-density", type=float, default=1.225, help="kg/m^3 (piston)")
+    g.add_argument("--no-aero-damping", action="store_true",
+                   help="drop piston theory's aerodynamic damping (coalescence flutter)")
+    g.add_argument("--lambda-max", type=float, default=lambda_max,
+                   help="top of the range in lambda when --v-max is not given (piston)")
+    return g
+
+
+def _progress(args):
+    if getattr(args, "quiet", False) or getattr(args, "json", False):
+        return None
+    import time
+
+    start = time.perf_counter()
+
+    def say(message):
+        print(f"[{time.perf_counter() - start:6.1f} s] {message}", file=sys.stderr, flush=True)
+
+    return say
+
+
+def _cmd_bifurcation(args) -> int:
+    import dataclasses
+
+    from .._analyses.bifurcation import bifurcation_diagram
+    from .report_bifurcation import bifurcation_summary
+    from .scene import Workspace
+
+    for o in args.orders:
+        if o < 3 or o % 2 == 0:
+            raise ValueError(f"`--orders` must be odd integers >= 3, got {o}.")
+    if args.cycles < 0 or args.rhombs < 0:
+        raise ValueError("`--cycles` and `--rhombs` must be >= 0.")
+    scene = _nonlinear_scene(args, "bifurcation", ())
+    design = scene.design
+    if args.v_max is None and args.fluid == "piston" and design.fluid is not None:
+        v_top = float(design.fluid.speed_for_lambda(design.plate, args.lambda_max))
+        scene = dataclasses.replace(scene, speed_range=(args.v_min, v_top))
+    ws = Workspace(scene)
+    v_max = scene.speed_range[1]
+    if v_max is None:
+        v_max = _default_top(ws)
+    diagram = bifurcation_diagram(
+        ws.reduced_model, v_max, v_min=args.v_min, num=args.samples,
+        orders=tuple(args.orders), cycles=args.cycles,
+        cycle_lambda_max=args.cycle_lambda_max, rhombs=args.rhombs,
+        progress=_progress(args),
+    )
+    out = {"inputs": scene.inputs(), **diagram.to_dict()}
+    if args.plot is not None:
+        from .plotting_bifurcation import plot_bifurcation
+
+        paths = plot_bifurcation(diagram, args.plot, title=args.fluid)
+        pathlib.Path(args.plot, "bifurcation.json").write_text(json.dumps(out, indent=2))
+        out["figures"] = [str(p) for p in paths] + [str(pathlib.Path(args.plot,
+                                                                     "bifurcation.json"))]
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(bifurcation_summary(diagram))
+        if args.plot is not None:
+            print("wrote " + ", ".join(out["figures"]))
+    return 0
+
+
+def _default_top(ws) -> float:
+    """Twice the first divergence speed, as the stability map's default."""
+    import numpy as np
+
+    vd = np.asarray(ws.linear_model.divergence_speeds()) if ws.linear_model.conservative \
+        else np.array([np.inf])
+    if not np.isfinite(vd[0]):
+        raise ValueError("no divergence speed to set the default range: give --v-max "
+                         "(or --lambda-max with --fluid piston).")
+    return 2.0 * float(vd[0])
+
+
 def _cmd_run(args) -> int:
     from .run import run_scene
     from .scene import Scene, default_scene
@@ -350,15 +432,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_simulate)
     p = sub.add_parser("flutter", help="critical points by Newton, with sensitivities")
     _add_physics(p)
-    g = p.add_argument_group("fluid model and loads")
-    g.add_argument("--fluid", choices=("water", "piston"), default="water",
-                   help="two-sided potential flow (water) or supersonic piston theory")
-    g.add_argument("--mach", type=float, default=2.0, help="Mach number (piston)")
-    g.add_argument("--air-density", type=float, default=1.225, help="kg/m^3 (piston)")
-    g.add_argument("--no-aero-damping", action="store_true",
-                   help="drop piston theory's aerodynamic damping (coalescence flutter)")
-    g.add_argument("--lambda-max", type=float, default=1500.0,
-                   help="top of the range in lambda when --v-max is not given (piston)")
+    g = _add_fluid_model(p, lambda_max=1500.0)
     g.add_argument("--damping-ratio", type=float, default=0.0,
                    help="modal structural damping ratio of the dry modes")
     g.add_argument("--nx", type=float, default=0.0, help="in-plane force Nx, N/m (tension +)")
@@ -366,6 +440,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-sensitivities", action="store_true", help="skip the elasticities")
     p.add_argument("--json", action="store_true", help="print results as JSON")
     p.set_defaults(func=_cmd_flutter)
+    p = sub.add_parser("bifurcation",
+                       help="bifurcation diagram: limit cycles, nonlinear modes, buckled states")
+    _add_physics(p)
+    _add_fluid_model(p, lambda_max=1000.0)
+    _nonlinear_args(p)
+    g = p.add_argument_group("diagram")
+    g.add_argument("--orders", type=int, nargs="+", default=[3, 5, 7],
+                   help="orders of the nonlinear mode's amplitude curves (odd)")
+    g.add_argument("--cycles", type=int, default=12, help="exact limit cycles on the branch")
+    g.add_argument("--cycle-lambda-max", type=float, default=None,
+                   help="top of the limit-cycle branch in lambda (default: the smaller of "
+                        "the range's top and 1.5 lambda_cr)")
+    g.add_argument("--rhombs", type=int, default=3,
+                   help="direct integrations started on the nonlinear mode")
+    p.add_argument("--quiet", action="store_true", help="no progress messages")
+    p.add_argument("--json", action="store_true", help="print results as JSON")
+    p.add_argument("--plot", metavar="DIR", default=None,
+                   help="write bifurcation.png (and backbone.png) and bifurcation.json to DIR")
+    p.set_defaults(func=_cmd_bifurcation)
     p = sub.add_parser("run", help="run a scene (default: the seed plate in water)")
     p.add_argument("scene", nargs="?", default=None, help="scene JSON file")
     p.add_argument("--out", default=None, help="results folder (default results/NAME)")

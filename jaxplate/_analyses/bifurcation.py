@@ -1,0 +1,350 @@
+"""The bifurcation diagram: what exists past the onset of instability, and where.
+
+One call assembles the seed's Fig. 2 from the analyses that own each part:
+
+- the trivial (flat) equilibrium's stability against the flow (`stability_map`),
+  and its critical points refined by Newton (`critical_points`);
+- every Hopf point with its verdict (`hopf_verdict`: supercritical or subcritical,
+  and the law `W = K sqrt(lambda - lambda_cr)`);
+- the nonlinear mode's amplitude curve at each requested order (`hopf_manifold`,
+  the parametrisation method unfolded in `lambda`);
+- the exact limit-cycle branch (`limit_cycle`, shooting with Floquet multipliers),
+  continued in `lambda` from the first supercritical Hopf point, with the changes of
+  its stability located between samples (fold, period doubling, torus);
+- direct integrations started on the nonlinear mode and run until they settle
+  (the seed's rhombs);
+- buckled states from a divergence (`equilibrium_branch`), and for an undamped
+  conservative model (the seed's water case) the backbone of its periodic families.
+
+For the seed's conservative-gyroscopic water model there is no Hopf point: its
+instabilities are divergence and coupled-mode flutter, the undamped model's periodic
+orbits come in neutral families (backbones, not attractors), and with damping no
+periodic orbit exists at all: the energy `H` of the undamped model (the gyroscopic
+load does no work) falls at the rate `theta'^T C theta'` on every motion, so a
+motion that returns to its start must be at rest. The diagram says so in `notes`.
+"""
+
+import equinox as eqx
+import numpy as np
+
+from .._solution import RESULTS, result_message, result_name
+from .critical import critical_points
+from .equilibria import divergence_modes, equilibrium_branch, max_deflection
+from .hopf_manifold import hopf_manifold
+from .normal_form import hopf_verdict
+from .periodic import _settle, backbone, limit_cycle
+from .stability import stability_map
+
+_NO_CYCLES_DAMPED = (
+    "no limit cycle: the fluid model is conservative-gyroscopic (the flow load does no "
+    "work), so the undamped model's energy H is conserved and with structural damping "
+    "it decreases at the rate theta'^T C theta' on every motion; a periodic orbit would "
+    "need theta' = 0 throughout, so every motion ends on an equilibrium (flat or "
+    "buckled). Self-sustained vibrations need a non-conservative fluid model (piston "
+    "theory, --fluid piston)."
+)
+_NO_CYCLES_UNDAMPED = (
+    "no limit cycle: the fluid model is conservative-gyroscopic and undamped, so it "
+    "has no Hopf point (its onsets are divergence and coupled-mode flutter, a Krein "
+    "collision) and its periodic orbits form neutral families, one per energy, not "
+    "attractors: see the backbone. Self-sustained vibrations need a non-conservative "
+    "fluid model (piston theory, --fluid piston)."
+)
+
+
+class BifurcationDiagram(eqx.Module):
+    """The pieces of a bifurcation diagram (`bifurcation_diagram`), in SI units.
+
+    **Fields:**
+
+    - `parameter`: `"lambda"` (non-conservative fluid: the diagram is drawn against
+      the dynamic pressure parameter) or `"speed"` (m/s).
+    - `stability`: the `StabilityMap` of the flat state.
+    - `critical`: dicts of the Newton-refined critical points (kind, speed, lambda,
+      frequency, converged).
+    - `hopf_points`: dicts of the Hopf verdicts (`HopfVerdict.to_dict`).
+    - `manifold`: the `HopfManifold` of the first supercritical Hopf point, or None.
+    - `nonlinear_mode`: `{order: {"lambda": ..., "max_deflection": ...}}`, the
+      manifold's amplitude curves.
+    - `limit_cycles`: the exact cycles (`LimitCycle`), in `lambda` order.
+    - `cycle_events`: changes of a cycle's stability between samples, dicts with
+      `kind` (`branch_point`: a real multiplier through +1 with the branch going on
+      in `lambda`, as at a symmetry-breaking bifurcation of the plate's symmetric
+      cycles; `period_doubling`: through -1; `torus`: a complex pair), the `lambda`
+      bracket and the multiplier. A fold cannot be passed by the continuation in
+      `lambda` used here: the branch stops there, with a note.
+    - `direct_integration`: dicts of the settled direct integrations (rhombs).
+    - `equilibria`: `EquilibriumBranch`es of buckled states.
+    - `backbone`: the `Backbone` of an undamped conservative model, or None.
+    - `notes`: what exists and what does not, in words.
+    - `result`: `successful`, or the first failure of a part (its note says which).
+    """
+
+    parameter: str = eqx.field(static=True)
+    stability: object
+    critical: list
+    hopf_points: list
+    manifold: object
+    nonlinear_mode: dict
+    limit_cycles: list
+    cycle_events: list
+    direct_integration: list
+    equilibria: list
+    backbone: object
+    notes: list
+    lambda_of_speed: object
+    length: float
+    result: RESULTS
+
+    def to_dict(self) -> dict:
+        """JSON-ready; the keys `hopf_points`, `equilibria`, `nonlinear_mode`,
+        `limit_cycles`, `direct_integration` are the issue's."""
+        cycles = []
+        for c in self.limit_cycles:
+            d = c.to_dict()
+            d["lambda"] = float(self.lambda_of_speed(c.speed))
+            cycles.append(d)
+        return {
+            "parameter": self.parameter,
+            "stability_intervals": [i.to_dict() for i in self.stability.intervals],
+            "critical_points": self.critical,
+            "hopf_points": self.hopf_points,
+            "nonlinear_mode": {
+                str(k): {"lambda": np.asarray(v["lambda"]).tolist(),
+                         "max_deflection_m": [None if not np.isfinite(x) else float(x)
+                                              for x in v["max_deflection"]]}
+                for k, v in self.nonlinear_mode.items()
+            },
+            "normal_form": None if self.manifold is None else self.manifold.to_dict(),
+            "limit_cycles": cycles,
+            "cycle_events": self.cycle_events,
+            "direct_integration": self.direct_integration,
+            "equilibria": [b.to_dict() for b in self.equilibria],
+            "backbone": None if self.backbone is None else self.backbone.to_dict(),
+            "notes": self.notes,
+            "result": result_name(self.result),
+            "units": {"speed": "m/s", "max_deflection": "m", "frequency": "Hz",
+                      "lambda": "the fluid's nondimensional dynamic pressure"},
+        }
+
+
+def _multiplier_events(cycles, lam_of) -> list[dict]:
+    """Stability changes between consecutive cycles: the leading non-trivial
+    multiplier leaving the unit circle through +1 (branch point), -1 (period
+    doubling) or as a complex pair (torus)."""
+    events = []
+    for a, b in zip(cycles[:-1], cycles[1:]):
+        if bool(a.stable) == bool(b.stable):
+            continue
+        unstable = b if not bool(b.stable) else a
+        mult = np.asarray(unstable.floquet_multipliers)
+        rest = mult[np.argsort(np.abs(mult - 1.0))][1:]
+        lead = rest[np.argmax(np.abs(rest))]
+        if abs(lead.imag) > 1e-6 * abs(lead):
+            kind = "torus"
+        elif lead.real < 0:
+            kind = "period_doubling"
+        else:  # both sides were reached in lambda: not a fold, a symmetry-breaking one
+            kind = "branch_point"
+        events.append({"kind": kind, "lambda_from": float(lam_of(a.speed)),
+                       "lambda_to": float(lam_of(b.speed)), "speed_from": a.speed,
+                       "speed_to": b.speed, "stabilises": bool(b.stable),
+                       "multiplier": [float(lead.real), float(lead.imag)]})
+    return events
+
+
+def _equilibria(rom, v_top, num) -> tuple[list, list]:
+    notes = []
+    if not rom.linear.conservative:
+        return [], notes
+    vd = float(divergence_modes(rom)[0][0])
+    if not np.isfinite(vd) or vd >= v_top * 0.999:
+        return [], notes
+    speeds = vd + (v_top - vd) * np.linspace(0.01, 1.0, num) ** 2
+    branches = [equilibrium_branch(rom, speeds, sign=s, v_min=0.5 * vd) for s in (1, -1)]
+    bad = [b for b in branches if not np.any(b.converged)]
+    if bad:
+        notes.append("buckled states: " + result_message(bad[0].result))
+    return branches, notes
+
+
+def bifurcation_diagram(
+    rom,
+    v_max: float,
+    *,
+    v_min: float = 0.0,
+    num: int = 201,
+    orders=(3, 5, 7),
+    cycles: int = 12,
+    cycle_lambda_max: float | None = None,
+    rhombs: int = 3,
+    equilibrium_points: int = 30,
+    backbone_amplitudes=None,
+    progress=None,
+) -> BifurcationDiagram:
+    """The bifurcation diagram of the reduced model `rom` on `[v_min, v_max]` m/s.
+
+    **Arguments:**
+
+    - `rom`: a `ReducedModel` with von Karman terms.
+    - `v_max`, `v_min`, `num`: the speed sweep of the flat state.
+    - `orders`: orders of the nonlinear mode's amplitude curves (odd, >= 3).
+    - `cycles`: exact limit cycles on the branch, spaced quadratically in `lambda`
+      from just past the Hopf point to `cycle_lambda_max` (default: the smaller of
+      the `lambda` at `v_max` and `1.5 lambda_cr`); the continuation stops at the
+      first failure (noted).
+    - `rhombs`: direct integrations started on the nonlinear mode of the lowest
+      order (at half its predicted amplitude, so that the transient is real) at
+      that many of the cycles' speeds, run until the peak amplitude settles.
+    - `equilibrium_points`: samples of each buckled branch (conservative models).
+    - `backbone_amplitudes`: master-mode amplitudes (m) of the backbone of an
+      undamped conservative model, at half its first divergence speed; default
+      twelve from `0.05 h` to `1.2 h`.
+    - `progress`: optional callable `progress(message)`.
+
+    **Returns:** a `BifurcationDiagram`.
+    """
+    say = progress if progress is not None else (lambda msg: None)
+    lin = rom.linear
+    conservative = bool(lin.conservative)
+
+    def lam_of(v):
+        return float(lin.dynamic_pressure_parameter(v))
+
+    say("stability map of the flat state")
+    smap = stability_map(lin, v_max, v_min=v_min, num=num)
+    say("critical points (Newton)")
+    cps = critical_points(lin, stability=smap)
+    critical = []
+    for t, p in cps:
+        if p is None:
+            continue
+        v = float(p.speed)
+        critical.append({"transition": t.kind, "kind": p.kind, "speed": v,
+                         "lambda": lam_of(v), "frequency_hz": float(p.frequency) / (2 * np.pi),
+                         "converged": bool(p.converged)})
+    notes, result = [], RESULTS.successful
+    hopf_points, first_super = [], None
+    for _, p in cps:
+        if p is None or p.kind != "hopf" or not bool(p.converged):
+            continue
+        verdict = hopf_verdict(rom, p)
+        hopf_points.append(verdict.to_dict())
+        if verdict.supercritical and first_super is None:
+            first_super = (p, verdict)
+    manifold, curves, found, events, rhomb_rows = None, {}, [], [], []
+    if first_super is None:
+        if not hopf_points:
+            damped = bool(np.any(np.asarray(lin.damping_at(0.0)) != 0))
+            notes.append(_NO_CYCLES_DAMPED if (conservative and damped) else
+                         _NO_CYCLES_UNDAMPED if conservative else
+                         "no Hopf point on this speed range: no limit cycle born here; "
+                         "raise the top of the range.")
+        else:
+            notes.append("every Hopf point is subcritical: the cycles born there are "
+                         "unstable and the motion jumps to a large-amplitude state "
+                         "(not continued here).")
+    else:
+        point, verdict = first_super
+        lam_c = verdict.lambda_cr
+        say(f"nonlinear mode to order {max(orders)} at the Hopf point (lambda = {lam_c:.6g})")
+        manifold = hopf_manifold(rom, point, order=max(orders))
+        lam_top = (min(lam_of(v_max), 1.5 * lam_c) if cycle_lambda_max is None
+                   else float(cycle_lambda_max))
+        if not lam_top > lam_c:
+            raise ValueError(f"`cycle_lambda_max` = {lam_top:.6g} must exceed the Hopf "
+                             f"point's lambda_cr = {lam_c:.6g}.")
+        grid = lam_c + (lam_top - lam_c) * np.linspace(0.0, 1.0, 81)[1:] ** 2
+        for order in orders:
+            curves[int(order)] = {"lambda": grid,
+                                  "max_deflection": manifold.max_deflection(grid, order)}
+        vh = float(point.speed)
+        lams = lam_c + (lam_top - lam_c) * (np.arange(1, cycles + 1) / cycles) ** 2
+        found, stop = _continue_cycles(rom, manifold, vh, lam_c, lams, say)
+        if stop is not None:
+            notes.append(stop[0])
+            result = stop[1]
+        events = _multiplier_events(found, lam_of)
+        picks = np.unique(np.linspace(0, len(found) - 1, rhombs).round().astype(int)) \
+            if found and rhombs > 0 else []
+        h, ns = float(rom.length), lin.modes
+        for i in picks:
+            c = found[int(i)]
+            lm = lam_of(c.speed)
+            say(f"direct integration from the nonlinear mode at lambda = {lm:.6g}")
+            start = _mode_point(manifold, lm, 0.5, min(orders))
+            zs, _, elapsed, converged = _settle(rom, c.speed, start)
+            rhomb_rows.append({
+                "speed": c.speed, "lambda": lm,
+                "start_max_deflection_m": float(max_deflection(start[None, :rom.size] * h,
+                                                               ns)[0]),
+                "settled_max_deflection_m": float(max_deflection(zs[:, :rom.size] * h,
+                                                                 ns).max()),
+                "cycle_max_deflection_m": float(c.max_deflection),
+                "settling_time_s": elapsed, "settled": bool(converged),
+            })
+    equilibria, eq_notes = _equilibria(rom, float(smap.speeds[-1]), equilibrium_points)
+    notes += eq_notes
+    bb = None
+    damped = bool(np.any(np.asarray(lin.damping_at(0.0)) != 0))
+    if conservative and not damped:
+        vd = float(divergence_modes(rom)[0][0])
+        vb = 0.5 * vd if np.isfinite(vd) else 0.0
+        amps = (np.linspace(0.05, 1.2, 12) * float(rom.length) if backbone_amplitudes is None
+                else np.asarray(backbone_amplitudes, float))
+        say(f"backbone at {vb:.6g} m/s")
+        bb = backbone(rom, vb, amps)
+        if result_name(bb.result) != "successful":
+            notes.append("backbone: " + result_message(bb.result))
+    return BifurcationDiagram(
+        parameter="speed" if conservative else "lambda", stability=smap, critical=critical,
+        hopf_points=hopf_points, manifold=manifold, nonlinear_mode=curves,
+        limit_cycles=found, cycle_events=events, direct_integration=rhomb_rows,
+        equilibria=equilibria, backbone=bb, notes=notes, lambda_of_speed=lam_of,
+        length=float(rom.length), result=result,
+    )
+
+
+def _continue_cycles(rom, manifold, vh, lam_c, targets, say, max_halvings: int = 5):
+    """Exact cycles at each `lambda` of `targets` (ascending), each started from the
+    previous one (the first from the nonlinear mode). A failed step is retried at
+    the midpoint towards the last good `lambda` (kept on the branch), up to
+    `max_halvings` times in a row; then the branch stops. **Returns:**
+    `(cycles, None or (note, result))`."""
+    queue = [float(t) for t in targets]
+    found, guess, last, halvings, done = [], manifold.cycle_guess(queue[0]), lam_c, 0, 0
+    while queue:
+        lam = queue[0]
+        say(f"limit cycle {done + 1}/{len(targets)} at lambda = {lam:.6g}")
+        try:
+            cycle = limit_cycle(rom, float(vh * np.sqrt(lam / lam_c)), guess=guess)
+            failure = (None if result_name(cycle.result) == "successful"
+                       else (result_message(cycle.result), cycle.result))
+        except (ValueError, eqx.EquinoxRuntimeError) as e:
+            failure = (str(e).splitlines()[0], RESULTS.nonfinite)
+        if failure is None:
+            found.append(cycle)
+            guess, last, halvings = cycle, lam, 0
+            queue.pop(0)
+            done += lam in targets
+            continue
+        if halvings == max_halvings:
+            return found, (f"limit-cycle branch stopped at lambda = {lam:.6g} after "
+                           f"{max_halvings} step halvings: {failure[0]}", failure[1])
+        halvings += 1
+        queue.insert(0, 0.5 * (lam + last))
+        if not found:
+            guess = manifold.cycle_guess(queue[0])
+    return found, None
+
+
+def _mode_point(manifold, lam, fraction, order):
+    """A state on the nonlinear mode of `order` at `lambda`, at `fraction` of its
+    cycle's amplitude (`w` real): a start off the cycle, on the manifold. The lowest
+    order is used: its amplitude law stays of the right size farthest from onset."""
+    _, keep = manifold._terms(order)
+    rho = fraction * float(manifold.amplitude(lam, order))
+    mu = lam - manifold.lambda_cr
+    ex = manifold.exponents[keep]
+    mono = rho ** (ex[:, 0] + ex[:, 1]) * mu ** ex[:, 2]
+    return np.real(mono @ manifold.coefficients[keep])

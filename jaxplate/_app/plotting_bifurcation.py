@@ -1,0 +1,111 @@
+"""Figures of a bifurcation diagram: the seed's Fig. 2, and a backbone."""
+
+import pathlib
+
+import numpy as np
+
+from .plotting import plt, save_figure
+
+_ORDER_COLOURS = ("tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink")
+
+
+def _segments(x, y, stable, ax, colour, label, **kw):
+    """Solid where `stable`, dashed elsewhere; the dashed part reaches into its
+    stable neighbours, so a change of stability leaves no gap."""
+    stable = np.asarray(stable, bool)
+    unstable = ~stable
+    unstable[1:] |= ~stable[:-1]
+    unstable[:-1] |= ~stable[1:]
+    if np.any(stable):
+        ax.plot(x, np.where(stable, y, np.nan), "-", color=colour, label=f"{label}, stable",
+                **kw)
+    if np.any(~stable):
+        ax.plot(x, np.where(unstable, y, np.nan), "--", color=colour,
+                label=f"{label}, unstable", **kw)
+
+
+def plot_bifurcation(diagram, out_dir, title: str = "") -> list[pathlib.Path]:
+    """Write `bifurcation.png` (largest deflection / h against `lambda` or speed:
+    the flat state solid where stable and dotted where not, critical points, the
+    nonlinear mode's curve of each order, the exact limit cycles solid where stable
+    and dashed where not, the rhombs, buckled states) and, when the diagram has
+    one, `backbone.png`. **Returns:** the paths written."""
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    h = diagram.length
+    lam_axis = diagram.parameter == "lambda"
+    to_x = diagram.lambda_of_speed if lam_axis else (lambda v: v)
+    fig, ax = plt.subplots(figsize=(8, 5), dpi=120)
+    drawn_flat = set()
+    for iv in diagram.stability.intervals:
+        style = "-" if iv.stable else ":"
+        lab = "flat state, " + ("stable" if iv.stable else "unstable")
+        ax.plot([to_x(iv.v_from), to_x(iv.v_to)], [0, 0], style, color="k", lw=1.6,
+                label=None if lab in drawn_flat else lab)
+        drawn_flat.add(lab)
+    top = 0.0
+    cycles = diagram.limit_cycles
+    if cycles:
+        x = np.array([to_x(c.speed) for c in cycles])
+        y = np.array([float(c.max_deflection) for c in cycles]) / h
+        top = max(top, float(np.max(y)))
+        _segments(x, y, [bool(c.stable) for c in cycles], ax, "tab:blue",
+                  "limit cycle (exact)", marker="o", ms=3.5, lw=1.8)
+        for e in diagram.cycle_events:
+            xe = 0.5 * (to_x(e["speed_from"]) + to_x(e["speed_to"]))
+            ye = np.interp(xe, x, y)
+            ax.plot([xe], [ye], "X", color="tab:red", ms=8)
+            ax.annotate(e["kind"].replace("_", " "), (xe, ye), textcoords="offset points",
+                        xytext=(6, -12), fontsize=8, color="tab:red")
+    for (order, curve), colour in zip(sorted(diagram.nonlinear_mode.items()), _ORDER_COLOURS):
+        xs = np.asarray(curve["lambda"]) if lam_axis else None
+        if xs is None:
+            continue
+        ys = np.asarray(curve["max_deflection"]) / h
+        if top > 0:  # a diverging power series is drawn up to the exact branch's scale
+            ys = np.where(ys <= 1.5 * top, ys, np.nan)
+        ax.plot(xs, ys, "-", color=colour, lw=1.0, label=f"nonlinear mode, order {order}")
+    rh = diagram.direct_integration
+    if rh:
+        ax.plot([r["lambda"] if lam_axis else r["speed"] for r in rh],
+                [r["settled_max_deflection_m"] / h for r in rh], "D", color="k", ms=6,
+                mfc="none", label="direct integration from the mode (settled)")
+    for br, colour in zip(diagram.equilibria, ("tab:green", "tab:olive")):
+        path = br.path()
+        amp = br.sign * path["max_deflection"] / h
+        top = max(top, float(np.nanmax(np.abs(amp))) if amp.size else 0.0)
+        _segments(path["speeds"], amp, path["stable"], ax, colour,
+                  f"buckled state ({'+-'[br.sign < 0]})")
+    for i, p in enumerate(diagram.critical):
+        xp = p["lambda"] if lam_axis else p["speed"]
+        ax.plot([xp], [0], "o", color="tab:red", ms=5, zorder=5)
+        ax.annotate(f"{p['transition'].replace('_', ' ')}\n{xp:.5g}", (xp, 0),
+                    textcoords="offset points", xytext=(4, 8 + 22 * (i % 3)), fontsize=7,
+                    color="tab:red")
+    if not cycles and not diagram.hopf_points:
+        ax.text(0.99, 0.02, "no limit cycle on this range (see the notes in the summary)",
+                transform=ax.transAxes, ha="right", va="bottom", fontsize=8, color="0.3")
+    for hp in diagram.hopf_points:
+        xp = hp["lambda_cr"] if lam_axis else hp["speed"]
+        verdict = "supercritical" if hp["supercritical"] else "subcritical"
+        ax.annotate(f"({verdict})", (xp, 0), textcoords="offset points", xytext=(4, -14),
+                    fontsize=7, color="tab:red")
+    ax.set_xlabel("dynamic pressure parameter lambda" if lam_axis else "flow speed V [m/s]")
+    ax.set_ylabel("max |w| / h" + (" (signed for buckled states)" if diagram.equilibria
+                                   else ""))
+    ax.set_title((title + "  " if title else "") + "bifurcation diagram")
+    ax.axhline(0, color="0.85", lw=0.5, zorder=0)
+    if top > 0:
+        ax.set_ylim(-0.1 * top if not diagram.equilibria else -1.15 * top, 1.15 * top)
+    ax.legend(fontsize=7, loc="upper left")
+    paths = [save_figure(fig, out_dir / "bifurcation.png")]
+    bb = diagram.backbone
+    if bb is not None:
+        fig, ax = plt.subplots(figsize=(6, 4.2), dpi=120)
+        ok = np.isfinite(bb.frequencies)
+        ax.plot(bb.frequencies[ok] / (2 * np.pi), bb.amplitudes[ok] / h, "o-", color="tab:blue")
+        ax.set_xlabel("frequency [Hz]")
+        ax.set_ylabel("master-mode amplitude / h")
+        ax.set_title(f"backbone at V = {bb.speed:.4g} m/s (undamped periodic family)")
+        paths.append(save_figure(fig, out_dir / "backbone.png"))
+    return paths
