@@ -59,7 +59,7 @@ LABELS = {"v_div": "V_div [m/s]", "v_restab": "V_restab [m/s]",
 BASES = {"sine": jp.SineBasis(), "edge": EdgeBasis()}
 NS = (2, 3, 4, 5, 6, 8, 10)
 N1 = {"sine": (4, 8, 12, 16, 24, 32), "edge": (2, 3, 4, 5, 6, 8, 10, 12, 16)}
-REFERENCE = {"Ns": 12, "N1": 24}  # edge basis
+REFERENCE = {"Ns": 16, "N1": 22}  # edge basis
 SEED_NS = 4  # the seed scene's plate modes (jaxplate run)
 MAP_NS = 6  # largest Ns at which the stability map is run (for guesses and checks)
 TOLERANCES = (1e-2, 1e-3, 1e-4)
@@ -124,14 +124,46 @@ def timed(basis, ns: int, n1: int, guess) -> dict:
     return {**first, "warm_s": warm, "compile_s": max(t_first - warm, 0.0)}
 
 
-def chained(basis, ns_target: int, n1: int) -> dict:
-    """The quantities at `ns_target`, the flutter guess carried up from the map at MAP_NS."""
+def chained(basis, ns_target: int, n1: int, series: dict | None = None) -> dict:
+    """The quantities at `ns_target`, the flutter guess carried up from the map at MAP_NS
+    (every intermediate Ns stored in `series` if given)."""
     guess, _ = map_guess(basis, min(MAP_NS, ns_target), n1)
     ns_steps = [ns for ns in (MAP_NS, 8, 10, 12, 14) if ns < ns_target] + [ns_target]
     for ns in ns_steps:
         q = quantities(basis, ns, n1, guess)
         guess = (q["v_flutter"], q["flutter_omega"])
+        if series is not None:
+            series[ns] = q
     return q
+
+
+def extrapolate_in_ns(series: dict) -> dict:
+    """Richardson in Ns on the last three (even) Ns, error model `C Ns^-p`.
+
+    **Returns:** per quantity `{"value", "order", "estimate"}`: the extrapolated
+    value, the fitted order `p` and the gap to the largest Ns (its truncation error).
+    """
+    n = sorted(series)[-3:]
+    out = {}
+    for q in QUANTITIES:
+        v = [series[k][q] for k in n]
+        if len(n) < 3:
+            out[q] = {"value": v[-1], "order": None, "estimate": float("nan")}
+            continue
+        d1, d2 = v[1] - v[0], v[2] - v[1]
+        if d1 == 0 or d2 / d1 <= 0 or d2 / d1 >= 1:
+            out[q] = {"value": v[2], "order": None, "estimate": abs(d2)}
+            continue
+        # (n0^-p - n1^-p) / (n1^-p - n2^-p) = d1 / d2, solved by bisection in p.
+        lo, hi = 0.1, 20.0
+        f = lambda p: (n[0] ** -p - n[1] ** -p) / (n[1] ** -p - n[2] ** -p) - d1 / d2  # noqa
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if f(lo) * f(mid) > 0 else (lo, mid)
+        p = 0.5 * (lo + hi)
+        tail = d2 * n[2] ** -p / (n[1] ** -p - n[2] ** -p)
+        out[q] = {"value": v[2] + tail, "order": p, "estimate": abs(tail)}
+    return out
 
 
 def rel_errors(row: dict, ref: dict) -> dict:
@@ -152,10 +184,12 @@ def main():
     quick = "--quick" in sys.argv[1:]
     ns_list = (2, 4) if quick else NS
     n1_lists = {"sine": (4, 8), "edge": (4, 6)} if quick else N1
-    reference = {"Ns": 8, "N1": 10} if quick else REFERENCE
+    reference = {"Ns": 12, "N1": 8} if quick else REFERENCE
 
     print("reference (edge basis) ...", flush=True)
-    ref = chained(BASES["edge"], reference["Ns"], reference["N1"])
+    series = {}
+    ref = chained(BASES["edge"], reference["Ns"], reference["N1"], series)
+    ns_extrapolated = extrapolate_in_ns({k: v for k, v in series.items() if k >= 8})
     # The reference's own convergence, in N1 and in Ns.
     ref_n1 = chained(BASES["edge"], reference["Ns"], reference["N1"] - 4)
     ref_ns = chained(BASES["edge"], reference["Ns"] - 2, reference["N1"])
@@ -211,6 +245,8 @@ def main():
         "stability_map": {"v_max": V_MAX, "samples": SAMPLES},
         "reference": {"basis": "edge", **reference, **ref},
         "reference_convergence": ref_check,
+        "reference_ns_series": {str(k): v for k, v in series.items()},
+        "ns_extrapolated": ns_extrapolated,
         "seed_reference": {"basis": "edge", "Ns": SEED_NS, "N1": reference["N1"], **seed_ref},
         "rows": rows,
         "frontier": frontier,
@@ -224,7 +260,7 @@ def main():
 
 
 def five(x):
-    return "-" if x is None else f"{x:.5g}"
+    return "-" if x is None else f"{x:#.5g}"
 
 
 def markdown(res) -> str:
@@ -253,6 +289,21 @@ def markdown(res) -> str:
     ]
     for k, v in res["reference_convergence"].items():
         lines.append(f"| {k} | " + " | ".join(f"{v[q]:.1e}" for q in QUANTITIES) + " |")
+    ext = res["ns_extrapolated"]
+    ns_keys = sorted(res["reference_ns_series"], key=int)
+    lines += ["", f"Plate-mode convergence of the edge basis at N1 = {ref['N1']} (the fluid "
+              "converged, row N1-4 above):", "",
+              "| Ns | " + " | ".join(LABELS[q] for q in QUANTITIES) + " |",
+              "|---:|" + "---:|" * len(QUANTITIES)]
+    for k in ns_keys:
+        v = res["reference_ns_series"][k]
+        lines.append(f"| {k} | " + " | ".join(f"{v[q]:.6f}" for q in QUANTITIES) + " |")
+    lines.append("| extrapolated (C Ns^-p, last three) | " + " | ".join(
+        f"{ext[q]['value']:.6f}" for q in QUANTITIES) + " |")
+    lines.append("| fitted p | " + " | ".join(
+        "-" if ext[q]["order"] is None else f"{ext[q]['order']:.2f}" for q in QUANTITIES) + " |")
+    lines.append("| relative gap, Ns = " + ns_keys[-1] + " to extrapolated | " + " | ".join(
+        f"{ext[q]['estimate'] / abs(ext[q]['value']):.1e}" for q in QUANTITIES) + " |")
     lines += ["", "## Cheapest setting for a given accuracy (max over the four quantities)", "",
               "| basis | tolerance | Ns | N1 | warm [s] | compile [s] | max error |",
               "|---|---:|---:|---:|---:|---:|---:|"]

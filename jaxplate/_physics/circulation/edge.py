@@ -15,14 +15,19 @@ like that of the sine basis, about `N1` (measured: 3.3, 6.8, 14.2, 21.9 for
 scaling would gain a factor 2.5 to 3.7 only, not worth modes that depend on
 the plate). The 2-D mode `chi_(i,j) = phi_i(x) phi_j(y)` sits at index
 `i * N1 + j`. These modes behave like `sqrt(distance)` at the edge, as the true
-potential jump does (DESIGN.md section 2.4), so the fluid converges spectrally in
-`N1` instead of like `O(1/N1)` for the sine basis. They vanish on the edge, so the
+potential jump does (DESIGN.md section 2.4), so the fluid converges far faster in
+`N1` than the sine basis's `O(1/N1)`: geometrically at first (the seed plate's
+divergence speed: relative errors 3e-2, 4e-4, 6e-6, 8e-8 at `N1 = 2, 4, 6, 8`),
+then algebraically at a high order near 1e-8 (the product modes do not carry the
+corner singularity of the true jump). They vanish on the edge, so the
 weak form of the hypersingular operator applies (Maue 1949; Nedelec 2001, Thm.
 3.4.2), their gradients being integrable (`~ 1 / sqrt(distance)`):
 
     A[p, q] = -(1/4 pi) int int grad chi_p . grad chi_q / r.
 
-How `A` is computed (to round-off, about 1e-13 of its largest entry):
+How `A` is computed (to round-off: 1e-14 of its largest entry against a much
+finer rule; the independent spectral route of DESIGN.md section 8 agrees to
+5e-10, its own accuracy; tests/test_edge_basis.py):
 
 1. 4-D to 2-D, as for the sine basis (`jaxplate._physics.kernels`):
    `A = -(1/pi) int_0^a int_0^b (c'x(u) sy(v) + sx(u) c'y(v)) / sqrt(u^2 + v^2)`,
@@ -315,9 +320,12 @@ class EdgeBasis(AbstractCirculationBasis):
     The potential jump of a plate behaves like the square root of the distance to
     the edge (DESIGN.md sections 2.4, 8); these modes do too, so the fluid
     converges far faster in `N1` than with the seed's sine modes: the rigid square
-    plate's added mass is within 2e-5 of DNV-RP-C205's `C_A = 0.579` at `N1 = 3`
-    (module docstring for the kernel; tests/test_edge_basis.py for the measured
-    convergence).
+    plate's added mass is within 0.012 % of DNV-RP-C205's `C_A = 0.579` at
+    `N1 = 3` (0.5790105 converged), where the sine basis needs extrapolation from
+    `N1 ~ 20` to reach 1 % (module docstring for the kernel;
+    tests/test_edge_basis.py and benchmarks/results/frontier.md for the measured
+    convergence). The mode counts `N1` and `Ns` are independent; the
+    restabilisation and flutter speeds want `N1 >= Ns + 2` as with sine modes.
 
     **Arguments:**
 
