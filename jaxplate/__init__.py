@@ -2,6 +2,8 @@
 
 import importlib.metadata
 
+from ._analyses.bifurcation import BifurcationDiagram as BifurcationDiagram
+from ._analyses.bifurcation import bifurcation_diagram as bifurcation_diagram
 from ._analyses.continuation import AbstractContinuationProblem as AbstractContinuationProblem
 from ._analyses.continuation import Branch as Branch
 from ._analyses.continuation import BranchEvent as BranchEvent
