@@ -51,6 +51,7 @@ from ._models.linear import linear_model as linear_model
 from ._models.reduced import ReducedModel as ReducedModel
 from ._models.reduced import reduced_model as reduced_model
 from ._physics.circulation.base import AbstractCirculationBasis as AbstractCirculationBasis
+from ._physics.circulation.edge import EdgeBasis as EdgeBasis
 from ._physics.circulation.sine import SineBasis as SineBasis
 from ._physics.fluid.base import AbstractFluid as AbstractFluid
 from ._physics.fluid.base import FluidMatrices as FluidMatrices

@@ -38,6 +38,9 @@ def _add_physics(p: argparse.ArgumentParser) -> None:
                    help="plate sine modes per direction (NS x NS)")
     g.add_argument("--fluid-modes", type=int, default=16, metavar="N1",
                    help="circulation modes per direction (N1 x N1)")
+    g.add_argument("--circulation-basis", choices=("sine", "edge"), default="sine",
+                   help="circulation modes: the seed's sine modes, or edge-singular "
+                        "sqrt(1 - s^2) U_k(s) modes (far faster convergence in N1)")
     g.add_argument("--v-min", type=float, default=0.0, help="m/s")
     g.add_argument("--v-max", type=float, default=None,
                    help="m/s (default: twice the first divergence speed)")
@@ -53,7 +56,8 @@ def _fluid_from_args(args) -> dict | None:
                 "aerodynamic_damping": not args.no_aero_damping}
     c = WATER_SOUND_SPEED if args.sound_speed is None else args.sound_speed
     return {"model": "potential", "rho": args.fluid_density,
-            "circulation_modes": args.fluid_modes, "sound_speed": c}
+            "circulation_modes": args.fluid_modes, "sound_speed": c,
+            "circulation_basis": args.circulation_basis}
 
 
 def _scene_from_args(args, name="stability", analyses=("linear",), **fields):

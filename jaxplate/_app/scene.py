@@ -15,6 +15,8 @@ from typing import Any
 from .._models.design import Design, build, nonlinear_terms
 from .._models.linear import LinearModel
 from .._models.reduced import ReducedModel, reduced_model
+from .._physics.circulation.edge import EdgeBasis
+from .._physics.circulation.sine import SineBasis
 from .._physics.fluid.base import AbstractFluid
 from .._physics.fluid.piston import PistonTheory
 from .._physics.fluid.potential import PotentialFlow
@@ -27,7 +29,8 @@ NONLINEAR_KEYS = ("edges", "curvature", "method")
 KNOWN_ANALYSES = ("linear", "critical", "equilibria")
 #: Fluid models a scene may name (`"model"`, default "potential") and their keys.
 FLUID_MODELS = {
-    "potential": (PotentialFlow, ("rho", "circulation_modes", "sound_speed")),
+    "potential": (PotentialFlow, ("rho", "circulation_modes", "sound_speed",
+                                  "circulation_basis")),
     "piston": (PistonTheory, ("mach", "rho", "aerodynamic_damping", "one_sided")),
 }
 
@@ -43,7 +46,9 @@ class Scene:
       the seed's defaults.
     - `fluid`: dict of fluid-model arguments, or None for vacuum. `"model"` names
       the model: `"potential"` (default; `PotentialFlow`: `rho`,
-      `circulation_modes`, `sound_speed`) or `"piston"` (`PistonTheory`: `mach`,
+      `circulation_modes`, `sound_speed`, and `circulation_basis`: `"sine"`, the
+      seed's and the default, or `"edge"`, the edge-singular `EdgeBasis`) or
+      `"piston"` (`PistonTheory`: `mach`,
       `rho`, `aerodynamic_damping`, `one_sided`).
     - `modes`: `Ns`, plate modes per direction.
     - `nonlinear`: dict of von Karman options (`edges`, `curvature`, `method`);
@@ -175,6 +180,7 @@ class Scene:
                 "model": "two-sided incompressible potential flow",
                 "rho": float(fluid.rho),
                 "circulation_modes": fluid.circulation_modes,
+                "circulation_basis": "edge" if isinstance(fluid.basis, EdgeBasis) else "sine",
                 "sound_speed": float(fluid.sound_speed),
             }
         elif isinstance(fluid, PistonTheory):
@@ -214,8 +220,18 @@ def _fluid_model(d: dict):
     return cls
 
 
+CIRCULATION_BASES = {"sine": SineBasis, "edge": EdgeBasis}
+
+
 def _build_fluid(d: dict) -> AbstractFluid:
-    return _fluid_model(d)(**{k: v for k, v in d.items() if k != "model"})
+    kwargs = {k: v for k, v in d.items() if k not in ("model", "circulation_basis")}
+    if "circulation_basis" in d:
+        name = d["circulation_basis"]
+        if name not in CIRCULATION_BASES:
+            raise ValueError(f"scene `fluid` has unknown circulation_basis {name!r}; use "
+                             f"one of {list(CIRCULATION_BASES)}.")
+        kwargs["basis"] = CIRCULATION_BASES[name]()
+    return _fluid_model(d)(**kwargs)
 
 
 class Workspace:
