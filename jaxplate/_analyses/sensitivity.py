@@ -10,9 +10,11 @@ is a `Design` of derivatives, one per array leaf.
 """
 
 import equinox as eqx
+import jax
+import jax.numpy as jnp
 
 from .._models.design import Design, build
-from .critical import CriticalPoint, solve_critical_point
+from .critical import CriticalPoint, _borders, _Residual, _Scaled, solve_critical_point
 
 
 def _check(point, design: Design) -> None:
@@ -54,11 +56,63 @@ def critical_speed_function(point: CriticalPoint, design: Design, modes: int):
     return f
 
 
+@eqx.filter_jit
+def _system_adjoint(fn: _Residual, scaled: _Scaled, p0):
+    """Speed and `dV/d(scaled system)` at the root `y = (p0, 1)` (or `(1,)`).
+
+    `V = |y_V| v_scale` with `R(y, system) = 0`: by the implicit function theorem
+    `dV/dsystem = -v_scale sign(y_V) lam . dR/dsystem`, `J_y^T lam = e_V`. The
+    borders are those `solve_critical_point` takes at this start.
+    """
+    one = jnp.ones((), scaled.system.mass_inv.dtype)
+    y = jnp.stack([one]) if fn.kind == "divergence" else jnp.stack([p0 * one, one])
+    b, c = _borders(fn.kind, y, scaled)
+    jac = jax.jacfwd(fn)(y, (scaled, b, c))
+    index = y.shape[0] - 1  # the speed is the last unknown
+    lam = jnp.linalg.solve(jac.T, jnp.zeros_like(y).at[index].set(1.0))
+    weights = -scaled.v_scale * jnp.sign(y[index]) * lam
+    _, vjp = eqx.filter_vjp(lambda s: fn(y, (s, b, c)), scaled)
+    (cotangent,) = vjp(weights)
+    return jnp.abs(y[index]) * scaled.v_scale, cotangent
+
+
+@eqx.filter_jit
+def _design_adjoint(design: Design, modes: int, v_scale, cotangent):
+    """Pull a cotangent of the scaled system back to the design (one compiled
+    program for every kind of critical point)."""
+    _, vjp = eqx.filter_vjp(lambda d: _Scaled(build(d, modes).system(), v_scale), design)
+    (grads,) = vjp(cotangent)
+    return grads
+
+
+def _speed_gradient(point: CriticalPoint, design: Design, modes: int):
+    """`dV/d(design)` at `point` by the adjoint of its defining system.
+
+    The same defining system and speed scale as `critical_speed_function`, so the
+    same derivative (implicit function theorem) at the converged point, which is
+    the root: `y_V = 1` in units of the point's speed, `p = w / time_scale`.
+    Compiled in two parts: the defining system's adjoint (small, one per kind) and
+    one vector-Jacobian product of the model's assembly in the design (shared by
+    every kind), instead of a traced Newton loop with its implicit adjoint for
+    each kind. Free of host callbacks, both are kept by the persistent
+    compilation cache.
+    """
+    system = build(design, modes).system()
+    v_scale = jnp.asarray(float(point.speed), dtype=system.mass_inv.dtype)
+    scaled = _Scaled(system, v_scale)
+    p0 = float(point.frequency) / float(system.time_scale)
+    if point.kind == "coalescence_flutter":
+        p0 = p0**2
+    v, cotangent = _system_adjoint(_Residual(point.kind), scaled, jnp.asarray(p0, v_scale.dtype))
+    return v, _design_adjoint(design, modes, v_scale, cotangent)
+
+
 def elasticities(point: CriticalPoint, design: Design, modes: int) -> dict:
     """`dV/dp` and the elasticities `(dV/dp) (p / V)` of a critical speed.
 
-    One reverse-mode pass gives the derivative in every parameter of
-    `design.parameters()`.
+    One adjoint (reverse-mode) pass through the defining system gives the
+    derivative in every parameter of `design.parameters()`; it equals
+    `jax.grad(critical_speed_function(point, design, modes))(design)`.
 
     **Arguments:** as `critical_speed_function`.
 
@@ -66,17 +120,13 @@ def elasticities(point: CriticalPoint, design: Design, modes: int) -> dict:
     names of `design.parameters()`; elasticity is None where the parameter is
     zero.
     """
-    f = critical_speed_function(point, design, modes)
-    # Compiled as a whole (measured 6.5 s against 9.6 s eager for the seed's
-    # Ns = 4, N1 = 16 flutter point; 0.7 s against 1.5 s when repeated).
-    v, grads = eqx.filter_jit(eqx.filter_value_and_grad(f))(design)
+    _check(point, design)
+    v, grads = _speed_gradient(point, design, modes)
     v = float(v)
     derivatives = grads.parameters()
     out = {}
     for k, p in design.parameters().items():
-        # + 0.0: an exactly vanishing derivative (the plate density for divergence)
-        # may come out as -0.0 depending on the order of operations; report it as 0.
-        g = float(derivatives[k]) + 0.0
+        g = float(derivatives[k])
         p = float(p)
         out[k] = {"value": p, "derivative": g, "elasticity": g * p / v if p != 0 else None}
     return out

@@ -49,6 +49,13 @@ def linear_summary(results: dict) -> str:
     return "\n".join(lines)
 
 
+def _signed(x: float, digits: int = 3) -> str:
+    """`x` with its sign to `digits` decimals; a value that rounds to zero prints as
+    `+0.000` (an elasticity that vanishes, e.g. of the divergence speed in the
+    plate density, is round-off of either sign: 1e-33 here)."""
+    return f"{0.0 if round(x, digits) == 0 else x:+.{digits}f}"
+
+
 def critical_summary(res: dict) -> str:
     lines = ["critical points (Newton on the defining systems):"]
     for p in res["points"]:
@@ -59,7 +66,8 @@ def critical_summary(res: dict) -> str:
         )
     for kind, table in res["elasticities"].items():
         items = ", ".join(
-            f"{k} {v['elasticity']:+.3f}" for k, v in table.items() if v["elasticity"] is not None
+            f"{k} {_signed(v['elasticity'])}" for k, v in table.items()
+            if v["elasticity"] is not None
         )
         lines.append(f"  elasticities of the first {kind} speed: {items}")
     return "\n".join(lines)

@@ -1,0 +1,71 @@
+"""JAX's persistent compilation cache for the command line.
+
+Most of a first `jaxplate run` is XLA compilation of the same programs every
+time; the persistent cache stores the compiled programs on disk, so a later
+process loads them instead (`jax.config` options `jax_compilation_cache_dir`,
+`jax_persistent_cache_min_compile_time_secs`,
+`jax_persistent_cache_min_entry_size_bytes`; JAX docs, "Persistent compilation
+cache").
+
+The cache lives in `$XDG_CACHE_HOME/jaxplate` (default `~/.cache/jaxplate`), is on
+by default, and is off with `JAXPLATE_NO_CACHE=1`.
+"""
+
+import os
+import pathlib
+import warnings
+
+_ENABLED: pathlib.Path | None = None
+
+
+def cache_dir() -> pathlib.Path:
+    """`$XDG_CACHE_HOME/jaxplate`, or `~/.cache/jaxplate` when it is unset or empty."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return pathlib.Path(base) / "jaxplate"
+
+
+def _disabled() -> bool:
+    return os.environ.get("JAXPLATE_NO_CACHE", "").strip().lower() not in ("", "0", "false", "no")
+
+
+def enable_compilation_cache() -> pathlib.Path | None:
+    """Turn on JAX's persistent compilation cache in `cache_dir()`.
+
+    Idempotent (a second call returns the same directory and changes nothing).
+    Every compiled program is cached, however quick its compilation: the job
+    compiles hundreds of small programs, and together they are most of its time.
+
+    **Returns:** the cache directory, or None when the cache is off
+    (`JAXPLATE_NO_CACHE=1`) or the directory cannot be created or written (then a
+    `UserWarning` says so and the job runs without the cache).
+    """
+    global _ENABLED
+    if _ENABLED is not None:
+        return _ENABLED
+    if _disabled():
+        return None
+    path = cache_dir()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        warnings.warn(
+            f"jaxplate: the compilation cache directory {path} is not writable ({e}); "
+            "running without the cache (every run compiles from scratch). Set "
+            "XDG_CACHE_HOME to a writable directory, or JAXPLATE_NO_CACHE=1 to silence "
+            "this.",
+            stacklevel=2,
+        )
+        return None
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    _ENABLED = path
+    return path
+
+
+__all__ = ["cache_dir", "enable_compilation_cache"]
