@@ -13,6 +13,18 @@ WATER = jp.PotentialFlow(circulation_modes=6)
 NS = 2
 #: Dowell's aluminium panel for piston theory.
 ALU = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
+#: Supersonic air over it: M = 2, mass ratio rho a / (rho_p h) = 0.1 (damped).
+AIR = jp.PistonTheory(mach=2.0, rho=0.54)
+
+
+@functools.cache
+def piston_panel(modes: int = 2):
+    """`(linear model, reduced model, first Hopf point)` of `ALU` under `AIR`."""
+    lin = jp.linear_model(ALU, AIR, modes)
+    rom = jp.reduced_model(lin, jp.vonkarman_terms(ALU, modes))
+    cps = jp.critical_points(lin, float(AIR.speed_for_lambda(ALU, 900.0)), num=41)
+    hopf = [p for _, p in cps if p is not None and p.kind == "hopf"][0]
+    return lin, rom, hopf
 
 _GETTERS = {
     "rho_fluid": lambda d: d.fluid.rho,

@@ -8,6 +8,7 @@ import json
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import AIR, ALU, piston_panel
 
 import jaxplate as jp
 from jaxplate._app.cli import main
@@ -17,11 +18,8 @@ PISTON_PLATE = ["--a", "0.5", "--b", "0.5", "--h", "1e-3", "--E", "7e10", "--rho
 
 @pytest.fixture(scope="module")
 def piston_diagram():
-    alu = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
-    air = jp.PistonTheory(mach=2.0, rho=0.54)
-    lin = jp.linear_model(alu, air, 2)
-    rom = jp.reduced_model(lin, jp.vonkarman_terms(alu, 2))
-    top = float(air.speed_for_lambda(alu, 600.0))
+    _, rom, _ = piston_panel()
+    top = float(AIR.speed_for_lambda(ALU, 600.0))
     return rom, jp.bifurcation_diagram(rom, top, num=61, cycles=5, rhombs=2,
                                        cycle_lambda_max=450.0)
 

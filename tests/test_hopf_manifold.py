@@ -5,6 +5,7 @@ the invariance residual's order, and the piston panel against exact limit cycles
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import piston_panel
 
 import jaxplate as jp
 from jaxplate._analyses.hopf_manifold import HopfManifold, parametrise_hopf
@@ -92,12 +93,7 @@ def test_quadratic_centre_manifold_cycle_converges_order_by_order():
 
 @pytest.fixture(scope="module")
 def panel():
-    alu = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
-    air = jp.PistonTheory(mach=2.0, rho=0.54)
-    lin = jp.linear_model(alu, air, 2)
-    rom = jp.reduced_model(lin, jp.vonkarman_terms(alu, 2))
-    cps = jp.critical_points(lin, float(air.speed_for_lambda(alu, 900.0)), num=41)
-    hopf = [p for _, p in cps if p is not None and p.kind == "hopf"][0]
+    _, rom, hopf = piston_panel()
     return rom, hopf, jp.hopf_manifold(rom, hopf, order=7)
 
 

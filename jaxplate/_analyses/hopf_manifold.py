@@ -47,6 +47,7 @@ import numpy as np
 
 from .critical import CriticalPoint
 from .equilibria import _deflection_grid
+from .normal_form import critical_pair
 
 
 def _exponents(order: int) -> list[tuple[int, int, int]]:
@@ -127,19 +128,7 @@ def parametrise_hopf(
         g = jax.jacfwd(g)
         taylor.append(np.asarray(g(jnp.asarray(float(mu_c)))) / float(np.prod(range(1, j + 1))))
     a0 = taylor[0]
-    lam, right = np.linalg.eig(a0)
-    k = int(np.argmin(np.abs(lam.real) + np.where(lam.imag > 0, 0.0, np.inf)))
-    omega = float(lam[k].imag)
-    if not omega > 0 or abs(lam[k].real) > 1e-6 * max(1.0, abs(lam[k])):
-        raise ValueError(
-            f"no purely imaginary pair at mu_c (nearest eigenvalue {lam[k]}): pass the "
-            "parameter of a converged Hopf point."
-        )
-    q = right[:, k] / np.linalg.norm(right[:, k])
-    q = q * np.conj(q[np.argmax(np.abs(q))]) / np.abs(q[np.argmax(np.abs(q))])
-    lam_l, left = np.linalg.eig(a0.T)
-    p = left[:, int(np.argmin(np.abs(lam_l + 1j * omega)))]
-    p = p / np.conj(np.vdot(p, q))
+    omega, q, p = critical_pair(a0)
     forms = {d: _real_form(nonlinear, d) for d in range(2, degree + 1)}
     probe = np.random.default_rng(0).standard_normal((1, size))
     active = {d: f for d, f in forms.items()

@@ -88,6 +88,28 @@ class HopfNormalForm(eqx.Module):
                 "supercritical": self.supercritical, "result": result_name(self.result)}
 
 
+def critical_pair(a: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """`(omega, q, p)` of the purely imaginary pair `i omega` of the matrix `a`:
+    `a q = i omega q` with `|q| = 1` and its largest entry real, `a^T p = -i omega p`
+    with `<p, q> = p^H q = 1`.
+
+    **Raises:** `ValueError` when `a` has no purely imaginary pair.
+    """
+    lam, right = np.linalg.eig(a)
+    k = int(np.argmin(np.abs(lam.real) + np.where(lam.imag > 0, 0.0, np.inf)))
+    omega = float(lam[k].imag)
+    if not omega > 0 or abs(lam[k].real) > 1e-6 * max(1.0, abs(lam[k])):
+        raise ValueError(
+            f"no purely imaginary pair at the given parameter (nearest {lam[k]}): pass the "
+            "parameter of a converged Hopf point (e.g. from jaxplate.solve_critical_point)."
+        )
+    q = right[:, k] / np.linalg.norm(right[:, k])
+    q = q * np.conj(q[np.argmax(np.abs(q))]) / np.abs(q[np.argmax(np.abs(q))])
+    lam_l, left = np.linalg.eig(a.T)
+    p = left[:, int(np.argmin(np.abs(lam_l + 1j * omega)))]
+    return omega, q, p / np.conj(np.vdot(p, q))
+
+
 def first_lyapunov_coefficient(
     vector_field: Callable, parameter: float, size: int
 ) -> HopfNormalForm:
@@ -111,21 +133,7 @@ def first_lyapunov_coefficient(
         return vector_field(z, parameter)
 
     a = np.asarray(jax.jacfwd(f)(x0))
-    lam, right = np.linalg.eig(a)
-    k = int(np.argmin(np.abs(lam.real) + np.where(lam.imag > 0, 0.0, np.inf)))
-    omega = float(lam[k].imag)
-    if not omega > 0 or abs(lam[k].real) > 1e-6 * max(1.0, abs(lam[k])):
-        raise ValueError(
-            f"no purely imaginary pair at the given parameter (nearest {lam[k]}): pass the "
-            "parameter of a Hopf point (e.g. from jaxplate.solve_critical_point)."
-        )
-    q = right[:, k]
-    q = q / np.linalg.norm(q)
-    q = q * np.conj(q[np.argmax(np.abs(q))]) / np.abs(q[np.argmax(np.abs(q))])
-    lam_l, left = np.linalg.eig(a.T)
-    j = int(np.argmin(np.abs(lam_l - (-1j * omega))))
-    p = left[:, j]
-    p = p / np.conj(np.vdot(p, q))  # <p, q> = p^H q = 1
+    omega, q, p = critical_pair(a)
     b = _derivative(f, 2)
     c = _derivative(f, 3)
     qj = jnp.asarray(q)
