@@ -331,11 +331,12 @@ def backbone(rom, speed, amplitudes, *, master=(1, 1), **kwargs) -> Backbone:
     **Returns:** a `Backbone`.
     """
     n = rom.size
-    ns = rom.linear.modes
+    nx, ny = rom.linear.mode_shape
     i, j = master
-    if not (1 <= i <= ns and 1 <= j <= ns):
-        raise ValueError(f"`master` must be a mode (i, j) with 1 <= i, j <= {ns}, got {master}.")
-    k = (i - 1) * ns + (j - 1)
+    if not (1 <= i <= nx and 1 <= j <= ny):
+        raise ValueError(f"`master` must be a mode (i, j) with 1 <= i <= {nx} and "
+                         f"1 <= j <= {ny} (the model's (nx, ny) = {(nx, ny)}), got {master}.")
+    k = (i - 1) * ny + (j - 1)
     amps = np.asarray(amplitudes, dtype=float)
     if amps.ndim != 1 or amps.size == 0 or np.any(amps <= 0) or np.any(np.diff(amps) <= 0):
         raise ValueError("`amplitudes` must be a non-empty ascending array of positive "
@@ -375,7 +376,7 @@ class LimitCycle(eqx.Module):
 
     **Fields:** `speed` (m/s), `period` (s), `frequency` (rad/s),
     `max_deflection` (m: the largest `|w|` over a 41 x 41 grid of the plate and
-    the saved states of one period), `floquet_multipliers`, `stable`, `result`,
+    the 257 saved states of one period), `floquet_multipliers`, `stable`, `result`,
     `orbit` (the `PeriodicOrbit` in the system's nondimensional units),
     `settled_max_deflection` (m, from the direct integration that found the start,
     NaN when a guess was given) and `settling_time` (s).
@@ -499,6 +500,8 @@ def limit_cycle(rom, speed, guess=None, **kwargs) -> LimitCycle:
                              "(z0, period) or None.")
         z0, period = np.asarray(orbit.initial_state), float(orbit.period)
         k = int(np.argmax(np.max(np.abs(np.asarray(orbit.states)[:, :n]), axis=0)))
+    # 257 states: the largest deflection sampled to 7.5e-5 relative ((pi/256)^2/2).
+    kwargs.setdefault("num_saves", 257)
     orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
     w11 = float(rom.time_scale)
     theta = np.asarray(orbit.states)[:, :n] * float(rom.length)
