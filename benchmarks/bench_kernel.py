@@ -17,13 +17,21 @@ The answer is checked (against `dblquad` and the high-order evaluation) before a
 time is printed. Writes `kernel.json` and `kernel.md` to a scratch folder, or to
 `benchmarks/results/` with `--record`.
 
-Run: `python benchmarks/bench_kernel.py` (about 3-5 minutes on 2 cores).
+A second table times this implementation against the previous one (the kernel
+module of `--baseline-dir`, default a `git worktree` of 70e1a8f at `/tmp/jp_base`,
+loaded in the same process) for `n1 = 8, 16, 32`, interleaved: concrete aspect
+ratio, traced (inside `jax.jit`), and `jax.grad` in `a, b` (inside `jax.jit`);
+with the largest difference of the entries relative to `max |A|`.
+
+Run: `python benchmarks/bench_kernel.py [--baseline-dir DIR] [--record]` (about 5
+minutes on 2 cores).
 """
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
 
+import argparse  # noqa: E402
 import json  # noqa: E402
 import os  # noqa: E402
 import platform  # noqa: E402
@@ -42,10 +50,14 @@ sys.path.insert(0, os.path.join(HERE, "..", "tests"))
 from kernel_reference import weak_form_entry_scipy  # noqa: E402
 
 A_SIDE = B_SIDE = 0.5
-N1S = [4, 6, 8, 12, 16, 20, 24]
+N1S = [4, 6, 8, 12, 16, 20, 24, 32]
 # dblquad entries sampled per n1 (its cost grows with the mode numbers).
-N_SAMPLE = {4: 16, 6: 14, 8: 12, 12: 8, 16: 6, 20: 4, 24: 4}
+N_SAMPLE = {4: 16, 6: 14, 8: 12, 12: 8, 16: 6, 20: 4, 24: 4, 32: 3}
 TARGET_N1, TARGET_ERR, TARGET_TIME, TARGET_SPEEDUP = 16, 1e-12, 1.0, 100.0
+# Issue 11: warm run time targets (s) and the traced path against the concrete one.
+SPEED_TARGETS = {16: 0.020, 32: 0.300}
+TRACED_RATIO_TARGET = 1.5
+PREVIOUS_N1S = [8, 16, 32]
 SAMPLE_TOL = 1e-10  # jaxplate vs dblquad, entrywise relative, to accept a row
 
 
@@ -104,6 +116,102 @@ def time_traced(n1, order, repeats):
     return np.asarray(A), t_compile, min(runs)
 
 
+def load_previous(baseline_dir):
+    """The kernel module of another checkout, loaded beside this one."""
+    import types
+
+    path = os.path.join(baseline_dir, "jaxplate", "_physics", "kernels.py")
+    src = open(path).read()
+    src = src.replace("from .._custom_types", "from jaxplate._custom_types")
+    src = src.replace("from .._validation", "from jaxplate._validation")
+    module = types.ModuleType("previous_kernels")
+    exec(compile(src, path, "exec"), module.__dict__)
+    return module
+
+
+def _best(fn, repeats):
+    fn().block_until_ready()
+    runs = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn().block_until_ready()
+        runs.append(time.perf_counter() - t0)
+    return min(runs)
+
+
+def against_previous(previous, n1s, rounds=3):
+    """Warm run times (s, minimum over interleaved rounds) of this and the previous
+    kernel: concrete aspect ratio, traced inside jit, grad in (a, b) inside jit."""
+    from jaxplate._physics import kernels as new
+
+    rows = []
+    for n1 in n1s:
+        order = default_order(n1, n1)
+        beta = np.float64(B_SIDE / A_SIDE)
+        a, b = jnp.asarray(A_SIDE), jnp.asarray(B_SIDE)
+        cases = {}
+        for name, mod in (("previous", previous), ("new", new)):
+            panels = mod.panel_counts(float(beta))
+
+            def unit(bb, mod=mod):
+                return mod._unit_matrix(bb, n1, n1, order, mod.TRACED_PANELS)
+
+            def traced(aa, bb, unit=unit):
+                return aa * unit(bb / aa)
+
+            t0 = time.perf_counter()
+            jtr = jax.jit(traced).lower(a, b).compile()
+            t_trc = time.perf_counter() - t0
+            grad = jax.grad(lambda aa, bb, traced=traced: jnp.sum(jnp.sin(traced(aa, bb))),
+                            argnums=(0, 1))
+            t0 = time.perf_counter()
+            jgr = jax.jit(grad).lower(a, b).compile()
+            t_grc = time.perf_counter() - t0
+            cases[name] = dict(
+                concrete=lambda mod=mod, panels=panels: A_SIDE * mod._unit_matrix(
+                    beta, n1, n1, order, panels),
+                traced=lambda jtr=jtr: jtr(a, b),
+                grad=lambda jgr=jgr: jnp.stack(jgr(a, b)),
+                traced_compile_s=t_trc, grad_compile_s=t_grc,
+            )
+        repeats = 3 if n1 >= 32 else 10
+        best = {(n, k): np.inf for n in cases for k in ("concrete", "traced", "grad")}
+        for _ in range(rounds):
+            for n in cases:
+                for k in ("concrete", "traced", "grad"):
+                    best[n, k] = min(best[n, k], _best(cases[n][k], repeats))
+        A_prev = np.asarray(cases["previous"]["concrete"]())
+        A_new = np.asarray(cases["new"]["concrete"]())
+        A_new_tr = np.asarray(cases["new"]["traced"]())
+        amax = np.abs(A_prev).max()
+        g_prev = np.asarray(cases["previous"]["grad"]())
+        g_new = np.asarray(cases["new"]["grad"]())
+        row = dict(
+            n1=n1, order=order,
+            diff_new_vs_previous=float(np.abs(A_new - A_prev).max() / amax),
+            diff_traced_vs_concrete=float(np.abs(A_new_tr - A_new).max() / amax),
+            grad_rel_diff=float(np.abs(g_new - g_prev).max() / np.abs(g_prev).max()),
+        )
+        for n in cases:
+            for k in ("concrete", "traced", "grad"):
+                row[f"{n}_{k}_s"] = best[n, k]
+            row[f"{n}_traced_compile_s"] = cases[n]["traced_compile_s"]
+            row[f"{n}_grad_compile_s"] = cases[n]["grad_compile_s"]
+        row["traced_over_concrete"] = row["new_traced_s"] / row["new_concrete_s"]
+        ok = row["diff_new_vs_previous"] < 1e-13 and row["diff_traced_vs_concrete"] < 1e-12
+        row["checks_passed"] = bool(ok)
+        rows.append(row)
+        if not ok:
+            print(f"n1={n1}: CHECK FAILED against the previous kernel: {row}")
+            continue
+        print(f"n1={n1:3d} previous/new ms: concrete {row['previous_concrete_s']*1e3:.2f}"
+              f" / {row['new_concrete_s']*1e3:.2f}, traced {row['previous_traced_s']*1e3:.2f}"
+              f" / {row['new_traced_s']*1e3:.2f}, grad {row['previous_grad_s']*1e3:.2f}"
+              f" / {row['new_grad_s']*1e3:.2f}; |new - previous| / max|A| "
+              f"{row['diff_new_vs_previous']:.1e}", flush=True)
+    return rows
+
+
 def sample_entries(n1, count, rng):
     """Random pairs of modes of equal parity in both directions (the others
     vanish identically, in jaxplate by construction), diagonal included."""
@@ -122,10 +230,19 @@ def sample_entries(n1, count, rng):
 
 
 def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--baseline-dir", default="/tmp/jp_base")
+    parser.add_argument("--record", action="store_true")
+    args = parser.parse_args()
     rng = np.random.default_rng(20240611)
     rows = []
     print(f"jax {jax.__version__}, backend {jax.default_backend()}, "
           f"{os.cpu_count()} CPUs, square plate a = b = {A_SIDE}")
+    previous_rows = []
+    if os.path.exists(os.path.join(args.baseline_dir, "jaxplate")):
+        previous_rows = against_previous(load_previous(args.baseline_dir), PREVIOUS_N1S)
+    else:
+        print(f"no previous implementation at {args.baseline_dir}: that table is skipped")
     for n1 in N1S:
         n = n1 * n1
         entries = n * n
@@ -221,6 +338,17 @@ def main():
                          and target["max_rel_err_sample_vs_dblquad"] < SAMPLE_TOL),
         meets_speedup=bool(target["speedup_per_entry"] >= TARGET_SPEEDUP),
     )
+    by_n1 = {r["n1"]: r for r in previous_rows}
+    verdict["speed_targets"] = {
+        str(n): dict(target_s=t, run_s=by_n1[n]["new_concrete_s"],
+                     met=bool(by_n1[n]["new_concrete_s"] < t))
+        for n, t in SPEED_TARGETS.items() if n in by_n1
+    }
+    verdict["traced_over_concrete"] = {
+        str(r["n1"]): dict(ratio=r["traced_over_concrete"],
+                           met=bool(r["traced_over_concrete"] < TRACED_RATIO_TARGET))
+        for r in previous_rows
+    }
     out = dict(
         benchmark="hypersingular_matrix vs scipy dblquad (weak form)",
         plate=dict(a=A_SIDE, b=B_SIDE),
@@ -230,6 +358,7 @@ def main():
                     speedup=TARGET_SPEEDUP),
         verdict=verdict,
         rows=rows,
+        previous_implementation=dict(baseline_dir=args.baseline_dir, rows=previous_rows),
     )
     res = str(output_dir())
     with open(os.path.join(res, "kernel.json"), "w") as fh:
@@ -281,7 +410,38 @@ def markdown(out):
         for o in r["orders"]:
             lines.append(f"| {r['n1']} | {o['order']} | {o['run_s']*1e3:.2f} "
                          f"| {o['err_vs_high_order']:.1e} |")
+    prev = out["previous_implementation"]["rows"]
+    if prev:
+        lines += [
+            "", "Against the previous implementation (the kernel of "
+            f"`{out['previous_implementation']['baseline_dir']}`, 70e1a8f), same process, "
+            "interleaved, warm, min of repeats; ms. Concrete: `_unit_matrix` at the "
+            "panels of the aspect ratio; traced: `a * unit(b / a)` inside `jax.jit` "
+            "with traced `a, b` (the fixed traced panels); grad: `jax.grad` in `(a, b)` "
+            "of `sum(sin(A))` inside `jax.jit`. Difference: max |A_new - A_previous| / "
+            "max |A|.", "",
+            "| n1 | order | concrete prev / new | traced prev / new | traced / concrete (new) "
+            "| grad prev / new | compile traced s prev / new | compile grad s prev / new "
+            "| difference |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r in prev:
+            lines.append(
+                f"| {r['n1']} | {r['order']} "
+                f"| {r['previous_concrete_s']*1e3:.2f} / {r['new_concrete_s']*1e3:.2f} "
+                f"| {r['previous_traced_s']*1e3:.2f} / {r['new_traced_s']*1e3:.2f} "
+                f"| {r['traced_over_concrete']:.2f} "
+                f"| {r['previous_grad_s']*1e3:.2f} / {r['new_grad_s']*1e3:.2f} "
+                f"| {r['previous_traced_compile_s']:.2f} / {r['new_traced_compile_s']:.2f} "
+                f"| {r['previous_grad_compile_s']:.2f} / {r['new_grad_compile_s']:.2f} "
+                f"| {r['diff_new_vs_previous']:.1e} |")
     v = out["verdict"]
+    for n, t in v.get("speed_targets", {}).items():
+        lines += ["", f"Target n1 = {n} under {t['target_s']*1e3:.0f} ms: "
+                  f"{t['run_s']*1e3:.2f} ms ({'met' if t['met'] else 'NOT met'})."]
+    for n, t in v.get("traced_over_concrete", {}).items():
+        lines += ["", f"Traced within {TRACED_RATIO_TARGET}x of concrete, n1 = {n}: "
+                  f"{t['ratio']:.2f}x ({'met' if t['met'] else 'NOT met'})."]
     lines += ["", f"Target n1 = {v['n1']}: run {v['run_s']:.3f} s "
               f"(< 1 s: {v['meets_time']}), error {v['err']:.1e} "
               f"(< 1e-12 and sample < 1e-10: {v['meets_error']}), "

@@ -1,0 +1,144 @@
+"""Wall time of the default job, `jaxplate run`, cold and warm, against a baseline.
+
+Each measurement is a fresh process running `jaxplate run --out DIR` (the seed
+plate in water: every figure, results.json and the printed summary):
+
+- cold: an empty persistent-cache directory (`XDG_CACHE_HOME` a new folder);
+- warm: the same directory again, filled by the cold run.
+
+Variants, interleaved in each repeat (minimum over repeats reported):
+
+- `baseline`: the code at `--baseline` (default `70e1a8f`, a `git worktree` at
+  `/tmp/jp_base`, on `PYTHONPATH`), which has no persistent cache;
+- `new`: this checkout (or `--new-dir`), with `jaxplate._app.cache.enable_compilation_cache()`
+  called before the command (as `jaxplate._app.cli.main` is to do);
+- `new, EQX_ON_ERROR=nan` (information only, not the default): equinox's runtime
+  checks become NaNs instead of host callbacks, which JAX's persistent cache
+  cannot store, so it shows what the cache gives once the big programs are free
+  of them.
+
+The printed summary of every run (less the `wrote:` line) must equal the
+baseline's before a time is reported. Writes `default_job.json` and
+`default_job.md` to a scratch folder, or `benchmarks/results/` with `--record`.
+
+Run: `python benchmarks/bench_default_job.py [--repeats 2] [--record]` (about 10
+minutes on 2 cores).
+"""
+
+import argparse
+import json
+import os
+import pathlib
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+
+from _output import output_dir
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+NEW_DRIVER = (
+    "import sys; from jaxplate._app.cache import enable_compilation_cache; "
+    "enable_compilation_cache(); from jaxplate._app.cli import main; "
+    "sys.exit(main(sys.argv[1:]))"
+)
+
+
+def ensure_baseline(path: pathlib.Path, commit: str) -> None:
+    if not (path / "jaxplate" / "__init__.py").exists():
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", str(path), commit],
+                       check=True, capture_output=True)
+
+
+def run_job(variant: str, cache: pathlib.Path, baseline: pathlib.Path,
+            new: pathlib.Path) -> tuple[float, str]:
+    """`(wall s, printed summary)` of one fresh `jaxplate run` process."""
+    env = dict(os.environ, XDG_CACHE_HOME=str(cache))
+    env.pop("JAXPLATE_NO_CACHE", None)
+    out_dir = tempfile.mkdtemp(prefix="jaxplate-job-")
+    if variant == "baseline":
+        env["PYTHONPATH"] = str(baseline)
+        cmd = [sys.executable, "-m", "jaxplate", "run", "--out", out_dir]
+    else:
+        env["PYTHONPATH"] = str(new)
+        if variant == "new, EQX_ON_ERROR=nan":
+            env["EQX_ON_ERROR"] = "nan"
+        cmd = [sys.executable, "-c", NEW_DRIVER, "run", "--out", out_dir]
+    t0 = time.perf_counter()
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=out_dir)
+    wall = time.perf_counter() - t0
+    if res.returncode != 0:
+        raise RuntimeError(f"{variant}: exit {res.returncode}\n{res.stderr[-3000:]}")
+    summary = "\n".join(line for line in res.stdout.splitlines()
+                        if not line.startswith("wrote:"))
+    return wall, summary
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--baseline", default="70e1a8f")
+    parser.add_argument("--baseline-dir", default="/tmp/jp_base")
+    parser.add_argument("--new-dir", default=str(ROOT),
+                        help="checkout to time as 'new' (default this one; a worktree of "
+                        "a commit keeps others' uncommitted edits out)")
+    parser.add_argument("--record", action="store_true")
+    args = parser.parse_args()
+    out = output_dir()
+    baseline = pathlib.Path(args.baseline_dir)
+    ensure_baseline(baseline, args.baseline)
+    variants = ["baseline", "new", "new, EQX_ON_ERROR=nan"]
+    times = {v: {"cold": [], "warm": []} for v in variants}
+    reference = None
+    for r in range(args.repeats):
+        for v in variants:
+            cache = pathlib.Path(tempfile.mkdtemp(prefix="jaxplate-cache-"))
+            for phase in ("cold", "warm"):
+                wall, summary = run_job(v, cache, baseline, pathlib.Path(args.new_dir))
+                if reference is None:
+                    reference = summary
+                if summary != reference:
+                    raise AssertionError(f"{v} ({phase}) printed a different summary:\n"
+                                         f"{summary}\n--- baseline:\n{reference}")
+                times[v][phase].append(wall)
+                print(f"repeat {r}: {v:24s} {phase}: {wall:6.2f} s", flush=True)
+    best = {v: {p: min(ts) for p, ts in d.items()} for v, d in times.items()}
+    info = {
+        "machine": f"{platform.platform()}, {os.cpu_count()} CPUs",
+        "baseline": args.baseline,
+        "new": args.new_dir,
+        "repeats": args.repeats,
+        "seconds_min": best,
+        "seconds_all": times,
+        "summary_identical": True,
+        "summary": reference,
+    }
+    (out / "default_job.json").write_text(json.dumps(info, indent=2))
+    lines = [
+        "# Default job (`jaxplate run`), fresh process, wall time",
+        "",
+        f"{info['machine']}; minimum of {args.repeats} interleaved repeats; "
+        f"`benchmarks/bench_default_job.py`. Cold: empty cache directory; warm: the "
+        f"same directory again. Baseline: {args.baseline} (no persistent cache). "
+        "Every run printed the baseline's summary exactly (checked).",
+        "",
+        "| variant | cold s | warm s |",
+        "|---|---|---|",
+    ]
+    for v in variants:
+        lines.append(f"| {v} | {best[v]['cold']:.1f} | {best[v]['warm']:.1f} |")
+    lines += [
+        "",
+        "`new, EQX_ON_ERROR=nan` is not the default; it shows what the cache gives when",
+        "equinox's runtime checks are not host callbacks (JAX does not write programs",
+        "with host callbacks to the persistent cache, and every large program of the",
+        "job has them through `eqx.error_if`, optimistix and lineax).",
+    ]
+    (out / "default_job.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
