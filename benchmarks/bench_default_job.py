@@ -53,8 +53,10 @@ def ensure_baseline(path: pathlib.Path, commit: str) -> None:
 
 
 def run_job(variant: str, cache: pathlib.Path, baseline: pathlib.Path,
-            new: pathlib.Path) -> tuple[float, str]:
-    """`(wall s, printed summary)` of one fresh `jaxplate run` process."""
+            new: pathlib.Path) -> tuple[float, float, str]:
+    """`(wall s, CPU s, printed summary)` of one fresh `jaxplate run` process (CPU:
+    user + system of the process, less sensitive than wall time to other work on a
+    shared machine)."""
     env = dict(os.environ, XDG_CACHE_HOME=str(cache))
     env.pop("JAXPLATE_NO_CACHE", None)
     out_dir = tempfile.mkdtemp(prefix="jaxplate-job-")
@@ -67,13 +69,19 @@ def run_job(variant: str, cache: pathlib.Path, baseline: pathlib.Path,
             env["EQX_ON_ERROR"] = "nan"
         cmd = [sys.executable, "-c", NEW_DRIVER, "run", "--out", out_dir]
     t0 = time.perf_counter()
-    res = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=out_dir)
-    wall = time.perf_counter() - t0
-    if res.returncode != 0:
-        raise RuntimeError(f"{variant}: exit {res.returncode}\n{res.stderr[-3000:]}")
-    summary = "\n".join(line for line in res.stdout.splitlines()
-                        if not line.startswith("wrote:"))
-    return wall, summary
+    with open(os.path.join(out_dir, "stdout"), "w+") as so, \
+            open(os.path.join(out_dir, "stderr"), "w+") as se:
+        proc = subprocess.Popen(cmd, env=env, stdout=so, stderr=se, cwd=out_dir)
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - t0
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        so.seek(0)
+        se.seek(0)
+        stdout, stderr = so.read(), se.read()
+    if proc.returncode != 0:
+        raise RuntimeError(f"{variant}: exit {proc.returncode}\n{stderr[-3000:]}")
+    summary = "\n".join(line for line in stdout.splitlines() if not line.startswith("wrote:"))
+    return wall, usage.ru_utime + usage.ru_stime, summary
 
 
 def main():
@@ -91,20 +99,24 @@ def main():
     ensure_baseline(baseline, args.baseline)
     variants = ["baseline", "new", "new, EQX_ON_ERROR=nan"]
     times = {v: {"cold": [], "warm": []} for v in variants}
+    cpu = {v: {"cold": [], "warm": []} for v in variants}
     reference = None
     for r in range(args.repeats):
         for v in variants:
             cache = pathlib.Path(tempfile.mkdtemp(prefix="jaxplate-cache-"))
             for phase in ("cold", "warm"):
-                wall, summary = run_job(v, cache, baseline, pathlib.Path(args.new_dir))
+                wall, cpu_s, summary = run_job(v, cache, baseline, pathlib.Path(args.new_dir))
                 if reference is None:
                     reference = summary
                 if summary != reference:
                     raise AssertionError(f"{v} ({phase}) printed a different summary:\n"
                                          f"{summary}\n--- baseline:\n{reference}")
                 times[v][phase].append(wall)
-                print(f"repeat {r}: {v:24s} {phase}: {wall:6.2f} s", flush=True)
+                cpu[v][phase].append(cpu_s)
+                print(f"repeat {r}: {v:24s} {phase}: {wall:6.2f} s wall, {cpu_s:6.2f} s CPU",
+                      flush=True)
     best = {v: {p: min(ts) for p, ts in d.items()} for v, d in times.items()}
+    best_cpu = {v: {p: min(ts) for p, ts in d.items()} for v, d in cpu.items()}
     info = {
         "machine": f"{platform.platform()}, {os.cpu_count()} CPUs",
         "baseline": args.baseline,
@@ -112,23 +124,26 @@ def main():
         "repeats": args.repeats,
         "seconds_min": best,
         "seconds_all": times,
+        "cpu_seconds_min": best_cpu,
+        "cpu_seconds_all": cpu,
         "summary_identical": True,
         "summary": reference,
     }
     (out / "default_job.json").write_text(json.dumps(info, indent=2))
     lines = [
-        "# Default job (`jaxplate run`), fresh process, wall time",
+        "# Default job (`jaxplate run`), fresh process, wall and CPU time",
         "",
         f"{info['machine']}; minimum of {args.repeats} interleaved repeats; "
         f"`benchmarks/bench_default_job.py`. Cold: empty cache directory; warm: the "
         f"same directory again. Baseline: {args.baseline} (no persistent cache). "
         "Every run printed the baseline's summary exactly (checked).",
         "",
-        "| variant | cold s | warm s |",
-        "|---|---|---|",
+        "| variant | cold wall s | warm wall s | cold CPU s | warm CPU s |",
+        "|---|---|---|---|---|",
     ]
     for v in variants:
-        lines.append(f"| {v} | {best[v]['cold']:.1f} | {best[v]['warm']:.1f} |")
+        lines.append(f"| {v} | {best[v]['cold']:.1f} | {best[v]['warm']:.1f} "
+                     f"| {best_cpu[v]['cold']:.1f} | {best_cpu[v]['warm']:.1f} |")
     lines += [
         "",
         "`new, EQX_ON_ERROR=nan` is not the default; it shows what the cache gives when",
