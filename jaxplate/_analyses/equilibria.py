@@ -27,6 +27,7 @@ import numpy as np
 
 from .._models.linear import symmetric_generalized_eigh
 from .._models.system import AbstractSystem
+from .._physics.basis import mode_shape
 from .._solution import RESULTS, result_message, result_name
 from .._validation import check_count, check_nonnegative
 from .continuation import (
@@ -71,16 +72,19 @@ def _counts(system: AbstractSystem, speeds, q) -> list[tuple[int, int]]:
 _TRIVIAL = 1e-9
 
 
-def _deflection_grid(modes: int, points: int = 41):
-    """`psi_(i,j)` on a `points x points` grid of the unit square, `(points^2, N)`."""
+def _deflection_grid(modes, points: int = 41):
+    """`psi_(i,j)` on a `points x points` grid of the unit square, `(points^2, N)`;
+    `modes` is `n` (`n x n`) or `(nx, ny)`, `N = nx ny` in the basis order."""
+    nx, ny = mode_shape(modes)
     t = np.linspace(0.0, 1.0, points)
-    s = np.sin(np.pi * np.outer(t, np.arange(1, modes + 1)))
-    return np.einsum("xi,yj->xyij", s, s).reshape(points * points, modes * modes)
+    sx = np.sin(np.pi * np.outer(t, np.arange(1, nx + 1)))
+    sy = np.sin(np.pi * np.outer(t, np.arange(1, ny + 1)))
+    return np.einsum("xi,yj->xyij", sx, sy).reshape(points * points, nx * ny)
 
 
-def max_deflection(theta, modes: int) -> np.ndarray:
+def max_deflection(theta, modes) -> np.ndarray:
     """Largest `|w|` (m) on a 41 x 41 grid of the plate for modal amplitudes `theta`
-    (m, `(..., modes^2)`)."""
+    (m, `(..., nx ny)`; `modes` is `n` or `(nx, ny)`, as `LinearModel.modes`)."""
     theta = np.asarray(theta, dtype=float)
     return np.max(np.abs(theta @ _deflection_grid(modes).T), axis=-1)
 
@@ -149,7 +153,7 @@ class EquilibriumBranch(eqx.Module):
     branch: Branch
     result: RESULTS
     length: float
-    modes: int = eqx.field(static=True)
+    modes: int | tuple[int, int] = eqx.field(static=True)
     sign: int = eqx.field(static=True)
 
     @property

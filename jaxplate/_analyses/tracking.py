@@ -17,6 +17,7 @@ import math
 import equinox as eqx
 import numpy as np
 
+from .._physics.basis import mode_label
 from .._solution import RESULTS, event_name, result_name
 from .stability import GROWTH_TOL, IMAG_TOL, assignment, eigenvalue_sweep, onset_kind
 
@@ -212,8 +213,7 @@ def _kind_of(lam) -> str:
 
 
 def _label(phi, modes):
-    k = int(np.argmax(np.abs(phi)))
-    return (k // modes + 1, k % modes + 1)
+    return mode_label(int(np.argmax(np.abs(phi))), modes)
 
 
 def _distinct_labels(phi, modes):
@@ -227,7 +227,7 @@ def _distinct_labels(phi, modes):
     rows, cols = assignment(-np.abs(phi) ** 2)
     labels = [None] * phi.shape[1]
     for r, c in zip(rows, cols):
-        labels[c] = (r // modes + 1, r % modes + 1)
+        labels[c] = mode_label(r, modes)
     return [lab if lab is not None else _label(phi[:, c], modes) for c, lab in enumerate(labels)]
 
 
@@ -299,7 +299,7 @@ def track_branches(
         raise ValueError(f"`mac_threshold` must lie in (0, 1), got {mac_threshold}.")
     if int(max_refinements) != max_refinements or max_refinements < 0:
         raise ValueError(f"`max_refinements` must be an integer >= 0, got {max_refinements}.")
-    modes = int(model.modes)
+    modes = model.modes  # n or (nx, ny): labels (i, j) of the nx x ny basis
     system = model.system()
     omega = float(system.time_scale)
 

@@ -140,9 +140,9 @@ class Design(eqx.Module):
 
 
 def build(
-    design: Design, modes: int, *, nonlinear: bool = False, method: str = "auto"
+    design: Design, modes, *, nonlinear: bool = False, method: str = "auto"
 ) -> LinearModel | ReducedModel:
-    """The model of `design` with `modes x modes` plate sine modes.
+    """The model of `design` with `modes x modes` (or `nx x ny`) plate sine modes.
 
     Only what is asked for is built: the fluid kernel only with a fluid, the von
     Karman terms only with `nonlinear=True`.
@@ -150,7 +150,8 @@ def build(
     **Arguments:**
 
     - `design`: a `jaxplate.Design`.
-    - `modes`: `Ns`, plate sine modes per direction.
+    - `modes`: `Ns`, plate sine modes per direction, or a pair `(nx, ny)`
+      (streamwise x spanwise; `linear_model`).
     - `nonlinear`: False (default) for the `LinearModel` (with the shell's linear
       membrane stiffness when the design has a `curvature`); True for the
       `ReducedModel` with von Karman terms (`edges`, `curvature` of the design).
@@ -181,7 +182,7 @@ def build(
     return reduced_model(linear, nonlinear_terms(design, modes, method=method))
 
 
-def nonlinear_terms(design: Design, modes: int, *, method: str = "auto") -> VonKarmanTerms:
+def nonlinear_terms(design: Design, modes, *, method: str = "auto") -> VonKarmanTerms:
     """The von Karman terms of `design` (edges, curvature), for `build` and for a
     caller that already holds the linear model (`reduced_model(linear, terms)`)."""
     curvature = jnp.zeros(2) if design.curvature is None else design.curvature

@@ -10,9 +10,11 @@ import numpy as np
 from jaxtyping import Array, Complex, Float
 
 from .._custom_types import as_real
+from .._physics.basis import canonical_modes, mode_count, mode_label, mode_shape
 from .._physics.fluid.base import AbstractFluid
 from .._physics.plate import Plate
 from .._physics.structure import (
+    dry_frequencies,
     geometric_stiffness,
     rayleigh_damping,
     shell_stiffness,
@@ -20,7 +22,7 @@ from .._physics.structure import (
     structural_mass,
     structural_stiffness,
 )
-from .._validation import check_finite, check_mode_count, is_concrete
+from .._validation import check_finite, is_concrete
 
 
 def symmetric_generalized_eigh(k, m):
@@ -49,8 +51,10 @@ class LinearModel(eqx.Module):
     **Fields:** `mass`, `damping` (structural, zero unless given), `stiffness`
     (`Ks`, with in-plane loads and a shell's membrane stiffness when given),
     `speed_damping` (`Cv`), `speed_stiffness` (`Kv`), `plate`, `fluid` (or None in
-    vacuo), `modes` (`Ns`), `conservative`, `curvature` (`(kx, ky)` of a shallow
-    shell, 1/m, or None for a flat plate).
+    vacuo), `modes` (`Ns` for a square `Ns x Ns` set, given as `Ns` or `(Ns, Ns)`;
+    the pair `(nx, ny)` for a rectangular one), `conservative`, `curvature`
+    (`(kx, ky)` of a shallow shell, 1/m, or None for a flat plate). `mode_shape`
+    is always the pair `(nx, ny)`; mode `(i, j)` sits at `(i - 1) ny + (j - 1)`.
     """
 
     mass: Float[Array, "n n"]
@@ -60,14 +64,20 @@ class LinearModel(eqx.Module):
     speed_stiffness: Float[Array, "n n"]
     plate: Plate
     fluid: AbstractFluid | None
-    modes: int = eqx.field(static=True)
+    modes: int | tuple[int, int] = eqx.field(static=True)
     conservative: bool = eqx.field(static=True)
     curvature: Float[Array, "2"] | None = None
 
     @property
+    def mode_shape(self) -> tuple[int, int]:
+        """`(nx, ny)`: streamwise x spanwise sine modes (`(Ns, Ns)` for a square set)."""
+        return mode_shape(self.modes)
+
+    @property
     def size(self) -> int:
-        """Number of plate modes `Ns^2`."""
-        return self.modes * self.modes
+        """Number of plate modes `nx ny`."""
+        nx, ny = self.mode_shape
+        return nx * ny
 
     @property
     def reference_frequency(self) -> Float[Array, ""]:
@@ -103,7 +113,7 @@ class LinearModel(eqx.Module):
 
     def dry_frequencies(self) -> Float[Array, " n"]:
         """In-vacuo frequencies of the same modes (rad/s, ascending, closed form)."""
-        return jnp.sort(self.plate.dry_frequencies(self.modes))
+        return jnp.sort(dry_frequencies(self.plate, self.modes))
 
     def divergence_modes(self) -> tuple[Float[Array, " k"], Float[Array, "n k"]]:
         """Divergence speeds (m/s, ascending) and their mode shapes (columns).
@@ -150,14 +160,15 @@ class LinearModel(eqx.Module):
 def linear_model(
     plate: Plate,
     fluid: AbstractFluid | None = None,
-    modes: int = 4,
+    modes=4,
     *,
     damping_ratios=None,
     rayleigh=None,
     inplane_loads=None,
     curvature=None,
 ) -> LinearModel:
-    """Assemble the linear model of `plate` in `fluid` with `modes x modes` plate modes.
+    """Assemble the linear model of `plate` in `fluid` with `modes x modes` plate modes
+    (or `nx x ny` for `modes=(nx, ny)`).
 
     In vacuo (`fluid=None`) no fluid kernel is built.
 
@@ -165,7 +176,9 @@ def linear_model(
 
     - `plate`: a `jaxplate.Plate`.
     - `fluid`: a fluid model such as `jaxplate.PotentialFlow`, or None for vacuum.
-    - `modes`: `Ns`, plate sine modes per direction.
+    - `modes`: `Ns`, plate sine modes per direction (`Ns x Ns`), or a pair
+      `(nx, ny)` of streamwise and spanwise counts: panel flutter needs many
+      streamwise and few spanwise modes. `(Ns, Ns)` is the same model as `Ns`.
     - `damping_ratios`: optional modal structural damping ratios of the dry modes
       (`structural_damping`); None for an undamped structure.
     - `rayleigh`: optional `(c_m, c_k)` of Rayleigh damping `c_m Ms + c_k Ks`
@@ -180,14 +193,15 @@ def linear_model(
 
     **Returns:** a `LinearModel`.
 
-    **Raises:** `ValueError` if `modes < 1`, `plate`/`fluid` have the wrong type,
+    **Raises:** `ValueError` if `modes` is not a count `>= 1` or a pair of them,
+    `plate`/`fluid` have the wrong type,
     `damping_ratios` has the wrong length, `curvature` is not a finite pair, or
     `inplane_loads` buckle the plate at rest (the message gives the buckling load;
     traced loads are checked with `eqx.error_if`).
 
     **Warns:** `UserWarning` when float64 is off (`jax_enable_x64`), and when a
     potential flow's `circulation_modes` is below
-    `modes + 2`: the circulation basis is then too small for the plate basis and
+    `max(nx, ny) + 2`: the circulation basis is then too small for the plate basis and
     the flow stiffness is badly underestimated (divergence 2.1x too high at
     `N1 = 1`, README "Convergence").
     """
@@ -198,13 +212,13 @@ def linear_model(
             "`fluid` must be a jaxplate fluid model (e.g. jaxplate.PotentialFlow()) or "
             f"None for vacuum, got {type(fluid).__name__}."
         )
-    modes = check_mode_count("modes", modes)
+    modes = canonical_modes(modes)
     _warn_float32()
     _warn_small_circulation_basis(fluid, modes)
     plate = plate.checked()  # traced values too (eqx.error_if)
     ms = structural_mass(plate, modes)
     ks = structural_stiffness(plate, modes)
-    n = modes * modes
+    n = mode_count(modes)
     zero = jnp.zeros((n, n))
     damping = zero if damping_ratios is None else structural_damping(plate, modes, damping_ratios)
     if rayleigh is not None:
@@ -249,11 +263,13 @@ def _warn_float32() -> None:
         )
 
 
-def _warn_small_circulation_basis(fluid, modes: int) -> None:
+def _warn_small_circulation_basis(fluid, modes) -> None:
     n1 = getattr(fluid, "circulation_modes", None)
-    if n1 is not None and n1 < modes + 2:
+    need = max(mode_shape(modes)) + 2
+    if n1 is not None and n1 < need:
+        what = "`modes`" if isinstance(modes, int) else "max(nx, ny)"
         warnings.warn(
-            f"`circulation_modes` = {n1} is below `modes` + 2 = {modes + 2}: the "
+            f"`circulation_modes` = {n1} is below {what} + 2 = {need}: the "
             "circulation basis is too small for the plate basis, so the fluid's added "
             "mass and flow stiffness are badly underestimated (the seed's divergence "
             "speed is 2.1x too high at N1 = 1). Use circulation_modes >= modes + 2; the "
@@ -277,7 +293,7 @@ def _check_curvature(curvature):
     return k
 
 
-def _check_not_buckled(ks, kg, loads, modes: int):
+def _check_not_buckled(ks, kg, loads, modes):
     """`Ks + Kg`, checked positive definite (both are diagonal in the sine basis)."""
     total = ks + kg
     if is_concrete((ks, kg)):
@@ -287,13 +303,14 @@ def _check_not_buckled(ks, kg, loads, modes: int):
             soft = d_kg < 0.0
             factors = np.where(soft, d_ks / np.where(soft, -d_kg, 1.0), np.inf)
             i = int(np.argmin(factors))
+            mi, mj = mode_label(i, modes)
             nx, ny = (float(x) for x in loads)
             f = float(factors[i])
             raise ValueError(
                 f"`inplane_loads` (Nx, Ny) = ({nx:g}, {ny:g}) N/m buckle the plate at "
                 f"rest: Ks + Kg is not positive definite. Along these loads it buckles "
                 f"at ({f * nx:.6g}, {f * ny:.6g}) N/m ({f:.4g} times the given loads, "
-                f"in mode ({i // modes + 1},{i % modes + 1})); reduce the compression "
+                f"in mode ({mi},{mj})); reduce the compression "
                 "below that."
             )
         return total

@@ -159,10 +159,10 @@ def reduced_model(linear: LinearModel, nonlinear: VonKarmanTerms | None) -> Redu
     """
     if not isinstance(linear, LinearModel):
         raise ValueError(f"`linear` must be a LinearModel, got {type(linear).__name__}.")
-    if nonlinear is not None and nonlinear.modes != linear.modes:
+    if nonlinear is not None and nonlinear.mode_shape != linear.mode_shape:
         raise ValueError(
-            f"`nonlinear` has {nonlinear.modes} modes per direction but `linear` has "
-            f"{linear.modes}: build both with the same `modes`."
+            f"`nonlinear` has (nx, ny) = {nonlinear.mode_shape} modes but `linear` has "
+            f"{linear.mode_shape}: build both with the same `modes`."
         )
     if nonlinear is not None:
         linear = _with_curvature(linear, nonlinear)

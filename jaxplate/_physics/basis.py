@@ -1,18 +1,87 @@
 """The sine basis `psi_(i,j) = sin(i pi x/a) sin(j pi y/b)` and its inner products.
 
-Modes are flattened with `(i, j)` (1-based) at index `(i - 1) * n_y + (j - 1)`, so a
-2-D product of 1-D matrices is a Kronecker product `kron(X, Y)`.
+A plate basis is an `nx x ny` grid (`nx` streamwise along `x`, `ny` spanwise),
+given as `modes = (nx, ny)` or `modes = n` for `n x n`. Modes are flattened with
+`(i, j)` (1-based) at index `(i - 1) * ny + (j - 1)`, so a 2-D product of 1-D
+matrices is a Kronecker product `kron(X, Y)`; a square set keeps the same order.
 """
 
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._validation import check_mode_count
 
-def mode_numbers(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Mode numbers `(i, j)` of the flattened `n x n` basis, each of shape `(n*n,)`."""
-    i, j = np.meshgrid(np.arange(1, n + 1), np.arange(1, n + 1), indexing="ij")
+
+def mode_shape(modes, name: str = "modes") -> tuple[int, int]:
+    """`(nx, ny)` of a plate mode set given as an int `n` (`n x n`) or a pair.
+
+    **Raises:** `ValueError` naming `name` for anything but a whole number >= 1 or
+    a pair of them (zero, negative, non-integer, or not of length 2).
+    """
+    if isinstance(modes, (str, bytes)) or np.ndim(modes) == 0:
+        try:
+            n = check_mode_count(name, _python(modes))
+        except ValueError as err:
+            raise ValueError(
+                f"{err} Pass `{name}=n` for n x n sine modes or `{name}=(nx, ny)` "
+                "(streamwise x spanwise), each a whole number >= 1."
+            ) from None
+        return n, n
+    if np.ndim(modes) != 1 or len(modes) != 2:
+        raise ValueError(
+            f"`{name}` must be an int n (n x n sine modes) or a pair (nx, ny) of "
+            f"streamwise and spanwise mode counts, got {modes!r}."
+        )
+    counts = []
+    for k, m in zip(("nx", "ny"), modes):
+        try:
+            counts.append(check_mode_count(f"{name}[{len(counts)}]", _python(m)))
+        except ValueError as err:
+            raise ValueError(
+                f"{err} In `{name}=(nx, ny)` each count ({k} here) must be a whole "
+                "number >= 1."
+            ) from None
+    return counts[0], counts[1]
+
+
+def _python(m):
+    """A NumPy scalar or 0-d array as a Python number (`check_mode_count` takes ints)."""
+    return m.item() if isinstance(m, (np.generic, np.ndarray)) else m
+
+
+def canonical_modes(modes, name: str = "modes") -> int | tuple[int, int]:
+    """The one stored form of a mode set: `n` for a square set (`n` or `(n, n)`),
+    `(nx, ny)` otherwise. Two sets are the same basis exactly when these are equal."""
+    nx, ny = mode_shape(modes, name)
+    return nx if nx == ny else (nx, ny)
+
+
+def mode_count(modes) -> int:
+    """Number of plate modes `nx * ny`."""
+    nx, ny = mode_shape(modes)
+    return nx * ny
+
+
+def mode_numbers(modes) -> tuple[np.ndarray, np.ndarray]:
+    """Mode numbers `(i, j)` of the flattened `nx x ny` basis, each of shape `(nx*ny,)`."""
+    nx, ny = mode_shape(modes)
+    i, j = np.meshgrid(np.arange(1, nx + 1), np.arange(1, ny + 1), indexing="ij")
     return i.reshape(-1), j.reshape(-1)
+
+
+def mode_label(index: int, modes) -> tuple[int, int]:
+    """The `(i, j)` (1-based) of flat index `index` in the `nx x ny` basis."""
+    _, ny = mode_shape(modes)
+    return int(index) // ny + 1, int(index) % ny + 1
+
+
+def wavenumbers_squared(a, b, modes) -> Float[Array, " n"]:
+    """`k_ij^2 = (i pi/a)^2 + (j pi/b)^2` in the basis order (`nx * ny` values)."""
+    nx, ny = mode_shape(modes)
+    kx2 = (np.arange(1, nx + 1) * jnp.pi / a) ** 2
+    ky2 = (np.arange(1, ny + 1) * jnp.pi / b) ** 2
+    return (kx2[:, None] + ky2[None, :]).reshape(-1)
 
 
 def sine_gram(n_rows: int, n_cols: int, length) -> Float[Array, "n_rows n_cols"]:
@@ -39,15 +108,18 @@ def sine_integrals_1d(n: int, length) -> Float[Array, " n"]:
     return length * jnp.asarray((1.0 - (-1.0) ** m) / (m * np.pi))
 
 
-def overlap_matrix(a, b, n_rows: int, n_cols: int) -> Float[Array, "rows cols"]:
-    """`P[p, q] = <psi_p, psi_q>` between an `n_rows^2` and an `n_cols^2` basis."""
-    return jnp.kron(sine_gram(n_rows, n_cols, a), sine_gram(n_rows, n_cols, b))
+def overlap_matrix(a, b, rows, cols) -> Float[Array, "rows cols"]:
+    """`P[p, q] = <psi_p, psi_q>` between two sine bases (`rows`, `cols`: each an int
+    `n` for `n x n` or a pair `(nx, ny)`)."""
+    (rx, ry), (cx, cy) = mode_shape(rows, "rows"), mode_shape(cols, "cols")
+    return jnp.kron(sine_gram(rx, cx, a), sine_gram(ry, cy, b))
 
 
-def derivative_matrix(a, b, n_rows: int, n_cols: int) -> Float[Array, "rows cols"]:
-    """`B[p, q] = <psi_p, d/dx psi_q>` between an `n_rows^2` and an `n_cols^2` basis.
+def derivative_matrix(a, b, rows, cols) -> Float[Array, "rows cols"]:
+    """`B[p, q] = <psi_p, d/dx psi_q>` between two sine bases (as `overlap_matrix`).
 
     Units of length (the `y` overlap `b/2` times a dimensionless `x` factor).
     """
-    bx = jnp.asarray(sine_derivative_1d(n_rows, n_cols))
-    return jnp.kron(bx, sine_gram(n_rows, n_cols, b))
+    (rx, ry), (cx, cy) = mode_shape(rows, "rows"), mode_shape(cols, "cols")
+    bx = jnp.asarray(sine_derivative_1d(rx, cx))
+    return jnp.kron(bx, sine_gram(ry, cy, b))

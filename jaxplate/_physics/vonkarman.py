@@ -28,7 +28,8 @@ curvature lies on the `+z` side. Equivalently Donnell's strains
 The stress function (the seed's particular solution `F_p`):
 
 - the quadratic source `S_c = w_xy^2 - w_xx w_yy` is a finite cosine series
-  `sum S_pq cos(p pi x/a) cos(q pi y/b)`, `p, q = 0..2 Ns`, with `S_00 = 0`
+  `sum S_pq cos(p pi x/a) cos(q pi y/b)`, `p = 0..2 nx`, `q = 0..2 ny` (for
+  `nx x ny` sine modes; `Ns x Ns` is `nx = ny = Ns`), with `S_00 = 0`
   (it integrates to zero on a simply supported plate), so
   `F_c = E h sum S_pq / k_pq^4 cos cos`, `k_pq^2 = (p pi/a)^2 + (q pi/b)^2`
   (Chu & Herrmann 1956; Chia 1980, ch. 3).
@@ -86,7 +87,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .._validation import check_finite, check_mode_count, is_concrete
+from .._validation import check_finite, is_concrete
+from .basis import canonical_modes, mode_shape
 from .plate import Plate
 
 Edges = Literal["movable", "immovable"]
@@ -95,10 +97,11 @@ Method = Literal["auto", "dense", "matrix_free"]
 _EDGES = ("movable", "immovable")
 _METHODS = ("auto", "dense", "matrix_free")
 
-#: `method="auto"` forms the dense tensor for `modes <= DENSE_MAX_MODES`. From
-#: `benchmarks/bench_vonkarman.py` (per call inside a jitted loop, 2 CPU cores):
-#: dense is faster for Ns <= 3, tied at Ns = 4 (0.5 MB tensor), and slower from
-#: Ns = 5 on (3 MB, then 100x slower at Ns = 8); matrix-free is 0.44 ms at Ns = 30.
+#: `method="auto"` forms the dense tensor for `nx ny <= DENSE_MAX_MODES^2` modes.
+#: From `benchmarks/bench_vonkarman.py` (per call inside a jitted loop, 2 CPU
+#: cores): dense is faster for Ns <= 3, tied at Ns = 4 (0.5 MB tensor), and slower
+#: from Ns = 5 on (3 MB, then 100x slower at Ns = 8); matrix-free is 0.44 ms at
+#: Ns = 30. The dense cost is set by the number of modes `N = nx ny` (`N^4`).
 DENSE_MAX_MODES = 4
 
 
@@ -165,45 +168,49 @@ def _real_theta(name: str, theta) -> Array:
     return theta
 
 
-def _theta_modes(theta) -> int:
-    """Mode count per direction of `theta` shaped `(Ns, Ns)` or `(Ns^2,)`."""
+def _theta_modes(theta) -> tuple[int, int]:
+    """`(nx, ny)` of `theta` shaped `(nx, ny)` or flattened `(Ns^2,)` (square)."""
     shape = jnp.shape(theta)
-    if len(shape) == 2 and shape[0] == shape[1] and shape[0] >= 1:
-        return shape[0]
+    if len(shape) == 2 and shape[0] >= 1 and shape[1] >= 1:
+        return shape[0], shape[1]
     if len(shape) == 1 and shape[0] >= 1:
         ns = math.isqrt(shape[0])
         if ns * ns == shape[0]:
-            return ns
+            return ns, ns
     raise ValueError(
-        f"`theta` must have shape (Ns, Ns) or (Ns*Ns,) with Ns >= 1 modes per "
-        f"direction, got shape {shape}."
+        f"`theta` must have shape (nx, ny) (streamwise x spanwise modes, each >= 1) or "
+        f"(Ns*Ns,) for a square set, got shape {shape}; pass a rectangular set "
+        "unflattened, as theta.reshape(nx, ny)."
     )
 
 
 # ------------------------------------------------------------- shared physics
 
 
-def _wavenumbers(plate: Plate, n: int) -> tuple[Array, Array]:
-    """`(i pi/a, i pi/b)` for `i = 1..n` (or `0..n-1` when called with offsets)."""
-    i = np.arange(1, n + 1, dtype=float)
-    return i * jnp.pi / plate.a, i * jnp.pi / plate.b
+def _wavenumbers(plate: Plate, nx: int, ny: int) -> tuple[Array, Array]:
+    """`(i pi/a, j pi/b)` for `i = 1..nx`, `j = 1..ny`."""
+    i = np.arange(1, nx + 1, dtype=float)
+    j = np.arange(1, ny + 1, dtype=float)
+    return i * jnp.pi / plate.a, j * jnp.pi / plate.b
 
 
-def _inv_biharmonic(plate: Plate, ns: int) -> Array:
-    """`1/k_pq^4` on the cosine indices `p, q = 0..2 Ns`, with the `(0,0)` entry 0."""
-    p = np.arange(0, 2 * ns + 1, dtype=float)
+def _inv_biharmonic(plate: Plate, nx: int, ny: int) -> Array:
+    """`1/k_pq^4` on the cosine indices `p = 0..2 nx`, `q = 0..2 ny`, `(0,0)` entry 0."""
+    p = np.arange(0, 2 * nx + 1, dtype=float)
+    q = np.arange(0, 2 * ny + 1, dtype=float)
     kx2 = (p * jnp.pi / plate.a) ** 2
-    ky2 = (p * jnp.pi / plate.b) ** 2
+    ky2 = (q * jnp.pi / plate.b) ** 2
     k2 = kx2[:, None] + ky2[None, :]
-    zero = np.zeros((2 * ns + 1, 2 * ns + 1), dtype=bool)
+    zero = np.zeros((2 * nx + 1, 2 * ny + 1), dtype=bool)
     zero[0, 0] = True
     return jnp.where(zero, 0.0, 1.0 / jnp.where(zero, 1.0, k2) ** 2)
 
 
-def _cos_norms(plate: Plate, ns: int) -> Array:
+def _cos_norms(plate: Plate, nx: int, ny: int) -> Array:
     """`int int cos^2(p pi x/a) cos^2(q pi y/b) dx dy`."""
-    f = np.where(np.arange(2 * ns + 1) == 0, 2.0, 1.0)
-    return plate.a * plate.b / 4.0 * (f[:, None] * f[None, :])
+    fx = np.where(np.arange(2 * nx + 1) == 0, 2.0, 1.0)
+    fy = np.where(np.arange(2 * ny + 1) == 0, 2.0, 1.0)
+    return plate.a * plate.b / 4.0 * (fx[:, None] * fy[None, :])
 
 
 @functools.cache
@@ -216,23 +223,23 @@ def _cos_sin_integrals(ns: int) -> np.ndarray:
     return np.where(odd, 2.0 * m / den, 0.0)
 
 
-def _shell_coefficients(plate: Plate, k: Array, ns: int) -> tuple[Array, Array]:
+def _shell_coefficients(plate: Plate, k: Array, nx: int, ny: int) -> tuple[Array, Array]:
     """`c_ij = kx beta_j^2 + ky alpha_i^2` and `1/k_ij^4` on the sine modes."""
-    al, be = _wavenumbers(plate, ns)
+    al, be = _wavenumbers(plate, nx, ny)
     c = k[0] * (be**2)[None, :] + k[1] * (al**2)[:, None]
     k4 = ((al**2)[:, None] + (be**2)[None, :]) ** 2
     return c, 1.0 / k4
 
 
-def _linear_diagonal(plate: Plate, k: Array, ns: int) -> Array:
-    """Navier stiffness `(a b/4) E h c_ij^2 / k_ij^4`, shape `(Ns, Ns)`."""
-    c, ik4 = _shell_coefficients(plate, k, ns)
+def _linear_diagonal(plate: Plate, k: Array, nx: int, ny: int) -> Array:
+    """Navier stiffness `(a b/4) E h c_ij^2 / k_ij^4`, shape `(nx, ny)`."""
+    c, ik4 = _shell_coefficients(plate, k, nx, ny)
     return plate.a * plate.b / 4.0 * plate.E * plate.h * c**2 * ik4
 
 
 def _mean_strains(plate: Plate, theta: Array) -> tuple[Array, Array]:
     """`ex, ey = (1/(a b)) int int w_x^2/2, w_y^2/2` (plate)."""
-    al, be = _wavenumbers(plate, theta.shape[0])
+    al, be = _wavenumbers(plate, *theta.shape)
     t2 = theta**2
     return jnp.sum(t2 * (al**2)[:, None]) / 8.0, jnp.sum(t2 * (be**2)[None, :]) / 8.0
 
@@ -244,7 +251,7 @@ def _immovable_forces(plate: Plate, theta: Array) -> tuple[Array, Array]:
 
 
 def _immovable_force(plate: Plate, theta: Array) -> Array:
-    al, be = _wavenumbers(plate, theta.shape[0])
+    al, be = _wavenumbers(plate, *theta.shape)
     nx, ny = _immovable_forces(plate, theta)
     ab4 = plate.a * plate.b / 4.0
     return ab4 * (nx * (al**2)[:, None] + ny * (be**2)[None, :]) * theta
@@ -261,13 +268,15 @@ def _immovable_potential(plate: Plate, theta: Array) -> Array:
 
 @functools.cache
 def _grid_tables(ns: int) -> dict[str, np.ndarray]:
-    """Exact transforms on `t_j = j pi / M`, `j = 0..M`, `M = 2 Ns + 1`.
+    """Exact transforms of one direction with `ns` sine modes, on `t_j = j pi / M`,
+    `j = 0..M`, `M = 2 ns + 1` (`x` uses `nx`, `y` uses `ny`).
 
-    `M > 2 Ns` makes the trapezoidal rule exact for every product that occurs:
-    the cosine analysis of `S_c` (degree `<= 2 Ns`, times `cos(p t)`, `p <= 2 Ns`)
-    and the sine projection of `L(F_c, w)` (degree `<= 3 Ns`, times `sin(m t)`,
-    `m <= Ns`) only meet `cos(r t)` with `0 < r <= 4 Ns < 2 M`, which the rule
-    integrates exactly (no aliasing).
+    `M > 2 ns` makes the trapezoidal rule exact for every product that occurs:
+    the cosine analysis of `S_c` (degree `<= 2 ns`, times `cos(p t)`, `p <= 2 ns`)
+    and the sine projection of `L(F_c, w)` (degree `<= 3 ns`, times `sin(m t)`,
+    `m <= ns`) only meet `cos(r t)` with `0 < r <= 4 ns < 2 M`, which the rule
+    integrates exactly (no aliasing). The 2-D products separate, so each
+    direction's rule is exact on its own.
     """
     m = 2 * ns + 1
     t = np.arange(m + 1) * np.pi / m
@@ -289,12 +298,17 @@ def _grid_tables(ns: int) -> dict[str, np.ndarray]:
     }
 
 
+def _tables(theta) -> tuple[dict, dict]:
+    """The `x` and `y` grid tables of `theta` shaped `(nx, ny)`."""
+    return _grid_tables(theta.shape[0]), _grid_tables(theta.shape[1])
+
+
 def _w_second_derivatives(plate, theta, tab):
-    al, be = _wavenumbers(plate, theta.shape[0])
-    sx, cx = tab["sin_i"], tab["cos_i"]
-    wxx = -sx @ ((al**2)[:, None] * theta) @ sx.T
-    wyy = -sx @ (theta * (be**2)[None, :]) @ sx.T
-    wxy = cx @ (al[:, None] * theta * be[None, :]) @ cx.T
+    tx, ty = tab
+    al, be = _wavenumbers(plate, *theta.shape)
+    wxx = -tx["sin_i"] @ ((al**2)[:, None] * theta) @ ty["sin_i"].T
+    wyy = -tx["sin_i"] @ (theta * (be**2)[None, :]) @ ty["sin_i"].T
+    wxy = tx["cos_i"] @ (al[:, None] * theta * be[None, :]) @ ty["cos_i"].T
     return wxx, wyy, wxy
 
 
@@ -302,68 +316,66 @@ def _mf_source(plate, theta, tab):
     """Grid derivatives of `w` and the cosine coefficients `S_pq` of `S_c`."""
     wxx, wyy, wxy = _w_second_derivatives(plate, theta, tab)
     s = wxy**2 - wxx * wyy
-    return (wxx, wyy, wxy), tab["dct"] @ s @ tab["dct"].T
+    return (wxx, wyy, wxy), tab[0]["dct"] @ s @ tab[1]["dct"].T
 
 
-def _cos_pair_wavenumbers(plate, ns):
-    p = np.arange(0, 2 * ns + 1, dtype=float)
-    return p * jnp.pi / plate.a, p * jnp.pi / plate.b
+def _cos_pair_wavenumbers(plate, nx, ny):
+    p = np.arange(0, 2 * nx + 1, dtype=float)
+    q = np.arange(0, 2 * ny + 1, dtype=float)
+    return p * jnp.pi / plate.a, q * jnp.pi / plate.b
 
 
 def _mf_cubic(plate: Plate, theta: Array, edges: str) -> Array:
-    ns = theta.shape[0]
-    tab = _grid_tables(ns)
+    nx, ny = theta.shape
+    tab = tx, ty = _tables(theta)
     (wxx, wyy, wxy), s_hat = _mf_source(plate, theta, tab)
-    f_hat = plate.E * plate.h * s_hat * _inv_biharmonic(plate, ns)
-    px, qy = _cos_pair_wavenumbers(plate, ns)
-    cp, sp = tab["cos_p"], tab["sin_p"]
-    fxx = -cp @ ((px**2)[:, None] * f_hat) @ cp.T
-    fyy = -cp @ (f_hat * (qy**2)[None, :]) @ cp.T
-    fxy = sp @ (px[:, None] * f_hat * qy[None, :]) @ sp.T
+    f_hat = plate.E * plate.h * s_hat * _inv_biharmonic(plate, nx, ny)
+    px, qy = _cos_pair_wavenumbers(plate, nx, ny)
+    fxx = -tx["cos_p"] @ ((px**2)[:, None] * f_hat) @ ty["cos_p"].T
+    fyy = -tx["cos_p"] @ (f_hat * (qy**2)[None, :]) @ ty["cos_p"].T
+    fxy = tx["sin_p"] @ (px[:, None] * f_hat * qy[None, :]) @ ty["sin_p"].T
     lfw = fyy * wxx - 2.0 * fxy * wxy + fxx * wyy
     scale = plate.a * plate.b / jnp.pi**2
-    r = -scale * (tab["dst"] @ lfw @ tab["dst"].T)
+    r = -scale * (tx["dst"] @ lfw @ ty["dst"].T)
     if edges == "immovable":
         r = r + _immovable_force(plate, theta)
     return r
 
 
 def _mf_quadratic(plate: Plate, k: Array, theta: Array) -> Array:
-    ns = theta.shape[0]
-    tab = _grid_tables(ns)
+    nx, ny = theta.shape
+    tab = tx, ty = _tables(theta)
     (wxx, wyy, wxy), s_hat = _mf_source(plate, theta, tab)
-    al, be = _wavenumbers(plate, ns)
-    c, ik4 = _shell_coefficients(plate, k, ns)
+    al, be = _wavenumbers(plate, nx, ny)
+    c, ik4 = _shell_coefficients(plate, k, nx, ny)
     eh = plate.E * plate.h
     phi = eh * c * ik4 * theta  # F_s coefficients on the sine modes
-    sx, cx = tab["sin_i"], tab["cos_i"]
-    fxx = -sx @ ((al**2)[:, None] * phi) @ sx.T
-    fyy = -sx @ (phi * (be**2)[None, :]) @ sx.T
-    fxy = cx @ (al[:, None] * phi * be[None, :]) @ cx.T
-    lfw = fyy * wxx - 2.0 * fxy * wxy + fxx * wyy  # a cosine series, degree 2 Ns
-    l_hat = tab["dct"] @ lfw @ tab["dct"].T
-    jm = tab["J"]
+    fxx = -tx["sin_i"] @ ((al**2)[:, None] * phi) @ ty["sin_i"].T
+    fyy = -tx["sin_i"] @ (phi * (be**2)[None, :]) @ ty["sin_i"].T
+    fxy = tx["cos_i"] @ (al[:, None] * phi * be[None, :]) @ ty["cos_i"].T
+    lfw = fyy * wxx - 2.0 * fxy * wxy + fxx * wyy  # a cosine series, degree 2 n
+    l_hat = tx["dct"] @ lfw @ ty["dct"].T
+    jx, jy = tx["J"], ty["J"]
     scale = plate.a * plate.b / jnp.pi**2
-    proj_l = scale * (jm.T @ l_hat @ jm)  # int int L(F_s, w) psi_nm
-    proj_s = scale * (jm.T @ s_hat @ jm)  # int int S_c psi_nm
+    proj_l = scale * (jx.T @ l_hat @ jy)  # int int L(F_s, w) psi_nm
+    proj_s = scale * (jx.T @ s_hat @ jy)  # int int S_c psi_nm
     return -proj_l + eh * c * ik4 * proj_s
 
 
 def _mf_potential(plate: Plate, k: Array, theta: Array, edges: str, shell: bool):
-    ns = theta.shape[0]
-    tab = _grid_tables(ns)
+    nx, ny = theta.shape
+    tab = tx, ty = _tables(theta)
     _, s_hat = _mf_source(plate, theta, tab)
-    w = _cos_norms(plate, ns) * _inv_biharmonic(plate, ns)
+    w = _cos_norms(plate, nx, ny) * _inv_biharmonic(plate, nx, ny)
     eh = plate.E * plate.h
     u = 0.5 * eh * jnp.sum(w * s_hat**2)
     if edges == "immovable":
         u = u + _immovable_potential(plate, theta)
     if shell:
-        c, ik4 = _shell_coefficients(plate, k, ns)
-        jm = tab["J"]
-        proj_s = plate.a * plate.b / jnp.pi**2 * (jm.T @ s_hat @ jm)
+        c, ik4 = _shell_coefficients(plate, k, nx, ny)
+        proj_s = plate.a * plate.b / jnp.pi**2 * (tx["J"].T @ s_hat @ ty["J"])
         u = u + jnp.sum(eh * c * ik4 * theta * proj_s)
-        u = u + 0.5 * jnp.sum(_linear_diagonal(plate, k, ns) * theta**2)
+        u = u + 0.5 * jnp.sum(_linear_diagonal(plate, k, nx, ny) * theta**2)
     return u
 
 
@@ -383,57 +395,58 @@ def _pair_tables(ns: int):
     return idx, plus, minus
 
 
-def _dense_source_matrices(plate: Plate, ns: int):
-    """`S_pq = theta^T G_pq theta`: dense `G` `(P, P, N, N)` and its sparse form.
+def _dense_source_matrices(plate: Plate, nx: int, ny: int):
+    """`S_pq = theta^T G_pq theta`: dense `G` `(P, Q, N, N)` and its sparse form.
 
     The sparse form lists, for each pair `(a, b)` of flattened modes, the four
     cosine indices `(p_s, q_t)` that it feeds and the values there.
     """
-    al, be = _wavenumbers(plate, ns)
-    idx, plus, minus = _pair_tables(ns)
-    n = ns * ns
+    al, be = _wavenumbers(plate, nx, ny)
+    idx_x, plus_x, minus_x = _pair_tables(nx)
+    idx_y, plus_y, minus_y = _pair_tables(ny)
+    n = nx * ny
+    four = (nx, ny, nx, ny)
     # values for combo (s, t): x pair (i, k) with index idx[s], y pair (j, l) idx[t]
     axk = al[:, None] * al[None, :]  # alpha_i alpha_k
     byl = be[:, None] * be[None, :]
-    a2i = jnp.broadcast_to((al**2)[:, None], (ns, ns))  # alpha_i^2 over (i, k)
+    a2i = jnp.broadcast_to((al**2)[:, None], (nx, nx))  # alpha_i^2 over (i, k)
     a2k = a2i.T
-    b2j = jnp.broadcast_to((be**2)[:, None], (ns, ns))  # beta_j^2 over (j, l)
+    b2j = jnp.broadcast_to((be**2)[:, None], (ny, ny))  # beta_j^2 over (j, l)
     b2l = b2j.T
     vals, pidx, qidx = [], [], []
     for s in range(2):
         for t in range(2):
-            xp, xm = plus[s] * axk, minus[s]
-            yp, ym = plus[t] * byl, minus[t]
+            xp, xm = plus_x[s] * axk, minus_x[s]
+            yp, ym = plus_y[t] * byl, minus_y[t]
             v = jnp.einsum("ik,jl->ijkl", xp, yp) - 0.5 * (
                 jnp.einsum("ik,jl->ijkl", xm * a2i, ym * b2l)
                 + jnp.einsum("ik,jl->ijkl", xm * a2k, ym * b2j)
             )
             vals.append(v.reshape(n, n))
-            pi_ = np.broadcast_to(idx[s][:, None, :, None], (ns, ns, ns, ns))
-            qi_ = np.broadcast_to(idx[t][None, :, None, :], (ns, ns, ns, ns))
+            pi_ = np.broadcast_to(idx_x[s][:, None, :, None], four)
+            qi_ = np.broadcast_to(idx_y[t][None, :, None, :], four)
             pidx.append(pi_.reshape(n, n))
             qidx.append(qi_.reshape(n, n))
-    p_count = 2 * ns + 1
-    g = jnp.zeros((p_count, p_count, n, n), dtype=vals[0].dtype)
+    g = jnp.zeros((2 * nx + 1, 2 * ny + 1, n, n), dtype=vals[0].dtype)
     ab = np.indices((n, n))
     for v, pi_, qi_ in zip(vals, pidx, qidx):
         g = g.at[pi_, qi_, ab[0], ab[1]].add(v)
     return g, vals, pidx, qidx
 
 
-def _dense_cubic_tensor(plate: Plate, ns: int, edges: str) -> Array:
-    n = ns * ns
-    g, vals, pidx, qidx = _dense_source_matrices(plate, ns)
-    wg = (_cos_norms(plate, ns) * _inv_biharmonic(plate, ns))[:, :, None, None] * g
+def _dense_cubic_tensor(plate: Plate, nx: int, ny: int, edges: str) -> Array:
+    n = nx * ny
+    g, vals, pidx, qidx = _dense_source_matrices(plate, nx, ny)
+    wg = (_cos_norms(plate, nx, ny) * _inv_biharmonic(plate, nx, ny))[:, :, None, None] * g
     m = jnp.zeros((n, n, n, n), dtype=g.dtype)
     for v, pi_, qi_ in zip(vals, pidx, qidx):
         m = m + v[:, :, None, None] * wg[pi_, qi_]
     # U = (E h/2) M q^4 = (1/4) T q^4 with T = 2 E h Sym(M)
     t = (2.0 * plate.E * plate.h / 3.0) * (m + m.transpose(0, 2, 1, 3) + m.transpose(0, 2, 3, 1))
     if edges == "immovable":
-        al, be = _wavenumbers(plate, ns)
-        ax = jnp.broadcast_to((al**2)[:, None] / 8.0, (ns, ns)).reshape(n)
-        ay = jnp.broadcast_to((be**2)[None, :] / 8.0, (ns, ns)).reshape(n)
+        al, be = _wavenumbers(plate, nx, ny)
+        ax = jnp.broadcast_to((al**2)[:, None] / 8.0, (nx, ny)).reshape(n)
+        ay = jnp.broadcast_to((be**2)[None, :] / 8.0, (nx, ny)).reshape(n)
         nu = plate.nu
         c = plate.a * plate.b * plate.E * plate.h / (2.0 * (1.0 - nu**2))
         wq = c * (
@@ -451,19 +464,19 @@ def _dense_cubic_tensor(plate: Plate, ns: int, edges: str) -> Array:
     return t
 
 
-def _dense_quadratic_tensor(plate: Plate, k: Array, ns: int) -> Array:
+def _dense_quadratic_tensor(plate: Plate, k: Array, nx: int, ny: int) -> Array:
     """Symmetric `Q` with `<F_s, S_c> = (1/3) Q q^3`."""
-    n = ns * ns
-    _, vals, pidx, qidx = _dense_source_matrices(plate, ns)
-    jm = _cos_sin_integrals(ns)
+    n = nx * ny
+    _, vals, pidx, qidx = _dense_source_matrices(plate, nx, ny)
+    jx, jy = _cos_sin_integrals(nx), _cos_sin_integrals(ny)
     # <psi_d, C_p C_q> = (a b/pi^2) J[p, m_d] J[q, n_d]
-    jj = (plate.a * plate.b / jnp.pi**2) * jnp.einsum("pm,qn->pqmn", jm, jm).reshape(
-        2 * ns + 1, 2 * ns + 1, n
+    jj = (plate.a * plate.b / jnp.pi**2) * jnp.einsum("pm,qn->pqmn", jx, jy).reshape(
+        2 * nx + 1, 2 * ny + 1, n
     )
     h = jnp.zeros((n, n, n), dtype=vals[0].dtype)  # h[a, b, d] = <psi_d, G_ab>
     for v, pi_, qi_ in zip(vals, pidx, qidx):
         h = h + v[:, :, None] * jj[pi_, qi_]
-    c, ik4 = _shell_coefficients(plate, k, ns)
+    c, ik4 = _shell_coefficients(plate, k, nx, ny)
     e = (plate.E * plate.h * c * ik4).reshape(n)
     t1 = e[:, None, None] * h.transpose(2, 0, 1)  # e_a H_a,bc
     return t1 + t1.transpose(1, 0, 2) + t1.transpose(1, 2, 0)
@@ -471,11 +484,13 @@ def _dense_quadratic_tensor(plate: Plate, k: Array, ns: int) -> Array:
 
 @functools.partial(jax.jit, static_argnames=("ns", "edges", "shell"))
 def _dense_build(plate, k, ns, edges, shell):
-    n = ns * ns
-    t = _dense_cubic_tensor(plate, ns, edges)
+    """`(T, Q, K)` for `ns` modes: an int (`ns x ns`) or a pair `(nx, ny)`."""
+    nx, ny = mode_shape(ns)
+    n = nx * ny
+    t = _dense_cubic_tensor(plate, nx, ny, edges)
     if shell:
-        q = _dense_quadratic_tensor(plate, k, ns)
-        lin = jnp.diag(_linear_diagonal(plate, k, ns).reshape(n))
+        q = _dense_quadratic_tensor(plate, k, nx, ny)
+        lin = jnp.diag(_linear_diagonal(plate, k, nx, ny).reshape(n))
     else:
         q = None
         lin = jnp.zeros((n, n), dtype=t.dtype)
@@ -489,7 +504,7 @@ class VonKarmanTerms(eqx.Module):
     """The von Karman membrane terms of a Galerkin ROM, ready to evaluate.
 
     Built by [`jaxplate.vonkarman_terms`][]. For flattened modal coordinates
-    `q` (index `(i-1)*Ns + (j-1)`, shape `(N,)`, `N = Ns^2`; `(Ns, Ns)` is also
+    `q` (index `(i-1)*ny + (j-1)`, shape `(N,)`, `N = nx ny`; `(nx, ny)` is also
     accepted and the output keeps the input's shape) the restoring force is
     `R(q) = K q + Q(q, q) + T(q, q, q)`, the gradient of the potential
     `U(q) = q.K.q/2 + Q q^3/3 + T q^4/4` (module docstring: Chu & Herrmann 1956,
@@ -499,6 +514,9 @@ class VonKarmanTerms(eqx.Module):
     (`cubic_tensor` `(N, N, N, N)`, `quadratic_tensor` `(N, N, N)`); with
     `"matrix_free"` nothing of size `N^4` is formed and every call samples the
     trigonometric products on an exact (dealiased) grid.
+
+    `modes` is stored as `linear_model` stores it: `n` for a square `n x n` set,
+    `(nx, ny)` otherwise; `mode_shape` is always the pair.
     """
 
     plate: Plate
@@ -506,38 +524,44 @@ class VonKarmanTerms(eqx.Module):
     cubic_tensor: Float[Array, "N N N N"] | None
     quadratic_tensor: Float[Array, "N N N"] | None
     linear_matrix: Float[Array, "N N"] | None
-    modes: int = eqx.field(static=True)
+    modes: int | tuple[int, int] = eqx.field(static=True)
     edges: str = eqx.field(static=True)
     method: str = eqx.field(static=True)
     shell: bool = eqx.field(static=True)
 
+    @property
+    def mode_shape(self) -> tuple[int, int]:
+        """`(nx, ny)`, streamwise x spanwise sine modes."""
+        return mode_shape(self.modes)
+
     def _theta(self, q) -> tuple[Array, tuple[int, ...]]:
         q = _real_theta("q", q)
-        if _theta_modes(q) != self.modes:
+        nx, ny = self.mode_shape
+        if jnp.shape(q) not in ((nx * ny,), (nx, ny)):
             raise ValueError(
-                f"`q` must have shape ({self.modes * self.modes},) or "
-                f"({self.modes}, {self.modes}) for these terms, got {q.shape}."
+                f"`q` must have shape ({nx * ny},) or ({nx}, {ny}) for these terms, "
+                f"got {q.shape}."
             )
         dtype = jnp.result_type(q.dtype, float)
         # The methods are jitted, so values are checked at run time.
         q = eqx.error_if(q, ~jnp.all(jnp.isfinite(q)),
                          "`q` (the modal amplitudes theta) must be finite (no NaN or inf).")
-        return q.astype(dtype).reshape(self.modes, self.modes), q.shape
+        return q.astype(dtype).reshape(nx, ny), q.shape
 
     @property
     def linear(self) -> Float[Array, "N N"]:
         """Linear stiffness `K` `(N, N)` (Navier's shell term; zero for a plate)."""
         if self.linear_matrix is not None:
             return self.linear_matrix
-        n = self.modes * self.modes
+        nx, ny = self.mode_shape
         if not self.shell:
-            return jnp.zeros((n, n))
-        return jnp.diag(_linear_diagonal(self.plate, self.curvature, self.modes).ravel())
+            return jnp.zeros((nx * ny, nx * ny))
+        return jnp.diag(_linear_diagonal(self.plate, self.curvature, nx, ny).ravel())
 
     def _linear_force(self, theta):
         if not self.shell:
             return jnp.zeros_like(theta)
-        return _linear_diagonal(self.plate, self.curvature, self.modes) * theta
+        return _linear_diagonal(self.plate, self.curvature, *self.mode_shape) * theta
 
     @eqx.filter_jit
     def quadratic(self, q) -> Array:
@@ -595,31 +619,34 @@ class VonKarmanTerms(eqx.Module):
 
 def vonkarman_terms(
     plate: Plate,
-    modes: int,
+    modes,
     *,
     edges: Edges = "movable",
     curvature=(0.0, 0.0),
     method: Method = "auto",
 ) -> VonKarmanTerms:
-    """Build the von Karman membrane terms for `modes x modes` sine modes.
+    """Build the von Karman membrane terms for `modes x modes` (or `nx x ny`) sine modes.
 
     The dense tensor is the seed's `alpha^(n1,n2)_{lm r1r2 p1p2}` (Chu & Herrmann
     1956; Chia 1980), built from the exact cosine coefficients
     of the compatibility source and fully symmetrised, so that
-    `U = T q^4/4` and `R = T q^3`; it has `N^4` entries, `N = modes^2`. The
+    `U = T q^4/4` and `R = T q^3`; it has `N^4` entries, `N = nx ny`. The
     matrix-free variant holds only the plate and evaluates by exact grid
-    transforms, `O(modes^3)` per call. Both agree to round-off. See the module
-    docstring for the equations, sign conventions and edge conditions.
+    transforms, `O(nx ny (nx + ny))` per call. Both agree to round-off. The
+    terms are Galerkin in an orthogonal basis, so those of an `nx x ny` set are
+    those of any larger set restricted to it. See the module docstring for the
+    equations, sign conventions and edge conditions.
 
     **Arguments:**
 
     - `plate`: the [`jaxplate.Plate`][].
-    - `modes`: sine modes per direction `Ns >= 1`.
+    - `modes`: `Ns` (an `Ns x Ns` set) or `(nx, ny)` (streamwise x spanwise),
+      each `>= 1`.
     - `edges`: `"movable"` (the seed's `F = F_p`) or `"immovable"` (uniform
       membrane forces from zero mean in-plane edge displacement; plates only).
     - `curvature`: `(kx, ky)` of a shallow shell, 1/m (`kx = z0_xx`).
     - `method`: `"dense"`, `"matrix_free"`, or `"auto"` (dense for
-      `modes <= DENSE_MAX_MODES`).
+      `nx ny <= DENSE_MAX_MODES^2`).
 
     **Returns:**
 
@@ -627,19 +654,20 @@ def vonkarman_terms(
 
     **Raises:**
 
-    `ValueError` naming the argument for an unknown `edges` or `method`, `modes`
-    below 1, a non-finite or malformed `curvature`, or immovable edges on a
-    curved shell.
+    `ValueError` naming the argument for an unknown `edges` or `method`, a
+    `modes` that is not a count `>= 1` or a pair of them, a non-finite or
+    malformed `curvature`, or immovable edges on a curved shell.
     """
-    ns = check_mode_count("modes", modes)
+    modes = canonical_modes(modes)
+    shape = mode_shape(modes)
     edges = _check_edges(edges)
     method = _check_method(method)
     k, shell = _check_curvature(curvature)
     k = _check_immovable_plate(edges, shell, k)
     if method == "auto":
-        method = "dense" if ns <= DENSE_MAX_MODES else "matrix_free"
+        method = "dense" if shape[0] * shape[1] <= DENSE_MAX_MODES**2 else "matrix_free"
     if method == "dense":
-        t, q, lin = _dense_build(plate, k, ns, edges, shell)
+        t, q, lin = _dense_build(plate, k, modes, edges, shell)
     else:
         t = q = lin = None
     return VonKarmanTerms(
@@ -648,7 +676,7 @@ def vonkarman_terms(
         cubic_tensor=t,
         quadratic_tensor=q,
         linear_matrix=lin,
-        modes=ns,
+        modes=modes,
         edges=edges,
         method=method,
         shell=shell,
@@ -678,8 +706,8 @@ def vonkarman_force(
     **Arguments:**
 
     - `plate`: the [`jaxplate.Plate`][].
-    - `theta`: modal amplitudes `theta[i-1, j-1]`, shape `(Ns, Ns)`, or
-      flattened `(Ns*Ns,)`, m.
+    - `theta`: modal amplitudes `theta[i-1, j-1]`, shape `(nx, ny)`, or
+      flattened `(Ns*Ns,)` for a square set, m.
     - `edges`, `curvature`, `method`: as in [`jaxplate.vonkarman_terms`][].
 
     **Returns:**
@@ -688,17 +716,17 @@ def vonkarman_force(
 
     **Raises:**
 
-    `ValueError` naming the argument for a `theta` not shaped `(Ns, Ns)` or
+    `ValueError` naming the argument for a `theta` not shaped `(nx, ny)` or
     `(Ns*Ns,)`, complex, or (concrete) not finite; under `jit` a non-finite
     `theta` raises at run time (`eqx.error_if`); or the errors of
     [`jaxplate.vonkarman_terms`][].
     """
     theta = _real_theta("theta", theta)
-    ns = _theta_modes(theta)
+    shape = _theta_modes(theta)
     method = _check_method(method)
     if method == "auto":
         method = "matrix_free"
-    terms = vonkarman_terms(plate, ns, edges=edges, curvature=curvature, method=method)
+    terms = vonkarman_terms(plate, shape, edges=edges, curvature=curvature, method=method)
     force = terms(theta)
     if is_concrete(force) and not bool(jnp.all(jnp.isfinite(force))):
         raise ValueError(

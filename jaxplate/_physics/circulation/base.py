@@ -24,7 +24,8 @@ class AbstractCirculationBasis(eqx.Module):
 
     @abc.abstractmethod
     def galerkin_matrices(
-        self, a, b, circulation_modes: int, plate_modes: int
+        self, a, b, circulation_modes: int, plate_modes
     ) -> tuple[Float[Array, "m m"], Float[Array, "m n"], Float[Array, "m n"]]:
-        """`(A, P, B)` for `circulation_modes^2` circulation modes and `plate_modes^2`
-        sine plate modes on the plate `[0, a] x [0, b]`."""
+        """`(A, P, B)` for `circulation_modes^2` circulation modes and the sine plate
+        modes `plate_modes` (an int `n` for `n x n`, or a pair `(nx, ny)`, mode
+        `(i, j)` at `(i - 1) ny + (j - 1)`) on the plate `[0, a] x [0, b]`."""

@@ -15,7 +15,7 @@ from .base import AbstractCirculationBasis
 class SineBasis(AbstractCirculationBasis):
     """Sine modes for the circulation (the seed's choice; the default)."""
 
-    def galerkin_matrices(self, a, b, circulation_modes: int, plate_modes: int):
+    def galerkin_matrices(self, a, b, circulation_modes: int, plate_modes):
         a_mat = hypersingular_matrix(a, b, circulation_modes)
         p_mat = overlap_matrix(a, b, circulation_modes, plate_modes)
         b_mat = derivative_matrix(a, b, circulation_modes, plate_modes)

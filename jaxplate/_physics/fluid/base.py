@@ -47,8 +47,9 @@ class AbstractFluid(eqx.Module):
     """A fluid model: turns a plate and its mode count into `FluidMatrices`."""
 
     @abc.abstractmethod
-    def matrices(self, plate: Plate, modes: int) -> FluidMatrices:
-        """The linear fluid matrices for `modes x modes` plate modes."""
+    def matrices(self, plate: Plate, modes) -> FluidMatrices:
+        """The linear fluid matrices for `modes x modes` plate modes (`modes = n`) or
+        `nx x ny` (`modes = (nx, ny)`, basis order of `_physics/basis.py`)."""
 
     @property
     @abc.abstractmethod

@@ -19,12 +19,11 @@ from jaxtyping import Array, Float
 from ..._custom_types import as_real
 from ..._validation import (
     check_finite,
-    check_mode_count,
     check_nonnegative,
     check_positive,
     is_concrete,
 )
-from ..basis import derivative_matrix, overlap_matrix
+from ..basis import canonical_modes, derivative_matrix, mode_count, overlap_matrix
 from ..plate import Plate
 from .base import AbstractFluid, FluidMatrices
 
@@ -133,14 +132,15 @@ class PistonTheory(AbstractFluid):
         `sqrt(rho_p h a^4 / D)`."""
         return self.rho * plate.a / plate.mass_per_area
 
-    def matrices(self, plate: Plate, modes: int) -> FluidMatrices:
+    def matrices(self, plate: Plate, modes) -> FluidMatrices:
         """`Kv` (skew), `Cv` (symmetric) and zero added mass; see the class docstring.
 
         `<psi_s, d/dx psi_r>` is `derivative_matrix`, `<psi_s, psi_r>` is
-        `overlap_matrix` (closed forms, `_basis.py`).
+        `overlap_matrix` (closed forms, `_physics/basis.py`). `modes` is `n` or
+        `(nx, ny)`: panel flutter needs many streamwise and few spanwise modes.
         """
-        modes = check_mode_count("modes", modes)
-        n = modes * modes
+        modes = canonical_modes(modes)
+        n = mode_count(modes)
         sides = 1.0 if self.one_sided else 2.0
         scale = sides * self.rho / self.beta
         stiffness = scale * derivative_matrix(plate.a, plate.b, modes, modes)

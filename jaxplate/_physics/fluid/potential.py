@@ -14,6 +14,7 @@ from jaxtyping import Array, Float
 
 from ..._custom_types import as_real
 from ..._validation import check_mode_count, check_positive
+from ..basis import canonical_modes, mode_shape
 from ..circulation.base import AbstractCirculationBasis
 from ..circulation.sine import SineBasis
 from ..plate import Plate
@@ -61,20 +62,21 @@ class PotentialFlow(AbstractFluid):
         """`lambda = rho_w V^2 a^3 / D`."""
         return self.rho * jnp.asarray(speed) ** 2 * plate.a**3 / plate.D
 
-    def _kinematics(self, plate: Plate, modes: int):
+    def _kinematics(self, plate: Plate, modes):
         """`A`, `P` and `B` of the projected kinematics `A C = P theta' + V B theta`."""
         return self.basis.galerkin_matrices(plate.a, plate.b, self.circulation_modes, modes)
 
-    def matrices(self, plate: Plate, modes: int) -> FluidMatrices:
+    def matrices(self, plate: Plate, modes) -> FluidMatrices:
         """Added mass, gyroscopic and flow-stiffness matrices (DESIGN.md section 3).
 
         Eliminating `C = A^-1 (P theta' + V B theta)` from the load, with
         `<psi_s, d/dx psi_l> = -B^T` (integration by parts; the modes vanish on the
         edge), gives `Ma = -rho P^T A^-1 P` (SPD), `G = -rho (P^T A^-1 B - B^T A^-1 P)`
         (skew) and `Kf = -rho B^T A^-1 B` (PSD); the model is
-        `(Ms + Ma) th'' + V G th' + (Ks - V^2 Kf) th = 0`.
+        `(Ms + Ma) th'' + V G th' + (Ks - V^2 Kf) th = 0`. `modes` is `n` or
+        `(nx, ny)` plate modes; the circulation basis stays `N1 x N1`.
         """
-        modes = check_mode_count("modes", modes)
+        modes = canonical_modes(modes)
         a_mat, p_mat, b_mat = self._kinematics(plate, modes)
         # -A is symmetric positive definite.
         factor = jsl.cho_factor(-a_mat)
@@ -92,7 +94,7 @@ class PotentialFlow(AbstractFluid):
             conservative=True,
         )
 
-    def matrices_seed_route(self, plate: Plate, modes: int) -> FluidMatrices:
+    def matrices_seed_route(self, plate: Plate, modes) -> FluidMatrices:
         """The same matrices by the seed's route (its eqs. 9-13), for checking.
 
         Solve for the circulation per unit velocity `phi_bar = A^-1 P` and per unit
@@ -100,7 +102,7 @@ class PotentialFlow(AbstractFluid):
         `rho (gamma_t + V gamma_x)` on the plate modes with `<psi_s, d/dx psi_l>`
         evaluated by Gauss-Legendre quadrature (not by integration by parts).
         """
-        modes = check_mode_count("modes", modes)
+        modes = canonical_modes(modes)
         if not isinstance(self.basis, SineBasis):
             raise ValueError("the seed's route is written for the sine circulation basis.")
         a_mat, p_mat, b_mat = self._kinematics(plate, modes)
@@ -118,18 +120,23 @@ class PotentialFlow(AbstractFluid):
         )
 
 
-def _load_derivative_by_quadrature(plate: Plate, n_plate: int, n_fluid: int):
-    """`<psi_s, d/dx psi_l>` for plate modes `s` and fluid modes `l`, by quadrature.
+def _load_derivative_by_quadrature(plate: Plate, plate_modes, n_fluid: int):
+    """`<psi_s, d/dx psi_l>` for plate modes `s` (`n` or `(nx, ny)`) and `n_fluid x
+    n_fluid` fluid modes `l`, by quadrature.
 
-    Gauss-Legendre with enough points to integrate the trigonometric products
-    exactly to round-off.
+    Gauss-Legendre per direction with enough points to integrate the
+    trigonometric products exactly to round-off.
     """
-    x, w = np.polynomial.legendre.leggauss(2 * (n_plate + n_fluid) + 20)
-    t = 0.5 * (x + 1.0)
-    w = 0.5 * w
-    s = np.arange(1, n_plate + 1)[:, None]
+    nx, ny = mode_shape(plate_modes)
     el = np.arange(1, n_fluid + 1)[:, None]
+
+    def rule(n_plate):
+        x, w = np.polynomial.legendre.leggauss(2 * (n_plate + n_fluid) + 20)
+        return 0.5 * (x + 1.0), 0.5 * w, np.arange(1, n_plate + 1)[:, None]
+
+    t, w, s = rule(nx)
     # x-factor, dimensionless: int_0^1 sin(s pi t) (l pi) cos(l pi t) dt.
     dx = (np.sin(np.pi * s * t) * w) @ (el * np.pi * np.cos(np.pi * el * t)).T
+    t, w, s = rule(ny)
     yy = (np.sin(np.pi * s * t) * w) @ np.sin(np.pi * el * t).T
     return jnp.kron(jnp.asarray(dx), plate.b * jnp.asarray(yy))
