@@ -14,6 +14,8 @@ from ._analyses.critical import critical_points as critical_points
 from ._analyses.critical import solve_critical_point as solve_critical_point
 from ._analyses.critical_curves import CriticalCurve as CriticalCurve
 from ._analyses.critical_curves import critical_curve as critical_curve
+from ._analyses.cycle_continuation import PeriodicOrbitProblem as PeriodicOrbitProblem
+from ._analyses.cycle_continuation import continue_periodic_orbits as continue_periodic_orbits
 from ._analyses.cycle_sensitivity import limit_cycle_function as limit_cycle_function
 from ._analyses.equilibria import EquilibriumBranch as EquilibriumBranch
 from ._analyses.equilibria import EquilibriumProblem as EquilibriumProblem

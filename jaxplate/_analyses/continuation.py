@@ -57,7 +57,10 @@ class AbstractContinuationProblem(eqx.Module):
       `p`; traceable JAX code (its Jacobians are taken by autodiff).
     - `stability(u, p)`: `(real_unstable, complex_unstable)` counts at a point of
       the branch (concrete values, evaluated on the host), or `None` when the
-      problem has no notion of stability.
+      problem has no notion of stability; further entries are allowed (they
+      take part in detecting changes, not in `stable`).
+
+    `stability_event` names a change of the counts (default: an equilibrium's).
     """
 
     @abc.abstractmethod
@@ -67,6 +70,16 @@ class AbstractContinuationProblem(eqx.Module):
     @abc.abstractmethod
     def stability(self, u, p) -> tuple[int, int] | None:
         """Unstable counts `(real, complex)` at `(u, p)`, or None."""
+
+    def stability_event(self, before: tuple, after: tuple, onset: str) -> str:
+        """The `EVENTS` name of a change of the counts from `before` to `after`.
+
+        The default reads them as eigenvalues of an equilibrium (divergence,
+        `onset`, ...); a problem whose counts mean something else (Floquet
+        multipliers of periodic orbits) overrides it.
+        """
+        return _classify(before, after, False, onset == "hopf",
+                         onset == "coupled_mode_flutter")
 
 
 class BranchEvent(eqx.Module):
@@ -437,8 +450,6 @@ def _stability_events(counts_at, c_lo, c_hi, tol):
 def _events(solver, problem, args, points, tangents, dets, counts, onset):
     events = []
     n = points.shape[1] - 1
-    damped = onset == "hopf"
-    conservative = onset == "coupled_mode_flutter"
 
     for k in range(points.shape[0] - 1):
         # Points of the segment by local parametrisation (Rheinboldt's PITCON): the
@@ -488,7 +499,7 @@ def _events(solver, problem, args, points, tangents, dets, counts, onset):
             for sigma, before, after in _stability_events(
                 counts_at, counts[k], counts[k + 1], 1e-10
             ):
-                found.append((sigma, _classify(before, after, False, damped, conservative)))
+                found.append((sigma, problem.stability_event(before, after, onset)))
         for sigma, name in sorted(found, key=lambda f: f[0]):
             y, _, _, _ = at(sigma)
             events.append(BranchEvent(index=k, parameter=float(y[-1]), state=y[:n], name=name))
