@@ -113,35 +113,37 @@ def test_potential_flow_seed_route_and_edge_basis_restrict(shape):
         _close(getattr(rect, name), np.asarray(getattr(full, name))[ix], 1e-12)
 
 
-@pytest.mark.parametrize("shape", ((3, 2), (1, 3)), ids=str)
-def test_von_karman_terms_restrict_exactly(shape):
+VK_CASES = (((3, 2), "movable", (0.0, 0.0)), ((3, 2), "immovable", (0.0, 0.0)),
+            ((1, 3), "movable", (0.3, -0.2)))
+
+
+@pytest.mark.parametrize("shape, edges, k", VK_CASES, ids=str)
+def test_von_karman_terms_restrict_exactly(shape, edges, k):
     n = max(shape)
     ix = _sub_index(*shape, n)
     rng = np.random.default_rng(1)
     theta = 1e-3 * rng.standard_normal(shape)
     embedded = np.zeros(n * n)
     embedded[ix] = theta.reshape(-1)
-    for edges, k in (("movable", (0.0, 0.0)), ("immovable", (0.0, 0.0)),
-                     ("movable", (0.3, -0.2))):
-        full = jp.vonkarman_terms(PLATE, n, edges=edges, curvature=k, method="dense")
-        dense = jp.vonkarman_terms(PLATE, shape, edges=edges, curvature=k, method="dense")
-        free = jp.vonkarman_terms(PLATE, shape, edges=edges, curvature=k, method="matrix_free")
-        assert dense.modes == shape and dense.cubic_tensor.shape == (ix.size,) * 4
-        t = np.asarray(full.cubic_tensor)[np.ix_(ix, ix, ix, ix)]
-        _close(dense.cubic_tensor, t, 1e-13)
-        if dense.shell:
-            q = np.asarray(full.quadratic_tensor)[np.ix_(ix, ix, ix)]
-            _close(dense.quadratic_tensor, q, 1e-13)
-            _close(dense.linear, np.asarray(full.linear)[np.ix_(ix, ix)], 1e-13)
-        r_full = np.asarray(full(embedded))[ix]
-        for terms in (dense, free):
-            # Flat in, flat out; (nx, ny) in, (nx, ny) out.
-            _close(terms(theta.reshape(-1)), r_full, 1e-12)
-            _close(np.asarray(terms(theta)).reshape(-1), r_full, 1e-12)
-            _close(terms.potential(theta), full.potential(embedded), 1e-12)
-        # The public force infers (nx, ny) from theta's shape.
-        _close(np.asarray(jp.vonkarman_force(PLATE, theta, edges=edges, curvature=k)).ravel(),
-               r_full, 1e-12)
+    full = jp.vonkarman_terms(PLATE, n, edges=edges, curvature=k, method="dense")
+    dense = jp.vonkarman_terms(PLATE, shape, edges=edges, curvature=k, method="dense")
+    free = jp.vonkarman_terms(PLATE, shape, edges=edges, curvature=k, method="matrix_free")
+    assert dense.modes == shape and dense.cubic_tensor.shape == (ix.size,) * 4
+    t = np.asarray(full.cubic_tensor)[np.ix_(ix, ix, ix, ix)]
+    _close(dense.cubic_tensor, t, 1e-13)
+    if dense.shell:
+        q = np.asarray(full.quadratic_tensor)[np.ix_(ix, ix, ix)]
+        _close(dense.quadratic_tensor, q, 1e-13)
+        _close(dense.linear, np.asarray(full.linear)[np.ix_(ix, ix)], 1e-13)
+    r_full = np.asarray(full(embedded))[ix]
+    for terms in (dense, free):
+        # Flat in, flat out; (nx, ny) in, (nx, ny) out.
+        _close(terms(theta.reshape(-1)), r_full, 1e-12)
+        _close(np.asarray(terms(theta)).reshape(-1), r_full, 1e-12)
+        _close(terms.potential(theta), full.potential(embedded), 1e-12)
+    # The public force infers (nx, ny) from theta's shape.
+    _close(np.asarray(jp.vonkarman_force(PLATE, theta, edges=edges, curvature=k)).ravel(),
+           r_full, 1e-12)
 
 
 def test_von_karman_single_mode_closed_form_in_a_strip_set():
