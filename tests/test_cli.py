@@ -472,3 +472,22 @@ def test_default_scene_is_float64_although_jaxplate_was_imported_first():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split()
     assert out == ["float64", "0.02"]
+
+
+def test_rectangular_modes_on_the_command_line_and_in_scenes(capsys):
+    # Undamped piston theory with 4 chordwise modes and one spanwise: the square
+    # plate's lambda_cr of 4 x 4 modes, 505.128 (the spanwise modes decouple).
+    code = main(["flutter", "--fluid", "piston", "--no-aero-damping", "--a", "0.5", "--b",
+                 "0.5", "--h", "1e-3", "--E", "7e10", "--rho", "2700", "--modes", "4", "1",
+                 "--no-sensitivities"])
+    out = capsys.readouterr().out.splitlines()
+    assert code == 0
+    line = _line(out, "coalescence_flutter")
+    assert abs(_numbers(line.split("lambda = ")[1])[0] - 505.128) < 1e-3
+    scene = Scene.from_dict({"name": "panel", "modes": [4, 1], "fluid": None,
+                             "analyses": ["linear"]})
+    assert scene.modes == (4, 1) and scene.inputs()["plate_modes"] == [4, 1]
+    assert main(["stability", "--modes", "3", "2", "1"]) == 2
+    assert "NS or NX NY" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="modes"):
+        Scene(modes=(0, 2))

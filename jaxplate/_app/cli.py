@@ -34,8 +34,9 @@ def _add_physics(p: argparse.ArgumentParser) -> None:
                    help="shallow-shell curvatures kx = z0_xx, ky = z0_yy, 1/m (0 0: a flat "
                         "plate); enter the linear model (frequencies, divergence, flutter)")
     g = p.add_argument_group("discretisation and speeds")
-    g.add_argument("--modes", type=int, default=4, metavar="NS",
-                   help="plate sine modes per direction (NS x NS)")
+    g.add_argument("--modes", type=int, nargs="+", default=[4], metavar="N",
+                   help="plate sine modes: NS per direction (NS x NS), or NX NY "
+                        "(streamwise x spanwise, e.g. 8 1 for panel flutter)")
     g.add_argument("--fluid-modes", type=int, default=16, metavar="N1",
                    help="circulation modes per direction (N1 x N1)")
     g.add_argument("--circulation-basis", choices=("sine", "edge"), default="sine",
@@ -60,6 +61,15 @@ def _fluid_from_args(args) -> dict | None:
             "circulation_basis": args.circulation_basis}
 
 
+def _modes(values: list[int]):
+    """`--modes NS` or `--modes NX NY`."""
+    if len(values) == 1:
+        return values[0]
+    if len(values) == 2:
+        return tuple(values)
+    raise ValueError(f"`--modes` takes NS or NX NY, got {len(values)} numbers: {values}.")
+
+
 def _scene_from_args(args, name="stability", analyses=("linear",), **fields):
     from .scene import PLATE_KEYS, Scene
 
@@ -69,7 +79,7 @@ def _scene_from_args(args, name="stability", analyses=("linear",), **fields):
         name=name,
         plate={k: getattr(args, k) for k in PLATE_KEYS},
         fluid=_fluid_from_args(args),
-        modes=args.modes,
+        modes=_modes(args.modes),
         speed_range=(args.v_min, args.v_max),
         samples=args.samples,
         analyses=analyses,

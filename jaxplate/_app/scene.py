@@ -15,6 +15,7 @@ from typing import Any
 from .._models.design import Design, build, nonlinear_terms
 from .._models.linear import LinearModel
 from .._models.reduced import ReducedModel, reduced_model
+from .._physics.basis import mode_shape
 from .._physics.circulation.edge import EdgeBasis
 from .._physics.circulation.sine import SineBasis
 from .._physics.fluid.base import AbstractFluid
@@ -22,7 +23,7 @@ from .._physics.fluid.piston import PistonTheory
 from .._physics.fluid.potential import PotentialFlow
 from .._physics.plate import Plate
 from .._physics.vonkarman import VonKarmanTerms
-from .._validation import check_count, check_mode_count, check_nonnegative
+from .._validation import check_count, check_nonnegative
 
 PLATE_KEYS = tuple(f.name for f in dataclasses.fields(Plate))
 NONLINEAR_KEYS = ("edges", "curvature", "method")
@@ -50,7 +51,8 @@ class Scene:
       seed's and the default, or `"edge"`, the edge-singular `EdgeBasis`) or
       `"piston"` (`PistonTheory`: `mach`,
       `rho`, `aerodynamic_damping`, `one_sided`).
-    - `modes`: `Ns`, plate modes per direction.
+    - `modes`: `Ns`, plate modes per direction (`Ns x Ns`), or `[nx, ny]`
+      (streamwise x spanwise), e.g. `[8, 1]` for panel flutter.
     - `nonlinear`: dict of von Karman options (`edges`, `curvature`, `method`);
       `edges` and `curvature` belong to the design, `method` to `build`.
     - `damping_ratio`: modal structural damping ratio of the dry modes (0: none).
@@ -72,7 +74,7 @@ class Scene:
     name: str = "seed-water"
     plate: dict = dataclasses.field(default_factory=dict)
     fluid: dict | None = dataclasses.field(default_factory=lambda: {"circulation_modes": 16})
-    modes: int = 4
+    modes: int | tuple = 4
     nonlinear: dict = dataclasses.field(default_factory=dict)
     damping_ratio: float = 0.0
     inplane_loads: tuple | None = None
@@ -85,7 +87,9 @@ class Scene:
         if self.fluid is not None:
             _fluid_model(self.fluid)
         _check_keys("nonlinear", self.nonlinear, NONLINEAR_KEYS)
-        check_mode_count("modes", self.modes)
+        if isinstance(self.modes, list):  # JSON gives a list for a pair
+            object.__setattr__(self, "modes", tuple(self.modes))
+        mode_shape(self.modes, "modes")
         if self.damping_ratio is not None:
             check_nonnegative("damping_ratio", self.damping_ratio)
         if self.inplane_loads is not None and len(self.inplane_loads) != 2:
@@ -163,7 +167,7 @@ class Scene:
         plate, fluid = design.plate, design.fluid
         out = {
             "plate": {k: float(getattr(plate, k)) for k in PLATE_KEYS},
-            "plate_modes": self.modes,
+            "plate_modes": self.modes if isinstance(self.modes, int) else list(self.modes),
             "damping_ratio": self.damping_ratio,
             "fluid": None,
         }
