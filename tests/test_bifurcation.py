@@ -120,3 +120,22 @@ def test_bifurcation_command_text_and_files(capsys, tmp_path):
     assert len(saved["limit_cycles"]) == 3 and saved["hopf_points"][0]["supercritical"]
     assert main(["bifurcation", "--orders", "4"]) == 2
     assert "odd" in capsys.readouterr().err
+
+
+def test_bifurcation_analysis_in_a_scene(tmp_path):
+    from jaxplate._app.run import run_scene
+    from jaxplate._app.scene import Scene
+
+    scene = Scene(name="panel", plate={"a": 0.5, "b": 0.5, "h": 1e-3, "E": 7e10, "rho": 2700.0},
+                  fluid={"model": "piston", "mach": 2.0, "rho": 0.54}, modes=2,
+                  speed_range=(0.0, 272.0), samples=61, analyses=("bifurcation",))
+    out = run_scene(scene, tmp_path)
+    res = out["bifurcation"]
+    assert res["hopf_points"][0]["supercritical"] and len(res["limit_cycles"]) == 12
+    assert "Hopf point at lambda_cr = 386.1" in out["summary"]
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["bifurcation"]["limit_cycles"][0]["stable"]
+    assert (tmp_path / "bifurcation.png").stat().st_size > 0
+    with pytest.raises(ValueError, match="speed_range"):
+        run_scene(Scene(name="x", fluid={"model": "piston", "mach": 2.0}, modes=2,
+                        analyses=("bifurcation",)))

@@ -339,7 +339,7 @@ def _cmd_bifurcation(args) -> int:
     ws = Workspace(scene)
     v_max = scene.speed_range[1]
     if v_max is None:
-        v_max = _default_top(ws)
+        v_max = 2.0 * float(_first_divergence(ws))
     diagram = bifurcation_diagram(
         ws.reduced_model, v_max, v_min=args.v_min, num=args.samples,
         orders=tuple(args.orders), cycles=args.cycles,
@@ -363,8 +363,8 @@ def _cmd_bifurcation(args) -> int:
     return 0
 
 
-def _default_top(ws) -> float:
-    """Twice the first divergence speed, as the stability map's default."""
+def _first_divergence(ws) -> float:
+    """The first divergence speed, which sets the default range."""
     import numpy as np
 
     vd = np.asarray(ws.linear_model.divergence_speeds()) if ws.linear_model.conservative \
@@ -372,7 +372,7 @@ def _default_top(ws) -> float:
     if not np.isfinite(vd[0]):
         raise ValueError("no divergence speed to set the default range: give --v-max "
                          "(or --lambda-max with --fluid piston).")
-    return 2.0 * float(vd[0])
+    return float(vd[0])
 
 
 def _cmd_run(args) -> int:

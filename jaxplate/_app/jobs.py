@@ -179,3 +179,28 @@ def critical(ws: Workspace, smap: StabilityMap) -> dict:
     return {"points": points, "elasticities": first_elasticities(ws, cps),
             "note": "elasticity = (dV/dp) (p/V), by implicit differentiation of the "
                     "defining system"}
+
+
+def bifurcation(ws: Workspace, v_min: float = 0.0, v_max: float | None = None,
+                num: int = 201, progress=None):
+    """The bifurcation diagram of the scene's reduced model on `[v_min, v_max]`
+    (default top: twice the first divergence speed of a conservative model).
+
+    **Returns:** `(results, diagram)`: a JSON-ready dict and the
+    `BifurcationDiagram`.
+
+    **Raises:** `ValueError` when the range has no top and the model no divergence.
+    """
+    from .._analyses.bifurcation import bifurcation_diagram
+
+    if v_max is None:
+        model = ws.linear_model
+        vd = np.asarray(model.divergence_speeds()) if model.conservative else np.array([np.inf])
+        if not np.isfinite(vd[0]):
+            raise ValueError("the bifurcation diagram needs the top of the speed range: give "
+                             "the scene's speed_range [v_min, v_max] (or --v-max, or "
+                             "--lambda-max with --fluid piston).")
+        v_max = 2.0 * float(vd[0])
+    diagram = bifurcation_diagram(ws.reduced_model, v_max, v_min=v_min, num=num,
+                                  progress=progress)
+    return diagram.to_dict(), diagram

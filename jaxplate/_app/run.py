@@ -150,6 +150,17 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True) -> dict:
             branches = []
         if figures and out_dir is not None and branches:
             files.append(plot_equilibria(branches, smap, float(ws.plate.h), out_dir, scene.name))
+    if "bifurcation" in scene.analyses:
+        from .jobs import bifurcation
+        from .report_bifurcation import bifurcation_summary
+
+        out["bifurcation"], diagram = bifurcation(ws, v_min=v_min, v_max=v_max,
+                                                  num=scene.samples)
+        summary.append(bifurcation_summary(diagram))
+        if figures and out_dir is not None:
+            from .plotting_bifurcation import plot_bifurcation
+
+            files += plot_bifurcation(diagram, out_dir, scene.name)
     if out_dir is not None:
         out_dir = pathlib.Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)

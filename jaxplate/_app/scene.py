@@ -27,7 +27,7 @@ from .._validation import check_count, check_nonnegative
 
 PLATE_KEYS = tuple(f.name for f in dataclasses.fields(Plate))
 NONLINEAR_KEYS = ("edges", "curvature", "method")
-KNOWN_ANALYSES = ("linear", "critical", "equilibria")
+KNOWN_ANALYSES = ("linear", "critical", "equilibria", "bifurcation")
 #: Fluid models a scene may name (`"model"`, default "potential") and their keys.
 FLUID_MODELS = {
     "potential": (PotentialFlow, ("rho", "circulation_modes", "sound_speed",
@@ -63,7 +63,10 @@ class Scene:
     - `analyses`: names of the analyses to run, from `KNOWN_ANALYSES`:
       `"linear"` (frequencies, stability map), `"critical"` (Newton-refined
       critical points and their elasticities; needs `"linear"`), `"equilibria"`
-      (buckled states; builds the von Karman terms).
+      (buckled states; builds the von Karman terms), `"bifurcation"` (the
+      bifurcation diagram, `jaxplate.bifurcation_diagram`: Hopf points, nonlinear
+      modes, limit cycles, rhombs, buckled states, backbone; a piston-theory scene
+      must give `speed_range`'s top).
 
     `design` is the `jaxplate.Design` of the physical fields.
 
