@@ -407,8 +407,8 @@ def test_errors_name_the_argument():
     theta = np.zeros((2, 2))
     with pytest.raises(ValueError, match="`edges`"):
         vonkarman_force(PLATE, theta, edges="clamped")
-    with pytest.raises(ValueError, match="`theta`"):
-        vonkarman_force(PLATE, np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="`theta`"):  # (2, 3) is a rectangular set
+        vonkarman_force(PLATE, np.zeros((2, 3, 1)))
     with pytest.raises(ValueError, match="`theta`"):
         vonkarman_force(PLATE, np.zeros(5))
     with pytest.raises(ValueError, match="`modes`"):
