@@ -2,11 +2,11 @@
 
 import equinox as eqx
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, Float
 
 from .._custom_types import as_real
 from .._validation import check_open_interval, check_positive, is_concrete
+from .basis import wavenumbers_squared
 
 
 def _as_float(x):
@@ -99,17 +99,15 @@ class Plate(eqx.Module):
         """`rho h`, kg/m^2."""
         return self.rho * self.h
 
-    def wavenumbers_squared(self, modes: int) -> Float[Array, " modes*modes"]:
-        """`k_rs^2 = (r pi/a)^2 + (s pi/b)^2` for modes `(r, s)`, index `(r-1)*modes + (s-1)`."""
-        r = np.arange(1, modes + 1)
-        kx2 = (r * jnp.pi / self.a) ** 2
-        ky2 = (r * jnp.pi / self.b) ** 2
-        return (kx2[:, None] + ky2[None, :]).reshape(-1)
+    def wavenumbers_squared(self, modes) -> Float[Array, " n"]:
+        """`k_rs^2 = (r pi/a)^2 + (s pi/b)^2` for modes `(r, s)` of `modes = n` or
+        `(nx, ny)`, index `(r-1)*ny + (s-1)`."""
+        return wavenumbers_squared(self.a, self.b, modes)
 
-    def dry_frequencies(self, modes: int) -> Float[Array, " modes*modes"]:
+    def dry_frequencies(self, modes) -> Float[Array, " n"]:
         """Natural frequencies in vacuo, rad/s (closed form, not sorted).
 
         `omega_rs = pi^2 (r^2/a^2 + s^2/b^2) sqrt(D / (rho h))`, mode `(r, s)` at
-        index `(r-1)*modes + (s-1)`.
+        index `(r-1)*ny + (s-1)` (`modes = n` or `(nx, ny)`).
         """
         return self.wavenumbers_squared(modes) * jnp.sqrt(self.D / self.mass_per_area)
