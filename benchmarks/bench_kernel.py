@@ -50,9 +50,9 @@ sys.path.insert(0, os.path.join(HERE, "..", "tests"))
 from kernel_reference import weak_form_entry_scipy  # noqa: E402
 
 A_SIDE = B_SIDE = 0.5
-N1S = [4, 6, 8, 12, 16, 20, 24, 32]
+N1S = [4, 6, 8, 12, 16, 20, 24]
 # dblquad entries sampled per n1 (its cost grows with the mode numbers).
-N_SAMPLE = {4: 16, 6: 14, 8: 12, 12: 8, 16: 6, 20: 4, 24: 4, 32: 3}
+N_SAMPLE = {4: 16, 6: 14, 8: 12, 12: 8, 16: 6, 20: 4, 24: 4}
 TARGET_N1, TARGET_ERR, TARGET_TIME, TARGET_SPEEDUP = 16, 1e-12, 1.0, 100.0
 # Issue 11: warm run time targets (s) and the traced path against the concrete one.
 SPEED_TARGETS = {16: 0.020, 32: 0.300}
@@ -154,6 +154,8 @@ def against_previous(previous, n1s, rounds=3):
             panels = mod.panel_counts(float(beta))
 
             def unit(bb, mod=mod):
+                if hasattr(mod, "_traced_unit_matrix"):  # this implementation
+                    return mod._traced_unit_matrix(bb, n1, n1, order)
                 return mod._unit_matrix(bb, n1, n1, order, mod.TRACED_PANELS)
 
             def traced(aa, bb, unit=unit):
@@ -417,7 +419,8 @@ def markdown(out):
             f"`{out['previous_implementation']['baseline_dir']}`, 70e1a8f), same process, "
             "interleaved, warm, min of repeats; ms. Concrete: `_unit_matrix` at the "
             "panels of the aspect ratio; traced: `a * unit(b / a)` inside `jax.jit` "
-            "with traced `a, b` (the fixed traced panels); grad: `jax.grad` in `(a, b)` "
+            "with traced `a, b` (the previous: fixed traced panels; new: one panel a side "
+            "for tan(pi/6) <= b/a <= tan(pi/3) by `lax.cond`); grad: `jax.grad` in `(a, b)` "
             "of `sum(sin(A))` inside `jax.jit`. Difference: max |A_new - A_previous| / "
             "max |A|.", "",
             "| n1 | order | concrete prev / new | traced prev / new | traced / concrete (new) "

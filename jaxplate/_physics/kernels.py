@@ -271,10 +271,26 @@ _MIN_ASPECT = 1e-3
 
 # Panels used when the aspect ratio is traced (unknown at trace time): enough for
 # 1/50 <= b/a <= 50; the grading is continuous in b/a, so extra panels only cost.
-# (Choosing `panel_counts(b/a)` at run time by `lax.switch` over its seven cases
-# was measured slower for the default job's elasticities: 17 s against 6.6 s,
-# compiling every case.)
 TRACED_PANELS = (4, 4)
+# One panel a side is `panel_counts`' choice for tan(pi/6) <= b/a <= tan(pi/3)
+# (graded ratio at most 3); a traced aspect ratio in that range (the square plate)
+# takes it by `lax.cond`, so it costs what the concrete path does. (Selecting all
+# seven cases of 1/50 <= b/a <= 50 by `lax.switch` was measured slower for the
+# default job's elasticities: every case compiled.)
+_ONE_PANEL = (math.tan(math.pi / 6), math.tan(math.pi / 3))
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3))
+def _traced_unit_matrix(beta, n1: int, n2: int, order: int) -> Float[Array, "n n"]:
+    """`_unit_matrix` for a traced aspect ratio: one panel a side where that is
+    `panel_counts(beta)`, `TRACED_PANELS` elsewhere."""
+    lo, hi = _ONE_PANEL
+    return jax.lax.cond(
+        (beta >= lo) & (beta <= hi),
+        lambda b: _unit_matrix_fwd(b, n1, n2, order, (1, 1)),
+        lambda b: _unit_matrix_fwd(b, n1, n2, order, TRACED_PANELS),
+        beta,
+    )
 
 
 @functools.lru_cache(maxsize=64)
@@ -332,5 +348,5 @@ def hypersingular_matrix(
         dtype = jax.dtypes.canonicalize_dtype(float)
         unit = _cached_unit_matrix(float(beta), n1, n2, order, dtype)
     else:
-        unit = _unit_matrix(beta, n1, n2, order, TRACED_PANELS)
+        unit = _traced_unit_matrix(beta, n1, n2, order)
     return a * unit
