@@ -491,3 +491,33 @@ def test_rectangular_modes_on_the_command_line_and_in_scenes(capsys):
     assert "NS or NX NY" in capsys.readouterr().err
     with pytest.raises(ValueError, match="modes"):
         Scene(modes=(0, 2))
+
+
+def test_convergence_command_and_its_extrapolation(capsys):
+    from jaxplate._app.convergence import _richardson
+
+    n = np.array([8.0, 12.0, 16.0])
+    q_inf, p = _richardson(n, 3.0 + 2.0 * n**-1.5)
+    assert abs(q_inf - 3.0) < 1e-9 and abs(p - 1.5) < 1e-6
+    assert np.isnan(_richardson(n, np.array([1.0, 2.0, 1.5]))[0])  # not monotone
+    code = main(["convergence", "--modes", "2", "--fluid-modes", "6", "--plate-ladder", "2",
+                 "3", "--fluid-ladder", "6", "8", "12", "--quiet"])
+    lines = capsys.readouterr().out.splitlines()
+    assert code == 0
+    assert lines[0].startswith("first divergence speed [m/s] at the setting Ns = 2, N1 = 6")
+    got = {int(re.match(r"\s*N1 =\s*(\d+):", ln).group(1)): _numbers(ln)[-1]
+           for ln in lines if ln.strip().startswith("N1 =")}
+    assert sorted(got) == [6, 8, 12]
+    exact = {}
+    for n1, value in got.items():  # each rung is the model's own divergence speed
+        model = jp.linear_model(PLATE, jp.PotentialFlow(circulation_modes=n1), 2)
+        exact[n1] = float(model.divergence_speeds()[0])
+        assert abs(value / exact[n1] - 1) < 1e-7
+    ext = _line(lines, "extrapolated in N1")
+    q_inf, p = _richardson(np.array([6.0, 8.0, 12.0]), np.array([exact[6], exact[8],
+                                                                 exact[12]]))
+    assert abs(_numbers(ext)[1] / q_inf - 1) < 1e-7 and 0.5 < p < 2.0
+    with pytest.raises(SystemExit):  # argparse refuses an unknown quantity
+        main(["convergence", "--quantity", "mass"])
+    assert main(["convergence", "--plate-ladder", "0", "2"]) == 2
+    assert "--plate-ladder" in capsys.readouterr().err

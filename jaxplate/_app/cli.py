@@ -375,6 +375,23 @@ def _first_divergence(ws) -> float:
     return float(vd[0])
 
 
+def _cmd_convergence(args) -> int:
+    from .convergence import convergence, convergence_summary
+
+    for flag, values in (("--plate-ladder", args.plate_ladder),
+                         ("--fluid-ladder", args.fluid_ladder)):
+        if min(values) < 1:
+            raise ValueError(f"`{flag}` must list mode counts >= 1, got {values}.")
+    scene = _scene_from_args(args, "convergence", ("linear",))
+    res = convergence(scene, args.quantity, args.plate_ladder, args.fluid_ladder,
+                      v_max=args.v_max, progress=_progress(args))
+    if args.json:
+        print(json.dumps({"inputs": scene.inputs(), **res}, indent=2))
+    else:
+        print(convergence_summary(res))
+    return 0
+
+
 def _cmd_run(args) -> int:
     from .run import run_scene
     from .scene import Scene, default_scene
@@ -473,6 +490,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="DIR", default=None,
                    help="write bifurcation.png (and backbone.png) and bifurcation.json to DIR")
     p.set_defaults(func=_cmd_bifurcation)
+    p = sub.add_parser("convergence",
+                       help="one quantity against the mode counts Ns and N1, extrapolated")
+    _add_physics(p)
+    g = p.add_argument_group("convergence check")
+    g.add_argument("--quantity", choices=("frequency", "divergence", "flutter"),
+                   default="divergence", help="what to converge")
+    g.add_argument("--plate-ladder", type=int, nargs="+", default=[2, 3, 4, 5, 6],
+                   metavar="NS", help="plate mode counts per direction to try")
+    g.add_argument("--fluid-ladder", type=int, nargs="+", default=[8, 12, 16, 24, 32],
+                   metavar="N1", help="circulation mode counts per direction to try")
+    p.add_argument("--quiet", action="store_true", help="no progress messages")
+    p.add_argument("--json", action="store_true", help="print results as JSON")
+    p.set_defaults(func=_cmd_convergence)
     p = sub.add_parser("run", help="run a scene (default: the seed plate in water)")
     p.add_argument("scene", nargs="?", default=None, help="scene JSON file")
     p.add_argument("--out", default=None, help="results folder (default results/NAME)")
