@@ -63,7 +63,7 @@ REFERENCE = {"Ns": 16, "N1": 22}  # edge basis
 SEED_NS = 4  # the seed scene's plate modes (jaxplate run)
 MAP_NS = 6  # largest Ns at which the stability map is run (for guesses and checks)
 TOLERANCES = (1e-2, 1e-3, 1e-4)
-REPEATS = 2
+REPEATS = 5
 V_MAX, SAMPLES = 900.0, 181
 PLATE = jp.Plate()
 
@@ -81,11 +81,14 @@ def quantities(basis, ns: int, n1: int, guess) -> dict:
     model = _model(basis, ns, n1)
     vd = np.asarray(model.divergence_speeds())
     f1 = float(model.natural_frequencies()[0]) / (2 * np.pi)
+    out = {"v_div": float(vd[0]), "v_restab": float(vd[1]), "v_flutter": None, "f_wet1": f1,
+           "flutter_omega": None}
+    if guess is None:  # no coupled-mode onset on the map: none to refine
+        return out
     point = jp.solve_critical_point(model, "coupled_mode_flutter", *guess)
     if not bool(point.converged):
         raise RuntimeError(f"flutter Newton failed at Ns={ns}, N1={n1}: {point.result}")
-    return {"v_div": float(vd[0]), "v_restab": float(vd[1]), "v_flutter": float(point.speed),
-            "f_wet1": f1, "flutter_omega": float(point.frequency)}
+    return out | {"v_flutter": float(point.speed), "flutter_omega": float(point.frequency)}
 
 
 def map_guess(basis, ns: int, n1: int):
@@ -93,15 +96,18 @@ def map_guess(basis, ns: int, n1: int):
     restabilisation speed (the flutter guess and the check of the timed answer)."""
     model = _model(basis, ns, n1)
     smap = jp.stability_map(model, V_MAX, num=SAMPLES)
-    onset = [t for t in smap.transitions if t.kind == "coupled_mode_flutter"][0]
-    restab = [t.speed for t in smap.transitions if t.kind == "restabilisation"][0]
-    return (onset.speed, onset.frequency), restab
+    onset = [(t.speed, t.frequency) for t in smap.transitions
+             if t.kind == "coupled_mode_flutter"]
+    restab = [t.speed for t in smap.transitions if t.kind == "restabilisation"]
+    return (onset[0] if onset else None), (restab[0] if restab else None)
 
 
 def check_against_map(row: dict, guess, restab) -> None:
     ns, n1 = row["Ns"], row["N1"]
-    assert abs(restab - row["v_restab"]) < 1e-9 * restab, (ns, n1, restab, row)
-    assert abs(guess[0] - row["v_flutter"]) < 1e-8 * guess[0], (ns, n1, guess, row)
+    if restab is not None:
+        assert abs(restab - row["v_restab"]) < 1e-9 * restab, (ns, n1, restab, row)
+    if guess is not None:
+        assert abs(guess[0] - row["v_flutter"]) < 1e-8 * guess[0], (ns, n1, guess, row)
 
 
 def clear_value_caches() -> None:
@@ -131,7 +137,7 @@ def chained(basis, ns_target: int, n1: int, series: dict | None = None) -> dict:
     ns_steps = [ns for ns in (MAP_NS, 8, 10, 12, 14) if ns < ns_target] + [ns_target]
     for ns in ns_steps:
         q = quantities(basis, ns, n1, guess)
-        guess = (q["v_flutter"], q["flutter_omega"])
+        guess = None if q["v_flutter"] is None else (q["v_flutter"], q["flutter_omega"])
         if series is not None:
             series[ns] = q
     return q
@@ -210,7 +216,7 @@ def main():
                 r = {"basis": name, "Ns": ns, "N1": n1, **timed(basis, ns, n1, guess)}
                 if ns <= MAP_NS:
                     check_against_map(r, guess, restab)
-                guess = (r["v_flutter"], r["flutter_omega"])
+                guess = None if r["v_flutter"] is None else (r["v_flutter"], r["flutter_omega"])
                 r["err"] = rel_errors(r, ref)
                 if ns == SEED_NS:
                     r["fluid_err"] = rel_errors(r, seed_ref)
@@ -360,7 +366,9 @@ def figure(rows, path) -> None:
         axes[0].step(front_t, front_e, where="post", color=colors[name], label=f"{name}: front")
         seed = sorted((r for r in sel if r["Ns"] == SEED_NS), key=lambda r: r["N1"])
         for q, ls in zip(QUANTITIES, ("-", "--", ":", "-.")):
-            axes[1].semilogy([r["N1"] for r in seed], [max(r["fluid_err"][q], 1e-16) for r in seed],
+            errs = [r["fluid_err"][q] for r in seed]
+            errs = [max(e, 1e-16) if np.isfinite(e) else np.nan for e in errs]
+            axes[1].semilogy([r["N1"] for r in seed], errs,
                              ls, color=colors[name], marker="o", ms=3,
                              label=f"{name} {q}")
     for tol in TOLERANCES:
