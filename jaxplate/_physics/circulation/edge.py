@@ -324,8 +324,10 @@ class EdgeBasis(AbstractCirculationBasis):
     `N1 = 3` (0.5790105 converged), where the sine basis needs extrapolation from
     `N1 ~ 20` to reach 1 % (module docstring for the kernel;
     tests/test_edge_basis.py and benchmarks/results/frontier.md for the measured
-    convergence). The mode counts `N1` and `Ns` are independent; the
-    restabilisation and flutter speeds want `N1 >= Ns + 2` as with sine modes.
+    convergence). The mode counts `N1` and `Ns` are independent, but the
+    restabilisation and flutter speeds want `N1 >= Ns + 2` as with sine modes
+    (seed plate, Ns = 4, largest error of the four linear quantities: 2.6e-2,
+    1.1e-3, 2.7e-5, 3.4e-7 at N1 = 4, 6, 8, 10).
 
     **Arguments:**
 
