@@ -272,8 +272,10 @@ def _warn_small_circulation_basis(fluid, modes) -> None:
             f"`circulation_modes` = {n1} is below {what} + 2 = {need}: the "
             "circulation basis is too small for the plate basis, so the fluid's added "
             "mass and flow stiffness are badly underestimated (the seed's divergence "
-            "speed is 2.1x too high at N1 = 1). Use circulation_modes >= modes + 2; the "
-            "fluid converges like 1/N1 (README, Convergence).",
+            "speed is 2.1x too high at N1 = 1 with sine modes), and the restabilisation "
+            "and flutter speeds want N1 >= Ns + 2 with either basis. Use "
+            "circulation_modes >= modes + 2; the sine basis converges like 1/N1, the "
+            "edge basis (EdgeBasis) geometrically (README, Accuracy and speed).",
             UserWarning,
             stacklevel=3,
         )
