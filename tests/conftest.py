@@ -6,6 +6,9 @@ import os
 # 2-core machine (measured: 8-mode eigvals 80x slower under load). Effective when
 # set before NumPy loads.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# The command line turns on JAX's persistent compilation cache; the suite's
+# in-process CLI calls stay hermetic (tests/test_cache.py runs it in subprocesses).
+os.environ.setdefault("JAXPLATE_NO_CACHE", "1")
 
 import jax  # noqa: E402
 

@@ -513,7 +513,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     import jax
 
+    from .cache import enable_compilation_cache
+
     jax.config.update("jax_enable_x64", True)
+    enable_compilation_cache()  # $XDG_CACHE_HOME/jaxplate; JAXPLATE_NO_CACHE=1 turns it off
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
