@@ -93,6 +93,10 @@ def test_run_scene_file_and_results_folder(tmp_path, capsys):
     res = json.loads((tmp_path / "res" / "results.json").read_text())
     assert res["scene"]["name"] == "small"
     assert res["linear"]["stability_map"][-1]["v_to"] == 700.0
+    assert "mode_shapes.png" in lines[-1] and (tmp_path / "res" / "mode_shapes.png").exists()
+    div = [p for p in res["critical"]["points"] if p["kind"] == "divergence"][0]
+    shape = np.array([complex(*z) for z in div["mode_shape"]])
+    assert shape.shape == (NS * NS,) and abs(np.linalg.norm(shape) - 1) < 1e-12
 
 
 def test_run_piston_scene(tmp_path, capsys):

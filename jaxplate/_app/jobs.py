@@ -158,8 +158,9 @@ def first_elasticities(ws: Workspace, cps) -> dict:
 
 
 def critical(ws: Workspace, smap: StabilityMap) -> dict:
-    """Newton-refined critical points of the map and elasticities of the first
-    divergence and first oscillatory onset (implicit differentiation)."""
+    """Newton-refined critical points of the map (with their complex modal shapes,
+    `[re, im]` per mode) and elasticities of the first divergence and first
+    oscillatory onset (implicit differentiation)."""
     from .._analyses.critical import critical_points
 
     model = ws.linear_model
@@ -175,6 +176,7 @@ def critical(ws: Workspace, smap: StabilityMap) -> dict:
             "frequency_hz": float(p.frequency) / TWO_PI, "newton_steps": int(p.num_steps),
             "converged": bool(p.converged), "sweep_speed": t.speed,
             "residual_history": np.asarray(p.residual_history).tolist(),
+            "mode_shape": [[float(z.real), float(z.imag)] for z in np.asarray(p.mode_shape)],
         })
     return {"points": points, "elasticities": first_elasticities(ws, cps),
             "note": "elasticity = (dV/dp) (p/V), by implicit differentiation of the "

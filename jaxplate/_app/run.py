@@ -125,6 +125,12 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True) -> dict:
         if "critical" in scene.analyses:
             out["critical"] = critical(ws, smap)
             summary.append(critical_summary(out["critical"]))
+            if figures and out_dir is not None:
+                from .plotting_shapes import plot_mode_shapes
+
+                files += plot_mode_shapes(out["critical"]["points"], scene.modes,
+                                          float(ws.plate.a), float(ws.plate.b), out_dir,
+                                          scene.name)
         if figures and out_dir is not None:
             from .._analyses.tracking import track_branches
             from .plotting_tracked import plot_tracked
