@@ -343,8 +343,15 @@ def test_scene_fluid_models_and_design():
 
 def test_scene_unknown_keys_list_the_known_ones():
     with pytest.raises(ValueError, match=r"unknown keys \['mach'\]; use \['model', 'rho', "
-                                         r"'circulation_modes', 'sound_speed'\]"):
+                                         r"'circulation_modes', 'sound_speed', "
+                                         r"'circulation_basis'\]"):
         Scene(fluid={"model": "potential", "mach": 2.0})
+    with pytest.raises(ValueError, match=r"unknown circulation_basis 'chebyshev'; use one "
+                                         r"of \['sine', 'edge'\]"):
+        Scene(fluid={"circulation_basis": "chebyshev"})
+    edge = Scene(fluid={"circulation_modes": 6, "circulation_basis": "edge"}, modes=2)
+    assert isinstance(edge.design.fluid.basis, jp.EdgeBasis)
+    assert edge.inputs()["fluid"]["circulation_basis"] == "edge"
     with pytest.raises(ValueError, match=r"unknown keys \['circulation_modes'\]; use \['model', "
                                          r"'mach', 'rho', 'aerodynamic_damping', 'one_sided'\]"):
         Scene(fluid={"model": "piston", "mach": 2.0, "circulation_modes": 8})
