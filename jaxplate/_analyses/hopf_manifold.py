@@ -47,7 +47,7 @@ import numpy as np
 
 from .critical import CriticalPoint
 from .equilibria import _deflection_grid
-from .normal_form import critical_pair
+from .normal_form import _complex_multilinear, critical_pair
 
 
 def _exponents(order: int) -> list[tuple[int, int, int]]:
@@ -82,20 +82,11 @@ def _real_form(f, degree: int):
 
 
 def _complex_batch(form, args) -> np.ndarray:
-    """A real symmetric multilinear `form` at complex batched arguments (expanding
-    every argument into its real and imaginary parts)."""
-    k = len(args)
-    total = 0.0
-    for bits in range(2**k):
-        vecs, coeff = [], 1.0 + 0.0j
-        for j in range(k):
-            if (bits >> j) & 1:
-                vecs.append(np.ascontiguousarray(args[j].imag))
-                coeff *= 1j
-            else:
-                vecs.append(np.ascontiguousarray(args[j].real))
-        total = total + coeff * np.asarray(form(*[jnp.asarray(v) for v in vecs]))
-    return total
+    """A real symmetric multilinear `form` at complex batched arguments (each
+    argument expanded into its real and imaginary parts)."""
+    return np.asarray(_complex_multilinear(lambda _, *vecs: form(*vecs), None,
+                                           [jnp.asarray(a) for a in args],
+                                           (False,) * len(args)))
 
 
 def _compositions(kappa, parts: int, known: dict):
