@@ -139,3 +139,14 @@ def test_bifurcation_analysis_in_a_scene(tmp_path):
     with pytest.raises(ValueError, match="speed_range"):
         run_scene(Scene(name="x", fluid={"model": "piston", "mach": 2.0}, modes=2,
                         analyses=("bifurcation",)))
+
+
+def test_undamped_piston_onset_is_a_coalescence_and_the_diagram_says_so():
+    air = jp.PistonTheory(mach=2.0, rho=0.54, aerodynamic_damping=False)
+    rom = jp.build(jp.Design(ALU, air), 2, nonlinear=True)
+    d = jp.bifurcation_diagram(rom, float(air.speed_for_lambda(ALU, 600.0)), num=61)
+    (p,) = d.critical
+    assert p["kind"] == "coalescence_flutter"
+    np.testing.assert_allclose(p["lambda"], 63 * np.pi**4 / 16, rtol=1e-8)  # two modes, exact
+    assert d.hopf_points == [] and d.limit_cycles == [] and d.backbone is None
+    assert any("coalescence" in n and "damping" in n for n in d.notes)

@@ -51,6 +51,13 @@ _NO_CYCLES_UNDAMPED = (
     "fluid model (piston theory, --fluid piston)."
 )
 
+_COALESCENCE = (
+    "no Hopf point: the onset is a coalescence (an undamped non-conservative model: "
+    "a non-semisimple double eigenvalue), where the Hopf normal form degenerates and "
+    "no cycle branch is followed here. Add damping (piston theory's aerodynamic "
+    "damping, i.e. drop --no-aero-damping, or --damping-ratio) for a generic Hopf point."
+)
+
 
 class BifurcationDiagram(eqx.Module):
     """The pieces of a bifurcation diagram (`bifurcation_diagram`), in SI units.
@@ -236,8 +243,10 @@ def bifurcation_diagram(
     if first_super is None:
         if not hopf_points:
             damped = bool(np.any(np.asarray(lin.damping_at(0.0)) != 0))
+            coalescence = any(p["kind"] == "coalescence_flutter" for p in critical)
             notes.append(_NO_CYCLES_DAMPED if (conservative and damped) else
                          _NO_CYCLES_UNDAMPED if conservative else
+                         _COALESCENCE if coalescence else
                          "no Hopf point on this speed range: no limit cycle born here; "
                          "raise the top of the range.")
         else:
