@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .continuation import AbstractContinuationProblem, continuation
-from .periodic import PeriodicOrbit, _Flow, _Shooting
+from .periodic import PeriodicOrbit, _Flow, _Shooting, periodic_orbit
 
 _UNIT = 1e-7  # |multiplier| beyond 1 + _UNIT counts as outside the unit circle
 
@@ -78,9 +78,7 @@ class PeriodicOrbitProblem(AbstractContinuationProblem):
         return "branch_point"
 
     def orbit(self, u, p, num_saves: int = 129) -> PeriodicOrbit:
-        """The `PeriodicOrbit` at a branch point `(u, p)`."""
-        from .periodic import periodic_orbit
-
+        """The `PeriodicOrbit` at a point `(u, p)` of the branch."""
         z0 = np.asarray(self.state(jnp.asarray(u)))
         return periodic_orbit(self.vector_field, z0, float(u[-1]), jnp.asarray(float(p)),
                               section=self.section, level=self.level, rtol=self.rtol,
