@@ -66,27 +66,58 @@ def _weighted_degree(k) -> int:
     return k[0] + k[1] + 2 * k[2]
 
 
-def _real_form(f, degree: int):
-    """`D^degree f(0)[v_1, ..., v_degree]` for real vectors, vectorised over a batch."""
+def _derivative_at_zero(f, vs):
+    """`D^k f(0)[v_1, ..., v_k]` for real vectors (nested forward mode)."""
 
-    def d(x, *vs):
-        if not vs:
+    def d(x, *rest):
+        if not rest:
             return f(x)
-        return jax.jvp(lambda y: d(y, *vs[1:]), (x,), (vs[0],))[1]
+        return jax.jvp(lambda y: d(y, *rest[1:]), (x,), (rest[0],))[1]
+
+    return d(jnp.zeros(vs[0].shape[-1], vs[0].dtype), *vs)
+
+
+@eqx.filter_jit
+def _taylor(jacobian, mu, count: int):
+    """`[J(mu), J'(mu), J''(mu)/2, ...]`, `count + 1` Taylor coefficients (forward mode)."""
+    out, g = [jacobian(mu)], jacobian
+    for j in range(1, count + 1):
+        g = jax.jacfwd(g)
+        out.append(g(mu) / float(np.prod(range(1, j + 1))))
+    return out
+
+
+@eqx.filter_jit
+def _batched_form(f, *vs):
+    return jax.vmap(lambda *v: _derivative_at_zero(f, v))(*vs)
+
+
+def _real_form(f, degree: int):
+    """`D^degree f(0)[v_1, ..., v_degree]` for real vectors, vectorised over a batch.
+
+    One compiled program per degree and batch size: batches are padded with zero
+    vectors (which add nothing to a multilinear form) to the next power of two
+    (at least 128),
+    and `f` may be a pytree (an `eqx.Module`), so a new model of the same
+    structure reuses the programs.
+    """
+    del degree
 
     def form(*vs):
-        x0 = jnp.zeros(vs[0].shape[-1], vs[0].dtype)
-        return jax.vmap(lambda *v: d(x0, *v))(*vs)
+        size = vs[0].shape[0]
+        pad = max(128, 1 << max(size - 1, 0).bit_length())
+        padded = [np.concatenate([v, np.zeros((pad - size,) + v.shape[1:], v.dtype)])
+                  for v in vs]
+        return np.asarray(_batched_form(f, *padded))[:size]
 
-    return jax.jit(form)
+    return form
 
 
 def _complex_batch(form, args) -> np.ndarray:
     """A real symmetric multilinear `form` at complex batched arguments (each
     argument expanded into its real and imaginary parts)."""
-    return np.asarray(_complex_multilinear(lambda _, *vecs: form(*vecs), None,
-                                           [jnp.asarray(a) for a in args],
-                                           (False,) * len(args)))
+    return _complex_multilinear(lambda _, *vecs: form(*vecs), None, args,
+                                (False,) * len(args))
 
 
 def _compositions(kappa, parts: int, known: dict):
@@ -113,11 +144,7 @@ def parametrise_hopf(
     """
     if not (isinstance(order, int) and order >= 3 and order % 2 == 1):
         raise ValueError(f"`order` must be an odd integer >= 3, got {order!r}.")
-    taylor = [np.asarray(jacobian(jnp.asarray(float(mu_c))))]
-    g = jacobian
-    for j in range(1, order // 2 + 1):
-        g = jax.jacfwd(g)
-        taylor.append(np.asarray(g(jnp.asarray(float(mu_c)))) / float(np.prod(range(1, j + 1))))
+    taylor = [np.asarray(t) for t in _taylor(jacobian, jnp.asarray(float(mu_c)), order // 2)]
     a0 = taylor[0]
     omega, q, p = critical_pair(a0)
     forms = {d: _real_form(nonlinear, d) for d in range(2, degree + 1)}
@@ -291,6 +318,28 @@ class HopfManifold(eqx.Module):
                                 for (a, b, c), v in self.normal_form.items()}}
 
 
+class _JacobianInLambda(eqx.Module):
+    """`Gamma(V(lambda))`, `V = V_H sqrt(lambda / lambda_cr)`."""
+
+    rom: object
+    speed: float
+    lambda_cr: float
+
+    def __call__(self, lam):
+        return self.rom.first_order_matrix(self.speed * jnp.sqrt(lam / self.lambda_cr))
+
+
+class _FirstOrderForce(eqx.Module):
+    """The reduced model's nonlinear part in first-order form, `(0, -Mh^-1 Nh(q))`."""
+
+    rom: object
+
+    def __call__(self, z):
+        n = self.rom.size
+        return jnp.concatenate([jnp.zeros(n, z.dtype),
+                                -self.rom.mass_inv @ self.rom.nonlinear_force(z[:n])])
+
+
 def hopf_manifold(rom, point: CriticalPoint, order: int = 7) -> HopfManifold:
     """The nonlinear mode of the reduced model `rom` at the Hopf point `point`, by
     the parametrisation method to weighted order `order` (odd), unfolded in the
@@ -310,14 +359,8 @@ def hopf_manifold(rom, point: CriticalPoint, order: int = 7) -> HopfManifold:
     lam_c = float(fluid.dynamic_pressure_parameter(rom.linear.plate, vh))
     n = rom.size
 
-    def jacobian(lam):
-        return rom.first_order_matrix(vh * jnp.sqrt(lam / lam_c))
-
-    def nonlinear(z):
-        return jnp.concatenate([jnp.zeros(n, z.dtype),
-                                -rom.mass_inv @ rom.nonlinear_force(z[:n])])
-
-    par = parametrise_hopf(jacobian, nonlinear, lam_c, 2 * n, order, degree=3)
+    jacobian = _JacobianInLambda(rom, vh, lam_c)
+    par = parametrise_hopf(jacobian, _FirstOrderForce(rom), lam_c, 2 * n, order, degree=3)
     keys = sorted(par["W"], key=lambda k: (_weighted_degree(k), k))
     return HopfManifold(
         order=order, speed=vh, lambda_cr=lam_c, omega=par["omega"],

@@ -42,18 +42,21 @@ def _derivative(f, order: int):
 
 def _complex_multilinear(real_form, x0, args, conj):
     """A real symmetric multilinear form at complex arguments, by expanding each
-    argument into real and imaginary parts (`conj[k]` conjugates argument `k`)."""
+    argument into real and imaginary parts (`conj[k]` conjugates argument `k`).
+    Concrete arguments (split on the host) and results."""
     k = len(args)
+    parts = [(np.ascontiguousarray(np.real(a)), np.ascontiguousarray(np.imag(a)))
+             for a in args]
     total = 0.0
     for bits in range(2**k):
         vecs, coeff = [], 1.0 + 0.0j
         for j in range(k):
             if (bits >> j) & 1:
-                vecs.append(jnp.imag(args[j]))
+                vecs.append(parts[j][1])
                 coeff *= -1j if conj[j] else 1j
             else:
-                vecs.append(jnp.real(args[j]))
-        total = total + coeff * real_form(x0, *vecs)
+                vecs.append(parts[j][0])
+        total = total + coeff * np.asarray(real_form(x0, *vecs))
     return total
 
 
