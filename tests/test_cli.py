@@ -532,3 +532,13 @@ def test_convergence_command_and_its_extrapolation(capsys):
         main(["convergence", "--quantity", "mass"])
     assert main(["convergence", "--plate-ladder", "0", "2"]) == 2
     assert "--plate-ladder" in capsys.readouterr().err
+
+
+def test_error_messages_name_the_command_line_flag(capsys):
+    assert main(["stability", *SMALL, "--v-max", "-5"]) == 2
+    assert "`v_max` must be >= 0" in (err := capsys.readouterr().err)
+    assert "(on the command line `v_max` is --v-max)" in err
+    assert main(["stability", "--modes", "2", "--fluid-modes", "0"]) == 2
+    assert "`circulation_modes` is --fluid-modes" in capsys.readouterr().err
+    assert main(["stability", *SMALL, "--rho", "-1"]) == 2  # plate or fluid density: no hint
+    assert "on the command line" not in capsys.readouterr().err

@@ -525,8 +525,40 @@ def main(argv=None) -> int:
         print(f"jaxplate: analysis failed: {e}", file=sys.stderr)
         return 1
     except ValueError as e:
-        print(f"jaxplate: error: {e}", file=sys.stderr)
+        print(f"jaxplate: error: {e}{_flag_hint(str(e), parser, args.command)}",
+              file=sys.stderr)
         return 2
+
+
+#: Library argument names whose command-line flag has another name.
+_FLAG_ALIASES = {"circulation_modes": "--fluid-modes", "num": "--samples",
+                 "plate_modes": "--modes", "theta0": "--amplitude"}
+#: Names shared by several flags (the plate's and the fluid's density): no hint.
+_AMBIGUOUS = {"rho"}
+
+
+def _flag_hint(message: str, parser, command: str) -> str:
+    """` (flags: `v_max` is --v-max, ...)` for the library names a message quotes in
+    backticks that are flags of `command` (the library names its arguments; the
+    command line spells them differently)."""
+    import re
+
+    flags = {}
+    for action in parser._actions:  # argparse keeps the subcommands here
+        if isinstance(action, argparse._SubParsersAction) and command in action.choices:
+            for a in action.choices[command]._actions:
+                longs = [o for o in a.option_strings if o.startswith("--")]
+                if longs:
+                    flags[a.dest] = longs[0]
+    flags.update({k: v for k, v in _FLAG_ALIASES.items()
+                  if v in flags.values()})
+    named = []
+    for name in re.findall(r"`([A-Za-z_][A-Za-z0-9_]*)`", message):
+        flag = flags.get(name)
+        if flag and name not in _AMBIGUOUS and f"`{name}` is {flag}" not in named \
+                and flag not in message:
+            named.append(f"`{name}` is {flag}")
+    return f" (on the command line {', '.join(named)})" if named else ""
 
 
 if __name__ == "__main__":
