@@ -47,7 +47,7 @@ import numpy as np
 
 from .critical import CriticalPoint
 from .equilibria import _deflection_grid
-from .normal_form import _complex_multilinear, critical_pair
+from .normal_form import _complex_multilinear, critical_pair, hopf_parameter
 
 
 def _exponents(order: int) -> list[tuple[int, int, int]]:
@@ -92,7 +92,7 @@ def _batched_form(f, *vs):
     return jax.vmap(lambda *v: _derivative_at_zero(f, v))(*vs)
 
 
-def _real_form(f, degree: int):
+def _real_form(f):
     """`D^degree f(0)[v_1, ..., v_degree]` for real vectors, vectorised over a batch.
 
     One compiled program per degree and batch size: batches are padded with zero
@@ -101,7 +101,6 @@ def _real_form(f, degree: int):
     and `f` may be a pytree (an `eqx.Module`), so a new model of the same
     structure reuses the programs.
     """
-    del degree
 
     def form(*vs):
         size = vs[0].shape[0]
@@ -147,7 +146,7 @@ def parametrise_hopf(
     taylor = [np.asarray(t) for t in _taylor(jacobian, jnp.asarray(float(mu_c)), order // 2)]
     a0 = taylor[0]
     omega, q, p = critical_pair(a0)
-    forms = {d: _real_form(nonlinear, d) for d in range(2, degree + 1)}
+    forms = {d: _real_form(nonlinear) for d in range(2, degree + 1)}
     probe = np.random.default_rng(0).standard_normal((1, size))
     active = {d: f for d, f in forms.items()
               if np.any(np.asarray(f(*([jnp.asarray(probe)] * d))) != 0)}
@@ -352,11 +351,7 @@ def hopf_manifold(rom, point: CriticalPoint, order: int = 7) -> HopfManifold:
     **Raises:** `ValueError` for a point that is not a converged Hopf point, or a
     bad `order`.
     """
-    if point.kind != "hopf" or not bool(point.converged):
-        raise ValueError(f"`point` must be a converged Hopf point, got {point.status}")
-    vh = float(point.speed)
-    fluid = rom.linear.fluid
-    lam_c = float(fluid.dynamic_pressure_parameter(rom.linear.plate, vh))
+    vh, lam_c = hopf_parameter(rom, point)
     n = rom.size
 
     jacobian = _JacobianInLambda(rom, vh, lam_c)

@@ -188,6 +188,18 @@ class HopfVerdict(eqx.Module):
                 **self.normal_form.to_dict()}
 
 
+def hopf_parameter(rom, point: CriticalPoint) -> tuple[float, float]:
+    """`(V_H, lambda_cr)` of the converged Hopf point `point` of `rom` (the speed
+    and the fluid's dynamic pressure parameter there).
+
+    **Raises:** `ValueError` when `point` is not a converged Hopf point.
+    """
+    if point.kind != "hopf" or not bool(point.converged):
+        raise ValueError(f"`point` must be a converged Hopf point, got {point.status}")
+    vh = float(point.speed)
+    return vh, float(rom.linear.fluid.dynamic_pressure_parameter(rom.linear.plate, vh))
+
+
 def hopf_verdict(rom, point: CriticalPoint) -> HopfVerdict:
     """Supercritical or subcritical: the Hopf normal form of the reduced model
     `rom` at the Hopf point `point` (from `solve_critical_point(..., "hopf", ...)`),
@@ -196,11 +208,7 @@ def hopf_verdict(rom, point: CriticalPoint) -> HopfVerdict:
     The cycle is `z = 2 Re(w q e^{i omega t})` to leading order, so its largest
     deflection is `2 |w| max_xy |sum_k q_k psi_k|` times the thickness.
     """
-    if point.kind != "hopf" or not bool(point.converged):
-        raise ValueError(f"`point` must be a converged Hopf point, got {point.status}")
-    vh = float(point.speed)
-    fluid = rom.linear.fluid
-    lam_c = float(fluid.dynamic_pressure_parameter(rom.linear.plate, vh))
+    vh, lam_c = hopf_parameter(rom, point)
     n = rom.size
 
     def vf(z, lam):
