@@ -1,4 +1,12 @@
-"""The plate: geometry and material of a simply supported rectangular plate."""
+"""The plate: geometry and material of a simply supported rectangular plate.
+
+`AbstractPlate` is what every structural model downstream (structure matrices, von
+Karman terms, fluid nondimensionalisation, `Design`) asks of a plate; `Plate` is the
+seed's uniform isotropic plate. Laminated and variable-thickness plates implement
+the same interface in their own modules.
+"""
+
+import abc
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -6,7 +14,69 @@ from jaxtyping import Array, Float
 
 from .._custom_types import as_real
 from .._validation import check_open_interval, check_positive, is_concrete
-from .basis import wavenumbers_squared
+from .basis import mode_count, wavenumbers_squared
+
+
+class AbstractPlate(eqx.Module):
+    """A simply supported rectangular plate `[0, a] x [0, b]` in its sine basis.
+
+    The interface the models need, SI units, modes `n` (`n x n`) or `(nx, ny)`,
+    mode `(i, j)` at index `(i - 1) ny + (j - 1)`:
+
+    - `a`, `b`: lengths along and across the flow, m.
+    - `h`: the reference thickness, m (uniform, total laminate, or mean): the
+      length scale of amplitudes (`theta / h`).
+    - `mass_per_area`: the mean areal mass, kg/m^2.
+    - `D`: the reference flexural rigidity, N m, of the nondimensional groups
+      (`lambda = rho V^2 a^3 / D`).
+    - `mass_matrix(modes)`, `stiffness_matrix(modes)`: generalised mass (kg) and
+      bending stiffness (N/m) in the sine basis, by Galerkin (closed form where
+      one exists).
+    - `membrane_stiffness()`: the in-plane stiffness `A` (N/m), a 3 x 3 matrix in
+      Voigt order `(xx, yy, xy)`, used by the von Karman terms and the shell's
+      membrane stiffness.
+    - `checked()`: the same plate with its validity enforced where values are
+      traced (`eqx.error_if`).
+    - `parameters()`: scalar parameters by name, for tables of values and of
+      derivatives (`Design.parameters`).
+
+    Every array field is a pytree leaf: `jax.grad` differentiates results with
+    respect to all of them.
+    """
+
+    a: eqx.AbstractVar[Float[Array, ""]]
+    b: eqx.AbstractVar[Float[Array, ""]]
+    h: eqx.AbstractVar[Float[Array, ""]]
+
+    @property
+    @abc.abstractmethod
+    def mass_per_area(self) -> Float[Array, ""]:
+        """Mean areal mass, kg/m^2."""
+
+    @property
+    @abc.abstractmethod
+    def D(self) -> Float[Array, ""]:
+        """Reference flexural rigidity of the nondimensional groups, N m."""
+
+    @abc.abstractmethod
+    def mass_matrix(self, modes) -> Float[Array, "n n"]:
+        """Generalised mass `int m psi_p psi_q dA`, kg."""
+
+    @abc.abstractmethod
+    def stiffness_matrix(self, modes) -> Float[Array, "n n"]:
+        """Generalised bending stiffness (strain energy of the sine modes), N/m."""
+
+    @abc.abstractmethod
+    def membrane_stiffness(self) -> Float[Array, "3 3"]:
+        """In-plane stiffness `A`, N/m, Voigt order `(xx, yy, xy)`."""
+
+    @abc.abstractmethod
+    def checked(self) -> "AbstractPlate":
+        """The same plate, validity enforced for traced values."""
+
+    @abc.abstractmethod
+    def parameters(self) -> dict[str, Float[Array, ""]]:
+        """Scalar parameters by name (values, or derivatives on a gradient)."""
 
 
 def _as_float(x):
@@ -17,7 +87,7 @@ def _as_float(x):
     return as_real(x)
 
 
-class Plate(eqx.Module):
+class Plate(AbstractPlate):
     """A simply supported rectangular plate `[0, a] x [0, b]`, SI units.
 
     Defaults are the seed's steel plate: `E = 2e11 Pa`, `rho = 7800 kg/m^3`,
@@ -98,6 +168,32 @@ class Plate(eqx.Module):
     def mass_per_area(self) -> Float[Array, ""]:
         """`rho h`, kg/m^2."""
         return self.rho * self.h
+
+    def mass_matrix(self, modes) -> Float[Array, "n n"]:
+        """`rho h <psi_p, psi_q> = rho h (a b / 4) I`, kg."""
+        return self.mass_per_area * 0.25 * self.a * self.b * jnp.eye(mode_count(modes))
+
+    def stiffness_matrix(self, modes) -> Float[Array, "n n"]:
+        """`D <lap psi_p, lap psi_q> = D k^4 (a b / 4) I`, N/m: the sine modes are the
+        exact eigenmodes of the simply supported Kirchhoff plate (Leissa 1969, NASA
+        SP-160, sec. 4.1)."""
+        k2 = self.wavenumbers_squared(modes)
+        return jnp.diag(self.D * 0.25 * self.a * self.b * k2**2)
+
+    def membrane_stiffness(self) -> Float[Array, "3 3"]:
+        """Isotropic `A = E h / (1 - nu^2) [[1, nu, 0], [nu, 1, 0], [0, 0, (1 - nu)/2]]`."""
+        c = self.E * self.h / (1.0 - self.nu**2)
+        nu = self.nu
+        zero = jnp.zeros_like(c)
+        return c * jnp.stack([
+            jnp.stack([jnp.ones_like(nu), nu, zero]),
+            jnp.stack([nu, jnp.ones_like(nu), zero]),
+            jnp.stack([zero, zero, 0.5 * (1.0 - nu)]),
+        ])
+
+    def parameters(self) -> dict[str, Float[Array, ""]]:
+        """`h, a, b, E, nu, rho`."""
+        return {k: getattr(self, k) for k in ("h", "a", "b", "E", "nu", "rho")}
 
     def wavenumbers_squared(self, modes) -> Float[Array, " n"]:
         """`k_rs^2 = (r pi/a)^2 + (s pi/b)^2` for modes `(r, s)` of `modes = n` or
