@@ -17,12 +17,13 @@ from jaxtyping import Array, Float
 from .._custom_types import as_real
 from .._physics.fluid.base import AbstractFluid
 from .._physics.fluid.piston import PistonTheory
-from .._physics.plate import Plate
+from .._physics.plate import AbstractPlate
 from .._physics.vonkarman import VonKarmanTerms, vonkarman_terms
 from .._validation import check_finite, check_nonnegative, is_concrete
 from .linear import LinearModel, linear_model
 from .reduced import ReducedModel, reduced_model
 
+#: The parameter names of the isotropic `Plate` (`Plate.parameters()`), in order.
 PLATE_PARAMETERS = ("h", "a", "b", "E", "nu", "rho")
 EDGES = ("movable", "immovable")
 
@@ -49,7 +50,8 @@ class Design(eqx.Module):
 
     **Arguments:**
 
-    - `plate`: the `jaxplate.Plate` (geometry and material).
+    - `plate`: the plate, any `jaxplate.AbstractPlate` (geometry and material):
+      `jaxplate.Plate`, `jaxplate.LaminatedPlate`, ...
     - `fluid`: a fluid model (`jaxplate.PotentialFlow`, `jaxplate.PistonTheory`),
       or None for a plate in vacuo (default).
     - `damping_ratio`: modal structural damping ratio of the dry modes, a scalar
@@ -67,13 +69,13 @@ class Design(eqx.Module):
 
     **Raises:**
 
-    `ValueError` naming the field for a `plate` that is not a `Plate`, a `fluid`
+    `ValueError` naming the field for a `plate` that is not a plate, a `fluid`
     that is not a fluid model, a negative or non-scalar `damping_ratio`, loads or
     curvature that are not a finite pair, an unknown `edges`, or immovable edges on
     a curved shell.
     """
 
-    plate: Plate
+    plate: AbstractPlate
     fluid: AbstractFluid | None = None
     damping_ratio: Float[Array, ""] | None = eqx.field(default=None, converter=_optional_real)
     inplane_loads: Float[Array, "2"] | None = eqx.field(default=None, converter=_optional_real)
@@ -81,10 +83,11 @@ class Design(eqx.Module):
     curvature: Float[Array, "2"] | None = eqx.field(default=None, converter=_optional_real)
 
     def __check_init__(self):
-        if not isinstance(self.plate, Plate):
+        if not isinstance(self.plate, AbstractPlate):
             raise ValueError(
-                f"`plate` must be a jaxplate.Plate, got {type(self.plate).__name__}; pass "
-                "e.g. jaxplate.Plate(h=0.02)."
+                f"`plate` must be a jaxplate plate (an AbstractPlate), got "
+                f"{type(self.plate).__name__}; pass e.g. jaxplate.Plate(h=0.02) or "
+                "jaxplate.LaminatedPlate(...)."
             )
         if self.fluid is not None and not isinstance(self.fluid, AbstractFluid):
             raise ValueError(
@@ -121,11 +124,13 @@ class Design(eqx.Module):
     def parameters(self) -> dict[str, Float[Array, ""]]:
         """The scalar parameters by name, for tables of values or derivatives.
 
-        `h, a, b, E, nu, rho` (the plate), `rho_fluid` (with a fluid), `mach` (piston
+        The plate's own (`plate.parameters()`: `h, a, b, E, nu, rho` for a `Plate`,
+        ply angles and thicknesses, material and `a, b` for a `LaminatedPlate`),
+        `rho_fluid` (with a fluid), `mach` (piston
         theory), `damping_ratio`, `Nx`, `Ny` and `kx`, `ky` (when given). On a `Design` of
         derivatives (from `jax.grad`) the same names give the derivatives.
         """
-        out = {k: getattr(self.plate, k) for k in PLATE_PARAMETERS}
+        out = dict(self.plate.parameters())
         if self.fluid is not None:
             out["rho_fluid"] = self.fluid.density
         if isinstance(self.fluid, PistonTheory):

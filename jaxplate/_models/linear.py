@@ -5,14 +5,13 @@ import warnings
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import jax.scipy.linalg as jsl
 import numpy as np
 from jaxtyping import Array, Complex, Float
 
 from .._custom_types import as_real
 from .._physics.basis import canonical_modes, mode_count, mode_label, mode_shape
 from .._physics.fluid.base import AbstractFluid
-from .._physics.plate import Plate
+from .._physics.plate import AbstractPlate
 from .._physics.structure import (
     dry_frequencies,
     geometric_stiffness,
@@ -21,22 +20,9 @@ from .._physics.structure import (
     structural_damping,
     structural_mass,
     structural_stiffness,
+    symmetric_generalized_eigh,
 )
 from .._validation import check_finite, is_concrete
-
-
-def symmetric_generalized_eigh(k, m):
-    """Eigenpairs of `k x = mu m x` for symmetric `k` and SPD `m`, ascending `mu`.
-
-    By Cholesky `m = L L^T`: `mu` are the eigenvalues of `L^-1 k L^-T`; the returned
-    vectors are `m`-orthonormal. Differentiable for distinct eigenvalues.
-    """
-    chol = jnp.linalg.cholesky(m)
-    half = jsl.solve_triangular(chol, k, lower=True)
-    sym = jsl.solve_triangular(chol, half.T, lower=True)
-    mu, y = jnp.linalg.eigh(0.5 * (sym + sym.T))
-    x = jsl.solve_triangular(chol.T, y, lower=False)
-    return mu, x
 
 
 class LinearModel(eqx.Module):
@@ -62,7 +48,7 @@ class LinearModel(eqx.Module):
     stiffness: Float[Array, "n n"]
     speed_damping: Float[Array, "n n"]
     speed_stiffness: Float[Array, "n n"]
-    plate: Plate
+    plate: AbstractPlate
     fluid: AbstractFluid | None
     modes: int | tuple[int, int] = eqx.field(static=True)
     conservative: bool = eqx.field(static=True)
@@ -81,8 +67,10 @@ class LinearModel(eqx.Module):
 
     @property
     def reference_frequency(self) -> Float[Array, ""]:
-        """First dry frequency `omega_11` (rad/s): the time scale of the eigen solves."""
-        return self.plate.dry_frequencies(1)[0]
+        """`omega_11 = sqrt(K_11 / M_11)` of the plate's mode (1, 1) alone (rad/s): the
+        time scale of the eigen solves. The first dry frequency of the isotropic
+        `Plate` (closed form); for any other plate the one-mode Rayleigh quotient."""
+        return dry_frequencies(self.plate, 1)[0]
 
     def damping_at(self, speed) -> Float[Array, "n n"]:
         """`C + V Cv`."""
@@ -112,7 +100,8 @@ class LinearModel(eqx.Module):
         return jnp.sqrt(mu)
 
     def dry_frequencies(self) -> Float[Array, " n"]:
-        """In-vacuo frequencies of the same modes (rad/s, ascending, closed form)."""
+        """In-vacuo frequencies of the same modes (rad/s, ascending): closed form for
+        the isotropic `Plate`, Galerkin (`Ks x = omega^2 Ms x`) otherwise."""
         return jnp.sort(dry_frequencies(self.plate, self.modes))
 
     def divergence_modes(self) -> tuple[Float[Array, " k"], Float[Array, "n k"]]:
@@ -158,7 +147,7 @@ class LinearModel(eqx.Module):
 
 
 def linear_model(
-    plate: Plate,
+    plate: AbstractPlate,
     fluid: AbstractFluid | None = None,
     modes=4,
     *,
@@ -174,7 +163,8 @@ def linear_model(
 
     **Arguments:**
 
-    - `plate`: a `jaxplate.Plate`.
+    - `plate`: a plate (`jaxplate.AbstractPlate`: `jaxplate.Plate`,
+      `jaxplate.LaminatedPlate`, ...).
     - `fluid`: a fluid model such as `jaxplate.PotentialFlow`, or None for vacuum.
     - `modes`: `Ns`, plate sine modes per direction (`Ns x Ns`), or a pair
       `(nx, ny)` of streamwise and spanwise counts: panel flutter needs many
@@ -205,8 +195,11 @@ def linear_model(
     the flow stiffness is badly underestimated (divergence 2.1x too high at
     `N1 = 1`, README "Convergence").
     """
-    if not isinstance(plate, Plate):
-        raise ValueError(f"`plate` must be a jaxplate.Plate, got {type(plate).__name__}.")
+    if not isinstance(plate, AbstractPlate):
+        raise ValueError(
+            "`plate` must be a jaxplate plate (jaxplate.Plate, jaxplate.LaminatedPlate, "
+            f"or another jaxplate.AbstractPlate), got {type(plate).__name__}."
+        )
     if fluid is not None and not isinstance(fluid, AbstractFluid):
         raise ValueError(
             "`fluid` must be a jaxplate fluid model (e.g. jaxplate.PotentialFlow()) or "
@@ -296,28 +289,43 @@ def _check_curvature(curvature):
 
 
 def _check_not_buckled(ks, kg, loads, modes):
-    """`Ks + Kg`, checked positive definite (both are diagonal in the sine basis)."""
+    """`Ks + Kg`, checked positive definite.
+
+    Both are diagonal in the sine basis for the isotropic `Plate` (the buckling
+    load of each mode is then a ratio of diagonals); for a plate whose `Ks` couples
+    the sine modes, the buckling factor is the generalised eigenvalue of
+    `Ks x = f (-Kg) x` and the mode named is the buckling mode's largest sine
+    component.
+    """
     total = ks + kg
     if is_concrete((ks, kg)):
         d_ks, d_kg, d = (np.diag(np.asarray(x)) for x in (ks, kg, total))
-        if np.any(d <= 0.0):
+        diagonal = not np.any(np.asarray(ks) - np.diag(d_ks))
+        if diagonal and np.any(d <= 0.0):
             # Proportional loading: the loads times `factor` make mode i neutral.
             soft = d_kg < 0.0
             factors = np.where(soft, d_ks / np.where(soft, -d_kg, 1.0), np.inf)
             i = int(np.argmin(factors))
-            mi, mj = mode_label(i, modes)
-            nx, ny = (float(x) for x in loads)
-            f = float(factors[i])
-            raise ValueError(
-                f"`inplane_loads` (Nx, Ny) = ({nx:g}, {ny:g}) N/m buckle the plate at "
-                f"rest: Ks + Kg is not positive definite. Along these loads it buckles "
-                f"at ({f * nx:.6g}, {f * ny:.6g}) N/m ({f:.4g} times the given loads, "
-                f"in mode ({mi},{mj})); reduce the compression "
-                "below that."
-            )
+            _raise_buckled(float(factors[i]), i, loads, modes)
+        if not diagonal and np.linalg.eigvalsh(np.asarray(total))[0] <= 0.0:
+            mu, x = symmetric_generalized_eigh(-kg, ks)
+            i = int(np.argmax(np.abs(np.asarray(x[:, -1]))))
+            _raise_buckled(1.0 / float(mu[-1]), i, loads, modes)
         return total
     return eqx.error_if(
-        total, jnp.any(jnp.diag(total) <= 0.0),
+        total, jnp.linalg.eigvalsh(total)[0] <= 0.0,
         "`inplane_loads` buckle the plate at rest (Ks + Kg is not positive definite): "
         "reduce the compression below the buckling load.",
+    )
+
+
+def _raise_buckled(f: float, i: int, loads, modes):
+    mi, mj = mode_label(i, modes)
+    nx, ny = (float(x) for x in loads)
+    raise ValueError(
+        f"`inplane_loads` (Nx, Ny) = ({nx:g}, {ny:g}) N/m buckle the plate at "
+        f"rest: Ks + Kg is not positive definite. Along these loads it buckles "
+        f"at ({f * nx:.6g}, {f * ny:.6g}) N/m ({f:.4g} times the given loads, "
+        f"in mode ({mi},{mj})); reduce the compression "
+        "below that."
     )

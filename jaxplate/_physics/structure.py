@@ -1,52 +1,107 @@
-"""Structural mass and stiffness of the plate in its sine basis (Kirchhoff plate).
+"""Structural mass, stiffness and damping of a plate in its sine basis.
+
+Every function takes any [`jaxplate.AbstractPlate`][] and asks it for its
+matrices (`plate.mass_matrix`, `plate.stiffness_matrix`, `plate.membrane_stiffness`).
+For the uniform isotropic `Plate` the sine modes are the exact dry eigenmodes
+(Leissa 1969, NASA SP-160, sec. 4.1) and the closed forms are used as they are;
+for any other plate (a laminate with bend-twist coupling, a variable thickness)
+the dry modes are the eigenvectors of `Ks x = omega^2 Ms x`.
 
 `modes` is an int `n` (`n x n` sine modes) or a pair `(nx, ny)` (streamwise x
 spanwise), mode `(i, j)` at index `(i - 1) ny + (j - 1)` (`_physics/basis.py`).
 """
 
+import warnings
+
 import jax.numpy as jnp
+import jax.scipy.linalg as jsl
 import numpy as np
 from jaxtyping import Array, Float
 
 from .._custom_types import as_real
-from .._validation import check_finite, check_nonnegative
-from .basis import mode_count, mode_shape, wavenumbers_squared
-from .plate import Plate
+from .._validation import check_finite, check_nonnegative, is_concrete
+from .basis import mode_shape, wavenumbers_squared
+from .plate import AbstractPlate, Plate
+
+#: `|A16|, |A26|` above this fraction of `max(A11, A22)` are warned about where the
+#: membrane is treated as specially orthotropic (von Karman terms, shell stiffness).
+SHEAR_COUPLING_TOLERANCE = 1e-8
 
 
-def dry_frequencies(plate: Plate, modes) -> Float[Array, " n"]:
-    """In-vacuo frequencies of the `nx x ny` sine modes, rad/s, in the basis order.
+def _sine_modes_are_dry_modes(plate: AbstractPlate) -> bool:
+    """True for the uniform isotropic `Plate`, whose sine modes are its eigenmodes
+    (closed forms, kept bit for bit); False for any other plate."""
+    return isinstance(plate, Plate)
 
-    `omega_ij = pi^2 (i^2/a^2 + j^2/b^2) sqrt(D / (rho h))` (Leissa 1969, NASA
-    SP-160, sec. 4.1); `Plate.dry_frequencies` for a square set.
+
+def symmetric_generalized_eigh(k, m):
+    """Eigenpairs of `k x = mu m x` for symmetric `k` and SPD `m`, ascending `mu`.
+
+    By Cholesky `m = L L^T`: `mu` are the eigenvalues of `L^-1 k L^-T`; the returned
+    vectors are `m`-orthonormal. Differentiable for distinct eigenvalues.
     """
-    return wavenumbers_squared(plate.a, plate.b, modes) * jnp.sqrt(plate.D / plate.mass_per_area)
+    chol = jnp.linalg.cholesky(m)
+    half = jsl.solve_triangular(chol, k, lower=True)
+    sym = jsl.solve_triangular(chol, half.T, lower=True)
+    mu, y = jnp.linalg.eigh(0.5 * (sym + sym.T))
+    return mu, jsl.solve_triangular(chol.T, y, lower=False)
 
 
-def structural_mass(plate: Plate, modes) -> Float[Array, "n n"]:
-    """`Ms = rho h <psi_p, psi_q> = rho h (a b / 4) I`, kg (generalised)."""
-    n = mode_count(modes)
-    return plate.mass_per_area * 0.25 * plate.a * plate.b * jnp.eye(n)
+def dry_modes(plate: AbstractPlate, modes) -> tuple[Float[Array, " n"], Float[Array, "n n"]]:
+    """In-vacuo frequencies (rad/s, ascending) and `Ms`-orthonormal mode shapes.
+
+    The eigenpairs of `Ks x = omega^2 Ms x` with the plate's own matrices
+    (`X^T Ms X = I`, columns in the sine basis). Differentiable for distinct
+    frequencies.
+    """
+    mu, x = symmetric_generalized_eigh(plate.stiffness_matrix(modes), plate.mass_matrix(modes))
+    return jnp.sqrt(mu), x
 
 
-def structural_stiffness(plate: Plate, modes) -> Float[Array, "n n"]:
-    """`Ks = D <lap psi_p, lap psi_q> = D k^4 (a b / 4) I`, N/m (generalised).
+def dry_frequencies(plate: AbstractPlate, modes) -> Float[Array, " n"]:
+    """In-vacuo frequencies, rad/s.
 
+    For the uniform isotropic `Plate`, those of the `nx x ny` sine modes in the basis
+    order, `omega_ij = pi^2 (i^2/a^2 + j^2/b^2) sqrt(D / (rho h))` (Leissa 1969, NASA
+    SP-160, sec. 4.1; `Plate.dry_frequencies` for a square set). For any other
+    plate the sine modes are not its dry modes: the Galerkin frequencies of
+    `dry_modes`, ascending.
+    """
+    if _sine_modes_are_dry_modes(plate):
+        k2 = wavenumbers_squared(plate.a, plate.b, modes)
+        return k2 * jnp.sqrt(plate.D / plate.mass_per_area)
+    return dry_modes(plate, modes)[0]
+
+
+def structural_mass(plate: AbstractPlate, modes) -> Float[Array, "n n"]:
+    """`Ms = int m psi_p psi_q dA`, kg (generalised): `plate.mass_matrix(modes)`,
+    `rho h (a b / 4) I` for a uniform plate."""
+    return plate.mass_matrix(modes)
+
+
+def structural_stiffness(plate: AbstractPlate, modes) -> Float[Array, "n n"]:
+    """`Ks`, N/m (generalised): `plate.stiffness_matrix(modes)`, the Galerkin bending
+    stiffness. For the isotropic `Plate`, `D k^4 (a b / 4) I` with
     `k^2 = (r pi/a)^2 + (s pi/b)^2`: the sine modes are the exact eigenmodes of the
     simply supported Kirchhoff plate (Leissa 1969, NASA SP-160, sec. 4.1).
     """
-    k2 = wavenumbers_squared(plate.a, plate.b, modes)
-    return jnp.diag(plate.D * 0.25 * plate.a * plate.b * k2**2)
+    return plate.stiffness_matrix(modes)
 
 
-def structural_damping(plate: Plate, modes, ratios) -> Float[Array, "n n"]:
-    """Modal structural damping `C = diag(2 zeta_rs omega_rs Ms)` on the dry modes.
+def structural_damping(plate: AbstractPlate, modes, ratios) -> Float[Array, "n n"]:
+    """Modal structural damping on the plate's dry modes.
 
-    The sine modes are the plate's in-vacuo modes, so a damping ratio per dry mode
-    is diagonal in them (ratios of the structure, not of the wet system).
+    `C = Ms X diag(2 zeta_r omega_r) X^T Ms` with `(omega_r, X)` the dry modes of
+    the plate (`dry_modes`, `X^T Ms X = I`): mode `r` of the structure gets damping
+    ratio `zeta_r` and the dry modes stay uncoupled (ratios of the structure, not of
+    the wet system). For the isotropic `Plate` the sine modes are the dry modes and
+    this is `diag(2 zeta_rs omega_rs Ms)`, computed as such.
 
-    **Arguments:** `ratios`, a scalar or an array of shape `(nx*ny,)` in the
-    basis order, each `>= 0`.
+    **Arguments:** `ratios`, a scalar (the same ratio for every dry mode) or an
+    array of shape `(nx*ny,)`, each `>= 0`. For the isotropic `Plate`, entry `k`
+    belongs to sine mode `k` in the basis order (`(i-1)*ny + (j-1)`); for any other
+    plate the sine modes are not its dry modes, and entry `k` belongs to the `k`-th
+    dry mode in ascending frequency (`dry_modes`).
 
     **Raises:** `ValueError` naming `damping_ratios` for a negative ratio or an
     array that is neither a scalar nor of length `nx*ny`.
@@ -62,11 +117,17 @@ def structural_damping(plate: Plate, modes, ratios) -> Float[Array, "n n"]:
             f"shape {zeta.shape}."
         )
     zeta = jnp.broadcast_to(zeta, (n,))
-    ms = plate.mass_per_area * 0.25 * plate.a * plate.b
-    return jnp.diag(2.0 * zeta * dry_frequencies(plate, modes) * ms)
+    if _sine_modes_are_dry_modes(plate):
+        ms = plate.mass_per_area * 0.25 * plate.a * plate.b
+        return jnp.diag(2.0 * zeta * dry_frequencies(plate, modes) * ms)
+    m = plate.mass_matrix(modes)
+    omega, x = dry_modes(plate, modes)
+    mx = m @ x
+    c = (mx * (2.0 * zeta * omega)[None, :]) @ mx.T
+    return 0.5 * (c + c.T)
 
 
-def rayleigh_damping(plate: Plate, modes, mass_coeff, stiffness_coeff):
+def rayleigh_damping(plate: AbstractPlate, modes, mass_coeff, stiffness_coeff):
     """Rayleigh damping `C = c_m Ms + c_k Ks` (`c_m` in 1/s, `c_k` in s, both >= 0).
 
     Modal ratio of dry mode `r`: `zeta_r = c_m / (2 omega_r) + c_k omega_r / 2`.
@@ -78,13 +139,14 @@ def rayleigh_damping(plate: Plate, modes, mass_coeff, stiffness_coeff):
     )
 
 
-def geometric_stiffness(plate: Plate, modes, nx, ny) -> Float[Array, "n n"]:
+def geometric_stiffness(plate: AbstractPlate, modes, nx, ny) -> Float[Array, "n n"]:
     """Stiffness of uniform in-plane forces `Nx`, `Ny` (N/m, tension positive).
 
     The load `Nx w_xx + Ny w_yy` projected on the modes gives
     `Kg = (a b / 4) diag(Nx (r pi/a)^2 + Ny (s pi/b)^2)`: tension stiffens,
     compression softens, and `Ks + Kg` loses definiteness at static buckling
     (Timoshenko & Gere 1961, sec. 9.2). In nondimensional form `Rx = Nx a^2 / D`.
+    Uniform loads on a uniform domain: the same for every plate (only `a`, `b`).
     """
     check_finite("Nx", nx)
     check_finite("Ny", ny)
@@ -95,21 +157,80 @@ def geometric_stiffness(plate: Plate, modes, nx, ny) -> Float[Array, "n n"]:
     return jnp.diag(0.25 * plate.a * plate.b * diag)
 
 
-def shell_stiffness(plate: Plate, modes, curvature) -> Float[Array, "n n"]:
+def shell_stiffness(plate: AbstractPlate, modes, curvature) -> Float[Array, "n n"]:
     """Linear membrane stiffness of a shallow shell with curvatures `(kx, ky)` (1/m).
 
     The linear part of the Marguerre/Donnell compatibility source,
     `-kx w_yy - ky w_xx = sum c_rs theta_rs psi_rs` with
     `c_rs = kx (s pi/b)^2 + ky (r pi/a)^2`, has the Navier solution
-    `F = E h sum c_rs theta_rs / k_rs^4 psi_rs`, whose load `kx F_yy + ky F_xx`
-    gives `Kc = (a b / 4) diag(E h c_rs^2 / k_rs^4)`, N/m (Leissa 1973, NASA
-    SP-288, shallow shells with shear-diaphragm edges; the linear term of
+    `F = sum g_rs c_rs theta_rs psi_rs` (`airy_factor`; `g = E h / k^4` for an
+    isotropic membrane), whose load `kx F_yy + ky F_xx` gives
+    `Kc = (a b / 4) diag(g_rs c_rs^2)`, N/m (Leissa 1973, NASA SP-288, shallow
+    shells with shear-diaphragm edges; the linear term of
     `jaxplate.VonKarmanTerms`, see `_physics/vonkarman.py`). Zero for a flat plate.
+    The membrane is taken as specially orthotropic (`A16 = A26 = 0`, warned about
+    otherwise: `check_membrane`).
     """
     k = as_real(curvature)
     mx, my = mode_shape(modes)
     ax2 = ((np.arange(1, mx + 1) * jnp.pi / plate.a) ** 2)[:, None] * jnp.ones((1, my))
     by2 = jnp.ones((mx, 1)) * ((np.arange(1, my + 1) * jnp.pi / plate.b) ** 2)[None, :]
     c = k[0] * by2 + k[1] * ax2
-    diag = (plate.E * plate.h * c**2 / (ax2 + by2) ** 2).reshape(-1)
+    if _sine_modes_are_dry_modes(plate):
+        diag = (plate.E * plate.h * c**2 / (ax2 + by2) ** 2).reshape(-1)
+    else:
+        check_membrane(plate)
+        diag = (airy_factor(plate, ax2, by2) * c**2).reshape(-1)
     return jnp.diag(0.25 * plate.a * plate.b * diag)
+
+
+def membrane_compliance(plate: AbstractPlate) -> tuple[Array, Array, Array, Array]:
+    """`(a11, a12, a22, a66)` of `a* = inv(A)`, m/N: the in-plane compliance of the
+    plate's membrane stiffness `A` (`plate.membrane_stiffness()`)."""
+    if isinstance(plate, Plate):
+        eh = plate.E * plate.h
+        return 1.0 / eh, -plate.nu / eh, 1.0 / eh, 2.0 * (1.0 + plate.nu) / eh
+    ainv = jnp.linalg.inv(plate.membrane_stiffness())
+    return ainv[0, 0], ainv[0, 1], ainv[1, 1], ainv[2, 2]
+
+
+def airy_factor(plate: AbstractPlate, alpha2, beta2) -> Array:
+    """`g = 1 / (a22 alpha^4 + (2 a12 + a66) alpha^2 beta^2 + a11 beta^4)`, N m^3: the
+    Airy coefficient `F = g S` of one Fourier component `S` of the compatibility
+    source.
+
+    The compatibility equation of a specially orthotropic membrane (`A16 = A26 =
+    0`), `a22 F_xxxx + (2 a12 + a66) F_xxyy + a11 F_yyyy = S` with `a* = inv(A)`
+    (Lekhnitskii 1968, "Anisotropic plates", sec. 27; Chia 1980, "Nonlinear
+    analysis of plates", ch. 5), sends `cos(alpha x) cos(beta y)` (or
+    `sin sin`) to itself. Isotropic: `E h / (alpha^2 + beta^2)^2`. `alpha2`,
+    `beta2` are `alpha^2`, `beta^2`, broadcast together; not for `alpha = beta = 0`.
+    """
+    if isinstance(plate, Plate):
+        return plate.E * plate.h / (alpha2 + beta2) ** 2
+    a11, a12, a22, a66 = membrane_compliance(plate)
+    return 1.0 / (a22 * alpha2**2 + (2.0 * a12 + a66) * alpha2 * beta2 + a11 * beta2**2)
+
+
+def check_membrane(plate: AbstractPlate) -> None:
+    """Warn when a concrete plate's membrane is not specially orthotropic.
+
+    The von Karman terms and the shell's membrane stiffness neglect the shear
+    coupling `A16`, `A26` (zero for isotropic plates and balanced laminates: a
+    `-theta` ply for every `+theta` ply). An unbalanced laminate gets a
+    `UserWarning` naming the fix; traced plates are not checked.
+    """
+    if isinstance(plate, Plate) or not is_concrete(plate):
+        return
+    a = np.asarray(plate.membrane_stiffness())
+    scale = max(abs(a[0, 0]), abs(a[1, 1]))
+    ratio = max(abs(a[0, 2]), abs(a[1, 2])) / scale
+    if ratio > SHEAR_COUPLING_TOLERANCE:
+        warnings.warn(
+            f"the plate's membrane stiffness has shear coupling (max(|A16|, |A26|) = "
+            f"{ratio:.3g} max(A11, A22)), which the von Karman terms and the shell "
+            "membrane stiffness neglect (specially orthotropic membrane). Use a "
+            "balanced layup (a -theta ply for every +theta ply) for these terms.",
+            UserWarning,
+            stacklevel=3,
+        )

@@ -15,6 +15,24 @@ and loads the plate through
 The Galerkin restoring force is `R_nm = -int int (L(F, w) + kx F_yy + ky F_xx)
 psi_nm dx dy`, so the ROM reads `Ms theta'' + Ks theta + R(theta) = Q`.
 
+Membrane of any plate. The equations below are written for the isotropic
+membrane (`E h`, `nu`). For any [`jaxplate.AbstractPlate`][] the membrane is
+that of its stiffness `A = plate.membrane_stiffness()`, taken as specially
+orthotropic: with `a* = inv(A)` the compatibility operator is
+`a*22 F_xxxx + (2 a*12 + a*66) F_xxyy + a*11 F_yyyy` (Lekhnitskii 1968,
+"Anisotropic plates", sec. 27; Chia 1980, ch. 5), which maps each
+`cos(alpha x) cos(beta y)` and `sin sin` to itself, so every `E h / k^4` below
+becomes the Airy factor `g = 1 / (a*22 alpha^4 + (2 a*12 + a*66) alpha^2 beta^2
++ a*11 beta^4)` (`structure.airy_factor`; isotropic: `E h / k^4`), and the
+immovable-edge forces are `(Nx, Ny) = [[A11, A12], [A12, A22]] (ex, ey)` with
+potential `(a b/2)(A11 ex^2 + 2 A12 ex ey + A22 ey^2)`. The shear couplings
+`A16`, `A26` are neglected (zero for isotropic plates and balanced laminates;
+with them a Fourier component of `F` would couple to its `sin cos` partners):
+`vonkarman_terms` warns for a concrete plate whose `A16`, `A26` are not ~0. The
+bending side (`Ks`, with the full `D` of a laminate) is the plate's own
+`stiffness_matrix`; a variable-thickness plate enters here with its mean
+membrane stiffness.
+
 Sign conventions. `w`, `q` and the curvatures share the `+z` axis: `kx`, `ky`
 are the second derivatives of the initial rise `z0(x, y)` of the middle surface,
 `kx = z0_xx`, `ky = z0_yy` (Marguerre's `2 z0_xy w_xy - z0_xx w_yy - z0_yy w_xx`
@@ -89,7 +107,8 @@ from jaxtyping import Array, Float
 
 from .._validation import check_finite, is_concrete
 from .basis import canonical_modes, mode_shape
-from .plate import Plate
+from .plate import AbstractPlate
+from .structure import airy_factor, check_membrane
 
 Edges = Literal["movable", "immovable"]
 Method = Literal["auto", "dense", "matrix_free"]
@@ -187,26 +206,26 @@ def _theta_modes(theta) -> tuple[int, int]:
 # ------------------------------------------------------------- shared physics
 
 
-def _wavenumbers(plate: Plate, nx: int, ny: int) -> tuple[Array, Array]:
+def _wavenumbers(plate: AbstractPlate, nx: int, ny: int) -> tuple[Array, Array]:
     """`(i pi/a, j pi/b)` for `i = 1..nx`, `j = 1..ny`."""
     i = np.arange(1, nx + 1, dtype=float)
     j = np.arange(1, ny + 1, dtype=float)
     return i * jnp.pi / plate.a, j * jnp.pi / plate.b
 
 
-def _inv_biharmonic(plate: Plate, nx: int, ny: int) -> Array:
-    """`1/k_pq^4` on the cosine indices `p = 0..2 nx`, `q = 0..2 ny`, `(0,0)` entry 0."""
+def _airy_cos(plate: AbstractPlate, nx: int, ny: int) -> Array:
+    """The Airy factor `g_pq` (`E h / k_pq^4` isotropic; `airy_factor`) on the cosine
+    indices `p = 0..2 nx`, `q = 0..2 ny`, `(0,0)` entry 0."""
     p = np.arange(0, 2 * nx + 1, dtype=float)
     q = np.arange(0, 2 * ny + 1, dtype=float)
-    kx2 = (p * jnp.pi / plate.a) ** 2
-    ky2 = (q * jnp.pi / plate.b) ** 2
-    k2 = kx2[:, None] + ky2[None, :]
+    kx2 = jnp.broadcast_to(((p * jnp.pi / plate.a) ** 2)[:, None], (2 * nx + 1, 2 * ny + 1))
+    ky2 = jnp.broadcast_to(((q * jnp.pi / plate.b) ** 2)[None, :], (2 * nx + 1, 2 * ny + 1))
     zero = np.zeros((2 * nx + 1, 2 * ny + 1), dtype=bool)
     zero[0, 0] = True
-    return jnp.where(zero, 0.0, 1.0 / jnp.where(zero, 1.0, k2) ** 2)
+    return jnp.where(zero, 0.0, airy_factor(plate, jnp.where(zero, 1.0, kx2), ky2))
 
 
-def _cos_norms(plate: Plate, nx: int, ny: int) -> Array:
+def _cos_norms(plate: AbstractPlate, nx: int, ny: int) -> Array:
     """`int int cos^2(p pi x/a) cos^2(q pi y/b) dx dy`."""
     fx = np.where(np.arange(2 * nx + 1) == 0, 2.0, 1.0)
     fy = np.where(np.arange(2 * ny + 1) == 0, 2.0, 1.0)
@@ -223,44 +242,48 @@ def _cos_sin_integrals(ns: int) -> np.ndarray:
     return np.where(odd, 2.0 * m / den, 0.0)
 
 
-def _shell_coefficients(plate: Plate, k: Array, nx: int, ny: int) -> tuple[Array, Array]:
-    """`c_ij = kx beta_j^2 + ky alpha_i^2` and `1/k_ij^4` on the sine modes."""
+def _shell_coefficients(plate: AbstractPlate, k: Array, nx: int, ny: int) -> tuple[Array, Array]:
+    """`c_ij = kx beta_j^2 + ky alpha_i^2` and the Airy factor `g_ij` (`E h / k_ij^4`
+    isotropic) on the sine modes."""
     al, be = _wavenumbers(plate, nx, ny)
     c = k[0] * (be**2)[None, :] + k[1] * (al**2)[:, None]
-    k4 = ((al**2)[:, None] + (be**2)[None, :]) ** 2
-    return c, 1.0 / k4
+    a2 = jnp.broadcast_to((al**2)[:, None], (nx, ny))
+    b2 = jnp.broadcast_to((be**2)[None, :], (nx, ny))
+    return c, airy_factor(plate, a2, b2)
 
 
-def _linear_diagonal(plate: Plate, k: Array, nx: int, ny: int) -> Array:
-    """Navier stiffness `(a b/4) E h c_ij^2 / k_ij^4`, shape `(nx, ny)`."""
-    c, ik4 = _shell_coefficients(plate, k, nx, ny)
-    return plate.a * plate.b / 4.0 * plate.E * plate.h * c**2 * ik4
+def _linear_diagonal(plate: AbstractPlate, k: Array, nx: int, ny: int) -> Array:
+    """Navier stiffness `(a b/4) g_ij c_ij^2` (`g = E h / k^4`), shape `(nx, ny)`."""
+    c, g = _shell_coefficients(plate, k, nx, ny)
+    return plate.a * plate.b / 4.0 * c**2 * g
 
 
-def _mean_strains(plate: Plate, theta: Array) -> tuple[Array, Array]:
+def _mean_strains(plate: AbstractPlate, theta: Array) -> tuple[Array, Array]:
     """`ex, ey = (1/(a b)) int int w_x^2/2, w_y^2/2` (plate)."""
     al, be = _wavenumbers(plate, *theta.shape)
     t2 = theta**2
     return jnp.sum(t2 * (al**2)[:, None]) / 8.0, jnp.sum(t2 * (be**2)[None, :]) / 8.0
 
 
-def _immovable_forces(plate: Plate, theta: Array) -> tuple[Array, Array]:
+def _immovable_forces(plate: AbstractPlate, theta: Array) -> tuple[Array, Array]:
+    """`(Nx, Ny) = [[A11, A12], [A12, A22]] (ex, ey)`."""
     ex, ey = _mean_strains(plate, theta)
-    c = plate.E * plate.h / (1.0 - plate.nu**2)
-    return c * (ex + plate.nu * ey), c * (ey + plate.nu * ex)
+    a = plate.membrane_stiffness()
+    return a[0, 0] * ex + a[0, 1] * ey, a[0, 1] * ex + a[1, 1] * ey
 
 
-def _immovable_force(plate: Plate, theta: Array) -> Array:
+def _immovable_force(plate: AbstractPlate, theta: Array) -> Array:
     al, be = _wavenumbers(plate, *theta.shape)
     nx, ny = _immovable_forces(plate, theta)
     ab4 = plate.a * plate.b / 4.0
     return ab4 * (nx * (al**2)[:, None] + ny * (be**2)[None, :]) * theta
 
 
-def _immovable_potential(plate: Plate, theta: Array) -> Array:
+def _immovable_potential(plate: AbstractPlate, theta: Array) -> Array:
     ex, ey = _mean_strains(plate, theta)
-    c = plate.a * plate.b * plate.E * plate.h / (2.0 * (1.0 - plate.nu**2))
-    return c * (ex**2 + 2.0 * plate.nu * ex * ey + ey**2)
+    a = plate.membrane_stiffness()
+    c = 0.5 * plate.a * plate.b
+    return c * (a[0, 0] * ex**2 + 2.0 * a[0, 1] * ex * ey + a[1, 1] * ey**2)
 
 
 # ----------------------------------------------------- matrix-free (spectral)
@@ -325,11 +348,11 @@ def _cos_pair_wavenumbers(plate, nx, ny):
     return p * jnp.pi / plate.a, q * jnp.pi / plate.b
 
 
-def _mf_cubic(plate: Plate, theta: Array, edges: str) -> Array:
+def _mf_cubic(plate: AbstractPlate, theta: Array, edges: str) -> Array:
     nx, ny = theta.shape
     tab = tx, ty = _tables(theta)
     (wxx, wyy, wxy), s_hat = _mf_source(plate, theta, tab)
-    f_hat = plate.E * plate.h * s_hat * _inv_biharmonic(plate, nx, ny)
+    f_hat = s_hat * _airy_cos(plate, nx, ny)
     px, qy = _cos_pair_wavenumbers(plate, nx, ny)
     fxx = -tx["cos_p"] @ ((px**2)[:, None] * f_hat) @ ty["cos_p"].T
     fyy = -tx["cos_p"] @ (f_hat * (qy**2)[None, :]) @ ty["cos_p"].T
@@ -342,14 +365,13 @@ def _mf_cubic(plate: Plate, theta: Array, edges: str) -> Array:
     return r
 
 
-def _mf_quadratic(plate: Plate, k: Array, theta: Array) -> Array:
+def _mf_quadratic(plate: AbstractPlate, k: Array, theta: Array) -> Array:
     nx, ny = theta.shape
     tab = tx, ty = _tables(theta)
     (wxx, wyy, wxy), s_hat = _mf_source(plate, theta, tab)
     al, be = _wavenumbers(plate, nx, ny)
-    c, ik4 = _shell_coefficients(plate, k, nx, ny)
-    eh = plate.E * plate.h
-    phi = eh * c * ik4 * theta  # F_s coefficients on the sine modes
+    c, g = _shell_coefficients(plate, k, nx, ny)
+    phi = g * c * theta  # F_s coefficients on the sine modes
     fxx = -tx["sin_i"] @ ((al**2)[:, None] * phi) @ ty["sin_i"].T
     fyy = -tx["sin_i"] @ (phi * (be**2)[None, :]) @ ty["sin_i"].T
     fxy = tx["cos_i"] @ (al[:, None] * phi * be[None, :]) @ ty["cos_i"].T
@@ -359,22 +381,21 @@ def _mf_quadratic(plate: Plate, k: Array, theta: Array) -> Array:
     scale = plate.a * plate.b / jnp.pi**2
     proj_l = scale * (jx.T @ l_hat @ jy)  # int int L(F_s, w) psi_nm
     proj_s = scale * (jx.T @ s_hat @ jy)  # int int S_c psi_nm
-    return -proj_l + eh * c * ik4 * proj_s
+    return -proj_l + g * c * proj_s
 
 
-def _mf_potential(plate: Plate, k: Array, theta: Array, edges: str, shell: bool):
+def _mf_potential(plate: AbstractPlate, k: Array, theta: Array, edges: str, shell: bool):
     nx, ny = theta.shape
     tab = tx, ty = _tables(theta)
     _, s_hat = _mf_source(plate, theta, tab)
-    w = _cos_norms(plate, nx, ny) * _inv_biharmonic(plate, nx, ny)
-    eh = plate.E * plate.h
-    u = 0.5 * eh * jnp.sum(w * s_hat**2)
+    w = _cos_norms(plate, nx, ny) * _airy_cos(plate, nx, ny)
+    u = 0.5 * jnp.sum(w * s_hat**2)
     if edges == "immovable":
         u = u + _immovable_potential(plate, theta)
     if shell:
-        c, ik4 = _shell_coefficients(plate, k, nx, ny)
+        c, g = _shell_coefficients(plate, k, nx, ny)
         proj_s = plate.a * plate.b / jnp.pi**2 * (tx["J"].T @ s_hat @ ty["J"])
-        u = u + jnp.sum(eh * c * ik4 * theta * proj_s)
+        u = u + jnp.sum(g * c * theta * proj_s)
         u = u + 0.5 * jnp.sum(_linear_diagonal(plate, k, nx, ny) * theta**2)
     return u
 
@@ -395,7 +416,7 @@ def _pair_tables(ns: int):
     return idx, plus, minus
 
 
-def _dense_source_matrices(plate: Plate, nx: int, ny: int):
+def _dense_source_matrices(plate: AbstractPlate, nx: int, ny: int):
     """`S_pq = theta^T G_pq theta`: dense `G` `(P, Q, N, N)` and its sparse form.
 
     The sparse form lists, for each pair `(a, b)` of flattened modes, the four
@@ -434,25 +455,25 @@ def _dense_source_matrices(plate: Plate, nx: int, ny: int):
     return g, vals, pidx, qidx
 
 
-def _dense_cubic_tensor(plate: Plate, nx: int, ny: int, edges: str) -> Array:
+def _dense_cubic_tensor(plate: AbstractPlate, nx: int, ny: int, edges: str) -> Array:
     n = nx * ny
     g, vals, pidx, qidx = _dense_source_matrices(plate, nx, ny)
-    wg = (_cos_norms(plate, nx, ny) * _inv_biharmonic(plate, nx, ny))[:, :, None, None] * g
+    wg = (_cos_norms(plate, nx, ny) * _airy_cos(plate, nx, ny))[:, :, None, None] * g
     m = jnp.zeros((n, n, n, n), dtype=g.dtype)
     for v, pi_, qi_ in zip(vals, pidx, qidx):
         m = m + v[:, :, None, None] * wg[pi_, qi_]
-    # U = (E h/2) M q^4 = (1/4) T q^4 with T = 2 E h Sym(M)
-    t = (2.0 * plate.E * plate.h / 3.0) * (m + m.transpose(0, 2, 1, 3) + m.transpose(0, 2, 3, 1))
+    # U = (1/2) M q^4 = (1/4) T q^4 with T = 2 Sym(M) (the Airy factor is in M)
+    t = (2.0 / 3.0) * (m + m.transpose(0, 2, 1, 3) + m.transpose(0, 2, 3, 1))
     if edges == "immovable":
         al, be = _wavenumbers(plate, nx, ny)
         ax = jnp.broadcast_to((al**2)[:, None] / 8.0, (nx, ny)).reshape(n)
         ay = jnp.broadcast_to((be**2)[None, :] / 8.0, (nx, ny)).reshape(n)
-        nu = plate.nu
-        c = plate.a * plate.b * plate.E * plate.h / (2.0 * (1.0 - nu**2))
+        am = plate.membrane_stiffness()
+        c = 0.5 * plate.a * plate.b
         wq = c * (
-            ax[:, None] * ax[None, :]
-            + nu * (ax[:, None] * ay[None, :] + ay[:, None] * ax[None, :])
-            + ay[:, None] * ay[None, :]
+            am[0, 0] * ax[:, None] * ax[None, :]
+            + am[0, 1] * (ax[:, None] * ay[None, :] + ay[:, None] * ax[None, :])
+            + am[1, 1] * ay[:, None] * ay[None, :]
         )
         eye = jnp.eye(n, dtype=t.dtype)
         # U_g = sum_ab wq_ab q_a^2 q_b^2; its symmetric quartic tensor, times 4
@@ -464,7 +485,7 @@ def _dense_cubic_tensor(plate: Plate, nx: int, ny: int, edges: str) -> Array:
     return t
 
 
-def _dense_quadratic_tensor(plate: Plate, k: Array, nx: int, ny: int) -> Array:
+def _dense_quadratic_tensor(plate: AbstractPlate, k: Array, nx: int, ny: int) -> Array:
     """Symmetric `Q` with `<F_s, S_c> = (1/3) Q q^3`."""
     n = nx * ny
     _, vals, pidx, qidx = _dense_source_matrices(plate, nx, ny)
@@ -476,8 +497,8 @@ def _dense_quadratic_tensor(plate: Plate, k: Array, nx: int, ny: int) -> Array:
     h = jnp.zeros((n, n, n), dtype=vals[0].dtype)  # h[a, b, d] = <psi_d, G_ab>
     for v, pi_, qi_ in zip(vals, pidx, qidx):
         h = h + v[:, :, None] * jj[pi_, qi_]
-    c, ik4 = _shell_coefficients(plate, k, nx, ny)
-    e = (plate.E * plate.h * c * ik4).reshape(n)
+    c, g = _shell_coefficients(plate, k, nx, ny)
+    e = (g * c).reshape(n)
     t1 = e[:, None, None] * h.transpose(2, 0, 1)  # e_a H_a,bc
     return t1 + t1.transpose(1, 0, 2) + t1.transpose(1, 2, 0)
 
@@ -519,7 +540,7 @@ class VonKarmanTerms(eqx.Module):
     `(nx, ny)` otherwise; `mode_shape` is always the pair.
     """
 
-    plate: Plate
+    plate: AbstractPlate
     curvature: Float[Array, "2"]
     cubic_tensor: Float[Array, "N N N N"] | None
     quadratic_tensor: Float[Array, "N N N"] | None
@@ -618,7 +639,7 @@ class VonKarmanTerms(eqx.Module):
 
 
 def vonkarman_terms(
-    plate: Plate,
+    plate: AbstractPlate,
     modes,
     *,
     edges: Edges = "movable",
@@ -639,7 +660,8 @@ def vonkarman_terms(
 
     **Arguments:**
 
-    - `plate`: the [`jaxplate.Plate`][].
+    - `plate`: the plate, any [`jaxplate.AbstractPlate`][] (its membrane is taken
+      as specially orthotropic: module docstring).
     - `modes`: `Ns` (an `Ns x Ns` set) or `(nx, ny)` (streamwise x spanwise),
       each `>= 1`.
     - `edges`: `"movable"` (the seed's `F = F_p`) or `"immovable"` (uniform
@@ -664,6 +686,7 @@ def vonkarman_terms(
     method = _check_method(method)
     k, shell = _check_curvature(curvature)
     k = _check_immovable_plate(edges, shell, k)
+    check_membrane(plate)
     if method == "auto":
         method = "dense" if shape[0] * shape[1] <= DENSE_MAX_MODES**2 else "matrix_free"
     if method == "dense":
@@ -684,7 +707,7 @@ def vonkarman_terms(
 
 
 def vonkarman_force(
-    plate: Plate,
+    plate: AbstractPlate,
     theta,
     *,
     edges: Edges = "movable",
@@ -705,7 +728,8 @@ def vonkarman_force(
 
     **Arguments:**
 
-    - `plate`: the [`jaxplate.Plate`][].
+    - `plate`: the plate, any [`jaxplate.AbstractPlate`][] (its membrane is taken
+      as specially orthotropic: module docstring).
     - `theta`: modal amplitudes `theta[i-1, j-1]`, shape `(nx, ny)`, or
       flattened `(Ns*Ns,)` for a square set, m.
     - `edges`, `curvature`, `method`: as in [`jaxplate.vonkarman_terms`][].
