@@ -60,6 +60,8 @@ from ._physics.fluid.base import FluidMatrices as FluidMatrices
 from ._physics.fluid.piston import PistonTheory as PistonTheory
 from ._physics.fluid.potential import PotentialFlow as PotentialFlow
 from ._physics.kernels import hypersingular_matrix as hypersingular_matrix
+from ._physics.laminate import LaminatedPlate as LaminatedPlate
+from ._physics.laminate import PlyMaterial as PlyMaterial
 from ._physics.plate import AbstractPlate as AbstractPlate
 from ._physics.plate import Plate as Plate
 from ._physics.structure import geometric_stiffness as geometric_stiffness

@@ -5,7 +5,7 @@ import abc
 import equinox as eqx
 from jaxtyping import Array, Float
 
-from ..plate import Plate
+from ..plate import AbstractPlate
 
 
 class FluidMatrices(eqx.Module):
@@ -47,7 +47,7 @@ class AbstractFluid(eqx.Module):
     """A fluid model: turns a plate and its mode count into `FluidMatrices`."""
 
     @abc.abstractmethod
-    def matrices(self, plate: Plate, modes) -> FluidMatrices:
+    def matrices(self, plate: AbstractPlate, modes) -> FluidMatrices:
         """The linear fluid matrices for `modes x modes` plate modes (`modes = n`) or
         `nx x ny` (`modes = (nx, ny)`, basis order of `_physics/basis.py`)."""
 
@@ -57,5 +57,5 @@ class AbstractFluid(eqx.Module):
         """Fluid density, kg/m^3."""
 
     @abc.abstractmethod
-    def dynamic_pressure_parameter(self, plate: Plate, speed) -> Float[Array, "..."]:
+    def dynamic_pressure_parameter(self, plate: AbstractPlate, speed) -> Float[Array, "..."]:
         """The nondimensional dynamic pressure `lambda` at flow speed `speed` (m/s)."""

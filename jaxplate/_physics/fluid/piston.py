@@ -24,7 +24,7 @@ from ..._validation import (
     is_concrete,
 )
 from ..basis import canonical_modes, derivative_matrix, mode_count, overlap_matrix
-from ..plate import Plate
+from ..plate import AbstractPlate
 from .base import AbstractFluid, FluidMatrices
 
 _as_float = as_real
@@ -111,14 +111,14 @@ class PistonTheory(AbstractFluid):
         """`(M^2 - 2) / (M^2 - 1)`, the factor of the `w_t / U` term."""
         return (self.mach**2 - 2.0) / (self.mach**2 - 1.0)
 
-    def dynamic_pressure_parameter(self, plate: Plate, speed) -> Float[Array, "..."]:
+    def dynamic_pressure_parameter(self, plate: AbstractPlate, speed) -> Float[Array, "..."]:
         """`lambda = 2 q_d a^3 / (beta D) = rho U^2 a^3 / (beta D)` (Dowell 1975).
 
         Per face: with `one_sided=False` the load is `2 lambda`.
         """
         return self.rho * jnp.asarray(speed) ** 2 * plate.a**3 / (self.beta * plate.D)
 
-    def speed_for_lambda(self, plate: Plate, lam) -> Float[Array, "..."]:
+    def speed_for_lambda(self, plate: AbstractPlate, lam) -> Float[Array, "..."]:
         """The flow speed `U = sqrt(lambda beta D / (rho a^3))` (m/s) of a given `lambda`.
 
         **Raises:** `ValueError` for a negative or non-finite `lam`.
@@ -126,13 +126,13 @@ class PistonTheory(AbstractFluid):
         check_nonnegative("lam", lam)
         return jnp.sqrt(as_real(lam) * self.beta * plate.D / (self.rho * plate.a**3))
 
-    def mass_ratio(self, plate: Plate) -> Float[Array, ""]:
+    def mass_ratio(self, plate: AbstractPlate) -> Float[Array, ""]:
         """`mu = rho a / (rho_p h)` (Dowell 1975); the nondimensional damping is
         `((M^2 - 2)/(M^2 - 1)) sqrt(lambda mu / beta)` in time scaled by
         `sqrt(rho_p h a^4 / D)`."""
         return self.rho * plate.a / plate.mass_per_area
 
-    def matrices(self, plate: Plate, modes) -> FluidMatrices:
+    def matrices(self, plate: AbstractPlate, modes) -> FluidMatrices:
         """`Kv` (skew), `Cv` (symmetric) and zero added mass; see the class docstring.
 
         `<psi_s, d/dx psi_r>` is `derivative_matrix`, `<psi_s, psi_r>` is

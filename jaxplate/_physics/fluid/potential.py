@@ -17,7 +17,7 @@ from ..._validation import check_mode_count, check_positive
 from ..basis import canonical_modes, mode_shape
 from ..circulation.base import AbstractCirculationBasis
 from ..circulation.sine import SineBasis
-from ..plate import Plate
+from ..plate import AbstractPlate
 from .base import AbstractFluid, FluidMatrices
 
 _as_float = as_real
@@ -58,15 +58,15 @@ class PotentialFlow(AbstractFluid):
     def density(self) -> Float[Array, ""]:
         return self.rho
 
-    def dynamic_pressure_parameter(self, plate: Plate, speed) -> Float[Array, "..."]:
+    def dynamic_pressure_parameter(self, plate: AbstractPlate, speed) -> Float[Array, "..."]:
         """`lambda = rho_w V^2 a^3 / D`."""
         return self.rho * jnp.asarray(speed) ** 2 * plate.a**3 / plate.D
 
-    def _kinematics(self, plate: Plate, modes):
+    def _kinematics(self, plate: AbstractPlate, modes):
         """`A`, `P` and `B` of the projected kinematics `A C = P theta' + V B theta`."""
         return self.basis.galerkin_matrices(plate.a, plate.b, self.circulation_modes, modes)
 
-    def matrices(self, plate: Plate, modes) -> FluidMatrices:
+    def matrices(self, plate: AbstractPlate, modes) -> FluidMatrices:
         """Added mass, gyroscopic and flow-stiffness matrices (DESIGN.md section 3).
 
         Eliminating `C = A^-1 (P theta' + V B theta)` from the load, with
@@ -94,7 +94,7 @@ class PotentialFlow(AbstractFluid):
             conservative=True,
         )
 
-    def matrices_seed_route(self, plate: Plate, modes) -> FluidMatrices:
+    def matrices_seed_route(self, plate: AbstractPlate, modes) -> FluidMatrices:
         """The same matrices by the seed's route (its eqs. 9-13), for checking.
 
         Solve for the circulation per unit velocity `phi_bar = A^-1 P` and per unit
@@ -120,7 +120,7 @@ class PotentialFlow(AbstractFluid):
         )
 
 
-def _load_derivative_by_quadrature(plate: Plate, plate_modes, n_fluid: int):
+def _load_derivative_by_quadrature(plate: AbstractPlate, plate_modes, n_fluid: int):
     """`<psi_s, d/dx psi_l>` for plate modes `s` (`n` or `(nx, ny)`) and `n_fluid x
     n_fluid` fluid modes `l`, by quadrature.
 
