@@ -12,6 +12,8 @@ import json
 import pathlib
 from typing import Any
 
+import numpy as np
+
 from .._models.design import Design, build, nonlinear_terms
 from .._models.linear import LinearModel
 from .._models.reduced import ReducedModel, reduced_model
@@ -21,11 +23,17 @@ from .._physics.circulation.sine import SineBasis
 from .._physics.fluid.base import AbstractFluid
 from .._physics.fluid.piston import PistonTheory
 from .._physics.fluid.potential import PotentialFlow
-from .._physics.plate import Plate
+from .._physics.laminate import LaminatedPlate, PlyMaterial
+from .._physics.plate import AbstractPlate, Plate
 from .._physics.vonkarman import VonKarmanTerms
 from .._validation import check_count, check_nonnegative
 
 PLATE_KEYS = tuple(f.name for f in dataclasses.fields(Plate))
+#: A laminated plate: `{"a", "b", "laminate": {"angles", "thicknesses", "material"}}`.
+LAMINATE_KEYS = ("angles", "thicknesses", "material")
+MATERIAL_KEYS = tuple(f.name for f in dataclasses.fields(PlyMaterial))
+#: The keys a scene's `plate` may hold in any of its three forms.
+PLATE_FORMS_KEYS = PLATE_KEYS + ("laminate", "thickness_coefficients")
 NONLINEAR_KEYS = ("edges", "curvature", "method")
 KNOWN_ANALYSES = ("linear", "critical", "equilibria", "bifurcation")
 #: Fluid models a scene may name (`"model"`, default "potential") and their keys.
@@ -44,7 +52,13 @@ class Scene:
 
     - `name`: used for the results folder.
     - `plate`: dict of `Plate` arguments (`a, b, h, E, nu, rho`); missing keys take
-      the seed's defaults.
+      the seed's defaults. Two other forms: a laminate, `{"a": .., "b": ..,
+      "laminate": {"angles": [deg, ...], "thicknesses": [m, ...], "material":
+      {"E1": .., "E2": .., "G12": .., "nu12": .., "rho": ..}}}` (a
+      `LaminatedPlate`, plies bottom to top, material keys default to T300/5208,
+      each a number or one per ply), and a variable thickness, the `Plate` keys
+      plus `"thickness_coefficients": [[c_00, c_01, ..], [c_10, ..], ..]` (a
+      `VariableThicknessPlate` on that uniform plate).
     - `fluid`: dict of fluid-model arguments, or None for vacuum. `"model"` names
       the model: `"potential"` (default; `PotentialFlow`: `rho`,
       `circulation_modes`, `sound_speed`, and `circulation_basis`: `"sine"`, the
@@ -86,7 +100,7 @@ class Scene:
     analyses: tuple = ("linear", "critical", "equilibria")
 
     def __post_init__(self):
-        _check_keys("plate", self.plate, PLATE_KEYS)
+        _plate_form(self.plate)
         if self.fluid is not None:
             _fluid_model(self.fluid)
         _check_keys("nonlinear", self.nonlinear, NONLINEAR_KEYS)
@@ -122,7 +136,7 @@ class Scene:
         curvature)."""
         zeta = self.damping_ratio
         return Design(
-            plate=Plate(**self.plate),
+            plate=_build_plate(self.plate),
             fluid=None if self.fluid is None else _build_fluid(self.fluid),
             damping_ratio=None if not zeta else zeta,
             inplane_loads=None if self.inplane_loads is None else tuple(self.inplane_loads),
@@ -130,7 +144,7 @@ class Scene:
             curvature=self.nonlinear.get("curvature"),
         )
 
-    def build_plate(self) -> Plate:
+    def build_plate(self) -> AbstractPlate:
         return self.design.plate
 
     def build_fluid(self) -> AbstractFluid | None:
@@ -169,7 +183,7 @@ class Scene:
         design = self.design
         plate, fluid = design.plate, design.fluid
         out = {
-            "plate": {k: float(getattr(plate, k)) for k in PLATE_KEYS},
+            "plate": _plate_inputs(plate),
             "plate_modes": self.modes if isinstance(self.modes, int) else list(self.modes),
             "damping_ratio": self.damping_ratio,
             "fluid": None,
@@ -207,6 +221,72 @@ def _check_keys(field: str, d: dict, known) -> None:
     unknown = set(d) - set(known)
     if unknown:
         raise ValueError(f"scene `{field}` has unknown keys {sorted(unknown)}; use {list(known)}.")
+
+
+def _plate_form(d: dict) -> str:
+    """`"isotropic"`, `"laminate"` or `"variable_thickness"`: the form of a scene's
+    `plate` dict, its keys checked."""
+    _check_keys("plate", d, PLATE_FORMS_KEYS)
+    if "laminate" in d:
+        _check_keys("plate", d, ("a", "b", "laminate"))
+        lam = d["laminate"]
+        _check_keys("plate.laminate", lam, LAMINATE_KEYS)
+        missing = [k for k in ("angles", "thicknesses") if k not in lam]
+        if missing:
+            raise ValueError(
+                f"scene `plate.laminate` needs {missing}: one fibre angle (degrees) and "
+                "one thickness (m) per ply, bottom to top."
+            )
+        _check_keys("plate.laminate.material", lam.get("material", {}), MATERIAL_KEYS)
+        return "laminate"
+    if "thickness_coefficients" in d:
+        return "variable_thickness"
+    return "isotropic"
+
+
+def _build_plate(d: dict) -> AbstractPlate:
+    """The plate of a scene's `plate` dict (`Scene`, field `plate`)."""
+    form = _plate_form(d)
+    if form == "laminate":
+        lam = d["laminate"]
+        geometry = {k: d[k] for k in ("a", "b") if k in d}
+        return LaminatedPlate(**geometry, angles=lam["angles"], thicknesses=lam["thicknesses"],
+                              material=PlyMaterial(**lam.get("material", {})))
+    if form == "variable_thickness":
+        # Imported here: the variable-thickness plate is an optional module.
+        from .._physics.thickness import VariableThicknessPlate
+
+        uniform = Plate(**{k: v for k, v in d.items() if k != "thickness_coefficients"})
+        return VariableThicknessPlate(plate=uniform, coefficients=d["thickness_coefficients"])
+    return Plate(**d)
+
+
+def _listed(x):
+    """A float, or a (nested) list of floats for an array."""
+    arr = np.asarray(x, dtype=float)
+    return float(arr) if arr.ndim == 0 else arr.tolist()
+
+
+def _plate_inputs(plate: AbstractPlate) -> dict:
+    """The physical inputs of `plate` in the scene's `plate` form (defaults filled in)."""
+    if isinstance(plate, LaminatedPlate):
+        return {
+            "a": float(plate.a),
+            "b": float(plate.b),
+            "laminate": {
+                "angles": _listed(plate.angles),
+                "thicknesses": _listed(plate.thicknesses),
+                "material": {k: _listed(getattr(plate.material, k)) for k in MATERIAL_KEYS},
+            },
+        }
+    if isinstance(plate, Plate):
+        return {k: float(getattr(plate, k)) for k in PLATE_KEYS}
+    inner = getattr(plate, "plate", None)
+    if isinstance(inner, Plate) and hasattr(plate, "coefficients"):
+        out = {k: float(getattr(inner, k)) for k in PLATE_KEYS}
+        out["thickness_coefficients"] = _listed(plate.coefficients)
+        return out
+    return {k: _listed(v) for k, v in plate.parameters().items()}
 
 
 def _fluid_model(d: dict):
@@ -253,7 +333,7 @@ class Workspace:
         return self.scene.design
 
     @property
-    def plate(self) -> Plate:
+    def plate(self) -> AbstractPlate:
         return self.design.plate
 
     @property
