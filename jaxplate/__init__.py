@@ -69,6 +69,7 @@ from ._physics.structure import rayleigh_damping as rayleigh_damping
 from ._physics.structure import structural_damping as structural_damping
 from ._physics.structure import structural_mass as structural_mass
 from ._physics.structure import structural_stiffness as structural_stiffness
+from ._physics.thickness import VariableThicknessPlate as VariableThicknessPlate
 from ._physics.vonkarman import VonKarmanTerms as VonKarmanTerms
 from ._physics.vonkarman import vonkarman_force as vonkarman_force
 from ._physics.vonkarman import vonkarman_terms as vonkarman_terms

@@ -1,0 +1,345 @@
+"""A simply supported plate whose thickness varies over its surface: `h(x, y)` as a
+differentiable design freedom.
+
+The thickness is a tensor-product Legendre series about a reference thickness
+`h0`,
+
+    h(x, y) = h0 (1 + sum_kl c_kl P_k(2x/a - 1) P_l(2y/b - 1)),
+
+so `c_00` scales the mean (`mean h = h0 (1 + c_00)`: the `P_k` with `k >= 1`
+integrate to zero) and every other coefficient moves material at fixed mass. The
+bending energy of the Kirchhoff plate with a variable rigidity
+`D(x, y) = E h(x, y)^3 / (12 (1 - nu^2))` is
+
+    U = 1/2 int D [w_xx^2 + w_yy^2 + 2 nu w_xx w_yy + 2 (1 - nu) w_xy^2] dA
+
+(Timoshenko & Woinowsky-Krieger, *Theory of Plates and Shells*, 1959, sec. 10 and
+eq. 39 of sec. 12); its Galerkin (Ritz) matrices in the sine basis are computed by
+tensor-product Gauss-Legendre quadrature. The energy form needs no derivatives of
+`D`: the gradient-of-`D` terms of the strong form `div div (D ...)` come back by
+integrating it by parts, and the sine modes satisfy the simply supported
+conditions `w = 0`, `M_n = 0` (the natural one) on every edge.
+"""
+
+import math
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._custom_types import as_real
+from .._validation import is_concrete
+from .basis import mode_shape
+from .plate import AbstractPlate, Plate, _as_float
+
+# Points per direction of the grid on which `checked` asks `h > 0`: at least this
+# many, and 8 per polynomial degree (Chebyshev-Lobatto points, corners included).
+_CHECK_POINTS = 65
+
+# Extra Gauss points beyond the resolution estimate in `quadrature_points`.
+_QUADRATURE_MARGIN = 14
+
+
+def quadrature_points(n_modes: int, degree: int) -> int:
+    """Gauss-Legendre points per direction that integrate the mass and stiffness
+    integrands of `n_modes` sine modes against a polynomial of `degree` (that of
+    `h^3`) to round-off.
+
+    The integrand along one direction, on `s in [-1, 1]`, is a polynomial of
+    `degree` times trigonometric terms of frequency up to `n_modes pi` (a product of
+    two modes). `n` Gauss points integrate polynomials of degree `2 n - 1` exactly
+    and `exp(i omega s)` to round-off once `n` exceeds about `omega / 2` plus a
+    margin that grows slowly with `omega` (the Taylor tail `omega^(2n) / (2n)!`
+    must fall below `1e-16`); measured against 200 extra points up to 60 modes,
+
+        n = ceil((pi/2 + 1/4) n_modes + degree / 2) + 14
+
+    reaches round-off (`3e-14` relative or better).
+    `tests/test_thickness.py` checks that doubling it changes the matrices by less
+    than `1e-12` relative.
+    """
+    return math.ceil((0.5 * math.pi + 0.25) * n_modes + 0.5 * degree) + _QUADRATURE_MARGIN
+
+
+def _legendre_table(s: np.ndarray, n: int) -> np.ndarray:
+    """`P_k(s)` for `k < n`, shape `(len(s), n)` (fixed nodes: numpy)."""
+    return np.polynomial.legendre.legvander(s, n - 1)
+
+
+def _legendre(s, n: int):
+    """`P_k(s)`, `k < n`, stacked on a last axis, for traced `s` (Bonnet's recursion)."""
+    s = jnp.asarray(s)
+    out = [jnp.ones_like(s), s]
+    for k in range(1, n - 1):
+        out.append(((2 * k + 1) * s * out[k] - k * out[k - 1]) / (k + 1))
+    return jnp.stack(out[:n], axis=-1)
+
+
+def _sine_tables(n_modes: int, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`sin(i pi (s + 1)/2)` and `cos(i pi (s + 1)/2)`, `i = 1..n_modes`, shape
+    `(n_modes, len(s))`: the modes and (up to the factor `i pi / L`) their slopes at
+    the nodes, independent of the length `L`."""
+    phase = np.pi * np.arange(1, n_modes + 1)[:, None] * (s[None, :] + 1.0) / 2.0
+    return np.sin(phase), np.cos(phase)
+
+
+def _relative_thickness_on_check_grid(coefficients, xp):
+    """`h / h0` on a Chebyshev-Lobatto grid of the plate (corners included), with
+    `xp` numpy (concrete values, also inside a trace) or jax.numpy (traced)."""
+    kx, ky = coefficients.shape
+    tables = []
+    for k in (kx, ky):
+        n = max(_CHECK_POINTS, 8 * k + 1)
+        s = np.cos(np.pi * np.arange(n) / (n - 1))
+        tables.append(xp.asarray(_legendre_table(s, k)))
+    return 1.0 + tables[0] @ coefficients @ tables[1].T
+
+
+class VariableThicknessPlate(AbstractPlate):
+    """A simply supported isotropic plate of thickness
+    `h(x, y) = h0 (1 + sum_kl c_kl P_k(2x/a - 1) P_l(2y/b - 1))`.
+
+    `P_k` are Legendre polynomials, `h0 = plate.h`; the mean thickness is
+    `h0 (1 + c_00)`, and coefficients other than `c_00` redistribute material at
+    fixed mass. The bending stiffness uses the local rigidity
+    `D(x, y) = E h(x, y)^3 / (12 (1 - nu^2))` (Kirchhoff plate, energy form) and the
+    mass the local `rho h(x, y)`: the sine modes are no longer the plate's modes,
+    and both matrices are full (Galerkin by Gauss-Legendre quadrature,
+    `quadrature_points`).
+
+    Assumptions: thin-plate (Kirchhoff) theory with a slowly varying thickness
+    (the mid-plane stays flat, no coupling of bending and stretching). **The
+    nonlinear (von Karman) terms, a shell's membrane stiffness and the in-plane
+    loads use the mean thickness**: `membrane_stiffness()` is the isotropic `A` of
+    the mean thickness, and `D`, `h` and `mass_per_area` (the reference values of
+    the nondimensional groups and amplitudes) are those of the mean thickness.
+
+    Every array field is a pytree leaf: `jax.grad` differentiates the matrices with
+    respect to `coefficients` and the fields of `plate` (`h`, `E`, `nu`, `rho`,
+    `a`, `b`).
+
+    **Arguments:**
+
+    - `plate`: a uniform `jaxplate.Plate`: geometry, material and the reference
+      thickness `h0 = plate.h`.
+    - `coefficients`: the `(K, L)` array `c_kl` (`K, L >= 1`); e.g. `[[0.0]]` for the
+      uniform plate, `[[0.0], [t]]` for a linear taper in `x`
+      (`h = h0 (1 + t (2x/a - 1))`).
+
+    **Raises:**
+
+    `ValueError` naming `plate` when it is not a `jaxplate.Plate`, naming
+    `coefficients` when they are not a finite 2-D array or when the thickness is
+    not positive everywhere on the plate (checked on a fine grid).
+    """
+
+    plate: Plate
+    coefficients: Float[Array, "K L"] = eqx.field(converter=_as_float)
+
+    def __check_init__(self):
+        if not isinstance(self.plate, Plate):
+            raise ValueError(
+                f"`plate` must be a uniform jaxplate.Plate (geometry, material and the "
+                f"reference thickness h0), got {type(self.plate).__name__}."
+            )
+        c = self.coefficients
+        if isinstance(c, (str, bytes)):
+            raise ValueError(
+                f"`coefficients` must be a 2-D array of numbers, got the string {c!r}."
+            )
+        if c.ndim != 2 or c.shape[0] < 1 or c.shape[1] < 1:
+            raise ValueError(
+                "`coefficients` must be a 2-D array c[k, l] of shape (K, L), K, L >= 1 "
+                f"(Legendre degrees in x and y), got shape {c.shape}; e.g. [[0.0]] for "
+                "a uniform plate, [[0.0], [0.1]] for a linear taper in x."
+            )
+        if is_concrete(c):
+            arr = np.asarray(c)
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"`coefficients` must be finite, got {arr}.")
+            low = float(np.min(_relative_thickness_on_check_grid(arr, np)))
+            if not low > 0.0:
+                raise ValueError(
+                    "`coefficients` make the thickness non-positive on the plate: "
+                    f"min h / h0 = {low:.4g} on the check grid. Keep "
+                    "1 + sum c_kl P_k P_l > 0 everywhere (|c_00| < 1 and smaller "
+                    "higher-order coefficients)."
+                )
+
+    # --- the thickness ------------------------------------------------------
+
+    def thickness(self, x, y) -> Float[Array, "..."]:
+        """`h(x, y)`, m, at points `x in [0, a]`, `y in [0, b]` (broadcast together).
+
+        **Arguments:**
+
+        - `x`, `y`: coordinates, m (arrays of broadcastable shapes).
+
+        **Returns:** the thickness at each point, m.
+        """
+        kx, ky = self.coefficients.shape
+        x, y = jnp.broadcast_arrays(as_real(x), as_real(y))
+        px = _legendre(2.0 * x / self.a - 1.0, kx)
+        py = _legendre(2.0 * y / self.b - 1.0, ky)
+        series = jnp.einsum("...k,kl,...l->...", px, self.coefficients, py)
+        return self.plate.h * (1.0 + series)
+
+    # --- the interface ------------------------------------------------------
+
+    @property
+    def a(self) -> Float[Array, ""]:
+        """Length along the flow, m (`plate.a`)."""
+        return self.plate.a
+
+    @property
+    def b(self) -> Float[Array, ""]:
+        """Width across the flow, m (`plate.b`)."""
+        return self.plate.b
+
+    @property
+    def E(self) -> Float[Array, ""]:
+        """Young's modulus, Pa (`plate.E`)."""
+        return self.plate.E
+
+    @property
+    def nu(self) -> Float[Array, ""]:
+        """Poisson ratio (`plate.nu`)."""
+        return self.plate.nu
+
+    @property
+    def rho(self) -> Float[Array, ""]:
+        """Density, kg/m^3 (`plate.rho`)."""
+        return self.plate.rho
+
+    @property
+    def h(self) -> Float[Array, ""]:
+        """Mean thickness `h0 (1 + c_00)`, m."""
+        return self.plate.h * (1.0 + self.coefficients[0, 0])
+
+    @property
+    def mass_per_area(self) -> Float[Array, ""]:
+        """Mean areal mass `rho h0 (1 + c_00)`, kg/m^2."""
+        return self.plate.rho * self.h
+
+    @property
+    def D(self) -> Float[Array, ""]:
+        """Rigidity of the mean thickness, `E h_mean^3 / (12 (1 - nu^2))`, N m (the
+        reference of the nondimensional groups, not the mean of `D(x, y)`)."""
+        return self.plate.E * self.h**3 / (12.0 * (1.0 - self.plate.nu**2))
+
+    def mean_thickness_plate(self) -> Plate:
+        """The uniform `Plate` of the same material and geometry and the mean
+        thickness (what the von Karman terms and the membrane stiffness assume)."""
+        return eqx.tree_at(lambda p: p.h, self.plate, self.h)
+
+    def _galerkin(self, modes, field, points):
+        """`int f(x, y) X_i X_k Y_j Y_l dA` and `int f X_i' X_k' Y_j' Y_l' dA / (kx_i kx_k
+        ky_j ky_l)` for `field(h / h0 at the nodes) -> f`, as `(nx, ny, nx, ny)`.
+
+        Modes `X_i = sin(i pi x / a)`, `Y_j = sin(j pi y / b)`; slopes
+        `X_i' = (i pi / a) cos(...)`, whose factors the caller applies.
+        """
+        nx, ny = mode_shape(modes)
+        kx, ky = self.coefficients.shape
+        if points is None:  # h^3 is a polynomial of degree 3 (K - 1) in x
+            qx, qy = quadrature_points(nx, 3 * (kx - 1)), quadrature_points(ny, 3 * (ky - 1))
+        else:
+            qx, qy = points
+        sx, wx = np.polynomial.legendre.leggauss(qx)
+        sy, wy = np.polynomial.legendre.leggauss(qy)
+        Sx, Cx = _sine_tables(nx, sx)
+        Sy, Cy = _sine_tables(ny, sy)
+        px, py = jnp.asarray(_legendre_table(sx, kx)), jnp.asarray(_legendre_table(sy, ky))
+        rel = 1.0 + px @ self.coefficients @ py.T
+        weights = (0.25 * self.a * self.b) * (wx[:, None] * wy[None, :]) * field(rel)
+        ss_x = Sx[:, None, :] * Sx[None, :, :]  # (i, k, q)
+        ss_y = Sy[:, None, :] * Sy[None, :, :]  # (j, l, r)
+        cc_x = Cx[:, None, :] * Cx[None, :, :]
+        cc_y = Cy[:, None, :] * Cy[None, :, :]
+        ss = jnp.einsum("qr,ikq,jlr->ijkl", weights, ss_x, ss_y)
+        cc = jnp.einsum("qr,ikq,jlr->ijkl", weights, cc_x, cc_y)
+        return ss, cc
+
+    def mass_matrix(self, modes, *, points: tuple[int, int] | None = None
+                    ) -> Float[Array, "n n"]:
+        """`M_pq = int rho h(x, y) psi_p psi_q dA`, kg (full, symmetric positive
+        definite), by Gauss-Legendre quadrature (`quadrature_points`).
+
+        **Arguments:**
+
+        - `modes`: `n` (`n x n` sine modes) or `(nx, ny)`.
+        - `points`: Gauss points `(qx, qy)` per direction, keyword-only; None
+          (default) for `quadrature_points` (round-off).
+
+        **Returns:** the `(nx ny, nx ny)` matrix, mode `(i, j)` at `(i - 1) ny + j - 1`.
+        """
+        nx, ny = mode_shape(modes)
+        ss, _ = self._galerkin(modes, lambda rel: rel, points)
+        n = nx * ny
+        return (self.plate.rho * self.plate.h) * ss.reshape(n, n)
+
+    def stiffness_matrix(self, modes, *, points: tuple[int, int] | None = None
+                         ) -> Float[Array, "n n"]:
+        """`K_pq = int D(x, y) [w_xx v_xx + w_yy v_yy + nu (w_xx v_yy + w_yy v_xx)
+        + 2 (1 - nu) w_xy v_xy] dA` with `w = psi_p`, `v = psi_q`, N/m, by
+        Gauss-Legendre quadrature (`quadrature_points`).
+
+        With `X'' = -(i pi/a)^2 X` the four terms reduce to two integrals, of
+        `X_i X_k Y_j Y_l` and of `X_i' X_k' Y_j' Y_l'`, weighted by `D(x, y)`.
+
+        **Arguments:**
+
+        - `modes`: `n` (`n x n` sine modes) or `(nx, ny)`.
+        - `points`: as in `mass_matrix`.
+
+        **Returns:** the `(nx ny, nx ny)` symmetric positive definite matrix, in the
+        basis order of `mass_matrix`.
+        """
+        nx, ny = mode_shape(modes)
+        ss, cc = self._galerkin(modes, lambda rel: rel**3, points)
+        nu = self.plate.nu
+        d0 = self.plate.E * self.plate.h**3 / (12.0 * (1.0 - nu**2))
+        ax = np.arange(1, nx + 1) * jnp.pi / self.a  # i pi / a
+        by = np.arange(1, ny + 1) * jnp.pi / self.b
+        i_, k_ = ax[:, None, None, None], ax[None, None, :, None]
+        j_, l_ = by[None, :, None, None], by[None, None, None, :]
+        bending = (i_ * k_) ** 2 + (j_ * l_) ** 2 + nu * ((i_ * l_) ** 2 + (k_ * j_) ** 2)
+        twisting = 2.0 * (1.0 - nu) * i_ * k_ * j_ * l_
+        n = nx * ny
+        return d0 * (bending * ss + twisting * cc).reshape(n, n)
+
+    def membrane_stiffness(self) -> Float[Array, "3 3"]:
+        """The isotropic `A` of the mean thickness, N/m, Voigt order `(xx, yy, xy)`:
+        the von Karman terms, a shell's membrane stiffness and the in-plane loads
+        assume the mean thickness."""
+        return self.mean_thickness_plate().membrane_stiffness()
+
+    def checked(self) -> "VariableThicknessPlate":
+        """The same plate, its validity checked where values are traced.
+
+        Concrete values were checked on construction (`__check_init__`); traced ones
+        are enforced here with `eqx.error_if`: the fields of `plate`
+        (`Plate.checked`), and a thickness positive on the check grid.
+        """
+        if is_concrete(self):
+            self.__check_init__()
+            return self
+        low = jnp.min(_relative_thickness_on_check_grid(self.coefficients, jnp))
+        coefficients = eqx.error_if(
+            as_real(self.coefficients), ~(low > 0.0),
+            "VariableThicknessPlate `coefficients` make the thickness non-positive "
+            "somewhere on the plate: keep 1 + sum c_kl P_k P_l > 0.",
+        )
+        return VariableThicknessPlate(plate=self.plate.checked(), coefficients=coefficients)
+
+    def parameters(self) -> dict[str, Float[Array, ""]]:
+        """`h` (the reference `h0 = plate.h`, not the mean), `a, b, E, nu, rho`, and
+        `c_k_l` for each coefficient. Read from the fields only, so that on a plate
+        of derivatives (from `jax.grad`) the same names give the derivatives."""
+        out = self.plate.parameters()
+        kx, ky = self.coefficients.shape
+        for k in range(kx):
+            for m in range(ky):
+                out[f"c_{k}_{m}"] = self.coefficients[k, m]
+        return out
