@@ -260,3 +260,60 @@ def test_bad_coefficients_name_the_argument(coefficients):
 def test_plate_must_be_a_uniform_plate():
     with pytest.raises(ValueError, match="`plate`"):
         jp.VariableThicknessPlate(plate=vplate([[0.0]]), coefficients=[[0.0]])
+
+
+# --- end to end, through jaxplate.Design / jaxplate.build ---------------------
+
+
+def water_design(plate):
+    return jp.Design(plate=plate, fluid=jp.PotentialFlow(circulation_modes=5))
+
+
+@eqx.filter_jit
+def water_numbers(plate):
+    """Wet and dry frequencies, first divergence speed and mass ratio of a 3 x 3 model."""
+    model = jp.build(water_design(plate), 3)
+    return (model.natural_frequencies(), model.dry_frequencies(),
+            model.divergence_speeds()[0], model.mass_ratio())
+
+
+def test_zero_coefficients_reproduce_the_uniform_plate_in_water():
+    ref = water_numbers(PLATE)
+    got = water_numbers(vplate(np.zeros((2, 2))))
+    for x, y, tol in zip(got, ref, (1e-12, 1e-12, 1e-10, 1e-15)):
+        np.testing.assert_allclose(x, y, rtol=tol)
+    # A taper at fixed mass changes the divergence speed (a test that could fail) and
+    # the dry frequencies are those of the plate's own matrices.
+    tapered = water_numbers(vplate([[0.0], [0.3]]))
+    assert abs(float(tapered[2] / ref[2]) - 1) > 1e-3
+    np.testing.assert_allclose(tapered[1], frequencies(vplate([[0.0], [0.3]]), 3), rtol=1e-12)
+    np.testing.assert_allclose(tapered[3], ref[3], rtol=1e-15)
+
+
+def test_divergence_speed_gradient_against_finite_differences():
+    design = water_design(vplate(COEFFS[:2, :2]))
+
+    @eqx.filter_jit
+    def speed(d):
+        return jp.build(d, (3, 2)).divergence_speeds()[0]
+
+    g = eqx.filter_jit(jax.grad(speed))(design)
+    gc = np.asarray(g.plate.coefficients)
+
+    def shifted(path, step):
+        return speed(eqx.tree_at(path, design, path(design) + step))
+
+    eps = 1e-5
+    for idx in [(0, 0), (1, 0), (1, 1)]:
+        e = np.zeros(gc.shape)
+        e[idx] = eps
+        path = lambda d: d.plate.coefficients  # noqa: E731
+        fd = (shifted(path, e) - shifted(path, -e)) / (2 * eps)
+        np.testing.assert_allclose(gc[idx], fd, rtol=1e-6, atol=1e-6 * abs(gc[0, 0]))
+    dh = 1e-7
+    path = lambda d: d.plate.plate.h  # noqa: E731
+    fd = (shifted(path, dh) - shifted(path, -dh)) / (2 * dh)
+    np.testing.assert_allclose(g.plate.plate.h, fd, rtol=1e-6)
+    # Design.parameters names the derivatives: `h` is h0, `c_k_l` the coefficients.
+    names = g.parameters()
+    assert float(names["c_1_0"]) == gc[1, 0] and float(names["h"]) == float(g.plate.plate.h)
