@@ -43,6 +43,9 @@ from ._analyses.stability import StabilityMap as StabilityMap
 from ._analyses.stability import Transition as Transition
 from ._analyses.stability import eigenvalue_sweep as eigenvalue_sweep
 from ._analyses.stability import stability_map as stability_map
+from ._analyses.sweep import SweepResult as SweepResult
+from ._analyses.sweep import design_grid as design_grid
+from ._analyses.sweep import sweep as sweep
 from ._analyses.tracking import TrackedBranches as TrackedBranches
 from ._analyses.tracking import track_branches as track_branches
 from ._app.scene import Scene as Scene

@@ -1,0 +1,474 @@
+"""Design sweeps: one function mapped over a stacked batch of designs.
+
+A `Design` is a pytree, so a batch of designs is the same pytree with a leading
+batch axis on every array leaf (`design_grid` builds one over named parameters).
+`sweep` maps `fn(design) -> pytree of arrays` over it with `jax.vmap`, in chunks of
+a fixed size compiled once (the last chunk padded with copies of the last design,
+the padding dropped), each chunk sharded over the devices along its batch axis
+(`jax.sharding.NamedSharding(Mesh(devices, ("batch",)), P("batch"))`). The same
+call runs on one CPU, on eight GPUs, or on several hosts under `jax.distributed`.
+Nothing here knows what a plate is: any pytree of designs, any `fn` (a critical
+speed, its gradient `eqx.filter_grad(f)`, natural frequencies) works.
+"""
+
+import functools
+import math
+import re
+import sys
+import time
+from collections.abc import Callable, Mapping
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+#: Designs per device in a chunk when neither `chunk_size` nor `memory_limit` is given.
+DEFAULT_PER_DEVICE = 32
+#: Designs per device in the chunk compiled to measure memory for `memory_limit`.
+PROBE_PER_DEVICE = 8
+
+
+class SweepResult(eqx.Module):
+    """The outcome of `sweep`.
+
+    **Fields:**
+
+    - `values`: `fn`'s output pytree, every array leaf stacked along a leading
+      batch axis of the batch's size (host NumPy arrays, padding dropped). Failed
+      designs keep their NaNs.
+    - `failed`: bool array, shape `(batch,)`: True where any floating entry of
+      the output of that design is not finite (a Newton solve that did not converge
+      and says so with NaN, a singular start).
+    - `num_failed`: the count of True in `failed`.
+    - `stats`: dict: `batch`, `chunk_size`, `num_chunks`, `num_devices`,
+      `padding` (designs added to fill the last chunk), `compile_seconds`,
+      `run_seconds` (every chunk, host transfers included), `designs_per_second`,
+      `bytes_per_design` and `chunk_bytes` (XLA's estimate per device, None where
+      the backend reports none), `output_devices` (devices the last chunk's first
+      output leaf was sharded over) and `output_shard_shape` (its shard on one
+      device).
+    """
+
+    values: object
+    failed: np.ndarray
+    num_failed: int = eqx.field(static=True)
+    stats: dict = eqx.field(static=True)
+
+
+def _leaves_with_paths(tree):
+    return [(jax.tree_util.keystr(path), leaf) for path, leaf in
+            jax.tree_util.tree_flatten_with_path(tree)[0]]
+
+
+def _check_designs(designs) -> int:
+    """The batch size of `designs`, whose array leaves must share a leading axis."""
+    leaves = [(p, x) for p, x in _leaves_with_paths(designs) if eqx.is_array(x)]
+    if not leaves:
+        raise ValueError(
+            "`designs` has no array leaves to map over: pass a stacked batch of designs, "
+            "e.g. from jaxplate.design_grid(design, {'plate.h': hs})."
+        )
+    scalars = [p for p, x in leaves if x.ndim == 0]
+    if scalars:
+        raise ValueError(
+            f"`designs` must carry a leading batch axis on every array leaf; {scalars[0]} "
+            "is a scalar. Stack designs (jaxplate.design_grid, or "
+            "jax.tree.map(lambda *x: jnp.stack(x), *designs))."
+        )
+    sizes = {p: x.shape[0] for p, x in leaves}
+    if len(set(sizes.values())) > 1:
+        listed = ", ".join(f"{p}: {n}" for p, n in sizes.items())
+        raise ValueError(
+            f"`designs` leaves have different batch sizes ({listed}); every array leaf "
+            "needs the same leading batch axis (broadcast the fixed ones, as design_grid "
+            "does)."
+        )
+    n = next(iter(sizes.values()))
+    if n == 0:
+        raise ValueError("`designs` is an empty batch (leading axis of size 0): give at "
+                         "least one design.")
+    for p, x in leaves:
+        if jnp.issubdtype(x.dtype, jnp.inexact):
+            bad = ~np.isfinite(np.asarray(x))
+            if bad.any():
+                where = np.argwhere(bad.reshape(n, -1).any(axis=1)).ravel()
+                raise ValueError(
+                    f"`designs` has non-finite values in {p} at batch indices "
+                    f"{where[:10].tolist()}{' ...' if where.size > 10 else ''}: every "
+                    "design must be finite."
+                )
+    return n
+
+
+def _check_size(name: str, value) -> None:
+    if value is not None and (isinstance(value, bool) or not isinstance(value, int | np.integer)
+                              or value < 1):
+        raise ValueError(f"`{name}` must be a positive integer or None, got {value!r}.")
+
+
+def _memory(compiled) -> int | None:
+    """XLA's bytes per device for one call of `compiled` (arguments, outputs,
+    temporaries, generated code), or None where the backend reports none."""
+    try:
+        m = compiled.memory_analysis()
+    except (NotImplementedError, RuntimeError, AttributeError):
+        return None
+    if m is None:
+        return None
+    fields = ("argument_size_in_bytes", "output_size_in_bytes", "temp_size_in_bytes",
+              "generated_code_size_in_bytes")
+    total = sum(int(getattr(m, f, 0) or 0) for f in fields)
+    alias = int(getattr(m, "alias_size_in_bytes", 0) or 0)
+    return total - alias if total > 0 else None
+
+
+def _to_host(x):
+    if not isinstance(x, jax.Array):
+        return np.asarray(x)
+    if x.is_fully_addressable:
+        return np.asarray(x)
+    from jax.experimental import multihost_utils
+
+    return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+
+
+def sweep(
+    fn: Callable,
+    designs,
+    *,
+    chunk_size: int | None = None,
+    memory_limit: int | None = None,
+    devices=None,
+    progress: bool = True,
+) -> SweepResult:
+    """`fn` mapped over a stacked batch of designs, in compiled, sharded chunks.
+
+    `fn(design) -> pytree of arrays` is vectorised with `jax.vmap` and compiled once
+    for a chunk of `chunk_size` designs; every chunk reuses that program (the last
+    is padded with copies of the last design and the padding dropped). Each chunk
+    is laid out along its batch axis over `devices` (a 1-D `Mesh` with axis
+    `"batch"`, `NamedSharding(mesh, P("batch"))` on every leaf; the chunk size is a
+    multiple of the device count), so the devices work on their shares in
+    parallel; the next chunk is dispatched before the previous one is copied to the
+    host. A design whose output is not finite (a Newton solve that failed and
+    returned NaN) is kept, counted in `num_failed` and flagged in `failed`, never
+    raised.
+
+    Several hosts: start every process with `jax.distributed.initialize()` and call
+    `sweep` in every process with the same `fn` and the same `designs` (each
+    process holds the whole batch on its host; each device reads its shard of
+    every chunk from its own process); the default `devices=None` is then
+    `jax.devices()`, every device of every process, and every process gets the
+    whole result back (`multihost_utils.process_allgather`).
+
+    **Arguments:**
+
+    - `fn`: `design -> pytree of arrays` for one design (e.g.
+      `jaxplate.critical_speed_function(...)`, `eqx.filter_grad` of it, or
+      `lambda d: jaxplate.build(d, 3).divergence_speeds()[0]`). Traced once.
+    - `designs`: the batch: a pytree (a `Design`) whose array leaves all carry the
+      same leading batch axis (`design_grid`); non-array leaves are static.
+    - `chunk_size`: designs per compiled call, rounded up to a multiple of the
+      device count and capped at the batch (rounded up likewise). Default: from
+      `memory_limit` if given, else 32 per device.
+    - `memory_limit`: bytes per device that one chunk may use, as XLA estimates it
+      for the compiled program (`jax.jit(...).lower(...).compile()
+      .memory_analysis()`: arguments + outputs + temporaries + code, per device).
+      A probe chunk of 8 designs per device is compiled and measured; the chunk
+      is the largest multiple of the device count whose linear estimate (the
+      probe's bytes per design, fixed costs included, so an upper bound) fits.
+      It bounds device buffers of the compiled program, not the host-side
+      result arrays nor the allocator's fragmentation. Ignored when `chunk_size`
+      is given; without a memory report the probe's size is used.
+    - `devices`: the devices to shard over (default `jax.devices()`: all of them,
+      every host's under `jax.distributed`); `[jax.devices()[0]]` runs
+      unsharded.
+    - `progress`: a tqdm progress bar on stderr (default True).
+
+    **Returns:** a `SweepResult` (`values`, `failed`, `num_failed`, `stats`).
+
+    **Raises:** `ValueError` for a `designs` without array leaves, with a scalar
+    leaf, leaves of different batch sizes, an empty batch or non-finite values
+    (naming the leaf and the batch indices), or a bad `chunk_size`,
+    `memory_limit` or `devices`.
+    """
+    if not callable(fn):
+        raise ValueError(f"`fn` must be a function design -> arrays, got {type(fn).__name__}.")
+    n = _check_designs(designs)
+    _check_size("chunk_size", chunk_size)
+    _check_size("memory_limit", memory_limit)
+    devices = jax.devices() if devices is None else list(devices)
+    if not devices or not all(isinstance(d, jax.Device) for d in devices):
+        raise ValueError("`devices` must be a non-empty list of jax devices (jax.devices()), "
+                         "or None for all of them.")
+    ndev = len(devices)
+    mesh = Mesh(np.asarray(devices), ("batch",))
+    sharding = NamedSharding(mesh, P("batch"))
+
+    dynamic, static = eqx.partition(designs, eqx.is_array)
+    host = jax.tree.map(np.asarray, dynamic)
+    batched = _Batched(fn, static)
+    top = _round_up(n, ndev)
+
+    def compile_for(size):
+        spec = jax.tree.map(lambda x: jax.ShapeDtypeStruct((size,) + x.shape[1:], x.dtype,
+                                                           sharding=sharding), host)
+        t0 = time.perf_counter()
+        compiled = _program.lower(batched, sharding, spec).compile()
+        return compiled, time.perf_counter() - t0
+
+    compile_seconds = 0.0
+    compiled, compiled_for = None, None
+    bytes_per_design = chunk_bytes = None
+    if chunk_size is not None:
+        size = min(_round_up(chunk_size, ndev), top)
+    elif memory_limit is not None:
+        probe = min(PROBE_PER_DEVICE * ndev, top)
+        compiled, compile_seconds = compile_for(probe)
+        compiled_for = probe
+        chunk_bytes = _memory(compiled)
+        size = probe
+        if chunk_bytes is not None:
+            bytes_per_design = chunk_bytes / (probe // ndev)
+            per_device = max(1, int(memory_limit // bytes_per_design))
+            size = min(per_device * ndev, top)
+    else:
+        size = min(DEFAULT_PER_DEVICE * ndev, top)
+    if size != compiled_for:
+        compiled, seconds = compile_for(size)
+        compile_seconds += seconds
+        chunk_bytes = _memory(compiled)
+        if chunk_bytes is not None:
+            bytes_per_design = chunk_bytes / (size // ndev)
+
+    num_chunks = math.ceil(n / size)
+    padding = num_chunks * size - n
+
+    def chunk(k):
+        lo = k * size
+        idx = np.minimum(np.arange(lo, lo + size), n - 1)  # pad with the last design
+        return jax.tree.map(
+            lambda x: jax.make_array_from_callback(
+                (size,) + x.shape[1:], sharding, lambda i, x=x: x[idx][i]), host)
+
+    from tqdm.auto import tqdm
+
+    parts = []
+    t0 = time.perf_counter()
+    last = None
+    with tqdm(total=n, desc="sweep", unit="design", file=sys.stderr,
+              disable=not progress, leave=False) as bar:
+        pending = None
+        for k in range(num_chunks):
+            out = compiled(chunk(k))  # dispatched asynchronously
+            if pending is not None:
+                parts.append(jax.tree.map(_to_host, pending[1]))
+                bar.update(min(size, n - pending[0] * size))
+            pending = (k, out)
+            last = out
+        parts.append(jax.tree.map(_to_host, pending[1]))
+        bar.update(n - pending[0] * size)
+    run_seconds = time.perf_counter() - t0
+
+    arrays = jax.tree.map(lambda *xs: np.concatenate(xs)[:n], *parts)
+    values = eqx.combine(arrays, _out_static(fn, static, host))
+    failed = np.zeros(n, bool)
+    for x in jax.tree.leaves(arrays):
+        if np.issubdtype(x.dtype, np.inexact):
+            failed |= ~np.isfinite(x.reshape(n, -1)).all(axis=1)
+    first = jax.tree.leaves(last)
+    stats = {
+        "batch": n, "chunk_size": size, "num_chunks": num_chunks, "num_devices": ndev,
+        "padding": padding, "compile_seconds": compile_seconds, "run_seconds": run_seconds,
+        "designs_per_second": n / run_seconds if run_seconds > 0 else math.inf,
+        "bytes_per_design": bytes_per_design, "chunk_bytes": chunk_bytes,
+        "output_devices": len(first[0].sharding.device_set) if first else 0,
+        "output_shard_shape": (tuple(first[0].addressable_shards[0].data.shape)
+                               if first else None),
+    }
+    return SweepResult(values, failed, int(failed.sum()), stats)
+
+
+class _Batched:
+    """`fn` vmapped over the array part of a batch of designs; a static argument of
+    `_program`, equal for the same `fn` (by value where it is hashable, else the
+    same object) and the same static part, so a second sweep reuses the compiled
+    program."""
+
+    def __init__(self, fn, static):
+        self.fn, self.static = fn, static
+
+    def __call__(self, dynamic):
+        out = jax.vmap(lambda d: self.fn(eqx.combine(d, self.static)))(dynamic)
+        return eqx.filter(out, eqx.is_array)
+
+    def _key(self):
+        key = []
+        for x in (self.fn, self.static):
+            try:
+                hash(x)
+                key.append(x)
+            except TypeError:
+                key.append(_Identity(x))
+        return tuple(key)
+
+    def __hash__(self):
+        return hash(self._key())
+
+    def __eq__(self, other):
+        if not isinstance(other, _Batched):
+            return NotImplemented
+        try:
+            return bool(self._key() == other._key())
+        except Exception:  # an `==` that is not a bool (arrays): not equal
+            return False
+
+
+class _Identity:
+    """Compares and hashes by identity."""
+
+    def __init__(self, x):
+        self.x = x
+
+    def __hash__(self):
+        return id(self.x)
+
+    def __eq__(self, other):
+        return isinstance(other, _Identity) and other.x is self.x
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _program(batched, sharding, dynamic):
+    out = batched(dynamic)
+    return jax.lax.with_sharding_constraint(out, sharding)
+
+
+def _out_static(fn, static, host):
+    """The non-array part of `fn`'s output (from its abstract evaluation)."""
+    one = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), host)
+    out = eqx.filter_eval_shape(lambda d: fn(eqx.combine(d, static)), one)
+    return eqx.filter(out, lambda x: isinstance(x, jax.ShapeDtypeStruct), inverse=True)
+
+
+def _round_up(n: int, m: int) -> int:
+    return -(-n // m) * m
+
+
+_PATH = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(\[(\d+)\])?$")
+
+
+def _resolve(design, path: str):
+    """The getter `design -> leaf` for `path` (`plate.h`, `fluid.rho`,
+    `inplane_loads[0]`), and the index inside the leaf (or None)."""
+    parts = path.split(".") if isinstance(path, str) else None
+    if not parts or not all(_PATH.match(p) for p in parts):
+        raise ValueError(
+            f"`parameters` key {path!r} is not a path like 'plate.h', 'fluid.rho', "
+            "'damping_ratio' or 'inplane_loads[0]'."
+        )
+    node, names = design, []
+    index = None
+    for i, part in enumerate(parts):
+        m = _PATH.match(part)
+        name = m.group(1)
+        if not hasattr(node, name):
+            fields = [f for f in getattr(type(node), "__dataclass_fields__", {})]
+            raise ValueError(
+                f"`parameters` key {path!r}: {'.'.join(names) or 'the design'} "
+                f"({type(node).__name__}) has no field {name!r}; its fields are {fields}."
+            )
+        node = getattr(node, name)
+        names.append(name)
+        if m.group(3) is not None:
+            if i != len(parts) - 1:
+                raise ValueError(f"`parameters` key {path!r}: an index [i] only on the last "
+                                 "part.")
+            index = int(m.group(3))
+    if not eqx.is_array(node) or not jnp.issubdtype(node.dtype, jnp.inexact):
+        raise ValueError(
+            f"`parameters` key {path!r} is {type(node).__name__}, not a real array leaf "
+            "of the design: only array fields can be swept (set an optional field such "
+            "as damping_ratio to a number first)."
+        )
+    if index is None and node.ndim != 0:
+        raise ValueError(f"`parameters` key {path!r} is an array of shape {node.shape}; "
+                         f"name one entry, e.g. {path}[0].")
+    if index is not None and (node.ndim != 1 or index >= node.shape[0]):
+        raise ValueError(f"`parameters` key {path!r}: index out of range for shape "
+                         f"{node.shape}.")
+
+    def get(d):
+        for name in names:
+            d = getattr(d, name)
+        return d
+
+    return get, index
+
+
+def design_grid(design, parameters: Mapping[str, object]):
+    """A stacked batch of designs on the outer-product grid of named parameters.
+
+    `design_grid(design, {"plate.h": hs, "plate.a": as_})` gives
+    `len(hs) * len(as_)` designs, `h` varying slowest (row-major, as
+    `np.meshgrid(..., indexing="ij")`), every other leaf of `design` repeated; a
+    `sweep`'s values reshape to the grid with `values.reshape(shape)`. Works for
+    any pytree of designs (any plate or fluid type): parameters are named by
+    attribute path and set with `eqx.tree_at`.
+
+    **Arguments:**
+
+    - `design`: the base design (a `jaxplate.Design`, or any equinox pytree).
+    - `parameters`: `{path: values}`, path a dotted attribute path to a real array
+      leaf (`"plate.h"`, `"plate.a"`, `"fluid.rho"`, `"fluid.mach"`,
+      `"damping_ratio"`, `"inplane_loads[0]"` for one entry of a vector leaf),
+      values a non-empty 1-D sequence of finite numbers.
+
+    **Returns:** `(designs, shape)`: the stacked designs (every array leaf with a
+    leading axis of `prod(shape)`) and the grid shape `tuple(len(v) for v in
+    parameters.values())`.
+
+    **Raises:** `ValueError` for no parameters, an unknown path (listing the
+    fields there), a path that is not a real array leaf (e.g. an unset
+    `damping_ratio`), a path given twice, or values that are empty, not 1-D or
+    not finite.
+    """
+    if not isinstance(parameters, Mapping) or not parameters:
+        raise ValueError("`parameters` must be a non-empty dict {path: values}, e.g. "
+                         "{'plate.h': [0.01, 0.02]}.")
+    getters, grids = [], []
+    seen = set()
+    for path, values in parameters.items():
+        get, index = _resolve(design, path)
+        key = (path.split("[")[0], index)
+        if key in seen:
+            raise ValueError(f"`parameters` names {path!r} twice.")
+        seen.add(key)
+        try:
+            v = np.asarray(values, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"`parameters[{path!r}]` must be numbers, got {values!r}.") from None
+        if v.ndim != 1 or v.size == 0:
+            raise ValueError(f"`parameters[{path!r}]` must be a non-empty 1-D sequence, got "
+                             f"shape {v.shape}.")
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"`parameters[{path!r}]` must be finite, got {v.tolist()}.")
+        getters.append((get, index))
+        grids.append(v)
+    shape = tuple(v.size for v in grids)
+    n = math.prod(shape)
+    mesh = [g.ravel() for g in np.meshgrid(*grids, indexing="ij")]
+    dynamic, static = eqx.partition(design, eqx.is_array)
+    stacked = eqx.combine(
+        jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), dynamic), static)
+    for (get, index), column in zip(getters, mesh):
+        old = get(stacked)
+        column = jnp.asarray(column, old.dtype)
+        new = old.at[:, index].set(column) if index is not None else column
+        stacked = eqx.tree_at(get, stacked, new)
+    return stacked, shape
+
+
+__all__ = ["SweepResult", "design_grid", "sweep"]

@@ -1,0 +1,215 @@
+"""Design sweeps: chunked, padded, sharded vmap against a Python loop; gradients
+against finite differences; the `jaxplate sweep` command."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxplate as jp
+from jaxplate._app.cli import main
+
+WATER5 = jp.Design(jp.Plate(), jp.PotentialFlow(circulation_modes=5))
+HS = np.linspace(0.012, 0.028, 7)
+
+
+def divergence(d):
+    return jp.build(d, 3).divergence_speeds()[0]
+
+
+def _loop(fn, designs, n):
+    """The reference: one jitted call per design, in Python."""
+    f = eqx.filter_jit(fn)
+    return [f(jax.tree.map(lambda x: x[i] if eqx.is_array(x) else x, designs))
+            for i in range(n)]
+
+
+def test_chunked_padded_sweep_equals_a_loop():
+    designs, shape = jp.design_grid(WATER5, {"plate.h": HS, "plate.a": [0.45, 0.6]})
+    assert shape == (7, 2)
+    assert designs.plate.h.shape == (14,) and designs.fluid.rho.shape == (14,)
+    # Row-major grid: h varies slowest.
+    np.testing.assert_array_equal(np.asarray(designs.plate.h).reshape(shape)[:, 0], HS)
+    np.testing.assert_array_equal(np.asarray(designs.plate.a).reshape(shape)[0], [0.45, 0.6])
+    loop = np.array([float(v) for v in _loop(divergence, designs, 14)])
+    for chunk in (4, 14, None):  # 4 does not divide 14: the last chunk is padded
+        res = jp.sweep(divergence, designs, chunk_size=chunk, progress=False)
+        np.testing.assert_allclose(res.values, loop, rtol=1e-13)
+        assert res.values.shape == (14,) and res.num_failed == 0
+        assert res.stats["padding"] == (2 if chunk == 4 else 0)
+        assert res.stats["num_chunks"] == (4 if chunk == 4 else 1)
+    # Thicker is stiffer, longer is softer (lambda = rho V^2 a^3 / D roughly fixed).
+    grid = loop.reshape(shape)
+    assert np.all(np.diff(grid[:, 0]) > 0) and np.all(grid[:, 1] < grid[:, 0])
+
+
+def test_piston_critical_speeds_equal_eager_newton():
+    panel = jp.Design(jp.Plate(h=0.002, E=7e10, rho=2700.0),
+                      jp.PistonTheory(mach=2.0, aerodynamic_damping=False))
+    model = jp.build(panel, (4, 1))
+    v_hi = float(panel.fluid.speed_for_lambda(panel.plate, 800.0))
+    point = [p for _, p in jp.critical_points(model, v_hi, num=21)
+             if p is not None and p.kind != "divergence"][0]
+    assert point.kind == "coalescence_flutter" and bool(point.converged)
+    f = jp.critical_speed_function(point, panel, (4, 1))
+    designs, shape = jp.design_grid(panel, {"plate.h": [0.0019, 0.002, 0.0021],
+                                            "fluid.mach": [1.8, 2.2]})
+    # The reference: the eager (concrete) Newton path with its host-side checks.
+    one = [jax.tree.map(lambda x: x[i], designs) for i in range(6)]
+    loop = np.array([float(f(d)) for d in one])
+    res = jp.sweep(f, designs, chunk_size=4, progress=False)
+    np.testing.assert_allclose(res.values, loop, rtol=1e-12)
+    assert res.num_failed == 0 and res.stats["padding"] == 2
+    grid = res.values.reshape(shape)
+    assert np.all(np.diff(grid, axis=0) > 0)  # thicker is stiffer
+    assert np.all(grid[:, 1] > grid[:, 0])  # lambda ~ U^2 / beta: faster at higher M
+
+
+def test_chunk_from_memory_bound():
+    designs, _ = jp.design_grid(WATER5, {"plate.h": HS})
+    big = jp.sweep(divergence, designs, memory_limit=10**12, progress=False)
+    assert big.stats["chunk_size"] == 7  # the whole batch fits in a terabyte
+    per_design = big.stats["bytes_per_design"]
+    if per_design is None:
+        pytest.skip("this backend reports no memory analysis")
+    assert per_design > 0 and big.stats["chunk_bytes"] == pytest.approx(7 * per_design)
+    small = jp.sweep(divergence, designs, memory_limit=int(2.5 * per_design), progress=False)
+    # The probe's bytes per design include the fixed costs: an upper bound, so at
+    # most 2 designs of that size fit (fewer only if the program is superlinear).
+    assert 1 <= small.stats["chunk_size"] <= 2
+    assert small.stats["chunk_bytes"] <= 2.5 * per_design
+    np.testing.assert_allclose(small.values, big.values, rtol=1e-13)
+
+
+def test_gradient_field_against_central_differences():
+    designs, _ = jp.design_grid(WATER5, {"plate.h": [0.015, 0.025], "plate.a": [0.45]})
+    res = jp.sweep(eqx.filter_grad(divergence), designs, chunk_size=2, progress=False)
+    f = jax.jit(lambda h, a: divergence(eqx.tree_at(lambda d: (d.plate.h, d.plate.a), WATER5,
+                                                   (h, a))))
+    for i, h in enumerate([0.015, 0.025]):
+        a = 0.45
+        for name, step in (("h", 1e-6 * h), ("a", 1e-6 * a)):
+            if name == "h":
+                fd = (f(h + step, a) - f(h - step, a)) / (2 * step)
+            else:
+                fd = (f(h, a + step) - f(h, a - step)) / (2 * step)
+            got = getattr(res.values.plate, name)[i]
+            np.testing.assert_allclose(got, float(fd), rtol=1e-6)
+    # Every leaf of the design has its derivative, stacked: the fluid density too.
+    assert res.values.fluid.rho.shape == (2,) and np.all(res.values.fluid.rho < 0)
+
+
+def test_failed_points_stay_nan_and_are_counted():
+    designs, _ = jp.design_grid(WATER5, {"plate.h": HS})
+
+    def fn(d):  # NaN where a solve would have failed, in one of two outputs
+        return {"ok": d.plate.h * 2, "speed": jnp.where(d.plate.h > 0.02, jnp.nan, d.plate.h)}
+
+    res = jp.sweep(fn, designs, chunk_size=3, progress=False)
+    np.testing.assert_array_equal(res.failed, HS > 0.02)
+    assert res.num_failed == int(np.sum(HS > 0.02)) == 3
+    assert np.all(np.isnan(res.values["speed"][HS > 0.02]))
+    np.testing.assert_allclose(res.values["ok"], 2 * HS)
+
+
+def test_bad_input_raises_value_error():
+    with pytest.raises(ValueError, match="'plate.thickness'.*has no field 'thickness'"):
+        jp.design_grid(WATER5, {"plate.thickness": [0.01]})
+    with pytest.raises(ValueError, match="damping_ratio.*NoneType"):
+        jp.design_grid(WATER5, {"damping_ratio": [0.01]})
+    with pytest.raises(ValueError, match="must be finite"):
+        jp.design_grid(WATER5, {"plate.h": [0.01, np.nan]})
+    with pytest.raises(ValueError, match="non-empty 1-D"):
+        jp.design_grid(WATER5, {"plate.h": []})
+    designs, _ = jp.design_grid(WATER5, {"plate.h": HS})
+    mixed = eqx.tree_at(lambda d: d.plate.a, designs, jnp.full(3, 0.5))
+    with pytest.raises(ValueError, match="different batch sizes"):
+        jp.sweep(divergence, mixed, progress=False)
+    empty = jax.tree.map(lambda x: x[:0], designs)
+    with pytest.raises(ValueError, match="empty batch"):
+        jp.sweep(divergence, empty, progress=False)
+    bad = eqx.tree_at(lambda d: d.plate.h, designs, designs.plate.h.at[4].set(jnp.inf))
+    with pytest.raises(ValueError, match=r"non-finite values in .*plate\.h at batch indices \[4\]"):
+        jp.sweep(divergence, bad, progress=False)
+    with pytest.raises(ValueError, match="leading batch axis"):
+        jp.sweep(divergence, WATER5, progress=False)
+    with pytest.raises(ValueError, match="`chunk_size`"):
+        jp.sweep(divergence, designs, chunk_size=0, progress=False)
+
+
+SHARDED = textwrap.dedent("""
+    import os, json
+    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    import numpy as np
+    import jaxplate as jp
+    assert len(jax.devices()) == 4, jax.devices()
+    d = jp.Design(jp.Plate(), jp.PotentialFlow(circulation_modes=5))
+    designs, _ = jp.design_grid(d, {"plate.h": np.linspace(0.012, 0.028, 7)})
+    f = lambda d: jp.build(d, 3).divergence_speeds()[0]
+    sharded = jp.sweep(f, designs, chunk_size=6, progress=False)
+    single = jp.sweep(f, designs, chunk_size=6, devices=jax.devices()[:1], progress=False)
+    print(json.dumps({"sharded": sharded.values.tolist(), "single": single.values.tolist(),
+                      "stats": sharded.stats, "single_stats": single.stats}))
+""")
+
+
+def test_sharded_over_four_host_devices_matches_unsharded():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu")
+    out = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True,
+                         env=env, timeout=300)
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    np.testing.assert_allclose(r["sharded"], r["single"], rtol=1e-13)
+    loop = [float(divergence(eqx.tree_at(lambda d: d.plate.h, WATER5, h))) for h in HS]
+    np.testing.assert_allclose(r["sharded"], loop, rtol=1e-12)
+    s = r["stats"]
+    assert s["num_devices"] == 4 and s["output_devices"] == 4
+    assert s["chunk_size"] == 8  # 6 rounded up to a multiple of 4 devices
+    assert s["output_shard_shape"] == [2]  # each device held 2 of the chunk's 8
+    assert s["padding"] == 1
+    assert r["single_stats"]["output_devices"] == 1
+
+
+def test_sweep_command_text_and_files(tmp_path, capsys):
+    scene = {"name": "tiny", "modes": 3, "fluid": {"circulation_modes": 5},
+             "analyses": ["linear"],
+             "sweep": {"parameters": {"plate.h": [0.015, 0.025, 3], "plate.a": [0.4, 0.6, 2]},
+                       "quantity": "divergence", "gradient": True}}
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(scene))
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--quiet", "--chunk-size", "4"]) == 0
+    cap = capsys.readouterr()
+    lines = cap.out.splitlines()
+    assert cap.err == ""  # --quiet: no progress bar
+    assert lines[0].startswith("divergence speed over plate.h in [0.015, 0.025] (3) x "
+                               "plate.a in [0.4, 0.6] (2): 6 designs")
+    assert "failed (NaN): 0 of 6" in cap.out and "chunks of 4" in cap.out
+    data = np.load(out / "sweep.npz")
+    assert data["values"].shape == (3, 2) and data["gradients"].shape == (3, 2, 2)
+    d = eqx.tree_at(lambda d: (d.plate.h, d.plate.a), WATER5,
+                    (jnp.asarray(0.025), jnp.asarray(0.4)))
+    np.testing.assert_allclose(data["values"][2, 0], float(divergence(d)), rtol=1e-12)
+    g = eqx.filter_grad(divergence)(d)
+    np.testing.assert_allclose(data["gradients"][2, 0], [g.plate.h, g.plate.a], rtol=1e-10)
+    summary = json.loads((out / "sweep.json").read_text())
+    assert summary["failed"] == 0 and summary["grid_shape"] == [3, 2]
+    assert summary["max"]["at"] == {"plate.h": 0.025, "plate.a": 0.4}
+    np.testing.assert_allclose(summary["max"]["value"], data["values"][2, 0])
+    assert (out / "sweep.png").stat().st_size > 0
+    assert f"wrote {out / 'sweep.npz'}" in lines[-1]
+    # A bad block names the key.
+    scene["sweep"]["parameters"] = {"plate.h": [0.01, 0.02]}
+    path.write_text(json.dumps(scene))
+    assert main(["sweep", str(path), "--quiet"]) == 2
+    assert "[low, high, count]" in capsys.readouterr().err
