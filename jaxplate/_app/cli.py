@@ -507,6 +507,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scene", nargs="?", default=None, help="scene JSON file")
     p.add_argument("--out", default=None, help="results folder (default results/NAME)")
     p.set_defaults(func=_cmd_run)
+    from .sweep_cmd import add_parser as add_sweep_parser
+    add_sweep_parser(sub)
     return parser
 
 
