@@ -314,6 +314,9 @@ def test_divergence_speed_gradient_against_finite_differences():
     path = lambda d: d.plate.plate.h  # noqa: E731
     fd = (shifted(path, dh) - shifted(path, -dh)) / (2 * dh)
     np.testing.assert_allclose(g.plate.plate.h, fd, rtol=1e-6)
+    # h0 scales the whole thickness field, so D(x, y) ~ h0^3 and the mass ~ h0; the
+    # divergence speed (V^2 ~ D / (rho_w a^3), mass-independent) has elasticity 3/2.
+    np.testing.assert_allclose(g.plate.plate.h * PLATE.h / speed(design), 1.5, rtol=1e-9)
     # Design.parameters names the derivatives: `h` is h0, `c_k_l` the coefficients.
     names = g.parameters()
     assert float(names["c_1_0"]) == gc[1, 0] and float(names["h"]) == float(g.plate.plate.h)

@@ -117,7 +117,9 @@ class VariableThicknessPlate(AbstractPlate):
 
     Every array field is a pytree leaf: `jax.grad` differentiates the matrices with
     respect to `coefficients` and the fields of `plate` (`h`, `E`, `nu`, `rho`,
-    `a`, `b`).
+    `a`, `b`). `h` here is a derived property (the mean): to set or sweep the
+    reference thickness, address the leaf `plate.h` of this plate
+    (`eqx.tree_at(lambda p: p.plate.h, ...)`).
 
     **Arguments:**
 
