@@ -254,7 +254,7 @@ def sweep(
             lambda x: jax.make_array_from_callback(
                 (size,) + x.shape[1:], sharding, lambda i, x=x: x[idx][i]), host)
 
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     parts = []
     t0 = time.perf_counter()

@@ -138,7 +138,9 @@ def sweep_quantity(scene, block):
     centre = jax.tree.map(lambda x: x[0] if eqx.is_array(x) else x, centre)
     modes = scene.modes
     if block["quantity"] == "divergence":
-        if design.fluid is None or not jp.build(centre, modes).conservative:
+        # The model's structure is static: abstract evaluation, no assembly.
+        if design.fluid is None or not eqx.filter_eval_shape(
+                lambda d: jp.build(d, modes), centre).conservative:
             raise ValueError('scene "sweep" `quantity` "divergence" needs a conservative '
                              'fluid (potential flow); use "flutter" or "first_critical".')
 
