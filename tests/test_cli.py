@@ -304,8 +304,9 @@ def test_simulate_text(capsys):
     assert lines[0].startswith("integrated ") and "at V = 0.0 m/s" in lines[0]
     assert _matches(head[0], 2.0 / f1 * 1e3, 4) and head[1] == 2.0
     assert head[-1] >= 10 and head[-1] == int(head[-1])  # steps
-    amplitudes = _numbers(lines[1].split(":")[1])
-    assert len(amplitudes) == 4
+    pairs = re.findall(r"\((\d),(\d)\) (\S+?)(?:,|$)", lines[1].split(": ", 1)[1])
+    assert [(int(i), int(j)) for i, j, _ in pairs] == [(1, 1), (1, 2), (2, 1), (2, 2)]
+    amplitudes = [float(x) for _, _, x in pairs]
     assert amplitudes[0] == 0.5 * 0.02
     assert max(amplitudes[1:]) < 1e-12
 

@@ -91,7 +91,8 @@ def _cmd_stability(args) -> int:
     from .run import run_scene
 
     scene = _scene_from_args(args)
-    out = run_scene(scene, args.plot, figures=args.plot is not None)
+    out = run_scene(scene, args.plot, figures=args.plot is not None, progress=_progress(args),
+                    all_modes=args.all_modes)
     if args.json:
         payload = {"inputs": out["inputs"], **out["linear"]}
         print(json.dumps(payload, indent=2))
@@ -184,14 +185,20 @@ def _cmd_simulate(args) -> int:
                  theta_dot=np.asarray(sim.theta_dot), speed=args.speed)
         out["npz"] = args.npz
     if args.plot is not None:
-        out["figures"] = [str(p) for p in plot_simulation(sim, args.plot, title="simulate")]
+        out["figures"] = [str(p) for p in plot_simulation(sim, args.plot, title="simulate",
+                                                        modes=rom.linear.modes)]
     if args.json:
         print(json.dumps(out, indent=2))
     else:
         print(f"integrated {duration * 1e3:.3f} ms ({args.periods} periods of the first wet "
               f"mode at rest) at V = {args.speed} m/s in {int(sim.num_steps)} steps")
+        nx, ny = rom.linear.mode_shape
+        shown = enumerate(out["max_abs_theta"][:6])
         print("max |theta| per mode [m]: "
-              + ", ".join(f"{x:.3e}" for x in out["max_abs_theta"][:6]))
+              + ", ".join(f"({k // ny + 1},{k % ny + 1}) {x:.3e}" for k, x in shown))
+        written = [*([args.npz] if args.npz else []), *out.get("figures", [])]
+        if written:
+            print("wrote: " + ", ".join(str(w) for w in written))
     return 0
 
 
@@ -392,13 +399,20 @@ def _cmd_convergence(args) -> int:
     return 0
 
 
+def _figure_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--all-modes", action="store_true",
+                   help="V-f figures show every mode (default: zoomed to the modes that "
+                        "matter: the two lowest and those in a transition)")
+    p.add_argument("--quiet", action="store_true", help="no progress messages")
+
+
 def _cmd_run(args) -> int:
     from .run import run_scene
     from .scene import Scene, default_scene
 
     scene = default_scene() if args.scene is None else Scene.from_json(args.scene)
     out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("results") / scene.name
-    out = run_scene(scene, out_dir)
+    out = run_scene(scene, out_dir, progress=_progress(args), all_modes=args.all_modes)
     print(out["summary"])
     if out["failures"]:
         raise AnalysisFailed(" ".join(out["failures"]))
@@ -434,6 +448,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print results as JSON")
     p.add_argument("--plot", metavar="DIR", default=None,
                    help="write V-f and V-g figures and results.json to DIR")
+    _figure_args(p)
     p.set_defaults(func=_cmd_stability)
     p = sub.add_parser("equilibria", help="buckled states past divergence, with stability")
     _add_physics(p)
@@ -506,6 +521,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run a scene (default: the seed plate in water)")
     p.add_argument("scene", nargs="?", default=None, help="scene JSON file")
     p.add_argument("--out", default=None, help="results folder (default results/NAME)")
+    _figure_args(p)
     p.set_defaults(func=_cmd_run)
     from .sweep_cmd import add_parser as add_sweep_parser
     add_sweep_parser(sub)

@@ -10,6 +10,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .._analyses.stability import GROWTH_TOL, StabilityMap  # noqa: E402
+from .._physics.basis import mode_shape  # noqa: E402
 from .._solution import ONSET_KINDS  # noqa: E402
 
 
@@ -21,25 +22,78 @@ def save_figure(fig, path: pathlib.Path) -> pathlib.Path:
     return path
 
 
-def plot_vf_vg(smap: StabilityMap, omega_ref: float, out_dir, title: str = "") -> list:
+_TRANSITION_STYLE = {
+    "divergence": ("k", "--"),
+    "restabilisation": ("tab:green", "--"),
+}
+
+
+def transition_style(kind: str) -> tuple[str, str] | None:
+    """Colour and line style of a transition's marker line (None: not drawn)."""
+    if kind in _TRANSITION_STYLE:
+        return _TRANSITION_STYLE[kind]
+    if kind in ONSET_KINDS:
+        return "tab:red", "-"
+    return None
+
+
+def mark_transitions(ax, transitions) -> None:
+    """Vertical lines at `(speed, kind)` pairs, each labelled with its kind and speed
+    along the top of the axes (staggered so that neighbours do not overlap)."""
+    transitions = sorted(transitions)
+    for i, (speed, kind) in enumerate(transitions):
+        st = transition_style(kind)
+        if st is None:
+            continue
+        colour, ls = st
+        ax.axvline(speed, color=colour, ls=ls, lw=0.9, zorder=1)
+        ax.annotate(f"{kind.replace('_', ' ')}\n{speed:.5g} m/s", (speed, 1.0),
+                    xycoords=("data", "axes fraction"), xytext=(3, -4 - 20 * (i % 3)),
+                    textcoords="offset points", va="top", fontsize=7, color=colour)
+
+
+def frequency_limit(frequencies_hz, transitions_hz=(), modes: int = 2) -> float | None:
+    """Upper frequency limit of a zoomed V-f plot: the modes that matter.
+
+    `1.25` times the larger of the `modes`-th lowest frequency at the first speed
+    and every frequency that takes part in a transition; None when nothing is
+    finite (the caller then leaves the axis alone).
+    """
+    f0 = np.asarray(frequencies_hz, float)
+    f0 = np.sort(f0[np.isfinite(f0) & (f0 > 0)])  # one of each conjugate pair
+    base = f0[min(modes, f0.size) - 1] if f0.size else 0.0
+    top = max([base, *[abs(f) for f in transitions_hz if np.isfinite(f)]])
+    return 1.25 * top if top > 0 else None
+
+
+def plot_vf_vg(smap: StabilityMap, omega_ref: float, out_dir, title: str = "",
+               all_modes: bool = False) -> list:
     """Write `vf.png` and `vg.png` for a stability map; return their paths.
 
-    Each eigenvalue of the sweep is a dot (upper half-plane only for `f`), red
-    where it grows; shaded bands are unstable intervals, dashed lines divergence,
-    solid lines flutter onsets.
+    Each eigenvalue `s` of the sweep is a dot (upper half-plane only for `f`), red
+    where it grows; grey bands are the unstable intervals; every transition is a
+    labelled vertical line (divergence and restabilisation dashed, flutter onsets
+    red), with its speed. The V-f axis is zoomed to the modes that matter
+    (`frequency_limit`) unless `all_modes`.
     """
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     v = np.repeat(smap.speeds[:, None], smap.eigenvalues.shape[1], axis=1)
     lam = smap.eigenvalues
     unstable = lam.real > GROWTH_TOL * omega_ref
+    marks = [(float(t.speed), t.kind) for t in smap.transitions]
+    # The growing eigenvalues' frequencies: the flutter modes, which the zoom keeps.
+    growing = np.abs(lam.imag[unstable]) / (2 * math.pi)
     paths = []
-    for key, ylabel in (("vf", "frequency Im(lambda)/2pi [Hz]"),
-                        ("vg", "growth rate Re(lambda) [1/s]")):
-        fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120)
+    for key, ylabel in (("vf", "frequency Im(s)/2\u03c0 [Hz]"),
+                        ("vg", "growth rate Re(s) [1/s]")):
+        fig, ax = plt.subplots(figsize=(7.5, 4.8), dpi=120)
+        shaded = False
         for iv in smap.intervals:
             if not iv.stable:
-                ax.axvspan(iv.v_from, iv.v_to, color="0.9", zorder=0)
+                ax.axvspan(iv.v_from, iv.v_to, color="0.9", zorder=0,
+                           label=None if shaded else "unstable interval")
+                shaded = True
         if key == "vf":
             upper = lam.imag >= 0
             y = lam.imag / (2 * math.pi)
@@ -47,17 +101,20 @@ def plot_vf_vg(smap: StabilityMap, omega_ref: float, out_dir, title: str = "") -
         else:
             y = lam.real
             mask_s, mask_u = ~unstable, unstable
-        ax.scatter(v[mask_s], y[mask_s], s=3, c="tab:blue", label="stable")
-        ax.scatter(v[mask_u], y[mask_u], s=3, c="tab:red", label="growing")
-        for t in smap.transitions:
-            if t.kind == "divergence":
-                ax.axvline(t.speed, color="k", ls="--", lw=0.8)
-            elif t.kind in ONSET_KINDS:
-                ax.axvline(t.speed, color="tab:red", lw=0.8)
+        if mask_s.any():
+            ax.scatter(v[mask_s], y[mask_s], s=3, c="tab:blue", label="decaying or neutral")
+        if mask_u.any():
+            ax.scatter(v[mask_u], y[mask_u], s=3, c="tab:red", label="growing")
+        if key == "vf" and not all_modes:
+            top = frequency_limit(lam[0].imag / (2 * math.pi), growing.tolist())
+            if top is not None:
+                ax.set_ylim(0.0, top)
+        mark_transitions(ax, marks)
         ax.set_xlabel("flow speed V [m/s]")
         ax.set_ylabel(ylabel)
-        ax.set_title(title + ("  (dashed: divergence, red: flutter onset)"))
-        ax.legend(loc="upper left", markerscale=3)
+        ax.set_title(title + ("  eigenvalues s of the sweep" if title else
+                              "eigenvalues s of the sweep"), fontsize=10)
+        ax.legend(loc="lower left", markerscale=3, fontsize=8)
         paths.append(save_figure(fig, out_dir / f"{key}.png"))
     return paths
 
@@ -101,29 +158,67 @@ def plot_equilibria(branches, smap: StabilityMap | None, thickness: float, out_d
     return save_figure(fig, out_dir / "equilibria.png")
 
 
-def plot_simulation(sim, out_dir, modes_to_show: int = 3, title: str = "") -> list:
-    """Write `time_history.png` and `phase.png` for a `Simulation`."""
+def dominant_period(ts, x) -> float | None:
+    """Mean period of `x(t)` from its upward mean crossings in the second half of
+    the record (the settled part), or None with fewer than three crossings."""
+    ts, x = np.asarray(ts, float), np.asarray(x, float)
+    half = ts.size // 2
+    t, y = ts[half:], x[half:] - np.mean(x[half:])
+    up = np.flatnonzero((y[:-1] < 0) & (y[1:] >= 0))
+    if up.size < 3:
+        return None
+    # Linear interpolation of each crossing time.
+    tc = t[up] - y[up] * (t[up + 1] - t[up]) / (y[up + 1] - y[up])
+    return float(np.mean(np.diff(tc)))
+
+
+def plot_simulation(sim, out_dir, modes_to_show: int = 3, title: str = "", modes=None,
+                    window_periods: int = 8) -> list:
+    """Write `time_history.png` and `phase.png` for a `Simulation`.
+
+    The modes with the largest amplitudes are drawn, labelled `theta_(i,j)` (`modes`
+    is the model's mode set, `n` or `(nx, ny)`; by default a square set is
+    assumed). When the record holds more than `2 window_periods` periods of the
+    dominant mode, the time history has two panels: the whole record and its last
+    `window_periods` periods, where the waveform can be read; the phase portrait
+    shows that last window too.
+    """
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     ts = np.asarray(sim.ts)
     theta = np.asarray(sim.theta)
     theta_dot = np.asarray(sim.theta_dot)
     order = np.argsort(-np.abs(theta).max(axis=0))[:modes_to_show]
-    ns = int(round(np.sqrt(theta.shape[1])))
-    label = lambda k: f"theta_({k // ns + 1},{k % ns + 1})"  # noqa: E731
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
-    for k in order:
-        ax.plot(ts * 1e3, theta[:, k] * 1e3, lw=0.8, label=label(k))
-    ax.set_xlabel("t [ms]")
-    ax.set_ylabel("modal amplitude [mm]")
-    ax.set_title(f"{title} V = {float(sim.speed):.4g} m/s")
-    ax.legend(fontsize=8)
+    if modes is None:
+        ns = int(round(np.sqrt(theta.shape[1])))
+        modes = ns if ns * ns == theta.shape[1] else (theta.shape[1], 1)
+    nx, ny = mode_shape(modes)
+    label = lambda k: f"theta_({k // ny + 1},{k % ny + 1})"  # noqa: E731
+    period = dominant_period(ts, theta[:, order[0]])
+    windowed = period is not None and ts[-1] - ts[0] > 2 * window_periods * period
+    t0 = ts[-1] - window_periods * period if windowed else ts[0]
+    win = ts >= t0
+    rows = 2 if windowed else 1
+    fig, axes = plt.subplots(rows, 1, figsize=(7.5, 3.2 * rows + 0.6), dpi=120, squeeze=False)
+    panels = [(axes[0, 0], np.ones_like(win), "whole record" if windowed else "")]
+    if windowed:
+        panels.append((axes[1, 0], win, f"last {window_periods} periods "
+                                         f"(T = {period * 1e3:.4g} ms)"))
+    for ax, mask, name in panels:
+        for k in order:
+            ax.plot(ts[mask] * 1e3, theta[mask, k] * 1e3, lw=0.8, label=label(k))
+        ax.set_xlabel("t [ms]")
+        ax.set_ylabel("modal amplitude [mm]")
+        if name:
+            ax.set_title(name, fontsize=9)
+        ax.legend(fontsize=8, loc="upper right")
+    fig.suptitle(f"{title} V = {float(sim.speed):.4g} m/s".strip(), fontsize=10)
     p1 = save_figure(fig, out_dir / "time_history.png")
     fig, ax = plt.subplots(figsize=(5, 5), dpi=120)
     k = order[0]
-    ax.plot(theta[:, k] * 1e3, theta_dot[:, k], lw=0.6)
+    ax.plot(theta[win, k] * 1e3, theta_dot[win, k], lw=0.6)
     ax.set_xlabel(f"{label(k)} [mm]")
     ax.set_ylabel(f"d/dt {label(k)} [m/s]")
-    ax.set_title("phase portrait")
+    ax.set_title("phase portrait" + (f", last {window_periods} periods" if windowed else ""))
     p2 = save_figure(fig, out_dir / "phase.png")
     return [p1, p2]

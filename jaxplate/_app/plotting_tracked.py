@@ -11,12 +11,13 @@ import numpy as np  # noqa: E402
 from .._analyses.tracking import TrackedBranches  # noqa: E402
 from .._solution import ONSET_KINDS  # noqa: E402
 from .flutter_summary import damping_g  # noqa: E402
-from .plotting import save_figure  # noqa: E402
+from .plotting import frequency_limit, mark_transitions, save_figure  # noqa: E402
 
 _COLOURED = 10
 
 
-def plot_tracked(tracked: TrackedBranches, out_dir, title: str = "") -> list:
+def plot_tracked(tracked: TrackedBranches, out_dir, title: str = "",
+                 all_modes: bool = False) -> list:
     """Write `vf_tracked.png` and `vg_tracked.png` (damping `g` against speed);
     return their paths.
 
@@ -25,7 +26,10 @@ def plot_tracked(tracked: TrackedBranches, out_dir, title: str = "") -> list:
     branch born at a divergence (the decaying `-sigma`) takes its parent's colour,
     dashed; all others are thin grey. Where a branch grows (`Re > GROWTH_TOL
     omega_11`, as in `stability_map`) it is drawn thick with dots. Vertical lines
-    mark the collisions: dashed black divergence / restabilisation, red flutter.
+    mark the collisions, labelled with kind and speed: dashed black divergence,
+    dashed green restabilisation, red flutter. Coloured branches carry their mode
+    label at their right end. The V-f axis is zoomed to the modes that matter
+    (the two lowest and every branch in a collision) unless `all_modes`.
     """
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -68,12 +72,23 @@ def plot_tracked(tracked: TrackedBranches, out_dir, title: str = "") -> list:
                 # Under the thin lines, so a partner at the same frequency shows.
                 ax.plot(v, y_u, "-", color=c, lw=4, marker="o", ms=3, markevery=4,
                         alpha=0.7, zorder=2.5)
-        for col in tracked.collisions:
-            vc = 0.5 * (col.v_from + col.v_to)
-            if col.kind in ("divergence", "restabilisation"):
-                ax.axvline(vc, color="k", ls="--", lw=0.7, zorder=1)
-            elif col.kind in ONSET_KINDS:
-                ax.axvline(vc, color="tab:red", lw=0.7, zorder=1)
+        mark_transitions(ax, [(0.5 * (c.v_from + c.v_to), c.kind) for c in tracked.collisions
+                              if c.kind in ("divergence", "restabilisation", *ONSET_KINDS)])
+        if key == "vf":
+            if not all_modes:
+                involved = [np.nanmax(np.abs(tracked.frequency_hz[k]))
+                            for c in tracked.collisions for k in c.branches
+                            if np.any(np.isfinite(tracked.frequency_hz[k]))]
+                top = frequency_limit(tracked.frequency_hz[:, 0], involved)
+                if top is not None:
+                    ax.set_ylim(0.0, top)
+            lo, hi = ax.get_ylim()
+            for k in ranked[:_COLOURED]:
+                fin = np.flatnonzero(np.isfinite(data[k]))
+                if fin.size and lo <= data[k][fin[-1]] <= hi:
+                    ax.annotate(tracked.label_text(k), (v[fin[-1]], data[k][fin[-1]]),
+                                xytext=(2, 0), textcoords="offset points", fontsize=6,
+                                color=colour[k], va="center")
         ax.set_xlabel("flow speed V [m/s]")
         ax.set_ylabel(ylabel)
         ax.set_title((title + "  " if title else "") + "tracked branches (thick: growing)",

@@ -105,12 +105,18 @@ def equilibria_summary(res: dict) -> str:
     return "\n".join(lines)
 
 
-def run_scene(scene: Scene, out_dir=None, *, figures: bool = True) -> dict:
+def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None,
+              all_modes: bool = False) -> dict:
     """Run every analysis of `scene`; write `results.json` and figures to `out_dir`.
+
+    `progress(message)` is called as each stage starts (the command line prints it
+    on stderr with the elapsed time; None: silent). `all_modes` draws every mode on
+    the V-f figures instead of zooming to the modes that matter.
 
     **Returns:** dict with `scene`, `inputs` and one entry per analysis; and the
     summary text under `summary`.
     """
+    say = progress if progress is not None else (lambda message: None)
     ws = Workspace(scene)
     out = {"scene": scene.to_dict(), "inputs": scene.inputs()}
     summary = [f"scene {scene.name!r}"]
@@ -119,10 +125,14 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True) -> dict:
     v_min, v_max = scene.speed_range
     smap = None
     if "linear" in scene.analyses:
+        say(f"linear model ({'in vacuo' if scene.fluid is None else 'fluid kernel'}, "
+            f"modes {scene.modes}) and stability sweep over {scene.samples} speeds "
+            "(compiles on the first run)")
         res, smap = linear_stability(ws, v_min=v_min, v_max=v_max, num=scene.samples)
         out["linear"] = res
         summary.append(linear_summary(res))
         if "critical" in scene.analyses:
+            say("critical points by Newton, with sensitivities")
             out["critical"] = critical(ws, smap)
             summary.append(critical_summary(out["critical"]))
             if figures and out_dir is not None:
@@ -135,17 +145,20 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True) -> dict:
             from .._analyses.tracking import track_branches
             from .plotting_tracked import plot_tracked
 
+            say("figures: V-f and V-g, tracked branches")
             files += plot_vf_vg(
-                smap, float(ws.linear_model.reference_frequency), out_dir, scene.name
+                smap, float(ws.linear_model.reference_frequency), out_dir, scene.name,
+                all_modes=all_modes,
             )
             tracked = track_branches(ws.linear_model, smap.speeds)
-            files += plot_tracked(tracked, out_dir, scene.name)
+            files += plot_tracked(tracked, out_dir, scene.name, all_modes=all_modes)
             files += write_summary(tracked, out_dir)
             tracked_path = pathlib.Path(out_dir) / "tracked_branches.json"
             tracked_path.parent.mkdir(parents=True, exist_ok=True)
             tracked_path.write_text(json.dumps(tracked.to_dict()))
             files.append(tracked_path)
     if "equilibria" in scene.analyses:
+        say("buckled states: von Karman terms and arclength continuation")
         res, branches = equilibria(ws, v_max=v_max)
         out["equilibria"] = res
         summary.append(equilibria_summary(res))
@@ -161,7 +174,7 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True) -> dict:
         from .report_bifurcation import bifurcation_summary
 
         out["bifurcation"], diagram = bifurcation(ws, v_min=v_min, v_max=v_max,
-                                                  num=scene.samples)
+                                                  num=scene.samples, progress=progress)
         summary.append(bifurcation_summary(diagram))
         if figures and out_dir is not None:
             from .plotting_bifurcation import plot_bifurcation
