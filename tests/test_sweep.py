@@ -73,19 +73,21 @@ def test_piston_critical_speeds_equal_eager_newton():
 
 
 def test_chunk_from_memory_bound():
-    designs, _ = jp.design_grid(WATER5, {"plate.h": HS})
+    designs, _ = jp.design_grid(WATER5, {"plate.h": HS, "plate.a": [0.45, 0.6]})
     big = jp.sweep(divergence, designs, memory_limit=10**12, progress=False)
-    assert big.stats["chunk_size"] == 7  # the whole batch fits in a terabyte
-    per_design = big.stats["bytes_per_design"]
-    if per_design is None:
+    assert big.stats["chunk_size"] == 14  # the whole batch fits in a terabyte
+    per, fixed = big.stats["bytes_per_design"], big.stats["fixed_bytes"]
+    if per is None:
         pytest.skip("this backend reports no memory analysis")
-    assert per_design > 0 and big.stats["chunk_bytes"] == pytest.approx(7 * per_design)
-    small = jp.sweep(divergence, designs, memory_limit=int(2.5 * per_design), progress=False)
-    # The probe's bytes per design include the fixed costs: an upper bound, so at
-    # most 2 designs of that size fit (fewer only if the program is superlinear).
-    assert 1 <= small.stats["chunk_size"] <= 2
-    assert small.stats["chunk_bytes"] <= 2.5 * per_design
+    assert per > 0
+    # The fit through the probes (1 and 8) predicts the 14-design program's report.
+    assert big.stats["chunk_bytes"] == pytest.approx(fixed + 14 * per, rel=0.05)
+    limit = int(fixed + 3.5 * per)
+    small = jp.sweep(divergence, designs, memory_limit=limit, progress=False)
+    assert small.stats["chunk_size"] == 3 and small.stats["chunk_bytes"] <= limit
     np.testing.assert_allclose(small.values, big.values, rtol=1e-13)
+    with pytest.raises(ValueError, match="`memory_limit`.*below what one design"):
+        jp.sweep(divergence, designs, memory_limit=int(0.5 * (fixed + per)), progress=False)
 
 
 def test_gradient_field_against_central_differences():

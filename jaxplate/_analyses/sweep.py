@@ -27,7 +27,7 @@ from jax.sharding import PartitionSpec as P
 
 #: Designs per device in a chunk when neither `chunk_size` nor `memory_limit` is given.
 DEFAULT_PER_DEVICE = 32
-#: Designs per device in the chunk compiled to measure memory for `memory_limit`.
+#: Designs per device in the larger chunk compiled to measure memory for `memory_limit`.
 PROBE_PER_DEVICE = 8
 
 
@@ -46,8 +46,9 @@ class SweepResult(eqx.Module):
     - `stats`: dict: `batch`, `chunk_size`, `num_chunks`, `num_devices`,
       `padding` (designs added to fill the last chunk), `compile_seconds`,
       `run_seconds` (every chunk, host transfers included), `designs_per_second`,
-      `bytes_per_design` and `chunk_bytes` (XLA's estimate per device, None where
-      the backend reports none), `output_devices` (devices the last chunk's first
+      `bytes_per_design` and `fixed_bytes` (the fit of `memory_limit`, None
+      without one), `chunk_bytes` (XLA's estimate for the chunk's program per
+      device, None where the backend reports none), `output_devices` (devices the last chunk's first
       output leaf was sharded over) and `output_shard_shape` (its shard on one
       device).
     """
@@ -153,9 +154,10 @@ def sweep(
     `"batch"`, `NamedSharding(mesh, P("batch"))` on every leaf; the chunk size is a
     multiple of the device count), so the devices work on their shares in
     parallel; the next chunk is dispatched before the previous one is copied to the
-    host. A design whose output is not finite (a Newton solve that failed and
-    returned NaN) is kept, counted in `num_failed` and flagged in `failed`, never
-    raised.
+    host. Leaves equal across the whole batch are passed unbatched (replicated on
+    every device), so what depends on them alone is computed once per chunk. A
+    design whose output is not finite (a Newton solve that failed and returned
+    NaN) is kept, counted in `num_failed` and flagged in `failed`, never raised.
 
     Several hosts: start every process with `jax.distributed.initialize()` and call
     `sweep` in every process with the same `fn` and the same `designs` (each
@@ -177,12 +179,13 @@ def sweep(
     - `memory_limit`: bytes per device that one chunk may use, as XLA estimates it
       for the compiled program (`jax.jit(...).lower(...).compile()
       .memory_analysis()`: arguments + outputs + temporaries + code, per device).
-      A probe chunk of 8 designs per device is compiled and measured; the chunk
-      is the largest multiple of the device count whose linear estimate (the
-      probe's bytes per design, fixed costs included, so an upper bound) fits.
-      It bounds device buffers of the compiled program, not the host-side
-      result arrays nor the allocator's fragmentation. Ignored when `chunk_size`
-      is given; without a memory report the probe's size is used.
+      Two probe chunks (1 and 8 designs per device) are compiled and measured, a
+      line `fixed + k * per_design` is fitted through them, and the chunk is the
+      largest multiple of the device count on that line that fits. It bounds the
+      device buffers of the compiled program, not the host-side result arrays
+      nor the allocator's fragmentation; the chosen chunk's own estimate is in
+      `stats["chunk_bytes"]`. Ignored when `chunk_size` is given; without a
+      memory report the larger probe's size is used.
     - `devices`: the devices to shard over (default `jax.devices()`: all of them,
       every host's under `jax.distributed`); `[jax.devices()[0]]` runs
       unsharded.
@@ -192,8 +195,8 @@ def sweep(
 
     **Raises:** `ValueError` for a `designs` without array leaves, with a scalar
     leaf, leaves of different batch sizes, an empty batch or non-finite values
-    (naming the leaf and the batch indices), or a bad `chunk_size`,
-    `memory_limit` or `devices`.
+    (naming the leaf and the batch indices), a bad `chunk_size` or `devices`, or
+    a `memory_limit` below what one design per device needs.
     """
     if not callable(fn):
         raise ValueError(f"`fn` must be a function design -> arrays, got {type(fn).__name__}.")
@@ -210,6 +213,17 @@ def sweep(
 
     dynamic, static = eqx.partition(designs, eqx.is_array)
     host = jax.tree.map(np.asarray, dynamic)
+    # Leaves equal across the batch enter unbatched: what depends on them only (the
+    # fluid kernel of a thickness sweep) is computed once per chunk, not per design.
+    leaves, treedef = jax.tree.flatten(host)
+    varies = [bool(np.any(x != x[:1])) for x in leaves]
+    if not any(varies):
+        varies[0] = True  # identical designs: vmap needs one batched leaf
+    host = treedef.unflatten([x if v else None for x, v in zip(leaves, varies)])
+    fixed_host = treedef.unflatten([None if v else x[0] for x, v in zip(leaves, varies)])
+    replicated = NamedSharding(mesh, P())
+    fixed = jax.tree.map(lambda x: jax.make_array_from_callback(
+        x.shape, replicated, lambda i: x[i]), fixed_host)
     batched = _Batched(fn, static)
     top = _round_up(n, ndev)
 
@@ -217,32 +231,46 @@ def sweep(
         spec = jax.tree.map(lambda x: jax.ShapeDtypeStruct((size,) + x.shape[1:], x.dtype,
                                                            sharding=sharding), host)
         t0 = time.perf_counter()
-        compiled = _program.lower(batched, sharding, spec).compile()
+        compiled = _program.lower(batched, sharding, spec, fixed).compile()
         return compiled, time.perf_counter() - t0
 
     compile_seconds = 0.0
-    compiled, compiled_for = None, None
-    bytes_per_design = chunk_bytes = None
+    programs = {}  # size -> compiled
+    bytes_per_design = fixed_bytes = None
     if chunk_size is not None:
         size = min(_round_up(chunk_size, ndev), top)
     elif memory_limit is not None:
-        probe = min(PROBE_PER_DEVICE * ndev, top)
-        compiled, compile_seconds = compile_for(probe)
-        compiled_for = probe
-        chunk_bytes = _memory(compiled)
-        size = probe
-        if chunk_bytes is not None:
-            bytes_per_design = chunk_bytes / (probe // ndev)
-            per_device = max(1, int(memory_limit // bytes_per_design))
+        # bytes(k) = fixed + k * per_design, k designs per device, through two probes.
+        probes = sorted({ndev, min(PROBE_PER_DEVICE * ndev, top)})
+        measured = {}
+        for k in probes:
+            programs[k], seconds = compile_for(k)
+            compile_seconds += seconds
+            measured[k] = _memory(programs[k])
+        size = probes[-1]
+        if all(m is not None for m in measured.values()):
+            if len(probes) == 2:
+                (k1, m1), (k2, m2) = sorted(measured.items())
+                bytes_per_design = max((m2 - m1) / ((k2 - k1) // ndev), 0.0)
+                fixed_bytes = m1 - bytes_per_design * (k1 // ndev)
+            else:  # one design per device is the whole batch: no slope to fit
+                fixed_bytes, bytes_per_design = 0.0, float(measured[probes[0]])
+            if fixed_bytes + bytes_per_design > memory_limit:
+                raise ValueError(
+                    f"`memory_limit` = {memory_limit} bytes is below what one design per "
+                    f"device needs ({fixed_bytes + bytes_per_design:.4g} bytes as XLA "
+                    "estimates it): raise it, or give `chunk_size`."
+                )
+            per_device = (int((memory_limit - fixed_bytes) // bytes_per_design)
+                          if bytes_per_design > 0 else top)
             size = min(per_device * ndev, top)
     else:
         size = min(DEFAULT_PER_DEVICE * ndev, top)
-    if size != compiled_for:
-        compiled, seconds = compile_for(size)
+    if size not in programs:
+        programs[size], seconds = compile_for(size)
         compile_seconds += seconds
-        chunk_bytes = _memory(compiled)
-        if chunk_bytes is not None:
-            bytes_per_design = chunk_bytes / (size // ndev)
+    compiled = programs[size]
+    chunk_bytes = _memory(compiled)
 
     num_chunks = math.ceil(n / size)
     padding = num_chunks * size - n
@@ -250,9 +278,10 @@ def sweep(
     def chunk(k):
         lo = k * size
         idx = np.minimum(np.arange(lo, lo + size), n - 1)  # pad with the last design
+        # Each process fills only its own devices' shards (multi-host).
         return jax.tree.map(
-            lambda x: jax.make_array_from_callback(
-                (size,) + x.shape[1:], sharding, lambda i, x=x: x[idx][i]), host)
+            lambda x: (lambda xs: jax.make_array_from_callback(
+                xs.shape, sharding, lambda i: xs[i]))(x[idx]), host)
 
     from tqdm import tqdm
 
@@ -263,7 +292,7 @@ def sweep(
               disable=not progress, leave=False) as bar:
         pending = None
         for k in range(num_chunks):
-            out = compiled(chunk(k))  # dispatched asynchronously
+            out = compiled(chunk(k), fixed)  # dispatched asynchronously
             if pending is not None:
                 parts.append(jax.tree.map(_to_host, pending[1]))
                 bar.update(min(size, n - pending[0] * size))
@@ -274,7 +303,7 @@ def sweep(
     run_seconds = time.perf_counter() - t0
 
     arrays = jax.tree.map(lambda *xs: np.concatenate(xs)[:n], *parts)
-    values = eqx.combine(arrays, _out_static(fn, static, host))
+    values = eqx.combine(arrays, _out_static(fn, static, host, fixed_host))
     failed = np.zeros(n, bool)
     for x in jax.tree.leaves(arrays):
         if np.issubdtype(x.dtype, np.inexact):
@@ -284,7 +313,8 @@ def sweep(
         "batch": n, "chunk_size": size, "num_chunks": num_chunks, "num_devices": ndev,
         "padding": padding, "compile_seconds": compile_seconds, "run_seconds": run_seconds,
         "designs_per_second": n / run_seconds if run_seconds > 0 else math.inf,
-        "bytes_per_design": bytes_per_design, "chunk_bytes": chunk_bytes,
+        "bytes_per_design": bytes_per_design, "fixed_bytes": fixed_bytes,
+        "chunk_bytes": chunk_bytes,
         "output_devices": len(first[0].sharding.device_set) if first else 0,
         "output_shard_shape": (tuple(first[0].addressable_shards[0].data.shape)
                                if first else None),
@@ -301,8 +331,8 @@ class _Batched:
     def __init__(self, fn, static):
         self.fn, self.static = fn, static
 
-    def __call__(self, dynamic):
-        out = jax.vmap(lambda d: self.fn(eqx.combine(d, self.static)))(dynamic)
+    def __call__(self, batched, fixed):
+        out = jax.vmap(lambda d: self.fn(eqx.combine(d, fixed, self.static)))(batched)
         return eqx.filter(out, eqx.is_array)
 
     def _key(self):
@@ -341,15 +371,15 @@ class _Identity:
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
-def _program(batched, sharding, dynamic):
-    out = batched(dynamic)
+def _program(batched, sharding, dynamic, fixed):
+    out = batched(dynamic, fixed)
     return jax.lax.with_sharding_constraint(out, sharding)
 
 
-def _out_static(fn, static, host):
+def _out_static(fn, static, host, fixed):
     """The non-array part of `fn`'s output (from its abstract evaluation)."""
     one = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), host)
-    out = eqx.filter_eval_shape(lambda d: fn(eqx.combine(d, static)), one)
+    out = eqx.filter_eval_shape(lambda d: fn(eqx.combine(d, fixed, static)), one)
     return eqx.filter(out, lambda x: isinstance(x, jax.ShapeDtypeStruct), inverse=True)
 
 
