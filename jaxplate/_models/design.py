@@ -85,9 +85,9 @@ class Design(eqx.Module):
     def __check_init__(self):
         if not isinstance(self.plate, AbstractPlate):
             raise ValueError(
-                f"`plate` must be a jaxplate plate (an AbstractPlate), got "
-                f"{type(self.plate).__name__}; pass e.g. jaxplate.Plate(h=0.02) or "
-                "jaxplate.LaminatedPlate(...)."
+                "`plate` must be a jaxplate.Plate, jaxplate.LaminatedPlate or another "
+                f"jaxplate.AbstractPlate, got {type(self.plate).__name__}; pass e.g. "
+                "jaxplate.Plate(h=0.02)."
             )
         if self.fluid is not None and not isinstance(self.fluid, AbstractFluid):
             raise ValueError(

@@ -197,8 +197,8 @@ def linear_model(
     """
     if not isinstance(plate, AbstractPlate):
         raise ValueError(
-            "`plate` must be a jaxplate plate (jaxplate.Plate, jaxplate.LaminatedPlate, "
-            f"or another jaxplate.AbstractPlate), got {type(plate).__name__}."
+            "`plate` must be a jaxplate.Plate, jaxplate.LaminatedPlate or another "
+            f"jaxplate.AbstractPlate, got {type(plate).__name__}."
         )
     if fluid is not None and not isinstance(fluid, AbstractFluid):
         raise ValueError(
