@@ -525,6 +525,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_run)
     from .sweep_cmd import add_parser as add_sweep_parser
     add_sweep_parser(sub)
+    from .optimize_cmd import add_parser as add_optimize_parser
+    add_optimize_parser(sub)
     return parser
 
 

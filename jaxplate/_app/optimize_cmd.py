@@ -1,0 +1,292 @@
+"""`jaxplate optimize SCENE.json`: a flutter-margin design study declared in a scene.
+
+The scene file is a `Scene` (`jaxplate/_app/scene.py`) with one more top-level
+block, read here:
+
+    "optimize": {"study": "min_mass" | "max_critical_speed" | "min_cycle_amplitude",
+                 "variables": {"plate.h": [0.005, 0.05]},
+                 "operating_speed": 400.0, "margin": 0.1,      # min_mass
+                 "fixed_mass": true,                           # the other two
+                 "speed": 300.0,                               # min_cycle_amplitude
+                 "aggregate": "ks", "rho": 50.0, "kinds": null,
+                 "optimizer": {"name": "adam", "learning_rate": 0.02},
+                 "max_steps": 100, "inner_steps": 20, "gtol": 1e-4, "ctol": 1e-6}
+
+Each variable is a design path (as `jaxplate.design_grid`) with its bounds
+`[lo, hi]` (or null for none). Writes `history.json`, `optimize.png` (objective
+and constraint against iteration), `design.png` (the variables before and after)
+and `vg.png` (growth rates against speed, before and after) to the output folder.
+"""
+
+import json
+import pathlib
+
+import numpy as np
+
+OPTIMIZE_KEYS = ("study", "variables", "operating_speed", "margin", "fixed_mass", "speed",
+                 "aggregate", "rho", "kinds", "optimizer", "max_steps", "inner_steps",
+                 "gtol", "ctol")
+OPTIMIZERS = ("adam", "sgd", "adabelief", "lion")
+
+
+def add_parser(subparsers) -> None:
+    """Add the `optimize` command to the command line's subparsers."""
+    p = subparsers.add_parser(
+        "optimize", help="a flutter-margin design study (optax, augmented Lagrangian)")
+    p.add_argument("scene", help='scene JSON file with a top-level "optimize" block')
+    p.add_argument("--out", default=None,
+                   help="results folder (default results/NAME-optimize)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_optimize_command)
+
+
+def read_optimize_scene(path):
+    """`(scene, block)` from a scene file whose `"optimize"` block is checked.
+
+    **Raises:** `ValueError` for a missing or malformed file or block.
+    """
+    from .._analyses.optimize import STUDIES
+    from .scene import Scene
+
+    path = pathlib.Path(path)
+    if not path.exists():
+        raise ValueError(f"scene file {str(path)!r} does not exist.")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"scene file {str(path)!r} is not valid JSON: {e}") from None
+    if not isinstance(data, dict) or "optimize" not in data:
+        raise ValueError(
+            f'scene file {str(path)!r} has no "optimize" block: add e.g. "optimize": '
+            '{"study": "min_mass", "variables": {"plate.h": [0.005, 0.05]}, '
+            '"operating_speed": 400, "margin": 0.1}.'
+        )
+    block = data.pop("optimize")
+    if not isinstance(block, dict):
+        raise ValueError(f'scene "optimize" must be a JSON object, got {block!r}.')
+    unknown = set(block) - set(OPTIMIZE_KEYS)
+    if unknown:
+        raise ValueError(f'scene "optimize" has unknown keys {sorted(unknown)}; use '
+                         f"{list(OPTIMIZE_KEYS)}.")
+    study = block.get("study", "min_mass")
+    if study not in STUDIES:
+        raise ValueError(f'scene "optimize" `study` must be one of {list(STUDIES)}, got '
+                         f"{study!r}.")
+    variables = block.get("variables")
+    if not isinstance(variables, dict) or not variables:
+        raise ValueError('scene "optimize" `variables` must name at least one design path '
+                         'with its bounds, e.g. {"plate.h": [0.005, 0.05]}.')
+    for name, b in variables.items():
+        if b is not None and not (isinstance(b, list) and len(b) == 2
+                                  and all(isinstance(x, int | float) for x in b)):
+            raise ValueError(f'scene "optimize" variable {name!r}: bounds must be [lo, hi] '
+                             f"or null, got {b!r}.")
+    if study == "min_mass" and "operating_speed" not in block:
+        raise ValueError('scene "optimize" study "min_mass" needs `operating_speed` (m/s) '
+                         "and optionally `margin`.")
+    if study == "min_cycle_amplitude" and "speed" not in block:
+        raise ValueError('scene "optimize" study "min_cycle_amplitude" needs `speed` (m/s, '
+                         "past the Hopf point).")
+    opt = block.get("optimizer", {"name": "adam"})
+    if not isinstance(opt, dict) or opt.get("name", "adam") not in OPTIMIZERS or \
+            set(opt) - {"name", "learning_rate"}:
+        raise ValueError(f'scene "optimize" `optimizer` must be {{"name": one of '
+                         f'{list(OPTIMIZERS)}, "learning_rate": number}}, got {opt!r}.')
+    return Scene.from_dict(data), block
+
+
+def run_optimize(scene, block, out_dir, *, progress=True) -> dict:
+    """Run the study of `block` on `scene`; write the files; return the summary."""
+    import optax
+
+    import jaxplate as jp
+
+    from .._analyses import optimize as opt_mod
+    from .._solution import result_name
+
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    design = scene.design
+    variables = block["variables"]
+    design_fn, params0 = opt_mod.parametrize(design, list(variables))
+    bounds = {k: tuple(v) for k, v in variables.items() if v is not None}
+    o = block.get("optimizer", {})
+    optimizer = getattr(optax, o.get("name", "adam"))(float(o.get("learning_rate", 0.02)))
+    options = {"optimizer": optimizer, "progress": progress}
+    for key in ("max_steps", "inner_steps", "gtol", "ctol"):
+        if key in block:
+            options[key] = block[key]
+    study = block.get("study", "min_mass")
+    modes = scene.modes
+    v_max = scene.speed_range[1]
+    speed_options = {"v_max": v_max, "rho": float(block.get("rho", 50.0)),
+                     "aggregate": block.get("aggregate", "ks"),
+                     "kinds": None if block.get("kinds") is None else tuple(block["kinds"])}
+    if study == "min_mass":
+        result = opt_mod.minimize_mass(
+            design_fn, params0, modes, operating_speed=float(block["operating_speed"]),
+            margin=float(block.get("margin", 0.0)), bounds=bounds, **speed_options, **options)
+    elif study == "max_critical_speed":
+        result = opt_mod.maximize_critical_speed(
+            design_fn, params0, modes, bounds=bounds,
+            fixed_mass=bool(block.get("fixed_mass", True)), **speed_options, **options)
+    else:
+        result = opt_mod.minimize_cycle_amplitude(
+            design_fn, params0, modes, speed=float(block["speed"]), bounds=bounds,
+            fixed_mass=bool(block.get("fixed_mass", True)), **options)
+    files = [result.save_history(out_dir / "history.json")]
+    files.append(_plot_history(out_dir / "optimize.png", result, study))
+    files.append(_plot_design(out_dir / "design.png", result))
+    if design.fluid is not None:
+        top = v_max
+        if top is None:
+            top = 1.5 * max(result.history.get("v_min", [0.0])[0],
+                            result.history.get("v_min", [0.0])[-1])
+        if top and top > 0:
+            before = jp.stability_map(jp.build(result.initial_design, modes), top,
+                                      num=scene.samples)
+            after = jp.stability_map(jp.build(result.design, modes), top, num=scene.samples)
+            files.append(_plot_vg(out_dir / "vg.png", before, after))
+    h = result.history
+    summary = {
+        "study": study,
+        "result": result_name(result.result),
+        "steps": result.num_steps,
+        "initial_params": opt_mod._named(result.initial_params),
+        "params": opt_mod._named(result.params),
+        "objective": [h["objective"][0], h["objective"][-1]],
+        "violation": h["violation"][-1],
+        "mode_switches": result.mode_switches,
+        "files": [str(f) for f in files],
+    }
+    for key in ("v_min", "v_ks", "amplitude"):
+        if key in h:
+            summary[key] = [h[key][0], h[key][-1]]
+    mass0 = float(opt_mod.plate_mass(result.initial_design))
+    summary["mass"] = [mass0, float(opt_mod.plate_mass(result.design))]
+    return summary
+
+
+def optimize_summary(s: dict) -> str:
+    """The plain-text summary printed by `jaxplate optimize`."""
+    lines = [f"study {s['study']}: {s['result']} after {s['steps']} steps"]
+    for name, v0 in s["initial_params"].items():
+        lines.append(f"  {name}: {v0:.6g} -> {s['params'][name]:.6g}")
+    lines.append(f"  objective: {s['objective'][0]:.6g} -> {s['objective'][1]:.6g} "
+                 f"(constraint violation {s['violation']:.2e})")
+    lines.append(f"  mass: {s['mass'][0]:.6g} -> {s['mass'][1]:.6g} kg")
+    if "v_min" in s:
+        lines.append(f"  first critical speed: {s['v_min'][0]:.6g} -> {s['v_min'][1]:.6g} m/s "
+                     f"(KS {s['v_ks'][0]:.6g} -> {s['v_ks'][1]:.6g})")
+    if "amplitude" in s:
+        lines.append(f"  limit-cycle amplitude: {s['amplitude'][0]:.4g} -> "
+                     f"{s['amplitude'][1]:.4g} m")
+    if s["mode_switches"]:
+        sw = ", ".join(f"step {m['step']}: candidate {m['from']} -> {m['to']}"
+                       for m in s["mode_switches"])
+        lines.append(f"  mode switches: {sw}")
+    lines.append("files written: " + ", ".join(s["files"]))
+    return "\n".join(lines)
+
+
+def _plot_history(path, result, study):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    h = result.history
+    steps = np.asarray(h["step"])
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    ax.plot(steps, h["objective"], "C0-", label="objective")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel(f"objective ({study})", color="C0")
+    cons = [c for c in (h["inequality"], h["equality"]) if c and c[0] is not None]
+    if cons:
+        ax2 = ax.twinx()
+        for c, name in zip(cons, ("constraint", "equality")):
+            ax2.plot(steps, np.asarray(c)[:, 0], "C1--", label=name)
+        ax2.axhline(0.0, color="0.6", lw=0.8)
+        ax2.set_ylabel("constraint (>= 0 or = 0)", color="C1")
+    for m in result.mode_switches:
+        ax.axvline(m["step"], color="C3", lw=0.8, ls=":")
+    ax.set_title("optimization history" + (" (dotted: mode switch)"
+                                           if result.mode_switches else ""))
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def _plot_design(path, result):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    p0 = _flat(result.initial_params)
+    p1 = _flat(result.params)
+    names = list(p0)
+    x = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(max(4.5, 1.2 * len(names) + 2), 3.8), dpi=110)
+    ref = np.array([abs(p0[n]) if p0[n] != 0 else 1.0 for n in names])
+    ax.bar(x - 0.2, [p0[n] / r for n, r in zip(names, ref)], 0.4, label="before")
+    ax.bar(x + 0.2, [p1[n] / r for n, r in zip(names, ref)], 0.4, label="after")
+    ax.set_xticks(x, [f"{n}\n{p0[n]:.4g} -> {p1[n]:.4g}" for n in names], fontsize=8)
+    ax.set_ylabel("value / starting value")
+    ax.legend()
+    ax.set_title("design variables")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def _flat(params) -> dict:
+    from .._analyses.optimize import _named
+
+    out = {}
+    for k, v in _named(params).items():
+        if isinstance(v, list):
+            for i, x in enumerate(np.ravel(v)):
+                out[f"{k}[{i}]"] = float(x)
+        else:
+            out[k] = v
+    return out
+
+
+def _plot_vg(path, before, after):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    for smap, colour, label in ((before, "0.55", "before"), (after, "C0", "after")):
+        lam = np.asarray(smap.eigenvalues)
+        v = np.repeat(np.asarray(smap.speeds)[:, None], lam.shape[1], axis=1)
+        ax.plot(v.ravel(), lam.real.ravel(), ".", ms=2, color=colour, label=label)
+        for t in smap.transitions:
+            ax.axvline(float(t.speed), color=colour, lw=0.8, ls="--")
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_xlabel("flow speed V [m/s]")
+    ax.set_ylabel("growth rate Re(s) [1/s]")
+    ax.set_title("V-g before and after (dashed: transitions)")
+    ax.legend(markerscale=5)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def run_optimize_command(args) -> int:
+    """The `jaxplate optimize` handler."""
+    scene, block = read_optimize_scene(args.scene)
+    out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("results") / (
+        scene.name + "-optimize")
+    summary = run_optimize(scene, block, out_dir, progress=not args.quiet)
+    print(optimize_summary(summary))
+    return 0
+
+
+__all__ = ["add_parser", "read_optimize_scene", "run_optimize", "optimize_summary"]

@@ -1,0 +1,188 @@
+"""Flutter-margin optimization (`jaxplate._analyses.optimize`): known answers.
+
+- Minimum thickness for a divergence margin in potential flow: `V_div` scales
+  exactly as `h^{3/2}` (the flow stiffness does not depend on `h`, `Ks` scales as
+  `D ~ h^3`), so `h* = h0 ((1 + m) V_op / V_div(h0))^{2/3}`.
+- The KS aggregate lies in `[min - V_ref log(n) / rho, min]`, and its gradient
+  matches central finite differences; the exact minimum's elasticity in `h` is 3/2.
+- A mode switch: spanwise compression `Ny` lowers the divergence of the
+  spanwise-antisymmetric group (j = 2) four times faster than the symmetric one
+  (`Ny (j pi / b)^2` in the stiffness), so on a plate with `a / b = 1/2` the
+  critical group changes as `Ny` is relaxed; the KS speed keeps rising through it.
+- The optimizer alone on problems with closed-form solutions (an equality
+  constraint, an active bound).
+"""
+
+import json
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+import jaxplate as jp
+from jaxplate._analyses.optimize import (
+    Evaluation,
+    critical_speeds,
+    ks_aggregate,
+    maximize_critical_speed,
+    minimize_mass,
+    optimize,
+)
+from jaxplate._solution import result_name
+
+MODES = 3
+WATER = jp.PotentialFlow(rho=1000.0, circulation_modes=5)
+
+
+@pytest.fixture(scope="module")
+def seed():
+    """The seed plate in water (small bases) and its two divergence points."""
+    design = jp.Design(jp.Plate(h=0.02), WATER)
+    model = jp.build(design, MODES)
+    speeds = np.asarray(model.divergence_speeds())
+    points = tuple(jp.solve_critical_point(model, "divergence", float(v)) for v in speeds[:2])
+    assert all(bool(p.converged) for p in points)
+    return design, points
+
+
+def _thickness(design):
+    return lambda p: eqx.tree_at(lambda d: d.plate.h, design, p["plate.h"])
+
+
+def test_minimum_thickness_closed_form(seed, tmp_path):
+    design, points = seed
+    v0 = float(points[0].speed)
+    v_op, margin = 400.0, 0.1
+    h_star = 0.02 * ((1 + margin) * v_op / v0) ** (2 / 3)
+    result = minimize_mass(
+        _thickness(design), {"plate.h": jnp.asarray(0.02)}, MODES, operating_speed=v_op,
+        margin=margin, bounds={"plate.h": (0.005, 0.05)}, candidates=points[:1],
+        max_steps=100, inner_steps=10, penalty_growth=10.0, progress=False,
+    )
+    h = float(result.params["plate.h"])
+    assert abs(h / h_star - 1) < 1e-4
+    # mass ratio = thickness ratio; the constraint active at the optimum
+    assert abs(float(result.objective) - h / 0.02) < 1e-12
+    assert abs(result.history["v_min"][-1] / ((1 + margin) * v_op) - 1) < 2e-4
+    assert float(result.design.plate.h) == h and float(result.initial_design.plate.h) == 0.02
+    saved = json.loads(result.save_history(tmp_path / "history.json").read_text())
+    for key in ("objective", "inequality", "gradient_norm", "params", "index", "v_ks"):
+        assert len(saved["history"][key]) == result.num_steps
+    assert saved["history"]["params"][0]["plate.h"] == pytest.approx(0.02)
+    assert saved["mode_switches"] == []
+
+
+def test_ks_bound_and_gradient(seed):
+    design, points = seed
+    rho, v_ref = 5.0, 400.0
+    cs = critical_speeds(design, MODES, points, rho=rho, v_ref=v_ref)
+    v = np.asarray(cs.speeds)
+    assert int(cs.index) == 0 and float(cs.minimum) == v.min()
+    assert float(cs.bound) == pytest.approx(v_ref * np.log(2) / rho)
+    assert v.min() - float(cs.bound) <= float(cs.ks) < v.min()
+    direct = -(v_ref / rho) * np.log(np.sum(np.exp(-rho * v / v_ref)))
+    assert float(cs.ks) == pytest.approx(direct, rel=1e-14)
+
+    def ks(h):
+        d = eqx.tree_at(lambda d: d.plate.h, design, h)
+        return critical_speeds(d, MODES, points, rho=rho, v_ref=v_ref).ks
+
+    def vmin(h):
+        d = eqx.tree_at(lambda d: d.plate.h, design, h)
+        return critical_speeds(d, MODES, points, rho=rho, v_ref=v_ref).minimum
+
+    h, eps = 0.02, 1e-6
+    grad = float(jax.grad(ks)(jnp.asarray(h)))
+    fd = (float(ks(h + eps)) - float(ks(h - eps))) / (2 * eps)
+    assert grad == pytest.approx(fd, rel=1e-6)
+    # both divergence speeds scale as h^{3/2}: so does the aggregate's min, exactly
+    assert float(jax.grad(vmin)(jnp.asarray(h))) == pytest.approx(1.5 * v.min() / h, rel=1e-9)
+
+
+def test_mode_switch_detected_and_ks_rises():
+    plate = jp.Plate(a=0.5, b=1.0, h=0.01)
+    n_cr = 16 * float(plate.D) * np.pi**2  # spanwise buckling load of the (1, 2) mode
+    t0 = 0.9
+
+    def design_fn(p):
+        return jp.Design(plate, WATER, inplane_loads=jnp.stack([0.0, -p["t"] * n_cr]))
+
+    params0 = {"t": jnp.asarray(t0)}
+    model = jp.build(design_fn(params0), (2, 2))
+    speeds = np.asarray(model.divergence_speeds())[:2]
+    points = tuple(jp.solve_critical_point(model, "divergence", float(v)) for v in speeds)
+    result = maximize_critical_speed(
+        design_fn, params0, (2, 2), bounds={"t": (0.0, t0)}, fixed_mass=False,
+        candidates=points, rho=20.0, max_steps=12, inner_steps=12, progress=False,
+    )
+    index = result.history["index"]
+    assert index[0] == 0 and index[-1] == 1  # the other group became critical
+    assert len(result.mode_switches) == 1
+    switch = result.mode_switches[0]
+    assert (switch["from"], switch["to"]) == (0, 1) and index[switch["step"]] == 1
+    v_ks = np.asarray(result.history["v_ks"])
+    assert np.all(np.diff(v_ks) > 0)  # increases through the switch
+    t = np.asarray([p["t"] for p in result.history["params"]])
+    assert np.all(np.diff(t) < 0)  # relaxing the compression
+    # each candidate followed its own branch: the speeds stay distinct except at the
+    # crossing, and the final candidate 1 is the lower one
+    last = np.asarray(result.history["speeds"][-1])
+    assert last[1] < last[0]
+
+
+def test_optimizer_equality_and_bound():
+    # min x^2 + 2 y^2 s.t. x + y = 1: x = 2/3, y = 1/3, lam = 4/3
+    def fn(p, state):
+        return Evaluation(p["x"] ** 2 + 2 * p["y"] ** 2, equality=jnp.stack([p["x"] + p["y"] - 1]))
+
+    r = optimize(fn, {"x": jnp.asarray(0.0), "y": jnp.asarray(0.0)},
+                 bounds={"x": (-2.0, 2.0), "y": (-2.0, 2.0)}, max_steps=400, progress=False)
+    assert result_name(r.result) == "successful"
+    assert float(r.params["x"]) == pytest.approx(2 / 3, abs=1e-4)
+    assert float(r.params["y"]) == pytest.approx(1 / 3, abs=1e-4)
+    assert r.multipliers["equality"][0] == pytest.approx(4 / 3, rel=1e-2)
+
+    # min (x - 2)^2 on [0, 1]: the bound is active, and the stopping rule is met
+    r = optimize(lambda p, s: Evaluation((p["x"] - 2.0) ** 2), {"x": jnp.asarray(0.2)},
+                 bounds={"x": (0.0, 1.0)}, optimizer=optax.adam(0.1), progress=False)
+    assert result_name(r.result) == "successful"
+    assert float(r.params["x"]) == 1.0
+    assert r.history["gradient_norm"][-1] <= 1e-4
+
+
+def test_bad_input(seed):
+    design, points = seed
+    fn = _thickness(design)
+    p0 = {"plate.h": jnp.asarray(0.02)}
+    with pytest.raises(ValueError, match="rho"):
+        ks_aggregate(jnp.ones(2), rho=-1.0)
+    with pytest.raises(ValueError, match="values"):
+        ks_aggregate(jnp.ones(0))
+    with pytest.raises(ValueError, match="operating_speed"):
+        minimize_mass(fn, p0, MODES, operating_speed=-1.0, candidates=points)
+    with pytest.raises(ValueError, match="margin"):
+        minimize_mass(fn, p0, MODES, operating_speed=400.0, margin=-0.1, candidates=points)
+    with pytest.raises(ValueError, match="aggregate"):
+        minimize_mass(fn, p0, MODES, operating_speed=400.0, aggregate="max", candidates=points)
+    with pytest.raises(ValueError, match="design_fn"):
+        minimize_mass(lambda p: 1.0, p0, MODES, operating_speed=400.0, candidates=points)
+    with pytest.raises(ValueError, match="not a parameter"):
+        minimize_mass(fn, p0, MODES, operating_speed=400.0, candidates=points,
+                      bounds={"plate.t": (0.0, 1.0)})
+    with pytest.raises(ValueError, match="within `bounds`"):
+        minimize_mass(fn, p0, MODES, operating_speed=400.0, candidates=points,
+                      bounds={"plate.h": (0.03, 0.05)})
+    with pytest.raises(ValueError, match="lo < hi"):
+        optimize(lambda p, s: Evaluation(p["x"] ** 2), {"x": jnp.asarray(0.0)},
+                 bounds={"x": (1.0, -1.0)}, progress=False)
+    with pytest.raises(ValueError, match="Evaluation"):
+        optimize(lambda p, s: p["x"] ** 2, {"x": jnp.asarray(0.0)}, progress=False)
+    with pytest.raises(ValueError, match="max_steps"):
+        optimize(lambda p, s: Evaluation(p["x"] ** 2), {"x": jnp.asarray(0.0)}, max_steps=0)
+    with pytest.raises(ValueError, match="candidates"):
+        critical_speeds(design, MODES, ())
+    with pytest.raises(ValueError, match="in vacuo"):
+        jp.critical_candidates(jp.Design(jp.Plate()), MODES)
