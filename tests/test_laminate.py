@@ -452,3 +452,31 @@ def test_buckling_check_of_a_coupled_stiffness():
     jp.build(jp.Design(plate=plate, inplane_loads=(-0.99 * f, 0.0)), 3)
     with pytest.raises(ValueError, match=f"buckles at \\(-{f:.6g}, -?0\\) N/m"):
         jp.build(jp.Design(plate=plate, inplane_loads=(-1.01 * f, 0.0)), 3)
+
+
+def test_modal_damping_of_a_general_plate_and_its_gradient_at_repeated_frequencies():
+    # On the square, modes (1,2) and (2,1) have equal dry frequencies: the scalar
+    # ratio's C = 2 zeta Ms (Ms^-1 Ks)^(1/2) is still differentiable, and for one
+    # isotropic ply it is the Plate's diagonal closed form, value and derivative.
+    square = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
+    weights = np.random.default_rng(1).standard_normal((9, 9))
+
+    def f(h, as_laminate):
+        plate = eqx.tree_at(lambda p: p.h, square, h)
+        plate = _isotropic_ply(plate) if as_laminate else plate
+        return jnp.sum(jp.structural_damping(plate, 3, 0.02) * weights)
+
+    g_lam = jax.grad(f)(1e-3, True)
+    assert np.isfinite(g_lam)
+    assert float(g_lam) == pytest.approx(float(jax.grad(f)(1e-3, False)), rel=1e-9)
+    # Per-mode ratios (ascending dry modes) on a coupled plate: C X = Ms X diag(2 zeta w).
+    plate = jp.LaminatedPlate(angles=(45.0, -45.0, -45.0, 45.0), thicknesses=_ply(4))
+    zeta = np.linspace(0.01, 0.05, 9)
+    c = np.asarray(jp.structural_damping(plate, 3, zeta))
+    m, k = (np.asarray(x) for x in (plate.mass_matrix(3), plate.stiffness_matrix(3)))
+    w2, x = np.linalg.eigh(np.linalg.solve(np.linalg.cholesky(m), np.linalg.solve(
+        np.linalg.cholesky(m), k).T))
+    x = np.linalg.solve(np.linalg.cholesky(m).T, x)
+    _close(c @ x, m @ x * (2 * zeta * np.sqrt(w2))[None, :], rtol=1e-9, atol_rel=1e-11)
+    _close(jp.structural_damping(plate, 3, 0.03), jp.structural_damping(plate, 3, np.full(9, 0.03)),
+           rtol=1e-10, atol_rel=1e-12)

@@ -13,6 +13,7 @@ spanwise), mode `(i, j)` at index `(i - 1) ny + (j - 1)` (`_physics/basis.py`).
 
 import warnings
 
+import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
@@ -95,7 +96,9 @@ def structural_damping(plate: AbstractPlate, modes, ratios) -> Float[Array, "n n
     the plate (`dry_modes`, `X^T Ms X = I`): mode `r` of the structure gets damping
     ratio `zeta_r` and the dry modes stay uncoupled (ratios of the structure, not of
     the wet system). For the isotropic `Plate` the sine modes are the dry modes and
-    this is `diag(2 zeta_rs omega_rs Ms)`, computed as such.
+    this is `diag(2 zeta_rs omega_rs Ms)`, computed as such. For one ratio `zeta`
+    for all modes it is `2 zeta Ms (Ms^-1 Ks)^(1/2)`, computed without mode shapes
+    (differentiable through repeated dry frequencies).
 
     **Arguments:** `ratios`, a scalar (the same ratio for every dry mode) or an
     array of shape `(nx*ny,)`, each `>= 0`. For the isotropic `Plate`, entry `k`
@@ -116,15 +119,46 @@ def structural_damping(plate: AbstractPlate, modes, ratios) -> Float[Array, "n n
             f"shape ({n},) for modes={modes} (basis order (i-1)*{ny} + (j-1)), got "
             f"shape {zeta.shape}."
         )
-    zeta = jnp.broadcast_to(zeta, (n,))
     if _sine_modes_are_dry_modes(plate):
+        zeta = jnp.broadcast_to(zeta, (n,))
         ms = plate.mass_per_area * 0.25 * plate.a * plate.b
         return jnp.diag(2.0 * zeta * dry_frequencies(plate, modes) * ms)
-    m = plate.mass_matrix(modes)
-    omega, x = dry_modes(plate, modes)
-    mx = m @ x
-    c = (mx * (2.0 * zeta * omega)[None, :]) @ mx.T
+    m, k = plate.mass_matrix(modes), plate.stiffness_matrix(modes)
+    if zeta.shape == ():
+        # One ratio for all: C = 2 zeta L sqrt(L^-1 Ks L^-T) L^T (Ms = L L^T), a
+        # function of the matrices alone, differentiable through repeated dry
+        # frequencies (a square plate's (1,2) and (2,1)), where eigenvectors are not.
+        chol = jnp.linalg.cholesky(m)
+        half = jsl.solve_triangular(chol, k, lower=True)
+        sym = jsl.solve_triangular(chol, half.T, lower=True)
+        c = 2.0 * zeta * (chol @ _spd_sqrt(0.5 * (sym + sym.T)) @ chol.T)
+    else:
+        # Per-mode ratios depend on the dry mode shapes: differentiable for distinct
+        # dry frequencies.
+        omega, x = symmetric_generalized_eigh(k, m)
+        omega = jnp.sqrt(omega)
+        mx = m @ x
+        c = (mx * (2.0 * zeta * omega)[None, :]) @ mx.T
     return 0.5 * (c + c.T)
+
+
+@jax.custom_jvp
+def _spd_sqrt(s):
+    """The square root of a symmetric positive definite matrix (by `eigh`)."""
+    w, y = jnp.linalg.eigh(s)
+    return (y * jnp.sqrt(w)[None, :]) @ y.T
+
+
+@_spd_sqrt.defjvp
+def _spd_sqrt_jvp(primals, tangents):
+    # Daleckii-Krein: d sqrt(S) = Y (G o (Y^T dS Y)) Y^T with the divided differences
+    # of sqrt, G_ij = (r_i - r_j)/(w_i - w_j) = 1/(r_i + r_j), r = sqrt(w): finite
+    # for repeated eigenvalues too (Higham 2008, "Functions of matrices", thm. 3.11).
+    (s,), (ds,) = primals, tangents
+    w, y = jnp.linalg.eigh(s)
+    r = jnp.sqrt(w)
+    g = 1.0 / (r[:, None] + r[None, :])
+    return (y * r[None, :]) @ y.T, y @ (g * (y.T @ ds @ y)) @ y.T
 
 
 def rayleigh_damping(plate: AbstractPlate, modes, mass_coeff, stiffness_coeff):
