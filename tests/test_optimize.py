@@ -186,3 +186,39 @@ def test_bad_input(seed):
         critical_speeds(design, MODES, ())
     with pytest.raises(ValueError, match="in vacuo"):
         jp.critical_candidates(jp.Design(jp.Plate()), MODES)
+
+
+def test_optimize_command(tmp_path, capsys):
+    from jaxplate._app.cli import main
+
+    scene = {"name": "opt-tiny", "plate": {"h": 0.02},
+             "fluid": {"model": "potential", "rho": 1000, "circulation_modes": 4},
+             "modes": 2, "speed_range": [0, 700], "samples": 21,
+             "optimize": {"study": "min_mass", "variables": {"plate.h": [0.005, 0.05]},
+                          "operating_speed": 400, "margin": 0.1, "kinds": ["divergence"],
+                          "max_steps": 4}}
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(scene))
+    out = tmp_path / "res"
+    assert main(["optimize", str(path), "--out", str(out), "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("study min_mass: max_steps_reached after 4 steps")
+    assert "plate.h: 0.02 -> " in text and "first critical speed:" in text
+    for name in ("history.json", "optimize.png", "design.png", "vg.png"):
+        assert (out / name).stat().st_size > 0
+        assert str(out / name) in text
+    history = json.loads((out / "history.json").read_text())
+    assert len(history["history"]["objective"]) == 4
+    # the summary's speeds are the history's, and mass follows h
+    h1 = history["params"]["plate.h"]
+    assert f"{h1:.6g}" in text
+    assert history["history"]["objective"][0] == pytest.approx(1.0)
+
+    bad = dict(scene, optimize={"study": "min_mass", "variables": {"plate.h": [0.005, 0.05]}})
+    path.write_text(json.dumps(bad))
+    assert main(["optimize", str(path), "--out", str(out)]) == 2
+    assert "operating_speed" in capsys.readouterr().err
+    bad = dict(scene, optimize={"study": "fastest", "variables": {"plate.h": None}})
+    path.write_text(json.dumps(bad))
+    assert main(["optimize", str(path)]) == 2
+    assert "`study` must be one of" in capsys.readouterr().err
