@@ -222,3 +222,24 @@ def test_optimize_command(tmp_path, capsys):
     path.write_text(json.dumps(bad))
     assert main(["optimize", str(path)]) == 2
     assert "`study` must be one of" in capsys.readouterr().err
+
+
+def test_angle_ply_square_optimum_at_45_degrees():
+    # A square [+t/-t]s angle-ply plate in vacuo: swapping x and y maps the laminate
+    # to [(90 - t)/-(90 - t)]s and the 3 x 3 sine basis to itself, so the fundamental
+    # frequency is even about t = 45 deg, its maximum.
+    def design_fn(p):
+        t = p["theta"]
+        plies = jnp.stack([t, -t, -t, t])
+        return jp.Design(jp.LaminatedPlate(angles=plies, thicknesses=jnp.full(4, 0.5e-3)))
+
+    omega = jax.jit(lambda p: jp.build(design_fn(p), 3).natural_frequencies()[0])
+    w45 = float(omega({"theta": jnp.asarray(45.0)}))
+    assert float(omega({"theta": jnp.asarray(30.0)})) == pytest.approx(
+        float(omega({"theta": jnp.asarray(60.0)})), rel=1e-12)
+    r = optimize(lambda p, s: Evaluation(-omega(p) / w45), {"theta": jnp.asarray(20.0)},
+                 bounds={"theta": (0.0, 90.0)}, max_steps=250, gtol=1e-6, progress=False)
+    assert result_name(r.result) == "successful"
+    assert float(r.params["theta"]) == pytest.approx(45.0, abs=1e-3)
+    assert r.history["objective"][-1] == pytest.approx(-1.0, abs=1e-10)
+    assert r.history["objective"][-1] < r.history["objective"][0]
