@@ -15,14 +15,18 @@ Three cases, 256 designs each:
 
 Baseline: the same function, `eqx.filter_jit`-ed, called once per design from
 Python (designs sliced beforehand), warm. Sweep: warm (the compiled program is reused
-from the first call; its compile time is reported separately), several chunk sizes.
+from the first call; its compile time is reported separately), several chunk sizes,
+`method="vmap"` (vectorised) and `"map"` (one design after another inside the compiled
+chunk, `lax.map`) where the two differ.
 Both are checked against each other (1e-12 relative) before a time is printed. Devices:
 each count in a subprocess with `XLA_FLAGS=--xla_force_host_platform_device_count=N`
 (forced host devices share the machine's cores: this measures the sharded path's
 overhead and the parallelism XLA finds on the CPU, not extra hardware).
 Minimum of `REPEATS`.
 
-Run: python benchmarks/bench_sweep.py [--record]   (about 4 minutes on 2 cores)
+Device counts use the first method listed for each case in `CASES`.
+
+Run: python benchmarks/bench_sweep.py [--record]   (about 6 minutes on 2 cores)
 """
 
 import json
@@ -35,7 +39,9 @@ import time
 REPEATS = 3
 CHUNKS = (8, 32, 128)
 DEVICE_COUNTS = (1, 2, 4)
-CASES = ("divergence(h)", "divergence(h, a)", "flutter(h, M)")
+#: Case -> sweep methods measured (the first is also used for the device counts).
+CASES = {"divergence(h)": ("vmap",), "divergence(h, a)": ("map", "vmap"),
+         "flutter(h, M)": ("vmap", "map")}
 
 
 def _setup(name):
@@ -80,12 +86,12 @@ def _best(run):
     return out, best
 
 
-def measure(name, chunks, with_loop):
+def measure(name, chunks, with_loop, methods):
     """Loop and sweep rates in this process (its device count)."""
     eqx, jax, np, jp, fn, designs = _setup(name)
     n = designs.plate.h.shape[0]
     row = {"function": name, "designs": n, "devices": len(jax.devices())}
-    first = jp.sweep(fn, designs, chunk_size=chunks[0], progress=False)
+    first = jp.sweep(fn, designs, chunk_size=chunks[0], method=methods[0], progress=False)
     reference = first.values
     if with_loop:
         one = eqx.filter_jit(fn)
@@ -101,17 +107,19 @@ def measure(name, chunks, with_loop):
         np.testing.assert_allclose(values, reference, rtol=1e-12)
         row["loop_designs_per_second"] = n / t
     row["sweep"] = []
-    for c in chunks:
-        res = first if c == chunks[0] else jp.sweep(fn, designs, chunk_size=c,
-                                                    progress=False)  # compiles
-        compile_seconds = res.stats["compile_seconds"]
-        res, t = _best(lambda c=c: jp.sweep(fn, designs, chunk_size=c, progress=False))
-        np.testing.assert_allclose(res.values, reference, rtol=1e-12)
-        assert res.num_failed == 0 and res.stats["output_devices"] == row["devices"]
-        row["sweep"].append({"chunk_size": res.stats["chunk_size"],
-                             "compile_seconds": compile_seconds,
-                             "designs_per_second": n / t,
-                             "bytes_per_design": res.stats["bytes_per_design"]})
+    for method in methods:
+        for c in chunks:
+            res = first if (c, method) == (chunks[0], methods[0]) else jp.sweep(
+                fn, designs, chunk_size=c, method=method, progress=False)  # compiles
+            compile_seconds = res.stats["compile_seconds"]
+            res, t = _best(lambda c=c, m=method: jp.sweep(fn, designs, chunk_size=c, method=m,
+                                                          progress=False))
+            np.testing.assert_allclose(res.values, reference, rtol=1e-12)
+            assert res.num_failed == 0 and res.stats["output_devices"] == row["devices"]
+            row["sweep"].append({"method": method, "chunk_size": res.stats["chunk_size"],
+                                 "compile_seconds": compile_seconds,
+                                 "designs_per_second": n / t,
+                                 "chunk_bytes": res.stats["chunk_bytes"]})
     return row
 
 
@@ -121,7 +129,8 @@ def worker(devices, name):
 
     jax.config.update("jax_enable_x64", True)
     assert len(jax.devices()) == devices
-    print(json.dumps(measure(name, (max(CHUNKS),), with_loop=False)))
+    print(json.dumps(measure(name, (max(CHUNKS),), with_loop=False,
+                             methods=CASES[name][:1])))
 
 
 def main():
@@ -134,8 +143,8 @@ def main():
     jax.config.update("jax_enable_x64", True)
     load = os.getloadavg()
     rows = []
-    for name in CASES:
-        row = measure(name, CHUNKS, with_loop=True)
+    for name, methods in CASES.items():
+        row = measure(name, CHUNKS, with_loop=True, methods=methods)
         rows.append(row)
         print(json.dumps(row), flush=True)
     devices = []
@@ -164,30 +173,31 @@ def main():
         "",
         "## One device: loop of jitted calls against `jaxplate.sweep`",
         "",
-        "| function | designs | loop designs/s (compile s) | sweep chunk | compile s | "
-        "sweep designs/s | speed-up | XLA bytes/design |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| function | designs | loop designs/s (compile s) | method | chunk | compile s | "
+        "sweep designs/s | speed-up | XLA MB per chunk |",
+        "|---|---:|---:|---|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         for s in r["sweep"]:
-            b = s["bytes_per_design"]
+            b = s["chunk_bytes"]
             lines.append(
                 f"| {r['function']} | {r['designs']} | {r['loop_designs_per_second']:.1f} "
-                f"({r['loop_compile_seconds']:.1f}) | {s['chunk_size']} | "
+                f"({r['loop_compile_seconds']:.1f}) | {s['method']} | {s['chunk_size']} | "
                 f"{s['compile_seconds']:.1f} | {s['designs_per_second']:.1f} | "
                 f"{s['designs_per_second'] / r['loop_designs_per_second']:.2f} | "
-                f"{'n/a' if b is None else f'{b / 1e6:.2f} MB'} |")
+                f"{'n/a' if b is None else f'{b / 1e6:.1f}'} |")
     lines += [
         "",
         f"## Forced host devices (chunk {max(CHUNKS)}, sharded over the batch axis)",
         "",
-        "| function | devices | compile s | designs/s | vs 1 device |",
-        "|---|---:|---:|---:|---:|",
+        "| function | method | devices | compile s | designs/s | vs 1 device |",
+        "|---|---|---:|---:|---:|---:|",
     ]
     for d in devices:
         base = [x for x in devices if x["function"] == d["function"] and x["devices"] == 1][0]
         s, s1 = d["sweep"][0], base["sweep"][0]
-        lines.append(f"| {d['function']} | {d['devices']} | {s['compile_seconds']:.1f} | "
+        lines.append(f"| {d['function']} | {s['method']} | {d['devices']} | "
+                     f"{s['compile_seconds']:.1f} | "
                      f"{s['designs_per_second']:.1f} | "
                      f"{s['designs_per_second'] / s1['designs_per_second']:.2f} |")
     lines += [
@@ -199,7 +209,8 @@ def main():
         "`divergence(h, a)`: the kernel's `lax.cond` on the aspect ratio (one panel a "
         "side near the square, 4 x 4 panels elsewhere, `_physics/kernels.py`) becomes a "
         "select under `vmap` with a batched aspect ratio, so every design pays for both "
-        "branches; the loop takes only the one-panel branch.",
+        "branches; the loop, and `method=\"map\"` (`lax.map`: one design after another "
+        "in the compiled chunk), take only the one-panel branch.",
     ]
     (out / "sweep.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

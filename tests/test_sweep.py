@@ -45,6 +45,9 @@ def test_chunked_padded_sweep_equals_a_loop():
         assert res.values.shape == (14,) and res.num_failed == 0
         assert res.stats["padding"] == (2 if chunk == 4 else 0)
         assert res.stats["num_chunks"] == (4 if chunk == 4 else 1)
+    # One design after another in the same program (lax.map): the same numbers.
+    res = jp.sweep(divergence, designs, chunk_size=4, method="map", progress=False)
+    np.testing.assert_allclose(res.values, loop, rtol=1e-13)
     # Thicker is stiffer, longer is softer (lambda = rho V^2 a^3 / D roughly fixed).
     grid = loop.reshape(shape)
     assert np.all(np.diff(grid[:, 0]) > 0) and np.all(grid[:, 1] < grid[:, 0])
@@ -121,6 +124,23 @@ def test_failed_points_stay_nan_and_are_counted():
     np.testing.assert_allclose(res.values["ok"], 2 * HS)
 
 
+def test_design_grid_of_vector_entries_and_optional_fields():
+    d = jp.Design(jp.Plate(), jp.PistonTheory(mach=2.0), damping_ratio=0.01,
+                  inplane_loads=(100.0, -50.0))
+    designs, shape = jp.design_grid(d, {"inplane_loads[0]": [1.0, 2.0, 3.0],
+                                        "damping_ratio": [0.0, 0.02], "fluid.mach": [3.0]})
+    assert shape == (3, 2, 1)
+    np.testing.assert_array_equal(designs.inplane_loads[:, 0], np.repeat([1.0, 2.0, 3.0], 2))
+    np.testing.assert_array_equal(designs.inplane_loads[:, 1], -50.0)  # the other entry kept
+    np.testing.assert_array_equal(designs.damping_ratio, np.tile([0.0, 0.02], 3))
+    np.testing.assert_array_equal(designs.fluid.mach, 3.0)
+    assert designs.edges == d.edges and designs.plate.E.shape == (6,)
+    with pytest.raises(ValueError, match=r"name one entry, e.g. inplane_loads\[0\]"):
+        jp.design_grid(d, {"inplane_loads": [1.0]})
+    with pytest.raises(ValueError, match="index out of range"):
+        jp.design_grid(d, {"inplane_loads[2]": [1.0]})
+
+
 def test_bad_input_raises_value_error():
     with pytest.raises(ValueError, match="'plate.thickness'.*has no field 'thickness'"):
         jp.design_grid(WATER5, {"plate.thickness": [0.01]})
@@ -142,6 +162,8 @@ def test_bad_input_raises_value_error():
         jp.sweep(divergence, bad, progress=False)
     with pytest.raises(ValueError, match="leading batch axis"):
         jp.sweep(divergence, WATER5, progress=False)
+    with pytest.raises(ValueError, match="`method` must be one of"):
+        jp.sweep(divergence, designs, method="pmap", progress=False)
     with pytest.raises(ValueError, match="`chunk_size`"):
         jp.sweep(divergence, designs, chunk_size=0, progress=False)
 
@@ -158,8 +180,10 @@ SHARDED = textwrap.dedent("""
     designs, _ = jp.design_grid(d, {"plate.h": np.linspace(0.012, 0.028, 7)})
     f = lambda d: jp.build(d, 3).divergence_speeds()[0]
     sharded = jp.sweep(f, designs, chunk_size=6, progress=False)
+    mapped = jp.sweep(f, designs, chunk_size=6, method="map", progress=False)
     single = jp.sweep(f, designs, chunk_size=6, devices=jax.devices()[:1], progress=False)
     print(json.dumps({"sharded": sharded.values.tolist(), "single": single.values.tolist(),
+                      "mapped": mapped.values.tolist(), "mapped_stats": mapped.stats,
                       "stats": sharded.stats, "single_stats": single.stats}))
 """)
 
@@ -172,6 +196,8 @@ def test_sharded_over_four_host_devices_matches_unsharded():
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout.strip().splitlines()[-1])
     np.testing.assert_allclose(r["sharded"], r["single"], rtol=1e-13)
+    np.testing.assert_allclose(r["mapped"], r["single"], rtol=1e-13)
+    assert r["mapped_stats"]["output_devices"] == 4
     loop = [float(divergence(eqx.tree_at(lambda d: d.plate.h, WATER5, h))) for h in HS]
     np.testing.assert_allclose(r["sharded"], loop, rtol=1e-12)
     s = r["stats"]
@@ -190,7 +216,8 @@ def test_sweep_command_text_and_files(tmp_path, capsys):
     path = tmp_path / "scene.json"
     path.write_text(json.dumps(scene))
     out = tmp_path / "out"
-    assert main(["sweep", str(path), "--out", str(out), "--quiet", "--chunk-size", "4"]) == 0
+    assert main(["sweep", str(path), "--out", str(out), "--quiet", "--chunk-size", "4",
+                 "--method", "map"]) == 0
     cap = capsys.readouterr()
     lines = cap.out.splitlines()
     assert cap.err == ""  # --quiet: no progress bar

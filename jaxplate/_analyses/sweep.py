@@ -25,6 +25,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
+METHODS = ("vmap", "map")
 #: Designs per device in a chunk when neither `chunk_size` nor `memory_limit` is given.
 DEFAULT_PER_DEVICE = 32
 #: Designs per device in the larger chunk compiled to measure memory for `memory_limit`.
@@ -143,6 +144,7 @@ def sweep(
     chunk_size: int | None = None,
     memory_limit: int | None = None,
     devices=None,
+    method: str = "vmap",
     progress: bool = True,
 ) -> SweepResult:
     """`fn` mapped over a stacked batch of designs, in compiled, sharded chunks.
@@ -189,6 +191,13 @@ def sweep(
     - `devices`: the devices to shard over (default `jax.devices()`: all of them,
       every host's under `jax.distributed`); `[jax.devices()[0]]` runs
       unsharded.
+    - `method`: how one device runs its share of a chunk. `"vmap"` (default):
+      vectorised, one program for all of them. `"map"`: one design after another
+      inside the same compiled program (`jax.lax.map`): for functions whose work
+      depends on the design, since `vmap` turns a `lax.cond` on a batched value
+      into both branches for every design (the fluid kernel's choice of panels
+      by aspect ratio: a sweep over `plate.a` or `plate.b`) and runs a batched
+      Newton loop until its slowest design has converged.
     - `progress`: a tqdm progress bar on stderr (default True).
 
     **Returns:** a `SweepResult` (`values`, `failed`, `num_failed`, `stats`).
@@ -203,6 +212,8 @@ def sweep(
     n = _check_designs(designs)
     _check_size("chunk_size", chunk_size)
     _check_size("memory_limit", memory_limit)
+    if method not in METHODS:
+        raise ValueError(f"`method` must be one of {METHODS}, got {method!r}.")
     devices = jax.devices() if devices is None else list(devices)
     if not devices or not all(isinstance(d, jax.Device) for d in devices):
         raise ValueError("`devices` must be a non-empty list of jax devices (jax.devices()), "
@@ -224,7 +235,7 @@ def sweep(
     replicated = NamedSharding(mesh, P())
     fixed = jax.tree.map(lambda x: jax.make_array_from_callback(
         x.shape, replicated, lambda i: x[i]), fixed_host)
-    batched = _Batched(fn, static)
+    batched = _Batched(fn, static, method)
     top = _round_up(n, ndev)
 
     def compile_for(size):
@@ -323,20 +334,24 @@ def sweep(
 
 
 class _Batched:
-    """`fn` vmapped over the array part of a batch of designs; a static argument of
-    `_program`, equal for the same `fn` (by value where it is hashable, else the
-    same object) and the same static part, so a second sweep reuses the compiled
-    program."""
+    """`fn` over one device's share of a chunk (`vmap` or `lax.map` over the array
+    part of the designs); a static argument of `_program`, equal for the same `fn`
+    (by value where it is hashable, else the same object), static part and method,
+    so a second sweep reuses the compiled program."""
 
-    def __init__(self, fn, static):
-        self.fn, self.static = fn, static
+    def __init__(self, fn, static, method):
+        self.fn, self.static, self.method = fn, static, method
 
     def __call__(self, batched, fixed):
-        out = jax.vmap(lambda d: self.fn(eqx.combine(d, fixed, self.static)))(batched)
-        return eqx.filter(out, eqx.is_array)
+        def one(d):
+            return eqx.filter(self.fn(eqx.combine(d, fixed, self.static)), eqx.is_array)
+
+        if self.method == "map":
+            return jax.lax.map(one, batched)
+        return jax.vmap(one)(batched)
 
     def _key(self):
-        key = []
+        key = [self.method]
         for x in (self.fn, self.static):
             try:
                 hash(x)
@@ -372,8 +387,10 @@ class _Identity:
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
 def _program(batched, sharding, dynamic, fixed):
-    out = batched(dynamic, fixed)
-    return jax.lax.with_sharding_constraint(out, sharding)
+    """One chunk, partitioned by XLA along the batch axis of its sharded inputs and
+    outputs. (`shard_map` would state the per-device program outright, but equinox's
+    runtime errors and lineax's structure checks do not trace under it here.)"""
+    return jax.lax.with_sharding_constraint(batched(dynamic, fixed), sharding)
 
 
 def _out_static(fn, static, host, fixed):

@@ -15,6 +15,7 @@ Each parameter is `[low, high, count]` (evenly spaced, `count >= 1`) or
 import json
 import math
 import pathlib
+import sys
 import time
 
 import numpy as np
@@ -32,6 +33,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--chunk-size", type=int, default=None,
                    help="designs per compiled chunk (default: the scene's, else 32 per "
                         "device)")
+    p.add_argument("--method", choices=("vmap", "map"), default="vmap",
+                   help="per device: vectorise the chunk (vmap), or run its designs one "
+                        "after another in one program (map: faster when a swept length "
+                        "changes the kernel's quadrature, or Newton counts differ)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
     p.set_defaults(func=run_sweep_command)
 
@@ -179,7 +184,8 @@ def sweep_quantity(scene, block):
     return fn, centre, kind
 
 
-def run_sweep(scene, block, out_dir, *, chunk_size=None, progress=True) -> dict:
+def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
+              progress=True) -> dict:
     """Run a sweep scene; write `sweep.npz`, `sweep.json`, `sweep.png` to `out_dir`.
 
     **Returns:** the summary dict written to `sweep.json`.
@@ -188,10 +194,13 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, progress=True) -> dict:
 
     t0 = time.perf_counter()
     params = block["parameters"]
+    if progress:
+        print(f"sweep: {block['quantity']} of the centre design, then the grid",
+              file=sys.stderr, flush=True)
     fn, centre, kind = sweep_quantity(scene, block)
     designs, shape = jp.design_grid(scene.design, params)
     res = jp.sweep(fn, designs, chunk_size=chunk_size or block["chunk_size"],
-                   progress=progress)
+                   method=method, progress=progress)
     values, grads = res.values
     values = np.asarray(values).reshape(shape)
     grads = np.asarray(grads).reshape(shape + (len(params),))
@@ -215,6 +224,7 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, progress=True) -> dict:
                                              "designs_per_second")}
         | {"total_seconds": time.perf_counter() - t0},
         "chunk_size": res.stats["chunk_size"], "num_devices": res.stats["num_devices"],
+        "method": method,
     }
     _plot(out_dir / "sweep.png", params, values, grads if block["gradient"] else None, kind)
     summary["files"] = [str(out_dir / f) for f in ("sweep.npz", "sweep.json", "sweep.png")]
@@ -310,6 +320,6 @@ def run_sweep_command(args) -> int:
     out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("results") / (
         scene.name + "-sweep")
     summary = run_sweep(scene, block, out_dir, chunk_size=args.chunk_size,
-                        progress=not args.quiet)
+                        method=args.method, progress=not args.quiet)
     print(sweep_summary(summary))
     return 0
