@@ -34,6 +34,7 @@ import math
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import jax.scipy as jsp
 import lineax as lx
 import numpy as np
 import optimistix as optx
@@ -124,18 +125,50 @@ _ZERO_FREQUENCY = 1e-6
 _TRANSVERSALITY_TOL = 1e-8
 
 
-def _bordered(a, b, c):
-    """`g` and `x` of `[[A, b], [c^H, 0]] [x; g] = [0; 1]` (LU via lineax)."""
+def _bordered(a, b, c, callback_free: bool = False):
+    """`g` and `x` of `[[A, b], [c^H, 0]] [x; g] = [0; 1]` (LU).
+
+    Two forms with the same values where both are finite:
+
+    - `callback_free=False`: lineax's LU (`throw=False`); its derivative raises
+      `EquinoxRuntimeError` (through a host callback) when a derivative solve is not
+      finite, e.g. at a singular bordered system;
+    - `callback_free=True`: the same LU as an implicitly differentiated
+      `jax.lax.custom_linear_solve`, free of host callbacks (so a program holding
+      it is kept by the persistent compilation cache); any solve, the value's or a
+      derivative's, whose solution is not finite is NaN throughout instead (where
+      the first form would raise), so the caller can hand such a failure to the
+      first form (`solve_critical_point` does).
+    """
     n = a.shape[0]
     top = jnp.concatenate([a, b[:, None]], axis=1)
     bottom = jnp.concatenate([jnp.conj(c)[None, :], jnp.zeros((1, 1), a.dtype)], axis=1)
     big = jnp.concatenate([top, bottom], axis=0)
     rhs = jnp.zeros(n + 1, a.dtype).at[n].set(1.0)
-    # throw=False: a singular system gives non-finite values, which Newton reports
-    # (`nonfinite`, `max_steps_reached`) instead of crashing inside lineax.
-    sol = lx.linear_solve(lx.MatrixLinearOperator(big), rhs, solver=lx.LU(),
-                          throw=False).value
+    if callback_free:
+        sol = _lu_solve(big, rhs)
+    else:
+        # throw=False: a singular system gives non-finite values, which Newton reports
+        # (`nonfinite`, `max_steps_reached`) instead of crashing inside lineax.
+        sol = lx.linear_solve(lx.MatrixLinearOperator(big), rhs, solver=lx.LU(),
+                              throw=False).value
     return sol[n], sol[:n]
+
+
+def _lu_solve(matrix, rhs):
+    """`matrix^-1 rhs` by LU, differentiated as lineax's LU is (`dx = A^-1 (db - dA
+    x)`, transposed with the same factors), NaN throughout when not finite."""
+
+    def all_or_nan(x):
+        return jnp.where(jnp.all(jnp.isfinite(x)), x, jnp.nan)
+
+    def solve(_, r):
+        return all_or_nan(jsp.linalg.lu_solve(jsp.linalg.lu_factor(matrix), r, trans=0))
+
+    def transpose_solve(_, r):
+        return all_or_nan(jsp.linalg.lu_solve(jsp.linalg.lu_factor(matrix), r, trans=1))
+
+    return jax.lax.custom_linear_solve(lambda x: matrix @ x, rhs, solve, transpose_solve)
 
 
 class _Scaled(eqx.Module):
@@ -173,13 +206,13 @@ def _coalescence_matrix(sq, v, s: _Scaled):
     return s.stiffness(v) - sq * s.mass()
 
 
-def _residual(kind: str, y, args):
+def _residual(kind: str, y, args, callback_free: bool = False):
     s, b, c = args
     if kind == "divergence":
-        g, _ = _bordered(_divergence_matrix(y, s), b, c)
+        g, _ = _bordered(_divergence_matrix(y, s), b, c, callback_free)
         return jnp.stack([g])
     if kind == "hopf":
-        g, _ = _bordered(_pencil(y[0], y[1], s), b, c)
+        g, _ = _bordered(_pencil(y[0], y[1], s), b, c, callback_free)
         return jnp.stack([g.real, g.imag])
     if kind == "coupled_mode_flutter":
         matrix = _pencil
@@ -187,7 +220,7 @@ def _residual(kind: str, y, args):
         matrix = _coalescence_matrix
 
     def gfun(p):
-        return _bordered(matrix(p, y[1], s), b, c)[0].real
+        return _bordered(matrix(p, y[1], s), b, c, callback_free)[0].real
 
     g, dg = jax.jvp(gfun, (y[0],), (jnp.ones_like(y[0]),))
     return jnp.stack([g, dg])
@@ -214,12 +247,15 @@ def _borders(kind, y0, s):
 
 class _Residual(eqx.Module):
     """The residual of one kind of defining system; equal instances share compiled
-    code (a fresh closure per call would recompile every time)."""
+    code (a fresh closure per call would recompile every time). `callback_free`
+    picks the form of the bordered solve (`_bordered`): by default the one free of
+    host callbacks."""
 
     kind: str = eqx.field(static=True)
+    callback_free: bool = eqx.field(static=True, default=True)
 
     def __call__(self, y, args):
-        return _residual(self.kind, y, args)
+        return _residual(self.kind, y, args, self.callback_free)
 
 
 @eqx.filter_jit
@@ -345,17 +381,25 @@ def solve_critical_point(
     y0 = jnp.stack([one]) if kind == "divergence" else jnp.stack([p0 * one, one])
     b, c = _borders(kind, y0, frozen)
 
-    fn = _Residual(kind)
     solver = optx.Newton(rtol=rtol, atol=atol)
     frozen_args = (frozen, b, c)
     if is_concrete(frozen):
-        try:
-            y_hist, history, steps, ok = _newton_history(fn, solver, y0, frozen_args,
-                                                         max_steps)
-        except eqx.EquinoxRuntimeError:
-            # lineax's derivative of a singular bordered solve raises (it always
-            # throws): the start met a degenerate (multiple) singular value.
-            return _singular_start(kind, system)
+        # Newton on the callback-free form of the defining system (its compiled
+        # programs are kept by the persistent cache). It gives the values of the
+        # lineax form wherever that one does not raise; any other outcome is decided
+        # by the lineax form, run again from the start, so every failure is the one
+        # that form reports.
+        fn = _Residual(kind)
+        y_hist, history, steps, ok = _newton_history(fn, solver, y0, frozen_args, max_steps)
+        if not ok:
+            fn = _Residual(kind, callback_free=False)
+            try:
+                y_hist, history, steps, ok = _newton_history(fn, solver, y0, frozen_args,
+                                                             max_steps)
+            except eqx.EquinoxRuntimeError:
+                # lineax's derivative of a singular bordered solve raises (it always
+                # throws): the start met a degenerate (multiple) singular value.
+                return _singular_start(kind, system)
         # Differentiable solve from the converged point (one step; implicit adjoint).
         sol = optx.root_find(
             fn, solver, jax.lax.stop_gradient(jnp.asarray(y_hist)), args=(scaled, b, c),
@@ -365,6 +409,7 @@ def solve_critical_point(
         steps = jnp.asarray(steps)
         ok = jnp.asarray(ok)
     else:  # under jax.vmap / jax.jit: a plain traced Newton solve
+        fn = _Residual(kind, callback_free=False)
         sol = optx.root_find(fn, solver, y0, args=(scaled, b, c), max_steps=max_steps,
                              throw=False)
         steps = sol.stats["num_steps"]
@@ -497,7 +542,7 @@ def _finish(fn, kind, y, scaled, frozen, b, c, frozen_args, ok, history, steps):
     )
     ok = ok & ~spurious
     ys = jax.lax.stop_gradient(y)
-    _, x = _bordered(_matrix_at(kind, ys, frozen), b, c)
+    _, x = _bordered(_matrix_at(kind, ys, frozen), b, c, fn.callback_free)
     x = x / jnp.linalg.norm(x)
     k = jnp.argmax(jnp.abs(x))
     x = x * jnp.conj(x[k]) / jnp.abs(x[k])

@@ -40,9 +40,18 @@ IMAG_TOL = 1e-7
 
 @eqx.filter_jit
 def _sweep(system: AbstractSystem, speeds, states, vectors: bool):
-    if vectors:
-        return jax.vmap(system.eigenpairs)(speeds, states)
-    return jax.vmap(system.eigenvalues)(speeds, states)
+    # `system.eigenvalues` / `eigenpairs` less their run-time check that the speed
+    # is finite (`eqx.error_if`, a host callback, which keeps a program out of the
+    # persistent compilation cache): `eigenvalue_sweep` checks the speeds on the
+    # host before they get here. Same operations, same values.
+    def one(speed, state):
+        gamma = jax.lax.stop_gradient(system.linearisation(speed, state))
+        if vectors:
+            lam, vec = jnp.linalg.eig(gamma)
+            return system.time_scale * lam, vec
+        return system.time_scale * jnp.linalg.eigvals(gamma)
+
+    return jax.vmap(one)(speeds, states)
 
 
 @eqx.filter_jit
