@@ -12,8 +12,8 @@ import pytest
 
 import jaxplate as jp
 from jaxplate._analyses.critical import (
-    _borders,
     _bordered,
+    _borders,
     _finish,
     _lu_solve,
     _newton_history,
