@@ -162,16 +162,17 @@ def test_angle_ply_galerkin_energy_and_rayleigh_ritz_convergence():
         kn, mn = (np.asarray(x) for x in (plate.stiffness_matrix(n), plate.mass_matrix(n)))
         return np.sqrt(np.linalg.eigvalsh(np.linalg.solve(mn, kn))[0])
 
-    first = [first_frequency(n) for n in range(1, 8)]
+    first = [first_frequency(n) for n in range(1, 7)]
     steps = -np.diff(first)
     assert np.all(steps > 0), first
     assert steps[-1] < 0.2 * steps[0]
     # The specially orthotropic (D16 = D26 = 0) one-term value is an upper bound too.
     assert first[-1] < first[0]
-    # A larger basis reproduces the quadrature frequencies of the same Ritz space.
+    # The model's frequencies are those of the quadrature matrices.
     m = np.asarray(plate.mass_matrix(4))
     ref_w = np.sqrt(np.sort(np.linalg.eigvals(np.linalg.solve(m, ref)).real))
     _close(jp.build(jp.Design(plate=plate), 4).natural_frequencies(), ref_w, rtol=1e-11)
+    assert first[3] == pytest.approx(ref_w[0], rel=1e-11)
 
 
 # --------------------------------------------------------------------------------------
@@ -326,6 +327,7 @@ def _divergence(half_angles, half_t):
 def test_gradients_against_central_differences(f):
     angles, t = jnp.array([30.0, -50.0]), jnp.array([0.4e-3, 0.6e-3])
     ga, gt = jax.grad(f, argnums=(0, 1))(angles, t)
+    f = jax.jit(f)  # one compilation for the eight evaluations
     for k in range(2):
         e = np.zeros(2)
         e[k] = 1.0

@@ -37,6 +37,7 @@ plates, `a/h > ~20`), unsymmetric stacks, ply failure, hygrothermal strains.
 """
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -112,10 +113,11 @@ class PlyMaterial(eqx.Module):
         check_positive("G12", self.G12, "Pa")
         check_finite("nu12", self.nu12)
         check_positive("rho", self.rho, "kg/m^3")
-        if is_concrete(self) and not np.all(_nu_product(self) < 1.0):
+        if is_concrete(self) and not np.all(np.asarray(self.nu12) ** 2 * np.asarray(self.E2)
+                                            < np.asarray(self.E1)):
             raise ValueError(
                 f"PlyMaterial `nu12` = {np.asarray(self.nu12)} is too large for E1/E2 = "
-                f"{np.asarray(self.E1 / self.E2)}: nu12^2 E2/E1 must be < 1 for a "
+                f"{np.asarray(self.E1) / np.asarray(self.E2)}: nu12^2 E2/E1 must be < 1 for a "
                 "positive definite ply stiffness. Check the units and the 1/2 axes."
             )
 
@@ -130,8 +132,8 @@ class PlyMaterial(eqx.Module):
     def checked(self) -> "PlyMaterial":
         """The same material, its validity enforced for traced values (`eqx.error_if`)."""
         if is_concrete(self):
-            self.__check_init__()
-            return self
+            return PlyMaterial(E1=self.E1, E2=self.E2, G12=self.G12, nu12=self.nu12,
+                               rho=self.rho)
 
         def need(x, ok, msg):
             return eqx.error_if(as_real(x), ~jnp.all(jnp.asarray(ok)), msg)
@@ -271,7 +273,9 @@ class LaminatedPlate(AbstractPlate):
                     f"per ply, shape ({n},), got shape {shape}."
                 )
         if is_concrete(self):
-            asym = float(self._asymmetry())
+            # Concrete values inside a jit trace (constants) are checked here too.
+            with jax.ensure_compile_time_eval():
+                asym = float(self._asymmetry())
             if not asym <= SYMMETRY_TOLERANCE:
                 raise ValueError(
                     f"LaminatedPlate is unsymmetric (max|B| / (max|A| h) = {asym:.3g}): "
@@ -293,9 +297,12 @@ class LaminatedPlate(AbstractPlate):
         symmetric stack).
         """
         if is_concrete(self):
-            self.__check_init__()
-            self.material.__check_init__()
-            return self
+            # Rebuilt, so that fields set by `eqx.tree_at` (plain numbers, lists) are
+            # converted and checked like constructor arguments.
+            m = self.material
+            material = PlyMaterial(E1=m.E1, E2=m.E2, G12=m.G12, nu12=m.nu12, rho=m.rho)
+            return LaminatedPlate(a=self.a, b=self.b, angles=self.angles,
+                                  thicknesses=self.thicknesses, material=material)
 
         def need(x, ok, msg):
             return eqx.error_if(as_real(x), ~jnp.all(jnp.asarray(ok)), msg)

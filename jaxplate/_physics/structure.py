@@ -256,7 +256,8 @@ def check_membrane(plate: AbstractPlate) -> None:
     """
     if isinstance(plate, Plate) or not is_concrete(plate):
         return
-    a = np.asarray(plate.membrane_stiffness())
+    with jax.ensure_compile_time_eval():  # constants inside a jit trace too
+        a = np.asarray(plate.membrane_stiffness())
     scale = max(abs(a[0, 0]), abs(a[1, 1]))
     ratio = max(abs(a[0, 2]), abs(a[1, 2])) / scale
     if ratio > SHEAR_COUPLING_TOLERANCE:
