@@ -1,25 +1,29 @@
-"""Wall time of the default job, `jaxplate run`, cold and warm, against a baseline.
+"""Wall and CPU time of the default job, `jaxplate run`, cold and warm, against a baseline.
 
 Each measurement is a fresh process running `jaxplate run --out DIR` (the seed
-plate in water: every figure, results.json and the printed summary):
+plate in water: every figure, results.json and the printed summary), with JAX's
+persistent compilation cache on (`jaxplate._app.cache`, as `jaxplate` does):
 
 - cold: an empty persistent-cache directory (`XDG_CACHE_HOME` a new folder);
 - warm: the same directory again, filled by the cold run.
 
 Variants, interleaved in each repeat (minimum over repeats reported):
 
-- `baseline`: the code at `--baseline` (default `70e1a8f`, a `git worktree` at
-  `/tmp/jp_base`, on `PYTHONPATH`), which has no persistent cache;
-- `new`: this checkout (or `--new-dir`), with `jaxplate._app.cache.enable_compilation_cache()`
-  called before the command (as `jaxplate._app.cli.main` is to do);
+- `baseline`: the code at `--baseline` (a `git worktree` at `--baseline-dir`, on
+  `PYTHONPATH`);
+- `new`: this checkout, or `--new-dir` (a worktree of a commit keeps other
+  people's uncommitted edits out);
 - `new, EQX_ON_ERROR=nan` (information only, not the default): equinox's runtime
   checks become NaNs instead of host callbacks, which JAX's persistent cache
-  cannot store, so it shows what the cache gives once the big programs are free
-  of them.
+  cannot store, so it shows what the cache gives once every program is free of
+  them.
 
 The printed summary of every run (less the `wrote:` line) must equal the
-baseline's before a time is reported. Writes `default_job.json` and
-`default_job.md` to a scratch folder, or `benchmarks/results/` with `--record`.
+baseline's before a time is reported; CPU time is user + system of the process
+(`os.wait4`), less sensitive than wall time to other work on a shared machine,
+and the 1-minute load average is recorded with each run. Writes
+`default_job.json` and `default_job.md` to a scratch folder, or
+`benchmarks/results/` with `--record`.
 
 Run: `python benchmarks/bench_default_job.py [--repeats 2] [--record]` (about 10
 minutes on 2 cores).
@@ -39,10 +43,11 @@ from _output import output_dir
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
-NEW_DRIVER = (
-    "import sys; from jaxplate._app.cache import enable_compilation_cache; "
-    "enable_compilation_cache(); from jaxplate._app.cli import main; "
-    "sys.exit(main(sys.argv[1:]))"
+DRIVER = (
+    "import sys, jaxplate; assert jaxplate.__file__.startswith(sys.argv[1]), "
+    "(jaxplate.__file__, sys.argv[1]); from jaxplate._app.cache import "
+    "enable_compilation_cache; enable_compilation_cache(); from jaxplate._app.cli "
+    "import main; sys.exit(main(sys.argv[2:]))"
 )
 
 
@@ -56,18 +61,17 @@ def run_job(variant: str, cache: pathlib.Path, baseline: pathlib.Path,
             new: pathlib.Path) -> tuple[float, float, str]:
     """`(wall s, CPU s, printed summary)` of one fresh `jaxplate run` process (CPU:
     user + system of the process, less sensitive than wall time to other work on a
-    shared machine)."""
+    shared machine). The driver checks that `jaxplate` is imported from the
+    variant's checkout."""
     env = dict(os.environ, XDG_CACHE_HOME=str(cache))
     env.pop("JAXPLATE_NO_CACHE", None)
+    env.pop("EQX_ON_ERROR", None)
     out_dir = tempfile.mkdtemp(prefix="jaxplate-job-")
-    if variant == "baseline":
-        env["PYTHONPATH"] = str(baseline)
-        cmd = [sys.executable, "-m", "jaxplate", "run", "--out", out_dir]
-    else:
-        env["PYTHONPATH"] = str(new)
-        if variant == "new, EQX_ON_ERROR=nan":
-            env["EQX_ON_ERROR"] = "nan"
-        cmd = [sys.executable, "-c", NEW_DRIVER, "run", "--out", out_dir]
+    tree = baseline if variant == "baseline" else new
+    env["PYTHONPATH"] = str(tree)
+    if variant == "new, EQX_ON_ERROR=nan":
+        env["EQX_ON_ERROR"] = "nan"
+    cmd = [sys.executable, "-c", DRIVER, str(tree), "run", "--out", out_dir]
     t0 = time.perf_counter()
     with open(os.path.join(out_dir, "stdout"), "w+") as so, \
             open(os.path.join(out_dir, "stderr"), "w+") as se:
@@ -87,8 +91,10 @@ def run_job(variant: str, cache: pathlib.Path, baseline: pathlib.Path,
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--baseline", default="70e1a8f")
-    parser.add_argument("--baseline-dir", default="/tmp/jp_base")
+    parser.add_argument("--baseline", default="72495cb",
+                        help="commit to time as 'baseline' (default: the one before the "
+                        "callback-free programs)")
+    parser.add_argument("--baseline-dir", default="/tmp/jp_base_72495cb")
     parser.add_argument("--new-dir", default=str(ROOT),
                         help="checkout to time as 'new' (default this one; a worktree of "
                         "a commit keeps others' uncommitted edits out)")
@@ -100,6 +106,7 @@ def main():
     variants = ["baseline", "new", "new, EQX_ON_ERROR=nan"]
     times = {v: {"cold": [], "warm": []} for v in variants}
     cpu = {v: {"cold": [], "warm": []} for v in variants}
+    loads = []
     reference = None
     for r in range(args.repeats):
         for v in variants:
@@ -113,8 +120,9 @@ def main():
                                          f"{summary}\n--- baseline:\n{reference}")
                 times[v][phase].append(wall)
                 cpu[v][phase].append(cpu_s)
-                print(f"repeat {r}: {v:24s} {phase}: {wall:6.2f} s wall, {cpu_s:6.2f} s CPU",
-                      flush=True)
+                loads.append(os.getloadavg()[0])
+                print(f"repeat {r}: {v:24s} {phase}: {wall:6.2f} s wall, {cpu_s:6.2f} s CPU "
+                      f"(load {loads[-1]:.1f})", flush=True)
     best = {v: {p: min(ts) for p, ts in d.items()} for v, d in times.items()}
     best_cpu = {v: {p: min(ts) for p, ts in d.items()} for v, d in cpu.items()}
     info = {
@@ -126,6 +134,7 @@ def main():
         "seconds_all": times,
         "cpu_seconds_min": best_cpu,
         "cpu_seconds_all": cpu,
+        "load_average_1min": loads,
         "summary_identical": True,
         "summary": reference,
     }
@@ -135,8 +144,10 @@ def main():
         "",
         f"{info['machine']}; minimum of {args.repeats} interleaved repeats; "
         f"`benchmarks/bench_default_job.py`. Cold: empty cache directory; warm: the "
-        f"same directory again. Baseline: {args.baseline} (no persistent cache). "
-        "Every run printed the baseline's summary exactly (checked).",
+        f"same directory again (JAX's persistent compilation cache on in every "
+        f"variant). Baseline: {args.baseline}. Every run printed the baseline's "
+        "summary exactly (checked). 1-minute load average during the runs: "
+        f"{min(loads):.1f} to {max(loads):.1f}.",
         "",
         "| variant | cold wall s | warm wall s | cold CPU s | warm CPU s |",
         "|---|---|---|---|---|",
@@ -147,9 +158,8 @@ def main():
     lines += [
         "",
         "`new, EQX_ON_ERROR=nan` is not the default; it shows what the cache gives when",
-        "equinox's runtime checks are not host callbacks (JAX does not write programs",
-        "with host callbacks to the persistent cache, and every large program of the",
-        "job has them through `eqx.error_if`, optimistix and lineax).",
+        "no program holds a host callback (JAX does not write programs with host",
+        "callbacks to the persistent cache).",
     ]
     (out / "default_job.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -127,10 +127,9 @@ def test_newton_programs_carry_no_host_callback(model):
             # Not vacuous: the lineax form has one (its derivative's error check).
             assert _has_callback(_newton_step, fn, solver, y0, args, state) is not free
         fn = _Residual(kind)
-        ok, hist, steps = jnp.asarray(True), jnp.zeros(2), jnp.asarray(1)
+        ok, steps = jnp.asarray(True), jnp.asarray(1)
         b, c = args[1], args[2]
-        assert not _has_callback(_finish, fn, kind, y0, scaled, scaled, b, c, args, ok, hist,
-                                 steps)
+        assert not _has_callback(_finish, fn, kind, y0, scaled, scaled, b, c, args, ok, steps)
         p0 = jnp.asarray(w0 / float(scaled.system.time_scale))
         assert not _has_callback(_system_adjoint, fn, scaled, p0)
     # The eigenvalue sweep (the speeds are checked finite on the host instead).

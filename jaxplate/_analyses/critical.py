@@ -416,7 +416,10 @@ def solve_critical_point(
         ok = sol.result == optx.RESULTS.successful
         history = jnp.stack([jnp.linalg.norm(fn(y0, frozen_args)),
                              jnp.linalg.norm(fn(jax.lax.stop_gradient(sol.value), frozen_args))])
-    point = _finish(fn, kind, sol.value, scaled, frozen, b, c, frozen_args, ok, history, steps)
+    point = _finish(fn, kind, sol.value, scaled, frozen, b, c, frozen_args, ok, steps)
+    # Set outside the compiled `_finish`: its length (Newton steps + 1) would make
+    # one program per step count.
+    point = eqx.tree_at(lambda p: p.residual_history, point, history)
     if verify and is_concrete(model) and is_concrete(point.converged) and bool(point.converged):
         point = _verified(model, system, point)
     return point
@@ -499,9 +502,10 @@ def _not_an_onset(point: CriticalPoint) -> CriticalPoint:
 
 
 @eqx.filter_jit
-def _finish(fn, kind, y, scaled, frozen, b, c, frozen_args, ok, history, steps):
+def _finish(fn, kind, y, scaled, frozen, b, c, frozen_args, ok, steps):
     """The point from Newton's solution: transversality, |V|, |w|, outcome, shape
-    (one compiled function: eager, these small operations cost more than Newton)."""
+    (one compiled function: eager, these small operations cost more than Newton).
+    Its `residual_history` is a placeholder (`[nan]`), for the caller to set."""
     jac = jax.jacfwd(fn)(jax.lax.stop_gradient(y), frozen_args)
     if jac.size == 1:  # dg/dV against the speed-stiffness scale
         kv = jnp.linalg.norm(frozen.stiffness(1.0) - frozen.stiffness(0.0), 2)
@@ -550,7 +554,7 @@ def _finish(fn, kind, y, scaled, frozen, b, c, frozen_args, ok, history, steps):
         speed=speed,
         frequency=frequency,
         mode_shape=jnp.asarray(x, dtype=jnp.result_type(x.dtype, jnp.complex64)),
-        residual_history=history,
+        residual_history=jnp.full(1, jnp.nan, speed.dtype),
         num_steps=steps,
         converged=ok,
         transversality=jax.lax.stop_gradient(transversality),

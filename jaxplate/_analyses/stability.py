@@ -105,10 +105,14 @@ def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
             lam, vec = np.linalg.eig(gammas)
             return scale * lam, vec
         return scale * np.linalg.eigvals(gammas)
-    # Batches are padded to a power of two (repeating the last speed), so a caller
-    # that sweeps many small batches of varying size compiles a few shapes only.
+    # Batches are padded to a power of four, at least 4 (repeating the last speed),
+    # so a caller that sweeps many small batches of varying size compiles a few
+    # shapes only (the default job: 4 instead of 7 for the stability map; each
+    # speed's eigenvalues are the same whatever the batch).
     size = speeds.size
-    padded = 1 << (size - 1).bit_length()
+    padded = 4
+    while padded < size:
+        padded *= 4
     speeds = np.concatenate([speeds, np.full(padded - size, speeds[-1])])
     if states is not None:
         states = jnp.concatenate([states, jnp.repeat(states[-1:], padded - size, axis=0)])
