@@ -116,8 +116,11 @@ class CriticalSpeeds(eqx.Module):
       except where two candidates are equal).
     - `index`: the index of the critical candidate (argmin).
     - `bound`: `v_ref log(n) / rho`, the largest gap `minimum - ks`.
-    - `candidates`: the re-solved `CriticalPoint`s (the next warm start).
-    - `converged`: `(n,)` whether each Newton solve converged.
+    - `candidates`: the re-solved `CriticalPoint`s (the next warm start); one
+      whose Newton solve failed keeps its previous point and speed (held constant).
+    - `converged`: `(n,)` whether each Newton solve converged. The studies stop
+      with a `RuntimeError` when a lost candidate could be critical (KS weight
+      `exp(-rho (V_i - V_min) / V_ref) >= 1e-12`), and carry it otherwise.
     """
 
     speeds: Float[Array, " n"]
@@ -220,6 +223,11 @@ def critical_speeds(
         v_ref = min(float(p.speed) for p in candidates)
     model = build(design, modes)
     new = [_follow(model, p) for p in candidates]
+    converged = [bool(q.converged) for q in new]
+    # A candidate Newton lost keeps its last point (speed held, no gradient): the
+    # caller decides whether it matters (`converged`).
+    new = [q if ok else eqx.tree_at(lambda x: x.speed, p, jax.lax.stop_gradient(p.speed))
+           for p, q, ok in zip(candidates, new, converged)]
     speeds = jnp.stack([p.speed for p in new])
     n = speeds.shape[0]
     return CriticalSpeeds(
@@ -229,7 +237,7 @@ def critical_speeds(
         index=jnp.argmin(jax.lax.stop_gradient(speeds)),
         bound=jnp.asarray(float(v_ref) * math.log(n) / rho),
         candidates=tuple(new),
-        converged=jnp.stack([jnp.asarray(p.converged) for p in new]),
+        converged=jnp.asarray(converged),
     )
 
 
@@ -379,7 +387,7 @@ def _named(params) -> dict:
     out = {}
     for path, leaf in leaves:
         name = ".".join(str(getattr(k, "key", getattr(k, "idx", k))) for k in path) or "x"
-        a = np.asarray(leaf, float)
+        a = np.asarray(jax.lax.stop_gradient(leaf), float)
         out[name] = float(a) if a.ndim == 0 else a.tolist()
     return out
 
@@ -704,15 +712,22 @@ def _speed_study(design_fn, params0, modes, candidates, v_max, kinds, rho, aggre
 
     def speeds(params, state):
         cs = critical_speeds(design_fn(params), modes, state, rho=rho, v_ref=v_ref)
-        if not bool(np.all(np.asarray(cs.converged))):
-            lost = [i for i, ok in enumerate(np.asarray(cs.converged)) if not ok]
-            raise RuntimeError(
-                f"Newton lost the critical candidates {lost} "
-                f"({[state[i].kind for i in lost]}) at params {_named(params)}: take "
-                "smaller steps (a smaller learning rate) or tighter bounds."
-            )
+        ok = np.asarray(cs.converged)
+        if not ok.all():
+            # A lost candidate far above the first critical speed (KS weight below
+            # 1e-12) keeps its last speed; one that matters stops the study.
+            v = np.asarray(jax.lax.stop_gradient(cs.speeds))
+            weight = np.exp(-rho * (v - v[ok].min(initial=np.inf)) / v_ref)
+            lost = [i for i in range(v.size) if not ok[i] and not weight[i] < 1e-12]
+            if lost:
+                raise RuntimeError(
+                    f"Newton lost the critical candidates {lost} "
+                    f"({[state[i].kind for i in lost]}) at params {_named(params)}: take "
+                    "smaller steps (a smaller learning rate) or tighter bounds."
+                )
         v = cs.ks if aggregate == "ks" else cs.minimum
-        info = {"index": cs.index, "v_ks": cs.ks, "v_min": cs.minimum, "speeds": cs.speeds}
+        info = {"index": cs.index, "v_ks": cs.ks, "v_min": cs.minimum, "speeds": cs.speeds,
+                "lost": int(np.sum(~np.asarray(cs.converged)))}
         return v, cs, info
 
     return design0, tuple(first.candidates), v_ref, speeds
