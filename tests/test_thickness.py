@@ -320,3 +320,10 @@ def test_divergence_speed_gradient_against_finite_differences():
     # Design.parameters names the derivatives: `h` is h0, `c_k_l` the coefficients.
     names = g.parameters()
     assert float(names["c_1_0"]) == gc[1, 0] and float(names["h"]) == float(g.plate.plate.h)
+
+
+def test_scene_errors_name_the_scene_key():
+    from jaxplate._app.scene import Scene
+
+    with pytest.raises(ValueError, match="scene plate `thickness_coefficients`.*non-positive"):
+        Scene.from_dict({"plate": {"thickness_coefficients": [[0.0, -1.5]]}}).design

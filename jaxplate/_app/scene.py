@@ -257,7 +257,15 @@ def _build_plate(d: dict) -> AbstractPlate:
         from .._physics.thickness import VariableThicknessPlate
 
         uniform = Plate(**{k: v for k, v in d.items() if k != "thickness_coefficients"})
-        return VariableThicknessPlate(plate=uniform, coefficients=d["thickness_coefficients"])
+        try:
+            return VariableThicknessPlate(plate=uniform,
+                                          coefficients=d["thickness_coefficients"])
+        except ValueError as e:
+            # The plate names its own field; a scene author knows the scene's key.
+            raise ValueError(
+                "scene plate `thickness_coefficients`: "
+                + str(e).replace("`coefficients`", "`thickness_coefficients`")
+            ) from None
     return Plate(**d)
 
 
