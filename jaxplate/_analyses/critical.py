@@ -263,20 +263,28 @@ def _newton_step(fn, solver, y, args, state):
     f = lambda yy, aa: (fn(yy, aa), None)  # noqa: E731
     y, state, _ = solver.step(f, y, args, {}, state, frozenset())
     done, result = solver.terminate(f, y, args, {}, state, frozenset())
-    return y, state, done, result, fn(y, args)
+    return y, state, done, result, jnp.linalg.norm(fn(y, args))
 
 
-def _newton_history(fn, solver, y0, args, max_steps):
+@eqx.filter_jit
+def _newton_init(fn, solver, y0, args):
     f = lambda yy, aa: (fn(yy, aa), None)  # noqa: E731
     f_struct = jax.eval_shape(lambda: fn(y0, args))
     state = solver.init(f, y0, args, {}, f_struct, None, frozenset())
+    return state, jnp.linalg.norm(fn(y0, args))
+
+
+def _newton_history(fn, solver, y0, args, max_steps):
+    # Compiled start and steps (eager, the residual's small operations are each a
+    # program to trace and load).
+    state, r0 = _newton_init(fn, solver, y0, args)
     y = y0
-    history = [float(jnp.linalg.norm(fn(y0, args)))]
+    history = [float(r0)]
     done = False
     steps = 0
     while not done and steps < max_steps:
         y, state, done, result, r = _newton_step(fn, solver, y, args, state)
-        history.append(float(jnp.linalg.norm(r)))
+        history.append(float(r))
         steps += 1
         done = bool(done)
         if not np.isfinite(history[-1]):
