@@ -8,8 +8,8 @@ The pieces, each usable alone:
   critical speed".
 - `critical_speeds(design, modes, candidates)` -> `CriticalSpeeds`: every
   candidate re-solved by Newton at `design` (warm-started from the candidate),
-  differentiable in `design` by implicit differentiation
-  (`solve_critical_point`); the smooth first critical speed as a
+  differentiable in `design` in reverse mode by the adjoint of its defining
+  system (implicit differentiation); the smooth first critical speed as a
   Kreisselmeier-Steinhauser aggregate (`ks_aggregate`), the exact minimum, the
   index of the critical candidate, and the re-solved candidates (the warm start of
   the next iterate).
@@ -197,8 +197,10 @@ def critical_speeds(
     whose new mode shape does not match the candidate's, MAC < 0.5, is re-solved
     from the exact divergence speed whose shape does: Newton's start can jump to
     a crossing branch); the speeds are
-    differentiable in `design` (implicit differentiation), under `jax.grad` /
-    `eqx.filter_grad` (not `jax.jit`: the solve checks its point on the host).
+    differentiable in `design` in reverse mode (`jax.grad`, `jax.jacrev`,
+    `eqx.filter_grad`; a `jax.custom_vjp` whose backward pass is the compiled
+    adjoint of the defining system, as `jaxplate.elasticities`), eagerly (not
+    under `jax.jit`, nor forward mode: the solve runs on the host).
 
     **Arguments:**
 
@@ -221,14 +223,16 @@ def critical_speeds(
         )
     if v_ref is None:
         v_ref = min(float(p.speed) for p in candidates)
-    model = build(design, modes)
-    new = [_follow(model, p) for p in candidates]
+    model = build(jax.lax.stop_gradient(design), modes)
+    boxes = [{} for _ in candidates]
+    speeds = [_speed(design, modes, model, p, box) for p, box in zip(candidates, boxes)]
+    new = [box["point"] for box in boxes]
     converged = [bool(q.converged) for q in new]
     # A candidate Newton lost keeps its last point (speed held, no gradient): the
     # caller decides whether it matters (`converged`).
     new = [q if ok else eqx.tree_at(lambda x: x.speed, p, jax.lax.stop_gradient(p.speed))
            for p, q, ok in zip(candidates, new, converged)]
-    speeds = jnp.stack([p.speed for p in new])
+    speeds = jnp.stack(speeds)
     n = speeds.shape[0]
     return CriticalSpeeds(
         speeds=speeds,
@@ -297,6 +301,45 @@ def parametrize(design, paths) -> tuple[Callable, dict]:
         return d
 
     return design_fn, params0
+
+
+def _speed(design, modes, model, p, box):
+    """The speed of candidate `p` re-solved at `design`, with its derivative by the
+    compiled adjoint of its defining system (`sensitivity._speed_gradient`: one
+    small linear solve and one vector-Jacobian product of the model's assembly)
+    instead of reverse mode through an eager Newton solve. The re-solved point
+    goes to `box["point"]`; a point Newton lost keeps `p`'s speed, with zero
+    derivative."""
+    from .sensitivity import _speed_gradient
+
+    dynamic, static = eqx.partition(design, eqx.is_inexact_array)
+
+    def solve():
+        if "point" not in box:
+            box["point"] = _follow(model, p)
+        return box["point"]
+
+    @jax.custom_vjp
+    def speed(dyn):
+        q = solve()
+        return jnp.asarray(q.speed if bool(q.converged) else p.speed)
+
+    def fwd(dyn):
+        q = solve()
+        d = eqx.combine(dyn, static)
+        if bool(q.converged):
+            v, grads = _speed_gradient(q, d, modes)
+            grads = eqx.filter(grads, eqx.is_inexact_array)
+        else:
+            v = p.speed
+            grads = jax.tree.map(jnp.zeros_like, dyn)
+        return jnp.asarray(q.speed if bool(q.converged) else v), grads
+
+    def bwd(grads, g):
+        return (jax.tree.map(lambda x: g * x, grads),)
+
+    speed.defvjp(fwd, bwd)
+    return speed(dynamic)
 
 
 def plate_mass(design: Design) -> Float[Array, ""]:
