@@ -39,6 +39,12 @@ import time
 REPEATS = 3
 CHUNKS = (8, 32, 128)
 DEVICE_COUNTS = (1, 2, 4)
+# Chunk of the device rows. 128 (64 designs per device) hung the vmapped Newton
+# sweep (`flutter(h, M)`) over 2 forced host devices on this 2-core machine, inside
+# the first execution (XLA's CPU collectives in the while loop's stopping test, no
+# CPU used); 64 ran.
+DEVICE_CHUNK = 64
+WORKER_TIMEOUT = 300  # seconds; a hung worker is reported, not waited for
 #: Case -> sweep methods measured (the first is also used for the device counts).
 CASES = {"divergence(h)": ("vmap",), "divergence(h, a)": ("map", "vmap"),
          "flutter(h, M)": ("vmap", "map")}
@@ -129,7 +135,7 @@ def worker(devices, name):
 
     jax.config.update("jax_enable_x64", True)
     assert len(jax.devices()) == devices
-    print(json.dumps(measure(name, (max(CHUNKS),), with_loop=False,
+    print(json.dumps(measure(name, (DEVICE_CHUNK,), with_loop=False,
                              methods=CASES[name][:1])))
 
 
@@ -152,10 +158,13 @@ def main():
         for k in DEVICE_COUNTS:
             env = dict(os.environ, JAX_PLATFORMS="cpu")
             env.pop("XLA_FLAGS", None)
-            r = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", str(k),
-                                name],
-                               capture_output=True, text=True, env=env, check=True)
-            d = json.loads(r.stdout.strip().splitlines()[-1])
+            try:
+                r = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker",
+                                    str(k), name], capture_output=True, text=True, env=env,
+                                   check=True, timeout=WORKER_TIMEOUT)
+                d = json.loads(r.stdout.strip().splitlines()[-1])
+            except subprocess.TimeoutExpired:
+                d = {"function": name, "devices": k, "timed_out": WORKER_TIMEOUT}
             devices.append(d)
             print(json.dumps(d), flush=True)
     machine = {"cpus": os.cpu_count(), "platform": platform.platform(),
@@ -188,12 +197,16 @@ def main():
                 f"{'n/a' if b is None else f'{b / 1e6:.1f}'} |")
     lines += [
         "",
-        f"## Forced host devices (chunk {max(CHUNKS)}, sharded over the batch axis)",
+        f"## Forced host devices (chunk {DEVICE_CHUNK}, sharded over the batch axis)",
         "",
         "| function | method | devices | compile s | designs/s | vs 1 device |",
         "|---|---|---:|---:|---:|---:|",
     ]
     for d in devices:
+        if "timed_out" in d:
+            lines.append(f"| {d['function']} | | {d['devices']} | | timed out "
+                         f"({d['timed_out']} s) | |")
+            continue
         base = [x for x in devices if x["function"] == d["function"] and x["devices"] == 1][0]
         s, s1 = d["sweep"][0], base["sweep"][0]
         lines.append(f"| {d['function']} | {s['method']} | {d['devices']} | "
@@ -211,6 +224,10 @@ def main():
         "select under `vmap` with a batched aspect ratio, so every design pays for both "
         "branches; the loop, and `method=\"map\"` (`lax.map`: one design after another "
         "in the compiled chunk), take only the one-panel branch.",
+        "",
+        "`method=\"map\"` over several devices: the rate falls as 1/devices, so XLA "
+        "did not split the `lax.map` loop over the sharded batch axis: every device ran "
+        "the whole chunk. Shard with `\"vmap\"`.",
     ]
     (out / "sweep.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

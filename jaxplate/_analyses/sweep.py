@@ -197,7 +197,9 @@ def sweep(
       depends on the design, since `vmap` turns a `lax.cond` on a batched value
       into both branches for every design (the fluid kernel's choice of panels
       by aspect ratio: a sweep over `plate.a` or `plate.b`) and runs a batched
-      Newton loop until its slowest design has converged.
+      Newton loop until its slowest design has converged. One device only in
+      effect: XLA does not split the loop over the sharded batch axis, so every
+      device runs the whole chunk (measured, `benchmarks/results/sweep.md`).
     - `progress`: a tqdm progress bar on stderr (default True).
 
     **Returns:** a `SweepResult` (`values`, `failed`, `num_failed`, `stats`).
