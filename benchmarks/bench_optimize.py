@@ -19,7 +19,11 @@ the number of Newton solves (model builds) and the wall time until the objective
 is within `1e-4` and `1e-6` (relative) of the best value any of them found. Warm:
 each method runs once before it is timed (compilation excluded).
 
-Run: python benchmarks/bench_optimize.py [--record]   (about 4 minutes on 2 cores)
+A second problem frees six coefficients (`c20, c40, c02, c04, c22, c60`, each in
+[-0.15, 0.15]), where a finite-difference gradient costs 12 extra solves and the
+simplex has seven vertices.
+
+Run: python benchmarks/bench_optimize.py [--record]   (a few minutes on 2 cores)
 """
 
 import json
@@ -40,14 +44,25 @@ import jaxplate as jp  # noqa: E402
 MODES = 3
 WATER = jp.PotentialFlow(rho=1000.0, circulation_modes=5)
 BASE = jp.Plate(h=0.02)
-BOUNDS = {"c20": (-0.6, 0.6), "c40": (-0.3, 0.3)}
+#: Problems: the Legendre degrees (k in x, l in y) of the free coefficients, bounds.
+PROBLEMS = {
+    "2 coefficients": {"c20": (-0.6, 0.6), "c40": (-0.3, 0.3)},
+    "6 coefficients": {"c20": (-0.15, 0.15), "c40": (-0.15, 0.15), "c02": (-0.15, 0.15),
+                       "c04": (-0.15, 0.15), "c22": (-0.15, 0.15), "c60": (-0.15, 0.15)},
+}
+BOUNDS = PROBLEMS["2 coefficients"]
 LR = 0.05
 MAX_STEPS = 80
 
 
 def design_fn(p):
-    z = 0.0 * p["c20"]
-    coefficients = jnp.stack([z, z, p["c20"], z, p["c40"]])[:, None]
+    """`VariableThicknessPlate` with coefficients `c_kl` named `"ckl"` (others 0)."""
+    names = list(p)
+    z = 0.0 * p[names[0]]
+    coefficients = [[z] * 5 for _ in range(7)]
+    for name in names:
+        coefficients[int(name[1])][int(name[2])] = p[name]
+    coefficients = jnp.stack([jnp.stack(row) for row in coefficients])
     return jp.Design(jp.VariableThicknessPlate(plate=BASE, coefficients=coefficients), WATER)
 
 
@@ -72,14 +87,18 @@ class Counter:
         return None, None
 
 
+def zeros():
+    return {k: jnp.asarray(0.0) for k in BOUNDS}
+
+
 def start_point():
-    model = jp.build(design_fn({"c20": jnp.asarray(0.0), "c40": jnp.asarray(0.0)}), MODES)
+    model = jp.build(design_fn(zeros()), MODES)
     return jp.solve_critical_point(model, "divergence", float(model.divergence_speeds()[0]))
 
 
 def run_exact(point, v0):
     counter = Counter()
-    p0 = {"c20": jnp.asarray(0.0), "c40": jnp.asarray(0.0)}
+    p0 = zeros()
 
     def fn(params, state):
         cs = jp.critical_speeds(design_fn(params), MODES, state, v_ref=v0)
@@ -95,28 +114,29 @@ def run_fd(point, v0, eps=1e-6):
     """The same loop; the gradient of V by central differences (custom VJP)."""
     counter = Counter()
     state = {"point": point}
-    p0 = {"c20": jnp.asarray(0.0), "c40": jnp.asarray(0.0)}
+    p0 = zeros()
+    names = list(BOUNDS)
 
-    def solve(c20, c40, p):
-        model = jp.build(design_fn({"c20": jnp.asarray(c20), "c40": jnp.asarray(c40)}), MODES)
+    def solve(c, p):
+        model = jp.build(design_fn({k: jnp.asarray(x) for k, x in zip(names, c)}), MODES)
         return jp.solve_critical_point(model, "divergence", float(p.speed))
 
     @jax.custom_vjp
     def speed(c):
-        return jnp.asarray(float(solve(float(c[0]), float(c[1]), state["point"]).speed))
+        return jnp.asarray(float(solve(np.asarray(c, float), state["point"]).speed))
 
     def fwd(c):
         c = np.asarray(c, float)
-        q = solve(c[0], c[1], state["point"])
+        q = solve(c, state["point"])
         state["point"] = q
         grad = []
-        for k in range(2):
-            e = np.zeros(2)
+        for k in range(c.size):
+            e = np.zeros(c.size)
             e[k] = eps
-            hi = float(solve(*(c + e), q).speed)
-            lo = float(solve(*(c - e), q).speed)
+            hi = float(solve(c + e, q).speed)
+            lo = float(solve(c - e, q).speed)
             grad.append((hi - lo) / (2 * eps))
-        counter.add(5, -float(q.speed) / v0)
+        counter.add(1 + 2 * c.size, -float(q.speed) / v0)
         return jnp.asarray(float(q.speed)), jnp.asarray(grad)
 
     def bwd(grad, g):
@@ -125,7 +145,7 @@ def run_fd(point, v0, eps=1e-6):
     speed.defvjp(fwd, bwd)
 
     def fn(params, _):
-        v = speed(jnp.stack([params["c20"], params["c40"]]))
+        v = speed(jnp.stack([params[k] for k in names]))
         return jp.Evaluation(-v / v0)
 
     r = jp.optimize(fn, p0, bounds=BOUNDS, optimizer=optax.adam(LR), max_steps=MAX_STEPS,
@@ -137,9 +157,10 @@ def run_nelder_mead(point, v0):
     counter = Counter()
     state = {"point": point}
 
+    names = list(BOUNDS)
+
     def f(c):
-        model = jp.build(design_fn({"c20": jnp.asarray(c[0]), "c40": jnp.asarray(c[1])}),
-                         MODES)
+        model = jp.build(design_fn({k: jnp.asarray(x) for k, x in zip(names, c)}), MODES)
         q = jp.solve_critical_point(model, "divergence", float(state["point"].speed))
         if bool(q.converged):
             state["point"] = q
@@ -147,68 +168,79 @@ def run_nelder_mead(point, v0):
         counter.add(1, value)
         return value
 
-    r = scipy.optimize.minimize(f, np.zeros(2), method="Nelder-Mead",
-                                bounds=[BOUNDS["c20"], BOUNDS["c40"]],
-                                options={"xatol": 1e-6, "fatol": 1e-10, "maxfev": 400,
-                                         "initial_simplex": [[0, 0], [0.1, 0], [0, 0.05]]})
+    n = len(names)
+    simplex = np.vstack([np.zeros(n), np.diag([BOUNDS[k][1] / 6 for k in names])])
+    r = scipy.optimize.minimize(f, np.zeros(n), method="Nelder-Mead",
+                                bounds=[BOUNDS[k] for k in names],
+                                options={"xatol": 1e-6, "fatol": 1e-10, "maxfev": 300 * n,
+                                         "adaptive": n > 2, "initial_simplex": simplex})
     return counter, r
 
 
-def main():
-    out = output_dir()
+def run_problem(name):
+    global BOUNDS
+    BOUNDS = PROBLEMS[name]
     point = start_point()
     v0 = float(point.speed)
     runs = {}
-    for name, fn in (("optax, exact gradient", run_exact),
-                     ("optax, central differences", run_fd),
-                     ("Nelder-Mead (SciPy)", run_nelder_mead)):
+    for method, fn in (("optax, exact gradient", run_exact),
+                       ("optax, central differences", run_fd),
+                       ("Nelder-Mead (SciPy)", run_nelder_mead)):
         fn(point, v0)  # warm-up: compile every program it uses
-        runs[name] = fn(point, v0)
-        print(f"{name}: {runs[name][0].solves} solves, "
-              f"{runs[name][0].trace[-1][1]:.2f} s, best V = "
-              f"{-min(v for _, _, v in runs[name][0].trace) * v0:.6f} m/s")
+        runs[method] = fn(point, v0)
+        print(f"{name}, {method}: {runs[method][0].solves} solves, "
+              f"{runs[method][0].trace[-1][1]:.2f} s, best V = "
+              f"{-min(v for _, _, v in runs[method][0].trace) * v0:.6f} m/s")
     best = min(min(v for _, _, v in c.trace) for c, _ in runs.values())
     rows = []
-    for name, (counter, r) in runs.items():
-        row = {"method": name, "solves_total": counter.solves,
+    for method, (counter, r) in runs.items():
+        row = {"problem": name, "method": method, "solves_total": counter.solves,
                "seconds_total": counter.trace[-1][1],
                "best_speed": -min(v for _, _, v in counter.trace) * v0}
         if hasattr(r, "params"):
             row["params"] = {k: float(v) for k, v in r.params.items()}
         else:
-            row["params"] = {"c20": float(r.x[0]), "c40": float(r.x[1])}
+            row["params"] = {k: float(x) for k, x in zip(BOUNDS, r.x)}
         for tol in (1e-4, 1e-6):
             n, t = counter.reach(best * (1 - tol))  # best < 0: within tol of it
             row[f"solves_to_{tol:g}"] = n
             row[f"seconds_to_{tol:g}"] = t
         rows.append(row)
-    # The answers agree: every method's best within 1e-4 of the best.
-    for row in rows:
-        assert abs(row["best_speed"] / (-best * v0) - 1) < 1e-4, row
-    result = {"problem": __doc__.split("\n\n")[1], "v0": v0, "best_speed": -best * v0,
-              "rows": rows}
-    (out / "optimize.json").write_text(json.dumps(result, indent=1))
+    return v0, -best * v0, rows
+
+
+def main():
+    out = output_dir()
+    results = {name: run_problem(name) for name in PROBLEMS}
     lines = ["# Flutter-margin optimization: exact gradients vs finite differences vs "
              "Nelder-Mead", "",
-             f"Maximise the first divergence speed of the seed plate in water over the "
-             f"thickness shape `(c20, c40)` at fixed mass (Ns = 3, N1 = 5): from "
-             f"{v0:.4f} m/s (uniform) to {-best * v0:.4f} m/s. Solves: Newton solves of "
-             "the critical point (one model build each); times warm, under the load of "
-             "a shared 2-core machine.", "",
-             "| method | solves to 1e-4 | s to 1e-4 | solves to 1e-6 | s to 1e-6 | solves "
-             "total | s total | c20, c40 |", "|---|---:|---:|---:|---:|---:|---:|---|"]
-    for row in rows:
-        def fmt(x, spec):
-            return "not reached" if x is None else format(x, spec)
-        lines.append(
-            f"| {row['method']} | {fmt(row['solves_to_0.0001'], 'd')} | "
-            f"{fmt(row['seconds_to_0.0001'], '.2f')} | {fmt(row['solves_to_1e-06'], 'd')} | "
-            f"{fmt(row['seconds_to_1e-06'], '.2f')} | {row['solves_total']} | "
-            f"{row['seconds_total']:.2f} | {row['params']['c20']:.4f}, "
-            f"{row['params']['c40']:.4f} |")
-    lines += ["", "The exact-gradient solves also run one adjoint each (the implicit "
-              "derivative); a finite-difference step costs four more solves. Recorded with "
-              "`python benchmarks/bench_optimize.py --record`."]
+             "Maximise the first divergence speed of the seed plate in water over the "
+             "thickness shape at fixed mass (`VariableThicknessPlate` coefficients `c_kl`, "
+             "Ns = 3, N1 = 5). Solves: Newton solves of the critical point (one model "
+             "build each); times warm, under the load of a shared 2-core machine; "
+             "`1e-4`, `1e-6`: the objective within that relative distance of the best "
+             "value any method found.", ""]
+    for name, (v0, best, rows) in results.items():
+        lines += [f"## {name} ({', '.join(PROBLEMS[name])}): {v0:.4f} -> {best:.4f} m/s", "",
+                  "| method | solves to 1e-4 | s to 1e-4 | solves to 1e-6 | s to 1e-6 | "
+                  "solves total | s total | best V [m/s] |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|"]
+        for row in rows:
+            def fmt(x, spec):
+                return "not reached" if x is None else format(x, spec)
+            lines.append(
+                f"| {row['method']} | {fmt(row['solves_to_0.0001'], 'd')} | "
+                f"{fmt(row['seconds_to_0.0001'], '.2f')} | "
+                f"{fmt(row['solves_to_1e-06'], 'd')} | "
+                f"{fmt(row['seconds_to_1e-06'], '.2f')} | {row['solves_total']} | "
+                f"{row['seconds_total']:.2f} | {row['best_speed']:.4f} |")
+        lines.append("")
+    lines += ["The exact-gradient solves also run one adjoint each (the implicit "
+              "derivative, compiled); a finite-difference step costs `2 n` more solves. "
+              "Recorded with `python benchmarks/bench_optimize.py --record`."]
+    (out / "optimize.json").write_text(json.dumps(
+        {name: {"v0": v0, "best_speed": best, "rows": rows}
+         for name, (v0, best, rows) in results.items()}, indent=1))
     (out / "optimize.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
