@@ -139,6 +139,18 @@ def test_design_grid_of_vector_entries_and_optional_fields():
         jp.design_grid(d, {"inplane_loads": [1.0]})
     with pytest.raises(ValueError, match="index out of range"):
         jp.design_grid(d, {"inplane_loads[2]": [1.0]})
+    # Any plate type, nested fields, one entry of a 2-D leaf.
+    tapered = jp.Design(jp.VariableThicknessPlate(jp.Plate(), np.zeros((2, 2))))
+    designs, shape = jp.design_grid(tapered, {"plate.coefficients[1, 0]": [0.1, 0.2],
+                                              "plate.plate.h": [0.01, 0.02, 0.03]})
+    assert shape == (2, 3) and designs.plate.coefficients.shape == (6, 2, 2)
+    np.testing.assert_array_equal(designs.plate.coefficients[:, 1, 0], np.repeat([0.1, 0.2], 3))
+    assert np.all(designs.plate.coefficients[:, 0, :] == 0)
+    np.testing.assert_array_equal(designs.plate.plate.h, np.tile([0.01, 0.02, 0.03], 2))
+    with pytest.raises(ValueError, match=r"e.g. plate.coefficients\[0, 0\]"):
+        jp.design_grid(tapered, {"plate.coefficients": [0.1]})
+    with pytest.raises(ValueError, match="one index per axis"):
+        jp.design_grid(tapered, {"plate.coefficients[1]": [0.1]})
 
 
 def test_bad_input_raises_value_error():

@@ -406,17 +406,18 @@ def _round_up(n: int, m: int) -> int:
     return -(-n // m) * m
 
 
-_PATH = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(\[(\d+)\])?$")
+_PATH = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(\[(\d+(?:, *\d+)*)\])?$")
 
 
 def _resolve(design, path: str):
     """The getter `design -> leaf` for `path` (`plate.h`, `fluid.rho`,
-    `inplane_loads[0]`), and the index inside the leaf (or None)."""
+    `inplane_loads[0]`, `plate.coefficients[1, 0]`), and the index tuple inside the
+    leaf (or None)."""
     parts = path.split(".") if isinstance(path, str) else None
     if not parts or not all(_PATH.match(p) for p in parts):
         raise ValueError(
             f"`parameters` key {path!r} is not a path like 'plate.h', 'fluid.rho', "
-            "'damping_ratio' or 'inplane_loads[0]'."
+            "'damping_ratio', 'inplane_loads[0]' or 'plate.coefficients[1, 0]'."
         )
     node, names = design, []
     index = None
@@ -435,7 +436,7 @@ def _resolve(design, path: str):
             if i != len(parts) - 1:
                 raise ValueError(f"`parameters` key {path!r}: an index [i] only on the last "
                                  "part.")
-            index = int(m.group(3))
+            index = tuple(int(i) for i in m.group(3).split(","))
     if not eqx.is_array(node) or not jnp.issubdtype(node.dtype, jnp.inexact):
         raise ValueError(
             f"`parameters` key {path!r} is {type(node).__name__}, not a real array leaf "
@@ -443,11 +444,13 @@ def _resolve(design, path: str):
             "as damping_ratio to a number first)."
         )
     if index is None and node.ndim != 0:
+        zeros = ", ".join("0" * node.ndim)
         raise ValueError(f"`parameters` key {path!r} is an array of shape {node.shape}; "
-                         f"name one entry, e.g. {path}[0].")
-    if index is not None and (node.ndim != 1 or index >= node.shape[0]):
+                         f"name one entry, e.g. {path}[{zeros}].")
+    if index is not None and (len(index) != node.ndim
+                              or any(i >= n for i, n in zip(index, node.shape))):
         raise ValueError(f"`parameters` key {path!r}: index out of range for shape "
-                         f"{node.shape}.")
+                         f"{node.shape} (give one index per axis).")
 
     def get(d):
         for name in names:
@@ -472,7 +475,8 @@ def design_grid(design, parameters: Mapping[str, object]):
     - `design`: the base design (a `jaxplate.Design`, or any equinox pytree).
     - `parameters`: `{path: values}`, path a dotted attribute path to a real array
       leaf (`"plate.h"`, `"plate.a"`, `"fluid.rho"`, `"fluid.mach"`,
-      `"damping_ratio"`, `"inplane_loads[0]"` for one entry of a vector leaf),
+      `"damping_ratio"`, `"inplane_loads[0]"` or `"plate.coefficients[1, 0]"` for
+      one entry of an array leaf, one index per axis),
       values a non-empty 1-D sequence of finite numbers.
 
     **Returns:** `(designs, shape)`: the stacked designs (every array leaf with a
@@ -515,7 +519,7 @@ def design_grid(design, parameters: Mapping[str, object]):
     for (get, index), column in zip(getters, mesh):
         old = get(stacked)
         column = jnp.asarray(column, old.dtype)
-        new = old.at[:, index].set(column) if index is not None else column
+        new = old.at[(slice(None),) + index].set(column) if index is not None else column
         stacked = eqx.tree_at(get, stacked, new)
     return stacked, shape
 
