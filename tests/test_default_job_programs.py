@@ -18,6 +18,7 @@ from jaxplate._analyses.critical import (
     _lu_solve,
     _newton_history,
     _newton_step,
+    _polish,
     _Residual,
     _Scaled,
     solve_critical_point,
@@ -153,6 +154,12 @@ def test_callback_free_newton_matches_the_lineax_one(model):
         np.testing.assert_array_equal(np.asarray(runs[0][0]), np.asarray(runs[1][0]))
         np.testing.assert_array_equal(runs[0][1], runs[1][1])
         assert runs[0][2] == runs[1][2]
+        # The polishing steps from the converged point are root_find's.
+        fn = _Residual(kind)
+        y = jnp.asarray(runs[0][0])
+        ref = optx.root_find(fn, solver, y, args=args, max_steps=30, throw=False).value
+        np.testing.assert_array_equal(np.asarray(_polish(fn, solver, y, args, 30)),
+                                      np.asarray(ref))
 
 
 def test_failures_are_the_lineax_forms():

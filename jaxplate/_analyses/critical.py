@@ -293,6 +293,22 @@ def _newton_history(fn, solver, y0, args, max_steps):
     return y, np.array(history), steps, ok
 
 
+def _polish(fn, solver, y, args, max_steps):
+    """`optx.root_find(fn, solver, y, ..., throw=False).value` for a concrete system,
+    by the programs compiled for Newton (`_newton_init`, `_newton_step`): the same
+    steps, stopping where root_find stops (terminated, a failed linear solve, a
+    non-finite iterate, or `max_steps`); its termination test scales the step by the
+    new iterate where root_find's scales it by the previous one (they differ by the
+    step itself, ~1e-16 relative from a converged point)."""
+    state, _ = _newton_init(fn, solver, y, args)
+    for _ in range(max_steps):
+        finite = bool(np.all(np.isfinite(np.asarray(y))))
+        y, state, done, _, _ = _newton_step(fn, solver, y, args, state)
+        if bool(done) or not finite:
+            break
+    return y
+
+
 def _as_guess(name: str, x) -> float:
     """A concrete float from a number or a (grad-)traced value's primal."""
     try:
@@ -408,11 +424,16 @@ def solve_critical_point(
                 # lineax's derivative of a singular bordered solve raises (it always
                 # throws): the start met a degenerate (multiple) singular value.
                 return _singular_start(kind, system)
-        # Differentiable solve from the converged point (one step; implicit adjoint).
-        sol = optx.root_find(
-            fn, solver, jax.lax.stop_gradient(jnp.asarray(y_hist)), args=(scaled, b, c),
-            max_steps=max_steps, throw=False,
-        )
+        if is_concrete(scaled):
+            # Nothing to differentiate: the steps `optx.root_find` takes from the
+            # converged point, by the programs compiled for Newton above.
+            y_final = _polish(fn, solver, jnp.asarray(y_hist), frozen_args, max_steps)
+        else:
+            # Differentiable solve from the converged point (one step; implicit adjoint).
+            y_final = optx.root_find(
+                fn, solver, jax.lax.stop_gradient(jnp.asarray(y_hist)), args=(scaled, b, c),
+                max_steps=max_steps, throw=False,
+            ).value
         history = jnp.asarray(history)
         steps = jnp.asarray(steps)
         ok = jnp.asarray(ok)
@@ -422,9 +443,10 @@ def solve_critical_point(
                              throw=False)
         steps = sol.stats["num_steps"]
         ok = sol.result == optx.RESULTS.successful
+        y_final = sol.value
         history = jnp.stack([jnp.linalg.norm(fn(y0, frozen_args)),
                              jnp.linalg.norm(fn(jax.lax.stop_gradient(sol.value), frozen_args))])
-    point = _finish(fn, kind, sol.value, scaled, frozen, b, c, frozen_args, ok, steps)
+    point = _finish(fn, kind, y_final, scaled, frozen, b, c, frozen_args, ok, steps)
     # Set outside the compiled `_finish`: its length (Newton steps + 1) would make
     # one program per step count.
     point = eqx.tree_at(lambda p: p.residual_history, point, history)
