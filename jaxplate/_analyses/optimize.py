@@ -44,8 +44,10 @@ the augmented Lagrangian (Nocedal and Wright 2006, eqs. 17.36 and 17.65)
     psi(g, nu, mu) = -nu g + (mu / 2) g^2   if g <= nu / mu,   -nu^2 / (2 mu) otherwise,
 
 minimised by optax steps (the inner loop); between inner loops the multipliers are
-updated, `lam <- lam - mu c`, `nu <- max(0, nu - mu g)`, when the violation is
-below a threshold `eta` that then tightens (`eta <- eta / mu^0.9`); otherwise the
+updated, `lam <- lam - mu c`, `nu <- max(0, nu - mu g)` (a nearly active
+inequality whose multiplier this drops to zero gets the least-squares estimate
+from stationarity instead), when the violation is below a threshold `eta` that
+then tightens (`eta <- eta / mu^0.9`); otherwise the
 penalty `mu` is multiplied by `penalty_growth` and `eta = mu^-0.1` (Conn, Gould and
 Toint 1991, the LANCELOT update). The
 stopping rule: the infinity norm of the projected gradient of `L_A` in `z`,
@@ -476,6 +478,45 @@ def _flat_bounds(params0, bounds):
     return x0, unravel, lo, hi
 
 
+def _least_squares_multipliers(jac, g, c, lam, nu, eta, z, z_lo, z_hi):
+    """Multipliers of the nearly active constraints by least squares.
+
+    The first-order update `nu - mu g` of an inequality that ends a subproblem just
+    feasible (`0 < g <= eta`, an inexact subproblem solution) drops its multiplier to
+    zero, and the next subproblem ignores the constraint. For the constraints with
+    `g <= eta` and the equalities, the multipliers that best satisfy stationarity,
+    `min |grad f - J^T (nu, lam)|` over the variables not held at a bound
+    (Nocedal and Wright 2006, eq. 18.21; `nu >= 0` by clipping), replace a zero
+    first-order value. Returns `(lam, nu)`.
+    """
+    free = ~((z <= z_lo) | (z >= z_hi))
+    rows, kinds = [], []
+    row = 1
+    if g is not None:
+        for i in range(g.size):
+            if g[i] <= eta:
+                rows.append(row + i)
+                kinds.append(("g", i))
+        row += g.size
+    if c is not None:
+        for i in range(c.size):
+            rows.append(row + i)
+            kinds.append(("c", i))
+    if not rows or not free.any():
+        return lam, nu
+    jac = np.asarray(jac)
+    a = jac[rows][:, free].T
+    b = jac[0][free]
+    est, *_ = np.linalg.lstsq(a, b, rcond=None)
+    lam, nu = np.array(lam, float), np.array(nu, float)
+    for (kind, i), value in zip(kinds, est):
+        if kind == "g" and nu[i] == 0.0:
+            nu[i] = max(0.0, value)
+        elif kind == "c" and lam[i] == 0.0:
+            lam[i] = value
+    return lam, nu
+
+
 def optimize(
     fn: Callable,
     params0,
@@ -679,6 +720,8 @@ def optimize(
                         lam = lam - mu * c
                     if g is not None:
                         nu = np.maximum(0.0, nu - mu * g)
+                    lam, nu = _least_squares_multipliers(jac, g, c, lam, nu, eta,
+                                                         np.asarray(z), z_lo, z_hi)
                     eta = max(eta / mu**0.9, 0.1 * ctol)
                 else:
                     mu *= penalty_growth

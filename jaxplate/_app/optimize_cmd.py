@@ -10,7 +10,8 @@ block, read here:
                  "speed": 300.0,                               # min_cycle_amplitude
                  "aggregate": "ks", "rho": 50.0, "kinds": null,
                  "optimizer": {"name": "adam", "learning_rate": 0.02},
-                 "max_steps": 100, "inner_steps": 20, "gtol": 1e-4, "ctol": 1e-6}
+                 "max_steps": 100, "inner_steps": 20, "gtol": 1e-4, "ctol": 1e-6,
+                 "penalty": 10.0, "penalty_growth": 2.0}
 
 Each variable is a design path (as `jaxplate.design_grid`) with its bounds
 `[lo, hi]` (or null for none). Writes `history.json`, `optimize.png` (objective
@@ -25,7 +26,7 @@ import numpy as np
 
 OPTIMIZE_KEYS = ("study", "variables", "operating_speed", "margin", "fixed_mass", "speed",
                  "aggregate", "rho", "kinds", "optimizer", "max_steps", "inner_steps",
-                 "gtol", "ctol")
+                 "gtol", "ctol", "penalty", "penalty_growth")
 OPTIMIZERS = ("adam", "sgd", "adabelief", "lion")
 
 
@@ -113,7 +114,7 @@ def run_optimize(scene, block, out_dir, *, progress=True) -> dict:
     o = block.get("optimizer", {})
     optimizer = getattr(optax, o.get("name", "adam"))(float(o.get("learning_rate", 0.02)))
     options = {"optimizer": optimizer, "progress": progress}
-    for key in ("max_steps", "inner_steps", "gtol", "ctol"):
+    for key in ("max_steps", "inner_steps", "gtol", "ctol", "penalty", "penalty_growth"):
         if key in block:
             options[key] = block[key]
     study = block.get("study", "min_mass")
