@@ -12,7 +12,12 @@ geometric_stiffness rayleigh_damping structural_damping structural_mass
 structural_stiffness TrackedBranches track_branches VonKarmanTerms vonkarman_force
 vonkarman_terms
 continuation Branch BranchEvent AbstractContinuationProblem PseudoArclength
-EquilibriumProblem""".split()
+EquilibriumProblem
+AbstractPlate LaminatedPlate PlyMaterial VariableThicknessPlate
+sweep design_grid SweepResult
+optimize OptimizationResult Evaluation critical_candidates critical_speeds CriticalSpeeds
+ks_aggregate maximize_critical_speed minimize_mass minimize_cycle_amplitude parametrize
+plate_mass""".split()
 
 
 def test_public_names_are_exported():
