@@ -543,3 +543,17 @@ def test_error_messages_name_the_command_line_flag(capsys):
     assert "`circulation_modes` is --fluid-modes" in capsys.readouterr().err
     assert main(["stability", *SMALL, "--rho", "-1"]) == 2  # plate or fluid density: no hint
     assert "on the command line" not in capsys.readouterr().err
+
+
+def test_equilibria_summary_says_when_the_branch_fell_onto_the_flat_state():
+    from jaxplate._app.run import equilibria_summary
+
+    branch = {"max_deflection": [1e-5, np.nan, np.nan], "converged": [True, False, False],
+              "stable": [True, False, False], "speeds": [42.87, 50.0, 60.0], "events": [],
+              "result": "spurious_root", "message": "(the critical-point message)"}
+    res = {"divergence_speed": 42.86, "branches": [branch], "thickness": 0.003,
+           "amplitude_exponent_near_onset": None, "failed_samples": [2, 2]}
+    text = equilibria_summary(res)
+    assert "fell onto the flat state (2 of 3 samples without a buckled state)" in text
+    assert "critical-point message" not in text
+    assert text.count("no state (Newton failed") == 2

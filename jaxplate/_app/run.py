@@ -99,7 +99,15 @@ def equilibria_summary(res: dict) -> str:
             lines.append(f"  {e['kind'].replace('_', ' ')} at {e['speed']:.6g} m/s "
                          f"(max |w| = {e['max_deflection'] / h:.4f} h)")
     failed = res.get("failed_samples", [0])[0]
-    if failed or b["result"] != "left_parameter_range":
+    if b["result"] == "spurious_root":
+        # An equilibrium branch's spurious root is the flat state itself.
+        lines.append(
+            f"  continuation: fell onto the flat state ({failed} of {len(wmax)} samples "
+            "without a buckled state): the branch crossed the trivial one (a shell's "
+            "transcritical bifurcation, or a second divergence), so these samples are "
+            "not buckled states. Start closer to the divergence speed (--v-max) or "
+            "follow the shell's branch from a larger amplitude.")
+    elif failed or b["result"] != "left_parameter_range":
         lines.append(f"  continuation: {b['result']} ({failed} of {len(wmax)} samples "
                      f"without a state) {b['message']}".rstrip())
     return "\n".join(lines)
