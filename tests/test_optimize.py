@@ -60,10 +60,13 @@ def test_minimum_thickness_closed_form(seed, tmp_path):
     result = minimize_mass(
         _thickness(design), {"plate.h": jnp.asarray(0.02)}, MODES, operating_speed=v_op,
         margin=margin, bounds={"plate.h": (0.005, 0.05)}, candidates=points[:1],
-        max_steps=100, inner_steps=10, penalty_growth=10.0, progress=False,
+        progress=False,
     )
+    # default settings: the quasi-Newton augmented Lagrangian meets its stopping rule
+    assert result_name(result.result) == "successful"
+    assert result.num_evaluations <= 20
     h = float(result.params["plate.h"])
-    assert abs(h / h_star - 1) < 1e-4
+    assert abs(h / h_star - 1) < 1e-5
     # mass ratio = thickness ratio; the constraint active at the optimum
     assert abs(float(result.objective) - h / 0.02) < 1e-12
     assert abs(result.history["v_min"][-1] / ((1 + margin) * v_op) - 1) < 2e-4
@@ -139,18 +142,36 @@ def test_optimizer_equality_and_bound():
         return Evaluation(p["x"] ** 2 + 2 * p["y"] ** 2, equality=jnp.stack([p["x"] + p["y"] - 1]))
 
     r = optimize(fn, {"x": jnp.asarray(0.0), "y": jnp.asarray(0.0)},
-                 bounds={"x": (-2.0, 2.0), "y": (-2.0, 2.0)}, max_steps=400, progress=False)
+                 bounds={"x": (-2.0, 2.0), "y": (-2.0, 2.0)}, progress=False)
+    assert result_name(r.result) == "successful"
+    assert r.num_evaluations <= 30
+    assert float(r.params["x"]) == pytest.approx(2 / 3, abs=1e-5)
+    assert float(r.params["y"]) == pytest.approx(1 / 3, abs=1e-5)
+    assert r.multipliers["equality"][0] == pytest.approx(4 / 3, rel=1e-4)
+    # adam stays available (and needs many more steps)
+    r = optimize(fn, {"x": jnp.asarray(0.0), "y": jnp.asarray(0.0)},
+                 bounds={"x": (-2.0, 2.0), "y": (-2.0, 2.0)}, optimizer=optax.adam(0.02),
+                 max_steps=400, progress=False)
     assert result_name(r.result) == "successful"
     assert float(r.params["x"]) == pytest.approx(2 / 3, abs=1e-4)
-    assert float(r.params["y"]) == pytest.approx(1 / 3, abs=1e-4)
-    assert r.multipliers["equality"][0] == pytest.approx(4 / 3, rel=1e-2)
+
+    # an inequality: min (x - 2)^2 + (y - 2)^2 s.t. x^2 + y^2 <= 1: x = y = 1/sqrt 2,
+    # nu = (2 sqrt 2 - 1) (stationarity 2 (x - 2) = -2 nu x)
+    r = optimize(lambda p, s: Evaluation((p["x"] - 2) ** 2 + (p["y"] - 2) ** 2,
+                                         inequality=jnp.stack([1 - p["x"] ** 2 - p["y"] ** 2])),
+                 {"x": jnp.asarray(0.2), "y": jnp.asarray(0.1)}, progress=False)
+    assert result_name(r.result) == "successful"
+    assert float(r.params["x"]) == pytest.approx(2**-0.5, abs=1e-5)
+    assert float(r.params["y"]) == pytest.approx(2**-0.5, abs=1e-5)
+    assert r.multipliers["inequality"][0] == pytest.approx(2 * 2**0.5 - 1, rel=1e-4)
 
     # min (x - 2)^2 on [0, 1]: the bound is active, and the stopping rule is met
-    r = optimize(lambda p, s: Evaluation((p["x"] - 2.0) ** 2), {"x": jnp.asarray(0.2)},
-                 bounds={"x": (0.0, 1.0)}, optimizer=optax.adam(0.1), progress=False)
-    assert result_name(r.result) == "successful"
-    assert float(r.params["x"]) == 1.0
-    assert r.history["gradient_norm"][-1] <= 1e-4
+    for opt in (None, optax.adam(0.1)):
+        r = optimize(lambda p, s: Evaluation((p["x"] - 2.0) ** 2), {"x": jnp.asarray(0.2)},
+                     bounds={"x": (0.0, 1.0)}, optimizer=opt, progress=False)
+        assert result_name(r.result) == "successful"
+        assert float(r.params["x"]) == 1.0
+        assert r.history["gradient_norm"][-1] <= 1e-4
 
 
 def test_bad_input(seed):
@@ -238,8 +259,9 @@ def test_angle_ply_square_optimum_at_45_degrees():
     assert float(omega({"theta": jnp.asarray(30.0)})) == pytest.approx(
         float(omega({"theta": jnp.asarray(60.0)})), rel=1e-12)
     r = optimize(lambda p, s: Evaluation(-omega(p) / w45), {"theta": jnp.asarray(20.0)},
-                 bounds={"theta": (0.0, 90.0)}, max_steps=250, gtol=1e-6, progress=False)
+                 bounds={"theta": (0.0, 90.0)}, gtol=1e-6, progress=False)
     assert result_name(r.result) == "successful"
+    assert r.num_evaluations <= 30
     assert float(r.params["theta"]) == pytest.approx(45.0, abs=1e-3)
     assert r.history["objective"][-1] == pytest.approx(-1.0, abs=1e-10)
     assert r.history["objective"][-1] < r.history["objective"][0]

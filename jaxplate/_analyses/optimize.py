@@ -361,7 +361,9 @@ class Evaluation(eqx.Module):
     feasible, or None), `equality` (`(p,)` array, `= 0` feasible, or None),
     `state` (any pytree carried to the next call, e.g. the warm-start candidates),
     `info` (dict of scalars recorded in the history, e.g. `"index"`, the critical
-    candidate: a change between iterations is reported as a mode switch).
+    candidate: a change between iterations is reported as a mode switch),
+    `events` (a tuple of dicts, e.g. a candidate dropped because its critical
+    point disappeared; collected with their step in `OptimizationResult.events`).
     """
 
     objective: Float[Array, ""]
@@ -369,6 +371,7 @@ class Evaluation(eqx.Module):
     equality: Float[Array, " p"] | None = None
     state: object = None
     info: dict = eqx.field(default_factory=dict)
+    events: tuple = ()
 
 
 class OptimizationResult(eqx.Module):
@@ -387,10 +390,15 @@ class OptimizationResult(eqx.Module):
       variables), `penalty`, `params` (by name), `info` entries (e.g. `index`).
     - `mode_switches`: list of `{"step", "from", "to"}` where `info["index"]`
       changed between steps.
-    - `num_steps`: gradient evaluations.
-    - `result`: `RESULTS.successful` (stopping rule met) or
-      `RESULTS.max_steps_reached`.
+    - `num_steps`: the iterates in `history` (accepted steps and the start).
+    - `num_evaluations`: evaluations of `fn` with its Jacobian (line-search trials
+      included; what `max_steps` caps).
+    - `result`: `RESULTS.successful` (stopping rule met),
+      `RESULTS.max_steps_reached`, or `RESULTS.step_size_too_small` (the
+      quasi-Newton line search found no decrease even along the gradient: the
+      values are at their rounding level).
     - `state`: the last state (e.g. the re-solved candidates).
+    - `events`: the `Evaluation.events` of the iterates, each with its `step`.
     """
 
     params: object
@@ -404,14 +412,18 @@ class OptimizationResult(eqx.Module):
     history: dict
     mode_switches: list
     num_steps: int = eqx.field(static=True)
+    num_evaluations: int = eqx.field(static=True)
     result: RESULTS
     state: object = None
+    events: list = eqx.field(default_factory=list)
 
     def to_dict(self) -> dict:
         """Plain-Python form for JSON: result, steps, switches, history, params."""
         return {
             "result": result_name(self.result),
             "num_steps": self.num_steps,
+            "num_evaluations": self.num_evaluations,
+            "events": self.events,
             "objective": float(self.objective),
             "params": _named(self.params),
             "initial_params": _named(self.initial_params),
@@ -517,6 +529,249 @@ def _least_squares_multipliers(jac, g, c, lam, nu, eta, z, z_lo, z_hi):
     return lam, nu
 
 
+class LostCandidate(RuntimeError):
+    """Raised by a study's objective when Newton lost a critical point that matters
+    (the critical candidate, or one close enough to it to weigh in the KS
+    aggregate). The quasi-Newton line search of `optimize` catches it at a trial
+    point and shortens the step; at an accepted iterate it stops the study."""
+
+
+def _constraints(ev):
+    g = None if ev.inequality is None else np.atleast_1d(np.asarray(ev.inequality, float))
+    c = None if ev.equality is None else np.atleast_1d(np.asarray(ev.equality, float))
+    return g, c
+
+
+def _penalty_rows(jac, g, c, nu, mu):
+    """The rows of the constraint Jacobian whose squares the augmented Lagrangian
+    holds (`mu / 2 c^2`, and `mu / 2 g^2` where `g <= nu / mu`)."""
+    rows = []
+    row = 1
+    if g is not None:
+        rows += [row + i for i in range(g.size) if g[i] <= nu[i] / mu]
+        row += g.size
+    if c is not None:
+        rows += [row + i for i in range(c.size)]
+    jac = np.asarray(jac, float)
+    return jac[rows] if rows else np.zeros((0, jac.shape[1]))
+
+
+class _Recorder:
+    """The per-iterate history, mode switches and events of `optimize`."""
+
+    def __init__(self):
+        self.history = {k: [] for k in ("step", "objective", "lagrangian", "inequality",
+                                        "equality", "violation", "gradient_norm", "penalty",
+                                        "params")}
+        self.switches, self.events = [], []
+        self.last_index = None
+
+    def __call__(self, ev, value, pg, violation, mu, params, g, c):
+        h = self.history
+        step = len(h["step"])
+        h["step"].append(step)
+        h["objective"].append(float(ev.objective))
+        h["lagrangian"].append(value)
+        h["inequality"].append(None if g is None else g.tolist())
+        h["equality"].append(None if c is None else c.tolist())
+        h["violation"].append(violation)
+        h["gradient_norm"].append(pg)
+        h["penalty"].append(mu)
+        h["params"].append(_named(params))
+        for k, v in ev.info.items():
+            h.setdefault(k, []).append(np.asarray(v).tolist())
+        for e in ev.events:
+            self.events.append({"step": step, **e})
+        if "index" in ev.info:
+            index = int(ev.info["index"])
+            if self.last_index is not None and index != self.last_index:
+                self.switches.append({"step": step, "from": self.last_index, "to": index})
+            self.last_index = index
+
+
+def _measures(z, kkt, project, g, c, nu):
+    """Projected-gradient norm, largest violation, complementarity."""
+    pg = float(np.max(np.abs(z - np.asarray(project(z - kkt))))) if z.size else 0.0
+    violation = max([0.0] + ([float(np.max(-g))] if g is not None and g.size else [])
+                    + ([float(np.max(np.abs(c)))] if c is not None and c.size else []))
+    slack = float(np.max(np.abs(nu * g))) if g is not None and g.size else 0.0
+    return pg, violation, slack
+
+
+def _quasi_newton(jacobian, lagrangian, project, to_params, z0, z_lo, z_hi, state, params0,
+                  design_fn, *, max_steps, inner_steps, gtol, ctol, penalty, penalty_growth,
+                  max_step, progress, description):
+    """The default inner solver of `optimize`: projected quasi-Newton with an Armijo
+    backtracking search along the projection arc (Bertsekas 1982), on the
+    augmented Lagrangian. Its Hessian model is `B + mu J^T J`: the exact curvature
+    of the penalty terms (`J` the Jacobian of the constraints the penalty holds)
+    and a damped-BFGS estimate `B` of the Lagrangian's (Nocedal and Wright 2006,
+    procedure 18.2), updated from the gradient change less the penalty part, and
+    kept from one subproblem to the next. Variables at a bound whose gradient
+    points out of the box (within `eps = min(0.01, |z - P(z - grad)|)`) are held;
+    the step on the others is the model's minimiser, capped at `max_step` in the
+    infinity norm of the scaled variables."""
+    z = np.asarray(z0, float)
+    n = z.size
+    rec = _Recorder()
+    evaluations = 0
+
+    def evaluate(z, st):
+        nonlocal evaluations
+        evaluations += 1
+        jac, ev = jacobian(jnp.asarray(z), st)
+        return np.asarray(jac, float), ev
+
+    jac, ev = evaluate(z, state)
+    state = ev.state
+    g, c = _constraints(ev)
+    lam = np.zeros(0 if c is None else c.size)
+    nu = np.zeros(0 if g is None else g.size)
+    mu = penalty
+    eta, omega = mu**-0.1, max(gtol, 1.0 / mu)
+    B = None
+    inner, stalls, fresh = 0, 0, True
+    result = RESULTS.max_steps_reached
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=max_steps, desc=description, unit="eval", file=sys.stderr,
+                   leave=False)
+    try:
+        while True:
+            value, grad, kkt = (np.asarray(a) if i else a
+                                for i, a in enumerate(lagrangian(ev, jac, lam, nu, mu)))
+            pg_a = float(np.max(np.abs(z - np.asarray(project(z - grad))))) if n else 0.0
+            violation = _measures(z, kkt, project, g, c, nu)[1]
+            if (g is not None or c is not None) and (pg_a <= omega or inner >= inner_steps):
+                # End of a subproblem (Conn, Gould and Toint 1991, the LANCELOT rule).
+                if violation <= eta:
+                    if c is not None:
+                        lam = lam - mu * c
+                    if g is not None:
+                        nu = np.maximum(0.0, nu - mu * g)
+                    lam, nu = _least_squares_multipliers(jac, g, c, lam, nu, eta, z, z_lo, z_hi)
+                    eta, omega = max(eta / mu**0.9, 0.1 * ctol), max(omega / mu, 0.1 * gtol)
+                else:
+                    mu *= penalty_growth
+                    eta, omega = mu**-0.1, max(1.0 / mu, 0.1 * gtol)
+                inner = 0
+                value, grad, kkt = (np.asarray(a) if i else a
+                                    for i, a in enumerate(lagrangian(ev, jac, lam, nu, mu)))
+                pg_a = float(np.max(np.abs(z - np.asarray(project(z - grad))))) if n else 0.0
+            pg, violation, slack = _measures(z, kkt, project, g, c, nu)
+            if fresh:
+                rec(ev, value, pg, violation, mu, to_params(jnp.asarray(z)), g, c)
+                fresh = False
+            if bar is not None:
+                bar.n = evaluations
+                bar.set_postfix(f=f"{float(ev.objective):.6g}", pg=f"{pg:.1e}",
+                                viol=f"{violation:.1e}")
+                bar.refresh()
+            if pg <= gtol and violation <= ctol and slack <= ctol:
+                result = RESULTS.successful
+                break
+            if evaluations >= max_steps:
+                break
+            for attempt in range(2 if B is not None else 1):
+                # The model's step on the free variables.
+                eps = min(0.01, pg_a)
+                held = ((z <= z_lo + eps) & (grad > 0)) | ((z >= z_hi - eps) & (grad < 0))
+                free = ~held
+                jp_ = _penalty_rows(jac, g, c, nu, mu)
+                base = B if B is not None and attempt == 0 else (
+                    max(float(np.max(np.abs(grad))), 1e-12) / max_step * np.eye(n))
+                hess = base + mu * jp_.T @ jp_
+                d = np.zeros(n)
+                if free.any():
+                    d[free] = -np.linalg.solve(hess[np.ix_(free, free)], grad[free])
+                if not float(grad @ d) < 0:
+                    d = np.where(free, -grad, 0.0) * max_step / max(float(np.max(np.abs(grad))),
+                                                                    1e-300)
+                size = float(np.max(np.abs(d))) if n else 0.0
+                if size > max_step:
+                    d *= max_step / size
+                t, accepted = 1.0, False
+                for _ in range(12 * (n > 0)):
+                    if evaluations >= max_steps:
+                        break
+                    zt = np.asarray(project(z + t * d))
+                    if not np.any(zt != z):
+                        break
+                    try:
+                        jac_t, ev_t = evaluate(zt, state)
+                    except LostCandidate:
+                        t *= 0.25
+                        continue
+                    value_t = lagrangian(ev_t, jac_t, lam, nu, mu)[0]
+                    slope = float(grad @ (zt - z))
+                    if value_t <= value + 1e-4 * slope:
+                        accepted = True
+                        break
+                    # the minimiser of the quadratic through value, slope and value_t
+                    denom = 2.0 * (value_t - value - slope)
+                    t *= min(0.5, max(0.1, -slope / denom if denom > 0 else 0.5))
+                if accepted or evaluations >= max_steps:
+                    break
+            if not accepted:
+                if evaluations >= max_steps:
+                    break
+                B = None
+                fresh = False
+                stalls += 1
+                if stalls >= 2 or (g is None and c is None):
+                    # no decrease even along the gradient: the values are at their
+                    # rounding level
+                    result = RESULTS.step_size_too_small
+                    break
+                inner = inner_steps  # end the subproblem
+                continue
+            stalls = 0
+            grad_t = np.asarray(lagrangian(ev_t, jac_t, lam, nu, mu)[1])
+            s = zt - z
+            jt = _penalty_rows(jac_t, *_constraints(ev_t), nu, mu)
+            y = grad_t - grad - mu * (jt.T @ (jt @ s) if jt.size else 0.0)
+            if B is None:
+                sy, yy = float(s @ y), float(y @ y)
+                B = (yy / sy if sy > 0 else max(float(np.max(np.abs(grad))), 1e-12)
+                     / max_step) * np.eye(n)
+            bs = B @ s
+            sbs = float(s @ bs)
+            if sbs > 0:
+                sy = float(s @ y)
+                theta = 1.0 if sy >= 0.2 * sbs else 0.8 * sbs / (sbs - sy)
+                r = theta * y + (1 - theta) * bs
+                B = B - np.outer(bs, bs) / sbs + np.outer(r, r) / float(s @ r)
+            z, jac, ev = zt, jac_t, ev_t
+            state = ev.state
+            g, c = _constraints(ev)
+            inner += 1
+            fresh = True
+    finally:
+        if bar is not None:
+            bar.close()
+    params = to_params(jnp.asarray(z))
+    return OptimizationResult(
+        params=params,
+        initial_params=params0,
+        design=None if design_fn is None else design_fn(params),
+        initial_design=None if design_fn is None else design_fn(params0),
+        objective=jnp.asarray(ev.objective),
+        inequality=ev.inequality,
+        equality=ev.equality,
+        multipliers={"inequality": np.asarray(nu).tolist(),
+                     "equality": np.asarray(lam).tolist()},
+        history=rec.history,
+        mode_switches=rec.switches,
+        num_steps=len(rec.history["step"]),
+        num_evaluations=evaluations,
+        result=result,
+        state=state,
+        events=rec.events,
+    )
+
+
 def optimize(
     fn: Callable,
     params0,
@@ -532,16 +787,18 @@ def optimize(
     penalty: float = 10.0,
     penalty_growth: float = 2.0,
     decay: float = 0.5,
+    max_step: float = 0.2,
     progress: bool = True,
     description: str = "optimize",
 ) -> OptimizationResult:
-    """Minimise `fn(params, state).objective` subject to its constraints, with optax.
+    """Minimise `fn(params, state).objective` subject to its constraints.
 
     Bounds by projection on scaled variables, constraints by an augmented
-    Lagrangian whose inner minimisations are optax updates (module docstring).
-    The optimizer's state is re-initialised at each inner loop (each is a new
-    subproblem). `jax.grad` differentiates `fn` eagerly (not jitted), so `fn`
-    may call host-side solvers such as `critical_speeds`.
+    Lagrangian (module docstring) whose inner minimisations are, by default,
+    projected quasi-Newton steps with a backtracking line search, or optax
+    updates (`optimizer`; its state re-initialised at each subproblem).
+    `jax.jacrev` differentiates `fn` eagerly (not jitted), so `fn` may call
+    host-side solvers such as `critical_speeds`.
 
     **Arguments:**
 
@@ -553,11 +810,14 @@ def optimize(
       names are unbounded.
     - `state`: the first state passed to `fn`.
     - `design_fn`: `params -> Design`, to report the designs (optional).
-    - `optimizer`: an optax `GradientTransformation` on the scaled variables
-      (default `optax.adam(0.02)`: a bounded variable spans `[0, 1]`).
-    - `max_steps`: the most gradient evaluations.
-    - `inner_steps`: optax steps per augmented-Lagrangian subproblem (ends sooner
-      when its projected gradient is below `gtol`).
+    - `optimizer`: None (default) for the projected quasi-Newton method (module
+      docstring), or an optax `GradientTransformation` on the scaled variables
+      (e.g. `optax.adam(0.02)`: a bounded variable spans `[0, 1]`).
+    - `max_steps`: the most evaluations of `fn` with its Jacobian.
+    - `inner_steps`: the most steps per augmented-Lagrangian subproblem (the
+      quasi-Newton one ends sooner when the projected gradient of `L_A` is below
+      a tolerance that tightens as the penalty grows, LANCELOT's `omega`; the
+      optax one when it is below `gtol`).
     - `gtol`, `ctol`: tolerances of the stopping rule: the infinity norm of the
       projected gradient, in scaled variables, of the Lagrangian
       `f - nu . g - lam . c` at the current multipliers (`<= gtol`), the largest
@@ -570,6 +830,10 @@ def optimize(
       (net displacement under half its path length): so that a constant-step
       optimizer such as adam settles to the tolerances instead of oscillating at
       the size of its step, without limiting how far a steady descent travels.
+      Optax only.
+    - `max_step`: the quasi-Newton step's largest size, infinity norm in scaled
+      variables (default 0.2: a fifth of a bounded variable's range), which keeps
+      the warm-started Newton solves of a study on their branches.
     - `progress`: a tqdm bar on stderr (default True).
     - `description`: the bar's label.
 
@@ -581,7 +845,8 @@ def optimize(
     for name, value in (("max_steps", max_steps), ("inner_steps", inner_steps)):
         if not (isinstance(value, int) and value >= 1):
             raise ValueError(f"`{name}` must be a positive integer, got {value!r}.")
-    for name, value in (("gtol", gtol), ("ctol", ctol), ("penalty", penalty)):
+    for name, value in (("gtol", gtol), ("ctol", ctol), ("penalty", penalty),
+                        ("max_step", max_step)):
         if not (isinstance(value, int | float) and value > 0):
             raise ValueError(f"`{name}` must be a positive number, got {value!r}.")
     if not (isinstance(decay, int | float) and 0 < decay <= 1):
@@ -604,8 +869,8 @@ def optimize(
     def project(z):
         return jnp.clip(z, z_lo, z_hi)
 
-    opt = optax.adam(0.02) if optimizer is None else optimizer
-    if not isinstance(opt, optax.GradientTransformation):
+    opt = optimizer
+    if opt is not None and not isinstance(opt, optax.GradientTransformation):
         raise ValueError(
             f"`optimizer` must be an optax GradientTransformation (e.g. optax.adam(0.02)), "
             f"got {type(opt).__name__}."
@@ -651,12 +916,21 @@ def optimize(
             kkt -= lam @ dc
         return f, jnp.asarray(grad), jnp.asarray(kkt)
 
+    if opt is None:
+        return _quasi_newton(
+            jacobian, lagrangian, project, to_params, jnp.asarray((x0 - offset) / scale),
+            z_lo, z_hi, state, params0, design_fn, max_steps=max_steps,
+            inner_steps=inner_steps, gtol=gtol, ctol=ctol, penalty=float(penalty),
+            penalty_growth=float(penalty_growth), max_step=float(max_step),
+            progress=progress, description=description,
+        )
+
     z = jnp.asarray((x0 - offset) / scale)
     lam = nu = None
     mu = float(penalty)
     history = {k: [] for k in ("step", "objective", "lagrangian", "inequality", "equality",
                                "violation", "gradient_norm", "penalty", "params")}
-    switches = []
+    switches, events = [], []
     opt_state = opt.init(z)
     inner = 0
     factor = 1.0  # step scale, decayed when a subproblem oscillates
@@ -698,6 +972,7 @@ def optimize(
             history["params"].append(_named(to_params(z)))
             for k, v in ev.info.items():
                 history.setdefault(k, []).append(np.asarray(v).tolist())
+            events += [{"step": step, **e} for e in ev.events]
             if "index" in ev.info:
                 index = int(ev.info["index"])
                 if last_index is not None and index != last_index:
@@ -758,8 +1033,10 @@ def optimize(
         history=history,
         mode_switches=switches,
         num_steps=len(history["step"]),
+        num_evaluations=len(history["step"]),
         result=result,
         state=state,
+        events=events,
     )
 
 
