@@ -216,20 +216,30 @@ def test_optimize_command(tmp_path, capsys):
              "fluid": {"model": "potential", "rho": 1000, "circulation_modes": 4},
              "modes": 2, "speed_range": [0, 700], "samples": 21,
              "optimize": {"study": "min_mass", "variables": {"plate.h": [0.005, 0.05]},
-                          "operating_speed": 400, "margin": 0.1, "kinds": ["divergence"],
-                          "max_steps": 4}}
+                          "operating_speed": 400, "margin": 0.1, "kinds": ["divergence"]}}
     path = tmp_path / "scene.json"
     path.write_text(json.dumps(scene))
     out = tmp_path / "res"
     assert main(["optimize", str(path), "--out", str(out), "--quiet"]) == 0
     text = capsys.readouterr().out
-    assert text.startswith("study min_mass: max_steps_reached after 4 steps")
+    history = json.loads((out / "history.json").read_text())
+    steps = history["num_steps"]
+    assert text.startswith(f"study min_mass: successful after {steps} steps "
+                           f"({history['num_evaluations']} evaluations)")
     assert "plate.h: 0.02 -> " in text and "first critical speed:" in text
     for name in ("history.json", "optimize.png", "design.png", "vg.png"):
         assert (out / name).stat().st_size > 0
         assert str(out / name) in text
-    history = json.loads((out / "history.json").read_text())
-    assert len(history["history"]["objective"]) == 4
+    assert len(history["history"]["objective"]) == steps
+    # the closed form h* = h0 ((1 + m) V_op / V_div(h0))^(2/3), V_div of the same scene
+    # built directly; the second divergence speed is far enough above the first for
+    # the KS aggregate to equal the minimum to ~1e-8
+    model = jp.build(jp.Design(jp.Plate(h=0.02), jp.PotentialFlow(rho=1000.0,
+                                                                   circulation_modes=4)), 2)
+    v0 = float(model.divergence_speeds()[0])
+    assert history["history"]["speeds"][0][0] == pytest.approx(v0, rel=1e-10)
+    h_star = 0.02 * (440.0 / v0) ** (2 / 3)
+    assert history["params"]["plate.h"] == pytest.approx(h_star, rel=1e-5)
     # the summary's speeds are the history's, and mass follows h
     h1 = history["params"]["plate.h"]
     assert f"{h1:.6g}" in text

@@ -9,10 +9,12 @@ block, read here:
                  "fixed_mass": true,                           # the other two
                  "speed": 300.0,                               # min_cycle_amplitude
                  "aggregate": "ks", "rho": 50.0, "kinds": null,
-                 "optimizer": {"name": "adam", "learning_rate": 0.02},
-                 "max_steps": 100, "inner_steps": 20, "gtol": 1e-4, "ctol": 1e-6,
-                 "penalty": 10.0, "penalty_growth": 2.0}
+                 "optimizer": {"name": "quasi_newton"},   # or "adam" + "learning_rate"
+                 "max_steps": 200, "inner_steps": 20, "gtol": 1e-4, "ctol": 1e-6,
+                 "penalty": 10.0, "penalty_growth": 2.0, "max_step": 0.2}
 
+The default optimizer is `optimize`'s projected quasi-Newton method; an optax
+one (`adam`, `sgd`, `adabelief`, `lion`) takes a `learning_rate` (default 0.02).
 Each variable is a design path (as `jaxplate.design_grid`) with its bounds
 `[lo, hi]` (or null for none). Writes `history.json`, `optimize.png` (objective
 and constraint against iteration), `design.png` (the variables before and after)
@@ -26,14 +28,15 @@ import numpy as np
 
 OPTIMIZE_KEYS = ("study", "variables", "operating_speed", "margin", "fixed_mass", "speed",
                  "aggregate", "rho", "kinds", "optimizer", "max_steps", "inner_steps",
-                 "gtol", "ctol", "penalty", "penalty_growth")
-OPTIMIZERS = ("adam", "sgd", "adabelief", "lion")
+                 "gtol", "ctol", "penalty", "penalty_growth", "max_step")
+OPTIMIZERS = ("quasi_newton", "adam", "sgd", "adabelief", "lion")
 
 
 def add_parser(subparsers) -> None:
     """Add the `optimize` command to the command line's subparsers."""
     p = subparsers.add_parser(
-        "optimize", help="a flutter-margin design study (optax, augmented Lagrangian)")
+        "optimize",
+        help="a flutter-margin design study (quasi-Newton or optax, augmented Lagrangian)")
     p.add_argument("scene", help='scene JSON file with a top-level "optimize" block')
     p.add_argument("--out", default=None,
                    help="results folder (default results/NAME-optimize)")
@@ -88,11 +91,13 @@ def read_optimize_scene(path):
     if study == "min_cycle_amplitude" and "speed" not in block:
         raise ValueError('scene "optimize" study "min_cycle_amplitude" needs `speed` (m/s, '
                          "past the Hopf point).")
-    opt = block.get("optimizer", {"name": "adam"})
-    if not isinstance(opt, dict) or opt.get("name", "adam") not in OPTIMIZERS or \
-            set(opt) - {"name", "learning_rate"}:
+    opt = block.get("optimizer", {"name": "quasi_newton"})
+    if not isinstance(opt, dict) or opt.get("name", "quasi_newton") not in OPTIMIZERS or \
+            set(opt) - {"name", "learning_rate"} or \
+            (opt.get("name", "quasi_newton") == "quasi_newton" and "learning_rate" in opt):
         raise ValueError(f'scene "optimize" `optimizer` must be {{"name": one of '
-                         f'{list(OPTIMIZERS)}, "learning_rate": number}}, got {opt!r}.')
+                         f'{list(OPTIMIZERS)}, "learning_rate": number (optax ones '
+                         f"only)}}, got {opt!r}.")
     return Scene.from_dict(data), block
 
 
@@ -112,9 +117,12 @@ def run_optimize(scene, block, out_dir, *, progress=True) -> dict:
     design_fn, params0 = opt_mod.parametrize(design, list(variables))
     bounds = {k: tuple(v) for k, v in variables.items() if v is not None}
     o = block.get("optimizer", {})
-    optimizer = getattr(optax, o.get("name", "adam"))(float(o.get("learning_rate", 0.02)))
+    name = o.get("name", "quasi_newton")
+    optimizer = None if name == "quasi_newton" else getattr(optax, name)(
+        float(o.get("learning_rate", 0.02)))
     options = {"optimizer": optimizer, "progress": progress}
-    for key in ("max_steps", "inner_steps", "gtol", "ctol", "penalty", "penalty_growth"):
+    for key in ("max_steps", "inner_steps", "gtol", "ctol", "penalty", "penalty_growth",
+                "max_step"):
         if key in block:
             options[key] = block[key]
     study = block.get("study", "min_mass")
@@ -153,6 +161,8 @@ def run_optimize(scene, block, out_dir, *, progress=True) -> dict:
         "study": study,
         "result": result_name(result.result),
         "steps": result.num_steps,
+        "evaluations": result.num_evaluations,
+        "events": result.events,
         "initial_params": opt_mod._named(result.initial_params),
         "params": opt_mod._named(result.params),
         "objective": [h["objective"][0], h["objective"][-1]],
@@ -170,7 +180,8 @@ def run_optimize(scene, block, out_dir, *, progress=True) -> dict:
 
 def optimize_summary(s: dict) -> str:
     """The plain-text summary printed by `jaxplate optimize`."""
-    lines = [f"study {s['study']}: {s['result']} after {s['steps']} steps"]
+    lines = [f"study {s['study']}: {s['result']} after {s['steps']} steps "
+             f"({s['evaluations']} evaluations)"]
     for name, v0 in s["initial_params"].items():
         lines.append(f"  {name}: {v0:.6g} -> {s['params'][name]:.6g}")
     lines.append(f"  objective: {s['objective'][0]:.6g} -> {s['objective'][1]:.6g} "
@@ -186,6 +197,8 @@ def optimize_summary(s: dict) -> str:
         sw = ", ".join(f"step {m['step']}: candidate {m['from']} -> {m['to']}"
                        for m in s["mode_switches"])
         lines.append(f"  mode switches: {sw}")
+    for e in s["events"]:
+        lines.append(f"  step {e['step']}: {e.get('message', e)}")
     lines.append("files written: " + ", ".join(s["files"]))
     return "\n".join(lines)
 
