@@ -280,17 +280,117 @@ TRACED_PANELS = (4, 4)
 _ONE_PANEL = (math.tan(math.pi / 6), math.tan(math.pi / 3))
 
 
+def _is_one_panel(beta):
+    lo, hi = _ONE_PANEL
+    return (beta >= lo) & (beta <= hi)
+
+
+def _derivatives(beta, n1: int, n2: int, order: int, panels: tuple[int, int], last: int):
+    """`(U, dU/dbeta, ..., d^last U/dbeta^last)` by nested forward mode (`2^last`
+    times the cost of `U`)."""
+    if last == 0:
+        return (_unit_matrix_impl(beta, n1, n2, order, panels),)
+    primal, tangent = jax.jvp(
+        lambda b: _derivatives(b, n1, n2, order, panels, last - 1), (beta,), (jnp.ones_like(beta),)
+    )
+    return primal + (tangent[-1],)
+
+
+@functools.cache
+def _batchable_derivatives(n1: int, n2: int, order: int, first: int, last: int):
+    """Derivatives `first ... last` of the unit matrix in the aspect ratio, for
+    `beta` of any shape (each of shape `beta.shape + (n, n)`), as a
+    `jax.custom_batching.custom_vmap` function.
+
+    One aspect ratio takes its panels by `lax.cond` (`_traced_unit_matrix`). Under
+    `jax.vmap` that `cond` would become a `select` that evaluates both panel
+    choices for every design (0.16x the speed of a loop, benchmarks/results/
+    sweep.md). The batching rule instead calls this same function on the batched
+    array (so nested `vmap`s flatten into one batch), which runs
+    `_sequential_derivatives` on CPU and `_vectorised_derivatives` elsewhere
+    (`lax.platform_dependent`). Not differentiable itself: `_traced_derivatives`
+    (a custom JVP) wraps it.
+    """
+    single, vectorised = _panel_functions(n1, n2, order, first, last)
+
+    @jax.custom_batching.custom_vmap
+    def derivatives(beta):
+        if beta.ndim == 0:
+            return single(beta)
+        flat = beta.reshape(-1)
+        out = jax.lax.platform_dependent(
+            flat,
+            cpu=lambda b: jax.lax.map(single, b),
+            default=vectorised,
+        )
+        return tuple(x.reshape(beta.shape + x.shape[1:]) for x in out)
+
+    @derivatives.def_vmap
+    def _rule(axis_size, in_batched, beta):
+        del axis_size, in_batched  # one argument, so batched, batch axis in front
+        out = derivatives(beta)
+        return out, tuple(True for _ in out)
+
+    return derivatives
+
+
+def _panel_functions(n1: int, n2: int, order: int, first: int, last: int):
+    """`(single, vectorised)`: derivatives `first ... last` of the unit matrix for
+    one aspect ratio (panels by `lax.cond`) and for a 1-D batch of them.
+
+    `single` mapped by `lax.map` is the CPU batch: each design takes its own
+    panels, one after another (measured on 2 CPU cores, 128 designs, 8 x 8 modes:
+    92 ms one-panel and 399 ms 4 x 4 panels, against 126 ms and 580 ms for the
+    vectorised branch, whose trigonometric tables do not stay in cache).
+    `vectorised` (other platforms, where a batch runs in parallel; not measured
+    here) is one vectorised branch when the whole batch takes the same panels, and
+    both branches and a select for a mixed batch (as `vmap` of `lax.cond`).
+    """
+
+    def panel_branch(panels):
+        return lambda b: _derivatives(b, n1, n2, order, panels, last)[first:]
+
+    one, many = panel_branch((1, 1)), panel_branch(TRACED_PANELS)
+
+    def single(beta):
+        return jax.lax.cond(_is_one_panel(beta), one, many, beta)
+
+    def mixed(flat):
+        inside = _is_one_panel(flat)[:, None, None]
+        return tuple(
+            jnp.where(inside, x, y) for x, y in zip(jax.vmap(one)(flat), jax.vmap(many)(flat))
+        )
+
+    def vectorised(flat):
+        inside = _is_one_panel(flat)
+        case = jnp.where(jnp.all(inside), 0, jnp.where(jnp.any(inside), 2, 1))
+        return jax.lax.switch(case, [jax.vmap(one), jax.vmap(many), mixed], flat)
+
+    return single, vectorised
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(1, 2, 3, 4, 5))
+def _traced_derivatives(beta, n1: int, n2: int, order: int, first: int, last: int):
+    return _batchable_derivatives(n1, n2, order, first, last)(beta)
+
+
+@_traced_derivatives.defjvp
+def _traced_derivatives_jvp(n1, n2, order, first, last, primals, tangents):
+    # As `_unit_matrix_jvp`: forward mode in the aspect ratio, the tangent linear
+    # in dbeta (reverse mode transposes a product). The next derivative comes from
+    # the same custom JVP, so every order differentiates again.
+    (beta,), (dbeta,) = primals, tangents
+    both = _traced_derivatives(beta, n1, n2, order, first, last + 1)
+    return both[:-1], tuple(d * dbeta for d in both[1:])
+
+
 @functools.partial(jax.jit, static_argnums=(1, 2, 3))
 def _traced_unit_matrix(beta, n1: int, n2: int, order: int) -> Float[Array, "n n"]:
     """`_unit_matrix` for a traced aspect ratio: one panel a side where that is
-    `panel_counts(beta)`, `TRACED_PANELS` elsewhere."""
-    lo, hi = _ONE_PANEL
-    return jax.lax.cond(
-        (beta >= lo) & (beta <= hi),
-        lambda b: _unit_matrix_fwd(b, n1, n2, order, (1, 1)),
-        lambda b: _unit_matrix_fwd(b, n1, n2, order, TRACED_PANELS),
-        beta,
-    )
+    `panel_counts(beta)`, `TRACED_PANELS` elsewhere (`lax.cond`; under `jax.vmap`
+    one vectorised branch for a batch on one side, a `lax.map` for a mixed one:
+    `_batchable_derivatives`)."""
+    return _traced_derivatives(beta, n1, n2, order, 0, 0)[0]
 
 
 @functools.lru_cache(maxsize=64)
