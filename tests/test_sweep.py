@@ -254,3 +254,55 @@ def test_sweep_command_text_and_files(tmp_path, capsys):
     path.write_text(json.dumps(scene))
     assert main(["sweep", str(path), "--quiet"]) == 2
     assert "[low, high, count]" in capsys.readouterr().err
+
+
+def test_flutter_sweep_restarts_failed_designs_from_converged_neighbours(tmp_path, capsys):
+    # Newton from the centre design's flutter point misses the far corners of this
+    # grid; restarted from a converged neighbour each converges, to the first
+    # coupled-mode onset of that design's own stability map (an independent sweep).
+    scene = {"name": "tiny", "modes": 3, "fluid": {"circulation_modes": 5},
+             "analyses": ["linear"],
+             "sweep": {"parameters": {"plate.h": [0.015, 0.025, 5], "plate.a": [0.4, 0.6, 4]},
+                       "quantity": "flutter", "gradient": False}}
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(scene))
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--quiet", "--method", "map"]) == 0
+    summary = json.loads((out / "sweep.json").read_text())
+    assert summary["kind"] == "coupled_mode_flutter"
+    assert summary["failed_from_the_centre_start"] > 0 and summary["failed"] == 0
+    assert summary["neighbour_restart_passes"] >= 1
+    assert "more converged when restarted from a converged neighbour" in capsys.readouterr().out
+    data = np.load(out / "sweep.npz")
+    for i, h in enumerate(np.linspace(0.015, 0.025, 5)):
+        for j, a in enumerate(np.linspace(0.4, 0.6, 4)):
+            d = eqx.tree_at(lambda d: (d.plate.h, d.plate.a), WATER5,
+                            (jnp.asarray(h), jnp.asarray(a)))
+            smap = jp.stability_map(jp.build(d, 3), 1.5 * float(data["values"][i, j]))
+            assert data["values"][i, j] == pytest.approx(smap.flutter_speed, rel=1e-7), (h, a)
+
+
+def test_traced_newton_starts_one_per_design_match_eager_solves():
+    alu = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
+    air = jp.PistonTheory(mach=2.0, rho=0.54)
+    design = jp.Design(alu, air)
+    hopf = [p for _, p in jp.critical_points(jp.build(design, (4, 1)),
+                                             float(air.speed_for_lambda(alu, 900.0)), num=41)
+            if p is not None and p.kind == "hopf"][0]
+    hs = jnp.array([0.9e-3, 1e-3, 1.1e-3])
+    designs = jax.vmap(lambda h: eqx.tree_at(lambda d: d.plate.h, design, h))(hs)
+    # Each design starts from its own guess (scaled with h^1.5 roughly: not one start).
+    v0 = float(hopf.speed) * (hs / 1e-3) ** 1.4
+    w0 = jnp.full(3, float(hopf.frequency))
+
+    def solve(d, v, w):
+        p = jp.solve_critical_point(jp.build(d, (4, 1)), "hopf", v, w)
+        return p.speed, p.converged
+
+    speeds, ok = jax.vmap(solve)(designs, v0, w0)
+    assert bool(jnp.all(ok))
+    for k, h in enumerate(hs):
+        eager = jp.solve_critical_point(
+            jp.build(eqx.tree_at(lambda d: d.plate.h, design, h), (4, 1)), "hopf",
+            float(v0[k]), float(w0[k]))
+        assert float(speeds[k]) == pytest.approx(float(eager.speed), rel=1e-10)

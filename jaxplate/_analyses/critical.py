@@ -309,8 +309,10 @@ def _polish(fn, solver, y, args, max_steps):
     return y
 
 
-def _as_guess(name: str, x) -> float:
-    """A concrete float from a number or a (grad-)traced value's primal."""
+def _as_guess(name: str, x, allow_traced: bool = False):
+    """A concrete float from a number or a (grad-)traced value's primal; with
+    `allow_traced`, a jit/vmap-traced scalar is returned as it is (a batch of
+    starts, one per design of a `jaxplate.sweep`)."""
     try:
         shape = np.shape(x)
     except Exception:  # noqa: BLE001 - anything without a shape is not a number
@@ -327,6 +329,8 @@ def _as_guess(name: str, x) -> float:
         try:
             return float(jax.lax.stop_gradient(x))
         except Exception:  # noqa: BLE001 - a jit/vmap tracer has no value
+            if allow_traced:
+                return x
             raise ValueError(
                 f"`{name}` must be concrete (a float, not traced by jit or vmap): it only "
                 "starts Newton; pass it outside the transform."
@@ -359,7 +363,9 @@ def solve_critical_point(
       models), `"hopf"` (damped models), `"coalescence_flutter"` (undamped
       non-conservative models).
     - `speed_guess` (m/s), `frequency_guess` (rad/s; ignored for divergence):
-      e.g. from `stability_map` transitions.
+      e.g. from `stability_map` transitions. Concrete floats, except where the
+      model itself is traced by `jax.jit`/`jax.vmap`: there they may be traced
+      too (one start per design of a batch; no host-side check of them).
     - `rtol`, `atol`, `max_steps`: Newton settings on the scaled unknowns.
     - `verify`: for a concrete model, check a converged point on the host before
       calling it converged (default True): a flutter or Hopf point must be an
@@ -376,11 +382,13 @@ def solve_critical_point(
     """
     if kind not in KINDS:
         raise ValueError(f"`kind` must be one of {KINDS}, got {kind!r}.")
-    v0 = _as_guess("speed_guess", speed_guess)
-    w0 = _as_guess("frequency_guess", frequency_guess)
-    if not (math.isfinite(v0) and v0 > 0):
+    # Traced starts only where the model is traced too (a sweep's batch of starts).
+    traced_model = not is_concrete(model)
+    v0 = _as_guess("speed_guess", speed_guess, allow_traced=traced_model)
+    w0 = _as_guess("frequency_guess", frequency_guess, allow_traced=traced_model)
+    if isinstance(v0, float) and not (math.isfinite(v0) and v0 > 0):
         raise ValueError(f"`speed_guess` must be a positive speed in m/s, got {v0}.")
-    if kind != "divergence" and not (math.isfinite(w0) and w0 > 0):
+    if kind != "divergence" and isinstance(w0, float) and not (math.isfinite(w0) and w0 > 0):
         raise ValueError(
             f"`frequency_guess` must be a positive frequency in rad/s for {kind}, got {w0}."
         )

@@ -126,9 +126,11 @@ def _start_point(scene, design, quantity):
 
 
 def sweep_quantity(scene, block):
-    """`(fn, centre, kind)`: `fn(design) -> (speed, d speed / d parameters)` of the
-    block's quantity (NaN where a Newton solve does not converge), the centre design
-    and the kind of point followed."""
+    """`(fn, centre, point)`: `fn(design, v0, w0) -> (speed, frequency, d speed /
+    d parameters)` of the block's quantity, Newton started at `(v0, w0)` (m/s,
+    rad/s; ignored for divergence) and NaN where it does not converge; the centre
+    design; and its critical point that the first pass starts from (None for
+    divergence)."""
     import equinox as eqx
     import jax
     import jax.numpy as jnp
@@ -148,19 +150,18 @@ def sweep_quantity(scene, block):
                 lambda d: jp.build(d, modes), centre).conservative:
             raise ValueError('scene "sweep" `quantity` "divergence" needs a conservative '
                              'fluid (potential flow); use "flutter" or "first_critical".')
+        point = None
 
-        def speed(d):
-            return jp.build(d, modes).divergence_speeds()[0]
-
-        kind = "divergence"
+        def speed(d, v0, w0):
+            return jp.build(d, modes).divergence_speeds()[0], jnp.zeros(())
     else:
         point = _start_point(scene, centre, block["quantity"])
         kind = point.kind
-        v0, w0 = float(point.speed), float(point.frequency)
 
-        def speed(d):
-            p = jp.solve_critical_point(jp.build(d, modes), kind, v0, w0 if w0 > 0 else 0.0)
-            return jnp.where(p.converged, p.speed, jnp.nan)
+        def speed(d, v0, w0):
+            p = jp.solve_critical_point(jp.build(d, modes), kind, v0, w0)
+            return (jnp.where(p.converged, p.speed, jnp.nan),
+                    jnp.where(p.converged, p.frequency, jnp.nan))
 
     getters = [_resolve(design, k) for k in params]
 
@@ -175,21 +176,47 @@ def sweep_quantity(scene, block):
                           for get, index in getters])
 
     if block["gradient"]:
-        def fn(d):
-            return jax.value_and_grad(lambda x: speed(with_params(d, x)))(read(d))
+        def fn(d, v0, w0):
+            (v, w), g = jax.value_and_grad(lambda x: speed(with_params(d, x), v0, w0),
+                                           has_aux=True)(read(d))
+            return v, w, g
     else:
-        def fn(d):
-            return speed(d), jnp.full(len(getters), jnp.nan)
+        def fn(d, v0, w0):
+            v, w = speed(d, v0, w0)
+            return v, w, jnp.full(len(getters), jnp.nan)
 
-    return fn, centre, kind
+    return fn, centre, point
+
+
+def _neighbour_starts(values, freqs, failed):
+    """For each failed grid point with a converged neighbour (4-neighbourhood), the
+    index of the converged neighbour it restarts from; `{}` when there is none."""
+    shape = values.shape
+    starts = {}
+    for idx in zip(*np.nonzero(failed)):
+        for axis in range(len(shape)):
+            for step in (-1, 1):
+                nb = list(idx)
+                nb[axis] += step
+                if 0 <= nb[axis] < shape[axis] and not failed[tuple(nb)]:
+                    starts.setdefault(tuple(idx), tuple(nb))
+    return starts
 
 
 def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
               progress=True) -> dict:
     """Run a sweep scene; write `sweep.npz`, `sweep.json`, `sweep.png` to `out_dir`.
 
+    A Newton quantity (flutter, first critical) is solved first from the centre
+    design's critical point for every design; a design where Newton does not
+    converge is then restarted from a converged grid neighbour's speed and
+    frequency, pass after pass, while any failed design has a converged neighbour
+    (a continuation over the grid, in batches). Those still failed stay NaN.
+
     **Returns:** the summary dict written to `sweep.json`.
     """
+    import jax.numpy as jnp
+
     import jaxplate as jp
 
     t0 = time.perf_counter()
@@ -197,19 +224,50 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
     if progress:
         print(f"sweep: {block['quantity']} of the centre design, then the grid",
               file=sys.stderr, flush=True)
-    fn, centre, kind = sweep_quantity(scene, block)
+    fn, centre, point = sweep_quantity(scene, block)
+    kind = "divergence" if point is None else point.kind
     designs, shape = jp.design_grid(scene.design, params)
-    res = jp.sweep(fn, designs, chunk_size=chunk_size or block["chunk_size"],
-                   method=method, progress=progress)
-    values, grads = res.values
-    values = np.asarray(values).reshape(shape)
-    grads = np.asarray(grads).reshape(shape + (len(params),))
+    n = int(np.prod(shape))
+    v0 = 1.0 if point is None else float(point.speed)
+    w0 = 0.0 if point is None else float(point.frequency)
+    size = chunk_size or block["chunk_size"]
+    res = jp.sweep(lambda b: fn(*b), (designs, jnp.full(n, v0), jnp.full(n, w0)),
+                   chunk_size=size, method=method, progress=progress)
+    values, freqs, grads = (np.array(x) for x in res.values)
+    values = values.reshape(shape)
+    freqs = freqs.reshape(shape)
+    grads = grads.reshape(shape + (len(params),))
+    first_failed = int(res.num_failed)
+    passes = 0
+    stats = dict(res.stats)
+    while point is not None:
+        failed = ~np.isfinite(values)
+        starts = _neighbour_starts(values, freqs, failed)
+        if not starts:
+            break
+        passes += 1
+        todo = list(starts)
+        flat = np.array([np.ravel_multi_index(i, shape) for i in todo])
+        nbs = [starts[i] for i in todo]
+        subset = _take(designs, flat)
+        again = jp.sweep(lambda b: fn(*b), (subset, jnp.asarray([values[i] for i in nbs]),
+                                            jnp.asarray([freqs[i] for i in nbs])),
+                         chunk_size=size, method=method, progress=False)
+        v2, w2, g2 = (np.asarray(x) for x in again.values)
+        fixed = np.isfinite(v2)
+        for k, i in enumerate(todo):
+            if fixed[k]:
+                values[i], freqs[i], grads[i] = v2[k], w2[k], g2[k]
+        if not fixed.any():
+            break
+        stats["run_seconds"] += again.stats["run_seconds"]
+    failed = ~np.isfinite(values)
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     names = list(params)
     np.savez(out_dir / "sweep.npz", parameters=np.array(names),
              **{f"axis_{i}": v for i, v in enumerate(params.values())},
-             values=values, gradients=grads, failed=res.failed.reshape(shape))
+             values=values, frequencies=freqs, gradients=grads, failed=failed)
     finite = np.isfinite(values)
     summary = {
         "inputs": scene.inputs(),
@@ -217,19 +275,28 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
         "parameters": {k: {"min": float(v.min()), "max": float(v.max()), "count": int(v.size)}
                        for k, v in params.items()},
         "grid_shape": list(shape), "gradient": block["gradient"],
-        "failed": res.num_failed, "designs": int(values.size),
+        "failed": int(failed.sum()), "designs": int(values.size),
+        "failed_from_the_centre_start": first_failed, "neighbour_restart_passes": passes,
         "min": _extreme(values, params, np.nanargmin) if finite.any() else None,
         "max": _extreme(values, params, np.nanargmax) if finite.any() else None,
-        "timing": {k: res.stats[k] for k in ("compile_seconds", "run_seconds",
-                                             "designs_per_second")}
+        "timing": {k: stats[k] for k in ("compile_seconds", "run_seconds",
+                                         "designs_per_second")}
         | {"total_seconds": time.perf_counter() - t0},
-        "chunk_size": res.stats["chunk_size"], "num_devices": res.stats["num_devices"],
+        "chunk_size": stats["chunk_size"], "num_devices": stats["num_devices"],
         "method": method,
     }
     _plot(out_dir / "sweep.png", params, values, grads if block["gradient"] else None, kind)
     summary["files"] = [str(out_dir / f) for f in ("sweep.npz", "sweep.json", "sweep.png")]
     (out_dir / "sweep.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def _take(tree, index):
+    """The designs at `index` of a stacked batch (every array leaf indexed)."""
+    import equinox as eqx
+    import jax
+
+    return jax.tree.map(lambda x: x[index] if eqx.is_array(x) else x, tree)
 
 
 def _extreme(values, params, arg) -> dict:
@@ -249,7 +316,10 @@ def sweep_summary(s: dict) -> str:
         if e is not None:
             at = ", ".join(f"{k} = {v:.6g}" for k, v in e["at"].items())
             lines.append(f"  {which}: {e['value']:.6g} m/s at {at}")
-    lines.append(f"  failed (NaN): {s['failed']} of {s['designs']}")
+    restarted = s.get("failed_from_the_centre_start", s["failed"]) - s["failed"]
+    lines.append(f"  failed (NaN): {s['failed']} of {s['designs']}"
+                 + (f" ({restarted} more converged when restarted from a converged "
+                    f"neighbour, {s['neighbour_restart_passes']} passes)" if restarted else ""))
     t = s["timing"]
     lines.append(f"  {s['num_devices']} device(s), chunks of {s['chunk_size']}: compile "
                  f"{t['compile_seconds']:.2f} s, run {t['run_seconds']:.2f} s "
