@@ -275,3 +275,37 @@ def test_angle_ply_square_optimum_at_45_degrees():
     assert float(r.params["theta"]) == pytest.approx(45.0, abs=1e-3)
     assert r.history["objective"][-1] == pytest.approx(-1.0, abs=1e-10)
     assert r.history["objective"][-1] < r.history["objective"][0]
+
+
+def test_flutter_candidates_disappear_and_are_dropped():
+    # An undamped piston panel, (3, 1) modes, under a fixed chordwise compression:
+    # three coalescence points, the onset (906 m/s) and the two ends of a second
+    # flutter interval (1190.6, 1191.3 m/s). Thinning the plate raises the
+    # compression relative to buckling and the second interval closes (its two points
+    # merge and vanish, by h = 1.8 mm): both are dropped with an event, the study
+    # goes on with the first, and ends with V_crit = V_op.
+    plate = jp.Plate(a=0.5, b=0.5, h=0.002)
+    load = -0.5 * float(plate.D) * np.pi**2 / 0.5**2
+    design = jp.Design(plate, jp.PistonTheory(mach=2.0, aerodynamic_damping=False),
+                       inplane_loads=jnp.stack([load, 0.0]))
+    points = jp.critical_candidates(design, (3, 1), 1500.0, num=61)
+    assert [p.kind for p in points] == ["coalescence_flutter"] * 3
+    assert 1190.0 < float(points[1].speed) < float(points[2].speed) < 1192.0
+    r = minimize_mass(_thickness(design), {"plate.h": jnp.asarray(0.002)}, (3, 1),
+                      operating_speed=700.0, bounds={"plate.h": (0.001, 0.003)},
+                      candidates=points, progress=False)
+    assert result_name(r.result) == "successful"
+    dropped = [e for e in r.events if e["event"] == "dropped"]
+    assert sorted(e["candidate"] for e in dropped) == [1, 2]
+    step = dropped[0]["step"]
+    assert all(s[1] is None and s[2] is None for s in r.history["speeds"][step:])
+    assert r.history["followed"][step - 1] == 3 and r.history["followed"][-1] == 1
+    assert r.state["ids"] == (0,) and set(r.history["index"]) == {0}
+    assert r.history["v_min"][-1] == pytest.approx(700.0, rel=1e-6)
+    # the disappearance is genuine, and the followed point is the first critical
+    # point: a fresh sweep of the final design finds that one point alone
+    fresh = jp.critical_candidates(r.design, (3, 1), 1500.0, num=61)
+    assert len(fresh) == 1
+    assert float(fresh[0].speed) == pytest.approx(r.history["v_min"][-1], rel=1e-9)
+    assert float(r.state["candidates"][0].speed) == pytest.approx(float(fresh[0].speed),
+                                                                   rel=1e-9)

@@ -120,9 +120,10 @@ class CriticalSpeeds(eqx.Module):
     - `bound`: `v_ref log(n) / rho`, the largest gap `minimum - ks`.
     - `candidates`: the re-solved `CriticalPoint`s (the next warm start); one
       whose Newton solve failed keeps its previous point and speed (held constant).
-    - `converged`: `(n,)` whether each Newton solve converged. The studies stop
-      with a `RuntimeError` when a lost candidate could be critical (KS weight
-      `exp(-rho (V_i - V_min) / V_ref) >= 1e-12`), and carry it otherwise.
+    - `converged`: `(n,)` whether each candidate was followed (Newton converged
+      on the candidate's own branch, MAC >= 0.5). The studies drop a candidate
+      that was not (with an event), or stop with `LostCandidate` when it was the
+      critical one.
     """
 
     speeds: Float[Array, " n"]
@@ -195,9 +196,10 @@ def critical_speeds(
 
     Each candidate is the start of Newton on its own defining system
     (`solve_critical_point` with the candidate's kind, speed and frequency), so a
-    candidate follows its own branch as the design changes (a divergence point
-    whose new mode shape does not match the candidate's, MAC < 0.5, is re-solved
-    from the exact divergence speed whose shape does: Newton's start can jump to
+    candidate follows its own branch as the design changes (a point whose new
+    mode shape does not match the candidate's, MAC < 0.5, is re-solved from the
+    exact divergence speed, or the eigenvalue at the candidate's speed, whose
+    shape does: `_follow`; Newton's start can jump to
     a crossing branch); the speeds are
     differentiable in `design` in reverse mode (`jax.grad`, `jax.jacrev`,
     `eqx.filter_grad`; a `jax.custom_vjp` whose backward pass is the compiled
@@ -227,7 +229,8 @@ def critical_speeds(
         v_ref = min(float(p.speed) for p in candidates)
     model = build(jax.lax.stop_gradient(design), modes)
     boxes = [{} for _ in candidates]
-    speeds = [_speed(design, modes, model, p, box) for p, box in zip(candidates, boxes)]
+    speeds = [_speed(design, modes, model, p, box, candidates[:i] + candidates[i + 1:])
+              for i, (p, box) in enumerate(zip(candidates, boxes))]
     new = [box["point"] for box in boxes]
     converged = [bool(q.converged) for q in new]
     # A candidate Newton lost keeps its last point (speed held, no gradient): the
@@ -253,25 +256,63 @@ def _mac(x, y) -> float:
     return float(abs(np.vdot(x, y)) ** 2 / (np.vdot(x, x).real * np.vdot(y, y).real))
 
 
-def _follow(model, p: CriticalPoint) -> CriticalPoint:
+def _follow(model, p: CriticalPoint, others=()) -> CriticalPoint:
     """`p` re-solved on `model`, on its own branch.
 
     Newton from `p`'s speed (and frequency) may land on a neighbouring root when two
     critical points are close (two divergence speeds of decoupled mode groups
-    crossing). The new point's mode shape must match `p`'s (MAC >= 0.5); for
-    divergence, a point that does not is re-solved from each exact divergence speed
-    of `model`, nearest first, and the first whose shape matches is kept.
+    crossing, two flutter points of different mode pairs, or two of the same mode
+    group whose shapes differ little: MAC 0.8-0.98 between the flutter points of a
+    piston panel's chordwise modes). The new point's mode shape must match `p`'s
+    (MAC >= 0.5) at least as well as it matches each of the `others` (the other
+    candidates followed, at the last iterate). A point that does not is re-solved: for
+    divergence from each exact divergence speed of `model`, nearest first; for
+    flutter, coalescence and Hopf from the eigenvalues of `model` at `p`'s speed
+    whose mode shapes (the displacement part of the eigenvector) match `p`'s,
+    best match first, with the eigenvalue's frequency as the guess. The first
+    re-solved point whose shape matches is kept. When none does, the result has
+    `converged=False` (the candidate is lost, or has disappeared: its flutter
+    interval closed).
     """
+    def solve(v, f):
+        try:
+            return solve_critical_point(model, p.kind, v, f)
+        except ValueError:  # a zero frequency guess for a flutter kind
+            return None
+        except eqx.EquinoxRuntimeError:
+            # a start from which Newton met a non-finite linear solve (critical.py's
+            # polish from a failed iterate): no point from this start
+            return None
+
     w = float(p.frequency)
-    q = solve_critical_point(model, p.kind, float(p.speed), w if w > 0 else 0.0)
-    if p.kind != "divergence" or (bool(q.converged) and _mac(q.mode_shape, p.mode_shape) >= 0.5):
+    q = solve(float(p.speed), w if w > 0 else 0.0)
+    def matches(r):
+        if r is None or not bool(r.converged):
+            return False
+        m = _mac(r.mode_shape, p.mode_shape)
+        return m >= 0.5 and all(m >= _mac(r.mode_shape, o.mode_shape) for o in others)
+
+    if matches(q):
         return q
-    exact = np.asarray(jax.lax.stop_gradient(model.divergence_speeds()), float)
-    for v in sorted(exact[np.isfinite(exact)], key=lambda v: abs(v - float(p.speed))):
-        r = solve_critical_point(model, "divergence", float(v))
-        if bool(r.converged) and _mac(r.mode_shape, p.mode_shape) >= 0.5:
+    if p.kind == "divergence":
+        exact = np.asarray(jax.lax.stop_gradient(model.divergence_speeds()), float)
+        starts = [(float(v), 0.0) for v in
+                  sorted(exact[np.isfinite(exact)], key=lambda v: abs(v - float(p.speed)))]
+    else:
+        lam, vec = model.system().eigenpairs(float(p.speed))
+        lam, vec = np.asarray(lam), np.asarray(vec)
+        n = p.mode_shape.shape[0]
+        pairs = [(_mac(vec[:n, k], p.mode_shape), float(abs(lam[k].imag)))
+                 for k in range(lam.size) if lam[k].imag > 0]
+        starts = [(float(p.speed), f) for m, f in sorted(pairs, reverse=True) if m >= 0.5]
+    for v, f in starts:
+        r = solve(v, f)
+        if matches(r):
             return r
-    return q
+    # Newton's answer lies on another branch (or failed): the candidate is lost
+    if q is None:
+        q = eqx.tree_at(lambda x: x.result, p, RESULTS.nonfinite)
+    return eqx.tree_at(lambda x: x.converged, q, jnp.asarray(False))
 
 
 def parametrize(design, paths) -> tuple[Callable, dict]:
@@ -305,7 +346,7 @@ def parametrize(design, paths) -> tuple[Callable, dict]:
     return design_fn, params0
 
 
-def _speed(design, modes, model, p, box):
+def _speed(design, modes, model, p, box, others=()):
     """The speed of candidate `p` re-solved at `design`, with its derivative by the
     compiled adjoint of its defining system (`sensitivity._speed_gradient`: one
     small linear solve and one vector-Jacobian product of the model's assembly)
@@ -318,7 +359,7 @@ def _speed(design, modes, model, p, box):
 
     def solve():
         if "point" not in box:
-            box["point"] = _follow(model, p)
+            box["point"] = _follow(model, p, others)
         return box["point"]
 
     @jax.custom_vjp
@@ -396,7 +437,8 @@ class OptimizationResult(eqx.Module):
     - `result`: `RESULTS.successful` (stopping rule met),
       `RESULTS.max_steps_reached`, or `RESULTS.step_size_too_small` (the
       quasi-Newton line search found no decrease even along the gradient: the
-      values are at their rounding level).
+      values are at their rounding level, or a study's critical candidate
+      disappears within 1e-6 of the iterate: an event `"critical_lost"` says so).
     - `state`: the last state (e.g. the re-solved candidates).
     - `events`: the `Evaluation.events` of the iterates, each with its `step`.
     """
@@ -674,6 +716,7 @@ def _quasi_newton(jacobian, lagrangian, project, to_params, z0, z_lo, z_hi, stat
                 break
             if evaluations >= max_steps:
                 break
+            lost = None
             for attempt in range(2 if B is not None else 1):
                 # The model's step on the free variables.
                 eps = min(0.01, pg_a)
@@ -701,7 +744,10 @@ def _quasi_newton(jacobian, lagrangian, project, to_params, z0, z_lo, z_hi, stat
                         break
                     try:
                         jac_t, ev_t = evaluate(zt, state)
-                    except LostCandidate:
+                    except LostCandidate as err:
+                        lost = (float(np.max(np.abs(zt - z))), str(err))
+                        if lost[0] <= 1e-6:
+                            break
                         t *= 0.25
                         continue
                     value_t = lagrangian(ev_t, jac_t, lam, nu, mu)[0]
@@ -712,8 +758,17 @@ def _quasi_newton(jacobian, lagrangian, project, to_params, z0, z_lo, z_hi, stat
                     # the minimiser of the quadratic through value, slope and value_t
                     denom = 2.0 * (value_t - value - slope)
                     t *= min(0.5, max(0.1, -slope / denom if denom > 0 else 0.5))
-                if accepted or evaluations >= max_steps:
+                if accepted or evaluations >= max_steps or (lost and lost[0] <= 1e-6):
                     break
+            if lost and lost[0] <= 1e-6 and not accepted:
+                # The objective ends within 1e-6 (scaled) of the iterate: its critical
+                # point disappears there (a flutter interval closes).
+                rec.events.append({"step": len(rec.history["step"]) - 1,
+                                   "event": "critical_lost",
+                                   "message": f"{lost[1]} (within {lost[0]:.1e} of this "
+                                              "iterate, scaled variables)"})
+                result = RESULTS.step_size_too_small
+                break
             if not accepted:
                 if evaluations >= max_steps:
                     break
@@ -1067,33 +1122,63 @@ def _check_study(design_fn, params0, aggregate):
 
 
 def _speed_study(design_fn, params0, modes, candidates, v_max, kinds, rho, aggregate):
+    """The starting design, the study's first state (`{"ids", "candidates"}`, the ids
+    the candidates' indices among the starting ones), `V_ref`, and
+    `speeds(params, state) -> (V, state, info, events)`.
+
+    A candidate that cannot be followed to the new design (`_follow`: no critical
+    point on its branch; its flutter interval closed) is dropped, with an event,
+    unless it was the critical one at the previous iterate: then `LostCandidate`
+    (the quasi-Newton line search shortens its step; otherwise the study stops)."""
     design0 = _check_study(design_fn, params0, aggregate)
     if candidates is None:
         candidates = critical_candidates(design0, modes, v_max, kinds=kinds)
     first = critical_speeds(design0, modes, candidates, rho=rho)
     v_ref = float(first.minimum)
+    count = len(first.candidates)
 
     def speeds(params, state):
-        cs = critical_speeds(design_fn(params), modes, state, rho=rho, v_ref=v_ref)
+        ids, cands = state["ids"], state["candidates"]
+        cs = critical_speeds(design_fn(params), modes, cands, rho=rho, v_ref=v_ref)
         ok = np.asarray(cs.converged)
+        events = []
+        keep = list(range(len(cands)))
         if not ok.all():
-            # A lost candidate far above the first critical speed (KS weight below
-            # 1e-12) keeps its last speed; one that matters stops the study.
-            v = np.asarray(jax.lax.stop_gradient(cs.speeds))
-            weight = np.exp(-rho * (v - v[ok].min(initial=np.inf)) / v_ref)
-            lost = [i for i in range(v.size) if not ok[i] and not weight[i] < 1e-12]
-            if lost:
-                raise RuntimeError(
-                    f"Newton lost the critical candidates {lost} "
-                    f"({[state[i].kind for i in lost]}) at params {_named(params)}: take "
-                    "smaller steps (a smaller learning rate) or tighter bounds."
+            previous = [float(p.speed) for p in cands]
+            critical = int(np.argmin(previous))
+            if not ok[critical]:
+                raise LostCandidate(
+                    f"the critical candidate {ids[critical]} ({cands[critical].kind}, last "
+                    f"at {previous[critical]:.6g} m/s) has no critical point on its branch at "
+                    f"params {_named(params)}: it disappeared there (its flutter interval "
+                    "closed) or Newton could not follow it; take smaller steps (`max_step`, "
+                    "or a smaller learning rate) or tighter bounds."
                 )
-        v = cs.ks if aggregate == "ks" else cs.minimum
-        info = {"index": cs.index, "v_ks": cs.ks, "v_min": cs.minimum, "speeds": cs.speeds,
-                "lost": int(np.sum(~np.asarray(cs.converged)))}
-        return v, cs, info
+            keep = [i for i in keep if ok[i]]
+            for i in np.flatnonzero(~ok):
+                events.append({
+                    "event": "dropped", "candidate": ids[i], "kind": cands[i].kind,
+                    "speed": previous[i],
+                    "message": f"candidate {ids[i]} ({cands[i].kind}, last at "
+                               f"{previous[i]:.6g} m/s) has no critical point on its branch "
+                               "(disappeared): dropped",
+                })
+        v_all = cs.speeds[jnp.asarray(keep)]
+        ks = ks_aggregate(v_all, rho, v_ref)
+        minimum = jnp.min(v_all)
+        local = int(np.argmin(np.asarray(jax.lax.stop_gradient(v_all))))
+        kept_ids = tuple(ids[i] for i in keep)
+        full = [None] * count
+        for i, v in zip(kept_ids, np.asarray(jax.lax.stop_gradient(v_all))):
+            full[i] = float(v)
+        v = ks if aggregate == "ks" else minimum
+        info = {"index": kept_ids[local], "v_ks": ks, "v_min": minimum, "speeds": full,
+                "followed": len(keep)}
+        new = {"ids": kept_ids, "candidates": tuple(cs.candidates[i] for i in keep)}
+        return v, new, info, tuple(events)
 
-    return design0, tuple(first.candidates), v_ref, speeds
+    state0 = {"ids": tuple(range(count)), "candidates": tuple(first.candidates)}
+    return design0, state0, v_ref, speeds
 
 
 def maximize_critical_speed(
@@ -1129,8 +1214,14 @@ def maximize_critical_speed(
     - `rho`: of the KS aggregate; `aggregate`: `"ks"` (default) or `"min"`.
 
     **Returns:** an `OptimizationResult`; its history adds `index` (the critical
-    candidate), `v_ks`, `v_min` and `speeds` per step; `state` is the last
-    `CriticalSpeeds`' candidates.
+    candidate, by its index among the starting candidates), `v_ks`, `v_min`,
+    `speeds` (one per starting candidate, None once dropped) and `followed` (how
+    many are still followed) per step; `state` is `{"ids", "candidates"}`, the
+    candidates still followed (re-solved at the last iterate) and their indices.
+    A candidate whose critical point disappears (its flutter interval closes) is
+    dropped with an event in `events`; if it was the critical one, the
+    quasi-Newton line search steps back, and a study whose accepted iterate loses
+    it stops with `LostCandidate` (a `RuntimeError`).
 
     **Raises:** `ValueError` as `optimize` and `critical_candidates`, for a
     `design_fn` that does not give a `Design`, or an unknown `aggregate`.
@@ -1140,9 +1231,9 @@ def maximize_critical_speed(
     m0 = float(plate_mass(design0))
 
     def fn(params, state):
-        v, cs, info = speeds(params, state)
+        v, new, info, events = speeds(params, state)
         equality = jnp.stack([plate_mass(design_fn(params)) / m0 - 1.0]) if fixed_mass else None
-        return Evaluation(-v / v_ref, equality=equality, state=cs.candidates, info=info)
+        return Evaluation(-v / v_ref, equality=equality, state=new, info=info, events=events)
 
     options.setdefault("description", "max critical speed")
     return optimize(fn, params0, bounds=bounds, state=cands, design_fn=design_fn, **options)
@@ -1190,10 +1281,10 @@ def minimize_mass(
     target = (1.0 + margin) * float(operating_speed)
 
     def fn(params, state):
-        v, cs, info = speeds(params, state)
+        v, new, info, events = speeds(params, state)
         return Evaluation(plate_mass(design_fn(params)) / m0,
-                          inequality=jnp.stack([v / target - 1.0]), state=cs.candidates,
-                          info=info)
+                          inequality=jnp.stack([v / target - 1.0]), state=new, info=info,
+                          events=events)
 
     options.setdefault("description", "min mass")
     return optimize(fn, params0, bounds=bounds, state=cands, design_fn=design_fn, **options)
@@ -1260,6 +1351,7 @@ def minimize_cycle_amplitude(
 __all__ = [
     "CriticalSpeeds",
     "Evaluation",
+    "LostCandidate",
     "OptimizationResult",
     "critical_candidates",
     "critical_speeds",
