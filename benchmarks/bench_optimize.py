@@ -1,5 +1,6 @@
-"""Flutter-margin optimization: optax on exact gradients against SciPy Nelder-Mead and
-against the same optax loop on central finite-difference gradients.
+"""Flutter-margin optimization: `jaxplate.optimize` (its default projected quasi-Newton
+method) on exact gradients against the same loop on central finite-difference
+gradients, against adam (optax) on exact gradients, and against SciPy Nelder-Mead.
 
 The problem: the seed's steel plate in water (potential flow, Ns = 3, N1 = 5) with a
 thickness varying along the flow at fixed mass, `h = h0 (1 + c20 P2(s) + c40 P4(s))`
@@ -8,11 +9,14 @@ thickness varying along the flow at fixed mass, `h = h0 (1 + c20 P2(s) + c40 P4(
 iterate's point (`jaxplate.critical_speeds`). The optimum has `c20` at its bound and
 `c40` inside.
 
-1. optax (adam 0.05, `jaxplate.maximize_critical_speed`): one solve and one adjoint
-   (implicit differentiation) per step.
-2. The same `jaxplate.optimize` loop with the gradient by central differences
-   (step 1e-6 in each coefficient): one solve and four more per step.
-3. SciPy Nelder-Mead with the same bounds, on the same warm-started solves.
+1. `jaxplate.optimize` with its default (projected quasi-Newton, backtracking line
+   search) on `jaxplate.critical_speeds`: one solve and one adjoint (implicit
+   differentiation) per evaluation, line-search trials included.
+2. The same loop with the gradient by central differences (step 1e-6 in each
+   coefficient): one solve and `2 n` more per evaluation.
+3. The same loop with `optimizer=optax.adam(0.05)` (the previous default) on exact
+   gradients.
+4. SciPy Nelder-Mead with the same bounds, on the same warm-started solves.
 
 Each method runs until its own stopping rule (or its evaluation cap); reported are
 the number of Newton solves (model builds) and the wall time until the objective
@@ -40,6 +44,7 @@ import scipy.optimize  # noqa: E402
 from _output import output_dir  # noqa: E402
 
 import jaxplate as jp  # noqa: E402
+from jaxplate._solution import result_name  # noqa: E402
 
 MODES = 3
 WATER = jp.PotentialFlow(rho=1000.0, circulation_modes=5)
@@ -96,7 +101,7 @@ def start_point():
     return jp.solve_critical_point(model, "divergence", float(model.divergence_speeds()[0]))
 
 
-def run_exact(point, v0):
+def run_exact(point, v0, optimizer=None):
     counter = Counter()
     p0 = zeros()
 
@@ -105,9 +110,13 @@ def run_exact(point, v0):
         counter.add(1, -jax.lax.stop_gradient(cs.minimum) / v0)
         return jp.Evaluation(-cs.ks / v0, state=cs.candidates, info={"v": cs.minimum})
 
-    r = jp.optimize(fn, p0, bounds=BOUNDS, state=(point,), optimizer=optax.adam(LR),
+    r = jp.optimize(fn, p0, bounds=BOUNDS, state=(point,), optimizer=optimizer,
                     max_steps=MAX_STEPS, progress=False)
     return counter, r
+
+
+def run_adam(point, v0):
+    return run_exact(point, v0, optax.adam(LR))
 
 
 def run_fd(point, v0, eps=1e-6):
@@ -148,8 +157,7 @@ def run_fd(point, v0, eps=1e-6):
         v = speed(jnp.stack([params[k] for k in names]))
         return jp.Evaluation(-v / v0)
 
-    r = jp.optimize(fn, p0, bounds=BOUNDS, optimizer=optax.adam(LR), max_steps=MAX_STEPS,
-                    progress=False)
+    r = jp.optimize(fn, p0, bounds=BOUNDS, max_steps=MAX_STEPS, progress=False)
     return counter, r
 
 
@@ -183,8 +191,9 @@ def run_problem(name):
     point = start_point()
     v0 = float(point.speed)
     runs = {}
-    for method, fn in (("optax, exact gradient", run_exact),
-                       ("optax, central differences", run_fd),
+    for method, fn in (("quasi-Newton, exact gradient", run_exact),
+                       ("quasi-Newton, central differences", run_fd),
+                       ("adam 0.05, exact gradient", run_adam),
                        ("Nelder-Mead (SciPy)", run_nelder_mead)):
         fn(point, v0)  # warm-up: compile every program it uses
         runs[method] = fn(point, v0)
@@ -199,8 +208,11 @@ def run_problem(name):
                "best_speed": -min(v for _, _, v in counter.trace) * v0}
         if hasattr(r, "params"):
             row["params"] = {k: float(v) for k, v in r.params.items()}
+            row["result"] = result_name(r.result)
+            row["evaluations"] = r.num_evaluations
         else:
             row["params"] = {k: float(x) for k, x in zip(BOUNDS, r.x)}
+            row["message"] = str(r.message)
         for tol in (1e-4, 1e-6):
             n, t = counter.reach(best * (1 - tol))  # best < 0: within tol of it
             row[f"solves_to_{tol:g}"] = n
@@ -223,8 +235,8 @@ def main():
     for name, (v0, best, rows) in results.items():
         lines += [f"## {name} ({', '.join(PROBLEMS[name])}): {v0:.4f} -> {best:.4f} m/s", "",
                   "| method | solves to 1e-4 | s to 1e-4 | solves to 1e-6 | s to 1e-6 | "
-                  "solves total | s total | best V [m/s] |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|"]
+                  "solves total | s total | best V [m/s] | stopped |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
         for row in rows:
             def fmt(x, spec):
                 return "not reached" if x is None else format(x, spec)
@@ -233,10 +245,14 @@ def main():
                 f"{fmt(row['seconds_to_0.0001'], '.2f')} | "
                 f"{fmt(row['solves_to_1e-06'], 'd')} | "
                 f"{fmt(row['seconds_to_1e-06'], '.2f')} | {row['solves_total']} | "
-                f"{row['seconds_total']:.2f} | {row['best_speed']:.4f} |")
+                f"{row['seconds_total']:.2f} | {row['best_speed']:.4f} | "
+                f"{row.get('result', 'SciPy: ' + row.get('message', ''))} |")
         lines.append("")
     lines += ["The exact-gradient solves also run one adjoint each (the implicit "
-              "derivative, compiled); a finite-difference step costs `2 n` more solves. "
+              "derivative, compiled); a finite-difference evaluation costs `2 n` more "
+              "solves. Stopped: the optimizer's result (`successful`: its stopping rule, "
+              "projected gradient <= 1e-4 in scaled variables; `max_steps_reached`: "
+              f"{MAX_STEPS} evaluations). "
               "Recorded with `python benchmarks/bench_optimize.py --record`."]
     (out / "optimize.json").write_text(json.dumps(
         {name: {"v0": v0, "best_speed": best, "rows": rows}
