@@ -26,11 +26,20 @@ Minimum of `REPEATS`.
 
 Device counts use the first method listed for each case in `CASES`.
 
-Run: python benchmarks/bench_sweep.py [--record]   (about 6 minutes on 2 cores)
+Baseline of a change: `--baseline DIR` (a clean clone of an earlier commit) also
+measures the `BASELINE_CASE` (loop, and `method="vmap"` over `CHUNKS`) with the
+`jaxplate` package of `DIR` in a subprocess of the same run, e.g. the kernel's
+`lax.cond` before its batching rule (`_physics/kernels.py`).
+
+Run: python benchmarks/bench_sweep.py [--record] [--baseline DIR]   (about 7 minutes
+on 2 cores)
 """
 
+import argparse
+import importlib.util
 import json
 import os
+import pathlib
 import platform
 import subprocess
 import sys
@@ -46,8 +55,22 @@ DEVICE_COUNTS = (1, 2, 4)
 DEVICE_CHUNK = 64
 WORKER_TIMEOUT = 300  # seconds; a hung worker is reported, not waited for
 #: Case -> sweep methods measured (the first is also used for the device counts).
-CASES = {"divergence(h)": ("vmap",), "divergence(h, a)": ("map", "vmap"),
+CASES = {"divergence(h)": ("vmap",), "divergence(h, a)": ("vmap", "map"),
          "flutter(h, M)": ("vmap", "map")}
+#: Case (and method) measured again with the package of `--baseline`.
+BASELINE_CASE, BASELINE_METHOD = "divergence(h, a)", "vmap"
+
+
+def _import_jaxplate_from(checkout):
+    """Import `jaxplate` from the checkout `checkout` (its package folder), ahead of
+    the editable install of this one."""
+    package = pathlib.Path(checkout).resolve() / "jaxplate"
+    spec = importlib.util.spec_from_file_location(
+        "jaxplate", package / "__init__.py", submodule_search_locations=[str(package)])
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["jaxplate"] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 def _setup(name):
@@ -129,6 +152,20 @@ def measure(name, chunks, with_loop, methods):
     return row
 
 
+def baseline_worker(checkout):
+    """The `BASELINE_CASE` row with the `jaxplate` of `checkout`, as JSON on stdout."""
+    jaxplate = _import_jaxplate_from(checkout)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    row = measure(BASELINE_CASE, CHUNKS, with_loop=True, methods=(BASELINE_METHOD,))
+    row["package"] = os.path.dirname(jaxplate.__file__)
+    commit = subprocess.run(["git", "-C", checkout, "rev-parse", "--short", "HEAD"],
+                            capture_output=True, text=True)
+    row["commit"] = commit.stdout.strip() or None
+    print(json.dumps(row))
+
+
 def worker(devices, name):
     os.environ["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
     import jax
@@ -144,6 +181,12 @@ def main():
     from _output import output_dir
 
     out = output_dir()
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--record", action="store_true")
+    parser.add_argument("--baseline", default=None,
+                        help="a clean clone of an earlier commit to measure "
+                             f"{BASELINE_CASE} with, in the same run")
+    args = parser.parse_args()
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -153,6 +196,15 @@ def main():
         row = measure(name, CHUNKS, with_loop=True, methods=methods)
         rows.append(row)
         print(json.dumps(row), flush=True)
+    baseline = None
+    if args.baseline is not None:
+        env = dict(os.environ, JAX_PLATFORMS="cpu")
+        env.pop("XLA_FLAGS", None)
+        r = subprocess.run([sys.executable, os.path.abspath(__file__), "--baseline-worker",
+                            args.baseline], capture_output=True, text=True, env=env,
+                           check=True, timeout=WORKER_TIMEOUT)
+        baseline = json.loads(r.stdout.strip().splitlines()[-1])
+        print(json.dumps(baseline), flush=True)
     devices = []
     for name in CASES:
         for k in DEVICE_COUNTS:
@@ -170,7 +222,8 @@ def main():
     machine = {"cpus": os.cpu_count(), "platform": platform.platform(),
                "load_average_at_start": load, "jax": jax.__version__}
     (out / "sweep.json").write_text(json.dumps({"machine": machine, "loop_vs_sweep": rows,
-                                                "devices": devices}, indent=2))
+                                                "baseline": baseline, "devices": devices},
+                                               indent=2))
     lines = [
         "# Design sweeps: vmapped, chunked, sharded against a Python loop",
         "",
@@ -195,6 +248,27 @@ def main():
                 f"{s['compile_seconds']:.1f} | {s['designs_per_second']:.1f} | "
                 f"{s['designs_per_second'] / r['loop_designs_per_second']:.2f} | "
                 f"{'n/a' if b is None else f'{b / 1e6:.1f}'} |")
+    if baseline is not None:
+        now = [r for r in rows if r["function"] == BASELINE_CASE][0]
+        lines += [
+            "",
+            f"## `{BASELINE_CASE}` with `method=\"{BASELINE_METHOD}\"`: baseline "
+            f"{baseline['commit']} against this checkout, same run",
+            "",
+            "| jaxplate | loop designs/s | chunk | compile s | sweep designs/s | "
+            "speed-up on its loop | XLA MB per chunk |",
+            "|---|---:|---:|---:|---:|---:|---:|",
+        ]
+        for label, r in ((f"baseline {baseline['commit']}", baseline), ("this checkout", now)):
+            for s in r["sweep"]:
+                if s["method"] != BASELINE_METHOD:
+                    continue
+                b = s["chunk_bytes"]
+                lines.append(
+                    f"| {label} | {r['loop_designs_per_second']:.1f} | {s['chunk_size']} | "
+                    f"{s['compile_seconds']:.1f} | {s['designs_per_second']:.1f} | "
+                    f"{s['designs_per_second'] / r['loop_designs_per_second']:.2f} | "
+                    f"{'n/a' if b is None else f'{b / 1e6:.1f}'} |")
     lines += [
         "",
         f"## Forced host devices (chunk {DEVICE_CHUNK}, sharded over the batch axis)",
@@ -220,14 +294,17 @@ def main():
         "the two cores are shared, not a multi-GPU speed-up.",
         "",
         "`divergence(h, a)`: the kernel's `lax.cond` on the aspect ratio (one panel a "
-        "side near the square, 4 x 4 panels elsewhere, `_physics/kernels.py`) becomes a "
-        "select under `vmap` with a batched aspect ratio, so every design pays for both "
-        "branches; the loop, and `method=\"map\"` (`lax.map`: one design after another "
-        "in the compiled chunk), take only the one-panel branch.",
+        "side near the square, 4 x 4 panels elsewhere, `_physics/kernels.py`) would "
+        "become a select under `vmap` with a batched aspect ratio, every design paying "
+        "for both branches (the baseline above, where measured). Its custom batching rule "
+        "(`_batchable_derivatives`) runs a `lax.map` of the `cond` on CPU instead, so "
+        "each design takes its own (here the one-panel) branch, as in the loop and "
+        "`method=\"map\"`; the rest of the design's work is vectorised.",
         "",
-        "`method=\"map\"` over several devices: the rate falls as 1/devices, so XLA "
-        "did not split the `lax.map` loop over the sharded batch axis: every device ran "
-        "the whole chunk. Shard with `\"vmap\"`.",
+        "A `lax.map` over a sharded batch axis (`method=\"map\"`; and on CPU the "
+        "kernel's batching rule inside `divergence(h, a)` with `vmap`) is a loop that XLA "
+        "did not split over the devices in the record before this one (the rate of "
+        "`method=\"map\"` fell as 1/devices: every device ran the whole chunk).",
     ]
     (out / "sweep.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
@@ -236,5 +313,7 @@ def main():
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "--worker":
         worker(int(sys.argv[2]), sys.argv[3])
+    elif len(sys.argv) > 1 and sys.argv[1] == "--baseline-worker":
+        baseline_worker(sys.argv[2])
     else:
         main()

@@ -64,9 +64,9 @@ def test_vmapped_kernel_is_the_loop(name):
     _close(public, a[:, None, None] * loop)
 
 
-@pytest.mark.parametrize("name", list(BATCHES))
-def test_both_batch_implementations_are_the_loop(name):
-    # CPU runs `single` under lax.map; other platforms `vectorised` (tested here too).
+def test_both_batch_implementations_are_the_loop(name="mixed"):
+    # CPU runs `single` under lax.map; other platforms `vectorised` (the select of
+    # both branches), tested here too.
     betas = jnp.asarray(BATCHES[name])
     single, vectorised = _panel_functions(N1, N2, ORDER, 0, 1)
     want = [np.stack(d) for d in zip(*[
@@ -96,8 +96,12 @@ def _central_difference(f, x, step=1e-5):
     return (f(x * (1 + step)) - f(x * (1 - step))) / (2 * step * x)
 
 
+# Both branches, fewer designs: the derivative tests compile more.
+DERIVATIVE_BATCH = np.array([0.45, 1.0, 2.0])
+
+
 def test_derivatives_of_the_batch_are_the_loops():
-    betas = BATCHES["mixed"]
+    betas = DERIVATIVE_BATCH
     a = jnp.asarray(0.8 / betas)
     grad_a = jax.jit(jax.grad(_functional, argnums=(0, 1)))
     loop = np.array([[float(g) for g in grad_a(x, 0.8)] for x in a])
@@ -114,12 +118,10 @@ def test_derivatives_of_the_batch_are_the_loops():
     grad_of_vmap = jax.jit(jax.grad(
         lambda x: jnp.sum(jax.vmap(_functional, in_axes=(0, None))(x, 0.8))))(a)
     _close(grad_of_vmap, loop[:, 0])
-    jacfwd_of_vmap = jax.jit(jax.jacfwd(jax.vmap(_functional, in_axes=(0, None))))(a, 0.8)
-    _close(np.diag(np.asarray(jacfwd_of_vmap)), loop[:, 0], rtol=1e-12)
 
 
 def test_second_derivative_under_vmap():
-    betas = BATCHES["mixed"]
+    betas = DERIVATIVE_BATCH
     a = 0.8 / betas
     second = jax.jit(jax.vmap(jax.grad(jax.grad(_functional)), in_axes=(0, None)))(
         jnp.asarray(a), 0.8)

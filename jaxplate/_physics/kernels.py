@@ -31,7 +31,10 @@ Three exact steps make it cheap (DESIGN.md section 2):
 Size scaling `A(s a, s b) = s A(a, b)` means only the aspect ratio `b / a` is
 computed; results for concrete inputs are cached by aspect ratio and mode counts.
 The derivative in the aspect ratio is taken in forward mode (a custom JVP), so
-reverse-mode gradients in `a`, `b` never transpose the quadrature.
+reverse-mode gradients in `a`, `b` never transpose the quadrature. A traced aspect
+ratio picks its panels by `lax.cond`; under `jax.vmap` a custom batching rule
+(`_batchable_derivatives`, inside the custom JVP) keeps each design on its own
+branch instead of the select of both that `vmap` makes of a `cond`.
 """
 
 import functools
@@ -306,9 +309,9 @@ def _batchable_derivatives(n1: int, n2: int, order: int, first: int, last: int):
     `jax.vmap` that `cond` would become a `select` that evaluates both panel
     choices for every design (0.16x the speed of a loop, benchmarks/results/
     sweep.md). The batching rule instead calls this same function on the batched
-    array (so nested `vmap`s flatten into one batch), which runs
-    `_sequential_derivatives` on CPU and `_vectorised_derivatives` elsewhere
-    (`lax.platform_dependent`). Not differentiable itself: `_traced_derivatives`
+    array (so nested `vmap`s flatten into one batch), which runs a `lax.map` on
+    CPU and the vectorised select elsewhere (`_panel_functions`,
+    `lax.platform_dependent`). Not differentiable itself: `_traced_derivatives`
     (a custom JVP) wraps it.
     """
     single, vectorised = _panel_functions(n1, n2, order, first, last)
@@ -340,33 +343,26 @@ def _panel_functions(n1: int, n2: int, order: int, first: int, last: int):
 
     `single` mapped by `lax.map` is the CPU batch: each design takes its own
     panels, one after another (measured on 2 CPU cores, 128 designs, 8 x 8 modes:
-    92 ms one-panel and 399 ms 4 x 4 panels, against 126 ms and 580 ms for the
+    92 ms one-panel and 399 ms 4 x 4 panels, against 126 ms and 580 ms for a
     vectorised branch, whose trigonometric tables do not stay in cache).
-    `vectorised` (other platforms, where a batch runs in parallel; not measured
-    here) is one vectorised branch when the whole batch takes the same panels, and
-    both branches and a select for a mixed batch (as `vmap` of `lax.cond`).
+    `vectorised` (other platforms, not measured here: no GPU) is `jax.vmap` of
+    `single` as JAX makes it, both branches and a select, in parallel and sharded
+    without collectives. (Choosing one vectorised branch by a `lax.switch` on the
+    whole batch's predicate hung on 2 forced CPU host devices, in the predicate's
+    cross-device reduction, as the vmapped Newton of benchmarks/bench_sweep.py did.)
+    A `lax.map` over a sharded batch is not split over the devices (every device
+    runs the whole chunk, benchmarks/results/sweep.md).
     """
 
     def panel_branch(panels):
         return lambda b: _derivatives(b, n1, n2, order, panels, last)[first:]
 
-    one, many = panel_branch((1, 1)), panel_branch(TRACED_PANELS)
-
     def single(beta):
-        return jax.lax.cond(_is_one_panel(beta), one, many, beta)
-
-    def mixed(flat):
-        inside = _is_one_panel(flat)[:, None, None]
-        return tuple(
-            jnp.where(inside, x, y) for x, y in zip(jax.vmap(one)(flat), jax.vmap(many)(flat))
+        return jax.lax.cond(
+            _is_one_panel(beta), panel_branch((1, 1)), panel_branch(TRACED_PANELS), beta
         )
 
-    def vectorised(flat):
-        inside = _is_one_panel(flat)
-        case = jnp.where(jnp.all(inside), 0, jnp.where(jnp.any(inside), 2, 1))
-        return jax.lax.switch(case, [jax.vmap(one), jax.vmap(many), mixed], flat)
-
-    return single, vectorised
+    return single, jax.vmap(single)
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(1, 2, 3, 4, 5))
