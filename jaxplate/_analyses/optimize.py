@@ -842,7 +842,7 @@ def optimize(
     penalty: float = 10.0,
     penalty_growth: float = 2.0,
     decay: float = 0.5,
-    max_step: float = 0.2,
+    max_step: float = 0.05,
     progress: bool = True,
     description: str = "optimize",
 ) -> OptimizationResult:
@@ -887,7 +887,7 @@ def optimize(
       the size of its step, without limiting how far a steady descent travels.
       Optax only.
     - `max_step`: the quasi-Newton step's largest size, infinity norm in scaled
-      variables (default 0.2: a fifth of a bounded variable's range), which keeps
+      variables (default 0.05: a twentieth of a bounded variable's range), which keeps
       the warm-started Newton solves of a study on their branches.
     - `progress`: a tqdm bar on stderr (default True).
     - `description`: the bar's label.
@@ -1121,7 +1121,25 @@ def _check_study(design_fn, params0, aggregate):
     return design0
 
 
-def _speed_study(design_fn, params0, modes, candidates, v_max, kinds, rho, aggregate):
+@eqx.filter_jit
+def _growth_rates(system, speeds):
+    """`max Re(lambda) / max |lambda|` of `system`'s spectrum at each speed."""
+    lam = jax.vmap(system.eigenvalues)(speeds)
+    return jnp.max(lam.real, axis=1) / jnp.max(jnp.abs(lam), axis=1)
+
+
+def _screen(design, modes, v_first, num):
+    """The lowest of `num` speeds on `(0, 0.999 v_first]` where the flat state of
+    `design` is unstable (a growth rate above `1e-6 |lambda|_max`), or None."""
+    model = build(jax.lax.stop_gradient(design), modes)
+    speeds = jnp.linspace(0.0, 0.999 * v_first, num + 1)[1:]
+    rates = np.asarray(_growth_rates(model.system(), speeds))
+    bad = np.flatnonzero(rates > 1e-6)
+    return float(speeds[bad[0]]) if bad.size else None
+
+
+def _speed_study(design_fn, params0, modes, candidates, v_max, kinds, rho, aggregate,
+                 screen=201):
     """The starting design, the study's first state (`{"ids", "candidates"}`, the ids
     the candidates' indices among the starting ones), `V_ref`, and
     `speeds(params, state) -> (V, state, info, events)`.
@@ -1164,6 +1182,17 @@ def _speed_study(design_fn, params0, modes, candidates, v_max, kinds, rho, aggre
                                "(disappeared): dropped",
                 })
         v_all = cs.speeds[jnp.asarray(keep)]
+        if screen:
+            v_first = float(jnp.min(jax.lax.stop_gradient(v_all)))
+            unstable = _screen(design_fn(params), modes, v_first, screen)
+            if unstable is not None:
+                raise LostCandidate(
+                    f"the flat state is unstable at {unstable:.6g} m/s, below the lowest "
+                    f"followed critical speed {v_first:.6g} m/s, at params {_named(params)}: "
+                    "a critical point appeared (or a candidate's Newton solve jumped to "
+                    "another branch) that the candidates do not hold; take smaller steps "
+                    "(`max_step`) or give more candidates."
+                )
         ks = ks_aggregate(v_all, rho, v_ref)
         minimum = jnp.min(v_all)
         local = int(np.argmin(np.asarray(jax.lax.stop_gradient(v_all))))
@@ -1193,6 +1222,7 @@ def maximize_critical_speed(
     kinds: tuple[str, ...] | None = None,
     rho: float = 50.0,
     aggregate: str = "ks",
+    screen: int = 201,
     **options,
 ) -> OptimizationResult:
     """Maximise the first critical speed of `design_fn(params)`, at fixed mass.
@@ -1212,6 +1242,11 @@ def maximize_critical_speed(
     - `candidates`: the critical points to follow (default
       `critical_candidates(design_fn(params0), modes, v_max, kinds=kinds)`).
     - `rho`: of the KS aggregate; `aggregate`: `"ks"` (default) or `"min"`.
+    - `screen`: the number of speeds on `(0, 0.999 V_min]` at which each
+      evaluation checks that the flat state is stable (default 201; 0 for none):
+      an instability there means a critical point the candidates do not hold (a
+      new flutter interval, or a Newton solve that jumped branches with a matching
+      mode shape), and raises `LostCandidate` (the line search steps back).
 
     **Returns:** an `OptimizationResult`; its history adds `index` (the critical
     candidate, by its index among the starting candidates), `v_ks`, `v_min`,
@@ -1226,8 +1261,10 @@ def maximize_critical_speed(
     **Raises:** `ValueError` as `optimize` and `critical_candidates`, for a
     `design_fn` that does not give a `Design`, or an unknown `aggregate`.
     """
+    if not (isinstance(screen, int) and screen >= 0):
+        raise ValueError(f"`screen` must be an integer >= 0 (0: no check), got {screen!r}.")
     design0, cands, v_ref, speeds = _speed_study(design_fn, params0, modes, candidates,
-                                                 v_max, kinds, rho, aggregate)
+                                                 v_max, kinds, rho, aggregate, screen)
     m0 = float(plate_mass(design0))
 
     def fn(params, state):
@@ -1252,6 +1289,7 @@ def minimize_mass(
     kinds: tuple[str, ...] | None = None,
     rho: float = 50.0,
     aggregate: str = "ks",
+    screen: int = 201,
     **options,
 ) -> OptimizationResult:
     """Minimise the plate's mass subject to `V_crit >= (1 + margin) V_op`.
@@ -1269,6 +1307,8 @@ def minimize_mass(
     **Raises:** `ValueError` for a non-positive `operating_speed` or a negative
     `margin`, and as `maximize_critical_speed`.
     """
+    if not (isinstance(screen, int) and screen >= 0):
+        raise ValueError(f"`screen` must be an integer >= 0 (0: no check), got {screen!r}.")
     if not (isinstance(operating_speed, int | float) and operating_speed > 0):
         raise ValueError(
             f"`operating_speed` must be a positive speed in m/s, got {operating_speed!r}."
@@ -1276,7 +1316,7 @@ def minimize_mass(
     if not (isinstance(margin, int | float) and margin >= 0):
         raise ValueError(f"`margin` must be a number >= 0 (0.15 for 15 %), got {margin!r}.")
     design0, cands, _, speeds = _speed_study(design_fn, params0, modes, candidates, v_max,
-                                             kinds, rho, aggregate)
+                                             kinds, rho, aggregate, screen)
     m0 = float(plate_mass(design0))
     target = (1.0 + margin) * float(operating_speed)
 
