@@ -91,17 +91,19 @@ def run_job(variant: str, cache: pathlib.Path, baseline: pathlib.Path,
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--baseline", default="72495cb",
+    parser.add_argument("--baseline", default="13a2edb",
                         help="commit to time as 'baseline' (default: the one before the "
-                        "callback-free programs)")
-    parser.add_argument("--baseline-dir", default="/tmp/jp_base_72495cb")
+                        "callback-free von Karman terms and design adjoint, and the "
+                        "compiled assembly)")
+    parser.add_argument("--baseline-dir", default=None,
+                        help="where its worktree goes (default /tmp/jp_base_<commit>)")
     parser.add_argument("--new-dir", default=str(ROOT),
                         help="checkout to time as 'new' (default this one; a worktree of "
                         "a commit keeps others' uncommitted edits out)")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     out = output_dir()
-    baseline = pathlib.Path(args.baseline_dir)
+    baseline = pathlib.Path(args.baseline_dir or f"/tmp/jp_base_{args.baseline}")
     ensure_baseline(baseline, args.baseline)
     variants = ["baseline", "new", "new, EQX_ON_ERROR=nan"]
     times = {v: {"cold": [], "warm": []} for v in variants}

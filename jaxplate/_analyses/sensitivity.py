@@ -79,8 +79,15 @@ def _system_adjoint(fn: _Residual, scaled: _Scaled, p0):
 @eqx.filter_jit
 def _design_adjoint(design: Design, modes: int, v_scale, cotangent):
     """Pull a cotangent of the scaled system back to the design (one compiled
-    program for every kind of critical point)."""
-    _, vjp = eqx.filter_vjp(lambda d: _Scaled(build(d, modes).system(), v_scale), design)
+    program for every kind of critical point). Without the assembly's run-time
+    checks: `_speed_gradient` has built the model of the same design (checked)
+    first, and a host callback would keep the program out of the persistent
+    compilation cache."""
+
+    def scaled(d):
+        return _Scaled(build(d, modes, runtime_checks=False).system(), v_scale)
+
+    _, vjp = eqx.filter_vjp(scaled, design)
     (grads,) = vjp(cotangent)
     return grads
 

@@ -40,16 +40,13 @@ IMAG_TOL = 1e-7
 
 @eqx.filter_jit
 def _sweep(system: AbstractSystem, speeds, states, vectors: bool):
-    # `system.eigenvalues` / `eigenpairs` less their run-time check that the speed
-    # is finite (`eqx.error_if`, a host callback, which keeps a program out of the
-    # persistent compilation cache): `eigenvalue_sweep` checks the speeds on the
-    # host before they get here. Same operations, same values.
+    # Without the run-time check that the speed is finite (`eqx.error_if`, a host
+    # callback, which keeps a program out of the persistent compilation cache):
+    # `eigenvalue_sweep` checks the speeds on the host before they get here.
     def one(speed, state):
-        gamma = jax.lax.stop_gradient(system.linearisation(speed, state))
         if vectors:
-            lam, vec = jnp.linalg.eig(gamma)
-            return system.time_scale * lam, vec
-        return system.time_scale * jnp.linalg.eigvals(gamma)
+            return system.eigenpairs(speed, state, check=False)
+        return system.eigenvalues(speed, state, check=False)
 
     return jax.vmap(one)(speeds, states)
 

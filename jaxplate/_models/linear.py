@@ -11,7 +11,7 @@ from jaxtyping import Array, Complex, Float
 from .._custom_types import as_real
 from .._physics.basis import canonical_modes, mode_count, mode_label, mode_shape
 from .._physics.fluid.base import AbstractFluid
-from .._physics.plate import AbstractPlate
+from .._physics.plate import AbstractPlate, Plate
 from .._physics.structure import (
     dry_frequencies,
     geometric_stiffness,
@@ -22,7 +22,7 @@ from .._physics.structure import (
     structural_stiffness,
     symmetric_generalized_eigh,
 )
-from .._validation import check_finite, is_concrete
+from .._validation import check_finite, check_nonnegative, is_concrete
 
 
 class LinearModel(eqx.Module):
@@ -155,6 +155,7 @@ def linear_model(
     rayleigh=None,
     inplane_loads=None,
     curvature=None,
+    runtime_checks: bool = True,
 ) -> LinearModel:
     """Assemble the linear model of `plate` in `fluid` with `modes x modes` plate modes
     (or `nx x ny` for `modes=(nx, ny)`).
@@ -180,6 +181,12 @@ def linear_model(
       `jaxplate.vonkarman_terms`): its linear membrane stiffness
       (`shell_stiffness`) is added to `Ks`, so frequencies, divergence and flutter
       see the curvature. None (default) for a flat plate.
+    - `runtime_checks`: True (default) checks traced values at run time
+      (`eqx.error_if`: the plate's fields, unbuckled in-plane loads); False skips
+      those checks (host callbacks, which JAX's persistent compilation cache cannot
+      keep) for a caller that has already checked the same values, e.g. by building
+      the model of the concrete design before differentiating its assembly.
+      Concrete values are checked either way.
 
     **Returns:** a `LinearModel`.
 
@@ -208,25 +215,30 @@ def linear_model(
     modes = canonical_modes(modes)
     _warn_float32()
     _warn_small_circulation_basis(fluid, modes)
-    plate = plate.checked()  # traced values too (eqx.error_if)
-    ms = structural_mass(plate, modes)
-    ks = structural_stiffness(plate, modes)
-    n = mode_count(modes)
-    zero = jnp.zeros((n, n))
-    damping = zero if damping_ratios is None else structural_damping(plate, modes, damping_ratios)
-    if rayleigh is not None:
-        damping = damping + rayleigh_damping(plate, modes, *rayleigh)
+    if runtime_checks or is_concrete(plate):
+        plate = plate.checked()  # traced values too (eqx.error_if)
     if curvature is not None:
         curvature = _check_curvature(curvature)
-        ks = ks + shell_stiffness(plate, modes, curvature)
-    if inplane_loads is not None:
-        if len(inplane_loads) != 2:
-            raise ValueError(
-                f"`inplane_loads` must be a pair (Nx, Ny) in N/m, got {inplane_loads!r}."
-            )
-        kg = geometric_stiffness(plate, modes, *inplane_loads)
-        ks = _check_not_buckled(ks, kg, inplane_loads, modes)
+    if inplane_loads is not None and len(inplane_loads) != 2:
+        raise ValueError(
+            f"`inplane_loads` must be a pair (Nx, Ny) in N/m, got {inplane_loads!r}."
+        )
+    inputs = (plate, modes, damping_ratios, rayleigh, inplane_loads, curvature)
+    if isinstance(plate, Plate) and is_concrete(inputs):
+        # One compiled program instead of some twenty eagerly dispatched (and
+        # compiled) operations; its value checks first, on the host (traced inside).
+        # Numbers as arrays: one program for every value (Python scalars would be
+        # compiled in as constants), and the same one for `build`'s arrays.
+        _check_structure_inputs(damping_ratios, rayleigh, inplane_loads)
+        ms, ks, damping, kg = _compiled_structure(
+            plate, modes, *map(_as_arrays, (damping_ratios, rayleigh, inplane_loads)),
+            curvature)
+    else:
+        ms, ks, damping, kg = _structure(*inputs)
+    if kg is not None:
+        ks = _check_not_buckled(ks, kg, inplane_loads, modes, runtime_checks)
     if fluid is None:
+        zero = jnp.zeros_like(ms)
         return LinearModel(ms, damping, ks, zero, zero, plate, None, modes, True, curvature)
     fm = fluid.matrices(plate, modes)
     return LinearModel(
@@ -241,6 +253,48 @@ def linear_model(
         fm.conservative,
         curvature,
     )
+
+
+def _structure(plate, modes, damping_ratios, rayleigh, inplane_loads, curvature):
+    """`(Ms, Ks, C, Kg)`: structural mass, stiffness (with the shell's membrane
+    stiffness), damping, and the in-plane loads' stiffness (None without loads)."""
+    ms = structural_mass(plate, modes)
+    ks = structural_stiffness(plate, modes)
+    n = mode_count(modes)
+    damping = (jnp.zeros((n, n)) if damping_ratios is None
+               else structural_damping(plate, modes, damping_ratios))
+    if rayleigh is not None:
+        damping = damping + rayleigh_damping(plate, modes, *rayleigh)
+    if curvature is not None:
+        ks = ks + shell_stiffness(plate, modes, curvature)
+    kg = None if inplane_loads is None else geometric_stiffness(plate, modes, *inplane_loads)
+    return ms, ks, damping, kg
+
+
+_compiled_structure = eqx.filter_jit(_structure)
+
+
+def _as_arrays(x):
+    """`x` (None, a number or array, or a pair of them) with its numbers as arrays."""
+    if x is None:
+        return None
+    if isinstance(x, (tuple, list)):
+        return tuple(as_real(v) for v in x)
+    return as_real(x)
+
+
+def _check_structure_inputs(damping_ratios, rayleigh, inplane_loads) -> None:
+    """The concrete-value checks of `_structure`'s builders, which see tracers (and
+    skip them) when `_structure` is compiled."""
+    if damping_ratios is not None:
+        check_nonnegative("damping_ratios", damping_ratios)
+    if rayleigh is not None:
+        mass_coeff, stiffness_coeff = rayleigh
+        check_nonnegative("rayleigh mass coefficient", mass_coeff, "1/s")
+        check_nonnegative("rayleigh stiffness coefficient", stiffness_coeff, "s")
+    if inplane_loads is not None:
+        check_finite("Nx", inplane_loads[0])
+        check_finite("Ny", inplane_loads[1])
 
 
 def _warn_float32() -> None:
@@ -288,7 +342,7 @@ def _check_curvature(curvature):
     return k
 
 
-def _check_not_buckled(ks, kg, loads, modes):
+def _check_not_buckled(ks, kg, loads, modes, runtime_checks=True):
     """`Ks + Kg`, checked positive definite.
 
     Both are diagonal in the sine basis for the isotropic `Plate` (the buckling
@@ -311,6 +365,8 @@ def _check_not_buckled(ks, kg, loads, modes):
             mu, x = symmetric_generalized_eigh(-kg, ks)
             i = int(np.argmax(np.abs(np.asarray(x[:, -1]))))
             _raise_buckled(1.0 / float(mu[-1]), i, loads, modes)
+        return total
+    if not runtime_checks:
         return total
     return eqx.error_if(
         total, jnp.linalg.eigvalsh(total)[0] <= 0.0,

@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._physics.plate import Plate
 from .._physics.structure import shell_stiffness
 from .._physics.vonkarman import VonKarmanTerms
 from .._validation import is_concrete
@@ -80,13 +81,15 @@ class ReducedModel(AbstractSystem):
         return self.linear.stiffness_at(speed) / (self.mass_scale * self.time_scale**2)
 
     def nonlinear_force(self, q) -> Float[Array, " n"]:
-        """`Nh(q)`: quadratic + cubic von Karman force, nondimensional."""
+        """`Nh(q)`: quadratic + cubic von Karman force, nondimensional. `q` is not
+        checked finite at run time (a NaN gives NaN), so the analyses' programs hold
+        no host callback."""
         if self.nonlinear is None:
             return jnp.zeros_like(q)
         theta = self.length * q
-        r = self.nonlinear.cubic(theta)
+        r = self.nonlinear.cubic(theta, check=False)
         if self.nonlinear.shell:
-            r = r + self.nonlinear.quadratic(theta)
+            r = r + self.nonlinear.quadratic(theta, check=False)
         return r / (self.mass_scale * self.length * self.time_scale**2)
 
     def nonlinear_potential(self, q) -> Float[Array, ""]:
@@ -94,7 +97,7 @@ class ReducedModel(AbstractSystem):
         if self.nonlinear is None:
             return jnp.zeros(())
         theta = self.length * q
-        u = self.nonlinear.potential(theta)
+        u = self.nonlinear.potential(theta, check=False)
         u = u - 0.5 * theta @ (self.nonlinear.linear @ theta)
         return u / (self.mass_scale * self.length**2 * self.time_scale**2)
 
@@ -166,10 +169,20 @@ def reduced_model(linear: LinearModel, nonlinear: VonKarmanTerms | None) -> Redu
         )
     if nonlinear is not None:
         linear = _with_curvature(linear, nonlinear)
+    # One compiled program for a concrete isotropic plate's model, instead of some
+    # ten eagerly dispatched (and compiled) operations.
+    compiled = isinstance(linear.plate, Plate) and is_concrete(linear)
+    mass_inv, time_scale = (_compiled_scales if compiled else _scales)(linear)
+    return ReducedModel(linear, nonlinear, mass_inv, time_scale)
+
+
+def _scales(linear: LinearModel):
+    """`(Mh^-1, time_scale)` of `linear` (the inverse symmetrised)."""
     mass_inv = jnp.linalg.inv(linear.mass / _mass_scale(linear))
-    return ReducedModel(
-        linear, nonlinear, 0.5 * (mass_inv + mass_inv.T), linear.reference_frequency
-    )
+    return 0.5 * (mass_inv + mass_inv.T), linear.reference_frequency
+
+
+_compiled_scales = eqx.filter_jit(_scales)
 
 
 def _with_curvature(linear: LinearModel, terms: VonKarmanTerms) -> LinearModel:

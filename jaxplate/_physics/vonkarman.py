@@ -538,6 +538,13 @@ class VonKarmanTerms(eqx.Module):
 
     `modes` is stored as `linear_model` stores it: `n` for a square `n x n` set,
     `(nx, ny)` otherwise; `mode_shape` is always the pair.
+
+    The methods are jitted and check at run time that `q` is finite
+    (`eqx.error_if`, naming theta). `check=False` skips that check (a non-finite
+    `q` then gives a non-finite result): the reduced model passes it, so that the
+    analyses' compiled programs hold no host callback and JAX's persistent
+    compilation cache keeps them (their Newton and continuation solvers report
+    non-finite residuals as failures).
     """
 
     plate: AbstractPlate
@@ -555,7 +562,7 @@ class VonKarmanTerms(eqx.Module):
         """`(nx, ny)`, streamwise x spanwise sine modes."""
         return mode_shape(self.modes)
 
-    def _theta(self, q) -> tuple[Array, tuple[int, ...]]:
+    def _theta(self, q, check: bool = True) -> tuple[Array, tuple[int, ...]]:
         q = _real_theta("q", q)
         nx, ny = self.mode_shape
         if jnp.shape(q) not in ((nx * ny,), (nx, ny)):
@@ -564,9 +571,12 @@ class VonKarmanTerms(eqx.Module):
                 f"got {q.shape}."
             )
         dtype = jnp.result_type(q.dtype, float)
-        # The methods are jitted, so values are checked at run time.
-        q = eqx.error_if(q, ~jnp.all(jnp.isfinite(q)),
-                         "`q` (the modal amplitudes theta) must be finite (no NaN or inf).")
+        # The methods are jitted, so values are checked at run time, unless the
+        # caller asks not to (`check=False`: a host callback, which JAX's persistent
+        # compilation cache cannot keep, in every program that holds the terms).
+        if check:
+            q = eqx.error_if(q, ~jnp.all(jnp.isfinite(q)),
+                             "`q` (the modal amplitudes theta) must be finite (no NaN or inf).")
         return q.astype(dtype).reshape(nx, ny), q.shape
 
     @property
@@ -585,9 +595,9 @@ class VonKarmanTerms(eqx.Module):
         return _linear_diagonal(self.plate, self.curvature, *self.mode_shape) * theta
 
     @eqx.filter_jit
-    def quadratic(self, q) -> Array:
+    def quadratic(self, q, *, check: bool = True) -> Array:
         """Quadratic force `Q(q, q)` (zero for a plate)."""
-        theta, shape = self._theta(q)
+        theta, shape = self._theta(q, check)
         if not self.shell:
             return jnp.zeros(shape, theta.dtype)
         if self.method == "dense":
@@ -598,9 +608,9 @@ class VonKarmanTerms(eqx.Module):
         return r.reshape(shape)
 
     @eqx.filter_jit
-    def cubic(self, q) -> Array:
+    def cubic(self, q, *, check: bool = True) -> Array:
         """Cubic force `T(q, q, q)` (the plate's von Karman term)."""
-        theta, shape = self._theta(q)
+        theta, shape = self._theta(q, check)
         if self.method == "dense":
             flat = theta.reshape(-1)
             r = ((self.cubic_tensor @ flat) @ flat) @ flat
@@ -609,18 +619,18 @@ class VonKarmanTerms(eqx.Module):
         return r.reshape(shape)
 
     @eqx.filter_jit
-    def __call__(self, q) -> Array:
+    def __call__(self, q, *, check: bool = True) -> Array:
         """Total restoring force `R(q)`, same shape as `q`."""
-        theta, shape = self._theta(q)
-        r = self.cubic(theta) + self._linear_force(theta)
+        theta, shape = self._theta(q, check)
+        r = self.cubic(theta, check=False) + self._linear_force(theta)
         if self.shell:
-            r = r + self.quadratic(theta)
+            r = r + self.quadratic(theta, check=False)
         return r.reshape(shape)
 
     @eqx.filter_jit
-    def potential(self, q) -> Float[Array, ""]:
+    def potential(self, q, *, check: bool = True) -> Float[Array, ""]:
         """The potential `U(q)` with `grad U = R` (membrane energy for a plate)."""
-        theta, _ = self._theta(q)
+        theta, _ = self._theta(q, check)
         if self.method == "dense":
             flat = theta.reshape(-1)
             u = 0.25 * (((self.cubic_tensor @ flat) @ flat) @ flat) @ flat
@@ -631,11 +641,11 @@ class VonKarmanTerms(eqx.Module):
         return _mf_potential(self.plate, self.curvature, theta, self.edges, self.shell)
 
     @eqx.filter_jit
-    def jacobian(self, q) -> Float[Array, "N N"]:
+    def jacobian(self, q, *, check: bool = True) -> Float[Array, "N N"]:
         """Exact Jacobian `dR/dq` `(N, N)` (forward-mode autodiff), symmetric."""
-        theta, _ = self._theta(q)
+        theta, _ = self._theta(q, check)
         flat = theta.reshape(-1)
-        return jax.jacfwd(lambda x: self(x))(flat)
+        return jax.jacfwd(lambda x: self(x, check=False))(flat)
 
 
 def vonkarman_terms(
