@@ -307,7 +307,7 @@ def _batchable_derivatives(n1: int, n2: int, order: int, first: int, last: int):
 
     One aspect ratio takes its panels by `lax.cond` (`_traced_unit_matrix`). Under
     `jax.vmap` that `cond` would become a `select` that evaluates both panel
-    choices for every design (0.16x the speed of a loop, benchmarks/results/
+    choices for every design (0.16-0.25x the speed of a loop, benchmarks/results/
     sweep.md). The batching rule instead calls this same function on the batched
     array (so nested `vmap`s flatten into one batch), which runs a `lax.map` on
     CPU and the vectorised select elsewhere (`_panel_functions`,
@@ -384,7 +384,7 @@ def _traced_derivatives_jvp(n1, n2, order, first, last, primals, tangents):
 def _traced_unit_matrix(beta, n1: int, n2: int, order: int) -> Float[Array, "n n"]:
     """`_unit_matrix` for a traced aspect ratio: one panel a side where that is
     `panel_counts(beta)`, `TRACED_PANELS` elsewhere (`lax.cond`; under `jax.vmap`
-    one vectorised branch for a batch on one side, a `lax.map` for a mixed one:
+    on CPU a `lax.map` of it, each design on its own branch:
     `_batchable_derivatives`)."""
     return _traced_derivatives(beta, n1, n2, order, 0, 0)[0]
 
