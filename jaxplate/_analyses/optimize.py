@@ -650,9 +650,9 @@ def _quasi_newton(jacobian, lagrangian, project, to_params, z0, z_lo, z_hi, stat
     and a damped-BFGS estimate `B` of the Lagrangian's (Nocedal and Wright 2006,
     procedure 18.2), updated from the gradient change less the penalty part, and
     kept from one subproblem to the next. Variables at a bound whose gradient
-    points out of the box (within `eps = min(0.01, |z - P(z - grad)|)`) are held;
-    the step on the others is the model's minimiser, capped at `max_step` in the
-    infinity norm of the scaled variables."""
+    points out of the box (within `eps = min(0.01, |z - P(z - grad)|)`) go onto
+    that bound; the step on the others is the model's minimiser; the step is
+    capped at `max_step` in the infinity norm of the scaled variables."""
     z = np.asarray(z0, float)
     n = z.size
     rec = _Recorder()
@@ -726,12 +726,12 @@ def _quasi_newton(jacobian, lagrangian, project, to_params, z0, z_lo, z_hi, stat
                 base = B if B is not None and attempt == 0 else (
                     max(float(np.max(np.abs(grad))), 1e-12) / max_step * np.eye(n))
                 hess = base + mu * jp_.T @ jp_
-                d = np.zeros(n)
+                # the eps-active variables go onto their bounds (Bertsekas 1982)
+                d = np.where(held, np.where(grad > 0, z_lo, z_hi) - z, 0.0)
                 if free.any():
                     d[free] = -np.linalg.solve(hess[np.ix_(free, free)], grad[free])
                 if not float(grad @ d) < 0:
-                    d = np.where(free, -grad, 0.0) * max_step / max(float(np.max(np.abs(grad))),
-                                                                    1e-300)
+                    d = -grad * max_step / max(float(np.max(np.abs(grad))), 1e-300)
                 size = float(np.max(np.abs(d))) if n else 0.0
                 if size > max_step:
                     d *= max_step / size
@@ -842,7 +842,7 @@ def optimize(
     penalty: float = 10.0,
     penalty_growth: float = 2.0,
     decay: float = 0.5,
-    max_step: float = 0.05,
+    max_step: float = 0.2,
     progress: bool = True,
     description: str = "optimize",
 ) -> OptimizationResult:
@@ -887,8 +887,9 @@ def optimize(
       the size of its step, without limiting how far a steady descent travels.
       Optax only.
     - `max_step`: the quasi-Newton step's largest size, infinity norm in scaled
-      variables (default 0.05: a twentieth of a bounded variable's range), which keeps
-      the warm-started Newton solves of a study on their branches.
+      variables (default 0.2; the studies default to 0.05, a twentieth of a
+      bounded variable's range, which keeps their warm-started Newton solves on
+      their branches).
     - `progress`: a tqdm bar on stderr (default True).
     - `description`: the bar's label.
 
@@ -1237,7 +1238,7 @@ def maximize_critical_speed(
 
     - `design_fn`: `params -> Design`; `params0`: the start, a dict of arrays.
     - `modes`: as `build`.
-    - `bounds`, `**options`: as `optimize`.
+    - `bounds`, `**options`: as `optimize` (`max_step` defaults to 0.05 here).
     - `fixed_mass`: hold the plate's mass at its starting value (default True).
     - `candidates`: the critical points to follow (default
       `critical_candidates(design_fn(params0), modes, v_max, kinds=kinds)`).
@@ -1273,6 +1274,7 @@ def maximize_critical_speed(
         return Evaluation(-v / v_ref, equality=equality, state=new, info=info, events=events)
 
     options.setdefault("description", "max critical speed")
+    options.setdefault("max_step", 0.05)
     return optimize(fn, params0, bounds=bounds, state=cands, design_fn=design_fn, **options)
 
 
@@ -1327,6 +1329,7 @@ def minimize_mass(
                           events=events)
 
     options.setdefault("description", "min mass")
+    options.setdefault("max_step", 0.05)
     return optimize(fn, params0, bounds=bounds, state=cands, design_fn=design_fn, **options)
 
 
@@ -1349,7 +1352,7 @@ def minimize_cycle_amplitude(
     cycle, so the study suits moderate design changes. With `fixed_mass`, as
     `maximize_critical_speed`.
 
-    **Arguments:** as `maximize_critical_speed`, and `speed` (m/s, past the Hopf
+    **Arguments:** as `maximize_critical_speed` (`max_step` 0.05), and `speed` (m/s, past the Hopf
     point so that a cycle exists), `cycle` (a successful `LimitCycle` of
     `build(design_fn(params0), modes, nonlinear=True)` at `speed`; default
     `limit_cycle` of it).
@@ -1385,6 +1388,7 @@ def minimize_cycle_amplitude(
                           info={"amplitude": jnp.abs(out["amplitude"]), "period": out["period"]})
 
     options.setdefault("description", "min cycle amplitude")
+    options.setdefault("max_step", 0.05)
     return optimize(fn, params0, bounds=bounds, design_fn=design_fn, **options)
 
 
