@@ -169,14 +169,7 @@ class Scene:
 
     @classmethod
     def from_json(cls, path) -> "Scene":
-        path = pathlib.Path(path)
-        if not path.exists():
-            raise ValueError(f"scene file {str(path)!r} does not exist.")
-        try:
-            data = json.loads(path.read_text())
-        except json.JSONDecodeError as e:
-            raise ValueError(f"scene file {str(path)!r} is not valid JSON: {e}") from None
-        return cls.from_dict(data)
+        return cls.from_dict(read_json(path))
 
     def inputs(self) -> dict[str, Any]:
         """The physical inputs actually used (defaults filled in), for results files."""
@@ -377,3 +370,37 @@ def default_scene() -> Scene:
     float64 on (a module-level scene held a float32 plate: `h = 0.01999999955`,
     divergence speed off by 2e-8)."""
     return Scene()
+
+
+def read_json(path) -> dict:
+    """The JSON object of a scene file. **Raises:** `ValueError` naming the file when
+    it does not exist or is not valid JSON."""
+    path = pathlib.Path(path)
+    if not path.exists():
+        raise ValueError(f"scene file {str(path)!r} does not exist.")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"scene file {str(path)!r} is not valid JSON: {e}") from None
+
+
+def split_block(path, key: str, known: tuple, example: str) -> tuple[dict, dict]:
+    """`(scene_dict, block)`: a scene file's extra top-level block `key` (a study
+    such as `"sweep"` or `"optimize"`, read by its command) and the rest, the scene.
+
+    **Raises:** `ValueError` naming the file or the key for a missing file, invalid
+    JSON, no such block (the message shows `example`), a block that is not an
+    object, or unknown keys in it (listing `known`).
+    """
+    data = read_json(path)
+    if not isinstance(data, dict) or key not in data:
+        raise ValueError(f'scene file {str(path)!r} has no "{key}" block: add e.g. '
+                         f'"{key}": {example}.')
+    block = data.pop(key)
+    if not isinstance(block, dict):
+        raise ValueError(f'scene "{key}" must be a JSON object, got {block!r}.')
+    unknown = set(block) - set(known)
+    if unknown:
+        raise ValueError(f'scene "{key}" has unknown keys {sorted(unknown)}; use '
+                         f"{list(known)}.")
+    return data, block

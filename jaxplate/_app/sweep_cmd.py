@@ -46,27 +46,11 @@ def read_sweep_scene(path):
 
     **Raises:** `ValueError` for a missing or malformed file or block.
     """
-    from .scene import Scene
+    from .scene import Scene, split_block
 
-    path = pathlib.Path(path)
-    if not path.exists():
-        raise ValueError(f"scene file {str(path)!r} does not exist.")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise ValueError(f"scene file {str(path)!r} is not valid JSON: {e}") from None
-    if not isinstance(data, dict) or "sweep" not in data:
-        raise ValueError(
-            f'scene file {str(path)!r} has no "sweep" block: add e.g. "sweep": '
-            '{"parameters": {"plate.h": [0.01, 0.03, 21]}, "quantity": "divergence"}.'
-        )
-    block = data.pop("sweep")
-    if not isinstance(block, dict):
-        raise ValueError(f'scene "sweep" must be a JSON object, got {block!r}.')
-    unknown = set(block) - set(SWEEP_KEYS)
-    if unknown:
-        raise ValueError(f'scene "sweep" has unknown keys {sorted(unknown)}; use '
-                         f"{list(SWEEP_KEYS)}.")
+    data, block = split_block(
+        path, "sweep", SWEEP_KEYS,
+        '{"parameters": {"plate.h": [0.01, 0.03, 21]}, "quantity": "divergence"}')
     quantity = block.get("quantity", "divergence")
     if quantity not in QUANTITIES:
         raise ValueError(f'scene "sweep" `quantity` must be one of {list(QUANTITIES)}, got '
