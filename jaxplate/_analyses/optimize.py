@@ -13,10 +13,10 @@ The pieces, each usable alone:
   Kreisselmeier-Steinhauser aggregate (`ks_aggregate`), the exact minimum, the
   index of the critical candidate, and the re-solved candidates (the warm start of
   the next iterate).
-- `optimize(fn, params0, ...)` -> `OptimizationResult`: an optax optimizer on a
-  user objective of a parameter pytree, bounds by projection, inequality and
-  equality constraints by an augmented Lagrangian, a per-step history (saved as
-  JSON).
+- `optimize(fn, params0, ...)` -> `OptimizationResult`: a projected quasi-Newton
+  method (or an optax optimizer) on a user objective of a parameter pytree,
+  bounds by projection, inequality and equality constraints by an augmented
+  Lagrangian, a per-step history and events (saved as JSON).
 - The three studies, on a user parametrisation `design_fn(params) -> Design`:
   `maximize_critical_speed` (at fixed mass), `minimize_mass` (subject to
   `V_crit >= (1 + margin) V_op`), `minimize_cycle_amplitude` (the limit-cycle
@@ -43,7 +43,10 @@ the augmented Lagrangian (Nocedal and Wright 2006, eqs. 17.36 and 17.65)
     L_A = f - lam c + (mu / 2) c^2 + sum_i psi(g_i, nu_i, mu),
     psi(g, nu, mu) = -nu g + (mu / 2) g^2   if g <= nu / mu,   -nu^2 / (2 mu) otherwise,
 
-minimised by optax steps (the inner loop); between inner loops the multipliers are
+minimised (the inner loop) by projected quasi-Newton steps (`_quasi_newton`: the
+model `B + mu J^T J`, damped BFGS for `B`, an Armijo backtracking search along the
+projection arc; Bertsekas 1982; Nocedal and Wright 2006, procedure 18.2) or by
+optax updates; between inner loops the multipliers are
 updated, `lam <- lam - mu c`, `nu <- max(0, nu - mu g)` (a nearly active
 inequality whose multiplier this drops to zero gets the least-squares estimate
 from stationarity instead), when the violation is below a threshold `eta` that
@@ -52,7 +55,7 @@ penalty `mu` is multiplied by `penalty_growth` and `eta = mu^-0.1` (Conn, Gould 
 Toint 1991, the LANCELOT update). The
 stopping rule: the infinity norm of the projected gradient of `L_A` in `z`,
 `|z - P(z - grad L_A)|`, at most `gtol`, and the largest constraint violation at
-most `ctol`; otherwise `max_steps` gradient evaluations.
+most `ctol`; otherwise `max_steps` evaluations (with the Jacobian).
 """
 
 from __future__ import annotations
