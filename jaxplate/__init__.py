@@ -30,6 +30,7 @@ from ._analyses.normal_form import first_lyapunov_coefficient as first_lyapunov_
 from ._analyses.normal_form import hopf_verdict as hopf_verdict
 from ._analyses.optimize import CriticalSpeeds as CriticalSpeeds
 from ._analyses.optimize import Evaluation as Evaluation
+from ._analyses.optimize import LostCandidate as LostCandidate
 from ._analyses.optimize import OptimizationResult as OptimizationResult
 from ._analyses.optimize import critical_candidates as critical_candidates
 from ._analyses.optimize import critical_speeds as critical_speeds

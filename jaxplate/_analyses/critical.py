@@ -300,11 +300,14 @@ def _polish(fn, solver, y, args, max_steps):
     non-finite iterate, or `max_steps`); its termination test scales the step by the
     new iterate where root_find's scales it by the previous one (they differ by the
     step itself, ~1e-16 relative from a converged point)."""
+    # A non-finite iterate is where root_find stops; never step from one (the
+    # lineax form raises on a non-finite linear system).
+    if not np.all(np.isfinite(np.asarray(y))):
+        return y
     state, _ = _newton_init(fn, solver, y, args)
     for _ in range(max_steps):
-        finite = bool(np.all(np.isfinite(np.asarray(y))))
         y, state, done, _, _ = _newton_step(fn, solver, y, args, state)
-        if bool(done) or not finite:
+        if bool(done) or not np.all(np.isfinite(np.asarray(y))):
             break
     return y
 

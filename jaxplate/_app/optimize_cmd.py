@@ -21,7 +21,6 @@ and constraint against iteration), `design.png` (the variables before and after)
 and `vg.png` (growth rates against speed, before and after) to the output folder.
 """
 
-import json
 import pathlib
 
 import numpy as np
@@ -50,28 +49,12 @@ def read_optimize_scene(path):
     **Raises:** `ValueError` for a missing or malformed file or block.
     """
     from .._analyses.optimize import STUDIES
-    from .scene import Scene
+    from .scene import Scene, split_block
 
-    path = pathlib.Path(path)
-    if not path.exists():
-        raise ValueError(f"scene file {str(path)!r} does not exist.")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise ValueError(f"scene file {str(path)!r} is not valid JSON: {e}") from None
-    if not isinstance(data, dict) or "optimize" not in data:
-        raise ValueError(
-            f'scene file {str(path)!r} has no "optimize" block: add e.g. "optimize": '
-            '{"study": "min_mass", "variables": {"plate.h": [0.005, 0.05]}, '
-            '"operating_speed": 400, "margin": 0.1}.'
-        )
-    block = data.pop("optimize")
-    if not isinstance(block, dict):
-        raise ValueError(f'scene "optimize" must be a JSON object, got {block!r}.')
-    unknown = set(block) - set(OPTIMIZE_KEYS)
-    if unknown:
-        raise ValueError(f'scene "optimize" has unknown keys {sorted(unknown)}; use '
-                         f"{list(OPTIMIZE_KEYS)}.")
+    data, block = split_block(
+        path, "optimize", OPTIMIZE_KEYS,
+        '{"study": "min_mass", "variables": {"plate.h": [0.005, 0.05]}, '
+        '"operating_speed": 400, "margin": 0.1}')
     study = block.get("study", "min_mass")
     if study not in STUDIES:
         raise ValueError(f'scene "optimize" `study` must be one of {list(STUDIES)}, got '
@@ -247,7 +230,8 @@ def _plot_design(path, result):
     ax.bar(x - 0.2, [p0[n] / r for n, r in zip(names, ref)], 0.4, label="before")
     ax.bar(x + 0.2, [p1[n] / r for n, r in zip(names, ref)], 0.4, label="after")
     ax.set_xticks(x, [f"{n}\n{p0[n]:.4g} -> {p1[n]:.4g}" for n in names], fontsize=8)
-    ax.set_ylabel("value / starting value")
+    ax.set_ylabel("value / |starting value|" if all(p0[n] != 0 for n in names) else
+                  "value (relative to |starting value| where that is not 0)")
     ax.legend()
     ax.set_title("design variables")
     fig.tight_layout()
