@@ -396,3 +396,15 @@ def test_compiled_assembly_is_the_eager_one_and_checks_concrete_values():
     ref = jp.linear_model(jp.Plate(h=0.01), None, 2, damping_ratios=0.02,
                           inplane_loads=(100.0, 0.0)).stiffness
     np.testing.assert_allclose(np.asarray(f(0.01)), np.asarray(ref), rtol=1e-15)
+
+
+def test_polish_never_steps_from_a_non_finite_iterate(model):
+    # A failed solve's NaN iterate is returned as it is: stepping from it, the
+    # lineax form of the defining system raises on its non-finite linear system.
+    solver = optx.Newton(rtol=1e-13, atol=1e-13)
+    _, y0, args = _start(model, "divergence", 400.0)
+    nan = jnp.full_like(y0, jnp.nan)
+    for callback_free in (True, False):
+        out = _polish(_Residual("divergence", callback_free=callback_free), solver, nan,
+                      args, 30)
+        assert np.all(np.isnan(np.asarray(out)))
