@@ -452,6 +452,7 @@ def test_stability_plot_writes_a_sol145_flutter_summary(capsys, tmp_path):
         rows = list(csv.DictReader(fh))
     text = (tmp_path / "flutter_summary.txt").read_text()
     assert text.startswith("FLUTTER SUMMARY") and "MODE 1  (1,1)" in text
+    assert "-0.00000" not in text and "+0.00000" not in text  # neutral: unsigned zero
     model = jp.linear_model(PLATE, WATER, NS)
     wet = np.sort(np.asarray(model.natural_frequencies())) / (2 * np.pi)
     first = sorted(float(r["frequency_hz"]) for r in rows if float(r["speed_m_s"]) == 0.0)

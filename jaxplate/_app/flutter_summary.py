@@ -58,6 +58,12 @@ def summary_rows(tracked: TrackedBranches, points: int = 21) -> list[dict]:
     return rows
 
 
+def _signed(x: float) -> str:
+    """`x` as `+0.12345`, with round-off noise below the last digit shown as an
+    unsigned `0.00000` (a neutral mode's `g` and `zeta`, not `-0.00000`)."""
+    return " 0.00000" if abs(x) < 5e-6 else f"{x:+.5f}"
+
+
 def summary_text(rows: list[dict]) -> str:
     """The rows as a SOL145-like text table, one block per mode."""
     lines = ["FLUTTER SUMMARY (tracked modes; g = 2 Re(s)/Im(s), > 0 grows; "
@@ -68,9 +74,9 @@ def summary_text(rows: list[dict]) -> str:
                   f"  {'VELOCITY [m/s]':>15s} {'DAMPING g':>12s} {'ZETA':>10s} "
                   f"{'FREQUENCY [Hz]':>15s}"]
         for r in block:
-            g = "n/a (real)" if not np.isfinite(r["damping_g"]) else f"{r['damping_g']:+.5f}"
+            g = "n/a (real)" if not np.isfinite(r["damping_g"]) else _signed(r["damping_g"])
             lines.append(f"  {r['speed_m_s']:15.3f} {g:>12s} "
-                         f"{r['damping_ratio_zeta']:+10.5f} {r['frequency_hz']:15.4f}")
+                         f"{_signed(r['damping_ratio_zeta']):>10s} {r['frequency_hz']:15.4f}")
     return "\n".join(lines)
 
 
