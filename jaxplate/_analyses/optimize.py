@@ -809,25 +809,8 @@ def _quasi_newton(jacobian, lagrangian, project, to_params, z0, z_lo, z_hi, stat
     finally:
         if bar is not None:
             bar.close()
-    params = to_params(jnp.asarray(z))
-    return OptimizationResult(
-        params=params,
-        initial_params=params0,
-        design=None if design_fn is None else design_fn(params),
-        initial_design=None if design_fn is None else design_fn(params0),
-        objective=jnp.asarray(ev.objective),
-        inequality=ev.inequality,
-        equality=ev.equality,
-        multipliers={"inequality": np.asarray(nu).tolist(),
-                     "equality": np.asarray(lam).tolist()},
-        history=rec.history,
-        mode_switches=rec.switches,
-        num_steps=len(rec.history["step"]),
-        num_evaluations=evaluations,
-        result=result,
-        state=state,
-        events=rec.events,
-    )
+    return _result(to_params(jnp.asarray(z)), params0, design_fn, ev, nu, lam,
+                   rec.history, rec.switches, evaluations, result, state, rec.events)
 
 
 def optimize(
@@ -1078,7 +1061,13 @@ def optimize(
     finally:
         if bar is not None:
             bar.close()
-    params = to_params(z_eval)
+    return _result(to_params(z_eval), params0, design_fn, ev, nu, lam, history, switches,
+                   len(history["step"]), result, state, events)
+
+
+def _result(params, params0, design_fn, ev, nu, lam, history, switches, evaluations,
+            result, state, events) -> OptimizationResult:
+    """The `OptimizationResult` of either inner solver's run."""
     return OptimizationResult(
         params=params,
         initial_params=params0,
@@ -1092,7 +1081,7 @@ def optimize(
         history=history,
         mode_switches=switches,
         num_steps=len(history["step"]),
-        num_evaluations=len(history["step"]),
+        num_evaluations=evaluations,
         result=result,
         state=state,
         events=events,
