@@ -270,7 +270,9 @@ def test_flutter_sweep_restarts_failed_designs_from_converged_neighbours(tmp_pat
     assert main(["sweep", str(path), "--out", str(out), "--quiet", "--method", "map"]) == 0
     summary = json.loads((out / "sweep.json").read_text())
     assert summary["kind"] == "coupled_mode_flutter"
-    assert summary["failed_from_the_centre_start"] > 0 and summary["failed"] == 0
+    # Some (not all: the gradients are not asked for, and are not failures) designs
+    # miss from the centre start; none after the restarts.
+    assert 0 < summary["failed_from_the_centre_start"] < 20 and summary["failed"] == 0
     assert summary["neighbour_restart_passes"] >= 1
     assert "more converged when restarted from a converged neighbour" in capsys.readouterr().out
     data = np.load(out / "sweep.npz")

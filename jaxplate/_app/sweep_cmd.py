@@ -221,7 +221,8 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
     values = values.reshape(shape)
     freqs = freqs.reshape(shape)
     grads = grads.reshape(shape + (len(params),))
-    first_failed = int(res.num_failed)
+    # Failed: no speed (gradients are NaN by design when not asked for).
+    first_failed = int(np.sum(~np.isfinite(values)))
     passes = 0
     stats = dict(res.stats)
     while point is not None:
