@@ -11,6 +11,7 @@ The cache lives in `$XDG_CACHE_HOME/jaxplate` (default `~/.cache/jaxplate`), is 
 by default, and is off with `JAXPLATE_NO_CACHE=1`.
 """
 
+import contextlib
 import os
 import pathlib
 import warnings
@@ -68,4 +69,34 @@ def enable_compilation_cache() -> pathlib.Path | None:
     return path
 
 
-__all__ = ["cache_dir", "enable_compilation_cache"]
+def _full_optimization() -> bool:
+    return os.environ.get("JAXPLATE_FULL_OPTIMIZATION", "").strip().lower() not in (
+        "", "0", "false", "no")
+
+
+@contextlib.contextmanager
+def light_compilation(enabled: bool = True):
+    """Inside the block XLA compiles with most of its optimisation off (JAX's
+    `jax_disable_most_optimizations`: backend optimisation level 0, no expensive
+    LLVM passes), unless `enabled` is False or `JAXPLATE_FULL_OPTIMIZATION=1`.
+
+    For jobs whose time is compiling many programs that each run a few times (the
+    default job: 19.4 -> 14.9 s cold, identical summary; `benchmarks/results/
+    default_job.md`), not for jobs that run the same programs many times (the
+    bifurcation diagram's shooting runs 2x slower unoptimised, and sweeps and
+    optimisation loops likewise). The setting is part of each program's cache key,
+    so both kinds of program live side by side in the persistent cache. The
+    previous setting is restored on exit.
+    """
+    import jax
+
+    previous = bool(jax.config.read("jax_disable_most_optimizations"))
+    light = enabled and not _full_optimization()
+    jax.config.update("jax_disable_most_optimizations", light or previous)
+    try:
+        yield light
+    finally:
+        jax.config.update("jax_disable_most_optimizations", previous)
+
+
+__all__ = ["cache_dir", "enable_compilation_cache", "light_compilation"]

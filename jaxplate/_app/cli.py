@@ -412,7 +412,10 @@ def _cmd_run(args) -> int:
 
     scene = default_scene() if args.scene is None else Scene.from_json(args.scene)
     out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("results") / scene.name
-    out = run_scene(scene, out_dir, progress=_progress(args), all_modes=args.all_modes)
+    from .cache import light_compilation
+
+    with light_compilation("bifurcation" not in scene.analyses):
+        out = run_scene(scene, out_dir, progress=_progress(args), all_modes=args.all_modes)
     print(out["summary"])
     if out["failures"]:
         raise AnalysisFailed(" ".join(out["failures"]))
@@ -530,17 +533,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Commands whose time goes into compiling many programs that each run a few times:
+#: XLA compiles them with most optimisation off (`cache.light_compilation`). `run`
+#: decides per scene (a scene with the bifurcation diagram runs its shooting
+#: programs many times); `bifurcation`, `sweep` and `optimize` compile fully.
+_COMPILE_BOUND = {"stability", "flutter", "equilibria", "simulate", "convergence"}
+
+
 def main(argv=None) -> int:
     import jax
 
-    from .cache import enable_compilation_cache
+    from .cache import enable_compilation_cache, light_compilation
 
     jax.config.update("jax_enable_x64", True)
     enable_compilation_cache()  # $XDG_CACHE_HOME/jaxplate; JAXPLATE_NO_CACHE=1 turns it off
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        with light_compilation(args.command in _COMPILE_BOUND):
+            return args.func(args)
     except AnalysisFailed as e:
         print(f"jaxplate: analysis failed: {e}", file=sys.stderr)
         return 1

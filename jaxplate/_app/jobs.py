@@ -157,10 +157,10 @@ def first_elasticities(ws: Workspace, cps) -> dict:
     return table
 
 
-def critical(ws: Workspace, smap: StabilityMap) -> dict:
-    """Newton-refined critical points of the map (with their complex modal shapes,
-    `[re, im]` per mode) and elasticities of the first divergence and first
-    oscillatory onset (implicit differentiation)."""
+def critical_points_of(ws: Workspace, smap: StabilityMap) -> tuple[list, list]:
+    """Newton-refined critical points of the map, JSON-ready (with their complex
+    modal shapes, `[re, im]` per mode), and the `critical_points` pairs they came
+    from (for `first_elasticities`)."""
     from .._analyses.critical import critical_points
 
     model = ws.linear_model
@@ -178,9 +178,20 @@ def critical(ws: Workspace, smap: StabilityMap) -> dict:
             "residual_history": np.asarray(p.residual_history).tolist(),
             "mode_shape": [[float(z.real), float(z.imag)] for z in np.asarray(p.mode_shape)],
         })
+    return points, cps
+
+
+ELASTICITY_NOTE = ("elasticity = (dV/dp) (p/V), by implicit differentiation of the "
+                   "defining system")
+
+
+def critical(ws: Workspace, smap: StabilityMap) -> dict:
+    """Newton-refined critical points of the map (`critical_points_of`) and
+    elasticities of the first divergence and first oscillatory onset (implicit
+    differentiation)."""
+    points, cps = critical_points_of(ws, smap)
     return {"points": points, "elasticities": first_elasticities(ws, cps),
-            "note": "elasticity = (dV/dp) (p/V), by implicit differentiation of the "
-                    "defining system"}
+            "note": ELASTICITY_NOTE}
 
 
 def bifurcation(ws: Workspace, v_min: float = 0.0, v_max: float | None = None,

@@ -1,12 +1,19 @@
 """Run a scene: its analyses, a results folder (JSON, figures) and a summary."""
 
+import concurrent.futures
 import json
 import pathlib
 
 import numpy as np
 
 from .flutter_summary import write_summary
-from .jobs import critical, equilibria, linear_stability
+from .jobs import (
+    ELASTICITY_NOTE,
+    critical_points_of,
+    equilibria,
+    first_elasticities,
+    linear_stability,
+)
 from .plotting import plot_equilibria, plot_vf_vg
 from .scene import Scene, Workspace
 
@@ -113,13 +120,45 @@ def equilibria_summary(res: dict) -> str:
     return "\n".join(lines)
 
 
+class _Pool:
+    """`submit(f, ...)` runs `f` in one of `workers` threads (or at once, in the
+    calling thread, when `workers` is 0); `shutdown()` waits for the running ones
+    and drops the rest (after an error in the calling thread)."""
+
+    def __init__(self, workers: int):
+        if int(workers) != workers or workers < 0:
+            raise ValueError(f"`workers` must be a whole number >= 0, got {workers!r}.")
+        self._pool = (concurrent.futures.ThreadPoolExecutor(int(workers),
+                                                            thread_name_prefix="jaxplate")
+                      if workers else None)
+
+    def submit(self, fn, *args, **kwargs) -> concurrent.futures.Future:
+        if self._pool is not None:
+            return self._pool.submit(fn, *args, **kwargs)
+        done = concurrent.futures.Future()
+        done.set_result(fn(*args, **kwargs))
+        return done
+
+    def shutdown(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+
 def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None,
-              all_modes: bool = False) -> dict:
+              all_modes: bool = False, workers: int = 2) -> dict:
     """Run every analysis of `scene`; write `results.json` and figures to `out_dir`.
 
     `progress(message)` is called as each stage starts (the command line prints it
     on stderr with the elapsed time; None: silent). `all_modes` draws every mode on
     the V-f figures instead of zooming to the modes that matter.
+
+    Analyses that do not need each other's results run side by side in `workers`
+    threads besides the calling one (1 or more; 0 runs everything in turn): the
+    buckled states beside the stability map and critical points, the elasticities
+    and the tracked branches beside the figures. Most of a first run is XLA
+    compiling, which leaves Python's interpreter lock free, so on two cores the
+    threads overlap one analysis's compilation with another's tracing. Results,
+    files and summary are the same whatever `workers` is.
 
     **Returns:** dict with `scene`, `inputs` and one entry per analysis; and the
     summary text under `summary`.
@@ -132,51 +171,68 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
     failures = []  # analyses that failed as a whole (the CLI exits non-zero)
     v_min, v_max = scene.speed_range
     smap = None
-    if "linear" in scene.analyses:
-        say(f"linear model ({'in vacuo' if scene.fluid is None else 'fluid kernel'}, "
-            f"modes {scene.modes}) and stability sweep over {scene.samples} speeds "
-            "(compiles on the first run)")
-        res, smap = linear_stability(ws, v_min=v_min, v_max=v_max, num=scene.samples)
-        out["linear"] = res
-        summary.append(linear_summary(res))
-        if "critical" in scene.analyses:
-            say("critical points by Newton, with sensitivities")
-            out["critical"] = critical(ws, smap)
-            summary.append(critical_summary(out["critical"]))
-            if figures and out_dir is not None:
-                from .plotting_shapes import plot_mode_shapes
+    pool = _Pool(workers)
+    try:
+        if "linear" in scene.analyses or "equilibria" in scene.analyses:
+            say(f"linear model ({'in vacuo' if scene.fluid is None else 'fluid kernel'}, "
+                f"modes {scene.modes}) (compiles on the first run)")
+            ws.linear_model  # built once, before the threads share it
+        if "equilibria" in scene.analyses:
+            say("buckled states: von Karman terms and arclength continuation")
+            equilibria_job = pool.submit(equilibria, ws, v_max=v_max)
+        if "linear" in scene.analyses:
+            say(f"stability sweep over {scene.samples} speeds")
+            res, smap = linear_stability(ws, v_min=v_min, v_max=v_max, num=scene.samples)
+            out["linear"] = res
+            summary.append(linear_summary(res))
+            plots = figures and out_dir is not None
+            if plots:
+                from .._analyses.tracking import track_branches
 
-                files += plot_mode_shapes(out["critical"]["points"], scene.modes,
-                                          float(ws.plate.a), float(ws.plate.b), out_dir,
-                                          scene.name)
-        if figures and out_dir is not None:
-            from .._analyses.tracking import track_branches
-            from .plotting_tracked import plot_tracked
+                tracked_job = pool.submit(track_branches, ws.linear_model, smap.speeds)
+            if "critical" in scene.analyses:
+                say("critical points by Newton, with sensitivities")
+                points, cps = critical_points_of(ws, smap)
+                elasticities_job = pool.submit(first_elasticities, ws, cps)
+                if plots:
+                    from .plotting_shapes import plot_mode_shapes
 
-            say("figures: V-f and V-g, tracked branches")
-            files += plot_vf_vg(
-                smap, float(ws.linear_model.reference_frequency), out_dir, scene.name,
-                all_modes=all_modes,
-            )
-            tracked = track_branches(ws.linear_model, smap.speeds)
-            files += plot_tracked(tracked, out_dir, scene.name, all_modes=all_modes)
-            files += write_summary(tracked, out_dir)
-            tracked_path = pathlib.Path(out_dir) / "tracked_branches.json"
-            tracked_path.parent.mkdir(parents=True, exist_ok=True)
-            tracked_path.write_text(json.dumps(tracked.to_dict()))
-            files.append(tracked_path)
-    if "equilibria" in scene.analyses:
-        say("buckled states: von Karman terms and arclength continuation")
-        res, branches = equilibria(ws, v_max=v_max)
-        out["equilibria"] = res
-        summary.append(equilibria_summary(res))
-        if res.get("failed"):
-            failures.append("equilibria: no buckled state was found (every Newton solve "
-                            "failed); nothing was plotted. Try more --points, fewer "
-                            "--modes, or a range closer to the divergence speed.")
-            branches = []
-        if figures and out_dir is not None and branches:
-            files.append(plot_equilibria(branches, smap, float(ws.plate.h), out_dir, scene.name))
+                    files += plot_mode_shapes(points, scene.modes, float(ws.plate.a),
+                                              float(ws.plate.b), out_dir, scene.name)
+            if plots:
+                from .plotting_tracked import plot_tracked
+
+                say("figures: V-f and V-g, tracked branches")
+                files += plot_vf_vg(
+                    smap, float(ws.linear_model.reference_frequency), out_dir, scene.name,
+                    all_modes=all_modes,
+                )
+            if "critical" in scene.analyses:
+                out["critical"] = {"points": points, "elasticities": elasticities_job.result(),
+                                   "note": ELASTICITY_NOTE}
+                summary.append(critical_summary(out["critical"]))
+            if plots:
+                tracked = tracked_job.result()
+                files += plot_tracked(tracked, out_dir, scene.name, all_modes=all_modes)
+                files += write_summary(tracked, out_dir)
+                tracked_path = pathlib.Path(out_dir) / "tracked_branches.json"
+                tracked_path.parent.mkdir(parents=True, exist_ok=True)
+                tracked_path.write_text(json.dumps(tracked.to_dict()))
+                files.append(tracked_path)
+        if "equilibria" in scene.analyses:
+            res, branches = equilibria_job.result()
+            out["equilibria"] = res
+            summary.append(equilibria_summary(res))
+            if res.get("failed"):
+                failures.append("equilibria: no buckled state was found (every Newton "
+                                "solve failed); nothing was plotted. Try more --points, "
+                                "fewer --modes, or a range closer to the divergence speed.")
+                branches = []
+            if figures and out_dir is not None and branches:
+                files.append(plot_equilibria(branches, smap, float(ws.plate.h), out_dir,
+                                             scene.name))
+    finally:
+        pool.shutdown()
     if "bifurcation" in scene.analyses:
         from .jobs import bifurcation
         from .report_bifurcation import bifurcation_summary

@@ -1,0 +1,97 @@
+"""The default job's two speed-ups that change how, not what, it computes: analyses
+side by side in threads (`run_scene(workers=...)`) and XLA's light compilation for
+compile-bound commands (`cache.light_compilation`)."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+import jaxplate as jp
+from jaxplate._app import run as run_module
+from jaxplate._app.cache import light_compilation
+from jaxplate._app.cli import main
+from jaxplate._app.run import run_scene
+from jaxplate._app.scene import Scene
+
+SMALL = dict(name="small", modes=2, fluid={"circulation_modes": 6}, speed_range=(0.0, 700.0),
+             samples=41)
+
+
+def _flag() -> bool:
+    return bool(jax.config.read("jax_disable_most_optimizations"))
+
+
+def test_threads_change_nothing_in_results_files_or_summary(tmp_path):
+    runs = {}
+    for workers in (0, 2):
+        out_dir = tmp_path / f"w{workers}"
+        out = run_scene(Scene(**SMALL), out_dir, workers=workers)
+        summary = out["summary"].splitlines()
+        assert summary[-1].startswith("wrote: ")
+        written = [s.rsplit("/", 1)[-1] for s in summary[-1][len("wrote: "):].split(", ")]
+        runs[workers] = (summary[:-1], written,
+                         json.loads((out_dir / "results.json").read_text()),
+                         sorted(p.name for p in out_dir.iterdir()))
+    serial, threaded = runs[0], runs[2]
+    assert threaded[0] == serial[0]  # every printed number
+    assert threaded[1] == serial[1]  # the same files, listed in the same order
+    assert threaded[2] == serial[2]  # results.json, every value
+    assert threaded[3] == serial[3]
+    assert {"equilibria.png", "mode_shapes.png", "tracked_branches.json"} <= set(threaded[3])
+    # The elasticities (computed in a worker) are those of the first divergence.
+    table = threaded[2]["critical"]["elasticities"]["divergence"]
+    assert table["h"]["elasticity"] == pytest.approx(1.5, abs=1e-9)
+
+
+def test_an_error_in_a_worker_reaches_the_caller(monkeypatch):
+    def broken(ws, v_max=None):
+        raise ValueError("`v_max` broken on purpose")
+
+    monkeypatch.setattr(run_module, "equilibria", broken)
+    with pytest.raises(ValueError, match="broken on purpose"):
+        run_scene(Scene(**{**SMALL, "samples": 11}), workers=2)
+
+
+def test_workers_must_be_a_whole_number():
+    with pytest.raises(ValueError, match="`workers`"):
+        run_scene(Scene(**SMALL), workers=-1)
+    with pytest.raises(ValueError, match="`workers`"):
+        run_scene(Scene(**SMALL), workers=1.5)
+
+
+def test_light_compilation_is_scoped_and_can_be_turned_off(monkeypatch):
+    monkeypatch.delenv("JAXPLATE_FULL_OPTIMIZATION", raising=False)
+    assert not _flag()
+    with light_compilation() as light:
+        assert light and _flag()
+    assert not _flag()
+    with light_compilation(False) as light:
+        assert not light and not _flag()
+    monkeypatch.setenv("JAXPLATE_FULL_OPTIMIZATION", "1")
+    with light_compilation() as light:
+        assert not light and not _flag()
+    # A command restores the setting it found, after success and after failure.
+    monkeypatch.delenv("JAXPLATE_FULL_OPTIMIZATION")
+    assert main(["stability", "--vacuum", "--modes", "2", "--v-max", "10",
+                 "--samples", "5"]) == 0
+    assert not _flag()
+    assert main(["stability", "--h", "-1", "--vacuum"]) == 2
+    assert not _flag()
+
+
+def test_light_compilation_computes_the_same_numbers():
+    """The same programs compiled both ways (the setting is in the compilation
+    cache key, so each is compiled afresh) agree to round-off."""
+
+    def numbers():
+        model = jp.linear_model(jp.Plate(), jp.PotentialFlow(circulation_modes=6), 2)
+        moduli = [np.sort(np.abs(np.asarray(model.eigenvalues(v)))) for v in (0.0, 300.0)]
+        return np.concatenate([np.asarray(model.divergence_speeds()),
+                               np.asarray(model.natural_frequencies()), *moduli])
+
+    full = numbers()
+    with light_compilation():
+        light = numbers()
+    np.testing.assert_allclose(light, full, rtol=1e-12)
