@@ -58,7 +58,8 @@ class AbstractContinuationProblem(eqx.Module):
     - `stability(u, p)`: `(real_unstable, complex_unstable)` counts at a point of
       the branch (concrete values, evaluated on the host), or `None` when the
       problem has no notion of stability; further entries are allowed (they
-      take part in detecting changes, not in `stable`).
+      take part in detecting changes, not in `stable`). `stability_batch` gives
+      them at many points at once (default: one `stability` call per point).
 
     `stability_event` names a change of the counts (default: an equilibrium's).
     """
@@ -70,6 +71,13 @@ class AbstractContinuationProblem(eqx.Module):
     @abc.abstractmethod
     def stability(self, u, p) -> tuple[int, int] | None:
         """Unstable counts `(real, complex)` at `(u, p)`, or None."""
+
+    def stability_batch(self, us, ps) -> list:
+        """`stability` at several points, `us` `(S, n)` and `ps` `(S,)` (concrete):
+        a list of what `stability` returns. The default calls `stability` per point;
+        a problem whose counts come from one batched computation (one eigenvalue
+        sweep) overrides it with the same values."""
+        return [self.stability(u, p) for u, p in zip(us, ps)]
 
     def stability_event(self, before: tuple, after: tuple, onset: str) -> str:
         """The `EVENTS` name of a change of the counts from `before` to `after`.
@@ -374,7 +382,7 @@ def _run(solver: PseudoArclength, problem, x0, args, direction, limits, ds, max_
         return state, done, result
 
     state, _, result = jax.lax.while_loop(cond, body, (state, done, result))
-    return state, result
+    return state, result, state.start == RESULTS.successful
 
 
 @eqx.filter_jit
@@ -466,10 +474,8 @@ def _events(solver, problem, args, points, tangents, dets, counts, onset):
 
         def at(sigma, x0=x0, chord=chord, i=i, normal=normal, size=size, k=k):
             guess = x0 + sigma * chord
-            y, ok, t, det = _point_at(
-                solver, problem, jnp.asarray(guess), jnp.asarray(normal),
-                jnp.asarray(guess[i]), jnp.asarray(tangents[k]), args,
-            )
+            y, ok, t, det = _point_at(solver, problem, guess, normal, guess[i], tangents[k],
+                                      args)
             y = np.asarray(y)
             ok = bool(ok) and float(np.linalg.norm(y - guess)) <= size
             return y, ok, np.asarray(t), float(det)
@@ -562,11 +568,15 @@ def continuation(
             f"`problem` must be an AbstractContinuationProblem, got {type(problem).__name__}: "
             "subclass it and implement `residual` and `stability`."
         )
-    u0 = jnp.asarray(u0)
+    # The continuation runs on the host (its inputs are concrete): NumPy copies and
+    # host-side bookkeeping cost no compiled program, where `jnp.asarray` of each
+    # argument or slicing a result would each be an eager one.
+    u0 = np.asarray(u0)
     if u0.ndim != 1 or u0.size == 0:
         raise ValueError(f"`u0` must be a non-empty 1-D state, got shape {u0.shape}.")
-    if not jnp.issubdtype(u0.dtype, jnp.floating):
+    if not np.issubdtype(u0.dtype, np.floating):
         u0 = u0.astype(float)
+    u0 = u0.astype(jax.dtypes.canonicalize_dtype(u0.dtype))
     check_finite("u0", u0)
     check_finite("p0", p0)
     check_positive("ds", ds)
@@ -598,24 +608,23 @@ def continuation(
         raise ValueError(f"`solver` must be a PseudoArclength, got {type(solver).__name__}.")
 
     dtype = u0.dtype
-    x0 = jnp.concatenate([u0, jnp.asarray(p0, dtype)[None]])
-    limits = _Limits(*(jnp.asarray(v, dtype) for v in (p_min, p_max, ds_min, ds_max)))
-    state, result = _run(solver, problem, x0, args, jnp.asarray(direction, dtype), limits,
-                         jnp.asarray(ds, dtype), max_points)
+    x0 = np.concatenate([u0, np.asarray(p0, dtype)[None]])
+    limits = _Limits(*(np.asarray(v, dtype) for v in (p_min, p_max, ds_min, ds_max)))
+    state, result, started = _run(solver, problem, x0, args, np.asarray(direction, dtype),
+                                  limits, np.asarray(ds, dtype), max_points)
 
-    started = bool(state.start == RESULTS.successful)
+    started = bool(started)
     k = int(state.num_points) if started else 0  # a failed start has no point
-    points = np.asarray(state.points[:k])
-    tangents = np.asarray(state.tangents[:k])
-    dets = np.asarray(state.dets[:k])
+    points = np.asarray(state.points)[:k]
+    tangents = np.asarray(state.tangents)[:k]
+    dets = np.asarray(state.dets)[:k]
     n = points.shape[1] - 1
     counts = None
     if started:
         first = problem.stability(points[0, :n], points[0, -1])
         if first is not None:
-            counts = [tuple(int(c) for c in first)] + [
-                tuple(int(c) for c in problem.stability(x[:n], x[-1])) for x in points[1:]
-            ]
+            rest = problem.stability_batch(points[1:, :n], points[1:, -1])
+            counts = [tuple(int(c) for c in first)] + [tuple(int(c) for c in r) for r in rest]
     events = _events(solver, problem, args, points, tangents, dets, counts, onset) if started \
         else ()
     if counts is not None:
@@ -628,7 +637,7 @@ def continuation(
         parameter=points[:, -1],
         states=points[:, :n],
         tangents=tangents,
-        newton_steps=np.asarray(state.newton_steps[:k]),
+        newton_steps=np.asarray(state.newton_steps)[:k],
         real_unstable=real,
         complex_unstable=cplx,
         stable=stable,

@@ -59,6 +59,11 @@ class EquilibriumProblem(AbstractContinuationProblem):
         counts = _counts(self.system, np.array([float(p)]), np.asarray(u)[None, :])
         return counts[0]
 
+    def stability_batch(self, us, ps) -> list[tuple[int, int]]:
+        # One eigenvalue sweep for all the points (the same counts as per point).
+        us, ps = np.asarray(us), np.asarray(ps, dtype=float)
+        return _counts(self.system, ps, us) if ps.size else []
+
 
 def _counts(system: AbstractSystem, speeds, q) -> list[tuple[int, int]]:
     """Unstable counts about the static states `q` `(S, n)` at `speeds` `(S,)`."""
@@ -102,15 +107,21 @@ def divergence_modes(model) -> tuple[np.ndarray, np.ndarray]:
             "divergence speeds from the symmetric problem need a conservative model; "
             "for this fluid use stability_map (or jaxplate.critical_points)."
         )
-    k0 = model.stiffness(0.0)
-    # K2 = (1/2) d^2 Kh / dV^2 by autodiff: a difference Kh(1) - Kh(0) would lose the
-    # digits of V_d^2 (~1e5) to cancellation.
-    k2 = 0.5 * jax.jacfwd(jax.jacfwd(model.stiffness))(jnp.zeros((), k0.dtype))
-    mu, x = symmetric_generalized_eigh(-0.5 * (k2 + k2.T), 0.5 * (k0 + k0.T))
+    mu, x = _divergence_eigh(model)
     mu, x = np.asarray(mu)[::-1], np.asarray(x)[:, ::-1]
     positive = mu > 1e-13 * np.max(np.abs(mu))
     speeds = np.where(positive, 1.0 / np.sqrt(np.where(positive, mu, 1.0)), np.inf)
     return speeds, x
+
+
+@eqx.filter_jit
+def _divergence_eigh(model):
+    """`K0 x = mu (-K2) x` as `(-K2) x = mu K0 x` (ascending `mu`): one program."""
+    k0 = model.stiffness(0.0)
+    # K2 = (1/2) d^2 Kh / dV^2 by autodiff: a difference Kh(1) - Kh(0) would lose the
+    # digits of V_d^2 (~1e5) to cancellation.
+    k2 = 0.5 * jax.jacfwd(jax.jacfwd(model.stiffness))(jnp.zeros((), k0.dtype))
+    return symmetric_generalized_eigh(-0.5 * (k2 + k2.T), 0.5 * (k0 + k0.T))
 
 
 class EquilibriumBranch(eqx.Module):
@@ -210,11 +221,18 @@ class EquilibriumBranch(eqx.Module):
         }
 
 
+@eqx.filter_jit
+def _normal_form_terms(model, x, speed):
+    """`(x.Kh(V).x, x.Nh(x), x.Nh(-x))`: one program."""
+    return (x @ (model.stiffness(speed) @ x), x @ model.nonlinear_force(x),
+            x @ model.nonlinear_force(-x))
+
+
 def _normal_form_start(model, x, speed, sign):
     """The root `s` of the requested sign of `a + b s + c s^2 = 0` (module docstring)."""
-    a = float(x @ (model.stiffness(speed) @ x))
-    plus = np.asarray(x @ model.nonlinear_force(x))
-    minus = np.asarray(x @ model.nonlinear_force(-x))
+    a, plus, minus = (np.asarray(t) for t in
+                      _normal_form_terms(model, np.asarray(x), np.asarray(speed, float)))
+    a = float(a)
     b, c = 0.5 * float(plus + minus), 0.5 * float(plus - minus)  # x.Q(x), x.C(x)
     disc = b * b - 4.0 * a * c
     if c != 0.0 and disc >= 0.0:
@@ -268,7 +286,7 @@ def _sample(solver, problem, branch: Branch, speeds):
     nodes = [(k, 0.0, xs[k], ts[k]) for k in range(len(xs))]
     for e in branch.events_named("fold"):
         x = np.concatenate([np.asarray(e.state), [e.parameter]])
-        t = np.asarray(_tangent_at(solver, problem, jnp.asarray(x), jnp.asarray(ts[e.index])))
+        t = np.asarray(_tangent_at(solver, problem, x, ts[e.index]))
         nodes.append((e.index, float(ts[e.index] @ (x - xs[e.index])), x, t))
     nodes.sort(key=lambda nd: (nd[0], nd[1]))
     found = []
@@ -292,7 +310,8 @@ def _sample(solver, problem, branch: Branch, speeds):
                     guess = xa + f * (xb - xa)
             guess = np.array(guess)
             guess[-1] = v
-            x, ok, steps = _correct_at(solver, problem, jnp.asarray(guess), jnp.asarray(v))
+            # NumPy arguments: `jnp.asarray` of each would be an eager program.
+            x, ok, steps = _correct_at(solver, problem, guess, np.asarray(v, guess.dtype))
             x = np.asarray(x)
             # Newton must stay on this branch: within the segment's chord of the guess.
             chord = float(np.linalg.norm(xb - xa))
@@ -388,8 +407,8 @@ def equilibrium_branch(
     span = max(v_hi - v_lo, 1e-3 * vd)
     ds = span / 50.0 if ds is None else float(ds)
 
-    x = jnp.asarray(shapes[:, mode])
-    x = x / jnp.max(jnp.abs(x))
+    x = shapes[:, mode]
+    x = x / np.max(np.abs(x))
     q0 = _normal_form_start(model, x, v_lo, sign) * x
 
     problem = EquilibriumProblem(model)
