@@ -10,7 +10,6 @@ discretisation, passed to `build`.
 """
 
 import equinox as eqx
-import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
@@ -195,6 +194,7 @@ def build(
 def nonlinear_terms(design: Design, modes, *, method: str = "auto") -> VonKarmanTerms:
     """The von Karman terms of `design` (edges, curvature), for `build` and for a
     caller that already holds the linear model (`reduced_model(linear, terms)`)."""
-    curvature = jnp.zeros(2) if design.curvature is None else design.curvature
+    # NumPy zeros: converted once by `vonkarman_terms` (no eager program here).
+    curvature = np.zeros(2) if design.curvature is None else design.curvature
     return vonkarman_terms(design.plate, modes, edges=design.edges, curvature=curvature,
                            method=method)

@@ -70,6 +70,8 @@ class LinearModel(eqx.Module):
         """`omega_11 = sqrt(K_11 / M_11)` of the plate's mode (1, 1) alone (rad/s): the
         time scale of the eigen solves. The first dry frequency of the isotropic
         `Plate` (closed form); for any other plate the one-mode Rayleigh quotient."""
+        if _compilable(self.plate):
+            return _compiled_reference_frequency(self.plate)
         return dry_frequencies(self.plate, 1)[0]
 
     def damping_at(self, speed) -> Float[Array, "n n"]:
@@ -96,13 +98,14 @@ class LinearModel(eqx.Module):
 
     def natural_frequencies(self) -> Float[Array, " n"]:
         """Undamped natural frequencies at rest (rad/s, ascending): `Ks x = w^2 M x`."""
-        mu, _ = symmetric_generalized_eigh(self.stiffness, self.mass)
-        return jnp.sqrt(mu)
+        return _natural_frequencies(self.stiffness, self.mass)
 
     def dry_frequencies(self) -> Float[Array, " n"]:
         """In-vacuo frequencies of the same modes (rad/s, ascending): closed form for
         the isotropic `Plate`, Galerkin (`Ks x = omega^2 Ms x`) otherwise."""
-        return jnp.sort(dry_frequencies(self.plate, self.modes))
+        if _compilable(self.plate):
+            return _compiled_sorted_dry_frequencies(self.plate, self.modes)
+        return _sorted_dry_frequencies(self.plate, self.modes)
 
     def divergence_modes(self) -> tuple[Float[Array, " k"], Float[Array, "n k"]]:
         """Divergence speeds (m/s, ascending) and their mode shapes (columns).
@@ -117,11 +120,7 @@ class LinearModel(eqx.Module):
                 "divergence speeds from the symmetric problem need a conservative model; "
                 "for this fluid use stability_map (or jaxplate.critical_points)."
             )
-        mu, x = symmetric_generalized_eigh(-self.speed_stiffness, self.stiffness)
-        mu, x = mu[::-1], x[:, ::-1]
-        positive = mu > 1e-13 * jnp.max(jnp.abs(mu))
-        speeds = jnp.where(positive, 1.0 / jnp.sqrt(jnp.where(positive, mu, 1.0)), jnp.inf)
-        return speeds, x
+        return _divergence_modes(self.speed_stiffness, self.stiffness)
 
     def divergence_speeds(self) -> Float[Array, " k"]:
         """All divergence speeds (m/s, ascending); see `divergence_modes`.
@@ -137,13 +136,76 @@ class LinearModel(eqx.Module):
         """
         if self.fluid is None:
             return jnp.zeros_like(as_real(speed))
+        if _compilable(self.plate) and is_concrete((self.fluid, speed)):
+            # One compiled program for every speed (a Python number as an array, not
+            # a compiled-in constant) instead of a few eager operations per call.
+            return _compiled_dynamic_pressure(self.fluid, self.plate, _host_real(speed))
         return self.fluid.dynamic_pressure_parameter(self.plate, speed)
 
     def mass_ratio(self) -> Float[Array, ""]:
         """`rho_w a / (rho_p h)`."""
         if self.fluid is None:
             return jnp.zeros(())
-        return self.fluid.density * self.plate.a / self.plate.mass_per_area
+        if _compilable(self.plate) and is_concrete(self.fluid):
+            return _compiled_mass_ratio(self.fluid, self.plate)
+        return _mass_ratio(self.fluid, self.plate)
+
+
+def _compilable(plate) -> bool:
+    """True for a concrete isotropic `Plate`: its closed forms run as one compiled
+    program instead of a chain of eagerly dispatched (each compiled) operations.
+    Other plates keep the eager route, where their concrete-value checks fire."""
+    return isinstance(plate, Plate) and is_concrete(plate)
+
+
+def _host_real(x):
+    """`x` with a Python or NumPy number as a NumPy array of the default real dtype:
+    `eqx.filter_jit` traces it (one program for every value) where it would compile a
+    Python number in as a constant. Arrays and tracers are returned as they are."""
+    if isinstance(x, (bool, int, float, np.generic, np.ndarray, list, tuple)):
+        return np.asarray(x, dtype=jax.dtypes.canonicalize_dtype(float))
+    return x
+
+
+@eqx.filter_jit
+def _compiled_reference_frequency(plate):
+    return dry_frequencies(plate, 1)[0]
+
+
+def _sorted_dry_frequencies(plate, modes):
+    return jnp.sort(dry_frequencies(plate, modes))
+
+
+_compiled_sorted_dry_frequencies = eqx.filter_jit(_sorted_dry_frequencies)
+
+
+@eqx.filter_jit
+def _compiled_dynamic_pressure(fluid, plate, speed):
+    return fluid.dynamic_pressure_parameter(plate, speed)
+
+
+def _mass_ratio(fluid, plate):
+    return fluid.density * plate.a / plate.mass_per_area
+
+
+_compiled_mass_ratio = eqx.filter_jit(_mass_ratio)
+
+
+@jax.jit
+def _natural_frequencies(stiffness, mass):
+    """`sqrt(mu)` of `Ks x = mu M x`, ascending."""
+    mu, _ = symmetric_generalized_eigh(stiffness, mass)
+    return jnp.sqrt(mu)
+
+
+@jax.jit
+def _divergence_modes(speed_stiffness, stiffness):
+    """`LinearModel.divergence_modes` from `Kv` and `Ks`, one compiled program."""
+    mu, x = symmetric_generalized_eigh(-speed_stiffness, stiffness)
+    mu, x = mu[::-1], x[:, ::-1]
+    positive = mu > 1e-13 * jnp.max(jnp.abs(mu))
+    speeds = jnp.where(positive, 1.0 / jnp.sqrt(jnp.where(positive, mu, 1.0)), jnp.inf)
+    return speeds, x
 
 
 def linear_model(
@@ -241,8 +303,12 @@ def linear_model(
         zero = jnp.zeros_like(ms)
         return LinearModel(ms, damping, ks, zero, zero, plate, None, modes, True, curvature)
     fm = fluid.matrices(plate, modes)
+    if is_concrete((ms, fm.added_mass)):  # on the host: no eagerly dispatched program
+        mass = jnp.asarray(np.asarray(ms) + np.asarray(fm.added_mass), dtype=ms.dtype)
+    else:
+        mass = ms + fm.added_mass
     return LinearModel(
-        ms + fm.added_mass,
+        mass,
         damping,
         ks,
         fm.speed_damping,

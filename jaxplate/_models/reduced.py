@@ -39,7 +39,7 @@ from .._physics.plate import Plate
 from .._physics.structure import shell_stiffness
 from .._physics.vonkarman import VonKarmanTerms
 from .._validation import is_concrete
-from .linear import LinearModel
+from .linear import LinearModel, _host_real
 from .system import AbstractSystem
 
 
@@ -70,20 +70,28 @@ class ReducedModel(AbstractSystem):
         """`m_ref = rho_p h a b / 4`, kg: the generalised mass of one dry mode."""
         return _mass_scale(self.linear)
 
+    # The matrices and the force are compiled (`eqx.filter_jit`, a Python speed
+    # passed as an array): called on the host they are one program each, not a chain
+    # of eagerly dispatched ones; traced (inside jit, grad, vmap) they inline.
     def mass(self) -> Float[Array, "n n"]:
-        return self.linear.mass / self.mass_scale
+        return _mass(self)
 
     def damping(self, speed) -> Float[Array, "n n"]:
-        return self.linear.damping_at(speed) / (self.mass_scale * self.time_scale)
+        return _damping(self, _host_real(speed))
 
     def stiffness(self, speed) -> Float[Array, "n n"]:
         # A shell's linear membrane stiffness is in `linear.stiffness` (reduced_model).
-        return self.linear.stiffness_at(speed) / (self.mass_scale * self.time_scale**2)
+        return _stiffness(self, _host_real(speed))
 
     def nonlinear_force(self, q) -> Float[Array, " n"]:
         """`Nh(q)`: quadratic + cubic von Karman force, nondimensional. `q` is not
         checked finite at run time (a NaN gives NaN), so the analyses' programs hold
         no host callback."""
+        if self.nonlinear is None:
+            return jnp.zeros_like(q)
+        return _nonlinear_force(self, _host_real(q))
+
+    def _nonlinear_force(self, q) -> Float[Array, " n"]:
         if self.nonlinear is None:
             return jnp.zeros_like(q)
         theta = self.length * q
@@ -142,6 +150,26 @@ class ReducedModel(AbstractSystem):
         q = jnp.asarray(theta) / self.length
         p = jnp.asarray(theta_dot) / (self.length * self.time_scale)
         return jnp.concatenate([q, p], axis=-1)
+
+
+@eqx.filter_jit
+def _mass(model: ReducedModel):
+    return model.linear.mass / model.mass_scale
+
+
+@eqx.filter_jit
+def _damping(model: ReducedModel, speed):
+    return model.linear.damping_at(speed) / (model.mass_scale * model.time_scale)
+
+
+@eqx.filter_jit
+def _stiffness(model: ReducedModel, speed):
+    return model.linear.stiffness_at(speed) / (model.mass_scale * model.time_scale**2)
+
+
+@eqx.filter_jit
+def _nonlinear_force(model: ReducedModel, q):
+    return model._nonlinear_force(q)
 
 
 def _mass_scale(linear: LinearModel):

@@ -431,18 +431,20 @@ def hypersingular_matrix(
     if order is None:
         order = default_order(n1, n2)
     order = check_order(check_count("order", order, "Gauss points per direction"), n1, n2)
-    a = as_real(a)
-    beta = as_real(b) / a
-    if is_concrete(beta) and beta.ndim == 0 and not _MIN_ASPECT <= float(beta) <= 1 / _MIN_ASPECT:
+    dtype = jax.dtypes.canonicalize_dtype(float)
+    host = is_concrete((a, b)) and np.ndim(a) == 0 and np.ndim(b) == 0
+    # Concrete sides: the glue in NumPy on the host (the same IEEE operations, no
+    # eagerly dispatched programs); traced ones: in JAX.
+    a = np.asarray(a, dtype=dtype) if host else as_real(a)
+    beta = np.asarray(b, dtype=dtype) / a if host else as_real(b) / a
+    if host and not _MIN_ASPECT <= float(beta) <= 1 / _MIN_ASPECT:
         raise ValueError(
             f"the aspect ratio b / a = {float(beta):.3g} (`a` = {float(a):.3g} m, `b` = "
-            f"{float(as_real(b)):.3g} m) is outside [{_MIN_ASPECT:g}, {1 / _MIN_ASPECT:g}]: "
-            "the quadrature is verified for 1/30 to 30 and the sine modes of such a strip "
-            "do not resolve it. Check the side lengths (SI units, m)."
+            f"{float(np.asarray(b)):.3g} m) is outside [{_MIN_ASPECT:g}, "
+            f"{1 / _MIN_ASPECT:g}]: the quadrature is verified for 1/30 to 30 and the sine "
+            "modes of such a strip do not resolve it. Check the side lengths (SI units, m)."
         )
-    if is_concrete(beta) and beta.ndim == 0:
-        dtype = jax.dtypes.canonicalize_dtype(float)
+    if host:
         unit = _cached_unit_matrix(float(beta), n1, n2, order, dtype)
-    else:
-        unit = _traced_unit_matrix(beta, n1, n2, order)
-    return a * unit
+        return jnp.asarray(a * np.asarray(unit), dtype=dtype)
+    return a * _traced_unit_matrix(beta, n1, n2, order)

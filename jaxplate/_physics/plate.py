@@ -9,7 +9,9 @@ the same interface in their own modules.
 import abc
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from .._custom_types import as_real
@@ -84,6 +86,9 @@ def _as_float(x):
     field (numpy would silently parse `"0.02"`)."""
     if isinstance(x, (str, bytes)):
         return x
+    if isinstance(x, (int, float)):
+        # A transfer on the host, not an eagerly dispatched conversion program.
+        return jax.device_put(np.asarray(x, dtype=jax.dtypes.canonicalize_dtype(float)))
     return as_real(x)
 
 

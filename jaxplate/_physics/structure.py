@@ -35,11 +35,13 @@ def _sine_modes_are_dry_modes(plate: AbstractPlate) -> bool:
     return isinstance(plate, Plate)
 
 
+@jax.jit
 def symmetric_generalized_eigh(k, m):
     """Eigenpairs of `k x = mu m x` for symmetric `k` and SPD `m`, ascending `mu`.
 
     By Cholesky `m = L L^T`: `mu` are the eigenvalues of `L^-1 k L^-T`; the returned
-    vectors are `m`-orthonormal. Differentiable for distinct eigenvalues.
+    vectors are `m`-orthonormal. Differentiable for distinct eigenvalues. One
+    compiled program per shape (not five eagerly dispatched ones).
     """
     chol = jnp.linalg.cholesky(m)
     half = jsl.solve_triangular(chol, k, lower=True)

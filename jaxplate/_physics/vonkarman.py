@@ -152,7 +152,14 @@ def _check_curvature(curvature) -> tuple[Array, bool]:
     if n != 2:
         raise ValueError(f"`curvature` must be a pair `(kx, ky)` in 1/m, got {curvature!r}.")
     check_finite("curvature", curvature)
-    k = jnp.stack([jnp.asarray(c, dtype=float) for c in curvature])
+    if is_concrete(curvature):
+        # On the host: no eagerly dispatched programs (iterating a JAX array slices it).
+        dtype = jax.dtypes.canonicalize_dtype(float)
+        items = np.asarray(curvature) if isinstance(curvature, jax.Array) else curvature
+        parts = [np.asarray(c, dtype=dtype) for c in items]
+        k = jnp.asarray(np.stack(parts), dtype=dtype)
+    else:
+        k = jnp.stack([jnp.asarray(c, dtype=float) for c in curvature])
     if k.shape != (2,):
         raise ValueError(f"`curvature` must hold two scalars `(kx, ky)`, got shape {k.shape}.")
     shell = not (is_concrete(k) and bool(np.all(np.asarray(k) == 0.0)))

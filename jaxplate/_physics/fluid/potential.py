@@ -7,6 +7,7 @@ Bernoulli load `q = p_- - p_+ = rho_w (gamma_t + V gamma_x)` (DESIGN.md section 
 """
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
@@ -78,19 +79,11 @@ class PotentialFlow(AbstractFluid):
         """
         modes = canonical_modes(modes)
         a_mat, p_mat, b_mat = self._kinematics(plate, modes)
-        # -A is symmetric positive definite.
-        factor = jsl.cho_factor(-a_mat)
-        ainv_p = -jsl.cho_solve(factor, p_mat)
-        ainv_b = -jsl.cho_solve(factor, b_mat)
-        added_mass = -self.rho * p_mat.T @ ainv_p
-        coupling = p_mat.T @ ainv_b
-        gyroscopic = -self.rho * (coupling - coupling.T)
-        flow_stiffness = -self.rho * b_mat.T @ ainv_b
-        # Symmetrise what is symmetric in exact arithmetic.
+        added_mass, gyroscopic, speed_stiffness = _eliminate(self.rho, a_mat, p_mat, b_mat)
         return FluidMatrices(
-            added_mass=0.5 * (added_mass + added_mass.T),
+            added_mass=added_mass,
             speed_damping=gyroscopic,
-            speed_stiffness=-0.5 * (flow_stiffness + flow_stiffness.T),
+            speed_stiffness=speed_stiffness,
             conservative=True,
         )
 
@@ -118,6 +111,23 @@ class PotentialFlow(AbstractFluid):
             speed_stiffness=-flow_stiffness,
             conservative=True,
         )
+
+
+@jax.jit
+def _eliminate(rho, a_mat, p_mat, b_mat):
+    """`(Ma, G, Kv = -Kf)` from the Galerkin matrices (`PotentialFlow.matrices`), one
+    compiled program (not some fifteen eagerly dispatched operations)."""
+    # -A is symmetric positive definite.
+    factor = jsl.cho_factor(-a_mat)
+    ainv_p = -jsl.cho_solve(factor, p_mat)
+    ainv_b = -jsl.cho_solve(factor, b_mat)
+    added_mass = -rho * p_mat.T @ ainv_p
+    coupling = p_mat.T @ ainv_b
+    gyroscopic = -rho * (coupling - coupling.T)
+    flow_stiffness = -rho * b_mat.T @ ainv_b
+    # Symmetrise what is symmetric in exact arithmetic.
+    return (0.5 * (added_mass + added_mass.T), gyroscopic,
+            -0.5 * (flow_stiffness + flow_stiffness.T))
 
 
 def _load_derivative_by_quadrature(plate: AbstractPlate, plate_modes, n_fluid: int):
