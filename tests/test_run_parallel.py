@@ -1,5 +1,6 @@
-"""The default job's two speed-ups that change how, not what, it computes: analyses
-side by side in threads (`run_scene(workers=...)`) and XLA's light compilation for
+"""The default job's speed-ups that change how, not what, it computes: analyses
+side by side in threads (`run_scene(workers=...)`), figures drawn in a second
+process (`run_scene(figure_process=True)`) and XLA's light compilation for
 compile-bound commands (`cache.light_compilation`)."""
 
 import json
@@ -23,11 +24,11 @@ def _flag() -> bool:
     return bool(jax.config.read("jax_disable_most_optimizations"))
 
 
-def test_threads_change_nothing_in_results_files_or_summary(tmp_path):
+def test_threads_and_figure_process_change_nothing(tmp_path):
     runs = {}
-    for workers in (0, 2):
+    for workers, separate in ((0, False), (2, True)):
         out_dir = tmp_path / f"w{workers}"
-        out = run_scene(Scene(**SMALL), out_dir, workers=workers)
+        out = run_scene(Scene(**SMALL), out_dir, workers=workers, figure_process=separate)
         summary = out["summary"].splitlines()
         assert summary[-1].startswith("wrote: ")
         written = [s.rsplit("/", 1)[-1] for s in summary[-1][len("wrote: "):].split(", ")]
@@ -39,7 +40,10 @@ def test_threads_change_nothing_in_results_files_or_summary(tmp_path):
     assert threaded[1] == serial[1]  # the same files, listed in the same order
     assert threaded[2] == serial[2]  # results.json, every value
     assert threaded[3] == serial[3]
-    assert {"equilibria.png", "mode_shapes.png", "tracked_branches.json"} <= set(threaded[3])
+    assert {"equilibria.png", "mode_shapes.png", "tracked_branches.json", "vf.png",
+            "vg_tracked.png", "flutter_summary.csv"} <= set(threaded[3])
+    for name in ("vf.png", "equilibria.png", "mode_shapes.png"):  # drawn, not empty
+        assert (tmp_path / "w2" / name).stat().st_size > 10_000
     # The elasticities (computed in a worker) are those of the first divergence.
     table = threaded[2]["critical"]["elasticities"]["divergence"]
     assert table["h"]["elasticity"] == pytest.approx(1.5, abs=1e-9)

@@ -92,7 +92,7 @@ def _cmd_stability(args) -> int:
 
     scene = _scene_from_args(args)
     out = run_scene(scene, args.plot, figures=args.plot is not None, progress=_progress(args),
-                    all_modes=args.all_modes)
+                    all_modes=args.all_modes, figure_process=True)
     if args.json:
         payload = {"inputs": out["inputs"], **out["linear"]}
         print(json.dumps(payload, indent=2))
@@ -415,7 +415,8 @@ def _cmd_run(args) -> int:
     from .cache import light_compilation
 
     with light_compilation("bifurcation" not in scene.analyses):
-        out = run_scene(scene, out_dir, progress=_progress(args), all_modes=args.all_modes)
+        out = run_scene(scene, out_dir, progress=_progress(args), all_modes=args.all_modes,
+                        figure_process=True)
     print(out["summary"])
     if out["failures"]:
         raise AnalysisFailed(" ".join(out["failures"]))

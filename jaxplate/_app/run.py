@@ -6,7 +6,13 @@ import pathlib
 
 import numpy as np
 
-from .flutter_summary import write_summary
+from .figure_process import (
+    FigureDrawer,
+    equilibria_figure,
+    mode_shape_figure,
+    tracked_figures,
+    vf_vg_figures,
+)
 from .jobs import (
     ELASTICITY_NOTE,
     critical_points_of,
@@ -14,7 +20,6 @@ from .jobs import (
     first_elasticities,
     linear_stability,
 )
-from .plotting import plot_equilibria, plot_vf_vg
 from .scene import Scene, Workspace
 
 ONSET_LABELS = {
@@ -144,8 +149,15 @@ class _Pool:
             self._pool.shutdown(wait=True, cancel_futures=True)
 
 
+def _done(value) -> concurrent.futures.Future:
+    done = concurrent.futures.Future()
+    done.set_result(value)
+    return done
+
+
 def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None,
-              all_modes: bool = False, workers: int = 2) -> dict:
+              all_modes: bool = False, workers: int = 2,
+              figure_process: bool = False) -> dict:
     """Run every analysis of `scene`; write `results.json` and figures to `out_dir`.
 
     `progress(message)` is called as each stage starts (the command line prints it
@@ -158,7 +170,9 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
     and the tracked branches beside the figures. Most of a first run is XLA
     compiling, which leaves Python's interpreter lock free, so on two cores the
     threads overlap one analysis's compilation with another's tracing. Results,
-    files and summary are the same whatever `workers` is.
+    files and summary are the same whatever `workers` is. `figure_process` draws
+    the figures in a second process (`figure_process.FigureDrawer`; the command
+    line does), so that drawing too overlaps the computation.
 
     **Returns:** dict with `scene`, `inputs` and one entry per analysis; and the
     summary text under `summary`.
@@ -172,6 +186,9 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
     v_min, v_max = scene.speed_range
     smap = None
     pool = _Pool(workers)
+    plots = figures and out_dir is not None
+    drawer = FigureDrawer(plots and figure_process)
+    drawn = []  # futures of the figures' file lists, in the order the files are listed
     try:
         if "linear" in scene.analyses or "equilibria" in scene.analyses:
             say(f"linear model ({'in vacuo' if scene.fluid is None else 'fluid kernel'}, "
@@ -185,7 +202,6 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
             res, smap = linear_stability(ws, v_min=v_min, v_max=v_max, num=scene.samples)
             out["linear"] = res
             summary.append(linear_summary(res))
-            plots = figures and out_dir is not None
             if plots:
                 from .._analyses.tracking import track_branches
 
@@ -195,30 +211,26 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
                 points, cps = critical_points_of(ws, smap)
                 elasticities_job = pool.submit(first_elasticities, ws, cps)
                 if plots:
-                    from .plotting_shapes import plot_mode_shapes
-
-                    files += plot_mode_shapes(points, scene.modes, float(ws.plate.a),
-                                              float(ws.plate.b), out_dir, scene.name)
+                    drawn.append(drawer.submit(mode_shape_figure, points, scene.modes,
+                                               float(ws.plate.a), float(ws.plate.b), out_dir,
+                                               scene.name))
             if plots:
-                from .plotting_tracked import plot_tracked
-
                 say("figures: V-f and V-g, tracked branches")
-                files += plot_vf_vg(
-                    smap, float(ws.linear_model.reference_frequency), out_dir, scene.name,
-                    all_modes=all_modes,
-                )
+                drawn.append(drawer.submit(vf_vg_figures, smap,
+                                           float(ws.linear_model.reference_frequency),
+                                           out_dir, scene.name, all_modes))
             if "critical" in scene.analyses:
                 out["critical"] = {"points": points, "elasticities": elasticities_job.result(),
                                    "note": ELASTICITY_NOTE}
                 summary.append(critical_summary(out["critical"]))
             if plots:
                 tracked = tracked_job.result()
-                files += plot_tracked(tracked, out_dir, scene.name, all_modes=all_modes)
-                files += write_summary(tracked, out_dir)
+                drawn.append(drawer.submit(tracked_figures, tracked, out_dir, scene.name,
+                                           all_modes))
                 tracked_path = pathlib.Path(out_dir) / "tracked_branches.json"
                 tracked_path.parent.mkdir(parents=True, exist_ok=True)
                 tracked_path.write_text(json.dumps(tracked.to_dict()))
-                files.append(tracked_path)
+                drawn.append(_done([tracked_path]))
         if "equilibria" in scene.analyses:
             res, branches = equilibria_job.result()
             out["equilibria"] = res
@@ -228,11 +240,14 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
                                 "solve failed); nothing was plotted. Try more --points, "
                                 "fewer --modes, or a range closer to the divergence speed.")
                 branches = []
-            if figures and out_dir is not None and branches:
-                files.append(plot_equilibria(branches, smap, float(ws.plate.h), out_dir,
-                                             scene.name))
+            if plots and branches:
+                drawn.append(drawer.submit(equilibria_figure, branches, smap,
+                                           float(ws.plate.h), out_dir, scene.name))
+        for figure in drawn:
+            files += figure.result()
     finally:
         pool.shutdown()
+        drawer.close()
     if "bifurcation" in scene.analyses:
         from .jobs import bifurcation
         from .report_bifurcation import bifurcation_summary
