@@ -260,10 +260,13 @@ class _Residual(eqx.Module):
 
 @eqx.filter_jit
 def _newton_step(fn, solver, y, args, state):
+    """One Newton step: the new iterate and state, whether Newton stops, whether it
+    stops successfully (compared here: eagerly, an `optx.RESULTS` comparison is a
+    program of its own) and the residual norm."""
     f = lambda yy, aa: (fn(yy, aa), None)  # noqa: E731
     y, state, _ = solver.step(f, y, args, {}, state, frozenset())
     done, result = solver.terminate(f, y, args, {}, state, frozenset())
-    return y, state, done, result, jnp.linalg.norm(fn(y, args))
+    return y, state, done, result == optx.RESULTS.successful, jnp.linalg.norm(fn(y, args))
 
 
 @eqx.filter_jit
@@ -283,13 +286,13 @@ def _newton_history(fn, solver, y0, args, max_steps):
     done = False
     steps = 0
     while not done and steps < max_steps:
-        y, state, done, result, r = _newton_step(fn, solver, y, args, state)
+        y, state, done, successful, r = _newton_step(fn, solver, y, args, state)
         history.append(float(r))
         steps += 1
         done = bool(done)
         if not np.isfinite(history[-1]):
             break
-    ok = done and bool(result == optx.RESULTS.successful) and np.isfinite(history[-1])
+    ok = done and bool(successful) and np.isfinite(history[-1])
     return y, np.array(history), steps, ok
 
 
@@ -406,15 +409,10 @@ def solve_critical_point(
             f"{list(supported) or 'none (no flow: nothing depends on the speed)'}."
         )
     system = model.system()
-    scaled = _Scaled(system, jnp.asarray(v0, dtype=system.mass_inv.dtype))
+    dtype = system.mass_inv.dtype
+    scaled = _Scaled(system, _scalar(v0, dtype))
     frozen = jax.lax.stop_gradient(scaled)
-    omega = frozen.system.time_scale
-    p0 = w0 / omega
-    if kind == "coalescence_flutter":
-        p0 = p0**2
-    one = jnp.ones((), frozen.system.mass_inv.dtype)
-    y0 = jnp.stack([one]) if kind == "divergence" else jnp.stack([p0 * one, one])
-    b, c = _borders(kind, y0, frozen)
+    y0, b, c = _start(kind, frozen, _scalar(w0, dtype))
 
     solver = optx.Newton(rtol=rtol, atol=atol)
     frozen_args = (frozen, b, c)
@@ -445,9 +443,11 @@ def solve_critical_point(
                 fn, solver, jax.lax.stop_gradient(jnp.asarray(y_hist)), args=(scaled, b, c),
                 max_steps=max_steps, throw=False,
             ).value
-        history = jnp.asarray(history)
-        steps = jnp.asarray(steps)
-        ok = jnp.asarray(ok)
+        # Host values to device arrays without a program each (`jnp.asarray` of a
+        # host value is one).
+        history = jax.device_put(history)
+        steps = jax.device_put(np.asarray(steps))
+        ok = jax.device_put(np.asarray(ok))
     else:  # under jax.vmap / jax.jit: a plain traced Newton solve
         fn = _Residual(kind, callback_free=False)
         sol = optx.root_find(fn, solver, y0, args=(scaled, b, c), max_steps=max_steps,
@@ -464,6 +464,28 @@ def solve_critical_point(
     if verify and is_concrete(model) and is_concrete(point.converged) and bool(point.converged):
         point = _verified(model, system, point)
     return point
+
+
+def _scalar(x, dtype):
+    """`x` as a 0-d array of `dtype`: a host number goes to the device without a
+    compiled program (`jnp.asarray` of one is a program); a traced one is converted."""
+    if isinstance(x, jax.core.Tracer):
+        return jnp.asarray(x, dtype=dtype)
+    return jax.device_put(np.asarray(x, dtype=dtype))
+
+
+@eqx.filter_jit
+def _start(kind: str, frozen: _Scaled, w0):
+    """The initial guess `y0` of the `kind` defining system (speed 1 in units of the
+    guess, frequency `w0` rad/s in units of the time scale) and its borders (one
+    compiled function: eagerly, its small operations are each a program)."""
+    p0 = w0 / frozen.system.time_scale
+    if kind == "coalescence_flutter":
+        p0 = p0**2
+    one = jnp.ones((), frozen.system.mass_inv.dtype)
+    y0 = jnp.stack([one]) if kind == "divergence" else jnp.stack([p0 * one, one])
+    b, c = _borders(kind, y0, frozen)
+    return y0, b, c
 
 
 def _singular_start(kind: str, system) -> CriticalPoint:
@@ -531,7 +553,7 @@ def _verified(model, system, point: CriticalPoint) -> CriticalPoint:
         k = int(np.argmin(rel)) if exact.size else -1
         if k < 0 or not rel[k] < 1e-8:
             return _not_an_onset(point)
-        return eqx.tree_at(lambda p: p.index, point, jnp.asarray(k))
+        return eqx.tree_at(lambda p: p.index, point, jax.device_put(np.asarray(k)))
     if onset_check(model, point.kind, speed, float(point.frequency), system) is None:
         return point
     return _not_an_onset(point)
@@ -539,7 +561,7 @@ def _verified(model, system, point: CriticalPoint) -> CriticalPoint:
 
 def _not_an_onset(point: CriticalPoint) -> CriticalPoint:
     return eqx.tree_at(lambda p: (p.converged, p.result), point,
-                       (jnp.asarray(False), RESULTS.not_an_onset))
+                       (jax.device_put(np.asarray(False)), RESULTS.not_an_onset))
 
 
 @eqx.filter_jit

@@ -14,7 +14,14 @@ import jax
 import jax.numpy as jnp
 
 from .._models.design import Design, build
-from .critical import CriticalPoint, _borders, _Residual, _Scaled, solve_critical_point
+from .critical import (
+    CriticalPoint,
+    _borders,
+    _Residual,
+    _scalar,
+    _Scaled,
+    solve_critical_point,
+)
 
 
 def _check(point, design: Design) -> None:
@@ -105,12 +112,13 @@ def _speed_gradient(point: CriticalPoint, design: Design, modes: int):
     compilation cache.
     """
     system = build(design, modes).system()
-    v_scale = jnp.asarray(float(point.speed), dtype=system.mass_inv.dtype)
+    dtype = system.mass_inv.dtype
+    v_scale = _scalar(float(point.speed), dtype)
     scaled = _Scaled(system, v_scale)
     p0 = float(point.frequency) / float(system.time_scale)
     if point.kind == "coalescence_flutter":
         p0 = p0**2
-    v, cotangent = _system_adjoint(_Residual(point.kind), scaled, jnp.asarray(p0, v_scale.dtype))
+    v, cotangent = _system_adjoint(_Residual(point.kind), scaled, _scalar(p0, dtype))
     return v, _design_adjoint(design, modes, v_scale, cotangent)
 
 

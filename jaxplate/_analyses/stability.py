@@ -83,7 +83,9 @@ def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
         raise ValueError("`speeds` must be a non-empty 1-D array of flow speeds (m/s).")
     check_finite("speeds", speeds)
     if states is not None:
-        states = jnp.asarray(states)
+        # On the host (the sweep is host-side: its speeds are concrete): a NumPy
+        # copy costs no compiled program, where `jnp.asarray` of one is a program.
+        states = np.asarray(states)
         if states.shape != (speeds.size, 2 * system.size):
             raise ValueError(
                 f"`states` must have shape ({speeds.size}, {2 * system.size}) (one state "
@@ -95,28 +97,37 @@ def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
         # made of them is made up (hundreds of spurious transitions on the seed).
         # Solve the spectrum of the float32 matrices in float64 on the host instead:
         # the map is then that of the rounded model, right to float32 precision.
-        gammas = np.asarray(_linearisations(system, jnp.asarray(speeds, system.mass_inv.dtype),
-                                            states), dtype=np.float64)
+        dtype = system.mass_inv.dtype
+        gammas = np.asarray(_linearisations(system, speeds.astype(dtype), states),
+                            dtype=np.float64)
         scale = float(system.time_scale)
         if vectors:
             lam, vec = np.linalg.eig(gammas)
             return scale * lam, vec
         return scale * np.linalg.eigvals(gammas)
-    # Batches are padded to a power of four, at least 4 (repeating the last speed),
-    # so a caller that sweeps many small batches of varying size compiles a few
-    # shapes only (the default job: 4 instead of 7 for the stability map; each
-    # speed's eigenvalues are the same whatever the batch).
+    # One compiled shape per system and variant: the speeds go through in chunks of
+    # `_CHUNK`, the last padded by repeating its last speed (each speed's eigenvalues
+    # are the same whatever the batch). The default job sweeps batches of 1 to 256
+    # speeds; a program per batch shape cost more to compile than the calls of small
+    # chunks take (~0.1 ms an eigen-decomposition, ~0.3 ms a call, measured on the seed).
     size = speeds.size
-    padded = 4
-    while padded < size:
-        padded *= 4
+    padded = -(-size // _CHUNK) * _CHUNK
     speeds = np.concatenate([speeds, np.full(padded - size, speeds[-1])])
     if states is not None:
-        states = jnp.concatenate([states, jnp.repeat(states[-1:], padded - size, axis=0)])
-    out = _sweep(system, jnp.asarray(speeds), states, vectors)
+        states = np.concatenate([states, np.repeat(states[-1:], padded - size, axis=0)])
+    outs = [
+        _sweep(system, speeds[i:i + _CHUNK],
+               None if states is None else states[i:i + _CHUNK], vectors)
+        for i in range(0, padded, _CHUNK)
+    ]
     if vectors:
-        return np.asarray(out[0])[:size], np.asarray(out[1])[:size]
-    return np.asarray(out)[:size]
+        return (np.concatenate([np.asarray(o[0]) for o in outs])[:size],
+                np.concatenate([np.asarray(o[1]) for o in outs])[:size])
+    return np.concatenate([np.asarray(o) for o in outs])[:size]
+
+
+# Speeds per call of the compiled sweep (`eigenvalue_sweep`).
+_CHUNK = 4
 
 
 def unstable_counts(eigs: np.ndarray, omega: float) -> tuple[int, int]:
