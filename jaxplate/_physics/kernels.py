@@ -391,8 +391,10 @@ def _traced_unit_matrix(beta, n1: int, n2: int, order: int) -> Float[Array, "n n
 
 @functools.lru_cache(maxsize=64)
 def _cached_unit_matrix(beta: float, n1: int, n2: int, order: int, dtype):
-    del dtype  # part of the key only: float32 and float64 results differ
-    return _unit_matrix(as_real(beta), n1, n2, order, panel_counts(beta))
+    # `dtype` is part of the key: float32 and float64 results differ. The aspect
+    # ratio is transferred from the host (no eager conversion program).
+    beta_array = jax.device_put(np.asarray(beta, dtype=dtype))
+    return _unit_matrix(beta_array, n1, n2, order, panel_counts(beta))
 
 
 def hypersingular_matrix(

@@ -86,8 +86,13 @@ def _as_float(x):
     field (numpy would silently parse `"0.02"`)."""
     if isinstance(x, (str, bytes)):
         return x
+    return host_real(x)
+
+
+def host_real(x):
+    """`as_real(x)`, with a Python number converted on the host and transferred (no
+    eagerly dispatched conversion program, one compiled XLA program fewer)."""
     if isinstance(x, (int, float)):
-        # A transfer on the host, not an eagerly dispatched conversion program.
         return jax.device_put(np.asarray(x, dtype=jax.dtypes.canonicalize_dtype(float)))
     return as_real(x)
 

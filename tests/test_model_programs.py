@@ -1,0 +1,173 @@
+"""Building a concrete model and reading its host-side results dispatches no eager
+JAX operations (each would be one more compiled XLA program per shape on a cold
+start, and one more lowering on every warm one): the closed forms run in NumPy or
+inside a few compiled programs, which keep their values, derivatives and
+batching, and compile once for every speed."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxplate as jp
+from jaxplate._physics.basis import derivative_matrix, overlap_matrix
+
+NS = 2
+
+
+def _design(h=0.02):
+    return jp.Design(plate=jp.Plate(h=h), fluid=jp.PotentialFlow(circulation_modes=6))
+
+
+# The compiled programs of the model build path and of the host-side reads below;
+# an eagerly dispatched operation would show up under its own name (`multiply`,
+# `convert_element_type`, `dynamic_slice`, ...).
+COMPILED = {
+    "_structure", "_unit_matrix", "_eliminate", "_divergence_modes",
+    "_natural_frequencies", "_sorted_dry_frequencies", "_compiled_reference_frequency",
+    "_compiled_dynamic_pressure", "_mass_ratio", "_dense_build", "_scales", "_mass",
+    "_damping", "_stiffness", "_nonlinear_force",
+}
+
+# In a fresh process (nothing compiled yet, so every program is lowered once and
+# seen): the programs lowered by building the seed design's models and reading
+# their results, then those lowered by the same reads at other speeds.
+SCRIPT = textwrap.dedent(
+    f"""
+    import json
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    from jax._src import pjit
+    lower, names = pjit._pjit_lower, []
+
+    def counting_lower(*args, **kwargs):
+        names.append(kwargs.get("name", args[7] if len(args) > 7 else "?"))
+        return lower(*args, **kwargs)
+
+    pjit._pjit_lower = counting_lower
+    import numpy as np
+    import jaxplate as jp
+
+    def reads(model, rom, speed):
+        return [
+            model.divergence_speeds(), model.divergence_modes()[1],
+            model.natural_frequencies(), model.dry_frequencies(),
+            model.reference_frequency, model.dynamic_pressure_parameter(speed),
+            model.mass_ratio(), rom.mass(), rom.damping(speed), rom.stiffness(speed),
+            rom.nonlinear_force(np.linspace(0.1, 0.4, {NS * NS})),
+        ]
+
+    design = jp.Design(plate=jp.Plate(h=0.02), fluid=jp.PotentialFlow(circulation_modes=6))
+    model = jp.build(design, {NS})
+    rom = jp.build(design, {NS}, nonlinear=True)
+    jax.block_until_ready(reads(model, rom, 300.0))
+    first = list(names)
+    jax.block_until_ready(reads(model, rom, 250.0) + reads(model, rom, 412.5))
+    print(json.dumps({{"first": first, "again": names[len(first):]}}))
+    """
+)
+
+
+@pytest.fixture(scope="module")
+def lowered():
+    env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+    env["JAXPLATE_NO_CACHE"] = "1"
+    out = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
+                         env=env, timeout=300, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_building_and_reading_a_concrete_model_dispatches_nothing_eagerly(lowered):
+    # Every program is one of the build path's compiled functions, each lowered once
+    # (no eager operation, no function compiled twice).
+    assert set(lowered["first"]) <= COMPILED, set(lowered["first"]) - COMPILED
+    assert len(lowered["first"]) == len(set(lowered["first"]))
+    # The reads really ran compiled code (the hook sees programs).
+    assert {"_eliminate", "_divergence_modes", "_stiffness"} <= set(lowered["first"])
+
+
+def test_a_new_speed_compiles_nothing(lowered):
+    # A Python speed is traced, not compiled in as a constant.
+    assert lowered["again"] == []
+
+
+def test_the_compiled_reads_are_the_closed_forms():
+    model = jp.build(_design(), NS)
+    rom = jp.build(_design(), NS, nonlinear=True)
+    plate = model.plate
+    lam = 1000.0 * 300.0**2 * plate.a**3 / plate.D
+    np.testing.assert_allclose(model.dynamic_pressure_parameter(300.0), lam, rtol=1e-14)
+    np.testing.assert_allclose(model.mass_ratio(), 1000.0 * 0.5 / (7800.0 * 0.02),
+                               rtol=1e-14)
+    k = rom.stiffness(300.0) * rom.mass_scale * rom.time_scale**2
+    np.testing.assert_allclose(k, model.stiffness + 300.0**2 * model.speed_stiffness,
+                               rtol=1e-13, atol=1e-13 * float(jnp.max(jnp.abs(k))))
+    # Divergence speeds solve det(Ks + V^2 Kv) = 0: the smallest eigenvalue of the
+    # stiffness at the first speed vanishes against its value at rest.
+    vd = model.divergence_speeds()[0]
+    at_vd = jnp.linalg.eigvalsh(model.stiffness + vd**2 * model.speed_stiffness)
+    assert abs(float(at_vd[0])) < 1e-10 * float(jnp.linalg.eigvalsh(model.stiffness)[0])
+
+
+def _summary(model):
+    return jnp.concatenate([
+        model.divergence_speeds()[:1], model.natural_frequencies()[:1],
+        model.dry_frequencies()[1:2], model.reference_frequency[None],
+        model.dynamic_pressure_parameter(300.0)[None], model.mass_ratio()[None],
+    ])
+
+
+def _rom_summary(rom):
+    q = jnp.linspace(0.1, 0.4, NS * NS)
+    return jnp.concatenate([rom.stiffness(300.0)[0], rom.damping(300.0)[0],
+                            rom.mass()[0], rom.nonlinear_force(q)])
+
+
+def test_compiled_and_traced_routes_agree():
+    # The concrete route (host NumPy and small programs) against the whole build
+    # traced inside one jit (the eager closed forms).
+    design = _design()
+    concrete = _summary(jp.build(design, NS))
+    traced = jax.jit(lambda d: _summary(jp.build(d, NS, runtime_checks=False)))(design)
+    np.testing.assert_allclose(concrete, traced, rtol=1e-13)
+    concrete = _rom_summary(jp.build(design, NS, nonlinear=True))
+    traced = jax.jit(lambda d: _rom_summary(jp.build(d, NS, nonlinear=True,
+                                                     runtime_checks=False)))(design)
+    np.testing.assert_allclose(concrete, traced, rtol=1e-12, atol=1e-12)
+    # The closed-form projections on the host against their traced form.
+    for modes in (NS, (3, 1)):
+        for fun in (overlap_matrix, derivative_matrix):
+            host = fun(0.5, 0.7, 3, modes)
+            traced = jax.jit(lambda a, b, f=fun, m=modes: f(a, b, 3, m))(0.5, 0.7)
+            np.testing.assert_allclose(host, traced, rtol=1e-15, atol=1e-15)
+            assert isinstance(host, jax.Array) and host.dtype == jnp.float64
+
+
+@pytest.mark.parametrize("which", ["linear", "reduced"])
+def test_gradients_through_the_compiled_pieces_match_finite_differences(which):
+    if which == "linear":
+        def f(h):
+            return jnp.sum(_summary(jp.build(_design(h), NS)) * jnp.arange(1.0, 7.0))
+    else:
+        def f(h):
+            return jnp.sum(_rom_summary(jp.build(_design(h), NS, nonlinear=True)))
+    h0, dh = 0.02, 1e-6 * 0.02
+    grad = jax.grad(f)(h0)
+    fd = (f(h0 + dh) - f(h0 - dh)) / (2 * dh)
+    np.testing.assert_allclose(grad, fd, rtol=2e-6)
+
+
+def test_vmap_over_designs_matches_a_loop():
+    hs = jnp.array([0.015, 0.02, 0.025])
+    batched = jax.vmap(lambda h: _summary(jp.build(_design(h), NS,
+                                                   runtime_checks=False)))(hs)
+    for h, row in zip(hs, batched):
+        np.testing.assert_allclose(row, _summary(jp.build(_design(float(h)), NS)),
+                                   rtol=1e-12)
+
