@@ -273,15 +273,15 @@ class PseudoArclength(eqx.Module):
         """The branch point in the hyperplane `<normal, y> = offset` nearest `guess`,
         its tangent (oriented by `reference`) and branch-point test function: the
         evaluations of event location."""
-        y, ok, _, _ = self.correct(problem, guess, normal, offset, args)
-        ty, det = self.tangent(problem, y, reference, args)
+        y, ok, _, _ = _correct(self, problem, guess, normal, offset, args)
+        ty, det = _tangent(self, problem, y, reference, args)
         return y, ok, ty, det
 
     def init(self, problem, x0, args, direction, ds, max_points: int) -> _State:
         m = x0.shape[0]
         e_p = jnp.zeros(m, x0.dtype).at[-1].set(1.0)
-        x, ok, steps, finite = self.correct(problem, x0, e_p, x0[-1], args)
-        t, det = self.tangent(problem, x, direction * e_p, args)
+        x, ok, steps, finite = _correct(self, problem, x0, e_p, x0[-1], args)
+        t, det = _tangent(self, problem, x, direction * e_p, args)
         start = RESULTS.where(
             ok, RESULTS.successful, RESULTS.where(finite, RESULTS.singular_jacobian,
                                                   RESULTS.nonfinite)
@@ -315,8 +315,8 @@ class PseudoArclength(eqx.Module):
         guess = jnp.where(to_bound, x + frac * (state.overshoot - x), pred)
         normal = jnp.where(to_bound, e_p, t)
         offset = jnp.where(to_bound, bound, t @ pred)
-        y, ok, steps, _ = self.correct(problem, guess, normal, offset, args)
-        ty, det = self.tangent(problem, y, t, args)
+        y, ok, steps, _ = _correct(self, problem, guess, normal, offset, args)
+        ty, det = _tangent(self, problem, y, t, args)
         ok = ok & (ty @ t >= math.cos(self.max_turn))
         outside = ok & ~to_bound & ((y[-1] > limits.p_max) | (y[-1] < limits.p_min))
         accept = ok & ~outside
@@ -365,6 +365,21 @@ class PseudoArclength(eqx.Module):
             ),
         )
         return result != RESULTS.successful, result
+
+
+# The corrector and the tangent as nested programs: jax keeps the trace of a jitted
+# function per argument types, so `init` and `step` (and `point_at`, and callers'
+# programs with the same shapes) share one trace of each instead of tracing the
+# Newton solve again (~0.2 s a trace, paid on every run: a hit in the persistent
+# compilation cache still needs the trace to form its key). Same values.
+@eqx.filter_jit
+def _correct(solver, problem, guess, normal, offset, args):
+    return solver.correct(problem, guess, normal, offset, args)
+
+
+@eqx.filter_jit
+def _tangent(solver, problem, x, reference, args):
+    return solver.tangent(problem, x, reference, args)
 
 
 @eqx.filter_jit

@@ -34,6 +34,8 @@ from .continuation import (
     AbstractContinuationProblem,
     Branch,
     PseudoArclength,
+    _correct,
+    _tangent,
     continuation,
 )
 from .stability import eigenvalue_sweep, onset_kind, unstable_counts
@@ -246,13 +248,13 @@ def _normal_form_start(model, x, speed, sign):
 @eqx.filter_jit
 def _correct_at(solver, problem, guess, speed):
     e_p = jnp.zeros_like(guess).at[-1].set(1.0)
-    x, ok, steps, _ = solver.correct(problem, guess, e_p, speed, None)
+    x, ok, steps, _ = _correct(solver, problem, guess, e_p, speed, None)
     return x, ok, steps
 
 
 @eqx.filter_jit
 def _tangent_at(solver, problem, x, reference):
-    return solver.tangent(problem, x, reference, None)[0]
+    return _tangent(solver, problem, x, reference, None)[0]
 
 
 def _hermite(xa, ta, xb, tb, speed):
