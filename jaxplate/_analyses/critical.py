@@ -277,10 +277,20 @@ def _newton_init(fn, solver, y0, args):
     return state, jnp.linalg.norm(fn(y0, args))
 
 
-def _newton_history(fn, solver, y0, args, max_steps):
+@eqx.filter_jit
+def _begin(fn, solver, frozen, w0):
+    """`_start` and `_newton_init` of `fn`'s defining system in one compiled
+    function (each is a program of its own otherwise): `y0, b, c, state, r0`."""
+    y0, b, c = _start(fn.kind, frozen, w0)
+    state, r0 = _newton_init(fn, solver, y0, (frozen, b, c))
+    return y0, b, c, state, r0
+
+
+def _newton_history(fn, solver, y0, args, max_steps, start=None):
     # Compiled start and steps (eager, the residual's small operations are each a
-    # program to trace and load).
-    state, r0 = _newton_init(fn, solver, y0, args)
+    # program to trace and load). `start`: `(state, r0)` of `_newton_init` when the
+    # caller has it (`_begin`).
+    state, r0 = _newton_init(fn, solver, y0, args) if start is None else start
     y = y0
     history = [float(r0)]
     done = False
@@ -296,18 +306,22 @@ def _newton_history(fn, solver, y0, args, max_steps):
     return y, np.array(history), steps, ok
 
 
-def _polish(fn, solver, y, args, max_steps):
+def _polish(fn, solver, y, args, max_steps, state=None):
     """`optx.root_find(fn, solver, y, ..., throw=False).value` for a concrete system,
     by the programs compiled for Newton (`_newton_init`, `_newton_step`): the same
     steps, stopping where root_find stops (terminated, a failed linear solve, a
     non-finite iterate, or `max_steps`); its termination test scales the step by the
     new iterate where root_find's scales it by the previous one (they differ by the
-    step itself, ~1e-16 relative from a converged point)."""
+    step itself, ~1e-16 relative from a converged point). `state`: an initial state
+    of `solver` for this system, where the caller has one (`optx.Newton`'s depends
+    on the shapes only, not on the iterate: any start's will do), else
+    `_newton_init`'s at `y`."""
     # A non-finite iterate is where root_find stops; never step from one (the
     # lineax form raises on a non-finite linear system).
     if not np.all(np.isfinite(np.asarray(y))):
         return y
-    state, _ = _newton_init(fn, solver, y, args)
+    if state is None:
+        state, _ = _newton_init(fn, solver, y, args)
     for _ in range(max_steps):
         y, state, done, _, _ = _newton_step(fn, solver, y, args, state)
         if bool(done) or not np.all(np.isfinite(np.asarray(y))):
@@ -412,10 +426,9 @@ def solve_critical_point(
     dtype = system.mass_inv.dtype
     scaled = _Scaled(system, _scalar(v0, dtype))
     frozen = jax.lax.stop_gradient(scaled)
-    y0, b, c = _start(kind, frozen, _scalar(w0, dtype))
+    w0 = _scalar(w0, dtype)
 
     solver = optx.Newton(rtol=rtol, atol=atol)
-    frozen_args = (frozen, b, c)
     if is_concrete(frozen):
         # Newton on the callback-free form of the defining system (its compiled
         # programs are kept by the persistent cache). It gives the values of the
@@ -423,7 +436,10 @@ def solve_critical_point(
         # by the lineax form, run again from the start, so every failure is the one
         # that form reports.
         fn = _Residual(kind)
-        y_hist, history, steps, ok = _newton_history(fn, solver, y0, frozen_args, max_steps)
+        y0, b, c, state0, r0 = _begin(fn, solver, frozen, w0)
+        frozen_args = (frozen, b, c)
+        y_hist, history, steps, ok = _newton_history(fn, solver, y0, frozen_args, max_steps,
+                                                     start=(state0, r0))
         if not ok:
             fn = _Residual(kind, callback_free=False)
             try:
@@ -436,7 +452,8 @@ def solve_critical_point(
         if is_concrete(scaled):
             # Nothing to differentiate: the steps `optx.root_find` takes from the
             # converged point, by the programs compiled for Newton above.
-            y_final = _polish(fn, solver, jnp.asarray(y_hist), frozen_args, max_steps)
+            y_final = _polish(fn, solver, jnp.asarray(y_hist), frozen_args, max_steps,
+                              state=state0)
         else:
             # Differentiable solve from the converged point (one step; implicit adjoint).
             y_final = optx.root_find(
@@ -449,6 +466,8 @@ def solve_critical_point(
         steps = jax.device_put(np.asarray(steps))
         ok = jax.device_put(np.asarray(ok))
     else:  # under jax.vmap / jax.jit: a plain traced Newton solve
+        y0, b, c = _start(kind, frozen, w0)
+        frozen_args = (frozen, b, c)
         fn = _Residual(kind, callback_free=False)
         sol = optx.root_find(fn, solver, y0, args=(scaled, b, c), max_steps=max_steps,
                              throw=False)
