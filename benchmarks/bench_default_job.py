@@ -13,10 +13,9 @@ Variants, interleaved in each repeat (minimum over repeats reported):
   `PYTHONPATH`);
 - `new`: this checkout, or `--new-dir` (a worktree of a commit keeps other
   people's uncommitted edits out);
-- `new, EQX_ON_ERROR=nan` (information only, not the default): equinox's runtime
-  checks become NaNs instead of host callbacks, which JAX's persistent cache
-  cannot store, so it shows what the cache gives once every program is free of
-  them.
+- `new, JAXPLATE_FULL_OPTIMIZATION=1` (information only, not the default): XLA
+  compiles with its full optimisation, as before `cache.light_compilation`, so
+  the row shows what the light compilation gives and what the rest does.
 
 The printed summary of every run (less the `wrote:` line) must equal the
 baseline's before a time is reported; CPU time is user + system of the process
@@ -57,6 +56,9 @@ def ensure_baseline(path: pathlib.Path, commit: str) -> None:
                        check=True, capture_output=True)
 
 
+FULL = "new, JAXPLATE_FULL_OPTIMIZATION=1"
+
+
 def run_job(variant: str, cache: pathlib.Path, baseline: pathlib.Path,
             new: pathlib.Path) -> tuple[float, float, str]:
     """`(wall s, CPU s, printed summary)` of one fresh `jaxplate run` process (CPU:
@@ -65,12 +67,12 @@ def run_job(variant: str, cache: pathlib.Path, baseline: pathlib.Path,
     variant's checkout."""
     env = dict(os.environ, XDG_CACHE_HOME=str(cache))
     env.pop("JAXPLATE_NO_CACHE", None)
-    env.pop("EQX_ON_ERROR", None)
+    env.pop("JAXPLATE_FULL_OPTIMIZATION", None)
     out_dir = tempfile.mkdtemp(prefix="jaxplate-job-")
     tree = baseline if variant == "baseline" else new
     env["PYTHONPATH"] = str(tree)
-    if variant == "new, EQX_ON_ERROR=nan":
-        env["EQX_ON_ERROR"] = "nan"
+    if variant == FULL:
+        env["JAXPLATE_FULL_OPTIMIZATION"] = "1"
     cmd = [sys.executable, "-c", DRIVER, str(tree), "run", "--out", out_dir]
     t0 = time.perf_counter()
     with open(os.path.join(out_dir, "stdout"), "w+") as so, \
@@ -91,10 +93,10 @@ def run_job(variant: str, cache: pathlib.Path, baseline: pathlib.Path,
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--baseline", default="13a2edb",
+    parser.add_argument("--baseline", default="3d0c4ad",
                         help="commit to time as 'baseline' (default: the one before the "
-                        "callback-free von Karman terms and design adjoint, and the "
-                        "compiled assembly)")
+                        "threads, the figure process, the light compilation and the "
+                        "removal of eager programs)")
     parser.add_argument("--baseline-dir", default=None,
                         help="where its worktree goes (default /tmp/jp_base_<commit>)")
     parser.add_argument("--new-dir", default=str(ROOT),
@@ -105,7 +107,7 @@ def main():
     out = output_dir()
     baseline = pathlib.Path(args.baseline_dir or f"/tmp/jp_base_{args.baseline}")
     ensure_baseline(baseline, args.baseline)
-    variants = ["baseline", "new", "new, EQX_ON_ERROR=nan"]
+    variants = ["baseline", "new", FULL]
     times = {v: {"cold": [], "warm": []} for v in variants}
     cpu = {v: {"cold": [], "warm": []} for v in variants}
     loads = []
@@ -159,9 +161,8 @@ def main():
                      f"| {best_cpu[v]['cold']:.1f} | {best_cpu[v]['warm']:.1f} |")
     lines += [
         "",
-        "`new, EQX_ON_ERROR=nan` is not the default; it shows what the cache gives when",
-        "no program holds a host callback (JAX does not write programs with host",
-        "callbacks to the persistent cache).",
+        f"`{FULL}` is not the default; it shows the job with XLA's full",
+        "optimisation (everything else as in `new`).",
     ]
     (out / "default_job.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
