@@ -4,6 +4,9 @@ process (`run_scene(figure_process=True)`) and XLA's light compilation for
 compile-bound commands (`cache.light_compilation`)."""
 
 import json
+import subprocess
+import sys
+import textwrap
 
 import jax
 import numpy as np
@@ -13,6 +16,7 @@ import jaxplate as jp
 from jaxplate._app import run as run_module
 from jaxplate._app.cache import light_compilation
 from jaxplate._app.cli import main
+from jaxplate._app.figure_process import FigureDrawer
 from jaxplate._app.run import run_scene
 from jaxplate._app.scene import Scene
 
@@ -99,3 +103,39 @@ def test_light_compilation_computes_the_same_numbers():
     with light_compilation():
         light = numbers()
     np.testing.assert_allclose(light, full, rtol=1e-12)
+
+
+def test_figure_process_answers_and_reports_errors():
+    import math
+
+    drawer = FigureDrawer(True)
+    try:
+        ok = drawer.submit(math.hypot, 3.0, 4.0)
+        bad = drawer.submit(math.sqrt, -1.0)
+        assert ok.result(timeout=120) == 5.0
+        with pytest.raises(ValueError, match="math domain error"):
+            bad.result(timeout=120)
+    finally:
+        drawer.close()
+
+
+def test_an_unguarded_script_runs_once(tmp_path):
+    """A script without `if __name__ == "__main__"` that draws in the figure process
+    does not start itself again (as a `multiprocessing` spawn child would)."""
+    script = tmp_path / "job.py"
+    script.write_text(textwrap.dedent(f"""
+        import jax
+        jax.config.update("jax_enable_x64", True)
+        from jaxplate._app.run import run_scene
+        from jaxplate._app.scene import Scene
+        print("START", flush=True)
+        out = run_scene(Scene(fluid=None, modes=2, speed_range=(0.0, 50.0), samples=5,
+                              analyses=("linear",)), {str(tmp_path / "res")!r},
+                        figure_process=True)
+        print("FILES", out["summary"].splitlines()[-1], flush=True)
+    """))
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=300, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.count("START") == 1
+    assert "vf.png" in done.stdout and (tmp_path / "res" / "vf.png").stat().st_size > 10_000

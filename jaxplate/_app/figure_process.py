@@ -9,42 +9,110 @@ pickled to it.
 """
 
 import concurrent.futures
-import multiprocessing
-
-
-def _start() -> None:
-    """The worker's initializer: float64, as in the parent, and the plotting modules
-    imported before the first figure is asked for."""
-    import jax
-
-    jax.config.update("jax_enable_x64", True)
-    from . import plotting, plotting_shapes, plotting_tracked  # noqa: F401
+import os
+import pickle
+import subprocess
+import sys
+import threading
 
 
 class FigureDrawer:
     """`submit(plot, *args)` draws with `plot(*args)` (a module-level function that
     returns the list of files it wrote) in a second process, or at once in this
-    one when `separate` is False; `result()` of the returned future gives the
-    files. `close()` waits for the figures still being drawn.
+    one when `separate` is False; `result()` of the returned future gives the files
+    (or raises what the drawing raised). `close()` waits for the figures still being
+    drawn and ends the process.
+
+    The second process is `python -m jaxplate._app.figure_process` talking pickles
+    over its standard input and output (not `multiprocessing`, whose spawned
+    children re-run the parent's main script: a user's script without an
+    `if __name__ == "__main__"` guard would start the job again).
     """
 
     def __init__(self, separate: bool):
-        self._pool = None
-        if separate:
-            self._pool = concurrent.futures.ProcessPoolExecutor(
-                1, mp_context=multiprocessing.get_context("spawn"), initializer=_start)
-            self._pool.submit(int)  # starts the process now, so its imports overlap
+        self._proc = None
+        if not separate:
+            return
+        self._futures: dict[int, concurrent.futures.Future] = {}
+        self._lock = threading.Lock()
+        self._next = 0
+        self._proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
+                                      stdout=subprocess.PIPE)
+        self._reader = threading.Thread(target=self._read, daemon=True,
+                                        name="jaxplate-figures")
+        self._reader.start()
+
+    def _read(self) -> None:
+        while True:
+            try:
+                key, ok, value = pickle.load(self._proc.stdout)
+            except (EOFError, pickle.UnpicklingError, OSError):
+                break
+            with self._lock:
+                future = self._futures.pop(key)
+            if ok:
+                future.set_result(value)
+            else:
+                future.set_exception(value)
+        with self._lock:  # the process ended: nothing more will be drawn
+            pending, self._futures = list(self._futures.values()), {}
+        for future in pending:
+            future.set_exception(RuntimeError(
+                f"the figure process ended (exit status {self._proc.wait()}) before "
+                "drawing this figure; its error is above on stderr."))
 
     def submit(self, plot, *args, **kwargs) -> concurrent.futures.Future:
-        if self._pool is not None:
-            return self._pool.submit(plot, *args, **kwargs)
-        done = concurrent.futures.Future()
-        done.set_result(plot(*args, **kwargs))
-        return done
+        future = concurrent.futures.Future()
+        if self._proc is None:
+            future.set_result(plot(*args, **kwargs))
+            return future
+        with self._lock:
+            key, self._next = self._next, self._next + 1
+            self._futures[key] = future
+        try:
+            pickle.dump((key, plot, args, kwargs), self._proc.stdin)
+            self._proc.stdin.flush()
+        except OSError:  # the process is gone; the reader fails the future
+            pass
+        return future
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+        if self._proc is None:
+            return
+        try:
+            self._proc.stdin.close()  # the worker finishes what it was given, then exits
+        except OSError:
+            pass
+        self._proc.wait()
+        self._reader.join()
+        self._proc.stdout.close()
+
+
+def _serve() -> None:
+    """The worker: draw each pickled `(key, plot, args, kwargs)` from standard input,
+    answer `(key, ok, files or exception)` on standard output, until end of input."""
+    replies = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
+    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray prints go to stderr
+    import jax
+
+    jax.config.update("jax_enable_x64", True)  # as in the parent
+    from . import plotting, plotting_shapes, plotting_tracked  # noqa: F401
+
+    requests = sys.stdin.buffer
+    while True:
+        try:
+            key, plot, args, kwargs = pickle.load(requests)
+        except EOFError:
+            break
+        try:
+            reply = pickle.dumps((key, True, plot(*args, **kwargs)))
+        except Exception as e:  # reported to the parent, raised by result()
+            try:
+                reply = pickle.dumps((key, False, e))
+            except Exception:  # an exception that does not pickle
+                reply = pickle.dumps((key, False, RuntimeError(f"{type(e).__name__}: {e}")))
+        replies.write(reply)
+        replies.flush()
 
 
 def tracked_figures(tracked, out_dir, title: str, all_modes: bool) -> list:
@@ -73,3 +141,7 @@ def mode_shape_figure(points, modes, a: float, b: float, out_dir, title: str) ->
     from .plotting_shapes import plot_mode_shapes
 
     return plot_mode_shapes(points, modes, a, b, out_dir, title)
+
+
+if __name__ == "__main__":
+    _serve()
