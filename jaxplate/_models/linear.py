@@ -159,11 +159,14 @@ def _compilable(plate) -> bool:
 
 
 def _host_real(x):
-    """`x` with a Python or NumPy number as a NumPy array of the default real dtype:
-    `eqx.filter_jit` traces it (one program for every value) where it would compile a
-    Python number in as a constant. Arrays and tracers are returned as they are."""
-    if isinstance(x, (bool, int, float, np.generic, np.ndarray, list, tuple)):
+    """`x` with a Python real number as a NumPy array of the default real dtype, and a
+    list or tuple as a NumPy array: `eqx.filter_jit` traces those (one program for
+    every value) where it would compile Python numbers in as constants. Arrays
+    (NumPy or JAX, complex kept complex) and tracers are returned as they are."""
+    if isinstance(x, (bool, int, float)):
         return np.asarray(x, dtype=jax.dtypes.canonicalize_dtype(float))
+    if isinstance(x, (list, tuple)):
+        return np.asarray(x)
     return x
 
 
