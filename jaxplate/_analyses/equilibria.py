@@ -118,7 +118,8 @@ def divergence_modes(model) -> tuple[np.ndarray, np.ndarray]:
 
 @eqx.filter_jit
 def _divergence_eigh(model):
-    """`K0 x = mu (-K2) x` as `(-K2) x = mu K0 x` (ascending `mu`): one program."""
+    """`K0 x = V^2 (-K2) x` solved as `(-K2) x = mu K0 x`, `mu = 1/V^2` ascending
+    (`K0 = Kh(0)`, `K2 = Kh''(0)/2`, symmetrised): one compiled program."""
     k0 = model.stiffness(0.0)
     # K2 = (1/2) d^2 Kh / dV^2 by autodiff: a difference Kh(1) - Kh(0) would lose the
     # digits of V_d^2 (~1e5) to cancellation.
