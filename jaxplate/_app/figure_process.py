@@ -11,6 +11,7 @@ pickled to it.
 import concurrent.futures
 import os
 import pickle
+import queue
 import subprocess
 import sys
 import threading
@@ -38,9 +39,25 @@ class FigureDrawer:
         self._next = 0
         self._proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
                                       stdout=subprocess.PIPE)
-        self._reader = threading.Thread(target=self._read, daemon=True,
-                                        name="jaxplate-figures")
-        self._reader.start()
+        # Requests go through a queue and a writer thread: writing to the pipe blocks
+        # while the worker is drawing, and `submit` must not hold up the computation.
+        self._requests: queue.SimpleQueue = queue.SimpleQueue()
+        self._threads = [threading.Thread(target=t, daemon=True, name="jaxplate-figures")
+                         for t in (self._read, self._write)]
+        for t in self._threads:
+            t.start()
+
+    def _write(self) -> None:
+        while (request := self._requests.get()) is not None:
+            try:
+                self._proc.stdin.write(request)
+                self._proc.stdin.flush()
+            except OSError:  # the process is gone; the reader fails the futures
+                break
+        try:
+            self._proc.stdin.close()  # the worker finishes what it was given, then exits
+        except OSError:
+            pass
 
     def _read(self) -> None:
         while True:
@@ -69,22 +86,16 @@ class FigureDrawer:
         with self._lock:
             key, self._next = self._next, self._next + 1
             self._futures[key] = future
-        try:
-            pickle.dump((key, plot, args, kwargs), self._proc.stdin)
-            self._proc.stdin.flush()
-        except OSError:  # the process is gone; the reader fails the future
-            pass
+        self._requests.put(pickle.dumps((key, plot, args, kwargs)))
         return future
 
     def close(self) -> None:
         if self._proc is None:
             return
-        try:
-            self._proc.stdin.close()  # the worker finishes what it was given, then exits
-        except OSError:
-            pass
+        self._requests.put(None)
+        for t in self._threads:
+            t.join()
         self._proc.wait()
-        self._reader.join()
         self._proc.stdout.close()
 
 
@@ -113,6 +124,12 @@ def _serve() -> None:
                 reply = pickle.dumps((key, False, RuntimeError(f"{type(e).__name__}: {e}")))
         replies.write(reply)
         replies.flush()
+    replies.close()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # Every figure is written and answered: skip the interpreter's shutdown (about
+    # 0.4 s with jax and matplotlib loaded), which the parent would wait for.
+    os._exit(0)
 
 
 def tracked_figures(tracked, out_dir, title: str, all_modes: bool) -> list:

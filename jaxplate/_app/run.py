@@ -206,6 +206,10 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
                 from .._analyses.tracking import track_branches
 
                 tracked_job = pool.submit(track_branches, ws.linear_model, smap.speeds)
+                say("figures: V-f and V-g, tracked branches")
+                vf_vg = drawer.submit(vf_vg_figures, smap,
+                                      float(ws.linear_model.reference_frequency), out_dir,
+                                      scene.name, all_modes)
             if "critical" in scene.analyses:
                 say("critical points by Newton, with sensitivities")
                 points, cps = critical_points_of(ws, smap)
@@ -215,14 +219,7 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
                                                float(ws.plate.a), float(ws.plate.b), out_dir,
                                                scene.name))
             if plots:
-                say("figures: V-f and V-g, tracked branches")
-                drawn.append(drawer.submit(vf_vg_figures, smap,
-                                           float(ws.linear_model.reference_frequency),
-                                           out_dir, scene.name, all_modes))
-            if "critical" in scene.analyses:
-                out["critical"] = {"points": points, "elasticities": elasticities_job.result(),
-                                   "note": ELASTICITY_NOTE}
-                summary.append(critical_summary(out["critical"]))
+                drawn.append(vf_vg)  # listed after the mode shapes, drawn before them
             if plots:
                 tracked = tracked_job.result()
                 drawn.append(drawer.submit(tracked_figures, tracked, out_dir, scene.name,
@@ -231,6 +228,10 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
                 tracked_path.parent.mkdir(parents=True, exist_ok=True)
                 tracked_path.write_text(json.dumps(tracked.to_dict()))
                 drawn.append(_done([tracked_path]))
+            if "critical" in scene.analyses:
+                out["critical"] = {"points": points, "elasticities": elasticities_job.result(),
+                                   "note": ELASTICITY_NOTE}
+                summary.append(critical_summary(out["critical"]))
         if "equilibria" in scene.analyses:
             res, branches = equilibria_job.result()
             out["equilibria"] = res
