@@ -36,6 +36,9 @@ SCRIPT = textwrap.dedent(
     import jax
     jax.config.update("jax_enable_x64", True)
     from jax._src import pjit
+    if not hasattr(pjit, "_pjit_lower"):  # the hook counted here is JAX-internal
+        print(json.dumps("unsupported"))
+        raise SystemExit(0)
     lower, names, depth = pjit._pjit_lower, [], [0]
 
     def counting_lower(*args, **kwargs):
@@ -75,7 +78,10 @@ SCRIPT = textwrap.dedent(
 def lowered():
     proc = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
                           check=True, env={"JAXPLATE_NO_CACHE": "1", "PATH": ""})
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    data = json.loads(proc.stdout.strip().splitlines()[-1])
+    if data == "unsupported":
+        pytest.skip("this JAX has no jax._src.pjit._pjit_lower to count lowered programs with")
+    return data
 
 
 def test_branches_dispatch_no_eager_operation(lowered):

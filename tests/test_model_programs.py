@@ -44,6 +44,9 @@ SCRIPT = textwrap.dedent(
     import jax
     jax.config.update("jax_enable_x64", True)
     from jax._src import pjit
+    if not hasattr(pjit, "_pjit_lower"):  # the hook counted here is JAX-internal
+        print(json.dumps("unsupported"))
+        raise SystemExit(0)
     lower, names = pjit._pjit_lower, []
 
     def counting_lower(*args, **kwargs):
@@ -80,7 +83,10 @@ def lowered():
     env["JAXPLATE_NO_CACHE"] = "1"
     out = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
                          env=env, timeout=300, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    data = json.loads(out.stdout.strip().splitlines()[-1])
+    if data == "unsupported":
+        pytest.skip("this JAX has no jax._src.pjit._pjit_lower to count lowered programs with")
+    return data
 
 
 def test_building_and_reading_a_concrete_model_dispatches_nothing_eagerly(lowered):
