@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import jaxplate as jp
-from jaxplate._physics.kernels import _unit_matrix, panel_counts
+from jaxplate._physics.kernels import _unit_matrix, hypersingular_matrix, panel_counts
 
 
 @pytest.mark.parametrize("a, b, n1, n2", [(0.5, 0.5, 6, None), (1.0, 0.4, 5, 3)])
@@ -171,3 +171,16 @@ def test_second_derivative_in_the_aspect_ratio():
     e = 1e-5
     fd = (jax.grad(f)(0.8 + e) - jax.grad(f)(0.8 - e)) / (2 * e)
     np.testing.assert_allclose(d2, fd, rtol=1e-6)
+
+
+def test_first_call_inside_a_trace_caches_the_matrix_not_a_tracer():
+    """Sides given as Python numbers inside a `jit` of something else: the cached
+    unit matrix is computed there for the first time, yet must be a concrete array
+    (read on the host; a cached tracer would leak into every later call)."""
+    import equinox as eqx
+
+    a, b, n1 = 0.5, 0.6125, 5  # an aspect ratio no other test uses: a cache miss
+    inside = eqx.filter_jit(lambda s: s * hypersingular_matrix(a, b, n1))(2.0)
+    outside = hypersingular_matrix(a, b, n1)  # a cache hit now
+    np.testing.assert_allclose(np.asarray(inside), 2.0 * np.asarray(outside), rtol=1e-15)
+    assert not isinstance(outside, jax.core.Tracer)

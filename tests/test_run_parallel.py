@@ -8,7 +8,10 @@ import subprocess
 import sys
 import textwrap
 
+import equinox as eqx
 import jax
+import jax.monitoring
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -19,6 +22,7 @@ from jaxplate._app.cli import main
 from jaxplate._app.figure_process import FigureDrawer
 from jaxplate._app.run import run_scene
 from jaxplate._app.scene import Scene
+from jaxplate._physics.kernels import hypersingular_matrix
 
 SMALL = dict(name="small", modes=2, fluid={"circulation_modes": 6}, speed_range=(0.0, 700.0),
              samples=41)
@@ -71,37 +75,60 @@ def test_workers_must_be_a_whole_number():
 
 def test_light_compilation_is_scoped_and_can_be_turned_off(monkeypatch):
     monkeypatch.delenv("JAXPLATE_FULL_OPTIMIZATION", raising=False)
-    assert not _flag()
-    with light_compilation() as light:
-        assert light and _flag()
-    assert not _flag()
-    with light_compilation(False) as light:
-        assert not light and not _flag()
-    monkeypatch.setenv("JAXPLATE_FULL_OPTIMIZATION", "1")
-    with light_compilation() as light:
-        assert not light and not _flag()
-    # A command restores the setting it found, after success and after failure.
-    monkeypatch.delenv("JAXPLATE_FULL_OPTIMIZATION")
-    assert main(["stability", "--vacuum", "--modes", "2", "--v-max", "10",
-                 "--samples", "5"]) == 0
-    assert not _flag()
-    assert main(["stability", "--h", "-1", "--vacuum"]) == 2
-    assert not _flag()
+    suite = _flag()  # the suite compiles light (conftest); start from full here
+    jax.config.update("jax_disable_most_optimizations", False)
+    try:
+        assert not _flag()
+        with light_compilation() as light:
+            assert light and _flag()
+        assert not _flag()
+        with light_compilation(False) as light:
+            assert not light and not _flag()
+        monkeypatch.setenv("JAXPLATE_FULL_OPTIMIZATION", "1")
+        with light_compilation() as light:
+            assert not light and not _flag()
+        # A command restores the setting it found, after success and after failure.
+        monkeypatch.delenv("JAXPLATE_FULL_OPTIMIZATION")
+        assert main(["stability", "--vacuum", "--modes", "2", "--v-max", "10",
+                     "--samples", "5"]) == 0
+        assert not _flag()
+        assert main(["stability", "--h", "-1", "--vacuum"]) == 2
+        assert not _flag()
+    finally:
+        jax.config.update("jax_disable_most_optimizations", suite)
 
 
 def test_light_compilation_computes_the_same_numbers():
-    """The same programs compiled both ways (the setting is in the compilation
-    cache key, so each is compiled afresh) agree to round-off."""
+    """One program (the kernel and the model's reads, in a function made afresh
+    each time so that nothing compiled earlier is reused: each is compiled, as
+    `jax.monitoring` counts) compiled fully optimised and light agrees to
+    round-off."""
+    compiles = []
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda name, secs, **kw: compiles.append(name)
+        if name == "/jax/core/compile/backend_compile_duration" else None)
+    model = jp.linear_model(jp.Plate(), jp.PotentialFlow(circulation_modes=6), 2)
 
     def numbers():
-        model = jp.linear_model(jp.Plate(), jp.PotentialFlow(circulation_modes=6), 2)
-        moduli = [np.sort(np.abs(np.asarray(model.eigenvalues(v)))) for v in (0.0, 300.0)]
-        return np.concatenate([np.asarray(model.divergence_speeds()),
-                               np.asarray(model.natural_frequencies()), *moduli])
+        def reads(m, a, b):
+            lam = m.system().eigenvalues(300.0, check=False)
+            return (hypersingular_matrix(a, b, 6), m.divergence_speeds(),
+                    m.natural_frequencies(), jnp.sort(jnp.abs(lam)))
 
-    full = numbers()
-    with light_compilation():
-        light = numbers()
+        before = len(compiles)
+        out = [np.asarray(x).ravel() for x in eqx.filter_jit(reads)(model, 0.5, 0.7)]
+        assert len(compiles) > before  # compiled now, under the setting in force
+        return np.concatenate(out)
+
+    suite = _flag()
+    jax.config.update("jax_disable_most_optimizations", False)
+    try:
+        full = numbers()
+        with light_compilation() as on:
+            assert on
+            light = numbers()
+    finally:
+        jax.config.update("jax_disable_most_optimizations", suite)
     np.testing.assert_allclose(light, full, rtol=1e-12)
 
 
