@@ -42,6 +42,17 @@ def _values(name: str, value) -> np.ndarray | None:
     return arr
 
 
+def check_not_text(name: str, value, owner: str = "") -> None:
+    """Refuse a string where a number is expected (NumPy would silently parse
+    `"0.02"`). **Raises:** `ValueError` naming `name` (and its `owner`, e.g. `Ply`)."""
+    if isinstance(value, (str, bytes)):
+        who = f"{owner} " if owner else ""
+        raise ValueError(
+            f"{who}`{name}` must be a real number (or array), got the string {value!r}: "
+            f"pass a number (e.g. {name}=float(...)), not text."
+        )
+
+
 def check_positive(name: str, value, unit: str = "") -> None:
     """Raise `ValueError` unless `value` is finite and > 0."""
     arr = _values(name, value)

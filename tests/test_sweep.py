@@ -308,3 +308,23 @@ def test_traced_newton_starts_one_per_design_match_eager_solves():
             jp.build(eqx.tree_at(lambda d: d.plate.h, design, h), (4, 1)), "hopf",
             float(v0[k]), float(w0[k]))
         assert float(speeds[k]) == pytest.approx(float(eager.speed), rel=1e-10)
+
+
+def test_neighbour_restarts_never_repeat_a_pair():
+    from jaxplate._app.sweep_cmd import _neighbour_starts
+
+    failed = np.ones((3, 3), dtype=bool)
+    failed[0, 0] = failed[2, 2] = False  # two converged corners
+    tried = set()
+    first = _neighbour_starts(failed, tried)
+    assert first == {(0, 1): (0, 0), (1, 0): (0, 0), (1, 2): (2, 2), (2, 1): (2, 2)}
+    tried.update(first.items())
+    assert _neighbour_starts(failed, tried) == {}  # nothing new to try: the passes end
+    failed[0, 1] = False  # a restart that converged opens new pairs only
+    again = _neighbour_starts(failed, tried)
+    assert again == {(0, 2): (0, 1), (1, 1): (0, 1)}
+    tried.update(again.items())
+    # (1, 1) has a second converged neighbour only once (1, 0) converges; (0, 2) has
+    # (1, 2) failed and (0, 1) tried: it is not retried from (0, 1).
+    failed[1, 0] = False
+    assert _neighbour_starts(failed, tried) == {(1, 1): (1, 0), (2, 0): (1, 0)}

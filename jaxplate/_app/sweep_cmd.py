@@ -172,18 +172,23 @@ def sweep_quantity(scene, block):
     return fn, centre, point
 
 
-def _neighbour_starts(values, freqs, failed):
-    """For each failed grid point with a converged neighbour (4-neighbourhood), the
-    index of the converged neighbour it restarts from; `{}` when there is none."""
-    shape = values.shape
+def _neighbour_starts(failed, tried):
+    """For each failed grid point with a converged neighbour (4-neighbourhood) it
+    has not restarted from yet (`tried`: a set of `(point, neighbour)` pairs), the
+    index of that neighbour; `{}` when there is none. Each pair is tried once, so
+    the passes end after at most `2 d` restarts per design (`d` grid axes)."""
+    shape = failed.shape
     starts = {}
     for idx in zip(*np.nonzero(failed)):
+        idx = tuple(int(i) for i in idx)
         for axis in range(len(shape)):
             for step in (-1, 1):
                 nb = list(idx)
                 nb[axis] += step
-                if 0 <= nb[axis] < shape[axis] and not failed[tuple(nb)]:
-                    starts.setdefault(tuple(idx), tuple(nb))
+                nb = tuple(nb)
+                if (0 <= nb[axis] < shape[axis] and not failed[nb]
+                        and (idx, nb) not in tried):
+                    starts.setdefault(idx, nb)
     return starts
 
 
@@ -195,7 +200,8 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
     design's critical point for every design; a design where Newton does not
     converge is then restarted from a converged grid neighbour's speed and
     frequency, pass after pass, while any failed design has a converged neighbour
-    (a continuation over the grid, in batches). Those still failed stay NaN.
+    it has not restarted from (a continuation over the grid, in batches; each
+    neighbour is tried once). Those still failed stay NaN.
 
     **Returns:** the summary dict written to `sweep.json`.
     """
@@ -225,13 +231,15 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
     first_failed = int(np.sum(~np.isfinite(values)))
     passes = 0
     stats = dict(res.stats)
+    tried = set()  # (design, neighbour) restarts done: none is repeated
     while point is not None:
         failed = ~np.isfinite(values)
-        starts = _neighbour_starts(values, freqs, failed)
+        starts = _neighbour_starts(failed, tried)
         if not starts:
             break
         passes += 1
         todo = list(starts)
+        tried.update(starts.items())
         flat = np.array([np.ravel_multi_index(i, shape) for i in todo])
         nbs = [starts[i] for i in todo]
         subset = _take(designs, flat)
@@ -243,8 +251,6 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
         for k, i in enumerate(todo):
             if fixed[k]:
                 values[i], freqs[i], grads[i] = v2[k], w2[k], g2[k]
-        if not fixed.any():
-            break
         stats["run_seconds"] += again.stats["run_seconds"]
     failed = ~np.isfinite(values)
     out_dir = pathlib.Path(out_dir)

@@ -392,13 +392,20 @@ def _traced_unit_matrix(beta, n1: int, n2: int, order: int) -> Float[Array, "n n
 @functools.lru_cache(maxsize=64)
 def _cached_unit_matrix(beta: float, n1: int, n2: int, order: int, dtype):
     # `dtype` is part of the key: float32 and float64 results differ. The aspect
-    # ratio is transferred from the host (no eager conversion program). Evaluated
-    # now even when the first call comes from inside a trace (a `jit` of a function
-    # of other parameters, with the sides Python numbers): the cache must hold the
-    # matrix, never a tracer, and the caller reads it on the host.
-    with jax.ensure_compile_time_eval():
+    # ratio is transferred from the host (no eager conversion program).
+    def compute():
         beta_array = jax.device_put(np.asarray(beta, dtype=dtype))
         return _unit_matrix(beta_array, n1, n2, order, panel_counts(beta))
+
+    unit = compute()
+    if isinstance(unit, jax.core.Tracer):
+        # First asked for inside a trace (a `jit` of a function of other parameters,
+        # the sides Python numbers): the cache must hold the matrix, never a tracer,
+        # and the caller reads it on the host. Evaluated at once, operation by
+        # operation (slow, once per key; at top level the compiled program runs).
+        with jax.ensure_compile_time_eval():
+            unit = compute()
+    return unit
 
 
 def hypersingular_matrix(

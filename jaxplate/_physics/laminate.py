@@ -43,28 +43,12 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._custom_types import as_real
-from .._validation import check_finite, check_positive, is_concrete
+from .._validation import check_finite, check_not_text, check_positive, is_concrete
 from .basis import mode_count, mode_shape
-from .plate import AbstractPlate
+from .plate import AbstractPlate, _as_float
 
 #: Relative size `max |B| / (max |A| h)` above which a laminate is unsymmetric.
 SYMMETRY_TOLERANCE = 1e-8
-
-
-def _as_float(x):
-    """`x` as a real array; a string is kept so that `__check_init__` can name the
-    field (numpy would silently parse `"0.02"`)."""
-    if isinstance(x, (str, bytes)):
-        return x
-    return as_real(x)
-
-
-def _refuse_text(owner: str, name: str, value) -> None:
-    if isinstance(value, (str, bytes)):
-        raise ValueError(
-            f"{owner} `{name}` must be a real number (or array), got the string "
-            f"{value!r}: pass numbers, not text."
-        )
 
 
 class PlyMaterial(eqx.Module):
@@ -102,7 +86,7 @@ class PlyMaterial(eqx.Module):
     def __check_init__(self):
         for name in ("E1", "E2", "G12", "nu12", "rho"):
             value = getattr(self, name)
-            _refuse_text("PlyMaterial", name, value)
+            check_not_text(name, value, "PlyMaterial")
             if value.ndim > 1:
                 raise ValueError(
                     f"PlyMaterial `{name}` must be a scalar or one value per ply (shape "
@@ -240,7 +224,7 @@ class LaminatedPlate(AbstractPlate):
 
     def __check_init__(self):
         for name in ("a", "b", "angles", "thicknesses"):
-            _refuse_text("LaminatedPlate", name, getattr(self, name))
+            check_not_text(name, getattr(self, name), "LaminatedPlate")
         for name in ("a", "b"):
             if getattr(self, name).ndim != 0:
                 raise ValueError(f"LaminatedPlate `{name}` must be a scalar length (m).")

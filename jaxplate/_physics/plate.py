@@ -15,7 +15,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._custom_types import as_real
-from .._validation import check_open_interval, check_positive, is_concrete
+from .._validation import check_not_text, check_open_interval, check_positive, is_concrete
 from .basis import mode_count, wavenumbers_squared
 
 
@@ -130,12 +130,7 @@ class Plate(AbstractPlate):
 
     def __check_init__(self):
         for name in ("a", "b", "h", "E", "nu", "rho"):
-            value = getattr(self, name)
-            if isinstance(value, (str, bytes)):
-                raise ValueError(
-                    f"`{name}` must be a real number, got the string {value!r}: pass a "
-                    f"number (e.g. {name}=float(...)), not text."
-                )
+            check_not_text(name, getattr(self, name))
         check_positive("a", self.a, "m")
         check_positive("b", self.b, "m")
         check_positive("h", self.h, "m")
