@@ -166,3 +166,17 @@ def test_an_unguarded_script_runs_once(tmp_path):
     assert done.returncode == 0, done.stderr
     assert done.stdout.count("START") == 1
     assert "vf.png" in done.stdout and (tmp_path / "res" / "vf.png").stat().st_size > 10_000
+
+
+def test_requests_after_the_figure_process_died_fail_instead_of_hanging():
+    import math
+
+    drawer = FigureDrawer(True)
+    try:
+        drawer._proc.kill()  # as if the worker crashed
+        drawer._proc.wait()
+        late = drawer.submit(math.hypot, 3.0, 4.0)
+        with pytest.raises(RuntimeError, match="figure process ended"):
+            late.result(timeout=60)
+    finally:
+        drawer.close()

@@ -81,8 +81,8 @@ def light_compilation(enabled: bool = True):
     LLVM passes), unless `enabled` is False or `JAXPLATE_FULL_OPTIMIZATION=1`.
 
     For jobs whose time is compiling many programs that each run a few times (the
-    default job: 19.4 -> 14.9 s cold, identical summary; `benchmarks/results/
-    default_job.md`), not for jobs that run the same programs many times (the
+    default job: 12.7 -> 10.0 s cold on 2 cores, identical summary;
+    `benchmarks/results/default_job.md`), not for jobs that run the same programs many times (the
     bifurcation diagram's shooting runs 2x slower unoptimised, and sweeps and
     optimisation loops likewise). The setting is part of each program's cache key,
     so both kinds of program live side by side in the persistent cache. The

@@ -37,6 +37,7 @@ class FigureDrawer:
         self._futures: dict[int, concurrent.futures.Future] = {}
         self._lock = threading.Lock()
         self._next = 0
+        self._ended = None  # the error for requests once the process has ended
         self._proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
                                       stdout=subprocess.PIPE)
         # Requests go through a queue and a writer thread: writing to the pipe blocks
@@ -71,12 +72,12 @@ class FigureDrawer:
                 future.set_result(value)
             else:
                 future.set_exception(value)
-        with self._lock:  # the process ended: nothing more will be drawn
-            pending, self._futures = list(self._futures.values()), {}
+        ended = RuntimeError(f"the figure process ended (exit status {self._proc.wait()}) "
+                             "before drawing this figure; its error is above on stderr.")
+        with self._lock:  # nothing more will be drawn, now or later
+            pending, self._futures, self._ended = list(self._futures.values()), {}, ended
         for future in pending:
-            future.set_exception(RuntimeError(
-                f"the figure process ended (exit status {self._proc.wait()}) before "
-                "drawing this figure; its error is above on stderr."))
+            future.set_exception(ended)
 
     def submit(self, plot, *args, **kwargs) -> concurrent.futures.Future:
         future = concurrent.futures.Future()
@@ -84,9 +85,18 @@ class FigureDrawer:
             future.set_result(plot(*args, **kwargs))
             return future
         with self._lock:
+            if self._ended is not None:
+                future.set_exception(self._ended)
+                return future
             key, self._next = self._next, self._next + 1
             self._futures[key] = future
-        self._requests.put(pickle.dumps((key, plot, args, kwargs)))
+        try:
+            request = pickle.dumps((key, plot, args, kwargs))
+        except Exception:
+            with self._lock:
+                self._futures.pop(key, None)
+            raise
+        self._requests.put(request)
         return future
 
     def close(self) -> None:

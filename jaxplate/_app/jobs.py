@@ -185,15 +185,6 @@ ELASTICITY_NOTE = ("elasticity = (dV/dp) (p/V), by implicit differentiation of t
                    "defining system")
 
 
-def critical(ws: Workspace, smap: StabilityMap) -> dict:
-    """Newton-refined critical points of the map (`critical_points_of`) and
-    elasticities of the first divergence and first oscillatory onset (implicit
-    differentiation)."""
-    points, cps = critical_points_of(ws, smap)
-    return {"points": points, "elasticities": first_elasticities(ws, cps),
-            "note": ELASTICITY_NOTE}
-
-
 def bifurcation(ws: Workspace, v_min: float = 0.0, v_max: float | None = None,
                 num: int = 201, progress=None):
     """The bifurcation diagram of the scene's reduced model on `[v_min, v_max]`
