@@ -9,9 +9,7 @@ the same interface in their own modules.
 import abc
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, Float
 
 from .._custom_types import as_real
@@ -86,14 +84,6 @@ def _as_float(x):
     field (numpy would silently parse `"0.02"`)."""
     if isinstance(x, (str, bytes)):
         return x
-    return host_real(x)
-
-
-def host_real(x):
-    """`as_real(x)`, with a Python number converted on the host and transferred (no
-    eagerly dispatched conversion program, one compiled XLA program fewer)."""
-    if isinstance(x, (int, float)):
-        return jax.device_put(np.asarray(x, dtype=jax.dtypes.canonicalize_dtype(float)))
     return as_real(x)
 
 

@@ -13,14 +13,15 @@ import jax.scipy.linalg as jsl
 import numpy as np
 from jaxtyping import Array, Float
 
+from ..._custom_types import as_real
 from ..._validation import check_mode_count, check_positive
 from ..basis import canonical_modes, mode_shape
 from ..circulation.base import AbstractCirculationBasis
 from ..circulation.sine import SineBasis
-from ..plate import AbstractPlate, host_real
+from ..plate import AbstractPlate
 from .base import AbstractFluid, FluidMatrices
 
-_as_float = host_real
+_as_float = as_real
 
 
 class PotentialFlow(AbstractFluid):
