@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _program_store
 from .._models.linear import LinearModel
 from .._models.system import AbstractSystem
 from .._solution import ONSET_KINDS, RESULTS, event_name, result_name
@@ -38,7 +39,7 @@ GROWTH_TOL = 1e-6
 IMAG_TOL = 1e-7
 
 
-@eqx.filter_jit
+@_program_store.filter_jit
 def _sweep(system: AbstractSystem, speeds, states, vectors: bool):
     # Without the run-time check that the speed is finite (`eqx.error_if`, a host
     # callback, which keeps a program out of the persistent compilation cache):

@@ -8,7 +8,10 @@ process loads them instead (`jax.config` options `jax_compilation_cache_dir`,
 cache").
 
 The cache lives in `$XDG_CACHE_HOME/jaxplate` (default `~/.cache/jaxplate`), is on
-by default, and is off with `JAXPLATE_NO_CACHE=1`.
+by default, and is off with `JAXPLATE_NO_CACHE=1`. Beside it, in its `programs/`
+folder, jaxplate's own store of compiled programs (`jaxplate._program_store`)
+saves the tracing and lowering that JAX's cache still does in every process
+(off alone with `JAXPLATE_NO_PROGRAM_STORE=1`).
 """
 
 import contextlib
@@ -25,8 +28,12 @@ def cache_dir() -> pathlib.Path:
     return pathlib.Path(base) / "jaxplate"
 
 
+def _flag(name: str) -> bool:
+    return os.environ.get(name, "").strip().lower() not in ("", "0", "false", "no")
+
+
 def _disabled() -> bool:
-    return os.environ.get("JAXPLATE_NO_CACHE", "").strip().lower() not in ("", "0", "false", "no")
+    return _flag("JAXPLATE_NO_CACHE")
 
 
 def enable_compilation_cache() -> pathlib.Path | None:
@@ -35,6 +42,8 @@ def enable_compilation_cache() -> pathlib.Path | None:
     Idempotent (a second call returns the same directory and changes nothing).
     Every compiled program is cached, however quick its compilation: the job
     compiles hundreds of small programs, and together they are most of its time.
+    Also turns on `jaxplate._program_store` in `cache_dir() / "programs"`, unless
+    `JAXPLATE_NO_PROGRAM_STORE=1`.
 
     **Returns:** the cache directory, or None when the cache is off
     (`JAXPLATE_NO_CACHE=1`) or the directory cannot be created or written (then a
@@ -65,13 +74,16 @@ def enable_compilation_cache() -> pathlib.Path | None:
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    if not _flag("JAXPLATE_NO_PROGRAM_STORE"):
+        from .. import _program_store
+
+        _program_store.enable(path / "programs")
     _ENABLED = path
     return path
 
 
 def _full_optimization() -> bool:
-    return os.environ.get("JAXPLATE_FULL_OPTIMIZATION", "").strip().lower() not in (
-        "", "0", "false", "no")
+    return _flag("JAXPLATE_FULL_OPTIMIZATION")
 
 
 @contextlib.contextmanager

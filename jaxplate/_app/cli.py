@@ -92,7 +92,7 @@ def _cmd_stability(args) -> int:
 
     scene = _scene_from_args(args)
     out = run_scene(scene, args.plot, figures=args.plot is not None, progress=_progress(args),
-                    all_modes=args.all_modes, figure_process=True)
+                    all_modes=args.all_modes, figure_process=args.drawer)
     if args.json:
         payload = {"inputs": out["inputs"], **out["linear"]}
         print(json.dumps(payload, indent=2))
@@ -416,7 +416,7 @@ def _cmd_run(args) -> int:
 
     with light_compilation("bifurcation" not in scene.analyses):
         out = run_scene(scene, out_dir, progress=_progress(args), all_modes=args.all_modes,
-                        figure_process=True)
+                        figure_process=args.drawer)
     print(out["summary"])
     if out["failures"]:
         raise AnalysisFailed(" ".join(out["failures"]))
@@ -541,16 +541,25 @@ def build_parser() -> argparse.ArgumentParser:
 _COMPILE_BOUND = {"stability", "flutter", "equilibria", "simulate", "convergence"}
 
 
+def _draws_in_a_second_process(args) -> bool:
+    return args.command == "run" or (args.command == "stability" and args.plot is not None)
+
+
 def main(argv=None) -> int:
-    import jax
-
-    from .cache import enable_compilation_cache, light_compilation
-
-    jax.config.update("jax_enable_x64", True)
-    enable_compilation_cache()  # $XDG_CACHE_HOME/jaxplate; JAXPLATE_NO_CACHE=1 turns it off
     parser = build_parser()
     args = parser.parse_args(argv)
+    from .figure_process import FigureDrawer
+
+    # Started before this process imports JAX: the figure process's own imports (JAX,
+    # matplotlib) run on the other core meanwhile (`import jaxplate` loads nothing).
+    args.drawer = FigureDrawer(_draws_in_a_second_process(args))
     try:
+        import jax
+
+        from .cache import enable_compilation_cache, light_compilation
+
+        jax.config.update("jax_enable_x64", True)
+        enable_compilation_cache()  # $XDG_CACHE_HOME/jaxplate; JAXPLATE_NO_CACHE=1: off
         with light_compilation(args.command in _COMPILE_BOUND):
             return args.func(args)
     except AnalysisFailed as e:
@@ -560,6 +569,8 @@ def main(argv=None) -> int:
         print(f"jaxplate: error: {e}{_flag_hint(str(e), parser, args.command)}",
               file=sys.stderr)
         return 2
+    finally:
+        args.drawer.close()
 
 
 #: Library argument names whose command-line flag has another name.

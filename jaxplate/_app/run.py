@@ -157,7 +157,7 @@ def _done(value) -> concurrent.futures.Future:
 
 def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None,
               all_modes: bool = False, workers: int = 2,
-              figure_process: bool = False) -> dict:
+              figure_process: bool | FigureDrawer = False) -> dict:
     """Run every analysis of `scene`; write `results.json` and figures to `out_dir`.
 
     `progress(message)` is called as each stage starts (the command line prints it
@@ -171,8 +171,10 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
     compiling, which leaves Python's interpreter lock free, so on two cores the
     threads overlap one analysis's compilation with another's tracing. Results,
     files and summary are the same whatever `workers` is. `figure_process` draws
-    the figures in a second process (`figure_process.FigureDrawer`; the command
-    line does), so that drawing too overlaps the computation.
+    the figures in a second process (`figure_process.FigureDrawer`), so that
+    drawing too overlaps the computation: True starts one (closed on return), or
+    pass a running `FigureDrawer` (the command line starts it before importing JAX;
+    its owner closes it).
 
     **Returns:** dict with `scene`, `inputs` and one entry per analysis; and the
     summary text under `summary`.
@@ -187,7 +189,8 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
     smap = None
     pool = _Pool(workers)
     plots = figures and out_dir is not None
-    drawer = FigureDrawer(plots and figure_process)
+    own_drawer = not isinstance(figure_process, FigureDrawer)
+    drawer = FigureDrawer(plots and figure_process) if own_drawer else figure_process
     drawn = []  # futures of the figures' file lists, in the order the files are listed
     try:
         if "linear" in scene.analyses or "equilibria" in scene.analyses:
@@ -248,7 +251,8 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
             files += figure.result()
     finally:
         pool.shutdown()
-        drawer.close()
+        if own_drawer:
+            drawer.close()
     if "bifurcation" in scene.analyses:
         from .jobs import bifurcation
         from .report_bifurcation import bifurcation_summary
