@@ -10,12 +10,19 @@ persistent compilation cache on (`jaxplate._app.cache`, as `jaxplate` does):
 Variants, interleaved in each repeat (minimum over repeats reported):
 
 - `baseline`: the code at `--baseline` (a `git worktree` at `--baseline-dir`, on
-  `PYTHONPATH`);
+  `PYTHONPATH`), run by `--baseline-python` (a virtual environment holding what
+  the baseline's own pyproject.toml installs: the packages differ between
+  commits, ml_dtypes for one);
 - `new`: this checkout, or `--new-dir` (a worktree of a commit keeps other
   people's uncommitted edits out);
+- `new, JAXPLATE_NO_PROGRAM_STORE=1` (information only): without jaxplate's
+  store of compiled programs, so the row shows what the store gives;
 - `new, JAXPLATE_FULL_OPTIMIZATION=1` (information only, not the default): XLA
   compiles with its full optimisation, as before `cache.light_compilation`, so
   the row shows what the light compilation gives and what the rest does.
+
+Each process is `python -m jaxplate run`, so the command line's own start-up
+order is what is timed.
 
 The printed summary of every run (less the `wrote:` line) must equal the
 baseline's before a time is reported; CPU time is user + system of the process
@@ -24,8 +31,8 @@ and the 1-minute load average is recorded with each run. Writes
 `default_job.json` and `default_job.md` to a scratch folder, or
 `benchmarks/results/` with `--record`.
 
-Run: `python benchmarks/bench_default_job.py [--repeats 2] [--record]` (about 10
-minutes on 2 cores).
+Run: `python benchmarks/bench_default_job.py [--repeats 2] [--baseline-python
+VENV/bin/python] [--record]` (about 10 minutes on 2 cores).
 """
 
 import argparse
@@ -42,11 +49,12 @@ from _output import output_dir
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
+# `python -m jaxplate ARGS` from the variant's tree (checked): the command line's own
+# start-up order (the new one starts its figure process before importing JAX).
 DRIVER = (
-    "import sys, jaxplate; assert jaxplate.__file__.startswith(sys.argv[1]), "
-    "(jaxplate.__file__, sys.argv[1]); from jaxplate._app.cache import "
-    "enable_compilation_cache; enable_compilation_cache(); from jaxplate._app.cli "
-    "import main; sys.exit(main(sys.argv[2:]))"
+    "import runpy, sys, jaxplate; assert jaxplate.__file__.startswith(sys.argv[1]), "
+    "(jaxplate.__file__, sys.argv[1]); sys.argv = ['jaxplate'] + sys.argv[2:]; "
+    "runpy.run_module('jaxplate', run_name='__main__', alter_sys=True)"
 )
 
 
@@ -57,23 +65,27 @@ def ensure_baseline(path: pathlib.Path, commit: str) -> None:
 
 
 FULL = "new, JAXPLATE_FULL_OPTIMIZATION=1"
+NO_STORE = "new, JAXPLATE_NO_PROGRAM_STORE=1"
+#: Environment of each variant beyond the cache directory.
+EXTRA_ENV = {"baseline": {}, "new": {}, NO_STORE: {"JAXPLATE_NO_PROGRAM_STORE": "1"},
+             FULL: {"JAXPLATE_FULL_OPTIMIZATION": "1"}}
 
 
 def run_job(variant: str, cache: pathlib.Path, baseline: pathlib.Path,
-            new: pathlib.Path) -> tuple[float, float, str]:
+            new: pathlib.Path, python: dict) -> tuple[float, float, str]:
     """`(wall s, CPU s, printed summary)` of one fresh `jaxplate run` process (CPU:
-    user + system of the process, less sensitive than wall time to other work on a
-    shared machine). The driver checks that `jaxplate` is imported from the
-    variant's checkout."""
+    user + system of the process and its figure process, less sensitive than wall
+    time to other work on a shared machine). The driver checks that `jaxplate` is
+    imported from the variant's checkout; `python[variant]` runs it (each commit
+    with the packages its own pyproject.toml installs)."""
     env = dict(os.environ, XDG_CACHE_HOME=str(cache))
-    env.pop("JAXPLATE_NO_CACHE", None)
-    env.pop("JAXPLATE_FULL_OPTIMIZATION", None)
+    for name in ("JAXPLATE_NO_CACHE", "JAXPLATE_FULL_OPTIMIZATION", "JAXPLATE_NO_PROGRAM_STORE"):
+        env.pop(name, None)
+    env.update(EXTRA_ENV[variant])
     out_dir = tempfile.mkdtemp(prefix="jaxplate-job-")
     tree = baseline if variant == "baseline" else new
     env["PYTHONPATH"] = str(tree)
-    if variant == FULL:
-        env["JAXPLATE_FULL_OPTIMIZATION"] = "1"
-    cmd = [sys.executable, "-c", DRIVER, str(tree), "run", "--out", out_dir]
+    cmd = [python[variant], "-c", DRIVER, str(tree), "run", "--out", out_dir]
     t0 = time.perf_counter()
     with open(os.path.join(out_dir, "stdout"), "w+") as so, \
             open(os.path.join(out_dir, "stderr"), "w+") as se:
@@ -90,24 +102,34 @@ def run_job(variant: str, cache: pathlib.Path, baseline: pathlib.Path,
     return wall, usage.ru_utime + usage.ru_stime, summary
 
 
+def _version(python: str, package: str) -> str:
+    return subprocess.run([python, "-c", f"import importlib.metadata as m; "
+                           f"print(m.version({package!r}))"], capture_output=True,
+                          text=True).stdout.strip()
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--baseline", default="3d0c4ad",
+    parser.add_argument("--baseline", default="44dfe33",
                         help="commit to time as 'baseline' (default: the one before the "
-                        "threads, the figure process, the light compilation and the "
-                        "removal of eager programs)")
+                        "program store, the lazy import and the early figure process)")
     parser.add_argument("--baseline-dir", default=None,
                         help="where its worktree goes (default /tmp/jp_base_<commit>)")
     parser.add_argument("--new-dir", default=str(ROOT),
                         help="checkout to time as 'new' (default this one; a worktree of "
                         "a commit keeps others' uncommitted edits out)")
+    parser.add_argument("--baseline-python", default=sys.executable,
+                        help="interpreter for the baseline (a virtual environment with "
+                        "what the baseline's pyproject.toml installs; default this one)")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     out = output_dir()
     baseline = pathlib.Path(args.baseline_dir or f"/tmp/jp_base_{args.baseline}")
     ensure_baseline(baseline, args.baseline)
-    variants = ["baseline", "new", FULL]
+    variants = ["baseline", "new", NO_STORE, FULL]
+    python = {v: sys.executable for v in variants}
+    python["baseline"] = args.baseline_python
     times = {v: {"cold": [], "warm": []} for v in variants}
     cpu = {v: {"cold": [], "warm": []} for v in variants}
     loads = []
@@ -116,7 +138,8 @@ def main():
         for v in variants:
             cache = pathlib.Path(tempfile.mkdtemp(prefix="jaxplate-cache-"))
             for phase in ("cold", "warm"):
-                wall, cpu_s, summary = run_job(v, cache, baseline, pathlib.Path(args.new_dir))
+                wall, cpu_s, summary = run_job(v, cache, baseline, pathlib.Path(args.new_dir),
+                                               python)
                 if reference is None:
                     reference = summary
                 if summary != reference:
@@ -132,6 +155,8 @@ def main():
     info = {
         "machine": f"{platform.platform()}, {os.cpu_count()} CPUs",
         "baseline": args.baseline,
+        "python": python,
+        "ml_dtypes": {v: _version(python[v], "ml_dtypes") for v in ("baseline", "new")},
         "new": args.new_dir,
         "repeats": args.repeats,
         "seconds_min": best,
@@ -149,7 +174,9 @@ def main():
         f"{info['machine']}; minimum of {args.repeats} interleaved repeats; "
         f"`benchmarks/bench_default_job.py`. Cold: empty cache directory; warm: the "
         f"same directory again (JAX's persistent compilation cache on in every "
-        f"variant). Baseline: {args.baseline}. Every run printed the baseline's "
+        f"variant). Baseline: {args.baseline}, with ml_dtypes "
+        f"{info['ml_dtypes']['baseline']} (new: {info['ml_dtypes']['new']}). Every run "
+        "printed the baseline's "
         "summary exactly (checked). 1-minute load average during the runs: "
         f"{min(loads):.1f} to {max(loads):.1f}.",
         "",
@@ -161,8 +188,9 @@ def main():
                      f"| {best_cpu[v]['cold']:.1f} | {best_cpu[v]['warm']:.1f} |")
     lines += [
         "",
-        f"`{FULL}` is not the default; it shows the job with XLA's full",
-        "optimisation (everything else as in `new`).",
+        f"`{NO_STORE}` runs without jaxplate's store of compiled programs",
+        f"(`jaxplate._program_store`); `{FULL}` with XLA's full optimisation. Neither is",
+        "the default; everything else is as in `new`.",
     ]
     (out / "default_job.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -1,5 +1,3 @@
-import sys
+from ._app.cli import entry
 
-from ._app.cli import main
-
-sys.exit(main())
+entry()

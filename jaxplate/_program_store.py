@@ -33,7 +33,6 @@ off, `JAXPLATE_NO_PROGRAM_STORE=1` this one). In-process callers of the library
 get plain jit unless they enable it.
 """
 
-import contextlib
 import dataclasses
 import enum
 import functools
@@ -43,8 +42,11 @@ import inspect
 import os
 import pathlib
 import pickle
+import platform
+import shutil
 import sys
 import threading
+import time
 import types
 from collections.abc import Callable
 from typing import Any
@@ -67,17 +69,32 @@ _guard = threading.Lock()
 stats: dict[str, Any] = {"loaded": 0, "built": 0, "plain": {}}
 
 
+#: A folder of the store unused (not enabled) for this long is removed.
+_UNUSED_DAYS = 14
+
+
 def enable(path) -> pathlib.Path:
-    """Keep compiled programs in the directory `path` (created if needed) from now
-    on. **Returns:** the directory."""
+    """Keep compiled programs under the directory `path` (created if needed) from
+    now on, in a folder named after the code key (jaxplate's sources and the
+    versions beneath them): another version's folder is removed once it has not been
+    used for 14 days. **Returns:** the folder in use."""
     global _store
-    path = pathlib.Path(path)
-    path.mkdir(parents=True, exist_ok=True)
+    root = pathlib.Path(path)
+    store = root / _code_key()[:24]
+    store.mkdir(parents=True, exist_ok=True)
+    os.utime(store)  # when this version last used its folder
+    for other in root.iterdir():
+        try:
+            stale = time.time() - other.stat().st_mtime > _UNUSED_DAYS * 86400
+        except OSError:
+            continue
+        if other.is_dir() and other != store and stale:
+            shutil.rmtree(other, ignore_errors=True)
     with _guard:
-        _store = path
+        _store = store
         _memory.clear()
         stats.update(loaded=0, built=0, plain={})
-    return path
+    return store
 
 
 def disable() -> None:
@@ -116,20 +133,49 @@ def _code_key() -> str:
 
 
 def _environment_key() -> str:
-    """Every `jax.config` value (x64, optimisation level, promotion rules, ...),
-    `XLA_FLAGS` and the devices: read at each call, since they can change."""
+    """Every `jax.config` value (x64, optimisation level, promotion rules, ...), the
+    thread's trace-time settings, `XLA_FLAGS` and the devices: read at each call,
+    since they can change; the text is formed once per distinct setting."""
     from jax._src import config as jax_config
 
+    snapshot = (tuple(jax.config.values.values()), jax_config.trace_context(),
+                os.environ.get("XLA_FLAGS", ""))
+    try:
+        return _environments[snapshot]
+    except (KeyError, TypeError):  # new, or a setting that does not hash
+        pass
     config = sorted((k, repr(v)) for k, v in jax.config.values.items())
     # trace_context(): the thread-local settings too (`with jax.default_matmul_precision`)
     # (its axis environment is an object without a value repr, empty outside traces,
     # where alone the store is used).
     context = [type(v).__qualname__ if " at 0x" in repr(v) else repr(v)
                for v in jax_config.trace_context()]
-    config.append(("trace_context", repr(context)))
     devices = [(d.platform, d.device_kind, d.id) for d in jax.devices()]
-    return repr((config, os.environ.get("XLA_FLAGS", ""), devices,
+    text = repr((config, context, snapshot[2], devices, _host(),
                  jax.devices()[0].client.platform_version))
+    try:
+        _environments[snapshot] = text
+    except TypeError:
+        pass
+    return text
+
+
+_environments: dict = {}
+
+
+@functools.lru_cache(maxsize=1)
+def _host() -> str:
+    """The processor: XLA compiles for the host's instruction set, so a cache folder
+    shared between machines (a network home) must not hand one machine's code to
+    another. Its model and feature flags from /proc/cpuinfo where there is one."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            lines = [line for line in f if line.startswith(("model name", "flags"))]
+        info = "".join(sorted(set(lines)))
+    except OSError:
+        info = ""
+    return hashlib.sha256(
+        f"{platform.machine()}|{platform.processor()}|{info}".encode()).hexdigest()
 
 
 #: Packages whose code the key covers (jaxplate's by its sources, the others by
@@ -161,8 +207,21 @@ def _qualified(obj) -> str:
 
 
 def _aval(x) -> str:
-    weak = bool(getattr(x, "weak_type", False)) or type(x) in (int, float, complex, bool)
-    return f"A{tuple(np.shape(x))}{np.result_type(x)}{'w' if weak else ''}"
+    if type(x) in (int, float, complex, bool):  # weakly typed; its dtype follows x64
+        return f"S{type(x).__name__}"
+    dtype = x.dtype
+    name = _dtype_names.get(dtype) or _dtype_names.setdefault(dtype, dtype.name)
+    return f"A{x.shape}{name}{'w' if getattr(x, 'weak_type', False) else ''}"
+
+
+_dtype_names: dict = {}
+
+
+@functools.cache
+def _layout(cls) -> tuple[str, tuple[tuple[str, bool], ...]]:
+    """A Module class's name and its fields, each with whether it is static."""
+    return _qualified(cls), tuple((f.name, bool(f.metadata.get("static", False)))
+                                  for f in dataclasses.fields(cls))
 
 
 def _describe(x, out: list, traced: Callable[[Any], bool], in_static: bool = False) -> None:
@@ -187,11 +246,13 @@ def _describe(x, out: list, traced: Callable[[Any], bool], in_static: bool = Fal
             _describe(x[k], out, traced, in_static)
         out.append(")")
     elif isinstance(x, eqx.Module):
-        out.append(f"M{_qualified(type(x))}(")
-        for f in dataclasses.fields(x):
-            out.append(f.name + "=")
-            _describe(getattr(x, f.name), out, traced,
-                      in_static or bool(f.metadata.get("static", False)))
+        cls, fields = _layout(type(x))
+        out.append(f"M{cls}(")
+        values = object.__getattribute__(x, "__dict__")  # skips eqx's method wrapping
+        for field, static in fields:
+            out.append(field + "=")
+            value = values[field] if field in values else getattr(x, field)
+            _describe(value, out, traced, in_static or static)
         out.append(")")
     elif isinstance(x, tuple) and hasattr(type(x), "_fields"):  # a namedtuple
         out.append(f"T{_qualified(type(x))}(")
@@ -233,12 +294,20 @@ def _runtime_ready() -> str | None:
     up more at lowering time."""
     if jax.default_backend() != "cpu":
         return f"the store is used on the CPU only (backend {jax.default_backend()!r})"
-    try:
-        from jax._src.lax import linalg
-    except ImportError:
-        return "this JAX has no jax._src.lax.linalg"
-    if not hasattr(linalg, "initialize_lapack"):
-        return "this JAX has no linalg.initialize_lapack"
+    # The JAX internals the store relies on (checked, not assumed: jaxplate supports
+    # older JAX releases, which then run every program as plain jit).
+    from jax._src import config as jax_config
+    from jax._src import core
+    from jax._src.lax import linalg
+
+    needed = {"jax.config.values": hasattr(jax.config, "values"),
+              "config.trace_context": hasattr(jax_config, "trace_context"),
+              "core.trace_state_clean": hasattr(core, "trace_state_clean"),
+              "linalg.initialize_lapack": hasattr(linalg, "initialize_lapack"),
+              "a thread-local enable_compilation_cache": _fresh_compilation() is not None}
+    missing = [name for name, present in needed.items() if not present]
+    if missing:
+        return f"this JAX lacks {', '.join(missing)}"
     linalg.initialize_lapack()
     return None
 
@@ -273,8 +342,9 @@ def _plain(reason: str) -> None:
 
 def _stored(fn: Callable, plain: Callable, split: Callable) -> Callable:
     """`plain` (the jitted `fn`), with the store in front of it. `split(args,
-    kwargs)` returns `(dynamic, rebuild, describe)`: the traced pytree, the function
-    giving `(args, kwargs)` back from it, and the description for the key."""
+    kwargs)` returns `(leaves, parts, prepare)`: the traced leaves, the description
+    for the key, and `prepare()` giving `(treedef, rebuild)` to build the program
+    (the leaves' structure, and the function from that tree to `(args, kwargs)`)."""
     @functools.wraps(fn)
     def call(*args, **kwargs):
         if _store is None:
@@ -284,11 +354,10 @@ def _stored(fn: Callable, plain: Callable, split: Callable) -> Callable:
             return plain(*args, **kwargs)
         try:
             name = _qualified(fn)
-            dynamic, rebuild, parts = split(args, kwargs)
+            leaves, parts, prepare = split(args, kwargs)
         except _NotKeyed as e:
             _plain(f"{fn.__module__}.{fn.__qualname__}: {e}")
             return plain(*args, **kwargs)
-        leaves, treedef = jax.tree_util.tree_flatten(dynamic)
         if any(isinstance(x, jax.core.Tracer) for x in leaves) or _inside_trace():
             return plain(*args, **kwargs)
         key = hashlib.sha256("\x1f".join(
@@ -297,19 +366,8 @@ def _stored(fn: Callable, plain: Callable, split: Callable) -> Callable:
         if entry is None:
             with _lock(key):
                 entry = _memory.get(key) or _load(key) or _build(
-                    key, fn, name, leaves, treedef, rebuild)
-        try:
-            return entry(leaves)
-        except jax.errors.JaxRuntimeError as e:
-            if not str(e).startswith("NOT_FOUND"):
-                raise
-            # A kept executable that lacks code it calls (module docstring of
-            # `_fresh_compilation`): drop it, and run this call as plain jit.
-            _memory.pop(key, None)
-            if _store is not None:
-                (_store / f"{key}.pkl").unlink(missing_ok=True)
-            _plain(f"{name}: a kept program failed to run ({e}); removed")
-            return plain(*args, **kwargs)
+                    key, fn, name, leaves, *prepare())
+        return entry(leaves)
 
     call.__wrapped_plain__ = plain
     return call
@@ -344,13 +402,11 @@ def _build(key, fn, name, leaves, treedef, rebuild):
 
     flat.__name__ = flat.__qualname__ = fn.__name__  # the program's name, as with jit
     lowered = jax.jit(flat).lower(*leaves)
-    fresh = _fresh_compilation()
-    with fresh if fresh is not None else contextlib.nullcontext():
+    with _fresh_compilation():
         compiled = lowered.compile()
     out_dynamic, out_static = box[-1]
     entry = _Entry(compiled, jax.tree_util.tree_map(lambda _: 0, out_dynamic), out_static)
-    reason = _unstorable(lowered) or (
-        None if fresh is not None else "this JAX cannot compile past its persistent cache")
+    reason = _unstorable(lowered)
     if reason is None:
         try:
             payload, in_tree, out_tree = serialize_executable.serialize(compiled)
@@ -384,9 +440,10 @@ def _fresh_compilation():
 
     state = getattr(jax_config, "enable_compilation_cache", None)
     try:
-        return state(False)
-    except TypeError:  # not a context-manager state in this JAX
+        context = state(False)
+    except TypeError:  # not a thread-local state in this JAX
         return None
+    return context if hasattr(context, "__enter__") else None
 
 
 def _unstorable(lowered) -> str | None:
@@ -404,8 +461,14 @@ def _unstorable(lowered) -> str | None:
 def _filter_split(args, kwargs):
     parts: list = []
     _describe((args, kwargs), parts, eqx.is_array)
-    dynamic, static = eqx.partition((args, kwargs), eqx.is_array)
-    return dynamic, lambda dyn: eqx.combine(dyn, static), parts
+    # The leaves of eqx.partition's array part, in its order, without building it.
+    leaves = [x for x in jax.tree_util.tree_leaves((args, kwargs)) if eqx.is_array(x)]
+
+    def prepare():
+        dynamic, static = eqx.partition((args, kwargs), eqx.is_array)
+        return jax.tree_util.tree_structure(dynamic), lambda dyn: eqx.combine(dyn, static)
+
+    return leaves, parts, prepare
 
 
 def filter_jit(fn: Callable) -> Callable:
@@ -443,7 +506,8 @@ def jit(fn: Callable | None = None, *, static_argnums=(), static_argnames=()) ->
                     for i in range(len(args))]
             return full, {**keywords, **static_kwargs}
 
-        return dynamic, rebuild, parts
+        leaves, treedef = jax.tree_util.tree_flatten(dynamic)
+        return leaves, parts, lambda: (treedef, rebuild)
 
     plain = jax.jit(fn, static_argnums=nums, static_argnames=names)
     return _stored(fn, plain, split)

@@ -1,3 +1,6 @@
+import subprocess
+import sys
+
 import jaxplate as jp
 
 PUBLIC = """PeriodicOrbit periodic_orbit Backbone backbone LimitCycle limit_cycle
@@ -25,3 +28,29 @@ def test_public_names_are_exported():
     missing = [name for name in PUBLIC if not hasattr(jp, name)]
     assert missing == []
     assert jp.__version__ != "0.0.0"
+
+
+def test_import_jaxplate_loads_nothing_until_a_name_is_used():
+    # The command line starts its figure process before JAX is imported; the public
+    # names are imported on first use and are all there.
+    script = (
+        "import sys, jaxplate\n"
+        "assert 'jax' not in sys.modules, 'import jaxplate imported jax'\n"
+        "names = [n for n in dir(jaxplate) if not n.startswith('_')]\n"
+        "assert set(jaxplate.__all__) <= set(names)\n"
+        "from jaxplate import Plate\n"
+        "assert jaxplate.Plate is Plate and 'jax' in sys.modules\n"
+        "for n in jaxplate.__all__:\n"
+        "    getattr(jaxplate, n)\n"
+        "try:\n"
+        "    jaxplate.NoSuchThing\n"
+        "except AttributeError as e:\n"
+        "    assert 'NoSuchThing' in str(e)\n"
+        "else:\n"
+        "    raise SystemExit('no AttributeError')\n"
+        "print(len(jaxplate.__all__))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert int(out.stdout) >= 80

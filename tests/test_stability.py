@@ -201,3 +201,25 @@ def test_windows_narrower_than_the_sampling_step_are_found():
     assert checked > 7500
     first_flutter = min(t.speed for t in smap.transitions if t.kind == "coupled_mode_flutter")
     assert smap.flutter_speed == first_flutter and 2.0 < first_flutter < 3.0
+
+
+def test_assignment_is_scipys_optimal_assignment():
+    # The stability map's matching (plain Python, so it needs no scipy) gives
+    # scipy's optimal pairs, square and rectangular, not just a cheap one.
+    from scipy.optimize import linear_sum_assignment
+
+    from jaxplate._analyses.stability import assignment
+
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        cost = rng.normal(size=(rng.integers(1, 13), rng.integers(1, 13)))
+        rows, cols = assignment(cost)
+        ref_rows, ref_cols = linear_sum_assignment(cost)
+        np.testing.assert_array_equal(rows, ref_rows)
+        np.testing.assert_array_equal(cols, ref_cols)
+    # A case where picking the cheapest pair first is not optimal.
+    cost = np.array([[1.0, 2.0], [2.0, 100.0]])
+    rows, cols = assignment(cost)
+    assert cost[rows, cols].sum() == 4.0
+    with pytest.raises(ValueError, match="cost"):
+        assignment(np.array([[1.0, np.inf]]))

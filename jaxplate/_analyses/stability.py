@@ -419,21 +419,62 @@ _MOTION_FRACTION = 0.5
 
 
 def assignment(cost):
-    """Row/column pairs minimising the total `cost` (rectangular allowed)."""
-    try:
-        from scipy.optimize import linear_sum_assignment
-    except ImportError:  # scipy is optional: cheapest remaining pair first
-        rows, cols = [], []
-        c = np.array(cost, dtype=float)
-        for _ in range(min(c.shape)):
-            i, j = np.unravel_index(np.argmin(c), c.shape)
-            rows.append(i)
-            cols.append(j)
-            c[i, :] = np.inf
-            c[:, j] = np.inf
+    """Row/column pairs minimising the total `cost` (rectangular allowed), as
+    `scipy.optimize.linear_sum_assignment` returns them (rows ascending).
+
+    The Hungarian method with shortest augmenting paths and dual potentials (Kuhn
+    1955; Jonker & Volgenant 1987), O(n^2 m), in plain Python: the matrices here
+    are a few modes across (4 x 4 in the default job: 25 us a call, 1113 calls),
+    and importing scipy.optimize alone takes 0.5 s. Exact, so the stability map no
+    longer depends on whether scipy is installed (its fallback was greedy).
+
+    **Raises:** `ValueError` if `cost` is not a finite 2-D array.
+    """
+    c = np.asarray(cost, dtype=float)
+    if c.ndim != 2 or not np.all(np.isfinite(c)):
+        raise ValueError(f"`cost` must be a finite 2-D array, got shape {c.shape}.")
+    if c.shape[0] > c.shape[1]:
+        cols, rows = assignment(c.T)
         order = np.argsort(rows)
-        return np.asarray(rows)[order], np.asarray(cols)[order]
-    return linear_sum_assignment(cost)
+        return rows[order], cols[order]
+    n, m = c.shape
+    rows_of = c.tolist()  # plain floats: the matrices are small, NumPy's per-call cost is not
+    inf = float("inf")
+    u, v = [0.0] * (n + 1), [0.0] * (m + 1)  # dual potentials of rows and columns
+    owner = [0] * (m + 1)  # row (1-based) on column j; column 0: the row being added
+    way = [0] * (m + 1)  # previous column on the shortest path
+    for i in range(1, n + 1):
+        owner[0], j0 = i, 0
+        slack = [inf] * (m + 1)
+        used = [False] * (m + 1)
+        while True:
+            used[j0] = True
+            i0 = owner[j0]
+            row, ui = rows_of[i0 - 1], u[i0]
+            delta, j1 = inf, 0
+            for j in range(1, m + 1):
+                if not used[j]:
+                    reduced = row[j - 1] - ui - v[j]
+                    if reduced < slack[j]:
+                        slack[j], way[j] = reduced, j0
+                    if slack[j] < delta:
+                        delta, j1 = slack[j], j
+            for j in range(m + 1):
+                if used[j]:
+                    u[owner[j]] += delta
+                    v[j] -= delta
+                else:
+                    slack[j] -= delta
+            j0 = j1
+            if owner[j0] == 0:
+                break
+        while j0:  # augment along the path
+            j1 = way[j0]
+            owner[j0] = owner[j1]
+            j0 = j1
+    pairs = sorted((owner[j] - 1, j - 1) for j in range(1, m + 1) if owner[j])
+    return (np.array([r for r, _ in pairs], dtype=int),
+            np.array([k for _, k in pairs], dtype=int))
 
 
 def _members(eigs, omega):

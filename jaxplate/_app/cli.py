@@ -2,6 +2,7 @@
 
 import argparse
 import json
+import os
 import pathlib
 import sys
 
@@ -571,6 +572,17 @@ def main(argv=None) -> int:
         return 2
     finally:
         args.drawer.close()
+
+
+def entry() -> None:
+    """The `jaxplate` console script and `python -m jaxplate`: `main()`, then exit
+    without the interpreter's teardown (JAX's and XLA's clean-up, about 0.6 s
+    measured), once the output is flushed: every file is written and closed and
+    every thread joined by then (an error raised by `main` exits the usual way)."""
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 #: Library argument names whose command-line flag has another name.
