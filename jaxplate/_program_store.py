@@ -323,6 +323,7 @@ class _Entry:
     compiled: Any  # jax.stages.Compiled taking the flat dynamic leaves
     skeleton: Any  # the output's array part, arrays replaced by 0 (for its structure)
     static: Any  # the output's non-array part (eqx.partition)
+    name: str  # the function's `module:qualname`
 
     def __call__(self, leaves):
         out = self.compiled(*leaves)
@@ -365,7 +366,7 @@ def _stored(fn: Callable, plain: Callable, split: Callable) -> Callable:
         entry = _memory.get(key)
         if entry is None:
             with _lock(key):
-                entry = _memory.get(key) or _load(key) or _build(
+                entry = _memory.get(key) or _load(key, name) or _build(
                     key, fn, name, leaves, *prepare())
         return entry(leaves)
 
@@ -373,7 +374,7 @@ def _stored(fn: Callable, plain: Callable, split: Callable) -> Callable:
     return call
 
 
-def _load(key: str):
+def _load(key: str, name: str):
     path = _store / f"{key}.pkl" if _store is not None else None
     if path is None or not path.exists():
         return None
@@ -384,7 +385,7 @@ def _load(key: str):
     except Exception:  # noqa: BLE001 - a damaged or foreign file: rebuild it
         path.unlink(missing_ok=True)
         return None
-    entry = _Entry(compiled, skeleton, static)
+    entry = _Entry(compiled, skeleton, static, name)
     _memory[key] = entry
     with _guard:
         stats["loaded"] += 1
@@ -405,7 +406,8 @@ def _build(key, fn, name, leaves, treedef, rebuild):
     with _fresh_compilation():
         compiled = lowered.compile()
     out_dynamic, out_static = box[-1]
-    entry = _Entry(compiled, jax.tree_util.tree_map(lambda _: 0, out_dynamic), out_static)
+    entry = _Entry(compiled, jax.tree_util.tree_map(lambda _: 0, out_dynamic), out_static,
+                   name)
     reason = _unstorable(lowered)
     if reason is None:
         try:

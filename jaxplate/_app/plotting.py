@@ -13,10 +13,25 @@ from .._analyses.stability import GROWTH_TOL, StabilityMap  # noqa: E402
 from .._physics.basis import mode_shape  # noqa: E402
 from .._solution import ONSET_KINDS  # noqa: E402
 
+#: Margins (inches: left, right, bottom, top) of a figure with one set of axes:
+#: room for 10-point tick labels of up to six characters, the axis labels and a
+#: title, which is what `tight_layout` gives them.
+_MARGINS = (0.85, 0.2, 0.55, 0.35)
+
 
 def save_figure(fig, path: pathlib.Path) -> pathlib.Path:
-    """Lay out, write and close `fig`; return `path`."""
-    fig.tight_layout()
+    """Lay out, write and close `fig`; return `path`.
+
+    A figure with one set of axes gets fixed margins (`_MARGINS`); others
+    `tight_layout`, which measures every label by drawing the figure once more:
+    about half the time of writing the default job's figures (1.0 of 2.2 s,
+    measured)."""
+    if len(fig.axes) == 1 and fig._suptitle is None:
+        (w, h), (left, right, bottom, top) = fig.get_size_inches(), _MARGINS
+        fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h,
+                            top=1 - top / h)
+    else:
+        fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
     return path
