@@ -57,7 +57,9 @@ def test_states_are_chunked_with_their_speeds():
 
 
 def test_one_compiled_shape_per_variant(model):
-    cached = getattr(_sweep._cached, "_cache_size", None)
+    # The eqx.filter_jit behind the program store's wrapper (off in the suite).
+    plain = getattr(_sweep, "__wrapped_plain__", _sweep)
+    cached = getattr(getattr(plain, "_cached", None), "_cache_size", None)
     if cached is None:
         pytest.skip("this JAX's jit has no _cache_size")
     system = model.system()
