@@ -8,8 +8,10 @@ is most of a warm run (about 3.5 s of CPU for 33 programs, measured;
 determines it instead, before tracing:
 
 - the code: a hash of every jaxplate source file, the versions of jax, jaxlib,
-  equinox, lineax, optimistix, diffrax, numpy and ml_dtypes, Python's version;
-- the environment: every `jax.config` value, `XLA_FLAGS`, the devices;
+  equinox, lineax, optimistix, diffrax, optax, jaxtyping, numpy and ml_dtypes,
+  Python's version;
+- the environment: every `jax.config` value (and the thread's trace-time
+  settings), `XLA_FLAGS`, the devices, the processor's model and features;
 - the function (module and qualified name) and its arguments: the structure and
   every non-array value in full (Python scalars by `repr`, which round-trips; the
   classes and fields of `eqx.Module`s; functions by module and qualified name),
@@ -30,7 +32,9 @@ not pickle. A file that fails to load is removed and the program rebuilt.
 The store is off until `enable(path)` (the command line turns it on beside JAX's
 cache, `_app/cache.enable_compilation_cache`; `JAXPLATE_NO_CACHE=1` keeps both
 off, `JAXPLATE_NO_PROGRAM_STORE=1` this one). In-process callers of the library
-get plain jit unless they enable it.
+get plain jit unless they enable it. Like JAX's cache, the folder holds executable
+code and pickles: it must be the user's own (`XDG_CACHE_HOME`), never shared with
+someone untrusted.
 """
 
 import dataclasses
@@ -57,8 +61,8 @@ import numpy as np
 from jax.experimental import serialize_executable
 
 _FORMAT = "jaxplate-program-1"
-_PACKAGES = ("jax", "jaxlib", "equinox", "lineax", "optimistix", "diffrax", "numpy",
-             "ml_dtypes")
+_PACKAGES = ("jax", "jaxlib", "equinox", "lineax", "optimistix", "diffrax", "optax",
+             "jaxtyping", "numpy", "ml_dtypes")
 
 _store: pathlib.Path | None = None
 _memory: dict[str, "_Entry"] = {}
@@ -491,7 +495,7 @@ def jit(fn: Callable | None = None, *, static_argnums=(), static_argnames=()) ->
     # As jax.jit: a static argument is static whether passed by position or name.
     params = list(inspect.signature(fn).parameters)
     nums = tuple(sorted({*nums, *(params.index(n) for n in names if n in params)}))
-    names = tuple({*names, *(params[i] for i in nums if i < len(params))})
+    names = tuple(sorted({*names, *(params[i] for i in nums if i < len(params))}))
 
     def split(args, kwargs):
         static_args = {i: a for i, a in enumerate(args) if i in nums}

@@ -102,6 +102,8 @@ class FigureDrawer:
     def close(self) -> None:
         if self._proc is None:
             return
+        if self._next == 0:  # nothing was asked (a command that failed early): no
+            self._proc.kill()  # need to wait for the worker's imports to finish
         self._requests.put(None)
         for t in self._threads:
             t.join()
