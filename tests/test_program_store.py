@@ -23,17 +23,16 @@ from jaxplate._models.linear import _compiled_dynamic_pressure, _natural_frequen
 # A small job in a fresh process: the model (kernel, fluid elimination, structure),
 # the stability map, the critical points (Newton) and an elasticity (adjoint), under
 # light compilation as the command line runs them. MODE: "jax" (JAX's persistent
-# cache alone), "store" (and the program store), "plain" (no cache at all).
+# cache alone: plain jit), "store" (and the program store).
 SCRIPT = textwrap.dedent(
     """
     import json, sys
     import jax
     jax.config.update("jax_enable_x64", True)
     mode, root = sys.argv[1], sys.argv[2]
-    if mode != "plain":
-        jax.config.update("jax_compilation_cache_dir", root + "/jax")
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    jax.config.update("jax_compilation_cache_dir", root + "/jax")
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     from jaxplate import _program_store as store
     if mode == "store":
         store.enable(root + "/programs")
@@ -71,8 +70,7 @@ def test_a_kept_program_loaded_by_another_process_computes_what_plain_jit_does(t
     # from its cache serialises without its kernels: "NOT_FOUND: Function ... not
     # found" when run by another process). The loading process runs no lowering at
     # all before its first LAPACK call (which segfaulted before LAPACK was bound).
-    plain = _job("plain", tmp_path)
-    _job("jax", tmp_path)
+    plain = _job("jax", tmp_path)  # plain jit (through JAX's cache, which it fills)
     built = _job("store", tmp_path)
     loaded = _job("store", tmp_path)
     assert built["stats"]["built"] >= 8 and built["stats"]["loaded"] == 0
