@@ -420,11 +420,12 @@ _MOTION_FRACTION = 0.5
 
 def assignment(cost):
     """Row/column pairs minimising the total `cost` (rectangular allowed), as
-    `scipy.optimize.linear_sum_assignment` returns them (rows ascending).
+    `scipy.optimize.linear_sum_assignment` returns them (rows ascending; where two
+    pairings tie, either may come back).
 
     The Hungarian method with shortest augmenting paths and dual potentials (Kuhn
     1955; Jonker & Volgenant 1987), O(n^2 m), in plain Python: the matrices here
-    are a few modes across (4 x 4 in the default job: 25 us a call, 1113 calls),
+    are a few modes across (4 x 4 in the default job: 15 us a call, 1113 calls),
     and importing scipy.optimize alone takes 0.5 s. Exact, so the stability map no
     longer depends on whether scipy is installed (its fallback was greedy).
 

@@ -77,7 +77,12 @@ def enable_compilation_cache() -> pathlib.Path | None:
     if not _flag("JAXPLATE_NO_PROGRAM_STORE"):
         from .. import _program_store
 
-        _program_store.enable(path / "programs")
+        try:
+            _program_store.enable(path / "programs")
+        except OSError as e:  # JAX's cache alone still works
+            warnings.warn(f"jaxplate: the program store in {path / 'programs'} is not "
+                          f"usable ({e}); every run traces its programs again.",
+                          stacklevel=2)
     _ENABLED = path
     return path
 

@@ -582,7 +582,7 @@ def entry() -> None:
     code = main()
     sys.stdout.flush()
     sys.stderr.flush()
-    os._exit(code)
+    os._exit(0 if code is None else int(code))
 
 
 #: Library argument names whose command-line flag has another name.
