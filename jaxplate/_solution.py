@@ -16,6 +16,8 @@ enumeration by `event_name`; `EVENTS[name]`-style lookups go through
 import equinox as eqx
 import numpy as np
 
+from ._thresholds import ONSET_KINDS  # noqa: F401 (re-exported)
+
 
 class RESULTS(eqx.Enumeration):
     """Outcomes of a jaxplate computation. `successful` has no message."""
@@ -92,8 +94,6 @@ class EVENTS(eqx.Enumeration):
     other = "a change of the unstable counts of no recognised kind"
 
 
-ONSET_KINDS = ("coupled_mode_flutter", "coalescence_flutter", "hopf")
-"""Oscillatory onsets: the events that start a flutter (or Hopf) interval."""
 
 
 def _names(enum) -> tuple[str, ...]:

@@ -146,6 +146,56 @@ def test_figure_process_answers_and_reports_errors():
         drawer.close()
 
 
+def test_the_figure_process_imports_no_jax_and_refuses_jax_objects():
+    # Its modules load without JAX (importing it would cost the figure process a
+    # second or more, on the core the computation shares) ...
+    code = ("import sys\n"
+            "from jaxplate._app import figure_data, figure_process, flutter_summary\n"
+            "from jaxplate._app import plotting, plotting_shapes, plotting_tracked\n"
+            "print(sorted(m for m in ('jax', 'jaxlib', 'equinox') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
+    # ... and a JAX array sent to it is an error of that request, not a silent import
+    # (which, without the parent's x64 setting, would round it to float32).
+    import math
+
+    drawer = FigureDrawer(True)
+    try:
+        bad = drawer.submit(math.hypot, jnp.asarray(3.0), 4.0)
+        ok = drawer.submit(math.hypot, np.float64(3.0), 4.0)
+        with pytest.raises(Exception, match="figure data must be plain"):
+            bad.result(timeout=120)
+        assert ok.result(timeout=120) == 5.0
+    finally:
+        drawer.close()
+
+
+def test_figure_data_carries_what_the_figures_read():
+    # The plain copies give the figures the same values as the results themselves.
+    from jaxplate._analyses.tracking import track_branches
+    from jaxplate._app.figure_data import StabilityMapData, TrackedData
+    from jaxplate._app.flutter_summary import summary_rows
+
+    from jaxplate._app.scene import Workspace
+
+    model = Workspace(Scene(**SMALL)).linear_model
+    smap = jp.stability_map(model, 700.0, num=41)
+    data = StabilityMapData.of(smap)
+    np.testing.assert_array_equal(data.eigenvalues, np.asarray(smap.eigenvalues))
+    assert [(i.v_from, i.v_to, i.stable) for i in data.intervals] == [
+        (i.v_from, i.v_to, i.stable) for i in smap.intervals]
+    assert [(t.speed, t.kind) for t in data.transitions] == [
+        (t.speed, t.kind) for t in smap.transitions]
+    tracked = track_branches(model, smap.speeds)
+    plain = TrackedData.of(tracked)
+    np.testing.assert_array_equal(plain.unstable(), tracked.unstable())
+    assert [plain.label_text(k) for k in range(plain.num_branches)] == [
+        tracked.label_text(k) for k in range(tracked.num_branches)]
+    np.testing.assert_equal(summary_rows(plain), summary_rows(tracked))  # NaN == NaN
+
+
 def test_an_unguarded_script_runs_once(tmp_path):
     """A script without `if __name__ == "__main__"` that draws in the figure process
     does not start itself again (as a `multiprocessing` spawn child would)."""

@@ -4,11 +4,14 @@ Drawing the default job's figures (importing matplotlib, laying out and writing
 six PNGs) takes about 2 s of a single core, and the computing process cannot
 share it with its threads: drawing holds Python's interpreter lock. A second
 process draws on the other core instead, started (and its imports done) while the
-first builds its models; each figure's data (NumPy arrays and result modules) is
-pickled to it.
+first builds its models; each figure's data is pickled to it as plain Python and
+NumPy (`figure_data`), so it never imports JAX: that import and the analysis
+modules a result module would pull in took 1.7 s of its 4 s (measured), on the
+core the computation shares.
 """
 
 import concurrent.futures
+import io
 import os
 import pickle
 import queue
@@ -91,7 +94,9 @@ class FigureDrawer:
             key, self._next = self._next, self._next + 1
             self._futures[key] = future
         try:
-            request = pickle.dumps((key, plot, args, kwargs))
+            # The call goes inside as bytes, so that the worker knows the key to
+            # answer even when it refuses the call's contents (`_PlainUnpickler`).
+            request = pickle.dumps((key, pickle.dumps((plot, args, kwargs))))
         except Exception:
             with self._lock:
                 self._futures.pop(key, None)
@@ -112,22 +117,21 @@ class FigureDrawer:
 
 
 def _serve() -> None:
-    """The worker: draw each pickled `(key, plot, args, kwargs)` from standard input,
-    answer `(key, ok, files or exception)` on standard output, until end of input."""
+    """The worker: draw each pickled `(key, pickled (plot, args, kwargs))` from
+    standard input, answer `(key, ok, files or exception)` on standard output, until
+    end of input."""
     replies = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray prints go to stderr
-    import jax
-
-    jax.config.update("jax_enable_x64", True)  # as in the parent
     from . import plotting, plotting_shapes, plotting_tracked  # noqa: F401
 
     requests = sys.stdin.buffer
     while True:
         try:
-            key, plot, args, kwargs = pickle.load(requests)
+            key, call = pickle.load(requests)
         except EOFError:
             break
         try:
+            plot, args, kwargs = _PlainUnpickler(io.BytesIO(call)).load()
             reply = pickle.dumps((key, True, plot(*args, **kwargs)))
         except Exception as e:  # reported to the parent, raised by result()
             try:
@@ -139,13 +143,27 @@ def _serve() -> None:
     replies.close()
     sys.stdout.flush()
     sys.stderr.flush()
-    # Every figure is written and answered: skip the interpreter's shutdown (about
-    # 0.4 s with jax and matplotlib loaded), which the parent would wait for.
+    # Every figure is written and answered: skip the interpreter's shutdown, which
+    # the parent would wait for.
     os._exit(0)
 
 
+class _PlainUnpickler(pickle.Unpickler):
+    """Refuses JAX and equinox objects: unpickling one would import JAX (a second
+    or more of this process's time) and, without the parent's `jax_enable_x64`,
+    would round a float64 array to float32. Send `figure_data`'s plain copies."""
+
+    def find_class(self, module, name):
+        if module.split(".")[0] in ("jax", "jaxlib", "equinox"):
+            raise pickle.UnpicklingError(
+                f"the figure process was sent a {module}.{name}: figure data must be plain "
+                "Python and NumPy (see jaxplate._app.figure_data).")
+        return super().find_class(module, name)
+
+
 def tracked_figures(tracked, out_dir, title: str, all_modes: bool) -> list:
-    """The tracked V-f / V-g figures and the flutter summary of `tracked`."""
+    """The tracked V-f / V-g figures and the flutter summary of `tracked`
+    (`figure_data.TrackedData`)."""
     from .flutter_summary import write_summary
     from .plotting_tracked import plot_tracked
 

@@ -11,10 +11,12 @@ is `-1` or `+1` there.
 
 import csv
 import pathlib
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._analyses.tracking import TrackedBranches
+if TYPE_CHECKING:
+    from .._analyses.tracking import TrackedBranches
 
 COLUMNS = ("mode", "label", "speed_m_s", "damping_g", "damping_ratio_zeta", "frequency_hz")
 
@@ -35,7 +37,7 @@ def damping_ratio(eigenvalues) -> np.ndarray:
         return np.where(mag > 0, -s.real / np.where(mag > 0, mag, 1.0), np.nan)
 
 
-def summary_rows(tracked: TrackedBranches, points: int = 21) -> list[dict]:
+def summary_rows(tracked: "TrackedBranches", points: int = 21) -> list[dict]:
     """One row per tracked mode (root branches, in order of frequency at the first
     speed) and speed, on `points` speeds of the tracked grid spread evenly over it."""
     v = np.asarray(tracked.speeds)
@@ -80,7 +82,7 @@ def summary_text(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def write_summary(tracked: TrackedBranches, out_dir, points: int = 21) -> list[pathlib.Path]:
+def write_summary(tracked: "TrackedBranches", out_dir, points: int = 21) -> list[pathlib.Path]:
     """Write `flutter_summary.csv` and `flutter_summary.txt` to `out_dir`."""
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -2,6 +2,7 @@
 
 import math
 import pathlib
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -9,9 +10,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .._analyses.stability import GROWTH_TOL, StabilityMap  # noqa: E402
-from .._physics.basis import mode_shape  # noqa: E402
-from .._solution import ONSET_KINDS  # noqa: E402
+# No JAX here: the figure process draws with this module (`figure_process`).
+from .._thresholds import GROWTH_TOL, ONSET_KINDS  # noqa: E402
+
+if TYPE_CHECKING:
+    from .._analyses.stability import StabilityMap
 
 #: Margins (inches: left, right, bottom, top) of a figure with one set of axes:
 #: room for 10-point tick labels of up to six characters, the axis labels and a
@@ -81,7 +84,7 @@ def frequency_limit(frequencies_hz, transitions_hz=(), modes: int = 2) -> float 
     return 1.25 * top if top > 0 else None
 
 
-def plot_vf_vg(smap: StabilityMap, omega_ref: float, out_dir, title: str = "",
+def plot_vf_vg(smap: "StabilityMap", omega_ref: float, out_dir, title: str = "",
                all_modes: bool = False) -> list:
     """Write `vf.png` and `vg.png` for a stability map; return their paths.
 
@@ -134,7 +137,7 @@ def plot_vf_vg(smap: StabilityMap, omega_ref: float, out_dir, title: str = "",
     return paths
 
 
-def plot_equilibria(branches, smap: StabilityMap | None, thickness: float, out_dir,
+def plot_equilibria(branches, smap: "StabilityMap | None", thickness: float, out_dir,
                     title: str = "") -> pathlib.Path:
     """Write `equilibria.png`: largest deflection / h of the static states vs speed.
 
@@ -207,6 +210,8 @@ def plot_simulation(sim, out_dir, modes_to_show: int = 3, title: str = "", modes
     if modes is None:
         ns = int(round(np.sqrt(theta.shape[1])))
         modes = ns if ns * ns == theta.shape[1] else (theta.shape[1], 1)
+    from .._physics.basis import mode_shape
+
     nx, ny = mode_shape(modes)
     label = lambda k: f"theta_({k // ny + 1},{k % ny + 1})"  # noqa: E731
     period = dominant_period(ts, theta[:, order[0]])

@@ -5,14 +5,15 @@ import pathlib
 
 import numpy as np
 
-from .._physics.basis import mode_shape
 from .plotting import plt, save_figure
 
 
 def deflection(vector, modes, points: int = 61) -> np.ndarray:
     """`w(x, y) = sum_k v_k psi_k` on a `points x points` grid of the unit square
-    (complex for a complex modal vector), rows along `y`."""
-    nx, ny = mode_shape(modes)
+    (complex for a complex modal vector), rows along `y`; `modes` is the mode set's
+    `(nx, ny)` (a checked pair, as `basis.mode_shape` gives: this module runs in
+    the figure process, without JAX)."""
+    nx, ny = (int(m) for m in modes)
     t = np.linspace(0.0, 1.0, points)
     sx = np.sin(np.pi * np.outer(t, np.arange(1, nx + 1)))
     sy = np.sin(np.pi * np.outer(t, np.arange(1, ny + 1)))
@@ -25,8 +26,8 @@ def plot_mode_shapes(points: list[dict], modes, a: float, b: float, out_dir,
     """Write `mode_shapes.png`: one row per critical point (`jobs.critical`'s dicts
     with `mode_shape`), the real shape of a divergence, and for an oscillatory
     onset the deflection `Re(w e^(i phi))` at `phi = 0, 45, 90, 135` degrees (the
-    flow runs along `x`: a travelling wave moves downstream). **Returns:** the
-    paths written (none without points)."""
+    flow runs along `x`: a travelling wave moves downstream); `modes` is the
+    mode set's `(nx, ny)`. **Returns:** the paths written (none without points)."""
     rows = [p for p in points if p.get("converged") and "mode_shape" in p]
     if not rows:
         return []

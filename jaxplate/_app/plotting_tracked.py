@@ -1,6 +1,7 @@
 """Figures of tracked branches: V-f and V-g lines coloured per branch."""
 
 import pathlib
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -8,15 +9,17 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .._analyses.tracking import TrackedBranches  # noqa: E402
-from .._solution import ONSET_KINDS  # noqa: E402
+from .._thresholds import ONSET_KINDS  # noqa: E402
 from .flutter_summary import damping_g  # noqa: E402
 from .plotting import frequency_limit, mark_transitions, save_figure  # noqa: E402
+
+if TYPE_CHECKING:
+    from .._analyses.tracking import TrackedBranches
 
 _COLOURED = 10
 
 
-def plot_tracked(tracked: TrackedBranches, out_dir, title: str = "",
+def plot_tracked(tracked: "TrackedBranches", out_dir, title: str = "",
                  all_modes: bool = False) -> list:
     """Write `vf_tracked.png` and `vg_tracked.png` (damping `g` against speed);
     return their paths.

@@ -6,6 +6,7 @@ import pathlib
 
 import numpy as np
 
+from .figure_data import BranchData, StabilityMapData, TrackedData
 from .figure_process import (
     FigureDrawer,
     equilibria_figure,
@@ -210,7 +211,7 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
 
                 tracked_job = pool.submit(track_branches, ws.linear_model, smap.speeds)
                 say("figures: V-f and V-g, tracked branches")
-                vf_vg = drawer.submit(vf_vg_figures, smap,
+                vf_vg = drawer.submit(vf_vg_figures, StabilityMapData.of(smap),
                                       float(ws.linear_model.reference_frequency), out_dir,
                                       scene.name, all_modes)
             if "critical" in scene.analyses:
@@ -218,15 +219,15 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
                 points, cps = critical_points_of(ws, smap)
                 elasticities_job = pool.submit(first_elasticities, ws, cps)
                 if plots:
-                    drawn.append(drawer.submit(mode_shape_figure, points, scene.modes,
-                                               float(ws.plate.a), float(ws.plate.b), out_dir,
-                                               scene.name))
+                    drawn.append(drawer.submit(mode_shape_figure, points,
+                                               ws.linear_model.mode_shape, float(ws.plate.a),
+                                               float(ws.plate.b), out_dir, scene.name))
             if plots:
                 drawn.append(vf_vg)  # listed after the mode shapes, drawn before them
             if plots:
                 tracked = tracked_job.result()
-                drawn.append(drawer.submit(tracked_figures, tracked, out_dir, scene.name,
-                                           all_modes))
+                drawn.append(drawer.submit(tracked_figures, TrackedData.of(tracked), out_dir,
+                                           scene.name, all_modes))
                 tracked_path = pathlib.Path(out_dir) / "tracked_branches.json"
                 tracked_path.parent.mkdir(parents=True, exist_ok=True)
                 tracked_path.write_text(json.dumps(tracked.to_dict()))
@@ -245,7 +246,9 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
                                 "fewer --modes, or a range closer to the divergence speed.")
                 branches = []
             if plots and branches:
-                drawn.append(drawer.submit(equilibria_figure, branches, smap,
+                drawn.append(drawer.submit(equilibria_figure,
+                                           [BranchData.of(b) for b in branches],
+                                           StabilityMapData.of(smap),
                                            float(ws.plate.h), out_dir, scene.name))
         for figure in drawn:
             files += figure.result()
