@@ -7,7 +7,6 @@ starts its figure process first, and both processes import in parallel.
 """
 
 import importlib
-import importlib.metadata
 
 #: Public name -> the private module that defines it.
 _PUBLIC = {
@@ -104,6 +103,15 @@ _PUBLIC = {
 
 
 def __getattr__(name: str):
+    if name == "__version__":  # on first use: importlib.metadata takes 0.1 s to import
+        from importlib import metadata
+
+        try:
+            value = metadata.version("jaxplate")
+        except metadata.PackageNotFoundError:  # running from a source tree
+            value = "0.0.0"
+        globals()[name] = value
+        return value
     module = _PUBLIC.get(name)
     if module is None:
         raise AttributeError(f"module 'jaxplate' has no attribute {name!r}")
@@ -113,12 +121,7 @@ def __getattr__(name: str):
 
 
 def __dir__():
-    return sorted({*globals(), *_PUBLIC})
+    return sorted({*globals(), *_PUBLIC, "__version__"})
 
 
 __all__ = sorted(_PUBLIC)
-
-try:
-    __version__ = importlib.metadata.version("jaxplate")
-except importlib.metadata.PackageNotFoundError:  # running from a source tree
-    __version__ = "0.0.0"

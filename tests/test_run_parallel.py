@@ -177,7 +177,6 @@ def test_figure_data_carries_what_the_figures_read():
     from jaxplate._analyses.tracking import track_branches
     from jaxplate._app.figure_data import StabilityMapData, TrackedData
     from jaxplate._app.flutter_summary import summary_rows
-
     from jaxplate._app.scene import Workspace
 
     model = Workspace(Scene(**SMALL)).linear_model

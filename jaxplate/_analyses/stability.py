@@ -416,8 +416,9 @@ def assignment(cost):
 
     The Hungarian method with shortest augmenting paths and dual potentials (Kuhn
     1955; Jonker & Volgenant 1987), O(n^2 m), in plain Python: the matrices here
-    are a few modes across (4 x 4 in the default job, 1357 calls), and importing scipy.optimize alone takes 0.5 s. Exact, so the stability map no
-    longer depends on whether scipy is installed (its fallback was greedy).
+    are a few modes across (4 x 4 in the default job, 1357 calls), and importing
+    scipy.optimize alone takes 0.5 s. Exact, so the stability map no longer depends
+    on whether scipy is installed (its fallback was greedy).
 
     **Raises:** `ValueError` if `cost` is not a finite 2-D array.
     """
