@@ -52,6 +52,7 @@ import sys
 import threading
 import time
 import types
+import weakref
 from collections.abc import Callable
 from typing import Any
 
@@ -82,7 +83,7 @@ def enable(path) -> pathlib.Path:
     now on, in a folder named after the code key (jaxplate's sources and the
     versions beneath them): another version's folder is removed once it has not been
     used for 14 days. **Returns:** the folder in use."""
-    global _store
+    global _store, _manifest
     root = pathlib.Path(path)
     store = root / _code_key()[:24]
     store.mkdir(parents=True, exist_ok=True)
@@ -96,6 +97,7 @@ def enable(path) -> pathlib.Path:
             shutil.rmtree(other, ignore_errors=True)
     with _guard:
         _store = store
+        _manifest = None
         _memory.clear()
         stats.update(loaded=0, built=0, plain={})
     return store
@@ -103,10 +105,75 @@ def enable(path) -> pathlib.Path:
 
 def disable() -> None:
     """Stop using the store (programs already loaded are dropped too)."""
-    global _store
+    global _store, _manifest
     with _guard:
         _store = None
+        _manifest = None
         _memory.clear()
+
+
+# What `prefetch` loads: the programs that the last process with the same tag
+# called, in the order it first called them (`<store>/manifests/<tag hash>`).
+_manifest: pathlib.Path | None = None
+_used: dict[str, str] = {}  # key -> name, of the programs called since `prefetch`
+_recorded: dict[str, str] = {}  # the manifest as `prefetch` read it
+
+
+def prefetch(tag: str) -> threading.Thread | None:
+    """Start loading, in a background thread, the programs that the last process
+    which called `prefetch` with this `tag` used (the command line's tag is its
+    command and arguments), and record this process's for the next one
+    (`save_manifest`). A call for a program being loaded waits for it.
+
+    Loading an executable is mostly XLA's work, done without Python's interpreter
+    lock: about 0.4 s of the default job's warm run, which then overlaps the
+    imports and the first analyses instead of preceding each first call.
+    **Returns:** the thread (None when the store is off or nothing is recorded)."""
+    global _manifest
+    store = _store
+    if store is None:
+        return None
+    path = store / "manifests" / hashlib.sha256(tag.encode()).hexdigest()[:24]
+    try:
+        lines = path.read_text().splitlines()
+    except OSError:
+        lines = []
+    recorded = dict(line.split(" ", 1) for line in lines if " " in line)
+    with _guard:
+        _manifest = path
+        _used.clear()
+        _recorded.clear()
+        _recorded.update(recorded)
+    if not recorded:
+        return None
+
+    def load_all():
+        if _runtime_ready() is not None:
+            return
+        for key, name in recorded.items():
+            with _lock(key):
+                if _store is store and key not in _memory:
+                    _load(key, name)
+
+    thread = threading.Thread(target=load_all, daemon=True, name="jaxplate-prefetch")
+    thread.start()
+    return thread
+
+
+def save_manifest() -> None:
+    """Write the programs this process called since `prefetch` as its tag's manifest,
+    if they differ from the one it read."""
+    with _guard:
+        path, used = _manifest, dict(_used)
+    if path is None or not used or used == _recorded:
+        return
+    try:
+        path.parent.mkdir(exist_ok=True)
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_text("".join(f"{k} {v}\n" for k, v in used.items()))
+        os.replace(tmp, path)
+    except OSError:
+        pass
 
 
 def enabled() -> pathlib.Path | None:
@@ -228,68 +295,109 @@ def _layout(cls) -> tuple[str, tuple[tuple[str, bool], ...]]:
                                   for f in dataclasses.fields(cls))
 
 
-def _describe(x, out: list, traced: Callable[[Any], bool], in_static: bool = False) -> None:
+def _describe(x, out: list, traced: Callable[[Any], bool], in_static: bool = False) -> bool:
     """Append to `out` a description of `x` that determines the program: arrays
     (`traced(x)` true) by aval, everything else in full. Raises `_NotKeyed` for
-    anything it cannot describe in full."""
+    anything it cannot describe in full. **Returns:** whether nothing in `x` can
+    change in place (no list, dict, set or NumPy array), so that its description
+    may be reused while the object lives (`_described`)."""
     if not in_static and traced(x):
         out.append(_aval(x))
-    elif x is None or x is Ellipsis or type(x) in (bool, int, float, complex, str, bytes):
+        return not isinstance(x, np.ndarray)  # NumPy arrays can be reshaped in place
+    if x is None or x is Ellipsis or type(x) in (bool, int, float, complex, str, bytes):
         out.append(f"{type(x).__name__}:{x!r}")
-    elif isinstance(x, (np.ndarray, np.generic, jax.Array)):
+        return True
+    if isinstance(x, (np.ndarray, np.generic, jax.Array)):
         raise _NotKeyed("an array where the program takes a constant (a static field)")
-    elif type(x) in (tuple, list):
+    if type(x) in (tuple, list):
         out.append(f"{type(x).__name__}{len(x)}(")
+        frozen = type(x) is tuple
         for item in x:
-            _describe(item, out, traced, in_static)
+            frozen &= _describe(item, out, traced, in_static)
         out.append(")")
-    elif type(x) is dict:
+        return frozen
+    if type(x) is dict:
         out.append(f"dict{len(x)}(")
         for k in sorted(x, key=repr):
             _describe(k, out, traced, True)
             _describe(x[k], out, traced, in_static)
         out.append(")")
-    elif isinstance(x, eqx.Module):
+        return False
+    if isinstance(x, eqx.Module):
+        # The same model goes into many calls (the stability map's hundreds of
+        # sweeps): its description is kept while it lives, unless part of it could
+        # change in place.
+        memo = _described.get(id(x))
+        if memo is not None and memo[0]() is x and memo[1] is traced and memo[2] == in_static:
+            out.extend(memo[3])
+            return True
+        start = len(out)
         cls, fields = _layout(type(x))
         out.append(f"M{cls}(")
         values = object.__getattribute__(x, "__dict__")  # skips eqx's method wrapping
+        frozen = True
         for field, static in fields:
             out.append(field + "=")
             value = values[field] if field in values else getattr(x, field)
-            _describe(value, out, traced, in_static or static)
+            frozen &= _describe(value, out, traced, in_static or static)
         out.append(")")
-    elif isinstance(x, tuple) and hasattr(type(x), "_fields"):  # a namedtuple
+        if frozen:
+            try:
+                ref = weakref.ref(x, lambda _, k=id(x): _described.pop(k, None))
+            except TypeError:  # not weakly referenceable: described every time
+                return True
+            _described[id(x)] = (ref, traced, in_static, out[start:])
+        return frozen
+    if isinstance(x, tuple) and hasattr(type(x), "_fields"):  # a namedtuple
         out.append(f"T{_qualified(type(x))}(")
+        frozen = True
         for item in x:
-            _describe(item, out, traced, in_static)
+            frozen &= _describe(item, out, traced, in_static)
         out.append(")")
-    elif isinstance(x, (types.FunctionType, types.BuiltinFunctionType, type, np.ufunc)):
+        return frozen
+    if isinstance(x, (types.FunctionType, types.BuiltinFunctionType, type, np.ufunc)):
         # Only what its module gives back by name: defined by the code (a closure or
         # lambda made at run time is not, and `_qualified` refuses it).
         out.append(f"F{_qualified(x)}")
-    elif isinstance(x, enum.Enum):
+        return True
+    if isinstance(x, enum.Enum):
         out.append(f"E{_qualified(type(x))}.{x.name}")
-    elif isinstance(x, (frozenset, set)):
+        return True
+    if isinstance(x, (frozenset, set)):
         parts = []
         for item in x:
             sub: list = []
             _describe(item, sub, traced, True)
             parts.append("".join(sub))
         out.append(f"{type(x).__name__}({','.join(sorted(parts))})")
-    elif isinstance(x, functools.partial):
+        return type(x) is frozenset
+    if isinstance(x, functools.partial):
         out.append("partial(")
         _describe(x.func, out, traced, True)
         _describe(x.args, out, traced, True)
         _describe(x.keywords, out, traced, True)
         out.append(")")
-    elif isinstance(x, np.dtype):
+        return False  # its arguments can be rebound
+    if isinstance(x, np.dtype):
         out.append(f"D{x.str}")
-    else:
-        raise _NotKeyed(f"cannot describe a {type(x).__qualname__}")
+        return True
+    raise _NotKeyed(f"cannot describe a {type(x).__qualname__}")
+
+
+#: id -> (weak reference, traced, in_static, description) of Modules described.
+_described: dict[int, tuple] = {}
+
+
+def _runtime_ready() -> str | None:
+    with _ready_lock:  # the prefetching thread and a caller may both ask first
+        return _runtime_ready_once()
+
+
+_ready_lock = threading.Lock()
 
 
 @functools.lru_cache(maxsize=1)
-def _runtime_ready() -> str | None:
+def _runtime_ready_once() -> str | None:
     """Prepare what a loaded executable calls but only lowering sets up, or say
     why the store cannot be used. LAPACK's entry points (the eigensolvers,
     Cholesky, LU) are bound when a linear-algebra operation is first lowered; an
@@ -329,10 +437,12 @@ class _Entry:
     static: Any  # the output's non-array part (eqx.partition)
     name: str  # the function's `module:qualname`
 
+    def __post_init__(self):
+        object.__setattr__(self, "_treedef", jax.tree_util.tree_structure(self.skeleton))
+
     def __call__(self, leaves):
         out = self.compiled(*leaves)
-        treedef = jax.tree_util.tree_structure(self.skeleton)
-        return eqx.combine(jax.tree_util.tree_unflatten(treedef, out), self.static)
+        return eqx.combine(jax.tree_util.tree_unflatten(self._treedef, out), self.static)
 
 
 def _lock(key: str) -> threading.Lock:
@@ -350,6 +460,8 @@ def _stored(fn: Callable, plain: Callable, split: Callable) -> Callable:
     kwargs)` returns `(leaves, parts, prepare)`: the traced leaves, the description
     for the key, and `prepare()` giving `(treedef, rebuild)` to build the program
     (the leaves' structure, and the function from that tree to `(args, kwargs)`)."""
+    qualified: list[str] = []
+
     @functools.wraps(fn)
     def call(*args, **kwargs):
         if _store is None:
@@ -358,11 +470,12 @@ def _stored(fn: Callable, plain: Callable, split: Callable) -> Callable:
             _plain(why)
             return plain(*args, **kwargs)
         try:
-            name = _qualified(fn)
+            name = qualified[0] if qualified else _qualified(fn)
             leaves, parts, prepare = split(args, kwargs)
         except _NotKeyed as e:
             _plain(f"{fn.__module__}.{fn.__qualname__}: {e}")
             return plain(*args, **kwargs)
+        qualified[:] = [name]  # resolved once: a module-level function stays itself
         if any(isinstance(x, jax.core.Tracer) for x in leaves) or _inside_trace():
             return plain(*args, **kwargs)
         key = hashlib.sha256("\x1f".join(
@@ -372,6 +485,8 @@ def _stored(fn: Callable, plain: Callable, split: Callable) -> Callable:
             with _lock(key):
                 entry = _memory.get(key) or _load(key, name) or _build(
                     key, fn, name, leaves, *prepare())
+        if _manifest is not None and key not in _used:
+            _used[key] = name
         return entry(leaves)
 
     call.__wrapped_plain__ = plain
@@ -408,7 +523,7 @@ def _build(key, fn, name, leaves, treedef, rebuild):
     flat.__name__ = flat.__qualname__ = fn.__name__  # the program's name, as with jit
     lowered = jax.jit(flat).lower(*leaves)
     with _fresh_compilation():
-        compiled = lowered.compile()
+        compiled = _compile(lowered)
     out_dynamic, out_static = box[-1]
     entry = _Entry(compiled, jax.tree_util.tree_map(lambda _: 0, out_dynamic), out_static,
                    name)
@@ -434,6 +549,29 @@ def _build(key, fn, name, leaves, treedef, rebuild):
     with _guard:
         stats["built"] += 1
     return entry
+
+
+#: XLA's options under light compilation (`jax_disable_most_optimizations`, on for
+#: the command line's compile-bound jobs): the CPU's older fusion emitters, which
+#: XLA compiles about 3x faster (jaxlib 0.10.2: the default job's XLA time 9.2 ->
+#: 3.1 s) and whose programs ran no slower here (warm job 3.1 -> 2.6 s, measured).
+_LIGHT_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+_light_options: dict | None = _LIGHT_OPTIONS  # None once XLA has said it lacks them
+
+
+def _compile(lowered):
+    """`lowered.compile()`, with `_LIGHT_OPTIONS` under light compilation where XLA
+    has them (an XLA without one says so, and is not asked again)."""
+    global _light_options
+    options = _light_options
+    if options is not None and jax.config.read("jax_disable_most_optimizations"):
+        try:
+            return lowered.compile(options)
+        except Exception as e:  # noqa: BLE001 - XLA's own error type varies
+            if "compile option" not in str(e):
+                raise
+            _light_options = None
+    return lowered.compile()
 
 
 def _fresh_compilation():

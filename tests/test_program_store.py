@@ -57,7 +57,10 @@ SCRIPT = textwrap.dedent(
 
 
 def _job(mode, root):
-    env = {k: v for k, v in os.environ.items() if k not in ("JAX_ENABLE_X64",)}
+    # XLA's default CPU emitters for plain jit (the suite may run with the older ones,
+    # tests/conftest.py); the store compiles light programs with the older ones
+    # (`_program_store._LIGHT_OPTIONS`), so the comparison below spans both.
+    env = {k: v for k, v in os.environ.items() if k not in ("JAX_ENABLE_X64", "XLA_FLAGS")}
     out = subprocess.run([sys.executable, "-c", SCRIPT, mode, str(root)], env=env,
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, (out.returncode, out.stderr[-3000:])
@@ -76,10 +79,27 @@ def test_a_kept_program_loaded_by_another_process_computes_what_plain_jit_does(t
     assert built["stats"]["built"] >= 8 and built["stats"]["loaded"] == 0
     assert loaded["stats"] == {"loaded": built["stats"]["built"], "built": 0, "plain": {}}
     assert built["stats"]["plain"] == {}
-    for run in (built, loaded):
-        result = {k: v for k, v in run.items() if k != "stats"}
-        assert result == {k: v for k, v in plain.items() if k != "stats"}
+    result = {k: v for k, v in built.items() if k != "stats"}
+    assert {k: v for k, v in loaded.items() if k != "stats"} == result  # the same program
+    # Plain jit's programs come from XLA's default emitters, the store's from the older
+    # ones where this XLA has them: equal to round-off, Newton's step counts exactly.
+    for name in ("freqs", "transitions"):
+        np.testing.assert_allclose(result[name], plain[name], rtol=1e-12)
+    np.testing.assert_allclose(np.array(result["points"])[:, :2],
+                               np.array(plain["points"])[:, :2], rtol=1e-12)
+    assert [p[2] for p in result["points"]] == [p[2] for p in plain["points"]]
+    np.testing.assert_allclose(list(result["elasticities"].values()),
+                               list(plain["elasticities"].values()), rtol=1e-10, atol=1e-12)
     assert len(plain["points"]) >= 2  # the job did solve something
+
+
+def test_an_xla_without_the_light_options_compiles_without_them(enabled, monkeypatch):
+    monkeypatch.setattr(store, "_light_options", {"xla_cpu_no_such_option_": False})
+    a = jnp.asarray(np.diag([4.0, 9.0]))
+    with light_compilation(True):
+        np.testing.assert_allclose(_natural_frequencies(a, jnp.eye(2)), [2.0, 3.0],
+                                   rtol=1e-14)
+    assert store._light_options is None and store.stats["built"] == 1
 
 
 @pytest.fixture
@@ -205,6 +225,39 @@ def test_describe_covers_modules_and_refuses_arrays_in_static_fields():
         store._describe(holder, [], eqx.is_array)  # a constant baked into the program
     with pytest.raises(store._NotKeyed):
         store._describe(object(), [], eqx.is_array)
+
+
+class _Listed(eqx.Module):
+    items: list = eqx.field(static=True)
+
+
+def test_a_modules_description_is_reused_only_while_nothing_in_it_can_change(monkeypatch):
+    monkeypatch.setattr(store, "_KEYED", (*store._KEYED, __name__.split(".")[0]))
+
+    def text(x, traced=eqx.is_array):
+        out = []
+        frozen = store._describe(x, out, traced)
+        return "".join(out), frozen
+
+    plate = jp.Plate(h=0.01)
+    first, frozen = text(plate)
+    assert frozen and id(plate) in store._described
+    assert text(plate) == (first, True)  # from the memo: the same text
+    # Another predicate (what is traced) is described afresh, not from the memo:
+    # with nothing traced, the plate's arrays would be constants, which are refused.
+    with pytest.raises(store._NotKeyed):
+        text(plate, lambda x: False)
+    listed = _Listed([1, 2])
+    before, frozen = text(listed)
+    assert not frozen and id(listed) not in store._described
+    listed.items.append(3)  # a list can change in place: its text follows it
+    assert text(listed)[0] != before
+    key = id(plate)
+    del plate
+    import gc
+
+    gc.collect()
+    assert key not in store._described or store._described[key][0]() is not None
 
 
 def test_a_stale_version_folder_is_removed(tmp_path):

@@ -1,6 +1,7 @@
 """Command line. Every command builds a `Scene` (a `Design` and its analyses) from its flags."""
 
 import argparse
+import gc
 import json
 import os
 import pathlib
@@ -558,12 +559,23 @@ def _draws_in_a_second_process(args) -> bool:
 
 
 def main(argv=None) -> int:
+    collecting = gc.isenabled()
+    gc.disable()  # until the imports are done (`_command`)
+    try:
+        return _command(argv, collecting)
+    finally:
+        gc.unfreeze()
+        if collecting:
+            gc.enable()
+
+
+def _command(argv, collecting: bool) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     from .figure_process import FigureDrawer
 
-    # Started before this process imports JAX: the figure process's own imports (JAX,
-    # matplotlib) run on the other core meanwhile (`import jaxplate` loads nothing).
+    # Started before this process imports JAX: the figure process's own imports
+    # (matplotlib) run on the other core meanwhile (`import jaxplate` loads nothing).
     args.drawer = FigureDrawer(_draws_in_a_second_process(args))
     try:
         import jax
@@ -571,9 +583,22 @@ def main(argv=None) -> int:
         from .cache import enable_compilation_cache, light_compilation
 
         jax.config.update("jax_enable_x64", True)
-        enable_compilation_cache()  # $XDG_CACHE_HOME/jaxplate; JAXPLATE_NO_CACHE=1: off
+        # $XDG_CACHE_HOME/jaxplate; JAXPLATE_NO_CACHE=1: off
+        store = enable_compilation_cache() and _program_store()
+        if store is not None:  # the programs the same command used last time
+            store.prefetch(" ".join([args.command, *(sys.argv[1:] if argv is None
+                                                     else argv)]))
+        # The imports made most of the process's objects and no garbage: set them
+        # aside, never scanned again, and collect as usual from here (collections
+        # took 0.18 of a warm default job's 4 s and 0.5 s of a cold one, measured).
+        gc.freeze()
+        if collecting:
+            gc.enable()
         with light_compilation(args.command in _COMPILE_BOUND):
-            return args.func(args)
+            code = args.func(args)
+        if store is not None:
+            store.save_manifest()
+        return code
     except AnalysisFailed as e:
         print(f"jaxplate: analysis failed: {e}", file=sys.stderr)
         return 1
@@ -583,6 +608,13 @@ def main(argv=None) -> int:
         return 2
     finally:
         args.drawer.close()
+
+
+def _program_store():
+    """`jaxplate._program_store` when it is on, else None."""
+    from .. import _program_store
+
+    return _program_store if _program_store.enabled() is not None else None
 
 
 def entry() -> None:

@@ -11,6 +11,7 @@ core the computation shares.
 """
 
 import concurrent.futures
+import gc
 import io
 import os
 import pickle
@@ -123,6 +124,8 @@ def _serve() -> None:
     replies = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray prints go to stderr
     from . import plotting, plotting_shapes, plotting_tracked  # noqa: F401
+
+    gc.freeze()  # matplotlib's objects: never scanned by the collections while drawing
 
     requests = sys.stdin.buffer
     while True:
