@@ -1,6 +1,8 @@
 """Strict numerics for the whole suite: float64, no silent rank promotion."""
 
 import os
+import subprocess
+import sys
 
 # Small dense eigen-solves dominate the suite; OpenBLAS threads only contend on a
 # 2-core machine (measured: 8-mode eigvals 80x slower under load). Effective when
@@ -9,6 +11,29 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 # The command line turns on JAX's persistent compilation cache; the suite's
 # in-process CLI calls stay hermetic (tests/test_cache.py runs it in subprocesses).
 os.environ.setdefault("JAXPLATE_NO_CACHE", "1")
+
+
+def _older_cpu_emitters() -> None:
+    """XLA's older CPU fusion emitters, where this jaxlib has them: XLA compiles them
+    about 3x faster, and the suite is compile-bound (three heavy files: 64 -> 42 s).
+    The command line compiles its light programs with them too
+    (`jaxplate._program_store._LIGHT_OPTIONS`); `tests/test_program_store.py` compares
+    them with the default emitters. An XLA_FLAGS entry this XLA does not know aborts
+    the process, hence the probe in a child process (once: the xdist workers inherit
+    the variable). `JAXPLATE_TEST_DEFAULT_EMITTERS=1` keeps the default ones."""
+    flag = "--xla_cpu_use_fusion_emitters=false"
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_use_fusion_emitters" in flags or os.environ.get(
+            "JAXPLATE_TEST_DEFAULT_EMITTERS", "").strip() not in ("", "0"):
+        return
+    probe = subprocess.run([sys.executable, "-c", "import jax; jax.devices()"],
+                           env={**os.environ, "XLA_FLAGS": f"{flags} {flag}".strip()},
+                           capture_output=True, timeout=300)
+    if probe.returncode == 0:
+        os.environ["XLA_FLAGS"] = f"{flags} {flag}".strip()
+
+
+_older_cpu_emitters()
 
 import jax  # noqa: E402
 

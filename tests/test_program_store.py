@@ -260,6 +260,37 @@ def test_a_modules_description_is_reused_only_while_nothing_in_it_can_change(mon
     assert key not in store._described or store._described[key][0]() is not None
 
 
+def test_prefetch_loads_what_the_same_computation_used_last_time(enabled):
+    a = jnp.asarray(np.diag([4.0, 9.0]))
+    assert store.prefetch("job") is None  # nothing recorded yet
+    np.testing.assert_allclose(_natural_frequencies(a, jnp.eye(2)), [2.0, 3.0], rtol=1e-14)
+    store.save_manifest()
+    (manifest,) = (enabled / "manifests").iterdir()
+    assert len(manifest.read_text().splitlines()) == 1
+    store.enable(enabled.parent)  # a fresh process, as far as the store knows
+    thread = store.prefetch("job")
+    thread.join(timeout=120)
+    assert store.stats == {"loaded": 1, "built": 0, "plain": {}}
+    np.testing.assert_allclose(_natural_frequencies(a, jnp.eye(2)), [2.0, 3.0], rtol=1e-14)
+    assert store.stats["loaded"] == 1  # the call found it loaded
+    before = manifest.stat().st_mtime_ns
+    store.save_manifest()  # the same programs: not rewritten
+    assert manifest.stat().st_mtime_ns == before
+    store.enable(enabled.parent)
+    assert store.prefetch("another job") is None and store.stats["loaded"] == 0
+
+
+def test_the_prefetch_tag_ignores_where_results_go():
+    from jaxplate._app.cli import _computation, build_parser
+
+    def tag(*argv):
+        return _computation(build_parser().parse_args(list(argv)))
+
+    assert tag("run", "--out", "a") == tag("run", "--out", "b", "--quiet")
+    assert tag("stability", "--samples", "11") != tag("stability", "--samples", "21")
+    assert tag("stability", "--plot", "x", "--json") == tag("stability")
+
+
 def test_a_stale_version_folder_is_removed(tmp_path):
     old = tmp_path / "0123456789abcdef01234567"
     old.mkdir()

@@ -223,3 +223,14 @@ def test_assignment_is_scipys_optimal_assignment():
     assert cost[rows, cols].sum() == 4.0
     with pytest.raises(ValueError, match="cost"):
         assignment(np.array([[1.0, np.inf]]))
+    # Nothing to pair, either way round; and near-diagonal costs (the usual case,
+    # each row's cheapest column its own) give scipy's pairs too.
+    for shape in ((0, 0), (0, 3), (3, 0)):
+        rows, cols = assignment(np.zeros(shape))
+        assert rows.size == cols.size == 0
+    for _ in range(100):
+        n = int(rng.integers(1, 9))
+        cost = np.abs(rng.normal(size=(n, n))) + 10.0 * (1 - np.eye(n))
+        cost = cost[:, rng.permutation(n)]
+        rows, cols = assignment(cost)
+        np.testing.assert_array_equal(cols, linear_sum_assignment(cost)[1])

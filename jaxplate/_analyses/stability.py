@@ -430,6 +430,8 @@ def assignment(cost):
         order = np.argsort(rows)
         return rows[order], cols[order]
     n, m = c.shape
+    if n == 0:  # nothing to pair (an empty spectrum: a non-finite sample)
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
     nearest = c.argmin(axis=1)
     if np.unique(nearest).size == n:
         # Every row's cheapest column is its own: no assignment costs less than the

@@ -585,9 +585,8 @@ def _command(argv, collecting: bool) -> int:
         jax.config.update("jax_enable_x64", True)
         # $XDG_CACHE_HOME/jaxplate; JAXPLATE_NO_CACHE=1: off
         store = enable_compilation_cache() and _program_store()
-        if store is not None:  # the programs the same command used last time
-            store.prefetch(" ".join([args.command, *(sys.argv[1:] if argv is None
-                                                     else argv)]))
+        if store is not None:  # the programs the same computation used last time
+            store.prefetch(_computation(args))
         # The imports made most of the process's objects and no garbage: set them
         # aside, never scanned again, and collect as usual from here (collections
         # took 0.18 of a warm default job's 4 s and 0.5 s of a cold one, measured).
@@ -608,6 +607,16 @@ def _command(argv, collecting: bool) -> int:
         return 2
     finally:
         args.drawer.close()
+
+
+#: Arguments that choose where and how results are shown, not what is computed.
+_OUTPUT_ARGS = {"out", "plot", "npz", "quiet", "json", "all_modes", "drawer", "func"}
+
+
+def _computation(args) -> str:
+    """The command and every argument that decides what it computes (the program
+    store's prefetch tag: `--out` and the like do not change the programs)."""
+    return repr(sorted((k, v) for k, v in vars(args).items() if k not in _OUTPUT_ARGS))
 
 
 def _program_store():
