@@ -90,9 +90,11 @@ def test_branches_dispatch_no_eager_operation(lowered):
     # Not vacuous: the branch's own programs are seen.
     assert {"_divergence_eigh", "_normal_form_terms", "_run", "_correct_at"} <= set(top)
     assert set(top) <= COMPILED, sorted(set(top) - COMPILED)
-    # Each program once, and none again for other speeds, the other sign or the
+    # Each program once (the eigen sweep once per chunk width: `stability._CHUNK`,
+    # `_SMALL_CHUNK`), and none again for other speeds, the other sign or the
     # default samples.
-    assert len(top) == len(set(top))
+    counts = {name: top.count(name) for name in top}
+    assert counts.pop("_sweep", 0) <= 2 and set(counts.values()) == {1}
     assert lowered["later"] == []
 
 

@@ -1,4 +1,4 @@
-"""The eigenvalue sweep runs in fixed chunks (one compiled shape per system and
+"""The eigenvalue sweep runs in fixed chunks (two compiled shapes per system and
 variant, whatever the number of speeds), and a speed's eigenvalues do not depend on
 the batch it was swept in."""
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxplate as jp
-from jaxplate._analyses.stability import _CHUNK, _sweep, eigenvalue_sweep
+from jaxplate._analyses.stability import _CHUNK, _SMALL_CHUNK, _sweep, eigenvalue_sweep
 
 
 @pytest.fixture(scope="module")
@@ -18,7 +18,8 @@ def _one_by_one(system, speeds, **kw):
     return [eigenvalue_sweep(system, speeds[i:i + 1], **kw) for i in range(speeds.size)]
 
 
-@pytest.mark.parametrize("n", [1, _CHUNK - 1, _CHUNK, _CHUNK + 1, 3 * _CHUNK + 2])
+@pytest.mark.parametrize("n", [1, _SMALL_CHUNK + 1, 2 * _SMALL_CHUNK + 1, _CHUNK, _CHUNK + 1,
+                               3 * _CHUNK + 2])
 def test_batch_is_speed_by_speed(model, n):
     system = model.system()
     speeds = np.linspace(10.0, 400.0, n)
@@ -56,7 +57,7 @@ def test_states_are_chunked_with_their_speeds():
         eigenvalue_sweep(rom, speeds, states=states[:-1])
 
 
-def test_one_compiled_shape_per_variant(model):
+def test_two_compiled_shapes_per_variant(model):
     # The eqx.filter_jit behind the program store's wrapper (off in the suite).
     plain = getattr(_sweep, "__wrapped_plain__", _sweep)
     cached = getattr(getattr(plain, "_cached", None), "_cache_size", None)
@@ -64,13 +65,14 @@ def test_one_compiled_shape_per_variant(model):
         pytest.skip("this JAX's jit has no _cache_size")
     system = model.system()
     for vectors in (False, True):
-        # The first sweep of this system compiles one program at most (none if an
-        # earlier test compiled this structure) ...
+        # The first short and long sweeps of this system compile a program each at
+        # most (none if an earlier test compiled this structure) ...
         before = cached()
         eigenvalue_sweep(system, np.array([100.0]), vectors=vectors)
+        eigenvalue_sweep(system, np.linspace(1.0, 300.0, _CHUNK), vectors=vectors)
         first = cached()
-        assert first <= before + 1
-        # ... and sweeps of every other size reuse it.
-        for n in (2, _CHUNK, _CHUNK + 1, 4 * _CHUNK + 1, 70):
+        assert first <= before + 2
+        # ... and sweeps of every other size reuse them.
+        for n in (2, _CHUNK, _CHUNK + 1, 4 * _CHUNK + 1, 70, 2 * _SMALL_CHUNK + 1):
             eigenvalue_sweep(system, np.linspace(1.0, 300.0, n), vectors=vectors)
         assert cached() == first

@@ -97,20 +97,27 @@ def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
             lam, vec = np.linalg.eig(gammas)
             return scale * lam, vec
         return scale * np.linalg.eigvals(gammas)
-    # One compiled shape per system and variant: the speeds go through in chunks of
-    # `_CHUNK`, the last padded by repeating its last speed (each speed's eigenvalues
-    # are the same whatever the batch). The default job sweeps batches of 1 to 256
-    # speeds; a program per batch shape cost more to compile than the calls of small
-    # chunks take (~0.1 ms an eigen-decomposition, ~0.3 ms a call, measured on the seed).
+    # Two compiled shapes per system and variant: the speeds go through in chunks of
+    # `_CHUNK` while more than two small chunks remain, then of `_SMALL_CHUNK`, the
+    # last padded by repeating its last speed (each speed's eigenvalues are the same
+    # whatever the batch). The default job sweeps batches of 1 to 256 speeds; a
+    # program per batch shape cost more to compile than the calls of fixed chunks
+    # take (~0.2 ms an eigen-decomposition of the seed's 32 x 32 system, ~0.6 ms a
+    # call, measured; 310 calls -> 110 with the large chunk).
     size = speeds.size
-    padded = -(-size // _CHUNK) * _CHUNK
+    widths = []
+    while size - sum(widths) > 2 * _SMALL_CHUNK:
+        widths.append(_CHUNK)
+    while sum(widths) < size:
+        widths.append(_SMALL_CHUNK)
+    padded = sum(widths)
     speeds = np.concatenate([speeds, np.full(padded - size, speeds[-1])])
     if states is not None:
         states = np.concatenate([states, np.repeat(states[-1:], padded - size, axis=0)])
+    starts = np.cumsum([0, *widths[:-1]])
     outs = [
-        _sweep(system, speeds[i:i + _CHUNK],
-               None if states is None else states[i:i + _CHUNK], vectors)
-        for i in range(0, padded, _CHUNK)
+        _sweep(system, speeds[i:i + w], None if states is None else states[i:i + w], vectors)
+        for i, w in zip(starts.tolist(), widths)
     ]
     if vectors:
         return (np.concatenate([np.asarray(o[0]) for o in outs])[:size],
@@ -118,8 +125,10 @@ def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
     return np.concatenate([np.asarray(o) for o in outs])[:size]
 
 
-# Speeds per call of the compiled sweep (`eigenvalue_sweep`).
-_CHUNK = 4
+# Speeds per call of the compiled sweep (`eigenvalue_sweep`): large chunks for long
+# sweeps, small ones for the rest (the refinement's few speeds, bisection's one).
+_CHUNK = 16
+_SMALL_CHUNK = 4
 
 
 def unstable_counts(eigs: np.ndarray, omega: float) -> tuple[int, int]:
