@@ -31,8 +31,9 @@ and the 1-minute load average is recorded with each run. Writes
 `default_job.json` and `default_job.md` to a scratch folder, or
 `benchmarks/results/` with `--record`.
 
-Run: `python benchmarks/bench_default_job.py [--repeats 2] [--baseline-python
-VENV/bin/python] [--record]` (about 10 minutes on 2 cores).
+Run: `python benchmarks/bench_default_job.py [--repeats 2] [--baseline COMMIT]
+[--baseline-python VENV/bin/python] [--new-dir WORKTREE] [--record]` (about 5
+minutes on 2 cores with 4 repeats).
 """
 
 import argparse
@@ -111,9 +112,10 @@ def _version(python: str, package: str) -> str:
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--baseline", default="44dfe33",
-                        help="commit to time as 'baseline' (default: the one before the "
-                        "program store, the lazy import and the early figure process)")
+    parser.add_argument("--baseline", default="916765e",
+                        help="commit to time as 'baseline' (default: the last one before "
+                        "the JAX-free figure process, the prefetch and the older XLA "
+                        "emitters; 44dfe33 is the one before the program store)")
     parser.add_argument("--baseline-dir", default=None,
                         help="where its worktree goes (default /tmp/jp_base_<commit>)")
     parser.add_argument("--new-dir", default=str(ROOT),
