@@ -41,8 +41,9 @@ jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
 # The suite is compile-bound (hundreds of programs, each run a few times), like the
 # command line's compile-bound jobs: compile as they do, with XLA's optimisation
-# mostly off (485 tests: 6:48 with `-n 2` on two quiet cores). The values agree
-# with fully optimised programs to round-off (tests/test_run_parallel.py compares
-# them); JAXPLATE_FULL_OPTIMIZATION=1 runs the suite fully optimised.
+# mostly off (501 tests: 5:27 with `-n 2` on two quiet cores, older emitters). The
+# values agree with fully optimised programs to round-off
+# (tests/test_run_parallel.py compares them); JAXPLATE_FULL_OPTIMIZATION=1 runs the
+# suite fully optimised.
 if os.environ.get("JAXPLATE_FULL_OPTIMIZATION", "").strip().lower() in ("", "0", "false", "no"):
     jax.config.update("jax_disable_most_optimizations", True)
