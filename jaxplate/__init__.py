@@ -70,6 +70,7 @@ _PUBLIC = {
     "TrackedBranches": "._analyses.tracking",
     "track_branches": "._analyses.tracking",
     "Scene": "._app.scene",
+    "enable_compilation_cache": "._app.cache",
     "Design": "._models.design",
     "build": "._models.design",
     "LinearModel": "._models.linear",

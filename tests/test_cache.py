@@ -16,13 +16,17 @@ SCRIPT = textwrap.dedent(
     warnings.simplefilter("always")
     import jax
     import jax.numpy as jnp
+    import jaxplate
+    from jaxplate import _program_store
     from jaxplate._app.cache import enable_compilation_cache
-    first = enable_compilation_cache()
+    assert jaxplate.enable_compilation_cache is enable_compilation_cache  # public
+    first = jaxplate.enable_compilation_cache()
     second = enable_compilation_cache()
     assert first == second, (first, second)
     jax.jit(lambda x: jnp.sin(x) * 3.0 + 1.0)(jnp.arange(5.0)).block_until_ready()
     print("DIR", first)
     print("JAX", jax.config.jax_compilation_cache_dir)
+    print("STORE", _program_store.enabled())
     """
 )
 
@@ -43,6 +47,7 @@ def test_cache_dir_from_xdg_cache_home_is_created_and_filled(tmp_path):
     expect = xdg / "jaxplate"
     assert lines["DIR"] == str(expect)
     assert lines["JAX"] == str(expect)
+    assert lines["STORE"].startswith(str(expect / "programs"))  # the store beside it
     # The compiled program was written, although it compiled in milliseconds.
     assert expect.is_dir() and any(expect.iterdir())
 

@@ -39,6 +39,10 @@ def _disabled() -> bool:
 def enable_compilation_cache() -> pathlib.Path | None:
     """Turn on JAX's persistent compilation cache in `cache_dir()`.
 
+    The command line calls it; in a notebook or script, `jaxplate.enable_compilation_cache()`
+    (after `jax_enable_x64`, before the first computation) keeps the compiled programs
+    across kernel restarts in the same way.
+
     Idempotent (a second call returns the same directory and changes nothing).
     Every compiled program is cached, however quick its compilation: the job
     compiles hundreds of small programs, and together they are most of its time.
