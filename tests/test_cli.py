@@ -558,3 +558,14 @@ def test_equilibria_summary_says_when_the_branch_fell_onto_the_flat_state():
     assert "fell onto the flat state (2 of 3 samples without a buckled state)" in text
     assert "critical-point message" not in text
     assert text.count("no state (Newton failed") == 2
+
+
+def test_in_process_main_leaves_the_callers_garbage_collection_alone(capsys):
+    # Only the console script's own process (`entry`) freezes its imports and runs
+    # with collection held off until then; a notebook or test calling `main` keeps
+    # its collector as it was.
+    import gc
+
+    frozen, enabled = gc.get_freeze_count(), gc.isenabled()
+    assert main(["stability", "--vacuum", "--modes", "2", "--samples", "5", "--json"]) == 0
+    assert gc.get_freeze_count() == frozen and gc.isenabled() == enabled

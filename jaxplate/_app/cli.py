@@ -558,18 +558,11 @@ def _draws_in_a_second_process(args) -> bool:
     return args.command == "run" or (args.command == "stability" and args.plot is not None)
 
 
+#: True in the console script's own process (`entry`), which ends with the command.
+_OWN_PROCESS = False
+
+
 def main(argv=None) -> int:
-    collecting = gc.isenabled()
-    gc.disable()  # until the imports are done (`_command`)
-    try:
-        return _command(argv, collecting)
-    finally:
-        gc.unfreeze()
-        if collecting:
-            gc.enable()
-
-
-def _command(argv, collecting: bool) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     from .figure_process import FigureDrawer
@@ -587,11 +580,12 @@ def _command(argv, collecting: bool) -> int:
         store = enable_compilation_cache() and _program_store()
         if store is not None:  # the programs the same computation used last time
             store.prefetch(_computation(args))
-        # The imports made most of the process's objects and no garbage: set them
-        # aside, never scanned again, and collect as usual from here (collections
-        # took 0.18 of a warm default job's 4 s and 0.5 s of a cold one, measured).
-        gc.freeze()
-        if collecting:
+        if _OWN_PROCESS:
+            # The imports made most of the process's objects and no garbage (`entry`
+            # held collection off): set them aside, never scanned again, and collect
+            # as usual from here (collections took 0.18 s of a warm default job and
+            # 0.5 s of a cold one, measured). In-process callers' GC is left alone.
+            gc.freeze()
             gc.enable()
         with light_compilation(args.command in _COMPILE_BOUND):
             code = args.func(args)
@@ -630,7 +624,11 @@ def entry() -> None:
     """The `jaxplate` console script and `python -m jaxplate`: `main()`, then exit
     without the interpreter's teardown (JAX's and XLA's clean-up, about 0.6 s
     measured), once the output is flushed: every file is written and closed and
-    every thread joined by then (an error raised by `main` exits the usual way)."""
+    every thread joined by then (an error raised by `main` exits the usual way).
+    Garbage collection is off until `main` has imported what it needs."""
+    global _OWN_PROCESS
+    _OWN_PROCESS = True
+    gc.disable()
     code = main()
     sys.stdout.flush()
     sys.stderr.flush()
