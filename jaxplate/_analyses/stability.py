@@ -103,7 +103,7 @@ def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
     # whatever the batch). The default job sweeps batches of 1 to 256 speeds; a
     # program per batch shape cost more to compile than the calls of fixed chunks
     # take (~0.2 ms an eigen-decomposition of the seed's 32 x 32 system, ~0.6 ms a
-    # call, measured; 310 calls -> 110 with the large chunk).
+    # call, measured; the default job's 310 calls -> 128 with the large chunk).
     size = speeds.size
     widths = []
     while size - sum(widths) > 2 * _SMALL_CHUNK:
@@ -425,8 +425,8 @@ def assignment(cost):
 
     The Hungarian method with shortest augmenting paths and dual potentials (Kuhn
     1955; Jonker & Volgenant 1987), O(n^2 m), in plain Python: the matrices here
-    are a few modes across (4 x 4 in the default job, 1357 calls), and importing
-    scipy.optimize alone takes 0.5 s. Exact, so the stability map no longer depends
+    are a few modes across (16 x 16 in the default job, about 1400 calls), and
+    importing scipy.optimize alone takes 0.5 s. Exact, so the stability map no longer depends
     on whether scipy is installed (its fallback was greedy).
 
     **Raises:** `ValueError` if `cost` is not a finite 2-D array.
@@ -444,8 +444,9 @@ def assignment(cost):
     nearest = c.argmin(axis=1)
     if np.unique(nearest).size == n:
         # Every row's cheapest column is its own: no assignment costs less than the
-        # sum of the row minima, so this one is optimal (the usual case between
-        # neighbouring samples of a spectrum: 11 us a 4 x 4 call, against 32 us).
+        # sum of the row minima, so this one is optimal. The usual case between
+        # neighbouring samples of a spectrum (85 % of the default job's calls; not
+        # where degenerate pairs tie): 15 us a 16 x 16 call, against 137 us.
         return np.arange(n), nearest
     rows_of = c.tolist()  # plain floats: the matrices are small, NumPy's per-call cost is not
     inf = float("inf")
