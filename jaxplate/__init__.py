@@ -104,7 +104,7 @@ _PUBLIC = {
 
 
 def __getattr__(name: str):
-    if name == "__version__":  # on first use: importlib.metadata takes 0.1 s to import
+    if name == "__version__":  # on first use: importing importlib.metadata took 0.08 s
         from importlib import metadata
 
         try:

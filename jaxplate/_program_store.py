@@ -554,7 +554,8 @@ def _build(key, fn, name, leaves, treedef, rebuild):
 #: XLA's options under light compilation (`jax_disable_most_optimizations`, on for
 #: the command line's compile-bound jobs): the CPU's older fusion emitters, which
 #: XLA compiles about 3x faster (jaxlib 0.10.2: the default job's XLA time 9.2 ->
-#: 3.1 s) and whose programs ran no slower here (warm job 3.1 -> 2.6 s, measured).
+#: 3.1 s) and whose programs ran no slower here (warm job 3.1 -> 2.6 s, runs one
+#: after the other, not interleaved).
 _LIGHT_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 _light_options: dict | None = _LIGHT_OPTIONS  # None once XLA has said it lacks them
 

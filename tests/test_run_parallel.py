@@ -57,6 +57,15 @@ def test_threads_and_figure_process_change_nothing(tmp_path):
     assert table["h"]["elasticity"] == pytest.approx(1.5, abs=1e-9)
 
 
+def test_an_equilibria_only_scene_draws_its_figure_without_a_stability_map(tmp_path):
+    # No "linear" analysis: no stability map, so the buckled states are drawn
+    # without the flat state's stability (the copy for the figure process is None).
+    scene = Scene(**{**SMALL, "samples": 11, "analyses": ("equilibria",)})
+    out = run_scene(scene, tmp_path, figure_process=True)
+    assert "linear" not in out and out["equilibria"]["branches"]
+    assert (tmp_path / "equilibria.png").stat().st_size > 10_000
+
+
 def test_an_error_in_a_worker_reaches_the_caller(monkeypatch):
     def broken(ws, v_max=None):
         raise ValueError("`v_max` broken on purpose")

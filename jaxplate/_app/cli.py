@@ -441,7 +441,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 class _Version(argparse.Action):
-    """`--version`, looked up only when asked (importlib.metadata takes 0.1 s)."""
+    """`--version`, looked up only when asked (importing importlib.metadata took 0.08 s)."""
 
     def __init__(self, option_strings, dest, **kwargs):
         super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)

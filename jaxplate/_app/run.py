@@ -187,7 +187,7 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
     files = []
     failures = []  # analyses that failed as a whole (the CLI exits non-zero)
     v_min, v_max = scene.speed_range
-    smap = None
+    smap = smap_data = None  # the stability map, and its copy for the figures
     pool = _Pool(workers)
     plots = figures and out_dir is not None
     own_drawer = not isinstance(figure_process, FigureDrawer)
@@ -211,7 +211,8 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
 
                 tracked_job = pool.submit(track_branches, ws.linear_model, smap.speeds)
                 say("figures: V-f and V-g, tracked branches")
-                vf_vg = drawer.submit(vf_vg_figures, StabilityMapData.of(smap),
+                smap_data = StabilityMapData.of(smap)  # for this figure and equilibria's
+                vf_vg = drawer.submit(vf_vg_figures, smap_data,
                                       float(ws.linear_model.reference_frequency), out_dir,
                                       scene.name, all_modes)
             if "critical" in scene.analyses:
@@ -247,8 +248,7 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
                 branches = []
             if plots and branches:
                 drawn.append(drawer.submit(equilibria_figure,
-                                           [BranchData.of(b) for b in branches],
-                                           StabilityMapData.of(smap),
+                                           [BranchData.of(b) for b in branches], smap_data,
                                            float(ws.plate.h), out_dir, scene.name))
         for figure in drawn:
             files += figure.result()
