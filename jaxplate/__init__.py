@@ -28,6 +28,7 @@ _PUBLIC = {
     "EquilibriumBranch": "._analyses.equilibria",
     "EquilibriumProblem": "._analyses.equilibria",
     "equilibrium_branch": "._analyses.equilibria",
+    "mirrored_branch": "._analyses.equilibria",
     "HopfManifold": "._analyses.hopf_manifold",
     "hopf_manifold": "._analyses.hopf_manifold",
     "NonlinearMode": "._analyses.nonlinear_mode",

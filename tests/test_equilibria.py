@@ -46,6 +46,45 @@ def test_buckled_states_pitchfork(seed_rom):
     assert not flat.intervals[0].stable
 
 
+
+def test_the_mirrored_branch_is_the_other_continuation(seed_rom):
+    # The flat plate's -theta partner, built without a continuation, against the
+    # continuation of the other root: states, speeds, tangents, stability, events
+    # and Newton steps (a flat plate's branch has no folds, so its events list is
+    # compared but the states and stability carry the check).
+    vd = float(seed_rom.linear.divergence_speeds()[0])
+    speeds = vd * (1 + np.array([0.01, 0.1, 0.3, 0.8]))
+    up = jp.equilibrium_branch(seed_rom, speeds, sign=1, v_min=0.5 * vd)
+    down = jp.equilibrium_branch(seed_rom, speeds, sign=-1, v_min=0.5 * vd)
+    mirror = jp.mirrored_branch(seed_rom, up)
+    assert mirror.sign == down.sign == -1
+    scale = np.nanmax(np.abs(up.theta))
+    np.testing.assert_allclose(mirror.theta, down.theta, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(mirror.branch.states, down.branch.states, rtol=0,
+                               atol=1e-12 * np.abs(up.branch.states).max())
+    np.testing.assert_allclose(mirror.branch.tangents, down.branch.tangents, rtol=0,
+                               atol=1e-12)
+    np.testing.assert_allclose(mirror.branch.parameter, down.branch.parameter, rtol=1e-14)
+    for name in ("speeds", "max_deflection", "stable", "real_unstable", "complex_unstable",
+                 "newton_steps", "converged"):
+        np.testing.assert_allclose(getattr(mirror, name), getattr(down, name), rtol=1e-12)
+    assert [(e.name, e.index) for e in mirror.branch.events] == [
+        (e.name, e.index) for e in down.branch.events]
+    assert mirror.to_dict().keys() == down.to_dict().keys()
+    assert np.all(np.abs(mirror.theta[mirror.converged]).max(axis=1) > 0)  # not flat
+    # The mirrored states are equilibria.
+    for v, th in zip(mirror.speeds, mirror.theta):
+        q = jnp.asarray(th) / seed_rom.length
+        res = np.asarray(seed_rom.static_residual(q, v))
+        assert np.abs(res).max() < 1e-10 * np.abs(np.asarray(seed_rom.stiffness(0.0) @ q)).max()
+    # A shell has no such symmetry (quadratic terms), and a linear model no branches.
+    shell = _shell()
+    with pytest.raises(ValueError, match="shell .* sign=-1"):
+        jp.mirrored_branch(shell, up)
+    with pytest.raises(ValueError, match="no von Karman terms"):
+        jp.mirrored_branch(seed_rom.linear.system(), up)
+
+
 def test_damped_motion_settles_on_a_buckled_state():
     # Direct integration as an independent check of the equilibrium and its
     # stability: from a small disturbance past divergence, damped motion ends on

@@ -238,3 +238,35 @@ def test_requests_after_the_figure_process_died_fail_instead_of_hanging():
             late.result(timeout=60)
     finally:
         drawer.close()
+
+
+
+@pytest.mark.parametrize("drawers", ["2", "1"])
+def test_the_figure_process_draws_side_by_side_and_survives_a_dying_drawer(monkeypatch,
+                                                                            drawers):
+    # Two drawers (forked, on Linux): a quick figure sent after a slow one is
+    # answered first; one drawer (JAXPLATE_FIGURE_DRAWERS=1, or off Linux): in turn.
+    # A drawer that dies fails its own request only. (The calls are the standard
+    # library's: the figure process cannot import the tests.)
+    import math
+    import os
+    import time
+
+    monkeypatch.setenv("JAXPLATE_FIGURE_DRAWERS", drawers)
+    parallel = drawers == "2" and sys.platform.startswith("linux")
+    drawer = FigureDrawer(True)
+    try:
+        done = []
+        slow = drawer.submit(time.sleep, 1.5)
+        quick = drawer.submit(math.hypot, 3.0, 4.0)
+        slow.add_done_callback(lambda f: done.append("slow"))
+        quick.add_done_callback(lambda f: done.append("quick"))
+        assert slow.result(timeout=120) is None and quick.result(timeout=120) == 5.0
+        assert done == (["quick", "slow"] if parallel else ["slow", "quick"])
+        if parallel:
+            dying = drawer.submit(os._exit, 3)
+            with pytest.raises(RuntimeError, match="ended .* without an answer"):
+                dying.result(timeout=120)
+            assert drawer.submit(math.hypot, 6.0, 8.0).result(timeout=120) == 10.0
+    finally:
+        drawer.close()

@@ -20,6 +20,8 @@ eigenvalue sweep (`eigenvalue_sweep` about the state `z = (q, 0)`) counted by
 `unstable_counts`, as in `stability_map`.
 """
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -223,6 +225,46 @@ class EquilibriumBranch(eqx.Module):
                 "num_rejected": int(self.branch.num_rejected),
             },
         }
+
+
+def mirrored_branch(model, branch: EquilibriumBranch) -> EquilibriumBranch:
+    """The other member of a flat plate's symmetric pair: `branch` with every state
+    `theta -> -theta` and its `sign` flipped, computed without a second
+    continuation.
+
+    A flat plate's von Karman force is odd (`Nh(-q) = -Nh(q)`, module docstring)
+    and its linearisation even, so `-theta` is a state wherever `theta` is, at the
+    same speed and equally stable; the continuation of the other root
+    (`equilibrium_branch(sign=-sign)`) takes the same steps and, as IEEE arithmetic
+    rounds symmetrically, gives the same numbers (to the last bit in the seed's
+    case; tested against it).
+
+    **Arguments:** `model`, the `ReducedModel` the branch was computed with (its
+    von Karman terms say whether the symmetry holds); `branch`, an
+    `EquilibriumBranch` of it.
+
+    **Raises:** `ValueError` for a model without von Karman terms or a shell (its
+    quadratic terms break the symmetry: compute the other branch with
+    `equilibrium_branch(model, ..., sign=-branch.sign)`).
+    """
+    nl = getattr(model, "nonlinear", None)
+    if nl is None:
+        raise ValueError("`model` has no von Karman terms: pass the ReducedModel the "
+                         "branch was computed with.")
+    if nl.shell:
+        raise ValueError(
+            "`model` is a shell (nonzero curvature): its quadratic terms break the "
+            "w -> -w symmetry, so the other branch is not the mirror image; compute it "
+            f"with equilibrium_branch(model, ..., sign={-branch.sign}).")
+    c = branch.branch
+    n = c.states.shape[1]
+    tangents = np.array(c.tangents, dtype=float, copy=True)
+    tangents[:, :n] *= -1.0  # the speed's component stays
+    mirrored = dataclasses.replace(
+        c, states=-np.asarray(c.states), tangents=tangents,
+        events=tuple(dataclasses.replace(e, state=-np.asarray(e.state)) for e in c.events))
+    return dataclasses.replace(branch, theta=-np.asarray(branch.theta), branch=mirrored,
+                               sign=-branch.sign)
 
 
 @_program_store.filter_jit

@@ -3,19 +3,24 @@
 Drawing the default job's figures (importing matplotlib, laying out and writing
 six PNGs) takes about 2 s of a single core, and the computing process cannot
 share it with its threads: drawing holds Python's interpreter lock. A second
-process draws on the other core instead, started (and its imports done) while the
-first builds its models; each figure's data is pickled to it as plain Python and
-NumPy (`figure_data`), so it never imports JAX: that import and the analysis
-modules a result module would pull in took 1.7 s of its 4 s (measured), on the
-core the computation shares.
+process draws instead, started (and its imports done) while the first builds its
+models; each figure's data is pickled to it as plain Python and NumPy
+(`figure_data`), so it never imports JAX: that import and the analysis modules a
+result module would pull in took 1.7 s of its 4 s (measured), on the core the
+computation shares. On Linux it draws two figures at once, each in a child forked
+from it (`_serve`): the default job's figures arrive faster than one process
+draws them (a warm job waited 1.5 s for them after its first result, measured).
 """
 
+import collections
 import concurrent.futures
 import gc
 import io
 import os
 import pickle
 import queue
+import selectors
+import struct
 import subprocess
 import sys
 import threading
@@ -95,9 +100,10 @@ class FigureDrawer:
             key, self._next = self._next, self._next + 1
             self._futures[key] = future
         try:
-            # The call goes inside as bytes, so that the worker knows the key to
+            # The key goes in a header of its own, so that the worker knows what to
             # answer even when it refuses the call's contents (`_PlainUnpickler`).
-            request = pickle.dumps((key, pickle.dumps((plot, args, kwargs))))
+            call = pickle.dumps((plot, args, kwargs))
+            request = _HEADER.pack(key, len(call)) + call
         except Exception:
             with self._lock:
                 self._futures.pop(key, None)
@@ -117,38 +123,127 @@ class FigureDrawer:
         self._proc.stdout.close()
 
 
+#: A request's header: its key and the length of the pickled call that follows.
+_HEADER = struct.Struct("<QQ")
+
+
+def _drawers() -> int:
+    """How many figures the worker draws at once: one per core, at most two (the
+    computing process shares the cores), each in a process forked from the worker
+    once its imports are done; one, in the worker itself, where `fork` is not
+    known to be safe (off Linux) or `JAXPLATE_FIGURE_DRAWERS=1` (benchmarks
+    compare the two)."""
+    if not sys.platform.startswith("linux") or not hasattr(os, "fork"):
+        return 1
+    cores = len(os.sched_getaffinity(0))
+    return 1 if os.environ.get("JAXPLATE_FIGURE_DRAWERS") == "1" else max(1, min(2, cores))
+
+
 def _serve() -> None:
-    """The worker: draw each pickled `(key, pickled (plot, args, kwargs))` from
-    standard input, answer `(key, ok, files or exception)` on standard output, until
-    end of input."""
-    replies = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
+    """The worker: read requests (`_HEADER`, then a pickled `(plot, args, kwargs)`)
+    from standard input and answer each with a pickled `(key, ok, files or
+    exception)` on standard output, in the order they finish, until end of input.
+
+    With more than one drawer (`_drawers`) each request is drawn in a child forked
+    from this process: it starts with matplotlib imported and its fonts loaded, and
+    a figure that arrives while another is being drawn does not wait for it (the
+    default job's last figures arrive together, when the computation ends). This
+    process only reads requests and passes answers on."""
+    replies = os.dup(sys.stdout.fileno())
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray prints go to stderr
     from . import plotting, plotting_shapes, plotting_tracked  # noqa: F401
 
+    drawers = _drawers()
+    _warm_up()
     gc.freeze()  # matplotlib's objects: never scanned by the collections while drawing
-
-    requests = sys.stdin.buffer
-    while True:
-        try:
-            key, call = pickle.load(requests)
-        except EOFError:
+    requests = sys.stdin.fileno()
+    selector = selectors.DefaultSelector()
+    selector.register(requests, selectors.EVENT_READ)
+    unread, pending = bytearray(), collections.deque()
+    running = {}  # a drawing child's answer pipe -> (pid, key, its answer so far)
+    reading = True
+    while reading or pending or running:
+        while pending and len(running) < drawers:
+            key, call = pending.popleft()
+            if drawers == 1:
+                _write_all(replies, _draw(key, call))
+                continue
+            answer, done = os.pipe()
+            pid = os.fork()
+            if pid == 0:  # the child: draw, answer, and leave without clean-up
+                try:
+                    os.close(answer)
+                    _write_all(done, _draw(key, call))
+                finally:
+                    os._exit(0)
+            os.close(done)
+            running[answer] = (pid, key, bytearray())
+            selector.register(answer, selectors.EVENT_READ)
+        if not (reading or running):
             break
-        try:
-            plot, args, kwargs = _PlainUnpickler(io.BytesIO(call)).load()
-            reply = pickle.dumps((key, True, plot(*args, **kwargs)))
-        except Exception as e:  # reported to the parent, raised by result()
-            try:
-                reply = pickle.dumps((key, False, e))
-            except Exception:  # an exception that does not pickle
-                reply = pickle.dumps((key, False, RuntimeError(f"{type(e).__name__}: {e}")))
-        replies.write(reply)
-        replies.flush()
-    replies.close()
-    sys.stdout.flush()
+        for ready, _ in selector.select():
+            chunk = os.read(ready.fd, 1 << 16)
+            if ready.fd == requests:
+                if not chunk:  # end of input: finish what was asked, then exit
+                    reading = False
+                    selector.unregister(requests)
+                    continue
+                unread += chunk
+                while len(unread) >= _HEADER.size:
+                    key, size = _HEADER.unpack_from(unread)
+                    if len(unread) < _HEADER.size + size:
+                        break
+                    pending.append((key, bytes(unread[_HEADER.size:_HEADER.size + size])))
+                    del unread[:_HEADER.size + size]
+            elif chunk:
+                running[ready.fd][2].extend(chunk)
+            else:  # the child has answered and exited (or died)
+                pid, key, reply = running.pop(ready.fd)
+                selector.unregister(ready.fd)
+                os.close(ready.fd)
+                status = os.waitpid(pid, 0)[1]
+                if status != 0 or not reply:
+                    reply = pickle.dumps((key, False, RuntimeError(
+                        f"the process drawing this figure ended (wait status {status}) "
+                        "without an answer; its error is above on stderr.")))
+                _write_all(replies, bytes(reply))
+    os.close(replies)
     sys.stderr.flush()
     # Every figure is written and answered: skip the interpreter's shutdown, which
     # the parent would wait for.
     os._exit(0)
+
+
+def _draw(key: int, call: bytes) -> bytes:
+    """The pickled answer to one request."""
+    try:
+        plot, args, kwargs = _PlainUnpickler(io.BytesIO(call)).load()
+        return pickle.dumps((key, True, plot(*args, **kwargs)))
+    except Exception as e:  # reported to the parent, raised by result()
+        try:
+            return pickle.dumps((key, False, e))
+        except Exception:  # an exception that does not pickle
+            return pickle.dumps((key, False, RuntimeError(f"{type(e).__name__}: {e}")))
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
+def _warm_up() -> None:
+    """Draw a small figure with text, so that the fonts are found and loaded once,
+    here, while the computation has not yet sent anything (every drawing child
+    inherits them)."""
+    from .plotting import plt
+
+    fig, ax = plt.subplots(figsize=(1, 1), dpi=20)
+    ax.set_title("0.5 m/s", fontsize=7)
+    ax.set_xlabel("flow speed V [m/s]")
+    ax.legend(handles=ax.plot([0, 1], [0, 1], label="x"), fontsize=8)
+    fig.canvas.draw()
+    plt.close(fig)
 
 
 class _PlainUnpickler(pickle.Unpickler):

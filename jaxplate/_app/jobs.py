@@ -100,7 +100,7 @@ def equilibria(ws: Workspace, v_max: float | None = None, num: int = 40) -> tupl
     `EquilibriumBranch`es (`+`, `-`), or `({"divergence_speed": None}, [])` when the
     model has no divergence.
     """
-    from .._analyses.equilibria import divergence_modes, equilibrium_branch
+    from .._analyses.equilibria import divergence_modes, equilibrium_branch, mirrored_branch
 
     model = ws.linear_model
     vdiv = np.asarray(model.divergence_speeds())
@@ -118,7 +118,12 @@ def equilibria(ws: Workspace, v_max: float | None = None, num: int = 40) -> tupl
         return {"divergence_speed": vd, "branches": [],
                 "note": "speed range ends below the first divergence speed"}, []
     speeds = vd + (top - vd) * np.linspace(0.01, 1.0, num) ** 2
-    branches = [equilibrium_branch(rom, speeds, sign=s, v_min=0.5 * vd) for s in (1, -1)]
+    plus = equilibrium_branch(rom, speeds, sign=1, v_min=0.5 * vd)
+    # A flat plate's pair is symmetric: the mirror image is the second continuation's
+    # result, to the bit (`mirrored_branch`), at none of its cost (0.17 s warm).
+    minus = (equilibrium_branch(rom, speeds, sign=-1, v_min=0.5 * vd) if rom.nonlinear.shell
+             else mirrored_branch(rom, plus))
+    branches = [plus, minus]
     b = branches[0]
     # Fit only samples that are states: the first four converged ones, on a branch
     # that grows. A shell's branch is not a pitchfork (quadratic terms): no exponent.

@@ -34,8 +34,8 @@ def plot_mode_shapes(points: list[dict], modes, a: float, b: float, out_dir,
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     ncol = 4
-    fig, axes = plt.subplots(len(rows), ncol, figsize=(2.4 * ncol, 2.3 * len(rows) + 0.4),
-                             dpi=110, squeeze=False)
+    fig = plt.figure(figsize=(2.4 * ncol, 2.3 * len(rows) + 0.4), dpi=110)
+    grid = fig.add_gridspec(len(rows), ncol)
     extent = (0.0, a, 0.0, b)
     for r, p in enumerate(rows):
         vec = np.array([complex(re, im) for re, im in p["mode_shape"]])
@@ -43,11 +43,8 @@ def plot_mode_shapes(points: list[dict], modes, a: float, b: float, out_dir,
         oscillatory = p["frequency_hz"] > 0
         phases = (0, 45, 90, 135) if oscillatory else (0,)
         scale = np.max(np.abs(w))
-        for c in range(ncol):
-            ax = axes[r, c]
-            if c >= len(phases):
-                ax.axis("off")
-                continue
+        for c in range(len(phases)):  # no axes in the empty cells (half the drawing)
+            ax = fig.add_subplot(grid[r, c])
             field = np.real(w * np.exp(1j * np.deg2rad(phases[c]))) / scale
             ax.imshow(field, origin="lower", extent=extent, cmap="RdBu_r", vmin=-1, vmax=1,
                       aspect="equal")
