@@ -234,3 +234,66 @@ def test_assignment_is_scipys_optimal_assignment():
         cost = cost[:, rng.permutation(n)]
         rows, cols = assignment(cost)
         np.testing.assert_array_equal(cols, linear_sum_assignment(cost)[1])
+
+
+def _resolved_one(m0, m1, near_divergence):
+    """The per-interval test as `stability._resolved` made it before it checked
+    the intervals together (reference for the batched one; members given)."""
+    from jaxplate._analyses.stability import (
+        _DEGENERATE,
+        _MOTION_FRACTION,
+        IMAG_TOL,
+        assignment,
+    )
+
+    if m0.size != m1.size:
+        return False
+    if not (np.all(np.isfinite(m0)) and np.all(np.isfinite(m1))):
+        return True
+    cost = np.abs(m0[:, None] - m1[None, :])
+    rows, cols = assignment(cost)
+    a, b = m0[rows], m1[cols]
+    motion = cost[rows, cols]
+    if near_divergence:
+        keep = (np.abs(a.imag) > IMAG_TOL) & (np.abs(b.imag) > IMAG_TOL)
+        if np.any(keep):
+            keep[np.flatnonzero(keep)[np.argmin(np.abs(a[keep]))]] = False
+        a, b, motion = a[keep], b[keep], motion[keep]
+    reach = motion[:, None] + motion[None, :]
+    for z in (a, b):
+        d = np.abs(z[:, None] - z[None, :])
+        d[d < _DEGENERATE] = np.inf
+        np.fill_diagonal(d, np.inf)
+        if np.any(reach > _MOTION_FRACTION * d):
+            return False
+        off_axis = np.abs(z.imag) > IMAG_TOL
+        if np.any(off_axis & (motion > _MOTION_FRACTION * np.abs(z.imag))):
+            return False
+    return True
+
+
+def test_intervals_checked_together_as_one_at_a_time(seed_model):
+    # The batched resolution test gives the per-interval verdicts, on intervals of
+    # many widths across divergence, restabilisation and flutter (both verdicts
+    # occur, with and without the divergence exemption), with ties in the
+    # matching (a degenerate pair) and with member counts that differ.
+    from jaxplate._analyses.stability import _members, _resolved
+
+    omega = float(seed_model.reference_frequency)
+    rng = np.random.default_rng(3)
+    speeds = np.sort(rng.uniform(0.0, 800.0, 300))
+    eigs = jp.eigenvalue_sweep(seed_model, speeds)
+    members = [_members(e, omega) for e in eigs]
+    i = rng.integers(0, speeds.size, 600)
+    j = np.minimum(i + rng.integers(1, 6, i.size), speeds.size - 1)
+    starts, ends = [members[k] for k in i], [members[k] for k in j]
+    degenerate = members[0].copy()
+    degenerate[1] = degenerate[0]  # two members at one point: the matching ties
+    starts += [degenerate, members[0], members[0][:-1]]
+    ends += [members[1], degenerate, members[1]]
+    near = rng.random(len(starts)) < 0.5
+    got = _resolved(starts, ends, omega, near)
+    want = [_resolved_one(m0, m1, n) for m0, m1, n in zip(starts, ends, near)]
+    np.testing.assert_array_equal(got, want)
+    assert 50 < np.sum(want) < len(want) - 50
+    assert len({m.size for m in members}) > 1  # counts change along the sweep

@@ -492,45 +492,66 @@ def _members(eigs, omega):
     return z[z.imag >= -IMAG_TOL]
 
 
-def _resolved(e0, e1, omega, near_divergence: bool = False) -> bool:
-    """True when the spectrum moves little across the interval: the same number of
-    members (upper half-plane and real eigenvalues), and no two of them move by
-    more than `_MOTION_FRACTION` of their distance at either end. Eigenvalues
-    cannot then collide in between (on paths that do not curve back), so no
-    transition can hide between two samples with equal counts."""
-    m0, m1 = _members(e0, omega), _members(e1, omega)
-    if m0.size != m1.size:
-        return False
-    if not (np.all(np.isfinite(m0)) and np.all(np.isfinite(m1))):
-        return True  # nothing to resolve; the map reports RESULTS.nonfinite
-    cost = np.abs(m0[:, None] - m1[None, :])
-    rows, cols = assignment(cost)
-    a, b = m0[rows], m1[cols]
-    motion = cost[rows, cols]
-    if near_divergence:
-        # The member that reaches zero at a known (exact) divergence speed, and the
-        # real pair it becomes, move fast near it: they are accounted for exactly;
-        # check the others only.
-        keep = (np.abs(a.imag) > IMAG_TOL) & (np.abs(b.imag) > IMAG_TOL)
-        if np.any(keep):
-            keep[np.flatnonzero(keep)[np.argmin(np.abs(a[keep]))]] = False
-        a, b, motion = a[keep], b[keep], motion[keep]
-    # Two members moving along (nearly) straight paths can only meet if their
-    # motions add up to their distance; a member meets its own conjugate (at a
-    # divergence) only if it moves by its distance to the real axis.
-    reach = motion[:, None] + motion[None, :]
-    for z in (a, b):
-        d = np.abs(z[:, None] - z[None, :])
-        # Members degenerate at a sample (a symmetry, or a collision exactly there)
-        # are seen by the counts at that sample.
-        d[d < _DEGENERATE] = np.inf
-        np.fill_diagonal(d, np.inf)
-        if np.any(reach > _MOTION_FRACTION * d):
-            return False
-        off_axis = np.abs(z.imag) > IMAG_TOL
-        if np.any(off_axis & (motion > _MOTION_FRACTION * np.abs(z.imag))):
-            return False
-    return True
+def _resolved(starts, ends, omega, near_divergence) -> np.ndarray:
+    """For each interval, True when the spectrum moves little across it: the same
+    number of members (upper half-plane and real eigenvalues) at both ends
+    (`starts[k]`, `ends[k]`: the member arrays, `_members`), and no two of them
+    move by more than `_MOTION_FRACTION` of their distance at either end.
+    Eigenvalues cannot then collide in between (on paths that do not curve back),
+    so no transition can hide between two samples with equal counts.
+    `near_divergence[k]`: the interval is near a known (exact) divergence speed,
+    where the member that reaches zero, and the real pair it becomes, move fast;
+    they are accounted for exactly and only the others are checked.
+
+    Intervals with the same number of members are checked together, as arrays
+    `(intervals, members, members)` (the default job checks about 1100 intervals
+    in 17 levels: one at a time, they took 0.18 s of Python)."""
+    out = np.zeros(len(starts), bool)
+    groups: dict[int, list[int]] = {}
+    for k, (m0, m1) in enumerate(zip(starts, ends)):
+        if m0.size != m1.size:
+            continue
+        if not (np.all(np.isfinite(m0)) and np.all(np.isfinite(m1))):
+            out[k] = True  # nothing to resolve; the map reports RESULTS.nonfinite
+            continue
+        groups.setdefault(m0.size, []).append(k)
+    for n, ks in groups.items():
+        if n == 0:  # nothing moves
+            out[ks] = True
+            continue
+        a = np.stack([starts[k] for k in ks])  # (K, n)
+        b_all = np.stack([ends[k] for k in ks])
+        cost = np.abs(a[:, :, None] - b_all[:, None, :])  # (K, n, n)
+        cols = cost.argmin(axis=2)
+        # Where every member's nearest partner is its own, that pairing is the
+        # optimal assignment (`assignment`'s fast path); elsewhere ask it.
+        paired = np.sort(cols, axis=1)
+        for i in np.flatnonzero(np.any(paired[:, 1:] == paired[:, :-1], axis=1)):
+            cols[i] = assignment(cost[i])[1]  # rows come back ascending: 0 ... n-1
+        b = np.take_along_axis(b_all, cols, axis=1)
+        motion = np.take_along_axis(cost, cols[:, :, None], axis=2)[:, :, 0]
+        keep = np.ones(a.shape, bool)
+        for i in np.flatnonzero(np.asarray(near_divergence)[ks]):
+            off = (np.abs(a[i].imag) > IMAG_TOL) & (np.abs(b[i].imag) > IMAG_TOL)
+            keep[i] = off
+            if np.any(off):  # the member nearest zero: the one that diverges
+                keep[i, np.flatnonzero(off)[np.argmin(np.abs(a[i][off]))]] = False
+        # Two members moving along (nearly) straight paths can only meet if their
+        # motions add up to their distance; a member meets its own conjugate (at a
+        # divergence) only if it moves by its distance to the real axis.
+        reach = motion[:, :, None] + motion[:, None, :]
+        both = keep[:, :, None] & keep[:, None, :] & ~np.eye(n, dtype=bool)
+        ok = np.ones(len(ks), bool)
+        for z in (a, b):
+            d = np.abs(z[:, :, None] - z[:, None, :])
+            # Members degenerate at a sample (a symmetry, or a collision exactly
+            # there) are seen by the counts at that sample.
+            d[(d < _DEGENERATE) | ~both] = np.inf
+            ok &= ~np.any(reach > _MOTION_FRACTION * d, axis=(1, 2))
+            off_axis = keep & (np.abs(z.imag) > IMAG_TOL)
+            ok &= ~np.any(off_axis & (motion > _MOTION_FRACTION * np.abs(z.imag)), axis=1)
+        out[ks] = ok
+    return out
 
 
 def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width) -> None:
@@ -540,22 +561,26 @@ def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width) -> None
     width of a known divergence speed skip the diverging member (its motion there
     is like a square root, and the speed is exact)."""
     vdiv = np.array(sorted(div_pairs.values()))
+    members = {}  # speed -> its spectrum's members, found once
 
-    def near(v0, v1):
-        w = v1 - v0
-        return bool(np.any((vdiv >= v0 - w) & (vdiv <= v1 + w)))
+    def members_at(v):
+        if v not in members:
+            members[v] = _members(samples[v][1], omega)
+        return members[v]
 
     v = sorted(samples)
     todo = list(zip(v[:-1], v[1:]))
     for _ in range(_MAX_LEVELS):
         # Only the intervals made at the last level are checked again.
-        split = [
-            (v0, v1)
-            for v0, v1 in todo
-            if (v0, v1) not in div_pairs
-            and v1 - v0 > min_width
-            and not _resolved(samples[v0][1], samples[v1][1], omega, near(v0, v1))
-        ]
+        check = [(v0, v1) for v0, v1 in todo if (v0, v1) not in div_pairs
+                 and v1 - v0 > min_width]
+        lo, hi = np.array(check).reshape(-1, 2).T
+        width = hi - lo
+        near = np.any((vdiv >= (lo - width)[:, None]) & (vdiv <= (hi + width)[:, None]),
+                      axis=1)
+        resolved = _resolved([members_at(v0) for v0, _ in check],
+                             [members_at(v1) for _, v1 in check], omega, near)
+        split = [interval for interval, ok in zip(check, resolved) if not ok]
         if not split:
             return
         new = [0.5 * (v0 + v1) for v0, v1 in split]
