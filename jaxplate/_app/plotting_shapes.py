@@ -5,7 +5,7 @@ import pathlib
 
 import numpy as np
 
-from .plotting import plt, save_figure
+from .plotting import plt
 
 
 def deflection(vector, modes, points: int = 61) -> np.ndarray:
@@ -23,44 +23,63 @@ def deflection(vector, modes, points: int = 61) -> np.ndarray:
 
 def plot_mode_shapes(points: list[dict], modes, a: float, b: float, out_dir,
                      title: str = "") -> list[pathlib.Path]:
-    """Write `mode_shapes.png`: one row per critical point (`jobs.critical`'s dicts
-    with `mode_shape`), the real shape of a divergence, and for an oscillatory
-    onset the deflection `Re(w e^(i phi))` at `phi = 0, 45, 90, 135` degrees (the
-    flow runs along `x`: a travelling wave moves downstream); `modes` is the
-    mode set's `(nx, ny)`. **Returns:** the paths written (none without points)."""
-    rows = [p for p in points if p.get("converged") and "mode_shape" in p]
-    if not rows:
+    """Write `mode_shapes.png`: the critical points' shapes (`jobs.critical`'s dicts
+    with `mode_shape`), `w / max|w|`. The real shapes of divergences share the
+    first rows, four to a row; each oscillatory onset has a row of its own, the
+    deflection `Re(w e^(i phi))` at `phi = 0, 45, 90, 135` degrees (the flow runs
+    along `x`: a travelling wave moves downstream); `modes` is the mode set's
+    `(nx, ny)`. **Returns:** the paths written (none without points)."""
+    shown = [p for p in points if p.get("converged") and "mode_shape" in p]
+    if not shown:
         return []
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     ncol = 4
-    fig = plt.figure(figsize=(2.4 * ncol, 2.3 * len(rows) + 0.4), dpi=110)
-    grid = fig.add_gridspec(len(rows), ncol)
+    static = [p for p in shown if not p["frequency_hz"] > 0]
+    moving = [p for p in shown if p["frequency_hz"] > 0]
+    panels = [(i // ncol, i % ncol, p, None) for i, p in enumerate(static)]
+    first = -(-len(static) // ncol)  # rows of static shapes
+    panels += [(first + k, c, p, phase) for k, p in enumerate(moving)
+               for c, phase in enumerate((0, 45, 90, 135))]
+    nrows = first + len(moving)
+    below = {(r - 1, c) for r, c, _, _ in panels}  # panels with another under them
+    width, height = 2.4 * ncol, 2.3 * nrows + 0.6
+    fig = plt.figure(figsize=(width, height), dpi=110)
+    # Fixed margins and gaps (inches), room for the ticks, labels and three-line
+    # titles: what `tight_layout` finds, without its second drawing of the figure
+    # (measured: a quarter of this figure's time).
+    left, right, bottom, top, gap_x, gap_y = 0.5, 0.12, 0.42, 0.75, 0.42, 0.62
+    cell_w = (width - left - right - (ncol - 1) * gap_x) / ncol
+    cell_h = (height - bottom - top - (nrows - 1) * gap_y) / nrows
+    grid = fig.add_gridspec(nrows, ncol, left=left / width, right=1 - right / width,
+                            bottom=bottom / height, top=1 - top / height,
+                            wspace=gap_x / cell_w, hspace=gap_y / cell_h)
     extent = (0.0, a, 0.0, b)
-    for r, p in enumerate(rows):
-        vec = np.array([complex(re, im) for re, im in p["mode_shape"]])
-        w = deflection(vec, modes)
-        oscillatory = p["frequency_hz"] > 0
-        phases = (0, 45, 90, 135) if oscillatory else (0,)
-        scale = np.max(np.abs(w))
-        for c in range(len(phases)):  # no axes in the empty cells (half the drawing)
-            ax = fig.add_subplot(grid[r, c])
-            field = np.real(w * np.exp(1j * np.deg2rad(phases[c]))) / scale
-            ax.imshow(field, origin="lower", extent=extent, cmap="RdBu_r", vmin=-1, vmax=1,
-                      aspect="equal")
-            ax.contour(np.linspace(0, a, field.shape[1]), np.linspace(0, b, field.shape[0]),
-                       field, levels=[0.0], colors="k", linewidths=0.6)
-            head = (f"{p['transition'].replace('_', ' ')}\n{p['speed']:.5g} m/s"
-                    + (f", {p['frequency_hz']:.4g} Hz" if oscillatory else ""))
-            ax.set_title(head + (f"\nphase {phases[c]} deg" if oscillatory else ""),
-                         fontsize=7)
-            ax.set_xticks([0, a])
-            ax.set_yticks([0, b])
-            ax.tick_params(labelsize=6)
-            if c == 0:
-                ax.set_ylabel("y [m]", fontsize=7)
-            if r == len(rows) - 1:
-                ax.set_xlabel("x [m] (flow ->)", fontsize=7)
+    fields = {}
+    for r, c, p, phase in panels:
+        if id(p) not in fields:
+            vec = np.array([complex(re, im) for re, im in p["mode_shape"]])
+            w = deflection(vec, modes)
+            fields[id(p)] = w / np.max(np.abs(w))
+        w = fields[id(p)]
+        field = np.real(w if phase is None else w * np.exp(1j * np.deg2rad(phase)))
+        ax = fig.add_subplot(grid[r, c])
+        ax.imshow(field, origin="lower", extent=extent, cmap="RdBu_r", vmin=-1, vmax=1,
+                  aspect="equal", interpolation="bilinear")  # a smooth field
+        ax.contour(np.linspace(0, a, field.shape[1]), np.linspace(0, b, field.shape[0]),
+                   field, levels=[0.0], colors="k", linewidths=0.6)
+        head = (f"{p['transition'].replace('_', ' ')}\n{p['speed']:.5g} m/s"
+                + ("" if phase is None else f", {p['frequency_hz']:.4g} Hz"))
+        ax.set_title(head + ("" if phase is None else f"\nphase {phase} deg"), fontsize=7)
+        ax.set_xticks([0, a])
+        ax.set_yticks([0, b])
+        ax.tick_params(labelsize=6)
+        if c == 0:
+            ax.set_ylabel("y [m]", fontsize=7)
+        if (r, c) not in below:
+            ax.set_xlabel("x [m] (flow ->)", fontsize=7)
     fig.suptitle((title + "  " if title else "") + "critical mode shapes (w / max|w|)",
-                 fontsize=9)
-    return [save_figure(fig, out_dir / "mode_shapes.png")]
+                 fontsize=9, y=1 - 0.12 / height, va="top")
+    fig.savefig(out_dir / "mode_shapes.png")
+    plt.close(fig)
+    return [out_dir / "mode_shapes.png"]
