@@ -19,7 +19,9 @@ Variants, interleaved in each repeat (minimum over repeats reported):
   store of compiled programs, so the row shows what the store gives;
 - `new, JAXPLATE_FULL_OPTIMIZATION=1` (information only, not the default): XLA
   compiles with its full optimisation, as before `cache.light_compilation`, so
-  the row shows what the light compilation gives and what the rest does.
+  the row shows what the light compilation gives and what the rest does;
+- `new, JAXPLATE_FIGURE_DRAWERS=1` (information only): the figure process draws
+  one figure at a time, as before it forked a drawer per figure.
 
 Each process is `python -m jaxplate run`, so the command line's own start-up
 order is what is timed.
@@ -67,9 +69,11 @@ def ensure_baseline(path: pathlib.Path, commit: str) -> None:
 
 FULL = "new, JAXPLATE_FULL_OPTIMIZATION=1"
 NO_STORE = "new, JAXPLATE_NO_PROGRAM_STORE=1"
+ONE_DRAWER = "new, JAXPLATE_FIGURE_DRAWERS=1"
 #: Environment of each variant beyond the cache directory.
 EXTRA_ENV = {"baseline": {}, "new": {}, NO_STORE: {"JAXPLATE_NO_PROGRAM_STORE": "1"},
-             FULL: {"JAXPLATE_FULL_OPTIMIZATION": "1"}}
+             FULL: {"JAXPLATE_FULL_OPTIMIZATION": "1"},
+             ONE_DRAWER: {"JAXPLATE_FIGURE_DRAWERS": "1"}}
 
 
 def run_job(variant: str, cache: pathlib.Path, baseline: pathlib.Path,
@@ -80,7 +84,8 @@ def run_job(variant: str, cache: pathlib.Path, baseline: pathlib.Path,
     imported from the variant's checkout; `python[variant]` runs it (each commit
     with the packages its own pyproject.toml installs)."""
     env = dict(os.environ, XDG_CACHE_HOME=str(cache))
-    for name in ("JAXPLATE_NO_CACHE", "JAXPLATE_FULL_OPTIMIZATION", "JAXPLATE_NO_PROGRAM_STORE"):
+    for name in ("JAXPLATE_NO_CACHE", "JAXPLATE_FULL_OPTIMIZATION", "JAXPLATE_NO_PROGRAM_STORE",
+                 "JAXPLATE_FIGURE_DRAWERS"):
         env.pop(name, None)
     env.update(EXTRA_ENV[variant])
     out_dir = tempfile.mkdtemp(prefix="jaxplate-job-")
@@ -112,10 +117,11 @@ def _version(python: str, package: str) -> str:
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--baseline", default="916765e",
+    parser.add_argument("--baseline", default="96f1f8c",
                         help="commit to time as 'baseline' (default: the last one before "
+                        "the figure process drew side by side; 916765e is the one before "
                         "the JAX-free figure process, the prefetch and the older XLA "
-                        "emitters; 44dfe33 is the one before the program store)")
+                        "emitters, 44dfe33 the one before the program store)")
     parser.add_argument("--baseline-dir", default=None,
                         help="where its worktree goes (default /tmp/jp_base_<commit>)")
     parser.add_argument("--new-dir", default=str(ROOT),
@@ -129,7 +135,7 @@ def main():
     out = output_dir()
     baseline = pathlib.Path(args.baseline_dir or f"/tmp/jp_base_{args.baseline}")
     ensure_baseline(baseline, args.baseline)
-    variants = ["baseline", "new", NO_STORE, FULL]
+    variants = ["baseline", "new", NO_STORE, FULL, ONE_DRAWER]
     python = {v: sys.executable for v in variants}
     python["baseline"] = args.baseline_python
     times = {v: {"cold": [], "warm": []} for v in variants}
@@ -191,8 +197,13 @@ def main():
     lines += [
         "",
         f"`{NO_STORE}` runs without jaxplate's store of compiled programs",
-        f"(`jaxplate._program_store`); `{FULL}` with XLA's full optimisation. Neither is",
-        "the default; everything else is as in `new`.",
+        f"(`jaxplate._program_store`); `{FULL}` with XLA's full optimisation;",
+        f"`{ONE_DRAWER}` draws one figure at a time. None is the default; everything",
+        "else is as in `new`.",
+        "",
+        "All runs (s): " + "; ".join(
+            f"{v} {phase} " + ", ".join(f"{t:.2f}" for t in times[v][phase])
+            for v in ("new", "baseline") for phase in ("cold", "warm")) + ".",
     ]
     (out / "default_job.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
