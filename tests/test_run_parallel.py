@@ -270,3 +270,32 @@ def test_the_figure_process_draws_side_by_side_and_survives_a_dying_drawer(monke
             assert drawer.submit(math.hypot, 6.0, 8.0).result(timeout=120) == 10.0
     finally:
         drawer.close()
+
+
+def test_the_figure_process_draws_in_place_where_it_cannot_fork():
+    # `_serve_forked` with every fork failing (a process limit): each request is
+    # still answered, drawn by the serving process itself. Run in a child process
+    # of its own (this one has JAX's threads), with the standard library's calls.
+    code = textwrap.dedent("""
+        import math, os, pickle, sys
+        from jaxplate._app import figure_process as fp
+
+        def no_fork():
+            raise OSError("Resource temporarily unavailable")
+
+        os.fork = no_fork
+        requests, ask = os.pipe()
+        answers, reply = os.pipe()
+        for key, args in enumerate([(3.0, 4.0), (6.0, 8.0)]):
+            call = pickle.dumps((math.hypot, args, {}))
+            os.write(ask, fp._HEADER.pack(key, len(call)) + call)
+        os.close(ask)
+        fp._serve_forked(requests, reply, 2)
+        os.close(reply)
+        with os.fdopen(answers, "rb") as f:
+            print(sorted(pickle.load(f)[2] for _ in range(2)))
+    """)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[5.0, 10.0]"

@@ -145,10 +145,7 @@ def _serve() -> None:
     exception)` on standard output, in the order they finish, until end of input.
 
     With more than one drawer (`_drawers`) each request is drawn in a child forked
-    from this process: it starts with matplotlib imported and its fonts loaded, and
-    a figure that arrives while another is being drawn does not wait for it (the
-    default job's last figures arrive together, when the computation ends). This
-    process only reads requests and passes answers on."""
+    from this process (`_serve_forked`); with one, here, in turn."""
     replies = os.dup(sys.stdout.fileno())
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray prints go to stderr
     from . import plotting, plotting_shapes, plotting_tracked  # noqa: F401
@@ -156,7 +153,27 @@ def _serve() -> None:
     drawers = _drawers()
     _warm_up()
     gc.freeze()  # matplotlib's objects: never scanned by the collections while drawing
-    requests = sys.stdin.fileno()
+    if drawers > 1:
+        _serve_forked(sys.stdin.fileno(), replies, drawers)
+    else:
+        requests = sys.stdin.buffer
+        while len(header := requests.read(_HEADER.size)) == _HEADER.size:
+            key, size = _HEADER.unpack(header)
+            _write_all(replies, _draw(key, requests.read(size)))
+    os.close(replies)
+    sys.stderr.flush()
+    # Every figure is written and answered: skip the interpreter's shutdown, which
+    # the parent would wait for.
+    os._exit(0)
+
+
+def _serve_forked(requests: int, replies: int, drawers: int) -> None:
+    """Draw each request in a child forked from this process, `drawers` at a time:
+    it starts with matplotlib imported and its fonts loaded, and a figure that
+    arrives while another is being drawn does not wait for it (the default job's
+    last figures arrive together, when the computation ends). This process only
+    reads requests and passes answers on; where a fork fails, it draws the figure
+    itself."""
     selector = selectors.DefaultSelector()
     selector.register(requests, selectors.EVENT_READ)
     unread, pending = bytearray(), collections.deque()
@@ -165,11 +182,14 @@ def _serve() -> None:
     while reading or pending or running:
         while pending and len(running) < drawers:
             key, call = pending.popleft()
-            if drawers == 1:
+            answer, done = os.pipe()
+            try:
+                pid = os.fork()
+            except OSError:  # no process to spare: draw it here
+                os.close(answer)
+                os.close(done)
                 _write_all(replies, _draw(key, call))
                 continue
-            answer, done = os.pipe()
-            pid = os.fork()
             if pid == 0:  # the child: draw, answer, and leave without clean-up
                 try:
                     os.close(answer)
@@ -207,11 +227,6 @@ def _serve() -> None:
                         f"the process drawing this figure ended (wait status {status}) "
                         "without an answer; its error is above on stderr.")))
                 _write_all(replies, bytes(reply))
-    os.close(replies)
-    sys.stderr.flush()
-    # Every figure is written and answered: skip the interpreter's shutdown, which
-    # the parent would wait for.
-    os._exit(0)
 
 
 def _draw(key: int, call: bytes) -> bytes:
