@@ -34,10 +34,10 @@ class FigureDrawer:
     drawn and ends the process.
 
     The second process is `python -m jaxplate._app.figure_process` talking pickles
-    over its standard input (each after a `_HEADER`) and output (not
-    `multiprocessing`, whose spawned
-    children re-run the parent's main script: a user's script without an
-    `if __name__ == "__main__"` guard would start the job again).
+    over its standard input (each after a `_HEADER`) and output, not
+    `multiprocessing`, whose spawned children re-run the parent's main script: a
+    user's script without an `if __name__ == "__main__"` guard would start the
+    job again.
     """
 
     def __init__(self, separate: bool):
