@@ -46,7 +46,6 @@ def test_buckled_states_pitchfork(seed_rom):
     assert not flat.intervals[0].stable
 
 
-
 def test_the_mirrored_branch_is_the_other_continuation(seed_rom):
     # The flat plate's -theta partner, built without a continuation, against the
     # continuation of the other root: states, speeds, tangents, stability, events

@@ -240,28 +240,35 @@ def test_requests_after_the_figure_process_died_fail_instead_of_hanging():
         drawer.close()
 
 
-
 @pytest.mark.parametrize("drawers", ["2", "1"])
-def test_the_figure_process_draws_side_by_side_and_survives_a_dying_drawer(monkeypatch,
-                                                                            drawers):
-    # Two drawers (forked, on Linux): a quick figure sent after a slow one is
-    # answered first; one drawer (JAXPLATE_FIGURE_DRAWERS=1, or off Linux): in turn.
+def test_the_figure_process_draws_side_by_side_and_survives_a_dying_drawer(
+        monkeypatch, tmp_path, drawers):
+    # Two drawers (forked, on Linux): a quick figure sent after one that cannot
+    # finish (it reads a FIFO nobody has written yet) is answered while that one
+    # still waits; one drawer (JAXPLATE_FIGURE_DRAWERS=1, or off Linux): in turn.
     # A drawer that dies fails its own request only. (The calls are the standard
-    # library's: the figure process cannot import the tests.)
+    # library's: the figure process cannot import the tests. No timing: the order
+    # is forced by the FIFO.)
     import math
     import os
-    import time
+    import pathlib
 
     monkeypatch.setenv("JAXPLATE_FIGURE_DRAWERS", drawers)
     parallel = drawers == "2" and sys.platform.startswith("linux")
+    fifo = tmp_path / "gate"
+    os.mkfifo(fifo)
     drawer = FigureDrawer(True)
     try:
         done = []
-        slow = drawer.submit(time.sleep, 1.5)
+        slow = drawer.submit(pathlib.Path.read_text, fifo)
         quick = drawer.submit(math.hypot, 3.0, 4.0)
         slow.add_done_callback(lambda f: done.append("slow"))
         quick.add_done_callback(lambda f: done.append("quick"))
-        assert slow.result(timeout=120) is None and quick.result(timeout=120) == 5.0
+        if parallel:
+            assert quick.result(timeout=120) == 5.0
+            assert not slow.done()
+        fifo.write_text("open")  # lets the first request finish
+        assert slow.result(timeout=120) == "open" and quick.result(timeout=120) == 5.0
         assert done == (["quick", "slow"] if parallel else ["slow", "quick"])
         if parallel:
             dying = drawer.submit(os._exit, 3)

@@ -22,14 +22,16 @@ if TYPE_CHECKING:
 _MARGINS = (0.85, 0.2, 0.55, 0.35)
 
 
-def save_figure(fig, path: pathlib.Path) -> pathlib.Path:
+def save_figure(fig, path: pathlib.Path, laid_out: bool = False) -> pathlib.Path:
     """Lay out, write and close `fig`; return `path`.
 
     A figure with one set of axes gets fixed margins (`_MARGINS`); others
     `tight_layout`, which measures every label by drawing the figure once more:
     about half the time of writing the default job's figures (1.0 of 2.2 s,
-    measured)."""
-    if len(fig.axes) == 1 and fig._suptitle is None:
+    measured); `laid_out`: the caller placed the axes itself (no layout here)."""
+    if laid_out:
+        pass
+    elif len(fig.axes) == 1 and fig._suptitle is None:
         (w, h), (left, right, bottom, top) = fig.get_size_inches(), _MARGINS
         fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h,
                             top=1 - top / h)
