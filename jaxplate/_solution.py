@@ -33,6 +33,10 @@ class RESULTS(eqx.Enumeration):
         "the point is degenerate (not transversal) or the start lies far from any root; "
         "start from a sweep transition."
     )
+    diverged = (
+        "Newton's iterates diverged from this start (the residual grew without bound): "
+        "start closer to the point, e.g. from a stability_map transition of this kind."
+    )
     nonfinite = (
         "A non-finite value (NaN or inf) appeared: check the inputs (speeds, thickness, "
         "loads) and that the plate is not buckled at rest."
@@ -50,6 +54,11 @@ class RESULTS(eqx.Enumeration):
         "event (for example a zero frequency, which every divergence point satisfies, or "
         "a Hopf point at a negative speed, i.e. of the reversed flow): start from a sweep "
         "transition of this kind."
+    )
+    other_branch = (
+        "Newton converged to a critical point on another branch: its mode shape does "
+        "not match the one followed (two critical points are close). Take smaller "
+        "design steps, or follow the other point too."
     )
     integration_failed = (
         "The time integration failed (too many steps or blow-up): the motion may grow "

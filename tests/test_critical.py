@@ -4,7 +4,6 @@ import pytest
 
 import jaxplate as jp
 from jaxplate._analyses.critical import (
-    _verified,
     critical_points,
     onset_check,
     solve_critical_point,
@@ -206,21 +205,26 @@ def test_host_check_refuses_a_point_that_is_not_an_onset(model, points):
     # frequency where no two eigenvalues meet.
     assert "do not change" in onset_check(model, "coupled_mode_flutter", 0.8 * vf, wf)
     assert "no two eigenvalues" in onset_check(model, "coupled_mode_flutter", vf, 0.7 * wf)
-    # The point of one plate is not an onset of a thicker one: refused, not converged.
+    # The point of one plate is not an onset of a thicker one.
     thick = jp.linear_model(jp.Plate(h=1.1 * float(PLATE.h)), WATER, NS)
-    checked = _verified(thick, thick.system(), fl)
-    assert not bool(checked.converged) and result_name(checked.result) == "not_an_onset"
-    assert "not an onset" in checked.status
-    assert bool(_verified(model, model.system(), fl).converged)
+    assert "do not change" in onset_check(thick, "coupled_mode_flutter", vf, wf)
 
 
-def test_singular_start_is_an_outcome_not_a_crash():
-    # A start where the bordered system is singular raised inside lineax's
-    # derivative (EquinoxRuntimeError); it is now a failure outcome.
+def test_diverging_start_is_an_outcome_not_a_crash():
+    # From this start Newton's iterates run off (residual 1e35, then NaN): a failure
+    # outcome with its own advice, not an exception, and the history shows it.
     model = jp.linear_model(ALU, jp.PistonTheory(mach=2.0, aerodynamic_damping=False), 3)
     p = solve_critical_point(model, "coalescence_flutter", 19.98, 81.67)
     assert not bool(p.converged)
-    assert result_name(p.result) == "singular_jacobian"
+    assert result_name(p.result) == "diverged" and "diverged" in p.status
+    history = np.asarray(p.residual_history)
+    assert np.isfinite(history[0]) and not np.isfinite(history[-1])
+    with pytest.raises(Exception, match="diverged"):
+        solve_critical_point(model, "coalescence_flutter", 19.98, 81.67, throw=True)
+    # A model with a NaN matrix is refused as non-finite from the start.
+    bad = eqx.tree_at(lambda m: m.stiffness, model, model.stiffness.at[0, 0].set(np.nan))
+    assert result_name(solve_critical_point(bad, "coalescence_flutter", 19.98, 81.67).result) \
+        == "nonfinite"
 
 
 def test_far_divergence_start_reports_which_divergence():

@@ -57,3 +57,32 @@ def test_curve_needs_a_converged_point(points):
     div, _ = points
     with pytest.raises(ValueError, match="p_min <= p0 <= p_max"):
         jp.critical_curve(div, lambda h: DESIGN, NS, 0.02, 0.03, 0.04)
+
+
+def test_fold_on_the_downward_run_is_indexed_on_the_joined_branch():
+    # A (3, 1)-mode strip at a = 1.4: a flutter interval ends (flutter_end) and the
+    # next begins a few m/s higher. As b/a falls the stable gap between them closes:
+    # the two roots of the fold system merge, a fold of the critical curve in b/a,
+    # reached by the downward run. An event between points k and k + 1 of the joined
+    # branch must lie where the parameter's tangent component changes sign there,
+    # and a minimum of b/a lies at or below both neighbours.
+    design = jp.Design(plate=jp.Plate(a=1.4), fluid=jp.PotentialFlow(circulation_modes=6))
+    model = jp.build(design, (3, 1))
+    end = [p for t, p in jp.critical_points(model, 520.0, num=201)
+           if t.kind == "flutter_end"][0]
+    assert bool(end.converged)
+
+    def at(ratio):
+        return eqx.tree_at(lambda d: d.plate.a, design, 0.5 / ratio)
+
+    curve = jp.critical_curve(end, at, (3, 1), 0.5 / 1.4, 0.32, 0.37, ds=0.05)
+    folds = [e for e in curve.branch.events if e.name == "fold"]
+    assert len(folds) == 1
+    k = int(folds[0].index)
+    tangent = curve.branch.tangents[:, -1]
+    assert np.sign(tangent[k]) != np.sign(tangent[k + 1])
+    p_fold = folds[0].parameter * 0.5 / 1.4
+    assert p_fold <= min(curve.parameter[k], curve.parameter[k + 1]) + 1e-12
+    assert p_fold < 0.5 / 1.4  # below the start: on the downward run
+    # Both ends of the range are reached (the curve comes back up past the fold).
+    np.testing.assert_allclose(curve.parameter[[0, -1]], [0.37, 0.37], rtol=1e-12)

@@ -198,10 +198,10 @@ def test_bad_inputs_raise_value_errors_naming_the_argument():
 
 
 def test_faults_are_outcomes_not_crashes():
-    # A singular start (the bordered system of the guess is singular).
+    # A start from which Newton's iterates run off to NaN.
     coal = jp.linear_model(ALU, jp.PistonTheory(mach=2.0, aerodynamic_damping=False), 3)
     p = solve_critical_point(coal, "coalescence_flutter", 19.98, 81.67)
-    assert result_name(p.result) == "singular_jacobian" and not bool(p.converged)
+    assert result_name(p.result) == "diverged" and not bool(p.converged)
     # A sweep that overflows: marked, not stable.
     model = jp.linear_model(SEED, jp.PotentialFlow(circulation_modes=4), 2)
     with pytest.warns(UserWarning):

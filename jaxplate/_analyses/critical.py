@@ -1,53 +1,40 @@
 """Critical points (divergence, flutter, Hopf) by Newton on regular defining systems.
 
-Every defining system here is written with one bordered scalar (Govaerts 2000,
-"Numerical Methods for Bifurcations of Dynamical Equilibria", sec. 3.3): for a
-matrix `A` and fixed borders `b`, `c`,
-
-    [[A, b], [c^H, 0]] [x; g] = [0; 1],
-
-`g(A) = 0` exactly when `A` is singular (`x` is then the normalised null vector
-`c^H x = 1`), and `g` is smooth through the singularity, so Newton on `g` needs
-no eigen-decomposition. The borders are the null vectors of `A` at the initial
-guess. Four defining systems, all in time scaled by `omega_11` and speed scaled
-by the initial guess:
-
-- divergence: `g(K(V)) = 0`, one equation in `V`;
-- coupled-mode flutter of the gyroscopic conservative model (the seed):
-  `H(w, V) = -w^2 M + i w V G + K(V)` is Hermitian, so `g` is real with `b = c`;
-  flutter onset is the fold of the frequency curve, `g = 0`, `dg/dw = 0`
-  (DESIGN.md section 3) - equivalent to `H phi = 0`, `phi^H dH/dw phi = 0`;
-- generic Hopf of a damped model: `P(iw) = -w^2 M + i w C(V) + K(V)` singular:
-  `Re g = Im g = 0` in `(w, V)`;
-- coalescence flutter of an undamped non-conservative model (piston theory with
-  no aerodynamic damping): `K(V) - s M` singular with a double real root `s = w^2`:
-  `g = 0`, `dg/ds = 0`.
-
-Newton is optimistix's (autodiff Jacobian, quadratic convergence on these
-regular systems); the solution is differentiable in every array of the model by
-implicit differentiation (`optx.ImplicitAdjoint`), so `jax.grad` of a critical
-speed with respect to the plate and fluid parameters just works.
+The defining systems (bordered scalars, Govaerts 2000) are in
+`jaxplate._analyses.defining_systems`. A solve here is one compiled program:
+the start and its borders, optimistix's Newton (`optx.root_find`, autodiff
+Jacobian, quadratic convergence on these regular systems) with the residual of
+every iterate recorded inside the loop, the point's transversality, outcome and
+mode shape, and a check that the root is an onset of the model's spectrum.
+The solution is differentiable in every array of the model by implicit
+differentiation (`optx.ImplicitAdjoint`), so `jax.grad` of a critical speed with
+respect to the plate and fluid parameters just works; `jax.vmap` maps it over
+starts or designs.
 """
 
 import math
+from typing import Any
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import jax.scipy as jsp
-import lineax as lx
 import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Complex, Float
 
-from .. import _program_store
 from .._models.linear import LinearModel
-from .._models.system import AbstractSystem
 from .._solution import RESULTS, result_message, result_name
 from .._validation import is_concrete
-from .stability import eigenvalue_sweep, stability_map, unstable_counts
-
-KINDS = ("divergence", "coupled_mode_flutter", "hopf", "coalescence_flutter")
+from .defining_systems import (
+    KINDS,
+    Residual,
+    ScaledSystem,
+    bordered,
+    borders,
+    initial_unknowns,
+    matrix_at,
+)
+from .stability import stability_map, unstable_counts
 
 
 class CriticalPoint(eqx.Module):
@@ -60,22 +47,24 @@ class CriticalPoint(eqx.Module):
     - `mode_shape`: complex modal vector `(N,)`, normalised to unit norm with its
       largest component real.
     - `kind`: one of `KINDS`.
-    - `residual_history`: residual norms, initial guess first (nondimensional);
-      under `jax.vmap`/`jax.jit` only the first and the last.
+    - `residual_history`: residual norms of the Newton iterates, initial guess first
+      (nondimensional); under `jax.vmap`/`jax.jit` padded with NaN to
+      `max_steps + 1` entries.
     - `num_steps`: Newton iterations.
-    - `converged`: True when Newton met its tolerance.
     - `transversality`: reciprocal condition number of the defining system's
       Jacobian at the solution (for divergence `|dg/dV|` over `2 |Kv|`); ~0 for a
       singular (non-transversal) point.
     - `result`: a `jaxplate.RESULTS` item: `successful`, `max_steps_reached`,
-      `nonfinite`, `spurious_root` (a zero-frequency root of a flutter system, a
-      negative-speed root of the Hopf system, a non-positive `w^2` of coalescence),
-      `not_an_onset` (a root of a flutter or Hopf system across which the spectrum's
-      unstable count does not change) or `non_transversal` (converged, nearly
-      singular).
-    - `index`: for a converged divergence point of a concrete conservative model,
-      its index in `model.divergence_speeds()` (0 for the first divergence; a
-      start far away may land on a distant one); -1 otherwise.
+      `diverged` (the iterates did not stay finite), `nonfinite` (a non-finite
+      model), `singular_jacobian` (the bordered system is singular at the start),
+      `spurious_root` (a zero-frequency root of a flutter system, a negative-speed
+      root of the Hopf system, a non-positive `w^2` of coalescence),
+      `not_an_onset` (a root of a flutter or Hopf system across which the
+      spectrum's unstable count does not change), `non_transversal` (converged,
+      nearly singular) or, from `critical_speeds`, `other_branch`.
+    - `index`: for a converged divergence point of a conservative model, its index
+      in `model.divergence_speeds()` (0 for the first divergence; a start far away
+      may land on a distant one); -1 otherwise.
     """
 
     speed: Float[Array, ""]
@@ -83,11 +72,15 @@ class CriticalPoint(eqx.Module):
     mode_shape: Complex[Array, " n"]
     residual_history: Float[Array, " k"]
     num_steps: Array
-    converged: Array
     transversality: Float[Array, ""]
     result: RESULTS
     kind: str = eqx.field(static=True)
     index: Array = eqx.field(default_factory=lambda: jnp.asarray(-1))
+
+    @property
+    def converged(self) -> Array:
+        """True where the result is `successful` (a boolean array)."""
+        return self.result == RESULTS.successful
 
     @property
     def status(self) -> str:
@@ -124,210 +117,207 @@ class CriticalPoint(eqx.Module):
 # reported as not transversal.
 _ZERO_FREQUENCY = 1e-6
 _TRANSVERSALITY_TOL = 1e-8
+# Relative speed offsets at which the unstable counts are compared across a point
+# (the smallest that shows a change decides: growth is ~sqrt at a collision,
+# linear and possibly slow at a Hopf point), the distance (in omega_11) within
+# which two eigenvalues at i w count as a collision, and the relative distance
+# within which a divergence root is one of `divergence_speeds()`.
+_ONSET_OFFSETS = (1e-6, 1e-5, 1e-4)
+_COLLISION_TOL = 1e-4
+_DIVERGENCE_MATCH = 1e-8
 
 
-def _bordered(a, b, c, callback_free: bool = False):
-    """`g` and `x` of `[[A, b], [c^H, 0]] [x; g] = [0; 1]` (LU).
+class _RecordingNewton(optx.AbstractRootFinder):
+    """`optx.Newton` that records `|f|` of every iterate in its state: the residual
+    history comes out of the one compiled solve. `fn` returns `(f, |f|)` (aux)."""
 
-    Two forms with the same values where both are finite:
+    newton: optx.Newton
+    max_steps: int = eqx.field(static=True)
 
-    - `callback_free=False`: lineax's LU (`throw=False`); its derivative raises
-      `EquinoxRuntimeError` (through a host callback) when a derivative solve is not
-      finite, e.g. at a singular bordered system;
-    - `callback_free=True`: the same LU as an implicitly differentiated
-      `jax.lax.custom_linear_solve`, free of host callbacks (so a program holding
-      it is kept by the persistent compilation cache); any solve, the value's or a
-      derivative's, whose solution is not finite is NaN throughout instead (where
-      the first form would raise), so the caller can hand such a failure to the
-      first form (`solve_critical_point` does).
-    """
-    n = a.shape[0]
-    top = jnp.concatenate([a, b[:, None]], axis=1)
-    bottom = jnp.concatenate([jnp.conj(c)[None, :], jnp.zeros((1, 1), a.dtype)], axis=1)
-    big = jnp.concatenate([top, bottom], axis=0)
-    rhs = jnp.zeros(n + 1, a.dtype).at[n].set(1.0)
-    if callback_free:
-        sol = _lu_solve(big, rhs)
-    else:
-        # throw=False: a singular system gives non-finite values, which Newton reports
-        # (`nonfinite`, `max_steps_reached`) instead of crashing inside lineax.
-        sol = lx.linear_solve(lx.MatrixLinearOperator(big), rhs, solver=lx.LU(),
-                              throw=False).value
-    return sol[n], sol[:n]
+    @property
+    def rtol(self):
+        return self.newton.rtol
 
+    @property
+    def atol(self):
+        return self.newton.atol
 
-def _lu_solve(matrix, rhs):
-    """`matrix^-1 rhs` by LU, differentiated as lineax's LU is (`dx = A^-1 (db - dA
-    x)`, transposed with the same factors), NaN throughout when not finite."""
+    @property
+    def norm(self):
+        return self.newton.norm
 
-    def all_or_nan(x):
-        return jnp.where(jnp.all(jnp.isfinite(x)), x, jnp.nan)
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
+        inner = self.newton.init(fn, y, args, options, f_struct, aux_struct, tags)
+        history = jnp.full(self.max_steps + 1, jnp.nan, aux_struct.dtype)
+        return inner, history, jnp.asarray(0)
 
-    def solve(_, r):
-        return all_or_nan(jsp.linalg.lu_solve(jsp.linalg.lu_factor(matrix), r, trans=0))
+    def step(self, fn, y, args, options, state, tags):
+        inner, history, k = state
+        y, inner, aux = self.newton.step(fn, y, args, options, inner, tags)
+        # `aux` is `|f|` at the iterate this step started from.
+        return y, (inner, history.at[k].set(aux), k + 1), aux
 
-    def transpose_solve(_, r):
-        return all_or_nan(jsp.linalg.lu_solve(jsp.linalg.lu_factor(matrix), r, trans=1))
+    def terminate(self, fn, y, args, options, state, tags):
+        return self.newton.terminate(fn, y, args, options, state[0], tags)
 
-    return jax.lax.custom_linear_solve(lambda x: matrix @ x, rhs, solve, transpose_solve)
+    def postprocess(self, fn, y, aux, args, options, state, tags, result):
+        return self.newton.postprocess(fn, y, aux, args, options, state[0], tags, result)
 
 
-class _Scaled(eqx.Module):
-    """A system with its speed measured in units of `v_scale` (the initial guess), so
-    every unknown of a defining system is of order one. Time and state are the
-    system's own nondimensional ones (`AbstractSystem`)."""
-
-    system: AbstractSystem
-    v_scale: Array
-
-    def mass(self):
-        return self.system.mass()
-
-    def damping(self, v):
-        return self.system.damping(v * self.v_scale)
-
-    def stiffness(self, v):
-        return self.system.stiffness(v * self.v_scale)
+def _not_finite_to_one(x):
+    return jnp.where(jnp.isfinite(x) & (x > 0), x, jnp.ones_like(x))
 
 
-# Matrix functions A(y) of the defining systems, y nondimensional.
+def _onset_evidence(system, kind: str, speed, frequency) -> tuple[Array, Array, Array]:
+    """Whether the complex unstable count changes across `speed` (m/s) for one of
+    `_ONSET_OFFSETS`, the counts before and after at the deciding offset, and for
+    coupled-mode flutter the distance (in omega_11) from `i frequency` of the
+    second-nearest eigenvalue (0 for other kinds). Traced; not differentiated."""
+    speed, frequency = jax.lax.stop_gradient((speed, frequency))
+    speed = _not_finite_to_one(speed)
+    offsets = jnp.asarray(_ONSET_OFFSETS, speed.dtype)
 
+    def counts(v):
+        eigs = jnp.linalg.eigvals(jax.lax.stop_gradient(system.first_order_matrix(v)))
+        return jnp.stack(unstable_counts(eigs, 1.0))
 
-def _divergence_matrix(y, s: _Scaled):
-    return s.stiffness(y[0])
+    def cond(carry):
+        i, changed, _, _ = carry
+        return (i < offsets.size) & ~changed
 
+    def body(carry):
+        i, _, _, _ = carry
+        before = counts(speed * (1 - offsets[i]))
+        after = counts(speed * (1 + offsets[i]))
+        return i + 1, before[1] != after[1], before, after
 
-def _pencil(w, v, s: _Scaled):
-    """`P(i w) = -w^2 M + i w C(V) + K(V)` (Hermitian when the model is conservative
-    and undamped)."""
-    return -(w**2) * s.mass() + 1j * w * s.damping(v) + s.stiffness(v)
-
-
-def _coalescence_matrix(sq, v, s: _Scaled):
-    return s.stiffness(v) - sq * s.mass()
-
-
-def _residual(kind: str, y, args, callback_free: bool = False):
-    s, b, c = args
-    if kind == "divergence":
-        g, _ = _bordered(_divergence_matrix(y, s), b, c, callback_free)
-        return jnp.stack([g])
-    if kind == "hopf":
-        g, _ = _bordered(_pencil(y[0], y[1], s), b, c, callback_free)
-        return jnp.stack([g.real, g.imag])
+    zero = jnp.zeros(2, int)
+    _, changed, before, after = jax.lax.while_loop(cond, body, (0, False, zero, zero))
+    distance = jnp.zeros((), speed.dtype)
     if kind == "coupled_mode_flutter":
-        matrix = _pencil
+        eigs = jnp.linalg.eigvals(jax.lax.stop_gradient(system.first_order_matrix(speed)))
+        p = frequency / system.time_scale
+        distance = jnp.sort(jnp.abs(eigs - 1j * p))[1]
+    return changed, jnp.stack([before, after]), distance
+
+
+def _critical_point(model: LinearModel, kind: str, v0, w0, rtol: float, atol: float,
+                    max_steps: int, verify: bool) -> CriticalPoint:
+    """The whole solve of one point, traced (one compiled program per kind)."""
+    system = model.system()
+    dtype = system.mass_inv.dtype
+    v0 = jax.lax.stop_gradient(jnp.asarray(v0, dtype))
+    w0 = jax.lax.stop_gradient(jnp.asarray(w0, dtype))
+    scaled = ScaledSystem(system, v0)
+    frozen = jax.lax.stop_gradient(scaled)
+    y0 = initial_unknowns(kind, frozen, w0)
+    b, c = borders(kind, y0, frozen)
+    fn = Residual(kind)
+    frozen_args = (frozen, b, c)
+    r0 = fn(y0, frozen_args)[1]
+    solver = _RecordingNewton(optx.Newton(rtol=rtol, atol=atol), max_steps)
+    sol = optx.root_find(fn, solver, y0, args=(scaled, b, c), has_aux=True,
+                         max_steps=max_steps, throw=False)
+    y = sol.value
+    ys = jax.lax.stop_gradient(y)
+    steps = sol.stats["num_steps"]
+    history = sol.state[1].at[steps].set(fn(ys, frozen_args)[1])
+    ok = sol.result == optx.RESULTS.successful
+
+    jac = jax.jacfwd(lambda yy: fn(yy, frozen_args)[0])(ys)
+    if jac.size == 1:  # dg/dV against the speed-stiffness scale
+        kv = jnp.linalg.norm(frozen.stiffness(1.0) - frozen.stiffness(0.0), 2)
+        transversality = jnp.abs(jac[0, 0]) / (2 * kv + 1e-300)
     else:
-        matrix = _coalescence_matrix
-
-    def gfun(p):
-        return _bordered(matrix(p, y[1], s), b, c, callback_free)[0].real
-
-    g, dg = jax.jvp(gfun, (y[0],), (jnp.ones_like(y[0]),))
-    return jnp.stack([g, dg])
-
-
-def _matrix_at(kind, y, s):
+        sv = jnp.linalg.svd(jac, compute_uv=False)
+        transversality = jnp.where(jnp.all(jnp.isfinite(sv)), sv[-1] / sv[0], 0.0)
+    # The divergence, fold and coalescence systems are even in the speed (and the
+    # pencil P(iw) is conjugated by w -> -w): a root with V < 0 or w < 0 stands for
+    # the same point at |V|, |w|. Not the Hopf system: a damped model's C(V) has a
+    # part odd in V (aerodynamic damping), so its root at V < 0 is a Hopf point of
+    # the reversed flow.
     if kind == "divergence":
-        return _divergence_matrix(y, s)
-    if kind == "coalescence_flutter":
-        return _coalescence_matrix(y[0], y[1], s)
-    return _pencil(y[0], y[1], s)
-
-
-def _borders(kind, y0, s):
-    """Left and right null vectors (smallest singular value) at the guess."""
-    a = _matrix_at(kind, y0, s)
-    u, _, vh = jnp.linalg.svd(a)
-    right = jnp.conj(vh[-1])
-    left = u[:, -1]
-    if kind == "coupled_mode_flutter":
-        left = right  # Hermitian: b = c keeps g real
-    return jax.lax.stop_gradient(left), jax.lax.stop_gradient(right)
-
-
-class _Residual(eqx.Module):
-    """The residual of one kind of defining system; equal instances share compiled
-    code (a fresh closure per call would recompile every time). `callback_free`
-    picks the form of the bordered solve (`_bordered`): by default the one free of
-    host callbacks."""
-
-    kind: str = eqx.field(static=True)
-    callback_free: bool = eqx.field(static=True, default=True)
-
-    def __call__(self, y, args):
-        return _residual(self.kind, y, args, self.callback_free)
-
-
-@_program_store.filter_jit
-def _newton_step(fn, solver, y, args, state):
-    """One Newton step: the new iterate and state, whether Newton stops, whether it
-    stops successfully (compared here: eagerly, an `optx.RESULTS` comparison is a
-    program of its own) and the residual norm."""
-    f = lambda yy, aa: (fn(yy, aa), None)  # noqa: E731
-    y, state, _ = solver.step(f, y, args, {}, state, frozenset())
-    done, result = solver.terminate(f, y, args, {}, state, frozenset())
-    return y, state, done, result == optx.RESULTS.successful, jnp.linalg.norm(fn(y, args))
+        speed = jnp.abs(y[0]) * v0
+        frequency = jnp.zeros_like(speed)
+        spurious = jnp.asarray(False)
+    else:
+        speed = jnp.abs(y[1]) * v0
+        p = y[0]
+        frequency = jnp.abs(jnp.sqrt(p) if kind == "coalescence_flutter" else p)
+        # Every divergence point solves the fold system at w = 0 (H real symmetric,
+        # g even in w): a converged zero frequency is not a flutter point.
+        spurious = jax.lax.stop_gradient(frequency) < _ZERO_FREQUENCY
+        if kind == "hopf":
+            spurious = spurious | (ys[1] < 0)
+        if kind == "coalescence_flutter":  # s = w^2 <= 0: real pairs meet, no oscillation
+            spurious = spurious | ~(ys[0] > 0)
+        frequency = frequency * system.time_scale
+    # A start of finite residual whose iterates do not stay finite has diverged.
+    # The borders are null vectors at the start, so the bordered system is singular
+    # there only at a degenerate (multiple) smallest singular value; a non-finite
+    # model is `nonfinite` from the start.
+    finite = jnp.all(jnp.isfinite(ys))
+    result = RESULTS.where(ok, RESULTS.successful,
+                           RESULTS.where(finite, RESULTS.max_steps_reached, RESULTS.diverged))
+    inputs_finite = jnp.all(jnp.isfinite(matrix_at(kind, y0, frozen)))
+    result = RESULTS.where(jnp.isfinite(r0), result, RESULTS.where(
+        inputs_finite, RESULTS.singular_jacobian, RESULTS.nonfinite))
+    result = RESULTS.where(ok & spurious, RESULTS.spurious_root, result)
+    result = RESULTS.where(ok & ~spurious & (transversality < _TRANSVERSALITY_TOL),
+                           RESULTS.non_transversal, result)
+    index = jnp.asarray(-1)
+    if verify and kind == "divergence" and model.conservative:
+        exact = jax.lax.stop_gradient(model.divergence_speeds())
+        sp = jax.lax.stop_gradient(speed)
+        rel = jnp.abs(exact - sp) / sp
+        k = jnp.argmin(jnp.where(jnp.isnan(rel), jnp.inf, rel))
+        matched = rel[k] < _DIVERGENCE_MATCH
+        good = result == RESULTS.successful
+        index = jnp.where(good & matched, k, -1)
+        result = RESULTS.where(good & ~matched, RESULTS.not_an_onset, result)
+    elif verify and kind != "divergence":
+        changed, _, distance = _onset_evidence(system, kind, speed, frequency)
+        onset = changed & (distance < _COLLISION_TOL if kind == "coupled_mode_flutter" else True)
+        result = RESULTS.where((result == RESULTS.successful) & ~onset, RESULTS.not_an_onset,
+                               result)
+    _, x = bordered(matrix_at(kind, ys, frozen), b, c)
+    x = x / jnp.linalg.norm(x)
+    k = jnp.argmax(jnp.abs(x))
+    x = x * jnp.conj(x[k]) / jnp.abs(x[k])
+    return CriticalPoint(
+        speed=speed,
+        frequency=frequency,
+        mode_shape=jnp.asarray(x, dtype=jnp.result_type(x.dtype, jnp.complex64)),
+        residual_history=history,
+        num_steps=steps,
+        transversality=jax.lax.stop_gradient(transversality),
+        result=result,
+        kind=kind,
+        index=index,
+    )
 
 
 @eqx.filter_jit
-def _newton_init(fn, solver, y0, args):
-    f = lambda yy, aa: (fn(yy, aa), None)  # noqa: E731
-    f_struct = jax.eval_shape(lambda: fn(y0, args))
-    state = solver.init(f, y0, args, {}, f_struct, None, frozenset())
-    return state, jnp.linalg.norm(fn(y0, args))
+def _solve(model, kind, v0, w0, rtol, atol, max_steps, verify, throw):
+    point = _critical_point(model, kind, v0, w0, rtol, atol, max_steps, verify)
+    if throw:
+        point = eqx.tree_at(lambda p: p.speed, point, point.result.error_if(
+            point.speed, point.result != RESULTS.successful))
+    return point
 
 
-@_program_store.filter_jit
-def _begin(fn, solver, frozen, w0):
-    """`_start` and `_newton_init` of `fn`'s defining system in one compiled
-    function (each is a program of its own otherwise): `y0, b, c, state, r0`."""
-    y0, b, c = _start(fn.kind, frozen, w0)
-    state, r0 = _newton_init(fn, solver, y0, (frozen, b, c))
-    return y0, b, c, state, r0
+@eqx.filter_jit
+def _solve_batch(model, kind, v0s, w0s, rtol, atol, max_steps, verify):
+    return eqx.filter_vmap(
+        lambda v, w: _critical_point(model, kind, v, w, rtol, atol, max_steps, verify)
+    )(v0s, w0s)
 
 
-def _newton_history(fn, solver, y0, args, max_steps, start=None):
-    # Compiled start and steps (eager, the residual's small operations are each a
-    # program to trace and load). `start`: `(state, r0)` of `_newton_init` when the
-    # caller has it (`_begin`).
-    state, r0 = _newton_init(fn, solver, y0, args) if start is None else start
-    y = y0
-    history = [float(r0)]
-    done = False
-    steps = 0
-    while not done and steps < max_steps:
-        y, state, done, successful, r = _newton_step(fn, solver, y, args, state)
-        history.append(float(r))
-        steps += 1
-        done = bool(done)
-        if not np.isfinite(history[-1]):
-            break
-    ok = done and bool(successful) and np.isfinite(history[-1])
-    return y, np.array(history), steps, ok
-
-
-def _polish(fn, solver, y, args, max_steps, state=None):
-    """`optx.root_find(fn, solver, y, ..., throw=False).value` for a concrete system,
-    by the programs compiled for Newton (`_newton_init`, `_newton_step`): the same
-    steps, stopping where root_find stops (terminated, a failed linear solve, a
-    non-finite iterate, or `max_steps`); its termination test scales the step by the
-    new iterate where root_find's scales it by the previous one (they differ by the
-    step itself, ~1e-16 relative from a converged point). `state`: an initial state
-    of `solver` for this system, where the caller has one (`optx.Newton`'s depends
-    on the shapes only, not on the iterate: any start's will do), else
-    `_newton_init`'s at `y`."""
-    # A non-finite iterate is where root_find stops; never step from one (the
-    # lineax form raises on a non-finite linear system).
-    if not np.all(np.isfinite(np.asarray(y))):
-        return y
-    if state is None:
-        state, _ = _newton_init(fn, solver, y, args)
-    for _ in range(max_steps):
-        y, state, done, _, _ = _newton_step(fn, solver, y, args, state)
-        if bool(done) or not np.all(np.isfinite(np.asarray(y))):
-            break
-    return y
+def _trimmed(point: CriticalPoint) -> CriticalPoint:
+    """A concrete point with its residual history cut to the steps taken (host)."""
+    steps = int(point.num_steps)
+    history = np.asarray(point.residual_history)[: steps + 1]
+    return eqx.tree_at(lambda p: p.residual_history, point, jax.device_put(history))
 
 
 def _as_guess(name: str, x, allow_traced: bool = False):
@@ -372,14 +362,16 @@ def solve_critical_point(
     atol: float = 1e-13,
     max_steps: int = 30,
     verify: bool = True,
+    throw: bool = False,
 ) -> CriticalPoint:
-    """Newton on the defining system of `kind`, from an initial guess.
+    """Newton on the defining system of `kind`, from an initial guess: one compiled
+    program (start, Newton, outcome and the onset check).
 
     **Arguments:**
 
     - `model`: a `LinearModel`. Its arrays may be traced by `jax.grad` /
-      `jax.jacfwd` (the guess must be concrete): the result's `speed` and
-      `frequency` are then differentiable by implicit differentiation.
+      `jax.jacfwd` / `jax.vmap` / `jax.jit`: the result's `speed` and `frequency`
+      are then differentiable by implicit differentiation.
     - `kind`: `"divergence"`, `"coupled_mode_flutter"` (conservative undamped
       models), `"hopf"` (damped models), `"coalescence_flutter"` (undamped
       non-conservative models).
@@ -388,13 +380,15 @@ def solve_critical_point(
       model itself is traced by `jax.jit`/`jax.vmap`: there they may be traced
       too (one start per design of a batch; no host-side check of them).
     - `rtol`, `atol`, `max_steps`: Newton settings on the scaled unknowns.
-    - `verify`: for a concrete model, check a converged point on the host before
-      calling it converged (default True): a flutter or Hopf point must be an
-      onset (or end) - the complex unstable count of the spectrum changes across
-      it - and a coupled-mode-flutter point a collision of two eigenvalues at
-      `i w` on the axis; a divergence point is matched to its index in
-      `model.divergence_speeds()`. A point that fails is `RESULTS.not_an_onset`
-      with `converged=False`. (`verify=False` only to measure what it catches.)
+    - `verify`: check a converged point before calling it converged (default
+      True): a flutter or Hopf point must be an onset (or end) - the complex
+      unstable count of the spectrum changes across it - and a coupled-mode-flutter
+      point a collision of two eigenvalues at `i w` on the axis; a divergence
+      point of a conservative model is matched to its index in
+      `model.divergence_speeds()`. A point that fails is `RESULTS.not_an_onset`.
+      (`verify=False` only to measure what it catches.)
+    - `throw`: as optimistix's: raise the result's message when the point is not
+      `successful` (default False: the point carries its `result`).
 
     **Returns:** a `CriticalPoint` (check `converged` / `status`).
 
@@ -413,6 +407,17 @@ def solve_critical_point(
         raise ValueError(
             f"`frequency_guess` must be a positive frequency in rad/s for {kind}, got {w0}."
         )
+    _check_kind(model, kind)
+    point = _solve(model, kind, _host(v0), _host(w0), rtol, atol, max_steps, verify, throw)
+    return _trimmed(point) if is_concrete(point) else point
+
+
+def _host(x):
+    """A host float as a 0-d NumPy array (traced by `filter_jit`, not compiled in)."""
+    return np.asarray(x, dtype=float) if isinstance(x, float) else x
+
+
+def _check_kind(model: LinearModel, kind: str) -> None:
     supported = supported_kinds(model)
     if supported is not None and kind not in supported:
         what = "in vacuo" if model.fluid is None else (
@@ -423,227 +428,32 @@ def solve_critical_point(
             f"kind={kind!r} does not exist for this model ({what}); its kinds are "
             f"{list(supported) or 'none (no flow: nothing depends on the speed)'}."
         )
-    system = model.system()
-    dtype = system.mass_inv.dtype
-    scaled = _Scaled(system, _scalar(v0, dtype))
-    frozen = jax.lax.stop_gradient(scaled)
-    w0 = _scalar(w0, dtype)
-
-    solver = optx.Newton(rtol=rtol, atol=atol)
-    if is_concrete(frozen):
-        # Newton on the callback-free form of the defining system (its compiled
-        # programs are kept by the persistent cache). It gives the values of the
-        # lineax form wherever that one does not raise; any other outcome is decided
-        # by the lineax form, run again from the start, so every failure is the one
-        # that form reports.
-        fn = _Residual(kind)
-        y0, b, c, state0, r0 = _begin(fn, solver, frozen, w0)
-        frozen_args = (frozen, b, c)
-        y_hist, history, steps, ok = _newton_history(fn, solver, y0, frozen_args, max_steps,
-                                                     start=(state0, r0))
-        if not ok:
-            fn = _Residual(kind, callback_free=False)
-            try:
-                y_hist, history, steps, ok = _newton_history(fn, solver, y0, frozen_args,
-                                                             max_steps)
-            except eqx.EquinoxRuntimeError:
-                # lineax's derivative of a singular bordered solve raises (it always
-                # throws): the start met a degenerate (multiple) singular value.
-                return _singular_start(kind, system)
-        if is_concrete(scaled):
-            # Nothing to differentiate: the steps `optx.root_find` takes from the
-            # converged point, by the programs compiled for Newton above.
-            y_final = _polish(fn, solver, jnp.asarray(y_hist), frozen_args, max_steps,
-                              state=state0)
-        else:
-            # Differentiable solve from the converged point (one step; implicit adjoint).
-            y_final = optx.root_find(
-                fn, solver, jax.lax.stop_gradient(jnp.asarray(y_hist)), args=(scaled, b, c),
-                max_steps=max_steps, throw=False,
-            ).value
-        # Host values to device arrays without a program each (`jnp.asarray` of a
-        # host value is one).
-        history = jax.device_put(history)
-        steps = jax.device_put(np.asarray(steps))
-        ok = jax.device_put(np.asarray(ok))
-    else:  # under jax.vmap / jax.jit: a plain traced Newton solve
-        y0, b, c = _start(kind, frozen, w0)
-        frozen_args = (frozen, b, c)
-        fn = _Residual(kind, callback_free=False)
-        sol = optx.root_find(fn, solver, y0, args=(scaled, b, c), max_steps=max_steps,
-                             throw=False)
-        steps = sol.stats["num_steps"]
-        ok = sol.result == optx.RESULTS.successful
-        y_final = sol.value
-        history = jnp.stack([jnp.linalg.norm(fn(y0, frozen_args)),
-                             jnp.linalg.norm(fn(jax.lax.stop_gradient(sol.value), frozen_args))])
-    point = _finish(fn, kind, y_final, scaled, frozen, b, c, frozen_args, ok, steps)
-    # Set outside the compiled `_finish`: its length (Newton steps + 1) would make
-    # one program per step count.
-    point = eqx.tree_at(lambda p: p.residual_history, point, history)
-    if verify and is_concrete(model) and is_concrete(point.converged) and bool(point.converged):
-        point = _verified(model, system, point)
-    return point
-
-
-def _scalar(x, dtype):
-    """`x` as a 0-d array of `dtype`: a host number goes to the device without a
-    compiled program (`jnp.asarray` of one is a program); a traced one is converted."""
-    if isinstance(x, jax.core.Tracer):
-        return jnp.asarray(x, dtype=dtype)
-    return jax.device_put(np.asarray(x, dtype=dtype))
 
 
 @eqx.filter_jit
-def _start(kind: str, frozen: _Scaled, w0):
-    """The initial guess `y0` of the `kind` defining system (speed 1 in units of the
-    guess, frequency `w0` rad/s in units of the time scale) and its borders (one
-    compiled function: eagerly, its small operations are each a program)."""
-    p0 = w0 / frozen.system.time_scale
-    if kind == "coalescence_flutter":
-        p0 = p0**2
-    one = jnp.ones((), frozen.system.mass_inv.dtype)
-    y0 = jnp.stack([one]) if kind == "divergence" else jnp.stack([p0 * one, one])
-    b, c = _borders(kind, y0, frozen)
-    return y0, b, c
+def _evidence(model, kind, speed, frequency):
+    return _onset_evidence(model.system(), kind, speed, frequency)
 
 
-def _singular_start(kind: str, system) -> CriticalPoint:
-    """The outcome of a Newton solve whose bordered system was singular."""
-    dtype = system.mass_inv.dtype
-    nan = jnp.asarray(jnp.nan, dtype)
-    return CriticalPoint(
-        speed=nan, frequency=nan,
-        mode_shape=jnp.full(system.size, jnp.nan, jnp.result_type(dtype, jnp.complex64)),
-        residual_history=jnp.full(1, jnp.nan, dtype), num_steps=jnp.asarray(0),
-        converged=jnp.asarray(False), transversality=jnp.zeros((), dtype),
-        result=RESULTS.singular_jacobian, kind=kind,
-    )
-
-
-# Relative speed offsets at which the unstable counts are compared across a point
-# (the smallest that shows a change is used: growth is ~sqrt at a collision,
-# linear and possibly slow at a Hopf point), and the distance (in omega_11) within
-# which two eigenvalues at i w count as a collision.
-_ONSET_OFFSETS = (1e-6, 1e-5, 1e-4)
-_COLLISION_TOL = 1e-4
-
-
-def onset_check(model: LinearModel, kind: str, speed: float, frequency: float,
-                system=None) -> str | None:
+def onset_check(model: LinearModel, kind: str, speed: float, frequency: float) -> str | None:
     """Why a root of the `kind` defining system at `speed` (m/s) and `frequency`
-    (rad/s) is not an onset of `model`, or None when it is one (host, concrete).
+    (rad/s) is not an onset of `model`, or None when it is one (concrete values).
 
-    The complex unstable count must change between `speed (1 -+ d)` for one of
-    `_ONSET_OFFSETS` (an onset or an end of flutter / Hopf); for coupled-mode
-    flutter two eigenvalues must also meet at `i frequency` on the imaginary axis.
+    The test `solve_critical_point` applies (`verify=True`), in words: the complex
+    unstable count must change between `speed (1 -+ d)` for one of
+    `_ONSET_OFFSETS`; for coupled-mode flutter two eigenvalues must also meet at
+    `i frequency` on the imaginary axis.
     """
-    system = model.system() if system is None else system
-    omega = float(model.reference_frequency)
     if not (math.isfinite(speed) and speed > 0):
         return f"speed {speed} m/s is not a positive finite speed"
-    change = None
-    for d in _ONSET_OFFSETS:
-        eigs = eigenvalue_sweep(system, np.array([speed * (1 - d), speed * (1 + d)]))
-        before, after = (unstable_counts(e, omega) for e in eigs)
-        if before[1] != after[1]:
-            change = (before, after)
-            break
-    if change is None:
+    changed, _, distance = _evidence(model, kind, _host(float(speed)), _host(float(frequency)))
+    if not bool(changed):
         return (f"the unstable counts (real, complex) do not change across {speed:.6g} m/s "
                 f"(relative offsets up to {_ONSET_OFFSETS[-1]:g}): not an onset")
-    if kind == "coupled_mode_flutter":
-        eigs = eigenvalue_sweep(system, np.array([speed]))[0]
-        dist = np.sort(np.abs(eigs - 1j * frequency)) / omega
-        if not dist[1] < _COLLISION_TOL:
-            return (f"no two eigenvalues meet at i*{frequency:.6g} rad/s on the axis "
-                    f"(the second nearest is {dist[1]:.1e} omega_11 away)")
+    if kind == "coupled_mode_flutter" and not float(distance) < _COLLISION_TOL:
+        return (f"no two eigenvalues meet at i*{frequency:.6g} rad/s on the axis "
+                f"(the second nearest is {float(distance):.1e} omega_11 away)")
     return None
-
-
-def _verified(model, system, point: CriticalPoint) -> CriticalPoint:
-    """`point` checked on the host: `not_an_onset` if it is none, a divergence
-    point given its index in `model.divergence_speeds()`."""
-    speed = float(point.speed)
-    if point.kind == "divergence":
-        if not model.conservative:
-            return point
-        exact = np.asarray(model.divergence_speeds(), dtype=float)
-        rel = np.abs(exact - speed) / speed
-        k = int(np.argmin(rel)) if exact.size else -1
-        if k < 0 or not rel[k] < 1e-8:
-            return _not_an_onset(point)
-        return eqx.tree_at(lambda p: p.index, point, jax.device_put(np.asarray(k)))
-    if onset_check(model, point.kind, speed, float(point.frequency), system) is None:
-        return point
-    return _not_an_onset(point)
-
-
-def _not_an_onset(point: CriticalPoint) -> CriticalPoint:
-    return eqx.tree_at(lambda p: (p.converged, p.result), point,
-                       (jax.device_put(np.asarray(False)), RESULTS.not_an_onset))
-
-
-@_program_store.filter_jit
-def _finish(fn, kind, y, scaled, frozen, b, c, frozen_args, ok, steps):
-    """The point from Newton's solution: transversality, |V|, |w|, outcome, shape
-    (one compiled function: eager, these small operations cost more than Newton).
-    Its `residual_history` is a placeholder (`[nan]`), for the caller to set."""
-    jac = jax.jacfwd(fn)(jax.lax.stop_gradient(y), frozen_args)
-    if jac.size == 1:  # dg/dV against the speed-stiffness scale
-        kv = jnp.linalg.norm(frozen.stiffness(1.0) - frozen.stiffness(0.0), 2)
-        transversality = jnp.abs(jac[0, 0]) / (2 * kv + 1e-300)
-    else:
-        sv = jnp.linalg.svd(jac, compute_uv=False)
-        transversality = jnp.where(jnp.all(jnp.isfinite(sv)), sv[-1] / sv[0], 0.0)
-    # The divergence, fold and coalescence systems are even in the speed (and the
-    # pencil P(iw) is conjugated by w -> -w): a root with V < 0 or w < 0 stands for
-    # the same point at |V|, |w|. Not the Hopf system: a damped model's C(V) has a
-    # part odd in V (aerodynamic damping), so its root at V < 0 is a Hopf point of
-    # the reversed flow (measured: 20 of 33 far starts on damped piston theory).
-    if kind == "divergence":
-        speed = jnp.abs(y[0]) * scaled.v_scale
-        frequency = jnp.zeros_like(speed)
-        spurious = jnp.asarray(False)
-    else:
-        speed = jnp.abs(y[1]) * scaled.v_scale
-        p = y[0]
-        frequency = jnp.abs(jnp.sqrt(p) if kind == "coalescence_flutter" else p)
-        # Every divergence point solves the fold system at w = 0 (H real symmetric,
-        # g even in w): a converged zero frequency is not a flutter point.
-        spurious = jax.lax.stop_gradient(frequency) < _ZERO_FREQUENCY
-        if kind == "hopf":
-            spurious = spurious | (jax.lax.stop_gradient(y[1]) < 0)
-        if kind == "coalescence_flutter":  # s = w^2 <= 0: real pairs meet, no oscillation
-            spurious = spurious | ~(jax.lax.stop_gradient(p) > 0)
-        frequency = frequency * scaled.system.time_scale
-    finite = jnp.all(jnp.isfinite(jax.lax.stop_gradient(y)))
-    result = RESULTS.where(
-        ok, RESULTS.successful, RESULTS.where(finite, RESULTS.max_steps_reached,
-                                              RESULTS.nonfinite)
-    )
-    result = RESULTS.where(ok & spurious, RESULTS.spurious_root, result)
-    result = RESULTS.where(
-        ok & ~spurious & (transversality < _TRANSVERSALITY_TOL), RESULTS.non_transversal,
-        result,
-    )
-    ok = ok & ~spurious
-    ys = jax.lax.stop_gradient(y)
-    _, x = _bordered(_matrix_at(kind, ys, frozen), b, c, fn.callback_free)
-    x = x / jnp.linalg.norm(x)
-    k = jnp.argmax(jnp.abs(x))
-    x = x * jnp.conj(x[k]) / jnp.abs(x[k])
-    return CriticalPoint(
-        speed=speed,
-        frequency=frequency,
-        mode_shape=jnp.asarray(x, dtype=jnp.result_type(x.dtype, jnp.complex64)),
-        residual_history=jnp.full(1, jnp.nan, speed.dtype),
-        num_steps=steps,
-        converged=ok,
-        transversality=jax.lax.stop_gradient(transversality),
-        result=result,
-        kind=kind,
-    )
 
 
 def _is_damped(model: LinearModel) -> bool:
@@ -689,13 +499,14 @@ def critical_points(
     v_min: float = 0.0,
     num: int = 201,
     stability=None,
-) -> list[tuple[object, CriticalPoint]]:
+) -> list[tuple[Any, CriticalPoint | None]]:
     """Every divergence, flutter and Hopf point in a speed range, refined by Newton.
 
     The eigenvalue sweep (`stability_map`) finds and classifies the transitions;
-    each is then solved on its defining system. Collisions off the imaginary axis
-    (`real_to_complex`, ...) have no defining system here and are left as the
-    sweep located them.
+    the transitions of each kind of defining system are then solved together, in
+    one batched program (`jax.vmap` over their starts). Collisions off the
+    imaginary axis (`real_to_complex`, ...) have no defining system here and are
+    left as the sweep located them.
 
     **Arguments:** as `stability_map`; `stability`, an existing `StabilityMap` of
     the same model to reuse.
@@ -705,12 +516,47 @@ def critical_points(
     """
     smap = stability if stability is not None else stability_map(model, v_max, v_min=v_min,
                                                                   num=num)
-    out = []
-    for t in smap.transitions:
-        kind = _kind_for(t.kind, model)
-        if kind is None:
-            out.append((t, None))
-            continue
-        point = solve_critical_point(model, kind, t.speed, t.frequency)
-        out.append((t, point))
-    return out
+    kinds = [_kind_for(t.kind, model) for t in smap.transitions]
+    points: dict[int, CriticalPoint] = {}
+    for kind in dict.fromkeys(k for k in kinds if k is not None):
+        members = [i for i, k in enumerate(kinds) if k == kind]
+        for i, p in zip(members, solve_critical_points(
+                model, kind, [smap.transitions[i].speed for i in members],
+                [smap.transitions[i].frequency for i in members])):
+            points[i] = p
+    return [(t, points.get(i)) for i, t in enumerate(smap.transitions)]
+
+
+def solve_critical_points(model: LinearModel, kind: str, speed_guesses, frequency_guesses, *,
+                          rtol: float = 1e-13, atol: float = 1e-13, max_steps: int = 30,
+                          verify: bool = True) -> list[CriticalPoint]:
+    """`solve_critical_point` from several starts of one kind, in one batched
+    program (concrete `model` and guesses). The batch is padded to a power of two
+    by repeating its last start, so that few batch shapes are compiled.
+
+    **Returns:** the points, in the order of the guesses.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"`kind` must be one of {KINDS}, got {kind!r}.")
+    _check_kind(model, kind)
+    v0 = [_as_guess("speed_guess", v) for v in speed_guesses]
+    w0 = [_as_guess("frequency_guess", w) for w in frequency_guesses]
+    if len(v0) != len(w0):
+        raise ValueError("`speed_guesses` and `frequency_guesses` must have one entry each "
+                         f"per start, got {len(v0)} and {len(w0)}.")
+    if not v0:
+        return []
+    for v, w in zip(v0, w0):
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"`speed_guesses` must be positive speeds in m/s, got {v}.")
+        if kind != "divergence" and not (math.isfinite(w) and w > 0):
+            raise ValueError(f"`frequency_guesses` must be positive frequencies in rad/s for "
+                             f"{kind}, got {w}.")
+    size = 1 << (len(v0) - 1).bit_length()
+    pad = size - len(v0)
+    batch = _solve_batch(model, kind, np.asarray(v0 + v0[-1:] * pad, float),
+                         np.asarray(w0 + w0[-1:] * pad, float), rtol, atol, max_steps, verify)
+    leaves, treedef = jax.tree.flatten(batch)
+    leaves = [np.asarray(x) for x in leaves]  # one transfer, then host slices
+    return [_trimmed(jax.tree.unflatten(treedef, [jax.device_put(x[i]) for x in leaves]))
+            for i in range(len(v0))]

@@ -1,7 +1,8 @@
 """Critical speeds against a design parameter: two-parameter continuation.
 
 A critical point (divergence, coupled-mode flutter, Hopf, coalescence flutter) is
-a regular root `G(y; d) = 0` of its defining system (`jaxplate._analyses.critical`)
+a regular root `G(y; d) = 0` of its defining system
+(`jaxplate._analyses.defining_systems`)
 for a design `d`. Letting one design parameter `p` vary, `G(y; d(p)) = 0` is a
 curve in `(y, p)`, followed here by the pseudo-arclength engine
 (`jaxplate.continuation`): the flutter speed against thickness, in-plane load or
@@ -24,8 +25,9 @@ from jaxtyping import Array, Float
 from .._models.design import Design, build
 from .._solution import RESULTS, result_name
 from .._validation import check_count, check_finite
-from .continuation import AbstractContinuationProblem, Branch, continuation
-from .critical import CriticalPoint, _borders, _residual, _Scaled
+from .continuation import AbstractContinuationProblem, Branch, BranchEvent, continuation
+from .critical import CriticalPoint
+from .defining_systems import ScaledSystem, borders, initial_unknowns, residual
 
 
 class CriticalCurveProblem(AbstractContinuationProblem):
@@ -44,14 +46,14 @@ class CriticalCurveProblem(AbstractContinuationProblem):
     v_scale: Float[Array, ""]
     borders: tuple
 
-    def scaled(self, s) -> _Scaled:
+    def scaled(self, s) -> ScaledSystem:
         model = build(self.design_at(self.p_scale * s), self.modes)
-        return _Scaled(model.system(), self.v_scale)
+        return ScaledSystem(model.system(), self.v_scale)
 
     def residual(self, u, p, args):
         del args
         b, c = self.borders
-        return _residual(self.kind, u, (self.scaled(p), b, c))
+        return residual(self.kind, u, (self.scaled(p), b, c))
 
     def stability(self, u, p):
         return None
@@ -130,17 +132,12 @@ def critical_curve(
     v0 = float(point.speed)
     p_scale = abs(float(p0)) if p0 != 0 else 1.0
     system = build(design0, modes).system()
-    omega0 = float(system.time_scale)
     dtype = system.mass_inv.dtype
-    scaled0 = jax.lax.stop_gradient(_Scaled(system, jnp.asarray(v0, dtype)))
-    if kind == "divergence":
-        y0 = jnp.ones(1, dtype)
-    else:
-        p = float(point.frequency) / omega0
-        y0 = jnp.asarray([p**2 if kind == "coalescence_flutter" else p, 1.0], dtype)
-    borders = _borders(kind, y0, scaled0)
+    scaled0 = jax.lax.stop_gradient(ScaledSystem(system, jnp.asarray(v0, dtype)))
+    y0 = initial_unknowns(kind, scaled0, float(point.frequency))
+    borders0 = borders(kind, y0, scaled0)
     problem = CriticalCurveProblem(design_at, modes, kind, p_scale, jnp.asarray(v0, dtype),
-                                   borders)
+                                   borders0)
     s0, lo, hi = p0 / p_scale, p_min / p_scale, p_max / p_scale
     runs = [continuation(problem, y0, s0, ds=ds, p_min=lo, p_max=hi, max_points=max_points,
                          direction=d) for d in (-1, 1)]
@@ -162,10 +159,22 @@ def critical_curve(
         tangents=np.concatenate([down.tangents[::-1], up.tangents[1:]]),
         newton_steps=np.concatenate([down.newton_steps[::-1], up.newton_steps[1:]]),
         real_unstable=None, complex_unstable=None, stable=None,
-        events=tuple(down.events) + tuple(up.events),
+        events=_joined_events(down, up),
         result=result,
         num_points=int(s.size),
         num_rejected=down.num_rejected + up.num_rejected,
     )
     return CriticalCurve(parameter=s * p_scale, speed=speed, frequency=frequency,
                          branch=branch, result=result, kind=kind)
+
+
+def _joined_events(down: Branch, up: Branch) -> tuple[BranchEvent, ...]:
+    """The events of both runs on the joined branch (`down` reversed, then `up` from
+    its second point): an event between points `k` and `k + 1` of `down` lies between
+    `n - 2 - k` and `n - 1 - k` of the joined branch (`n` points in `down`), one of
+    `up` between `n - 1 + k` and `n + k`."""
+    n = int(down.states.shape[0])
+    moved = [eqx.tree_at(lambda e: e.index, e, n - 2 - int(e.index)) for e in down.events]
+    moved.reverse()
+    moved += [eqx.tree_at(lambda e: e.index, e, n - 1 + int(e.index)) for e in up.events]
+    return tuple(moved)

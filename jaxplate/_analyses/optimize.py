@@ -314,8 +314,10 @@ def _follow(model, p: CriticalPoint, others=()) -> CriticalPoint:
             return r
     # Newton's answer lies on another branch (or failed): the candidate is lost
     if q is None:
-        q = eqx.tree_at(lambda x: x.result, p, RESULTS.nonfinite)
-    return eqx.tree_at(lambda x: x.converged, q, jnp.asarray(False))
+        return eqx.tree_at(lambda x: x.result, p, RESULTS.nonfinite)
+    if bool(q.converged):
+        return eqx.tree_at(lambda x: x.result, q, RESULTS.other_branch)
+    return q
 
 
 def parametrize(design, paths) -> tuple[Callable, dict]:
@@ -351,12 +353,10 @@ def parametrize(design, paths) -> tuple[Callable, dict]:
 
 def _speed(design, modes, model, p, box, others=()):
     """The speed of candidate `p` re-solved at `design`, with its derivative by the
-    compiled adjoint of its defining system (`sensitivity._speed_gradient`: one
-    small linear solve and one vector-Jacobian product of the model's assembly)
-    instead of reverse mode through an eager Newton solve. The re-solved point
+    compiled gradient of the Newton solve (`sensitivity.speed_and_gradient`). The re-solved point
     goes to `box["point"]`; a point Newton lost keeps `p`'s speed, with zero
     derivative."""
-    from .sensitivity import _speed_gradient
+    from .sensitivity import speed_and_gradient
 
     dynamic, static = eqx.partition(design, eqx.is_inexact_array)
 
@@ -374,7 +374,7 @@ def _speed(design, modes, model, p, box, others=()):
         q = solve()
         d = eqx.combine(dyn, static)
         if bool(q.converged):
-            v, grads = _speed_gradient(q, d, modes)
+            v, grads = speed_and_gradient(q, d, modes)
             grads = eqx.filter(grads, eqx.is_inexact_array)
         else:
             v = p.speed

@@ -10,19 +10,10 @@ is a `Design` of derivatives, one per array leaf.
 """
 
 import equinox as eqx
-import jax
-import jax.numpy as jnp
+import numpy as np
 
-from .. import _program_store
 from .._models.design import Design, build
-from .critical import (
-    CriticalPoint,
-    _borders,
-    _Residual,
-    _scalar,
-    _Scaled,
-    solve_critical_point,
-)
+from .critical import CriticalPoint, solve_critical_point
 
 
 def _check(point, design: Design) -> None:
@@ -64,70 +55,30 @@ def critical_speed_function(point: CriticalPoint, design: Design, modes: int):
     return f
 
 
-@_program_store.filter_jit
-def _system_adjoint(fn: _Residual, scaled: _Scaled, p0):
-    """Speed and `dV/d(scaled system)` at the root `y = (p0, 1)` (or `(1,)`).
+@eqx.filter_jit
+def _speed_and_gradient(design: Design, modes, kind: str, v0, w0):
+    def speed(d):
+        return solve_critical_point(build(d, modes), kind, v0, w0).speed
 
-    `V = |y_V| v_scale` with `R(y, system) = 0`: by the implicit function theorem
-    `dV/dsystem = -v_scale sign(y_V) lam . dR/dsystem`, `J_y^T lam = e_V`. The
-    borders are those `solve_critical_point` takes at this start.
-    """
-    one = jnp.ones((), scaled.system.mass_inv.dtype)
-    y = jnp.stack([one]) if fn.kind == "divergence" else jnp.stack([p0 * one, one])
-    b, c = _borders(fn.kind, y, scaled)
-    jac = jax.jacfwd(fn)(y, (scaled, b, c))
-    index = y.shape[0] - 1  # the speed is the last unknown
-    lam = jnp.linalg.solve(jac.T, jnp.zeros_like(y).at[index].set(1.0))
-    weights = -scaled.v_scale * jnp.sign(y[index]) * lam
-    _, vjp = eqx.filter_vjp(lambda s: fn(y, (s, b, c)), scaled)
-    (cotangent,) = vjp(weights)
-    return jnp.abs(y[index]) * scaled.v_scale, cotangent
+    return eqx.filter_value_and_grad(speed)(design)
 
 
-@_program_store.filter_jit
-def _design_adjoint(design: Design, modes: int, v_scale, cotangent):
-    """Pull a cotangent of the scaled system back to the design (one compiled
-    program for every kind of critical point). Without the assembly's run-time
-    checks: `_speed_gradient` has built the model of the same design (checked)
-    first, and a host callback would keep the program out of the persistent
-    compilation cache."""
-
-    def scaled(d):
-        return _Scaled(build(d, modes, runtime_checks=False).system(), v_scale)
-
-    _, vjp = eqx.filter_vjp(scaled, design)
-    (grads,) = vjp(cotangent)
-    return grads
-
-
-def _speed_gradient(point: CriticalPoint, design: Design, modes: int):
-    """`dV/d(design)` at `point` by the adjoint of its defining system.
-
-    The same defining system and speed scale as `critical_speed_function`, so the
-    same derivative (implicit function theorem) at the converged point, which is
-    the root: `y_V = 1` in units of the point's speed, `p = w / time_scale`.
-    Compiled in two parts: the defining system's adjoint (small, one per kind) and
-    one vector-Jacobian product of the model's assembly in the design (shared by
-    every kind), instead of a traced Newton loop with its implicit adjoint for
-    each kind. Free of host callbacks, both are kept by the persistent
-    compilation cache.
-    """
-    system = build(design, modes).system()
-    dtype = system.mass_inv.dtype
-    v_scale = _scalar(float(point.speed), dtype)
-    scaled = _Scaled(system, v_scale)
-    p0 = float(point.frequency) / float(system.time_scale)
-    if point.kind == "coalescence_flutter":
-        p0 = p0**2
-    v, cotangent = _system_adjoint(_Residual(point.kind), scaled, _scalar(p0, dtype))
-    return v, _design_adjoint(design, modes, v_scale, cotangent)
+def speed_and_gradient(point: CriticalPoint, design: Design, modes: int):
+    """`V` and `dV/d(design)` (a `Design` of derivatives) of the critical point of
+    kind `point.kind` near `point`: `jax.grad` of `critical_speed_function`, as one
+    compiled program (the model's assembly, the Newton solve from `point` and its
+    implicit adjoint, the reverse pass through the assembly)."""
+    _check(point, design)
+    w0 = float(point.frequency)
+    return _speed_and_gradient(design, modes, point.kind, np.asarray(float(point.speed)),
+                               np.asarray(w0 if w0 > 0 else 0.0))
 
 
 def elasticities(point: CriticalPoint, design: Design, modes: int) -> dict:
     """`dV/dp` and the elasticities `(dV/dp) (p / V)` of a critical speed.
 
-    One adjoint (reverse-mode) pass through the defining system gives the
-    derivative in every parameter of `design.parameters()`; it equals
+    One reverse-mode pass (`speed_and_gradient`) gives the derivative in every
+    parameter of `design.parameters()`:
     `jax.grad(critical_speed_function(point, design, modes))(design)`.
 
     **Arguments:** as `critical_speed_function`.
@@ -136,8 +87,7 @@ def elasticities(point: CriticalPoint, design: Design, modes: int) -> dict:
     names of `design.parameters()`; elasticity is None where the parameter is
     zero.
     """
-    _check(point, design)
-    v, grads = _speed_gradient(point, design, modes)
+    v, grads = speed_and_gradient(point, design, modes)
     v = float(v)
     derivatives = grads.parameters()
     out = {}
@@ -148,4 +98,4 @@ def elasticities(point: CriticalPoint, design: Design, modes: int) -> dict:
     return out
 
 
-__all__ = ["critical_speed_function", "elasticities"]
+__all__ = ["critical_speed_function", "elasticities", "speed_and_gradient"]

@@ -131,14 +131,21 @@ _CHUNK = 16
 _SMALL_CHUNK = 4
 
 
-def unstable_counts(eigs: np.ndarray, omega: float) -> tuple[int, int]:
+def unstable_counts(eigs, omega: float):
     """`(real, complex)` counts of unstable eigenvalues (1/s) against the
-    thresholds `GROWTH_TOL`, `IMAG_TOL` in units of `omega` (rad/s)."""
+    thresholds `GROWTH_TOL`, `IMAG_TOL` in units of `omega` (rad/s): the one
+    eigen-count classifier. NumPy eigenvalues give Python ints (the host sweeps);
+    JAX arrays, traced ones included, give integer arrays (`solve_critical_point`'s
+    onset check inside its compiled program)."""
+    xp = np if isinstance(eigs, np.ndarray) else jnp
     re = eigs.real / omega
     im = eigs.imag / omega
     unstable = re > GROWTH_TOL
-    real = np.abs(im) <= IMAG_TOL
-    return int(np.sum(unstable & real)), int(np.sum(unstable & ~real))
+    real = xp.abs(im) <= IMAG_TOL
+    n_real, n_complex = xp.sum(unstable & real), xp.sum(unstable & ~real)
+    if xp is np:
+        return int(n_real), int(n_complex)
+    return n_real, n_complex
 
 
 class StabilityInterval(eqx.Module):

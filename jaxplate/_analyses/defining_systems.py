@@ -1,0 +1,139 @@
+"""Regular defining systems of critical points: the residuals Newton solves.
+
+Every defining system here is written with one bordered scalar (Govaerts 2000,
+"Numerical Methods for Bifurcations of Dynamical Equilibria", sec. 3.3): for a
+matrix `A` and fixed borders `b`, `c`,
+
+    [[A, b], [c^H, 0]] [x; g] = [0; 1],
+
+`g(A) = 0` exactly when `A` is singular (`x` is then the normalised null vector
+`c^H x = 1`), and `g` is smooth through the singularity, so Newton on `g` needs
+no eigen-decomposition. The borders are the null vectors of `A` at the initial
+guess. Four defining systems, all in time scaled by `omega_11` and speed scaled
+by the initial guess:
+
+- divergence: `g(K(V)) = 0`, one equation in `V`;
+- coupled-mode flutter of the gyroscopic conservative model (the seed):
+  `H(w, V) = -w^2 M + i w V G + K(V)` is Hermitian, so `g` is real with `b = c`;
+  flutter onset is the fold of the frequency curve, `g = 0`, `dg/dw = 0`
+  (DESIGN.md section 3) - equivalent to `H phi = 0`, `phi^H dH/dw phi = 0`;
+- generic Hopf of a damped model: `P(iw) = -w^2 M + i w C(V) + K(V)` singular:
+  `Re g = Im g = 0` in `(w, V)`;
+- coalescence flutter of an undamped non-conservative model (piston theory with
+  no aerodynamic damping): `K(V) - s M` singular with a double real root `s = w^2`:
+  `g = 0`, `dg/ds = 0`.
+
+The unknowns `y` are `(V / v_scale,)` for divergence and `(p, V / v_scale)`
+otherwise, `p` the nondimensional frequency `w / omega_11` (its square for
+coalescence). The Newton solve (`solve_critical_point`) and the two-parameter
+continuation of critical curves (`critical_curve`) share these residuals.
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Complex, Float
+
+from .._models.system import AbstractSystem
+
+KINDS = ("divergence", "coupled_mode_flutter", "hopf", "coalescence_flutter")
+
+
+class ScaledSystem(eqx.Module):
+    """A system with its speed measured in units of `v_scale` (the initial guess), so
+    every unknown of a defining system is of order one. Time and state are the
+    system's own nondimensional ones (`AbstractSystem`)."""
+
+    system: AbstractSystem
+    v_scale: Array
+
+    def mass(self):
+        return self.system.mass()
+
+    def damping(self, v):
+        return self.system.damping(v * self.v_scale)
+
+    def stiffness(self, v):
+        return self.system.stiffness(v * self.v_scale)
+
+
+def bordered(a, b, c) -> tuple[Array, Array]:
+    """`g` and `x` of `[[A, b], [c^H, 0]] [x; g] = [0; 1]` (LU, `jnp.linalg.solve`,
+    differentiable; a singular bordered matrix gives non-finite values, which the
+    Newton solve reports)."""
+    n = a.shape[0]
+    top = jnp.concatenate([a, b[:, None]], axis=1)
+    bottom = jnp.concatenate([jnp.conj(c)[None, :], jnp.zeros((1, 1), a.dtype)], axis=1)
+    big = jnp.concatenate([top, bottom], axis=0)
+    rhs = jnp.zeros(n + 1, a.dtype).at[n].set(1.0)
+    sol = jnp.linalg.solve(big, rhs)
+    return sol[n], sol[:n]
+
+
+def pencil(w, v, s: ScaledSystem):
+    """`P(i w) = -w^2 M + i w C(V) + K(V)` (Hermitian when the model is conservative
+    and undamped)."""
+    return -(w**2) * s.mass() + 1j * w * s.damping(v) + s.stiffness(v)
+
+
+def matrix_at(kind: str, y, s: ScaledSystem):
+    """The matrix `A(y)` whose singularity the `kind` system expresses."""
+    if kind == "divergence":
+        return s.stiffness(y[0])
+    if kind == "coalescence_flutter":
+        return s.stiffness(y[1]) - y[0] * s.mass()
+    return pencil(y[0], y[1], s)
+
+
+def residual(kind: str, y, args) -> Float[Array, " k"]:
+    """The residual of the `kind` defining system at `y`; `args = (scaled, b, c)`."""
+    s, b, c = args
+    if kind == "divergence":
+        g, _ = bordered(matrix_at(kind, y, s), b, c)
+        return jnp.stack([g])
+    if kind == "hopf":
+        g, _ = bordered(matrix_at(kind, y, s), b, c)
+        return jnp.stack([g.real, g.imag])
+
+    def gfun(p):
+        return bordered(matrix_at(kind, jnp.stack([p, y[1]]), s), b, c)[0].real
+
+    g, dg = jax.jvp(gfun, (y[0],), (jnp.ones_like(y[0]),))
+    return jnp.stack([g, dg])
+
+
+def borders(kind: str, y0, s: ScaledSystem) -> tuple[Complex[Array, " n"], Complex[Array, " n"]]:
+    """Left and right null vectors (smallest singular value) of `A` at the guess."""
+    a = matrix_at(kind, y0, s)
+    u, _, vh = jnp.linalg.svd(a)
+    right = jnp.conj(vh[-1])
+    left = u[:, -1]
+    if kind == "coupled_mode_flutter":
+        left = right  # Hermitian: b = c keeps g real
+    return jax.lax.stop_gradient(left), jax.lax.stop_gradient(right)
+
+
+def initial_unknowns(kind: str, s: ScaledSystem, frequency) -> Float[Array, " k"]:
+    """`y` at speed `v_scale` and `frequency` (rad/s)."""
+    p0 = frequency / s.system.time_scale
+    if kind == "coalescence_flutter":
+        p0 = p0**2
+    one = jnp.ones((), s.system.mass_inv.dtype)
+    return jnp.stack([one]) if kind == "divergence" else jnp.stack([p0 * one, one])
+
+
+class Residual(eqx.Module):
+    """The residual of one kind of defining system as an optimistix function
+    `fn(y, args) -> (residual, |residual|)`; equal instances share compiled code."""
+
+    kind: str = eqx.field(static=True)
+
+    def __call__(self, y, args):
+        r = residual(self.kind, y, args)
+        return r, jnp.linalg.norm(r)
+
+
+__all__ = [
+    "KINDS", "Residual", "ScaledSystem", "borders", "bordered", "initial_unknowns",
+    "matrix_at", "pencil", "residual",
+]
