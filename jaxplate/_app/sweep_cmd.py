@@ -121,7 +121,7 @@ def sweep_quantity(scene, block):
 
     import jaxplate as jp
 
-    from .._analyses.sweep import _resolve
+    from .._models.paths import resolve_path
 
     design = scene.design
     params = block["parameters"]
@@ -147,7 +147,7 @@ def sweep_quantity(scene, block):
             return (jnp.where(p.converged, p.speed, jnp.nan),
                     jnp.where(p.converged, p.frequency, jnp.nan))
 
-    getters = [_resolve(design, k) for k in params]
+    getters = [resolve_path(design, k) for k in params]
 
     def with_params(d, x):
         for i, (get, index) in enumerate(getters):
