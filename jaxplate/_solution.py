@@ -67,6 +67,12 @@ class RESULTS(eqx.Enumeration):
         "flutter, no two eigenvalues collide on the axis there). Start from a "
         "stability_map transition of this kind, or use critical_points."
     )
+    line_search_failed = (
+        "The line search found no decrease, even along the gradient: the objective is at "
+        "its rounding level (loosen `gtol`, or rescale the objective), or it is not "
+        "defined a short step away (a study's critical point disappears there: see its "
+        "events); take smaller steps (`max_step`) or tighten the bounds."
+    )
 
 
 class EVENTS(eqx.Enumeration):
