@@ -1,4 +1,5 @@
-"""Flutter-margin optimization (`jaxplate._analyses.optimize`): known answers.
+"""Flutter-margin optimization (`_analyses/critical_speeds.py`, `optimizer.py`,
+`studies.py`): known answers.
 
 - Minimum thickness for a divergence margin in potential flow: `V_div` scales
   exactly as `h^{3/2}` (the flow stiffness does not depend on `h`, `Ks` scales as
@@ -23,14 +24,9 @@ import optax
 import pytest
 
 import jaxplate as jp
-from jaxplate._analyses.optimize import (
-    Evaluation,
-    critical_speeds,
-    ks_aggregate,
-    maximize_critical_speed,
-    minimize_mass,
-    optimize,
-)
+from jaxplate._analyses.critical_speeds import critical_speeds, ks_aggregate
+from jaxplate._analyses.optimizer import Evaluation, optimize
+from jaxplate._analyses.studies import maximize_critical_speed, minimize_mass
 from jaxplate._solution import result_name
 
 MODES = 3

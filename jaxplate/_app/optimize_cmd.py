@@ -48,7 +48,7 @@ def read_optimize_scene(path):
 
     **Raises:** `ValueError` for a missing or malformed file or block.
     """
-    from .._analyses.optimize import STUDIES
+    from .._analyses.studies import STUDIES
     from .scene import Scene, split_block
 
     data, block = split_block(
@@ -90,14 +90,15 @@ def run_optimize(scene, block, out_dir, *, progress=True) -> dict:
 
     import jaxplate as jp
 
-    from .._analyses import optimize as opt_mod
+    from .._analyses import studies
+    from .._analyses.optimizer import named_params
     from .._solution import result_name
 
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     design = scene.design
     variables = block["variables"]
-    design_fn, params0 = opt_mod.parametrize(design, list(variables))
+    design_fn, params0 = studies.parametrize(design, list(variables))
     bounds = {k: tuple(v) for k, v in variables.items() if v is not None}
     o = block.get("optimizer", {})
     name = o.get("name", "quasi_newton")
@@ -115,15 +116,15 @@ def run_optimize(scene, block, out_dir, *, progress=True) -> dict:
                      "aggregate": block.get("aggregate", "ks"),
                      "kinds": None if block.get("kinds") is None else tuple(block["kinds"])}
     if study == "min_mass":
-        result = opt_mod.minimize_mass(
+        result = studies.minimize_mass(
             design_fn, params0, modes, operating_speed=float(block["operating_speed"]),
             margin=float(block.get("margin", 0.0)), bounds=bounds, **speed_options, **options)
     elif study == "max_critical_speed":
-        result = opt_mod.maximize_critical_speed(
+        result = studies.maximize_critical_speed(
             design_fn, params0, modes, bounds=bounds,
             fixed_mass=bool(block.get("fixed_mass", True)), **speed_options, **options)
     else:
-        result = opt_mod.minimize_cycle_amplitude(
+        result = studies.minimize_cycle_amplitude(
             design_fn, params0, modes, speed=float(block["speed"]), bounds=bounds,
             fixed_mass=bool(block.get("fixed_mass", True)), **options)
     files = [result.save_history(out_dir / "history.json")]
@@ -146,8 +147,8 @@ def run_optimize(scene, block, out_dir, *, progress=True) -> dict:
         "steps": result.num_steps,
         "evaluations": result.num_evaluations,
         "events": result.events,
-        "initial_params": opt_mod._named(result.initial_params),
-        "params": opt_mod._named(result.params),
+        "initial_params": named_params(result.initial_params),
+        "params": named_params(result.params),
         "objective": [h["objective"][0], h["objective"][-1]],
         "violation": h["violation"][-1],
         "mode_switches": result.mode_switches,
@@ -156,8 +157,8 @@ def run_optimize(scene, block, out_dir, *, progress=True) -> dict:
     for key in ("v_min", "v_ks", "amplitude"):
         if key in h:
             summary[key] = [h[key][0], h[key][-1]]
-    mass0 = float(opt_mod.plate_mass(result.initial_design))
-    summary["mass"] = [mass0, float(opt_mod.plate_mass(result.design))]
+    mass0 = float(studies.plate_mass(result.initial_design))
+    summary["mass"] = [mass0, float(studies.plate_mass(result.design))]
     return summary
 
 
@@ -241,10 +242,10 @@ def _plot_design(path, result):
 
 
 def _flat(params) -> dict:
-    from .._analyses.optimize import _named
+    from .._analyses.optimizer import named_params
 
     out = {}
-    for k, v in _named(params).items():
+    for k, v in named_params(params).items():
         if isinstance(v, list):
             for i, x in enumerate(np.ravel(v)):
                 out[f"{k}[{i}]"] = float(x)

@@ -1,0 +1,725 @@
+"""A bound-constrained augmented-Lagrangian optimizer on a user objective.
+
+`optimize(fn, params0, ...)` -> `OptimizationResult`: bounds by projection,
+inequality and equality constraints by an augmented Lagrangian, a per-step history
+and events (saved as JSON). One outer loop updates the multipliers and the penalty
+and applies the stopping rule; an inner solver, the strategy it calls, takes the
+steps of each subproblem: projected quasi-Newton (`_QuasiNewton`, the default) or an
+optax optimizer (`_Optax`).
+
+The optimizer works on scaled variables `z`: a bounded variable is mapped to
+`[0, 1]` by `z = (x - lo) / (hi - lo)` and projected back onto its box after each
+step (projection, not a smooth reparametrisation: the bounds are reached exactly,
+and the stopping rule measures the projected gradient); an unbounded one is
+divided by its starting magnitude. Constraints `g(x) >= 0` and `c(x) = 0` enter
+the augmented Lagrangian (Nocedal and Wright 2006, eqs. 17.36 and 17.65)
+
+    L_A = f - lam c + (mu / 2) c^2 + sum_i psi(g_i, nu_i, mu),
+    psi(g, nu, mu) = -nu g + (mu / 2) g^2   if g <= nu / mu,   -nu^2 / (2 mu) otherwise,
+
+minimised (the inner loop) by projected quasi-Newton steps (the model
+`B + mu J^T J`, damped BFGS for `B`, an Armijo backtracking search along the
+projection arc; Bertsekas 1982; Nocedal and Wright 2006, procedure 18.2) or by
+optax updates. A subproblem ends when the projected gradient of `L_A` is at most
+`omega` or after `inner_steps` steps; then the multipliers are updated,
+`lam <- lam - mu c`, `nu <- max(0, nu - mu g)` (a nearly active inequality whose
+multiplier this drops to zero gets the least-squares estimate from stationarity
+instead), when the violation is below a threshold `eta` that then tightens
+(`eta <- eta / mu^0.9`, `omega <- omega / mu`); otherwise the penalty `mu` is
+multiplied by `penalty_growth`, `eta = mu^-0.1` and `omega = 1 / mu` (Conn, Gould
+and Toint 1991, the LANCELOT update). The stopping rule: the infinity norm of the
+projected gradient of the Lagrangian in `z`, `|z - P(z - grad L)|`, at most
+`gtol`, and the largest constraint violation and the complementarity at most
+`ctol`; otherwise `max_steps` evaluations (with the Jacobian).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+import sys
+from collections.abc import Callable
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jax.flatten_util import ravel_pytree
+from jaxtyping import Array, Float
+
+from .._solution import RESULTS, result_name
+
+
+class Evaluation(eqx.Module):
+    """What the function handed to `optimize` returns at one iterate.
+
+    **Fields:** `objective` (scalar, minimised), `inequality` (`(m,)` array, `>= 0`
+    feasible, or None), `equality` (`(p,)` array, `= 0` feasible, or None),
+    `state` (any pytree carried to the next call, e.g. the warm-start candidates),
+    `info` (dict of scalars recorded in the history, e.g. `"index"`, the critical
+    candidate: a change between iterations is reported as a mode switch),
+    `events` (a tuple of dicts, e.g. a candidate dropped because its critical
+    point disappeared; collected with their step in `OptimizationResult.events`).
+    """
+
+    objective: Float[Array, ""]
+    inequality: Float[Array, " m"] | None = None
+    equality: Float[Array, " p"] | None = None
+    state: object = None
+    info: dict = eqx.field(default_factory=dict)
+    events: tuple = ()
+
+
+class OptimizationResult(eqx.Module):
+    """The outcome of `optimize`.
+
+    **Fields:**
+
+    - `params`, `initial_params`: the final and the starting parameters.
+    - `design`, `initial_design`: `design_fn` of them (None without `design_fn`).
+    - `objective`: the final objective (as minimised; a study that maximises
+      reports the maximised quantity in `history`).
+    - `inequality`, `equality`: the final constraint values (or None).
+    - `multipliers`: the final multipliers `{"inequality", "equality"}`.
+    - `history`: dict of per-step lists: `step`, `objective`, `lagrangian`,
+      `inequality`, `equality`, `violation`, `gradient_norm` (projected, scaled
+      variables), `penalty`, `params` (by name), `info` entries (e.g. `index`).
+    - `mode_switches`: list of `{"step", "from", "to"}` where `info["index"]`
+      changed between steps.
+    - `num_steps`: the iterates in `history` (accepted steps and the start).
+    - `num_evaluations`: evaluations of `fn` with its Jacobian (line-search trials
+      included; what `max_steps` caps).
+    - `result`: `RESULTS.successful` (stopping rule met),
+      `RESULTS.max_steps_reached`, or `RESULTS.line_search_failed` (the
+      quasi-Newton line search found no decrease even along the gradient: the
+      values are at their rounding level, or a study's critical candidate
+      disappears within 1e-6 of the iterate: an event `"critical_lost"` says so).
+    - `state`: the last state (e.g. the re-solved candidates).
+    - `events`: the `Evaluation.events` of the iterates, each with its `step`.
+    """
+
+    params: object
+    initial_params: object
+    design: object
+    initial_design: object
+    objective: Float[Array, ""]
+    inequality: object
+    equality: object
+    multipliers: dict
+    history: dict
+    mode_switches: list
+    num_steps: int = eqx.field(static=True)
+    num_evaluations: int = eqx.field(static=True)
+    result: RESULTS
+    state: object = None
+    events: list = eqx.field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        """Plain-Python form for JSON: result, steps, switches, history, params."""
+        return {
+            "result": result_name(self.result),
+            "num_steps": self.num_steps,
+            "num_evaluations": self.num_evaluations,
+            "events": self.events,
+            "objective": float(self.objective),
+            "params": named_params(self.params),
+            "initial_params": named_params(self.initial_params),
+            "mode_switches": self.mode_switches,
+            "history": self.history,
+        }
+
+    def save_history(self, path) -> pathlib.Path:
+        """Write `to_dict()` as JSON to `path`; returns the path."""
+        path = pathlib.Path(path)
+        path.write_text(json.dumps(self.to_dict(), indent=1))
+        return path
+
+
+def named_params(params) -> dict:
+    """`{name: float or list}` of a parameter pytree (dict keys joined by '.'): the
+    history's and the JSON output's form of parameters."""
+    leaves, _ = jax.tree_util.tree_flatten_with_path(params)
+    out = {}
+    for path, leaf in leaves:
+        name = ".".join(str(getattr(k, "key", getattr(k, "idx", k))) for k in path) or "x"
+        a = np.asarray(jax.lax.stop_gradient(leaf), float)
+        out[name] = float(a) if a.ndim == 0 else a.tolist()
+    return out
+
+
+def _flat_bounds(params0, bounds):
+    """Flat `lo`, `hi` (infinite where unbounded) from `{name: (lo, hi)}`."""
+    flat0, unravel = ravel_pytree(params0)
+    lo = np.full(flat0.shape, -np.inf)
+    hi = np.full(flat0.shape, np.inf)
+    if bounds is None:
+        return np.asarray(flat0, float), unravel, lo, hi
+    if not isinstance(bounds, dict) or not isinstance(params0, dict):
+        raise ValueError(
+            "`bounds` must be a dict {name: (lo, hi)} over the keys of a dict `params0`, "
+            f"got {type(bounds).__name__} for {type(params0).__name__} params."
+        )
+    offset = 0
+    sizes = {}
+    for k in sorted(params0):  # ravel_pytree flattens dicts in sorted key order
+        sizes[k] = (offset, int(np.size(params0[k])))
+        offset += sizes[k][1]
+    for k, pair in bounds.items():
+        if k not in params0:
+            raise ValueError(
+                f"`bounds` names {k!r}, which is not a parameter; the parameters are "
+                f"{sorted(params0)}."
+            )
+        try:
+            lk, hk = (float(v) for v in pair)
+        except (TypeError, ValueError):
+            raise ValueError(f"`bounds[{k!r}]` must be a pair (lo, hi), got {pair!r}.") from None
+        if not lk < hk:
+            raise ValueError(f"`bounds[{k!r}]` must have lo < hi, got {pair!r}.")
+        i, n = sizes[k]
+        lo[i:i + n], hi[i:i + n] = lk, hk
+    x0 = np.asarray(flat0, float)
+    bad = (x0 < lo) | (x0 > hi)
+    if np.any(bad):
+        raise ValueError(
+            "`params0` must lie within `bounds`: move the start inside or widen the bounds "
+            f"(flat entries {np.flatnonzero(bad).tolist()} are outside)."
+        )
+    return x0, unravel, lo, hi
+
+
+def _least_squares_multipliers(jac, g, c, lam, nu, eta, z, z_lo, z_hi):
+    """Multipliers of the nearly active constraints by least squares.
+
+    The first-order update `nu - mu g` of an inequality that ends a subproblem just
+    feasible (`0 < g <= eta`, an inexact subproblem solution) drops its multiplier to
+    zero, and the next subproblem ignores the constraint. For the constraints with
+    `g <= eta` and the equalities, the multipliers that best satisfy stationarity,
+    `min |grad f - J^T (nu, lam)|` over the variables not held at a bound
+    (Nocedal and Wright 2006, eq. 18.21; `nu >= 0` by clipping), replace a zero
+    first-order value. Returns `(lam, nu)`.
+    """
+    free = ~((z <= z_lo) | (z >= z_hi))
+    rows, kinds = [], []
+    row = 1
+    if g is not None:
+        for i in range(g.size):
+            if g[i] <= eta:
+                rows.append(row + i)
+                kinds.append(("g", i))
+        row += g.size
+    if c is not None:
+        for i in range(c.size):
+            rows.append(row + i)
+            kinds.append(("c", i))
+    if not rows or not free.any():
+        return lam, nu
+    jac = np.asarray(jac)
+    a = jac[rows][:, free].T
+    b = jac[0][free]
+    est, *_ = np.linalg.lstsq(a, b, rcond=None)
+    lam, nu = np.array(lam, float), np.array(nu, float)
+    for (kind, i), value in zip(kinds, est):
+        if kind == "g" and nu[i] == 0.0:
+            nu[i] = max(0.0, value)
+        elif kind == "c" and lam[i] == 0.0:
+            lam[i] = value
+    return lam, nu
+
+
+class LostCandidate(RuntimeError):
+    """Raised by a study's objective when Newton lost a critical point that matters
+    (the critical candidate, or one close enough to it to weigh in the KS
+    aggregate). The quasi-Newton line search of `optimize` catches it at a trial
+    point and shortens the step; at an accepted iterate it stops the study."""
+
+
+def _constraints(ev):
+    g = None if ev.inequality is None else np.atleast_1d(np.asarray(ev.inequality, float))
+    c = None if ev.equality is None else np.atleast_1d(np.asarray(ev.equality, float))
+    return g, c
+
+
+def _penalty_rows(jac, g, c, nu, mu):
+    """The rows of the constraint Jacobian whose squares the augmented Lagrangian
+    holds (`mu / 2 c^2`, and `mu / 2 g^2` where `g <= nu / mu`)."""
+    rows = []
+    row = 1
+    if g is not None:
+        rows += [row + i for i in range(g.size) if g[i] <= nu[i] / mu]
+        row += g.size
+    if c is not None:
+        rows += [row + i for i in range(c.size)]
+    jac = np.asarray(jac, float)
+    return jac[rows] if rows else np.zeros((0, jac.shape[1]))
+
+
+class _Recorder:
+    """The per-iterate history, mode switches and events of `optimize`."""
+
+    def __init__(self):
+        self.history = {k: [] for k in ("step", "objective", "lagrangian", "inequality",
+                                        "equality", "violation", "gradient_norm", "penalty",
+                                        "params")}
+        self.switches, self.events = [], []
+        self.last_index = None
+
+    def __call__(self, ev, value, pg, violation, mu, params, g, c):
+        h = self.history
+        step = len(h["step"])
+        h["step"].append(step)
+        h["objective"].append(float(ev.objective))
+        h["lagrangian"].append(value)
+        h["inequality"].append(None if g is None else g.tolist())
+        h["equality"].append(None if c is None else c.tolist())
+        h["violation"].append(violation)
+        h["gradient_norm"].append(pg)
+        h["penalty"].append(mu)
+        h["params"].append(named_params(params))
+        for k, v in ev.info.items():
+            h.setdefault(k, []).append(np.asarray(v).tolist())
+        for e in ev.events:
+            self.events.append({"step": step, **e})
+        if "index" in ev.info:
+            index = int(ev.info["index"])
+            if self.last_index is not None and index != self.last_index:
+                self.switches.append({"step": step, "from": self.last_index, "to": index})
+            self.last_index = index
+
+
+def _measures(z, kkt, project, g, c, nu):
+    """Projected-gradient norm, largest violation, complementarity."""
+    pg = float(np.max(np.abs(z - np.asarray(project(z - kkt))))) if z.size else 0.0
+    violation = max([0.0] + ([float(np.max(-g))] if g is not None and g.size else [])
+                    + ([float(np.max(np.abs(c)))] if c is not None and c.size else []))
+    slack = float(np.max(np.abs(nu * g))) if g is not None and g.size else 0.0
+    return pg, violation, slack
+
+
+class _Iterate(NamedTuple):
+    """An evaluated point: scaled variables `z`, the Jacobian of `(f, g, c)` in `z`
+    (one row each), and `fn`'s `Evaluation` there."""
+
+    z: np.ndarray
+    jac: np.ndarray
+    ev: Evaluation
+
+
+class _Subproblem(NamedTuple):
+    """The augmented Lagrangian at fixed multipliers `lam`, `nu` and penalty `mu`."""
+
+    lam: np.ndarray
+    nu: np.ndarray
+    mu: float
+
+    def __call__(self, it: _Iterate):
+        """`L_A` and its gradient in `z` at `it`, and the gradient of the ordinary
+        Lagrangian `f - nu g - lam c` (the stationarity test)."""
+        lam, nu, mu = self
+        ev, jac = it.ev, it.jac
+        f = float(ev.objective)
+        grad = np.array(jac[0])
+        kkt = np.array(jac[0])
+        g, c = _constraints(ev)
+        row = 1
+        if g is not None:
+            dg = jac[row:row + g.size]
+            row += g.size
+            active = g <= nu / mu
+            f += float(np.sum(np.where(active, -nu * g + 0.5 * mu * g**2, -0.5 * nu**2 / mu)))
+            grad += np.where(active, -nu + mu * g, 0.0) @ dg
+            kkt -= nu @ dg
+        if c is not None:
+            dc = jac[row:row + c.size]
+            f += float(-np.sum(lam * c) + 0.5 * mu * np.sum(c**2))
+            grad += (-lam + mu * c) @ dc
+            kkt -= lam @ dc
+        return f, grad, kkt
+
+    def penalty_rows(self, it: _Iterate):
+        """The Jacobian rows of the constraints whose squares `L_A` holds at `it`."""
+        return _penalty_rows(it.jac, *_constraints(it.ev), self.nu, self.mu)
+
+
+class _QuasiNewton:
+    """The default inner solver of `optimize`: projected quasi-Newton with an Armijo
+    backtracking search along the projection arc (Bertsekas 1982), on the
+    augmented Lagrangian. Its Hessian model is `B + mu J^T J`: the exact curvature
+    of the penalty terms (`J` the Jacobian of the constraints the penalty holds)
+    and a damped-BFGS estimate `B` of the Lagrangian's (Nocedal and Wright 2006,
+    procedure 18.2), updated from the gradient change less the penalty part, and
+    kept from one subproblem to the next. Variables at a bound whose gradient
+    points out of the box (within `eps = min(0.01, |z - P(z - grad)|)`) go onto
+    that bound; the step on the others is the model's minimiser; the step is
+    capped at `max_step` in the infinity norm of the scaled variables."""
+
+    def __init__(self, project, z_lo, z_hi, max_step):
+        self.project, self.z_lo, self.z_hi, self.max_step = project, z_lo, z_hi, max_step
+        self.B = None
+
+    def subproblem(self, z):
+        """A new subproblem starts at `z`: `B` is kept."""
+
+    def step(self, it, sub, value, grad, pg_a, inner, trial, exhausted):
+        """The next iterate, or None where the line search found no decrease; and a
+        message where the objective is lost (`LostCandidate`) within 1e-6 of `it`."""
+        z, jac = it.z, it.jac
+        n = z.size
+        max_step, z_lo, z_hi = self.max_step, self.z_lo, self.z_hi
+        lost, accepted = None, False
+        for attempt in range(2 if self.B is not None else 1):
+            # The model's step on the free variables.
+            eps = min(0.01, pg_a)
+            held = ((z <= z_lo + eps) & (grad > 0)) | ((z >= z_hi - eps) & (grad < 0))
+            free = ~held
+            jp_ = sub.penalty_rows(it)
+            base = self.B if self.B is not None and attempt == 0 else (
+                max(float(np.max(np.abs(grad))), 1e-12) / max_step * np.eye(n))
+            hess = base + sub.mu * jp_.T @ jp_
+            # the eps-active variables go onto their bounds (Bertsekas 1982)
+            d = np.where(held, np.where(grad > 0, z_lo, z_hi) - z, 0.0)
+            if free.any():
+                d[free] = -np.linalg.solve(hess[np.ix_(free, free)], grad[free])
+            if not float(grad @ d) < 0:
+                d = -grad * max_step / max(float(np.max(np.abs(grad))), 1e-300)
+            size = float(np.max(np.abs(d))) if n else 0.0
+            if size > max_step:
+                d *= max_step / size
+            t = 1.0
+            for _ in range(12 * (n > 0)):
+                if exhausted():
+                    break
+                zt = np.asarray(self.project(z + t * d))
+                if not np.any(zt != z):
+                    break
+                try:
+                    new = trial(zt)
+                except LostCandidate as err:
+                    lost = (float(np.max(np.abs(zt - z))), str(err))
+                    if lost[0] <= 1e-6:
+                        break
+                    t *= 0.25
+                    continue
+                value_t = sub(new)[0]
+                slope = float(grad @ (zt - z))
+                if value_t <= value + 1e-4 * slope:
+                    accepted = True
+                    break
+                # the minimiser of the quadratic through value, slope and value_t
+                denom = 2.0 * (value_t - value - slope)
+                t *= min(0.5, max(0.1, -slope / denom if denom > 0 else 0.5))
+            if accepted or exhausted() or (lost and lost[0] <= 1e-6):
+                break
+        if not accepted:
+            if lost and lost[0] <= 1e-6:
+                # The objective ends within 1e-6 (scaled) of the iterate: its critical
+                # point disappears there (a flutter interval closes).
+                return None, (f"{lost[1]} (within {lost[0]:.1e} of this iterate, scaled "
+                              "variables)")
+            if not exhausted():
+                self.B = None
+            return None, None
+        grad_t = sub(new)[1]
+        s = zt - z
+        jt = sub.penalty_rows(new)
+        y = grad_t - grad - sub.mu * (jt.T @ (jt @ s) if jt.size else 0.0)
+        if self.B is None:
+            sy, yy = float(s @ y), float(y @ y)
+            self.B = (yy / sy if sy > 0 else max(float(np.max(np.abs(grad))), 1e-12)
+                      / max_step) * np.eye(n)
+        B = self.B
+        bs = B @ s
+        sbs = float(s @ bs)
+        if sbs > 0:
+            sy = float(s @ y)
+            theta = 1.0 if sy >= 0.2 * sbs else 0.8 * sbs / (sbs - sy)
+            r = theta * y + (1 - theta) * bs
+            self.B = B - np.outer(bs, bs) / sbs + np.outer(r, r) / float(s @ r)
+        return new, None
+
+
+class _Optax:
+    """An optax optimizer as the inner solver: one update of `L_A`'s gradient per
+    step, no line search. Its state is re-initialised at each subproblem; the
+    updates are annealed within a subproblem (a cosine from 1 to 0 over
+    `inner_steps`, so that it ends near its minimiser) and scaled by a factor
+    multiplied by `decay` after a subproblem that oscillated (net displacement under
+    half its path length)."""
+
+    def __init__(self, opt, project, decay, inner_steps):
+        self.opt, self.project, self.decay, self.inner_steps = opt, project, decay, inner_steps
+        self.factor = 1.0
+        self.z_start, self.path = None, 0.0
+
+    def subproblem(self, z):
+        """A new subproblem starts at `z`: decay the step if the last oscillated."""
+        if self.z_start is not None:
+            net = float(np.max(np.abs(z - self.z_start))) if z.size else 0.0
+            if net < 0.5 * self.path:
+                self.factor *= self.decay
+        self.z_start, self.path = z, 0.0
+        self.state = self.opt.init(jnp.asarray(z))
+
+    def step(self, it, sub, value, grad, pg_a, inner, trial, exhausted):
+        """The next iterate (always one)."""
+        z = jnp.asarray(it.z)
+        updates, self.state = self.opt.update(jnp.asarray(grad), self.state, z)
+        anneal = self.factor * 0.5 * (1.0 + math.cos(math.pi * inner / self.inner_steps))
+        updates = jax.tree.map(lambda u: u * anneal, updates)
+        z_new = np.asarray(self.project(optax.apply_updates(z, updates)))
+        self.path += float(np.max(np.abs(z_new - it.z))) if z_new.size else 0.0
+        return trial(z_new), None
+
+
+def optimize(
+    fn: Callable,
+    params0,
+    *,
+    bounds: dict | None = None,
+    state=None,
+    design_fn: Callable | None = None,
+    optimizer: optax.GradientTransformation | None = None,
+    max_steps: int = 200,
+    inner_steps: int = 20,
+    gtol: float = 1e-4,
+    ctol: float = 1e-6,
+    penalty: float = 10.0,
+    penalty_growth: float = 2.0,
+    decay: float = 0.5,
+    max_step: float = 0.2,
+    progress: bool = True,
+    description: str = "optimize",
+) -> OptimizationResult:
+    """Minimise `fn(params, state).objective` subject to its constraints.
+
+    Bounds by projection on scaled variables, constraints by an augmented
+    Lagrangian (module docstring) whose inner minimisations are, by default,
+    projected quasi-Newton steps with a backtracking line search, or optax
+    updates (`optimizer`; its state re-initialised at each subproblem).
+    `jax.jacrev` differentiates `fn` eagerly (not jitted), so `fn` may call
+    host-side solvers such as `critical_speeds`.
+
+    **Arguments:**
+
+    - `fn`: `fn(params, state) -> Evaluation`; `state` is what the previous call
+      returned in `Evaluation.state` (the first call gets `state`).
+    - `params0`: the starting parameters, a pytree of arrays (a dict
+      `{name: value}` for `bounds` and the history's names).
+    - `bounds`: `{name: (lo, hi)}` over the keys of a dict `params0`; missing
+      names are unbounded.
+    - `state`: the first state passed to `fn`.
+    - `design_fn`: `params -> Design`, to report the designs (optional).
+    - `optimizer`: None (default) for the projected quasi-Newton method (module
+      docstring), or an optax `GradientTransformation` on the scaled variables
+      (e.g. `optax.adam(0.02)`: a bounded variable spans `[0, 1]`).
+    - `max_steps`: the most evaluations of `fn` with its Jacobian.
+    - `inner_steps`: the most steps per augmented-Lagrangian subproblem (one ends
+      sooner when the projected gradient of `L_A` is below a tolerance that
+      tightens as the penalty grows, LANCELOT's `omega`).
+    - `gtol`, `ctol`: tolerances of the stopping rule: the infinity norm of the
+      projected gradient, in scaled variables, of the Lagrangian
+      `f - nu . g - lam . c` at the current multipliers (`<= gtol`), the largest
+      constraint violation and the complementarity `max |nu_i g_i|` in the units
+      of the constraints (`<= ctol`).
+    - `penalty`, `penalty_growth`: the starting penalty `mu` and its growth factor.
+    - `decay`: the optax updates are annealed within each subproblem (a cosine
+      from 1 to 0 over `inner_steps`) and scaled by a factor that is multiplied
+      by `decay` (default 0.5; 1 for never) after a subproblem that oscillated
+      (net displacement under half its path length): so that a constant-step
+      optimizer such as adam settles to the tolerances instead of oscillating at
+      the size of its step, without limiting how far a steady descent travels.
+      Optax only.
+    - `max_step`: the quasi-Newton step's largest size, infinity norm in scaled
+      variables (default 0.2; the studies default to 0.05, a twentieth of a
+      bounded variable's range, which keeps their warm-started Newton solves on
+      their branches).
+    - `progress`: a tqdm bar on stderr (default True).
+    - `description`: the bar's label.
+
+    **Returns:** an `OptimizationResult`.
+
+    **Raises:** `ValueError` for bad bounds, a start outside them, non-positive
+    settings, or an `fn` that does not return an `Evaluation`.
+    """
+    for name, value in (("max_steps", max_steps), ("inner_steps", inner_steps)):
+        if not (isinstance(value, int) and value >= 1):
+            raise ValueError(f"`{name}` must be a positive integer, got {value!r}.")
+    for name, value in (("gtol", gtol), ("ctol", ctol), ("penalty", penalty),
+                        ("max_step", max_step)):
+        if not (isinstance(value, int | float) and value > 0):
+            raise ValueError(f"`{name}` must be a positive number, got {value!r}.")
+    if not (isinstance(decay, int | float) and 0 < decay <= 1):
+        raise ValueError(f"`decay` must be a number in (0, 1], got {decay!r}.")
+    if not (isinstance(penalty_growth, int | float) and penalty_growth >= 1):
+        raise ValueError(f"`penalty_growth` must be a number >= 1, got {penalty_growth!r}.")
+    x0, unravel, lo, hi = _flat_bounds(params0, bounds)
+    bounded = np.isfinite(lo) & np.isfinite(hi)
+    if np.any(np.isfinite(lo) != np.isfinite(hi)):
+        raise ValueError("`bounds` must give both lo and hi (finite) for a bounded parameter.")
+    offset = np.where(bounded, lo, 0.0)
+    scale = np.where(bounded, hi - lo, np.maximum(np.abs(x0), 1.0))
+    z_lo = np.where(bounded, 0.0, -np.inf)
+    z_hi = np.where(bounded, 1.0, np.inf)
+    offset_j, scale_j = jnp.asarray(offset), jnp.asarray(scale)
+
+    def to_params(z):
+        return unravel(offset_j + scale_j * jnp.asarray(z))
+
+    def project(z):
+        return jnp.clip(z, z_lo, z_hi)
+
+    if optimizer is None:
+        solver = _QuasiNewton(project, z_lo, z_hi, float(max_step))
+    elif isinstance(optimizer, optax.GradientTransformation):
+        solver = _Optax(optimizer, project, float(decay), inner_steps)
+    else:
+        raise ValueError(
+            f"`optimizer` must be an optax GradientTransformation (e.g. optax.adam(0.02)), "
+            f"got {type(optimizer).__name__}."
+        )
+
+    def parts(z, st):
+        ev = fn(to_params(z), st)
+        if not isinstance(ev, Evaluation):
+            raise ValueError(
+                "`fn` must return a jaxplate Evaluation(objective, inequality, equality, "
+                f"state, info), got {type(ev).__name__}."
+            )
+        pieces = [jnp.reshape(jnp.asarray(ev.objective), (1,))]
+        for c in (ev.inequality, ev.equality):
+            if c is not None:
+                pieces.append(jnp.atleast_1d(jnp.asarray(c)))
+        return jnp.concatenate(pieces), ev
+
+    # One evaluation per step: the Jacobian of (f, g, c) in z (a reverse pass per
+    # row), so that a multiplier update needs no new evaluation.
+    jacobian = jax.jacrev(parts, has_aux=True)
+    evaluations = 0
+
+    def evaluate(z, st) -> _Iterate:
+        nonlocal evaluations
+        evaluations += 1
+        jac, ev = jacobian(jnp.asarray(z), st)
+        return _Iterate(np.asarray(z, float), np.asarray(jac, float), ev)
+
+    def exhausted():
+        return evaluations >= max_steps
+
+    def pg_of(z, grad):
+        return float(np.max(np.abs(z - np.asarray(project(z - grad))))) if z.size else 0.0
+
+    it = evaluate((x0 - offset) / scale, state)
+    state = it.ev.state
+    g, c = _constraints(it.ev)
+    constrained = g is not None or c is not None
+    sub = _Subproblem(np.zeros(0 if c is None else c.size),
+                      np.zeros(0 if g is None else g.size), float(penalty))
+    eta, omega = sub.mu**-0.1, max(gtol, 1.0 / sub.mu)
+    solver.subproblem(it.z)
+    rec = _Recorder()
+    inner, stalls, fresh = 0, 0, True
+    result = RESULTS.max_steps_reached
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=max_steps, desc=description, unit="eval", file=sys.stderr,
+                   leave=False)
+    try:
+        while True:
+            value, grad, kkt = sub(it)
+            pg_a = pg_of(it.z, grad)
+            violation = _measures(it.z, kkt, project, g, c, sub.nu)[1]
+            if pg_a <= omega or inner >= inner_steps:
+                # End of a subproblem (Conn, Gould and Toint 1991, the LANCELOT rule):
+                # first-order multiplier updates when the violation is below eta, which
+                # is then tightened; otherwise a larger penalty and a looser eta.
+                lam, nu, mu = sub
+                if violation <= eta:
+                    if c is not None:
+                        lam = lam - mu * c
+                    if g is not None:
+                        nu = np.maximum(0.0, nu - mu * g)
+                    lam, nu = _least_squares_multipliers(it.jac, g, c, lam, nu, eta, it.z,
+                                                         z_lo, z_hi)
+                    eta, omega = max(eta / mu**0.9, 0.1 * ctol), max(omega / mu, 0.1 * gtol)
+                else:
+                    mu *= penalty_growth
+                    eta, omega = mu**-0.1, max(1.0 / mu, 0.1 * gtol)
+                sub = _Subproblem(lam, nu, mu)
+                inner = 0
+                solver.subproblem(it.z)
+                value, grad, kkt = sub(it)
+                pg_a = pg_of(it.z, grad)
+            pg, violation, slack = _measures(it.z, kkt, project, g, c, sub.nu)
+            if fresh:
+                rec(it.ev, value, pg, violation, sub.mu, to_params(it.z), g, c)
+                fresh = False
+            if bar is not None:
+                bar.n = evaluations
+                bar.set_postfix(f=f"{float(it.ev.objective):.6g}", pg=f"{pg:.1e}",
+                                viol=f"{violation:.1e}")
+                bar.refresh()
+            if pg <= gtol and violation <= ctol and slack <= ctol:
+                result = RESULTS.successful
+                break
+            if exhausted():
+                break
+            new, lost = solver.step(it, sub, value, grad, pg_a, inner,
+                                    lambda z: evaluate(z, state), exhausted)
+            if lost is not None:
+                rec.events.append({"step": len(rec.history["step"]) - 1,
+                                   "event": "critical_lost", "message": lost})
+                result = RESULTS.line_search_failed
+                break
+            if new is None:
+                if exhausted():
+                    break
+                stalls += 1
+                if stalls >= 2 or not constrained:
+                    # no decrease even along the gradient: the values are at their
+                    # rounding level
+                    result = RESULTS.line_search_failed
+                    break
+                inner = inner_steps  # end the subproblem
+                continue
+            stalls = 0
+            it = new
+            state = it.ev.state
+            g, c = _constraints(it.ev)
+            inner += 1
+            fresh = True
+    finally:
+        if bar is not None:
+            bar.close()
+    params = to_params(it.z)
+    return OptimizationResult(
+        params=params,
+        initial_params=params0,
+        design=None if design_fn is None else design_fn(params),
+        initial_design=None if design_fn is None else design_fn(params0),
+        objective=jnp.asarray(it.ev.objective),
+        inequality=it.ev.inequality,
+        equality=it.ev.equality,
+        multipliers={"inequality": np.asarray(sub.nu).tolist(),
+                     "equality": np.asarray(sub.lam).tolist()},
+        history=rec.history,
+        mode_switches=rec.switches,
+        num_steps=len(rec.history["step"]),
+        num_evaluations=evaluations,
+        result=result,
+        state=state,
+        events=rec.events,
+    )
+
+
+__all__ = [
+    "Evaluation",
+    "LostCandidate",
+    "OptimizationResult",
+    "named_params",
+    "optimize",
+]

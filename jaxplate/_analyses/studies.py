@@ -1,0 +1,368 @@
+"""Flutter-margin design studies on a user parametrisation `design_fn(params) -> Design`.
+
+- `maximize_critical_speed`: the first critical speed, at fixed mass;
+- `minimize_mass`: the plate's mass (`plate_mass`) subject to
+  `V_crit >= (1 + margin) V_op`;
+- `minimize_cycle_amplitude`: the limit-cycle amplitude at an operating speed
+  (`limit_cycle_function`).
+
+Each is an objective and its constraints handed to `optimize`; the first two
+follow the candidate critical points from one iterate to the next
+(`critical_speeds`). `parametrize(design, paths)` makes a `design_fn` of named
+design fields.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._models.design import Design, build
+from .._models.paths import resolve_path
+from .._solution import result_name
+from .critical_speeds import critical_candidates, critical_speeds, ks_aggregate
+from .optimizer import Evaluation, LostCandidate, OptimizationResult, named_params, optimize
+
+STUDIES = ("max_critical_speed", "min_mass", "min_cycle_amplitude")
+
+
+def parametrize(design, paths) -> tuple[Callable, dict]:
+    """`(design_fn, params0)` for the leaves of `design` named by attribute paths.
+
+    `design_fn(params)` sets each named leaf of `design` (`"plate.h"`,
+    `"fluid.rho"`, `"inplane_loads[1]"` for one entry of a vector leaf, as
+    `design_grid`) to `params[path]` with `eqx.tree_at`; `params0` holds their
+    current values.
+
+    **Raises:** `ValueError` for a path that is not a real array leaf (as
+    `design_grid`).
+    """
+    getters = {p: resolve_path(design, p) for p in paths}
+    params0 = {}
+    for p, (get, index) in getters.items():
+        leaf = get(design)
+        params0[p] = jnp.asarray(leaf if index is None else leaf[index])
+
+    def design_fn(params):
+        d = design
+        for p, (get, index) in getters.items():
+            if index is None:
+                d = eqx.tree_at(get, d, jnp.asarray(params[p], get(d).dtype))
+            else:
+                d = eqx.tree_at(get, d, get(d).at[index].set(params[p]))
+        return d
+
+    return design_fn, params0
+
+
+def plate_mass(design: Design) -> Float[Array, ""]:
+    """The plate's mass, kg: mean areal mass times `a b` (differentiable)."""
+    plate = design.plate
+    return plate.mass_per_area * plate.a * plate.b
+
+
+_AGGREGATES = ("ks", "min")
+
+
+def _check_study(design_fn, params0, aggregate):
+    if not callable(design_fn):
+        raise ValueError(
+            "`design_fn` must be a function params -> jaxplate.Design, got "
+            f"{type(design_fn).__name__}."
+        )
+    design0 = design_fn(params0)
+    if not isinstance(design0, Design):
+        raise ValueError(
+            f"`design_fn(params0)` must return a jaxplate.Design, got {type(design0).__name__}."
+        )
+    if aggregate not in _AGGREGATES:
+        raise ValueError(
+            f"`aggregate` must be one of {_AGGREGATES} (the smooth KS aggregate or the exact "
+            f"minimum of the candidate speeds), got {aggregate!r}."
+        )
+    return design0
+
+
+@eqx.filter_jit
+def _growth_rates(system, speeds):
+    """`max Re(lambda) / max |lambda|` of `system`'s spectrum at each speed."""
+    lam = jax.vmap(system.eigenvalues)(speeds)
+    return jnp.max(lam.real, axis=1) / jnp.max(jnp.abs(lam), axis=1)
+
+
+def _screen(design, modes, v_first, num):
+    """The lowest of `num` speeds on `(0, 0.999 v_first]` where the flat state of
+    `design` is unstable (a growth rate above `1e-6 |lambda|_max`), or None."""
+    model = build(jax.lax.stop_gradient(design), modes)
+    speeds = jnp.linspace(0.0, 0.999 * v_first, num + 1)[1:]
+    rates = np.asarray(_growth_rates(model.system(), speeds))
+    bad = np.flatnonzero(rates > 1e-6)
+    return float(speeds[bad[0]]) if bad.size else None
+
+
+def _speed_study(design_fn, params0, modes, candidates, v_max, kinds, rho, aggregate,
+                 screen=201):
+    """The starting design, the study's first state (`{"ids", "candidates"}`, the ids
+    the candidates' indices among the starting ones), `V_ref`, and
+    `speeds(params, state) -> (V, state, info, events)`.
+
+    A candidate that cannot be followed to the new design (`critical_speeds`: no
+    critical point on its branch; its flutter interval closed) is dropped, with an event,
+    unless it was the critical one at the previous iterate: then `LostCandidate`
+    (the quasi-Newton line search shortens its step; otherwise the study stops)."""
+    design0 = _check_study(design_fn, params0, aggregate)
+    if candidates is None:
+        candidates = critical_candidates(design0, modes, v_max, kinds=kinds)
+    first = critical_speeds(design0, modes, candidates, rho=rho)
+    v_ref = float(first.minimum)
+    count = len(first.candidates)
+
+    def speeds(params, state):
+        ids, cands = state["ids"], state["candidates"]
+        cs = critical_speeds(design_fn(params), modes, cands, rho=rho, v_ref=v_ref)
+        ok = np.asarray(cs.converged)
+        events = []
+        keep = list(range(len(cands)))
+        if not ok.all():
+            previous = [float(p.speed) for p in cands]
+            critical = int(np.argmin(previous))
+            if not ok[critical]:
+                raise LostCandidate(
+                    f"the critical candidate {ids[critical]} ({cands[critical].kind}, last "
+                    f"at {previous[critical]:.6g} m/s) has no critical point on its branch at "
+                    f"params {named_params(params)}: it disappeared there (its flutter interval "
+                    "closed) or Newton could not follow it; take smaller steps (`max_step`, "
+                    "or a smaller learning rate) or tighter bounds."
+                )
+            keep = [i for i in keep if ok[i]]
+            for i in np.flatnonzero(~ok):
+                events.append({
+                    "event": "dropped", "candidate": ids[i], "kind": cands[i].kind,
+                    "speed": previous[i],
+                    "message": f"candidate {ids[i]} ({cands[i].kind}, last at "
+                               f"{previous[i]:.6g} m/s) has no critical point on its branch "
+                               "(disappeared): dropped",
+                })
+        v_all = cs.speeds[jnp.asarray(keep)]
+        if screen:
+            v_first = float(jnp.min(jax.lax.stop_gradient(v_all)))
+            unstable = _screen(design_fn(params), modes, v_first, screen)
+            if unstable is not None:
+                raise LostCandidate(
+                    f"the flat state is unstable at {unstable:.6g} m/s, below the lowest "
+                    f"followed critical speed {v_first:.6g} m/s, at params "
+                    f"{named_params(params)}: "
+                    "a critical point appeared (or a candidate's Newton solve jumped to "
+                    "another branch) that the candidates do not hold; take smaller steps "
+                    "(`max_step`) or give more candidates."
+                )
+        ks = ks_aggregate(v_all, rho, v_ref)
+        minimum = jnp.min(v_all)
+        local = int(np.argmin(np.asarray(jax.lax.stop_gradient(v_all))))
+        kept_ids = tuple(ids[i] for i in keep)
+        full = [None] * count
+        for i, v in zip(kept_ids, np.asarray(jax.lax.stop_gradient(v_all))):
+            full[i] = float(v)
+        v = ks if aggregate == "ks" else minimum
+        info = {"index": kept_ids[local], "v_ks": ks, "v_min": minimum, "speeds": full,
+                "followed": len(keep)}
+        new = {"ids": kept_ids, "candidates": tuple(cs.candidates[i] for i in keep)}
+        return v, new, info, tuple(events)
+
+    state0 = {"ids": tuple(range(count)), "candidates": tuple(first.candidates)}
+    return design0, state0, v_ref, speeds
+
+
+def maximize_critical_speed(
+    design_fn: Callable,
+    params0: dict,
+    modes,
+    *,
+    bounds: dict | None = None,
+    fixed_mass: bool = True,
+    candidates=None,
+    v_max: float | None = None,
+    kinds: tuple[str, ...] | None = None,
+    rho: float = 50.0,
+    aggregate: str = "ks",
+    screen: int = 201,
+    **options,
+) -> OptimizationResult:
+    """Maximise the first critical speed of `design_fn(params)`, at fixed mass.
+
+    The objective is `-V / V_0` (`V` the KS aggregate or the exact minimum of the
+    candidates' speeds, `V_0` the starting minimum); with `fixed_mass` the
+    equality `m(params) / m_0 - 1 = 0` (`plate_mass`) enters the augmented
+    Lagrangian (a parametrisation that keeps the mass itself, such as ply angles,
+    needs none).
+
+    **Arguments:**
+
+    - `design_fn`: `params -> Design`; `params0`: the start, a dict of arrays.
+    - `modes`: as `build`.
+    - `bounds`, `**options`: as `optimize` (`max_step` defaults to 0.05 here).
+    - `fixed_mass`: hold the plate's mass at its starting value (default True).
+    - `candidates`: the critical points to follow (default
+      `critical_candidates(design_fn(params0), modes, v_max, kinds=kinds)`).
+    - `rho`: of the KS aggregate; `aggregate`: `"ks"` (default) or `"min"`.
+    - `screen`: the number of speeds on `(0, 0.999 V_min]` at which each
+      evaluation checks that the flat state is stable (default 201; 0 for none):
+      an instability there means a critical point the candidates do not hold (a
+      new flutter interval, or a Newton solve that jumped branches with a matching
+      mode shape), and raises `LostCandidate` (the line search steps back).
+
+    **Returns:** an `OptimizationResult`; its history adds `index` (the critical
+    candidate, by its index among the starting candidates), `v_ks`, `v_min`,
+    `speeds` (one per starting candidate, None once dropped) and `followed` (how
+    many are still followed) per step; `state` is `{"ids", "candidates"}`, the
+    candidates still followed (re-solved at the last iterate) and their indices.
+    A candidate whose critical point disappears (its flutter interval closes) is
+    dropped with an event in `events`; if it was the critical one, the
+    quasi-Newton line search steps back, and a study whose accepted iterate loses
+    it stops with `LostCandidate` (a `RuntimeError`).
+
+    **Raises:** `ValueError` as `optimize` and `critical_candidates`, for a
+    `design_fn` that does not give a `Design`, or an unknown `aggregate`.
+    """
+    if not (isinstance(screen, int) and screen >= 0):
+        raise ValueError(f"`screen` must be an integer >= 0 (0: no check), got {screen!r}.")
+    design0, cands, v_ref, speeds = _speed_study(design_fn, params0, modes, candidates,
+                                                 v_max, kinds, rho, aggregate, screen)
+    m0 = float(plate_mass(design0))
+
+    def fn(params, state):
+        v, new, info, events = speeds(params, state)
+        equality = jnp.stack([plate_mass(design_fn(params)) / m0 - 1.0]) if fixed_mass else None
+        return Evaluation(-v / v_ref, equality=equality, state=new, info=info, events=events)
+
+    options.setdefault("description", "max critical speed")
+    options.setdefault("max_step", 0.05)
+    return optimize(fn, params0, bounds=bounds, state=cands, design_fn=design_fn, **options)
+
+
+def minimize_mass(
+    design_fn: Callable,
+    params0: dict,
+    modes,
+    *,
+    operating_speed: float,
+    margin: float = 0.0,
+    bounds: dict | None = None,
+    candidates=None,
+    v_max: float | None = None,
+    kinds: tuple[str, ...] | None = None,
+    rho: float = 50.0,
+    aggregate: str = "ks",
+    screen: int = 201,
+    **options,
+) -> OptimizationResult:
+    """Minimise the plate's mass subject to `V_crit >= (1 + margin) V_op`.
+
+    The objective is `m / m_0` (`plate_mass`), the inequality
+    `V / ((1 + margin) V_op) - 1 >= 0` with `V` the KS aggregate (default: a lower
+    bound of the first critical speed, so a conservative constraint) or the exact
+    minimum of the candidates' speeds.
+
+    **Arguments:** as `maximize_critical_speed`, and `operating_speed` (m/s, > 0),
+    `margin` (>= 0, e.g. 0.15 for 15 %).
+
+    **Returns:** an `OptimizationResult` (history as `maximize_critical_speed`).
+
+    **Raises:** `ValueError` for a non-positive `operating_speed` or a negative
+    `margin`, and as `maximize_critical_speed`.
+    """
+    if not (isinstance(screen, int) and screen >= 0):
+        raise ValueError(f"`screen` must be an integer >= 0 (0: no check), got {screen!r}.")
+    if not (isinstance(operating_speed, int | float) and operating_speed > 0):
+        raise ValueError(
+            f"`operating_speed` must be a positive speed in m/s, got {operating_speed!r}."
+        )
+    if not (isinstance(margin, int | float) and margin >= 0):
+        raise ValueError(f"`margin` must be a number >= 0 (0.15 for 15 %), got {margin!r}.")
+    design0, cands, _, speeds = _speed_study(design_fn, params0, modes, candidates, v_max,
+                                             kinds, rho, aggregate, screen)
+    m0 = float(plate_mass(design0))
+    target = (1.0 + margin) * float(operating_speed)
+
+    def fn(params, state):
+        v, new, info, events = speeds(params, state)
+        return Evaluation(plate_mass(design_fn(params)) / m0,
+                          inequality=jnp.stack([v / target - 1.0]), state=new, info=info,
+                          events=events)
+
+    options.setdefault("description", "min mass")
+    options.setdefault("max_step", 0.05)
+    return optimize(fn, params0, bounds=bounds, state=cands, design_fn=design_fn, **options)
+
+
+def minimize_cycle_amplitude(
+    design_fn: Callable,
+    params0: dict,
+    modes,
+    *,
+    speed: float,
+    bounds: dict | None = None,
+    fixed_mass: bool = True,
+    cycle=None,
+    **options,
+) -> OptimizationResult:
+    """Minimise the limit-cycle amplitude of `design_fn(params)` at a flow speed.
+
+    The objective is `A / A_0`, `A` the cycle's amplitude from
+    `limit_cycle_function` (exact gradients by implicit differentiation of the
+    shooting equations); every evaluation runs shooting Newton from the starting
+    cycle, so the study suits moderate design changes. With `fixed_mass`, as
+    `maximize_critical_speed`.
+
+    **Arguments:** as `maximize_critical_speed` (`max_step` 0.05), and `speed` (m/s, past the Hopf
+    point so that a cycle exists), `cycle` (a successful `LimitCycle` of
+    `build(design_fn(params0), modes, nonlinear=True)` at `speed`; default
+    `limit_cycle` of it).
+
+    **Returns:** an `OptimizationResult`; its history adds `amplitude` (m) and
+    `period` (s).
+
+    **Raises:** `ValueError` for a non-positive `speed`, no cycle at the start, and
+    as `optimize`.
+    """
+    from .cycle_sensitivity import limit_cycle_function
+    from .periodic import limit_cycle
+
+    if not (isinstance(speed, int | float) and speed > 0):
+        raise ValueError(f"`speed` must be a positive flow speed in m/s, got {speed!r}.")
+    design0 = _check_study(design_fn, params0, "ks")
+    if cycle is None:
+        cycle = limit_cycle(build(design0, modes, nonlinear=True), float(speed))
+    if result_name(cycle.result) != "successful":
+        raise ValueError(
+            f"no limit cycle at `speed` = {speed} m/s for the starting design "
+            f"({result_name(cycle.result)}): choose a speed past the Hopf point."
+        )
+    f = limit_cycle_function(cycle, design0, modes)
+    a0 = abs(float(f(design0)["amplitude"]))
+    m0 = float(plate_mass(design0))
+
+    def fn(params, state):
+        d = design_fn(params)
+        out = f(d)
+        equality = jnp.stack([plate_mass(d) / m0 - 1.0]) if fixed_mass else None
+        return Evaluation(jnp.abs(out["amplitude"]) / a0, equality=equality,
+                          info={"amplitude": jnp.abs(out["amplitude"]), "period": out["period"]})
+
+    options.setdefault("description", "min cycle amplitude")
+    options.setdefault("max_step", 0.05)
+    return optimize(fn, params0, bounds=bounds, design_fn=design_fn, **options)
+
+
+__all__ = [
+    "maximize_critical_speed",
+    "minimize_cycle_amplitude",
+    "minimize_mass",
+    "parametrize",
+    "plate_mass",
+]
