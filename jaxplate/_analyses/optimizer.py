@@ -21,12 +21,12 @@ minimised (the inner loop) by projected quasi-Newton steps (the model
 `B + mu J^T J`, damped BFGS for `B`, an Armijo backtracking search along the
 projection arc; Bertsekas 1982; Nocedal and Wright 2006, procedure 18.2) or by
 optax updates. A subproblem ends when the projected gradient of `L_A` is at most
-`omega` or after `inner_steps` steps; then the multipliers are updated,
-`lam <- lam - mu c`, `nu <- max(0, nu - mu g)` (a nearly active inequality whose
-multiplier this drops to zero gets the least-squares estimate from stationarity
-instead), when the violation is below a threshold `eta` that then tightens
-(`eta <- eta / mu^0.9`, `omega <- omega / mu`); otherwise the penalty `mu` is
-multiplied by `penalty_growth`, `eta = mu^-0.1` and `omega = 1 / mu` (Conn, Gould
+`omega` (`gtol` for optax) or after `inner_steps` steps; then the multipliers are
+updated, `lam <- lam - mu c`, `nu <- max(0, nu - mu g)` (a nearly active inequality
+whose multiplier this drops to zero gets the least-squares estimate from
+stationarity instead), when the violation is below a threshold `eta` that then
+tightens (`eta <- eta / mu^0.9`, `omega <- omega / mu`); otherwise the penalty `mu`
+is multiplied by `penalty_growth`, `eta = mu^-0.1` and `omega = 1 / mu` (Conn, Gould
 and Toint 1991, the LANCELOT update). The stopping rule: the infinity norm of the
 projected gradient of the Lagrangian in `z`, `|z - P(z - grad L)|`, at most
 `gtol`, and the largest constraint violation and the complementarity at most
@@ -363,6 +363,11 @@ class _QuasiNewton:
     def subproblem(self, z):
         """A new subproblem starts at `z`: `B` is kept."""
 
+    def tolerance(self, omega, gtol):
+        """A subproblem ends when the projected gradient of `L_A` is at most this:
+        LANCELOT's `omega`."""
+        return omega
+
     def step(self, it, sub, value, grad, pg_a, inner, trial, exhausted):
         """The next iterate, or None where the line search found no decrease; and a
         message where the objective is lost (`LostCandidate`) within 1e-6 of `it`."""
@@ -463,6 +468,11 @@ class _Optax:
         self.z_start, self.path = z, 0.0
         self.state = self.opt.init(jnp.asarray(z))
 
+    def tolerance(self, omega, gtol):
+        """`gtol`: a subproblem ended sooner restarts the annealed steps at full size,
+        and a constant-step optimizer then does not settle to the tolerances."""
+        return gtol
+
     def step(self, it, sub, value, grad, pg_a, inner, trial, exhausted):
         """The next iterate (always one)."""
         z = jnp.asarray(it.z)
@@ -516,9 +526,10 @@ def optimize(
       docstring), or an optax `GradientTransformation` on the scaled variables
       (e.g. `optax.adam(0.02)`: a bounded variable spans `[0, 1]`).
     - `max_steps`: the most evaluations of `fn` with its Jacobian.
-    - `inner_steps`: the most steps per augmented-Lagrangian subproblem (one ends
-      sooner when the projected gradient of `L_A` is below a tolerance that
-      tightens as the penalty grows, LANCELOT's `omega`).
+    - `inner_steps`: the most steps per augmented-Lagrangian subproblem (the
+      quasi-Newton one ends sooner when the projected gradient of `L_A` is below
+      a tolerance that tightens as the penalty grows, LANCELOT's `omega`; the
+      optax one when it is below `gtol`).
     - `gtol`, `ctol`: tolerances of the stopping rule: the infinity norm of the
       projected gradient, in scaled variables, of the Lagrangian
       `f - nu . g - lam . c` at the current multipliers (`<= gtol`), the largest
@@ -633,7 +644,7 @@ def optimize(
             value, grad, kkt = sub(it)
             pg_a = pg_of(it.z, grad)
             violation = _measures(it.z, kkt, project, g, c, sub.nu)[1]
-            if pg_a <= omega or inner >= inner_steps:
+            if pg_a <= solver.tolerance(omega, gtol) or inner >= inner_steps:
                 # End of a subproblem (Conn, Gould and Toint 1991, the LANCELOT rule):
                 # first-order multiplier updates when the violation is below eta, which
                 # is then tightened; otherwise a larger penalty and a looser eta.
