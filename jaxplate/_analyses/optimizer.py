@@ -243,20 +243,6 @@ def _constraints(ev):
     return g, c
 
 
-def _penalty_rows(jac, g, c, nu, mu):
-    """The rows of the constraint Jacobian whose squares the augmented Lagrangian
-    holds (`mu / 2 c^2`, and `mu / 2 g^2` where `g <= nu / mu`)."""
-    rows = []
-    row = 1
-    if g is not None:
-        rows += [row + i for i in range(g.size) if g[i] <= nu[i] / mu]
-        row += g.size
-    if c is not None:
-        rows += [row + i for i in range(c.size)]
-    jac = np.asarray(jac, float)
-    return jac[rows] if rows else np.zeros((0, jac.shape[1]))
-
-
 class _Recorder:
     """The per-iterate history, mode switches and events of `optimize`."""
 
@@ -340,8 +326,28 @@ class _Subproblem(NamedTuple):
         return f, grad, kkt
 
     def penalty_rows(self, it: _Iterate):
-        """The Jacobian rows of the constraints whose squares `L_A` holds at `it`."""
-        return _penalty_rows(it.jac, *_constraints(it.ev), self.nu, self.mu)
+        """The rows of the constraint Jacobian at `it` whose squares `L_A` holds
+        (`mu / 2 c^2`, and `mu / 2 g^2` where `g <= nu / mu`)."""
+        g, c = _constraints(it.ev)
+        rows = []
+        row = 1
+        if g is not None:
+            rows += [row + i for i in range(g.size) if g[i] <= self.nu[i] / self.mu]
+            row += g.size
+        if c is not None:
+            rows += [row + i for i in range(c.size)]
+        return it.jac[rows] if rows else np.zeros((0, it.jac.shape[1]))
+
+
+# An inner solver is what the outer loop of `optimize` calls, with three methods:
+# `subproblem(z)` when a subproblem starts at `z` (after a multiplier or penalty
+# update); `tolerance(omega, gtol)`, the projected gradient of `L_A` that ends a
+# subproblem; and `step(it, sub, value, grad, pg_a, inner, trial, exhausted)` ->
+# `(next iterate or None, message or None)`, one step from the iterate `it` on the
+# subproblem `sub` (`value`, `grad`, `pg_a`: `L_A`, its gradient and projected
+# gradient norm at `it`; `inner`: the steps taken in the subproblem), evaluating
+# points by `trial(z)` while `exhausted()` is False. None is a step that found no
+# decrease; a message, an objective lost close to `it` (the outer loop stops).
 
 
 class _QuasiNewton:
@@ -371,7 +377,7 @@ class _QuasiNewton:
     def step(self, it, sub, value, grad, pg_a, inner, trial, exhausted):
         """The next iterate, or None where the line search found no decrease; and a
         message where the objective is lost (`LostCandidate`) within 1e-6 of `it`."""
-        z, jac = it.z, it.jac
+        z = it.z
         n = z.size
         max_step, z_lo, z_hi = self.max_step, self.z_lo, self.z_hi
         lost, accepted = None, False
