@@ -69,9 +69,11 @@ class RESULTS(eqx.Enumeration):
     )
     line_search_failed = (
         "The line search found no decrease, even along the gradient: the objective is at "
-        "its rounding level (loosen `gtol`, or rescale the objective), or it is not "
-        "defined a short step away (a study's critical point disappears there: see its "
-        "events); take smaller steps (`max_step`) or tighten the bounds."
+        "its rounding level (loosen `gtol`, or rescale the objective), not smooth at the "
+        "iterate (a kink, such as the exact minimum of crossing critical speeds: use the "
+        "KS aggregate), or not defined a short step away (a study's critical point "
+        "disappears there: see its events; take smaller steps, `max_step`, or tighten "
+        "the bounds)."
     )
 
 

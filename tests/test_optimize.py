@@ -170,6 +170,17 @@ def test_optimizer_equality_and_bound():
         assert r.history["gradient_norm"][-1] <= 1e-4
 
 
+def test_line_search_fails_at_a_kink():
+    # min |x - 0.3| on [-1, 1]: the iterates reach the kink, where the projected
+    # gradient stays 0.65 (scaled) and no step decreases the objective
+    r = optimize(lambda p, s: Evaluation(jnp.abs(p["x"] - 0.3)), {"x": jnp.asarray(0.0)},
+                 bounds={"x": (-1.0, 1.0)}, progress=False)
+    assert result_name(r.result) == "line_search_failed"
+    assert r.num_evaluations < 200
+    assert float(r.params["x"]) == pytest.approx(0.3, abs=1e-12)
+    assert "`max_step`" in jp.RESULTS[r.result]  # the message says what to try
+
+
 def test_bad_input(seed):
     design, points = seed
     fn = _thickness(design)
