@@ -33,10 +33,6 @@ class RESULTS(eqx.Enumeration):
         "the point is degenerate (not transversal) or the start lies far from any root; "
         "start from a sweep transition."
     )
-    diverged = (
-        "Newton's iterates diverged from this start (the residual grew without bound): "
-        "start closer to the point, e.g. from a stability_map transition of this kind."
-    )
     nonfinite = (
         "A non-finite value (NaN or inf) appeared: check the inputs (speeds, thickness, "
         "loads) and that the plate is not buckled at rest."
@@ -55,11 +51,6 @@ class RESULTS(eqx.Enumeration):
         "a Hopf point at a negative speed, i.e. of the reversed flow): start from a sweep "
         "transition of this kind."
     )
-    other_branch = (
-        "Newton converged to a critical point on another branch: its mode shape does "
-        "not match the one followed (two critical points are close). Take smaller "
-        "design steps, or follow the other point too."
-    )
     integration_failed = (
         "The time integration failed (too many steps or blow-up): the motion may grow "
         "without bound at this speed (check the stability map), or loosen the "
@@ -75,6 +66,23 @@ class RESULTS(eqx.Enumeration):
         "unstable count of the spectrum does not change across it (or, for coupled-mode "
         "flutter, no two eigenvalues collide on the axis there). Start from a "
         "stability_map transition of this kind, or use critical_points."
+    )
+    line_search_failed = (
+        "The line search found no decrease, even along the gradient: the objective is at "
+        "its rounding level (loosen `gtol`, or rescale the objective), not smooth at the "
+        "iterate (a kink, such as the exact minimum of crossing critical speeds: use the "
+        "KS aggregate), or not defined a short step away (a study's critical point "
+        "disappears there: see its events; take smaller steps, `max_step`, or tighten "
+        "the bounds)."
+    )
+    diverged = (
+        "Newton's iterates diverged from this start (the residual grew without bound): "
+        "start closer to the point, e.g. from a stability_map transition of this kind."
+    )
+    other_branch = (
+        "Newton converged to a critical point on another branch: its mode shape does "
+        "not match the one followed (two critical points are close). Take smaller "
+        "design steps, or follow the other point too."
     )
 
 

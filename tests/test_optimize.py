@@ -1,4 +1,5 @@
-"""Flutter-margin optimization (`jaxplate._analyses.optimize`): known answers.
+"""Flutter-margin optimization (`_analyses/critical_speeds.py`, `optimizer.py`,
+`studies.py`): known answers.
 
 - Minimum thickness for a divergence margin in potential flow: `V_div` scales
   exactly as `h^{3/2}` (the flow stiffness does not depend on `h`, `Ks` scales as
@@ -23,14 +24,9 @@ import optax
 import pytest
 
 import jaxplate as jp
-from jaxplate._analyses.optimize import (
-    Evaluation,
-    critical_speeds,
-    ks_aggregate,
-    maximize_critical_speed,
-    minimize_mass,
-    optimize,
-)
+from jaxplate._analyses.critical_speeds import critical_speeds, ks_aggregate
+from jaxplate._analyses.optimizer import Evaluation, optimize
+from jaxplate._analyses.studies import maximize_critical_speed, minimize_mass
 from jaxplate._solution import result_name
 
 MODES = 3
@@ -172,6 +168,17 @@ def test_optimizer_equality_and_bound():
         assert result_name(r.result) == "successful"
         assert float(r.params["x"]) == 1.0
         assert r.history["gradient_norm"][-1] <= 1e-4
+
+
+def test_line_search_fails_at_a_kink():
+    # min |x - 0.3| on [-1, 1]: the iterates reach the kink, where the projected
+    # gradient stays 0.65 (scaled) and no step decreases the objective
+    r = optimize(lambda p, s: Evaluation(jnp.abs(p["x"] - 0.3)), {"x": jnp.asarray(0.0)},
+                 bounds={"x": (-1.0, 1.0)}, progress=False)
+    assert result_name(r.result) == "line_search_failed"
+    assert r.num_evaluations < 200
+    assert float(r.params["x"]) == pytest.approx(0.3, abs=1e-12)
+    assert "`max_step`" in jp.RESULTS[r.result]  # the message says what to try
 
 
 def test_bad_input(seed):
