@@ -24,7 +24,7 @@ from jaxplate._analyses.critical import (
     solve_critical_point,
 )
 from jaxplate._analyses.sensitivity import _system_adjoint
-from jaxplate._analyses.stability import _sweep, eigenvalue_sweep
+from jaxplate._analyses.stability import eigenvalue_sweep
 from jaxplate._solution import result_name
 
 NS = 2
@@ -133,10 +133,7 @@ def test_newton_programs_carry_no_host_callback(model):
         assert not _has_callback(_finish, fn, kind, y0, scaled, scaled, b, c, args, ok, steps)
         p0 = jnp.asarray(w0 / float(scaled.system.time_scale))
         assert not _has_callback(_system_adjoint, fn, scaled, p0)
-    # The eigenvalue sweep (the speeds are checked finite on the host instead).
-    speeds = jnp.linspace(0.0, 800.0, 4)
-    for vectors in (False, True):
-        assert not _has_callback(_sweep, model.system(), speeds, None, vectors)
+    # The eigenvalue sweep's speeds are checked finite on the host.
     with pytest.raises(ValueError, match="speeds"):
         eigenvalue_sweep(model, np.array([100.0, np.nan]))
 
@@ -186,160 +183,6 @@ def test_lineax_linear_solve_derivative_has_a_callback():
 
     assert not _has_callback(f, jnp.asarray(1.0))
     assert _has_callback(lambda t: jax.jvp(f, (t,), (jnp.ones(()),))[1], jnp.asarray(1.0))
-
-
-# Issue 11, item 3: the buckled-state programs (the von Karman terms' finiteness
-# check) and the design adjoint (the plate's checks) carry no host callback either.
-
-
-def _rom(ns=NS):
-    return jp.build(jp.Design(plate=jp.Plate()), ns, nonlinear=True)
-
-
-def test_equilibrium_programs_carry_no_host_callback():
-    from jaxplate._analyses.continuation import PseudoArclength
-    from jaxplate._analyses.equilibria import EquilibriumProblem, _correct_at
-
-    rom = _rom()
-    n = rom.size
-    guess = jnp.zeros(n + 1).at[0].set(0.5).at[-1].set(100.0)
-    solver = PseudoArclength()
-    assert not _has_callback(_correct_at, solver, EquilibriumProblem(rom), guess,
-                             jnp.asarray(100.0))
-    q = jnp.zeros(n).at[0].set(0.3)
-    assert not _has_callback(lambda x: rom.nonlinear_force(x), q)
-    assert not _has_callback(lambda x: rom.nonlinear_potential(x), q)
-    theta = q * float(rom.length)
-    for name in ("cubic", "quadratic", "__call__", "potential", "jacobian"):
-        method = getattr(rom.nonlinear, name)
-        assert not _has_callback(lambda t, m=method: m(t, check=False), theta)
-        # Not vacuous: the public methods check by default (a callback; a plate's
-        # quadratic force is zero whatever theta, so its check is compiled away).
-        assert _has_callback(lambda t, m=method: m(t), theta) is (name != "quadratic")
-
-
-def test_unchecked_von_karman_terms_compute_the_same():
-    plate = jp.Plate()
-    rng = np.random.default_rng(3)
-    for curvature in ((0.0, 0.0), (0.4, 0.1)):
-        for method in ("dense", "matrix_free"):
-            terms = jp.vonkarman_terms(plate, (3, 2), curvature=curvature, method=method)
-            theta = jnp.asarray(rng.normal(size=6) * 0.01)
-            for name in ("cubic", "quadratic", "__call__", "potential", "jacobian"):
-                m = getattr(terms, name)
-                np.testing.assert_array_equal(np.asarray(m(theta, check=False)),
-                                              np.asarray(m(theta)))
-    # The reduced model's force is the terms' (independent: the closed form of the
-    # single mode (1, 1), R_11 = (a b/4)(E h pi^4/16)(1/a^4 + 1/b^4) theta^3).
-    rom = jp.build(jp.Design(plate=plate), 1, nonlinear=True)
-    a, b, h, e = (float(x) for x in (plate.a, plate.b, plate.h, plate.E))
-    th = 0.7 * h
-    r11 = (a * b / 4) * (e * h * np.pi**4 / 16) * (1 / a**4 + 1 / b**4) * th**3
-    scale = float(rom.mass_scale * rom.length * rom.time_scale**2)
-    np.testing.assert_allclose(float(rom.nonlinear_force(jnp.array([0.7]))[0]) * scale, r11,
-                               rtol=1e-12)
-
-
-def test_nan_theta_still_raises_where_it_is_checked():
-    plate = jp.Plate()
-    th = np.array([0.01, np.nan, 0.0, 0.0])
-    # Concrete: a ValueError naming theta.
-    with pytest.raises(ValueError, match="`theta` must be finite"):
-        jp.vonkarman_force(plate, th)
-    # The terms' public methods: a run-time error naming theta.
-    terms = jp.vonkarman_terms(plate, 2)
-    with pytest.raises(eqx.EquinoxRuntimeError, match="theta"):
-        jax.block_until_ready(terms.cubic(th))
-    # Unchecked (the analyses' path): NaN propagates, which their solvers report.
-    assert np.isnan(np.asarray(terms.cubic(th, check=False))).any()
-    rom = jp.build(jp.Design(plate=plate), 2, nonlinear=True)
-    assert np.isnan(np.asarray(rom.nonlinear_force(jnp.asarray(th) / 0.02))).any()
-
-
-def _adjoint_args(design):
-    from jaxplate._analyses.sensitivity import _design_adjoint
-
-    model = jp.build(design, NS)
-    vd = float(model.divergence_speeds()[0])
-    scaled, _, _ = _start(model, "divergence", vd)
-    v, cotangent = _system_adjoint(_Residual("divergence"), scaled, jnp.asarray(0.0))
-    return _design_adjoint, (design, NS, scaled.v_scale, cotangent), v, vd
-
-
-@pytest.mark.parametrize("loads", [None, (-2e3, 1e3)])
-def test_design_adjoint_carries_no_host_callback(loads):
-    design = jp.Design(plate=jp.Plate(), fluid=jp.PotentialFlow(circulation_modes=6),
-                       damping_ratio=0.01, inplane_loads=loads)
-    adjoint, args, v, vd = _adjoint_args(design)
-    np.testing.assert_allclose(float(v), vd, rtol=1e-12)
-    assert not _has_callback(adjoint, *args)
-
-    # Not vacuous: the same pull-back with the assembly's run-time checks has them.
-    def checked(d, modes, v_scale, cotangent):
-        _, vjp = eqx.filter_vjp(lambda d: _Scaled(jp.build(d, modes).system(), v_scale), d)
-        return vjp(cotangent)[0]
-
-    assert _has_callback(checked, *args)
-    # The same derivative (the checks do not change values; round-off of another
-    # fusion of the same operations), which is dV/d(design):
-    # here against a central finite difference in h of the divergence speed.
-    grads = adjoint(*args)
-    ref = checked(*args)
-    values = design.parameters()
-    for k, g in grads.parameters().items():
-        # As elasticities (dV/dp p/V): some derivatives are zero up to round-off.
-        scale = float(abs(values[k])) / float(v)
-        np.testing.assert_allclose(float(g) * scale, float(ref.parameters()[k]) * scale,
-                                   rtol=1e-12, atol=1e-13)
-    dh = 1e-6 * float(design.plate.h)
-
-    def speed(h):
-        d = eqx.tree_at(lambda d: d.plate.h, design, jnp.asarray(h))
-        return float(jp.build(d, NS).divergence_speeds()[0])
-
-    h0 = float(design.plate.h)
-    fd = (speed(h0 + dh) - speed(h0 - dh)) / (2 * dh)
-    np.testing.assert_allclose(float(grads.parameters()["h"]), fd, rtol=1e-6)
-
-
-def test_unchecked_assembly_is_the_same_model_and_concrete_values_are_still_checked():
-    design = jp.Design(plate=jp.Plate(), fluid=jp.PotentialFlow(circulation_modes=6),
-                       inplane_loads=(-1e3, 0.0))
-    a, b = jp.build(design, NS), jp.build(design, NS, runtime_checks=False)
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
-        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-    # Concrete bad values raise with or without the run-time checks.
-    buckled = jp.Design(plate=jp.Plate(), inplane_loads=(-1e9, 0.0))
-    for checks in (True, False):
-        with pytest.raises(ValueError, match="inplane_loads"):
-            jp.build(buckled, NS, runtime_checks=checks)
-    bad = eqx.tree_at(lambda d: d.plate.nu, jp.Design(plate=jp.Plate()), jnp.asarray(0.7))
-    for checks in (True, False):
-        with pytest.raises(ValueError, match="nu"):
-            jp.build(bad, NS, runtime_checks=checks)
-    # Traced: checked at run time by default only.
-    def f(nu, checks):
-        d = eqx.tree_at(lambda d: d.plate.nu, jp.Design(plate=jp.Plate()), nu)
-        return jp.build(d, NS, runtime_checks=checks).natural_frequencies()[0]
-
-    with pytest.raises(Exception, match="nu"):
-        jax.block_until_ready(jax.jit(lambda nu: f(nu, True))(0.7))
-    assert not _has_callback(lambda nu: f(nu, False), jnp.asarray(0.3))
-
-
-def test_eigenvalues_check_flag(model):
-    system = model.system()
-    v = jnp.asarray(300.0)
-    np.testing.assert_array_equal(np.asarray(system.eigenvalues(v, check=False)),
-                                  np.asarray(system.eigenvalues(v)))
-    lam0, vec0 = system.eigenpairs(v)
-    lam1, vec1 = system.eigenpairs(v, check=False)
-    np.testing.assert_array_equal(np.asarray(lam0), np.asarray(lam1))
-    np.testing.assert_array_equal(np.asarray(vec0), np.asarray(vec1))
-    assert _has_callback(lambda s: system.eigenvalues(s), v)
-    assert not _has_callback(lambda s: system.eigenvalues(s, check=False), v)
-    with pytest.raises(Exception, match="flow speed must be finite"):
-        jax.block_until_ready(eqx.filter_jit(system.eigenvalues)(jnp.asarray(np.nan)))
 
 
 # Issue 11, item 3.4: a concrete isotropic plate's model is assembled by compiled

@@ -140,11 +140,10 @@ def test_compiled_and_traced_routes_agree():
     # traced inside one jit (the eager closed forms).
     design = _design()
     concrete = _summary(jp.build(design, NS))
-    traced = jax.jit(lambda d: _summary(jp.build(d, NS, runtime_checks=False)))(design)
+    traced = jax.jit(lambda d: _summary(jp.build(d, NS)))(design)
     np.testing.assert_allclose(concrete, traced, rtol=1e-13)
     concrete = _rom_summary(jp.build(design, NS, nonlinear=True))
-    traced = jax.jit(lambda d: _rom_summary(jp.build(d, NS, nonlinear=True,
-                                                     runtime_checks=False)))(design)
+    traced = jax.jit(lambda d: _rom_summary(jp.build(d, NS, nonlinear=True)))(design)
     np.testing.assert_allclose(concrete, traced, rtol=1e-12, atol=1e-12)
     # The closed-form projections on the host against their traced form.
     for modes in (NS, (3, 1)):
@@ -171,8 +170,7 @@ def test_gradients_through_the_compiled_pieces_match_finite_differences(which):
 
 def test_vmap_over_designs_matches_a_loop():
     hs = jnp.array([0.015, 0.02, 0.025])
-    batched = jax.vmap(lambda h: _summary(jp.build(_design(h), NS,
-                                                   runtime_checks=False)))(hs)
+    batched = jax.vmap(lambda h: _summary(jp.build(_design(h), NS)))(hs)
     for h, row in zip(hs, batched):
         np.testing.assert_allclose(row, _summary(jp.build(_design(float(h)), NS)),
                                    rtol=1e-12)

@@ -120,7 +120,7 @@ def test_light_compilation_computes_the_same_numbers():
 
     def numbers():
         def reads(m, a, b):
-            lam = m.system().eigenvalues(300.0, check=False)
+            lam = m.system().eigenvalues(300.0)
             return (hypersingular_matrix(a, b, 6), m.divergence_speeds(),
                     m.natural_frequencies(), jnp.sort(jnp.abs(lam)))
 

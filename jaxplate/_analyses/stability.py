@@ -32,13 +32,10 @@ from .._validation import check_count, check_finite, check_nonnegative
 
 @_program_store.filter_jit
 def _sweep(system: AbstractSystem, speeds, states, vectors: bool):
-    # Without the run-time check that the speed is finite (`eqx.error_if`, a host
-    # callback, which keeps a program out of the persistent compilation cache):
-    # `eigenvalue_sweep` checks the speeds on the host before they get here.
     def one(speed, state):
         if vectors:
-            return system.eigenpairs(speed, state, check=False)
-        return system.eigenvalues(speed, state, check=False)
+            return system.eigenpairs(speed, state)
+        return system.eigenvalues(speed, state)
 
     return jax.vmap(one)(speeds, states)
 

@@ -144,8 +144,7 @@ class Design(eqx.Module):
 
 
 def build(
-    design: Design, modes, *, nonlinear: bool = False, method: str = "auto",
-    runtime_checks: bool = True,
+    design: Design, modes, *, nonlinear: bool = False, method: str = "auto"
 ) -> LinearModel | ReducedModel:
     """The model of `design` with `modes x modes` (or `nx x ny`) plate sine modes.
 
@@ -162,9 +161,6 @@ def build(
       `ReducedModel` with von Karman terms (`edges`, `curvature` of the design).
     - `method`: how the von Karman terms are evaluated (`vonkarman_terms`:
       `"auto"`, `"dense"`, `"matrix_free"`); only with `nonlinear=True`.
-    - `runtime_checks`: as `linear_model`'s: False skips the run-time checks of
-      traced values (host callbacks) where the caller has checked the same design
-      already.
 
     **Returns:** a `LinearModel` (`linear_model`), or a `ReducedModel`
     (`reduced_model(linear, vonkarman_terms(...))`).
@@ -184,7 +180,6 @@ def build(
         damping_ratios=design.damping_ratio,
         inplane_loads=design.inplane_loads,
         curvature=design.curvature,
-        runtime_checks=runtime_checks,
     )
     if not nonlinear:
         return linear

@@ -221,7 +221,6 @@ def linear_model(
     rayleigh=None,
     inplane_loads=None,
     curvature=None,
-    runtime_checks: bool = True,
 ) -> LinearModel:
     """Assemble the linear model of `plate` in `fluid` with `modes x modes` plate modes
     (or `nx x ny` for `modes=(nx, ny)`).
@@ -247,12 +246,6 @@ def linear_model(
       `jaxplate.vonkarman_terms`): its linear membrane stiffness
       (`shell_stiffness`) is added to `Ks`, so frequencies, divergence and flutter
       see the curvature. None (default) for a flat plate.
-    - `runtime_checks`: True (default) checks traced values at run time
-      (`eqx.error_if`: the plate's fields, unbuckled in-plane loads); False skips
-      those checks (host callbacks, which JAX's persistent compilation cache cannot
-      keep) for a caller that has already checked the same values, e.g. by building
-      the model of the concrete design before differentiating its assembly.
-      Concrete values are checked either way.
 
     **Returns:** a `LinearModel`.
 
@@ -281,8 +274,7 @@ def linear_model(
     modes = canonical_modes(modes)
     _warn_float32()
     _warn_small_circulation_basis(fluid, modes)
-    if runtime_checks or is_concrete(plate):
-        plate = plate.checked()  # traced values too (eqx.error_if)
+    plate = plate.checked()  # traced values too (eqx.error_if)
     if curvature is not None:
         curvature = _check_curvature(curvature)
     if inplane_loads is not None and len(inplane_loads) != 2:
@@ -302,7 +294,7 @@ def linear_model(
     else:
         ms, ks, damping, kg = _structure(*inputs)
     if kg is not None:
-        ks = _check_not_buckled(ks, kg, inplane_loads, modes, runtime_checks)
+        ks = _check_not_buckled(ks, kg, inplane_loads, modes)
     if fluid is None:
         zero = jnp.zeros_like(ms)
         return LinearModel(ms, damping, ks, zero, zero, plate, None, modes, True, curvature)
@@ -412,7 +404,7 @@ def _check_curvature(curvature):
     return k
 
 
-def _check_not_buckled(ks, kg, loads, modes, runtime_checks=True):
+def _check_not_buckled(ks, kg, loads, modes):
     """`Ks + Kg`, checked positive definite.
 
     Both are diagonal in the sine basis for the isotropic `Plate` (the buckling
@@ -435,8 +427,6 @@ def _check_not_buckled(ks, kg, loads, modes, runtime_checks=True):
             mu, x = symmetric_generalized_eigh(-kg, ks)
             i = int(np.argmax(np.abs(np.asarray(x[:, -1]))))
             _raise_buckled(1.0 / float(mu[-1]), i, loads, modes)
-        return total
-    if not runtime_checks:
         return total
     return eqx.error_if(
         total, jnp.linalg.eigvalsh(total)[0] <= 0.0,

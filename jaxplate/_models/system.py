@@ -92,26 +92,24 @@ class AbstractSystem(eqx.Module):
             return self.first_order_matrix(speed)
         return self.jacobian(state, speed)
 
-    def eigenvalues(self, speed, state=None, *, check: bool = True) -> Complex[Array, " 2n"]:
+    def eigenvalues(self, speed, state=None) -> Complex[Array, " 2n"]:
         """Eigenvalues (1/s) of the linearisation, `z ~ exp(lambda t)`.
 
         Solved in the nondimensional time, which balances the matrix, and scaled
         back by `time_scale`. Not differentiable (LAPACK `geev`): critical speeds
         have their own differentiable defining systems. `speed` is checked finite
-        at run time (`eqx.error_if`, also under jit/vmap) unless `check=False`, for
-        a caller that checked it already (a host callback keeps a compiled program
-        out of JAX's persistent compilation cache).
+        at run time (`eqx.error_if`, also under jit/vmap).
         """
-        speed = _finite_speed(speed) if check else speed
+        speed = _finite_speed(speed)
         gamma = jax.lax.stop_gradient(self.linearisation(speed, state))
         return self.time_scale * jnp.linalg.eigvals(gamma)
 
     def eigenpairs(
-        self, speed, state=None, *, check: bool = True
+        self, speed, state=None
     ) -> tuple[Complex[Array, " 2n"], Complex[Array, "2n 2n"]]:
         """Eigenvalues (1/s) and eigenvectors (columns, nondimensional state `z`);
-        `check` as in `eigenvalues`."""
-        speed = _finite_speed(speed) if check else speed
+        `speed` checked as in `eigenvalues`."""
+        speed = _finite_speed(speed)
         gamma = jax.lax.stop_gradient(self.linearisation(speed, state))
         lam, vec = jnp.linalg.eig(gamma)
         return self.time_scale * lam, vec
