@@ -27,11 +27,9 @@ import numpy as np  # noqa: E402
 from _output import output_dir  # noqa: E402
 
 from jaxplate._physics.plate import Plate  # noqa: E402
-from jaxplate._physics.vonkarman import (  # noqa: E402
-    _dense_build,
-    _grid_tables,
-    vonkarman_terms,
-)
+from jaxplate._physics.vonkarman import vonkarman_terms  # noqa: E402
+from jaxplate._physics.vonkarman.dense import _dense_build  # noqa: E402
+from jaxplate._physics.vonkarman.matrix_free import _grid_tables  # noqa: E402
 
 NS = list(range(2, 11)) + [12, 14, 16, 20, 25, 30]
 DENSE_BYTES_MAX = 1.0e9

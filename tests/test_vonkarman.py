@@ -7,10 +7,13 @@ import pytest
 
 from jaxplate._physics.plate import Plate
 from jaxplate._physics.vonkarman import (
-    _immovable_forces,
+    DenseVonKarmanTerms,
+    MatrixFreeVonKarmanTerms,
+    VonKarmanTerms,
     vonkarman_force,
     vonkarman_terms,
 )
+from jaxplate._physics.vonkarman.base import immovable_forces
 
 METHODS = ("dense", "matrix_free")
 
@@ -244,7 +247,7 @@ def test_immovable_forces_and_straight_edges():
     w = ref.field(theta)
     F = ref.stress_cosine(w["xy"] ** 2 - w["xx"] * w["yy"])
     nx_ref, ny_ref = ref.immovable_forces(w, F)
-    nx, ny = _immovable_forces(PLATE, jnp.asarray(theta))
+    nx, ny = immovable_forces(PLATE, jnp.asarray(theta))
     np.testing.assert_allclose([nx, ny], [nx_ref, ny_ref], rtol=1e-12)
     # the edges stay straight: u(a, y) - u(0, y) = int_0^a u_x dx = 0 for every y,
     # u_x = (F_yy + Nx - nu (F_xx + Ny))/(E h) - w_x^2/2
@@ -305,7 +308,10 @@ def test_dense_matches_matrix_free(ns, ab, edges, k):
     plate = Plate(a=ab[0], b=ab[1], h=0.01)
     td = vonkarman_terms(plate, ns, edges=edges, curvature=k, method="dense")
     tm = vonkarman_terms(plate, ns, edges=edges, curvature=k, method="matrix_free")
-    assert td.cubic_tensor.shape == (ns**2,) * 4 and tm.cubic_tensor is None
+    assert isinstance(td, DenseVonKarmanTerms) and isinstance(tm, MatrixFreeVonKarmanTerms)
+    assert isinstance(td, VonKarmanTerms) and isinstance(tm, VonKarmanTerms)
+    assert td.method == "dense" and tm.method == "matrix_free"
+    assert td.cubic_tensor.shape == (ns**2,) * 4 and not hasattr(tm, "cubic_tensor")
     q = _theta(ns, seed=ns).ravel()
     assert _rel(td(q), tm(q)) < 1e-12
     assert _rel(td.cubic(q), tm.cubic(q)) < 1e-12
@@ -349,6 +355,11 @@ def test_shell_invariants(method):
     assert np.max(np.abs(quad)) > 1e-3 * np.max(np.abs(R))  # not vanishing
     plate_cubic = vonkarman_terms(PLATE, ns, method=method).cubic(q)
     assert _rel(cub, plate_cubic) < 1e-14
+    # The unchecked nonlinear part (the reduced model's force) and its potential.
+    nl = terms.nonlinear_force(q)
+    assert _rel(nl, quad + cub) < 1e-14
+    grad_nl = jax.grad(lambda x: terms.nonlinear_potential(x.reshape(ns, ns)))(q)
+    assert _rel(grad_nl, nl) < 1e-13
 
 
 def test_zero_curvature_shell_path_is_the_plate():

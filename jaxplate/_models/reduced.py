@@ -38,7 +38,7 @@ from jaxtyping import Array, Float
 from .. import _program_store
 from .._physics.plate import Plate
 from .._physics.structure import shell_stiffness
-from .._physics.vonkarman import VonKarmanTerms
+from .._physics.vonkarman import DenseVonKarmanTerms, VonKarmanTerms
 from .._validation import is_concrete
 from .linear import LinearModel, _host_real
 from .system import AbstractSystem
@@ -86,8 +86,8 @@ class ReducedModel(AbstractSystem):
 
     def nonlinear_force(self, q) -> Float[Array, " n"]:
         """`Nh(q)`: quadratic + cubic von Karman force, nondimensional. `q` is not
-        checked finite at run time (a NaN gives NaN), so the analyses' programs hold
-        no host callback."""
+        checked finite (a NaN gives NaN): inside the analyses' solvers a non-finite
+        iterate is a failure they report (`VonKarmanTerms.nonlinear_force`)."""
         if self.nonlinear is None:
             return jnp.zeros_like(q)
         return _nonlinear_force(self, _host_real(q))
@@ -95,19 +95,15 @@ class ReducedModel(AbstractSystem):
     def _nonlinear_force(self, q) -> Float[Array, " n"]:
         if self.nonlinear is None:
             return jnp.zeros_like(q)
-        theta = self.length * q
-        r = self.nonlinear.cubic(theta, check=False)
-        if self.nonlinear.shell:
-            r = r + self.nonlinear.quadratic(theta, check=False)
+        r = self.nonlinear.nonlinear_force(self.length * q)
         return r / (self.mass_scale * self.length * self.time_scale**2)
 
     def nonlinear_potential(self, q) -> Float[Array, ""]:
         """`Uh(q)` with `grad Uh = Nh` (the linear shell part is in `stiffness`)."""
         if self.nonlinear is None:
             return jnp.zeros(())
-        theta = self.length * q
-        u = self.nonlinear.potential(theta, check=False)
-        u = u - 0.5 * theta @ (self.nonlinear.linear @ theta)
+        theta = (self.length * q).reshape(self.nonlinear.mode_shape)
+        u = self.nonlinear.nonlinear_potential(theta)
         return u / (self.mass_scale * self.length**2 * self.time_scale**2)
 
     def frozen_vector_field(self, speed) -> "FrozenVectorField":
@@ -122,7 +118,7 @@ class ReducedModel(AbstractSystem):
         gamma = self.first_order_matrix(speed)
         cubic = quadratic = None
         nl = self.nonlinear
-        if nl is not None and nl.method == "dense":
+        if isinstance(nl, DenseVonKarmanTerms):
             scale = self.mass_scale * self.length * self.time_scale**2
             tensor = jnp.tensordot(self.mass_inv, nl.cubic_tensor, axes=(1, 0))
             cubic = _symmetric_reduction(tensor * (self.length**3 / scale), 3)

@@ -30,7 +30,7 @@ What is modelled (`LaminatedPlate`):
   anisotropic plates", sec. 5.3; Leissa 1969, NASA SP-160, sec. 11.3).
 - the in-plane stiffness `A` for the von Karman terms and the shell's membrane
   stiffness, which treat the membrane as specially orthotropic (`A16 = A26 = 0`,
-  true of balanced laminates; `_physics/vonkarman.py`).
+  true of balanced laminates; `_physics/vonkarman/base.py`).
 
 Not modelled: transverse shear (first-order shear deformation; CLT is for thin
 plates, `a/h > ~20`), unsymmetric stacks, ply failure, hygrothermal strains.

@@ -203,7 +203,7 @@ def shell_stiffness(plate: AbstractPlate, modes, curvature) -> Float[Array, "n n
     isotropic membrane), whose load `kx F_yy + ky F_xx` gives
     `Kc = (a b / 4) diag(g_rs c_rs^2)`, N/m (Leissa 1973, NASA SP-288, shallow
     shells with shear-diaphragm edges; the linear term of
-    `jaxplate.VonKarmanTerms`, see `_physics/vonkarman.py`). Zero for a flat plate.
+    `jaxplate.VonKarmanTerms`, see `_physics/vonkarman/base.py`). Zero for a flat plate.
     The membrane is taken as specially orthotropic (`A16 = A26 = 0`, warned about
     otherwise: `check_membrane`).
     """

@@ -1,0 +1,334 @@
+"""The von Karman membrane terms: cubic (plate) and quadratic/linear (shallow shell).
+
+For `w = sum theta_ij psi_ij`, `psi_ij = sin(i pi x/a) sin(j pi y/b)`, the Airy
+stress function `F` solves the compatibility equation (von Karman 1910;
+Marguerre/Donnell form for a shallow shell, Chia 1980, "Nonlinear analysis of
+plates", ch. 1 and 6)
+
+    (1/(E h)) lap^2 F = w_xy^2 - w_xx w_yy - kx w_yy - ky w_xx,
+
+and loads the plate through
+
+    D lap^2 w + rho h w_tt = q + L(F, w) + kx F_yy + ky F_xx,
+    L(F, w) = F_yy w_xx - 2 F_xy w_xy + F_xx w_yy.
+
+The Galerkin restoring force is `R_nm = -int int (L(F, w) + kx F_yy + ky F_xx)
+psi_nm dx dy`, so the ROM reads `Ms theta'' + Ks theta + R(theta) = Q`.
+
+Membrane of any plate. The equations below are written for the isotropic
+membrane (`E h`, `nu`). For any [`jaxplate.AbstractPlate`][] the membrane is
+that of its stiffness `A = plate.membrane_stiffness()`, taken as specially
+orthotropic: with `a* = inv(A)` the compatibility operator is
+`a*22 F_xxxx + (2 a*12 + a*66) F_xxyy + a*11 F_yyyy` (Lekhnitskii 1968,
+"Anisotropic plates", sec. 27; Chia 1980, ch. 5), which maps each
+`cos(alpha x) cos(beta y)` and `sin sin` to itself, so every `E h / k^4` below
+becomes the Airy factor `g = 1 / (a*22 alpha^4 + (2 a*12 + a*66) alpha^2 beta^2
++ a*11 beta^4)` (`structure.airy_factor`; isotropic: `E h / k^4`), and the
+immovable-edge forces are `(Nx, Ny) = [[A11, A12], [A12, A22]] (ex, ey)` with
+potential `(a b/2)(A11 ex^2 + 2 A12 ex ey + A22 ey^2)`. The shear couplings
+`A16`, `A26` are neglected (zero for isotropic plates and balanced laminates;
+with them a Fourier component of `F` would couple to its `sin cos` partners):
+`vonkarman_terms` warns for a concrete plate whose `A16`, `A26` are not ~0. The
+bending side (`Ks`, with the full `D` of a laminate) is the plate's own
+`stiffness_matrix`; a variable-thickness plate enters here with its mean
+membrane stiffness.
+
+Sign conventions. `w`, `q` and the curvatures share the `+z` axis: `kx`, `ky`
+are the second derivatives of the initial rise `z0(x, y)` of the middle surface,
+`kx = z0_xx`, `ky = z0_yy` (Marguerre's `2 z0_xy w_xy - z0_xx w_yy - z0_yy w_xx`
+with `z0_xy = 0` gives the source above), i.e. `kx > 0` when the centre of
+curvature lies on the `+z` side. Equivalently Donnell's strains
+`eps_x = u_x + w_x^2/2 - kx w`, `eps_y = v_y + w_y^2/2 - ky w`,
+`gamma = u_y + v_x + w_x w_y` (Ventsel & Krauthammer 2001, shallow shells, with
+`k1 = kx`, `k2 = ky`). `F` gives the membrane forces `Nx = F_yy`, `Ny = F_xx`,
+`Nxy = -F_xy` (positive in tension).
+
+The stress function (the seed's particular solution `F_p`):
+
+- the quadratic source `S_c = w_xy^2 - w_xx w_yy` is a finite cosine series
+  `sum S_pq cos(p pi x/a) cos(q pi y/b)`, `p = 0..2 nx`, `q = 0..2 ny` (for
+  `nx x ny` sine modes; `Ns x Ns` is `nx = ny = Ns`), with `S_00 = 0`
+  (it integrates to zero on a simply supported plate), so
+  `F_c = E h sum S_pq / k_pq^4 cos cos`, `k_pq^2 = (p pi/a)^2 + (q pi/b)^2`
+  (Chu & Herrmann 1956; Chia 1980, ch. 3).
+- the linear shell source `-kx w_yy - ky w_xx = sum c_ij theta_ij psi_ij`,
+  `c_ij = kx (j pi/b)^2 + ky (i pi/a)^2`, is a sine series with the Navier
+  solution `F_s = E h sum c_ij theta_ij / k_ij^4 psi_ij` (Navier solution of
+  the shallow shell with shear-diaphragm edges).
+
+Edges (in-plane conditions):
+
+- `"movable"`: `F = F_p`. Cosine `F_c` has `F_xy = 0` on every edge (no shear)
+  and no net normal force on any edge; the edges stay straight (see below).
+- `"immovable"` (plates only): add uniform forces, `F_g = Nx y^2/2 + Ny x^2/2`.
+  The mean strains follow from the Airy forces,
+  `int int eps_x = a b (Nx - nu Ny)/(E h)` (the `F_c` terms integrate to
+  `[F_c,y]` and `[F_c,x]`, zero on the edges), and from the kinematics,
+  `int int eps_x = int int (u_x + w_x^2/2)`. Zero mean displacement between
+  opposite edges, `int int u_x = int int v_y = 0`, gives
+  `Nx - nu Ny = E h ex`, `Ny - nu Nx = E h ey` with
+  `ex = (1/(a b)) int int w_x^2/2 = (1/8) sum theta_ij^2 (i pi/a)^2` (and `ey`
+  alike), so `Nx = E h (ex + nu ey)/(1 - nu^2)`, `Ny = E h (ey + nu ex)/(1 - nu^2)`
+  (Chu & Herrmann 1956). The x-average of the compatibility equation shows that
+  `u(a, y) - u(0, y)` does not depend on `y` for the cosine `F_c`, so the edges
+  stay straight and the averaged condition holds pointwise. Their load is
+  `Nx w_xx + Ny w_yy`, i.e. `R += (a b/4) (Nx (i pi/a)^2 + Ny (j pi/b)^2) theta`.
+
+Potential. For a plate `R = grad U`, `U = (E h/2) sum_pq n_pq S_pq^2/k_pq^4
+(+ (a b E h/(2 (1 - nu^2))) (ex^2 + 2 nu ex ey + ey^2) for immovable edges)`,
+`n_pq = int int cos^2 cos^2 = (a b/4)(1 + [p = 0])(1 + [q = 0])`: the identity
+`int int F dS_c[w; v] = -int int L(F, w) v` holds for any `F` because every
+boundary term carries a factor that vanishes on the edges. `U >= 0`.
+
+Shells. With the two particular solutions above the strong form is not a
+gradient: its quadratic part `-int int kx F_c,yy + ky F_c,xx` pairs the cosine
+`F_c` with sine modes and breaks Betti's reciprocity by edge terms (the
+multi-mode Jacobian is not symmetric). jaxplate uses the conservative form with
+potential `U = 1/2 <F_c, S_c> + <F_s, S_c> + 1/2 <F_s, S_s>`, whose gradient is
+
+    R = -int int (L(F_c + F_s, w) + kx F_s,yy + ky F_s,xx) psi_nm
+        + (E h c_nm / k_nm^4) int int S_c psi_nm,
+
+i.e. the strong form with the shell-load coupling of `F_c` replaced by its
+reciprocal (edge terms of Betti's theorem dropped). The linear part is Navier's,
+`K_nm = (a b/4) E h c_nm^2 / k_nm^4` on the diagonal; the cubic part is the
+plate's. The shell `U` is not guaranteed non-negative.
+"""
+
+import abc
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ..._validation import is_concrete
+from ..basis import mode_shape
+from ..plate import AbstractPlate
+from ..structure import airy_factor
+
+
+def real_theta(name: str, theta) -> Array:
+    """`theta` as a real array. Complex amplitudes are refused (the force is that of
+    real deflections; a complex `theta` would silently give a complex force), and so
+    are NaN or inf values when concrete."""
+    if jnp.iscomplexobj(theta):
+        raise ValueError(
+            f"`{name}` must be real modal amplitudes (m), got dtype "
+            f"{jnp.asarray(theta).dtype}; pass the real part if that is meant."
+        )
+    theta = jnp.asarray(theta)
+    if is_concrete(theta) and not bool(jnp.all(jnp.isfinite(theta))):
+        raise ValueError(f"`{name}` must be finite (no NaN or inf modal amplitudes).")
+    return theta
+
+
+def wavenumbers(plate: AbstractPlate, nx: int, ny: int) -> tuple[Array, Array]:
+    """`(i pi/a, j pi/b)` for `i = 1..nx`, `j = 1..ny`."""
+    i = np.arange(1, nx + 1, dtype=float)
+    j = np.arange(1, ny + 1, dtype=float)
+    return i * jnp.pi / plate.a, j * jnp.pi / plate.b
+
+
+def airy_cos(plate: AbstractPlate, nx: int, ny: int) -> Array:
+    """The Airy factor `g_pq` (`E h / k_pq^4` isotropic; `airy_factor`) on the cosine
+    indices `p = 0..2 nx`, `q = 0..2 ny`, `(0,0)` entry 0."""
+    p = np.arange(0, 2 * nx + 1, dtype=float)
+    q = np.arange(0, 2 * ny + 1, dtype=float)
+    kx2 = jnp.broadcast_to(((p * jnp.pi / plate.a) ** 2)[:, None], (2 * nx + 1, 2 * ny + 1))
+    ky2 = jnp.broadcast_to(((q * jnp.pi / plate.b) ** 2)[None, :], (2 * nx + 1, 2 * ny + 1))
+    zero = np.zeros((2 * nx + 1, 2 * ny + 1), dtype=bool)
+    zero[0, 0] = True
+    return jnp.where(zero, 0.0, airy_factor(plate, jnp.where(zero, 1.0, kx2), ky2))
+
+
+def cos_norms(plate: AbstractPlate, nx: int, ny: int) -> Array:
+    """`int int cos^2(p pi x/a) cos^2(q pi y/b) dx dy`."""
+    fx = np.where(np.arange(2 * nx + 1) == 0, 2.0, 1.0)
+    fy = np.where(np.arange(2 * ny + 1) == 0, 2.0, 1.0)
+    return plate.a * plate.b / 4.0 * (fx[:, None] * fy[None, :])
+
+
+@functools.cache
+def cos_sin_integrals(ns: int) -> np.ndarray:
+    """`J[p, m] = int_0^pi cos(p t) sin(m t) dt`, `p = 0..2 Ns`, `m = 1..Ns`."""
+    p = np.arange(0, 2 * ns + 1)[:, None]
+    m = np.arange(1, ns + 1)[None, :]
+    odd = (m + p) % 2 == 1
+    den = np.where(odd, m * m - p * p, 1)
+    return np.where(odd, 2.0 * m / den, 0.0)
+
+
+def shell_coefficients(plate: AbstractPlate, k: Array, nx: int, ny: int) -> tuple[Array, Array]:
+    """`c_ij = kx beta_j^2 + ky alpha_i^2` and the Airy factor `g_ij` (`E h / k_ij^4`
+    isotropic) on the sine modes."""
+    al, be = wavenumbers(plate, nx, ny)
+    c = k[0] * (be**2)[None, :] + k[1] * (al**2)[:, None]
+    a2 = jnp.broadcast_to((al**2)[:, None], (nx, ny))
+    b2 = jnp.broadcast_to((be**2)[None, :], (nx, ny))
+    return c, airy_factor(plate, a2, b2)
+
+
+def linear_diagonal(plate: AbstractPlate, k: Array, nx: int, ny: int) -> Array:
+    """Navier stiffness `(a b/4) g_ij c_ij^2` (`g = E h / k^4`), shape `(nx, ny)`."""
+    c, g = shell_coefficients(plate, k, nx, ny)
+    return plate.a * plate.b / 4.0 * c**2 * g
+
+
+def _mean_strains(plate: AbstractPlate, theta: Array) -> tuple[Array, Array]:
+    """`ex, ey = (1/(a b)) int int w_x^2/2, w_y^2/2` (plate)."""
+    al, be = wavenumbers(plate, *theta.shape)
+    t2 = theta**2
+    return jnp.sum(t2 * (al**2)[:, None]) / 8.0, jnp.sum(t2 * (be**2)[None, :]) / 8.0
+
+
+def immovable_forces(plate: AbstractPlate, theta: Array) -> tuple[Array, Array]:
+    """`(Nx, Ny) = [[A11, A12], [A12, A22]] (ex, ey)`."""
+    ex, ey = _mean_strains(plate, theta)
+    a = plate.membrane_stiffness()
+    return a[0, 0] * ex + a[0, 1] * ey, a[0, 1] * ex + a[1, 1] * ey
+
+
+def immovable_force(plate: AbstractPlate, theta: Array) -> Array:
+    al, be = wavenumbers(plate, *theta.shape)
+    nx, ny = immovable_forces(plate, theta)
+    ab4 = plate.a * plate.b / 4.0
+    return ab4 * (nx * (al**2)[:, None] + ny * (be**2)[None, :]) * theta
+
+
+def immovable_potential(plate: AbstractPlate, theta: Array) -> Array:
+    ex, ey = _mean_strains(plate, theta)
+    a = plate.membrane_stiffness()
+    c = 0.5 * plate.a * plate.b
+    return c * (a[0, 0] * ex**2 + 2.0 * a[0, 1] * ex * ey + a[1, 1] * ey**2)
+
+
+class AbstractVonKarmanTerms(eqx.Module):
+    """The von Karman membrane terms of a Galerkin ROM, ready to evaluate.
+
+    Built by [`jaxplate.vonkarman_terms`][], which picks the variant:
+    `DenseVonKarmanTerms` holds the fully symmetrised tensors, and
+    `MatrixFreeVonKarmanTerms` forms nothing of size `N^4` and samples the
+    trigonometric products on an exact (dealiased) grid at every call. Both
+    agree to round-off. For flattened modal coordinates `q` (index
+    `(i-1)*ny + (j-1)`, shape `(N,)`, `N = nx ny`; `(nx, ny)` is also accepted
+    and the output keeps the input's shape) the restoring force is
+    `R(q) = K q + Q(q, q) + T(q, q, q)`, the gradient of the potential
+    `U(q) = q.K.q/2 + Q q^3/3 + T q^4/4` (module docstring: Chu & Herrmann 1956,
+    Chia 1980). For a plate `K = 0`, `Q = 0` and `U >= 0`.
+
+    `modes` is stored as `linear_model` stores it: `n` for a square `n x n` set,
+    `(nx, ny)` otherwise; `mode_shape` is always the pair.
+
+    The public methods (`cubic`, `quadratic`, `__call__`, `potential`,
+    `jacobian`) are jitted and check at run time that `q` is finite
+    (`eqx.error_if`, naming theta). `nonlinear_force` and `nonlinear_potential`
+    are the unchecked terms the reduced model evaluates inside the analyses'
+    solvers, where a non-finite iterate is a failure that the solver reports.
+
+    **Abstract members:** fields `plate`, `curvature` (`(kx, ky)`, 1/m), `modes`,
+    `edges`, `shell` (whether shell terms are present), the class variable
+    `method` (`"dense"` or `"matrix_free"`); `cubic_force`, `quadratic_force`,
+    `nonlinear_potential` of real amplitudes `theta` shaped `(nx, ny)`.
+    """
+
+    plate: eqx.AbstractVar[AbstractPlate]
+    curvature: eqx.AbstractVar[Float[Array, "2"]]
+    modes: eqx.AbstractVar[int | tuple[int, int]]
+    edges: eqx.AbstractVar[str]
+    shell: eqx.AbstractVar[bool]
+    method: eqx.AbstractClassVar[str]
+
+    @abc.abstractmethod
+    def cubic_force(self, theta: Float[Array, "nx ny"]) -> Float[Array, "nx ny"]:
+        """`T(theta, theta, theta)`, the plate's von Karman force (unchecked)."""
+
+    @abc.abstractmethod
+    def quadratic_force(self, theta: Float[Array, "nx ny"]) -> Float[Array, "nx ny"]:
+        """`Q(theta, theta)` of a shell (unchecked; only called when `shell`)."""
+
+    @abc.abstractmethod
+    def nonlinear_potential(self, theta: Float[Array, "nx ny"]) -> Float[Array, ""]:
+        """`Q theta^3/3 + T theta^4/4`, the potential of `nonlinear_force` (unchecked)."""
+
+    @property
+    def mode_shape(self) -> tuple[int, int]:
+        """`(nx, ny)`, streamwise x spanwise sine modes."""
+        return mode_shape(self.modes)
+
+    @property
+    def linear(self) -> Float[Array, "N N"]:
+        """Linear stiffness `K` `(N, N)` (Navier's shell term; zero for a plate)."""
+        nx, ny = self.mode_shape
+        if not self.shell:
+            return jnp.zeros((nx * ny, nx * ny))
+        return jnp.diag(linear_diagonal(self.plate, self.curvature, nx, ny).ravel())
+
+    def nonlinear_force(self, theta) -> Array:
+        """`Q(theta, theta) + T(theta, theta, theta)` for real `theta` shaped `(N,)` or
+        `(nx, ny)` (same shape out), not checked finite (a NaN gives NaN)."""
+        shape = jnp.shape(theta)
+        theta = jnp.reshape(theta, self.mode_shape)
+        r = self.cubic_force(theta)
+        if self.shell:
+            r = r + self.quadratic_force(theta)
+        return r.reshape(shape)
+
+    def _theta(self, q) -> tuple[Array, tuple[int, ...]]:
+        q = real_theta("q", q)
+        nx, ny = self.mode_shape
+        if jnp.shape(q) not in ((nx * ny,), (nx, ny)):
+            raise ValueError(
+                f"`q` must have shape ({nx * ny},) or ({nx}, {ny}) for these terms, "
+                f"got {q.shape}."
+            )
+        dtype = jnp.result_type(q.dtype, float)
+        q = eqx.error_if(q, ~jnp.all(jnp.isfinite(q)),
+                         "`q` (the modal amplitudes theta) must be finite (no NaN or inf).")
+        return q.astype(dtype).reshape(nx, ny), q.shape
+
+    def _force(self, theta):
+        r = self.nonlinear_force(theta)
+        if self.shell:
+            r = r + linear_diagonal(self.plate, self.curvature, *self.mode_shape) * theta
+        return r
+
+    @eqx.filter_jit
+    def quadratic(self, q) -> Array:
+        """Quadratic force `Q(q, q)` (zero for a plate)."""
+        theta, shape = self._theta(q)
+        if not self.shell:
+            return jnp.zeros(shape, theta.dtype)
+        return self.quadratic_force(theta).reshape(shape)
+
+    @eqx.filter_jit
+    def cubic(self, q) -> Array:
+        """Cubic force `T(q, q, q)` (the plate's von Karman term)."""
+        theta, shape = self._theta(q)
+        return self.cubic_force(theta).reshape(shape)
+
+    @eqx.filter_jit
+    def __call__(self, q) -> Array:
+        """Total restoring force `R(q)`, same shape as `q`."""
+        theta, shape = self._theta(q)
+        return self._force(theta).reshape(shape)
+
+    @eqx.filter_jit
+    def potential(self, q) -> Float[Array, ""]:
+        """The potential `U(q)` with `grad U = R` (membrane energy for a plate)."""
+        theta, _ = self._theta(q)
+        u = self.nonlinear_potential(theta)
+        if self.shell:
+            u = u + 0.5 * jnp.sum(
+                linear_diagonal(self.plate, self.curvature, *self.mode_shape) * theta**2)
+        return u
+
+    @eqx.filter_jit
+    def jacobian(self, q) -> Float[Array, "N N"]:
+        """Exact Jacobian `dR/dq` `(N, N)` (forward-mode autodiff), symmetric."""
+        theta, _ = self._theta(q)
+        shape = self.mode_shape
+        return jax.jacfwd(lambda x: self._force(x.reshape(shape)).reshape(-1))(
+            theta.reshape(-1))
