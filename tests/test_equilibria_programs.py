@@ -21,7 +21,7 @@ from jaxplate._analyses.equilibria import EquilibriumProblem
 # the eigenvalue sweep's); an eagerly dispatched operation would show up under its
 # own name (`multiply`, `convert_element_type`, `dynamic_slice`, `stage`, ...).
 COMPILED = {
-    "_divergence_eigh", "_normal_form_terms", "_run", "_correct", "_tangent",
+    "_divergence_modes", "_normal_form_terms", "_run", "_correct", "_tangent",
     "_correct_at", "_tangent_at", "_point_at", "_sweep",
 }
 
@@ -88,7 +88,7 @@ def test_branches_dispatch_no_eager_operation(lowered):
     assert all(lowered["converged"])
     top = [name for name, traced in lowered["first"] if not traced]
     # Not vacuous: the branch's own programs are seen.
-    assert {"_divergence_eigh", "_normal_form_terms", "_run", "_correct_at"} <= set(top)
+    assert {"_normal_form_terms", "_run", "_correct_at"} <= set(top)
     assert set(top) <= COMPILED, sorted(set(top) - COMPILED)
     # Each program once (the eigen sweep once per chunk width: `stability._CHUNK`,
     # `_SMALL_CHUNK`), and none again for other speeds, the other sign or the

@@ -168,3 +168,19 @@ def test_small_circulation_basis_warns():
         warnings.simplefilter("error")
         jp.linear_model(plate, jp.PotentialFlow(circulation_modes=4), 2)
         jp.linear_model(plate, jp.PistonTheory(mach=2.0), 2)  # no circulation basis
+
+
+def test_damped_is_dissipation_not_gyroscopic_speed_damping():
+    plate = jp.Plate()
+    water = jp.PotentialFlow(circulation_modes=4)
+    # Two-sided potential flow: Cv = G is skew (gyroscopic, no work), so undamped.
+    wet = jp.linear_model(plate, water, 2)
+    assert np.any(np.asarray(wet.speed_damping) != 0) and not wet.damped
+    assert not jp.linear_model(plate, None, 2).damped
+    assert jp.linear_model(plate, water, 2, damping_ratios=0.01).damped
+    assert jp.linear_model(plate, None, 2, rayleigh=(0.0, 1e-5)).damped
+    # Piston theory: its Cv is aerodynamic damping (symmetric, positive definite).
+    gas = jp.PistonTheory(mach=2.0)
+    assert jp.linear_model(plate, gas, 2).damped
+    assert not jp.linear_model(plate, jp.PistonTheory(mach=2.0, aerodynamic_damping=False),
+                               2).damped

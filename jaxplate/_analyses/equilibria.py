@@ -23,12 +23,10 @@ eigenvalue sweep (`eigenvalue_sweep` about the state `z = (q, 0)`) counted by
 import dataclasses
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .. import _program_store
-from .._models.linear import symmetric_generalized_eigh
 from .._models.system import AbstractSystem
 from .._physics.basis import mode_shape
 from .._solution import RESULTS, result_message, result_name
@@ -101,33 +99,11 @@ def max_deflection(theta, modes) -> np.ndarray:
 
 def divergence_modes(model) -> tuple[np.ndarray, np.ndarray]:
     """Divergence speeds (m/s, ascending; `inf` where none) and mode shapes of a
-    conservative `ReducedModel`, shell stiffness included.
-
-    `Kh(V) = K0 + V^2 K2` is singular where `K0 x = V^2 (-K2) x`; this is
-    `LinearModel.divergence_modes` with the shallow shell's linear membrane
-    stiffness added to `K0` (the linear model alone does not have it).
-    """
-    if not model.linear.conservative:
-        raise ValueError(
-            "divergence speeds from the symmetric problem need a conservative model; "
-            "for this fluid use stability_map (or jaxplate.critical_points)."
-        )
-    mu, x = _divergence_eigh(model)
-    mu, x = np.asarray(mu)[::-1], np.asarray(x)[:, ::-1]
-    positive = mu > 1e-13 * np.max(np.abs(mu))
-    speeds = np.where(positive, 1.0 / np.sqrt(np.where(positive, mu, 1.0)), np.inf)
-    return speeds, x
-
-
-@_program_store.filter_jit
-def _divergence_eigh(model):
-    """`K0 x = V^2 (-K2) x` solved as `(-K2) x = mu K0 x`, `mu = 1/V^2` ascending
-    (`K0 = Kh(0)`, `K2 = Kh''(0)/2`, symmetrised): one compiled program."""
-    k0 = model.stiffness(0.0)
-    # K2 = (1/2) d^2 Kh / dV^2 by autodiff: a difference Kh(1) - Kh(0) would lose the
-    # digits of V_d^2 (~1e5) to cancellation.
-    k2 = 0.5 * jax.jacfwd(jax.jacfwd(model.stiffness))(jnp.zeros((), k0.dtype))
-    return symmetric_generalized_eigh(-0.5 * (k2 + k2.T), 0.5 * (k0 + k0.T))
+    conservative `ReducedModel`: those of its linear model
+    (`LinearModel.divergence_modes`), which holds a shallow shell's linear membrane
+    stiffness (`reduced_model` puts it there)."""
+    speeds, shapes = model.linear.divergence_modes()
+    return np.asarray(speeds), np.asarray(shapes)
 
 
 class EquilibriumBranch(eqx.Module):
@@ -460,11 +436,10 @@ def equilibrium_branch(
     problem = EquilibriumProblem(model)
     solver = PseudoArclength(rtol=rtol, atol=atol, max_newton_steps=max_steps)
     linear = model.linear
-    damped = bool(np.any(np.asarray(linear.damping) != 0))
     branch = continuation(
         problem, q0, v_lo, ds=ds, ds_min=1e-9 * span, ds_max=max(ds, span / 20.0),
         p_min=float(v_min), p_max=max(v_hi, v_lo + 1e-9 * vd), max_points=max_points,
-        direction=1, solver=solver, onset=onset_kind(damped, linear.conservative),
+        direction=1, solver=solver, onset=onset_kind(linear.damped, linear.conservative),
     )
     length = float(model.length)
     if requested:

@@ -97,6 +97,15 @@ class LinearModel(eqx.Module):
         (`AbstractSystem.eigenvalues` of `system()`). Not differentiable."""
         return self.system().eigenvalues(speed)
 
+    @property
+    def damped(self) -> bool:
+        """Whether the model dissipates: structural damping, or a non-conservative
+        (aerodynamic) speed damping; a conservative model's `Cv` is gyroscopic and
+        does no work. Read on the host (a concrete model only)."""
+        return bool(np.any(np.asarray(self.damping) != 0)) or (
+            not self.conservative and bool(np.any(np.asarray(self.speed_damping) != 0))
+        )
+
     def natural_frequencies(self) -> Float[Array, " n"]:
         """Undamped natural frequencies at rest (rad/s, ascending): `Ks x = w^2 M x`."""
         return _natural_frequencies(self.stiffness, self.mass)
