@@ -83,7 +83,6 @@ def _check_immovable_plate(edges: str, shell: bool, k: Array) -> Array:
     return k
 
 
-
 def _theta_modes(theta) -> tuple[int, int]:
     """`(nx, ny)` of `theta` shaped `(nx, ny)` or flattened `(Ns^2,)` (square)."""
     shape = jnp.shape(theta)
