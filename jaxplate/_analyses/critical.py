@@ -422,7 +422,7 @@ def _check_kind(model: LinearModel, kind: str) -> None:
     if supported is not None and kind not in supported:
         what = "in vacuo" if model.fluid is None else (
             ("conservative" if model.conservative else "non-conservative")
-            + (", damped" if _is_damped(model) else ", undamped")
+            + (", damped" if model.damped else ", undamped")
         )
         raise ValueError(
             f"kind={kind!r} does not exist for this model ({what}); its kinds are "
@@ -456,13 +456,6 @@ def onset_check(model: LinearModel, kind: str, speed: float, frequency: float) -
     return None
 
 
-def _is_damped(model: LinearModel) -> bool:
-    """Structural damping, or a non-conservative speed damping (aerodynamic)."""
-    return bool(np.any(np.asarray(model.damping) != 0)) or (
-        not model.conservative and bool(np.any(np.asarray(model.speed_damping) != 0))
-    )
-
-
 def supported_kinds(model: LinearModel) -> tuple[str, ...] | None:
     """The defining systems that can have roots for `model` (None when traced).
 
@@ -476,7 +469,7 @@ def supported_kinds(model: LinearModel) -> tuple[str, ...] | None:
         return None
     if model.fluid is None:
         return ()
-    damped = _is_damped(model)
+    damped = model.damped
     if model.conservative:
         return ("divergence", "coupled_mode_flutter") + (("hopf",) if damped else ())
     return ("hopf",) if damped else ("coalescence_flutter",)

@@ -309,9 +309,7 @@ def stability_map(
         vdiv_all = vdiv_all[np.isfinite(vdiv_all)]
     else:  # no symmetric divergence problem: every transition is bisected
         vdiv_all = np.zeros(0)
-    damped = bool(np.any(np.asarray(model.damping) != 0)) or (
-        not model.conservative and bool(np.any(np.asarray(model.speed_damping) != 0))
-    )
+    damped = model.damped
     if v_max is None:
         v_max = 2.0 * float(vdiv_all[0]) if vdiv_all.size else 1000.0
     check_nonnegative("v_min", v_min, "m/s")
