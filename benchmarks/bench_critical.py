@@ -30,8 +30,8 @@ import numpy as np  # noqa: E402
 from _output import output_dir  # noqa: E402
 
 import jaxplate as jp  # noqa: E402
+from jaxplate._analyses.eigencounts import unstable_counts as _counts  # noqa: E402
 from jaxplate._analyses.stability import eigenvalue_sweep  # noqa: E402
-from jaxplate._analyses.stability import unstable_counts as _counts  # noqa: E402
 
 
 def bisect(model, lo, hi, rtol):

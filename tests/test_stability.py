@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import jaxplate as jp
-from jaxplate._analyses.stability import unstable_counts as _counts
+from jaxplate._analyses.eigencounts import unstable_counts as _counts
 
 
 @pytest.fixture(scope="module")

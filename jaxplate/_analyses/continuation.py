@@ -46,7 +46,7 @@ from jaxtyping import Array, Bool, Float, Int
 from .. import _program_store
 from .._solution import ONSET_KINDS, RESULTS, event_name, result_message, result_name
 from .._validation import check_count, check_finite, check_positive
-from .stability import _classify
+from .eigencounts import transition_kind
 
 
 class AbstractContinuationProblem(eqx.Module):
@@ -87,7 +87,7 @@ class AbstractContinuationProblem(eqx.Module):
         `onset`, ...); a problem whose counts mean something else (Floquet
         multipliers of periodic orbits) overrides it.
         """
-        return _classify(before, after, False, onset == "hopf",
+        return transition_kind(before, after, False, onset == "hopf",
                          onset == "coupled_mode_flutter")
 
 
@@ -274,15 +274,15 @@ class PseudoArclength(eqx.Module):
         """The branch point in the hyperplane `<normal, y> = offset` nearest `guess`,
         its tangent (oriented by `reference`) and branch-point test function: the
         evaluations of event location."""
-        y, ok, _, _ = _correct(self, problem, guess, normal, offset, args)
-        ty, det = _tangent(self, problem, y, reference, args)
+        y, ok, _, _ = correct_on_hyperplane(self, problem, guess, normal, offset, args)
+        ty, det = branch_tangent(self, problem, y, reference, args)
         return y, ok, ty, det
 
     def init(self, problem, x0, args, direction, ds, max_points: int) -> _State:
         m = x0.shape[0]
         e_p = jnp.zeros(m, x0.dtype).at[-1].set(1.0)
-        x, ok, steps, finite = _correct(self, problem, x0, e_p, x0[-1], args)
-        t, det = _tangent(self, problem, x, direction * e_p, args)
+        x, ok, steps, finite = correct_on_hyperplane(self, problem, x0, e_p, x0[-1], args)
+        t, det = branch_tangent(self, problem, x, direction * e_p, args)
         start = RESULTS.where(
             ok, RESULTS.successful, RESULTS.where(finite, RESULTS.singular_jacobian,
                                                   RESULTS.nonfinite)
@@ -316,8 +316,8 @@ class PseudoArclength(eqx.Module):
         guess = jnp.where(to_bound, x + frac * (state.overshoot - x), pred)
         normal = jnp.where(to_bound, e_p, t)
         offset = jnp.where(to_bound, bound, t @ pred)
-        y, ok, steps, _ = _correct(self, problem, guess, normal, offset, args)
-        ty, det = _tangent(self, problem, y, t, args)
+        y, ok, steps, _ = correct_on_hyperplane(self, problem, guess, normal, offset, args)
+        ty, det = branch_tangent(self, problem, y, t, args)
         ok = ok & (ty @ t >= math.cos(self.max_turn))
         outside = ok & ~to_bound & ((y[-1] > limits.p_max) | (y[-1] < limits.p_min))
         accept = ok & ~outside
@@ -374,12 +374,12 @@ class PseudoArclength(eqx.Module):
 # Newton solve again (~0.2 s a trace, paid on every run: a hit in the persistent
 # compilation cache still needs the trace to form its key). Same values.
 @eqx.filter_jit
-def _correct(solver, problem, guess, normal, offset, args):
+def correct_on_hyperplane(solver, problem, guess, normal, offset, args):
     return solver.correct(problem, guess, normal, offset, args)
 
 
 @eqx.filter_jit
-def _tangent(solver, problem, x, reference, args):
+def branch_tangent(solver, problem, x, reference, args):
     return solver.tangent(problem, x, reference, args)
 
 

@@ -34,7 +34,8 @@ from .defining_systems import (
     initial_unknowns,
     matrix_at,
 )
-from .stability import stability_map, unstable_counts
+from .eigencounts import unstable_counts
+from .stability import stability_map
 
 
 class CriticalPoint(eqx.Module):

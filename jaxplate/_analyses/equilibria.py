@@ -28,18 +28,19 @@ import numpy as np
 
 from .. import _program_store
 from .._models.system import AbstractSystem
-from .._physics.basis import mode_shape
+from .._physics.basis import max_deflection
 from .._solution import RESULTS, result_message, result_name
 from .._validation import check_count, check_nonnegative
 from .continuation import (
     AbstractContinuationProblem,
     Branch,
     PseudoArclength,
-    _correct,
-    _tangent,
+    branch_tangent,
     continuation,
+    correct_on_hyperplane,
 )
-from .stability import eigenvalue_sweep, onset_kind, unstable_counts
+from .eigencounts import onset_kind, unstable_counts
+from .stability import eigenvalue_sweep
 
 
 class EquilibriumProblem(AbstractContinuationProblem):
@@ -78,23 +79,6 @@ def _counts(system: AbstractSystem, speeds, q) -> list[tuple[int, int]]:
 
 # Largest |q| (in thicknesses) below which a state is the flat one.
 _TRIVIAL = 1e-9
-
-
-def _deflection_grid(modes, points: int = 41):
-    """`psi_(i,j)` on a `points x points` grid of the unit square, `(points^2, N)`;
-    `modes` is `n` (`n x n`) or `(nx, ny)`, `N = nx ny` in the basis order."""
-    nx, ny = mode_shape(modes)
-    t = np.linspace(0.0, 1.0, points)
-    sx = np.sin(np.pi * np.outer(t, np.arange(1, nx + 1)))
-    sy = np.sin(np.pi * np.outer(t, np.arange(1, ny + 1)))
-    return np.einsum("xi,yj->xyij", sx, sy).reshape(points * points, nx * ny)
-
-
-def max_deflection(theta, modes) -> np.ndarray:
-    """Largest `|w|` (m) on a 41 x 41 grid of the plate for modal amplitudes `theta`
-    (m, `(..., nx ny)`; `modes` is `n` or `(nx, ny)`, as `LinearModel.modes`)."""
-    theta = np.asarray(theta, dtype=float)
-    return np.max(np.abs(theta @ _deflection_grid(modes).T), axis=-1)
 
 
 def divergence_modes(model) -> tuple[np.ndarray, np.ndarray]:
@@ -268,13 +252,13 @@ def _normal_form_start(model, x, speed, sign):
 @_program_store.filter_jit
 def _correct_at(solver, problem, guess, speed):
     e_p = jnp.zeros_like(guess).at[-1].set(1.0)
-    x, ok, steps, _ = _correct(solver, problem, guess, e_p, speed, None)
+    x, ok, steps, _ = correct_on_hyperplane(solver, problem, guess, e_p, speed, None)
     return x, ok, steps
 
 
 @eqx.filter_jit
 def _tangent_at(solver, problem, x, reference):
-    return _tangent(solver, problem, x, reference, None)[0]
+    return branch_tangent(solver, problem, x, reference, None)[0]
 
 
 def _hermite(xa, ta, xb, tb, speed):

@@ -45,9 +45,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._physics.basis import deflection_grid
 from .critical import CriticalPoint
-from .equilibria import _deflection_grid
-from .normal_form import _complex_multilinear, critical_pair, hopf_parameter
+from .normal_form import complex_multilinear, critical_pair, hopf_parameter
 
 
 def _exponents(order: int) -> list[tuple[int, int, int]]:
@@ -115,7 +115,7 @@ def _real_form(f):
 def _complex_batch(form, args) -> np.ndarray:
     """A real symmetric multilinear `form` at complex batched arguments (each
     argument expanded into its real and imaginary parts)."""
-    return _complex_multilinear(lambda _, *vecs: form(*vecs), None, args,
+    return complex_multilinear(lambda _, *vecs: form(*vecs), None, args,
                                 (False,) * len(args))
 
 
@@ -267,7 +267,7 @@ class HopfManifold(eqx.Module):
 
     def max_deflection(self, lam, order=None) -> np.ndarray:
         """Largest `|w|` (m) over the plate and the cycle at each `lambda`."""
-        grid = _deflection_grid(self.rom.linear.modes)
+        grid = deflection_grid(self.rom.linear.modes)
         n, h = self.rom.size, float(self.rom.length)
         lams = np.atleast_1d(np.asarray(lam, float))
         out = np.array([np.max(np.abs(self.states(lm, order)[:, :n] @ grid.T)) * h

@@ -32,8 +32,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._physics.basis import max_deflection
 from .._solution import RESULTS, result_name
-from .equilibria import max_deflection
 from .periodic import PeriodicOrbit, periodic_orbit
 
 _DIRECTIONS = np.array([0.0, 0.25, 0.5, 0.75]) * np.pi

@@ -24,9 +24,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._physics.basis import deflection_grid
 from .._solution import RESULTS, result_name
 from .critical import CriticalPoint
-from .equilibria import _deflection_grid
 
 
 def _derivative(f, order: int):
@@ -40,7 +40,7 @@ def _derivative(f, order: int):
     return lambda x0, *vs: d(x0, *vs)
 
 
-def _complex_multilinear(real_form, x0, args, conj):
+def complex_multilinear(real_form, x0, args, conj):
     """A real symmetric multilinear form at complex arguments, by expanding each
     argument into real and imaginary parts (`conj[k]` conjugates argument `k`).
     Concrete arguments (split on the host) and results."""
@@ -140,13 +140,13 @@ def first_lyapunov_coefficient(
     b = _derivative(f, 2)
     c = _derivative(f, 3)
     qj = jnp.asarray(q)
-    cqqq = _complex_multilinear(c, x0, (qj, qj, qj), (False, False, True))
-    bqq = _complex_multilinear(b, x0, (qj, qj), (False, False))
-    bqqbar = _complex_multilinear(b, x0, (qj, qj), (False, True))
+    cqqq = complex_multilinear(c, x0, (qj, qj, qj), (False, False, True))
+    bqq = complex_multilinear(b, x0, (qj, qj), (False, False))
+    bqqbar = complex_multilinear(b, x0, (qj, qj), (False, True))
     h11 = np.linalg.solve(a, np.asarray(bqqbar))
     h20 = np.linalg.solve(2j * omega * np.eye(size) - a, np.asarray(bqq))
-    t1 = _complex_multilinear(b, x0, (qj, jnp.asarray(h11)), (False, False))
-    t2 = _complex_multilinear(b, x0, (qj, jnp.asarray(h20)), (True, False))
+    t1 = complex_multilinear(b, x0, (qj, jnp.asarray(h11)), (False, False))
+    t2 = complex_multilinear(b, x0, (qj, jnp.asarray(h20)), (True, False))
     c1 = 0.5 * np.vdot(p, np.asarray(cqqq) - 2 * np.asarray(t1) + np.asarray(t2))
     da = np.asarray(jax.jacfwd(lambda mu: jax.jacfwd(lambda z: vector_field(z, mu))(x0))(
         jnp.asarray(float(parameter))))
@@ -215,7 +215,7 @@ def hopf_verdict(rom, point: CriticalPoint) -> HopfVerdict:
         return rom.vector_field(0.0, z, vh * jnp.sqrt(lam / lam_c))
 
     nf = first_lyapunov_coefficient(vf, lam_c, 2 * n)
-    grid = _deflection_grid(rom.linear.modes)
+    grid = deflection_grid(rom.linear.modes)
     shape = float(np.max(np.abs(grid @ nf.q[:n])))
     k = 2 * shape * float(rom.length) * np.sqrt(-nf.crossing_speed / nf.c1.real) \
         if nf.supercritical else float("nan")

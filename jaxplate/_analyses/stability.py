@@ -28,6 +28,7 @@ from .._models.system import AbstractSystem
 from .._solution import ONSET_KINDS, RESULTS, event_name, result_name
 from .._thresholds import GROWTH_TOL, IMAG_TOL  # noqa: F401 (re-exported)
 from .._validation import check_count, check_finite, check_nonnegative
+from .eigencounts import transition_kind, unstable_counts
 
 
 @_program_store.filter_jit
@@ -128,23 +129,6 @@ _CHUNK = 16
 _SMALL_CHUNK = 4
 
 
-def unstable_counts(eigs, omega: float):
-    """`(real, complex)` counts of unstable eigenvalues (1/s) against the
-    thresholds `GROWTH_TOL`, `IMAG_TOL` in units of `omega` (rad/s): the one
-    eigen-count classifier. NumPy eigenvalues give Python ints (the host sweeps);
-    JAX arrays, traced ones included, give integer arrays (`solve_critical_point`'s
-    onset check inside its compiled program)."""
-    xp = np if isinstance(eigs, np.ndarray) else jnp
-    re = eigs.real / omega
-    im = eigs.imag / omega
-    unstable = re > GROWTH_TOL
-    real = xp.abs(im) <= IMAG_TOL
-    n_real, n_complex = xp.sum(unstable & real), xp.sum(unstable & ~real)
-    if xp is np:
-        return int(n_real), int(n_complex)
-    return n_real, n_complex
-
-
 class StabilityInterval(eqx.Module):
     """A speed interval (m/s) with a constant number of unstable eigenvalues.
 
@@ -199,31 +183,6 @@ class Transition(eqx.Module):
             "after": {"real_unstable": self.after[0], "complex_unstable": self.after[1]},
             "frequency_hz": float(self.frequency) / (2 * math.pi),
         }
-
-
-def onset_kind(damped: bool, conservative: bool) -> str:
-    """The `EVENTS` name of an oscillatory onset: `hopf` (damped),
-    `coupled_mode_flutter` (undamped conservative) or `coalescence_flutter`
-    (undamped non-conservative)."""
-    if damped:
-        return "hopf"
-    return "coupled_mode_flutter" if conservative else "coalescence_flutter"
-
-
-def _classify(before, after, at_divergence: bool, damped: bool, conservative: bool) -> str:
-    dr = after[0] - before[0]
-    dc = after[1] - before[1]
-    if dc == 0 and (at_divergence or dr != 0):
-        return "divergence" if dr > 0 else "restabilisation"
-    if dr == 0 and dc > 0:
-        return onset_kind(damped, conservative)
-    if dr == 0 and dc < 0:
-        return "hopf_end" if damped else "flutter_end"
-    if dr < 0 and dc > 0:
-        return "real_to_complex"
-    if dr > 0 and dc < 0:
-        return "complex_to_real"
-    return "other"
 
 
 class StabilityMap(eqx.Module):
@@ -384,7 +343,7 @@ def stability_map(
             continue
         vd = div_pairs.get((v0, v1))
         if vd is not None:
-            kind = _classify(c0, c1, True, damped, model.conservative)
+            kind = transition_kind(c0, c1, True, damped, model.conservative)
             transitions.append(Transition(vd, kind, c0, c1))
         else:
             bisect(v0, v1, c0, c1)
@@ -592,7 +551,7 @@ def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width) -> None
 
 
 def _transition(model, system, speed, before, after, omega, v_after, damped) -> Transition:
-    kind = _classify(before, after, False, damped, model.conservative)
+    kind = transition_kind(before, after, False, damped, model.conservative)
     frequency = 0.0
     if kind in ONSET_KINDS + ("flutter_end", "hopf_end"):
         # The pair that goes unstable: on the unstable side, the least unstable

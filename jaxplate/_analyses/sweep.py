@@ -133,9 +133,11 @@ def _to_host(x):
         return np.asarray(x)
     if x.is_fully_addressable:
         return np.asarray(x)
-    from jax.experimental import multihost_utils
-
-    return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+    # A chunk sharded over several processes: replicate it (every process then
+    # holds all of it) and read this process's copy.
+    mesh = x.sharding.mesh
+    whole = jax.jit(lambda y: y, out_shardings=NamedSharding(mesh, P()))(x)
+    return np.asarray(whole.addressable_data(0))
 
 
 def sweep(

@@ -19,7 +19,9 @@ import numpy as np
 
 from .._physics.basis import mode_label
 from .._solution import RESULTS, event_name, result_name
-from .stability import GROWTH_TOL, IMAG_TOL, assignment, eigenvalue_sweep, onset_kind
+from .._thresholds import GROWTH_TOL, IMAG_TOL
+from .eigencounts import onset_kind
+from .stability import assignment, eigenvalue_sweep
 
 # Two eigenvalues closer than this (time scaled by omega_11) are one degenerate
 # eigenvalue: LAPACK then returns an arbitrary basis of its eigenspace, which is

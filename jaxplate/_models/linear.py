@@ -149,7 +149,7 @@ class LinearModel(eqx.Module):
         if _compilable(self.plate) and is_concrete((self.fluid, speed)):
             # One compiled program for every speed (a Python number as an array, not
             # a compiled-in constant) instead of a few eager operations per call.
-            return _compiled_dynamic_pressure(self.fluid, self.plate, _host_real(speed))
+            return _compiled_dynamic_pressure(self.fluid, self.plate, host_real(speed))
         return self.fluid.dynamic_pressure_parameter(self.plate, speed)
 
     def mass_ratio(self) -> Float[Array, ""]:
@@ -168,7 +168,7 @@ def _compilable(plate) -> bool:
     return isinstance(plate, Plate) and is_concrete(plate)
 
 
-def _host_real(x):
+def host_real(x):
     """`x` with a Python real number as a NumPy array of the default real dtype, and a
     list or tuple as a NumPy array: `eqx.filter_jit` traces those (one program for
     every value) where it would compile Python numbers in as constants. Arrays

@@ -40,7 +40,7 @@ from .._physics.plate import Plate
 from .._physics.structure import shell_stiffness
 from .._physics.vonkarman import DenseVonKarmanTerms, VonKarmanTerms
 from .._validation import is_concrete
-from .linear import LinearModel, _host_real
+from .linear import LinearModel, host_real
 from .system import AbstractSystem
 
 
@@ -78,11 +78,11 @@ class ReducedModel(AbstractSystem):
         return _mass(self)
 
     def damping(self, speed) -> Float[Array, "n n"]:
-        return _damping(self, _host_real(speed))
+        return _damping(self, host_real(speed))
 
     def stiffness(self, speed) -> Float[Array, "n n"]:
         # A shell's linear membrane stiffness is in `linear.stiffness` (reduced_model).
-        return _stiffness(self, _host_real(speed))
+        return _stiffness(self, host_real(speed))
 
     def nonlinear_force(self, q) -> Float[Array, " n"]:
         """`Nh(q)`: quadratic + cubic von Karman force, nondimensional. `q` is not
@@ -90,7 +90,7 @@ class ReducedModel(AbstractSystem):
         iterate is a failure they report (`VonKarmanTerms.nonlinear_force`)."""
         if self.nonlinear is None:
             return jnp.zeros_like(q)
-        return _nonlinear_force(self, _host_real(q))
+        return _nonlinear_force(self, host_real(q))
 
     def _nonlinear_force(self, q) -> Float[Array, " n"]:
         if self.nonlinear is None:

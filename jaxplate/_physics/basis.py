@@ -152,3 +152,20 @@ def derivative_matrix(a, b, rows, cols) -> Float[Array, "rows cols"]:
         return _to_device(np.kron(bx, 0.5 * _on_host(b) * np.eye(ry, cy, dtype=dt)))
     bx = jnp.asarray(sine_derivative_1d(rx, cx))
     return jnp.kron(bx, sine_gram(ry, cy, b))
+
+
+def deflection_grid(modes, points: int = 41):
+    """`psi_(i,j)` on a `points x points` grid of the unit square, `(points^2, N)`;
+    `modes` is `n` (`n x n`) or `(nx, ny)`, `N = nx ny` in the basis order."""
+    nx, ny = mode_shape(modes)
+    t = np.linspace(0.0, 1.0, points)
+    sx = np.sin(np.pi * np.outer(t, np.arange(1, nx + 1)))
+    sy = np.sin(np.pi * np.outer(t, np.arange(1, ny + 1)))
+    return np.einsum("xi,yj->xyij", sx, sy).reshape(points * points, nx * ny)
+
+
+def max_deflection(theta, modes) -> np.ndarray:
+    """Largest `|w|` (m) on a 41 x 41 grid of the plate for modal amplitudes `theta`
+    (m, `(..., nx ny)`; `modes` is `n` or `(nx, ny)`, as `LinearModel.modes`)."""
+    theta = np.asarray(theta, dtype=float)
+    return np.max(np.abs(theta @ deflection_grid(modes).T), axis=-1)

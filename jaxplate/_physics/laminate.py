@@ -45,7 +45,7 @@ from jaxtyping import Array, Float
 from .._custom_types import as_real
 from .._validation import check_finite, check_not_text, check_positive, is_concrete
 from .basis import mode_count, mode_shape
-from .plate import AbstractPlate, _as_float
+from .plate import AbstractPlate, as_float
 
 #: Relative size `max |B| / (max |A| h)` above which a laminate is unsymmetric.
 SYMMETRY_TOLERANCE = 1e-8
@@ -77,11 +77,11 @@ class PlyMaterial(eqx.Module):
     positive definite).
     """
 
-    E1: Float[Array, "*p"] = eqx.field(default=181e9, converter=_as_float)
-    E2: Float[Array, "*p"] = eqx.field(default=10.3e9, converter=_as_float)
-    G12: Float[Array, "*p"] = eqx.field(default=7.17e9, converter=_as_float)
-    nu12: Float[Array, "*p"] = eqx.field(default=0.28, converter=_as_float)
-    rho: Float[Array, "*p"] = eqx.field(default=1600.0, converter=_as_float)
+    E1: Float[Array, "*p"] = eqx.field(default=181e9, converter=as_float)
+    E2: Float[Array, "*p"] = eqx.field(default=10.3e9, converter=as_float)
+    G12: Float[Array, "*p"] = eqx.field(default=7.17e9, converter=as_float)
+    nu12: Float[Array, "*p"] = eqx.field(default=0.28, converter=as_float)
+    rho: Float[Array, "*p"] = eqx.field(default=1600.0, converter=as_float)
 
     def __check_init__(self):
         for name in ("E1", "E2", "G12", "nu12", "rho"):
@@ -214,12 +214,12 @@ class LaminatedPlate(AbstractPlate):
     (`B != 0`: bending-extension coupling is not modelled).
     """
 
-    a: Float[Array, ""] = eqx.field(default=0.5, converter=_as_float)
-    b: Float[Array, ""] = eqx.field(default=0.5, converter=_as_float)
+    a: Float[Array, ""] = eqx.field(default=0.5, converter=as_float)
+    b: Float[Array, ""] = eqx.field(default=0.5, converter=as_float)
     angles: Float[Array, " p"] = eqx.field(
-        default=(0.0, 45.0, -45.0, 90.0, 90.0, -45.0, 45.0, 0.0), converter=_as_float
+        default=(0.0, 45.0, -45.0, 90.0, 90.0, -45.0, 45.0, 0.0), converter=as_float
     )
-    thicknesses: Float[Array, " p"] = eqx.field(default=(0.25e-3,) * 8, converter=_as_float)
+    thicknesses: Float[Array, " p"] = eqx.field(default=(0.25e-3,) * 8, converter=as_float)
     material: PlyMaterial = eqx.field(default_factory=PlyMaterial)
 
     def __check_init__(self):

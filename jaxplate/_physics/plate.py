@@ -79,7 +79,7 @@ class AbstractPlate(eqx.Module):
         """Scalar parameters by name (values, or derivatives on a gradient)."""
 
 
-def _as_float(x):
+def as_float(x):
     """`x` as a real array; a string is kept so that `__check_init__` can name the
     field (numpy would silently parse `"0.02"`)."""
     if isinstance(x, (str, bytes)):
@@ -111,12 +111,12 @@ class Plate(AbstractPlate):
     modulus is not positive, or `nu` lies outside `(-1, 0.5)`.
     """
 
-    a: Float[Array, ""] = eqx.field(default=0.5, converter=_as_float)
-    b: Float[Array, ""] = eqx.field(default=0.5, converter=_as_float)
-    h: Float[Array, ""] = eqx.field(default=0.02, converter=_as_float)
-    E: Float[Array, ""] = eqx.field(default=2e11, converter=_as_float)
-    nu: Float[Array, ""] = eqx.field(default=0.3, converter=_as_float)
-    rho: Float[Array, ""] = eqx.field(default=7800.0, converter=_as_float)
+    a: Float[Array, ""] = eqx.field(default=0.5, converter=as_float)
+    b: Float[Array, ""] = eqx.field(default=0.5, converter=as_float)
+    h: Float[Array, ""] = eqx.field(default=0.02, converter=as_float)
+    E: Float[Array, ""] = eqx.field(default=2e11, converter=as_float)
+    nu: Float[Array, ""] = eqx.field(default=0.3, converter=as_float)
+    rho: Float[Array, ""] = eqx.field(default=7800.0, converter=as_float)
 
     def __check_init__(self):
         for name in ("a", "b", "h", "E", "nu", "rho"):

@@ -31,7 +31,7 @@ from jaxtyping import Array, Float
 from .._custom_types import as_real
 from .._validation import is_concrete
 from .basis import mode_shape
-from .plate import AbstractPlate, Plate, _as_float
+from .plate import AbstractPlate, Plate, as_float
 
 # Points per direction of the grid on which `checked` asks `h > 0`: at least this
 # many, and 8 per polynomial degree (Chebyshev-Lobatto points, corners included).
@@ -137,7 +137,7 @@ class VariableThicknessPlate(AbstractPlate):
     """
 
     plate: Plate
-    coefficients: Float[Array, "K L"] = eqx.field(converter=_as_float)
+    coefficients: Float[Array, "K L"] = eqx.field(converter=as_float)
 
     def __check_init__(self):
         if not isinstance(self.plate, Plate):
