@@ -15,12 +15,10 @@ os.environ.setdefault("JAXPLATE_NO_CACHE", "1")
 
 def _older_cpu_emitters() -> None:
     """XLA's older CPU fusion emitters, where this jaxlib has them: XLA compiles them
-    about 3x faster, and the suite is compile-bound (three heavy files: 64 -> 42 s).
-    The command line compiles its light programs with them too
-    (`jaxplate._program_store._LIGHT_OPTIONS`); `tests/test_program_store.py` compares
-    them with the default emitters. An XLA_FLAGS entry this XLA does not know aborts
-    the process, hence the probe in a child process (once: the xdist workers inherit
-    the variable). `JAXPLATE_TEST_DEFAULT_EMITTERS=1` keeps the default ones."""
+    faster, and the suite is compile-bound. An XLA_FLAGS entry this XLA does not know
+    aborts the process, hence the probe in a child process (once: the xdist workers
+    inherit the variable). `JAXPLATE_TEST_DEFAULT_EMITTERS=1` keeps the default ones
+    (`.ci/run` runs the `default_compilation` tests so)."""
     flag = "--xla_cpu_use_fusion_emitters=false"
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_cpu_use_fusion_emitters" in flags or os.environ.get(

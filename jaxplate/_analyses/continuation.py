@@ -43,7 +43,6 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
-from .. import _program_store
 from .._solution import ONSET_KINDS, RESULTS, event_name, result_message, result_name
 from .._validation import check_count, check_finite, check_positive
 from .stability import _classify
@@ -383,7 +382,7 @@ def _tangent(solver, problem, x, reference, args):
     return solver.tangent(problem, x, reference, args)
 
 
-@_program_store.filter_jit
+@eqx.filter_jit
 def _run(solver: PseudoArclength, problem, x0, args, direction, limits, ds, max_points: int):
     state = solver.init(problem, x0, args, direction, ds, max_points)
     done, result = solver.terminate(state, limits, max_points)

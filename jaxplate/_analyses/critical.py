@@ -40,7 +40,6 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Complex, Float
 
-from .. import _program_store
 from .._models.linear import LinearModel
 from .._models.system import AbstractSystem
 from .._solution import RESULTS, result_message, result_name
@@ -259,7 +258,7 @@ class _Residual(eqx.Module):
         return _residual(self.kind, y, args, self.callback_free)
 
 
-@_program_store.filter_jit
+@eqx.filter_jit
 def _newton_step(fn, solver, y, args, state):
     """One Newton step: the new iterate and state, whether Newton stops, whether it
     stops successfully (compared here: eagerly, an `optx.RESULTS` comparison is a
@@ -278,7 +277,7 @@ def _newton_init(fn, solver, y0, args):
     return state, jnp.linalg.norm(fn(y0, args))
 
 
-@_program_store.filter_jit
+@eqx.filter_jit
 def _begin(fn, solver, frozen, w0):
     """`_start` and `_newton_init` of `fn`'s defining system in one compiled
     function (each is a program of its own otherwise): `y0, b, c, state, r0`."""
@@ -584,7 +583,7 @@ def _not_an_onset(point: CriticalPoint) -> CriticalPoint:
                        (jax.device_put(np.asarray(False)), RESULTS.not_an_onset))
 
 
-@_program_store.filter_jit
+@eqx.filter_jit
 def _finish(fn, kind, y, scaled, frozen, b, c, frozen_args, ok, steps):
     """The point from Newton's solution: transversality, |V|, |w|, outcome, shape
     (one compiled function: eager, these small operations cost more than Newton).

@@ -27,7 +27,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _program_store
 from .._models.linear import symmetric_generalized_eigh
 from .._models.system import AbstractSystem
 from .._physics.basis import mode_shape
@@ -119,7 +118,7 @@ def divergence_modes(model) -> tuple[np.ndarray, np.ndarray]:
     return speeds, x
 
 
-@_program_store.filter_jit
+@eqx.filter_jit
 def _divergence_eigh(model):
     """`K0 x = V^2 (-K2) x` solved as `(-K2) x = mu K0 x`, `mu = 1/V^2` ascending
     (`K0 = Kh(0)`, `K2 = Kh''(0)/2`, symmetrised): one compiled program."""
@@ -267,7 +266,7 @@ def mirrored_branch(model, branch: EquilibriumBranch) -> EquilibriumBranch:
                                sign=-branch.sign)
 
 
-@_program_store.filter_jit
+@eqx.filter_jit
 def _normal_form_terms(model, x, speed):
     """`(x.Kh(V).x, x.Nh(x), x.Nh(-x))`: one program."""
     return (x @ (model.stiffness(speed) @ x), x @ model.nonlinear_force(x),
@@ -289,7 +288,7 @@ def _normal_form_start(model, x, speed, sign):
     return sign * np.sqrt(max(-a / c if c else 0.0, 1e-12))
 
 
-@_program_store.filter_jit
+@eqx.filter_jit
 def _correct_at(solver, problem, guess, speed):
     e_p = jnp.zeros_like(guess).at[-1].set(1.0)
     x, ok, steps, _ = _correct(solver, problem, guess, e_p, speed, None)

@@ -13,7 +13,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .. import _program_store
 from .._models.design import Design, build
 from .critical import (
     CriticalPoint,
@@ -64,7 +63,7 @@ def critical_speed_function(point: CriticalPoint, design: Design, modes: int):
     return f
 
 
-@_program_store.filter_jit
+@eqx.filter_jit
 def _system_adjoint(fn: _Residual, scaled: _Scaled, p0):
     """Speed and `dV/d(scaled system)` at the root `y = (p0, 1)` (or `(1,)`).
 
@@ -84,7 +83,7 @@ def _system_adjoint(fn: _Residual, scaled: _Scaled, p0):
     return jnp.abs(y[index]) * scaled.v_scale, cotangent
 
 
-@_program_store.filter_jit
+@eqx.filter_jit
 def _design_adjoint(design: Design, modes: int, v_scale, cotangent):
     """Pull a cotangent of the scaled system back to the design (one compiled
     program for every kind of critical point). Without the assembly's run-time

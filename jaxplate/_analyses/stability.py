@@ -22,7 +22,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _program_store
 from .._models.linear import LinearModel
 from .._models.system import AbstractSystem
 from .._solution import ONSET_KINDS, RESULTS, event_name, result_name
@@ -30,7 +29,7 @@ from .._thresholds import GROWTH_TOL, IMAG_TOL  # noqa: F401 (re-exported)
 from .._validation import check_count, check_finite, check_nonnegative
 
 
-@_program_store.filter_jit
+@eqx.filter_jit
 def _sweep(system: AbstractSystem, speeds, states, vectors: bool):
     # Without the run-time check that the speed is finite (`eqx.error_if`, a host
     # callback, which keeps a program out of the persistent compilation cache):

@@ -7,16 +7,17 @@ process loads them instead (`jax.config` options `jax_compilation_cache_dir`,
 `jax_persistent_cache_min_entry_size_bytes`; JAX docs, "Persistent compilation
 cache").
 
-The cache lives in `$XDG_CACHE_HOME/jaxplate` (default `~/.cache/jaxplate`), is on
-by default, and is off with `JAXPLATE_NO_CACHE=1`. Beside it, in its `programs/`
-folder, jaxplate's own store of compiled programs (`jaxplate._program_store`)
-saves the tracing and lowering that JAX's cache still does in every process
-(off alone with `JAXPLATE_NO_PROGRAM_STORE=1`).
+The cache lives in `$XDG_CACHE_HOME/jaxplate/jax` (default `~/.cache/jaxplate/jax`),
+is on by default, and is off with `JAXPLATE_NO_CACHE=1`. What the cache holds is
+native code that the process runs, so its folders must be the user's alone: they
+are created with mode 0700, and a folder owned by another user or writable by
+group or others is refused (with a warning; the job then runs without the cache).
 """
 
 import contextlib
 import os
 import pathlib
+import stat
 import warnings
 
 _ENABLED: pathlib.Path | None = None
@@ -36,8 +37,29 @@ def _disabled() -> bool:
     return _flag("JAXPLATE_NO_CACHE")
 
 
+def _private_folder(path: pathlib.Path) -> str | None:
+    """Create `path` (mode 0700) if it is missing; **returns** why it must not hold
+    the cache (owned by another user, writable by group or others, not a folder),
+    or None."""
+    try:
+        path.mkdir(mode=0o700)
+        os.chmod(path, 0o700)  # mkdir's mode is reduced by the umask; this is not
+    except FileExistsError:
+        pass
+    info = path.stat()
+    if not stat.S_ISDIR(info.st_mode):
+        return "it is not a folder"
+    if os.name != "posix":  # owners and mode bits as POSIX has them
+        return None
+    if info.st_uid != os.getuid():
+        return f"it is owned by another user (uid {info.st_uid})"
+    if info.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        return f"it is writable by group or others (mode {stat.S_IMODE(info.st_mode):o})"
+    return None
+
+
 def enable_compilation_cache() -> pathlib.Path | None:
-    """Turn on JAX's persistent compilation cache in `cache_dir()`.
+    """Turn on JAX's persistent compilation cache in `cache_dir() / "jax"`.
 
     The command line calls it; in a notebook or script, `jaxplate.enable_compilation_cache()`
     (after `jax_enable_x64`, before the first computation) keeps the compiled programs
@@ -46,27 +68,41 @@ def enable_compilation_cache() -> pathlib.Path | None:
     Idempotent (a second call returns the same directory and changes nothing).
     Every compiled program is cached, however quick its compilation: the job
     compiles hundreds of small programs, and together they are most of its time.
-    Also turns on `jaxplate._program_store` in `cache_dir() / "programs"`, unless
-    `JAXPLATE_NO_PROGRAM_STORE=1`.
+    The folders are created with mode 0700; one owned by another user or writable
+    by group or others is refused.
 
-    **Returns:** the cache directory, or None when the cache is off
-    (`JAXPLATE_NO_CACHE=1`) or the directory cannot be created or written (then a
-    `UserWarning` says so and the job runs without the cache).
+    **Returns:** JAX's cache directory, or None when the cache is off
+    (`JAXPLATE_NO_CACHE=1`) or a folder is refused or cannot be created or written
+    (then a `UserWarning` names it and the job runs without the cache).
     """
     global _ENABLED
     if _ENABLED is not None:
         return _ENABLED
     if _disabled():
         return None
-    path = cache_dir()
+    root = cache_dir()
+    path = root / "jax"
+    folder = root
     try:
-        path.mkdir(parents=True, exist_ok=True)
+        root.parent.mkdir(parents=True, exist_ok=True)
+        for folder in (root, path):
+            why = _private_folder(folder)
+            if why is not None:
+                warnings.warn(
+                    f"jaxplate: refusing the compilation cache folder {folder}: {why}, so "
+                    "anyone else could plant the code it would run. Running without the "
+                    f"cache. Fix: make it yours and private (`chown $USER {folder}; chmod "
+                    f"700 {folder}`), remove it, or set XDG_CACHE_HOME to a folder of your "
+                    "own (JAXPLATE_NO_CACHE=1 silences this).",
+                    stacklevel=2,
+                )
+                return None
         probe = path / f".write-test-{os.getpid()}"
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as e:
         warnings.warn(
-            f"jaxplate: the compilation cache directory {path} is not writable ({e}); "
+            f"jaxplate: the compilation cache folder {folder} is not writable ({e}); "
             "running without the cache (every run compiles from scratch). Set "
             "XDG_CACHE_HOME to a writable directory, or JAXPLATE_NO_CACHE=1 to silence "
             "this.",
@@ -78,15 +114,6 @@ def enable_compilation_cache() -> pathlib.Path | None:
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    if not _flag("JAXPLATE_NO_PROGRAM_STORE"):
-        from .. import _program_store
-
-        try:
-            _program_store.enable(path / "programs")
-        except OSError as e:  # JAX's cache alone still works
-            warnings.warn(f"jaxplate: the program store in {path / 'programs'} is not "
-                          f"usable ({e}); every run traces its programs again.",
-                          stacklevel=2)
     _ENABLED = path
     return path
 
@@ -102,10 +129,9 @@ def light_compilation(enabled: bool = True):
     LLVM passes), unless `enabled` is False or `JAXPLATE_FULL_OPTIMIZATION=1`.
 
     For jobs whose time is compiling many programs that each run a few times (the
-    default job: 12.7 -> 10.0 s cold on 2 cores, identical summary;
-    `benchmarks/results/default_job.md`), not for jobs that run the same programs many times (the
-    bifurcation diagram's shooting runs 2x slower unoptimised, and sweeps and
-    optimisation loops likewise). The setting is part of each program's cache key,
+    default job, `benchmarks/results/default_job.md`), not for jobs that run the
+    same programs many times (the bifurcation diagram's shooting, sweeps and
+    optimisation loops). The setting is part of each program's cache key,
     so both kinds of program live side by side in the persistent cache. The
     previous setting is restored on exit.
     """

@@ -576,10 +576,7 @@ def main(argv=None) -> int:
         from .cache import enable_compilation_cache, light_compilation
 
         jax.config.update("jax_enable_x64", True)
-        # $XDG_CACHE_HOME/jaxplate; JAXPLATE_NO_CACHE=1: off
-        store = enable_compilation_cache() and _program_store()
-        if store is not None:  # the programs the same computation used last time
-            store.prefetch(_computation(args))
+        enable_compilation_cache()  # $XDG_CACHE_HOME/jaxplate/jax; JAXPLATE_NO_CACHE=1: off
         if _OWN_PROCESS:
             # The imports made most of the process's objects and no garbage (`entry`
             # held collection off): set them aside, never scanned again, and collect
@@ -588,10 +585,7 @@ def main(argv=None) -> int:
             gc.freeze()
             gc.enable()
         with light_compilation(args.command in _COMPILE_BOUND):
-            code = args.func(args)
-        if store is not None:
-            store.save_manifest()
-        return code
+            return args.func(args)
     except AnalysisFailed as e:
         print(f"jaxplate: analysis failed: {e}", file=sys.stderr)
         return 1
@@ -603,31 +597,21 @@ def main(argv=None) -> int:
         args.drawer.close()
 
 
-#: Arguments that choose where and how results are shown, not what is computed.
-_OUTPUT_ARGS = {"out", "plot", "npz", "quiet", "json", "all_modes", "drawer", "func"}
-
-
-def _computation(args) -> str:
-    """The command and every argument that decides what it computes (the program
-    store's prefetch tag: `--out` and the like do not change the programs)."""
-    return repr(sorted((k, v) for k, v in vars(args).items() if k not in _OUTPUT_ARGS))
-
-
-def _program_store():
-    """`jaxplate._program_store` when it is on, else None."""
-    from .. import _program_store
-
-    return _program_store if _program_store.enabled() is not None else None
-
-
 def entry() -> None:
     """The `jaxplate` console script and `python -m jaxplate`: `main()`, then exit
     without the interpreter's teardown (JAX's and XLA's clean-up, about 0.6 s
     measured), once the output is flushed: every file is written and closed and
     every thread joined by then (an error raised by `main` exits the usual way).
-    Garbage collection is off until `main` has imported what it needs."""
+    Garbage collection is off until `main` has imported what it needs.
+
+    Before equinox is imported, `EQX_ON_ERROR` defaults to `nan` here (equinox reads
+    it once, at import): a failed run-time check (`eqx.error_if`) gives NaN, which
+    the analyses report as a failed solve, instead of raising through a host
+    callback, and a program without host callbacks is one JAX's persistent cache
+    keeps. Library users keep equinox's default (`raise`)."""
     global _OWN_PROCESS
     _OWN_PROCESS = True
+    os.environ.setdefault("EQX_ON_ERROR", "nan")
     gc.disable()
     code = main()
     sys.stdout.flush()

@@ -8,7 +8,6 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Complex, Float
 
-from .. import _program_store
 from .._custom_types import as_real
 from .._physics.basis import canonical_modes, mode_count, mode_label, mode_shape
 from .._physics.fluid.base import AbstractFluid
@@ -171,7 +170,7 @@ def _host_real(x):
     return x
 
 
-@_program_store.filter_jit
+@eqx.filter_jit
 def _compiled_reference_frequency(plate):
     return dry_frequencies(plate, 1)[0]
 
@@ -180,10 +179,10 @@ def _sorted_dry_frequencies(plate, modes):
     return jnp.sort(dry_frequencies(plate, modes))
 
 
-_compiled_sorted_dry_frequencies = _program_store.filter_jit(_sorted_dry_frequencies)
+_compiled_sorted_dry_frequencies = eqx.filter_jit(_sorted_dry_frequencies)
 
 
-@_program_store.filter_jit
+@eqx.filter_jit
 def _compiled_dynamic_pressure(fluid, plate, speed):
     return fluid.dynamic_pressure_parameter(plate, speed)
 
@@ -192,17 +191,17 @@ def _mass_ratio(fluid, plate):
     return fluid.density * plate.a / plate.mass_per_area
 
 
-_compiled_mass_ratio = _program_store.filter_jit(_mass_ratio)
+_compiled_mass_ratio = eqx.filter_jit(_mass_ratio)
 
 
-@_program_store.jit
+@jax.jit
 def _natural_frequencies(stiffness, mass):
     """`sqrt(mu)` of `Ks x = mu M x`, ascending."""
     mu, _ = symmetric_generalized_eigh(stiffness, mass)
     return jnp.sqrt(mu)
 
 
-@_program_store.jit
+@jax.jit
 def _divergence_modes(speed_stiffness, stiffness):
     """`LinearModel.divergence_modes` from `Kv` and `Ks`, one compiled program."""
     mu, x = symmetric_generalized_eigh(-speed_stiffness, stiffness)
@@ -341,7 +340,7 @@ def _structure(plate, modes, damping_ratios, rayleigh, inplane_loads, curvature)
     return ms, ks, damping, kg
 
 
-_compiled_structure = _program_store.filter_jit(_structure)
+_compiled_structure = eqx.filter_jit(_structure)
 
 
 def _as_arrays(x):

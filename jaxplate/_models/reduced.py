@@ -35,7 +35,6 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .. import _program_store
 from .._physics.plate import Plate
 from .._physics.structure import shell_stiffness
 from .._physics.vonkarman import VonKarmanTerms
@@ -211,7 +210,7 @@ def _scales(linear: LinearModel):
     return 0.5 * (mass_inv + mass_inv.T), linear.reference_frequency
 
 
-_compiled_scales = _program_store.filter_jit(_scales)
+_compiled_scales = eqx.filter_jit(_scales)
 
 
 def _with_curvature(linear: LinearModel, terms: VonKarmanTerms) -> LinearModel:

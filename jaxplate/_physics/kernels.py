@@ -46,7 +46,6 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .. import _program_store
 from .._custom_types import as_real
 from .._validation import check_count, check_mode_count, check_positive, is_concrete
 
@@ -262,7 +261,7 @@ def _unit_matrix_jvp(n1, n2, order, panels, primals, tangents):
     return value, slope * dbeta
 
 
-@_program_store.jit(static_argnums=(1, 2, 3, 4))
+@functools.partial(jax.jit, static_argnums=(1, 2, 3, 4))
 def _unit_matrix(
     beta, n1: int, n2: int, order: int, panels: tuple[int, int] = (1, 1)
 ) -> Float[Array, "n n"]:

@@ -105,7 +105,6 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .. import _program_store
 from .._validation import check_finite, is_concrete
 from .basis import canonical_modes, mode_shape
 from .plate import AbstractPlate
@@ -511,7 +510,7 @@ def _dense_quadratic_tensor(plate: AbstractPlate, k: Array, nx: int, ny: int) ->
     return t1 + t1.transpose(1, 0, 2) + t1.transpose(1, 2, 0)
 
 
-@_program_store.jit(static_argnames=("ns", "edges", "shell"))
+@functools.partial(jax.jit, static_argnames=("ns", "edges", "shell"))
 def _dense_build(plate, k, ns, edges, shell):
     """`(T, Q, K)` for `ns` modes: an int (`ns x ns`) or a pair `(nx, ny)`."""
     nx, ny = mode_shape(ns)

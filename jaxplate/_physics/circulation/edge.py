@@ -58,11 +58,11 @@ import functools
 import math
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ... import _program_store
 from ..._custom_types import as_real
 from ..._validation import check_mode_count, check_positive, is_concrete
 from .base import AbstractCirculationBasis
@@ -210,7 +210,7 @@ def _tables(n1: int, order: int, ratio: float):
     return u, w, s, c, index, mask
 
 
-@_program_store.jit(static_argnums=(1, 2, 3))
+@functools.partial(jax.jit, static_argnums=(1, 2, 3))
 def _unit_matrix(beta, n1: int, order: int = 16, ratio: float = 0.25):
     """`A` of the plate `[0, 1] x [0, beta]` (module docstring, steps 1-3)."""
     u, w, s, c, index, mask = _tables(n1, order, ratio)

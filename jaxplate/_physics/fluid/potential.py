@@ -7,12 +7,12 @@ Bernoulli load `q = p_- - p_+ = rho_w (gamma_t + V gamma_x)` (DESIGN.md section 
 """
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
 from jaxtyping import Array, Float
 
-from ... import _program_store
 from ..._custom_types import as_real
 from ..._validation import check_mode_count, check_positive
 from ..basis import canonical_modes, mode_shape
@@ -113,7 +113,7 @@ class PotentialFlow(AbstractFluid):
         )
 
 
-@_program_store.jit
+@jax.jit
 def _eliminate(rho, a_mat, p_mat, b_mat):
     """`(Ma, G, Kv = -Kf)` from the Galerkin matrices (`PotentialFlow.matrices`), one
     compiled program (not some fifteen eagerly dispatched operations)."""
