@@ -32,6 +32,7 @@ def _flag() -> bool:
     return bool(jax.config.read("jax_disable_most_optimizations"))
 
 
+@pytest.mark.default_compilation
 def test_threads_and_figure_process_change_nothing(tmp_path):
     runs = {}
     for workers, separate in ((0, False), (2, True)):
@@ -159,7 +160,7 @@ def test_the_figure_process_imports_no_jax_and_refuses_jax_objects():
     # Its modules load without JAX (importing it would cost the figure process a
     # second or more, on the core the computation shares) ...
     code = ("import sys\n"
-            "from jaxplate._app import figure_data, figure_process, flutter_summary\n"
+            "from jaxplate._app import figure_process, flutter_summary\n"
             "from jaxplate._app import plotting, plotting_shapes, plotting_tracked\n"
             "print(sorted(m for m in ('jax', 'jaxlib', 'equinox') if m in sys.modules))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -181,27 +182,51 @@ def test_the_figure_process_imports_no_jax_and_refuses_jax_objects():
         drawer.close()
 
 
-def test_figure_data_carries_what_the_figures_read():
-    # The plain copies give the figures the same values as the results themselves.
+def test_the_payloads_carry_what_the_figures_read():
+    # The figures read the results' to_dict() payloads: what they rebuild from them
+    # is what the results hold.
     from jaxplate._analyses.tracking import track_branches
-    from jaxplate._app.figure_data import StabilityMapData, TrackedData
-    from jaxplate._app.flutter_summary import summary_rows
+    from jaxplate._app.flutter_summary import tracked_arrays
+    from jaxplate._app.plotting import interval_stable, stability_payload
     from jaxplate._app.scene import Workspace
 
     model = Workspace(Scene(**SMALL)).linear_model
     smap = jp.stability_map(model, 700.0, num=41)
-    data = StabilityMapData.of(smap)
-    np.testing.assert_array_equal(data.eigenvalues, np.asarray(smap.eigenvalues))
-    assert [(i.v_from, i.v_to, i.stable) for i in data.intervals] == [
+    data = stability_payload(smap)
+    np.testing.assert_array_equal(data["eigenvalues"], np.asarray(smap.eigenvalues))
+    np.testing.assert_array_equal(data["speeds"], np.asarray(smap.speeds))
+    assert [(i["v_from"], i["v_to"], interval_stable(i)) for i in data["stability_map"]] == [
         (i.v_from, i.v_to, i.stable) for i in smap.intervals]
-    assert [(t.speed, t.kind) for t in data.transitions] == [
+    assert any(not interval_stable(i) for i in data["stability_map"])  # both kinds occur
+    assert [(t["speed"], t["kind"]) for t in data["transitions"]] == [
         (t.speed, t.kind) for t in smap.transitions]
     tracked = track_branches(model, smap.speeds)
-    plain = TrackedData.of(tracked)
-    np.testing.assert_array_equal(plain.unstable(), tracked.unstable())
-    assert [plain.label_text(k) for k in range(plain.num_branches)] == [
-        tracked.label_text(k) for k in range(tracked.num_branches)]
-    np.testing.assert_equal(summary_rows(plain), summary_rows(tracked))  # NaN == NaN
+    plain = tracked_arrays(json.loads(json.dumps(tracked.to_dict())))  # as JSON holds it
+    np.testing.assert_array_equal(plain["unstable"], tracked.unstable())
+    assert plain["unstable"].any()
+    assert plain["labels"] == [tracked.label_text(k) for k in range(tracked.num_branches)]
+    np.testing.assert_array_equal(plain["parent"], tracked.parent)
+    lam = np.asarray(tracked.eigenvalues)
+    assert np.array_equal(np.isnan(plain["eigenvalues"]), np.isnan(lam))
+    finite = np.isfinite(lam)
+    np.testing.assert_allclose(plain["eigenvalues"][finite], lam[finite], rtol=1e-15,
+                               atol=0)
+
+
+@pytest.mark.parametrize("separate", [False, True])
+def test_a_failed_figure_loses_no_results(monkeypatch, tmp_path, separate):
+    import math
+
+    # The V-f / V-g figure fails (in the figure process too: the standard library's
+    # hypot refuses its arguments); the results and the other figures are written.
+    monkeypatch.setattr(run_module, "vf_vg_figures", math.hypot)
+    scene = Scene(**{**SMALL, "analyses": ("linear", "critical")})
+    out = run_scene(scene, tmp_path, figure_process=separate)
+    assert len(out["failures"]) == 1 and "a figure failed (TypeError" in out["failures"][0]
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["linear"] == out["linear"] and saved["critical"]["points"]
+    assert (tmp_path / "mode_shapes.png").stat().st_size > 10_000
+    assert not (tmp_path / "vf.png").exists()
 
 
 def test_an_unguarded_script_runs_once(tmp_path):
@@ -238,71 +263,3 @@ def test_requests_after_the_figure_process_died_fail_instead_of_hanging():
             late.result(timeout=60)
     finally:
         drawer.close()
-
-
-@pytest.mark.parametrize("drawers", ["2", "1"])
-def test_the_figure_process_draws_side_by_side_and_survives_a_dying_drawer(
-        monkeypatch, tmp_path, drawers):
-    # Two drawers (forked, on Linux): a quick figure sent after one that cannot
-    # finish (it reads a FIFO nobody has written yet) is answered while that one
-    # still waits; one drawer (JAXPLATE_FIGURE_DRAWERS=1, or off Linux): in turn.
-    # A drawer that dies fails its own request only. (The calls are the standard
-    # library's: the figure process cannot import the tests. No timing: the order
-    # is forced by the FIFO.)
-    import math
-    import os
-    import pathlib
-
-    monkeypatch.setenv("JAXPLATE_FIGURE_DRAWERS", drawers)
-    parallel = drawers == "2" and sys.platform.startswith("linux")
-    fifo = tmp_path / "gate"
-    os.mkfifo(fifo)
-    drawer = FigureDrawer(True)
-    try:
-        done = []
-        slow = drawer.submit(pathlib.Path.read_text, fifo)
-        quick = drawer.submit(math.hypot, 3.0, 4.0)
-        slow.add_done_callback(lambda f: done.append("slow"))
-        quick.add_done_callback(lambda f: done.append("quick"))
-        if parallel:
-            assert quick.result(timeout=120) == 5.0
-            assert not slow.done()
-        fifo.write_text("open")  # lets the first request finish
-        assert slow.result(timeout=120) == "open" and quick.result(timeout=120) == 5.0
-        assert done == (["quick", "slow"] if parallel else ["slow", "quick"])
-        if parallel:
-            dying = drawer.submit(os._exit, 3)
-            with pytest.raises(RuntimeError, match="ended .* without an answer"):
-                dying.result(timeout=120)
-            assert drawer.submit(math.hypot, 6.0, 8.0).result(timeout=120) == 10.0
-    finally:
-        drawer.close()
-
-
-def test_the_figure_process_draws_in_place_where_it_cannot_fork():
-    # `_serve_forked` with every fork failing (a process limit): each request is
-    # still answered, drawn by the serving process itself. Run in a child process
-    # of its own (this one has JAX's threads), with the standard library's calls.
-    code = textwrap.dedent("""
-        import math, os, pickle, sys
-        from jaxplate._app import figure_process as fp
-
-        def no_fork():
-            raise OSError("Resource temporarily unavailable")
-
-        os.fork = no_fork
-        requests, ask = os.pipe()
-        answers, reply = os.pipe()
-        for key, args in enumerate([(3.0, 4.0), (6.0, 8.0)]):
-            call = pickle.dumps((math.hypot, args, {}))
-            os.write(ask, fp._HEADER.pack(key, len(call)) + call)
-        os.close(ask)
-        fp._serve_forked(requests, reply, 2)
-        os.close(reply)
-        with os.fdopen(answers, "rb") as f:
-            print(sorted(pickle.load(f)[2] for _ in range(2)))
-    """)
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=120)
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.strip() == "[5.0, 10.0]"

@@ -10,10 +10,13 @@ is `-1` or `+1` there.
 """
 
 import csv
+import math
 import pathlib
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from .._thresholds import GROWTH_TOL
 
 if TYPE_CHECKING:
     from .._analyses.tracking import TrackedBranches
@@ -37,26 +40,52 @@ def damping_ratio(eigenvalues) -> np.ndarray:
         return np.where(mag > 0, -s.real / np.where(mag > 0, mag, 1.0), np.nan)
 
 
-def summary_rows(tracked: "TrackedBranches", points: int = 21) -> list[dict]:
+def tracked_arrays(tracked) -> dict:
+    """`TrackedBranches` (or its `to_dict()`) as the figures and the summary read it:
+    `speeds` `(S,)`; `frequency_hz`, `growth` and `eigenvalues` (1/s) `(B, S)`, NaN
+    where a branch does not exist; `unstable` `(B, S)` (as
+    `TrackedBranches.unstable`); per branch its `labels` and `parent`; and
+    `collisions` (dicts)."""
+    if not isinstance(tracked, dict):
+        tracked = tracked.to_dict()
+    branches = tracked["branches"]
+
+    def rows(key):
+        return np.array([[math.nan if x is None else x for x in b[key]] for b in branches],
+                        float).reshape(len(branches), len(tracked["speeds"]))
+
+    frequency, growth = rows("frequency_hz"), rows("growth")
+    with np.errstate(invalid="ignore"):
+        unstable = growth > GROWTH_TOL * tracked["reference_frequency"]
+    return {"speeds": np.asarray(tracked["speeds"], float), "frequency_hz": frequency,
+            "growth": growth, "eigenvalues": growth + 2j * math.pi * frequency,
+            "unstable": unstable, "labels": [b["name"] for b in branches],
+            "parent": np.array([b["parent"] for b in branches], int),
+            "collisions": tracked["collisions"]}
+
+
+def summary_rows(tracked, points: int = 21) -> list[dict]:
     """One row per tracked mode (root branches, in order of frequency at the first
-    speed) and speed, on `points` speeds of the tracked grid spread evenly over it."""
-    v = np.asarray(tracked.speeds)
+    speed) and speed, on `points` speeds of the tracked grid spread evenly over it
+    (`tracked`: `TrackedBranches` or its `to_dict()`)."""
+    t = tracked_arrays(tracked)
+    v = t["speeds"]
     picks = np.unique([int(np.argmin(np.abs(v - x)))
                        for x in np.linspace(v[0], v[-1], min(points, v.size))])
-    roots = [k for k in range(tracked.num_branches) if tracked.parent[k] < 0]
-    start = [np.nan_to_num(tracked.frequency_hz[k][0]) for k in roots]
+    roots = [k for k in range(len(t["labels"])) if t["parent"][k] < 0]
+    start = [np.nan_to_num(t["frequency_hz"][k][0]) for k in roots]
     roots = [roots[i] for i in np.argsort(start, kind="stable")]
     rows = []
     for mode, k in enumerate(roots, start=1):
-        s = np.asarray(tracked.eigenvalues[k])[picks]
+        s = t["eigenvalues"][k][picks]
         g, zeta = damping_g(s), damping_ratio(s)
         for i, j in enumerate(picks):
             if not np.isfinite(s[i]):
                 continue
-            rows.append({"mode": mode, "label": tracked.label_text(k),
+            rows.append({"mode": mode, "label": t["labels"][k],
                          "speed_m_s": float(v[j]), "damping_g": float(g[i]),
                          "damping_ratio_zeta": float(zeta[i]),
-                         "frequency_hz": float(tracked.frequency_hz[k][j])})
+                         "frequency_hz": float(t["frequency_hz"][k][j])})
     return rows
 
 
@@ -82,8 +111,10 @@ def summary_text(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def write_summary(tracked: "TrackedBranches", out_dir, points: int = 21) -> list[pathlib.Path]:
-    """Write `flutter_summary.csv` and `flutter_summary.txt` to `out_dir`."""
+def write_summary(tracked: "TrackedBranches | dict", out_dir,
+                  points: int = 21) -> list[pathlib.Path]:
+    """Write `flutter_summary.csv` and `flutter_summary.txt` to `out_dir`
+    (`tracked`: `TrackedBranches` or its `to_dict()`)."""
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = summary_rows(tracked, points)

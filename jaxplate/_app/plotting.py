@@ -16,6 +16,27 @@ from .._thresholds import GROWTH_TOL, ONSET_KINDS  # noqa: E402
 if TYPE_CHECKING:
     from .._analyses.stability import StabilityMap
 
+
+def payload(result) -> dict:
+    """What the figures read of a result: its `to_dict()` (a dict as it is)."""
+    return result if isinstance(result, dict) else result.to_dict()
+
+
+def stability_payload(smap) -> dict | None:
+    """A `StabilityMap`'s `to_dict()` with its sweep (`speeds`, `eigenvalues`, NumPy
+    arrays), which the V-f and V-g figures draw (a dict as it is; None as None)."""
+    if smap is None or isinstance(smap, dict):
+        return smap
+    return {**smap.to_dict(), "speeds": np.asarray(smap.speeds, float),
+            "eigenvalues": np.asarray(smap.eigenvalues)}
+
+
+def interval_stable(interval: dict) -> bool:
+    """Whether an interval of a stability map's `to_dict()` is stable (as
+    `StabilityInterval.stable`)."""
+    return bool(interval.get("finite", True) and interval["real_unstable"] == 0
+                and interval["complex_unstable"] == 0)
+
 #: Margins (inches: left, right, bottom, top) of a figure with one set of axes:
 #: room for 10-point tick labels of up to six characters, the axis labels and a
 #: title, which is what `tight_layout` gives them.
@@ -86,9 +107,10 @@ def frequency_limit(frequencies_hz, transitions_hz=(), modes: int = 2) -> float 
     return 1.25 * top if top > 0 else None
 
 
-def plot_vf_vg(smap: "StabilityMap", omega_ref: float, out_dir, title: str = "",
+def plot_vf_vg(smap: "StabilityMap | dict", omega_ref: float, out_dir, title: str = "",
                all_modes: bool = False) -> list:
-    """Write `vf.png` and `vg.png` for a stability map; return their paths.
+    """Write `vf.png` and `vg.png` for a stability map (or its `stability_payload`);
+    return their paths.
 
     Each eigenvalue `s` of the sweep is a dot (upper half-plane only for `f`), red
     where it grows; grey bands are the unstable intervals; every transition is a
@@ -98,10 +120,11 @@ def plot_vf_vg(smap: "StabilityMap", omega_ref: float, out_dir, title: str = "",
     """
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    v = np.repeat(smap.speeds[:, None], smap.eigenvalues.shape[1], axis=1)
-    lam = smap.eigenvalues
+    smap = stability_payload(smap)
+    lam = np.asarray(smap["eigenvalues"])
+    v = np.repeat(np.asarray(smap["speeds"], float)[:, None], lam.shape[1], axis=1)
     unstable = lam.real > GROWTH_TOL * omega_ref
-    marks = [(float(t.speed), t.kind) for t in smap.transitions]
+    marks = [(float(t["speed"]), t["kind"]) for t in smap["transitions"]]
     # The growing eigenvalues' frequencies: the flutter modes, which the zoom keeps.
     growing = np.abs(lam.imag[unstable]) / (2 * math.pi)
     paths = []
@@ -109,9 +132,9 @@ def plot_vf_vg(smap: "StabilityMap", omega_ref: float, out_dir, title: str = "",
                         ("vg", "growth rate Re(s) [1/s]")):
         fig, ax = plt.subplots(figsize=(7.5, 4.8), dpi=120)
         shaded = False
-        for iv in smap.intervals:
-            if not iv.stable:
-                ax.axvspan(iv.v_from, iv.v_to, color="0.9", zorder=0,
+        for iv in smap["stability_map"]:
+            if not interval_stable(iv):
+                ax.axvspan(iv["v_from"], iv["v_to"], color="0.9", zorder=0,
                            label=None if shaded else "unstable interval")
                 shaded = True
         if key == "vf":
@@ -139,9 +162,11 @@ def plot_vf_vg(smap: "StabilityMap", omega_ref: float, out_dir, title: str = "",
     return paths
 
 
-def plot_equilibria(branches, smap: "StabilityMap | None", thickness: float, out_dir,
-                    title: str = "") -> pathlib.Path:
-    """Write `equilibria.png`: largest deflection / h of the static states vs speed.
+def plot_equilibria(branches, smap: "StabilityMap | dict | None", thickness: float,
+                    out_dir, title: str = "") -> pathlib.Path:
+    """Write `equilibria.png`: largest deflection / h of the static states vs speed,
+    for `EquilibriumBranch`es (or their `to_dict()`s) and a stability map (or its
+    `stability_payload`).
 
     Each branch is drawn along its continuation points (every one a converged
     corrector; folds followed, marked x), solid where a state is stable, dashed
@@ -151,26 +176,27 @@ def plot_equilibria(branches, smap: "StabilityMap | None", thickness: float, out
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120)
-    for br, color in zip(branches, ("tab:blue", "tab:orange")):
-        path = br.path()
-        amp = br.sign * path["max_deflection"] / thickness
+    for br, color in zip(map(payload, branches), ("tab:blue", "tab:orange")):
+        path, sign = br["path"], br["sign"]
+        amp = sign * np.asarray(path["max_deflection"], float) / thickness
         stable = np.asarray(path["stable"], bool)
         # Dashed segments reach into their stable neighbours: no gaps at a change.
         unstable = ~stable
         unstable[1:] |= ~stable[:-1]
         unstable[:-1] |= ~stable[1:]
-        name = f"buckled ({'+-'[br.sign < 0]})"
+        name = f"buckled ({'+-'[sign < 0]})"
         for mask, ls, lab in ((stable, "-", "stable"), (unstable, "--", "unstable")):
             ax.plot(path["speeds"], np.where(mask, amp, np.nan), ls, color=color,
                     label=f"{name} {lab}")
-        folds = [e for e in br.event_list() if e["kind"] == "fold"]
+        folds = [e for e in br["events"] if e["kind"] == "fold"]
         if folds:
             ax.plot([e["speed"] for e in folds],
-                    [br.sign * e["max_deflection"] / thickness for e in folds],
+                    [sign * e["max_deflection"] / thickness for e in folds],
                     "x", color=color, label=f"{name} folds")
     if smap is not None:
-        for iv in smap.intervals:
-            ax.plot([iv.v_from, iv.v_to], [0, 0], "-" if iv.stable else ":", color="k", lw=1.5)
+        for iv in stability_payload(smap)["stability_map"]:
+            ax.plot([iv["v_from"], iv["v_to"]], [0, 0], "-" if interval_stable(iv) else ":",
+                    color="k", lw=1.5)
     ax.set_xlabel("flow speed V [m/s]")
     ax.set_ylabel("signed max |w| / h")
     ax.set_title(title + "  static states (flat: black, dotted where unstable)")

@@ -10,7 +10,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .._thresholds import ONSET_KINDS  # noqa: E402
-from .flutter_summary import damping_g  # noqa: E402
+from .flutter_summary import damping_g, tracked_arrays  # noqa: E402
 from .plotting import frequency_limit, mark_transitions, save_figure  # noqa: E402
 
 if TYPE_CHECKING:
@@ -19,10 +19,10 @@ if TYPE_CHECKING:
 _COLOURED = 10
 
 
-def plot_tracked(tracked: "TrackedBranches", out_dir, title: str = "",
+def plot_tracked(tracked: "TrackedBranches | dict", out_dir, title: str = "",
                  all_modes: bool = False) -> list:
-    """Write `vf_tracked.png` and `vg_tracked.png` (damping `g` against speed);
-    return their paths.
+    """Write `vf_tracked.png` and `vg_tracked.png` (damping `g` against speed) for
+    `TrackedBranches` (or its `to_dict()`); return their paths.
 
     One line per branch of `track_branches`. The `10` branches lowest in frequency
     at the first speed get a colour and a legend entry with their mode label; a
@@ -36,36 +36,36 @@ def plot_tracked(tracked: "TrackedBranches", out_dir, title: str = "",
     """
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    v = tracked.speeds
-    unstable = tracked.unstable()
-    roots = [k for k in range(tracked.num_branches) if tracked.parent[k] < 0]
-    start = [np.nan_to_num(tracked.frequency_hz[k][np.isfinite(tracked.frequency_hz[k])][0])
-             for k in roots]
+    t = tracked_arrays(tracked)
+    v, unstable, parent, frequency = t["speeds"], t["unstable"], t["parent"], t["frequency_hz"]
+    num_branches = len(t["labels"])
+    roots = [k for k in range(num_branches) if parent[k] < 0]
+    start = [np.nan_to_num(frequency[k][np.isfinite(frequency[k])][0]) for k in roots]
     ranked = [roots[i] for i in np.argsort(start, kind="stable")]
     cmap = plt.get_cmap("tab10")
     colour = {k: cmap(i) for i, k in enumerate(ranked[:_COLOURED])}
 
     def style(k):
         root = k
-        while tracked.parent[root] >= 0:
-            root = tracked.parent[root]
+        while parent[root] >= 0:
+            root = parent[root]
         if root in colour:
             return colour[root], ("--" if root != k else "-"), 1.4
         return "0.6", "-", 0.8
 
     paths = []
     for key, data, ylabel in (
-        ("vf", tracked.frequency_hz, "frequency Im(s)/2pi [Hz]"),
+        ("vf", frequency, "frequency Im(s)/2pi [Hz]"),
         # Damping as in a V-g diagram (NASTRAN's g; undefined on real branches).
-        ("vg", damping_g(tracked.eigenvalues), "damping g = 2 Re(s)/Im(s)"),
+        ("vg", damping_g(t["eigenvalues"]), "damping g = 2 Re(s)/Im(s)"),
     ):
         fig, ax = plt.subplots(figsize=(7.5, 4.8), dpi=120)
         grey_done = False
-        for k in [*ranked, *(k for k in range(tracked.num_branches) if k not in ranked)]:
+        for k in [*ranked, *(k for k in range(num_branches) if k not in ranked)]:
             c, ls, lw = style(k)
             coloured = c != "0.6"
             if coloured:
-                lab = tracked.label_text(k)
+                lab = t["labels"][k]
             else:
                 lab = None if grey_done else "other branches"
                 grey_done = True
@@ -75,21 +75,22 @@ def plot_tracked(tracked: "TrackedBranches", out_dir, title: str = "",
                 # Under the thin lines, so a partner at the same frequency shows.
                 ax.plot(v, y_u, "-", color=c, lw=4, marker="o", ms=3, markevery=4,
                         alpha=0.7, zorder=2.5)
-        mark_transitions(ax, [(0.5 * (c.v_from + c.v_to), c.kind) for c in tracked.collisions
-                              if c.kind in ("divergence", "restabilisation", *ONSET_KINDS)])
+        mark_transitions(ax, [(0.5 * (c["v_from"] + c["v_to"]), c["kind"])
+                              for c in t["collisions"]
+                              if c["kind"] in ("divergence", "restabilisation", *ONSET_KINDS)])
         if key == "vf":
             if not all_modes:
-                involved = [np.nanmax(np.abs(tracked.frequency_hz[k]))
-                            for c in tracked.collisions for k in c.branches
-                            if np.any(np.isfinite(tracked.frequency_hz[k]))]
-                top = frequency_limit(tracked.frequency_hz[:, 0], involved)
+                involved = [np.nanmax(np.abs(frequency[k]))
+                            for c in t["collisions"] for k in c["branches"]
+                            if np.any(np.isfinite(frequency[k]))]
+                top = frequency_limit(frequency[:, 0], involved)
                 if top is not None:
                     ax.set_ylim(0.0, top)
             lo, hi = ax.get_ylim()
             for k in ranked[:_COLOURED]:
                 fin = np.flatnonzero(np.isfinite(data[k]))
                 if fin.size and lo <= data[k][fin[-1]] <= hi:
-                    ax.annotate(tracked.label_text(k), (v[fin[-1]], data[k][fin[-1]]),
+                    ax.annotate(t["labels"][k], (v[fin[-1]], data[k][fin[-1]]),
                                 xytext=(2, 0), textcoords="offset points", fontsize=6,
                                 color=colour[k], va="center")
         ax.set_xlabel("flow speed V [m/s]")

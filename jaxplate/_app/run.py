@@ -6,7 +6,6 @@ import pathlib
 
 import numpy as np
 
-from .figure_data import BranchData, StabilityMapData, TrackedData
 from .figure_process import (
     FigureDrawer,
     equilibria_figure,
@@ -21,6 +20,7 @@ from .jobs import (
     first_elasticities,
     linear_stability,
 )
+from .plotting import stability_payload
 from .scene import Scene, Workspace
 
 ONSET_LABELS = {
@@ -156,6 +156,16 @@ def _done(value) -> concurrent.futures.Future:
     return done
 
 
+def _done_or_failed(fn, *args) -> concurrent.futures.Future:
+    """A future holding `fn(*args)`, or the exception it raised."""
+    done = concurrent.futures.Future()
+    try:
+        done.set_result(fn(*args))
+    except Exception as e:  # noqa: BLE001 - the caller reports it
+        done.set_exception(e)
+    return done
+
+
 def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None,
               all_modes: bool = False, workers: int = 2,
               figure_process: bool | FigureDrawer = False) -> dict:
@@ -175,7 +185,8 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
     the figures in a second process (`figure_process.FigureDrawer`), so that
     drawing too overlaps the computation: True starts one (closed on return), or
     pass a running `FigureDrawer` (the command line starts it before importing JAX;
-    its owner closes it).
+    its owner closes it). `results.json` is written before the figures are
+    collected: a figure that fails is listed in `failures`, and loses nothing else.
 
     **Returns:** dict with `scene`, `inputs` and one entry per analysis; and the
     summary text under `summary`.
@@ -187,7 +198,7 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
     files = []
     failures = []  # analyses that failed as a whole (the CLI exits non-zero)
     v_min, v_max = scene.speed_range
-    smap = smap_data = None  # the stability map, and its copy for the figures
+    smap_data = None  # the stability map's payload for the figures
     pool = _Pool(workers)
     plots = figures and out_dir is not None
     own_drawer = not isinstance(figure_process, FigureDrawer)
@@ -211,7 +222,7 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
 
                 tracked_job = pool.submit(track_branches, ws.linear_model, smap.speeds)
                 say("figures: V-f and V-g, tracked branches")
-                smap_data = StabilityMapData.of(smap)  # for this figure and equilibria's
+                smap_data = stability_payload(smap)  # for this figure and equilibria's
                 vf_vg = drawer.submit(vf_vg_figures, smap_data,
                                       float(ws.linear_model.reference_frequency), out_dir,
                                       scene.name, all_modes)
@@ -226,12 +237,12 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
             if plots:
                 drawn.append(vf_vg)  # listed after the mode shapes, drawn before them
             if plots:
-                tracked = tracked_job.result()
-                drawn.append(drawer.submit(tracked_figures, TrackedData.of(tracked), out_dir,
-                                           scene.name, all_modes))
+                tracked = tracked_job.result().to_dict()
+                drawn.append(drawer.submit(tracked_figures, tracked, out_dir, scene.name,
+                                           all_modes))
                 tracked_path = pathlib.Path(out_dir) / "tracked_branches.json"
                 tracked_path.parent.mkdir(parents=True, exist_ok=True)
-                tracked_path.write_text(json.dumps(tracked.to_dict()))
+                tracked_path.write_text(json.dumps(tracked))
                 drawn.append(_done([tracked_path]))
             if "critical" in scene.analyses:
                 out["critical"] = {"points": points, "elasticities": elasticities_job.result(),
@@ -247,30 +258,36 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
                                 "fewer --modes, or a range closer to the divergence speed.")
                 branches = []
             if plots and branches:
-                drawn.append(drawer.submit(equilibria_figure,
-                                           [BranchData.of(b) for b in branches], smap_data,
+                drawn.append(drawer.submit(equilibria_figure, res["branches"], smap_data,
                                            float(ws.plate.h), out_dir, scene.name))
+        pool.shutdown()
+        diagram = None
+        if "bifurcation" in scene.analyses:
+            from .jobs import bifurcation
+            from .report_bifurcation import bifurcation_summary
+
+            out["bifurcation"], diagram = bifurcation(ws, v_min=v_min, v_max=v_max,
+                                                      num=scene.samples, progress=progress)
+            summary.append(bifurcation_summary(diagram))
+        if out_dir is not None:  # the results first: a figure that fails loses nothing
+            out_dir = pathlib.Path(out_dir)
+            out_dir.mkdir(parents=True, exist_ok=True)
+            (out_dir / "results.json").write_text(json.dumps(out, indent=2))
+        if diagram is not None and plots:
+            from .plotting_bifurcation import plot_bifurcation
+
+            drawn.append(_done_or_failed(plot_bifurcation, diagram, out_dir, scene.name))
         for figure in drawn:
-            files += figure.result()
+            try:
+                files += figure.result()
+            except Exception as e:  # noqa: BLE001 - reported; the results are written
+                failures.append(f"a figure failed ({type(e).__name__}: {e}); the results "
+                                "are in results.json.")
     finally:
         pool.shutdown()
         if own_drawer:
             drawer.close()
-    if "bifurcation" in scene.analyses:
-        from .jobs import bifurcation
-        from .report_bifurcation import bifurcation_summary
-
-        out["bifurcation"], diagram = bifurcation(ws, v_min=v_min, v_max=v_max,
-                                                  num=scene.samples, progress=progress)
-        summary.append(bifurcation_summary(diagram))
-        if figures and out_dir is not None:
-            from .plotting_bifurcation import plot_bifurcation
-
-            files += plot_bifurcation(diagram, out_dir, scene.name)
     if out_dir is not None:
-        out_dir = pathlib.Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / "results.json").write_text(json.dumps(out, indent=2))
         files.append(out_dir / "results.json")
         summary.append("wrote: " + ", ".join(str(f) for f in files))
     out["summary"] = "\n".join(summary)
