@@ -35,24 +35,20 @@ SCRIPT = textwrap.dedent(
     import json, traceback
     import jax
     jax.config.update("jax_enable_x64", True)
-    from jax._src import pjit
-    if not hasattr(pjit, "_pjit_lower"):  # the hook counted here is JAX-internal
-        print(json.dumps("unsupported"))
-        raise SystemExit(0)
-    lower, names, depth = pjit._pjit_lower, [], [0]
+    import jax.monitoring
+    names = []
 
-    def counting_lower(*args, **kwargs):
-        name = kwargs.get("name", args[7] if len(args) > 7 else "?")
-        traced = depth[0] > 0 or any(
-            f.name.startswith("trace_to_jaxpr") for f in traceback.extract_stack())
-        names.append((name, traced))
-        depth[0] += 1
-        try:
-            return lower(*args, **kwargs)
-        finally:
-            depth[0] -= 1
+    def lowered(event, seconds, fun_name="?", **kwargs):
+        # JAX reports each program lowered to a module (`jit(name)`), once lowered;
+        # one lowered while a program is traced (JAX's tracing functions are on the
+        # stack) is part of that trace, not an eager dispatch.
+        if event == "/jax/core/compile/jaxpr_to_mlir_module_duration":
+            traced = any(f.name.startswith("trace_to_jaxpr")
+                         for f in traceback.extract_stack())
+            names.append((fun_name[4:-1] if fun_name.startswith("jit(") else fun_name,
+                          traced))
 
-    pjit._pjit_lower = counting_lower
+    jax.monitoring.register_event_duration_secs_listener(lowered)
     import numpy as np
     import jaxplate as jp
 
@@ -79,8 +75,8 @@ def lowered():
     proc = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
                           check=True, env={"JAXPLATE_NO_CACHE": "1", "PATH": ""})
     data = json.loads(proc.stdout.strip().splitlines()[-1])
-    if data == "unsupported":
-        pytest.skip("this JAX has no jax._src.pjit._pjit_lower to count lowered programs with")
+    # The count is not vacuous: JAX reported the programs it lowered.
+    assert data["first"], "jax.monitoring reported no lowered program"
     return data
 
 

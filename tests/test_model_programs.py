@@ -36,24 +36,22 @@ COMPILED = {
 }
 
 # In a fresh process (nothing compiled yet, so every program is lowered once and
-# seen): the programs lowered by building the seed design's models and reading
+# seen, as `jax.monitoring` reports each lowering): the programs lowered by building the seed design's models and reading
 # their results, then those lowered by the same reads at other speeds.
 SCRIPT = textwrap.dedent(
     f"""
     import json
     import jax
     jax.config.update("jax_enable_x64", True)
-    from jax._src import pjit
-    if not hasattr(pjit, "_pjit_lower"):  # the hook counted here is JAX-internal
-        print(json.dumps("unsupported"))
-        raise SystemExit(0)
-    lower, names = pjit._pjit_lower, []
+    import jax.monitoring
+    names = []
 
-    def counting_lower(*args, **kwargs):
-        names.append(kwargs.get("name", args[7] if len(args) > 7 else "?"))
-        return lower(*args, **kwargs)
+    def lowered(event, seconds, fun_name="?", **kwargs):
+        # JAX reports each program lowered to a module: `jit(name)`.
+        if event == "/jax/core/compile/jaxpr_to_mlir_module_duration":
+            names.append(fun_name[4:-1] if fun_name.startswith("jit(") else fun_name)
 
-    pjit._pjit_lower = counting_lower
+    jax.monitoring.register_event_duration_secs_listener(lowered)
     import numpy as np
     import jaxplate as jp
 
@@ -84,8 +82,8 @@ def lowered():
     out = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
                          env=env, timeout=300, check=True)
     data = json.loads(out.stdout.strip().splitlines()[-1])
-    if data == "unsupported":
-        pytest.skip("this JAX has no jax._src.pjit._pjit_lower to count lowered programs with")
+    # The count is not vacuous: JAX reported the programs it lowered.
+    assert data["first"], "jax.monitoring reported no lowered program"
     return data
 
 

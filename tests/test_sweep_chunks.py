@@ -2,11 +2,13 @@
 variant, whatever the number of speeds), and a speed's eigenvalues do not depend on
 the batch it was swept in."""
 
+import jax
+import jax.monitoring
 import numpy as np
 import pytest
 
 import jaxplate as jp
-from jaxplate._analyses.stability import _CHUNK, _SMALL_CHUNK, _sweep, eigenvalue_sweep
+from jaxplate._analyses.stability import _CHUNK, _SMALL_CHUNK, eigenvalue_sweep
 
 
 @pytest.fixture(scope="module")
@@ -57,22 +59,31 @@ def test_states_are_chunked_with_their_speeds():
         eigenvalue_sweep(rom, speeds, states=states[:-1])
 
 
-def test_two_compiled_shapes_per_variant(model):
-    # The eqx.filter_jit behind the program store's wrapper (off in the suite).
-    plain = getattr(_sweep, "__wrapped_plain__", _sweep)
-    cached = getattr(getattr(plain, "_cached", None), "_cache_size", None)
-    if cached is None:
-        pytest.skip("this JAX's jit has no _cache_size")
-    system = model.system()
-    for vectors in (False, True):
-        # The first short and long sweeps of this system compile a program each at
-        # most (none if an earlier test compiled this structure) ...
-        before = cached()
+@pytest.fixture
+def sweep_programs():
+    """A function giving how many programs of the sweep (`stability._sweep`) JAX has
+    lowered since the fixture started (`jax.monitoring` reports each lowering)."""
+    names = []
+
+    def lowered(event, seconds, fun_name="?", **kwargs):
+        if event == "/jax/core/compile/jaxpr_to_mlir_module_duration":
+            names.append(fun_name)
+
+    jax.monitoring.register_event_duration_secs_listener(lowered)
+    yield lambda: names.count("jit(_sweep)")
+    jax.monitoring.unregister_event_duration_listener(lowered)
+
+
+def test_two_compiled_shapes_per_variant(sweep_programs):
+    # A system of its own (a mode count no other test uses): nothing compiled yet.
+    system = jp.linear_model(jp.Plate(), jp.PistonTheory(mach=2.0), (7, 1)).system()
+    for k, vectors in enumerate((False, True)):
+        # The first short and long sweeps of this system compile a program each ...
         eigenvalue_sweep(system, np.array([100.0]), vectors=vectors)
         eigenvalue_sweep(system, np.linspace(1.0, 300.0, _CHUNK), vectors=vectors)
-        first = cached()
-        assert first <= before + 2
+        first = sweep_programs()
+        assert first == 2 * (k + 1)
         # ... and sweeps of every other size reuse them.
         for n in (2, _CHUNK, _CHUNK + 1, 4 * _CHUNK + 1, 70, 2 * _SMALL_CHUNK + 1):
             eigenvalue_sweep(system, np.linspace(1.0, 300.0, n), vectors=vectors)
-        assert cached() == first
+        assert sweep_programs() == first
