@@ -9,6 +9,8 @@ import pytest
 import jaxplate as jp
 from jaxplate._solution import result_name
 
+pytestmark = pytest.mark.default_compilation
+
 
 class Fold(jp.AbstractContinuationProblem):
     """`u^2 + p = 0`: the branch `p = -u^2`, one fold at `(0, 0)`."""

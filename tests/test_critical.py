@@ -11,6 +11,8 @@ from jaxplate._analyses.critical import (
 )
 from jaxplate._solution import result_name
 
+pytestmark = pytest.mark.default_compilation
+
 PLATE = jp.Plate()
 WATER = jp.PotentialFlow(circulation_modes=6)
 NS = 2

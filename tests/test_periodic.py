@@ -9,6 +9,8 @@ from scipy.special import ellipk
 import jaxplate as jp
 from jaxplate._solution import result_name
 
+pytestmark = pytest.mark.default_compilation
+
 
 def hopf(t, z, mu):
     # Hopf normal form: r' = mu r - r^3, theta' = 1: the cycle r = sqrt(mu), T = 2 pi,
