@@ -15,13 +15,10 @@ Variants, interleaved in each repeat (minimum over repeats reported):
   commits, ml_dtypes for one);
 - `new`: this checkout, or `--new-dir` (a worktree of a commit keeps other
   people's uncommitted edits out);
-- `new, JAXPLATE_NO_PROGRAM_STORE=1` (information only): without jaxplate's
-  store of compiled programs, so the row shows what the store gives;
-- `new, JAXPLATE_FULL_OPTIMIZATION=1` (information only, not the default): XLA
-  compiles with its full optimisation, as before `cache.light_compilation`, so
-  the row shows what the light compilation gives and what the rest does;
-- `new, JAXPLATE_FIGURE_DRAWERS=1` (information only): the figure process draws
-  one figure at a time, as before it forked a drawer per figure.
+- `new, NAME=VALUE` (information only, with `--extra NAME=VALUE`, repeatable):
+  the new code with that environment variable set, e.g.
+  `JAXPLATE_FULL_OPTIMIZATION=1` (XLA's full optimisation, as before
+  `cache.light_compilation`).
 
 Each process is `python -m jaxplate run`, so the command line's own start-up
 order is what is timed.
@@ -67,27 +64,21 @@ def ensure_baseline(path: pathlib.Path, commit: str) -> None:
                        check=True, capture_output=True)
 
 
-FULL = "new, JAXPLATE_FULL_OPTIMIZATION=1"
-NO_STORE = "new, JAXPLATE_NO_PROGRAM_STORE=1"
-ONE_DRAWER = "new, JAXPLATE_FIGURE_DRAWERS=1"
-#: Environment of each variant beyond the cache directory.
-EXTRA_ENV = {"baseline": {}, "new": {}, NO_STORE: {"JAXPLATE_NO_PROGRAM_STORE": "1"},
-             FULL: {"JAXPLATE_FULL_OPTIMIZATION": "1"},
-             ONE_DRAWER: {"JAXPLATE_FIGURE_DRAWERS": "1"}}
+#: Environment variables each variant starts without (the variants set their own).
+CLEARED = ("JAXPLATE_NO_CACHE", "JAXPLATE_FULL_OPTIMIZATION", "EQX_ON_ERROR")
 
 
 def run_job(variant: str, cache: pathlib.Path, baseline: pathlib.Path,
-            new: pathlib.Path, python: dict) -> tuple[float, float, str]:
+            new: pathlib.Path, python: dict, extra_env: dict) -> tuple[float, float, str]:
     """`(wall s, CPU s, printed summary)` of one fresh `jaxplate run` process (CPU:
     user + system of the process and its figure process, less sensitive than wall
     time to other work on a shared machine). The driver checks that `jaxplate` is
     imported from the variant's checkout; `python[variant]` runs it (each commit
     with the packages its own pyproject.toml installs)."""
     env = dict(os.environ, XDG_CACHE_HOME=str(cache))
-    for name in ("JAXPLATE_NO_CACHE", "JAXPLATE_FULL_OPTIMIZATION", "JAXPLATE_NO_PROGRAM_STORE",
-                 "JAXPLATE_FIGURE_DRAWERS"):
+    for name in CLEARED:
         env.pop(name, None)
-    env.update(EXTRA_ENV[variant])
+    env.update(extra_env[variant])
     out_dir = tempfile.mkdtemp(prefix="jaxplate-job-")
     tree = baseline if variant == "baseline" else new
     env["PYTHONPATH"] = str(tree)
@@ -117,11 +108,9 @@ def _version(python: str, package: str) -> str:
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--baseline", default="96f1f8c",
-                        help="commit to time as 'baseline' (default: the last one before "
-                        "the figure process drew side by side; 916765e is the one before "
-                        "the JAX-free figure process, the prefetch and the older XLA "
-                        "emitters, 44dfe33 the one before the program store)")
+    parser.add_argument("--baseline", default="b69d0c2",
+                        help="commit to time as 'baseline' (default: the last one with "
+                        "jaxplate's store of compiled programs)")
     parser.add_argument("--baseline-dir", default=None,
                         help="where its worktree goes (default /tmp/jp_base_<commit>)")
     parser.add_argument("--new-dir", default=str(ROOT),
@@ -130,12 +119,19 @@ def main():
     parser.add_argument("--baseline-python", default=sys.executable,
                         help="interpreter for the baseline (a virtual environment with "
                         "what the baseline's pyproject.toml installs; default this one)")
+    parser.add_argument("--extra", action="append", default=[], metavar="NAME=VALUE",
+                        help="also time the new code with this environment variable set "
+                        "(information only; repeatable)")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     out = output_dir()
     baseline = pathlib.Path(args.baseline_dir or f"/tmp/jp_base_{args.baseline}")
     ensure_baseline(baseline, args.baseline)
-    variants = ["baseline", "new", NO_STORE, FULL, ONE_DRAWER]
+    extra_env = {"baseline": {}, "new": {}}
+    for item in args.extra:
+        name, _, value = item.partition("=")
+        extra_env[f"new, {name}={value}"] = {name: value}
+    variants = list(extra_env)
     python = {v: sys.executable for v in variants}
     python["baseline"] = args.baseline_python
     times = {v: {"cold": [], "warm": []} for v in variants}
@@ -147,7 +143,7 @@ def main():
             cache = pathlib.Path(tempfile.mkdtemp(prefix="jaxplate-cache-"))
             for phase in ("cold", "warm"):
                 wall, cpu_s, summary = run_job(v, cache, baseline, pathlib.Path(args.new_dir),
-                                               python)
+                                               python, extra_env)
                 if reference is None:
                     reference = summary
                 if summary != reference:
@@ -196,10 +192,8 @@ def main():
                      f"| {best_cpu[v]['cold']:.1f} | {best_cpu[v]['warm']:.1f} |")
     lines += [
         "",
-        f"`{NO_STORE}` runs without jaxplate's store of compiled programs",
-        f"(`jaxplate._program_store`); `{FULL}` with XLA's full optimisation;",
-        f"`{ONE_DRAWER}` draws one figure at a time. None is the default; everything",
-        "else is as in `new`.",
+        "Rows `new, NAME=VALUE` run the new code with that environment variable set "
+        "(information only).",
         "",
         "All runs (s): " + "; ".join(
             f"{v} {phase} " + ", ".join(f"{t:.2f}" for t in times[v][phase])
