@@ -26,7 +26,6 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _program_store
 from .._models.system import AbstractSystem
 from .._physics.basis import max_deflection
 from .._solution import RESULTS, result_message, result_name
@@ -227,7 +226,7 @@ def mirrored_branch(model, branch: EquilibriumBranch) -> EquilibriumBranch:
                                sign=-branch.sign)
 
 
-@_program_store.filter_jit
+@eqx.filter_jit
 def _normal_form_terms(model, x, speed):
     """`(x.Kh(V).x, x.Nh(x), x.Nh(-x))`: one program."""
     return (x @ (model.stiffness(speed) @ x), x @ model.nonlinear_force(x),
@@ -249,7 +248,7 @@ def _normal_form_start(model, x, speed, sign):
     return sign * np.sqrt(max(-a / c if c else 0.0, 1e-12))
 
 
-@_program_store.filter_jit
+@eqx.filter_jit
 def _correct_at(solver, problem, guess, speed):
     e_p = jnp.zeros_like(guess).at[-1].set(1.0)
     x, ok, steps, _ = correct_on_hyperplane(solver, problem, guess, e_p, speed, None)

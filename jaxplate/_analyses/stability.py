@@ -22,7 +22,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _program_store
 from .._models.linear import LinearModel
 from .._models.system import AbstractSystem
 from .._solution import ONSET_KINDS, RESULTS, event_name, result_name
@@ -31,7 +30,7 @@ from .._validation import check_count, check_finite, check_nonnegative
 from .eigencounts import transition_kind, unstable_counts
 
 
-@_program_store.filter_jit
+@eqx.filter_jit
 def _sweep(system: AbstractSystem, speeds, states, vectors: bool):
     def one(speed, state):
         if vectors:

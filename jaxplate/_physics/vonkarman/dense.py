@@ -10,11 +10,11 @@ import functools
 from typing import ClassVar
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ... import _program_store
 from ..basis import mode_shape
 from ..plate import AbstractPlate
 from .base import (
@@ -127,7 +127,7 @@ def _dense_quadratic_tensor(plate: AbstractPlate, k: Array, nx: int, ny: int) ->
     return t1 + t1.transpose(1, 0, 2) + t1.transpose(1, 2, 0)
 
 
-@_program_store.jit(static_argnames=("ns", "edges", "shell"))
+@functools.partial(jax.jit, static_argnames=("ns", "edges", "shell"))
 def _dense_build(plate, k, ns, edges, shell):
     """`(T, Q)` for `ns` modes (an int, `ns x ns`, or a pair `(nx, ny)`); `Q` is
     None for a plate."""
