@@ -8,9 +8,10 @@ One call assembles the seed's Fig. 2 from the analyses that own each part:
   and the law `W = K sqrt(lambda - lambda_cr)`);
 - the nonlinear mode's amplitude curve at each requested order (`hopf_manifold`,
   the parametrisation method unfolded in `lambda`);
-- the exact limit-cycle branch (`limit_cycle`, shooting with Floquet multipliers),
-  continued in `lambda` from the first supercritical Hopf point, with the changes of
-  its stability located between samples (fold, period doubling, torus);
+- the exact limit-cycle branch (shooting with Floquet multipliers), followed in
+  `lambda` from the first supercritical Hopf point by pseudo-arclength continuation
+  (`continue_periodic_orbits`: through folds), with the changes of its stability
+  located on it (fold, branch point, period doubling, torus);
 - direct integrations started on the nonlinear mode and run until they settle
   (the seed's rhombs);
 - buckled states from a divergence (`equilibrium_branch`), and for an undamped
@@ -25,6 +26,7 @@ motion that returns to its start must be at rest. The diagram says so in `notes`
 """
 
 import equinox as eqx
+import jax.numpy as jnp
 import numpy as np
 
 from .._solution import RESULTS, result_message, result_name
@@ -32,7 +34,8 @@ from .critical import critical_points
 from .equilibria import divergence_modes, equilibrium_branch, max_deflection
 from .hopf_manifold import hopf_manifold
 from .normal_form import hopf_verdict
-from .periodic import _settle, backbone, limit_cycle
+from .cycle_continuation import continue_periodic_orbits
+from .periodic import backbone, dominant_mode, limit_cycle, limit_cycle_of, settle
 from .stability import stability_map
 
 _NO_CYCLES_DAMPED = (
@@ -73,13 +76,16 @@ class BifurcationDiagram(eqx.Module):
     - `manifold`: the `HopfManifold` of the first supercritical Hopf point, or None.
     - `nonlinear_mode`: `{order: {"lambda": ..., "max_deflection": ...}}`, the
       manifold's amplitude curves.
-    - `limit_cycles`: the exact cycles (`LimitCycle`), in `lambda` order.
-    - `cycle_events`: changes of a cycle's stability between samples, dicts with
-      `kind` (`branch_point`: a real multiplier through +1 with the branch going on
-      in `lambda`, as at a symmetry-breaking bifurcation of the plate's symmetric
-      cycles; `period_doubling`: through -1; `torus`: a complex pair), the `lambda`
-      bracket and the multiplier. A fold cannot be passed by the continuation in
-      `lambda` used here: the branch stops there, with a note.
+    - `limit_cycles`: the exact cycles (`LimitCycle`) at the `cycles` values of
+      `lambda`, in branch order.
+    - `cycle_events`: events on the cycle branch located by the continuation, dicts
+      with `kind` (`fold`: the branch turns back in `lambda`, a stable and an
+      unstable cycle meet; `branch_point`: a real multiplier through +1, as at a
+      symmetry-breaking bifurcation of the plate's symmetric cycles;
+      `period_doubling`: through -1; `torus`: a complex pair), the located `lambda`
+      and `speed`, the bracketing branch points (`lambda_from`, `lambda_to`,
+      `speed_from`, `speed_to`), `stabilises` and the multiplier nearest the unit
+      circle there.
     - `direct_integration`: dicts of the settled direct integrations (rhombs).
     - `equilibria`: `EquilibriumBranch`es of buckled states.
     - `backbone`: the `Backbone` of an undamped conservative model, or None.
@@ -135,31 +141,6 @@ class BifurcationDiagram(eqx.Module):
         }
 
 
-def _multiplier_events(cycles, lam_of) -> list[dict]:
-    """Stability changes between consecutive cycles: the leading non-trivial
-    multiplier leaving the unit circle through +1 (branch point), -1 (period
-    doubling) or as a complex pair (torus)."""
-    events = []
-    for a, b in zip(cycles[:-1], cycles[1:]):
-        if bool(a.stable) == bool(b.stable):
-            continue
-        unstable = b if not bool(b.stable) else a
-        mult = np.asarray(unstable.floquet_multipliers)
-        rest = mult[np.argsort(np.abs(mult - 1.0))][1:]
-        lead = rest[np.argmax(np.abs(rest))]
-        if abs(lead.imag) > 1e-6 * abs(lead):
-            kind = "torus"
-        elif lead.real < 0:
-            kind = "period_doubling"
-        else:  # both sides were reached in lambda: not a fold, a symmetry-breaking one
-            kind = "branch_point"
-        events.append({"kind": kind, "lambda_from": float(lam_of(a.speed)),
-                       "lambda_to": float(lam_of(b.speed)), "speed_from": a.speed,
-                       "speed_to": b.speed, "stabilises": bool(b.stable),
-                       "multiplier": [float(lead.real), float(lead.imag)]})
-    return events
-
-
 def _equilibria(rom, v_top, num) -> tuple[list, list]:
     notes = []
     if not rom.linear.conservative:
@@ -196,10 +177,10 @@ def bifurcation_diagram(
     - `rom`: a `ReducedModel` with von Karman terms.
     - `v_max`, `v_min`, `num`: the speed sweep of the flat state.
     - `orders`: orders of the nonlinear mode's amplitude curves (odd, >= 3).
-    - `cycles`: exact limit cycles on the branch, spaced quadratically in `lambda`
-      from just past the Hopf point to `cycle_lambda_max` (default: the smaller of
-      the `lambda` at `v_max` and `1.5 lambda_cr`); the continuation stops at the
-      first failure (noted).
+    - `cycles`: `lambda` values, spaced quadratically from just past the Hopf point
+      to `cycle_lambda_max` (default: the smaller of the `lambda` at `v_max` and
+      `1.5 lambda_cr`), at which the exact cycles of the continued branch are
+      reported (every crossing of the branch; a failure is noted).
     - `rhombs`: direct integrations started on the nonlinear mode of the lowest
       order (at half its predicted amplitude, so that the transient is real) at
       that many of the cycles' speeds, run until the peak amplitude settles.
@@ -267,13 +248,11 @@ def bifurcation_diagram(
         for order in orders:
             curves[int(order)] = {"lambda": grid,
                                   "max_deflection": manifold.max_deflection(grid, order)}
-        vh = float(point.speed)
         lams = lam_c + (lam_top - lam_c) * (np.arange(1, cycles + 1) / cycles) ** 2
-        found, stop = _continue_cycles(rom, manifold, vh, lam_c, lams, say)
+        found, events, stop = _cycle_branch(rom, manifold, float(point.speed), lams, say)
         if stop is not None:
             notes.append(stop[0])
             result = stop[1]
-        events = _multiplier_events(found, lam_of)
         picks = np.unique(np.linspace(0, len(found) - 1, rhombs).round().astype(int)) \
             if found and rhombs > 0 else []
         h, ns = float(rom.length), lin.modes
@@ -282,7 +261,7 @@ def bifurcation_diagram(
             lm = lam_of(c.speed)
             say(f"direct integration from the nonlinear mode at lambda = {lm:.6g}")
             start = _mode_point(manifold, lm, 0.5, min(orders))
-            zs, _, elapsed, converged = _settle(rom, c.speed, start)
+            zs, _, elapsed, converged = settle(rom, c.speed, start)
             rhomb_rows.append({
                 "speed": c.speed, "lambda": lm,
                 "start_max_deflection_m": float(max_deflection(start[None, :rom.size] * h,
@@ -314,37 +293,73 @@ def bifurcation_diagram(
     )
 
 
-def _continue_cycles(rom, manifold, vh, lam_c, targets, say, max_halvings: int = 5):
-    """Exact cycles at each `lambda` of `targets` (ascending), each started from the
-    previous one (the first from the nonlinear mode). A failed step is retried at
-    the midpoint towards the last good `lambda` (kept on the branch), up to
-    `max_halvings` times in a row; then the branch stops. **Returns:**
-    `(cycles, None or (note, result))`."""
-    queue = [float(t) for t in targets]
-    found, guess, last, halvings, done = [], manifold.cycle_guess(queue[0]), lam_c, 0, 0
-    while queue:
-        lam = queue[0]
-        say(f"limit cycle {done + 1}/{len(targets)} at lambda = {lam:.6g}")
-        try:
-            cycle = limit_cycle(rom, float(vh * np.sqrt(lam / lam_c)), guess=guess)
-            failure = (None if result_name(cycle.result) == "successful"
-                       else (result_message(cycle.result), cycle.result))
-        except (ValueError, eqx.EquinoxRuntimeError) as e:
-            failure = (str(e).splitlines()[0], RESULTS.nonfinite)
-        if failure is None:
-            found.append(cycle)
-            guess, last, halvings = cycle, lam, 0
-            queue.pop(0)
-            done += lam in targets
-            continue
-        if halvings == max_halvings:
-            return found, (f"limit-cycle branch stopped at lambda = {lam:.6g} after "
-                           f"{max_halvings} step halvings: {failure[0]}", failure[1])
-        halvings += 1
-        queue.insert(0, 0.5 * (lam + last))
-        if not found:
-            guess = manifold.cycle_guess(queue[0])
-    return found, None
+class _CycleField(eqx.Module):
+    """The vector field of `rom` in the parameter `p = lambda / lambda_cr` (order 1,
+    as the continuation's step wants): `V = V_H sqrt(p)`."""
+
+    rom: object
+    hopf_speed: float
+
+    def __call__(self, t, z, p):
+        return self.rom.vector_field(t, z, self.hopf_speed * jnp.sqrt(p))
+
+
+def _cycle_branch(rom, manifold, vh, targets, say, max_points: int = 200):
+    """The limit-cycle branch from the Hopf point at `vh` (m/s) by pseudo-arclength
+    continuation in `lambda` (`continue_periodic_orbits`: through folds, with its
+    Floquet events), started from the nonlinear mode's cycle at `targets[0]`, and the
+    exact cycles where the branch crosses each `lambda` of `targets` (every crossing,
+    so both cycles where a fold makes two). **Returns:** `(cycles in branch order,
+    event dicts, None or (note, result))`."""
+    lam_c = manifold.lambda_cr
+    n, total = rom.size, len(targets)
+    say(f"limit cycle 1/{total} at lambda = {targets[0]:.6g}")
+    try:
+        first = limit_cycle(rom, vh * np.sqrt(targets[0] / lam_c),
+                            guess=manifold.cycle_guess(targets[0]))
+    except (ValueError, eqx.EquinoxRuntimeError) as e:
+        return [], [], (f"no limit cycle near the Hopf point: {str(e).splitlines()[0]}",
+                        RESULTS.nonfinite)
+    if result_name(first.result) != "successful":
+        return [], [], (f"no limit cycle near the Hopf point: {result_message(first.result)}",
+                        first.result)
+    p_top = targets[-1] / lam_c
+    say(f"limit-cycle branch by pseudo-arclength continuation to lambda = {targets[-1]:.6g}")
+    problem, branch = continue_periodic_orbits(
+        _CycleField(rom, vh), first.orbit, targets[0] / lam_c,
+        section=n + dominant_mode(first.orbit.states, n), ds=0.02, p_min=1.0, p_max=p_top,
+        max_points=max_points)
+    ps, us = np.asarray(branch.parameter), np.asarray(branch.states)
+    found, stop = [first], None
+    for lam in targets[1:]:
+        p = lam / lam_c
+        for i in np.flatnonzero((ps[:-1] - p) * (ps[1:] - p) <= 0):
+            if ps[i] == ps[i + 1] or (i > 0 and ps[i] == p):
+                continue  # a crossing counted once
+            say(f"limit cycle {len(found) + 1}/{total} at lambda = {lam:.6g}")
+            w = (p - ps[i]) / (ps[i + 1] - ps[i])
+            orbit = problem.orbit((1 - w) * us[i] + w * us[i + 1], p, num_saves=257)
+            if result_name(orbit.result) != "successful":
+                stop = stop or (f"limit cycle at lambda = {lam:.6g}: "
+                                f"{result_message(orbit.result)}", orbit.result)
+                continue
+            found.append(limit_cycle_of(rom, vh * np.sqrt(p), orbit))
+    if result_name(branch.result) != "left_parameter_range" and stop is None:
+        stop = (f"limit-cycle branch stopped at lambda = {ps[-1] * lam_c:.6g}: "
+                f"{result_message(branch.result)}", branch.result)
+    events = []
+    for e in branch.events:
+        k, lam = e.index, float(e.parameter) * lam_c
+        mult = problem.multipliers(np.asarray(e.state), e.parameter)
+        lead = mult[np.argmin(np.abs(np.abs(mult) - 1.0))]
+        events.append({"kind": e.name, "lambda": lam, "lambda_from": float(ps[k] * lam_c),
+                       "lambda_to": float(ps[k + 1] * lam_c),
+                       "speed": float(vh * np.sqrt(e.parameter)),
+                       "speed_from": float(vh * np.sqrt(ps[k])),
+                       "speed_to": float(vh * np.sqrt(ps[k + 1])),
+                       "stabilises": bool(branch.stable[k + 1]),
+                       "multiplier": [float(lead.real), float(lead.imag)]})
+    return found, events, stop
 
 
 def _mode_point(manifold, lam, fraction, order):

@@ -3,31 +3,29 @@ Floquet multipliers and their bifurcations.
 
 The periodic-orbit problem for the continuation engine (`continuation.py`): the
 unknowns are `u = (z0 without z0[k], T)` and the residual is the shooting residual
-`phi_T(z0; p) - z0` with the phase condition `z0[k] = level` built in (DESIGN.md
-section 10), so the Jacobian (forward-mode autodiff through diffrax) is square.
-Pseudo-arclength passes folds of the branch, where a stable and an unstable
+`phi_T(z0; p) - z0` with the phase condition `z0[k] = level` built in (`shooting.py`,
+DESIGN.md section 10), so the Jacobian (forward-mode autodiff through diffrax) is
+square. Pseudo-arclength passes folds of the branch, where a stable and an unstable
 cycle meet (a subcritical Hopf point's branch turns back there); natural
 continuation in the parameter cannot.
 
-Stability on the branch comes from the monodromy matrix on the host: the counts
-are the non-trivial multipliers outside the unit circle, real and complex, and a
-third entry counts the negative real ones, so that a change is named by the
-multiplier that moved (`stability_event`): through `-1` a `period_doubling`, a
-complex pair a `torus`, through `+1` a `branch_point` of cycles (at a fold of the
-branch the engine reports the `fold` too, at the same parameter).
+Stability on the branch is `shooting.floquet`'s: the counts are the non-trivial
+multipliers not inside the unit circle, real and complex, and a third entry counts
+the negative real ones, so that a change is named by the multiplier that moved
+(`stability_event`): through `-1` a `period_doubling`, a complex pair a `torus`,
+through `+1` a `branch_point` of cycles (at a fold of the branch the engine reports
+the `fold` too, at the same parameter).
 """
 
 from collections.abc import Callable
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .continuation import AbstractContinuationProblem, continuation
-from .periodic import PeriodicOrbit, _Flow, _Shooting, periodic_orbit
-
-_UNIT = 1e-7  # |multiplier| beyond 1 + _UNIT counts as outside the unit circle
+from .periodic import PeriodicOrbit, periodic_orbit
+from .shooting import Floquet, Flow, Shooting, floquet_at, floquet_tolerance
 
 
 class PeriodicOrbitProblem(AbstractContinuationProblem):
@@ -45,29 +43,34 @@ class PeriodicOrbitProblem(AbstractContinuationProblem):
     rtol: float = eqx.field(static=True, default=1e-10)
     atol: float = eqx.field(static=True, default=1e-12)
 
-    def _shooting(self):
-        flow = _Flow(self.vector_field, float(self.rtol), float(self.atol), 100_000)
-        return _Shooting(flow, (self.section,), self.size)
+    @property
+    def shooting(self) -> Shooting:
+        return Shooting(Flow(self.vector_field, float(self.rtol), float(self.atol)),
+                        (self.section,), self.size)
+
+    def _fixed(self, dtype):
+        return jnp.stack([jnp.asarray(self.level, dtype)])
 
     def state(self, u) -> jnp.ndarray:
         """The initial state `z0` of the unknowns `u`."""
-        return self._shooting().state(u, jnp.stack([jnp.asarray(self.level, u.dtype)]))
+        return self.shooting.state(u, self._fixed(u.dtype))
 
     def residual(self, u, p, args):
         del args
-        return self._shooting()(u, (jnp.stack([jnp.asarray(self.level, u.dtype)]), p))
+        return self.shooting(u, (self._fixed(u.dtype), p))
+
+    def floquet(self, u, p) -> Floquet:
+        """The classified Floquet multipliers at `(u, p)` (`shooting.floquet`)."""
+        u = np.asarray(u, float)
+        return floquet_at(self.shooting, u, np.asarray([self.level], float),
+                          np.asarray(p, float), tol=floquet_tolerance(self.rtol))
 
     def multipliers(self, u, p) -> np.ndarray:
         """Floquet multipliers at `(u, p)`, the trivial one (nearest 1) removed."""
-        mult = np.asarray(_monodromy_eigs(self, jnp.asarray(u), jnp.asarray(p)))
-        return np.delete(mult, int(np.argmin(np.abs(mult - 1.0))))
+        return np.asarray(self.floquet(u, p).nontrivial)
 
     def stability(self, u, p) -> tuple[int, int, int]:
-        mult = self.multipliers(u, p)
-        out = np.abs(mult) > 1.0 + _UNIT
-        real = np.abs(mult.imag) <= 1e-9 * np.maximum(np.abs(mult), 1.0)
-        return (int(np.sum(out & real)), int(np.sum(out & ~real)),
-                int(np.sum(out & real & (mult.real < 0))))
+        return self.floquet(u, p).counts()
 
     def stability_event(self, before, after, onset):
         del onset
@@ -83,17 +86,6 @@ class PeriodicOrbitProblem(AbstractContinuationProblem):
         return periodic_orbit(self.vector_field, z0, float(u[-1]), jnp.asarray(float(p)),
                               section=self.section, level=self.level, rtol=self.rtol,
                               atol=self.atol, num_saves=num_saves)
-
-
-@eqx.filter_jit
-def _monodromy_eigs(problem: PeriodicOrbitProblem, u, p):
-    flow = problem._shooting().flow
-    z0 = problem.state(u)
-
-    def end(z):
-        return flow(z, u[-1], p)[0][-1]
-
-    return jnp.linalg.eigvals(jax.jacfwd(end)(z0))
 
 
 def continue_periodic_orbits(
@@ -116,11 +108,9 @@ def continue_periodic_orbits(
     `problem.orbit(u, p)` the full orbit).
     """
     z0 = np.asarray(orbit.initial_state, float)
-    size = z0.size
-    problem = PeriodicOrbitProblem(vector_field, int(section), size,
+    problem = PeriodicOrbitProblem(vector_field, int(section), z0.size,
                                    level=float(z0[section]), rtol=rtol, atol=atol)
-    free = np.asarray([i for i in range(size) if i != section], int)
-    u0 = np.concatenate([z0[free], [float(orbit.period)]])
-    branch = continuation(problem, jnp.asarray(u0), float(p0), ds=ds, p_min=p_min,
+    u0 = problem.shooting.unknowns(z0, orbit.period)
+    branch = continuation(problem, u0, float(p0), ds=ds, p_min=p_min,
                           p_max=p_max, direction=direction, max_points=max_points, **kwargs)
     return problem, branch

@@ -1,19 +1,10 @@
 """Periodic orbits by shooting: Newton on the return map, Floquet multipliers.
 
-A periodic orbit of an autonomous `z' = f(z)` with period `T` is a zero of the
-shooting residual (DESIGN.md section 10; Seydel, *Practical Bifurcation and
-Stability Analysis*, 2010, sec. 7.3)
-
-    r(z0, T) = phi_T(z0) - z0,
-
-where `phi_T` is the flow, integrated with diffrax in the rescaled time
-`s = t / T` over `[0, 1]` so that `T` is an ordinary unknown. `r` alone is
-singular along the orbit (any point of it is a solution): a phase condition
-fixes the point, here a Poincare section `z0[k] = c` (by default `k` a velocity
-coordinate and `c = 0`, "start at a turning point"). The Jacobian of the whole
-system is the monodromy matrix `M = d phi_T / d z0` bordered with `f(phi_T)`,
-obtained exactly by forward-mode autodiff through the integrator
-(`diffrax.ForwardMode`); Newton is optimistix's.
+The shooting problem (flow, residual with its phase condition, monodromy, the
+Floquet classification) is `shooting.py`'s (DESIGN.md section 10); here it is solved
+for one orbit, as one compiled program. The phase condition is a Poincare section
+`z0[k] = c` (by default `k` a velocity coordinate and `c = 0`, "start at a turning
+point").
 
 - Isolated orbits (limit cycles of damped, non-conservative models, of van der
   Pol or the Hopf normal form): `2n` unknowns `(z0 without z0[k], T)` and `2n`
@@ -24,17 +15,15 @@ obtained exactly by forward-mode autodiff through the integrator
   (energy is conserved), so the system is solved in the least-squares sense by
   `optx.LevenbergMarquardt` (consistent, rank-deficient by one).
 
-The Floquet multipliers are the eigenvalues of `M`; for an autonomous system one
-is always 1 (the phase direction), a built-in accuracy check. An orbit is stable
-when every other multiplier lies inside the unit circle (for a conservative
-system they lie on it: `stable` is then False unless all do, by construction).
+An orbit is stable when every non-trivial multiplier lies inside the unit circle
+(`shooting.floquet`; for a conservative family they lie on it, so `stable` is then
+False unless all do, by construction).
 """
 
 from collections.abc import Callable
 
 import diffrax
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
@@ -43,6 +32,7 @@ from jaxtyping import Array, Complex, Float
 from .._solution import RESULTS, result_name
 from .._validation import check_count, check_finite, check_positive
 from .equilibria import max_deflection
+from .shooting import Flow, Shooting, floquet_at, floquet_tolerance, solve
 from .simulate import simulate
 
 
@@ -94,77 +84,42 @@ class PeriodicOrbit(eqx.Module):
         }
 
 
-class _Flow(eqx.Module):
-    """`phi_T(z0)` by diffrax in `s = t / T`, forward-mode differentiable."""
-
-    vector_field: Callable  # a function, or a bound method of a system (a pytree)
-    rtol: float = eqx.field(static=True)
-    atol: float = eqx.field(static=True)
-    max_steps: int = eqx.field(static=True)
-
-    def __call__(self, z0, period, args, ts=None):
-        def rescaled(s, z, a):
-            return period * self.vector_field(s * period, z, a)
-
-        saveat = diffrax.SaveAt(t1=True) if ts is None else diffrax.SaveAt(ts=ts)
-        sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(rescaled),
-            diffrax.Dopri8(),
-            t0=0.0,
-            t1=1.0,
-            dt0=None,
-            y0=z0,
-            args=args,
-            saveat=saveat,
-            stepsize_controller=diffrax.PIDController(rtol=self.rtol, atol=self.atol),
-            max_steps=self.max_steps,
-            adjoint=diffrax.ForwardMode(),
-            throw=False,
-        )
-        return sol.ys, sol.result
-
-
-class _Shooting(eqx.Module):
-    """Unknowns `x = (free components of z0, T)`; fixed: `z0[section] = level` and,
-    for a family, `z0[amplitude_index] = amplitude`."""
-
-    flow: _Flow
-    fixed_index: tuple = eqx.field(static=True)
-    size: int = eqx.field(static=True)
-
-    def state(self, x, fixed_values):
-        free = np.asarray([i for i in range(self.size) if i not in self.fixed_index], int)
-        z0 = jnp.zeros(self.size, x.dtype).at[free].set(x[:-1])
-        return z0.at[np.asarray(self.fixed_index, int)].set(fixed_values)
-
-    def __call__(self, x, args):
-        fixed_values, vf_args = args
-        z0 = self.state(x, fixed_values)
-        zt, _ = self.flow(z0, x[-1], vf_args)
-        return zt[-1] - z0
-
-
 @eqx.filter_jit
-def _solve(shooting, x0, args, family: bool, rtol, atol, max_steps):
-    if family:
-        solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
-        sol = optx.least_squares(shooting, solver, x0, args=args, max_steps=max_steps,
-                                 throw=False)
-    else:
-        solver = optx.Newton(rtol=rtol, atol=atol)
-        sol = optx.root_find(shooting, solver, x0, args=args, max_steps=max_steps,
-                             throw=False)
-    return sol.value, sol.result, sol.stats["num_steps"]
-
-
-@eqx.filter_jit
-def _trajectory(flow, z0, period, args, ts):
-    return flow(z0, period, args, ts)
-
-
-@eqx.filter_jit
-def _monodromy(flow, z0, period, args):
-    return jax.jacfwd(lambda z: flow(z, period, args)[0][-1])(z0)
+def _shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol, atol,
+           max_steps, tol):
+    """The whole shooting solve as one program: Newton, the orbit's states, the
+    residual, the Floquet multipliers and the outcome."""
+    sol = solve(shooting, x0, (fixed_values, args), family=family, rtol=rtol, atol=atol,
+                max_steps=max_steps)
+    x = sol.value
+    z_star, period_star = shooting.state(x, fixed_values), x[-1]
+    residual = jnp.linalg.norm(shooting(x, (fixed_values, args)))
+    states, integ = shooting.flow(z_star, period_star, args, ts)
+    fl = floquet_at(shooting, x, fixed_values, args, tol=tol, num_trivial=2 if family else 1)
+    finite = jnp.all(jnp.isfinite(x)) & jnp.isfinite(residual)
+    ok = (sol.result == optx.RESULTS.successful) & finite & (period_star > 0)
+    # An equilibrium solves the shooting equations for every period: not an orbit.
+    spread = jnp.max(jnp.abs(states - z_star[None, :]))
+    flat = spread <= 1e-8 * (1.0 + jnp.max(jnp.abs(z_star)))
+    result = RESULTS.where(
+        integ == diffrax.RESULTS.successful,
+        RESULTS.where(ok, RESULTS.successful,
+                      RESULTS.where(finite, RESULTS.max_steps_reached, RESULTS.nonfinite)),
+        RESULTS.integration_failed,
+    )
+    result = RESULTS.where(ok & flat, RESULTS.spurious_root, result)
+    return PeriodicOrbit(
+        period=period_star,
+        initial_state=z_star,
+        states=states,
+        times=ts * period_star,
+        floquet_multipliers=fl.multipliers,
+        trivial_multiplier_error=fl.trivial_error,
+        stable=fl.stable,
+        result=result,
+        num_steps=sol.stats["num_steps"],
+        residual=residual,
+    )
 
 
 def periodic_orbit(
@@ -203,7 +158,7 @@ def periodic_orbit(
 
     **Raises:** `ValueError` for bad shapes, indices, or non-positive `period`.
     """
-    z0 = jnp.asarray(z0, dtype=float)
+    z0 = np.asarray(z0, dtype=float)
     if z0.ndim != 1 or z0.size < 2:
         raise ValueError(f"`z0` must be a 1-D state of size >= 2, got shape {z0.shape}.")
     check_finite("z0", z0)
@@ -223,53 +178,14 @@ def periodic_orbit(
     check_count("num_saves", num_saves, "saved states")
     family = amplitude_index is not None
     fixed = (section,) if not family else (section, amplitude_index)
-    fixed_values = jnp.asarray([level] if not family else [level, z0[amplitude_index]])
-    flow = _Flow(vector_field, float(rtol), float(atol), int(integrator_max_steps))
-    shooting = _Shooting(flow, fixed, m)
-    free = np.asarray([i for i in range(m) if i not in fixed], int)
-    x0 = jnp.concatenate([z0[free], jnp.asarray([float(period)])])
-    sol_args = (fixed_values, args)
-    x, newton_result, steps = _solve(shooting, x0, sol_args, family, newton_rtol,
-                                     newton_atol, max_steps)
-    z_star = shooting.state(x, fixed_values)
-    period_star = x[-1]
-    residual = jnp.linalg.norm(eqx.filter_jit(shooting)(x, sol_args))
-    ts = jnp.linspace(0.0, 1.0, num_saves)
-    states, integ = _trajectory(flow, z_star, period_star, args, ts)
-    mono = _monodromy(flow, z_star, period_star, args)
-    mult = jnp.linalg.eigvals(mono)
-    mult = mult[jnp.argsort(-jnp.abs(mult))]
-    dist = jnp.abs(mult - 1.0)
-    trivial = jnp.min(dist)
-    # The trivial multiplier (two for a family: phase and energy) is not stability.
-    n_trivial = 2 if family else 1
-    others = jnp.sort(dist)[n_trivial:]
-    rest = jnp.abs(mult)[jnp.argsort(dist)][n_trivial:]
-    stable = jnp.all(rest < 1.0 - 1e-9) if others.size else jnp.asarray(True)
-    finite = jnp.all(jnp.isfinite(x)) & jnp.isfinite(residual)
-    ok = (newton_result == optx.RESULTS.successful) & finite & (period_star > 0)
-    # An equilibrium solves the shooting equations for every period: not an orbit.
-    spread = jnp.max(jnp.abs(states - z_star[None, :]))
-    flat = spread <= 1e-8 * (1.0 + jnp.max(jnp.abs(z_star)))
-    result = RESULTS.where(
-        integ == diffrax.RESULTS.successful,
-        RESULTS.where(ok, RESULTS.successful,
-                      RESULTS.where(finite, RESULTS.max_steps_reached, RESULTS.nonfinite)),
-        RESULTS.integration_failed,
-    )
-    result = RESULTS.where(ok & flat, RESULTS.spurious_root, result)
-    return PeriodicOrbit(
-        period=period_star,
-        initial_state=z_star,
-        states=states,
-        times=ts * period_star,
-        floquet_multipliers=mult,
-        trivial_multiplier_error=trivial,
-        stable=stable,
-        result=result,
-        num_steps=steps,
-        residual=residual,
-    )
+    fixed_values = np.asarray([level] if not family else [level, z0[amplitude_index]], float)
+    shooting = Shooting(Flow(vector_field, float(rtol), float(atol), int(integrator_max_steps)),
+                        fixed, m)
+    # Host work before and after; the solve, the orbit and its multipliers are one program.
+    return _shoot(shooting, shooting.unknowns(z0, period), fixed_values, args,
+                  np.linspace(0.0, 1.0, num_saves),
+                  family=family, rtol=newton_rtol, atol=newton_atol, max_steps=max_steps,
+                  tol=floquet_tolerance(rtol))
 
 
 def system_periodic_orbit(
@@ -407,7 +323,7 @@ class LimitCycle(eqx.Module):
         }
 
 
-def _settle(rom, speed, start=None, *, chunk_periods=20, max_chunks=60, tol=1e-4):
+def settle(rom, speed, start=None, *, chunk_periods=20, max_chunks=60, tol=1e-4):
     """Direct integration until the peak amplitude changes by less than `tol`
     (relative) from one chunk of `chunk_periods` linear periods to the next (a
     measured criterion, not a fixed time), from `start` (a nondimensional state, for
@@ -452,7 +368,7 @@ def limit_cycle(rom, speed, guess=None, **kwargs) -> LimitCycle:
     """The limit cycle of the reduced model `rom` at flow speed `speed` (m/s).
 
     With no guess, the motion is integrated directly from a small perturbation
-    along the most unstable linear mode until its amplitude settles (`_settle`),
+    along the most unstable linear mode until its amplitude settles (`settle`),
     and shooting (`periodic_orbit`) refines the cycle from a turning point of the
     mode with the largest amplitude; the settled amplitude is kept as a check (the
     seed's "rhombs"). `guess` may be a `LimitCycle` or `PeriodicOrbit` of a nearby
@@ -469,11 +385,11 @@ def limit_cycle(rom, speed, guess=None, **kwargs) -> LimitCycle:
     ns = rom.linear.modes
     settled, settling = float("nan"), float("nan")
     if guess is None:
-        zs, taus, elapsed, _ = _settle(rom, speed)
+        zs, taus, elapsed, _ = settle(rom, speed)
         h = float(rom.length)
         settled = float(max_deflection(zs[:, :n] * h, ns).max())
         settling = elapsed
-        k = int(np.argmax(np.max(np.abs(zs[:, :n]), axis=0)))
+        k = dominant_mode(zs, n)
         p = zs[:, n + k]
         turns = np.flatnonzero((p[:-1] > 0) & (p[1:] <= 0))
         if turns.size < 2:
@@ -491,7 +407,7 @@ def limit_cycle(rom, speed, guess=None, **kwargs) -> LimitCycle:
                              f"(k, {2 * n}) and a positive period, got shape "
                              f"{np.shape(guess[0])} and period {period}.")
         # As for an orbit: the section is the turning point of the largest mode.
-        k = int(np.argmax(np.max(np.abs(zs[:, :n]), axis=0)))
+        k = dominant_mode(zs, n)
         z0 = zs[int(np.argmax(zs[:, k]))]
     else:
         orbit = guess.orbit if isinstance(guess, LimitCycle) else guess
@@ -499,21 +415,33 @@ def limit_cycle(rom, speed, guess=None, **kwargs) -> LimitCycle:
             raise ValueError("`guess` must be a LimitCycle, a PeriodicOrbit, a tuple "
                              "(z0, period) or None.")
         z0, period = np.asarray(orbit.initial_state), float(orbit.period)
-        k = int(np.argmax(np.max(np.abs(np.asarray(orbit.states)[:, :n]), axis=0)))
+        k = dominant_mode(orbit.states, n)
     # 257 states: the largest deflection sampled to 7.5e-5 relative ((pi/256)^2/2).
     kwargs.setdefault("num_saves", 257)
     orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
+    return limit_cycle_of(rom, speed, orbit, settled, settling)
+
+
+def dominant_mode(states, n: int) -> int:
+    """The mode (index of `z[:n]`) of largest amplitude over `states` `(k, 2n)`: the
+    shooting section of a limit cycle is its turning point (`z[n + k] = 0`)."""
+    return int(np.argmax(np.max(np.abs(np.asarray(states)[:, :n]), axis=0)))
+
+
+def limit_cycle_of(rom, speed, orbit: PeriodicOrbit, settled_max_deflection=float("nan"),
+                   settling_time=float("nan")) -> LimitCycle:
+    """The `LimitCycle` (SI units) of a `PeriodicOrbit` of `rom` at `speed` (m/s)."""
     w11 = float(rom.time_scale)
-    theta = np.asarray(orbit.states)[:, :n] * float(rom.length)
+    theta = np.asarray(orbit.states)[:, :rom.size] * float(rom.length)
     return LimitCycle(
         speed=float(speed),
         period=orbit.period / w11,
         frequency=2 * np.pi * w11 / orbit.period,
-        max_deflection=jnp.asarray(max_deflection(theta, ns).max()),
+        max_deflection=jnp.asarray(max_deflection(theta, rom.linear.modes).max()),
         floquet_multipliers=orbit.floquet_multipliers,
         stable=orbit.stable,
         result=orbit.result,
         orbit=orbit,
-        settled_max_deflection=settled,
-        settling_time=settling,
+        settled_max_deflection=settled_max_deflection,
+        settling_time=settling_time,
     )
