@@ -17,7 +17,7 @@ with movable edges; the onset is a supercritical Hopf point.
    eigenvalue's Taylor series in `lambda` (order 15, linear part only).
 2. Branch against brute force. 20 speeds from just past onset to `1.5 lambda_cr`:
    the continued exact branch against settling a direct integration from a small
-   perturbation at each speed (`_settle`, peak change below 1e-4 per 20 periods),
+   perturbation at each speed (`settle`, peak change below 1e-4 per 20 periods),
    warm times (both compiled first), and the error of each against the exact
    amplitude.
 3. Time per limit cycle (warm, a continuation step from the previous cycle, and
@@ -41,7 +41,7 @@ from _output import output_dir  # noqa: E402
 import jaxplate as jp  # noqa: E402
 from jaxplate._analyses.hopf_manifold import parametrise_hopf  # noqa: E402
 from jaxplate._analyses.nonlinear_mode import mode_limit_cycle  # noqa: E402
-from jaxplate._analyses.periodic import _settle  # noqa: E402
+from jaxplate._analyses.periodic import settle  # noqa: E402
 from jaxplate._solution import result_name  # noqa: E402
 
 PLATE = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
@@ -169,11 +169,11 @@ def part2(rom, lin, hopf):
     exact = rows["branch"]["amplitude"]
     h, ns = float(rom.length), rom.linear.modes
     for tol in (1e-4, 1e-6):
-        _settle(rom, ref[0].speed, tol=tol)  # compile
+        settle(rom, ref[0].speed, tol=tol)  # compile
         t = time.perf_counter()
         amp, sim = [], 0.0
         for c in ref:
-            zs, _, elapsed, _ = _settle(rom, c.speed, tol=tol)
+            zs, _, elapsed, _ = settle(rom, c.speed, tol=tol)
             amp.append(float(max_deflection(zs[:, :rom.size] * h, ns).max()))
             sim += elapsed
         rows[f"brute_force_tol_{tol:g}"] = {"seconds": time.perf_counter() - t,

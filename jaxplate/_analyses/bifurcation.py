@@ -31,10 +31,10 @@ import numpy as np
 
 from .._solution import RESULTS, result_message, result_name
 from .critical import critical_points
+from .cycle_continuation import continue_periodic_orbits
 from .equilibria import divergence_modes, equilibrium_branch, max_deflection
 from .hopf_manifold import hopf_manifold
 from .normal_form import hopf_verdict
-from .cycle_continuation import continue_periodic_orbits
 from .periodic import backbone, dominant_mode, limit_cycle, limit_cycle_of, settle
 from .stability import stability_map
 

@@ -1,14 +1,16 @@
 """Sensitivities of a self-sustained vibration: derivatives of a limit cycle's
 amplitude and period at a fixed flow speed with respect to every `Design` parameter.
 
-The cycle solves the shooting equations `r(x, d) = 0` (`jaxplate._analyses.periodic`:
-`x` = the free initial state and the period, `d` the design), so by the implicit
-function theorem `dx/dd = -(dr/dx)^-1 dr/dd`. Both Jacobians are taken in forward
-mode (the flow is integrated by diffrax with `ForwardMode`, exact tangents through
-the integrator; reverse mode through the integrator is not needed), and wrapped in
-a `jax.custom_vjp` so that `jax.grad` of any function of the amplitude and period
-works: the backward pass is one transposed solve, `d_bar = -(dr/dd)^T (dr/dx)^-T
-x_bar`.
+The cycle solves the shooting equations `r(x, d) = 0` (`shooting.py`: `x` = the free
+initial state and the period, `d` the design), so by the implicit function theorem
+`dx/dd = -(dr/dx)^-1 dr/dd`: `optx.ImplicitAdjoint` of the one Newton solve gives
+it in forward mode (diffrax's `ForwardMode`, exact tangents through the
+integrator). Reverse mode through that solve would transpose the integrator's
+forward-mode loop, which JAX cannot (a `while_loop`), and diffrax's `DirectAdjoint`,
+which can, gives reverse-mode derivatives of the flow 1e-4 off its forward-mode ones
+and finite differences here; so `jax.grad` of a function of the amplitude and period
+transposes the forward-mode Jacobian of the solve in the design (one tangent per
+design parameter, a `jax.custom_vjp`).
 """
 
 from collections.abc import Callable
@@ -21,7 +23,8 @@ from jax.flatten_util import ravel_pytree
 
 from .._models.design import Design, build
 from .._solution import result_name
-from .periodic import LimitCycle, _Flow, _Shooting, _solve
+from .periodic import LimitCycle, dominant_mode
+from .shooting import Flow, Shooting, solve
 
 
 def limit_cycle_function(
@@ -49,49 +52,44 @@ def limit_cycle_function(
     if not isinstance(design, Design):
         raise ValueError(f"`design` must be a jaxplate.Design, got {type(design).__name__}.")
     orbit = cycle.orbit
-    z_star = np.asarray(orbit.initial_state)
-    size = z_star.size
+    size = orbit.initial_state.size
     n = size // 2
-    k = int(np.argmax(np.max(np.abs(np.asarray(orbit.states)[:, :n]), axis=0)))
+    k = dominant_mode(orbit.states, n)
     fixed = (n + k,)
-    free = np.asarray([i for i in range(size) if i not in fixed], int)
-    x_star = np.concatenate([z_star[free], [float(orbit.period)]])
-    amp_index = int(np.flatnonzero(free == k)[0])
+    x_star = Shooting(None, fixed, size).unknowns(orbit.initial_state, orbit.period)
+    amp_index = int(np.flatnonzero(Shooting(None, fixed, size).free_index == k)[0])
     speed = jnp.asarray(float(cycle.speed))
     dynamic, static = eqx.partition(design, eqx.is_inexact_array)
     _, unravel = ravel_pytree(dynamic)
 
-    def residual(x, flat):
+    @eqx.filter_jit
+    def forward(flat, x0):
         rom = build(eqx.combine(unravel(flat), static), modes, nonlinear=True)
-        flow = _Flow(rom.vector_field, float(rtol), float(atol), 100_000)
-        return _Shooting(flow, fixed, size)(x, (jnp.zeros(1), speed)), rom
+        shooting = Shooting(Flow(rom.vector_field, float(rtol), float(atol)), fixed, size)
+        sol = solve(shooting, x0, (jnp.zeros(1), speed), rtol=1e-12, atol=1e-12,
+                    max_steps=40)
+        return sol.value
 
     @jax.custom_vjp
-    def solve(flat):
-        return _forward(flat)[0]
+    def x_of(flat):
+        return forward(flat, x_star)
 
-    def _forward(flat):
-        rom = build(eqx.combine(unravel(flat), static), modes, nonlinear=True)
-        flow = _Flow(rom.vector_field, float(rtol), float(atol), 100_000)
-        shooting = _Shooting(flow, fixed, size)
-        x, _, _ = _solve(shooting, jnp.asarray(x_star), (jnp.zeros(1), speed), False,
-                         1e-12, 1e-12, 40)
-        return x, (x, flat)
+    def x_of_fwd(flat):
+        x = forward(flat, x_star)
+        return x, (flat, x)
 
     @jax.jit
-    def _backward(res, x_bar):
-        x, flat = res
-        jx = jax.jacfwd(lambda y: residual(y, flat)[0])(x)
-        jd = jax.jacfwd(lambda p: residual(x, p)[0])(flat)
-        lam = jnp.linalg.solve(jx.T, x_bar)
-        return (-(jd.T @ lam),)
+    def x_of_bwd(res, x_bar):
+        # Newton from the root: one step, and the tangents of ImplicitAdjoint.
+        flat, x = res
+        return (jax.jacfwd(forward)(flat, x).T @ x_bar,)
 
-    solve.defvjp(_forward, _backward)
+    x_of.defvjp(x_of_fwd, x_of_bwd)
 
     def f(d: Design) -> dict:
         dyn, _ = eqx.partition(d, eqx.is_inexact_array)
         flat, _ = ravel_pytree(dyn)
-        x = solve(flat)
+        x = x_of(flat)
         rom = build(d, modes, nonlinear=True)
         return {"amplitude": jnp.abs(x[amp_index]) * rom.length,
                 "period": x[-1] / rom.time_scale}
