@@ -52,7 +52,7 @@ def plot_bifurcation(diagram, out_dir, title: str = "") -> list[pathlib.Path]:
         _segments(x, y, [bool(c.stable) for c in cycles], ax, "tab:blue",
                   "limit cycle (exact)", marker="o", ms=3.5, lw=1.8)
         for e in diagram.cycle_events:
-            xe = 0.5 * (to_x(e["speed_from"]) + to_x(e["speed_to"]))
+            xe = to_x(e["speed"])
             ye = np.interp(xe, x, y)
             ax.plot([xe], [ye], "X", color="tab:red", ms=8)
             ax.annotate(e["kind"].replace("_", " "), (xe, ye), textcoords="offset points",

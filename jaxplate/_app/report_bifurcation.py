@@ -54,9 +54,9 @@ def bifurcation_summary(diagram) -> str:
             lines.append("  (NMk err: the nonlinear mode of order k against the exact cycle's "
                          "max |w|)")
     for e in diagram.cycle_events:
-        lines.append(f"cycle stability change ({e['kind'].replace('_', ' ')}) between "
-                     f"lambda = {e['lambda_from']:.6g} and {e['lambda_to']:.6g}, multiplier "
-                     f"{e['multiplier'][0]:+.4f}{e['multiplier'][1]:+.4f}i")
+        lines.append(f"cycle branch {e['kind'].replace('_', ' ')} at lambda = "
+                     f"{e['lambda']:.6g}, multiplier {e['multiplier'][0]:+.4f}"
+                     f"{e['multiplier'][1]:+.4f}i")
     for r in diagram.direct_integration:
         x = f"lambda = {r['lambda']:.6g}" if lam_axis else f"V = {r['speed']:.6g} m/s"
         state = "settled" if r["settled"] else "NOT settled"
