@@ -29,10 +29,11 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
+from .._physics.basis import max_deflection
 from .._solution import RESULTS, result_message, result_name
 from .critical import critical_points
 from .cycle_continuation import continue_periodic_orbits
-from .equilibria import divergence_modes, equilibrium_branch, max_deflection
+from .equilibria import divergence_modes, equilibrium_branch
 from .hopf_manifold import hopf_manifold
 from .normal_form import hopf_verdict
 from .periodic import backbone, dominant_mode, limit_cycle, limit_cycle_of, settle

@@ -29,9 +29,9 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Complex, Float
 
+from .._physics.basis import max_deflection
 from .._solution import RESULTS, result_name
 from .._validation import check_count, check_finite, check_positive
-from .equilibria import max_deflection
 from .shooting import Flow, Shooting, floquet_at, floquet_tolerance, solve
 from .simulate import simulate
 

@@ -1,0 +1,66 @@
+"""The package's boundaries, read from its source (AST): public JAX only, and no
+module reaching into another module's private names."""
+
+import ast
+import pathlib
+
+import jaxplate
+
+PACKAGE = pathlib.Path(jaxplate.__file__).parent
+
+
+def _imports():
+    for path in sorted(PACKAGE.rglob("*.py")):
+        tree = ast.parse(path.read_text(), filename=str(path))
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                yield path, node
+
+
+def _is_module(path: pathlib.Path, node: ast.ImportFrom, name: str) -> bool:
+    """Whether `from <node.module> import name` (relative to `path`) names a module
+    or package of jaxplate rather than a name defined in one."""
+    base = path.parent
+    for _ in range(node.level - 1):
+        base = base.parent
+    if node.module:
+        base = base.joinpath(*node.module.split("."))
+    return (base / f"{name}.py").is_file() or (base / name / "__init__.py").is_file()
+
+
+def test_no_jax_internals_or_experimental_apis():
+    found = []
+    for path, node in _imports():
+        names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                 else [node.module or ""] if node.level == 0 else [])
+        for name in names:
+            if name.startswith(("jax._src", "jax.experimental", "jaxlib")):
+                found.append(f"{path.relative_to(PACKAGE)}:{node.lineno} {name}")
+    assert not found, found
+
+
+def test_no_module_imports_another_modules_private_names():
+    found = []
+    for path, node in _imports():
+        if not isinstance(node, ast.ImportFrom) or node.level == 0:
+            continue
+        for alias in node.names:
+            name = alias.name
+            if name.startswith("_") and not name.startswith("__") and not _is_module(
+                    path, node, name):
+                found.append(f"{path.relative_to(PACKAGE)}:{node.lineno} "
+                             f"{'.' * node.level}{node.module or ''}.{name}")
+    assert not found, found
+
+
+def test_the_checks_see_the_imports_they_look_for():
+    # The walk reaches every module and recognises both kinds of import: a check
+    # that saw nothing would pass vacuously.
+    paths = {p for p, _ in _imports()}
+    assert PACKAGE / "_analyses" / "critical.py" in paths
+    assert len(paths) > 40
+    relative = [(p, n) for p, n in _imports() if isinstance(n, ast.ImportFrom) and n.level]
+    assert any(n.module == "defining_systems" for _, n in relative)
+    module_imports = [(p, n, a.name) for p, n in relative for a in n.names
+                      if a.name.startswith("_") and _is_module(p, n, a.name)]
+    assert module_imports  # e.g. `from .. import _validation`-style module imports
