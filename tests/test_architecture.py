@@ -61,6 +61,9 @@ def test_the_checks_see_the_imports_they_look_for():
     assert len(paths) > 40
     relative = [(p, n) for p, n in _imports() if isinstance(n, ast.ImportFrom) and n.level]
     assert any(n.module == "defining_systems" for _, n in relative)
-    module_imports = [(p, n, a.name) for p, n in relative for a in n.names
-                      if a.name.startswith("_") and _is_module(p, n, a.name)]
-    assert module_imports  # e.g. `from .. import _validation`-style module imports
+    # A private module is told apart from a private name.
+    here = PACKAGE / "_analyses" / "critical.py"
+    module = ast.parse("from .. import _solution").body[0]
+    name = ast.parse("from .stability import _sweep").body[0]
+    assert _is_module(here, module, "_solution")
+    assert not _is_module(here, name, "_sweep")
