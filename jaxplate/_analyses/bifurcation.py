@@ -209,9 +209,7 @@ def bifurcation_diagram(
         if p is None:
             continue
         v = float(p.speed)
-        critical.append({"transition": t.kind, "kind": p.kind, "speed": v,
-                         "lambda": lam_of(v), "frequency_hz": float(p.frequency) / (2 * np.pi),
-                         "converged": bool(p.converged)})
+        critical.append({"transition": t.kind, **p.to_dict(), "lambda": lam_of(v)})
     notes, result = [], RESULTS.successful
     hopf_points, first_super = [], None
     for _, p in cps:

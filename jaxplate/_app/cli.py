@@ -206,9 +206,6 @@ def _cmd_simulate(args) -> int:
 
 def _cmd_flutter(args) -> int:
     import dataclasses
-    import math
-
-    import numpy as np
 
     from .._analyses.critical import critical_points
     from .._analyses.stability import stability_map
@@ -233,10 +230,7 @@ def _cmd_flutter(args) -> int:
                "before": list(t.before), "after": list(t.after)}
         if p is not None:
             v = float(p.speed)
-            row.update(kind=p.kind, speed=v, lambda_=float(model.dynamic_pressure_parameter(v)),
-                       frequency_hz=float(p.frequency) / (2 * math.pi),
-                       newton_steps=int(p.num_steps), converged=bool(p.converged),
-                       residual_history=np.asarray(p.residual_history).tolist(),
+            row.update(p.to_dict(), lambda_=float(model.dynamic_pressure_parameter(v)),
                        status=p.status)
         rows.append(row)
     table = {} if args.no_sensitivities else first_elasticities(ws, cps)

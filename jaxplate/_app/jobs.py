@@ -176,11 +176,8 @@ def critical_points_of(ws: Workspace, smap: StabilityMap) -> tuple[list, list]:
             continue
         v = float(p.speed)
         points.append({
-            "transition": t.kind, "kind": p.kind, "speed": v,
-            "lambda": float(model.dynamic_pressure_parameter(v)),
-            "frequency_hz": float(p.frequency) / TWO_PI, "newton_steps": int(p.num_steps),
-            "converged": bool(p.converged), "sweep_speed": t.speed,
-            "residual_history": np.asarray(p.residual_history).tolist(),
+            "transition": t.kind, **p.to_dict(),
+            "lambda": float(model.dynamic_pressure_parameter(v)), "sweep_speed": t.speed,
             "mode_shape": [[float(z.real), float(z.imag)] for z in np.asarray(p.mode_shape)],
         })
     return points, cps
