@@ -186,8 +186,9 @@ def test_the_payloads_carry_what_the_figures_read():
     # The figures read the results' to_dict() payloads: what they rebuild from them
     # is what the results hold.
     from jaxplate._analyses.tracking import track_branches
+    from jaxplate._app.figure_process import stability_payload
     from jaxplate._app.flutter_summary import tracked_arrays
-    from jaxplate._app.plotting import interval_stable, stability_payload
+    from jaxplate._app.plotting import interval_stable
     from jaxplate._app.scene import Workspace
 
     model = Workspace(Scene(**SMALL)).linear_model

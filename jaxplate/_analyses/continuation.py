@@ -43,6 +43,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
+from .. import _program_store
 from .._solution import ONSET_KINDS, RESULTS, event_name, result_message, result_name
 from .._validation import check_count, check_finite, check_positive
 from .eigencounts import transition_kind
@@ -372,17 +373,17 @@ class PseudoArclength(eqx.Module):
 # programs with the same shapes) share one trace of each instead of tracing the
 # Newton solve again (~0.2 s a trace, paid on every run: a hit in the persistent
 # compilation cache still needs the trace to form its key). Same values.
-@eqx.filter_jit
+@_program_store.stored
 def correct_on_hyperplane(solver, problem, guess, normal, offset, args):
     return solver.correct(problem, guess, normal, offset, args)
 
 
-@eqx.filter_jit
+@_program_store.stored
 def branch_tangent(solver, problem, x, reference, args):
     return solver.tangent(problem, x, reference, args)
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _run(solver: PseudoArclength, problem, x0, args, direction, limits, ds, max_points: int):
     state = solver.init(problem, x0, args, direction, ds, max_points)
     done, result = solver.terminate(state, limits, max_points)
@@ -400,7 +401,7 @@ def _run(solver: PseudoArclength, problem, x0, args, direction, limits, ds, max_
     return state, result, state.start == RESULTS.successful
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _point_at(solver, problem, guess, normal, offset, reference, args):
     return solver.point_at(problem, guess, normal, offset, reference, args)
 

@@ -22,6 +22,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Complex, Float
 
+from .. import _program_store
 from .._models.linear import LinearModel
 from .._solution import RESULTS, result_message, result_name
 from .._validation import is_concrete
@@ -298,7 +299,7 @@ def _critical_point(model: LinearModel, kind: str, v0, w0, rtol: float, atol: fl
     )
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _solve(model, kind, v0, w0, rtol, atol, max_steps, verify, throw):
     point = _critical_point(model, kind, v0, w0, rtol, atol, max_steps, verify)
     if throw:
@@ -307,7 +308,7 @@ def _solve(model, kind, v0, w0, rtol, atol, max_steps, verify, throw):
     return point
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _solve_batch(model, kind, v0s, w0s, rtol, atol, max_steps, verify):
     return eqx.filter_vmap(
         lambda v, w: _critical_point(model, kind, v, w, rtol, atol, max_steps, verify)
@@ -431,7 +432,7 @@ def _check_kind(model: LinearModel, kind: str) -> None:
         )
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _evidence(model, kind, speed, frequency):
     return _onset_evidence(model.system(), kind, speed, frequency)
 

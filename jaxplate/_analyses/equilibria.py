@@ -26,6 +26,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _program_store
 from .._models.system import AbstractSystem
 from .._physics.basis import max_deflection
 from .._solution import RESULTS, result_message, result_name
@@ -226,7 +227,7 @@ def mirrored_branch(model, branch: EquilibriumBranch) -> EquilibriumBranch:
                                sign=-branch.sign)
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _normal_form_terms(model, x, speed):
     """`(x.Kh(V).x, x.Nh(x), x.Nh(-x))`: one program."""
     return (x @ (model.stiffness(speed) @ x), x @ model.nonlinear_force(x),
@@ -248,14 +249,14 @@ def _normal_form_start(model, x, speed, sign):
     return sign * np.sqrt(max(-a / c if c else 0.0, 1e-12))
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _correct_at(solver, problem, guess, speed):
     e_p = jnp.zeros_like(guess).at[-1].set(1.0)
     x, ok, steps, _ = correct_on_hyperplane(solver, problem, guess, e_p, speed, None)
     return x, ok, steps
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _tangent_at(solver, problem, x, reference):
     return branch_tangent(solver, problem, x, reference, None)[0]
 

@@ -12,6 +12,7 @@ is a `Design` of derivatives, one per array leaf.
 import equinox as eqx
 import numpy as np
 
+from .. import _program_store
 from .._models.design import Design, build
 from .critical import CriticalPoint, solve_critical_point
 
@@ -55,7 +56,7 @@ def critical_speed_function(point: CriticalPoint, design: Design, modes: int):
     return f
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _speed_and_gradient(design: Design, modes, kind: str, v0, w0):
     def speed(d):
         return solve_critical_point(build(d, modes), kind, v0, w0).speed

@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from .. import _program_store
 from .._custom_types import as_real
 from .._models.reduced import ReducedModel
 from .._solution import RESULTS, result_name
@@ -49,7 +50,7 @@ class Simulation(eqx.Module):
         }
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _solve(model, speed, z0, tau1, num_saves, solver, controller, max_steps, dt0):
     ts = jnp.linspace(0.0, tau1, num_saves)
     sol = diffrax.diffeqsolve(

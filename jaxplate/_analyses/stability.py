@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _program_store
 from .._models.linear import LinearModel
 from .._models.system import AbstractSystem
 from .._solution import ONSET_KINDS, RESULTS, event_name, result_name
@@ -30,17 +31,21 @@ from .._validation import check_count, check_finite, check_nonnegative
 from .eigencounts import transition_kind, unstable_counts
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _sweep(system: AbstractSystem, speeds, states, vectors: bool):
+    # The spectrum of `AbstractSystem.eigenvalues` / `eigenpairs` without their
+    # traced check of the speed: `eigenvalue_sweep` checks its (host) speeds first.
     def one(speed, state):
+        gamma = jax.lax.stop_gradient(system.linearisation(speed, state))
         if vectors:
-            return system.eigenpairs(speed, state)
-        return system.eigenvalues(speed, state)
+            lam, vec = jnp.linalg.eig(gamma)
+            return system.time_scale * lam, vec
+        return system.time_scale * jnp.linalg.eigvals(gamma)
 
     return jax.vmap(one)(speeds, states)
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _linearisations(system: AbstractSystem, speeds, states):
     return jax.vmap(system.linearisation)(speeds, states)
 

@@ -8,7 +8,10 @@ process loads them instead (`jax.config` options `jax_compilation_cache_dir`,
 cache").
 
 The cache lives in `$XDG_CACHE_HOME/jaxplate/jax` (default `~/.cache/jaxplate/jax`),
-is on by default, and is off with `JAXPLATE_NO_CACHE=1`. What the cache holds is
+is on by default, and is off with `JAXPLATE_NO_CACHE=1`. Beside it, in `programs/`,
+jaxplate keeps the traced programs themselves (`jaxplate._program_store`, StableHLO
+by `jax.export`), so a later process skips tracing too; `JAXPLATE_NO_PROGRAM_STORE=1`
+keeps that part off. What the cache holds is
 native code that the process runs, so its folders must be the user's alone: they
 are created with mode 0700, and a folder owned by another user or writable by
 group or others is refused (with a warning; the job then runs without the cache).
@@ -85,7 +88,8 @@ def enable_compilation_cache() -> pathlib.Path | None:
     folder = root
     try:
         root.parent.mkdir(parents=True, exist_ok=True)
-        for folder in (root, path):
+        programs = root / "programs"
+        for folder in (root, path, programs):
             why = _private_folder(folder)
             if why is not None:
                 warnings.warn(
@@ -114,6 +118,10 @@ def enable_compilation_cache() -> pathlib.Path | None:
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    if not _flag("JAXPLATE_NO_PROGRAM_STORE"):
+        from .. import _program_store
+
+        _program_store.enable(programs)
     _ENABLED = path
     return path
 

@@ -606,11 +606,52 @@ def entry() -> None:
     global _OWN_PROCESS
     _OWN_PROCESS = True
     os.environ.setdefault("EQX_ON_ERROR", "nan")
+    command = sys.argv[1] if len(sys.argv) > 1 else ""
+    os.environ["XLA_FLAGS"] = light_xla_flags(command, os.environ.get("XLA_FLAGS", ""),
+                                              _jaxlib_version())
     gc.disable()
     code = main()
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0 if code is None else int(code))
+
+
+#: jaxlib releases whose XLA has `--xla_cpu_use_fusion_emitters` (checked on 0.10.2):
+#: an XLA flag that XLA does not know aborts the process, so outside this range the
+#: command line leaves XLA_FLAGS alone.
+_EMITTER_FLAG_JAXLIB = ((0, 5), (0, 11))
+_EMITTER_FLAG = "--xla_cpu_use_fusion_emitters=false"
+
+
+def light_xla_flags(command: str, flags: str, jaxlib: tuple[int, ...] | None) -> str:
+    """`XLA_FLAGS` for the console script's process: the compile-bound commands
+    (`_COMPILE_BOUND` and `run`) compile with XLA's older CPU fusion emitters, which
+    compile several times faster, unless `JAXPLATE_FULL_OPTIMIZATION=1`, the
+    variable already names the flag, or this jaxlib is not known to have it.
+    Process-wide: XLA reads the variable once, when JAX starts its CPU backend."""
+    lo, hi = _EMITTER_FLAG_JAXLIB
+    if (command not in _COMPILE_BOUND | {"run"} or "xla_cpu_use_fusion_emitters" in flags
+            or jaxlib is None or not lo <= jaxlib[:2] < hi
+            or os.environ.get("JAXPLATE_FULL_OPTIMIZATION", "").strip().lower()
+            not in ("", "0", "false", "no")):
+        return flags
+    return f"{flags} {_EMITTER_FLAG}".strip()
+
+
+def _jaxlib_version() -> tuple[int, ...] | None:
+    """jaxlib's version from its `version.py`, read without importing it."""
+    import importlib.util
+    import re
+
+    spec = importlib.util.find_spec("jaxlib")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    try:
+        text = (pathlib.Path(spec.submodule_search_locations[0]) / "version.py").read_text()
+    except OSError:
+        return None
+    m = re.search(r'^_version\s*[:=][^"\']*["\'](\d+)\.(\d+)\.(\d+)', text, re.M)
+    return tuple(int(x) for x in m.groups()) if m else None
 
 
 #: Library argument names whose command-line flag has another name.

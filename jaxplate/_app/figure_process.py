@@ -5,7 +5,7 @@ its PNGs) holds Python's interpreter lock, which the computing process's threads
 would wait for; a second process draws instead, started (and its imports done)
 while the first builds its models. Each figure is sent the results' own
 `to_dict()` payloads (plain Python and NumPy; `plotting.payload`,
-`plotting.stability_payload`), so this process never imports JAX.
+`stability_payload`), so this process never imports JAX.
 """
 
 import concurrent.futures
@@ -18,6 +18,8 @@ import struct
 import subprocess
 import sys
 import threading
+
+import numpy as np
 
 
 class FigureDrawer:
@@ -125,6 +127,15 @@ class FigureDrawer:
 _HEADER = struct.Struct("<QQ")
 
 
+
+def stability_payload(smap) -> dict | None:
+    """A `StabilityMap`'s `to_dict()` with its sweep (`speeds`, `eigenvalues`, NumPy
+    arrays), which the V-f and V-g figures draw (a dict as it is; None as None)."""
+    if smap is None or isinstance(smap, dict):
+        return smap
+    return {**smap.to_dict(), "speeds": np.asarray(smap.speeds, float),
+            "eigenvalues": np.asarray(smap.eigenvalues)}
+
 def _serve() -> None:
     """The worker: read requests (`_HEADER`, then a pickled `(plot, args, kwargs)`)
     from standard input and answer each, in turn, with a pickled `(key, ok, files
@@ -203,7 +214,7 @@ def tracked_figures(tracked: dict, out_dir, title: str, all_modes: bool) -> list
 def equilibria_figure(branches: list, smap: dict | None, thickness: float, out_dir,
                       title: str) -> list:
     """`equilibria.png`, as a one-file list (the branches' `to_dict()`s, the map's
-    `plotting.stability_payload`)."""
+    `stability_payload`)."""
     from .plotting import plot_equilibria
 
     return [plot_equilibria(branches, smap, thickness, out_dir, title)]

@@ -12,6 +12,7 @@ import numpy as np  # noqa: E402
 
 # No JAX here: the figure process draws with this module (`figure_process`).
 from .._thresholds import GROWTH_TOL, ONSET_KINDS  # noqa: E402
+from .figure_process import stability_payload  # noqa: E402
 
 if TYPE_CHECKING:
     from .._analyses.stability import StabilityMap
@@ -20,15 +21,6 @@ if TYPE_CHECKING:
 def payload(result) -> dict:
     """What the figures read of a result: its `to_dict()` (a dict as it is)."""
     return result if isinstance(result, dict) else result.to_dict()
-
-
-def stability_payload(smap) -> dict | None:
-    """A `StabilityMap`'s `to_dict()` with its sweep (`speeds`, `eigenvalues`, NumPy
-    arrays), which the V-f and V-g figures draw (a dict as it is; None as None)."""
-    if smap is None or isinstance(smap, dict):
-        return smap
-    return {**smap.to_dict(), "speeds": np.asarray(smap.speeds, float),
-            "eigenvalues": np.asarray(smap.eigenvalues)}
 
 
 def interval_stable(interval: dict) -> bool:

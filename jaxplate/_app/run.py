@@ -10,6 +10,7 @@ from .figure_process import (
     FigureDrawer,
     equilibria_figure,
     mode_shape_figure,
+    stability_payload,
     tracked_figures,
     vf_vg_figures,
 )
@@ -20,7 +21,6 @@ from .jobs import (
     first_elasticities,
     linear_stability,
 )
-from .plotting import stability_payload
 from .scene import Scene, Workspace
 
 ONSET_LABELS = {

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Complex, Float
 
+from .. import _program_store
 from .._custom_types import as_real
 from .._physics.basis import canonical_modes, mode_count, mode_label, mode_shape
 from .._physics.fluid.base import AbstractFluid
@@ -179,7 +180,7 @@ def host_real(x):
     return x
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _compiled_reference_frequency(plate):
     return dry_frequencies(plate, 1)[0]
 
@@ -188,10 +189,10 @@ def _sorted_dry_frequencies(plate, modes):
     return jnp.sort(dry_frequencies(plate, modes))
 
 
-_compiled_sorted_dry_frequencies = eqx.filter_jit(_sorted_dry_frequencies)
+_compiled_sorted_dry_frequencies = _program_store.stored(_sorted_dry_frequencies)
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _compiled_dynamic_pressure(fluid, plate, speed):
     return fluid.dynamic_pressure_parameter(plate, speed)
 
@@ -200,17 +201,17 @@ def _mass_ratio(fluid, plate):
     return fluid.density * plate.a / plate.mass_per_area
 
 
-_compiled_mass_ratio = eqx.filter_jit(_mass_ratio)
+_compiled_mass_ratio = _program_store.stored(_mass_ratio)
 
 
-@jax.jit
+@_program_store.stored
 def _natural_frequencies(stiffness, mass):
     """`sqrt(mu)` of `Ks x = mu M x`, ascending."""
     mu, _ = symmetric_generalized_eigh(stiffness, mass)
     return jnp.sqrt(mu)
 
 
-@jax.jit
+@_program_store.stored
 def _divergence_modes(speed_stiffness, stiffness):
     """`LinearModel.divergence_modes` from `Kv` and `Ks`, one compiled program."""
     mu, x = symmetric_generalized_eigh(-speed_stiffness, stiffness)
@@ -341,7 +342,7 @@ def _structure(plate, modes, damping_ratios, rayleigh, inplane_loads, curvature)
     return ms, ks, damping, kg
 
 
-_compiled_structure = eqx.filter_jit(_structure)
+_compiled_structure = _program_store.stored(_structure)
 
 
 def _as_arrays(x):

@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .. import _program_store
 from .._physics.plate import Plate
 from .._physics.structure import shell_stiffness
 from .._physics.vonkarman import DenseVonKarmanTerms, VonKarmanTerms
@@ -148,22 +149,22 @@ class ReducedModel(AbstractSystem):
         return jnp.concatenate([q, p], axis=-1)
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _mass(model: ReducedModel):
     return model.linear.mass / model.mass_scale
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _damping(model: ReducedModel, speed):
     return model.linear.damping_at(speed) / (model.mass_scale * model.time_scale)
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _stiffness(model: ReducedModel, speed):
     return model.linear.stiffness_at(speed) / (model.mass_scale * model.time_scale**2)
 
 
-@eqx.filter_jit
+@_program_store.stored
 def _nonlinear_force(model: ReducedModel, q):
     return model._nonlinear_force(q)
 
@@ -206,7 +207,7 @@ def _scales(linear: LinearModel):
     return 0.5 * (mass_inv + mass_inv.T), linear.reference_frequency
 
 
-_compiled_scales = eqx.filter_jit(_scales)
+_compiled_scales = _program_store.stored(_scales)
 
 
 def _with_curvature(linear: LinearModel, terms: VonKarmanTerms) -> LinearModel:

@@ -1,0 +1,333 @@
+"""Traced programs kept across processes as StableHLO (`jax.export`), so a later
+process skips tracing and lowering.
+
+JAX's persistent compilation cache (`_app/cache.py`) keeps XLA's work, but every
+new process still traces each jitted function in Python and lowers it, because
+the lowered module is that cache's key. `stored(fn)` (used as `eqx.filter_jit`)
+keys a program by what determines it before tracing instead:
+
+- the code: a hash of every jaxplate source file and the versions of the packages
+  it traces through, Python's version;
+- the environment: the `jax.config` values that change a trace, `XLA_FLAGS`, the
+  default backend;
+- the function (module and qualified name) and its arguments: the tree structure
+  with every static value (Python scalars by `repr`, which round-trips, static
+  fields of `eqx.Module`s), and each array's shape, dtype and weak type.
+
+An argument whose description holds an object address (a closure, a lambda, an
+object without a faithful `repr`) is not keyed: the call runs as plain
+`eqx.filter_jit`, as it does inside a trace, when an output is not an array, or
+when the program cannot be exported (a host callback, say).
+
+A program is saved as `<key>.stablehlo`: a header, the SHA-256 of the rest, the key
+(checked against the file's name: a file copied from another entry is refused), the
+output's tree structure as JSON (node types restricted to jaxplate, equinox,
+optimistix, lineax and diffrax classes, resolved by name) and the serialized
+`jax.export.Exported` (versioned by JAX). Nothing is unpickled. A file whose hash
+or format does not match, that fails to load, or whose program fails when run, is
+removed and the program rebuilt. The folder's ownership and mode are checked by
+the command line before it enables the store (`_app/cache.py`), and files are
+written 0600.
+
+The store is off until `enable(path)`; the command line turns it on beside JAX's
+cache (`JAXPLATE_NO_CACHE=1` keeps both off).
+"""
+
+import functools
+import hashlib
+import importlib
+import importlib.metadata
+import json
+import os
+import pathlib
+import platform
+import re
+import sys
+import threading
+
+import equinox as eqx
+import jax
+import numpy as np
+
+_FORMAT = b"jaxplate-program-2\n"
+_PACKAGES = ("jax", "jaxlib", "equinox", "lineax", "optimistix", "diffrax", "optax",
+             "jaxtyping", "numpy")
+_CONFIG = ("jax_enable_x64", "jax_numpy_rank_promotion", "jax_default_matmul_precision",
+           "jax_disable_most_optimizations", "jax_numpy_dtype_promotion")
+#: Modules whose classes may appear as node types (or static values) of a stored output.
+_TRUSTED = ("jaxplate.", "equinox.", "optimistix.", "lineax.", "diffrax.")
+
+_store: pathlib.Path | None = None
+_memory: dict[str, tuple] = {}
+_lock = threading.Lock()
+#: Counts since `enable` (tests read them): programs loaded, built, and plain calls.
+stats: dict[str, int] = {"loaded": 0, "built": 0, "plain": 0}
+
+
+def enable(path) -> pathlib.Path:
+    """Keep programs under the folder `path` (which must exist and be private), in a
+    sub-folder named after the code key. **Returns:** that sub-folder."""
+    global _store
+    store = pathlib.Path(path) / _code_key()[:24]
+    store.mkdir(mode=0o700, exist_ok=True)
+    with _lock:
+        _store = store
+        _memory.clear()
+        stats.update(loaded=0, built=0, plain=0)
+    return store
+
+
+def disable() -> None:
+    global _store
+    with _lock:
+        _store = None
+        _memory.clear()
+
+
+@functools.cache
+def _code_key() -> str:
+    h = hashlib.sha256()
+    root = pathlib.Path(__file__).resolve().parent
+    for f in sorted(root.rglob("*.py")):
+        h.update(str(f.relative_to(root)).encode())
+        h.update(f.read_bytes())
+    for name in _PACKAGES:
+        try:
+            h.update(f"{name}={importlib.metadata.version(name)}".encode())
+        except importlib.metadata.PackageNotFoundError:
+            h.update(f"{name}=none".encode())
+    h.update(sys.version.encode())
+    h.update(platform.machine().encode())
+    return h.hexdigest()
+
+
+# --- the output's tree structure as JSON ------------------------------------------
+
+
+class _Probe(eqx.Module):
+    x: jax.Array
+
+
+#: equinox's marker for a dynamic field in a Module's node data.
+_MISSING = jax.tree.structure(_Probe(np.zeros(0))).node_data()[1][0]
+
+
+class _NotStorable(Exception):
+    pass
+
+
+def _class_name(cls) -> str:
+    name = f"{cls.__module__}:{cls.__qualname__}"
+    if not cls.__module__.startswith(_TRUSTED) or "<locals>" in cls.__qualname__:
+        raise _NotStorable(name)
+    return name
+
+
+def _class(name: str):
+    module, _, qualname = name.partition(":")
+    if not module.startswith(_TRUSTED):
+        raise _NotStorable(name)
+    obj = importlib.import_module(module)
+    for part in qualname.split("."):
+        obj = getattr(obj, part)
+    if not isinstance(obj, type):
+        raise _NotStorable(name)
+    return obj
+
+
+def _encode(x):
+    if x is None or isinstance(x, (bool, int, str)):
+        return x
+    if isinstance(x, float):
+        return {"f": repr(x)}
+    if x is _MISSING:
+        return {"m": 0}
+    if isinstance(x, (tuple, list)):
+        return {"t" if isinstance(x, tuple) else "l": [_encode(y) for y in x]}
+    if isinstance(x, type):
+        return {"c": _class_name(x)}
+    raise _NotStorable(type(x).__name__)
+
+
+def _decode(x):
+    if not isinstance(x, dict):
+        return x
+    (tag, value), = x.items()
+    if tag == "f":
+        return float(value)
+    if tag == "m":
+        return _MISSING
+    if tag in ("t", "l"):
+        items = [_decode(y) for y in value]
+        return tuple(items) if tag == "t" else items
+    if tag == "c":
+        return _class(value)
+    raise _NotStorable(tag)
+
+
+_BUILTIN = {tuple: "tuple", list: "list", dict: "dict", type(None): "None"}
+_LEAF = jax.tree.structure(0)
+
+
+def _encode_tree(td) -> dict:
+    node = td.node_data()
+    if node is None:
+        return {"leaf": 1}
+    kind, aux = node
+    name = _BUILTIN.get(kind) or _class_name(kind)
+    return {"type": name, "aux": _encode(aux),
+            "children": [_encode_tree(c) for c in td.children()]}
+
+
+def _decode_tree(d: dict):
+    if d.get("leaf"):
+        return _LEAF
+    names = {v: k for k, v in _BUILTIN.items()}
+    kind = names.get(d["type"]) or _class(d["type"])
+    aux = _decode(d["aux"])
+    if kind is dict:
+        aux = list(aux)
+    children = [_decode_tree(c) for c in d["children"]]
+    return _LEAF.from_node_data_and_children(jax.tree_util.default_registry, (kind, aux),
+                                             children)
+
+
+# --- keys, files, calls ---------------------------------------------------------
+
+_ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
+
+
+def _key(fn, dynamic, static) -> str | None:
+    leaves, treedef = jax.tree.flatten(dynamic)
+    static_leaves, static_def = jax.tree.flatten(static)
+    parts = [
+        _code_key(), f"{fn.__module__}.{fn.__qualname__}", repr(treedef), repr(static_def),
+        repr(static_leaves),
+        repr([(x.shape, str(x.dtype), bool(getattr(x, "weak_type", False))) for x in leaves]),
+        repr([(k, _config(k)) for k in _CONFIG]), os.environ.get("XLA_FLAGS", ""),
+        jax.default_backend(),
+    ]
+    text = "\n".join(parts)
+    if _ADDRESS.search(text):
+        return None
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _config(name: str):
+    try:  # the settings that are also context managers
+        return getattr(jax.config, name)
+    except AttributeError:
+        return jax.config.read(name)
+
+
+def _write(path: pathlib.Path, key: str, tree: dict, payload: bytes) -> None:
+    body = key.encode() + b"\n" + json.dumps(tree).encode() + b"\n" + payload
+    data = _FORMAT + hashlib.sha256(body).hexdigest().encode() + b"\n" + body
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)
+
+
+def _read(path: pathlib.Path, key: str):
+    data = path.read_bytes()
+    if not data.startswith(_FORMAT):
+        raise _NotStorable("format")
+    digest, _, body = data[len(_FORMAT):].partition(b"\n")
+    if hashlib.sha256(body).hexdigest().encode() != digest:
+        raise _NotStorable("hash")
+    stored_key, _, rest = body.partition(b"\n")
+    if stored_key != key.encode():  # another program's file under this name
+        raise _NotStorable("key")
+    tree, _, payload = rest.partition(b"\n")
+    exported = jax.export.deserialize(bytearray(payload))
+    return exported, _decode_tree(json.loads(tree))
+
+
+def _remove(path: pathlib.Path) -> None:
+    try:
+        path.unlink()
+    except OSError:
+        pass
+
+
+def _entry(key, fn, dynamic, static):
+    """`(call, out_treedef)` of the program under `key`: from memory, from disk, or
+    exported now (then written); None when it cannot be stored."""
+    with _lock:
+        entry = _memory.get(key)
+        store = _store
+    if entry is not None or store is None:
+        return entry
+    path = store / f"{key}.stablehlo"
+    exported = out = None
+    if path.is_file():
+        try:
+            exported, out = _read(path, key)
+            stats["loaded"] += 1
+        except Exception:  # noqa: BLE001 - any unreadable entry is rebuilt
+            _remove(path)
+            exported = None
+    if exported is None:
+        leaves, treedef = jax.tree.flatten(dynamic)
+        box = {}
+
+        def flat(*xs):
+            result = fn(*eqx.combine(jax.tree.unflatten(treedef, xs), static))
+            outs, box["tree"] = jax.tree.flatten(result)
+            return outs
+
+        specs = [jax.ShapeDtypeStruct(np.shape(x), x.dtype,
+                                      weak_type=bool(getattr(x, "weak_type", False)))
+                 for x in leaves]
+        try:
+            exported = jax.export.export(jax.jit(flat))(*specs)
+            out = box["tree"]
+            _write(path, key, _encode_tree(out), exported.serialize())
+            stats["built"] += 1
+        except Exception:  # noqa: BLE001 - not exportable: plain jit from now on
+            with _lock:
+                _memory[key] = None
+            return None
+    entry = (jax.jit(exported.call), out, path)
+    with _lock:
+        _memory[key] = entry
+    return entry
+
+
+def stored(fn):
+    """`eqx.filter_jit(fn)`, with the traced program kept in the store when it is on
+    (see the module docstring). Arrays (JAX or NumPy) are traced, everything else
+    static, as `eqx.filter_jit`; keyword arguments are static and not stored."""
+    jitted = eqx.filter_jit(fn)
+
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        if _store is None or kwargs or _traced(args):
+            return jitted(*args, **kwargs)
+        dynamic, static = eqx.partition(args, eqx.is_array)
+        key = _key(fn, dynamic, static)
+        entry = None if key is None else _entry(key, fn, dynamic, static)
+        if entry is None:
+            stats["plain"] += 1
+            return jitted(*args)
+        program, out, path = entry
+        try:
+            leaves = program(*jax.tree.leaves(dynamic))
+            return jax.tree.unflatten(out, leaves)
+        except Exception:  # noqa: BLE001 - a stored program that fails is rebuilt
+            _remove(path)
+            with _lock:
+                _memory.pop(key, None)
+            return jitted(*args)
+
+    call.lower = jitted.lower
+    return call
+
+
+def _traced(args) -> bool:
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(args))
+
+
+__all__ = ["disable", "enable", "stats", "stored"]
