@@ -1,1 +1,4 @@
-"""Internal: see the package docstring for the layers."""
+"""Internal: analyses on the models (critical points, maps, continuation, cycles, studies).
+
+The public names are re-exported by `jaxplate`; README.md ("Layout") lists
+the modules."""

@@ -86,7 +86,7 @@ def simulate(
     """Integrate the reduced model from `(theta0, theta_dot0)` for `duration` seconds.
 
     Integration runs in the nondimensional time `tau = omega_11 t` and state
-    `z = (theta/h, theta'/(h omega_11))` (`jaxplate._rom`); results come back in SI.
+    `z = (theta/h, theta'/(h omega_11))` (`ReducedModel`); results come back in SI.
     `jax.vmap` over `speed`, `theta0` or `theta_dot0` works (the call is
     jit-compiled once per shape).
 
@@ -98,9 +98,8 @@ def simulate(
       shape `(Ns^2,)`.
     - `duration`: end time, s.
     - `num_saves`: equally spaced saved times in `[0, duration]`.
-    - `solver`: a diffrax solver (default `Dopri8()`: at the default tolerance it
-      is twice as fast as `Tsit5()` for the same error, and 19-21x faster than
-      SciPy's DOP853; `benchmarks/results/integration.md`).
+    - `solver`: a diffrax solver (default `Dopri8()`, the fastest for the error at
+      the default tolerance in `benchmarks/results/integration.md`).
     - `stepsize_controller`: default `PIDController(rtol, atol)` (tolerances on the
       nondimensional state, where unit amplitude is one thickness).
     - `max_steps`, `dt0`: passed to `diffrax.diffeqsolve`.

@@ -102,10 +102,7 @@ def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
     # Two compiled shapes per system and variant: the speeds go through in chunks of
     # `_CHUNK` while more than two small chunks remain, then of `_SMALL_CHUNK`, the
     # last padded by repeating its last speed (each speed's eigenvalues are the same
-    # whatever the batch). The default job sweeps batches of 1 to 256 speeds; a
-    # program per batch shape cost more to compile than the calls of fixed chunks
-    # take (~0.2 ms an eigen-decomposition of the seed's 32 x 32 system, ~0.6 ms a
-    # call, measured; the default job's 310 calls -> 128 with the large chunk).
+    # whatever the batch), instead of a program per batch size.
     size = speeds.size
     widths = []
     while size - sum(widths) > 2 * _SMALL_CHUNK:
@@ -469,8 +466,7 @@ def _resolved(starts, ends, omega, near_divergence) -> np.ndarray:
     they are accounted for exactly and only the others are checked.
 
     Intervals with the same number of members are checked together, as arrays
-    `(intervals, members, members)` (the default job checks about 1100 intervals
-    in 17 levels: one at a time, they took 0.18 s of Python)."""
+    `(intervals, members, members)`, not one at a time in Python."""
     out = np.zeros(len(starts), bool)
     groups: dict[int, list[int]] = {}
     for k, (m0, m1) in enumerate(zip(starts, ends)):

@@ -574,8 +574,7 @@ def main(argv=None) -> int:
         if _OWN_PROCESS:
             # The imports made most of the process's objects and no garbage (`entry`
             # held collection off): set them aside, never scanned again, and collect
-            # as usual from here (collections took 0.18 s of a warm default job and
-            # 0.5 s of a cold one, measured). In-process callers' GC is left alone.
+            # as usual from here. In-process callers' GC is left alone.
             gc.freeze()
             gc.enable()
         with light_compilation(args.command in _COMPILE_BOUND):
@@ -593,8 +592,8 @@ def main(argv=None) -> int:
 
 def entry() -> None:
     """The `jaxplate` console script and `python -m jaxplate`: `main()`, then exit
-    without the interpreter's teardown (JAX's and XLA's clean-up, about 0.6 s
-    measured), once the output is flushed: every file is written and closed and
+    without the interpreter's teardown (JAX's and XLA's clean-up), once the output is
+    flushed: every file is written and closed and
     every thread joined by then (an error raised by `main` exits the usual way).
     Garbage collection is off until `main` has imported what it needs.
 

@@ -39,9 +39,8 @@ def save_figure(fig, path: pathlib.Path, laid_out: bool = False) -> pathlib.Path
     """Lay out, write and close `fig`; return `path`.
 
     A figure with one set of axes gets fixed margins (`_MARGINS`); others
-    `tight_layout`, which measures every label by drawing the figure once more:
-    about half the time of writing the default job's figures (1.0 of 2.2 s,
-    measured); `laid_out`: the caller placed the axes itself (no layout here)."""
+    `tight_layout`, which measures every label by drawing the figure once more;
+    `laid_out`: the caller placed the axes itself (no layout here)."""
     if laid_out:
         pass
     elif len(fig.axes) == 1 and fig._suptitle is None:

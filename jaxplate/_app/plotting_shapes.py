@@ -47,7 +47,7 @@ def plot_mode_shapes(points: list[dict], modes, a: float, b: float, out_dir,
     fig = plt.figure(figsize=(width, height), dpi=110)
     # Fixed margins and gaps (inches), room for the ticks, labels and three-line
     # titles: what `tight_layout` finds, without its measuring and the second
-    # drawing of the figure it causes (this figure alone: 0.38 -> 0.25 s, measured).
+    # drawing of the figure it causes.
     left, right, bottom, top, gap_x, gap_y = 0.5, 0.12, 0.42, 0.75, 0.42, 0.62
     cell_w = (width - left - right - (ncol - 1) * gap_x) / ncol
     cell_h = (height - bottom - top - (nrows - 1) * gap_y) / nrows

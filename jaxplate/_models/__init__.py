@@ -1,1 +1,4 @@
-"""Internal: see the package docstring for the layers."""
+"""Internal: designs and the linear and reduced models built from them.
+
+The public names are re-exported by `jaxplate`; README.md ("Layout") lists
+the modules."""

@@ -1,1 +1,4 @@
-"""Internal: see the package docstring for the layers."""
+"""Internal: plates, fluids, kernels, bases and von Karman terms.
+
+The public names are re-exported by `jaxplate`; README.md ("Layout") lists
+the modules."""

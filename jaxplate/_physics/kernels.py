@@ -94,9 +94,8 @@ def _sine_table(t, n: int):
 
     `2 n` evaluations per point, against four per point and mode pair of the
     correlations written out (`n^2 / 2` pairs). Direct evaluation, not angle
-    addition: as fast here (the table is small) and an order of magnitude quicker
-    for XLA to compile (measured 0.05 s against 0.5 s for `n = 16` by doubling,
-    1.5 s by the step-by-step recurrence).
+    addition: as fast here (the table is small) and much quicker for XLA to
+    compile than doubling or a step-by-step recurrence.
     """
     angles = jnp.arange(1, n + 1, dtype=t.dtype)[:, None] * (jnp.pi * t)[None, :]
     return jnp.cos(angles), jnp.sin(angles)
@@ -277,9 +276,8 @@ _MIN_ASPECT = 1e-3
 TRACED_PANELS = (4, 4)
 # One panel a side is `panel_counts`' choice for tan(pi/6) <= b/a <= tan(pi/3)
 # (graded ratio at most 3); a traced aspect ratio in that range (the square plate)
-# takes it by `lax.cond`, so it costs what the concrete path does. (Selecting all
-# seven cases of 1/50 <= b/a <= 50 by `lax.switch` was measured slower for the
-# default job's elasticities: every case compiled.)
+# takes it by `lax.cond`, so it costs what the concrete path does (a `lax.switch`
+# over all seven cases of 1/50 <= b/a <= 50 would compile every case).
 _ONE_PANEL = (math.tan(math.pi / 6), math.tan(math.pi / 3))
 
 
@@ -342,9 +340,8 @@ def _panel_functions(n1: int, n2: int, order: int, first: int, last: int):
     one aspect ratio (panels by `lax.cond`) and for a 1-D batch of them.
 
     `single` mapped by `lax.map` is the CPU batch: each design takes its own
-    panels, one after another (measured on 2 CPU cores, 128 designs, 8 x 8 modes:
-    92 ms one-panel and 399 ms 4 x 4 panels, against 126 ms and 580 ms for a
-    vectorised branch, whose trigonometric tables do not stay in cache).
+    panels, one after another (faster on CPU than a vectorised branch, whose
+    trigonometric tables do not stay in cache; `benchmarks/results/sweep.md`).
     `vectorised` (other platforms, not measured here: no GPU) is `jax.vmap` of
     `single` as JAX makes it, both branches and a select, in parallel and sharded
     without collectives. (Choosing one vectorised branch by a `lax.switch` on the
