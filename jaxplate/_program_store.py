@@ -42,8 +42,10 @@ import os
 import pathlib
 import platform
 import re
+import shutil
 import sys
 import threading
+import time
 
 import equinox as eqx
 import jax
@@ -64,12 +66,26 @@ _lock = threading.Lock()
 stats: dict[str, int] = {"loaded": 0, "built": 0, "plain": 0}
 
 
+#: A sub-folder of another code key unused for this long is removed.
+_UNUSED_DAYS = 14
+
+
 def enable(path) -> pathlib.Path:
     """Keep programs under the folder `path` (which must exist and be private), in a
-    sub-folder named after the code key. **Returns:** that sub-folder."""
+    sub-folder named after the code key; another key's sub-folder unused for
+    `_UNUSED_DAYS` is removed. **Returns:** the sub-folder in use."""
     global _store
-    store = pathlib.Path(path) / _code_key()[:24]
+    root = pathlib.Path(path)
+    store = root / _code_key()[:24]
     store.mkdir(mode=0o700, exist_ok=True)
+    os.utime(store)  # when this code last used its folder
+    for other in root.iterdir():
+        try:
+            stale = time.time() - other.stat().st_mtime > _UNUSED_DAYS * 86400
+        except OSError:
+            continue
+        if stale and other.is_dir() and not other.is_symlink() and other != store:
+            shutil.rmtree(other, ignore_errors=True)
     with _lock:
         _store = store
         _memory.clear()

@@ -113,3 +113,21 @@ def test_calls_it_cannot_key_run_as_plain_jit(folder):
     out = f(model, lambda x: 2 * x)
     np.testing.assert_array_equal(np.asarray(out), 2 * np.asarray(model.mass))
     assert len(_entries(folder)) == before and store.stats["plain"] == plain + 1
+
+
+def test_another_codes_folder_is_removed_once_unused(tmp_path):
+    import os
+    import time
+
+    old = tmp_path / "0123456789abcdef01234567"
+    recent = tmp_path / "fedcba9876543210fedcba98"
+    for folder in (old, recent):
+        folder.mkdir()
+        (folder / "x.stablehlo").write_bytes(b"")
+    month = time.time() - 30 * 86400
+    os.utime(old, (month, month))
+    try:
+        current = store.enable(tmp_path)
+    finally:
+        store.disable()
+    assert not old.exists() and recent.exists() and current.exists()
