@@ -13,7 +13,11 @@ enumeration by `event_name`; `EVENTS[name]`-style lookups go through
 `event_item`.
 """
 
+import functools
+import inspect
+
 import equinox as eqx
+import jax.numpy as jnp
 import numpy as np
 
 from ._thresholds import ONSET_KINDS  # noqa: F401 (re-exported)
@@ -150,3 +154,33 @@ def result_message(item) -> str:
 def is_successful(item) -> bool:
     """True for a concrete `RESULTS.successful` (or `left_parameter_range`)."""
     return result_name(item) in ("successful", "left_parameter_range")
+
+
+def raise_on_failure(out, result=None):
+    """`out`, raising `result`'s message where it is neither `successful` nor
+    `left_parameter_range` (`result` defaults to `out.result`): optimistix's
+    `throw=True`, eagerly at once and under `jit` at run time (`eqx.error_if`)."""
+    result = out.result if result is None else result
+    ok = (result == RESULTS.successful) | (result == RESULTS.left_parameter_range)
+    return result.error_if(out, ~jnp.asarray(ok))
+
+
+def with_throw(fn):
+    """Give a public solver optimistix's `throw=` keyword (default False: the result
+    carries its `result` code; True: a failed solve raises its message)."""
+
+    @functools.wraps(fn)
+    def solver(*args, throw: bool = False, **kwargs):
+        out = fn(*args, **kwargs)
+        return raise_on_failure(out) if throw else out
+
+    sig = inspect.signature(fn)
+    params = list(sig.parameters.values())
+    at = next((i for i, q in enumerate(params) if q.kind is q.VAR_KEYWORD), len(params))
+    params.insert(at, inspect.Parameter("throw", inspect.Parameter.KEYWORD_ONLY,
+                                        default=False, annotation=bool))
+    solver.__signature__ = sig.replace(parameters=params)
+    solver.__doc__ = (fn.__doc__ or "").rstrip() + (
+        "\n\n    `throw` (keyword): as optimistix's; True raises the result's message when "
+        "the solve\n    is not `successful` (default False: the result carries its code).\n")
+    return solver

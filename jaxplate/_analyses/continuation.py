@@ -44,7 +44,7 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
 from .. import _program_store
-from .._solution import ONSET_KINDS, RESULTS, event_name, result_message, result_name
+from .._solution import ONSET_KINDS, RESULTS, event_name, result_message, result_name, with_throw
 from .._validation import check_count, check_finite, check_positive
 from .eigencounts import transition_kind
 
@@ -531,6 +531,7 @@ def _events(solver, problem, args, points, tangents, dets, counts, onset):
 # --- the public entry -------------------------------------------------------------
 
 
+@with_throw
 def continuation(
     problem: AbstractContinuationProblem,
     u0,

@@ -23,7 +23,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._models.design import Design, build
-from .._solution import RESULTS, result_name
+from .._solution import RESULTS, result_name, with_throw
 from .._validation import check_count, check_finite
 from .continuation import AbstractContinuationProblem, Branch, BranchEvent, continuation
 from .critical import CriticalPoint
@@ -85,6 +85,7 @@ class CriticalCurve(eqx.Module):
         }
 
 
+@with_throw
 def critical_curve(
     point: CriticalPoint,
     design_at: Callable,

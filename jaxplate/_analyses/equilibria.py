@@ -29,7 +29,7 @@ import numpy as np
 from .. import _program_store
 from .._models.system import AbstractSystem
 from .._physics.basis import max_deflection
-from .._solution import RESULTS, result_message, result_name
+from .._solution import RESULTS, result_message, result_name, with_throw
 from .._validation import check_count, check_nonnegative
 from .continuation import (
     AbstractContinuationProblem,
@@ -331,6 +331,7 @@ def _sample(solver, problem, branch: Branch, speeds):
     return out
 
 
+@with_throw
 def equilibrium_branch(
     model,
     speeds=None,

@@ -30,7 +30,7 @@ import optimistix as optx
 from jaxtyping import Array, Complex, Float
 
 from .._physics.basis import max_deflection
-from .._solution import RESULTS, result_name
+from .._solution import RESULTS, result_name, with_throw
 from .._validation import check_count, check_finite, check_positive
 from .shooting import Flow, Shooting, floquet_at, floquet_tolerance, solve
 from .simulate import simulate
@@ -122,6 +122,7 @@ def _shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol
     )
 
 
+@with_throw
 def periodic_orbit(
     vector_field: Callable,
     z0,
@@ -364,6 +365,7 @@ def settle(rom, speed, start=None, *, chunk_periods=20, max_chunks=60, tol=1e-4)
     return zs, np.asarray(sim.ts) * float(rom.time_scale), elapsed, False
 
 
+@with_throw
 def limit_cycle(rom, speed, guess=None, **kwargs) -> LimitCycle:
     """The limit cycle of the reduced model `rom` at flow speed `speed` (m/s).
 

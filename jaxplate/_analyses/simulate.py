@@ -9,7 +9,7 @@ from jaxtyping import Array, Float, Int
 from .. import _program_store
 from .._custom_types import as_real
 from .._models.reduced import ReducedModel
-from .._solution import RESULTS, result_name
+from .._solution import RESULTS, result_name, with_throw
 from .._validation import check_count, check_finite, check_positive, is_concrete
 
 
@@ -68,6 +68,7 @@ def _solve(model, speed, z0, tau1, num_saves, solver, controller, max_steps, dt0
     return sol
 
 
+@with_throw
 def simulate(
     model: ReducedModel,
     speed,
