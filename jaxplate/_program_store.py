@@ -9,7 +9,7 @@ keys a program by what determines it before tracing instead:
 - the code: a hash of every jaxplate source file and the versions of the packages
   it traces through, Python's version;
 - the environment: the `jax.config` values that change a trace, `XLA_FLAGS`, the
-  default backend;
+  default backend, `EQX_ON_ERROR`;
 - the function (module and qualified name) and its arguments: the tree structure
   with every static value (Python scalars by `repr`, which round-trips, static
   fields of `eqx.Module`s), and each array's shape, dtype and weak type.
@@ -56,6 +56,9 @@ _PACKAGES = ("jax", "jaxlib", "equinox", "lineax", "optimistix", "diffrax", "opt
              "jaxtyping", "numpy")
 _CONFIG = ("jax_enable_x64", "jax_numpy_rank_promotion", "jax_default_matmul_precision",
            "jax_disable_most_optimizations", "jax_numpy_dtype_promotion")
+#: How equinox's run-time checks run in this process (read by equinox at its import,
+#: above): part of every key, since `nan` and `raise` trace different programs.
+_EQX_ON_ERROR = os.environ.get("EQX_ON_ERROR", "raise")
 #: Modules whose classes may appear as node types (or static values) of a stored output.
 _TRUSTED = ("jaxplate.", "equinox.", "optimistix.", "lineax.", "diffrax.")
 
@@ -221,7 +224,7 @@ def _key(fn, dynamic, static) -> str | None:
         repr(static_leaves),
         repr([(x.shape, str(x.dtype), bool(getattr(x, "weak_type", False))) for x in leaves]),
         repr([(k, _config(k)) for k in _CONFIG]), os.environ.get("XLA_FLAGS", ""),
-        jax.default_backend(),
+        jax.default_backend(), _EQX_ON_ERROR,
     ]
     text = "\n".join(parts)
     if _ADDRESS.search(text):

@@ -131,3 +131,17 @@ def test_another_codes_folder_is_removed_once_unused(tmp_path):
     finally:
         store.disable()
     assert not old.exists() and recent.exists() and current.exists()
+
+
+def test_the_key_holds_how_checks_run(monkeypatch):
+    # A program traced with equinox's checks as NaN (the command line) must never be
+    # loaded where they raise (a library user): the setting is part of the key.
+    import equinox as eqx
+
+    model = _model()
+    dynamic, static = eqx.partition((model, "divergence"), eqx.is_array)
+    keys = set()
+    for mode in ("raise", "nan"):
+        monkeypatch.setattr(store, "_EQX_ON_ERROR", mode)
+        keys.add(store._key(solve_critical_point, dynamic, static))
+    assert len(keys) == 2 and None not in keys
