@@ -122,3 +122,19 @@ def test_shell_divergence_sensitivities_to_curvature():
     for name in ("kx", "ky", "h", "E"):
         assert_rel(el[name]["derivative"], finite_difference(f, design, name), 1e-6, name)
     assert el["ky"]["derivative"] > 0  # curvature stiffens: divergence later
+
+
+def test_several_points_in_one_program_match_one_at_a_time():
+    # The default job differentiates its first divergence and flutter speeds in one
+    # program (one assembly, one batched reverse pass); each must equal its own.
+    from jaxplate._analyses.sensitivity import elasticities_of
+
+    design = water_design()
+    points = [water_point("divergence"), water_point("coupled_mode_flutter")]
+    together = elasticities_of(points, design, NS)
+    for point, table in zip(points, together, strict=True):
+        alone = jp.elasticities(point, design, NS)
+        assert list(table) == list(alone)
+        for name in alone:
+            assert_rel(table[name]["derivative"], alone[name]["derivative"], 1e-12, name)
+    assert elasticities_of([], design, NS) == []

@@ -10,6 +10,8 @@ is a `Design` of derivatives, one per array leaf.
 """
 
 import equinox as eqx
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .. import _program_store
@@ -57,22 +59,50 @@ def critical_speed_function(point: CriticalPoint, design: Design, modes: int):
 
 
 @_program_store.stored
-def _speed_and_gradient(design: Design, modes, kind: str, v0, w0):
-    def speed(d):
-        return solve_critical_point(build(d, modes), kind, v0, w0).speed
+def _speeds_and_gradients(design: Design, modes, kinds: tuple, v0s, w0s):
+    def speeds(d):
+        model = build(d, modes)
+        return jnp.stack([solve_critical_point(model, kind, v0s[i], w0s[i]).speed
+                          for i, kind in enumerate(kinds)])
 
-    return eqx.filter_value_and_grad(speed)(design)
+    values, vjp = eqx.filter_vjp(speeds, design)
+    (grads,) = jax.vmap(vjp)(jnp.eye(len(kinds), dtype=values.dtype))
+    return values, grads
+
+
+def speeds_and_gradients(points, design: Design, modes) -> list[tuple]:
+    """`(V, dV/d(design))` of each critical point of `points` near it, the
+    derivatives a `Design` each: `jax.grad` of `critical_speed_function` for every
+    point, as one compiled program (the model's assembly once, each point's Newton
+    solve and implicit adjoint, one batched reverse pass through the assembly)."""
+    points = list(points)
+    for p in points:
+        _check(p, design)
+    if not points:
+        return []
+    w0s = [float(p.frequency) for p in points]
+    values, grads = _speeds_and_gradients(
+        design, modes, tuple(p.kind for p in points),
+        np.asarray([float(p.speed) for p in points]),
+        np.asarray([w if w > 0 else 0.0 for w in w0s]))
+    return [(values[i], jax.tree.map(lambda x, i=i: x[i], grads)) for i in range(len(points))]
 
 
 def speed_and_gradient(point: CriticalPoint, design: Design, modes: int):
     """`V` and `dV/d(design)` (a `Design` of derivatives) of the critical point of
-    kind `point.kind` near `point`: `jax.grad` of `critical_speed_function`, as one
-    compiled program (the model's assembly, the Newton solve from `point` and its
-    implicit adjoint, the reverse pass through the assembly)."""
-    _check(point, design)
-    w0 = float(point.frequency)
-    return _speed_and_gradient(design, modes, point.kind, np.asarray(float(point.speed)),
-                               np.asarray(w0 if w0 > 0 else 0.0))
+    kind `point.kind` near `point` (`speeds_and_gradients` of one point)."""
+    return speeds_and_gradients([point], design, modes)[0]
+
+
+def _table(v, grads, design: Design) -> dict:
+    v = float(v)
+    derivatives = grads.parameters()
+    out = {}
+    for k, p in design.parameters().items():
+        g = float(derivatives[k])
+        p = float(p)
+        out[k] = {"value": p, "derivative": g, "elasticity": g * p / v if p != 0 else None}
+    return out
 
 
 def elasticities(point: CriticalPoint, design: Design, modes: int) -> dict:
@@ -88,15 +118,14 @@ def elasticities(point: CriticalPoint, design: Design, modes: int) -> dict:
     names of `design.parameters()`; elasticity is None where the parameter is
     zero.
     """
-    v, grads = speed_and_gradient(point, design, modes)
-    v = float(v)
-    derivatives = grads.parameters()
-    out = {}
-    for k, p in design.parameters().items():
-        g = float(derivatives[k])
-        p = float(p)
-        out[k] = {"value": p, "derivative": g, "elasticity": g * p / v if p != 0 else None}
-    return out
+    return _table(*speed_and_gradient(point, design, modes), design)
 
 
-__all__ = ["critical_speed_function", "elasticities", "speed_and_gradient"]
+def elasticities_of(points, design: Design, modes) -> list[dict]:
+    """`elasticities` of several critical points of one design, in one compiled
+    program (`speeds_and_gradients`)."""
+    return [_table(v, g, design) for v, g in speeds_and_gradients(points, design, modes)]
+
+
+__all__ = ["critical_speed_function", "elasticities", "elasticities_of", "speed_and_gradient",
+           "speeds_and_gradients"]

@@ -151,15 +151,16 @@ def first_elasticities(ws: Workspace, cps) -> dict:
     """Elasticities of the first divergence and first oscillatory onset of each kind
     among `cps` (`critical_points` pairs), by implicit differentiation over the
     scene's `Design`: `{kind: {name: {"value", "derivative", "elasticity"}}}`."""
-    from .._analyses.sensitivity import elasticities
+    from .._analyses.sensitivity import elasticities_of
 
-    table = {}
+    first = {}
     for t, p in cps:
-        if p is None or p.kind in table or not bool(p.converged):
+        if p is None or p.kind in first or not bool(p.converged):
             continue
         if t.kind in ("divergence",) + ONSET_KINDS:
-            table[p.kind] = elasticities(p, ws.design, ws.scene.modes)
-    return table
+            first[p.kind] = p
+    tables = elasticities_of(first.values(), ws.design, ws.scene.modes)
+    return dict(zip(first, tables))
 
 
 def critical_points_of(ws: Workspace, smap: StabilityMap) -> tuple[list, list]:
