@@ -65,6 +65,9 @@ def _speeds_and_gradients(design: Design, modes, kinds: tuple, v0s, w0s):
         return jnp.stack([solve_critical_point(model, kind, v0s[i], w0s[i]).speed
                           for i, kind in enumerate(kinds)])
 
+    if len(kinds) == 1:  # a plain gradient: no batch of one cotangent to carry
+        value, grad = eqx.filter_value_and_grad(lambda d: speeds(d)[0])(design)
+        return value[None], jax.tree.map(lambda x: x[None], grad)
     values, vjp = eqx.filter_vjp(speeds, design)
     (grads,) = jax.vmap(vjp)(jnp.eye(len(kinds), dtype=values.dtype))
     return values, grads
