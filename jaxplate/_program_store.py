@@ -63,7 +63,9 @@ _EQX_ON_ERROR = os.environ.get("EQX_ON_ERROR", "raise")
 _TRUSTED = ("jaxplate.", "equinox.", "optimistix.", "lineax.", "diffrax.")
 
 _store: pathlib.Path | None = None
-_memory: dict[str, tuple] = {}
+#: key -> `(program, out_treedef, path)`, or None for a program that cannot be stored.
+_memory: dict[str, tuple | None] = {}
+_UNSEEN = object()
 _lock = threading.Lock()
 #: Counts since `enable` (tests read them): programs loaded, built, and plain calls.
 stats: dict[str, int] = {"loaded": 0, "built": 0, "plain": 0}
@@ -275,10 +277,10 @@ def _entry(key, fn, dynamic, static):
     """`(call, out_treedef)` of the program under `key`: from memory, from disk, or
     exported now (then written); None when it cannot be stored."""
     with _lock:
-        entry = _memory.get(key)
+        entry = _memory.get(key, _UNSEEN)
         store = _store
-    if entry is not None or store is None:
-        return entry
+    if entry is not _UNSEEN or store is None:
+        return None if entry is _UNSEEN else entry
     path = store / f"{key}.stablehlo"
     exported = out = None
     if path.is_file():
@@ -307,7 +309,7 @@ def _entry(key, fn, dynamic, static):
             stats["built"] += 1
         except Exception:  # noqa: BLE001 - not exportable: plain jit from now on
             with _lock:
-                _memory[key] = None
+                _memory[key] = None  # remembered: not tried again in this process
             return None
     entry = (jax.jit(exported.call), out, path)
     with _lock:

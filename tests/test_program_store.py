@@ -145,3 +145,24 @@ def test_the_key_holds_how_checks_run(monkeypatch):
         monkeypatch.setattr(store, "_EQX_ON_ERROR", mode)
         keys.add(store._key(solve_critical_point, dynamic, static))
     assert len(keys) == 2 and None not in keys
+
+
+def test_a_program_that_cannot_be_exported_is_tried_once(folder, monkeypatch):
+    # A host callback (equinox's checks when they raise) cannot be exported: the
+    # call runs as plain jit, and the export is not attempted again on every call.
+    import jax
+    import jax.numpy as jnp
+
+    tries = []
+    export = jax.export.export
+
+    def counting(*args, **kwargs):
+        tries.append(1)
+        return export(*args, **kwargs)
+
+    monkeypatch.setattr(jax.export, "export", counting)
+    f = store.stored(lambda x: jax.pure_callback(lambda y: np.asarray(y) + 1.0,
+                                                 jax.ShapeDtypeStruct((2,), x.dtype), x))
+    for _ in range(3):
+        np.testing.assert_array_equal(np.asarray(f(jnp.zeros(2))), np.ones(2))
+    assert len(tries) == 1 and not _entries(folder)
