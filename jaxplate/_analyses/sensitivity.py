@@ -62,7 +62,9 @@ def critical_speed_function(point: CriticalPoint, design: Design, modes: int):
 def _speeds_and_gradients(design: Design, modes, kinds: tuple, v0s, w0s):
     def speeds(d):
         model = build(d, modes)
-        return jnp.stack([solve_critical_point(model, kind, v0s[i], w0s[i]).speed
+        # The points were found and checked at this design: re-solved from themselves,
+        # they need no second onset check.
+        return jnp.stack([solve_critical_point(model, kind, v0s[i], w0s[i], verify=False).speed
                           for i, kind in enumerate(kinds)])
 
     if len(kinds) == 1:  # a plain gradient: no batch of one cotangent to carry
@@ -74,10 +76,11 @@ def _speeds_and_gradients(design: Design, modes, kinds: tuple, v0s, w0s):
 
 
 def speeds_and_gradients(points, design: Design, modes) -> list[tuple]:
-    """`(V, dV/d(design))` of each critical point of `points` near it, the
-    derivatives a `Design` each: `jax.grad` of `critical_speed_function` for every
-    point, as one compiled program (the model's assembly once, each point's Newton
-    solve and implicit adjoint, one batched reverse pass through the assembly)."""
+    """`(V, dV/d(design))` of each critical point of `points`, converged points
+    of `design`, the derivatives a `Design` each: `jax.grad` of
+    `critical_speed_function` for every point, as one compiled program (the model's
+    assembly once, each point's Newton solve from itself and implicit adjoint, one
+    batched reverse pass through the assembly)."""
     points = list(points)
     for p in points:
         _check(p, design)
