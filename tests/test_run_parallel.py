@@ -223,7 +223,8 @@ def test_a_failed_figure_loses_no_results(monkeypatch, tmp_path, separate):
     monkeypatch.setattr(run_module, "vf_vg_figures", math.hypot)
     scene = Scene(**{**SMALL, "analyses": ("linear", "critical")})
     out = run_scene(scene, tmp_path, figure_process=separate)
-    assert len(out["failures"]) == 1 and "a figure failed (TypeError" in out["failures"][0]
+    assert not out["failures"] and len(out["figure_failures"]) == 1
+    assert out["figure_failures"][0].startswith("V-f and V-g: TypeError")
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved["linear"] == out["linear"] and saved["critical"]["points"]
     assert (tmp_path / "mode_shapes.png").stat().st_size > 10_000

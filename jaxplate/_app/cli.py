@@ -15,6 +15,12 @@ class AnalysisFailed(Exception):
     """A whole analysis failed (exit status 1; bad input is status 2)."""
 
 
+#: Exit status when the results were written but a figure failed (each is a warning).
+EXIT_FIGURE_FAILED = 3
+#: Exit status after Ctrl-C (128 + SIGINT, as a shell reports a process it stopped).
+EXIT_INTERRUPTED = 130
+
+
 def _add_physics(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("plate (SI units; defaults: the seed's steel plate)")
     g.add_argument("--a", type=float, default=0.5, help="length along the flow, m")
@@ -100,7 +106,18 @@ def _cmd_stability(args) -> int:
         print(json.dumps(payload, indent=2))
     else:
         print(out["summary"])
-    return 0
+    return _outcome(out)
+
+
+def _outcome(out: dict) -> int:
+    """A warning on stderr for each figure of `run_scene`'s `out` that failed; the
+    exit status (`EXIT_FIGURE_FAILED` after one). **Raises:** `AnalysisFailed` when
+    an analysis failed as a whole."""
+    for failure in out["figure_failures"]:
+        print(f"jaxplate: warning: figure not drawn: {failure}", file=sys.stderr)
+    if out["failures"]:
+        raise AnalysisFailed(" ".join(out["failures"]))
+    return EXIT_FIGURE_FAILED if out["figure_failures"] else 0
 
 
 def _nonlinear_args(p: argparse.ArgumentParser) -> None:
@@ -414,9 +431,7 @@ def _cmd_run(args) -> int:
         out = run_scene(scene, out_dir, progress=_progress(args), all_modes=args.all_modes,
                         figure_process=args.drawer)
     print(out["summary"])
-    if out["failures"]:
-        raise AnalysisFailed(" ".join(out["failures"]))
-    return 0
+    return _outcome(out)
 
 
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter):

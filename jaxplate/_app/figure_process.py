@@ -44,8 +44,11 @@ class FigureDrawer:
         self._lock = threading.Lock()
         self._next = 0
         self._ended = None  # the error for requests once the process has ended
+        # A session of its own: a Ctrl-C at the terminal reaches the parent only,
+        # which ends this process (`kill_all`) instead of both printing tracebacks.
         self._proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
-                                      stdout=subprocess.PIPE)
+                                      stdout=subprocess.PIPE, start_new_session=True)
+        _RUNNING.add(self._proc)
         # Requests go through a queue and a writer thread: writing to the pipe blocks
         # while the worker is drawing, and `submit` must not hold up the computation.
         self._requests: queue.SimpleQueue = queue.SimpleQueue()
@@ -79,7 +82,7 @@ class FigureDrawer:
             else:
                 future.set_exception(value)
         ended = RuntimeError(f"the figure process ended (exit status {self._proc.wait()}) "
-                             "before drawing this figure; its error is above on stderr.")
+                             "before drawing it")
         with self._lock:  # nothing more will be drawn, now or later
             pending, self._futures, self._ended = list(self._futures.values()), {}, ended
         for future in pending:
@@ -111,16 +114,33 @@ class FigureDrawer:
         self._requests.put(request)
         return future
 
-    def close(self) -> None:
+    def close(self, kill: bool = False) -> None:
+        """Wait for the figures asked for, then end the process; `kill`: end it now
+        (after an error or an interrupt), leaving the figures not yet drawn."""
         if self._proc is None:
             return
-        if self._next == 0:  # nothing was asked (a command that failed early): no
-            self._proc.kill()  # need to wait for the worker's imports to finish
+        if kill or self._next == 0:  # nothing was asked (a command that failed early):
+            self._proc.kill()  # no need to wait for the worker's imports to finish
         self._requests.put(None)
         for t in self._threads:
             t.join()
         self._proc.wait()
+        _RUNNING.discard(self._proc)
         self._proc.stdout.close()
+
+
+#: The figure processes running: `kill_all` ends them.
+_RUNNING: set = set()
+
+
+def kill_all() -> None:
+    """End every figure process at once (the command line's Ctrl-C, which then
+    exits without waiting for anything)."""
+    for proc in list(_RUNNING):
+        try:
+            proc.kill()
+        except OSError:
+            pass
 
 
 #: A request's header: its key and the length of the pickled call that follows.
@@ -142,14 +162,20 @@ def _serve() -> None:
     or exception)` on standard output, until end of input."""
     replies = os.dup(sys.stdout.fileno())
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray prints go to stderr
-    from . import plotting, plotting_shapes, plotting_tracked  # noqa: F401
+    try:
+        from . import plotting, plotting_shapes, plotting_tracked  # noqa: F401
 
-    _warm_up()
+        _warm_up()
+        broken = None
+    except Exception as e:  # noqa: BLE001 - e.g. a bad MPLBACKEND: every figure's error
+        broken = _picklable(e)
     gc.freeze()  # matplotlib's objects: never scanned by the collections while drawing
     requests = sys.stdin.buffer
     while len(header := requests.read(_HEADER.size)) == _HEADER.size:
         key, size = _HEADER.unpack(header)
-        _write_all(replies, _draw(key, requests.read(size)))
+        call = requests.read(size)
+        _write_all(replies, pickle.dumps((key, False, broken)) if broken
+                   else _draw(key, call))
     os.close(replies)
     sys.stderr.flush()
     # Every figure is written and answered: skip the interpreter's shutdown, which
@@ -163,10 +189,16 @@ def _draw(key: int, call: bytes) -> bytes:
         plot, args, kwargs = _PlainUnpickler(io.BytesIO(call)).load()
         return pickle.dumps((key, True, plot(*args, **kwargs)))
     except Exception as e:  # reported to the parent, raised by result()
-        try:
-            return pickle.dumps((key, False, e))
-        except Exception:  # an exception that does not pickle
-            return pickle.dumps((key, False, RuntimeError(f"{type(e).__name__}: {e}")))
+        return pickle.dumps((key, False, _picklable(e)))
+
+
+def _picklable(e: Exception) -> Exception:
+    """`e`, or a `RuntimeError` with its text where `e` does not pickle."""
+    try:
+        pickle.dumps(e)
+        return e
+    except Exception:  # noqa: BLE001
+        return RuntimeError(f"{type(e).__name__}: {e}")
 
 
 def _write_all(fd: int, data: bytes) -> None:
@@ -202,13 +234,10 @@ class _PlainUnpickler(pickle.Unpickler):
 
 
 def tracked_figures(tracked: dict, out_dir, title: str, all_modes: bool) -> list:
-    """The tracked V-f / V-g figures and the flutter summary of `tracked`
-    (`TrackedBranches.to_dict()`)."""
-    from .flutter_summary import write_summary
+    """The tracked V-f / V-g figures of `tracked` (`TrackedBranches.to_dict()`)."""
     from .plotting_tracked import plot_tracked
 
-    return plot_tracked(tracked, out_dir, title, all_modes=all_modes) + write_summary(
-        tracked, out_dir)
+    return plot_tracked(tracked, out_dir, title, all_modes=all_modes)
 
 
 def equilibria_figure(branches: list, smap: dict | None, thickness: float, out_dir,

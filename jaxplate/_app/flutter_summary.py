@@ -10,6 +10,7 @@ is `-1` or `+1` there.
 """
 
 import csv
+import io
 import math
 import pathlib
 from typing import TYPE_CHECKING
@@ -17,6 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .._thresholds import GROWTH_TOL
+from .folder import write_atomic
 
 if TYPE_CHECKING:
     from .._analyses.tracking import TrackedBranches
@@ -119,9 +121,10 @@ def write_summary(tracked: "TrackedBranches | dict", out_dir,
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = summary_rows(tracked, points)
     csv_path, txt_path = out_dir / "flutter_summary.csv", out_dir / "flutter_summary.txt"
-    with csv_path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
-    txt_path.write_text(summary_text(rows) + "\n")
+    table = io.StringIO(newline="")
+    writer = csv.DictWriter(table, fieldnames=COLUMNS)
+    writer.writeheader()
+    writer.writerows(rows)
+    write_atomic(csv_path, table.getvalue())
+    write_atomic(txt_path, summary_text(rows) + "\n")
     return [csv_path, txt_path]

@@ -2,10 +2,10 @@
 
 import concurrent.futures
 import json
-import pathlib
 
 import numpy as np
 
+from . import folder
 from .figure_process import (
     FigureDrawer,
     equilibria_figure,
@@ -14,6 +14,7 @@ from .figure_process import (
     tracked_figures,
     vf_vg_figures,
 )
+from .flutter_summary import write_summary
 from .jobs import (
     ELASTICITY_NOTE,
     critical_points_of,
@@ -128,8 +129,8 @@ def equilibria_summary(res: dict) -> str:
 
 class _Pool:
     """`submit(f, ...)` runs `f` in one of `workers` threads (or at once, in the
-    calling thread, when `workers` is 0); `shutdown()` waits for the running ones
-    and drops the rest (after an error in the calling thread)."""
+    calling thread, when `workers` is 0); `shutdown()` drops the jobs not started
+    and waits for the running ones (`wait=False`: leaves them, after Ctrl-C)."""
 
     def __init__(self, workers: int):
         if int(workers) != workers or workers < 0:
@@ -145,15 +146,9 @@ class _Pool:
         done.set_result(fn(*args, **kwargs))
         return done
 
-    def shutdown(self) -> None:
+    def shutdown(self, wait: bool = True) -> None:
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-
-
-def _done(value) -> concurrent.futures.Future:
-    done = concurrent.futures.Future()
-    done.set_result(value)
-    return done
+            self._pool.shutdown(wait=wait, cancel_futures=True)
 
 
 def _done_or_failed(fn, *args) -> concurrent.futures.Future:
@@ -169,7 +164,8 @@ def _done_or_failed(fn, *args) -> concurrent.futures.Future:
 def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None,
               all_modes: bool = False, workers: int = 2,
               figure_process: bool | FigureDrawer = False) -> dict:
-    """Run every analysis of `scene`; write `results.json` and figures to `out_dir`.
+    """Run every analysis of `scene`; write `results.json`, the tables and the
+    figures to `out_dir`.
 
     `progress(message)` is called as each stage starts (the command line prints it
     on stderr with the elapsed time; None: silent). `all_modes` draws every mode on
@@ -185,11 +181,17 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
     the figures in a second process (`figure_process.FigureDrawer`), so that
     drawing too overlaps the computation: True starts one (closed on return), or
     pass a running `FigureDrawer` (the command line starts it before importing JAX;
-    its owner closes it). `results.json` is written before the figures are
-    collected: a figure that fails is listed in `failures`, and loses nothing else.
+    its owner closes it).
 
-    **Returns:** dict with `scene`, `inputs` and one entry per analysis; and the
-    summary text under `summary`.
+    The folder (`folder.py`) loses an earlier run's `complete` stamp, and the files
+    it lists, first; `results.json` and the tables are written whole (renamed into
+    place) whatever the figures do; the stamp, listing the files written and the
+    figures that failed, comes last. A figure that fails is listed in
+    `figure_failures` (`"<figure>: <error>"`) and loses nothing else; an analysis
+    that fails as a whole is listed in `failures`.
+
+    **Returns:** dict with `scene`, `inputs` and one entry per analysis; the
+    summary text under `summary`; `failures` and `figure_failures`.
     """
     say = progress if progress is not None else (lambda message: None)
     ws = Workspace(scene)
@@ -197,13 +199,16 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
     summary = [f"scene {scene.name!r}"]
     files = []
     failures = []  # analyses that failed as a whole (the CLI exits non-zero)
+    figure_failures = []
     v_min, v_max = scene.speed_range
     smap_data = None  # the stability map's payload for the figures
     pool = _Pool(workers)
     plots = figures and out_dir is not None
+    if out_dir is not None:
+        out_dir = folder.begin(out_dir)
     own_drawer = not isinstance(figure_process, FigureDrawer)
     drawer = FigureDrawer(plots and figure_process) if own_drawer else figure_process
-    drawn = []  # futures of the figures' file lists, in the order the files are listed
+    drawn = []  # (figure, future of its files), in the order the files are listed
     try:
         if "linear" in scene.analyses or "equilibria" in scene.analyses:
             say(f"linear model ({'in vacuo' if scene.fluid is None else 'fluid kernel'}, "
@@ -231,19 +236,18 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
                 points, cps = critical_points_of(ws, smap)
                 elasticities_job = pool.submit(first_elasticities, ws, cps)
                 if plots:
-                    drawn.append(drawer.submit(mode_shape_figure, points,
-                                               ws.linear_model.mode_shape, float(ws.plate.a),
-                                               float(ws.plate.b), out_dir, scene.name))
+                    drawn.append(("mode shapes", drawer.submit(
+                        mode_shape_figure, points, ws.linear_model.mode_shape,
+                        float(ws.plate.a), float(ws.plate.b), out_dir, scene.name)))
             if plots:
-                drawn.append(vf_vg)  # listed after the mode shapes, drawn before them
-            if plots:
+                drawn.append(("V-f and V-g", vf_vg))  # listed after the mode shapes
                 tracked = tracked_job.result().to_dict()
-                drawn.append(drawer.submit(tracked_figures, tracked, out_dir, scene.name,
-                                           all_modes))
-                tracked_path = pathlib.Path(out_dir) / "tracked_branches.json"
-                tracked_path.parent.mkdir(parents=True, exist_ok=True)
-                tracked_path.write_text(json.dumps(tracked))
-                drawn.append(_done([tracked_path]))
+                drawn.append(("tracked V-f and V-g",
+                              drawer.submit(tracked_figures, tracked, out_dir, scene.name,
+                                            all_modes)))
+                files.append(folder.write_atomic(out_dir / "tracked_branches.json",
+                                                 json.dumps(tracked)))
+                files += write_summary(tracked, out_dir)
             if "critical" in scene.analyses:
                 out["critical"] = {"points": points, "elasticities": elasticities_job.result(),
                                    "note": ELASTICITY_NOTE}
@@ -258,8 +262,9 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
                                 "fewer --modes, or a range closer to the divergence speed.")
                 branches = []
             if plots and branches:
-                drawn.append(drawer.submit(equilibria_figure, res["branches"], smap_data,
-                                           float(ws.plate.h), out_dir, scene.name))
+                drawn.append(("buckled states", drawer.submit(
+                    equilibria_figure, res["branches"], smap_data, float(ws.plate.h),
+                    out_dir, scene.name)))
         pool.shutdown()
         diagram = None
         if "bifurcation" in scene.analyses:
@@ -270,26 +275,33 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
                                                       num=scene.samples, progress=progress)
             summary.append(bifurcation_summary(diagram))
         if out_dir is not None:  # the results first: a figure that fails loses nothing
-            out_dir = pathlib.Path(out_dir)
-            out_dir.mkdir(parents=True, exist_ok=True)
-            (out_dir / "results.json").write_text(json.dumps(out, indent=2))
+            files.append(folder.write_atomic(out_dir / "results.json",
+                                             json.dumps(out, indent=2)))
         if diagram is not None and plots:
             from .plotting_bifurcation import plot_bifurcation
 
-            drawn.append(_done_or_failed(plot_bifurcation, diagram, out_dir, scene.name))
-        for figure in drawn:
+            say("figure: bifurcation diagram")
+            drawn.append(("bifurcation diagram",
+                          _done_or_failed(plot_bifurcation, diagram, out_dir, scene.name)))
+        if drawn:
+            say("waiting for the figures")
+        for name, figure in drawn:
             try:
                 files += figure.result()
             except Exception as e:  # noqa: BLE001 - reported; the results are written
-                failures.append(f"a figure failed ({type(e).__name__}: {e}); the results "
-                                "are in results.json.")
-    finally:
-        pool.shutdown()
+                figure_failures.append(f"{name}: {type(e).__name__}: {e}")
+        if out_dir is not None:
+            folder.finish(out_dir, files, figure_failures)
+    except BaseException as e:
+        pool.shutdown(wait=isinstance(e, Exception))  # Ctrl-C: leave the workers
         if own_drawer:
-            drawer.close()
+            drawer.close(kill=True)
+        raise
+    if own_drawer:
+        drawer.close()
     if out_dir is not None:
-        files.append(out_dir / "results.json")
         summary.append("wrote: " + ", ".join(str(f) for f in files))
     out["summary"] = "\n".join(summary)
     out["failures"] = failures
+    out["figure_failures"] = figure_failures
     return out

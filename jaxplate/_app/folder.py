@@ -1,0 +1,54 @@
+"""A results folder: each file written whole (a temporary name in the same folder,
+then a rename) and a `complete` stamp, written last, that lists what the run wrote.
+
+A folder without the stamp is incomplete: a run in progress, interrupted or
+killed. No JAX here (the figure process writes its tables with `write_atomic`).
+"""
+
+import json
+import os
+import pathlib
+import threading
+
+#: The stamp's file name.
+STAMP = "complete"
+
+
+def write_atomic(path, data: str | bytes) -> pathlib.Path:
+    """Write `data` to `path` whole: a reader, or a run stopped half-way, sees the
+    old file or the new one, never a part (`os.replace` is atomic in one folder)."""
+    path = pathlib.Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    try:
+        tmp.write_bytes(data.encode() if isinstance(data, str) else data)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def begin(out_dir) -> pathlib.Path:
+    """Make `out_dir` and mark it incomplete: remove an earlier run's stamp, then the
+    files that stamp lists (another scene's figures must not sit beside this run's
+    results). Files no stamp lists are left alone, whoever wrote them."""
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stamp = out_dir / STAMP
+    try:
+        earlier = json.loads(stamp.read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        earlier = []
+    stamp.unlink(missing_ok=True)
+    for name in earlier:
+        path = out_dir / str(name)
+        if path.parent == out_dir and path.is_file():  # a plain name of this folder
+            path.unlink(missing_ok=True)
+    return out_dir
+
+
+def finish(out_dir, files, figure_failures) -> pathlib.Path:
+    """Write the stamp: the names of the files written and the figures that failed."""
+    record = {"files": sorted({pathlib.Path(f).name for f in files}),
+              "figure_failures": list(figure_failures)}
+    return write_atomic(pathlib.Path(out_dir) / STAMP, json.dumps(record, indent=2) + "\n")
