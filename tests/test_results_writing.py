@@ -1,9 +1,17 @@
-"""How the command line writes its results: results before figures, a `complete`
-stamp, figure failures as warnings (exit status 3)."""
+"""How the command line writes its results and shows progress: results before
+figures, a `complete` stamp, figure failures as warnings (exit status 3), Ctrl-C
+(exit status 130), stage lines, a closing line and `--quiet`."""
 
 import json
+import re
+import time
+import warnings
+
+import pytest
 
 from jaxplate._app.cli import main
+
+SMALL = ["--modes", "2", "--fluid-modes", "6"]
 
 SCENE = {"name": "small", "modes": 2, "fluid": {"circulation_modes": 6},
          "speed_range": [0, 700], "samples": 21, "analyses": ["linear"]}
@@ -39,3 +47,52 @@ def test_a_broken_figure_process_keeps_the_results_and_exits_3(tmp_path, monkeyp
     assert {"results.json", "tracked_branches.json", "flutter_summary.csv"} <= set(
         stamp["files"]) and "bifurcation.png" not in stamp["files"]
     assert any(f.startswith("V-f and V-g: ") for f in stamp["figure_failures"])
+
+
+COMMANDS = {
+    "flutter": ["flutter", *SMALL, "--no-sensitivities", "--v-max", "700", "--samples", "21"],
+    "equilibria": ["equilibria", *SMALL, "--points", "6"],
+    "simulate": ["simulate", "--speed", "0", *SMALL, "--periods", "1", "--saves", "11"],
+}
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_commands_show_progress_a_closing_line_and_quiet_silences_them(capsys, command):
+    argv = COMMANDS[command]
+    assert main(argv) == 0
+    stages = capsys.readouterr().err.splitlines()
+    assert len(stages) >= 3, stages  # stages, then the closing line
+    assert all(re.match(r"\[ *\d+\.\d s\] ", ln) for ln in stages), stages
+    assert re.fullmatch(r"\[ *\d+\.\d s\] done", stages[-1]), stages
+    assert main([*argv, "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_a_long_stage_is_named_again_until_it_ends(capsys):
+    from jaxplate._app.cli import Progress
+
+    say = Progress(heartbeat=0.05)
+    say("a long stage")
+    err, deadline = "", time.monotonic() + 60
+    while "still: a long stage" not in err and time.monotonic() < deadline:
+        time.sleep(0.05)
+        err += capsys.readouterr().err
+    say.close(0)
+    err += capsys.readouterr().err
+    assert "still: a long stage" in err
+    assert err.splitlines()[-1].endswith("] done")
+    quiet = Progress(quiet=True, heartbeat=0.05)
+    quiet("a stage")
+    quiet.close(0)
+    assert capsys.readouterr().err == ""
+
+
+def test_library_warnings_show_as_one_line(capsys):
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        assert main(["stability", "--modes", "2", "--fluid-modes", "3", "--v-max", "100",
+                     "--samples", "5", "--quiet"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err and all(ln.startswith("jaxplate: warning: ") for ln in err), err
+    assert any("`circulation_modes` = 3 is below" in ln for ln in err), err
+    assert not any("UserWarning" in ln for ln in err)

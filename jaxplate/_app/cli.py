@@ -6,6 +6,9 @@ import json
 import os
 import pathlib
 import sys
+import threading
+import time
+import warnings
 
 WATER_SOUND_SPEED = 1480.0  # m/s
 AIR_SOUND_SPEED = 340.0  # m/s, sea level
@@ -144,6 +147,10 @@ def _cmd_equilibria(args) -> int:
 
     scene = _nonlinear_scene(args, "equilibria", ("equilibria",))
     ws = Workspace(scene)
+    say = args.progress
+    say(f"linear model (modes {scene.modes})")
+    ws.linear_model
+    say(f"buckled states: von Karman terms and arclength continuation ({args.points} speeds)")
     res, branches = equilibria(ws, v_max=args.v_max, num=args.points)
     if res.get("failed"):
         print(equilibria_summary(res))
@@ -155,6 +162,7 @@ def _cmd_equilibria(args) -> int:
     if args.plot is not None:
         from .._analyses.stability import stability_map
 
+        say(f"figure: stability map over {args.samples} speeds, equilibria.png")
         smap = stability_map(ws.linear_model, max(b.speeds[-1] for b in branches)
                              if branches else args.v_max, num=args.samples)
         plot_equilibria(branches, smap, float(ws.plate.h), args.plot, "equilibria")
@@ -176,6 +184,8 @@ def _cmd_simulate(args) -> int:
 
     scene = _nonlinear_scene(args, "simulate", ())
     ws = Workspace(scene)
+    say = args.progress
+    say(f"{'linear' if args.linear else 'reduced (von Karman)'} model, modes {scene.modes}")
     rom = ws.reduced_model if not args.linear else ws.linear_rom
     n = rom.size
     if not 0 <= args.mode < n:
@@ -184,6 +194,8 @@ def _cmd_simulate(args) -> int:
     theta0[args.mode] = args.amplitude * float(ws.plate.h)
     f1 = float(ws.linear_model.natural_frequencies()[0]) / (2 * np.pi)
     duration = args.periods / f1
+    say(f"integrating {duration * 1e3:.4g} ms ({args.periods:g} periods) at V = "
+        f"{args.speed:g} m/s (diffrax; compiles on the first run)")
     sim = simulate(rom, args.speed, theta0, np.zeros(n), duration, num_saves=args.saves,
                    rtol=args.rtol, atol=args.rtol * 1e-2)
     if not bool(sim.successful):
@@ -204,6 +216,7 @@ def _cmd_simulate(args) -> int:
                  theta_dot=np.asarray(sim.theta_dot), speed=args.speed)
         out["npz"] = args.npz
     if args.plot is not None:
+        say("figures: time_history.png, phase.png")
         out["figures"] = [str(p) for p in plot_simulation(sim, args.plot, title="simulate",
                                                         modes=rom.linear.modes)]
     if args.json:
@@ -237,9 +250,14 @@ def _cmd_flutter(args) -> int:
         v_top = float(design.fluid.speed_for_lambda(design.plate, args.lambda_max))
         scene = dataclasses.replace(scene, speed_range=(args.v_min, v_top))
     ws = Workspace(scene)
+    say = args.progress
+    say(f"linear model ({'in vacuo' if design.fluid is None else args.fluid}, modes "
+        f"{scene.modes}) (compiles on the first run)")
     model = ws.linear_model
+    say(f"stability sweep over {args.samples} speeds")
     smap = stability_map(model, scene.speed_range[1], v_min=args.v_min, num=args.samples)
     v_max = float(smap.speeds[-1])  # the default top (twice the first divergence) resolved
+    say("critical points by Newton")
     cps = critical_points(model, stability=smap)
     rows = []
     for t, p in cps:
@@ -250,6 +268,8 @@ def _cmd_flutter(args) -> int:
             row.update(p.to_dict(), lambda_=float(model.dynamic_pressure_parameter(v)),
                        status=p.status)
         rows.append(row)
+    if not args.no_sensitivities:
+        say("elasticities by implicit differentiation")
     table = {} if args.no_sensitivities else first_elasticities(ws, cps)
     fluid_name = "vacuum" if design.fluid is None else args.fluid
     piston = fluid_name == "piston"
@@ -326,17 +346,62 @@ def _add_fluid_model(p: argparse.ArgumentParser, lambda_max: float):
     return g
 
 
+class Progress:
+    """The command line's progress on stderr. `say(message)` prints `[elapsed]
+    message` (time from the command's start) as a stage starts; a stage still
+    running after `heartbeat` seconds is named again every `heartbeat` seconds
+    (one Newton solve or compilation can take minutes); `close(status)` prints the
+    closing line, with the total time. `quiet`: prints nothing."""
+
+    def __init__(self, quiet: bool = False, heartbeat: float | None = 15.0,
+                 start: float | None = None):
+        self.quiet = quiet
+        self._start = time.perf_counter() if start is None else start
+        self._period = heartbeat
+        self._stage = None  # [message, when it started, when it was last printed]
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._beat = None
+
+    def _print(self, text: str) -> None:
+        print(f"[{time.perf_counter() - self._start:6.1f} s] {text}", file=sys.stderr,
+              flush=True)
+
+    def __call__(self, message: str) -> None:
+        if self.quiet:
+            return
+        with self._lock:
+            self._print(message)
+            now = time.perf_counter()
+            self._stage = [message, now, now]
+            if self._period and self._beat is None:
+                self._beat = threading.Thread(target=self._heartbeat, daemon=True,
+                                              name="jaxplate-progress")
+                self._beat.start()
+
+    def _heartbeat(self) -> None:
+        while not self._stop.wait(self._period / 4):
+            with self._lock:
+                message, started, printed = self._stage
+                now = time.perf_counter()
+                if now - printed >= self._period:
+                    self._print(f"... still: {message} ({now - started:.0f} s so far)")
+                    self._stage[2] = now
+
+    def close(self, status: int | None) -> None:
+        """Stop the heartbeat; print the closing line unless the command stopped
+        with an error (`status` None: its message is the last line)."""
+        self._stop.set()
+        if self._beat is not None:
+            self._beat.join()
+        if status is not None and not self.quiet:
+            self._print("done" + (f" (exit status {status})" if status else ""))
+
+
 def _progress(args):
-    if getattr(args, "quiet", False) or getattr(args, "json", False):
-        return None
-    import time
-
-    start = time.perf_counter()
-
-    def say(message):
-        print(f"[{time.perf_counter() - start:6.1f} s] {message}", file=sys.stderr, flush=True)
-
-    return say
+    """The command's `Progress` (`main` makes it), or None when `--quiet`."""
+    say = args.progress
+    return None if say.quiet else say
 
 
 def _cmd_bifurcation(args) -> int:
@@ -416,7 +481,6 @@ def _figure_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--all-modes", action="store_true",
                    help="V-f figures show every mode (default: zoomed to the modes that "
                         "matter: the two lowest and those in a transition)")
-    p.add_argument("--quiet", action="store_true", help="no progress messages")
 
 
 def _cmd_run(args) -> int:
@@ -526,7 +590,6 @@ def build_parser() -> argparse.ArgumentParser:
                         "the range's top and 1.5 lambda_cr)")
     g.add_argument("--rhombs", type=int, default=3,
                    help="direct integrations started on the nonlinear mode")
-    p.add_argument("--quiet", action="store_true", help="no progress messages")
     p.add_argument("--json", action="store_true", help="print results as JSON")
     p.add_argument("--plot", metavar="DIR", default=None,
                    help="write bifurcation.png (and backbone.png) and bifurcation.json to DIR")
@@ -541,7 +604,6 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="NS", help="plate mode counts per direction to try")
     g.add_argument("--fluid-ladder", type=int, nargs="+", default=[8, 12, 16, 24, 32],
                    metavar="N1", help="circulation mode counts per direction to try")
-    p.add_argument("--quiet", action="store_true", help="no progress messages")
     p.add_argument("--json", action="store_true", help="print results as JSON")
     p.set_defaults(func=_cmd_convergence)
     p = sub.add_parser("run", help="run a scene (default: the seed plate in water)")
@@ -553,6 +615,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_sweep_parser(sub)
     from .optimize_cmd import add_parser as add_optimize_parser
     add_optimize_parser(sub)
+    for p in sub.choices.values():  # every command has --quiet
+        if "--quiet" not in p._option_string_actions:
+            p.add_argument("--quiet", action="store_true",
+                           help="no progress on stderr (warnings and errors still show)")
     return parser
 
 
@@ -571,29 +637,34 @@ def _draws_in_a_second_process(args) -> bool:
 _OWN_PROCESS = False
 
 
+#: Commands whose progress is a tqdm bar of their own: no heartbeat lines.
+_OWN_BAR = {"sweep", "optimize"}
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """`warnings.showwarning` for the command line: `jaxplate: warning: ...`, one
+    line, without the category and source line Python's default prints."""
+    text = " ".join(str(message).split())
+    print(f"jaxplate: warning: {text}", file=sys.stderr if file is None else file, flush=True)
+
+
 def main(argv=None) -> int:
+    started = time.perf_counter()
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.progress = Progress(args.quiet, None if args.command in _OWN_BAR else 15.0,
+                             start=started)
     from .figure_process import FigureDrawer
 
     # Started before this process imports JAX: the figure process's own imports
     # (matplotlib) run on the other core meanwhile (`import jaxplate` loads nothing).
     args.drawer = FigureDrawer(_draws_in_a_second_process(args))
+    code = None
     try:
-        import jax
-
-        from .cache import enable_compilation_cache, light_compilation
-
-        jax.config.update("jax_enable_x64", True)
-        enable_compilation_cache()  # $XDG_CACHE_HOME/jaxplate/jax; JAXPLATE_NO_CACHE=1: off
-        if _OWN_PROCESS:
-            # The imports made most of the process's objects and no garbage (`entry`
-            # held collection off): set them aside, never scanned again, and collect
-            # as usual from here. In-process callers' GC is left alone.
-            gc.freeze()
-            gc.enable()
-        with light_compilation(args.command in _COMPILE_BOUND):
-            return args.func(args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning
+            code = _run_command(args)
+        return code
     except AnalysisFailed as e:
         print(f"jaxplate: analysis failed: {e}", file=sys.stderr)
         return 1
@@ -602,7 +673,28 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     finally:
-        args.drawer.close()
+        args.drawer.close(kill=code is None)  # after an error: no figure to wait for
+        args.progress.close(code)
+
+
+def _run_command(args) -> int:
+    """Import JAX, set it up for the command line, and run the command."""
+    if "jax" not in sys.modules:
+        args.progress("importing JAX")
+    import jax
+
+    from .cache import enable_compilation_cache, light_compilation
+
+    jax.config.update("jax_enable_x64", True)
+    enable_compilation_cache()  # $XDG_CACHE_HOME/jaxplate/jax; JAXPLATE_NO_CACHE=1: off
+    if _OWN_PROCESS:
+        # The imports made most of the process's objects and no garbage (`entry`
+        # held collection off): set them aside, never scanned again, and collect
+        # as usual from here. In-process callers' GC is left alone.
+        gc.freeze()
+        gc.enable()
+    with light_compilation(args.command in _COMPILE_BOUND):
+        return args.func(args)
 
 
 def entry() -> None:
