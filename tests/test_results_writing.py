@@ -3,7 +3,12 @@ figures, a `complete` stamp, figure failures as warnings (exit status 3), Ctrl-C
 (exit status 130), stage lines, a closing line and `--quiet`."""
 
 import json
+import os
 import re
+import signal
+import subprocess
+import sys
+import threading
 import time
 import warnings
 
@@ -47,6 +52,45 @@ def test_a_broken_figure_process_keeps_the_results_and_exits_3(tmp_path, monkeyp
     assert {"results.json", "tracked_branches.json", "flutter_summary.csv"} <= set(
         stamp["files"]) and "bifurcation.png" not in stamp["files"]
     assert any(f.startswith("V-f and V-g: ") for f in stamp["figure_failures"])
+
+
+def _lines_until(proc, needle: str) -> list[str]:
+    """stderr lines of `proc` up to the first that contains `needle` (all of them if
+    the process ends first)."""
+    seen = []
+    for line in proc.stderr:
+        seen.append(line)
+        if needle in line:
+            break
+    return seen
+
+
+@pytest.mark.parametrize("trigger", ["importing JAX", "stability sweep over"])
+def test_ctrl_c_exits_130_with_one_line_and_no_complete_folder(tmp_path, trigger):
+    out = tmp_path / "res"
+    out.mkdir()
+    if trigger != "importing JAX":  # an earlier run's stamp, on a folder begun again
+        (out / "complete").write_text(json.dumps({"files": []}))
+    # A session of its own, signalled as a whole, as a terminal's Ctrl-C does.
+    proc = subprocess.Popen([sys.executable, "-m", "jaxplate", "run",
+                             _scene_file(tmp_path), "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, cwd=tmp_path)
+    guard = threading.Timer(600, proc.kill)  # never hang the suite
+    guard.start()
+    try:
+        seen = _lines_until(proc, trigger)
+        assert trigger in seen[-1], "".join(seen)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, rest = proc.communicate(timeout=300)
+    finally:
+        guard.cancel()
+        proc.kill()
+    err = "".join(seen) + rest
+    assert proc.returncode == 130, err
+    assert err.splitlines()[-1].startswith("jaxplate: interrupted"), err
+    assert "Traceback" not in err and "FATAL" not in err, err
+    assert not (out / "complete").exists()
 
 
 COMMANDS = {

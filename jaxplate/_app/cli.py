@@ -711,6 +711,7 @@ def entry() -> None:
     keeps. Library users keep equinox's default (`raise`)."""
     global _OWN_PROCESS
     _OWN_PROCESS = True
+    _exit_on_interrupt()
     os.environ.setdefault("EQX_ON_ERROR", "nan")
     command = sys.argv[1] if len(sys.argv) > 1 else ""
     os.environ["XLA_FLAGS"] = light_xla_flags(command, os.environ.get("XLA_FLAGS", ""),
@@ -720,6 +721,44 @@ def entry() -> None:
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0 if code is None else int(code))
+
+
+def _exit_on_interrupt() -> None:
+    """Ctrl-C (SIGINT) ends the console script's process at once: one line on
+    stderr, the figure process killed, exit status `EXIT_INTERRUPTED`, by
+    `os._exit`. A `KeyboardInterrupt` would wait for the main thread to leave XLA
+    (a compilation: seconds), then unwind through the threads' work and the
+    interpreter's shutdown, which aborted the process when it stopped a thread in
+    XLA's code (SIGABRT, "FATAL: exception not rethrown"). The signal's wakeup fd
+    wakes a thread of its own at once; the handler, run by the main thread between
+    two bytecodes, is the fallback. Nothing is left half-written: files are renamed
+    into place whole, and a folder without its `complete` stamp is incomplete."""
+    import signal
+
+    from .figure_process import kill_all
+
+    once = threading.Lock()
+    message = (b"jaxplate: interrupted (exit status 130); a results folder begun has no "
+               b"`complete` stamp\n")
+
+    def interrupted(*_) -> None:
+        if not once.acquire(blocking=False):
+            return
+        os.write(2, message)
+        kill_all()
+        os._exit(EXIT_INTERRUPTED)
+
+    read, write = os.pipe()
+    os.set_blocking(write, False)
+
+    def watch() -> None:
+        while os.read(read, 1) != bytes([signal.SIGINT]):
+            pass
+        interrupted()
+
+    signal.signal(signal.SIGINT, interrupted)
+    signal.set_wakeup_fd(write, warn_on_full_buffer=False)
+    threading.Thread(target=watch, daemon=True, name="jaxplate-interrupt").start()
 
 
 #: jaxlib releases whose XLA has `--xla_cpu_use_fusion_emitters` (checked on 0.10.2):
