@@ -304,11 +304,8 @@ def test_simulate_text(capsys):
     assert lines[0].startswith("integrated ") and "at V = 0.0 m/s" in lines[0]
     assert _matches(head[0], 2.0 / f1 * 1e3, 4) and head[1] == 2.0
     assert head[-1] >= 10 and head[-1] == int(head[-1])  # steps
-    pairs = re.findall(r"\((\d),(\d)\) (\S+?)(?:,|$)", lines[1].split(": ", 1)[1])
-    assert [(int(i), int(j)) for i, j, _ in pairs] == [(1, 1), (1, 2), (2, 1), (2, 2)]
-    amplitudes = [float(x) for _, _, x in pairs]
-    assert amplitudes[0] == 0.5 * 0.02
-    assert max(amplitudes[1:]) < 1e-12
+    # The other modes are round-off (below 1e-9 of it): not listed.
+    assert lines[1] == "max |theta| per mode [m], largest first: (1,1) 1.000e-02 (and 3 smaller)"
 
 
 def test_scene_fluid_models_and_design():

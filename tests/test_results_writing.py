@@ -12,12 +12,13 @@ import threading
 import time
 import warnings
 
+import numpy as np
 import pytest
 
 from jaxplate._app.cli import main
+from jaxplate._app.run import critical_summary
 
 SMALL = ["--modes", "2", "--fluid-modes", "6"]
-
 SCENE = {"name": "small", "modes": 2, "fluid": {"circulation_modes": 6},
          "speed_range": [0, 700], "samples": 21, "analyses": ["linear"]}
 
@@ -104,10 +105,14 @@ COMMANDS = {
 def test_commands_show_progress_a_closing_line_and_quiet_silences_them(capsys, command):
     argv = COMMANDS[command]
     assert main(argv) == 0
-    stages = capsys.readouterr().err.splitlines()
+    captured = capsys.readouterr()
+    stages = captured.err.splitlines()
     assert len(stages) >= 3, stages  # stages, then the closing line
     assert all(re.match(r"\[ *\d+\.\d s\] ", ln) for ln in stages), stages
     assert re.fullmatch(r"\[ *\d+\.\d s\] done", stages[-1]), stages
+    for line in captured.out.splitlines():  # "1 Newton step", "2 Newton steps"
+        if m := re.search(r"(\d+) Newton (steps?)\b", line):
+            assert (m[1] == "1") == (m[2] == "step"), line
     assert main([*argv, "--quiet"]) == 0
     assert capsys.readouterr().err == ""
 
@@ -129,6 +134,33 @@ def test_a_long_stage_is_named_again_until_it_ends(capsys):
     quiet("a stage")
     quiet.close(0)
     assert capsys.readouterr().err == ""
+
+
+def test_newton_step_counts_read_as_english():
+    point = {"transition": "divergence", "kind": "divergence", "speed": 400.0,
+             "frequency_hz": 0.0, "converged": True}
+    text = critical_summary({"points": [{**point, "newton_steps": 1},
+                                        {**point, "newton_steps": 3}], "elasticities": {}})
+    assert "1 Newton step\n" in text + "\n" and "3 Newton steps" in text
+    assert "1 Newton steps" not in text
+
+
+def test_simulate_prints_the_largest_modes_largest_first(capsys, tmp_path):
+    # At rest in water, (1,1) displaced excites only the doubly symmetric modes
+    # (1,3), (3,1) and (3,3) (the added mass keeps the symmetry); the others stay 0.
+    npz = tmp_path / "run.npz"
+    assert main(["simulate", "--speed", "0", "--modes", "3", "--fluid-modes", "6",
+                 "--linear", "--periods", "1", "--saves", "41", "--npz", str(npz)]) == 0
+    line = capsys.readouterr().out.splitlines()[1]
+    pairs = re.findall(r"\((\d),(\d)\) ([^,\s]+)", line.split(": ", 1)[1])
+    shown = [(int(i), int(j)) for i, j, _ in pairs]
+    values = [float(x) for _, _, x in pairs]
+    assert shown[0] == (1, 1) and set(shown) == {(1, 1), (1, 3), (3, 1), (3, 3)}, line
+    assert values == sorted(values, reverse=True)
+    theta = np.load(npz)["theta"]
+    top = np.abs(theta).max(axis=0)  # (i, j) is index 3 (i - 1) + (j - 1)
+    for (i, j), v in zip(shown, values):
+        assert v == pytest.approx(top[3 * (i - 1) + (j - 1)], rel=1e-3)
 
 
 def test_library_warnings_show_as_one_line(capsys):

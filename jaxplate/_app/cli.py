@@ -224,14 +224,24 @@ def _cmd_simulate(args) -> int:
     else:
         print(f"integrated {duration * 1e3:.3f} ms ({args.periods} periods of the first wet "
               f"mode at rest) at V = {args.speed} m/s in {int(sim.num_steps)} steps")
-        nx, ny = rom.linear.mode_shape
-        shown = enumerate(out["max_abs_theta"][:6])
-        print("max |theta| per mode [m]: "
-              + ", ".join(f"({k // ny + 1},{k % ny + 1}) {x:.3e}" for k, x in shown))
+        print(_largest_modes(out["max_abs_theta"], rom.linear.mode_shape))
         written = [*([args.npz] if args.npz else []), *out.get("figures", [])]
         if written:
             print("wrote: " + ", ".join(str(w) for w in written))
     return 0
+
+
+def _largest_modes(amplitudes: list[float], shape, count: int = 6) -> str:
+    """The `count` largest of the modes' `max |theta|`, largest first, by `(i,j)`
+    label (modes below 1e-9 of the largest, round-off of a symmetry, are left out)."""
+    ny = shape[1]
+    top = max(amplitudes)
+    order = sorted(range(len(amplitudes)), key=lambda k: -amplitudes[k])
+    shown = [k for k in order[:count] if amplitudes[k] >= 1e-9 * top]
+    rest = len(amplitudes) - len(shown)
+    return ("max |theta| per mode [m], largest first: "
+            + ", ".join(f"({k // ny + 1},{k % ny + 1}) {amplitudes[k]:.3e}" for k in shown)
+            + (f" (and {rest} smaller)" if rest else ""))
 
 
 def _cmd_flutter(args) -> int:
@@ -240,6 +250,7 @@ def _cmd_flutter(args) -> int:
     from .._analyses.critical import critical_points
     from .._analyses.stability import stability_map
     from .jobs import first_elasticities
+    from .run import newton_steps
     from .scene import Workspace
 
     loads = None if args.nx == 0 and args.ny == 0 else (args.nx, args.ny)
@@ -321,10 +332,10 @@ def _cmd_flutter(args) -> int:
             print(f"  {label:>36s}: lambda = {r['lambda_']:.10g}, "
                   f"q = {r['dynamic_pressure_pa']:.6g} Pa, f = {r['frequency_hz']:.4f} Hz, "
                   f"rho_c = {r['density_at_mach_speed']:.6g} kg/m^3, "
-                  f"{r['newton_steps']} Newton steps" + status)
+                  f"{newton_steps(r['newton_steps'])}" + status)
             continue
         print(f"  {label:>36s}: V = {r['speed']:.10g} m/s, lambda = {r['lambda_']:.6g}, "
-              f"f = {r['frequency_hz']:.4f} Hz, {r['newton_steps']} Newton steps" + status)
+              f"f = {r['frequency_hz']:.4f} Hz, {newton_steps(r['newton_steps'])}" + status)
     for kind, el in table.items():
         print(f"elasticities (dV/dp * p/V) of the first {kind} speed:")
         for name, e in el.items():

@@ -70,13 +70,18 @@ def _signed(x: float, digits: int = 3) -> str:
     return f"{0.0 if round(x, digits) == 0 else x:+.{digits}f}"
 
 
+def newton_steps(n: int) -> str:
+    """`1 Newton step`, `3 Newton steps`."""
+    return f"{n} Newton step{'' if n == 1 else 's'}"
+
+
 def critical_summary(res: dict) -> str:
     lines = ["critical points (Newton on the defining systems):"]
     for p in res["points"]:
         ok = "" if p["converged"] else "  NOT CONVERGED"
         lines.append(
             f"  {p['transition']:>15s} ({p['kind']}): {p['speed']:.10g} m/s, "
-            f"{p['frequency_hz']:.3f} Hz, {p['newton_steps']} Newton steps{ok}"
+            f"{p['frequency_hz']:.3f} Hz, {newton_steps(p['newton_steps'])}{ok}"
         )
     for kind, table in res["elasticities"].items():
         items = ", ".join(
