@@ -746,8 +746,6 @@ def _exit_on_interrupt() -> None:
     into place whole, and a folder without its `complete` stamp is incomplete."""
     import signal
 
-    from .figure_process import kill_all
-
     once = threading.Lock()
     message = (b"jaxplate: interrupted (exit status 130); a results folder begun has no "
                b"`complete` stamp\n")
@@ -756,7 +754,11 @@ def _exit_on_interrupt() -> None:
         if not once.acquire(blocking=False):
             return
         os.write(2, message)
-        kill_all()
+        # Looked up, not imported (the main thread may hold the import lock): no
+        # figure process runs before its module is imported.
+        drawers = sys.modules.get(f"{__package__}.figure_process")
+        if drawers is not None:
+            drawers.kill_all()
         os._exit(EXIT_INTERRUPTED)
 
     read, write = os.pipe()
