@@ -172,3 +172,25 @@ def test_library_warnings_show_as_one_line(capsys):
     assert err and all(ln.startswith("jaxplate: warning: ") for ln in err), err
     assert any("`circulation_modes` = 3 is below" in ln for ln in err), err
     assert not any("UserWarning" in ln for ln in err)
+
+
+def test_a_failed_figure_of_simulate_or_equilibria_keeps_the_data_and_exits_3(
+        monkeypatch, capsys, tmp_path):
+    from jaxplate._app import plotting
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("no display")
+
+    monkeypatch.setattr(plotting, "plot_simulation", broken)
+    monkeypatch.setattr(plotting, "plot_equilibria", broken)
+    npz = tmp_path / "sim.npz"
+    assert main([*COMMANDS["simulate"], "--plot", str(tmp_path / "sim"), "--npz", str(npz),
+                 "--quiet"]) == 3
+    assert np.load(npz)["theta"].shape[0] == 11
+    assert main([*COMMANDS["equilibria"], "--samples", "21", "--plot", str(tmp_path / "eq"),
+                 "--quiet"]) == 3
+    assert json.loads((tmp_path / "eq" / "equilibria.json").read_text())["branches"]
+    assert capsys.readouterr().err.splitlines() == [
+        "jaxplate: warning: figure not drawn: time history and phase plane: RuntimeError: "
+        "no display",
+        "jaxplate: warning: figure not drawn: buckled states: RuntimeError: no display"]

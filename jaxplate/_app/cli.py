@@ -139,9 +139,26 @@ def _nonlinear_scene(args, name, analyses):
     )
 
 
+def _draw(figure: str, module: str, plot: str, *args, **kwargs) -> list | None:
+    """The files `<module>.<plot>(*args, **kwargs)` writes (a module of this package,
+    imported here: matplotlib may fail to load), or None after a one-line warning
+    naming `figure` (the command, its results written first, exits
+    `EXIT_FIGURE_FAILED`)."""
+    import importlib
+
+    try:
+        files = getattr(importlib.import_module(f"{__package__}.{module}"), plot)(*args,
+                                                                              **kwargs)
+        return files if isinstance(files, list) else [files]
+    except Exception as e:  # noqa: BLE001 - reported; the results are written
+        print(f"jaxplate: warning: figure not drawn: {figure}: {type(e).__name__}: {e}",
+              file=sys.stderr)
+        return None
+
+
 def _cmd_equilibria(args) -> int:
+    from .folder import write_atomic
     from .jobs import equilibria
-    from .plotting import plot_equilibria
     from .run import equilibria_summary
     from .scene import Workspace
 
@@ -165,21 +182,22 @@ def _cmd_equilibria(args) -> int:
         say(f"figure: stability map over {args.samples} speeds, equilibria.png")
         smap = stability_map(ws.linear_model, max(b.speeds[-1] for b in branches)
                              if branches else args.v_max, num=args.samples)
-        plot_equilibria(branches, smap, float(ws.plate.h), args.plot, "equilibria")
-        pathlib.Path(args.plot, "equilibria.json").write_text(
-            json.dumps({"inputs": scene.inputs(), **res}, indent=2))
+        pathlib.Path(args.plot).mkdir(parents=True, exist_ok=True)
+        write_atomic(pathlib.Path(args.plot, "equilibria.json"),
+                     json.dumps({"inputs": scene.inputs(), **res}, indent=2))
+        drawn = _draw("buckled states", "plotting", "plot_equilibria", branches, smap,
+                      float(ws.plate.h), args.plot, "equilibria")
     if args.json:
         print(json.dumps({"inputs": scene.inputs(), **res}, indent=2))
     else:
         print(equilibria_summary(res))
-    return 0
+    return EXIT_FIGURE_FAILED if args.plot is not None and drawn is None else 0
 
 
 def _cmd_simulate(args) -> int:
     import numpy as np
 
     from .._analyses.simulate import simulate
-    from .plotting import plot_simulation
     from .scene import Workspace
 
     scene = _nonlinear_scene(args, "simulate", ())
@@ -215,10 +233,12 @@ def _cmd_simulate(args) -> int:
         np.savez(args.npz, t=np.asarray(sim.ts), theta=np.asarray(sim.theta),
                  theta_dot=np.asarray(sim.theta_dot), speed=args.speed)
         out["npz"] = args.npz
+    drawn = []
     if args.plot is not None:
         say("figures: time_history.png, phase.png")
-        out["figures"] = [str(p) for p in plot_simulation(sim, args.plot, title="simulate",
-                                                        modes=rom.linear.modes)]
+        drawn = _draw("time history and phase plane", "plotting", "plot_simulation", sim,
+                      args.plot, title="simulate", modes=rom.linear.modes)
+        out["figures"] = [str(p) for p in drawn or []]
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -228,7 +248,7 @@ def _cmd_simulate(args) -> int:
         written = [*([args.npz] if args.npz else []), *out.get("figures", [])]
         if written:
             print("wrote: " + ", ".join(str(w) for w in written))
-    return 0
+    return 0 if drawn is not None else EXIT_FIGURE_FAILED
 
 
 def _largest_modes(amplitudes: list[float], shape, count: int = 6) -> str:
@@ -443,20 +463,23 @@ def _cmd_bifurcation(args) -> int:
         progress=_progress(args),
     )
     out = {"inputs": scene.inputs(), **diagram.to_dict()}
+    drawn = []
     if args.plot is not None:
-        from .plotting_bifurcation import plot_bifurcation
+        from .folder import write_atomic
 
-        paths = plot_bifurcation(diagram, args.plot, title=args.fluid)
-        pathlib.Path(args.plot, "bifurcation.json").write_text(json.dumps(out, indent=2))
-        out["figures"] = [str(p) for p in paths] + [str(pathlib.Path(args.plot,
-                                                                     "bifurcation.json"))]
+        pathlib.Path(args.plot).mkdir(parents=True, exist_ok=True)
+        saved = write_atomic(pathlib.Path(args.plot, "bifurcation.json"),
+                             json.dumps(out, indent=2))
+        drawn = _draw("bifurcation diagram", "plotting_bifurcation", "plot_bifurcation",
+                      diagram, args.plot, title=args.fluid)
+        out["figures"] = [str(p) for p in [*(drawn or []), saved]]
     if args.json:
         print(json.dumps(out, indent=2))
     else:
         print(bifurcation_summary(diagram))
         if args.plot is not None:
             print("wrote " + ", ".join(out["figures"]))
-    return 0
+    return 0 if drawn is not None else EXIT_FIGURE_FAILED
 
 
 def _first_divergence(ws) -> float:
