@@ -194,3 +194,23 @@ def test_a_failed_figure_of_simulate_or_equilibria_keeps_the_data_and_exits_3(
         "jaxplate: warning: figure not drawn: time history and phase plane: RuntimeError: "
         "no display",
         "jaxplate: warning: figure not drawn: buckled states: RuntimeError: no display"]
+
+
+def test_a_killed_figure_process_loses_no_results(tmp_path):
+    from jaxplate._app.figure_process import FigureDrawer
+    from jaxplate._app.run import run_scene
+    from jaxplate._app.scene import Scene
+
+    drawer = FigureDrawer(True)
+    try:
+        drawer._proc.kill()  # as if killed from outside before the first figure
+        drawer._proc.wait()
+        out = run_scene(Scene.from_dict(SCENE), tmp_path, figure_process=drawer)
+    finally:
+        drawer.close()
+    assert [f.split(":")[0] for f in out["figure_failures"]] == ["V-f and V-g",
+                                                                "tracked V-f and V-g"]
+    assert all("figure process ended" in f for f in out["figure_failures"])
+    assert json.loads((tmp_path / "results.json").read_text())["linear"] == out["linear"]
+    assert json.loads((tmp_path / "complete").read_text())["figure_failures"] == out[
+        "figure_failures"]
