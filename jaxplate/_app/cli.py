@@ -6,6 +6,9 @@ import json
 import os
 import pathlib
 import sys
+import threading
+import time
+import warnings
 
 WATER_SOUND_SPEED = 1480.0  # m/s
 AIR_SOUND_SPEED = 340.0  # m/s, sea level
@@ -13,6 +16,12 @@ AIR_SOUND_SPEED = 340.0  # m/s, sea level
 
 class AnalysisFailed(Exception):
     """A whole analysis failed (exit status 1; bad input is status 2)."""
+
+
+#: Exit status when the results were written but a figure failed (each is a warning).
+EXIT_FIGURE_FAILED = 3
+#: Exit status after Ctrl-C (128 + SIGINT, as a shell reports a process it stopped).
+EXIT_INTERRUPTED = 130
 
 
 def _add_physics(p: argparse.ArgumentParser) -> None:
@@ -100,7 +109,18 @@ def _cmd_stability(args) -> int:
         print(json.dumps(payload, indent=2))
     else:
         print(out["summary"])
-    return 0
+    return _outcome(out)
+
+
+def _outcome(out: dict) -> int:
+    """A warning on stderr for each figure of `run_scene`'s `out` that failed; the
+    exit status (`EXIT_FIGURE_FAILED` after one). **Raises:** `AnalysisFailed` when
+    an analysis failed as a whole."""
+    for failure in out["figure_failures"]:
+        print(f"jaxplate: warning: figure not drawn: {failure}", file=sys.stderr)
+    if out["failures"]:
+        raise AnalysisFailed(" ".join(out["failures"]))
+    return EXIT_FIGURE_FAILED if out["figure_failures"] else 0
 
 
 def _nonlinear_args(p: argparse.ArgumentParser) -> None:
@@ -119,14 +139,35 @@ def _nonlinear_scene(args, name, analyses):
     )
 
 
+def _draw(figure: str, module: str, plot: str, *args, **kwargs) -> list | None:
+    """The files `<module>.<plot>(*args, **kwargs)` writes (a module of this package,
+    imported here: matplotlib may fail to load), or None after a one-line warning
+    naming `figure` (the command, its results written first, exits
+    `EXIT_FIGURE_FAILED`)."""
+    import importlib
+
+    try:
+        files = getattr(importlib.import_module(f"{__package__}.{module}"), plot)(*args,
+                                                                              **kwargs)
+        return files if isinstance(files, list) else [files]
+    except Exception as e:  # noqa: BLE001 - reported; the results are written
+        print(f"jaxplate: warning: figure not drawn: {figure}: {type(e).__name__}: {e}",
+              file=sys.stderr)
+        return None
+
+
 def _cmd_equilibria(args) -> int:
+    from .folder import write_atomic
     from .jobs import equilibria
-    from .plotting import plot_equilibria
     from .run import equilibria_summary
     from .scene import Workspace
 
     scene = _nonlinear_scene(args, "equilibria", ("equilibria",))
     ws = Workspace(scene)
+    say = args.progress
+    say(f"linear model (modes {scene.modes})")
+    ws.linear_model
+    say(f"buckled states: von Karman terms and arclength continuation ({args.points} speeds)")
     res, branches = equilibria(ws, v_max=args.v_max, num=args.points)
     if res.get("failed"):
         print(equilibria_summary(res))
@@ -138,27 +179,31 @@ def _cmd_equilibria(args) -> int:
     if args.plot is not None:
         from .._analyses.stability import stability_map
 
+        say(f"figure: stability map over {args.samples} speeds, equilibria.png")
         smap = stability_map(ws.linear_model, max(b.speeds[-1] for b in branches)
                              if branches else args.v_max, num=args.samples)
-        plot_equilibria(branches, smap, float(ws.plate.h), args.plot, "equilibria")
-        pathlib.Path(args.plot, "equilibria.json").write_text(
-            json.dumps({"inputs": scene.inputs(), **res}, indent=2))
+        pathlib.Path(args.plot).mkdir(parents=True, exist_ok=True)
+        write_atomic(pathlib.Path(args.plot, "equilibria.json"),
+                     json.dumps({"inputs": scene.inputs(), **res}, indent=2))
+        drawn = _draw("buckled states", "plotting", "plot_equilibria", branches, smap,
+                      float(ws.plate.h), args.plot, "equilibria")
     if args.json:
         print(json.dumps({"inputs": scene.inputs(), **res}, indent=2))
     else:
         print(equilibria_summary(res))
-    return 0
+    return EXIT_FIGURE_FAILED if args.plot is not None and drawn is None else 0
 
 
 def _cmd_simulate(args) -> int:
     import numpy as np
 
     from .._analyses.simulate import simulate
-    from .plotting import plot_simulation
     from .scene import Workspace
 
     scene = _nonlinear_scene(args, "simulate", ())
     ws = Workspace(scene)
+    say = args.progress
+    say(f"{'linear' if args.linear else 'reduced (von Karman)'} model, modes {scene.modes}")
     rom = ws.reduced_model if not args.linear else ws.linear_rom
     n = rom.size
     if not 0 <= args.mode < n:
@@ -167,6 +212,8 @@ def _cmd_simulate(args) -> int:
     theta0[args.mode] = args.amplitude * float(ws.plate.h)
     f1 = float(ws.linear_model.natural_frequencies()[0]) / (2 * np.pi)
     duration = args.periods / f1
+    say(f"integrating {duration * 1e3:.4g} ms ({args.periods:g} periods) at V = "
+        f"{args.speed:g} m/s (diffrax; compiles on the first run)")
     sim = simulate(rom, args.speed, theta0, np.zeros(n), duration, num_saves=args.saves,
                    rtol=args.rtol, atol=args.rtol * 1e-2)
     if not bool(sim.successful):
@@ -186,22 +233,35 @@ def _cmd_simulate(args) -> int:
         np.savez(args.npz, t=np.asarray(sim.ts), theta=np.asarray(sim.theta),
                  theta_dot=np.asarray(sim.theta_dot), speed=args.speed)
         out["npz"] = args.npz
+    drawn = []
     if args.plot is not None:
-        out["figures"] = [str(p) for p in plot_simulation(sim, args.plot, title="simulate",
-                                                        modes=rom.linear.modes)]
+        say("figures: time_history.png, phase.png")
+        drawn = _draw("time history and phase plane", "plotting", "plot_simulation", sim,
+                      args.plot, title="simulate", modes=rom.linear.modes)
+        out["figures"] = [str(p) for p in drawn or []]
     if args.json:
         print(json.dumps(out, indent=2))
     else:
         print(f"integrated {duration * 1e3:.3f} ms ({args.periods} periods of the first wet "
               f"mode at rest) at V = {args.speed} m/s in {int(sim.num_steps)} steps")
-        nx, ny = rom.linear.mode_shape
-        shown = enumerate(out["max_abs_theta"][:6])
-        print("max |theta| per mode [m]: "
-              + ", ".join(f"({k // ny + 1},{k % ny + 1}) {x:.3e}" for k, x in shown))
+        print(_largest_modes(out["max_abs_theta"], rom.linear.mode_shape))
         written = [*([args.npz] if args.npz else []), *out.get("figures", [])]
         if written:
             print("wrote: " + ", ".join(str(w) for w in written))
-    return 0
+    return 0 if drawn is not None else EXIT_FIGURE_FAILED
+
+
+def _largest_modes(amplitudes: list[float], shape, count: int = 6) -> str:
+    """The `count` largest of the modes' `max |theta|`, largest first, by `(i,j)`
+    label (modes below 1e-9 of the largest, round-off of a symmetry, are left out)."""
+    ny = shape[1]
+    top = max(amplitudes)
+    order = sorted(range(len(amplitudes)), key=lambda k: -amplitudes[k])
+    shown = [k for k in order[:count] if amplitudes[k] >= 1e-9 * top]
+    rest = len(amplitudes) - len(shown)
+    return ("max |theta| per mode [m], largest first: "
+            + ", ".join(f"({k // ny + 1},{k % ny + 1}) {amplitudes[k]:.3e}" for k in shown)
+            + (f" (and {rest} smaller)" if rest else ""))
 
 
 def _cmd_flutter(args) -> int:
@@ -210,6 +270,7 @@ def _cmd_flutter(args) -> int:
     from .._analyses.critical import critical_points
     from .._analyses.stability import stability_map
     from .jobs import first_elasticities
+    from .run import newton_steps
     from .scene import Workspace
 
     loads = None if args.nx == 0 and args.ny == 0 else (args.nx, args.ny)
@@ -220,9 +281,14 @@ def _cmd_flutter(args) -> int:
         v_top = float(design.fluid.speed_for_lambda(design.plate, args.lambda_max))
         scene = dataclasses.replace(scene, speed_range=(args.v_min, v_top))
     ws = Workspace(scene)
+    say = args.progress
+    say(f"linear model ({'in vacuo' if design.fluid is None else args.fluid}, modes "
+        f"{scene.modes}) (compiles on the first run)")
     model = ws.linear_model
+    say(f"stability sweep over {args.samples} speeds")
     smap = stability_map(model, scene.speed_range[1], v_min=args.v_min, num=args.samples)
     v_max = float(smap.speeds[-1])  # the default top (twice the first divergence) resolved
+    say("critical points by Newton")
     cps = critical_points(model, stability=smap)
     rows = []
     for t, p in cps:
@@ -233,6 +299,8 @@ def _cmd_flutter(args) -> int:
             row.update(p.to_dict(), lambda_=float(model.dynamic_pressure_parameter(v)),
                        status=p.status)
         rows.append(row)
+    if not args.no_sensitivities:
+        say("elasticities by implicit differentiation")
     table = {} if args.no_sensitivities else first_elasticities(ws, cps)
     fluid_name = "vacuum" if design.fluid is None else args.fluid
     piston = fluid_name == "piston"
@@ -284,10 +352,10 @@ def _cmd_flutter(args) -> int:
             print(f"  {label:>36s}: lambda = {r['lambda_']:.10g}, "
                   f"q = {r['dynamic_pressure_pa']:.6g} Pa, f = {r['frequency_hz']:.4f} Hz, "
                   f"rho_c = {r['density_at_mach_speed']:.6g} kg/m^3, "
-                  f"{r['newton_steps']} Newton steps" + status)
+                  f"{newton_steps(r['newton_steps'])}" + status)
             continue
         print(f"  {label:>36s}: V = {r['speed']:.10g} m/s, lambda = {r['lambda_']:.6g}, "
-              f"f = {r['frequency_hz']:.4f} Hz, {r['newton_steps']} Newton steps" + status)
+              f"f = {r['frequency_hz']:.4f} Hz, {newton_steps(r['newton_steps'])}" + status)
     for kind, el in table.items():
         print(f"elasticities (dV/dp * p/V) of the first {kind} speed:")
         for name, e in el.items():
@@ -309,17 +377,62 @@ def _add_fluid_model(p: argparse.ArgumentParser, lambda_max: float):
     return g
 
 
+class Progress:
+    """The command line's progress on stderr. `say(message)` prints `[elapsed]
+    message` (time from the command's start) as a stage starts; a stage still
+    running after `heartbeat` seconds is named again every `heartbeat` seconds
+    (one Newton solve or compilation can take minutes); `close(status)` prints the
+    closing line, with the total time. `quiet`: prints nothing."""
+
+    def __init__(self, quiet: bool = False, heartbeat: float | None = 15.0,
+                 start: float | None = None):
+        self.quiet = quiet
+        self._start = time.perf_counter() if start is None else start
+        self._period = heartbeat
+        self._stage = None  # [message, when it started, when it was last printed]
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._beat = None
+
+    def _print(self, text: str) -> None:
+        print(f"[{time.perf_counter() - self._start:6.1f} s] {text}", file=sys.stderr,
+              flush=True)
+
+    def __call__(self, message: str) -> None:
+        if self.quiet:
+            return
+        with self._lock:
+            self._print(message)
+            now = time.perf_counter()
+            self._stage = [message, now, now]
+            if self._period and self._beat is None:
+                self._beat = threading.Thread(target=self._heartbeat, daemon=True,
+                                              name="jaxplate-progress")
+                self._beat.start()
+
+    def _heartbeat(self) -> None:
+        while not self._stop.wait(self._period / 4):
+            with self._lock:
+                message, started, printed = self._stage
+                now = time.perf_counter()
+                if now - printed >= self._period:
+                    self._print(f"... still: {message} ({now - started:.0f} s so far)")
+                    self._stage[2] = now
+
+    def close(self, status: int | None) -> None:
+        """Stop the heartbeat; print the closing line unless the command stopped
+        with an error (`status` None: its message is the last line)."""
+        self._stop.set()
+        if self._beat is not None:
+            self._beat.join()
+        if status is not None and not self.quiet:
+            self._print("done" + (f" (exit status {status})" if status else ""))
+
+
 def _progress(args):
-    if getattr(args, "quiet", False) or getattr(args, "json", False):
-        return None
-    import time
-
-    start = time.perf_counter()
-
-    def say(message):
-        print(f"[{time.perf_counter() - start:6.1f} s] {message}", file=sys.stderr, flush=True)
-
-    return say
+    """The command's `Progress` (`main` makes it), or None when `--quiet`."""
+    say = args.progress
+    return None if say.quiet else say
 
 
 def _cmd_bifurcation(args) -> int:
@@ -350,20 +463,23 @@ def _cmd_bifurcation(args) -> int:
         progress=_progress(args),
     )
     out = {"inputs": scene.inputs(), **diagram.to_dict()}
+    drawn = []
     if args.plot is not None:
-        from .plotting_bifurcation import plot_bifurcation
+        from .folder import write_atomic
 
-        paths = plot_bifurcation(diagram, args.plot, title=args.fluid)
-        pathlib.Path(args.plot, "bifurcation.json").write_text(json.dumps(out, indent=2))
-        out["figures"] = [str(p) for p in paths] + [str(pathlib.Path(args.plot,
-                                                                     "bifurcation.json"))]
+        pathlib.Path(args.plot).mkdir(parents=True, exist_ok=True)
+        saved = write_atomic(pathlib.Path(args.plot, "bifurcation.json"),
+                             json.dumps(out, indent=2))
+        drawn = _draw("bifurcation diagram", "plotting_bifurcation", "plot_bifurcation",
+                      diagram, args.plot, title=args.fluid)
+        out["figures"] = [str(p) for p in [*(drawn or []), saved]]
     if args.json:
         print(json.dumps(out, indent=2))
     else:
         print(bifurcation_summary(diagram))
         if args.plot is not None:
             print("wrote " + ", ".join(out["figures"]))
-    return 0
+    return 0 if drawn is not None else EXIT_FIGURE_FAILED
 
 
 def _first_divergence(ws) -> float:
@@ -399,7 +515,6 @@ def _figure_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--all-modes", action="store_true",
                    help="V-f figures show every mode (default: zoomed to the modes that "
                         "matter: the two lowest and those in a transition)")
-    p.add_argument("--quiet", action="store_true", help="no progress messages")
 
 
 def _cmd_run(args) -> int:
@@ -414,9 +529,7 @@ def _cmd_run(args) -> int:
         out = run_scene(scene, out_dir, progress=_progress(args), all_modes=args.all_modes,
                         figure_process=args.drawer)
     print(out["summary"])
-    if out["failures"]:
-        raise AnalysisFailed(" ".join(out["failures"]))
-    return 0
+    return _outcome(out)
 
 
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -511,7 +624,6 @@ def build_parser() -> argparse.ArgumentParser:
                         "the range's top and 1.5 lambda_cr)")
     g.add_argument("--rhombs", type=int, default=3,
                    help="direct integrations started on the nonlinear mode")
-    p.add_argument("--quiet", action="store_true", help="no progress messages")
     p.add_argument("--json", action="store_true", help="print results as JSON")
     p.add_argument("--plot", metavar="DIR", default=None,
                    help="write bifurcation.png (and backbone.png) and bifurcation.json to DIR")
@@ -526,7 +638,6 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="NS", help="plate mode counts per direction to try")
     g.add_argument("--fluid-ladder", type=int, nargs="+", default=[8, 12, 16, 24, 32],
                    metavar="N1", help="circulation mode counts per direction to try")
-    p.add_argument("--quiet", action="store_true", help="no progress messages")
     p.add_argument("--json", action="store_true", help="print results as JSON")
     p.set_defaults(func=_cmd_convergence)
     p = sub.add_parser("run", help="run a scene (default: the seed plate in water)")
@@ -538,6 +649,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_sweep_parser(sub)
     from .optimize_cmd import add_parser as add_optimize_parser
     add_optimize_parser(sub)
+    for p in sub.choices.values():  # every command has --quiet
+        if "--quiet" not in p._option_string_actions:
+            p.add_argument("--quiet", action="store_true",
+                           help="no progress on stderr (warnings and errors still show)")
     return parser
 
 
@@ -556,29 +671,34 @@ def _draws_in_a_second_process(args) -> bool:
 _OWN_PROCESS = False
 
 
+#: Commands whose progress is a tqdm bar of their own: no heartbeat lines.
+_OWN_BAR = {"sweep", "optimize"}
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """`warnings.showwarning` for the command line: `jaxplate: warning: ...`, one
+    line, without the category and source line Python's default prints."""
+    text = " ".join(str(message).split())
+    print(f"jaxplate: warning: {text}", file=sys.stderr if file is None else file, flush=True)
+
+
 def main(argv=None) -> int:
+    started = time.perf_counter()
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.progress = Progress(args.quiet, None if args.command in _OWN_BAR else 15.0,
+                             start=started)
     from .figure_process import FigureDrawer
 
     # Started before this process imports JAX: the figure process's own imports
     # (matplotlib) run on the other core meanwhile (`import jaxplate` loads nothing).
     args.drawer = FigureDrawer(_draws_in_a_second_process(args))
+    code = None
     try:
-        import jax
-
-        from .cache import enable_compilation_cache, light_compilation
-
-        jax.config.update("jax_enable_x64", True)
-        enable_compilation_cache()  # $XDG_CACHE_HOME/jaxplate/jax; JAXPLATE_NO_CACHE=1: off
-        if _OWN_PROCESS:
-            # The imports made most of the process's objects and no garbage (`entry`
-            # held collection off): set them aside, never scanned again, and collect
-            # as usual from here. In-process callers' GC is left alone.
-            gc.freeze()
-            gc.enable()
-        with light_compilation(args.command in _COMPILE_BOUND):
-            return args.func(args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning
+            code = _run_command(args)
+        return code
     except AnalysisFailed as e:
         print(f"jaxplate: analysis failed: {e}", file=sys.stderr)
         return 1
@@ -587,7 +707,28 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     finally:
-        args.drawer.close()
+        args.drawer.close(kill=code is None)  # after an error: no figure to wait for
+        args.progress.close(code)
+
+
+def _run_command(args) -> int:
+    """Import JAX, set it up for the command line, and run the command."""
+    if "jax" not in sys.modules:
+        args.progress("importing JAX")
+    import jax
+
+    from .cache import enable_compilation_cache, light_compilation
+
+    jax.config.update("jax_enable_x64", True)
+    enable_compilation_cache()  # $XDG_CACHE_HOME/jaxplate/jax; JAXPLATE_NO_CACHE=1: off
+    if _OWN_PROCESS:
+        # The imports made most of the process's objects and no garbage (`entry`
+        # held collection off): set them aside, never scanned again, and collect
+        # as usual from here. In-process callers' GC is left alone.
+        gc.freeze()
+        gc.enable()
+    with light_compilation(args.command in _COMPILE_BOUND):
+        return args.func(args)
 
 
 def entry() -> None:
@@ -604,6 +745,7 @@ def entry() -> None:
     keeps. Library users keep equinox's default (`raise`)."""
     global _OWN_PROCESS
     _OWN_PROCESS = True
+    _exit_on_interrupt()
     os.environ.setdefault("EQX_ON_ERROR", "nan")
     command = sys.argv[1] if len(sys.argv) > 1 else ""
     os.environ["XLA_FLAGS"] = light_xla_flags(command, os.environ.get("XLA_FLAGS", ""),
@@ -613,6 +755,46 @@ def entry() -> None:
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0 if code is None else int(code))
+
+
+def _exit_on_interrupt() -> None:
+    """Ctrl-C (SIGINT) ends the console script's process at once: one line on
+    stderr, the figure process killed, exit status `EXIT_INTERRUPTED`, by
+    `os._exit`. A `KeyboardInterrupt` would wait for the main thread to leave XLA
+    (a compilation: seconds), then unwind through the threads' work and the
+    interpreter's shutdown, which aborted the process when it stopped a thread in
+    XLA's code (SIGABRT, "FATAL: exception not rethrown"). The signal's wakeup fd
+    wakes a thread of its own at once; the handler, run by the main thread between
+    two bytecodes, is the fallback. Nothing is left half-written: files are renamed
+    into place whole, and a folder without its `complete` stamp is incomplete."""
+    import signal
+
+    once = threading.Lock()
+    message = (b"jaxplate: interrupted (exit status 130); a results folder begun has no "
+               b"`complete` stamp\n")
+
+    def interrupted(*_) -> None:
+        if not once.acquire(blocking=False):
+            return
+        os.write(2, message)
+        # Looked up, not imported (the main thread may hold the import lock): no
+        # figure process runs before its module is imported.
+        drawers = sys.modules.get(f"{__package__}.figure_process")
+        if drawers is not None:
+            drawers.kill_all()
+        os._exit(EXIT_INTERRUPTED)
+
+    read, write = os.pipe()
+    os.set_blocking(write, False)
+
+    def watch() -> None:
+        while os.read(read, 1) != bytes([signal.SIGINT]):
+            pass
+        interrupted()
+
+    signal.signal(signal.SIGINT, interrupted)
+    signal.set_wakeup_fd(write, warn_on_full_buffer=False)
+    threading.Thread(target=watch, daemon=True, name="jaxplate-interrupt").start()
 
 
 #: jaxlib releases whose XLA has `--xla_cpu_use_fusion_emitters` (checked on 0.10.2):
