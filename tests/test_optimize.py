@@ -316,3 +316,42 @@ def test_flutter_candidates_disappear_and_are_dropped():
     assert float(fresh[0].speed) == pytest.approx(r.history["v_min"][-1], rel=1e-9)
     assert float(r.state["candidates"][0].speed) == pytest.approx(float(fresh[0].speed),
                                                                    rel=1e-9)
+
+
+@pytest.fixture(scope="module")
+def water_candidates(seed):
+    """The seed plate's candidates on [0, 2 V_div]: two divergence points and the
+    coupled-mode flutter point (640.1 m/s)."""
+    points = jp.critical_candidates(seed[0], MODES)
+    assert [p.kind for p in points] == ["divergence"] * 2 + ["coupled_mode_flutter"]
+    return points
+
+
+def test_flutter_candidate_followed_across_a_long_step(seed, water_candidates):
+    # A thinner plate (h 0.02 -> 0.01775, the first step of a min_mass study) moves the
+    # flutter point from 640.1 to 539.8 m/s: Newton from the old speed, which now
+    # lies inside the flutter interval, does not reach it, but the point exists (a
+    # fresh sweep of the new design finds it) and is followed on its branch.
+    design = eqx.tree_at(lambda d: d.plate.h, seed[0], 0.01775)
+    cs = critical_speeds(design, MODES, water_candidates)
+    assert np.all(np.asarray(cs.converged))
+    fresh = jp.critical_candidates(design, MODES)
+    assert [p.kind for p in fresh] == [p.kind for p in water_candidates]
+    np.testing.assert_allclose(np.asarray(cs.speeds), [float(p.speed) for p in fresh],
+                               rtol=1e-9)
+
+
+def test_study_keeps_a_flutter_candidate_that_exists(seed, water_candidates):
+    # The min_mass study of issue 22 (V_crit >= 1.15 x 350 m/s): its first step
+    # (max_step, h 0.02 -> 0.01775) moved the flutter point by 16 %, and the study
+    # dropped it as "disappeared". It is followed at every iterate, at the speed a
+    # fresh sweep of that iterate's design finds.
+    design, _ = seed
+    r = minimize_mass(_thickness(design), {"plate.h": jnp.asarray(0.02)}, MODES,
+                      operating_speed=350.0, margin=0.15, bounds={"plate.h": (0.005, 0.05)},
+                      candidates=water_candidates, max_steps=3, progress=False)
+    assert r.events == [] and r.history["followed"] == [3] * r.num_steps
+    assert r.history["params"][1]["plate.h"] == pytest.approx(0.01775, rel=1e-12)
+    h = r.history["params"][-1]["plate.h"]
+    fresh = jp.critical_candidates(eqx.tree_at(lambda d: d.plate.h, design, h), MODES)
+    assert r.history["speeds"][-1] == pytest.approx([float(p.speed) for p in fresh], rel=1e-9)

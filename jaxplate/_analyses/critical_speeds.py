@@ -226,10 +226,11 @@ def _follow(model, p: CriticalPoint, others=()) -> CriticalPoint:
     divergence from each exact divergence speed of `model`, nearest first; for
     flutter, coalescence and Hopf from the eigenvalues of `model` at `p`'s speed
     whose mode shapes (the displacement part of the eigenvector) match `p`'s,
-    best match first, with the eigenvalue's frequency as the guess. The first
-    re-solved point whose shape matches is kept. When none does, the result has
-    `converged=False` (the candidate is lost, or has disappeared: its flutter
-    interval closed).
+    best match first, with the eigenvalue's frequency as the guess, then from the
+    transitions of its kind in the stability map of `model` on `[0, 2 V]`. The
+    first re-solved point whose shape matches is kept. When none does, the result
+    has `converged=False` (the candidate has disappeared: its flutter interval
+    closed).
     """
     def solve(v, f):
         try:
@@ -266,6 +267,16 @@ def _follow(model, p: CriticalPoint, others=()) -> CriticalPoint:
         r = solve(v, f)
         if matches(r):
             return r
+    if p.kind != "divergence":
+        # A design step can move a flutter point out of reach of starts at its old
+        # speed (which may now lie inside the flutter interval, where the pair has
+        # left the axis): the points of its kind that the stability map of `model` on
+        # [0, 2 V] locates, best shape match first.
+        found = [r for _, r in critical_points(model, 2.0 * float(p.speed), num=81)
+                 if r is not None and r.kind == p.kind]
+        for r in sorted(found, key=lambda r: -_mac(r.mode_shape, p.mode_shape)):
+            if matches(r):
+                return r
     # Newton's answer lies on another branch (or failed): the candidate is lost
     if q is None:
         return eqx.tree_at(lambda x: x.result, p, RESULTS.nonfinite)
