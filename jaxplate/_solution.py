@@ -88,6 +88,12 @@ class RESULTS(eqx.Enumeration):
         "not match the one followed (two critical points are close). Take smaller "
         "design steps, or follow the other point too."
     )
+    infeasible = (
+        "The optimization ended with a constraint violated, and no step within the "
+        "bounds reduces the violation (a local minimum of the violation): no feasible "
+        "design was found. Relax the constraint (e.g. a lower operating speed or "
+        "margin), widen the bounds, or start from another design."
+    )
 
 
 class EVENTS(eqx.Enumeration):

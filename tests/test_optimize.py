@@ -260,6 +260,25 @@ def test_optimize_command(tmp_path, capsys):
     path.write_text(json.dumps(bad))
     assert main(["optimize", str(path)]) == 2
     assert "`study` must be one of" in capsys.readouterr().err
+    for key, value in (("max_step", -0.1), ("gtol", 0), ("max_steps", 2.5),
+                       ("optimizer", {"name": "adam", "learning_rate": -0.1})):
+        bad = dict(scene, optimize=dict(scene["optimize"], **{key: value}))
+        path.write_text(json.dumps(bad))
+        assert main(["optimize", str(path), "--out", str(out)]) == 2
+        assert f"`{key}" in capsys.readouterr().err
+
+    # no h <= 0.03 reaches 5000 m/s: infeasible, exit status 1, the history written
+    hard = dict(scene, optimize=dict(scene["optimize"], operating_speed=5000,
+                                     variables={"plate.h": [0.005, 0.03]}))
+    path.write_text(json.dumps(hard))
+    out = tmp_path / "hard"
+    assert main(["optimize", str(path), "--out", str(out), "--quiet"]) == 1
+    captured = capsys.readouterr()
+    assert captured.out.startswith("study min_mass: infeasible after ")
+    assert "study infeasible" in captured.err and "constraint" in captured.err
+    history = json.loads((out / "history.json").read_text())
+    assert history["result"] == "infeasible" and history["params"]["plate.h"] == 0.03
+    assert history["history"]["violation"][-1] > 0.5
 
 
 def test_angle_ply_square_optimum_at_45_degrees():
@@ -355,3 +374,48 @@ def test_study_keeps_a_flutter_candidate_that_exists(seed, water_candidates):
     h = r.history["params"][-1]["plate.h"]
     fresh = jp.critical_candidates(eqx.tree_at(lambda d: d.plate.h, design, h), MODES)
     assert r.history["speeds"][-1] == pytest.approx([float(p.speed) for p in fresh], rel=1e-9)
+
+
+def test_infeasible_is_reported():
+    # min x s.t. x >= 2 on [0, 1]: the violation (1) is least at the bound x = 1,
+    # where no step within the bounds reduces it: infeasible, for both inner solvers
+    for opt in (None, optax.adam(0.1)):
+        r = optimize(lambda p, s: Evaluation(p["x"], inequality=jnp.stack([p["x"] - 2.0])),
+                     {"x": jnp.asarray(0.5)}, bounds={"x": (0.0, 1.0)}, optimizer=opt,
+                     max_steps=60, progress=False)
+        assert result_name(r.result) == "infeasible"
+        assert float(r.params["x"]) == 1.0 and r.history["violation"][-1] == 1.0
+        assert "constraint" in jp.RESULTS[r.result]
+    # a feasible problem stopped early is not infeasible: the violation still falls
+    r = optimize(lambda p, s: Evaluation(p["x"], inequality=jnp.stack([p["x"] - 0.8])),
+                 {"x": jnp.asarray(0.0)}, bounds={"x": (0.0, 1.0)}, max_steps=2,
+                 progress=False)
+    assert r.history["violation"][-1] > 1e-6
+    assert result_name(r.result) == "max_steps_reached"
+
+
+def test_step_outside_the_domain_is_shortened():
+    # an unbounded thickness from 2 cm to the minimiser 1 cm: the first steps (0.2
+    # scaled, i.e. 0.2 m, and adam's 0.05 m) would make it negative, which the plate
+    # refuses (a user error at the start): each is shortened, and the study goes on
+    def fn(p, s):
+        plate = jp.Plate(h=jax.lax.stop_gradient(p["h"]))  # checks h > 0
+        return Evaluation(100.0 * (p["h"] - 1e-2) ** 2 + 0.0 * plate.rho)
+
+    for opt, steps in ((None, 60), (optax.adam(0.05), 400)):
+        r = optimize(fn, {"h": jnp.asarray(0.02)}, optimizer=opt, max_steps=steps,
+                     progress=False)
+        assert result_name(r.result) == "successful" and r.events == []
+        assert float(r.params["h"]) == pytest.approx(1e-2, rel=1e-4)
+        assert r.history["params"][1]["h"] == pytest.approx(0.0075)  # 0.02 - 0.2 / 16
+
+
+def test_optimizer_settings_checked():
+    f = lambda p, s: Evaluation(p["x"] ** 2)  # noqa: E731
+    p0 = {"x": jnp.asarray(0.5)}
+    with pytest.raises(ValueError, match="optimizer.*learning rate"):
+        optimize(f, p0, optimizer=optax.adam(-0.1), progress=False)
+    for bad in ({"gtol": float("nan")}, {"max_step": float("inf")}, {"ctol": -1.0},
+                {"max_steps": True}, {"penalty_growth": float("inf")}):
+        with pytest.raises(ValueError, match=f"`{next(iter(bad))}`"):
+            optimize(f, p0, progress=False, **bad)

@@ -79,8 +79,8 @@ class CriticalSpeeds(eqx.Module):
       whose Newton solve failed keeps its previous point and speed (held constant).
     - `converged`: `(n,)` whether each candidate was followed (Newton converged
       on the candidate's own branch, MAC >= 0.5). The studies drop a candidate
-      that was not (with an event), or stop with `LostCandidate` when it was the
-      critical one.
+      that was not (with an event), or raise `LostCandidate` when it was the
+      critical one (the optimizer shortens its step).
     """
 
     speeds: Float[Array, " n"]

@@ -92,11 +92,14 @@ class OptimizationResult(eqx.Module):
     - `num_steps`: the iterates in `history` (accepted steps and the start).
     - `num_evaluations`: evaluations of `fn` with its Jacobian (line-search trials
       included; what `max_steps` caps).
-    - `result`: `RESULTS.successful` (stopping rule met),
-      `RESULTS.max_steps_reached`, or `RESULTS.line_search_failed` (the
-      quasi-Newton line search found no decrease even along the gradient: the
-      values are at their rounding level, or a study's critical candidate
-      disappears within 1e-6 of the iterate: an event `"critical_lost"` says so).
+    - `result`: `RESULTS.successful` (stopping rule met), `RESULTS.infeasible`
+      (the last iterate violates a constraint by more than `ctol` and no step
+      within the bounds reduces the violation: the projected gradient of
+      `sum min(g, 0)^2 + sum c^2` in `z` is at most `gtol` times the violation),
+      `RESULTS.max_steps_reached`, or `RESULTS.line_search_failed` (no decrease
+      even along the gradient: the values are at their rounding level, or `fn` is
+      not defined within 1e-6 of the iterate, where an event `"critical_lost"` (a
+      study's critical candidate disappears) or `"outside_domain"` says so).
     - `state`: the last state (e.g. the re-solved candidates).
     - `events`: the `Evaluation.events` of the iterates, each with its `step`.
     """
@@ -233,8 +236,18 @@ def _least_squares_multipliers(jac, g, c, lam, nu, eta, z, z_lo, z_hi):
 class LostCandidate(RuntimeError):
     """Raised by a study's objective when Newton lost a critical point that matters
     (the critical candidate, or one close enough to it to weigh in the KS
-    aggregate). The quasi-Newton line search of `optimize` catches it at a trial
-    point and shortens the step; at an accepted iterate it stops the study."""
+    aggregate). `optimize` catches it at a trial point and shortens the step; lost
+    within 1e-6 of the iterate, it ends `line_search_failed` with an event."""
+
+
+class _Undefined(RuntimeError):
+    """`fn` is not defined at a trial point: its critical candidate is lost there
+    (`event` "critical_lost") or the point is outside the design's domain, e.g. a
+    non-positive thickness ("outside_domain"). The inner solvers shorten the step."""
+
+    def __init__(self, event, message):
+        super().__init__(message)
+        self.event = event
 
 
 def _constraints(ev):
@@ -283,6 +296,16 @@ def _measures(z, kkt, project, g, c, nu):
                     + ([float(np.max(np.abs(c)))] if c is not None and c.size else []))
     slack = float(np.max(np.abs(nu * g))) if g is not None and g.size else 0.0
     return pg, violation, slack
+
+
+def _violation_stationary(it, project, g, c, tol):
+    """Whether no step within the bounds reduces `sum min(g, 0)^2 + sum c^2` at
+    `it`: its projected gradient in `z` is at most `tol`."""
+    weights = np.concatenate([np.minimum(g, 0.0) if g is not None else [],
+                              c if c is not None else []])
+    grad = 2.0 * weights @ it.jac[1:1 + weights.size]
+    z = it.z
+    return float(np.max(np.abs(z - np.asarray(project(z - grad))), initial=0.0)) <= tol
 
 
 class _Iterate(NamedTuple):
@@ -343,11 +366,12 @@ class _Subproblem(NamedTuple):
 # `subproblem(z)` when a subproblem starts at `z` (after a multiplier or penalty
 # update); `tolerance(omega, gtol)`, the projected gradient of `L_A` that ends a
 # subproblem; and `step(it, sub, value, grad, pg_a, inner, trial, exhausted)` ->
-# `(next iterate or None, message or None)`, one step from the iterate `it` on the
+# `(next iterate or None, event or None)`, one step from the iterate `it` on the
 # subproblem `sub` (`value`, `grad`, `pg_a`: `L_A`, its gradient and projected
 # gradient norm at `it`; `inner`: the steps taken in the subproblem), evaluating
-# points by `trial(z)` while `exhausted()` is False. None is a step that found no
-# decrease; a message, an objective lost close to `it` (the outer loop stops).
+# points by `trial(z)` while `exhausted()` is False (a trial point where `fn` is not
+# defined raises `_Undefined`: a step to shorten). None is a step that found no
+# decrease; an event, `fn` not defined even within 1e-6 of `it` (the outer loop stops).
 
 
 class _QuasiNewton:
@@ -375,8 +399,8 @@ class _QuasiNewton:
         return omega
 
     def step(self, it, sub, value, grad, pg_a, inner, trial, exhausted):
-        """The next iterate, or None where the line search found no decrease; and a
-        message where the objective is lost (`LostCandidate`) within 1e-6 of `it`."""
+        """The next iterate, or None where the line search found no decrease; and an
+        event where `fn` is not defined (`_Undefined`) even within 1e-6 of `it`."""
         z = it.z
         n = z.size
         max_step, z_lo, z_hi = self.max_step, self.z_lo, self.z_hi
@@ -408,8 +432,8 @@ class _QuasiNewton:
                     break
                 try:
                     new = trial(zt)
-                except LostCandidate as err:
-                    lost = (float(np.max(np.abs(zt - z))), str(err))
+                except _Undefined as err:
+                    lost = (float(np.max(np.abs(zt - z))), err)
                     if lost[0] <= 1e-6:
                         break
                     t *= 0.25
@@ -427,9 +451,8 @@ class _QuasiNewton:
         if not accepted:
             if lost and lost[0] <= 1e-6:
                 # The objective ends within 1e-6 (scaled) of the iterate: its critical
-                # point disappears there (a flutter interval closes).
-                return None, (f"{lost[1]} (within {lost[0]:.1e} of this iterate, scaled "
-                              "variables)")
+                # point disappears there (a flutter interval closes), or the domain does.
+                return None, _lost_event(*lost)
             if not exhausted():
                 self.B = None
             return None, None
@@ -450,6 +473,11 @@ class _QuasiNewton:
             r = theta * y + (1 - theta) * bs
             self.B = B - np.outer(bs, bs) / sbs + np.outer(r, r) / float(s @ r)
         return new, None
+
+
+def _lost_event(distance, err):
+    return {"event": err.event,
+            "message": f"{err} (within {distance:.1e} of this iterate, scaled variables)"}
 
 
 class _Optax:
@@ -480,14 +508,26 @@ class _Optax:
         return gtol
 
     def step(self, it, sub, value, grad, pg_a, inner, trial, exhausted):
-        """The next iterate (always one)."""
+        """The next iterate; the update is shortened (by 4) where `fn` is not defined
+        (None, and the event, where that stays so within 1e-6 of `it`)."""
         z = jnp.asarray(it.z)
         updates, self.state = self.opt.update(jnp.asarray(grad), self.state, z)
         anneal = self.factor * 0.5 * (1.0 + math.cos(math.pi * inner / self.inner_steps))
         updates = jax.tree.map(lambda u: u * anneal, updates)
         z_new = np.asarray(self.project(optax.apply_updates(z, updates)))
-        self.path += float(np.max(np.abs(z_new - it.z))) if z_new.size else 0.0
-        return trial(z_new), None
+        while True:
+            distance = float(np.max(np.abs(z_new - it.z))) if z_new.size else 0.0
+            try:
+                new = trial(z_new)
+                break
+            except _Undefined as err:
+                if exhausted():
+                    return None, None
+                if distance <= 1e-6:
+                    return None, _lost_event(distance, err)
+                z_new = it.z + 0.25 * (z_new - it.z)
+        self.path += distance
+        return new, None
 
 
 def optimize(
@@ -558,20 +598,32 @@ def optimize(
 
     **Returns:** an `OptimizationResult`.
 
-    **Raises:** `ValueError` for bad bounds, a start outside them, non-positive
-    settings, or an `fn` that does not return an `Evaluation`.
+    A trial point where `fn` raises `LostCandidate`, `ValueError` or
+    `EquinoxRuntimeError` (after the start, where such an error is raised as it
+    is) is outside the domain of `fn`: the step is shortened.
+
+    **Raises:** `ValueError` for bad bounds, a start outside them, settings out of
+    range or not finite, an `optimizer` whose first update does not descend (a
+    negative learning rate), or an `fn` that does not return an `Evaluation`.
     """
     for name, value in (("max_steps", max_steps), ("inner_steps", inner_steps)):
         if not (isinstance(value, int) and value >= 1):
             raise ValueError(f"`{name}` must be a positive integer, got {value!r}.")
+    def number(x):
+        return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+    for name, value in (("max_steps", max_steps), ("inner_steps", inner_steps)):
+        if isinstance(value, bool):
+            raise ValueError(f"`{name}` must be a positive integer, got {value!r}.")
     for name, value in (("gtol", gtol), ("ctol", ctol), ("penalty", penalty),
                         ("max_step", max_step)):
-        if not (isinstance(value, int | float) and value > 0):
-            raise ValueError(f"`{name}` must be a positive number, got {value!r}.")
-    if not (isinstance(decay, int | float) and 0 < decay <= 1):
+        if not (number(value) and value > 0):
+            raise ValueError(f"`{name}` must be a positive finite number, got {value!r}.")
+    if not (number(decay) and 0 < decay <= 1):
         raise ValueError(f"`decay` must be a number in (0, 1], got {decay!r}.")
-    if not (isinstance(penalty_growth, int | float) and penalty_growth >= 1):
-        raise ValueError(f"`penalty_growth` must be a number >= 1, got {penalty_growth!r}.")
+    if not (number(penalty_growth) and penalty_growth >= 1):
+        raise ValueError(f"`penalty_growth` must be a finite number >= 1, got "
+                         f"{penalty_growth!r}.")
     x0, unravel, lo, hi = _flat_bounds(params0, bounds)
     bounded = np.isfinite(lo) & np.isfinite(hi)
     if np.any(np.isfinite(lo) != np.isfinite(hi)):
@@ -591,6 +643,17 @@ def optimize(
     if optimizer is None:
         solver = _QuasiNewton(project, z_lo, z_hi, float(max_step))
     elif isinstance(optimizer, optax.GradientTransformation):
+        # its first update of a unit gradient must descend: a negative (or zero)
+        # learning rate would climb for all its steps
+        probe = jnp.ones(x0.shape)
+        first, _ = optimizer.update(probe, optimizer.init(jnp.zeros(x0.shape)),
+                                    jnp.zeros(x0.shape))
+        if not float(jnp.vdot(probe, first)) < 0:
+            raise ValueError(
+                "`optimizer` does not descend: its first update of a unit gradient is "
+                f"{np.asarray(first).tolist()}, not a step against it; give it a positive "
+                "learning rate (e.g. optax.adam(0.02))."
+            )
         solver = _Optax(optimizer, project, float(decay), inner_steps)
     else:
         raise ValueError(
@@ -621,6 +684,17 @@ def optimize(
         evaluations += 1
         jac, ev = jacobian(jnp.asarray(z), st)
         return _Iterate(np.asarray(z, float), np.asarray(jac, float), ev)
+
+    def trial(z, st) -> _Iterate:
+        """`evaluate` at a trial point, where `fn` raising is `_Undefined` (the start
+        was evaluated: a bad input would have raised there)."""
+        try:
+            return evaluate(z, st)
+        except LostCandidate as err:
+            raise _Undefined("critical_lost", str(err)) from err
+        except (ValueError, eqx.EquinoxRuntimeError) as err:
+            raise _Undefined("outside_domain", f"`fn` is not defined at params "
+                             f"{named_params(to_params(z))}: {err}") from err
 
     def exhausted():
         return evaluations >= max_steps
@@ -686,10 +760,9 @@ def optimize(
             if exhausted():
                 break
             new, lost = solver.step(it, sub, value, grad, pg_a, inner,
-                                    lambda z: evaluate(z, state), exhausted)
+                                    lambda z: trial(z, state), exhausted)
             if lost is not None:
-                rec.events.append({"step": len(rec.history["step"]) - 1,
-                                   "event": "critical_lost", "message": lost})
+                rec.events.append({"step": len(rec.history["step"]) - 1, **lost})
                 result = RESULTS.line_search_failed
                 break
             if new is None:
@@ -712,6 +785,9 @@ def optimize(
     finally:
         if bar is not None:
             bar.close()
+    if result != RESULTS.successful and violation > ctol and \
+            _violation_stationary(it, project, g, c, gtol * violation):
+        result = RESULTS.infeasible
     params = to_params(it.z)
     return OptimizationResult(
         params=params,

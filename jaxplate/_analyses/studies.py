@@ -114,7 +114,7 @@ def _speed_study(design_fn, params0, modes, candidates, v_max, kinds, rho, aggre
     A candidate that cannot be followed to the new design (`critical_speeds`: no
     critical point on its branch; its flutter interval closed) is dropped, with an event,
     unless it was the critical one at the previous iterate: then `LostCandidate`
-    (the quasi-Newton line search shortens its step; otherwise the study stops)."""
+    (`optimize` shortens the step)."""
     design0 = _check_study(design_fn, params0, aggregate)
     if candidates is None:
         candidates = critical_candidates(design0, modes, v_max, kinds=kinds)
@@ -214,7 +214,7 @@ def maximize_critical_speed(
       evaluation checks that the flat state is stable (default 201; 0 for none):
       an instability there means a critical point the candidates do not hold (a
       new flutter interval, or a Newton solve that jumped branches with a matching
-      mode shape), and raises `LostCandidate` (the line search steps back).
+      mode shape), and raises `LostCandidate` (the step is shortened).
 
     **Returns:** an `OptimizationResult`; its history adds `index` (the critical
     candidate, by its index among the starting candidates), `v_ks`, `v_min`,
@@ -222,9 +222,10 @@ def maximize_critical_speed(
     many are still followed) per step; `state` is `{"ids", "candidates"}`, the
     candidates still followed (re-solved at the last iterate) and their indices.
     A candidate whose critical point disappears (its flutter interval closes) is
-    dropped with an event in `events`; if it was the critical one, the
-    quasi-Newton line search steps back, and a study whose accepted iterate loses
-    it stops with `LostCandidate` (a `RuntimeError`).
+    dropped with an event in `events`; if it was the critical one, the step is
+    shortened, and a study that loses it within 1e-6 of its iterate ends
+    `line_search_failed` with a `"critical_lost"` event. A step to a design
+    outside its domain (a non-positive thickness) is shortened too.
 
     **Raises:** `ValueError` as `optimize` and `critical_candidates`, for a
     `design_fn` that does not give a `Design`, or an unknown `aggregate`.

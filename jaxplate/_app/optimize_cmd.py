@@ -19,9 +19,12 @@ Each variable is a design path (as `jaxplate.design_grid`) with its bounds
 `[lo, hi]` (or null for none). Writes `history.json`, `optimize.png` (objective
 and constraint against iteration), `design.png` (the variables before and after)
 and `vg.png` (growth rates against speed, before and after) to the output folder.
+Exit status 0, or 1 when the study ends `infeasible` (a constraint violated where
+no step within the bounds reduces the violation; the files are written).
 """
 
 import pathlib
+import sys
 
 import numpy as np
 
@@ -81,7 +84,32 @@ def read_optimize_scene(path):
         raise ValueError(f'scene "optimize" `optimizer` must be {{"name": one of '
                          f'{list(OPTIMIZERS)}, "learning_rate": number (optax ones '
                          f"only)}}, got {opt!r}.")
+    _check_settings(dict(block, **{"optimizer.learning_rate": opt.get("learning_rate", 0.02)}))
     return Scene.from_dict(data), block
+
+
+# (least, whether the least is allowed, integer): the numeric settings of the block
+SETTINGS = {"max_steps": (1, True, True), "inner_steps": (1, True, True),
+            "gtol": (0, False, False), "ctol": (0, False, False), "penalty": (0, False, False),
+            "penalty_growth": (1, True, False), "max_step": (0, False, False),
+            "rho": (0, False, False), "operating_speed": (0, False, False),
+            "speed": (0, False, False), "margin": (0, True, False),
+            "optimizer.learning_rate": (0, False, False)}
+
+
+def _check_settings(block):
+    """Refuse a numeric setting of the block that is not a finite number in its range
+    (before the study starts: a negative learning rate climbs for all its steps)."""
+    for key, (least, equal, integer) in SETTINGS.items():
+        if key not in block:
+            continue
+        v = block[key]
+        kind = "an integer" if integer else "a number"
+        ok = isinstance(v, int if integer else int | float) and not isinstance(v, bool) \
+            and np.isfinite(v) and (v >= least if equal else v > least)
+        if not ok:
+            raise ValueError(f'scene "optimize" `{key}` must be {kind} '
+                             f'{">=" if equal else ">"} {least}, got {v!r}.')
 
 
 def run_optimize(scene, block, out_dir, *, progress=True) -> dict:
@@ -285,6 +313,12 @@ def run_optimize_command(args) -> int:
         scene.name + "-optimize")
     summary = run_optimize(scene, block, out_dir, progress=not args.quiet)
     print(optimize_summary(summary))
+    if summary["result"] == "infeasible":
+        from .._solution import RESULTS, result_message
+
+        print(f"jaxplate: study infeasible (constraint violation {summary['violation']:.3g}): "
+              f"{result_message(RESULTS.infeasible)}", file=sys.stderr)
+        return 1
     return 0
 
 
