@@ -90,62 +90,119 @@ def _axis(name, spec) -> np.ndarray:
     return values
 
 
-def _start_point(scene, design, quantity):
-    """The critical point of the centre design that every Newton solve starts from."""
+def _first_points(scene, design):
+    """`(onset, first)`: the first oscillatory onset and the first critical point
+    (onset or divergence) of `design`'s own stability map on the scene's range,
+    each a `(transition, point)` pair (point None where Newton did not converge
+    there), or None where the map has no such transition."""
     import jaxplate as jp
 
-    model = jp.build(design, scene.modes)
+    from .._solution import ONSET_KINDS
+
     v_min, v_max = scene.speed_range
-    pts = [p for _, p in jp.critical_points(model, v_max, v_min=v_min, num=scene.samples)
-           if p is not None and bool(p.converged)]
-    if quantity == "flutter":
-        pts = [p for p in pts if p.kind != "divergence"]
-    if not pts:
-        what = "flutter point" if quantity == "flutter" else "critical point"
-        raise ValueError(
-            f"no converged {what} of the centre design on the scene's `speed_range` "
-            f"[{v_min}, {v_max}]: widen it, or sweep another quantity."
-        )
-    return min(pts, key=lambda p: float(p.speed))
+    pairs = jp.critical_points(jp.build(design, scene.modes), v_max, v_min=v_min,
+                               num=scene.samples)
+    pairs = [(t, p if p is not None and bool(p.converged) else None) for t, p in pairs]
+    onset = next((tp for tp in pairs if tp[0].kind in ONSET_KINDS), None)
+    first = next((tp for tp in pairs if tp[0].kind in ONSET_KINDS + ("divergence",)), None)
+    return onset, first
 
 
 def sweep_quantity(scene, block):
-    """`(fn, centre, point)`: `fn(design, v0, w0) -> (speed, frequency, d speed /
-    d parameters)` of the block's quantity, Newton started at `(v0, w0)` (m/s,
-    rad/s; ignored for divergence) and NaN where it does not converge; the centre
-    design; and its critical point that the first pass starts from (None for
-    divergence)."""
+    """`(fn, centre, onset)`: `fn(design, v0, w0)` of the block's quantity, the
+    centre design, and the centre's first oscillatory onset (the first pass's
+    Newton start; None for divergence, or where the centre has none and the
+    quantity is `first_critical` of a conservative model).
+
+    `fn` returns `(speed, frequency, d speed / d parameters, ok, shape, divergence,
+    onset_speed, onset_frequency)`: for flutter, Newton on the onset kind from
+    `(v0, w0)` (m/s, rad/s); for `first_critical` the smaller of that and the exact
+    first divergence speed. `ok` says that the point is the first of its class on
+    the design's range: converged, an onset, and at `scene.samples` speeds from
+    `v_min` up to it the spectrum has no unstable eigenvalue of the class (complex
+    for flutter, any for `first_critical`). Where not ok the speed is NaN. `shape`
+    is the critical mode shape (to detect a change of the critical mode between
+    neighbours), `divergence` whether the point is a divergence, and the onset
+    pair is the flutter Newton's own point (the restart of a neighbour).
+    """
     import equinox as eqx
     import jax
     import jax.numpy as jnp
 
     import jaxplate as jp
 
+    from .._analyses.eigencounts import unstable_counts
     from .._models.paths import resolve_path
 
     design = scene.design
     params = block["parameters"]
+    quantity = block["quantity"]
     centre, _ = jp.design_grid(design, {k: [v[len(v) // 2]] for k, v in params.items()})
     centre = jax.tree.map(lambda x: x[0] if eqx.is_array(x) else x, centre)
     modes = scene.modes
-    if block["quantity"] == "divergence":
-        # The model's structure is static: abstract evaluation, no assembly.
-        if design.fluid is None or not eqx.filter_eval_shape(
-                lambda d: jp.build(d, modes), centre).conservative:
+    # The model's structure is static: abstract evaluation, no assembly.
+    conservative = design.fluid is not None and eqx.filter_eval_shape(
+        lambda d: jp.build(d, modes), centre).conservative
+    if quantity == "divergence":
+        if not conservative:
             raise ValueError('scene "sweep" `quantity` "divergence" needs a conservative '
                              'fluid (potential flow); use "flutter" or "first_critical".')
-        point = None
+        onset = None
 
         def speed(d, v0, w0):
-            return jp.build(d, modes).divergence_speeds()[0], jnp.zeros(())
+            divs, shapes = jp.build(d, modes).divergence_modes()
+            v = divs[0]
+            nan = jnp.full((), jnp.nan, v.dtype)
+            return v, (jnp.zeros_like(v), jnp.isfinite(v), shapes[:, 0].astype(complex),
+                       jnp.asarray(True), nan, nan)
     else:
-        point = _start_point(scene, centre, block["quantity"])
-        kind = point.kind
+        onset, first = _first_points(scene, centre)
+        onset = None if onset is None else onset[1]
+        if onset is None and (quantity == "flutter" or not conservative or first is None):
+            v_min, v_max = scene.speed_range
+            what = "flutter point" if quantity == "flutter" else "critical point"
+            raise ValueError(
+                f"no converged {what} of the centre design on the scene's `speed_range` "
+                f"[{v_min}, {v_max}]: widen it, or sweep another quantity.")
+        kind = None if onset is None else onset.kind
+        v_min, v_max = (float(x) if x is not None else None for x in scene.speed_range)
+        samples = scene.samples
 
         def speed(d, v0, w0):
-            p = jp.solve_critical_point(jp.build(d, modes), kind, v0, w0)
-            return (jnp.where(p.converged, p.speed, jnp.nan),
-                    jnp.where(p.converged, p.frequency, jnp.nan))
+            model = jp.build(d, modes)
+            system = model.system()
+            dtype = system.mass_inv.dtype
+            if conservative:
+                divs, shapes = model.divergence_modes()
+                div, div_shape = divs[0], shapes[:, 0]
+                top = v_max if v_max is not None else 2 * jax.lax.stop_gradient(div)
+            else:
+                div, div_shape = jnp.asarray(jnp.inf, dtype), jnp.zeros(model.size, dtype)
+                top = v_max if v_max is not None else 1000.0
+            if kind is None:
+                fv = fw = jnp.asarray(jnp.nan, dtype)
+                shape = jnp.zeros(model.size, complex)
+            else:
+                p = jp.solve_critical_point(model, kind, v0, w0)
+                fv = jnp.where(p.converged, p.speed, jnp.nan)
+                fw = jnp.where(p.converged, p.frequency, jnp.nan)
+                shape = p.mode_shape
+            if quantity == "first_critical" and conservative:
+                is_div = ~(fv < div)  # NaN (no onset) compares False
+            else:
+                is_div = jnp.asarray(False)
+            v = jnp.where(is_div, div, fv)
+            w = jnp.where(is_div, 0.0, fw)
+            shape = jnp.where(is_div, div_shape.astype(shape.dtype), shape)
+            # Below the point: no unstable eigenvalue of the class at `samples` speeds.
+            vs = jax.lax.stop_gradient(v)
+            below = v_min + (vs * (1 - 1e-6) - v_min) * jnp.linspace(0.0, 1.0, samples)
+            counts = jax.vmap(lambda u: jnp.stack(unstable_counts(jnp.linalg.eigvals(
+                system.first_order_matrix(u)), 1.0)))(jax.lax.stop_gradient(below))
+            unstable = counts[:, 1] if quantity == "flutter" else counts
+            ok = jnp.isfinite(vs) & (vs <= top) & ~jnp.any(unstable > 0)
+            v = jnp.where(ok, v, jnp.nan)
+            return v, (jnp.where(ok, w, jnp.nan), ok, shape, is_div, fv, fw)
 
     getters = [resolve_path(design, k) for k in params]
 
@@ -159,17 +216,16 @@ def sweep_quantity(scene, block):
         return jnp.stack([get(d) if index is None else get(d)[index]
                           for get, index in getters])
 
-    if block["gradient"]:
-        def fn(d, v0, w0):
-            (v, w), g = jax.value_and_grad(lambda x: speed(with_params(d, x), v0, w0),
-                                           has_aux=True)(read(d))
-            return v, w, g
-    else:
-        def fn(d, v0, w0):
-            v, w = speed(d, v0, w0)
-            return v, w, jnp.full(len(getters), jnp.nan)
+    def fn(d, v0, w0):
+        if block["gradient"]:
+            (v, aux), g = jax.value_and_grad(lambda x: speed(with_params(d, x), v0, w0),
+                                             has_aux=True)(read(d))
+        else:
+            (v, aux), g = speed(d, v0, w0), jnp.full(len(getters), jnp.nan)
+        g = jnp.where(jnp.isfinite(v), g, jnp.nan)
+        return (v, aux[0], g) + tuple(jax.lax.stop_gradient(aux[1:]))
 
-    return fn, centre, point
+    return fn, centre, onset
 
 
 def _neighbour_starts(failed, tried):
@@ -192,16 +248,41 @@ def _neighbour_starts(failed, tried):
     return starts
 
 
+def _mode_switches(ok, divergence, shapes):
+    """Per design: whether its critical mode differs from a neighbour's (4-neighbourhood,
+    both designs ok): one is a divergence and the other not, or their critical mode
+    shapes match with MAC < 0.5 (the first critical speed has a kink between them)."""
+    switch = np.zeros(ok.shape, bool)
+    for axis in range(ok.ndim):
+        lo = [slice(None)] * ok.ndim
+        hi = [slice(None)] * ok.ndim
+        lo[axis], hi[axis] = slice(None, -1), slice(1, None)
+        lo, hi = tuple(lo), tuple(hi)
+        x, y = shapes[lo], shapes[hi]
+        dot = np.abs(np.sum(np.conj(x) * y, axis=-1)) ** 2
+        norms = np.sum(np.abs(x) ** 2, axis=-1) * np.sum(np.abs(y) ** 2, axis=-1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mac = dot / norms
+        pair = ok[lo] & ok[hi] & ((divergence[lo] != divergence[hi]) | ~(mac >= 0.5))
+        switch[lo] |= pair
+        switch[hi] |= pair
+    return switch
+
+
 def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
               progress=True) -> dict:
     """Run a sweep scene; write `sweep.npz`, `sweep.json`, `sweep.png` to `out_dir`.
 
     A Newton quantity (flutter, first critical) is solved first from the centre
-    design's critical point for every design; a design where Newton does not
-    converge is then restarted from a converged grid neighbour's speed and
-    frequency, pass after pass, while any failed design has a converged neighbour
-    it has not restarted from (a continuation over the grid, in batches; each
-    neighbour is tried once). Those still failed stay NaN.
+    design's first onset for every design, and each point is checked in the same
+    program to be the first of its class on the design's range (`sweep_quantity`).
+    A design that fails is restarted from a converged grid neighbour's point,
+    pass after pass, while any has a neighbour it has not restarted from (each
+    neighbour tried once). Designs that still fail, and designs whose critical
+    mode differs from a neighbour's (a mode switch, where Newton from a
+    neighbour can land on the wrong branch), are then solved from their own
+    stability map (`critical_points`), again until no unchecked design borders a
+    switch. Designs next to a switch carry `mode_switch` and no gradient.
 
     **Returns:** the summary dict written to `sweep.json`.
     """
@@ -211,63 +292,117 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
 
     t0 = time.perf_counter()
     params = block["parameters"]
+    quantity = block["quantity"]
     if progress:
-        print(f"sweep: {block['quantity']} of the centre design, then the grid",
+        print(f"sweep: {quantity} of the centre design, then the grid",
               file=sys.stderr, flush=True)
-    fn, centre, point = sweep_quantity(scene, block)
-    kind = "divergence" if point is None else point.kind
+    fn, centre, onset = sweep_quantity(scene, block)
     designs, shape = jp.design_grid(scene.design, params)
     n = int(np.prod(shape))
-    v0 = 1.0 if point is None else float(point.speed)
-    w0 = 0.0 if point is None else float(point.frequency)
+    v0 = 1.0 if onset is None else float(onset.speed)
+    w0 = 1.0 if onset is None else float(onset.frequency)
     size = chunk_size or block["chunk_size"]
-    res = jp.sweep(lambda b: fn(*b), (designs, jnp.full(n, v0), jnp.full(n, w0)),
-                   chunk_size=size, method=method, progress=progress)
-    values, freqs, grads = (np.array(x) for x in res.values)
-    values = values.reshape(shape)
-    freqs = freqs.reshape(shape)
-    grads = grads.reshape(shape + (len(params),))
-    # Failed: no speed (gradients are NaN by design when not asked for).
-    first_failed = int(np.sum(~np.isfinite(values)))
-    passes = 0
-    stats = dict(res.stats)
+    stats = {}
+
+    def solve(index, starts):
+        """`fn` at the designs `index` from `starts`, padded to the first pass's
+        chunk so that every pass reuses its compiled program."""
+        m = len(index)
+        pad = max(stats.get("chunk_size", m), m)
+        full = np.concatenate([index, np.full(pad - m, index[-1])])
+        v, w = (np.concatenate([x, np.full(pad - m, x[-1])]) for x in starts)
+        res = jp.sweep(lambda b: fn(*b), (_take(designs, full), jnp.asarray(v),
+                                           jnp.asarray(w)),
+                       chunk_size=size, method=method, progress=progress and not stats)
+        if not stats:
+            stats.update(res.stats)
+        else:
+            stats["run_seconds"] += res.stats["run_seconds"]
+        return [np.array(x)[:m] for x in res.values]
+
+    out = solve(np.arange(n), (np.full(n, v0), np.full(n, w0)))
+    values, freqs, grads, ok, shapes, divergence, onset_v, onset_w = out
+    first_failed = int(np.sum(~ok))
+
+    def put(index, new):
+        for x, y in zip(out, new):
+            x[index] = y
+
+    passes = recovered = 0
     tried = set()  # (design, neighbour) restarts done: none is repeated
-    while point is not None:
-        failed = ~np.isfinite(values)
-        starts = _neighbour_starts(failed, tried)
+    while onset is not None:
+        starts = {i: nb for i, nb in _neighbour_starts((~ok).reshape(shape), tried).items()
+                  if np.isfinite(onset_v[np.ravel_multi_index(nb, shape)])}
+        tried.update(starts.items())
         if not starts:
             break
         passes += 1
-        todo = list(starts)
-        tried.update(starts.items())
-        flat = np.array([np.ravel_multi_index(i, shape) for i in todo])
-        nbs = [starts[i] for i in todo]
-        subset = _take(designs, flat)
-        again = jp.sweep(lambda b: fn(*b), (subset, jnp.asarray([values[i] for i in nbs]),
-                                            jnp.asarray([freqs[i] for i in nbs])),
-                         chunk_size=size, method=method, progress=False)
-        v2, w2, g2 = (np.asarray(x) for x in again.values)
-        fixed = np.isfinite(v2)
+        todo = np.array([np.ravel_multi_index(i, shape) for i in starts])
+        nbs = np.array([np.ravel_multi_index(nb, shape) for nb in starts.values()])
+        new = solve(todo, (onset_v[nbs], onset_w[nbs]))
+        fixed = new[3]
+        recovered += int(fixed.sum())
+        put(todo[fixed], [x[fixed] for x in new])
+    # Designs that failed, or border a mode switch: from their own stability map.
+    checked = np.zeros(n, bool)
+    none = np.zeros(n, bool)  # the map has no critical point of the class in range
+    while quantity != "divergence":
+        switch = _mode_switches(ok.reshape(shape), divergence.reshape(shape),
+                                shapes.reshape(shape + shapes.shape[1:])).ravel()
+        todo = np.flatnonzero((~ok | switch) & ~checked)
+        if todo.size == 0:
+            break
+        checked[todo] = True
+        points = [_first_points(scene, _take(designs, i)) for i in todo]
+        firsts = [p[0] if quantity == "flutter" else p[1] for p in points]
+        starts = [(p[0][1].speed, p[0][1].frequency) if p[0] and p[0][1] else (v0, w0)
+                  for p in points]
+        new = solve(todo, tuple(np.array([float(s[k]) for s in starts]) for k in (0, 1)))
         for k, i in enumerate(todo):
-            if fixed[k]:
-                values[i], freqs[i], grads[i] = v2[k], w2[k], g2[k]
-        stats["run_seconds"] += again.stats["run_seconds"]
-    failed = ~np.isfinite(values)
+            first = firsts[k]
+            none[i] = first is None
+            if first is None or first[1] is None:  # no point, or Newton failed on it
+                ok[i], values[i], freqs[i], grads[i] = False, np.nan, np.nan, np.nan
+                continue
+            p = first[1]
+            same = new[3][k] and abs(new[0][k] - float(p.speed)) <= 1e-6 * float(p.speed)
+            ok[i], values[i], freqs[i] = True, float(p.speed), float(p.frequency)
+            grads[i] = new[2][k] if same else np.nan
+            shapes[i] = np.asarray(p.mode_shape)
+            divergence[i] = p.kind == "divergence"
+    switch = _mode_switches(ok.reshape(shape), divergence.reshape(shape),
+                            shapes.reshape(shape + shapes.shape[1:])).ravel()
+    grads[switch] = np.nan  # the first critical speed has a kink next to a switch
+    # first_critical: the kind of every design's point, or "first_critical" if they differ
+    kinds = {"divergence" if dv else onset.kind for dv, good in zip(divergence, ok) if good}
+    kind = (quantity if quantity == "divergence" else onset.kind if quantity == "flutter"
+            else kinds.pop() if len(kinds) == 1 else "first_critical")
+    values, freqs, failed, none_grid, switch_grid = (
+        x.reshape(shape) for x in (values, freqs, ~ok & ~none, none, switch))
+    grads = grads.reshape(shape + (len(params),))
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     names = list(params)
     np.savez(out_dir / "sweep.npz", parameters=np.array(names),
              **{f"axis_{i}": v for i, v in enumerate(params.values())},
-             values=values, frequencies=freqs, gradients=grads, failed=failed)
+             values=values, frequencies=freqs, gradients=grads, failed=failed,
+             mode_switch=switch_grid, divergence=divergence.reshape(shape),
+             none_in_range=none_grid)
     finite = np.isfinite(values)
     summary = {
         "inputs": scene.inputs(),
-        "quantity": block["quantity"], "kind": kind, "unit": "m/s",
+        "quantity": quantity, "kind": kind, "unit": "m/s",
         "parameters": {k: {"min": float(v.min()), "max": float(v.max()), "count": int(v.size)}
                        for k, v in params.items()},
         "grid_shape": list(shape), "gradient": block["gradient"],
         "failed": int(failed.sum()), "designs": int(values.size),
+        "none_in_range": int(none.sum()),
         "failed_from_the_centre_start": first_failed, "neighbour_restart_passes": passes,
+        "converged_from_a_neighbour": recovered,
+        "checked_by_own_map": int(checked.sum()),
+        "mode_switch": int(switch.sum()),
+        "mode_switch_at": [{k: float(v[i]) for (k, v), i in zip(params.items(), idx)}
+                           for idx in zip(*np.nonzero(switch_grid))],
         "min": _extreme(values, params, np.nanargmin) if finite.any() else None,
         "max": _extreme(values, params, np.nanargmax) if finite.any() else None,
         "timing": {k: stats[k] for k in ("compile_seconds", "run_seconds",
@@ -307,10 +442,22 @@ def sweep_summary(s: dict) -> str:
         if e is not None:
             at = ", ".join(f"{k} = {v:.6g}" for k, v in e["at"].items())
             lines.append(f"  {which}: {e['value']:.6g} m/s at {at}")
-    restarted = s.get("failed_from_the_centre_start", s["failed"]) - s["failed"]
+    restarted = s["converged_from_a_neighbour"]
     lines.append(f"  failed (NaN): {s['failed']} of {s['designs']}"
                  + (f" ({restarted} more converged when restarted from a converged "
-                    f"neighbour, {s['neighbour_restart_passes']} passes)" if restarted else ""))
+                    f"neighbour, {s['neighbour_restart_passes']} passes)"
+                    if restarted > 0 else ""))
+    if s["none_in_range"]:
+        lines.append(f"  no {s['quantity'].replace('_', ' ')} point in the speed range "
+                     f"(NaN): {s['none_in_range']}")
+    if s["checked_by_own_map"]:
+        lines.append(f"  solved from their own stability map: {s['checked_by_own_map']}")
+    if s["mode_switch"]:
+        at = "; ".join(", ".join(f"{k} = {v:.6g}" for k, v in e.items())
+                       for e in s["mode_switch_at"][:6])
+        lines.append(f"  mode switch (the critical mode changes to a neighbour's; no "
+                     f"gradient there): {s['mode_switch']} designs, at {at}"
+                     + (" ..." if s["mode_switch"] > 6 else ""))
     t = s["timing"]
     lines.append(f"  {s['num_devices']} device(s), chunks of {s['chunk_size']}: compile "
                  f"{t['compile_seconds']:.2f} s, run {t['run_seconds']:.2f} s "
