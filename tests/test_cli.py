@@ -172,6 +172,13 @@ def test_flutter_command_water_and_piston(capsys):
     p = out["critical_points"][0]
     assert p["kind"] == "coalescence_flutter"
     assert abs(p["lambda"] - 63 * np.pi**4 / 16) < 1e-8 * p["lambda"]
+    # As the text: lambda, q = lambda beta D / (2 a^3) and rho_c = 2 q / (M c)^2, and no
+    # speed (the model's U at the given rho is at odds with M = 2).
+    D = 7e10 * 0.001**3 / (12 * (1 - 0.3**2))
+    assert "speed" not in p and "speed_range" not in out
+    assert abs(p["q"] - p["lambda"] * math.sqrt(3) * D / (2 * 0.5**3)) < 1e-10 * p["q"]
+    assert abs(p["rho_c"] - 2 * p["q"] / 680.0**2) < 1e-12 * p["rho_c"]
+    assert abs(p["sweep_lambda"] - p["lambda"]) < 1e-3 * p["lambda"]
 
 
 def _matches(printed: float, value: float, digits: int) -> bool:

@@ -251,13 +251,21 @@ def _cmd_flutter(args) -> int:
         extra = {"sound_speed": c, "speed_at_mach": u_mach,
                  "lambda_range": [float(model.dynamic_pressure_parameter(v))
                                   for v in (args.v_min, v_max)],
-                 "note": "piston theory: U and M are independent; `speed` is the model's "
-                         "U at the given rho. U = M c at the stated sound speed reaches the "
-                         "critical lambda at `density_at_mach_speed`."}
+                 "note": "piston theory: U and M are independent; only lambda (q = rho "
+                         "U^2 / 2 at beta = sqrt(M^2 - 1)) matters. U = M c at the stated "
+                         "sound speed reaches the critical lambda at the density `rho_c`."}
     out = {"fluid": fluid_name, "critical_points": [
         {("lambda" if k == "lambda_" else k): v for k, v in r.items()} for r in rows
     ], "sensitivities": table, "speed_range": [args.v_min, v_max], **extra}
     if args.json:
+        if piston:  # as the text: lambda, q and rho_c, no speed at odds with the Mach number
+            out.pop("speed_range")
+            for r in out["critical_points"]:
+                r["sweep_lambda"] = float(model.dynamic_pressure_parameter(r.pop("sweep_speed")))
+                r.pop("speed", None)
+                if "kind" in r:
+                    r["q"] = r.pop("dynamic_pressure_pa")
+                    r["rho_c"] = r.pop("density_at_mach_speed")
         print(json.dumps(out, indent=2))
         return 0
     if piston:
