@@ -256,32 +256,61 @@ def test_sweep_command_text_and_files(tmp_path, capsys):
     assert "[low, high, count]" in capsys.readouterr().err
 
 
-def test_flutter_sweep_restarts_failed_designs_from_converged_neighbours(tmp_path, capsys):
-    # Newton from the centre design's flutter point misses the far corners of this
-    # grid; restarted from a converged neighbour each converges, to the first
-    # coupled-mode onset of that design's own stability map (an independent sweep).
-    scene = {"name": "tiny", "modes": 3, "fluid": {"circulation_modes": 5},
-             "analyses": ["linear"],
-             "sweep": {"parameters": {"plate.h": [0.015, 0.025, 5], "plate.a": [0.4, 0.6, 4]},
-                       "quantity": "flutter", "gradient": False}}
+# The issue 23 scene: along plate.a the first coupled-mode onset changes mode pair
+# between a = 1.0 and 1.1, and each design has a second onset that Newton from a
+# neighbour's point (or the centre's) converges to.
+SWITCH = {"name": "s", "modes": 3, "analyses": ["linear"],
+          "plate": {"a": 0.5, "b": 0.5, "h": 0.02, "E": 2e11, "nu": 0.3, "rho": 7800},
+          "fluid": {"model": "potential", "rho": 1000, "circulation_modes": 5,
+                    "circulation_basis": "edge"}}
+SWITCH_A = np.linspace(0.3, 1.2, 10)
+
+
+@pytest.fixture(scope="module")
+def switch_maps():
+    """Each design's own stability map (an independent eigenvalue sweep)."""
+    from jaxplate._app.scene import Scene
+
+    design = Scene.from_dict(SWITCH).design
+    return [jp.stability_map(jp.build(eqx.tree_at(lambda d: d.plate.a, design,
+                                                  jnp.asarray(a)), 3)) for a in SWITCH_A]
+
+
+@pytest.mark.parametrize("quantity", ["flutter", "first_critical"])
+def test_sweep_gives_each_designs_own_first_critical_point(tmp_path, capsys, switch_maps,
+                                                           quantity):
+    scene = dict(SWITCH, sweep={"parameters": {"plate.a": [0.3, 1.2, 10]},
+                                "quantity": quantity, "gradient": quantity == "flutter"})
     path = tmp_path / "scene.json"
     path.write_text(json.dumps(scene))
     out = tmp_path / "out"
-    assert main(["sweep", str(path), "--out", str(out), "--quiet", "--method", "map"]) == 0
-    summary = json.loads((out / "sweep.json").read_text())
-    assert summary["kind"] == "coupled_mode_flutter"
-    # Some (not all: the gradients are not asked for, and are not failures) designs
-    # miss from the centre start; none after the restarts.
-    assert 0 < summary["failed_from_the_centre_start"] < 20 and summary["failed"] == 0
-    assert summary["neighbour_restart_passes"] >= 1
-    assert "more converged when restarted from a converged neighbour" in capsys.readouterr().out
+    assert main(["sweep", str(path), "--out", str(out), "--quiet"]) == 0
+    text = capsys.readouterr().out
     data = np.load(out / "sweep.npz")
-    for i, h in enumerate(np.linspace(0.015, 0.025, 5)):
-        for j, a in enumerate(np.linspace(0.4, 0.6, 4)):
-            d = eqx.tree_at(lambda d: (d.plate.h, d.plate.a), WATER5,
-                            (jnp.asarray(h), jnp.asarray(a)))
-            smap = jp.stability_map(jp.build(d, 3), 1.5 * float(data["values"][i, j]))
-            assert data["values"][i, j] == pytest.approx(smap.flutter_speed, rel=1e-7), (h, a)
+    summary = json.loads((out / "sweep.json").read_text())
+    assert summary["failed"] == 0 and "failed (NaN): 0 of 10" in text
+    for k, smap in enumerate(switch_maps):
+        want = (smap.flutter_speed if quantity == "flutter"
+                else smap.first_instability.speed)
+        assert data["values"][k] == pytest.approx(want, rel=1e-7), SWITCH_A[k]
+    if quantity == "first_critical":  # the first divergence at every a, no restabilisation
+        assert all(m.first_instability.kind == "divergence" for m in switch_maps)
+        assert summary["kind"] == "divergence" and data["divergence"].all()
+        return
+    # The critical mode pair changes between a = 1.0 and 1.1: both designs say so, in
+    # the files and the text, and carry no gradient (the first speed has a kink).
+    switch = SWITCH_A[data["mode_switch"]]
+    np.testing.assert_allclose(switch, [1.0, 1.1])
+    assert summary["mode_switch"] == 2
+    assert [e["plate.a"] for e in summary["mode_switch_at"]] == pytest.approx([1.0, 1.1])
+    assert "mode switch" in text and "plate.a = 1.1" in text
+    g = data["gradients"][:, 0]
+    assert np.isnan(g[data["mode_switch"]]).all()
+    assert np.isfinite(g[~data["mode_switch"]]).all()
+    assert np.all(g[~data["mode_switch"]] < 0)  # longer is softer
+    # a = 0.3 misses from the centre's start, and converges from its neighbour's.
+    assert summary["failed_from_the_centre_start"] >= 1
+    assert summary["converged_from_a_neighbour"] >= 1
 
 
 def test_traced_newton_starts_one_per_design_match_eager_solves():

@@ -304,21 +304,23 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
     size = chunk_size or block["chunk_size"]
     stats = {}
 
+    def one(b):
+        design, start = b
+        return fn(design, start[0], start[1])
+
     def solve(index, starts):
-        """`fn` at the designs `index` from `starts`, padded to the first pass's
-        chunk so that every pass reuses its compiled program."""
-        m = len(index)
-        pad = max(stats.get("chunk_size", m), m)
-        full = np.concatenate([index, np.full(pad - m, index[-1])])
-        v, w = (np.concatenate([x, np.full(pad - m, x[-1])]) for x in starts)
-        res = jp.sweep(lambda b: fn(*b), (_take(designs, full), jnp.asarray(v),
-                                           jnp.asarray(w)),
-                       chunk_size=size, method=method, progress=progress and not stats)
+        """`fn` at the designs `index` from `starts`. Every pass maps the whole grid,
+        its starts one batched leaf (the design's index is a column of it): the same
+        batch structure each time, so every pass reuses the first's compiled program."""
+        table = np.stack([np.full(n, v0), np.full(n, w0), np.arange(n, dtype=float)], 1)
+        table[index, 0], table[index, 1] = starts
+        res = jp.sweep(one, (designs, jnp.asarray(table)), chunk_size=size, method=method,
+                       progress=progress and not stats)
         if not stats:
             stats.update(res.stats)
         else:
             stats["run_seconds"] += res.stats["run_seconds"]
-        return [np.array(x)[:m] for x in res.values]
+        return [np.array(x)[index] for x in res.values]
 
     out = solve(np.arange(n), (np.full(n, v0), np.full(n, w0)))
     values, freqs, grads, ok, shapes, divergence, onset_v, onset_w = out
