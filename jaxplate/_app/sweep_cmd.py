@@ -175,7 +175,8 @@ def sweep_quantity(scene, block):
             if conservative:
                 divs, shapes = model.divergence_modes()
                 div, div_shape = divs[0], shapes[:, 0]
-                top = v_max if v_max is not None else 2 * jax.lax.stop_gradient(div)
+                top = v_max if v_max is not None else jnp.where(  # as stability_map's
+                    jnp.isfinite(div), 2 * jax.lax.stop_gradient(div), 1000.0)
             else:
                 div, div_shape = jnp.asarray(jnp.inf, dtype), jnp.zeros(model.size, dtype)
                 top = v_max if v_max is not None else 1000.0
@@ -200,7 +201,7 @@ def sweep_quantity(scene, block):
             counts = jax.vmap(lambda u: jnp.stack(unstable_counts(jnp.linalg.eigvals(
                 system.first_order_matrix(u)), 1.0)))(jax.lax.stop_gradient(below))
             unstable = counts[:, 1] if quantity == "flutter" else counts
-            ok = jnp.isfinite(vs) & (vs <= top) & ~jnp.any(unstable > 0)
+            ok = jnp.isfinite(vs) & (vs >= v_min) & (vs <= top) & ~jnp.any(unstable > 0)
             v = jnp.where(ok, v, jnp.nan)
             return v, (jnp.where(ok, w, jnp.nan), ok, shape, is_div, fv, fw)
 
@@ -347,6 +348,7 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
         put(todo[fixed], [x[fixed] for x in new])
     # Designs that failed, or border a mode switch: from their own stability map.
     checked = np.zeros(n, bool)
+    flutter_kind = None if onset is None else onset.kind
     none = np.zeros(n, bool)  # the map has no critical point of the class in range
     while quantity != "divergence":
         switch = _mode_switches(ok.reshape(shape), divergence.reshape(shape),
@@ -372,12 +374,13 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
             grads[i] = new[2][k] if same else np.nan
             shapes[i] = np.asarray(p.mode_shape)
             divergence[i] = p.kind == "divergence"
+            flutter_kind = flutter_kind if divergence[i] else p.kind
     switch = _mode_switches(ok.reshape(shape), divergence.reshape(shape),
                             shapes.reshape(shape + shapes.shape[1:])).ravel()
     grads[switch] = np.nan  # the first critical speed has a kink next to a switch
     # first_critical: the kind of every design's point, or "first_critical" if they differ
-    kinds = {"divergence" if dv else onset.kind for dv, good in zip(divergence, ok) if good}
-    kind = (quantity if quantity == "divergence" else onset.kind if quantity == "flutter"
+    kinds = {"divergence" if dv else flutter_kind for dv, good in zip(divergence, ok) if good}
+    kind = (quantity if quantity == "divergence" else flutter_kind if quantity == "flutter"
             else kinds.pop() if len(kinds) == 1 else "first_critical")
     values, freqs, failed, none_grid, switch_grid = (
         x.reshape(shape) for x in (values, freqs, ~ok & ~none, none, switch))
