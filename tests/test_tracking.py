@@ -208,3 +208,38 @@ def test_bad_grid_raises(seed_model):
 def test_max_step_subdivides(seed_model):
     tb = track_branches(seed_model, [0.0, 100.0], max_step=10.0)
     np.testing.assert_allclose(tb.speeds, np.linspace(0.0, 100.0, 11))
+
+
+def _shuffled_sweep(sweep, seed):
+    """`eigenvalue_sweep` with its members in a random order and its eigenvectors
+    as another LAPACK might return them: other phases, round-off of 1e-9."""
+    rng = np.random.default_rng(seed)
+
+    def shuffled(system, speeds, vectors=False):
+        lam, z = (np.asarray(x) for x in sweep(system, speeds, vectors=True))
+        p = rng.permutation(lam.shape[1])
+        phase = np.exp(2j * math.pi * rng.uniform(size=(z.shape[0], 1, z.shape[2])))
+        z = z * phase * (1 + 1e-9 * rng.standard_normal(z.shape))
+        return lam[:, p], z[:, :, p]
+
+    return shuffled
+
+
+@pytest.mark.parametrize("seed", [0, 1, 5])
+def test_lower_branch_takes_the_growing_member_whatever_the_solver_order(seed_model, seed,
+                                                                          monkeypatch):
+    # Past a coupled-mode coalescence both members share one frequency and, at the
+    # collision, one shape: a label chosen by the MAC was round-off (two machines
+    # gave (1,1) and (2,1) growing). The rule: the branch lower in frequency before
+    # the collision takes the growing member, and keeps it.
+    import jaxplate._analyses.tracking as tracking
+
+    monkeypatch.setattr(tracking, "eigenvalue_sweep",
+                        _shuffled_sweep(tracking.eigenvalue_sweep, seed))
+    tb = track_branches(seed_model, np.linspace(0.0, 700.0, 141))
+    (col,) = [c for c in tb.collisions if c.kind == "coupled_mode_flutter"]
+    i = np.flatnonzero(tb.speeds <= col.v_from)[-1]
+    low, high = sorted(col.branches, key=lambda b: tb.frequency_hz[b][i])
+    after = tb.speeds >= col.v_to
+    assert np.all(tb.growth[low][after] > 0) and np.all(tb.growth[high][after] < 0)
+    assert tb.label_text(low) == "(1,1)"

@@ -34,6 +34,9 @@ _DIST_WEIGHT = 0.1
 # ties of a birth (the growing member +sigma continues the branch) and of a death
 # (the younger branch ends).
 _BIAS = 1e-9
+# Relative tolerance on `|lambda|` of the symmetry of the two members of a coalesced
+# pair, +-sigma + i omega (equal frequencies, opposite growth rates).
+_TIE_TOL = 1e-6
 
 _IMAG, _REAL, _COMPLEX = "imaginary", "real", "complex"
 _KINDS = {
@@ -214,6 +217,35 @@ def _kind_of(lam) -> str:
     return _IMAG if abs(lam.real) <= GROWTH_TOL else _COMPLEX
 
 
+def _tied(z):
+    """`(n, n)` booleans: members `z[i]`, `z[j]` are the pair `+-sigma + i omega` of a
+    coupled-mode coalescence (off both axes, one frequency, opposite growth)."""
+    z = np.asarray(z)
+    off = (np.abs(z.imag) > IMAG_TOL) & (np.abs(z.real) > GROWTH_TOL)
+    tol = _TIE_TOL * np.abs(z)[:, None]
+    return (off[:, None] & off[None, :] & (np.abs(z.imag[:, None] - z.imag) <= tol)
+            & (np.abs(z.real[:, None] + z.real) <= tol))
+
+
+def _order_tied(rows, cols, before, lam):
+    """The assignment `rows -> cols` with each pair of branches that is tied (before,
+    after or both) matched by rank instead of by shape: where the members are
+    tied, the rank is by growth rate (larger first), elsewhere by frequency (lower
+    first). So the lower-frequency branch takes the growing member at a
+    coalescence, a growing member stays growing, and at the pair's end the growing
+    branch takes the lower frequency."""
+    cols = cols.copy()
+    b = np.asarray(before)[rows]
+    was, now = _tied(b), _tied(lam[cols])
+    for i, j in zip(*np.nonzero(np.triu(was | now, 1))):
+        a_i, a_j = lam[cols[i]], lam[cols[j]]
+        first_before = b[i].real > b[j].real if was[i, j] else b[i].imag < b[j].imag
+        first_after = a_i.real > a_j.real if now[i, j] else a_i.imag < a_j.imag
+        if first_before != first_after:
+            cols[i], cols[j] = cols[j], cols[i]
+    return cols
+
+
 def _label(phi, modes):
     return mode_label(int(np.argmax(np.abs(phi))), modes)
 
@@ -263,8 +295,13 @@ def track_branches(
     - restabilisation (`+-sigma` meet at 0 and leave along the imaginary axis):
       the older branch continues on the axis, the younger one ends;
     - coupled-mode flutter (two imaginary pairs collide, a Krein collision): both
-      branches continue, now `+-sigma + i omega` with one shared frequency; which
-      one takes the growing member is decided by the MAC and is arbitrary.
+      branches continue, now `+-sigma + i omega` with one shared frequency. Their
+      shapes coincide at the collision, so the MAC cannot tell which branch is
+      which (round-off decides it); instead the branch lower in frequency before
+      the collision takes the growing member `+sigma`, keeps the growing member
+      while the pair is tied, and takes the lower frequency where the pair
+      separates again (flutter end). The rule reads eigenvalues only, not the
+      order the eigen-solver returns them in.
 
     Each such interval is reported as a `Collision`. Types are told apart by the
     thresholds of `stability_map`, so in a damped model, where every member is
@@ -345,6 +382,7 @@ def track_branches(
         cost = cost - _BIAS * lam.real[None, :] / (1.0 + np.abs(lam[None, :]))
         cost = cost + _BIAS * np.arange(len(alive))[:, None] / len(alive)
         rows, cols = assignment(cost)
+        cols = _order_tied(rows, cols, [hist[b][-1][1] for b in alive], lam)
         matched = mac[rows, cols]
         changed = len(rows) != len(alive) or len(cols) != lam.size or any(
             _kind_of(hist[alive[r]][-1][1]) != _kind_of(lam[c]) for r, c in zip(rows, cols)
