@@ -30,7 +30,8 @@ def test_transitions_are_marked_and_labelled_with_their_speeds():
     # of stability (real_to_complex) is not drawn.
     assert texts == ["coupled mode flutter\n599.51 m/s", "divergence\n401.29 m/s",
                      "restabilisation\n555.02 m/s"]
-    assert len(ax.lines) == 1 + 3
+    # The data, a line per drawn transition and the rule under the labels' band.
+    assert len(ax.lines) == 1 + 3 + 1
 
 
 def test_frequency_zoom_keeps_the_two_lowest_modes_and_every_mode_in_a_transition():
@@ -87,3 +88,123 @@ def test_stability_reports_progress_on_stderr_and_quiet_silences_it(capsys, tmp_
     assert "stability sweep over 21 speeds" in err and err.startswith("[")
     assert main([*argv, "--quiet"]) == 0
     assert capsys.readouterr().err == ""
+
+
+# Checks that a figure reads: no text over another text, the legend or the data.
+
+
+@pytest.fixture
+def figures(monkeypatch):
+    """The figures the plotting functions save, kept open (drawn) for inspection."""
+    kept = []
+    close = plt.close
+    monkeypatch.setattr(plt, "close", lambda fig=None: kept.append(fig))
+    yield kept
+    for fig in kept:
+        close(fig)
+
+
+def _data_points(ax):
+    """Display coordinates of what an axes draws: line vertices with their segments
+    sampled every few pixels, and scatter points; clipped parts left out."""
+    out = []
+    for artist in [*ax.lines, *ax.collections]:
+        if not artist.get_visible():
+            continue
+        if isinstance(artist, matplotlib.lines.Line2D):
+            xy = artist.get_transform().transform(artist.get_xydata())
+            seg = [np.linspace(p, q, 12) for p, q in zip(xy[:-1], xy[1:])
+                   if np.all(np.isfinite(p)) and np.all(np.isfinite(q))]
+            xy = np.concatenate([xy, *seg]) if seg else xy
+        elif hasattr(artist, "get_offsets") and len(artist.get_offsets()):
+            xy = artist.get_offset_transform().transform(artist.get_offsets())
+        else:
+            continue
+        xy = xy[np.all(np.isfinite(xy), axis=1)]
+        clip = artist.get_clip_box() if artist.get_clip_on() else None
+        if clip is not None:
+            xy = xy[(xy[:, 0] >= clip.x0) & (xy[:, 0] <= clip.x1) & (xy[:, 1] >= clip.y0)
+                    & (xy[:, 1] <= clip.y1)]
+        out.append(xy)
+    return np.concatenate(out) if out else np.zeros((0, 2))
+
+
+def overlaps(fig) -> list:
+    """What covers what: `(text, other)` for every text of the figure's axes that
+    overlaps another text, the legend or the drawn data."""
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    found = []
+    for ax in fig.axes:
+        texts = [t for t in [*ax.texts, ax.title] if t.get_visible() and t.get_text()]
+        boxes = [t.get_window_extent(r) for t in texts]
+        for i in range(len(texts)):
+            for j in range(i + 1, len(texts)):
+                if boxes[i].overlaps(boxes[j]):
+                    found.append((texts[i].get_text(), texts[j].get_text()))
+        legend = ax.get_legend()
+        if legend is not None:
+            box = legend.get_window_extent(r)
+            found += [(t.get_text(), "legend") for t, b in zip(texts, boxes) if b.overlaps(box)]
+        xy = _data_points(ax)
+        for t, b in zip(texts, boxes):
+            inside = ((xy[:, 0] > b.x0) & (xy[:, 0] < b.x1) & (xy[:, 1] > b.y0)
+                      & (xy[:, 1] < b.y1))
+            if t is not ax.title and inside.any():
+                found.append((t.get_text(), "data"))
+    return found
+
+
+def _texts(fig) -> list[str]:
+    return [t.get_text() for ax in fig.axes for t in [*ax.texts, ax.title]] + [
+        fig._suptitle.get_text() if fig._suptitle is not None else ""]
+
+
+def _readable(fig):
+    """Titles without double spaces, and nothing overlaps."""
+    for ax in fig.axes:
+        assert "  " not in ax.get_title(), ax.get_title()
+    assert "  " not in (fig._suptitle.get_text() if fig._suptitle is not None else "")
+    assert overlaps(fig) == []
+
+
+@pytest.fixture(scope="module")
+def seed3():
+    import jaxplate as jp
+    from jaxplate._analyses.tracking import track_branches
+
+    model = jp.linear_model(jp.Plate(), jp.PotentialFlow(circulation_modes=8), 3)
+    smap = jp.stability_map(model, 800.0, num=161)
+    tracked = track_branches(model, smap.speeds)
+    newton = [(float(t.speed), t.kind) for t in smap.transitions]
+    return model, smap, tracked, newton
+
+
+def test_vf_vg_labels_stand_clear_of_the_data_and_of_each_other(seed3, figures, tmp_path):
+    from jaxplate._app.plotting import plot_vf_vg
+
+    model, smap, _, _ = seed3
+    plot_vf_vg(smap, float(model.reference_frequency), tmp_path, "seed")
+    assert len(figures) == 2
+    for fig in figures:
+        _readable(fig)
+        (ax,) = fig.axes
+        assert "[m/s]" in ax.get_xlabel() and ax.get_ylabel().endswith(("[Hz]", "[1/s]"))
+        marks = [t.get_text() for t in ax.texts]
+        assert len(marks) == 3 and all(m.endswith(" m/s") for m in marks)
+
+
+def test_tracked_figures_label_the_newton_speeds_clear_of_the_data(seed3, figures, tmp_path):
+    from jaxplate._app.plotting_tracked import plot_tracked
+
+    _, smap, tracked, newton = seed3
+    plot_tracked(tracked, tmp_path, "seed", marks=newton)
+    for fig in figures:
+        _readable(fig)
+        # The collisions are located to a refined grid step; the labels are the
+        # precise speeds given (Newton's, or the stability map's).
+        for speed, kind in newton:
+            assert f"{kind.replace('_', ' ')}\n{speed:.5g} m/s" in _texts(fig)
+    # The coalesced pair ends at one point: both end labels show, apart.
+    ends = [t for t in figures[0].axes[0].texts if t.get_text() in ("(1,1)", "(2,1)")]
+    assert len(ends) == 2

@@ -201,13 +201,15 @@ class _PlainUnpickler(pickle.Unpickler):
         return super().find_class(module, name)
 
 
-def tracked_figures(tracked: dict, out_dir, title: str, all_modes: bool) -> list:
+def tracked_figures(tracked: dict, out_dir, title: str, all_modes: bool,
+                    marks=()) -> list:
     """The tracked V-f / V-g figures and the flutter summary of `tracked`
-    (`TrackedBranches.to_dict()`)."""
+    (`TrackedBranches.to_dict()`), collisions labelled with `marks` (`plot_tracked`)."""
     from .flutter_summary import write_summary
     from .plotting_tracked import plot_tracked
 
-    return plot_tracked(tracked, out_dir, title, all_modes=all_modes) + write_summary(
+    return plot_tracked(tracked, out_dir, title, all_modes=all_modes,
+                        marks=marks) + write_summary(
         tracked, out_dir)
 
 

@@ -9,6 +9,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.transforms import Bbox, TransformedBbox  # noqa: E402
 
 # No JAX here: the figure process draws with this module (`figure_process`).
 from .._thresholds import GROWTH_TOL, ONSET_KINDS  # noqa: E402
@@ -35,6 +36,25 @@ def interval_stable(interval: dict) -> bool:
 _MARGINS = (0.85, 0.2, 0.55, 0.35)
 
 
+def heading(title: str, what: str) -> str:
+    """A figure's title: the scene's `title` (if any), a colon, what it shows."""
+    return f"{title}: {what}" if title else what
+
+
+def _place(fig) -> None:
+    (w, h), (left, right, bottom, top) = fig.get_size_inches(), _MARGINS
+    fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h,
+                        top=1 - top / h)
+
+
+def new_axes(size=(7.5, 4.8), dpi: int = 120):
+    """`(fig, ax)`: one set of axes, already where `save_figure` puts it, so that
+    text placed while drawing (`mark_transitions`) can be measured."""
+    fig, ax = plt.subplots(figsize=size, dpi=dpi)
+    _place(fig)
+    return fig, ax
+
+
 def save_figure(fig, path: pathlib.Path, laid_out: bool = False) -> pathlib.Path:
     """Lay out, write and close `fig`; return `path`.
 
@@ -44,9 +64,7 @@ def save_figure(fig, path: pathlib.Path, laid_out: bool = False) -> pathlib.Path
     if laid_out:
         pass
     elif len(fig.axes) == 1 and fig._suptitle is None:
-        (w, h), (left, right, bottom, top) = fig.get_size_inches(), _MARGINS
-        fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h,
-                            top=1 - top / h)
+        _place(fig)
     else:
         fig.tight_layout()
     fig.savefig(path)
@@ -69,19 +87,59 @@ def transition_style(kind: str) -> tuple[str, str] | None:
     return None
 
 
-def mark_transitions(ax, transitions) -> None:
-    """Vertical lines at `(speed, kind)` pairs, each labelled with its kind and speed
-    along the top of the axes (staggered so that neighbours do not overlap)."""
-    transitions = sorted(transitions)
-    for i, (speed, kind) in enumerate(transitions):
-        st = transition_style(kind)
-        if st is None:
-            continue
-        colour, ls = st
-        ax.axvline(speed, color=colour, ls=ls, lw=0.9, zorder=1)
-        ax.annotate(f"{kind.replace('_', ' ')}\n{speed:.5g} m/s", (speed, 1.0),
-                    xycoords=("data", "axes fraction"), xytext=(3, -4 - 20 * (i % 3)),
-                    textcoords="offset points", va="top", fontsize=7, color=colour)
+def mark_transitions(ax, transitions, fmt: str = "{:.5g} m/s") -> tuple[float, float]:
+    """Mark `(x, kind)` pairs (or `(x, kind, name)`, `name` replacing the kind's) with
+    vertical lines, each labelled with its name and `fmt.format(x)`.
+
+    The labels stand in a band along the top of the axes, above the data: the
+    y-range grows to make room and the data drawn so far is clipped below the
+    band. A label goes on the lowest row of the band where it overlaps no other
+    one, left of its line where it would leave the axes. Call after drawing the
+    data and setting the y-limits. **Returns:** the y-limits of the data part.
+    """
+    fig = ax.figure
+    lo, hi = ax.get_ylim()
+    marks = []
+    for mark in sorted(transitions, key=lambda m: m[0]):
+        style = transition_style(mark[1])
+        if style is not None:
+            name = mark[2] if len(mark) > 2 else mark[1].replace("_", " ")
+            marks.append((float(mark[0]), f"{name}\n{fmt.format(float(mark[0]))}", style))
+    if not marks:
+        return lo, hi
+    renderer = fig.canvas.get_renderer()
+    box = ax.get_window_extent(renderer)
+    x_lo, x_hi = ax.get_xlim()
+    pad = 3 * fig.dpi / 72  # points to pixels
+    rows, placed = [], []  # right-most pixel taken per row; (x, text, style, row, left)
+    height = 0.0
+    for x, text, style in marks:
+        probe = ax.text(0, 0, text, fontsize=7)
+        ext = probe.get_window_extent(renderer)
+        probe.remove()
+        height = max(height, ext.height)
+        at = box.x0 + (x - x_lo) / (x_hi - x_lo) * box.width
+        left = at + pad + ext.width > box.x1
+        span = (at - pad - ext.width, at) if left else (at, at + pad + ext.width)
+        row = next((i for i, right in enumerate(rows) if span[0] > right + pad), len(rows))
+        rows[row:row + 1] = [span[1]]
+        placed.append((x, text, style, row, left))
+    band = (len(rows) * (height + pad) + pad) / box.height
+    data = [*ax.lines, *ax.collections, *ax.patches]
+    ax.set_ylim(lo, lo + (hi - lo) / (1.0 - band))
+    clip = TransformedBbox(Bbox([[0.0, 0.0], [1.0, 1.0 - band]]), ax.transAxes)
+    for artist in data:
+        artist.set_clip_box(clip)
+    ax.set_yticks([t for t in ax.get_yticks() if lo <= t <= hi])
+    ax.axhline(hi, color="0.8", lw=0.6, zorder=1)
+    px = 72 / fig.dpi  # pixels to points
+    for x, text, (colour, ls), row, left in placed:
+        ax.axvline(x, ymax=1.0 - band, color=colour, ls=ls, lw=0.9, zorder=1)
+        ax.annotate(text, (x, 1.0), xycoords=("data", "axes fraction"),
+                    xytext=(-3 if left else 3, -(pad + row * (height + pad)) * px),
+                    textcoords="offset points", va="top", ha="right" if left else "left",
+                    fontsize=7, color=colour)
+    return lo, hi
 
 
 def frequency_limit(frequencies_hz, transitions_hz=(), modes: int = 2) -> float | None:
@@ -121,7 +179,7 @@ def plot_vf_vg(smap: "StabilityMap | dict", omega_ref: float, out_dir, title: st
     paths = []
     for key, ylabel in (("vf", "frequency Im(s)/2\u03c0 [Hz]"),
                         ("vg", "growth rate Re(s) [1/s]")):
-        fig, ax = plt.subplots(figsize=(7.5, 4.8), dpi=120)
+        fig, ax = new_axes()
         shaded = False
         for iv in smap["stability_map"]:
             if not interval_stable(iv):
@@ -146,8 +204,7 @@ def plot_vf_vg(smap: "StabilityMap | dict", omega_ref: float, out_dir, title: st
         mark_transitions(ax, marks)
         ax.set_xlabel("flow speed V [m/s]")
         ax.set_ylabel(ylabel)
-        ax.set_title(title + ("  eigenvalues s of the sweep" if title else
-                              "eigenvalues s of the sweep"), fontsize=10)
+        ax.set_title(heading(title, "eigenvalues s of the sweep"), fontsize=10)
         ax.legend(loc="lower left", markerscale=3, fontsize=8)
         paths.append(save_figure(fig, out_dir / f"{key}.png"))
     return paths

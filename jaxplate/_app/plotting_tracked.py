@@ -11,7 +11,13 @@ import numpy as np  # noqa: E402
 
 from .._thresholds import ONSET_KINDS  # noqa: E402
 from .flutter_summary import damping_g, tracked_arrays  # noqa: E402
-from .plotting import frequency_limit, mark_transitions, save_figure  # noqa: E402
+from .plotting import (  # noqa: E402
+    frequency_limit,
+    heading,
+    mark_transitions,
+    new_axes,
+    save_figure,
+)
 
 if TYPE_CHECKING:
     from .._analyses.tracking import TrackedBranches
@@ -20,7 +26,7 @@ _COLOURED = 10
 
 
 def plot_tracked(tracked: "TrackedBranches | dict", out_dir, title: str = "",
-                 all_modes: bool = False) -> list:
+                 all_modes: bool = False, marks=()) -> list:
     """Write `vf_tracked.png` and `vg_tracked.png` (damping `g` against speed) for
     `TrackedBranches` (or its `to_dict()`); return their paths.
 
@@ -30,9 +36,13 @@ def plot_tracked(tracked: "TrackedBranches | dict", out_dir, title: str = "",
     dashed; all others are thin grey. Where a branch grows (`Re > GROWTH_TOL
     omega_11`, as in `stability_map`) it is drawn thick with dots. Vertical lines
     mark the collisions, labelled with kind and speed: dashed black divergence,
-    dashed green restabilisation, red flutter. Coloured branches carry their mode
-    label at their right end. The V-f axis is zoomed to the modes that matter
-    (the two lowest and every branch in a collision) unless `all_modes`.
+    dashed green restabilisation, red flutter. A collision is located to a step
+    of the refined grid; `marks`, the precise `(speed, kind)` of the transitions
+    (Newton's critical points, or the stability map's), place and label the
+    collisions of their kind within 1 % of them. Coloured branches carry their
+    mode label at their right end (spread apart where ends coincide). The V-f
+    axis is zoomed to the modes that matter (the two lowest and every branch in a
+    collision) unless `all_modes`.
     """
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -55,11 +65,11 @@ def plot_tracked(tracked: "TrackedBranches | dict", out_dir, title: str = "",
 
     paths = []
     for key, data, ylabel in (
-        ("vf", frequency, "frequency Im(s)/2pi [Hz]"),
+        ("vf", frequency, "frequency Im(s)/2\u03c0 [Hz]"),
         # Damping as in a V-g diagram (NASTRAN's g; undefined on real branches).
         ("vg", damping_g(t["eigenvalues"]), "damping g = 2 Re(s)/Im(s)"),
     ):
-        fig, ax = plt.subplots(figsize=(7.5, 4.8), dpi=120)
+        fig, ax = new_axes()
         grey_done = False
         for k in [*ranked, *(k for k in range(num_branches) if k not in ranked)]:
             c, ls, lw = style(k)
@@ -75,28 +85,52 @@ def plot_tracked(tracked: "TrackedBranches | dict", out_dir, title: str = "",
                 # Under the thin lines, so a partner at the same frequency shows.
                 ax.plot(v, y_u, "-", color=c, lw=4, marker="o", ms=3, markevery=4,
                         alpha=0.7, zorder=2.5)
-        mark_transitions(ax, [(0.5 * (c["v_from"] + c["v_to"]), c["kind"])
-                              for c in t["collisions"]
-                              if c["kind"] in ("divergence", "restabilisation", *ONSET_KINDS)])
+        if key == "vf" and not all_modes:
+            involved = [np.nanmax(np.abs(frequency[k]))
+                        for c in t["collisions"] for k in c["branches"]
+                        if np.any(np.isfinite(frequency[k]))]
+            top = frequency_limit(frequency[:, 0], involved)
+            if top is not None:
+                ax.set_ylim(0.0, top)
+        lo, hi = mark_transitions(ax, [(_precise(c, marks), c["kind"])
+                                       for c in t["collisions"]
+                                       if c["kind"] in ("divergence", "restabilisation",
+                                                        *ONSET_KINDS)])
         if key == "vf":
-            if not all_modes:
-                involved = [np.nanmax(np.abs(frequency[k]))
-                            for c in t["collisions"] for k in c["branches"]
-                            if np.any(np.isfinite(frequency[k]))]
-                top = frequency_limit(frequency[:, 0], involved)
-                if top is not None:
-                    ax.set_ylim(0.0, top)
-            lo, hi = ax.get_ylim()
-            for k in ranked[:_COLOURED]:
-                fin = np.flatnonzero(np.isfinite(data[k]))
-                if fin.size and lo <= data[k][fin[-1]] <= hi:
-                    ax.annotate(t["labels"][k], (v[fin[-1]], data[k][fin[-1]]),
-                                xytext=(2, 0), textcoords="offset points", fontsize=6,
-                                color=colour[k], va="center")
+            _end_labels(ax, v, data, [k for k in ranked[:_COLOURED]], t["labels"], colour,
+                        lo, hi)
         ax.set_xlabel("flow speed V [m/s]")
         ax.set_ylabel(ylabel)
-        ax.set_title((title + "  " if title else "") + "tracked branches (thick: growing)",
-                     fontsize=10)
+        ax.set_title(heading(title, "tracked branches (thick: growing)"), fontsize=10)
         ax.legend(fontsize=7, ncol=2, loc="best")
         paths.append(save_figure(fig, out_dir / f"{key}_tracked.png"))
     return paths
+
+
+def _precise(collision: dict, marks) -> float:
+    """The speed of `marks` (`(speed, kind)`) of the collision's kind nearest to it,
+    within 1 %; else the midpoint of the collision's interval."""
+    mid = 0.5 * (collision["v_from"] + collision["v_to"])
+    near = [float(v) for v, kind in marks
+            if kind == collision["kind"] and abs(float(v) - mid) <= 0.01 * abs(mid)]
+    return min(near, key=lambda v: abs(v - mid)) if near else mid
+
+
+def _end_labels(ax, v, data, branches, labels, colour, lo, hi, size=6) -> None:
+    """Each branch's label at its right end where that lies in `[lo, hi]`; labels
+    that would overlap are spread upwards, one text height apart."""
+    ends = []
+    for k in branches:
+        fin = np.flatnonzero(np.isfinite(data[k]))
+        if fin.size and lo <= data[k][fin[-1]] <= hi:
+            ends.append((data[k][fin[-1]], v[fin[-1]], k))
+    to_px = ax.transData.transform
+    step = 1.25 * size * ax.figure.dpi / 72  # pixels per label line
+    last = -np.inf
+    for y, x, k in sorted(ends):
+        y_px = to_px((x, y))[1]
+        shift = max(0.0, last + step - y_px)
+        last = y_px + shift
+        ax.annotate(labels[k], (x, y), xytext=(2, shift * 72 / ax.figure.dpi),
+                    textcoords="offset points", fontsize=size, color=colour[k],
+                    va="center")

@@ -238,8 +238,12 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
                 drawn.append(vf_vg)  # listed after the mode shapes, drawn before them
             if plots:
                 tracked = tracked_job.result().to_dict()
+                # The collisions labelled with Newton's speeds, else the map's.
+                marks = ([(p["speed"], p["transition"]) for p in points if p["converged"]]
+                         if "critical" in scene.analyses else
+                         [(t["speed"], t["kind"]) for t in smap_data["transitions"]])
                 drawn.append(drawer.submit(tracked_figures, tracked, out_dir, scene.name,
-                                           all_modes))
+                                           all_modes, marks))
                 tracked_path = pathlib.Path(out_dir) / "tracked_branches.json"
                 tracked_path.parent.mkdir(parents=True, exist_ok=True)
                 tracked_path.write_text(json.dumps(tracked))
