@@ -208,3 +208,40 @@ def test_tracked_figures_label_the_newton_speeds_clear_of_the_data(seed3, figure
     # The coalesced pair ends at one point: both end labels show, apart.
     ends = [t for t in figures[0].axes[0].texts if t.get_text() in ("(1,1)", "(2,1)")]
     assert len(ends) == 2
+
+
+def _legend_matches_the_drawing(ax):
+    """Every legend entry names an artist that draws something, and every labelled
+    artist that draws something is in the legend."""
+    drawn = set()
+    for line in ax.lines:
+        y = np.asarray(line.get_ydata(), float)
+        if not line.get_label().startswith("_") and np.isfinite(y).any():
+            drawn.add(line.get_label())
+    drawn |= {p.get_label() for p in [*ax.patches, *ax.collections]
+              if not p.get_label().startswith("_")}
+    assert {t.get_text() for t in ax.get_legend().get_texts()} == drawn
+
+
+def test_equilibria_legend_lists_what_is_drawn(figures, tmp_path):
+    from jaxplate._app.plotting import plot_equilibria
+
+    speeds = [400.0, 450.0, 500.0, 550.0]
+
+    def branch(sign, stable):
+        return {"sign": sign, "events": [],
+                "path": {"speeds": speeds, "max_deflection": [0.0, 0.01, 0.02, 0.03],
+                         "stable": stable}}
+
+    smap = {"stability_map": [
+        {"v_from": 0.0, "v_to": 400.0, "real_unstable": 0, "complex_unstable": 0},
+        {"v_from": 400.0, "v_to": 550.0, "real_unstable": 1, "complex_unstable": 0}]}
+    plot_equilibria([branch(1, [True] * 4), branch(-1, [True, True, False, False])], smap,
+                    0.02, tmp_path, "seed")
+    (fig,) = figures
+    _readable(fig)
+    (ax,) = fig.axes
+    _legend_matches_the_drawing(ax)
+    names = {t.get_text() for t in ax.get_legend().get_texts()}
+    assert "buckled (+) unstable" not in names and "buckled (-) unstable" in names
+    assert {"flat state, stable", "flat state, unstable"} <= names

@@ -223,7 +223,7 @@ def plot_equilibria(branches, smap: "StabilityMap | dict | None", thickness: flo
     """
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120)
+    fig, ax = new_axes((7, 4.5))
     for br, color in zip(map(payload, branches), ("tab:blue", "tab:orange")):
         path, sign = br["path"], br["sign"]
         amp = sign * np.asarray(path["max_deflection"], float) / thickness
@@ -234,20 +234,24 @@ def plot_equilibria(branches, smap: "StabilityMap | dict | None", thickness: flo
         unstable[:-1] |= ~stable[1:]
         name = f"buckled ({'+-'[sign < 0]})"
         for mask, ls, lab in ((stable, "-", "stable"), (unstable, "--", "unstable")):
-            ax.plot(path["speeds"], np.where(mask, amp, np.nan), ls, color=color,
-                    label=f"{name} {lab}")
+            if mask.any():  # a legend entry only for what is drawn
+                ax.plot(path["speeds"], np.where(mask, amp, np.nan), ls, color=color,
+                        label=f"{name} {lab}")
         folds = [e for e in br["events"] if e["kind"] == "fold"]
         if folds:
             ax.plot([e["speed"] for e in folds],
                     [sign * e["max_deflection"] / thickness for e in folds],
                     "x", color=color, label=f"{name} folds")
     if smap is not None:
+        named = set()
         for iv in stability_payload(smap)["stability_map"]:
+            lab = "flat state, " + ("stable" if interval_stable(iv) else "unstable")
             ax.plot([iv["v_from"], iv["v_to"]], [0, 0], "-" if interval_stable(iv) else ":",
-                    color="k", lw=1.5)
+                    color="k", lw=1.5, label=None if lab in named else lab)
+            named.add(lab)
     ax.set_xlabel("flow speed V [m/s]")
     ax.set_ylabel("signed max |w| / h")
-    ax.set_title(title + "  static states (flat: black, dotted where unstable)")
+    ax.set_title(heading(title, "static states"))
     ax.legend(fontsize=8)
     return save_figure(fig, out_dir / "equilibria.png")
 
