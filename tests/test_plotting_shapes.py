@@ -1,11 +1,24 @@
 """Mode-shape figures of critical points: the deflection field against a direct sum."""
 
+import matplotlib.pyplot as plt
 import numpy as np
+import pytest
 
 from jaxplate._app.plotting_shapes import deflection, plot_mode_shapes
 
 
-def test_deflection_is_the_modal_sum_and_the_figure_is_written(tmp_path):
+@pytest.fixture
+def figures(monkeypatch):
+    """The figures saved, kept open for inspection."""
+    kept = []
+    close = plt.close
+    monkeypatch.setattr(plt, "close", lambda fig=None: kept.append(fig))
+    yield kept
+    for fig in kept:
+        close(fig)
+
+
+def test_deflection_is_the_modal_sum_and_the_figure_is_written(tmp_path, figures):
     rng = np.random.default_rng(1)
     v = rng.standard_normal(6) + 1j * rng.standard_normal(6)  # (nx, ny) = (3, 2)
     w = deflection(v, (3, 2), points=21)
@@ -24,6 +37,13 @@ def test_deflection_is_the_modal_sum_and_the_figure_is_written(tmp_path):
         {"transition": "hopf", "kind": "hopf", "speed": 1.0, "frequency_hz": 1.0,
          "converged": False, "mode_shape": [[0.0, 0.0]] * 6},
     ]
-    (path,) = plot_mode_shapes(points, (3, 2), 0.6, 0.4, tmp_path)
+    (path,) = plot_mode_shapes(points, (3, 2), 0.6, 0.4, tmp_path, title="seed")
     assert path.name == "mode_shapes.png" and path.stat().st_size > 10_000
+    # One colour bar for the panels' common scale, inside the figure; one title.
+    (fig,) = figures
+    fig.canvas.draw()
+    bars = [ax for ax in fig.axes if ax.get_ylabel() == "w / max|w|"]
+    assert len(bars) == 1 and len(fig.axes) == 1 + 4 + 1
+    assert fig.bbox.contains(*bars[0].get_tightbbox().p1)
+    assert fig._suptitle.get_text() == "seed: critical mode shapes (w / max|w|)"
     assert plot_mode_shapes(points[2:], (3, 2), 0.6, 0.4, tmp_path) == []

@@ -3,9 +3,10 @@ at four phases of its cycle."""
 
 import pathlib
 
+import matplotlib
 import numpy as np
 
-from .plotting import plt, save_figure
+from .plotting import heading, plt, save_figure
 
 
 def deflection(vector, modes, points: int = 61) -> np.ndarray:
@@ -48,7 +49,7 @@ def plot_mode_shapes(points: list[dict], modes, a: float, b: float, out_dir,
     # Fixed margins and gaps (inches), room for the ticks, labels and three-line
     # titles: what `tight_layout` finds, without its measuring and the second
     # drawing of the figure it causes.
-    left, right, bottom, top, gap_x, gap_y = 0.5, 0.12, 0.42, 0.75, 0.42, 0.62
+    left, right, bottom, top, gap_x, gap_y = 0.5, 0.95, 0.42, 0.75, 0.42, 0.62
     cell_w = (width - left - right - (ncol - 1) * gap_x) / ncol
     cell_h = (height - bottom - top - (nrows - 1) * gap_y) / nrows
     grid = fig.add_gridspec(nrows, ncol, left=left / width, right=1 - right / width,
@@ -78,6 +79,13 @@ def plot_mode_shapes(points: list[dict], modes, a: float, b: float, out_dir,
             ax.set_ylabel("y [m]", fontsize=7)
         if (r, c) not in below:
             ax.set_xlabel("x [m] (flow ->)", fontsize=7)
-    fig.suptitle((title + "  " if title else "") + "critical mode shapes (w / max|w|)",
+    # One colour scale for every panel, in the right margin.
+    cax = fig.add_axes([1 - (right - 0.25) / width, bottom / height, 0.12 / width,
+                        1 - (bottom + top) / height])
+    fig.colorbar(matplotlib.cm.ScalarMappable(matplotlib.colors.Normalize(-1, 1), "RdBu_r"),
+                 cax=cax, label="w / max|w|")
+    cax.tick_params(labelsize=6)
+    cax.yaxis.label.set_fontsize(7)
+    fig.suptitle(heading(title, "critical mode shapes (w / max|w|)"),
                  fontsize=9, y=1 - 0.12 / height, va="top")
     return [save_figure(fig, out_dir / "mode_shapes.png", laid_out=True)]
