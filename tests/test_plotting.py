@@ -106,14 +106,15 @@ def figures(monkeypatch):
 
 def _data_points(ax):
     """Display coordinates of what an axes draws: line vertices with their segments
-    sampled every few pixels, and scatter points; clipped parts left out."""
+    sampled every 2 pixels, and scatter points; clipped parts left out."""
     out = []
     for artist in [*ax.lines, *ax.collections]:
         if not artist.get_visible():
             continue
         if isinstance(artist, matplotlib.lines.Line2D):
             xy = artist.get_transform().transform(artist.get_xydata())
-            seg = [np.linspace(p, q, 12) for p, q in zip(xy[:-1], xy[1:])
+            seg = [np.linspace(p, q, 2 + int(np.hypot(*(q - p)) / 2))
+                   for p, q in zip(xy[:-1], xy[1:])
                    if np.all(np.isfinite(p)) and np.all(np.isfinite(q))]
             xy = np.concatenate([xy, *seg]) if seg else xy
         elif hasattr(artist, "get_offsets") and len(artist.get_offsets()):
@@ -245,3 +246,63 @@ def test_equilibria_legend_lists_what_is_drawn(figures, tmp_path):
     names = {t.get_text() for t in ax.get_legend().get_texts()}
     assert "buckled (+) unstable" not in names and "buckled (-) unstable" in names
     assert {"flat state, stable", "flat state, unstable"} <= names
+
+
+def _diagram(piston: bool):
+    """A stand-in `BifurcationDiagram`: the water seed's (divergence, buckled states,
+    restabilisation, flutter) or the piston plate's (a Hopf point, its cycles, the
+    nonlinear mode and a rhomb near the Hopf point)."""
+    from types import SimpleNamespace as NS
+
+    h = 0.02
+    if piston:
+        lam = np.linspace(510.62, 800.0, 15)
+        amp = 2.2 * np.sqrt((lam - 510.0) / 290.0) * h
+        return NS(
+            length=h, parameter="lambda", lambda_of_speed=lambda v: 2.0 * v,
+            stability=NS(intervals=[NS(v_from=0.0, v_to=255.31, stable=True),
+                                    NS(v_from=255.31, v_to=450.0, stable=False)]),
+            limit_cycles=[NS(speed=x / 2, max_deflection=a, stable=True)
+                          for x, a in zip(lam, amp)],
+            cycle_events=[], backbone=None, equilibria=[],
+            nonlinear_mode={3: {"lambda": lam.tolist(), "max_deflection": (1.2 * amp).tolist()}},
+            direct_integration=[{"lambda": 520.0, "speed": 260.0,
+                                 "settled_max_deflection_m": 0.12 * h}],
+            critical=[{"transition": "hopf", "speed": 255.31, "lambda": 510.62}],
+            hopf_points=[{"lambda_cr": 510.62, "speed": 255.31, "supercritical": True}])
+    v = np.linspace(405.99, 811.0, 30)
+    amp = 3.0 * np.sqrt((v - 405.99) / 405.0) * h
+
+    class Branch:
+        def __init__(self, sign):
+            self.sign = sign
+
+        def path(self):
+            return {"speeds": v, "max_deflection": amp, "stable": np.ones(v.size, bool)}
+
+    return NS(
+        length=h, parameter="speed", lambda_of_speed=None,
+        stability=NS(intervals=[NS(v_from=0.0, v_to=405.99, stable=True),
+                                NS(v_from=405.99, v_to=561.73, stable=False),
+                                NS(v_from=561.73, v_to=613.99, stable=True),
+                                NS(v_from=613.99, v_to=811.0, stable=False)]),
+        limit_cycles=[], cycle_events=[], backbone=None, nonlinear_mode={},
+        direct_integration=[], equilibria=[Branch(1), Branch(-1)], hopf_points=[],
+        critical=[{"transition": t, "speed": s, "lambda": 1.0} for t, s in (
+            ("divergence", 405.99), ("restabilisation", 561.73),
+            ("coupled_mode_flutter", 613.99))])
+
+
+@pytest.mark.parametrize("piston", [False, True])
+def test_bifurcation_labels_stand_clear_of_the_branches(piston, figures, tmp_path):
+    from jaxplate._app.plotting_bifurcation import plot_bifurcation
+
+    plot_bifurcation(_diagram(piston), tmp_path, title="water")
+    (fig,) = figures
+    _readable(fig)
+    marks = [t.get_text() for t in fig.axes[0].texts if "\n" in t.get_text()]
+    if piston:
+        assert marks == ["hopf (supercritical)\nlambda = 510.62"]
+    else:  # speeds with their unit
+        assert marks == ["divergence\n405.99 m/s", "restabilisation\n561.73 m/s",
+                         "coupled mode flutter\n613.99 m/s"]

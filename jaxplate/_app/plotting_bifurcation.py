@@ -4,7 +4,7 @@ import pathlib
 
 import numpy as np
 
-from .plotting import plt, save_figure
+from .plotting import heading, mark_transitions, new_axes, plt, save_figure
 
 _ORDER_COLOURS = ("tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink")
 
@@ -35,7 +35,7 @@ def plot_bifurcation(diagram, out_dir, title: str = "") -> list[pathlib.Path]:
     h = diagram.length
     lam_axis = diagram.parameter == "lambda"
     to_x = diagram.lambda_of_speed if lam_axis else (lambda v: v)
-    fig, ax = plt.subplots(figsize=(8, 5), dpi=120)
+    fig, ax = new_axes((8, 5))
     drawn_flat = set()
     for iv in diagram.stability.intervals:
         style = "-" if iv.stable else ":"
@@ -76,28 +76,30 @@ def plot_bifurcation(diagram, out_dir, title: str = "") -> list[pathlib.Path]:
         top = max(top, float(np.nanmax(np.abs(amp))) if amp.size else 0.0)
         _segments(path["speeds"], amp, path["stable"], ax, colour,
                   f"buckled state ({'+-'[br.sign < 0]})")
-    for i, p in enumerate(diagram.critical):
-        xp = p["lambda"] if lam_axis else p["speed"]
-        ax.plot([xp], [0], "o", color="tab:red", ms=5, zorder=5)
-        ax.annotate(f"{p['transition'].replace('_', ' ')}\n{xp:.5g}", (xp, 0),
-                    textcoords="offset points", xytext=(4, 8 + 22 * (i % 3)), fontsize=7,
-                    color="tab:red")
-    if not cycles and not diagram.hopf_points:
-        ax.text(0.99, 0.02, "no limit cycle on this range (see the notes in the summary)",
-                transform=ax.transAxes, ha="right", va="bottom", fontsize=8, color="0.3")
-    for hp in diagram.hopf_points:
-        xp = hp["lambda_cr"] if lam_axis else hp["speed"]
-        verdict = "supercritical" if hp["supercritical"] else "subcritical"
-        ax.annotate(f"({verdict})", (xp, 0), textcoords="offset points", xytext=(4, -14),
-                    fontsize=7, color="tab:red")
     ax.set_xlabel("dynamic pressure parameter lambda" if lam_axis else "flow speed V [m/s]")
     ax.set_ylabel("max |w| / h" + (" (signed for buckled states)" if diagram.equilibria
                                    else ""))
-    ax.set_title((title + "  " if title else "") + "bifurcation diagram")
+    ax.set_title(heading(title, "bifurcation diagram"))
     ax.axhline(0, color="0.85", lw=0.5, zorder=0)
     if top > 0:
         ax.set_ylim(-0.1 * top if not diagram.equilibria else -1.15 * top, 1.15 * top)
-    ax.legend(fontsize=7, loc="upper left")
+    # Critical points: a dot on the flat state, and a line labelled above the data;
+    # a Hopf point's label carries its verdict.
+    verdicts = {round(float(hp["lambda_cr"] if lam_axis else hp["speed"]), 6):
+                "supercritical" if hp["supercritical"] else "subcritical"
+                for hp in diagram.hopf_points}
+    marks = []
+    for p in diagram.critical:
+        xp = float(p["lambda"] if lam_axis else p["speed"])
+        ax.plot([xp], [0], "o", color="tab:red", ms=5, zorder=5)
+        name = p["transition"].replace("_", " ")
+        verdict = verdicts.pop(round(xp, 6), None)
+        marks.append((xp, p["transition"], f"{name} ({verdict})" if verdict else name))
+    marks += [(x, "hopf", f"hopf ({verdict})") for x, verdict in verdicts.items()]
+    mark_transitions(ax, marks, "lambda = {:.5g}" if lam_axis else "{:.5g} m/s")
+    ax.legend(fontsize=7, loc="upper left", title_fontsize=7,
+              title=None if cycles or diagram.hopf_points else
+              "no limit cycle on this range (see the summary)")
     paths = [save_figure(fig, out_dir / "bifurcation.png")]
     bb = diagram.backbone
     if bb is not None:
