@@ -306,3 +306,64 @@ def test_bifurcation_labels_stand_clear_of_the_branches(piston, figures, tmp_pat
     else:  # speeds with their unit
         assert marks == ["divergence\n405.99 m/s", "restabilisation\n561.73 m/s",
                          "coupled mode flutter\n613.99 m/s"]
+
+
+def test_sweep_figure_has_units_and_an_arrow_scale(figures, tmp_path):
+    from jaxplate._app.sweep_cmd import _plot
+
+    h, a = np.linspace(0.01, 0.03, 5), np.linspace(0.4, 0.8, 4)
+    values = 400.0 * (h[:, None] / 0.02) ** 1.5 * (0.5 / a[None, :])
+    grads = np.stack([1.5 * values / h[:, None], -values / a[None, :]], axis=-1)
+    _plot(tmp_path / "sweep.png", {"plate.h": h, "plate.a": a}, values, grads, "divergence")
+    (fig,) = figures
+    _readable(fig)
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "plate.h [m]" and ax.get_ylabel() == "plate.a [m]"
+    assert fig.axes[1].get_ylabel() == "divergence speed [m/s]"
+    # The arrows' scale: a key arrow, labelled with the speed change it stands for.
+    (key,) = [c for c in ax.get_children() if isinstance(c, matplotlib.quiver.QuiverKey)]
+    assert key.text.get_text().endswith("m/s per axis range")
+    assert not key.text.get_window_extent().overlaps(ax.title.get_window_extent())
+
+
+def _design_result():
+    from types import SimpleNamespace as NS
+
+    return NS(initial_params={"plate.coefficients[2, 0]": 0.0, "plate.h": 0.02},
+              params={"plate.coefficients[2, 0]": 0.35, "plate.h": 0.024})
+
+
+def test_design_figure_shows_zero_bars_and_its_whole_y_label(figures, tmp_path):
+    from jaxplate._app.optimize_cmd import _plot_design
+
+    _plot_design(tmp_path / "design.png", _design_result())
+    (fig,) = figures
+    _readable(fig)
+    (ax,) = fig.axes
+    fig.canvas.draw()
+    label = ax.yaxis.label.get_window_extent()
+    assert fig.bbox.x0 <= label.x0 and label.y0 >= fig.bbox.y0 and label.y1 <= fig.bbox.y1
+    # Every value is drawn as a marker, a zero "before" one too (a bar of height 0
+    # is invisible), at its bar.
+    marked = {(round(float(x), 6), round(float(y), 6)) for line in ax.lines
+              if line.get_marker() not in ("None", None, "")
+              for x, y in zip(line.get_xdata(), line.get_ydata())}
+    assert {(-0.2, 0.0), (0.8, 1.0), (0.2, 0.35), (1.2, 1.2)} <= marked
+    ticks = [t.get_text() for t in ax.get_xticklabels()]
+    assert ticks == ["plate.coefficients[2, 0]\n0 -> 0.35", "plate.h [m]\n0.02 -> 0.024"]
+
+
+def test_optimize_growth_figure_is_titled_by_what_it_plots(figures, tmp_path):
+    from types import SimpleNamespace as NS
+
+    from jaxplate._app.optimize_cmd import _plot_vg
+
+    v = np.linspace(0.0, 700.0, 8)
+    lam = np.stack([0.01 * v + 100j, -0.01 * v + 100j], axis=1)
+    smap = NS(eigenvalues=lam, speeds=v, transitions=[NS(speed=420.0, kind="divergence")])
+    _plot_vg(tmp_path / "vg.png", smap, smap)
+    (fig,) = figures
+    _readable(fig)
+    (ax,) = fig.axes
+    assert ax.get_ylabel() == "growth rate Re(s) [1/s]"
+    assert "V-g" not in ax.get_title() and "growth rate" in ax.get_title()

@@ -222,17 +222,23 @@ def _plot_design(path, result):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from .plotting import parameter_label
+
     p0 = _flat(result.initial_params)
     p1 = _flat(result.params)
     names = list(p0)
     x = np.arange(len(names))
     fig, ax = plt.subplots(figsize=(max(4.5, 1.2 * len(names) + 2), 3.8), dpi=110)
     ref = np.array([abs(p0[n]) if p0[n] != 0 else 1.0 for n in names])
-    ax.bar(x - 0.2, [p0[n] / r for n, r in zip(names, ref)], 0.4, label="before")
-    ax.bar(x + 0.2, [p1[n] / r for n, r in zip(names, ref)], 0.4, label="after")
-    ax.set_xticks(x, [f"{n}\n{p0[n]:.4g} -> {p1[n]:.4g}" for n in names], fontsize=8)
+    for dx, p, name in ((-0.2, p0, "before"), (0.2, p1, "after")):
+        y = [p[n] / r for n, r in zip(names, ref)]
+        bars = ax.bar(x + dx, y, 0.4, label=name)
+        ax.plot(x + dx, y, "o", ms=4, color=bars.patches[0].get_facecolor())  # shows a 0
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_xticks(x, [f"{parameter_label(n)}\n{p0[n]:.4g} -> {p1[n]:.4g}" for n in names],
+                  fontsize=8)
     ax.set_ylabel("value / |starting value|" if all(p0[n] != 0 for n in names) else
-                  "value (relative to |starting value| where that is not 0)")
+                  "value / |starting value|\n(the value where that is 0)")
     ax.legend()
     ax.set_title("design variables")
     fig.tight_layout()
@@ -270,7 +276,7 @@ def _plot_vg(path, before, after):
     ax.axhline(0.0, color="k", lw=0.6)
     ax.set_xlabel("flow speed V [m/s]")
     ax.set_ylabel("growth rate Re(s) [1/s]")
-    ax.set_title("V-g before and after (dashed: transitions)")
+    ax.set_title("growth rates before and after (dashed: transitions)")
     ax.legend(markerscale=5)
     fig.tight_layout()
     fig.savefig(path)

@@ -72,6 +72,22 @@ def save_figure(fig, path: pathlib.Path, laid_out: bool = False) -> pathlib.Path
     return path
 
 
+# SI units of the scene parameters by their last name (`"plate.h"`: `h`).
+_UNITS = {"a": "m", "b": "m", "h": "m", "thicknesses": "m", "E": "Pa", "E1": "Pa",
+          "E2": "Pa", "G12": "Pa", "rho": "kg/m^3", "sound_speed": "m/s"}
+
+
+def parameter_unit(name: str) -> str:
+    """The SI unit of a scene parameter (`"plate.h"`: `"m"`; `""`: dimensionless)."""
+    return _UNITS.get(name.split("[")[0].rsplit(".", 1)[-1], "")
+
+
+def parameter_label(name: str) -> str:
+    """`"plate.h [m]"`: a scene parameter with its SI unit (none if dimensionless)."""
+    unit = parameter_unit(name)
+    return f"{name} [{unit}]" if unit else name
+
+
 _TRANSITION_STYLE = {
     "divergence": ("k", "--"),
     "restabilisation": ("tab:green", "--"),

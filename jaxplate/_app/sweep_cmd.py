@@ -325,21 +325,25 @@ def _plot(path, params, values, grads, kind) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from .plotting import parameter_label, parameter_unit
+
     names = list(params)
     axes = list(params.values())
-    label = f"{kind.replace('_', ' ')} speed, m/s"
+    label = f"{kind.replace('_', ' ')} speed [m/s]"
     fig, ax = plt.subplots(figsize=(6.4, 4.8), layout="constrained")
     long = [i for i, v in enumerate(axes) if v.size > 1]
     if len(long) < 2:  # one parameter (or a second of one value): a curve
         i = long[0] if long else 0
         x = axes[i]
         ax.plot(x, values.ravel(), "o-" if x.size < 30 else "-")
-        ax.set_xlabel(names[i])
+        ax.set_xlabel(parameter_label(names[i]))
         ax.set_ylabel(label)
         if grads is not None:
             tw = ax.twinx()
             tw.plot(x, grads.reshape(values.size, -1)[:, i], "--", color="C1")
-            tw.set_ylabel(f"d speed / d {names[i]}", color="C1")
+            per = parameter_unit(names[i])
+            tw.set_ylabel(f"d speed / d {names[i]} [m/s{' per ' + per if per else ''}]",
+                          color="C1")
     else:
         x, y = axes
         mesh = ax.pcolormesh(x, y, values.T, shading="nearest", cmap="viridis")
@@ -357,18 +361,23 @@ def _plot(path, params, values, grads, kind) -> None:
             size = size[np.isfinite(size)]
             norm = size.max() if size.size and size.max() > 0 else 1.0
             length = 0.9 / max(xx.shape)
-            ax.quiver(xx, yy, gx / norm * sx * length, gy / norm * sy * length,
-                      angles="xy", scale_units="xy", scale=1.0, color="white",
-                      width=0.004)
-        ax.set_xlabel(names[0])
-        ax.set_ylabel(names[1])
+            q = ax.quiver(xx, yy, gx / norm * sx * length, gy / norm * sy * length,
+                          angles="xy", scale_units="xy", scale=1.0, color="white",
+                          width=0.004)
+            # The longest arrow: the speed change at that gradient across both axes.
+            ax.quiverkey(q, 0.98, 1.025, sx * length, f"{norm:.4g} m/s per axis range",
+                         labelpos="W", coordinates="axes", color="k",
+                         fontproperties={"size": 8})
+        ax.set_xlabel(parameter_label(names[0]))
+        ax.set_ylabel(parameter_label(names[1]))
         nan = ~np.isfinite(values)
         if nan.any():
             xx, yy = np.meshgrid(x, y, indexing="ij")
             ax.plot(xx[nan], yy[nan], "rx", ms=4, label="failed")
             ax.legend(loc="upper right")
     ax.set_title(f"{kind.replace('_', ' ')} speed" + (" and its gradient" if grads is not None
-                                                      else ""))
+                                                      else ""),
+                 pad=16 if grads is not None and len(long) >= 2 else None)  # over the key
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
