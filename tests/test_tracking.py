@@ -243,3 +243,36 @@ def test_lower_branch_takes_the_growing_member_whatever_the_solver_order(seed_mo
     after = tb.speeds >= col.v_to
     assert np.all(tb.growth[low][after] > 0) and np.all(tb.growth[high][after] < 0)
     assert tb.label_text(low) == "(1,1)"
+
+
+def _window_model():
+    """Two oscillators with a circulatory coupling that is complex on a window:
+    `K / w^2 = [[1 + k V^2, 0.2], [-0.2, 2 - k V^2]]`, `k = 1e-4 (m/s)^-2`, has complex
+    eigenvalues where `|1 - 2 k V^2| < 0.4`, `V` in (54.8, 83.7) m/s: a coalescence
+    flutter pair that separates again."""
+    plate = jp.Plate()
+    w2 = float(plate.dry_frequencies(1)[0]) ** 2
+    zero = np.zeros((2, 2))
+    ks = w2 * np.array([[1.0, 0.2], [-0.2, 2.0]])
+    return LinearModel(np.eye(2), zero, ks, zero, w2 * np.diag([1e-4, -1e-4]), plate, None,
+                       (2, 1), False)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_a_flutter_pair_keeps_its_roles_to_where_it_separates(seed, monkeypatch):
+    import jaxplate._analyses.tracking as tracking
+
+    monkeypatch.setattr(tracking, "eigenvalue_sweep",
+                        _shuffled_sweep(tracking.eigenvalue_sweep, seed))
+    tb = track_branches(_window_model(), np.linspace(0.0, 120.0, 25))
+    on, off = tb.collisions
+    assert (on.kind, off.kind) == ("coalescence_flutter", "flutter_end")
+    assert on.v_from < math.sqrt(0.3e4) < on.v_to and off.v_from < math.sqrt(0.7e4) < off.v_to
+    low, high = tb.find(1, 1), tb.find(2, 1)
+    v = tb.speeds
+    window = (v >= on.v_to) & (v <= off.v_from)
+    # The lower branch takes the growing member, keeps it, and leaves the pair at
+    # the lower frequency.
+    assert np.all(tb.growth[low][window] > 0) and np.all(tb.growth[high][window] < 0)
+    after = v >= off.v_to
+    assert np.all(tb.frequency_hz[low][after] < tb.frequency_hz[high][after])
