@@ -208,3 +208,71 @@ def test_bad_grid_raises(seed_model):
 def test_max_step_subdivides(seed_model):
     tb = track_branches(seed_model, [0.0, 100.0], max_step=10.0)
     np.testing.assert_allclose(tb.speeds, np.linspace(0.0, 100.0, 11))
+
+
+def _shuffled_sweep(sweep, seed):
+    """`eigenvalue_sweep` with its members in a random order and its eigenvectors
+    as another LAPACK might return them: other phases, round-off of 1e-9."""
+    rng = np.random.default_rng(seed)
+
+    def shuffled(system, speeds, vectors=False):
+        lam, z = (np.asarray(x) for x in sweep(system, speeds, vectors=True))
+        p = rng.permutation(lam.shape[1])
+        phase = np.exp(2j * math.pi * rng.uniform(size=(z.shape[0], 1, z.shape[2])))
+        z = z * phase * (1 + 1e-9 * rng.standard_normal(z.shape))
+        return lam[:, p], z[:, :, p]
+
+    return shuffled
+
+
+@pytest.mark.parametrize("seed", [0, 1, 5])
+def test_lower_branch_takes_the_growing_member_whatever_the_solver_order(seed_model, seed,
+                                                                          monkeypatch):
+    # Past a coupled-mode coalescence both members share one frequency and, at the
+    # collision, one shape: a label chosen by the MAC was round-off (two machines
+    # gave (1,1) and (2,1) growing). The rule: the branch lower in frequency before
+    # the collision takes the growing member, and keeps it.
+    import jaxplate._analyses.tracking as tracking
+
+    monkeypatch.setattr(tracking, "eigenvalue_sweep",
+                        _shuffled_sweep(tracking.eigenvalue_sweep, seed))
+    tb = track_branches(seed_model, np.linspace(0.0, 700.0, 141))
+    (col,) = [c for c in tb.collisions if c.kind == "coupled_mode_flutter"]
+    i = np.flatnonzero(tb.speeds <= col.v_from)[-1]
+    low, high = sorted(col.branches, key=lambda b: tb.frequency_hz[b][i])
+    after = tb.speeds >= col.v_to
+    assert np.all(tb.growth[low][after] > 0) and np.all(tb.growth[high][after] < 0)
+    assert tb.label_text(low) == "(1,1)"
+
+
+def _window_model():
+    """Two oscillators with a circulatory coupling that is complex on a window:
+    `K / w^2 = [[1 + k V^2, 0.2], [-0.2, 2 - k V^2]]`, `k = 1e-4 (m/s)^-2`, has complex
+    eigenvalues where `|1 - 2 k V^2| < 0.4`, `V` in (54.8, 83.7) m/s: a coalescence
+    flutter pair that separates again."""
+    plate = jp.Plate()
+    w2 = float(plate.dry_frequencies(1)[0]) ** 2
+    zero = np.zeros((2, 2))
+    ks = w2 * np.array([[1.0, 0.2], [-0.2, 2.0]])
+    return LinearModel(np.eye(2), zero, ks, zero, w2 * np.diag([1e-4, -1e-4]), plate, None,
+                       (2, 1), False)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_a_flutter_pair_keeps_its_roles_to_where_it_separates(seed, monkeypatch):
+    import jaxplate._analyses.tracking as tracking
+
+    monkeypatch.setattr(tracking, "eigenvalue_sweep",
+                        _shuffled_sweep(tracking.eigenvalue_sweep, seed))
+    tb = track_branches(_window_model(), np.linspace(0.0, 120.0, 25))
+    on, off = tb.collisions
+    assert (on.kind, off.kind) == ("coalescence_flutter", "flutter_end")
+    assert on.v_from < math.sqrt(0.3e4) < on.v_to and off.v_from < math.sqrt(0.7e4) < off.v_to
+    low, high = tb.find(1, 1), tb.find(2, 1)
+    v = tb.speeds
+    window = (v >= on.v_to) & (v <= off.v_from)
+    # The lower branch takes the growing member, keeps it, and leaves the pair at
+    # the lower frequency.
+    assert np.all(tb.growth[low][window] > 0) and np.all(tb.growth[high][window] < 0)
+    after = v >= off.v_to
+    assert np.all(tb.frequency_hz[low][after] < tb.frequency_hz[high][after])

@@ -233,11 +233,13 @@ class _PlainUnpickler(pickle.Unpickler):
         return super().find_class(module, name)
 
 
-def tracked_figures(tracked: dict, out_dir, title: str, all_modes: bool) -> list:
-    """The tracked V-f / V-g figures of `tracked` (`TrackedBranches.to_dict()`)."""
+def tracked_figures(tracked: dict, out_dir, title: str, all_modes: bool,
+                    marks=()) -> list:
+    """The tracked V-f / V-g figures of `tracked` (`TrackedBranches.to_dict()`),
+    collisions labelled with `marks` (`plot_tracked`)."""
     from .plotting_tracked import plot_tracked
 
-    return plot_tracked(tracked, out_dir, title, all_modes=all_modes)
+    return plot_tracked(tracked, out_dir, title, all_modes=all_modes, marks=marks)
 
 
 def equilibria_figure(branches: list, smap: dict | None, thickness: float, out_dir,

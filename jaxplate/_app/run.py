@@ -247,9 +247,13 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
             if plots:
                 drawn.append(("V-f and V-g", vf_vg))  # listed after the mode shapes
                 tracked = tracked_job.result().to_dict()
+                # The collisions labelled with Newton's speeds, else the map's.
+                marks = ([(p["speed"], p["transition"]) for p in points if p["converged"]]
+                         if "critical" in scene.analyses else
+                         [(t["speed"], t["kind"]) for t in smap_data["transitions"]])
                 drawn.append(("tracked V-f and V-g",
                               drawer.submit(tracked_figures, tracked, out_dir, scene.name,
-                                            all_modes)))
+                                            all_modes, marks)))
                 files.append(folder.write_atomic(out_dir / "tracked_branches.json",
                                                  json.dumps(tracked)))
                 files += write_summary(tracked, out_dir)
