@@ -23,8 +23,8 @@ Variants, interleaved in each repeat (minimum over repeats reported):
 Each process is `python -m jaxplate run`, so the command line's own start-up
 order is what is timed.
 
-The printed summary of every run (less the `wrote:` line) must equal the
-baseline's before a time is reported; CPU time is user + system of the process
+The numbers of every run's printed summary (less the `wrote:` line), in order,
+must equal the baseline's before a time is reported (the wording may differ); CPU time is user + system of the process
 (`os.wait4`), less sensitive than wall time to other work on a shared machine,
 and the 1-minute load average is recorded with each run. Writes
 `default_job.json` and `default_job.md` to a scratch folder, or
@@ -40,6 +40,7 @@ import json
 import os
 import pathlib
 import platform
+import re
 import subprocess
 import sys
 import tempfile
@@ -66,6 +67,11 @@ def ensure_baseline(path: pathlib.Path, commit: str) -> None:
 
 #: Environment variables each variant starts without (the variants set their own).
 CLEARED = ("JAXPLATE_NO_CACHE", "JAXPLATE_FULL_OPTIMIZATION", "EQX_ON_ERROR")
+
+
+def _numbers(summary: str) -> list[str]:
+    """The numbers of a printed summary, in order, as printed."""
+    return re.findall(r"[-+]?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?", summary)
 
 
 def run_job(variant: str, cache: pathlib.Path, baseline: pathlib.Path,
@@ -146,7 +152,7 @@ def main():
                                                python, extra_env)
                 if reference is None:
                     reference = summary
-                if summary != reference:
+                if _numbers(summary) != _numbers(reference):
                     raise AssertionError(f"{v} ({phase}) printed a different summary:\n"
                                          f"{summary}\n--- baseline:\n{reference}")
                 times[v][phase].append(wall)
@@ -168,7 +174,7 @@ def main():
         "cpu_seconds_min": best_cpu,
         "cpu_seconds_all": cpu,
         "load_average_1min": loads,
-        "summary_identical": True,
+        "summary_numbers_identical": True,
         "summary": reference,
     }
     (out / "default_job.json").write_text(json.dumps(info, indent=2))
@@ -181,7 +187,7 @@ def main():
         f"variant). Baseline: {args.baseline}, with ml_dtypes "
         f"{info['ml_dtypes']['baseline']} (new: {info['ml_dtypes']['new']}). Every run "
         "printed the baseline's "
-        "summary exactly (checked). 1-minute load average during the runs: "
+        "numbers, in order (checked). 1-minute load average during the runs: "
         f"{min(loads):.1f} to {max(loads):.1f}.",
         "",
         "| variant | cold wall s | warm wall s | cold CPU s | warm CPU s |",
