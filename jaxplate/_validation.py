@@ -3,14 +3,18 @@
 These checks run on concrete values and raise `ValueError` at once, naming the
 argument. Under `jax.jit`, `jax.grad` or `jax.vmap` the values are tracers and are
 skipped here; the conditions that matter there are enforced at run time with
-`eqx.error_if` where the values are used (`Plate.checked`, the spectrum's and
-`simulate`'s finite speeds and states).
+`eqx.error_if` where the values are used (`checked_value`: `Plate.checked`, the
+fluids' `checked`, the spectrum's and `simulate`'s finite speeds and states).
 """
 
 import math
 
+import equinox as eqx
 import jax
+import jax.numpy as jnp
 import numpy as np
+
+from ._custom_types import as_real
 
 
 def is_concrete(x) -> bool:
@@ -28,6 +32,8 @@ def _fmt(value) -> str:
 
 
 def _values(name: str, value) -> np.ndarray | None:
+    if isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"`{name}` must be a real number, got the bool {value!r}.")
     if not is_concrete(value):
         return None
     try:
@@ -43,10 +49,13 @@ def _values(name: str, value) -> np.ndarray | None:
 
 
 def check_not_text(name: str, value, owner: str = "") -> None:
-    """Refuse a string where a number is expected (NumPy would silently parse
-    `"0.02"`). **Raises:** `ValueError` naming `name` (and its `owner`, e.g. `Ply`)."""
+    """Refuse a string or a bool where a number is expected (NumPy would silently
+    parse `"0.02"` and take True as 1). **Raises:** `ValueError` naming `name` (and
+    its `owner`, e.g. `Ply`)."""
+    who = f"{owner} " if owner else ""
+    if isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{who}`{name}` must be a real number, got the bool {value!r}.")
     if isinstance(value, (str, bytes)):
-        who = f"{owner} " if owner else ""
         raise ValueError(
             f"{who}`{name}` must be a real number (or array), got the string {value!r}: "
             f"pass a number (e.g. {name}=float(...)), not text."
@@ -101,3 +110,15 @@ def check_count(name: str, value, what: str = "a whole number") -> int:
 def check_mode_count(name: str, value) -> int:
     """Return `value` as an int >= 1 sine modes per direction, else raise `ValueError`."""
     return check_count(name, value, "the number of sine modes per direction")
+
+
+def checked_value(x, ok, message: str):
+    """`x` as a real array that raises `message` at run time where `ok` is False
+    (`eqx.error_if`): the form of the checks above for traced values."""
+    return eqx.error_if(as_real(x), ~jnp.asarray(ok), message)
+
+
+def checked_positive(x, message: str):
+    """`checked_value` for a finite, positive `x`."""
+    x = as_real(x)
+    return checked_value(x, jnp.isfinite(x) & (x > 0), message)

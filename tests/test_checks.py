@@ -152,3 +152,72 @@ def test_nonfinite_sweep_does_not_label_intervals_stable():
     good = jp.stability_map(model, 800.0, num=21)
     assert all(iv.finite for iv in good.intervals)
     assert good.intervals[0].stable
+
+
+def _divergence(rho):
+    return jp.linear_model(jp.Plate(), jp.PotentialFlow(rho=rho, circulation_modes=4),
+                           2).divergence_speeds()
+
+
+@pytest.mark.parametrize("bad", [-1000.0, 0.0, np.nan])
+def test_traced_bad_fluid_density_raises_under_jit(bad):
+    # Before: [inf inf inf inf] for each of these (eager use refused them).
+    assert np.all(np.isfinite(np.asarray(jax.jit(_divergence)(1000.0))))
+    with pytest.raises(Exception, match="fluid density"):
+        jax.block_until_ready(jax.jit(_divergence)(bad))
+
+
+def test_traced_fluid_checks_under_vmap_and_grad():
+    with pytest.raises(Exception, match="fluid density"):
+        jax.block_until_ready(jax.vmap(_divergence)(np.array([1000.0, -1.0])))
+    with pytest.raises(Exception, match="fluid density"):
+        jax.block_until_ready(jax.grad(lambda r: _divergence(r)[0])(-1.0))
+
+    def sound(c):
+        fluid = jp.PotentialFlow(circulation_modes=4, sound_speed=c)
+        return jp.linear_model(jp.Plate(), fluid, 2).fluid.sound_speed
+
+    with pytest.raises(Exception, match="sound_speed"):
+        jax.block_until_ready(jax.jit(sound)(-1.0))
+
+
+def test_traced_piston_mach_and_density_are_checked():
+    def stiffness(mach, rho):
+        return jp.linear_model(jp.Plate(), jp.PistonTheory(mach=mach, rho=rho),
+                               (3, 1)).speed_stiffness
+
+    assert np.all(np.isfinite(np.asarray(jax.jit(stiffness)(2.0, 1.2))))
+    with pytest.raises(Exception, match="`mach` must be finite and exceed 1"):
+        jax.block_until_ready(jax.jit(stiffness)(0.5, 1.2))
+    with pytest.raises(Exception, match="gas density"):
+        jax.block_until_ready(jax.jit(stiffness)(2.0, 0.0))
+
+
+def test_traced_damping_ratio_and_loads_are_checked():
+    # Before: damping_ratio = -0.5 gave a negative damping matrix under jit.
+    def damping(zeta):
+        return jp.build(jp.Design(plate=jp.Plate(), damping_ratio=zeta), 2).damping
+
+    assert np.all(np.diag(np.asarray(jax.jit(damping)(0.02))) > 0)
+    with pytest.raises(Exception, match="`damping_ratios` must be finite and >= 0"):
+        jax.block_until_ready(jax.jit(damping)(-0.5))
+
+    def stiffness(nx):
+        return jp.linear_model(jp.Plate(), None, 2, inplane_loads=(nx, 0.0)).stiffness
+
+    with pytest.raises(Exception, match="Nx must be finite"):
+        jax.block_until_ready(jax.jit(stiffness)(np.inf))
+
+
+@pytest.mark.parametrize("make", [
+    lambda: jp.Plate(h=True),
+    lambda: jp.PotentialFlow(rho=True),
+    lambda: jp.PotentialFlow(sound_speed=False),
+    lambda: jp.PistonTheory(mach=True),
+    lambda: jp.Design(plate=jp.Plate(), damping_ratio=True),
+    lambda: jp.linear_model(jp.Plate(), None, 2, damping_ratios=True),
+])
+def test_booleans_are_not_numbers(make):
+    # Before: `Plate(h=True)` was a 1 m plate.
+    with pytest.raises(ValueError, match="bool|scalar"):
+        make()

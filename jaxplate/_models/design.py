@@ -28,10 +28,10 @@ EDGES = ("movable", "immovable")
 
 
 def _optional_real(x):
-    """`x` as a real array, None kept; left as given when it is not numeric (so that
-    `__check_init__` can name the field)."""
-    if x is None:
-        return None
+    """`x` as a real array, None kept; left as given when it is not numeric or is a
+    bool (so that `__check_init__` can name the field)."""
+    if x is None or isinstance(x, (bool, np.bool_)):
+        return x
     try:
         return as_real(x)
     except (TypeError, ValueError):

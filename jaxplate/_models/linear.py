@@ -23,7 +23,7 @@ from .._physics.structure import (
     structural_stiffness,
     symmetric_generalized_eigh,
 )
-from .._validation import check_finite, check_nonnegative, is_concrete
+from .._validation import check_finite, check_nonnegative, checked_value, is_concrete
 
 
 class LinearModel(eqx.Module):
@@ -284,6 +284,7 @@ def linear_model(
     _warn_float32()
     _warn_small_circulation_basis(fluid, modes)
     plate = plate.checked()  # traced values too (eqx.error_if)
+    fluid = None if fluid is None else fluid.checked()
     if curvature is not None:
         curvature = _check_curvature(curvature)
     if inplane_loads is not None and len(inplane_loads) != 2:
@@ -301,6 +302,9 @@ def linear_model(
             plate, modes, *map(_as_arrays, (damping_ratios, rayleigh, inplane_loads)),
             curvature)
     else:
+        _check_structure_inputs(damping_ratios, rayleigh, inplane_loads)
+        inputs = (plate, modes, *_checked_structure_inputs(damping_ratios, rayleigh,
+                                                           inplane_loads), curvature)
         ms, ks, damping, kg = _structure(*inputs)
     if kg is not None:
         ks = _check_not_buckled(ks, kg, inplane_loads, modes)
@@ -366,6 +370,29 @@ def _check_structure_inputs(damping_ratios, rayleigh, inplane_loads) -> None:
     if inplane_loads is not None:
         check_finite("Nx", inplane_loads[0])
         check_finite("Ny", inplane_loads[1])
+
+
+def _checked_structure_inputs(damping_ratios, rayleigh, inplane_loads):
+    """The checks of `_check_structure_inputs` on traced values, at run time
+    (`eqx.error_if`): concrete values pass unchanged."""
+
+    def need(x, ok, message):
+        return x if x is None or is_concrete(x) else checked_value(x, ok(as_real(x)), message)
+
+    def nonnegative(x):
+        return jnp.all(jnp.isfinite(x) & (x >= 0))
+
+    damping_ratios = need(damping_ratios, nonnegative,
+                          "`damping_ratios` must be finite and >= 0.")
+    if rayleigh is not None:
+        rayleigh = tuple(need(c, nonnegative, f"`rayleigh` {name} coefficient must be "
+                              "finite and >= 0.")
+                         for c, name in zip(rayleigh, ("mass", "stiffness")))
+    if inplane_loads is not None:
+        inplane_loads = tuple(need(x, lambda v: jnp.all(jnp.isfinite(v)),
+                                   f"`inplane_loads` {name} must be finite (N/m).")
+                              for x, name in zip(inplane_loads, ("Nx", "Ny")))
+    return damping_ratios, rayleigh, inplane_loads
 
 
 def _warn_float32() -> None:

@@ -10,10 +10,18 @@ import abc
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from .._custom_types import as_real
-from .._validation import check_not_text, check_open_interval, check_positive, is_concrete
+from .._validation import (
+    check_not_text,
+    check_open_interval,
+    check_positive,
+    checked_positive,
+    checked_value,
+    is_concrete,
+)
 from .basis import mode_count, wavenumbers_squared
 
 
@@ -80,9 +88,9 @@ class AbstractPlate(eqx.Module):
 
 
 def as_float(x):
-    """`x` as a real array; a string is kept so that `__check_init__` can name the
-    field (numpy would silently parse `"0.02"`)."""
-    if isinstance(x, (str, bytes)):
+    """`x` as a real array; a string or bool is kept so that `__check_init__` can
+    name the field (numpy would silently parse `"0.02"` and take True as 1)."""
+    if isinstance(x, (str, bytes, bool, np.bool_)):
         return x
     return as_real(x)
 
@@ -140,18 +148,14 @@ class Plate(AbstractPlate):
             self.__check_init__()  # concrete (e.g. set by eqx.tree_at): check at once
             return self
 
-        def need(x, ok, msg):
-            # Fields set by `eqx.tree_at` may be plain Python numbers: use arrays.
-            return eqx.error_if(as_real(x), ~jnp.asarray(ok), msg)
-
         return Plate(
-            a=need(self.a, self.a > 0, "Plate `a` must be positive (m)."),
-            b=need(self.b, self.b > 0, "Plate `b` must be positive (m)."),
-            h=need(self.h, self.h > 0, "Plate `h` (thickness) must be positive (m)."),
-            E=need(self.E, self.E > 0, "Plate `E` must be positive (Pa)."),
-            nu=need(self.nu, (self.nu > -1.0) & (self.nu < 0.5),
-                    "Plate `nu` must lie strictly between -1 and 0.5."),
-            rho=need(self.rho, self.rho > 0, "Plate `rho` must be positive (kg/m^3)."),
+            a=checked_positive(self.a, "Plate `a` must be positive (m)."),
+            b=checked_positive(self.b, "Plate `b` must be positive (m)."),
+            h=checked_positive(self.h, "Plate `h` (thickness) must be positive (m)."),
+            E=checked_positive(self.E, "Plate `E` must be positive (Pa)."),
+            nu=checked_value(self.nu, (self.nu > -1.0) & (self.nu < 0.5),
+                             "Plate `nu` must lie strictly between -1 and 0.5."),
+            rho=checked_positive(self.rho, "Plate `rho` must be positive (kg/m^3)."),
         )
 
     @property

@@ -51,6 +51,11 @@ class AbstractFluid(eqx.Module):
         """The linear fluid matrices for `modes x modes` plate modes (`modes = n`) or
         `nx x ny` (`modes = (nx, ny)`, basis order of `_physics/basis.py`)."""
 
+    @abc.abstractmethod
+    def checked(self) -> "AbstractFluid":
+        """The same fluid, its validity enforced where values are traced
+        (`eqx.error_if`, as `AbstractPlate.checked`); `linear_model` calls this."""
+
     @property
     @abc.abstractmethod
     def density(self) -> Float[Array, ""]:

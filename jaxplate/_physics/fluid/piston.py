@@ -20,14 +20,15 @@ from ..._custom_types import as_real
 from ..._validation import (
     check_finite,
     check_nonnegative,
+    check_not_text,
     check_positive,
+    checked_positive,
+    checked_value,
     is_concrete,
 )
 from ..basis import canonical_modes, derivative_matrix, mode_count, overlap_matrix
-from ..plate import AbstractPlate
+from ..plate import AbstractPlate, as_float
 from .base import AbstractFluid, FluidMatrices
-
-_as_float = as_real
 
 
 class PistonTheory(AbstractFluid):
@@ -74,13 +75,14 @@ class PistonTheory(AbstractFluid):
     `mach`/`rho`, `mach <= 1`, `rho <= 0`, or non-bool flags.
     """
 
-    mach: Float[Array, ""] = eqx.field(converter=_as_float)
-    rho: Float[Array, ""] = eqx.field(default=1.225, converter=_as_float)
+    mach: Float[Array, ""] = eqx.field(converter=as_float)
+    rho: Float[Array, ""] = eqx.field(default=1.225, converter=as_float)
     aerodynamic_damping: bool = eqx.field(default=True, static=True)
     one_sided: bool = eqx.field(default=True, static=True)
 
     def __check_init__(self):
         for name in ("mach", "rho"):
+            check_not_text(name, getattr(self, name))
             if jnp.ndim(getattr(self, name)) != 0:
                 raise ValueError(
                     f"`{name}` must be a scalar, got shape {jnp.shape(getattr(self, name))}; "
@@ -96,6 +98,18 @@ class PistonTheory(AbstractFluid):
         for name in ("aerodynamic_damping", "one_sided"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"`{name}` must be True or False, got {getattr(self, name)!r}.")
+
+    def checked(self) -> "PistonTheory":
+        if is_concrete((self.mach, self.rho)):
+            self.__check_init__()  # concrete (e.g. set by eqx.tree_at): check at once
+            return self
+        mach = as_real(self.mach)
+        return eqx.tree_at(lambda f: (f.mach, f.rho), self, (
+            checked_value(mach, jnp.isfinite(mach) & (mach > 1.0),
+                          "PistonTheory `mach` must be finite and exceed 1."),
+            checked_positive(self.rho, "PistonTheory `rho` (gas density) must be finite "
+                             "and positive (kg/m^3)."),
+        ))
 
     @property
     def density(self) -> Float[Array, ""]:

@@ -13,15 +13,18 @@ import jax.scipy.linalg as jsl
 import numpy as np
 from jaxtyping import Array, Float
 
-from ..._custom_types import as_real
-from ..._validation import check_mode_count, check_positive
+from ..._validation import (
+    check_mode_count,
+    check_not_text,
+    check_positive,
+    checked_positive,
+    is_concrete,
+)
 from ..basis import canonical_modes, mode_shape
 from ..circulation.base import AbstractCirculationBasis
 from ..circulation.sine import SineBasis
-from ..plate import AbstractPlate
+from ..plate import AbstractPlate, as_float
 from .base import AbstractFluid, FluidMatrices
-
-_as_float = as_real
 
 
 class PotentialFlow(AbstractFluid):
@@ -37,15 +40,19 @@ class PotentialFlow(AbstractFluid):
     - `sound_speed`: m/s, only to label speeds by a Mach number (default 1480,
       water); the model itself is incompressible.
 
-    **Raises:** `ValueError` for non-positive `rho` or `sound_speed`, `modes < 1`.
+    **Raises:** `ValueError` for a `rho` or `sound_speed` that is not a finite
+    positive number (a bool or text included), `modes < 1`; under a transform
+    (`checked`) the same at run time.
     """
 
-    rho: Float[Array, ""] = eqx.field(default=1000.0, converter=_as_float)
+    rho: Float[Array, ""] = eqx.field(default=1000.0, converter=as_float)
     circulation_modes: int = eqx.field(default=12, static=True)
-    sound_speed: Float[Array, ""] = eqx.field(default=1480.0, converter=_as_float)
+    sound_speed: Float[Array, ""] = eqx.field(default=1480.0, converter=as_float)
     basis: AbstractCirculationBasis = SineBasis()
 
     def __check_init__(self):
+        check_not_text("rho", self.rho)
+        check_not_text("sound_speed", self.sound_speed)
         check_positive("rho", self.rho, "kg/m^3")
         check_mode_count("circulation_modes", self.circulation_modes)
         if not isinstance(self.basis, AbstractCirculationBasis):
@@ -54,6 +61,17 @@ class PotentialFlow(AbstractFluid):
                 f"{type(self.basis).__name__}."
             )
         check_positive("sound_speed", self.sound_speed, "m/s")
+
+    def checked(self) -> "PotentialFlow":
+        if is_concrete((self.rho, self.sound_speed)):
+            self.__check_init__()  # concrete (e.g. set by eqx.tree_at): check at once
+            return self
+        return eqx.tree_at(lambda f: (f.rho, f.sound_speed), self, (
+            checked_positive(self.rho, "PotentialFlow `rho` (fluid density) must be "
+                             "finite and positive (kg/m^3)."),
+            checked_positive(self.sound_speed, "PotentialFlow `sound_speed` must be "
+                             "finite and positive (m/s)."),
+        ))
 
     @property
     def density(self) -> Float[Array, ""]:
