@@ -67,9 +67,9 @@ def test_stability_json(capsys, tmp_path):
 def test_bad_input_exits_with_a_message(capsys):
     assert main(["stability", "--h", "-0.01", "--vacuum"]) == 2
     err = capsys.readouterr().err
-    assert "`h` must be positive" in err
+    assert "`--h` must be > 0 m" in err
     assert main(["stability", "--fluid-modes", "0"]) == 2
-    assert "`circulation_modes`" in capsys.readouterr().err
+    assert "`--fluid-modes` must be a whole number >= 1" in capsys.readouterr().err
 
 
 def test_run_scene_file_and_results_folder(tmp_path, capsys):
@@ -365,9 +365,9 @@ def test_scene_unknown_keys_list_the_known_ones():
         Scene.from_dict({"plates": {}})
     with pytest.raises(ValueError, match="inplane_loads"):
         Scene.from_dict({"inplane_loads": [1.0, 2.0, 3.0]})
-    with pytest.raises(ValueError, match="`edges`"):
+    with pytest.raises(ValueError, match="`nonlinear.edges`"):
         Scene(nonlinear={"edges": "clamped"})
-    with pytest.raises(ValueError, match="`mach` must exceed 1"):
+    with pytest.raises(ValueError, match="`fluid.mach` must exceed 1"):
         Scene(fluid={"model": "piston", "mach": 0.8})
     with pytest.raises(ValueError, match="`damping_ratio` must be >= 0"):
         Scene(damping_ratio=-0.1)
@@ -375,7 +375,7 @@ def test_scene_unknown_keys_list_the_known_ones():
 
 def test_flutter_command_rejects_negative_damping(capsys):
     assert main(["flutter", *SMALL, "--damping-ratio", "-0.01", "--no-sensitivities"]) == 2
-    assert "`damping_ratio` must be >= 0" in capsys.readouterr().err
+    assert "`--damping-ratio` must be >= 0" in capsys.readouterr().err
 
 
 SHELL_ARGS = ["--a", "0.4", "--b", "0.8", "--h", "0.003", "--E", "70e9", "--nu", "0.33",
@@ -538,10 +538,9 @@ def test_convergence_command_and_its_extrapolation(capsys):
 
 def test_error_messages_name_the_command_line_flag(capsys):
     assert main(["stability", *SMALL, "--v-max", "-5"]) == 2
-    assert "`v_max` must be >= 0" in (err := capsys.readouterr().err)
-    assert "(on the command line `v_max` is --v-max)" in err
+    assert "`--v-max` must be > 0.0 m/s" in capsys.readouterr().err
     assert main(["stability", "--modes", "2", "--fluid-modes", "0"]) == 2
-    assert "`circulation_modes` is --fluid-modes" in capsys.readouterr().err
+    assert "`--fluid-modes` must be" in capsys.readouterr().err
     assert main(["stability", *SMALL, "--rho", "-1"]) == 2  # plate or fluid density: no hint
     assert "on the command line" not in capsys.readouterr().err
 

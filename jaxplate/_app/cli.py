@@ -5,6 +5,7 @@ import gc
 import json
 import os
 import pathlib
+import re
 import sys
 
 WATER_SOUND_SPEED = 1480.0  # m/s
@@ -72,12 +73,14 @@ def _modes(values: list[int]):
     raise ValueError(f"`--modes` takes NS or NX NY, got {len(values)} numbers: {values}.")
 
 
-def _scene_from_args(args, name="stability", analyses=("linear",), **fields):
-    from .scene import PLATE_KEYS, Scene
+def _scene_fields(args, name="stability", analyses=("linear",), **fields) -> dict:
+    """The scene's fields from the physics flags (plain data, checked before JAX
+    is imported: `_check_before_jax`)."""
+    from .scene_checks import PLATE_KEYS
 
     if "nonlinear" not in fields and any(k != 0.0 for k in args.curvature):
         fields["nonlinear"] = {"curvature": tuple(args.curvature)}
-    return Scene(
+    return dict(
         name=name,
         plate={k: getattr(args, k) for k in PLATE_KEYS},
         fluid=_fluid_from_args(args),
@@ -87,6 +90,12 @@ def _scene_from_args(args, name="stability", analyses=("linear",), **fields):
         analyses=analyses,
         **fields,
     )
+
+
+def _scene_from_args(args, name="stability", analyses=("linear",), **fields):
+    from .scene import Scene
+
+    return Scene(**_scene_fields(args, name, analyses, **fields))
 
 
 def _cmd_stability(args) -> int:
@@ -329,11 +338,6 @@ def _cmd_bifurcation(args) -> int:
     from .report_bifurcation import bifurcation_summary
     from .scene import Workspace
 
-    for o in args.orders:
-        if o < 3 or o % 2 == 0:
-            raise ValueError(f"`--orders` must be odd integers >= 3, got {o}.")
-    if args.cycles < 0 or args.rhombs < 0:
-        raise ValueError("`--cycles` and `--rhombs` must be >= 0.")
     scene = _nonlinear_scene(args, "bifurcation", ())
     design = scene.design
     if args.v_max is None and args.fluid == "piston" and design.fluid is not None:
@@ -381,10 +385,6 @@ def _first_divergence(ws) -> float:
 def _cmd_convergence(args) -> int:
     from .convergence import convergence, convergence_summary
 
-    for flag, values in (("--plate-ladder", args.plate_ladder),
-                         ("--fluid-ladder", args.fluid_ladder)):
-        if min(values) < 1:
-            raise ValueError(f"`{flag}` must list mode counts >= 1, got {values}.")
     scene = _scene_from_args(args, "convergence", ("linear",))
     res = convergence(scene, args.quantity, args.plate_ladder, args.fluid_ladder,
                       v_max=args.v_max, progress=_progress(args))
@@ -405,9 +405,10 @@ def _figure_args(p: argparse.ArgumentParser) -> None:
 def _cmd_run(args) -> int:
     from .run import run_scene
     from .scene import Scene, default_scene
+    from .scene_checks import results_folder
 
     scene = default_scene() if args.scene is None else Scene.from_json(args.scene)
-    out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("results") / scene.name
+    out_dir = pathlib.Path(args.out) if args.out else results_folder(scene.name)
     from .cache import light_compilation
 
     with light_compilation("bifurcation" not in scene.analyses):
@@ -556,9 +557,93 @@ def _draws_in_a_second_process(args) -> bool:
 _OWN_PROCESS = False
 
 
+#: The flag of each scene field that the physics flags set.
+_SCENE_FLAGS = {
+    **{f"plate.{k}": f"--{k}" for k in ("a", "b", "h", "E", "nu", "rho")},
+    "fluid.sound_speed": "--sound-speed", "fluid.circulation_modes": "--fluid-modes",
+    "fluid.mach": "--mach", "modes": "--modes", "modes[0]": "--modes", "modes[1]": "--modes",
+    "speed_range[0]": "--v-min", "speed_range[1]": "--v-max", "samples": "--samples",
+    "damping_ratio": "--damping-ratio", "inplane_loads[0]": "--nx", "inplane_loads[1]": "--ny",
+    "nonlinear.curvature[0]": "--curvature", "nonlinear.curvature[1]": "--curvature",
+}
+
+
+def _check_before_jax(args) -> None:
+    """The checks of the flags and the scene file that need no JAX, run before it is
+    imported: bad input is answered at once. **Raises:** `ValueError` naming the flag
+    or the scene field."""
+    from . import scene_checks as sc
+
+    for flag in ("out", "plot"):
+        if getattr(args, flag, None) is not None:
+            sc.check_out_folder(getattr(args, flag), f"--{flag}")
+    if args.command in ("run", "sweep", "optimize"):
+        if args.scene is not None:
+            data = sc.read_json(args.scene)
+            if args.command != "run" and isinstance(data, dict):
+                data = {k: v for k, v in data.items() if k != args.command}
+            sc.check_scene(data)
+        return
+    fields = {}
+    if hasattr(args, "damping_ratio"):
+        fields["damping_ratio"] = args.damping_ratio
+    if hasattr(args, "edges"):
+        fields["nonlinear"] = {"edges": args.edges, "curvature": tuple(args.curvature)}
+    if getattr(args, "nx", 0.0) != 0.0 or getattr(args, "ny", 0.0) != 0.0:
+        fields["inplane_loads"] = (args.nx, args.ny)
+    scene = _scene_fields(args, args.command, (), **fields)
+    piston = getattr(args, "fluid", "water") == "piston" and not args.vacuum
+    if piston:
+        sc.real("--air-density", args.air_density, above=0, unit="kg/m^3")
+        sc.real("--mach", args.mach, above=1)
+        sc.real("--lambda-max", args.lambda_max, above=0)
+    if args.sound_speed is not None:
+        sc.real("--sound-speed", args.sound_speed, above=0, unit="m/s")
+    try:
+        sc.check_scene(scene)
+    except ValueError as e:  # the scene's field names as the flags that set them
+        flags = dict(_SCENE_FLAGS, **{"fluid.rho": "--air-density" if piston
+                                      else "--fluid-density"})
+        message = re.sub(r"scene `([^`]+)`", lambda m: f"`{flags.get(m[1], m[1])}`", str(e))
+        raise ValueError(message.replace('"model": "potential"', "--fluid water")) from None
+    if args.command == "convergence":
+        for flag, values in (("--plate-ladder", args.plate_ladder),
+                             ("--fluid-ladder", args.fluid_ladder)):
+            for v in values:
+                sc.count(flag, v, "mode counts")
+        sc.check_memory((max(args.plate_ladder),) * 2, max(args.fluid_ladder), args.samples)
+    if args.command == "bifurcation":
+        for o in args.orders:
+            if o < 3 or o % 2 == 0:
+                raise ValueError(f"`--orders` must be odd integers >= 3, got {o}.")
+        sc.count("--cycles", args.cycles, "exact limit cycles on the branch")
+        if args.rhombs < 0:
+            raise ValueError(f"`--rhombs` must be >= 0, got {args.rhombs}.")
+    if args.command == "equilibria":
+        sc.count("--points", args.points, "speeds on the branch")
+    if args.command == "simulate":
+        n = sc.plate_modes(scene["modes"])
+        if not 0 <= args.mode < n[0] * n[1]:
+            raise ValueError(f"`--mode` must be in [0, {n[0] * n[1]}), got {args.mode}.")
+        sc.real("--speed", args.speed, at_least=0, unit="m/s")
+        sc.real("--periods", args.periods, above=0)
+        sc.real("--rtol", args.rtol, above=0)
+        sc.real("--amplitude", args.amplitude)
+        sc.count("--saves", args.saves, "saved time points")
+
+
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # the subcommand's usage and flags, not the top level's
+        _subparser(parser, args.command).error(
+            f"unrecognized arguments: {' '.join(extra)}")
+    try:
+        _check_before_jax(args)
+    except ValueError as e:
+        print(f"jaxplate: error: {e}{_flag_hint(str(e), parser, args.command)}",
+              file=sys.stderr)
+        return 2
     from .figure_process import FigureDrawer
 
     # Started before this process imports JAX: the figure process's own imports
@@ -640,7 +725,6 @@ def light_xla_flags(command: str, flags: str, jaxlib: tuple[int, ...] | None) ->
 def _jaxlib_version() -> tuple[int, ...] | None:
     """jaxlib's version from its `version.py`, read without importing it."""
     import importlib.util
-    import re
 
     spec = importlib.util.find_spec("jaxlib")
     if spec is None or not spec.submodule_search_locations:
@@ -660,19 +744,25 @@ _FLAG_ALIASES = {"circulation_modes": "--fluid-modes", "num": "--samples",
 _AMBIGUOUS = {"rho"}
 
 
+def _subparser(parser, command: str) -> argparse.ArgumentParser:
+    """The parser of subcommand `command` (argparse keeps the subcommands among the
+    top-level parser's actions)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction) and command in action.choices:
+            return action.choices[command]
+    return parser
+
+
 def _flag_hint(message: str, parser, command: str) -> str:
     """` (flags: `v_max` is --v-max, ...)` for the library names a message quotes in
     backticks that are flags of `command` (the library names its arguments; the
     command line spells them differently)."""
-    import re
 
     flags = {}
-    for action in parser._actions:  # argparse keeps the subcommands here
-        if isinstance(action, argparse._SubParsersAction) and command in action.choices:
-            for a in action.choices[command]._actions:
-                longs = [o for o in a.option_strings if o.startswith("--")]
-                if longs:
-                    flags[a.dest] = longs[0]
+    for a in _subparser(parser, command)._actions:
+        longs = [o for o in a.option_strings if o.startswith("--")]
+        if longs:
+            flags[a.dest] = longs[0]
     flags.update({k: v for k, v in _FLAG_ALIASES.items()
                   if v in flags.values()})
     named = []

@@ -281,8 +281,9 @@ def _plot_vg(path, before, after):
 def run_optimize_command(args) -> int:
     """The `jaxplate optimize` handler."""
     scene, block = read_optimize_scene(args.scene)
-    out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("results") / (
-        scene.name + "-optimize")
+    from .scene_checks import results_folder
+
+    out_dir = pathlib.Path(args.out) if args.out else results_folder(scene.name, "-optimize")
     summary = run_optimize(scene, block, out_dir, progress=not args.quiet)
     print(optimize_summary(summary))
     return 0

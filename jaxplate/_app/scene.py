@@ -9,7 +9,6 @@ kernel.
 import dataclasses
 import functools
 import json
-import pathlib
 from typing import Any
 
 import numpy as np
@@ -17,7 +16,6 @@ import numpy as np
 from .._models.design import Design, build, nonlinear_terms
 from .._models.linear import LinearModel
 from .._models.reduced import ReducedModel, reduced_model
-from .._physics.basis import mode_shape
 from .._physics.circulation.edge import EdgeBasis
 from .._physics.circulation.sine import SineBasis
 from .._physics.fluid.base import AbstractFluid
@@ -26,22 +24,20 @@ from .._physics.fluid.potential import PotentialFlow
 from .._physics.laminate import LaminatedPlate, PlyMaterial
 from .._physics.plate import AbstractPlate, Plate
 from .._physics.vonkarman import VonKarmanTerms
-from .._validation import check_count, check_nonnegative
+from .scene_checks import (
+    FLUID_KEYS,
+    MATERIAL_KEYS,
+    PLATE_KEYS,
+    check_fluid,
+    check_plate,
+    check_scene,
+)
+from .scene_checks import read_json as read_json
+from .scene_checks import split_block as split_block
 
-PLATE_KEYS = tuple(f.name for f in dataclasses.fields(Plate))
-#: A laminated plate: `{"a", "b", "laminate": {"angles", "thicknesses", "material"}}`.
-LAMINATE_KEYS = ("angles", "thicknesses", "material")
-MATERIAL_KEYS = tuple(f.name for f in dataclasses.fields(PlyMaterial))
-#: The keys a scene's `plate` may hold in any of its three forms.
-PLATE_FORMS_KEYS = PLATE_KEYS + ("laminate", "thickness_coefficients")
-NONLINEAR_KEYS = ("edges", "curvature", "method")
-KNOWN_ANALYSES = ("linear", "critical", "equilibria", "bifurcation")
 #: Fluid models a scene may name (`"model"`, default "potential") and their keys.
-FLUID_MODELS = {
-    "potential": (PotentialFlow, ("rho", "circulation_modes", "sound_speed",
-                                  "circulation_basis")),
-    "piston": (PistonTheory, ("mach", "rho", "aerodynamic_damping", "one_sided")),
-}
+FLUID_MODELS = {"potential": (PotentialFlow, FLUID_KEYS["potential"]),
+                "piston": (PistonTheory, FLUID_KEYS["piston"])}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,7 +46,8 @@ class Scene:
 
     **Fields:**
 
-    - `name`: used for the results folder.
+    - `name`: a label; the results folder is `results/<name>` with the name made
+      safe as one folder name (`scene_checks.folder_name`).
     - `plate`: dict of `Plate` arguments (`a, b, h, E, nu, rho`); missing keys take
       the seed's defaults. Two other forms: a laminate, `{"a": .., "b": ..,
       "laminate": {"angles": [deg, ...], "thicknesses": [m, ...], "material":
@@ -100,33 +97,9 @@ class Scene:
     analyses: tuple = ("linear", "critical", "equilibria")
 
     def __post_init__(self):
-        _plate_form(self.plate)
-        if self.fluid is not None:
-            _fluid_model(self.fluid)
-        _check_keys("nonlinear", self.nonlinear, NONLINEAR_KEYS)
         if isinstance(self.modes, list):  # JSON gives a list for a pair
             object.__setattr__(self, "modes", tuple(self.modes))
-        mode_shape(self.modes, "modes")
-        if self.damping_ratio is not None:
-            check_nonnegative("damping_ratio", self.damping_ratio)
-        if self.inplane_loads is not None and len(self.inplane_loads) != 2:
-            raise ValueError(
-                "scene `inplane_loads` must be [Nx, Ny] in N/m (or null for none), got "
-                f"{list(self.inplane_loads)}."
-            )
-        check_count("samples", self.samples, "speeds in the sweep")
-        if len(self.speed_range) != 2:
-            raise ValueError("scene `speed_range` must be [v_min, v_max] (v_max may be null).")
-        bad = [a for a in self.analyses if a not in KNOWN_ANALYSES]
-        if bad:
-            raise ValueError(
-                f"scene `analyses` has unknown names {bad}; choose from {list(KNOWN_ANALYSES)}."
-            )
-        if "critical" in self.analyses and "linear" not in self.analyses:
-            raise ValueError(
-                "scene `analyses`: \"critical\" refines the stability map's transitions; "
-                "add \"linear\" too."
-            )
+        check_scene({f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
         # Build the design once to validate the physical values.
         self.design
 
@@ -157,11 +130,8 @@ class Scene:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Scene":
+        check_scene(d)
         d = dict(d)
-        known = [f.name for f in dataclasses.fields(cls)]
-        unknown = set(d) - set(known)
-        if unknown:
-            raise ValueError(f"scene has unknown keys {sorted(unknown)}; use {known}.")
         for key in ("speed_range", "analyses", "inplane_loads"):
             if d.get(key) is not None:
                 d[key] = tuple(d[key])
@@ -208,38 +178,9 @@ class Scene:
         return out
 
 
-def _check_keys(field: str, d: dict, known) -> None:
-    if not isinstance(d, dict):
-        raise ValueError(f"scene `{field}` must be a JSON object (dict), got {d!r}.")
-    unknown = set(d) - set(known)
-    if unknown:
-        raise ValueError(f"scene `{field}` has unknown keys {sorted(unknown)}; use {list(known)}.")
-
-
-def _plate_form(d: dict) -> str:
-    """`"isotropic"`, `"laminate"` or `"variable_thickness"`: the form of a scene's
-    `plate` dict, its keys checked."""
-    _check_keys("plate", d, PLATE_FORMS_KEYS)
-    if "laminate" in d:
-        _check_keys("plate", d, ("a", "b", "laminate"))
-        lam = d["laminate"]
-        _check_keys("plate.laminate", lam, LAMINATE_KEYS)
-        missing = [k for k in ("angles", "thicknesses") if k not in lam]
-        if missing:
-            raise ValueError(
-                f"scene `plate.laminate` needs {missing}: one fibre angle (degrees) and "
-                "one thickness (m) per ply, bottom to top."
-            )
-        _check_keys("plate.laminate.material", lam.get("material", {}), MATERIAL_KEYS)
-        return "laminate"
-    if "thickness_coefficients" in d:
-        return "variable_thickness"
-    return "isotropic"
-
-
 def _build_plate(d: dict) -> AbstractPlate:
     """The plate of a scene's `plate` dict (`Scene`, field `plate`)."""
-    form = _plate_form(d)
+    form = check_plate(d)
     if form == "laminate":
         lam = d["laminate"]
         geometry = {k: d[k] for k in ("a", "b") if k in d}
@@ -290,36 +231,14 @@ def _plate_inputs(plate: AbstractPlate) -> dict:
     return {k: _listed(v) for k, v in plate.parameters().items()}
 
 
-def _fluid_model(d: dict):
-    """The fluid class a scene's `fluid` dict names, its keys checked."""
-    if not isinstance(d, dict):
-        raise ValueError(
-            f"scene `fluid` must be a JSON object (dict) or null for vacuum, got {d!r}."
-        )
-    name = d.get("model", "potential")
-    if name not in FLUID_MODELS:
-        raise ValueError(
-            f"scene `fluid` has unknown model {name!r}; use one of {list(FLUID_MODELS)}."
-        )
-    cls, keys = FLUID_MODELS[name]
-    _check_keys("fluid", d, ("model",) + keys)
-    if name == "piston" and "mach" not in d:
-        raise ValueError('scene `fluid` of model "piston" needs `mach` (> 1).')
-    return cls
-
-
 CIRCULATION_BASES = {"sine": SineBasis, "edge": EdgeBasis}
 
 
 def _build_fluid(d: dict) -> AbstractFluid:
     kwargs = {k: v for k, v in d.items() if k not in ("model", "circulation_basis")}
     if "circulation_basis" in d:
-        name = d["circulation_basis"]
-        if name not in CIRCULATION_BASES:
-            raise ValueError(f"scene `fluid` has unknown circulation_basis {name!r}; use "
-                             f"one of {list(CIRCULATION_BASES)}.")
-        kwargs["basis"] = CIRCULATION_BASES[name]()
-    return _fluid_model(d)(**kwargs)
+        kwargs["basis"] = CIRCULATION_BASES[d["circulation_basis"]]()
+    return FLUID_MODELS[check_fluid(d)][0](**kwargs)
 
 
 class Workspace:
@@ -370,37 +289,3 @@ def default_scene() -> Scene:
     float64 on (a module-level scene held a float32 plate: `h = 0.01999999955`,
     divergence speed off by 2e-8)."""
     return Scene()
-
-
-def read_json(path) -> dict:
-    """The JSON object of a scene file. **Raises:** `ValueError` naming the file when
-    it does not exist or is not valid JSON."""
-    path = pathlib.Path(path)
-    if not path.exists():
-        raise ValueError(f"scene file {str(path)!r} does not exist.")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise ValueError(f"scene file {str(path)!r} is not valid JSON: {e}") from None
-
-
-def split_block(path, key: str, known: tuple, example: str) -> tuple[dict, dict]:
-    """`(scene_dict, block)`: a scene file's extra top-level block `key` (a study
-    such as `"sweep"` or `"optimize"`, read by its command) and the rest, the scene.
-
-    **Raises:** `ValueError` naming the file or the key for a missing file, invalid
-    JSON, no such block (the message shows `example`), a block that is not an
-    object, or unknown keys in it (listing `known`).
-    """
-    data = read_json(path)
-    if not isinstance(data, dict) or key not in data:
-        raise ValueError(f'scene file {str(path)!r} has no "{key}" block: add e.g. '
-                         f'"{key}": {example}.')
-    block = data.pop(key)
-    if not isinstance(block, dict):
-        raise ValueError(f'scene "{key}" must be a JSON object, got {block!r}.')
-    unknown = set(block) - set(known)
-    if unknown:
-        raise ValueError(f'scene "{key}" has unknown keys {sorted(unknown)}; use '
-                         f"{list(known)}.")
-    return data, block

@@ -378,8 +378,9 @@ def run_sweep_command(args) -> int:
     if args.chunk_size is not None and args.chunk_size < 1:
         raise ValueError(f"`--chunk-size` must be a positive integer, got {args.chunk_size}.")
     scene, block = read_sweep_scene(args.scene)
-    out_dir = pathlib.Path(args.out) if args.out else pathlib.Path("results") / (
-        scene.name + "-sweep")
+    from .scene_checks import results_folder
+
+    out_dir = pathlib.Path(args.out) if args.out else results_folder(scene.name, "-sweep")
     summary = run_sweep(scene, block, out_dir, chunk_size=args.chunk_size,
                         method=args.method, progress=not args.quiet)
     print(sweep_summary(summary))
