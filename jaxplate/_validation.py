@@ -32,8 +32,8 @@ def _fmt(value) -> str:
 
 
 def _values(name: str, value) -> np.ndarray | None:
-    if isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"`{name}` must be a real number, got the bool {value!r}.")
+    if value is None or isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"`{name}` must be a real number, got {value!r}.")
     if not is_concrete(value):
         return None
     try:
@@ -49,12 +49,12 @@ def _values(name: str, value) -> np.ndarray | None:
 
 
 def check_not_text(name: str, value, owner: str = "") -> None:
-    """Refuse a string or a bool where a number is expected (NumPy would silently
-    parse `"0.02"` and take True as 1). **Raises:** `ValueError` naming `name` (and
+    """Refuse a string, bool, None or dict where a number is expected (NumPy would
+    silently parse `"0.02"` and take True as 1). **Raises:** `ValueError` naming `name` (and
     its `owner`, e.g. `Ply`)."""
     who = f"{owner} " if owner else ""
-    if isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{who}`{name}` must be a real number, got the bool {value!r}.")
+    if value is None or isinstance(value, (bool, np.bool_, dict)):
+        raise ValueError(f"{who}`{name}` must be a real number, got {value!r}.")
     if isinstance(value, (str, bytes)):
         raise ValueError(
             f"{who}`{name}` must be a real number (or array), got the string {value!r}: "

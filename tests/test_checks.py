@@ -219,5 +219,18 @@ def test_traced_damping_ratio_and_loads_are_checked():
 ])
 def test_booleans_are_not_numbers(make):
     # Before: `Plate(h=True)` was a 1 m plate.
-    with pytest.raises(ValueError, match="bool|scalar"):
+    with pytest.raises(ValueError, match="must be a real number, got (True|False)|scalar"):
+        make()
+
+
+@pytest.mark.parametrize("make, name", [
+    (lambda: jp.Plate(h=None), "h"),
+    (lambda: jp.PotentialFlow(rho=None), "rho"),
+    (lambda: jp.PistonTheory(mach=2.0, rho={}), "rho"),
+    (lambda: jp.linear_model(jp.Plate(), None, 2, inplane_loads=(None, 1.0)), "Nx"),
+])
+def test_null_and_wrong_types_name_the_field(make, name):
+    # Before: "None is not a valid value for jnp.array", a TypeError for a dict,
+    # "`Nx` must be finite, got nan".
+    with pytest.raises(ValueError, match=f"`{name}` must be a real number, got"):
         make()

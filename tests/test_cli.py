@@ -131,7 +131,7 @@ def test_bad_scene_files(tmp_path):
         Scene.from_dict({"plate": {"thickness": 1.0}})
     with pytest.raises(ValueError, match="analyses"):
         Scene(analyses=("chaos",))
-    with pytest.raises(ValueError, match="`h`"):
+    with pytest.raises(ValueError, match="`plate.h`"):
         Scene(plate={"h": -1.0})
 
 
