@@ -7,6 +7,7 @@ when `main` returned: the checks must come before the import (no timing is asser
 
 import json
 import pathlib
+import re
 import subprocess
 import sys
 
@@ -48,6 +49,7 @@ def _scene_file(tmp_path, data, name="scene.json"):
     # Before: IndexError after building the model.
     (["bifurcation", "--cycles", "0"], "`--cycles` must be a whole number >= 1"),
     (["stability", "--samples", "100000000"], "`--samples` = 100000000 is more than"),
+    (["convergence", "--fluid-ladder", "8", "300"], "use `--fluid-modes` <= "),
 ])
 def test_bad_flags_exit_2_before_jax_is_imported(tmp_path, argv, message):
     code, jax_imported, err = _cli(tmp_path, *argv)
@@ -110,12 +112,12 @@ def test_memory_is_estimated_before_building():
     # 20 x 20 plate modes with 200 x 200 circulation modes: the kernel matrix alone
     # holds (200^2)^2 floats, 12 GiB.
     with pytest.raises(ValueError, match=r"needs about .* GiB of memory .* use "
-                                         r"fluid.circulation_modes <= (\d+)") as e:
+                                         r"`fluid.circulation_modes` <= (\d+)") as e:
         check_memory((20, 20), 200, 201, limit=4 * scene_checks.GIB)
-    k = int(str(e.value).split("circulation_modes <= ")[1].split()[0].rstrip("."))
+    k = int(re.search(r"<= (\d+)", str(e.value))[1])
     assert scene_checks.memory_bytes((20, 20), k, 201) <= 4 * scene_checks.GIB
     assert scene_checks.memory_bytes((20, 20), k + 1, 201) > 4 * scene_checks.GIB
-    with pytest.raises(ValueError, match="modes <= 34 per direction"):
+    with pytest.raises(ValueError, match="`modes` <= 34 per direction"):
         check_memory((200, 200), None, 201, limit=20 * scene_checks.GIB)
     check_memory((4, 4), 16, 201, limit=1 * scene_checks.GIB)  # the seed fits
 

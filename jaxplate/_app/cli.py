@@ -600,18 +600,29 @@ def _check_before_jax(args) -> None:
     if args.sound_speed is not None:
         sc.real("--sound-speed", args.sound_speed, above=0, unit="m/s")
     try:
-        sc.check_scene(scene)
+        _check_flags(args, sc, scene)
     except ValueError as e:  # the scene's field names as the flags that set them
         flags = dict(_SCENE_FLAGS, **{"fluid.rho": "--air-density" if piston
                                       else "--fluid-density"})
-        message = re.sub(r"scene `([^`]+)`", lambda m: f"`{flags.get(m[1], m[1])}`", str(e))
+        message = re.sub(r"(?:scene )?`([^`]+)`", lambda m: f"`{flags.get(m[1], m[1])}`",
+                         str(e))
         raise ValueError(message.replace('"model": "potential"', "--fluid water")) from None
+
+
+def _check_flags(args, sc, scene: dict) -> None:
+    """`_check_before_jax` of a command with physics flags, on its scene's fields."""
+    sc.check_scene(scene)
     if args.command == "convergence":
         for flag, values in (("--plate-ladder", args.plate_ladder),
                              ("--fluid-ladder", args.fluid_ladder)):
             for v in values:
                 sc.count(flag, v, "mode counts")
-        sc.check_memory((max(args.plate_ladder),) * 2, max(args.fluid_ladder), args.samples)
+        # Each ladder at the other's setting (`convergence`).
+        n1 = None if scene["fluid"] is None else args.fluid_modes
+        sc.check_memory((max(args.plate_ladder),) * 2, n1, args.samples)
+        if n1 is not None:
+            sc.check_memory(sc.plate_modes(scene["modes"]), max(args.fluid_ladder),
+                            args.samples)
     if args.command == "bifurcation":
         for o in args.orders:
             if o < 3 or o % 2 == 0:

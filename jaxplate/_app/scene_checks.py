@@ -311,14 +311,14 @@ def check_memory(modes: tuple[int, int], circulation_modes: int | None, samples:
     if circulation_modes is not None:
         k = largest(lambda c: memory_bytes(modes, c, samples) <= limit)
         if 0 < k < circulation_modes:
-            hints.append(f"fluid.circulation_modes <= {k}")
+            hints.append(f"`fluid.circulation_modes` <= {k}")
     k = largest(lambda m: memory_bytes((m, max(1, round(m * ny / nx))),
                                        circulation_modes, samples) <= limit)
     if 0 < k < nx:
-        hints.append(f"modes <= {k} per direction" if nx == ny else f"nx <= {k}")
+        hints.append(f"`modes` <= {k} per direction" if nx == ny else f"`modes[0]` <= {k}")
     k = largest(lambda s: memory_bytes(modes, circulation_modes, s) <= limit)
     if 0 < k < samples:
-        hints.append(f"samples <= {k}")
+        hints.append(f"`samples` <= {k}")
     fix = " or ".join(h for h in hints if h) or "fewer modes"
     raise ValueError(
         f"scene needs about {need / GIB:.3g} GiB of memory ({nx} x {ny} plate modes"
