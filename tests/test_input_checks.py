@@ -45,7 +45,7 @@ def _scene_file(tmp_path, data, name="scene.json"):
     (["stability", "--v-max", "-5"], "`--v-max` must be > 0.0 m/s"),
     (["stability", "--h", "-1"], "`--h` must be > 0 m"),
     (["stability", "--fluid-density", "0"], "`--fluid-density` must be > 0"),
-    (["flutter", "--fluid", "piston", "--mach", "0.5"], "`--mach` must be > 1"),
+    (["flutter", "--fluid", "piston", "--mach", "0.5"], "`--mach` must exceed 1"),
     # Before: IndexError after building the model.
     (["bifurcation", "--cycles", "0"], "`--cycles` must be a whole number >= 1"),
     (["stability", "--samples", "100000000"], "`--samples` = 100000000 is more than"),

@@ -170,8 +170,6 @@ def _cmd_simulate(args) -> int:
     ws = Workspace(scene)
     rom = ws.reduced_model if not args.linear else ws.linear_rom
     n = rom.size
-    if not 0 <= args.mode < n:
-        raise ValueError(f"`--mode` must be in [0, {n}), got {args.mode}.")
     theta0 = np.zeros(n)
     theta0[args.mode] = args.amplitude * float(ws.plate.h)
     f1 = float(ws.linear_model.natural_frequencies()[0]) / (2 * np.pi)
@@ -594,8 +592,6 @@ def _check_before_jax(args) -> None:
     scene = _scene_fields(args, args.command, (), **fields)
     piston = getattr(args, "fluid", "water") == "piston" and not args.vacuum
     if piston:
-        sc.real("--air-density", args.air_density, above=0, unit="kg/m^3")
-        sc.real("--mach", args.mach, above=1)
         sc.real("--lambda-max", args.lambda_max, above=0)
     if args.sound_speed is not None:
         sc.real("--sound-speed", args.sound_speed, above=0, unit="m/s")
@@ -768,7 +764,6 @@ def _flag_hint(message: str, parser, command: str) -> str:
     """` (flags: `v_max` is --v-max, ...)` for the library names a message quotes in
     backticks that are flags of `command` (the library names its arguments; the
     command line spells them differently)."""
-
     flags = {}
     for a in _subparser(parser, command)._actions:
         longs = [o for o in a.option_strings if o.startswith("--")]
