@@ -49,7 +49,7 @@ def _scene_file(tmp_path, data, name="scene.json"):
     # Before: IndexError after building the model.
     (["bifurcation", "--cycles", "0"], "`--cycles` must be a whole number >= 1"),
     (["stability", "--samples", "100000000"], "`--samples` = 100000000 is more than"),
-    (["convergence", "--fluid-ladder", "8", "300"], "use `--fluid-modes` <= "),
+    (["convergence", "--fluid-ladder", "8", "1000"], "use `--fluid-modes` <= "),
 ])
 def test_bad_flags_exit_2_before_jax_is_imported(tmp_path, argv, message):
     code, jax_imported, err = _cli(tmp_path, *argv)
