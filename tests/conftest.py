@@ -34,6 +34,7 @@ def _older_cpu_emitters() -> None:
 _older_cpu_emitters()
 
 import jax  # noqa: E402
+import pytest  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
@@ -45,3 +46,16 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 # suite fully optimised.
 if os.environ.get("JAXPLATE_FULL_OPTIMIZATION", "").strip().lower() in ("", "0", "false", "no"):
     jax.config.update("jax_disable_most_optimizations", True)
+
+
+@pytest.fixture
+def figures(monkeypatch):
+    """The figures the plotting functions save, kept open (drawn) for inspection."""
+    import matplotlib.pyplot as plt
+
+    kept = []
+    close = plt.close
+    monkeypatch.setattr(plt, "close", lambda fig=None: kept.append(fig))
+    yield kept
+    for fig in kept:
+        close(fig)

@@ -93,17 +93,6 @@ def test_stability_reports_progress_on_stderr_and_quiet_silences_it(capsys, tmp_
 # Checks that a figure reads: no text over another text, the legend or the data.
 
 
-@pytest.fixture
-def figures(monkeypatch):
-    """The figures the plotting functions save, kept open (drawn) for inspection."""
-    kept = []
-    close = plt.close
-    monkeypatch.setattr(plt, "close", lambda fig=None: kept.append(fig))
-    yield kept
-    for fig in kept:
-        close(fig)
-
-
 def _data_points(ax):
     """Display coordinates of what an axes draws: line vertices with their segments
     sampled every 2 pixels, and scatter points; clipped parts left out."""

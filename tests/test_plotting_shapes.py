@@ -1,21 +1,8 @@
 """Mode-shape figures of critical points: the deflection field against a direct sum."""
 
-import matplotlib.pyplot as plt
 import numpy as np
-import pytest
 
 from jaxplate._app.plotting_shapes import deflection, plot_mode_shapes
-
-
-@pytest.fixture
-def figures(monkeypatch):
-    """The figures saved, kept open for inspection."""
-    kept = []
-    close = plt.close
-    monkeypatch.setattr(plt, "close", lambda fig=None: kept.append(fig))
-    yield kept
-    for fig in kept:
-        close(fig)
 
 
 def test_deflection_is_the_modal_sum_and_the_figure_is_written(tmp_path, figures):
