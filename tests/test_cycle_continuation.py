@@ -3,6 +3,7 @@ a quintic term, whose cycles and their fold are known in closed form."""
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import jaxplate as jp
 
@@ -45,3 +46,20 @@ def test_subcritical_branch_turns_at_the_fold_and_gains_stability():
     np.testing.assert_allclose(m.real, np.exp(2 * np.pi * 2 * s * (1 - 2 * s)), rtol=1e-6)
     full = problem.orbit(branch.states[i], mu[i])
     assert jp.RESULTS.successful == full.result and bool(full.stable)
+
+
+def test_a_start_that_is_not_an_orbit_is_refused():
+    # An equilibrium solves the shooting equations for every period (spurious_root):
+    # continuing it would give a zero-amplitude "branch" of equilibria.
+    def vdp(t, z, mu):
+        x, y = z
+        return jnp.stack([y, mu * (1 - x * x) * y - x])
+
+    eq = jp.periodic_orbit(vdp, [1e-12, 0.0], 6.0, 1.0, section=1)
+    assert jp.RESULTS.spurious_root == eq.result
+    with pytest.raises(ValueError, match="equilibrium"):
+        jp.continue_periodic_orbits(vdp, eq, 1.0, section=1, ds=0.02, p_min=0.5, p_max=1.5)
+    failed = jp.periodic_orbit(vdp, [1.0, 0.0], 3.0, 1.0, section=1, max_steps=1)
+    with pytest.raises(ValueError, match="max_steps_reached"):
+        jp.continue_periodic_orbits(vdp, failed, 1.0, section=1, ds=0.02, p_min=0.5,
+                                    p_max=1.5)

@@ -4,6 +4,7 @@ autodiff) against closed forms and published constants."""
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import AIR, ALU, piston_panel
 from scipy.special import ellipk
 
 import jaxplate as jp
@@ -60,6 +61,22 @@ def test_van_der_pol_period_matches_the_published_constant():
                                rtol=1e-6)
 
 
+def test_a_multiple_of_the_period_is_reduced_to_the_minimal_one():
+    # From a guess of twice (three times) the period Newton converges onto the cycle
+    # run twice (three times), which solves the shooting equations too: the orbit
+    # returns to its start at T / k, so it is reported with the minimal period and
+    # the minimal period's multipliers.
+    for guess in (13.3, 20.0):
+        o = jp.periodic_orbit(van_der_pol, jnp.array([2.0, 0.0]), guess, 1.0, section=1)
+        assert result_name(o.result) == "successful"
+        np.testing.assert_allclose(float(o.period), 6.663286859323130, rtol=1e-10)
+        np.testing.assert_allclose(np.asarray(o.states)[-1], np.asarray(o.states)[0],
+                                   atol=1e-8)
+        mult = np.sort(np.abs(np.asarray(o.floquet_multipliers)))
+        np.testing.assert_allclose(mult[0], 8.59695e-4, rtol=1e-4)  # exp(-1.061 T)
+        assert float(o.residual) < 1e-8
+
+
 def test_failure_is_an_outcome():
     o = jp.periodic_orbit(van_der_pol, [1.0, 0.0], 3.0, 1.0, section=1, max_steps=1)
     assert result_name(o.result) == "max_steps_reached"
@@ -91,16 +108,18 @@ def test_single_mode_backbone_is_the_exact_duffing_period():
     assert bb.to_dict()["master"] == 0
 
 
-def test_piston_panel_limit_cycles_grow_like_the_square_root_past_the_hopf_point():
+@pytest.fixture(scope="module")
+def panel():
+    return piston_panel()
+
+
+def test_piston_panel_limit_cycles_grow_like_the_square_root_past_the_hopf_point(panel):
     # Supersonic square panel, piston theory with aerodynamic damping (mass ratio
     # 0.1, M = 2): von Karman stretching makes the Hopf point supercritical, so past
     # it a stable cycle grows like sqrt(lambda - lambda_cr) (DESIGN.md section 6).
-    alu = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
-    air = jp.PistonTheory(mach=2.0, rho=0.54)
-    lin = jp.linear_model(alu, air, 2)
-    rom = jp.reduced_model(lin, jp.vonkarman_terms(alu, 2))
-    cps = jp.critical_points(lin, float(air.speed_for_lambda(alu, 900.0)), num=41)
-    vh = float([p for _, p in cps if p is not None and p.kind == "hopf"][0].speed)
+    alu, air = ALU, AIR
+    lin, rom, hopf = panel
+    vh = float(hopf.speed)
     lam_c = float(air.dynamic_pressure_parameter(alu, vh))
     cycles, guess = [], None
     for f in (1.01, 1.02, 1.04):
@@ -122,9 +141,27 @@ def test_piston_panel_limit_cycles_grow_like_the_square_root_past_the_hopf_point
         jp.limit_cycle(rom, 0.9 * vh)
     # The Hopf normal form: supercritical, and its law W = K sqrt(lambda - lambda_cr)
     # meets the exact branch with an error that vanishes linearly at the onset.
-    hopf = [p for _, p in cps if p is not None and p.kind == "hopf"][0]
     verdict = jp.hopf_verdict(rom, hopf)
     assert verdict.supercritical and verdict.normal_form.lyapunov < 0
     err = verdict.max_deflection(lam) / amp - 1
     assert abs(err[0]) < 5e-3
     np.testing.assert_allclose(err[1] / err[0], (lam[1] - lam_c) / (lam[0] - lam_c), rtol=0.2)
+
+
+def test_a_limit_cycle_from_a_multiple_period_guess_has_the_minimal_period(panel):
+    # A guess of twice the period converges onto the cycle run twice; the result is
+    # the cycle itself, with its period and amplitude.
+    lin, rom, hopf = panel
+    c = jp.limit_cycle(rom, 1.02 * float(hopf.speed))
+    assert result_name(c.result) == "successful" and bool(c.stable)
+    for k in (2, 3):
+        twice = jp.limit_cycle(rom, c.speed, guess=(np.asarray(c.orbit.states),
+                                                    k * float(c.orbit.period)))
+        assert result_name(twice.result) == "successful" and bool(twice.stable)
+        np.testing.assert_allclose(float(twice.period), float(c.period), rtol=1e-9)
+        np.testing.assert_allclose(float(twice.max_deflection), float(c.max_deflection),
+                                   rtol=1e-6)
+        np.testing.assert_allclose(np.sort(np.abs(np.asarray(twice.floquet_multipliers))),
+                                   np.sort(np.abs(np.asarray(c.floquet_multipliers))),
+                                   rtol=1e-6, atol=1e-12)
+

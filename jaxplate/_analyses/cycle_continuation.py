@@ -23,6 +23,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
+from .._solution import result_message, result_name
 from .continuation import AbstractContinuationProblem, continuation
 from .periodic import PeriodicOrbit, periodic_orbit
 from .shooting import Floquet, Flow, Shooting, floquet_at, floquet_tolerance
@@ -106,7 +107,17 @@ def continue_periodic_orbits(
     **Returns:** `(problem, branch)`: the `PeriodicOrbitProblem` and the `Branch`
     (`branch.states[:, -1]` are the periods; `problem.state(u)` gives `z0`,
     `problem.orbit(u, p)` the full orbit).
+
+    **Raises:** `ValueError` when `orbit` is not a converged, non-trivial orbit.
     """
+    name = result_name(orbit.result) if isinstance(orbit, PeriodicOrbit) else None
+    if name != "successful":
+        why = (f"got {type(orbit).__name__}" if name is None else
+               "it is an equilibrium, not an orbit (spurious_root)" if name == "spurious_root"
+               else f"its result is {name}: {result_message(orbit.result)}")
+        raise ValueError(
+            f"`orbit` must be a converged, non-trivial PeriodicOrbit ({why}); start from a "
+            "`periodic_orbit` whose result is successful.")
     z0 = np.asarray(orbit.initial_state, float)
     problem = PeriodicOrbitProblem(vector_field, int(section), z0.size,
                                    level=float(z0[section]), rtol=rtol, atol=atol)

@@ -32,7 +32,7 @@ from jaxtyping import Array, Complex, Float
 from .._physics.basis import max_deflection
 from .._solution import RESULTS, result_name, with_throw
 from .._validation import check_count, check_finite, check_positive
-from .shooting import Flow, Shooting, floquet_at, floquet_tolerance, solve
+from .shooting import Flow, Shooting, floquet_at, floquet_tolerance, minimal_period, solve
 from .simulate import simulate
 
 
@@ -87,14 +87,17 @@ class PeriodicOrbit(eqx.Module):
 @eqx.filter_jit
 def _shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol, atol,
            max_steps, tol):
-    """The whole shooting solve as one program: Newton, the orbit's states, the
+    """The whole shooting solve as one program: Newton, the check for a shorter
+    period (a multiple of the minimal period solves the shooting equations too: the
+    orbit is reduced to it, `shooting.minimal_period`), the orbit's states, the
     residual, the Floquet multipliers and the outcome."""
     sol = solve(shooting, x0, (fixed_values, args), family=family, rtol=rtol, atol=atol,
                 max_steps=max_steps)
     x = sol.value
-    z_star, period_star = shooting.state(x, fixed_values), x[-1]
-    residual = jnp.linalg.norm(shooting(x, (fixed_values, args)))
-    states, integ = shooting.flow(z_star, period_star, args, ts)
+    z_star = shooting.state(x, fixed_values)
+    states, integ, k, residual = minimal_period(shooting.flow, z_star, x[-1], args, ts, tol)
+    x = x.at[-1].divide(k)
+    period_star = x[-1]
     fl = floquet_at(shooting, x, fixed_values, args, tol=tol, num_trivial=2 if family else 1)
     finite = jnp.all(jnp.isfinite(x)) & jnp.isfinite(residual)
     ok = (sol.result == optx.RESULTS.successful) & finite & (period_star > 0)

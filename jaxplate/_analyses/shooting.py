@@ -56,14 +56,16 @@ class Flow(eqx.Module):
     atol: float = eqx.field(static=True)
     max_steps: int = eqx.field(static=True, default=100_000)
 
-    def __call__(self, z0, period, args, ts=None):
+    def __call__(self, z0, period, args, ts=None, saveat=None):
         """The states at `ts` (fractions of the period; default: the end only) and
-        diffrax's result."""
+        diffrax's result; or what `saveat` asks for (then `ts` and `sol.ts` too)."""
 
         def rescaled(s, z, a):
             return period * self.vector_field(s * period, z, a)
 
-        saveat = diffrax.SaveAt(t1=True) if ts is None else diffrax.SaveAt(ts=ts)
+        given = saveat is not None
+        if not given:
+            saveat = diffrax.SaveAt(t1=True) if ts is None else diffrax.SaveAt(ts=ts)
         sol = diffrax.diffeqsolve(
             diffrax.ODETerm(rescaled),
             diffrax.Dopri8(),
@@ -78,7 +80,71 @@ class Flow(eqx.Module):
             adjoint=diffrax.ForwardMode(),
             throw=False,
         )
-        return sol.ys, sol.result
+        return ((sol.ts, sol.ys) if given else sol.ys), sol.result
+
+
+class _Return(eqx.Module):
+    """Saved at each step: `(g, d)`, the state's offset from `z0` along the unit
+    `normal = f(z0) / |f(z0)|` and its distance from that line. A return to `z0` is
+    a crossing of the section `g = 0` from below with `d` near 0."""
+
+    z0: Array
+    normal: Array
+
+    def __call__(self, s, z, args):
+        e = z - self.z0
+        g = e @ self.normal
+        return jnp.stack([g, jnp.linalg.norm(e - g * self.normal)])
+
+
+def minimal_period(flow: Flow, z0, period, args, ts, tol: float, *, tries: int = 4):
+    """The orbit through `z0` of period `period` checked for a shorter period.
+
+    One integration saves the states at `ts` (fractions of the period) and, at every
+    step, the position relative to the section through `z0` normal to the flow
+    (`_Return`). A crossing of that section close to `z0` (within a tenth of the
+    orbit's size, interpolated linearly between steps) at a fraction `s <= 2/3` of
+    the period is a candidate `k = round(1 / s)`; the first of the first `tries`
+    candidates that returns to `z0` as closely as it does at `T` (or to `tol`
+    relative, the integrator's accuracy) is the period's factor (each try one
+    integration over `T / k`, none without a candidate). Traceable.
+
+    **Returns:** `(states at ts over the period T / k, diffrax's result, k, the
+    residual |phi_{T/k}(z0) - z0|)`; `k = 1` when no shorter period is found.
+    """
+    f0 = flow.vector_field(0.0, z0, args)
+    saveat = diffrax.SaveAt(subs=(
+        diffrax.SubSaveAt(ts=jnp.append(ts, 1.0)),
+        diffrax.SubSaveAt(steps=True, fn=_Return(z0, f0 / jnp.linalg.norm(f0)))))
+    ((_, s), (states, gd)), result = flow(z0, period, args, saveat=saveat)
+    states, residual = states[:-1], jnp.linalg.norm(states[-1] - z0)
+    tol = jnp.maximum(10.0 * residual, tol * (1.0 + jnp.max(jnp.abs(z0))))
+    zero = jnp.zeros((1,), s.dtype)
+    s, g, d = (jnp.concatenate([zero, x]) for x in (s, gd[:, 0], gd[:, 1]))
+    w = -g[:-1] / (g[1:] - g[:-1])  # the crossing's place between two steps
+    s_c = s[:-1] + w * (s[1:] - s[:-1])
+    d_c = d[:-1] + w * (d[1:] - d[:-1])
+    size = jnp.max(jnp.linalg.norm(states - z0[None, :], axis=1))
+    near = (g[:-1] < 0) & (g[1:] >= 0) & jnp.isfinite(s[1:]) & (d_c <= 0.1 * size) \
+        & (s_c <= 2.0 / 3.0)
+    (first,) = jnp.nonzero(near, size=tries, fill_value=0)
+    ks = jnp.where(near[first], jnp.round(1.0 / s_c[first]), 1.0)
+
+    def untried(carry):
+        i, k, _, _ = carry
+        return (i < tries) & (k == 1) & (ks[jnp.minimum(i, tries - 1)] > 1)
+
+    def attempt(carry):
+        i, _, kept, kept_gap = carry
+        at_k, _ = flow(z0, period / ks[i], args, jnp.append(ts, 1.0))
+        gap = jnp.linalg.norm(at_k[-1] - z0)
+        ok = gap <= tol
+        return (i + 1, jnp.where(ok, ks[i], 1.0), jnp.where(ok, at_k[:-1], kept),
+                jnp.where(ok, gap, kept_gap))
+
+    _, k, states, residual = jax.lax.while_loop(
+        untried, attempt, (jnp.zeros((), int), jnp.ones((), ks.dtype), states, residual))
+    return states, result, k, residual
 
 
 class Shooting(eqx.Module):
