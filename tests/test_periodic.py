@@ -165,3 +165,9 @@ def test_a_limit_cycle_from_a_multiple_period_guess_has_the_minimal_period(panel
                                    np.sort(np.abs(np.asarray(c.floquet_multipliers))),
                                    rtol=1e-6, atol=1e-12)
 
+
+def test_the_verdict_needs_nonlinear_terms(panel):
+    # Without von Karman terms the cubic normal-form coefficient is 0: no verdict.
+    lin, _, hopf = panel
+    with pytest.raises(ValueError, match="von Karman"):
+        jp.hopf_verdict(lin.system(), hopf)

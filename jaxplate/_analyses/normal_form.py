@@ -207,7 +207,16 @@ def hopf_verdict(rom, point: CriticalPoint) -> HopfVerdict:
 
     The cycle is `z = 2 Re(w q e^{i omega t})` to leading order, so its largest
     deflection is `2 |w| max_xy |sum_k q_k psi_k|` times the thickness.
+
+    **Raises:** `ValueError` when `point` is not a converged Hopf point, or `rom` has
+    no von Karman terms (a linear model's `l1` is 0: no verdict exists).
     """
+    if getattr(rom, "nonlinear", None) is None:
+        raise ValueError(
+            "`rom` has no nonlinear terms, so its first Lyapunov coefficient is 0 and the "
+            "Hopf point is degenerate (neither super- nor subcritical): build the reduced "
+            "model with von Karman terms, `reduced_model(linear, vonkarman_terms(plate, "
+            "modes))` or `build(design, modes, nonlinear=True)`.")
     vh, lam_c = hopf_parameter(rom, point)
     n = rom.size
 
