@@ -105,6 +105,12 @@ def test_cubic_order_is_the_hopf_normal_form(panel):
     lam = mode.lambda_cr * 1.003
     np.testing.assert_allclose(mode.amplitude(lam, 3), nf.amplitude(lam - mode.lambda_cr),
                                rtol=1e-10)
+    # The monomials of a truncation: those of weighted order a + b + 2c up to it.
+    order, keep = mode.terms(3)
+    weight = mode.exponents @ np.array([1, 1, 2])
+    assert order == 3 and np.all(weight[keep] <= 3) and np.all(weight[~keep] > 3)
+    with pytest.raises(ValueError, match="odd"):
+        mode.terms(4)
 
 
 def test_invariance_residual_falls_like_the_first_neglected_order(panel):

@@ -365,7 +365,7 @@ def _mode_point(manifold, lam, fraction, order):
     """A state on the nonlinear mode of `order` at `lambda`, at `fraction` of its
     cycle's amplitude (`w` real): a start off the cycle, on the manifold. The lowest
     order is used: its amplitude law stays of the right size farthest from onset."""
-    _, keep = manifold._terms(order)
+    _, keep = manifold.terms(order)
     rho = fraction * float(manifold.amplitude(lam, order))
     mu = lam - manifold.lambda_cr
     ex = manifold.exponents[keep]

@@ -210,7 +210,9 @@ class HopfManifold(eqx.Module):
     normal_form: dict
     rom: object
 
-    def _terms(self, order):
+    def terms(self, order=None) -> tuple[int, np.ndarray]:
+        """`(order, keep)`: `order` checked (default: the order solved) and the mask of
+        the monomials (`exponents`, `coefficients`) of weighted order up to it."""
         order = self.order if order is None else int(order)
         if order > self.order or order < 3 or order % 2 == 0:
             raise ValueError(f"`order` must be odd, in [3, {self.order}], got {order}.")
@@ -220,7 +222,7 @@ class HopfManifold(eqx.Module):
     def growth(self, rho2, lam, order=None):
         """`g(|w|^2, lambda) - i omega`: `Re` is the growth rate of the amplitude,
         `Im` the frequency shift (nondimensional)."""
-        order, _ = self._terms(order)
+        order, _ = self.terms(order)
         mu = np.asarray(lam, float) - self.lambda_cr
         out = 0.0
         for (a, b, c), rv in self.normal_form.items():
@@ -231,7 +233,7 @@ class HopfManifold(eqx.Module):
     def amplitude(self, lam, order=None) -> np.ndarray:
         """`|w|` of the cycle at each `lambda` (NaN where the truncated normal form has
         no positive root): the smallest positive root of `Re g(rho^2, lambda) = 0`."""
-        order, _ = self._terms(order)
+        order, _ = self.terms(order)
         lams = np.atleast_1d(np.asarray(lam, float))
         out = np.full(lams.shape, np.nan)
         top = (order - 1) // 2
@@ -256,7 +258,7 @@ class HopfManifold(eqx.Module):
     def states(self, lam, order=None, num: int = 64) -> np.ndarray:
         """Nondimensional states `(num, 2n)` over one cycle at `lambda` (a scalar),
         starting where `Re w` is largest (NaN when there is no cycle)."""
-        order, keep = self._terms(order)
+        order, keep = self.terms(order)
         rho = float(self.amplitude(float(lam), order))
         t = np.linspace(0.0, 2 * np.pi, num, endpoint=False)
         wv = rho * np.exp(1j * t)
@@ -290,7 +292,7 @@ class HopfManifold(eqx.Module):
         """`F(W, lambda) - DW (w', wbar')` at the master coordinate `w` (complex) and
         `lambda`: zero on an invariant manifold; falls like the first neglected
         weighted order as `(w, lambda - lambda_cr)` shrink like `(eps, eps^2)`."""
-        order, keep = self._terms(order)
+        order, keep = self.terms(order)
         ex, cf = self.exponents[keep], self.coefficients[keep]
         mu = float(lam) - self.lambda_cr
         wb = np.conj(w)

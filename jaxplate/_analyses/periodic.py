@@ -41,7 +41,8 @@ class PeriodicOrbit(eqx.Module):
 
     **Fields:**
 
-    - `period`: in the vector field's time unit.
+    - `period`: in the vector field's time unit; the minimal one (Newton may converge
+      onto the orbit run `k` times, which is then reduced: `shooting.minimal_period`).
     - `initial_state`: `z0` on the section, shape `(m,)`.
     - `states`: `(num_saves, m)` states at equally spaced times over one period.
     - `times`: `(num_saves,)` those times.
