@@ -77,6 +77,25 @@ def test_a_multiple_of_the_period_is_reduced_to_the_minimal_one():
         assert float(o.residual) < 1e-8
 
 
+def rossler(t, z, c):
+    x, y, w = z
+    return jnp.stack([-y - w, x + 0.2 * y, 0.2 + w * (x - c)])
+
+
+def test_a_period_doubled_orbit_is_not_a_multiple():
+    # Roessler (a = b = 0.2), return times of y = 0 (y' > 0) on the attractor from an
+    # independent integration (scipy, rtol 1e-10): 5.749 at c = 2.5; past the first
+    # period doubling, at c = 3.5, they alternate 5.3635, 6.1815: the attracting cycle
+    # closes after two turns, 11.545, and is no multiple of a shorter one.
+    o = jp.periodic_orbit(rossler, [6.614, 0.0, 3.949], 11.5, 3.5, section=1)
+    assert result_name(o.result) == "successful" and bool(o.stable)
+    np.testing.assert_allclose(float(o.period), 5.3635 + 6.1815, atol=1e-3)
+    # Below it, a guess of two turns converges onto the cycle run twice: reduced.
+    o = jp.periodic_orbit(rossler, [4.581, 0.0, 1.527], 11.5, 2.5, section=1)
+    assert result_name(o.result) == "successful" and bool(o.stable)
+    np.testing.assert_allclose(float(o.period), 5.749, atol=1e-3)
+
+
 def test_failure_is_an_outcome():
     o = jp.periodic_orbit(van_der_pol, [1.0, 0.0], 3.0, 1.0, section=1, max_steps=1)
     assert result_name(o.result) == "max_steps_reached"
