@@ -32,6 +32,7 @@ Cases (each records what it checks and the figure it measured):
 
 import inspect
 import json
+import logging
 import math
 import os
 import platform
@@ -395,7 +396,8 @@ def r2_sweeps(tmp):
                 and bool(np.isnan(grads[np.asarray(data["mode_switch"], bool)]).all())
             figure += f"; mode_switch at a = {', '.join(f'{a:.1f}' for a in flagged)}"
         record(R2, f"sweep across a mode switch ({quantity}), CLI",
-               "each design's own stability_map value; switch flagged, no gradient there",
+               "each design's own stability_map value" + (
+                   "; switch flagged, no gradient there" if quantity == "flutter" else ""),
                figure, ok)
 
 
@@ -466,8 +468,11 @@ def r2_periodic(tmp):
 def r2_results_first(tmp):
     """Item 3: a figure that cannot be drawn keeps the results (exit status 3)."""
     out = os.path.join(tmp, "nofig")
-    code, _, err, _ = _cli(["run", "--modes", "2", "--fluid-modes", "6", "--samples", "21",
-                            "--out", out], tmp, env={"MPLBACKEND": "nonsense"})
+    scene = os.path.join(tmp, "small.json")
+    with open(scene, "w") as fh:
+        json.dump({"name": "small", "modes": 2, "fluid": {"circulation_modes": 6},
+                   "speed_range": [0, 700], "samples": 21, "analyses": ["linear"]}, fh)
+    code, _, err, _ = _cli(["run", scene, "--out", out], tmp, env={"MPLBACKEND": "nonsense"})
     stamp = os.path.join(out, "complete")
     files = []
     if os.path.exists(stamp):
@@ -475,7 +480,7 @@ def r2_results_first(tmp):
             files = json.load(fh).get("files", [])
     ok = (code == 3 and os.path.exists(os.path.join(out, "results.json"))
           and "results.json" in files and "Traceback" not in err)
-    record(R2, "MPLBACKEND=nonsense jaxplate run --modes 2", "results.json and `complete` "
+    record(R2, "MPLBACKEND=nonsense jaxplate run (2 modes)", "results.json and `complete` "
            "written, exit 3, no traceback", f"exit {code}, stamp lists {len(files)} files",
            ok)
 
@@ -497,9 +502,9 @@ def r2_traced_checks():
     ok, what = _jit_refused(damping, -0.5, needle="damping_ratios")
     record(R2, "jit damping matrix at damping_ratio = -0.5", "error or NaN", what, ok)
 
-    def sound(c):
+    def sound(c):  # the value a user reads (it sets the Mach labels)
         return jp.linear_model(jp.Plate(), jp.PotentialFlow(circulation_modes=4,
-                                                             sound_speed=c), 2).stiffness
+                                                             sound_speed=c), 2).fluid.sound_speed
 
     ok, what = _jit_refused(sound, -1.0, needle="sound_speed")
     record(R2, "jit model at sound_speed = -1", "error or NaN", what, ok)
@@ -658,6 +663,8 @@ def r2_scenes(tmp):
 
 
 def round_two_cases():
+    # The refusals under `jit` are the outcome: keep JAX's logged tracebacks out.
+    logging.getLogger("jax._src.callback").setLevel(logging.CRITICAL)
     with tempfile.TemporaryDirectory(prefix="stress-r2-") as tmp:
         r2_scenes(tmp)
         r2_piston_json(tmp)
