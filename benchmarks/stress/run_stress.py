@@ -766,6 +766,8 @@ def main():
         return 0
     keys = selected(args.only)
     t0, load0 = time.perf_counter(), os.getloadavg()[0]
+    commit = subprocess.run(["git", "-C", CHECKOUT, "describe", "--always", "--dirty"],
+                            capture_output=True, text=True).stdout.strip()  # as run
     columns = None
     runners = {"newton": lambda: newton_experiment(args.baseline), "load": load_cases,
                "fault": fault_cases, "bad input": bad_input_cases, "round two": round_two_cases}
@@ -777,8 +779,6 @@ def main():
     command = "python benchmarks/stress/run_stress.py"
     command += "".join(f' --only "{k}"' for k in keys) if args.only else ""
     command += " --baseline <checkout>" if args.baseline else ""
-    commit = subprocess.run(["git", "-C", CHECKOUT, "describe", "--always", "--dirty"],
-                            capture_output=True, text=True).stdout.strip()
     when = (time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()) + f", commit {commit}, "
             + machine(t0, load0))
     new = [(g, c, k, f, "yes" if ok else "NO") for g, c, k, f, ok in rows]
