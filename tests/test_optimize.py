@@ -419,3 +419,27 @@ def test_optimizer_settings_checked():
                 {"max_steps": True}, {"penalty_growth": float("inf")}):
         with pytest.raises(ValueError, match=f"`{next(iter(bad))}`"):
             optimize(f, p0, progress=False, **bad)
+
+
+def test_flutter_bound_study_follows_its_binding_flutter_point():
+    # Piston theory without aerodynamic damping: the onset is coalescence flutter at a
+    # fixed lambda_cr = rho U^2 a^3 / (beta D), so U_cr ~ h^{3/2} and the thinnest plate
+    # with U_cr >= (1 + m) U_op is h* = h0 ((1 + m) U_op / U_cr(h0))^{2/3}. The study is
+    # bound by that flutter point: its candidate must be followed at every iterate
+    # (the long first steps move it by 16 %) and the optimum meet the closed form.
+    alu = jp.Plate(a=0.5, b=0.5, h=2e-3, E=7e10, nu=0.3, rho=2700.0)
+    air = jp.PistonTheory(mach=2.0, rho=0.54, aerodynamic_damping=False)
+    design, modes = jp.Design(alu, air), 2
+    v_max = float(air.speed_for_lambda(alu, 900.0))
+    cands = jp.critical_candidates(design, modes, v_max=v_max)
+    assert cands[0].kind == "coalescence_flutter"
+    u0 = float(cands[0].speed)
+    u_op, margin = 0.6 * u0, 0.15
+    h_star = 2e-3 * ((1 + margin) * u_op / u0) ** (2 / 3)
+    r = minimize_mass(_thickness(design), {"plate.h": jnp.asarray(2e-3)}, modes,
+                      operating_speed=u_op, margin=margin, bounds={"plate.h": (5e-4, 5e-3)},
+                      candidates=cands[:1], v_max=v_max, progress=False)
+    assert result_name(r.result) == "successful"
+    assert r.events == [] and r.history["followed"] == [1] * r.num_steps
+    assert r.history["params"][1]["plate.h"] < 0.9 * 2e-3  # a long step
+    assert float(r.params["plate.h"]) == pytest.approx(h_star, rel=1e-6)
