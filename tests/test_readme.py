@@ -81,3 +81,17 @@ def test_benchmarks_write_to_a_scratch_folder_unless_recording(monkeypatch):
             continue
         src = script.read_text()
         assert "output_dir()" in src and '"results"' not in src, script.name
+
+
+def test_stress_count_is_the_recorded_one():
+    # The README's stress claim against benchmarks/stress/results.md, which the stress
+    # run writes: one table row per case, `yes` where its check held.
+    readme = (ROOT / "README.md").read_text()
+    claim = re.search(r"stress tests \((\d+) cases tried, none returned a wrong answer", readme)
+    assert claim, "the README's stress line changed: update this test"
+    groups = ("newton", "load", "fault", "bad input", "round two")
+    rows = [line.split("|")[-2].strip()
+            for line in (ROOT / "benchmarks/stress/results.md").read_text().splitlines()
+            if line.count("|") == 6 and line.split("|")[1].strip() in groups]
+    assert len(rows) == int(claim[1])
+    assert rows == ["yes"] * len(rows)
