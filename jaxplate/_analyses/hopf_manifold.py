@@ -1,69 +1,58 @@
-"""The nonlinear mode of a Hopf point by the parametrisation method, unfolded in the
+"""The nonlinear mode of a Hopf point: an invariant manifold over the critical pair
+and every pair near-resonant with it, by the parametrisation method, unfolded in the
 flow parameter, to any odd order.
 
-At a Hopf point `mu_c` of `z' = F(z, mu) = Gamma(mu) z + N(z)` (the reduced model:
-the fluid is linear and speed-dependent, the von Karman force `N` is not), with
-`Gamma(mu_c) q = i omega q`, `p^H Gamma(mu_c) = i omega p^H`, `p^H q = 1`, the
-three-dimensional centre manifold of the system with `mu' = 0` is parametrised as
+At a Hopf point of `z' = F(z, mu) = A(mu) z + N(z)` (the reduced model: the fluid is
+linear and speed-dependent, the von Karman force `N` is not), the masters are the
+critical eigenvalue `i omega` of `A0 = A(0)` and every eigenvalue near it in
+frequency (coupled-mode flutter puts the partner of the coalescing pair at the same
+frequency, which makes a manifold over the critical pair alone diverge a few per
+cent past the onset: `DESIGN.md`, section 11), with their conjugates. Their
+spectral subspace stays smooth through the coalescence where the eigenvectors do
+not, so it is parametrised by an orthonormal Schur basis `V` (`A0 V = V T`, `T`
+block-diagonal, upper triangular, the `f = +1` group near `+i omega`, then its
+conjugate) with the rows `U^H` of the spectral projector (`U^H V = I`). Then
 
-    z = W(w, wbar, mu) = sum W_abc w^a wbar^b (mu - mu_c)^c,   W_100 = q,
+    z = W(p, mu) = V p + sum W_mc p^m mu^c,   p' = R(p, mu) = T p + sum R_mc p^m mu^c,
 
-with the reduced dynamics on it in normal form (Haller & Ponsioen's parametrisation
-style, as in SSMTool and MORFE; Kuznetsov, *Elements of Applied Bifurcation Theory*,
-sec. 8.7 for the unfolded Hopf normal form)
+over multi-indices `m` of the `2r` master coordinates and powers of `mu = lambda -
+lambda_cr`, weighted degree `|m| + 2 c <= order` (`mu` counts twice, as `|p|^2 ~ mu`
+on the cycle). A monomial is resonant with master `k`
+when its frequency index `sum m_j f_j` is `f_k` (a resonance by frequency: every
+such term is kept in `R`, so no divisor is small and `R`'s linear part is a full
+matrix in `mu` on each group). The invariance equation `DW R = F(W, mu)` matched at
+`(n, c)` is the bordered system (Haller & Ponsioen, Nonlinear Dyn. 86, 2016; Jain &
+Haller, Nonlinear Dyn. 107, 2022; Opreni, Vizzaccaro, Touze et al., MORFE,
+Nonlinear Dyn. 2022-23)
 
-    w' = w g(|w|^2, mu),   g = i omega + sum R_(b+1, b, c) |w|^(2b) (mu - mu_c)^c.
+    [[<n, diag T> - A0, V_res], [U_res^H, 0]] [W_nc; R_nc] = [E_nc; 0],
 
-The invariance equation `DW (w', wbar', 0) = F(W, mu)` is matched monomial by
-monomial in order of the weighted degree `a + b + 2c` (`mu - mu_c` counts twice,
-as `|w|^2 ~ mu - mu_c` on the cycle). At each monomial it is the linear system
+`E_nc` from the lower orders: the Taylor coefficients of `A` times `W`, the
+multilinear forms of `N` (nested forward mode, exact) at the lower `W`, minus the
+known products `DW R` (the off-diagonal part of `T` maps a monomial to others of
+the same degree, lexicographically smaller: each degree is solved in descending
+order). Conjugate monomials have conjugate coefficients.
 
-    (i (a - b) omega - Gamma_0) W_abc + q R_abc + qbar conj(R_bac) = E_abc,
-
-with `E_abc` collected from the lower orders: the Taylor coefficients of `Gamma`
-in `mu` (exact, nested forward mode) times `W`, the multilinear forms of `N`
-(quadratic and cubic; exact, nested forward mode) at the lower `W`, and the
-products of the lower `W` and `R`. Where `a - b = 1` the operator is singular in
-the direction `q` and `R_abc = p^H E_abc` is kept in the normal form (`W_abc` is
-the solution with `p^H W_abc = 0`); `a - b = -1` is its complex conjugate; every
-other monomial is non-resonant. `R_101` is the crossing speed `sigma'` and `R_210`
-the first Lyapunov coefficient's `c1` (`first_lyapunov_coefficient`).
-
-The cycle of amplitude `rho = |w|` at `mu` solves `Re g(rho^2, mu) = 0`, its
-frequency is `Im g`, and its shape is `W(rho e^(i t), rho e^(-i t), mu)`. Because
-the manifold is built at the Hopf point and unfolded in `mu`, every divisor
-`i k omega - lambda_j` is that of the neutral pair: the graph-style mode built at
-each speed (`nonlinear_mode`) divides by the growth rate of the unstable pair
-instead, which is what makes it drift past the onset.
+Every kept monomial of the `f = +1` group has frequency index 1, so the reduced
+dynamics has the rotational symmetry `p_k -> e^(i f_k phi) p_k` and a limit cycle is
+a relative equilibrium `p_k = a_k e^(i f_k Omega t)`: `R_+(a, conj a, mu) = i Omega
+a`, solved by Newton along the branch from the onset; its stability from the
+rotating frame's Jacobian (the reduced Floquet multipliers). With one pair this is
+the unfolded Hopf normal form (Kuznetsov, *Elements of Applied Bifurcation Theory*,
+sec. 8.7): `R_(2,1,0)` is `c1` (`first_lyapunov_coefficient`).
 """
 
-import itertools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import jax.scipy.linalg
 import numpy as np
 
 from .._physics.basis import deflection_grid
 from .critical import CriticalPoint
-from .normal_form import complex_multilinear, critical_pair, hopf_parameter
-
-
-def _exponents(order: int) -> list[tuple[int, int, int]]:
-    """`(a, b, c)` with `2 <= a + b + 2 c <= order`, `a + b >= 1`, by weighted degree."""
-    out = []
-    for d in range(2, order + 1):
-        for c in range(0, d // 2 + 1):
-            for a in range(d - 2 * c, -1, -1):
-                b = d - 2 * c - a
-                if a + b >= 1:
-                    out.append((a, b, c))
-    return out
-
-
-def _weighted_degree(k) -> int:
-    return k[0] + k[1] + 2 * k[2]
+from .normal_form import complex_multilinear, hopf_parameter
 
 
 def _derivative_at_zero(f, vs):
@@ -96,9 +85,8 @@ def _real_form(f):
     """`D^degree f(0)[v_1, ..., v_degree]` for real vectors, vectorised over a batch.
 
     One compiled program per degree and batch size: batches are padded with zero
-    vectors (which add nothing to a multilinear form) to the next power of two
-    (at least 128),
-    and `f` may be a pytree (an `eqx.Module`), so a new model of the same
+    vectors (which add nothing to a multilinear form) to the next power of two (at
+    least 128), and `f` may be a pytree (an `eqx.Module`), so a new model of the same
     structure reuses the programs.
     """
 
@@ -112,209 +100,479 @@ def _real_form(f):
     return form
 
 
-def _complex_batch(form, args) -> np.ndarray:
-    """A real symmetric multilinear `form` at complex batched arguments (each
-    argument expanded into its real and imaginary parts)."""
-    return complex_multilinear(lambda _, *vecs: form(*vecs), None, args,
-                                (False,) * len(args))
+@eqx.filter_jit
+def _field(jacobian, force, mu, zs):
+    """`A(mu) z + N(z)` at a batch of states."""
+    return zs @ jacobian(mu).T + jax.vmap(force)(zs)
 
 
-def _compositions(kappa, parts: int, known: dict):
-    """Ordered tuples of `parts` known exponents (non-zero `W`) summing to `kappa`."""
-    keys = [k for k in known if all(k[i] <= kappa[i] for i in range(3))]
-    for combo in itertools.product(keys, repeat=parts - 1):
-        rest = tuple(kappa[i] - sum(c[i] for c in combo) for i in range(3))
-        if rest in known:
-            yield combo + (rest,)
+def _swap(t, z, k):
+    """Swap the adjacent eigenvalues `k`, `k + 1` of the complex Schur form `z t z^H`
+    by a Givens rotation (LAPACK's ztrexc), in place."""
+    x = np.array([t[k, k + 1], t[k + 1, k + 1] - t[k, k]])
+    nx = np.linalg.norm(x)
+    if nx == 0:
+        return
+    v = x / nx
+    g = np.array([[v[0], -np.conj(v[1])], [v[1], np.conj(v[0])]])
+    t[:, k:k + 2] = t[:, k:k + 2] @ g
+    t[k:k + 2, :] = g.conj().T @ t[k:k + 2, :]
+    t[k + 1, k] = 0.0
+    z[:, k:k + 2] = z[:, k:k + 2] @ g
+
+
+def master_eigenvalues(a0, masters=None, *, frequency_tol: float = 0.1,
+                       damping_tol: float = 0.25) -> np.ndarray:
+    """The master eigenvalues (upper half plane) of `a0` at a Hopf point: the critical
+    `i omega` first, then every eigenvalue `s` with `|Im s - omega| <= frequency_tol
+    omega` and `|Re s| <= damping_tol omega`, or the eigenvalues nearest `masters`.
+
+    **Raises:** `ValueError` when `a0` has no purely imaginary pair.
+    """
+    lam = np.linalg.eigvals(np.asarray(a0))
+    k = int(np.argmin(np.abs(lam.real) + np.where(lam.imag > 0, 0.0, np.inf)))
+    s1 = lam[k]
+    if not s1.imag > 0 or abs(s1.real) > 1e-6 * max(1.0, abs(s1)):
+        raise ValueError(
+            f"no purely imaginary pair at the given parameter (nearest {s1}): pass the "
+            "parameter of a converged Hopf point (e.g. from jaxplate.solve_critical_point)."
+        )
+    omega = s1.imag
+    if masters is None:
+        pick = [i for i in range(lam.size) if i != k and lam[i].imag > 0
+                and abs(lam[i].imag - omega) <= frequency_tol * omega
+                and abs(lam[i].real) <= damping_tol * omega]
+    else:
+        pick = sorted({int(np.argmin(np.abs(lam - complex(s)))) for s in masters} - {k})
+        if any(lam[i].imag <= 0 for i in pick):
+            raise ValueError("`masters` must be eigenvalues in the upper half plane.")
+    return lam[[k] + pick]
+
+
+def master_basis(a0, eigenvalues):
+    """`(V+, T+, U+)`: an orthonormal Schur basis of the invariant subspace of `a0`
+    for `eigenvalues` (`a0 V+ = V+ T+`, `T+` upper triangular, the first eigenvalue
+    first, each column's largest entry real) and the left basis (`U+^H V+ = I`,
+    `U+^H a0 = T+ U+^H`, `U+^H` zero on the complementary invariant subspace)."""
+    t, z = (np.array(x) for x in jax.scipy.linalg.schur(
+        jnp.asarray(a0, complex), output="complex"))
+    size, r = t.shape[0], len(eigenvalues)
+    for slot, s in enumerate(eigenvalues):  # bubble each master up to its slot
+        j = slot + int(np.argmin(np.abs(np.diag(t)[slot:] - s)))
+        for k in range(j - 1, slot - 1, -1):
+            _swap(t, z, k)
+    t11, t12, t22 = t[:r, :r], t[:r, r:], t[r:, r:]
+    # T11 X - X T22 = T12: the left invariant subspace U+^H = [I, X] Z^H.
+    op = np.kron(np.eye(size - r), t11) - np.kron(t22.T, np.eye(r))
+    x = np.linalg.solve(op, t12.reshape(-1, order="F")).reshape((r, size - r), order="F")
+    vp, up = z[:, :r], z @ np.vstack([np.eye(r), x.conj().T])
+    big = vp[np.argmax(np.abs(vp), axis=0), np.arange(r)]
+    d = np.conj(big) / np.abs(big)
+    return vp * d, np.conj(d)[:, None] * t11 * d[None, :], up * d
+
+
+def _keys(nvar: int, order: int):
+    """`(m..., c)` by weighted degree `|m| + 2 c` (2 to `order`), `|m| >= 1`, and
+    lexicographically descending `m` within a degree and `c`."""
+
+    def ms(k, parts):
+        if parts == 1:
+            yield (k,)
+            return
+        for first in range(k, -1, -1):
+            for rest in ms(k - first, parts - 1):
+                yield (first,) + rest
+
+    return [[m + (c,) for c in range(0, (d - 1) // 2 + 1) for m in ms(d - 2 * c, nvar)]
+            for d in range(2, order + 1)]
+
+
+def _degree(key) -> int:
+    return sum(key[:-1]) + 2 * key[-1]
+
+
+def _partitions(kappa, parts: int, known: list):
+    """`(combo, weight)`: multisets of `parts` keys of `known` summing to `kappa`, with
+    `1 / prod(multiplicity!)` (the symmetric form's `d!` orderings over `d!`)."""
+    index = {k: i for i, k in enumerate(known)}
+
+    def rec(rem, left, start):
+        if left == 1:
+            if index.get(rem, -1) >= start:
+                yield (rem,)
+            return
+        dr = _degree(rem)
+        for i in range(start, len(known)):
+            key = known[i]
+            if _degree(key) * left <= dr and all(a <= b for a, b in zip(key, rem)):
+                rest = tuple(b - a for a, b in zip(key, rem))
+                for tail in rec(rest, left - 1, i):
+                    yield (key,) + tail
+
+    for combo in rec(tuple(kappa), parts, 0):
+        counts = [sum(1 for c in combo if c == k) for k in set(combo)]
+        yield combo, 1.0 / np.prod([np.prod(range(1, c + 1)) for c in counts])
 
 
 def parametrise_hopf(
     jacobian: Callable, nonlinear: Callable, mu_c: float, size: int, order: int,
-    *, degree: int = 3,
+    *, degree: int = 3, masters: Sequence[complex] | None = None,
 ) -> dict:
-    """The parametrisation of the unfolded Hopf point of `z' = jacobian(mu) z +
-    nonlinear(z)` at `mu_c` to weighted order `order` (odd, >= 3).
+    """The invariant manifold of the unfolded Hopf point of `z' = jacobian(mu) z +
+    nonlinear(z)` at `mu_c` over the master pairs, to weighted order `order` (odd).
 
     **Arguments:** `jacobian(mu)` -> `(size, size)`; `nonlinear(z)`, a polynomial of
-    degree <= `degree` (2 or 3) with no linear part; `mu_c`; `size`; `order`.
+    degree <= `degree` (2 to 5) with no linear part; `mu_c`; `size`; `order`;
+    `masters` (`master_eigenvalues`: default, the critical pair and its near-resonant
+    partners).
 
-    **Returns:** a dict with `omega`, `q`, `p`, `W` (`{(a, b, c): vector}`), `R`
-    (`{(a, b, c): complex}` for the resonant `a = b + 1`).
+    **Returns:** a dict with `omega`, `eigenvalues` (`r`, the `f = +1` group), `V`,
+    `U`, `T` (`(size, 2 r)`, `(size, 2 r)`, `(2 r, 2 r)`), `W` and `R`
+    (`{(m..., c): vector}`; `R` holds the linear part `T` at `(e_l, 0)`).
     """
     if not (isinstance(order, int) and order >= 3 and order % 2 == 1):
         raise ValueError(f"`order` must be an odd integer >= 3, got {order!r}.")
     taylor = [np.asarray(t) for t in _taylor(jacobian, jnp.asarray(float(mu_c)), order // 2)]
     a0 = taylor[0]
-    omega, q, p = critical_pair(a0)
-    forms = {d: _real_form(nonlinear) for d in range(2, degree + 1)}
+    eig = master_eigenvalues(a0, masters)
+    vp, tp, up = master_basis(a0, eig)
+    r = len(eig)
+    v, u = np.hstack([vp, np.conj(vp)]), np.hstack([up, np.conj(up)])
+    t = np.block([[tp, np.zeros((r, r))], [np.zeros((r, r)), np.conj(tp)]])
+    sdiag = np.diag(t)
     probe = np.random.default_rng(0).standard_normal((1, size))
-    active = {d: f for d, f in forms.items()
-              if np.any(np.asarray(f(*([jnp.asarray(probe)] * d))) != 0)}
-    w = {(1, 0, 0): q, (0, 1, 0): np.conj(q)}
-    r = {(1, 0, 0): 1j * omega}
-    eye = np.eye(size)
-    bordered = np.block([[1j * omega * eye - a0, q[:, None]],
-                         [np.conj(p)[None, :], np.zeros((1, 1))]])
-    for kappa in _exponents(order):
-        a, b, c = kappa
-        if a < b:  # the conjugate of (b, a, c), set with it
-            continue
-        e = np.zeros(size, complex)
-        for j in range(1, c + 1):  # Gamma_j (mu - mu_c)^j W_(a, b, c - j)
-            if (a, b, c - j) in w:
-                e = e + taylor[j] @ w[(a, b, c - j)]
-        for d in active:  # N's d-linear form at the lower W
-            combos = list(_compositions(kappa, d, w))
-            if combos:
-                args = [np.stack([w[cmb[i]] for cmb in combos]) for i in range(d)]
-                e = e + _complex_batch(active[d], args).sum(axis=0) / np.prod(range(1, d + 1))
-        # minus DW (w', wbar'): the lower W times the lower R (and conj(R) for wbar').
-        for alpha, wa in w.items():
-            for rho, rv in r.items():
-                if alpha[0] >= 1:
-                    tgt = (alpha[0] - 1 + rho[0], alpha[1] + rho[1], alpha[2] + rho[2])
-                    if tgt == kappa:
-                        e = e - alpha[0] * wa * rv
-                if alpha[1] >= 1:  # wbar' = conj(R_(b, a, c)) wbar^(a) w^(b) ...
-                    tgt = (alpha[0] + rho[1], alpha[1] - 1 + rho[0], alpha[2] + rho[2])
-                    if tgt == kappa:
-                        e = e - alpha[1] * wa * np.conj(rv)
-        if not np.any(e):
-            continue  # exactly zero (parity): no term
-        if a - b == 1:
-            sol = np.linalg.solve(bordered, np.concatenate([e, [0.0]]))
-            w[kappa], r[kappa] = sol[:-1], complex(sol[-1])
-        else:
-            w[kappa] = np.linalg.solve(1j * (a - b) * omega * eye - a0, e)
-        if a != b:
-            w[(b, a, c)] = np.conj(w[kappa])
-    return {"omega": omega, "q": q, "p": p, "W": w, "R": r}
+    forms = {}
+    for d in range(2, degree + 1):
+        f = _real_form(nonlinear)
+        if np.any(np.asarray(f(*([probe] * d))) != 0):
+            forms[d] = f
+
+    def conj(key):
+        return key[r:2 * r] + key[:r] + key[-1:]
+
+    unit = [tuple(int(i == j) for i in range(2 * r)) + (0,) for j in range(2 * r)]
+    w = {unit[j]: v[:, j] for j in range(2 * r)}
+    rr = {unit[j]: t[:, j] for j in range(2 * r)}
+    for level in _keys(2 * r, order):
+        reps, seen = [], set()
+        for key in level:
+            if key not in seen:
+                reps.append(key)
+                seen.update((key, conj(key)))
+        forcing = {key: np.zeros(size, complex) for key in reps}
+        known = sorted(w, key=lambda k: (_degree(k), k))
+        for d, form in forms.items():  # N's d-linear form at the lower W
+            rows = [(key, combo, wt) for key in reps for combo, wt in _partitions(key, d, known)]
+            if rows:
+                args = [np.stack([w[cmb[i]] for _, cmb, _ in rows]) for i in range(d)]
+                vals = complex_multilinear(lambda _, *vecs: form(*vecs), None, args,
+                                           (False,) * d)
+                for (key, _, wt), val in zip(rows, vals):
+                    forcing[key] += wt * val
+        for key in reps:
+            n, c = key[:-1], key[-1]
+            e = forcing[key]
+            for j in range(1, c + 1):  # A_j mu^j W_(n, c - j)
+                if n + (c - j,) in w:
+                    e = e + taylor[j] @ w[n + (c - j,)]
+            for rho, rv in rr.items():  # minus DW R: alpha_j W_alpha R_rho,j
+                cm = c - rho[-1]
+                if cm < 0:
+                    continue
+                for j in np.flatnonzero(rv):
+                    alpha = tuple(n[i] - rho[i] + (i == j) for i in range(2 * r)) + (cm,)
+                    if min(alpha) >= 0 and alpha in w:
+                        e = e - alpha[j] * w[alpha] * rv[j]
+            if not np.any(e):
+                continue  # exactly zero (parity): no term
+            sigma = np.dot(n, sdiag)
+            freq = sum(n[:r]) - sum(n[r:])
+            op = sigma * np.eye(size) - a0
+            if abs(freq) == 1:
+                res = slice(0, r) if freq == 1 else slice(r, 2 * r)
+                big = np.block([[op, v[:, res]], [u[:, res].conj().T, np.zeros((r, r))]])
+                sol = np.linalg.solve(big, np.concatenate([e, np.zeros(r)]))
+                w[key] = sol[:size]
+                rv = np.zeros(2 * r, complex)
+                rv[res] = sol[size:]
+                rr[key] = rv
+                rr[conj(key)] = np.conj(np.concatenate([rv[r:], rv[:r]]))
+            else:
+                w[key] = np.linalg.solve(op, e)
+            w[conj(key)] = np.conj(w[key])
+    return {"omega": float(eig[0].imag), "eigenvalues": eig, "V": v, "U": u, "T": t,
+            "W": w, "R": rr}
+
+
+def _monomials(p, ex, mu):
+    """`p^m mu^c` for the rows `(m..., c)` of `ex`: `(..., K)`."""
+    return np.prod(p[..., None, :] ** ex[:, :-1], axis=-1) * mu ** ex[:, -1]
+
+
+def _monomial_gradients(p, ex, mu):
+    """`d(p^m mu^c) / dp_j`: `(..., K, 2 r)`."""
+    m = ex[:, :-1]
+    low = np.where(m > 0, m - 1, 0)
+    out = []
+    for j in range(m.shape[1]):
+        mj = m.copy()
+        mj[:, j] = low[:, j]
+        out.append(m[:, j] * np.prod(p[..., None, :] ** mj, axis=-1) * mu ** ex[:, -1])
+    return np.stack(out, axis=-1)
 
 
 class HopfManifold(eqx.Module):
-    """The nonlinear mode of a Hopf point of a reduced model, unfolded in `lambda`
-    (`hopf_manifold`).
+    """The nonlinear mode of a Hopf point of a reduced model over its master pairs,
+    unfolded in the flow parameter (`hopf_manifold`).
 
     **Fields:** `order` (weighted order solved), `speed` (m/s, the Hopf speed),
-    `lambda_cr`, `omega` (nondimensional crossing frequency), `exponents` (`(K, 3)`,
-    `(a, b, c)` of `w^a wbar^b (lambda - lambda_cr)^c`), `coefficients` (`(K, 2n)`
-    complex `W`), `normal_form` (`{(b + 1, b, c): R}`), `rom`.
+    `lambda_cr`, `omega` (nondimensional crossing frequency), `eigenvalues` (the
+    masters at the onset, upper half plane, the critical first), `exponents` (`(K,
+    2 r + 1)`, `(m..., c)` of `p^m mu^c`, `mu = lambda - lambda_cr`),
+    `coefficients` (`(K, 2n)` complex `W`, the linear part `V` included),
+    `reduced_exponents`, `reduced_coefficients` (`(J, 2 r)`, `R`, the linear part
+    `T` included), `jacobian` (`A(mu)`), `force` (`N`), `rom`.
     """
 
     order: int = eqx.field(static=True)
     speed: float
     lambda_cr: float
     omega: float
+    eigenvalues: np.ndarray
     exponents: np.ndarray
     coefficients: np.ndarray
-    normal_form: dict
+    reduced_exponents: np.ndarray
+    reduced_coefficients: np.ndarray
+    jacobian: Callable
+    force: Callable
     rom: object
 
-    def _terms(self, order):
+    @property
+    def pairs(self) -> int:
+        return len(self.eigenvalues)
+
+    @property
+    def normal_form(self) -> dict:
+        """`{(m..., c): R_mc}` of the `f = +1` group (`(r,)` complex each)."""
+        r = self.pairs
+        return {tuple(int(x) for x in k): v[:r]
+                for k, v in zip(self.reduced_exponents, self.reduced_coefficients)
+                if np.any(v[:r])}
+
+    def _order(self, order):
         order = self.order if order is None else int(order)
         if order > self.order or order < 3 or order % 2 == 0:
             raise ValueError(f"`order` must be odd, in [3, {self.order}], got {order}.")
-        keep = self.exponents[:, 0] + self.exponents[:, 1] + 2 * self.exponents[:, 2] <= order
-        return order, keep
+        return order
 
-    def growth(self, rho2, lam, order=None):
-        """`g(|w|^2, lambda) - i omega`: `Re` is the growth rate of the amplitude,
-        `Im` the frequency shift (nondimensional)."""
-        order, _ = self._terms(order)
-        mu = np.asarray(lam, float) - self.lambda_cr
-        out = 0.0
-        for (a, b, c), rv in self.normal_form.items():
-            if (a, b, c) != (1, 0, 0) and a + b + 2 * c <= order:
-                out = out + rv * np.asarray(rho2) ** b * mu**c
+    def _terms(self, order, reduced=False):
+        ex = self.reduced_exponents if reduced else self.exponents
+        cf = self.reduced_coefficients if reduced else self.coefficients
+        keep = ex[:, :-1].sum(axis=1) + 2 * ex[:, -1] <= self._order(order)
+        return ex[keep], cf[keep]
+
+    def _mu(self, lam):
+        return np.asarray(lam, float) - self.lambda_cr
+
+    def _equations(self, x, order):
+        """The rotating-frame equations `R_+(a, conj a, mu) - i Omega a` at
+        `x = (Re a, Im a, Omega, mu)` and their Jacobian `(2 r, 2 r + 2)`."""
+        r = self.pairs
+        ex, cf = self._terms(order, reduced=True)
+        cf = cf[:, :r]
+        a = x[:r] + 1j * x[r:2 * r]
+        om, mu = x[2 * r], x[2 * r + 1]
+        p = np.concatenate([a, np.conj(a)])
+        g = _monomials(p, ex, mu) @ cf - 1j * om * a
+        dp = np.einsum("kj,kl->lj", _monomial_gradients(p, ex, mu), cf)
+        dre = dp[:, :r] + dp[:, r:] - 1j * om * np.eye(r)
+        dim = 1j * (dp[:, :r] - dp[:, r:]) + om * np.eye(r)
+        lower = ex.copy()
+        lower[:, -1] = np.maximum(ex[:, -1] - 1, 0)
+        dmu = ex[:, -1] * _monomials(p, lower, mu)
+        jac = np.hstack([dre, dim, (-1j * a)[:, None], (dmu @ cf)[:, None]])
+        return np.concatenate([g.real, g.imag]), np.vstack([jac.real, jac.imag])
+
+    def _newton(self, x, fix, value, order, k):
+        """Newton on the rotating-frame equations with `Im a_k = 0` and `x[fix] =
+        value`; `None` when it does not converge."""
+        r = self.pairs
+        for _ in range(40):
+            g, jac = self._equations(x, order)
+            g = np.concatenate([g, [x[r + k], x[fix] - value]])
+            rows = np.zeros((2, 2 * r + 2))
+            rows[0, r + k], rows[1, fix] = 1.0, 1.0
+            try:
+                dx = np.linalg.solve(np.vstack([jac, rows]), -g)
+            except np.linalg.LinAlgError:
+                return None
+            x = x + dx
+            if not np.all(np.isfinite(x)):
+                return None
+            if np.linalg.norm(dx) <= 1e-12 * (1.0 + np.linalg.norm(x)):
+                return x
+        return None
+
+    def _cycles(self, lam, order=None):
+        """`x = (Re a, Im a, Omega, mu)` of the cycle at each `lambda` (NaN rows where
+        the truncation has none): the branch is followed in the amplitude `a_k`
+        (the largest entry of the critical direction, kept real) from the onset to
+        its first crossing of each `mu`."""
+        order = self._order(order)
+        r = self.pairs
+        lams = np.atleast_1d(np.asarray(lam, float))
+        targets = self._mu(lams)
+        out = np.full((lams.size, 2 * r + 2), np.nan)
+        ex, cf = self._terms(order, reduced=True)
+        t0 = np.zeros((r, r), complex)
+        for e, c in zip(ex, cf):
+            if e[-1] == 0 and e[:r].sum() == 1 and e[r:-1].sum() == 0:
+                t0[:, int(np.argmax(e[:r]))] = c[:r]
+        val, vec = np.linalg.eig(t0)
+        y = vec[:, int(np.argmin(np.abs(val - 1j * self.omega)))]
+        k = int(np.argmax(np.abs(y)))
+        y = y / y[k]
+        rho, step = 1e-4, 1.25
+        x = np.concatenate([rho * y.real, rho * y.imag, [self.omega, 0.0]])
+        path = []
+        todo = set(range(lams.size))
+        top = np.max(np.abs(targets)) if lams.size else 0.0
+        while todo and len(path) < 400 and rho < 1e3:
+            guess = x if len(path) < 2 else path[-1] + (path[-1] - path[-2]) * (
+                (rho - path[-1][k]) / (path[-1][k] - path[-2][k]))
+            new = self._newton(guess, k, rho, order, k)
+            if new is None:
+                if step < 1.01 or not path:
+                    break
+                rho, step = path[-1][k] * (1 + (step - 1) / 2), 1 + (step - 1) / 2
+                continue
+            path.append(new)
+            x = new
+            if len(path) >= 2:
+                m0, m1 = path[-2][-1], path[-1][-1]
+                for i in list(todo):
+                    if (m0 - targets[i]) * (m1 - targets[i]) <= 0 and m0 != m1:
+                        s = (targets[i] - m0) / (m1 - m0)
+                        sol = self._newton((1 - s) * path[-2] + s * path[-1], 2 * r + 1,
+                                           targets[i], order, k)
+                        if sol is not None:
+                            out[i] = sol
+                        todo.discard(i)
+                if abs(m1) > 4 * top + 1.0:
+                    break
+            rho = rho * step
+            step = min(step * 1.1, 1.25)
         return out
 
     def amplitude(self, lam, order=None) -> np.ndarray:
-        """`|w|` of the cycle at each `lambda` (NaN where the truncated normal form has
-        no positive root): the smallest positive root of `Re g(rho^2, lambda) = 0`."""
-        order, _ = self._terms(order)
-        lams = np.atleast_1d(np.asarray(lam, float))
-        out = np.full(lams.shape, np.nan)
-        top = (order - 1) // 2
-        for i, lm in enumerate(lams):
-            mu = lm - self.lambda_cr
-            coeffs = np.zeros(top + 1)
-            for (a, b, c), rv in self.normal_form.items():
-                if (a, b, c) != (1, 0, 0) and a + b + 2 * c <= order:
-                    coeffs[b] += rv.real * mu**c
-            roots = np.roots(coeffs[::-1]) if np.any(coeffs[1:]) else np.array([])
-            good = [x.real for x in roots if abs(x.imag) <= 1e-10 * abs(x) and x.real > 0]
-            if good:
-                out[i] = np.sqrt(min(good))
+        """`|a|` of the cycle in the master coordinates at each `lambda` (NaN where
+        the truncation has no cycle); with one pair, today's `|w|`."""
+        r = self.pairs
+        x = self._cycles(lam, order)
+        out = np.linalg.norm(x[:, :2 * r], axis=1)
         return out if np.ndim(lam) else out[0]
 
     def frequency(self, lam, order=None) -> np.ndarray:
         """Frequency (rad/s) of the cycle at each `lambda`."""
-        rho = self.amplitude(lam, order)
-        shift = np.imag(self.growth(rho**2, lam, order))
-        return (self.omega + shift) * float(self.rom.time_scale)
+        out = self._cycles(lam, order)[:, 2 * self.pairs] * float(self.rom.time_scale)
+        return out if np.ndim(lam) else out[0]
+
+    def multipliers(self, lam, order=None) -> np.ndarray:
+        """The reduced Floquet multipliers `(2 r,)` of the cycle at `lambda` (a
+        scalar), from the rotating frame's Jacobian (one is 1: the phase)."""
+        x = self._cycles(float(lam), order)[0]
+        if not np.all(np.isfinite(x)):
+            return np.full(2 * self.pairs, np.nan + 0j)
+        _, jac = self._equations(x, order)
+        ev = np.linalg.eigvals(jac[:, :2 * self.pairs])
+        return np.exp(ev * 2 * np.pi / x[2 * self.pairs])
+
+    def _coordinates(self, a, theta):
+        ph = np.exp(1j * np.asarray(theta))[:, None]
+        return np.concatenate([a[None, :] * ph, np.conj(a)[None, :] / ph], axis=1)
 
     def states(self, lam, order=None, num: int = 64) -> np.ndarray:
         """Nondimensional states `(num, 2n)` over one cycle at `lambda` (a scalar),
-        starting where `Re w` is largest (NaN when there is no cycle)."""
-        order, keep = self._terms(order)
-        rho = float(self.amplitude(float(lam), order))
+        starting where `Re a_k` is largest (NaN when there is no cycle)."""
+        x = self._cycles(float(lam), order)[0]
+        r = self.pairs
         t = np.linspace(0.0, 2 * np.pi, num, endpoint=False)
-        wv = rho * np.exp(1j * t)
-        mu = float(lam) - self.lambda_cr
-        ex = self.exponents[keep]
-        mono = wv[:, None] ** ex[:, 0] * np.conj(wv)[:, None] ** ex[:, 1] * mu ** ex[:, 2]
-        return np.real(mono @ self.coefficients[keep])
+        ex, cf = self._terms(order)
+        p = self._coordinates(x[:r] + 1j * x[r:2 * r], t)
+        return np.real(_monomials(p, ex, x[-1]) @ cf)
+
+    def point(self, lam, fraction: float, order=None) -> np.ndarray:
+        """A state on the manifold at `lambda`, at `fraction` of the cycle's master
+        coordinates (phase 0): a start off the cycle, on the manifold."""
+        x = self._cycles(float(lam), order)[0]
+        r = self.pairs
+        ex, cf = self._terms(order)
+        p = self._coordinates(fraction * (x[:r] + 1j * x[r:2 * r]), [0.0])
+        return np.real(_monomials(p, ex, x[-1]) @ cf)[0]
 
     def max_deflection(self, lam, order=None) -> np.ndarray:
         """Largest `|w|` (m) over the plate and the cycle at each `lambda`."""
         grid = deflection_grid(self.rom.linear.modes)
         n, h = self.rom.size, float(self.rom.length)
         lams = np.atleast_1d(np.asarray(lam, float))
-        out = np.array([np.max(np.abs(self.states(lm, order)[:, :n] @ grid.T)) * h
-                        if np.isfinite(self.amplitude(lm, order)) else np.nan for lm in lams])
+        out = np.array([np.max(np.abs(self.states(lm, order, 512)[:, :n] @ grid.T)) * h
+                        for lm in lams])
         return out if np.ndim(lam) else out[0]
 
     def cycle_guess(self, lam, order=None) -> tuple[np.ndarray, float]:
         """`(states, period)` in the system's nondimensional units: samples over the
         predicted cycle, a start for `limit_cycle(..., guess=...)`."""
-        z = self.states(lam, order)
-        rho = float(self.amplitude(float(lam), order))
-        freq = self.omega + float(np.imag(self.growth(rho**2, float(lam), order)))
-        if not np.isfinite(rho):
+        x = self._cycles(float(lam), order)[0]
+        if not np.all(np.isfinite(x)):
             raise ValueError(f"the truncated normal form (order {order or self.order}) has "
-                             "no cycle at "
-                             f"lambda = {float(lam):.6g} (lambda_cr = {self.lambda_cr:.6g}).")
-        return z, 2 * np.pi / freq
+                             f"no cycle at lambda = {float(lam):.6g} (lambda_cr = "
+                             f"{self.lambda_cr:.6g}).")
+        return self.states(lam, order), 2 * np.pi / x[2 * self.pairs]
 
-    def invariance_residual(self, w: complex, lam: float, order=None) -> np.ndarray:
-        """`F(W, lambda) - DW (w', wbar')` at the master coordinate `w` (complex) and
-        `lambda`: zero on an invariant manifold; falls like the first neglected
-        weighted order as `(w, lambda - lambda_cr)` shrink like `(eps, eps^2)`."""
-        order, keep = self._terms(order)
-        ex, cf = self.exponents[keep], self.coefficients[keep]
-        mu = float(lam) - self.lambda_cr
-        wb = np.conj(w)
+    def invariance_residual(self, a, lam: float, order=None, theta=(0.0,)) -> np.ndarray:
+        """`F(W, mu) - DW R` at the master coordinates `a` (`(r,)` complex, or a
+        scalar for one pair) and `lambda`, at the phases `theta` (`(len(theta),
+        2n)`; zero on an invariant manifold); with `|F|` as a second array."""
+        ex, cf = self._terms(order)
+        rex, rcf = self._terms(order, reduced=True)
+        mu = float(self._mu(lam))
+        p = self._coordinates(np.atleast_1d(np.asarray(a, complex)), theta)
+        z = np.real(_monomials(p, ex, mu) @ cf)
+        dw = np.einsum("tkj,kl->tlj", _monomial_gradients(p, ex, mu), cf)
+        rp = _monomials(p, rex, mu) @ rcf
+        f = np.asarray(_field(self.jacobian, self.force, jnp.asarray(float(lam)), jnp.asarray(z)))
+        return f - np.real(np.einsum("tlj,tj->tl", dw, rp)), f
 
-        def mono(da, db):
-            a, b = ex[:, 0] - da, ex[:, 1] - db
-            with np.errstate(divide="ignore", invalid="ignore"):
-                m = np.where((a >= 0) & (b >= 0),
-                             w ** np.maximum(a, 0) * wb ** np.maximum(b, 0), 0.0)
-            return m * mu ** ex[:, 2]
-
-        z = np.real(mono(0, 0) @ cf)
-        dw = (ex[:, 0] * mono(1, 0)) @ cf
-        dwb = (ex[:, 1] * mono(0, 1)) @ cf
-        wdot = w * (1j * self.omega + self.growth(abs(w) ** 2, lam, order))
-        speed = self.speed * np.sqrt(float(lam) / self.lambda_cr)
-        f = np.asarray(self.rom.vector_field(0.0, jnp.asarray(z), speed))
-        return f - np.real(dw * wdot + dwb * np.conj(wdot))
+    def error_estimate(self, lam, order=None, num: int = 32) -> dict:
+        """Measured error estimates of the prediction at each `lambda`: `residual`,
+        the largest invariance residual along the predicted cycle over the largest
+        `|F|` there; `change`, `|max_deflection / max_deflection(order - 2) - 1|`
+        (NaN at order 3)."""
+        order = self._order(order)
+        lams = np.atleast_1d(np.asarray(lam, float))
+        xs = self._cycles(lams, order)
+        r = self.pairs
+        res = np.full(lams.size, np.nan)
+        theta = np.linspace(0.0, 2 * np.pi, num, endpoint=False)
+        for i, (lm, x) in enumerate(zip(lams, xs)):
+            if np.all(np.isfinite(x)):
+                e, f = self.invariance_residual(x[:r] + 1j * x[r:2 * r], lm, order, theta)
+                res[i] = np.linalg.norm(e, axis=1).max() / np.linalg.norm(f, axis=1).max()
+        if order > 3:
+            change = np.abs(self.max_deflection(lams, order)
+                            / self.max_deflection(lams, order - 2) - 1)
+        else:
+            change = np.full(lams.size, np.nan)
+        if np.ndim(lam) == 0:
+            return {"residual": res[0], "change": change[0]}
+        return {"residual": res, "change": change}
 
     def to_dict(self) -> dict:
         return {"order": self.order, "speed": self.speed, "lambda_cr": self.lambda_cr,
                 "omega": self.omega,
-                "normal_form": {f"{a}{b}{c}": [v.real, v.imag]
-                                for (a, b, c), v in self.normal_form.items()}}
+                "masters": [[float(s.real), float(s.imag)] for s in self.eigenvalues],
+                "normal_form": {"".join(map(str, k)): np.stack([v.real, v.imag], -1).tolist()
+                                for k, v in self.normal_form.items()}}
 
 
 class _JacobianInLambda(eqx.Module):
@@ -339,27 +597,39 @@ class _FirstOrderForce(eqx.Module):
                                 -self.rom.mass_inv @ self.rom.nonlinear_force(z[:n])])
 
 
-def hopf_manifold(rom, point: CriticalPoint, order: int = 7) -> HopfManifold:
-    """The nonlinear mode of the reduced model `rom` at the Hopf point `point`, by
-    the parametrisation method to weighted order `order` (odd), unfolded in the
-    flow parameter `lambda` (`lambda = lambda_cr (V / V_H)^2`).
+def manifold_of(par: dict, order: int, *, speed=0.0, lambda_cr=0.0, jacobian=None,
+                force=None, rom=None) -> HopfManifold:
+    """A `HopfManifold` from `parametrise_hopf`'s dict (`lambda_cr`: its `mu_c`;
+    `jacobian`, `force`: its system, for `invariance_residual`)."""
+    keys = sorted(par["W"], key=lambda k: (_degree(k), k))
+    rkeys = sorted(par["R"], key=lambda k: (_degree(k), k))
+    return HopfManifold(
+        order=order, speed=speed, lambda_cr=lambda_cr, omega=par["omega"],
+        eigenvalues=np.asarray(par["eigenvalues"]), exponents=np.asarray(keys, int),
+        coefficients=np.stack([par["W"][k] for k in keys]),
+        reduced_exponents=np.asarray(rkeys, int),
+        reduced_coefficients=np.stack([par["R"][k] for k in rkeys]),
+        jacobian=jacobian, force=force, rom=rom)
 
-    **Returns:** a `HopfManifold`: its `amplitude`, `frequency` and
-    `max_deflection` at any `lambda` are the predictions of the truncated normal
-    form (order 3 is `hopf_verdict`'s law `K sqrt(lambda - lambda_cr)`).
+
+def hopf_manifold(rom, point: CriticalPoint, order: int = 7, *,
+                  masters: Sequence[complex] | None = None) -> HopfManifold:
+    """The nonlinear mode of the reduced model `rom` at the Hopf point `point`, by
+    the parametrisation method to weighted order `order` (odd) over the master
+    pairs, unfolded in the flow parameter `lambda` (`lambda = lambda_cr (V / V_H)^2`).
+
+    **Arguments:** `masters`: eigenvalues (nondimensional, upper half plane, at the
+    Hopf point) of the master pairs; default: the critical pair and every pair within
+    10 % of its frequency whose real part is within 25 % of it (`master_eigenvalues`).
+
+    **Returns:** a `HopfManifold`: its `amplitude`, `frequency`, `max_deflection`
+    and `error_estimate` at any `lambda` are the predictions of the truncation.
 
     **Raises:** `ValueError` for a point that is not a converged Hopf point, or a
     bad `order`.
     """
     vh, lam_c = hopf_parameter(rom, point)
-    n = rom.size
-
-    jacobian = _JacobianInLambda(rom, vh, lam_c)
-    par = parametrise_hopf(jacobian, _FirstOrderForce(rom), lam_c, 2 * n, order, degree=3)
-    keys = sorted(par["W"], key=lambda k: (_weighted_degree(k), k))
-    return HopfManifold(
-        order=order, speed=vh, lambda_cr=lam_c, omega=par["omega"],
-        exponents=np.asarray(keys, int), coefficients=np.stack([par["W"][k] for k in keys]),
-        normal_form=dict(par["R"]), rom=rom,
-    )
-
+    jac, force = _JacobianInLambda(rom, vh, lam_c), _FirstOrderForce(rom)
+    par = parametrise_hopf(jac, force, lam_c, 2 * rom.size, order, degree=3, masters=masters)
+    return manifold_of(par, order, speed=vh, lambda_cr=lam_c, jacobian=jac, force=force,
+                       rom=rom)
