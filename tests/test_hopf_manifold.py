@@ -1,22 +1,16 @@
-"""The nonlinear mode of a Hopf point by the parametrisation method, unfolded in the
-flow parameter: exact normal forms, a centre manifold with a closed-form cycle,
-the invariance residual's order, and the piston panel against exact limit cycles."""
+"""The nonlinear mode of a Hopf point by the parametrisation method over the master
+pairs, unfolded in the flow parameter: exact normal forms, a centre manifold with a
+closed-form cycle, the invariance residual's order, the one-pair case against the
+Hopf normal form, and the two-pair manifold of the piston panel against exact
+limit cycles."""
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import piston_panel
+from helpers import AIR, ALU, piston_panel
 
 import jaxplate as jp
-from jaxplate._analyses.hopf_manifold import HopfManifold, parametrise_hopf
-
-
-def _manifold(par, order, mu_c=0.0):
-    keys = sorted(par["W"], key=lambda k: (k[0] + k[1] + 2 * k[2], k))
-    return HopfManifold(order=order, speed=0.0, lambda_cr=mu_c, omega=par["omega"],
-                        exponents=np.asarray(keys, int),
-                        coefficients=np.stack([par["W"][k] for k in keys]),
-                        normal_form=dict(par["R"]), rom=None)
+from jaxplate._analyses.hopf_manifold import manifold_of, parametrise_hopf
 
 
 def test_planar_normal_form_to_fifth_order_is_recovered_exactly():
@@ -35,7 +29,7 @@ def test_planar_normal_form_to_fifth_order_is_recovered_exactly():
         return jnp.stack([f.real, f.imag])
 
     par = parametrise_hopf(jac, nonlinear, 0.0, 2, 7, degree=5)
-    r = par["R"]
+    r = {k: v[0] for k, v in par["R"].items()}  # the f = +1 master
     np.testing.assert_allclose(par["omega"], om, rtol=1e-14)
     np.testing.assert_allclose(r[(1, 0, 1)], 1.0, atol=1e-12)
     np.testing.assert_allclose(r[(2, 1, 0)], 2 * (a + 1j * c), atol=1e-12)
@@ -45,11 +39,16 @@ def test_planar_normal_form_to_fifth_order_is_recovered_exactly():
     assert max(others, default=0.0) < 1e-12
     beyond = [np.abs(w).max() for k, w in par["W"].items() if k[0] + k[1] + k[2] > 1]
     assert max(beyond, default=0.0) < 1e-12
-    # The cycle: |zeta|^2 = s solves mu + a s + b s^2 = 0 (smallest positive root).
-    mode = _manifold(par, 7)
+    # The cycle: |zeta|^2 = s solves mu + a s + b s^2 = 0 (smallest positive root);
+    # the rotating frame's multipliers: the phase (1) and exp(T d(growth)/d|zeta|).
+    mode = manifold_of(par, 7)
     mu = 0.05
     s = (-a - np.sqrt(a * a - 4 * b * mu)) / (2 * b)
     np.testing.assert_allclose(np.sqrt(2) * mode.amplitude(mu, 5), np.sqrt(s), rtol=1e-12)
+    period = 2 * np.pi / (om + c * s)
+    expected = np.exp(period * 2 * s * (a + 2 * b * s))
+    np.testing.assert_allclose(np.sort(np.abs(mode.multipliers(mu, 5))), [expected, 1.0],
+                               rtol=1e-9)
     with pytest.raises(ValueError, match="odd"):
         parametrise_hopf(jac, nonlinear, 0.0, 2, 4, degree=5)
 
@@ -71,7 +70,7 @@ def test_quadratic_centre_manifold_cycle_converges_order_by_order():
     def vector_field(t, z, mu):
         return jac(mu) @ z + nonlinear(z)
 
-    mode = _manifold(parametrise_hopf(jac, nonlinear, 0.0, 3, 7, degree=2), 7)
+    mode = manifold_of(parametrise_hopf(jac, nonlinear, 0.0, 3, 7, degree=2), 7)
     errors = []
     for mu in (0.01, 0.02):
         states, period = mode.cycle_guess(mu)
@@ -94,7 +93,20 @@ def test_quadratic_centre_manifold_cycle_converges_order_by_order():
 @pytest.fixture(scope="module")
 def panel():
     _, rom, hopf = piston_panel()
-    return rom, hopf, jp.hopf_manifold(rom, hopf, order=7)
+    return rom, hopf, jp.hopf_manifold(rom, hopf, order=7, masters=[])
+
+
+@pytest.fixture(scope="module")
+def two_pair(panel):
+    rom, hopf, _ = panel
+    return jp.hopf_manifold(rom, hopf, order=7)
+
+
+def _partner(rom, speed, omega):
+    """The eigenvalue other than the critical one nearest `i omega` in frequency."""
+    ev = np.linalg.eigvals(np.asarray(rom.first_order_matrix(speed)))
+    ev = ev[(ev.imag > 0) & (np.abs(ev.real) > 1e-6)]
+    return ev[np.argmin(np.abs(ev.imag - omega))]
 
 
 def test_cubic_order_is_the_hopf_normal_form(panel):
@@ -105,19 +117,27 @@ def test_cubic_order_is_the_hopf_normal_form(panel):
     lam = mode.lambda_cr * 1.003
     np.testing.assert_allclose(mode.amplitude(lam, 3), nf.amplitude(lam - mode.lambda_cr),
                                rtol=1e-10)
+    # Higher orders as the one-pair parametrisation gave them before the masters grew.
+    np.testing.assert_allclose(mode.normal_form[(4, 3, 0)][0],
+                               -693.3406024234171 + 68.71480715537288j, rtol=1e-8)
+    np.testing.assert_allclose(mode.normal_form[(1, 0, 3)][0].real, 2.976552386533237e-4,
+                               rtol=1e-8)
 
 
-def test_invariance_residual_falls_like_the_first_neglected_order(panel):
-    _, _, mode = panel
-    # (w, lambda - lambda_cr) ~ (eps, eps^2): the residual of order K falls like
+def test_invariance_residual_falls_like_the_first_neglected_order(panel, two_pair):
+    # (a, lambda - lambda_cr) ~ (eps, eps^2): the residual of order K falls like
     # eps^(K + 2) (the force is odd, so the even order K + 1 has no terms).
-    for order, scale in ((3, 0.003), (5, 0.003), (7, 0.006)):
-        eps = scale * np.array([1.0, 2.0, 4.0])
-        res = [np.linalg.norm(mode.invariance_residual(e * np.exp(0.3j),
-                                                      mode.lambda_cr + 20 * e**2, order))
-               for e in eps]
-        slope = np.polyfit(np.log(eps), np.log(res), 1)[0]
-        assert abs(slope - (order + 2)) < 0.15, (order, res)
+    # The two-pair manifold's coefficients are smaller (no small divisor): its
+    # residual meets rounding only at larger amplitudes.
+    for mode, scales in ((panel[2], (0.003, 0.003, 0.006)), (two_pair, (0.03, 0.1, 0.1))):
+        direction = np.exp(0.3j) * np.linspace(1.0, 0.5, mode.pairs)
+        for order, scale in zip((3, 5, 7), scales):
+            eps = scale * np.array([1.0, 2.0, 4.0])
+            res = [np.linalg.norm(mode.invariance_residual(e * direction,
+                                                          mode.lambda_cr + 20 * e**2, order)[0])
+                   for e in eps]
+            slope = np.polyfit(np.log(eps), np.log(res), 1)[0]
+            assert abs(slope - (order + 2)) < 0.15, (mode.pairs, order, res)
 
 
 def test_orders_converge_to_the_exact_limit_cycle_near_onset(panel):
@@ -141,3 +161,44 @@ def test_orders_converge_to_the_exact_limit_cycle_near_onset(panel):
     # The cubic law's error is linear in lambda - lambda_cr, the quintic's quadratic.
     np.testing.assert_allclose(errors[1, 0] / errors[0, 0], 2.0, rtol=0.1)
     np.testing.assert_allclose(errors[1, 1] / errors[0, 1], 4.0, rtol=0.25)
+
+
+def test_the_masters_are_the_coalescing_pairs(panel, two_pair):
+    rom, hopf, _ = panel
+    np.testing.assert_allclose(two_pair.eigenvalues[0], 1j * two_pair.omega, atol=1e-9)
+    np.testing.assert_allclose(two_pair.eigenvalues[1],
+                               _partner(rom, float(hopf.speed), two_pair.omega), rtol=1e-9)
+    # With modal damping the pairs split in frequency; the choice still finds them.
+    design = jp.Design(plate=ALU, fluid=AIR, damping_ratio=0.005)
+    lin, rom_d = jp.build(design, 2), jp.build(design, 2, nonlinear=True)
+    cps = jp.critical_points(lin, float(AIR.speed_for_lambda(ALU, 900.0)), num=41)
+    hopf_d = [p for _, p in cps if p is not None and p.kind == "hopf"][0]
+    mode = jp.hopf_manifold(rom_d, hopf_d, order=3)
+    partner = _partner(rom_d, float(hopf_d.speed), mode.omega)
+    assert abs(partner.imag - mode.omega) > 0.02 * mode.omega  # split
+    assert mode.pairs == 2
+    np.testing.assert_allclose(mode.eigenvalues[1], partner, rtol=1e-9)
+
+
+def test_two_pair_manifold_holds_past_the_one_pair_radius(panel, two_pair):
+    # Exact cycles (shooting from the manifold's guess). The one-pair manifold of
+    # order 7 is off by tens of per cent from 1.05 lambda_cr (its unfolding
+    # divides by the partner pair); the two-pair one is within 0.5 %, its error
+    # falls with the order there, and its error estimate says so.
+    rom, hopf, one = panel
+    for f, tol in ((1.05, 2e-3), (1.1, 5e-3)):
+        lam = f * two_pair.lambda_cr
+        cycle = jp.limit_cycle(rom, float(hopf.speed) * np.sqrt(f),
+                               guess=two_pair.cycle_guess(lam))
+        assert jp.RESULTS.successful == cycle.result
+        exact = float(cycle.max_deflection)
+        err = [abs(float(two_pair.max_deflection(lam, o)) / exact - 1) for o in (3, 5, 7)]
+        assert err[2] < tol and err[2] < err[1] < err[0], err
+        assert abs(float(one.max_deflection(lam, 7)) / exact - 1) > 0.1
+        np.testing.assert_allclose(two_pair.frequency(lam), float(cycle.frequency), rtol=1e-3)
+        est = two_pair.error_estimate(lam)
+        assert est["residual"] < tol and est["change"] < 4 * tol
+    # Far out the truncation's error estimate grows past any tolerance.
+    for f in (1.5, 2.0):
+        est = two_pair.error_estimate(f * two_pair.lambda_cr)
+        assert est["residual"] > 0.1

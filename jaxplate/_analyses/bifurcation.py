@@ -363,11 +363,6 @@ def _cycle_branch(rom, manifold, vh, targets, say, max_points: int = 200):
 
 def _mode_point(manifold, lam, fraction, order):
     """A state on the nonlinear mode of `order` at `lambda`, at `fraction` of its
-    cycle's amplitude (`w` real): a start off the cycle, on the manifold. The lowest
-    order is used: its amplitude law stays of the right size farthest from onset."""
-    _, keep = manifold._terms(order)
-    rho = fraction * float(manifold.amplitude(lam, order))
-    mu = lam - manifold.lambda_cr
-    ex = manifold.exponents[keep]
-    mono = rho ** (ex[:, 0] + ex[:, 1]) * mu ** ex[:, 2]
-    return np.real(mono @ manifold.coefficients[keep])
+    cycle's amplitude: a start off the cycle, on the manifold. The lowest order is
+    used: its amplitude law stays of the right size farthest from onset."""
+    return manifold.point(lam, fraction, order)

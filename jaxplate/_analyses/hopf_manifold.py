@@ -491,15 +491,17 @@ class HopfManifold(eqx.Module):
         ph = np.exp(1j * np.asarray(theta))[:, None]
         return np.concatenate([a[None, :] * ph, np.conj(a)[None, :] / ph], axis=1)
 
+    def _states(self, x, order, num):
+        r = self.pairs
+        ex, cf = self._terms(order)
+        t = np.linspace(0.0, 2 * np.pi, num, endpoint=False)
+        p = self._coordinates(x[:r] + 1j * x[r:2 * r], t)
+        return np.real(_monomials(p, ex, x[-1]) @ cf)
+
     def states(self, lam, order=None, num: int = 64) -> np.ndarray:
         """Nondimensional states `(num, 2n)` over one cycle at `lambda` (a scalar),
         starting where `Re a_k` is largest (NaN when there is no cycle)."""
-        x = self._cycles(float(lam), order)[0]
-        r = self.pairs
-        t = np.linspace(0.0, 2 * np.pi, num, endpoint=False)
-        ex, cf = self._terms(order)
-        p = self._coordinates(x[:r] + 1j * x[r:2 * r], t)
-        return np.real(_monomials(p, ex, x[-1]) @ cf)
+        return self._states(self._cycles(float(lam), order)[0], order, num)
 
     def point(self, lam, fraction: float, order=None) -> np.ndarray:
         """A state on the manifold at `lambda`, at `fraction` of the cycle's master
@@ -514,9 +516,8 @@ class HopfManifold(eqx.Module):
         """Largest `|w|` (m) over the plate and the cycle at each `lambda`."""
         grid = deflection_grid(self.rom.linear.modes)
         n, h = self.rom.size, float(self.rom.length)
-        lams = np.atleast_1d(np.asarray(lam, float))
-        out = np.array([np.max(np.abs(self.states(lm, order, 512)[:, :n] @ grid.T)) * h
-                        for lm in lams])
+        out = np.array([np.max(np.abs(self._states(x, order, 512)[:, :n] @ grid.T)) * h
+                        for x in self._cycles(lam, order)])
         return out if np.ndim(lam) else out[0]
 
     def cycle_guess(self, lam, order=None) -> tuple[np.ndarray, float]:
