@@ -6,15 +6,21 @@ Panel: aluminium 0.5 x 0.5 x 0.001 m, first-order piston theory at M = 2 with
 aerodynamic damping (air density 0.54 kg/m^3: mass ratio 0.1), von Karman terms
 with movable edges; the onset is a supercritical Hopf point.
 
-1. Nonlinear modes. The exact branch (shooting, `limit_cycle`, continued in
-   `lambda` from the Hopf point) from onset to `3 lambda_cr` (or as far as the
-   continuation goes), against the parametrisation-method mode of orders 3, 5, 7
-   (`hopf_manifold`, unfolded in `lambda`) and the seed's graph-style cubic mode
-   built at each speed (`nonlinear_mode` + its reduced cycle). Error of the
-   largest deflection; the validity range of each (largest `lambda / lambda_cr`
-   with error below 1 %). The radius of convergence of the unfolding is
-   estimated from the ratio test on the coefficients `R_(1,0,c)` of the critical
-   eigenvalue's Taylor series in `lambda` (order 15, linear part only).
+1. Nonlinear modes. On the 2 x 2 and 4 x 4 panels, undamped and with modal
+   structural damping 0.005: the exact branch (shooting, `limit_cycle`, continued
+   in `lambda` from the Hopf point) from onset to `2 lambda_cr`, against the
+   multi-pair manifold (`hopf_manifold`, masters chosen automatically: the
+   critical pair and its coalescence partner; graph style, cycles by shooting on
+   the reduced dynamics) of orders 3, 5, 7, its error estimates (invariance
+   residual along the predicted cycle over `|F|`, change from order 5), the
+   multi-pair complex normal form of order 7 (`style="normal"`) and the one-pair
+   one (`masters=[]`, the previous method); the seed's graph-style cubic mode
+   built at each speed (2 x 2, undamped). Error of the largest deflection; the
+   validity range of each (largest `lambda / lambda_cr` below 1 % error). Two
+   ratio tests: the unfolding in `lambda` (linear part only, order 15: the
+   one-pair critical eigenvalue's series and the two-pair block's), and the
+   normal form's amplitude series (the largest reduced coefficient of each
+   degree at `mu = 0`).
 2. Branch against brute force. 20 speeds from just past onset to `1.5 lambda_cr`:
    the continued exact branch against settling a direct integration from a small
    perturbation at each speed (`settle`, peak change below 1e-4 per 20 periods),
@@ -23,7 +29,9 @@ with movable edges; the onset is a supercritical Hopf point.
 3. Time per limit cycle (warm, a continuation step from the previous cycle, and
    the first cold solve) against the mode set.
 
-Run: python benchmarks/bench_self_sustained.py [--record]   (about 10 minutes on 2 cores)
+Run: python benchmarks/bench_self_sustained.py [--record] [--modes-only] [--small]
+(--modes-only: part 1 only, parts 2 and 3 kept from the recorded JSON; --small: the
+2 x 2 panel only)
 """
 
 import json
@@ -36,7 +44,7 @@ import jax.numpy as jnp
 jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
-from _output import output_dir  # noqa: E402
+from _output import RESULTS, output_dir  # noqa: E402
 
 import jaxplate as jp  # noqa: E402
 from jaxplate._analyses.hopf_manifold import parametrise_hopf  # noqa: E402
@@ -78,10 +86,33 @@ def branch(rom, manifold, vh, lam_c, lams):
     return out, times
 
 
-def part1(rom, lin, hopf):
+def validity(rows, key):
+    """Largest `lambda / lambda_cr` before the first error of 1 % or more."""
+    bad = [r["lambda_ratio"] for r in rows if r[key] is None or abs(r[key]) >= 0.01]
+    ok = [r["lambda_ratio"] for r in rows if r[key] is not None and abs(r[key]) < 0.01
+          and (not bad or r["lambda_ratio"] < min(bad))]
+    return max(ok, default=None)
+
+
+def ratio_radius(coef):
+    return [float(coef[i] / coef[i + 1]) for i in range(len(coef) - 1) if coef[i + 1] > 0]
+
+
+def part1(modes, damping, seed_mode=False):
+    design = jp.Design(plate=PLATE, fluid=AIR, damping_ratio=damping)
+    lin, rom = jp.build(design, modes), jp.build(design, modes, nonlinear=True)
+    hopf = hopf_point(lin)
+    t = time.perf_counter()
     manifold = jp.hopf_manifold(rom, hopf, order=7)
+    build_s = time.perf_counter() - t
+    one = jp.hopf_manifold(rom, hopf, order=7, masters=[], style="normal")
+    normal = jp.hopf_manifold(rom, hopf, order=7, style="normal")
     lam_c, vh = manifold.lambda_cr, float(hopf.speed)
-    ratios = np.concatenate([1 + np.geomspace(1e-3, 0.1, 8), np.linspace(1.15, 3.0, 38)])
+    manifold.max_deflection(1.3 * lam_c)
+    t = time.perf_counter()
+    manifold.max_deflection(1.31 * lam_c)
+    eval_s = time.perf_counter() - t
+    ratios = np.concatenate([1 + np.geomspace(1e-3, 0.1, 8), np.linspace(1.15, 2.0, 18)])
     cycles, _ = branch(rom, manifold, vh, lam_c, lam_c * ratios)
     rows = []
     for c in cycles:
@@ -89,55 +120,58 @@ def part1(rom, lin, hopf):
         exact = float(c.max_deflection)
         row = {"lambda_ratio": lam / lam_c, "exact_max_deflection_m": exact,
                "stable": bool(c.stable)}
-        for order in (3, 5, 7):
-            pred = float(manifold.max_deflection(lam, order))
-            row[f"order_{order}_error"] = pred / exact - 1 if np.isfinite(pred) else None
+        for name, m in (("", manifold), ("normal_", normal), ("one_pair_", one)):
+            for order in (3, 5, 7):
+                pred = float(m.max_deflection(lam, order))
+                row[f"{name}order_{order}_error"] = (pred / exact - 1 if np.isfinite(pred)
+                                                     else None)
+        est = manifold.error_estimate(lam, 7)
+        row["order_7_residual"], row["order_7_change"] = (float(est["residual"]),
+                                                          float(est["change"]))
         rows.append(row)
-    # The seed's graph-style cubic mode, built at each speed (a few near onset).
     seed_rows = []
-    for c in cycles[:8]:
+    for c in cycles[:8] if seed_mode else []:  # the seed's graph-style cubic mode
         lam = float(lin.dynamic_pressure_parameter(c.speed))
         mode = jp.nonlinear_mode(rom, c.speed)
-        n = rom.size
-        z0 = np.asarray(c.orbit.initial_state)
-        k = mode.master
-        guess_amp = float(np.max(np.abs(np.asarray(c.orbit.states)[:, k])))
+        guess_amp = float(np.max(np.abs(np.asarray(c.orbit.states)[:, mode.master])))
         try:
             mc = mode_limit_cycle(mode, guess_amp)
             err = mc.max_deflection / float(c.max_deflection) - 1 \
                 if result_name(mc.result) == "successful" else None
         except Exception:  # noqa: BLE001
             err = None
-        del n, z0
         seed_rows.append({"lambda_ratio": lam / lam_c, "graph_cubic_error": err})
-
-    # Radius of the unfolding: ratio test on the eigenvalue's Taylor coefficients.
+    # Radii: the unfolding (linear part, order 15) and the amplitude series.
     def jac(lam):
         return rom.first_order_matrix(vh * jnp.sqrt(lam / lam_c))
 
-    par = parametrise_hopf(jac, lambda z: 0.0 * z**3, lam_c, 2 * rom.size, 15)
-    coef = [abs(par["R"][(1, 0, c)]) for c in range(1, 8) if (1, 0, c) in par["R"]]
-    radius = [coef[i] / coef[i + 1] / lam_c for i in range(len(coef) - 1)]
-    ev = np.linalg.eigvals(np.asarray(jac(lam_c)))
-    validity = {}
-    for order in (3, 5, 7):
-        ok = [r["lambda_ratio"] for r in rows
-              if r[f"order_{order}_error"] is not None and abs(r[f"order_{order}_error"]) < 0.01]
-        bad = [r["lambda_ratio"] for r in rows
-               if r[f"order_{order}_error"] is None or abs(r[f"order_{order}_error"]) >= 0.01]
-        first_bad = min(bad) if bad else None
-        validity[order] = max([x for x in ok if first_bad is None or x < first_bad],
-                              default=None)
-    return {
-        "lambda_cr": lam_c, "hopf_speed": vh, "K_m": float(jp.hopf_verdict(rom, hopf)
-                                                           .amplitude_constant),
-        "c1": [manifold.normal_form[(2, 1, 0)].real, manifold.normal_form[(2, 1, 0)].imag],
-        "rows": rows, "seed_graph_mode": seed_rows, "validity_1pct": validity,
-        "unfolding_radius_ratio_test": radius,
-        "eigenvalues_at_hopf": sorted([[float(x.real), float(x.imag)] for x in ev
-                                       if x.imag > 0]),
-        "branch_top_lambda_ratio": rows[-1]["lambda_ratio"] if rows else None,
-    }
+    radii = {}
+    for name, ms in (("one_pair", []), ("multi_pair", None)):
+        par = parametrise_hopf(jac, lambda z: 0.0 * z**3, lam_c, 2 * rom.size, 15, masters=ms)
+        r = len(par["eigenvalues"])
+        coef = []
+        for c in range(1, 8):
+            block = [par["R"][k][:r] for k in par["R"]
+                     if k[-1] == c and sum(k[:r]) == 1 and sum(k[r:-1]) == 0]
+            coef.append(max((np.abs(b).max() for b in block), default=0.0))
+        radii[f"unfolding_{name}"] = [x / lam_c for x in ratio_radius(coef)]
+    nf = normal.normal_form
+    amp = [max(np.abs(v).max() for k, v in nf.items() if k[-1] == 0 and sum(k[:-1]) == d)
+           for d in (3, 5, 7)]
+    radii["amplitude_multi_pair"] = [float(np.sqrt(x)) for x in ratio_radius(amp)]
+    top = {f"{m}": float(manifold.amplitude(m * lam_c)) for m in (1.1, 1.5, 2.0)}
+    out = {"modes": modes, "damping_ratio": damping, "states": 2 * rom.size,
+           "lambda_cr": lam_c, "hopf_speed": vh,
+           "masters": [[float(x.real), float(x.imag)] for x in manifold.eigenvalues],
+           "build_s_order_7": build_s, "evaluate_s": eval_s, "rows": rows,
+           "seed_graph_mode": seed_rows, "radii": radii, "master_amplitude": top,
+           "branch_top_lambda_ratio": rows[-1]["lambda_ratio"] if rows else None}
+    out["validity_1pct"] = {k: validity(rows, k) for k in (
+        "order_3_error", "order_5_error", "order_7_error", "normal_order_7_error",
+        "one_pair_order_7_error")}
+    print(f"  modes {modes}, damping {damping}: masters {out['masters']}, build "
+          f"{build_s:.1f} s, validity {out['validity_1pct']}", flush=True)
+    return out
 
 
 def part2(rom, lin, hopf):
@@ -218,28 +252,77 @@ def part3(mode_sets):
     return rows
 
 
+CASES = ((2, None), (2, 0.005), (4, None), (4, 0.005))
+
+
+def pct(x):
+    return "n/a" if x is None else f"{100 * x:+.3g} %"
+
+
+def part1_lines(case):
+    head = (f"### {case['modes']} x {case['modes']} modes, "
+            + ("undamped structure" if case["damping_ratio"] is None
+               else f"modal damping {case['damping_ratio']}"))
+    lines = [head, "",
+             f"Hopf point lambda_cr = {case['lambda_cr']:.6g} (V = {case['hopf_speed']:.6g} "
+             "m/s); masters (automatic, nondimensional): "
+             + ", ".join(f"{a:+.4f}{b:+.4f}i" for a, b in case["masters"])
+             + f". Build (order 7): {case['build_s_order_7']:.1f} s; one prediction "
+             f"(max|w| at a new lambda, warm): {1e3 * case['evaluate_s']:.0f} ms.", "",
+             "| lambda / lambda_cr | exact max|w| / h | stable | order 3 | order 5 | order 7 "
+             "| residual (7) | change (7) | normal form, order 7 | one pair, order 7 |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in case["rows"]:
+        lines.append(f"| {r['lambda_ratio']:.4f} | {r['exact_max_deflection_m'] / 1e-3:.4g} | "
+                     f"{'yes' if r['stable'] else 'no'} | {pct(r['order_3_error'])} | "
+                     f"{pct(r['order_5_error'])} | {pct(r['order_7_error'])} | "
+                     f"{r['order_7_residual']:.1e} | {pct(r['order_7_change'])} | "
+                     f"{pct(r['normal_order_7_error'])} | {pct(r['one_pair_order_7_error'])} |")
+    v = case["validity_1pct"]
+    rad = case["radii"]
+    lines += ["", "Validity (largest lambda / lambda_cr below 1 % error): multi-pair graph "
+              f"order 3 {v['order_3_error']}, order 5 {v['order_5_error']}, order 7 "
+              f"{v['order_7_error']}; multi-pair normal form, order 7 "
+              f"{v['normal_order_7_error']}; one pair, order 7 "
+              f"{v['one_pair_order_7_error']}.", "",
+              "Ratio tests: unfolding in lambda (lambda_cr units), one pair "
+              + ", ".join(f"{x:.4f}" for x in rad["unfolding_one_pair"]) + "; multi-pair block "
+              + ", ".join(f"{x:.3g}" for x in rad["unfolding_multi_pair"])
+              + ". Amplitude series (|a| units, degrees 3/5 and 5/7): "
+              + ", ".join(f"{x:.3g}" for x in rad["amplitude_multi_pair"])
+              + "; the cycle's |a| at 1.1, 1.5, 2 lambda_cr: "
+              + ", ".join(f"{x:.3g}" for x in case["master_amplitude"].values()) + ".", ""]
+    if case["seed_graph_mode"]:
+        lines += ["The seed's graph-style cubic mode built at each speed:", "",
+                  "| lambda / lambda_cr | error |", "| --- | --- |"]
+        for r in case["seed_graph_mode"]:
+            e = r["graph_cubic_error"]
+            lines.append(f"| {r['lambda_ratio']:.4f} | "
+                         f"{'failed' if e is None else pct(e)} |")
+        lines.append("")
+    return lines
+
+
 def main():
     out = output_dir()
-    lin, rom = model(2)
-    hopf = hopf_point(lin)
+    modes_only = "--modes-only" in sys.argv
     print("1. nonlinear modes against the exact branch")
     t = time.perf_counter()
-    r1 = part1(rom, lin, hopf)
+    cases = [c for c in CASES if c[0] == 2] if "--small" in sys.argv else CASES
+    r1 = {"cases": [part1(m, d, seed_mode=(m, d) == (2, None)) for m, d in cases]}
     r1["seconds"] = time.perf_counter() - t
-    print(f"  validity (1 %): {r1['validity_1pct']}, radius of the unfolding "
-          f"{r1['unfolding_radius_ratio_test'][-1]:.4f} lambda_cr")
-    print("2. exact branch against brute-force direct integration")
-    r2 = part2(rom, lin, hopf)
-    for name, r in r2["rows"].items():
-        print(f"  {name}: {r['seconds']:.2f} s, max error {r['error_max']:.1e}")
-    print("3. time per limit cycle against the mode set")
-    sets = [2, 3, 4]
-    try:  # rectangular mode sets, where supported
-        jp.build(jp.Design(plate=PLATE, fluid=AIR), (6, 1))
-        sets = [(6, 1), (8, 1), (12, 1), (8, 2), (12, 3), 2, 3, 4]
-    except (ValueError, TypeError):
-        print("  (rectangular mode sets not available: square sets only)")
-    r3 = part3(sets)
+    if modes_only:
+        old = json.loads((RESULTS / "self_sustained.json").read_text())
+        r2, r3 = old["branch_vs_brute_force"], old["time_per_cycle"]
+    else:
+        lin, rom = model(2)
+        hopf = hopf_point(lin)
+        print("2. exact branch against brute-force direct integration")
+        r2 = part2(rom, lin, hopf)
+        for name, r in r2["rows"].items():
+            print(f"  {name}: {r['seconds']:.2f} s, max error {r['error_max']:.1e}")
+        print("3. time per limit cycle against the mode set")
+        r3 = part3([(6, 1), (8, 1), (12, 1), (8, 2), (12, 3), 2, 3, 4])
     result = {"machine": "2 CPU cores (shared)", "argv": sys.argv[1:],
               "nonlinear_modes": r1, "branch_vs_brute_force": r2, "time_per_cycle": r3}
     (out / "self_sustained.json").write_text(json.dumps(result, indent=2, default=str))
@@ -247,31 +330,15 @@ def main():
              "`benchmarks/bench_self_sustained.py` (module docstring for the method). "
              "Panel: aluminium 0.5 x 0.5 x 0.001 m, piston theory M = 2, mass ratio 0.1, "
              "2 x 2 modes unless stated.", "",
-             f"Hopf point: lambda_cr = {r1['lambda_cr']:.6g} (V = {r1['hopf_speed']:.6g} m/s), "
-             f"c1 = {r1['c1'][0]:.5f} {r1['c1'][1]:+.5f}i (supercritical), "
-             f"K = {r1['K_m']:.5e} m.", "",
              "## 1. Nonlinear modes against the exact branch", "",
-             "| lambda / lambda_cr | exact max|w| / h | stable | order 3 | order 5 | order 7 |",
-             "| --- | --- | --- | --- | --- | --- |"]
-    for r in r1["rows"]:
-        def pct(x):
-            return "n/a" if x is None else f"{100 * x:+.3g} %"
-        lines.append(f"| {r['lambda_ratio']:.4f} | {r['exact_max_deflection_m'] / 1e-3:.4g} | "
-                     f"{'yes' if r['stable'] else 'no'} | {pct(r['order_3_error'])} | "
-                     f"{pct(r['order_5_error'])} | {pct(r['order_7_error'])} |")
-    lines += ["", f"Validity (largest lambda / lambda_cr below 1 % error): "
-              f"{r1['validity_1pct']}.", "",
-              "Radius of convergence of the unfolding in lambda (ratio test on the "
-              "critical eigenvalue's Taylor coefficients): "
-              + ", ".join(f"{x:.4f}" for x in r1["unfolding_radius_ratio_test"])
-              + " lambda_cr. Eigenvalues at the Hopf point (upper half): "
-              + ", ".join(f"{a:+.4f}{b:+.4f}i" for a, b in r1["eigenvalues_at_hopf"]) + ".",
-              "", "The seed's graph-style cubic mode built at each speed:", "",
-              "| lambda / lambda_cr | error |", "| --- | --- |"]
-    for r in r1["seed_graph_mode"]:
-        e = r["graph_cubic_error"]
-        err = "failed" if e is None else f"{100 * e:+.3g} %"
-        lines.append(f"| {r['lambda_ratio']:.4f} | {err} |")
+             "Errors of the largest deflection against the exact cycle; `residual (7)`: "
+             "the invariance residual along the predicted cycle over |F| (order 7), "
+             "`change (7)`: order 7 against order 5 (all three: the multi-pair manifold, "
+             "graph style, the default). Then the multi-pair complex normal form (the cycle "
+             "a relative equilibrium) and the normal form over the critical pair alone "
+             "(the previous method).", ""]
+    for case in r1["cases"]:
+        lines += part1_lines(case)
     lines += ["", "## 2. Exact branch against brute-force direct integration", "",
               f"{r2['speeds']} speeds from onset to 1.5 lambda_cr, warm (compiled). Error: "
               "largest deflection against the default branch (whose trivial Floquet "

@@ -28,7 +28,7 @@ def test_planar_normal_form_to_fifth_order_is_recovered_exactly():
         f = zeta * ((a + 1j * c) * r2 + b * r2**2)
         return jnp.stack([f.real, f.imag])
 
-    par = parametrise_hopf(jac, nonlinear, 0.0, 2, 7, degree=5)
+    par = parametrise_hopf(jac, nonlinear, 0.0, 2, 7, degree=5, style="normal")
     r = {k: v[0] for k, v in par["R"].items()}  # the f = +1 master
     np.testing.assert_allclose(par["omega"], om, rtol=1e-14)
     np.testing.assert_allclose(r[(1, 0, 1)], 1.0, atol=1e-12)
@@ -41,7 +41,7 @@ def test_planar_normal_form_to_fifth_order_is_recovered_exactly():
     assert max(beyond, default=0.0) < 1e-12
     # The cycle: |zeta|^2 = s solves mu + a s + b s^2 = 0 (smallest positive root);
     # the rotating frame's multipliers: the phase (1) and exp(T d(growth)/d|zeta|).
-    mode = manifold_of(par, 7)
+    mode = manifold_of(par, 7, style="normal")
     mu = 0.05
     s = (-a - np.sqrt(a * a - 4 * b * mu)) / (2 * b)
     np.testing.assert_allclose(np.sqrt(2) * mode.amplitude(mu, 5), np.sqrt(s), rtol=1e-12)
@@ -93,13 +93,19 @@ def test_quadratic_centre_manifold_cycle_converges_order_by_order():
 @pytest.fixture(scope="module")
 def panel():
     _, rom, hopf = piston_panel()
-    return rom, hopf, jp.hopf_manifold(rom, hopf, order=7, masters=[])
+    return rom, hopf, jp.hopf_manifold(rom, hopf, order=7, masters=[], style="normal")
 
 
 @pytest.fixture(scope="module")
 def two_pair(panel):
     rom, hopf, _ = panel
     return jp.hopf_manifold(rom, hopf, order=7)
+
+
+@pytest.fixture(scope="module")
+def normal_pair(panel):
+    rom, hopf, _ = panel
+    return jp.hopf_manifold(rom, hopf, order=7, style="normal")
 
 
 def _partner(rom, speed, omega):
@@ -124,12 +130,12 @@ def test_cubic_order_is_the_hopf_normal_form(panel):
                                rtol=1e-8)
 
 
-def test_invariance_residual_falls_like_the_first_neglected_order(panel, two_pair):
+def test_invariance_residual_falls_like_the_first_neglected_order(panel, normal_pair):
     # (a, lambda - lambda_cr) ~ (eps, eps^2): the residual of order K falls like
     # eps^(K + 2) (the force is odd, so the even order K + 1 has no terms).
     # The two-pair manifold's coefficients are smaller (no small divisor): its
     # residual meets rounding only at larger amplitudes.
-    for mode, scales in ((panel[2], (0.003, 0.003, 0.006)), (two_pair, (0.03, 0.1, 0.1))):
+    for mode, scales in ((panel[2], (0.003, 0.003, 0.006)), (normal_pair, (0.03, 0.1, 0.1))):
         direction = np.exp(0.3j) * np.linspace(1.0, 0.5, mode.pairs)
         for order, scale in zip((3, 5, 7), scales):
             eps = scale * np.array([1.0, 2.0, 4.0])
@@ -180,25 +186,36 @@ def test_the_masters_are_the_coalescing_pairs(panel, two_pair):
     np.testing.assert_allclose(mode.eigenvalues[1], partner, rtol=1e-9)
 
 
-def test_two_pair_manifold_holds_past_the_one_pair_radius(panel, two_pair):
+def test_two_pair_manifold_holds_to_twice_the_onset(panel, two_pair):
     # Exact cycles (shooting from the manifold's guess). The one-pair manifold of
     # order 7 is off by tens of per cent from 1.05 lambda_cr (its unfolding
-    # divides by the partner pair); the two-pair one is within 0.5 %, its error
-    # falls with the order there, and its error estimate says so.
+    # divides by the partner pair); the two-pair graph is within 0.2 % to
+    # 2 lambda_cr, and its invariance residual along the cycle falls with the order.
     rom, hopf, one = panel
-    for f, tol in ((1.05, 2e-3), (1.1, 5e-3)):
+    for f in (1.1, 1.5, 2.0):
         lam = f * two_pair.lambda_cr
         cycle = jp.limit_cycle(rom, float(hopf.speed) * np.sqrt(f),
                                guess=two_pair.cycle_guess(lam))
         assert jp.RESULTS.successful == cycle.result
         exact = float(cycle.max_deflection)
-        err = [abs(float(two_pair.max_deflection(lam, o)) / exact - 1) for o in (3, 5, 7)]
-        assert err[2] < tol and err[2] < err[1] < err[0], err
-        assert abs(float(one.max_deflection(lam, 7)) / exact - 1) > 0.1
-        np.testing.assert_allclose(two_pair.frequency(lam), float(cycle.frequency), rtol=1e-3)
-        est = two_pair.error_estimate(lam)
-        assert est["residual"] < tol and est["change"] < 4 * tol
-    # Far out the truncation's error estimate grows past any tolerance.
-    for f in (1.5, 2.0):
-        est = two_pair.error_estimate(f * two_pair.lambda_cr)
-        assert est["residual"] > 0.1
+        assert abs(float(two_pair.max_deflection(lam)) / exact - 1) < 2e-3
+        np.testing.assert_allclose(two_pair.frequency(lam), float(cycle.frequency), rtol=1e-4)
+        res = [two_pair.error_estimate(lam, o)["residual"] for o in (3, 5, 7)]
+        assert res[2] < res[1] < res[0] < 5e-3, res
+        pred = float(one.max_deflection(lam, 7))
+        assert not np.isfinite(pred) or abs(pred / exact - 1) > 0.1
+
+
+def test_error_estimate_marks_where_the_normal_form_stops(two_pair, normal_pair):
+    # The complex normal form's amplitude series diverges at amplitudes of about
+    # the thickness (about 1.2 lambda_cr here): its estimate says so, and its
+    # error against the (accurate) graph agrees.
+    for f, small in ((1.05, True), (1.5, False)):
+        lam = f * normal_pair.lambda_cr
+        est = normal_pair.error_estimate(lam)
+        err = abs(float(normal_pair.max_deflection(lam)) / float(two_pair.max_deflection(lam))
+                  - 1)
+        if small:
+            assert est["residual"] < 1e-3 and est["change"] < 5e-3 and err < 3e-3
+        else:
+            assert est["residual"] > 0.1 and err > 0.1

@@ -51,8 +51,10 @@ import jax.scipy.linalg
 import numpy as np
 
 from .._physics.basis import deflection_grid
+from .._solution import result_name
 from .critical import CriticalPoint
 from .normal_form import complex_multilinear, hopf_parameter
+from .periodic import periodic_orbit
 
 
 def _derivative_at_zero(f, vs):
@@ -216,7 +218,7 @@ def _partitions(kappa, parts: int, known: list):
 
 def parametrise_hopf(
     jacobian: Callable, nonlinear: Callable, mu_c: float, size: int, order: int,
-    *, degree: int = 3, masters: Sequence[complex] | None = None,
+    *, degree: int = 3, masters: Sequence[complex] | None = None, style: str = "graph",
 ) -> dict:
     """The invariant manifold of the unfolded Hopf point of `z' = jacobian(mu) z +
     nonlinear(z)` at `mu_c` over the master pairs, to weighted order `order` (odd).
@@ -224,7 +226,9 @@ def parametrise_hopf(
     **Arguments:** `jacobian(mu)` -> `(size, size)`; `nonlinear(z)`, a polynomial of
     degree <= `degree` (2 to 5) with no linear part; `mu_c`; `size`; `order`;
     `masters` (`master_eigenvalues`: default, the critical pair and its near-resonant
-    partners).
+    partners); `style`: `"graph"` (every monomial's master components go into `R`:
+    the slaves as a graph over the masters) or `"normal"` (only the monomials
+    resonant by frequency: the complex normal form, rotationally symmetric).
 
     **Returns:** a dict with `omega`, `eigenvalues` (`r`, the `f = +1` group), `V`,
     `U`, `T` (`(size, 2 r)`, `(size, 2 r)`, `(2 r, 2 r)`), `W` and `R`
@@ -232,6 +236,8 @@ def parametrise_hopf(
     """
     if not (isinstance(order, int) and order >= 3 and order % 2 == 1):
         raise ValueError(f"`order` must be an odd integer >= 3, got {order!r}.")
+    if style not in ("graph", "normal"):
+        raise ValueError(f"`style` must be 'graph' or 'normal', got {style!r}.")
     taylor = [np.asarray(t) for t in _taylor(jacobian, jnp.asarray(float(mu_c)), order // 2)]
     a0 = taylor[0]
     eig = master_eigenvalues(a0, masters)
@@ -288,10 +294,12 @@ def parametrise_hopf(
             sigma = np.dot(n, sdiag)
             freq = sum(n[:r]) - sum(n[r:])
             op = sigma * np.eye(size) - a0
-            if abs(freq) == 1:
-                res = slice(0, r) if freq == 1 else slice(r, 2 * r)
-                big = np.block([[op, v[:, res]], [u[:, res].conj().T, np.zeros((r, r))]])
-                sol = np.linalg.solve(big, np.concatenate([e, np.zeros(r)]))
+            if style == "graph" or abs(freq) == 1:
+                res = (slice(0, 2 * r) if style == "graph" else
+                       slice(0, r) if freq == 1 else slice(r, 2 * r))
+                k = res.stop - res.start
+                big = np.block([[op, v[:, res]], [u[:, res].conj().T, np.zeros((k, k))]])
+                sol = np.linalg.solve(big, np.concatenate([e, np.zeros(k)]))
                 w[key] = sol[:size]
                 rv = np.zeros(2 * r, complex)
                 rv[res] = sol[size:]
@@ -302,6 +310,36 @@ def parametrise_hopf(
             w[conj(key)] = np.conj(w[key])
     return {"omega": float(eig[0].imag), "eigenvalues": eig, "V": v, "U": u, "T": t,
             "W": w, "R": rr}
+
+
+def _resample(x, num: int):
+    """Samples `x` `(n, ...)` of a smooth periodic function at `num` equal steps
+    (trigonometric interpolation)."""
+    n = x.shape[0]
+    freqs = np.fft.fftfreq(n, 1.0 / n).astype(int)
+    keep = np.abs(freqs) < min(n, num) // 2
+    spec = np.zeros((num,) + x.shape[1:], complex)
+    spec[freqs[keep] % num] = np.fft.fft(x, axis=0)[keep]
+    return np.fft.ifft(spec, axis=0) * (num / n)
+
+
+class _ReducedField(eqx.Module):
+    """The reduced dynamics `a' = R_+(a, conj a, mu)` in real form `(Re a, Im a)`."""
+
+    exponents: jnp.ndarray
+    coefficients: jnp.ndarray
+    degree: int = eqx.field(static=True)
+
+    def __call__(self, t, x, mu):
+        r = self.coefficients.shape[1]
+        a = x[:r] + 1j * x[r:]
+        p = jnp.concatenate([a, jnp.conj(a)])
+        powers = jnp.cumprod(jnp.concatenate(
+            [jnp.ones((1, 2 * r), p.dtype), jnp.broadcast_to(p, (self.degree, 2 * r))]), axis=0)
+        ex = self.exponents
+        mono = jnp.prod(powers[ex[:, :-1], jnp.arange(2 * r)], axis=1) * mu ** ex[:, -1]
+        d = mono @ self.coefficients
+        return jnp.concatenate([d.real, d.imag])
 
 
 def _monomials(p, ex, mu):
@@ -335,6 +373,7 @@ class HopfManifold(eqx.Module):
     """
 
     order: int = eqx.field(static=True)
+    style: str = eqx.field(static=True)
     speed: float
     lambda_cr: float
     omega: float
@@ -379,7 +418,8 @@ class HopfManifold(eqx.Module):
         `x = (Re a, Im a, Omega, mu)` and their Jacobian `(2 r, 2 r + 2)`."""
         r = self.pairs
         ex, cf = self._terms(order, reduced=True)
-        cf = cf[:, :r]
+        resonant = ex[:, :r].sum(axis=1) - ex[:, r:-1].sum(axis=1) == 1
+        cf = cf[:, :r] * resonant[:, None]  # the rotationally symmetric part
         a = x[:r] + 1j * x[r:2 * r]
         om, mu = x[2 * r], x[2 * r + 1]
         p = np.concatenate([a, np.conj(a)])
@@ -413,6 +453,18 @@ class HopfManifold(eqx.Module):
                 return x
         return None
 
+    def _direction(self):
+        """The critical direction `y` of `T+` (`y_k = 1` at its largest entry `k`)."""
+        r = self.pairs
+        t0 = np.zeros((r, r), complex)
+        for e, c in zip(self.reduced_exponents, self.reduced_coefficients):
+            if e[-1] == 0 and e[:r].sum() == 1 and e[r:-1].sum() == 0:
+                t0[:, int(np.argmax(e[:r]))] = c[:r]
+        val, vec = np.linalg.eig(t0)
+        y = vec[:, int(np.argmin(np.abs(val - 1j * self.omega)))]
+        k = int(np.argmax(np.abs(y)))
+        return y / y[k], k
+
     def _cycles(self, lam, order=None):
         """`x = (Re a, Im a, Omega, mu)` of the cycle at each `lambda` (NaN rows where
         the truncation has none): the branch is followed in the amplitude `a_k`
@@ -423,15 +475,7 @@ class HopfManifold(eqx.Module):
         lams = np.atleast_1d(np.asarray(lam, float))
         targets = self._mu(lams)
         out = np.full((lams.size, 2 * r + 2), np.nan)
-        ex, cf = self._terms(order, reduced=True)
-        t0 = np.zeros((r, r), complex)
-        for e, c in zip(ex, cf):
-            if e[-1] == 0 and e[:r].sum() == 1 and e[r:-1].sum() == 0:
-                t0[:, int(np.argmax(e[:r]))] = c[:r]
-        val, vec = np.linalg.eig(t0)
-        y = vec[:, int(np.argmin(np.abs(val - 1j * self.omega)))]
-        k = int(np.argmax(np.abs(y)))
-        y = y / y[k]
+        y, k = self._direction()
         rho, step = 1e-4, 1.25
         x = np.concatenate([rho * y.real, rho * y.imag, [self.omega, 0.0]])
         path = []
@@ -464,108 +508,134 @@ class HopfManifold(eqx.Module):
             step = min(step * 1.1, 1.25)
         return out
 
-    def amplitude(self, lam, order=None) -> np.ndarray:
-        """`|a|` of the cycle in the master coordinates at each `lambda` (NaN where
-        the truncation has no cycle); with one pair, today's `|w|`."""
+    def _orbit(self, lam, order, num):
+        """`(a, mu, Omega, multipliers)` of the cycle at `lambda` (a scalar): `a`, the
+        `f = +1` master coordinates at `num` equal steps over a period, from the
+        rotationally symmetric part of `R` (exact for the normal form; for a graph,
+        the start of shooting on the reduced dynamics). None where there is none."""
         r = self.pairs
-        x = self._cycles(lam, order)
-        out = np.linalg.norm(x[:, :2 * r], axis=1)
+        x = self._cycles(float(lam), order)[0]
+        if not np.all(np.isfinite(x)):
+            return None
+        a0, om, mu = x[:r] + 1j * x[r:2 * r], x[2 * r], x[2 * r + 1]
+        if self.style == "normal":
+            _, jac = self._equations(x, order)
+            mult = np.exp(np.linalg.eigvals(jac[:, :2 * r]) * 2 * np.pi / om)
+            t = np.linspace(0.0, 2 * np.pi, num, endpoint=False)
+            return a0[None, :] * np.exp(1j * t)[:, None], mu, om, mult
+        # Every order shares one program: the terms above `order` are zeroed.
+        ex = self.reduced_exponents
+        keep = ex[:, :-1].sum(axis=1) + 2 * ex[:, -1] <= self._order(order)
+        field = _ReducedField(jnp.asarray(ex), jnp.asarray(
+            np.where(keep[:, None], self.reduced_coefficients[:, :r], 0.0)),
+            int(ex[:, :-1].max()))
+        orbit = periodic_orbit(field, np.concatenate([a0.real, a0.imag]), 2 * np.pi / om,
+                               jnp.asarray(mu), section=r + self._direction()[1],
+                               num_saves=257)
+        if result_name(orbit.result) != "successful":
+            return None
+        zs = np.asarray(orbit.states)[:-1]
+        return (_resample(zs[:, :r] + 1j * zs[:, r:], num), mu,
+                2 * np.pi / float(orbit.period), np.asarray(orbit.floquet_multipliers))
+
+    def _each(self, lam, fn):
+        lams = np.atleast_1d(np.asarray(lam, float))
+        out = np.array([fn(lm) for lm in lams])
         return out if np.ndim(lam) else out[0]
+
+    def amplitude(self, lam, order=None) -> np.ndarray:
+        """Largest `|a|` over the cycle in the master coordinates at each `lambda`
+        (NaN where the truncation has no cycle); with one pair, `|w|`."""
+        def one(lm):
+            o = self._orbit(lm, order, 64)
+            return np.nan if o is None else np.linalg.norm(o[0], axis=1).max()
+        return self._each(lam, one)
 
     def frequency(self, lam, order=None) -> np.ndarray:
         """Frequency (rad/s) of the cycle at each `lambda`."""
-        out = self._cycles(lam, order)[:, 2 * self.pairs] * float(self.rom.time_scale)
-        return out if np.ndim(lam) else out[0]
+        def one(lm):
+            o = self._orbit(lm, order, 8)
+            return np.nan if o is None else o[2] * float(self.rom.time_scale)
+        return self._each(lam, one)
 
     def multipliers(self, lam, order=None) -> np.ndarray:
         """The reduced Floquet multipliers `(2 r,)` of the cycle at `lambda` (a
-        scalar), from the rotating frame's Jacobian (one is 1: the phase)."""
-        x = self._cycles(float(lam), order)[0]
-        if not np.all(np.isfinite(x)):
-            return np.full(2 * self.pairs, np.nan + 0j)
-        _, jac = self._equations(x, order)
-        ev = np.linalg.eigvals(jac[:, :2 * self.pairs])
-        return np.exp(ev * 2 * np.pi / x[2 * self.pairs])
+        scalar; one is 1: the phase)."""
+        o = self._orbit(float(lam), order, 8)
+        return np.full(2 * self.pairs, np.nan + 0j) if o is None else o[3]
 
-    def _coordinates(self, a, theta):
-        ph = np.exp(1j * np.asarray(theta))[:, None]
-        return np.concatenate([a[None, :] * ph, np.conj(a)[None, :] / ph], axis=1)
-
-    def _states(self, x, order, num):
-        r = self.pairs
+    def _states(self, o, order):
         ex, cf = self._terms(order)
-        t = np.linspace(0.0, 2 * np.pi, num, endpoint=False)
-        p = self._coordinates(x[:r] + 1j * x[r:2 * r], t)
-        return np.real(_monomials(p, ex, x[-1]) @ cf)
+        p = np.concatenate([o[0], np.conj(o[0])], axis=1)
+        return np.real(_monomials(p, ex, o[1]) @ cf)
 
     def states(self, lam, order=None, num: int = 64) -> np.ndarray:
         """Nondimensional states `(num, 2n)` over one cycle at `lambda` (a scalar),
-        starting where `Re a_k` is largest (NaN when there is no cycle)."""
-        return self._states(self._cycles(float(lam), order)[0], order, num)
+        starting where `Im a_k = 0` (NaN when there is no cycle)."""
+        o = self._orbit(float(lam), order, num)
+        return np.full((num, 2 * self.rom.size if self.rom else self.coefficients.shape[1]),
+                       np.nan) if o is None else self._states(o, order)
 
     def point(self, lam, fraction: float, order=None) -> np.ndarray:
         """A state on the manifold at `lambda`, at `fraction` of the cycle's master
         coordinates (phase 0): a start off the cycle, on the manifold."""
-        x = self._cycles(float(lam), order)[0]
-        r = self.pairs
-        ex, cf = self._terms(order)
-        p = self._coordinates(fraction * (x[:r] + 1j * x[r:2 * r]), [0.0])
-        return np.real(_monomials(p, ex, x[-1]) @ cf)[0]
+        o = self._orbit(float(lam), order, 8)
+        return self._states((fraction * o[0][:1], o[1]), order)[0]
 
     def max_deflection(self, lam, order=None) -> np.ndarray:
         """Largest `|w|` (m) over the plate and the cycle at each `lambda`."""
         grid = deflection_grid(self.rom.linear.modes)
         n, h = self.rom.size, float(self.rom.length)
-        out = np.array([np.max(np.abs(self._states(x, order, 512)[:, :n] @ grid.T)) * h
-                        for x in self._cycles(lam, order)])
-        return out if np.ndim(lam) else out[0]
+
+        def one(lm):
+            o = self._orbit(lm, order, 512)
+            return np.nan if o is None else np.abs(self._states(o, order)[:, :n] @ grid.T
+                                                   ).max() * h
+        return self._each(lam, one)
 
     def cycle_guess(self, lam, order=None) -> tuple[np.ndarray, float]:
         """`(states, period)` in the system's nondimensional units: samples over the
         predicted cycle, a start for `limit_cycle(..., guess=...)`."""
-        x = self._cycles(float(lam), order)[0]
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f"the truncated normal form (order {order or self.order}) has "
-                             f"no cycle at lambda = {float(lam):.6g} (lambda_cr = "
+        o = self._orbit(float(lam), order, 64)
+        if o is None:
+            raise ValueError(f"the truncated reduced dynamics (order {order or self.order}) "
+                             f"has no cycle at lambda = {float(lam):.6g} (lambda_cr = "
                              f"{self.lambda_cr:.6g}).")
-        return self.states(lam, order), 2 * np.pi / x[2 * self.pairs]
+        return self._states(o, order), 2 * np.pi / o[2]
 
-    def invariance_residual(self, a, lam: float, order=None, theta=(0.0,)) -> np.ndarray:
-        """`F(W, mu) - DW R` at the master coordinates `a` (`(r,)` complex, or a
-        scalar for one pair) and `lambda`, at the phases `theta` (`(len(theta),
-        2n)`; zero on an invariant manifold); with `|F|` as a second array."""
+    def invariance_residual(self, a, lam: float, order=None) -> tuple:
+        """`(F(W, mu) - DW R, F(W, mu))` at the master coordinates `a` (`(r,)` or
+        `(num, r)` complex, or a scalar for one pair) and `lambda`, `(num, 2n)` each:
+        the residual is zero on an invariant manifold."""
         ex, cf = self._terms(order)
         rex, rcf = self._terms(order, reduced=True)
         mu = float(self._mu(lam))
-        p = self._coordinates(np.atleast_1d(np.asarray(a, complex)), theta)
+        a = np.asarray(a, complex).reshape(-1, self.pairs)
+        p = np.concatenate([a, np.conj(a)], axis=1)
         z = np.real(_monomials(p, ex, mu) @ cf)
         dw = np.einsum("tkj,kl->tlj", _monomial_gradients(p, ex, mu), cf)
         rp = _monomials(p, rex, mu) @ rcf
-        f = np.asarray(_field(self.jacobian, self.force, jnp.asarray(float(lam)), jnp.asarray(z)))
+        f = np.asarray(_field(self.jacobian, self.force, jnp.asarray(float(lam)),
+                              jnp.asarray(z)))
         return f - np.real(np.einsum("tlj,tj->tl", dw, rp)), f
 
-    def error_estimate(self, lam, order=None, num: int = 32) -> dict:
+    def error_estimate(self, lam, order=None) -> dict:
         """Measured error estimates of the prediction at each `lambda`: `residual`,
         the largest invariance residual along the predicted cycle over the largest
         `|F|` there; `change`, `|max_deflection / max_deflection(order - 2) - 1|`
         (NaN at order 3)."""
         order = self._order(order)
-        lams = np.atleast_1d(np.asarray(lam, float))
-        xs = self._cycles(lams, order)
-        r = self.pairs
-        res = np.full(lams.size, np.nan)
-        theta = np.linspace(0.0, 2 * np.pi, num, endpoint=False)
-        for i, (lm, x) in enumerate(zip(lams, xs)):
-            if np.all(np.isfinite(x)):
-                e, f = self.invariance_residual(x[:r] + 1j * x[r:2 * r], lm, order, theta)
-                res[i] = np.linalg.norm(e, axis=1).max() / np.linalg.norm(f, axis=1).max()
-        if order > 3:
-            change = np.abs(self.max_deflection(lams, order)
-                            / self.max_deflection(lams, order - 2) - 1)
-        else:
-            change = np.full(lams.size, np.nan)
-        if np.ndim(lam) == 0:
-            return {"residual": res[0], "change": change[0]}
+
+        def one(lm):
+            o = self._orbit(lm, order, 32)
+            if o is None:
+                return np.nan
+            e, f = self.invariance_residual(o[0], lm, order)
+            return np.linalg.norm(e, axis=1).max() / np.linalg.norm(f, axis=1).max()
+
+        res = self._each(lam, one)
+        change = (np.abs(self.max_deflection(lam, order) / self.max_deflection(lam, order - 2)
+                         - 1) if order > 3 else np.full(np.shape(res), np.nan))
         return {"residual": res, "change": change}
 
     def to_dict(self) -> dict:
@@ -598,14 +668,14 @@ class _FirstOrderForce(eqx.Module):
                                 -self.rom.mass_inv @ self.rom.nonlinear_force(z[:n])])
 
 
-def manifold_of(par: dict, order: int, *, speed=0.0, lambda_cr=0.0, jacobian=None,
+def manifold_of(par: dict, order: int, *, style="graph", speed=0.0, lambda_cr=0.0, jacobian=None,
                 force=None, rom=None) -> HopfManifold:
     """A `HopfManifold` from `parametrise_hopf`'s dict (`lambda_cr`: its `mu_c`;
     `jacobian`, `force`: its system, for `invariance_residual`)."""
     keys = sorted(par["W"], key=lambda k: (_degree(k), k))
     rkeys = sorted(par["R"], key=lambda k: (_degree(k), k))
     return HopfManifold(
-        order=order, speed=speed, lambda_cr=lambda_cr, omega=par["omega"],
+        order=order, style=style, speed=speed, lambda_cr=lambda_cr, omega=par["omega"],
         eigenvalues=np.asarray(par["eigenvalues"]), exponents=np.asarray(keys, int),
         coefficients=np.stack([par["W"][k] for k in keys]),
         reduced_exponents=np.asarray(rkeys, int),
@@ -614,7 +684,8 @@ def manifold_of(par: dict, order: int, *, speed=0.0, lambda_cr=0.0, jacobian=Non
 
 
 def hopf_manifold(rom, point: CriticalPoint, order: int = 7, *,
-                  masters: Sequence[complex] | None = None) -> HopfManifold:
+                  masters: Sequence[complex] | None = None,
+                  style: str = "graph") -> HopfManifold:
     """The nonlinear mode of the reduced model `rom` at the Hopf point `point`, by
     the parametrisation method to weighted order `order` (odd) over the master
     pairs, unfolded in the flow parameter `lambda` (`lambda = lambda_cr (V / V_H)^2`).
@@ -622,6 +693,10 @@ def hopf_manifold(rom, point: CriticalPoint, order: int = 7, *,
     **Arguments:** `masters`: eigenvalues (nondimensional, upper half plane, at the
     Hopf point) of the master pairs; default: the critical pair and every pair within
     10 % of its frequency whose real part is within 25 % of it (`master_eigenvalues`).
+    `style`: `"graph"` (default: the slaves as a graph over the masters, the cycle by
+    shooting on the reduced dynamics) or `"normal"` (the complex normal form, the
+    cycle a relative equilibrium: its amplitude series diverges for amplitudes of
+    about the plate thickness).
 
     **Returns:** a `HopfManifold`: its `amplitude`, `frequency`, `max_deflection`
     and `error_estimate` at any `lambda` are the predictions of the truncation.
@@ -631,6 +706,7 @@ def hopf_manifold(rom, point: CriticalPoint, order: int = 7, *,
     """
     vh, lam_c = hopf_parameter(rom, point)
     jac, force = _JacobianInLambda(rom, vh, lam_c), _FirstOrderForce(rom)
-    par = parametrise_hopf(jac, force, lam_c, 2 * rom.size, order, degree=3, masters=masters)
-    return manifold_of(par, order, speed=vh, lambda_cr=lam_c, jacobian=jac, force=force,
-                       rom=rom)
+    par = parametrise_hopf(jac, force, lam_c, 2 * rom.size, order, degree=3, masters=masters,
+                           style=style)
+    return manifold_of(par, order, style=style, speed=vh, lambda_cr=lam_c, jacobian=jac,
+                       force=force, rom=rom)
