@@ -20,8 +20,10 @@ lambda_cr`, weighted degree `|m| + 2 c <= order` (`mu` counts twice, as `|p|^2 ~
 on the cycle). A monomial is resonant with master `k`
 when its frequency index `sum m_j f_j` is `f_k` (a resonance by frequency: every
 such term is kept in `R`, so no divisor is small and `R`'s linear part is a full
-matrix in `mu` on each group). The invariance equation `DW R = F(W, mu)` matched at
-`(n, c)` is the bordered system (Haller & Ponsioen, Nonlinear Dyn. 86, 2016; Jain &
+matrix in `mu` on each group). That is the complex normal form (`style="normal"`);
+by default (`style="graph"`) every monomial's master components go into `R`, so
+`W` holds only the slaves, a graph over the masters. The invariance equation
+`DW R = F(W, mu)` matched at `(n, c)` is the bordered system (Haller & Ponsioen, Nonlinear Dyn. 86, 2016; Jain &
 Haller, Nonlinear Dyn. 107, 2022; Opreni, Vizzaccaro, Touze et al., MORFE,
 Nonlinear Dyn. 2022-23)
 
@@ -33,11 +35,16 @@ known products `DW R` (the off-diagonal part of `T` maps a monomial to others of
 the same degree, lexicographically smaller: each degree is solved in descending
 order). Conjugate monomials have conjugate coefficients.
 
-Every kept monomial of the `f = +1` group has frequency index 1, so the reduced
-dynamics has the rotational symmetry `p_k -> e^(i f_k phi) p_k` and a limit cycle is
-a relative equilibrium `p_k = a_k e^(i f_k Omega t)`: `R_+(a, conj a, mu) = i Omega
-a`, solved by Newton along the branch from the onset; its stability from the
-rotating frame's Jacobian (the reduced Floquet multipliers). With one pair this is
+In the normal form every kept monomial of the `f = +1` group has frequency index
+1, so the reduced dynamics has the rotational symmetry `p_k -> e^(i f_k phi) p_k`
+and a limit cycle is a relative equilibrium `p_k = a_k e^(i f_k Omega t)`:
+`R_+(a, conj a, mu) = i Omega a`, solved by Newton along the branch from the onset;
+its stability from the rotating frame's Jacobian (the reduced Floquet
+multipliers). Its amplitude series, though, diverges for amplitudes of about the
+plate thickness (the von Karman stiffening: the removed non-resonant harmonics
+grow with it), so the default is the graph, whose cycle is found by shooting on
+the `2 r`-dimensional reduced dynamics (`periodic_orbit`, with its Floquet
+multipliers), started from the relative equilibrium of its symmetric part. With one pair this is
 the unfolded Hopf normal form (Kuznetsov, *Elements of Applied Bifurcation Theory*,
 sec. 8.7): `R_(2,1,0)` is `c1` (`first_lyapunov_coefficient`).
 """
@@ -363,7 +370,8 @@ class HopfManifold(eqx.Module):
     """The nonlinear mode of a Hopf point of a reduced model over its master pairs,
     unfolded in the flow parameter (`hopf_manifold`).
 
-    **Fields:** `order` (weighted order solved), `speed` (m/s, the Hopf speed),
+    **Fields:** `order` (weighted order solved), `style` (`"graph"` or `"normal"`),
+    `speed` (m/s, the Hopf speed),
     `lambda_cr`, `omega` (nondimensional crossing frequency), `eigenvalues` (the
     masters at the onset, upper half plane, the critical first), `exponents` (`(K,
     2 r + 1)`, `(m..., c)` of `p^m mu^c`, `mu = lambda - lambda_cr`),
