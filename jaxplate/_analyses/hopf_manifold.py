@@ -24,8 +24,8 @@ matrix in `mu` on each group). That is the complex normal form (`style="normal"`
 by default (`style="graph"`) every monomial's master components go into `R`, so
 `W` holds only the slaves, a graph over the masters. The invariance equation
 `DW R = F(W, mu)` matched at `(n, c)` is the bordered system (Haller & Ponsioen,
-Nonlinear Dyn. 86, 2016; Jain & Haller, Nonlinear Dyn. 107, 2022; Opreni, Vizzaccaro, Touze et al., MORFE,
-Nonlinear Dyn. 2022-23)
+Nonlinear Dyn. 86, 2016; Jain & Haller, Nonlinear Dyn. 107, 2022; Opreni,
+Vizzaccaro, Touze et al., MORFE, Nonlinear Dyn. 2022-23)
 
     [[<n, diag T> - A0, V_res], [U_res^H, 0]] [W_nc; R_nc] = [E_nc; 0],
 
