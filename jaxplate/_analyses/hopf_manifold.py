@@ -44,8 +44,8 @@ multipliers). Its amplitude series, though, diverges for amplitudes of about the
 plate thickness (the von Karman stiffening: the removed non-resonant harmonics
 grow with it), so the default is the graph, whose cycle is found by shooting on
 the `2 r`-dimensional reduced dynamics (`periodic_orbit`, with its Floquet
-multipliers), started from the relative equilibrium of its symmetric part. With one pair this is
-the unfolded Hopf normal form (Kuznetsov, *Elements of Applied Bifurcation Theory*,
+multipliers), started from the relative equilibrium of its symmetric part. With one pair the
+normal form is the unfolded Hopf normal form (Kuznetsov, *Elements of Applied Bifurcation Theory*,
 sec. 8.7): `R_(2,1,0)` is `c1` (`first_lyapunov_coefficient`).
 """
 
