@@ -29,9 +29,9 @@ with movable edges; the onset is a supercritical Hopf point.
 3. Time per limit cycle (warm, a continuation step from the previous cycle, and
    the first cold solve) against the mode set.
 
-Run: python benchmarks/bench_self_sustained.py [--record] [--modes-only] [--small]
-(--modes-only: part 1 only, parts 2 and 3 kept from the recorded JSON; --small: the
-2 x 2 panel only)
+Run: python benchmarks/bench_self_sustained.py [--record] [--modes-only] [--modes=N]
+(--modes-only: part 1 only, parts 2 and 3 and the cases not rerun kept from the
+recorded JSON; --modes=N: the N x N panel only)
 """
 
 import json
@@ -308,12 +308,18 @@ def main():
     modes_only = "--modes-only" in sys.argv
     print("1. nonlinear modes against the exact branch")
     t = time.perf_counter()
-    cases = [c for c in CASES if c[0] == 2] if "--small" in sys.argv else CASES
+    only = [int(a.split("=")[1]) for a in sys.argv if a.startswith("--modes=")]
+    cases = [c for c in CASES if not only or c[0] in only]
     r1 = {"cases": [part1(m, d, seed_mode=(m, d) == (2, None)) for m, d in cases]}
     r1["seconds"] = time.perf_counter() - t
-    if modes_only:
+    if modes_only:  # parts 2 and 3, and the cases not rerun, as recorded
         old = json.loads((RESULTS / "self_sustained.json").read_text())
         r2, r3 = old["branch_vs_brute_force"], old["time_per_cycle"]
+        done = {(c["modes"], c["damping_ratio"]) for c in r1["cases"]}
+        kept = [c for c in old["nonlinear_modes"].get("cases", [])
+                if (c["modes"], c["damping_ratio"]) not in done]
+        r1["cases"] = sorted(kept + r1["cases"],
+                             key=lambda c: (c["modes"], c["damping_ratio"] or 0.0))
     else:
         lin, rom = model(2)
         hopf = hopf_point(lin)
