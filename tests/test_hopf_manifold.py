@@ -123,6 +123,12 @@ def test_cubic_order_is_the_hopf_normal_form(panel):
     lam = mode.lambda_cr * 1.003
     np.testing.assert_allclose(mode.amplitude(lam, 3), nf.amplitude(lam - mode.lambda_cr),
                                rtol=1e-10)
+    # The monomials of a truncation: those of weighted order |m| + 2c up to it.
+    order, keep = mode.terms(3)
+    weight = mode.exponents @ np.array([1, 1, 2])
+    assert order == 3 and np.all(weight[keep] <= 3) and np.all(weight[~keep] > 3)
+    with pytest.raises(ValueError, match="odd"):
+        mode.terms(4)
     # Higher orders as the one-pair parametrisation gave them before the masters grew.
     np.testing.assert_allclose(mode.normal_form[(4, 3, 0)][0],
                                -693.3406024234171 + 68.71480715537288j, rtol=1e-8)

@@ -412,6 +412,12 @@ class HopfManifold(eqx.Module):
             raise ValueError(f"`order` must be odd, in [3, {self.order}], got {order}.")
         return order
 
+    def terms(self, order=None) -> tuple[int, np.ndarray]:
+        """`(order, keep)`: `order` checked (default: the order solved) and the mask of
+        the monomials (`exponents`, `coefficients`) of weighted order up to it."""
+        order = self._order(order)
+        return order, self.exponents[:, :-1].sum(axis=1) + 2 * self.exponents[:, -1] <= order
+
     def _terms(self, order, reduced=False):
         ex = self.reduced_exponents if reduced else self.exponents
         cf = self.reduced_coefficients if reduced else self.coefficients
