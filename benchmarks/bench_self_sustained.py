@@ -31,7 +31,8 @@ with movable edges; the onset is a supercritical Hopf point.
 
 Run: python benchmarks/bench_self_sustained.py [--record] [--modes-only] [--modes=N]
 (--modes-only: part 1 only, parts 2 and 3 and the cases not rerun kept from the
-recorded JSON; --modes=N: the N x N panel only)
+recorded JSON; --modes=N: the N x N panel only; --undamped: no structural damping;
+--coarse: five lambda past 1.1 lambda_cr)
 """
 
 import json
@@ -112,7 +113,8 @@ def part1(modes, damping, seed_mode=False):
     t = time.perf_counter()
     manifold.max_deflection(1.31 * lam_c)
     eval_s = time.perf_counter() - t
-    ratios = np.concatenate([1 + np.geomspace(1e-3, 0.1, 8), np.linspace(1.15, 2.0, 18)])
+    ratios = np.concatenate([1 + np.geomspace(1e-3, 0.1, 8), np.linspace(1.15, 2.0, 18)
+                             if "--coarse" not in sys.argv else [1.15, 1.2, 1.3, 1.4, 1.5]])
     cycles, _ = branch(rom, manifold, vh, lam_c, lam_c * ratios)
     rows = []
     for c in cycles:
@@ -309,7 +311,8 @@ def main():
     print("1. nonlinear modes against the exact branch")
     t = time.perf_counter()
     only = [int(a.split("=")[1]) for a in sys.argv if a.startswith("--modes=")]
-    cases = [c for c in CASES if not only or c[0] in only]
+    cases = [c for c in CASES if (not only or c[0] in only)
+             and (c[1] is None or "--undamped" not in sys.argv)]
     r1 = {"cases": [part1(m, d, seed_mode=(m, d) == (2, None)) for m, d in cases]}
     r1["seconds"] = time.perf_counter() - t
     if modes_only:  # parts 2 and 3, and the cases not rerun, as recorded
