@@ -203,9 +203,11 @@ def _onset_evidence(system, kind: str, speed, frequency) -> tuple[Array, Array, 
     return changed, jnp.stack([before, after]), distance
 
 
-def _critical_point(model: LinearModel, kind: str, v0, w0, rtol: float, atol: float,
-                    max_steps: int, verify: bool) -> CriticalPoint:
-    """The whole solve of one point, traced (one compiled program per kind)."""
+def _newton(model: LinearModel, kind: str, v0, w0, rtol: float, atol: float,
+            max_steps: int):
+    """Newton on the defining system of `kind` from `(v0, w0)`, traced: the solution
+    (differentiable in `model` by `optx.ImplicitAdjoint`) and what the outcome of the
+    solve is judged by."""
     system = model.system()
     dtype = system.mass_inv.dtype
     v0 = jax.lax.stop_gradient(jnp.asarray(v0, dtype))
@@ -214,12 +216,37 @@ def _critical_point(model: LinearModel, kind: str, v0, w0, rtol: float, atol: fl
     frozen = jax.lax.stop_gradient(scaled)
     y0 = initial_unknowns(kind, frozen, w0)
     b, c = borders(kind, y0, frozen)
+    solver = _RecordingNewton(optx.Newton(rtol=rtol, atol=atol), max_steps)
+    sol = optx.root_find(Residual(kind), solver, y0, args=(scaled, b, c), has_aux=True,
+                         max_steps=max_steps, throw=False)
+    return sol, system, frozen, y0, b, c
+
+
+def _speed(kind: str, y, v_scale):
+    # The divergence, fold and coalescence systems are even in the speed: a root with
+    # V < 0 stands for the same point at |V| (`_critical_point`).
+    return jnp.abs(y[0 if kind == "divergence" else 1]) * v_scale
+
+
+@eqx.filter_jit
+def critical_speed(model: LinearModel, kind: str, v0, w0, rtol: float = 1e-13,
+                   atol: float = 1e-13, max_steps: int = 30):
+    """The speed (m/s) Newton converges to from `(v0, w0)` (arrays: floats would be
+    compiled in), and nothing else: for gradients of points already found and
+    checked (`sensitivity`), it skips what `solve_critical_point` adds (outcome,
+    onset check, mode shape, history)."""
+    sol, _, frozen, *_ = _newton(model, kind, v0, w0, rtol, atol, max_steps)
+    return _speed(kind, sol.value, frozen.v_scale)
+
+
+def _critical_point(model: LinearModel, kind: str, v0, w0, rtol: float, atol: float,
+                    max_steps: int, verify: bool) -> CriticalPoint:
+    """The whole solve of one point, traced (one compiled program per kind)."""
+    sol, system, frozen, y0, b, c = _newton(model, kind, v0, w0, rtol, atol, max_steps)
+    v0 = frozen.v_scale
     fn = Residual(kind)
     frozen_args = (frozen, b, c)
     r0 = fn(y0, frozen_args)[1]
-    solver = _RecordingNewton(optx.Newton(rtol=rtol, atol=atol), max_steps)
-    sol = optx.root_find(fn, solver, y0, args=(scaled, b, c), has_aux=True,
-                         max_steps=max_steps, throw=False)
     y = sol.value
     ys = jax.lax.stop_gradient(y)
     steps = sol.stats["num_steps"]
@@ -238,12 +265,11 @@ def _critical_point(model: LinearModel, kind: str, v0, w0, rtol: float, atol: fl
     # the same point at |V|, |w|. Not the Hopf system: a damped model's C(V) has a
     # part odd in V (aerodynamic damping), so its root at V < 0 is a Hopf point of
     # the reversed flow.
+    speed = _speed(kind, y, v0)
     if kind == "divergence":
-        speed = jnp.abs(y[0]) * v0
         frequency = jnp.zeros_like(speed)
         spurious = jnp.asarray(False)
     else:
-        speed = jnp.abs(y[1]) * v0
         p = y[0]
         frequency = jnp.abs(jnp.sqrt(p) if kind == "coalescence_flutter" else p)
         # Every divergence point solves the fold system at w = 0 (H real symmetric,

@@ -16,7 +16,7 @@ import numpy as np
 
 from .. import _program_store
 from .._models.design import Design, build
-from .critical import CriticalPoint, solve_critical_point
+from .critical import CriticalPoint, critical_speed
 
 
 def _check(point, design: Design) -> None:
@@ -48,12 +48,13 @@ def critical_speed_function(point: CriticalPoint, design: Design, modes: int):
     **Raises:** `ValueError` if `point` or `design` has the wrong type.
     """
     _check(point, design)
-    v0 = float(point.speed)
+    v0 = np.asarray(float(point.speed))
     w0 = float(point.frequency)
+    w0 = np.asarray(w0 if w0 > 0 else 0.0)
     kind = point.kind
 
     def f(d: Design):
-        return solve_critical_point(build(d, modes), kind, v0, w0 if w0 > 0 else 0.0).speed
+        return critical_speed(build(d, modes), kind, v0, w0)
 
     return f
 
@@ -63,8 +64,8 @@ def _speeds_and_gradients(design: Design, modes, kinds: tuple, v0s, w0s):
     def speeds(d):
         model = build(d, modes)
         # The points were found and checked at this design: re-solved from themselves,
-        # they need no second onset check.
-        return jnp.stack([solve_critical_point(model, kind, v0s[i], w0s[i], verify=False).speed
+        # only their speeds are needed.
+        return jnp.stack([critical_speed(model, kind, v0s[i], w0s[i])
                           for i, kind in enumerate(kinds)])
 
     if len(kinds) == 1:  # a plain gradient: no batch of one cotangent to carry
