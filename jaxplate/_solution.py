@@ -138,11 +138,6 @@ def event_name(name: str) -> str:
     return name
 
 
-def event_item(name: str):
-    """The `EVENTS` item of a kind name."""
-    return getattr(EVENTS, event_name(name))
-
-
 def result_name(item) -> str:
     """The member name of a concrete `RESULTS` item (e.g. `"successful"`)."""
     value = int(np.asarray(item._value))
@@ -155,11 +150,6 @@ def result_name(item) -> str:
 def result_message(item) -> str:
     """The message of a concrete `RESULTS` item (empty when successful)."""
     return RESULTS[item]
-
-
-def is_successful(item) -> bool:
-    """True for a concrete `RESULTS.successful` (or `left_parameter_range`)."""
-    return result_name(item) in ("successful", "left_parameter_range")
 
 
 def raise_on_failure(out, result=None):

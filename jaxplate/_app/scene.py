@@ -117,12 +117,6 @@ class Scene:
             curvature=self.nonlinear.get("curvature"),
         )
 
-    def build_plate(self) -> AbstractPlate:
-        return self.design.plate
-
-    def build_fluid(self) -> AbstractFluid | None:
-        return self.design.fluid
-
     def to_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         d = json.loads(json.dumps(d))  # deep copy; tuples become lists

@@ -123,12 +123,6 @@ def sine_derivative_1d(n_rows: int, n_cols: int) -> np.ndarray:
     return np.where(odd, 2.0 * m * n / denom, 0.0)
 
 
-def sine_integrals_1d(n: int, length) -> Float[Array, " n"]:
-    """`int_0^L sin(m pi x / L) dx = L (1 - (-1)^m) / (m pi)`."""
-    m = np.arange(1, n + 1)
-    return length * jnp.asarray((1.0 - (-1.0) ** m) / (m * np.pi))
-
-
 def overlap_matrix(a, b, rows, cols) -> Float[Array, "rows cols"]:
     """`P[p, q] = <psi_p, psi_q>` between two sine bases (`rows`, `cols`: each an int
     `n` for `n x n` or a pair `(nx, ny)`)."""
