@@ -15,6 +15,7 @@ import functools
 import math
 import sys
 import time
+import zlib
 from collections.abc import Callable, Mapping
 
 import equinox as eqx
@@ -128,16 +129,39 @@ def _memory(compiled) -> int | None:
     return total - alias if total > 0 else None
 
 
-def _to_host(x):
-    if not isinstance(x, jax.Array):
-        return np.asarray(x)
-    if x.is_fully_addressable:
-        return np.asarray(x)
-    # A chunk sharded over several processes: replicate it (every process then
-    # holds all of it) and read this process's copy.
-    mesh = x.sharding.mesh
-    whole = jax.jit(lambda y: y, out_shardings=NamedSharding(mesh, P()))(x)
-    return np.asarray(whole.addressable_data(0))
+def _to_host(out, mesh):
+    """A chunk's outputs as host arrays. Sharded over several processes, they are
+    first replicated (every process then holds all of them) and this process's copy
+    is read."""
+    if all(x.is_fully_addressable for x in jax.tree.leaves(out)):
+        return jax.tree.map(np.asarray, out)
+    whole = _replicate(mesh)(out)
+    return jax.tree.map(lambda x: np.asarray(x.addressable_data(0)), whole)
+
+
+@functools.cache
+def _replicate(mesh):
+    """The identity, compiled to return its inputs replicated over `mesh`."""
+    return jax.jit(lambda tree: tree, out_shardings=NamedSharding(mesh, P()))
+
+
+def _check_same_batch(host, mesh) -> None:
+    """Raise unless every process of `mesh` passed the same designs (several
+    processes: each fills its devices' shards from its own copy of the batch)."""
+    if jax.process_count() == 1:
+        return
+    digest = zlib.crc32(b"".join(np.ascontiguousarray(x).tobytes()
+                                 for x in jax.tree.leaves(host)))
+    owners = np.array([d.process_index for d in mesh.devices.flat])
+    local = np.full(owners.size, digest, np.uint32)
+    digests = _to_host(jax.make_array_from_callback(
+        local.shape, NamedSharding(mesh, P("batch")), lambda i: local[i]), mesh)
+    if np.any(digests != digests[0]):
+        differ = sorted(set(owners[digests != digests[0]].tolist()))
+        raise ValueError(
+            f"`designs` differ between processes (processes {differ} hold other values "
+            "than the first device's): call `sweep` with the same batch in every process "
+            "(build it deterministically, or broadcast it from one process).")
 
 
 def sweep(
@@ -164,12 +188,14 @@ def sweep(
     design whose output is not finite (a Newton solve that failed and returned
     NaN) is kept, counted in `num_failed` and flagged in `failed`, never raised.
 
-    Several hosts: start every process with `jax.distributed.initialize()` and call
-    `sweep` in every process with the same `fn` and the same `designs` (each
-    process holds the whole batch on its host; each device reads its shard of
-    every chunk from its own process); the default `devices=None` is then
-    `jax.devices()`, every device of every process, and every process gets the
-    whole result back (`multihost_utils.process_allgather`).
+    Several processes (hosts): start every process with
+    `jax.distributed.initialize(...)` and call `sweep` in every process with the same
+    `fn` and the same `designs` (checked: a `ValueError` otherwise). With the default
+    `devices=None` (`jax.devices()`, every device of every process) each device
+    computes its shard of every chunk, filled from its own process's copy of the
+    batch, and every process gets the whole result back (the chunk's outputs are
+    replicated over the processes by JAX's collectives: gloo on CPU).
+    `devices=jax.local_devices()` instead runs independent whole sweeps.
 
     **Arguments:**
 
@@ -203,14 +229,16 @@ def sweep(
       Newton loop until its slowest design has converged. One device only in
       effect: XLA does not split the loop over the sharded batch axis, so every
       device runs the whole chunk (measured, `benchmarks/results/sweep.md`).
-    - `progress`: a tqdm progress bar on stderr (default True).
+    - `progress`: a tqdm progress bar on stderr (default True; the first process
+      only).
 
     **Returns:** a `SweepResult` (`values`, `failed`, `num_failed`, `stats`).
 
     **Raises:** `ValueError` for a `designs` without array leaves, with a scalar
     leaf, leaves of different batch sizes, an empty batch or non-finite values
-    (naming the leaf and the batch indices), a bad `chunk_size` or `devices`, or
-    a `memory_limit` below what one design per device needs.
+    (naming the leaf and the batch indices), a bad `chunk_size` or `devices`,
+    a `memory_limit` below what one design per device needs, or designs that
+    differ between processes.
     """
     if not callable(fn):
         raise ValueError(f"`fn` must be a function design -> arrays, got {type(fn).__name__}.")
@@ -229,6 +257,7 @@ def sweep(
 
     dynamic, static = eqx.partition(designs, eqx.is_array)
     host = jax.tree.map(np.asarray, dynamic)
+    _check_same_batch(host, mesh)
     # Leaves equal across the batch enter unbatched: what depends on them only (the
     # fluid kernel of a thickness sweep) is computed once per chunk, not per design.
     leaves, treedef = jax.tree.flatten(host)
@@ -305,16 +334,16 @@ def sweep(
     t0 = time.perf_counter()
     last = None
     with tqdm(total=n, desc="sweep", unit="design", file=sys.stderr,
-              disable=not progress, leave=False) as bar:
+              disable=not progress or jax.process_index() > 0, leave=False) as bar:
         pending = None
         for k in range(num_chunks):
             out = compiled(chunk(k), fixed)  # dispatched asynchronously
             if pending is not None:
-                parts.append(jax.tree.map(_to_host, pending[1]))
+                parts.append(_to_host(pending[1], mesh))
                 bar.update(min(size, n - pending[0] * size))
             pending = (k, out)
             last = out
-        parts.append(jax.tree.map(_to_host, pending[1]))
+        parts.append(_to_host(pending[1], mesh))
         bar.update(n - pending[0] * size)
     run_seconds = time.perf_counter() - t0
 
