@@ -8,6 +8,7 @@ killed. No JAX here (the figure process writes its tables with `write_atomic`).
 import json
 import os
 import pathlib
+import sys
 import threading
 
 #: The stamp's file name.
@@ -52,3 +53,20 @@ def finish(out_dir, files, figure_failures) -> pathlib.Path:
     record = {"files": sorted({pathlib.Path(f).name for f in files}),
               "figure_failures": list(figure_failures)}
     return write_atomic(pathlib.Path(out_dir) / STAMP, json.dumps(record, indent=2) + "\n")
+
+
+def draw(name, plot, *args, failures: list):
+    """`plot(*args)` (a figure's file), or None after noting `"name: error"` in
+    `failures`: the results are written before the figures, so a figure that fails
+    loses nothing (the command warns and exits 3)."""
+    try:
+        return plot(*args)
+    except Exception as e:  # noqa: BLE001 - reported; the results are written
+        failures.append(f"{name}: {type(e).__name__}: {e}")
+        return None
+
+
+def warn_figures(failures) -> None:
+    """One warning on stderr per figure that failed (`draw`'s `failures`)."""
+    for failure in failures:
+        print(f"jaxplate: warning: figure not drawn: {failure}", file=sys.stderr)

@@ -19,10 +19,13 @@ Each variable is a design path (as `jaxplate.design_grid`) with its bounds
 `[lo, hi]` (or null for none). Writes `history.json`, `optimize.png` (objective
 and constraint against iteration), `design.png` (the variables before and after)
 and `vg.png` (growth rates against speed, before and after) to the output folder.
-Exit status 0, or 1 when the study ends `infeasible` (a constraint violated where
-no step within the bounds reduces the violation; the files are written).
+The history is written first, the figures after it, and the folder's `complete`
+stamp last (`folder.py`). Exit status 0; 1 when the study ends `infeasible` (a
+constraint violated where no step within the bounds reduces the violation; the
+files are written); 3 when a figure failed (one warning each).
 """
 
+import json
 import pathlib
 import sys
 
@@ -121,9 +124,9 @@ def run_optimize(scene, block, out_dir, *, progress=True) -> dict:
     from .._analyses import studies
     from .._analyses.optimizer import named_params
     from .._solution import result_name
+    from . import folder
 
-    out_dir = pathlib.Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = folder.begin(out_dir)
     design = scene.design
     variables = block["variables"]
     design_fn, params0 = studies.parametrize(design, list(variables))
@@ -155,19 +158,27 @@ def run_optimize(scene, block, out_dir, *, progress=True) -> dict:
         result = studies.minimize_cycle_amplitude(
             design_fn, params0, modes, speed=float(block["speed"]), bounds=bounds,
             fixed_mass=bool(block.get("fixed_mass", True)), **options)
-    files = [result.save_history(out_dir / "history.json")]
-    files.append(_plot_history(out_dir / "optimize.png", result, study))
-    files.append(_plot_design(out_dir / "design.png", result))
+    files = [folder.write_atomic(out_dir / "history.json",  # the results first
+                                 json.dumps(result.to_dict(), indent=1))]
+    failures = []
+    files.append(folder.draw("optimize.png", _plot_history, out_dir / "optimize.png", result,
+                             study, failures=failures))
+    files.append(folder.draw("design.png", _plot_design, out_dir / "design.png", result,
+                             failures=failures))
     if design.fluid is not None:
         top = v_max
         if top is None:
             top = 1.5 * max(result.history.get("v_min", [0.0])[0],
                             result.history.get("v_min", [0.0])[-1])
         if top and top > 0:
-            before = jp.stability_map(jp.build(result.initial_design, modes), top,
-                                      num=scene.samples)
-            after = jp.stability_map(jp.build(result.design, modes), top, num=scene.samples)
-            files.append(_plot_vg(out_dir / "vg.png", before, after))
+            def vg():
+                maps = [jp.stability_map(jp.build(d, modes), top, num=scene.samples)
+                        for d in (result.initial_design, result.design)]
+                return _plot_vg(out_dir / "vg.png", *maps)
+
+            files.append(folder.draw("vg.png", vg, failures=failures))
+    files = [f for f in files if f is not None]
+    folder.finish(out_dir, files, failures)
     h = result.history
     summary = {
         "study": study,
@@ -181,6 +192,7 @@ def run_optimize(scene, block, out_dir, *, progress=True) -> dict:
         "violation": h["violation"][-1],
         "mode_switches": result.mode_switches,
         "files": [str(f) for f in files],
+        "figure_failures": failures,
     }
     for key in ("v_min", "v_ks", "amplitude"):
         if key in h:
@@ -320,13 +332,17 @@ def run_optimize_command(args) -> int:
     out_dir = pathlib.Path(args.out) if args.out else results_folder(scene.name, "-optimize")
     summary = run_optimize(scene, block, out_dir, progress=not args.quiet)
     print(optimize_summary(summary))
+    from .cli import EXIT_FIGURE_FAILED
+    from .folder import warn_figures
+
+    warn_figures(summary["figure_failures"])
     if summary["result"] == "infeasible":
         from .._solution import RESULTS, result_message
 
         print(f"jaxplate: study infeasible (constraint violation {summary['violation']:.3g}): "
               f"{result_message(RESULTS.infeasible)}", file=sys.stderr)
         return 1
-    return 0
+    return EXIT_FIGURE_FAILED if summary["figure_failures"] else 0
 
 
 __all__ = ["add_parser", "read_optimize_scene", "run_optimize", "optimize_summary"]

@@ -8,10 +8,12 @@ block, read here:
               "gradient": true}
 
 Each parameter is `[low, high, count]` (evenly spaced, `count >= 1`) or
-`{"values": [...]}`; one or two parameters. Writes `sweep.npz`, `sweep.json` and
-`sweep.png` to the output folder.
+`{"values": [...]}`; one or two parameters. Writes `sweep.npz`, `sweep.json`, then
+`sweep.png` to the output folder; exit status 3 when the figure failed (the results
+are written).
 """
 
+import io
 import json
 import math
 import pathlib
@@ -272,7 +274,8 @@ def _mode_switches(ok, divergence, shapes):
 
 def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
               progress=True) -> dict:
-    """Run a sweep scene; write `sweep.npz`, `sweep.json`, `sweep.png` to `out_dir`.
+    """Run a sweep scene; write `sweep.npz` and `sweep.json` to `out_dir`, then
+    `sweep.png`, then the folder's `complete` stamp (`folder.py`).
 
     A Newton quantity (flutter, first critical) is solved first from the centre
     design's first onset for every design, and each point is checked in the same
@@ -285,11 +288,14 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
     stability map (`critical_points`), again until no unchecked design borders a
     switch. Designs next to a switch carry `mode_switch` and no gradient.
 
-    **Returns:** the summary dict written to `sweep.json`.
+    **Returns:** the summary dict written to `sweep.json`, its `files` with the
+    figure, and `figure_failures` (a figure that failed: `"sweep.png: <error>"`).
     """
     import jax.numpy as jnp
 
     import jaxplate as jp
+
+    from . import folder
 
     t0 = time.perf_counter()
     params = block["parameters"]
@@ -385,14 +391,14 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
     values, freqs, failed, none_grid, switch_grid = (
         x.reshape(shape) for x in (values, freqs, ~ok & ~none, none, switch))
     grads = grads.reshape(shape + (len(params),))
-    out_dir = pathlib.Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    names = list(params)
-    np.savez(out_dir / "sweep.npz", parameters=np.array(names),
+    out_dir = folder.begin(out_dir)
+    npz = io.BytesIO()
+    np.savez(npz, parameters=np.array(list(params)),
              **{f"axis_{i}": v for i, v in enumerate(params.values())},
              values=values, frequencies=freqs, gradients=grads, failed=failed,
              mode_switch=switch_grid, divergence=divergence.reshape(shape),
              none_in_range=none_grid)
+    files = [folder.write_atomic(out_dir / "sweep.npz", npz.getvalue())]
     finite = np.isfinite(values)
     summary = {
         "inputs": scene.inputs(),
@@ -416,10 +422,15 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
         "chunk_size": stats["chunk_size"], "num_devices": stats["num_devices"],
         "method": method,
     }
-    _plot(out_dir / "sweep.png", params, values, grads if block["gradient"] else None, kind)
-    summary["files"] = [str(out_dir / f) for f in ("sweep.npz", "sweep.json", "sweep.png")]
-    (out_dir / "sweep.json").write_text(json.dumps(summary, indent=2))
-    return summary
+    files.append(out_dir / "sweep.json")
+    summary["files"] = [str(f) for f in files]  # the results; the stamp lists the figure
+    folder.write_atomic(files[-1], json.dumps(summary, indent=2))
+    failures = []
+    png = folder.draw("sweep.png", _plot, out_dir / "sweep.png", params, values,
+                      grads if block["gradient"] else None, kind, failures=failures)
+    files += [png] if png is not None else []
+    folder.finish(out_dir, files, failures)
+    return summary | {"files": [str(f) for f in files], "figure_failures": failures}
 
 
 def _take(tree, index):
@@ -471,7 +482,9 @@ def sweep_summary(s: dict) -> str:
     return "\n".join(lines)
 
 
-def _plot(path, params, values, grads, kind) -> None:
+def _plot(path, params, values, grads, kind):
+    """The swept speed (a curve, or a map with its gradient field), failed designs
+    marked; returns `path`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -532,6 +545,7 @@ def _plot(path, params, values, grads, kind) -> None:
                  pad=16 if grads is not None and len(long) >= 2 else None)  # over the key
     fig.savefig(path, dpi=120)
     plt.close(fig)
+    return path
 
 
 def run_sweep_command(args) -> int:
@@ -545,4 +559,8 @@ def run_sweep_command(args) -> int:
     summary = run_sweep(scene, block, out_dir, chunk_size=args.chunk_size,
                         method=args.method, progress=not args.quiet)
     print(sweep_summary(summary))
-    return 0
+    from .cli import EXIT_FIGURE_FAILED
+    from .folder import warn_figures
+
+    warn_figures(summary["figure_failures"])
+    return EXIT_FIGURE_FAILED if summary["figure_failures"] else 0
