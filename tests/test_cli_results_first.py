@@ -1,5 +1,6 @@
 """`jaxplate sweep` and `jaxplate optimize` write their results before their figures
-(a figure that fails loses nothing: exit status 3, the `complete` stamp lists it)."""
+(a figure that fails loses nothing: exit status 3, the `complete` stamp lists it),
+and `optimize` exits 1 when the study does not end `successful`."""
 
 import json
 
@@ -25,6 +26,25 @@ def _broken(*args, **kwargs):
 
 def _stamp(out):
     return json.loads((out / "complete").read_text())
+
+
+def test_optimize_that_runs_out_of_steps_exits_1_with_the_reason(tmp_path, capsys):
+    scene = dict(OPT, optimize=dict(OPT["optimize"], max_steps=1))
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(scene))
+    out = tmp_path / "res"
+    assert main(["optimize", str(path), "--out", str(out), "--quiet"]) == 1
+    cap = capsys.readouterr()
+    assert cap.out.startswith("study min_mass: max_steps_reached after 1 steps")
+    # One line: what ended the study, and the advice.
+    assert cap.err.count("\n") == 1
+    assert cap.err.startswith("jaxplate: study max_steps_reached after 1 steps")
+    assert "raise `max_steps`" in cap.err
+    history = json.loads((out / "history.json").read_text())
+    assert history["result"] == "max_steps_reached" and history["num_steps"] == 1
+    stamp = _stamp(out)
+    assert stamp["figure_failures"] == []
+    assert set(stamp["files"]) == {"history.json", "optimize.png", "design.png", "vg.png"}
 
 
 def test_optimize_figure_that_fails_keeps_the_history(tmp_path, capsys, monkeypatch):

@@ -20,9 +20,10 @@ Each variable is a design path (as `jaxplate.design_grid`) with its bounds
 and constraint against iteration), `design.png` (the variables before and after)
 and `vg.png` (growth rates against speed, before and after) to the output folder.
 The history is written first, the figures after it, and the folder's `complete`
-stamp last (`folder.py`). Exit status 0; 1 when the study ends `infeasible` (a
-constraint violated where no step within the bounds reduces the violation; the
-files are written); 3 when a figure failed (one warning each).
+stamp last (`folder.py`). Exit status 0; 1 when the study does not end
+`successful` (`infeasible`, `max_steps_reached`, `line_search_failed`: one line on
+stderr with the reason and the advice; the files are written); 3 when a figure
+failed (one warning each).
 """
 
 import json
@@ -336,11 +337,12 @@ def run_optimize_command(args) -> int:
     from .folder import warn_figures
 
     warn_figures(summary["figure_failures"])
-    if summary["result"] == "infeasible":
+    if summary["result"] != "successful":
         from .._solution import RESULTS, result_message
 
-        print(f"jaxplate: study infeasible (constraint violation {summary['violation']:.3g}): "
-              f"{result_message(RESULTS.infeasible)}", file=sys.stderr)
+        print(f"jaxplate: study {summary['result']} after {summary['steps']} steps "
+              f"(constraint violation {summary['violation']:.3g}): "
+              f"{result_message(getattr(RESULTS, summary['result']))}", file=sys.stderr)
         return 1
     return EXIT_FIGURE_FAILED if summary["figure_failures"] else 0
 
