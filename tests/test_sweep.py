@@ -278,7 +278,7 @@ def switch_maps():
 
 @pytest.mark.parametrize("quantity", ["flutter", "first_critical"])
 def test_sweep_gives_each_designs_own_first_critical_point(tmp_path, capsys, switch_maps,
-                                                           quantity):
+                                                           quantity, figures):
     scene = dict(SWITCH, sweep={"parameters": {"plate.a": [0.3, 1.2, 10]},
                                 "quantity": quantity, "gradient": quantity == "flutter"})
     path = tmp_path / "scene.json"
@@ -304,6 +304,13 @@ def test_sweep_gives_each_designs_own_first_critical_point(tmp_path, capsys, swi
     assert summary["mode_switch"] == 2
     assert [e["plate.a"] for e in summary["mode_switch_at"]] == pytest.approx([1.0, 1.1])
     assert "mode switch" in text and "plate.a = 1.1" in text
+    # sweep.png marks both designs, with a marker of their own and a legend entry.
+    ax = figures[-1].axes[0]
+    marked = [ln for ln in ax.get_lines() if ln.get_label() == "mode switch (no gradient)"]
+    assert len(marked) == 1 and marked[0].get_marker() == "D"
+    np.testing.assert_allclose(marked[0].get_xdata(), [1.0, 1.1])
+    np.testing.assert_allclose(marked[0].get_ydata(), data["values"][data["mode_switch"]])
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["mode switch (no gradient)"]
     g = data["gradients"][:, 0]
     assert np.isnan(g[data["mode_switch"]]).all()
     assert np.isfinite(g[~data["mode_switch"]]).all()

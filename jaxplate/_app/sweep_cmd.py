@@ -427,7 +427,8 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
     folder.write_atomic(files[-1], json.dumps(summary, indent=2))
     failures = []
     png = folder.draw("sweep.png", _plot, out_dir / "sweep.png", params, values,
-                      grads if block["gradient"] else None, kind, failures=failures)
+                      grads if block["gradient"] else None, kind, switch_grid,
+                      failures=failures)
     files += [png] if png is not None else []
     folder.finish(out_dir, files, failures)
     return summary | {"files": [str(f) for f in files], "figure_failures": failures}
@@ -482,9 +483,9 @@ def sweep_summary(s: dict) -> str:
     return "\n".join(lines)
 
 
-def _plot(path, params, values, grads, kind):
-    """The swept speed (a curve, or a map with its gradient field), failed designs
-    marked; returns `path`."""
+def _plot(path, params, values, grads, kind, switch=None):
+    """The swept speed (a curve, or a map with its gradient field); failed designs
+    and those flagged `switch` (a mode switch, no gradient) marked; returns `path`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -501,6 +502,7 @@ def _plot(path, params, values, grads, kind):
         i = long[0] if long else 0
         x = axes[i]
         ax.plot(x, values.ravel(), "o-" if x.size < 30 else "-")
+        marks = (x, values.ravel())
         ax.set_xlabel(parameter_label(names[i]))
         ax.set_ylabel(label)
         if grads is not None:
@@ -536,10 +538,15 @@ def _plot(path, params, values, grads, kind):
         ax.set_xlabel(parameter_label(names[0]))
         ax.set_ylabel(parameter_label(names[1]))
         nan = ~np.isfinite(values)
+        marks = np.meshgrid(x, y, indexing="ij")
         if nan.any():
-            xx, yy = np.meshgrid(x, y, indexing="ij")
-            ax.plot(xx[nan], yy[nan], "rx", ms=4, label="failed")
-            ax.legend(loc="upper right")
+            ax.plot(marks[0][nan], marks[1][nan], "rx", ms=4, label="failed")
+    if switch is not None and np.any(switch):
+        sw = np.asarray(switch).reshape(values.shape)
+        ax.plot(marks[0].reshape(values.shape)[sw], marks[1].reshape(values.shape)[sw], "D",
+                ms=7, mfc="none", mec="m", mew=1.5, label="mode switch (no gradient)")
+    if ax.get_legend_handles_labels()[1]:
+        ax.legend(loc="upper right", fontsize=8)
     ax.set_title(f"{kind.replace('_', ' ')} speed" + (" and its gradient" if grads is not None
                                                       else ""),
                  pad=16 if grads is not None and len(long) >= 2 else None)  # over the key
