@@ -298,6 +298,7 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
     from . import folder
 
     t0 = time.perf_counter()
+    out_dir = folder.begin(out_dir)  # incomplete (no stamp) until the end
     params = block["parameters"]
     quantity = block["quantity"]
     if progress:
@@ -391,7 +392,6 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
     values, freqs, failed, none_grid, switch_grid = (
         x.reshape(shape) for x in (values, freqs, ~ok & ~none, none, switch))
     grads = grads.reshape(shape + (len(params),))
-    out_dir = folder.begin(out_dir)
     npz = io.BytesIO()
     np.savez(npz, parameters=np.array(list(params)),
              **{f"axis_{i}": v for i, v in enumerate(params.values())},
