@@ -22,6 +22,7 @@ CHILD = textwrap.dedent("""
     port, rank, path = sys.argv[1], int(sys.argv[2]), sys.argv[3]
     jax.config.update("jax_enable_x64", True)
     jax.distributed.initialize(f"127.0.0.1:{port}", num_processes=2, process_id=rank,
+                               coordinator_bind_address=f"127.0.0.1:{port}",
                                initialization_timeout=120, heartbeat_timeout_seconds=30)
     import numpy as np
     import jaxplate as jp
@@ -49,26 +50,35 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _run_pair(path, timeout=300):
-    """Both processes' (returncode, stdout, stderr); both killed on timeout."""
+def _run_pair(folder, timeout=300):
+    """Both processes' `(returncode, stdout, stderr)`. When one fails, or at the
+    timeout, the other is killed (it would wait for its peer until its own)."""
     flags = os.environ.get("XLA_FLAGS", "")
     env = dict(os.environ, JAX_PLATFORMS="cpu", OPENBLAS_NUM_THREADS="1",
                XLA_FLAGS=f"{flags} --xla_force_host_platform_device_count=2".strip())
     port = _free_port()
-    procs = [subprocess.Popen([sys.executable, "-c", CHILD, str(port), str(rank), str(path)],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                              env=env) for rank in (0, 1)]
-    deadline = time.monotonic() + timeout
+    logs = [(folder / f"out{rank}", folder / f"err{rank}") for rank in (0, 1)]
+    procs = []
     try:
-        outs = [p.communicate(timeout=max(deadline - time.monotonic(), 1)) for p in procs]
-    except subprocess.TimeoutExpired:
-        pytest.fail(f"the two sweep processes did not finish in {timeout} s")
+        for rank, (out, err) in enumerate(logs):
+            with open(out, "w") as o, open(err, "w") as e:
+                procs.append(subprocess.Popen(
+                    [sys.executable, "-c", CHILD, str(port), str(rank),
+                     str(folder / "problem.pkl")], stdout=o, stderr=e, env=env))
+        deadline = time.monotonic() + timeout
+        while any(p.poll() is None for p in procs) and time.monotonic() < deadline:
+            if any(p.poll() not in (None, 0) for p in procs):
+                break
+            time.sleep(0.2)
     finally:
         for p in procs:
             if p.poll() is None:
                 p.kill()
-                p.communicate()
-    return [(p.returncode, *o) for p, o in zip(procs, outs)]
+            p.wait()
+    if time.monotonic() >= deadline:
+        pytest.fail(f"the two sweep processes did not finish in {timeout} s")
+    return [(p.returncode, out.read_text(), err.read_text()) for p, (out, err)
+            in zip(procs, logs)]
 
 
 def test_sweep_over_two_processes_equals_one_process(tmp_path):
@@ -79,11 +89,10 @@ def test_sweep_over_two_processes_equals_one_process(tmp_path):
              if p is not None and p.kind == "coalescence_flutter"][0]
     designs, _ = jp.design_grid(panel, {"plate.h": [0.0019, 0.002, 0.0021],
                                         "fluid.mach": [1.8, 2.2]})
-    path = tmp_path / "problem.pkl"
-    path.write_bytes(pickle.dumps((point, panel, designs)))
+    (tmp_path / "problem.pkl").write_bytes(pickle.dumps((point, panel, designs)))
     for _ in range(3):  # the free port may be taken before the coordinator binds it
-        runs = _run_pair(path)
-        if not any(rc and "bind" in err.lower() for rc, _, err in runs):
+        runs = _run_pair(tmp_path)
+        if not any(rc and "failed to add port" in err.lower() for rc, _, err in runs):
             break
     for rc, _, err in runs:
         if rc and any(m in err for m in NO_COLLECTIVES):
