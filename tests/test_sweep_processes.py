@@ -24,7 +24,6 @@ CHILD = textwrap.dedent("""
     jax.distributed.initialize(f"127.0.0.1:{port}", num_processes=2, process_id=rank,
                                coordinator_bind_address=f"127.0.0.1:{port}",
                                initialization_timeout=120, heartbeat_timeout_seconds=30)
-    import numpy as np
     import jaxplate as jp
     with open(path, "rb") as f:
         point, panel, designs = pickle.load(f)
