@@ -8,10 +8,12 @@ block, read here:
               "gradient": true}
 
 Each parameter is `[low, high, count]` (evenly spaced, `count >= 1`) or
-`{"values": [...]}`; one or two parameters. Writes `sweep.npz`, `sweep.json` and
-`sweep.png` to the output folder.
+`{"values": [...]}`; one or two parameters. Writes `sweep.npz`, `sweep.json`, then
+`sweep.png` to the output folder; exit status 3 when the figure failed (the results
+are written).
 """
 
+import io
 import json
 import math
 import pathlib
@@ -272,7 +274,8 @@ def _mode_switches(ok, divergence, shapes):
 
 def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
               progress=True) -> dict:
-    """Run a sweep scene; write `sweep.npz`, `sweep.json`, `sweep.png` to `out_dir`.
+    """Run a sweep scene; write `sweep.npz` and `sweep.json` to `out_dir`, then
+    `sweep.png`, then the folder's `complete` stamp (`folder.py`).
 
     A Newton quantity (flutter, first critical) is solved first from the centre
     design's first onset for every design, and each point is checked in the same
@@ -285,13 +288,17 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
     stability map (`critical_points`), again until no unchecked design borders a
     switch. Designs next to a switch carry `mode_switch` and no gradient.
 
-    **Returns:** the summary dict written to `sweep.json`.
+    **Returns:** the summary dict written to `sweep.json`, its `files` with the
+    figure, and `figure_failures` (a figure that failed: `"sweep.png: <error>"`).
     """
     import jax.numpy as jnp
 
     import jaxplate as jp
 
+    from . import folder
+
     t0 = time.perf_counter()
+    out_dir = folder.begin(out_dir)  # incomplete (no stamp) until the end
     params = block["parameters"]
     quantity = block["quantity"]
     if progress:
@@ -385,14 +392,13 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
     values, freqs, failed, none_grid, switch_grid = (
         x.reshape(shape) for x in (values, freqs, ~ok & ~none, none, switch))
     grads = grads.reshape(shape + (len(params),))
-    out_dir = pathlib.Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    names = list(params)
-    np.savez(out_dir / "sweep.npz", parameters=np.array(names),
+    npz = io.BytesIO()
+    np.savez(npz, parameters=np.array(list(params)),
              **{f"axis_{i}": v for i, v in enumerate(params.values())},
              values=values, frequencies=freqs, gradients=grads, failed=failed,
              mode_switch=switch_grid, divergence=divergence.reshape(shape),
              none_in_range=none_grid)
+    files = [folder.write_atomic(out_dir / "sweep.npz", npz.getvalue())]
     finite = np.isfinite(values)
     summary = {
         "inputs": scene.inputs(),
@@ -416,10 +422,16 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
         "chunk_size": stats["chunk_size"], "num_devices": stats["num_devices"],
         "method": method,
     }
-    _plot(out_dir / "sweep.png", params, values, grads if block["gradient"] else None, kind)
-    summary["files"] = [str(out_dir / f) for f in ("sweep.npz", "sweep.json", "sweep.png")]
-    (out_dir / "sweep.json").write_text(json.dumps(summary, indent=2))
-    return summary
+    files.append(out_dir / "sweep.json")
+    summary["files"] = [str(f) for f in files]  # the results; the stamp lists the figure
+    folder.write_atomic(files[-1], json.dumps(summary, indent=2))
+    failures = []
+    png = folder.draw("sweep.png", _plot, out_dir / "sweep.png", params, values,
+                      grads if block["gradient"] else None, kind, switch_grid,
+                      failures=failures)
+    files += [png] if png is not None else []
+    folder.finish(out_dir, files, failures)
+    return summary | {"files": [str(f) for f in files], "figure_failures": failures}
 
 
 def _take(tree, index):
@@ -471,7 +483,9 @@ def sweep_summary(s: dict) -> str:
     return "\n".join(lines)
 
 
-def _plot(path, params, values, grads, kind) -> None:
+def _plot(path, params, values, grads, kind, switch=None):
+    """The swept speed (a curve, or a map with its gradient field); failed designs
+    and those flagged `switch` (a mode switch, no gradient) marked; returns `path`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -488,6 +502,7 @@ def _plot(path, params, values, grads, kind) -> None:
         i = long[0] if long else 0
         x = axes[i]
         ax.plot(x, values.ravel(), "o-" if x.size < 30 else "-")
+        marks = (x, values.ravel())
         ax.set_xlabel(parameter_label(names[i]))
         ax.set_ylabel(label)
         if grads is not None:
@@ -523,15 +538,21 @@ def _plot(path, params, values, grads, kind) -> None:
         ax.set_xlabel(parameter_label(names[0]))
         ax.set_ylabel(parameter_label(names[1]))
         nan = ~np.isfinite(values)
+        marks = np.meshgrid(x, y, indexing="ij")
         if nan.any():
-            xx, yy = np.meshgrid(x, y, indexing="ij")
-            ax.plot(xx[nan], yy[nan], "rx", ms=4, label="failed")
-            ax.legend(loc="upper right")
+            ax.plot(marks[0][nan], marks[1][nan], "rx", ms=4, label="failed")
+    if switch is not None and np.any(switch):
+        sw = np.asarray(switch).reshape(values.shape)
+        ax.plot(marks[0].reshape(values.shape)[sw], marks[1].reshape(values.shape)[sw], "D",
+                ms=7, mfc="none", mec="m", mew=1.5, label="mode switch (no gradient)")
+    if ax.get_legend_handles_labels()[1]:
+        ax.legend(loc="upper right", fontsize=8)
     ax.set_title(f"{kind.replace('_', ' ')} speed" + (" and its gradient" if grads is not None
                                                       else ""),
                  pad=16 if grads is not None and len(long) >= 2 else None)  # over the key
     fig.savefig(path, dpi=120)
     plt.close(fig)
+    return path
 
 
 def run_sweep_command(args) -> int:
@@ -545,4 +566,8 @@ def run_sweep_command(args) -> int:
     summary = run_sweep(scene, block, out_dir, chunk_size=args.chunk_size,
                         method=args.method, progress=not args.quiet)
     print(sweep_summary(summary))
-    return 0
+    from .cli import EXIT_FIGURE_FAILED
+    from .folder import warn_figures
+
+    warn_figures(summary["figure_failures"])
+    return EXIT_FIGURE_FAILED if summary["figure_failures"] else 0
