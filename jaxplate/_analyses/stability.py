@@ -50,6 +50,82 @@ def _linearisations(system: AbstractSystem, speeds, states):
     return jax.vmap(system.linearisation)(speeds, states)
 
 
+def second_order(model) -> bool:
+    """True when a concrete `LinearModel` has no velocity term at all (`C = 0`,
+    `Cv = 0`: undamped piston theory without aerodynamic damping): its spectrum is
+    then that of an `n x n` matrix (`spectrum`). False for a traced model."""
+    from .._validation import is_concrete
+
+    return (is_concrete(model) and not np.any(np.asarray(model.damping))
+            and not np.any(np.asarray(model.speed_damping)))
+
+
+def spectrum(system: AbstractSystem, speed, second_order: bool):
+    """Eigenvalues (1/s) of `Gamma(V)` about the flat state, traced. With
+    `second_order` (`Ch(V) = 0`) the `2n` eigenvalues are `+-sqrt(-mu)`, `mu` those
+    of `Mh^-1 Kh(V)`: one `n x n` solve instead of a `2n x 2n` one."""
+    if second_order:
+        mu = jnp.linalg.eigvals(jax.lax.stop_gradient(system.mass_inv @ system.stiffness(speed)))
+        root = jnp.sqrt(-mu)
+        lam = jnp.concatenate([root, -root])
+    else:
+        lam = jnp.linalg.eigvals(jax.lax.stop_gradient(system.first_order_matrix(speed)))
+    return system.time_scale * lam
+
+
+def _counts(eigs, omega):
+    return jnp.stack(unstable_counts(eigs, omega))
+
+
+@_program_store.stored
+def _spectra(system: AbstractSystem, speeds, omega, second_order: bool):
+    """Eigenvalues and unstable counts at each speed (the stability map's samples)."""
+    def one(v):
+        eigs = spectrum(system, v, second_order)
+        return eigs, _counts(eigs, omega)
+
+    return jax.vmap(one)(speeds)
+
+
+@_program_store.stored
+def _bisection(system: AbstractSystem, lo, hi, c_lo, c_hi, rtol, omega, second_order: bool):
+    """Bisection of every bracket `[lo, hi]` (counts `c_lo != c_hi`) at once, to
+    relative width `rtol`, in one program. A bracket whose midpoint shows a third
+    count stops there (`split`, with that count): the host bisects its two halves
+    next. Also the frequency (rad/s) of the pair that goes unstable (or, for an
+    end, that restabilises): the least unstable eigenvalue above the threshold."""
+    counts = jax.vmap(lambda v: _counts(spectrum(system, v, second_order), omega))
+
+    def wide(lo, hi):
+        return hi - lo > rtol * jnp.maximum(jnp.abs(hi), 1e-300)
+
+    def body(state):
+        lo, hi, c_lo, c_hi, active, split, c_split = state
+        mid = 0.5 * (lo + hi)
+        c_mid = counts(mid)
+        at_lo = jnp.all(c_mid == c_lo, axis=1)
+        at_hi = jnp.all(c_mid == c_hi, axis=1)
+        third = active & ~at_lo & ~at_hi
+        up, down = active & at_lo, active & ~at_lo & at_hi
+        lo, hi = jnp.where(up, mid, lo), jnp.where(down, mid, hi)
+        c_lo = jnp.where(up[:, None], c_mid, c_lo)
+        c_hi = jnp.where(down[:, None], c_mid, c_hi)
+        c_split = jnp.where(third[:, None], c_mid, c_split)
+        return lo, hi, c_lo, c_hi, active & ~third & wide(lo, hi), split | third, c_split
+
+    state = (lo, hi, c_lo, c_hi, wide(lo, hi), jnp.zeros(lo.shape, bool), c_lo)
+    lo, hi, c_lo, c_hi, _, split, c_split = jax.lax.while_loop(
+        lambda s: jnp.any(s[4]), body, state)
+    speed = 0.5 * (lo + hi)
+    onset = (c_hi[:, 1] > c_lo[:, 1]) & (c_hi[:, 0] == c_lo[:, 0])
+    eigs = jax.vmap(lambda v: spectrum(system, v, second_order))(
+        jnp.where(onset, hi, speed * (1 - 1e-9)))
+    growth = jnp.where(eigs.real > GROWTH_TOL * omega, eigs.real, jnp.inf)
+    frequency = jnp.abs(jnp.take_along_axis(
+        eigs, jnp.argmin(growth, axis=1)[:, None], axis=1)[:, 0].imag)
+    return lo, hi, c_lo, c_hi, split, c_split, frequency
+
+
 def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
     """Eigenvalues (1/s) of the linearisation at each speed: the one eigen sweep.
 
@@ -288,10 +364,23 @@ def stability_map(
     omega = float(model.reference_frequency)
 
     system = model.system()  # built once: every sweep below reuses it
+    # In float64 the samples and the bisection are compiled programs (one per batch of
+    # speeds, one for all brackets); float32 spectra are solved on the host in float64
+    # (`eigenvalue_sweep`), and bisected there.
+    compiled = jnp.finfo(system.mass_inv.dtype).bits >= 64
+    structure = second_order(model)
+    omega_arr = np.asarray(omega)
 
     def counts_at(speeds):
-        eigs = eigenvalue_sweep(system, speeds)
-        return [unstable_counts(e, omega) for e in eigs], eigs
+        if not compiled:
+            eigs = eigenvalue_sweep(system, speeds)
+            return [unstable_counts(e, omega) for e in eigs], eigs
+        size = speeds.size
+        padded = _SMALL_CHUNK if size <= _SMALL_CHUNK else -(-size // _CHUNK) * _CHUNK
+        eigs, counts = _spectra(system, np.concatenate(
+            [speeds, np.full(padded - size, speeds[-1])]), omega_arr, structure)
+        counts = np.asarray(counts)[:size].tolist()
+        return [tuple(c) for c in counts], np.asarray(eigs)[:size]
 
     speeds = np.linspace(v_min, v_max, num)
     counts, eigs = counts_at(speeds)
@@ -322,23 +411,8 @@ def stability_map(
             stacklevel=2,
         )
 
+    brackets = []
     transitions = []
-
-    def bisect(lo, hi, c_lo, c_hi):
-        while hi - lo > rtol * max(abs(hi), 1e-300):
-            mid = 0.5 * (lo + hi)
-            (c_mid,), _ = counts_at(np.array([mid]))
-            if c_mid != c_lo and c_mid != c_hi:
-                bisect(lo, mid, c_lo, c_mid)
-                lo, c_lo = mid, c_mid
-                continue
-            if c_mid == c_lo:
-                lo = mid
-            else:
-                hi = mid
-        transitions.append(
-            _transition(model, system, 0.5 * (lo + hi), c_lo, c_hi, omega, hi, damped))
-
     for (v0, c0), (v1, c1) in zip(points[:-1], points[1:]):
         if c0 == c1:
             continue
@@ -347,7 +421,14 @@ def stability_map(
             kind = transition_kind(c0, c1, True, damped, model.conservative)
             transitions.append(Transition(vd, kind, c0, c1))
         else:
-            bisect(v0, v1, c0, c1)
+            brackets.append((v0, v1, c0, c1))
+    found = (_locate(system, brackets, rtol, omega, structure) if compiled
+             else _locate_on_host(brackets, rtol, omega, counts_at))
+    for speed, c0, c1, frequency in found:
+        kind = transition_kind(c0, c1, False, damped, model.conservative)
+        if kind not in ONSET_KINDS + ("flutter_end", "hopf_end"):
+            frequency = 0.0
+        transitions.append(Transition(speed, kind, c0, c1, frequency))
     transitions.sort(key=lambda t: t.speed)
 
     # Speeds at which the spectrum was not finite: the intervals holding them are
@@ -550,14 +631,48 @@ def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width) -> None
         todo = [half for (v0, v1), m in zip(split, new) for half in ((v0, m), (m, v1))]
 
 
-def _transition(model, system, speed, before, after, omega, v_after, damped) -> Transition:
-    kind = transition_kind(before, after, False, damped, model.conservative)
-    frequency = 0.0
-    if kind in ONSET_KINDS + ("flutter_end", "hopf_end"):
-        # The pair that goes unstable: on the unstable side, the least unstable
-        # eigenvalue above the threshold (it has just left the axis).
-        side = v_after if kind in ONSET_KINDS else speed * (1 - 1e-9)
-        eigs = eigenvalue_sweep(system, np.array([side]))[0]
+def _locate(system, brackets, rtol, omega, structure):
+    """`(speed, before, after, frequency)` of the count change in every bracket
+    `(lo, hi, c_lo, c_hi)`, bisected to `rtol` by `_bisection`, one call per round
+    (the batch padded to a power of two): a bracket that holds several changes
+    comes back split at a midpoint, and its halves go to the next round."""
+    found = []
+    while brackets:
+        count = len(brackets)
+        padded = brackets + brackets[-1:] * ((1 << (count - 1).bit_length()) - count)
+        lo, hi, c_lo, c_hi = (np.asarray(x) for x in zip(*padded))
+        out = _bisection(system, lo.astype(float), hi.astype(float), c_lo, c_hi,
+                         np.asarray(rtol), np.asarray(omega), structure)
+        lo, hi, c_lo, c_hi, split, c_split, frequency = (np.asarray(x)[:count] for x in out)
+        brackets = []
+        for k in range(count):
+            before, after = tuple(c_lo[k].tolist()), tuple(c_hi[k].tolist())
+            mid = 0.5 * (lo[k] + hi[k])
+            if split[k]:
+                third = tuple(c_split[k].tolist())
+                brackets += [(lo[k], mid, before, third), (mid, hi[k], third, after)]
+            else:
+                found.append((float(mid), before, after, float(frequency[k])))
+    return found
+
+
+def _locate_on_host(brackets, rtol, omega, counts_at):
+    """`_locate` with the counts from `counts_at` (the float32 maps' host spectra)."""
+    found = []
+    for lo, hi, c_lo, c_hi in brackets:
+        while hi - lo > rtol * max(abs(hi), 1e-300):
+            mid = 0.5 * (lo + hi)
+            (c_mid,), _ = counts_at(np.array([mid]))
+            if c_mid != c_lo and c_mid != c_hi:
+                found += _locate_on_host([(lo, mid, c_lo, c_mid)], rtol, omega, counts_at)
+                lo, c_lo = mid, c_mid
+            elif c_mid == c_lo:
+                lo = mid
+            else:
+                hi = mid
+        speed = 0.5 * (lo + hi)
+        onset = c_hi[1] > c_lo[1] and c_hi[0] == c_lo[0]
+        _, (eigs,) = counts_at(np.array([hi if onset else speed * (1 - 1e-9)]))
         growth = np.where(eigs.real > GROWTH_TOL * omega, eigs.real, np.inf)
-        frequency = float(abs(eigs[np.argmin(growth)].imag))
-    return Transition(float(speed), kind, before, after, frequency)
+        found.append((float(speed), c_lo, c_hi, float(abs(eigs[np.argmin(growth)].imag))))
+    return found
