@@ -36,7 +36,7 @@ from .defining_systems import (
     matrix_at,
 )
 from .eigencounts import unstable_counts
-from .stability import stability_map
+from .stability import Transition, second_order, spectrum, stability_map
 
 
 class CriticalPoint(eqx.Module):
@@ -127,6 +127,8 @@ _TRANSVERSALITY_TOL = 1e-8
 _ONSET_OFFSETS = (1e-6, 1e-5, 1e-4)
 _COLLISION_TOL = 1e-4
 _DIVERGENCE_MATCH = 1e-8
+# Relative width to which `critical_points` bisects a transition before Newton.
+_START_RTOL = 1e-4
 
 
 class _RecordingNewton(optx.AbstractRootFinder):
@@ -170,18 +172,19 @@ def _not_finite_to_one(x):
     return jnp.where(jnp.isfinite(x) & (x > 0), x, jnp.ones_like(x))
 
 
-def _onset_evidence(system, kind: str, speed, frequency) -> tuple[Array, Array, Array]:
+def _onset_evidence(system, kind: str, speed, frequency,
+                    structure: bool = False) -> tuple[Array, Array, Array]:
     """Whether the complex unstable count changes across `speed` (m/s) for one of
     `_ONSET_OFFSETS`, the counts before and after at the deciding offset, and for
     coupled-mode flutter the distance (in omega_11) from `i frequency` of the
-    second-nearest eigenvalue (0 for other kinds). Traced; not differentiated."""
+    second-nearest eigenvalue (0 for other kinds). Traced; not differentiated.
+    `structure`: the model has no velocity terms (`stability.spectrum`)."""
     speed, frequency = jax.lax.stop_gradient((speed, frequency))
     speed = _not_finite_to_one(speed)
     offsets = jnp.asarray(_ONSET_OFFSETS, speed.dtype)
 
     def counts(v):
-        eigs = jnp.linalg.eigvals(jax.lax.stop_gradient(system.first_order_matrix(v)))
-        return jnp.stack(unstable_counts(eigs, 1.0))
+        return jnp.stack(unstable_counts(spectrum(system, v, structure), system.time_scale))
 
     def cond(carry):
         i, changed, _, _ = carry
@@ -197,14 +200,14 @@ def _onset_evidence(system, kind: str, speed, frequency) -> tuple[Array, Array, 
     _, changed, before, after = jax.lax.while_loop(cond, body, (0, False, zero, zero))
     distance = jnp.zeros((), speed.dtype)
     if kind == "coupled_mode_flutter":
-        eigs = jnp.linalg.eigvals(jax.lax.stop_gradient(system.first_order_matrix(speed)))
+        eigs = spectrum(system, speed, structure) / system.time_scale
         p = frequency / system.time_scale
         distance = jnp.sort(jnp.abs(eigs - 1j * p))[1]
     return changed, jnp.stack([before, after]), distance
 
 
 def _critical_point(model: LinearModel, kind: str, v0, w0, rtol: float, atol: float,
-                    max_steps: int, verify: bool) -> CriticalPoint:
+                    max_steps: int, verify: bool, structure: bool = False) -> CriticalPoint:
     """The whole solve of one point, traced (one compiled program per kind)."""
     system = model.system()
     dtype = system.mass_inv.dtype
@@ -278,7 +281,7 @@ def _critical_point(model: LinearModel, kind: str, v0, w0, rtol: float, atol: fl
         index = jnp.where(good & matched, k, -1)
         result = RESULTS.where(good & ~matched, RESULTS.not_an_onset, result)
     elif verify and kind != "divergence":
-        changed, _, distance = _onset_evidence(system, kind, speed, frequency)
+        changed, _, distance = _onset_evidence(system, kind, speed, frequency, structure)
         onset = changed & (distance < _COLLISION_TOL if kind == "coupled_mode_flutter" else True)
         result = RESULTS.where((result == RESULTS.successful) & ~onset, RESULTS.not_an_onset,
                                result)
@@ -300,8 +303,8 @@ def _critical_point(model: LinearModel, kind: str, v0, w0, rtol: float, atol: fl
 
 
 @_program_store.stored
-def _solve(model, kind, v0, w0, rtol, atol, max_steps, verify, throw):
-    point = _critical_point(model, kind, v0, w0, rtol, atol, max_steps, verify)
+def _solve(model, kind, v0, w0, rtol, atol, max_steps, verify, throw, structure):
+    point = _critical_point(model, kind, v0, w0, rtol, atol, max_steps, verify, structure)
     if throw:
         point = eqx.tree_at(lambda p: p.speed, point, point.result.error_if(
             point.speed, point.result != RESULTS.successful))
@@ -309,10 +312,9 @@ def _solve(model, kind, v0, w0, rtol, atol, max_steps, verify, throw):
 
 
 @_program_store.stored
-def _solve_batch(model, kind, v0s, w0s, rtol, atol, max_steps, verify):
-    return eqx.filter_vmap(
-        lambda v, w: _critical_point(model, kind, v, w, rtol, atol, max_steps, verify)
-    )(v0s, w0s)
+def _solve_batch(model, kind, v0s, w0s, rtol, atol, max_steps, verify, structure):
+    return eqx.filter_vmap(lambda v, w: _critical_point(
+        model, kind, v, w, rtol, atol, max_steps, verify, structure))(v0s, w0s)
 
 
 def _trimmed(point: CriticalPoint) -> CriticalPoint:
@@ -410,7 +412,8 @@ def solve_critical_point(
             f"`frequency_guess` must be a positive frequency in rad/s for {kind}, got {w0}."
         )
     _check_kind(model, kind)
-    point = _solve(model, kind, _host(v0), _host(w0), rtol, atol, max_steps, verify, throw)
+    point = _solve(model, kind, _host(v0), _host(w0), rtol, atol, max_steps, verify, throw,
+                   second_order(model))
     return _trimmed(point) if is_concrete(point) else point
 
 
@@ -433,8 +436,8 @@ def _check_kind(model: LinearModel, kind: str) -> None:
 
 
 @_program_store.stored
-def _evidence(model, kind, speed, frequency):
-    return _onset_evidence(model.system(), kind, speed, frequency)
+def _evidence(model, kind, speed, frequency, structure):
+    return _onset_evidence(model.system(), kind, speed, frequency, structure)
 
 
 def onset_check(model: LinearModel, kind: str, speed: float, frequency: float) -> str | None:
@@ -448,7 +451,8 @@ def onset_check(model: LinearModel, kind: str, speed: float, frequency: float) -
     """
     if not (math.isfinite(speed) and speed > 0):
         return f"speed {speed} m/s is not a positive finite speed"
-    changed, _, distance = _evidence(model, kind, _host(float(speed)), _host(float(frequency)))
+    changed, _, distance = _evidence(model, kind, _host(float(speed)), _host(float(frequency)),
+                                     second_order(model))
     if not bool(changed):
         return (f"the unstable counts (real, complex) do not change across {speed:.6g} m/s "
                 f"(relative offsets up to {_ONSET_OFFSETS[-1]:g}): not an onset")
@@ -497,9 +501,11 @@ def critical_points(
 ) -> list[tuple[Any, CriticalPoint | None]]:
     """Every divergence, flutter and Hopf point in a speed range, refined by Newton.
 
-    The eigenvalue sweep (`stability_map`) finds and classifies the transitions;
-    the transitions of each kind of defining system are then solved together, in
-    one batched program (`jax.vmap` over their starts). Collisions off the
+    The eigenvalue sweep (`stability_map`, its bisection only to a Newton start)
+    finds and classifies the transitions; the transitions of each kind of defining
+    system are then solved together, in one batched program (`jax.vmap` over their
+    starts), and each transition's speed and frequency are its point's where Newton
+    converged (a given `stability` map's transitions are returned as they are). Collisions off the
     imaginary axis (`real_to_complex`, ...) have no defining system here and are
     left as the sweep located them.
 
@@ -509,17 +515,25 @@ def critical_points(
     **Returns:** list of `(transition, point)` pairs in ascending speed, `point` a
     `CriticalPoint` (or None for transitions without a defining system).
     """
-    smap = stability if stability is not None else stability_map(model, v_max, v_min=v_min,
-                                                                  num=num)
-    kinds = [_kind_for(t.kind, model) for t in smap.transitions]
+    # Bisection only starts Newton here: a coarse width, then the transition is put
+    # at Newton's point where that converges.
+    smap = stability if stability is not None else stability_map(
+        model, v_max, v_min=v_min, num=num, rtol=_START_RTOL)
+    transitions = list(smap.transitions)
+    kinds = [_kind_for(t.kind, model) for t in transitions]
     points: dict[int, CriticalPoint] = {}
     for kind in dict.fromkeys(k for k in kinds if k is not None):
         members = [i for i, k in enumerate(kinds) if k == kind]
         for i, p in zip(members, solve_critical_points(
-                model, kind, [smap.transitions[i].speed for i in members],
-                [smap.transitions[i].frequency for i in members])):
+                model, kind, [transitions[i].speed for i in members],
+                [transitions[i].frequency for i in members])):
             points[i] = p
-    return [(t, points.get(i)) for i, t in enumerate(smap.transitions)]
+            if stability is None and bool(p.converged):
+                frequency = float(p.frequency) if transitions[i].frequency else 0.0
+                transitions[i] = Transition(float(p.speed), transitions[i].kind,
+                                            transitions[i].before, transitions[i].after,
+                                            frequency)
+    return [(t, points.get(i)) for i, t in enumerate(transitions)]
 
 
 def solve_critical_points(model: LinearModel, kind: str, speed_guesses, frequency_guesses, *,
@@ -550,7 +564,8 @@ def solve_critical_points(model: LinearModel, kind: str, speed_guesses, frequenc
     size = 1 << (len(v0) - 1).bit_length()
     pad = size - len(v0)
     batch = _solve_batch(model, kind, np.asarray(v0 + v0[-1:] * pad, float),
-                         np.asarray(w0 + w0[-1:] * pad, float), rtol, atol, max_steps, verify)
+                         np.asarray(w0 + w0[-1:] * pad, float), rtol, atol, max_steps, verify,
+                         second_order(model))
     leaves, treedef = jax.tree.flatten(batch)
     leaves = [np.asarray(x) for x in leaves]  # one transfer, then host slices
     return [_trimmed(jax.tree.unflatten(treedef, [jax.device_put(x[i]) for x in leaves]))

@@ -93,16 +93,17 @@ def _bisection(system: AbstractSystem, lo, hi, c_lo, c_hi, rtol, omega, second_o
     relative width `rtol`, in one program. A bracket whose midpoint shows a third
     count stops there (`split`, with that count): the host bisects its two halves
     next. Also the frequency (rad/s) of the pair that goes unstable (or, for an
-    end, that restabilises): the least unstable eigenvalue above the threshold."""
-    counts = jax.vmap(lambda v: _counts(spectrum(system, v, second_order), omega))
-
+    end, that restabilises): the least unstable eigenvalue above the threshold, and
+    every midpoint with its spectrum (NaN where a bracket was done), so that the
+    halves bisection discards can be checked for hidden changes (`_resolved`)."""
     def wide(lo, hi):
         return hi - lo > rtol * jnp.maximum(jnp.abs(hi), 1e-300)
 
     def body(state):
-        lo, hi, c_lo, c_hi, active, split, c_split = state
+        i, lo, hi, c_lo, c_hi, active, split, c_split, mids, spectra, counts = state
         mid = 0.5 * (lo + hi)
-        c_mid = counts(mid)
+        eigs = jax.vmap(lambda v: spectrum(system, v, second_order))(mid)
+        c_mid = jax.vmap(_counts, (0, None))(eigs, omega)
         at_lo = jnp.all(c_mid == c_lo, axis=1)
         at_hi = jnp.all(c_mid == c_hi, axis=1)
         third = active & ~at_lo & ~at_hi
@@ -111,11 +112,17 @@ def _bisection(system: AbstractSystem, lo, hi, c_lo, c_hi, rtol, omega, second_o
         c_lo = jnp.where(up[:, None], c_mid, c_lo)
         c_hi = jnp.where(down[:, None], c_mid, c_hi)
         c_split = jnp.where(third[:, None], c_mid, c_split)
-        return lo, hi, c_lo, c_hi, active & ~third & wide(lo, hi), split | third, c_split
+        mids = mids.at[i].set(jnp.where(active, mid, jnp.nan))
+        return (i + 1, lo, hi, c_lo, c_hi, active & ~third & wide(lo, hi), split | third,
+                c_split, mids, spectra.at[i].set(eigs), counts.at[i].set(c_mid))
 
-    state = (lo, hi, c_lo, c_hi, wide(lo, hi), jnp.zeros(lo.shape, bool), c_lo)
-    lo, hi, c_lo, c_hi, _, split, c_split = jax.lax.while_loop(
-        lambda s: jnp.any(s[4]), body, state)
+    n = 2 * system.size
+    state = (0, lo, hi, c_lo, c_hi, wide(lo, hi), jnp.zeros(lo.shape, bool), c_lo,
+             jnp.full((_MAX_BISECTIONS, lo.size), jnp.nan, lo.dtype),
+             jnp.zeros((_MAX_BISECTIONS, lo.size, n), jnp.result_type(lo.dtype, jnp.complex64)),
+             jnp.zeros((_MAX_BISECTIONS, *c_lo.shape), c_lo.dtype))
+    _, lo, hi, c_lo, c_hi, _, split, c_split, mids, spectra, counts = jax.lax.while_loop(
+        lambda s: jnp.any(s[5]) & (s[0] < _MAX_BISECTIONS), body, state)
     speed = 0.5 * (lo + hi)
     onset = (c_hi[:, 1] > c_lo[:, 1]) & (c_hi[:, 0] == c_lo[:, 0])
     eigs = jax.vmap(lambda v: spectrum(system, v, second_order))(
@@ -123,7 +130,12 @@ def _bisection(system: AbstractSystem, lo, hi, c_lo, c_hi, rtol, omega, second_o
     growth = jnp.where(eigs.real > GROWTH_TOL * omega, eigs.real, jnp.inf)
     frequency = jnp.abs(jnp.take_along_axis(
         eigs, jnp.argmin(growth, axis=1)[:, None], axis=1)[:, 0].imag)
-    return lo, hi, c_lo, c_hi, split, c_split, frequency
+    return lo, hi, c_lo, c_hi, split, c_split, frequency, mids, spectra, counts
+
+
+# Iterations of `_bisection` at most (from the whole range to below float64's
+# resolution); its record of midpoints has this length.
+_MAX_BISECTIONS = 64
 
 
 def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
@@ -394,7 +406,51 @@ def stability_map(
         side_counts, side_eigs = counts_at(sides)
         samples.update(zip(sides.tolist(), zip(side_counts, side_eigs)))
     div_pairs = {(v * (1 - eps), v * (1 + eps)): v for v in vdiv}
-    _refine(samples, div_pairs, counts_at, omega, _REFINE_RTOL * (v_max - v_min))
+    min_width = _REFINE_RTOL * (v_max - v_min)
+    v = sorted(samples)
+    if not compiled:
+        _refine(samples, div_pairs, counts_at, omega, min_width, list(zip(v[:-1], v[1:])))
+    points = [(v, samples[v][0]) for v in sorted(samples)]
+    transitions, found = [], []
+    for (v0, c0), (v1, c1) in zip(points[:-1], points[1:]):
+        if c0 != c1 and (v0, v1) in div_pairs:
+            kind = transition_kind(c0, c1, True, damped, model.conservative)
+            transitions.append(Transition(div_pairs[v0, v1], kind, c0, c1))
+    if compiled:
+        # Bisect every change; the halves it discards (equal counts at both ends) are
+        # checked as the refinement checks any interval, refined where unresolved,
+        # and the changes found there bisected in turn.
+        # Changes are bisected first, so that the refinement knows their collisions.
+        located, collisions, checked = set(div_pairs), [], set()
+        while True:
+            pairs = list(zip(points[:-1], points[1:]))
+            more, finals = _locate(system, [(v0, v1, c0, c1) for (v0, c0), (v1, c1) in pairs
+                                            if c0 != c1 and (v0, v1) not in located],
+                                   rtol, omega, structure, samples)
+            found += more
+            located.update(finals)
+            collisions += [(v, 1j * w / omega) for v, c0, c1, w in more
+                           if c0[0] == c1[0] and c0[1] != c1[1] and not damped]
+            v = sorted(samples)
+            new = [(v0, v1) for v0, v1 in zip(v[:-1], v[1:])
+                   if (v0, v1) not in checked and samples[v0][0] == samples[v1][0]]
+            if not new:
+                break
+            _refine(samples, div_pairs, counts_at, omega, min_width, new, collisions)
+            v = sorted(samples)
+            checked.update(zip(v[:-1], v[1:]))
+            points = [(v, samples[v][0]) for v in sorted(samples)]
+    else:
+        found = _locate_on_host([(v0, v1, c0, c1) for (v0, c0), (v1, c1)
+                                 in zip(points[:-1], points[1:])
+                                 if c0 != c1 and (v0, v1) not in div_pairs],
+                                rtol, omega, counts_at)
+    for speed, c0, c1, frequency in found:
+        kind = transition_kind(c0, c1, False, damped, model.conservative)
+        if kind not in ONSET_KINDS + ("flutter_end", "hopf_end"):
+            frequency = 0.0
+        transitions.append(Transition(speed, kind, c0, c1, frequency))
+    transitions.sort(key=lambda t: t.speed)
     points = [(v, samples[v][0]) for v in sorted(samples)]
     first_change = next((v1 for (v0, c0), (v1, c1) in zip(points[:-1], points[1:])
                          if c0 != c1), None)
@@ -410,26 +466,6 @@ def stability_map(
             "range (`v_max`) or raise `num`.",
             stacklevel=2,
         )
-
-    brackets = []
-    transitions = []
-    for (v0, c0), (v1, c1) in zip(points[:-1], points[1:]):
-        if c0 == c1:
-            continue
-        vd = div_pairs.get((v0, v1))
-        if vd is not None:
-            kind = transition_kind(c0, c1, True, damped, model.conservative)
-            transitions.append(Transition(vd, kind, c0, c1))
-        else:
-            brackets.append((v0, v1, c0, c1))
-    found = (_locate(system, brackets, rtol, omega, structure) if compiled
-             else _locate_on_host(brackets, rtol, omega, counts_at))
-    for speed, c0, c1, frequency in found:
-        kind = transition_kind(c0, c1, False, damped, model.conservative)
-        if kind not in ONSET_KINDS + ("flutter_end", "hopf_end"):
-            frequency = 0.0
-        transitions.append(Transition(speed, kind, c0, c1, frequency))
-    transitions.sort(key=lambda t: t.speed)
 
     # Speeds at which the spectrum was not finite: the intervals holding them are
     # marked (their counts treat a NaN as stable, which it is not).
@@ -535,7 +571,7 @@ def _members(eigs, omega):
     return z[z.imag >= -IMAG_TOL]
 
 
-def _resolved(starts, ends, omega, near_divergence) -> np.ndarray:
+def _resolved(starts, ends, omega, near_divergence, collision=None) -> np.ndarray:
     """For each interval, True when the spectrum moves little across it: the same
     number of members (upper half-plane and real eigenvalues) at both ends
     (`starts[k]`, `ends[k]`: the member arrays, `_members`), and no two of them
@@ -545,6 +581,9 @@ def _resolved(starts, ends, omega, near_divergence) -> np.ndarray:
     `near_divergence[k]`: the interval is near a known (exact) divergence speed,
     where the member that reaches zero, and the real pair it becomes, move fast;
     they are accounted for exactly and only the others are checked.
+    `collision[k]`: where not NaN, the point (in omega_11) at which a located
+    collision next to the interval joins two members (their approach is like a
+    square root): the two members nearest it are accounted for, as at a divergence.
 
     Intervals with the same number of members are checked together, as arrays
     `(intervals, members, members)`, not one at a time in Python."""
@@ -578,6 +617,9 @@ def _resolved(starts, ends, omega, near_divergence) -> np.ndarray:
             keep[i] = off
             if np.any(off):  # the member nearest zero: the one that diverges
                 keep[i, np.flatnonzero(off)[np.argmin(np.abs(a[i][off]))]] = False
+        if collision is not None:
+            for i in np.flatnonzero(np.isfinite(np.asarray(collision)[ks])):
+                keep[i, np.argsort(np.abs(a[i] - collision[ks[i]]))[:2]] = False
         # Two members moving along (nearly) straight paths can only meet if their
         # motions add up to their distance; a member meets its own conjugate (at a
         # divergence) only if it moves by its distance to the real axis.
@@ -596,12 +638,15 @@ def _resolved(starts, ends, omega, near_divergence) -> np.ndarray:
     return out
 
 
-def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width) -> None:
+def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width, todo,
+            collisions=()) -> None:
     """Add midpoints (in batches, one sweep per level) to every unresolved interval
-    until all are resolved or narrower than `min_width`; `samples` maps speed to
-    `(counts, eigenvalues)` and is extended in place. Intervals within their own
-    width of a known divergence speed skip the diverging member (its motion there
-    is like a square root, and the speed is exact)."""
+    of `todo` (pairs of speeds in `samples`) until all are resolved or narrower than
+    `min_width`; `samples` maps speed to `(counts, eigenvalues)` and is extended in
+    place. Intervals within their own width of a known divergence speed skip the
+    diverging member (its motion there is like a square root, and the speed is
+    exact); those within their own width of a located collision (`collisions`:
+    `(speed, point in omega_11)` pairs) skip its two members."""
     vdiv = np.array(sorted(div_pairs.values()))
     members = {}  # speed -> its spectrum's members, found once
 
@@ -610,18 +655,21 @@ def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width) -> None
             members[v] = _members(samples[v][1], omega)
         return members[v]
 
-    v = sorted(samples)
-    todo = list(zip(v[:-1], v[1:]))
     for _ in range(_MAX_LEVELS):
         # Only the intervals made at the last level are checked again.
         check = [(v0, v1) for v0, v1 in todo if (v0, v1) not in div_pairs
                  and v1 - v0 > min_width]
+        if not check:
+            return
         lo, hi = np.array(check).reshape(-1, 2).T
         width = hi - lo
         near = np.any((vdiv >= (lo - width)[:, None]) & (vdiv <= (hi + width)[:, None]),
                       axis=1)
+        point = np.full(len(check), np.nan, complex)
+        for v, z in collisions:
+            point[(v >= lo - width) & (v <= hi + width)] = z
         resolved = _resolved([members_at(v0) for v0, _ in check],
-                             [members_at(v1) for _, v1 in check], omega, near)
+                             [members_at(v1) for _, v1 in check], omega, near, point)
         split = [interval for interval, ok in zip(check, resolved) if not ok]
         if not split:
             return
@@ -631,19 +679,24 @@ def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width) -> None
         todo = [half for (v0, v1), m in zip(split, new) for half in ((v0, m), (m, v1))]
 
 
-def _locate(system, brackets, rtol, omega, structure):
+def _locate(system, brackets, rtol, omega, structure, samples):
     """`(speed, before, after, frequency)` of the count change in every bracket
     `(lo, hi, c_lo, c_hi)`, bisected to `rtol` by `_bisection`, one call per round
     (the batch padded to a power of two): a bracket that holds several changes
-    comes back split at a midpoint, and its halves go to the next round."""
-    found = []
+    comes back split at a midpoint, and its halves go to the next round. Every
+    midpoint's `(counts, eigenvalues)` is added to `samples`; also returned, the
+    final brackets `(lo, hi)`."""
+    found, finals = [], []
     while brackets:
         count = len(brackets)
         padded = brackets + brackets[-1:] * ((1 << (count - 1).bit_length()) - count)
         lo, hi, c_lo, c_hi = (np.asarray(x) for x in zip(*padded))
         out = _bisection(system, lo.astype(float), hi.astype(float), c_lo, c_hi,
                          np.asarray(rtol), np.asarray(omega), structure)
-        lo, hi, c_lo, c_hi, split, c_split, frequency = (np.asarray(x)[:count] for x in out)
+        lo, hi, c_lo, c_hi, split, c_split, frequency = (np.asarray(x)[:count] for x in out[:7])
+        mids, spectra, counts = (np.asarray(x)[:, :count] for x in out[7:])
+        for i, k in zip(*np.nonzero(np.isfinite(mids))):
+            samples.setdefault(float(mids[i, k]), (tuple(counts[i, k].tolist()), spectra[i, k]))
         brackets = []
         for k in range(count):
             before, after = tuple(c_lo[k].tolist()), tuple(c_hi[k].tolist())
@@ -653,7 +706,8 @@ def _locate(system, brackets, rtol, omega, structure):
                 brackets += [(lo[k], mid, before, third), (mid, hi[k], third, after)]
             else:
                 found.append((float(mid), before, after, float(frequency[k])))
-    return found
+                finals.append((float(lo[k]), float(hi[k])))
+    return found, finals
 
 
 def _locate_on_host(brackets, rtol, omega, counts_at):
