@@ -47,6 +47,15 @@ lambda_2 = 9 pi^4 (5 + 2 r^2)/16, r = a/b, and its coalescence frequency):
   (panels' documented route).
 - panels runs in a child process without JAX (see `PanelsWorker`), which times
   each call itself.
+- baseline: the map route at the baseline commit (`--baseline PATH`, default
+  the checkout /tmp/jp_base_b69d0c2), warm, in a child process with that
+  checkout on `PYTHONPATH`, beside the same route of this tree in a child
+  process alike (alternating, minimum of both runs).
+- first result: a fresh process at a mode count no process compiled before
+  (no persistent cache), from its start (imports included) to the first
+  critical point: piston theory by `critical_points` at the row's nx, potential
+  flow (the seed plate in water, `critical_points` at 3 x 3 modes, num = 41);
+  panels' fresh process to its first lean result. Also for the baseline.
 
 Ratios are panels time / jaxplate time for each pair of routes. The basis of
 each code is the cheapest in a convergence table computed here (panels: m x n
@@ -102,6 +111,8 @@ PLATES = {
 }
 TARGETS = (1e-3, 1e-4)
 ROUNDS = 9
+BASELINE = (sys.argv[sys.argv.index("--baseline") + 1] if "--baseline" in sys.argv
+            else "/tmp/jp_base_b69d0c2")
 
 
 def two_mode_start(a, b):
@@ -286,6 +297,58 @@ def _panels_worker():
         out.flush()
 
 
+FIRST_RESULT = r"""
+import sys, time
+t0 = time.perf_counter()
+import jax
+jax.config.update("jax_enable_x64", True)
+import jaxplate as jp
+t_import = time.perf_counter() - t0
+a, b, nx, lam_hi, flow = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3]), \
+    float(sys.argv[4]), sys.argv[5]
+if flow == "piston":
+    air = jp.PistonTheory(mach=2.0, rho=0.54, aerodynamic_damping=False)
+    plate = jp.Plate(a=a, b=b, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
+    model = jp.linear_model(plate, air, (nx, 1))
+    cps = jp.critical_points(model, float(air.speed_for_lambda(plate, lam_hi)), num=41)
+else:
+    model = jp.linear_model(jp.Plate(), jp.PotentialFlow(), nx)
+    cps = jp.critical_points(model, num=41)
+speed = [float(p.speed) for _, p in cps if p is not None and bool(p.converged)][0]
+print(time.perf_counter() - t0, t_import, speed)
+"""
+
+MAP_WARM = r"""
+import json, sys, time
+sys.path.insert(0, sys.argv[1])
+import bench_peer_panels as bench
+bench._load_jax()
+out = []
+for a, b, nx, lam_hi in json.loads(sys.argv[2]):
+    bench.jp_map(a, b, nx, lam_hi)
+    best = min(bench.local(lambda: bench.jp_map(a, b, nx, lam_hi))()[0] for _ in range(9))
+    out.append([best, bench.jp_map(a, b, nx, lam_hi)[0]])
+print(json.dumps(out))
+"""
+
+
+def child(code, args, path):
+    """Run `code` in a fresh Python with `path` first on PYTHONPATH; its last line."""
+    env = dict(os.environ, PYTHONPATH=path)
+    res = subprocess.run([sys.executable, "-c", code, *map(str, args)], env=env,
+                         capture_output=True, text=True, check=True)
+    return res.stdout.strip().splitlines()[-1]
+
+
+def panels_first_result(a, b, m, n, target):
+    """panels' fresh process (imports included) to its first lean result, s."""
+    code = ("import time; t0 = time.perf_counter(); import sys; sys.path.insert(0, %r); "
+            "import bench_peer_panels as b; b.panels_lean(%r, %r, %d, %d, %r); "
+            "print(time.perf_counter() - t0)") % (os.path.dirname(os.path.abspath(__file__)),
+                                                 a, b, m, n, target)
+    return float(child(code, [], os.environ.get("PYTHONPATH", "")))
+
+
 def local(fn):
     def timed():
         t0 = time.perf_counter()
@@ -418,6 +481,36 @@ def main():
             report["rows"].append(row)
             print(json.dumps(row), flush=True)
 
+    # --- baseline (b69d0c2) against this tree, and first results in fresh processes
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    bench_dir = os.path.join(here, "benchmarks")
+    cases = [[x["a"], x["b"], x["jaxplate_nx"], PLATES[x["plate"]]["lam_hi"]]
+             for x in report["rows"]]
+    trees = {"this": here}
+    if os.path.isdir(BASELINE):
+        trees["baseline"] = BASELINE
+    warm = {k: [np.inf] * len(cases) for k in trees}
+    for _ in range(2):
+        for key, path in trees.items():
+            times = json.loads(child(MAP_WARM, [bench_dir, json.dumps(cases)], path))
+            warm[key] = [min(w, t[0]) for w, t in zip(warm[key], times)]
+    # a mode count no process of the run has compiled: one above the row's
+    for row, case, k in zip(report["rows"], cases, range(len(cases))):
+        row["jaxplate_map_warm_this_child_s"] = warm["this"][k]
+        if "baseline" in warm:
+            row["baseline_map_warm_s"] = warm["baseline"][k]
+        for key, path in trees.items():
+            t, t_imp, _ = child(FIRST_RESULT, [case[0], case[1], case[2] + 1, case[3],
+                                               "piston"], path).split()
+            row[f"{key}_first_result_s"], row[f"{key}_import_s"] = float(t), float(t_imp)
+        if PANELS is not None:
+            row["panels_first_result_s"] = panels_first_result(
+                case[0], case[1], row["panels_m"] + 1, row["panels_n"], row["target"])
+    report["first_result_water"] = {
+        key: float(child(FIRST_RESULT, [0, 0, 3, 0, "water"], path).split()[0])
+        for key, path in trees.items()}
+    report["baseline"] = BASELINE
+
     if worker is not None:
         # the in-process artefact (see PanelsWorker), once, for the record
         best, _ = best_of([local(lambda: panels_lean(0.5, 0.5, 8, 5, 1e-3))], 3)
@@ -488,6 +581,32 @@ def markdown(r):
         "square's nx = 9 compilation (same shapes), the first nx of the run pays "
         "the one-off compilation shared by all.",
     ]
+    lines += [
+        "", "Against the baseline and cold (map route `critical_points(num=41)`, warm "
+        "in child processes; first result: a fresh process at nx + 1, a mode count "
+        "not compiled before, imports included; panels at m + 1):", "",
+        "| plate | target | map ms | map ms (baseline) | baseline / this | first result s "
+        "(import s) | baseline first result s | panels first result s | "
+        "first result / panels' |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for x in r["rows"]:
+        if "this_first_result_s" not in x:
+            continue
+        base = x.get("baseline_map_warm_s", float("nan"))
+        pfr = x.get("panels_first_result_s", float("nan"))
+        lines.append(
+            f"| {x['plate']} | {100 * x['target']:g} % | "
+            f"{1e3 * x['jaxplate_map_warm_this_child_s']:.2f} | {1e3 * base:.1f} | "
+            f"{base / x['jaxplate_map_warm_this_child_s']:.1f} | "
+            f"{x['this_first_result_s']:.2f} ({x['this_import_s']:.2f}) | "
+            f"{x.get('baseline_first_result_s', float('nan')):.2f} | {pfr:.2f} | "
+            f"{x['this_first_result_s'] / pfr:.1f} |")
+    if "first_result_water" in r:
+        lines += ["", "First result, potential flow (seed plate in water, 3 x 3 modes, "
+                  "fresh process): " + ", ".join(
+                      f"{k} {v:.2f} s" for k, v in r["first_result_water"].items())
+                  + f" (baseline: {r.get('baseline')})."]
     rows = [x for x in r["rows"] if "panels_m" in x]
     if rows:
         lines += ["", "Target (issue 11, item 5): at least 5x faster than panels at both "

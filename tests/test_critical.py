@@ -251,3 +251,17 @@ def test_array_or_complex_guess_is_a_value_error(model):
         solve_critical_point(model, "coupled_mode_flutter", 300.0, np.ones(2))
     with pytest.raises(ValueError, match="`speed_guess` must be real"):
         solve_critical_point(model, "divergence", np.complex128(300.0))
+
+
+def test_critical_points_put_each_transition_at_its_newton_point():
+    # Issue 24: the map only starts Newton; its transitions are Newton's points.
+    model = jp.linear_model(ALU, jp.PistonTheory(mach=2.0), 3, damping_ratios=0.005)
+    cps = critical_points(model, 400.0, v_min=190.0, num=41)
+    assert [t.kind for t, _ in cps] == ["hopf", "hopf_end", "hopf", "hopf", "hopf"]
+    for t, p in cps:
+        assert bool(p.converged), p.status
+        assert t.speed == float(p.speed) and t.frequency == float(p.frequency)
+    # A given map's transitions come back as it located them (bisection, 1e-10).
+    smap = jp.stability_map(model, 400.0, v_min=190.0, num=41)
+    for (t, p), s in zip(critical_points(model, stability=smap), smap.transitions):
+        assert t is s and abs(float(p.speed) - s.speed) < 1e-6 * s.speed

@@ -297,3 +297,42 @@ def test_intervals_checked_together_as_one_at_a_time(seed_model):
     np.testing.assert_array_equal(got, want)
     assert 50 < np.sum(want) < len(want) - 50
     assert len({m.size for m in members}) > 1  # counts change along the sweep
+
+
+# Issue 24: the map's count changes are bisected together in one compiled program.
+ALU = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
+
+
+def test_one_bracket_holding_several_changes_gives_each_of_them():
+    # Damped piston theory at 3 modes has five Hopf transitions in [190, 400] m/s;
+    # three samples put several into one bracket, which bisection must split.
+    model = jp.linear_model(ALU, jp.PistonTheory(mach=2.0), 3, damping_ratios=0.005)
+    fine = jp.stability_map(model, 400.0, v_min=190.0, num=101)
+    coarse = jp.stability_map(model, 400.0, v_min=190.0, num=3)
+    assert len(fine.transitions) == 5
+    assert [t.kind for t in coarse.transitions] == [t.kind for t in fine.transitions]
+    for a, b in zip(coarse.transitions, fine.transitions):
+        assert (a.before, a.after) == (b.before, b.after)
+        assert abs(a.speed - b.speed) < 2e-10 * b.speed
+        np.testing.assert_allclose(a.frequency, b.frequency, rtol=1e-6)
+
+
+def test_undamped_piston_spectrum_is_the_first_order_one():
+    # Without velocity terms the map solves an n x n problem (+-sqrt of its
+    # eigenvalues): the same spectrum as the 2n x 2n first-order matrix.
+    model = jp.linear_model(ALU, jp.PistonTheory(mach=2.0, aerodynamic_damping=False),
+                            (4, 1))
+    smap = jp.stability_map(model, 400.0, num=9)
+    kinds = {t.kind for t in smap.transitions}
+    assert kinds == {"coalescence_flutter"}
+    # Each onset is a collision of two members of the full first-order spectrum.
+    omega = float(model.reference_frequency)
+    for t in smap.transitions:
+        for v, dc in ((t.speed * (1 - 1e-7), 0), (t.speed * (1 + 1e-7), 2)):
+            counts = _counts(np.asarray(model.eigenvalues(v)), omega)
+            assert counts[1] - t.before[1] == dc, (t, v, counts)
+    for v, eigs in zip(smap.speeds, smap.eigenvalues):
+        full = np.asarray(model.eigenvalues(v))
+        gap = np.abs(eigs[:, None] - full[None, :])
+        scale = np.abs(full).max()
+        assert gap.min(axis=1).max() < 1e-9 * scale and gap.min(axis=0).max() < 1e-9 * scale
