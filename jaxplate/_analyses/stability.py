@@ -383,19 +383,30 @@ def stability_map(
     structure = second_order(model)
     omega_arr = np.asarray(omega)
 
-    def counts_at(speeds):
+    def counts_at(speeds, widths=None):
+        # The grid in one call; the refinement's batches in chunks of `_CHUNK` and
+        # `_SMALL_CHUNK` speeds (as `eigenvalue_sweep`), so that its varying batch
+        # sizes do not each compile a program.
         if not compiled:
             eigs = eigenvalue_sweep(system, speeds)
             return [unstable_counts(e, omega) for e in eigs], eigs
         size = speeds.size
-        padded = _SMALL_CHUNK if size <= _SMALL_CHUNK else -(-size // _CHUNK) * _CHUNK
-        eigs, counts = _spectra(system, np.concatenate(
-            [speeds, np.full(padded - size, speeds[-1])]), omega_arr, structure)
-        counts = np.asarray(counts)[:size].tolist()
-        return [tuple(c) for c in counts], np.asarray(eigs)[:size]
+        if widths is None:
+            widths = []
+            while size - sum(widths) > 2 * _SMALL_CHUNK:
+                widths.append(_CHUNK)
+            while sum(widths) < size:
+                widths.append(_SMALL_CHUNK)
+        padded = np.concatenate([speeds, np.full(sum(widths) - size, speeds[-1])])
+        starts = np.cumsum([0, *widths[:-1]]).tolist()
+        outs = [_spectra(system, padded[i:i + w], omega_arr, structure)
+                for i, w in zip(starts, widths)]
+        counts = np.concatenate([np.asarray(c) for _, c in outs])[:size].tolist()
+        return ([tuple(c) for c in counts],
+                np.concatenate([np.asarray(e) for e, _ in outs])[:size])
 
     speeds = np.linspace(v_min, v_max, num)
-    counts, eigs = counts_at(speeds)
+    counts, eigs = counts_at(speeds, [-(-num // _CHUNK) * _CHUNK])
     vdiv = [float(v) for v in vdiv_all if v_min < v < v_max]
 
     # Samples: the grid plus both sides of every divergence speed.
