@@ -10,7 +10,7 @@ included) and the minimum of the warm repeats; the trees alternate per mode
 count. The transitions of the two trees are compared (kinds, counts, speeds).
 
 Run: python benchmarks/bench_stability_map.py [--record] [--ns 4,6,8,10]
-[--threads 1,2]
+[--two-threads 8] (one BLAS thread at every Ns, two as well at these)
 """
 
 import json
@@ -67,21 +67,21 @@ def main():
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     trees = {"this": here, "baseline": _arg("--baseline", "/tmp/jp_base_b69d0c2")}
     ns_list = [int(x) for x in _arg("--ns", "4,6,8,10").split(",")]
-    threads_list = [int(x) for x in _arg("--threads", "1").split(",")]
+    # One BLAS thread at every Ns; two threads too at the Ns given by --two-threads.
+    two = [int(x) for x in _arg("--two-threads", "8").split(",") if x]
+    runs = [(1, ns) for ns in ns_list] + [(2, ns) for ns in two]
     report = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                           "load_average_at_start": os.getloadavg()},
               "trees": trees, "rows": []}
     t_start = time.time()
-    for threads in threads_list:
-        for ns in ns_list:
-            row = {"ns": ns, "threads": threads}
-            for key, tree in trees.items():
-                res = run(tree, ns, threads, 3 if ns <= 8 else 2)
-                row[key] = res
-            row["same_transitions"], row["max_rel_speed_difference"] = compare(
-                row["this"]["transitions"], row["baseline"]["transitions"])
-            report["rows"].append(row)
-            print(json.dumps({k: v for k, v in row.items()}), flush=True)
+    for threads, ns in runs:
+        row = {"ns": ns, "threads": threads}
+        for key, tree in trees.items():
+            row[key] = run(tree, ns, threads, 3 if ns <= 8 else 2)
+        row["same_transitions"], row["max_rel_speed_difference"] = compare(
+            row["this"]["transitions"], row["baseline"]["transitions"])
+        report["rows"].append(row)
+        print(json.dumps(row), flush=True)
     report["seconds"] = time.time() - t_start
     report["machine"]["load_average_at_end"] = os.getloadavg()
     text = markdown(report)

@@ -8,7 +8,8 @@ symmetric about both axes. It loses stability in two ways:
   (`LinearModel.divergence_speeds`). Past a second divergence speed gyroscopic
   coupling may restabilise the plate;
 - coupled-mode flutter: two imaginary pairs collide (a Krein collision) and leave
-  the axis. Located here by bisection on the count of unstable eigenvalues.
+  the axis. Located here by bisection on the count of unstable eigenvalues (every
+  bracket at once, in one compiled program).
 
 Every interval of the speed range is reported with its number of real and complex
 unstable eigenvalues (eigenvalues, not pairs: a complex flutter pair counts 2).
@@ -192,11 +193,7 @@ def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
     # last padded by repeating its last speed (each speed's eigenvalues are the same
     # whatever the batch), instead of a program per batch size.
     size = speeds.size
-    widths = []
-    while size - sum(widths) > 2 * _SMALL_CHUNK:
-        widths.append(_CHUNK)
-    while sum(widths) < size:
-        widths.append(_SMALL_CHUNK)
+    widths = _widths(size)
     padded = sum(widths)
     speeds = np.concatenate([speeds, np.full(padded - size, speeds[-1])])
     if states is not None:
@@ -216,6 +213,17 @@ def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
 # sweeps, small ones for the rest (the refinement's few speeds, bisection's one).
 _CHUNK = 16
 _SMALL_CHUNK = 4
+
+
+def _widths(size: int) -> list[int]:
+    """Chunk widths covering `size` speeds: `_CHUNK`s while more than two small
+    chunks remain, then `_SMALL_CHUNK`s."""
+    widths = []
+    while size - sum(widths) > 2 * _SMALL_CHUNK:
+        widths.append(_CHUNK)
+    while sum(widths) < size:
+        widths.append(_SMALL_CHUNK)
+    return widths
 
 
 class StabilityInterval(eqx.Module):
@@ -328,15 +336,16 @@ def stability_map(
 ) -> StabilityMap:
     """Every stability interval of `model` on `[v_min, v_max]`, transitions located.
 
-    The range is sampled at `num` speeds, and the sampling is refined (in batches)
-    until no two eigenvalues can meet inside an interval (`_resolved`) or the
-    interval is narrower than 1e-7 of the range, so transitions closer together
-    than the sampling step are found (flutter windows 100x narrower than the step
-    are tested). Divergence speeds in the range are exact (symmetric
-    eigenproblem); every other change of the unstable counts is located by
-    bisection to relative width `rtol`. The stored sweep (`speeds`,
-    `eigenvalues`) is the `num` samples, for plots; a warning says when the range
-    is far wider than the phenomena in it.
+    The range is sampled at `num` speeds. Divergence speeds in the range are exact
+    (symmetric eigenproblem); every other change of the unstable counts is located
+    by bisection to relative width `rtol`, all changes together in one compiled
+    program. The sampling, with the halves bisection discarded, is then refined (in
+    batches) until no two eigenvalues can meet inside an interval (`_resolved`) or
+    the interval is narrower than 1e-7 of the range, and the changes found there
+    are bisected in turn, so transitions closer together than the sampling step
+    are found (flutter windows 100x narrower than the step are tested). The stored
+    sweep (`speeds`, `eigenvalues`) is the `num` samples, for plots; a warning says
+    when the range is far wider than the phenomena in it.
 
     **Arguments:**
 
@@ -391,12 +400,7 @@ def stability_map(
             eigs = eigenvalue_sweep(system, speeds)
             return [unstable_counts(e, omega) for e in eigs], eigs
         size = speeds.size
-        if widths is None:
-            widths = []
-            while size - sum(widths) > 2 * _SMALL_CHUNK:
-                widths.append(_CHUNK)
-            while sum(widths) < size:
-                widths.append(_SMALL_CHUNK)
+        widths = widths or _widths(size)
         padded = np.concatenate([speeds, np.full(sum(widths) - size, speeds[-1])])
         starts = np.cumsum([0, *widths[:-1]]).tolist()
         outs = [_spectra(system, padded[i:i + w], omega_arr, structure)
