@@ -342,10 +342,10 @@ def child(code, args, path):
 
 def panels_first_result(a, b, m, n, target):
     """panels' fresh process (imports included) to its first lean result, s."""
-    code = ("import time; t0 = time.perf_counter(); import sys; sys.path.insert(0, %r); "
-            "import bench_peer_panels as b; b.panels_lean(%r, %r, %d, %d, %r); "
-            "print(time.perf_counter() - t0)") % (os.path.dirname(os.path.abspath(__file__)),
-                                                 a, b, m, n, target)
+    here = os.path.dirname(os.path.abspath(__file__))
+    code = (f"import time; t0 = time.perf_counter(); import sys; sys.path.insert(0, {here!r}); "
+            f"import bench_peer_panels as b; b.panels_lean({a!r}, {b!r}, {m}, {n}, {target!r}); "
+            "print(time.perf_counter() - t0)")
     return float(child(code, [], os.environ.get("PYTHONPATH", "")))
 
 
