@@ -8,7 +8,8 @@ symmetric about both axes. It loses stability in two ways:
   (`LinearModel.divergence_speeds`). Past a second divergence speed gyroscopic
   coupling may restabilise the plate;
 - coupled-mode flutter: two imaginary pairs collide (a Krein collision) and leave
-  the axis. Located here by bisection on the count of unstable eigenvalues.
+  the axis. Located here by bisection on the count of unstable eigenvalues (every
+  bracket at once, in one compiled program).
 
 Every interval of the speed range is reported with its number of real and complex
 unstable eigenvalues (eigenvalues, not pairs: a complex flutter pair counts 2).
@@ -48,6 +49,94 @@ def _sweep(system: AbstractSystem, speeds, states, vectors: bool):
 @_program_store.stored
 def _linearisations(system: AbstractSystem, speeds, states):
     return jax.vmap(system.linearisation)(speeds, states)
+
+
+def second_order(model) -> bool:
+    """True when a concrete `LinearModel` has no velocity term at all (`C = 0`,
+    `Cv = 0`: undamped piston theory without aerodynamic damping): its spectrum is
+    then that of an `n x n` matrix (`spectrum`). False for a traced model."""
+    from .._validation import is_concrete
+
+    return (is_concrete(model) and not np.any(np.asarray(model.damping))
+            and not np.any(np.asarray(model.speed_damping)))
+
+
+def spectrum(system: AbstractSystem, speed, second_order: bool):
+    """Eigenvalues (1/s) of `Gamma(V)` about the flat state, traced. With
+    `second_order` (`Ch(V) = 0`) the `2n` eigenvalues are `+-sqrt(-mu)`, `mu` those
+    of `Mh^-1 Kh(V)`: one `n x n` solve instead of a `2n x 2n` one."""
+    if second_order:
+        mu = jnp.linalg.eigvals(jax.lax.stop_gradient(system.mass_inv @ system.stiffness(speed)))
+        root = jnp.sqrt(-mu)
+        lam = jnp.concatenate([root, -root])
+    else:
+        lam = jnp.linalg.eigvals(jax.lax.stop_gradient(system.first_order_matrix(speed)))
+    return system.time_scale * lam
+
+
+def _counts(eigs, omega):
+    return jnp.stack(unstable_counts(eigs, omega))
+
+
+@_program_store.stored
+def _spectra(system: AbstractSystem, speeds, omega, second_order: bool):
+    """Eigenvalues and unstable counts at each speed (the stability map's samples)."""
+    def one(v):
+        eigs = spectrum(system, v, second_order)
+        return eigs, _counts(eigs, omega)
+
+    return jax.vmap(one)(speeds)
+
+
+@_program_store.stored
+def _bisection(system: AbstractSystem, lo, hi, c_lo, c_hi, rtol, omega, second_order: bool):
+    """Bisection of every bracket `[lo, hi]` (counts `c_lo != c_hi`) at once, to
+    relative width `rtol`, in one program. A bracket whose midpoint shows a third
+    count stops there (`split`, with that count): the host bisects its two halves
+    next. Also the frequency (rad/s) of the pair that goes unstable (or, for an
+    end, that restabilises): the least unstable eigenvalue above the threshold, and
+    every midpoint with its spectrum (NaN where a bracket was done), so that the
+    halves bisection discards can be checked for hidden changes (`_resolved`)."""
+    def wide(lo, hi):
+        return hi - lo > rtol * jnp.maximum(jnp.abs(hi), 1e-300)
+
+    def body(state):
+        i, lo, hi, c_lo, c_hi, active, split, c_split, mids, spectra, counts = state
+        mid = 0.5 * (lo + hi)
+        eigs = jax.vmap(lambda v: spectrum(system, v, second_order))(mid)
+        c_mid = jax.vmap(_counts, (0, None))(eigs, omega)
+        at_lo = jnp.all(c_mid == c_lo, axis=1)
+        at_hi = jnp.all(c_mid == c_hi, axis=1)
+        third = active & ~at_lo & ~at_hi
+        up, down = active & at_lo, active & ~at_lo & at_hi
+        lo, hi = jnp.where(up, mid, lo), jnp.where(down, mid, hi)
+        c_lo = jnp.where(up[:, None], c_mid, c_lo)
+        c_hi = jnp.where(down[:, None], c_mid, c_hi)
+        c_split = jnp.where(third[:, None], c_mid, c_split)
+        mids = mids.at[i].set(jnp.where(active, mid, jnp.nan))
+        return (i + 1, lo, hi, c_lo, c_hi, active & ~third & wide(lo, hi), split | third,
+                c_split, mids, spectra.at[i].set(eigs), counts.at[i].set(c_mid))
+
+    n = 2 * system.size
+    state = (0, lo, hi, c_lo, c_hi, wide(lo, hi), jnp.zeros(lo.shape, bool), c_lo,
+             jnp.full((_MAX_BISECTIONS, lo.size), jnp.nan, lo.dtype),
+             jnp.zeros((_MAX_BISECTIONS, lo.size, n), jnp.result_type(lo.dtype, jnp.complex64)),
+             jnp.zeros((_MAX_BISECTIONS, *c_lo.shape), c_lo.dtype))
+    _, lo, hi, c_lo, c_hi, _, split, c_split, mids, spectra, counts = jax.lax.while_loop(
+        lambda s: jnp.any(s[5]) & (s[0] < _MAX_BISECTIONS), body, state)
+    speed = 0.5 * (lo + hi)
+    onset = (c_hi[:, 1] > c_lo[:, 1]) & (c_hi[:, 0] == c_lo[:, 0])
+    eigs = jax.vmap(lambda v: spectrum(system, v, second_order))(
+        jnp.where(onset, hi, speed * (1 - 1e-9)))
+    growth = jnp.where(eigs.real > GROWTH_TOL * omega, eigs.real, jnp.inf)
+    frequency = jnp.abs(jnp.take_along_axis(
+        eigs, jnp.argmin(growth, axis=1)[:, None], axis=1)[:, 0].imag)
+    return lo, hi, c_lo, c_hi, split, c_split, frequency, mids, spectra, counts
+
+
+# Iterations of `_bisection` at most (from the whole range to below float64's
+# resolution); its record of midpoints has this length.
+_MAX_BISECTIONS = 64
 
 
 def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
@@ -104,11 +193,7 @@ def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
     # last padded by repeating its last speed (each speed's eigenvalues are the same
     # whatever the batch), instead of a program per batch size.
     size = speeds.size
-    widths = []
-    while size - sum(widths) > 2 * _SMALL_CHUNK:
-        widths.append(_CHUNK)
-    while sum(widths) < size:
-        widths.append(_SMALL_CHUNK)
+    widths = _widths(size)
     padded = sum(widths)
     speeds = np.concatenate([speeds, np.full(padded - size, speeds[-1])])
     if states is not None:
@@ -128,6 +213,17 @@ def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
 # sweeps, small ones for the rest (the refinement's few speeds, bisection's one).
 _CHUNK = 16
 _SMALL_CHUNK = 4
+
+
+def _widths(size: int) -> list[int]:
+    """Chunk widths covering `size` speeds: `_CHUNK`s while more than two small
+    chunks remain, then `_SMALL_CHUNK`s."""
+    widths = []
+    while size - sum(widths) > 2 * _SMALL_CHUNK:
+        widths.append(_CHUNK)
+    while sum(widths) < size:
+        widths.append(_SMALL_CHUNK)
+    return widths
 
 
 class StabilityInterval(eqx.Module):
@@ -240,15 +336,16 @@ def stability_map(
 ) -> StabilityMap:
     """Every stability interval of `model` on `[v_min, v_max]`, transitions located.
 
-    The range is sampled at `num` speeds, and the sampling is refined (in batches)
-    until no two eigenvalues can meet inside an interval (`_resolved`) or the
-    interval is narrower than 1e-7 of the range, so transitions closer together
-    than the sampling step are found (flutter windows 100x narrower than the step
-    are tested). Divergence speeds in the range are exact (symmetric
-    eigenproblem); every other change of the unstable counts is located by
-    bisection to relative width `rtol`. The stored sweep (`speeds`,
-    `eigenvalues`) is the `num` samples, for plots; a warning says when the range
-    is far wider than the phenomena in it.
+    The range is sampled at `num` speeds. Divergence speeds in the range are exact
+    (symmetric eigenproblem); every other change of the unstable counts is located
+    by bisection to relative width `rtol`, all changes together in one compiled
+    program. The sampling, with the halves bisection discarded, is then refined (in
+    batches) until no two eigenvalues can meet inside an interval (`_resolved`) or
+    the interval is narrower than 1e-7 of the range, and the changes found there
+    are bisected in turn, so transitions closer together than the sampling step
+    are found (flutter windows 100x narrower than the step are tested). The stored
+    sweep (`speeds`, `eigenvalues`) is the `num` samples, for plots; a warning says
+    when the range is far wider than the phenomena in it.
 
     **Arguments:**
 
@@ -288,13 +385,32 @@ def stability_map(
     omega = float(model.reference_frequency)
 
     system = model.system()  # built once: every sweep below reuses it
+    # In float64 the samples and the bisection are compiled programs (one per batch of
+    # speeds, one for all brackets); float32 spectra are solved on the host in float64
+    # (`eigenvalue_sweep`), and bisected there.
+    compiled = jnp.finfo(system.mass_inv.dtype).bits >= 64
+    structure = second_order(model)
+    omega_arr = np.asarray(omega)
 
-    def counts_at(speeds):
-        eigs = eigenvalue_sweep(system, speeds)
-        return [unstable_counts(e, omega) for e in eigs], eigs
+    def counts_at(speeds, widths=None):
+        # The grid in one call; the refinement's batches in chunks of `_CHUNK` and
+        # `_SMALL_CHUNK` speeds (as `eigenvalue_sweep`), so that its varying batch
+        # sizes do not each compile a program.
+        if not compiled:
+            eigs = eigenvalue_sweep(system, speeds)
+            return [unstable_counts(e, omega) for e in eigs], eigs
+        size = speeds.size
+        widths = widths or _widths(size)
+        padded = np.concatenate([speeds, np.full(sum(widths) - size, speeds[-1])])
+        starts = np.cumsum([0, *widths[:-1]]).tolist()
+        outs = [_spectra(system, padded[i:i + w], omega_arr, structure)
+                for i, w in zip(starts, widths)]
+        counts = np.concatenate([np.asarray(c) for _, c in outs])[:size].tolist()
+        return ([tuple(c) for c in counts],
+                np.concatenate([np.asarray(e) for e, _ in outs])[:size])
 
     speeds = np.linspace(v_min, v_max, num)
-    counts, eigs = counts_at(speeds)
+    counts, eigs = counts_at(speeds, [-(-num // _CHUNK) * _CHUNK])
     vdiv = [float(v) for v in vdiv_all if v_min < v < v_max]
 
     # Samples: the grid plus both sides of every divergence speed.
@@ -305,7 +421,51 @@ def stability_map(
         side_counts, side_eigs = counts_at(sides)
         samples.update(zip(sides.tolist(), zip(side_counts, side_eigs)))
     div_pairs = {(v * (1 - eps), v * (1 + eps)): v for v in vdiv}
-    _refine(samples, div_pairs, counts_at, omega, _REFINE_RTOL * (v_max - v_min))
+    min_width = _REFINE_RTOL * (v_max - v_min)
+    v = sorted(samples)
+    if not compiled:
+        _refine(samples, div_pairs, counts_at, omega, min_width, list(zip(v[:-1], v[1:])))
+    points = [(v, samples[v][0]) for v in sorted(samples)]
+    transitions, found = [], []
+    for (v0, c0), (v1, c1) in zip(points[:-1], points[1:]):
+        if c0 != c1 and (v0, v1) in div_pairs:
+            kind = transition_kind(c0, c1, True, damped, model.conservative)
+            transitions.append(Transition(div_pairs[v0, v1], kind, c0, c1))
+    if compiled:
+        # Bisect every change; the halves it discards (equal counts at both ends) are
+        # checked as the refinement checks any interval, refined where unresolved,
+        # and the changes found there bisected in turn.
+        # Changes are bisected first, so that the refinement knows their collisions.
+        located, collisions, checked = set(div_pairs), [], set()
+        while True:
+            pairs = list(zip(points[:-1], points[1:]))
+            more, finals = _locate(system, [(v0, v1, c0, c1) for (v0, c0), (v1, c1) in pairs
+                                            if c0 != c1 and (v0, v1) not in located],
+                                   rtol, omega, structure, samples)
+            found += more
+            located.update(finals)
+            collisions += [(v, 1j * w / omega) for v, c0, c1, w in more
+                           if c0[0] == c1[0] and c0[1] != c1[1] and not damped]
+            v = sorted(samples)
+            new = [(v0, v1) for v0, v1 in zip(v[:-1], v[1:])
+                   if (v0, v1) not in checked and samples[v0][0] == samples[v1][0]]
+            if not new:
+                break
+            _refine(samples, div_pairs, counts_at, omega, min_width, new, collisions)
+            v = sorted(samples)
+            checked.update(zip(v[:-1], v[1:]))
+            points = [(v, samples[v][0]) for v in sorted(samples)]
+    else:
+        found = _locate_on_host([(v0, v1, c0, c1) for (v0, c0), (v1, c1)
+                                 in zip(points[:-1], points[1:])
+                                 if c0 != c1 and (v0, v1) not in div_pairs],
+                                rtol, omega, counts_at)
+    for speed, c0, c1, frequency in found:
+        kind = transition_kind(c0, c1, False, damped, model.conservative)
+        if kind not in ONSET_KINDS + ("flutter_end", "hopf_end"):
+            frequency = 0.0
+        transitions.append(Transition(speed, kind, c0, c1, frequency))
+    transitions.sort(key=lambda t: t.speed)
     points = [(v, samples[v][0]) for v in sorted(samples)]
     first_change = next((v1 for (v0, c0), (v1, c1) in zip(points[:-1], points[1:])
                          if c0 != c1), None)
@@ -321,34 +481,6 @@ def stability_map(
             "range (`v_max`) or raise `num`.",
             stacklevel=2,
         )
-
-    transitions = []
-
-    def bisect(lo, hi, c_lo, c_hi):
-        while hi - lo > rtol * max(abs(hi), 1e-300):
-            mid = 0.5 * (lo + hi)
-            (c_mid,), _ = counts_at(np.array([mid]))
-            if c_mid != c_lo and c_mid != c_hi:
-                bisect(lo, mid, c_lo, c_mid)
-                lo, c_lo = mid, c_mid
-                continue
-            if c_mid == c_lo:
-                lo = mid
-            else:
-                hi = mid
-        transitions.append(
-            _transition(model, system, 0.5 * (lo + hi), c_lo, c_hi, omega, hi, damped))
-
-    for (v0, c0), (v1, c1) in zip(points[:-1], points[1:]):
-        if c0 == c1:
-            continue
-        vd = div_pairs.get((v0, v1))
-        if vd is not None:
-            kind = transition_kind(c0, c1, True, damped, model.conservative)
-            transitions.append(Transition(vd, kind, c0, c1))
-        else:
-            bisect(v0, v1, c0, c1)
-    transitions.sort(key=lambda t: t.speed)
 
     # Speeds at which the spectrum was not finite: the intervals holding them are
     # marked (their counts treat a NaN as stable, which it is not).
@@ -454,7 +586,7 @@ def _members(eigs, omega):
     return z[z.imag >= -IMAG_TOL]
 
 
-def _resolved(starts, ends, omega, near_divergence) -> np.ndarray:
+def _resolved(starts, ends, omega, near_divergence, collision=None) -> np.ndarray:
     """For each interval, True when the spectrum moves little across it: the same
     number of members (upper half-plane and real eigenvalues) at both ends
     (`starts[k]`, `ends[k]`: the member arrays, `_members`), and no two of them
@@ -464,6 +596,9 @@ def _resolved(starts, ends, omega, near_divergence) -> np.ndarray:
     `near_divergence[k]`: the interval is near a known (exact) divergence speed,
     where the member that reaches zero, and the real pair it becomes, move fast;
     they are accounted for exactly and only the others are checked.
+    `collision[k]`: where not NaN, the point (in omega_11) at which a located
+    collision next to the interval joins two members (their approach is like a
+    square root): the two members nearest it are accounted for, as at a divergence.
 
     Intervals with the same number of members are checked together, as arrays
     `(intervals, members, members)`, not one at a time in Python."""
@@ -497,6 +632,9 @@ def _resolved(starts, ends, omega, near_divergence) -> np.ndarray:
             keep[i] = off
             if np.any(off):  # the member nearest zero: the one that diverges
                 keep[i, np.flatnonzero(off)[np.argmin(np.abs(a[i][off]))]] = False
+        if collision is not None:
+            for i in np.flatnonzero(np.isfinite(np.asarray(collision)[ks])):
+                keep[i, np.argsort(np.abs(a[i] - collision[ks[i]]))[:2]] = False
         # Two members moving along (nearly) straight paths can only meet if their
         # motions add up to their distance; a member meets its own conjugate (at a
         # divergence) only if it moves by its distance to the real axis.
@@ -515,12 +653,15 @@ def _resolved(starts, ends, omega, near_divergence) -> np.ndarray:
     return out
 
 
-def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width) -> None:
+def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width, todo,
+            collisions=()) -> None:
     """Add midpoints (in batches, one sweep per level) to every unresolved interval
-    until all are resolved or narrower than `min_width`; `samples` maps speed to
-    `(counts, eigenvalues)` and is extended in place. Intervals within their own
-    width of a known divergence speed skip the diverging member (its motion there
-    is like a square root, and the speed is exact)."""
+    of `todo` (pairs of speeds in `samples`) until all are resolved or narrower than
+    `min_width`; `samples` maps speed to `(counts, eigenvalues)` and is extended in
+    place. Intervals within their own width of a known divergence speed skip the
+    diverging member (its motion there is like a square root, and the speed is
+    exact); those within their own width of a located collision (`collisions`:
+    `(speed, point in omega_11)` pairs) skip its two members."""
     vdiv = np.array(sorted(div_pairs.values()))
     members = {}  # speed -> its spectrum's members, found once
 
@@ -529,18 +670,21 @@ def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width) -> None
             members[v] = _members(samples[v][1], omega)
         return members[v]
 
-    v = sorted(samples)
-    todo = list(zip(v[:-1], v[1:]))
     for _ in range(_MAX_LEVELS):
         # Only the intervals made at the last level are checked again.
         check = [(v0, v1) for v0, v1 in todo if (v0, v1) not in div_pairs
                  and v1 - v0 > min_width]
+        if not check:
+            return
         lo, hi = np.array(check).reshape(-1, 2).T
         width = hi - lo
         near = np.any((vdiv >= (lo - width)[:, None]) & (vdiv <= (hi + width)[:, None]),
                       axis=1)
+        point = np.full(len(check), np.nan, complex)
+        for v, z in collisions:
+            point[(v >= lo - width) & (v <= hi + width)] = z
         resolved = _resolved([members_at(v0) for v0, _ in check],
-                             [members_at(v1) for _, v1 in check], omega, near)
+                             [members_at(v1) for _, v1 in check], omega, near, point)
         split = [interval for interval, ok in zip(check, resolved) if not ok]
         if not split:
             return
@@ -550,14 +694,54 @@ def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width) -> None
         todo = [half for (v0, v1), m in zip(split, new) for half in ((v0, m), (m, v1))]
 
 
-def _transition(model, system, speed, before, after, omega, v_after, damped) -> Transition:
-    kind = transition_kind(before, after, False, damped, model.conservative)
-    frequency = 0.0
-    if kind in ONSET_KINDS + ("flutter_end", "hopf_end"):
-        # The pair that goes unstable: on the unstable side, the least unstable
-        # eigenvalue above the threshold (it has just left the axis).
-        side = v_after if kind in ONSET_KINDS else speed * (1 - 1e-9)
-        eigs = eigenvalue_sweep(system, np.array([side]))[0]
+def _locate(system, brackets, rtol, omega, structure, samples):
+    """`(speed, before, after, frequency)` of the count change in every bracket
+    `(lo, hi, c_lo, c_hi)`, bisected to `rtol` by `_bisection`, one call per round
+    (the batch padded to a power of two): a bracket that holds several changes
+    comes back split at a midpoint, and its halves go to the next round. Every
+    midpoint's `(counts, eigenvalues)` is added to `samples`; also returned, the
+    final brackets `(lo, hi)`."""
+    found, finals = [], []
+    while brackets:
+        count = len(brackets)
+        padded = brackets + brackets[-1:] * ((1 << (count - 1).bit_length()) - count)
+        lo, hi, c_lo, c_hi = (np.asarray(x) for x in zip(*padded))
+        out = _bisection(system, lo.astype(float), hi.astype(float), c_lo, c_hi,
+                         np.asarray(rtol), np.asarray(omega), structure)
+        lo, hi, c_lo, c_hi, split, c_split, frequency = (np.asarray(x)[:count] for x in out[:7])
+        mids, spectra, counts = (np.asarray(x)[:, :count] for x in out[7:])
+        for i, k in zip(*np.nonzero(np.isfinite(mids))):
+            samples.setdefault(float(mids[i, k]), (tuple(counts[i, k].tolist()), spectra[i, k]))
+        brackets = []
+        for k in range(count):
+            before, after = tuple(c_lo[k].tolist()), tuple(c_hi[k].tolist())
+            mid = 0.5 * (lo[k] + hi[k])
+            if split[k]:
+                third = tuple(c_split[k].tolist())
+                brackets += [(lo[k], mid, before, third), (mid, hi[k], third, after)]
+            else:
+                found.append((float(mid), before, after, float(frequency[k])))
+                finals.append((float(lo[k]), float(hi[k])))
+    return found, finals
+
+
+def _locate_on_host(brackets, rtol, omega, counts_at):
+    """`_locate` with the counts from `counts_at` (the float32 maps' host spectra)."""
+    found = []
+    for lo, hi, c_lo, c_hi in brackets:
+        while hi - lo > rtol * max(abs(hi), 1e-300):
+            mid = 0.5 * (lo + hi)
+            (c_mid,), _ = counts_at(np.array([mid]))
+            if c_mid != c_lo and c_mid != c_hi:
+                found += _locate_on_host([(lo, mid, c_lo, c_mid)], rtol, omega, counts_at)
+                lo, c_lo = mid, c_mid
+            elif c_mid == c_lo:
+                lo = mid
+            else:
+                hi = mid
+        speed = 0.5 * (lo + hi)
+        onset = c_hi[1] > c_lo[1] and c_hi[0] == c_lo[0]
+        _, (eigs,) = counts_at(np.array([hi if onset else speed * (1 - 1e-9)]))
         growth = np.where(eigs.real > GROWTH_TOL * omega, eigs.real, np.inf)
-        frequency = float(abs(eigs[np.argmin(growth)].imag))
-    return Transition(float(speed), kind, before, after, frequency)
+        found.append((float(speed), c_lo, c_hi, float(abs(eigs[np.argmin(growth)].imag))))
+    return found
