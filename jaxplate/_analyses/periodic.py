@@ -8,12 +8,12 @@ point").
 
 - Isolated orbits (limit cycles of damped, non-conservative models, of van der
   Pol or the Hopf normal form): `2n` unknowns `(z0 without z0[k], T)` and `2n`
-  equations, a square system solved by `optx.Newton`.
+  equations, a square system solved by Newton (`shooting.shoot`).
 - Conservative systems (the seed's undamped model, a plate in vacuo) have
   families of orbits, one per energy: one more condition fixes the family
   member (an amplitude `z0[j] = A`), and one equation of `r` is then redundant
-  (energy is conserved), so the system is solved in the least-squares sense by
-  `optx.LevenbergMarquardt` (consistent, rank-deficient by one).
+  (energy is conserved), so the system is solved in the least-squares sense
+  (consistent, rank-deficient by one: minimum-norm Newton steps).
 
 An orbit is stable when every non-trivial multiplier lies inside the unit circle
 (`shooting.floquet`; for a conservative family they lie on it, so `stable` is then
@@ -22,17 +22,15 @@ False unless all do, by construction).
 
 from collections.abc import Callable
 
-import diffrax
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 from jaxtyping import Array, Complex, Float
 
 from .._physics.basis import max_deflection
 from .._solution import RESULTS, result_name, with_throw
 from .._validation import check_count, check_finite, check_positive
-from .shooting import Flow, Shooting, floquet_at, floquet_tolerance, minimal_period, solve
+from .shooting import Flow, Shooting, floquet, floquet_tolerance, shoot
 from .simulate import simulate
 
 
@@ -42,7 +40,7 @@ class PeriodicOrbit(eqx.Module):
     **Fields:**
 
     - `period`: in the vector field's time unit; the minimal one (Newton may converge
-      onto the orbit run `k` times, which is then reduced: `shooting.minimal_period`).
+      onto the orbit run `k` times, which is then reduced: `shooting.shoot`).
     - `initial_state`: `z0` on the section, shape `(m,)`.
     - `states`: `(num_saves, m)` states at equally spaced times over one period.
     - `times`: `(num_saves,)` those times.
@@ -88,25 +86,22 @@ class PeriodicOrbit(eqx.Module):
 @eqx.filter_jit
 def _shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol, atol,
            max_steps, tol):
-    """The whole shooting solve as one program: Newton, the check for a shorter
-    period (a multiple of the minimal period solves the shooting equations too: the
-    orbit is reduced to it, `shooting.minimal_period`), the orbit's states, the
-    residual, the Floquet multipliers and the outcome."""
-    sol = solve(shooting, x0, (fixed_values, args), family=family, rtol=rtol, atol=atol,
-                max_steps=max_steps)
-    x = sol.value
+    """The whole shooting solve as one program (`shooting.shoot`: Newton, the check
+    for a shorter period, the orbit's states, the monodromy), its Floquet
+    multipliers and the outcome."""
+    shot = shoot(shooting, x0, fixed_values, args, ts, family=family, rtol=rtol, atol=atol,
+                 max_steps=max_steps, tol=tol)
+    x, states, residual = shot.x, shot.states, shot.residual
     z_star = shooting.state(x, fixed_values)
-    states, integ, k, residual = minimal_period(shooting.flow, z_star, x[-1], args, ts, tol)
-    x = x.at[-1].divide(k)
     period_star = x[-1]
-    fl = floquet_at(shooting, x, fixed_values, args, tol=tol, num_trivial=2 if family else 1)
+    fl = floquet(shot.monodromy, tol=tol, num_trivial=2 if family else 1)
     finite = jnp.all(jnp.isfinite(x)) & jnp.isfinite(residual)
-    ok = (sol.result == optx.RESULTS.successful) & finite & (period_star > 0)
+    ok = shot.converged & finite & (period_star > 0)
     # An equilibrium solves the shooting equations for every period: not an orbit.
     spread = jnp.max(jnp.abs(states - z_star[None, :]))
     flat = spread <= 1e-8 * (1.0 + jnp.max(jnp.abs(z_star)))
     result = RESULTS.where(
-        integ == diffrax.RESULTS.successful,
+        shot.integrated,
         RESULTS.where(ok, RESULTS.successful,
                       RESULTS.where(finite, RESULTS.max_steps_reached, RESULTS.nonfinite)),
         RESULTS.integration_failed,
@@ -121,7 +116,7 @@ def _shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol
         trivial_multiplier_error=fl.trivial_error,
         stable=fl.stable,
         result=result,
-        num_steps=sol.stats["num_steps"],
+        num_steps=shot.num_steps,
         residual=residual,
     )
 
@@ -156,7 +151,7 @@ def periodic_orbit(
     - `amplitude_index`: for a conservative family, the index `j` whose value
       `z0[j]` (from the guess) is held fixed; None for an isolated orbit.
     - `rtol`, `atol`: integrator tolerances; `newton_rtol`, `newton_atol`,
-      `max_steps`: of Newton (Levenberg-Marquardt for a family).
+      `max_steps`: of Newton (its step, relative and absolute).
     - `num_saves`: states saved over the period; `integrator_max_steps`: diffrax's.
 
     **Returns:** a `PeriodicOrbit` (check `result`).

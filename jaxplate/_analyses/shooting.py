@@ -83,68 +83,26 @@ class Flow(eqx.Module):
         return ((sol.ts, sol.ys) if given else sol.ys), sol.result
 
 
-class _Return(eqx.Module):
-    """Saved at each step: `(g, d)`, the state's offset from `z0` along the unit
-    `normal = f(z0) / |f(z0)|` and its distance from that line. A return to `z0` is
-    a crossing of the section `g = 0` from below with `d` near 0."""
-
-    z0: Array
-    normal: Array
-
-    def __call__(self, s, z, args):
-        e = z - self.z0
-        g = e @ self.normal
-        return jnp.stack([g, jnp.linalg.norm(e - g * self.normal)])
-
-
-def minimal_period(flow: Flow, z0, period, args, ts, tol: float, *, tries: int = 4):
-    """The orbit through `z0` of period `period` checked for a shorter period.
-
-    One integration saves the states at `ts` (fractions of the period) and, at every
-    step, the position relative to the section through `z0` normal to the flow
-    (`_Return`). A crossing of that section close to `z0` (within a tenth of the
-    orbit's size, interpolated linearly between steps) at a fraction `s <= 2/3` of
-    the period is a candidate `k = round(1 / s)`; the first of the first `tries`
-    candidates that returns to `z0` as closely as it does at `T` (or to `tol`
-    relative, the integrator's accuracy) is the period's factor (each try one
-    integration over `T / k`, none without a candidate). Traceable.
-
-    **Returns:** `(states at ts over the period T / k, diffrax's result, k, the
-    residual |phi_{T/k}(z0) - z0|)`; `k = 1` when no shorter period is found.
-    """
-    f0 = flow.vector_field(0.0, z0, args)
-    saveat = diffrax.SaveAt(subs=(
-        diffrax.SubSaveAt(ts=jnp.append(ts, 1.0)),
-        diffrax.SubSaveAt(steps=True, fn=_Return(z0, f0 / jnp.linalg.norm(f0)))))
-    ((_, s), (states, gd)), result = flow(z0, period, args, saveat=saveat)
-    states, residual = states[:-1], jnp.linalg.norm(states[-1] - z0)
-    tol = jnp.maximum(10.0 * residual, tol * (1.0 + jnp.max(jnp.abs(z0))))
-    zero = jnp.zeros((1,), s.dtype)
-    s, g, d = (jnp.concatenate([zero, x]) for x in (s, gd[:, 0], gd[:, 1]))
-    w = -g[:-1] / (g[1:] - g[:-1])  # the crossing's place between two steps
+def shorter_period(states, z0, normal, tries: int = 4):
+    """Candidates `k` for an orbit through `z0` that closes after `T / k`: from the
+    states `(num_saves, m)` saved at equal times over `[0, T]`, the crossings of the
+    section through `z0` normal to `normal` (`g = <z - z0, normal> = 0` from below,
+    interpolated linearly between saves) close to `z0` (within a tenth of the
+    orbit's size) at a fraction `s <= 2/3` of the period give `k = round(1 / s)`;
+    the first `tries` of them, 1 where there is none. Traceable."""
+    e = states - z0[None, :]
+    normal = normal / jnp.linalg.norm(normal)
+    g = e @ normal
+    d = jnp.linalg.norm(e - g[:, None] * normal[None, :], axis=1)
+    s = jnp.linspace(0.0, 1.0, states.shape[0])
+    w = -g[:-1] / jnp.where(g[1:] == g[:-1], 1.0, g[1:] - g[:-1])
     s_c = s[:-1] + w * (s[1:] - s[:-1])
     d_c = d[:-1] + w * (d[1:] - d[:-1])
-    size = jnp.max(jnp.linalg.norm(states - z0[None, :], axis=1))
-    near = (g[:-1] < 0) & (g[1:] >= 0) & jnp.isfinite(s[1:]) & (d_c <= 0.1 * size) \
-        & (s_c <= 2.0 / 3.0)
+    size = jnp.max(jnp.linalg.norm(e, axis=1))
+    near = (g[:-1] < 0) & (g[1:] >= 0) & (d_c <= 0.1 * size) & (s_c <= 2.0 / 3.0) \
+        & (s_c > 0.0)
     (first,) = jnp.nonzero(near, size=tries, fill_value=0)
-    ks = jnp.where(near[first], jnp.round(1.0 / s_c[first]), 1.0)
-
-    def untried(carry):
-        i, k, _, _ = carry
-        return (i < tries) & (k == 1) & (ks[jnp.minimum(i, tries - 1)] > 1)
-
-    def attempt(carry):
-        i, _, kept, kept_gap = carry
-        at_k, _ = flow(z0, period / ks[i], args, jnp.append(ts, 1.0))
-        gap = jnp.linalg.norm(at_k[-1] - z0)
-        ok = gap <= tol
-        return (i + 1, jnp.where(ok, ks[i], 1.0), jnp.where(ok, at_k[:-1], kept),
-                jnp.where(ok, gap, kept_gap))
-
-    _, k, states, residual = jax.lax.while_loop(
-        untried, attempt, (jnp.zeros((), int), jnp.ones((), ks.dtype), states, residual))
-    return states, result, k, residual
+    return jnp.where(near[first], jnp.round(1.0 / s_c[first]), 1.0)
 
 
 class Shooting(eqx.Module):
@@ -190,6 +148,98 @@ def solve(shooting: Shooting, x0, args, *, family: bool = False, rtol: float,
                                   x0, args=args, max_steps=max_steps, throw=False)
     return optx.root_find(shooting, optx.Newton(rtol=rtol, atol=atol), x0, args=args,
                           max_steps=max_steps, throw=False)
+
+
+class Shot(eqx.Module):
+    """What `shoot` returns: the unknowns `x` at the last evaluation, the states at
+    `ts` there, the residual norm, the monodromy, Newton steps, and whether Newton
+    converged and every integration succeeded."""
+
+    x: Array
+    states: Array
+    residual: Array
+    monodromy: Array
+    num_steps: Array
+    converged: Array
+    integrated: Array
+
+
+def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol: float,
+          atol: float, max_steps: int, tol: float, tries: int = 4) -> Shot:
+    """Newton on the shooting equations from `x0`, as one loop with one integration
+    per iteration: the states at `ts` (fractions of the period, ending at 1) and, by
+    forward-mode autodiff, the derivatives of `phi_T(z0)` in `z0` and `T` (`m + 1`
+    tangents), which give both the Newton matrix and the monodromy. A conservative
+    `family` is rank-deficient by one and takes least-squares (minimum-norm) steps.
+
+    Newton stops at the first iterate whose step is within `atol + rtol |x|`; that
+    iterate (not the step) is returned, with its states and monodromy. A multiple of
+    the minimal period solves the equations too: candidates `k` from the saved
+    states (`shorter_period`) are tried in turn, each one more iteration at `T / k`,
+    kept when it returns to `z0` as closely as at `T` (or to `tol` relative).
+    Traceable; not differentiable (`solve` is)."""
+    m = shooting.size
+    free = shooting.free_index
+    eye = jnp.eye(m, dtype=x0.dtype)
+
+    def evaluate(x):
+        z0 = shooting.state(x, fixed_values)
+
+        def phi(z, period):
+            states, result = shooting.flow(z, period, args, ts)
+            return states[-1], (states, result == diffrax.RESULTS.successful)
+
+        (dz, dt), (states, ok) = jax.jacfwd(phi, argnums=(0, 1), has_aux=True)(z0, x[-1])
+        r = states[-1] - z0
+        jac = jnp.concatenate([(dz - eye)[:, free], dt[:, None]], axis=1)
+        if family:
+            dx = jnp.linalg.lstsq(jac, -r)[0]
+        else:
+            dx = jnp.linalg.solve(jac, -r)
+        return Shot(x, states, jnp.linalg.norm(r), dz, jnp.zeros((), int), jnp.array(False),
+                    ok), dx
+
+    kept, _ = jax.eval_shape(evaluate, x0)
+    kept = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), kept)
+    # phase 0: Newton; 1: trying the candidate `ks[i]`; 2: done.
+    init = (x0, jnp.zeros((), int), jnp.zeros((), int), jnp.ones(tries, x0.dtype),
+            jnp.zeros((), int), kept)
+
+    def cond(c):
+        x, n, phase, _, _, _ = c
+        return (phase < 2) & ~((phase == 0) & (n >= max_steps))
+
+    def body(c):
+        x, n, phase, ks, i, kept = c
+        shot, dx = evaluate(x)
+        finite = jnp.isfinite(shot.residual) & jnp.all(jnp.isfinite(dx))
+        small = jnp.max(jnp.abs(dx) / (atol + rtol * jnp.abs(x))) < 1.0
+        newton = phase == 0
+        done_newton = newton & small & finite & shot.integrated
+        z0 = shooting.state(x, fixed_values)
+        new_ks = shorter_period(shot.states, z0, shooting.flow.vector_field(0.0, z0, args),
+                                tries)
+        ks = jnp.where(done_newton, new_ks, ks)
+        # A trial at T / k is kept when it closes as well as the orbit at T.
+        close = jnp.maximum(10.0 * kept.residual,
+                            tol * (1.0 + jnp.max(jnp.abs(kept.states[0]))))
+        trial_ok = (phase == 1) & finite & shot.integrated & (shot.residual <= close)
+        shot = eqx.tree_at(lambda s: (s.num_steps, s.converged), shot,
+                           (n, done_newton | trial_ok))
+        take = newton | trial_ok
+        kept = jax.tree.map(lambda a, b: jnp.where(take, a, b), shot, kept)
+        i = jnp.where(done_newton, 0, jnp.where(phase == 1, i + 1, i))
+        more = (i < tries) & (ks[jnp.minimum(i, tries - 1)] > 1)
+        next_phase = jnp.where(
+            newton, jnp.where(done_newton, jnp.where(more, 1, 2), jnp.where(finite, 0, 2)),
+            jnp.where(trial_ok | ~more, 2, 1))
+        base = jnp.where(done_newton, x, kept.x)
+        trial = base.at[-1].divide(ks[jnp.minimum(i, tries - 1)])
+        x = jnp.where(newton & ~done_newton, x + dx, jnp.where(next_phase == 1, trial, x))
+        return x, n + (newton & ~done_newton), next_phase, ks, i, kept
+
+    *_, kept = jax.lax.while_loop(cond, body, init)
+    return kept
 
 
 class Floquet(eqx.Module):
