@@ -8,6 +8,8 @@ from helpers import AIR, ALU, piston_panel
 from scipy.special import ellipk
 
 import jaxplate as jp
+from jaxplate._analyses.periodic import settle
+from jaxplate._physics.basis import max_deflection
 from jaxplate._solution import result_name
 
 pytestmark = pytest.mark.default_compilation
@@ -148,10 +150,14 @@ def test_piston_panel_limit_cycles_grow_like_the_square_root_past_the_hopf_point
         assert float(c.orbit.trivial_multiplier_error) < 1e-8 and mult[-2] < 1.0
         cycles.append(c)
         guess = c
-    # The first cycle was found by direct integration from a small perturbation:
-    # the settled amplitude (the seed's rhombs) lands on the shooting solution.
+    # The first cycle was found from a short direct integration; integrating until
+    # the amplitude settles to 1e-4 (the seed's rhombs) lands on the shooting solution.
     first = cycles[0]
-    assert abs(first.settled_max_deflection / float(first.max_deflection) - 1) < 5e-3
+    assert abs(first.settled_max_deflection / float(first.max_deflection) - 1) < 0.1
+    zs, _, _, settled = settle(rom, first.speed)
+    amp = max_deflection(zs[-zs.shape[0] // 10:, :rom.size] * float(rom.length),
+                         rom.linear.modes).max()
+    assert settled and abs(amp / float(first.max_deflection) - 1) < 5e-3
     lam = np.array([float(air.dynamic_pressure_parameter(alu, c.speed)) for c in cycles])
     amp = np.array([float(c.max_deflection) for c in cycles])
     exponent = np.polyfit(np.log(lam - lam_c), np.log(amp), 1)[0]

@@ -22,6 +22,7 @@ False unless all do, by construction).
 
 from collections.abc import Callable
 
+import diffrax
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
@@ -30,7 +31,7 @@ from jaxtyping import Array, Complex, Float
 from .._physics.basis import max_deflection
 from .._solution import RESULTS, result_name, with_throw
 from .._validation import check_count, check_finite, check_positive
-from .shooting import Flow, Shooting, floquet, floquet_tolerance, shoot
+from .shooting import Flow, Frozen, Shooting, floquet, floquet_tolerance, shoot
 from .simulate import simulate
 
 
@@ -202,7 +203,8 @@ def system_periodic_orbit(
     section = n if section is None else section
     # A traced speed: a Python float would be static under jit (a compile per speed).
     speed = jnp.asarray(speed, dtype=float)
-    return periodic_orbit(system.vector_field, z0, period, speed, section=section,
+    field = Frozen(system) if hasattr(system, "frozen_vector_field") else system.vector_field
+    return periodic_orbit(field, z0, period, speed, section=section,
                           amplitude_index=amplitude_index, **kwargs)
 
 
@@ -331,19 +333,8 @@ def settle(rom, speed, start=None, *, chunk_periods=20, max_chunks=60, tol=1e-4)
     along the most unstable linear mode. **Returns:** `(final nondimensional states
     of the last chunk, their nondimensional times, elapsed seconds, converged)`."""
     n = rom.size
-    lam, vec = (np.asarray(x) for x in rom.eigenpairs(speed))
-    k = int(np.argmax(lam.real))
-    if start is None and not lam[k].real > 0:
-        raise ValueError(
-            f"the flat state is stable at {float(speed):.6g} m/s: there is no limit cycle to "
-            "settle on from a small perturbation; pass a speed past the Hopf point or a guess."
-        )
-    omega_s = abs(lam[k].imag) if abs(lam[k].imag) > 0 else float(rom.time_scale)
-    if start is None:
-        v = np.real(vec[:, k] / vec[np.argmax(np.abs(vec[:n, k])), k])
-        z = 0.01 * v / np.max(np.abs(v[:n]))
-    else:
-        z = np.asarray(start, float)
+    _, omega, z = _unstable_start(rom, speed, start)
+    omega_s = omega * float(rom.time_scale)
     theta, theta_dot = (np.asarray(x) for x in rom.to_si(z))
     duration = chunk_periods * 2 * np.pi / omega_s
     prev, elapsed = None, 0.0
@@ -364,17 +355,106 @@ def settle(rom, speed, start=None, *, chunk_periods=20, max_chunks=60, tol=1e-4)
     return zs, np.asarray(sim.ts) * float(rom.time_scale), elapsed, False
 
 
+def _unstable_start(rom, speed, start):
+    """The linear mode that grows fastest, its growth `Re lambda` and angular
+    frequency (nondimensional), and the start: `start`, or a small perturbation
+    along that mode."""
+    n = rom.size
+    lam, vec = (np.asarray(x) for x in rom.eigenpairs(speed))
+    k = int(np.argmax(lam.real))
+    if start is None and not lam[k].real > 0:
+        raise ValueError(
+            f"the flat state is stable at {float(speed):.6g} m/s: there is no limit cycle to "
+            "settle on from a small perturbation; pass a speed past the Hopf point or a guess."
+        )
+    omega = abs(lam[k].imag) if abs(lam[k].imag) > 0 else float(rom.time_scale)
+    if start is None:
+        v = np.real(vec[:, k] / vec[np.argmax(np.abs(vec[:n, k])), k])
+        start = 0.01 * v / np.max(np.abs(v[:n]))
+    return float(lam[k].real) / float(rom.time_scale), omega / float(rom.time_scale), \
+        np.asarray(start, float)
+
+
+@eqx.filter_jit
+def _integrate(flow: Flow, z0, duration, args, ts):
+    return flow(z0, duration, args, ts)
+
+
+def _turns(zs, n):
+    """Turning points (velocity from + to -, interpolated) of the largest mode of
+    the states `zs` `(k, 2n)`: `(fractional save indices, states there)`."""
+    k = dominant_mode(zs, n)
+    p = zs[:, n + k]
+    j = np.flatnonzero((p[:-1] > 0) & (p[1:] <= 0))
+    w = p[j] / (p[j] - p[j + 1])
+    return j + w, (1 - w)[:, None] * zs[j] + w[:, None] * zs[j + 1], k
+
+
+def approach(rom, speed, start=None, *, tol=1e-2, periods=4, max_chunks=100):
+    """Direct integration towards the attracting cycle, only as long as a measured
+    criterion asks: in chunks of `periods` linear periods, until the amplitude at
+    the turning points (of the largest mode) changes by less than `tol` (relative)
+    from one period to the next. While it still grows, the growth per period `g`
+    against the linear one `g0` gives the cycle's amplitude as in the Hopf normal
+    form (`g = g0 (1 - a^2 / a*^2)`, Kuznetsov, *Elements of Applied Bifurcation
+    Theory*, 2004, sec. 3.5): the state is scaled towards it (by at most 3), which
+    skips the slow growth. **Returns:** `(states of the last chunk, their
+    nondimensional times, integrated nondimensional time, converged)`."""
+    n = rom.size
+    growth, omega, z = _unstable_start(rom, speed, start)
+    g0 = 2 * np.pi * growth / omega
+    flow = Flow(Frozen(rom), 1e-6, 1e-8, 1_000_000)
+    duration = periods * 2 * np.pi / omega
+    ts = np.linspace(0.0, 1.0, 40 * periods + 1)
+    speed = jnp.asarray(speed, float)
+    elapsed = 0.0
+    for _ in range(max_chunks):
+        zs, result = _integrate(flow, jnp.asarray(z), duration, speed, ts)
+        zs = np.asarray(zs)
+        if result != diffrax.RESULTS.successful or not np.all(np.isfinite(zs)):
+            raise ValueError(
+                f"direct integration failed at {float(speed):.6g} m/s: the motion may not "
+                "settle on a cycle (a subcritical onset or divergence).")
+        elapsed += duration
+        taus = elapsed - duration + ts * duration
+        z = zs[-1]
+        _, at, k = _turns(zs, n)
+        if at.shape[0] < 3:
+            continue
+        amp = np.abs(at[:, k])
+        change = amp[-1] / amp[-2] - 1
+        if abs(change) <= tol:
+            return zs, taus, elapsed, True
+        g = np.log1p(change)
+        if g > 0 and g0 > 0:
+            ratio = min(g / g0, 0.9)
+            z = z * min(3.0, np.sqrt(1.0 / (1.0 - ratio)))
+    return zs, taus, elapsed, False
+
+
+def _start_on(zs, taus, n):
+    """The state at the last turning point of `zs` and the period from its last
+    turning points: a start for shooting."""
+    idx, at, k = _turns(zs, n)
+    if idx.size < 2:
+        raise ValueError("the settled motion is not oscillatory: no limit cycle found.")
+    t_at = np.interp(idx, np.arange(taus.size), taus)
+    return at[-1], float(np.mean(np.diff(t_at[-3:]))), k
+
+
 @with_throw
-def limit_cycle(rom, speed, guess=None, **kwargs) -> LimitCycle:
+def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -> LimitCycle:
     """The limit cycle of the reduced model `rom` at flow speed `speed` (m/s).
 
     With no guess, the motion is integrated directly from a small perturbation
-    along the most unstable linear mode until its amplitude settles (`settle`),
-    and shooting (`periodic_orbit`) refines the cycle from a turning point of the
-    mode with the largest amplitude; the settled amplitude is kept as a check (the
-    seed's "rhombs"). `guess` may be a `LimitCycle` or `PeriodicOrbit` of a nearby
-    speed (continuation by hand), or `(states, period)` in the system's
-    nondimensional units: samples over the guessed cycle, or one state on it
+    along the most unstable linear mode until its amplitude at the turning points
+    changes by less than `settle_tol` per period (`approach`), and shooting
+    (`periodic_orbit`) refines the cycle from a turning point of the mode with the
+    largest amplitude; should that fail, the integration goes on until the
+    amplitude settles to 1e-4 (`settle`) and shooting starts again from there.
+    `guess` may be a `LimitCycle` or `PeriodicOrbit` of a nearby speed
+    (continuation by hand), or `(states, period)` in the system's nondimensional
+    units: samples over the guessed cycle, or one state on it
     (`HopfManifold.cycle_guess`).
 
     **Returns:** a `LimitCycle`.
@@ -383,23 +463,24 @@ def limit_cycle(rom, speed, guess=None, **kwargs) -> LimitCycle:
     failed integration) and no guess.
     """
     n = rom.size
-    ns = rom.linear.modes
     settled, settling = float("nan"), float("nan")
+    # 257 states: the largest deflection sampled to 7.5e-5 relative ((pi/256)^2/2).
+    kwargs.setdefault("num_saves", 257)
     if guess is None:
-        zs, taus, elapsed, _ = settle(rom, speed)
-        h = float(rom.length)
-        settled = float(max_deflection(zs[:, :n] * h, ns).max())
-        settling = elapsed
-        k = dominant_mode(zs, n)
-        p = zs[:, n + k]
-        turns = np.flatnonzero((p[:-1] > 0) & (p[1:] <= 0))
-        if turns.size < 2:
-            raise ValueError("the settled motion is not oscillatory: no limit cycle found.")
-        period = float(np.mean(np.diff(taus[turns[-3:]])))
-        j = turns[-1]
-        w = p[j] / (p[j] - p[j + 1])
-        z0 = (1 - w) * zs[j] + w * zs[j + 1]
-    elif isinstance(guess, tuple):
+        check_positive("settle_tol", settle_tol)
+        zs, taus, elapsed, _ = approach(rom, speed, tol=settle_tol)
+        z0, period, k = _start_on(zs, taus, n)
+        orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
+        if result_name(orbit.result) != "successful":
+            zs, taus, more, _ = settle(rom, speed, zs[-1])
+            elapsed += more * float(rom.time_scale)
+            z0, period, k = _start_on(zs, taus, n)
+            orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
+        last = zs[-zs.shape[0] // 4:, :n]  # about the last period
+        settled = float(max_deflection(last * float(rom.length), rom.linear.modes).max())
+        settling = elapsed / float(rom.time_scale)
+        return limit_cycle_of(rom, speed, orbit, settled, settling)
+    if isinstance(guess, tuple):
         if len(guess) != 2:
             raise ValueError("a tuple `guess` must be `(states, period)` (nondimensional).")
         zs, period = np.atleast_2d(np.asarray(guess[0], float)), float(guess[1])
@@ -417,8 +498,6 @@ def limit_cycle(rom, speed, guess=None, **kwargs) -> LimitCycle:
                              "(z0, period) or None.")
         z0, period = np.asarray(orbit.initial_state), float(orbit.period)
         k = dominant_mode(orbit.states, n)
-    # 257 states: the largest deflection sampled to 7.5e-5 relative ((pi/256)^2/2).
-    kwargs.setdefault("num_saves", 257)
     orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
     return limit_cycle_of(rom, speed, orbit, settled, settling)
 

@@ -47,6 +47,21 @@ def floquet_tolerance(rtol: float) -> float:
     return _TOLERANCE_PER_RTOL * float(rtol)
 
 
+class Frozen(eqx.Module):
+    """The vector field of a system with a `frozen_vector_field(speed)` (a
+    `ReducedModel`): the same values, with what does not depend on the state formed
+    once per integration (`Flow`) instead of at every evaluation."""
+
+    system: eqx.Module
+
+    def freeze(self, speed):
+        frozen = self.system.frozen_vector_field(speed)
+        return lambda t, z, a: frozen(t, z)
+
+    def __call__(self, t, z, speed):
+        return self.system.vector_field(t, z, speed)
+
+
 class Flow(eqx.Module):
     """`phi_T(z0)` by diffrax (Dopri8, PID steps) in `s = t / T`, forward-mode
     differentiable."""
@@ -60,8 +75,12 @@ class Flow(eqx.Module):
         """The states at `ts` (fractions of the period; default: the end only) and
         diffrax's result; or what `saveat` asks for (then `ts` and `sol.ts` too)."""
 
+        # A field with work to do once per integration (`Frozen`) does it here.
+        field = self.vector_field
+        field = field.freeze(args) if isinstance(field, Frozen) else field
+
         def rescaled(s, z, a):
-            return period * self.vector_field(s * period, z, a)
+            return period * field(s * period, z, a)
 
         given = saveat is not None
         if not given:
