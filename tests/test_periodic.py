@@ -196,3 +196,23 @@ def test_the_verdict_needs_nonlinear_terms(panel):
     lin, _, hopf = panel
     with pytest.raises(ValueError, match="von Karman"):
         jp.hopf_verdict(lin.system(), hopf)
+
+
+def test_damped_piston_cycles_are_the_ones_direct_integration_settles_on():
+    # Modal structural damping 0.005 on the (6, 1) strip model: from just past the
+    # Hopf point to twice its dynamic pressure, the cycle found by a short
+    # integration and shooting is the one a long direct integration (peak amplitude
+    # settled to 1e-4) lands on, and it is stable.
+    design = jp.Design(plate=ALU, fluid=AIR, damping_ratio=0.005)
+    rom = jp.build(design, (6, 1), nonlinear=True)
+    cps = jp.critical_points(rom.linear, float(AIR.speed_for_lambda(ALU, 900.0)), num=41)
+    vh = float([p for _, p in cps if p is not None and p.kind == "hopf"][0].speed)
+    for ratio in (1.1, 2.0):
+        speed = vh * np.sqrt(ratio)
+        c = jp.limit_cycle(rom, speed)
+        assert result_name(c.result) == "successful" and bool(c.stable)
+        zs, _, _, settled = settle(rom, speed)
+        amp = max_deflection(zs[-zs.shape[0] // 10:, :rom.size] * float(rom.length),
+                             rom.linear.modes).max()
+        assert settled
+        np.testing.assert_allclose(float(c.max_deflection), amp, rtol=5e-4)

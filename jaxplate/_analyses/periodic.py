@@ -296,8 +296,9 @@ class LimitCycle(eqx.Module):
     `max_deflection` (m: the largest `|w|` over a 41 x 41 grid of the plate and
     the 257 saved states of one period), `floquet_multipliers`, `stable`, `result`,
     `orbit` (the `PeriodicOrbit` in the system's nondimensional units),
-    `settled_max_deflection` (m, from the direct integration that found the start,
-    NaN when a guess was given) and `settling_time` (s).
+    `settled_max_deflection` (m, over the last period of the direct integration that
+    found the start: a check, to about `settle_tol`; NaN when a guess was given) and
+    `settling_time` (s, of that integration).
     """
 
     speed: float

@@ -1,0 +1,178 @@
+"""Limit cycles against brute force: `limit_cycle` against direct integration until
+the amplitude settles, at equal accuracy, warm and cold, and the continuation step.
+
+Panel: the README's supersonic square panel (aluminium 0.5 x 0.5 x 0.001 m,
+piston theory at M = 2, mass ratio 0.1), undamped, at 1.02 times its Hopf speed,
+with 2 x 2 modes (the README's), (6, 1) and (12, 1) modes.
+
+- Brute force (the baseline): `jaxplate.simulate` from a small perturbation along
+  the most unstable linear mode in chunks of 20 linear periods until the peak
+  amplitude changes by less than 1e-4 from one chunk to the next, then the largest
+  deflection of the last period.
+- `limit_cycle(rom, speed)` with its defaults (integrator 1e-10, Newton 1e-9), and
+  at the accuracy of the baseline (integrator `rtol=1e-8`, Newton `newton_rtol=1e-5`).
+- The continuation step: `limit_cycle(rom, 1.01 speed, guess=cycle)` from the cycle
+  at `speed`, at (6, 1), (12, 1), (12, 3).
+
+Errors are of the largest deflection, against `limit_cycle` with its defaults.
+Each method runs in a fresh process: its first call is the cold time (after the
+model and its Hopf point are built), the warm time is the least of 3 repeats.
+`limit_cycle` of the baseline checkout (b69d0c2, `--base PATH`) runs in the same way,
+in the same run.
+
+Run: python benchmarks/bench_limit_cycle.py [--record] [--base /tmp/jp_base_b69d0c2]
+"""
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+CASES = {"2x2": 2, "(6,1)": (6, 1), "(12,1)": (12, 1), "(12,3)": (12, 3)}
+MATCHED = dict(rtol=1e-8, atol=1e-10, newton_rtol=1e-5, newton_atol=1e-7)
+REPEATS = 3
+
+
+def worker(case, method):
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jaxplate as jp
+
+    try:
+        from jaxplate._physics.basis import max_deflection
+    except ImportError:  # the baseline checkout
+        from jaxplate._analyses.equilibria import max_deflection
+    plate = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
+    air = jp.PistonTheory(mach=2.0, rho=0.54)
+    rom = jp.build(jp.Design(plate=plate, fluid=air), CASES[case], nonlinear=True)
+    cps = jp.critical_points(rom.linear, float(air.speed_for_lambda(plate, 900.0)), num=41)
+    speed = 1.02 * float([p for _, p in cps if p is not None and p.kind == "hopf"][0].speed)
+    n = rom.size
+
+    def brute():
+        lam, vec = (np.asarray(x) for x in rom.eigenpairs(speed))
+        k = int(np.argmax(lam.real))
+        v = np.real(vec[:, k] / vec[np.argmax(np.abs(vec[:n, k])), k])
+        theta, theta_dot = (np.asarray(x) for x in rom.to_si(0.01 * v / np.max(np.abs(v[:n]))))
+        duration = 20 * 2 * np.pi / abs(lam[k].imag)
+        prev, periods = None, 0
+        while True:
+            sim = jp.simulate(rom, speed, theta, theta_dot, duration, num_saves=801)
+            z = np.asarray(sim.z)
+            periods += 20
+            peak = float(np.max(np.abs(z[-80:, :n])))
+            theta, theta_dot = np.asarray(sim.theta[-1]), np.asarray(sim.theta_dot[-1])
+            if prev is not None and abs(peak - prev) <= 1e-4 * peak:
+                break
+            prev = peak
+        amp = float(max_deflection(np.asarray(sim.theta)[-41:], rom.linear.modes).max())
+        return amp, periods
+
+    def cycle(**kw):
+        c = jp.limit_cycle(rom, speed, **kw)
+        assert bool(c.stable), "the cycle must be stable"
+        return float(c.max_deflection), c.settling_time / float(c.period)
+
+    if method == "step":
+        c0 = jp.limit_cycle(rom, speed)
+
+        def run():
+            c = jp.limit_cycle(rom, 1.01 * speed, guess=c0)
+            return float(c.max_deflection), int(c.orbit.num_steps)
+    else:
+        run = {"brute": brute, "lc": cycle, "lc_1e4": lambda: cycle(**MATCHED)}[method]
+    t = time.perf_counter()
+    out = run()
+    cold = time.perf_counter() - t
+    warm = []
+    for _ in range(REPEATS):
+        t = time.perf_counter()
+        out = run()
+        warm.append(time.perf_counter() - t)
+    print("RESULT " + json.dumps({"case": case, "method": method, "cold_s": cold,
+                                  "warm_s": min(warm), "amplitude_m": out[0],
+                                  "extra": out[1]}))
+
+
+def launch(path, case, method):
+    env = dict(os.environ, PYTHONPATH=path, OPENBLAS_NUM_THREADS="1", JAXPLATE_NO_CACHE="1")
+    proc = subprocess.run([sys.executable, __file__, "--worker", case, method], env=env,
+                          capture_output=True, text=True, timeout=1800)
+    lines = [x for x in proc.stdout.splitlines() if x.startswith("RESULT ")]
+    if not lines:
+        print(proc.stdout[-2000:], proc.stderr[-2000:])
+        return {"case": case, "method": method, "error": proc.stderr.splitlines()[-1:]}
+    row = json.loads(lines[-1][7:])
+    print(f"  {path.split('/')[-1]:>16s} {case:>7s} {method:>7s}  cold {row['cold_s']:7.2f} s"
+          f"  warm {row['warm_s']:8.4f} s  amplitude {row['amplitude_m']:.9e}")
+    return row
+
+
+def main():
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from _output import output_dir
+
+    out = output_dir()
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    base = sys.argv[sys.argv.index("--base") + 1] if "--base" in sys.argv else None
+    load = os.getloadavg()
+    rows = {"new": [], "base": []}
+    for case in ("2x2", "(6,1)", "(12,1)"):
+        for method in ("brute", "lc", "lc_1e4"):
+            rows["new"].append(launch(here, case, method))
+        if base:
+            rows["base"].append(launch(base, case, "lc"))
+    for case in ("(6,1)", "(12,1)", "(12,3)"):
+        rows["new"].append(launch(here, case, "step"))
+        if base:
+            rows["base"].append(launch(base, case, "step"))
+    load = [round(a, 2) for a in load] + [round(a, 2) for a in os.getloadavg()]
+
+    def find(code, case, method):
+        return next((r for r in rows[code] if r["case"] == case and r["method"] == method
+                     and "error" not in r), None)
+
+    lines = ["# Limit cycles against brute force", "",
+             f"Load average (1, 5, 15 min) at the start and the end: {load[:3]}, {load[3:]};"
+             " one BLAS thread; CPU.", "",
+             "Warm: least of 3 repeats; cold: the first call in a fresh process (after the "
+             "model and its Hopf point). Error: largest deflection against `limit_cycle` "
+             "with its defaults. Speed-up: brute force time over `limit_cycle` time.", "",
+             "| modes | method | warm s | cold s | error | periods integrated | speed-up warm "
+             "| speed-up cold |", "|---|---|---|---|---|---|---|---|"]
+    for case in ("2x2", "(6,1)", "(12,1)"):
+        ref, bf = find("new", case, "lc"), find("new", case, "brute")
+        for code, method, name in (("new", "brute", "brute force (baseline)"),
+                                   ("new", "lc", "limit_cycle"),
+                                   ("new", "lc_1e4", "limit_cycle, accuracy 1e-4"),
+                                   ("base", "lc", "limit_cycle at b69d0c2")):
+            r = find(code, case, method)
+            if r is None or ref is None or bf is None:
+                continue
+            err = r["amplitude_m"] / ref["amplitude_m"] - 1
+            lines.append(f"| {case} | {name} | {r['warm_s']:.4f} | {r['cold_s']:.2f} | "
+                         f"{err:.1e} | {r['extra']:.0f} | {bf['warm_s'] / r['warm_s']:.2f} | "
+                         f"{bf['cold_s'] / r['cold_s']:.2f} |")
+    lines += ["", "Continuation step `limit_cycle(rom, 1.01 speed, guess=cycle)`:", "",
+              "| modes | warm s | b69d0c2 warm s | Newton steps |", "|---|---|---|---|"]
+    for case in ("(6,1)", "(12,1)", "(12,3)"):
+        r, b = find("new", case, "step"), find("base", case, "step")
+        if r is not None:
+            lines.append(f"| {case} | {r['warm_s']:.3f} | "
+                         f"{'' if b is None else format(b['warm_s'], '.3f')} | {r['extra']} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    (out / "limit_cycle.md").write_text(text)
+    (out / "limit_cycle.json").write_text(json.dumps({"load": load, "rows": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    if "--worker" in sys.argv:
+        i = sys.argv.index("--worker")
+        worker(sys.argv[i + 1], sys.argv[i + 2])
+    else:
+        main()
