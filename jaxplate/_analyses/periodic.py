@@ -428,8 +428,9 @@ def approach(rom, speed, start=None, *, tol=1e-2, periods=4, max_chunks=100):
             return zs, taus, elapsed, True
         g = np.log1p(change)
         if g > 0 and g0 > 0:
-            ratio = min(g / g0, 0.9)
-            z = z * min(3.0, np.sqrt(1.0 / (1.0 - ratio)))
+            ratio = g / g0
+            # Half the normal form's step (in log): it overshoots far from onset.
+            z = z * (3.0 if ratio >= 0.9 else (1.0 - ratio) ** -0.25)
     return zs, taus, elapsed, False
 
 

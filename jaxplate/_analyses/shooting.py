@@ -250,7 +250,8 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
         i = jnp.where(done_newton, 0, jnp.where(phase == 1, i + 1, i))
         more = (i < tries) & (ks[jnp.minimum(i, tries - 1)] > 1)
         next_phase = jnp.where(
-            newton, jnp.where(done_newton, jnp.where(more, 1, 2), jnp.where(finite, 0, 2)),
+            newton, jnp.where(done_newton, jnp.where(more, 1, 2),
+                              jnp.where(finite & shot.integrated, 0, 2)),
             jnp.where(trial_ok | ~more, 2, 1))
         base = jnp.where(done_newton, x, kept.x)
         trial = base.at[-1].divide(ks[jnp.minimum(i, tries - 1)])
