@@ -8,12 +8,12 @@ point").
 
 - Isolated orbits (limit cycles of damped, non-conservative models, of van der
   Pol or the Hopf normal form): `2n` unknowns `(z0 without z0[k], T)` and `2n`
-  equations, a square system solved by `optx.Newton`.
+  equations, a square system solved by Newton (`shooting.shoot`).
 - Conservative systems (the seed's undamped model, a plate in vacuo) have
   families of orbits, one per energy: one more condition fixes the family
   member (an amplitude `z0[j] = A`), and one equation of `r` is then redundant
-  (energy is conserved), so the system is solved in the least-squares sense by
-  `optx.LevenbergMarquardt` (consistent, rank-deficient by one).
+  (energy is conserved), so the system is solved in the least-squares sense
+  (consistent, rank-deficient by one: minimum-norm Newton steps).
 
 An orbit is stable when every non-trivial multiplier lies inside the unit circle
 (`shooting.floquet`; for a conservative family they lie on it, so `stable` is then
@@ -26,13 +26,12 @@ import diffrax
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 from jaxtyping import Array, Complex, Float
 
 from .._physics.basis import max_deflection
 from .._solution import RESULTS, result_name, with_throw
 from .._validation import check_count, check_finite, check_positive
-from .shooting import Flow, Shooting, floquet_at, floquet_tolerance, minimal_period, solve
+from .shooting import Flow, Frozen, Shooting, floquet, floquet_tolerance, shoot
 from .simulate import simulate
 
 
@@ -42,7 +41,7 @@ class PeriodicOrbit(eqx.Module):
     **Fields:**
 
     - `period`: in the vector field's time unit; the minimal one (Newton may converge
-      onto the orbit run `k` times, which is then reduced: `shooting.minimal_period`).
+      onto the orbit run `k` times, which is then reduced: `shooting.shoot`).
     - `initial_state`: `z0` on the section, shape `(m,)`.
     - `states`: `(num_saves, m)` states at equally spaced times over one period.
     - `times`: `(num_saves,)` those times.
@@ -88,25 +87,22 @@ class PeriodicOrbit(eqx.Module):
 @eqx.filter_jit
 def _shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol, atol,
            max_steps, tol):
-    """The whole shooting solve as one program: Newton, the check for a shorter
-    period (a multiple of the minimal period solves the shooting equations too: the
-    orbit is reduced to it, `shooting.minimal_period`), the orbit's states, the
-    residual, the Floquet multipliers and the outcome."""
-    sol = solve(shooting, x0, (fixed_values, args), family=family, rtol=rtol, atol=atol,
-                max_steps=max_steps)
-    x = sol.value
+    """The whole shooting solve as one program (`shooting.shoot`: Newton, the check
+    for a shorter period, the orbit's states, the monodromy), its Floquet
+    multipliers and the outcome."""
+    shot = shoot(shooting, x0, fixed_values, args, ts, family=family, rtol=rtol, atol=atol,
+                 max_steps=max_steps, tol=tol)
+    x, states, residual = shot.x, shot.states, shot.residual
     z_star = shooting.state(x, fixed_values)
-    states, integ, k, residual = minimal_period(shooting.flow, z_star, x[-1], args, ts, tol)
-    x = x.at[-1].divide(k)
     period_star = x[-1]
-    fl = floquet_at(shooting, x, fixed_values, args, tol=tol, num_trivial=2 if family else 1)
+    fl = floquet(shot.monodromy, tol=tol, num_trivial=2 if family else 1)
     finite = jnp.all(jnp.isfinite(x)) & jnp.isfinite(residual)
-    ok = (sol.result == optx.RESULTS.successful) & finite & (period_star > 0)
+    ok = shot.converged & finite & (period_star > 0)
     # An equilibrium solves the shooting equations for every period: not an orbit.
     spread = jnp.max(jnp.abs(states - z_star[None, :]))
     flat = spread <= 1e-8 * (1.0 + jnp.max(jnp.abs(z_star)))
     result = RESULTS.where(
-        integ == diffrax.RESULTS.successful,
+        shot.integrated,
         RESULTS.where(ok, RESULTS.successful,
                       RESULTS.where(finite, RESULTS.max_steps_reached, RESULTS.nonfinite)),
         RESULTS.integration_failed,
@@ -121,7 +117,7 @@ def _shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol
         trivial_multiplier_error=fl.trivial_error,
         stable=fl.stable,
         result=result,
-        num_steps=sol.stats["num_steps"],
+        num_steps=shot.num_steps,
         residual=residual,
     )
 
@@ -156,7 +152,7 @@ def periodic_orbit(
     - `amplitude_index`: for a conservative family, the index `j` whose value
       `z0[j]` (from the guess) is held fixed; None for an isolated orbit.
     - `rtol`, `atol`: integrator tolerances; `newton_rtol`, `newton_atol`,
-      `max_steps`: of Newton (Levenberg-Marquardt for a family).
+      `max_steps`: of Newton (its step, relative and absolute).
     - `num_saves`: states saved over the period; `integrator_max_steps`: diffrax's.
 
     **Returns:** a `PeriodicOrbit` (check `result`).
@@ -207,7 +203,8 @@ def system_periodic_orbit(
     section = n if section is None else section
     # A traced speed: a Python float would be static under jit (a compile per speed).
     speed = jnp.asarray(speed, dtype=float)
-    return periodic_orbit(system.vector_field, z0, period, speed, section=section,
+    field = Frozen(system) if hasattr(system, "frozen_vector_field") else system.vector_field
+    return periodic_orbit(field, z0, period, speed, section=section,
                           amplitude_index=amplitude_index, **kwargs)
 
 
@@ -299,8 +296,9 @@ class LimitCycle(eqx.Module):
     `max_deflection` (m: the largest `|w|` over a 41 x 41 grid of the plate and
     the 257 saved states of one period), `floquet_multipliers`, `stable`, `result`,
     `orbit` (the `PeriodicOrbit` in the system's nondimensional units),
-    `settled_max_deflection` (m, from the direct integration that found the start,
-    NaN when a guess was given) and `settling_time` (s).
+    `settled_max_deflection` (m, over the last period of the direct integration that
+    found the start: a check, to about `settle_tol`; NaN when a guess was given) and
+    `settling_time` (s, of that integration).
     """
 
     speed: float
@@ -336,19 +334,8 @@ def settle(rom, speed, start=None, *, chunk_periods=20, max_chunks=60, tol=1e-4)
     along the most unstable linear mode. **Returns:** `(final nondimensional states
     of the last chunk, their nondimensional times, elapsed seconds, converged)`."""
     n = rom.size
-    lam, vec = (np.asarray(x) for x in rom.eigenpairs(speed))
-    k = int(np.argmax(lam.real))
-    if start is None and not lam[k].real > 0:
-        raise ValueError(
-            f"the flat state is stable at {float(speed):.6g} m/s: there is no limit cycle to "
-            "settle on from a small perturbation; pass a speed past the Hopf point or a guess."
-        )
-    omega_s = abs(lam[k].imag) if abs(lam[k].imag) > 0 else float(rom.time_scale)
-    if start is None:
-        v = np.real(vec[:, k] / vec[np.argmax(np.abs(vec[:n, k])), k])
-        z = 0.01 * v / np.max(np.abs(v[:n]))
-    else:
-        z = np.asarray(start, float)
+    _, omega, z = _unstable_start(rom, speed, start)
+    omega_s = omega * float(rom.time_scale)
     theta, theta_dot = (np.asarray(x) for x in rom.to_si(z))
     duration = chunk_periods * 2 * np.pi / omega_s
     prev, elapsed = None, 0.0
@@ -369,17 +356,107 @@ def settle(rom, speed, start=None, *, chunk_periods=20, max_chunks=60, tol=1e-4)
     return zs, np.asarray(sim.ts) * float(rom.time_scale), elapsed, False
 
 
+def _unstable_start(rom, speed, start):
+    """The linear mode that grows fastest, its growth `Re lambda` and angular
+    frequency (nondimensional), and the start: `start`, or a small perturbation
+    along that mode."""
+    n = rom.size
+    lam, vec = (np.asarray(x) for x in rom.eigenpairs(speed))
+    k = int(np.argmax(lam.real))
+    if start is None and not lam[k].real > 0:
+        raise ValueError(
+            f"the flat state is stable at {float(speed):.6g} m/s: there is no limit cycle to "
+            "settle on from a small perturbation; pass a speed past the Hopf point or a guess."
+        )
+    omega = abs(lam[k].imag) if abs(lam[k].imag) > 0 else float(rom.time_scale)
+    if start is None:
+        v = np.real(vec[:, k] / vec[np.argmax(np.abs(vec[:n, k])), k])
+        start = 0.01 * v / np.max(np.abs(v[:n]))
+    return float(lam[k].real) / float(rom.time_scale), omega / float(rom.time_scale), \
+        np.asarray(start, float)
+
+
+@eqx.filter_jit
+def _integrate(flow: Flow, z0, duration, args, ts):
+    return flow(z0, duration, args, ts)
+
+
+def _turns(zs, n):
+    """Turning points (velocity from + to -, interpolated) of the largest mode of
+    the states `zs` `(k, 2n)`: `(fractional save indices, states there)`."""
+    k = dominant_mode(zs, n)
+    p = zs[:, n + k]
+    j = np.flatnonzero((p[:-1] > 0) & (p[1:] <= 0))
+    w = p[j] / (p[j] - p[j + 1])
+    return j + w, (1 - w)[:, None] * zs[j] + w[:, None] * zs[j + 1], k
+
+
+def approach(rom, speed, start=None, *, tol=1e-2, periods=4, max_chunks=100):
+    """Direct integration towards the attracting cycle, only as long as a measured
+    criterion asks: in chunks of `periods` linear periods, until the amplitude at
+    the turning points (of the largest mode) changes by less than `tol` (relative)
+    from one period to the next. While it still grows, the growth per period `g`
+    against the linear one `g0` gives the cycle's amplitude as in the Hopf normal
+    form (`g = g0 (1 - a^2 / a*^2)`, Kuznetsov, *Elements of Applied Bifurcation
+    Theory*, 2004, sec. 3.5): the state is scaled towards it (by at most 3), which
+    skips the slow growth. **Returns:** `(states of the last chunk, their
+    nondimensional times, integrated nondimensional time, converged)`."""
+    n = rom.size
+    growth, omega, z = _unstable_start(rom, speed, start)
+    g0 = 2 * np.pi * growth / omega
+    flow = Flow(Frozen(rom), 1e-6, 1e-8, 1_000_000)
+    duration = periods * 2 * np.pi / omega
+    ts = np.linspace(0.0, 1.0, 40 * periods + 1)
+    speed = jnp.asarray(speed, float)
+    elapsed = 0.0
+    for _ in range(max_chunks):
+        zs, result = _integrate(flow, jnp.asarray(z), duration, speed, ts)
+        zs = np.asarray(zs)
+        if result != diffrax.RESULTS.successful or not np.all(np.isfinite(zs)):
+            raise ValueError(
+                f"direct integration failed at {float(speed):.6g} m/s: the motion may not "
+                "settle on a cycle (a subcritical onset or divergence).")
+        elapsed += duration
+        taus = elapsed - duration + ts * duration
+        z = zs[-1]
+        _, at, k = _turns(zs, n)
+        if at.shape[0] < 3:
+            continue
+        amp = np.abs(at[:, k])
+        change = amp[-1] / amp[-2] - 1
+        if abs(change) <= tol:
+            return zs, taus, elapsed, True
+        g = np.log1p(change)
+        if g > 0 and g0 > 0:
+            ratio = g / g0
+            # Half the normal form's step (in log): it overshoots far from onset.
+            z = z * (3.0 if ratio >= 0.9 else (1.0 - ratio) ** -0.25)
+    return zs, taus, elapsed, False
+
+
+def _start_on(zs, taus, n):
+    """The state at the last turning point of `zs` and the period from its last
+    turning points: a start for shooting."""
+    idx, at, k = _turns(zs, n)
+    if idx.size < 2:
+        raise ValueError("the settled motion is not oscillatory: no limit cycle found.")
+    t_at = np.interp(idx, np.arange(taus.size), taus)
+    return at[-1], float(np.mean(np.diff(t_at[-3:]))), k
+
+
 @with_throw
-def limit_cycle(rom, speed, guess=None, **kwargs) -> LimitCycle:
+def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -> LimitCycle:
     """The limit cycle of the reduced model `rom` at flow speed `speed` (m/s).
 
     With no guess, the motion is integrated directly from a small perturbation
-    along the most unstable linear mode until its amplitude settles (`settle`),
-    and shooting (`periodic_orbit`) refines the cycle from a turning point of the
-    mode with the largest amplitude; the settled amplitude is kept as a check (the
-    seed's "rhombs"). `guess` may be a `LimitCycle` or `PeriodicOrbit` of a nearby
-    speed (continuation by hand), or `(states, period)` in the system's
-    nondimensional units: samples over the guessed cycle, or one state on it
+    along the most unstable linear mode until its amplitude at the turning points
+    changes by less than `settle_tol` per period (`approach`), and shooting
+    (`periodic_orbit`) refines the cycle from a turning point of the mode with the
+    largest amplitude; should that fail, the integration goes on until the
+    amplitude settles to 1e-4 (`settle`) and shooting starts again from there.
+    `guess` may be a `LimitCycle` or `PeriodicOrbit` of a nearby speed
+    (continuation by hand), or `(states, period)` in the system's nondimensional
+    units: samples over the guessed cycle, or one state on it
     (`HopfManifold.cycle_guess`).
 
     **Returns:** a `LimitCycle`.
@@ -388,23 +465,24 @@ def limit_cycle(rom, speed, guess=None, **kwargs) -> LimitCycle:
     failed integration) and no guess.
     """
     n = rom.size
-    ns = rom.linear.modes
     settled, settling = float("nan"), float("nan")
+    # 257 states: the largest deflection sampled to 7.5e-5 relative ((pi/256)^2/2).
+    kwargs.setdefault("num_saves", 257)
     if guess is None:
-        zs, taus, elapsed, _ = settle(rom, speed)
-        h = float(rom.length)
-        settled = float(max_deflection(zs[:, :n] * h, ns).max())
-        settling = elapsed
-        k = dominant_mode(zs, n)
-        p = zs[:, n + k]
-        turns = np.flatnonzero((p[:-1] > 0) & (p[1:] <= 0))
-        if turns.size < 2:
-            raise ValueError("the settled motion is not oscillatory: no limit cycle found.")
-        period = float(np.mean(np.diff(taus[turns[-3:]])))
-        j = turns[-1]
-        w = p[j] / (p[j] - p[j + 1])
-        z0 = (1 - w) * zs[j] + w * zs[j + 1]
-    elif isinstance(guess, tuple):
+        check_positive("settle_tol", settle_tol)
+        zs, taus, elapsed, _ = approach(rom, speed, tol=settle_tol)
+        z0, period, k = _start_on(zs, taus, n)
+        orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
+        if result_name(orbit.result) != "successful":
+            zs, taus, more, _ = settle(rom, speed, zs[-1])
+            elapsed += more * float(rom.time_scale)
+            z0, period, k = _start_on(zs, taus, n)
+            orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
+        last = zs[-zs.shape[0] // 4:, :n]  # about the last period
+        settled = float(max_deflection(last * float(rom.length), rom.linear.modes).max())
+        settling = elapsed / float(rom.time_scale)
+        return limit_cycle_of(rom, speed, orbit, settled, settling)
+    if isinstance(guess, tuple):
         if len(guess) != 2:
             raise ValueError("a tuple `guess` must be `(states, period)` (nondimensional).")
         zs, period = np.atleast_2d(np.asarray(guess[0], float)), float(guess[1])
@@ -422,8 +500,6 @@ def limit_cycle(rom, speed, guess=None, **kwargs) -> LimitCycle:
                              "(z0, period) or None.")
         z0, period = np.asarray(orbit.initial_state), float(orbit.period)
         k = dominant_mode(orbit.states, n)
-    # 257 states: the largest deflection sampled to 7.5e-5 relative ((pi/256)^2/2).
-    kwargs.setdefault("num_saves", 257)
     orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
     return limit_cycle_of(rom, speed, orbit, settled, settling)
 
