@@ -192,7 +192,7 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
     `family` is rank-deficient by one and takes least-squares (minimum-norm) steps.
 
     Newton stops at the first iterate whose step is within `atol + rtol |x|`; that
-    iterate (not the step) is returned, with its states and monodromy. A multiple of
+    iterate plus the step is returned, with the iterate's states and monodromy. A multiple of
     the minimal period solves the equations too: candidates `k` from the saved
     states (`shorter_period`) are tried in turn, each one more iteration at `T / k`,
     kept when it returns to `z0` as closely as at `T` (or to `tol` relative).
@@ -243,8 +243,10 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
         close = jnp.maximum(10.0 * kept.residual,
                             tol * (1.0 + jnp.max(jnp.abs(kept.states[0]))))
         trial_ok = (phase == 1) & finite & shot.integrated & (shot.residual <= close)
-        shot = eqx.tree_at(lambda s: (s.num_steps, s.converged), shot,
-                           (n, done_newton | trial_ok))
+        # Converged: the iterate plus its last step (error of order the step squared);
+        # its states and monodromy are the iterate's, within the tolerance of it.
+        shot = eqx.tree_at(lambda s: (s.x, s.num_steps, s.converged), shot,
+                           (jnp.where(done_newton, x + dx, x), n, done_newton | trial_ok))
         take = newton | trial_ok
         kept = jax.tree.map(lambda a, b: jnp.where(take, a, b), shot, kept)
         i = jnp.where(done_newton, 0, jnp.where(phase == 1, i + 1, i))
