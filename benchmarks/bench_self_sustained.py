@@ -371,5 +371,48 @@ def main():
     print(f"wrote {out / 'self_sustained.md'}")
 
 
+def seed_mode_part(rom, cycles, lam_c, orders=(3, 5, 7)):
+    """The seed's graph-style mode (`nonlinear_mode`, built again at each speed) of
+    each order against the exact `cycles` (ascending): errors of max|w| and each
+    order's validity range (largest lambda / lambda_cr below 1 % error). Call from
+    `part1` with its `cycles`; `seed_mode_lines` prints it."""
+    lin = rom.linear
+    lams = np.array([float(lin.dynamic_pressure_parameter(c.speed)) for c in cycles])
+    mode = jp.nonlinear_mode(rom, cycles[0].speed, order=max(orders))
+    rows = [{"lambda_ratio": lam / lam_c} for lam in lams]
+    for order in orders:
+        t = time.perf_counter()
+        pred = mode.max_deflection(lams, order)
+        est = mode.error_estimate(lams[:8], order)
+        for i, (r, c) in enumerate(zip(rows, cycles)):
+            r[f"seed_order_{order}_error"] = (float(pred[i]) / float(c.max_deflection) - 1
+                                              if np.isfinite(pred[i]) else None)
+            if i < 8:
+                r[f"seed_order_{order}_residual"] = float(est["residual"][i])
+        print(f"  seed mode order {order}: {time.perf_counter() - t:.1f} s", flush=True)
+    return {"rows": rows, "validity_1pct": {o: validity(rows, f"seed_order_{o}_error")
+                                            for o in orders}}
+
+
+def seed_mode_lines(seed, orders=(3, 5, 7)):
+    """Markdown lines of `seed_mode_part`'s result."""
+    lines = ["The seed's graph-style mode (`nonlinear_mode`) built at each speed, orders "
+             + ", ".join(map(str, orders)) + " (residual: along its cycle, over |F|):", "",
+             "| lambda / lambda_cr | " + " | ".join(f"order {o} | residual ({o})"
+                                                    for o in orders) + " |",
+             "| --- |" + " --- | --- |" * len(orders)]
+    for r in seed["rows"]:
+        cells = []
+        for o in orders:
+            e, res = r[f"seed_order_{o}_error"], r.get(f"seed_order_{o}_residual")
+            cells += ["failed" if e is None else pct(e),
+                      "" if res is None or not np.isfinite(res) else f"{res:.1e}"]
+        lines.append(f"| {r['lambda_ratio']:.4f} | " + " | ".join(cells) + " |")
+    v = seed["validity_1pct"]
+    lines += ["", "Validity of the seed's mode (largest lambda / lambda_cr below 1 % error): "
+              + ", ".join(f"order {o} {v[o]}" for o in orders) + ".", ""]
+    return lines
+
+
 if __name__ == "__main__":
     main()

@@ -5,25 +5,31 @@ For the reduced model in first-order form `z' = F(z)` (`z = (q, p)`, 2n states,
 velocity, `(u, v) = (q_k, p_k)`, and every other state is a function of them on the
 manifold (seed section 3, eqs. 17-25; Shaw & Pierre, J. Sound Vib. 164, 1993):
 
-    z_s = W(u, v) = L (u, v) + sum_{i+j=3} c_ij u^i v^j + O(5).
+    z_s = W(u, v) = L (u, v) + sum_{d = 3, 5, ..., order} sum_{i+j=d} c_ij u^i v^j.
 
 - Linear part (seed eq. 25): the plane of the critical eigenpair `phi` of
   `Gamma(V)`, `E = [Re phi, Im phi]`, written over its master rows:
   `L = E_s E_m^-1`. The master mode `k` is the one with the largest displacement
   component in `phi` (eq. 25 divides by it).
-- Cubic part: the invariance equations `F_s(z(u, v)) = DW(u, v) F_m(z(u, v))`
-  matched at cubic order. The cubic part of their residual is affine in the cubic
-  coefficients `c`; it is taken exactly by autodiff (the third derivative along a
-  ray `(u, v) = eps (cos t, sin t)` at `eps = 0`) at four directions `t`, which
-  determine a homogeneous cubic in two variables, and the linear system is solved.
-  The von Karman force is odd, so there are no even terms and the first
-  neglected order is five: the invariance residual falls like `amplitude^5`.
+- Degree `d` (3, 5, 7, ...): the invariance equations `F_s(z(u, v)) = DW(u, v)
+  F_m(z(u, v))` matched at degree `d`. Their degree-`d` part is affine in the
+  degree-`d` coefficients, given the lower ones; it is taken exactly by autodiff
+  (the `d`-th derivative along a ray `(u, v) = eps (cos t, sin t)` at `eps = 0`)
+  at `d + 1` directions `t`, which determine a homogeneous polynomial of degree
+  `d` in two variables, and the linear system is solved, degree after degree. The
+  von Karman force is odd, so there are no even terms: the invariance residual of
+  order `d` falls like `amplitude^(d + 2)`.
 - Reduced dynamics: `(u, v)' = F_m(z(u, v))`, a two-dimensional system whose
   limit cycle (by shooting, `periodic_orbit`) gives the amplitude of the
-  self-sustained vibration at the speed.
+  self-sustained vibration at the speed. The mode is built at one speed: the
+  seed's method builds it again at each speed (`max_deflection(lam)` does).
 
 A power series is valid for moderate amplitudes only (the seed's own caveat):
-compare with `limit_cycle` (exact, shooting on the full model).
+compare with `limit_cycle` (exact, shooting on the full model). Past a
+coupled-mode flutter onset the partner of the critical pair has the same
+frequency, so the coefficients carry a small divisor (`DESIGN.md`, section 11)
+and the mode holds only very near the onset; `hopf_manifold` (several pairs) is
+the remedy.
 """
 
 import equinox as eqx
@@ -36,54 +42,164 @@ from .._physics.basis import max_deflection
 from .._solution import RESULTS, result_name
 from .periodic import PeriodicOrbit, periodic_orbit
 
-_DIRECTIONS = np.array([0.0, 0.25, 0.5, 0.75]) * np.pi
+
+def _exponents(order: int) -> np.ndarray:
+    """`(i, j)` of the monomials `u^i v^j`, odd degree 3 to `order`, by degree."""
+    return np.array([(d - j, j) for d in range(3, order + 1, 2) for j in range(d + 1)])
 
 
-def _monomials(u, v):
-    return jnp.stack([u**3, u**2 * v, u * v**2, v**3])
+def _monomials(u, v, order: int):
+    return jnp.stack([u ** int(i) * v ** int(j) for i, j in _exponents(order)])
+
+
+def _gradients(u, v, order: int):
+    """`d(u^i v^j)/d(u, v)`, `(K, 2)`: analytic, so complex arguments work."""
+    return jnp.stack([jnp.stack([i * u ** max(int(i) - 1, 0) * v ** int(j),
+                                 j * u ** int(i) * v ** max(int(j) - 1, 0)])
+                      for i, j in _exponents(order)])
+
+
+#: Radius of the complex circle of `_degree_system`'s samples (nondimensional
+#: amplitude, in thicknesses).
+_RHO = 0.25
+
+
+def _columns(order: int):
+    """Column slice of each degree's coefficients in `NonlinearMode.coefficients`."""
+    start = {d: (d * d - 1) // 4 - 2 for d in range(3, order + 1, 2)}
+    return {d: slice(s, s + d + 1) for d, s in start.items()}
 
 
 class NonlinearMode(eqx.Module):
     """A nonlinear mode of the reduced model at one speed (`nonlinear_mode`).
 
-    **Fields:** `speed` (m/s), `master` (mode index `k`), `linear` (`L`, shape
-    `(2n - 2, 2)`), `cubic` (`(2n - 2, 4)`, coefficients of `u^3, u^2 v, u v^2,
-    v^3`), `eigenvalue` (the critical eigenvalue, nondimensional), `rom`.
+    **Fields:** `speed` (m/s), `order` (odd), `master` (mode index `k`), `linear`
+    (`L`, shape `(2n - 2, 2)`), `coefficients` (`(2n - 2, K)`, of the monomials
+    `u^(d-j) v^j`, degrees `d = 3, 5, ..., order`, `j = 0..d`; `cubic` is the
+    degree-3 block), `eigenvalue` (the critical eigenvalue, nondimensional), `rom`.
+
+    `amplitude`, `frequency` and `max_deflection` at any `lambda` are the seed's
+    method: the mode built at that speed (same order and master), its reduced
+    dynamics' cycle.
     """
 
-    speed: float
+    speed: Float[Array, ""]
+    order: int = eqx.field(static=True)
     master: int = eqx.field(static=True)
     linear: Float[Array, "s 2"]
-    cubic: Float[Array, "s 4"]
-    eigenvalue: complex
+    coefficients: Float[Array, "s K"]
+    eigenvalue: np.ndarray
     rom: object
 
-    def state(self, u, v, cubic=None) -> Float[Array, " 2n"]:
-        """The full nondimensional state on the manifold at master `(u, v)`."""
-        c = self.cubic if cubic is None else cubic
-        slaves = self.linear @ jnp.stack([u, v]) + c @ _monomials(u, v)
+    @property
+    def cubic(self) -> Float[Array, "s 4"]:
+        return self.coefficients[:, :4]
+
+    def _coefficients(self, coefficients, order):
+        c = self.coefficients if coefficients is None else coefficients
+        return c[:, : _exponents(self._order(order)).shape[0]]
+
+    def _order(self, order):
+        order = self.order if order is None else int(order)
+        if order > self.order or order < 3 or order % 2 == 0:
+            raise ValueError(f"`order` must be odd, in [3, {self.order}], got {order}.")
+        return order
+
+    def _slaves(self, w, c, order):
+        return self.linear @ w + c @ _monomials(w[0], w[1], order)
+
+    def state(self, u, v, coefficients=None, order=None) -> Float[Array, " 2n"]:
+        """The full nondimensional state on the manifold at master `(u, v)`
+        (`coefficients`: replaces the mode's; `order`: truncation, default all)."""
+        order = self._order(order)
+        c = self._coefficients(coefficients, order)
+        slaves = self._slaves(jnp.stack([u, v]), c, order)
         return _assemble(self.rom.size, self.master, u, v, slaves)
 
-    def invariance_residual(self, u, v, cubic=None) -> Float[Array, " s"]:
+    def invariance_residual(self, u, v, coefficients=None, order=None) -> Float[Array, " s"]:
         """`F_s(z) - DW F_m(z)` at master `(u, v)`: zero on an invariant manifold."""
         n, k = self.rom.size, self.master
-        c = self.cubic if cubic is None else cubic
-
-        def slaves(w):
-            return self.linear @ w + c @ _monomials(w[0], w[1])
-
+        order = self._order(order)
+        c = self._coefficients(coefficients, order)
         w = jnp.stack([u, v])
-        z = self.state(u, v, c)
+        z = _assemble(n, k, u, v, self._slaves(w, c, order))
         f = self.rom.vector_field(0.0, z, self.speed)
         fm, fs = f[np.array([k, n + k])], _slave_part(f, n, k)
-        return fs - jax.jacfwd(slaves)(w) @ fm
+        return fs - (self.linear + c @ _gradients(u, v, order)) @ fm
 
-    def reduced_vector_field(self, t, w, args=None) -> Float[Array, " 2"]:
-        """`(u, v)' = F_m(z(u, v))`: the dynamics on the mode (diffrax signature)."""
+    def reduced_vector_field(self, t, w, args=None, order=None) -> Float[Array, " 2"]:
+        """`(u, v)' = F_m(z(u, v))`: the dynamics on the mode of `order` (diffrax
+        signature)."""
         del t, args
         n, k = self.rom.size, self.master
-        f = self.rom.vector_field(0.0, self.state(w[0], w[1]), self.speed)
+        f = self.rom.vector_field(0.0, self.state(w[0], w[1], order=order), self.speed)
         return f[np.array([k, n + k])]
+
+    def _lambda(self):
+        return float(self.rom.linear.dynamic_pressure_parameter(float(self.speed)))
+
+    def at(self, lam) -> "NonlinearMode":
+        """The mode built again at `lambda` (`V = speed sqrt(lambda / lambda(speed))`,
+        `lambda` quadratic in `V`), same order and master."""
+        speed = float(self.speed) * np.sqrt(float(lam) / self._lambda())
+        return nonlinear_mode(self.rom, speed, self.order, self.master)
+
+    def _cycles(self, lam, order):
+        """`(lambdas, [(mode, ModeCycle) or None])`: the mode built at each `lambda`
+        and its reduced cycle, computed in ascending `lambda`, each from the
+        previous one; None from the first `lambda` where the truncation's cycle is
+        not found (past its validity a series mode's cycle is not followed)."""
+        lams = np.atleast_1d(np.asarray(lam, float))
+        out, prev = [None] * lams.size, None
+        for n_done, i in enumerate(np.argsort(lams)):
+            if n_done and prev is None:
+                break
+            try:  # below the onset the critical pair may be another one: no mode
+                mode = (self if np.isclose(lams[i], self._lambda(), rtol=1e-12)
+                        else self.at(lams[i]))
+                c = mode_limit_cycle(mode, prev, order=order)
+            except (ValueError, eqx.EquinoxRuntimeError):
+                c = None
+            ok = c is not None and result_name(c.result) == "successful"
+            out[i], prev = ((mode, c), c) if ok else (None, None)
+        return lams, out
+
+    def _each(self, lam, order, fn):
+        lams, cycles = self._cycles(lam, order)
+        out = np.array([np.nan if c is None else fn(*c) for c in cycles])
+        return out if np.ndim(lam) else out[0]
+
+    def amplitude(self, lam, order=None) -> np.ndarray:
+        """Largest `|u|` (master displacement, nondimensional) over the cycle at each
+        `lambda`; NaN where the truncation has no cycle."""
+        return self._each(lam, order, lambda m, c: float(np.abs(c.orbit.states[:, 0]).max()))
+
+    def frequency(self, lam, order=None) -> np.ndarray:
+        """Frequency (rad/s) of the cycle at each `lambda`."""
+        return self._each(lam, order, lambda m, c: 2 * np.pi / c.period)
+
+    def max_deflection(self, lam, order=None) -> np.ndarray:
+        """Largest `|w|` (m) over the plate and the cycle at each `lambda`."""
+        return self._each(lam, order, lambda m, c: c.max_deflection)
+
+    def error_estimate(self, lam, order=None) -> dict:
+        """Measured error estimates at each `lambda`, as `HopfManifold`'s:
+        `residual`, the largest invariance residual along the predicted cycle over
+        the largest `|F|` there; `change`, `|max_deflection / max_deflection(order -
+        2) - 1|` (NaN at order 3)."""
+        order = self._order(order)
+
+        def residual(mode, c):
+            ws = jnp.asarray(c.orbit.states)
+            e = jax.vmap(lambda w: mode.invariance_residual(w[0], w[1], order=order))(ws)
+            f = jax.vmap(lambda w: mode.rom.vector_field(
+                0.0, mode.state(w[0], w[1], order=order), mode.speed))(ws)
+            return float(jnp.linalg.norm(e, axis=1).max() / jnp.linalg.norm(f, axis=1).max())
+
+        res = self._each(lam, order, residual)
+        change = (np.abs(self.max_deflection(lam, order) / self.max_deflection(lam, order - 2)
+                         - 1) if order > 3 else np.full(np.shape(res), np.nan))
+        return {"residual": res, "change": change}
 
 
 class ModeCycle(eqx.Module):
@@ -115,22 +231,21 @@ def _slave_part(x, n, k):
 
 
 def nonlinear_mode(rom, speed, order: int = 3, master: int | None = None) -> NonlinearMode:
-    """The seed's nonlinear mode of `rom` at `speed` (m/s), to cubic order.
+    """The seed's nonlinear mode of `rom` at `speed` (m/s), to odd `order`.
 
     **Arguments:** `rom` (a `ReducedModel` with von Karman terms of a plate: odd
-    force), `speed`, `order` (3; higher orders are not implemented yet), `master`
-    (flat index of the master mode; default the largest displacement component of
-    the critical eigenvector, as eq. 25 requires a non-zero one).
+    force), `speed`, `order` (3, 5, 7, ...), `master` (flat index of the master
+    mode; default the largest displacement component of the critical eigenvector,
+    as eq. 25 requires a non-zero one).
 
     The critical eigenpair is the complex pair with the largest real part (the
     one that crosses at the Hopf point).
 
-    **Raises:** `ValueError` for an order other than 3, a shell (quadratic
-    terms), or no complex pair.
+    **Raises:** `ValueError` for an even or smaller than 3 `order`, a shell
+    (quadratic terms), or no complex pair.
     """
-    if order != 3:
-        raise ValueError(f"`order` must be 3 (orders 5, 7, ... are not implemented), got "
-                         f"{order!r}.")
+    if not isinstance(order, (int, np.integer)) or order < 3 or order % 2 == 0:
+        raise ValueError(f"`order` must be an odd integer >= 3, got {order!r}.")
     if rom.nonlinear is not None and rom.nonlinear.shell:
         raise ValueError("nonlinear_mode needs an odd force (a flat plate): shells bring "
                          "quadratic terms, not implemented here.")
@@ -147,71 +262,116 @@ def nonlinear_mode(rom, speed, order: int = 3, master: int | None = None) -> Non
         raise ValueError(f"`master` must be a mode index in [0, {n}) with a non-zero "
                          f"component in the critical eigenvector, got {master!r}.")
     e = np.stack([phi.real, phi.imag], axis=1)
-    em = e[[k, n + k]]
-    linear = _slave_part(e.T, n, k).T @ np.linalg.inv(em)
-    mode = NonlinearMode(float(speed), k, jnp.asarray(linear),
-                         jnp.zeros((2 * n - 2, 4)), complex(lam[j]), rom)
-    cubic = _solve_cubic(mode)
-    return eqx.tree_at(lambda m: m.cubic, mode, cubic)
+    linear = _slave_part(e.T, n, k).T @ np.linalg.inv(e[[k, n + k]])
+    coef = np.zeros((2 * n - 2, _exponents(int(order)).shape[0]))
+    mode = NonlinearMode(jnp.asarray(float(speed)), int(order), k, jnp.asarray(linear),
+                         jnp.asarray(coef), np.asarray(lam[j]), rom)
+    for d, cols in _columns(int(order)).items():
+        r0, jac = _degree_system(mode, jnp.asarray(coef), d)
+        sol = np.linalg.solve(np.asarray(jac), -np.asarray(r0))
+        coef[:, cols] = sol.reshape(coef.shape[0], d + 1)
+    return eqx.tree_at(lambda m: m.coefficients, mode, jnp.asarray(coef))
 
 
 @eqx.filter_jit
-def _cubic_residuals(mode: NonlinearMode, c):
-    """Cubic parts of the invariance residual at the four directions, stacked."""
+def _degree_system(mode: NonlinearMode, coef, degree: int):
+    """The degree-`degree` part of the invariance residual at `degree + 1` ray
+    directions, stacked, and its Jacobian in that degree's coefficients (the part
+    is affine in them), with the lower degrees of `coef` fixed.
 
-    def along(t):
-        cu, su = jnp.cos(t), jnp.sin(t)
+    Along a ray `(u, v) = eps (cos t, sin t)` the residual is a polynomial in
+    `eps` of degree below `4 order + 4`; its samples on a complex circle `|eps| =
+    rho` give every coefficient exactly by a discrete Fourier transform."""
+    cols = _columns(mode.order)[degree]
+    count = 4 * mode.order + 4
+    eps = _RHO * jnp.exp(2j * jnp.pi * jnp.arange(count) / count)
+    dirs = jnp.arange(degree + 1) * jnp.pi / (degree + 1)
 
-        def res(eps):
-            return mode.invariance_residual(eps * cu, eps * su, c)
+    def part(block):
+        c = coef.at[:, cols].set(block.reshape(coef.shape[0], degree + 1))
 
-        # d^3/d eps^3 at 0, divided by 3!: the cubic part (the residual is odd).
-        def d1(e):
-            return jax.jvp(res, (e,), (1.0,))[1]
+        def along(t):
+            r = jax.vmap(lambda e: mode.invariance_residual(e * jnp.cos(t), e * jnp.sin(t),
+                                                            c))(eps)
+            return (jnp.fft.fft(r, axis=0)[degree] / count).real / _RHO**degree
 
-        def d2(e):
-            return jax.jvp(d1, (e,), (1.0,))[1]
+        return jax.vmap(along)(dirs).ravel()
 
-        return jax.jvp(d2, (0.0,), (1.0,))[1] / 6.0
-
-    return jnp.concatenate([along(t) for t in _DIRECTIONS])
-
-
-def _solve_cubic(mode: NonlinearMode):
-    shape = mode.cubic.shape
-    c0 = jnp.zeros(shape)
-
-    def flat(cv):
-        return _cubic_residuals(mode, cv.reshape(shape))
-
-    r0 = flat(c0.ravel())
-    jac = jax.jacfwd(flat)(c0.ravel())
-    sol = np.linalg.solve(np.asarray(jac), -np.asarray(r0))
-    return jnp.asarray(sol.reshape(shape))
+    zero = jnp.zeros(coef.shape[0] * (degree + 1))
+    return part(zero), jax.jacfwd(part)(zero)
 
 
-def mode_limit_cycle(mode: NonlinearMode, amplitude_guess: float, period_guess=None,
+@eqx.filter_jit
+def _linear_and_cubic(field, ring, count: int):
+    """The Jacobian at 0 of the odd polynomial field `field` and its cubic part at
+    each row of `ring` (Fourier coefficients on a complex circle, exact)."""
+    eps = _RHO * jnp.exp(2j * jnp.pi * jnp.arange(count) / count)
+
+    def cubic(x):
+        f = jax.vmap(lambda e: field(e * x))(eps)
+        return (jnp.fft.fft(f, axis=0)[3] / count).real / _RHO**3
+
+    return jax.jacfwd(field)(jnp.zeros(2)), jax.vmap(cubic)(ring)
+
+
+def _start(mode: NonlinearMode, order):
+    """A start on the reduced dynamics' cycle from the weakly nonlinear balance:
+    `w = 2 Re(z q)`, `z' = s z + kappa |z|^2 z` (`s` the eigenvalue at the origin,
+    `kappa` the average resonant cubic coefficient), `|z|^2 = -Re s / Re kappa`.
+    None where that has no root or the flat state is stable (`Re s <= 0`: below
+    the onset; a mode built there from the other pair of the coalescence can hold
+    a spurious unstable cycle)."""
+    field = _Reduced(mode, order)
+    a, _ = _linear_and_cubic(lambda w: field(0.0, w), jnp.zeros((1, 2)), 4 * order + 4)
+    s, vecs = np.linalg.eig(np.asarray(a))
+    i = int(np.argmax(s.imag))
+    q, p = vecs[:, i], np.linalg.inv(vecs)[i]  # right and left eigenvectors, p q = 1
+    theta = np.linspace(0.0, 2 * np.pi, 16, endpoint=False)
+    ring = 2 * np.real(np.exp(1j * theta)[:, None] * q[None, :])
+    _, f3 = _linear_and_cubic(lambda w: field(0.0, w), jnp.asarray(ring), 4 * order + 4)
+    kappa = np.mean((np.asarray(f3) @ p) * np.exp(-1j * theta))
+    r2 = -s[i].real / kappa.real
+    if not (r2 > 0 and s[i].real > 0):
+        return None
+    phase = np.pi / 2 - np.angle(q[1])
+    return 2 * np.sqrt(r2) * np.real(q * np.exp(1j * phase)), 2 * np.pi / s[i].imag
+
+
+class _Reduced(eqx.Module):
+    mode: NonlinearMode
+    order: int = eqx.field(static=True)
+
+    def __call__(self, t, w, args=None):
+        return self.mode.reduced_vector_field(t, w, order=self.order)
+
+
+def mode_limit_cycle(mode: NonlinearMode, guess=None, period_guess=None, order=None,
                      **kwargs) -> ModeCycle:
-    """The limit cycle of the mode's reduced dynamics, from a guess of the master
-    amplitude (nondimensional, in thicknesses) at the turning point `v = 0`.
+    """The limit cycle of the mode's reduced dynamics of `order` (default the
+    mode's), from `guess`: the master amplitude (nondimensional, in thicknesses)
+    at the turning point `v = 0`, a `ModeCycle` of a nearby speed, or None (the
+    weakly nonlinear balance of the reduced dynamics).
 
-    Not validated yet (internal): on the piston panel, modes built past the Hopf
-    point give cycles 9 % (at 1.001 V_H) and 40 % (at 1.01 V_H) larger than the
-    exact ones, although the mode built at V_H reproduces the exact amplitude law.
-    Measured cause: at V_H the partner of the coalescing pair has the same
-    frequency as the critical pair (eigenvalues -0.159 +- 1.90394i and
-    0 +- 1.90394i: piston damping is proportional to the mass), so the cubic
-    coefficients carry the divisor `lambda_p - (2 lambda + conj(lambda)) =
-    -0.159 - 2 sigma`, which moves by 14 % between V_H and 1.001 V_H as the
-    growth rate `sigma` enters it; the cycle, whose growth is balanced, does not
-    see that. A mode computed with the speed as an unfolding parameter at V_H (or
-    the parametrisation method) is the fix to try.
+    **Raises:** `ValueError` when None is given and the flat state is stable on
+    the mode (no cycle to start from).
     """
     rom = mode.rom
+    order = mode._order(order)
     period = 2 * np.pi / abs(mode.eigenvalue.imag) if period_guess is None else period_guess
-    orbit = periodic_orbit(mode.reduced_vector_field, [amplitude_guess, 0.0], period,
-                           section=1, **kwargs)
-    states = jax.vmap(lambda w: mode.state(w[0], w[1]))(orbit.states)
+    if guess is None:
+        start = _start(mode, order)
+        if start is None:
+            raise ValueError("the reduced dynamics has no weakly nonlinear cycle at this "
+                             "speed (stable flat state or subcritical): give `guess`.")
+        w0, period = start
+    elif isinstance(guess, ModeCycle):
+        w0 = np.asarray(guess.orbit.states[0])
+        period = float(guess.orbit.period)
+    else:
+        w0 = np.array([float(guess), 0.0])
+    kwargs.setdefault("integrator_max_steps", 20_000)  # a diverging series is stiff
+    orbit = periodic_orbit(_Reduced(mode, order), w0, period, section=1, **kwargs)
+    states = jax.vmap(lambda w: mode.state(w[0], w[1], order=order))(orbit.states)
     theta = np.asarray(states)[:, : rom.size] * float(rom.length)
     return ModeCycle(period=float(orbit.period) / float(rom.time_scale),
                      max_deflection=float(max_deflection(theta, rom.linear.modes).max()),
