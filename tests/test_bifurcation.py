@@ -21,7 +21,7 @@ def piston_diagram():
     _, rom, _ = piston_panel()
     top = float(AIR.speed_for_lambda(ALU, 600.0))
     return rom, jp.bifurcation_diagram(rom, top, num=61, cycles=5, rhombs=2,
-                                       cycle_lambda_max=450.0)
+                                       cycle_lambda_max=450.0, mode_points=12)
 
 
 def test_piston_panel_diagram(piston_diagram):
@@ -52,11 +52,36 @@ def test_piston_panel_diagram(piston_diagram):
         pred = d.nonlinear_mode[order]
         np.testing.assert_allclose(np.interp(lams[0], pred["lambda"], pred["max_deflection"]),
                                    float(first.max_deflection), rtol=0.01)
+    # Each curve is drawn only where its measured estimate is below the tolerance.
+    for order, c in d.nonlinear_mode.items():
+        kept = np.isfinite(c["max_deflection"])
+        est = c["residual"] if order == 3 else np.maximum(c["residual"], c["change"])
+        assert kept[0] and np.all(est[kept] < d.tolerance) and c["valid_to"] >= lams[0]
+        assert np.all(np.diff(kept.astype(int)) <= 0)  # one range from the onset
+        assert c["lambda"][0] > lam_c
+    from jaxplate._app.report_bifurcation import bifurcation_summary
+    text = bifurcation_summary(d)
+    for order in (3, 5, 7):
+        assert f"nonlinear mode, order {order}: error estimate below 0.01 up to lambda" in text
     out = json.loads(json.dumps(d.to_dict()))
     for key in ("hopf_points", "equilibria", "nonlinear_mode", "limit_cycles",
                 "direct_integration"):
         assert key in out
     assert out["equilibria"] == [] and out["backbone"] is None
+
+
+def test_mode_curves_stop_where_the_estimate_reaches_the_tolerance(piston_diagram):
+    from jaxplate._analyses.bifurcation import mode_curves
+
+    _, d = piston_diagram
+    m = d.manifold
+    grid = m.lambda_cr * np.array([1.01, 1.2, 1.5, 2.0])
+    res = m.error_estimate(grid, 3)["residual"]
+    assert np.all(np.diff(res) > 0)  # the residual grows with the amplitude
+    tol = float(np.sqrt(res[1] * res[2]))  # between the second and the third sample
+    (c,) = mode_curves(m, grid, (3,), tol).values()
+    assert c["valid_to"] == grid[1] and np.all(np.isnan(c["max_deflection"][2:]))
+    np.testing.assert_allclose(c["max_deflection"][:2], m.max_deflection(grid[:2], 3))
 
 
 def test_seed_water_case_says_what_exists():

@@ -7,7 +7,11 @@ One call assembles the seed's Fig. 2 from the analyses that own each part:
 - every Hopf point with its verdict (`hopf_verdict`: supercritical or subcritical,
   and the law `W = K sqrt(lambda - lambda_cr)`);
 - the nonlinear mode's amplitude curve at each requested order (`hopf_manifold`,
-  the parametrisation method unfolded in `lambda`);
+  the parametrisation method unfolded in `lambda`), each kept only where its
+  measured error estimate (`HopfManifold.error_estimate`: the invariance residual
+  along the predicted cycle, and the change from the next lower order) is below
+  `tolerance`, and optionally the seed's graph-style mode built at each speed
+  (`nonlinear_mode`) beside it;
 - the exact limit-cycle branch (shooting with Floquet multipliers), followed in
   `lambda` from the first supercritical Hopf point by pseudo-arclength continuation
   (`continue_periodic_orbits`: through folds), with the changes of its stability
@@ -35,6 +39,7 @@ from .critical import critical_points
 from .cycle_continuation import continue_periodic_orbits
 from .equilibria import divergence_modes, equilibrium_branch
 from .hopf_manifold import hopf_manifold
+from .nonlinear_mode import nonlinear_mode
 from .normal_form import hopf_verdict
 from .periodic import backbone, dominant_mode, limit_cycle, limit_cycle_of, settle
 from .stability import stability_map
@@ -75,8 +80,13 @@ class BifurcationDiagram(eqx.Module):
       frequency, converged).
     - `hopf_points`: dicts of the Hopf verdicts (`HopfVerdict.to_dict`).
     - `manifold`: the `HopfManifold` of the first supercritical Hopf point, or None.
-    - `nonlinear_mode`: `{order: {"lambda": ..., "max_deflection": ...}}`, the
-      manifold's amplitude curves.
+    - `nonlinear_mode`: `{order: {"lambda", "max_deflection", "residual",
+      "change", "valid_to"}}`, the manifold's amplitude curves (NaN where the error
+      estimate reaches `tolerance`, and beyond), their estimates, and the largest
+      `lambda` of the valid range (None: not valid at the first sample).
+    - `seed_mode`: the same for the seed's graph-style mode (`nonlinear_mode`,
+      built at each speed; `"change"` from the next lower order, no residual).
+    - `tolerance`: the error-estimate tolerance of the curves.
     - `limit_cycles`: the exact cycles (`LimitCycle`) at the `cycles` values of
       `lambda`, in branch order.
     - `cycle_events`: events on the cycle branch located by the continuation, dicts
@@ -100,6 +110,8 @@ class BifurcationDiagram(eqx.Module):
     hopf_points: list
     manifold: object
     nonlinear_mode: dict
+    seed_mode: dict
+    tolerance: float
     limit_cycles: list
     cycle_events: list
     direct_integration: list
@@ -123,12 +135,9 @@ class BifurcationDiagram(eqx.Module):
             "stability_intervals": [i.to_dict() for i in self.stability.intervals],
             "critical_points": self.critical,
             "hopf_points": self.hopf_points,
-            "nonlinear_mode": {
-                str(k): {"lambda": np.asarray(v["lambda"]).tolist(),
-                         "max_deflection_m": [None if not np.isfinite(x) else float(x)
-                                              for x in v["max_deflection"]]}
-                for k, v in self.nonlinear_mode.items()
-            },
+            "nonlinear_mode": _curves_dict(self.nonlinear_mode),
+            "seed_mode": _curves_dict(self.seed_mode),
+            "tolerance": self.tolerance,
             "normal_form": None if self.manifold is None else self.manifold.to_dict(),
             "limit_cycles": cycles,
             "cycle_events": self.cycle_events,
@@ -140,6 +149,44 @@ class BifurcationDiagram(eqx.Module):
             "units": {"speed": "m/s", "max_deflection": "m", "frequency": "Hz",
                       "lambda": "the fluid's nondimensional dynamic pressure"},
         }
+
+
+def _finite(xs) -> list:
+    return [float(x) if np.isfinite(x) else None for x in np.asarray(xs, float)]
+
+
+def _curves_dict(curves) -> dict:
+    return {str(k): {"lambda": _finite(v["lambda"]), "max_deflection_m":
+                     _finite(v["max_deflection"]), "residual": _finite(v["residual"]),
+                     "change": _finite(v["change"]), "valid_to": v["valid_to"]}
+            for k, v in curves.items()}
+
+
+def _valid(lams, values, estimate, tol) -> tuple[np.ndarray, float | None]:
+    """`values` cut where `estimate` first reaches `tol` (or is NaN), and the
+    largest `lambda` before."""
+    bad = ~(np.asarray(estimate) < tol) | ~np.isfinite(values)
+    stop = int(np.argmax(bad)) if np.any(bad) else len(lams)
+    kept = np.where(np.arange(len(lams)) < stop, values, np.nan)
+    return kept, (float(lams[stop - 1]) if stop > 0 else None)
+
+
+def mode_curves(model, grid, orders, tolerance: float) -> dict:
+    """`{order: {"lambda", "max_deflection", "residual", "change", "valid_to"}}` of
+    a `HopfManifold` or a `NonlinearMode` on the ascending `grid` of `lambda`, each
+    order cut at the first sample where its error estimate (the larger of the
+    residual along the predicted cycle and the change from the next lower order;
+    the residual alone at order 3) reaches `tolerance`."""
+    out = {}
+    for order in sorted(int(o) for o in orders):
+        est = model.error_estimate(grid, order)
+        md = np.asarray(model.max_deflection(grid, order), float)
+        res, change = (np.asarray(est[k], float) for k in ("residual", "change"))
+        kept, valid_to = _valid(grid, md, res if order == 3 else np.maximum(res, change),
+                                tolerance)
+        out[order] = {"lambda": grid, "max_deflection": kept, "residual": res,
+                      "change": change, "valid_to": valid_to}
+    return out
 
 
 def _equilibria(rom, v_top, num) -> tuple[list, list]:
@@ -164,6 +211,9 @@ def bifurcation_diagram(
     v_min: float = 0.0,
     num: int = 201,
     orders=(3, 5, 7),
+    tolerance: float = 0.01,
+    mode_points: int = 25,
+    seed_orders=(),
     cycles: int = 12,
     cycle_lambda_max: float | None = None,
     rhombs: int = 3,
@@ -178,6 +228,13 @@ def bifurcation_diagram(
     - `rom`: a `ReducedModel` with von Karman terms.
     - `v_max`, `v_min`, `num`: the speed sweep of the flat state.
     - `orders`: orders of the nonlinear mode's amplitude curves (odd, >= 3).
+    - `tolerance`: each curve is kept where its error estimate is below it (the
+      largest of the invariance residual along the predicted cycle over `|F|` and
+      the relative change from the next lower order), up to the first sample
+      where it is not; `mode_points`: samples of the curves.
+    - `seed_orders`: orders of the seed's graph-style mode (`nonlinear_mode`,
+      built at each sample's speed) to draw beside them (default none: each sample
+      builds a mode).
     - `cycles`: `lambda` values, spaced quadratically from just past the Hopf point
       to `cycle_lambda_max` (default: the smaller of the `lambda` at `v_max` and
       `1.5 lambda_cr`), at which the exact cycles of the continued branch are
@@ -220,6 +277,9 @@ def bifurcation_diagram(
         if verdict.supercritical and first_super is None:
             first_super = (p, verdict)
     manifold, curves, found, events, rhomb_rows = None, {}, [], [], []
+    seed_curves = {}
+    if not 0 < tolerance < 1:
+        raise ValueError(f"`tolerance` must be in (0, 1) (a relative error), got {tolerance!r}.")
     if first_super is None:
         if not hopf_points:
             damped = bool(np.any(np.asarray(lin.damping_at(0.0)) != 0))
@@ -243,10 +303,13 @@ def bifurcation_diagram(
         if not lam_top > lam_c:
             raise ValueError(f"`cycle_lambda_max` = {lam_top:.6g} must exceed the Hopf "
                              f"point's lambda_cr = {lam_c:.6g}.")
-        grid = lam_c + (lam_top - lam_c) * np.linspace(0.0, 1.0, 81)[1:] ** 2
-        for order in orders:
-            curves[int(order)] = {"lambda": grid,
-                                  "max_deflection": manifold.max_deflection(grid, order)}
+        grid = lam_c + (lam_top - lam_c) * np.linspace(0.0, 1.0, mode_points + 1)[1:] ** 2
+        curves = mode_curves(manifold, grid, orders, tolerance)
+        if seed_orders:
+            say(f"the seed's graph-style mode to order {max(seed_orders)} at each speed")
+            seed = nonlinear_mode(rom, float(point.speed) * np.sqrt(grid[0] / lam_c),
+                                  order=max(seed_orders))
+            seed_curves = mode_curves(seed, grid, seed_orders, tolerance)
         lams = lam_c + (lam_top - lam_c) * (np.arange(1, cycles + 1) / cycles) ** 2
         found, events, stop = _cycle_branch(rom, manifold, float(point.speed), lams, say)
         if stop is not None:
@@ -286,6 +349,7 @@ def bifurcation_diagram(
     return BifurcationDiagram(
         parameter="speed" if conservative else "lambda", stability=smap, critical=critical,
         hopf_points=hopf_points, manifold=manifold, nonlinear_mode=curves,
+        seed_mode=seed_curves, tolerance=float(tolerance),
         limit_cycles=found, cycle_events=events, direct_integration=rhomb_rows,
         equilibria=equilibria, backbone=bb, notes=notes, lambda_of_speed=lam_of,
         length=float(rom.length), result=result,

@@ -27,7 +27,8 @@ def _segments(x, y, stable, ax, colour, label, **kw):
 def plot_bifurcation(diagram, out_dir, title: str = "") -> list[pathlib.Path]:
     """Write `bifurcation.png` (largest deflection / h against `lambda` or speed:
     the flat state solid where stable and dotted where not, critical points, the
-    nonlinear mode's curve of each order, the exact limit cycles solid where stable
+    nonlinear mode's curve of each order where its error estimate is below the
+    diagram's tolerance, with a bar where it stops, the exact limit cycles solid where stable
     and dashed where not, the rhombs, buckled states) and, when the diagram has
     one, `backbone.png`. **Returns:** the paths written."""
     out_dir = pathlib.Path(out_dir)
@@ -57,14 +58,21 @@ def plot_bifurcation(diagram, out_dir, title: str = "") -> list[pathlib.Path]:
             ax.plot([xe], [ye], "X", color="tab:red", ms=8)
             ax.annotate(e["kind"].replace("_", " "), (xe, ye), textcoords="offset points",
                         xytext=(6, -12), fontsize=8, color="tab:red")
-    for (order, curve), colour in zip(sorted(diagram.nonlinear_mode.items()), _ORDER_COLOURS):
-        xs = np.asarray(curve["lambda"]) if lam_axis else None
-        if xs is None:
-            continue
-        ys = np.asarray(curve["max_deflection"]) / h
-        if top > 0:  # a diverging power series is drawn up to the exact branch's scale
-            ys = np.where(ys <= 1.5 * top, ys, np.nan)
-        ax.plot(xs, ys, "-", color=colour, lw=1.0, label=f"nonlinear mode, order {order}")
+    tol = f"{100 * diagram.tolerance:.3g} %"
+    for name, curves, style in (("nonlinear mode", diagram.nonlinear_mode, "-"),
+                                ("seed's mode", diagram.seed_mode, "-.")):
+        for (order, curve), colour in zip(sorted(curves.items()), _ORDER_COLOURS):
+            if not lam_axis:
+                continue
+            xs, ys = np.asarray(curve["lambda"]), np.asarray(curve["max_deflection"]) / h
+            ok = np.isfinite(ys)
+            ax.plot(xs, ys, style, color=colour, lw=1.0,
+                    label=f"{name}, order {order} (error estimate < {tol})")
+            if np.any(ok) and not ok[-1]:  # where the estimate reaches the tolerance
+                i = int(np.flatnonzero(ok)[-1])
+                ax.plot([xs[i]], [ys[i]], "|", color=colour, ms=12, mew=2)
+                ax.annotate(f"{order}", (xs[i], ys[i]), textcoords="offset points",
+                            xytext=(4, 2), fontsize=7, color=colour)
     rh = diagram.direct_integration
     if rh:
         ax.plot([r["lambda"] if lam_axis else r["speed"] for r in rh],
@@ -96,8 +104,12 @@ def plot_bifurcation(diagram, out_dir, title: str = "") -> list[pathlib.Path]:
         verdict = verdicts.pop(round(xp, 6), None)
         marks.append((xp, p["transition"], f"{name} ({verdict})" if verdict else name))
     marks += [(x, "hopf", f"hopf ({verdict})") for x, verdict in verdicts.items()]
+    if marks:  # the abscissa from just before the first critical point
+        first = min(x for x, _, _ in marks)
+        right = ax.get_xlim()[1]
+        ax.set_xlim(max(0.0, first - 0.1 * (right - first)), right)
     mark_transitions(ax, marks, "lambda = {:.5g}" if lam_axis else "{:.5g} m/s")
-    ax.legend(fontsize=7, loc="upper left", title_fontsize=7,
+    ax.legend(fontsize=7, loc="lower right", title_fontsize=7,  # under a rising branch
               title=None if cycles or diagram.hopf_points else
               "no limit cycle on this range (see the summary)")
     paths = [save_figure(fig, out_dir / "bifurcation.png")]

@@ -53,6 +53,17 @@ def bifurcation_summary(diagram) -> str:
         if diagram.nonlinear_mode:
             lines.append("  (NMk err: the nonlinear mode of order k against the exact cycle's "
                          "max |w|)")
+    lam_c = diagram.manifold.lambda_cr if diagram.manifold is not None else None
+    for name, curves in (("nonlinear mode", diagram.nonlinear_mode),
+                         ("seed's graph-style mode", diagram.seed_mode)):
+        for order, c in sorted(curves.items()):
+            top = float(np.asarray(c["lambda"])[-1])
+            to = c["valid_to"]
+            where = ("not at the first sample" if to is None else
+                     f"up to lambda = {to:.6g} ({to / lam_c:.4g} lambda_cr)"
+                     + (", the whole range sampled" if to >= top else ""))
+            lines.append(f"{name}, order {order}: error estimate below "
+                         f"{diagram.tolerance:.3g} {where}")
     for e in diagram.cycle_events:
         lines.append(f"cycle branch {e['kind'].replace('_', ' ')} at lambda = "
                      f"{e['lambda']:.6g}, multiplier {e['multiplier'][0]:+.4f}"
