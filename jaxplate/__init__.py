@@ -60,6 +60,7 @@ _PUBLIC = {
     "Transition": "._analyses.stability",
     "eigenvalue_sweep": "._analyses.stability",
     "stability_map": "._analyses.stability",
+    "mach_study": "._analyses.studies",
     "maximize_critical_speed": "._analyses.studies",
     "minimize_cycle_amplitude": "._analyses.studies",
     "minimize_mass": "._analyses.studies",

@@ -20,7 +20,7 @@ AbstractPlate LaminatedPlate PlyMaterial VariableThicknessPlate
 sweep design_grid SweepResult
 optimize OptimizationResult Evaluation critical_candidates critical_speeds CriticalSpeeds
 ks_aggregate maximize_critical_speed minimize_mass minimize_cycle_amplitude parametrize
-plate_mass LostCandidate""".split()
+plate_mass LostCandidate mach_study""".split()
 
 
 def test_public_names_are_exported():

@@ -4,7 +4,10 @@
 - `minimize_mass`: the plate's mass (`plate_mass`) subject to
   `V_crit >= (1 + margin) V_op`;
 - `minimize_cycle_amplitude`: the limit-cycle amplitude at an operating speed
-  (`limit_cycle_function`).
+  (`limit_cycle_function`);
+- `mach_study`: the seed's Fig. 2 "for different Mach numbers" (piston theory at
+  fixed gas density and speed of sound: the onset, the cycle amplitude, and the
+  Hopf boundary over the mass ratio, `critical_curve`).
 
 Each is an objective and its constraints handed to `optimize`; the first two
 follow the candidate critical points from one iterate to the next
@@ -360,7 +363,101 @@ def minimize_cycle_amplitude(
     return optimize(fn, params0, bounds=bounds, design_fn=design_fn, **options)
 
 
+def mach_study(design, machs, modes, sound_speed: float, *, order: int = 3,
+               boundary_machs=(), mass_ratios=(0.05, 0.2), lambda_max: float = 2000.0) -> dict:
+    """The onset and the self-sustained vibration of a piston-theory `design`
+    against the Mach number `M`, at the fixed gas density of `design.fluid` and
+    speed of sound `sound_speed` (m/s): the flow speed is `U = M c`.
+
+    Each Mach number is its own model (piston theory's `beta` and damping factor
+    change with `M`). For each: the first critical point of the flat state
+    (`critical_points` up to `lambda_max`), its `lambda_cr`, and past it the cycle's
+    largest deflection predicted by the nonlinear mode of `order` (`hopf_manifold`)
+    at `lambda(U)`. `critical_mach` interpolates where `lambda(M c)` crosses
+    `lambda_cr(M)`. For each of `boundary_machs`, the Hopf boundary over the mass
+    ratio `mu = rho a / (rho_p h)` in the range `mass_ratios`: `critical_curve` in
+    `mu` (the gas density) from the design's own.
+
+    In `lambda = rho U^2 a^3 / (beta D)` and time over `sqrt(rho_p h a^4 / D)` the
+    panel's damping is `sqrt(lambda mu / beta) (M^2 - 2) / (M^2 - 1)`, so
+    `lambda_cr` depends on `M` and `mu` only through `mu (M^2 - 2)^2 / (beta (M^2 -
+    1)^2)`, and not at all without aerodynamic damping.
+
+    **Returns:** a dict: `mach`, `speed` (m/s), `lambda`, `lambda_cr`, `kind` (of
+    each onset), `onset_speed` (m/s), `max_deflection` (m; 0 where the flat state
+    is stable, NaN where no cycle is predicted: a subcritical or non-Hopf onset),
+    `critical_mach` (None where `lambda - lambda_cr` keeps its sign), `mass_ratio`,
+    and `boundary`: one dict per boundary Mach number (`mach`, `mass_ratio`,
+    `lambda_cr`, `speed`, `result`).
+
+    **Raises:** `ValueError` for a fluid other than `PistonTheory`, a
+    non-positive `sound_speed`, or no critical point below `lambda_max`.
+    """
+    from .._physics.fluid.piston import PistonTheory
+    from .critical import critical_points
+    from .critical_curves import critical_curve
+    from .hopf_manifold import hopf_manifold
+
+    if not isinstance(design.fluid, PistonTheory):
+        raise ValueError("`design.fluid` must be a PistonTheory (the Mach number is its "
+                         f"parameter), got {type(design.fluid).__name__}.")
+    if not (isinstance(sound_speed, int | float) and sound_speed > 0):
+        raise ValueError(f"`sound_speed` must be a positive speed in m/s, got {sound_speed!r}.")
+    plate = design.plate
+    mu0 = float(design.fluid.rho * plate.a / (plate.rho * plate.h))
+
+    def at(mach, mu=mu0):
+        return eqx.tree_at(lambda d: (d.fluid.mach, d.fluid.rho), design,
+                           (jnp.asarray(float(mach)), jnp.asarray(mu / mu0 * design.fluid.rho)))
+
+    def onset(d):
+        lin = build(d, modes)
+        top = float(d.fluid.speed_for_lambda(plate, lambda_max))
+        pts = [p for _, p in critical_points(lin, top, num=41) if p is not None]
+        if not pts:
+            raise ValueError(f"no critical point below lambda = {lambda_max} at M = "
+                             f"{float(d.fluid.mach)}: raise `lambda_max`.")
+        return lin, pts[0]
+
+    machs = np.asarray(machs, float)
+    rows = {k: [] for k in ("speed", "lambda", "lambda_cr", "kind", "onset_speed",
+                            "max_deflection")}
+    for mach in machs:
+        d = at(mach)
+        lin, p = onset(d)
+        u = float(mach * sound_speed)
+        lam, lam_c = (float(lin.dynamic_pressure_parameter(v)) for v in (u, float(p.speed)))
+        amp = 0.0
+        if lam > lam_c:
+            amp = np.nan
+            if p.kind == "hopf":
+                manifold = hopf_manifold(build(d, modes, nonlinear=True), p, order=order)
+                amp = float(manifold.max_deflection(lam, order))
+        for k, v in zip(rows, (u, lam, lam_c, p.kind, float(p.speed), amp)):
+            rows[k].append(v)
+    margin = np.asarray(rows["lambda"]) - np.asarray(rows["lambda_cr"])
+    cross = np.flatnonzero(np.sign(margin[:-1]) != np.sign(margin[1:]))
+    critical_mach = None
+    if cross.size:
+        i = int(cross[0])
+        critical_mach = float(machs[i] - margin[i] * (machs[i + 1] - machs[i])
+                              / (margin[i + 1] - margin[i]))
+    boundary = []
+    for mach in boundary_machs:
+        lin, p = onset(at(mach))
+        lo, hi = sorted(float(x) for x in mass_ratios)
+        curve = critical_curve(p, lambda mu, m=mach: at(m, mu), modes, mu0, min(lo, mu0),
+                               max(hi, mu0))
+        scale = float(lin.dynamic_pressure_parameter(1.0))  # lambda per (m/s)^2 at mu0
+        boundary.append({"mach": float(mach), "mass_ratio": curve.parameter,
+                         "lambda_cr": scale * curve.speed**2 * curve.parameter / mu0,
+                         "speed": curve.speed, "result": result_name(curve.result)})
+    return {"mach": machs, **{k: np.asarray(v) for k, v in rows.items()},
+            "critical_mach": critical_mach, "mass_ratio": mu0, "boundary": boundary}
+
+
 __all__ = [
+    "mach_study",
     "maximize_critical_speed",
     "minimize_cycle_amplitude",
     "minimize_mass",
