@@ -49,8 +49,7 @@ def test_piston_panel_diagram(piston_diagram):
     # Near onset every order of the nonlinear mode is on the exact branch.
     first = d.limit_cycles[0]
     for order in (3, 5, 7):
-        pred = d.nonlinear_mode[order]
-        np.testing.assert_allclose(np.interp(lams[0], pred["lambda"], pred["max_deflection"]),
+        np.testing.assert_allclose(d.manifold.max_deflection(lams[0], order),
                                    float(first.max_deflection), rtol=0.01)
     # Each curve is drawn only where its measured estimate is below the tolerance.
     for order, c in d.nonlinear_mode.items():
