@@ -79,6 +79,8 @@ nav:
       - One critical point: benchmarks/critical_core.md
       - Newton against bisection: benchmarks/critical.md
       - Against panels: benchmarks/peer_panels.md
+      - Stability maps: benchmarks/stability_map.md
+      - Limit cycles: benchmarks/limit_cycle.md
       - von Karman terms: benchmarks/vonkarman.md
       - Time integration: benchmarks/integration.md
       - Sweeps: benchmarks/sweep.md

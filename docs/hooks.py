@@ -18,6 +18,8 @@ COMMANDS = {
     "critical_core": "python benchmarks/bench_critical_core.py --record",
     "critical": "python benchmarks/bench_critical.py --record",
     "peer_panels": "python benchmarks/bench_peer_panels.py --record",
+    "stability_map": "python benchmarks/bench_stability_map.py --record",
+    "limit_cycle": "python benchmarks/bench_limit_cycle.py --record",
     "vonkarman": "python benchmarks/bench_vonkarman.py --record",
     "integration": "python benchmarks/bench_integration.py --record",
     "sweep": "python benchmarks/bench_sweep.py --record",
