@@ -49,6 +49,7 @@ normal form is the unfolded Hopf normal form (Kuznetsov, *Elements of Applied Bi
 sec. 8.7): `R_(2,1,0)` is `c1` (`first_lyapunov_coefficient`).
 """
 
+import functools
 from collections.abc import Callable, Sequence
 
 import equinox as eqx
@@ -324,29 +325,281 @@ def _resample(x, num: int):
     (trigonometric interpolation)."""
     n = x.shape[0]
     freqs = np.fft.fftfreq(n, 1.0 / n).astype(int)
-    keep = np.abs(freqs) < min(n, num) // 2
+    keep = np.abs(freqs) <= (min(n, num) - 1) // 2
     spec = np.zeros((num,) + x.shape[1:], complex)
     spec[freqs[keep] % num] = np.fft.fft(x, axis=0)[keep]
     return np.fft.ifft(spec, axis=0) * (num / n)
 
 
-class _ReducedField(eqx.Module):
-    """The reduced dynamics `a' = R_+(a, conj a, mu)` in real form `(Re a, Im a)`."""
+_NODES = 21  # collocation nodes over a period (odd: no Nyquist mode)
+_SAMPLES = 32  # samples of the full state over a period for the largest deflection
+_FINE = 256  # samples in time for the refinement of the largest deflection
 
-    exponents: jnp.ndarray
-    coefficients: jnp.ndarray
-    degree: int = eqx.field(static=True)
+
+def _differentiation(num: int) -> np.ndarray:
+    """The Fourier differentiation matrix over `num` (odd) equal steps of `[0, 2 pi)`."""
+    k = np.fft.fftfreq(num, 1.0 / num)
+    return np.real(np.fft.ifft(1j * k[:, None] * np.fft.fft(np.eye(num), axis=0), axis=0))
+
+
+def _interpolation(num: int, size: int) -> np.ndarray:
+    """`(num, size)`: trigonometric interpolation from `size` to `num` equal steps."""
+    return np.real(_resample(np.eye(size), num))
+
+
+def _basis(*exps):
+    """Every monomial `p^m` below a row `(m..., c)` of `exps`, by degree from `p^0`:
+    `(levels, m, down, onehots)`, `levels` the `(parent, variable)` of each degree
+    (a monomial is its parent times one variable), `m` `(B, d)`, `down[b, j]` the
+    index of `m_b - e_j` (0 where `m_bj = 0`), `onehots[i]` `(B, K_i)`, the
+    monomial of each row of `exps[i]`."""
+    d = exps[0].shape[1] - 1
+    mons, stack = {(0,) * d}, [tuple(int(v) for v in m) for ex in exps for m in ex[:, :-1]]
+    while stack:  # close downwards: every parent is in the basis
+        m = stack.pop()
+        if m not in mons:
+            mons.add(m)
+            stack += [m[:j] + (m[j] - 1,) + m[j + 1:] for j in range(d) if m[j]]
+    order = sorted(mons, key=lambda m: (sum(m), m))
+    index = {m: i for i, m in enumerate(order)}
+
+    def less(m, j):
+        return index[m[:j] + (m[j] - 1,) + m[j + 1:]] if m[j] else 0
+
+    levels = []
+    for deg in range(1, sum(order[-1]) + 1):
+        ms = [m for m in order if sum(m) == deg]
+        var = [next(j for j in range(d) if m[j]) for m in ms]
+        levels.append((np.array([less(m, j) for m, j in zip(ms, var)]), np.array(var)))
+    onehots = []
+    for ex in exps:
+        oh = np.zeros((len(order), ex.shape[0]))
+        oh[[index[tuple(int(v) for v in m)] for m in ex[:, :-1]], np.arange(ex.shape[0])] = 1.0
+        onehots.append(oh)
+    down = np.array([[less(m, j) for j in range(d)] for m in order])
+    return tuple(levels), np.array(order), down, onehots
+
+
+def _basis_values(y, levels):
+    """The basis monomials at the real master coordinates `y` `(S, 2 r)` (`p = (a,
+    conj a)`, `a = y[:r] + i y[r:]`): `(S, B)` complex."""
+    r = y.shape[1] // 2
+    a = y[:, :r] + 1j * y[:, r:]
+    p = jnp.concatenate([a, jnp.conj(a)], axis=1)
+    vals = jnp.ones((y.shape[0], 1), p.dtype)
+    for parent, var in levels:
+        vals = jnp.concatenate([vals, vals[:, parent] * p[:, var]], axis=1)
+    return vals
+
+
+def _field_jacobian(y, coef, basis):
+    """The reduced dynamics `(Re, Im) R_+` and its Jacobian in `(Re a, Im a)`, at the
+    points `y` `(S, 2 r)`, for the basis coefficients `coef` `(B, r)`: `(S, 2 r)`,
+    `(S, 2 r, 2 r)`."""
+    levels, m, down = basis
+    r = y.shape[1] // 2
+    vals = _basis_values(y, levels)
+    g = vals @ coef
+    dg = jnp.einsum("sbj,bl->slj", m * vals[:, down], coef)  # d/dp_j, (S, r, 2 r)
+    dre, dim = dg[..., :r] + dg[..., r:], 1j * (dg[..., :r] - dg[..., r:])
+    jac = jnp.concatenate([jnp.concatenate([dre.real, dim.real], axis=2),
+                           jnp.concatenate([dre.imag, dim.imag], axis=2)], axis=1)
+    return jnp.concatenate([g.real, g.imag], axis=1), jac
+
+
+def _by_power(ex, cf, onehot):
+    """`(C_0, C_1, ...)` `(c + 1, B, .)`: `sum_k cf_k p^(m_k) mu^(c_k) = sum_c mu^c
+    sum_b C_cb p^(m_b)` (numpy)."""
+    return np.stack([onehot @ np.where((ex[:, -1] == c)[:, None], cf, 0.0)
+                     for c in range(int(ex[:, -1].max()) + 1)])
+
+
+def _combine(mu, by_power):
+    """The basis coefficients `(B, .)` at `mu` from `_by_power`."""
+    return jnp.tensordot(mu ** jnp.arange(by_power.shape[0]), by_power, axes=1)
+
+
+class _ReducedField(eqx.Module):
+    """The reduced dynamics `a' = R_+(a, conj a, mu)` in real form `(Re a, Im a)`, from
+    its coefficients by powers of `mu` (`_by_power`) on a basis (`_basis`)."""
+
+    by_power: jnp.ndarray
+    levels: tuple
 
     def __call__(self, t, x, mu):
-        r = self.coefficients.shape[1]
-        a = x[:r] + 1j * x[r:]
-        p = jnp.concatenate([a, jnp.conj(a)])
-        powers = jnp.cumprod(jnp.concatenate(
-            [jnp.ones((1, 2 * r), p.dtype), jnp.broadcast_to(p, (self.degree, 2 * r))]), axis=0)
-        ex = self.exponents
-        mono = jnp.prod(powers[ex[:, :-1], jnp.arange(2 * r)], axis=1) * mu ** ex[:, -1]
-        d = mono @ self.coefficients
+        d = _basis_values(x[None], self.levels)[0] @ _combine(mu, self.by_power)
         return jnp.concatenate([d.real, d.imag])
+
+
+@jax.jit
+def _collocate(x, om, mu, coef, basis, phase):
+    """Newton on the Fourier collocation of the reduced dynamics: `x` `(M, 2 r)`, the
+    real master coordinates `(Re a, Im a)` at `M` equal steps of the phase, `om` the
+    frequency, with `x[0, phase] = 0` (the section), for the reduced dynamics of basis
+    coefficients `coef` (`_field_jacobian`). Returns `(x, om, converged)`."""
+    num, dim = x.shape
+    d = jnp.asarray(_differentiation(num))
+
+    def step(state):
+        y, w, _, it, last = state
+        f, jac = _field_jacobian(y, coef, basis)
+        big = w * jnp.kron(d, jnp.eye(dim)) - (  # minus the block diagonal of jac
+            jnp.eye(num)[:, None, :, None] * jac[:, :, None, :]).reshape(num * dim, -1)
+        row = jnp.zeros(num * dim + 1).at[phase].set(1.0)
+        mat = jnp.concatenate([jnp.concatenate([big, (d @ y).reshape(-1, 1)], axis=1),
+                               row[None]], axis=0)
+        rhs = jnp.concatenate([(w * (d @ y) - f).reshape(-1), y[0, phase][None]])
+        dz = jnp.linalg.solve(mat, -rhs)
+        y, w, size = y + dz[:-1].reshape(num, dim), w + dz[-1], jnp.linalg.norm(dz)
+        # Converging quadratically (contracting), a step of 1e-6 leaves an error of
+        # about 1e-13: no further step.
+        small = (size <= 1e-6 * (1.0 + jnp.linalg.norm(y))) & (size <= 0.5 * last)
+        return y, w, small, it + 1, size
+
+    y, w, done, _, _ = jax.lax.while_loop(
+        lambda s: (~s[2]) & (s[3] < 25) & jnp.all(jnp.isfinite(s[0])), step,
+        (x, om, jnp.asarray(False), 0, jnp.asarray(jnp.inf)))
+    return y, w, done & jnp.all(jnp.isfinite(y))
+
+
+@jax.jit
+def _largest_deflection(x, coef, levels, grid):
+    """Largest `|w|` (in the length unit) over the grid and the cycle whose master
+    coordinates are `x` `(M, 2 r)` at equal phase steps (`coef` `(B, n)`: the basis
+    coefficients of the displacements at the cycle's `mu`): the states at `_SAMPLES`
+    steps, then the `8` grid points largest there refined at `_FINE` steps and by
+    the parabola through the largest sample and its neighbours."""
+    num, dim = x.shape
+    r = dim // 2
+    y = jnp.asarray(_interpolation(_SAMPLES, num)) @ x
+    q = jnp.real(_basis_values(y, levels) @ coef)
+    coarse, top = jnp.abs(q @ grid.T).max(axis=0), []
+    for _ in range(8):  # the 8 largest (a sort, `top_k`, is slower)
+        top.append(jnp.argmax(coarse))
+        coarse = coarse.at[top[-1]].set(-1.0)
+    top = jnp.stack(top)
+    w = jnp.abs(jnp.asarray(_interpolation(_FINE, _SAMPLES)) @ q @ grid[top].T)
+    k = jnp.argmax(w, axis=0)
+    y0, yl, yr = (jnp.take_along_axis(w, ((k + j) % _FINE)[None], 0)[0] for j in (0, -1, 1))
+    curve = jnp.minimum(yl + yr - 2 * y0, -1e-300)
+    return jnp.max(y0 - (yr - yl) ** 2 / (8 * curve))
+
+
+@jax.jit
+def _predict_deflection(x, om, mu, arrays, phase):
+    """`_collocate` then `_largest_deflection` at `mu`, one program: `(x, om,
+    converged, largest |w|)`; `arrays` as `_Solved.arrays`."""
+    rc, wc, basis, grid = arrays
+    x, om, ok = _collocate(x, om, mu, _combine(mu, rc), basis, phase)
+    return x, om, ok, _largest_deflection(x, _combine(mu, wc), basis[0], grid)
+
+
+class _Solved:
+    """The compiled predictions of a `HopfManifold` and the cycles of its reduced
+    dynamics solved so far, `{order: [(lam, x, Omega)]}` (warm starts). Plain
+    Python (no `eqx.Module` attribute access on the path of a prediction)."""
+
+    def __init__(self):
+        self.cycles, self.arrays, self.manifold = {}, {}, None
+
+    def setup(self, m):
+        """Caches what the predictions of `m` need."""
+        r, n = m.pairs, m.coefficients.shape[1] // 2
+        self.manifold, self.lambda_cr, self.order = m, m.lambda_cr, m.order
+        self.phase = np.int64(r + m._direction()[1])
+        self.length = float(m.rom.length) if m.rom else 1.0
+        ex, rex = m.exponents, m.reduced_exponents
+        grid = jnp.asarray(deflection_grid(m.rom.linear.modes) if m.rom else np.eye(n))
+        levels, mexp, down, (roh, oh) = _basis(rex, ex)
+        basis = jax.tree.map(jnp.asarray, (levels, mexp, down))
+        for order in range(3, m.order + 1, 2):
+            keep = ex[:, :-1].sum(axis=1) + 2 * ex[:, -1] <= order
+            rkeep = rex[:, :-1].sum(axis=1) + 2 * rex[:, -1] <= order
+            self.arrays[order] = (
+                jnp.asarray(_by_power(rex, np.where(rkeep[:, None],
+                                                    m.reduced_coefficients[:, :r], 0.0), roh)),
+                jnp.asarray(_by_power(ex, np.where(keep[:, None], m.coefficients[:, :n], 0.0),
+                                      oh)), basis, grid)
+            self.cycles[order] = []
+
+    def check(self, order):
+        order = self.order if order is None else int(order)
+        if order > self.order or order < 3 or order % 2 == 0:
+            raise ValueError(f"`order` must be odd, in [3, {self.order}], got {order}.")
+        return order
+
+    def cycle(self, lam, order):
+        """`(x, Omega, mu)` of the cycle of the reduced dynamics at `lambda` (graph
+        style): `x` `(M, 2 r)`, `(Re a, Im a)` at `M` equal steps of the phase from
+        `Im a_k = 0`. One compiled Newton solve of its Fourier collocation, started
+        from the nearest `lambda` solved before (`predict`), or from the relative
+        equilibrium of the symmetric part; the step is halved where Newton fails.
+        None where there is no cycle."""
+        order, lam = self.check(order), float(lam)
+        rc, _, basis, _ = self.arrays[order]
+        done = self.cycles[order]
+        if done:
+            near = sorted(done, key=lambda c: abs(c[0] - lam))[:2]
+            (lam0, x0, om0), near = near[0], near[1:]
+        else:
+            m, r = self.manifold, len(self.manifold.eigenvalues)
+            start = m._cycles(lam, order)[0]
+            if not np.all(np.isfinite(start)):
+                return None
+            a = (start[:r] + 1j * start[r:2 * r])[None, :] * np.exp(
+                2j * np.pi * np.arange(_NODES) / _NODES)[:, None]
+            lam0, x0, om0, near = lam, np.concatenate([a.real, a.imag], axis=1), start[2 * r], []
+        target, tries = lam, 0
+        while tries < 12:
+            guess, om1 = self.predict(lam0, x0, om0, near, target)
+            mu = np.float64(target - self.lambda_cr)
+            x, om, ok = _collocate(guess, np.float64(om1), mu, _combine(mu, rc), basis,
+                                   self.phase)
+            x = np.asarray(x)
+            if bool(ok) and np.linalg.norm(x) > 1e-2 * np.linalg.norm(guess):
+                near, (lam0, x0, om0) = [(lam0, x0, om0)], (target, x, float(om))
+                done.append((lam0, x0, om0))
+                if target == lam:
+                    return x0, om0, lam - self.lambda_cr
+                target, tries = lam, 0
+            else:
+                target, tries = 0.5 * (lam0 + target), tries + 1
+        return None
+
+    def predict(self, lam0, x0, om0, near, lam):
+        """A start for the cycle at `lambda` from the one solved at `lam0`: linear
+        in `sqrt(mu)` through a second solved cycle `near` (if any), else the
+        amplitude scaled as `sqrt(mu)`."""
+        s0, s = (np.sqrt(max(v - self.lambda_cr, 0.0)) for v in (lam0, lam))
+        if near:
+            lam1, x1, om1 = near[0]
+            s1 = np.sqrt(max(lam1 - self.lambda_cr, 0.0))
+            if s1 != s0:
+                t = (s - s0) / (s1 - s0)
+                return x0 + t * (x1 - x0), om0 + t * (om1 - om0)
+        return (x0 * (s / s0) if s0 > 0 and s > 0 else x0), om0
+
+    def max_deflection(self, lam, order):
+        """Largest `|w|` (m) over the grid and the cycle at `lambda`: one compiled
+        program from the nearest solved cycle, else by `cycle`."""
+        order, lam = self.check(order), float(lam)
+        arrays = self.arrays[order]
+        done = self.cycles[order]
+        if done:
+            near = sorted(done, key=lambda c: abs(c[0] - lam))[:2]
+            guess, om1 = self.predict(*near[0], near[1:], lam)
+            x, om, ok, top = _predict_deflection(
+                guess, np.float64(om1), np.float64(lam - self.lambda_cr), arrays, self.phase)
+            x = np.asarray(x)
+            if bool(ok) and np.linalg.norm(x) > 1e-2 * np.linalg.norm(guess):
+                done.append((lam, x, float(om)))
+                return float(top) * self.length
+        sol = self.cycle(lam, order)
+        if sol is None:
+            return np.nan
+        _, wc, basis, grid = arrays
+        return float(_largest_deflection(sol[0], _combine(sol[2], wc), basis[0], grid)
+                     ) * self.length
 
 
 def _monomials(p, ex, mu):
@@ -393,6 +646,7 @@ class HopfManifold(eqx.Module):
     jacobian: Callable
     force: Callable
     rom: object
+    solved: _Solved = eqx.field(default_factory=_Solved)
 
     @property
     def pairs(self) -> int:
@@ -522,35 +776,35 @@ class HopfManifold(eqx.Module):
             step = min(step * 1.1, 1.25)
         return out
 
-    def _orbit(self, lam, order, num):
+    def _orbit(self, lam, order, num, floquet=False):
         """`(a, mu, Omega, multipliers)` of the cycle at `lambda` (a scalar): `a`, the
-        `f = +1` master coordinates at `num` equal steps over a period, from the
-        rotationally symmetric part of `R` (exact for the normal form; for a graph,
-        the start of shooting on the reduced dynamics). None where there is none."""
+        `f = +1` master coordinates at `num` equal steps over a period: the relative
+        equilibrium of the normal form, or the collocated cycle of the graph's
+        reduced dynamics (its multipliers, with `floquet`, by shooting from it:
+        `periodic_orbit`). None where there is none."""
         r = self.pairs
-        x = self._cycles(float(lam), order)[0]
-        if not np.all(np.isfinite(x)):
-            return None
-        a0, om, mu = x[:r] + 1j * x[r:2 * r], x[2 * r], x[2 * r + 1]
         if self.style == "normal":
+            x = self._cycles(float(lam), order)[0]
+            if not np.all(np.isfinite(x)):
+                return None
+            a0, om, mu = x[:r] + 1j * x[r:2 * r], x[2 * r], x[2 * r + 1]
             _, jac = self._equations(x, order)
             mult = np.exp(np.linalg.eigvals(jac[:, :2 * r]) * 2 * np.pi / om)
             t = np.linspace(0.0, 2 * np.pi, num, endpoint=False)
             return a0[None, :] * np.exp(1j * t)[:, None], mu, om, mult
-        # Every order shares one program: the terms above `order` are zeroed.
-        ex = self.reduced_exponents
-        keep = ex[:, :-1].sum(axis=1) + 2 * ex[:, -1] <= self._order(order)
-        field = _ReducedField(jnp.asarray(ex), jnp.asarray(
-            np.where(keep[:, None], self.reduced_coefficients[:, :r], 0.0)),
-            int(ex[:, :-1].max()))
-        orbit = periodic_orbit(field, np.concatenate([a0.real, a0.imag]), 2 * np.pi / om,
-                               jnp.asarray(mu), section=r + self._direction()[1],
-                               num_saves=257)
-        if result_name(orbit.result) != "successful":
+        sol = self._solved().cycle(lam, order)
+        if sol is None:
             return None
-        zs = np.asarray(orbit.states)[:-1]
-        return (_resample(zs[:, :r] + 1j * zs[:, r:], num), mu,
-                2 * np.pi / float(orbit.period), np.asarray(orbit.floquet_multipliers))
+        x, om, mu = sol
+        mult = None
+        if floquet:
+            rc, _, basis, _ = self.solved.arrays[self._order(order)]
+            orbit = periodic_orbit(_ReducedField(rc, basis[0]), x[0], 2 * np.pi / om,
+                                   jnp.asarray(mu), section=r + self._direction()[1])
+            if result_name(orbit.result) != "successful":
+                return None
+            mult = np.asarray(orbit.floquet_multipliers)
+        return _resample(x[:, :r] + 1j * x[:, r:], num), mu, om, mult
 
     def _each(self, lam, fn):
         lams = np.atleast_1d(np.asarray(lam, float))
@@ -575,7 +829,7 @@ class HopfManifold(eqx.Module):
     def multipliers(self, lam, order=None) -> np.ndarray:
         """The reduced Floquet multipliers `(2 r,)` of the cycle at `lambda` (a
         scalar; one is 1: the phase)."""
-        o = self._orbit(float(lam), order, 8)
+        o = self._orbit(float(lam), order, 8, floquet=True)
         return np.full(2 * self.pairs, np.nan + 0j) if o is None else o[3]
 
     def _states(self, o, order):
@@ -596,15 +850,27 @@ class HopfManifold(eqx.Module):
         o = self._orbit(float(lam), order, 8)
         return self._states((fraction * o[0][:1], o[1]), order)[0]
 
+    def _solved(self):
+        if self.solved.manifold is None:
+            self.solved.setup(self)
+        return self.solved
+
     def max_deflection(self, lam, order=None) -> np.ndarray:
-        """Largest `|w|` (m) over the plate and the cycle at each `lambda`."""
-        grid = deflection_grid(self.rom.linear.modes)
-        n, h = self.rom.size, float(self.rom.length)
+        """Largest `|w|` (m) over the plate (41 x 41 grid) and the cycle at each
+        `lambda`."""
+        if self.style == "graph":
+            solved = self.solved
+            if solved.manifold is None:
+                solved.setup(self)
+            if np.ndim(lam) == 0:
+                return solved.max_deflection(lam, order)
+            return self._each(lam, lambda lm: solved.max_deflection(lm, order))
+        grid, h = deflection_grid(self.rom.linear.modes), float(self.rom.length)
 
         def one(lm):
             o = self._orbit(lm, order, 512)
-            return np.nan if o is None else np.abs(self._states(o, order)[:, :n] @ grid.T
-                                                   ).max() * h
+            return np.nan if o is None else np.abs(
+                self._states(o, order)[:, :self.rom.size] @ grid.T).max() * h
         return self._each(lam, one)
 
     def cycle_guess(self, lam, order=None) -> tuple[np.ndarray, float]:
