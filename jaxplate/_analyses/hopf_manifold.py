@@ -275,6 +275,15 @@ def parametrise_hopf(
                 seen.update((key, conj(key)))
         forcing = {key: np.zeros(size, complex) for key in reps}
         known = sorted(w, key=lambda k: (_degree(k), k))
+        # The known R terms (lower weighted degree) and their nonzero components j:
+        # alpha = kappa + shift for each (rho, j).
+        pairs = [(rho, j, rv[j]) for rho, rv in rr.items() for j in np.flatnonzero(rv)]
+        shift = np.array([-np.asarray(rho) + np.eye(2 * r + 1, dtype=int)[j]
+                          for rho, j, _ in pairs])
+        slot = np.array([j for _, j, _ in pairs])
+        coef = np.array([v for _, _, v in pairs])
+        radix = (order + 2) ** np.arange(2 * r + 1)
+        present = {int(np.asarray(k) @ radix) for k in w}
         for d, form in forms.items():  # N's d-linear form at the lower W
             rows = [(key, combo, wt) for key in reps for combo, wt in _partitions(key, d, known)]
             if rows:
@@ -289,14 +298,14 @@ def parametrise_hopf(
             for j in range(1, c + 1):  # A_j mu^j W_(n, c - j)
                 if n + (c - j,) in w:
                     e = e + taylor[j] @ w[n + (c - j,)]
-            for rho, rv in rr.items():  # minus DW R: alpha_j W_alpha R_rho,j
-                cm = c - rho[-1]
-                if cm < 0:
-                    continue
-                for j in np.flatnonzero(rv):
-                    alpha = tuple(n[i] - rho[i] + (i == j) for i in range(2 * r)) + (cm,)
-                    if min(alpha) >= 0 and alpha in w:
-                        e = e - alpha[j] * w[alpha] * rv[j]
+            # Minus DW R: alpha_j W_alpha R_rho,j over alpha = kappa - rho + e_j.
+            alpha = np.asarray(key) + shift
+            ok = np.flatnonzero(alpha.min(axis=1) >= 0)
+            codes = alpha[ok] @ radix
+            hit = [(i, w[tuple(alpha[i])]) for i, cd in zip(ok, codes) if cd in present]
+            if hit:
+                rows = [i for i, _ in hit]
+                e = e - (alpha[rows, slot[rows]] * coef[rows]) @ np.stack([v for _, v in hit])
             if not np.any(e):
                 continue  # exactly zero (parity): no term
             sigma = np.dot(n, sdiag)
@@ -316,6 +325,7 @@ def parametrise_hopf(
             else:
                 w[key] = np.linalg.solve(op, e)
             w[conj(key)] = np.conj(w[key])
+            present.update(int(np.asarray(k) @ radix) for k in (key, conj(key)))
     return {"omega": float(eig[0].imag), "eigenvalues": eig, "V": v, "U": u, "T": t,
             "W": w, "R": rr}
 
@@ -400,7 +410,7 @@ def _field_jacobian(y, coef, basis):
     r = y.shape[1] // 2
     vals = _basis_values(y, levels)
     g = vals @ coef
-    dg = jnp.einsum("sbj,bl->slj", m * vals[:, down], coef)  # d/dp_j, (S, r, 2 r)
+    dg = jnp.einsum("sbj,bl->slj", m[None] * vals[:, down], coef)  # d/dp_j, (S, r, 2 r)
     dre, dim = dg[..., :r] + dg[..., r:], 1j * (dg[..., :r] - dg[..., r:])
     jac = jnp.concatenate([jnp.concatenate([dre.real, dim.real], axis=2),
                            jnp.concatenate([dre.imag, dim.imag], axis=2)], axis=1)
