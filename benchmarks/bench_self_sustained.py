@@ -36,6 +36,7 @@ recorded JSON; --modes=N: the N x N panel only; --undamped: no structural dampin
 """
 
 import json
+import os
 import sys
 import time
 
@@ -110,12 +111,15 @@ def part1(modes, damping, seed_mode=False):
     normal = jp.hopf_manifold(rom, hopf, order=7, style="normal")
     lam_c, vh = manifold.lambda_cr, float(hopf.speed)
     manifold.max_deflection(1.3 * lam_c)
-    t = time.perf_counter()
-    manifold.max_deflection(1.31 * lam_c)
-    eval_s = time.perf_counter() - t
+    evals = []
+    for f in np.linspace(1.31, 1.5, 20):  # warm: each a new lambda, solved from the last
+        t = time.perf_counter()
+        manifold.max_deflection(f * lam_c)
+        evals.append(time.perf_counter() - t)
+    eval_s, eval_median_s = float(min(evals)), float(np.median(evals))
     ratios = np.concatenate([1 + np.geomspace(1e-3, 0.1, 8), np.linspace(1.15, 2.0, 18)
                              if "--coarse" not in sys.argv else [1.15, 1.2, 1.3, 1.4, 1.5]])
-    cycles, _ = branch(rom, manifold, vh, lam_c, lam_c * ratios)
+    cycles, branch_times = branch(rom, manifold, vh, lam_c, lam_c * ratios)
     rows = []
     for c in cycles:
         lam = float(lin.dynamic_pressure_parameter(c.speed))
@@ -165,7 +169,10 @@ def part1(modes, damping, seed_mode=False):
     out = {"modes": modes, "damping_ratio": damping, "states": 2 * rom.size,
            "lambda_cr": lam_c, "hopf_speed": vh,
            "masters": [[float(x.real), float(x.imag)] for x in manifold.eigenvalues],
-           "build_s_order_7": build_s, "evaluate_s": eval_s, "rows": rows,
+           "build_s_order_7": build_s, "evaluate_s": eval_s,
+           "evaluate_median_s": eval_median_s,
+           "branch_step_median_s": float(np.median(branch_times[1:])) if branch_times else None,
+           "rows": rows,
            "seed_graph_mode": seed_rows, "radii": radii, "master_amplitude": top,
            "branch_top_lambda_ratio": rows[-1]["lambda_ratio"] if rows else None}
     out["validity_1pct"] = {k: validity(rows, k) for k in (
@@ -270,7 +277,13 @@ def part1_lines(case):
              "m/s); masters (automatic, nondimensional): "
              + ", ".join(f"{a:+.4f}{b:+.4f}i" for a, b in case["masters"])
              + f". Build (order 7): {case['build_s_order_7']:.1f} s; one prediction "
-             f"(max|w| at a new lambda, warm): {1e3 * case['evaluate_s']:.0f} ms.", "",
+             f"(max|w| at a new lambda, warm): {1e3 * case['evaluate_s']:.2f} ms"
+             + ("" if "evaluate_median_s" not in case else
+                f" least of 20, {1e3 * case['evaluate_median_s']:.2f} ms median; one exact "
+                f"cycle (a continuation step, warm, median): "
+                f"{1e3 * case['branch_step_median_s']:.0f} ms: ratio "
+                f"{case['branch_step_median_s'] / case['evaluate_median_s']:.0f} (medians; "
+                "equal 1 % accuracy where the table shows order 7 within 1 %)") + ".", "",
              "| lambda / lambda_cr | exact max|w| / h | stable | order 3 | order 5 | order 7 "
              "| residual (7) | change (7) | normal form, order 7 | one pair, order 7 |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -314,6 +327,14 @@ def main():
     cases = [c for c in CASES if (not only or c[0] in only)
              and (c[1] is None or "--undamped" not in sys.argv)]
     r1 = {"cases": [part1(m, d, seed_mode=(m, d) == (2, None)) for m, d in cases]}
+    lin, rom = model((6, 1))  # the build at (6, 1) modes, order 7 (after an order 3)
+    hopf = hopf_point(lin)
+    jp.hopf_manifold(rom, hopf, order=3)
+    t = time.perf_counter()
+    big = jp.hopf_manifold(rom, hopf, order=7)
+    r1["build_6x1"] = {"seconds_order_7": time.perf_counter() - t, "pairs": big.pairs,
+                       "terms": int(big.exponents.shape[0])}
+    print(f"  build at (6, 1) modes, order 7: {r1['build_6x1']['seconds_order_7']:.1f} s")
     r1["seconds"] = time.perf_counter() - t
     if modes_only:  # parts 2 and 3, and the cases not rerun, as recorded
         old = json.loads((RESULTS / "self_sustained.json").read_text())
@@ -333,12 +354,15 @@ def main():
         print("3. time per limit cycle against the mode set")
         r3 = part3([(6, 1), (8, 1), (12, 1), (8, 2), (12, 3), 2, 3, 4])
     result = {"machine": "2 CPU cores (shared)", "argv": sys.argv[1:],
+              "load_average": os.getloadavg(),
               "nonlinear_modes": r1, "branch_vs_brute_force": r2, "time_per_cycle": r3}
     (out / "self_sustained.json").write_text(json.dumps(result, indent=2, default=str))
     lines = ["# Self-sustained vibrations: recorded results", "",
              "`benchmarks/bench_self_sustained.py` (module docstring for the method). "
              "Panel: aluminium 0.5 x 0.5 x 0.001 m, piston theory M = 2, mass ratio 0.1, "
-             "2 x 2 modes unless stated.", "",
+             "2 x 2 modes unless stated. Machine: 2 shared CPU cores, load average "
+             + ", ".join(f"{x:.1f}" for x in result["load_average"]) + " (1, 5, 15 min) at the "
+             "end of the run.", "",
              "## 1. Nonlinear modes against the exact branch", "",
              "Errors of the largest deflection against the exact cycle; `residual (7)`: "
              "the invariance residual along the predicted cycle over |F| (order 7), "
@@ -348,6 +372,11 @@ def main():
              "(the previous method).", ""]
     for case in r1["cases"]:
         lines += part1_lines(case)
+    if "build_6x1" in r1:
+        b = r1["build_6x1"]
+        lines += [f"Build at (6, 1) modes, order 7 ({b['pairs']} pairs, {b['terms']} terms of "
+                  f"W; after an order 3 build in the same process): "
+                  f"{b['seconds_order_7']:.1f} s.", ""]
     lines += ["", "## 2. Exact branch against brute-force direct integration", "",
               f"{r2['speeds']} speeds from onset to 1.5 lambda_cr, warm (compiled). Error: "
               "largest deflection against the default branch (whose trivial Floquet "
