@@ -11,6 +11,7 @@ from helpers import AIR, ALU, piston_panel
 
 import jaxplate as jp
 from jaxplate._analyses.hopf_manifold import manifold_of, parametrise_hopf
+from jaxplate._physics.basis import deflection_grid
 
 
 def test_planar_normal_form_to_fifth_order_is_recovered_exactly():
@@ -225,3 +226,24 @@ def test_error_estimate_marks_where_the_normal_form_stops(two_pair, normal_pair)
             assert est["residual"] < 1e-3 and est["change"] < 5e-3 and err < 3e-3
         else:
             assert est["residual"] > 0.1 and err > 0.1
+
+
+def test_predictions_do_not_depend_on_what_was_solved_before(panel, two_pair):
+    # A prediction is a Newton solve of the cycle's collocation started from the
+    # nearest lambda solved before (or, on a fresh manifold, from the relative
+    # equilibrium): asked in another order, and on a fresh manifold, the answers
+    # agree; the compiled largest deflection agrees with the largest over the
+    # full states sampled finely (a separate evaluation of W).
+    rom, hopf, _ = panel
+    fresh = jp.hopf_manifold(rom, hopf, order=7)
+    lams = two_pair.lambda_cr * np.array([2.0, 1.001, 1.5, 1.2])
+    a = {(lm, o): float(fresh.max_deflection(lm, o)) for lm in lams for o in (7, 3, 5)}
+    b = {(lm, o): float(two_pair.max_deflection(lm, o)) for lm in lams[::-1] for o in (5, 3, 7)}
+    for k, v in a.items():
+        np.testing.assert_allclose(v, b[k], rtol=1e-9)
+    grid = deflection_grid(rom.linear.modes)
+    for lm in lams[[0, 2]]:
+        z = fresh.states(lm, num=2048)
+        direct = np.abs(z[:, :rom.size] @ grid.T).max() * float(rom.length)
+        np.testing.assert_allclose(a[(lm, 7)], direct, rtol=3e-6)
+        np.testing.assert_allclose(fresh.frequency(lm), two_pair.frequency(lm), rtol=1e-10)

@@ -42,14 +42,14 @@ and a limit cycle is a relative equilibrium `p_k = a_k e^(i f_k Omega t)`:
 its stability from the rotating frame's Jacobian (the reduced Floquet
 multipliers). Its amplitude series, though, diverges for amplitudes of about the
 plate thickness (the von Karman stiffening: the removed non-resonant harmonics
-grow with it), so the default is the graph, whose cycle is found by shooting on
-the `2 r`-dimensional reduced dynamics (`periodic_orbit`, with its Floquet
-multipliers), started from the relative equilibrium of its symmetric part. With one pair the
+grow with it), so the default is the graph, whose cycle is a Fourier collocation
+of the `2 r`-dimensional reduced dynamics (Newton in one compiled program, started
+from the nearest cycle solved before, the first from the relative equilibrium of
+its symmetric part; Floquet multipliers by shooting, `periodic_orbit`). With one pair the
 normal form is the unfolded Hopf normal form (Kuznetsov, *Elements of Applied Bifurcation Theory*,
 sec. 8.7): `R_(2,1,0)` is `c1` (`first_lyapunov_coefficient`).
 """
 
-import functools
 from collections.abc import Callable, Sequence
 
 import equinox as eqx
@@ -479,8 +479,7 @@ def _largest_deflection(x, coef, levels, grid):
     coefficients of the displacements at the cycle's `mu`): the states at `_SAMPLES`
     steps, then the `8` grid points largest there refined at `_FINE` steps and by
     the parabola through the largest sample and its neighbours."""
-    num, dim = x.shape
-    r = dim // 2
+    num = x.shape[0]
     y = jnp.asarray(_interpolation(_SAMPLES, num)) @ x
     q = jnp.real(_basis_values(y, levels) @ coef)
     coarse, top = jnp.abs(q @ grid.T).max(axis=0), []
@@ -984,7 +983,7 @@ def hopf_manifold(rom, point: CriticalPoint, order: int = 7, *,
     Hopf point) of the master pairs; default: the critical pair and every pair within
     10 % of its frequency whose real part is within 25 % of it (`master_eigenvalues`).
     `style`: `"graph"` (default: the slaves as a graph over the masters, the cycle by
-    shooting on the reduced dynamics) or `"normal"` (the complex normal form, the
+    collocation of the reduced dynamics) or `"normal"` (the complex normal form, the
     cycle a relative equilibrium: its amplitude series diverges for amplitudes of
     about the plate thickness).
 
