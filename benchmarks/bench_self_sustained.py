@@ -318,33 +318,40 @@ def part1_lines(case):
     return lines
 
 
-def main():
-    out = output_dir()
-    modes_only = "--modes-only" in sys.argv
-    print("1. nonlinear modes against the exact branch")
-    t = time.perf_counter()
-    only = [int(a.split("=")[1]) for a in sys.argv if a.startswith("--modes=")]
-    cases = [c for c in CASES if (not only or c[0] in only)
-             and (c[1] is None or "--undamped" not in sys.argv)]
-    r1 = {"cases": [part1(m, d, seed_mode=(m, d) == (2, None)) for m, d in cases]}
-    lin, rom = model((6, 1))  # the build at (6, 1) modes, order 7 (after an order 3)
+def build_6x1():
+    """The build at (6, 1) modes, order 7 (after an order 3 build in the process)."""
+    lin, rom = model((6, 1))
     hopf = hopf_point(lin)
     jp.hopf_manifold(rom, hopf, order=3)
     t = time.perf_counter()
     big = jp.hopf_manifold(rom, hopf, order=7)
-    r1["build_6x1"] = {"seconds_order_7": time.perf_counter() - t, "pairs": big.pairs,
-                       "terms": int(big.exponents.shape[0])}
-    print(f"  build at (6, 1) modes, order 7: {r1['build_6x1']['seconds_order_7']:.1f} s")
-    r1["seconds"] = time.perf_counter() - t
-    if modes_only:  # parts 2 and 3, and the cases not rerun, as recorded
+    out = {"seconds_order_7": time.perf_counter() - t, "pairs": big.pairs,
+           "terms": int(big.exponents.shape[0])}
+    print(f"  build at (6, 1) modes, order 7: {out['seconds_order_7']:.1f} s", flush=True)
+    return out
+
+
+def main():
+    out = output_dir()
+    modes_only = "--modes-only" in sys.argv
+    print("1. nonlinear modes against the exact branch")
+    t0 = time.perf_counter()
+    only = [int(a.split("=")[1]) for a in sys.argv if a.startswith("--modes=")]
+    cases = [c for c in CASES if (not only or c[0] in only)
+             and (c[1] is None or "--undamped" not in sys.argv)]
+    r1 = {"cases": [], "build_6x1": build_6x1()}
+    if modes_only:  # parts 2 and 3, and the cases not rerun, as recorded; written per case
         old = json.loads((RESULTS / "self_sustained.json").read_text())
         r2, r3 = old["branch_vs_brute_force"], old["time_per_cycle"]
-        done = {(c["modes"], c["damping_ratio"]) for c in r1["cases"]}
         kept = [c for c in old["nonlinear_modes"].get("cases", [])
-                if (c["modes"], c["damping_ratio"]) not in done]
-        r1["cases"] = sorted(kept + r1["cases"],
-                             key=lambda c: (c["modes"], c["damping_ratio"] or 0.0))
-    else:
+                if (c["modes"], c["damping_ratio"]) not in set(cases)]
+    for m, d in cases:
+        r1["cases"].append(part1(m, d, seed_mode=(m, d) == (2, None)))
+        r1["seconds"] = time.perf_counter() - t0
+        if modes_only:
+            write(out, dict(r1, cases=sorted(kept + r1["cases"], key=lambda c: (
+                c["modes"], c["damping_ratio"] or 0.0))), r2, r3)
+    if not modes_only:
         lin, rom = model(2)
         hopf = hopf_point(lin)
         print("2. exact branch against brute-force direct integration")
@@ -353,6 +360,10 @@ def main():
             print(f"  {name}: {r['seconds']:.2f} s, max error {r['error_max']:.1e}")
         print("3. time per limit cycle against the mode set")
         r3 = part3([(6, 1), (8, 1), (12, 1), (8, 2), (12, 3), 2, 3, 4])
+        write(out, r1, r2, r3)
+
+
+def write(out, r1, r2, r3):
     result = {"machine": "2 CPU cores (shared)", "argv": sys.argv[1:],
               "load_average": os.getloadavg(),
               "nonlinear_modes": r1, "branch_vs_brute_force": r2, "time_per_cycle": r3}
