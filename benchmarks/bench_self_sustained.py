@@ -319,15 +319,18 @@ def part1_lines(case):
 
 
 def build_6x1():
-    """The build at (6, 1) modes, order 7 (after an order 3 build in the process)."""
+    """The build at (6, 1) modes, order 7: the first in the process (after the Hopf
+    point: its programs compiled) and a second (compiled)."""
     lin, rom = model((6, 1))
     hopf = hopf_point(lin)
-    jp.hopf_manifold(rom, hopf, order=3)
-    t = time.perf_counter()
-    big = jp.hopf_manifold(rom, hopf, order=7)
-    out = {"seconds_order_7": time.perf_counter() - t, "pairs": big.pairs,
-           "terms": int(big.exponents.shape[0])}
-    print(f"  build at (6, 1) modes, order 7: {out['seconds_order_7']:.1f} s", flush=True)
+    out = {}
+    for name in ("first", "second"):
+        t = time.perf_counter()
+        big = jp.hopf_manifold(rom, hopf, order=7)
+        out[f"seconds_{name}"] = time.perf_counter() - t
+    out.update(pairs=big.pairs, terms=int(big.exponents.shape[0]))
+    print(f"  build at (6, 1) modes, order 7: {out['seconds_first']:.1f} s first, "
+          f"{out['seconds_second']:.1f} s second", flush=True)
     return out
 
 
@@ -386,8 +389,8 @@ def write(out, r1, r2, r3):
     if "build_6x1" in r1:
         b = r1["build_6x1"]
         lines += [f"Build at (6, 1) modes, order 7 ({b['pairs']} pairs, {b['terms']} terms of "
-                  f"W; after an order 3 build in the same process): "
-                  f"{b['seconds_order_7']:.1f} s.", ""]
+                  f"W): {b['seconds_first']:.1f} s the first in the process (compiling its "
+                  f"programs), {b['seconds_second']:.1f} s a second.", ""]
     lines += ["", "## 2. Exact branch against brute-force direct integration", "",
               f"{r2['speeds']} speeds from onset to 1.5 lambda_cr, warm (compiled). Error: "
               "largest deflection against the default branch (whose trivial Floquet "

@@ -246,7 +246,9 @@ def parametrise_hopf(
         raise ValueError(f"`order` must be an odd integer >= 3, got {order!r}.")
     if style not in ("graph", "normal"):
         raise ValueError(f"`style` must be 'graph' or 'normal', got {style!r}.")
-    taylor = [np.asarray(t) for t in _taylor(jacobian, jnp.asarray(float(mu_c)), order // 2)]
+    # To mu^3 at least: orders 3, 5, 7 share one compiled program.
+    taylor = [np.asarray(t) for t in _taylor(jacobian, jnp.asarray(float(mu_c)),
+                                             max(order // 2, 3))]
     a0 = taylor[0]
     eig = master_eigenvalues(a0, masters)
     vp, tp, up = master_basis(a0, eig)
