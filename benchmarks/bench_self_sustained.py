@@ -50,7 +50,6 @@ from _output import RESULTS, output_dir  # noqa: E402
 
 import jaxplate as jp  # noqa: E402
 from jaxplate._analyses.hopf_manifold import parametrise_hopf  # noqa: E402
-from jaxplate._analyses.nonlinear_mode import mode_limit_cycle  # noqa: E402
 from jaxplate._analyses.periodic import settle  # noqa: E402
 from jaxplate._solution import result_name  # noqa: E402
 
@@ -135,18 +134,8 @@ def part1(modes, damping, seed_mode=False):
         row["order_7_residual"], row["order_7_change"] = (float(est["residual"]),
                                                           float(est["change"]))
         rows.append(row)
-    seed_rows = []
-    for c in cycles[:8] if seed_mode else []:  # the seed's graph-style cubic mode
-        lam = float(lin.dynamic_pressure_parameter(c.speed))
-        mode = jp.nonlinear_mode(rom, c.speed)
-        guess_amp = float(np.max(np.abs(np.asarray(c.orbit.states)[:, mode.master])))
-        try:
-            mc = mode_limit_cycle(mode, guess_amp)
-            err = mc.max_deflection / float(c.max_deflection) - 1 \
-                if result_name(mc.result) == "successful" else None
-        except Exception:  # noqa: BLE001
-            err = None
-        seed_rows.append({"lambda_ratio": lam / lam_c, "graph_cubic_error": err})
+    # The seed's graph-style mode of orders 3, 5, 7, built again at each speed.
+    seed_rows = seed_mode_part(rom, cycles[:10], lam_c) if seed_mode else None
     # Radii: the unfolding (linear part, order 15) and the amplitude series.
     def jac(lam):
         return rom.first_order_matrix(vh * jnp.sqrt(lam / lam_c))
@@ -307,14 +296,8 @@ def part1_lines(case):
               + ", ".join(f"{x:.3g}" for x in rad["amplitude_multi_pair"])
               + "; the cycle's |a| at 1.1, 1.5, 2 lambda_cr: "
               + ", ".join(f"{x:.3g}" for x in case["master_amplitude"].values()) + ".", ""]
-    if case["seed_graph_mode"]:
-        lines += ["The seed's graph-style cubic mode built at each speed:", "",
-                  "| lambda / lambda_cr | error |", "| --- | --- |"]
-        for r in case["seed_graph_mode"]:
-            e = r["graph_cubic_error"]
-            lines.append(f"| {r['lambda_ratio']:.4f} | "
-                         f"{'failed' if e is None else pct(e)} |")
-        lines.append("")
+    if case.get("seed_graph_mode"):
+        lines += seed_mode_lines(case["seed_graph_mode"])
     return lines
 
 
