@@ -254,7 +254,10 @@ def _diagram(piston: bool):
             limit_cycles=[NS(speed=x / 2, max_deflection=a, stable=True)
                           for x, a in zip(lam, amp)],
             cycle_events=[], backbone=None, equilibria=[],
-            nonlinear_mode={3: {"lambda": lam.tolist(), "max_deflection": (1.2 * amp).tolist()}},
+            # order 3 cut (NaN) where its error estimate passed the tolerance
+            nonlinear_mode={3: {"lambda": lam.tolist(), "max_deflection": np.where(
+                lam < 700.0, 1.2 * amp, np.nan).tolist()}},
+            seed_mode={}, tolerance=0.01,
             direct_integration=[{"lambda": 520.0, "speed": 260.0,
                                  "settled_max_deflection_m": 0.12 * h}],
             critical=[{"transition": "hopf", "speed": 255.31, "lambda": 510.62}],
@@ -275,7 +278,8 @@ def _diagram(piston: bool):
                                 NS(v_from=405.99, v_to=561.73, stable=False),
                                 NS(v_from=561.73, v_to=613.99, stable=True),
                                 NS(v_from=613.99, v_to=811.0, stable=False)]),
-        limit_cycles=[], cycle_events=[], backbone=None, nonlinear_mode={},
+        limit_cycles=[], cycle_events=[], backbone=None, nonlinear_mode={}, seed_mode={},
+        tolerance=0.01,
         direct_integration=[], equilibria=[Branch(1), Branch(-1)], hopf_points=[],
         critical=[{"transition": t, "speed": s, "lambda": 1.0} for t, s in (
             ("divergence", 405.99), ("restabilisation", 561.73),
@@ -292,6 +296,9 @@ def test_bifurcation_labels_stand_clear_of_the_branches(piston, figures, tmp_pat
     marks = [t.get_text() for t in fig.axes[0].texts if "\n" in t.get_text()]
     if piston:
         assert marks == ["hopf (supercritical)\nlambda = 510.62"]
+        # the order-3 curve ends with a bar at its last valid sample
+        (bar,) = [ln for ln in fig.axes[0].lines if ln.get_marker() == "|"]
+        assert bar.get_xdata()[0] == max(x for x in np.linspace(510.62, 800.0, 15) if x < 700)
     else:  # speeds with their unit
         assert marks == ["divergence\n405.99 m/s", "restabilisation\n561.73 m/s",
                          "coupled mode flutter\n613.99 m/s"]
