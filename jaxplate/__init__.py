@@ -29,6 +29,7 @@ _PUBLIC = {
     "PeriodicOrbitProblem": "._analyses.cycle_continuation",
     "continue_periodic_orbits": "._analyses.cycle_continuation",
     "limit_cycle_function": "._analyses.cycle_sensitivity",
+    "manifold_amplitude_function": "._analyses.manifold_sensitivity",
     "EquilibriumBranch": "._analyses.equilibria",
     "EquilibriumProblem": "._analyses.equilibria",
     "equilibrium_branch": "._analyses.equilibria",

@@ -50,6 +50,7 @@ normal form is the unfolded Hopf normal form (Kuznetsov, *Elements of Applied Bi
 sec. 8.7): `R_(2,1,0)` is `c1` (`first_lyapunov_coefficient`).
 """
 
+import functools
 from collections.abc import Callable, Sequence
 
 import equinox as eqx
@@ -227,6 +228,7 @@ def _partitions(kappa, parts: int, known: list):
 def parametrise_hopf(
     jacobian: Callable, nonlinear: Callable, mu_c: float, size: int, order: int,
     *, degree: int = 3, masters: Sequence[complex] | None = None, style: str = "graph",
+    like: tuple | None = None,
 ) -> dict:
     """The invariant manifold of the unfolded Hopf point of `z' = jacobian(mu) z +
     nonlinear(z)` at `mu_c` over the master pairs, to weighted order `order` (odd).
@@ -236,7 +238,10 @@ def parametrise_hopf(
     `masters` (`master_eigenvalues`: default, the critical pair and its near-resonant
     partners); `style`: `"graph"` (every monomial's master components go into `R`:
     the slaves as a graph over the masters) or `"normal"` (only the monomials
-    resonant by frequency: the complex normal form, rotationally symmetric).
+    resonant by frequency: the complex normal form, rotationally symmetric);
+    `like`: `(host, (V+, T+, U+))`, this function's result for the system at its
+    value (`host`) and the master basis there, traced: the same terms by JAX
+    operations, differentiable in the system (`manifold_sensitivity`).
 
     **Returns:** a dict with `omega`, `eigenvalues` (`r`, the `f = +1` group), `V`,
     `U`, `T` (`(size, 2 r)`, `(size, 2 r)`, `(2 r, 2 r)`), `W` and `R`
@@ -247,20 +252,26 @@ def parametrise_hopf(
     if style not in ("graph", "normal"):
         raise ValueError(f"`style` must be 'graph' or 'normal', got {style!r}.")
     # To mu^3 at least: orders 3, 5, 7 share one compiled program.
-    taylor = [np.asarray(t) for t in _taylor(jacobian, jnp.asarray(float(mu_c)),
-                                             max(order // 2, 3))]
+    xp = np if like is None else jnp  # traced: the host result's terms, in JAX
+    taylor = [xp.asarray(t) for t in _taylor(jacobian, jnp.asarray(mu_c), max(order // 2, 3))]
     a0 = taylor[0]
-    eig = master_eigenvalues(a0, masters)
-    vp, tp, up = master_basis(a0, eig)
+    if like is None:
+        eig = master_eigenvalues(a0, masters)
+        vp, tp, up = master_basis(a0, eig)
+    else:
+        eig, (vp, tp, up) = like[0]["eigenvalues"], like[1]
     r = len(eig)
-    v, u = np.hstack([vp, np.conj(vp)]), np.hstack([up, np.conj(up)])
-    t = np.block([[tp, np.zeros((r, r))], [np.zeros((r, r)), np.conj(tp)]])
-    sdiag = np.diag(t)
+    v, u = xp.hstack([vp, xp.conj(vp)]), xp.hstack([up, xp.conj(up)])
+    t = xp.block([[tp, xp.zeros((r, r))], [xp.zeros((r, r)), xp.conj(tp)]])
+    sdiag = xp.diag(t)
     probe = np.random.default_rng(0).standard_normal((1, size))
     forms = {}
     for d in range(2, degree + 1):
         f = _real_form(nonlinear)
-        if np.any(np.asarray(f(*([probe] * d))) != 0):
+        if like is not None:
+            if d in like[0]["degrees"]:
+                forms[d] = functools.partial(_batched_form, nonlinear)
+        elif np.any(np.asarray(f(*([probe] * d))) != 0):
             forms[d] = f
 
     def conj(key):
@@ -279,21 +290,22 @@ def parametrise_hopf(
         known = sorted(w, key=lambda k: (_degree(k), k))
         # The known R terms (lower weighted degree) and their nonzero components j:
         # alpha = kappa + shift for each (rho, j).
-        pairs = [(rho, j, rv[j]) for rho, rv in rr.items() for j in np.flatnonzero(rv)]
+        pairs = [(rho, j, rv[j]) for rho, rv in rr.items()
+                 for j in np.flatnonzero(rv if like is None else like[0]["R"][rho])]
         shift = np.array([-np.asarray(rho) + np.eye(2 * r + 1, dtype=int)[j]
                           for rho, j, _ in pairs])
         slot = np.array([j for _, j, _ in pairs])
-        coef = np.array([v for _, _, v in pairs])
+        coef = xp.stack([v for _, _, v in pairs])
         radix = (order + 2) ** np.arange(2 * r + 1)
         present = {int(np.asarray(k) @ radix) for k in w}
         for d, form in forms.items():  # N's d-linear form at the lower W
             rows = [(key, combo, wt) for key in reps for combo, wt in _partitions(key, d, known)]
             if rows:
-                args = [np.stack([w[cmb[i]] for _, cmb, _ in rows]) for i in range(d)]
+                args = [xp.stack([w[cmb[i]] for _, cmb, _ in rows]) for i in range(d)]
                 vals = complex_multilinear(lambda _, *vecs: form(*vecs), None, args,
-                                           (False,) * d)
+                                           (False,) * d, xp)
                 for (key, _, wt), val in zip(rows, vals):
-                    forcing[key] += wt * val
+                    forcing[key] = forcing[key] + wt * val
         for key in reps:
             n, c = key[:-1], key[-1]
             e = forcing[key]
@@ -306,30 +318,29 @@ def parametrise_hopf(
             codes = alpha[ok] @ radix
             hit = [(i, w[tuple(alpha[i])]) for i, cd in zip(ok, codes) if cd in present]
             if hit:
-                rows = [i for i, _ in hit]
-                e = e - (alpha[rows, slot[rows]] * coef[rows]) @ np.stack([v for _, v in hit])
-            if not np.any(e):
+                rows = np.array([i for i, _ in hit])
+                e = e - (alpha[rows, slot[rows]] * coef[rows]) @ xp.stack([v for _, v in hit])
+            if (not np.any(e)) if like is None else key not in like[0]["W"]:
                 continue  # exactly zero (parity): no term
-            sigma = np.dot(n, sdiag)
+            sigma = xp.dot(np.asarray(n, float), sdiag)
             freq = sum(n[:r]) - sum(n[r:])
             op = sigma * np.eye(size) - a0
             if style == "graph" or abs(freq) == 1:
                 res = (slice(0, 2 * r) if style == "graph" else
                        slice(0, r) if freq == 1 else slice(r, 2 * r))
                 k = res.stop - res.start
-                big = np.block([[op, v[:, res]], [u[:, res].conj().T, np.zeros((k, k))]])
-                sol = np.linalg.solve(big, np.concatenate([e, np.zeros(k)]))
+                big = xp.block([[op, v[:, res]], [u[:, res].conj().T, xp.zeros((k, k))]])
+                sol = xp.linalg.solve(big, xp.concatenate([e, xp.zeros(k)]))
                 w[key] = sol[:size]
-                rv = np.zeros(2 * r, complex)
-                rv[res] = sol[size:]
+                rv = xp.concatenate([xp.zeros(res.start), sol[size:], xp.zeros(2 * r - res.stop)])
                 rr[key] = rv
-                rr[conj(key)] = np.conj(np.concatenate([rv[r:], rv[:r]]))
+                rr[conj(key)] = xp.conj(xp.concatenate([rv[r:], rv[:r]]))
             else:
-                w[key] = np.linalg.solve(op, e)
-            w[conj(key)] = np.conj(w[key])
+                w[key] = xp.linalg.solve(op, e)
+            w[conj(key)] = xp.conj(w[key])
             present.update(int(np.asarray(k) @ radix) for k in (key, conj(key)))
     return {"omega": float(eig[0].imag), "eigenvalues": eig, "V": v, "U": u, "T": t,
-            "W": w, "R": rr}
+            "W": w, "R": rr, "degrees": tuple(forms)}
 
 
 def _resample(x, num: int):
@@ -392,7 +403,7 @@ def _basis(*exps):
     return tuple(levels), np.array(order), down, onehots
 
 
-def _basis_values(y, levels):
+def basis_values(y, levels):
     """The basis monomials at the real master coordinates `y` `(S, 2 r)` (`p = (a,
     conj a)`, `a = y[:r] + i y[r:]`): `(S, B)` complex."""
     r = y.shape[1] // 2
@@ -410,7 +421,7 @@ def _field_jacobian(y, coef, basis):
     `(S, 2 r, 2 r)`."""
     levels, m, down = basis
     r = y.shape[1] // 2
-    vals = _basis_values(y, levels)
+    vals = basis_values(y, levels)
     g = vals @ coef
     dg = jnp.einsum("sbj,bl->slj", m[None] * vals[:, down], coef)  # d/dp_j, (S, r, 2 r)
     dre, dim = dg[..., :r] + dg[..., r:], 1j * (dg[..., :r] - dg[..., r:])
@@ -419,28 +430,43 @@ def _field_jacobian(y, coef, basis):
     return jnp.concatenate([g.real, g.imag], axis=1), jac
 
 
-def _by_power(ex, cf, onehot):
+def by_power(ex, cf, onehot):
     """`(C_0, C_1, ...)` `(c + 1, B, .)`: `sum_k cf_k p^(m_k) mu^(c_k) = sum_c mu^c
-    sum_b C_cb p^(m_b)` (numpy)."""
-    return np.stack([onehot @ np.where((ex[:, -1] == c)[:, None], cf, 0.0)
-                     for c in range(int(ex[:, -1].max()) + 1)])
+    sum_b C_cb p^(m_b)`."""
+    return jnp.stack([onehot @ jnp.where((ex[:, -1] == c)[:, None], cf, 0.0)
+                      for c in range(int(ex[:, -1].max()) + 1)])
 
 
-def _combine(mu, by_power):
-    """The basis coefficients `(B, .)` at `mu` from `_by_power`."""
+def combine(mu, by_power):
+    """The basis coefficients `(B, .)` at `mu` from `by_power`."""
     return jnp.tensordot(mu ** jnp.arange(by_power.shape[0]), by_power, axes=1)
 
 
 class _ReducedField(eqx.Module):
     """The reduced dynamics `a' = R_+(a, conj a, mu)` in real form `(Re a, Im a)`, from
-    its coefficients by powers of `mu` (`_by_power`) on a basis (`_basis`)."""
+    its coefficients by powers of `mu` (`by_power`) on a basis (`_basis`)."""
 
     by_power: jnp.ndarray
     levels: tuple
 
     def __call__(self, t, x, mu):
-        d = _basis_values(x[None], self.levels)[0] @ _combine(mu, self.by_power)
+        d = basis_values(x[None], self.levels)[0] @ combine(mu, self.by_power)
         return jnp.concatenate([d.real, d.imag])
+
+
+def collocation_step(y, w, coef, basis, phase):
+    """The Newton step `(dy, dw)` (flat) of the Fourier collocation of the reduced
+    dynamics at `(y, w)` (`_collocate`)."""
+    num, dim = y.shape
+    d = jnp.asarray(_differentiation(num))
+    f, jac = _field_jacobian(y, coef, basis)
+    big = w * jnp.kron(d, jnp.eye(dim)) - (  # minus the block diagonal of jac
+        jnp.eye(num)[:, None, :, None] * jac[:, :, None, :]).reshape(num * dim, -1)
+    row = jnp.zeros(num * dim + 1).at[phase].set(1.0)
+    mat = jnp.concatenate([jnp.concatenate([big, (d @ y).reshape(-1, 1)], axis=1),
+                           row[None]], axis=0)
+    rhs = jnp.concatenate([(w * (d @ y) - f).reshape(-1), y[0, phase][None]])
+    return jnp.linalg.solve(mat, -rhs)
 
 
 @jax.jit
@@ -450,18 +476,10 @@ def _collocate(x, om, mu, coef, basis, phase):
     frequency, with `x[0, phase] = 0` (the section), for the reduced dynamics of basis
     coefficients `coef` (`_field_jacobian`). Returns `(x, om, converged)`."""
     num, dim = x.shape
-    d = jnp.asarray(_differentiation(num))
 
     def step(state):
         y, w, _, it, last = state
-        f, jac = _field_jacobian(y, coef, basis)
-        big = w * jnp.kron(d, jnp.eye(dim)) - (  # minus the block diagonal of jac
-            jnp.eye(num)[:, None, :, None] * jac[:, :, None, :]).reshape(num * dim, -1)
-        row = jnp.zeros(num * dim + 1).at[phase].set(1.0)
-        mat = jnp.concatenate([jnp.concatenate([big, (d @ y).reshape(-1, 1)], axis=1),
-                               row[None]], axis=0)
-        rhs = jnp.concatenate([(w * (d @ y) - f).reshape(-1), y[0, phase][None]])
-        dz = jnp.linalg.solve(mat, -rhs)
+        dz = collocation_step(y, w, coef, basis, phase)
         y, w, size = y + dz[:-1].reshape(num, dim), w + dz[-1], jnp.linalg.norm(dz)
         # Converging quadratically (contracting), a step of 1e-6 leaves an error of
         # about 1e-13: no further step.
@@ -483,7 +501,7 @@ def _largest_deflection(x, coef, levels, grid):
     the parabola through the largest sample and its neighbours."""
     num = x.shape[0]
     y = jnp.asarray(_interpolation(_SAMPLES, num)) @ x
-    q = jnp.real(_basis_values(y, levels) @ coef)
+    q = jnp.real(basis_values(y, levels) @ coef)
     coarse, top = jnp.abs(q @ grid.T).max(axis=0), []
     for _ in range(8):  # the 8 largest (a sort, `top_k`, is slower)
         top.append(jnp.argmax(coarse))
@@ -501,8 +519,8 @@ def _predict_deflection(x, om, mu, arrays, phase):
     """`_collocate` then `_largest_deflection` at `mu`, one program: `(x, om,
     converged, largest |w|)`; `arrays` as `_Solved.arrays`."""
     rc, wc, basis, grid = arrays
-    x, om, ok = _collocate(x, om, mu, _combine(mu, rc), basis, phase)
-    return x, om, ok, _largest_deflection(x, _combine(mu, wc), basis[0], grid)
+    x, om, ok = _collocate(x, om, mu, combine(mu, rc), basis, phase)
+    return x, om, ok, _largest_deflection(x, combine(mu, wc), basis[0], grid)
 
 
 class _Solved:
@@ -521,15 +539,16 @@ class _Solved:
         self.length = float(m.rom.length) if m.rom else 1.0
         ex, rex = m.exponents, m.reduced_exponents
         grid = jnp.asarray(deflection_grid(m.rom.linear.modes) if m.rom else np.eye(n))
-        levels, mexp, down, (roh, oh) = _basis(rex, ex)
+        levels, mexp, down, self.onehots = _basis(rex, ex)
+        roh, oh = self.onehots
         basis = jax.tree.map(jnp.asarray, (levels, mexp, down))
         for order in range(3, m.order + 1, 2):
             keep = ex[:, :-1].sum(axis=1) + 2 * ex[:, -1] <= order
             rkeep = rex[:, :-1].sum(axis=1) + 2 * rex[:, -1] <= order
             self.arrays[order] = (
-                jnp.asarray(_by_power(rex, np.where(rkeep[:, None],
+                jnp.asarray(by_power(rex, np.where(rkeep[:, None],
                                                     m.reduced_coefficients[:, :r], 0.0), roh)),
-                jnp.asarray(_by_power(ex, np.where(keep[:, None], m.coefficients[:, :n], 0.0),
+                jnp.asarray(by_power(ex, np.where(keep[:, None], m.coefficients[:, :n], 0.0),
                                       oh)), basis, grid)
             self.cycles[order] = []
 
@@ -564,7 +583,7 @@ class _Solved:
         while tries < 12:
             guess, om1 = self.predict(lam0, x0, om0, near, target)
             mu = np.float64(target - self.lambda_cr)
-            x, om, ok = _collocate(guess, np.float64(om1), mu, _combine(mu, rc), basis,
+            x, om, ok = _collocate(guess, np.float64(om1), mu, combine(mu, rc), basis,
                                    self.phase)
             x = np.asarray(x)
             if bool(ok) and np.linalg.norm(x) > 1e-2 * np.linalg.norm(guess):
@@ -609,7 +628,7 @@ class _Solved:
         if sol is None:
             return np.nan
         _, wc, basis, grid = arrays
-        return float(_largest_deflection(sol[0], _combine(sol[2], wc), basis[0], grid)
+        return float(_largest_deflection(sol[0], combine(sol[2], wc), basis[0], grid)
                      ) * self.length
 
 
@@ -959,6 +978,11 @@ class _FirstOrderForce(eqx.Module):
                                 -self.rom.mass_inv @ self.rom.nonlinear_force(z[:n])])
 
 
+def reduced_system(rom, speed, lambda_cr) -> tuple:
+    """`(A(lambda), N)` of `rom` about its Hopf point at `speed` (`hopf_manifold`)."""
+    return _JacobianInLambda(rom, speed, lambda_cr), _FirstOrderForce(rom)
+
+
 def manifold_of(par: dict, order: int, *, style="graph", speed=0.0, lambda_cr=0.0, jacobian=None,
                 force=None, rom=None) -> HopfManifold:
     """A `HopfManifold` from `parametrise_hopf`'s dict (`lambda_cr`: its `mu_c`;
@@ -996,7 +1020,7 @@ def hopf_manifold(rom, point: CriticalPoint, order: int = 7, *,
     bad `order`.
     """
     vh, lam_c = hopf_parameter(rom, point)
-    jac, force = _JacobianInLambda(rom, vh, lam_c), _FirstOrderForce(rom)
+    jac, force = reduced_system(rom, vh, lam_c)
     par = parametrise_hopf(jac, force, lam_c, 2 * rom.size, order, degree=3, masters=masters,
                            style=style)
     return manifold_of(par, order, style=style, speed=vh, lambda_cr=lam_c, jacobian=jac,

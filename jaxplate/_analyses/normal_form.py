@@ -40,13 +40,13 @@ def _derivative(f, order: int):
     return lambda x0, *vs: d(x0, *vs)
 
 
-def complex_multilinear(real_form, x0, args, conj):
+def complex_multilinear(real_form, x0, args, conj, xp=np):
     """A real symmetric multilinear form at complex arguments, by expanding each
     argument into real and imaginary parts (`conj[k]` conjugates argument `k`).
-    Concrete arguments (split on the host) and results."""
+    Concrete arguments (split on the host) and results, or traced with `xp=jnp`."""
     k = len(args)
-    parts = [(np.ascontiguousarray(np.real(a)), np.ascontiguousarray(np.imag(a)))
-             for a in args]
+    split = np.ascontiguousarray if xp is np else jnp.asarray
+    parts = [(split(xp.real(a)), split(xp.imag(a))) for a in args]
     total = 0.0
     for bits in range(2**k):
         vecs, coeff = [], 1.0 + 0.0j
@@ -56,7 +56,7 @@ def complex_multilinear(real_form, x0, args, conj):
                 coeff *= -1j if conj[j] else 1j
             else:
                 vecs.append(parts[j][0])
-        total = total + coeff * np.asarray(real_form(x0, *vecs))
+        total = total + coeff * xp.asarray(real_form(x0, *vecs))
     return total
 
 
