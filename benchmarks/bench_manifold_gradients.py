@@ -102,7 +102,7 @@ def main():
         "in the process: the function's host solve and compiling the traced chain); warm "
         f"at a new design (host rebuild and solve, compiled pullback) {min(warm):.2f} s "
         f"least of 3, {np.median(warm):.2f} s median.",
-        f"- Against the exact cycle (`limit_cycle_function`, shooting): values differ by "
+        "- Against the exact cycle (`limit_cycle_function`, shooting): values differ by "
         + ", ".join(f"{k} {float(vm[k] / ve[k] - 1):+.1e}" for k in KEYS)
         + "; elasticities `(df/dp) p / f`:",
         "",

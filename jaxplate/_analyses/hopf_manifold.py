@@ -267,11 +267,8 @@ def parametrise_hopf(
     probe = np.random.default_rng(0).standard_normal((1, size))
     forms = {}
     for d in range(2, degree + 1):
-        f = _real_form(nonlinear)
-        if like is not None:
-            if d in like[0]["degrees"]:
-                forms[d] = functools.partial(_batched_form, nonlinear)
-        elif np.any(np.asarray(f(*([probe] * d))) != 0):
+        f = _real_form(nonlinear) if like is None else functools.partial(_batched_form, nonlinear)
+        if d in like[0]["degrees"] if like else np.any(np.asarray(f(*([probe] * d))) != 0):
             forms[d] = f
 
     def conj(key):

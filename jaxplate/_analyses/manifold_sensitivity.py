@@ -119,13 +119,13 @@ def manifold_amplitude_function(
 
     `A` (m) is the largest value over the cycle of `|q_k|`, `q_k` the modal
     amplitude of the mode largest at `design` (as `limit_cycle_function`'s: its
-    extremum, smooth in the design), `T` the period (s). The speed, not `lambda`,
-    is held: `lambda` and `lambda_cr` both move with the design. Each call solves
-    the Hopf point from `manifold`'s, builds the manifold of order `order` (default
-    `manifold.order`) with the same masters and solves its cycle, on the host:
-    call `f` and `jax.grad` of it outside `jax.jit`. `jax.grad(lambda d:
-    f(d)["amplitude"])(design)` gives a `Design` of exact derivatives (module
-    docstring).
+    extremum, smooth in the design), `T` the period (s). The speed is held, not
+    `lambda` (as `limit_cycle_function`: an operating point; `lambda` and
+    `lambda_cr` both move with the design). Each call solves the Hopf point from
+    `manifold`'s, builds the manifold of order `order` (default `manifold.order`)
+    with the same masters and solves its cycle, on the host: call `f` outside
+    `jax.jit`. Reverse mode: `jax.grad(lambda d: f(d)["amplitude"])(design)` gives
+    a `Design` of exact derivatives (module docstring).
 
     **Arguments:** `manifold` (a graph-style `HopfManifold` of `build(design, modes,
     nonlinear=True)`, `hopf_manifold`), `design`, `modes`, `speed` (past the Hopf
