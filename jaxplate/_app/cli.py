@@ -27,12 +27,11 @@ EXIT_INTERRUPTED = 130
 
 def _add_physics(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("plate (SI units; defaults: the seed's steel plate)")
-    g.add_argument("--a", type=float, default=0.5, help="length along the flow, m")
-    g.add_argument("--b", type=float, default=0.5, help="width, m")
-    g.add_argument("--h", type=float, default=0.02, help="thickness, m")
-    g.add_argument("--E", type=float, default=2e11, help="Young's modulus, Pa")
-    g.add_argument("--nu", type=float, default=0.3, help="Poisson ratio")
-    g.add_argument("--rho", type=float, default=7800.0, help="plate density, kg/m^3")
+    for flag, default, text in (("a", 0.5, "length along the flow, m"), ("b", 0.5, "width, m"),
+                                ("h", 0.02, "thickness, m"), ("E", 2e11, "Young's modulus, Pa"),
+                                ("nu", 0.3, "Poisson ratio"),
+                                ("rho", 7800.0, "plate density, kg/m^3")):
+        g.add_argument(f"--{flag}", type=float, default=default, help=text)
     g = p.add_argument_group("fluid (default: water on both sides)")
     g.add_argument("--fluid-density", type=float, default=1000.0, help="kg/m^3")
     g.add_argument("--sound-speed", type=float, default=None,
@@ -75,98 +74,91 @@ def _fluid_from_args(args) -> dict | None:
 
 def _modes(values: list[int]):
     """`--modes NS` or `--modes NX NY`."""
-    if len(values) == 1:
-        return values[0]
-    if len(values) == 2:
-        return tuple(values)
+    if len(values) in (1, 2):
+        return values[0] if len(values) == 1 else tuple(values)
     raise ValueError(f"`--modes` takes NS or NX NY, got {len(values)} numbers: {values}.")
 
 
 def _scene_fields(args, name="stability", analyses=("linear",), **fields) -> dict:
-    """The scene's fields from the physics flags (plain data, checked before JAX
-    is imported: `_check_before_jax`)."""
+    """The scene's fields from the physics flags (plain data: `_check_before_jax`)."""
     from .scene_checks import PLATE_KEYS
 
     if "nonlinear" not in fields and any(k != 0.0 for k in args.curvature):
         fields["nonlinear"] = {"curvature": tuple(args.curvature)}
-    return dict(
-        name=name,
-        plate={k: getattr(args, k) for k in PLATE_KEYS},
-        fluid=_fluid_from_args(args),
-        modes=_modes(args.modes),
-        speed_range=(args.v_min, args.v_max),
-        samples=args.samples,
-        analyses=analyses,
-        **fields,
-    )
+    return dict(name=name, plate={k: getattr(args, k) for k in PLATE_KEYS},
+                fluid=_fluid_from_args(args), modes=_modes(args.modes),
+                speed_range=(args.v_min, args.v_max), samples=args.samples,
+                analyses=analyses, **fields)
 
 
 def _scene_from_args(args, name="stability", analyses=("linear",), **fields):
+    """The `Scene` of the flags; under piston theory without `--v-max`, its range's top
+    is the speed of `--lambda-max`."""
+    import dataclasses
+
     from .scene import Scene
 
-    return Scene(**_scene_fields(args, name, analyses, **fields))
+    scene = Scene(**_scene_fields(args, name, analyses, **fields))
+    fluid = scene.design.fluid
+    if args.v_max is None and getattr(args, "fluid", "") == "piston" and fluid is not None:
+        v_top = float(fluid.speed_for_lambda(scene.design.plate, args.lambda_max))
+        scene = dataclasses.replace(scene, speed_range=(args.v_min, v_top))
+    return scene
 
 
-def _cmd_stability(args) -> int:
-    from .run import run_scene
+def _nonlinear_scene(args, name, analyses):
+    return _scene_from_args(args, name, analyses, damping_ratio=args.damping_ratio,
+                            nonlinear={"edges": args.edges, "curvature": tuple(args.curvature)})
 
-    scene = _scene_from_args(args)
-    out = run_scene(scene, args.plot, figures=args.plot is not None, progress=_progress(args),
-                    all_modes=args.all_modes, figure_process=args.drawer)
-    if args.json:
-        payload = {"inputs": out["inputs"], **out["linear"]}
-        print(json.dumps(payload, indent=2))
-    else:
-        print(out["summary"])
-    return _outcome(out)
+
+def _print(args, payload: dict, text: str) -> None:
+    """`payload` as JSON with `--json`, else `text`."""
+    print(json.dumps(payload, indent=2) if args.json else text)
+
+
+def _write_json(folder, name: str, payload: dict) -> pathlib.Path:
+    from .folder import write_atomic
+
+    pathlib.Path(folder).mkdir(parents=True, exist_ok=True)
+    return write_atomic(pathlib.Path(folder, name), json.dumps(payload, indent=2))
 
 
 def _outcome(out: dict) -> int:
-    """A warning on stderr for each figure of `run_scene`'s `out` that failed; the
-    exit status (`EXIT_FIGURE_FAILED` after one). **Raises:** `AnalysisFailed` when
-    an analysis failed as a whole."""
-    for failure in out["figure_failures"]:
-        print(f"jaxplate: warning: figure not drawn: {failure}", file=sys.stderr)
+    """Warn of each figure of `run_scene`'s `out` that failed; the exit status.
+    **Raises:** `AnalysisFailed` when an analysis failed as a whole."""
+    from .folder import warn_figures
+
+    warn_figures(out["figure_failures"])
     if out["failures"]:
         raise AnalysisFailed(" ".join(out["failures"]))
     return EXIT_FIGURE_FAILED if out["figure_failures"] else 0
 
 
-def _nonlinear_args(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("von Karman terms")
-    g.add_argument("--edges", choices=("movable", "immovable"), default="movable",
-                   help="in-plane edge condition (the seed's: movable)")
-    g.add_argument("--damping-ratio", type=float, default=0.0,
-                   help="modal structural damping ratio of the dry modes")
-
-
-def _nonlinear_scene(args, name, analyses):
-    return _scene_from_args(
-        args, name, analyses,
-        nonlinear={"edges": args.edges, "curvature": tuple(args.curvature)},
-        damping_ratio=args.damping_ratio,
-    )
-
-
 def _draw(figure: str, module: str, plot: str, *args, **kwargs) -> list | None:
-    """The files `<module>.<plot>(*args, **kwargs)` writes (a module of this package,
-    imported here: matplotlib may fail to load), or None after a one-line warning
-    naming `figure` (the command, its results written first, exits
-    `EXIT_FIGURE_FAILED`)."""
+    """The files `<module>.<plot>(*args, **kwargs)` writes, or None after a warning
+    naming `figure` (imported here: matplotlib may fail to load)."""
     import importlib
 
-    try:
-        files = getattr(importlib.import_module(f"{__package__}.{module}"), plot)(*args,
-                                                                              **kwargs)
-        return files if isinstance(files, list) else [files]
-    except Exception as e:  # noqa: BLE001 - reported; the results are written
-        print(f"jaxplate: warning: figure not drawn: {figure}: {type(e).__name__}: {e}",
-              file=sys.stderr)
-        return None
+    from .folder import draw, warn_figures
+
+    failures = []
+    files = draw(figure, lambda: getattr(importlib.import_module(f"{__package__}.{module}"),
+                                         plot)(*args, **kwargs), failures=failures)
+    warn_figures(failures)
+    return None if failures else files if isinstance(files, list) else [files]
+
+
+def _cmd_stability(args) -> int:
+    from .run import run_scene
+
+    out = run_scene(_scene_from_args(args), args.plot, figures=args.plot is not None,
+                    progress=_progress(args), all_modes=args.all_modes,
+                    figure_process=args.drawer)
+    _print(args, {"inputs": out["inputs"], **out["linear"]}, out["summary"])
+    return _outcome(out)
 
 
 def _cmd_equilibria(args) -> int:
-    from .folder import write_atomic
     from .jobs import equilibria
     from .run import equilibria_summary
     from .scene import Workspace
@@ -185,22 +177,19 @@ def _cmd_equilibria(args) -> int:
             "was plotted or fitted. Try more --points, fewer --modes, or a --v-max closer "
             "to the divergence speed."
         )
+    payload = {"inputs": scene.inputs(), **res}
+    drawn = []
     if args.plot is not None:
         from .._analyses.stability import stability_map
 
         say(f"figure: stability map over {args.samples} speeds, equilibria.png")
         smap = stability_map(ws.linear_model, max(b.speeds[-1] for b in branches)
                              if branches else args.v_max, num=args.samples)
-        pathlib.Path(args.plot).mkdir(parents=True, exist_ok=True)
-        write_atomic(pathlib.Path(args.plot, "equilibria.json"),
-                     json.dumps({"inputs": scene.inputs(), **res}, indent=2))
+        _write_json(args.plot, "equilibria.json", payload)
         drawn = _draw("buckled states", "plotting", "plot_equilibria", branches, smap,
                       float(ws.plate.h), args.plot, "equilibria")
-    if args.json:
-        print(json.dumps({"inputs": scene.inputs(), **res}, indent=2))
-    else:
-        print(equilibria_summary(res))
-    return EXIT_FIGURE_FAILED if args.plot is not None and drawn is None else 0
+    _print(args, payload, equilibria_summary(res))
+    return 0 if drawn is not None else EXIT_FIGURE_FAILED
 
 
 def _cmd_simulate(args) -> int:
@@ -214,27 +203,23 @@ def _cmd_simulate(args) -> int:
     say = args.progress
     say(f"{'linear' if args.linear else 'reduced (von Karman)'} model, modes {scene.modes}")
     rom = ws.reduced_model if not args.linear else ws.linear_rom
-    n = rom.size
-    theta0 = np.zeros(n)
+    theta0 = np.zeros(rom.size)
     theta0[args.mode] = args.amplitude * float(ws.plate.h)
-    f1 = float(ws.linear_model.natural_frequencies()[0]) / (2 * np.pi)
-    duration = args.periods / f1
+    duration = args.periods / (float(ws.linear_model.natural_frequencies()[0]) / (2 * np.pi))
     say(f"integrating {duration * 1e3:.4g} ms ({args.periods:g} periods) at V = "
         f"{args.speed:g} m/s (diffrax; compiles on the first run)")
-    sim = simulate(rom, args.speed, theta0, np.zeros(n), duration, num_saves=args.saves,
-                   rtol=args.rtol, atol=args.rtol * 1e-2)
+    sim = simulate(rom, args.speed, theta0, np.zeros(rom.size), duration,
+                   num_saves=args.saves, rtol=args.rtol, atol=args.rtol * 1e-2)
     if not bool(sim.successful):
         raise ValueError(
             f"integration failed ({sim.result}); the motion may grow without bound at "
             "this speed (check `jaxplate stability`) or need more steps: shorten "
             "--periods or loosen --rtol."
         )
-    out = {
-        "inputs": scene.inputs(), "speed": args.speed, "duration_s": duration,
-        "initial_mode": args.mode, "initial_amplitude_h": args.amplitude,
-        "num_steps": int(sim.num_steps),
-        "max_abs_theta": np.abs(np.asarray(sim.theta)).max(axis=0).tolist(),
-    }
+    out = {"inputs": scene.inputs(), "speed": args.speed, "duration_s": duration,
+           "initial_mode": args.mode, "initial_amplitude_h": args.amplitude,
+           "num_steps": int(sim.num_steps),
+           "max_abs_theta": np.abs(np.asarray(sim.theta)).max(axis=0).tolist()}
     if args.npz:
         pathlib.Path(args.npz).parent.mkdir(parents=True, exist_ok=True)
         np.savez(args.npz, t=np.asarray(sim.ts), theta=np.asarray(sim.theta),
@@ -246,23 +231,19 @@ def _cmd_simulate(args) -> int:
         drawn = _draw("time history and phase plane", "plotting", "plot_simulation", sim,
                       args.plot, title="simulate", modes=rom.linear.modes)
         out["figures"] = [str(p) for p in drawn or []]
-    if args.json:
-        print(json.dumps(out, indent=2))
-    else:
-        print(f"integrated {duration * 1e3:.3f} ms ({args.periods} periods of the first wet "
-              f"mode at rest) at V = {args.speed} m/s in {int(sim.num_steps)} steps")
-        print(_largest_modes(out["max_abs_theta"], rom.linear.mode_shape))
-        written = [*([args.npz] if args.npz else []), *out.get("figures", [])]
-        if written:
-            print("wrote: " + ", ".join(str(w) for w in written))
+    written = [*([args.npz] if args.npz else []), *out.get("figures", [])]
+    _print(args, out, "\n".join([
+        f"integrated {duration * 1e3:.3f} ms ({args.periods} periods of the first wet "
+        f"mode at rest) at V = {args.speed} m/s in {int(sim.num_steps)} steps",
+        _largest_modes(out["max_abs_theta"], rom.linear.mode_shape),
+        *(["wrote: " + ", ".join(str(w) for w in written)] if written else [])]))
     return 0 if drawn is not None else EXIT_FIGURE_FAILED
 
 
 def _largest_modes(amplitudes: list[float], shape, count: int = 6) -> str:
-    """The `count` largest of the modes' `max |theta|`, largest first, by `(i,j)`
-    label (modes below 1e-9 of the largest, round-off of a symmetry, are left out)."""
-    ny = shape[1]
-    top = max(amplitudes)
+    """The `count` largest `max |theta|` by `(i,j)` label, largest first (those below
+    1e-9 of the largest, round-off of a symmetry, left out)."""
+    ny, top = shape[1], max(amplitudes)
     order = sorted(range(len(amplitudes)), key=lambda k: -amplitudes[k])
     shown = [k for k in order[:count] if amplitudes[k] >= 1e-9 * top]
     rest = len(amplitudes) - len(shown)
@@ -272,8 +253,6 @@ def _largest_modes(amplitudes: list[float], shape, count: int = 6) -> str:
 
 
 def _cmd_flutter(args) -> int:
-    import dataclasses
-
     from .._analyses.critical import critical_points
     from .._analyses.stability import stability_map
     from .jobs import first_elasticities
@@ -283,15 +262,16 @@ def _cmd_flutter(args) -> int:
     loads = None if args.nx == 0 and args.ny == 0 else (args.nx, args.ny)
     scene = _scene_from_args(args, "flutter", ("linear", "critical"),
                              damping_ratio=args.damping_ratio, inplane_loads=loads)
-    design = scene.design
-    if args.v_max is None and args.fluid == "piston" and design.fluid is not None:
-        v_top = float(design.fluid.speed_for_lambda(design.plate, args.lambda_max))
-        scene = dataclasses.replace(scene, speed_range=(args.v_min, v_top))
+    fluid = scene.design.fluid
     ws = Workspace(scene)
     say = args.progress
-    say(f"linear model ({'in vacuo' if design.fluid is None else args.fluid}, modes "
+    say(f"linear model ({'in vacuo' if fluid is None else args.fluid}, modes "
         f"{scene.modes}) (compiles on the first run)")
     model = ws.linear_model
+
+    def lam(v) -> float:
+        return float(model.dynamic_pressure_parameter(v))
+
     say(f"stability sweep over {args.samples} speeds")
     smap = stability_map(model, scene.speed_range[1], v_min=args.v_min, num=args.samples)
     v_max = float(smap.speeds[-1])  # the default top (twice the first divergence) resolved
@@ -302,14 +282,12 @@ def _cmd_flutter(args) -> int:
         row = {"transition": t.kind, "sweep_speed": t.speed,
                "before": list(t.before), "after": list(t.after)}
         if p is not None:
-            v = float(p.speed)
-            row.update(p.to_dict(), lambda_=float(model.dynamic_pressure_parameter(v)),
-                       status=p.status)
+            row.update(p.to_dict(), lambda_=lam(float(p.speed)), status=p.status)
         rows.append(row)
     if not args.no_sensitivities:
         say("elasticities by implicit differentiation")
     table = {} if args.no_sensitivities else first_elasticities(ws, cps)
-    fluid_name = "vacuum" if design.fluid is None else args.fluid
+    fluid_name = "vacuum" if fluid is None else args.fluid
     piston = fluid_name == "piston"
     extra = {}
     if piston:
@@ -317,15 +295,13 @@ def _cmd_flutter(args) -> int:
         # q = rho U^2 / 2 at beta = sqrt(M^2 - 1)) matters. A stated sound speed fixes
         # U = M c; the critical lambda is reached there at the density rho_c.
         c = AIR_SOUND_SPEED if args.sound_speed is None else args.sound_speed
-        u_mach = float(design.fluid.mach) * c
-        rho = float(design.fluid.rho)
+        u_mach, rho = float(fluid.mach) * c, float(fluid.rho)
         for r in rows:
             if "kind" in r:
                 r["dynamic_pressure_pa"] = 0.5 * rho * r["speed"] ** 2
                 r["density_at_mach_speed"] = 2.0 * r["dynamic_pressure_pa"] / u_mach**2
         extra = {"sound_speed": c, "speed_at_mach": u_mach,
-                 "lambda_range": [float(model.dynamic_pressure_parameter(v))
-                                  for v in (args.v_min, v_max)],
+                 "lambda_range": [lam(v) for v in (args.v_min, v_max)],
                  "note": "piston theory: U and M are independent; only lambda (q = rho "
                          "U^2 / 2 at beta = sqrt(M^2 - 1)) matters. U = M c at the stated "
                          "sound speed reaches the critical lambda at the density `rho_c`."}
@@ -336,7 +312,7 @@ def _cmd_flutter(args) -> int:
         if piston:  # as the text: lambda, q and rho_c, no speed at odds with the Mach number
             out.pop("speed_range")
             for r in out["critical_points"]:
-                r["sweep_lambda"] = float(model.dynamic_pressure_parameter(r.pop("sweep_speed")))
+                r["sweep_lambda"] = lam(r.pop("sweep_speed"))
                 r.pop("speed", None)
                 if "kind" in r:
                     r["q"] = r.pop("dynamic_pressure_pa")
@@ -346,7 +322,7 @@ def _cmd_flutter(args) -> int:
     if piston:
         lo, hi = extra["lambda_range"]
         print(f"critical points on lambda in [{lo:.6g}, {hi:.6g}] (piston theory, "
-              f"M = {float(design.fluid.mach):g}, rho = {rho:g} kg/m^3):")
+              f"M = {float(fluid.mach):g}, rho = {rho:g} kg/m^3):")
         print(f"  (U and M are independent here; at c = {c:g} m/s the flow speed is "
               f"U = M c = {u_mach:.6g} m/s, critical at the density rho_c below)")
     else:
@@ -356,21 +332,21 @@ def _cmd_flutter(args) -> int:
         print(f"  none: the plate is stable on this range; raise {hint} to look further.")
     for r in rows:
         if "kind" not in r:
-            at = (f"lambda = {float(model.dynamic_pressure_parameter(r['sweep_speed'])):.8g}"
-                  if piston else f"{r['sweep_speed']:.8g} m/s")
+            at = f"lambda = {lam(r['sweep_speed']):.8g}" if piston else \
+                f"{r['sweep_speed']:.8g} m/s"
             print(f"  {r['transition']:>16s} at {at} (sweep only)")
             continue
-        label = r["transition"] if r["transition"] != r["kind"] else ""
-        label = f"{r['kind']} ({label})" if label else r["kind"]
+        label = r["kind"] if r["transition"] == r["kind"] else \
+            f"{r['kind']} ({r['transition']})"
         status = "" if r["converged"] else "  NOT CONVERGED: " + r["status"]
+        steps = newton_steps(r["newton_steps"])
         if piston:
             print(f"  {label:>36s}: lambda = {r['lambda_']:.10g}, "
                   f"q = {r['dynamic_pressure_pa']:.6g} Pa, f = {r['frequency_hz']:.4f} Hz, "
-                  f"rho_c = {r['density_at_mach_speed']:.6g} kg/m^3, "
-                  f"{newton_steps(r['newton_steps'])}" + status)
-            continue
-        print(f"  {label:>36s}: V = {r['speed']:.10g} m/s, lambda = {r['lambda_']:.6g}, "
-              f"f = {r['frequency_hz']:.4f} Hz, {newton_steps(r['newton_steps'])}" + status)
+                  f"rho_c = {r['density_at_mach_speed']:.6g} kg/m^3, {steps}" + status)
+        else:
+            print(f"  {label:>36s}: V = {r['speed']:.10g} m/s, lambda = {r['lambda_']:.6g}, "
+                  f"f = {r['frequency_hz']:.4f} Hz, {steps}" + status)
     for kind, el in table.items():
         print(f"elasticities (dV/dp * p/V) of the first {kind} speed:")
         for name, e in el.items():
@@ -379,35 +355,18 @@ def _cmd_flutter(args) -> int:
     return 0
 
 
-def _add_fluid_model(p: argparse.ArgumentParser, lambda_max: float):
-    g = p.add_argument_group("fluid model and loads")
-    g.add_argument("--fluid", choices=("water", "piston"), default="water",
-                   help="two-sided potential flow (water) or supersonic piston theory")
-    g.add_argument("--mach", type=float, default=2.0, help="Mach number (piston)")
-    g.add_argument("--air-density", type=float, default=1.225, help="kg/m^3 (piston)")
-    g.add_argument("--no-aero-damping", action="store_true",
-                   help="drop piston theory's aerodynamic damping (coalescence flutter)")
-    g.add_argument("--lambda-max", type=float, default=lambda_max,
-                   help="top of the range in lambda when --v-max is not given (piston)")
-    return g
-
-
 class Progress:
-    """The command line's progress on stderr. `say(message)` prints `[elapsed]
-    message` (time from the command's start) as a stage starts; a stage still
-    running after `heartbeat` seconds is named again every `heartbeat` seconds
-    (one Newton solve or compilation can take minutes); `close(status)` prints the
-    closing line, with the total time. `quiet`: prints nothing."""
+    """The command line's progress on stderr: `say(message)` prints `[elapsed] message`
+    as a stage starts; a stage still running after `heartbeat` seconds is named again
+    every `heartbeat` seconds (one compilation can take minutes); `close(status)`
+    prints the closing line. `quiet`: prints nothing."""
 
     def __init__(self, quiet: bool = False, heartbeat: float | None = 15.0,
                  start: float | None = None):
-        self.quiet = quiet
+        self.quiet, self._period = quiet, heartbeat
         self._start = time.perf_counter() if start is None else start
-        self._period = heartbeat
         self._stage = None  # [message, when it started, when it was last printed]
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._beat = None
+        self._lock, self._stop, self._beat = threading.Lock(), threading.Event(), None
 
     def _print(self, text: str) -> None:
         print(f"[{time.perf_counter() - self._start:6.1f} s] {text}", file=sys.stderr,
@@ -435,8 +394,7 @@ class Progress:
                     self._stage[2] = now
 
     def close(self, status: int | None) -> None:
-        """Stop the heartbeat; print the closing line unless the command stopped
-        with an error (`status` None: its message is the last line)."""
+        """Stop the heartbeat; the closing line unless `status` is None (an error)."""
         self._stop.set()
         if self._beat is not None:
             self._beat.join()
@@ -445,27 +403,20 @@ class Progress:
 
 
 def _progress(args):
-    """The command's `Progress` (`main` makes it), or None when `--quiet`."""
-    say = args.progress
-    return None if say.quiet else say
+    """The command's `Progress`, or None when `--quiet`."""
+    return None if args.progress.quiet else args.progress
 
 
 def _cmd_bifurcation(args) -> int:
-    import dataclasses
-
     from .._analyses.bifurcation import bifurcation_diagram
     from .report_bifurcation import bifurcation_summary
     from .scene import Workspace
 
     scene = _nonlinear_scene(args, "bifurcation", ())
-    design = scene.design
-    if args.v_max is None and args.fluid == "piston" and design.fluid is not None:
-        v_top = float(design.fluid.speed_for_lambda(design.plate, args.lambda_max))
-        scene = dataclasses.replace(scene, speed_range=(args.v_min, v_top))
     ws = Workspace(scene)
     v_max = scene.speed_range[1]
     if v_max is None:
-        v_max = 2.0 * float(_first_divergence(ws))
+        v_max = 2.0 * _first_divergence(ws)
     diagram = bifurcation_diagram(
         ws.reduced_model, v_max, v_min=args.v_min, num=args.samples,
         orders=tuple(args.orders), cycles=args.cycles,
@@ -475,20 +426,12 @@ def _cmd_bifurcation(args) -> int:
     out = {"inputs": scene.inputs(), **diagram.to_dict()}
     drawn = []
     if args.plot is not None:
-        from .folder import write_atomic
-
-        pathlib.Path(args.plot).mkdir(parents=True, exist_ok=True)
-        saved = write_atomic(pathlib.Path(args.plot, "bifurcation.json"),
-                             json.dumps(out, indent=2))
+        saved = _write_json(args.plot, "bifurcation.json", out)
         drawn = _draw("bifurcation diagram", "plotting_bifurcation", "plot_bifurcation",
                       diagram, args.plot, title=args.fluid)
         out["figures"] = [str(p) for p in [*(drawn or []), saved]]
-    if args.json:
-        print(json.dumps(out, indent=2))
-    else:
-        print(bifurcation_summary(diagram))
-        if args.plot is not None:
-            print("wrote " + ", ".join(out["figures"]))
+    _print(args, out, bifurcation_summary(diagram) + (
+        "\nwrote " + ", ".join(out["figures"]) if args.plot is not None else ""))
     return 0 if drawn is not None else EXIT_FIGURE_FAILED
 
 
@@ -496,8 +439,8 @@ def _first_divergence(ws) -> float:
     """The first divergence speed, which sets the default range."""
     import numpy as np
 
-    vd = np.asarray(ws.linear_model.divergence_speeds()) if ws.linear_model.conservative \
-        else np.array([np.inf])
+    model = ws.linear_model
+    vd = np.asarray(model.divergence_speeds()) if model.conservative else np.array([np.inf])
     if not np.isfinite(vd[0]):
         raise ValueError("no divergence speed to set the default range: give --v-max "
                          "(or --lambda-max with --fluid piston).")
@@ -510,33 +453,53 @@ def _cmd_convergence(args) -> int:
     scene = _scene_from_args(args, "convergence", ("linear",))
     res = convergence(scene, args.quantity, args.plate_ladder, args.fluid_ladder,
                       v_max=args.v_max, progress=_progress(args))
-    if args.json:
-        print(json.dumps({"inputs": scene.inputs(), **res}, indent=2))
-    else:
-        print(convergence_summary(res))
+    _print(args, {"inputs": scene.inputs(), **res}, convergence_summary(res))
     return 0
 
 
-def _figure_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--all-modes", action="store_true",
-                   help="V-f figures show every mode (default: zoomed to the modes that "
-                        "matter: the two lowest and those in a transition)")
-
-
 def _cmd_run(args) -> int:
+    from .cache import light_compilation
     from .run import run_scene
     from .scene import Scene, default_scene
     from .scene_checks import results_folder
 
     scene = default_scene() if args.scene is None else Scene.from_json(args.scene)
     out_dir = pathlib.Path(args.out) if args.out else results_folder(scene.name)
-    from .cache import light_compilation
-
     with light_compilation("bifurcation" not in scene.analyses):
         out = run_scene(scene, out_dir, progress=_progress(args), all_modes=args.all_modes,
                         figure_process=args.drawer)
     print(out["summary"])
     return _outcome(out)
+
+
+def _cmd_study(args) -> int:
+    """`jaxplate sweep` and `jaxplate optimize`: the scene file's block, run and summed up."""
+    from . import optimize_cmd, sweep_cmd
+    from .folder import warn_figures
+    from .scene_checks import results_folder
+
+    sweep = args.command == "sweep"
+    if sweep and args.chunk_size is not None and args.chunk_size < 1:
+        raise ValueError(f"`--chunk-size` must be a positive integer, got {args.chunk_size}.")
+    read, run, summary = ((sweep_cmd.read_sweep_scene, sweep_cmd.run_sweep,
+                           sweep_cmd.sweep_summary) if sweep else
+                          (optimize_cmd.read_optimize_scene, optimize_cmd.run_optimize,
+                           optimize_cmd.optimize_summary))
+    scene, block = read(args.scene)
+    out_dir = (pathlib.Path(args.out) if args.out
+               else results_folder(scene.name, f"-{args.command}"))
+    options = {"chunk_size": args.chunk_size, "method": args.method} if sweep else {}
+    s = run(scene, block, out_dir, progress=not args.quiet, **options)
+    print(summary(s))
+    warn_figures(s["figure_failures"])
+    if not sweep and s["result"] != "successful":
+        from .._solution import RESULTS, result_message
+
+        print(f"jaxplate: study {s['result']} after {s['steps']} steps (constraint "
+              f"violation {s['violation']:.3g}): "
+              f"{result_message(getattr(RESULTS, s['result']))}", file=sys.stderr)
+        return 1
+    return EXIT_FIGURE_FAILED if s["figure_failures"] else 0
 
 
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -555,43 +518,79 @@ class _Parser(argparse.ArgumentParser):
 
 
 class _Version(argparse.Action):
-    """`--version`, looked up only when asked (importing importlib.metadata took 0.08 s)."""
+    """`--version`, looked up only when asked (importing importlib.metadata is slow)."""
 
     def __init__(self, option_strings, dest, **kwargs):
         super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
 
-    def __call__(self, parser, namespace, values, option_string=None):
+    def __call__(self, parser, *_):
         from .. import __version__
 
         print(f"jaxplate {__version__}")  # on standard output, as argparse's own does
         parser.exit()
 
 
+def _add_fluid_model(p: argparse.ArgumentParser, lambda_max: float):
+    g = p.add_argument_group("fluid model and loads")
+    g.add_argument("--fluid", choices=("water", "piston"), default="water",
+                   help="two-sided potential flow (water) or supersonic piston theory")
+    g.add_argument("--mach", type=float, default=2.0, help="Mach number (piston)")
+    g.add_argument("--air-density", type=float, default=1.225, help="kg/m^3 (piston)")
+    g.add_argument("--no-aero-damping", action="store_true",
+                   help="drop piston theory's aerodynamic damping (coalescence flutter)")
+    g.add_argument("--lambda-max", type=float, default=lambda_max,
+                   help="top of the range in lambda when --v-max is not given (piston)")
+    return g
+
+
+def _add_nonlinear(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("von Karman terms")
+    g.add_argument("--edges", choices=("movable", "immovable"), default="movable",
+                   help="in-plane edge condition (the seed's: movable)")
+    _add_damping(g)
+
+
+def _add_damping(g) -> None:
+    g.add_argument("--damping-ratio", type=float, default=0.0,
+                   help="modal structural damping ratio of the dry modes")
+
+
+def _add_outputs(p: argparse.ArgumentParser, plot: str | None = None,
+                 json_help: str = "print results as JSON") -> None:
+    """`--json`, and `--plot DIR` whose help is `write {plot} to DIR`."""
+    p.add_argument("--json", action="store_true", help=json_help)
+    if plot is not None:
+        p.add_argument("--plot", metavar="DIR", default=None, help=f"write {plot} to DIR")
+
+
+def _add_all_modes(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--all-modes", action="store_true",
+                   help="V-f figures show every mode (default: zoomed to the modes that "
+                        "matter: the two lowest and those in a transition)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="jaxplate",
-        description="Flutter and divergence of a simply supported plate in flow.",
-    )
+        prog="jaxplate", description="Flutter and divergence of a simply supported plate in flow.")
     parser.add_argument("--version", action=_Version, help="show the version and exit")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    p = sub.add_parser("stability", help="linear stability against flow speed")
-    _add_physics(p)
-    p.add_argument("--json", action="store_true", help="print results as JSON")
-    p.add_argument("--plot", metavar="DIR", default=None,
-                   help="write V-f and V-g figures and results.json to DIR")
-    _figure_args(p)
-    p.set_defaults(func=_cmd_stability)
-    p = sub.add_parser("equilibria", help="buckled states past divergence, with stability")
-    _add_physics(p)
-    _nonlinear_args(p)
+
+    def command(name, func, text, physics=True):
+        p = sub.add_parser(name, help=text)
+        p.set_defaults(func=func)
+        if physics:
+            _add_physics(p)
+        return p
+
+    p = command("stability", _cmd_stability, "linear stability against flow speed")
+    _add_outputs(p, "V-f and V-g figures and results.json")
+    _add_all_modes(p)
+    p = command("equilibria", _cmd_equilibria, "buckled states past divergence, with stability")
+    _add_nonlinear(p)
     p.add_argument("--points", type=int, default=40, help="speeds on the branch")
-    p.add_argument("--json", action="store_true", help="print results as JSON")
-    p.add_argument("--plot", metavar="DIR", default=None,
-                   help="write equilibria.png and equilibria.json to DIR")
-    p.set_defaults(func=_cmd_equilibria)
-    p = sub.add_parser("simulate", help="integrate the nonlinear model in time (diffrax)")
-    _add_physics(p)
-    _nonlinear_args(p)
+    _add_outputs(p, "equilibria.png and equilibria.json")
+    p = command("simulate", _cmd_simulate, "integrate the nonlinear model in time (diffrax)")
+    _add_nonlinear(p)
     p.add_argument("--speed", type=float, required=True, help="flow speed, m/s")
     p.add_argument("--mode", type=int, default=0,
                    help="index of the plate mode displaced initially (0 = (1,1))")
@@ -602,26 +601,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--saves", type=int, default=2001, help="saved time points")
     p.add_argument("--rtol", type=float, default=1e-8, help="integrator tolerance")
     p.add_argument("--linear", action="store_true", help="drop the von Karman terms")
-    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    _add_outputs(p, json_help="print a JSON summary")
     p.add_argument("--npz", default=None, help="save t, theta, theta_dot to this NPZ file")
     p.add_argument("--plot", metavar="DIR", default=None,
                    help="write time_history.png and phase.png to DIR")
-    p.set_defaults(func=_cmd_simulate)
-    p = sub.add_parser("flutter", help="critical points by Newton, with sensitivities")
-    _add_physics(p)
+    p = command("flutter", _cmd_flutter, "critical points by Newton, with sensitivities")
     g = _add_fluid_model(p, lambda_max=1500.0)
-    g.add_argument("--damping-ratio", type=float, default=0.0,
-                   help="modal structural damping ratio of the dry modes")
-    g.add_argument("--nx", type=float, default=0.0, help="in-plane force Nx, N/m (tension +)")
-    g.add_argument("--ny", type=float, default=0.0, help="in-plane force Ny, N/m (tension +)")
+    _add_damping(g)
+    for f in ("x", "y"):
+        g.add_argument(f"--n{f}", type=float, default=0.0,
+                       help=f"in-plane force N{f}, N/m (tension +)")
     p.add_argument("--no-sensitivities", action="store_true", help="skip the elasticities")
-    p.add_argument("--json", action="store_true", help="print results as JSON")
-    p.set_defaults(func=_cmd_flutter)
-    p = sub.add_parser("bifurcation",
-                       help="bifurcation diagram: limit cycles, nonlinear modes, buckled states")
-    _add_physics(p)
+    _add_outputs(p)
+    p = command("bifurcation", _cmd_bifurcation,
+                "bifurcation diagram: limit cycles, nonlinear modes, buckled states")
     _add_fluid_model(p, lambda_max=1000.0)
-    _nonlinear_args(p)
+    _add_nonlinear(p)
     g = p.add_argument_group("diagram")
     g.add_argument("--orders", type=int, nargs="+", default=[3, 5, 7],
                    help="orders of the nonlinear mode's amplitude curves (odd)")
@@ -631,13 +626,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "the range's top and 1.5 lambda_cr)")
     g.add_argument("--rhombs", type=int, default=3,
                    help="direct integrations started on the nonlinear mode")
-    p.add_argument("--json", action="store_true", help="print results as JSON")
-    p.add_argument("--plot", metavar="DIR", default=None,
-                   help="write bifurcation.png (and backbone.png) and bifurcation.json to DIR")
-    p.set_defaults(func=_cmd_bifurcation)
-    p = sub.add_parser("convergence",
-                       help="one quantity against the mode counts Ns and N1, extrapolated")
-    _add_physics(p)
+    _add_outputs(p, "bifurcation.png (and backbone.png) and bifurcation.json")
+    p = command("convergence", _cmd_convergence,
+                "one quantity against the mode counts Ns and N1, extrapolated")
     g = p.add_argument_group("convergence check")
     g.add_argument("--quantity", choices=("frequency", "divergence", "flutter"),
                    default="divergence", help="what to converge")
@@ -645,17 +636,28 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="NS", help="plate mode counts per direction to try")
     g.add_argument("--fluid-ladder", type=int, nargs="+", default=[8, 12, 16, 24, 32],
                    metavar="N1", help="circulation mode counts per direction to try")
-    p.add_argument("--json", action="store_true", help="print results as JSON")
-    p.set_defaults(func=_cmd_convergence)
-    p = sub.add_parser("run", help="run a scene (default: the seed plate in water)")
+    _add_outputs(p)
+    p = command("run", _cmd_run, "run a scene (default: the seed plate in water)", False)
     p.add_argument("scene", nargs="?", default=None, help="scene JSON file")
     p.add_argument("--out", default=None, help="results folder (default results/NAME)")
-    _figure_args(p)
-    p.set_defaults(func=_cmd_run)
-    from .sweep_cmd import add_parser as add_sweep_parser
-    add_sweep_parser(sub)
-    from .optimize_cmd import add_parser as add_optimize_parser
-    add_optimize_parser(sub)
+    _add_all_modes(p)
+    p = command("sweep", _cmd_study,
+                "a critical speed and its gradient over a grid of designs (vmap)", False)
+    p.add_argument("scene", help='scene JSON file with a top-level "sweep" block')
+    p.add_argument("--out", default=None, help="results folder (default results/NAME-sweep)")
+    p.add_argument("--chunk-size", type=int, default=None,
+                   help="designs per compiled chunk (default: the scene's, else 32 per "
+                        "device)")
+    p.add_argument("--method", choices=("vmap", "map"), default="vmap",
+                   help="per device: vectorise the chunk (vmap), or run its designs one "
+                        "after another in one program (map: faster when a swept length "
+                        "changes the kernel's quadrature, or Newton counts differ)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
+    p = command("optimize", _cmd_study, "a flutter-margin design study (quasi-Newton or "
+                "optax, augmented Lagrangian)", False)
+    p.add_argument("scene", help='scene JSON file with a top-level "optimize" block')
+    p.add_argument("--out", default=None, help="results folder (default results/NAME-optimize)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     for p in sub.choices.values():  # every command has --quiet
         if "--quiet" not in p._option_string_actions:
             p.add_argument("--quiet", action="store_true",
@@ -668,23 +670,14 @@ def build_parser() -> argparse.ArgumentParser:
 #: decides per scene (a scene with the bifurcation diagram runs its shooting
 #: programs many times); `bifurcation`, `sweep` and `optimize` compile fully.
 _COMPILE_BOUND = {"stability", "flutter", "equilibria", "simulate", "convergence"}
-
-
-def _draws_in_a_second_process(args) -> bool:
-    return args.command == "run" or (args.command == "stability" and args.plot is not None)
-
-
+#: Commands whose progress is a tqdm bar of their own: no heartbeat lines.
+_OWN_BAR = {"sweep", "optimize"}
 #: True in the console script's own process (`entry`), which ends with the command.
 _OWN_PROCESS = False
 
 
-#: Commands whose progress is a tqdm bar of their own: no heartbeat lines.
-_OWN_BAR = {"sweep", "optimize"}
-
-
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    """`warnings.showwarning` for the command line: `jaxplate: warning: ...`, one
-    line, without the category and source line Python's default prints."""
+    """`warnings.showwarning` for the command line: `jaxplate: warning: ...`, one line."""
     text = " ".join(str(message).split())
     print(f"jaxplate: warning: {text}", file=sys.stderr if file is None else file, flush=True)
 
@@ -702,8 +695,7 @@ _SCENE_FLAGS = {
 
 def _check_before_jax(args) -> None:
     """The checks of the flags and the scene file that need no JAX, run before it is
-    imported: bad input is answered at once. **Raises:** `ValueError` naming the flag
-    or the scene field."""
+    imported. **Raises:** `ValueError` naming the flag or the scene field."""
     from . import scene_checks as sc
 
     for flag in ("out", "plot"):
@@ -773,26 +765,29 @@ def _check_flags(args, sc, scene: dict) -> None:
         sc.count("--saves", args.saves, "saved time points")
 
 
+def _error(e: ValueError, parser, command: str) -> int:
+    print(f"jaxplate: error: {e}{_flag_hint(str(e), parser, command)}", file=sys.stderr)
+    return 2
+
+
 def main(argv=None) -> int:
     started = time.perf_counter()
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
     if extra:  # the subcommand's usage and flags, not the top level's
-        _subparser(parser, args.command).error(
-            f"unrecognized arguments: {' '.join(extra)}")
+        _subparser(parser, args.command).error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         _check_before_jax(args)
     except ValueError as e:
-        print(f"jaxplate: error: {e}{_flag_hint(str(e), parser, args.command)}",
-              file=sys.stderr)
-        return 2
+        return _error(e, parser, args.command)
     args.progress = Progress(args.quiet, None if args.command in _OWN_BAR else 15.0,
                              start=started)
     from .figure_process import FigureDrawer
 
     # Started before this process imports JAX: the figure process's own imports
     # (matplotlib) run on the other core meanwhile (`import jaxplate` loads nothing).
-    args.drawer = FigureDrawer(_draws_in_a_second_process(args))
+    args.drawer = FigureDrawer(args.command == "run" or (args.command == "stability"
+                                                         and args.plot is not None))
     code = None
     try:
         with warnings.catch_warnings():
@@ -803,9 +798,7 @@ def main(argv=None) -> int:
         print(f"jaxplate: analysis failed: {e}", file=sys.stderr)
         return 1
     except ValueError as e:
-        print(f"jaxplate: error: {e}{_flag_hint(str(e), parser, args.command)}",
-              file=sys.stderr)
-        return 2
+        return _error(e, parser, args.command)
     finally:
         args.drawer.close(kill=code is None)  # after an error: no figure to wait for
         args.progress.close(code)
@@ -822,9 +815,9 @@ def _run_command(args) -> int:
     jax.config.update("jax_enable_x64", True)
     enable_compilation_cache()  # $XDG_CACHE_HOME/jaxplate/jax; JAXPLATE_NO_CACHE=1: off
     if _OWN_PROCESS:
-        # The imports made most of the process's objects and no garbage (`entry`
-        # held collection off): set them aside, never scanned again, and collect
-        # as usual from here. In-process callers' GC is left alone.
+        # The imports made most of the process's objects and no garbage (`entry` held
+        # collection off): set them aside, never scanned again. In-process callers'
+        # GC is left alone.
         gc.freeze()
         gc.enable()
     with light_compilation(args.command in _COMPILE_BOUND):
@@ -832,17 +825,14 @@ def _run_command(args) -> int:
 
 
 def entry() -> None:
-    """The `jaxplate` console script and `python -m jaxplate`: `main()`, then exit
-    without the interpreter's teardown (JAX's and XLA's clean-up), once the output is
-    flushed: every file is written and closed and
-    every thread joined by then (an error raised by `main` exits the usual way).
-    Garbage collection is off until `main` has imported what it needs.
+    """The `jaxplate` console script and `python -m jaxplate`: `main()` with garbage
+    collection off until its imports are done, then exit without the interpreter's
+    teardown once the output is flushed (every file is closed, every thread joined).
 
-    Before equinox is imported, `EQX_ON_ERROR` defaults to `nan` here (equinox reads
-    it once, at import): a failed run-time check (`eqx.error_if`) gives NaN, which
-    the analyses report as a failed solve, instead of raising through a host
-    callback, and a program without host callbacks is one JAX's persistent cache
-    keeps. Library users keep equinox's default (`raise`)."""
+    `EQX_ON_ERROR` defaults to `nan` here, before equinox is imported: a failed
+    `eqx.error_if` gives NaN, which the analyses report as a failed solve, instead of
+    raising through a host callback, and a program without host callbacks is one
+    JAX's persistent cache keeps. Library users keep equinox's default (`raise`)."""
     global _OWN_PROCESS
     _OWN_PROCESS = True
     _exit_on_interrupt()
@@ -858,15 +848,12 @@ def entry() -> None:
 
 
 def _exit_on_interrupt() -> None:
-    """Ctrl-C (SIGINT) ends the console script's process at once: one line on
-    stderr, the figure process killed, exit status `EXIT_INTERRUPTED`, by
-    `os._exit`. A `KeyboardInterrupt` would wait for the main thread to leave XLA
-    (a compilation: seconds), then unwind through the threads' work and the
-    interpreter's shutdown, which aborted the process when it stopped a thread in
-    XLA's code (SIGABRT, "FATAL: exception not rethrown"). The signal's wakeup fd
-    wakes a thread of its own at once; the handler, run by the main thread between
-    two bytecodes, is the fallback. Nothing is left half-written: files are renamed
-    into place whole, and a folder without its `complete` stamp is incomplete."""
+    """Ctrl-C ends the console script's process at once (one line on stderr, the figure
+    process killed, exit status `EXIT_INTERRUPTED`, by `os._exit`): a
+    `KeyboardInterrupt` would wait for XLA to return, then could abort the process
+    in XLA's code. A thread woken by the signal's wakeup fd acts at once; the handler
+    is the fallback. Files are renamed into place whole, and a folder without its
+    `complete` stamp is incomplete."""
     import signal
 
     once = threading.Lock()
@@ -877,8 +864,7 @@ def _exit_on_interrupt() -> None:
         if not once.acquire(blocking=False):
             return
         os.write(2, message)
-        # Looked up, not imported (the main thread may hold the import lock): no
-        # figure process runs before its module is imported.
+        # Looked up, not imported (the main thread may hold the import lock).
         drawers = sys.modules.get(f"{__package__}.figure_process")
         if drawers is not None:
             drawers.kill_all()
@@ -898,18 +884,16 @@ def _exit_on_interrupt() -> None:
 
 
 #: jaxlib releases whose XLA has `--xla_cpu_use_fusion_emitters` (checked on 0.10.2):
-#: an XLA flag that XLA does not know aborts the process, so outside this range the
-#: command line leaves XLA_FLAGS alone.
+#: an XLA flag that XLA does not know aborts the process.
 _EMITTER_FLAG_JAXLIB = ((0, 5), (0, 11))
 _EMITTER_FLAG = "--xla_cpu_use_fusion_emitters=false"
 
 
 def light_xla_flags(command: str, flags: str, jaxlib: tuple[int, ...] | None) -> str:
-    """`XLA_FLAGS` for the console script's process: the compile-bound commands
-    (`_COMPILE_BOUND` and `run`) compile with XLA's older CPU fusion emitters, which
-    compile several times faster, unless `JAXPLATE_FULL_OPTIMIZATION=1`, the
-    variable already names the flag, or this jaxlib is not known to have it.
-    Process-wide: XLA reads the variable once, when JAX starts its CPU backend."""
+    """`XLA_FLAGS` for the console script: the compile-bound commands (`_COMPILE_BOUND`
+    and `run`) compile with XLA's older, faster-compiling CPU fusion emitters, unless
+    `JAXPLATE_FULL_OPTIMIZATION=1`, `flags` already names the flag, or `jaxlib` is not
+    known to have it (XLA reads the variable once, when JAX starts its CPU backend)."""
     lo, hi = _EMITTER_FLAG_JAXLIB
     if (command not in _COMPILE_BOUND | {"run"} or "xla_cpu_use_fusion_emitters" in flags
             or jaxlib is None or not lo <= jaxlib[:2] < hi
@@ -942,8 +926,7 @@ _AMBIGUOUS = {"rho"}
 
 
 def _subparser(parser, command: str) -> argparse.ArgumentParser:
-    """The parser of subcommand `command` (argparse keeps the subcommands among the
-    top-level parser's actions)."""
+    """The parser of subcommand `command` (among the top-level parser's actions)."""
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction) and command in action.choices:
             return action.choices[command]
@@ -951,16 +934,14 @@ def _subparser(parser, command: str) -> argparse.ArgumentParser:
 
 
 def _flag_hint(message: str, parser, command: str) -> str:
-    """` (flags: `v_max` is --v-max, ...)` for the library names a message quotes in
-    backticks that are flags of `command` (the library names its arguments; the
-    command line spells them differently)."""
+    """` (on the command line `v_max` is --v-max, ...)` for the library argument names
+    that `message` quotes in backticks and that are flags of `command`."""
     flags = {}
     for a in _subparser(parser, command)._actions:
         longs = [o for o in a.option_strings if o.startswith("--")]
         if longs:
             flags[a.dest] = longs[0]
-    flags.update({k: v for k, v in _FLAG_ALIASES.items()
-                  if v in flags.values()})
+    flags.update({k: v for k, v in _FLAG_ALIASES.items() if v in flags.values()})
     named = []
     for name in re.findall(r"`([A-Za-z_][A-Za-z0-9_]*)`", message):
         flag = flags.get(name)

@@ -27,8 +27,6 @@ failed (one warning each).
 """
 
 import json
-import pathlib
-import sys
 
 import numpy as np
 
@@ -36,18 +34,6 @@ OPTIMIZE_KEYS = ("study", "variables", "operating_speed", "margin", "fixed_mass"
                  "aggregate", "rho", "kinds", "optimizer", "max_steps", "inner_steps",
                  "gtol", "ctol", "penalty", "penalty_growth", "max_step")
 OPTIMIZERS = ("quasi_newton", "adam", "sgd", "adabelief", "lion")
-
-
-def add_parser(subparsers) -> None:
-    """Add the `optimize` command to the command line's subparsers."""
-    p = subparsers.add_parser(
-        "optimize",
-        help="a flutter-margin design study (quasi-Newton or optax, augmented Lagrangian)")
-    p.add_argument("scene", help='scene JSON file with a top-level "optimize" block')
-    p.add_argument("--out", default=None,
-                   help="results folder (default results/NAME-optimize)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=run_optimize_command)
 
 
 def read_optimize_scene(path):
@@ -325,26 +311,4 @@ def _plot_vg(path, before, after):
     return path
 
 
-def run_optimize_command(args) -> int:
-    """The `jaxplate optimize` handler."""
-    scene, block = read_optimize_scene(args.scene)
-    from .scene_checks import results_folder
-
-    out_dir = pathlib.Path(args.out) if args.out else results_folder(scene.name, "-optimize")
-    summary = run_optimize(scene, block, out_dir, progress=not args.quiet)
-    print(optimize_summary(summary))
-    from .cli import EXIT_FIGURE_FAILED
-    from .folder import warn_figures
-
-    warn_figures(summary["figure_failures"])
-    if summary["result"] != "successful":
-        from .._solution import RESULTS, result_message
-
-        print(f"jaxplate: study {summary['result']} after {summary['steps']} steps "
-              f"(constraint violation {summary['violation']:.3g}): "
-              f"{result_message(getattr(RESULTS, summary['result']))}", file=sys.stderr)
-        return 1
-    return EXIT_FIGURE_FAILED if summary["figure_failures"] else 0
-
-
-__all__ = ["add_parser", "read_optimize_scene", "run_optimize", "optimize_summary"]
+__all__ = ["read_optimize_scene", "run_optimize", "optimize_summary"]

@@ -16,7 +16,6 @@ are written).
 import io
 import json
 import math
-import pathlib
 import sys
 import time
 
@@ -24,23 +23,6 @@ import numpy as np
 
 QUANTITIES = ("divergence", "flutter", "first_critical")
 SWEEP_KEYS = ("parameters", "quantity", "gradient", "chunk_size")
-
-
-def add_parser(subparsers) -> None:
-    """Add the `sweep` command to the command line's subparsers."""
-    p = subparsers.add_parser(
-        "sweep", help="a critical speed and its gradient over a grid of designs (vmap)")
-    p.add_argument("scene", help='scene JSON file with a top-level "sweep" block')
-    p.add_argument("--out", default=None, help="results folder (default results/NAME-sweep)")
-    p.add_argument("--chunk-size", type=int, default=None,
-                   help="designs per compiled chunk (default: the scene's, else 32 per "
-                        "device)")
-    p.add_argument("--method", choices=("vmap", "map"), default="vmap",
-                   help="per device: vectorise the chunk (vmap), or run its designs one "
-                        "after another in one program (map: faster when a swept length "
-                        "changes the kernel's quadrature, or Newton counts differ)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
-    p.set_defaults(func=run_sweep_command)
 
 
 def read_sweep_scene(path):
@@ -553,21 +535,3 @@ def _plot(path, params, values, grads, kind, switch=None):
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
-
-
-def run_sweep_command(args) -> int:
-    """The `jaxplate sweep` handler."""
-    if args.chunk_size is not None and args.chunk_size < 1:
-        raise ValueError(f"`--chunk-size` must be a positive integer, got {args.chunk_size}.")
-    scene, block = read_sweep_scene(args.scene)
-    from .scene_checks import results_folder
-
-    out_dir = pathlib.Path(args.out) if args.out else results_folder(scene.name, "-sweep")
-    summary = run_sweep(scene, block, out_dir, chunk_size=args.chunk_size,
-                        method=args.method, progress=not args.quiet)
-    print(sweep_summary(summary))
-    from .cli import EXIT_FIGURE_FAILED
-    from .folder import warn_figures
-
-    warn_figures(summary["figure_failures"])
-    return EXIT_FIGURE_FAILED if summary["figure_failures"] else 0
