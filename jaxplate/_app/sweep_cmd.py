@@ -1,16 +1,8 @@
 """`jaxplate sweep SCENE.json`: a critical speed and its gradient over a grid of designs.
 
-The scene file is a `Scene` (`jaxplate/_app/scene.py`) with one more top-level
-block, read here:
-
-    "sweep": {"parameters": {"plate.h": [0.01, 0.03, 41], "plate.a": [0.4, 0.8, 41]},
-              "quantity": "divergence" | "flutter" | "first_critical",
-              "gradient": true}
-
-Each parameter is `[low, high, count]` (evenly spaced, `count >= 1`) or
-`{"values": [...]}`; one or two parameters. Writes `sweep.npz`, `sweep.json`, then
-`sweep.png` to the output folder; exit status 3 when the figure failed (the results
-are written).
+The scene's extra block: `"sweep": {"parameters": {"plate.h": [0.01, 0.03, 41], ...},
+"quantity": "divergence" | "flutter" | "first_critical", "gradient": true}`, each of
+one or two parameters `[low, high, count]` or `{"values": [...]}`.
 """
 
 import io
@@ -26,10 +18,7 @@ SWEEP_KEYS = ("parameters", "quantity", "gradient", "chunk_size")
 
 
 def read_sweep_scene(path):
-    """`(scene, sweep_block)` from a scene file whose `"sweep"` block is checked.
-
-    **Raises:** `ValueError` for a missing or malformed file or block.
-    """
+    """`(scene, sweep_block)` of a scene file, the block checked (else `ValueError`)."""
     from .scene import Scene, split_block
 
     data, block = split_block(
@@ -51,9 +40,8 @@ def read_sweep_scene(path):
     if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, int)
                               or chunk < 1):
         raise ValueError(f'scene "sweep" `chunk_size` must be a positive integer, got {chunk!r}.')
-    scene = Scene.from_dict(data)
-    return scene, {"parameters": grids, "quantity": quantity, "gradient": gradient,
-                   "chunk_size": chunk}
+    return Scene.from_dict(data), {"parameters": grids, "quantity": quantity,
+                                   "gradient": gradient, "chunk_size": chunk}
 
 
 def _axis(name, spec) -> np.ndarray:
@@ -75,10 +63,8 @@ def _axis(name, spec) -> np.ndarray:
 
 
 def _first_points(scene, design):
-    """`(onset, first)`: the first oscillatory onset and the first critical point
-    (onset or divergence) of `design`'s own stability map on the scene's range,
-    each a `(transition, point)` pair (point None where Newton did not converge
-    there), or None where the map has no such transition."""
+    """`(onset, first)`: the `(transition, point or None)` pairs of the first onset and
+    the first critical point of `design`'s own stability map (None: no such one)."""
     import jaxplate as jp
 
     from .._solution import ONSET_KINDS
@@ -93,21 +79,14 @@ def _first_points(scene, design):
 
 
 def sweep_quantity(scene, block):
-    """`(fn, centre, onset)`: `fn(design, v0, w0)` of the block's quantity, the
-    centre design, and the centre's first oscillatory onset (the first pass's
-    Newton start; None for divergence, or where the centre has none and the
-    quantity is `first_critical` of a conservative model).
+    """`(fn, centre, onset)`: `fn(design, v0, w0)` of the block's quantity, the centre
+    design, and its first onset (the Newton start; None for divergence or none).
 
     `fn` returns `(speed, frequency, d speed / d parameters, ok, shape, divergence,
-    onset_speed, onset_frequency)`: for flutter, Newton on the onset kind from
-    `(v0, w0)` (m/s, rad/s); for `first_critical` the smaller of that and the exact
-    first divergence speed. `ok` says that the point is the first of its class on
-    the design's range: converged, an onset, and at `scene.samples` speeds from
-    `v_min` up to it the spectrum has no unstable eigenvalue of the class (complex
-    for flutter, any for `first_critical`). Where not ok the speed is NaN. `shape`
-    is the critical mode shape (to detect a change of the critical mode between
-    neighbours), `divergence` whether the point is a divergence, and the onset
-    pair is the flutter Newton's own point (the restart of a neighbour).
+    onset_speed, onset_frequency)`: Newton on the onset kind from `(v0, w0)`, for
+    `first_critical` the smaller of that and the first divergence speed. `ok`: the
+    point is the first of its class (no unstable eigenvalue of the class at
+    `scene.samples` speeds below it); elsewhere the speed is NaN.
     """
     import equinox as eqx
     import jax
@@ -121,8 +100,8 @@ def sweep_quantity(scene, block):
     design = scene.design
     params = block["parameters"]
     quantity = block["quantity"]
-    centre, _ = jp.design_grid(design, {k: [v[len(v) // 2]] for k, v in params.items()})
-    centre = jax.tree.map(lambda x: x[0] if eqx.is_array(x) else x, centre)
+    centre = _take(jp.design_grid(design, {k: [v[len(v) // 2]] for k, v in params.items()})[0],
+                   0)
     modes = scene.modes
     # The model's structure is static: abstract evaluation, no assembly.
     conservative = design.fluid is not None and eqx.filter_eval_shape(
@@ -214,35 +193,30 @@ def sweep_quantity(scene, block):
 
 
 def _neighbour_starts(failed, tried):
-    """For each failed grid point with a converged neighbour (4-neighbourhood) it
-    has not restarted from yet (`tried`: a set of `(point, neighbour)` pairs), the
-    index of that neighbour; `{}` when there is none. Each pair is tried once, so
-    the passes end after at most `2 d` restarts per design (`d` grid axes)."""
-    shape = failed.shape
+    """`{point: neighbour}`: for each failed grid point, a converged neighbour
+    (4-neighbourhood) whose pair is not in `tried` (each pair is tried once)."""
     starts = {}
     for idx in zip(*np.nonzero(failed)):
         idx = tuple(int(i) for i in idx)
-        for axis in range(len(shape)):
+        for axis in range(failed.ndim):
             for step in (-1, 1):
-                nb = list(idx)
-                nb[axis] += step
-                nb = tuple(nb)
-                if (0 <= nb[axis] < shape[axis] and not failed[nb]
+                nb = idx[:axis] + (idx[axis] + step,) + idx[axis + 1:]
+                if (0 <= nb[axis] < failed.shape[axis] and not failed[nb]
                         and (idx, nb) not in tried):
                     starts.setdefault(idx, nb)
     return starts
 
 
-def _mode_switches(ok, divergence, shapes):
-    """Per design: whether its critical mode differs from a neighbour's (4-neighbourhood,
-    both designs ok): one is a divergence and the other not, or their critical mode
-    shapes match with MAC < 0.5 (the first critical speed has a kink between them)."""
+def _mode_switches(ok, divergence, shapes, shape):
+    """Per design: whether its critical mode differs from an ok neighbour's (one a
+    divergence and the other not, or MAC < 0.5 of their shapes: a kink between them),
+    for flat arrays over a grid of `shape`."""
+    ok, divergence = ok.reshape(shape), divergence.reshape(shape)
+    shapes = shapes.reshape(shape + shapes.shape[1:])
     switch = np.zeros(ok.shape, bool)
     for axis in range(ok.ndim):
-        lo = [slice(None)] * ok.ndim
-        hi = [slice(None)] * ok.ndim
-        lo[axis], hi[axis] = slice(None, -1), slice(1, None)
-        lo, hi = tuple(lo), tuple(hi)
+        lo = (slice(None),) * axis + (slice(None, -1),)
+        hi = (slice(None),) * axis + (slice(1, None),)
         x, y = shapes[lo], shapes[hi]
         dot = np.abs(np.sum(np.conj(x) * y, axis=-1)) ** 2
         norms = np.sum(np.abs(x) ** 2, axis=-1) * np.sum(np.abs(y) ** 2, axis=-1)
@@ -251,27 +225,18 @@ def _mode_switches(ok, divergence, shapes):
         pair = ok[lo] & ok[hi] & ((divergence[lo] != divergence[hi]) | ~(mac >= 0.5))
         switch[lo] |= pair
         switch[hi] |= pair
-    return switch
+    return switch.ravel()
 
 
 def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
               progress=True) -> dict:
-    """Run a sweep scene; write `sweep.npz` and `sweep.json` to `out_dir`, then
-    `sweep.png`, then the folder's `complete` stamp (`folder.py`).
+    """Run a sweep scene; write `sweep.npz`, `sweep.json`, `sweep.png`, then the
+    folder's `complete` stamp; return the summary with `files` and `figure_failures`.
 
-    A Newton quantity (flutter, first critical) is solved first from the centre
-    design's first onset for every design, and each point is checked in the same
-    program to be the first of its class on the design's range (`sweep_quantity`).
-    A design that fails is restarted from a converged grid neighbour's point,
-    pass after pass, while any has a neighbour it has not restarted from (each
-    neighbour tried once). Designs that still fail, and designs whose critical
-    mode differs from a neighbour's (a mode switch, where Newton from a
-    neighbour can land on the wrong branch), are then solved from their own
-    stability map (`critical_points`), again until no unchecked design borders a
-    switch. Designs next to a switch carry `mode_switch` and no gradient.
-
-    **Returns:** the summary dict written to `sweep.json`, its `files` with the
-    figure, and `figure_failures` (a figure that failed: `"sweep.png: <error>"`).
+    Newton runs for every design from the centre's onset; a design that fails is
+    restarted from each converged neighbour's point in turn. Designs that still fail,
+    or border a mode switch (where Newton from a neighbour can land on the wrong
+    branch), are solved from their own stability map; next to a switch, no gradient.
     """
     import jax.numpy as jnp
 
@@ -299,9 +264,8 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
         return fn(design, start[0], start[1])
 
     def solve(index, starts):
-        """`fn` at the designs `index` from `starts`. Every pass maps the whole grid,
-        its starts one batched leaf (the design's index is a column of it): the same
-        batch structure each time, so every pass reuses the first's compiled program."""
+        """`fn` at the designs `index` from `starts`; each pass maps the whole grid (the
+        same batch structure: the first pass's compiled program is reused)."""
         table = np.stack([np.full(n, v0), np.full(n, w0), np.arange(n, dtype=float)], 1)
         table[index, 0], table[index, 1] = starts
         res = jp.sweep(one, (designs, jnp.asarray(table)), chunk_size=size, method=method,
@@ -315,10 +279,6 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
     out = solve(np.arange(n), (np.full(n, v0), np.full(n, w0)))
     values, freqs, grads, ok, shapes, divergence, onset_v, onset_w = out
     first_failed = int(np.sum(~ok))
-
-    def put(index, new):
-        for x, y in zip(out, new):
-            x[index] = y
 
     passes = recovered = 0
     tried = set()  # (design, neighbour) restarts done: none is repeated
@@ -334,14 +294,14 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
         new = solve(todo, (onset_v[nbs], onset_w[nbs]))
         fixed = new[3]
         recovered += int(fixed.sum())
-        put(todo[fixed], [x[fixed] for x in new])
+        for x, y in zip(out, new):
+            x[todo[fixed]] = y[fixed]
     # Designs that failed, or border a mode switch: from their own stability map.
     checked = np.zeros(n, bool)
     flutter_kind = None if onset is None else onset.kind
     none = np.zeros(n, bool)  # the map has no critical point of the class in range
     while quantity != "divergence":
-        switch = _mode_switches(ok.reshape(shape), divergence.reshape(shape),
-                                shapes.reshape(shape + shapes.shape[1:])).ravel()
+        switch = _mode_switches(ok, divergence, shapes, shape)
         todo = np.flatnonzero((~ok | switch) & ~checked)
         if todo.size == 0:
             break
@@ -364,8 +324,7 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
             shapes[i] = np.asarray(p.mode_shape)
             divergence[i] = p.kind == "divergence"
             flutter_kind = flutter_kind if divergence[i] else p.kind
-    switch = _mode_switches(ok.reshape(shape), divergence.reshape(shape),
-                            shapes.reshape(shape + shapes.shape[1:])).ravel()
+    switch = _mode_switches(ok, divergence, shapes, shape)
     grads[switch] = np.nan  # the first critical speed has a kink next to a switch
     # first_critical: the kind of every design's point, or "first_critical" if they differ
     kinds = {"divergence" if dv else flutter_kind for dv, good in zip(divergence, ok) if good}
@@ -394,8 +353,7 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
         "converged_from_a_neighbour": recovered,
         "checked_by_own_map": int(checked.sum()),
         "mode_switch": int(switch.sum()),
-        "mode_switch_at": [{k: float(v[i]) for (k, v), i in zip(params.items(), idx)}
-                           for idx in zip(*np.nonzero(switch_grid))],
+        "mode_switch_at": [_at(params, idx) for idx in zip(*np.nonzero(switch_grid))],
         "min": _extreme(values, params, np.nanargmin) if finite.any() else None,
         "max": _extreme(values, params, np.nanargmax) if finite.any() else None,
         "timing": {k: stats[k] for k in ("compile_seconds", "run_seconds",
@@ -417,17 +375,20 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
 
 
 def _take(tree, index):
-    """The designs at `index` of a stacked batch (every array leaf indexed)."""
+    """The designs at `index` of a stacked batch."""
     import equinox as eqx
     import jax
 
     return jax.tree.map(lambda x: x[index] if eqx.is_array(x) else x, tree)
 
 
+def _at(params, idx) -> dict:
+    return {k: float(v[i]) for (k, v), i in zip(params.items(), idx)}
+
+
 def _extreme(values, params, arg) -> dict:
     idx = np.unravel_index(arg(values), values.shape)
-    at = {k: float(v[i]) for (k, v), i in zip(params.items(), idx)}
-    return {"value": float(values[idx]), "at": at}
+    return {"value": float(values[idx]), "at": _at(params, idx)}
 
 
 def sweep_summary(s: dict) -> str:
@@ -466,8 +427,8 @@ def sweep_summary(s: dict) -> str:
 
 
 def _plot(path, params, values, grads, kind, switch=None):
-    """The swept speed (a curve, or a map with its gradient field); failed designs
-    and those flagged `switch` (a mode switch, no gradient) marked; returns `path`."""
+    """The swept speed (a curve, or a map with its gradient field), failed designs and
+    mode switches marked; returns `path`."""
     import matplotlib
 
     matplotlib.use("Agg")
