@@ -1,29 +1,7 @@
 """`jaxplate optimize SCENE.json`: a flutter-margin design study declared in a scene.
 
-The scene file is a `Scene` (`jaxplate/_app/scene.py`) with one more top-level
-block, read here:
-
-    "optimize": {"study": "min_mass" | "max_critical_speed" | "min_cycle_amplitude",
-                 "variables": {"plate.h": [0.005, 0.05]},
-                 "operating_speed": 400.0, "margin": 0.1,      # min_mass
-                 "fixed_mass": true,                           # the other two
-                 "speed": 300.0,                               # min_cycle_amplitude
-                 "aggregate": "ks", "rho": 50.0, "kinds": null,
-                 "optimizer": {"name": "quasi_newton"},   # or "adam" + "learning_rate"
-                 "max_steps": 200, "inner_steps": 20, "gtol": 1e-4, "ctol": 1e-6,
-                 "penalty": 10.0, "penalty_growth": 2.0, "max_step": 0.2}
-
-The default optimizer is `optimize`'s projected quasi-Newton method; an optax
-one (`adam`, `sgd`, `adabelief`, `lion`) takes a `learning_rate` (default 0.02).
-Each variable is a design path (as `jaxplate.design_grid`) with its bounds
-`[lo, hi]` (or null for none). Writes `history.json`, `optimize.png` (objective
-and constraint against iteration), `design.png` (the variables before and after)
-and `vg.png` (growth rates against speed, before and after) to the output folder.
-The history is written first, the figures after it, and the folder's `complete`
-stamp last (`folder.py`). Exit status 0; 1 when the study does not end
-`successful` (`infeasible`, `max_steps_reached`, `line_search_failed`: one line on
-stderr with the reason and the advice; the files are written); 3 when a figure
-failed (one warning each).
+The scene's extra `"optimize"` block names the `study`, its `variables` (design paths
+with bounds `[lo, hi]` or null) and settings (`OPTIMIZE_KEYS`; docs/design-studies.md).
 """
 
 import json
@@ -37,10 +15,7 @@ OPTIMIZERS = ("quasi_newton", "adam", "sgd", "adabelief", "lion")
 
 
 def read_optimize_scene(path):
-    """`(scene, block)` from a scene file whose `"optimize"` block is checked.
-
-    **Raises:** `ValueError` for a missing or malformed file or block.
-    """
+    """`(scene, block)` of a scene file, the block checked (else `ValueError`)."""
     from .._analyses.studies import STUDIES
     from .scene import Scene, split_block
 
@@ -88,8 +63,7 @@ SETTINGS = {"max_steps": (1, True, True), "inner_steps": (1, True, True),
 
 
 def _check_settings(block):
-    """Refuse a numeric setting of the block that is not a finite number in its range
-    (before the study starts: a negative learning rate climbs for all its steps)."""
+    """Refuse a numeric setting of the block that is not a finite number in its range."""
     for key, (least, equal, integer) in SETTINGS.items():
         if key not in block:
             continue
@@ -122,11 +96,9 @@ def run_optimize(scene, block, out_dir, *, progress=True) -> dict:
     name = o.get("name", "quasi_newton")
     optimizer = None if name == "quasi_newton" else getattr(optax, name)(
         float(o.get("learning_rate", 0.02)))
-    options = {"optimizer": optimizer, "progress": progress}
-    for key in ("max_steps", "inner_steps", "gtol", "ctol", "penalty", "penalty_growth",
-                "max_step"):
-        if key in block:
-            options[key] = block[key]
+    options = {"optimizer": optimizer, "progress": progress,
+               **{k: block[k] for k in ("max_steps", "inner_steps", "gtol", "ctol", "penalty",
+                                        "penalty_growth", "max_step") if k in block}}
     study = block.get("study", "min_mass")
     modes = scene.modes
     v_max = scene.speed_range[1]
@@ -167,26 +139,17 @@ def run_optimize(scene, block, out_dir, *, progress=True) -> dict:
     files = [f for f in files if f is not None]
     folder.finish(out_dir, files, failures)
     h = result.history
-    summary = {
-        "study": study,
-        "result": result_name(result.result),
-        "steps": result.num_steps,
-        "evaluations": result.num_evaluations,
-        "events": result.events,
+    return {
+        "study": study, "result": result_name(result.result), "steps": result.num_steps,
+        "evaluations": result.num_evaluations, "events": result.events,
         "initial_params": named_params(result.initial_params),
         "params": named_params(result.params),
         "objective": [h["objective"][0], h["objective"][-1]],
-        "violation": h["violation"][-1],
-        "mode_switches": result.mode_switches,
-        "files": [str(f) for f in files],
-        "figure_failures": failures,
+        "violation": h["violation"][-1], "mode_switches": result.mode_switches,
+        "files": [str(f) for f in files], "figure_failures": failures,
+        **{k: [h[k][0], h[k][-1]] for k in ("v_min", "v_ks", "amplitude") if k in h},
+        "mass": [float(studies.plate_mass(d)) for d in (result.initial_design, result.design)],
     }
-    for key in ("v_min", "v_ks", "amplitude"):
-        if key in h:
-            summary[key] = [h[key][0], h[key][-1]]
-    mass0 = float(studies.plate_mass(result.initial_design))
-    summary["mass"] = [mass0, float(studies.plate_mass(result.design))]
-    return summary
 
 
 def optimize_summary(s: dict) -> str:
@@ -215,10 +178,7 @@ def optimize_summary(s: dict) -> str:
 
 
 def _plot_history(path, result, study):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plotting import plt, save_figure
 
     h = result.history
     steps = np.asarray(h["step"])
@@ -238,18 +198,11 @@ def _plot_history(path, result, study):
     ax.set_title("optimization history" + (" (dotted: mode switch)"
                                            if result.mode_switches else ""))
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, laid_out=True)
 
 
 def _plot_design(path, result):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .plotting import parameter_label
+    from .plotting import parameter_label, plt, save_figure
 
     p0 = _flat(result.initial_params)
     p1 = _flat(result.params)
@@ -269,9 +222,7 @@ def _plot_design(path, result):
     ax.legend()
     ax.set_title("design variables")
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, laid_out=True)
 
 
 def _flat(params) -> dict:
@@ -288,10 +239,7 @@ def _flat(params) -> dict:
 
 
 def _plot_vg(path, before, after):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plotting import plt, save_figure
 
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
     for smap, colour, label in ((before, "0.55", "before"), (after, "C0", "after")):
@@ -306,9 +254,7 @@ def _plot_vg(path, before, after):
     ax.set_title("growth rates before and after (dashed: transitions)")
     ax.legend(markerscale=5)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, laid_out=True)
 
 
 __all__ = ["read_optimize_scene", "run_optimize", "optimize_summary"]
