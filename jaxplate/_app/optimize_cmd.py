@@ -17,7 +17,8 @@ OPTIMIZERS = ("quasi_newton", "adam", "sgd", "adabelief", "lion")
 def read_optimize_scene(path):
     """`(scene, block)` of a scene file, the block checked (else `ValueError`)."""
     from .._analyses.studies import STUDIES
-    from .scene import Scene, split_block
+    from .scene import Scene
+    from .scene_checks import split_block
 
     data, block = split_block(
         path, "optimize", OPTIMIZE_KEYS,

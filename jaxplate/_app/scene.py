@@ -23,21 +23,11 @@ from .._physics.fluid.piston import PistonTheory
 from .._physics.fluid.potential import PotentialFlow
 from .._physics.laminate import LaminatedPlate, PlyMaterial
 from .._physics.plate import AbstractPlate, Plate
-from .._physics.vonkarman import VonKarmanTerms
-from .scene_checks import (
-    FLUID_KEYS,
-    MATERIAL_KEYS,
-    PLATE_KEYS,
-    check_fluid,
-    check_plate,
-    check_scene,
-)
-from .scene_checks import read_json as read_json
-from .scene_checks import split_block as split_block
+from .scene_checks import MATERIAL_KEYS, PLATE_KEYS, check_fluid, check_plate, check_scene
 
-#: Fluid models a scene may name (`"model"`, default "potential") and their keys.
-FLUID_MODELS = {"potential": (PotentialFlow, FLUID_KEYS["potential"]),
-                "piston": (PistonTheory, FLUID_KEYS["piston"])}
+#: The fluid model and the circulation basis of each name a scene may give.
+FLUID_MODELS = {"potential": PotentialFlow, "piston": PistonTheory}
+CIRCULATION_BASES = {"sine": SineBasis, "edge": EdgeBasis}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,8 +36,8 @@ class Scene:
 
     **Fields:**
 
-    - `name`: a label; the results folder is `results/<name>` with the name made
-      safe as one folder name (`scene_checks.folder_name`).
+    - `name`: a label; the results folder is `results/<name>`, made safe as one
+      folder name (`scene_checks.folder_name`).
     - `plate`: dict of `Plate` arguments (`a, b, h, E, nu, rho`); missing keys take
       the seed's defaults. Two other forms: a laminate, `{"a": .., "b": ..,
       "laminate": {"angles": [deg, ...], "thicknesses": [m, ...], "material":
@@ -56,12 +46,11 @@ class Scene:
       each a number or one per ply), and a variable thickness, the `Plate` keys
       plus `"thickness_coefficients": [[c_00, c_01, ..], [c_10, ..], ..]` (a
       `VariableThicknessPlate` on that uniform plate).
-    - `fluid`: dict of fluid-model arguments, or None for vacuum. `"model"` names
-      the model: `"potential"` (default; `PotentialFlow`: `rho`,
-      `circulation_modes`, `sound_speed`, and `circulation_basis`: `"sine"`, the
-      seed's and the default, or `"edge"`, the edge-singular `EdgeBasis`) or
-      `"piston"` (`PistonTheory`: `mach`,
-      `rho`, `aerodynamic_damping`, `one_sided`).
+    - `fluid`: dict of fluid-model arguments, or None for vacuum. `"model"` is
+      `"potential"` (default; `PotentialFlow`: `rho`, `circulation_modes`,
+      `sound_speed`, and `circulation_basis`: `"sine"`, the seed's and the default,
+      or `"edge"`, the edge-singular `EdgeBasis`) or `"piston"` (`PistonTheory`:
+      `mach`, `rho`, `aerodynamic_damping`, `one_sided`).
     - `modes`: `Ns`, plate modes per direction (`Ns x Ns`), or `[nx, ny]`
       (streamwise x spanwise), e.g. `[8, 1]` for panel flutter.
     - `nonlinear`: dict of von Karman options (`edges`, `curvature`, `method`);
@@ -99,28 +88,27 @@ class Scene:
     def __post_init__(self):
         if isinstance(self.modes, list):  # JSON gives a list for a pair
             object.__setattr__(self, "modes", tuple(self.modes))
-        check_scene({f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
-        # Build the design once to validate the physical values.
-        self.design
+        check_scene(self._fields())
+        self.design  # built once, which checks the physical values
+
+    def _fields(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
     @functools.cached_property
     def design(self) -> Design:
         """The `jaxplate.Design` of this scene (plate, fluid, damping, loads, edges,
         curvature)."""
-        zeta = self.damping_ratio
         return Design(
             plate=_build_plate(self.plate),
             fluid=None if self.fluid is None else _build_fluid(self.fluid),
-            damping_ratio=None if not zeta else zeta,
+            damping_ratio=self.damping_ratio or None,
             inplane_loads=None if self.inplane_loads is None else tuple(self.inplane_loads),
             edges=self.nonlinear.get("edges", "movable"),
             curvature=self.nonlinear.get("curvature"),
         )
 
     def to_dict(self) -> dict:
-        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        d = json.loads(json.dumps(d))  # deep copy; tuples become lists
-        return d
+        return json.loads(json.dumps(self._fields()))  # deep copy; tuples become lists
 
     @classmethod
     def from_dict(cls, d: dict) -> "Scene":
@@ -133,47 +121,37 @@ class Scene:
 
     @classmethod
     def from_json(cls, path) -> "Scene":
+        from .scene_checks import read_json
+
         return cls.from_dict(read_json(path))
 
     def inputs(self) -> dict[str, Any]:
         """The physical inputs actually used (defaults filled in), for results files."""
         design = self.design
-        plate, fluid = design.plate, design.fluid
-        out = {
-            "plate": _plate_inputs(plate),
-            "plate_modes": self.modes if isinstance(self.modes, int) else list(self.modes),
-            "damping_ratio": self.damping_ratio,
-            "fluid": None,
-        }
+        fluid = design.fluid
+        out = {"plate": _plate_inputs(design.plate),
+               "plate_modes": self.modes if isinstance(self.modes, int) else list(self.modes),
+               "damping_ratio": self.damping_ratio, "fluid": None}
         if design.inplane_loads is not None:
             out["inplane_loads"] = [float(x) for x in design.inplane_loads]
         if "equilibria" in self.analyses or design.curvature is not None:
             curvature = (0.0, 0.0) if design.curvature is None else design.curvature
-            out["nonlinear"] = {
-                "edges": design.edges,
-                "curvature": [float(k) for k in curvature],
-            }
+            out["nonlinear"] = {"edges": design.edges, "curvature": [float(k) for k in curvature]}
         if isinstance(fluid, PotentialFlow):
             out["fluid"] = {
-                "model": "two-sided incompressible potential flow",
-                "rho": float(fluid.rho),
+                "model": "two-sided incompressible potential flow", "rho": float(fluid.rho),
                 "circulation_modes": fluid.circulation_modes,
                 "circulation_basis": "edge" if isinstance(fluid.basis, EdgeBasis) else "sine",
-                "sound_speed": float(fluid.sound_speed),
-            }
+                "sound_speed": float(fluid.sound_speed)}
         elif isinstance(fluid, PistonTheory):
             out["fluid"] = {
-                "model": "first-order supersonic piston theory",
-                "mach": float(fluid.mach),
-                "rho": float(fluid.rho),
-                "aerodynamic_damping": fluid.aerodynamic_damping,
-                "one_sided": fluid.one_sided,
-            }
+                "model": "first-order supersonic piston theory", "mach": float(fluid.mach),
+                "rho": float(fluid.rho), "aerodynamic_damping": fluid.aerodynamic_damping,
+                "one_sided": fluid.one_sided}
         return out
 
 
 def _build_plate(d: dict) -> AbstractPlate:
-    """The plate of a scene's `plate` dict (`Scene`, field `plate`)."""
     form = check_plate(d)
     if form == "laminate":
         lam = d["laminate"]
@@ -206,15 +184,9 @@ def _listed(x):
 def _plate_inputs(plate: AbstractPlate) -> dict:
     """The physical inputs of `plate` in the scene's `plate` form (defaults filled in)."""
     if isinstance(plate, LaminatedPlate):
-        return {
-            "a": float(plate.a),
-            "b": float(plate.b),
-            "laminate": {
-                "angles": _listed(plate.angles),
-                "thicknesses": _listed(plate.thicknesses),
-                "material": {k: _listed(getattr(plate.material, k)) for k in MATERIAL_KEYS},
-            },
-        }
+        return {"a": float(plate.a), "b": float(plate.b), "laminate": {
+            "angles": _listed(plate.angles), "thicknesses": _listed(plate.thicknesses),
+            "material": {k: _listed(getattr(plate.material, k)) for k in MATERIAL_KEYS}}}
     if isinstance(plate, Plate):
         return {k: float(getattr(plate, k)) for k in PLATE_KEYS}
     inner = getattr(plate, "plate", None)
@@ -225,14 +197,11 @@ def _plate_inputs(plate: AbstractPlate) -> dict:
     return {k: _listed(v) for k, v in plate.parameters().items()}
 
 
-CIRCULATION_BASES = {"sine": SineBasis, "edge": EdgeBasis}
-
-
 def _build_fluid(d: dict) -> AbstractFluid:
     kwargs = {k: v for k, v in d.items() if k not in ("model", "circulation_basis")}
     if "circulation_basis" in d:
         kwargs["basis"] = CIRCULATION_BASES[d["circulation_basis"]]()
-    return FLUID_MODELS[check_fluid(d)][0](**kwargs)
+    return FLUID_MODELS[check_fluid(d)](**kwargs)
 
 
 class Workspace:
@@ -265,10 +234,6 @@ class Workspace:
         terms = nonlinear_terms(self.design, self.scene.modes, method=method)
         return reduced_model(self.linear_model, terms)
 
-    @property
-    def nonlinear_terms(self) -> VonKarmanTerms:
-        return self.reduced_model.nonlinear
-
     @functools.cached_property
     def linear_rom(self) -> ReducedModel:
         """The reduced model without von Karman terms (never builds them)."""
@@ -276,10 +241,7 @@ class Workspace:
 
 
 def default_scene() -> Scene:
-    """The seed plate in water (`jaxplate run` with no scene file).
-
-    Built on call, not at import: a `Scene` builds its `Design` at once, in the
-    dtype in force then, and `import jaxplate` comes before the command line turns
-    float64 on (a module-level scene held a float32 plate: `h = 0.01999999955`,
-    divergence speed off by 2e-8)."""
+    """The seed plate in water (`jaxplate run` with no scene file), built on call: a
+    `Scene` builds its `Design` in the dtype in force, float64 only once the command
+    line has turned it on."""
     return Scene()

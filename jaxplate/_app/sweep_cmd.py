@@ -19,7 +19,8 @@ SWEEP_KEYS = ("parameters", "quantity", "gradient", "chunk_size")
 
 def read_sweep_scene(path):
     """`(scene, sweep_block)` of a scene file, the block checked (else `ValueError`)."""
-    from .scene import Scene, split_block
+    from .scene import Scene
+    from .scene_checks import split_block
 
     data, block = split_block(
         path, "sweep", SWEEP_KEYS,
