@@ -1,11 +1,6 @@
-"""Checks of a scene's data and of the output folder, in plain Python (no JAX).
-
-The command line runs them before it imports JAX, so that a bad scene or flag is
-answered at once (exit status 2), and `Scene` runs them on its fields. Each error
-names the field (`plate.h`, `fluid.mach`, ...) and says what to give. A scene that
-would not fit in memory is refused with the estimate and the largest count that
-would fit, before anything is built.
-"""
+"""Checks of a scene's data and of the output folder, in plain Python: the command
+line runs them before it imports JAX (bad input is answered at once), `Scene` on its
+fields. Each error names the field (`plate.h`, ...) and says what to give."""
 
 import json
 import math
@@ -39,16 +34,10 @@ GIB = 2.0**30
 
 def _kind(x) -> str:
     """The JSON name of `x`'s type, for messages."""
-    if x is None:
-        return "null"
-    if isinstance(x, bool):
-        return "a boolean"
-    if isinstance(x, str):
-        return "a string"
-    if isinstance(x, dict):
-        return "an object"
-    if isinstance(x, (list, tuple)):
-        return "an array"
+    for types, name in ((type(None), "null"), (bool, "a boolean"), (str, "a string"),
+                        (dict, "an object"), ((list, tuple), "an array")):
+        if isinstance(x, types):
+            return name
     return type(x).__name__
 
 
@@ -118,8 +107,7 @@ def _object(field: str, d, known) -> dict:
 
 
 def _numbers(field: str, x, **bounds) -> int:
-    """A number or a (nested) list of numbers; returns the length of a list (0 for a
-    number)."""
+    """Check a number or a (nested) list of numbers; the list's length (0: a number)."""
     if isinstance(x, (list, tuple)):
         if not x:
             raise ValueError(f"scene `{field}` must not be empty.")
@@ -131,7 +119,7 @@ def _numbers(field: str, x, **bounds) -> int:
 
 
 def check_plate(d) -> str:
-    """The form of a scene's `plate` (`"isotropic"`, `"laminate"`,
+    """The form of a scene's `plate` (`"isotropic"`, `"laminate"` or
     `"variable_thickness"`), its keys and values checked."""
     _object("plate", d, PLATE_FORMS_KEYS)
     for k, unit in (("a", "m"), ("b", "m"), ("h", "m"), ("E", "Pa"), ("rho", "kg/m^3")):
@@ -263,14 +251,10 @@ def check_scene(d) -> None:
 
 
 def memory_bytes(modes: tuple[int, int], circulation_modes: int | None, samples: int) -> float:
-    """A rough upper estimate of the memory a scene's models and sweep need, bytes.
-
-    Potential flow: the kernel matrix of the `N1^2` circulation modes and its
-    copies (assembly, Cholesky factor, derivative), `~6 (N1^2)^2` floats, and the
-    coupling matrices `~4 N1^2 n`. The sweep: the tracked eigenvectors of every speed,
-    `samples (2n)^2` complex numbers, and a chunk of 16 linearisations being solved
-    (`n = nx ny` plate modes).
-    """
+    """A rough upper estimate of the memory a scene's models and sweep need, bytes: the
+    kernel matrix of the `N1^2` circulation modes and its copies, `~6 (N1^2)^2` floats,
+    the couplings `~4 N1^2 n`, the sweep's eigenvectors `samples (2n)^2` complex
+    numbers and a chunk of 16 linearisations (`n = nx ny` plate modes)."""
     n = modes[0] * modes[1]
     f = 0 if circulation_modes is None else circulation_modes**2
     floats = 6.0 * f**2 + 4.0 * f * n + 2.0 * (samples + 16 * 3) * (2 * n) ** 2
@@ -328,9 +312,9 @@ def check_memory(modes: tuple[int, int], circulation_modes: int | None, samples:
 
 
 def folder_name(name: str) -> str:
-    """`name` as one safe folder name: characters other than letters, digits, `.`,
-    `_` and `-` become `_`, and leading dots and underscores are dropped (no
-    `..`, no absolute path, no hidden folder)."""
+    """`name` as one safe folder name: other characters than letters, digits, `.`, `_`
+    and `-` become `_`, leading dots and underscores are dropped (no `..`, no hidden
+    folder)."""
     safe = re.sub(r"[^A-Za-z0-9._-]+", "_", str(name)).lstrip("._")
     return safe or "scene"
 
@@ -355,8 +339,7 @@ def check_out_folder(path, flag: str = "--out") -> None:
 
 
 def read_json(path) -> dict:
-    """The JSON object of a scene file. **Raises:** `ValueError` naming the file when
-    it does not exist or is not valid JSON."""
+    """The JSON of a scene file. **Raises:** `ValueError` naming the file."""
     path = pathlib.Path(path)
     if not path.is_file():
         raise ValueError(f"scene file {str(path)!r} does not exist (or is not a file).")
@@ -370,13 +353,9 @@ def read_json(path) -> dict:
 
 
 def split_block(path, key: str, known: tuple, example: str) -> tuple[dict, dict]:
-    """`(scene_dict, block)`: a scene file's extra top-level block `key` (a study
-    such as `"sweep"` or `"optimize"`, read by its command) and the rest, the scene.
-
-    **Raises:** `ValueError` naming the file or the key for a missing file, invalid
-    JSON, no such block (the message shows `example`), a block that is not an
-    object, or unknown keys in it (listing `known`).
-    """
+    """`(scene_dict, block)`: a scene file's extra top-level block `key` (`"sweep"`,
+    `"optimize"`) and the rest. **Raises:** `ValueError` naming the file or the key
+    (no such block: showing `example`; unknown keys: listing `known`)."""
     data = read_json(path)
     if not isinstance(data, dict) or key not in data:
         raise ValueError(f'scene file {str(path)!r} has no "{key}" block: add e.g. '
