@@ -25,14 +25,13 @@ def payload(result) -> dict:
 
 
 def interval_stable(interval: dict) -> bool:
-    """Whether an interval of a stability map's `to_dict()` is stable (as
-    `StabilityInterval.stable`)."""
+    """Whether an interval of a stability map's `to_dict()` is stable."""
     return bool(interval.get("finite", True) and interval["real_unstable"] == 0
                 and interval["complex_unstable"] == 0)
 
-#: Margins (inches: left, right, bottom, top) of a figure with one set of axes:
-#: room for 10-point tick labels of up to six characters, the axis labels and a
-#: title, which is what `tight_layout` gives them.
+
+#: Margins (inches: left, right, bottom, top) of a figure with one set of axes: what
+#: `tight_layout` gives 10-point tick labels, the axis labels and a title.
 _MARGINS = (0.85, 0.2, 0.55, 0.35)
 
 
@@ -48,24 +47,19 @@ def _place(fig) -> None:
 
 
 def new_axes(size=(7.5, 4.8), dpi: int = 120):
-    """`(fig, ax)`: one set of axes, already where `save_figure` puts it, so that
-    text placed while drawing (`mark_transitions`) can be measured."""
+    """`(fig, ax)`: one set of axes, already where `save_figure` puts it (text placed
+    while drawing can be measured)."""
     fig, ax = plt.subplots(figsize=size, dpi=dpi)
     _place(fig)
     return fig, ax
 
 
 def save_figure(fig, path: pathlib.Path, laid_out: bool = False) -> pathlib.Path:
-    """Lay out, write and close `fig`; return `path`.
-
-    A figure with one set of axes gets fixed margins (`_MARGINS`); others
-    `tight_layout`, which measures every label by drawing the figure once more;
-    `laid_out`: the caller placed the axes itself (no layout here)."""
-    if laid_out:
-        pass
-    elif len(fig.axes) == 1 and fig._suptitle is None:
+    """Lay out (one set of axes: `_MARGINS`; others: `tight_layout`; `laid_out`: as
+    the caller placed them), write and close `fig`; return `path`."""
+    if not laid_out and len(fig.axes) == 1 and fig._suptitle is None:
         _place(fig)
-    else:
+    elif not laid_out:
         fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -88,31 +82,17 @@ def parameter_label(name: str) -> str:
     return f"{name} [{unit}]" if unit else name
 
 
-_TRANSITION_STYLE = {
-    "divergence": ("k", "--"),
-    "restabilisation": ("tab:green", "--"),
-}
-
-
 def transition_style(kind: str) -> tuple[str, str] | None:
     """Colour and line style of a transition's marker line (None: not drawn)."""
-    if kind in _TRANSITION_STYLE:
-        return _TRANSITION_STYLE[kind]
-    if kind in ONSET_KINDS:
-        return "tab:red", "-"
-    return None
+    styles = {"divergence": ("k", "--"), "restabilisation": ("tab:green", "--")}
+    return styles.get(kind, ("tab:red", "-") if kind in ONSET_KINDS else None)
 
 
 def mark_transitions(ax, transitions, fmt: str = "{:.5g} m/s") -> tuple[float, float]:
-    """Mark `(x, kind)` pairs (or `(x, kind, name)`, `name` replacing the kind's) with
-    vertical lines, each labelled with its name and `fmt.format(x)`.
-
-    The labels stand in a band along the top of the axes, above the data: the
-    y-range grows to make room and the data drawn so far is clipped below the
-    band. A label goes on the lowest row of the band where it overlaps no other
-    one, left of its line where it would leave the axes. Call after drawing the
-    data and setting the y-limits. **Returns:** the y-limits of the data part.
-    """
+    """Mark `(x, kind)` (or `(x, kind, name)`) with vertical lines labelled with the
+    name and `fmt.format(x)`, in a band above the data (the y-range grows, the data
+    drawn so far is clipped below it), each label on the band's lowest row where it
+    overlaps no other. Call after drawing the data; returns its y-limits."""
     fig = ax.figure
     lo, hi = ax.get_ylim()
     marks = []
@@ -159,12 +139,8 @@ def mark_transitions(ax, transitions, fmt: str = "{:.5g} m/s") -> tuple[float, f
 
 
 def frequency_limit(frequencies_hz, transitions_hz=(), modes: int = 2) -> float | None:
-    """Upper frequency limit of a zoomed V-f plot: the modes that matter.
-
-    `1.25` times the larger of the `modes`-th lowest frequency at the first speed
-    and every frequency that takes part in a transition; None when nothing is
-    finite (the caller then leaves the axis alone).
-    """
+    """Top of a zoomed V-f plot: 1.25 times the larger of the `modes`-th lowest
+    frequency at the first speed and those in a transition (None: nothing finite)."""
     f0 = np.asarray(frequencies_hz, float)
     f0 = np.sort(f0[np.isfinite(f0) & (f0 > 0)])  # one of each conjugate pair
     base = f0[min(modes, f0.size) - 1] if f0.size else 0.0
@@ -174,15 +150,9 @@ def frequency_limit(frequencies_hz, transitions_hz=(), modes: int = 2) -> float 
 
 def plot_vf_vg(smap: "StabilityMap | dict", omega_ref: float, out_dir, title: str = "",
                all_modes: bool = False) -> list:
-    """Write `vf.png` and `vg.png` for a stability map (or its `stability_payload`);
-    return their paths.
-
-    Each eigenvalue `s` of the sweep is a dot (upper half-plane only for `f`), red
-    where it grows; grey bands are the unstable intervals; every transition is a
-    labelled vertical line (divergence and restabilisation dashed, flutter onsets
-    red), with its speed. The V-f axis is zoomed to the modes that matter
-    (`frequency_limit`) unless `all_modes`.
-    """
+    """Write `vf.png` and `vg.png` of a stability map (or its `stability_payload`):
+    each eigenvalue a dot, red where it grows, grey bands the unstable intervals,
+    labelled transitions, V-f zoomed to the modes that matter unless `all_modes`."""
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     smap = stability_payload(smap)
@@ -228,31 +198,17 @@ def plot_vf_vg(smap: "StabilityMap | dict", omega_ref: float, out_dir, title: st
 
 def plot_equilibria(branches, smap: "StabilityMap | dict | None", thickness: float,
                     out_dir, title: str = "") -> pathlib.Path:
-    """Write `equilibria.png`: largest deflection / h of the static states vs speed,
-    for `EquilibriumBranch`es (or their `to_dict()`s) and a stability map (or its
-    `stability_payload`).
-
-    Each branch is drawn along its continuation points (every one a converged
-    corrector; folds followed, marked x), solid where a state is stable, dashed
-    where not; samples without a state are never drawn. The flat state (w = 0) is
-    drawn along the axis, solid where the stability map says stable.
-    """
+    """Write `equilibria.png`: signed max deflection / h of `EquilibriumBranch`es (or
+    their `to_dict()`s) against speed, solid where stable, folds marked x, and the flat
+    state of a stability map (or its `stability_payload`) along the axis."""
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     fig, ax = new_axes((7, 4.5))
     for br, color in zip(map(payload, branches), ("tab:blue", "tab:orange")):
         path, sign = br["path"], br["sign"]
         amp = sign * np.asarray(path["max_deflection"], float) / thickness
-        stable = np.asarray(path["stable"], bool)
-        # Dashed segments reach into their stable neighbours: no gaps at a change.
-        unstable = ~stable
-        unstable[1:] |= ~stable[:-1]
-        unstable[:-1] |= ~stable[1:]
         name = f"buckled ({'+-'[sign < 0]})"
-        for mask, ls, lab in ((stable, "-", "stable"), (unstable, "--", "unstable")):
-            if mask.any():  # a legend entry only for what is drawn
-                ax.plot(path["speeds"], np.where(mask, amp, np.nan), ls, color=color,
-                        label=f"{name} {lab}")
+        segments(ax, path["speeds"], amp, path["stable"], color, name + " {}")
         folds = [e for e in br["events"] if e["kind"] == "fold"]
         if folds:
             ax.plot([e["speed"] for e in folds],
@@ -272,6 +228,19 @@ def plot_equilibria(branches, smap: "StabilityMap | dict | None", thickness: flo
     return save_figure(fig, out_dir / "equilibria.png")
 
 
+def segments(ax, x, y, stable, colour, label: str, **kw) -> None:
+    """Plot `y(x)` solid where `stable`, dashed elsewhere (reaching into the stable
+    neighbours: no gap at a change), labelled `label.format("stable")` and so on."""
+    stable = np.asarray(stable, bool)
+    unstable = ~stable
+    unstable[1:] |= ~stable[:-1]
+    unstable[:-1] |= ~stable[1:]
+    for mask, ls, what in ((stable, "-", "stable"), (unstable, "--", "unstable")):
+        if mask.any():  # a legend entry only for what is drawn
+            ax.plot(x, np.where(mask, y, np.nan), ls, color=colour, label=label.format(what),
+                    **kw)
+
+
 def dominant_period(ts, x) -> float | None:
     """Mean period of `x(t)` from its upward mean crossings in the second half of
     the record (the settled part), or None with fewer than three crossings."""
@@ -288,15 +257,9 @@ def dominant_period(ts, x) -> float | None:
 
 def plot_simulation(sim, out_dir, modes_to_show: int = 3, title: str = "", modes=None,
                     window_periods: int = 8) -> list:
-    """Write `time_history.png` and `phase.png` for a `Simulation`.
-
-    The modes with the largest amplitudes are drawn, labelled `theta_(i,j)` (`modes`
-    is the model's mode set, `n` or `(nx, ny)`; by default a square set is
-    assumed). When the record holds more than `2 window_periods` periods of the
-    dominant mode, the time history has two panels: the whole record and its last
-    `window_periods` periods, where the waveform can be read; the phase portrait
-    shows that last window too.
-    """
+    """Write `time_history.png` and `phase.png` of a `Simulation`: the largest modes
+    (`modes`: the mode set, by default square), and past `2 window_periods` periods
+    a second panel and the phase portrait of the last `window_periods`."""
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     ts = np.asarray(sim.ts)

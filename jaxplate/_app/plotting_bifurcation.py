@@ -4,24 +4,9 @@ import pathlib
 
 import numpy as np
 
-from .plotting import heading, mark_transitions, new_axes, plt, save_figure
+from .plotting import heading, mark_transitions, new_axes, plt, save_figure, segments
 
 _ORDER_COLOURS = ("tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink")
-
-
-def _segments(x, y, stable, ax, colour, label, **kw):
-    """Solid where `stable`, dashed elsewhere; the dashed part reaches into its
-    stable neighbours, so a change of stability leaves no gap."""
-    stable = np.asarray(stable, bool)
-    unstable = ~stable
-    unstable[1:] |= ~stable[:-1]
-    unstable[:-1] |= ~stable[1:]
-    if np.any(stable):
-        ax.plot(x, np.where(stable, y, np.nan), "-", color=colour, label=f"{label}, stable",
-                **kw)
-    if np.any(~stable):
-        ax.plot(x, np.where(unstable, y, np.nan), "--", color=colour,
-                label=f"{label}, unstable", **kw)
 
 
 def plot_bifurcation(diagram, out_dir, title: str = "") -> list[pathlib.Path]:
@@ -50,8 +35,8 @@ def plot_bifurcation(diagram, out_dir, title: str = "") -> list[pathlib.Path]:
         x = np.array([to_x(c.speed) for c in cycles])
         y = np.array([float(c.max_deflection) for c in cycles]) / h
         top = max(top, float(np.max(y)))
-        _segments(x, y, [bool(c.stable) for c in cycles], ax, "tab:blue",
-                  "limit cycle (exact)", marker="o", ms=3.5, lw=1.8)
+        segments(ax, x, y, [bool(c.stable) for c in cycles], "tab:blue",
+                 "limit cycle (exact), {}", marker="o", ms=3.5, lw=1.8)
         for e in diagram.cycle_events:
             xe = to_x(e["speed"])
             ye = np.interp(xe, x, y)
@@ -82,8 +67,8 @@ def plot_bifurcation(diagram, out_dir, title: str = "") -> list[pathlib.Path]:
         path = br.path()
         amp = br.sign * path["max_deflection"] / h
         top = max(top, float(np.nanmax(np.abs(amp))) if amp.size else 0.0)
-        _segments(path["speeds"], amp, path["stable"], ax, colour,
-                  f"buckled state ({'+-'[br.sign < 0]})")
+        segments(ax, path["speeds"], amp, path["stable"], colour,
+                 f"buckled state ({'+-'[br.sign < 0]}), {{}}")
     ax.set_xlabel("dynamic pressure parameter lambda" if lam_axis else "flow speed V [m/s]")
     ax.set_ylabel("max |w| / h" + (" (signed for buckled states)" if diagram.equilibria
                                    else ""))
