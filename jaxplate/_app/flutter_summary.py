@@ -43,11 +43,9 @@ def damping_ratio(eigenvalues) -> np.ndarray:
 
 
 def tracked_arrays(tracked) -> dict:
-    """`TrackedBranches` (or its `to_dict()`) as the figures and the summary read it:
-    `speeds` `(S,)`; `frequency_hz`, `growth` and `eigenvalues` (1/s) `(B, S)`, NaN
-    where a branch does not exist; `unstable` `(B, S)` (as
-    `TrackedBranches.unstable`); per branch its `labels` and `parent`; and
-    `collisions` (dicts)."""
+    """`TrackedBranches` (or its `to_dict()`) as arrays: `speeds` `(S,)`;
+    `frequency_hz`, `growth`, `eigenvalues` and `unstable` `(B, S)` (NaN where a
+    branch does not exist); per branch `labels` and `parent`; `collisions`."""
     if not isinstance(tracked, dict):
         tracked = tracked.to_dict()
     branches = tracked["branches"]
@@ -67,9 +65,8 @@ def tracked_arrays(tracked) -> dict:
 
 
 def summary_rows(tracked, points: int = 21) -> list[dict]:
-    """One row per tracked mode (root branches, in order of frequency at the first
-    speed) and speed, on `points` speeds of the tracked grid spread evenly over it
-    (`tracked`: `TrackedBranches` or its `to_dict()`)."""
+    """One row per tracked mode (root branches by frequency at the first speed) and
+    each of `points` speeds spread evenly over the grid."""
     t = tracked_arrays(tracked)
     v = t["speeds"]
     picks = np.unique([int(np.argmin(np.abs(v - x)))
@@ -92,8 +89,7 @@ def summary_rows(tracked, points: int = 21) -> list[dict]:
 
 
 def _signed(x: float) -> str:
-    """`x` as `+0.12345`, with round-off noise below the last digit shown as an
-    unsigned `0.00000` (a neutral mode's `g` and `zeta`, not `-0.00000`)."""
+    """`x` as `+0.12345`; round-off below the last digit as ` 0.00000`."""
     return " 0.00000" if abs(x) < 5e-6 else f"{x:+.5f}"
 
 
@@ -115,8 +111,7 @@ def summary_text(rows: list[dict]) -> str:
 
 def write_summary(tracked: "TrackedBranches | dict", out_dir,
                   points: int = 21) -> list[pathlib.Path]:
-    """Write `flutter_summary.csv` and `flutter_summary.txt` to `out_dir`
-    (`tracked`: `TrackedBranches` or its `to_dict()`)."""
+    """Write `flutter_summary.csv` and `flutter_summary.txt` to `out_dir`."""
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = summary_rows(tracked, points)

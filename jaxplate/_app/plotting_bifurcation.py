@@ -10,12 +10,9 @@ _ORDER_COLOURS = ("tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pin
 
 
 def plot_bifurcation(diagram, out_dir, title: str = "") -> list[pathlib.Path]:
-    """Write `bifurcation.png` (largest deflection / h against `lambda` or speed:
-    the flat state solid where stable and dotted where not, critical points, the
-    nonlinear mode's curve of each order where its error estimate is below the
-    diagram's tolerance, with a bar where it stops, the exact limit cycles solid where stable
-    and dashed where not, the rhombs, buckled states) and, when the diagram has
-    one, `backbone.png`. **Returns:** the paths written."""
+    """Write `bifurcation.png` (max deflection / h against `lambda` or speed: the flat
+    state, critical points, nonlinear-mode curves within the tolerance, limit cycles,
+    rhombs, buckled states) and the diagram's `backbone.png`; return the paths."""
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     h = diagram.length

@@ -10,10 +10,8 @@ from .plotting import heading, plt, save_figure
 
 
 def deflection(vector, modes, points: int = 61) -> np.ndarray:
-    """`w(x, y) = sum_k v_k psi_k` on a `points x points` grid of the unit square
-    (complex for a complex modal vector), rows along `y`; `modes` is the mode set's
-    `(nx, ny)` (a checked pair, as `basis.mode_shape` gives: this module runs in
-    the figure process, without JAX)."""
+    """`w(x, y) = sum_k v_k psi_k` on a `points x points` grid of the unit square, rows
+    along `y`, for the mode set's `(nx, ny)` (no JAX: the figure process runs it)."""
     nx, ny = (int(m) for m in modes)
     t = np.linspace(0.0, 1.0, points)
     sx = np.sin(np.pi * np.outer(t, np.arange(1, nx + 1)))
@@ -24,12 +22,9 @@ def deflection(vector, modes, points: int = 61) -> np.ndarray:
 
 def plot_mode_shapes(points: list[dict], modes, a: float, b: float, out_dir,
                      title: str = "") -> list[pathlib.Path]:
-    """Write `mode_shapes.png`: the critical points' shapes (`jobs.critical`'s dicts
-    with `mode_shape`), `w / max|w|`. The real shapes of divergences share the
-    first rows, four to a row; each oscillatory onset has a row of its own, the
-    deflection `Re(w e^(i phi))` at `phi = 0, 45, 90, 135` degrees (the flow runs
-    along `x`: a travelling wave moves downstream); `modes` is the mode set's
-    `(nx, ny)`. **Returns:** the paths written (none without points)."""
+    """Write `mode_shapes.png` of the critical points' `mode_shape`s, `w / max|w|`:
+    divergences four to a row, then a row per onset, `Re(w e^(i phi))` at `phi = 0,
+    45, 90, 135` degrees; returns the paths written (none without points)."""
     shown = [p for p in points if p.get("converged") and "mode_shape" in p]
     if not shown:
         return []
@@ -46,9 +41,8 @@ def plot_mode_shapes(points: list[dict], modes, a: float, b: float, out_dir,
     below = {(r - 1, c) for r, c, _, _ in panels}  # panels with another under them
     width, height = 2.4 * ncol, 2.3 * nrows + 0.6
     fig = plt.figure(figsize=(width, height), dpi=110)
-    # Fixed margins and gaps (inches), room for the ticks, labels and three-line
-    # titles: what `tight_layout` finds, without its measuring and the second
-    # drawing of the figure it causes.
+    # Fixed margins and gaps (inches) for the ticks, labels and three-line titles:
+    # what `tight_layout` finds, without drawing the figure twice.
     left, right, bottom, top, gap_x, gap_y = 0.5, 0.95, 0.42, 0.75, 0.42, 0.62
     cell_w = (width - left - right - (ncol - 1) * gap_x) / ncol
     cell_h = (height - bottom - top - (nrows - 1) * gap_y) / nrows

@@ -27,22 +27,13 @@ _COLOURED = 10
 
 def plot_tracked(tracked: "TrackedBranches | dict", out_dir, title: str = "",
                  all_modes: bool = False, marks=()) -> list:
-    """Write `vf_tracked.png` and `vg_tracked.png` (damping `g` against speed) for
-    `TrackedBranches` (or its `to_dict()`); return their paths.
+    """Write `vf_tracked.png` and `vg_tracked.png` (damping `g`) of `TrackedBranches`
+    (or its `to_dict()`); return their paths.
 
-    One line per branch of `track_branches`. The `10` branches lowest in frequency
-    at the first speed get a colour and a legend entry with their mode label; a
-    branch born at a divergence (the decaying `-sigma`) takes its parent's colour,
-    dashed; all others are thin grey. Where a branch grows (`Re > GROWTH_TOL
-    omega_11`, as in `stability_map`) it is drawn thick with dots. Vertical lines
-    mark the collisions, labelled with kind and speed: dashed black divergence,
-    dashed green restabilisation, red flutter. A collision is located to a step
-    of the refined grid; `marks`, the precise `(speed, kind)` of the transitions
-    (Newton's critical points, or the stability map's), place and label the
-    collisions of their kind within 1 % of them. Coloured branches carry their
-    mode label at their right end (spread apart where ends coincide). The V-f
-    axis is zoomed to the modes that matter (the two lowest and every branch in a
-    collision) unless `all_modes`.
+    The `_COLOURED` branches lowest at the first speed get a colour and a label (a
+    branch born at a divergence: its parent's, dashed), the others thin grey;
+    growing parts are thick. The collisions are marked at the precise `(speed, kind)`
+    of `marks` within 1 % of them, else at their interval's midpoint.
     """
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -108,8 +99,7 @@ def plot_tracked(tracked: "TrackedBranches | dict", out_dir, title: str = "",
 
 
 def _precise(collision: dict, marks) -> float:
-    """The speed of `marks` (`(speed, kind)`) of the collision's kind nearest to it,
-    within 1 %; else the midpoint of the collision's interval."""
+    """The nearest speed of `marks` of the collision's kind within 1 %, else its midpoint."""
     mid = 0.5 * (collision["v_from"] + collision["v_to"])
     near = [float(v) for v, kind in marks
             if kind == collision["kind"] and abs(float(v) - mid) <= 0.01 * abs(mid)]
@@ -117,8 +107,7 @@ def _precise(collision: dict, marks) -> float:
 
 
 def _end_labels(ax, v, data, branches, labels, colour, lo, hi, size=6) -> None:
-    """Each branch's label at its right end where that lies in `[lo, hi]`; labels
-    that would overlap are spread upwards, one text height apart."""
+    """Each branch's label at its right end within `[lo, hi]`, spread apart upwards."""
     ends = []
     for k in branches:
         fin = np.flatnonzero(np.isfinite(data[k]))

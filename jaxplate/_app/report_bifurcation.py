@@ -3,10 +3,6 @@
 import numpy as np
 
 
-def _fmt(x, spec=".6g") -> str:
-    return "n/a" if x is None or not np.isfinite(x) else format(x, spec)
-
-
 def bifurcation_summary(diagram) -> str:
     """What exists past the onset, in the order of the diagram."""
     h = diagram.length
