@@ -68,15 +68,9 @@ def _richardson(ns, qs) -> tuple[float, float]:
 
 def convergence(scene, quantity: str, plate_ladder, fluid_ladder, v_max=None,
                 progress=None) -> dict:
-    """The convergence study of `quantity` for `scene` (module docstring).
-
-    **Arguments:** `scene` (a `Scene`; its `modes` must be a single count `Ns`),
-    `quantity` (`"frequency"`, `"divergence"`, `"flutter"`), `plate_ladder` (`Ns`
-    values), `fluid_ladder` (`N1` values; ignored without a potential flow),
-    `v_max` (top of the flutter search, default twice the first divergence).
-
-    **Returns:** a JSON-ready dict.
-    """
+    """The JSON-ready convergence study (module docstring) of `quantity` for `scene`
+    (its `modes` one count `Ns`) over the `Ns` and `N1` ladders; `v_max` tops the
+    flutter search (default twice the first divergence)."""
     import dataclasses
 
     if quantity not in QUANTITIES:

@@ -1,12 +1,7 @@
-"""Figures drawn in a second process while the first one computes.
-
-Drawing the default job's figures (importing matplotlib, laying out and writing
-its PNGs) holds Python's interpreter lock, which the computing process's threads
-would wait for; a second process draws instead, started (and its imports done)
-while the first builds its models. Each figure is sent the results' own
-`to_dict()` payloads (plain Python and NumPy; `plotting.payload`,
-`stability_payload`), so this process never imports JAX.
-"""
+"""Figures drawn in a second process while the first one computes: drawing holds
+Python's interpreter lock, which the computing threads would wait for. Each figure is
+sent the results' `to_dict()` payloads (plain Python and NumPy), so this process never
+imports JAX."""
 
 import concurrent.futures
 import gc
@@ -23,17 +18,13 @@ import numpy as np
 
 
 class FigureDrawer:
-    """`submit(plot, *args)` draws with `plot(*args)` (a module-level function that
-    returns the list of files it wrote) in a second process, or at once in this
-    one when `separate` is False; `result()` of the returned future gives the files
-    (or raises what the drawing raised). `close()` waits for the figures still being
-    drawn and ends the process.
+    """`submit(plot, *args)`: a future of the files `plot(*args)` (a module-level
+    function) writes, drawn in a second process, or at once when `separate` is False;
+    `close()` waits for the figures asked for and ends the process.
 
-    The second process is `python -m jaxplate._app.figure_process` talking pickles
-    over its standard input (each after a `_HEADER`) and output, not
-    `multiprocessing`, whose spawned children re-run the parent's main script: a
-    user's script without an `if __name__ == "__main__"` guard would start the
-    job again.
+    The process is `python -m jaxplate._app.figure_process`, talking pickles over its
+    standard input and output: `multiprocessing`'s children re-run the parent's main
+    script, which would start a user's unguarded script again.
     """
 
     def __init__(self, separate: bool):
@@ -45,12 +36,11 @@ class FigureDrawer:
         self._next = 0
         self._ended = None  # the error for requests once the process has ended
         # A session of its own: a Ctrl-C at the terminal reaches the parent only,
-        # which ends this process (`kill_all`) instead of both printing tracebacks.
+        # which ends this process (`kill_all`).
         self._proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
                                       stdout=subprocess.PIPE, start_new_session=True)
         _RUNNING.add(self._proc)
-        # Requests go through a queue and a writer thread: writing to the pipe blocks
-        # while the worker is drawing, and `submit` must not hold up the computation.
+        # A writer thread: writing to the pipe blocks while the worker is drawing.
         self._requests: queue.SimpleQueue = queue.SimpleQueue()
         self._threads = [threading.Thread(target=t, daemon=True, name="jaxplate-figures")
                          for t in (self._read, self._write)]
@@ -103,8 +93,7 @@ class FigureDrawer:
             key, self._next = self._next, self._next + 1
             self._futures[key] = future
         try:
-            # The key goes in a header of its own, so that the worker knows what to
-            # answer even when it refuses the call's contents (`_PlainUnpickler`).
+            # The key in a header of its own: the worker answers a call it refuses too.
             call = pickle.dumps((plot, args, kwargs))
             request = _HEADER.pack(key, len(call)) + call
         except Exception:
@@ -115,12 +104,11 @@ class FigureDrawer:
         return future
 
     def close(self, kill: bool = False) -> None:
-        """Wait for the figures asked for, then end the process; `kill`: end it now
-        (after an error or an interrupt), leaving the figures not yet drawn."""
+        """Wait for the figures asked for, then end the process (`kill`: at once)."""
         if self._proc is None:
             return
-        if kill or self._next == 0:  # nothing was asked (a command that failed early):
-            self._proc.kill()  # no need to wait for the worker's imports to finish
+        if kill or self._next == 0:  # nothing asked: no need to wait for its imports
+            self._proc.kill()
         self._requests.put(None)
         for t in self._threads:
             t.join()
@@ -134,8 +122,7 @@ _RUNNING: set = set()
 
 
 def kill_all() -> None:
-    """End every figure process at once (the command line's Ctrl-C, which then
-    exits without waiting for anything)."""
+    """End every figure process at once (the command line's Ctrl-C)."""
     for proc in list(_RUNNING):
         try:
             proc.kill()
@@ -147,19 +134,18 @@ def kill_all() -> None:
 _HEADER = struct.Struct("<QQ")
 
 
-
 def stability_payload(smap) -> dict | None:
-    """A `StabilityMap`'s `to_dict()` with its sweep (`speeds`, `eigenvalues`, NumPy
-    arrays), which the V-f and V-g figures draw (a dict as it is; None as None)."""
+    """A `StabilityMap`'s `to_dict()` with its sweep's `speeds` and `eigenvalues` (a
+    dict as it is; None as None)."""
     if smap is None or isinstance(smap, dict):
         return smap
     return {**smap.to_dict(), "speeds": np.asarray(smap.speeds, float),
             "eigenvalues": np.asarray(smap.eigenvalues)}
 
+
 def _serve() -> None:
-    """The worker: read requests (`_HEADER`, then a pickled `(plot, args, kwargs)`)
-    from standard input and answer each, in turn, with a pickled `(key, ok, files
-    or exception)` on standard output, until end of input."""
+    """The worker: answer each request (`_HEADER`, a pickled `(plot, args, kwargs)`)
+    with a pickled `(key, ok, files or exception)`, until end of input."""
     replies = os.dup(sys.stdout.fileno())
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray prints go to stderr
     try:
@@ -178,9 +164,7 @@ def _serve() -> None:
                    else _draw(key, call))
     os.close(replies)
     sys.stderr.flush()
-    # Every figure is written and answered: skip the interpreter's shutdown, which
-    # the parent would wait for.
-    os._exit(0)
+    os._exit(0)  # every figure is answered: skip the shutdown the parent would wait for
 
 
 def _draw(key: int, call: bytes) -> bytes:
@@ -208,8 +192,7 @@ def _write_all(fd: int, data: bytes) -> None:
 
 
 def _warm_up() -> None:
-    """Draw a small figure with text, so that the fonts are found and loaded while
-    the computation has not yet sent anything."""
+    """Draw a small figure with text: the fonts are loaded before the first request."""
     from .plotting import plt
 
     fig, ax = plt.subplots(figsize=(1, 1), dpi=20)
@@ -221,9 +204,8 @@ def _warm_up() -> None:
 
 
 class _PlainUnpickler(pickle.Unpickler):
-    """Refuses JAX and equinox objects: unpickling one would import JAX (a second
-    or more of this process's time) and, without the parent's `jax_enable_x64`,
-    would round a float64 array to float32. Send the results' `to_dict()`s."""
+    """Refuses JAX and equinox objects: unpickling one would import JAX and, without
+    the parent's `jax_enable_x64`, round float64 arrays to float32."""
 
     def find_class(self, module, name):
         if module.split(".")[0] in ("jax", "jaxlib", "equinox"):
@@ -235,8 +217,7 @@ class _PlainUnpickler(pickle.Unpickler):
 
 def tracked_figures(tracked: dict, out_dir, title: str, all_modes: bool,
                     marks=()) -> list:
-    """The tracked V-f / V-g figures of `tracked` (`TrackedBranches.to_dict()`),
-    collisions labelled with `marks` (`plot_tracked`)."""
+    """`plot_tracked`, imported in the worker (likewise the figures below)."""
     from .plotting_tracked import plot_tracked
 
     return plot_tracked(tracked, out_dir, title, all_modes=all_modes, marks=marks)
@@ -244,8 +225,6 @@ def tracked_figures(tracked: dict, out_dir, title: str, all_modes: bool,
 
 def equilibria_figure(branches: list, smap: dict | None, thickness: float, out_dir,
                       title: str) -> list:
-    """`equilibria.png`, as a one-file list (the branches' `to_dict()`s, the map's
-    `stability_payload`)."""
     from .plotting import plot_equilibria
 
     return [plot_equilibria(branches, smap, thickness, out_dir, title)]

@@ -1,9 +1,6 @@
-"""A results folder: each file written whole (a temporary name in the same folder,
-then a rename) and a `complete` stamp, written last, that lists what the run wrote.
-
-A folder without the stamp is incomplete: a run in progress, interrupted or
-killed. No JAX here (the figure process writes its tables with `write_atomic`).
-"""
+"""A results folder: each file written whole (a temporary name, then a rename) and a
+`complete` stamp, written last, listing what the run wrote; without it the folder is
+incomplete (a run in progress, interrupted or killed)."""
 
 import json
 import os
@@ -16,8 +13,7 @@ STAMP = "complete"
 
 
 def write_atomic(path, data: str | bytes) -> pathlib.Path:
-    """Write `data` to `path` whole: a reader, or a run stopped half-way, sees the
-    old file or the new one, never a part (`os.replace` is atomic in one folder)."""
+    """Write `data` to `path` whole: a reader sees the old file or the new one."""
     path = pathlib.Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     try:
@@ -30,9 +26,8 @@ def write_atomic(path, data: str | bytes) -> pathlib.Path:
 
 
 def begin(out_dir) -> pathlib.Path:
-    """Make `out_dir` and mark it incomplete: remove an earlier run's stamp, then the
-    files that stamp lists (another scene's figures must not sit beside this run's
-    results). Files no stamp lists are left alone, whoever wrote them."""
+    """Make `out_dir` and mark it incomplete: remove an earlier run's stamp and the
+    files it lists (other files are left alone)."""
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     stamp = out_dir / STAMP
@@ -57,8 +52,7 @@ def finish(out_dir, files, figure_failures) -> pathlib.Path:
 
 def draw(name, plot, *args, failures: list):
     """`plot(*args)` (a figure's file), or None after noting `"name: error"` in
-    `failures`: the results are written before the figures, so a figure that fails
-    loses nothing (the command warns and exits 3)."""
+    `failures` (the results are written first: a figure that fails loses nothing)."""
     try:
         return plot(*args)
     except Exception as e:  # noqa: BLE001 - reported; the results are written
