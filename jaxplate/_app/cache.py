@@ -1,20 +1,11 @@
-"""JAX's persistent compilation cache for the command line.
+"""JAX's persistent compilation cache for the command line (JAX docs, "Persistent
+compilation cache"): a later process loads the compiled programs instead of compiling.
 
-Most of a first `jaxplate run` is XLA compilation of the same programs every
-time; the persistent cache stores the compiled programs on disk, so a later
-process loads them instead (`jax.config` options `jax_compilation_cache_dir`,
-`jax_persistent_cache_min_compile_time_secs`,
-`jax_persistent_cache_min_entry_size_bytes`; JAX docs, "Persistent compilation
-cache").
-
-The cache lives in `$XDG_CACHE_HOME/jaxplate/jax` (default `~/.cache/jaxplate/jax`),
-is on by default, and is off with `JAXPLATE_NO_CACHE=1`. Beside it, in `programs/`,
-jaxplate keeps the traced programs themselves (`jaxplate._program_store`, StableHLO
-by `jax.export`), so a later process skips tracing too; `JAXPLATE_NO_PROGRAM_STORE=1`
-keeps that part off. What the cache holds is
-native code that the process runs, so its folders must be the user's alone: they
-are created with mode 0700, and a folder owned by another user or writable by
-group or others is refused (with a warning; the job then runs without the cache).
+It lives in `$XDG_CACHE_HOME/jaxplate/jax` (default `~/.cache/jaxplate/jax`), off with
+`JAXPLATE_NO_CACHE=1`; beside it `programs/` holds the traced programs
+(`jaxplate._program_store`; off with `JAXPLATE_NO_PROGRAM_STORE=1`). The cache holds
+code the process runs, so its folders are created 0700 and one owned by another user
+or writable by group or others is refused (with a warning; the job runs without it).
 """
 
 import contextlib
@@ -36,14 +27,8 @@ def _flag(name: str) -> bool:
     return os.environ.get(name, "").strip().lower() not in ("", "0", "false", "no")
 
 
-def _disabled() -> bool:
-    return _flag("JAXPLATE_NO_CACHE")
-
-
 def _private_folder(path: pathlib.Path) -> str | None:
-    """Create `path` (mode 0700) if it is missing; **returns** why it must not hold
-    the cache (owned by another user, writable by group or others, not a folder),
-    or None."""
+    """Create `path` (mode 0700) if missing; why it must not hold the cache, or None."""
     try:
         path.mkdir(mode=0o700)
         os.chmod(path, 0o700)  # mkdir's mode is reduced by the umask; this is not
@@ -64,15 +49,11 @@ def _private_folder(path: pathlib.Path) -> str | None:
 def enable_compilation_cache() -> pathlib.Path | None:
     """Turn on JAX's persistent compilation cache in `cache_dir() / "jax"`.
 
-    The command line calls it; in a notebook or script, `jaxplate.enable_compilation_cache()`
-    (after `jax_enable_x64`, before the first computation) keeps the compiled programs
-    across kernel restarts in the same way.
-
-    Idempotent (a second call returns the same directory and changes nothing).
-    Every compiled program is cached, however quick its compilation: the job
-    compiles hundreds of small programs, and together they are most of its time.
-    The folders are created with mode 0700; one owned by another user or writable
-    by group or others is refused.
+    The command line calls it; in a notebook or script, call it after `jax_enable_x64`
+    and before the first computation to keep the compiled programs across kernel
+    restarts. Idempotent. Every program is cached, however quick its compilation (a
+    job compiles hundreds of small ones). The folders are created with mode 0700; one
+    owned by another user or writable by group or others is refused.
 
     **Returns:** JAX's cache directory, or None when the cache is off
     (`JAXPLATE_NO_CACHE=1`) or a folder is refused or cannot be created or written
@@ -81,7 +62,7 @@ def enable_compilation_cache() -> pathlib.Path | None:
     global _ENABLED
     if _ENABLED is not None:
         return _ENABLED
-    if _disabled():
+    if _flag("JAXPLATE_NO_CACHE"):
         return None
     root = cache_dir()
     path = root / "jax"
@@ -126,27 +107,19 @@ def enable_compilation_cache() -> pathlib.Path | None:
     return path
 
 
-def _full_optimization() -> bool:
-    return _flag("JAXPLATE_FULL_OPTIMIZATION")
-
-
 @contextlib.contextmanager
 def light_compilation(enabled: bool = True):
     """Inside the block XLA compiles with most of its optimisation off (JAX's
-    `jax_disable_most_optimizations`: backend optimisation level 0, no expensive
-    LLVM passes), unless `enabled` is False or `JAXPLATE_FULL_OPTIMIZATION=1`.
-
-    For jobs whose time is compiling many programs that each run a few times (the
-    default job, `benchmarks/results/default_job.md`), not for jobs that run the
-    same programs many times (the bifurcation diagram's shooting, sweeps and
-    optimisation loops). The setting is part of each program's cache key,
-    so both kinds of program live side by side in the persistent cache. The
-    previous setting is restored on exit.
+    `jax_disable_most_optimizations`), unless `enabled` is False or
+    `JAXPLATE_FULL_OPTIMIZATION=1`: for jobs that compile many programs that each run
+    a few times, not for those that run the same programs many times (shooting,
+    sweeps, optimisation). The setting is part of each program's cache key; the
+    previous one is restored on exit.
     """
     import jax
 
     previous = bool(jax.config.read("jax_disable_most_optimizations"))
-    light = enabled and not _full_optimization()
+    light = enabled and not _flag("JAXPLATE_FULL_OPTIMIZATION")
     jax.config.update("jax_disable_most_optimizations", light or previous)
     try:
         yield light
