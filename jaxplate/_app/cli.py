@@ -474,17 +474,20 @@ def _cmd_run(args) -> int:
 
 def _cmd_study(args) -> int:
     """`jaxplate sweep` and `jaxplate optimize`: the scene file's block, run and summed up."""
-    from . import optimize_cmd, sweep_cmd
     from .folder import warn_figures
     from .scene_checks import results_folder
 
     sweep = args.command == "sweep"
     if sweep and args.chunk_size is not None and args.chunk_size < 1:
         raise ValueError(f"`--chunk-size` must be a positive integer, got {args.chunk_size}.")
-    read, run, summary = ((sweep_cmd.read_sweep_scene, sweep_cmd.run_sweep,
-                           sweep_cmd.sweep_summary) if sweep else
-                          (optimize_cmd.read_optimize_scene, optimize_cmd.run_optimize,
-                           optimize_cmd.optimize_summary))
+    if sweep:
+        from .sweep_cmd import read_sweep_scene as read
+        from .sweep_cmd import run_sweep as run
+        from .sweep_cmd import sweep_summary as summary
+    else:
+        from .optimize_cmd import optimize_summary as summary
+        from .optimize_cmd import read_optimize_scene as read
+        from .optimize_cmd import run_optimize as run
     scene, block = read(args.scene)
     out_dir = (pathlib.Path(args.out) if args.out
                else results_folder(scene.name, f"-{args.command}"))

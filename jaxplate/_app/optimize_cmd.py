@@ -7,6 +7,16 @@ with bounds `[lo, hi]` or null) and settings (`OPTIMIZE_KEYS`; docs/design-studi
 import json
 
 import numpy as np
+import optax
+
+import jaxplate as jp
+
+from .._analyses import studies
+from .._analyses.optimizer import named_params
+from .._solution import result_name
+from . import folder
+from .scene import Scene
+from .scene_checks import split_block
 
 OPTIMIZE_KEYS = ("study", "variables", "operating_speed", "margin", "fixed_mass", "speed",
                  "aggregate", "rho", "kinds", "optimizer", "max_steps", "inner_steps",
@@ -16,17 +26,13 @@ OPTIMIZERS = ("quasi_newton", "adam", "sgd", "adabelief", "lion")
 
 def read_optimize_scene(path):
     """`(scene, block)` of a scene file, the block checked (else `ValueError`)."""
-    from .._analyses.studies import STUDIES
-    from .scene import Scene
-    from .scene_checks import split_block
-
     data, block = split_block(
         path, "optimize", OPTIMIZE_KEYS,
         '{"study": "min_mass", "variables": {"plate.h": [0.005, 0.05]}, '
         '"operating_speed": 400, "margin": 0.1}')
     study = block.get("study", "min_mass")
-    if study not in STUDIES:
-        raise ValueError(f'scene "optimize" `study` must be one of {list(STUDIES)}, got '
+    if study not in studies.STUDIES:
+        raise ValueError(f'scene "optimize" `study` must be one of {list(studies.STUDIES)}, got '
                          f"{study!r}.")
     variables = block.get("variables")
     if not isinstance(variables, dict) or not variables:
@@ -79,15 +85,6 @@ def _check_settings(block):
 
 def run_optimize(scene, block, out_dir, *, progress=True) -> dict:
     """Run the study of `block` on `scene`; write the files; return the summary."""
-    import optax
-
-    import jaxplate as jp
-
-    from .._analyses import studies
-    from .._analyses.optimizer import named_params
-    from .._solution import result_name
-    from . import folder
-
     out_dir = folder.begin(out_dir)
     design = scene.design
     variables = block["variables"]
@@ -227,8 +224,6 @@ def _plot_design(path, result):
 
 
 def _flat(params) -> dict:
-    from .._analyses.optimizer import named_params
-
     out = {}
     for k, v in named_params(params).items():
         if isinstance(v, list):

@@ -11,7 +11,19 @@ import math
 import sys
 import time
 
+import equinox as eqx
+import jax
+import jax.numpy as jnp
 import numpy as np
+
+import jaxplate as jp
+
+from .._analyses.eigencounts import unstable_counts
+from .._models.paths import resolve_path
+from .._solution import ONSET_KINDS
+from . import folder
+from .scene import Scene
+from .scene_checks import split_block
 
 QUANTITIES = ("divergence", "flutter", "first_critical")
 SWEEP_KEYS = ("parameters", "quantity", "gradient", "chunk_size")
@@ -19,9 +31,6 @@ SWEEP_KEYS = ("parameters", "quantity", "gradient", "chunk_size")
 
 def read_sweep_scene(path):
     """`(scene, sweep_block)` of a scene file, the block checked (else `ValueError`)."""
-    from .scene import Scene
-    from .scene_checks import split_block
-
     data, block = split_block(
         path, "sweep", SWEEP_KEYS,
         '{"parameters": {"plate.h": [0.01, 0.03, 21]}, "quantity": "divergence"}')
@@ -66,10 +75,6 @@ def _axis(name, spec) -> np.ndarray:
 def _first_points(scene, design):
     """`(onset, first)`: the `(transition, point or None)` pairs of the first onset and
     the first critical point of `design`'s own stability map (None: no such one)."""
-    import jaxplate as jp
-
-    from .._solution import ONSET_KINDS
-
     v_min, v_max = scene.speed_range
     pairs = jp.critical_points(jp.build(design, scene.modes), v_max, v_min=v_min,
                                num=scene.samples)
@@ -89,15 +94,6 @@ def sweep_quantity(scene, block):
     point is the first of its class (no unstable eigenvalue of the class at
     `scene.samples` speeds below it); elsewhere the speed is NaN.
     """
-    import equinox as eqx
-    import jax
-    import jax.numpy as jnp
-
-    import jaxplate as jp
-
-    from .._analyses.eigencounts import unstable_counts
-    from .._models.paths import resolve_path
-
     design = scene.design
     params = block["parameters"]
     quantity = block["quantity"]
@@ -239,12 +235,6 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
     or border a mode switch (where Newton from a neighbour can land on the wrong
     branch), are solved from their own stability map; next to a switch, no gradient.
     """
-    import jax.numpy as jnp
-
-    import jaxplate as jp
-
-    from . import folder
-
     t0 = time.perf_counter()
     out_dir = folder.begin(out_dir)  # incomplete (no stamp) until the end
     params = block["parameters"]
@@ -377,9 +367,6 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
 
 def _take(tree, index):
     """The designs at `index` of a stacked batch."""
-    import equinox as eqx
-    import jax
-
     return jax.tree.map(lambda x: x[index] if eqx.is_array(x) else x, tree)
 
 
@@ -430,12 +417,7 @@ def sweep_summary(s: dict) -> str:
 def _plot(path, params, values, grads, kind, switch=None):
     """The swept speed (a curve, or a map with its gradient field), failed designs and
     mode switches marked; returns `path`."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .plotting import parameter_label, parameter_unit
+    from .plotting import parameter_label, parameter_unit, plt
 
     names = list(params)
     axes = list(params.values())
