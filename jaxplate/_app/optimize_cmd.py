@@ -245,9 +245,8 @@ def _plot_vg(path, before, after):
         for t in smap.transitions:
             ax.axvline(float(t.speed), color=colour, lw=0.8, ls="--")
     ax.axhline(0.0, color="k", lw=0.6)
-    ax.set_xlabel("flow speed V [m/s]")
-    ax.set_ylabel("growth rate Re(s) [1/s]")
-    ax.set_title("growth rates before and after (dashed: transitions)")
+    ax.set(xlabel="flow speed V [m/s]", ylabel="growth rate Re(s) [1/s]",
+           title="growth rates before and after (dashed: transitions)")
     ax.legend(markerscale=5)
     fig.tight_layout()
     return save_figure(fig, path, laid_out=True)

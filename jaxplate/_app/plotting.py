@@ -188,8 +188,7 @@ def plot_vf_vg(smap: "StabilityMap | dict", omega_ref: float, out_dir, title: st
             if top is not None:
                 ax.set_ylim(0.0, top)
         mark_transitions(ax, marks)
-        ax.set_xlabel("flow speed V [m/s]")
-        ax.set_ylabel(ylabel)
+        ax.set(xlabel="flow speed V [m/s]", ylabel=ylabel)
         ax.set_title(heading(title, "eigenvalues s of the sweep"), fontsize=10)
         ax.legend(loc="lower left", markerscale=3, fontsize=8)
         paths.append(save_figure(fig, out_dir / f"{key}.png"))
@@ -221,9 +220,8 @@ def plot_equilibria(branches, smap: "StabilityMap | dict | None", thickness: flo
             ax.plot([iv["v_from"], iv["v_to"]], [0, 0], "-" if interval_stable(iv) else ":",
                     color="k", lw=1.5, label=None if lab in named else lab)
             named.add(lab)
-    ax.set_xlabel("flow speed V [m/s]")
-    ax.set_ylabel("signed max |w| / h")
-    ax.set_title(heading(title, "static states"))
+    ax.set(xlabel="flow speed V [m/s]", ylabel="signed max |w| / h",
+           title=heading(title, "static states"))
     ax.legend(fontsize=8)
     return save_figure(fig, out_dir / "equilibria.png")
 
@@ -286,8 +284,7 @@ def plot_simulation(sim, out_dir, modes_to_show: int = 3, title: str = "", modes
     for ax, mask, name in panels:
         for k in order:
             ax.plot(ts[mask] * 1e3, theta[mask, k] * 1e3, lw=0.8, label=label(k))
-        ax.set_xlabel("t [ms]")
-        ax.set_ylabel("modal amplitude [mm]")
+        ax.set(xlabel="t [ms]", ylabel="modal amplitude [mm]")
         if name:
             ax.set_title(name, fontsize=9)
         ax.legend(fontsize=8, loc="upper right")
@@ -296,8 +293,7 @@ def plot_simulation(sim, out_dir, modes_to_show: int = 3, title: str = "", modes
     fig, ax = plt.subplots(figsize=(5, 5), dpi=120)
     k = order[0]
     ax.plot(theta[win, k] * 1e3, theta_dot[win, k], lw=0.6)
-    ax.set_xlabel(f"{label(k)} [mm]")
-    ax.set_ylabel(f"d/dt {label(k)} [m/s]")
-    ax.set_title("phase portrait" + (f", last {window_periods} periods" if windowed else ""))
+    ax.set(xlabel=f"{label(k)} [mm]", ylabel=f"d/dt {label(k)} [m/s]",
+           title="phase portrait" + (f", last {window_periods} periods" if windowed else ""))
     p2 = save_figure(fig, out_dir / "phase.png")
     return [p1, p2]

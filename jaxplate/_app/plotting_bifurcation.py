@@ -100,8 +100,7 @@ def plot_bifurcation(diagram, out_dir, title: str = "") -> list[pathlib.Path]:
         fig, ax = plt.subplots(figsize=(6, 4.2), dpi=120)
         ok = np.isfinite(bb.frequencies)
         ax.plot(bb.frequencies[ok] / (2 * np.pi), bb.amplitudes[ok] / h, "o-", color="tab:blue")
-        ax.set_xlabel("frequency [Hz]")
-        ax.set_ylabel("master-mode amplitude / h")
-        ax.set_title(f"backbone at V = {bb.speed:.4g} m/s (undamped periodic family)")
+        ax.set(xlabel="frequency [Hz]", ylabel="master-mode amplitude / h",
+               title=f"backbone at V = {bb.speed:.4g} m/s (undamped periodic family)")
         paths.append(save_figure(fig, out_dir / "backbone.png"))
     return paths

@@ -90,8 +90,7 @@ def plot_tracked(tracked: "TrackedBranches | dict", out_dir, title: str = "",
         if key == "vf":
             _end_labels(ax, v, data, [k for k in ranked[:_COLOURED]], t["labels"], colour,
                         lo, hi)
-        ax.set_xlabel("flow speed V [m/s]")
-        ax.set_ylabel(ylabel)
+        ax.set(xlabel="flow speed V [m/s]", ylabel=ylabel)
         ax.set_title(heading(title, "tracked branches (thick: growing)"), fontsize=10)
         ax.legend(fontsize=7, ncol=2, loc="best")
         paths.append(save_figure(fig, out_dir / f"{key}_tracked.png"))

@@ -429,8 +429,7 @@ def _plot(path, params, values, grads, kind, switch=None):
         x = axes[i]
         ax.plot(x, values.ravel(), "o-" if x.size < 30 else "-")
         marks = (x, values.ravel())
-        ax.set_xlabel(parameter_label(names[i]))
-        ax.set_ylabel(label)
+        ax.set(xlabel=parameter_label(names[i]), ylabel=label)
         if grads is not None:
             tw = ax.twinx()
             tw.plot(x, grads.reshape(values.size, -1)[:, i], "--", color="C1")
@@ -461,8 +460,7 @@ def _plot(path, params, values, grads, kind, switch=None):
             ax.quiverkey(q, 0.98, 1.025, sx * length, f"{norm:.4g} m/s per axis range",
                          labelpos="W", coordinates="axes", color="k",
                          fontproperties={"size": 8})
-        ax.set_xlabel(parameter_label(names[0]))
-        ax.set_ylabel(parameter_label(names[1]))
+        ax.set(xlabel=parameter_label(names[0]), ylabel=parameter_label(names[1]))
         nan = ~np.isfinite(values)
         marks = np.meshgrid(x, y, indexing="ij")
         if nan.any():
