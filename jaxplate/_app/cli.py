@@ -296,10 +296,10 @@ def _cmd_flutter(args) -> int:
         # U = M c; the critical lambda is reached there at the density rho_c.
         c = AIR_SOUND_SPEED if args.sound_speed is None else args.sound_speed
         u_mach, rho = float(fluid.mach) * c, float(fluid.rho)
-        for r in rows:
-            if "kind" in r:
-                r["dynamic_pressure_pa"] = 0.5 * rho * r["speed"] ** 2
-                r["density_at_mach_speed"] = 2.0 * r["dynamic_pressure_pa"] / u_mach**2
+
+        def q(r) -> float:
+            return 0.5 * rho * r["speed"] ** 2
+
         extra = {"sound_speed": c, "speed_at_mach": u_mach,
                  "lambda_range": [lam(v) for v in (args.v_min, v_max)],
                  "note": "piston theory: U and M are independent; only lambda (q = rho "
@@ -313,10 +313,9 @@ def _cmd_flutter(args) -> int:
             out.pop("speed_range")
             for r in out["critical_points"]:
                 r["sweep_lambda"] = lam(r.pop("sweep_speed"))
-                r.pop("speed", None)
                 if "kind" in r:
-                    r["q"] = r.pop("dynamic_pressure_pa")
-                    r["rho_c"] = r.pop("density_at_mach_speed")
+                    r["q"], r["rho_c"] = q(r), 2.0 * q(r) / u_mach**2
+                r.pop("speed", None)
         print(json.dumps(out, indent=2))
         return 0
     if piston:
@@ -341,9 +340,9 @@ def _cmd_flutter(args) -> int:
         status = "" if r["converged"] else "  NOT CONVERGED: " + r["status"]
         steps = newton_steps(r["newton_steps"])
         if piston:
-            print(f"  {label:>36s}: lambda = {r['lambda_']:.10g}, "
-                  f"q = {r['dynamic_pressure_pa']:.6g} Pa, f = {r['frequency_hz']:.4f} Hz, "
-                  f"rho_c = {r['density_at_mach_speed']:.6g} kg/m^3, {steps}" + status)
+            print(f"  {label:>36s}: lambda = {r['lambda_']:.10g}, q = {q(r):.6g} Pa, "
+                  f"f = {r['frequency_hz']:.4f} Hz, rho_c = {2.0 * q(r) / u_mach**2:.6g} "
+                  f"kg/m^3, {steps}" + status)
         else:
             print(f"  {label:>36s}: V = {r['speed']:.10g} m/s, lambda = {r['lambda_']:.6g}, "
                   f"f = {r['frequency_hz']:.4f} Hz, {steps}" + status)

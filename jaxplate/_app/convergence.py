@@ -82,6 +82,10 @@ def convergence(scene, quantity: str, plate_ladder, fluid_ladder, v_max=None,
     design = scene.design
     fluid = design.fluid
     n1 = getattr(fluid, "circulation_modes", None)
+
+    def with_n1(m):
+        return dataclasses.replace(design, fluid=dataclasses.replace(fluid, circulation_modes=m))
+
     if quantity == "flutter" and v_max is None:
         vd = np.asarray(build(design, scene.modes).divergence_speeds())
         if not np.isfinite(vd[0]):
@@ -92,8 +96,7 @@ def convergence(scene, quantity: str, plate_ladder, fluid_ladder, v_max=None,
     rows_ns = []
     for ns in plate_ladder:
         say(f"{quantity} at Ns = {ns}" + ("" if n1 is None else f", N1 = {n1}"))
-        d = design if n1 is None or n1 >= ns + 2 else dataclasses.replace(
-            design, fluid=dataclasses.replace(fluid, circulation_modes=ns + 2))
+        d = design if n1 is None or n1 >= ns + 2 else with_n1(ns + 2)
         rows_ns.append({"Ns": ns, "N1": getattr(d.fluid, "circulation_modes", None),
                         "value": _quantity(d, ns, quantity, v_max)})
     rows_n1, extrapolated, order = [], float("nan"), float("nan")
@@ -102,10 +105,8 @@ def convergence(scene, quantity: str, plate_ladder, fluid_ladder, v_max=None,
         fluid_ladder = [n for n in fluid_ladder if n >= scene.modes + 2]
         for m in fluid_ladder:
             say(f"{quantity} at Ns = {scene.modes}, N1 = {m}")
-            d = dataclasses.replace(design, fluid=dataclasses.replace(fluid,
-                                                                      circulation_modes=m))
             rows_n1.append({"Ns": scene.modes, "N1": m,
-                            "value": _quantity(d, scene.modes, quantity, v_max)})
+                            "value": _quantity(with_n1(m), scene.modes, quantity, v_max)})
         if len(rows_n1) >= 3:
             extrapolated, order = _richardson(np.array([r["N1"] for r in rows_n1], float),
                                               np.array([r["value"] for r in rows_n1]))
@@ -120,15 +121,12 @@ def convergence(scene, quantity: str, plate_ladder, fluid_ladder, v_max=None,
     def num(x):
         return None if not np.isfinite(x) else float(x)
 
-    return {
-        "quantity": quantity, "label": QUANTITIES[quantity], "setting":
-        {"Ns": scene.modes, "N1": n1}, "value": num(current),
-        "plate_ladder": rows_ns, "fluid_ladder": rows_n1,
-        "extrapolated_in_N1": num(extrapolated), "fitted_order_in_N1": num(order),
-        "error_of_setting_from_N1": num(n1_current),
-        "error_of_setting_from_Ns": num(ns_current),
-        "error_of_last_Ns": num(ns_error),
-    }
+    return {"quantity": quantity, "label": QUANTITIES[quantity],
+            "setting": {"Ns": scene.modes, "N1": n1}, "value": num(current),
+            "plate_ladder": rows_ns, "fluid_ladder": rows_n1,
+            "extrapolated_in_N1": num(extrapolated), "fitted_order_in_N1": num(order),
+            "error_of_setting_from_N1": num(n1_current),
+            "error_of_setting_from_Ns": num(ns_current), "error_of_last_Ns": num(ns_error)}
 
 
 def convergence_summary(res: dict) -> str:

@@ -26,20 +26,21 @@ if TYPE_CHECKING:
 COLUMNS = ("mode", "label", "speed_m_s", "damping_g", "damping_ratio_zeta", "frequency_hz")
 
 
+def _ratio(num, den) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
+
+
 def damping_g(eigenvalues) -> np.ndarray:
     """`g = 2 Re(s) / Im(s)` where `Im(s) > 0`, NaN elsewhere (real eigenvalues)."""
     s = np.asarray(eigenvalues)
-    omega = np.abs(s.imag)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(omega > 0, 2.0 * s.real / np.where(omega > 0, omega, 1.0), np.nan)
+    return _ratio(2.0 * s.real, np.abs(s.imag))
 
 
 def damping_ratio(eigenvalues) -> np.ndarray:
     """`zeta = -Re(s) / |s|` (NaN where `s = 0` or undefined)."""
     s = np.asarray(eigenvalues)
-    mag = np.abs(s)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(mag > 0, -s.real / np.where(mag > 0, mag, 1.0), np.nan)
+    return _ratio(-s.real, np.abs(s))
 
 
 def tracked_arrays(tracked) -> dict:
