@@ -429,8 +429,11 @@ def _cmd_bifurcation(args) -> int:
         drawn = _draw("bifurcation diagram", "plotting_bifurcation", "plot_bifurcation",
                       diagram, args.plot, title=args.fluid)
         out["figures"] = [str(p) for p in [*(drawn or []), saved]]
-    _print(args, out, bifurcation_summary(diagram) + (
-        "\nwrote " + ", ".join(out["figures"]) if args.plot is not None else ""))
+    if args.json:  # the summary evaluates the nonlinear mode: only when printed
+        print(json.dumps(out, indent=2))
+    else:
+        print(bifurcation_summary(diagram) + (
+            "\nwrote " + ", ".join(out["figures"]) if args.plot is not None else ""))
     return 0 if drawn is not None else EXIT_FIGURE_FAILED
 
 
