@@ -579,6 +579,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="jaxplate", description="Flutter and divergence of a simply supported plate in flow.")
     parser.add_argument("--version", action=_Version, help="show the version and exit")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser.commands = sub.choices  # each subcommand's parser
 
     def command(name, func, text, physics=True):
         p = sub.add_parser(name, help=text)
@@ -780,7 +781,7 @@ def main(argv=None) -> int:
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
     if extra:  # the subcommand's usage and flags, not the top level's
-        _subparser(parser, args.command).error(f"unrecognized arguments: {' '.join(extra)}")
+        parser.commands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         _check_before_jax(args)
     except ValueError as e:
@@ -930,19 +931,11 @@ _FLAG_ALIASES = {"circulation_modes": "--fluid-modes", "num": "--samples",
 _AMBIGUOUS = {"rho"}
 
 
-def _subparser(parser, command: str) -> argparse.ArgumentParser:
-    """The parser of subcommand `command` (among the top-level parser's actions)."""
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction) and command in action.choices:
-            return action.choices[command]
-    return parser
-
-
 def _flag_hint(message: str, parser, command: str) -> str:
     """` (on the command line `v_max` is --v-max, ...)` for the library argument names
     that `message` quotes in backticks and that are flags of `command`."""
     flags = {}
-    for a in _subparser(parser, command)._actions:
+    for a in parser.commands.get(command, parser)._actions:
         longs = [o for o in a.option_strings if o.startswith("--")]
         if longs:
             flags[a.dest] = longs[0]
