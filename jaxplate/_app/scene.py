@@ -209,19 +209,8 @@ class Workspace:
     then reused."""
 
     def __init__(self, scene: Scene):
-        self.scene = scene
-
-    @property
-    def design(self) -> Design:
-        return self.scene.design
-
-    @property
-    def plate(self) -> AbstractPlate:
-        return self.design.plate
-
-    @property
-    def fluid(self) -> AbstractFluid | None:
-        return self.design.fluid
+        self.scene, self.design = scene, scene.design
+        self.plate, self.fluid = self.design.plate, self.design.fluid
 
     @functools.cached_property
     def linear_model(self) -> LinearModel:
