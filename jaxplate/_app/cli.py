@@ -516,12 +516,6 @@ class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action)
 
 
-class _Parser(argparse.ArgumentParser):
-    def __init__(self, *args, **kwargs):
-        kwargs.setdefault("formatter_class", _Formatter)
-        super().__init__(*args, **kwargs)
-
-
 class _Version(argparse.Action):
     """`--version`, looked up only when asked (importing importlib.metadata is slow)."""
 
@@ -578,11 +572,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="jaxplate", description="Flutter and divergence of a simply supported plate in flow.")
     parser.add_argument("--version", action=_Version, help="show the version and exit")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", required=True)
     parser.commands = sub.choices  # each subcommand's parser
 
     def command(name, func, text, physics=True):
-        p = sub.add_parser(name, help=text)
+        p = sub.add_parser(name, help=text, formatter_class=_Formatter)
         p.set_defaults(func=func)
         if physics:
             _add_physics(p)
