@@ -3,21 +3,10 @@
 import pathlib
 from typing import TYPE_CHECKING
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from .._thresholds import ONSET_KINDS  # noqa: E402
-from .flutter_summary import damping_g, tracked_arrays  # noqa: E402
-from .plotting import (  # noqa: E402
-    frequency_limit,
-    heading,
-    mark_transitions,
-    new_axes,
-    save_figure,
-)
+from .flutter_summary import damping_g, tracked_arrays
+from .plotting import frequency_limit, heading, mark_transitions, new_axes, plt, save_figure
 
 if TYPE_CHECKING:
     from .._analyses.tracking import TrackedBranches
@@ -65,11 +54,8 @@ def plot_tracked(tracked: "TrackedBranches | dict", out_dir, title: str = "",
         for k in [*ranked, *(k for k in range(num_branches) if k not in ranked)]:
             c, ls, lw = style(k)
             coloured = c != "0.6"
-            if coloured:
-                lab = t["labels"][k]
-            else:
-                lab = None if grey_done else "other branches"
-                grey_done = True
+            lab = t["labels"][k] if coloured else None if grey_done else "other branches"
+            grey_done |= not coloured
             ax.plot(v, data[k], ls, color=c, lw=lw, label=lab, zorder=3 if coloured else 2)
             y_u = np.where(unstable[k], data[k], np.nan)
             if np.any(np.isfinite(y_u)):
@@ -83,13 +69,11 @@ def plot_tracked(tracked: "TrackedBranches | dict", out_dir, title: str = "",
             top = frequency_limit(frequency[:, 0], involved)
             if top is not None:
                 ax.set_ylim(0.0, top)
+        # Only the kinds that `transition_style` draws are marked.
         lo, hi = mark_transitions(ax, [(_precise(c, marks), c["kind"])
-                                       for c in t["collisions"]
-                                       if c["kind"] in ("divergence", "restabilisation",
-                                                        *ONSET_KINDS)])
+                                       for c in t["collisions"]])
         if key == "vf":
-            _end_labels(ax, v, data, [k for k in ranked[:_COLOURED]], t["labels"], colour,
-                        lo, hi)
+            _end_labels(ax, v, data, ranked[:_COLOURED], t["labels"], colour, lo, hi)
         ax.set(xlabel="flow speed V [m/s]", ylabel=ylabel)
         ax.set_title(heading(title, "tracked branches (thick: growing)"), fontsize=10)
         ax.legend(fontsize=7, ncol=2, loc="best")

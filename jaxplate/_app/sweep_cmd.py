@@ -333,25 +333,20 @@ def run_sweep(scene, block, out_dir, *, chunk_size=None, method="vmap",
     files = [folder.write_atomic(out_dir / "sweep.npz", npz.getvalue())]
     finite = np.isfinite(values)
     summary = {
-        "inputs": scene.inputs(),
-        "quantity": quantity, "kind": kind, "unit": "m/s",
+        "inputs": scene.inputs(), "quantity": quantity, "kind": kind, "unit": "m/s",
         "parameters": {k: {"min": float(v.min()), "max": float(v.max()), "count": int(v.size)}
                        for k, v in params.items()},
-        "grid_shape": list(shape), "gradient": block["gradient"],
-        "failed": int(failed.sum()), "designs": int(values.size),
-        "none_in_range": int(none.sum()),
+        "grid_shape": list(shape), "gradient": block["gradient"], "failed": int(failed.sum()),
+        "designs": int(values.size), "none_in_range": int(none.sum()),
         "failed_from_the_centre_start": first_failed, "neighbour_restart_passes": passes,
-        "converged_from_a_neighbour": recovered,
-        "checked_by_own_map": int(checked.sum()),
+        "converged_from_a_neighbour": recovered, "checked_by_own_map": int(checked.sum()),
         "mode_switch": int(switch.sum()),
         "mode_switch_at": [_at(params, idx) for idx in zip(*np.nonzero(switch_grid))],
         "min": _extreme(values, params, np.nanargmin) if finite.any() else None,
         "max": _extreme(values, params, np.nanargmax) if finite.any() else None,
-        "timing": {k: stats[k] for k in ("compile_seconds", "run_seconds",
-                                         "designs_per_second")}
+        "timing": {k: stats[k] for k in ("compile_seconds", "run_seconds", "designs_per_second")}
         | {"total_seconds": time.perf_counter() - t0},
-        "chunk_size": stats["chunk_size"], "num_devices": stats["num_devices"],
-        "method": method,
+        "chunk_size": stats["chunk_size"], "num_devices": stats["num_devices"], "method": method,
     }
     files.append(out_dir / "sweep.json")
     summary["files"] = [str(f) for f in files]  # the results; the stamp lists the figure
