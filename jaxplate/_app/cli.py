@@ -575,11 +575,17 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     parser.commands = sub.choices  # each subcommand's parser
 
-    def command(name, func, text, physics=True):
+    def command(name, func, text, scene=None):
+        """A subcommand: with the physics flags, or reading the `scene` file."""
         p = sub.add_parser(name, help=text, formatter_class=_Formatter)
         p.set_defaults(func=func)
-        if physics:
+        if scene is None:
             _add_physics(p)
+        else:
+            p.add_argument("scene", nargs="?" if name == "run" else None, default=None,
+                           help=scene)
+            p.add_argument("--out", default=None, help="results folder (default results/NAME"
+                           + ("" if name == "run" else f"-{name}") + ")")
         return p
 
     p = command("stability", _cmd_stability, "linear stability against flow speed")
@@ -637,14 +643,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--fluid-ladder", type=int, nargs="+", default=[8, 12, 16, 24, 32],
                    metavar="N1", help="circulation mode counts per direction to try")
     _add_outputs(p)
-    p = command("run", _cmd_run, "run a scene (default: the seed plate in water)", False)
-    p.add_argument("scene", nargs="?", default=None, help="scene JSON file")
-    p.add_argument("--out", default=None, help="results folder (default results/NAME)")
+    p = command("run", _cmd_run, "run a scene (default: the seed plate in water)",
+                "scene JSON file")
     _add_all_modes(p)
     p = command("sweep", _cmd_study,
-                "a critical speed and its gradient over a grid of designs (vmap)", False)
-    p.add_argument("scene", help='scene JSON file with a top-level "sweep" block')
-    p.add_argument("--out", default=None, help="results folder (default results/NAME-sweep)")
+                "a critical speed and its gradient over a grid of designs (vmap)",
+                'scene JSON file with a top-level "sweep" block')
     p.add_argument("--chunk-size", type=int, default=None,
                    help="designs per compiled chunk (default: the scene's, else 32 per "
                         "device)")
@@ -654,9 +658,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "changes the kernel's quadrature, or Newton counts differ)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
     p = command("optimize", _cmd_study, "a flutter-margin design study (quasi-Newton or "
-                "optax, augmented Lagrangian)", False)
-    p.add_argument("scene", help='scene JSON file with a top-level "optimize" block')
-    p.add_argument("--out", default=None, help="results folder (default results/NAME-optimize)")
+                "optax, augmented Lagrangian)", 'scene JSON file with a top-level "optimize" block')
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     for p in sub.choices.values():  # every command has --quiet
         if "--quiet" not in p._option_string_actions:
