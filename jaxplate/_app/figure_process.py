@@ -146,7 +146,7 @@ def stability_payload(smap) -> dict | None:
 def _serve() -> None:
     """The worker: answer each request (`_HEADER`, a pickled `(plot, args, kwargs)`)
     with a pickled `(key, ok, files or exception)`, until end of input."""
-    replies = os.dup(sys.stdout.fileno())
+    replies = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray prints go to stderr
     try:
         from . import plotting, plotting_shapes, plotting_tracked  # noqa: F401
@@ -160,9 +160,9 @@ def _serve() -> None:
     while len(header := requests.read(_HEADER.size)) == _HEADER.size:
         key, size = _HEADER.unpack(header)
         call = requests.read(size)
-        _write_all(replies, pickle.dumps((key, False, broken)) if broken
-                   else _draw(key, call))
-    os.close(replies)
+        replies.write(pickle.dumps((key, False, broken)) if broken else _draw(key, call))
+        replies.flush()
+    replies.close()
     sys.stderr.flush()
     os._exit(0)  # every figure is answered: skip the shutdown the parent would wait for
 
@@ -183,12 +183,6 @@ def _picklable(e: Exception) -> Exception:
         return e
     except Exception:  # noqa: BLE001
         return RuntimeError(f"{type(e).__name__}: {e}")
-
-
-def _write_all(fd: int, data: bytes) -> None:
-    view = memoryview(data)
-    while view:
-        view = view[os.write(fd, view):]
 
 
 def _warm_up() -> None:
