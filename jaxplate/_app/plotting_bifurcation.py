@@ -4,33 +4,15 @@ import pathlib
 
 import numpy as np
 
-from .plotting import heading, mark_transitions, new_axes, plt, save_figure
+from .plotting import heading, mark_transitions, new_axes, plt, save_figure, segments
 
 _ORDER_COLOURS = ("tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink")
 
 
-def _segments(x, y, stable, ax, colour, label, **kw):
-    """Solid where `stable`, dashed elsewhere; the dashed part reaches into its
-    stable neighbours, so a change of stability leaves no gap."""
-    stable = np.asarray(stable, bool)
-    unstable = ~stable
-    unstable[1:] |= ~stable[:-1]
-    unstable[:-1] |= ~stable[1:]
-    if np.any(stable):
-        ax.plot(x, np.where(stable, y, np.nan), "-", color=colour, label=f"{label}, stable",
-                **kw)
-    if np.any(~stable):
-        ax.plot(x, np.where(unstable, y, np.nan), "--", color=colour,
-                label=f"{label}, unstable", **kw)
-
-
 def plot_bifurcation(diagram, out_dir, title: str = "") -> list[pathlib.Path]:
-    """Write `bifurcation.png` (largest deflection / h against `lambda` or speed:
-    the flat state solid where stable and dotted where not, critical points, the
-    nonlinear mode's curve of each order where its error estimate is below the
-    diagram's tolerance, with a bar where it stops, the exact limit cycles solid where stable
-    and dashed where not, the rhombs, buckled states) and, when the diagram has
-    one, `backbone.png`. **Returns:** the paths written."""
+    """Write `bifurcation.png` (max deflection / h against `lambda` or speed: the flat
+    state, critical points, nonlinear-mode curves within the tolerance, limit cycles,
+    rhombs, buckled states) and the diagram's `backbone.png`; return the paths."""
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     h = diagram.length
@@ -50,8 +32,8 @@ def plot_bifurcation(diagram, out_dir, title: str = "") -> list[pathlib.Path]:
         x = np.array([to_x(c.speed) for c in cycles])
         y = np.array([float(c.max_deflection) for c in cycles]) / h
         top = max(top, float(np.max(y)))
-        _segments(x, y, [bool(c.stable) for c in cycles], ax, "tab:blue",
-                  "limit cycle (exact)", marker="o", ms=3.5, lw=1.8)
+        segments(ax, x, y, [bool(c.stable) for c in cycles], "tab:blue",
+                 "limit cycle (exact), {}", marker="o", ms=3.5, lw=1.8)
         for e in diagram.cycle_events:
             xe = to_x(e["speed"])
             ye = np.interp(xe, x, y)
@@ -82,8 +64,8 @@ def plot_bifurcation(diagram, out_dir, title: str = "") -> list[pathlib.Path]:
         path = br.path()
         amp = br.sign * path["max_deflection"] / h
         top = max(top, float(np.nanmax(np.abs(amp))) if amp.size else 0.0)
-        _segments(path["speeds"], amp, path["stable"], ax, colour,
-                  f"buckled state ({'+-'[br.sign < 0]})")
+        segments(ax, path["speeds"], amp, path["stable"], colour,
+                 f"buckled state ({'+-'[br.sign < 0]}), {{}}")
     ax.set_xlabel("dynamic pressure parameter lambda" if lam_axis else "flow speed V [m/s]")
     ax.set_ylabel("max |w| / h" + (" (signed for buckled states)" if diagram.equilibria
                                    else ""))
@@ -118,8 +100,7 @@ def plot_bifurcation(diagram, out_dir, title: str = "") -> list[pathlib.Path]:
         fig, ax = plt.subplots(figsize=(6, 4.2), dpi=120)
         ok = np.isfinite(bb.frequencies)
         ax.plot(bb.frequencies[ok] / (2 * np.pi), bb.amplitudes[ok] / h, "o-", color="tab:blue")
-        ax.set_xlabel("frequency [Hz]")
-        ax.set_ylabel("master-mode amplitude / h")
-        ax.set_title(f"backbone at V = {bb.speed:.4g} m/s (undamped periodic family)")
+        ax.set(xlabel="frequency [Hz]", ylabel="master-mode amplitude / h",
+               title=f"backbone at V = {bb.speed:.4g} m/s (undamped periodic family)")
         paths.append(save_figure(fig, out_dir / "backbone.png"))
     return paths

@@ -3,21 +3,10 @@
 import pathlib
 from typing import TYPE_CHECKING
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from .._thresholds import ONSET_KINDS  # noqa: E402
-from .flutter_summary import damping_g, tracked_arrays  # noqa: E402
-from .plotting import (  # noqa: E402
-    frequency_limit,
-    heading,
-    mark_transitions,
-    new_axes,
-    save_figure,
-)
+from .flutter_summary import damping_g, tracked_arrays
+from .plotting import frequency_limit, heading, mark_transitions, new_axes, plt, save_figure
 
 if TYPE_CHECKING:
     from .._analyses.tracking import TrackedBranches
@@ -27,22 +16,13 @@ _COLOURED = 10
 
 def plot_tracked(tracked: "TrackedBranches | dict", out_dir, title: str = "",
                  all_modes: bool = False, marks=()) -> list:
-    """Write `vf_tracked.png` and `vg_tracked.png` (damping `g` against speed) for
-    `TrackedBranches` (or its `to_dict()`); return their paths.
+    """Write `vf_tracked.png` and `vg_tracked.png` (damping `g`) of `TrackedBranches`
+    (or its `to_dict()`); return their paths.
 
-    One line per branch of `track_branches`. The `10` branches lowest in frequency
-    at the first speed get a colour and a legend entry with their mode label; a
-    branch born at a divergence (the decaying `-sigma`) takes its parent's colour,
-    dashed; all others are thin grey. Where a branch grows (`Re > GROWTH_TOL
-    omega_11`, as in `stability_map`) it is drawn thick with dots. Vertical lines
-    mark the collisions, labelled with kind and speed: dashed black divergence,
-    dashed green restabilisation, red flutter. A collision is located to a step
-    of the refined grid; `marks`, the precise `(speed, kind)` of the transitions
-    (Newton's critical points, or the stability map's), place and label the
-    collisions of their kind within 1 % of them. Coloured branches carry their
-    mode label at their right end (spread apart where ends coincide). The V-f
-    axis is zoomed to the modes that matter (the two lowest and every branch in a
-    collision) unless `all_modes`.
+    The `_COLOURED` branches lowest at the first speed get a colour and a label (a
+    branch born at a divergence: its parent's, dashed), the others thin grey;
+    growing parts are thick. The collisions are marked at the precise `(speed, kind)`
+    of `marks` within 1 % of them, else at their interval's midpoint.
     """
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -74,11 +54,8 @@ def plot_tracked(tracked: "TrackedBranches | dict", out_dir, title: str = "",
         for k in [*ranked, *(k for k in range(num_branches) if k not in ranked)]:
             c, ls, lw = style(k)
             coloured = c != "0.6"
-            if coloured:
-                lab = t["labels"][k]
-            else:
-                lab = None if grey_done else "other branches"
-                grey_done = True
+            lab = t["labels"][k] if coloured else None if grey_done else "other branches"
+            grey_done |= not coloured
             ax.plot(v, data[k], ls, color=c, lw=lw, label=lab, zorder=3 if coloured else 2)
             y_u = np.where(unstable[k], data[k], np.nan)
             if np.any(np.isfinite(y_u)):
@@ -92,15 +69,12 @@ def plot_tracked(tracked: "TrackedBranches | dict", out_dir, title: str = "",
             top = frequency_limit(frequency[:, 0], involved)
             if top is not None:
                 ax.set_ylim(0.0, top)
+        # Only the kinds that `transition_style` draws are marked.
         lo, hi = mark_transitions(ax, [(_precise(c, marks), c["kind"])
-                                       for c in t["collisions"]
-                                       if c["kind"] in ("divergence", "restabilisation",
-                                                        *ONSET_KINDS)])
+                                       for c in t["collisions"]])
         if key == "vf":
-            _end_labels(ax, v, data, [k for k in ranked[:_COLOURED]], t["labels"], colour,
-                        lo, hi)
-        ax.set_xlabel("flow speed V [m/s]")
-        ax.set_ylabel(ylabel)
+            _end_labels(ax, v, data, ranked[:_COLOURED], t["labels"], colour, lo, hi)
+        ax.set(xlabel="flow speed V [m/s]", ylabel=ylabel)
         ax.set_title(heading(title, "tracked branches (thick: growing)"), fontsize=10)
         ax.legend(fontsize=7, ncol=2, loc="best")
         paths.append(save_figure(fig, out_dir / f"{key}_tracked.png"))
@@ -108,8 +82,7 @@ def plot_tracked(tracked: "TrackedBranches | dict", out_dir, title: str = "",
 
 
 def _precise(collision: dict, marks) -> float:
-    """The speed of `marks` (`(speed, kind)`) of the collision's kind nearest to it,
-    within 1 %; else the midpoint of the collision's interval."""
+    """The nearest speed of `marks` of the collision's kind within 1 %, else its midpoint."""
     mid = 0.5 * (collision["v_from"] + collision["v_to"])
     near = [float(v) for v, kind in marks
             if kind == collision["kind"] and abs(float(v) - mid) <= 0.01 * abs(mid)]
@@ -117,8 +90,7 @@ def _precise(collision: dict, marks) -> float:
 
 
 def _end_labels(ax, v, data, branches, labels, colour, lo, hi, size=6) -> None:
-    """Each branch's label at its right end where that lies in `[lo, hi]`; labels
-    that would overlap are spread upwards, one text height apart."""
+    """Each branch's label at its right end within `[lo, hi]`, spread apart upwards."""
     ends = []
     for k in branches:
         fin = np.flatnonzero(np.isfinite(data[k]))
