@@ -142,8 +142,7 @@ class OptimizationResult(eqx.Module):
 
 
 def named_params(params) -> dict:
-    """`{name: float or list}` of a parameter pytree (dict keys joined by '.'): the
-    history's and the JSON output's form of parameters."""
+    """`{name: float or list}` of a parameter pytree (dict keys joined by '.')."""
     leaves, _ = jax.tree_util.tree_flatten_with_path(params)
     out = {}
     for path, leaf in leaves:
@@ -195,16 +194,9 @@ def _flat_bounds(params0, bounds):
 
 
 def _least_squares_multipliers(jac, g, c, lam, nu, eta, z, z_lo, z_hi):
-    """Multipliers of the nearly active constraints by least squares.
-
-    The first-order update `nu - mu g` of an inequality that ends a subproblem just
-    feasible (`0 < g <= eta`, an inexact subproblem solution) drops its multiplier to
-    zero, and the next subproblem ignores the constraint. For the constraints with
-    `g <= eta` and the equalities, the multipliers that best satisfy stationarity,
-    `min |grad f - J^T (nu, lam)|` over the variables not held at a bound
-    (Nocedal and Wright 2006, eq. 18.21; `nu >= 0` by clipping), replace a zero
-    first-order value. Returns `(lam, nu)`.
-    """
+    """`(lam, nu)` with a zero multiplier of a nearly active constraint (`g <= eta`) or
+    an equality replaced by its least-squares stationarity estimate, `min |grad f -
+    J^T (nu, lam)|` over the free variables (Nocedal and Wright 2006, eq. 18.21)."""
     free = ~((z <= z_lo) | (z >= z_hi))
     rows, kinds = [], []
     row = 1
@@ -241,9 +233,7 @@ class LostCandidate(RuntimeError):
 
 
 class _Undefined(RuntimeError):
-    """`fn` is not defined at a trial point: its critical candidate is lost there
-    (`event` "critical_lost") or the point is outside the design's domain, e.g. a
-    non-positive thickness ("outside_domain"). The inner solvers shorten the step."""
+    """`fn` is not defined at a trial point ("critical_lost" or "outside_domain")."""
 
     def __init__(self, event, message):
         super().__init__(message)
@@ -289,9 +279,14 @@ class _Recorder:
             self.last_index = index
 
 
+def _projected_norm(z, grad, project):
+    """`|z - P(z - grad)|` in the infinity norm (0 for no variables)."""
+    return float(np.max(np.abs(z - np.asarray(project(z - grad))), initial=0.0))
+
+
 def _measures(z, kkt, project, g, c, nu):
     """Projected-gradient norm, largest violation, complementarity."""
-    pg = float(np.max(np.abs(z - np.asarray(project(z - kkt))))) if z.size else 0.0
+    pg = _projected_norm(z, kkt, project)
     violation = max([0.0] + ([float(np.max(-g))] if g is not None and g.size else [])
                     + ([float(np.max(np.abs(c)))] if c is not None and c.size else []))
     slack = float(np.max(np.abs(nu * g))) if g is not None and g.size else 0.0
@@ -299,18 +294,15 @@ def _measures(z, kkt, project, g, c, nu):
 
 
 def _violation_stationary(it, project, g, c, tol):
-    """Whether no step within the bounds reduces `sum min(g, 0)^2 + sum c^2` at
-    `it`: its projected gradient in `z` is at most `tol`."""
+    """Whether the projected gradient of `sum min(g, 0)^2 + sum c^2` is at most `tol`."""
     weights = np.concatenate([np.minimum(g, 0.0) if g is not None else [],
                               c if c is not None else []])
     grad = 2.0 * weights @ it.jac[1:1 + weights.size]
-    z = it.z
-    return float(np.max(np.abs(z - np.asarray(project(z - grad))), initial=0.0)) <= tol
+    return _projected_norm(it.z, grad, project) <= tol
 
 
 class _Iterate(NamedTuple):
-    """An evaluated point: scaled variables `z`, the Jacobian of `(f, g, c)` in `z`
-    (one row each), and `fn`'s `Evaluation` there."""
+    """Scaled variables `z`, the Jacobian of `(f, g, c)` in `z`, `fn`'s `Evaluation`."""
 
     z: np.ndarray
     jac: np.ndarray
@@ -325,8 +317,7 @@ class _Subproblem(NamedTuple):
     mu: float
 
     def __call__(self, it: _Iterate):
-        """`L_A` and its gradient in `z` at `it`, and the gradient of the ordinary
-        Lagrangian `f - nu g - lam c` (the stationarity test)."""
+        """`L_A`, its gradient in `z`, and the gradient of `f - nu g - lam c` at `it`."""
         lam, nu, mu = self
         ev, jac = it.ev, it.jac
         f = float(ev.objective)
@@ -349,8 +340,7 @@ class _Subproblem(NamedTuple):
         return f, grad, kkt
 
     def penalty_rows(self, it: _Iterate):
-        """The rows of the constraint Jacobian at `it` whose squares `L_A` holds
-        (`mu / 2 c^2`, and `mu / 2 g^2` where `g <= nu / mu`)."""
+        """The constraint Jacobian rows whose squares `L_A` holds (`c`, `g <= nu / mu`)."""
         g, c = _constraints(it.ev)
         rows = []
         row = 1
@@ -362,16 +352,10 @@ class _Subproblem(NamedTuple):
         return it.jac[rows] if rows else np.zeros((0, it.jac.shape[1]))
 
 
-# An inner solver is what the outer loop of `optimize` calls, with three methods:
-# `subproblem(z)` when a subproblem starts at `z` (after a multiplier or penalty
-# update); `tolerance(omega, gtol)`, the projected gradient of `L_A` that ends a
-# subproblem; and `step(it, sub, value, grad, pg_a, inner, trial, exhausted)` ->
-# `(next iterate or None, event or None)`, one step from the iterate `it` on the
-# subproblem `sub` (`value`, `grad`, `pg_a`: `L_A`, its gradient and projected
-# gradient norm at `it`; `inner`: the steps taken in the subproblem), evaluating
-# points by `trial(z)` while `exhausted()` is False (a trial point where `fn` is not
-# defined raises `_Undefined`: a step to shorten). None is a step that found no
-# decrease; an event, `fn` not defined even within 1e-6 of `it` (the outer loop stops).
+# An inner solver has `subproblem(z)` (a subproblem starts at `z`), `tolerance(omega,
+# gtol)` (the projected gradient of `L_A` that ends one) and `step(it, sub, value, grad,
+# pg_a, inner, trial, exhausted) -> (iterate or None, event or None)`: None where no
+# decrease was found, an event where `fn` is not defined even within 1e-6 of `it`.
 
 
 class _QuasiNewton:
@@ -394,13 +378,9 @@ class _QuasiNewton:
         """A new subproblem starts at `z`: `B` is kept."""
 
     def tolerance(self, omega, gtol):
-        """A subproblem ends when the projected gradient of `L_A` is at most this:
-        LANCELOT's `omega`."""
         return omega
 
     def step(self, it, sub, value, grad, pg_a, inner, trial, exhausted):
-        """The next iterate, or None where the line search found no decrease; and an
-        event where `fn` is not defined (`_Undefined`) even within 1e-6 of `it`."""
         z = it.z
         n = z.size
         max_step, z_lo, z_hi = self.max_step, self.z_lo, self.z_hi
@@ -503,13 +483,11 @@ class _Optax:
         self.state = self.opt.init(jnp.asarray(z))
 
     def tolerance(self, omega, gtol):
-        """`gtol`: a subproblem ended sooner restarts the annealed steps at full size,
-        and a constant-step optimizer then does not settle to the tolerances."""
+        # a subproblem ended sooner would restart the annealed steps at full size
         return gtol
 
     def step(self, it, sub, value, grad, pg_a, inner, trial, exhausted):
-        """The next iterate; the update is shortened (by 4) where `fn` is not defined
-        (None, and the event, where that stays so within 1e-6 of `it`)."""
+        """One update, shortened by 4 while `fn` is not defined (within 1e-6: the event)."""
         z = jnp.asarray(it.z)
         updates, self.state = self.opt.update(jnp.asarray(grad), self.state, z)
         anneal = self.factor * 0.5 * (1.0 + math.cos(math.pi * inner / self.inner_steps))
@@ -607,14 +585,12 @@ def optimize(
     negative learning rate), or an `fn` that does not return an `Evaluation`.
     """
     for name, value in (("max_steps", max_steps), ("inner_steps", inner_steps)):
-        if not (isinstance(value, int) and value >= 1):
+        if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
             raise ValueError(f"`{name}` must be a positive integer, got {value!r}.")
+
     def number(x):
         return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
-    for name, value in (("max_steps", max_steps), ("inner_steps", inner_steps)):
-        if isinstance(value, bool):
-            raise ValueError(f"`{name}` must be a positive integer, got {value!r}.")
     for name, value in (("gtol", gtol), ("ctol", ctol), ("penalty", penalty),
                         ("max_step", max_step)):
         if not (number(value) and value > 0):
@@ -686,8 +662,7 @@ def optimize(
         return _Iterate(np.asarray(z, float), np.asarray(jac, float), ev)
 
     def trial(z, st) -> _Iterate:
-        """`evaluate` at a trial point, where `fn` raising is `_Undefined` (the start
-        was evaluated: a bad input would have raised there)."""
+        """`evaluate`, where `fn` raising is `_Undefined` (a bad input raised at the start)."""
         try:
             return evaluate(z, st)
         except LostCandidate as err:
@@ -698,9 +673,6 @@ def optimize(
 
     def exhausted():
         return evaluations >= max_steps
-
-    def pg_of(z, grad):
-        return float(np.max(np.abs(z - np.asarray(project(z - grad))))) if z.size else 0.0
 
     it = evaluate((x0 - offset) / scale, state)
     state = it.ev.state
@@ -722,7 +694,7 @@ def optimize(
     try:
         while True:
             value, grad, kkt = sub(it)
-            pg_a = pg_of(it.z, grad)
+            pg_a = _projected_norm(it.z, grad, project)
             violation = _measures(it.z, kkt, project, g, c, sub.nu)[1]
             if pg_a <= solver.tolerance(omega, gtol) or inner >= inner_steps:
                 # End of a subproblem (Conn, Gould and Toint 1991, the LANCELOT rule):
@@ -744,7 +716,7 @@ def optimize(
                 inner = 0
                 solver.subproblem(it.z)
                 value, grad, kkt = sub(it)
-                pg_a = pg_of(it.z, grad)
+                pg_a = _projected_norm(it.z, grad, project)
             pg, violation, slack = _measures(it.z, kkt, project, g, c, sub.nu)
             if fresh:
                 rec(it.ev, value, pg, violation, sub.mu, to_params(it.z), g, c)
