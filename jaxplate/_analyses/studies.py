@@ -72,6 +72,12 @@ def plate_mass(design: Design) -> Float[Array, ""]:
 _AGGREGATES = ("ks", "min")
 
 
+def _optimize(fn, params0, bounds, state, design_fn, description, options):
+    """`optimize` with the studies' defaults (`max_step` 0.05)."""
+    options = {"description": description, "max_step": 0.05, **options}
+    return optimize(fn, params0, bounds=bounds, state=state, design_fn=design_fn, **options)
+
+
 def _check_study(design_fn, params0, aggregate):
     if not callable(design_fn):
         raise ValueError(
@@ -110,14 +116,12 @@ def _screen(design, modes, v_first, num):
 
 def _speed_study(design_fn, params0, modes, candidates, v_max, kinds, rho, aggregate,
                  screen=201):
-    """The starting design, the study's first state (`{"ids", "candidates"}`, the ids
-    the candidates' indices among the starting ones), `V_ref`, and
-    `speeds(params, state) -> (V, state, info, events)`.
+    """`(design0, state0, V_ref, speeds(params, state) -> (V, state, info, events))`.
 
-    A candidate that cannot be followed to the new design (`critical_speeds`: no
-    critical point on its branch; its flutter interval closed) is dropped, with an event,
-    unless it was the critical one at the previous iterate: then `LostCandidate`
-    (`optimize` shortens the step)."""
+    A candidate with no critical point on its branch at the new design is dropped with
+    an event, or raises `LostCandidate` if it was the critical one."""
+    if not (isinstance(screen, int) and screen >= 0):
+        raise ValueError(f"`screen` must be an integer >= 0 (0: no check), got {screen!r}.")
     design0 = _check_study(design_fn, params0, aggregate)
     if candidates is None:
         candidates = critical_candidates(design0, modes, v_max, kinds=kinds)
@@ -233,8 +237,6 @@ def maximize_critical_speed(
     **Raises:** `ValueError` as `optimize` and `critical_candidates`, for a
     `design_fn` that does not give a `Design`, or an unknown `aggregate`.
     """
-    if not (isinstance(screen, int) and screen >= 0):
-        raise ValueError(f"`screen` must be an integer >= 0 (0: no check), got {screen!r}.")
     design0, cands, v_ref, speeds = _speed_study(design_fn, params0, modes, candidates,
                                                  v_max, kinds, rho, aggregate, screen)
     m0 = float(plate_mass(design0))
@@ -244,9 +246,7 @@ def maximize_critical_speed(
         equality = jnp.stack([plate_mass(design_fn(params)) / m0 - 1.0]) if fixed_mass else None
         return Evaluation(-v / v_ref, equality=equality, state=new, info=info, events=events)
 
-    options.setdefault("description", "max critical speed")
-    options.setdefault("max_step", 0.05)
-    return optimize(fn, params0, bounds=bounds, state=cands, design_fn=design_fn, **options)
+    return _optimize(fn, params0, bounds, cands, design_fn, "max critical speed", options)
 
 
 def minimize_mass(
@@ -280,8 +280,6 @@ def minimize_mass(
     **Raises:** `ValueError` for a non-positive `operating_speed` or a negative
     `margin`, and as `maximize_critical_speed`.
     """
-    if not (isinstance(screen, int) and screen >= 0):
-        raise ValueError(f"`screen` must be an integer >= 0 (0: no check), got {screen!r}.")
     if not (isinstance(operating_speed, int | float) and operating_speed > 0):
         raise ValueError(
             f"`operating_speed` must be a positive speed in m/s, got {operating_speed!r}."
@@ -299,9 +297,7 @@ def minimize_mass(
                           inequality=jnp.stack([v / target - 1.0]), state=new, info=info,
                           events=events)
 
-    options.setdefault("description", "min mass")
-    options.setdefault("max_step", 0.05)
-    return optimize(fn, params0, bounds=bounds, state=cands, design_fn=design_fn, **options)
+    return _optimize(fn, params0, bounds, cands, design_fn, "min mass", options)
 
 
 def minimize_cycle_amplitude(
@@ -358,9 +354,7 @@ def minimize_cycle_amplitude(
         return Evaluation(jnp.abs(out["amplitude"]) / a0, equality=equality,
                           info={"amplitude": jnp.abs(out["amplitude"]), "period": out["period"]})
 
-    options.setdefault("description", "min cycle amplitude")
-    options.setdefault("max_step", 0.05)
-    return optimize(fn, params0, bounds=bounds, design_fn=design_fn, **options)
+    return _optimize(fn, params0, bounds, None, design_fn, "min cycle amplitude", options)
 
 
 def mach_study(design, machs, modes, sound_speed: float, *, order: int = 3,
