@@ -74,19 +74,11 @@ class AbstractContinuationProblem(eqx.Module):
         """Unstable counts `(real, complex)` at `(u, p)`, or None."""
 
     def stability_batch(self, us, ps) -> list:
-        """`stability` at several points, `us` `(S, n)` and `ps` `(S,)` (concrete):
-        a list of what `stability` returns. The default calls `stability` per point;
-        a problem whose counts come from one batched computation (one eigenvalue
-        sweep) overrides it with the same values."""
+        """`stability` at the points `us` `(S, n)`, `ps` `(S,)`: a list of its values."""
         return [self.stability(u, p) for u, p in zip(us, ps)]
 
     def stability_event(self, before: tuple, after: tuple, onset: str) -> str:
-        """The `EVENTS` name of a change of the counts from `before` to `after`.
-
-        The default reads them as eigenvalues of an equilibrium (divergence,
-        `onset`, ...); a problem whose counts mean something else (Floquet
-        multipliers of periodic orbits) overrides it.
-        """
+        """The `EVENTS` name of a change of the counts (default: an equilibrium's)."""
         return transition_kind(before, after, False, onset == "hopf",
                          onset == "coupled_mode_flutter")
 
@@ -235,13 +227,8 @@ class PseudoArclength(eqx.Module):
                 "turns cannot be told from a reversal of the tangent."
             )
 
-    # The pieces, each a pure function of arrays (jitted by the callers).
-
     def correct(self, problem, guess, normal, offset, args):
-        """Newton on `F(x) = 0`, `<normal, x> = offset` from `guess`.
-
-        **Returns:** `(x, ok, num_steps, finite)`.
-        """
+        """Newton on `F(x) = 0`, `<normal, x> = offset`: `(x, ok, num_steps, finite)`."""
 
         def fn(x, a):
             u, p = _split(x)
@@ -261,8 +248,8 @@ class PseudoArclength(eqx.Module):
         return x, ok, sol.stats["num_steps"], finite
 
     def tangent(self, problem, x, reference, args):
-        """Unit null vector of `[F_u F_p]` at `x` oriented by `reference`, and the
-        branch-point test function `det [[F_u, F_p], [t^T]]`."""
+        """The unit null vector of `[F_u F_p]` oriented by `reference`, and `det [[F_u,
+        F_p], [t^T]]`."""
         jac = jax.jacfwd(lambda y: problem.residual(*_split(y), args))(x)
         q, _ = jnp.linalg.qr(jac.T, mode="complete")
         t = q[:, -1]
@@ -271,9 +258,7 @@ class PseudoArclength(eqx.Module):
         return t, sign * jnp.exp(logdet)
 
     def point_at(self, problem, guess, normal, offset, reference, args):
-        """The branch point in the hyperplane `<normal, y> = offset` nearest `guess`,
-        its tangent (oriented by `reference`) and branch-point test function: the
-        evaluations of event location."""
+        """The corrected point on `<normal, y> = offset`, its tangent and determinant."""
         y, ok, _, _ = correct_on_hyperplane(self, problem, guess, normal, offset, args)
         ty, det = branch_tangent(self, problem, y, reference, args)
         return y, ok, ty, det
@@ -349,30 +334,16 @@ class PseudoArclength(eqx.Module):
         )
 
     def terminate(self, state: _State, limits: _Limits, max_points: int):
-        result = RESULTS.where(
-            state.start != RESULTS.successful,
-            state.start,
-            RESULTS.where(
-                state.at_bound,
-                RESULTS.left_parameter_range,
-                RESULTS.where(
-                    state.num_points >= max_points,
-                    RESULTS.max_steps_reached,
-                    RESULTS.where(
-                        state.ds < limits.ds_min, RESULTS.step_size_too_small,
-                        RESULTS.successful
-                    ),
-                ),
-            ),
-        )
+        result = RESULTS.where(state.ds < limits.ds_min, RESULTS.step_size_too_small,
+                               RESULTS.successful)
+        result = RESULTS.where(state.num_points >= max_points, RESULTS.max_steps_reached, result)
+        result = RESULTS.where(state.at_bound, RESULTS.left_parameter_range, result)
+        result = RESULTS.where(state.start != RESULTS.successful, state.start, result)
         return result != RESULTS.successful, result
 
 
-# The corrector and the tangent as nested programs: jax keeps the trace of a jitted
-# function per argument types, so `init` and `step` (and `point_at`, and callers'
-# programs with the same shapes) share one trace of each instead of tracing the
-# Newton solve again (~0.2 s a trace, paid on every run: a hit in the persistent
-# compilation cache still needs the trace to form its key). Same values.
+# The corrector and the tangent as nested programs, so that `init`, `step` and
+# `point_at` share one trace of each.
 @_program_store.stored
 def correct_on_hyperplane(solver, problem, guess, normal, offset, args):
     return solver.correct(problem, guess, normal, offset, args)
@@ -410,12 +381,8 @@ def _point_at(solver, problem, guess, normal, offset, reference, args):
 
 
 def _locate_root(fun, f_lo, f_hi, tol, max_iter=60):
-    """Illinois (modified regula falsi) on `[0, 1]` for a sign change of `fun`
-    (`fun(0) = f_lo`, `fun(1) = f_hi`; None where it cannot be evaluated, then a
-    bisection step).
-
-    **Returns:** the iterate of smallest `|fun|`.
-    """
+    """Illinois (regula falsi) on `[0, 1]` for a sign change of `fun` (None where it
+    cannot be evaluated: a bisection step); returns the iterate of smallest `|fun|`."""
     lo, hi = 0.0, 1.0
     best = (abs(f_lo), lo) if abs(f_lo) <= abs(f_hi) else (abs(f_hi), hi)
     side = 0
@@ -476,11 +443,9 @@ def _events(solver, problem, args, points, tangents, dets, counts, onset):
     n = points.shape[1] - 1
 
     for k in range(points.shape[0] - 1):
-        # Points of the segment by local parametrisation (Rheinboldt's PITCON): the
-        # coordinate `i` that changes most along the chord is fixed at
-        # `x_k[i] + sigma chord[i]`, `sigma` in [0, 1], from the chord's point. Unlike
-        # hyperplanes normal to the chord, these do not cut a branch crossing this
-        # one at a branch point (e.g. the trivial branch at a pitchfork's tip).
+        # Local parametrisation (PITCON): the coordinate `i` that changes most is fixed
+        # at `x_k[i] + sigma chord[i]`; unlike hyperplanes normal to the chord, these do
+        # not cut a branch crossing this one at a branch point.
         x0 = points[k]
         chord = points[k + 1] - x0
         i = int(np.argmax(np.abs(chord)))
@@ -585,9 +550,7 @@ def continuation(
             f"`problem` must be an AbstractContinuationProblem, got {type(problem).__name__}: "
             "subclass it and implement `residual` and `stability`."
         )
-    # The continuation runs on the host (its inputs are concrete): NumPy copies and
-    # host-side bookkeeping cost no compiled program, where `jnp.asarray` of each
-    # argument or slicing a result would each be an eager one.
+    # host-side NumPy bookkeeping: no eager compiled programs
     u0 = np.asarray(u0)
     if u0.ndim != 1 or u0.size == 0:
         raise ValueError(f"`u0` must be a non-empty 1-D state, got shape {u0.shape}.")
@@ -644,12 +607,10 @@ def continuation(
             counts = [tuple(int(c) for c in first)] + [tuple(int(c) for c in r) for r in rest]
     events = _events(solver, problem, args, points, tangents, dets, counts, onset) if started \
         else ()
+    real = cplx = stable = None
     if counts is not None:
-        real = np.array([c[0] for c in counts])
-        cplx = np.array([c[1] for c in counts])
+        real, cplx = (np.array([c[i] for c in counts]) for i in (0, 1))
         stable = (real == 0) & (cplx == 0)
-    else:
-        real = cplx = stable = None
     return Branch(
         parameter=points[:, -1],
         states=points[:, :n],
