@@ -30,27 +30,21 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Bool, Complex, Float, Int
 
-# A computed multiplier carries the integrator's relative error `rtol` of each step,
-# accumulated over the steps of a period and amplified by the conditioning of the
-# eigenvalue problem. The trivial multiplier, exactly 1, measures it: within
-# 1e-9 of 1 at `rtol = 1e-10` (Hopf normal form, van der Pol, the piston panel of
-# tests/test_periodic.py) and within 1e-8 near folds. A tolerance of 1e3 `rtol` sits
-# a decade above that error, so a multiplier farther than it from the unit circle is
-# inside or outside for certain; within it the orbit is not called stable.
+# A multiplier carries the integrator's error accumulated over a period; the trivial
+# multiplier (exactly 1) measures it: within 1e-9 of 1 at `rtol = 1e-10`, 1e-8 near
+# folds. 1e3 `rtol` sits a decade above, so a multiplier farther than that from the
+# unit circle is inside or outside for certain.
 _TOLERANCE_PER_RTOL = 1e3
 
 
 def floquet_tolerance(rtol: float) -> float:
-    """The one tolerance of the Floquet classification for an integrator `rtol`:
-    a multiplier counts as inside the unit circle when `|m| < 1 - tol`, as real when
-    `|Im m| <= tol max(|m|, 1)`."""
+    """The tolerance of the Floquet classification (`floquet`) for an integrator `rtol`."""
     return _TOLERANCE_PER_RTOL * float(rtol)
 
 
 class Frozen(eqx.Module):
-    """The vector field of a system with a `frozen_vector_field(speed)` (a
-    `ReducedModel`): the same values, with what does not depend on the state formed
-    once per integration (`Flow`) instead of at every evaluation."""
+    """A system's vector field whose state-independent part `Flow` forms once
+    (`frozen_vector_field`)."""
 
     system: eqx.Module
 
@@ -72,10 +66,8 @@ class Flow(eqx.Module):
     max_steps: int = eqx.field(static=True, default=100_000)
 
     def __call__(self, z0, period, args, ts=None, saveat=None):
-        """The states at `ts` (fractions of the period; default: the end only) and
-        diffrax's result; or what `saveat` asks for (then `ts` and `sol.ts` too)."""
-
-        # A field with work to do once per integration (`Frozen`) does it here.
+        """`(states at ts (fractions of T; default the end), diffrax result)`; with
+        `saveat`, `((sol.ts, states), result)`."""
         field = self.vector_field
         field = field.freeze(args) if isinstance(field, Frozen) else field
 
@@ -103,12 +95,9 @@ class Flow(eqx.Module):
 
 
 def shorter_period(states, z0, normal, tries: int = 4):
-    """Candidates `k` for an orbit through `z0` that closes after `T / k`: from the
-    states `(num_saves, m)` saved at equal times over `[0, T]`, the crossings of the
-    section through `z0` normal to `normal` (`g = <z - z0, normal> = 0` from below,
-    interpolated linearly between saves) close to `z0` (within a tenth of the
-    orbit's size) at a fraction `s <= 2/3` of the period give `k = round(1 / s)`;
-    the first `tries` of them, 1 where there is none. Traceable."""
+    """Up to `tries` candidates `k` (1 for none) for an orbit that closes after `T / k`:
+    crossings, at a fraction `s <= 2/3` of the period, of the section through `z0`
+    normal to `normal` within a tenth of the orbit's size of `z0` give `round(1 / s)`."""
     e = states - z0[None, :]
     normal = normal / jnp.linalg.norm(normal)
     g = e @ normal
@@ -125,10 +114,8 @@ def shorter_period(states, z0, normal, tries: int = 4):
 
 
 class Shooting(eqx.Module):
-    """The shooting residual `phi_T(z0) - z0` in the unknowns `x = (free components
-    of z0, T)`; the components `fixed_index` of `z0` are given (`args[0]`): the
-    section, and for a conservative family the amplitude. `args = (fixed_values,
-    vector field args)`."""
+    """`phi_T(z0) - z0` in `x = (free components of z0, T)`, `args = (fixed_values,
+    vector field args)`: `z0[fixed_index]` are the section (and a family's amplitude)."""
 
     flow: Flow
     fixed_index: tuple = eqx.field(static=True)
@@ -139,7 +126,7 @@ class Shooting(eqx.Module):
         return np.asarray([i for i in range(self.size) if i not in self.fixed_index], int)
 
     def unknowns(self, z0, period) -> np.ndarray:
-        """`x` of a (concrete) state `z0` and period: the host-side start of Newton."""
+        """`x` of a concrete state `z0` and period."""
         z0 = np.asarray(z0, float)
         return np.concatenate([z0[self.free_index], [float(period)]])
 
@@ -157,11 +144,8 @@ class Shooting(eqx.Module):
 
 def solve(shooting: Shooting, x0, args, *, family: bool = False, rtol: float,
           atol: float, max_steps: int) -> optx.Solution:
-    """Newton on the shooting equations from `x0` (`optx.root_find`, differentiable by
-    `optx.ImplicitAdjoint` in forward mode); for a conservative `family` the system
-    is consistent but rank-deficient by one (energy is conserved), so it is solved
-    in the least-squares sense (`optx.LevenbergMarquardt`). Traceable: call it
-    inside one `eqx.filter_jit` program."""
+    """Newton on the shooting equations from `x0`, differentiable (implicit adjoint); a
+    conservative `family` (rank-deficient by one) by least squares."""
     if family:
         return optx.least_squares(shooting, optx.LevenbergMarquardt(rtol=rtol, atol=atol),
                                   x0, args=args, max_steps=max_steps, throw=False)
@@ -170,9 +154,8 @@ def solve(shooting: Shooting, x0, args, *, family: bool = False, rtol: float,
 
 
 class Shot(eqx.Module):
-    """What `shoot` returns: the unknowns `x` at the last evaluation, the states at
-    `ts` there, the residual norm, the monodromy, Newton steps, and whether Newton
-    converged and every integration succeeded."""
+    """`shoot`'s unknowns, states at `ts`, residual norm, monodromy, Newton steps,
+    convergence and integration success."""
 
     x: Array
     states: Array
@@ -185,17 +168,11 @@ class Shot(eqx.Module):
 
 def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol: float,
           atol: float, max_steps: int, tol: float, tries: int = 4) -> Shot:
-    """Newton on the shooting equations from `x0`, as one loop with one integration
-    per iteration: the states at `ts` (fractions of the period, ending at 1) and, by
-    forward-mode autodiff, the derivatives of `phi_T(z0)` in `z0` and `T` (`m + 1`
-    tangents), which give both the Newton matrix and the monodromy. A conservative
-    `family` is rank-deficient by one and takes least-squares (minimum-norm) steps.
-
-    Newton stops at the first iterate whose step is within `atol + rtol |x|`; that
-    iterate plus the step is returned, with the iterate's states and monodromy. A multiple of
-    the minimal period solves the equations too: candidates `k` from the saved
-    states (`shorter_period`) are tried in turn, each one more iteration at `T / k`,
-    kept when it returns to `z0` as closely as at `T` (or to `tol` relative).
+    """Newton on the shooting equations from `x0`, one forward-mode integration per
+    iteration giving the Newton matrix and the monodromy (a `family`: minimum-norm
+    steps). It stops at the first step within `atol + rtol |x|` and returns the iterate
+    plus that step. Then the candidates `k` of `shorter_period` are tried, one
+    iteration each at `T / k`, kept when it closes as well as at `T` (or to `tol`).
     Traceable; not differentiable (`solve` is)."""
     m = shooting.size
     free = shooting.free_index
@@ -243,8 +220,7 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
         close = jnp.maximum(10.0 * kept.residual,
                             tol * (1.0 + jnp.max(jnp.abs(kept.states[0]))))
         trial_ok = (phase == 1) & finite & shot.integrated & (shot.residual <= close)
-        # Converged: the iterate plus its last step (error of order the step squared);
-        # its states and monodromy are the iterate's, within the tolerance of it.
+        # converged: the iterate plus its last step, with the iterate's states
         shot = eqx.tree_at(lambda s: (s.x, s.num_steps, s.converged), shot,
                            (jnp.where(done_newton, x + dx, x), n, done_newton | trial_ok))
         take = newton | trial_ok
@@ -289,10 +265,9 @@ class Floquet(eqx.Module):
 
 
 def floquet(monodromy_matrix, *, tol: float, num_trivial: int = 1) -> Floquet:
-    """Classify the eigenvalues of `monodromy_matrix`: the `num_trivial` nearest 1
-    are the trivial ones (1 for an isolated orbit, 2 for a family of a conservative
-    system); each other multiplier is inside the unit circle when `|m| < 1 - tol`,
-    otherwise unstable, and real when `|Im m| <= tol max(|m|, 1)`. Traceable."""
+    """Classify the eigenvalues of `monodromy_matrix`: the `num_trivial` nearest 1 are
+    trivial; another is inside when `|m| < 1 - tol`, real when `|Im m| <= tol
+    max(|m|, 1)`."""
     mult = jnp.linalg.eigvals(monodromy_matrix)
     mult = mult[jnp.argsort(-jnp.abs(mult))]
     near = jnp.argsort(jnp.abs(mult - 1.0))
@@ -312,16 +287,14 @@ def floquet(monodromy_matrix, *, tol: float, num_trivial: int = 1) -> Floquet:
 
 
 def monodromy(flow: Flow, z0, period, args):
-    """`M = d phi_T / d z0` by forward-mode autodiff through the integrator.
-    Traceable."""
+    """`M = d phi_T / d z0` by forward-mode autodiff through the integrator."""
     return jax.jacfwd(lambda z: flow(z, period, args)[0][-1])(z0)
 
 
 @eqx.filter_jit
 def floquet_at(shooting: Shooting, x, fixed_values, args, *, tol: float,
                num_trivial: int = 1) -> Floquet:
-    """`floquet` of the monodromy at the unknowns `x` (`shooting.state(x,
-    fixed_values)`, period `x[-1]`): the one monodromy program."""
+    """`floquet` of the monodromy at the unknowns `x`: the one monodromy program."""
     z0 = shooting.state(x, fixed_values)
     return floquet(monodromy(shooting.flow, z0, x[-1], args), tol=tol,
                    num_trivial=num_trivial)
