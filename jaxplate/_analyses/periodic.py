@@ -87,9 +87,7 @@ class PeriodicOrbit(eqx.Module):
 @eqx.filter_jit
 def _shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol, atol,
            max_steps, tol):
-    """The whole shooting solve as one program (`shooting.shoot`: Newton, the check
-    for a shorter period, the orbit's states, the monodromy), its Floquet
-    multipliers and the outcome."""
+    """The shooting solve (`shoot`), the Floquet multipliers and the outcome, one program."""
     shot = shoot(shooting, x0, fixed_values, args, ts, family=family, rtol=rtol, atol=atol,
                  max_steps=max_steps, tol=tol)
     x, states, residual = shot.x, shot.states, shot.residual
@@ -182,7 +180,6 @@ def periodic_orbit(
     fixed_values = np.asarray([level] if not family else [level, z0[amplitude_index]], float)
     shooting = Shooting(Flow(vector_field, float(rtol), float(atol), int(integrator_max_steps)),
                         fixed, m)
-    # Host work before and after; the solve, the orbit and its multipliers are one program.
     return _shoot(shooting, shooting.unknowns(z0, period), fixed_values, args,
                   np.linspace(0.0, 1.0, num_saves),
                   family=family, rtol=newton_rtol, atol=newton_atol, max_steps=max_steps,
@@ -201,7 +198,7 @@ def system_periodic_orbit(
     """
     n = system.size
     section = n if section is None else section
-    # A traced speed: a Python float would be static under jit (a compile per speed).
+    # traced: a Python float would be static under jit
     speed = jnp.asarray(speed, dtype=float)
     field = Frozen(system) if hasattr(system, "frozen_vector_field") else system.vector_field
     return periodic_orbit(field, z0, period, speed, section=section,
@@ -327,12 +324,9 @@ class LimitCycle(eqx.Module):
 
 
 def settle(rom, speed, start=None, *, chunk_periods=20, max_chunks=60, tol=1e-4):
-    """Direct integration until the peak amplitude changes by less than `tol`
-    (relative) from one chunk of `chunk_periods` linear periods to the next (a
-    measured criterion, not a fixed time), from `start` (a nondimensional state, for
-    example a point on a nonlinear mode) or, by default, from a small perturbation
-    along the most unstable linear mode. **Returns:** `(final nondimensional states
-    of the last chunk, their nondimensional times, elapsed seconds, converged)`."""
+    """Integrate from `start` (default: a small perturbation along the most unstable
+    mode) in chunks of `chunk_periods` linear periods until the peak amplitude changes
+    by less than `tol`: `(states of the last chunk, their times, elapsed s, converged)`."""
     n = rom.size
     _, omega, z = _unstable_start(rom, speed, start)
     omega_s = omega * float(rom.time_scale)
@@ -357,9 +351,8 @@ def settle(rom, speed, start=None, *, chunk_periods=20, max_chunks=60, tol=1e-4)
 
 
 def _unstable_start(rom, speed, start):
-    """The linear mode that grows fastest, its growth `Re lambda` and angular
-    frequency (nondimensional), and the start: `start`, or a small perturbation
-    along that mode."""
+    """`(growth, angular frequency)` of the fastest-growing mode, and `start` (default:
+    a small perturbation along it)."""
     n = rom.size
     lam, vec = (np.asarray(x) for x in rom.eigenpairs(speed))
     k = int(np.argmax(lam.real))
@@ -382,8 +375,7 @@ def _integrate(flow: Flow, z0, duration, args, ts):
 
 
 def _turns(zs, n):
-    """Turning points (velocity from + to -, interpolated) of the largest mode of
-    the states `zs` `(k, 2n)`: `(fractional save indices, states there)`."""
+    """`(fractional indices, states, mode)` at the turning points of the largest mode."""
     k = dominant_mode(zs, n)
     p = zs[:, n + k]
     j = np.flatnonzero((p[:-1] > 0) & (p[1:] <= 0))
@@ -392,15 +384,11 @@ def _turns(zs, n):
 
 
 def approach(rom, speed, start=None, *, tol=1e-2, periods=4, max_chunks=100):
-    """Direct integration towards the attracting cycle, only as long as a measured
-    criterion asks: in chunks of `periods` linear periods, until the amplitude at
-    the turning points (of the largest mode) changes by less than `tol` (relative)
-    from one period to the next. While it still grows, the growth per period `g`
-    against the linear one `g0` gives the cycle's amplitude as in the Hopf normal
-    form (`g = g0 (1 - a^2 / a*^2)`, Kuznetsov, *Elements of Applied Bifurcation
-    Theory*, 2004, sec. 3.5): the state is scaled towards it (by at most 3), which
-    skips the slow growth. **Returns:** `(states of the last chunk, their
-    nondimensional times, integrated nondimensional time, converged)`."""
+    """Integrate towards the attracting cycle in chunks of `periods` linear periods
+    until the turning-point amplitude changes by less than `tol` per period. While it
+    grows, the state is scaled (by at most 3) towards the amplitude the Hopf normal
+    form gives, `g = g0 (1 - a^2 / a*^2)` (Kuznetsov 2004, sec. 3.5): `(states of the
+    last chunk, their times, integrated time, converged)`."""
     n = rom.size
     growth, omega, z = _unstable_start(rom, speed, start)
     g0 = 2 * np.pi * growth / omega
@@ -435,8 +423,7 @@ def approach(rom, speed, start=None, *, tol=1e-2, periods=4, max_chunks=100):
 
 
 def _start_on(zs, taus, n):
-    """The state at the last turning point of `zs` and the period from its last
-    turning points: a start for shooting."""
+    """`(state, period, mode)` at the last turning points of `zs`: a shooting start."""
     idx, at, k = _turns(zs, n)
     if idx.size < 2:
         raise ValueError("the settled motion is not oscillatory: no limit cycle found.")
@@ -505,8 +492,7 @@ def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -
 
 
 def dominant_mode(states, n: int) -> int:
-    """The mode (index of `z[:n]`) of largest amplitude over `states` `(k, 2n)`: the
-    shooting section of a limit cycle is its turning point (`z[n + k] = 0`)."""
+    """The mode (index of `z[:n]`) of largest amplitude over `states` `(k, 2n)`."""
     return int(np.argmax(np.max(np.abs(np.asarray(states)[:, :n]), axis=0)))
 
 
