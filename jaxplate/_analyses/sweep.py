@@ -1,15 +1,6 @@
-"""Design sweeps: one function mapped over a stacked batch of designs.
-
-A `Design` is a pytree, so a batch of designs is the same pytree with a leading
-batch axis on every array leaf (`design_grid` builds one over named parameters).
-`sweep` maps `fn(design) -> pytree of arrays` over it with `jax.vmap`, in chunks of
-a fixed size compiled once (the last chunk padded with copies of the last design,
-the padding dropped), each chunk sharded over the devices along its batch axis
-(`jax.sharding.NamedSharding(Mesh(devices, ("batch",)), P("batch"))`). The same
-call runs on one CPU, on eight GPUs, or on several hosts under `jax.distributed`.
-Nothing here knows what a plate is: any pytree of designs, any `fn` (a critical
-speed, its gradient `eqx.filter_grad(f)`, natural frequencies) works.
-"""
+"""Design sweeps: one function mapped over a stacked batch of designs (a pytree with
+a leading batch axis on every array leaf), in compiled chunks sharded over devices.
+Nothing here knows what a plate is."""
 
 import functools
 import math
@@ -114,8 +105,7 @@ def _check_size(name: str, value) -> None:
 
 
 def _memory(compiled) -> int | None:
-    """XLA's bytes per device for one call of `compiled` (arguments, outputs,
-    temporaries, generated code), or None where the backend reports none."""
+    """XLA's bytes per device for one call of `compiled`, or None where not reported."""
     try:
         m = compiled.memory_analysis()
     except (NotImplementedError, RuntimeError, AttributeError):
@@ -130,9 +120,7 @@ def _memory(compiled) -> int | None:
 
 
 def _to_host(out, mesh):
-    """A chunk's outputs as host arrays. Sharded over several processes, they are
-    first replicated (every process then holds all of them) and this process's copy
-    is read."""
+    """A chunk's outputs as host arrays (replicated first across processes)."""
     if all(x.is_fully_addressable for x in jax.tree.leaves(out)):
         return jax.tree.map(np.asarray, out)
     whole = _replicate(mesh)(out)
@@ -146,8 +134,7 @@ def _replicate(mesh):
 
 
 def _check_same_batch(host, mesh) -> None:
-    """Raise unless every process of `mesh` passed the same designs (several
-    processes: each fills its devices' shards from its own copy of the batch)."""
+    """Raise unless every process of `mesh` passed the same designs."""
     if jax.process_count() == 1:
         return
     digest = zlib.crc32(b"".join(np.ascontiguousarray(x).tobytes()
@@ -258,8 +245,8 @@ def sweep(
     dynamic, static = eqx.partition(designs, eqx.is_array)
     host = jax.tree.map(np.asarray, dynamic)
     _check_same_batch(host, mesh)
-    # Leaves equal across the batch enter unbatched: what depends on them only (the
-    # fluid kernel of a thickness sweep) is computed once per chunk, not per design.
+    # Leaves equal across the batch enter unbatched: what depends on them only is
+    # computed once per chunk.
     leaves, treedef = jax.tree.flatten(host)
     varies = [bool(np.any(x != x[:1])) for x in leaves]
     if not any(varies):
@@ -368,10 +355,8 @@ def sweep(
 
 
 class _Batched:
-    """`fn` over one device's share of a chunk (`vmap` or `lax.map` over the array
-    part of the designs); a static argument of `_program`, equal for the same `fn`
-    (by value where it is hashable, else the same object), static part and method,
-    so a second sweep reuses the compiled program."""
+    """`fn` over one device's share of a chunk; equal (by value, else identity) for the
+    same `fn`, static part and method, so a second sweep reuses `_program`."""
 
     def __init__(self, fn, static, method):
         self.fn, self.static, self.method = fn, static, method
@@ -421,9 +406,8 @@ class _Identity:
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
 def _program(batched, sharding, dynamic, fixed):
-    """One chunk, partitioned by XLA along the batch axis of its sharded inputs and
-    outputs. (`shard_map` would state the per-device program outright, but equinox's
-    runtime errors and lineax's structure checks do not trace under it here.)"""
+    """One chunk, partitioned by XLA along the batch axis (equinox's runtime errors
+    and lineax's checks do not trace under `shard_map`)."""
     return jax.lax.with_sharding_constraint(batched(dynamic, fixed), sharding)
 
 
