@@ -1,27 +1,10 @@
 """Differentiable critical speeds of a design: the candidates, followed on their branches.
 
-- `critical_candidates(design, modes, v_max)`: the critical points of the flat
-  state found at the start (`critical_points`: divergence, restabilisation,
-  coupled-mode / coalescence flutter, Hopf), the candidates for "the first
-  critical speed".
-- `critical_speeds(design, modes, candidates)` -> `CriticalSpeeds`: every
-  candidate re-solved by Newton at `design` (warm-started from the candidate, on
-  its own branch: `_follow`), differentiable in `design` in reverse mode by the
-  adjoint of its defining system (implicit differentiation, `_speed`); the smooth
-  first critical speed as a Kreisselmeier-Steinhauser aggregate (`ks_aggregate`),
-  the exact minimum, the index of the critical candidate, and the re-solved
-  candidates (the warm start of the next iterate).
-
-The aggregate (Kreisselmeier and Steinhauser 1979; Martins and Poon 2005, eq. 1)
-of the candidate speeds `V_i`, with a reference speed `V_ref` and `rho > 0`:
-
-    V_KS = -(V_ref / rho) log sum_i exp(-rho V_i / V_ref),
-
-is smooth where the minimum is not (a mode switch: the critical candidate changes)
-and bounds it from below: `min V_i - V_ref log(n) / rho <= V_KS <= min V_i`
-(the sum holds the minimum's term, and at most `n` terms each `<= 1` after
-factoring it out). `V_ref` is held fixed through a study (the first iterate's
-minimum) so that the objective is one function of the design.
+The KS aggregate of the candidate speeds `V_i` (Kreisselmeier and Steinhauser 1979;
+Martins and Poon 2005, eq. 1), `V_KS = -(V_ref / rho) log sum_i exp(-rho V_i /
+V_ref)`, is smooth where the minimum is not (a mode switch) and bounds it from below:
+`min V_i - V_ref log(n) / rho <= V_KS <= min V_i`. `V_ref` is held fixed through a
+study so that the objective is one function of the design.
 """
 
 from __future__ import annotations
@@ -151,17 +134,15 @@ def critical_speeds(
 ) -> CriticalSpeeds:
     """Every candidate re-solved by Newton at `design`, and the first critical speed.
 
-    Each candidate is the start of Newton on its own defining system
-    (`solve_critical_point` with the candidate's kind, speed and frequency), so a
-    candidate follows its own branch as the design changes (a point whose new
-    mode shape does not match the candidate's, MAC < 0.5, is re-solved from the
-    exact divergence speed, or the eigenvalue at the candidate's speed, whose
-    shape does: `_follow`; Newton's start can jump to
-    a crossing branch); the speeds are
-    differentiable in `design` in reverse mode (`jax.grad`, `jax.jacrev`,
-    `eqx.filter_grad`; a `jax.custom_vjp` whose backward pass is the compiled
-    adjoint of the defining system, as `jaxplate.elasticities`), eagerly (not
-    under `jax.jit`, nor forward mode: the solve runs on the host).
+    Each candidate starts Newton on its own defining system (`solve_critical_point`
+    with its kind, speed and frequency), so it follows its own branch as the design
+    changes (a point whose mode shape does not match the candidate's, MAC < 0.5, is
+    re-solved from the exact divergence speed, or the eigenvalue at the candidate's
+    speed, whose shape does: Newton's start can jump to a crossing branch). The
+    speeds are differentiable in `design` in reverse mode (`jax.grad`, `jax.jacrev`,
+    `eqx.filter_grad`; the backward pass is the compiled adjoint of the defining
+    system, as `jaxplate.elasticities`), eagerly (not under `jax.jit`, nor forward
+    mode: the solve runs on the host).
 
     **Arguments:**
 
@@ -190,8 +171,7 @@ def critical_speeds(
               for i, (p, box) in enumerate(zip(candidates, boxes))]
     new = [box["point"] for box in boxes]
     converged = [bool(q.converged) for q in new]
-    # A candidate Newton lost keeps its last point (speed held, no gradient): the
-    # caller decides whether it matters (`converged`).
+    # a candidate Newton lost keeps its last point (speed held, no gradient)
     new = [q if ok else eqx.tree_at(lambda x: x.speed, p, jax.lax.stop_gradient(p.speed))
            for p, q, ok in zip(candidates, new, converged)]
     speeds = jnp.stack(speeds)
@@ -216,30 +196,19 @@ def _mac(x, y) -> float:
 def _follow(model, p: CriticalPoint, others=()) -> CriticalPoint:
     """`p` re-solved on `model`, on its own branch.
 
-    Newton from `p`'s speed (and frequency) may land on a neighbouring root when two
-    critical points are close (two divergence speeds of decoupled mode groups
-    crossing, two flutter points of different mode pairs, or two of the same mode
-    group whose shapes differ little: MAC 0.8-0.98 between the flutter points of a
-    piston panel's chordwise modes). The new point's mode shape must match `p`'s
-    (MAC >= 0.5) at least as well as it matches each of the `others` (the other
-    candidates followed, at the last iterate). A point that does not is re-solved: for
-    divergence from each exact divergence speed of `model`, nearest first; for
-    flutter, coalescence and Hopf from the eigenvalues of `model` at `p`'s speed
-    whose mode shapes (the displacement part of the eigenvector) match `p`'s,
-    best match first, with the eigenvalue's frequency as the guess, then from the
-    transitions of its kind in the stability map of `model` on `[0, 2 V]`. The
-    first re-solved point whose shape matches is kept. When none does, the result
-    has `converged=False` (the candidate has disappeared: its flutter interval
-    closed).
+    Newton from `p` may land on a neighbouring root when two critical points are
+    close. The new mode shape must match `p`'s (MAC >= 0.5) at least as well as each
+    of the `others`; else it is re-solved from each exact divergence speed (nearest
+    first), or from the eigenvalues at `p`'s speed whose shapes match (best first),
+    then from the map's transitions of its kind on `[0, 2 V]`. No match: the result
+    is not converged (the candidate disappeared).
     """
     def solve(v, f):
         try:
             return solve_critical_point(model, p.kind, v, f)
         except ValueError:  # a zero frequency guess for a flutter kind
             return None
-        except eqx.EquinoxRuntimeError:
-            # a start from which Newton met a non-finite linear solve (critical.py's
-            # polish from a failed iterate): no point from this start
+        except eqx.EquinoxRuntimeError:  # Newton met a non-finite linear solve
             return None
 
     w = float(p.frequency)
@@ -268,10 +237,7 @@ def _follow(model, p: CriticalPoint, others=()) -> CriticalPoint:
         if matches(r):
             return r
     if p.kind != "divergence":
-        # A design step can move a flutter point out of reach of starts at its old
-        # speed (which may now lie inside the flutter interval, where the pair has
-        # left the axis): the points of its kind that the stability map of `model` on
-        # [0, 2 V] locates, best shape match first.
+        # a flutter point may have moved out of reach of starts at its old speed
         found = [r for _, r in critical_points(model, 2.0 * float(p.speed), num=81)
                  if r is not None and r.kind == p.kind]
         for r in sorted(found, key=lambda r: -_mac(r.mode_shape, p.mode_shape)):
@@ -286,11 +252,8 @@ def _follow(model, p: CriticalPoint, others=()) -> CriticalPoint:
 
 
 def _speed(design, modes, model, p, box, others=()):
-    """The speed of candidate `p` re-solved at `design`, with its derivative by the
-    compiled gradient of the Newton solve (`sensitivity.speed_and_gradient`). The
-    re-solved point
-    goes to `box["point"]`; a point Newton lost keeps `p`'s speed, with zero
-    derivative."""
+    """The speed of `p` re-solved at `design` (to `box["point"]`), differentiable by
+    `speed_and_gradient`; a lost point keeps `p`'s speed, with zero derivative."""
     from .sensitivity import speed_and_gradient
 
     dynamic, static = eqx.partition(design, eqx.is_inexact_array)
