@@ -1,25 +1,11 @@
 """The bifurcation diagram: what exists past the onset of instability, and where.
 
-One call assembles the seed's Fig. 2 from the analyses that own each part:
-
-- the trivial (flat) equilibrium's stability against the flow (`stability_map`),
-  and its critical points refined by Newton (`critical_points`);
-- every Hopf point with its verdict (`hopf_verdict`: supercritical or subcritical,
-  and the law `W = K sqrt(lambda - lambda_cr)`);
-- the nonlinear mode's amplitude curve at each requested order (`hopf_manifold`,
-  the parametrisation method unfolded in `lambda`), each kept only where its
-  measured error estimate (`HopfManifold.error_estimate`: the invariance residual
-  along the predicted cycle, and the change from the next lower order) is below
-  `tolerance`, and optionally the seed's graph-style mode built at each speed
-  (`nonlinear_mode`) beside it;
-- the exact limit-cycle branch (shooting with Floquet multipliers), followed in
-  `lambda` from the first supercritical Hopf point by pseudo-arclength continuation
-  (`continue_periodic_orbits`: through folds), with the changes of its stability
-  located on it (fold, branch point, period doubling, torus);
-- direct integrations started on the nonlinear mode and run until they settle
-  (the seed's rhombs);
-- buckled states from a divergence (`equilibrium_branch`), and for an undamped
-  conservative model (the seed's water case) the backbone of its periodic families.
+One call assembles the seed's Fig. 2 from the analyses that own each part: the flat
+state's stability and critical points, the Hopf verdicts, the nonlinear mode's
+amplitude curves (kept where their error estimate is below `tolerance`), the exact
+limit-cycle branch by pseudo-arclength continuation with its Floquet events, direct
+integrations from the nonlinear mode (the seed's rhombs), buckled states, and the
+backbone of an undamped conservative model.
 
 For the seed's conservative-gyroscopic water model there is no Hopf point: its
 instabilities are divergence and coupled-mode flutter, the undamped model's periodic
@@ -123,8 +109,7 @@ class BifurcationDiagram(eqx.Module):
     result: RESULTS
 
     def to_dict(self) -> dict:
-        """JSON-ready; the keys `hopf_points`, `equilibria`, `nonlinear_mode`,
-        `limit_cycles`, `direct_integration` are the issue's."""
+        """Plain-Python form for JSON."""
         cycles = []
         for c in self.limit_cycles:
             d = c.to_dict()
@@ -163,8 +148,7 @@ def _curves_dict(curves) -> dict:
 
 
 def _valid(lams, values, estimate, tol) -> tuple[np.ndarray, float | None]:
-    """`values` cut where `estimate` first reaches `tol` (or is NaN), and the
-    largest `lambda` before."""
+    """`values` cut where `estimate` first reaches `tol` (or NaN), and the last `lambda`."""
     bad = ~(np.asarray(estimate) < tol) | ~np.isfinite(values)
     stop = int(np.argmax(bad)) if np.any(bad) else len(lams)
     kept = np.where(np.arange(len(lams)) < stop, values, np.nan)
@@ -172,11 +156,10 @@ def _valid(lams, values, estimate, tol) -> tuple[np.ndarray, float | None]:
 
 
 def mode_curves(model, grid, orders, tolerance: float) -> dict:
-    """`{order: {"lambda", "max_deflection", "residual", "change", "valid_to"}}` of
-    a `HopfManifold` or a `NonlinearMode` on the ascending `grid` of `lambda`, each
-    order cut at the first sample where its error estimate (the larger of the
-    residual along the predicted cycle and the change from the next lower order;
-    the residual alone at order 3) reaches `tolerance`."""
+    """`{order: {"lambda", "max_deflection", "residual", "change", "valid_to"}}` of a
+    `HopfManifold` or `NonlinearMode` on `grid`, each cut where its error estimate
+    (residual and change from the next lower order; the residual alone at order 3)
+    reaches `tolerance`."""
     out = {}
     for order in sorted(int(o) for o in orders):
         est = model.error_estimate(grid, order)
@@ -253,6 +236,7 @@ def bifurcation_diagram(
     say = progress if progress is not None else (lambda msg: None)
     lin = rom.linear
     conservative = bool(lin.conservative)
+    damped = bool(np.any(np.asarray(lin.damping_at(0.0)) != 0))
 
     def lam_of(v):
         return float(lin.dynamic_pressure_parameter(v))
@@ -282,7 +266,6 @@ def bifurcation_diagram(
         raise ValueError(f"`tolerance` must be in (0, 1) (a relative error), got {tolerance!r}.")
     if first_super is None:
         if not hopf_points:
-            damped = bool(np.any(np.asarray(lin.damping_at(0.0)) != 0))
             coalescence = any(p["kind"] == "coalescence_flutter" for p in critical)
             notes.append(_NO_CYCLES_DAMPED if (conservative and damped) else
                          _NO_CYCLES_UNDAMPED if conservative else
@@ -322,7 +305,9 @@ def bifurcation_diagram(
             c = found[int(i)]
             lm = lam_of(c.speed)
             say(f"direct integration from the nonlinear mode at lambda = {lm:.6g}")
-            start = _mode_point(manifold, lm, 0.5, min(orders))
+            # at half the cycle's amplitude on the lowest order's mode (its amplitude
+            # law stays of the right size farthest from onset)
+            start = manifold.point(lm, 0.5, min(orders))
             zs, _, elapsed, converged = settle(rom, c.speed, start)
             rhomb_rows.append({
                 "speed": c.speed, "lambda": lm,
@@ -336,7 +321,6 @@ def bifurcation_diagram(
     equilibria, eq_notes = _equilibria(rom, float(smap.speeds[-1]), equilibrium_points)
     notes += eq_notes
     bb = None
-    damped = bool(np.any(np.asarray(lin.damping_at(0.0)) != 0))
     if conservative and not damped:
         vd = float(divergence_modes(rom)[0][0])
         vb = 0.5 * vd if np.isfinite(vd) else 0.0
@@ -357,8 +341,7 @@ def bifurcation_diagram(
 
 
 class _CycleField(eqx.Module):
-    """The vector field of `rom` in the parameter `p = lambda / lambda_cr` (order 1,
-    as the continuation's step wants): `V = V_H sqrt(p)`."""
+    """The vector field of `rom` in `p = lambda / lambda_cr`: `V = V_H sqrt(p)`."""
 
     rom: object
     hopf_speed: float
@@ -368,12 +351,9 @@ class _CycleField(eqx.Module):
 
 
 def _cycle_branch(rom, manifold, vh, targets, say, max_points: int = 200):
-    """The limit-cycle branch from the Hopf point at `vh` (m/s) by pseudo-arclength
-    continuation in `lambda` (`continue_periodic_orbits`: through folds, with its
-    Floquet events), started from the nonlinear mode's cycle at `targets[0]`, and the
-    exact cycles where the branch crosses each `lambda` of `targets` (every crossing,
-    so both cycles where a fold makes two). **Returns:** `(cycles in branch order,
-    event dicts, None or (note, result))`."""
+    """The cycle branch from the Hopf point at `vh` (m/s), continued from the nonlinear
+    mode's cycle at `targets[0]`, and its cycles at every crossing of each `lambda` of
+    `targets`: `(cycles in branch order, event dicts, None or (note, result))`."""
     lam_c = manifold.lambda_cr
     n, total = rom.size, len(targets)
     say(f"limit cycle 1/{total} at lambda = {targets[0]:.6g}")
@@ -424,9 +404,3 @@ def _cycle_branch(rom, manifold, vh, targets, say, max_points: int = 200):
                        "multiplier": [float(lead.real), float(lead.imag)]})
     return found, events, stop
 
-
-def _mode_point(manifold, lam, fraction, order):
-    """A state on the nonlinear mode of `order` at `lambda`, at `fraction` of its
-    cycle's amplitude: a start off the cycle, on the manifold. The lowest order is
-    used: its amplitude law stays of the right size farthest from onset."""
-    return manifold.point(lam, fraction, order)
