@@ -12,12 +12,9 @@ with `s^2 = -x.K(V).x / x.C(x) ~ (V - V_d)`, amplitude growing like
 `sqrt(V - V_d)`. For a shallow shell `Q != 0`: a transcritical bifurcation, whose
 branches may fold back (snap-through).
 
-The branch is followed by pseudo-arclength continuation (`continuation`) of
-`EquilibriumProblem`: `F(q, V) = Kh(V) q + Nh(q)`, parameter `V` in m/s, started
-from the normal form's root of the requested sign at the first speed; folds are
-passed through and reported. Stability at every point comes from the one
-eigenvalue sweep (`eigenvalue_sweep` about the state `z = (q, 0)`) counted by
-`unstable_counts`, as in `stability_map`.
+The branch of `F(q, V) = Kh(V) q + Nh(q) = 0` is followed by `continuation` from the
+normal form's root of the requested sign; stability comes from one eigenvalue sweep
+about `z = (q, 0)`, counted as in `stability_map`.
 """
 
 import dataclasses
@@ -64,7 +61,6 @@ class EquilibriumProblem(AbstractContinuationProblem):
         return counts[0]
 
     def stability_batch(self, us, ps) -> list[tuple[int, int]]:
-        # One eigenvalue sweep for all the points (the same counts as per point).
         us, ps = np.asarray(us), np.asarray(ps, dtype=float)
         return _counts(self.system, ps, us) if ps.size else []
 
@@ -83,9 +79,7 @@ _TRIVIAL = 1e-9
 
 def divergence_modes(model) -> tuple[np.ndarray, np.ndarray]:
     """Divergence speeds (m/s, ascending; `inf` where none) and mode shapes of a
-    conservative `ReducedModel`: those of its linear model
-    (`LinearModel.divergence_modes`), which holds a shallow shell's linear membrane
-    stiffness (`reduced_model` puts it there)."""
+    conservative `ReducedModel` (`LinearModel.divergence_modes`)."""
     speeds, shapes = model.linear.divergence_modes()
     return np.asarray(speeds), np.asarray(shapes)
 
@@ -189,15 +183,11 @@ class EquilibriumBranch(eqx.Module):
 
 def mirrored_branch(model, branch: EquilibriumBranch) -> EquilibriumBranch:
     """The other member of a flat plate's symmetric pair: `branch` with every state
-    `theta -> -theta` and its `sign` flipped, computed without a second
-    continuation.
+    `theta -> -theta` and its `sign` flipped, without a second continuation.
 
-    A flat plate's von Karman force is odd (`Nh(-q) = -Nh(q)`, module docstring)
-    and its linearisation even, so `-theta` is a state wherever `theta` is, at the
-    same speed and equally stable; the continuation of the other root
-    (`equilibrium_branch(sign=-sign)`) takes the same steps and, as IEEE arithmetic
-    rounds symmetrically, gives the same numbers (to the last bit in the seed's
-    case; tested against it).
+    A flat plate's von Karman force is odd and its linearisation even, so `-theta` is
+    a state wherever `theta` is, equally stable; `equilibrium_branch(sign=-sign)`
+    gives the same numbers (IEEE arithmetic rounds symmetrically).
 
     **Arguments:** `model`, the `ReducedModel` the branch was computed with (its
     von Karman terms say whether the symmetry holds); `branch`, an
@@ -262,8 +252,8 @@ def _tangent_at(solver, problem, x, reference):
 
 
 def _hermite(xa, ta, xb, tb, speed):
-    """Point of the cubic Hermite arc between `(xa, ta)` and `(xb, tb)` (chord
-    parametrised) where `p = speed`, or None if the arc does not reach it."""
+    """`(point where p = speed or None, chord)` on the cubic Hermite arc from `(xa, ta)`
+    to `(xb, tb)`."""
     chord = float(np.linalg.norm(xb - xa))
     sig = np.linspace(0.0, 1.0, 401)[:, None]
     h00 = 2 * sig**3 - 3 * sig**2 + 1
@@ -284,8 +274,7 @@ def _hermite(xa, ta, xb, tb, speed):
 
 
 def _sample(solver, problem, branch: Branch, speeds):
-    """States at every crossing of each speed, in arclength order:
-    `[(speed, x, ok, steps)]`."""
+    """`[(speed, x, ok, steps)]` at every crossing of each speed, in arclength order."""
     xs = np.concatenate([branch.states, branch.parameter[:, None]], axis=1)
     ts = np.asarray(branch.tangents)
     # Split the segments at the folds: within a piece the parameter is monotone.
@@ -316,7 +305,6 @@ def _sample(solver, problem, branch: Branch, speeds):
                     guess = xa + f * (xb - xa)
             guess = np.array(guess)
             guess[-1] = v
-            # NumPy arguments: `jnp.asarray` of each would be an eager program.
             x, ok, steps = _correct_at(solver, problem, guess, np.asarray(v, guess.dtype))
             x = np.asarray(x)
             # Newton must stay on this branch: within the segment's chord of the guess.
@@ -439,12 +427,11 @@ def equilibrium_branch(
         ok = np.ones(v.size, bool)
         steps = branch.newton_steps
     q = xs[:, :-1]
-    # The flat state is an equilibrium at every speed: a branch that falls onto it
-    # (e.g. through the transcritical crossing of a shell) is not a buckled state.
+    # a branch that falls onto the flat state (a shell's transcritical crossing) is
+    # not a buckled state
     trivial = ok & (np.max(np.abs(q), axis=1) < _TRIVIAL)
     ok = ok & ~trivial
-    nr = np.full(v.size, -1)
-    nc = np.full(v.size, -1)
+    nr, nc = np.full(v.size, -1), np.full(v.size, -1)
     if ok.any():
         counts = _counts(model, v[ok], q[ok])
         nr[ok] = [c[0] for c in counts]
