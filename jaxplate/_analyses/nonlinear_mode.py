@@ -59,8 +59,7 @@ def _gradients(u, v, order: int):
                       for i, j in _exponents(order)])
 
 
-#: Radius of the complex circle of `_degree_system`'s samples (nondimensional
-#: amplitude, in thicknesses).
+#: Radius of the complex circle of `_degree_system`'s samples (in thicknesses).
 _RHO = 0.25
 
 
@@ -145,10 +144,8 @@ class NonlinearMode(eqx.Module):
         return nonlinear_mode(self.rom, speed, self.order, self.master)
 
     def _cycles(self, lam, order):
-        """`(lambdas, [(mode, ModeCycle) or None])`: the mode built at each `lambda`
-        and its reduced cycle, computed in ascending `lambda`, each from the
-        previous one; None from the first `lambda` where the truncation's cycle is
-        not found (past its validity a series mode's cycle is not followed)."""
+        """`(lambdas, [(mode, ModeCycle) or None])` at each `lambda`, ascending, each
+        from the previous; None from the first `lambda` without a cycle."""
         lams = np.atleast_1d(np.asarray(lam, float))
         out, prev = [None] * lams.size, None
         for n_done, i in enumerate(np.argsort(lams)):
@@ -275,13 +272,9 @@ def nonlinear_mode(rom, speed, order: int = 3, master: int | None = None) -> Non
 
 @eqx.filter_jit
 def _degree_system(mode: NonlinearMode, coef, degree: int):
-    """The degree-`degree` part of the invariance residual at `degree + 1` ray
-    directions, stacked, and its Jacobian in that degree's coefficients (the part
-    is affine in them), with the lower degrees of `coef` fixed.
-
-    Along a ray `(u, v) = eps (cos t, sin t)` the residual is a polynomial in
-    `eps` of degree below `4 order + 4`; its samples on a complex circle `|eps| =
-    rho` give every coefficient exactly by a discrete Fourier transform."""
+    """The degree-`degree` part of the invariance residual at `degree + 1` rays and its
+    Jacobian in that degree's coefficients (exact: a DFT of samples on a complex
+    circle, the residual along a ray being a polynomial of degree below `4 order + 4`)."""
     cols = _columns(mode.order)[degree]
     count = 4 * mode.order + 4
     eps = _RHO * jnp.exp(2j * jnp.pi * jnp.arange(count) / count)
@@ -315,12 +308,8 @@ def _linear_and_cubic(field, ring, count: int):
 
 
 def _start(mode: NonlinearMode, order):
-    """A start on the reduced dynamics' cycle from the weakly nonlinear balance:
-    `w = 2 Re(z q)`, `z' = s z + kappa |z|^2 z` (`s` the eigenvalue at the origin,
-    `kappa` the average resonant cubic coefficient), `|z|^2 = -Re s / Re kappa`.
-    None where that has no root or the flat state is stable (`Re s <= 0`: below
-    the onset; a mode built there from the other pair of the coalescence can hold
-    a spurious unstable cycle)."""
+    """`(w0, period)` on the cycle of the weakly nonlinear balance `z' = s z + kappa
+    |z|^2 z`, `w = 2 Re(z q)`; None without a root or where `Re s <= 0` (below onset)."""
     field = _Reduced(mode, order)
     a, _ = _linear_and_cubic(lambda w: field(0.0, w), jnp.zeros((1, 2)), 4 * order + 4)
     s, vecs = np.linalg.eig(np.asarray(a))
