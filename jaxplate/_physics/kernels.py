@@ -51,25 +51,14 @@ from .._validation import check_count, check_mode_count, check_positive, is_conc
 
 
 def default_order(n1: int, n2: int) -> int:
-    """Gauss points per direction and panel that reach round-off.
-
-    Measured (benchmarks/results/kernel.md, tests/test_kernels.py): `2 n + 10`
-    reaches the round-off floor (1e-13 to 2e-12 relative to the largest entry for
-    `n = 4 ... 32`) at every aspect ratio from 1/30 to 10; `n + 10` is at 0.2.
-    """
+    """Gauss points per direction and panel that reach round-off (1e-13 to 2e-12 of the
+    largest entry for `n = 4 ... 32`, aspect ratios 1/30 to 10: benchmarks/results/kernel.md)."""
     return 2 * max(n1, n2) + 12
 
 
 def check_order(order: int, n1: int, n2: int) -> int:
-    """`order` checked against the measured convergence of the rule for `n1 x n2`.
-
-    Measured (largest-entry error against order `2 n + 22`, `n = max(n1, n2)` from
-    2 to 32, aspect ratios 1/30, 1 and 30): at `n` points or fewer the error is 0.3
-    to 9 of the largest entry and `A` can lose negative definiteness (order 20 at
-    `n1 = 32`: the 686 % error of issue 8), so such an order is refused; from
-    `n + 1` to `2 n + 5` the error falls from ~0.5 to ~1e-6 (a warning says so);
-    at `2 n + 6` it is at most 6e-9, at `2 n + 8` at most 3.4e-11.
-    """
+    """`order` checked against the measured convergence of the rule for `n1 x n2`:
+    refused at `max(n1, n2)` points or fewer, a warning below `2 max(n1, n2) + 6`."""
     n = max(n1, n2)
     if order <= n:
         raise ValueError(
@@ -90,13 +79,8 @@ def check_order(order: int, n1: int, n2: int) -> int:
 
 
 def _sine_table(t, n: int):
-    """`cos(m pi t)`, `sin(m pi t)` for `m = 1 ... n`, each of shape `(n, Q)`.
-
-    `2 n` evaluations per point, against four per point and mode pair of the
-    correlations written out (`n^2 / 2` pairs). Direct evaluation, not angle
-    addition: as fast here (the table is small) and much quicker for XLA to
-    compile than doubling or a step-by-step recurrence.
-    """
+    """`cos(m pi t)`, `sin(m pi t)` for `m = 1 ... n`, each of shape `(n, Q)` (direct
+    evaluation: quicker to compile than a recurrence)."""
     angles = jnp.arange(1, n + 1, dtype=t.dtype)[:, None] * (jnp.pi * t)[None, :]
     return jnp.cos(angles), jnp.sin(angles)
 
@@ -143,14 +127,9 @@ def _correlation_coefficients(p, q, n: int):
 
 
 def panel_counts(beta: float) -> tuple[int, int]:
-    """Angular panels for the triangles below and above the diagonal.
-
-    The far edge `r = 1/cos(theta)` (below) or `r = beta/sin(theta)` (above) is
-    analytic in `theta` with a pole at `pi/2` or `0`. When the aspect ratio is far
-    from 1 that pole is close to the angular interval; panels graded geometrically
-    (ratio at most 3) towards it keep Gauss-Legendre converging at the same rate
-    for every aspect ratio.
-    """
+    """Angular panels for the triangles below and above the diagonal, graded
+    geometrically (ratio at most 3) towards the pole of the far edge `r(theta)`, so
+    Gauss-Legendre converges at the same rate for every aspect ratio."""
     theta_star = float(np.arctan(beta))
     above = math.log(0.5 * math.pi / theta_star) / math.log(3.0)
     below = math.log(0.5 * math.pi / (0.5 * math.pi - theta_star)) / math.log(3.0)
@@ -158,11 +137,8 @@ def panel_counts(beta: float) -> tuple[int, int]:
 
 
 def _graded_panels(start, end, panels: int, x, w):
-    """Gauss points on `[start, end]` in `panels` panels graded towards `start`.
-
-    Breakpoints `start * q^k`, `q = (end / start)^(1/panels)`, for `0 < start`.
-    **Returns:** points and weights, each of shape `(panels * len(x),)`.
-    """
+    """Gauss points and weights on `[start, end]` in `panels` panels, breakpoints
+    `start * q^k`, `q = (end / start)^(1/panels)`."""
     ratio = (end / start) ** (1.0 / panels)
     k = as_real(jnp.arange(panels + 1))
     edges = start * ratio**k
@@ -171,12 +147,8 @@ def _graded_panels(start, end, panels: int, x, w):
 
 
 def _polar_rule(beta, order: int, panels: tuple[int, int]):
-    """Gauss-Legendre points and weights on the quadrant `[0, 1] x [0, beta]`.
-
-    Two triangles split at the diagonal, polar coordinates about the origin; the
-    weights include the Jacobian `r` divided by the kernel's `r`, i.e. they are for
-    `int int g(u, v) / r du dv`. Angular panels from `panel_counts`.
-    """
+    """Polar Gauss-Legendre `(u, v, weights)` for `int int g(u, v) / r du dv` on the
+    quadrant `[0, 1] x [0, beta]`, two triangles split at the diagonal."""
     x, w = np.polynomial.legendre.leggauss(order)
     x = jnp.asarray(0.5 * (x + 1.0))
     w = jnp.asarray(0.5 * w)
@@ -201,12 +173,8 @@ def _polar_rule(beta, order: int, panels: tuple[int, int]):
 
 
 def _parity_pairs(n: int):
-    """Mode pairs `p <= q` of equal parity, and the gather map from all `(p, q)`.
-
-    **Returns:** `(p, q, index, mask)`: `p, q` of shape `(P,)` (1-based), `index`
-    of shape `(n, n)` giving the pair of `(p, q)` or `(q, p)`, and `mask` of shape
-    `(n, n)`, 1 where `p + q` is even.
-    """
+    """`(p, q, index, mask)`: the pairs `p <= q` of equal parity (1-based), the pair of
+    each `(p, q)` or `(q, p)`, and 1 where `p + q` is even."""
     pairs = [(i, j) for i in range(1, n + 1) for j in range(i, n + 1, 2)]
     lookup = {pair: k for k, pair in enumerate(pairs)}
     index = np.zeros((n, n), dtype=np.int32)
@@ -249,10 +217,8 @@ def _unit_matrix_fwd(beta, n1: int, n2: int, order: int, panels: tuple[int, int]
 
 @_unit_matrix_fwd.defjvp
 def _unit_matrix_jvp(n1, n2, order, panels, primals, tangents):
-    # Forward mode in the one scalar the matrix depends on: the slope dU/dbeta
-    # is a jvp (cheap to compile, about twice the primal to run), and the tangent
-    # slope * dbeta is linear in dbeta, so reverse mode transposes a product
-    # instead of the whole quadrature.
+    # Forward mode in the aspect ratio: the tangent is linear in dbeta, so reverse
+    # mode transposes a product instead of the whole quadrature.
     (beta,), (dbeta,) = primals, tangents
     value, slope = jax.jvp(
         lambda b: _unit_matrix_impl(b, n1, n2, order, panels), (beta,), (jnp.ones_like(beta),)
@@ -274,10 +240,8 @@ _MIN_ASPECT = 1e-3
 # Panels used when the aspect ratio is traced (unknown at trace time): enough for
 # 1/50 <= b/a <= 50; the grading is continuous in b/a, so extra panels only cost.
 TRACED_PANELS = (4, 4)
-# One panel a side is `panel_counts`' choice for tan(pi/6) <= b/a <= tan(pi/3)
-# (graded ratio at most 3); a traced aspect ratio in that range (the square plate)
-# takes it by `lax.cond`, so it costs what the concrete path does (a `lax.switch`
-# over all seven cases of 1/50 <= b/a <= 50 would compile every case).
+# One panel a side is `panel_counts`' choice for tan(pi/6) <= b/a <= tan(pi/3); a
+# traced aspect ratio there takes it by `lax.cond`.
 _ONE_PANEL = (math.tan(math.pi / 6), math.tan(math.pi / 3))
 
 
@@ -299,19 +263,10 @@ def _derivatives(beta, n1: int, n2: int, order: int, panels: tuple[int, int], la
 
 @functools.cache
 def _batchable_derivatives(n1: int, n2: int, order: int, first: int, last: int):
-    """Derivatives `first ... last` of the unit matrix in the aspect ratio, for
-    `beta` of any shape (each of shape `beta.shape + (n, n)`), as a
-    `jax.custom_batching.custom_vmap` function.
-
-    One aspect ratio takes its panels by `lax.cond` (`_traced_unit_matrix`). Under
-    `jax.vmap` that `cond` would become a `select` that evaluates both panel
-    choices for every design (0.16-0.25x the speed of a loop, benchmarks/results/
-    sweep.md). The batching rule instead calls this same function on the batched
-    array (so nested `vmap`s flatten into one batch), which runs a `lax.map` on
-    CPU and the vectorised select elsewhere (`_panel_functions`,
-    `lax.platform_dependent`). Not differentiable itself: `_traced_derivatives`
-    (a custom JVP) wraps it.
-    """
+    """Derivatives `first ... last` of the unit matrix in the aspect ratio for `beta`
+    of any shape, as a `custom_vmap` function: under `jax.vmap` it runs a `lax.map` on
+    CPU (each design on its own `lax.cond` branch, not a select of both) and the
+    vectorised select elsewhere. Differentiated through `_traced_derivatives`."""
     single, vectorised = _panel_functions(n1, n2, order, first, last)
 
     @jax.custom_batching.custom_vmap
@@ -336,20 +291,8 @@ def _batchable_derivatives(n1: int, n2: int, order: int, first: int, last: int):
 
 
 def _panel_functions(n1: int, n2: int, order: int, first: int, last: int):
-    """`(single, vectorised)`: derivatives `first ... last` of the unit matrix for
-    one aspect ratio (panels by `lax.cond`) and for a 1-D batch of them.
-
-    `single` mapped by `lax.map` is the CPU batch: each design takes its own
-    panels, one after another (faster on CPU than a vectorised branch, whose
-    trigonometric tables do not stay in cache; `benchmarks/results/sweep.md`).
-    `vectorised` (other platforms, not measured here: no GPU) is `jax.vmap` of
-    `single` as JAX makes it, both branches and a select, in parallel and sharded
-    without collectives. (Choosing one vectorised branch by a `lax.switch` on the
-    whole batch's predicate hung on 2 forced CPU host devices, in the predicate's
-    cross-device reduction, as the vmapped Newton of benchmarks/bench_sweep.py did.)
-    A `lax.map` over a sharded batch is not split over the devices (every device
-    runs the whole chunk, benchmarks/results/sweep.md).
-    """
+    """`(single, vectorised)`: derivatives `first ... last` of the unit matrix for one
+    aspect ratio (panels by `lax.cond`) and for a 1-D batch (`jax.vmap` of it)."""
 
     def panel_branch(panels):
         return lambda b: _derivatives(b, n1, n2, order, panels, last)[first:]
@@ -369,9 +312,7 @@ def _traced_derivatives(beta, n1: int, n2: int, order: int, first: int, last: in
 
 @_traced_derivatives.defjvp
 def _traced_derivatives_jvp(n1, n2, order, first, last, primals, tangents):
-    # As `_unit_matrix_jvp`: forward mode in the aspect ratio, the tangent linear
-    # in dbeta (reverse mode transposes a product). The next derivative comes from
-    # the same custom JVP, so every order differentiates again.
+    # as `_unit_matrix_jvp`; the next derivative comes from this same custom JVP
     (beta,), (dbeta,) = primals, tangents
     both = _traced_derivatives(beta, n1, n2, order, first, last + 1)
     return both[:-1], tuple(d * dbeta for d in both[1:])
@@ -379,27 +320,20 @@ def _traced_derivatives_jvp(n1, n2, order, first, last, primals, tangents):
 
 @functools.partial(jax.jit, static_argnums=(1, 2, 3))
 def _traced_unit_matrix(beta, n1: int, n2: int, order: int) -> Float[Array, "n n"]:
-    """`_unit_matrix` for a traced aspect ratio: one panel a side where that is
-    `panel_counts(beta)`, `TRACED_PANELS` elsewhere (`lax.cond`; under `jax.vmap`
-    on CPU a `lax.map` of it, each design on its own branch:
-    `_batchable_derivatives`)."""
+    """`_unit_matrix` for a traced aspect ratio (one panel a side or `TRACED_PANELS`)."""
     return _traced_derivatives(beta, n1, n2, order, 0, 0)[0]
 
 
 @functools.lru_cache(maxsize=64)
 def _cached_unit_matrix(beta: float, n1: int, n2: int, order: int, dtype):
-    # `dtype` is part of the key: float32 and float64 results differ. The aspect
-    # ratio is transferred from the host (no eager conversion program).
+    # `dtype` is part of the key: float32 and float64 results differ
     def compute():
         beta_array = jax.device_put(np.asarray(beta, dtype=dtype))
         return _unit_matrix(beta_array, n1, n2, order, panel_counts(beta))
 
     unit = compute()
     if isinstance(unit, jax.core.Tracer):
-        # First asked for inside a trace (a `jit` of a function of other parameters,
-        # the sides Python numbers): the cache must hold the matrix, never a tracer,
-        # and the caller reads it on the host. Evaluated at once, operation by
-        # operation (slow, once per key; at top level the compiled program runs).
+        # first asked for inside a trace: the cache must hold the matrix, not a tracer
         with jax.ensure_compile_time_eval():
             unit = compute()
     return unit
@@ -443,8 +377,7 @@ def hypersingular_matrix(
     order = check_order(check_count("order", order, "Gauss points per direction"), n1, n2)
     dtype = jax.dtypes.canonicalize_dtype(float)
     host = is_concrete((a, b)) and np.ndim(a) == 0 and np.ndim(b) == 0
-    # Concrete sides: the glue in NumPy on the host (the same IEEE operations, no
-    # eagerly dispatched programs); traced ones: in JAX.
+    # concrete sides: the glue in NumPy (the same IEEE operations, no eager programs)
     a = np.asarray(a, dtype=dtype) if host else as_real(a)
     beta = np.asarray(b, dtype=dtype) / a if host else as_real(b) / a
     if host and not _MIN_ASPECT <= float(beta) <= 1 / _MIN_ASPECT:
