@@ -43,7 +43,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._custom_types import as_real
-from .._validation import check_finite, check_not_text, check_positive, is_concrete
+from .._validation import check_finite, check_not_text, check_positive, checked_value, is_concrete
 from .basis import mode_count, mode_shape
 from .plate import AbstractPlate, as_float
 
@@ -118,10 +118,7 @@ class PlyMaterial(eqx.Module):
         if is_concrete(self):
             return PlyMaterial(E1=self.E1, E2=self.E2, G12=self.G12, nu12=self.nu12,
                                rho=self.rho)
-
-        def need(x, ok, msg):
-            return eqx.error_if(as_real(x), ~jnp.all(jnp.asarray(ok)), msg)
-
+        need = checked_value
         return PlyMaterial(
             E1=need(self.E1, self.E1 > 0, "PlyMaterial `E1` must be positive (Pa)."),
             E2=need(self.E2, self.E2 > 0, "PlyMaterial `E2` must be positive (Pa)."),
@@ -142,8 +139,7 @@ def _q_entries(m: PlyMaterial):
 
 
 def _voigt(x11, x12, x22, x16, x26, x66):
-    """The symmetric 3 x 3 matrices `[[11, 12, 16], [12, 22, 26], [16, 26, 66]]`,
-    stacked on the trailing axes."""
+    """The symmetric 3 x 3 matrices `[[11, 12, 16], [12, 22, 26], [16, 26, 66]]`."""
     return jnp.stack([
         jnp.stack([x11, x12, x16], axis=-1),
         jnp.stack([x12, x22, x26], axis=-1),
@@ -273,24 +269,16 @@ class LaminatedPlate(AbstractPlate):
         return jnp.max(jnp.abs(self.coupling_stiffness())) / (amax * self.h)
 
     def checked(self) -> "LaminatedPlate":
-        """The same plate, with its validity checked where values are traced.
-
-        As `Plate.checked`: concrete plates were checked at construction (again
-        here, in case `eqx.tree_at` changed them); traced values are enforced with
-        `eqx.error_if` (positive lengths and ply thicknesses, a valid material, a
-        symmetric stack).
+        """The same plate, with its validity checked where values are traced (as
+        `Plate.checked`: positive lengths and plies, a valid material, a symmetric stack).
         """
         if is_concrete(self):
-            # Rebuilt, so that fields set by `eqx.tree_at` (plain numbers, lists) are
-            # converted and checked like constructor arguments.
+            # rebuilt: fields set by `eqx.tree_at` are converted and checked again
             m = self.material
             material = PlyMaterial(E1=m.E1, E2=m.E2, G12=m.G12, nu12=m.nu12, rho=m.rho)
             return LaminatedPlate(a=self.a, b=self.b, angles=self.angles,
                                   thicknesses=self.thicknesses, material=material)
-
-        def need(x, ok, msg):
-            return eqx.error_if(as_real(x), ~jnp.all(jnp.asarray(ok)), msg)
-
+        need = checked_value
         a = need(self.a, self.a > 0, "LaminatedPlate `a` must be positive (m).")
         b = need(self.b, self.b > 0, "LaminatedPlate `b` must be positive (m).")
         t = need(self.thicknesses, self.thicknesses > 0,
@@ -420,9 +408,7 @@ def laminate_stiffness(d: Float[Array, "3 3"], a, b, modes) -> Float[Array, "n n
     sx, sy = 0.5 * a * ex, 0.5 * b * ey  # sin-sin and cos-cos Gram matrices
     scx, scy = a * _sine_cosine_1d(nx), b * _sine_cosine_1d(ny)  # int sin_i cos_k
     a2, b2 = al**2, be**2
-
-    def kron(x, y):
-        return jnp.kron(x, y)
+    kron = jnp.kron
 
     k = d[0, 0] * kron(a2[:, None] * sx * a2[None, :], sy)
     k = k + d[1, 1] * kron(sx, b2[:, None] * sy * b2[None, :])
