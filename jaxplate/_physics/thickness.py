@@ -44,21 +44,9 @@ _QUADRATURE_MARGIN = 14
 def quadrature_points(n_modes: int, degree: int) -> int:
     """Gauss-Legendre points per direction that integrate the mass and stiffness
     integrands of `n_modes` sine modes against a polynomial of `degree` (that of
-    `h^3`) to round-off.
-
-    The integrand along one direction, on `s in [-1, 1]`, is a polynomial of
-    `degree` times trigonometric terms of frequency up to `n_modes pi` (a product of
-    two modes). `n` Gauss points integrate polynomials of degree `2 n - 1` exactly
-    and `exp(i omega s)` to round-off once `n` exceeds about `omega / 2` plus a
-    margin that grows slowly with `omega` (the Taylor tail `omega^(2n) / (2n)!`
-    must fall below `1e-16`); measured against 200 extra points up to 60 modes,
-
-        n = ceil((pi/2 + 1/4) n_modes + degree / 2) + 14
-
-    reaches round-off (`3e-14` relative or better).
-    `tests/test_thickness.py` checks that doubling it changes the matrices by less
-    than `1e-12` relative.
-    """
+    `h^3`) to round-off: `ceil((pi/2 + 1/4) n_modes + degree / 2) + 14` (a polynomial
+    times frequencies up to `n_modes pi`; measured against 200 extra points up to 60
+    modes, `3e-14` relative or better)."""
     return math.ceil((0.5 * math.pi + 0.25) * n_modes + 0.5 * degree) + _QUADRATURE_MARGIN
 
 
@@ -77,16 +65,14 @@ def _legendre(s, n: int):
 
 
 def _sine_tables(n_modes: int, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """`sin(i pi (s + 1)/2)` and `cos(i pi (s + 1)/2)`, `i = 1..n_modes`, shape
-    `(n_modes, len(s))`: the modes and (up to the factor `i pi / L`) their slopes at
-    the nodes, independent of the length `L`."""
+    """`sin(i pi (s + 1)/2)`, `cos(i pi (s + 1)/2)`, `i = 1..n_modes`: the modes and (but
+    for `i pi / L`) their slopes at the nodes."""
     phase = np.pi * np.arange(1, n_modes + 1)[:, None] * (s[None, :] + 1.0) / 2.0
     return np.sin(phase), np.cos(phase)
 
 
 def _relative_thickness_on_check_grid(coefficients, xp):
-    """`h / h0` on a Chebyshev-Lobatto grid of the plate (corners included), with
-    `xp` numpy (concrete values, also inside a trace) or jax.numpy (traced)."""
+    """`h / h0` on a Chebyshev-Lobatto grid of the plate, with `xp` numpy or jax.numpy."""
     kx, ky = coefficients.shape
     tables = []
     for k in (kx, ky):
@@ -169,8 +155,6 @@ class VariableThicknessPlate(AbstractPlate):
                     "higher-order coefficients)."
                 )
 
-    # --- the thickness ------------------------------------------------------
-
     def thickness(self, x, y) -> Float[Array, "..."]:
         """`h(x, y)`, m, at points `x in [0, a]`, `y in [0, b]` (broadcast together).
 
@@ -186,8 +170,6 @@ class VariableThicknessPlate(AbstractPlate):
         py = _legendre(2.0 * y / self.b - 1.0, ky)
         series = jnp.einsum("...k,kl,...l->...", px, self.coefficients, py)
         return self.plate.h * (1.0 + series)
-
-    # --- the interface ------------------------------------------------------
 
     @property
     def a(self) -> Float[Array, ""]:
@@ -236,12 +218,8 @@ class VariableThicknessPlate(AbstractPlate):
         return eqx.tree_at(lambda p: p.h, self.plate, self.h)
 
     def _galerkin(self, modes, field, points):
-        """`int f(x, y) X_i X_k Y_j Y_l dA` and `int f X_i' X_k' Y_j' Y_l' dA / (kx_i kx_k
-        ky_j ky_l)` for `field(h / h0 at the nodes) -> f`, as `(nx, ny, nx, ny)`.
-
-        Modes `X_i = sin(i pi x / a)`, `Y_j = sin(j pi y / b)`; slopes
-        `X_i' = (i pi / a) cos(...)`, whose factors the caller applies.
-        """
+        """`int f X_i X_k Y_j Y_l dA` and `int f X_i' X_k' Y_j' Y_l' dA` (less the factors
+        `i pi / a`), `f = field(h / h0)`, as `(nx, ny, nx, ny)`."""
         nx, ny = mode_shape(modes)
         kx, ky = self.coefficients.shape
         if points is None:  # h^3 is a polynomial of degree 3 (K - 1) in x
@@ -318,12 +296,8 @@ class VariableThicknessPlate(AbstractPlate):
         return self.mean_thickness_plate().membrane_stiffness()
 
     def checked(self) -> "VariableThicknessPlate":
-        """The same plate, its validity checked where values are traced.
-
-        Concrete values were checked on construction (`__check_init__`); traced ones
-        are enforced here with `eqx.error_if`: the fields of `plate`
-        (`Plate.checked`), and a thickness positive on the check grid.
-        """
+        """The same plate, its validity checked where values are traced (`eqx.error_if`):
+        the fields of `plate`, and a thickness positive on the check grid."""
         if is_concrete(self):
             self.__check_init__()
             return self
