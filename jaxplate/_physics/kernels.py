@@ -172,7 +172,7 @@ def _polar_rule(beta, order: int, panels: tuple[int, int]):
     return u, v, weights
 
 
-def _parity_pairs(n: int):
+def parity_pairs(n: int):
     """`(p, q, index, mask)`: the pairs `p <= q` of equal parity (1-based), the pair of
     each `(p, q)` or `(q, p)`, and 1 where `p + q` is even."""
     pairs = [(i, j) for i in range(1, n + 1) for j in range(i, n + 1, 2)]
@@ -191,8 +191,8 @@ def _parity_pairs(n: int):
 
 def _unit_matrix_impl(beta, n1: int, n2: int, order: int, panels: tuple[int, int]):
     u, v, weights = _polar_rule(beta, order, panels)
-    px, qx, ix, mx = _parity_pairs(n1)
-    py, qy, iy, my = _parity_pairs(n2)
+    px, qx, ix, mx = parity_pairs(n1)
+    py, qy, iy, my = parity_pairs(n2)
     msx, mcx = (jnp.asarray(m, dtype=weights.dtype) for m in _correlation_coefficients(px, qx, n1))
     msy, mcy = (jnp.asarray(m, dtype=weights.dtype) for m in _correlation_coefficients(py, qy, n2))
     fx = _correlation_basis(u, n1)  # x-side L = 1: t = u

@@ -8,26 +8,18 @@ Per direction, on `s = 2 x / L - 1`,
 sin((n + 1) t)`. The factor `sqrt(2/pi)` makes the 1-D hypersingular operator's
 Galerkin matrix the identity times `-(n + 1)` on `[-1, 1]`
 (`(1/pi) f.p. int sqrt(1 - t^2) U_n(t) / (s - t)^2 dt = -(n + 1) U_n(s)` and
-`int sqrt(1 - s^2) U_m U_n ds = (pi/2) delta_mn`); the 2-D matrix is not
-diagonal (the symbol `|k|` does not separate) and its condition number grows
-like that of the sine basis, about `N1` (measured: 3.3, 6.8, 14.2, 21.9 for
-`N1 = 4, 8, 16, 24` on a square; the sine basis 4.6, 9.4, 19.1, 28.8; a Jacobi
-scaling would gain a factor 2.5 to 3.7 only, not worth modes that depend on
-the plate). The 2-D mode `chi_(i,j) = phi_i(x) phi_j(y)` sits at index
-`i * N1 + j`. These modes behave like `sqrt(distance)` at the edge, as the true
-potential jump does (DESIGN.md section 2.4), so the fluid converges far faster in
-`N1` than the sine basis's `O(1/N1)`: geometrically at first (the seed plate's
-divergence speed: relative errors 3e-2, 4e-4, 6e-6, 8e-8 at `N1 = 2, 4, 6, 8`),
-then algebraically at a high order near 1e-8 (the product modes do not carry the
-corner singularity of the true jump). They vanish on the edge, so the
-weak form of the hypersingular operator applies (Maue 1949; Nedelec 2001, Thm.
-3.4.2), their gradients being integrable (`~ 1 / sqrt(distance)`):
+`int sqrt(1 - s^2) U_m U_n ds = (pi/2) delta_mn`); the 2-D matrix is not diagonal
+and its condition number grows about like `N1`, as the sine basis's. The 2-D mode
+`chi_(i,j) = phi_i(x) phi_j(y)` sits at index `i * N1 + j`. These modes behave like
+`sqrt(distance)` at the edge, as the true potential jump does (DESIGN.md section
+2.4), so the fluid converges far faster in `N1` than the sine basis's `O(1/N1)`
+(geometrically at first, then algebraically near 1e-8: the product modes miss the
+corner singularity). They vanish on the edge, so the weak form of the hypersingular
+operator applies (Maue 1949; Nedelec 2001, Thm. 3.4.2):
 
     A[p, q] = -(1/4 pi) int int grad chi_p . grad chi_q / r.
 
-How `A` is computed (to round-off: 1e-14 of its largest entry against a much
-finer rule; the independent spectral route of DESIGN.md section 8 agrees to
-5e-10, its own accuracy; tests/test_edge_basis.py):
+How `A` is computed (to round-off; tests/test_edge_basis.py):
 
 1. 4-D to 2-D, as for the sine basis (`jaxplate._physics.kernels`):
    `A = -(1/pi) int_0^a int_0^b (c'x(u) sy(v) + sx(u) c'y(v)) / sqrt(u^2 + v^2)`,
@@ -65,6 +57,8 @@ from jaxtyping import Array, Float
 
 from ..._custom_types import as_real
 from ..._validation import check_mode_count, check_positive, is_concrete
+from ..basis import mode_shape
+from ..kernels import parity_pairs
 from .base import AbstractCirculationBasis
 
 # sqrt(2 / pi)^2: the normalisation of one direction's pair of modes.
@@ -88,13 +82,9 @@ def _panel_rule(edges: np.ndarray, orders) -> tuple[np.ndarray, np.ndarray]:
 
 
 def unit_grid(n1: int, order: int | None = None, ratio: float = 0.25, smallest: float = 1e-16):
-    """Nodes and weights on `[0, 1]`, graded geometrically towards 0.
-
-    Panels `[ratio^(k+1), ratio^k]` down to `smallest`, then `[0, smallest]`; the
-    top panel `[ratio, 1]` has `2 n1 + order` points (it resolves the
-    correlations' oscillation, polynomial-like of degree up to `2 n1` in `u`),
-    the others `order` (default `16`).
-    """
+    """Nodes and weights on `[0, 1]` on panels `[ratio^(k+1), ratio^k]` down to
+    `smallest`, then `[0, smallest]`: `order` points each (default 16), `2 n1 + order`
+    on the top panel (the correlations' oscillation)."""
     order = 16 if order is None else order
     levels = math.ceil(math.log(smallest) / math.log(ratio))
     edges = np.concatenate([[0.0], ratio ** np.arange(levels, -1, -1.0)])
@@ -103,10 +93,7 @@ def unit_grid(n1: int, order: int | None = None, ratio: float = 0.25, smallest: 
 
 
 def _chebyshev(kind: int, n: int, s: np.ndarray) -> np.ndarray:
-    """`T_1 ... T_n` (kind 1) or `U_0 ... U_(n-1)` (kind 2) at `s`, by recurrence.
-
-    **Returns:** array of shape `(n,) + s.shape`.
-    """
+    """`T_1 ... T_n` (kind 1) or `U_0 ... U_(n-1)` (kind 2) at `s`, shape `(n,) + s.shape`."""
     out = np.empty((n + 1,) + s.shape)
     out[0] = 1.0
     out[1] = s if kind == 1 else 2.0 * s
@@ -116,13 +103,9 @@ def _chebyshev(kind: int, n: int, s: np.ndarray) -> np.ndarray:
 
 
 def _t_rule(u: np.ndarray, order: int, panels: int):
-    """Gauss points in `t` on `[0, pi]` for the correlation at lag `u` (shape `(Q,)`).
-
-    The integrand `1 / sqrt(x (1 + u - x))` is nearly singular at both ends, on the
-    scale `t0 = 2 sqrt(u / (1 - u))` (the edges 0 and `1 + u` lie at distance `u`
-    outside `[u, 1]`); panels graded geometrically from `t0` to `pi / 2`.
-    **Returns:** `(t, w)`, each of shape `(Q, M)`.
-    """
+    """Gauss points `(t, w)` on `[0, pi]`, shape `(Q, M)`, for the correlations at lags
+    `u` `(Q,)`: panels graded geometrically from the near-singular scale `t0 = 2
+    sqrt(u / (1 - u))` to `pi / 2`, mirrored."""
     half = 0.5 * math.pi
     t0 = np.minimum(2.0 * np.sqrt(u / (1.0 - u)), half)
     k = np.arange(panels + 1.0)
@@ -141,20 +124,9 @@ def _t_rule(u: np.ndarray, order: int, panels: int):
 
 
 def _pairs(n: int):
-    """Mode pairs `p <= q` of equal parity (0-based), and the gather map.
-
-    **Returns:** `(p, q, index, mask)` as `jaxplate._physics.kernels._parity_pairs`.
-    """
-    pairs = [(i, j) for i in range(n) for j in range(i, n, 2)]
-    lookup = {pair: k for k, pair in enumerate(pairs)}
-    index = np.zeros((n, n), dtype=np.int32)
-    mask = np.zeros((n, n))
-    for i in range(n):
-        for j in range(n):
-            if (i + j) % 2 == 0:
-                index[i, j] = lookup[(min(i, j), max(i, j))]
-                mask[i, j] = 1.0
-    return np.array([p for p, _ in pairs]), np.array([q for _, q in pairs]), index, mask
+    """`parity_pairs` with 0-based mode numbers."""
+    p, q, index, mask = parity_pairs(n)
+    return p - 1, q - 1, index, mask
 
 
 def unit_correlations(n1: int, u: np.ndarray, order: int = 24, panels: int = 14):
@@ -170,9 +142,7 @@ def unit_correlations(n1: int, u: np.ndarray, order: int = 24, panels: int = 14)
             U_p(2x - 1) U_q(2x - 2u - 1) dt,
 
     by Gauss-Legendre on `2 (panels + 1)` panels of `max(order, n1 + 12)` points
-    (`_t_rule`). Measured against a rule of 80 points on 60 panels: 5e-15 for
-    `s` and 2e-15 of the largest `|c|` for `u >= 1e-10` (`n1 = 5, 32`); at
-    `u <= 1e-13`, where the weights are below 1e-12, up to 4e-11.
+    (`_t_rule`), to about 5e-15 for `u >= 1e-10`.
 
     **Returns:** `(s, c)`, each of shape `(pairs, len(u))`.
     """
@@ -298,36 +268,15 @@ def edge_hypersingular_matrix(a, b, n1: int, *, order: int = 16) -> Float[Array,
     return a * unit
 
 
-def _plate_mode_counts(plate_modes) -> tuple[int, int]:
-    """`(nx, ny)` from an int `n` (an `n x n` grid) or a pair `(nx, ny)`."""
-    if isinstance(plate_modes, (int, np.integer)):
-        n = check_mode_count("plate_modes", int(plate_modes))
-        return n, n
-    counts = tuple(plate_modes)
-    if len(counts) != 2:
-        raise ValueError(
-            f"`plate_modes` must be an int n (n x n modes) or a pair (nx, ny), got "
-            f"{plate_modes!r}."
-        )
-    return check_mode_count("plate_modes[0]", counts[0]), check_mode_count(
-        "plate_modes[1]", counts[1]
-    )
-
-
 class EdgeBasis(AbstractCirculationBasis):
     """Edge-singular circulation modes `sqrt(1 - s^2) U_n(s)` per direction.
 
     The potential jump of a plate behaves like the square root of the distance to
     the edge (DESIGN.md sections 2.4, 8); these modes do too, so the fluid
     converges far faster in `N1` than with the seed's sine modes: the rigid square
-    plate's added mass is within 0.012 % of DNV-RP-C205's `C_A = 0.579` at
-    `N1 = 3` (0.5790105 converged), where the sine basis needs extrapolation from
-    `N1 ~ 20` to reach 1 % (module docstring for the kernel;
-    tests/test_edge_basis.py and benchmarks/results/frontier.md for the measured
-    convergence). The mode counts `N1` and `Ns` are independent, but the
-    restabilisation and flutter speeds want `N1 >= Ns + 2` as with sine modes
-    (seed plate, Ns = 4, largest error of the four linear quantities: 2.6e-2,
-    1.1e-3, 2.7e-5, 3.4e-7 at N1 = 4, 6, 8, 10).
+    plate's added mass is within 0.012 % of DNV-RP-C205's `C_A = 0.579` at `N1 = 3`
+    (benchmarks/results/frontier.md). `N1` and `Ns` are independent, but the
+    restabilisation and flutter speeds want `N1 >= Ns + 2` as with sine modes.
 
     **Arguments:**
 
@@ -346,7 +295,7 @@ class EdgeBasis(AbstractCirculationBasis):
         `unit_inner_products`.
         """
         n1 = check_mode_count("circulation_modes", circulation_modes)
-        nx, ny = _plate_mode_counts(plate_modes)
+        nx, ny = mode_shape(plate_modes, "plate_modes")
         a_mat = edge_hypersingular_matrix(a, b, n1, order=self.order)
         px, bx = unit_inner_products(n1, nx)
         py, _ = unit_inner_products(n1, ny)
