@@ -87,7 +87,6 @@ class LinearModel(eqx.Module):
         """This model as a nondimensional `AbstractSystem` (a `ReducedModel` without
         von Karman terms): time `omega_11 t`, state `(theta/h, theta'/(h omega_11))`.
         Every eigenvalue sweep and defining system works on it."""
-        # reduced.py builds on this module; imported here to keep the layers one-way.
         from .reduced import reduced_model
 
         return reduced_model(self, None)
@@ -147,8 +146,6 @@ class LinearModel(eqx.Module):
         if self.fluid is None:
             return jnp.zeros_like(as_real(speed))
         if _compilable(self.plate) and is_concrete((self.fluid, speed)):
-            # One compiled program for every speed (a Python number as an array, not
-            # a compiled-in constant) instead of a few eager operations per call.
             return _compiled_dynamic_pressure(self.fluid, self.plate, host_real(speed))
         return self.fluid.dynamic_pressure_parameter(self.plate, speed)
 
@@ -162,17 +159,13 @@ class LinearModel(eqx.Module):
 
 
 def _compilable(plate) -> bool:
-    """True for a concrete isotropic `Plate`: its closed forms run as one compiled
-    program instead of a chain of eagerly dispatched (each compiled) operations.
-    Other plates keep the eager route, where their concrete-value checks fire."""
+    """True for a concrete isotropic `Plate`, whose closed forms run as one program."""
     return isinstance(plate, Plate) and is_concrete(plate)
 
 
 def host_real(x):
-    """`x` with a Python real number as a NumPy array of the default real dtype, and a
-    list or tuple as a NumPy array: `eqx.filter_jit` traces those (one program for
-    every value) where it would compile Python numbers in as constants. Arrays
-    (NumPy or JAX, complex kept complex) and tracers are returned as they are."""
+    """`x` with a Python number or a list/tuple as a NumPy array (which `eqx.filter_jit`
+    traces instead of compiling in); arrays and tracers as they are."""
     if isinstance(x, (bool, int, float)):
         return np.asarray(x, dtype=jax.dtypes.canonicalize_dtype(float))
     if isinstance(x, (list, tuple)):
@@ -292,17 +285,13 @@ def linear_model(
             f"`inplane_loads` must be a pair (Nx, Ny) in N/m, got {inplane_loads!r}."
         )
     inputs = (plate, modes, damping_ratios, rayleigh, inplane_loads, curvature)
+    _check_structure_inputs(damping_ratios, rayleigh, inplane_loads)
     if isinstance(plate, Plate) and is_concrete(inputs):
-        # One compiled program instead of some twenty eagerly dispatched (and
-        # compiled) operations; its value checks first, on the host (traced inside).
-        # Numbers as arrays: one program for every value (Python scalars would be
-        # compiled in as constants), and the same one for `build`'s arrays.
-        _check_structure_inputs(damping_ratios, rayleigh, inplane_loads)
+        # one compiled program; numbers as arrays, so one program for every value
         ms, ks, damping, kg = _compiled_structure(
             plate, modes, *map(_as_arrays, (damping_ratios, rayleigh, inplane_loads)),
             curvature)
     else:
-        _check_structure_inputs(damping_ratios, rayleigh, inplane_loads)
         inputs = (plate, modes, *_checked_structure_inputs(damping_ratios, rayleigh,
                                                            inplane_loads), curvature)
         ms, ks, damping, kg = _structure(*inputs)
@@ -316,18 +305,8 @@ def linear_model(
         mass = jnp.asarray(np.asarray(ms) + np.asarray(fm.added_mass), dtype=ms.dtype)
     else:
         mass = ms + fm.added_mass
-    return LinearModel(
-        mass,
-        damping,
-        ks,
-        fm.speed_damping,
-        fm.speed_stiffness,
-        plate,
-        fluid,
-        modes,
-        fm.conservative,
-        curvature,
-    )
+    return LinearModel(mass, damping, ks, fm.speed_damping, fm.speed_stiffness, plate, fluid,
+                       modes, fm.conservative, curvature)
 
 
 def _structure(plate, modes, damping_ratios, rayleigh, inplane_loads, curvature):
@@ -359,8 +338,7 @@ def _as_arrays(x):
 
 
 def _check_structure_inputs(damping_ratios, rayleigh, inplane_loads) -> None:
-    """The concrete-value checks of `_structure`'s builders, which see tracers (and
-    skip them) when `_structure` is compiled."""
+    """The concrete-value checks of `_structure`'s builders (which see tracers when compiled)."""
     if damping_ratios is not None:
         check_nonnegative("damping_ratios", damping_ratios)
     if rayleigh is not None:
@@ -373,8 +351,7 @@ def _check_structure_inputs(damping_ratios, rayleigh, inplane_loads) -> None:
 
 
 def _checked_structure_inputs(damping_ratios, rayleigh, inplane_loads):
-    """The checks of `_check_structure_inputs` on traced values, at run time
-    (`eqx.error_if`): concrete values pass unchanged."""
+    """The checks of `_check_structure_inputs` on traced values (`eqx.error_if`)."""
 
     def need(x, ok, message):
         return x if x is None or is_concrete(x) else checked_value(x, ok(as_real(x)), message)
@@ -441,14 +418,8 @@ def _check_curvature(curvature):
 
 
 def _check_not_buckled(ks, kg, loads, modes):
-    """`Ks + Kg`, checked positive definite.
-
-    Both are diagonal in the sine basis for the isotropic `Plate` (the buckling
-    load of each mode is then a ratio of diagonals); for a plate whose `Ks` couples
-    the sine modes, the buckling factor is the generalised eigenvalue of
-    `Ks x = f (-Kg) x` and the mode named is the buckling mode's largest sine
-    component.
-    """
+    """`Ks + Kg`, checked positive definite (buckling factor: a ratio of diagonals, or
+    the generalised eigenvalue of `Ks x = f (-Kg) x` where `Ks` couples the modes)."""
     total = ks + kg
     if is_concrete((ks, kg)):
         d_ks, d_kg, d = (np.diag(np.asarray(x)) for x in (ks, kg, total))
