@@ -71,9 +71,7 @@ class ReducedModel(AbstractSystem):
         """`m_ref = rho_p h a b / 4`, kg: the generalised mass of one dry mode."""
         return _mass_scale(self.linear)
 
-    # The matrices and the force are compiled (`eqx.filter_jit`, a Python speed
-    # passed as an array): called on the host they are one program each, not a chain
-    # of eagerly dispatched ones; traced (inside jit, grad, vmap) they inline.
+    # The matrices and the force are one compiled program each on the host.
     def mass(self) -> Float[Array, "n n"]:
         return _mass(self)
 
@@ -81,13 +79,11 @@ class ReducedModel(AbstractSystem):
         return _damping(self, host_real(speed))
 
     def stiffness(self, speed) -> Float[Array, "n n"]:
-        # A shell's linear membrane stiffness is in `linear.stiffness` (reduced_model).
         return _stiffness(self, host_real(speed))
 
     def nonlinear_force(self, q) -> Float[Array, " n"]:
-        """`Nh(q)`: quadratic + cubic von Karman force, nondimensional. `q` is not
-        checked finite (a NaN gives NaN): inside the analyses' solvers a non-finite
-        iterate is a failure they report (`VonKarmanTerms.nonlinear_force`)."""
+        """`Nh(q)`: quadratic + cubic von Karman force, nondimensional (`q` is not
+        checked finite: the solvers report a non-finite iterate)."""
         if self.nonlinear is None:
             return jnp.zeros_like(q)
         return _nonlinear_force(self, host_real(q))
@@ -107,13 +103,9 @@ class ReducedModel(AbstractSystem):
         return u / (self.mass_scale * self.length**2 * self.time_scale**2)
 
     def frozen_vector_field(self, speed) -> "FrozenVectorField":
-        """The vector field at one speed with everything speed-independent folded in.
-
-        `Gamma(V)` is formed once, and for dense von Karman tensors `Mh^-1` and the
-        nondimensional scales are folded into the tensors, so each evaluation is one
-        matrix-vector product plus one tensor contraction (what `simulate`
-        integrates; same values as `vector_field`).
-        """
+        """The vector field at one speed, `Gamma(V)` formed once and (for dense von
+        Karman tensors) `Mh^-1` and the scales folded into the tensors; the values of
+        `vector_field`."""
         n = self.size
         gamma = self.first_order_matrix(speed)
         cubic = quadratic = None
@@ -131,11 +123,8 @@ class ReducedModel(AbstractSystem):
         """`H = p.Mh.p/2 + q.Kh(V).q/2 + Uh(q)`; conserved when undamped and conservative."""
         n = self.size
         q, p = z[:n], z[n:]
-        return (
-            0.5 * p @ (self.mass() @ p)
-            + 0.5 * q @ (self.stiffness(speed) @ q)
-            + self.nonlinear_potential(q)
-        )
+        return (0.5 * p @ (self.mass() @ p) + 0.5 * q @ (self.stiffness(speed) @ q)
+                + self.nonlinear_potential(q))
 
     def to_si(self, z) -> tuple[Array, Array]:
         """`(theta [m], theta' [m/s])` from nondimensional `z = (q, p)` (last axis)."""
@@ -194,8 +183,7 @@ def reduced_model(linear: LinearModel, nonlinear: VonKarmanTerms | None) -> Redu
         )
     if nonlinear is not None:
         linear = _with_curvature(linear, nonlinear)
-    # One compiled program for a concrete isotropic plate's model, instead of some
-    # ten eagerly dispatched (and compiled) operations.
+    # one compiled program for a concrete isotropic plate's model
     compiled = isinstance(linear.plate, Plate) and is_concrete(linear)
     mass_inv, time_scale = (_compiled_scales if compiled else _scales)(linear)
     return ReducedModel(linear, nonlinear, mass_inv, time_scale)
@@ -236,9 +224,8 @@ def _with_curvature(linear: LinearModel, terms: VonKarmanTerms) -> LinearModel:
 
 def _symmetric_reduction(tensor, order: int):
     """`(coefficients (n, C), indices (order, C))` of a tensor symmetric in its last
-    `order` indices: `T q...q = coefficients @ prod_k q[indices[k]]`, one column per
-    multiset `j <= k (<= l)` with its multiplicity folded in (`C = n(n+1)(n+2)/6`
-    for cubic terms instead of `n^3`)."""
+    `order` indices, `T q...q = coefficients @ prod_k q[indices[k]]`: one column per
+    multiset of indices, its multiplicity folded in."""
     n = tensor.shape[0]
     combos = list(itertools.combinations_with_replacement(range(n), order))
     idx = np.array(combos, dtype=np.int32).T
@@ -249,11 +236,8 @@ def _symmetric_reduction(tensor, order: int):
 
 
 class FrozenVectorField(eqx.Module):
-    """`z' = Gamma z + N(z)` at a fixed speed; see `ReducedModel.frozen_vector_field`.
-
-    Dense terms are held in symmetric-reduced form (`_symmetric_reduction`):
-    about 6x fewer cubic coefficients than the `n^4` tensor.
-    """
+    """`z' = Gamma z + N(z)` at a fixed speed (`ReducedModel.frozen_vector_field`), dense
+    terms in symmetric-reduced form (`_symmetric_reduction`)."""
 
     gamma: Float[Array, "2n 2n"]
     cubic: tuple | None
