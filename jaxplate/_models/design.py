@@ -22,14 +22,11 @@ from .._validation import check_finite, check_nonnegative, is_concrete
 from .linear import LinearModel, linear_model
 from .reduced import ReducedModel, reduced_model
 
-#: The parameter names of the isotropic `Plate` (`Plate.parameters()`), in order.
-PLATE_PARAMETERS = ("h", "a", "b", "E", "nu", "rho")
 EDGES = ("movable", "immovable")
 
 
 def _optional_real(x):
-    """`x` as a real array, None kept; left as given when it is not numeric or is a
-    bool (so that `__check_init__` can name the field)."""
+    """`x` as a real array; None, bools and non-numbers kept for `__check_init__` to name."""
     if x is None or isinstance(x, (bool, np.bool_)):
         return x
     try:
@@ -173,14 +170,8 @@ def build(
             f"`design` must be a jaxplate.Design, got {type(design).__name__}; build one "
             "with jaxplate.Design(plate=jaxplate.Plate(), fluid=...)."
         )
-    linear = linear_model(
-        design.plate,
-        design.fluid,
-        modes,
-        damping_ratios=design.damping_ratio,
-        inplane_loads=design.inplane_loads,
-        curvature=design.curvature,
-    )
+    linear = linear_model(design.plate, design.fluid, modes, damping_ratios=design.damping_ratio,
+                          inplane_loads=design.inplane_loads, curvature=design.curvature)
     if not nonlinear:
         return linear
     return reduced_model(linear, nonlinear_terms(design, modes, method=method))
@@ -189,7 +180,6 @@ def build(
 def nonlinear_terms(design: Design, modes, *, method: str = "auto") -> VonKarmanTerms:
     """The von Karman terms of `design` (edges, curvature), for `build` and for a
     caller that already holds the linear model (`reduced_model(linear, terms)`)."""
-    # NumPy zeros: converted once by `vonkarman_terms` (no eager program here).
     curvature = np.zeros(2) if design.curvature is None else design.curvature
     return vonkarman_terms(design.plate, modes, edges=design.edges, curvature=curvature,
                            method=method)

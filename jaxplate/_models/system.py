@@ -69,9 +69,7 @@ class AbstractSystem(eqx.Module):
         n = self.size
         top = jnp.concatenate([jnp.zeros((n, n)), jnp.eye(n)], axis=1)
         bottom = jnp.concatenate(
-            [-self.mass_inv @ self.stiffness(speed), -self.mass_inv @ self.damping(speed)],
-            axis=1,
-        )
+            [-self.mass_inv @ self.stiffness(speed), -self.mass_inv @ self.damping(speed)], axis=1)
         return jnp.concatenate([top, bottom], axis=0)
 
     def vector_field(self, tau, z, speed) -> Float[Array, " 2n"]:
@@ -104,9 +102,7 @@ class AbstractSystem(eqx.Module):
         gamma = jax.lax.stop_gradient(self.linearisation(speed, state))
         return self.time_scale * jnp.linalg.eigvals(gamma)
 
-    def eigenpairs(
-        self, speed, state=None
-    ) -> tuple[Complex[Array, " 2n"], Complex[Array, "2n 2n"]]:
+    def eigenpairs(self, speed, state=None) -> tuple[Complex[Array, " 2n"], Complex[Array, "2n 2n"]]:
         """Eigenvalues (1/s) and eigenvectors (columns, nondimensional state `z`);
         `speed` checked as in `eigenvalues`."""
         speed = _finite_speed(speed)
@@ -118,6 +114,5 @@ class AbstractSystem(eqx.Module):
 def _finite_speed(speed):
     """`speed`, checked finite at run time (also under jit/vmap)."""
     speed = jnp.asarray(speed)
-    return eqx.error_if(
-        speed, ~jnp.isfinite(speed), "the flow speed must be finite (got NaN or inf), m/s."
-    )
+    return eqx.error_if(speed, ~jnp.isfinite(speed),
+                        "the flow speed must be finite (got NaN or inf), m/s.")
