@@ -102,7 +102,8 @@ class AbstractSystem(eqx.Module):
         gamma = jax.lax.stop_gradient(self.linearisation(speed, state))
         return self.time_scale * jnp.linalg.eigvals(gamma)
 
-    def eigenpairs(self, speed, state=None) -> tuple[Complex[Array, " 2n"], Complex[Array, "2n 2n"]]:
+    def eigenpairs(self, speed, state=None
+                   ) -> tuple[Complex[Array, " 2n"], Complex[Array, "2n 2n"]]:
         """Eigenvalues (1/s) and eigenvectors (columns, nondimensional state `z`);
         `speed` checked as in `eigenvalues`."""
         speed = _finite_speed(speed)
