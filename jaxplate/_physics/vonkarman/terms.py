@@ -24,10 +24,8 @@ Method = Literal["auto", "dense", "matrix_free"]
 _EDGES = ("movable", "immovable")
 _METHODS = ("auto", "dense", "matrix_free")
 
-#: `method="auto"` forms the dense tensor for `nx ny <= DENSE_MAX_MODES^2` modes.
-#: Per call inside a jitted loop (`benchmarks/bench_vonkarman.py`) dense is faster
-#: for Ns <= 3, tied at Ns = 4 and slower from Ns = 5 on: its cost grows as the
-#: `N^4` entries of the tensor, `N = nx ny`.
+#: `method="auto"` forms the dense tensor for `nx ny <= DENSE_MAX_MODES^2` modes (its
+#: cost grows as `(nx ny)^4`; `benchmarks/bench_vonkarman.py`).
 DENSE_MAX_MODES = 4
 
 
@@ -57,7 +55,6 @@ def _check_curvature(curvature) -> tuple[Array, bool]:
         raise ValueError(f"`curvature` must be a pair `(kx, ky)` in 1/m, got {curvature!r}.")
     check_finite("curvature", curvature)
     if is_concrete(curvature):
-        # On the host: no eagerly dispatched programs (iterating a JAX array slices it).
         dtype = jax.dtypes.canonicalize_dtype(float)
         items = np.asarray(curvature) if isinstance(curvature, jax.Array) else curvature
         parts = [np.asarray(c, dtype=dtype) for c in items]
