@@ -30,15 +30,8 @@ from .base import (
 @functools.cache
 def _grid_tables(ns: int) -> dict[str, np.ndarray]:
     """Exact transforms of one direction with `ns` sine modes, on `t_j = j pi / M`,
-    `j = 0..M`, `M = 2 ns + 1` (`x` uses `nx`, `y` uses `ny`).
-
-    `M > 2 ns` makes the trapezoidal rule exact for every product that occurs:
-    the cosine analysis of `S_c` (degree `<= 2 ns`, times `cos(p t)`, `p <= 2 ns`)
-    and the sine projection of `L(F_c, w)` (degree `<= 3 ns`, times `sin(m t)`,
-    `m <= ns`) only meet `cos(r t)` with `0 < r <= 4 ns < 2 M`, which the rule
-    integrates exactly (no aliasing). The 2-D products separate, so each
-    direction's rule is exact on its own.
-    """
+    `j = 0..M`, `M = 2 ns + 1`: the trapezoidal rule is exact for every product that
+    occurs (only `cos(r t)` with `0 < r <= 4 ns < 2 M` meet it: no aliasing)."""
     m = 2 * ns + 1
     t = np.arange(m + 1) * np.pi / m
     wts = np.full(m + 1, np.pi / m)
@@ -107,12 +100,9 @@ def _mf_quadratic(plate: AbstractPlate, k: Array, theta: Array) -> Array:
     nx, ny = theta.shape
     tab = tx, ty = _tables(theta)
     (wxx, wyy, wxy), s_hat = _mf_source(plate, theta, tab)
-    al, be = wavenumbers(plate, nx, ny)
     c, g = shell_coefficients(plate, k, nx, ny)
     phi = g * c * theta  # F_s coefficients on the sine modes
-    fxx = -tx["sin_i"] @ ((al**2)[:, None] * phi) @ ty["sin_i"].T
-    fyy = -tx["sin_i"] @ (phi * (be**2)[None, :]) @ ty["sin_i"].T
-    fxy = tx["cos_i"] @ (al[:, None] * phi * be[None, :]) @ ty["cos_i"].T
+    fxx, fyy, fxy = _w_second_derivatives(plate, phi, tab)
     lfw = fyy * wxx - 2.0 * fxy * wxy + fxx * wyy  # a cosine series, degree 2 n
     l_hat = tx["dct"] @ lfw @ ty["dct"].T
     jx, jy = tx["J"], ty["J"]
