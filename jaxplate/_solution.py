@@ -7,10 +7,8 @@ it found with `EVENTS` (what happened to the plate). Both are
 is a JAX array under the hood, so it survives `jit` and `vmap`, and
 `item.error_if(token, pred)` raises its message at run time.
 
-Static metadata (the kind of a defining system, the kind of a transition found on
-the host) is held as the member's *name*, a plain string checked against the
-enumeration by `event_name`; `EVENTS[name]`-style lookups go through
-`event_item`.
+Static metadata (the kind of a defining system or of a transition found on the
+host) is held as the member's *name*, a plain string checked by `event_name`.
 """
 
 import functools
@@ -121,14 +119,7 @@ class EVENTS(eqx.Enumeration):
     other = "a change of the unstable counts of no recognised kind"
 
 
-
-
-def _names(enum) -> tuple[str, ...]:
-    return tuple(enum._name_to_item)
-
-
-EVENT_NAMES = _names(EVENTS)
-RESULT_NAMES = _names(RESULTS)
+EVENT_NAMES = tuple(EVENTS._name_to_item)
 
 
 def event_name(name: str) -> str:
