@@ -188,21 +188,10 @@ def _equilibria(rom, v_top, num) -> tuple[list, list]:
 
 
 def bifurcation_diagram(
-    rom,
-    v_max: float,
-    *,
-    v_min: float = 0.0,
-    num: int = 201,
-    orders=(3, 5, 7),
-    tolerance: float = 0.01,
-    mode_points: int = 25,
-    seed_orders=(),
-    cycles: int = 12,
-    cycle_lambda_max: float | None = None,
-    rhombs: int = 3,
-    equilibrium_points: int = 30,
-    backbone_amplitudes=None,
-    progress=None,
+    rom, v_max: float, *, v_min: float = 0.0, num: int = 201, orders=(3, 5, 7),
+    tolerance: float = 0.01, mode_points: int = 25, seed_orders=(), cycles: int = 12,
+    cycle_lambda_max: float | None = None, rhombs: int = 3, equilibrium_points: int = 30,
+    backbone_amplitudes=None, progress=None,
 ) -> BifurcationDiagram:
     """The bifurcation diagram of the reduced model `rom` on `[v_min, v_max]` m/s.
 

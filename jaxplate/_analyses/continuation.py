@@ -100,9 +100,7 @@ class BranchEvent(eqx.Module):
 
     def to_dict(self) -> dict:
         return {
-            "name": self.name,
-            "index": int(self.index),
-            "parameter": float(self.parameter),
+            "name": self.name, "index": int(self.index), "parameter": float(self.parameter),
             "state": np.asarray(self.state).tolist(),
         }
 
@@ -148,17 +146,14 @@ class Branch(eqx.Module):
             return None if a is None else np.asarray(a).tolist()
 
         return {
-            "result": result_name(self.result),
-            "message": result_message(self.result),
-            "num_points": int(self.num_points),
-            "num_rejected": int(self.num_rejected),
+            "result": result_name(self.result), "message": result_message(self.result),
+            "num_points": int(self.num_points), "num_rejected": int(self.num_rejected),
             "parameter": np.asarray(self.parameter).tolist(),
             "states": np.asarray(self.states).tolist(),
             "tangents": np.asarray(self.tangents).tolist(),
             "newton_steps": np.asarray(self.newton_steps).tolist(),
             "real_unstable": opt(self.real_unstable),
-            "complex_unstable": opt(self.complex_unstable),
-            "stable": opt(self.stable),
+            "complex_unstable": opt(self.complex_unstable), "stable": opt(self.stable),
             "events": [e.to_dict() for e in self.events],
         }
 
@@ -235,12 +230,8 @@ class PseudoArclength(eqx.Module):
             return jnp.concatenate([problem.residual(u, p, a), (normal @ x - offset)[None]])
 
         sol = optx.root_find(
-            fn,
-            optx.Newton(rtol=self.rtol, atol=self.atol),
-            guess,
-            args=args,
-            max_steps=self.max_newton_steps,
-            throw=False,
+            fn, optx.Newton(rtol=self.rtol, atol=self.atol), guess, args=args,
+            max_steps=self.max_newton_steps, throw=False,
         )
         x = sol.value
         finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(fn(x, args)))
@@ -275,17 +266,9 @@ class PseudoArclength(eqx.Module):
         points = jnp.zeros((max_points, m), x0.dtype).at[0].set(x)
         tangents = jnp.zeros((max_points, m), x0.dtype).at[0].set(t)
         return _State(
-            x=x,
-            tangent=t,
-            ds=jnp.asarray(ds, x0.dtype),
-            num_points=jnp.array(1),
-            num_rejected=jnp.array(0),
-            overshoot=x,
-            at_bound=jnp.array(False),
-            start=start,
-            points=points,
-            tangents=tangents,
-            dets=jnp.zeros(max_points, x0.dtype).at[0].set(det),
+            x=x, tangent=t, ds=jnp.asarray(ds, x0.dtype), num_points=jnp.array(1),
+            num_rejected=jnp.array(0), overshoot=x, at_bound=jnp.array(False), start=start,
+            points=points, tangents=tangents, dets=jnp.zeros(max_points, x0.dtype).at[0].set(det),
             newton_steps=jnp.zeros(max_points, int).at[0].set(steps),
         )
 
@@ -319,18 +302,12 @@ class PseudoArclength(eqx.Module):
             return jnp.where(accept, buf.at[k].set(value), buf)
 
         return _State(
-            x=jnp.where(accept, y, x),
-            tangent=jnp.where(accept, ty, t),
-            ds=ds_next,
+            x=jnp.where(accept, y, x), tangent=jnp.where(accept, ty, t), ds=ds_next,
             num_points=k + accept.astype(k.dtype),
             num_rejected=state.num_rejected + rejected.astype(k.dtype),
-            overshoot=jnp.where(outside, y, jnp.where(accept, y, x)),
-            at_bound=accept & to_bound,
-            start=state.start,
-            points=put(state.points, y),
-            tangents=put(state.tangents, ty),
-            dets=put(state.dets, det),
-            newton_steps=put(state.newton_steps, steps),
+            overshoot=jnp.where(outside, y, jnp.where(accept, y, x)), at_bound=accept & to_bound,
+            start=state.start, points=put(state.points, y), tangents=put(state.tangents, ty),
+            dets=put(state.dets, det), newton_steps=put(state.newton_steps, steps),
         )
 
     def terminate(self, state: _State, limits: _Limits, max_points: int):
@@ -498,20 +475,9 @@ def _events(solver, problem, args, points, tangents, dets, counts, onset):
 
 @with_throw
 def continuation(
-    problem: AbstractContinuationProblem,
-    u0,
-    p0,
-    *,
-    ds: float,
-    p_min: float,
-    p_max: float,
-    ds_min: float | None = None,
-    ds_max: float | None = None,
-    max_points: int = 200,
-    direction: int = 1,
-    args=None,
-    solver: PseudoArclength | None = None,
-    onset: str = "hopf",
+    problem: AbstractContinuationProblem, u0, p0, *, ds: float, p_min: float, p_max: float,
+    ds_min: float | None = None, ds_max: float | None = None, max_points: int = 200,
+    direction: int = 1, args=None, solver: PseudoArclength | None = None, onset: str = "hopf",
 ) -> Branch:
     """Follow the branch of `problem.residual(u, p, args) = 0` through `(u0, p0)`.
 
@@ -612,15 +578,8 @@ def continuation(
         real, cplx = (np.array([c[i] for c in counts]) for i in (0, 1))
         stable = (real == 0) & (cplx == 0)
     return Branch(
-        parameter=points[:, -1],
-        states=points[:, :n],
-        tangents=tangents,
-        newton_steps=np.asarray(state.newton_steps)[:k],
-        real_unstable=real,
-        complex_unstable=cplx,
-        stable=stable,
-        events=events,
-        result=result,
-        num_points=k,
+        parameter=points[:, -1], states=points[:, :n], tangents=tangents,
+        newton_steps=np.asarray(state.newton_steps)[:k], real_unstable=real, complex_unstable=cplx,
+        stable=stable, events=events, result=result, num_points=k,
         num_rejected=int(state.num_rejected),
     )

@@ -76,26 +76,16 @@ class CriticalCurve(eqx.Module):
 
     def to_dict(self) -> dict:
         return {
-            "kind": self.kind,
-            "parameter": self.parameter.tolist(),
-            "speed": self.speed.tolist(),
+            "kind": self.kind, "parameter": self.parameter.tolist(), "speed": self.speed.tolist(),
             "frequency_hz": (self.frequency / (2 * np.pi)).tolist(),
-            "events": [e.to_dict() for e in self.branch.events],
-            "result": result_name(self.result),
+            "events": [e.to_dict() for e in self.branch.events], "result": result_name(self.result),
         }
 
 
 @with_throw
 def critical_curve(
-    point: CriticalPoint,
-    design_at: Callable,
-    modes: int,
-    p0: float,
-    p_min: float,
-    p_max: float,
-    *,
-    ds: float = 0.05,
-    max_points: int = 200,
+    point: CriticalPoint, design_at: Callable, modes: int, p0: float, p_min: float, p_max: float, *,
+    ds: float = 0.05, max_points: int = 200,
 ) -> CriticalCurve:
     """Follow the critical point `point` as one design parameter runs over a range.
 
@@ -155,15 +145,11 @@ def critical_curve(
     ok = [result_name(r.result) in ("successful", "left_parameter_range") for r in runs]
     result = RESULTS.successful if all(ok) else (up.result if not ok[1] else down.result)
     branch = Branch(
-        parameter=s * p_scale,
-        states=states,
+        parameter=s * p_scale, states=states,
         tangents=np.concatenate([down.tangents[::-1], up.tangents[1:]]),
         newton_steps=np.concatenate([down.newton_steps[::-1], up.newton_steps[1:]]),
-        real_unstable=None, complex_unstable=None, stable=None,
-        events=_joined_events(down, up),
-        result=result,
-        num_points=int(s.size),
-        num_rejected=down.num_rejected + up.num_rejected,
+        real_unstable=None, complex_unstable=None, stable=None, events=_joined_events(down, up),
+        result=result, num_points=int(s.size), num_rejected=down.num_rejected + up.num_rejected,
     )
     return CriticalCurve(parameter=s * p_scale, speed=speed, frequency=frequency,
                          branch=branch, result=result, kind=kind)

@@ -76,12 +76,7 @@ class CriticalSpeeds(eqx.Module):
 
 
 def critical_candidates(
-    design: Design,
-    modes,
-    v_max: float | None = None,
-    *,
-    v_min: float = 0.0,
-    num: int = 81,
+    design: Design, modes, v_max: float | None = None, *, v_min: float = 0.0, num: int = 81,
     kinds: tuple[str, ...] | None = None,
 ) -> tuple[CriticalPoint, ...]:
     """The converged critical points of `design` on `[v_min, v_max]`: the candidates
@@ -177,12 +172,9 @@ def critical_speeds(
     speeds = jnp.stack(speeds)
     n = speeds.shape[0]
     return CriticalSpeeds(
-        speeds=speeds,
-        ks=ks_aggregate(speeds, rho, v_ref),
-        minimum=jnp.min(speeds),
+        speeds=speeds, ks=ks_aggregate(speeds, rho, v_ref), minimum=jnp.min(speeds),
         index=jnp.argmin(jax.lax.stop_gradient(speeds)),
-        bound=jnp.asarray(float(v_ref) * math.log(n) / rho),
-        candidates=tuple(new),
+        bound=jnp.asarray(float(v_ref) * math.log(n) / rho), candidates=tuple(new),
         converged=jnp.asarray(converged),
     )
 
@@ -287,8 +279,5 @@ def _speed(design, modes, model, p, box, others=()):
 
 
 __all__ = [
-    "CriticalSpeeds",
-    "critical_candidates",
-    "critical_speeds",
-    "ks_aggregate",
+    "CriticalSpeeds", "critical_candidates", "critical_speeds", "ks_aggregate",
 ]

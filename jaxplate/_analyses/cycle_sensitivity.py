@@ -28,8 +28,7 @@ from .shooting import Flow, Shooting, solve
 
 
 def limit_cycle_function(
-    cycle: LimitCycle, design: Design, modes: int, *, rtol: float = 1e-11,
-    atol: float = 1e-13,
+    cycle: LimitCycle, design: Design, modes: int, *, rtol: float = 1e-11, atol: float = 1e-13,
 ) -> Callable[[Design], dict]:
     """`f(design) -> {"amplitude": A, "period": T}` of the limit cycle `cycle`
     continued to `design` at the cycle's speed.

@@ -137,10 +137,8 @@ class EquilibriumBranch(eqx.Module):
         `max_deflection`, `stable` (arclength order; folds included)."""
         theta = self.branch.states * self.length
         return {
-            "speeds": self.branch.parameter,
-            "theta": theta,
-            "max_deflection": max_deflection(theta, self.modes),
-            "stable": self.branch.stable,
+            "speeds": self.branch.parameter, "theta": theta,
+            "max_deflection": max_deflection(theta, self.modes), "stable": self.branch.stable,
         }
 
     def event_list(self) -> list[dict]:
@@ -149,10 +147,8 @@ class EquilibriumBranch(eqx.Module):
         for e in self.branch.events:
             theta = np.asarray(e.state) * self.length
             out.append({
-                "kind": e.name,
-                "speed": float(e.parameter),
-                "max_deflection": float(max_deflection(theta, self.modes)),
-                "theta": theta.tolist(),
+                "kind": e.name, "speed": float(e.parameter),
+                "max_deflection": float(max_deflection(theta, self.modes)), "theta": theta.tolist(),
             })
         return out
 
@@ -175,8 +171,7 @@ class EquilibriumBranch(eqx.Module):
             "path": {
                 "speeds": path["speeds"].tolist(),
                 "max_deflection": path["max_deflection"].tolist(),
-                "stable": path["stable"].tolist(),
-                "num_rejected": int(self.branch.num_rejected),
+                "stable": path["stable"].tolist(), "num_rejected": int(self.branch.num_rejected),
             },
         }
 
@@ -321,16 +316,8 @@ def _sample(solver, problem, branch: Branch, speeds):
 
 @with_throw
 def equilibrium_branch(
-    model,
-    speeds=None,
-    *,
-    mode: int = 0,
-    sign: int = 1,
-    rtol: float = 1e-11,
-    atol: float = 1e-12,
-    max_steps: int = 50,
-    ds: float | None = None,
-    max_points: int = 2000,
+    model, speeds=None, *, mode: int = 0, sign: int = 1, rtol: float = 1e-11, atol: float = 1e-12,
+    max_steps: int = 50, ds: float | None = None, max_points: int = 2000,
     v_min: float | None = None,
 ) -> EquilibriumBranch:
     """Static states born at divergence speed number `mode`, continued in speed.
@@ -438,18 +425,10 @@ def equilibrium_branch(
         nc[ok] = [c[1] for c in counts]
     theta = np.where(ok[:, None], q * length, np.nan)
     return EquilibriumBranch(
-        speeds=v,
-        theta=theta,
+        speeds=v, theta=theta,
         max_deflection=np.where(ok, max_deflection(np.nan_to_num(theta), linear.modes), np.nan),
-        real_unstable=nr,
-        complex_unstable=nc,
-        stable=ok & (nr == 0) & (nc == 0),
-        newton_steps=steps,
-        converged=ok,
-        divergence_speed=vd,
-        branch=branch,
-        result=RESULTS.spurious_root if trivial.any() else branch.result,
-        length=length,
-        modes=linear.modes,
-        sign=sign,
+        real_unstable=nr, complex_unstable=nc, stable=ok & (nr == 0) & (nc == 0),
+        newton_steps=steps, converged=ok, divergence_speed=vd, branch=branch,
+        result=RESULTS.spurious_root if trivial.any() else branch.result, length=length,
+        modes=linear.modes, sign=sign,
     )

@@ -154,8 +154,7 @@ def first_lyapunov_coefficient(
     result = RESULTS.successful if np.isfinite(c1) else RESULTS.nonfinite
     return HopfNormalForm(
         omega=omega, c1=complex(c1), lyapunov=float(c1.real / omega),
-        crossing_speed=float(sigma.real), supercritical=bool(c1.real < 0), q=q, p=p,
-        result=result,
+        crossing_speed=float(sigma.real), supercritical=bool(c1.real < 0), q=q, p=p, result=result,
     )
 
 

@@ -123,15 +123,11 @@ class OptimizationResult(eqx.Module):
     def to_dict(self) -> dict:
         """Plain-Python form for JSON: result, steps, switches, history, params."""
         return {
-            "result": result_name(self.result),
-            "num_steps": self.num_steps,
-            "num_evaluations": self.num_evaluations,
-            "events": self.events,
-            "objective": float(self.objective),
-            "params": named_params(self.params),
+            "result": result_name(self.result), "num_steps": self.num_steps,
+            "num_evaluations": self.num_evaluations, "events": self.events,
+            "objective": float(self.objective), "params": named_params(self.params),
             "initial_params": named_params(self.initial_params),
-            "mode_switches": self.mode_switches,
-            "history": self.history,
+            "mode_switches": self.mode_switches, "history": self.history,
         }
 
     def save_history(self, path) -> pathlib.Path:
@@ -509,23 +505,11 @@ class _Optax:
 
 
 def optimize(
-    fn: Callable,
-    params0,
-    *,
-    bounds: dict | None = None,
-    state=None,
-    design_fn: Callable | None = None,
-    optimizer: optax.GradientTransformation | None = None,
-    max_steps: int = 200,
-    inner_steps: int = 20,
-    gtol: float = 1e-4,
-    ctol: float = 1e-6,
-    penalty: float = 10.0,
-    penalty_growth: float = 2.0,
-    decay: float = 0.5,
-    max_step: float = 0.2,
-    progress: bool = True,
-    description: str = "optimize",
+    fn: Callable, params0, *, bounds: dict | None = None, state=None,
+    design_fn: Callable | None = None, optimizer: optax.GradientTransformation | None = None,
+    max_steps: int = 200, inner_steps: int = 20, gtol: float = 1e-4, ctol: float = 1e-6,
+    penalty: float = 10.0, penalty_growth: float = 2.0, decay: float = 0.5, max_step: float = 0.2,
+    progress: bool = True, description: str = "optimize",
 ) -> OptimizationResult:
     """Minimise `fn(params, state).objective` subject to its constraints.
 
@@ -782,9 +766,5 @@ def optimize(
 
 
 __all__ = [
-    "Evaluation",
-    "LostCandidate",
-    "OptimizationResult",
-    "named_params",
-    "optimize",
+    "Evaluation", "LostCandidate", "OptimizationResult", "named_params", "optimize",
 ]

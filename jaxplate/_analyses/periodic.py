@@ -72,15 +72,12 @@ class PeriodicOrbit(eqx.Module):
         """Plain-Python form for JSON (concrete orbits)."""
         mult = np.asarray(self.floquet_multipliers)
         return {
-            "period": float(self.period),
-            "initial_state": np.asarray(self.initial_state).tolist(),
+            "period": float(self.period), "initial_state": np.asarray(self.initial_state).tolist(),
             "floquet_multipliers_abs": np.abs(mult).tolist(),
             "floquet_multipliers": [[float(m.real), float(m.imag)] for m in mult],
             "trivial_multiplier_error": float(self.trivial_multiplier_error),
-            "stable": bool(self.stable),
-            "result": result_name(self.result),
-            "newton_steps": int(self.num_steps),
-            "residual": float(self.residual),
+            "stable": bool(self.stable), "result": result_name(self.result),
+            "newton_steps": int(self.num_steps), "residual": float(self.residual),
         }
 
 
@@ -107,35 +104,17 @@ def _shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol
     )
     result = RESULTS.where(ok & flat, RESULTS.spurious_root, result)
     return PeriodicOrbit(
-        period=period_star,
-        initial_state=z_star,
-        states=states,
-        times=ts * period_star,
-        floquet_multipliers=fl.multipliers,
-        trivial_multiplier_error=fl.trivial_error,
-        stable=fl.stable,
-        result=result,
-        num_steps=shot.num_steps,
-        residual=residual,
+        period=period_star, initial_state=z_star, states=states, times=ts * period_star,
+        floquet_multipliers=fl.multipliers, trivial_multiplier_error=fl.trivial_error,
+        stable=fl.stable, result=result, num_steps=shot.num_steps, residual=residual,
     )
 
 
 @with_throw
 def periodic_orbit(
-    vector_field: Callable,
-    z0,
-    period,
-    args=None,
-    *,
-    section: int,
-    level: float = 0.0,
-    amplitude_index: int | None = None,
-    rtol: float = 1e-10,
-    atol: float = 1e-12,
-    newton_rtol: float = 1e-9,
-    newton_atol: float = 1e-9,
-    max_steps: int = 40,
-    num_saves: int = 65,
+    vector_field: Callable, z0, period, args=None, *, section: int, level: float = 0.0,
+    amplitude_index: int | None = None, rtol: float = 1e-10, atol: float = 1e-12,
+    newton_rtol: float = 1e-9, newton_atol: float = 1e-9, max_steps: int = 40, num_saves: int = 65,
     integrator_max_steps: int = 100_000,
 ) -> PeriodicOrbit:
     """A periodic orbit of `z' = vector_field(t, z, args)` near `(z0, period)`.
@@ -224,11 +203,9 @@ class Backbone(eqx.Module):
 
     def to_dict(self) -> dict:
         return {
-            "master": self.master,
-            "speed": float(self.speed),
+            "master": self.master, "speed": float(self.speed),
             "amplitudes_m": self.amplitudes.tolist(),
-            "frequencies_rad_s": self.frequencies.tolist(),
-            "periods_s": self.periods.tolist(),
+            "frequencies_rad_s": self.frequencies.tolist(), "periods_s": self.periods.tolist(),
             "result": result_name(self.result),
         }
 
@@ -311,13 +288,11 @@ class LimitCycle(eqx.Module):
 
     def to_dict(self) -> dict:
         return {
-            "speed": float(self.speed),
-            "period_s": float(self.period),
+            "speed": float(self.speed), "period_s": float(self.period),
             "frequency_hz": float(self.frequency) / (2 * np.pi),
             "max_deflection_m": float(self.max_deflection),
             "settled_max_deflection_m": float(self.settled_max_deflection),
-            "settling_time_s": float(self.settling_time),
-            "stable": bool(self.stable),
+            "settling_time_s": float(self.settling_time), "stable": bool(self.stable),
             "result": result_name(self.result),
             "floquet_multipliers_abs": np.abs(np.asarray(self.floquet_multipliers)).tolist(),
         }
@@ -502,14 +477,8 @@ def limit_cycle_of(rom, speed, orbit: PeriodicOrbit, settled_max_deflection=floa
     w11 = float(rom.time_scale)
     theta = np.asarray(orbit.states)[:, :rom.size] * float(rom.length)
     return LimitCycle(
-        speed=float(speed),
-        period=orbit.period / w11,
-        frequency=2 * np.pi * w11 / orbit.period,
+        speed=float(speed), period=orbit.period / w11, frequency=2 * np.pi * w11 / orbit.period,
         max_deflection=jnp.asarray(max_deflection(theta, rom.linear.modes).max()),
-        floquet_multipliers=orbit.floquet_multipliers,
-        stable=orbit.stable,
-        result=orbit.result,
-        orbit=orbit,
-        settled_max_deflection=settled_max_deflection,
-        settling_time=settling_time,
+        floquet_multipliers=orbit.floquet_multipliers, stable=orbit.stable, result=orbit.result,
+        orbit=orbit, settled_max_deflection=settled_max_deflection, settling_time=settling_time,
     )

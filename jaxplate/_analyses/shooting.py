@@ -78,18 +78,10 @@ class Flow(eqx.Module):
         if not given:
             saveat = diffrax.SaveAt(t1=True) if ts is None else diffrax.SaveAt(ts=ts)
         sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(rescaled),
-            diffrax.Dopri8(),
-            t0=0.0,
-            t1=1.0,
-            dt0=None,
-            y0=z0,
-            args=args,
+            diffrax.ODETerm(rescaled), diffrax.Dopri8(), t0=0.0, t1=1.0, dt0=None, y0=z0, args=args,
             saveat=saveat,
             stepsize_controller=diffrax.PIDController(rtol=self.rtol, atol=self.atol),
-            max_steps=self.max_steps,
-            adjoint=diffrax.ForwardMode(),
-            throw=False,
+            max_steps=self.max_steps, adjoint=diffrax.ForwardMode(), throw=False,
         )
         return ((sol.ts, sol.ys) if given else sol.ys), sol.result
 
@@ -276,13 +268,9 @@ def floquet(monodromy_matrix, *, tol: float, num_trivial: int = 1) -> Floquet:
     out = modulus >= 1.0 - tol
     real = jnp.abs(rest.imag) <= tol * jnp.maximum(modulus, 1.0)
     return Floquet(
-        multipliers=mult,
-        nontrivial=rest,
-        trivial_error=jnp.abs(mult[near[0]] - 1.0),
-        real_unstable=jnp.sum(out & real),
-        complex_unstable=jnp.sum(out & ~real),
-        negative_unstable=jnp.sum(out & real & (rest.real < 0)),
-        stable=~jnp.any(out),
+        multipliers=mult, nontrivial=rest, trivial_error=jnp.abs(mult[near[0]] - 1.0),
+        real_unstable=jnp.sum(out & real), complex_unstable=jnp.sum(out & ~real),
+        negative_unstable=jnp.sum(out & real & (rest.real < 0)), stable=~jnp.any(out),
     )
 
 

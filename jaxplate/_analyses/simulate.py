@@ -40,12 +40,9 @@ class Simulation(eqx.Module):
     def to_dict(self) -> dict:
         """Plain-Python form for JSON (concrete runs)."""
         return {
-            "t": np.asarray(self.ts).tolist(),
-            "theta": np.asarray(self.theta).tolist(),
-            "theta_dot": np.asarray(self.theta_dot).tolist(),
-            "speed": float(self.speed),
-            "result": result_name(self.result),
-            "num_steps": int(self.num_steps),
+            "t": np.asarray(self.ts).tolist(), "theta": np.asarray(self.theta).tolist(),
+            "theta_dot": np.asarray(self.theta_dot).tolist(), "speed": float(self.speed),
+            "result": result_name(self.result), "num_steps": int(self.num_steps),
             "num_rejected_steps": int(self.num_rejected_steps),
         }
 
@@ -54,15 +51,8 @@ class Simulation(eqx.Module):
 def _solve(model, speed, z0, tau1, num_saves, solver, controller, max_steps, dt0):
     ts = jnp.linspace(0.0, tau1, num_saves)
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(model.frozen_vector_field(speed)),
-        solver,
-        t0=0.0,
-        t1=tau1,
-        dt0=dt0,
-        y0=z0,
-        saveat=diffrax.SaveAt(ts=ts),
-        stepsize_controller=controller,
-        max_steps=max_steps,
+        diffrax.ODETerm(model.frozen_vector_field(speed)), solver, t0=0.0, t1=tau1, dt0=dt0, y0=z0,
+        saveat=diffrax.SaveAt(ts=ts), stepsize_controller=controller, max_steps=max_steps,
         throw=False,
     )
     return sol
@@ -70,19 +60,10 @@ def _solve(model, speed, z0, tau1, num_saves, solver, controller, max_steps, dt0
 
 @with_throw
 def simulate(
-    model: ReducedModel,
-    speed,
-    theta0,
-    theta_dot0,
-    duration,
-    *,
-    num_saves: int = 1001,
+    model: ReducedModel, speed, theta0, theta_dot0, duration, *, num_saves: int = 1001,
     solver: diffrax.AbstractSolver | None = None,
-    stepsize_controller: diffrax.AbstractStepSizeController | None = None,
-    rtol: float = 1e-8,
-    atol: float = 1e-10,
-    max_steps: int = 1_000_000,
-    dt0=None,
+    stepsize_controller: diffrax.AbstractStepSizeController | None = None, rtol: float = 1e-8,
+    atol: float = 1e-10, max_steps: int = 1_000_000, dt0=None,
 ) -> Simulation:
     """Integrate the reduced model from `(theta0, theta_dot0)` for `duration` seconds.
 

@@ -186,19 +186,10 @@ def _speed_study(design_fn, params0, modes, candidates, v_max, kinds, rho, aggre
 
 
 def maximize_critical_speed(
-    design_fn: Callable,
-    params0: dict,
-    modes,
-    *,
-    bounds: dict | None = None,
-    fixed_mass: bool = True,
-    candidates=None,
-    v_max: float | None = None,
-    kinds: tuple[str, ...] | None = None,
-    rho: float = 50.0,
-    aggregate: str = "ks",
-    screen: int = 201,
-    **options,
+    design_fn: Callable, params0: dict, modes, *, bounds: dict | None = None,
+    fixed_mass: bool = True, candidates=None, v_max: float | None = None,
+    kinds: tuple[str, ...] | None = None, rho: float = 50.0, aggregate: str = "ks",
+    screen: int = 201, **options,
 ) -> OptimizationResult:
     """Maximise the first critical speed of `design_fn(params)`, at fixed mass.
 
@@ -250,20 +241,10 @@ def maximize_critical_speed(
 
 
 def minimize_mass(
-    design_fn: Callable,
-    params0: dict,
-    modes,
-    *,
-    operating_speed: float,
-    margin: float = 0.0,
-    bounds: dict | None = None,
-    candidates=None,
-    v_max: float | None = None,
-    kinds: tuple[str, ...] | None = None,
-    rho: float = 50.0,
-    aggregate: str = "ks",
-    screen: int = 201,
-    **options,
+    design_fn: Callable, params0: dict, modes, *, operating_speed: float, margin: float = 0.0,
+    bounds: dict | None = None, candidates=None, v_max: float | None = None,
+    kinds: tuple[str, ...] | None = None, rho: float = 50.0, aggregate: str = "ks",
+    screen: int = 201, **options,
 ) -> OptimizationResult:
     """Minimise the plate's mass subject to `V_crit >= (1 + margin) V_op`.
 
@@ -301,15 +282,8 @@ def minimize_mass(
 
 
 def minimize_cycle_amplitude(
-    design_fn: Callable,
-    params0: dict,
-    modes,
-    *,
-    speed: float,
-    bounds: dict | None = None,
-    fixed_mass: bool = True,
-    cycle=None,
-    **options,
+    design_fn: Callable, params0: dict, modes, *, speed: float, bounds: dict | None = None,
+    fixed_mass: bool = True, cycle=None, **options,
 ) -> OptimizationResult:
     """Minimise the limit-cycle amplitude of `design_fn(params)` at a flow speed.
 
@@ -451,10 +425,6 @@ def mach_study(design, machs, modes, sound_speed: float, *, order: int = 3,
 
 
 __all__ = [
-    "mach_study",
-    "maximize_critical_speed",
-    "minimize_cycle_amplitude",
-    "minimize_mass",
-    "parametrize",
-    "plate_mass",
+    "mach_study", "maximize_critical_speed", "minimize_cycle_amplitude", "minimize_mass",
+    "parametrize", "plate_mass",
 ]

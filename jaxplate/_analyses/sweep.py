@@ -152,14 +152,8 @@ def _check_same_batch(host, mesh) -> None:
 
 
 def sweep(
-    fn: Callable,
-    designs,
-    *,
-    chunk_size: int | None = None,
-    memory_limit: int | None = None,
-    devices=None,
-    method: str = "vmap",
-    progress: bool = True,
+    fn: Callable, designs, *, chunk_size: int | None = None, memory_limit: int | None = None,
+    devices=None, method: str = "vmap", progress: bool = True,
 ) -> SweepResult:
     """`fn` mapped over a stacked batch of designs, in compiled, sharded chunks.
 

@@ -215,14 +215,8 @@ def _divergence_modes(speed_stiffness, stiffness):
 
 
 def linear_model(
-    plate: AbstractPlate,
-    fluid: AbstractFluid | None = None,
-    modes=4,
-    *,
-    damping_ratios=None,
-    rayleigh=None,
-    inplane_loads=None,
-    curvature=None,
+    plate: AbstractPlate, fluid: AbstractFluid | None = None, modes=4, *, damping_ratios=None,
+    rayleigh=None, inplane_loads=None, curvature=None,
 ) -> LinearModel:
     """Assemble the linear model of `plate` in `fluid` with `modes x modes` plate modes
     (or `nx x ny` for `modes=(nx, ny)`).

@@ -275,9 +275,7 @@ def _batchable_derivatives(n1: int, n2: int, order: int, first: int, last: int):
             return single(beta)
         flat = beta.reshape(-1)
         out = jax.lax.platform_dependent(
-            flat,
-            cpu=lambda b: jax.lax.map(single, b),
-            default=vectorised,
+            flat, cpu=lambda b: jax.lax.map(single, b), default=vectorised,
         )
         return tuple(x.reshape(beta.shape + x.shape[1:]) for x in out)
 

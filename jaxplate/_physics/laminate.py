@@ -141,8 +141,7 @@ def _q_entries(m: PlyMaterial):
 def _voigt(x11, x12, x22, x16, x26, x66):
     """The symmetric 3 x 3 matrices `[[11, 12, 16], [12, 22, 26], [16, 26, 66]]`."""
     return jnp.stack([
-        jnp.stack([x11, x12, x16], axis=-1),
-        jnp.stack([x12, x22, x26], axis=-1),
+        jnp.stack([x11, x12, x16], axis=-1), jnp.stack([x12, x22, x26], axis=-1),
         jnp.stack([x16, x26, x66], axis=-1),
     ], axis=-2)
 

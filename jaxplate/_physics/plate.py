@@ -186,8 +186,7 @@ class Plate(AbstractPlate):
         nu = self.nu
         zero = jnp.zeros_like(c)
         return c * jnp.stack([
-            jnp.stack([jnp.ones_like(nu), nu, zero]),
-            jnp.stack([nu, jnp.ones_like(nu), zero]),
+            jnp.stack([jnp.ones_like(nu), nu, zero]), jnp.stack([nu, jnp.ones_like(nu), zero]),
             jnp.stack([zero, zero, 0.5 * (1.0 - nu)]),
         ])
 

@@ -163,8 +163,6 @@ class PistonTheory(AbstractFluid):
         else:
             damping = jnp.zeros((n, n))
         return FluidMatrices(
-            added_mass=jnp.zeros((n, n)),
-            speed_damping=damping,
-            speed_stiffness=stiffness,
+            added_mass=jnp.zeros((n, n)), speed_damping=damping, speed_stiffness=stiffness,
             conservative=False,
         )

@@ -99,9 +99,7 @@ class PotentialFlow(AbstractFluid):
         a_mat, p_mat, b_mat = self._kinematics(plate, modes)
         added_mass, gyroscopic, speed_stiffness = _eliminate(self.rho, a_mat, p_mat, b_mat)
         return FluidMatrices(
-            added_mass=added_mass,
-            speed_damping=gyroscopic,
-            speed_stiffness=speed_stiffness,
+            added_mass=added_mass, speed_damping=gyroscopic, speed_stiffness=speed_stiffness,
             conservative=True,
         )
 
@@ -124,9 +122,7 @@ class PotentialFlow(AbstractFluid):
         gyroscopic = -self.rho * (p_mat.T @ phi_bbar + load_derivative @ phi_bar)
         flow_stiffness = self.rho * load_derivative @ phi_bbar
         return FluidMatrices(
-            added_mass=added_mass,
-            speed_damping=gyroscopic,
-            speed_stiffness=-flow_stiffness,
+            added_mass=added_mass, speed_damping=gyroscopic, speed_stiffness=-flow_stiffness,
             conservative=True,
         )
 

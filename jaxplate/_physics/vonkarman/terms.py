@@ -97,11 +97,7 @@ def _theta_modes(theta) -> tuple[int, int]:
 
 
 def vonkarman_terms(
-    plate: AbstractPlate,
-    modes,
-    *,
-    edges: Edges = "movable",
-    curvature=(0.0, 0.0),
+    plate: AbstractPlate, modes, *, edges: Edges = "movable", curvature=(0.0, 0.0),
     method: Method = "auto",
 ) -> AbstractVonKarmanTerms:
     """Build the von Karman membrane terms for `modes x modes` (or `nx x ny`) sine modes.
@@ -154,11 +150,7 @@ def vonkarman_terms(
 
 
 def vonkarman_force(
-    plate: AbstractPlate,
-    theta,
-    *,
-    edges: Edges = "movable",
-    curvature=(0.0, 0.0),
+    plate: AbstractPlate, theta, *, edges: Edges = "movable", curvature=(0.0, 0.0),
     method: Method = "auto",
 ) -> Array:
     """Generalised von Karman restoring force `R(theta)` of a plate or shallow shell.
