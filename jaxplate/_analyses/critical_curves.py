@@ -1,17 +1,10 @@
 """Critical speeds against a design parameter: two-parameter continuation.
 
-A critical point (divergence, coupled-mode flutter, Hopf, coalescence flutter) is
-a regular root `G(y; d) = 0` of its defining system
-(`jaxplate._analyses.defining_systems`)
-for a design `d`. Letting one design parameter `p` vary, `G(y; d(p)) = 0` is a
-curve in `(y, p)`, followed here by the pseudo-arclength engine
-(`jaxplate.continuation`): the flutter speed against thickness, in-plane load or
-damping, through folds of the curve (a speed that turns back in `p`), with the
-same borders as the one-parameter Newton solve.
-
-Unknowns are nondimensional: `y` as in `solve_critical_point` (speed over the
-starting speed, frequency over the system's time scale `omega_11`, which itself
-varies with `p`), and `p` over its starting value.
+A critical point is a regular root `G(y; d) = 0` of its defining system
+(`defining_systems`); with one design parameter `p` varying, `G(y; d(p)) = 0` is a
+curve in `(y, p)`, followed through its folds by `continuation` with the borders of
+the one-parameter solve. `y` is nondimensional as in `solve_critical_point`, `p` over
+its starting value.
 """
 
 from collections.abc import Callable

@@ -1,20 +1,11 @@
 """Branches of periodic orbits by pseudo-arclength continuation, through folds, with
 Floquet multipliers and their bifurcations.
 
-The periodic-orbit problem for the continuation engine (`continuation.py`): the
-unknowns are `u = (z0 without z0[k], T)` and the residual is the shooting residual
-`phi_T(z0; p) - z0` with the phase condition `z0[k] = level` built in (`shooting.py`,
-DESIGN.md section 10), so the Jacobian (forward-mode autodiff through diffrax) is
-square. Pseudo-arclength passes folds of the branch, where a stable and an unstable
-cycle meet (a subcritical Hopf point's branch turns back there); natural
-continuation in the parameter cannot.
-
-Stability on the branch is `shooting.floquet`'s: the counts are the non-trivial
-multipliers not inside the unit circle, real and complex, and a third entry counts
-the negative real ones, so that a change is named by the multiplier that moved
-(`stability_event`): through `-1` a `period_doubling`, a complex pair a `torus`,
-through `+1` a `branch_point` of cycles (at a fold of the branch the engine reports
-the `fold` too, at the same parameter).
+The unknowns are `u = (z0 without z0[k], T)`, the residual the shooting residual
+(`shooting.py`). Stability is `shooting.floquet`'s counts (real, complex and negative
+real multipliers not inside the unit circle), so a change is named by the multiplier
+that moved: through `-1` a `period_doubling`, a complex pair a `torus`, through `+1`
+a `branch_point` (at a fold the engine reports the `fold` too).
 """
 
 from collections.abc import Callable

@@ -1,23 +1,11 @@
-"""Periodic orbits by shooting: Newton on the return map, Floquet multipliers.
+"""Periodic orbits by shooting (`shooting.py`, DESIGN.md section 10), one compiled
+program per orbit; limit cycles of the reduced model in SI units.
 
-The shooting problem (flow, residual with its phase condition, monodromy, the
-Floquet classification) is `shooting.py`'s (DESIGN.md section 10); here it is solved
-for one orbit, as one compiled program. The phase condition is a Poincare section
-`z0[k] = c` (by default `k` a velocity coordinate and `c = 0`, "start at a turning
-point").
-
-- Isolated orbits (limit cycles of damped, non-conservative models, of van der
-  Pol or the Hopf normal form): `2n` unknowns `(z0 without z0[k], T)` and `2n`
-  equations, a square system solved by Newton (`shooting.shoot`).
-- Conservative systems (the seed's undamped model, a plate in vacuo) have
-  families of orbits, one per energy: one more condition fixes the family
-  member (an amplitude `z0[j] = A`), and one equation of `r` is then redundant
-  (energy is conserved), so the system is solved in the least-squares sense
-  (consistent, rank-deficient by one: minimum-norm Newton steps).
-
-An orbit is stable when every non-trivial multiplier lies inside the unit circle
-(`shooting.floquet`; for a conservative family they lie on it, so `stable` is then
-False unless all do, by construction).
+Isolated orbits (limit cycles of damped, non-conservative models) are a square
+Newton system. A conservative system has a family of orbits, one per energy: an
+amplitude `z0[j] = A` fixes the member, one equation is then redundant, and the
+system is solved by minimum-norm (least-squares) steps. An orbit is stable when every
+non-trivial multiplier lies inside the unit circle (`shooting.floquet`).
 """
 
 from collections.abc import Callable

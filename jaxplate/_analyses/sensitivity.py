@@ -1,11 +1,8 @@
 """Sensitivities of critical speeds to every physical parameter of a `Design`.
 
-A critical speed is a function of the design through the model's matrices and the
-defining system it solves; `jax.grad` differentiates it exactly, by implicit
-differentiation of the Newton solution (`optx.ImplicitAdjoint`) and reverse-mode
-autodiff of the fluid and structural matrices; the kernel integrals depend on one
-scalar, the aspect ratio, and carry a forward-mode rule in it
-(`jaxplate._physics.kernels`), so reverse mode never transposes the quadrature. The derivative
+`jax.grad` differentiates a critical speed exactly: implicit differentiation of the
+Newton solution (`optx.ImplicitAdjoint`) and reverse-mode autodiff of the matrices
+(the kernel integrals carry a forward-mode rule in the aspect ratio). The derivative
 is a `Design` of derivatives, one per array leaf.
 """
 

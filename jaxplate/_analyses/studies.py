@@ -1,18 +1,8 @@
 """Flutter-margin design studies on a user parametrisation `design_fn(params) -> Design`.
 
-- `maximize_critical_speed`: the first critical speed, at fixed mass;
-- `minimize_mass`: the plate's mass (`plate_mass`) subject to
-  `V_crit >= (1 + margin) V_op`;
-- `minimize_cycle_amplitude`: the limit-cycle amplitude at an operating speed
-  (`limit_cycle_function`);
-- `mach_study`: the seed's Fig. 2 "for different Mach numbers" (piston theory at
-  fixed gas density and speed of sound: the onset, the cycle amplitude, and the
-  Hopf boundary over the mass ratio, `critical_curve`).
-
-Each is an objective and its constraints handed to `optimize`; the first two
-follow the candidate critical points from one iterate to the next
-(`critical_speeds`). `parametrize(design, paths)` makes a `design_fn` of named
-design fields.
+Each is an objective and its constraints handed to `optimize`; the speed studies
+follow the candidate critical points from one iterate to the next (`critical_speeds`).
+`mach_study` is the seed's Fig. 2 "for different Mach numbers".
 """
 
 from __future__ import annotations

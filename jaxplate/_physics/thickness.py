@@ -1,14 +1,7 @@
-"""A simply supported plate whose thickness varies over its surface: `h(x, y)` as a
-differentiable design freedom.
+"""A simply supported plate whose thickness `h(x, y)` (a Legendre series,
+`VariableThicknessPlate`) is a differentiable design freedom.
 
-The thickness is a tensor-product Legendre series about a reference thickness
-`h0`,
-
-    h(x, y) = h0 (1 + sum_kl c_kl P_k(2x/a - 1) P_l(2y/b - 1)),
-
-so `c_00` scales the mean (`mean h = h0 (1 + c_00)`: the `P_k` with `k >= 1`
-integrate to zero) and every other coefficient moves material at fixed mass. The
-bending energy of the Kirchhoff plate with a variable rigidity
+The bending energy of the Kirchhoff plate with a variable rigidity
 `D(x, y) = E h(x, y)^3 / (12 (1 - nu^2))` is
 
     U = 1/2 int D [w_xx^2 + w_yy^2 + 2 nu w_xx w_yy + 2 (1 - nu) w_xy^2] dA
