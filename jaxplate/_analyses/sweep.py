@@ -33,18 +33,15 @@ class SweepResult(eqx.Module):
     - `values`: `fn`'s output pytree, every array leaf stacked along a leading
       batch axis of the batch's size (host NumPy arrays, padding dropped). Failed
       designs keep their NaNs.
-    - `failed`: bool array, shape `(batch,)`: True where any floating entry of
-      the output of that design is not finite (a Newton solve that did not converge
-      and says so with NaN, a singular start).
+    - `failed`: bool `(batch,)`, True where a floating entry of that design's
+      output is not finite (a failed Newton solve's NaN, a singular start).
     - `num_failed`: the count of True in `failed`.
-    - `stats`: dict: `batch`, `chunk_size`, `num_chunks`, `num_devices`,
-      `padding` (designs added to fill the last chunk), `compile_seconds`,
-      `run_seconds` (every chunk, host transfers included), `designs_per_second`,
-      `bytes_per_design` and `fixed_bytes` (the fit of `memory_limit`, None
-      without one), `chunk_bytes` (XLA's estimate for the chunk's program per
-      device, None where the backend reports none), `output_devices` (devices the last chunk's first
-      output leaf was sharded over) and `output_shard_shape` (its shard on one
-      device).
+    - `stats`: dict: `batch`, `chunk_size`, `num_chunks`, `num_devices`, `padding`
+      (designs added to the last chunk), `compile_seconds`, `run_seconds` (host
+      transfers included), `designs_per_second`, `bytes_per_design` and
+      `fixed_bytes` (the fit of `memory_limit`, else None), `chunk_bytes` (XLA's
+      estimate per device, or None), `output_devices` and `output_shard_shape` (of
+      the last chunk's first output leaf).
     """
 
     values: object
@@ -158,25 +155,20 @@ def sweep(
     """`fn` mapped over a stacked batch of designs, in compiled, sharded chunks.
 
     `fn(design) -> pytree of arrays` is vectorised with `jax.vmap` and compiled once
-    for a chunk of `chunk_size` designs; every chunk reuses that program (the last
-    is padded with copies of the last design and the padding dropped). Each chunk
-    is laid out along its batch axis over `devices` (a 1-D `Mesh` with axis
-    `"batch"`, `NamedSharding(mesh, P("batch"))` on every leaf; the chunk size is a
-    multiple of the device count), so the devices work on their shares in
-    parallel; the next chunk is dispatched before the previous one is copied to the
-    host. Leaves equal across the whole batch are passed unbatched (replicated on
-    every device), so what depends on them alone is computed once per chunk. A
-    design whose output is not finite (a Newton solve that failed and returned
-    NaN) is kept, counted in `num_failed` and flagged in `failed`, never raised.
+    for a chunk of `chunk_size` designs, reused by every chunk (the last padded with
+    copies of the last design, the padding dropped). Each chunk is sharded along its
+    batch axis over `devices` (a 1-D `Mesh` with axis `"batch"`; the chunk size is a
+    multiple of the device count), and the next chunk is dispatched before the
+    previous one is copied to the host. Leaves equal across the batch are passed
+    unbatched, so what depends on them alone is computed once per chunk. A design
+    whose output is not finite (a failed Newton solve's NaN) is kept, counted in
+    `num_failed` and flagged in `failed`, never raised.
 
-    Several processes (hosts): start every process with
-    `jax.distributed.initialize(...)` and call `sweep` in every process with the same
-    `fn` and the same `designs` (checked: a `ValueError` otherwise). With the default
-    `devices=None` (`jax.devices()`, every device of every process) each device
-    computes its shard of every chunk, filled from its own process's copy of the
-    batch, and every process gets the whole result back (the chunk's outputs are
-    replicated over the processes by JAX's collectives: gloo on CPU).
-    `devices=jax.local_devices()` instead runs independent whole sweeps.
+    Several processes (hosts): call `jax.distributed.initialize(...)` and then
+    `sweep` with the same `fn` and `designs` in every process (checked). With the
+    default `devices=None` each device computes its shard of every chunk and every
+    process gets the whole result back; `devices=jax.local_devices()` runs
+    independent whole sweeps.
 
     **Arguments:**
 
@@ -188,30 +180,21 @@ def sweep(
     - `chunk_size`: designs per compiled call, rounded up to a multiple of the
       device count and capped at the batch (rounded up likewise). Default: from
       `memory_limit` if given, else 32 per device.
-    - `memory_limit`: bytes per device that one chunk may use, as XLA estimates it
-      for the compiled program (`jax.jit(...).lower(...).compile()
-      .memory_analysis()`: arguments + outputs + temporaries + code, per device).
-      Two probe chunks (1 and 8 designs per device) are compiled and measured, a
-      line `fixed + k * per_design` is fitted through them, and the chunk is the
-      largest multiple of the device count on that line that fits. It bounds the
-      device buffers of the compiled program, not the host-side result arrays
-      nor the allocator's fragmentation; the chosen chunk's own estimate is in
-      `stats["chunk_bytes"]`. Ignored when `chunk_size` is given; without a
-      memory report the larger probe's size is used.
-    - `devices`: the devices to shard over (default `jax.devices()`: all of them,
-      every host's under `jax.distributed`); `[jax.devices()[0]]` runs
-      unsharded.
-    - `method`: how one device runs its share of a chunk. `"vmap"` (default):
-      vectorised, one program for all of them. `"map"`: one design after another
-      inside the same compiled program (`jax.lax.map`): for functions whose work
-      depends on the design, since `vmap` turns a `lax.cond` on a batched value
-      into both branches for every design (the fluid kernel's choice of panels
-      by aspect ratio: a sweep over `plate.a` or `plate.b`) and runs a batched
-      Newton loop until its slowest design has converged. One device only in
-      effect: XLA does not split the loop over the sharded batch axis, so every
-      device runs the whole chunk (measured, `benchmarks/results/sweep.md`).
-    - `progress`: a tqdm progress bar on stderr (default True; the first process
-      only).
+    - `memory_limit`: bytes per device one chunk may use, as XLA estimates it
+      (`memory_analysis()`: arguments, outputs, temporaries, code). Probe chunks of
+      1 and 8 designs per device are compiled, a line `fixed + k * per_design` is
+      fitted, and the chunk is the largest that fits (its estimate in
+      `stats["chunk_bytes"]`). It bounds the compiled program's device buffers, not
+      the host results. Ignored with `chunk_size`; without a memory report the
+      larger probe's size is used.
+    - `devices`: the devices to shard over (default `jax.devices()`, every host's
+      under `jax.distributed`); `[jax.devices()[0]]` runs unsharded.
+    - `method`: `"vmap"` (default, vectorised) or `"map"` (`jax.lax.map`, one design
+      after another in the same program): for work that depends on the design,
+      since `vmap` runs both branches of a batched `lax.cond` and a batched Newton
+      loop until its slowest design converges. `"map"` runs on one device in
+      effect: every device runs the whole chunk (`benchmarks/results/sweep.md`).
+    - `progress`: a tqdm bar on stderr (default True; the first process only).
 
     **Returns:** a `SweepResult` (`values`, `failed`, `num_failed`, `stats`).
 
@@ -419,12 +402,11 @@ def _round_up(n: int, m: int) -> int:
 def design_grid(design, parameters: Mapping[str, object]):
     """A stacked batch of designs on the outer-product grid of named parameters.
 
-    `design_grid(design, {"plate.h": hs, "plate.a": as_})` gives
-    `len(hs) * len(as_)` designs, `h` varying slowest (row-major, as
-    `np.meshgrid(..., indexing="ij")`), every other leaf of `design` repeated; a
-    `sweep`'s values reshape to the grid with `values.reshape(shape)`. Works for
-    any pytree of designs (any plate or fluid type): parameters are named by
-    attribute path and set with `eqx.tree_at`.
+    `design_grid(design, {"plate.h": hs, "plate.a": as_})` gives `len(hs) *
+    len(as_)` designs, `h` varying slowest (`np.meshgrid(..., indexing="ij")`), every
+    other leaf repeated; a `sweep`'s values reshape to the grid by `reshape(shape)`.
+    Works for any pytree of designs: parameters are named by attribute path and set
+    with `eqx.tree_at`.
 
     **Arguments:**
 
