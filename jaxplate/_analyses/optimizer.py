@@ -56,13 +56,11 @@ from .._solution import RESULTS, result_name
 class Evaluation(eqx.Module):
     """What the function handed to `optimize` returns at one iterate.
 
-    **Fields:** `objective` (scalar, minimised), `inequality` (`(m,)` array, `>= 0`
-    feasible, or None), `equality` (`(p,)` array, `= 0` feasible, or None),
-    `state` (any pytree carried to the next call, e.g. the warm-start candidates),
-    `info` (dict of scalars recorded in the history, e.g. `"index"`, the critical
-    candidate: a change between iterations is reported as a mode switch),
-    `events` (a tuple of dicts, e.g. a candidate dropped because its critical
-    point disappeared; collected with their step in `OptimizationResult.events`).
+    **Fields:** `objective` (scalar, minimised), `inequality` (`(m,)`, `>= 0`
+    feasible, or None), `equality` (`(p,)`, `= 0` feasible, or None), `state` (a
+    pytree carried to the next call, e.g. warm starts), `info` (scalars recorded in
+    the history; a change of `"index"` is reported as a mode switch), `events` (a
+    tuple of dicts, collected with their step in `OptimizationResult.events`).
     """
 
     objective: Float[Array, ""]
@@ -92,14 +90,12 @@ class OptimizationResult(eqx.Module):
     - `num_steps`: the iterates in `history` (accepted steps and the start).
     - `num_evaluations`: evaluations of `fn` with its Jacobian (line-search trials
       included; what `max_steps` caps).
-    - `result`: `RESULTS.successful` (stopping rule met), `RESULTS.infeasible`
-      (the last iterate violates a constraint by more than `ctol` and no step
-      within the bounds reduces the violation: the projected gradient of
-      `sum min(g, 0)^2 + sum c^2` in `z` is at most `gtol` times the violation),
-      `RESULTS.max_steps_reached`, or `RESULTS.line_search_failed` (no decrease
-      even along the gradient: the values are at their rounding level, or `fn` is
-      not defined within 1e-6 of the iterate, where an event `"critical_lost"` (a
-      study's critical candidate disappears) or `"outside_domain"` says so).
+    - `result`: `successful` (stopping rule met), `infeasible` (a constraint
+      violated by more than `ctol` that no step within the bounds reduces: the
+      projected gradient of `sum min(g, 0)^2 + sum c^2` is at most `gtol` times the
+      violation), `max_steps_reached`, or `line_search_failed` (no decrease even
+      along the gradient: rounding level, or `fn` not defined within 1e-6 of the
+      iterate, with an event `"critical_lost"` or `"outside_domain"`).
     - `state`: the last state (e.g. the re-solved candidates).
     - `events`: the `Evaluation.events` of the iterates, each with its `step`.
     """
@@ -513,12 +509,10 @@ def optimize(
 ) -> OptimizationResult:
     """Minimise `fn(params, state).objective` subject to its constraints.
 
-    Bounds by projection on scaled variables, constraints by an augmented
-    Lagrangian (module docstring) whose inner minimisations are, by default,
-    projected quasi-Newton steps with a backtracking line search, or optax
-    updates (`optimizer`; its state re-initialised at each subproblem).
-    `jax.jacrev` differentiates `fn` eagerly (not jitted), so `fn` may call
-    host-side solvers such as `critical_speeds`.
+    Bounds by projection on scaled variables, constraints by an augmented Lagrangian
+    (module docstring) minimised by projected quasi-Newton steps with a backtracking
+    line search, or by optax updates. `jax.jacrev` differentiates `fn` eagerly (not
+    jitted), so `fn` may call host-side solvers such as `critical_speeds`.
 
     **Arguments:**
 
@@ -534,39 +528,32 @@ def optimize(
       docstring), or an optax `GradientTransformation` on the scaled variables
       (e.g. `optax.adam(0.02)`: a bounded variable spans `[0, 1]`).
     - `max_steps`: the most evaluations of `fn` with its Jacobian.
-    - `inner_steps`: the most steps per augmented-Lagrangian subproblem (the
-      quasi-Newton one ends sooner when the projected gradient of `L_A` is below
-      a tolerance that tightens as the penalty grows, LANCELOT's `omega`; the
-      optax one when it is below `gtol`).
-    - `gtol`, `ctol`: tolerances of the stopping rule: the infinity norm of the
-      projected gradient, in scaled variables, of the Lagrangian
-      `f - nu . g - lam . c` at the current multipliers (`<= gtol`), the largest
-      constraint violation and the complementarity `max |nu_i g_i|` in the units
-      of the constraints (`<= ctol`).
+    - `inner_steps`: the most steps per subproblem (the quasi-Newton one ends sooner
+      at LANCELOT's tolerance `omega`, the optax one at `gtol`).
+    - `gtol`, `ctol`: the stopping rule: the infinity norm of the projected gradient
+      of the Lagrangian `f - nu . g - lam . c` in scaled variables `<= gtol`; the
+      largest violation and the complementarity `max |nu_i g_i|` `<= ctol`.
     - `penalty`, `penalty_growth`: the starting penalty `mu` and its growth factor.
-    - `decay`: the optax updates are annealed within each subproblem (a cosine
-      from 1 to 0 over `inner_steps`) and scaled by a factor that is multiplied
-      by `decay` (default 0.5; 1 for never) after a subproblem that oscillated
-      (net displacement under half its path length): so that a constant-step
-      optimizer such as adam settles to the tolerances instead of oscillating at
-      the size of its step, without limiting how far a steady descent travels.
-      Optax only.
+    - `decay` (optax only): the updates are annealed within each subproblem (a
+      cosine from 1 to 0 over `inner_steps`) and scaled by a factor multiplied by
+      `decay` (default 0.5; 1 for never) after a subproblem that oscillated (net
+      displacement under half its path), so that a constant-step optimizer such as
+      adam settles to the tolerances without limiting a steady descent.
     - `max_step`: the quasi-Newton step's largest size, infinity norm in scaled
-      variables (default 0.2; the studies default to 0.05, a twentieth of a
-      bounded variable's range, which keeps their warm-started Newton solves on
-      their branches).
+      variables (default 0.2; the studies use 0.05, which keeps their warm-started
+      Newton solves on their branches).
     - `progress`: a tqdm bar on stderr (default True).
     - `description`: the bar's label.
 
     **Returns:** an `OptimizationResult`.
 
     A trial point where `fn` raises `LostCandidate`, `ValueError` or
-    `EquinoxRuntimeError` (after the start, where such an error is raised as it
-    is) is outside the domain of `fn`: the step is shortened.
+    `EquinoxRuntimeError` (at the start: raised) is outside `fn`'s domain: the step
+    is shortened.
 
     **Raises:** `ValueError` for bad bounds, a start outside them, settings out of
-    range or not finite, an `optimizer` whose first update does not descend (a
-    negative learning rate), or an `fn` that does not return an `Evaluation`.
+    range or not finite, an `optimizer` whose first update does not descend, or an
+    `fn` that does not return an `Evaluation`.
     """
     for name, value in (("max_steps", max_steps), ("inner_steps", inner_steps)):
         if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):

@@ -184,10 +184,8 @@ def maximize_critical_speed(
     """Maximise the first critical speed of `design_fn(params)`, at fixed mass.
 
     The objective is `-V / V_0` (`V` the KS aggregate or the exact minimum of the
-    candidates' speeds, `V_0` the starting minimum); with `fixed_mass` the
-    equality `m(params) / m_0 - 1 = 0` (`plate_mass`) enters the augmented
-    Lagrangian (a parametrisation that keeps the mass itself, such as ply angles,
-    needs none).
+    candidates' speeds, `V_0` the starting minimum); with `fixed_mass` the equality
+    `m(params) / m_0 - 1 = 0` (`plate_mass`) enters the augmented Lagrangian.
 
     **Arguments:**
 
@@ -198,22 +196,18 @@ def maximize_critical_speed(
     - `candidates`: the critical points to follow (default
       `critical_candidates(design_fn(params0), modes, v_max, kinds=kinds)`).
     - `rho`: of the KS aggregate; `aggregate`: `"ks"` (default) or `"min"`.
-    - `screen`: the number of speeds on `(0, 0.999 V_min]` at which each
-      evaluation checks that the flat state is stable (default 201; 0 for none):
-      an instability there means a critical point the candidates do not hold (a
-      new flutter interval, or a Newton solve that jumped branches with a matching
-      mode shape), and raises `LostCandidate` (the step is shortened).
+    - `screen`: the number of speeds on `(0, 0.999 V_min]` at which each evaluation
+      checks that the flat state is stable (default 201; 0 for none): an instability
+      there is a critical point the candidates miss, and raises `LostCandidate`.
 
-    **Returns:** an `OptimizationResult`; its history adds `index` (the critical
-    candidate, by its index among the starting candidates), `v_ks`, `v_min`,
-    `speeds` (one per starting candidate, None once dropped) and `followed` (how
-    many are still followed) per step; `state` is `{"ids", "candidates"}`, the
-    candidates still followed (re-solved at the last iterate) and their indices.
-    A candidate whose critical point disappears (its flutter interval closes) is
-    dropped with an event in `events`; if it was the critical one, the step is
-    shortened, and a study that loses it within 1e-6 of its iterate ends
-    `line_search_failed` with a `"critical_lost"` event. A step to a design
-    outside its domain (a non-positive thickness) is shortened too.
+    **Returns:** an `OptimizationResult`; its history adds per step `index` (the
+    critical candidate among the starting ones), `v_ks`, `v_min`, `speeds` (one per
+    starting candidate, None once dropped) and `followed`; `state` is `{"ids",
+    "candidates"}`, the candidates still followed and their indices. A candidate
+    whose critical point disappears is dropped with an event; if it was the
+    critical one the step is shortened, and lost within 1e-6 of the iterate the
+    study ends `line_search_failed` with a `"critical_lost"` event. A step outside
+    the design's domain (a non-positive thickness) is shortened too.
 
     **Raises:** `ValueError` as `optimize` and `critical_candidates`, for a
     `design_fn` that does not give a `Design`, or an unknown `aggregate`.
@@ -277,11 +271,9 @@ def minimize_cycle_amplitude(
 ) -> OptimizationResult:
     """Minimise the limit-cycle amplitude of `design_fn(params)` at a flow speed.
 
-    The objective is `A / A_0`, `A` the cycle's amplitude from
-    `limit_cycle_function` (exact gradients by implicit differentiation of the
-    shooting equations); every evaluation runs shooting Newton from the starting
-    cycle, so the study suits moderate design changes. With `fixed_mass`, as
-    `maximize_critical_speed`.
+    The objective is `A / A_0`, `A` the amplitude of `limit_cycle_function` (exact
+    gradients); each evaluation runs shooting Newton from the starting cycle, so the
+    study suits moderate design changes. `fixed_mass` as `maximize_critical_speed`.
 
     **Arguments:** as `maximize_critical_speed` (`max_step` 0.05), and `speed` (m/s, past the Hopf
     point so that a cycle exists), `cycle` (a successful `LimitCycle` of
@@ -327,14 +319,12 @@ def mach_study(design, machs, modes, sound_speed: float, *, order: int = 3,
     against the Mach number `M`, at the fixed gas density of `design.fluid` and
     speed of sound `sound_speed` (m/s): the flow speed is `U = M c`.
 
-    Each Mach number is its own model (piston theory's `beta` and damping factor
-    change with `M`). For each: the first critical point of the flat state
-    (`critical_points` up to `lambda_max`), its `lambda_cr`, and past it the cycle's
-    largest deflection predicted by the nonlinear mode of `order` (`hopf_manifold`)
-    at `lambda(U)`. `critical_mach` interpolates where `lambda(M c)` crosses
-    `lambda_cr(M)`. For each of `boundary_machs`, the Hopf boundary over the mass
-    ratio `mu = rho a / (rho_p h)` in the range `mass_ratios`: `critical_curve` in
-    `mu` (the gas density) from the design's own.
+    For each Mach number (its own model): the first critical point of the flat
+    state up to `lambda_max`, its `lambda_cr`, and past it the cycle's largest
+    deflection by the nonlinear mode of `order` (`hopf_manifold`) at `lambda(U)`.
+    `critical_mach` interpolates where `lambda(M c)` crosses `lambda_cr(M)`. For each
+    of `boundary_machs`, the Hopf boundary over the mass ratio `mu = rho a / (rho_p
+    h)` in `mass_ratios` (`critical_curve` in the gas density).
 
     In `lambda = rho U^2 a^3 / (beta D)` and time over `sqrt(rho_p h a^4 / D)` the
     panel's damping is `sqrt(lambda mu / beta) (M^2 - 2) / (M^2 - 1)`, so
