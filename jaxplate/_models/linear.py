@@ -225,37 +225,31 @@ def linear_model(
 
     **Arguments:**
 
-    - `plate`: a plate (`jaxplate.AbstractPlate`: `jaxplate.Plate`,
-      `jaxplate.LaminatedPlate`, ...).
+    - `plate`: a `jaxplate.AbstractPlate` (`Plate`, `LaminatedPlate`, ...).
     - `fluid`: a fluid model such as `jaxplate.PotentialFlow`, or None for vacuum.
-    - `modes`: `Ns`, plate sine modes per direction (`Ns x Ns`), or a pair
-      `(nx, ny)` of streamwise and spanwise counts: panel flutter needs many
-      streamwise and few spanwise modes. `(Ns, Ns)` is the same model as `Ns`.
-    - `damping_ratios`: optional modal structural damping ratios of the dry modes
+    - `modes`: `Ns` (`Ns x Ns` sine modes) or a pair `(nx, ny)` of streamwise and
+      spanwise counts (panel flutter needs many streamwise, few spanwise modes).
+    - `damping_ratios`: optional modal damping ratios of the dry modes
       (`structural_damping`); None for an undamped structure.
-    - `rayleigh`: optional `(c_m, c_k)` of Rayleigh damping `c_m Ms + c_k Ks`
-      (`rayleigh_damping`), added to any modal damping.
-    - `inplane_loads`: optional `(Nx, Ny)`, uniform in-plane forces per length
-      (N/m, tension positive), added to the stiffness (`geometric_stiffness`).
-      The plate must not be buckled at rest (`Ks + Kg` positive definite).
-    - `curvature`: optional `(kx, ky)` of a shallow shell, 1/m (`kx = z0_xx`, as
-      `jaxplate.vonkarman_terms`): its linear membrane stiffness
-      (`shell_stiffness`) is added to `Ks`, so frequencies, divergence and flutter
-      see the curvature. None (default) for a flat plate.
+    - `rayleigh`: optional `(c_m, c_k)` of Rayleigh damping `c_m Ms + c_k Ks`,
+      added to any modal damping.
+    - `inplane_loads`: optional `(Nx, Ny)`, uniform in-plane forces (N/m, tension
+      positive) added to the stiffness (`geometric_stiffness`); the plate must not
+      be buckled at rest.
+    - `curvature`: optional `(kx, ky)` of a shallow shell, 1/m (`kx = z0_xx`): its
+      linear membrane stiffness (`shell_stiffness`) is added to `Ks`. None (default)
+      for a flat plate.
 
     **Returns:** a `LinearModel`.
 
     **Raises:** `ValueError` if `modes` is not a count `>= 1` or a pair of them,
-    `plate`/`fluid` have the wrong type,
-    `damping_ratios` has the wrong length, `curvature` is not a finite pair, or
-    `inplane_loads` buckle the plate at rest (the message gives the buckling load;
-    traced loads are checked with `eqx.error_if`).
+    `plate`/`fluid` have the wrong type, `damping_ratios` has the wrong length,
+    `curvature` is not a finite pair, or `inplane_loads` buckle the plate at rest
+    (the message gives the buckling load; traced loads: `eqx.error_if`).
 
-    **Warns:** `UserWarning` when float64 is off (`jax_enable_x64`), and when a
-    potential flow's `circulation_modes` is below
-    `max(nx, ny) + 2`: the circulation basis is then too small for the plate basis and
-    the flow stiffness is badly underestimated (divergence 2.1x too high at
-    `N1 = 1`, README "Convergence").
+    **Warns:** `UserWarning` when float64 is off, and when a potential flow's
+    `circulation_modes` is below `max(nx, ny) + 2` (the flow stiffness is then badly
+    underestimated: README "Convergence").
     """
     if not isinstance(plate, AbstractPlate):
         raise ValueError(

@@ -79,26 +79,20 @@ class VariableThicknessPlate(AbstractPlate):
     """A simply supported isotropic plate of thickness
     `h(x, y) = h0 (1 + sum_kl c_kl P_k(2x/a - 1) P_l(2y/b - 1))`.
 
-    `P_k` are Legendre polynomials, `h0 = plate.h`; the mean thickness is
-    `h0 (1 + c_00)`, and coefficients other than `c_00` redistribute material at
-    fixed mass. The bending stiffness uses the local rigidity
-    `D(x, y) = E h(x, y)^3 / (12 (1 - nu^2))` (Kirchhoff plate, energy form) and the
-    mass the local `rho h(x, y)`: the sine modes are no longer the plate's modes,
-    and both matrices are full (Galerkin by Gauss-Legendre quadrature,
-    `quadrature_points`).
+    `P_k` are Legendre polynomials, `h0 = plate.h`; the mean thickness is `h0 (1 +
+    c_00)`, and the other coefficients redistribute material at fixed mass. The
+    stiffness uses the local rigidity `D(x, y) = E h^3 / (12 (1 - nu^2))` (Kirchhoff,
+    energy form) and the mass the local `rho h`: both matrices are full (Galerkin by
+    Gauss-Legendre quadrature, `quadrature_points`).
 
-    Assumptions: thin-plate (Kirchhoff) theory with a slowly varying thickness
-    (the mid-plane stays flat, no coupling of bending and stretching). **The
-    nonlinear (von Karman) terms, a shell's membrane stiffness and the in-plane
-    loads use the mean thickness**: `membrane_stiffness()` is the isotropic `A` of
-    the mean thickness, and `D`, `h` and `mass_per_area` (the reference values of
-    the nondimensional groups and amplitudes) are those of the mean thickness.
+    Assumptions: thin-plate theory with a slowly varying thickness (a flat
+    mid-plane). **The von Karman terms, a shell's membrane stiffness and the
+    in-plane loads use the mean thickness**, as do `D`, `h` and `mass_per_area`
+    (the reference values of the nondimensional groups).
 
-    Every array field is a pytree leaf: `jax.grad` differentiates the matrices with
-    respect to `coefficients` and the fields of `plate` (`h`, `E`, `nu`, `rho`,
-    `a`, `b`). `h` here is a derived property (the mean): to set or sweep the
-    reference thickness, address the leaf `plate.h` of this plate
-    (`eqx.tree_at(lambda p: p.plate.h, ...)`).
+    `jax.grad` differentiates with respect to `coefficients` and the fields of
+    `plate`. `h` here is the derived mean: to sweep the reference thickness,
+    address the leaf `plate.h` (`eqx.tree_at(lambda p: p.plate.h, ...)`).
 
     **Arguments:**
 

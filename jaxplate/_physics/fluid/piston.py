@@ -46,20 +46,17 @@ class PistonTheory(AbstractFluid):
       `aerodynamic_damping=False`);
     - `added_mass = 0` (piston theory is quasi-steady).
 
-    The model is not conservative. It has no static divergence (`x^T (Ks + V^2 Kv) x
-    = x^T Ks x > 0` for skew `Kv`); the panel loses stability by coupled-mode flutter
-    (no aerodynamic damping) or at a generic Hopf point, slightly later (with
-    damping). Critical values in `lambda = 2 q_d a^3 / (beta D) = rho U^2 a^3 /
-    (beta D)`: 343.3 for a 2-D panel and 512.6 for a square plate (Dowell 1975,
-    undamped, converged in the chordwise modes; this basis converges, alternating,
-    to 343.36 and 512.65). Under piston theory modes of different spanwise index do not
-    couple (`d/dx` keeps the `y` factor), so each spanwise index is an independent
-    chordwise problem; spanwise index 1 is the critical one.
+    The model is not conservative and has no static divergence (`Kv` is skew); the
+    panel loses stability by coupled-mode flutter (no aerodynamic damping) or, a
+    little later, at a generic Hopf point. Critical `lambda = rho U^2 a^3 / (beta
+    D)`: 343.3 for a 2-D panel and 512.6 for a square plate (Dowell 1975, undamped;
+    this basis converges to 343.36 and 512.65). Modes of different spanwise index do
+    not couple (`d/dx` keeps the `y` factor), so each spanwise index is its own
+    chordwise problem; index 1 is the critical one.
 
-    `M` and `U` are independent parameters here, as in Dowell's `lambda`, mass
-    ratio and `M` (the free-stream speed of sound would tie them: `U = M c`).
-    Piston theory is accurate for roughly `M > 1.6`; for `1 < M < sqrt 2` the damping
-    coefficient is negative (the formula's own limit, kept as is).
+    `M` and `U` are independent parameters, as in Dowell's `lambda`, mass ratio and
+    `M` (the speed of sound would tie them: `U = M c`). Piston theory is accurate for roughly `M > 1.6`; for `1 < M < sqrt 2` the
+    damping coefficient is negative (the formula's own limit, kept as is).
 
     **Arguments:**
 
