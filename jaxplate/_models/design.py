@@ -63,12 +63,10 @@ class Design(eqx.Module):
     are what `jax.grad` differentiates and `jax.vmap` maps over. Mode counts live
     in `build`, not here.
 
-    **Raises:**
-
-    `ValueError` naming the field for a `plate` that is not a plate, a `fluid`
-    that is not a fluid model, a negative or non-scalar `damping_ratio`, loads or
-    curvature that are not a finite pair, an unknown `edges`, or immovable edges on
-    a curved shell.
+    **Raises:** `ValueError` naming the field for a `plate` that is not a plate, a
+    `fluid` that is not a fluid model, a negative or non-scalar `damping_ratio`, loads
+    or curvature that are not a finite pair, an unknown `edges`, or immovable edges on a
+    curved shell.
     """
 
     plate: AbstractPlate

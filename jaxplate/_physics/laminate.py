@@ -70,11 +70,9 @@ class PlyMaterial(eqx.Module):
     - `nu12`: major Poisson ratio (strain in 2 per strain in 1 under stress in 1).
     - `rho`: density, kg/m^3.
 
-    **Raises:**
-
-    `ValueError` naming the field for a non-finite value, a modulus or density that
-    is not positive, or `nu12^2 >= E1/E2` (the reduced stiffness `Q` would not be
-    positive definite).
+    **Raises:** `ValueError` naming the field for a non-finite value, a modulus or
+    density that is not positive, or `nu12^2 >= E1/E2` (the reduced stiffness `Q` would
+    not be positive definite).
     """
 
     E1: Float[Array, "*p"] = eqx.field(default=181e9, converter=as_float)
@@ -200,13 +198,11 @@ class LaminatedPlate(AbstractPlate):
     - `material`: a [`jaxplate.PlyMaterial`][] (scalar fields for one material,
       or fields of shape `(n_plies,)`, one per ply).
 
-    **Raises:**
-
-    `ValueError` naming the argument for non-finite values, non-positive `a`,
-    `b` or ply thicknesses, `angles` and `thicknesses` of different lengths (or
-    not 1-D, or empty), a `material` that is not a `PlyMaterial` or whose
-    per-ply fields do not match the plies, and an unsymmetric laminate
-    (`B != 0`: bending-extension coupling is not modelled).
+    **Raises:** `ValueError` naming the argument for non-finite values, non-positive
+    `a`, `b` or ply thicknesses, `angles` and `thicknesses` of different lengths (or not
+    1-D, or empty), a `material` that is not a `PlyMaterial` or whose per-ply fields do
+    not match the plies, and an unsymmetric laminate (`B != 0`: bending-extension
+    coupling is not modelled).
     """
 
     a: Float[Array, ""] = eqx.field(default=0.5, converter=as_float)

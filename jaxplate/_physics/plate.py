@@ -114,9 +114,7 @@ class Plate(AbstractPlate):
     - `nu`: Poisson ratio, in `(-1, 0.5)`.
     - `rho`: density, kg/m^3.
 
-    **Raises:**
-
-    `ValueError` naming the argument when a value is non-finite, a length or
+    **Raises:** `ValueError` naming the argument when a value is non-finite, a length or
     modulus is not positive, or `nu` lies outside `(-1, 0.5)`.
     """
 

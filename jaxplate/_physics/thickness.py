@@ -102,11 +102,9 @@ class VariableThicknessPlate(AbstractPlate):
       uniform plate, `[[0.0], [t]]` for a linear taper in `x`
       (`h = h0 (1 + t (2x/a - 1))`).
 
-    **Raises:**
-
-    `ValueError` naming `plate` when it is not a `jaxplate.Plate`, naming
-    `coefficients` when they are not a finite 2-D array or when the thickness is
-    not positive everywhere on the plate (checked on a fine grid).
+    **Raises:** `ValueError` naming `plate` when it is not a `jaxplate.Plate`, naming
+    `coefficients` when they are not a finite 2-D array or when the thickness is not
+    positive everywhere on the plate (checked on a fine grid).
     """
 
     plate: Plate

@@ -55,8 +55,9 @@ class PistonTheory(AbstractFluid):
     chordwise problem; index 1 is the critical one.
 
     `M` and `U` are independent parameters, as in Dowell's `lambda`, mass ratio and
-    `M` (the speed of sound would tie them: `U = M c`). Piston theory is accurate for roughly `M > 1.6`; for `1 < M < sqrt 2` the
-    damping coefficient is negative (the formula's own limit, kept as is).
+    `M` (the speed of sound would tie them: `U = M c`). Piston theory is accurate
+    for roughly `M > 1.6`; for `1 < M < sqrt 2` the damping coefficient is negative
+    (the formula's own limit, kept as is).
 
     **Arguments:**
 

@@ -124,16 +124,12 @@ def vonkarman_terms(
     - `method`: `"dense"`, `"matrix_free"`, or `"auto"` (dense for
       `nx ny <= DENSE_MAX_MODES^2`).
 
-    **Returns:**
-
-    A [`jaxplate.VonKarmanTerms`][]: `DenseVonKarmanTerms` or
+    **Returns:** A [`jaxplate.VonKarmanTerms`][]: `DenseVonKarmanTerms` or
     `MatrixFreeVonKarmanTerms` as `method` picks.
 
-    **Raises:**
-
-    `ValueError` naming the argument for an unknown `edges` or `method`, a
-    `modes` that is not a count `>= 1` or a pair of them, a non-finite or
-    malformed `curvature`, or immovable edges on a curved shell.
+    **Raises:** `ValueError` naming the argument for an unknown `edges` or `method`, a
+    `modes` that is not a count `>= 1` or a pair of them, a non-finite or malformed
+    `curvature`, or immovable edges on a curved shell.
     """
     modes = canonical_modes(modes)
     shape = mode_shape(modes)
@@ -173,15 +169,11 @@ def vonkarman_force(
       flattened `(Ns*Ns,)` for a square set, m.
     - `edges`, `curvature`, `method`: as in [`jaxplate.vonkarman_terms`][].
 
-    **Returns:**
+    **Returns:** `R`, N/m^2 times m^2 (a generalised force), same shape as `theta`.
 
-    `R`, N/m^2 times m^2 (a generalised force), same shape as `theta`.
-
-    **Raises:**
-
-    `ValueError` naming the argument for a `theta` not shaped `(nx, ny)` or
-    `(Ns*Ns,)`, complex, or (concrete) not finite; under `jit` a non-finite
-    `theta` raises at run time (`eqx.error_if`); or the errors of
+    **Raises:** `ValueError` naming the argument for a `theta` not shaped `(nx, ny)` or
+    `(Ns*Ns,)`, complex, or (concrete) not finite; under `jit` a non-finite `theta`
+    raises at run time (`eqx.error_if`); or the errors of
     [`jaxplate.vonkarman_terms`][].
     """
     theta = real_theta("theta", theta)
