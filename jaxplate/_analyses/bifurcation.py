@@ -59,30 +59,27 @@ class BifurcationDiagram(eqx.Module):
 
     **Fields:**
 
-    - `parameter`: `"lambda"` (non-conservative fluid: the diagram is drawn against
-      the dynamic pressure parameter) or `"speed"` (m/s).
+    - `parameter`: `"lambda"` (non-conservative fluid: drawn against the dynamic
+      pressure parameter) or `"speed"` (m/s).
     - `stability`: the `StabilityMap` of the flat state.
-    - `critical`: dicts of the Newton-refined critical points (kind, speed, lambda,
-      frequency, converged).
+    - `critical`: dicts of the Newton-refined critical points.
     - `hopf_points`: dicts of the Hopf verdicts (`HopfVerdict.to_dict`).
     - `manifold`: the `HopfManifold` of the first supercritical Hopf point, or None.
-    - `nonlinear_mode`: `{order: {"lambda", "max_deflection", "residual",
-      "change", "valid_to"}}`, the manifold's amplitude curves (NaN where the error
-      estimate reaches `tolerance`, and beyond), their estimates, and the largest
-      `lambda` of the valid range (None: not valid at the first sample).
-    - `seed_mode`: the same for the seed's graph-style mode (`nonlinear_mode`,
-      built at each speed; `"change"` from the next lower order, no residual).
+    - `nonlinear_mode`: `{order: {"lambda", "max_deflection", "residual", "change",
+      "valid_to"}}`, the manifold's amplitude curves (NaN from where the error
+      estimate reaches `tolerance`), their estimates, and the largest valid `lambda`
+      (None: not valid at the first sample).
+    - `seed_mode`: the same for the seed's graph-style mode (`nonlinear_mode`, built
+      at each speed; no residual).
     - `tolerance`: the error-estimate tolerance of the curves.
     - `limit_cycles`: the exact cycles (`LimitCycle`) at the `cycles` values of
       `lambda`, in branch order.
-    - `cycle_events`: events on the cycle branch located by the continuation, dicts
-      with `kind` (`fold`: the branch turns back in `lambda`, a stable and an
-      unstable cycle meet; `branch_point`: a real multiplier through +1, as at a
-      symmetry-breaking bifurcation of the plate's symmetric cycles;
-      `period_doubling`: through -1; `torus`: a complex pair), the located `lambda`
-      and `speed`, the bracketing branch points (`lambda_from`, `lambda_to`,
+    - `cycle_events`: dicts of the events on the cycle branch: `kind` (`fold`: a
+      stable and an unstable cycle meet; `branch_point`: a real multiplier through
+      +1; `period_doubling`: through -1; `torus`: a complex pair), the located
+      `lambda` and `speed`, the bracketing points (`lambda_from`, `lambda_to`,
       `speed_from`, `speed_to`), `stabilises` and the multiplier nearest the unit
-      circle there.
+      circle.
     - `direct_integration`: dicts of the settled direct integrations (rhombs).
     - `equilibria`: `EquilibriumBranch`es of buckled states.
     - `backbone`: the `Backbone` of an undamped conservative model, or None.
@@ -200,20 +197,17 @@ def bifurcation_diagram(
     - `rom`: a `ReducedModel` with von Karman terms.
     - `v_max`, `v_min`, `num`: the speed sweep of the flat state.
     - `orders`: orders of the nonlinear mode's amplitude curves (odd, >= 3).
-    - `tolerance`: each curve is kept where its error estimate is below it (the
-      largest of the invariance residual along the predicted cycle over `|F|` and
-      the relative change from the next lower order), up to the first sample
-      where it is not; `mode_points`: samples of the curves.
-    - `seed_orders`: orders of the seed's graph-style mode (`nonlinear_mode`,
-      built at each sample's speed) to draw beside them (default none: each sample
-      builds a mode).
+    - `tolerance`: each curve is kept up to the first sample where its error
+      estimate (the invariance residual along the predicted cycle over `|F|`, or
+      the relative change from the next lower order) reaches it; `mode_points`:
+      samples of the curves.
+    - `seed_orders`: orders of the seed's graph-style mode to draw beside them
+      (default none: each sample builds a mode).
     - `cycles`: `lambda` values, spaced quadratically from just past the Hopf point
-      to `cycle_lambda_max` (default: the smaller of the `lambda` at `v_max` and
-      `1.5 lambda_cr`), at which the exact cycles of the continued branch are
-      reported (every crossing of the branch; a failure is noted).
-    - `rhombs`: direct integrations started on the nonlinear mode of the lowest
-      order (at half its predicted amplitude, so that the transient is real) at
-      that many of the cycles' speeds, run until the peak amplitude settles.
+      to `cycle_lambda_max` (default: the smaller of `lambda(v_max)` and `1.5
+      lambda_cr`), where the continued branch's cycles are reported (every crossing).
+    - `rhombs`: direct integrations started at half the predicted amplitude on the
+      lowest order's mode at that many of the cycles' speeds, run until they settle.
     - `equilibrium_points`: samples of each buckled branch (conservative models).
     - `backbone_amplitudes`: master-mode amplitudes (m) of the backbone of an
       undamped conservative model, at half its first divergence speed; default

@@ -87,12 +87,11 @@ def divergence_modes(model) -> tuple[np.ndarray, np.ndarray]:
 class EquilibriumBranch(eqx.Module):
     """A branch of static states against speed (SI units).
 
-    The arrays are samples of the continued branch: at every crossing of each
-    requested speed, in arclength order (a speed inside a fold's range appears once
-    per state), or at the continuation points themselves when no speeds were
-    requested. A requested speed the continuation did not reach, or whose Newton
-    solve failed, has `converged = False`, NaN `theta` / `max_deflection` and
-    counts `-1`.
+    The arrays are samples of the continued branch at every crossing of each
+    requested speed, in arclength order (once per state inside a fold's range), or
+    the continuation points when no speeds were requested. A speed not reached, or
+    whose Newton solve failed, has `converged = False`, NaN `theta` and
+    `max_deflection`, and counts `-1`.
 
     **Fields:**
 
@@ -103,13 +102,11 @@ class EquilibriumBranch(eqx.Module):
     - `newton_steps`, `converged` (bool per sample);
     - `divergence_speed` (m/s, where the branch is born), `sign` (+1 or -1, which
       root of the normal form);
-    - `branch`: the underlying `Branch` (nondimensional `q = theta / h`, every point
-      a converged corrector), with its `events` (folds, branch points, stability
-      changes);
-    - `result`: `spurious_root` when some sample fell onto the flat state (which is
-      an equilibrium at every speed; those samples have `converged = False`), else
-      the `RESULTS` item of the continuation (`left_parameter_range` when
-      it covered the range).
+    - `branch`: the underlying `Branch` (nondimensional `q = theta / h`) with its
+      `events` (folds, branch points, stability changes);
+    - `result`: `spurious_root` when a sample fell onto the flat state (those have
+      `converged = False`), else the continuation's (`left_parameter_range` when it
+      covered the range).
     """
 
     speeds: np.ndarray
@@ -323,26 +320,23 @@ def equilibrium_branch(
     """Static states born at divergence speed number `mode`, continued in speed.
 
     Starts from the normal form's root of sign `sign` at the first speed (module
-    docstring), corrected by Newton at that speed, and follows the branch by
-    pseudo-arclength continuation up to the last speed, through folds.
+    docstring) and follows the branch by pseudo-arclength continuation, through
+    folds, up to the last speed.
 
     **Arguments:**
 
     - `model`: a conservative `ReducedModel` with von Karman terms.
-    - `speeds`: ascending speeds above the divergence speed (m/s) at which to
-      sample the branch; default: the continuation points from `1.0001 V_d` to
-      `1.5 V_d`.
+    - `speeds`: ascending speeds above the divergence speed (m/s) at which to sample
+      the branch; default: the continuation points from `1.0001 V_d` to `1.5 V_d`.
     - `mode`: which divergence speed (0 = the first).
     - `sign`: `+1` or `-1`, the root of the normal form to follow (for a flat plate,
       the member of the symmetric pair).
-    - `rtol`, `atol`, `max_steps`: Newton settings of every corrector
-      (nondimensional state, speed in m/s).
-    - `ds`: initial arclength step (m/s and `theta / h` units); default 1/50 of the
-      speed range.
+    - `rtol`, `atol`, `max_steps`: Newton settings of every corrector (state in
+      thicknesses, speed in m/s).
+    - `ds`: initial arclength step (m/s and `theta / h`); default 1/50 of the range.
     - `max_points`: most continuation points.
-    - `v_min`: lower speed bound of the continuation (m/s), default the first speed.
-      A branch that folds back below it ends there; lower it to follow a shell's
-      snap-through (the requested speeds are still the samples).
+    - `v_min`: lower speed bound of the continuation (m/s, default the first
+      speed); lower it to follow a shell's snap-through that folds back below it.
 
     **Returns:** an `EquilibriumBranch`; samples whose Newton solve failed, or that
     the continuation did not reach (see `result`), have `converged = False`.
