@@ -30,8 +30,7 @@ SHEAR_COUPLING_TOLERANCE = 1e-8
 
 
 def _sine_modes_are_dry_modes(plate: AbstractPlate) -> bool:
-    """True for the uniform isotropic `Plate`, whose sine modes are its eigenmodes
-    (closed forms, kept bit for bit); False for any other plate."""
+    """True for the uniform isotropic `Plate`, whose sine modes are its eigenmodes."""
     return isinstance(plate, Plate)
 
 
@@ -40,8 +39,7 @@ def symmetric_generalized_eigh(k, m):
     """Eigenpairs of `k x = mu m x` for symmetric `k` and SPD `m`, ascending `mu`.
 
     By Cholesky `m = L L^T`: `mu` are the eigenvalues of `L^-1 k L^-T`; the returned
-    vectors are `m`-orthonormal. Differentiable for distinct eigenvalues. One
-    compiled program per shape (not five eagerly dispatched ones).
+    vectors are `m`-orthonormal. Differentiable for distinct eigenvalues.
     """
     chol = jnp.linalg.cholesky(m)
     half = jsl.solve_triangular(chol, k, lower=True)
