@@ -1,12 +1,8 @@
 """The design: every physical parameter of a plate in flow, as one pytree.
 
-A `Design` holds the plate, its fluid, structural damping, in-plane loads and the
-shell's edges and curvature. Its array fields are leaves, so one `jax.grad`
-(`eqx.filter_grad`) of any result built from it (`build`) gives the derivatives
-with respect to all of them at once, as a `Design` of derivatives; `jax.vmap`
-maps over a stacked batch of designs; an `optax` update applies to it directly
-(`eqx.apply_updates`). Mode counts are not part of the design: they are the
-discretisation, passed to `build`.
+Its array fields are leaves: one `jax.grad` of any result built from it (`build`)
+gives a `Design` of derivatives, `jax.vmap` maps over a stacked batch, an optax
+update applies directly. Mode counts are the discretisation, passed to `build`.
 """
 
 import equinox as eqx

@@ -4,11 +4,9 @@ SI form, `theta` the modal amplitudes (m):
 
     M theta'' + (C + V Cv) theta' + (Ks + V^2 Kv) theta + R_nl(theta) = 0,
 
-with `M = Ms + Ma` and the fluid terms of `LinearModel`, `Ks` including the shallow
-shell's linear membrane stiffness (`LinearModel.curvature`; counted there once, so
-every linear analysis sees it) and `R_nl` the von Karman quadratic + cubic force
-(`VonKarmanTerms` without its linear part). jaxplate integrates and solves it in
-nondimensional variables
+with the terms of `LinearModel` (`Ks` holding a shell's linear membrane stiffness)
+and `R_nl` the von Karman quadratic + cubic force. It is solved in nondimensional
+variables
 
     tau = omega_11 t,    q = theta / h,    p = dq/dtau,
 

@@ -10,14 +10,10 @@ in time `tau = time_scale * t` (`time_scale` in rad/s). Its first-order form
 
     Gamma(V) = [[0, I], [-Mh^-1 Kh(V), -Mh^-1 Ch(V)]],   N(z) = (0, -Mh^-1 Nh(q)),
 
-is built here once: `first_order_matrix`, `vector_field` (diffrax's
-`(t, y, args)` signature) and `jacobian` (autodiff) are concrete methods of the
-base class, and `eigenvalues` / `eigenpairs` return the spectrum in 1/s. The
-linear model, the reduced model, the critical-point defining systems, mode
-tracking and the eigenvalue sweeps all stand on these.
-
-A concrete system implements `mass`, `damping`, `stiffness`, `nonlinear_force`
-and holds `mass_inv` and `time_scale`.
+is built here once (`first_order_matrix`, `vector_field`, `jacobian`, and the
+spectrum in 1/s); every analysis stands on these. A concrete system implements
+`mass`, `damping`, `stiffness`, `nonlinear_force` and holds `mass_inv` and
+`time_scale`.
 """
 
 import abc

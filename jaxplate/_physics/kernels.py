@@ -28,13 +28,10 @@ Three exact steps make it cheap (DESIGN.md section 2):
    those functions, and the pair matrix follows from it by small constant
    matrices.
 
-Size scaling `A(s a, s b) = s A(a, b)` means only the aspect ratio `b / a` is
-computed; results for concrete inputs are cached by aspect ratio and mode counts.
-The derivative in the aspect ratio is taken in forward mode (a custom JVP), so
-reverse-mode gradients in `a`, `b` never transpose the quadrature. A traced aspect
-ratio picks its panels by `lax.cond`; under `jax.vmap` a custom batching rule
-(`_batchable_derivatives`, inside the custom JVP) keeps each design on its own
-branch instead of the select of both that `vmap` makes of a `cond`.
+By `A(s a, s b) = s A(a, b)` only the aspect ratio `b / a` is computed (cached for
+concrete inputs). Its derivative is taken in forward mode (a custom JVP), so reverse
+mode never transposes the quadrature. A traced aspect ratio picks its panels by
+`lax.cond`, kept per design under `jax.vmap` by a custom batching rule.
 """
 
 import functools

@@ -17,20 +17,16 @@ curvature `kappa = -(w_xx, w_yy, 2 w_xy)`.
 
 What is modelled (`LaminatedPlate`):
 
-- symmetric laminates only (`B = 0`): bending and stretching decouple, so the
-  transverse motion sees `D` alone. An unsymmetric stack is refused (concrete
-  values: `ValueError`; traced: `eqx.error_if`). At a symmetric stack the effect
-  of `B` on frequencies and flutter speeds is second order (`D - B A^-1 B`), so
-  derivatives with respect to a single ply's angle or thickness are those of full
-  CLT.
-- the full `D`, including the bend-twist terms `D16`, `D26` of angle plies, by
-  Galerkin in the sine basis (`LaminatedPlate.stiffness_matrix`): with `D16`,
-  `D26 != 0` the sine modes couple and the frequencies converge from above as
-  modes are added (Rayleigh-Ritz; Whitney 1987, "Structural analysis of laminated
-  anisotropic plates", sec. 5.3; Leissa 1969, NASA SP-160, sec. 11.3).
-- the in-plane stiffness `A` for the von Karman terms and the shell's membrane
-  stiffness, which treat the membrane as specially orthotropic (`A16 = A26 = 0`,
-  true of balanced laminates; `_physics/vonkarman/base.py`).
+- symmetric laminates only (`B = 0`): bending and stretching decouple. An
+  unsymmetric stack is refused. At a symmetric stack the effect of `B` on
+  frequencies and flutter speeds is second order (`D - B A^-1 B`), so derivatives
+  with respect to one ply's angle or thickness are those of full CLT.
+- the full `D`, bend-twist terms `D16`, `D26` included, by Galerkin in the sine
+  basis: the sine modes then couple and the frequencies converge from above
+  (Rayleigh-Ritz; Whitney 1987, "Structural analysis of laminated anisotropic
+  plates", sec. 5.3; Leissa 1969, NASA SP-160, sec. 11.3).
+- the in-plane stiffness `A` for the von Karman terms and a shell's membrane, taken
+  as specially orthotropic (`A16 = A26 = 0`, true of balanced laminates).
 
 Not modelled: transverse shear (first-order shear deformation; CLT is for thin
 plates, `a/h > ~20`), unsymmetric stacks, ply failure, hygrothermal strains.
@@ -55,12 +51,9 @@ class PlyMaterial(eqx.Module):
     """An orthotropic ply (plane stress): moduli in its fibre axes `(1, 2)`, SI units.
 
     Defaults are T300/5208 carbon/epoxy (Tsai & Hahn 1980, "Introduction to
-    composite materials", ply data of T300/5208; also Jones 1999, Table 2.3):
-    `E1 = 181 GPa`, `E2 = 10.3 GPa`, `G12 = 7.17 GPa`, `nu12 = 0.28`,
-    `rho = 1600 kg/m^3`.
-
-    Each field is a scalar, or an array of shape `(n_plies,)` for one material per
-    ply (broadcast against the laminate's plies).
+    composite materials"; Jones 1999, Table 2.3): `E1 = 181 GPa`, `E2 = 10.3 GPa`,
+    `G12 = 7.17 GPa`, `nu12 = 0.28`, `rho = 1600 kg/m^3`. Each field is a scalar, or
+    `(n_plies,)` for one material per ply.
 
     **Arguments:**
 
@@ -177,16 +170,12 @@ def transformed_stiffness(material: PlyMaterial, angles_deg) -> Float[Array, "p 
 class LaminatedPlate(AbstractPlate):
     """A simply supported symmetric laminated plate `[0, a] x [0, b]`, SI units (CLT).
 
-    Plies are listed bottom to top. The reference thickness `h` is the total
-    thickness, the reference rigidity `D` is `D11` (so `lambda = rho V^2 a^3 / D11`
-    for a laminate), and the areal mass is `sum_k rho_k t_k`.
-
-    The default is a quasi-isotropic `[0/45/-45/90]s` T300/5208 stack of eight
-    0.25 mm plies (`h = 2 mm`) on the seed's `0.5 m x 0.5 m` panel.
-
-    Every array field is a pytree leaf: `jax.grad` of any result differentiates
-    with respect to ply angles, ply thicknesses, the material and `a`, `b`. See
-    the module docstring for what the model covers.
+    Plies are listed bottom to top. The reference thickness `h` is the total, the
+    reference rigidity `D` is `D11` (`lambda = rho V^2 a^3 / D11`), and the areal
+    mass is `sum_k rho_k t_k`. The default is a quasi-isotropic `[0/45/-45/90]s`
+    T300/5208 stack of eight 0.25 mm plies on the seed's `0.5 m x 0.5 m` panel.
+    `jax.grad` differentiates with respect to ply angles and thicknesses, the
+    material and `a`, `b`; the module docstring says what the model covers.
 
     **Arguments:**
 
