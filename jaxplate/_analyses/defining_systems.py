@@ -6,11 +6,10 @@ matrix `A` and fixed borders `b`, `c`,
 
     [[A, b], [c^H, 0]] [x; g] = [0; 1],
 
-`g(A) = 0` exactly when `A` is singular (`x` is then the normalised null vector
-`c^H x = 1`), and `g` is smooth through the singularity, so Newton on `g` needs
-no eigen-decomposition. The borders are the null vectors of `A` at the initial
-guess. Four defining systems, all in time scaled by `omega_11` and speed scaled
-by the initial guess:
+`g(A) = 0` exactly when `A` is singular (`x` the null vector, `c^H x = 1`), and `g` is
+smooth through it, so Newton needs no eigen-decomposition. The borders are the null
+vectors of `A` at the guess. Four systems, time scaled by `omega_11`, speed by the
+guess:
 
 - divergence: `g(K(V)) = 0`, one equation in `V`;
 - coupled-mode flutter of the gyroscopic conservative model (the seed):
@@ -23,10 +22,9 @@ by the initial guess:
   no aerodynamic damping): `K(V) - s M` singular with a double real root `s = w^2`:
   `g = 0`, `dg/ds = 0`.
 
-The unknowns `y` are `(V / v_scale,)` for divergence and `(p, V / v_scale)`
-otherwise, `p` the nondimensional frequency `w / omega_11` (its square for
-coalescence). The Newton solve (`solve_critical_point`) and the two-parameter
-continuation of critical curves (`critical_curve`) share these residuals.
+The unknowns `y` are `(V / v_scale,)` for divergence and `(p, V / v_scale)` otherwise,
+`p = w / omega_11` (its square for coalescence); `solve_critical_point` and
+`critical_curve` share these residuals.
 """
 
 import equinox as eqx

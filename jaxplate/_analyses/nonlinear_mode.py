@@ -8,28 +8,19 @@ manifold (seed section 3, eqs. 17-25; Shaw & Pierre, J. Sound Vib. 164, 1993):
     z_s = W(u, v) = L (u, v) + sum_{d = 3, 5, ..., order} sum_{i+j=d} c_ij u^i v^j.
 
 - Linear part (seed eq. 25): the plane of the critical eigenpair `phi` of
-  `Gamma(V)`, `E = [Re phi, Im phi]`, written over its master rows:
-  `L = E_s E_m^-1`. The master mode `k` is the one with the largest displacement
-  component in `phi` (eq. 25 divides by it).
+  `Gamma(V)`, `E = [Re phi, Im phi]`, over its master rows: `L = E_s E_m^-1`; the
+  master mode `k` has the largest displacement component in `phi`.
 - Degree `d` (3, 5, 7, ...): the invariance equations `F_s(z(u, v)) = DW(u, v)
-  F_m(z(u, v))` matched at degree `d`. Their degree-`d` part is affine in the
-  degree-`d` coefficients, given the lower ones; it is taken exactly by autodiff
-  (the `d`-th derivative along a ray `(u, v) = eps (cos t, sin t)` at `eps = 0`)
-  at `d + 1` directions `t`, which determine a homogeneous polynomial of degree
-  `d` in two variables, and the linear system is solved, degree after degree. The
-  von Karman force is odd, so there are no even terms: the invariance residual of
-  order `d` falls like `amplitude^(d + 2)`.
-- Reduced dynamics: `(u, v)' = F_m(z(u, v))`, a two-dimensional system whose
-  limit cycle (by shooting, `periodic_orbit`) gives the amplitude of the
-  self-sustained vibration at the speed. The mode is built at one speed: the
-  seed's method builds it again at each speed (`max_deflection(lam)` does).
+  F_m(z(u, v))` at degree `d` are affine in the degree-`d` coefficients given the
+  lower ones; taken exactly by autodiff along `d + 1` rays `(u, v) = eps (cos t,
+  sin t)` and solved degree after degree. The von Karman force is odd: no even
+  terms, and the residual of order `d` falls like `amplitude^(d + 2)`.
+- Reduced dynamics: `(u, v)' = F_m(z(u, v))`, whose limit cycle (shooting) gives
+  the amplitude at the speed; the seed's method builds the mode again at each speed.
 
-A power series is valid for moderate amplitudes only (the seed's own caveat):
-compare with `limit_cycle` (exact, shooting on the full model). Past a
-coupled-mode flutter onset the partner of the critical pair has the same
-frequency, so the coefficients carry a small divisor (`DESIGN.md`, section 11)
-and the mode holds only very near the onset; `hopf_manifold` (several pairs) is
-the remedy.
+A power series holds for moderate amplitudes only (the seed's caveat): compare with
+`limit_cycle`. Past a coupled-mode flutter onset the coefficients carry a small
+divisor (`DESIGN.md`, section 11); `hopf_manifold` (several pairs) is the remedy.
 """
 
 import equinox as eqx

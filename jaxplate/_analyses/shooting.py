@@ -6,18 +6,15 @@ A periodic orbit of an autonomous `z' = f(z)` with period `T` is a zero of
     r(z0, T) = phi_T(z0) - z0
 
 (DESIGN.md section 10; Seydel, *Practical Bifurcation and Stability Analysis*, 2010,
-sec. 7.3), `phi_T` the flow, integrated by diffrax in the rescaled time `s = t / T`
-over `[0, 1]` so that `T` is an ordinary unknown. The phase condition is a Poincare
-section `z0[k] = c` built into the unknowns: `x = (z0 without z0[k], T)` (for a
-conservative family one more component, an amplitude, is fixed too). The Jacobian of
-`r` in `x` is the monodromy matrix `M = d phi_T / d z0` bordered with `f(phi_T)`,
-exact by forward-mode autodiff through the integrator (`diffrax.ForwardMode`).
+sec. 7.3), `phi_T` the flow, integrated in `s = t / T` over `[0, 1]` so that `T` is
+an ordinary unknown. The Poincare section `z0[k] = c` is built into the unknowns `x =
+(z0 without z0[k], T)` (a conservative family fixes an amplitude too). The Jacobian
+is the monodromy `M = d phi_T / d z0` bordered with `f(phi_T)`, exact by forward-mode
+autodiff through the integrator.
 
-Floquet multipliers are the eigenvalues of `M`. For an autonomous system one is 1
-exactly (the phase direction; two for a family of a conservative system, phase and
-energy): `floquet` removes the one(s) nearest 1 and reports the distance from 1 as
-the accuracy of the computed multipliers, and classifies the rest with one tolerance
-(`floquet_tolerance`).
+Floquet multipliers are the eigenvalues of `M`; one is exactly 1 (two for a
+conservative family): `floquet` removes the one(s) nearest 1, reports their distance
+from 1 as the accuracy, and classifies the rest with one tolerance.
 """
 
 from collections.abc import Callable
