@@ -1,16 +1,12 @@
 """Sensitivities of a self-sustained vibration: derivatives of a limit cycle's
 amplitude and period at a fixed flow speed with respect to every `Design` parameter.
 
-The cycle solves the shooting equations `r(x, d) = 0` (`shooting.py`: `x` = the free
-initial state and the period, `d` the design), so by the implicit function theorem
-`dx/dd = -(dr/dx)^-1 dr/dd`: `optx.ImplicitAdjoint` of the one Newton solve gives
-it in forward mode (diffrax's `ForwardMode`, exact tangents through the
-integrator). Reverse mode through that solve would transpose the integrator's
-forward-mode loop, which JAX cannot (a `while_loop`), and diffrax's `DirectAdjoint`,
-which can, gives reverse-mode derivatives of the flow 1e-4 off its forward-mode ones
-and finite differences here; so `jax.grad` of a function of the amplitude and period
-transposes the forward-mode Jacobian of the solve in the design (one tangent per
-design parameter, a `jax.custom_vjp`).
+The cycle solves the shooting equations `r(x, d) = 0` (`shooting.py`), so `dx/dd =
+-(dr/dx)^-1 dr/dd`: `optx.ImplicitAdjoint` of the Newton solve gives it in forward
+mode. Reverse mode through the solve would transpose the integrator's `while_loop`,
+which JAX cannot (diffrax's `DirectAdjoint` can, but is 1e-4 off the forward-mode
+derivatives and finite differences here); so `jax.grad` transposes the forward-mode
+Jacobian of the solve in the design (a `jax.custom_vjp`).
 """
 
 from collections.abc import Callable

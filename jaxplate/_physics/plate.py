@@ -1,9 +1,7 @@
 """The plate: geometry and material of a simply supported rectangular plate.
 
-`AbstractPlate` is what every structural model downstream (structure matrices, von
-Karman terms, fluid nondimensionalisation, `Design`) asks of a plate; `Plate` is the
-seed's uniform isotropic plate. Laminated and variable-thickness plates implement
-the same interface in their own modules.
+`AbstractPlate` is what every model downstream asks of a plate; `Plate` is the seed's
+uniform isotropic plate (laminated and variable-thickness plates: their own modules).
 """
 
 import abc
@@ -99,11 +97,9 @@ def as_float(x):
 class Plate(AbstractPlate):
     """A simply supported rectangular plate `[0, a] x [0, b]`, SI units.
 
-    Defaults are the seed's steel plate: `E = 2e11 Pa`, `rho = 7800 kg/m^3`,
-    `nu = 0.3`, `h = 0.02 m`, `a = b = 0.5 m`.
-
-    Every field is an array leaf, so `jax.grad` of any result with respect to the
-    plate gives derivatives with respect to all of them.
+    Defaults are the seed's steel plate: `E = 2e11 Pa`, `rho = 7800 kg/m^3`, `nu =
+    0.3`, `h = 0.02 m`, `a = b = 0.5 m`. Every field is an array leaf (`jax.grad`
+    differentiates with respect to all of them).
 
     **Arguments:**
 
@@ -136,13 +132,10 @@ class Plate(AbstractPlate):
         check_positive("rho", self.rho, "kg/m^3")
 
     def checked(self) -> "Plate":
-        """The same plate, with its validity checked where values are traced.
-
-        `__check_init__` sees only concrete values; under `jax.jit`, `jax.grad` or
-        `jax.vmap` the fields are tracers, so the same conditions are enforced here
-        with `eqx.error_if` (raised at run time, naming the field). Every model
-        builder calls this.
-        """
+        """The same plate, with its validity checked where values are traced: under
+        `jax.jit`, `jax.grad` or `jax.vmap` the conditions of `__check_init__` are
+        enforced with `eqx.error_if` (at run time, naming the field). Every model
+        builder calls this."""
         if is_concrete(self):
             self.__check_init__()  # concrete (e.g. set by eqx.tree_at): check at once
             return self

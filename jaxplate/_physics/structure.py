@@ -1,11 +1,9 @@
 """Structural mass, stiffness and damping of a plate in its sine basis.
 
-Every function takes any [`jaxplate.AbstractPlate`][] and asks it for its
-matrices (`plate.mass_matrix`, `plate.stiffness_matrix`, `plate.membrane_stiffness`).
-For the uniform isotropic `Plate` the sine modes are the exact dry eigenmodes
-(Leissa 1969, NASA SP-160, sec. 4.1) and the closed forms are used as they are;
-for any other plate (a laminate with bend-twist coupling, a variable thickness)
-the dry modes are the eigenvectors of `Ks x = omega^2 Ms x`.
+Every function takes any [`jaxplate.AbstractPlate`][] and asks it for its matrices.
+For the uniform isotropic `Plate` the sine modes are the exact dry eigenmodes (Leissa
+1969, NASA SP-160, sec. 4.1) and the closed forms are used; for any other plate the
+dry modes are the eigenvectors of `Ks x = omega^2 Ms x`.
 
 `modes` is an int `n` (`n x n` sine modes) or a pair `(nx, ny)` (streamwise x
 spanwise), mode `(i, j)` at index `(i - 1) ny + (j - 1)` (`_physics/basis.py`).
