@@ -67,10 +67,9 @@ def simulate(
 ) -> Simulation:
     """Integrate the reduced model from `(theta0, theta_dot0)` for `duration` seconds.
 
-    Integration runs in the nondimensional time `tau = omega_11 t` and state
-    `z = (theta/h, theta'/(h omega_11))` (`ReducedModel`); results come back in SI.
-    `jax.vmap` over `speed`, `theta0` or `theta_dot0` works (the call is
-    jit-compiled once per shape).
+    Integration runs in the nondimensional time `tau = omega_11 t` and state `z =
+    (theta/h, theta'/(h omega_11))`; results come back in SI. `jax.vmap` over `speed`,
+    `theta0` or `theta_dot0` works (one compile per shape).
 
     **Arguments:**
 

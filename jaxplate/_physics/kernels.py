@@ -341,12 +341,9 @@ def hypersingular_matrix(
 
     `A[p, q] = (1/4 pi) f.p. int_S int_S psi_p(x) psi_q(xi) / |x - xi|^3 dS dS`,
     `psi_(i,j) = sin(i pi x / a) sin(j pi y / b)`, mode `(i, j)` (1-based) at index
-    `(i - 1) * n2 + (j - 1)`. Computed from the weak form by polar Gauss-Legendre
-    quadrature of the 1-D correlation functions (module docstring). The matrix is
-    symmetric and negative definite, has units of length, and scales as
-    `A(s a, s b) = s A(a, b)`.
-
-    Differentiable in `a` and `b`. Concrete inputs are cached by aspect ratio,
+    `(i - 1) * n2 + (j - 1)`, by polar Gauss-Legendre quadrature of the weak form
+    (module docstring). Symmetric, negative definite, units of length, `A(s a, s b) = s
+    A(a, b)`; differentiable in `a` and `b`. Concrete inputs are cached by aspect ratio,
     mode counts and order.
 
     **Arguments:**

@@ -198,24 +198,18 @@ class AbstractVonKarmanTerms(eqx.Module):
     """The von Karman membrane terms of a Galerkin ROM, ready to evaluate.
 
     Built by [`jaxplate.vonkarman_terms`][], which picks the variant:
-    `DenseVonKarmanTerms` holds the fully symmetrised tensors, and
-    `MatrixFreeVonKarmanTerms` forms nothing of size `N^4` and samples the
-    trigonometric products on an exact (dealiased) grid at every call. Both
-    agree to round-off. For flattened modal coordinates `q` (index
-    `(i-1)*ny + (j-1)`, shape `(N,)`, `N = nx ny`; `(nx, ny)` is also accepted
-    and the output keeps the input's shape) the restoring force is
-    `R(q) = K q + Q(q, q) + T(q, q, q)`, the gradient of the potential
-    `U(q) = q.K.q/2 + Q q^3/3 + T q^4/4` (module docstring: Chu & Herrmann 1956,
-    Chia 1980). For a plate `K = 0`, `Q = 0` and `U >= 0`.
+    `DenseVonKarmanTerms` holds the fully symmetrised tensors, `MatrixFreeVonKarmanTerms`
+    samples the products on an exact (dealiased) grid at every call; both agree to
+    round-off. For modal coordinates `q` (shape `(N,)`, index `(i-1)*ny + (j-1)`, `N =
+    nx ny`; or `(nx, ny)`, the output keeping the input's shape) the restoring force
+    `R(q) = K q + Q(q, q) + T(q, q, q)` is the gradient of `U(q) = q.K.q/2 + Q q^3/3 +
+    T q^4/4` (module docstring). For a plate `K = 0`, `Q = 0` and `U >= 0`.
 
-    `modes` is stored as `linear_model` stores it: `n` for a square `n x n` set,
-    `(nx, ny)` otherwise; `mode_shape` is always the pair.
-
-    The public methods (`cubic`, `quadratic`, `__call__`, `potential`,
-    `jacobian`) are jitted and check at run time that `q` is finite
-    (`eqx.error_if`, naming theta). `nonlinear_force` and `nonlinear_potential`
-    are the unchecked terms the reduced model evaluates inside the analyses'
-    solvers, where a non-finite iterate is a failure that the solver reports.
+    `modes` is stored as `linear_model` stores it (`n` for a square set); `mode_shape`
+    is always the pair. The public methods (`cubic`, `quadratic`, `__call__`,
+    `potential`, `jacobian`) are jitted and check that `q` is finite (`eqx.error_if`);
+    `nonlinear_force` and `nonlinear_potential` are the unchecked terms the solvers
+    evaluate, where a non-finite iterate is a failure they report.
 
     **Abstract members:** fields `plate`, `curvature` (`(kx, ky)`, 1/m), `modes`,
     `edges`, `shell` (whether shell terms are present), the class variable
