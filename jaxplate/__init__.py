@@ -71,7 +71,7 @@ _PUBLIC = {name: module for module, names in _MODULES.items() for name in names}
 
 
 def __getattr__(name: str):
-    if name == "__version__":  # on first use: importing importlib.metadata took 0.08 s
+    if name == "__version__":  # on first use: importing importlib.metadata is not free
         from importlib import metadata
 
         try:

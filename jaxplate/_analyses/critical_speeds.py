@@ -58,12 +58,10 @@ class CriticalSpeeds(eqx.Module):
       except where two candidates are equal).
     - `index`: the index of the critical candidate (argmin).
     - `bound`: `v_ref log(n) / rho`, the largest gap `minimum - ks`.
-    - `candidates`: the re-solved `CriticalPoint`s (the next warm start); one
-      whose Newton solve failed keeps its previous point and speed (held constant).
-    - `converged`: `(n,)` whether each candidate was followed (Newton converged
-      on the candidate's own branch, MAC >= 0.5). The studies drop a candidate
-      that was not (with an event), or raise `LostCandidate` when it was the
-      critical one (the optimizer shortens its step).
+    - `candidates`: the re-solved `CriticalPoint`s (the next warm start); one whose
+      Newton solve failed keeps its previous point and speed.
+    - `converged`: `(n,)` whether each candidate was followed on its own branch
+      (MAC >= 0.5); the studies drop one that was not, or raise `LostCandidate`.
     """
 
     speeds: Float[Array, " n"]

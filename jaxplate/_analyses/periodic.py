@@ -28,20 +28,18 @@ class PeriodicOrbit(eqx.Module):
 
     **Fields:**
 
-    - `period`: in the vector field's time unit; the minimal one (Newton may converge
-      onto the orbit run `k` times, which is then reduced: `shooting.shoot`).
+    - `period`: in the vector field's time unit; the minimal one (an orbit run `k`
+      times is reduced: `shooting.shoot`).
     - `initial_state`: `z0` on the section, shape `(m,)`.
-    - `states`: `(num_saves, m)` states at equally spaced times over one period.
-    - `times`: `(num_saves,)` those times.
-    - `floquet_multipliers`: the `m` eigenvalues of the monodromy matrix, sorted
-      by modulus (descending).
-    - `trivial_multiplier_error`: distance of the multiplier nearest 1 from 1
-      (the phase direction; a measure of the orbit's accuracy).
-    - `stable`: every multiplier but the trivial one (two for a family of a
-      conservative system) strictly inside the unit circle.
-    - `result`: `RESULTS.successful`, `max_steps_reached`, `nonfinite`,
-      `integration_failed`, or `spurious_root` (converged onto an equilibrium,
-      which solves the shooting equations for any period).
+    - `states`, `times`: `(num_saves, m)` states at equally spaced times over one
+      period, and those times.
+    - `floquet_multipliers`: the `m` eigenvalues of the monodromy matrix, by
+      descending modulus.
+    - `trivial_multiplier_error`: distance from 1 of the multiplier nearest 1 (a
+      measure of the orbit's accuracy).
+    - `stable`: every multiplier but the trivial one(s) strictly inside the unit circle.
+    - `result`: `successful`, `max_steps_reached`, `nonfinite`, `integration_failed`,
+      or `spurious_root` (converged onto an equilibrium).
     - `num_steps`: Newton iterations; `residual`: the final shooting residual norm.
     """
 
@@ -110,15 +108,14 @@ def periodic_orbit(
     **Arguments:**
 
     - `vector_field`: autonomous, diffrax signature `(t, z, args) -> z'`.
-    - `z0`: initial guess of a state on the orbit, `(m,)`; `period`: guess of `T`.
-    - `args`: passed to `vector_field`.
-    - `section`: index `k` of the phase condition `z0[k] = level` (the guess is
-      moved onto the section).
-    - `amplitude_index`: for a conservative family, the index `j` whose value
-      `z0[j]` (from the guess) is held fixed; None for an isolated orbit.
+    - `z0`: a guessed state on the orbit, `(m,)`; `period`: guess of `T`; `args`:
+      passed to `vector_field`.
+    - `section`: index `k` of the phase condition `z0[k] = level`.
+    - `amplitude_index`: for a conservative family, the index `j` whose value `z0[j]`
+      (from the guess) is held fixed; None for an isolated orbit.
     - `rtol`, `atol`: integrator tolerances; `newton_rtol`, `newton_atol`,
-      `max_steps`: of Newton (its step, relative and absolute).
-    - `num_saves`: states saved over the period; `integrator_max_steps`: diffrax's.
+      `max_steps`: Newton's (on its step); `num_saves`: states saved over the period;
+      `integrator_max_steps`: diffrax's.
 
     **Returns:** a `PeriodicOrbit` (check `result`).
 
@@ -199,11 +196,10 @@ class Backbone(eqx.Module):
 
 
 def backbone(rom, speed, amplitudes, *, master=(1, 1), **kwargs) -> Backbone:
-    """Backbone of the conservative `rom` (undamped; vacuum or the seed's
-    gyroscopic flow) at `speed`: for each amplitude of the `master` mode (m, at
-    the turning point where its velocity vanishes) the periodic orbit of that
-    family and its frequency. Each orbit starts from the previous one; the first
-    from the linear mode nearest the master mode, scaled.
+    """Backbone of the conservative `rom` (undamped; vacuum or the seed's flow) at
+    `speed`: for each amplitude of the `master` mode (m, at its turning point) the
+    periodic orbit of that family and its frequency, each from the previous one
+    (the first from the linear mode nearest the master mode).
 
     **Arguments:** `rom` (a `ReducedModel`), `speed` (m/s), `amplitudes`
     (ascending, m), `master` (`(i, j)` sine mode), and `periodic_orbit` options.
@@ -398,16 +394,14 @@ def _start_on(zs, taus, n):
 def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -> LimitCycle:
     """The limit cycle of the reduced model `rom` at flow speed `speed` (m/s).
 
-    With no guess, the motion is integrated directly from a small perturbation
-    along the most unstable linear mode until its amplitude at the turning points
-    changes by less than `settle_tol` per period (`approach`), and shooting
-    (`periodic_orbit`) refines the cycle from a turning point of the mode with the
-    largest amplitude; should that fail, the integration goes on until the
-    amplitude settles to 1e-4 (`settle`) and shooting starts again from there.
-    `guess` may be a `LimitCycle` or `PeriodicOrbit` of a nearby speed
-    (continuation by hand), or `(states, period)` in the system's nondimensional
-    units: samples over the guessed cycle, or one state on it
-    (`HopfManifold.cycle_guess`).
+    With no guess, the motion is integrated from a small perturbation along the most
+    unstable linear mode until its turning-point amplitude changes by less than
+    `settle_tol` per period (`approach`), and shooting refines the cycle from a
+    turning point of the largest mode; should that fail, the integration goes on
+    until the amplitude settles to 1e-4 (`settle`) and shooting starts again.
+    `guess` may be a `LimitCycle` or `PeriodicOrbit` of a nearby speed, or `(states,
+    period)` in the system's nondimensional units (samples over the guessed cycle,
+    or one state on it: `HopfManifold.cycle_guess`).
 
     **Returns:** a `LimitCycle`.
 
