@@ -110,7 +110,8 @@ def periodic_orbit(
     - `vector_field`: autonomous, diffrax signature `(t, z, args) -> z'`.
     - `z0`: a guessed state on the orbit, `(m,)`; `period`: guess of `T`; `args`:
       passed to `vector_field`.
-    - `section`: index `k` of the phase condition `z0[k] = level`.
+    - `section`: index `k` of the phase condition `z0[k] = level` (the guess is moved
+      onto the section).
     - `amplitude_index`: for a conservative family, the index `j` whose value `z0[j]`
       (from the guess) is held fixed; None for an isolated orbit.
     - `rtol`, `atol`: integrator tolerances; `newton_rtol`, `newton_atol`,
