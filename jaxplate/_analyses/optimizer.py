@@ -511,8 +511,9 @@ def optimize(
 
     Bounds by projection on scaled variables, constraints by an augmented Lagrangian
     (module docstring) minimised by projected quasi-Newton steps with a backtracking
-    line search, or by optax updates. `jax.jacrev` differentiates `fn` eagerly (not
-    jitted), so `fn` may call host-side solvers such as `critical_speeds`.
+    line search, or by optax updates (`optimizer`, its state re-initialised at each
+    subproblem). `jax.jacrev` differentiates `fn` eagerly (not jitted), so `fn` may
+    call host-side solvers such as `critical_speeds`.
 
     **Arguments:**
 
