@@ -248,8 +248,7 @@ def _is_one_panel(beta):
 
 
 def _derivatives(beta, n1: int, n2: int, order: int, panels: tuple[int, int], last: int):
-    """`(U, dU/dbeta, ..., d^last U/dbeta^last)` by nested forward mode (`2^last`
-    times the cost of `U`)."""
+    """`(U, dU/dbeta, ..., d^last U/dbeta^last)` by nested forward mode."""
     if last == 0:
         return (_unit_matrix_impl(beta, n1, n2, order, panels),)
     primal, tangent = jax.jvp(

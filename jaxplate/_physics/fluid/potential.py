@@ -129,8 +129,7 @@ class PotentialFlow(AbstractFluid):
 
 @jax.jit
 def _eliminate(rho, a_mat, p_mat, b_mat):
-    """`(Ma, G, Kv = -Kf)` from the Galerkin matrices (`PotentialFlow.matrices`), one
-    compiled program (not some fifteen eagerly dispatched operations)."""
+    """`(Ma, G, Kv = -Kf)` from the Galerkin matrices (`PotentialFlow.matrices`)."""
     # -A is symmetric positive definite.
     factor = jsl.cho_factor(-a_mat)
     ainv_p = -jsl.cho_solve(factor, p_mat)
@@ -145,12 +144,8 @@ def _eliminate(rho, a_mat, p_mat, b_mat):
 
 
 def _load_derivative_by_quadrature(plate: AbstractPlate, plate_modes, n_fluid: int):
-    """`<psi_s, d/dx psi_l>` for plate modes `s` (`n` or `(nx, ny)`) and `n_fluid x
-    n_fluid` fluid modes `l`, by quadrature.
-
-    Gauss-Legendre per direction with enough points to integrate the
-    trigonometric products exactly to round-off.
-    """
+    """`<psi_s, d/dx psi_l>` for plate modes `s` and `n_fluid x n_fluid` fluid modes `l`,
+    by Gauss-Legendre quadrature to round-off."""
     nx, ny = mode_shape(plate_modes)
     el = np.arange(1, n_fluid + 1)[:, None]
 

@@ -29,10 +29,8 @@ from .base import (
 
 @functools.cache
 def _pair_tables(ns: int):
-    """For 1-D pairs `(i, k)`: indices `|i-k|`, `i+k` and the signs of `-` part.
-
-    `cos_i cos_k = (C_|i-k| + C_i+k)/2` and `sin_i sin_k = (C_|i-k| - C_i+k)/2`.
-    """
+    """Indices `|i-k|`, `i+k` and the factors of `cos_i cos_k = (C_|i-k| + C_i+k)/2`,
+    `sin_i sin_k = (C_|i-k| - C_i+k)/2` for 1-D pairs `(i, k)`."""
     i = np.arange(1, ns + 1)
     idx = np.stack([np.abs(i[:, None] - i[None, :]), i[:, None] + i[None, :]])
     plus = np.full((2, ns, ns), 0.5)
@@ -41,11 +39,8 @@ def _pair_tables(ns: int):
 
 
 def _dense_source_matrices(plate: AbstractPlate, nx: int, ny: int):
-    """`S_pq = theta^T G_pq theta`: dense `G` `(P, Q, N, N)` and its sparse form.
-
-    The sparse form lists, for each pair `(a, b)` of flattened modes, the four
-    cosine indices `(p_s, q_t)` that it feeds and the values there.
-    """
+    """`S_pq = theta^T G_pq theta`: dense `G` `(P, Q, N, N)` and its sparse form (for each
+    pair of flattened modes, the four cosine indices it feeds and the values there)."""
     al, be = wavenumbers(plate, nx, ny)
     idx_x, plus_x, minus_x = _pair_tables(nx)
     idx_y, plus_y, minus_y = _pair_tables(ny)
