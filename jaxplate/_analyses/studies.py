@@ -62,10 +62,10 @@ def plate_mass(design: Design) -> Float[Array, ""]:
 _AGGREGATES = ("ks", "min")
 
 
-def _optimize(fn, params0, bounds, state, design_fn, description, options):
+def _optimize(fn, params0, description, options, **kwargs):
     """`optimize` with the studies' defaults (`max_step` 0.05)."""
-    options = {"description": description, "max_step": 0.05, **options}
-    return optimize(fn, params0, bounds=bounds, state=state, design_fn=design_fn, **options)
+    return optimize(fn, params0, **kwargs, **{"description": description, "max_step": 0.05,
+                                             **options})
 
 
 def _check_study(design_fn, params0, aggregate):
@@ -221,7 +221,8 @@ def maximize_critical_speed(
         equality = jnp.stack([plate_mass(design_fn(params)) / m0 - 1.0]) if fixed_mass else None
         return Evaluation(-v / v_ref, equality=equality, state=new, info=info, events=events)
 
-    return _optimize(fn, params0, bounds, cands, design_fn, "max critical speed", options)
+    return _optimize(fn, params0, "max critical speed", options, bounds=bounds, state=cands,
+                     design_fn=design_fn)
 
 
 def minimize_mass(
@@ -262,7 +263,8 @@ def minimize_mass(
                           inequality=jnp.stack([v / target - 1.0]), state=new, info=info,
                           events=events)
 
-    return _optimize(fn, params0, bounds, cands, design_fn, "min mass", options)
+    return _optimize(fn, params0, "min mass", options, bounds=bounds, state=cands,
+                     design_fn=design_fn)
 
 
 def minimize_cycle_amplitude(
@@ -310,7 +312,8 @@ def minimize_cycle_amplitude(
         return Evaluation(jnp.abs(out["amplitude"]) / a0, equality=equality,
                           info={"amplitude": jnp.abs(out["amplitude"]), "period": out["period"]})
 
-    return _optimize(fn, params0, bounds, None, design_fn, "min cycle amplitude", options)
+    return _optimize(fn, params0, "min cycle amplitude", options, bounds=bounds,
+                     design_fn=design_fn)
 
 
 def mach_study(design, machs, modes, sound_speed: float, *, order: int = 3,
