@@ -66,20 +66,19 @@ class BifurcationDiagram(eqx.Module):
     - `hopf_points`: dicts of the Hopf verdicts (`HopfVerdict.to_dict`).
     - `manifold`: the `HopfManifold` of the first supercritical Hopf point, or None.
     - `nonlinear_mode`: `{order: {"lambda", "max_deflection", "residual", "change",
-      "valid_to"}}`, the manifold's amplitude curves (NaN from where the error
-      estimate reaches `tolerance`), their estimates, and the largest valid `lambda`
-      (None: not valid at the first sample).
-    - `seed_mode`: the same for the seed's graph-style mode (`nonlinear_mode`, built
-      at each speed; no residual).
+      "valid_to"}}`, the manifold's amplitude curves (NaN from where the error estimate
+      reaches `tolerance`), their estimates, and the largest valid `lambda` (None: not
+      valid at the first sample).
+    - `seed_mode`: the same for the seed's graph-style mode (`nonlinear_mode`, built at
+      each speed; no residual).
     - `tolerance`: the error-estimate tolerance of the curves.
     - `limit_cycles`: the exact cycles (`LimitCycle`) at the `cycles` values of
       `lambda`, in branch order.
-    - `cycle_events`: dicts of the events on the cycle branch: `kind` (`fold`: a
-      stable and an unstable cycle meet; `branch_point`: a real multiplier through
-      +1; `period_doubling`: through -1; `torus`: a complex pair), the located
-      `lambda` and `speed`, the bracketing points (`lambda_from`, `lambda_to`,
-      `speed_from`, `speed_to`), `stabilises` and the multiplier nearest the unit
-      circle.
+    - `cycle_events`: dicts of the events on the cycle branch: `kind` (`fold`: a stable
+      and an unstable cycle meet; `branch_point`: a real multiplier through +1;
+      `period_doubling`: through -1; `torus`: a complex pair), the located `lambda` and
+      `speed`, the bracketing points (`lambda_from`, `lambda_to`, `speed_from`,
+      `speed_to`), `stabilises` and the multiplier nearest the unit circle.
     - `direct_integration`: dicts of the settled direct integrations (rhombs).
     - `equilibria`: `EquilibriumBranch`es of buckled states.
     - `backbone`: the `Backbone` of an undamped conservative model, or None.

@@ -17,16 +17,15 @@ Methods*, 1990, ch. 2 and 9; Doedel, *AUTO* notes, sec. 2):
   by the point on the bound (`RESULTS.left_parameter_range`); at `max_points`
   points it stops with `RESULTS.max_steps_reached`.
 
-Events between consecutive points come from test functions (Allgower & Georg,
-sec. 8.1; Govaerts 2000, sec. 3.1): a fold where the tangent's `p` component
-changes sign, a branch point where `det [[F_u, F_p], [t^T]]` changes sign (it
-keeps its sign through folds). Each is located by a secant (Illinois) iteration
-along the segment between the two points, each iterate a corrected point of the
-branch in a local parametrisation (Rheinboldt 1986, PITCON: the coordinate that
-changes most along the segment held fixed). When the problem provides
-`stability`, changes of its unstable counts are located by bisection and named
-with `EVENTS` (an increase of the real count is a `divergence`, its decrease a
-`restabilisation`, ...).
+Events between consecutive points come from test functions (Allgower & Georg, sec. 8.1;
+Govaerts 2000, sec. 3.1): a fold where the tangent's `p` component changes sign, a
+branch point where `det [[F_u, F_p], [t^T]]` changes sign (it keeps its sign through
+folds). Each is located by a secant (Illinois) iteration along the segment between the
+two points, each iterate a corrected point of the branch in a local parametrisation
+(Rheinboldt 1986, PITCON: the coordinate that changes most along the segment held
+fixed). When the problem provides `stability`, changes of its unstable counts are
+located by bisection and named with `EVENTS` (an increase of the real count is a
+`divergence`, its decrease a `restabilisation`, ...).
 
 The solver is `init / step / terminate` (as `optimistix.AbstractIterativeSolver`),
 run by one jitted `lax.while_loop` that fills fixed-size buffers. Event location
@@ -501,12 +500,11 @@ def continuation(
     - `onset`: the `EVENTS` name of an increase of the complex unstable count:
       `"hopf"` (default), `"coupled_mode_flutter"` or `"coalescence_flutter"`.
 
-    **Returns:** a `Branch`; `branch.result` says why it stopped (never
-    `successful`: a continuation always ends at a limit): `left_parameter_range`
-    when it reached a bound, `max_steps_reached` at `max_points`,
-    `step_size_too_small` when the corrector kept failing (the branch ends, or
-    turns too sharply), `singular_jacobian` or `nonfinite` when the correction of
-    the start failed (no point then).
+    **Returns:** a `Branch`; `branch.result` says why it stopped (never `successful`: a
+    continuation always ends at a limit): `left_parameter_range` when it reached a
+    bound, `max_steps_reached` at `max_points`, `step_size_too_small` when the corrector
+    kept failing (the branch ends, or turns too sharply), `singular_jacobian` or
+    `nonfinite` when the correction of the start failed (no point then).
 
     **Raises:** `ValueError` naming the argument for a bad shape, a non-finite or
     non-positive step, an empty range, `p0` outside it, or a bad `direction`.

@@ -85,13 +85,12 @@ def critical_curve(
     **Arguments:**
 
     - `point`: a converged `CriticalPoint` of the design `design_at(p0)`.
-    - `design_at`: `p -> Design`, e.g.
-      `lambda h: eqx.tree_at(lambda d: d.plate.h, design, h)`; any function of
-      one scalar (several fields may move together).
+    - `design_at`: `p -> Design`, e.g. `lambda h: eqx.tree_at(lambda d: d.plate.h,
+      design, h)`; any function of one scalar (several fields may move together).
     - `modes`: `Ns`, as for the model of `point`.
     - `p0`: the parameter value of `point`; `p_min`, `p_max`: the range.
-    - `ds`: initial arclength step in the scaled unknowns (`p / p0`, speed over
-      the starting speed); `max_points`: most points per direction.
+    - `ds`: initial arclength step in the scaled unknowns (`p / p0`, speed over the
+      starting speed); `max_points`: most points per direction.
 
     **Returns:** a `CriticalCurve`, ascending in arclength from `p_min` towards
     `p_max` (both directions from `p0` are followed and joined).

@@ -29,13 +29,12 @@ def limit_cycle_function(
     """`f(design) -> {"amplitude": A, "period": T}` of the limit cycle `cycle`
     continued to `design` at the cycle's speed.
 
-    `A` (m) is the largest modal amplitude's value at the turning point where the
-    orbit starts (the shooting section: the orbit's extremum of that mode, a
-    smooth function of the design, unlike the grid maximum `max_deflection`), and
-    `T` the period (s). Each call runs Newton from `cycle`, so `f` is accurate near
-    the design `cycle` was found for; `jax.grad(lambda d: f(d)["amplitude"])(design)`
-    gives a `Design` of exact derivatives (implicit differentiation, module
-    docstring).
+    `A` (m) is the largest modal amplitude's value at the turning point where the orbit
+    starts (the shooting section: the orbit's extremum of that mode, a smooth function
+    of the design, unlike the grid maximum `max_deflection`), and `T` the period (s).
+    Each call runs Newton from `cycle`, so `f` is accurate near the design `cycle` was
+    found for; `jax.grad(lambda d: f(d)["amplitude"])(design)` gives a `Design` of exact
+    derivatives (implicit differentiation, module docstring).
 
     **Arguments:** `cycle` (a successful `LimitCycle` of `build(design, modes,
     nonlinear=True)`), `design`, `modes`; `rtol`, `atol` of the integrator.

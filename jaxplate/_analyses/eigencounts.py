@@ -42,9 +42,8 @@ def onset_kind(damped: bool, conservative: bool) -> str:
 def transition_kind(before, after, at_divergence: bool, damped: bool,
                     conservative: bool) -> str:
     """The `EVENTS` name of a change of the counts from `before` to `after`
-    (`(real, complex)` pairs); `at_divergence`: the change is at an exact
-    divergence speed (a real eigenvalue through zero, whatever the real count
-    shows)."""
+    (`(real, complex)` pairs); `at_divergence`: the change is at an exact divergence
+    speed (a real eigenvalue through zero, whatever the real count shows)."""
     dr = after[0] - before[0]
     dc = after[1] - before[1]
     if dc == 0 and (at_divergence or dr != 0):

@@ -1,8 +1,7 @@
 """Static equilibria (buckled states) of the reduced model, by arclength continuation.
 
-At a divergence speed `V_d` the flat state loses stability. With `x` the
-divergence mode and `theta = s x`, projecting `Kh(V) q + Nh(q) = 0` on `x` gives
-the normal form
+At a divergence speed `V_d` the flat state loses stability. With `x` the divergence mode
+and `theta = s x`, projecting `Kh(V) q + Nh(q) = 0` on `x` gives the normal form
 
     x.Kh(V).x + x.Q(x) s + x.C(x) s^2 = 0       (s != 0),
 
@@ -341,9 +340,8 @@ def equilibrium_branch(
     **Returns:** an `EquilibriumBranch`; samples whose Newton solve failed, or that
     the continuation did not reach (see `result`), have `converged = False`.
 
-    **Raises:** `ValueError` if the model has no nonlinear terms or is not
-    conservative, `mode` is out of range, or `speeds` is not ascending above the
-    divergence speed.
+    **Raises:** `ValueError` if the model has no nonlinear terms or is not conservative,
+    `mode` is out of range, or `speeds` is not ascending above the divergence speed.
     """
     if getattr(model, "nonlinear", None) is None:
         raise ValueError(

@@ -68,9 +68,8 @@ class NonlinearMode(eqx.Module):
     `u^(d-j) v^j`, degrees `d = 3, 5, ..., order`, `j = 0..d`; `cubic` is the
     degree-3 block), `eigenvalue` (the critical eigenvalue, nondimensional), `rom`.
 
-    `amplitude`, `frequency` and `max_deflection` at any `lambda` are the seed's
-    method: the mode built at that speed (same order and master), its reduced
-    dynamics' cycle.
+    `amplitude`, `frequency` and `max_deflection` at any `lambda` are the seed's method:
+    the mode built at that speed (same order and master), its reduced dynamics' cycle.
     """
 
     speed: Float[Array, ""]

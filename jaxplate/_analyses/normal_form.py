@@ -1,13 +1,12 @@
 """The Hopf normal form: first Lyapunov coefficient, verdict and amplitude law.
 
-At a Hopf point of `z' = F(z, mu)` (`F(0, mu) = 0`, `A = D_z F(0, mu_c)` with a
-simple pair `+-i omega_0`), write `F(z) = A z + B(z, z)/2 + C(z, z, z)/6 + ...`
-with `B = D^2 F(0)`, `C = D^3 F(0)` (here by nested forward-mode autodiff, exact).
-With `A q = i omega_0 q`, `A^T p = -i omega_0 p`, `<p, q> = p^H q = 1`, the
-reduced dynamics on the centre manifold in the complex coordinate `w`
-(`z = w q + conj(w q) + ...`) is `w' = (i omega_0 + sigma'(mu - mu_c)) w +
-c1 w |w|^2`, with (Kuznetsov, *Elements of Applied Bifurcation Theory*, 3rd ed.,
-2004, eqs. 3.20 and 5.39)
+At a Hopf point of `z' = F(z, mu)` (`F(0, mu) = 0`, `A = D_z F(0, mu_c)` with a simple
+pair `+-i omega_0`), write `F(z) = A z + B(z, z)/2 + C(z, z, z)/6 + ...` with `B = D^2
+F(0)`, `C = D^3 F(0)` (here by nested forward-mode autodiff, exact). With `A q = i
+omega_0 q`, `A^T p = -i omega_0 p`, `<p, q> = p^H q = 1`, the reduced dynamics on the
+centre manifold in the complex coordinate `w` (`z = w q + conj(w q) + ...`) is `w' = (i
+omega_0 + sigma'(mu - mu_c)) w + c1 w |w|^2`, with (Kuznetsov, *Elements of Applied
+Bifurcation Theory*, 3rd ed., 2004, eqs. 3.20 and 5.39)
 
     c1 = (1/2) <p, C(q, q, qbar) - 2 B(q, A^-1 B(q, qbar))
                    + B(qbar, (2 i omega_0 - A)^-1 B(q, q))>,
@@ -63,11 +62,10 @@ def complex_multilinear(real_form, x0, args, conj):
 class HopfNormalForm(eqx.Module):
     """The Hopf normal form at a Hopf point (`first_lyapunov_coefficient`).
 
-    **Fields:** `omega` (the crossing frequency, in the vector field's time unit),
-    `c1` (complex), `lyapunov` (`l1 = Re(c1) / omega`), `crossing_speed`
-    (`Re(sigma')`, growth rate per unit parameter), `supercritical` (`l1 < 0`),
-    `q`, `p` (eigenvectors, `<p, q> = 1`, `q` of unit norm with its largest entry
-    real), `result`.
+    **Fields:** `omega` (the crossing frequency, in the vector field's time unit), `c1`
+    (complex), `lyapunov` (`l1 = Re(c1) / omega`), `crossing_speed` (`Re(sigma')`,
+    growth rate per unit parameter), `supercritical` (`l1 < 0`), `q`, `p` (eigenvectors,
+    `<p, q> = 1`, `q` of unit norm with its largest entry real), `result`.
     """
 
     omega: float
@@ -161,11 +159,10 @@ def first_lyapunov_coefficient(
 class HopfVerdict(eqx.Module):
     """Hopf point of a reduced model with its normal form, in SI units.
 
-    **Fields:** `speed` (m/s), `lambda_cr` (the fluid's nondimensional dynamic
-    pressure there), `frequency` (rad/s), `normal_form` (nondimensional, parameter
-    `lambda`), `supercritical`, `amplitude_constant` `K` (m) of the law
-    `W = K sqrt(lambda - lambda_cr)` for the largest plate deflection of the cycle
-    (NaN when subcritical).
+    **Fields:** `speed` (m/s), `lambda_cr` (the fluid's nondimensional dynamic pressure
+    there), `frequency` (rad/s), `normal_form` (nondimensional, parameter `lambda`),
+    `supercritical`, `amplitude_constant` `K` (m) of the law `W = K sqrt(lambda -
+    lambda_cr)` for the largest plate deflection of the cycle (NaN when subcritical).
     """
 
     speed: float

@@ -17,19 +17,18 @@ the augmented Lagrangian (Nocedal and Wright 2006, eqs. 17.36 and 17.65)
     L_A = f - lam c + (mu / 2) c^2 + sum_i psi(g_i, nu_i, mu),
     psi(g, nu, mu) = -nu g + (mu / 2) g^2   if g <= nu / mu,   -nu^2 / (2 mu) otherwise,
 
-minimised (the inner loop) by projected quasi-Newton steps (the model
-`B + mu J^T J`, damped BFGS for `B`, an Armijo backtracking search along the
-projection arc; Bertsekas 1982; Nocedal and Wright 2006, procedure 18.2) or by
-optax updates. A subproblem ends when the projected gradient of `L_A` is at most
-`omega` (`gtol` for optax) or after `inner_steps` steps; then the multipliers are
-updated, `lam <- lam - mu c`, `nu <- max(0, nu - mu g)` (a nearly active inequality
-whose multiplier this drops to zero gets the least-squares estimate from
-stationarity instead), when the violation is below a threshold `eta` that then
-tightens (`eta <- eta / mu^0.9`, `omega <- omega / mu`); otherwise the penalty `mu`
-is multiplied by `penalty_growth`, `eta = mu^-0.1` and `omega = 1 / mu` (Conn, Gould
-and Toint 1991, the LANCELOT update). The stopping rule: the infinity norm of the
-projected gradient of the Lagrangian in `z`, `|z - P(z - grad L)|`, at most
-`gtol`, and the largest constraint violation and the complementarity at most
+minimised (the inner loop) by projected quasi-Newton steps (the model `B + mu J^T J`,
+damped BFGS for `B`, an Armijo backtracking search along the projection arc; Bertsekas
+1982; Nocedal and Wright 2006, procedure 18.2) or by optax updates. A subproblem ends
+when the projected gradient of `L_A` is at most `omega` (`gtol` for optax) or after
+`inner_steps` steps; then the multipliers are updated, `lam <- lam - mu c`, `nu <-
+max(0, nu - mu g)` (a nearly active inequality whose multiplier this drops to zero gets
+the least-squares estimate from stationarity instead), when the violation is below a
+threshold `eta` that then tightens (`eta <- eta / mu^0.9`, `omega <- omega / mu`);
+otherwise the penalty `mu` is multiplied by `penalty_growth`, `eta = mu^-0.1` and `omega
+= 1 / mu` (Conn, Gould and Toint 1991, the LANCELOT update). The stopping rule: the
+infinity norm of the projected gradient of the Lagrangian in `z`, `|z - P(z - grad L)|`,
+at most `gtol`, and the largest constraint violation and the complementarity at most
 `ctol`; otherwise `max_steps` evaluations (with the Jacobian).
 """
 
@@ -454,11 +453,10 @@ def _lost_event(distance, err):
 
 class _Optax:
     """An optax optimizer as the inner solver: one update of `L_A`'s gradient per
-    step, no line search. Its state is re-initialised at each subproblem; the
-    updates are annealed within a subproblem (a cosine from 1 to 0 over
-    `inner_steps`, so that it ends near its minimiser) and scaled by a factor
-    multiplied by `decay` after a subproblem that oscillated (net displacement under
-    half its path length)."""
+    step, no line search. Its state is re-initialised at each subproblem; the updates
+    are annealed within a subproblem (a cosine from 1 to 0 over `inner_steps`, so that
+    it ends near its minimiser) and scaled by a factor multiplied by `decay` after a
+    subproblem that oscillated (net displacement under half its path length)."""
 
     def __init__(self, opt, project, decay, inner_steps):
         self.opt, self.project, self.decay, self.inner_steps = opt, project, decay, inner_steps

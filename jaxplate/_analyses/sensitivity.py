@@ -118,9 +118,8 @@ def elasticities(point: CriticalPoint, design: Design, modes: int) -> dict:
 
     **Arguments:** as `critical_speed_function`.
 
-    **Returns:** dict `{name: {"value", "derivative", "elasticity"}}` over the
-    names of `design.parameters()`; elasticity is None where the parameter is
-    zero.
+    **Returns:** dict `{name: {"value", "derivative", "elasticity"}}` over the names of
+    `design.parameters()`; elasticity is None where the parameter is zero.
     """
     return _table(*speed_and_gradient(point, design, modes), design)
 

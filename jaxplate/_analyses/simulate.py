@@ -17,10 +17,9 @@ class Simulation(eqx.Module):
     """Saved states of a `simulate` run, in SI units.
 
     **Fields:** `ts` (s), `theta` (m, shape `(T, N)`), `theta_dot` (m/s), `z`
-    (nondimensional states `(T, 2N)`), `speed` (m/s), `result` (a
-    `jaxplate.RESULTS` item: `successful` or `integration_failed`),
-    `solver_result` (diffrax's own code, for the details), `num_steps`,
-    `num_rejected_steps`.
+    (nondimensional states `(T, 2N)`), `speed` (m/s), `result` (a `jaxplate.RESULTS`
+    item: `successful` or `integration_failed`), `solver_result` (diffrax's own code,
+    for the details), `num_steps`, `num_rejected_steps`.
     """
 
     ts: Float[Array, " T"]
@@ -89,8 +88,7 @@ def simulate(
     reported in `result`, not raised.
 
     **Raises:** `ValueError` for wrong shapes (a batch of initial states outside
-    `jax.vmap` included), non-positive `duration`, `rtol` or `atol`, or
-    `max_steps < 1`.
+    `jax.vmap` included), non-positive `duration`, `rtol` or `atol`, or `max_steps < 1`.
     """
     n = model.size
     theta0 = as_real(theta0)

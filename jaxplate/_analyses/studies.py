@@ -27,10 +27,9 @@ STUDIES = ("max_critical_speed", "min_mass", "min_cycle_amplitude")
 def parametrize(design, paths) -> tuple[Callable, dict]:
     """`(design_fn, params0)` for the leaves of `design` named by attribute paths.
 
-    `design_fn(params)` sets each named leaf of `design` (`"plate.h"`,
-    `"fluid.rho"`, `"inplane_loads[1]"` for one entry of a vector leaf, as
-    `design_grid`) to `params[path]` with `eqx.tree_at`; `params0` holds their
-    current values.
+    `design_fn(params)` sets each named leaf of `design` (`"plate.h"`, `"fluid.rho"`,
+    `"inplane_loads[1]"` for one entry of a vector leaf, as `design_grid`) to
+    `params[path]` with `eqx.tree_at`; `params0` holds their current values.
 
     **Raises:** `ValueError` for a path that is not a real array leaf (as
     `design_grid`).
@@ -233,10 +232,9 @@ def minimize_mass(
 ) -> OptimizationResult:
     """Minimise the plate's mass subject to `V_crit >= (1 + margin) V_op`.
 
-    The objective is `m / m_0` (`plate_mass`), the inequality
-    `V / ((1 + margin) V_op) - 1 >= 0` with `V` the KS aggregate (default: a lower
-    bound of the first critical speed, so a conservative constraint) or the exact
-    minimum of the candidates' speeds.
+    The objective is `m / m_0` (`plate_mass`), the inequality `V / ((1 + margin) V_op) -
+    1 >= 0` with `V` the KS aggregate (default: a lower bound of the first critical
+    speed, so a conservative constraint) or the exact minimum of the candidates' speeds.
 
     **Arguments:** as `maximize_critical_speed`, and `operating_speed` (m/s, > 0),
     `margin` (>= 0, e.g. 0.15 for 15 %).

@@ -164,45 +164,42 @@ def sweep(
     whose output is not finite (a failed Newton solve's NaN) is kept, counted in
     `num_failed` and flagged in `failed`, never raised.
 
-    Several processes (hosts): call `jax.distributed.initialize(...)` and then
-    `sweep` with the same `fn` and `designs` in every process (checked). With the
-    default `devices=None` each device computes its shard of every chunk and every
-    process gets the whole result back; `devices=jax.local_devices()` runs
-    independent whole sweeps.
+    Several processes (hosts): call `jax.distributed.initialize(...)` and then `sweep`
+    with the same `fn` and `designs` in every process (checked). With the default
+    `devices=None` each device computes its shard of every chunk and every process gets
+    the whole result back; `devices=jax.local_devices()` runs independent whole sweeps.
 
     **Arguments:**
 
     - `fn`: `design -> pytree of arrays` for one design (e.g.
-      `jaxplate.critical_speed_function(...)`, `eqx.filter_grad` of it, or
-      `lambda d: jaxplate.build(d, 3).divergence_speeds()[0]`). Traced once.
-    - `designs`: the batch: a pytree (a `Design`) whose array leaves all carry the
-      same leading batch axis (`design_grid`); non-array leaves are static.
-    - `chunk_size`: designs per compiled call, rounded up to a multiple of the
-      device count and capped at the batch (rounded up likewise). Default: from
-      `memory_limit` if given, else 32 per device.
+      `jaxplate.critical_speed_function(...)`, `eqx.filter_grad` of it, or `lambda d:
+      jaxplate.build(d, 3).divergence_speeds()[0]`). Traced once.
+    - `designs`: the batch: a pytree (a `Design`) whose array leaves all carry the same
+      leading batch axis (`design_grid`); non-array leaves are static.
+    - `chunk_size`: designs per compiled call, rounded up to a multiple of the device
+      count and capped at the batch (rounded up likewise). Default: from `memory_limit`
+      if given, else 32 per device.
     - `memory_limit`: bytes per device one chunk may use, as XLA estimates it
-      (`memory_analysis()`: arguments, outputs, temporaries, code). Probe chunks of
-      1 and 8 designs per device are compiled, a line `fixed + k * per_design` is
-      fitted, and the chunk is the largest that fits (its estimate in
-      `stats["chunk_bytes"]`). It bounds the compiled program's device buffers, not
-      the host results. Ignored with `chunk_size`; without a memory report the
-      larger probe's size is used.
-    - `devices`: the devices to shard over (default `jax.devices()`, every host's
-      under `jax.distributed`); `[jax.devices()[0]]` runs unsharded.
+      (`memory_analysis()`: arguments, outputs, temporaries, code). Probe chunks of 1
+      and 8 designs per device are compiled, a line `fixed + k * per_design` is fitted,
+      and the chunk is the largest that fits (its estimate in `stats["chunk_bytes"]`).
+      It bounds the compiled program's device buffers, not the host results. Ignored
+      with `chunk_size`; without a memory report the larger probe's size is used.
+    - `devices`: the devices to shard over (default `jax.devices()`, every host's under
+      `jax.distributed`); `[jax.devices()[0]]` runs unsharded.
     - `method`: `"vmap"` (default, vectorised) or `"map"` (`jax.lax.map`, one design
-      after another in the same program): for work that depends on the design,
-      since `vmap` runs both branches of a batched `lax.cond` and a batched Newton
-      loop until its slowest design converges. `"map"` runs on one device in
-      effect: every device runs the whole chunk (`benchmarks/results/sweep.md`).
+      after another in the same program): for work that depends on the design, since
+      `vmap` runs both branches of a batched `lax.cond` and a batched Newton loop until
+      its slowest design converges. `"map"` runs on one device in effect: every device
+      runs the whole chunk (`benchmarks/results/sweep.md`).
     - `progress`: a tqdm bar on stderr (default True; the first process only).
 
     **Returns:** a `SweepResult` (`values`, `failed`, `num_failed`, `stats`).
 
-    **Raises:** `ValueError` for a `designs` without array leaves, with a scalar
-    leaf, leaves of different batch sizes, an empty batch or non-finite values
-    (naming the leaf and the batch indices), a bad `chunk_size` or `devices`,
-    a `memory_limit` below what one design per device needs, or designs that
-    differ between processes.
+    **Raises:** `ValueError` for a `designs` without array leaves, with a scalar leaf,
+    leaves of different batch sizes, an empty batch or non-finite values (naming the
+    leaf and the batch indices), a bad `chunk_size` or `devices`, a `memory_limit` below
+    what one design per device needs, or designs that differ between processes.
     """
     if not callable(fn):
         raise ValueError(f"`fn` must be a function design -> arrays, got {type(fn).__name__}.")
@@ -411,20 +408,18 @@ def design_grid(design, parameters: Mapping[str, object]):
     **Arguments:**
 
     - `design`: the base design (a `jaxplate.Design`, or any equinox pytree).
-    - `parameters`: `{path: values}`, path a dotted attribute path to a real array
-      leaf (`"plate.h"`, `"plate.a"`, `"fluid.rho"`, `"fluid.mach"`,
-      `"damping_ratio"`, `"inplane_loads[0]"` or `"plate.coefficients[1, 0]"` for
-      one entry of an array leaf, one index per axis),
-      values a non-empty 1-D sequence of finite numbers.
+    - `parameters`: `{path: values}`, path a dotted attribute path to a real array leaf
+      (`"plate.h"`, `"plate.a"`, `"fluid.rho"`, `"fluid.mach"`, `"damping_ratio"`,
+      `"inplane_loads[0]"` or `"plate.coefficients[1, 0]"` for one entry of an array
+      leaf, one index per axis), values a non-empty 1-D sequence of finite numbers.
 
     **Returns:** `(designs, shape)`: the stacked designs (every array leaf with a
     leading axis of `prod(shape)`) and the grid shape `tuple(len(v) for v in
     parameters.values())`.
 
-    **Raises:** `ValueError` for no parameters, an unknown path (listing the
-    fields there), a path that is not a real array leaf (e.g. an unset
-    `damping_ratio`), a path given twice, or values that are empty, not 1-D or
-    not finite.
+    **Raises:** `ValueError` for no parameters, an unknown path (listing the fields
+    there), a path that is not a real array leaf (e.g. an unset `damping_ratio`), a path
+    given twice, or values that are empty, not 1-D or not finite.
     """
     if not isinstance(parameters, Mapping) or not parameters:
         raise ValueError("`parameters` must be a non-empty dict {path: values}, e.g. "

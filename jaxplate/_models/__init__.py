@@ -1,4 +1,3 @@
 """Internal: designs and the linear and reduced models built from them.
 
-The public names are re-exported by `jaxplate`; README.md ("Layout") lists
-the modules."""
+The public names are re-exported by `jaxplate`; README.md ("Layout") lists the modules."""

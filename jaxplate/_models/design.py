@@ -44,16 +44,15 @@ class Design(eqx.Module):
 
     - `plate`: the plate, any `jaxplate.AbstractPlate` (geometry and material):
       `jaxplate.Plate`, `jaxplate.LaminatedPlate`, ...
-    - `fluid`: a fluid model (`jaxplate.PotentialFlow`, `jaxplate.PistonTheory`),
-      or None for a plate in vacuo (default).
-    - `damping_ratio`: modal structural damping ratio of the dry modes, a scalar
-      `>= 0` (`structural_damping`); None (default) for an undamped structure.
+    - `fluid`: a fluid model (`jaxplate.PotentialFlow`, `jaxplate.PistonTheory`), or
+      None for a plate in vacuo (default).
+    - `damping_ratio`: modal structural damping ratio of the dry modes, a scalar `>= 0`
+      (`structural_damping`); None (default) for an undamped structure.
     - `inplane_loads`: `(Nx, Ny)`, uniform in-plane forces per length, N/m, tension
       positive (`geometric_stiffness`); None (default) for none.
-    - `edges`: in-plane edge condition of the von Karman terms, `"movable"` (the
-      seed's, default) or `"immovable"` (plates only). Static metadata.
-    - `curvature`: `(kx, ky)` of a shallow shell, 1/m; None (default) for a flat
-      plate.
+    - `edges`: in-plane edge condition of the von Karman terms, `"movable"` (the seed's,
+      default) or `"immovable"` (plates only). Static metadata.
+    - `curvature`: `(kx, ky)` of a shallow shell, 1/m; None (default) for a flat plate.
 
     Array fields (including those of `plate` and `fluid`) are pytree leaves: they
     are what `jax.grad` differentiates and `jax.vmap` maps over. Mode counts live

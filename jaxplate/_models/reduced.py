@@ -4,25 +4,22 @@ SI form, `theta` the modal amplitudes (m):
 
     M theta'' + (C + V Cv) theta' + (Ks + V^2 Kv) theta + R_nl(theta) = 0,
 
-with the terms of `LinearModel` (`Ks` holding a shell's linear membrane stiffness)
-and `R_nl` the von Karman quadratic + cubic force. It is solved in nondimensional
-variables
+with the terms of `LinearModel` (`Ks` holding a shell's linear membrane stiffness) and
+`R_nl` the von Karman quadratic + cubic force. It is solved in nondimensional variables
 
     tau = omega_11 t,    q = theta / h,    p = dq/dtau,
 
-with `omega_11` the first dry frequency and `h` the thickness, dividing the
-equations by `m_ref h omega_11^2`, `m_ref = rho_p h a b / 4` (the generalised mass
-of one mode). Then
+with `omega_11` the first dry frequency and `h` the thickness, dividing the equations by
+`m_ref h omega_11^2`, `m_ref = rho_p h a b / 4` (the generalised mass of one mode). Then
 
     Mh q'' + Ch(V) q' + Kh(V) q + Nh(q) = 0,
     Mh = M / m_ref,  Ch = (C + V Cv) / (m_ref omega),  Kh = K(V) / (m_ref omega^2),
     Nh(q) = R_nl(h q) / (m_ref h omega^2),
 
-and in first-order form `z' = Gamma z + N(z)`, `z = (q, p)`,
-`Gamma = [[0, I], [-Mh^-1 Kh, -Mh^-1 Ch]]`, `N = (0, -Mh^-1 Nh(q))`.
-For the undamped seed model the energy
-`H = p.Mh.p/2 + q.Kh(V).q/2 + Uh(q)` is conserved (the gyroscopic force does no
-work), `Uh(q) = U(h q) / (m_ref h^2 omega^2)`.
+and in first-order form `z' = Gamma z + N(z)`, `z = (q, p)`, `Gamma = [[0, I], [-Mh^-1
+Kh, -Mh^-1 Ch]]`, `N = (0, -Mh^-1 Nh(q))`. For the undamped seed model the energy `H =
+p.Mh.p/2 + q.Kh(V).q/2 + Uh(q)` is conserved (the gyroscopic force does no work), `Uh(q)
+= U(h q) / (m_ref h^2 omega^2)`.
 """
 
 import itertools

@@ -10,10 +10,9 @@ in time `tau = time_scale * t` (`time_scale` in rad/s). Its first-order form
 
     Gamma(V) = [[0, I], [-Mh^-1 Kh(V), -Mh^-1 Ch(V)]],   N(z) = (0, -Mh^-1 Nh(q)),
 
-is built here once (`first_order_matrix`, `vector_field`, `jacobian`, and the
-spectrum in 1/s); every analysis stands on these. A concrete system implements
-`mass`, `damping`, `stiffness`, `nonlinear_force` and holds `mass_inv` and
-`time_scale`.
+is built here once (`first_order_matrix`, `vector_field`, `jacobian`, and the spectrum
+in 1/s); every analysis stands on these. A concrete system implements `mass`, `damping`,
+`stiffness`, `nonlinear_force` and holds `mass_inv` and `time_scale`.
 """
 
 import abc

@@ -349,9 +349,8 @@ def hypersingular_matrix(
 
     - `a`, `b`: plate side lengths (m).
     - `n1`: sine modes along `x`; `n2`: along `y` (default `n1`).
-    - `order`: Gauss points per direction on each triangle; default
-      `default_order(n1, n2)`, which reaches round-off (1e-13 to 2e-12 relative
-      to the largest entry).
+    - `order`: Gauss points per direction on each triangle; default `default_order(n1,
+      n2)`, which reaches round-off (1e-13 to 2e-12 relative to the largest entry).
 
     **Returns:** array of shape `(n1 * n2, n1 * n2)`.
 

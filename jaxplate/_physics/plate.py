@@ -30,21 +30,20 @@ class AbstractPlate(eqx.Module):
     mode `(i, j)` at index `(i - 1) ny + (j - 1)`:
 
     - `a`, `b`: lengths along and across the flow, m.
-    - `h`: the reference thickness, m (uniform, total laminate, or mean): the
-      length scale of amplitudes (`theta / h`).
+    - `h`: the reference thickness, m (uniform, total laminate, or mean): the length
+      scale of amplitudes (`theta / h`).
     - `mass_per_area`: the mean areal mass, kg/m^2.
-    - `D`: the reference flexural rigidity, N m, of the nondimensional groups
-      (`lambda = rho V^2 a^3 / D`).
-    - `mass_matrix(modes)`, `stiffness_matrix(modes)`: generalised mass (kg) and
-      bending stiffness (N/m) in the sine basis, by Galerkin (closed form where
-      one exists).
-    - `membrane_stiffness()`: the in-plane stiffness `A` (N/m), a 3 x 3 matrix in
-      Voigt order `(xx, yy, xy)`, used by the von Karman terms and the shell's
-      membrane stiffness.
-    - `checked()`: the same plate with its validity enforced where values are
-      traced (`eqx.error_if`).
-    - `parameters()`: scalar parameters by name, for tables of values and of
-      derivatives (`Design.parameters`).
+    - `D`: the reference flexural rigidity, N m, of the nondimensional groups (`lambda =
+      rho V^2 a^3 / D`).
+    - `mass_matrix(modes)`, `stiffness_matrix(modes)`: generalised mass (kg) and bending
+      stiffness (N/m) in the sine basis, by Galerkin (closed form where one exists).
+    - `membrane_stiffness()`: the in-plane stiffness `A` (N/m), a 3 x 3 matrix in Voigt
+      order `(xx, yy, xy)`, used by the von Karman terms and the shell's membrane
+      stiffness.
+    - `checked()`: the same plate with its validity enforced where values are traced
+      (`eqx.error_if`).
+    - `parameters()`: scalar parameters by name, for tables of values and of derivatives
+      (`Design.parameters`).
 
     Every array field is a pytree leaf: `jax.grad` differentiates results with
     respect to all of them.

@@ -49,9 +49,8 @@ def symmetric_generalized_eigh(k, m):
 def dry_modes(plate: AbstractPlate, modes) -> tuple[Float[Array, " n"], Float[Array, "n n"]]:
     """In-vacuo frequencies (rad/s, ascending) and `Ms`-orthonormal mode shapes.
 
-    The eigenpairs of `Ks x = omega^2 Ms x` with the plate's own matrices
-    (`X^T Ms X = I`, columns in the sine basis). Differentiable for distinct
-    frequencies.
+    The eigenpairs of `Ks x = omega^2 Ms x` with the plate's own matrices (`X^T Ms X =
+    I`, columns in the sine basis). Differentiable for distinct frequencies.
     """
     mu, x = symmetric_generalized_eigh(plate.stiffness_matrix(modes), plate.mass_matrix(modes))
     return jnp.sqrt(mu), x
@@ -192,16 +191,14 @@ def geometric_stiffness(plate: AbstractPlate, modes, nx, ny) -> Float[Array, "n 
 def shell_stiffness(plate: AbstractPlate, modes, curvature) -> Float[Array, "n n"]:
     """Linear membrane stiffness of a shallow shell with curvatures `(kx, ky)` (1/m).
 
-    The linear part of the Marguerre/Donnell compatibility source,
-    `-kx w_yy - ky w_xx = sum c_rs theta_rs psi_rs` with
-    `c_rs = kx (s pi/b)^2 + ky (r pi/a)^2`, has the Navier solution
-    `F = sum g_rs c_rs theta_rs psi_rs` (`airy_factor`; `g = E h / k^4` for an
-    isotropic membrane), whose load `kx F_yy + ky F_xx` gives
-    `Kc = (a b / 4) diag(g_rs c_rs^2)`, N/m (Leissa 1973, NASA SP-288, shallow
-    shells with shear-diaphragm edges; the linear term of
-    `jaxplate.VonKarmanTerms`, see `_physics/vonkarman/base.py`). Zero for a flat plate.
-    The membrane is taken as specially orthotropic (`A16 = A26 = 0`, warned about
-    otherwise: `check_membrane`).
+    The linear part of the Marguerre/Donnell compatibility source, `-kx w_yy - ky w_xx =
+    sum c_rs theta_rs psi_rs` with `c_rs = kx (s pi/b)^2 + ky (r pi/a)^2`, has the
+    Navier solution `F = sum g_rs c_rs theta_rs psi_rs` (`airy_factor`; `g = E h / k^4`
+    for an isotropic membrane), whose load `kx F_yy + ky F_xx` gives `Kc = (a b / 4)
+    diag(g_rs c_rs^2)`, N/m (Leissa 1973, NASA SP-288, shallow shells with
+    shear-diaphragm edges; the linear term of `jaxplate.VonKarmanTerms`, see
+    `_physics/vonkarman/base.py`). Zero for a flat plate. The membrane is taken as
+    specially orthotropic (`A16 = A26 = 0`, warned about otherwise: `check_membrane`).
     """
     k = as_real(curvature)
     mx, my = mode_shape(modes)
@@ -228,8 +225,7 @@ def membrane_compliance(plate: AbstractPlate) -> tuple[Array, Array, Array, Arra
 
 def airy_factor(plate: AbstractPlate, alpha2, beta2) -> Array:
     """`g = 1 / (a22 alpha^4 + (2 a12 + a66) alpha^2 beta^2 + a11 beta^4)`, N m^3: the
-    Airy coefficient `F = g S` of one Fourier component `S` of the compatibility
-    source.
+    Airy coefficient `F = g S` of one Fourier component `S` of the compatibility source.
 
     The compatibility equation of a specially orthotropic membrane (`A16 = A26 =
     0`), `a22 F_xxxx + (2 a12 + a66) F_xxyy + a11 F_yyyy = S` with `a* = inv(A)`

@@ -4,17 +4,16 @@ Per direction, on `s = 2 x / L - 1`,
 
     phi_n(x) = sqrt(2 / pi) sqrt(1 - s^2) U_n(s),   n = 0 ... N1 - 1,
 
-(`U_n` Chebyshev of the second kind). With `s = cos(t)`, `phi_n = sqrt(2/pi)
-sin((n + 1) t)`. The factor `sqrt(2/pi)` makes the 1-D hypersingular operator's
-Galerkin matrix the identity times `-(n + 1)` on `[-1, 1]`
-(`(1/pi) f.p. int sqrt(1 - t^2) U_n(t) / (s - t)^2 dt = -(n + 1) U_n(s)` and
-`int sqrt(1 - s^2) U_m U_n ds = (pi/2) delta_mn`); the 2-D matrix is not diagonal
-and its condition number grows about like `N1`, as the sine basis's. The 2-D mode
-`chi_(i,j) = phi_i(x) phi_j(y)` sits at index `i * N1 + j`. These modes behave like
-`sqrt(distance)` at the edge, as the true potential jump does (DESIGN.md section
-2.4), so the fluid converges far faster in `N1` than the sine basis's `O(1/N1)`
-(geometrically at first, then algebraically near 1e-8: the product modes miss the
-corner singularity). They vanish on the edge, so the weak form of the hypersingular
+(`U_n` Chebyshev of the second kind). With `s = cos(t)`, `phi_n = sqrt(2/pi) sin((n + 1)
+t)`. The factor `sqrt(2/pi)` makes the 1-D hypersingular operator's Galerkin matrix the
+identity times `-(n + 1)` on `[-1, 1]` (`(1/pi) f.p. int sqrt(1 - t^2) U_n(t) / (s -
+t)^2 dt = -(n + 1) U_n(s)` and `int sqrt(1 - s^2) U_m U_n ds = (pi/2) delta_mn`); the
+2-D matrix is not diagonal and its condition number grows about like `N1`, as the sine
+basis's. The 2-D mode `chi_(i,j) = phi_i(x) phi_j(y)` sits at index `i * N1 + j`. These
+modes behave like `sqrt(distance)` at the edge, as the true potential jump does
+(DESIGN.md section 2.4), so the fluid converges far faster in `N1` than the sine basis's
+`O(1/N1)` (geometrically at first, then algebraically near 1e-8: the product modes miss
+the corner singularity). They vanish on the edge, so the weak form of the hypersingular
 operator applies (Maue 1949; Nedelec 2001, Thm. 3.4.2):
 
     A[p, q] = -(1/4 pi) int int grad chi_p . grad chi_q / r.

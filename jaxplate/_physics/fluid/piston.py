@@ -39,11 +39,10 @@ class PistonTheory(AbstractFluid):
     sine modes `psi_s` gives
 
     - `speed_stiffness Kv = (rho / beta) <psi_s, d/dx psi_r>`, skew-symmetric
-      (integration by parts; the modes vanish on the edges): `V^2 Kv` is the
-      aerodynamic stiffness, a non-conservative (circulatory) force;
-    - `speed_damping Cv = (rho / beta) ((M^2 - 2)/(M^2 - 1)) <psi_s, psi_r>`,
-      symmetric, positive definite for `M > sqrt 2` (zero when
-      `aerodynamic_damping=False`);
+      (integration by parts; the modes vanish on the edges): `V^2 Kv` is the aerodynamic
+      stiffness, a non-conservative (circulatory) force;
+    - `speed_damping Cv = (rho / beta) ((M^2 - 2)/(M^2 - 1)) <psi_s, psi_r>`, symmetric,
+      positive definite for `M > sqrt 2` (zero when `aerodynamic_damping=False`);
     - `added_mass = 0` (piston theory is quasi-steady).
 
     The model is not conservative and has no static divergence (`Kv` is skew); the

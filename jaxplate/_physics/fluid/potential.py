@@ -33,12 +33,11 @@ class PotentialFlow(AbstractFluid):
     **Arguments:**
 
     - `rho`: fluid density, kg/m^3 (default water, 1000).
-    - `circulation_modes`: `N1`, circulation modes per direction (`N1 x N1` modes
-      for `gamma`). The fluid converges more slowly than the plate: use
-      `N1 >= 2 Ns`.
+    - `circulation_modes`: `N1`, circulation modes per direction (`N1 x N1` modes for
+      `gamma`). The fluid converges more slowly than the plate: use `N1 >= 2 Ns`.
     - `basis`: the circulation basis (default `SineBasis()`, the seed's).
-    - `sound_speed`: m/s, only to label speeds by a Mach number (default 1480,
-      water); the model itself is incompressible.
+    - `sound_speed`: m/s, only to label speeds by a Mach number (default 1480, water);
+      the model itself is incompressible.
 
     **Raises:** `ValueError` for a `rho` or `sound_speed` that is not a finite
     positive number (a bool or text included), `modes < 1`; under a transform

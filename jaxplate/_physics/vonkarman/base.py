@@ -1,9 +1,8 @@
 """The von Karman membrane terms: cubic (plate) and quadratic/linear (shallow shell).
 
-For `w = sum theta_ij psi_ij`, `psi_ij = sin(i pi x/a) sin(j pi y/b)`, the Airy
-stress function `F` solves the compatibility equation (von Karman 1910;
-Marguerre/Donnell form for a shallow shell, Chia 1980, "Nonlinear analysis of
-plates", ch. 1 and 6)
+For `w = sum theta_ij psi_ij`, `psi_ij = sin(i pi x/a) sin(j pi y/b)`, the Airy stress
+function `F` solves the compatibility equation (von Karman 1910; Marguerre/Donnell form
+for a shallow shell, Chia 1980, "Nonlinear analysis of plates", ch. 1 and 6)
 
     (1/(E h)) lap^2 F = w_xy^2 - w_xx w_yy - kx w_yy - ky w_xx,
 
@@ -29,52 +28,47 @@ balanced laminates): `vonkarman_terms` warns for a concrete plate where they are
 ~0. The bending side is the plate's own `stiffness_matrix`; a variable-thickness
 plate enters here with its mean membrane stiffness.
 
-Sign conventions. `w`, `q` and the curvatures share the `+z` axis: `kx = z0_xx`, `ky
-= z0_yy` of the initial rise `z0(x, y)` of the middle surface (Marguerre's `2 z0_xy
-w_xy - z0_xx w_yy - z0_yy w_xx` with `z0_xy = 0`), so `kx > 0` when the centre of
-curvature lies on the `+z` side; equivalently Donnell's strains `eps_x = u_x +
-w_x^2/2 - kx w`, `eps_y = v_y + w_y^2/2 - ky w`, `gamma = u_y + v_x + w_x w_y`
-(Ventsel & Krauthammer 2001). `F` gives `Nx = F_yy`, `Ny = F_xx`, `Nxy = -F_xy`
-(positive in tension).
+Sign conventions. `w`, `q` and the curvatures share the `+z` axis: `kx = z0_xx`, `ky =
+z0_yy` of the initial rise `z0(x, y)` of the middle surface (Marguerre's `2 z0_xy w_xy -
+z0_xx w_yy - z0_yy w_xx` with `z0_xy = 0`), so `kx > 0` when the centre of curvature
+lies on the `+z` side; equivalently Donnell's strains `eps_x = u_x + w_x^2/2 - kx w`,
+`eps_y = v_y + w_y^2/2 - ky w`, `gamma = u_y + v_x + w_x w_y` (Ventsel & Krauthammer
+2001). `F` gives `Nx = F_yy`, `Ny = F_xx`, `Nxy = -F_xy` (positive in tension).
 
 The stress function (the seed's particular solution `F_p`):
 
-- the quadratic source `S_c = w_xy^2 - w_xx w_yy` is a finite cosine series `sum
-  S_pq cos(p pi x/a) cos(q pi y/b)`, `p = 0..2 nx`, `q = 0..2 ny`, with `S_00 = 0`
-  (it integrates to zero on a simply supported plate), so `F_c = E h sum S_pq /
-  k_pq^4 cos cos`, `k_pq^2 = (p pi/a)^2 + (q pi/b)^2` (Chu & Herrmann 1956; Chia
-  1980, ch. 3).
-- the linear shell source `-kx w_yy - ky w_xx = sum c_ij theta_ij psi_ij`, `c_ij = kx
-  (j pi/b)^2 + ky (i pi/a)^2`, has the Navier solution `F_s = E h sum c_ij theta_ij
-  / k_ij^4 psi_ij` (shear-diaphragm edges).
+- the quadratic source `S_c = w_xy^2 - w_xx w_yy` is a finite cosine series `sum S_pq
+  cos(p pi x/a) cos(q pi y/b)`, `p = 0..2 nx`, `q = 0..2 ny`, with `S_00 = 0` (it
+  integrates to zero on a simply supported plate), so `F_c = E h sum S_pq / k_pq^4 cos
+  cos`, `k_pq^2 = (p pi/a)^2 + (q pi/b)^2` (Chu & Herrmann 1956; Chia 1980, ch. 3).
+- the linear shell source `-kx w_yy - ky w_xx = sum c_ij theta_ij psi_ij`, `c_ij = kx (j
+  pi/b)^2 + ky (i pi/a)^2`, has the Navier solution `F_s = E h sum c_ij theta_ij /
+  k_ij^4 psi_ij` (shear-diaphragm edges).
 
 Edges (in-plane conditions):
 
-- `"movable"`: `F = F_p`. Cosine `F_c` has no shear and no net normal force on any
-  edge; the edges stay straight (see below).
-- `"immovable"` (plates only): add uniform forces, `F_g = Nx y^2/2 + Ny x^2/2`. The
-  mean strains from the Airy forces, `int int eps_x = a b (Nx - nu Ny)/(E h)` (the
-  `F_c` terms integrate to zero on the edges), and from the kinematics, `int int
-  eps_x = int int (u_x + w_x^2/2)`, with zero mean displacement between opposite
-  edges give `Nx - nu Ny = E h ex`, `Ny - nu Nx = E h ey`, `ex = (1/(a b)) int int
-  w_x^2/2 = (1/8) sum theta_ij^2 (i pi/a)^2` (and `ey` alike), so `Nx = E h (ex + nu
-  ey)/(1 - nu^2)`, `Ny = E h (ey + nu ex)/(1 - nu^2)` (Chu & Herrmann 1956). The
-  x-average of the compatibility equation shows that `u(a, y) - u(0, y)` does not
-  depend on `y` for the cosine `F_c`: the edges stay straight and the averaged
-  condition holds pointwise. The load is `R += (a b/4) (Nx (i pi/a)^2 + Ny (j
-  pi/b)^2) theta`.
+- `"movable"`: `F = F_p`. Cosine `F_c` has no shear and no net normal force on any edge;
+  the edges stay straight (see below).
+- `"immovable"` (plates only): add uniform forces, `F_g = Nx y^2/2 + Ny x^2/2`. The mean
+  strains from the Airy forces, `int int eps_x = a b (Nx - nu Ny)/(E h)` (the `F_c`
+  terms integrate to zero on the edges), and from the kinematics, `int int eps_x = int
+  int (u_x + w_x^2/2)`, with zero mean displacement between opposite edges give `Nx - nu
+  Ny = E h ex`, `Ny - nu Nx = E h ey`, `ex = (1/(a b)) int int w_x^2/2 = (1/8) sum
+  theta_ij^2 (i pi/a)^2` (and `ey` alike), so `Nx = E h (ex + nu ey)/(1 - nu^2)`, `Ny =
+  E h (ey + nu ex)/(1 - nu^2)` (Chu & Herrmann 1956). The x-average of the compatibility
+  equation shows that `u(a, y) - u(0, y)` does not depend on `y` for the cosine `F_c`:
+  the edges stay straight and the averaged condition holds pointwise. The load is `R +=
+  (a b/4) (Nx (i pi/a)^2 + Ny (j pi/b)^2) theta`.
 
-Potential. For a plate `R = grad U`, `U = (E h/2) sum_pq n_pq S_pq^2/k_pq^4 (+ (a b
-E h/(2 (1 - nu^2))) (ex^2 + 2 nu ex ey + ey^2) for immovable edges)`, `n_pq = int
-int cos^2 cos^2 = (a b/4)(1 + [p = 0])(1 + [q = 0])`: `int int F dS_c[w; v] = -int
-int L(F, w) v` holds for any `F` because every boundary term vanishes on the edges.
-`U >= 0`.
+Potential. For a plate `R = grad U`, `U = (E h/2) sum_pq n_pq S_pq^2/k_pq^4 (+ (a b E
+h/(2 (1 - nu^2))) (ex^2 + 2 nu ex ey + ey^2) for immovable edges)`, `n_pq = int int
+cos^2 cos^2 = (a b/4)(1 + [p = 0])(1 + [q = 0])`: `int int F dS_c[w; v] = -int int L(F,
+w) v` holds for any `F` because every boundary term vanishes on the edges. `U >= 0`.
 
 Shells. With the two particular solutions the strong form is not a gradient: its
-quadratic part `-int int kx F_c,yy + ky F_c,xx` pairs the cosine `F_c` with sine
-modes and breaks Betti's reciprocity by edge terms. jaxplate uses the conservative
-form with potential `U = 1/2 <F_c, S_c> + <F_s, S_c> + 1/2 <F_s, S_s>`, whose
-gradient is
+quadratic part `-int int kx F_c,yy + ky F_c,xx` pairs the cosine `F_c` with sine modes
+and breaks Betti's reciprocity by edge terms. jaxplate uses the conservative form with
+potential `U = 1/2 <F_c, S_c> + <F_s, S_c> + 1/2 <F_s, S_s>`, whose gradient is
 
     R = -int int (L(F_c + F_s, w) + kx F_s,yy + ky F_s,xx) psi_nm
         + (E h c_nm / k_nm^4) int int S_c psi_nm,

@@ -102,15 +102,14 @@ def vonkarman_terms(
 ) -> AbstractVonKarmanTerms:
     """Build the von Karman membrane terms for `modes x modes` (or `nx x ny`) sine modes.
 
-    The dense tensor is the seed's `alpha^(n1,n2)_{lm r1r2 p1p2}` (Chu & Herrmann
-    1956; Chia 1980), built from the exact cosine coefficients
-    of the compatibility source and fully symmetrised, so that
-    `U = T q^4/4` and `R = T q^3`; it has `N^4` entries, `N = nx ny`. The
-    matrix-free variant holds only the plate and evaluates by exact grid
-    transforms, `O(nx ny (nx + ny))` per call. Both agree to round-off. The
-    terms are Galerkin in an orthogonal basis, so those of an `nx x ny` set are
-    those of any larger set restricted to it. See the module docstring for the
-    equations, sign conventions and edge conditions.
+    The dense tensor is the seed's `alpha^(n1,n2)_{lm r1r2 p1p2}` (Chu & Herrmann 1956;
+    Chia 1980), built from the exact cosine coefficients of the compatibility source and
+    fully symmetrised, so that `U = T q^4/4` and `R = T q^3`; it has `N^4` entries, `N =
+    nx ny`. The matrix-free variant holds only the plate and evaluates by exact grid
+    transforms, `O(nx ny (nx + ny))` per call. Both agree to round-off. The terms are
+    Galerkin in an orthogonal basis, so those of an `nx x ny` set are those of any
+    larger set restricted to it. See the module docstring for the equations, sign
+    conventions and edge conditions.
 
     **Arguments:**
 
