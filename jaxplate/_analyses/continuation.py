@@ -17,16 +17,15 @@ Methods*, 1990, ch. 2 and 9; Doedel, *AUTO* notes, sec. 2):
   by the point on the bound (`RESULTS.left_parameter_range`); at `max_points`
   points it stops with `RESULTS.max_steps_reached`.
 
-Events between consecutive points come from test functions (Allgower & Georg,
-sec. 8.1; Govaerts 2000, sec. 3.1): a fold where the tangent's `p` component
-changes sign, a branch point where `det [[F_u, F_p], [t^T]]` changes sign (it
-keeps its sign through folds). Each is located by a secant (Illinois) iteration
-along the segment between the two points, each iterate a corrected point of the
-branch in a local parametrisation (Rheinboldt 1986, PITCON: the coordinate that
-changes most along the segment held fixed). When the problem provides
-`stability`, changes of its unstable counts are located by bisection and named
-with `EVENTS` (an increase of the real count is a `divergence`, its decrease a
-`restabilisation`, ...).
+Events between consecutive points come from test functions (Allgower & Georg, sec. 8.1;
+Govaerts 2000, sec. 3.1): a fold where the tangent's `p` component changes sign, a
+branch point where `det [[F_u, F_p], [t^T]]` changes sign (it keeps its sign through
+folds). Each is located by a secant (Illinois) iteration along the segment between the
+two points, each iterate a corrected point of the branch in a local parametrisation
+(Rheinboldt 1986, PITCON: the coordinate that changes most along the segment held
+fixed). When the problem provides `stability`, changes of its unstable counts are
+located by bisection and named with `EVENTS` (an increase of the real count is a
+`divergence`, its decrease a `restabilisation`, ...).
 
 The solver is `init / step / terminate` (as `optimistix.AbstractIterativeSolver`),
 run by one jitted `lax.while_loop` that fills fixed-size buffers. Event location
@@ -74,19 +73,11 @@ class AbstractContinuationProblem(eqx.Module):
         """Unstable counts `(real, complex)` at `(u, p)`, or None."""
 
     def stability_batch(self, us, ps) -> list:
-        """`stability` at several points, `us` `(S, n)` and `ps` `(S,)` (concrete):
-        a list of what `stability` returns. The default calls `stability` per point;
-        a problem whose counts come from one batched computation (one eigenvalue
-        sweep) overrides it with the same values."""
+        """`stability` at the points `us` `(S, n)`, `ps` `(S,)`: a list of its values."""
         return [self.stability(u, p) for u, p in zip(us, ps)]
 
     def stability_event(self, before: tuple, after: tuple, onset: str) -> str:
-        """The `EVENTS` name of a change of the counts from `before` to `after`.
-
-        The default reads them as eigenvalues of an equilibrium (divergence,
-        `onset`, ...); a problem whose counts mean something else (Floquet
-        multipliers of periodic orbits) overrides it.
-        """
+        """The `EVENTS` name of a change of the counts (default: an equilibrium's)."""
         return transition_kind(before, after, False, onset == "hopf",
                          onset == "coupled_mode_flutter")
 
@@ -108,9 +99,7 @@ class BranchEvent(eqx.Module):
 
     def to_dict(self) -> dict:
         return {
-            "name": self.name,
-            "index": int(self.index),
-            "parameter": float(self.parameter),
+            "name": self.name, "index": int(self.index), "parameter": float(self.parameter),
             "state": np.asarray(self.state).tolist(),
         }
 
@@ -156,17 +145,14 @@ class Branch(eqx.Module):
             return None if a is None else np.asarray(a).tolist()
 
         return {
-            "result": result_name(self.result),
-            "message": result_message(self.result),
-            "num_points": int(self.num_points),
-            "num_rejected": int(self.num_rejected),
+            "result": result_name(self.result), "message": result_message(self.result),
+            "num_points": int(self.num_points), "num_rejected": int(self.num_rejected),
             "parameter": np.asarray(self.parameter).tolist(),
             "states": np.asarray(self.states).tolist(),
             "tangents": np.asarray(self.tangents).tolist(),
             "newton_steps": np.asarray(self.newton_steps).tolist(),
             "real_unstable": opt(self.real_unstable),
-            "complex_unstable": opt(self.complex_unstable),
-            "stable": opt(self.stable),
+            "complex_unstable": opt(self.complex_unstable), "stable": opt(self.stable),
             "events": [e.to_dict() for e in self.events],
         }
 
@@ -235,25 +221,16 @@ class PseudoArclength(eqx.Module):
                 "turns cannot be told from a reversal of the tangent."
             )
 
-    # The pieces, each a pure function of arrays (jitted by the callers).
-
     def correct(self, problem, guess, normal, offset, args):
-        """Newton on `F(x) = 0`, `<normal, x> = offset` from `guess`.
-
-        **Returns:** `(x, ok, num_steps, finite)`.
-        """
+        """Newton on `F(x) = 0`, `<normal, x> = offset`: `(x, ok, num_steps, finite)`."""
 
         def fn(x, a):
             u, p = _split(x)
             return jnp.concatenate([problem.residual(u, p, a), (normal @ x - offset)[None]])
 
         sol = optx.root_find(
-            fn,
-            optx.Newton(rtol=self.rtol, atol=self.atol),
-            guess,
-            args=args,
-            max_steps=self.max_newton_steps,
-            throw=False,
+            fn, optx.Newton(rtol=self.rtol, atol=self.atol), guess, args=args,
+            max_steps=self.max_newton_steps, throw=False,
         )
         x = sol.value
         finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(fn(x, args)))
@@ -261,8 +238,8 @@ class PseudoArclength(eqx.Module):
         return x, ok, sol.stats["num_steps"], finite
 
     def tangent(self, problem, x, reference, args):
-        """Unit null vector of `[F_u F_p]` at `x` oriented by `reference`, and the
-        branch-point test function `det [[F_u, F_p], [t^T]]`."""
+        """The unit null vector of `[F_u F_p]` oriented by `reference`, and `det [[F_u,
+        F_p], [t^T]]`."""
         jac = jax.jacfwd(lambda y: problem.residual(*_split(y), args))(x)
         q, _ = jnp.linalg.qr(jac.T, mode="complete")
         t = q[:, -1]
@@ -271,9 +248,7 @@ class PseudoArclength(eqx.Module):
         return t, sign * jnp.exp(logdet)
 
     def point_at(self, problem, guess, normal, offset, reference, args):
-        """The branch point in the hyperplane `<normal, y> = offset` nearest `guess`,
-        its tangent (oriented by `reference`) and branch-point test function: the
-        evaluations of event location."""
+        """The corrected point on `<normal, y> = offset`, its tangent and determinant."""
         y, ok, _, _ = correct_on_hyperplane(self, problem, guess, normal, offset, args)
         ty, det = branch_tangent(self, problem, y, reference, args)
         return y, ok, ty, det
@@ -290,17 +265,9 @@ class PseudoArclength(eqx.Module):
         points = jnp.zeros((max_points, m), x0.dtype).at[0].set(x)
         tangents = jnp.zeros((max_points, m), x0.dtype).at[0].set(t)
         return _State(
-            x=x,
-            tangent=t,
-            ds=jnp.asarray(ds, x0.dtype),
-            num_points=jnp.array(1),
-            num_rejected=jnp.array(0),
-            overshoot=x,
-            at_bound=jnp.array(False),
-            start=start,
-            points=points,
-            tangents=tangents,
-            dets=jnp.zeros(max_points, x0.dtype).at[0].set(det),
+            x=x, tangent=t, ds=jnp.asarray(ds, x0.dtype), num_points=jnp.array(1),
+            num_rejected=jnp.array(0), overshoot=x, at_bound=jnp.array(False), start=start,
+            points=points, tangents=tangents, dets=jnp.zeros(max_points, x0.dtype).at[0].set(det),
             newton_steps=jnp.zeros(max_points, int).at[0].set(steps),
         )
 
@@ -334,45 +301,25 @@ class PseudoArclength(eqx.Module):
             return jnp.where(accept, buf.at[k].set(value), buf)
 
         return _State(
-            x=jnp.where(accept, y, x),
-            tangent=jnp.where(accept, ty, t),
-            ds=ds_next,
+            x=jnp.where(accept, y, x), tangent=jnp.where(accept, ty, t), ds=ds_next,
             num_points=k + accept.astype(k.dtype),
             num_rejected=state.num_rejected + rejected.astype(k.dtype),
-            overshoot=jnp.where(outside, y, jnp.where(accept, y, x)),
-            at_bound=accept & to_bound,
-            start=state.start,
-            points=put(state.points, y),
-            tangents=put(state.tangents, ty),
-            dets=put(state.dets, det),
-            newton_steps=put(state.newton_steps, steps),
+            overshoot=jnp.where(outside, y, jnp.where(accept, y, x)), at_bound=accept & to_bound,
+            start=state.start, points=put(state.points, y), tangents=put(state.tangents, ty),
+            dets=put(state.dets, det), newton_steps=put(state.newton_steps, steps),
         )
 
     def terminate(self, state: _State, limits: _Limits, max_points: int):
-        result = RESULTS.where(
-            state.start != RESULTS.successful,
-            state.start,
-            RESULTS.where(
-                state.at_bound,
-                RESULTS.left_parameter_range,
-                RESULTS.where(
-                    state.num_points >= max_points,
-                    RESULTS.max_steps_reached,
-                    RESULTS.where(
-                        state.ds < limits.ds_min, RESULTS.step_size_too_small,
-                        RESULTS.successful
-                    ),
-                ),
-            ),
-        )
+        result = RESULTS.where(state.ds < limits.ds_min, RESULTS.step_size_too_small,
+                               RESULTS.successful)
+        result = RESULTS.where(state.num_points >= max_points, RESULTS.max_steps_reached, result)
+        result = RESULTS.where(state.at_bound, RESULTS.left_parameter_range, result)
+        result = RESULTS.where(state.start != RESULTS.successful, state.start, result)
         return result != RESULTS.successful, result
 
 
-# The corrector and the tangent as nested programs: jax keeps the trace of a jitted
-# function per argument types, so `init` and `step` (and `point_at`, and callers'
-# programs with the same shapes) share one trace of each instead of tracing the
-# Newton solve again (~0.2 s a trace, paid on every run: a hit in the persistent
-# compilation cache still needs the trace to form its key). Same values.
+# The corrector and the tangent as nested programs, so that `init`, `step` and
+# `point_at` share one trace of each.
 @_program_store.stored
 def correct_on_hyperplane(solver, problem, guess, normal, offset, args):
     return solver.correct(problem, guess, normal, offset, args)
@@ -410,12 +357,8 @@ def _point_at(solver, problem, guess, normal, offset, reference, args):
 
 
 def _locate_root(fun, f_lo, f_hi, tol, max_iter=60):
-    """Illinois (modified regula falsi) on `[0, 1]` for a sign change of `fun`
-    (`fun(0) = f_lo`, `fun(1) = f_hi`; None where it cannot be evaluated, then a
-    bisection step).
-
-    **Returns:** the iterate of smallest `|fun|`.
-    """
+    """Illinois (regula falsi) on `[0, 1]` for a sign change of `fun` (None where it
+    cannot be evaluated: a bisection step); returns the iterate of smallest `|fun|`."""
     lo, hi = 0.0, 1.0
     best = (abs(f_lo), lo) if abs(f_lo) <= abs(f_hi) else (abs(f_hi), hi)
     side = 0
@@ -476,11 +419,9 @@ def _events(solver, problem, args, points, tangents, dets, counts, onset):
     n = points.shape[1] - 1
 
     for k in range(points.shape[0] - 1):
-        # Points of the segment by local parametrisation (Rheinboldt's PITCON): the
-        # coordinate `i` that changes most along the chord is fixed at
-        # `x_k[i] + sigma chord[i]`, `sigma` in [0, 1], from the chord's point. Unlike
-        # hyperplanes normal to the chord, these do not cut a branch crossing this
-        # one at a branch point (e.g. the trivial branch at a pitchfork's tip).
+        # Local parametrisation (PITCON): the coordinate `i` that changes most is fixed
+        # at `x_k[i] + sigma chord[i]`; unlike hyperplanes normal to the chord, these do
+        # not cut a branch crossing this one at a branch point.
         x0 = points[k]
         chord = points[k + 1] - x0
         i = int(np.argmax(np.abs(chord)))
@@ -533,20 +474,9 @@ def _events(solver, problem, args, points, tangents, dets, counts, onset):
 
 @with_throw
 def continuation(
-    problem: AbstractContinuationProblem,
-    u0,
-    p0,
-    *,
-    ds: float,
-    p_min: float,
-    p_max: float,
-    ds_min: float | None = None,
-    ds_max: float | None = None,
-    max_points: int = 200,
-    direction: int = 1,
-    args=None,
-    solver: PseudoArclength | None = None,
-    onset: str = "hopf",
+    problem: AbstractContinuationProblem, u0, p0, *, ds: float, p_min: float, p_max: float,
+    ds_min: float | None = None, ds_max: float | None = None, max_points: int = 200,
+    direction: int = 1, args=None, solver: PseudoArclength | None = None, onset: str = "hopf",
 ) -> Branch:
     """Follow the branch of `problem.residual(u, p, args) = 0` through `(u0, p0)`.
 
@@ -570,12 +500,11 @@ def continuation(
     - `onset`: the `EVENTS` name of an increase of the complex unstable count:
       `"hopf"` (default), `"coupled_mode_flutter"` or `"coalescence_flutter"`.
 
-    **Returns:** a `Branch`; `branch.result` says why it stopped (never
-    `successful`: a continuation always ends at a limit): `left_parameter_range`
-    when it reached a bound, `max_steps_reached` at `max_points`,
-    `step_size_too_small` when the corrector kept failing (the branch ends, or
-    turns too sharply), `singular_jacobian` or `nonfinite` when the correction of
-    the start failed (no point then).
+    **Returns:** a `Branch`; `branch.result` says why it stopped (never `successful`: a
+    continuation always ends at a limit): `left_parameter_range` when it reached a
+    bound, `max_steps_reached` at `max_points`, `step_size_too_small` when the corrector
+    kept failing (the branch ends, or turns too sharply), `singular_jacobian` or
+    `nonfinite` when the correction of the start failed (no point then).
 
     **Raises:** `ValueError` naming the argument for a bad shape, a non-finite or
     non-positive step, an empty range, `p0` outside it, or a bad `direction`.
@@ -585,9 +514,7 @@ def continuation(
             f"`problem` must be an AbstractContinuationProblem, got {type(problem).__name__}: "
             "subclass it and implement `residual` and `stability`."
         )
-    # The continuation runs on the host (its inputs are concrete): NumPy copies and
-    # host-side bookkeeping cost no compiled program, where `jnp.asarray` of each
-    # argument or slicing a result would each be an eager one.
+    # host-side NumPy bookkeeping: no eager compiled programs
     u0 = np.asarray(u0)
     if u0.ndim != 1 or u0.size == 0:
         raise ValueError(f"`u0` must be a non-empty 1-D state, got shape {u0.shape}.")
@@ -644,22 +571,13 @@ def continuation(
             counts = [tuple(int(c) for c in first)] + [tuple(int(c) for c in r) for r in rest]
     events = _events(solver, problem, args, points, tangents, dets, counts, onset) if started \
         else ()
+    real = cplx = stable = None
     if counts is not None:
-        real = np.array([c[0] for c in counts])
-        cplx = np.array([c[1] for c in counts])
+        real, cplx = (np.array([c[i] for c in counts]) for i in (0, 1))
         stable = (real == 0) & (cplx == 0)
-    else:
-        real = cplx = stable = None
     return Branch(
-        parameter=points[:, -1],
-        states=points[:, :n],
-        tangents=tangents,
-        newton_steps=np.asarray(state.newton_steps)[:k],
-        real_unstable=real,
-        complex_unstable=cplx,
-        stable=stable,
-        events=events,
-        result=result,
-        num_points=k,
+        parameter=points[:, -1], states=points[:, :n], tangents=tangents,
+        newton_steps=np.asarray(state.newton_steps)[:k], real_unstable=real, complex_unstable=cplx,
+        stable=stable, events=events, result=result, num_points=k,
         num_rejected=int(state.num_rejected),
     )

@@ -1,17 +1,10 @@
 """Critical speeds against a design parameter: two-parameter continuation.
 
-A critical point (divergence, coupled-mode flutter, Hopf, coalescence flutter) is
-a regular root `G(y; d) = 0` of its defining system
-(`jaxplate._analyses.defining_systems`)
-for a design `d`. Letting one design parameter `p` vary, `G(y; d(p)) = 0` is a
-curve in `(y, p)`, followed here by the pseudo-arclength engine
-(`jaxplate.continuation`): the flutter speed against thickness, in-plane load or
-damping, through folds of the curve (a speed that turns back in `p`), with the
-same borders as the one-parameter Newton solve.
-
-Unknowns are nondimensional: `y` as in `solve_critical_point` (speed over the
-starting speed, frequency over the system's time scale `omega_11`, which itself
-varies with `p`), and `p` over its starting value.
+A critical point is a regular root `G(y; d) = 0` of its defining system
+(`defining_systems`); with one design parameter `p` varying, `G(y; d(p)) = 0` is a
+curve in `(y, p)`, followed through its folds by `continuation` with the borders of
+the one-parameter solve. `y` is nondimensional as in `solve_critical_point`, `p` over
+its starting value.
 """
 
 from collections.abc import Callable
@@ -76,39 +69,28 @@ class CriticalCurve(eqx.Module):
 
     def to_dict(self) -> dict:
         return {
-            "kind": self.kind,
-            "parameter": self.parameter.tolist(),
-            "speed": self.speed.tolist(),
+            "kind": self.kind, "parameter": self.parameter.tolist(), "speed": self.speed.tolist(),
             "frequency_hz": (self.frequency / (2 * np.pi)).tolist(),
-            "events": [e.to_dict() for e in self.branch.events],
-            "result": result_name(self.result),
+            "events": [e.to_dict() for e in self.branch.events], "result": result_name(self.result),
         }
 
 
 @with_throw
 def critical_curve(
-    point: CriticalPoint,
-    design_at: Callable,
-    modes: int,
-    p0: float,
-    p_min: float,
-    p_max: float,
-    *,
-    ds: float = 0.05,
-    max_points: int = 200,
+    point: CriticalPoint, design_at: Callable, modes: int, p0: float, p_min: float, p_max: float, *,
+    ds: float = 0.05, max_points: int = 200,
 ) -> CriticalCurve:
     """Follow the critical point `point` as one design parameter runs over a range.
 
     **Arguments:**
 
     - `point`: a converged `CriticalPoint` of the design `design_at(p0)`.
-    - `design_at`: `p -> Design`, e.g.
-      `lambda h: eqx.tree_at(lambda d: d.plate.h, design, h)`; any function of
-      one scalar (several fields may move together).
+    - `design_at`: `p -> Design`, e.g. `lambda h: eqx.tree_at(lambda d: d.plate.h,
+      design, h)`; any function of one scalar (several fields may move together).
     - `modes`: `Ns`, as for the model of `point`.
     - `p0`: the parameter value of `point`; `p_min`, `p_max`: the range.
-    - `ds`: initial arclength step in the scaled unknowns (`p / p0`, speed over
-      the starting speed); `max_points`: most points per direction.
+    - `ds`: initial arclength step in the scaled unknowns (`p / p0`, speed over the
+      starting speed); `max_points`: most points per direction.
 
     **Returns:** a `CriticalCurve`, ascending in arclength from `p_min` towards
     `p_max` (both directions from `p0` are followed and joined).
@@ -155,15 +137,11 @@ def critical_curve(
     ok = [result_name(r.result) in ("successful", "left_parameter_range") for r in runs]
     result = RESULTS.successful if all(ok) else (up.result if not ok[1] else down.result)
     branch = Branch(
-        parameter=s * p_scale,
-        states=states,
+        parameter=s * p_scale, states=states,
         tangents=np.concatenate([down.tangents[::-1], up.tangents[1:]]),
         newton_steps=np.concatenate([down.newton_steps[::-1], up.newton_steps[1:]]),
-        real_unstable=None, complex_unstable=None, stable=None,
-        events=_joined_events(down, up),
-        result=result,
-        num_points=int(s.size),
-        num_rejected=down.num_rejected + up.num_rejected,
+        real_unstable=None, complex_unstable=None, stable=None, events=_joined_events(down, up),
+        result=result, num_points=int(s.size), num_rejected=down.num_rejected + up.num_rejected,
     )
     return CriticalCurve(parameter=s * p_scale, speed=speed, frequency=frequency,
                          branch=branch, result=result, kind=kind)

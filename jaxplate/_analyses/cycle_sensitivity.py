@@ -1,16 +1,12 @@
 """Sensitivities of a self-sustained vibration: derivatives of a limit cycle's
 amplitude and period at a fixed flow speed with respect to every `Design` parameter.
 
-The cycle solves the shooting equations `r(x, d) = 0` (`shooting.py`: `x` = the free
-initial state and the period, `d` the design), so by the implicit function theorem
-`dx/dd = -(dr/dx)^-1 dr/dd`: `optx.ImplicitAdjoint` of the one Newton solve gives
-it in forward mode (diffrax's `ForwardMode`, exact tangents through the
-integrator). Reverse mode through that solve would transpose the integrator's
-forward-mode loop, which JAX cannot (a `while_loop`), and diffrax's `DirectAdjoint`,
-which can, gives reverse-mode derivatives of the flow 1e-4 off its forward-mode ones
-and finite differences here; so `jax.grad` of a function of the amplitude and period
-transposes the forward-mode Jacobian of the solve in the design (one tangent per
-design parameter, a `jax.custom_vjp`).
+The cycle solves the shooting equations `r(x, d) = 0` (`shooting.py`), so `dx/dd =
+-(dr/dx)^-1 dr/dd`: `optx.ImplicitAdjoint` of the Newton solve gives it in forward
+mode. Reverse mode through the solve would transpose the integrator's `while_loop`,
+which JAX cannot (diffrax's `DirectAdjoint` can, but is 1e-4 off the forward-mode
+derivatives and finite differences here); so `jax.grad` transposes the forward-mode
+Jacobian of the solve in the design (a `jax.custom_vjp`).
 """
 
 from collections.abc import Callable
@@ -28,19 +24,17 @@ from .shooting import Flow, Shooting, solve
 
 
 def limit_cycle_function(
-    cycle: LimitCycle, design: Design, modes: int, *, rtol: float = 1e-11,
-    atol: float = 1e-13,
+    cycle: LimitCycle, design: Design, modes: int, *, rtol: float = 1e-11, atol: float = 1e-13,
 ) -> Callable[[Design], dict]:
     """`f(design) -> {"amplitude": A, "period": T}` of the limit cycle `cycle`
     continued to `design` at the cycle's speed.
 
-    `A` (m) is the largest modal amplitude's value at the turning point where the
-    orbit starts (the shooting section: the orbit's extremum of that mode, a
-    smooth function of the design, unlike the grid maximum `max_deflection`), and
-    `T` the period (s). Each call runs Newton from `cycle`, so `f` is accurate near
-    the design `cycle` was found for; `jax.grad(lambda d: f(d)["amplitude"])(design)`
-    gives a `Design` of exact derivatives (implicit differentiation, module
-    docstring).
+    `A` (m) is the largest modal amplitude's value at the turning point where the orbit
+    starts (the shooting section: the orbit's extremum of that mode, a smooth function
+    of the design, unlike the grid maximum `max_deflection`), and `T` the period (s).
+    Each call runs Newton from `cycle`, so `f` is accurate near the design `cycle` was
+    found for; `jax.grad(lambda d: f(d)["amplitude"])(design)` gives a `Design` of exact
+    derivatives (implicit differentiation, module docstring).
 
     **Arguments:** `cycle` (a successful `LimitCycle` of `build(design, modes,
     nonlinear=True)`), `design`, `modes`; `rtol`, `atol` of the integrator.

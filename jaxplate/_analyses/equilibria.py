@@ -1,8 +1,7 @@
 """Static equilibria (buckled states) of the reduced model, by arclength continuation.
 
-At a divergence speed `V_d` the flat state loses stability. With `x` the
-divergence mode and `theta = s x`, projecting `Kh(V) q + Nh(q) = 0` on `x` gives
-the normal form
+At a divergence speed `V_d` the flat state loses stability. With `x` the divergence mode
+and `theta = s x`, projecting `Kh(V) q + Nh(q) = 0` on `x` gives the normal form
 
     x.Kh(V).x + x.Q(x) s + x.C(x) s^2 = 0       (s != 0),
 
@@ -12,12 +11,9 @@ with `s^2 = -x.K(V).x / x.C(x) ~ (V - V_d)`, amplitude growing like
 `sqrt(V - V_d)`. For a shallow shell `Q != 0`: a transcritical bifurcation, whose
 branches may fold back (snap-through).
 
-The branch is followed by pseudo-arclength continuation (`continuation`) of
-`EquilibriumProblem`: `F(q, V) = Kh(V) q + Nh(q)`, parameter `V` in m/s, started
-from the normal form's root of the requested sign at the first speed; folds are
-passed through and reported. Stability at every point comes from the one
-eigenvalue sweep (`eigenvalue_sweep` about the state `z = (q, 0)`) counted by
-`unstable_counts`, as in `stability_map`.
+The branch of `F(q, V) = Kh(V) q + Nh(q) = 0` is followed by `continuation` from the
+normal form's root of the requested sign; stability comes from one eigenvalue sweep
+about `z = (q, 0)`, counted as in `stability_map`.
 """
 
 import dataclasses
@@ -64,7 +60,6 @@ class EquilibriumProblem(AbstractContinuationProblem):
         return counts[0]
 
     def stability_batch(self, us, ps) -> list[tuple[int, int]]:
-        # One eigenvalue sweep for all the points (the same counts as per point).
         us, ps = np.asarray(us), np.asarray(ps, dtype=float)
         return _counts(self.system, ps, us) if ps.size else []
 
@@ -83,9 +78,7 @@ _TRIVIAL = 1e-9
 
 def divergence_modes(model) -> tuple[np.ndarray, np.ndarray]:
     """Divergence speeds (m/s, ascending; `inf` where none) and mode shapes of a
-    conservative `ReducedModel`: those of its linear model
-    (`LinearModel.divergence_modes`), which holds a shallow shell's linear membrane
-    stiffness (`reduced_model` puts it there)."""
+    conservative `ReducedModel` (`LinearModel.divergence_modes`)."""
     speeds, shapes = model.linear.divergence_modes()
     return np.asarray(speeds), np.asarray(shapes)
 
@@ -93,12 +86,11 @@ def divergence_modes(model) -> tuple[np.ndarray, np.ndarray]:
 class EquilibriumBranch(eqx.Module):
     """A branch of static states against speed (SI units).
 
-    The arrays are samples of the continued branch: at every crossing of each
-    requested speed, in arclength order (a speed inside a fold's range appears once
-    per state), or at the continuation points themselves when no speeds were
-    requested. A requested speed the continuation did not reach, or whose Newton
-    solve failed, has `converged = False`, NaN `theta` / `max_deflection` and
-    counts `-1`.
+    The arrays are samples of the continued branch at every crossing of each
+    requested speed, in arclength order (once per state inside a fold's range), or
+    the continuation points when no speeds were requested. A speed not reached, or
+    whose Newton solve failed, has `converged = False`, NaN `theta` and
+    `max_deflection`, and counts `-1`.
 
     **Fields:**
 
@@ -109,13 +101,11 @@ class EquilibriumBranch(eqx.Module):
     - `newton_steps`, `converged` (bool per sample);
     - `divergence_speed` (m/s, where the branch is born), `sign` (+1 or -1, which
       root of the normal form);
-    - `branch`: the underlying `Branch` (nondimensional `q = theta / h`, every point
-      a converged corrector), with its `events` (folds, branch points, stability
-      changes);
-    - `result`: `spurious_root` when some sample fell onto the flat state (which is
-      an equilibrium at every speed; those samples have `converged = False`), else
-      the `RESULTS` item of the continuation (`left_parameter_range` when
-      it covered the range).
+    - `branch`: the underlying `Branch` (nondimensional `q = theta / h`) with its
+      `events` (folds, branch points, stability changes);
+    - `result`: `spurious_root` when a sample fell onto the flat state (those have
+      `converged = False`), else the continuation's (`left_parameter_range` when it
+      covered the range).
     """
 
     speeds: np.ndarray
@@ -143,10 +133,8 @@ class EquilibriumBranch(eqx.Module):
         `max_deflection`, `stable` (arclength order; folds included)."""
         theta = self.branch.states * self.length
         return {
-            "speeds": self.branch.parameter,
-            "theta": theta,
-            "max_deflection": max_deflection(theta, self.modes),
-            "stable": self.branch.stable,
+            "speeds": self.branch.parameter, "theta": theta,
+            "max_deflection": max_deflection(theta, self.modes), "stable": self.branch.stable,
         }
 
     def event_list(self) -> list[dict]:
@@ -155,10 +143,8 @@ class EquilibriumBranch(eqx.Module):
         for e in self.branch.events:
             theta = np.asarray(e.state) * self.length
             out.append({
-                "kind": e.name,
-                "speed": float(e.parameter),
-                "max_deflection": float(max_deflection(theta, self.modes)),
-                "theta": theta.tolist(),
+                "kind": e.name, "speed": float(e.parameter),
+                "max_deflection": float(max_deflection(theta, self.modes)), "theta": theta.tolist(),
             })
         return out
 
@@ -181,23 +167,18 @@ class EquilibriumBranch(eqx.Module):
             "path": {
                 "speeds": path["speeds"].tolist(),
                 "max_deflection": path["max_deflection"].tolist(),
-                "stable": path["stable"].tolist(),
-                "num_rejected": int(self.branch.num_rejected),
+                "stable": path["stable"].tolist(), "num_rejected": int(self.branch.num_rejected),
             },
         }
 
 
 def mirrored_branch(model, branch: EquilibriumBranch) -> EquilibriumBranch:
     """The other member of a flat plate's symmetric pair: `branch` with every state
-    `theta -> -theta` and its `sign` flipped, computed without a second
-    continuation.
+    `theta -> -theta` and its `sign` flipped, without a second continuation.
 
-    A flat plate's von Karman force is odd (`Nh(-q) = -Nh(q)`, module docstring)
-    and its linearisation even, so `-theta` is a state wherever `theta` is, at the
-    same speed and equally stable; the continuation of the other root
-    (`equilibrium_branch(sign=-sign)`) takes the same steps and, as IEEE arithmetic
-    rounds symmetrically, gives the same numbers (to the last bit in the seed's
-    case; tested against it).
+    A flat plate's von Karman force is odd and its linearisation even, so `-theta` is
+    a state wherever `theta` is, equally stable; `equilibrium_branch(sign=-sign)`
+    gives the same numbers (IEEE arithmetic rounds symmetrically).
 
     **Arguments:** `model`, the `ReducedModel` the branch was computed with (its
     von Karman terms say whether the symmetry holds); `branch`, an
@@ -262,8 +243,8 @@ def _tangent_at(solver, problem, x, reference):
 
 
 def _hermite(xa, ta, xb, tb, speed):
-    """Point of the cubic Hermite arc between `(xa, ta)` and `(xb, tb)` (chord
-    parametrised) where `p = speed`, or None if the arc does not reach it."""
+    """`(point where p = speed or None, chord)` on the cubic Hermite arc from `(xa, ta)`
+    to `(xb, tb)`."""
     chord = float(np.linalg.norm(xb - xa))
     sig = np.linspace(0.0, 1.0, 401)[:, None]
     h00 = 2 * sig**3 - 3 * sig**2 + 1
@@ -284,8 +265,7 @@ def _hermite(xa, ta, xb, tb, speed):
 
 
 def _sample(solver, problem, branch: Branch, speeds):
-    """States at every crossing of each speed, in arclength order:
-    `[(speed, x, ok, steps)]`."""
+    """`[(speed, x, ok, steps)]` at every crossing of each speed, in arclength order."""
     xs = np.concatenate([branch.states, branch.parameter[:, None]], axis=1)
     ts = np.asarray(branch.tangents)
     # Split the segments at the folds: within a piece the parameter is monotone.
@@ -316,7 +296,6 @@ def _sample(solver, problem, branch: Branch, speeds):
                     guess = xa + f * (xb - xa)
             guess = np.array(guess)
             guess[-1] = v
-            # NumPy arguments: `jnp.asarray` of each would be an eager program.
             x, ok, steps = _correct_at(solver, problem, guess, np.asarray(v, guess.dtype))
             x = np.asarray(x)
             # Newton must stay on this branch: within the segment's chord of the guess.
@@ -333,48 +312,36 @@ def _sample(solver, problem, branch: Branch, speeds):
 
 @with_throw
 def equilibrium_branch(
-    model,
-    speeds=None,
-    *,
-    mode: int = 0,
-    sign: int = 1,
-    rtol: float = 1e-11,
-    atol: float = 1e-12,
-    max_steps: int = 50,
-    ds: float | None = None,
-    max_points: int = 2000,
+    model, speeds=None, *, mode: int = 0, sign: int = 1, rtol: float = 1e-11, atol: float = 1e-12,
+    max_steps: int = 50, ds: float | None = None, max_points: int = 2000,
     v_min: float | None = None,
 ) -> EquilibriumBranch:
     """Static states born at divergence speed number `mode`, continued in speed.
 
     Starts from the normal form's root of sign `sign` at the first speed (module
-    docstring), corrected by Newton at that speed, and follows the branch by
-    pseudo-arclength continuation up to the last speed, through folds.
+    docstring) and follows the branch by pseudo-arclength continuation, through
+    folds, up to the last speed.
 
     **Arguments:**
 
     - `model`: a conservative `ReducedModel` with von Karman terms.
-    - `speeds`: ascending speeds above the divergence speed (m/s) at which to
-      sample the branch; default: the continuation points from `1.0001 V_d` to
-      `1.5 V_d`.
+    - `speeds`: ascending speeds above the divergence speed (m/s) at which to sample
+      the branch; default: the continuation points from `1.0001 V_d` to `1.5 V_d`.
     - `mode`: which divergence speed (0 = the first).
     - `sign`: `+1` or `-1`, the root of the normal form to follow (for a flat plate,
       the member of the symmetric pair).
-    - `rtol`, `atol`, `max_steps`: Newton settings of every corrector
-      (nondimensional state, speed in m/s).
-    - `ds`: initial arclength step (m/s and `theta / h` units); default 1/50 of the
-      speed range.
+    - `rtol`, `atol`, `max_steps`: Newton settings of every corrector (state in
+      thicknesses, speed in m/s).
+    - `ds`: initial arclength step (m/s and `theta / h`); default 1/50 of the range.
     - `max_points`: most continuation points.
-    - `v_min`: lower speed bound of the continuation (m/s), default the first speed.
-      A branch that folds back below it ends there; lower it to follow a shell's
-      snap-through (the requested speeds are still the samples).
+    - `v_min`: lower speed bound of the continuation (m/s, default the first
+      speed); lower it to follow a shell's snap-through that folds back below it.
 
     **Returns:** an `EquilibriumBranch`; samples whose Newton solve failed, or that
     the continuation did not reach (see `result`), have `converged = False`.
 
-    **Raises:** `ValueError` if the model has no nonlinear terms or is not
-    conservative, `mode` is out of range, or `speeds` is not ascending above the
-    divergence speed.
+    **Raises:** `ValueError` if the model has no nonlinear terms or is not conservative,
+    `mode` is out of range, or `speeds` is not ascending above the divergence speed.
     """
     if getattr(model, "nonlinear", None) is None:
         raise ValueError(
@@ -439,30 +406,21 @@ def equilibrium_branch(
         ok = np.ones(v.size, bool)
         steps = branch.newton_steps
     q = xs[:, :-1]
-    # The flat state is an equilibrium at every speed: a branch that falls onto it
-    # (e.g. through the transcritical crossing of a shell) is not a buckled state.
+    # a branch that falls onto the flat state (a shell's transcritical crossing) is
+    # not a buckled state
     trivial = ok & (np.max(np.abs(q), axis=1) < _TRIVIAL)
     ok = ok & ~trivial
-    nr = np.full(v.size, -1)
-    nc = np.full(v.size, -1)
+    nr, nc = np.full(v.size, -1), np.full(v.size, -1)
     if ok.any():
         counts = _counts(model, v[ok], q[ok])
         nr[ok] = [c[0] for c in counts]
         nc[ok] = [c[1] for c in counts]
     theta = np.where(ok[:, None], q * length, np.nan)
     return EquilibriumBranch(
-        speeds=v,
-        theta=theta,
+        speeds=v, theta=theta,
         max_deflection=np.where(ok, max_deflection(np.nan_to_num(theta), linear.modes), np.nan),
-        real_unstable=nr,
-        complex_unstable=nc,
-        stable=ok & (nr == 0) & (nc == 0),
-        newton_steps=steps,
-        converged=ok,
-        divergence_speed=vd,
-        branch=branch,
-        result=RESULTS.spurious_root if trivial.any() else branch.result,
-        length=length,
-        modes=linear.modes,
-        sign=sign,
+        real_unstable=nr, complex_unstable=nc, stable=ok & (nr == 0) & (nc == 0),
+        newton_steps=steps, converged=ok, divergence_speed=vd, branch=branch,
+        result=RESULTS.spurious_root if trivial.any() else branch.result, length=length,
+        modes=linear.modes, sign=sign,
     )

@@ -8,28 +8,19 @@ manifold (seed section 3, eqs. 17-25; Shaw & Pierre, J. Sound Vib. 164, 1993):
     z_s = W(u, v) = L (u, v) + sum_{d = 3, 5, ..., order} sum_{i+j=d} c_ij u^i v^j.
 
 - Linear part (seed eq. 25): the plane of the critical eigenpair `phi` of
-  `Gamma(V)`, `E = [Re phi, Im phi]`, written over its master rows:
-  `L = E_s E_m^-1`. The master mode `k` is the one with the largest displacement
-  component in `phi` (eq. 25 divides by it).
+  `Gamma(V)`, `E = [Re phi, Im phi]`, over its master rows: `L = E_s E_m^-1`; the
+  master mode `k` has the largest displacement component in `phi`.
 - Degree `d` (3, 5, 7, ...): the invariance equations `F_s(z(u, v)) = DW(u, v)
-  F_m(z(u, v))` matched at degree `d`. Their degree-`d` part is affine in the
-  degree-`d` coefficients, given the lower ones; it is taken exactly by autodiff
-  (the `d`-th derivative along a ray `(u, v) = eps (cos t, sin t)` at `eps = 0`)
-  at `d + 1` directions `t`, which determine a homogeneous polynomial of degree
-  `d` in two variables, and the linear system is solved, degree after degree. The
-  von Karman force is odd, so there are no even terms: the invariance residual of
-  order `d` falls like `amplitude^(d + 2)`.
-- Reduced dynamics: `(u, v)' = F_m(z(u, v))`, a two-dimensional system whose
-  limit cycle (by shooting, `periodic_orbit`) gives the amplitude of the
-  self-sustained vibration at the speed. The mode is built at one speed: the
-  seed's method builds it again at each speed (`max_deflection(lam)` does).
+  F_m(z(u, v))` at degree `d` are affine in the degree-`d` coefficients given the
+  lower ones; taken exactly by autodiff along `d + 1` rays `(u, v) = eps (cos t,
+  sin t)` and solved degree after degree. The von Karman force is odd: no even
+  terms, and the residual of order `d` falls like `amplitude^(d + 2)`.
+- Reduced dynamics: `(u, v)' = F_m(z(u, v))`, whose limit cycle (shooting) gives
+  the amplitude at the speed; the seed's method builds the mode again at each speed.
 
-A power series is valid for moderate amplitudes only (the seed's own caveat):
-compare with `limit_cycle` (exact, shooting on the full model). Past a
-coupled-mode flutter onset the partner of the critical pair has the same
-frequency, so the coefficients carry a small divisor (`DESIGN.md`, section 11)
-and the mode holds only very near the onset; `hopf_manifold` (several pairs) is
-the remedy.
+A power series holds for moderate amplitudes only (the seed's caveat): compare with
+`limit_cycle`. Past a coupled-mode flutter onset the coefficients carry a small
+divisor (`DESIGN.md`, section 11); `hopf_manifold` (several pairs) is the remedy.
 """
 
 import equinox as eqx
@@ -59,8 +50,7 @@ def _gradients(u, v, order: int):
                       for i, j in _exponents(order)])
 
 
-#: Radius of the complex circle of `_degree_system`'s samples (nondimensional
-#: amplitude, in thicknesses).
+#: Radius of the complex circle of `_degree_system`'s samples (in thicknesses).
 _RHO = 0.25
 
 
@@ -78,9 +68,8 @@ class NonlinearMode(eqx.Module):
     `u^(d-j) v^j`, degrees `d = 3, 5, ..., order`, `j = 0..d`; `cubic` is the
     degree-3 block), `eigenvalue` (the critical eigenvalue, nondimensional), `rom`.
 
-    `amplitude`, `frequency` and `max_deflection` at any `lambda` are the seed's
-    method: the mode built at that speed (same order and master), its reduced
-    dynamics' cycle.
+    `amplitude`, `frequency` and `max_deflection` at any `lambda` are the seed's method:
+    the mode built at that speed (same order and master), its reduced dynamics' cycle.
     """
 
     speed: Float[Array, ""]
@@ -145,10 +134,8 @@ class NonlinearMode(eqx.Module):
         return nonlinear_mode(self.rom, speed, self.order, self.master)
 
     def _cycles(self, lam, order):
-        """`(lambdas, [(mode, ModeCycle) or None])`: the mode built at each `lambda`
-        and its reduced cycle, computed in ascending `lambda`, each from the
-        previous one; None from the first `lambda` where the truncation's cycle is
-        not found (past its validity a series mode's cycle is not followed)."""
+        """`(lambdas, [(mode, ModeCycle) or None])` at each `lambda`, ascending, each
+        from the previous; None from the first `lambda` without a cycle."""
         lams = np.atleast_1d(np.asarray(lam, float))
         out, prev = [None] * lams.size, None
         for n_done, i in enumerate(np.argsort(lams)):
@@ -275,13 +262,9 @@ def nonlinear_mode(rom, speed, order: int = 3, master: int | None = None) -> Non
 
 @eqx.filter_jit
 def _degree_system(mode: NonlinearMode, coef, degree: int):
-    """The degree-`degree` part of the invariance residual at `degree + 1` ray
-    directions, stacked, and its Jacobian in that degree's coefficients (the part
-    is affine in them), with the lower degrees of `coef` fixed.
-
-    Along a ray `(u, v) = eps (cos t, sin t)` the residual is a polynomial in
-    `eps` of degree below `4 order + 4`; its samples on a complex circle `|eps| =
-    rho` give every coefficient exactly by a discrete Fourier transform."""
+    """The degree-`degree` part of the invariance residual at `degree + 1` rays and its
+    Jacobian in that degree's coefficients (exact: a DFT of samples on a complex
+    circle, the residual along a ray being a polynomial of degree below `4 order + 4`)."""
     cols = _columns(mode.order)[degree]
     count = 4 * mode.order + 4
     eps = _RHO * jnp.exp(2j * jnp.pi * jnp.arange(count) / count)
@@ -315,12 +298,8 @@ def _linear_and_cubic(field, ring, count: int):
 
 
 def _start(mode: NonlinearMode, order):
-    """A start on the reduced dynamics' cycle from the weakly nonlinear balance:
-    `w = 2 Re(z q)`, `z' = s z + kappa |z|^2 z` (`s` the eigenvalue at the origin,
-    `kappa` the average resonant cubic coefficient), `|z|^2 = -Re s / Re kappa`.
-    None where that has no root or the flat state is stable (`Re s <= 0`: below
-    the onset; a mode built there from the other pair of the coalescence can hold
-    a spurious unstable cycle)."""
+    """`(w0, period)` on the cycle of the weakly nonlinear balance `z' = s z + kappa
+    |z|^2 z`, `w = 2 Re(z q)`; None without a root or where `Re s <= 0` (below onset)."""
     field = _Reduced(mode, order)
     a, _ = _linear_and_cubic(lambda w: field(0.0, w), jnp.zeros((1, 2)), 4 * order + 4)
     s, vecs = np.linalg.eig(np.asarray(a))

@@ -17,19 +17,18 @@ the augmented Lagrangian (Nocedal and Wright 2006, eqs. 17.36 and 17.65)
     L_A = f - lam c + (mu / 2) c^2 + sum_i psi(g_i, nu_i, mu),
     psi(g, nu, mu) = -nu g + (mu / 2) g^2   if g <= nu / mu,   -nu^2 / (2 mu) otherwise,
 
-minimised (the inner loop) by projected quasi-Newton steps (the model
-`B + mu J^T J`, damped BFGS for `B`, an Armijo backtracking search along the
-projection arc; Bertsekas 1982; Nocedal and Wright 2006, procedure 18.2) or by
-optax updates. A subproblem ends when the projected gradient of `L_A` is at most
-`omega` (`gtol` for optax) or after `inner_steps` steps; then the multipliers are
-updated, `lam <- lam - mu c`, `nu <- max(0, nu - mu g)` (a nearly active inequality
-whose multiplier this drops to zero gets the least-squares estimate from
-stationarity instead), when the violation is below a threshold `eta` that then
-tightens (`eta <- eta / mu^0.9`, `omega <- omega / mu`); otherwise the penalty `mu`
-is multiplied by `penalty_growth`, `eta = mu^-0.1` and `omega = 1 / mu` (Conn, Gould
-and Toint 1991, the LANCELOT update). The stopping rule: the infinity norm of the
-projected gradient of the Lagrangian in `z`, `|z - P(z - grad L)|`, at most
-`gtol`, and the largest constraint violation and the complementarity at most
+minimised (the inner loop) by projected quasi-Newton steps (the model `B + mu J^T J`,
+damped BFGS for `B`, an Armijo backtracking search along the projection arc; Bertsekas
+1982; Nocedal and Wright 2006, procedure 18.2) or by optax updates. A subproblem ends
+when the projected gradient of `L_A` is at most `omega` (`gtol` for optax) or after
+`inner_steps` steps; then the multipliers are updated, `lam <- lam - mu c`, `nu <-
+max(0, nu - mu g)` (a nearly active inequality whose multiplier this drops to zero gets
+the least-squares estimate from stationarity instead), when the violation is below a
+threshold `eta` that then tightens (`eta <- eta / mu^0.9`, `omega <- omega / mu`);
+otherwise the penalty `mu` is multiplied by `penalty_growth`, `eta = mu^-0.1` and `omega
+= 1 / mu` (Conn, Gould and Toint 1991, the LANCELOT update). The stopping rule: the
+infinity norm of the projected gradient of the Lagrangian in `z`, `|z - P(z - grad L)|`,
+at most `gtol`, and the largest constraint violation and the complementarity at most
 `ctol`; otherwise `max_steps` evaluations (with the Jacobian).
 """
 
@@ -56,13 +55,11 @@ from .._solution import RESULTS, result_name
 class Evaluation(eqx.Module):
     """What the function handed to `optimize` returns at one iterate.
 
-    **Fields:** `objective` (scalar, minimised), `inequality` (`(m,)` array, `>= 0`
-    feasible, or None), `equality` (`(p,)` array, `= 0` feasible, or None),
-    `state` (any pytree carried to the next call, e.g. the warm-start candidates),
-    `info` (dict of scalars recorded in the history, e.g. `"index"`, the critical
-    candidate: a change between iterations is reported as a mode switch),
-    `events` (a tuple of dicts, e.g. a candidate dropped because its critical
-    point disappeared; collected with their step in `OptimizationResult.events`).
+    **Fields:** `objective` (scalar, minimised), `inequality` (`(m,)`, `>= 0`
+    feasible, or None), `equality` (`(p,)`, `= 0` feasible, or None), `state` (a
+    pytree carried to the next call, e.g. warm starts), `info` (scalars recorded in
+    the history; a change of `"index"` is reported as a mode switch), `events` (a
+    tuple of dicts, collected with their step in `OptimizationResult.events`).
     """
 
     objective: Float[Array, ""]
@@ -92,14 +89,12 @@ class OptimizationResult(eqx.Module):
     - `num_steps`: the iterates in `history` (accepted steps and the start).
     - `num_evaluations`: evaluations of `fn` with its Jacobian (line-search trials
       included; what `max_steps` caps).
-    - `result`: `RESULTS.successful` (stopping rule met), `RESULTS.infeasible`
-      (the last iterate violates a constraint by more than `ctol` and no step
-      within the bounds reduces the violation: the projected gradient of
-      `sum min(g, 0)^2 + sum c^2` in `z` is at most `gtol` times the violation),
-      `RESULTS.max_steps_reached`, or `RESULTS.line_search_failed` (no decrease
-      even along the gradient: the values are at their rounding level, or `fn` is
-      not defined within 1e-6 of the iterate, where an event `"critical_lost"` (a
-      study's critical candidate disappears) or `"outside_domain"` says so).
+    - `result`: `successful` (stopping rule met), `infeasible` (a constraint
+      violated by more than `ctol` that no step within the bounds reduces: the
+      projected gradient of `sum min(g, 0)^2 + sum c^2` is at most `gtol` times the
+      violation), `max_steps_reached`, or `line_search_failed` (no decrease even
+      along the gradient: rounding level, or `fn` not defined within 1e-6 of the
+      iterate, with an event `"critical_lost"` or `"outside_domain"`).
     - `state`: the last state (e.g. the re-solved candidates).
     - `events`: the `Evaluation.events` of the iterates, each with its `step`.
     """
@@ -123,15 +118,11 @@ class OptimizationResult(eqx.Module):
     def to_dict(self) -> dict:
         """Plain-Python form for JSON: result, steps, switches, history, params."""
         return {
-            "result": result_name(self.result),
-            "num_steps": self.num_steps,
-            "num_evaluations": self.num_evaluations,
-            "events": self.events,
-            "objective": float(self.objective),
-            "params": named_params(self.params),
+            "result": result_name(self.result), "num_steps": self.num_steps,
+            "num_evaluations": self.num_evaluations, "events": self.events,
+            "objective": float(self.objective), "params": named_params(self.params),
             "initial_params": named_params(self.initial_params),
-            "mode_switches": self.mode_switches,
-            "history": self.history,
+            "mode_switches": self.mode_switches, "history": self.history,
         }
 
     def save_history(self, path) -> pathlib.Path:
@@ -142,8 +133,7 @@ class OptimizationResult(eqx.Module):
 
 
 def named_params(params) -> dict:
-    """`{name: float or list}` of a parameter pytree (dict keys joined by '.'): the
-    history's and the JSON output's form of parameters."""
+    """`{name: float or list}` of a parameter pytree (dict keys joined by '.')."""
     leaves, _ = jax.tree_util.tree_flatten_with_path(params)
     out = {}
     for path, leaf in leaves:
@@ -195,16 +185,9 @@ def _flat_bounds(params0, bounds):
 
 
 def _least_squares_multipliers(jac, g, c, lam, nu, eta, z, z_lo, z_hi):
-    """Multipliers of the nearly active constraints by least squares.
-
-    The first-order update `nu - mu g` of an inequality that ends a subproblem just
-    feasible (`0 < g <= eta`, an inexact subproblem solution) drops its multiplier to
-    zero, and the next subproblem ignores the constraint. For the constraints with
-    `g <= eta` and the equalities, the multipliers that best satisfy stationarity,
-    `min |grad f - J^T (nu, lam)|` over the variables not held at a bound
-    (Nocedal and Wright 2006, eq. 18.21; `nu >= 0` by clipping), replace a zero
-    first-order value. Returns `(lam, nu)`.
-    """
+    """`(lam, nu)` with a zero multiplier of a nearly active constraint (`g <= eta`) or
+    an equality replaced by its least-squares stationarity estimate, `min |grad f -
+    J^T (nu, lam)|` over the free variables (Nocedal and Wright 2006, eq. 18.21)."""
     free = ~((z <= z_lo) | (z >= z_hi))
     rows, kinds = [], []
     row = 1
@@ -241,9 +224,7 @@ class LostCandidate(RuntimeError):
 
 
 class _Undefined(RuntimeError):
-    """`fn` is not defined at a trial point: its critical candidate is lost there
-    (`event` "critical_lost") or the point is outside the design's domain, e.g. a
-    non-positive thickness ("outside_domain"). The inner solvers shorten the step."""
+    """`fn` is not defined at a trial point ("critical_lost" or "outside_domain")."""
 
     def __init__(self, event, message):
         super().__init__(message)
@@ -289,9 +270,14 @@ class _Recorder:
             self.last_index = index
 
 
+def _projected_norm(z, grad, project):
+    """`|z - P(z - grad)|` in the infinity norm (0 for no variables)."""
+    return float(np.max(np.abs(z - np.asarray(project(z - grad))), initial=0.0))
+
+
 def _measures(z, kkt, project, g, c, nu):
     """Projected-gradient norm, largest violation, complementarity."""
-    pg = float(np.max(np.abs(z - np.asarray(project(z - kkt))))) if z.size else 0.0
+    pg = _projected_norm(z, kkt, project)
     violation = max([0.0] + ([float(np.max(-g))] if g is not None and g.size else [])
                     + ([float(np.max(np.abs(c)))] if c is not None and c.size else []))
     slack = float(np.max(np.abs(nu * g))) if g is not None and g.size else 0.0
@@ -299,18 +285,15 @@ def _measures(z, kkt, project, g, c, nu):
 
 
 def _violation_stationary(it, project, g, c, tol):
-    """Whether no step within the bounds reduces `sum min(g, 0)^2 + sum c^2` at
-    `it`: its projected gradient in `z` is at most `tol`."""
+    """Whether the projected gradient of `sum min(g, 0)^2 + sum c^2` is at most `tol`."""
     weights = np.concatenate([np.minimum(g, 0.0) if g is not None else [],
                               c if c is not None else []])
     grad = 2.0 * weights @ it.jac[1:1 + weights.size]
-    z = it.z
-    return float(np.max(np.abs(z - np.asarray(project(z - grad))), initial=0.0)) <= tol
+    return _projected_norm(it.z, grad, project) <= tol
 
 
 class _Iterate(NamedTuple):
-    """An evaluated point: scaled variables `z`, the Jacobian of `(f, g, c)` in `z`
-    (one row each), and `fn`'s `Evaluation` there."""
+    """Scaled variables `z`, the Jacobian of `(f, g, c)` in `z`, `fn`'s `Evaluation`."""
 
     z: np.ndarray
     jac: np.ndarray
@@ -325,8 +308,7 @@ class _Subproblem(NamedTuple):
     mu: float
 
     def __call__(self, it: _Iterate):
-        """`L_A` and its gradient in `z` at `it`, and the gradient of the ordinary
-        Lagrangian `f - nu g - lam c` (the stationarity test)."""
+        """`L_A`, its gradient in `z`, and the gradient of `f - nu g - lam c` at `it`."""
         lam, nu, mu = self
         ev, jac = it.ev, it.jac
         f = float(ev.objective)
@@ -349,8 +331,7 @@ class _Subproblem(NamedTuple):
         return f, grad, kkt
 
     def penalty_rows(self, it: _Iterate):
-        """The rows of the constraint Jacobian at `it` whose squares `L_A` holds
-        (`mu / 2 c^2`, and `mu / 2 g^2` where `g <= nu / mu`)."""
+        """The constraint Jacobian rows whose squares `L_A` holds (`c`, `g <= nu / mu`)."""
         g, c = _constraints(it.ev)
         rows = []
         row = 1
@@ -362,16 +343,10 @@ class _Subproblem(NamedTuple):
         return it.jac[rows] if rows else np.zeros((0, it.jac.shape[1]))
 
 
-# An inner solver is what the outer loop of `optimize` calls, with three methods:
-# `subproblem(z)` when a subproblem starts at `z` (after a multiplier or penalty
-# update); `tolerance(omega, gtol)`, the projected gradient of `L_A` that ends a
-# subproblem; and `step(it, sub, value, grad, pg_a, inner, trial, exhausted)` ->
-# `(next iterate or None, event or None)`, one step from the iterate `it` on the
-# subproblem `sub` (`value`, `grad`, `pg_a`: `L_A`, its gradient and projected
-# gradient norm at `it`; `inner`: the steps taken in the subproblem), evaluating
-# points by `trial(z)` while `exhausted()` is False (a trial point where `fn` is not
-# defined raises `_Undefined`: a step to shorten). None is a step that found no
-# decrease; an event, `fn` not defined even within 1e-6 of `it` (the outer loop stops).
+# An inner solver has `subproblem(z)` (a subproblem starts at `z`), `tolerance(omega,
+# gtol)` (the projected gradient of `L_A` that ends one) and `step(it, sub, value, grad,
+# pg_a, inner, trial, exhausted) -> (iterate or None, event or None)`: None where no
+# decrease was found, an event where `fn` is not defined even within 1e-6 of `it`.
 
 
 class _QuasiNewton:
@@ -394,13 +369,9 @@ class _QuasiNewton:
         """A new subproblem starts at `z`: `B` is kept."""
 
     def tolerance(self, omega, gtol):
-        """A subproblem ends when the projected gradient of `L_A` is at most this:
-        LANCELOT's `omega`."""
         return omega
 
     def step(self, it, sub, value, grad, pg_a, inner, trial, exhausted):
-        """The next iterate, or None where the line search found no decrease; and an
-        event where `fn` is not defined (`_Undefined`) even within 1e-6 of `it`."""
         z = it.z
         n = z.size
         max_step, z_lo, z_hi = self.max_step, self.z_lo, self.z_hi
@@ -482,11 +453,10 @@ def _lost_event(distance, err):
 
 class _Optax:
     """An optax optimizer as the inner solver: one update of `L_A`'s gradient per
-    step, no line search. Its state is re-initialised at each subproblem; the
-    updates are annealed within a subproblem (a cosine from 1 to 0 over
-    `inner_steps`, so that it ends near its minimiser) and scaled by a factor
-    multiplied by `decay` after a subproblem that oscillated (net displacement under
-    half its path length)."""
+    step, no line search. Its state is re-initialised at each subproblem; the updates
+    are annealed within a subproblem (a cosine from 1 to 0 over `inner_steps`, so that
+    it ends near its minimiser) and scaled by a factor multiplied by `decay` after a
+    subproblem that oscillated (net displacement under half its path length)."""
 
     def __init__(self, opt, project, decay, inner_steps):
         self.opt, self.project, self.decay, self.inner_steps = opt, project, decay, inner_steps
@@ -503,13 +473,11 @@ class _Optax:
         self.state = self.opt.init(jnp.asarray(z))
 
     def tolerance(self, omega, gtol):
-        """`gtol`: a subproblem ended sooner restarts the annealed steps at full size,
-        and a constant-step optimizer then does not settle to the tolerances."""
+        # a subproblem ended sooner would restart the annealed steps at full size
         return gtol
 
     def step(self, it, sub, value, grad, pg_a, inner, trial, exhausted):
-        """The next iterate; the update is shortened (by 4) where `fn` is not defined
-        (None, and the event, where that stays so within 1e-6 of `it`)."""
+        """One update, shortened by 4 while `fn` is not defined (within 1e-6: the event)."""
         z = jnp.asarray(it.z)
         updates, self.state = self.opt.update(jnp.asarray(grad), self.state, z)
         anneal = self.factor * 0.5 * (1.0 + math.cos(math.pi * inner / self.inner_steps))
@@ -531,32 +499,19 @@ class _Optax:
 
 
 def optimize(
-    fn: Callable,
-    params0,
-    *,
-    bounds: dict | None = None,
-    state=None,
-    design_fn: Callable | None = None,
-    optimizer: optax.GradientTransformation | None = None,
-    max_steps: int = 200,
-    inner_steps: int = 20,
-    gtol: float = 1e-4,
-    ctol: float = 1e-6,
-    penalty: float = 10.0,
-    penalty_growth: float = 2.0,
-    decay: float = 0.5,
-    max_step: float = 0.2,
-    progress: bool = True,
-    description: str = "optimize",
+    fn: Callable, params0, *, bounds: dict | None = None, state=None,
+    design_fn: Callable | None = None, optimizer: optax.GradientTransformation | None = None,
+    max_steps: int = 200, inner_steps: int = 20, gtol: float = 1e-4, ctol: float = 1e-6,
+    penalty: float = 10.0, penalty_growth: float = 2.0, decay: float = 0.5, max_step: float = 0.2,
+    progress: bool = True, description: str = "optimize",
 ) -> OptimizationResult:
     """Minimise `fn(params, state).objective` subject to its constraints.
 
-    Bounds by projection on scaled variables, constraints by an augmented
-    Lagrangian (module docstring) whose inner minimisations are, by default,
-    projected quasi-Newton steps with a backtracking line search, or optax
-    updates (`optimizer`; its state re-initialised at each subproblem).
-    `jax.jacrev` differentiates `fn` eagerly (not jitted), so `fn` may call
-    host-side solvers such as `critical_speeds`.
+    Bounds by projection on scaled variables, constraints by an augmented Lagrangian
+    (module docstring) minimised by projected quasi-Newton steps with a backtracking
+    line search, or by optax updates (`optimizer`, its state re-initialised at each
+    subproblem). `jax.jacrev` differentiates `fn` eagerly (not jitted), so `fn` may
+    call host-side solvers such as `critical_speeds`.
 
     **Arguments:**
 
@@ -572,49 +527,40 @@ def optimize(
       docstring), or an optax `GradientTransformation` on the scaled variables
       (e.g. `optax.adam(0.02)`: a bounded variable spans `[0, 1]`).
     - `max_steps`: the most evaluations of `fn` with its Jacobian.
-    - `inner_steps`: the most steps per augmented-Lagrangian subproblem (the
-      quasi-Newton one ends sooner when the projected gradient of `L_A` is below
-      a tolerance that tightens as the penalty grows, LANCELOT's `omega`; the
-      optax one when it is below `gtol`).
-    - `gtol`, `ctol`: tolerances of the stopping rule: the infinity norm of the
-      projected gradient, in scaled variables, of the Lagrangian
-      `f - nu . g - lam . c` at the current multipliers (`<= gtol`), the largest
-      constraint violation and the complementarity `max |nu_i g_i|` in the units
-      of the constraints (`<= ctol`).
+    - `inner_steps`: the most steps per subproblem (the quasi-Newton one ends sooner
+      at LANCELOT's tolerance `omega`, the optax one at `gtol`).
+    - `gtol`, `ctol`: the stopping rule: the infinity norm of the projected gradient
+      of the Lagrangian `f - nu . g - lam . c` in scaled variables `<= gtol`; the
+      largest violation and the complementarity `max |nu_i g_i|` `<= ctol`.
     - `penalty`, `penalty_growth`: the starting penalty `mu` and its growth factor.
-    - `decay`: the optax updates are annealed within each subproblem (a cosine
-      from 1 to 0 over `inner_steps`) and scaled by a factor that is multiplied
-      by `decay` (default 0.5; 1 for never) after a subproblem that oscillated
-      (net displacement under half its path length): so that a constant-step
-      optimizer such as adam settles to the tolerances instead of oscillating at
-      the size of its step, without limiting how far a steady descent travels.
-      Optax only.
+    - `decay` (optax only): the updates are annealed within each subproblem (a
+      cosine from 1 to 0 over `inner_steps`) and scaled by a factor multiplied by
+      `decay` (default 0.5; 1 for never) after a subproblem that oscillated (net
+      displacement under half its path), so that a constant-step optimizer such as
+      adam settles to the tolerances without limiting a steady descent.
     - `max_step`: the quasi-Newton step's largest size, infinity norm in scaled
-      variables (default 0.2; the studies default to 0.05, a twentieth of a
-      bounded variable's range, which keeps their warm-started Newton solves on
-      their branches).
+      variables (default 0.2; the studies use 0.05, which keeps their warm-started
+      Newton solves on their branches).
     - `progress`: a tqdm bar on stderr (default True).
     - `description`: the bar's label.
 
     **Returns:** an `OptimizationResult`.
 
     A trial point where `fn` raises `LostCandidate`, `ValueError` or
-    `EquinoxRuntimeError` (after the start, where such an error is raised as it
-    is) is outside the domain of `fn`: the step is shortened.
+    `EquinoxRuntimeError` (at the start: raised) is outside `fn`'s domain: the step
+    is shortened.
 
     **Raises:** `ValueError` for bad bounds, a start outside them, settings out of
-    range or not finite, an `optimizer` whose first update does not descend (a
-    negative learning rate), or an `fn` that does not return an `Evaluation`.
+    range or not finite, an `optimizer` whose first update does not descend, or an
+    `fn` that does not return an `Evaluation`.
     """
     for name, value in (("max_steps", max_steps), ("inner_steps", inner_steps)):
-        if not (isinstance(value, int) and value >= 1):
+        if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
             raise ValueError(f"`{name}` must be a positive integer, got {value!r}.")
+
     def number(x):
         return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
-    for name, value in (("max_steps", max_steps), ("inner_steps", inner_steps)):
-        if isinstance(value, bool):
-            raise ValueError(f"`{name}` must be a positive integer, got {value!r}.")
     for name, value in (("gtol", gtol), ("ctol", ctol), ("penalty", penalty),
                         ("max_step", max_step)):
         if not (number(value) and value > 0):
@@ -686,8 +632,7 @@ def optimize(
         return _Iterate(np.asarray(z, float), np.asarray(jac, float), ev)
 
     def trial(z, st) -> _Iterate:
-        """`evaluate` at a trial point, where `fn` raising is `_Undefined` (the start
-        was evaluated: a bad input would have raised there)."""
+        """`evaluate`, where `fn` raising is `_Undefined` (a bad input raised at the start)."""
         try:
             return evaluate(z, st)
         except LostCandidate as err:
@@ -698,9 +643,6 @@ def optimize(
 
     def exhausted():
         return evaluations >= max_steps
-
-    def pg_of(z, grad):
-        return float(np.max(np.abs(z - np.asarray(project(z - grad))))) if z.size else 0.0
 
     it = evaluate((x0 - offset) / scale, state)
     state = it.ev.state
@@ -722,7 +664,7 @@ def optimize(
     try:
         while True:
             value, grad, kkt = sub(it)
-            pg_a = pg_of(it.z, grad)
+            pg_a = _projected_norm(it.z, grad, project)
             violation = _measures(it.z, kkt, project, g, c, sub.nu)[1]
             if pg_a <= solver.tolerance(omega, gtol) or inner >= inner_steps:
                 # End of a subproblem (Conn, Gould and Toint 1991, the LANCELOT rule):
@@ -744,7 +686,7 @@ def optimize(
                 inner = 0
                 solver.subproblem(it.z)
                 value, grad, kkt = sub(it)
-                pg_a = pg_of(it.z, grad)
+                pg_a = _projected_norm(it.z, grad, project)
             pg, violation, slack = _measures(it.z, kkt, project, g, c, sub.nu)
             if fresh:
                 rec(it.ev, value, pg, violation, sub.mu, to_params(it.z), g, c)
@@ -810,9 +752,5 @@ def optimize(
 
 
 __all__ = [
-    "Evaluation",
-    "LostCandidate",
-    "OptimizationResult",
-    "named_params",
-    "optimize",
+    "Evaluation", "LostCandidate", "OptimizationResult", "named_params", "optimize",
 ]

@@ -1,23 +1,11 @@
-"""Periodic orbits by shooting: Newton on the return map, Floquet multipliers.
+"""Periodic orbits by shooting (`shooting.py`, DESIGN.md section 10), one compiled
+program per orbit; limit cycles of the reduced model in SI units.
 
-The shooting problem (flow, residual with its phase condition, monodromy, the
-Floquet classification) is `shooting.py`'s (DESIGN.md section 10); here it is solved
-for one orbit, as one compiled program. The phase condition is a Poincare section
-`z0[k] = c` (by default `k` a velocity coordinate and `c = 0`, "start at a turning
-point").
-
-- Isolated orbits (limit cycles of damped, non-conservative models, of van der
-  Pol or the Hopf normal form): `2n` unknowns `(z0 without z0[k], T)` and `2n`
-  equations, a square system solved by Newton (`shooting.shoot`).
-- Conservative systems (the seed's undamped model, a plate in vacuo) have
-  families of orbits, one per energy: one more condition fixes the family
-  member (an amplitude `z0[j] = A`), and one equation of `r` is then redundant
-  (energy is conserved), so the system is solved in the least-squares sense
-  (consistent, rank-deficient by one: minimum-norm Newton steps).
-
-An orbit is stable when every non-trivial multiplier lies inside the unit circle
-(`shooting.floquet`; for a conservative family they lie on it, so `stable` is then
-False unless all do, by construction).
+Isolated orbits (limit cycles of damped, non-conservative models) are a square
+Newton system. A conservative system has a family of orbits, one per energy: an
+amplitude `z0[j] = A` fixes the member, one equation is then redundant, and the
+system is solved by minimum-norm (least-squares) steps. An orbit is stable when every
+non-trivial multiplier lies inside the unit circle (`shooting.floquet`).
 """
 
 from collections.abc import Callable
@@ -40,20 +28,18 @@ class PeriodicOrbit(eqx.Module):
 
     **Fields:**
 
-    - `period`: in the vector field's time unit; the minimal one (Newton may converge
-      onto the orbit run `k` times, which is then reduced: `shooting.shoot`).
+    - `period`: in the vector field's time unit; the minimal one (an orbit run `k`
+      times is reduced: `shooting.shoot`).
     - `initial_state`: `z0` on the section, shape `(m,)`.
-    - `states`: `(num_saves, m)` states at equally spaced times over one period.
-    - `times`: `(num_saves,)` those times.
-    - `floquet_multipliers`: the `m` eigenvalues of the monodromy matrix, sorted
-      by modulus (descending).
-    - `trivial_multiplier_error`: distance of the multiplier nearest 1 from 1
-      (the phase direction; a measure of the orbit's accuracy).
-    - `stable`: every multiplier but the trivial one (two for a family of a
-      conservative system) strictly inside the unit circle.
-    - `result`: `RESULTS.successful`, `max_steps_reached`, `nonfinite`,
-      `integration_failed`, or `spurious_root` (converged onto an equilibrium,
-      which solves the shooting equations for any period).
+    - `states`, `times`: `(num_saves, m)` states at equally spaced times over one
+      period, and those times.
+    - `floquet_multipliers`: the `m` eigenvalues of the monodromy matrix, by
+      descending modulus.
+    - `trivial_multiplier_error`: distance from 1 of the multiplier nearest 1 (a
+      measure of the orbit's accuracy).
+    - `stable`: every multiplier but the trivial one(s) strictly inside the unit circle.
+    - `result`: `successful`, `max_steps_reached`, `nonfinite`, `integration_failed`,
+      or `spurious_root` (converged onto an equilibrium).
     - `num_steps`: Newton iterations; `residual`: the final shooting residual norm.
     """
 
@@ -72,24 +58,19 @@ class PeriodicOrbit(eqx.Module):
         """Plain-Python form for JSON (concrete orbits)."""
         mult = np.asarray(self.floquet_multipliers)
         return {
-            "period": float(self.period),
-            "initial_state": np.asarray(self.initial_state).tolist(),
+            "period": float(self.period), "initial_state": np.asarray(self.initial_state).tolist(),
             "floquet_multipliers_abs": np.abs(mult).tolist(),
             "floquet_multipliers": [[float(m.real), float(m.imag)] for m in mult],
             "trivial_multiplier_error": float(self.trivial_multiplier_error),
-            "stable": bool(self.stable),
-            "result": result_name(self.result),
-            "newton_steps": int(self.num_steps),
-            "residual": float(self.residual),
+            "stable": bool(self.stable), "result": result_name(self.result),
+            "newton_steps": int(self.num_steps), "residual": float(self.residual),
         }
 
 
 @eqx.filter_jit
 def _shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol, atol,
            max_steps, tol):
-    """The whole shooting solve as one program (`shooting.shoot`: Newton, the check
-    for a shorter period, the orbit's states, the monodromy), its Floquet
-    multipliers and the outcome."""
+    """The shooting solve (`shoot`), the Floquet multipliers and the outcome, one program."""
     shot = shoot(shooting, x0, fixed_values, args, ts, family=family, rtol=rtol, atol=atol,
                  max_steps=max_steps, tol=tol)
     x, states, residual = shot.x, shot.states, shot.residual
@@ -109,35 +90,17 @@ def _shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol
     )
     result = RESULTS.where(ok & flat, RESULTS.spurious_root, result)
     return PeriodicOrbit(
-        period=period_star,
-        initial_state=z_star,
-        states=states,
-        times=ts * period_star,
-        floquet_multipliers=fl.multipliers,
-        trivial_multiplier_error=fl.trivial_error,
-        stable=fl.stable,
-        result=result,
-        num_steps=shot.num_steps,
-        residual=residual,
+        period=period_star, initial_state=z_star, states=states, times=ts * period_star,
+        floquet_multipliers=fl.multipliers, trivial_multiplier_error=fl.trivial_error,
+        stable=fl.stable, result=result, num_steps=shot.num_steps, residual=residual,
     )
 
 
 @with_throw
 def periodic_orbit(
-    vector_field: Callable,
-    z0,
-    period,
-    args=None,
-    *,
-    section: int,
-    level: float = 0.0,
-    amplitude_index: int | None = None,
-    rtol: float = 1e-10,
-    atol: float = 1e-12,
-    newton_rtol: float = 1e-9,
-    newton_atol: float = 1e-9,
-    max_steps: int = 40,
-    num_saves: int = 65,
+    vector_field: Callable, z0, period, args=None, *, section: int, level: float = 0.0,
+    amplitude_index: int | None = None, rtol: float = 1e-10, atol: float = 1e-12,
+    newton_rtol: float = 1e-9, newton_atol: float = 1e-9, max_steps: int = 40, num_saves: int = 65,
     integrator_max_steps: int = 100_000,
 ) -> PeriodicOrbit:
     """A periodic orbit of `z' = vector_field(t, z, args)` near `(z0, period)`.
@@ -145,15 +108,15 @@ def periodic_orbit(
     **Arguments:**
 
     - `vector_field`: autonomous, diffrax signature `(t, z, args) -> z'`.
-    - `z0`: initial guess of a state on the orbit, `(m,)`; `period`: guess of `T`.
-    - `args`: passed to `vector_field`.
-    - `section`: index `k` of the phase condition `z0[k] = level` (the guess is
-      moved onto the section).
-    - `amplitude_index`: for a conservative family, the index `j` whose value
-      `z0[j]` (from the guess) is held fixed; None for an isolated orbit.
+    - `z0`: a guessed state on the orbit, `(m,)`; `period`: guess of `T`; `args`:
+      passed to `vector_field`.
+    - `section`: index `k` of the phase condition `z0[k] = level` (the guess is moved
+      onto the section).
+    - `amplitude_index`: for a conservative family, the index `j` whose value `z0[j]`
+      (from the guess) is held fixed; None for an isolated orbit.
     - `rtol`, `atol`: integrator tolerances; `newton_rtol`, `newton_atol`,
-      `max_steps`: of Newton (its step, relative and absolute).
-    - `num_saves`: states saved over the period; `integrator_max_steps`: diffrax's.
+      `max_steps`: Newton's (on its step); `num_saves`: states saved over the period;
+      `integrator_max_steps`: diffrax's.
 
     **Returns:** a `PeriodicOrbit` (check `result`).
 
@@ -182,7 +145,6 @@ def periodic_orbit(
     fixed_values = np.asarray([level] if not family else [level, z0[amplitude_index]], float)
     shooting = Shooting(Flow(vector_field, float(rtol), float(atol), int(integrator_max_steps)),
                         fixed, m)
-    # Host work before and after; the solve, the orbit and its multipliers are one program.
     return _shoot(shooting, shooting.unknowns(z0, period), fixed_values, args,
                   np.linspace(0.0, 1.0, num_saves),
                   family=family, rtol=newton_rtol, atol=newton_atol, max_steps=max_steps,
@@ -201,7 +163,7 @@ def system_periodic_orbit(
     """
     n = system.size
     section = n if section is None else section
-    # A traced speed: a Python float would be static under jit (a compile per speed).
+    # traced: a Python float would be static under jit
     speed = jnp.asarray(speed, dtype=float)
     field = Frozen(system) if hasattr(system, "frozen_vector_field") else system.vector_field
     return periodic_orbit(field, z0, period, speed, section=section,
@@ -227,21 +189,18 @@ class Backbone(eqx.Module):
 
     def to_dict(self) -> dict:
         return {
-            "master": self.master,
-            "speed": float(self.speed),
+            "master": self.master, "speed": float(self.speed),
             "amplitudes_m": self.amplitudes.tolist(),
-            "frequencies_rad_s": self.frequencies.tolist(),
-            "periods_s": self.periods.tolist(),
+            "frequencies_rad_s": self.frequencies.tolist(), "periods_s": self.periods.tolist(),
             "result": result_name(self.result),
         }
 
 
 def backbone(rom, speed, amplitudes, *, master=(1, 1), **kwargs) -> Backbone:
-    """Backbone of the conservative `rom` (undamped; vacuum or the seed's
-    gyroscopic flow) at `speed`: for each amplitude of the `master` mode (m, at
-    the turning point where its velocity vanishes) the periodic orbit of that
-    family and its frequency. Each orbit starts from the previous one; the first
-    from the linear mode nearest the master mode, scaled.
+    """Backbone of the conservative `rom` (undamped; vacuum or the seed's flow) at
+    `speed`: for each amplitude of the `master` mode (m, at its turning point) the
+    periodic orbit of that family and its frequency, each from the previous one
+    (the first from the linear mode nearest the master mode).
 
     **Arguments:** `rom` (a `ReducedModel`), `speed` (m/s), `amplitudes`
     (ascending, m), `master` (`(i, j)` sine mode), and `periodic_orbit` options.
@@ -314,25 +273,20 @@ class LimitCycle(eqx.Module):
 
     def to_dict(self) -> dict:
         return {
-            "speed": float(self.speed),
-            "period_s": float(self.period),
+            "speed": float(self.speed), "period_s": float(self.period),
             "frequency_hz": float(self.frequency) / (2 * np.pi),
             "max_deflection_m": float(self.max_deflection),
             "settled_max_deflection_m": float(self.settled_max_deflection),
-            "settling_time_s": float(self.settling_time),
-            "stable": bool(self.stable),
+            "settling_time_s": float(self.settling_time), "stable": bool(self.stable),
             "result": result_name(self.result),
             "floquet_multipliers_abs": np.abs(np.asarray(self.floquet_multipliers)).tolist(),
         }
 
 
 def settle(rom, speed, start=None, *, chunk_periods=20, max_chunks=60, tol=1e-4):
-    """Direct integration until the peak amplitude changes by less than `tol`
-    (relative) from one chunk of `chunk_periods` linear periods to the next (a
-    measured criterion, not a fixed time), from `start` (a nondimensional state, for
-    example a point on a nonlinear mode) or, by default, from a small perturbation
-    along the most unstable linear mode. **Returns:** `(final nondimensional states
-    of the last chunk, their nondimensional times, elapsed seconds, converged)`."""
+    """Integrate from `start` (default: a small perturbation along the most unstable
+    mode) in chunks of `chunk_periods` linear periods until the peak amplitude changes
+    by less than `tol`: `(states of the last chunk, their times, elapsed s, converged)`."""
     n = rom.size
     _, omega, z = _unstable_start(rom, speed, start)
     omega_s = omega * float(rom.time_scale)
@@ -357,9 +311,8 @@ def settle(rom, speed, start=None, *, chunk_periods=20, max_chunks=60, tol=1e-4)
 
 
 def _unstable_start(rom, speed, start):
-    """The linear mode that grows fastest, its growth `Re lambda` and angular
-    frequency (nondimensional), and the start: `start`, or a small perturbation
-    along that mode."""
+    """`(growth, angular frequency)` of the fastest-growing mode, and `start` (default:
+    a small perturbation along it)."""
     n = rom.size
     lam, vec = (np.asarray(x) for x in rom.eigenpairs(speed))
     k = int(np.argmax(lam.real))
@@ -382,8 +335,7 @@ def _integrate(flow: Flow, z0, duration, args, ts):
 
 
 def _turns(zs, n):
-    """Turning points (velocity from + to -, interpolated) of the largest mode of
-    the states `zs` `(k, 2n)`: `(fractional save indices, states there)`."""
+    """`(fractional indices, states, mode)` at the turning points of the largest mode."""
     k = dominant_mode(zs, n)
     p = zs[:, n + k]
     j = np.flatnonzero((p[:-1] > 0) & (p[1:] <= 0))
@@ -392,15 +344,11 @@ def _turns(zs, n):
 
 
 def approach(rom, speed, start=None, *, tol=1e-2, periods=4, max_chunks=100):
-    """Direct integration towards the attracting cycle, only as long as a measured
-    criterion asks: in chunks of `periods` linear periods, until the amplitude at
-    the turning points (of the largest mode) changes by less than `tol` (relative)
-    from one period to the next. While it still grows, the growth per period `g`
-    against the linear one `g0` gives the cycle's amplitude as in the Hopf normal
-    form (`g = g0 (1 - a^2 / a*^2)`, Kuznetsov, *Elements of Applied Bifurcation
-    Theory*, 2004, sec. 3.5): the state is scaled towards it (by at most 3), which
-    skips the slow growth. **Returns:** `(states of the last chunk, their
-    nondimensional times, integrated nondimensional time, converged)`."""
+    """Integrate towards the attracting cycle in chunks of `periods` linear periods
+    until the turning-point amplitude changes by less than `tol` per period. While it
+    grows, the state is scaled (by at most 3) towards the amplitude the Hopf normal
+    form gives, `g = g0 (1 - a^2 / a*^2)` (Kuznetsov 2004, sec. 3.5): `(states of the
+    last chunk, their times, integrated time, converged)`."""
     n = rom.size
     growth, omega, z = _unstable_start(rom, speed, start)
     g0 = 2 * np.pi * growth / omega
@@ -435,8 +383,7 @@ def approach(rom, speed, start=None, *, tol=1e-2, periods=4, max_chunks=100):
 
 
 def _start_on(zs, taus, n):
-    """The state at the last turning point of `zs` and the period from its last
-    turning points: a start for shooting."""
+    """`(state, period, mode)` at the last turning points of `zs`: a shooting start."""
     idx, at, k = _turns(zs, n)
     if idx.size < 2:
         raise ValueError("the settled motion is not oscillatory: no limit cycle found.")
@@ -448,16 +395,14 @@ def _start_on(zs, taus, n):
 def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -> LimitCycle:
     """The limit cycle of the reduced model `rom` at flow speed `speed` (m/s).
 
-    With no guess, the motion is integrated directly from a small perturbation
-    along the most unstable linear mode until its amplitude at the turning points
-    changes by less than `settle_tol` per period (`approach`), and shooting
-    (`periodic_orbit`) refines the cycle from a turning point of the mode with the
-    largest amplitude; should that fail, the integration goes on until the
-    amplitude settles to 1e-4 (`settle`) and shooting starts again from there.
-    `guess` may be a `LimitCycle` or `PeriodicOrbit` of a nearby speed
-    (continuation by hand), or `(states, period)` in the system's nondimensional
-    units: samples over the guessed cycle, or one state on it
-    (`HopfManifold.cycle_guess`).
+    With no guess, the motion is integrated from a small perturbation along the most
+    unstable linear mode until its turning-point amplitude changes by less than
+    `settle_tol` per period (`approach`), and shooting refines the cycle from a
+    turning point of the largest mode; should that fail, the integration goes on
+    until the amplitude settles to 1e-4 (`settle`) and shooting starts again.
+    `guess` may be a `LimitCycle` or `PeriodicOrbit` of a nearby speed, or `(states,
+    period)` in the system's nondimensional units (samples over the guessed cycle,
+    or one state on it: `HopfManifold.cycle_guess`).
 
     **Returns:** a `LimitCycle`.
 
@@ -505,8 +450,7 @@ def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -
 
 
 def dominant_mode(states, n: int) -> int:
-    """The mode (index of `z[:n]`) of largest amplitude over `states` `(k, 2n)`: the
-    shooting section of a limit cycle is its turning point (`z[n + k] = 0`)."""
+    """The mode (index of `z[:n]`) of largest amplitude over `states` `(k, 2n)`."""
     return int(np.argmax(np.max(np.abs(np.asarray(states)[:, :n]), axis=0)))
 
 
@@ -516,14 +460,8 @@ def limit_cycle_of(rom, speed, orbit: PeriodicOrbit, settled_max_deflection=floa
     w11 = float(rom.time_scale)
     theta = np.asarray(orbit.states)[:, :rom.size] * float(rom.length)
     return LimitCycle(
-        speed=float(speed),
-        period=orbit.period / w11,
-        frequency=2 * np.pi * w11 / orbit.period,
+        speed=float(speed), period=orbit.period / w11, frequency=2 * np.pi * w11 / orbit.period,
         max_deflection=jnp.asarray(max_deflection(theta, rom.linear.modes).max()),
-        floquet_multipliers=orbit.floquet_multipliers,
-        stable=orbit.stable,
-        result=orbit.result,
-        orbit=orbit,
-        settled_max_deflection=settled_max_deflection,
-        settling_time=settling_time,
+        floquet_multipliers=orbit.floquet_multipliers, stable=orbit.stable, result=orbit.result,
+        orbit=orbit, settled_max_deflection=settled_max_deflection, settling_time=settling_time,
     )

@@ -1,18 +1,8 @@
 """Flutter-margin design studies on a user parametrisation `design_fn(params) -> Design`.
 
-- `maximize_critical_speed`: the first critical speed, at fixed mass;
-- `minimize_mass`: the plate's mass (`plate_mass`) subject to
-  `V_crit >= (1 + margin) V_op`;
-- `minimize_cycle_amplitude`: the limit-cycle amplitude at an operating speed
-  (`limit_cycle_function`);
-- `mach_study`: the seed's Fig. 2 "for different Mach numbers" (piston theory at
-  fixed gas density and speed of sound: the onset, the cycle amplitude, and the
-  Hopf boundary over the mass ratio, `critical_curve`).
-
-Each is an objective and its constraints handed to `optimize`; the first two
-follow the candidate critical points from one iterate to the next
-(`critical_speeds`). `parametrize(design, paths)` makes a `design_fn` of named
-design fields.
+Each is an objective and its constraints handed to `optimize`; the speed studies
+follow the candidate critical points from one iterate to the next (`critical_speeds`).
+`mach_study` is the seed's Fig. 2 "for different Mach numbers".
 """
 
 from __future__ import annotations
@@ -37,10 +27,9 @@ STUDIES = ("max_critical_speed", "min_mass", "min_cycle_amplitude")
 def parametrize(design, paths) -> tuple[Callable, dict]:
     """`(design_fn, params0)` for the leaves of `design` named by attribute paths.
 
-    `design_fn(params)` sets each named leaf of `design` (`"plate.h"`,
-    `"fluid.rho"`, `"inplane_loads[1]"` for one entry of a vector leaf, as
-    `design_grid`) to `params[path]` with `eqx.tree_at`; `params0` holds their
-    current values.
+    `design_fn(params)` sets each named leaf of `design` (`"plate.h"`, `"fluid.rho"`,
+    `"inplane_loads[1]"` for one entry of a vector leaf, as `design_grid`) to
+    `params[path]` with `eqx.tree_at`; `params0` holds their current values.
 
     **Raises:** `ValueError` for a path that is not a real array leaf (as
     `design_grid`).
@@ -70,6 +59,12 @@ def plate_mass(design: Design) -> Float[Array, ""]:
 
 
 _AGGREGATES = ("ks", "min")
+
+
+def _optimize(fn, params0, description, options, **kwargs):
+    """`optimize` with the studies' defaults (`max_step` 0.05)."""
+    return optimize(fn, params0, **kwargs, **{"description": description, "max_step": 0.05,
+                                             **options})
 
 
 def _check_study(design_fn, params0, aggregate):
@@ -110,14 +105,12 @@ def _screen(design, modes, v_first, num):
 
 def _speed_study(design_fn, params0, modes, candidates, v_max, kinds, rho, aggregate,
                  screen=201):
-    """The starting design, the study's first state (`{"ids", "candidates"}`, the ids
-    the candidates' indices among the starting ones), `V_ref`, and
-    `speeds(params, state) -> (V, state, info, events)`.
+    """`(design0, state0, V_ref, speeds(params, state) -> (V, state, info, events))`.
 
-    A candidate that cannot be followed to the new design (`critical_speeds`: no
-    critical point on its branch; its flutter interval closed) is dropped, with an event,
-    unless it was the critical one at the previous iterate: then `LostCandidate`
-    (`optimize` shortens the step)."""
+    A candidate with no critical point on its branch at the new design is dropped with
+    an event, or raises `LostCandidate` if it was the critical one."""
+    if not (isinstance(screen, int) and screen >= 0):
+        raise ValueError(f"`screen` must be an integer >= 0 (0: no check), got {screen!r}.")
     design0 = _check_study(design_fn, params0, aggregate)
     if candidates is None:
         candidates = critical_candidates(design0, modes, v_max, kinds=kinds)
@@ -182,27 +175,16 @@ def _speed_study(design_fn, params0, modes, candidates, v_max, kinds, rho, aggre
 
 
 def maximize_critical_speed(
-    design_fn: Callable,
-    params0: dict,
-    modes,
-    *,
-    bounds: dict | None = None,
-    fixed_mass: bool = True,
-    candidates=None,
-    v_max: float | None = None,
-    kinds: tuple[str, ...] | None = None,
-    rho: float = 50.0,
-    aggregate: str = "ks",
-    screen: int = 201,
-    **options,
+    design_fn: Callable, params0: dict, modes, *, bounds: dict | None = None,
+    fixed_mass: bool = True, candidates=None, v_max: float | None = None,
+    kinds: tuple[str, ...] | None = None, rho: float = 50.0, aggregate: str = "ks",
+    screen: int = 201, **options,
 ) -> OptimizationResult:
     """Maximise the first critical speed of `design_fn(params)`, at fixed mass.
 
     The objective is `-V / V_0` (`V` the KS aggregate or the exact minimum of the
-    candidates' speeds, `V_0` the starting minimum); with `fixed_mass` the
-    equality `m(params) / m_0 - 1 = 0` (`plate_mass`) enters the augmented
-    Lagrangian (a parametrisation that keeps the mass itself, such as ply angles,
-    needs none).
+    candidates' speeds, `V_0` the starting minimum); with `fixed_mass` the equality
+    `m(params) / m_0 - 1 = 0` (`plate_mass`) enters the augmented Lagrangian.
 
     **Arguments:**
 
@@ -213,28 +195,22 @@ def maximize_critical_speed(
     - `candidates`: the critical points to follow (default
       `critical_candidates(design_fn(params0), modes, v_max, kinds=kinds)`).
     - `rho`: of the KS aggregate; `aggregate`: `"ks"` (default) or `"min"`.
-    - `screen`: the number of speeds on `(0, 0.999 V_min]` at which each
-      evaluation checks that the flat state is stable (default 201; 0 for none):
-      an instability there means a critical point the candidates do not hold (a
-      new flutter interval, or a Newton solve that jumped branches with a matching
-      mode shape), and raises `LostCandidate` (the step is shortened).
+    - `screen`: the number of speeds on `(0, 0.999 V_min]` at which each evaluation
+      checks that the flat state is stable (default 201; 0 for none): an instability
+      there is a critical point the candidates miss, and raises `LostCandidate`.
 
-    **Returns:** an `OptimizationResult`; its history adds `index` (the critical
-    candidate, by its index among the starting candidates), `v_ks`, `v_min`,
-    `speeds` (one per starting candidate, None once dropped) and `followed` (how
-    many are still followed) per step; `state` is `{"ids", "candidates"}`, the
-    candidates still followed (re-solved at the last iterate) and their indices.
-    A candidate whose critical point disappears (its flutter interval closes) is
-    dropped with an event in `events`; if it was the critical one, the step is
-    shortened, and a study that loses it within 1e-6 of its iterate ends
-    `line_search_failed` with a `"critical_lost"` event. A step to a design
-    outside its domain (a non-positive thickness) is shortened too.
+    **Returns:** an `OptimizationResult`; its history adds per step `index` (the
+    critical candidate among the starting ones), `v_ks`, `v_min`, `speeds` (one per
+    starting candidate, None once dropped) and `followed`; `state` is `{"ids",
+    "candidates"}`, the candidates still followed and their indices. A candidate
+    whose critical point disappears is dropped with an event; if it was the
+    critical one the step is shortened, and lost within 1e-6 of the iterate the
+    study ends `line_search_failed` with a `"critical_lost"` event. A step outside
+    the design's domain (a non-positive thickness) is shortened too.
 
     **Raises:** `ValueError` as `optimize` and `critical_candidates`, for a
     `design_fn` that does not give a `Design`, or an unknown `aggregate`.
     """
-    if not (isinstance(screen, int) and screen >= 0):
-        raise ValueError(f"`screen` must be an integer >= 0 (0: no check), got {screen!r}.")
     design0, cands, v_ref, speeds = _speed_study(design_fn, params0, modes, candidates,
                                                  v_max, kinds, rho, aggregate, screen)
     m0 = float(plate_mass(design0))
@@ -244,33 +220,21 @@ def maximize_critical_speed(
         equality = jnp.stack([plate_mass(design_fn(params)) / m0 - 1.0]) if fixed_mass else None
         return Evaluation(-v / v_ref, equality=equality, state=new, info=info, events=events)
 
-    options.setdefault("description", "max critical speed")
-    options.setdefault("max_step", 0.05)
-    return optimize(fn, params0, bounds=bounds, state=cands, design_fn=design_fn, **options)
+    return _optimize(fn, params0, "max critical speed", options, bounds=bounds, state=cands,
+                     design_fn=design_fn)
 
 
 def minimize_mass(
-    design_fn: Callable,
-    params0: dict,
-    modes,
-    *,
-    operating_speed: float,
-    margin: float = 0.0,
-    bounds: dict | None = None,
-    candidates=None,
-    v_max: float | None = None,
-    kinds: tuple[str, ...] | None = None,
-    rho: float = 50.0,
-    aggregate: str = "ks",
-    screen: int = 201,
-    **options,
+    design_fn: Callable, params0: dict, modes, *, operating_speed: float, margin: float = 0.0,
+    bounds: dict | None = None, candidates=None, v_max: float | None = None,
+    kinds: tuple[str, ...] | None = None, rho: float = 50.0, aggregate: str = "ks",
+    screen: int = 201, **options,
 ) -> OptimizationResult:
     """Minimise the plate's mass subject to `V_crit >= (1 + margin) V_op`.
 
-    The objective is `m / m_0` (`plate_mass`), the inequality
-    `V / ((1 + margin) V_op) - 1 >= 0` with `V` the KS aggregate (default: a lower
-    bound of the first critical speed, so a conservative constraint) or the exact
-    minimum of the candidates' speeds.
+    The objective is `m / m_0` (`plate_mass`), the inequality `V / ((1 + margin) V_op) -
+    1 >= 0` with `V` the KS aggregate (default: a lower bound of the first critical
+    speed, so a conservative constraint) or the exact minimum of the candidates' speeds.
 
     **Arguments:** as `maximize_critical_speed`, and `operating_speed` (m/s, > 0),
     `margin` (>= 0, e.g. 0.15 for 15 %).
@@ -280,8 +244,6 @@ def minimize_mass(
     **Raises:** `ValueError` for a non-positive `operating_speed` or a negative
     `margin`, and as `maximize_critical_speed`.
     """
-    if not (isinstance(screen, int) and screen >= 0):
-        raise ValueError(f"`screen` must be an integer >= 0 (0: no check), got {screen!r}.")
     if not (isinstance(operating_speed, int | float) and operating_speed > 0):
         raise ValueError(
             f"`operating_speed` must be a positive speed in m/s, got {operating_speed!r}."
@@ -299,29 +261,19 @@ def minimize_mass(
                           inequality=jnp.stack([v / target - 1.0]), state=new, info=info,
                           events=events)
 
-    options.setdefault("description", "min mass")
-    options.setdefault("max_step", 0.05)
-    return optimize(fn, params0, bounds=bounds, state=cands, design_fn=design_fn, **options)
+    return _optimize(fn, params0, "min mass", options, bounds=bounds, state=cands,
+                     design_fn=design_fn)
 
 
 def minimize_cycle_amplitude(
-    design_fn: Callable,
-    params0: dict,
-    modes,
-    *,
-    speed: float,
-    bounds: dict | None = None,
-    fixed_mass: bool = True,
-    cycle=None,
-    **options,
+    design_fn: Callable, params0: dict, modes, *, speed: float, bounds: dict | None = None,
+    fixed_mass: bool = True, cycle=None, **options,
 ) -> OptimizationResult:
     """Minimise the limit-cycle amplitude of `design_fn(params)` at a flow speed.
 
-    The objective is `A / A_0`, `A` the cycle's amplitude from
-    `limit_cycle_function` (exact gradients by implicit differentiation of the
-    shooting equations); every evaluation runs shooting Newton from the starting
-    cycle, so the study suits moderate design changes. With `fixed_mass`, as
-    `maximize_critical_speed`.
+    The objective is `A / A_0`, `A` the amplitude of `limit_cycle_function` (exact
+    gradients); each evaluation runs shooting Newton from the starting cycle, so the
+    study suits moderate design changes. `fixed_mass` as `maximize_critical_speed`.
 
     **Arguments:** as `maximize_critical_speed` (`max_step` 0.05), and `speed` (m/s, past the Hopf
     point so that a cycle exists), `cycle` (a successful `LimitCycle` of
@@ -358,9 +310,8 @@ def minimize_cycle_amplitude(
         return Evaluation(jnp.abs(out["amplitude"]) / a0, equality=equality,
                           info={"amplitude": jnp.abs(out["amplitude"]), "period": out["period"]})
 
-    options.setdefault("description", "min cycle amplitude")
-    options.setdefault("max_step", 0.05)
-    return optimize(fn, params0, bounds=bounds, design_fn=design_fn, **options)
+    return _optimize(fn, params0, "min cycle amplitude", options, bounds=bounds,
+                     design_fn=design_fn)
 
 
 def mach_study(design, machs, modes, sound_speed: float, *, order: int = 3,
@@ -369,14 +320,12 @@ def mach_study(design, machs, modes, sound_speed: float, *, order: int = 3,
     against the Mach number `M`, at the fixed gas density of `design.fluid` and
     speed of sound `sound_speed` (m/s): the flow speed is `U = M c`.
 
-    Each Mach number is its own model (piston theory's `beta` and damping factor
-    change with `M`). For each: the first critical point of the flat state
-    (`critical_points` up to `lambda_max`), its `lambda_cr`, and past it the cycle's
-    largest deflection predicted by the nonlinear mode of `order` (`hopf_manifold`)
-    at `lambda(U)`. `critical_mach` interpolates where `lambda(M c)` crosses
-    `lambda_cr(M)`. For each of `boundary_machs`, the Hopf boundary over the mass
-    ratio `mu = rho a / (rho_p h)` in the range `mass_ratios`: `critical_curve` in
-    `mu` (the gas density) from the design's own.
+    For each Mach number (its own model): the first critical point of the flat
+    state up to `lambda_max`, its `lambda_cr`, and past it the cycle's largest
+    deflection by the nonlinear mode of `order` (`hopf_manifold`) at `lambda(U)`.
+    `critical_mach` interpolates where `lambda(M c)` crosses `lambda_cr(M)`. For each
+    of `boundary_machs`, the Hopf boundary over the mass ratio `mu = rho a / (rho_p
+    h)` in `mass_ratios` (`critical_curve` in the gas density).
 
     In `lambda = rho U^2 a^3 / (beta D)` and time over `sqrt(rho_p h a^4 / D)` the
     panel's damping is `sqrt(lambda mu / beta) (M^2 - 2) / (M^2 - 1)`, so
@@ -457,10 +406,6 @@ def mach_study(design, machs, modes, sound_speed: float, *, order: int = 3,
 
 
 __all__ = [
-    "mach_study",
-    "maximize_critical_speed",
-    "minimize_cycle_amplitude",
-    "minimize_mass",
-    "parametrize",
-    "plate_mass",
+    "mach_study", "maximize_critical_speed", "minimize_cycle_amplitude", "minimize_mass",
+    "parametrize", "plate_mass",
 ]

@@ -1,15 +1,6 @@
-"""Design sweeps: one function mapped over a stacked batch of designs.
-
-A `Design` is a pytree, so a batch of designs is the same pytree with a leading
-batch axis on every array leaf (`design_grid` builds one over named parameters).
-`sweep` maps `fn(design) -> pytree of arrays` over it with `jax.vmap`, in chunks of
-a fixed size compiled once (the last chunk padded with copies of the last design,
-the padding dropped), each chunk sharded over the devices along its batch axis
-(`jax.sharding.NamedSharding(Mesh(devices, ("batch",)), P("batch"))`). The same
-call runs on one CPU, on eight GPUs, or on several hosts under `jax.distributed`.
-Nothing here knows what a plate is: any pytree of designs, any `fn` (a critical
-speed, its gradient `eqx.filter_grad(f)`, natural frequencies) works.
-"""
+"""Design sweeps: one function mapped over a stacked batch of designs (a pytree with
+a leading batch axis on every array leaf), in compiled chunks sharded over devices.
+Nothing here knows what a plate is."""
 
 import functools
 import math
@@ -42,18 +33,15 @@ class SweepResult(eqx.Module):
     - `values`: `fn`'s output pytree, every array leaf stacked along a leading
       batch axis of the batch's size (host NumPy arrays, padding dropped). Failed
       designs keep their NaNs.
-    - `failed`: bool array, shape `(batch,)`: True where any floating entry of
-      the output of that design is not finite (a Newton solve that did not converge
-      and says so with NaN, a singular start).
+    - `failed`: bool `(batch,)`, True where a floating entry of that design's
+      output is not finite (a failed Newton solve's NaN, a singular start).
     - `num_failed`: the count of True in `failed`.
-    - `stats`: dict: `batch`, `chunk_size`, `num_chunks`, `num_devices`,
-      `padding` (designs added to fill the last chunk), `compile_seconds`,
-      `run_seconds` (every chunk, host transfers included), `designs_per_second`,
-      `bytes_per_design` and `fixed_bytes` (the fit of `memory_limit`, None
-      without one), `chunk_bytes` (XLA's estimate for the chunk's program per
-      device, None where the backend reports none), `output_devices` (devices the last chunk's first
-      output leaf was sharded over) and `output_shard_shape` (its shard on one
-      device).
+    - `stats`: dict: `batch`, `chunk_size`, `num_chunks`, `num_devices`, `padding`
+      (designs added to the last chunk), `compile_seconds`, `run_seconds` (host
+      transfers included), `designs_per_second`, `bytes_per_design` and
+      `fixed_bytes` (the fit of `memory_limit`, else None), `chunk_bytes` (XLA's
+      estimate per device, or None), `output_devices` and `output_shard_shape` (of
+      the last chunk's first output leaf).
     """
 
     values: object
@@ -114,8 +102,7 @@ def _check_size(name: str, value) -> None:
 
 
 def _memory(compiled) -> int | None:
-    """XLA's bytes per device for one call of `compiled` (arguments, outputs,
-    temporaries, generated code), or None where the backend reports none."""
+    """XLA's bytes per device for one call of `compiled`, or None where not reported."""
     try:
         m = compiled.memory_analysis()
     except (NotImplementedError, RuntimeError, AttributeError):
@@ -130,9 +117,7 @@ def _memory(compiled) -> int | None:
 
 
 def _to_host(out, mesh):
-    """A chunk's outputs as host arrays. Sharded over several processes, they are
-    first replicated (every process then holds all of them) and this process's copy
-    is read."""
+    """A chunk's outputs as host arrays (replicated first across processes)."""
     if all(x.is_fully_addressable for x in jax.tree.leaves(out)):
         return jax.tree.map(np.asarray, out)
     whole = _replicate(mesh)(out)
@@ -146,8 +131,7 @@ def _replicate(mesh):
 
 
 def _check_same_batch(host, mesh) -> None:
-    """Raise unless every process of `mesh` passed the same designs (several
-    processes: each fills its devices' shards from its own copy of the batch)."""
+    """Raise unless every process of `mesh` passed the same designs."""
     if jax.process_count() == 1:
         return
     digest = zlib.crc32(b"".join(np.ascontiguousarray(x).tobytes()
@@ -165,80 +149,57 @@ def _check_same_batch(host, mesh) -> None:
 
 
 def sweep(
-    fn: Callable,
-    designs,
-    *,
-    chunk_size: int | None = None,
-    memory_limit: int | None = None,
-    devices=None,
-    method: str = "vmap",
-    progress: bool = True,
+    fn: Callable, designs, *, chunk_size: int | None = None, memory_limit: int | None = None,
+    devices=None, method: str = "vmap", progress: bool = True,
 ) -> SweepResult:
     """`fn` mapped over a stacked batch of designs, in compiled, sharded chunks.
 
     `fn(design) -> pytree of arrays` is vectorised with `jax.vmap` and compiled once
-    for a chunk of `chunk_size` designs; every chunk reuses that program (the last
-    is padded with copies of the last design and the padding dropped). Each chunk
-    is laid out along its batch axis over `devices` (a 1-D `Mesh` with axis
-    `"batch"`, `NamedSharding(mesh, P("batch"))` on every leaf; the chunk size is a
-    multiple of the device count), so the devices work on their shares in
-    parallel; the next chunk is dispatched before the previous one is copied to the
-    host. Leaves equal across the whole batch are passed unbatched (replicated on
-    every device), so what depends on them alone is computed once per chunk. A
-    design whose output is not finite (a Newton solve that failed and returned
-    NaN) is kept, counted in `num_failed` and flagged in `failed`, never raised.
+    for a chunk of `chunk_size` designs, reused by every chunk (the last padded with
+    copies of the last design, the padding dropped). Each chunk is sharded along its
+    batch axis over `devices` (a 1-D `Mesh` with axis `"batch"`; the chunk size is a
+    multiple of the device count), and the next chunk is dispatched before the
+    previous one is copied to the host. Leaves equal across the batch are passed
+    unbatched, so what depends on them alone is computed once per chunk. A design
+    whose output is not finite (a failed Newton solve's NaN) is kept, counted in
+    `num_failed` and flagged in `failed`, never raised.
 
-    Several processes (hosts): start every process with
-    `jax.distributed.initialize(...)` and call `sweep` in every process with the same
-    `fn` and the same `designs` (checked: a `ValueError` otherwise). With the default
-    `devices=None` (`jax.devices()`, every device of every process) each device
-    computes its shard of every chunk, filled from its own process's copy of the
-    batch, and every process gets the whole result back (the chunk's outputs are
-    replicated over the processes by JAX's collectives: gloo on CPU).
-    `devices=jax.local_devices()` instead runs independent whole sweeps.
+    Several processes (hosts): call `jax.distributed.initialize(...)` and then `sweep`
+    with the same `fn` and `designs` in every process (checked). With the default
+    `devices=None` each device computes its shard of every chunk and every process gets
+    the whole result back; `devices=jax.local_devices()` runs independent whole sweeps.
 
     **Arguments:**
 
     - `fn`: `design -> pytree of arrays` for one design (e.g.
-      `jaxplate.critical_speed_function(...)`, `eqx.filter_grad` of it, or
-      `lambda d: jaxplate.build(d, 3).divergence_speeds()[0]`). Traced once.
-    - `designs`: the batch: a pytree (a `Design`) whose array leaves all carry the
-      same leading batch axis (`design_grid`); non-array leaves are static.
-    - `chunk_size`: designs per compiled call, rounded up to a multiple of the
-      device count and capped at the batch (rounded up likewise). Default: from
-      `memory_limit` if given, else 32 per device.
-    - `memory_limit`: bytes per device that one chunk may use, as XLA estimates it
-      for the compiled program (`jax.jit(...).lower(...).compile()
-      .memory_analysis()`: arguments + outputs + temporaries + code, per device).
-      Two probe chunks (1 and 8 designs per device) are compiled and measured, a
-      line `fixed + k * per_design` is fitted through them, and the chunk is the
-      largest multiple of the device count on that line that fits. It bounds the
-      device buffers of the compiled program, not the host-side result arrays
-      nor the allocator's fragmentation; the chosen chunk's own estimate is in
-      `stats["chunk_bytes"]`. Ignored when `chunk_size` is given; without a
-      memory report the larger probe's size is used.
-    - `devices`: the devices to shard over (default `jax.devices()`: all of them,
-      every host's under `jax.distributed`); `[jax.devices()[0]]` runs
-      unsharded.
-    - `method`: how one device runs its share of a chunk. `"vmap"` (default):
-      vectorised, one program for all of them. `"map"`: one design after another
-      inside the same compiled program (`jax.lax.map`): for functions whose work
-      depends on the design, since `vmap` turns a `lax.cond` on a batched value
-      into both branches for every design (the fluid kernel's choice of panels
-      by aspect ratio: a sweep over `plate.a` or `plate.b`) and runs a batched
-      Newton loop until its slowest design has converged. One device only in
-      effect: XLA does not split the loop over the sharded batch axis, so every
-      device runs the whole chunk (measured, `benchmarks/results/sweep.md`).
-    - `progress`: a tqdm progress bar on stderr (default True; the first process
-      only).
+      `jaxplate.critical_speed_function(...)`, `eqx.filter_grad` of it, or `lambda d:
+      jaxplate.build(d, 3).divergence_speeds()[0]`). Traced once.
+    - `designs`: the batch: a pytree (a `Design`) whose array leaves all carry the same
+      leading batch axis (`design_grid`); non-array leaves are static.
+    - `chunk_size`: designs per compiled call, rounded up to a multiple of the device
+      count and capped at the batch (rounded up likewise). Default: from `memory_limit`
+      if given, else 32 per device.
+    - `memory_limit`: bytes per device one chunk may use, as XLA estimates it
+      (`memory_analysis()`: arguments, outputs, temporaries, code). Probe chunks of 1
+      and 8 designs per device are compiled, a line `fixed + k * per_design` is fitted,
+      and the chunk is the largest that fits (its estimate in `stats["chunk_bytes"]`).
+      It bounds the compiled program's device buffers, not the host results. Ignored
+      with `chunk_size`; without a memory report the larger probe's size is used.
+    - `devices`: the devices to shard over (default `jax.devices()`, every host's under
+      `jax.distributed`); `[jax.devices()[0]]` runs unsharded.
+    - `method`: `"vmap"` (default, vectorised) or `"map"` (`jax.lax.map`, one design
+      after another in the same program): for work that depends on the design, since
+      `vmap` runs both branches of a batched `lax.cond` and a batched Newton loop until
+      its slowest design converges. `"map"` runs on one device in effect: every device
+      runs the whole chunk (`benchmarks/results/sweep.md`).
+    - `progress`: a tqdm bar on stderr (default True; the first process only).
 
     **Returns:** a `SweepResult` (`values`, `failed`, `num_failed`, `stats`).
 
-    **Raises:** `ValueError` for a `designs` without array leaves, with a scalar
-    leaf, leaves of different batch sizes, an empty batch or non-finite values
-    (naming the leaf and the batch indices), a bad `chunk_size` or `devices`,
-    a `memory_limit` below what one design per device needs, or designs that
-    differ between processes.
+    **Raises:** `ValueError` for a `designs` without array leaves, with a scalar leaf,
+    leaves of different batch sizes, an empty batch or non-finite values (naming the
+    leaf and the batch indices), a bad `chunk_size` or `devices`, a `memory_limit` below
+    what one design per device needs, or designs that differ between processes.
     """
     if not callable(fn):
         raise ValueError(f"`fn` must be a function design -> arrays, got {type(fn).__name__}.")
@@ -258,8 +219,8 @@ def sweep(
     dynamic, static = eqx.partition(designs, eqx.is_array)
     host = jax.tree.map(np.asarray, dynamic)
     _check_same_batch(host, mesh)
-    # Leaves equal across the batch enter unbatched: what depends on them only (the
-    # fluid kernel of a thickness sweep) is computed once per chunk, not per design.
+    # Leaves equal across the batch enter unbatched: what depends on them only is
+    # computed once per chunk.
     leaves, treedef = jax.tree.flatten(host)
     varies = [bool(np.any(x != x[:1])) for x in leaves]
     if not any(varies):
@@ -368,10 +329,8 @@ def sweep(
 
 
 class _Batched:
-    """`fn` over one device's share of a chunk (`vmap` or `lax.map` over the array
-    part of the designs); a static argument of `_program`, equal for the same `fn`
-    (by value where it is hashable, else the same object), static part and method,
-    so a second sweep reuses the compiled program."""
+    """`fn` over one device's share of a chunk; equal (by value, else identity) for the
+    same `fn`, static part and method, so a second sweep reuses `_program`."""
 
     def __init__(self, fn, static, method):
         self.fn, self.static, self.method = fn, static, method
@@ -421,9 +380,8 @@ class _Identity:
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
 def _program(batched, sharding, dynamic, fixed):
-    """One chunk, partitioned by XLA along the batch axis of its sharded inputs and
-    outputs. (`shard_map` would state the per-device program outright, but equinox's
-    runtime errors and lineax's structure checks do not trace under it here.)"""
+    """One chunk, partitioned by XLA along the batch axis (equinox's runtime errors
+    and lineax's checks do not trace under `shard_map`)."""
     return jax.lax.with_sharding_constraint(batched(dynamic, fixed), sharding)
 
 
@@ -441,30 +399,27 @@ def _round_up(n: int, m: int) -> int:
 def design_grid(design, parameters: Mapping[str, object]):
     """A stacked batch of designs on the outer-product grid of named parameters.
 
-    `design_grid(design, {"plate.h": hs, "plate.a": as_})` gives
-    `len(hs) * len(as_)` designs, `h` varying slowest (row-major, as
-    `np.meshgrid(..., indexing="ij")`), every other leaf of `design` repeated; a
-    `sweep`'s values reshape to the grid with `values.reshape(shape)`. Works for
-    any pytree of designs (any plate or fluid type): parameters are named by
-    attribute path and set with `eqx.tree_at`.
+    `design_grid(design, {"plate.h": hs, "plate.a": as_})` gives `len(hs) *
+    len(as_)` designs, `h` varying slowest (`np.meshgrid(..., indexing="ij")`), every
+    other leaf repeated; a `sweep`'s values reshape to the grid by `reshape(shape)`.
+    Works for any pytree of designs: parameters are named by attribute path and set
+    with `eqx.tree_at`.
 
     **Arguments:**
 
     - `design`: the base design (a `jaxplate.Design`, or any equinox pytree).
-    - `parameters`: `{path: values}`, path a dotted attribute path to a real array
-      leaf (`"plate.h"`, `"plate.a"`, `"fluid.rho"`, `"fluid.mach"`,
-      `"damping_ratio"`, `"inplane_loads[0]"` or `"plate.coefficients[1, 0]"` for
-      one entry of an array leaf, one index per axis),
-      values a non-empty 1-D sequence of finite numbers.
+    - `parameters`: `{path: values}`, path a dotted attribute path to a real array leaf
+      (`"plate.h"`, `"plate.a"`, `"fluid.rho"`, `"fluid.mach"`, `"damping_ratio"`,
+      `"inplane_loads[0]"` or `"plate.coefficients[1, 0]"` for one entry of an array
+      leaf, one index per axis), values a non-empty 1-D sequence of finite numbers.
 
     **Returns:** `(designs, shape)`: the stacked designs (every array leaf with a
     leading axis of `prod(shape)`) and the grid shape `tuple(len(v) for v in
     parameters.values())`.
 
-    **Raises:** `ValueError` for no parameters, an unknown path (listing the
-    fields there), a path that is not a real array leaf (e.g. an unset
-    `damping_ratio`), a path given twice, or values that are empty, not 1-D or
-    not finite.
+    **Raises:** `ValueError` for no parameters, an unknown path (listing the fields
+    there), a path that is not a real array leaf (e.g. an unset `damping_ratio`), a path
+    given twice, or values that are empty, not 1-D or not finite.
     """
     if not isinstance(parameters, Mapping) or not parameters:
         raise ValueError("`parameters` must be a non-empty dict {path: values}, e.g. "

@@ -1,12 +1,8 @@
 """The design: every physical parameter of a plate in flow, as one pytree.
 
-A `Design` holds the plate, its fluid, structural damping, in-plane loads and the
-shell's edges and curvature. Its array fields are leaves, so one `jax.grad`
-(`eqx.filter_grad`) of any result built from it (`build`) gives the derivatives
-with respect to all of them at once, as a `Design` of derivatives; `jax.vmap`
-maps over a stacked batch of designs; an `optax` update applies to it directly
-(`eqx.apply_updates`). Mode counts are not part of the design: they are the
-discretisation, passed to `build`.
+Its array fields are leaves: one `jax.grad` of any result built from it (`build`)
+gives a `Design` of derivatives, `jax.vmap` maps over a stacked batch, an optax
+update applies directly. Mode counts are the discretisation, passed to `build`.
 """
 
 import equinox as eqx
@@ -22,14 +18,11 @@ from .._validation import check_finite, check_nonnegative, is_concrete
 from .linear import LinearModel, linear_model
 from .reduced import ReducedModel, reduced_model
 
-#: The parameter names of the isotropic `Plate` (`Plate.parameters()`), in order.
-PLATE_PARAMETERS = ("h", "a", "b", "E", "nu", "rho")
 EDGES = ("movable", "immovable")
 
 
 def _optional_real(x):
-    """`x` as a real array, None kept; left as given when it is not numeric or is a
-    bool (so that `__check_init__` can name the field)."""
+    """`x` as a real array; None, bools and non-numbers kept for `__check_init__` to name."""
     if x is None or isinstance(x, (bool, np.bool_)):
         return x
     try:
@@ -51,27 +44,24 @@ class Design(eqx.Module):
 
     - `plate`: the plate, any `jaxplate.AbstractPlate` (geometry and material):
       `jaxplate.Plate`, `jaxplate.LaminatedPlate`, ...
-    - `fluid`: a fluid model (`jaxplate.PotentialFlow`, `jaxplate.PistonTheory`),
-      or None for a plate in vacuo (default).
-    - `damping_ratio`: modal structural damping ratio of the dry modes, a scalar
-      `>= 0` (`structural_damping`); None (default) for an undamped structure.
+    - `fluid`: a fluid model (`jaxplate.PotentialFlow`, `jaxplate.PistonTheory`), or
+      None for a plate in vacuo (default).
+    - `damping_ratio`: modal structural damping ratio of the dry modes, a scalar `>= 0`
+      (`structural_damping`); None (default) for an undamped structure.
     - `inplane_loads`: `(Nx, Ny)`, uniform in-plane forces per length, N/m, tension
       positive (`geometric_stiffness`); None (default) for none.
-    - `edges`: in-plane edge condition of the von Karman terms, `"movable"` (the
-      seed's, default) or `"immovable"` (plates only). Static metadata.
-    - `curvature`: `(kx, ky)` of a shallow shell, 1/m; None (default) for a flat
-      plate.
+    - `edges`: in-plane edge condition of the von Karman terms, `"movable"` (the seed's,
+      default) or `"immovable"` (plates only). Static metadata.
+    - `curvature`: `(kx, ky)` of a shallow shell, 1/m; None (default) for a flat plate.
 
     Array fields (including those of `plate` and `fluid`) are pytree leaves: they
     are what `jax.grad` differentiates and `jax.vmap` maps over. Mode counts live
     in `build`, not here.
 
-    **Raises:**
-
-    `ValueError` naming the field for a `plate` that is not a plate, a `fluid`
-    that is not a fluid model, a negative or non-scalar `damping_ratio`, loads or
-    curvature that are not a finite pair, an unknown `edges`, or immovable edges on
-    a curved shell.
+    **Raises:** `ValueError` naming the field for a `plate` that is not a plate, a
+    `fluid` that is not a fluid model, a negative or non-scalar `damping_ratio`, loads
+    or curvature that are not a finite pair, an unknown `edges`, or immovable edges on a
+    curved shell.
     """
 
     plate: AbstractPlate
@@ -173,14 +163,8 @@ def build(
             f"`design` must be a jaxplate.Design, got {type(design).__name__}; build one "
             "with jaxplate.Design(plate=jaxplate.Plate(), fluid=...)."
         )
-    linear = linear_model(
-        design.plate,
-        design.fluid,
-        modes,
-        damping_ratios=design.damping_ratio,
-        inplane_loads=design.inplane_loads,
-        curvature=design.curvature,
-    )
+    linear = linear_model(design.plate, design.fluid, modes, damping_ratios=design.damping_ratio,
+                          inplane_loads=design.inplane_loads, curvature=design.curvature)
     if not nonlinear:
         return linear
     return reduced_model(linear, nonlinear_terms(design, modes, method=method))
@@ -189,7 +173,6 @@ def build(
 def nonlinear_terms(design: Design, modes, *, method: str = "auto") -> VonKarmanTerms:
     """The von Karman terms of `design` (edges, curvature), for `build` and for a
     caller that already holds the linear model (`reduced_model(linear, terms)`)."""
-    # NumPy zeros: converted once by `vonkarman_terms` (no eager program here).
     curvature = np.zeros(2) if design.curvature is None else design.curvature
     return vonkarman_terms(design.plate, modes, edges=design.edges, curvature=curvature,
                            method=method)

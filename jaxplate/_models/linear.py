@@ -87,7 +87,6 @@ class LinearModel(eqx.Module):
         """This model as a nondimensional `AbstractSystem` (a `ReducedModel` without
         von Karman terms): time `omega_11 t`, state `(theta/h, theta'/(h omega_11))`.
         Every eigenvalue sweep and defining system works on it."""
-        # reduced.py builds on this module; imported here to keep the layers one-way.
         from .reduced import reduced_model
 
         return reduced_model(self, None)
@@ -147,8 +146,6 @@ class LinearModel(eqx.Module):
         if self.fluid is None:
             return jnp.zeros_like(as_real(speed))
         if _compilable(self.plate) and is_concrete((self.fluid, speed)):
-            # One compiled program for every speed (a Python number as an array, not
-            # a compiled-in constant) instead of a few eager operations per call.
             return _compiled_dynamic_pressure(self.fluid, self.plate, host_real(speed))
         return self.fluid.dynamic_pressure_parameter(self.plate, speed)
 
@@ -162,17 +159,13 @@ class LinearModel(eqx.Module):
 
 
 def _compilable(plate) -> bool:
-    """True for a concrete isotropic `Plate`: its closed forms run as one compiled
-    program instead of a chain of eagerly dispatched (each compiled) operations.
-    Other plates keep the eager route, where their concrete-value checks fire."""
+    """True for a concrete isotropic `Plate`, whose closed forms run as one program."""
     return isinstance(plate, Plate) and is_concrete(plate)
 
 
 def host_real(x):
-    """`x` with a Python real number as a NumPy array of the default real dtype, and a
-    list or tuple as a NumPy array: `eqx.filter_jit` traces those (one program for
-    every value) where it would compile Python numbers in as constants. Arrays
-    (NumPy or JAX, complex kept complex) and tracers are returned as they are."""
+    """`x` with a Python number or a list/tuple as a NumPy array (which `eqx.filter_jit`
+    traces instead of compiling in); arrays and tracers as they are."""
     if isinstance(x, (bool, int, float)):
         return np.asarray(x, dtype=jax.dtypes.canonicalize_dtype(float))
     if isinstance(x, (list, tuple)):
@@ -222,14 +215,8 @@ def _divergence_modes(speed_stiffness, stiffness):
 
 
 def linear_model(
-    plate: AbstractPlate,
-    fluid: AbstractFluid | None = None,
-    modes=4,
-    *,
-    damping_ratios=None,
-    rayleigh=None,
-    inplane_loads=None,
-    curvature=None,
+    plate: AbstractPlate, fluid: AbstractFluid | None = None, modes=4, *, damping_ratios=None,
+    rayleigh=None, inplane_loads=None, curvature=None,
 ) -> LinearModel:
     """Assemble the linear model of `plate` in `fluid` with `modes x modes` plate modes
     (or `nx x ny` for `modes=(nx, ny)`).
@@ -238,37 +225,31 @@ def linear_model(
 
     **Arguments:**
 
-    - `plate`: a plate (`jaxplate.AbstractPlate`: `jaxplate.Plate`,
-      `jaxplate.LaminatedPlate`, ...).
+    - `plate`: a `jaxplate.AbstractPlate` (`Plate`, `LaminatedPlate`, ...).
     - `fluid`: a fluid model such as `jaxplate.PotentialFlow`, or None for vacuum.
-    - `modes`: `Ns`, plate sine modes per direction (`Ns x Ns`), or a pair
-      `(nx, ny)` of streamwise and spanwise counts: panel flutter needs many
-      streamwise and few spanwise modes. `(Ns, Ns)` is the same model as `Ns`.
-    - `damping_ratios`: optional modal structural damping ratios of the dry modes
+    - `modes`: `Ns` (`Ns x Ns` sine modes) or a pair `(nx, ny)` of streamwise and
+      spanwise counts (panel flutter needs many streamwise, few spanwise modes).
+    - `damping_ratios`: optional modal damping ratios of the dry modes
       (`structural_damping`); None for an undamped structure.
-    - `rayleigh`: optional `(c_m, c_k)` of Rayleigh damping `c_m Ms + c_k Ks`
-      (`rayleigh_damping`), added to any modal damping.
-    - `inplane_loads`: optional `(Nx, Ny)`, uniform in-plane forces per length
-      (N/m, tension positive), added to the stiffness (`geometric_stiffness`).
-      The plate must not be buckled at rest (`Ks + Kg` positive definite).
-    - `curvature`: optional `(kx, ky)` of a shallow shell, 1/m (`kx = z0_xx`, as
-      `jaxplate.vonkarman_terms`): its linear membrane stiffness
-      (`shell_stiffness`) is added to `Ks`, so frequencies, divergence and flutter
-      see the curvature. None (default) for a flat plate.
+    - `rayleigh`: optional `(c_m, c_k)` of Rayleigh damping `c_m Ms + c_k Ks`,
+      added to any modal damping.
+    - `inplane_loads`: optional `(Nx, Ny)`, uniform in-plane forces (N/m, tension
+      positive) added to the stiffness (`geometric_stiffness`); the plate must not
+      be buckled at rest.
+    - `curvature`: optional `(kx, ky)` of a shallow shell, 1/m (`kx = z0_xx`): its
+      linear membrane stiffness (`shell_stiffness`) is added to `Ks`. None (default)
+      for a flat plate.
 
     **Returns:** a `LinearModel`.
 
     **Raises:** `ValueError` if `modes` is not a count `>= 1` or a pair of them,
-    `plate`/`fluid` have the wrong type,
-    `damping_ratios` has the wrong length, `curvature` is not a finite pair, or
-    `inplane_loads` buckle the plate at rest (the message gives the buckling load;
-    traced loads are checked with `eqx.error_if`).
+    `plate`/`fluid` have the wrong type, `damping_ratios` has the wrong length,
+    `curvature` is not a finite pair, or `inplane_loads` buckle the plate at rest
+    (the message gives the buckling load; traced loads: `eqx.error_if`).
 
-    **Warns:** `UserWarning` when float64 is off (`jax_enable_x64`), and when a
-    potential flow's `circulation_modes` is below
-    `max(nx, ny) + 2`: the circulation basis is then too small for the plate basis and
-    the flow stiffness is badly underestimated (divergence 2.1x too high at
-    `N1 = 1`, README "Convergence").
+    **Warns:** `UserWarning` when float64 is off, and when a potential flow's
+    `circulation_modes` is below `max(nx, ny) + 2` (the flow stiffness is then badly
+    underestimated: README "Convergence").
     """
     if not isinstance(plate, AbstractPlate):
         raise ValueError(
@@ -292,17 +273,13 @@ def linear_model(
             f"`inplane_loads` must be a pair (Nx, Ny) in N/m, got {inplane_loads!r}."
         )
     inputs = (plate, modes, damping_ratios, rayleigh, inplane_loads, curvature)
+    _check_structure_inputs(damping_ratios, rayleigh, inplane_loads)
     if isinstance(plate, Plate) and is_concrete(inputs):
-        # One compiled program instead of some twenty eagerly dispatched (and
-        # compiled) operations; its value checks first, on the host (traced inside).
-        # Numbers as arrays: one program for every value (Python scalars would be
-        # compiled in as constants), and the same one for `build`'s arrays.
-        _check_structure_inputs(damping_ratios, rayleigh, inplane_loads)
+        # one compiled program; numbers as arrays, so one program for every value
         ms, ks, damping, kg = _compiled_structure(
             plate, modes, *map(_as_arrays, (damping_ratios, rayleigh, inplane_loads)),
             curvature)
     else:
-        _check_structure_inputs(damping_ratios, rayleigh, inplane_loads)
         inputs = (plate, modes, *_checked_structure_inputs(damping_ratios, rayleigh,
                                                            inplane_loads), curvature)
         ms, ks, damping, kg = _structure(*inputs)
@@ -316,18 +293,8 @@ def linear_model(
         mass = jnp.asarray(np.asarray(ms) + np.asarray(fm.added_mass), dtype=ms.dtype)
     else:
         mass = ms + fm.added_mass
-    return LinearModel(
-        mass,
-        damping,
-        ks,
-        fm.speed_damping,
-        fm.speed_stiffness,
-        plate,
-        fluid,
-        modes,
-        fm.conservative,
-        curvature,
-    )
+    return LinearModel(mass, damping, ks, fm.speed_damping, fm.speed_stiffness, plate, fluid,
+                       modes, fm.conservative, curvature)
 
 
 def _structure(plate, modes, damping_ratios, rayleigh, inplane_loads, curvature):
@@ -359,8 +326,7 @@ def _as_arrays(x):
 
 
 def _check_structure_inputs(damping_ratios, rayleigh, inplane_loads) -> None:
-    """The concrete-value checks of `_structure`'s builders, which see tracers (and
-    skip them) when `_structure` is compiled."""
+    """The concrete-value checks of `_structure`'s builders (which see tracers when compiled)."""
     if damping_ratios is not None:
         check_nonnegative("damping_ratios", damping_ratios)
     if rayleigh is not None:
@@ -373,8 +339,7 @@ def _check_structure_inputs(damping_ratios, rayleigh, inplane_loads) -> None:
 
 
 def _checked_structure_inputs(damping_ratios, rayleigh, inplane_loads):
-    """The checks of `_check_structure_inputs` on traced values, at run time
-    (`eqx.error_if`): concrete values pass unchanged."""
+    """The checks of `_check_structure_inputs` on traced values (`eqx.error_if`)."""
 
     def need(x, ok, message):
         return x if x is None or is_concrete(x) else checked_value(x, ok(as_real(x)), message)
@@ -441,14 +406,8 @@ def _check_curvature(curvature):
 
 
 def _check_not_buckled(ks, kg, loads, modes):
-    """`Ks + Kg`, checked positive definite.
-
-    Both are diagonal in the sine basis for the isotropic `Plate` (the buckling
-    load of each mode is then a ratio of diagonals); for a plate whose `Ks` couples
-    the sine modes, the buckling factor is the generalised eigenvalue of
-    `Ks x = f (-Kg) x` and the mode named is the buckling mode's largest sine
-    component.
-    """
+    """`Ks + Kg`, checked positive definite (buckling factor: a ratio of diagonals, or
+    the generalised eigenvalue of `Ks x = f (-Kg) x` where `Ks` couples the modes)."""
     total = ks + kg
     if is_concrete((ks, kg)):
         d_ks, d_kg, d = (np.diag(np.asarray(x)) for x in (ks, kg, total))

@@ -10,14 +10,9 @@ in time `tau = time_scale * t` (`time_scale` in rad/s). Its first-order form
 
     Gamma(V) = [[0, I], [-Mh^-1 Kh(V), -Mh^-1 Ch(V)]],   N(z) = (0, -Mh^-1 Nh(q)),
 
-is built here once: `first_order_matrix`, `vector_field` (diffrax's
-`(t, y, args)` signature) and `jacobian` (autodiff) are concrete methods of the
-base class, and `eigenvalues` / `eigenpairs` return the spectrum in 1/s. The
-linear model, the reduced model, the critical-point defining systems, mode
-tracking and the eigenvalue sweeps all stand on these.
-
-A concrete system implements `mass`, `damping`, `stiffness`, `nonlinear_force`
-and holds `mass_inv` and `time_scale`.
+is built here once (`first_order_matrix`, `vector_field`, `jacobian`, and the spectrum
+in 1/s); every analysis stands on these. A concrete system implements `mass`, `damping`,
+`stiffness`, `nonlinear_force` and holds `mass_inv` and `time_scale`.
 """
 
 import abc
@@ -69,9 +64,7 @@ class AbstractSystem(eqx.Module):
         n = self.size
         top = jnp.concatenate([jnp.zeros((n, n)), jnp.eye(n)], axis=1)
         bottom = jnp.concatenate(
-            [-self.mass_inv @ self.stiffness(speed), -self.mass_inv @ self.damping(speed)],
-            axis=1,
-        )
+            [-self.mass_inv @ self.stiffness(speed), -self.mass_inv @ self.damping(speed)], axis=1)
         return jnp.concatenate([top, bottom], axis=0)
 
     def vector_field(self, tau, z, speed) -> Float[Array, " 2n"]:
@@ -104,9 +97,8 @@ class AbstractSystem(eqx.Module):
         gamma = jax.lax.stop_gradient(self.linearisation(speed, state))
         return self.time_scale * jnp.linalg.eigvals(gamma)
 
-    def eigenpairs(
-        self, speed, state=None
-    ) -> tuple[Complex[Array, " 2n"], Complex[Array, "2n 2n"]]:
+    def eigenpairs(self, speed, state=None
+                   ) -> tuple[Complex[Array, " 2n"], Complex[Array, "2n 2n"]]:
         """Eigenvalues (1/s) and eigenvectors (columns, nondimensional state `z`);
         `speed` checked as in `eigenvalues`."""
         speed = _finite_speed(speed)
@@ -118,6 +110,5 @@ class AbstractSystem(eqx.Module):
 def _finite_speed(speed):
     """`speed`, checked finite at run time (also under jit/vmap)."""
     speed = jnp.asarray(speed)
-    return eqx.error_if(
-        speed, ~jnp.isfinite(speed), "the flow speed must be finite (got NaN or inf), m/s."
-    )
+    return eqx.error_if(speed, ~jnp.isfinite(speed),
+                        "the flow speed must be finite (got NaN or inf), m/s.")

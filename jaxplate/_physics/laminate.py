@@ -17,20 +17,16 @@ curvature `kappa = -(w_xx, w_yy, 2 w_xy)`.
 
 What is modelled (`LaminatedPlate`):
 
-- symmetric laminates only (`B = 0`): bending and stretching decouple, so the
-  transverse motion sees `D` alone. An unsymmetric stack is refused (concrete
-  values: `ValueError`; traced: `eqx.error_if`). At a symmetric stack the effect
-  of `B` on frequencies and flutter speeds is second order (`D - B A^-1 B`), so
-  derivatives with respect to a single ply's angle or thickness are those of full
-  CLT.
-- the full `D`, including the bend-twist terms `D16`, `D26` of angle plies, by
-  Galerkin in the sine basis (`LaminatedPlate.stiffness_matrix`): with `D16`,
-  `D26 != 0` the sine modes couple and the frequencies converge from above as
-  modes are added (Rayleigh-Ritz; Whitney 1987, "Structural analysis of laminated
-  anisotropic plates", sec. 5.3; Leissa 1969, NASA SP-160, sec. 11.3).
-- the in-plane stiffness `A` for the von Karman terms and the shell's membrane
-  stiffness, which treat the membrane as specially orthotropic (`A16 = A26 = 0`,
-  true of balanced laminates; `_physics/vonkarman/base.py`).
+- symmetric laminates only (`B = 0`): bending and stretching decouple. An
+  unsymmetric stack is refused. At a symmetric stack the effect of `B` on
+  frequencies and flutter speeds is second order (`D - B A^-1 B`), so derivatives
+  with respect to one ply's angle or thickness are those of full CLT.
+- the full `D`, bend-twist terms `D16`, `D26` included, by Galerkin in the sine
+  basis: the sine modes then couple and the frequencies converge from above
+  (Rayleigh-Ritz; Whitney 1987, "Structural analysis of laminated anisotropic
+  plates", sec. 5.3; Leissa 1969, NASA SP-160, sec. 11.3).
+- the in-plane stiffness `A` for the von Karman terms and a shell's membrane, taken
+  as specially orthotropic (`A16 = A26 = 0`, true of balanced laminates).
 
 Not modelled: transverse shear (first-order shear deformation; CLT is for thin
 plates, `a/h > ~20`), unsymmetric stacks, ply failure, hygrothermal strains.
@@ -43,7 +39,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._custom_types import as_real
-from .._validation import check_finite, check_not_text, check_positive, is_concrete
+from .._validation import check_finite, check_not_text, check_positive, checked_value, is_concrete
 from .basis import mode_count, mode_shape
 from .plate import AbstractPlate, as_float
 
@@ -55,12 +51,9 @@ class PlyMaterial(eqx.Module):
     """An orthotropic ply (plane stress): moduli in its fibre axes `(1, 2)`, SI units.
 
     Defaults are T300/5208 carbon/epoxy (Tsai & Hahn 1980, "Introduction to
-    composite materials", ply data of T300/5208; also Jones 1999, Table 2.3):
-    `E1 = 181 GPa`, `E2 = 10.3 GPa`, `G12 = 7.17 GPa`, `nu12 = 0.28`,
-    `rho = 1600 kg/m^3`.
-
-    Each field is a scalar, or an array of shape `(n_plies,)` for one material per
-    ply (broadcast against the laminate's plies).
+    composite materials"; Jones 1999, Table 2.3): `E1 = 181 GPa`, `E2 = 10.3 GPa`,
+    `G12 = 7.17 GPa`, `nu12 = 0.28`, `rho = 1600 kg/m^3`. Each field is a scalar, or
+    `(n_plies,)` for one material per ply.
 
     **Arguments:**
 
@@ -70,11 +63,9 @@ class PlyMaterial(eqx.Module):
     - `nu12`: major Poisson ratio (strain in 2 per strain in 1 under stress in 1).
     - `rho`: density, kg/m^3.
 
-    **Raises:**
-
-    `ValueError` naming the field for a non-finite value, a modulus or density that
-    is not positive, or `nu12^2 >= E1/E2` (the reduced stiffness `Q` would not be
-    positive definite).
+    **Raises:** `ValueError` naming the field for a non-finite value, a modulus or
+    density that is not positive, or `nu12^2 >= E1/E2` (the reduced stiffness `Q` would
+    not be positive definite).
     """
 
     E1: Float[Array, "*p"] = eqx.field(default=181e9, converter=as_float)
@@ -118,10 +109,7 @@ class PlyMaterial(eqx.Module):
         if is_concrete(self):
             return PlyMaterial(E1=self.E1, E2=self.E2, G12=self.G12, nu12=self.nu12,
                                rho=self.rho)
-
-        def need(x, ok, msg):
-            return eqx.error_if(as_real(x), ~jnp.all(jnp.asarray(ok)), msg)
-
+        need = checked_value
         return PlyMaterial(
             E1=need(self.E1, self.E1 > 0, "PlyMaterial `E1` must be positive (Pa)."),
             E2=need(self.E2, self.E2 > 0, "PlyMaterial `E2` must be positive (Pa)."),
@@ -142,11 +130,9 @@ def _q_entries(m: PlyMaterial):
 
 
 def _voigt(x11, x12, x22, x16, x26, x66):
-    """The symmetric 3 x 3 matrices `[[11, 12, 16], [12, 22, 26], [16, 26, 66]]`,
-    stacked on the trailing axes."""
+    """The symmetric 3 x 3 matrices `[[11, 12, 16], [12, 22, 26], [16, 26, 66]]`."""
     return jnp.stack([
-        jnp.stack([x11, x12, x16], axis=-1),
-        jnp.stack([x12, x22, x26], axis=-1),
+        jnp.stack([x11, x12, x16], axis=-1), jnp.stack([x12, x22, x26], axis=-1),
         jnp.stack([x16, x26, x66], axis=-1),
     ], axis=-2)
 
@@ -184,16 +170,12 @@ def transformed_stiffness(material: PlyMaterial, angles_deg) -> Float[Array, "p 
 class LaminatedPlate(AbstractPlate):
     """A simply supported symmetric laminated plate `[0, a] x [0, b]`, SI units (CLT).
 
-    Plies are listed bottom to top. The reference thickness `h` is the total
-    thickness, the reference rigidity `D` is `D11` (so `lambda = rho V^2 a^3 / D11`
-    for a laminate), and the areal mass is `sum_k rho_k t_k`.
-
-    The default is a quasi-isotropic `[0/45/-45/90]s` T300/5208 stack of eight
-    0.25 mm plies (`h = 2 mm`) on the seed's `0.5 m x 0.5 m` panel.
-
-    Every array field is a pytree leaf: `jax.grad` of any result differentiates
-    with respect to ply angles, ply thicknesses, the material and `a`, `b`. See
-    the module docstring for what the model covers.
+    Plies are listed bottom to top. The reference thickness `h` is the total, the
+    reference rigidity `D` is `D11` (`lambda = rho V^2 a^3 / D11`), and the areal
+    mass is `sum_k rho_k t_k`. The default is a quasi-isotropic `[0/45/-45/90]s`
+    T300/5208 stack of eight 0.25 mm plies on the seed's `0.5 m x 0.5 m` panel.
+    `jax.grad` differentiates with respect to ply angles and thicknesses, the
+    material and `a`, `b`; the module docstring says what the model covers.
 
     **Arguments:**
 
@@ -205,13 +187,11 @@ class LaminatedPlate(AbstractPlate):
     - `material`: a [`jaxplate.PlyMaterial`][] (scalar fields for one material,
       or fields of shape `(n_plies,)`, one per ply).
 
-    **Raises:**
-
-    `ValueError` naming the argument for non-finite values, non-positive `a`,
-    `b` or ply thicknesses, `angles` and `thicknesses` of different lengths (or
-    not 1-D, or empty), a `material` that is not a `PlyMaterial` or whose
-    per-ply fields do not match the plies, and an unsymmetric laminate
-    (`B != 0`: bending-extension coupling is not modelled).
+    **Raises:** `ValueError` naming the argument for non-finite values, non-positive
+    `a`, `b` or ply thicknesses, `angles` and `thicknesses` of different lengths (or not
+    1-D, or empty), a `material` that is not a `PlyMaterial` or whose per-ply fields do
+    not match the plies, and an unsymmetric laminate (`B != 0`: bending-extension
+    coupling is not modelled).
     """
 
     a: Float[Array, ""] = eqx.field(default=0.5, converter=as_float)
@@ -273,24 +253,16 @@ class LaminatedPlate(AbstractPlate):
         return jnp.max(jnp.abs(self.coupling_stiffness())) / (amax * self.h)
 
     def checked(self) -> "LaminatedPlate":
-        """The same plate, with its validity checked where values are traced.
-
-        As `Plate.checked`: concrete plates were checked at construction (again
-        here, in case `eqx.tree_at` changed them); traced values are enforced with
-        `eqx.error_if` (positive lengths and ply thicknesses, a valid material, a
-        symmetric stack).
+        """The same plate, with its validity checked where values are traced (as
+        `Plate.checked`: positive lengths and plies, a valid material, a symmetric stack).
         """
         if is_concrete(self):
-            # Rebuilt, so that fields set by `eqx.tree_at` (plain numbers, lists) are
-            # converted and checked like constructor arguments.
+            # rebuilt: fields set by `eqx.tree_at` are converted and checked again
             m = self.material
             material = PlyMaterial(E1=m.E1, E2=m.E2, G12=m.G12, nu12=m.nu12, rho=m.rho)
             return LaminatedPlate(a=self.a, b=self.b, angles=self.angles,
                                   thicknesses=self.thicknesses, material=material)
-
-        def need(x, ok, msg):
-            return eqx.error_if(as_real(x), ~jnp.all(jnp.asarray(ok)), msg)
-
+        need = checked_value
         a = need(self.a, self.a > 0, "LaminatedPlate `a` must be positive (m).")
         b = need(self.b, self.b > 0, "LaminatedPlate `b` must be positive (m).")
         t = need(self.thicknesses, self.thicknesses > 0,
@@ -420,9 +392,7 @@ def laminate_stiffness(d: Float[Array, "3 3"], a, b, modes) -> Float[Array, "n n
     sx, sy = 0.5 * a * ex, 0.5 * b * ey  # sin-sin and cos-cos Gram matrices
     scx, scy = a * _sine_cosine_1d(nx), b * _sine_cosine_1d(ny)  # int sin_i cos_k
     a2, b2 = al**2, be**2
-
-    def kron(x, y):
-        return jnp.kron(x, y)
+    kron = jnp.kron
 
     k = d[0, 0] * kron(a2[:, None] * sx * a2[None, :], sy)
     k = k + d[1, 1] * kron(sx, b2[:, None] * sy * b2[None, :])

@@ -1,9 +1,7 @@
 """The plate: geometry and material of a simply supported rectangular plate.
 
-`AbstractPlate` is what every structural model downstream (structure matrices, von
-Karman terms, fluid nondimensionalisation, `Design`) asks of a plate; `Plate` is the
-seed's uniform isotropic plate. Laminated and variable-thickness plates implement
-the same interface in their own modules.
+`AbstractPlate` is what every model downstream asks of a plate; `Plate` is the seed's
+uniform isotropic plate (laminated and variable-thickness plates: their own modules).
 """
 
 import abc
@@ -32,21 +30,20 @@ class AbstractPlate(eqx.Module):
     mode `(i, j)` at index `(i - 1) ny + (j - 1)`:
 
     - `a`, `b`: lengths along and across the flow, m.
-    - `h`: the reference thickness, m (uniform, total laminate, or mean): the
-      length scale of amplitudes (`theta / h`).
+    - `h`: the reference thickness, m (uniform, total laminate, or mean): the length
+      scale of amplitudes (`theta / h`).
     - `mass_per_area`: the mean areal mass, kg/m^2.
-    - `D`: the reference flexural rigidity, N m, of the nondimensional groups
-      (`lambda = rho V^2 a^3 / D`).
-    - `mass_matrix(modes)`, `stiffness_matrix(modes)`: generalised mass (kg) and
-      bending stiffness (N/m) in the sine basis, by Galerkin (closed form where
-      one exists).
-    - `membrane_stiffness()`: the in-plane stiffness `A` (N/m), a 3 x 3 matrix in
-      Voigt order `(xx, yy, xy)`, used by the von Karman terms and the shell's
-      membrane stiffness.
-    - `checked()`: the same plate with its validity enforced where values are
-      traced (`eqx.error_if`).
-    - `parameters()`: scalar parameters by name, for tables of values and of
-      derivatives (`Design.parameters`).
+    - `D`: the reference flexural rigidity, N m, of the nondimensional groups (`lambda =
+      rho V^2 a^3 / D`).
+    - `mass_matrix(modes)`, `stiffness_matrix(modes)`: generalised mass (kg) and bending
+      stiffness (N/m) in the sine basis, by Galerkin (closed form where one exists).
+    - `membrane_stiffness()`: the in-plane stiffness `A` (N/m), a 3 x 3 matrix in Voigt
+      order `(xx, yy, xy)`, used by the von Karman terms and the shell's membrane
+      stiffness.
+    - `checked()`: the same plate with its validity enforced where values are traced
+      (`eqx.error_if`).
+    - `parameters()`: scalar parameters by name, for tables of values and of derivatives
+      (`Design.parameters`).
 
     Every array field is a pytree leaf: `jax.grad` differentiates results with
     respect to all of them.
@@ -99,11 +96,9 @@ def as_float(x):
 class Plate(AbstractPlate):
     """A simply supported rectangular plate `[0, a] x [0, b]`, SI units.
 
-    Defaults are the seed's steel plate: `E = 2e11 Pa`, `rho = 7800 kg/m^3`,
-    `nu = 0.3`, `h = 0.02 m`, `a = b = 0.5 m`.
-
-    Every field is an array leaf, so `jax.grad` of any result with respect to the
-    plate gives derivatives with respect to all of them.
+    Defaults are the seed's steel plate: `E = 2e11 Pa`, `rho = 7800 kg/m^3`, `nu =
+    0.3`, `h = 0.02 m`, `a = b = 0.5 m`. Every field is an array leaf (`jax.grad`
+    differentiates with respect to all of them).
 
     **Arguments:**
 
@@ -114,9 +109,7 @@ class Plate(AbstractPlate):
     - `nu`: Poisson ratio, in `(-1, 0.5)`.
     - `rho`: density, kg/m^3.
 
-    **Raises:**
-
-    `ValueError` naming the argument when a value is non-finite, a length or
+    **Raises:** `ValueError` naming the argument when a value is non-finite, a length or
     modulus is not positive, or `nu` lies outside `(-1, 0.5)`.
     """
 
@@ -138,13 +131,10 @@ class Plate(AbstractPlate):
         check_positive("rho", self.rho, "kg/m^3")
 
     def checked(self) -> "Plate":
-        """The same plate, with its validity checked where values are traced.
-
-        `__check_init__` sees only concrete values; under `jax.jit`, `jax.grad` or
-        `jax.vmap` the fields are tracers, so the same conditions are enforced here
-        with `eqx.error_if` (raised at run time, naming the field). Every model
-        builder calls this.
-        """
+        """The same plate, with its validity checked where values are traced: under
+        `jax.jit`, `jax.grad` or `jax.vmap` the conditions of `__check_init__` are
+        enforced with `eqx.error_if` (at run time, naming the field). Every model
+        builder calls this."""
         if is_concrete(self):
             self.__check_init__()  # concrete (e.g. set by eqx.tree_at): check at once
             return self
@@ -186,8 +176,7 @@ class Plate(AbstractPlate):
         nu = self.nu
         zero = jnp.zeros_like(c)
         return c * jnp.stack([
-            jnp.stack([jnp.ones_like(nu), nu, zero]),
-            jnp.stack([nu, jnp.ones_like(nu), zero]),
+            jnp.stack([jnp.ones_like(nu), nu, zero]), jnp.stack([nu, jnp.ones_like(nu), zero]),
             jnp.stack([zero, zero, 0.5 * (1.0 - nu)]),
         ])
 

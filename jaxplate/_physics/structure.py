@@ -1,11 +1,9 @@
 """Structural mass, stiffness and damping of a plate in its sine basis.
 
-Every function takes any [`jaxplate.AbstractPlate`][] and asks it for its
-matrices (`plate.mass_matrix`, `plate.stiffness_matrix`, `plate.membrane_stiffness`).
-For the uniform isotropic `Plate` the sine modes are the exact dry eigenmodes
-(Leissa 1969, NASA SP-160, sec. 4.1) and the closed forms are used as they are;
-for any other plate (a laminate with bend-twist coupling, a variable thickness)
-the dry modes are the eigenvectors of `Ks x = omega^2 Ms x`.
+Every function takes any [`jaxplate.AbstractPlate`][] and asks it for its matrices.
+For the uniform isotropic `Plate` the sine modes are the exact dry eigenmodes (Leissa
+1969, NASA SP-160, sec. 4.1) and the closed forms are used; for any other plate the
+dry modes are the eigenvectors of `Ks x = omega^2 Ms x`.
 
 `modes` is an int `n` (`n x n` sine modes) or a pair `(nx, ny)` (streamwise x
 spanwise), mode `(i, j)` at index `(i - 1) ny + (j - 1)` (`_physics/basis.py`).
@@ -30,8 +28,7 @@ SHEAR_COUPLING_TOLERANCE = 1e-8
 
 
 def _sine_modes_are_dry_modes(plate: AbstractPlate) -> bool:
-    """True for the uniform isotropic `Plate`, whose sine modes are its eigenmodes
-    (closed forms, kept bit for bit); False for any other plate."""
+    """True for the uniform isotropic `Plate`, whose sine modes are its eigenmodes."""
     return isinstance(plate, Plate)
 
 
@@ -40,8 +37,7 @@ def symmetric_generalized_eigh(k, m):
     """Eigenpairs of `k x = mu m x` for symmetric `k` and SPD `m`, ascending `mu`.
 
     By Cholesky `m = L L^T`: `mu` are the eigenvalues of `L^-1 k L^-T`; the returned
-    vectors are `m`-orthonormal. Differentiable for distinct eigenvalues. One
-    compiled program per shape (not five eagerly dispatched ones).
+    vectors are `m`-orthonormal. Differentiable for distinct eigenvalues.
     """
     chol = jnp.linalg.cholesky(m)
     half = jsl.solve_triangular(chol, k, lower=True)
@@ -53,9 +49,8 @@ def symmetric_generalized_eigh(k, m):
 def dry_modes(plate: AbstractPlate, modes) -> tuple[Float[Array, " n"], Float[Array, "n n"]]:
     """In-vacuo frequencies (rad/s, ascending) and `Ms`-orthonormal mode shapes.
 
-    The eigenpairs of `Ks x = omega^2 Ms x` with the plate's own matrices
-    (`X^T Ms X = I`, columns in the sine basis). Differentiable for distinct
-    frequencies.
+    The eigenpairs of `Ks x = omega^2 Ms x` with the plate's own matrices (`X^T Ms X =
+    I`, columns in the sine basis). Differentiable for distinct frequencies.
     """
     mu, x = symmetric_generalized_eigh(plate.stiffness_matrix(modes), plate.mass_matrix(modes))
     return jnp.sqrt(mu), x
@@ -196,16 +191,14 @@ def geometric_stiffness(plate: AbstractPlate, modes, nx, ny) -> Float[Array, "n 
 def shell_stiffness(plate: AbstractPlate, modes, curvature) -> Float[Array, "n n"]:
     """Linear membrane stiffness of a shallow shell with curvatures `(kx, ky)` (1/m).
 
-    The linear part of the Marguerre/Donnell compatibility source,
-    `-kx w_yy - ky w_xx = sum c_rs theta_rs psi_rs` with
-    `c_rs = kx (s pi/b)^2 + ky (r pi/a)^2`, has the Navier solution
-    `F = sum g_rs c_rs theta_rs psi_rs` (`airy_factor`; `g = E h / k^4` for an
-    isotropic membrane), whose load `kx F_yy + ky F_xx` gives
-    `Kc = (a b / 4) diag(g_rs c_rs^2)`, N/m (Leissa 1973, NASA SP-288, shallow
-    shells with shear-diaphragm edges; the linear term of
-    `jaxplate.VonKarmanTerms`, see `_physics/vonkarman/base.py`). Zero for a flat plate.
-    The membrane is taken as specially orthotropic (`A16 = A26 = 0`, warned about
-    otherwise: `check_membrane`).
+    The linear part of the Marguerre/Donnell compatibility source, `-kx w_yy - ky w_xx =
+    sum c_rs theta_rs psi_rs` with `c_rs = kx (s pi/b)^2 + ky (r pi/a)^2`, has the
+    Navier solution `F = sum g_rs c_rs theta_rs psi_rs` (`airy_factor`; `g = E h / k^4`
+    for an isotropic membrane), whose load `kx F_yy + ky F_xx` gives `Kc = (a b / 4)
+    diag(g_rs c_rs^2)`, N/m (Leissa 1973, NASA SP-288, shallow shells with
+    shear-diaphragm edges; the linear term of `jaxplate.VonKarmanTerms`, see
+    `_physics/vonkarman/base.py`). Zero for a flat plate. The membrane is taken as
+    specially orthotropic (`A16 = A26 = 0`, warned about otherwise: `check_membrane`).
     """
     k = as_real(curvature)
     mx, my = mode_shape(modes)
@@ -232,8 +225,7 @@ def membrane_compliance(plate: AbstractPlate) -> tuple[Array, Array, Array, Arra
 
 def airy_factor(plate: AbstractPlate, alpha2, beta2) -> Array:
     """`g = 1 / (a22 alpha^4 + (2 a12 + a66) alpha^2 beta^2 + a11 beta^4)`, N m^3: the
-    Airy coefficient `F = g S` of one Fourier component `S` of the compatibility
-    source.
+    Airy coefficient `F = g S` of one Fourier component `S` of the compatibility source.
 
     The compatibility equation of a specially orthotropic membrane (`A16 = A26 =
     0`), `a22 F_xxxx + (2 a12 + a66) F_xxyy + a11 F_yyyy = S` with `a* = inv(A)`

@@ -1,14 +1,7 @@
-"""A simply supported plate whose thickness varies over its surface: `h(x, y)` as a
-differentiable design freedom.
+"""A simply supported plate whose thickness `h(x, y)` (a Legendre series,
+`VariableThicknessPlate`) is a differentiable design freedom.
 
-The thickness is a tensor-product Legendre series about a reference thickness
-`h0`,
-
-    h(x, y) = h0 (1 + sum_kl c_kl P_k(2x/a - 1) P_l(2y/b - 1)),
-
-so `c_00` scales the mean (`mean h = h0 (1 + c_00)`: the `P_k` with `k >= 1`
-integrate to zero) and every other coefficient moves material at fixed mass. The
-bending energy of the Kirchhoff plate with a variable rigidity
+The bending energy of the Kirchhoff plate with a variable rigidity
 `D(x, y) = E h(x, y)^3 / (12 (1 - nu^2))` is
 
     U = 1/2 int D [w_xx^2 + w_yy^2 + 2 nu w_xx w_yy + 2 (1 - nu) w_xy^2] dA
@@ -44,21 +37,9 @@ _QUADRATURE_MARGIN = 14
 def quadrature_points(n_modes: int, degree: int) -> int:
     """Gauss-Legendre points per direction that integrate the mass and stiffness
     integrands of `n_modes` sine modes against a polynomial of `degree` (that of
-    `h^3`) to round-off.
-
-    The integrand along one direction, on `s in [-1, 1]`, is a polynomial of
-    `degree` times trigonometric terms of frequency up to `n_modes pi` (a product of
-    two modes). `n` Gauss points integrate polynomials of degree `2 n - 1` exactly
-    and `exp(i omega s)` to round-off once `n` exceeds about `omega / 2` plus a
-    margin that grows slowly with `omega` (the Taylor tail `omega^(2n) / (2n)!`
-    must fall below `1e-16`); measured against 200 extra points up to 60 modes,
-
-        n = ceil((pi/2 + 1/4) n_modes + degree / 2) + 14
-
-    reaches round-off (`3e-14` relative or better).
-    `tests/test_thickness.py` checks that doubling it changes the matrices by less
-    than `1e-12` relative.
-    """
+    `h^3`) to round-off: `ceil((pi/2 + 1/4) n_modes + degree / 2) + 14` (a polynomial
+    times frequencies up to `n_modes pi`; measured against 200 extra points up to 60
+    modes, `3e-14` relative or better)."""
     return math.ceil((0.5 * math.pi + 0.25) * n_modes + 0.5 * degree) + _QUADRATURE_MARGIN
 
 
@@ -77,16 +58,14 @@ def _legendre(s, n: int):
 
 
 def _sine_tables(n_modes: int, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """`sin(i pi (s + 1)/2)` and `cos(i pi (s + 1)/2)`, `i = 1..n_modes`, shape
-    `(n_modes, len(s))`: the modes and (up to the factor `i pi / L`) their slopes at
-    the nodes, independent of the length `L`."""
+    """`sin(i pi (s + 1)/2)`, `cos(i pi (s + 1)/2)`, `i = 1..n_modes`: the modes and (but
+    for `i pi / L`) their slopes at the nodes."""
     phase = np.pi * np.arange(1, n_modes + 1)[:, None] * (s[None, :] + 1.0) / 2.0
     return np.sin(phase), np.cos(phase)
 
 
 def _relative_thickness_on_check_grid(coefficients, xp):
-    """`h / h0` on a Chebyshev-Lobatto grid of the plate (corners included), with
-    `xp` numpy (concrete values, also inside a trace) or jax.numpy (traced)."""
+    """`h / h0` on a Chebyshev-Lobatto grid of the plate, with `xp` numpy or jax.numpy."""
     kx, ky = coefficients.shape
     tables = []
     for k in (kx, ky):
@@ -100,26 +79,20 @@ class VariableThicknessPlate(AbstractPlate):
     """A simply supported isotropic plate of thickness
     `h(x, y) = h0 (1 + sum_kl c_kl P_k(2x/a - 1) P_l(2y/b - 1))`.
 
-    `P_k` are Legendre polynomials, `h0 = plate.h`; the mean thickness is
-    `h0 (1 + c_00)`, and coefficients other than `c_00` redistribute material at
-    fixed mass. The bending stiffness uses the local rigidity
-    `D(x, y) = E h(x, y)^3 / (12 (1 - nu^2))` (Kirchhoff plate, energy form) and the
-    mass the local `rho h(x, y)`: the sine modes are no longer the plate's modes,
-    and both matrices are full (Galerkin by Gauss-Legendre quadrature,
-    `quadrature_points`).
+    `P_k` are Legendre polynomials, `h0 = plate.h`; the mean thickness is `h0 (1 +
+    c_00)`, and the other coefficients redistribute material at fixed mass. The
+    stiffness uses the local rigidity `D(x, y) = E h^3 / (12 (1 - nu^2))` (Kirchhoff,
+    energy form) and the mass the local `rho h`: both matrices are full (Galerkin by
+    Gauss-Legendre quadrature, `quadrature_points`).
 
-    Assumptions: thin-plate (Kirchhoff) theory with a slowly varying thickness
-    (the mid-plane stays flat, no coupling of bending and stretching). **The
-    nonlinear (von Karman) terms, a shell's membrane stiffness and the in-plane
-    loads use the mean thickness**: `membrane_stiffness()` is the isotropic `A` of
-    the mean thickness, and `D`, `h` and `mass_per_area` (the reference values of
-    the nondimensional groups and amplitudes) are those of the mean thickness.
+    Assumptions: thin-plate theory with a slowly varying thickness (a flat
+    mid-plane). **The von Karman terms, a shell's membrane stiffness and the
+    in-plane loads use the mean thickness**, as do `D`, `h` and `mass_per_area`
+    (the reference values of the nondimensional groups).
 
-    Every array field is a pytree leaf: `jax.grad` differentiates the matrices with
-    respect to `coefficients` and the fields of `plate` (`h`, `E`, `nu`, `rho`,
-    `a`, `b`). `h` here is a derived property (the mean): to set or sweep the
-    reference thickness, address the leaf `plate.h` of this plate
-    (`eqx.tree_at(lambda p: p.plate.h, ...)`).
+    `jax.grad` differentiates with respect to `coefficients` and the fields of
+    `plate`. `h` here is the derived mean: to sweep the reference thickness,
+    address the leaf `plate.h` (`eqx.tree_at(lambda p: p.plate.h, ...)`).
 
     **Arguments:**
 
@@ -129,11 +102,9 @@ class VariableThicknessPlate(AbstractPlate):
       uniform plate, `[[0.0], [t]]` for a linear taper in `x`
       (`h = h0 (1 + t (2x/a - 1))`).
 
-    **Raises:**
-
-    `ValueError` naming `plate` when it is not a `jaxplate.Plate`, naming
-    `coefficients` when they are not a finite 2-D array or when the thickness is
-    not positive everywhere on the plate (checked on a fine grid).
+    **Raises:** `ValueError` naming `plate` when it is not a `jaxplate.Plate`, naming
+    `coefficients` when they are not a finite 2-D array or when the thickness is not
+    positive everywhere on the plate (checked on a fine grid).
     """
 
     plate: Plate
@@ -169,8 +140,6 @@ class VariableThicknessPlate(AbstractPlate):
                     "higher-order coefficients)."
                 )
 
-    # --- the thickness ------------------------------------------------------
-
     def thickness(self, x, y) -> Float[Array, "..."]:
         """`h(x, y)`, m, at points `x in [0, a]`, `y in [0, b]` (broadcast together).
 
@@ -186,8 +155,6 @@ class VariableThicknessPlate(AbstractPlate):
         py = _legendre(2.0 * y / self.b - 1.0, ky)
         series = jnp.einsum("...k,kl,...l->...", px, self.coefficients, py)
         return self.plate.h * (1.0 + series)
-
-    # --- the interface ------------------------------------------------------
 
     @property
     def a(self) -> Float[Array, ""]:
@@ -236,12 +203,8 @@ class VariableThicknessPlate(AbstractPlate):
         return eqx.tree_at(lambda p: p.h, self.plate, self.h)
 
     def _galerkin(self, modes, field, points):
-        """`int f(x, y) X_i X_k Y_j Y_l dA` and `int f X_i' X_k' Y_j' Y_l' dA / (kx_i kx_k
-        ky_j ky_l)` for `field(h / h0 at the nodes) -> f`, as `(nx, ny, nx, ny)`.
-
-        Modes `X_i = sin(i pi x / a)`, `Y_j = sin(j pi y / b)`; slopes
-        `X_i' = (i pi / a) cos(...)`, whose factors the caller applies.
-        """
+        """`int f X_i X_k Y_j Y_l dA` and `int f X_i' X_k' Y_j' Y_l' dA` (less the factors
+        `i pi / a`), `f = field(h / h0)`, as `(nx, ny, nx, ny)`."""
         nx, ny = mode_shape(modes)
         kx, ky = self.coefficients.shape
         if points is None:  # h^3 is a polynomial of degree 3 (K - 1) in x
@@ -318,12 +281,8 @@ class VariableThicknessPlate(AbstractPlate):
         return self.mean_thickness_plate().membrane_stiffness()
 
     def checked(self) -> "VariableThicknessPlate":
-        """The same plate, its validity checked where values are traced.
-
-        Concrete values were checked on construction (`__check_init__`); traced ones
-        are enforced here with `eqx.error_if`: the fields of `plate`
-        (`Plate.checked`), and a thickness positive on the check grid.
-        """
+        """The same plate, its validity checked where values are traced (`eqx.error_if`):
+        the fields of `plate`, and a thickness positive on the check grid."""
         if is_concrete(self):
             self.__check_init__()
             return self

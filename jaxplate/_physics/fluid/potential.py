@@ -33,12 +33,11 @@ class PotentialFlow(AbstractFluid):
     **Arguments:**
 
     - `rho`: fluid density, kg/m^3 (default water, 1000).
-    - `circulation_modes`: `N1`, circulation modes per direction (`N1 x N1` modes
-      for `gamma`). The fluid converges more slowly than the plate: use
-      `N1 >= 2 Ns`.
+    - `circulation_modes`: `N1`, circulation modes per direction (`N1 x N1` modes for
+      `gamma`). The fluid converges more slowly than the plate: use `N1 >= 2 Ns`.
     - `basis`: the circulation basis (default `SineBasis()`, the seed's).
-    - `sound_speed`: m/s, only to label speeds by a Mach number (default 1480,
-      water); the model itself is incompressible.
+    - `sound_speed`: m/s, only to label speeds by a Mach number (default 1480, water);
+      the model itself is incompressible.
 
     **Raises:** `ValueError` for a `rho` or `sound_speed` that is not a finite
     positive number (a bool or text included), `modes < 1`; under a transform
@@ -99,9 +98,7 @@ class PotentialFlow(AbstractFluid):
         a_mat, p_mat, b_mat = self._kinematics(plate, modes)
         added_mass, gyroscopic, speed_stiffness = _eliminate(self.rho, a_mat, p_mat, b_mat)
         return FluidMatrices(
-            added_mass=added_mass,
-            speed_damping=gyroscopic,
-            speed_stiffness=speed_stiffness,
+            added_mass=added_mass, speed_damping=gyroscopic, speed_stiffness=speed_stiffness,
             conservative=True,
         )
 
@@ -124,17 +121,14 @@ class PotentialFlow(AbstractFluid):
         gyroscopic = -self.rho * (p_mat.T @ phi_bbar + load_derivative @ phi_bar)
         flow_stiffness = self.rho * load_derivative @ phi_bbar
         return FluidMatrices(
-            added_mass=added_mass,
-            speed_damping=gyroscopic,
-            speed_stiffness=-flow_stiffness,
+            added_mass=added_mass, speed_damping=gyroscopic, speed_stiffness=-flow_stiffness,
             conservative=True,
         )
 
 
 @jax.jit
 def _eliminate(rho, a_mat, p_mat, b_mat):
-    """`(Ma, G, Kv = -Kf)` from the Galerkin matrices (`PotentialFlow.matrices`), one
-    compiled program (not some fifteen eagerly dispatched operations)."""
+    """`(Ma, G, Kv = -Kf)` from the Galerkin matrices (`PotentialFlow.matrices`)."""
     # -A is symmetric positive definite.
     factor = jsl.cho_factor(-a_mat)
     ainv_p = -jsl.cho_solve(factor, p_mat)
@@ -149,12 +143,8 @@ def _eliminate(rho, a_mat, p_mat, b_mat):
 
 
 def _load_derivative_by_quadrature(plate: AbstractPlate, plate_modes, n_fluid: int):
-    """`<psi_s, d/dx psi_l>` for plate modes `s` (`n` or `(nx, ny)`) and `n_fluid x
-    n_fluid` fluid modes `l`, by quadrature.
-
-    Gauss-Legendre per direction with enough points to integrate the
-    trigonometric products exactly to round-off.
-    """
+    """`<psi_s, d/dx psi_l>` for plate modes `s` and `n_fluid x n_fluid` fluid modes `l`,
+    by Gauss-Legendre quadrature to round-off."""
     nx, ny = mode_shape(plate_modes)
     el = np.arange(1, n_fluid + 1)[:, None]
 

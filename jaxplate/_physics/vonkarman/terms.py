@@ -24,10 +24,8 @@ Method = Literal["auto", "dense", "matrix_free"]
 _EDGES = ("movable", "immovable")
 _METHODS = ("auto", "dense", "matrix_free")
 
-#: `method="auto"` forms the dense tensor for `nx ny <= DENSE_MAX_MODES^2` modes.
-#: Per call inside a jitted loop (`benchmarks/bench_vonkarman.py`) dense is faster
-#: for Ns <= 3, tied at Ns = 4 and slower from Ns = 5 on: its cost grows as the
-#: `N^4` entries of the tensor, `N = nx ny`.
+#: `method="auto"` forms the dense tensor for `nx ny <= DENSE_MAX_MODES^2` modes (its
+#: cost grows as `(nx ny)^4`; `benchmarks/bench_vonkarman.py`).
 DENSE_MAX_MODES = 4
 
 
@@ -57,7 +55,6 @@ def _check_curvature(curvature) -> tuple[Array, bool]:
         raise ValueError(f"`curvature` must be a pair `(kx, ky)` in 1/m, got {curvature!r}.")
     check_finite("curvature", curvature)
     if is_concrete(curvature):
-        # On the host: no eagerly dispatched programs (iterating a JAX array slices it).
         dtype = jax.dtypes.canonicalize_dtype(float)
         items = np.asarray(curvature) if isinstance(curvature, jax.Array) else curvature
         parts = [np.asarray(c, dtype=dtype) for c in items]
@@ -100,24 +97,19 @@ def _theta_modes(theta) -> tuple[int, int]:
 
 
 def vonkarman_terms(
-    plate: AbstractPlate,
-    modes,
-    *,
-    edges: Edges = "movable",
-    curvature=(0.0, 0.0),
+    plate: AbstractPlate, modes, *, edges: Edges = "movable", curvature=(0.0, 0.0),
     method: Method = "auto",
 ) -> AbstractVonKarmanTerms:
     """Build the von Karman membrane terms for `modes x modes` (or `nx x ny`) sine modes.
 
-    The dense tensor is the seed's `alpha^(n1,n2)_{lm r1r2 p1p2}` (Chu & Herrmann
-    1956; Chia 1980), built from the exact cosine coefficients
-    of the compatibility source and fully symmetrised, so that
-    `U = T q^4/4` and `R = T q^3`; it has `N^4` entries, `N = nx ny`. The
-    matrix-free variant holds only the plate and evaluates by exact grid
-    transforms, `O(nx ny (nx + ny))` per call. Both agree to round-off. The
-    terms are Galerkin in an orthogonal basis, so those of an `nx x ny` set are
-    those of any larger set restricted to it. See the module docstring for the
-    equations, sign conventions and edge conditions.
+    The dense tensor is the seed's `alpha^(n1,n2)_{lm r1r2 p1p2}` (Chu & Herrmann 1956;
+    Chia 1980), built from the exact cosine coefficients of the compatibility source and
+    fully symmetrised, so that `U = T q^4/4` and `R = T q^3`; it has `N^4` entries, `N =
+    nx ny`. The matrix-free variant holds only the plate and evaluates by exact grid
+    transforms, `O(nx ny (nx + ny))` per call. Both agree to round-off. The terms are
+    Galerkin in an orthogonal basis, so those of an `nx x ny` set are those of any
+    larger set restricted to it. See the module docstring for the equations, sign
+    conventions and edge conditions.
 
     **Arguments:**
 
@@ -131,16 +123,12 @@ def vonkarman_terms(
     - `method`: `"dense"`, `"matrix_free"`, or `"auto"` (dense for
       `nx ny <= DENSE_MAX_MODES^2`).
 
-    **Returns:**
-
-    A [`jaxplate.VonKarmanTerms`][]: `DenseVonKarmanTerms` or
+    **Returns:** A [`jaxplate.VonKarmanTerms`][]: `DenseVonKarmanTerms` or
     `MatrixFreeVonKarmanTerms` as `method` picks.
 
-    **Raises:**
-
-    `ValueError` naming the argument for an unknown `edges` or `method`, a
-    `modes` that is not a count `>= 1` or a pair of them, a non-finite or
-    malformed `curvature`, or immovable edges on a curved shell.
+    **Raises:** `ValueError` naming the argument for an unknown `edges` or `method`, a
+    `modes` that is not a count `>= 1` or a pair of them, a non-finite or malformed
+    `curvature`, or immovable edges on a curved shell.
     """
     modes = canonical_modes(modes)
     shape = mode_shape(modes)
@@ -157,11 +145,7 @@ def vonkarman_terms(
 
 
 def vonkarman_force(
-    plate: AbstractPlate,
-    theta,
-    *,
-    edges: Edges = "movable",
-    curvature=(0.0, 0.0),
+    plate: AbstractPlate, theta, *, edges: Edges = "movable", curvature=(0.0, 0.0),
     method: Method = "auto",
 ) -> Array:
     """Generalised von Karman restoring force `R(theta)` of a plate or shallow shell.
@@ -184,15 +168,11 @@ def vonkarman_force(
       flattened `(Ns*Ns,)` for a square set, m.
     - `edges`, `curvature`, `method`: as in [`jaxplate.vonkarman_terms`][].
 
-    **Returns:**
+    **Returns:** `R`, N/m^2 times m^2 (a generalised force), same shape as `theta`.
 
-    `R`, N/m^2 times m^2 (a generalised force), same shape as `theta`.
-
-    **Raises:**
-
-    `ValueError` naming the argument for a `theta` not shaped `(nx, ny)` or
-    `(Ns*Ns,)`, complex, or (concrete) not finite; under `jit` a non-finite
-    `theta` raises at run time (`eqx.error_if`); or the errors of
+    **Raises:** `ValueError` naming the argument for a `theta` not shaped `(nx, ny)` or
+    `(Ns*Ns,)`, complex, or (concrete) not finite; under `jit` a non-finite `theta`
+    raises at run time (`eqx.error_if`); or the errors of
     [`jaxplate.vonkarman_terms`][].
     """
     theta = real_theta("theta", theta)
