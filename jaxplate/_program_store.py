@@ -30,7 +30,9 @@ the command line before it enables the store (`_app/cache.py`), and files are
 written 0600.
 
 The store is off until `enable(path)`; the command line turns it on beside JAX's
-cache (`JAXPLATE_NO_CACHE=1` keeps both off).
+cache (`JAXPLATE_NO_CACHE=1` keeps both off). `stored(fn, compiler_options=...)`
+compiles `fn`'s program (stored or not) with those XLA options, e.g.
+`QUICK_COMPILE` for a small program that runs a few times.
 """
 
 import functools
@@ -61,6 +63,28 @@ _CONFIG = ("jax_enable_x64", "jax_numpy_rank_promotion", "jax_default_matmul_pre
 _EQX_ON_ERROR = os.environ.get("EQX_ON_ERROR", "raise")
 #: Modules whose classes may appear as node types (or static values) of a stored output.
 _TRUSTED = ("jaxplate.", "equinox.", "optimistix.", "lineax.", "diffrax.")
+
+
+def _quick_compile() -> dict:
+    """XLA's options for small programs that run a few times (a critical point's
+    Newton solve, a stability map's sweep), whose compilation costs far more than
+    their runs: optimisation level 0 without the expensive LLVM passes (what
+    `jax_disable_most_optimizations` sets) and, on the jaxlib versions known to
+    have the option, XLA's older CPU fusion emitters, which compile such programs
+    several times faster (`benchmarks/results/peer_panels.md`). An option this
+    XLA does not know would fail every compilation, hence the version window."""
+    options = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
+    try:
+        version = tuple(int(x) for x in importlib.metadata.version("jaxlib").split(".")[:2])
+    except (importlib.metadata.PackageNotFoundError, ValueError):
+        return options
+    if (0, 5) <= version < (0, 11):
+        options["xla_cpu_use_fusion_emitters"] = False
+    return options
+
+
+#: `compiler_options` of `stored` for small programs that run a few times.
+QUICK_COMPILE = _quick_compile()
 
 _store: pathlib.Path | None = None
 #: key -> `(program, out_treedef, path)`, or None for a program that cannot be stored.
@@ -273,7 +297,7 @@ def _remove(path: pathlib.Path) -> None:
         pass
 
 
-def _entry(key, fn, dynamic, static):
+def _entry(key, fn, dynamic, static, compiler_options):
     """`(call, out_treedef)` of the program under `key`: from memory, from disk, or
     exported now (then written); None when it cannot be stored."""
     with _lock:
@@ -299,6 +323,7 @@ def _entry(key, fn, dynamic, static):
             outs, box["tree"] = jax.tree.flatten(result)
             return outs
 
+        flat.__name__ = flat.__qualname__ = fn.__name__  # names it in JAX's logs
         specs = [jax.ShapeDtypeStruct(np.shape(x), x.dtype,
                                       weak_type=bool(getattr(x, "weak_type", False)))
                  for x in leaves]
@@ -311,44 +336,67 @@ def _entry(key, fn, dynamic, static):
             with _lock:
                 _memory[key] = None  # remembered: not tried again in this process
             return None
-    entry = (jax.jit(exported.call), out, path)
+    entry = (jax.jit(exported.call, compiler_options=compiler_options), out, path)
     with _lock:
         _memory[key] = entry
     return entry
 
 
-def stored(fn):
+def stored(fn=None, *, compiler_options: dict | None = None):
     """`eqx.filter_jit(fn)`, with the traced program kept in the store when it is on
     (see the module docstring). Arrays (JAX or NumPy) are traced, everything else
-    static, as `eqx.filter_jit`; keyword arguments are static and not stored."""
-    jitted = eqx.filter_jit(fn)
+    static, as `eqx.filter_jit`; keyword arguments are static and not stored.
+    `compiler_options`: XLA's options for the program (`jax.jit`'s), e.g.
+    `QUICK_COMPILE`; `stored(compiler_options=...)` is a decorator."""
+    if fn is None:
+        return functools.partial(stored, compiler_options=compiler_options)
+    jitted = eqx.filter_jit(fn, compiler_options=compiler_options)
+    # Inside another jit, which compiles the whole, JAX refuses compiler options.
+    nested = jitted if compiler_options is None else eqx.filter_jit(fn)
+
+    def unstored(*args, **kwargs):
+        if _traced(args):
+            return nested(*args, **kwargs)
+        try:
+            return jitted(*args, **kwargs)
+        except ValueError as e:  # concrete arguments, but inside another jit's trace
+            if not _options_refused(e, compiler_options):
+                raise
+            return nested(*args, **kwargs)
 
     @functools.wraps(fn)
     def call(*args, **kwargs):
         if _store is None or kwargs or _traced(args):
-            return jitted(*args, **kwargs)
+            return unstored(*args, **kwargs)
         dynamic, static = eqx.partition(args, eqx.is_array)
         key = _key(fn, dynamic, static)
-        entry = None if key is None else _entry(key, fn, dynamic, static)
+        entry = None if key is None else _entry(key, fn, dynamic, static, compiler_options)
         if entry is None:
             stats["plain"] += 1
-            return jitted(*args)
+            return unstored(*args)
         program, out, path = entry
         try:
             leaves = program(*jax.tree.leaves(dynamic))
             return jax.tree.unflatten(out, leaves)
-        except Exception:  # noqa: BLE001 - a stored program that fails is rebuilt
-            _remove(path)
-            with _lock:
-                _memory.pop(key, None)
-            return jitted(*args)
+        except Exception as e:  # noqa: BLE001 - a stored program that fails is rebuilt
+            if not _options_refused(e, compiler_options):
+                _remove(path)
+                with _lock:
+                    _memory.pop(key, None)
+            return unstored(*args)
 
     call.lower = jitted.lower
     return call
+
+
+def _options_refused(error: Exception, compiler_options) -> bool:
+    """Whether `error` is JAX refusing `compiler_options` on a jit inside another."""
+    return (compiler_options is not None and isinstance(error, ValueError)
+            and "compiler_options" in str(error))
 
 
 def _traced(args) -> bool:
     return any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(args))
 
 
-__all__ = ["disable", "enable", "stats", "stored"]
+__all__ = ["QUICK_COMPILE", "disable", "enable", "stats", "stored"]

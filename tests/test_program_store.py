@@ -166,3 +166,50 @@ def test_a_program_that_cannot_be_exported_is_tried_once(folder, monkeypatch):
     for _ in range(3):
         np.testing.assert_array_equal(np.asarray(f(jnp.zeros(2))), np.ones(2))
     assert len(tries) == 1 and not _entries(folder)
+
+
+@pytest.mark.parametrize("on", [False, True])
+def test_compiler_options_reach_xla_with_the_store_off_and_on(tmp_path, on):
+    """`stored(compiler_options=...)` compiles with those options on either path: an
+    option XLA does not know fails the compilation, and `QUICK_COMPILE` gives the
+    numbers of the default compilation."""
+    import jax
+    import jax.numpy as jnp
+
+    def f(x):
+        return jnp.linalg.eigvalsh(x @ x.T + jnp.eye(3))
+
+    x = np.arange(9.0).reshape(3, 3) / 7
+    if on:
+        store.enable(tmp_path)
+    try:
+        with pytest.raises(jax.errors.JaxRuntimeError, match="No such compile option"):
+            store.stored(compiler_options={"xla_no_such_option": True})(f)(x)
+        quick = store.stored(compiler_options=store.QUICK_COMPILE)(f)(x)
+    finally:
+        store.disable()
+    np.testing.assert_allclose(np.asarray(quick), np.asarray(jax.jit(f)(x)), rtol=1e-13)
+
+
+@pytest.mark.parametrize("on", [False, True])
+def test_a_program_with_compiler_options_runs_inside_another_jit(tmp_path, on):
+    """Inside another jit (arguments traced, or concrete ones closed over), where JAX
+    refuses compiler options, the program is traced into the outer one; a stored
+    entry is kept."""
+    import jax
+    import jax.numpy as jnp
+
+    f = store.stored(compiler_options=store.QUICK_COMPILE)(lambda x: jnp.sin(x) * 2)
+    x = np.linspace(0.0, 1.0, 4)
+    if on:
+        folder = store.enable(tmp_path)
+    try:
+        direct = f(x)
+        entries = _entries(folder) if on else []
+        traced = jax.jit(f)(x)
+        closed = jax.jit(lambda y: f(x) + y)(0.0)
+        assert not on or _entries(folder) == entries
+    finally:
+        store.disable()
+    np.testing.assert_allclose(np.asarray(traced), np.asarray(direct), rtol=1e-15)
+    np.testing.assert_allclose(np.asarray(closed), np.asarray(direct), rtol=1e-15)

@@ -328,7 +328,7 @@ def _critical_point(model: LinearModel, kind: str, v0, w0, rtol: float, atol: fl
     )
 
 
-@_program_store.stored
+@_program_store.stored(compiler_options=_program_store.QUICK_COMPILE)
 def _solve(model, kind, v0, w0, rtol, atol, max_steps, verify, throw, structure):
     point = _critical_point(model, kind, v0, w0, rtol, atol, max_steps, verify, structure)
     if throw:
@@ -337,7 +337,7 @@ def _solve(model, kind, v0, w0, rtol, atol, max_steps, verify, throw, structure)
     return point
 
 
-@_program_store.stored
+@_program_store.stored(compiler_options=_program_store.QUICK_COMPILE)
 def _solve_batch(model, kind, v0s, w0s, rtol, atol, max_steps, verify, structure):
     return eqx.filter_vmap(lambda v, w: _critical_point(
         model, kind, v, w, rtol, atol, max_steps, verify, structure))(v0s, w0s)
@@ -461,7 +461,7 @@ def _check_kind(model: LinearModel, kind: str) -> None:
         )
 
 
-@_program_store.stored
+@_program_store.stored(compiler_options=_program_store.QUICK_COMPILE)
 def _evidence(model, kind, speed, frequency, structure):
     return _onset_evidence(model.system(), kind, speed, frequency, structure)
 
