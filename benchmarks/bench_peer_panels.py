@@ -64,12 +64,14 @@ jaxplate: nx chordwise sines): jaxplate's error below the target (its Newton is
 exact), panels' below 0.9 x target (the bisection takes the rest).
 
 Run: python benchmarks/bench_peer_panels.py [--record]   (about 3-4 minutes on
-2 cores, most of it jaxplate compiling the mode counts of the convergence tables)
+2 cores, most of it jaxplate compiling the mode counts of the convergence tables);
+`--cold [--repeats 2] [--record]`: the first results alone (`cold_main`).
 """
 
 import json
 import math
 import os
+import pathlib
 import platform
 import subprocess
 import sys
@@ -340,12 +342,13 @@ def child(code, args, path):
     return res.stdout.strip().splitlines()[-1]
 
 
-def panels_first_result(a, b, m, n, target):
-    """panels' fresh process (imports included) to its first lean result, s."""
+def panels_first_result(a, b, m, n, target, route="lean"):
+    """panels' fresh process (imports included) to its first result by `route`
+    (`lean` or `idiomatic`, its documented `structsolve.freq` route), s."""
     here = os.path.dirname(os.path.abspath(__file__))
     code = (f"import time; t0 = time.perf_counter(); import sys; sys.path.insert(0, {here!r}); "
-            f"import bench_peer_panels as b; b.panels_lean({a!r}, {b!r}, {m}, {n}, {target!r}); "
-            "print(time.perf_counter() - t0)")
+            f"import bench_peer_panels as b; b.panels_{route}({a!r}, {b!r}, {m}, {n}, "
+            f"{target!r}); print(time.perf_counter() - t0)")
     return float(child(code, [], os.environ.get("PYTHONPATH", "")))
 
 
@@ -635,8 +638,72 @@ def markdown(r):
     return "\n".join(lines) + "\n"
 
 
+def cold_main():
+    """`--cold`: only the first results, in fresh processes at a new mode count (the
+    rows and bases of the last full record, `peer_panels.json`), this tree and the
+    baseline alternating in each of `--repeats` rounds (minimum reported), beside
+    panels' first lean and first documented-route (`structsolve.freq`) results.
+    Writes `peer_panels_cold.json` and `.md`."""
+    from _output import output_dir
+
+    out = output_dir()
+    repeats = int(sys.argv[sys.argv.index("--repeats") + 1]) if "--repeats" in sys.argv else 2
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    rows = json.loads((pathlib.Path(here) / "benchmarks" / "results" / "peer_panels.json")
+                      .read_text())["rows"]
+    trees = {"this": here, "baseline": BASELINE}
+    cases = [(r["plate"], r["target"], [r["a"], r["b"], r["jaxplate_nx"] + 1,
+                                        PLATES[r["plate"]]["lam_hi"], "piston"],
+              (r["a"], r["b"], r["panels_m"] + 1, r["panels_n"], r["target"])) for r in rows]
+    cases.append(("seed, water (3 x 3)", None, [0, 0, 3, 0, "water"], None))
+    loads = [os.getloadavg()[0]]
+    best = {}
+    for _ in range(repeats):
+        for name, target, args, panels_args in cases:
+            row = best.setdefault((name, target), {})
+            for key, path in trees.items():
+                t = float(child(FIRST_RESULT, args, path).split()[0])
+                row[key] = min(row.get(key, math.inf), t)
+            if panels_args is not None and PANELS is not None:
+                for route in ("lean", "idiomatic"):
+                    t = panels_first_result(*panels_args, route=route)
+                    row[f"panels_{route}"] = min(row.get(f"panels_{route}", math.inf), t)
+            loads.append(os.getloadavg()[0])
+            print(name, target, row, f"(load {loads[-1]:.1f})", flush=True)
+    report = {"machine": f"{platform.platform()}, {os.cpu_count()} CPUs",
+              "baseline": BASELINE, "repeats": repeats, "load_average_1min": loads,
+              "rows": [{"case": k[0], "target": k[1], **v} for k, v in best.items()]}
+    (out / "peer_panels_cold.json").write_text(json.dumps(report, indent=2))
+    lines = [
+        "# First result at a new mode count, fresh process (jaxplate, baseline, panels)",
+        "",
+        f"{report['machine']}; `benchmarks/bench_peer_panels.py --cold`, minimum of "
+        f"{repeats} rounds, this tree and the baseline ({BASELINE}) alternating; "
+        f"1-minute load average during the runs {min(loads):.1f} to {max(loads):.1f}. "
+        "Seconds from the process's start (imports included) to the first critical "
+        "point of `critical_points(num=41)` at one mode more than the row's basis of "
+        "`peer_panels.md` (piston theory, (nx + 1, 1) modes), or for the seed plate in "
+        "water at 3 x 3 modes; panels at m + 1, its lean route and its documented "
+        "route (`structsolve.freq`). Ratios: jaxplate / panels (> 1: panels first).",
+        "",
+        "| case | target | this s | baseline s | this / baseline | panels lean s "
+        "| panels freq() s | this / panels lean | this / panels freq() |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in report["rows"]:
+        lean, idiom = r.get("panels_lean", math.nan), r.get("panels_idiomatic", math.nan)
+        target = "" if r["target"] is None else f"{100 * r['target']:g} %"
+        lines.append(f"| {r['case']} | {target} | {r['this']:.2f} | {r['baseline']:.2f} | "
+                     f"{r['this'] / r['baseline']:.2f} | {lean:.2f} | {idiom:.2f} | "
+                     f"{r['this'] / lean:.1f} | {r['this'] / idiom:.1f} |")
+    (out / "peer_panels_cold.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
 if __name__ == "__main__":
     if "--panels-worker" in sys.argv:
         _panels_worker()
+    elif "--cold" in sys.argv:
+        cold_main()
     else:
         main()
