@@ -112,3 +112,34 @@ def test_compiled_assembly_is_the_eager_one_and_checks_concrete_values():
     ref = jp.linear_model(jp.Plate(h=0.01), None, 2, damping_ratios=0.02,
                           inplane_loads=(100.0, 0.0)).stiffness
     np.testing.assert_allclose(np.asarray(f(0.01)), np.asarray(ref), rtol=1e-15)
+
+
+def test_the_elasticities_program_compiles_beside_the_newton_solves():
+    # `prepare_elasticities` runs, from the map's transitions, the program that the
+    # elasticities of the solved points then reuse: it compiles there, not after.
+    from jaxplate._app.jobs import (critical_points_of, first_elasticities,
+                                    linear_stability, prepare_elasticities)
+    from jaxplate._app.scene import Scene, Workspace
+
+    # A fluid basis no other test uses: the program is new to this process.
+    ws = Workspace(Scene(name="small", modes=2, fluid={"circulation_modes": 5},
+                         speed_range=(0.0, 700.0), samples=41))
+    _, smap = linear_stability(ws, v_max=700.0, num=41)
+    _, cps = critical_points_of(ws, smap)
+    compiled = []
+
+    def listener(event, duration, **kwargs):
+        if (event == "/jax/core/compile/backend_compile_duration"
+                and "_speeds_and_gradients" in kwargs.get("fun_name", "")):
+            compiled.append(kwargs["fun_name"])
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        prepare_elasticities(ws, smap)
+        before = len(compiled)
+        tables = first_elasticities(ws, cps)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    assert before == 1 and len(compiled) == 1, compiled
+    assert set(tables) == {"divergence", "coupled_mode_flutter"}
+    assert all(np.isfinite(v["derivative"]) for t in tables.values() for v in t.values())

@@ -507,7 +507,9 @@ def supported_kinds(model: LinearModel) -> tuple[str, ...] | None:
     return ("hopf",) if damped else ("coalescence_flutter",)
 
 
-def _kind_for(transition_kind: str, model: LinearModel) -> str | None:
+def system_kind(transition_kind: str, model: LinearModel) -> str | None:
+    """The defining system (one of `KINDS`) that refines a stability-map transition
+    of kind `transition_kind` of `model`, or None (a collision off the axis)."""
     if transition_kind in ("divergence", "restabilisation"):
         return "divergence"
     if transition_kind in ("hopf", "hopf_end"):
@@ -546,7 +548,7 @@ def critical_points(
     smap = stability if stability is not None else stability_map(
         model, v_max, v_min=v_min, num=num, rtol=_START_RTOL)
     transitions = list(smap.transitions)
-    kinds = [_kind_for(t.kind, model) for t in transitions]
+    kinds = [system_kind(t.kind, model) for t in transitions]
     points: dict[int, CriticalPoint] = {}
     for kind in dict.fromkeys(k for k in kinds if k is not None):
         members = [i for i, k in enumerate(kinds) if k == kind]

@@ -163,6 +163,33 @@ def first_elasticities(ws: Workspace, cps) -> dict:
     return dict(zip(first, tables))
 
 
+def prepare_elasticities(ws: Workspace, smap: StabilityMap) -> None:
+    """Run once, from the map's transitions, the program `first_elasticities` runs
+    after the Newton solves (the same kinds in the same order where each converges),
+    so that the command line traces and compiles it beside the solves instead of
+    after them. The values are dropped; a guess that misses, or fails, costs only
+    its time."""
+    from .._analyses.critical import CriticalPoint, system_kind
+    from .._analyses.sensitivity import speeds_and_gradients
+    from .._solution import RESULTS
+
+    model = ws.linear_model
+    first = {}
+    for t in smap.transitions:
+        kind = system_kind(t.kind, model)
+        if kind is None or kind in first or t.kind not in ("divergence",) + ONSET_KINDS:
+            continue
+        first[kind] = CriticalPoint(  # the start, standing in for the solved point
+            speed=np.asarray(t.speed), frequency=np.asarray(t.frequency),
+            mode_shape=np.zeros(0, complex), residual_history=np.zeros(0),
+            num_steps=np.asarray(0), transversality=np.asarray(1.0),
+            result=RESULTS.successful, kind=kind)
+    try:
+        speeds_and_gradients(first.values(), ws.design, ws.scene.modes)
+    except Exception:  # noqa: BLE001 - only a head start: the real call reports
+        pass
+
+
 def critical_points_of(ws: Workspace, smap: StabilityMap) -> tuple[list, list]:
     """Newton-refined critical points of the map, JSON-ready (with their complex
     modal shapes, `[re, im]` per mode), and the `critical_points` pairs they came

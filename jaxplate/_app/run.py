@@ -21,6 +21,7 @@ from .jobs import (
     equilibria,
     first_elasticities,
     linear_stability,
+    prepare_elasticities,
 )
 from .scene import Scene, Workspace
 
@@ -156,6 +157,12 @@ class _Pool:
             self._pool.shutdown(wait=wait, cancel_futures=True)
 
 
+def _after(first: concurrent.futures.Future, fn, *args):
+    """`fn(*args)` once `first` is done (its program then ready to reuse)."""
+    first.result()
+    return fn(*args)
+
+
 def _done_or_failed(fn, *args) -> concurrent.futures.Future:
     """A future holding `fn(*args)`, or the exception it raised."""
     done = concurrent.futures.Future()
@@ -179,6 +186,7 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
     Analyses that do not need each other's results run side by side in `workers`
     threads besides the calling one (1 or more; 0 runs everything in turn): the
     buckled states beside the stability map and critical points, the elasticities
+    (their program compiled beside the Newton solves, `jobs.prepare_elasticities`)
     and the tracked branches beside the figures. Most of a first run is XLA
     compiling, which leaves Python's interpreter lock free, so on two cores the
     threads overlap one analysis's compilation with another's tracing. Results,
@@ -238,8 +246,10 @@ def run_scene(scene: Scene, out_dir=None, *, figures: bool = True, progress=None
                                       scene.name, all_modes)
             if "critical" in scene.analyses:
                 say("critical points by Newton, with sensitivities")
+                # The elasticities' program compiles beside the Newton solves.
+                prepared = pool.submit(prepare_elasticities, ws, smap)
                 points, cps = critical_points_of(ws, smap)
-                elasticities_job = pool.submit(first_elasticities, ws, cps)
+                elasticities_job = pool.submit(_after, prepared, first_elasticities, ws, cps)
                 if plots:
                     drawn.append(("mode shapes", drawer.submit(
                         mode_shape_figure, points, ws.linear_model.mode_shape,
