@@ -71,7 +71,7 @@ def _quick_compile() -> dict:
     their runs: optimisation level 0 without the expensive LLVM passes (what
     `jax_disable_most_optimizations` sets) and, on the jaxlib versions known to
     have the option, XLA's older CPU fusion emitters, which compile such programs
-    several times faster (`benchmarks/results/peer_panels.md`). An option this
+    several times faster (`benchmarks/results/peer_panels_cold.md`). An option this
     XLA does not know would fail every compilation, hence the version window."""
     options = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
     try:
