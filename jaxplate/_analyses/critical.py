@@ -328,7 +328,7 @@ def _critical_point(model: LinearModel, kind: str, v0, w0, rtol: float, atol: fl
     )
 
 
-@_program_store.stored
+@_program_store.stored(compiler_options=_program_store.QUICK_COMPILE)
 def _solve(model, kind, v0, w0, rtol, atol, max_steps, verify, throw, structure):
     point = _critical_point(model, kind, v0, w0, rtol, atol, max_steps, verify, structure)
     if throw:
@@ -337,7 +337,7 @@ def _solve(model, kind, v0, w0, rtol, atol, max_steps, verify, throw, structure)
     return point
 
 
-@_program_store.stored
+@_program_store.stored(compiler_options=_program_store.QUICK_COMPILE)
 def _solve_batch(model, kind, v0s, w0s, rtol, atol, max_steps, verify, structure):
     return eqx.filter_vmap(lambda v, w: _critical_point(
         model, kind, v, w, rtol, atol, max_steps, verify, structure))(v0s, w0s)
@@ -461,7 +461,7 @@ def _check_kind(model: LinearModel, kind: str) -> None:
         )
 
 
-@_program_store.stored
+@_program_store.stored(compiler_options=_program_store.QUICK_COMPILE)
 def _evidence(model, kind, speed, frequency, structure):
     return _onset_evidence(model.system(), kind, speed, frequency, structure)
 
@@ -507,7 +507,9 @@ def supported_kinds(model: LinearModel) -> tuple[str, ...] | None:
     return ("hopf",) if damped else ("coalescence_flutter",)
 
 
-def _kind_for(transition_kind: str, model: LinearModel) -> str | None:
+def system_kind(transition_kind: str, model: LinearModel) -> str | None:
+    """The defining system (one of `KINDS`) that refines a stability-map transition
+    of kind `transition_kind` of `model`, or None (a collision off the axis)."""
     if transition_kind in ("divergence", "restabilisation"):
         return "divergence"
     if transition_kind in ("hopf", "hopf_end"):
@@ -546,7 +548,7 @@ def critical_points(
     smap = stability if stability is not None else stability_map(
         model, v_max, v_min=v_min, num=num, rtol=_START_RTOL)
     transitions = list(smap.transitions)
-    kinds = [_kind_for(t.kind, model) for t in transitions]
+    kinds = [system_kind(t.kind, model) for t in transitions]
     points: dict[int, CriticalPoint] = {}
     for kind in dict.fromkeys(k for k in kinds if k is not None):
         members = [i for i, k in enumerate(kinds) if k == kind]
