@@ -66,7 +66,8 @@ from .periodic import periodic_orbit
 
 
 def _derivative_at_zero(f, vs):
-    """`D^k f(0)[v_1, ..., v_k]` for real vectors (nested forward mode)."""
+    """`D^k f(0)[v_1, ..., v_k]` (nested forward mode; complex vectors for a polynomial
+    `f` written in `jnp`, which is holomorphic)."""
 
     def d(x, *rest):
         if not rest:
@@ -91,8 +92,9 @@ def _batched_form(f, *vs):
     return jax.vmap(lambda *v: _derivative_at_zero(f, v))(*vs)
 
 
-def _real_form(f):
-    """`D^degree f(0)[v_1, ..., v_degree]` for real vectors, vectorised over a batch.
+def _form(f):
+    """`D^degree f(0)[v_1, ..., v_degree]` for complex vectors, vectorised over a batch
+    (one evaluation at complex arguments, not `2^degree` at their real parts).
 
     One compiled program per degree and batch size: batches are padded with zero
     vectors (which add nothing to a multilinear form) to the next power of two (at
@@ -231,8 +233,8 @@ def parametrise_hopf(
     """The invariant manifold of the unfolded Hopf point of `z' = jacobian(mu) z +
     nonlinear(z)` at `mu_c` over the master pairs, to weighted order `order` (odd).
 
-    **Arguments:** `jacobian(mu)` -> `(size, size)`; `nonlinear(z)`, a polynomial of
-    degree <= `degree` (2 to 5) with no linear part; `mu_c`; `size`; `order`;
+    **Arguments:** `jacobian(mu)` -> `(size, size)`; `nonlinear(z)`, a polynomial (in `jnp`,
+    taking complex `z`) of degree <= `degree` (2 to 5) with no linear part; `mu_c`; `size`; `order`;
     `masters` (`master_eigenvalues`: default, the critical pair and its near-resonant
     partners); `style`: `"graph"` (every monomial's master components go into `R`:
     the slaves as a graph over the masters) or `"normal"` (only the monomials
@@ -256,12 +258,18 @@ def parametrise_hopf(
     v, u = np.hstack([vp, np.conj(vp)]), np.hstack([up, np.conj(up)])
     t = np.block([[tp, np.zeros((r, r))], [np.zeros((r, r)), np.conj(tp)]])
     sdiag = np.diag(t)
-    probe = np.random.default_rng(0).standard_normal((1, size))
+    x, y = np.random.default_rng(0).standard_normal((2, 1, size))
     forms = {}
     for d in range(2, degree + 1):
-        f = _real_form(nonlinear)
-        if np.any(np.asarray(f(*([probe] * d))) != 0):
-            forms[d] = f
+        f = _form(nonlinear)
+        if np.any(np.asarray(f(*([x] * d))) != 0):
+            # Complex arguments in one evaluation where `nonlinear` is holomorphic (a
+            # polynomial in `jnp`), else split into real parts.
+            def split(*a, f=f):
+                return complex_multilinear(lambda _, *v: f(*v), None, a, (False,) * len(a))
+
+            z = [x + 1j * y] * d
+            forms[d] = f if np.allclose(f(*z), split(*z), rtol=1e-10, atol=0.0) else split
 
     def conj(key):
         return key[r:2 * r] + key[:r] + key[-1:]
@@ -290,8 +298,7 @@ def parametrise_hopf(
             rows = [(key, combo, wt) for key in reps for combo, wt in _partitions(key, d, known)]
             if rows:
                 args = [np.stack([w[cmb[i]] for _, cmb, _ in rows]) for i in range(d)]
-                vals = complex_multilinear(lambda _, *vecs: form(*vecs), None, args,
-                                           (False,) * d)
+                vals = form(*args)
                 for (key, _, wt), val in zip(rows, vals):
                     forcing[key] += wt * val
         for key in reps:
