@@ -247,3 +247,40 @@ def test_predictions_do_not_depend_on_what_was_solved_before(panel, two_pair):
         direct = np.abs(z[:, :rom.size] @ grid.T).max() * float(rom.length)
         np.testing.assert_allclose(a[(lm, 7)], direct, rtol=3e-6)
         np.testing.assert_allclose(fresh.frequency(lm), two_pair.frequency(lm), rtol=1e-10)
+
+
+def test_a_pair_near_the_third_harmonic_is_a_master():
+    # Critical pair i (mu unfolded); x1^3 drives a pair at 3.02 i (damping 0.05: a
+    # divisor 3 i - s of 0.054 on a manifold over the critical pair alone), which
+    # feeds back into the critical pair; a pair at 2.97 i that the force does not
+    # reach is no master. Against the exact cycle (shooting on the full system).
+    blocks = ((None, 1.0), (-0.05, 3.02), (-0.05, 2.97))
+
+    def jac(mu):
+        z = jnp.zeros((6, 6))
+        for k, (a, w) in enumerate(blocks):
+            a = mu if a is None else a
+            z = z.at[k, k].set(a).at[k + 3, k + 3].set(a).at[k, k + 3].set(-w)
+            z = z.at[k + 3, k].set(w)
+        return z
+
+    def force(z):
+        x1, x2, _, y1, _, _ = z
+        r2 = x1**2 + y1**2
+        zero = 0.0 * x1
+        return jnp.stack([-r2 * x1 + 4.0 * x2 * x1**2, zero, zero, -r2 * y1, x1**3, zero])
+
+    def field(t, z, mu):
+        return jac(mu) @ z + force(z)
+
+    modes = {name: manifold_of(parametrise_hopf(jac, force, 0.0, 6, 7, masters=ms), 7,
+                               jacobian=jac, force=force)
+             for name, ms in (("default", None), ("one pair", []))}
+    np.testing.assert_allclose(modes["default"].eigenvalues, [1j, -0.05 + 3.02j], atol=1e-12)
+    mu = 0.1
+    z, period = modes["default"].cycle_guess(mu)
+    orbit = jp.periodic_orbit(field, jnp.asarray(z[0]), period, jnp.asarray(mu), section=3)
+    assert jp.RESULTS.successful == orbit.result
+    exact = np.abs(np.asarray(orbit.states)[:, :3]).max()
+    err = {k: abs(m.max_deflection(mu) / exact - 1) for k, m in modes.items()}
+    assert err["default"] < 1e-3 and err["one pair"] > 0.02, err

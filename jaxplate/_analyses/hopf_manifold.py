@@ -134,10 +134,17 @@ def _swap(t, z, k):
 
 
 def master_eigenvalues(a0, masters=None, *, frequency_tol: float = 0.1,
-                       damping_tol: float = 0.25) -> np.ndarray:
+                       damping_tol: float = 0.25, harmonics=(1, 3, 5),
+                       force=None) -> np.ndarray:
     """The master eigenvalues (upper half plane) of `a0` at a Hopf point: the critical
-    `i omega` first, then every eigenvalue `s` with `|Im s - omega| <= frequency_tol
-    omega` and `|Re s| <= damping_tol omega`, or the eigenvalues nearest `masters`.
+    `i omega` first, then every eigenvalue `s` with `|Im s - k omega| <= frequency_tol
+    omega` for a `k` in `harmonics` and `|Re s| <= damping_tol omega`, or the
+    eigenvalues nearest `masters`. `k = 1` is the coalescence partner; the odd
+    harmonics `k = 3, 5` are the pairs the cubic force drives at `k omega` on the
+    cycle, which as slaves would divide the manifold's terms by `i k omega - s`.
+    With `force` (the nonlinear part), a harmonic pair that `force` does not reach
+    from a random state of the other masters' subspace (a symmetry decouples it:
+    its numerators vanish) is left out.
 
     **Raises:** `ValueError` when `a0` has no purely imaginary pair.
     """
@@ -151,9 +158,24 @@ def master_eigenvalues(a0, masters=None, *, frequency_tol: float = 0.1,
         )
     omega = s1.imag
     if masters is None:
+        near = np.min(np.abs(lam.imag[:, None] - omega * np.asarray(harmonics)), axis=1)
         pick = [i for i in range(lam.size) if i != k and lam[i].imag > 0
-                and abs(lam[i].imag - omega) <= frequency_tol * omega
+                and near[i] <= frequency_tol * omega
                 and abs(lam[i].real) <= damping_tol * omega]
+        pick.sort(key=lambda i: lam[i].imag)
+        if force is not None:
+            left = np.linalg.inv(np.linalg.eig(np.asarray(a0))[1])  # rows: left vectors
+            rng, keep = np.random.default_rng(0), [k]
+            for i in pick:
+                if abs(lam[i].imag - omega) > frequency_tol * omega:
+                    vp = master_basis(a0, lam[keep])[0]
+                    x = np.real(vp @ (rng.standard_normal(len(keep))
+                                      + 1j * rng.standard_normal(len(keep))))
+                    fx = np.asarray(force(jnp.asarray(x)))
+                    if abs(left[i] @ fx) <= 1e-8 * np.linalg.norm(left[i]) * np.linalg.norm(fx):
+                        continue
+                keep.append(i)
+            pick = keep[1:]
     else:
         pick = sorted({int(np.argmin(np.abs(lam - complex(s)))) for s in masters} - {k})
         if any(lam[i].imag <= 0 for i in pick):
@@ -252,7 +274,9 @@ def parametrise_hopf(
     taylor = [np.asarray(t) for t in _taylor(jacobian, jnp.asarray(float(mu_c)),
                                              max(order // 2, 3))]
     a0 = taylor[0]
-    eig = master_eigenvalues(a0, masters)
+    # The normal form's frequency index counts every master at omega: no harmonics.
+    eig = master_eigenvalues(a0, masters, harmonics=(1, 3, 5) if style == "graph" else (1,),
+                             force=nonlinear)
     vp, tp, up = master_basis(a0, eig)
     r = len(eig)
     v, u = np.hstack([vp, np.conj(vp)]), np.hstack([up, np.conj(up)])
