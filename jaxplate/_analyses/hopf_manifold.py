@@ -429,10 +429,13 @@ def _basis_values(y, levels):
     r = y.shape[1] // 2
     a = y[:, :r] + 1j * y[:, r:]
     p = jnp.concatenate([a, jnp.conj(a)], axis=1)
-    vals = jnp.ones((y.shape[0], 1), p.dtype)
+    # Each degree from the one below (its parents: a contiguous range from `start`).
+    vals = [jnp.ones((y.shape[0], 1), p.dtype)]
+    start = 0
     for parent, var in levels:
-        vals = jnp.concatenate([vals, vals[:, parent] * p[:, var]], axis=1)
-    return vals
+        vals.append(vals[-1][:, parent - start] * p[:, var])
+        start += vals[-2].shape[1]
+    return jnp.concatenate(vals, axis=1)
 
 
 def _field_jacobian(y, coef, basis):
@@ -440,10 +443,13 @@ def _field_jacobian(y, coef, basis):
     points `y` `(S, 2 r)`, for the basis coefficients `coef` `(B, r)`: `(S, 2 r)`,
     `(S, 2 r, 2 r)`."""
     levels, m, down = basis
-    r = y.shape[1] // 2
-    vals = _basis_values(y, levels)
-    g = vals @ coef
-    dg = jnp.einsum("sbj,bl->slj", m[None] * vals[:, down], coef)  # d/dp_j, (S, r, 2 r)
+    (size, d), r = m.shape, y.shape[1] // 2
+    # d(p^m_b)/dp_j = m_bj p^(m_b - e_j): the derivatives' coefficients on the basis
+    # (a scatter of the coefficients), then one product with the basis values.
+    dcoef = jnp.zeros((size, d, r), coef.dtype).at[down, jnp.arange(d)[None, :]].add(
+        m[:, :, None] * coef[:, None, :])
+    both = _basis_values(y, levels) @ jnp.concatenate([coef, dcoef.reshape(size, d * r)], 1)
+    g, dg = both[:, :r], both[:, r:].reshape(-1, d, r).transpose(0, 2, 1)  # (S, r, 2 r)
     dre, dim = dg[..., :r] + dg[..., r:], 1j * (dg[..., :r] - dg[..., r:])
     jac = jnp.concatenate([jnp.concatenate([dre.real, dim.real], axis=2),
                            jnp.concatenate([dre.imag, dim.imag], axis=2)], axis=1)
