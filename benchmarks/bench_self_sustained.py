@@ -10,8 +10,9 @@ with movable edges; the onset is a supercritical Hopf point.
    structural damping 0.005: the exact branch (shooting, `limit_cycle`, continued
    in `lambda` from the Hopf point) from onset to `2 lambda_cr`, against the
    multi-pair manifold (`hopf_manifold`, masters chosen automatically: the
-   critical pair and its coalescence partner; graph style, cycles by shooting on
-   the reduced dynamics) of orders 3, 5, 7, its error estimates (invariance
+   critical pair, its coalescence partner and the pairs the cubic force reaches
+   near 3 and 5 omega; graph style, cycles by collocation of the reduced
+   dynamics) of orders 3, 5, 7, its error estimates (invariance
    residual along the predicted cycle over `|F|`, change from order 5), the
    multi-pair complex normal form of order 7 (`style="normal"`) and the one-pair
    one (`masters=[]`, the previous method); the seed's graph-style cubic mode
@@ -20,7 +21,8 @@ with movable edges; the onset is a supercritical Hopf point.
    ratio tests: the unfolding in `lambda` (linear part only, order 15: the
    one-pair critical eigenvalue's series and the two-pair block's), and the
    normal form's amplitude series (the largest reduced coefficient of each
-   degree at `mu = 0`).
+   degree at `mu = 0`); where the frequency of each slave the force reaches,
+   over the masters', crosses an odd harmonic (`crossings`).
 2. Branch against brute force. 20 speeds from just past onset to `1.5 lambda_cr`:
    the continued exact branch against settling a direct integration from a small
    perturbation at each speed (`settle`, peak change below 1e-4 per 20 periods),
@@ -155,6 +157,7 @@ def part1(modes, damping, seed_mode=False):
            for d in (3, 5, 7)]
     radii["amplitude_multi_pair"] = [float(np.sqrt(x)) for x in ratio_radius(amp)]
     top = {f"{m}": float(manifold.amplitude(m * lam_c)) for m in (1.1, 1.5, 2.0)}
+    radii["crossings"] = crossings(rom, vh, lam_c, manifold)
     out = {"modes": modes, "damping_ratio": damping, "states": 2 * rom.size,
            "lambda_cr": lam_c, "hopf_speed": vh,
            "masters": [[float(x.real), float(x.imag)] for x in manifold.eigenvalues],
@@ -169,6 +172,44 @@ def part1(modes, damping, seed_mode=False):
         "one_pair_order_7_error")}
     print(f"  modes {modes}, damping {damping}: masters {out['masters']}, build "
           f"{build_s:.1f} s, validity {out['validity_1pct']}", flush=True)
+    return out
+
+
+def crossings(rom, vh, lam_c, manifold, ks=(1, 3, 5, 7)):
+    """The slave pairs the cubic force reaches from the masters (as
+    `master_eigenvalues` tests a harmonic pair) and where their frequency over the
+    masters' (linear, on 41 lambda to 2 lambda_cr) crosses an odd harmonic `k`: there
+    the cycle's `k`-th harmonic is resonant with a slave (more so with the hardening),
+    which bounds the series. `[(frequency / omega at the onset, k, lambda / lambda_cr)]`."""
+    a0 = np.asarray(rom.first_order_matrix(vh))
+    lam, vec = np.linalg.eig(a0)
+    left = np.linalg.inv(vec)
+    rng = np.random.default_rng(0)
+    x = np.real(vec[:, [int(np.argmin(np.abs(lam - s))) for s in manifold.eigenvalues]]
+                @ (rng.standard_normal(manifold.pairs) + 1j * rng.standard_normal(manifold.pairs)))
+    fx = np.concatenate([np.zeros(rom.size), -np.asarray(rom.mass_inv) @ np.asarray(
+        rom.nonlinear_force(jnp.asarray(x[:rom.size])))])
+    om = manifold.omega
+    slaves = [s for i, s in enumerate(lam) if s.imag > 0
+              and np.min(np.abs(manifold.eigenvalues - s)) > 1e-6
+              and abs(left[i] @ fx) > 1e-8 * np.linalg.norm(left[i]) * np.linalg.norm(fx)]
+    grid = np.linspace(1.0, 2.0, 41)
+    ratios = []
+    for f in grid:  # each slave's frequency over the masters', tracked by nearest
+        ev = np.linalg.eigvals(np.asarray(rom.first_order_matrix(vh * np.sqrt(f))))
+        ev = np.sort(ev[ev.imag > 0].imag)
+        prev = ratios[-1][1] if ratios else [s.imag for s in slaves]
+        now = [ev[np.argmin(np.abs(ev - p))] for p in prev]
+        ratios.append((ev[0], now))
+    out = []
+    for j, s in enumerate(slaves):
+        r = np.array([now[j] / w for w, now in ratios])
+        for k in ks:
+            hit = np.flatnonzero(np.diff(np.sign(r - k)) != 0)
+            if hit.size:
+                i = hit[0]
+                out.append((float(s.imag / om), k, float(grid[i] + (grid[i + 1] - grid[i])
+                                                        * (k - r[i]) / (r[i + 1] - r[i]))))
     return out
 
 
@@ -295,7 +336,14 @@ def part1_lines(case):
               + ". Amplitude series (|a| units, degrees 3/5 and 5/7): "
               + ", ".join(f"{x:.3g}" for x in rad["amplitude_multi_pair"])
               + "; the cycle's |a| at 1.1, 1.5, 2 lambda_cr: "
-              + ", ".join(f"{x:.3g}" for x in case["master_amplitude"].values()) + ".", ""]
+              + ", ".join(f"{x:.3g}" for x in case["master_amplitude"].values()) + "."]
+    if "crossings" in rad:
+        lines += ["Slave pairs the cubic force reaches from the masters, and where their "
+                  "frequency over the masters' (linear) crosses an odd harmonic k (the "
+                  "cycle's k-th harmonic resonant; earlier with the hardening): "
+                  + (", ".join(f"{w:.3f} omega: k = {k} at {at:.3f} lambda_cr"
+                               for w, k, at in rad["crossings"]) or "none") + "."]
+    lines += [""]
     if case.get("seed_graph_mode"):
         lines += seed_mode_lines(case["seed_graph_mode"])
     return lines
