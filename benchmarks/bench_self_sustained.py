@@ -34,7 +34,7 @@ with movable edges; the onset is a supercritical Hopf point.
 Run: python benchmarks/bench_self_sustained.py [--record] [--modes-only] [--modes=N]
 (--modes-only: part 1 only, parts 2 and 3 and the cases not rerun kept from the
 recorded JSON; --modes=N: the N x N panel only; --undamped: no structural damping;
---coarse: five lambda past 1.1 lambda_cr)
+--damped: only with it; --coarse: five lambda past 1.1 lambda_cr)
 """
 
 import json
@@ -372,7 +372,8 @@ def main():
     t0 = time.perf_counter()
     only = [int(a.split("=")[1]) for a in sys.argv if a.startswith("--modes=")]
     cases = [c for c in CASES if (not only or c[0] in only)
-             and (c[1] is None or "--undamped" not in sys.argv)]
+             and (c[1] is None or "--undamped" not in sys.argv)
+             and (c[1] is not None or "--damped" not in sys.argv)]
     r1 = {"cases": [], "build_6x1": build_6x1()}
     if modes_only:  # parts 2 and 3, and the cases not rerun, as recorded; written per case
         old = json.loads((RESULTS / "self_sustained.json").read_text())
@@ -484,7 +485,7 @@ def seed_mode_lines(seed, orders=(3, 5, 7)):
         lines.append(f"| {r['lambda_ratio']:.4f} | " + " | ".join(cells) + " |")
     v = seed["validity_1pct"]
     lines += ["", "Validity of the seed's mode (largest lambda / lambda_cr below 1 % error): "
-              + ", ".join(f"order {o} {v[o]}" for o in orders) + ".", ""]
+              + ", ".join(f"order {o} {v.get(o, v.get(str(o)))}" for o in orders) + ".", ""]
     return lines
 
 
