@@ -67,7 +67,8 @@ from .periodic import periodic_orbit
 
 
 def _derivative_at_zero(f, vs):
-    """`D^k f(0)[v_1, ..., v_k]` for real vectors (nested forward mode)."""
+    """`D^k f(0)[v_1, ..., v_k]` (nested forward mode; complex vectors for a polynomial
+    `f` written in `jnp`, which is holomorphic)."""
 
     def d(x, *rest):
         if not rest:
@@ -92,8 +93,9 @@ def _batched_form(f, *vs):
     return jax.vmap(lambda *v: _derivative_at_zero(f, v))(*vs)
 
 
-def _real_form(f):
-    """`D^degree f(0)[v_1, ..., v_degree]` for real vectors, vectorised over a batch.
+def _form(f):
+    """`D^degree f(0)[v_1, ..., v_degree]` for complex vectors, vectorised over a batch
+    (one evaluation at complex arguments, not `2^degree` at their real parts).
 
     One compiled program per degree and batch size: batches are padded with zero
     vectors (which add nothing to a multilinear form) to the next power of two (at
@@ -109,6 +111,11 @@ def _real_form(f):
         return np.asarray(_batched_form(f, *padded))[:size]
 
     return form
+
+
+def _split(form, xp, *args):
+    """`form` at complex `args`, each split into real and imaginary parts."""
+    return complex_multilinear(lambda _, *v: form(*v), None, args, (False,) * len(args), xp)
 
 
 @eqx.filter_jit
@@ -133,10 +140,17 @@ def _swap(t, z, k):
 
 
 def master_eigenvalues(a0, masters=None, *, frequency_tol: float = 0.1,
-                       damping_tol: float = 0.25) -> np.ndarray:
+                       damping_tol: float = 0.25, harmonics=(1, 3, 5),
+                       force=None) -> np.ndarray:
     """The master eigenvalues (upper half plane) of `a0` at a Hopf point: the critical
-    `i omega` first, then every eigenvalue `s` with `|Im s - omega| <= frequency_tol
-    omega` and `|Re s| <= damping_tol omega`, or the eigenvalues nearest `masters`.
+    `i omega` first, then every eigenvalue `s` with `|Im s - k omega| <= frequency_tol
+    omega` for a `k` in `harmonics` and `|Re s| <= damping_tol omega`, or the
+    eigenvalues nearest `masters`. `k = 1` is the coalescence partner; the odd
+    harmonics `k = 3, 5` are the pairs the cubic force drives at `k omega` on the
+    cycle, which as slaves would divide the manifold's terms by `i k omega - s`.
+    With `force` (the nonlinear part), a harmonic pair that `force` does not reach
+    from a random state of the other masters' subspace (a symmetry decouples it:
+    its numerators vanish) is left out.
 
     **Raises:** `ValueError` when `a0` has no purely imaginary pair.
     """
@@ -150,9 +164,24 @@ def master_eigenvalues(a0, masters=None, *, frequency_tol: float = 0.1,
         )
     omega = s1.imag
     if masters is None:
+        near = np.min(np.abs(lam.imag[:, None] - omega * np.asarray(harmonics)), axis=1)
         pick = [i for i in range(lam.size) if i != k and lam[i].imag > 0
-                and abs(lam[i].imag - omega) <= frequency_tol * omega
+                and near[i] <= frequency_tol * omega
                 and abs(lam[i].real) <= damping_tol * omega]
+        pick.sort(key=lambda i: lam[i].imag)
+        if force is not None:
+            left = np.linalg.inv(np.linalg.eig(np.asarray(a0))[1])  # rows: left vectors
+            rng, keep = np.random.default_rng(0), [k]
+            for i in pick:
+                if abs(lam[i].imag - omega) > frequency_tol * omega:
+                    vp = master_basis(a0, lam[keep])[0]
+                    x = np.real(vp @ (rng.standard_normal(len(keep))
+                                      + 1j * rng.standard_normal(len(keep))))
+                    fx = np.asarray(force(jnp.asarray(x)))
+                    if abs(left[i] @ fx) <= 1e-8 * np.linalg.norm(left[i]) * np.linalg.norm(fx):
+                        continue
+                keep.append(i)
+            pick = keep[1:]
     else:
         pick = sorted({int(np.argmin(np.abs(lam - complex(s)))) for s in masters} - {k})
         if any(lam[i].imag <= 0 for i in pick):
@@ -233,8 +262,8 @@ def parametrise_hopf(
     """The invariant manifold of the unfolded Hopf point of `z' = jacobian(mu) z +
     nonlinear(z)` at `mu_c` over the master pairs, to weighted order `order` (odd).
 
-    **Arguments:** `jacobian(mu)` -> `(size, size)`; `nonlinear(z)`, a polynomial of
-    degree <= `degree` (2 to 5) with no linear part; `mu_c`; `size`; `order`;
+    **Arguments:** `jacobian(mu)` -> `(size, size)`; `nonlinear(z)`, a polynomial (in `jnp`,
+    taking complex `z`) of degree <= `degree` (2 to 5) with no linear part; `mu_c`; `size`; `order`;
     `masters` (`master_eigenvalues`: default, the critical pair and its near-resonant
     partners); `style`: `"graph"` (every monomial's master components go into `R`:
     the slaves as a graph over the masters) or `"normal"` (only the monomials
@@ -256,7 +285,9 @@ def parametrise_hopf(
     taylor = [xp.asarray(t) for t in _taylor(jacobian, jnp.asarray(mu_c), max(order // 2, 3))]
     a0 = taylor[0]
     if like is None:
-        eig = master_eigenvalues(a0, masters)
+        # The normal form's frequency index counts every master at omega: no harmonics.
+        eig = master_eigenvalues(a0, masters, force=nonlinear,
+                                 harmonics=(1, 3, 5) if style == "graph" else (1,))
         vp, tp, up = master_basis(a0, eig)
     else:
         eig, (vp, tp, up) = like[0]["eigenvalues"], like[1]
@@ -264,12 +295,20 @@ def parametrise_hopf(
     v, u = xp.hstack([vp, xp.conj(vp)]), xp.hstack([up, xp.conj(up)])
     t = xp.block([[tp, xp.zeros((r, r))], [xp.zeros((r, r)), xp.conj(tp)]])
     sdiag = xp.diag(t)
-    probe = np.random.default_rng(0).standard_normal((1, size))
+    x, y = np.random.default_rng(0).standard_normal((2, 1, size))
     forms = {}
     for d in range(2, degree + 1):
-        f = _real_form(nonlinear) if like is None else functools.partial(_batched_form, nonlinear)
-        if d in like[0]["degrees"] if like else np.any(np.asarray(f(*([probe] * d))) != 0):
-            forms[d] = f
+        if like is not None:  # traced: split into real parts
+            if d in like[0]["degrees"]:
+                forms[d] = functools.partial(_split, functools.partial(_batched_form, nonlinear),
+                                             jnp)
+            continue
+        f = _form(nonlinear)
+        if np.any(np.asarray(f(*([x] * d))) != 0):
+            # Complex arguments in one evaluation where `nonlinear` is holomorphic (a
+            # polynomial in `jnp`), else split into real parts.
+            split, z = functools.partial(_split, f, np), [x + 1j * y] * d
+            forms[d] = f if np.allclose(f(*z), split(*z), rtol=1e-10, atol=0.0) else split
 
     def conj(key):
         return key[r:2 * r] + key[:r] + key[-1:]
@@ -299,8 +338,7 @@ def parametrise_hopf(
             rows = [(key, combo, wt) for key in reps for combo, wt in _partitions(key, d, known)]
             if rows:
                 args = [xp.stack([w[cmb[i]] for _, cmb, _ in rows]) for i in range(d)]
-                vals = complex_multilinear(lambda _, *vecs: form(*vecs), None, args,
-                                           (False,) * d, xp)
+                vals = form(*args)
                 for (key, _, wt), val in zip(rows, vals):
                     forcing[key] = forcing[key] + wt * val
         for key in reps:
@@ -406,10 +444,13 @@ def basis_values(y, levels):
     r = y.shape[1] // 2
     a = y[:, :r] + 1j * y[:, r:]
     p = jnp.concatenate([a, jnp.conj(a)], axis=1)
-    vals = jnp.ones((y.shape[0], 1), p.dtype)
+    # Each degree from the one below (its parents: a contiguous range from `start`).
+    vals = [jnp.ones((y.shape[0], 1), p.dtype)]
+    start = 0
     for parent, var in levels:
-        vals = jnp.concatenate([vals, vals[:, parent] * p[:, var]], axis=1)
-    return vals
+        vals.append(vals[-1][:, parent - start] * p[:, var])
+        start += vals[-2].shape[1]
+    return jnp.concatenate(vals, axis=1)
 
 
 def _field_jacobian(y, coef, basis):
@@ -417,10 +458,13 @@ def _field_jacobian(y, coef, basis):
     points `y` `(S, 2 r)`, for the basis coefficients `coef` `(B, r)`: `(S, 2 r)`,
     `(S, 2 r, 2 r)`."""
     levels, m, down = basis
-    r = y.shape[1] // 2
-    vals = basis_values(y, levels)
-    g = vals @ coef
-    dg = jnp.einsum("sbj,bl->slj", m[None] * vals[:, down], coef)  # d/dp_j, (S, r, 2 r)
+    (size, d), r = m.shape, y.shape[1] // 2
+    # d(p^m_b)/dp_j = m_bj p^(m_b - e_j): the derivatives' coefficients on the basis
+    # (a scatter of the coefficients), then one product with the basis values.
+    dcoef = jnp.zeros((size, d, r), coef.dtype).at[down, jnp.arange(d)[None, :]].add(
+        m[:, :, None] * coef[:, None, :])
+    both = basis_values(y, levels) @ jnp.concatenate([coef, dcoef.reshape(size, d * r)], 1)
+    g, dg = both[:, :r], both[:, r:].reshape(-1, d, r).transpose(0, 2, 1)  # (S, r, 2 r)
     dre, dim = dg[..., :r] + dg[..., r:], 1j * (dg[..., :r] - dg[..., r:])
     jac = jnp.concatenate([jnp.concatenate([dre.real, dim.real], axis=2),
                            jnp.concatenate([dre.imag, dim.imag], axis=2)], axis=1)
