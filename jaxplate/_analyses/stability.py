@@ -61,17 +61,50 @@ def second_order(model) -> bool:
             and not np.any(np.asarray(model.speed_damping)))
 
 
-def spectrum(system: AbstractSystem, speed, second_order: bool):
+def spectrum(system: AbstractSystem, speed, second_order: bool, blocks=None):
     """Eigenvalues (1/s) of `Gamma(V)` about the flat state, traced. With
     `second_order` (`Ch(V) = 0`) the `2n` eigenvalues are `+-sqrt(-mu)`, `mu` those
-    of `Mh^-1 Kh(V)`: one `n x n` solve instead of a `2n x 2n` one."""
-    if second_order:
-        mu = jnp.linalg.eigvals(jax.lax.stop_gradient(system.mass_inv @ system.stiffness(speed)))
-        root = jnp.sqrt(-mu)
-        lam = jnp.concatenate([root, -root])
-    else:
-        lam = jnp.linalg.eigvals(jax.lax.stop_gradient(system.first_order_matrix(speed)))
-    return system.time_scale * lam
+    of `Mh^-1 Kh(V)`: one `n x n` solve instead of a `2n x 2n` one. `blocks`
+    (`coupled_blocks`): index tuples of uncoupled sets of modes, each solved alone,
+    their `2 n_b` eigenvalues concatenated in that order."""
+    if blocks is None:
+        if second_order:
+            mu = jnp.linalg.eigvals(jax.lax.stop_gradient(
+                system.mass_inv @ system.stiffness(speed)))
+            root = jnp.sqrt(-mu)
+            lam = jnp.concatenate([root, -root])
+        else:
+            lam = jnp.linalg.eigvals(jax.lax.stop_gradient(system.first_order_matrix(speed)))
+        return system.time_scale * lam
+    m_inv, k, c = jax.lax.stop_gradient(
+        (system.mass_inv, system.stiffness(speed), system.damping(speed)))
+    lam = []
+    for idx in blocks:
+        at = np.ix_(idx, idx)
+        mk, mc = m_inv[at] @ k[at], m_inv[at] @ c[at]
+        if second_order:
+            root = jnp.sqrt(-jnp.linalg.eigvals(mk))
+            lam += [root, -root]
+        else:
+            lam.append(jnp.linalg.eigvals(jnp.block(
+                [[jnp.zeros_like(mk), jnp.eye(len(idx), dtype=mk.dtype)], [-mk, -mc]])))
+    return system.time_scale * jnp.concatenate(lam)
+
+
+def coupled_blocks(model) -> tuple[tuple[int, ...], ...]:
+    """The modes of a concrete `LinearModel` in sets that no matrix couples (exact
+    zeros: e.g. the spanwise parities of a symmetric plate in symmetric flow), as
+    sorted index tuples ordered by their first mode: each set's spectrum is its own."""
+    reach = np.eye(model.size, dtype=bool)
+    for m in (model.mass, model.damping, model.stiffness, model.speed_damping,
+              model.speed_stiffness):
+        reach |= np.asarray(m) != 0
+    while True:
+        more = (reach.astype(np.int64) @ reach.astype(np.int64)) > 0
+        if np.array_equal(more, reach):
+            break
+        reach = more
+    return tuple(sorted({tuple(np.flatnonzero(row).tolist()) for row in reach}))
 
 
 def _counts(eigs, omega):
@@ -79,64 +112,37 @@ def _counts(eigs, omega):
 
 
 @_program_store.stored
-def _spectra(system: AbstractSystem, speeds, omega, second_order: bool):
-    """Eigenvalues and unstable counts at each speed (the stability map's samples)."""
-    def one(v):
-        eigs = spectrum(system, v, second_order)
-        return eigs, _counts(eigs, omega)
+def _gyroscopic_spectra(system: AbstractSystem, speeds, blocks):
+    """Eigenvalues (1/s) of an undamped gyroscopic system (`Ch(V)` skew) where
+    `Kh(V)` is positive definite, by a symmetric solve: with `Mh = Lm Lm^T`,
+    `Kh = Lk Lk^T` the `2n` eigenvalues are those of the real skew matrix
+    `S = [[Lm^-1 Ch Lm^-T, Lm^-1 Lk], [-Lk^T Lm^-T, 0]]`, `+-i sigma` with `sigma^2`
+    the (doubled) eigenvalues of the symmetric `S^T S`; block by block (`spectrum`)."""
+    solve = jax.scipy.linalg.solve_triangular
 
-    return jax.vmap(one)(speeds)
+    def one(v):
+        lam = []
+        for idx in blocks:
+            at = np.ix_(idx, idx)
+            lm = jnp.linalg.cholesky(system.mass()[at])
+            c = solve(lm, solve(lm, system.damping(v)[at], lower=True).T, lower=True).T
+            b = solve(lm, jnp.linalg.cholesky(system.stiffness(v)[at]), lower=True)
+            skew = jnp.block([[c, b], [-b.T, jnp.zeros_like(b)]])
+            sigma = jnp.sqrt(jnp.maximum(jnp.linalg.eigvalsh(skew.T @ skew)[1::2], 0.0))
+            lam += [1j * sigma, -1j * sigma]
+        return system.time_scale * jnp.concatenate(lam)
+
+    return jax.vmap(one)(jax.lax.stop_gradient(speeds))
 
 
 @_program_store.stored
-def _bisection(system: AbstractSystem, lo, hi, c_lo, c_hi, rtol, omega, second_order: bool):
-    """Bisection of every bracket `[lo, hi]` (counts `c_lo != c_hi`) at once, to
-    relative width `rtol`, in one program. A bracket whose midpoint shows a third
-    count stops there (`split`, with that count): the host bisects its two halves
-    next. Also the frequency (rad/s) of the pair that goes unstable (or, for an
-    end, that restabilises): the least unstable eigenvalue above the threshold, and
-    every midpoint with its spectrum (NaN where a bracket was done), so that the
-    halves bisection discards can be checked for hidden changes (`_resolved`)."""
-    def wide(lo, hi):
-        return hi - lo > rtol * jnp.maximum(jnp.abs(hi), 1e-300)
+def _spectra(system: AbstractSystem, speeds, omega, second_order: bool, blocks=None):
+    """Eigenvalues and unstable counts at each speed (the stability map's samples)."""
+    def one(v):
+        eigs = spectrum(system, v, second_order, blocks)
+        return eigs, _counts(eigs, omega)
 
-    def body(state):
-        i, lo, hi, c_lo, c_hi, active, split, c_split, mids, spectra, counts = state
-        mid = 0.5 * (lo + hi)
-        eigs = jax.vmap(lambda v: spectrum(system, v, second_order))(mid)
-        c_mid = jax.vmap(_counts, (0, None))(eigs, omega)
-        at_lo = jnp.all(c_mid == c_lo, axis=1)
-        at_hi = jnp.all(c_mid == c_hi, axis=1)
-        third = active & ~at_lo & ~at_hi
-        up, down = active & at_lo, active & ~at_lo & at_hi
-        lo, hi = jnp.where(up, mid, lo), jnp.where(down, mid, hi)
-        c_lo = jnp.where(up[:, None], c_mid, c_lo)
-        c_hi = jnp.where(down[:, None], c_mid, c_hi)
-        c_split = jnp.where(third[:, None], c_mid, c_split)
-        mids = mids.at[i].set(jnp.where(active, mid, jnp.nan))
-        return (i + 1, lo, hi, c_lo, c_hi, active & ~third & wide(lo, hi), split | third,
-                c_split, mids, spectra.at[i].set(eigs), counts.at[i].set(c_mid))
-
-    n = 2 * system.size
-    state = (0, lo, hi, c_lo, c_hi, wide(lo, hi), jnp.zeros(lo.shape, bool), c_lo,
-             jnp.full((_MAX_BISECTIONS, lo.size), jnp.nan, lo.dtype),
-             jnp.zeros((_MAX_BISECTIONS, lo.size, n), jnp.result_type(lo.dtype, jnp.complex64)),
-             jnp.zeros((_MAX_BISECTIONS, *c_lo.shape), c_lo.dtype))
-    _, lo, hi, c_lo, c_hi, _, split, c_split, mids, spectra, counts = jax.lax.while_loop(
-        lambda s: jnp.any(s[5]) & (s[0] < _MAX_BISECTIONS), body, state)
-    speed = 0.5 * (lo + hi)
-    onset = (c_hi[:, 1] > c_lo[:, 1]) & (c_hi[:, 0] == c_lo[:, 0])
-    eigs = jax.vmap(lambda v: spectrum(system, v, second_order))(
-        jnp.where(onset, hi, speed * (1 - 1e-9)))
-    growth = jnp.where(eigs.real > GROWTH_TOL * omega, eigs.real, jnp.inf)
-    frequency = jnp.abs(jnp.take_along_axis(
-        eigs, jnp.argmin(growth, axis=1)[:, None], axis=1)[:, 0].imag)
-    return lo, hi, c_lo, c_hi, split, c_split, frequency, mids, spectra, counts
-
-
-# Iterations of `_bisection` at most (from the whole range to below float64's
-# resolution); its record of midpoints has this length.
-_MAX_BISECTIONS = 64
+    return jax.vmap(one)(speeds)
 
 
 def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
@@ -385,81 +391,91 @@ def stability_map(
     omega = float(model.reference_frequency)
 
     system = model.system()  # built once: every sweep below reuses it
-    # In float64 the samples and the bisection are compiled programs (one per batch of
-    # speeds, one for all brackets); float32 spectra are solved on the host in float64
-    # (`eigenvalue_sweep`), and bisected there.
+    # In float64 the spectra are compiled programs (one per batch width); float32
+    # spectra are solved on the host in float64 (`eigenvalue_sweep`).
     compiled = jnp.finfo(system.mass_inv.dtype).bits >= 64
     structure = second_order(model)
     omega_arr = np.asarray(omega)
+    # Uncoupled sets of modes are solved apart; `labels`: each eigenvalue's set.
+    blocks = coupled_blocks(model) if compiled else (tuple(range(model.size)),)
+    labels = np.concatenate([np.full(2 * len(b), k) for k, b in enumerate(blocks)])
 
     def counts_at(speeds, widths=None):
-        # The grid in one call; the refinement's batches in chunks of `_CHUNK` and
-        # `_SMALL_CHUNK` speeds (as `eigenvalue_sweep`), so that its varying batch
-        # sizes do not each compile a program.
+        # The grid in one call; the refinement's and bisection's batches in chunks
+        # (`_batch_widths`), so that their varying sizes compile few programs.
         if not compiled:
             eigs = eigenvalue_sweep(system, speeds)
             return [unstable_counts(e, omega) for e in eigs], eigs
         size = speeds.size
-        widths = widths or _widths(size)
+        widths = widths or _batch_widths(size)
         padded = np.concatenate([speeds, np.full(sum(widths) - size, speeds[-1])])
         starts = np.cumsum([0, *widths[:-1]]).tolist()
-        outs = [_spectra(system, padded[i:i + w], omega_arr, structure)
+        outs = [_spectra(system, padded[i:i + w], omega_arr, structure, blocks)
                 for i, w in zip(starts, widths)]
         counts = np.concatenate([np.asarray(c) for _, c in outs])[:size].tolist()
         return ([tuple(c) for c in counts],
                 np.concatenate([np.asarray(e) for e, _ in outs])[:size])
 
     speeds = np.linspace(v_min, v_max, num)
-    counts, eigs = counts_at(speeds, [-(-num // _CHUNK) * _CHUNK])
+    # A conservative model is stable below its first divergence speed (its energy
+    # is positive definite there, DESIGN.md section 3): no change hides there, and
+    # an undamped one's spectrum there comes from a symmetric solve.
+    stable_below = (float(vdiv_all[0]) if vdiv_all.size else math.inf) if model.conservative \
+        else -math.inf
+    gyroscopic = int(np.sum(speeds < stable_below * (1 - 1e-6))) if (
+        compiled and not damped and model.fluid is not None) else 0
+    counts, eigs = [(0, 0)] * gyroscopic, np.zeros((0, 2 * system.size), complex)
+    if gyroscopic:
+        eigs = np.asarray(_gyroscopic_spectra(system, speeds[:gyroscopic], blocks))
+    if gyroscopic < num:
+        more_counts, more = counts_at(speeds[gyroscopic:], [num - gyroscopic])
+        counts, eigs = counts + more_counts, np.concatenate([eigs, more])
     vdiv = [float(v) for v in vdiv_all if v_min < v < v_max]
 
     # Samples: the grid plus both sides of every divergence speed.
     eps = 1e-7
-    samples = {v: (c, e) for v, c, e in zip(speeds.tolist(), counts, eigs)}
+    # (A grid speed within a divergence speed's two sides is left out of the
+    # samples: the change there is that speed's, exactly.)
+    samples = {v: (c, e) for v, c, e in zip(speeds.tolist(), counts, eigs)
+               if not any(abs(v - d) <= eps * d for d in vdiv)}
     if vdiv:
         sides = np.concatenate([[v * (1 - eps), v * (1 + eps)] for v in vdiv])
         side_counts, side_eigs = counts_at(sides)
         samples.update(zip(sides.tolist(), zip(side_counts, side_eigs)))
     div_pairs = {(v * (1 - eps), v * (1 + eps)): v for v in vdiv}
     min_width = _REFINE_RTOL * (v_max - v_min)
-    v = sorted(samples)
-    if not compiled:
-        _refine(samples, div_pairs, counts_at, omega, min_width, list(zip(v[:-1], v[1:])))
+    finish = None if model.fluid is None else (
+        lambda brackets: _newton_finish(model, brackets, samples, omega))
     points = [(v, samples[v][0]) for v in sorted(samples)]
     transitions, found = [], []
     for (v0, c0), (v1, c1) in zip(points[:-1], points[1:]):
         if c0 != c1 and (v0, v1) in div_pairs:
             kind = transition_kind(c0, c1, True, damped, model.conservative)
             transitions.append(Transition(div_pairs[v0, v1], kind, c0, c1))
-    if compiled:
-        # Bisect every change; the halves it discards (equal counts at both ends) are
-        # checked as the refinement checks any interval, refined where unresolved,
-        # and the changes found there bisected in turn.
-        # Changes are bisected first, so that the refinement knows their collisions.
-        located, collisions, checked = set(div_pairs), [], set()
-        while True:
-            pairs = list(zip(points[:-1], points[1:]))
-            more, finals = _locate(system, [(v0, v1, c0, c1) for (v0, c0), (v1, c1) in pairs
-                                            if c0 != c1 and (v0, v1) not in located],
-                                   rtol, omega, structure, samples)
-            found += more
-            located.update(finals)
-            collisions += [(v, 1j * w / omega) for v, c0, c1, w in more
-                           if c0[0] == c1[0] and c0[1] != c1[1] and not damped]
-            v = sorted(samples)
-            new = [(v0, v1) for v0, v1 in zip(v[:-1], v[1:])
-                   if (v0, v1) not in checked and samples[v0][0] == samples[v1][0]]
-            if not new:
-                break
-            _refine(samples, div_pairs, counts_at, omega, min_width, new, collisions)
-            v = sorted(samples)
-            checked.update(zip(v[:-1], v[1:]))
-            points = [(v, samples[v][0]) for v in sorted(samples)]
-    else:
-        found = _locate_on_host([(v0, v1, c0, c1) for (v0, c0), (v1, c1)
-                                 in zip(points[:-1], points[1:])
-                                 if c0 != c1 and (v0, v1) not in div_pairs],
-                                rtol, omega, counts_at)
+    # Locate every change; the halves bisection discards (equal counts at both ends)
+    # are checked as the refinement checks any interval, refined where unresolved,
+    # and the changes found there located in turn. Changes are located first, so
+    # that the refinement knows their collisions.
+    located, collisions, checked = set(div_pairs), [], set()
+    while True:
+        more, finals = _locate([(v0, v1, c0, c1) for (v0, c0), (v1, c1)
+                                in zip(points[:-1], points[1:])
+                                if c0 != c1 and (v0, v1) not in located],
+                               rtol, omega, counts_at, samples, finish)
+        found += more
+        located.update(finals)
+        collisions += [(v, 1j * w / omega) for v, c0, c1, w in more
+                       if c0[0] == c1[0] and c0[1] != c1[1] and not damped]
+        v = sorted(samples)
+        new = [(v0, v1) for v0, v1 in zip(v[:-1], v[1:]) if (v0, v1) not in checked
+               and v1 > stable_below and samples[v0][0] == samples[v1][0]]
+        if not new:
+            break
+        _refine(samples, div_pairs, counts_at, omega, min_width, new, collisions,
+                model.conservative, labels)
+        v = sorted(samples)
+        checked.update(zip(v[:-1], v[1:]))
+        points = [(v, samples[v][0]) for v in sorted(samples)]
     for speed, c0, c1, frequency in found:
         kind = transition_kind(c0, c1, False, damped, model.conservative)
         if kind not in ONSET_KINDS + ("flutter_end", "hopf_end"):
@@ -586,7 +602,8 @@ def _members(eigs, omega):
     return z[z.imag >= -IMAG_TOL]
 
 
-def _resolved(starts, ends, omega, near_divergence, collision=None) -> np.ndarray:
+def _resolved(starts, ends, omega, near_divergence, collision=None,
+              conservative=False, labels=None) -> np.ndarray:
     """For each interval, True when the spectrum moves little across it: the same
     number of members (upper half-plane and real eigenvalues) at both ends
     (`starts[k]`, `ends[k]`: the member arrays, `_members`), and no two of them
@@ -599,25 +616,33 @@ def _resolved(starts, ends, omega, near_divergence, collision=None) -> np.ndarra
     `collision[k]`: where not NaN, the point (in omega_11) at which a located
     collision next to the interval joins two members (their approach is like a
     square root): the two members nearest it are accounted for, as at a divergence.
+    `conservative`: two real members of opposite signs are not checked, since they
+    can only meet at zero, i.e. at a divergence speed (`det Kh(V) = 0`), known.
+    `labels`: optional `(start_labels, end_labels)`, each member's set of uncoupled
+    modes (`coupled_blocks`); members of different sets never meet, and an interval
+    is resolved only with the same number of members of each set at both ends.
 
     Intervals with the same number of members are checked together, as arrays
     `(intervals, members, members)`, not one at a time in Python."""
     out = np.zeros(len(starts), bool)
-    groups: dict[int, list[int]] = {}
+    groups: dict[tuple, list[int]] = {}
     for k, (m0, m1) in enumerate(zip(starts, ends)):
-        if m0.size != m1.size:
+        key = tuple(labels[0][k].tolist()) if labels is not None else (0,) * m0.size
+        if m0.size != m1.size or (labels is not None and key != tuple(labels[1][k].tolist())):
             continue
         if not (np.all(np.isfinite(m0)) and np.all(np.isfinite(m1))):
             out[k] = True  # nothing to resolve; the map reports RESULTS.nonfinite
             continue
-        groups.setdefault(m0.size, []).append(k)
-    for n, ks in groups.items():
+        groups.setdefault(key, []).append(k)
+    for key, ks in groups.items():
+        n = len(key)
+        same = np.equal.outer(key, key)
         if n == 0:  # nothing moves
             out[ks] = True
             continue
         a = np.stack([starts[k] for k in ks])  # (K, n)
         b_all = np.stack([ends[k] for k in ks])
-        cost = np.abs(a[:, :, None] - b_all[:, None, :])  # (K, n, n)
+        cost = np.where(same, np.abs(a[:, :, None] - b_all[:, None, :]), 1e30)  # (K, n, n)
         cols = cost.argmin(axis=2)
         # Where every member's nearest partner is its own, that pairing is the
         # optimal assignment (`assignment`'s fast path); elsewhere ask it.
@@ -639,13 +664,17 @@ def _resolved(starts, ends, omega, near_divergence, collision=None) -> np.ndarra
         # motions add up to their distance; a member meets its own conjugate (at a
         # divergence) only if it moves by its distance to the real axis.
         reach = motion[:, :, None] + motion[:, None, :]
-        both = keep[:, :, None] & keep[:, None, :] & ~np.eye(n, dtype=bool)
+        both = keep[:, :, None] & keep[:, None, :] & ~np.eye(n, dtype=bool) & same
         ok = np.ones(len(ks), bool)
         for z in (a, b):
             d = np.abs(z[:, :, None] - z[:, None, :])
             # Members degenerate at a sample (a symmetry, or a collision exactly
             # there) are seen by the counts at that sample.
             d[(d < _DEGENERATE) | ~both] = np.inf
+            if conservative:
+                real = np.abs(z.imag) <= IMAG_TOL
+                d[real[:, :, None] & real[:, None, :]
+                  & (z.real[:, :, None] * z.real[:, None, :] < 0)] = np.inf
             ok &= ~np.any(reach > _MOTION_FRACTION * d, axis=(1, 2))
             off_axis = keep & (np.abs(z.imag) > IMAG_TOL)
             ok &= ~np.any(off_axis & (motion > _MOTION_FRACTION * np.abs(z.imag)), axis=1)
@@ -654,20 +683,23 @@ def _resolved(starts, ends, omega, near_divergence, collision=None) -> np.ndarra
 
 
 def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width, todo,
-            collisions=()) -> None:
+            collisions=(), conservative=False, labels=None) -> None:
     """Add midpoints (in batches, one sweep per level) to every unresolved interval
     of `todo` (pairs of speeds in `samples`) until all are resolved or narrower than
     `min_width`; `samples` maps speed to `(counts, eigenvalues)` and is extended in
     place. Intervals within their own width of a known divergence speed skip the
     diverging member (its motion there is like a square root, and the speed is
     exact); those within their own width of a located collision (`collisions`:
-    `(speed, point in omega_11)` pairs) skip its two members."""
+    `(speed, point in omega_11)` pairs) skip its two members; `conservative` as
+    `_resolved`'s, `labels` each eigenvalue's set of uncoupled modes."""
     vdiv = np.array(sorted(div_pairs.values()))
-    members = {}  # speed -> its spectrum's members, found once
+    members = {}  # speed -> its spectrum's members and their labels, found once
 
     def members_at(v):
         if v not in members:
-            members[v] = _members(samples[v][1], omega)
+            z = np.asarray(samples[v][1]) / omega
+            keep = z.imag >= -IMAG_TOL
+            members[v] = z[keep], (labels[keep] if labels is not None else np.zeros(0))
         return members[v]
 
     for _ in range(_MAX_LEVELS):
@@ -683,8 +715,10 @@ def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width, todo,
         point = np.full(len(check), np.nan, complex)
         for v, z in collisions:
             point[(v >= lo - width) & (v <= hi + width)] = z
-        resolved = _resolved([members_at(v0) for v0, _ in check],
-                             [members_at(v1) for _, v1 in check], omega, near, point)
+        m0, m1 = ([members_at(v) for v in ends] for ends in zip(*check))
+        resolved = _resolved([m for m, _ in m0], [m for m, _ in m1], omega, near, point,
+                             conservative, None if labels is None else
+                             ([lab for _, lab in m0], [lab for _, lab in m1]))
         split = [interval for interval, ok in zip(check, resolved) if not ok]
         if not split:
             return
@@ -694,54 +728,90 @@ def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width, todo,
         todo = [half for (v0, v1), m in zip(split, new) for half in ((v0, m), (m, v1))]
 
 
-def _locate(system, brackets, rtol, omega, structure, samples):
+def _locate(brackets, rtol, omega, counts_at, samples, finish=None):
     """`(speed, before, after, frequency)` of the count change in every bracket
-    `(lo, hi, c_lo, c_hi)`, bisected to `rtol` by `_bisection`, one call per round
-    (the batch padded to a power of two): a bracket that holds several changes
-    comes back split at a midpoint, and its halves go to the next round. Every
-    midpoint's `(counts, eigenvalues)` is added to `samples`; also returned, the
-    final brackets `(lo, hi)`."""
-    found, finals = [], []
-    while brackets:
-        count = len(brackets)
-        padded = brackets + brackets[-1:] * ((1 << (count - 1).bit_length()) - count)
-        lo, hi, c_lo, c_hi = (np.asarray(x) for x in zip(*padded))
-        out = _bisection(system, lo.astype(float), hi.astype(float), c_lo, c_hi,
-                         np.asarray(rtol), np.asarray(omega), structure)
-        lo, hi, c_lo, c_hi, split, c_split, frequency = (np.asarray(x)[:count] for x in out[:7])
-        mids, spectra, counts = (np.asarray(x)[:, :count] for x in out[7:])
-        for i, k in zip(*np.nonzero(np.isfinite(mids))):
-            samples.setdefault(float(mids[i, k]), (tuple(counts[i, k].tolist()), spectra[i, k]))
-        brackets = []
-        for k in range(count):
-            before, after = tuple(c_lo[k].tolist()), tuple(c_hi[k].tolist())
-            mid = 0.5 * (lo[k] + hi[k])
-            if split[k]:
-                third = tuple(c_split[k].tolist())
-                brackets += [(lo[k], mid, before, third), (mid, hi[k], third, after)]
-            else:
-                found.append((float(mid), before, after, float(frequency[k])))
-                finals.append((float(lo[k]), float(hi[k])))
-    return found, finals
+    `(lo, hi, c_lo, c_hi)` of neighbouring `samples`, and the final brackets
+    `(lo, hi)`. All brackets are bisected together, one batch of midpoints per step
+    (`counts_at`, each midpoint added to `samples`); a midpoint with a third count
+    splits its bracket in two. With `finish` (a function of the brackets giving a
+    Newton-refined `(speed, frequency)` or None for each), bisection stops at
+    `_NEWTON_RTOL` and only the brackets that Newton does not solve inside them are
+    bisected on to `rtol`. The frequency (rad/s) of a bisected change is that of the
+    least unstable eigenvalue above the threshold on the side with more of them."""
+    def bisect(active, tol):
+        done = []
+        while active:
+            todo = [b for b in active if b[1] - b[0] > tol * max(abs(b[1]), 1e-300)]
+            done += [b for b in active if b[1] - b[0] <= tol * max(abs(b[1]), 1e-300)]
+            if not todo:
+                break
+            mids = [0.5 * (lo + hi) for lo, hi, _, _ in todo]
+            counts, eigs = counts_at(np.asarray(mids))
+            samples.update(zip(mids, zip(counts, eigs)))
+            active = []
+            for (lo, hi, c_lo, c_hi), mid, c_mid in zip(todo, mids, counts):
+                if c_mid != c_lo:
+                    active.append((lo, mid, c_lo, c_mid))
+                if c_mid != c_hi:
+                    active.append((mid, hi, c_mid, c_hi))
+        return done
 
-
-def _locate_on_host(brackets, rtol, omega, counts_at):
-    """`_locate` with the counts from `counts_at` (the float32 maps' host spectra)."""
+    coarse = max(rtol, _NEWTON_RTOL) if finish is not None else rtol
+    final = bisect(list(brackets), coarse)
+    solved = finish(final) if final and coarse > rtol else [None] * len(final)
+    final = ([(b, s) for b, s in zip(final, solved) if s is not None]
+             + [(b, None) for b in bisect([b for b, s in zip(final, solved) if s is None], rtol)])
     found = []
-    for lo, hi, c_lo, c_hi in brackets:
-        while hi - lo > rtol * max(abs(hi), 1e-300):
-            mid = 0.5 * (lo + hi)
-            (c_mid,), _ = counts_at(np.array([mid]))
-            if c_mid != c_lo and c_mid != c_hi:
-                found += _locate_on_host([(lo, mid, c_lo, c_mid)], rtol, omega, counts_at)
-                lo, c_lo = mid, c_mid
-            elif c_mid == c_lo:
-                lo = mid
-            else:
-                hi = mid
-        speed = 0.5 * (lo + hi)
-        onset = c_hi[1] > c_lo[1] and c_hi[0] == c_lo[0]
-        _, (eigs,) = counts_at(np.array([hi if onset else speed * (1 - 1e-9)]))
-        growth = np.where(eigs.real > GROWTH_TOL * omega, eigs.real, np.inf)
-        found.append((float(speed), c_lo, c_hi, float(abs(eigs[np.argmin(growth)].imag))))
-    return found
+    for (lo, hi, c_lo, c_hi), newton in final:
+        if newton is None:
+            eigs = samples[hi if c_hi[1] > c_lo[1] else lo][1]
+            growth = np.where(eigs.real > GROWTH_TOL * omega, eigs.real, np.inf)
+            newton = 0.5 * (lo + hi), float(abs(eigs[np.argmin(growth)].imag))
+        found.append((float(newton[0]), c_lo, c_hi, float(newton[1])))
+    return found, [(lo, hi) for (lo, hi, _, _), _ in final]
+
+
+def _newton_finish(model, brackets, samples, omega):
+    """Newton-refined `(speed, frequency)` of the oscillatory change in each bracket
+    `(lo, hi, c_lo, c_hi)` (`critical.solve_critical_points` on its defining system,
+    from the bracket's middle and the frequency of its unstable side's least
+    unstable pair), or None where there is no defining system, Newton does not
+    converge, or its root lies outside the bracket."""
+    from .critical import solve_critical_points  # critical.py builds on this module
+
+    damped, conservative = model.damped, model.conservative
+    defining = "hopf" if damped else (
+        "coupled_mode_flutter" if conservative else "coalescence_flutter")
+    starts = {}
+    for k, (lo, hi, c_lo, c_hi) in enumerate(brackets):
+        if transition_kind(c_lo, c_hi, False, damped, conservative) in ONSET_KINDS + (
+                "flutter_end", "hopf_end"):
+            eigs = samples[hi if c_hi[1] > c_lo[1] else lo][1]
+            growth = np.where(eigs.real > GROWTH_TOL * omega, eigs.real, np.inf)
+            w = float(abs(eigs[np.argmin(growth)].imag))
+            if w > 0 and math.isfinite(w):
+                starts[k] = (0.5 * (lo + hi), w)
+    out = [None] * len(brackets)
+    if not starts:
+        return out
+    points = solve_critical_points(model, defining, [v for v, _ in starts.values()],
+                                   [w for _, w in starts.values()], verify=False)
+    for k, p in zip(starts, points):
+        v, lo, hi = float(p.speed), brackets[k][0], brackets[k][1]
+        if bool(p.converged) and lo <= v <= hi:
+            out[k] = v, float(p.frequency)
+    return out
+
+
+def _batch_widths(size: int) -> list[int]:
+    """Chunk widths for the map's batches: `_widths`, with its last small chunk
+    replaced by single speeds where fewer than `_SMALL_CHUNK` remain (a bisection
+    step of one bracket solves one spectrum, not four)."""
+    widths = _widths(size)
+    rest = size - sum(widths[:-1])
+    return widths[:-1] + [1] * rest if rest < _SMALL_CHUNK else widths
+
+
+# Relative width to which transitions with a defining system are bisected before
+# Newton finishes them (`_locate`).
+_NEWTON_RTOL = 1e-4
