@@ -336,3 +336,29 @@ def test_undamped_piston_spectrum_is_the_first_order_one():
         gap = np.abs(eigs[:, None] - full[None, :])
         scale = np.abs(full).max()
         assert gap.min(axis=1).max() < 1e-9 * scale and gap.min(axis=0).max() < 1e-9 * scale
+
+
+def test_default_map_transitions_are_the_newton_critical_points(seed_model):
+    # The default range puts a grid sample on the first divergence speed; every
+    # transition must still be the root of its defining system (divergence exact,
+    # flutter Newton-refined), as `critical_points` finds it with its own check.
+    smap = jp.stability_map(seed_model)
+    pairs = jp.critical_points(seed_model)
+    assert [t.kind for t in smap.transitions] == [t.kind for t, _ in pairs]
+    assert "coupled_mode_flutter" in [t.kind for t in smap.transitions]
+    for t, (_, p) in zip(smap.transitions, pairs):
+        assert bool(p.converged), p.status
+        assert abs(t.speed - float(p.speed)) < 1e-12 * float(p.speed), (t, float(p.speed))
+
+
+def test_map_spectra_are_the_first_order_ones(seed_model):
+    # The map solves uncoupled sets of modes apart, and below the first divergence
+    # speed a symmetric problem: the same spectrum as the 2n x 2n matrix.
+    vd = float(seed_model.divergence_speeds()[0])
+    smap = jp.stability_map(seed_model, 1.8 * vd, num=13)
+    assert smap.speeds[0] < vd < smap.speeds[-1]
+    for v, eigs in zip(smap.speeds, smap.eigenvalues):
+        full = np.asarray(seed_model.eigenvalues(v))
+        gap = np.abs(eigs[:, None] - full[None, :])
+        scale = np.abs(full).max()
+        assert gap.min(axis=1).max() < 1e-9 * scale and gap.min(axis=0).max() < 1e-9 * scale

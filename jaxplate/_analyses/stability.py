@@ -8,8 +8,8 @@ symmetric about both axes. It loses stability in two ways:
   (`LinearModel.divergence_speeds`). Past a second divergence speed gyroscopic
   coupling may restabilise the plate;
 - coupled-mode flutter: two imaginary pairs collide (a Krein collision) and leave
-  the axis. Located here by bisection on the count of unstable eigenvalues (every
-  bracket at once, in one compiled program).
+  the axis. Bracketed here by bisection on the count of unstable eigenvalues
+  (every bracket at once) and finished by Newton on its defining system.
 
 Every interval of the speed range is reported with its number of real and complex
 unstable eigenvalues (eigenvalues, not pairs: a complex flutter pair counts 2).
@@ -66,20 +66,11 @@ def spectrum(system: AbstractSystem, speed, second_order: bool, blocks=None):
     `second_order` (`Ch(V) = 0`) the `2n` eigenvalues are `+-sqrt(-mu)`, `mu` those
     of `Mh^-1 Kh(V)`: one `n x n` solve instead of a `2n x 2n` one. `blocks`
     (`coupled_blocks`): index tuples of uncoupled sets of modes, each solved alone,
-    their `2 n_b` eigenvalues concatenated in that order."""
-    if blocks is None:
-        if second_order:
-            mu = jnp.linalg.eigvals(jax.lax.stop_gradient(
-                system.mass_inv @ system.stiffness(speed)))
-            root = jnp.sqrt(-mu)
-            lam = jnp.concatenate([root, -root])
-        else:
-            lam = jnp.linalg.eigvals(jax.lax.stop_gradient(system.first_order_matrix(speed)))
-        return system.time_scale * lam
+    their `2 n_b` eigenvalues concatenated in that order (default: one set)."""
     m_inv, k, c = jax.lax.stop_gradient(
         (system.mass_inv, system.stiffness(speed), system.damping(speed)))
     lam = []
-    for idx in blocks:
+    for idx in blocks or (tuple(range(system.size)),):
         at = np.ix_(idx, idx)
         mk, mc = m_inv[at] @ k[at], m_inv[at] @ c[at]
         if second_order:
@@ -343,9 +334,12 @@ def stability_map(
     """Every stability interval of `model` on `[v_min, v_max]`, transitions located.
 
     The range is sampled at `num` speeds. Divergence speeds in the range are exact
-    (symmetric eigenproblem); every other change of the unstable counts is located
-    by bisection to relative width `rtol`, all changes together in one compiled
-    program. The sampling, with the halves bisection discarded, is then refined (in
+    (symmetric eigenproblem); every other change of the unstable counts is
+    bisected (all together) to 1e-4 and finished by Newton on its defining system
+    (`solve_critical_point`), or bisected on to `rtol` where it has none or Newton
+    leaves the bracket. Sets of modes that no matrix couples are solved apart, and
+    a conservative model is known stable below its first divergence speed. The
+    sampling, with the halves bisection discarded, is then refined (in
     batches) until no two eigenvalues can meet inside an interval (`_resolved`) or
     the interval is narrower than 1e-7 of the range, and the changes found there
     are bisected in turn, so transitions closer together than the sampling step
@@ -360,7 +354,8 @@ def stability_map(
       1000 m/s if there is none).
     - `v_min`: bottom of the range, m/s (default 0).
     - `num`: samples of the sweep (default 201).
-    - `rtol`: relative location accuracy of bisected transitions (default 1e-10).
+    - `rtol`: relative location accuracy of bisected transitions (default 1e-10;
+      from 1e-4 up, no Newton).
 
     **Returns:** a `StabilityMap`.
 
@@ -444,7 +439,8 @@ def stability_map(
         samples.update(zip(sides.tolist(), zip(side_counts, side_eigs)))
     div_pairs = {(v * (1 - eps), v * (1 + eps)): v for v in vdiv}
     min_width = _REFINE_RTOL * (v_max - v_min)
-    finish = None if model.fluid is None else (
+    # (Newton in float64 only: a float32 solve cannot reach `rtol`.)
+    finish = None if model.fluid is None or not compiled else (
         lambda brackets: _newton_finish(model, brackets, samples, omega))
     points = [(v, samples[v][0]) for v in sorted(samples)]
     transitions, found = [], []
