@@ -283,10 +283,9 @@ def test_two_mode_hopf_closed_form():
     lam, t, model, _ = _onset(PLATE, fluid, 2, 300.0, 600.0)
     assert t.kind == "hopf" and t.before == (0, 0) and t.after == (0, 2)
     assert abs(_reference_onset(2, 1.0, mu=mu) - exact) / exact < 1e-11
-    # stability_map counts Re(s) > 1e-6 omega_11 as unstable; at a generic Hopf Re(s)
-    # grows linearly (here ~12 omega_11 per unit V/V_H), so the located onset lies
-    # ~1e-7 above the neutral point, not 1e-10 (see the report on _stability.py).
-    assert 0 <= (lam - exact) / exact < 1e-6
+    # stability_map brackets the count change (Re(s) > 1e-6 omega_11, ~1e-7 above the
+    # neutral point) and finishes it by Newton on the Hopf system: the neutral point.
+    assert abs(lam - exact) / exact < 1e-12
     assert lam > 63 * PI**4 / 16 + 1.0
     np.testing.assert_allclose(t.frequency, np.sqrt(wm) / _t0(PLATE), rtol=1e-6)
     # At the exact neutral speed the critical pair sits on the axis at sqrt(Wm) / t0.

@@ -593,9 +593,11 @@ def assignment(cost):
             np.array([k for _, k in pairs], dtype=int))
 
 
-def _members(eigs, omega):
+def _members(eigs, omega, labels=None):
+    """The upper half-plane and real eigenvalues in omega_11 (with their `labels`)."""
     z = np.asarray(eigs) / omega
-    return z[z.imag >= -IMAG_TOL]
+    keep = z.imag >= -IMAG_TOL
+    return z[keep] if labels is None else (z[keep], labels[keep])
 
 
 def _resolved(starts, ends, omega, near_divergence, collision=None,
@@ -679,7 +681,7 @@ def _resolved(starts, ends, omega, near_divergence, collision=None,
 
 
 def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width, todo,
-            collisions=(), conservative=False, labels=None) -> None:
+            collisions, conservative, labels) -> None:
     """Add midpoints (in batches, one sweep per level) to every unresolved interval
     of `todo` (pairs of speeds in `samples`) until all are resolved or narrower than
     `min_width`; `samples` maps speed to `(counts, eigenvalues)` and is extended in
@@ -693,9 +695,7 @@ def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width, todo,
 
     def members_at(v):
         if v not in members:
-            z = np.asarray(samples[v][1]) / omega
-            keep = z.imag >= -IMAG_TOL
-            members[v] = z[keep], (labels[keep] if labels is not None else np.zeros(0))
+            members[v] = _members(samples[v][1], omega, labels)
         return members[v]
 
     for _ in range(_MAX_LEVELS):
@@ -713,8 +713,7 @@ def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width, todo,
             point[(v >= lo - width) & (v <= hi + width)] = z
         m0, m1 = ([members_at(v) for v in ends] for ends in zip(*check))
         resolved = _resolved([m for m, _ in m0], [m for m, _ in m1], omega, near, point,
-                             conservative, None if labels is None else
-                             ([lab for _, lab in m0], [lab for _, lab in m1]))
+                             conservative, ([x for _, x in m0], [x for _, x in m1]))
         split = [interval for interval, ok in zip(check, resolved) if not ok]
         if not split:
             return
