@@ -35,7 +35,7 @@ for _ in range(repeats):
     t0 = time.perf_counter()
     jp.stability_map(model)
     warm.append(time.perf_counter() - t0)
-print(json.dumps({"first_s": first, "warm_s": min(warm),
+print(json.dumps({"first_s": first, "warm_s": min(warm), "module": jp.__file__,
                   "transitions": [[t.speed, t.kind, list(t.before), list(t.after)]
                                   for t in smap.transitions]}))
 """
@@ -48,8 +48,10 @@ def _arg(name, default):
 def run(tree, ns, threads, repeats):
     env = dict(os.environ, PYTHONPATH=tree, OPENBLAS_NUM_THREADS=str(threads),
                OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
+    # Run in the tree (`python -c` puts the working directory first on the path), with
+    # a limit, so that a child that stops making progress fails the run visibly.
     out = subprocess.run([sys.executable, "-c", CHILD, str(ns), str(repeats)], env=env,
-                         capture_output=True, text=True, check=True)
+                         cwd=tree, capture_output=True, text=True, check=True, timeout=1200)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
