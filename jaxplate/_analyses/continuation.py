@@ -7,9 +7,10 @@ Methods*, 1990, ch. 2 and 9; Doedel, *AUTO* notes, sec. 2):
 - tangent: the unit null vector `t` of `[F_u F_p]` (from a QR factorisation of its
   transpose), oriented so that `<t, t_prev> > 0`;
 - predictor: `x_pred = x + ds t` with `x = (u, p)`;
-- corrector: Newton (optimistix) on the augmented system
-  `F(x) = 0`, `<t, x - x_pred> = 0`, whose Jacobian `[[F_u, F_p], [t^T]]` stays
-  regular at folds, so folds are passed through;
+- corrector: chord Newton on the augmented system `F(x) = 0`, `<t, x - x_pred> = 0`,
+  whose Jacobian `[[F_u, F_p], [t^T]]` stays regular at folds, so folds are passed
+  through; its matrix is the last point's (formed for its tangent), so a step costs
+  one Jacobian and a few residuals;
 - step control: a step is rejected (and `ds` halved) when the corrector fails or
   the tangent turns by more than `max_turn`; after a corrector that converged in
   few Newton steps `ds` grows, up to `ds_max`. Below `ds_min` the continuation
@@ -62,7 +63,10 @@ class AbstractContinuationProblem(eqx.Module):
       take part in detecting changes, not in `stable`). `stability_batch` gives
       them at many points at once (default: one `stability` call per point).
 
-    `stability_event` names a change of the counts (default: an equilibrium's).
+    `stability_event` names a change of the counts (default: an equilibrium's);
+    `linearise` gives `[F_u F_p]` (default: autodiff) and, optionally, the counts
+    from the same computation (traceable), so that the branch's points need no
+    `stability` call.
     """
 
     @abc.abstractmethod
@@ -72,6 +76,10 @@ class AbstractContinuationProblem(eqx.Module):
     @abc.abstractmethod
     def stability(self, u, p) -> tuple[int, int] | None:
         """Unstable counts `(real, complex)` at `(u, p)`, or None."""
+
+    def linearise(self, x, args):
+        """`([F_u F_p] at x = (u, p), counts as an int array or None)`, traceable."""
+        return jax.jacfwd(lambda y: self.residual(y[:-1], y[-1], args))(x), None
 
     def stability_batch(self, us, ps) -> list:
         """`stability` at the points `us` `(S, n)`, `ps` `(S,)`: a list of its values."""
@@ -169,6 +177,7 @@ class Branch(eqx.Module):
 class _State(eqx.Module):
     x: Float[Array, " m"]  # the last accepted point (u, p), m = n + 1
     tangent: Float[Array, " m"]
+    jac: Float[Array, "n m"]  # [F_u F_p] at x: the corrector's matrix of the next step
     ds: Float[Array, ""]
     num_points: Int[Array, ""]
     num_rejected: Int[Array, ""]
@@ -179,6 +188,7 @@ class _State(eqx.Module):
     tangents: Float[Array, "K m"]
     dets: Float[Array, " K"]
     newton_steps: Int[Array, " K"]
+    counts: Int[Array, "K c"] | None  # `linearise`'s stability counts, if it gives them
 
 
 class _Limits(eqx.Module):
@@ -197,11 +207,13 @@ class PseudoArclength(eqx.Module):
 
     **Fields:**
 
-    - `rtol`, `atol`: Newton tolerances of the corrector (`optimistix.Newton`, max
-      norm over `(u, p)`; `atol` also bounds the residual).
+    - `rtol`, `atol`: tolerances of the corrector's step (max norm over `(u, p)`;
+      `atol` also bounds the residual).
     - `max_newton_steps`: corrector iterations before a step is rejected.
-    - `fast_newton_steps`: a step whose corrector took at most this many iterations
-      lets `ds` grow by `growth`.
+    - `contraction`: a chord step that shrinks by less than this factor (in `(0, 1)`)
+      makes the corrector form its matrix anew (`correct`).
+    - `fast_newton_steps`: a step whose corrector took at most this many iterations,
+      all with the last point's matrix, lets `ds` grow by `growth`.
     - `growth`: step growth factor (> 1).
     - `max_turn`: largest angle (radians, in `(0, pi/2)`) between consecutive
       tangents; a sharper turn rejects the step.
@@ -209,16 +221,19 @@ class PseudoArclength(eqx.Module):
 
     rtol: float = 1e-10
     atol: float = 1e-12
-    max_newton_steps: int = eqx.field(static=True, default=10)
-    fast_newton_steps: int = eqx.field(static=True, default=3)
+    max_newton_steps: int = eqx.field(static=True, default=25)
+    fast_newton_steps: int = eqx.field(static=True, default=12)
     growth: float = 1.5
     max_turn: float = 0.3
+    contraction: float = 0.25
 
     def __check_init__(self):
         check_positive("rtol", self.rtol)
         check_positive("atol", self.atol)
         check_count("max_newton_steps", self.max_newton_steps, "Newton steps")
         check_count("fast_newton_steps", self.fast_newton_steps, "Newton steps")
+        if not 0.0 < self.contraction < 1.0:
+            raise ValueError(f"`contraction` must lie in (0, 1), got {self.contraction}.")
         if not self.growth > 1.0:
             raise ValueError(f"`growth` must be > 1 (a step growth factor), got {self.growth}.")
         if not 0.0 < self.max_turn < 0.5 * math.pi:
@@ -227,47 +242,70 @@ class PseudoArclength(eqx.Module):
                 "turns cannot be told from a reversal of the tangent."
             )
 
-    def correct(self, problem, guess, normal, offset, args):
-        """Newton on `F(x) = 0`, `<normal, x> = offset`: `(x, ok, num_steps, finite)`."""
+    def correct(self, problem, guess, normal, offset, args, jac):
+        """Chord Newton on `F(x) = 0`, `<normal, x> = offset` with the matrix `[[jac],
+        [normal^T]]`, `jac` the `[F_u F_p]` of a nearby point (Allgower & Georg, sec.
+        2.3; Deuflhard, *Newton Methods*, 2004, sec. 2.1.4): each iteration costs one
+        residual. The matrix is formed anew at the iterate (a Newton step) whenever a
+        step shrinks by less than `contraction`, so convergence is never slower than
+        that. Stops as `optimistix.Newton` does (step within `atol + rtol |x|`,
+        residual within `atol`): `(x, ok, num_steps, finite, matrices formed)`."""
 
-        def fn(x, a):
-            u, p = _split(x)
-            return jnp.concatenate([problem.residual(u, p, a), (normal @ x - offset)[None]])
+        def fn(x):
+            return jnp.concatenate([problem.residual(*_split(x), args),
+                                    (normal @ x - offset)[None]])
 
-        sol = optx.root_find(
-            fn,
-            optx.Newton(rtol=self.rtol, atol=self.atol),
-            guess,
-            args=args,
-            max_steps=self.max_newton_steps,
-            throw=False,
-        )
-        x = sol.value
-        finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(fn(x, args)))
-        ok = (sol.result == optx.RESULTS.successful) & finite
-        return x, ok, sol.stats["num_steps"], finite
+        def factor(j):
+            return jax.scipy.linalg.lu_factor(jnp.concatenate([j, normal[None, :]], axis=0))
+
+        def cond(c):
+            _, _, _, n, done, finite, _ = c
+            return ~done & finite & (n < self.max_newton_steps)
+
+        def body(c):
+            x, lu, prev, n, _, _, formed = c
+            f = fn(x)
+            dx = -jax.scipy.linalg.lu_solve(lu, f)
+            y = x + dx
+            size = jnp.max(jnp.abs(dx) / (self.atol + self.rtol * jnp.abs(y)))
+            finite = jnp.all(jnp.isfinite(f)) & jnp.all(jnp.isfinite(dx))
+            done = (size < 1.0) & (jnp.max(jnp.abs(f)) < self.atol)
+            slow = finite & ~done & (size > self.contraction * prev)
+            lu = jax.lax.cond(slow, lambda: factor(problem.linearise(y, args)[0]),
+                              lambda: lu)
+            return y, lu, size, n + 1, done, finite, formed + slow
+
+        init = (guess, factor(jac), jnp.asarray(jnp.inf, guess.dtype), jnp.array(0),
+                jnp.array(False), jnp.array(True), jnp.array(0))
+        x, _, _, steps, done, finite, formed = jax.lax.while_loop(cond, body, init)
+        finite = finite & jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(fn(x)))
+        return x, done & finite, steps, finite, formed
 
     def tangent(self, problem, x, reference, args):
-        """The unit null vector of `[F_u F_p]` oriented by `reference`, and `det [[F_u,
-        F_p], [t^T]]`."""
-        jac = jax.jacfwd(lambda y: problem.residual(*_split(y), args))(x)
+        """The unit null vector of `[F_u F_p]` at `x` oriented by `reference`, `det [[F_u,
+        F_p], [t^T]]`, `[F_u F_p]` and the counts of `problem.linearise`."""
+        jac, counts = problem.linearise(x, args)
         q, _ = jnp.linalg.qr(jac.T, mode="complete")
         t = q[:, -1]
         t = jnp.where(t @ reference < 0, -t, t)
         sign, logdet = jnp.linalg.slogdet(jnp.concatenate([jac, t[None, :]], axis=0))
-        return t, sign * jnp.exp(logdet)
+        return t, sign * jnp.exp(logdet), jac, counts
 
     def point_at(self, problem, guess, normal, offset, reference, args):
-        """The corrected point on `<normal, y> = offset`, its tangent and determinant."""
-        y, ok, _, _ = correct_on_hyperplane(self, problem, guess, normal, offset, args)
-        ty, det = branch_tangent(self, problem, y, reference, args)
-        return y, ok, ty, det
+        """The corrected point on `<normal, y> = offset`, its tangent, determinant and
+        counts."""
+        jac, _ = problem.linearise(guess, args)
+        y, ok, *_ = correct_on_hyperplane(self, problem, guess, normal, offset, args, jac)
+        ty, det, _, counts = branch_tangent(self, problem, y, reference, args)
+        return y, ok, ty, det, counts
 
     def init(self, problem, x0, args, direction, ds, max_points: int) -> _State:
         m = x0.shape[0]
         e_p = jnp.zeros(m, x0.dtype).at[-1].set(1.0)
-        x, ok, steps, finite = correct_on_hyperplane(self, problem, x0, e_p, x0[-1], args)
-        t, det = branch_tangent(self, problem, x, direction * e_p, args)
+        jac, _ = problem.linearise(x0, args)
+        x, ok, steps, finite, _ = correct_on_hyperplane(self, problem, x0, e_p, x0[-1],
+                                                        args, jac)
+        t, det, jac, counts = branch_tangent(self, problem, x, direction * e_p, args)
         start = RESULTS.where(
             ok, RESULTS.successful, RESULTS.where(finite, RESULTS.singular_jacobian,
                                                   RESULTS.nonfinite)
@@ -277,6 +315,7 @@ class PseudoArclength(eqx.Module):
         return _State(
             x=x,
             tangent=t,
+            jac=jac,
             ds=jnp.asarray(ds, x0.dtype),
             num_points=jnp.array(1),
             num_rejected=jnp.array(0),
@@ -287,6 +326,8 @@ class PseudoArclength(eqx.Module):
             tangents=tangents,
             dets=jnp.zeros(max_points, x0.dtype).at[0].set(det),
             newton_steps=jnp.zeros(max_points, int).at[0].set(steps),
+            counts=None if counts is None else
+            jnp.zeros((max_points,) + counts.shape, counts.dtype).at[0].set(counts),
         )
 
     def step(self, problem, state: _State, args, limits: _Limits) -> _State:
@@ -301,15 +342,16 @@ class PseudoArclength(eqx.Module):
         guess = jnp.where(to_bound, x + frac * (state.overshoot - x), pred)
         normal = jnp.where(to_bound, e_p, t)
         offset = jnp.where(to_bound, bound, t @ pred)
-        y, ok, steps, _ = correct_on_hyperplane(self, problem, guess, normal, offset, args)
-        ty, det = branch_tangent(self, problem, y, t, args)
+        y, ok, steps, _, formed = correct_on_hyperplane(self, problem, guess, normal,
+                                                        offset, args, state.jac)
+        ty, det, jac, counts = branch_tangent(self, problem, y, t, args)
         ok = ok & (ty @ t >= math.cos(self.max_turn))
         outside = ok & ~to_bound & ((y[-1] > limits.p_max) | (y[-1] < limits.p_min))
         accept = ok & ~outside
         rejected = ~ok
 
         k = state.num_points
-        fast = steps <= self.fast_newton_steps
+        fast = (steps <= self.fast_newton_steps) & (formed == 0)
         ds_next = jnp.where(
             accept, jnp.where(fast, jnp.minimum(ds * self.growth, limits.ds_max), ds),
             jnp.where(rejected, 0.5 * ds, ds),
@@ -321,6 +363,7 @@ class PseudoArclength(eqx.Module):
         return _State(
             x=jnp.where(accept, y, x),
             tangent=jnp.where(accept, ty, t),
+            jac=jnp.where(accept, jac, state.jac),
             ds=ds_next,
             num_points=k + accept.astype(k.dtype),
             num_rejected=state.num_rejected + rejected.astype(k.dtype),
@@ -331,6 +374,7 @@ class PseudoArclength(eqx.Module):
             tangents=put(state.tangents, ty),
             dets=put(state.dets, det),
             newton_steps=put(state.newton_steps, steps),
+            counts=None if counts is None else put(state.counts, counts),
         )
 
     def terminate(self, state: _State, limits: _Limits, max_points: int):
@@ -345,8 +389,8 @@ class PseudoArclength(eqx.Module):
 # The corrector and the tangent as nested programs, so that `init`, `step` and
 # `point_at` share one trace of each.
 @_program_store.stored
-def correct_on_hyperplane(solver, problem, guess, normal, offset, args):
-    return solver.correct(problem, guess, normal, offset, args)
+def correct_on_hyperplane(solver, problem, guess, normal, offset, args, jac):
+    return solver.correct(problem, guess, normal, offset, args, jac)
 
 
 @_program_store.stored
@@ -455,11 +499,12 @@ def _events(solver, problem, args, points, tangents, dets, counts, onset):
 
         def at(sigma, x0=x0, chord=chord, i=i, normal=normal, size=size, k=k):
             guess = x0 + sigma * chord
-            y, ok, t, det = _point_at(solver, problem, guess, normal, guess[i], tangents[k],
-                                      args)
+            y, ok, t, det, c = _point_at(solver, problem, guess, normal, guess[i],
+                                         tangents[k], args)
             y = np.asarray(y)
             ok = bool(ok) and float(np.linalg.norm(y - guess)) <= size
-            return y, ok, np.asarray(t), float(det)
+            c = c if c is None else tuple(int(v) for v in np.asarray(c))
+            return y, ok, np.asarray(t), float(det), c
 
         found = []
         tests = (
@@ -471,24 +516,24 @@ def _events(solver, problem, args, points, tangents, dets, counts, onset):
                 continue
 
             def fun(sigma, test=test, at=at):
-                _, ok, t, det = at(sigma)
+                _, ok, t, det, _ = at(sigma)
                 return float(test(t, det)) if ok else None
 
             found.append((_locate_root(fun, float(f0), float(f1), 1e-13), name))
         if counts is not None and counts[k] != counts[k + 1]:
 
             def counts_at(sigma, at=at):
-                y, ok, _, _ = at(sigma)
+                y, ok, _, _, c = at(sigma)
                 if not ok:
                     return None
-                return tuple(int(c) for c in problem.stability(y[:n], y[-1]))
+                return c or tuple(int(v) for v in problem.stability(y[:n], y[-1]))
 
             for sigma, before, after in _stability_events(
                 counts_at, counts[k], counts[k + 1], 1e-10
             ):
                 found.append((sigma, problem.stability_event(before, after, onset)))
         for sigma, name in sorted(found, key=lambda f: f[0]):
-            y, _, _, _ = at(sigma)
+            y, *_ = at(sigma)
             events.append(BranchEvent(index=k, parameter=float(y[-1]), state=y[:n], name=name))
     return tuple(events)
 
@@ -600,7 +645,9 @@ def continuation(
     dets = np.asarray(state.dets)[:k]
     n = points.shape[1] - 1
     counts = None
-    if started:
+    if started and state.counts is not None:
+        counts = [tuple(int(v) for v in c) for c in np.asarray(state.counts)[:k]]
+    elif started:
         first = problem.stability(points[0, :n], points[0, -1])
         if first is not None:
             rest = problem.stability_batch(points[1:, :n], points[1:, -1])

@@ -60,6 +60,12 @@ class PeriodicOrbitProblem(AbstractContinuationProblem):
         del args
         return self.shooting(u, (self._fixed(u.dtype), p))
 
+    def linearise(self, x, args):
+        del args
+        jac, fl = self.shooting.linearise(x[:-1], self._fixed(x.dtype), x[-1],
+                                          tol=floquet_tolerance(self.rtol))
+        return jac, jnp.stack([fl.real_unstable, fl.complex_unstable, fl.negative_unstable])
+
     def floquet(self, u, p) -> Floquet:
         """The classified Floquet multipliers at `(u, p)` (`shooting.floquet`)."""
         u = np.asarray(u, float)

@@ -141,6 +141,16 @@ class Shooting(eqx.Module):
         zt, _ = self.flow(z0, x[-1], vf_args)
         return zt[-1] - z0
 
+    def linearise(self, x, fixed_values, p, *, tol: float):
+        """For a scalar vector-field parameter `p`: `d r / d (x, p)` `(m, m + 1)` and the
+        `floquet` of the monodromy, from one forward-mode integration (`m + 2` tangents)."""
+        z0 = self.state(x, fixed_values)
+        dz, dt, dp = jax.jacfwd(lambda z, t, q: self.flow(z, t, q)[0][-1],
+                                argnums=(0, 1, 2))(z0, x[-1], p)
+        eye = jnp.eye(self.size, dtype=x.dtype)
+        jac = jnp.concatenate([(dz - eye)[:, self.free_index], dt[:, None], dp[:, None]], 1)
+        return jac, floquet(dz, tol=tol)
+
 
 def solve(shooting: Shooting, x0, args, *, family: bool = False, rtol: float,
           atol: float, max_steps: int) -> optx.Solution:
