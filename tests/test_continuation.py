@@ -114,6 +114,28 @@ def test_pitchfork_branch_point_on_the_trivial_branch():
     assert all(abs(e.parameter) < 1e-8 for e in down.events)
 
 
+class CountedPitchfork(Pitchfork):
+    """The pitchfork whose `linearise` gives the unstable count with its Jacobian."""
+
+    def linearise(self, x, args):
+        u, p = x[:-1], x[-1]
+        jac = jnp.concatenate([jnp.diag(p - 3 * u**2), u[:, None]], axis=1)
+        return jac, jnp.stack([(p - 3 * u[0] ** 2 > 0).astype(int), jnp.array(0)])
+
+    def stability(self, u, p):
+        raise AssertionError("the counts come with the Jacobian")
+
+
+def test_counts_from_the_linearisation_need_no_stability_call():
+    # Points and the located divergence take the counts `linearise` computed.
+    branch = jp.continuation(CountedPitchfork(), jnp.array([0.0]), -1.0, ds=0.1,
+                             p_min=-1.0, p_max=1.0)
+    assert result_name(branch.result) == "left_parameter_range"
+    np.testing.assert_array_equal(branch.real_unstable, branch.parameter > 0)
+    assert sorted(e.name for e in branch.events) == ["branch_point", "divergence"]
+    assert all(abs(e.parameter) < 1e-8 for e in branch.events)
+
+
 def test_pitchfork_tip_is_a_fold_and_a_branch_point():
     # Along the parabola p = u^2 from u = 1 down through the tip to u = -1.
     branch = jp.continuation(Pitchfork(), jnp.array([1.0]), 1.0, ds=0.1, p_min=-1.0,

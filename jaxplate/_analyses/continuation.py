@@ -30,8 +30,9 @@ with `EVENTS` (an increase of the real count is a `divergence`, its decrease a
 `restabilisation`, ...).
 
 The solver is `init / step / terminate` (as `optimistix.AbstractIterativeSolver`),
-run by one jitted `lax.while_loop` that fills fixed-size buffers. Event location
-and stability (host-side eigenvalue sweeps) run afterwards, on the host.
+run by one jitted `lax.while_loop` that fills fixed-size buffers (with the counts
+when the problem's `linearise` gives them). Event location and the `stability` of
+other problems (host-side eigenvalue sweeps) run afterwards, on the host.
 """
 
 import abc
@@ -212,8 +213,8 @@ class PseudoArclength(eqx.Module):
     - `max_newton_steps`: corrector iterations before a step is rejected.
     - `contraction`: a chord step that shrinks by less than this factor (in `(0, 1)`)
       makes the corrector form its matrix anew (`correct`).
-    - `fast_newton_steps`: a step whose corrector took at most this many iterations,
-      all with the last point's matrix, lets `ds` grow by `growth`.
+    - `fast_newton_steps`: a step whose corrector took at most this many iterations
+      lets `ds` grow by `growth`.
     - `growth`: step growth factor (> 1).
     - `max_turn`: largest angle (radians, in `(0, pi/2)`) between consecutive
       tangents; a sharper turn rejects the step.
@@ -242,14 +243,15 @@ class PseudoArclength(eqx.Module):
                 "turns cannot be told from a reversal of the tangent."
             )
 
-    def correct(self, problem, guess, normal, offset, args, jac):
+    def correct(self, problem, guess, normal, offset, args, jac=None, contraction=None):
         """Chord Newton on `F(x) = 0`, `<normal, x> = offset` with the matrix `[[jac],
-        [normal^T]]`, `jac` the `[F_u F_p]` of a nearby point (Allgower & Georg, sec.
-        2.3; Deuflhard, *Newton Methods*, 2004, sec. 2.1.4): each iteration costs one
-        residual. The matrix is formed anew at the iterate (a Newton step) whenever a
-        step shrinks by less than `contraction`, so convergence is never slower than
-        that. Stops as `optimistix.Newton` does (step within `atol + rtol |x|`,
-        residual within `atol`): `(x, ok, num_steps, finite, matrices formed)`."""
+        [normal^T]]`, `jac` the `[F_u F_p]` of a nearby point (default: at `guess`;
+        Allgower & Georg, sec. 2.3; Deuflhard, *Newton Methods*, 2004, sec. 2.1.4): an
+        iteration costs one residual. The matrix is formed anew at the iterate (a Newton
+        step) after a step that shrinks by less than `contraction` (default the
+        solver's; 0: Newton, for the rough start). Stops as `optimistix.Newton` does
+        (step within `atol + rtol |x|`, residual within `atol`): `(x, ok, num_steps,
+        finite)`."""
 
         def fn(x):
             return jnp.concatenate([problem.residual(*_split(x), args),
@@ -259,27 +261,30 @@ class PseudoArclength(eqx.Module):
             return jax.scipy.linalg.lu_factor(jnp.concatenate([j, normal[None, :]], axis=0))
 
         def cond(c):
-            _, _, _, n, done, finite, _ = c
+            _, _, _, n, done, finite = c
             return ~done & finite & (n < self.max_newton_steps)
 
         def body(c):
-            x, lu, prev, n, _, _, formed = c
+            x, lu, prev, n, _, _ = c
             f = fn(x)
             dx = -jax.scipy.linalg.lu_solve(lu, f)
             y = x + dx
             size = jnp.max(jnp.abs(dx) / (self.atol + self.rtol * jnp.abs(y)))
             finite = jnp.all(jnp.isfinite(f)) & jnp.all(jnp.isfinite(dx))
             done = (size < 1.0) & (jnp.max(jnp.abs(f)) < self.atol)
-            slow = finite & ~done & (size > self.contraction * prev)
-            lu = jax.lax.cond(slow, lambda: factor(problem.linearise(y, args)[0]),
-                              lambda: lu)
-            return y, lu, size, n + 1, done, finite, formed + slow
+            slow = finite & ~done & ~(size <= contraction * prev)  # 0 * inf: Newton
+            lu = jax.lax.cond(
+                slow, lambda: factor(branch_tangent(self, problem, y, normal, args)[2]),
+                lambda: lu)
+            return y, lu, size, n + 1, done, finite
 
+        jac = problem.linearise(guess, args)[0] if jac is None else jac
+        contraction = self.contraction if contraction is None else contraction
         init = (guess, factor(jac), jnp.asarray(jnp.inf, guess.dtype), jnp.array(0),
-                jnp.array(False), jnp.array(True), jnp.array(0))
-        x, _, _, steps, done, finite, formed = jax.lax.while_loop(cond, body, init)
+                jnp.array(False), jnp.array(True))
+        x, _, _, steps, done, finite = jax.lax.while_loop(cond, body, init)
         finite = finite & jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(fn(x)))
-        return x, done & finite, steps, finite, formed
+        return x, done & finite, steps, finite
 
     def tangent(self, problem, x, reference, args):
         """The unit null vector of `[F_u F_p]` at `x` oriented by `reference`, `det [[F_u,
@@ -294,7 +299,7 @@ class PseudoArclength(eqx.Module):
     def point_at(self, problem, guess, normal, offset, reference, args):
         """The corrected point on `<normal, y> = offset`, its tangent, determinant and
         counts."""
-        jac, _ = problem.linearise(guess, args)
+        jac = branch_tangent(self, problem, guess, reference, args)[2]
         y, ok, *_ = correct_on_hyperplane(self, problem, guess, normal, offset, args, jac)
         ty, det, _, counts = branch_tangent(self, problem, y, reference, args)
         return y, ok, ty, det, counts
@@ -302,9 +307,10 @@ class PseudoArclength(eqx.Module):
     def init(self, problem, x0, args, direction, ds, max_points: int) -> _State:
         m = x0.shape[0]
         e_p = jnp.zeros(m, x0.dtype).at[-1].set(1.0)
-        jac, _ = problem.linearise(x0, args)
-        x, ok, steps, finite, _ = correct_on_hyperplane(self, problem, x0, e_p, x0[-1],
-                                                        args, jac)
+        # the corrector's matrix from the tangent's program: one trace of each
+        jac = branch_tangent(self, problem, x0, e_p, args)[2]
+        x, ok, steps, finite = correct_on_hyperplane(self, problem, x0, e_p, x0[-1], args,
+                                                     jac, jnp.zeros((), x0.dtype))
         t, det, jac, counts = branch_tangent(self, problem, x, direction * e_p, args)
         start = RESULTS.where(
             ok, RESULTS.successful, RESULTS.where(finite, RESULTS.singular_jacobian,
@@ -342,8 +348,9 @@ class PseudoArclength(eqx.Module):
         guess = jnp.where(to_bound, x + frac * (state.overshoot - x), pred)
         normal = jnp.where(to_bound, e_p, t)
         offset = jnp.where(to_bound, bound, t @ pred)
-        y, ok, steps, _, formed = correct_on_hyperplane(self, problem, guess, normal,
-                                                        offset, args, state.jac)
+        y, ok, steps, _ = correct_on_hyperplane(self, problem, guess, normal, offset, args,
+                                                state.jac,
+                                                jnp.asarray(self.contraction, x.dtype))
         ty, det, jac, counts = branch_tangent(self, problem, y, t, args)
         ok = ok & (ty @ t >= math.cos(self.max_turn))
         outside = ok & ~to_bound & ((y[-1] > limits.p_max) | (y[-1] < limits.p_min))
@@ -351,7 +358,7 @@ class PseudoArclength(eqx.Module):
         rejected = ~ok
 
         k = state.num_points
-        fast = (steps <= self.fast_newton_steps) & (formed == 0)
+        fast = steps <= self.fast_newton_steps
         ds_next = jnp.where(
             accept, jnp.where(fast, jnp.minimum(ds * self.growth, limits.ds_max), ds),
             jnp.where(rejected, 0.5 * ds, ds),
@@ -389,8 +396,9 @@ class PseudoArclength(eqx.Module):
 # The corrector and the tangent as nested programs, so that `init`, `step` and
 # `point_at` share one trace of each.
 @_program_store.stored
-def correct_on_hyperplane(solver, problem, guess, normal, offset, args, jac):
-    return solver.correct(problem, guess, normal, offset, args, jac)
+def correct_on_hyperplane(solver, problem, guess, normal, offset, args, jac=None,
+                          contraction=None):
+    return solver.correct(problem, guess, normal, offset, args, jac, contraction)
 
 
 @_program_store.stored
