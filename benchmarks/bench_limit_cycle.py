@@ -17,10 +17,10 @@ with 2 x 2 modes (the README's), (6, 1) and (12, 1) modes.
 Errors are of the largest deflection, against `limit_cycle` with its defaults.
 Each method runs in a fresh process: its first call is the cold time (after the
 model and its Hopf point are built), the warm time is the least of 3 repeats.
-`limit_cycle` of the baseline checkout (b69d0c2, `--base PATH`) runs in the same way,
-in the same run.
+`limit_cycle` of a baseline checkout (`--base PATH`, named by its commit) runs in the
+same way, in the same run.
 
-Run: python benchmarks/bench_limit_cycle.py [--record] [--base /tmp/jp_base_b69d0c2]
+Run: python benchmarks/bench_limit_cycle.py [--record] [--base /tmp/jp_base_c342ea2]
 """
 
 import json
@@ -119,6 +119,8 @@ def main():
     out = output_dir()
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     base = sys.argv[sys.argv.index("--base") + 1] if "--base" in sys.argv else None
+    commit = base and subprocess.run(["git", "-C", base, "rev-parse", "--short", "HEAD"],
+                                     capture_output=True, text=True).stdout.strip()
     load = os.getloadavg()
     rows = {"new": [], "base": []}
     for case in ("2x2", "(6,1)", "(12,1)"):
@@ -149,7 +151,7 @@ def main():
         for code, method, name in (("new", "brute", "brute force (baseline)"),
                                    ("new", "lc", "limit_cycle"),
                                    ("new", "lc_1e4", "limit_cycle, accuracy 1e-4"),
-                                   ("base", "lc", "limit_cycle at b69d0c2")):
+                                   ("base", "lc", f"limit_cycle at {commit}")):
             r = find(code, case, method)
             if r is None or ref is None or bf is None:
                 continue
@@ -158,7 +160,7 @@ def main():
                          f"{err:.1e} | {r['extra']:.0f} | {bf['warm_s'] / r['warm_s']:.2f} | "
                          f"{bf['cold_s'] / r['cold_s']:.2f} |")
     lines += ["", "Continuation step `limit_cycle(rom, 1.01 speed, guess=cycle)`:", "",
-              "| modes | warm s | b69d0c2 warm s | Newton steps |", "|---|---|---|---|"]
+              f"| modes | warm s | {commit} warm s | Newton steps |", "|---|---|---|---|"]
     for case in ("(6,1)", "(12,1)", "(12,3)"):
         r, b = find("new", case, "step"), find("base", case, "step")
         if r is not None:
