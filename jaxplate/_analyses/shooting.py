@@ -177,63 +177,51 @@ class Shot(eqx.Module):
 
 
 def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol: float,
-          atol: float, max_steps: int, tol: float, tries: int = 4,
-          contraction: float = 0.25) -> Shot:
-    """Chord Newton on the shooting equations from `x0` (a `family`: minimum-norm
-    steps). A forward-mode integration gives the Newton matrix and the monodromy; the
-    iterations between reuse its (pseudo-)inverse, one plain integration each, and the
-    matrix is formed anew after a step that shrinks by less than `contraction`. Once a
-    chord step is within `atol + rtol |x|`, a Newton iteration gives the monodromy at
-    the iterate; when its step is within that too, the iterate plus that step is
-    returned. Then the candidates `k` of `shorter_period` are tried, one Newton iteration
-    each at `T / k`, kept when it closes as well as at `T` (or to `tol`). Traceable; not
-    differentiable (`solve` is)."""
+          atol: float, max_steps: int, tol: float, tries: int = 4) -> Shot:
+    """Newton on the shooting equations from `x0`, one forward-mode integration per
+    iteration giving the Newton matrix and the monodromy (a `family`: minimum-norm
+    steps). It stops at the first step within `atol + rtol |x|` and returns the iterate
+    plus that step. Then the candidates `k` of `shorter_period` are tried, one
+    iteration each at `T / k`, kept when it closes as well as at `T` (or to `tol`).
+    Traceable; not differentiable (`solve` is)."""
     m = shooting.size
     free = shooting.free_index
     eye = jnp.eye(m, dtype=x0.dtype)
 
-    def integrate(z, period):
-        states, result = shooting.flow(z, period, args, ts)
-        return states[-1], (states, result == diffrax.RESULTS.successful)
-
-    def newton(x, inverse):
+    def evaluate(x):
         z0 = shooting.state(x, fixed_values)
-        (dz, dt), (states, ok) = jax.jacfwd(integrate, argnums=(0, 1), has_aux=True)(z0, x[-1])
+
+        def phi(z, period):
+            states, result = shooting.flow(z, period, args, ts)
+            return states[-1], (states, result == diffrax.RESULTS.successful)
+
+        (dz, dt), (states, ok) = jax.jacfwd(phi, argnums=(0, 1), has_aux=True)(z0, x[-1])
+        r = states[-1] - z0
         jac = jnp.concatenate([(dz - eye)[:, free], dt[:, None]], axis=1)
-        inverse = jnp.linalg.pinv(jac) if family else jnp.linalg.inv(jac)
-        return states, ok, dz, inverse
-
-    def chord(x, inverse):
-        states, ok = integrate(shooting.state(x, fixed_values), x[-1])[1]
-        return states, ok, jnp.zeros((m, m), x0.dtype), inverse
-
-    def evaluate(x, inverse, dense):
-        states, ok, dz, inverse = jax.lax.cond(dense, newton, chord, x, inverse)
-        r = states[-1] - shooting.state(x, fixed_values)
+        if family:
+            dx = jnp.linalg.lstsq(jac, -r)[0]
+        else:
+            dx = jnp.linalg.solve(jac, -r)
         return Shot(x, states, jnp.linalg.norm(r), dz, jnp.zeros((), int), jnp.array(False),
-                    ok), -inverse @ r, inverse
+                    ok), dx
 
-    inverse0 = jnp.zeros((m, m), x0.dtype)
-    kept, _, _ = jax.eval_shape(evaluate, x0, inverse0, True)
+    kept, _ = jax.eval_shape(evaluate, x0)
     kept = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), kept)
     # phase 0: Newton; 1: trying the candidate `ks[i]`; 2: done.
     init = (x0, jnp.zeros((), int), jnp.zeros((), int), jnp.ones(tries, x0.dtype),
-            jnp.zeros((), int), kept, inverse0, jnp.array(True),
-            jnp.asarray(jnp.inf, x0.dtype))
+            jnp.zeros((), int), kept)
 
     def cond(c):
-        x, n, phase = c[:3]
+        x, n, phase, _, _, _ = c
         return (phase < 2) & ~((phase == 0) & (n >= max_steps))
 
     def body(c):
-        x, n, phase, ks, i, kept, inverse, dense, prev = c
-        dense = dense | (phase == 1)
-        shot, dx, inverse = evaluate(x, inverse, dense)
+        x, n, phase, ks, i, kept = c
+        shot, dx = evaluate(x)
         finite = jnp.isfinite(shot.residual) & jnp.all(jnp.isfinite(dx))
-        size = jnp.max(jnp.abs(dx) / (atol + rtol * jnp.abs(x)))
-        small = size < 1.0
+        small = jnp.max(jnp.abs(dx) / (atol + rtol * jnp.abs(x))) < 1.0
         newton = phase == 0
-        done_newton = newton & small & dense & finite & shot.integrated
+        done_newton = newton & small & finite & shot.integrated
         z0 = shooting.state(x, fixed_values)
         new_ks = shorter_period(shot.states, z0, shooting.flow.vector_field(0.0, z0, args),
                                 tries)
@@ -245,7 +233,7 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
         # converged: the iterate plus its last step, with the iterate's states
         shot = eqx.tree_at(lambda s: (s.x, s.num_steps, s.converged), shot,
                            (jnp.where(done_newton, x + dx, x), n, done_newton | trial_ok))
-        take = (newton & (dense | ~(finite & shot.integrated))) | trial_ok  # or a failure
+        take = newton | trial_ok
         kept = jax.tree.map(lambda a, b: jnp.where(take, a, b), shot, kept)
         i = jnp.where(done_newton, 0, jnp.where(phase == 1, i + 1, i))
         more = (i < tries) & (ks[jnp.minimum(i, tries - 1)] > 1)
@@ -256,12 +244,9 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
         base = jnp.where(done_newton, x, kept.x)
         trial = base.at[-1].divide(ks[jnp.minimum(i, tries - 1)])
         x = jnp.where(newton & ~done_newton, x + dx, jnp.where(next_phase == 1, trial, x))
-        # the next iteration forms the matrix after a slow or a converged chord step
-        dense_next = small | (size > contraction * prev)
-        return (x, n + (newton & ~done_newton), next_phase, ks, i, kept, inverse,
-                dense_next, size)
+        return x, n + (newton & ~done_newton), next_phase, ks, i, kept
 
-    kept = jax.lax.while_loop(cond, body, init)[5]
+    *_, kept = jax.lax.while_loop(cond, body, init)
     return kept
 
 
