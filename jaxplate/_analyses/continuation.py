@@ -11,9 +11,9 @@ Methods*, 1990, ch. 2 and 9; Doedel, *AUTO* notes, sec. 2):
   whose Jacobian `[[F_u, F_p], [t^T]]` stays regular at folds, so folds are passed
   through; its matrix is the last point's (formed for its tangent), so a step costs
   one Jacobian and a few residuals;
-- step control: a step is rejected (and `ds` halved) when the corrector fails or
-  the tangent turns by more than `max_turn`; after a corrector that converged in
-  few Newton steps `ds` grows, up to `ds_max`. Below `ds_min` the continuation
+- step control: a step is rejected (and `ds` halved) when the corrector fails,
+  moves the point by more than `ds`, or the tangent turns by more than `max_turn`;
+  after a corrector that converged in few iterations `ds` grows, up to `ds_max`. Below `ds_min` the continuation
   stops (`RESULTS.step_size_too_small`); a step past `[p_min, p_max]` is replaced
   by the point on the bound (`RESULTS.left_parameter_range`); at `max_points`
   points it stops with `RESULTS.max_steps_reached`.
@@ -352,7 +352,8 @@ class PseudoArclength(eqx.Module):
                                                 state.jac,
                                                 jnp.asarray(self.contraction, x.dtype))
         ty, det, jac, counts = branch_tangent(self, problem, y, t, args)
-        ok = ok & (ty @ t >= math.cos(self.max_turn))
+        # a corrector that moved farther than the step has jumped to another branch
+        ok = ok & (ty @ t >= math.cos(self.max_turn)) & (jnp.linalg.norm(y - guess) <= ds)
         outside = ok & ~to_bound & ((y[-1] > limits.p_max) | (y[-1] < limits.p_min))
         accept = ok & ~outside
         rejected = ~ok
