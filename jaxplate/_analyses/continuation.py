@@ -13,10 +13,11 @@ Methods*, 1990, ch. 2 and 9; Doedel, *AUTO* notes, sec. 2):
   one Jacobian and a few residuals;
 - step control: a step is rejected (and `ds` halved) when the corrector fails,
   moves the point by more than `ds`, or the tangent turns by more than `max_turn`;
-  after a corrector that converged in few iterations `ds` grows, up to `ds_max`. Below `ds_min` the continuation
-  stops (`RESULTS.step_size_too_small`); a step past `[p_min, p_max]` is replaced
-  by the point on the bound (`RESULTS.left_parameter_range`); at `max_points`
-  points it stops with `RESULTS.max_steps_reached`.
+  after a corrector that converged in few iterations `ds` grows, up to `ds_max`.
+  Below `ds_min` the continuation stops (`RESULTS.step_size_too_small`); a step
+  past `[p_min, p_max]` is replaced by the point on the bound
+  (`RESULTS.left_parameter_range`); at `max_points` points it stops with
+  `RESULTS.max_steps_reached`.
 
 Events between consecutive points come from test functions (Allgower & Georg,
 sec. 8.1; Govaerts 2000, sec. 3.1): a fold where the tangent's `p` component
@@ -42,7 +43,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
 from .. import _program_store
