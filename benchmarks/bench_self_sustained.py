@@ -39,6 +39,7 @@ recorded JSON; --modes=N: the N x N panel only; --undamped: no structural dampin
 
 import json
 import os
+import re
 import sys
 import time
 
@@ -442,8 +443,31 @@ def write(out, r1, r2, r3):
     for r in r3:
         lines.append(f"| {r['modes']} | {r['states']} | {r['lambda_cr']:.6g} | "
                      f"{r['first_cycle_s_cold']:.1f} | {1e3 * r['cycle_s_warm']:.1f} |")
-    (out / "self_sustained.md").write_text("\n".join(lines) + "\n")
-    print(f"wrote {out / 'self_sustained.md'}")
+    path = out / "self_sustained.md"
+    text = "\n".join(lines) + "\n"
+    path.write_text(keep_other_sections(path.read_text() if path.exists() else "", text))
+    print(f"wrote {path}")
+
+
+def _blocks(text):
+    """`[(heading, block)]`: the text split before each `##`/`###` heading line."""
+    parts = re.split(r"(?m)^(?=###? )", text)
+    return [(b.splitlines()[0] if b.startswith("#") else "", b) for b in parts]
+
+
+def keep_other_sections(old: str, new: str) -> str:
+    """`new` with the sections of `old` whose heading `new` lacks (a hand-written
+    diagnosis, the gradients `bench_manifold_gradients.py` records), each put back
+    after the section it followed in `old` (at the end when that one is gone)."""
+    out, have = _blocks(new), {h for h, _ in _blocks(new)}
+    prev = ""
+    for head, block in _blocks(old):
+        if head and head not in have:
+            at = next((i + 1 for i, (h, _) in enumerate(out) if h == prev), len(out))
+            out.insert(at, (head, block.rstrip("\n") + "\n\n"))
+            have.add(head)
+        prev = head
+    return "".join(b for _, b in out).rstrip("\n") + "\n"
 
 
 def seed_mode_part(rom, cycles, lam_c, orders=(3, 5, 7)):
