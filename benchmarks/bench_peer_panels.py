@@ -71,7 +71,6 @@ Run: python benchmarks/bench_peer_panels.py [--record]   (about 3-4 minutes on
 import json
 import math
 import os
-import pathlib
 import platform
 import subprocess
 import sys
@@ -644,13 +643,12 @@ def cold_main():
     baseline alternating in each of `--repeats` rounds (minimum reported), beside
     panels' first lean and first documented-route (`structsolve.freq`) results.
     Writes `peer_panels_cold.json` and `.md`."""
-    from _output import output_dir
+    from _output import RESULTS, output_dir
 
     out = output_dir()
     repeats = int(sys.argv[sys.argv.index("--repeats") + 1]) if "--repeats" in sys.argv else 2
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    rows = json.loads((pathlib.Path(here) / "benchmarks" / "results" / "peer_panels.json")
-                      .read_text())["rows"]
+    rows = json.loads((RESULTS / "peer_panels.json").read_text())["rows"]
     trees = {"this": here, "baseline": BASELINE}
     cases = [(r["plate"], r["target"], [r["a"], r["b"], r["jaxplate_nx"] + 1,
                                         PLATES[r["plate"]]["lam_hi"], "piston"],
