@@ -80,7 +80,8 @@ def test_importing_jaxplate_leaves_equinox_raising():
 def test_compile_bound_commands_use_the_older_cpu_emitters(monkeypatch):
     # The console script's XLA_FLAGS: the flags are added for compile-bound commands
     # on a jaxlib known to have them, and never otherwise (an unknown XLA flag aborts).
-    from jaxplate._app.cli import _jaxlib_version, light_xla_flags
+    from jaxplate._app.cli import light_xla_flags
+    from jaxplate._xla_flags import jaxlib_version
 
     flag = "--xla_cpu_use_fusion_emitters=false"
     split = "--xla_cpu_parallel_codegen_split_count=1"
@@ -101,4 +102,4 @@ def test_compile_bound_commands_use_the_older_cpu_emitters(monkeypatch):
     assert light_xla_flags("run", "", (0, 10, 2)) == ""
     import jaxlib
 
-    assert _jaxlib_version() == tuple(int(x) for x in jaxlib.__version__.split(".")[:3])
+    assert jaxlib_version() == tuple(int(x) for x in jaxlib.__version__.split(".")[:3])

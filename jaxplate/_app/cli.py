@@ -11,7 +11,7 @@ import threading
 import time
 import warnings
 
-from .._xla_flags import jaxlib_version as _jaxlib_version
+from .._xla_flags import jaxlib_version
 from .._xla_flags import with_flag
 
 WATER_SOUND_SPEED = 1480.0  # m/s
@@ -791,7 +791,7 @@ def entry() -> None:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     command = sys.argv[1] if len(sys.argv) > 1 else ""
     os.environ["XLA_FLAGS"] = light_xla_flags(command, os.environ.get("XLA_FLAGS", ""),
-                                              _jaxlib_version())
+                                              jaxlib_version())
     gc.disable()
     code = main()
     sys.stdout.flush()
