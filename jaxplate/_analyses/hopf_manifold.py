@@ -27,6 +27,7 @@ Bifurcation Theory*, sec. 8.7): `R_(2,1,0)` is `c1` (`first_lyapunov_coefficient
 
 import collections
 import functools
+import heapq
 import itertools
 import math
 from collections.abc import Callable, Sequence
@@ -407,17 +408,24 @@ def basis_values(y, levels):
     return jnp.concatenate(vals, axis=1)
 
 
-def _field_jacobian(y, coef, basis):
-    """The reduced dynamics `(Re, Im) R_+` and its Jacobian in `(Re a, Im a)`, at the
-    points `y` `(S, 2 r)`, for the basis coefficients `coef` `(B, r)`: `(S, 2 r)`,
-    `(S, 2 r, 2 r)`."""
-    levels, m, down = basis
-    (size, d), r = m.shape, y.shape[1] // 2
-    # d(p^m_b)/dp_j = m_bj p^(m_b - e_j): the derivatives' coefficients on the basis
-    # (a scatter of the coefficients), then one product with the basis values.
+def with_derivatives(coef, basis):
+    """`[coef, dcoef]` `(B, r + 2 r r)`: the basis coefficients `coef` `(B, r)` of the
+    reduced dynamics and those of its derivatives in `p` (`_field_jacobian`)."""
+    _, m, down = basis
+    (size, d), r = m.shape, coef.shape[1]
+    # d(p^m_b)/dp_j = m_bj p^(m_b - e_j): a scatter of the coefficients on the basis.
     dcoef = jnp.zeros((size, d, r), coef.dtype).at[down, jnp.arange(d)[None, :]].add(
         m[:, :, None] * coef[:, None, :])
-    both = basis_values(y, levels) @ jnp.concatenate([coef, dcoef.reshape(size, d * r)], 1)
+    return jnp.concatenate([coef, dcoef.reshape(size, d * r)], 1)
+
+
+def _field_jacobian(y, coefs, basis):
+    """The reduced dynamics `(Re, Im) R_+` and its Jacobian in `(Re a, Im a)`, at the
+    points `y` `(S, 2 r)`, for the basis coefficients and their derivatives' `coefs`
+    (`with_derivatives`): `(S, 2 r)`, `(S, 2 r, 2 r)`; one product with the basis
+    values."""
+    d, r = y.shape[1], y.shape[1] // 2
+    both = basis_values(y, basis[0]) @ coefs
     g, dg = both[:, :r], both[:, r:].reshape(-1, d, r).transpose(0, 2, 1)  # (S, r, 2 r)
     dre, dim = dg[..., :r] + dg[..., r:], 1j * (dg[..., :r] - dg[..., r:])
     jac = jnp.concatenate([jnp.concatenate([dre.real, dim.real], axis=2),
@@ -458,12 +466,12 @@ class _ReducedField(eqx.Module):
         return jnp.concatenate([d.real, d.imag])
 
 
-def collocation_step(y, w, coef, basis, phase):
+def collocation_step(y, w, coefs, basis, phase):
     """The Newton step `(dy, dw)` (flat) of the Fourier collocation of the reduced
-    dynamics at `(y, w)` (`_collocate`)."""
+    dynamics at `(y, w)` (`_collocate`; `coefs` from `with_derivatives`)."""
     num, dim = y.shape
     d = jnp.asarray(_differentiation(num))
-    f, jac = _field_jacobian(y, coef, basis)
+    f, jac = _field_jacobian(y, coefs, basis)
     big = w * jnp.kron(d, jnp.eye(dim)) - (  # minus the block diagonal of jac
         jnp.eye(num)[:, None, :, None] * jac[:, :, None, :]).reshape(num * dim, -1)
     row = jnp.zeros(num * dim + 1).at[phase].set(1.0)
@@ -478,12 +486,13 @@ def _collocate(x, om, mu, coef, basis, phase):
     """Newton on the Fourier collocation of the reduced dynamics: `x` `(M, 2 r)`, the
     real master coordinates `(Re a, Im a)` at `M` equal steps of the phase, `om` the
     frequency, with `x[0, phase] = 0` (the section), for the reduced dynamics of basis
-    coefficients `coef` (`_field_jacobian`). Returns `(x, om, converged)`."""
+    coefficients `coef` (`with_derivatives`). Returns `(x, om, converged)`."""
     num, dim = x.shape
+    coefs = with_derivatives(coef, basis)  # once: constant over the iterations
 
     def step(state):
         y, w, _, it, last = state
-        dz = collocation_step(y, w, coef, basis, phase)
+        dz = collocation_step(y, w, coefs, basis, phase)
         y, w, size = y + dz[:-1].reshape(num, dim), w + dz[-1], jnp.linalg.norm(dz)
         # Converging quadratically (contracting), a step of 1e-6 leaves an error of
         # about 1e-13: no further step.
@@ -564,8 +573,7 @@ class _Solved:
         rc, _, basis, _ = self.arrays[order]
         done = self.cycles[order]
         if done:
-            near = sorted(done, key=lambda c: abs(c[0] - lam))[:2]
-            (lam0, x0, om0), near = near[0], near[1:]
+            (lam0, x0, om0), *near = _nearest(done, lam)
         else:
             m, r = self.manifold, len(self.manifold.eigenvalues)
             start = m._cycles(lam, order)[0]
@@ -611,7 +619,7 @@ class _Solved:
         arrays = self.arrays[order]
         done = self.cycles[order]
         if done:
-            near = sorted(done, key=lambda c: abs(c[0] - lam))[:2]
+            near = _nearest(done, lam)
             guess, om1 = self.predict(*near[0], near[1:], lam)
             x, om, ok, top = _predict_deflection(
                 guess, np.float64(om1), np.float64(lam - self.lambda_cr), arrays, self.phase)
@@ -625,6 +633,18 @@ class _Solved:
         _, wc, basis, grid = arrays
         return float(_largest_deflection(sol[0], combine(sol[2], wc), basis[0], grid)
                      ) * self.length
+
+
+def _nearest(done, lam):
+    """The two cycles of `done` `[(lam, x, Omega)]` (one if it has one) nearest `lam`."""
+    return heapq.nsmallest(2, done, key=lambda c: abs(c[0] - lam))
+
+
+def _each(lam, fn):
+    """`fn` of each `lambda` (an array like `lam`, or a scalar for a scalar)."""
+    lams = np.atleast_1d(np.asarray(lam, float))
+    out = np.array([fn(lm) for lm in lams])
+    return out if np.ndim(lam) else out[0]
 
 
 def _monomials(p, ex, mu):
@@ -801,7 +821,7 @@ class HopfManifold(eqx.Module):
             mult = np.exp(np.linalg.eigvals(jac[:, :2 * r]) * 2 * np.pi / om)
             t = np.linspace(0.0, 2 * np.pi, num, endpoint=False)
             return a0[None, :] * np.exp(1j * t)[:, None], mu, om, mult
-        sol = self._solved().cycle(lam, order)
+        sol = self._ready.cycle(lam, order)
         if sol is None:
             return None
         x, om, mu = sol
@@ -815,11 +835,6 @@ class HopfManifold(eqx.Module):
             mult = np.asarray(orbit.floquet_multipliers)
         return _resample(x[:, :r] + 1j * x[:, r:], num), mu, om, mult
 
-    def _each(self, lam, fn):
-        lams = np.atleast_1d(np.asarray(lam, float))
-        out = np.array([fn(lm) for lm in lams])
-        return out if np.ndim(lam) else out[0]
-
     def _on_cycles(self, lam, order, num: int, fn):
         """`fn(orbit, lambda)` of the cycle (`_orbit`) at each `lambda`, NaN without one."""
 
@@ -827,7 +842,7 @@ class HopfManifold(eqx.Module):
             o = self._orbit(lm, order, num)
             return np.nan if o is None else fn(o, lm)
 
-        return self._each(lam, one)
+        return _each(lam, one)
 
     def amplitude(self, lam, order=None) -> np.ndarray:
         """Largest `|a|` over the cycle in the master coordinates at each `lambda`
@@ -862,7 +877,9 @@ class HopfManifold(eqx.Module):
         o = self._orbit(float(lam), order, 8)
         return self._states((fraction * o[0][:1], o[1]), order)[0]
 
-    def _solved(self):
+    @property
+    def _ready(self) -> _Solved:
+        """`solved`, set up on first use (a property: no bound method per prediction)."""
         if self.solved.manifold is None:
             self.solved.setup(self)
         return self.solved
@@ -871,7 +888,7 @@ class HopfManifold(eqx.Module):
         """Largest `|w|` (m) over the plate (41 x 41 grid) and the cycle at each
         `lambda`."""
         if self.style == "graph":
-            return self._each(lam, lambda lm: self._solved().max_deflection(lm, order))
+            return _each(lam, functools.partial(self._ready.max_deflection, order=order))
         grid, h = deflection_grid(self.rom.linear.modes), float(self.rom.length)
         return self._on_cycles(lam, order, 512, lambda o, _: np.abs(
             self._states(o, order)[:, :self.rom.size] @ grid.T).max() * h)

@@ -33,6 +33,7 @@ from .hopf_manifold import (
     power_arrays,
     reduced_system,
     solve_sylvester,
+    with_derivatives,
 )
 from .normal_form import hopf_parameter
 
@@ -196,7 +197,8 @@ def manifold_amplitude_function(
                    for terms, ex in ((par["W"], m0.exponents), (par["R"], m0.reduced_exponents)))
         rc, wc = power_arrays(m0, order, rcf, cf, solved.onehots)
         mu = lam_c * ((speed / vh) ** 2 - 1.0)
-        dz = collocation_step(h["x"], h["om"], combine(mu, rc), basis, solved.phase)
+        dz = collocation_step(h["x"], h["om"], with_derivatives(combine(mu, rc), basis),
+                              basis, solved.phase)
         x = h["x"] + dz[:-1].reshape(h["x"].shape)
         y = _interpolate(h["t"], x.shape[0]) @ x
         q = jnp.real(basis_values(y[None], basis[0]) @ combine(mu, wc))[0, cache["mode"]]
