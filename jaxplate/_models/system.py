@@ -16,6 +16,9 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Complex, Float
 
+from .. import _program_store
+from .linear import host_real
+
 
 class AbstractSystem(eqx.Module):
     """`Mh q'' + Ch(V) q' + Kh(V) q + Nh(q) = 0` (module docstring).
@@ -83,18 +86,23 @@ class AbstractSystem(eqx.Module):
         """Eigenvalues (1/s) of the linearisation, `z ~ exp(lambda t)`, solved in the
         nondimensional time (which balances the matrix). Not differentiable (LAPACK
         `geev`): critical speeds have their own defining systems. `speed` is checked
-        finite at run time (`eqx.error_if`)."""
-        return self.time_scale * jnp.linalg.eigvals(self._frozen_linearisation(speed, state))
+        finite at run time (`eqx.error_if`). One compiled program."""
+        return _spectrum(self, host_real(speed), state, False)
 
     def eigenpairs(self, speed, state=None
                    ) -> tuple[Complex[Array, " 2n"], Complex[Array, "2n 2n"]]:
         """Eigenvalues (1/s) and eigenvectors (columns, nondimensional state `z`);
         `speed` checked as in `eigenvalues`."""
-        lam, vec = jnp.linalg.eig(self._frozen_linearisation(speed, state))
-        return self.time_scale * lam, vec
+        return _spectrum(self, host_real(speed), state, True)
 
-    def _frozen_linearisation(self, speed, state):
-        speed = jnp.asarray(speed)
-        speed = eqx.error_if(speed, ~jnp.isfinite(speed),
-                             "the flow speed must be finite (got NaN or inf), m/s.")
-        return jax.lax.stop_gradient(self.linearisation(speed, state))
+
+@_program_store.stored
+def _spectrum(system: AbstractSystem, speed, state, vectors: bool):
+    """`AbstractSystem.eigenvalues`, or with `vectors` `eigenpairs`."""
+    speed = eqx.error_if(jnp.asarray(speed), ~jnp.isfinite(speed),
+                         "the flow speed must be finite (got NaN or inf), m/s.")
+    matrix = jax.lax.stop_gradient(system.linearisation(speed, state))
+    if not vectors:
+        return system.time_scale * jnp.linalg.eigvals(matrix)
+    lam, vec = jnp.linalg.eig(matrix)
+    return system.time_scale * lam, vec
