@@ -39,7 +39,7 @@ import jax.scipy.linalg
 import numpy as np
 
 from .. import _program_store
-from .._physics.basis import deflection_grid
+from .._physics.basis import deflection_grid, max_deflection
 from .._solution import result_name
 from .critical import CriticalPoint
 from .normal_form import complex_multilinear, crossing_index, derivative, hopf_parameter
@@ -889,9 +889,9 @@ class HopfManifold(eqx.Module):
         `lambda`."""
         if self.style == "graph":
             return _each(lam, functools.partial(self._ready.max_deflection, order=order))
-        grid, h = deflection_grid(self.rom.linear.modes), float(self.rom.length)
-        return self._on_cycles(lam, order, 512, lambda o, _: np.abs(
-            self._states(o, order)[:, :self.rom.size] @ grid.T).max() * h)
+        modes, h = self.rom.linear.modes, float(self.rom.length)
+        return self._on_cycles(lam, order, 512, lambda o, _: max_deflection(
+            self._states(o, order)[:, :self.rom.size], modes).max() * h)
 
     def cycle_guess(self, lam, order=None) -> tuple[np.ndarray, float]:
         """`(states, period)` (nondimensional) over the predicted cycle at `lambda`: a

@@ -6,6 +6,8 @@ given as `modes = (nx, ny)` or `modes = n` for `n x n`. Modes are flattened with
 matrices is a Kronecker product `kron(X, Y)`; a square set keeps the same order.
 """
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -142,18 +144,29 @@ def derivative_matrix(a, b, rows, cols) -> Float[Array, "rows cols"]:
     return jnp.kron(bx, sine_gram(ry, cy, b))
 
 
+@functools.cache
+def _sines(count: int, points: int) -> np.ndarray:
+    """`sin(i pi t)`, `i = 1..count`, at `points` equal steps of `t` in `[0, 1]`."""
+    t = np.linspace(0.0, 1.0, points)
+    out = np.sin(np.pi * np.outer(t, np.arange(1, count + 1)))
+    out.flags.writeable = False
+    return out
+
+
 def deflection_grid(modes, points: int = 41):
     """`psi_(i,j)` on a `points x points` grid of the unit square, `(points^2, N)`;
     `modes` is `n` (`n x n`) or `(nx, ny)`, `N = nx ny` in the basis order."""
     nx, ny = mode_shape(modes)
-    t = np.linspace(0.0, 1.0, points)
-    sx = np.sin(np.pi * np.outer(t, np.arange(1, nx + 1)))
-    sy = np.sin(np.pi * np.outer(t, np.arange(1, ny + 1)))
+    sx, sy = _sines(nx, points), _sines(ny, points)
     return np.einsum("xi,yj->xyij", sx, sy).reshape(points * points, nx * ny)
 
 
 def max_deflection(theta, modes) -> np.ndarray:
     """Largest `|w|` (m) on a 41 x 41 grid of the plate for modal amplitudes `theta`
-    (m, `(..., nx ny)`; `modes` is `n` or `(nx, ny)`, as `LinearModel.modes`)."""
+    (m, `(..., nx ny)`; `modes` is `n` or `(nx, ny)`, as `LinearModel.modes`): the
+    grid of `deflection_grid`, by its two sine factors, with no second grid-sized
+    array (the pages of a fresh one can cost more than the arithmetic)."""
     theta = np.asarray(theta, dtype=float)
-    return np.max(np.abs(theta @ deflection_grid(modes).T), axis=-1)
+    nx, ny = mode_shape(modes)
+    w = _sines(nx, 41) @ theta.reshape(theta.shape[:-1] + (nx, ny)) @ _sines(ny, 41).T
+    return np.max(np.abs(w, out=w), axis=(-2, -1))
