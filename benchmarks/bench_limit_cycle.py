@@ -16,11 +16,15 @@ with 2 x 2 modes (the README's), (6, 1) and (12, 1) modes.
 
 Errors are of the largest deflection, against `limit_cycle` with its defaults.
 Each method runs in a fresh process: its first call is the cold time (after the
-model and its Hopf point are built), the warm time is the least of 3 repeats.
+model and its Hopf point are built), the warm time is the least of 3 repeats. The
+whole set of processes runs `--rounds` times (default 2), alternating, and each time
+is the least over the rounds: this VM's speed drifts by up to 2x for minutes at a
+time, which one process does not see through.
 `limit_cycle` of a baseline checkout (`--base PATH`, named by its commit) runs in the
 same way, in the same run.
 
 Run: python benchmarks/bench_limit_cycle.py [--record] [--base /tmp/jp_base_c342ea2]
+[--rounds 2]
 """
 
 import json
@@ -112,6 +116,22 @@ def launch(path, case, method):
     return row
 
 
+def least(found):
+    """One row per `(case, method)`: the least warm and cold times over its runs (the
+    other fields of the run with the least warm time)."""
+    out = {}
+    for r in found:
+        if "error" in r:
+            continue
+        key = (r["case"], r["method"])
+        best = out.setdefault(key, dict(r))
+        if r["warm_s"] < best["warm_s"]:
+            out[key] = dict(r, cold_s=min(r["cold_s"], best["cold_s"]))
+        else:
+            best["cold_s"] = min(r["cold_s"], best["cold_s"])
+    return list(out.values())
+
+
 def main():
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     from _output import output_dir
@@ -121,18 +141,21 @@ def main():
     base = sys.argv[sys.argv.index("--base") + 1] if "--base" in sys.argv else None
     commit = base and subprocess.run(["git", "-C", base, "rev-parse", "--short", "HEAD"],
                                      capture_output=True, text=True).stdout.strip()
+    rounds = int(sys.argv[sys.argv.index("--rounds") + 1]) if "--rounds" in sys.argv else 2
     load = os.getloadavg()
-    rows = {"new": [], "base": []}
-    for case in ("2x2", "(6,1)", "(12,1)"):
-        for method in ("brute", "lc", "lc_1e4"):
-            rows["new"].append(launch(here, case, method))
-        if base:
-            rows["base"].append(launch(base, case, "lc"))
-    for case in ("(6,1)", "(12,1)", "(12,3)"):
-        rows["new"].append(launch(here, case, "step"))
-        if base:
-            rows["base"].append(launch(base, case, "step"))
+    runs = {"new": [], "base": []}
+    for _ in range(rounds):
+        for case in ("2x2", "(6,1)", "(12,1)"):
+            for method in ("brute", "lc", "lc_1e4"):
+                runs["new"].append(launch(here, case, method))
+            if base:
+                runs["base"].append(launch(base, case, "lc"))
+        for case in ("(6,1)", "(12,1)", "(12,3)"):
+            runs["new"].append(launch(here, case, "step"))
+            if base:
+                runs["base"].append(launch(base, case, "step"))
     load = [round(a, 2) for a in load] + [round(a, 2) for a in os.getloadavg()]
+    rows = {code: least(found) for code, found in runs.items()}
 
     def find(code, case, method):
         return next((r for r in rows[code] if r["case"] == case and r["method"] == method
@@ -141,7 +164,8 @@ def main():
     lines = ["# Limit cycles against brute force", "",
              f"Load average (1, 5, 15 min) at the start and the end: {load[:3]}, {load[3:]};"
              " one BLAS thread; CPU.", "",
-             "Warm: least of 3 repeats; cold: the first call in a fresh process (after the "
+             f"Warm: least of 3 repeats in each of {rounds} alternating rounds of fresh "
+             "processes; cold: the least first call in a fresh process (after the "
              "model and its Hopf point). Error: largest deflection against `limit_cycle` "
              "with its defaults. Speed-up: brute force time over `limit_cycle` time.", "",
              "| modes | method | warm s | cold s | error | periods integrated | speed-up warm "
@@ -169,7 +193,8 @@ def main():
     text = "\n".join(lines) + "\n"
     print(text)
     (out / "limit_cycle.md").write_text(text)
-    (out / "limit_cycle.json").write_text(json.dumps({"load": load, "rows": rows}, indent=1))
+    (out / "limit_cycle.json").write_text(json.dumps({"load": load, "rows": rows, "runs": runs},
+                                                     indent=1))
 
 
 if __name__ == "__main__":
