@@ -21,9 +21,10 @@ lambda_2 = 9 pi^4 (5 + 2 r^2)/16, r = a/b, and its coalescence frequency):
   with the plate traced. Under jit there is no host-side onset check; the point
   is checked once outside the timing (converged, equal to the host route's
   verified point to 1e-9).
-- jaxplate, host: the same two calls eagerly, as the README shows them (Newton
-  steps driven from Python with the residual history, then the default host-side
-  onset verification: eigenvalues either side of the point).
+- jaxplate, host: the same two calls as the README shows them, not under a jit of
+  the caller's: the model's compiled pieces, then `solve_critical_point`'s one
+  compiled program (Newton with its residual history, and the default onset check:
+  eigenvalues either side of the point), dispatched from Python.
 - jaxplate, map: the README's route, `critical_points(model, V(lambda_hi),
   num=41)` (eigenvalue sweep to lambda_hi = 1500 / 3000, then Newton); shown for
   reference.
@@ -573,8 +574,9 @@ def markdown(r):
     lines += [
         "",
         "jit: the whole solve (model + Newton) compiled by `equinox.filter_jit`, plate "
-        "traced; host: the default eager `solve_critical_point` (Newton steps from "
-        "Python, onset verified on the host); map: `critical_points(num=41)`. panels "
+        "traced; host: the same calls outside a jit (`linear_model`'s compiled pieces, "
+        "then `solve_critical_point`'s one program with the onset check); map: "
+        "`critical_points(num=41)`. panels "
         "lean: its matrices, w block, dense `eigvals` per bisection step; panels "
         "freq(): its documented `structsolve.freq` on all 3 m n dofs. Ratios are "
         "panels time / jaxplate time (> 1: jaxplate faster). jaxplate's compile "
