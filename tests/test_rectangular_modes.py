@@ -338,3 +338,23 @@ def test_mismatched_terms_refused():
     terms = jp.vonkarman_terms(PLATE, (3, 2))
     with pytest.raises(ValueError, match=r"\(6,\) or \(3, 2\)"):
         terms(np.zeros((2, 3)))
+
+
+@pytest.mark.parametrize("modes", [2, (6, 1), (3, 2), (12, 3)])
+def test_max_deflection_is_the_largest_modal_sum_on_the_grid(modes):
+    # against the deflection w(x, y) = sum_ij theta_ij sin(i pi x) sin(j pi y) summed
+    # directly at every point of the 41 x 41 grid (the unit square)
+    nx, ny = mode_shape(modes)
+    rng = np.random.default_rng(3)
+    theta = rng.standard_normal((5, 2, nx * ny))
+    theta[1, 0] = np.nan  # no cycle there: NaN, and no warning (warnings are errors)
+    t = np.linspace(0.0, 1.0, 41)
+    i, j = np.arange(1, nx + 1), np.arange(1, ny + 1)
+    w = sum(theta[..., a * ny + b, None, None]
+            * np.sin(np.pi * i[a] * t)[:, None] * np.sin(np.pi * j[b] * t)[None, :]
+            for a in range(nx) for b in range(ny))
+    want = np.abs(w).max(axis=(-2, -1))
+    got = max_deflection(theta, modes)
+    assert got.shape == (5, 2) and np.isnan(got[1, 0]) and np.isnan(want[1, 0])
+    np.testing.assert_allclose(got, want, rtol=1e-13)
+    assert max_deflection(theta[0, 1], modes) == pytest.approx(want[0, 1], rel=1e-13)

@@ -168,5 +168,6 @@ def max_deflection(theta, modes) -> np.ndarray:
     array (the pages of a fresh one can cost more than the arithmetic)."""
     theta = np.asarray(theta, dtype=float)
     nx, ny = mode_shape(modes)
-    w = _sines(nx, 41) @ theta.reshape(theta.shape[:-1] + (nx, ny)) @ _sines(ny, 41).T
+    with np.errstate(invalid="ignore"):  # NaN amplitudes (no cycle): NaN, as before
+        w = _sines(nx, 41) @ theta.reshape(theta.shape[:-1] + (nx, ny)) @ _sines(ny, 41).T
     return np.max(np.abs(w, out=w), axis=(-2, -1))
