@@ -15,6 +15,7 @@ import functools
 import inspect
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -136,6 +137,14 @@ def result_name(item) -> str:
         if int(np.asarray(it._value)) == value:
             return name
     raise ValueError(f"not a RESULTS item: {item!r}")
+
+
+def is_successful(item):
+    """`item == RESULTS.successful` (a boolean array), compared on the host for a
+    concrete item: no program is compiled for it."""
+    if any(isinstance(v, jax.core.Tracer) for v in jax.tree.leaves(item)):
+        return item == RESULTS.successful
+    return jax.device_put(np.asarray(item._value) == np.asarray(RESULTS.successful._value))
 
 
 def result_message(item) -> str:

@@ -32,7 +32,7 @@ COMPILED = {
     "_structure", "_unit_matrix", "_eliminate", "_divergence_modes",
     "_natural_frequencies", "_sorted_dry_frequencies", "_compiled_reference_frequency",
     "_compiled_dynamic_pressure", "_mass_ratio", "_dense_build", "_scales", "_mass",
-    "_damping", "_stiffness", "_nonlinear_force",
+    "_damping", "_stiffness", "_nonlinear_force", "_spectrum",
 }
 
 # In a fresh process (nothing compiled yet, so every program is lowered once and
@@ -40,7 +40,7 @@ COMPILED = {
 # the seed design's models and reading their results, then those lowered by the same
 # reads at other speeds.
 SCRIPT = textwrap.dedent(
-    f"""
+    """
     import json
     import jax
     jax.config.update("jax_enable_x64", True)
@@ -57,35 +57,51 @@ SCRIPT = textwrap.dedent(
     import jaxplate as jp
 
     def reads(model, rom, speed):
-        return [
-            model.divergence_speeds(), model.divergence_modes()[1],
+        out = [
             model.natural_frequencies(), model.dry_frequencies(),
             model.reference_frequency, model.dynamic_pressure_parameter(speed),
             model.mass_ratio(), rom.mass(), rom.damping(speed), rom.stiffness(speed),
-            rom.nonlinear_force(np.linspace(0.1, 0.4, {NS * NS})),
+            rom.nonlinear_force(np.linspace(0.1, 0.4, NS * NS)), rom.eigenvalues(speed),
         ]
+        if model.conservative:
+            return out + [model.divergence_speeds(), model.divergence_modes()[1]]
+        air = model.fluid  # piston theory's closed forms, as a user calls them
+        return out + [air.speed_for_lambda(model.plate, 500.0),
+                      air.dynamic_pressure_parameter(model.plate, speed), air.mass_ratio(plate)]
 
-    design = jp.Design(plate=jp.Plate(h=0.02), fluid=jp.PotentialFlow(circulation_modes=6))
-    model = jp.build(design, {NS})
-    rom = jp.build(design, {NS}, nonlinear=True)
+    NS = {ns}
+    plate = {plate}
+    design = jp.Design(plate=plate, fluid={fluid})
+    model = jp.build(design, NS)
+    rom = jp.build(design, NS, nonlinear=True)
     jax.block_until_ready(reads(model, rom, 300.0))
     first = list(names)
     jax.block_until_ready(reads(model, rom, 250.0) + reads(model, rom, 412.5))
-    print(json.dumps({{"first": first, "again": names[len(first):]}}))
+    print(json.dumps({"first": first, "again": names[len(first):]}))
     """
 )
 
 
-@pytest.fixture(scope="module")
-def lowered():
+# The seed design in water, and an aluminium panel under piston theory.
+DESIGNS = {
+    "water": ("jp.Plate(h=0.02)", "jp.PotentialFlow(circulation_modes=6)"),
+    "piston": ("jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)",
+               "jp.PistonTheory(mach=2.0, rho=0.54)"),
+}
+
+
+@pytest.fixture(scope="module", params=sorted(DESIGNS))
+def lowered(request):
     env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
     env["JAXPLATE_NO_CACHE"] = "1"
-    out = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
+    plate, fluid = DESIGNS[request.param]
+    script = SCRIPT.replace("{ns}", str(NS)).replace("{plate}", plate).replace("{fluid}", fluid)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                          env=env, timeout=300, check=True)
     data = json.loads(out.stdout.strip().splitlines()[-1])
     # The count is not vacuous: JAX reported the programs it lowered.
     assert data["first"], "jax.monitoring reported no lowered program"
-    return data
+    return dict(data, design=request.param)
 
 
 def test_building_and_reading_a_concrete_model_dispatches_nothing_eagerly(lowered):
@@ -94,7 +110,9 @@ def test_building_and_reading_a_concrete_model_dispatches_nothing_eagerly(lowere
     assert set(lowered["first"]) <= COMPILED, set(lowered["first"]) - COMPILED
     assert len(lowered["first"]) == len(set(lowered["first"]))
     # The reads really ran compiled code (the hook sees programs).
-    assert {"_eliminate", "_divergence_modes", "_stiffness"} <= set(lowered["first"])
+    ran = {"_stiffness", "_spectrum"} | (
+        {"_eliminate", "_divergence_modes"} if lowered["design"] == "water" else set())
+    assert ran <= set(lowered["first"])
 
 
 def test_a_new_speed_compiles_nothing(lowered):

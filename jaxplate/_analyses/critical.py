@@ -20,7 +20,7 @@ from jaxtyping import Array, Complex, Float
 
 from .. import _program_store
 from .._models.linear import LinearModel
-from .._solution import RESULTS, result_message, result_name
+from .._solution import RESULTS, is_successful, result_message, result_name
 from .._validation import is_concrete
 from .defining_systems import KINDS, Residual, ScaledSystem, bordered, matrix_at, newton_start
 from .eigencounts import onset_kind, unstable_counts
@@ -68,7 +68,7 @@ class CriticalPoint(eqx.Module):
     @property
     def converged(self) -> Array:
         """True where the result is `successful` (a boolean array)."""
-        return self.result == RESULTS.successful
+        return is_successful(self.result)
 
     @property
     def status(self) -> str:

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .._custom_types import as_real
+from .._custom_types import as_real, host_math
 from .._validation import (
     check_not_text,
     check_open_interval,
@@ -153,12 +153,13 @@ class Plate(AbstractPlate):
     @property
     def D(self) -> Float[Array, ""]:
         """Flexural rigidity `E h^3 / (12 (1 - nu^2))`, N m."""
-        return self.E * self.h**3 / (12.0 * (1.0 - self.nu**2))
+        return host_math(lambda xp, e, h, nu: e * (h * h * h) / (12.0 * (1.0 - nu * nu)),
+                         self.E, self.h, self.nu)
 
     @property
     def mass_per_area(self) -> Float[Array, ""]:
         """`rho h`, kg/m^2."""
-        return self.rho * self.h
+        return host_math(lambda xp, rho, h: rho * h, self.rho, self.h)
 
     def mass_matrix(self, modes) -> Float[Array, "n n"]:
         """`rho h <psi_p, psi_q> = rho h (a b / 4) I`, kg."""

@@ -16,7 +16,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ..._custom_types import as_real
+from ..._custom_types import as_real, host_math
 from ..._validation import (
     check_finite,
     check_nonnegative,
@@ -115,19 +115,20 @@ class PistonTheory(AbstractFluid):
     @property
     def beta(self) -> Float[Array, ""]:
         """`sqrt(M^2 - 1)`."""
-        return jnp.sqrt(self.mach**2 - 1.0)
+        return host_math(lambda xp, m: xp.sqrt(m * m - 1.0), self.mach)
 
     @property
     def damping_factor(self) -> Float[Array, ""]:
         """`(M^2 - 2) / (M^2 - 1)`, the factor of the `w_t / U` term."""
-        return (self.mach**2 - 2.0) / (self.mach**2 - 1.0)
+        return host_math(lambda xp, m: (m * m - 2.0) / (m * m - 1.0), self.mach)
 
     def dynamic_pressure_parameter(self, plate: AbstractPlate, speed) -> Float[Array, "..."]:
         """`lambda = 2 q_d a^3 / (beta D) = rho U^2 a^3 / (beta D)` (Dowell 1975).
 
         Per face: with `one_sided=False` the load is `2 lambda`.
         """
-        return self.rho * jnp.asarray(speed) ** 2 * plate.a**3 / (self.beta * plate.D)
+        return host_math(lambda xp, rho, u, a, beta, d: rho * xp.asarray(u) ** 2 * (a * a * a)
+                         / (beta * d), self.rho, speed, plate.a, self.beta, plate.D)
 
     def speed_for_lambda(self, plate: AbstractPlate, lam) -> Float[Array, "..."]:
         """The flow speed `U = sqrt(lambda beta D / (rho a^3))` (m/s) of a given `lambda`.
@@ -135,13 +136,16 @@ class PistonTheory(AbstractFluid):
         **Raises:** `ValueError` for a negative or non-finite `lam`.
         """
         check_nonnegative("lam", lam)
-        return jnp.sqrt(as_real(lam) * self.beta * plate.D / (self.rho * plate.a**3))
+        return host_math(lambda xp, lam, beta, d, rho, a: xp.sqrt(
+            lam * beta * d / (rho * (a * a * a))), as_real(lam), self.beta, plate.D, self.rho,
+            plate.a)
 
     def mass_ratio(self, plate: AbstractPlate) -> Float[Array, ""]:
         """`mu = rho a / (rho_p h)` (Dowell 1975); the nondimensional damping is
         `((M^2 - 2)/(M^2 - 1)) sqrt(lambda mu / beta)` in time scaled by
         `sqrt(rho_p h a^4 / D)`."""
-        return self.rho * plate.a / plate.mass_per_area
+        return host_math(lambda xp, rho, a, m: rho * a / m, self.rho, plate.a,
+                         plate.mass_per_area)
 
     def matrices(self, plate: AbstractPlate, modes) -> FluidMatrices:
         """`Kv` (skew), `Cv` (symmetric) and zero added mass; see the class docstring.
@@ -153,13 +157,17 @@ class PistonTheory(AbstractFluid):
         modes = canonical_modes(modes)
         n = mode_count(modes)
         sides = 1.0 if self.one_sided else 2.0
-        scale = sides * self.rho / self.beta
-        stiffness = scale * derivative_matrix(plate.a, plate.b, modes, modes)
-        if self.aerodynamic_damping:
-            damping = scale * self.damping_factor * overlap_matrix(plate.a, plate.b, modes, modes)
-        else:
-            damping = jnp.zeros((n, n))
+
+        def forms(xp, rho, beta, factor, derivative, overlap):
+            scale = sides * rho / beta
+            damping = scale * factor * overlap if self.aerodynamic_damping else xp.zeros((n, n))
+            return xp.zeros((n, n)), damping, scale * derivative
+
+        added_mass, damping, stiffness = host_math(
+            forms, self.rho, self.beta, self.damping_factor,
+            derivative_matrix(plate.a, plate.b, modes, modes),
+            overlap_matrix(plate.a, plate.b, modes, modes))
         return FluidMatrices(
-            added_mass=jnp.zeros((n, n)), speed_damping=damping, speed_stiffness=stiffness,
+            added_mass=added_mass, speed_damping=damping, speed_stiffness=stiffness,
             conservative=False,
         )
