@@ -9,7 +9,7 @@ from jaxtyping import Array, Float, Int
 from .. import _program_store
 from .._custom_types import as_real
 from .._models.reduced import ReducedModel
-from .._solution import RESULTS, result_name, with_throw
+from .._solution import RESULTS, is_successful, result_name, with_throw
 from .._validation import check_count, check_finite, check_positive, is_concrete
 
 
@@ -34,7 +34,7 @@ class Simulation(eqx.Module):
 
     @property
     def successful(self):
-        return self.result == RESULTS.successful
+        return is_successful(self.result)
 
     def to_dict(self) -> dict:
         """Plain-Python form for JSON (concrete runs)."""
@@ -47,11 +47,27 @@ class Simulation(eqx.Module):
 
 
 @_program_store.stored
-def _solve(model, speed, z0, tau1, num_saves, solver, controller, max_steps, dt0):
-    return diffrax.diffeqsolve(
+def _simulate(model, speed, theta0, theta_dot0, duration, num_saves, solver, controller,
+              max_steps, dt0) -> "Simulation":
+    """The whole run as one program: the checks that also hold under jit / vmap, the
+    integration in nondimensional time and state, the results in SI."""
+    speed = eqx.error_if(speed, ~jnp.isfinite(speed), "`speed` must be finite (m/s).")
+    z0 = model.from_si(theta0, theta_dot0)
+    z0 = eqx.error_if(z0, ~jnp.all(jnp.isfinite(z0)),
+                      "`theta0` and `theta_dot0` must be finite.")
+    tau1 = duration * model.time_scale
+    sol = diffrax.diffeqsolve(
         diffrax.ODETerm(model.frozen_vector_field(speed)), solver, t0=0.0, t1=tau1, dt0=dt0, y0=z0,
         saveat=diffrax.SaveAt(ts=jnp.linspace(0.0, tau1, num_saves)),
         stepsize_controller=controller, max_steps=max_steps, throw=False,
+    )
+    theta, theta_dot = model.to_si(sol.ys)
+    return Simulation(
+        ts=sol.ts / model.time_scale, theta=theta, theta_dot=theta_dot, z=sol.ys, speed=speed,
+        result=RESULTS.where(sol.result == diffrax.RESULTS.successful, RESULTS.successful,
+                             RESULTS.integration_failed),
+        solver_result=sol.result, num_steps=sol.stats["num_steps"],
+        num_rejected_steps=sol.stats["num_rejected_steps"],
     )
 
 
@@ -111,19 +127,6 @@ def simulate(
     if is_concrete(speed) and jnp.ndim(speed) != 0:
         raise ValueError("`speed` must be a scalar; use jax.vmap for several speeds.")
     solver = diffrax.Dopri8() if solver is None else solver
-    # The checks above see concrete values only; these also hold under jit / vmap.
-    speed = eqx.error_if(as_real(speed), ~jnp.isfinite(as_real(speed)),
-                         "`speed` must be finite (m/s).")
-    z0 = model.from_si(theta0, theta_dot0)
-    z0 = eqx.error_if(z0, ~jnp.all(jnp.isfinite(z0)),
-                      "`theta0` and `theta_dot0` must be finite.")
-    tau1 = as_real(duration) * model.time_scale
-    sol = _solve(model, speed, z0, tau1, num_saves, solver, stepsize_controller, max_steps, dt0)
-    theta, theta_dot = model.to_si(sol.ys)
-    return Simulation(
-        ts=sol.ts / model.time_scale, theta=theta, theta_dot=theta_dot, z=sol.ys, speed=speed,
-        result=RESULTS.where(sol.result == diffrax.RESULTS.successful, RESULTS.successful,
-                             RESULTS.integration_failed),
-        solver_result=sol.result, num_steps=sol.stats["num_steps"],
-        num_rejected_steps=sol.stats["num_rejected_steps"],
-    )
+    # The checks above see concrete values only; `_simulate`'s also hold under jit / vmap.
+    return _simulate(model, as_real(speed), theta0, theta_dot0, as_real(duration), num_saves,
+                     solver, stepsize_controller, max_steps, dt0)
