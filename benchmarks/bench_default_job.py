@@ -24,8 +24,8 @@ Each process is `python -m jaxplate run`, so the command line's own start-up
 order is what is timed.
 
 The numbers of every run's printed summary (less the `wrote:` line and the Newton step
-counts, which are recorded), in order,
-must equal the baseline's before a time is reported (the wording may differ); CPU time is user + system of the process
+counts, which are recorded), in order, must equal the baseline's before a time is
+reported (the wording may differ); CPU time is user + system of the process
 (`os.wait4`), less sensitive than wall time to other work on a shared machine,
 and the 1-minute load average is recorded with each run. Writes
 `default_job.json` and `default_job.md` to a scratch folder, or

@@ -117,8 +117,12 @@ def test_compiled_assembly_is_the_eager_one_and_checks_concrete_values():
 def test_the_elasticities_program_compiles_beside_the_newton_solves():
     # `prepare_elasticities` runs, from the map's transitions, the program that the
     # elasticities of the solved points then reuse: it compiles there, not after.
-    from jaxplate._app.jobs import (critical_points_of, first_elasticities,
-                                    linear_stability, prepare_elasticities)
+    from jaxplate._app.jobs import (
+        critical_points_of,
+        first_elasticities,
+        linear_stability,
+        prepare_elasticities,
+    )
     from jaxplate._app.scene import Scene, Workspace
 
     # A fluid basis no other test uses: the program is new to this process.

@@ -11,8 +11,7 @@ import threading
 import time
 import warnings
 
-from .._xla_flags import jaxlib_version
-from .._xla_flags import with_flag
+from .._xla_flags import jaxlib_version, with_flag
 
 WATER_SOUND_SPEED = 1480.0  # m/s
 AIR_SOUND_SPEED = 340.0  # m/s, sea level
