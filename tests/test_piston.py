@@ -411,3 +411,31 @@ def test_vmap_over_mach_and_float32_smoke():
         above = np.asarray(model.eigenvalues(1.02 * speed))
     assert below.dtype == np.complex64
     assert np.max(below.real) < 1e-3 * np.max(np.abs(below)) < np.max(above.real)
+
+
+@pytest.mark.parametrize("damping", [True, False])
+def test_host_and_traced_closed_forms_agree(damping):
+    # Concrete inputs are evaluated in NumPy on the host (no compiled program), traced
+    # ones by XLA: the same operations in the same order.
+    plate = jp.Plate(a=0.5, b=0.3, h=1.2e-3, E=7e10, nu=0.3, rho=2700.0)
+    air = PistonTheory(mach=1.7, rho=0.41, aerodynamic_damping=damping)
+    speeds = np.array([0.0, 213.5, 418.25])
+
+    def forms(plate, air, speeds):
+        m = air.matrices(plate, (3, 2))
+        return (plate.D, plate.mass_per_area, air.beta, air.damping_factor,
+                air.dynamic_pressure_parameter(plate, speeds),
+                air.speed_for_lambda(plate, 512.5), air.mass_ratio(plate),
+                m.speed_stiffness, m.speed_damping, m.added_mass)
+
+    host = forms(plate, air, speeds)
+    traced = jax.jit(forms)(plate, air, speeds)
+    for h, t in zip(host, traced):
+        assert isinstance(h, jax.Array)
+        np.testing.assert_allclose(np.asarray(h), np.asarray(t), rtol=1e-15, atol=0.0)
+    # and the closed forms themselves
+    d = 7e10 * 1.2e-3**3 / (12 * (1 - 0.09))
+    beta = np.sqrt(1.7**2 - 1)
+    np.testing.assert_allclose(host[0], d, rtol=1e-15)
+    np.testing.assert_allclose(host[4], 0.41 * speeds**2 * 0.125 / (beta * d), rtol=1e-15)
+    np.testing.assert_allclose(host[5], np.sqrt(512.5 * beta * d / (0.41 * 0.125)), rtol=1e-15)
