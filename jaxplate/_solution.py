@@ -139,12 +139,14 @@ def result_name(item) -> str:
     raise ValueError(f"not a RESULTS item: {item!r}")
 
 
-def is_successful(item):
-    """`item == RESULTS.successful` (a boolean array), compared on the host for a
+def is_successful(item, results=None):
+    """`item == results.successful` (a boolean array; `results` default `RESULTS`, or
+    another `eqx.Enumeration` such as `diffrax.RESULTS`), compared on the host for a
     concrete item: no program is compiled for it."""
+    success = (RESULTS if results is None else results).successful
     if any(isinstance(v, jax.core.Tracer) for v in jax.tree.leaves(item)):
-        return item == RESULTS.successful
-    return jax.device_put(np.asarray(item._value) == np.asarray(RESULTS.successful._value))
+        return item == success
+    return jax.device_put(np.asarray(item._value) == np.asarray(success._value))
 
 
 def result_message(item) -> str:

@@ -16,8 +16,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Complex, Float
 
+from .._custom_types import as_real
 from .._physics.basis import max_deflection
-from .._solution import RESULTS, result_name, with_throw
+from .._solution import RESULTS, is_successful, result_name, with_throw
 from .._validation import check_count, check_finite, check_positive
 from .shooting import Flow, Frozen, Shooting, floquet, floquet_tolerance, shoot
 from .simulate import simulate
@@ -166,7 +167,7 @@ def system_periodic_orbit(
     n = system.size
     section = n if section is None else section
     # traced: a Python float would be static under jit
-    speed = jnp.asarray(speed, dtype=float)
+    speed = as_real(speed)
     field = Frozen(system) if hasattr(system, "frozen_vector_field") else system.vector_field
     return periodic_orbit(field, z0, period, speed, section=section,
                           amplitude_index=amplitude_index, **kwargs)
@@ -357,12 +358,12 @@ def approach(rom, speed, start=None, *, tol=1e-2, periods=4, max_chunks=100):
     flow = Flow(Frozen(rom), 1e-6, 1e-8, 1_000_000)
     duration = periods * 2 * np.pi / omega
     ts = np.linspace(0.0, 1.0, 40 * periods + 1)
-    speed = jnp.asarray(speed, float)
+    speed = as_real(speed)
     elapsed = 0.0
     for _ in range(max_chunks):
-        zs, result = _integrate(flow, jnp.asarray(z), duration, speed, ts)
+        zs, result = _integrate(flow, as_real(z), duration, speed, ts)
         zs = np.asarray(zs)
-        if result != diffrax.RESULTS.successful or not np.all(np.isfinite(zs)):
+        if not is_successful(result, diffrax.RESULTS) or not np.all(np.isfinite(zs)):
             raise ValueError(
                 f"direct integration failed at {float(speed):.6g} m/s: the motion may not "
                 "settle on a cycle (a subcritical onset or divergence).")
@@ -459,11 +460,12 @@ def dominant_mode(states, n: int) -> int:
 def limit_cycle_of(rom, speed, orbit: PeriodicOrbit, settled_max_deflection=float("nan"),
                    settling_time=float("nan")) -> LimitCycle:
     """The `LimitCycle` (SI units) of a `PeriodicOrbit` of `rom` at `speed` (m/s)."""
-    w11 = float(rom.time_scale)
+    w11, period = float(rom.time_scale), float(orbit.period)
     theta = np.asarray(orbit.states)[:, :rom.size] * float(rom.length)
-    return LimitCycle(
-        speed=float(speed), period=orbit.period / w11, frequency=2 * np.pi * w11 / orbit.period,
-        max_deflection=jnp.asarray(max_deflection(theta, rom.linear.modes).max()),
+    return LimitCycle(  # host arithmetic, transferred: no program compiled for it
+        speed=float(speed), period=as_real(period / w11),
+        frequency=as_real(2 * np.pi * w11 / period),
+        max_deflection=as_real(max_deflection(theta, rom.linear.modes).max()),
         floquet_multipliers=orbit.floquet_multipliers, stable=orbit.stable, result=orbit.result,
         orbit=orbit, settled_max_deflection=settled_max_deflection, settling_time=settling_time,
     )
