@@ -9,8 +9,10 @@ process (the README's piston panel: model, `critical_points`, `limit_cycle`,
 `jax_log_compiles` on, and lists every eager compile with the library lines that
 called it, and the total compile time of eager operations against jaxplate's own
 programs. A diagnostic, not a benchmark: the times are those of one process.
+The table is printed and written to `survey_eager.md` (a scratch folder; with
+`--record`, `benchmarks/results/`).
 
-Run: python benchmarks/survey_eager.py
+Run: python benchmarks/survey_eager.py [--record]
 """
 
 import collections
@@ -22,6 +24,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
+from _output import output_dir  # noqa: E402
 
 import jaxplate as jp  # noqa: E402
 
@@ -66,6 +69,7 @@ def workflows():
 
 
 def main():
+    out = output_dir()
     logger = logging.getLogger("jax")
     logger.addHandler(_Compiles())
     logger.setLevel(logging.DEBUG)
@@ -73,16 +77,21 @@ def main():
     jax.config.update("jax_log_compiles", True)
     workflows()
     totals = collections.defaultdict(float)
-    print(f"{'workflow':24s} {'operation':24s} {'s':>6s}  called from")
+    lines = ["# Eager operations compiled by first calls", "",
+             "| workflow | operation | s | called from |", "|---|---|---:|---|"]
     for workflow, name, seconds, where in RECORDS:
         own = name.startswith("_")
         totals[(workflow, "programs" if own else "eager")] += seconds
         if not own:
-            print(f"{workflow:24s} {name:24s} {seconds:6.3f}  {' <- '.join(reversed(where))}")
-    print()
+            lines.append(f"| {workflow} | {name} | {seconds:.3f} | "
+                         f"{' <- '.join(reversed(where))} |")
+    lines += ["", "| workflow | eager s | jaxplate's programs s |", "|---|---:|---:|"]
     for workflow in dict.fromkeys(w for w, *_ in RECORDS):
-        print(f"{workflow:24s} eager {totals[workflow, 'eager']:6.3f} s, "
-              f"jaxplate's programs {totals[workflow, 'programs']:6.3f} s")
+        lines.append(f"| {workflow} | {totals[workflow, 'eager']:.3f} | "
+                     f"{totals[workflow, 'programs']:.3f} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    (out / "survey_eager.md").write_text(text)
 
 
 if __name__ == "__main__":
