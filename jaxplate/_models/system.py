@@ -16,8 +16,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Complex, Float
 
-from .. import _program_store
-from .linear import host_real
+from .._custom_types import as_real
 
 
 class AbstractSystem(eqx.Module):
@@ -87,16 +86,16 @@ class AbstractSystem(eqx.Module):
         nondimensional time (which balances the matrix). Not differentiable (LAPACK
         `geev`): critical speeds have their own defining systems. `speed` is checked
         finite at run time (`eqx.error_if`). One compiled program."""
-        return _spectrum(self, host_real(speed), state, False)
+        return _spectrum(self, as_real(speed), state, False)
 
     def eigenpairs(self, speed, state=None
                    ) -> tuple[Complex[Array, " 2n"], Complex[Array, "2n 2n"]]:
         """Eigenvalues (1/s) and eigenvectors (columns, nondimensional state `z`);
         `speed` checked as in `eigenvalues`."""
-        return _spectrum(self, host_real(speed), state, True)
+        return _spectrum(self, as_real(speed), state, True)
 
 
-@_program_store.stored
+@eqx.filter_jit
 def _spectrum(system: AbstractSystem, speed, state, vectors: bool):
     """`AbstractSystem.eigenvalues`, or with `vectors` `eigenpairs`."""
     speed = eqx.error_if(jnp.asarray(speed), ~jnp.isfinite(speed),
