@@ -13,7 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .._validation import check_mode_count, is_concrete
+from .._custom_types import host_math
+from .._validation import check_mode_count
 
 
 def mode_shape(modes, name: str = "modes") -> tuple[int, int]:
@@ -80,29 +81,14 @@ def wavenumbers_squared(a, b, modes) -> Float[Array, " n"]:
     return (kx2[:, None] + ky2[None, :]).reshape(-1)
 
 
-def sine_gram(n_rows: int, n_cols: int, length) -> Float[Array, "n_rows n_cols"]:
-    """`int_0^L sin(m pi x/L) sin(n pi x/L) dx = (L/2) delta_mn`."""
-    return 0.5 * length * jnp.eye(n_rows, n_cols)
-
-
-def _host(*lengths) -> bool:
-    """True when the `lengths` are concrete scalars: the closed forms are then
-    evaluated in NumPy on the host (no compiled program; same IEEE operations)."""
-    return is_concrete(lengths) and all(np.ndim(x) == 0 for x in lengths)
+def sine_gram(n_rows: int, n_cols: int, length, xp=jnp) -> Float[Array, "n_rows n_cols"]:
+    """`int_0^L sin(m pi x/L) sin(n pi x/L) dx = (L/2) delta_mn` (`xp`: NumPy or
+    `jax.numpy`, as `host_math` passes it)."""
+    return 0.5 * length * xp.eye(n_rows, n_cols, dtype=_real_dtype())
 
 
 def _real_dtype():
     return jax.dtypes.canonicalize_dtype(float)
-
-
-def _on_host(x):
-    """A concrete scalar as a NumPy scalar array of the default real dtype."""
-    return np.asarray(x, dtype=_real_dtype())
-
-
-def _to_device(x):
-    """A NumPy result as a JAX array of the default real dtype (a transfer, no program)."""
-    return jnp.asarray(np.asarray(x, dtype=_real_dtype()), dtype=_real_dtype())
 
 
 def sine_cosine_integral(m, p) -> np.ndarray:
@@ -123,11 +109,8 @@ def overlap_matrix(a, b, rows, cols) -> Float[Array, "rows cols"]:
     """`P[p, q] = <psi_p, psi_q>` between two sine bases (`rows`, `cols`: each an int
     `n` for `n x n` or a pair `(nx, ny)`)."""
     (rx, ry), (cx, cy) = mode_shape(rows, "rows"), mode_shape(cols, "cols")
-    if _host(a, b):
-        dt = _real_dtype()
-        return _to_device(np.kron(0.5 * _on_host(a) * np.eye(rx, cx, dtype=dt),
-                                  0.5 * _on_host(b) * np.eye(ry, cy, dtype=dt)))
-    return jnp.kron(sine_gram(rx, cx, a), sine_gram(ry, cy, b))
+    return host_math(lambda xp, a, b: xp.kron(sine_gram(rx, cx, a, xp),
+                                              sine_gram(ry, cy, b, xp)), a, b)
 
 
 def derivative_matrix(a, b, rows, cols) -> Float[Array, "rows cols"]:
@@ -136,12 +119,9 @@ def derivative_matrix(a, b, rows, cols) -> Float[Array, "rows cols"]:
     Units of length (the `y` overlap `b/2` times a dimensionless `x` factor).
     """
     (rx, ry), (cx, cy) = mode_shape(rows, "rows"), mode_shape(cols, "cols")
-    if _host(b):
-        dt = _real_dtype()
-        bx = np.asarray(sine_derivative_1d(rx, cx), dtype=dt)
-        return _to_device(np.kron(bx, 0.5 * _on_host(b) * np.eye(ry, cy, dtype=dt)))
-    bx = jnp.asarray(sine_derivative_1d(rx, cx))
-    return jnp.kron(bx, sine_gram(ry, cy, b))
+    bx = sine_derivative_1d(rx, cx)
+    return host_math(lambda xp, b: xp.kron(xp.asarray(bx, dtype=_real_dtype()),
+                                           sine_gram(ry, cy, b, xp)), b)
 
 
 @functools.cache
