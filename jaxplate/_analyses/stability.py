@@ -120,6 +120,42 @@ def _spectra(system: AbstractSystem, speeds, omega, second_order: bool, blocks=N
     return jax.vmap(one)(speeds)
 
 
+@_program_store.stored
+def _bisection(system: AbstractSystem, lo, hi, c_lo, c_hi, tol, omega, second_order: bool,
+               blocks, steps: int):
+    """Bisection of every bracket `(lo, hi)` of counts `c_lo != c_hi` (rows of
+    `(real, complex)`) at once, in one loop: a bracket moves the end whose count its
+    midpoint shares, and stops where it is no wider than `tol` relative or its
+    midpoint shows a third count. Returns each step's midpoints `(steps, B)` (NaN
+    once a bracket has stopped), their counts and eigenvalues (`_spectra`'s): the
+    trail `_locate` follows."""
+    def one(v):
+        eigs = spectrum(system, v, second_order, blocks)
+        return eigs, jnp.stack(unstable_counts(eigs, omega))
+
+    def wide(lo, hi):
+        return hi - lo > tol * jnp.maximum(jnp.abs(hi), 1e-300)
+
+    size = 2 * system.size
+    trail = (jnp.full((steps,) + lo.shape, jnp.nan, lo.dtype),
+             jnp.zeros((steps,) + c_lo.shape, c_lo.dtype),
+             jnp.zeros((steps, lo.size, size), jnp.result_type(lo.dtype, jnp.complex64)))
+
+    def body(state):
+        k, lo, hi, c_lo, c_hi, live, (mids, counts, eigs) = state
+        mid = 0.5 * (lo + hi)
+        e, c = jax.vmap(one)(mid)
+        as_lo, as_hi = jnp.all(c == c_lo, axis=1), jnp.all(c == c_hi, axis=1)
+        trail = (mids.at[k].set(jnp.where(live, mid, jnp.nan)), counts.at[k].set(c),
+                 eigs.at[k].set(e))
+        lo, c_lo = jnp.where(live & as_lo, mid, lo), jnp.where((live & as_lo)[:, None], c, c_lo)
+        hi, c_hi = jnp.where(live & as_hi, mid, hi), jnp.where((live & as_hi)[:, None], c, c_hi)
+        return k + 1, lo, hi, c_lo, c_hi, live & (as_lo | as_hi) & wide(lo, hi), trail
+
+    state = (0, lo, hi, c_lo, c_hi, wide(lo, hi), trail)
+    return jax.lax.while_loop(lambda s: (s[0] < steps) & jnp.any(s[5]), body, state)[-1]
+
+
 def eigenvalue_sweep(model, speeds, *, states=None, vectors: bool = False):
     """Eigenvalues (1/s) of the linearisation at each speed: the one eigen sweep.
 
@@ -364,6 +400,27 @@ def stability_map(
                                 widths or _widths(speeds.size, singles=True), speeds)
         return [tuple(c) for c in counts.tolist()], eigs
 
+    def advance(brackets, tol):
+        # Bisection's trail of every bracket: one step (`counts_at`) on the host
+        # path, all steps in one `_bisection` call on the compiled one.
+        if not compiled:
+            mids = [0.5 * (lo + hi) for lo, hi, _, _ in brackets]
+            return [[step] for step in zip(mids, *counts_at(np.asarray(mids)))]
+        lo, hi, c_lo, c_hi = (np.asarray(x) for x in zip(*brackets))
+        # Steps to `tol` of the widest, at most 64 (`bisect` goes on if more are
+        # needed), in a few sizes; the batch padded to a power of two.
+        need = np.log2(np.max((hi - lo) / (tol * np.maximum(np.abs(lo), 1e-300))))
+        steps = min(64, max(8, 1 << int(max(need, 1.0) + 1).bit_length()))
+        pad = (1 << (len(brackets) - 1).bit_length()) - len(brackets)
+        padded = [np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) for x in (lo, hi)]
+        counts = [np.concatenate([c, np.repeat(c[-1:], pad, axis=0)]).astype(np.int64)
+                  for c in (c_lo, c_hi)]
+        mids, counts, eigs = (np.asarray(x) for x in _bisection(
+            system, *padded, *counts, np.asarray(tol), omega_arr, structure, blocks, steps))
+        return [[(float(mids[k, i]), tuple(counts[k, i].tolist()), eigs[k, i])
+                 for k in range(steps) if not math.isnan(mids[k, i])]
+                for i in range(len(brackets))]
+
     speeds = np.linspace(v_min, v_max, num)
     # A conservative model is stable below its first divergence speed (its energy
     # is positive definite there, DESIGN.md section 3): no change hides there, and
@@ -411,7 +468,7 @@ def stability_map(
     located, collisions, checked = set(div_pairs), [], set()
     while True:
         more, finals = _locate([b for b in neighbours() if b[2] != b[3] and b[:2] not in located],
-                               rtol, omega, counts_at, samples, finish)
+                               rtol, omega, advance, samples, finish)
         found += more
         located.update(finals)
         collisions += [(v, 1j * w / omega) for v, c0, c1, w in more
@@ -649,30 +706,36 @@ def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width, todo,
         todo = [half for (v0, v1), m in zip(split, new) for half in ((v0, m), (m, v1))]
 
 
-def _locate(brackets, rtol, omega, counts_at, samples, finish=None):
+def _locate(brackets, rtol, omega, advance, samples, finish=None):
     """`(speed, before, after, frequency)` of the count change in every bracket
     `(lo, hi, c_lo, c_hi)` of neighbouring `samples`, and the final brackets
-    `(lo, hi)`. All brackets are bisected together, one batch of midpoints per step
-    (`counts_at`, each midpoint added to `samples`); a midpoint with a third count
+    `(lo, hi)`. All brackets are bisected together by `advance` (brackets, tol ->
+    each one's trail of `(midpoint, counts, eigenvalues)`: `_bisection`'s steps, or
+    one step), every midpoint added to `samples`; a midpoint with a third count
     splits its bracket in two. With `finish` (brackets -> a Newton-refined
     `(speed, frequency)` or None for each), bisection stops at `_NEWTON_RTOL` and
     only the brackets Newton does not solve are bisected on to `rtol`."""
+    def wide(b, tol):
+        return b[1] - b[0] > tol * max(abs(b[1]), 1e-300)
+
     def bisect(active, tol):
         done = []
         while active:
-            todo = [b for b in active if b[1] - b[0] > tol * max(abs(b[1]), 1e-300)]
-            done += [b for b in active if b[1] - b[0] <= tol * max(abs(b[1]), 1e-300)]
+            todo = [b for b in active if wide(b, tol)]
+            done += [b for b in active if not wide(b, tol)]
             if not todo:
                 break
-            mids = [0.5 * (lo + hi) for lo, hi, _, _ in todo]
-            counts, eigs = counts_at(np.asarray(mids))
-            samples.update(zip(mids, zip(counts, eigs)))
             active = []
-            for (lo, hi, c_lo, c_hi), mid, c_mid in zip(todo, mids, counts):
-                if c_mid != c_lo:
-                    active.append((lo, mid, c_lo, c_mid))
-                if c_mid != c_hi:
-                    active.append((mid, hi, c_mid, c_hi))
+            for (lo, hi, c_lo, c_hi), trail in zip(todo, advance(todo, tol)):
+                for mid, c_mid, eigs in trail:
+                    samples[mid] = c_mid, eigs
+                    if c_mid != c_lo and c_mid != c_hi:  # a third count: two brackets
+                        active += [(lo, mid, c_lo, c_mid), (mid, hi, c_mid, c_hi)]
+                        break
+                    lo, c_lo, hi, c_hi = ((mid, c_mid, hi, c_hi) if c_mid == c_lo
+                                          else (lo, c_lo, mid, c_mid))
+                else:
+                    active.append((lo, hi, c_lo, c_hi))
         return done
 
     coarse = max(rtol, _NEWTON_RTOL) if finish is not None else rtol
