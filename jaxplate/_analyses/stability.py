@@ -86,7 +86,7 @@ def coupled_blocks(model) -> tuple[tuple[int, ...], ...]:
     return tuple(sorted({tuple(np.flatnonzero(row).tolist()) for row in reach}))
 
 
-@_program_store.stored
+@_program_store.stored(compiler_options=_program_store.QUICK_COMPILE)
 def _gyroscopic_spectra(system: AbstractSystem, speeds, blocks):
     """Eigenvalues (1/s) of an undamped gyroscopic system (`Ch(V)` skew) where
     `Kh(V)` is positive definite, by a symmetric solve: with `Mh = Lm Lm^T`,
@@ -110,7 +110,7 @@ def _gyroscopic_spectra(system: AbstractSystem, speeds, blocks):
     return jax.vmap(one)(jax.lax.stop_gradient(speeds))
 
 
-@_program_store.stored
+@_program_store.stored(compiler_options=_program_store.QUICK_COMPILE)
 def _spectra(system: AbstractSystem, speeds, omega, second_order: bool, blocks=None):
     """Eigenvalues and unstable counts at each speed (the stability map's samples)."""
     def one(v):
@@ -120,7 +120,7 @@ def _spectra(system: AbstractSystem, speeds, omega, second_order: bool, blocks=N
     return jax.vmap(one)(speeds)
 
 
-@_program_store.stored
+@_program_store.stored(compiler_options=_program_store.QUICK_COMPILE)
 def _bisection(system: AbstractSystem, lo, hi, c_lo, c_hi, tol, omega, second_order: bool,
                blocks, steps: int):
     """Bisection of every bracket `(lo, hi)` of counts `c_lo != c_hi` (rows of

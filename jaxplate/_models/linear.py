@@ -159,7 +159,7 @@ def host_real(x):
     return x
 
 
-@_program_store.stored
+@_program_store.stored(compiler_options=_program_store.QUICK_COMPILE)
 def _compiled_reference_frequency(plate):
     return dry_frequencies(plate, 1)[0]
 
@@ -311,7 +311,8 @@ def _structure(plate, modes, damping_ratios, rayleigh, inplane_loads, curvature)
     return ms, ks, damping, kg
 
 
-_compiled_structure = _program_store.stored(_structure)
+_compiled_structure = _program_store.stored(
+    _structure, compiler_options=_program_store.QUICK_COMPILE)
 
 
 def _as_arrays(x):

@@ -182,7 +182,7 @@ def _scales(linear: LinearModel):
     return 0.5 * (mass_inv + mass_inv.T), linear.reference_frequency
 
 
-_compiled_scales = _program_store.stored(_scales)
+_compiled_scales = _program_store.stored(_scales, compiler_options=_program_store.QUICK_COMPILE)
 
 
 def _with_curvature(linear: LinearModel, terms: VonKarmanTerms) -> LinearModel:
