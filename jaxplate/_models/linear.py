@@ -190,7 +190,7 @@ def _natural_frequencies(stiffness, mass):
     return jnp.sqrt(mu)
 
 
-@_program_store.stored
+@_program_store.stored(compiler_options=_program_store.QUICK_COMPILE)
 def _divergence_modes(speed_stiffness, stiffness):
     """`LinearModel.divergence_modes` from `Kv` and `Ks`, one compiled program."""
     mu, x = symmetric_generalized_eigh(-speed_stiffness, stiffness)

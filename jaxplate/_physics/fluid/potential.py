@@ -7,11 +7,11 @@ Bernoulli load `q = p_- - p_+ = rho_w (gamma_t + V gamma_x)` (DESIGN.md section 
 """
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 from jaxtyping import Array, Float
 
+from ... import _program_store
 from ..._validation import (
     check_mode_count,
     check_not_text,
@@ -95,7 +95,7 @@ class PotentialFlow(AbstractFluid):
         )
 
 
-@jax.jit
+@_program_store.stored(compiler_options=_program_store.QUICK_COMPILE)
 def _eliminate(rho, a_mat, p_mat, b_mat):
     """`(Ma, G, Kv = -Kf)` from the Galerkin matrices (`PotentialFlow.matrices`)."""
     # -A is symmetric positive definite.
