@@ -28,11 +28,11 @@ def test_concrete_bad_thickness_is_a_value_error():
 def test_traced_bad_thickness_raises_under_jit_grad_and_vmap():
     good = float(jax.jit(_frequencies)(0.02))
     assert good > 0
-    with pytest.raises(Exception, match="thickness"):
+    with pytest.raises(Exception, match="Plate `h` must be positive"):
         jax.block_until_ready(jax.jit(_frequencies)(-0.01))
-    with pytest.raises(Exception, match="thickness"):
+    with pytest.raises(Exception, match="Plate `h` must be positive"):
         jax.block_until_ready(jax.grad(_frequencies)(-0.01))
-    with pytest.raises(Exception, match="thickness"):
+    with pytest.raises(Exception, match="Plate `h` must be positive"):
         jax.block_until_ready(jax.vmap(_frequencies)(np.array([0.02, 0.0])))
     # The same batch without the bad member goes through.
     out = jax.vmap(_frequencies)(np.array([0.02, 0.01]))
