@@ -295,8 +295,10 @@ def _solve(model, kind, v0, w0, rtol, atol, max_steps, verify, throw, structure)
 
 @_program_store.stored(compiler_options=_program_store.QUICK_COMPILE)
 def _solve_batch(model, kind, v0s, w0s, rtol, atol, max_steps, verify, structure):
-    return eqx.filter_vmap(lambda v, w: _critical_point(
+    # One point per start, each its own arrays: no slicing of a batch on the host.
+    batch = eqx.filter_vmap(lambda v, w: _critical_point(
         model, kind, v, w, rtol, atol, max_steps, verify, structure))(v0s, w0s)
+    return tuple(jax.tree.map(lambda x: x[i], batch) for i in range(v0s.shape[0]))
 
 
 def _trimmed(point: CriticalPoint) -> CriticalPoint:
@@ -495,10 +497,7 @@ def solve_critical_points(model: LinearModel, kind: str, speed_guesses, frequenc
     v0, w0 = (list(x) for x in zip(*starts))
     size = 1 << (len(v0) - 1).bit_length()
     pad = size - len(v0)
-    batch = _solve_batch(model, kind, np.asarray(v0 + v0[-1:] * pad, float),
-                         np.asarray(w0 + w0[-1:] * pad, float), rtol, atol, max_steps, verify,
-                         second_order(model))
-    leaves, treedef = jax.tree.flatten(batch)
-    leaves = [np.asarray(x) for x in leaves]  # one transfer, then host slices
-    return [_trimmed(jax.tree.unflatten(treedef, [jax.device_put(x[i]) for x in leaves]))
-            for i in range(len(v0))]
+    points = _solve_batch(model, kind, np.asarray(v0 + v0[-1:] * pad, float),
+                          np.asarray(w0 + w0[-1:] * pad, float), rtol, atol, max_steps, verify,
+                          second_order(model))
+    return [_trimmed(p) for p in points[:len(v0)]]

@@ -380,9 +380,8 @@ def stability_map(
         raise ValueError("`num` must be at least 2 sweep samples.")
     if not 0 < rtol < 1e-2:
         raise ValueError(f"`rtol` must lie in (0, 1e-2), got {rtol}.")
-    omega = float(model.reference_frequency)
-
     system = model.system()  # built once: every sweep below reuses it
+    omega = float(system.time_scale)  # the model's reference frequency
     # Float32 spectra are solved on the host in float64 (`eigenvalue_sweep`).
     compiled = jnp.finfo(system.mass_inv.dtype).bits >= 64
     structure = second_order(model)
@@ -500,7 +499,8 @@ def stability_map(
         )
 
     # Intervals holding a non-finite spectrum are marked (counts take NaN as stable).
-    bad = np.array([v for v in samples if not np.all(np.isfinite(samples[v][1]))])
+    at = list(samples)
+    bad = np.array(at)[~np.isfinite(np.stack([samples[v][1] for v in at])).all(axis=1)]
     edges = [v_min, *(t.speed for t in transitions), v_max]
     counts = [samples[min(samples)][0], *(t.after for t in transitions)]
     intervals = [StabilityInterval(v0, v1, *c, finite=not np.any((bad >= v0) & (bad <= v1)))
@@ -592,6 +592,16 @@ def _members(eigs, omega, labels=None):
     return z[keep] if labels is None else (z[keep], labels[keep])
 
 
+def _all_finite(arrays) -> np.ndarray:
+    """Whether each of `arrays` (1-D, of any lengths) is finite throughout, by one
+    `isfinite` over them all."""
+    if not arrays:
+        return np.zeros(0, bool)
+    bad = np.concatenate([[0], np.cumsum(~np.isfinite(np.concatenate(arrays)))])
+    ends = np.cumsum([a.size for a in arrays])
+    return bad[ends] == bad[ends - np.array([a.size for a in arrays])]
+
+
 def _resolved(starts, ends, near_divergence, collision=None, conservative=False,
               labels=None) -> np.ndarray:
     """For each interval, True when the spectrum moves little across it: the same
@@ -609,11 +619,12 @@ def _resolved(starts, ends, near_divergence, collision=None, conservative=False,
     same number of members are checked together as arrays."""
     out = np.zeros(len(starts), bool)
     groups: dict[tuple, list[int]] = {}
+    finite = _all_finite(starts) & _all_finite(ends)
     for k, (m0, m1) in enumerate(zip(starts, ends)):
         key = tuple(labels[0][k].tolist()) if labels is not None else (0,) * m0.size
         if m0.size != m1.size or (labels is not None and key != tuple(labels[1][k].tolist())):
             continue
-        if not (np.all(np.isfinite(m0)) and np.all(np.isfinite(m1))):
+        if not finite[k]:
             out[k] = True  # nothing to resolve; the map reports RESULTS.nonfinite
             continue
         groups.setdefault(key, []).append(k)

@@ -108,9 +108,7 @@ def sine_derivative_1d(n_rows: int, n_cols: int) -> np.ndarray:
 def overlap_matrix(a, b, rows, cols) -> Float[Array, "rows cols"]:
     """`P[p, q] = <psi_p, psi_q>` between two sine bases (`rows`, `cols`: each an int
     `n` for `n x n` or a pair `(nx, ny)`)."""
-    (rx, ry), (cx, cy) = mode_shape(rows, "rows"), mode_shape(cols, "cols")
-    return host_math(lambda xp, a, b: xp.kron(sine_gram(rx, cx, a, xp),
-                                              sine_gram(ry, cy, b, xp)), a, b)
+    return host_math(lambda xp, a, b: overlap_forms(xp, a, b, rows, cols), a, b)
 
 
 def derivative_matrix(a, b, rows, cols) -> Float[Array, "rows cols"]:
@@ -118,10 +116,20 @@ def derivative_matrix(a, b, rows, cols) -> Float[Array, "rows cols"]:
 
     Units of length (the `y` overlap `b/2` times a dimensionless `x` factor).
     """
+    return host_math(lambda xp, b: derivative_forms(xp, b, rows, cols), b)
+
+
+def overlap_forms(xp, a, b, rows, cols):
+    """`overlap_matrix` in `xp` (NumPy or `jax.numpy`), for a caller's `host_math`."""
+    (rx, ry), (cx, cy) = mode_shape(rows, "rows"), mode_shape(cols, "cols")
+    return xp.kron(sine_gram(rx, cx, a, xp), sine_gram(ry, cy, b, xp))
+
+
+def derivative_forms(xp, b, rows, cols):
+    """`derivative_matrix` in `xp` (NumPy or `jax.numpy`), for a caller's `host_math`."""
     (rx, ry), (cx, cy) = mode_shape(rows, "rows"), mode_shape(cols, "cols")
     bx = sine_derivative_1d(rx, cx)
-    return host_math(lambda xp, b: xp.kron(xp.asarray(bx, dtype=_real_dtype()),
-                                           sine_gram(ry, cy, b, xp)), b)
+    return xp.kron(xp.asarray(bx, dtype=_real_dtype()), sine_gram(ry, cy, b, xp))
 
 
 @functools.cache

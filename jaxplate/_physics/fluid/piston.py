@@ -26,9 +26,17 @@ from ..._validation import (
     checked_value,
     is_concrete,
 )
-from ..basis import canonical_modes, derivative_matrix, mode_count, overlap_matrix
+from ..basis import canonical_modes, derivative_forms, mode_count, overlap_forms
 from ..plate import AbstractPlate, as_float
 from .base import AbstractFluid, FluidMatrices
+
+
+def _beta(xp, mach):
+    return xp.sqrt(mach * mach - 1.0)
+
+
+def _damping_factor(xp, mach):
+    return (mach * mach - 2.0) / (mach * mach - 1.0)
 
 
 class PistonTheory(AbstractFluid):
@@ -115,12 +123,12 @@ class PistonTheory(AbstractFluid):
     @property
     def beta(self) -> Float[Array, ""]:
         """`sqrt(M^2 - 1)`."""
-        return host_math(lambda xp, m: xp.sqrt(m * m - 1.0), self.mach)
+        return host_math(_beta, self.mach)
 
     @property
     def damping_factor(self) -> Float[Array, ""]:
         """`(M^2 - 2) / (M^2 - 1)`, the factor of the `w_t / U` term."""
-        return host_math(lambda xp, m: (m * m - 2.0) / (m * m - 1.0), self.mach)
+        return host_math(_damping_factor, self.mach)
 
     def dynamic_pressure_parameter(self, plate: AbstractPlate, speed) -> Float[Array, "..."]:
         """`lambda = 2 q_d a^3 / (beta D) = rho U^2 a^3 / (beta D)` (Dowell 1975).
@@ -158,15 +166,13 @@ class PistonTheory(AbstractFluid):
         n = mode_count(modes)
         sides = 1.0 if self.one_sided else 2.0
 
-        def forms(xp, rho, beta, factor, derivative, overlap):
-            scale = sides * rho / beta
-            damping = scale * factor * overlap if self.aerodynamic_damping else xp.zeros((n, n))
-            return xp.zeros((n, n)), damping, scale * derivative
+        def forms(xp, rho, mach, a, b):
+            scale = sides * rho / _beta(xp, mach)
+            damping = (scale * _damping_factor(xp, mach) * overlap_forms(xp, a, b, modes, modes)
+                       if self.aerodynamic_damping else xp.zeros((n, n)))
+            return xp.zeros((n, n)), damping, scale * derivative_forms(xp, b, modes, modes)
 
-        added_mass, damping, stiffness = host_math(
-            forms, self.rho, self.beta, self.damping_factor,
-            derivative_matrix(plate.a, plate.b, modes, modes),
-            overlap_matrix(plate.a, plate.b, modes, modes))
+        added_mass, damping, stiffness = host_math(forms, self.rho, self.mach, plate.a, plate.b)
         return FluidMatrices(
             added_mass=added_mass, speed_damping=damping, speed_stiffness=stiffness,
             conservative=False,
