@@ -75,6 +75,7 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 import warnings
 
@@ -335,10 +336,15 @@ print(json.dumps(out))
 
 
 def child(code, args, path):
-    """Run `code` in a fresh Python with `path` first on PYTHONPATH; its last line."""
+    """Run `code` in a fresh Python with `path` first on PYTHONPATH; its last line.
+    It runs in `path` (a tree) or a scratch folder: `python -c` puts its working
+    directory ahead of PYTHONPATH, so from a checkout's root every child imported
+    that checkout's jaxplate, the baseline's included."""
     env = dict(os.environ, PYTHONPATH=path)
-    res = subprocess.run([sys.executable, "-c", code, *map(str, args)], env=env,
-                         capture_output=True, text=True, check=True)
+    with tempfile.TemporaryDirectory() as scratch:
+        res = subprocess.run([sys.executable, "-c", code, *map(str, args)], env=env,
+                             cwd=path if path and os.path.isdir(path) else scratch,
+                             capture_output=True, text=True, check=True)
     return res.stdout.strip().splitlines()[-1]
 
 
