@@ -485,7 +485,8 @@ def solve_critical_points(model: LinearModel, kind: str, speed_guesses, frequenc
                           verify: bool = True) -> list[CriticalPoint]:
     """`solve_critical_point` from several starts of one kind, in one batched
     program (concrete `model` and guesses), padded to a power of two by repeating
-    its last start so that few batch shapes are compiled. In the guesses' order."""
+    its last start so that few batch shapes are compiled; one start is
+    `solve_critical_point`'s own program. In the guesses' order."""
     speed_guesses, frequency_guesses = list(speed_guesses), list(frequency_guesses)
     if len(speed_guesses) != len(frequency_guesses):
         raise ValueError("`speed_guesses` and `frequency_guesses` must have one entry each "
@@ -495,9 +496,13 @@ def solve_critical_points(model: LinearModel, kind: str, speed_guesses, frequenc
     if not starts:
         return []
     v0, w0 = (list(x) for x in zip(*starts))
+    structure = second_order(model)
+    if len(v0) == 1:  # `solve_critical_point`'s program: it compiles faster than a batch
+        return [_trimmed(_solve(model, kind, _host(v0[0]), _host(w0[0]), rtol, atol, max_steps,
+                                verify, False, structure))]
     size = 1 << (len(v0) - 1).bit_length()
     pad = size - len(v0)
     points = _solve_batch(model, kind, np.asarray(v0 + v0[-1:] * pad, float),
                           np.asarray(w0 + w0[-1:] * pad, float), rtol, atol, max_steps, verify,
-                          second_order(model))
+                          structure)
     return [_trimmed(p) for p in points[:len(v0)]]
