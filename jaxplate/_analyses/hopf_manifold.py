@@ -152,7 +152,7 @@ def master_basis(a0, eigenvalues):
     first, each column's largest entry real) and the left basis (`U+^H V+ = I`,
     `U+^H a0 = T+ U+^H`, `U+^H` zero on the complementary invariant subspace)."""
     t, z = (np.array(x) for x in jax.scipy.linalg.schur(
-        jnp.asarray(a0, complex), output="complex"))
+        jax.device_put(np.asarray(a0, complex)), output="complex"))
     r = len(eigenvalues)
     for slot, s in enumerate(eigenvalues):  # bubble each master up to its slot
         j = slot + int(np.argmin(np.abs(np.diag(t)[slot:] - s)))
@@ -240,7 +240,9 @@ def parametrise_hopf(
         raise ValueError(f"`style` must be 'graph' or 'normal', got {style!r}.")
     # To mu^3 at least: orders 3, 5, 7 share one compiled program.
     xp = np if like is None else jnp  # traced: the host result's terms, in JAX
-    taylor = [xp.asarray(t) for t in _taylor(jacobian, jnp.asarray(mu_c), max(order // 2, 3))]
+    if not isinstance(mu_c, jax.core.Tracer):  # transferred: a conversion is a program
+        mu_c = jax.device_put(np.asarray(mu_c, jax.dtypes.canonicalize_dtype(float)))
+    taylor = [xp.asarray(t) for t in _taylor(jacobian, mu_c, max(order // 2, 3))]
     a0 = taylor[0]
     if like is None:
         # The normal form's frequency index counts every master at omega: no harmonics.
@@ -433,18 +435,22 @@ def _field_jacobian(y, coefs, basis):
     return jnp.concatenate([g.real, g.imag], axis=1), jac
 
 
-def by_power(ex, cf, onehot):
+def by_power(ex, cf, onehot, xp=jnp):
     """`(C_0, C_1, ...)` `(c + 1, B, .)`: `sum_k cf_k p^(m_k) mu^(c_k) = sum_c mu^c
-    sum_b C_cb p^(m_b)`."""
-    return jnp.stack([onehot @ jnp.where((ex[:, -1] == c)[:, None], cf, 0.0)
-                      for c in range(int(ex[:, -1].max()) + 1)])
+    sum_b C_cb p^(m_b)` (`xp`: NumPy or `jax.numpy`)."""
+    return xp.stack([onehot @ xp.where((ex[:, -1] == c)[:, None], cf, 0.0)
+                     for c in range(int(ex[:, -1].max()) + 1)])
 
 
 def power_arrays(m, order: int, rcf, cf, onehots) -> tuple:
     """`by_power` of the reduced dynamics `R_+` (`rcf`) and of the displacements (`cf`)
-    of the `HopfManifold` `m` to weighted order `order`, on the basis `onehots`."""
+    of the `HopfManifold` `m` to weighted order `order`, on the basis `onehots`:
+    traced coefficients in JAX, concrete ones on the host (NumPy arrays)."""
     r, n = m.pairs, m.coefficients.shape[1] // 2
-    return tuple(by_power(ex, jnp.where((degrees(ex) <= order)[:, None], c, 0.0), oh)
+    traced = any(isinstance(c, jax.core.Tracer) for c in (rcf, cf))
+    xp = jnp if traced else np
+    rcf, cf = (c if traced else np.asarray(c) for c in (rcf, cf))
+    return tuple(by_power(ex, xp.where((degrees(ex) <= order)[:, None], c, 0.0), oh, xp)
                  for ex, c, oh in ((m.reduced_exponents, rcf[:, :r], onehots[0]),
                                    (m.exponents, cf[:, :n], onehots[1])))
 
@@ -482,13 +488,13 @@ def collocation_step(y, w, coefs, basis, phase):
 
 
 @jax.jit
-def _collocate(x, om, mu, coef, basis, phase):
+def _collocate(x, om, mu, rc, basis, phase):
     """Newton on the Fourier collocation of the reduced dynamics: `x` `(M, 2 r)`, the
     real master coordinates `(Re a, Im a)` at `M` equal steps of the phase, `om` the
-    frequency, with `x[0, phase] = 0` (the section), for the reduced dynamics of basis
-    coefficients `coef` (`with_derivatives`). Returns `(x, om, converged)`."""
+    frequency, with `x[0, phase] = 0` (the section), for the reduced dynamics at `mu`
+    of coefficients `rc` by powers of `mu` (`by_power`). Returns `(x, om, converged)`."""
     num, dim = x.shape
-    coefs = with_derivatives(coef, basis)  # once: constant over the iterations
+    coefs = with_derivatives(combine(mu, rc), basis)  # once: constant over the iterations
 
     def step(state):
         y, w, _, it, last = state
@@ -515,12 +521,12 @@ def displacements(x, coef, levels, num: int):
 
 
 @jax.jit
-def _largest_deflection(x, coef, levels, grid):
-    """Largest `|w|` (in the length unit) over the grid and the cycle `x`, `coef` (as
-    `displacements`): the states at `_SAMPLES` steps, then the `8` grid points largest
-    there refined at `_FINE` steps and by the parabola through the largest sample and
-    its neighbours."""
-    q = displacements(x, coef, levels, _SAMPLES)
+def _largest_deflection(x, mu, wc, levels, grid):
+    """Largest `|w|` (in the length unit) over the grid and the cycle `x` at `mu`,
+    `wc` the displacements' coefficients by powers of `mu` (`by_power`): the states at
+    `_SAMPLES` steps, then the `8` grid points largest there refined at `_FINE` steps
+    and by the parabola through the largest sample and its neighbours."""
+    q = displacements(x, combine(mu, wc), levels, _SAMPLES)
     coarse, top = jnp.abs(q @ grid.T).max(axis=0), []
     for _ in range(8):  # the 8 largest (a sort, `top_k`, is slower)
         top.append(jnp.argmax(coarse))
@@ -531,15 +537,6 @@ def _largest_deflection(x, coef, levels, grid):
     y0, yl, yr = (jnp.take_along_axis(w, ((k + j) % _FINE)[None], 0)[0] for j in (0, -1, 1))
     curve = jnp.minimum(yl + yr - 2 * y0, -1e-300)
     return jnp.max(y0 - (yr - yl) ** 2 / (8 * curve))
-
-
-@jax.jit
-def _predict_deflection(x, om, mu, arrays, phase):
-    """`_collocate` then `_largest_deflection` at `mu`, one program: `(x, om,
-    converged, largest |w|)`; `arrays` as `_Solved.arrays`."""
-    rc, wc, basis, grid = arrays
-    x, om, ok = _collocate(x, om, mu, combine(mu, rc), basis, phase)
-    return x, om, ok, _largest_deflection(x, combine(mu, wc), basis[0], grid)
 
 
 class _Solved:
@@ -556,12 +553,14 @@ class _Solved:
         self.manifold, self.lambda_cr, self.order = m, m.lambda_cr, m.order
         self.phase = np.int64(r + m._direction()[1])
         self.length = float(m.rom.length) if m.rom else 1.0
-        grid = jnp.asarray(deflection_grid(m.rom.linear.modes) if m.rom else np.eye(n))
+        # Host arrays transferred once (`jnp.asarray` of each would be a program).
+        grid = jax.device_put(np.asarray(deflection_grid(m.rom.linear.modes) if m.rom
+                                         else np.eye(n), float))
         levels, mexp, down, self.onehots = _basis(m.reduced_exponents, m.exponents)
-        basis = jax.tree.map(jnp.asarray, (levels, mexp, down))
+        basis = jax.device_put((levels, mexp, down))
         for order in range(3, m.order + 1, 2):
-            self.arrays[order] = (*power_arrays(m, order, m.reduced_coefficients,
-                                                m.coefficients, self.onehots), basis, grid)
+            self.arrays[order] = (*jax.device_put(power_arrays(
+                m, order, m.reduced_coefficients, m.coefficients, self.onehots)), basis, grid)
             self.cycles[order] = []
 
     def cycle(self, lam, order):
@@ -586,8 +585,7 @@ class _Solved:
         while tries < 12:
             guess, om1 = self.predict(lam0, x0, om0, near, target)
             mu = np.float64(target - self.lambda_cr)
-            x, om, ok = _collocate(guess, np.float64(om1), mu, combine(mu, rc), basis,
-                                   self.phase)
+            x, om, ok = _collocate(guess, np.float64(om1), mu, rc, basis, self.phase)
             x = np.asarray(x)
             if bool(ok) and np.linalg.norm(x) > 1e-2 * np.linalg.norm(guess):
                 near, (lam0, x0, om0) = [(lam0, x0, om0)], (target, x, float(om))
@@ -618,20 +616,22 @@ class _Solved:
         order, lam = checked_order(order, self.order), float(lam)
         arrays = self.arrays[order]
         done = self.cycles[order]
+        rc, wc, basis, grid = arrays
         if done:
             near = _nearest(done, lam)
             guess, om1 = self.predict(*near[0], near[1:], lam)
-            x, om, ok, top = _predict_deflection(
-                guess, np.float64(om1), np.float64(lam - self.lambda_cr), arrays, self.phase)
-            x = np.asarray(x)
+            mu = np.float64(lam - self.lambda_cr)
+            # The programs of `cycle` and of the deflection below: a first prediction
+            # compiles everything the later ones run.
+            y, om, ok = _collocate(guess, np.float64(om1), mu, rc, basis, self.phase)
+            x = np.asarray(y)
             if bool(ok) and np.linalg.norm(x) > 1e-2 * np.linalg.norm(guess):
                 done.append((lam, x, float(om)))
-                return float(top) * self.length
+                return float(_largest_deflection(y, mu, wc, basis[0], grid)) * self.length
         sol = self.cycle(lam, order)
         if sol is None:
             return np.nan
-        _, wc, basis, grid = arrays
-        return float(_largest_deflection(sol[0], combine(sol[2], wc), basis[0], grid)
+        return float(_largest_deflection(sol[0], np.float64(sol[2]), wc, basis[0], grid)
                      ) * self.length
 
 
