@@ -45,6 +45,8 @@ def test_critical_points_reuse_the_maps_newton_program():
     assert got["converged"]
     # The map solved the flutter onset by Newton; critical_points adds the
     # divergence program only.
-    newton = [name for name in compiled if "solve_batch" in name]
-    assert len([n for n in compiled[:in_map] if "solve_batch" in n]) == 1, compiled
+    # (a single start is `solve_critical_point`'s `_solve`, several `_solve_batch`)
+    programs = ("jit(_solve)", "jit(_solve_batch)")
+    newton = [name for name in compiled if name in programs]
+    assert len([n for n in compiled[:in_map] if n in programs]) == 1, compiled
     assert len(newton) == 2, compiled
