@@ -362,3 +362,15 @@ def test_map_spectra_are_the_first_order_ones(seed_model):
         gap = np.abs(eigs[:, None] - full[None, :])
         scale = np.abs(full).max()
         assert gap.min(axis=1).max() < 1e-9 * scale and gap.min(axis=0).max() < 1e-9 * scale
+
+
+def test_a_transition_in_the_first_step_from_zero_is_located():
+    """A bracket from v = 0 (the onset inside the first sampling step) is bisected to
+    `rtol` like any other: its relative width is unbounded there."""
+    air = jp.PistonTheory(mach=2.0, rho=0.54, aerodynamic_damping=False)
+    plate = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
+    model = jp.linear_model(plate, air, (4, 1))
+    reference = jp.stability_map(model, 1000.0).flutter_speed
+    with pytest.warns(UserWarning, match="first sampling step"):
+        coarse = jp.stability_map(model, 1e5, num=5)
+    assert coarse.flutter_speed == pytest.approx(reference, rel=1e-9)

@@ -408,7 +408,9 @@ def stability_map(
         lo, hi, c_lo, c_hi = (np.asarray(x) for x in zip(*brackets))
         # Steps to `tol` of the widest, at most 64 (`bisect` goes on if more are
         # needed), in a few sizes; the batch padded to a power of two.
-        need = np.log2(np.max((hi - lo) / (tol * np.maximum(np.abs(lo), 1e-300))))
+        with np.errstate(over="ignore", divide="ignore"):  # a bracket from 0: inf
+            need = min(64.0, float(np.log2(np.max(
+                (hi - lo) / (tol * np.maximum(np.abs(lo), 1e-300))))))
         steps = min(64, max(8, 1 << int(max(need, 1.0) + 1).bit_length()))
         pad = (1 << (len(brackets) - 1).bit_length()) - len(brackets)
         padded = [np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) for x in (lo, hi)]
