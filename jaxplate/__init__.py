@@ -8,9 +8,9 @@ starts its figure process first, and both processes import in parallel.
 
 import importlib
 
-from ._xla_flags import avoid_known_hangs
+from ._xla_flags import avoid_known_faults
 
-avoid_known_hangs()
+avoid_known_faults()
 
 #: The private module -> the public names it defines.
 _MODULES = {

@@ -16,6 +16,16 @@ import re
 #: concurrency-optimised scheduler off it runs to the end (jaxlib 0.9.2 does too).
 SCHEDULER_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
 SCHEDULER_FLAG_JAXLIB = ((0, 10), (0, 11))
+#: jaxlib 0.10.2, a program's code split for parallel code generation (XLA's
+#: default): now and then, more often on a busy machine, a compilation fails with
+#: `INTERNAL: Failed to materialize symbols: { (<xla_jit_dylib_6>, { multiply_add_fusion
+#: }) }`, and the C++ exception that reports it crashes the process in the unwinder
+#: (SIGSEGV in `_Unwind_Find_FDE`, read from a core dump). Built in one piece, it is not
+#: seen (benchmarks/results/xla_faults.md).
+SPLIT_FLAG = "--xla_cpu_parallel_codegen_split_count=1"
+SPLIT_FLAG_JAXLIB = ((0, 10), (0, 11))
+#: The flags `avoid_known_faults` adds, with the jaxlib releases each is checked on.
+KNOWN_FAULTS = ((SCHEDULER_FLAG, SCHEDULER_FLAG_JAXLIB), (SPLIT_FLAG, SPLIT_FLAG_JAXLIB))
 
 
 def jaxlib_version() -> tuple[int, ...] | None:
@@ -40,8 +50,10 @@ def with_flag(flags: str, flag: str, releases, jaxlib: tuple[int, ...] | None) -
     return f"{flags} {flag}".strip()
 
 
-def avoid_known_hangs() -> None:
-    """Add `SCHEDULER_FLAG` to `XLA_FLAGS` (no effect once JAX's backend has started:
-    then set it yourself before the first computation)."""
-    os.environ["XLA_FLAGS"] = with_flag(os.environ.get("XLA_FLAGS", ""), SCHEDULER_FLAG,
-                                        SCHEDULER_FLAG_JAXLIB, jaxlib_version())
+def avoid_known_faults() -> None:
+    """Add the `KNOWN_FAULTS` flags to `XLA_FLAGS` (no effect once JAX's backend has
+    started: then set them yourself before the first computation)."""
+    flags, jaxlib = os.environ.get("XLA_FLAGS", ""), jaxlib_version()
+    for flag, releases in KNOWN_FAULTS:
+        flags = with_flag(flags, flag, releases, jaxlib)
+    os.environ["XLA_FLAGS"] = flags

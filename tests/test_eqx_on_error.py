@@ -84,17 +84,13 @@ def test_compile_bound_commands_use_the_older_cpu_emitters(monkeypatch):
     from jaxplate._xla_flags import jaxlib_version
 
     flag = "--xla_cpu_use_fusion_emitters=false"
-    split = "--xla_cpu_parallel_codegen_split_count=1"
     monkeypatch.delenv("JAXPLATE_FULL_OPTIMIZATION", raising=False)
-    assert light_xla_flags("run", "", (0, 10, 2)) == f"{flag} {split}"
-    assert light_xla_flags("stability", "--xla_foo=1", (0, 10, 2)) == (
-        f"--xla_foo=1 {flag} {split}")
+    assert light_xla_flags("run", "", (0, 10, 2)) == flag
+    assert light_xla_flags("stability", "--xla_foo=1", (0, 10, 2)) == f"--xla_foo=1 {flag}"
     assert light_xla_flags("bifurcation", "", (0, 10, 2)) == ""  # runs its programs often
     assert light_xla_flags("run", "--xla_cpu_use_fusion_emitters=true", (0, 10, 2)) == (
-        f"--xla_cpu_use_fusion_emitters=true {split}")  # the user's choice
-    assert light_xla_flags("run", "--xla_cpu_parallel_codegen_split_count=4", (0, 10, 2)) == (
-        f"--xla_cpu_parallel_codegen_split_count=4 {flag}")
-    assert light_xla_flags("run", "", (0, 9, 0)) == flag  # the split flag: 0.10 only
+        "--xla_cpu_use_fusion_emitters=true")  # the user's choice
+    assert light_xla_flags("run", "", (0, 9, 0)) == flag
     assert light_xla_flags("run", "", (0, 4, 30)) == ""
     assert light_xla_flags("run", "", (0, 11, 0)) == ""
     assert light_xla_flags("run", "", None) == ""

@@ -837,24 +837,19 @@ def _exit_on_interrupt() -> None:
 #: an XLA flag that XLA does not know aborts the process.
 _EMITTER_FLAG_JAXLIB = ((0, 5), (0, 11))
 _EMITTER_FLAG = "--xla_cpu_use_fusion_emitters=false"
-#: Each program's machine code built in one piece, not split for parallel code
-#: generation: less compile CPU for the compile-bound commands, whose programs are
-#: small; the same printed numbers (round-off differs). Checked on jaxlib 0.10.2 only.
-_SPLIT_FLAG_JAXLIB = ((0, 10), (0, 11))
-_SPLIT_FLAG = "--xla_cpu_parallel_codegen_split_count=1"
 
 
 def light_xla_flags(command: str, flags: str, jaxlib: tuple[int, ...] | None) -> str:
     """`XLA_FLAGS` for the console script: the compile-bound commands (`_COMPILE_BOUND`
-    and `run`) compile with XLA's older, faster-compiling CPU fusion emitters and
-    unsplit code generation, unless `JAXPLATE_FULL_OPTIMIZATION=1`, `flags` already
-    names the flag, or `jaxlib` is not known to have it (`_xla_flags.with_flag`)."""
+    and `run`) compile with XLA's older, faster-compiling CPU fusion emitters, unless
+    `JAXPLATE_FULL_OPTIMIZATION=1`, `flags` already names the flag, or `jaxlib` is not
+    known to have it (`_xla_flags.with_flag`). (Code generation in one piece is set
+    for every use, at import: `_xla_flags.KNOWN_FAULTS`.)"""
     if (command not in _COMPILE_BOUND | {"run"}
             or os.environ.get("JAXPLATE_FULL_OPTIMIZATION", "").strip().lower()
             not in ("", "0", "false", "no")):
         return flags
-    flags = with_flag(flags, _EMITTER_FLAG, _EMITTER_FLAG_JAXLIB, jaxlib)
-    return with_flag(flags, _SPLIT_FLAG, _SPLIT_FLAG_JAXLIB, jaxlib)
+    return with_flag(flags, _EMITTER_FLAG, _EMITTER_FLAG_JAXLIB, jaxlib)
 
 
 #: Library argument names whose command-line flag has another name.
