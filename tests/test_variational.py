@@ -11,12 +11,13 @@ from helpers import AIR, ALU
 import jaxplate as jp
 
 
-@pytest.mark.parametrize("curvature, modes, method", [
-    (None, (3, 2), "dense"), ((1.0, 0.5), 2, "dense"), ((1.0, 0.5), 2, "matrix_free"),
-    (None, (3, 2), "matrix_free"),
+@pytest.mark.parametrize("curvature, modes, method, edges", [
+    (None, (3, 2), "dense", "movable"), ((1.0, 0.5), 2, "dense", "movable"),
+    ((1.0, 0.5), 2, "matrix_free", "movable"), (None, (3, 2), "matrix_free", "movable"),
+    (None, (2, 3), "matrix_free", "immovable"),
 ])
-def test_the_frozen_field_jacobian_is_its_derivative(curvature, modes, method):
-    rom = jp.build(jp.Design(plate=ALU, fluid=AIR, curvature=curvature), modes,
+def test_the_frozen_field_jacobian_is_its_derivative(curvature, modes, method, edges):
+    rom = jp.build(jp.Design(plate=ALU, fluid=AIR, curvature=curvature, edges=edges), modes,
                    nonlinear=True, method=method)
     field = rom.frozen_vector_field(jnp.asarray(250.0))
     z = jax.random.normal(jax.random.PRNGKey(0), (2 * rom.size,))
