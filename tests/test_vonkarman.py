@@ -340,6 +340,25 @@ def test_plate_invariants(method, edges):
         assert terms.potential(_theta(ns, seed=100 + seed).ravel()) > 0
 
 
+@pytest.mark.parametrize("modes, edges, curvature", [
+    ((4, 3), "movable", (0.0, 0.0)), ((2, 5), "immovable", (0.0, 0.0)),
+    ((3, 3), "movable", (1.5, -0.7)),
+])
+def test_matrix_free_jacobian_is_the_force_derivative(modes, edges, curvature):
+    """The matrix-free Jacobian (formed from the source's sparse quadratic forms, not
+    by autodiff) against central differences of the grid force and the dense terms'."""
+    terms = vonkarman_terms(PLATE, modes, edges=edges, curvature=curvature,
+                            method="matrix_free")
+    q = np.random.default_rng(7).normal(size=modes[0] * modes[1]) * 1e-2
+    jac = np.asarray(terms.jacobian(q))
+    step = 1e-6
+    fd = np.stack([(np.asarray(terms(q + step * e)) - np.asarray(terms(q - step * e)))
+                   / (2 * step) for e in np.eye(q.size)], axis=1)
+    assert _rel(jac, fd) < 1e-7
+    dense = vonkarman_terms(PLATE, modes, edges=edges, curvature=curvature, method="dense")
+    assert _rel(jac, dense.jacobian(q)) < 1e-12
+
+
 @pytest.mark.parametrize("method", METHODS)
 def test_shell_invariants(method):
     ns, k = 3, (1.5, -0.7)

@@ -249,13 +249,19 @@ class FrozenVectorField(eqx.Module):
         return self.gamma @ z - jnp.concatenate([jnp.zeros_like(q), force])
 
     def jacobian(self, z) -> Float[Array, "2n 2n"]:
-        """`d z' / d z`, the reduced forms' force Jacobians by one segment sum per index
-        slot (autodiff under `vmap` pays a pass over the columns per tangent)."""
+        """`d z' / d z`: the reduced forms' force Jacobians by one segment sum per index
+        slot (autodiff under `vmap` pays a pass over the columns per tangent), or the
+        terms' own (`nonlinear_jacobian`)."""
         n = self.size
         q = z[:n]
-        if self.cubic is None:  # matrix-free terms or none: autodiff in `q` alone
-            dq = jax.jacfwd(lambda y: self(0.0, jnp.concatenate([y, jnp.zeros_like(y)]))[n:])
-            return self.gamma.at[n:, :n].set(dq(q))
+        model = self.model
+        if self.cubic is None:
+            if model.nonlinear is None:
+                return self.gamma
+            theta = (model.length * q).reshape(model.nonlinear.mode_shape)
+            dforce = model.mass_inv @ model.nonlinear.nonlinear_jacobian(theta) / (
+                model.mass_scale * model.time_scale**2)
+            return self.gamma.at[n:, :n].add(-dforce)
         dforce = 0.0
         for coeffs, idx in (t for t in (self.cubic, self.quadratic) if t is not None):
             for k in range(idx.shape[0]):

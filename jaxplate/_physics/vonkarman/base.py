@@ -113,6 +113,40 @@ def cos_sin_integrals(ns: int) -> np.ndarray:
     return sine_cosine_integral(np.arange(1, ns + 1)[None, :], np.arange(0, 2 * ns + 1)[:, None])
 
 
+@functools.cache
+def _pair_indices(ns: int) -> np.ndarray:
+    """`|i-k|` and `i+k` for 1-D pairs `(i, k)`, `(2, ns, ns)`: `cos_i cos_k = (C_|i-k|
+    + C_i+k)/2`, `sin_i sin_k = (C_|i-k| - C_i+k)/2`."""
+    i = np.arange(1, ns + 1)
+    return np.stack([np.abs(i[:, None] - i[None, :]), i[:, None] + i[None, :]])
+
+
+def source_pairs(plate: AbstractPlate, nx: int, ny: int):
+    """The compatibility source `S_pq = theta^T G_pq theta` in sparse form: for each
+    pair `(a, b)` of flattened modes, the four cosine indices `(p, q)` it feeds and the
+    values there, as four `(N, N)` arrays each of values, `p` and `q`.
+
+    Mode `a = (i, j)` has `w_xy = u_a cos_i cos_j`, `u_a = alpha_i beta_j`, and `w_xx
+    w_yy` pairs `X_a = alpha_i^2` with `Y_b = beta_l^2`; by the product rules above the
+    pair's value at `(|i-k| or i+k, |j-l| or j+l)` is `u_a u_b / 4 - (X_a Y_b + Y_a
+    X_b) / 8`, with `+` for the second term where exactly one of the two is a sum."""
+    al, be = wavenumbers(plate, nx, ny)
+    u = (al[:, None] * be[None, :]).reshape(-1)
+    x = jnp.broadcast_to((al**2)[:, None], (nx, ny)).reshape(-1)
+    y = jnp.broadcast_to((be**2)[None, :], (nx, ny)).reshape(-1)
+    uu = 0.25 * u[:, None] * u[None, :]
+    cross = 0.125 * (x[:, None] * y[None, :] + y[:, None] * x[None, :])
+    idx_x, idx_y = _pair_indices(nx), _pair_indices(ny)
+    four = (nx, ny, nx, ny)
+    vals, pidx, qidx = [], [], []
+    for s in range(2):
+        for t in range(2):
+            vals.append(uu - cross if s == t else uu + cross)
+            pidx.append(np.broadcast_to(idx_x[s][:, None, :, None], four).reshape(nx * ny, -1))
+            qidx.append(np.broadcast_to(idx_y[t][None, :, None, :], four).reshape(nx * ny, -1))
+    return vals, pidx, qidx
+
+
 def _mean_strains(plate: AbstractPlate, theta: Array) -> tuple[Array, Array]:
     """`ex, ey = (1/(a b)) int int w_x^2/2, w_y^2/2` (plate)."""
     al, be = wavenumbers(plate, *theta.shape)
@@ -201,6 +235,13 @@ class AbstractVonKarmanTerms(eqx.Module):
             r = r + self.quadratic_force(theta)
         return r.reshape(shape)
 
+    def nonlinear_jacobian(self, theta) -> Float[Array, "N N"]:
+        """`d nonlinear_force / d theta` `(N, N)` at real `theta` shaped `(nx, ny)`
+        (unchecked), by forward-mode autodiff (a variant may form it directly)."""
+        shape = self.mode_shape
+        return jax.jacfwd(lambda x: self.nonlinear_force(x.reshape(shape)).reshape(-1))(
+            theta.reshape(-1))
+
     def _theta(self, q) -> tuple[Array, tuple[int, ...]]:
         q = real_theta("q", q)
         nx, ny = self.mode_shape
@@ -254,6 +295,8 @@ class AbstractVonKarmanTerms(eqx.Module):
     def jacobian(self, q) -> Float[Array, "N N"]:
         """Exact Jacobian `dR/dq` `(N, N)` (forward-mode autodiff), symmetric."""
         theta, _ = self._theta(q)
-        shape = self.mode_shape
-        return jax.jacfwd(lambda x: self._force(x.reshape(shape)).reshape(-1))(
-            theta.reshape(-1))
+        jac = self.nonlinear_jacobian(theta)
+        if self.shell:
+            jac = jac + jnp.diag(
+                shell_diagonal(self.plate, self.curvature, self.mode_shape).ravel())
+        return jac

@@ -23,50 +23,16 @@ from .base import (
     airy_cos,
     cos_norms,
     cos_sin_integrals,
+    source_pairs,
     wavenumbers,
 )
 
 
-@functools.cache
-def _pair_tables(ns: int):
-    """Indices `|i-k|`, `i+k` and the factors of `cos_i cos_k = (C_|i-k| + C_i+k)/2`,
-    `sin_i sin_k = (C_|i-k| - C_i+k)/2` for 1-D pairs `(i, k)`."""
-    i = np.arange(1, ns + 1)
-    idx = np.stack([np.abs(i[:, None] - i[None, :]), i[:, None] + i[None, :]])
-    plus = np.full((2, ns, ns), 0.5)
-    minus = np.stack([np.full((ns, ns), 0.5), np.full((ns, ns), -0.5)])
-    return idx, plus, minus
-
-
 def _dense_source_matrices(plate: AbstractPlate, nx: int, ny: int):
-    """`S_pq = theta^T G_pq theta`: dense `G` `(P, Q, N, N)` and its sparse form (for each
-    pair of flattened modes, the four cosine indices it feeds and the values there)."""
-    al, be = wavenumbers(plate, nx, ny)
-    idx_x, plus_x, minus_x = _pair_tables(nx)
-    idx_y, plus_y, minus_y = _pair_tables(ny)
+    """`S_pq = theta^T G_pq theta`: dense `G` `(P, Q, N, N)` and its sparse form
+    (`source_pairs`)."""
+    vals, pidx, qidx = source_pairs(plate, nx, ny)
     n = nx * ny
-    four = (nx, ny, nx, ny)
-    # values for combo (s, t): x pair (i, k) with index idx[s], y pair (j, l) idx[t]
-    axk = al[:, None] * al[None, :]  # alpha_i alpha_k
-    byl = be[:, None] * be[None, :]
-    a2i = jnp.broadcast_to((al**2)[:, None], (nx, nx))  # alpha_i^2 over (i, k)
-    a2k = a2i.T
-    b2j = jnp.broadcast_to((be**2)[:, None], (ny, ny))  # beta_j^2 over (j, l)
-    b2l = b2j.T
-    vals, pidx, qidx = [], [], []
-    for s in range(2):
-        for t in range(2):
-            xp, xm = plus_x[s] * axk, minus_x[s]
-            yp, ym = plus_y[t] * byl, minus_y[t]
-            v = jnp.einsum("ik,jl->ijkl", xp, yp) - 0.5 * (
-                jnp.einsum("ik,jl->ijkl", xm * a2i, ym * b2l)
-                + jnp.einsum("ik,jl->ijkl", xm * a2k, ym * b2j)
-            )
-            vals.append(v.reshape(n, n))
-            pi_ = np.broadcast_to(idx_x[s][:, None, :, None], four)
-            qi_ = np.broadcast_to(idx_y[t][None, :, None, :], four)
-            pidx.append(pi_.reshape(n, n))
-            qidx.append(qi_.reshape(n, n))
     g = jnp.zeros((2 * nx + 1, 2 * ny + 1, n, n), dtype=vals[0].dtype)
     ab = np.indices((n, n))
     for v, pi_, qi_ in zip(vals, pidx, qidx):

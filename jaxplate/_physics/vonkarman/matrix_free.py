@@ -10,6 +10,7 @@ import functools
 from typing import ClassVar
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -24,6 +25,7 @@ from .base import (
     cos_wavenumbers,
     immovable_force,
     immovable_potential,
+    source_pairs,
     wavenumbers,
 )
 
@@ -91,6 +93,26 @@ def _mf_cubic(plate: AbstractPlate, theta: Array, edges: str) -> Array:
     return r
 
 
+def _mf_cubic_jacobian(plate: AbstractPlate, theta: Array) -> Array:
+    """The Jacobian `(N, N)` of `_mf_cubic` with movable edges, the Hessian of `U = (1/2)
+    sum_r w_r S_r^2` (`base.py`): with `S_r = theta^T G_r theta`, `4 (G theta)^T W
+    (G theta) + 2 sum_r w_r S_r G_r`, `G` in its sparse form (`source_pairs`: four
+    entries per pair of modes), where autodiff would push `N` tangents through the
+    grid transforms."""
+    nx, ny = theta.shape
+    n, size = nx * ny, (2 * nx + 1) * (2 * ny + 1)
+    vals, pidx, qidx = source_pairs(plate, nx, ny)
+    rows = np.stack([p * (2 * ny + 1) + q for p, q in zip(pidx, qidx)])  # (4, N, N)
+    slots = rows * n + np.arange(n)[None, :, None]  # entry (r, a) of G theta
+    v = jnp.stack(vals)
+    flat = theta.reshape(-1)
+    g_theta = jax.ops.segment_sum((v * flat[None, None, :]).reshape(-1), slots.reshape(-1),
+                                  size * n).reshape(size, n)
+    w = (cos_norms(plate, nx, ny) * airy_cos(plate, nx, ny)).reshape(-1)
+    ws = w * (g_theta @ flat)
+    return 4.0 * (g_theta.T * w[None, :]) @ g_theta + 2.0 * jnp.sum(ws[rows] * v, axis=0)
+
+
 def _mf_quadratic(plate: AbstractPlate, k: Array, theta: Array) -> Array:
     nx, ny = theta.shape
     tab = tx, ty = _tables(theta)
@@ -138,6 +160,19 @@ class MatrixFreeVonKarmanTerms(AbstractVonKarmanTerms):
 
     def quadratic_force(self, theta):
         return _mf_quadratic(self.plate, self.curvature, theta)
+
+    def nonlinear_jacobian(self, theta):
+        jac = _mf_cubic_jacobian(self.plate, theta)
+        if self.edges == "immovable" or self.shell:  # small terms: autodiff
+            def rest(x):
+                x = x.reshape(theta.shape)
+                r = immovable_force(self.plate, x) if self.edges == "immovable" else 0.0
+                if self.shell:
+                    r = r + self.quadratic_force(x)
+                return jnp.ravel(r)
+
+            jac = jac + jax.jacfwd(rest)(theta.reshape(-1))
+        return jac
 
     def nonlinear_potential(self, theta):
         return _mf_potential(self.plate, self.curvature, theta, self.edges, self.shell)
