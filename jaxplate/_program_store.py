@@ -39,6 +39,9 @@ import equinox as eqx
 import jax
 import numpy as np
 
+from . import _compile
+from ._compile import QUICK_COMPILE
+
 _FORMAT = b"jaxplate-program-2\n"
 _PACKAGES = ("jax", "jaxlib", "equinox", "lineax", "optimistix", "diffrax", "optax",
              "jaxtyping", "numpy")
@@ -51,24 +54,6 @@ _EQX_ON_ERROR = os.environ.get("EQX_ON_ERROR", "raise")
 _TRUSTED = ("jaxplate.", "equinox.", "optimistix.", "lineax.", "diffrax.")
 
 
-def _quick_compile() -> dict:
-    """XLA's options for small programs that run a few times, whose compilation costs
-    far more than their runs: optimisation level 0 without the expensive LLVM passes
-    (as `jax_disable_most_optimizations`) and XLA's older CPU fusion emitters, which
-    compile such programs several times faster, on the jaxlib versions known to
-    have the option (an option XLA does not know fails every compilation)."""
-    options = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
-    try:
-        version = tuple(int(x) for x in importlib.metadata.version("jaxlib").split(".")[:2])
-    except (importlib.metadata.PackageNotFoundError, ValueError):
-        return options
-    if (0, 5) <= version < (0, 11):
-        options["xla_cpu_use_fusion_emitters"] = False
-    return options
-
-
-#: `compiler_options` of `stored` for small programs that run a few times.
-QUICK_COMPILE = _quick_compile()
 
 _store: pathlib.Path | None = None
 #: key -> `(program, out_treedef, path)`, or None for a program that cannot be stored.
@@ -354,23 +339,11 @@ def stored(fn=None, *, compiler_options: dict | None = None):
     `QUICK_COMPILE`; `stored(compiler_options=...)` is a decorator."""
     if fn is None:
         return functools.partial(stored, compiler_options=compiler_options)
-    jitted = eqx.filter_jit(fn, compiler_options=compiler_options)
-    # Inside another jit, which compiles the whole, JAX refuses compiler options.
-    nested = jitted if compiler_options is None else eqx.filter_jit(fn)
-
-    def unstored(*args, **kwargs):
-        if _traced(args):
-            return nested(*args, **kwargs)
-        try:
-            return jitted(*args, **kwargs)
-        except ValueError as e:  # concrete arguments, but inside another jit's trace
-            if not _options_refused(e, compiler_options):
-                raise
-            return nested(*args, **kwargs)
+    unstored = _compile.jit(fn, compiler_options=compiler_options)
 
     @functools.wraps(fn)
     def call(*args, **kwargs):
-        if _store is None or kwargs or _traced(args):
+        if _store is None or kwargs or _compile.traced(args):
             return unstored(*args, **kwargs)
         dynamic, static = eqx.partition(args, eqx.is_array)
         key = _key(fn, dynamic, static)
@@ -388,18 +361,8 @@ def stored(fn=None, *, compiler_options: dict | None = None):
                 _memory.pop(key, None)
             return unstored(*args)
 
-    call.lower = jitted.lower
+    call.lower = unstored.lower
     return call
-
-
-def _options_refused(error: Exception, compiler_options) -> bool:
-    """Whether `error` is JAX refusing `compiler_options` on a jit inside another."""
-    return (compiler_options is not None and isinstance(error, ValueError)
-            and "compiler_options" in str(error))
-
-
-def _traced(args) -> bool:
-    return any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(args))
 
 
 __all__ = ["QUICK_COMPILE", "disable", "enable", "stats", "stored"]

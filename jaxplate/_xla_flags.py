@@ -41,6 +41,28 @@ def jaxlib_version() -> tuple[int, ...] | None:
     return tuple(int(x) for x in m.groups()) if m else None
 
 
+#: jaxlib releases whose CPU compiler has the option `xla_cpu_use_fusion_emitters`
+#: (an option XLA does not know fails every compilation).
+FUSION_EMITTERS_JAXLIB = ((0, 5), (0, 11))
+
+
+def quick_compile(jaxlib: tuple[int, ...] | None) -> dict:
+    """XLA's options for small programs that run a few times, whose compilation costs
+    far more than their runs: optimisation level 0 without the expensive LLVM passes
+    (as `jax_disable_most_optimizations`) and, on `FUSION_EMITTERS_JAXLIB`, XLA's older
+    CPU fusion emitters, which compile such programs several times faster."""
+    options = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
+    lo, hi = FUSION_EMITTERS_JAXLIB
+    if jaxlib is not None and lo <= jaxlib[:2] < hi:
+        options["xla_cpu_use_fusion_emitters"] = False
+    return options
+
+
+#: `compiler_options` (of `jax.jit` or `_program_store.stored`) for small programs
+#: that run a few times.
+QUICK_COMPILE = quick_compile(jaxlib_version())
+
+
 def with_flag(flags: str, flag: str, releases, jaxlib: tuple[int, ...] | None) -> str:
     """`flags` with `flag` added where `jaxlib` is in `releases` (`(lo, hi)`, as
     `(major, minor)`) and `flags` does not name it."""

@@ -67,3 +67,46 @@ def test_the_checks_see_the_imports_they_look_for():
     name = ast.parse("from .stability import _sweep").body[0]
     assert _is_module(here, module, "_solution")
     assert not _is_module(here, name, "_sweep")
+
+
+# Layers, data flowing one way (docs/model.md, "Layout of the package"): a module
+# imports from its own layer and those below it only.
+_LAYERS = {"_physics": 1, "_program_store": 2, "_models": 2, "_analyses": 3, "_app": 4,
+           "__init__": 5, "__main__": 5}
+
+
+def _layer(parts: tuple[str, ...]) -> int:
+    """The layer of the jaxplate module at `parts` (its path below the package, with
+    no suffix): a base module (results vocabulary, checks, XLA options) is 0."""
+    return _LAYERS.get(parts[0], 0) if parts else 5
+
+
+def _target(path: pathlib.Path, node: ast.ImportFrom, name: str) -> tuple[str, ...]:
+    parts = path.relative_to(PACKAGE).with_suffix("").parts
+    base = parts[:-1] if node.level else ()
+    base = base[:len(base) - (node.level - 1)] if node.level > 1 else base
+    if node.level == 0:
+        if not (node.module or "").startswith("jaxplate"):
+            return ()
+        base = tuple(node.module.split(".")[1:])
+    elif node.module:
+        base = base + tuple(node.module.split("."))
+    return base + ((name,) if _is_module(path, node, name) else ())
+
+
+def test_layers_import_one_way():
+    found, seen = [], 0
+    for path, node in _imports():
+        if not isinstance(node, ast.ImportFrom):
+            continue
+        own = _layer(path.relative_to(PACKAGE).with_suffix("").parts)
+        for alias in node.names:
+            target = _target(path, node, alias.name)
+            if (node.level == 0 and not target) or alias.name.startswith("__"):
+                continue  # not jaxplate, or the package's `__version__`
+            seen += 1
+            if _layer(target) > own:
+                found.append(f"{path.relative_to(PACKAGE)}:{node.lineno} imports "
+                             f"{'.'.join(target)} (layer {_layer(target)} > {own})")
+    assert seen > 100  # the walk resolved the package's own imports
+    assert not found, found

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 from jaxtyping import Array, Float
 
-from ... import _program_store
+from ... import _compile
 from ..._validation import (
     check_mode_count,
     check_not_text,
@@ -95,7 +95,7 @@ class PotentialFlow(AbstractFluid):
         )
 
 
-@_program_store.stored(compiler_options=_program_store.QUICK_COMPILE)
+@_compile.jit(compiler_options=_compile.QUICK_COMPILE)
 def _eliminate(rho, a_mat, p_mat, b_mat):
     """`(Ma, G, Kv = -Kf)` from the Galerkin matrices (`PotentialFlow.matrices`)."""
     # -A is symmetric positive definite.
