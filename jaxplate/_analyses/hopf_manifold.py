@@ -364,10 +364,10 @@ def _interpolation(num: int, size: int) -> np.ndarray:
 
 def _basis(*exps):
     """Every monomial `p^m` below a row `(m..., c)` of `exps`, by degree from `p^0`:
-    `(levels, m, down, onehots)`, `levels` the `(parent, variable)` of each degree
-    (a monomial is its parent times one variable), `m` `(B, d)`, `down[b, j]` the
-    index of `m_b - e_j` (0 where `m_bj = 0`), `onehots[i]` `(B, K_i)`, the
-    monomial of each row of `exps[i]`."""
+    `(levels, m, up, onehots)`, `levels` the `(parent, variable)` of each degree
+    (a monomial is its parent times one variable), `m` `(B, d)`, `up[b, j]` the
+    index of `m_b + e_j` (`B` where it is not in the basis), `onehots[i]` `(B, K_i)`,
+    the monomial of each row of `exps[i]`."""
     d = exps[0].shape[1] - 1
     mons, stack = {(0,) * d}, [tuple(int(v) for v in m) for ex in exps for m in ex[:, :-1]]
     while stack:  # close downwards: every parent is in the basis
@@ -391,8 +391,9 @@ def _basis(*exps):
         oh = np.zeros((len(order), ex.shape[0]))
         oh[[index[tuple(int(v) for v in m)] for m in ex[:, :-1]], np.arange(ex.shape[0])] = 1.0
         onehots.append(oh)
-    down = np.array([[less(m, j) for j in range(d)] for m in order])
-    return tuple(levels), np.array(order), down, onehots
+    up = np.array([[index.get(m[:j] + (m[j] + 1,) + m[j + 1:], len(order)) for j in range(d)]
+                   for m in order])
+    return tuple(levels), np.array(order), up, onehots
 
 
 def basis_values(y, levels):
@@ -413,11 +414,13 @@ def basis_values(y, levels):
 def with_derivatives(coef, basis):
     """`[coef, dcoef]` `(B, r + 2 r r)`: the basis coefficients `coef` `(B, r)` of the
     reduced dynamics and those of its derivatives in `p` (`_field_jacobian`)."""
-    _, m, down = basis
+    _, m, up = basis
     (size, d), r = m.shape, coef.shape[1]
-    # d(p^m_b)/dp_j = m_bj p^(m_b - e_j): a scatter of the coefficients on the basis.
-    dcoef = jnp.zeros((size, d, r), coef.dtype).at[down, jnp.arange(d)[None, :]].add(
-        m[:, :, None] * coef[:, None, :])
+    # d(p^m)/dp_j = m_j p^(m - e_j): the derivative's coefficient of p^c is `c_j + 1`
+    # times the coefficient of p^(c + e_j), a gather (XLA's scatter-add is far slower),
+    # from a zero row where p^(c + e_j) is not in the basis.
+    padded = jnp.concatenate([coef, jnp.zeros((1, r), coef.dtype)])
+    dcoef = (m + 1)[:, :, None] * padded[up]
     return jnp.concatenate([coef, dcoef.reshape(size, d * r)], 1)
 
 
@@ -517,7 +520,9 @@ def displacements(x, coef, levels, num: int):
     cycle whose master coordinates are `x` `(M, 2 r)` at `M` such steps (`coef` `(B,
     n)`: the basis coefficients of the displacements at the cycle's `mu`)."""
     y = jnp.asarray(_interpolation(num, x.shape[0])) @ x
-    return jnp.real(basis_values(y, levels) @ coef)
+    values = basis_values(y, levels)
+    # The real part by two real products: XLA's complex product costs about twice.
+    return values.real @ coef.real - values.imag @ coef.imag
 
 
 @jax.jit
@@ -556,8 +561,8 @@ class _Solved:
         # Host arrays transferred once (`jnp.asarray` of each would be a program).
         grid = jax.device_put(np.asarray(deflection_grid(m.rom.linear.modes) if m.rom
                                          else np.eye(n), float))
-        levels, mexp, down, self.onehots = _basis(m.reduced_exponents, m.exponents)
-        basis = jax.device_put((levels, mexp, down))
+        levels, mexp, up, self.onehots = _basis(m.reduced_exponents, m.exponents)
+        basis = jax.device_put((levels, mexp, up))
         for order in range(3, m.order + 1, 2):
             self.arrays[order] = (*jax.device_put(power_arrays(
                 m, order, m.reduced_coefficients, m.coefficients, self.onehots)), basis, grid)
