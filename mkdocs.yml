@@ -86,5 +86,6 @@ nav:
       - Sweeps: benchmarks/sweep.md
       - Optimization: benchmarks/optimize.md
       - Self-sustained vibrations: benchmarks/self_sustained.md
+      - Manifold predictions: benchmarks/manifold_prediction.md
       - Linear convergence: benchmarks/convergence_linear.md
       - float32: benchmarks/float32.md

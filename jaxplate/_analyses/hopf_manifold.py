@@ -347,6 +347,13 @@ def _resample(x, num: int):
 
 
 _NODES = 21  # collocation nodes over a period (odd: no Nyquist mode)
+# `_collocate` converges quadratically: after a step of `s` (relative) the error is
+# about `K s^2`, K near 5 on the 4 x 4 panel (steps 2.3e-4, 2.4e-7, 1.4e-13). A cycle
+# (states, guesses, gradients) stops after a step of 1e-6 (error near 1e-12); a
+# prediction of the largest deflection after one of 1e-4 (near 5e-8, far below any
+# truncation error of the manifold), most often its first.
+_CYCLE_STEP = 1e-6
+_PREDICTION_STEP = 1e-4
 _SAMPLES = 32  # samples of the full state over a period for the largest deflection
 _FINE = 256  # samples in time for the refinement of the largest deflection
 
@@ -491,11 +498,13 @@ def collocation_step(y, w, coefs, basis, phase):
 
 
 @jax.jit
-def _collocate(x, om, mu, rc, basis, phase):
+def _collocate(x, om, mu, rc, basis, phase, last_step):
     """Newton on the Fourier collocation of the reduced dynamics: `x` `(M, 2 r)`, the
     real master coordinates `(Re a, Im a)` at `M` equal steps of the phase, `om` the
     frequency, with `x[0, phase] = 0` (the section), for the reduced dynamics at `mu`
-    of coefficients `rc` by powers of `mu` (`by_power`). Returns `(x, om, converged)`."""
+    of coefficients `rc` by powers of `mu` (`by_power`); it stops after a contracting
+    step of at most `last_step` relative (`_CYCLE_STEP`, `_PREDICTION_STEP`). Returns
+    `(x, om, converged)`."""
     num, dim = x.shape
     coefs = with_derivatives(combine(mu, rc), basis)  # once: constant over the iterations
 
@@ -503,9 +512,7 @@ def _collocate(x, om, mu, rc, basis, phase):
         y, w, _, it, last = state
         dz = collocation_step(y, w, coefs, basis, phase)
         y, w, size = y + dz[:-1].reshape(num, dim), w + dz[-1], jnp.linalg.norm(dz)
-        # Converging quadratically (contracting), a step of 1e-6 leaves an error of
-        # about 1e-13: no further step.
-        small = (size <= 1e-6 * (1.0 + jnp.linalg.norm(y))) & (size <= 0.5 * last)
+        small = (size <= last_step * (1.0 + jnp.linalg.norm(y))) & (size <= 0.5 * last)
         return y, w, small, it + 1, size
 
     y, w, done, _, _ = jax.lax.while_loop(
@@ -577,7 +584,7 @@ class _Solved:
         rc, _, basis, _ = self.arrays[order]
         done = self.cycles[order]
         if done:
-            (lam0, x0, om0), *near = _nearest(done, lam)
+            points = _nearest(done, lam)
         else:
             m, r = self.manifold, len(self.manifold.eigenvalues)
             start = m._cycles(lam, order)[0]
@@ -585,34 +592,48 @@ class _Solved:
                 return None
             a = (start[:r] + 1j * start[r:2 * r])[None, :] * np.exp(
                 2j * np.pi * np.arange(_NODES) / _NODES)[:, None]
-            lam0, x0, om0, near = lam, np.concatenate([a.real, a.imag], axis=1), start[2 * r], []
+            points = [(lam, np.concatenate([a.real, a.imag], axis=1), start[2 * r])]
         target, tries = lam, 0
         while tries < 12:
-            guess, om1 = self.predict(lam0, x0, om0, near, target)
+            guess, om1 = self.predict(points, target)
             mu = np.float64(target - self.lambda_cr)
-            x, om, ok = _collocate(guess, np.float64(om1), mu, rc, basis, self.phase)
+            x, om, ok = _collocate(guess, np.float64(om1), mu, rc, basis, self.phase,
+                                   np.float64(_CYCLE_STEP))
             x = np.asarray(x)
             if bool(ok) and np.linalg.norm(x) > 1e-2 * np.linalg.norm(guess):
-                near, (lam0, x0, om0) = [(lam0, x0, om0)], (target, x, float(om))
-                done.append((lam0, x0, om0))
+                points = [(target, x, float(om)), *points[:2]]
+                done.append(points[0])
                 if target == lam:
-                    return x0, om0, lam - self.lambda_cr
+                    return x, float(om), lam - self.lambda_cr
                 target, tries = lam, 0
             else:
-                target, tries = 0.5 * (lam0 + target), tries + 1
+                target, tries = 0.5 * (points[0][0] + target), tries + 1
         return None
 
-    def predict(self, lam0, x0, om0, near, lam):
-        """A start for the cycle at `lambda` from the one solved at `lam0`: linear
-        in `sqrt(mu)` through a second solved cycle `near` (if any), else the
-        amplitude scaled as `sqrt(mu)`."""
-        s0, s = (np.sqrt(max(v - self.lambda_cr, 0.0)) for v in (lam0, lam))
-        if near:
-            lam1, x1, om1 = near[0]
-            s1 = np.sqrt(max(lam1 - self.lambda_cr, 0.0))
-            if s1 != s0:
-                t = (s - s0) / (s1 - s0)
-                return x0 + t * (x1 - x0), om0 + t * (om1 - om0)
+    def predict(self, points, lam):
+        """A start `(x, Omega)` for the cycle at `lambda` from solved cycles `points`
+        `[(lambda, x, Omega)]`, the nearest first: the polynomial in `sqrt(mu)` through
+        the first three (quadratic) where `lambda` lies within their spread of the
+        first, else through the first two (linear); from one, its amplitude scaled
+        as `sqrt(mu)`."""
+        def root(v):
+            return np.sqrt(max(v - self.lambda_cr, 0.0))
+
+        s = root(lam)
+        nodes = []  # distinct abscissae `sqrt(mu)`
+        for v, x, om in points:
+            if all(root(v) != t for t, _, _ in nodes):
+                nodes.append((root(v), x, om))
+        ts = [t for t, _, _ in nodes]
+        if len(nodes) == 3 and abs(s - ts[0]) > max(ts) - min(ts):
+            nodes = nodes[:2]
+        if len(nodes) >= 2:
+            ts = [t for t, _, _ in nodes]
+            weights = [np.prod([(s - ts[j]) / (ts[i] - ts[j]) for j in range(len(ts)) if j != i])
+                       for i in range(len(ts))]
+            return (sum(w * x for w, (_, x, _) in zip(weights, nodes)),
+                    sum(w * om for w, (_, _, om) in zip(weights, nodes)))
+        s0, x0, om0 = nodes[0]
         return (x0 * (s / s0) if s0 > 0 and s > 0 else x0), om0
 
     def max_deflection(self, lam, order):
@@ -623,12 +644,12 @@ class _Solved:
         done = self.cycles[order]
         rc, wc, basis, grid = arrays
         if done:
-            near = _nearest(done, lam)
-            guess, om1 = self.predict(*near[0], near[1:], lam)
+            guess, om1 = self.predict(_nearest(done, lam), lam)
             mu = np.float64(lam - self.lambda_cr)
             # The programs of `cycle` and of the deflection below: a first prediction
             # compiles everything the later ones run.
-            y, om, ok = _collocate(guess, np.float64(om1), mu, rc, basis, self.phase)
+            y, om, ok = _collocate(guess, np.float64(om1), mu, rc, basis, self.phase,
+                                   np.float64(_PREDICTION_STEP))
             x = np.asarray(y)
             if bool(ok) and np.linalg.norm(x) > 1e-2 * np.linalg.norm(guess):
                 done.append((lam, x, float(om)))
@@ -641,8 +662,9 @@ class _Solved:
 
 
 def _nearest(done, lam):
-    """The two cycles of `done` `[(lam, x, Omega)]` (one if it has one) nearest `lam`."""
-    return heapq.nsmallest(2, done, key=lambda c: abs(c[0] - lam))
+    """The three cycles of `done` `[(lam, x, Omega)]` (fewer if it has fewer) nearest
+    `lam`, the nearest first."""
+    return heapq.nsmallest(3, done, key=lambda c: abs(c[0] - lam))
 
 
 def _each(lam, fn):
