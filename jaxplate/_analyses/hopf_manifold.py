@@ -369,14 +369,48 @@ def _interpolation(num: int, size: int) -> np.ndarray:
     return np.real(_resample(np.eye(size), num))
 
 
+def _expansion(m):
+    """The monomials `p^(m_k)` of the rows `m` `(K, 2 r)` (`p = (a, conj a)`) in the
+    real master coordinates `y = (Re a, Im a)`: `(cols, alphas, weights)`, `p^(m_k)` the
+    sum of `weights * y^alphas` over `cols == k`; `a^u conj(a)^v = sum_j e_uvj
+    Re(a)^(u + v - j) Im(a)^j` for each pair in turn."""
+    top, r = int(m.max(initial=0)), m.shape[1] // 2
+    e = np.zeros((top + 1, top + 1, 2 * top + 1), complex)
+    for u, v in itertools.product(range(top + 1), repeat=2):
+        e[u, v, :u + v + 1] = np.convolve([math.comb(u, j) * 1j ** j for j in range(u + 1)],
+                                          [math.comb(v, j) * (-1j) ** j for j in range(v + 1)])
+    cols, alphas = np.arange(m.shape[0]), np.zeros_like(m)
+    weights = np.ones(m.shape[0], complex)
+    for k in range(r):
+        u, v = m[cols, k], m[cols, k + r]
+        count = u + v + 1
+        cols, alphas, weights, u, v = (np.repeat(x, count, axis=0)
+                                       for x in (cols, alphas, weights, u, v))
+        j = np.arange(cols.size) - np.repeat(np.cumsum(count) - count, count)
+        alphas[:, k], alphas[:, k + r] = u + v - j, j
+        weights = weights * e[u, v, j]
+    return cols, alphas, weights
+
+
 def _basis(*exps):
-    """Every monomial `p^m` below a row `(m..., c)` of `exps`, by degree from `p^0`:
-    `(levels, m, up, onehots)`, `levels` the `(parent, variable)` of each degree
-    (a monomial is its parent times one variable), `m` `(B, d)`, `up[b, j]` the
-    index of `m_b + e_j` (`B` where it is not in the basis), `onehots[i]` `(B, K_i)`,
-    the monomial of each row of `exps[i]`."""
+    """The monomials `y^alpha` of the real master coordinates `y = (Re a, Im a)` `(2 r,)`
+    that the monomials `p^m` of the rows `(m..., c)` of `exps` expand into, with every
+    monomial below them, by degree from `y^0`: `(levels, alpha, up, expansions)`.
+    `levels` the `(parent, variable)` of each degree (a monomial is its parent times
+    one variable), `alpha` `(B, 2 r)`, `up[b, j]` the index of `alpha_b + e_j` (`B`
+    where it is not in the basis), `expansions[i]` `(rows, cols, weights)` by `rows`:
+    `p^(m_k)` of row `k` of `exps[i]` is the sum of `weights * y^(alpha_rows)` over
+    `cols == k`. Real monomials: the products with them are real, half the work of
+    complex ones."""
     d = exps[0].shape[1] - 1
-    mons, stack = {(0,) * d}, [tuple(int(v) for v in m) for ex in exps for m in ex[:, :-1]]
+    terms = [_expansion(np.asarray(ex[:, :-1], int)) for ex in exps]
+    radix = (1 + max(int(alphas.max(initial=0)) for _, alphas, _ in terms)) ** np.arange(d)
+    uniques = []  # each expansion's distinct monomials, by a key (np.unique of rows is slow)
+    for _, alphas, _ in terms:
+        _, first, inverse = np.unique(alphas @ radix, return_index=True, return_inverse=True)
+        uniques.append((alphas[first], inverse))
+    mons = {(0,) * d}
+    stack = [tuple(int(v) for v in a) for u, _ in uniques for a in u]
     while stack:  # close downwards: every parent is in the basis
         m = stack.pop()
         if m not in mons:
@@ -393,76 +427,87 @@ def _basis(*exps):
         ms = [m for m in order if sum(m) == deg]
         var = [next(j for j in range(d) if m[j]) for m in ms]
         levels.append((np.array([less(m, j) for m, j in zip(ms, var)]), np.array(var)))
-    onehots = []
-    for ex in exps:
-        oh = np.zeros((len(order), ex.shape[0]))
-        oh[[index[tuple(int(v) for v in m)] for m in ex[:, :-1]], np.arange(ex.shape[0])] = 1.0
-        onehots.append(oh)
+    expansions = []
+    for (cols, _, weights), (u, inverse) in zip(terms, uniques):
+        rows = np.array([index[tuple(int(v) for v in a)] for a in u])[inverse.ravel()]
+        by_row = np.argsort(rows, kind="stable")
+        expansions.append((rows[by_row], cols[by_row], weights[by_row]))
     up = np.array([[index.get(m[:j] + (m[j] + 1,) + m[j + 1:], len(order)) for j in range(d)]
                    for m in order])
-    return tuple(levels), np.array(order), up, onehots
+    return tuple(levels), np.array(order), up, expansions
 
 
 def basis_values(y, levels):
-    """The basis monomials at the real master coordinates `y` `(S, 2 r)` (`p = (a,
-    conj a)`, `a = y[:r] + i y[r:]`): `(S, B)` complex."""
-    r = y.shape[1] // 2
-    a = y[:, :r] + 1j * y[:, r:]
-    p = jnp.concatenate([a, jnp.conj(a)], axis=1)
+    """The basis monomials `y^alpha` (`_basis`) at the real master coordinates `y`
+    `(S, 2 r)`: `(S, B)`."""
     # Each degree from the one below (its parents: a contiguous range from `start`).
-    vals = [jnp.ones((y.shape[0], 1), p.dtype)]
+    vals = [jnp.ones((y.shape[0], 1), y.dtype)]
     start = 0
     for parent, var in levels:
-        vals.append(vals[-1][:, parent - start] * p[:, var])
+        vals.append(vals[-1][:, parent - start] * y[:, var])
         start += vals[-2].shape[1]
     return jnp.concatenate(vals, axis=1)
 
 
 def with_derivatives(coef, basis):
-    """`[coef, dcoef]` `(B, r + 2 r r)`: the basis coefficients `coef` `(B, r)` of the
-    reduced dynamics and those of its derivatives in `p` (`_field_jacobian`)."""
+    """`[coef, dcoef]` `(B, d + d d)`: the basis coefficients `coef` `(B, d)` of the
+    reduced dynamics in real form and those of its derivatives in `y`
+    (`_field_jacobian`)."""
     _, m, up = basis
-    (size, d), r = m.shape, coef.shape[1]
-    # d(p^m)/dp_j = m_j p^(m - e_j): the derivative's coefficient of p^c is `c_j + 1`
-    # times the coefficient of p^(c + e_j), a gather (XLA's scatter-add is far slower),
-    # from a zero row where p^(c + e_j) is not in the basis.
-    padded = jnp.concatenate([coef, jnp.zeros((1, r), coef.dtype)])
+    (size, d), k = m.shape, coef.shape[1]
+    # d(y^m)/dy_j = m_j y^(m - e_j): the derivative's coefficient of y^c is `c_j + 1`
+    # times the coefficient of y^(c + e_j), a gather (XLA's scatter-add is far slower),
+    # from a zero row where y^(c + e_j) is not in the basis.
+    padded = jnp.concatenate([coef, jnp.zeros((1, k), coef.dtype)])
     dcoef = (m + 1)[:, :, None] * padded[up]
-    return jnp.concatenate([coef, dcoef.reshape(size, d * r)], 1)
+    return jnp.concatenate([coef, dcoef.reshape(size, d * k)], 1)
 
 
 def _field_jacobian(y, coefs, basis):
-    """The reduced dynamics `(Re, Im) R_+` and its Jacobian in `(Re a, Im a)`, at the
-    points `y` `(S, 2 r)`, for the basis coefficients and their derivatives' `coefs`
-    (`with_derivatives`): `(S, 2 r)`, `(S, 2 r, 2 r)`; one product with the basis
-    values."""
-    d, r = y.shape[1], y.shape[1] // 2
+    """The reduced dynamics `(Re, Im) R_+` and its Jacobian in `y = (Re a, Im a)`, at
+    the points `y` `(S, 2 r)`, for the basis coefficients and their derivatives'
+    `coefs` (`with_derivatives`): `(S, 2 r)`, `(S, 2 r, 2 r)`; one product with the
+    basis values."""
+    d = y.shape[1]
     both = basis_values(y, basis[0]) @ coefs
-    g, dg = both[:, :r], both[:, r:].reshape(-1, d, r).transpose(0, 2, 1)  # (S, r, 2 r)
-    dre, dim = dg[..., :r] + dg[..., r:], 1j * (dg[..., :r] - dg[..., r:])
-    jac = jnp.concatenate([jnp.concatenate([dre.real, dim.real], axis=2),
-                           jnp.concatenate([dre.imag, dim.imag], axis=2)], axis=1)
-    return jnp.concatenate([g.real, g.imag], axis=1), jac
+    return both[:, :d], both[:, d:].reshape(-1, d, d).transpose(0, 2, 1)
 
 
-def by_power(ex, cf, onehot, xp=jnp):
-    """`(C_0, C_1, ...)` `(c + 1, B, .)`: `sum_k cf_k p^(m_k) mu^(c_k) = sum_c mu^c
-    sum_b C_cb p^(m_b)` (`xp`: NumPy or `jax.numpy`)."""
-    return xp.stack([onehot @ xp.where((ex[:, -1] == c)[:, None], cf, 0.0)
-                     for c in range(int(ex[:, -1].max()) + 1)])
+def by_power(ex, cf, expansion, size: int, xp=jnp):
+    """`(C_0, C_1, ...)` `(c + 1, B, .)`, complex: `sum_k cf_k p^(m_k) mu^(c_k) = sum_c
+    mu^c sum_b C_cb y^(alpha_b)` for the rows `(m..., c)` of `ex` and their
+    `expansion` on a basis of `size` monomials (`_basis`; `xp`: NumPy or `jax.numpy`)."""
+    rows, cols, weights = expansion
+    out = []
+    for c in range(int(ex[:, -1].max()) + 1):
+        sel = ex[cols, -1] == c
+        terms, at = weights[sel, None] * cf[cols[sel]], rows[sel]
+        if xp is np:  # sums over runs of equal rows
+            total = np.zeros((size, cf.shape[1]), complex)
+            if at.size:
+                first = np.flatnonzero(np.r_[True, at[1:] != at[:-1]])
+                total[at[first]] = np.add.reduceat(terms, first, axis=0)
+        else:
+            total = jax.ops.segment_sum(terms, at, num_segments=size, indices_are_sorted=True)
+        out.append(total)
+    return xp.stack(out)
 
 
-def power_arrays(m, order: int, rcf, cf, onehots) -> tuple:
+def power_arrays(m, order: int, rcf, cf, basis) -> tuple:
     """`by_power` of the reduced dynamics `R_+` (`rcf`) and of the displacements (`cf`)
-    of the `HopfManifold` `m` to weighted order `order`, on the basis `onehots`:
-    traced coefficients in JAX, concrete ones on the host (NumPy arrays)."""
+    of the `HopfManifold` `m` to weighted order `order`, on the basis `basis`
+    (`_basis`), in real form: `(Re, Im) R_+` `(c + 1, B, 2 r)` and the displacements
+    `(c + 1, B, n)`; traced coefficients in JAX, concrete ones on the host (NumPy
+    arrays)."""
     r, n = m.pairs, m.coefficients.shape[1] // 2
+    size, expansions = basis[1].shape[0], basis[3]
     traced = any(isinstance(c, jax.core.Tracer) for c in (rcf, cf))
     xp = jnp if traced else np
     rcf, cf = (c if traced else np.asarray(c) for c in (rcf, cf))
-    return tuple(by_power(ex, xp.where((degrees(ex) <= order)[:, None], c, 0.0), oh, xp)
-                 for ex, c, oh in ((m.reduced_exponents, rcf[:, :r], onehots[0]),
-                                   (m.exponents, cf[:, :n], onehots[1])))
+    rc, wc = (by_power(ex, xp.where((degrees(ex) <= order)[:, None], c, 0.0), e, size, xp)
+              for ex, c, e in ((m.reduced_exponents, rcf[:, :r], expansions[0]),
+                               (m.exponents, cf[:, :n], expansions[1])))
+    return xp.concatenate([rc.real, rc.imag], axis=2), wc.real
 
 
 def combine(mu, by_power):
@@ -478,8 +523,7 @@ class _ReducedField(eqx.Module):
     levels: tuple
 
     def __call__(self, t, x, mu):
-        d = basis_values(x[None], self.levels)[0] @ combine(mu, self.by_power)
-        return jnp.concatenate([d.real, d.imag])
+        return basis_values(x[None], self.levels)[0] @ combine(mu, self.by_power)
 
 
 def collocation_step(y, w, coefs, basis, phase):
@@ -527,9 +571,7 @@ def displacements(x, coef, levels, num: int):
     cycle whose master coordinates are `x` `(M, 2 r)` at `M` such steps (`coef` `(B,
     n)`: the basis coefficients of the displacements at the cycle's `mu`)."""
     y = jnp.asarray(_interpolation(num, x.shape[0])) @ x
-    values = basis_values(y, levels)
-    # The real part by two real products: XLA's complex product costs about twice.
-    return values.real @ coef.real - values.imag @ coef.imag
+    return basis_values(y, levels) @ coef
 
 
 @jax.jit
@@ -557,7 +599,7 @@ class _Solved:
     Python (no `eqx.Module` attribute access on the path of a prediction)."""
 
     def __init__(self):
-        self.cycles, self.arrays, self.manifold = {}, {}, None
+        self.cycles, self.arrays, self.basis, self.manifold = {}, {}, None, None
 
     def setup(self, m):
         """Caches what the predictions of `m` need."""
@@ -568,11 +610,11 @@ class _Solved:
         # Host arrays transferred once (`jnp.asarray` of each would be a program).
         grid = jax.device_put(np.asarray(deflection_grid(m.rom.linear.modes) if m.rom
                                          else np.eye(n), float))
-        levels, mexp, up, self.onehots = _basis(m.reduced_exponents, m.exponents)
-        basis = jax.device_put((levels, mexp, up))
+        self.basis = _basis(m.reduced_exponents, m.exponents)
+        basis = jax.device_put(self.basis[:3])
         for order in range(3, m.order + 1, 2):
             self.arrays[order] = (*jax.device_put(power_arrays(
-                m, order, m.reduced_coefficients, m.coefficients, self.onehots)), basis, grid)
+                m, order, m.reduced_coefficients, m.coefficients, self.basis)), basis, grid)
             self.cycles[order] = []
 
     def cycle(self, lam, order):

@@ -195,13 +195,13 @@ def manifold_amplitude_function(
                                like=(cache["par"], _master_basis(jac(lam_c), h)))
         cf, rcf = (jnp.stack([terms[tuple(int(i) for i in e)] for e in ex])
                    for terms, ex in ((par["W"], m0.exponents), (par["R"], m0.reduced_exponents)))
-        rc, wc = power_arrays(m0, order, rcf, cf, solved.onehots)
+        rc, wc = power_arrays(m0, order, rcf, cf, solved.basis)
         mu = lam_c * ((speed / vh) ** 2 - 1.0)
         dz = collocation_step(h["x"], h["om"], with_derivatives(combine(mu, rc), basis),
                               basis, solved.phase)
         x = h["x"] + dz[:-1].reshape(h["x"].shape)
         y = _interpolate(h["t"], x.shape[0]) @ x
-        q = jnp.real(basis_values(y[None], basis[0]) @ combine(mu, wc))[0, cache["mode"]]
+        q = (basis_values(y[None], basis[0]) @ combine(mu, wc))[0, cache["mode"]]
         return jnp.stack([jnp.abs(q) * rom.length,
                           2 * np.pi / (h["om"] + dz[-1]) / rom.time_scale])
 
