@@ -87,22 +87,24 @@ def main():
                          "largest_relative_difference": diff})
     for r in rows:
         print(r)
-    if "--record" in sys.argv:
-        results = os.path.join(here, "benchmarks", "results")
-        with open(os.path.join(results, "manifold_prediction.json"), "w") as f:
-            json.dump({"load_start": load0, "load_end": load1, "rounds": rounds,
-                       "rows": rows}, f, indent=2)
-        lines = ["# One manifold prediction at a new lambda", "",
-                 f"`benchmarks/bench_manifold_prediction.py` (its docstring says what is "
-                 f"timed); {rounds} alternating rounds of fresh processes, one BLAS thread. "
-                 f"Load average (1, 5, 15 min) at the start and the end: "
-                 f"{[round(x, 2) for x in load0]}, {[round(x, 2) for x in load1]}.", "",
-                 "| modes | tree | least ms | median ms | largest relative difference of "
-                 "the predictions |", "|---|---|---|---|---|"]
-        lines += [f"| {r['modes']} | {r['tree']} | {r['least_ms']:.3f} | {r['median_ms']:.3f} "
-                  f"| {r['largest_relative_difference']:.1e} |" for r in rows]
-        with open(os.path.join(results, "manifold_prediction.md"), "w") as f:
-            f.write("\n".join(lines) + "\n")
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from _output import output_dir
+
+    results = output_dir()
+    with open(results / "manifold_prediction.json", "w") as f:
+        json.dump({"load_start": load0, "load_end": load1, "rounds": rounds,
+                   "rows": rows}, f, indent=2)
+    lines = ["# One manifold prediction at a new lambda", "",
+             f"`benchmarks/bench_manifold_prediction.py` (its docstring says what is "
+             f"timed); {rounds} alternating rounds of fresh processes, one BLAS thread. "
+             f"Load average (1, 5, 15 min) at the start and the end: "
+             f"{[round(x, 2) for x in load0]}, {[round(x, 2) for x in load1]}.", "",
+             "| modes | tree | least ms | median ms | largest relative difference of "
+             "the predictions |", "|---|---|---|---|---|"]
+    lines += [f"| {r['modes']} | {r['tree']} | {r['least_ms']:.3f} | {r['median_ms']:.3f} "
+              f"| {r['largest_relative_difference']:.1e} |" for r in rows]
+    with open(results / "manifold_prediction.md", "w") as f:
+        f.write("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":
