@@ -392,60 +392,69 @@ def _expansion(m):
     return cols, alphas, weights
 
 
+class Monomials(eqx.Module):
+    """Every monomial of `dim` variables to degree `top`, by degree from `y^0` and, in
+    each degree `k`, as the products `y_j L(k - 1, j)` for `j = 0 ... dim - 1` in turn,
+    `L(k - 1, j)` the monomials of degree `k - 1` in the variables `j ...` alone: a
+    tail of the degree below. Each degree is then `dim` products of contiguous slices
+    (`basis_values`), no gather. No array leaves: a static description under `jit`."""
+
+    dim: int = eqx.field(static=True)
+    top: int = eqx.field(static=True)
+
+    def tail(self, k: int, j: int) -> int:
+        """The number of monomials of degree `k` in the variables `j ... dim - 1`."""
+        return math.comb(k + self.dim - j - 1, self.dim - j - 1)
+
+    def exponents(self) -> np.ndarray:
+        """The exponents `(B, dim)` of the monomials, in their order."""
+        eye, degree = np.eye(self.dim, dtype=int), np.zeros((1, self.dim), int)
+        out = [degree]
+        for k in range(1, self.top + 1):
+            degree = np.concatenate([eye[j] + degree[len(degree) - self.tail(k - 1, j):]
+                                     for j in range(self.dim)])
+            out.append(degree)
+        return np.concatenate(out)
+
+
 def _basis(*exps):
     """The monomials `y^alpha` of the real master coordinates `y = (Re a, Im a)` `(2 r,)`
-    that the monomials `p^m` of the rows `(m..., c)` of `exps` expand into, with every
-    monomial below them, by degree from `y^0`: `(levels, alpha, up, expansions)`.
-    `levels` the `(parent, variable)` of each degree (a monomial is its parent times
-    one variable), `alpha` `(B, 2 r)`, `up[b, j]` the index of `alpha_b + e_j` (`B`
-    where it is not in the basis), `expansions[i]` `(rows, cols, weights)` by `rows`:
-    `p^(m_k)` of row `k` of `exps[i]` is the sum of `weights * y^(alpha_rows)` over
-    `cols == k`. Real monomials: the products with them are real, half the work of
-    complex ones."""
+    to the top degree of those that the monomials `p^m` of the rows `(m..., c)` of
+    `exps` expand into: `(monomials, alpha, up, expansions)`. `monomials` a
+    `Monomials`, `alpha` `(B, 2 r)` its exponents, `up[b, j]` the index of `alpha_b +
+    e_j` (`B` where it is not in the basis), `expansions[i]` `(rows, cols, weights)` by
+    `rows`: `p^(m_k)` of row `k` of `exps[i]` is the sum of `weights * y^(alpha_rows)`
+    over `cols == k`. Real monomials: the products with them are real, half the work
+    of complex ones."""
     d = exps[0].shape[1] - 1
     terms = [_expansion(np.asarray(ex[:, :-1], int)) for ex in exps]
-    radix = (1 + max(int(alphas.max(initial=0)) for _, alphas, _ in terms)) ** np.arange(d)
-    uniques = []  # each expansion's distinct monomials, by a key (np.unique of rows is slow)
-    for _, alphas, _ in terms:
-        _, first, inverse = np.unique(alphas @ radix, return_index=True, return_inverse=True)
-        uniques.append((alphas[first], inverse))
-    mons = {(0,) * d}
-    stack = [tuple(int(v) for v in a) for u, _ in uniques for a in u]
-    while stack:  # close downwards: every parent is in the basis
-        m = stack.pop()
-        if m not in mons:
-            mons.add(m)
-            stack += [m[:j] + (m[j] - 1,) + m[j + 1:] for j in range(d) if m[j]]
-    order = sorted(mons, key=lambda m: (sum(m), m))
-    index = {m: i for i, m in enumerate(order)}
-
-    def less(m, j):
-        return index[m[:j] + (m[j] - 1,) + m[j + 1:]] if m[j] else 0
-
-    levels = []
-    for deg in range(1, sum(order[-1]) + 1):
-        ms = [m for m in order if sum(m) == deg]
-        var = [next(j for j in range(d) if m[j]) for m in ms]
-        levels.append((np.array([less(m, j) for m, j in zip(ms, var)]), np.array(var)))
+    top = max(int(alphas.sum(axis=1).max(initial=0)) for _, alphas, _ in terms)
+    monomials = Monomials(d, top)
+    order = monomials.exponents()
+    radix = (1 + monomials.top) ** np.arange(d)  # a monomial's key: its exponents' digits
+    index = np.zeros(int((order @ radix).max()) + 1, int)
+    index[order @ radix] = np.arange(order.shape[0])
     expansions = []
-    for (cols, _, weights), (u, inverse) in zip(terms, uniques):
-        rows = np.array([index[tuple(int(v) for v in a)] for a in u])[inverse.ravel()]
+    for cols, alphas, weights in terms:
+        rows = index[alphas @ radix]
         by_row = np.argsort(rows, kind="stable")
         expansions.append((rows[by_row], cols[by_row], weights[by_row]))
-    up = np.array([[index.get(m[:j] + (m[j] + 1,) + m[j + 1:], len(order)) for j in range(d)]
-                   for m in order])
-    return tuple(levels), np.array(order), up, expansions
+    # `alpha + e_j` past the top degree is not in the basis (`B`).
+    raised = (order[:, None, :] + np.eye(d, dtype=int)[None]) @ radix
+    inside = (order.sum(axis=1) < monomials.top)[:, None]
+    up = np.where(inside, index[np.where(inside, raised, 0)], order.shape[0])
+    return monomials, order, up, expansions
 
 
-def basis_values(y, levels):
-    """The basis monomials `y^alpha` (`_basis`) at the real master coordinates `y`
+def basis_values(y, monomials):
+    """The basis monomials `y^alpha` (`Monomials`) at the real master coordinates `y`
     `(S, 2 r)`: `(S, B)`."""
-    # Each degree from the one below (its parents: a contiguous range from `start`).
     vals = [jnp.ones((y.shape[0], 1), y.dtype)]
-    start = 0
-    for parent, var in levels:
-        vals.append(vals[-1][:, parent - start] * y[:, var])
-        start += vals[-2].shape[1]
+    for k in range(1, monomials.top + 1):
+        below = vals[-1]
+        vals.append(jnp.concatenate(
+            [y[:, j, None] * below[:, below.shape[1] - monomials.tail(k - 1, j):]
+             for j in range(monomials.dim)], axis=1))
     return jnp.concatenate(vals, axis=1)
 
 
@@ -520,10 +529,10 @@ class _ReducedField(eqx.Module):
     its coefficients by powers of `mu` (`by_power`) on a basis (`_basis`)."""
 
     by_power: jnp.ndarray
-    levels: tuple
+    monomials: Monomials
 
     def __call__(self, t, x, mu):
-        return basis_values(x[None], self.levels)[0] @ combine(mu, self.by_power)
+        return basis_values(x[None], self.monomials)[0] @ combine(mu, self.by_power)
 
 
 def collocation_step(y, w, coefs, basis, phase):
@@ -566,21 +575,21 @@ def _collocate(x, om, mu, rc, basis, phase, last_step):
 
 
 @functools.partial(jax.jit, static_argnums=3)
-def displacements(x, coef, levels, num: int):
+def displacements(x, coef, monomials, num: int):
     """The displacements `(num, n)` on the manifold at `num` equal phase steps of the
     cycle whose master coordinates are `x` `(M, 2 r)` at `M` such steps (`coef` `(B,
     n)`: the basis coefficients of the displacements at the cycle's `mu`)."""
     y = jnp.asarray(_interpolation(num, x.shape[0])) @ x
-    return basis_values(y, levels) @ coef
+    return basis_values(y, monomials) @ coef
 
 
 @jax.jit
-def _largest_deflection(x, mu, wc, levels, grid):
+def _largest_deflection(x, mu, wc, monomials, grid):
     """Largest `|w|` (in the length unit) over the grid and the cycle `x` at `mu`,
     `wc` the displacements' coefficients by powers of `mu` (`by_power`): the states at
     `_SAMPLES` steps, then the `8` grid points largest there refined at `_FINE` steps
     and by the parabola through the largest sample and its neighbours."""
-    q = displacements(x, combine(mu, wc), levels, _SAMPLES)
+    q = displacements(x, combine(mu, wc), monomials, _SAMPLES)
     coarse, top = jnp.abs(q @ grid.T).max(axis=0), []
     for _ in range(8):  # the 8 largest (a sort, `top_k`, is slower)
         top.append(jnp.argmax(coarse))
