@@ -1,14 +1,14 @@
 """`jit`, with XLA's compiler options where JAX takes them: a program called on
 concrete arguments at the top level compiles with the options; one called inside
 another trace, where JAX refuses them (the outer program compiles the whole), is
-traced into it. Depends on nothing of jaxplate but `_xla_flags`, so every layer may
-use it."""
+traced into it. Depends on nothing of jaxplate but the base modules `_xla_flags` and
+`_validation`, so every layer may use it."""
 
 import functools
 
 import equinox as eqx
-import jax
 
+from ._validation import is_concrete
 from ._xla_flags import QUICK_COMPILE
 
 
@@ -25,7 +25,7 @@ def jit(fn=None, *, compiler_options: dict | None = None):
 
     @functools.wraps(fn)
     def call(*args, **kwargs):
-        if traced(args):
+        if not is_concrete(args):
             return nested(*args, **kwargs)
         try:
             return jitted(*args, **kwargs)
@@ -38,9 +38,4 @@ def jit(fn=None, *, compiler_options: dict | None = None):
     return call
 
 
-def traced(args) -> bool:
-    """Whether any leaf of `args` is a tracer."""
-    return any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(args))
-
-
-__all__ = ["QUICK_COMPILE", "jit", "traced"]
+__all__ = ["QUICK_COMPILE", "jit"]

@@ -41,6 +41,7 @@ import numpy as np
 
 from . import _compile
 from ._compile import QUICK_COMPILE
+from ._validation import is_concrete
 
 _FORMAT = b"jaxplate-program-2\n"
 _PACKAGES = ("jax", "jaxlib", "equinox", "lineax", "optimistix", "diffrax", "optax",
@@ -343,7 +344,7 @@ def stored(fn=None, *, compiler_options: dict | None = None):
 
     @functools.wraps(fn)
     def call(*args, **kwargs):
-        if _store is None or kwargs or _compile.traced(args):
+        if _store is None or kwargs or not is_concrete(args):
             return unstored(*args, **kwargs)
         dynamic, static = eqx.partition(args, eqx.is_array)
         key = _key(fn, dynamic, static)
