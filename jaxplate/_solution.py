@@ -80,7 +80,8 @@ class RESULTS(eqx.Enumeration):
     )
     diverged = (
         "Newton's iterates diverged from this start (the residual grew without bound): "
-        "start closer to the point, e.g. from a stability_map transition of this kind."
+        "start closer, e.g. a critical point from a stability_map transition of its "
+        "kind, a periodic orbit from a nearer guess (a smaller continuation step)."
     )
     other_branch = (
         "Newton converged to a critical point on another branch: its mode shape does "

@@ -8,7 +8,7 @@ from helpers import AIR, ALU, piston_panel
 from scipy.special import ellipk
 
 import jaxplate as jp
-from jaxplate._analyses.periodic import _shoot, dominant_mode, settle
+from jaxplate._analyses.periodic import _shoot, dominant_mode, settle, system_periodic_orbit
 from jaxplate._analyses.shooting import Flow, Frozen, Shooting, floquet_tolerance
 from jaxplate._physics.basis import max_deflection
 from jaxplate._solution import result_name
@@ -244,3 +244,29 @@ def test_chord_steps_find_the_cycle_of_newton_steps(panel):
     np.testing.assert_allclose(float(chord.period), float(dense.period), rtol=1e-8)
     got, want = (np.asarray(o.floquet_multipliers) for o in (chord, dense))
     assert np.max(np.min(np.abs(got[:, None] - want[None, :]), axis=1)) < 1e-7
+
+
+def test_a_continuation_step_too_long_for_newton_settles_from_its_guess(panel):
+    # From the stable cycle at 1.02 Hopf speeds to 1.2: Newton's iterates diverge
+    # (the residual grows a thousandfold) and say so, and `limit_cycle` then settles
+    # from the guess's state onto the cycle direct integration finds: the one found
+    # without a guess.
+    _, rom, hopf = panel
+    vh, n = float(hopf.speed), rom.size
+    c0 = jp.limit_cycle(rom, 1.02 * vh)
+    assert result_name(c0.result) == "successful" and bool(c0.stable)
+    k = dominant_mode(c0.orbit.states, n)
+    shot = system_periodic_orbit(rom, 1.2 * vh, np.asarray(c0.orbit.initial_state),
+                                 float(c0.orbit.period), section=n + k)
+    assert result_name(shot.result) == "diverged" and int(shot.num_steps) < 40
+    step = jp.limit_cycle(rom, 1.2 * vh, guess=c0)
+    assert result_name(step.result) == "successful" and bool(step.stable)
+    assert np.isfinite(step.settling_time) and step.settling_time > 0
+    fresh = jp.limit_cycle(rom, 1.2 * vh)
+    np.testing.assert_allclose(float(step.max_deflection), float(fresh.max_deflection),
+                               rtol=1e-8)
+    np.testing.assert_allclose(float(step.period), float(fresh.period), rtol=1e-8)
+    # A guess whose stability is unknown (states and a period) is not second-guessed.
+    tuple_step = jp.limit_cycle(rom, 1.2 * vh, guess=(np.asarray(c0.orbit.states),
+                                                      float(c0.orbit.period)))
+    assert np.isnan(tuple_step.settling_time)

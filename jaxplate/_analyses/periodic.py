@@ -39,7 +39,8 @@ class PeriodicOrbit(eqx.Module):
     - `trivial_multiplier_error`: distance from 1 of the multiplier nearest 1 (a
       measure of the orbit's accuracy).
     - `stable`: every multiplier but the trivial one(s) strictly inside the unit circle.
-    - `result`: `successful`, `max_steps_reached`, `nonfinite`, `integration_failed`,
+    - `result`: `successful`, `max_steps_reached`, `diverged` (the residual grew a
+      thousandfold, or the period went negative), `nonfinite`, `integration_failed`,
       or `spurious_root` (converged onto an equilibrium).
     - `num_steps`: Newton iterations (chord steps among them: `shooting.shoot`);
       `residual`: the final shooting residual norm.
@@ -85,10 +86,11 @@ def _shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol
     # An equilibrium solves the shooting equations for every period: not an orbit.
     spread = jnp.max(jnp.abs(states - z_star[None, :]))
     flat = spread <= 1e-8 * (1.0 + jnp.max(jnp.abs(z_star)))
+    failed = RESULTS.where(shot.diverged, RESULTS.diverged, RESULTS.max_steps_reached)
     result = RESULTS.where(
         shot.integrated,
         RESULTS.where(ok, RESULTS.successful,
-                      RESULTS.where(finite, RESULTS.max_steps_reached, RESULTS.nonfinite)),
+                      RESULTS.where(finite, failed, RESULTS.nonfinite)),
         RESULTS.integration_failed,
     )
     result = RESULTS.where(ok & flat, RESULTS.spurious_root, result)
@@ -259,8 +261,8 @@ class LimitCycle(eqx.Module):
     the 257 saved states of one period), `floquet_multipliers`, `stable`, `result`,
     `orbit` (the `PeriodicOrbit` in the system's nondimensional units),
     `settled_max_deflection` (m, over the last period of the direct integration that
-    found the start: a check, to about `settle_tol`; NaN when a guess was given) and
-    `settling_time` (s, of that integration).
+    found the start: a check, to about `settle_tol`; NaN when shooting from a guess
+    needed none) and `settling_time` (s, of that integration; NaN likewise).
     """
 
     speed: float
@@ -405,7 +407,10 @@ def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -
     until the amplitude settles to 1e-4 (`settle`) and shooting starts again.
     `guess` may be a `LimitCycle` or `PeriodicOrbit` of a nearby speed, or `(states,
     period)` in the system's nondimensional units (samples over the guessed cycle,
-    or one state on it: `HopfManifold.cycle_guess`).
+    or one state on it: `HopfManifold.cycle_guess`). Where shooting from a stable
+    `LimitCycle` or `PeriodicOrbit` fails (a step too long for Newton), the motion
+    is settled from the guess's state as above, which finds the attracting cycle
+    that direct integration finds.
 
     **Returns:** a `LimitCycle`.
 
@@ -413,23 +418,12 @@ def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -
     failed integration) and no guess.
     """
     n = rom.size
-    settled, settling = float("nan"), float("nan")
     # 257 states: the largest deflection sampled to 7.5e-5 relative ((pi/256)^2/2).
     kwargs.setdefault("num_saves", 257)
     if guess is None:
         check_positive("settle_tol", settle_tol)
-        zs, taus, elapsed, _ = approach(rom, speed, tol=settle_tol)
-        z0, period, k = _start_on(zs, taus, n)
-        orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
-        if result_name(orbit.result) != "successful":
-            zs, taus, more, _ = settle(rom, speed, zs[-1])
-            elapsed += more * float(rom.time_scale)
-            z0, period, k = _start_on(zs, taus, n)
-            orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
-        last = zs[-zs.shape[0] // 4:, :n]  # about the last period
-        settled = float(max_deflection(last * float(rom.length), rom.linear.modes).max())
-        settling = elapsed / float(rom.time_scale)
-        return limit_cycle_of(rom, speed, orbit, settled, settling)
+        return _settled_cycle(rom, speed, None, settle_tol, kwargs)
+    stable = False
     if isinstance(guess, tuple):
         if len(guess) != 2:
             raise ValueError("a tuple `guess` must be `(states, period)` (nondimensional).")
@@ -448,8 +442,29 @@ def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -
                              "(z0, period) or None.")
         z0, period = np.asarray(orbit.initial_state), float(orbit.period)
         k = dominant_mode(orbit.states, n)
+        stable = is_successful(orbit.result) and bool(orbit.stable)
     orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
-    return limit_cycle_of(rom, speed, orbit, settled, settling)
+    if stable and not is_successful(orbit.result):
+        check_positive("settle_tol", settle_tol)
+        return _settled_cycle(rom, speed, z0, settle_tol, kwargs)
+    return limit_cycle_of(rom, speed, orbit)
+
+
+def _settled_cycle(rom, speed, start, settle_tol, kwargs) -> LimitCycle:
+    """`limit_cycle` by settling from `start` (None: a small perturbation along the
+    most unstable mode), then shooting; on to 1e-4 (`settle`) where shooting fails."""
+    n = rom.size
+    zs, taus, elapsed, _ = approach(rom, speed, start, tol=settle_tol)
+    z0, period, k = _start_on(zs, taus, n)
+    orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
+    if not is_successful(orbit.result):
+        zs, taus, more, _ = settle(rom, speed, zs[-1])
+        elapsed += more * float(rom.time_scale)
+        z0, period, k = _start_on(zs, taus, n)
+        orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
+    last = zs[-zs.shape[0] // 4:, :n]  # about the last period
+    settled = float(max_deflection(last * float(rom.length), rom.linear.modes).max())
+    return limit_cycle_of(rom, speed, orbit, settled, elapsed / float(rom.time_scale))
 
 
 def dominant_mode(states, n: int) -> int:

@@ -190,7 +190,7 @@ def solve(shooting: Shooting, x0, args, *, family: bool = False, rtol: float,
 
 class Shot(eqx.Module):
     """`shoot`'s unknowns, states at `ts`, residual norm, monodromy, Newton steps,
-    convergence and integration success."""
+    convergence, integration success and divergence (`_DIVERGING`)."""
 
     x: Array
     states: Array
@@ -199,6 +199,7 @@ class Shot(eqx.Module):
     num_steps: Array
     converged: Array
     integrated: Array
+    diverged: Array
 
 
 # State dimension from which `shoot` takes chord steps (`chord`). Measured on the
@@ -216,6 +217,9 @@ _COARSE = 1e4
 _FAR = 1e4
 # A chord step at most this fraction of the last one keeps the Newton matrix.
 _CONTRACTION = 0.5
+# Newton has diverged when its residual exceeds this multiple of the start's, or
+# its next period is not positive: it stops there (`Shot.diverged`).
+_DIVERGING = 1e3
 
 
 def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol: float,
@@ -223,9 +227,10 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
           chord: bool | None = None) -> Shot:
     """Newton on the shooting equations from `x0` (a `family`: minimum-norm steps).
     It stops at the first step within `atol + rtol |x|` and returns the iterate plus
-    that step. Then the candidates `k` of `shorter_period` are tried, one iteration
-    each at `T / k`, kept when it closes as well as at `T` (or to `tol`). Traceable;
-    not differentiable (`solve` is).
+    that step, or where it diverges (`_DIVERGING`: `Shot.diverged`). Then the
+    candidates `k` of `shorter_period` are tried, one iteration each at `T / k`, kept
+    when it closes as well as at `T` (or to `tol`). Traceable; not differentiable
+    (`solve` is).
 
     Without `chord`, each iteration integrates the variational equations
     (`Flow.linearised`, `m + 1` tangents) for the Newton matrix `[M - I, f]`, and the
@@ -267,7 +272,7 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
             jac = jnp.concatenate([(phi[:, :-1] - eye)[:, free], phi[:, -1:]], axis=1)
         r = states[-1] - z0
         return Shot(x, states, jnp.linalg.norm(r), dz, jnp.zeros((), int), jnp.array(False),
-                    ok), r, jac
+                    ok, jnp.array(False)), r, jac
 
     def factored(flow, own):
         def evaluate(x, lu, dz):
@@ -298,20 +303,23 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
     # shot's monodromy is its own.
     init = (x0, jnp.zeros((), int), jnp.zeros((), int), jnp.ones(tries, x0.dtype),
             jnp.zeros((), int), kept, jnp.asarray(2 if not chord else 1), lu,
-            jnp.asarray(jnp.inf, x0.dtype), jnp.array(True))
+            jnp.asarray(jnp.inf, x0.dtype), jnp.array(True), jnp.asarray(jnp.inf, x0.dtype))
 
     def cond(c):
         x, n, phase = c[:3]
         return (phase < 2) & ~((phase == 0) & (n >= max_steps))
 
     def body(c):
-        x, n, phase, ks, i, kept, kind, lu, last, exact = c
+        x, n, phase, ks, i, kept, kind, lu, last, exact, start = c
         shot, dx, lu = evaluate(x, kind, lu, kept.monodromy)
         finite = jnp.isfinite(shot.residual) & jnp.all(jnp.isfinite(dx))
         size = jnp.max(jnp.abs(dx) / (atol + rtol * jnp.abs(x)))
         small = size < 1.0
         newton = phase == 0
         done_newton = newton & small & finite & shot.integrated
+        start = jnp.where(newton & (n == 0), shot.residual, start)
+        diverged = newton & ~done_newton & (
+            (shot.residual > _DIVERGING * start) | (x[-1] + dx[-1] <= 0))
         z0 = shooting.state(x, fixed_values)
         new_ks = shorter_period(shot.states, z0, shooting.flow.vector_field(0.0, z0, args),
                                 tries)
@@ -321,8 +329,9 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
                             tol * (1.0 + jnp.max(jnp.abs(kept.states[0]))))
         trial_ok = (phase == 1) & finite & shot.integrated & (shot.residual <= close)
         # converged: the iterate plus its last step, with the iterate's states
-        shot = eqx.tree_at(lambda s: (s.x, s.num_steps, s.converged), shot,
-                           (jnp.where(done_newton, x + dx, x), n, done_newton | trial_ok))
+        shot = eqx.tree_at(lambda s: (s.x, s.num_steps, s.converged, s.diverged), shot,
+                           (jnp.where(done_newton, x + dx, x), n, done_newton | trial_ok,
+                            diverged))
         take = newton | trial_ok
         kept = jax.tree.map(lambda a, b: jnp.where(take, a, b), shot, kept)
         exact = jnp.where(take, kind == 2, exact)
@@ -330,7 +339,7 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
         more = (i < tries) & (ks[jnp.minimum(i, tries - 1)] > 1)
         next_phase = jnp.where(
             newton, jnp.where(done_newton, jnp.where(more, 1, 2),
-                              jnp.where(finite & shot.integrated, 0, 2)),
+                              jnp.where(finite & shot.integrated & ~diverged, 0, 2)),
             jnp.where(trial_ok | ~more, 2, 1))
         base = jnp.where(done_newton, x, kept.x)
         trial = base.at[-1].divide(ks[jnp.minimum(i, tries - 1)])
@@ -338,9 +347,10 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
         if chord:  # a new Newton matrix after a poor contraction, coarse when far
             poor = (kind == 0) & (size > _CONTRACTION * last)
             kind = jnp.where(poor, jnp.where(size > _FAR, 1, 2), 0)
-        return x, n + (newton & ~done_newton), next_phase, ks, i, kept, kind, lu, size, exact
+        return (x, n + (newton & ~done_newton), next_phase, ks, i, kept, kind, lu, size,
+                exact, start)
 
-    *_, kept, _, _, _, exact = jax.lax.while_loop(cond, body, init)
+    *_, kept, _, _, _, exact, _ = jax.lax.while_loop(cond, body, init)
     if chord:
         def own(shot):
             z0 = shooting.state(shot.x, fixed_values)
