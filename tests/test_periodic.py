@@ -1,6 +1,7 @@
 """Periodic orbits by shooting (Newton through diffrax, monodromy by forward-mode
 autodiff) against closed forms and published constants."""
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -8,10 +9,16 @@ from helpers import AIR, ALU, piston_panel
 from scipy.special import ellipk
 
 import jaxplate as jp
-from jaxplate._analyses.periodic import _shoot, dominant_mode, settle, system_periodic_orbit
+from jaxplate._analyses.periodic import (
+    _continues,
+    _shoot,
+    dominant_mode,
+    settle,
+    system_periodic_orbit,
+)
 from jaxplate._analyses.shooting import Flow, Frozen, Shooting, floquet_tolerance
 from jaxplate._physics.basis import max_deflection
-from jaxplate._solution import result_name
+from jaxplate._solution import RESULTS, result_name
 
 pytestmark = pytest.mark.default_compilation
 
@@ -247,26 +254,58 @@ def test_chord_steps_find_the_cycle_of_newton_steps(panel):
 
 
 def test_a_continuation_step_too_long_for_newton_settles_from_its_guess(panel):
-    # From the stable cycle at 1.02 Hopf speeds to 1.2: Newton's iterates diverge
-    # (the residual grows a thousandfold) and say so, and `limit_cycle` then settles
-    # from the guess's state onto the cycle direct integration finds: the one found
-    # without a guess.
+    # Steps too long for Newton, to 1.2 Hopf speeds. From the stable cycle at 1.02
+    # the iterates diverge (the residual grows a thousandfold) and say so. From the
+    # one at 1.01 the path depends on round-off: diverging, or converging after some
+    # 20 steps onto this cycle or onto a far larger unstable orbit. From either guess
+    # `limit_cycle` ends on the cycle found without a guess (settling from the
+    # guess's state where shooting did not continue the branch).
     _, rom, hopf = panel
     vh, n = float(hopf.speed), rom.size
-    c0 = jp.limit_cycle(rom, 1.02 * vh)
-    assert result_name(c0.result) == "successful" and bool(c0.stable)
-    k = dominant_mode(c0.orbit.states, n)
-    shot = system_periodic_orbit(rom, 1.2 * vh, np.asarray(c0.orbit.initial_state),
-                                 float(c0.orbit.period), section=n + k)
-    assert result_name(shot.result) == "diverged" and int(shot.num_steps) < 40
-    step = jp.limit_cycle(rom, 1.2 * vh, guess=c0)
-    assert result_name(step.result) == "successful" and bool(step.stable)
-    assert np.isfinite(step.settling_time) and step.settling_time > 0
     fresh = jp.limit_cycle(rom, 1.2 * vh)
-    np.testing.assert_allclose(float(step.max_deflection), float(fresh.max_deflection),
+    assert result_name(fresh.result) == "successful" and bool(fresh.stable)
+    for start in (1.02, 1.01):
+        c0 = jp.limit_cycle(rom, start * vh)
+        assert result_name(c0.result) == "successful" and bool(c0.stable)
+        if start == 1.02:
+            k = dominant_mode(c0.orbit.states, n)
+            shot = system_periodic_orbit(rom, 1.2 * vh, np.asarray(c0.orbit.initial_state),
+                                         float(c0.orbit.period), section=n + k)
+            assert result_name(shot.result) == "diverged" and int(shot.num_steps) < 10
+        step = jp.limit_cycle(rom, 1.2 * vh, guess=c0)
+        assert result_name(step.result) == "successful" and bool(step.stable)
+        np.testing.assert_allclose(float(step.max_deflection), float(fresh.max_deflection),
+                                   rtol=1e-8)
+        np.testing.assert_allclose(float(step.period), float(fresh.period), rtol=1e-8)
+        if start == 1.02:
+            assert np.isfinite(step.settling_time) and step.settling_time > 0
+    # A step Newton takes (1.1 to 1.2) is the shooting solution, with no settling.
+    near = jp.limit_cycle(rom, 1.2 * vh, guess=jp.limit_cycle(rom, 1.1 * vh))
+    assert np.isnan(near.settling_time)
+    np.testing.assert_allclose(float(near.max_deflection), float(fresh.max_deflection),
                                rtol=1e-8)
-    np.testing.assert_allclose(float(step.period), float(fresh.period), rtol=1e-8)
     # A guess whose stability is unknown (states and a period) is not second-guessed.
     tuple_step = jp.limit_cycle(rom, 1.2 * vh, guess=(np.asarray(c0.orbit.states),
                                                       float(c0.orbit.period)))
     assert np.isnan(tuple_step.settling_time)
+
+
+def test_a_step_onto_an_unstable_orbit_continues_the_branch_only_near_its_guess(panel):
+    # The rule behind `limit_cycle`'s settling after a step from a stable guess: an
+    # unstable result continues the branch when its amplitude is within a factor 2
+    # of the guess's (a branch loses stability continuously), not when it is farther
+    # (another orbit); a stable one always does, a failed one never.
+    _, rom, hopf = panel
+    n = rom.size
+    guess = jp.limit_cycle(rom, 1.02 * float(hopf.speed)).orbit
+
+    def variant(scale, stable, result="successful"):
+        return eqx.tree_at(lambda o: (o.states, o.stable, o.result), guess,
+                           (guess.states * scale, jnp.asarray(stable), getattr(RESULTS, result)))
+
+    assert _continues(variant(1.5, False), guess, n)
+    assert _continues(variant(0.6, False), guess, n)
+    assert not _continues(variant(3.0, False), guess, n)
+    assert not _continues(variant(0.3, False), guess, n)
+    assert _continues(variant(3.0, True), guess, n)
+    assert not _continues(variant(1.0, True, "max_steps_reached"), guess, n)

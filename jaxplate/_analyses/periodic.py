@@ -408,9 +408,10 @@ def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -
     `guess` may be a `LimitCycle` or `PeriodicOrbit` of a nearby speed, or `(states,
     period)` in the system's nondimensional units (samples over the guessed cycle,
     or one state on it: `HopfManifold.cycle_guess`). Where shooting from a stable
-    `LimitCycle` or `PeriodicOrbit` fails (a step too long for Newton), the motion
-    is settled from the guess's state as above, which finds the attracting cycle
-    that direct integration finds.
+    `LimitCycle` or `PeriodicOrbit` fails, or lands on an unstable orbit of more than
+    twice or less than half the guess's amplitude (a step too long for Newton, which
+    then ends on another branch), the motion is settled from the guess's state as
+    above: that finds the attracting cycle that direct integration finds.
 
     **Returns:** a `LimitCycle`.
 
@@ -423,7 +424,7 @@ def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -
     if guess is None:
         check_positive("settle_tol", settle_tol)
         return _settled_cycle(rom, speed, None, settle_tol, kwargs)
-    stable = False
+    stable = None  # the guess, where it is a stable cycle
     if isinstance(guess, tuple):
         if len(guess) != 2:
             raise ValueError("a tuple `guess` must be `(states, period)` (nondimensional).")
@@ -442,12 +443,30 @@ def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -
                              "(z0, period) or None.")
         z0, period = np.asarray(orbit.initial_state), float(orbit.period)
         k = dominant_mode(orbit.states, n)
-        stable = is_successful(orbit.result) and bool(orbit.stable)
+        stable = orbit if is_successful(orbit.result) and bool(orbit.stable) else None
     orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
-    if stable and not is_successful(orbit.result):
+    if stable is not None and not _continues(orbit, stable, n):
         check_positive("settle_tol", settle_tol)
         return _settled_cycle(rom, speed, z0, settle_tol, kwargs)
     return limit_cycle_of(rom, speed, orbit)
+
+
+# A continuation step from a stable cycle onto an unstable one is kept only when the
+# amplitude changes by less than this factor: a branch that loses stability does so
+# continuously, whereas a step too long lands on another, far orbit.
+_JUMP = 2.0
+
+
+def _continues(orbit: PeriodicOrbit, guess: PeriodicOrbit, n: int) -> bool:
+    """Whether `orbit`, shot from the stable `guess`, continues the guess's branch:
+    converged, and stable or within `_JUMP` of the guess's largest displacement."""
+    if not is_successful(orbit.result):
+        return False
+    if bool(orbit.stable):
+        return True
+    ratio = np.max(np.abs(np.asarray(orbit.states)[:, :n])) / np.max(
+        np.abs(np.asarray(guess.states)[:, :n]))
+    return 1.0 / _JUMP <= ratio <= _JUMP
 
 
 def _settled_cycle(rom, speed, start, settle_tol, kwargs) -> LimitCycle:
