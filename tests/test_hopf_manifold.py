@@ -10,7 +10,7 @@ import pytest
 from helpers import AIR, ALU, piston_panel
 
 import jaxplate as jp
-from jaxplate._analyses.hopf_manifold import manifold_of, parametrise_hopf
+from jaxplate._analyses.hopf_manifold import _PREDICTION_STEP, manifold_of, parametrise_hopf
 from jaxplate._physics.basis import deflection_grid
 
 
@@ -232,15 +232,18 @@ def test_predictions_do_not_depend_on_what_was_solved_before(panel, two_pair):
     # A prediction is a Newton solve of the cycle's collocation started from the
     # nearest lambda solved before (or, on a fresh manifold, from the relative
     # equilibrium): asked in another order, and on a fresh manifold, the answers
-    # agree; the compiled largest deflection agrees with the largest over the
-    # full states sampled finely (a separate evaluation of W).
+    # agree to the accuracy at which a prediction stops (about K s^2 after a last
+    # step s = _PREDICTION_STEP, K near 5: `two_pair` has solved whatever the
+    # module's other tests on this worker asked); the compiled largest deflection
+    # agrees with the largest over the full states sampled finely (a separate
+    # evaluation of W).
     rom, hopf, _ = panel
     fresh = jp.hopf_manifold(rom, hopf, order=7)
     lams = two_pair.lambda_cr * np.array([2.0, 1.001, 1.5, 1.2])
     a = {(lm, o): float(fresh.max_deflection(lm, o)) for lm in lams for o in (7, 3, 5)}
     b = {(lm, o): float(two_pair.max_deflection(lm, o)) for lm in lams[::-1] for o in (5, 3, 7)}
     for k, v in a.items():
-        np.testing.assert_allclose(v, b[k], rtol=1e-9)
+        np.testing.assert_allclose(v, b[k], rtol=20 * _PREDICTION_STEP**2)
     grid = deflection_grid(rom.linear.modes)
     for lm in lams[[0, 2]]:
         z = fresh.states(lm, num=2048)
