@@ -441,7 +441,8 @@ def write(out, r1, r2, r3):
               "| modes | states | lambda_cr | first cycle, cold [s] | step, warm [ms] |",
               "| --- | --- | --- | --- | --- |"]
     for r in r3:
-        lines.append(f"| {r['modes']} | {r['states']} | {r['lambda_cr']:.6g} | "
+        modes = tuple(r["modes"]) if isinstance(r["modes"], list) else r["modes"]  # JSON
+        lines.append(f"| {modes} | {r['states']} | {r['lambda_cr']:.6g} | "
                      f"{r['first_cycle_s_cold']:.1f} | {1e3 * r['cycle_s_warm']:.1f} |")
     path = out / "self_sustained.md"
     text = "\n".join(lines) + "\n"
