@@ -284,6 +284,10 @@ def test_a_continuation_step_too_long_for_newton_settles_from_its_guess(panel):
     assert np.isnan(near.settling_time)
     np.testing.assert_allclose(float(near.max_deflection), float(fresh.max_deflection),
                                rtol=1e-8)
+    # Below the (supercritical) onset the cycle has shrunk away: the shot ends on the
+    # flat state, and is returned as it is, with no settling.
+    below = jp.limit_cycle(rom, 0.95 * vh, guess=fresh)
+    assert result_name(below.result) == "spurious_root" and np.isnan(below.settling_time)
     # A guess whose stability is unknown (states and a period) is not second-guessed.
     tuple_step = jp.limit_cycle(rom, 1.2 * vh, guess=(np.asarray(c0.orbit.states),
                                                       float(c0.orbit.period)))

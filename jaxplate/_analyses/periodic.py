@@ -411,7 +411,9 @@ def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -
     `LimitCycle` or `PeriodicOrbit` fails, or lands on an unstable orbit of more than
     twice or less than half the guess's amplitude (a step too long for Newton, which
     then ends on another branch), the motion is settled from the guess's state as
-    above: that finds the attracting cycle that direct integration finds.
+    above: that finds the attracting cycle that direct integration finds. A shot
+    onto the flat state (`spurious_root`: the cycle has shrunk away), or one whose
+    motion settles on no cycle, is returned as it is.
 
     **Returns:** a `LimitCycle`.
 
@@ -445,9 +447,15 @@ def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -
         k = dominant_mode(orbit.states, n)
         stable = orbit if is_successful(orbit.result) and bool(orbit.stable) else None
     orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
-    if stable is not None and not _continues(orbit, stable, n):
+    # Onto the flat state (`spurious_root`): the cycle has shrunk away, as below a
+    # supercritical onset, and settling would decay alike.
+    if (stable is not None and result_name(orbit.result) != "spurious_root"
+            and not _continues(orbit, stable, n)):
         check_positive("settle_tol", settle_tol)
-        return _settled_cycle(rom, speed, z0, settle_tol, kwargs)
+        try:
+            return _settled_cycle(rom, speed, z0, settle_tol, kwargs)
+        except ValueError:  # nothing to settle on (it decays or blows up): the shot's
+            pass  # outcome stands
     return limit_cycle_of(rom, speed, orbit)
 
 

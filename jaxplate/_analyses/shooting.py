@@ -217,8 +217,9 @@ _COARSE = 1e4
 _FAR = 1e4
 # A chord step at most this fraction of the last one keeps the Newton matrix.
 _CONTRACTION = 0.5
-# Newton has diverged when its residual exceeds this multiple of the start's, or
-# its next period is not positive: it stops there (`Shot.diverged`).
+# Newton has diverged when its residual exceeds this multiple of the start's (or of
+# `atol`, if larger: round-off of a converged start is no divergence), or its next
+# period is not positive: it stops there (`Shot.diverged`).
 _DIVERGING = 1e3
 
 
@@ -319,7 +320,7 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
         done_newton = newton & small & finite & shot.integrated
         start = jnp.where(newton & (n == 0), shot.residual, start)
         diverged = newton & ~done_newton & (
-            (shot.residual > _DIVERGING * start) | (x[-1] + dx[-1] <= 0))
+            (shot.residual > _DIVERGING * jnp.maximum(start, atol)) | (x[-1] + dx[-1] <= 0))
         z0 = shooting.state(x, fixed_values)
         new_ks = shorter_period(shot.states, z0, shooting.flow.vector_field(0.0, z0, args),
                                 tries)
