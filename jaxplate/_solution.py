@@ -79,9 +79,10 @@ class RESULTS(eqx.Enumeration):
         "the bounds)."
     )
     diverged = (
-        "Newton's iterates diverged from this start (the residual grew without bound): "
-        "start closer, e.g. a critical point from a stability_map transition of its "
-        "kind, a periodic orbit from a nearer guess (a smaller continuation step)."
+        "Newton's iterates diverged from this start (the residual grew without bound, "
+        "or made no progress): start closer, e.g. a critical point from a stability_map "
+        "transition of its kind, a periodic orbit from a nearer guess (a smaller "
+        "continuation step)."
     )
     other_branch = (
         "Newton converged to a critical point on another branch: its mode shape does "

@@ -294,6 +294,23 @@ def test_a_continuation_step_too_long_for_newton_settles_from_its_guess(panel):
     assert np.isnan(tuple_step.settling_time)
 
 
+def test_newton_that_runs_off_to_ever_longer_periods_stops_at_once(panel):
+    # From the cycle at 1.5 Hopf speeds (unstable: a real multiplier near 1.22 that
+    # a symmetric motion does not see) to 2: Newton's periods grew two- to threefold
+    # at every step (2.2, 4.3, 8.3, 19.6, 61, 163, ... until an integration failed,
+    # after 4.9 s, as measured before this rule). It stops
+    # once the next period would leave a factor 4 of the guess's, and `limit_cycle`
+    # returns that outcome: from an unstable guess it does not settle.
+    _, rom, hopf = panel
+    vh = float(hopf.speed)
+    c0 = jp.limit_cycle(rom, 1.5 * vh)
+    assert result_name(c0.result) == "successful" and not bool(c0.stable)
+    step = jp.limit_cycle(rom, 2.0 * vh, guess=c0)
+    assert result_name(step.result) == "diverged" and int(step.orbit.num_steps) <= 3
+    assert 1.0 < float(step.orbit.period) / float(c0.orbit.period) <= 4.0
+    assert np.isnan(step.settling_time)
+
+
 def test_a_step_onto_an_unstable_orbit_continues_the_branch_only_near_its_guess(panel):
     # The rule behind `limit_cycle`'s settling after a step from a stable guess: an
     # unstable result continues the branch when its amplitude is within a factor 2

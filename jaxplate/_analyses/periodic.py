@@ -40,8 +40,9 @@ class PeriodicOrbit(eqx.Module):
       measure of the orbit's accuracy).
     - `stable`: every multiplier but the trivial one(s) strictly inside the unit circle.
     - `result`: `successful`, `max_steps_reached`, `diverged` (the residual grew a
-      thousandfold, or the period went negative), `nonfinite`, `integration_failed`,
-      or `spurious_root` (converged onto an equilibrium).
+      thousandfold, the period left a factor 4 of the guess's, or 8 steps did not
+      halve the residual), `nonfinite`, `integration_failed`, or `spurious_root`
+      (converged onto an equilibrium).
     - `num_steps`: Newton iterations (chord steps among them: `shooting.shoot`);
       `residual`: the final shooting residual norm.
     """

@@ -219,8 +219,14 @@ _FAR = 1e4
 _CONTRACTION = 0.5
 # Newton has diverged when its residual exceeds this multiple of the start's (or of
 # `atol`, if larger: round-off of a converged start is no divergence), or its next
-# period is not positive: it stops there (`Shot.diverged`).
+# period leaves `(T0 / _PERIOD_SPAN, _PERIOD_SPAN T0)` (`T0` the start's: another
+# orbit, or none, and ever longer integrations), or it stalls: `_STALL` steps
+# without halving its least residual while that is above `_DIVERGING atol` (near
+# the root the residual floors at the integration's error while the steps still
+# shrink). It stops there (`Shot.diverged`).
 _DIVERGING = 1e3
+_PERIOD_SPAN = 4.0
+_STALL = 8
 
 
 def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol: float,
@@ -228,7 +234,7 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
           chord: bool | None = None) -> Shot:
     """Newton on the shooting equations from `x0` (a `family`: minimum-norm steps).
     It stops at the first step within `atol + rtol |x|` and returns the iterate plus
-    that step, or where it diverges (`_DIVERGING`: `Shot.diverged`). Then the
+    that step, or where it diverges or stalls (`_DIVERGING`: `Shot.diverged`). Then the
     candidates `k` of `shorter_period` are tried, one iteration each at `T / k`, kept
     when it closes as well as at `T` (or to `tol`). Traceable; not differentiable
     (`solve` is).
@@ -304,14 +310,15 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
     # shot's monodromy is its own.
     init = (x0, jnp.zeros((), int), jnp.zeros((), int), jnp.ones(tries, x0.dtype),
             jnp.zeros((), int), kept, jnp.asarray(2 if not chord else 1), lu,
-            jnp.asarray(jnp.inf, x0.dtype), jnp.array(True), jnp.asarray(jnp.inf, x0.dtype))
+            jnp.asarray(jnp.inf, x0.dtype), jnp.array(True), jnp.asarray(jnp.inf, x0.dtype),
+            jnp.asarray(jnp.inf, x0.dtype), jnp.zeros((), int))
 
     def cond(c):
         x, n, phase = c[:3]
         return (phase < 2) & ~((phase == 0) & (n >= max_steps))
 
     def body(c):
-        x, n, phase, ks, i, kept, kind, lu, last, exact, start = c
+        x, n, phase, ks, i, kept, kind, lu, last, exact, start, least, since = c
         shot, dx, lu = evaluate(x, kind, lu, kept.monodromy)
         finite = jnp.isfinite(shot.residual) & jnp.all(jnp.isfinite(dx))
         size = jnp.max(jnp.abs(dx) / (atol + rtol * jnp.abs(x)))
@@ -319,8 +326,14 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
         newton = phase == 0
         done_newton = newton & small & finite & shot.integrated
         start = jnp.where(newton & (n == 0), shot.residual, start)
+        halved = shot.residual < 0.5 * least
+        least = jnp.where(newton & halved, shot.residual, least)
+        since = jnp.where(newton & halved, 0, since + newton)
+        stalled = (since >= _STALL) & (least > _DIVERGING * atol)
+        period = x[-1] + dx[-1]
         diverged = newton & ~done_newton & (
-            (shot.residual > _DIVERGING * jnp.maximum(start, atol)) | (x[-1] + dx[-1] <= 0))
+            (shot.residual > _DIVERGING * jnp.maximum(start, atol)) | stalled
+            | (period * _PERIOD_SPAN < x0[-1]) | (period > _PERIOD_SPAN * x0[-1]))
         z0 = shooting.state(x, fixed_values)
         new_ks = shorter_period(shot.states, z0, shooting.flow.vector_field(0.0, z0, args),
                                 tries)
@@ -349,9 +362,9 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
             poor = (kind == 0) & (size > _CONTRACTION * last)
             kind = jnp.where(poor, jnp.where(size > _FAR, 1, 2), 0)
         return (x, n + (newton & ~done_newton), next_phase, ks, i, kept, kind, lu, size,
-                exact, start)
+                exact, start, least, since)
 
-    *_, kept, _, _, _, exact, _ = jax.lax.while_loop(cond, body, init)
+    *_, kept, _, _, _, exact, _, _, _ = jax.lax.while_loop(cond, body, init)
     if chord:
         def own(shot):
             z0 = shooting.state(shot.x, fixed_values)
