@@ -255,7 +255,7 @@ def test_chord_steps_find_the_cycle_of_newton_steps(panel):
 
 def test_a_continuation_step_too_long_for_newton_settles_from_its_guess(panel):
     # Steps too long for Newton, to 1.2 Hopf speeds. From the stable cycle at 1.02
-    # the iterates diverge (the residual grows a thousandfold) and say so. From the
+    # the iterates diverge, and say so (`diverged`, within a few steps). From the
     # one at 1.01 the path depends on round-off: diverging, or converging after some
     # 20 steps onto this cycle or onto a far larger unstable orbit. From either guess
     # `limit_cycle` ends on the cycle found without a guess (settling from the
@@ -298,9 +298,9 @@ def test_newton_that_runs_off_to_ever_longer_periods_stops_at_once(panel):
     # From the cycle at 1.5 Hopf speeds (unstable: a real multiplier near 1.22 that
     # a symmetric motion does not see) to 2: Newton's periods grew two- to threefold
     # at every step (2.2, 4.3, 8.3, 19.6, 61, 163, ... until an integration failed,
-    # after 4.9 s, as measured before this rule). It stops
-    # once the next period would leave a factor 4 of the guess's, and `limit_cycle`
-    # returns that outcome: from an unstable guess it does not settle.
+    # after 4.9 s, as measured before this rule). It stops once the next period would
+    # leave a factor 4 of the guess's, and `limit_cycle` returns that outcome: from
+    # an unstable guess it does not settle.
     _, rom, hopf = panel
     vh = float(hopf.speed)
     c0 = jp.limit_cycle(rom, 1.5 * vh)
