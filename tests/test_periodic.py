@@ -16,7 +16,14 @@ from jaxplate._analyses.periodic import (
     settle,
     system_periodic_orbit,
 )
-from jaxplate._analyses.shooting import Flow, Frozen, Shooting, floquet_tolerance
+from jaxplate._analyses.shooting import (
+    Flow,
+    Frozen,
+    Shooting,
+    floquet_tolerance,
+    tangent_prediction,
+)
+from jaxplate._custom_types import as_real
 from jaxplate._physics.basis import max_deflection
 from jaxplate._solution import RESULTS, result_name
 
@@ -300,15 +307,64 @@ def test_newton_that_runs_off_to_ever_longer_periods_stops_at_once(panel):
     # at every step (2.2, 4.3, 8.3, 19.6, 61, 163, ... until an integration failed,
     # after 4.9 s, as measured before this rule). It stops once the next period would
     # leave a factor 4 of the guess's, and `limit_cycle` returns that outcome: from
-    # an unstable guess it does not settle.
+    # an unstable guess it does not settle. The guess is the orbit alone (no speed,
+    # so no tangent prediction): Newton starts from the cycle at 1.5 as it is.
     _, rom, hopf = panel
     vh = float(hopf.speed)
     c0 = jp.limit_cycle(rom, 1.5 * vh)
     assert result_name(c0.result) == "successful" and not bool(c0.stable)
-    step = jp.limit_cycle(rom, 2.0 * vh, guess=c0)
+    step = jp.limit_cycle(rom, 2.0 * vh, guess=c0.orbit)
     assert result_name(step.result) == "diverged" and int(step.orbit.num_steps) <= 3
     assert 1.0 < float(step.orbit.period) / float(c0.orbit.period) <= 4.0
     assert np.isnan(step.settling_time)
+
+
+def test_a_continuation_step_starts_from_the_tangent_prediction(panel):
+    # `limit_cycle(rom, speed, guess=cycle)` starts Newton from the tangent prediction
+    # `x - (dr/dx)^{-1} dr/dp dp`, from the guess's monodromy and one tangent in the
+    # speed. It is first order: its error falls as dp^2 (the guess's own, dp).
+    _, rom, hopf = panel
+    vh, n = float(hopf.speed), rom.size
+    c0 = jp.limit_cycle(rom, 1.1 * vh)
+    k = dominant_mode(c0.orbit.states, n)
+    shooting = Shooting(Flow(Frozen(rom), 1e-10, 1e-12), (n + k,), 2 * n)
+    x0 = shooting.unknowns(c0.orbit.initial_state, c0.orbit.period)
+    errors, raw = [], []
+    for h in (0.02, 0.01):
+        c1 = jp.limit_cycle(rom, (1.1 + h) * vh, guess=c0)
+        assert result_name(c1.result) == "successful"
+        x1 = shooting.unknowns(c1.orbit.initial_state, c1.orbit.period)
+        x = tangent_prediction(shooting, jnp.asarray(x0), np.zeros(1), c0.orbit.monodromy,
+                               as_real(1.1 * vh), as_real((1.1 + h) * vh))
+        errors.append(np.linalg.norm(np.asarray(x) - x1))
+        raw.append(np.linalg.norm(x0 - x1))
+    assert 3.0 < errors[0] / errors[1] < 5.0 and 1.5 < raw[0] / raw[1] < 2.5
+    assert errors[1] < 0.05 * raw[1]
+    # The step ends on the cycle found without a guess, in fewer Newton steps than
+    # from the guess's orbit alone (no speed: no prediction).
+    fresh = jp.limit_cycle(rom, 1.12 * vh)
+    step = jp.limit_cycle(rom, 1.12 * vh, guess=c0)
+    unpredicted = jp.limit_cycle(rom, 1.12 * vh, guess=c0.orbit)
+    np.testing.assert_allclose(float(step.max_deflection), float(fresh.max_deflection),
+                               rtol=1e-8)
+    np.testing.assert_allclose(float(step.period), float(fresh.period), rtol=1e-8)
+    assert int(step.orbit.num_steps) < int(unpredicted.orbit.num_steps)
+    # Where Newton from the orbit alone runs off (the test above: 1.5 to 2 Hopf
+    # speeds), the prediction converges on the cycle found without a guess.
+    c15 = jp.limit_cycle(rom, 1.5 * vh)
+    far = jp.limit_cycle(rom, 2.0 * vh, guess=c15)
+    np.testing.assert_allclose(float(far.max_deflection),
+                               float(jp.limit_cycle(rom, 2.0 * vh).max_deflection), rtol=1e-8)
+    # A prediction that is not finite, or changes the state by more than twice the
+    # orbit's size (a step far too long, or near a fold), is not taken.
+    for monodromy, p1 in ((np.full((2 * n, 2 * n), np.nan), 1.12), (c0.orbit.monodromy, 3.0)):
+        x = tangent_prediction(shooting, jnp.asarray(x0), np.zeros(1), monodromy,
+                               as_real(1.1 * vh), as_real(p1 * vh))
+        np.testing.assert_array_equal(np.asarray(x), x0)
+    # A guess of another model's size is refused, naming the argument.
+    short = eqx.tree_at(lambda c: c.orbit.initial_state, c0, c0.orbit.initial_state[:-2])
+    with pytest.raises(ValueError, match="`guess` is an orbit of 6 states; this model has 8"):
+        jp.limit_cycle(rom, 1.12 * vh, guess=short)
 
 
 def test_a_step_onto_an_unstable_orbit_continues_the_branch_only_near_its_guess(panel):

@@ -20,7 +20,7 @@ from .._custom_types import as_real
 from .._physics.basis import max_deflection
 from .._solution import RESULTS, is_successful, result_name, with_throw
 from .._validation import check_count, check_finite, check_positive
-from .shooting import Flow, Frozen, Shooting, floquet, floquet_tolerance, shoot
+from .shooting import Flow, Frozen, Shooting, floquet, floquet_tolerance, shoot, tangent_prediction
 from .simulate import simulate
 
 
@@ -35,7 +35,7 @@ class PeriodicOrbit(eqx.Module):
     - `states`, `times`: `(num_saves, m)` states at equally spaced times over one
       period, and those times.
     - `floquet_multipliers`: the `m` eigenvalues of the monodromy matrix, by
-      descending modulus.
+      descending modulus; `monodromy`: that matrix `d phi_T / d z0`, `(m, m)`.
     - `trivial_multiplier_error`: distance from 1 of the multiplier nearest 1 (a
       measure of the orbit's accuracy).
     - `stable`: every multiplier but the trivial one(s) strictly inside the unit circle.
@@ -52,6 +52,7 @@ class PeriodicOrbit(eqx.Module):
     states: Float[Array, "k m"]
     times: Float[Array, " k"]
     floquet_multipliers: Complex[Array, " m"]
+    monodromy: Float[Array, "m m"]
     trivial_multiplier_error: Float[Array, ""]
     stable: Array
     result: RESULTS
@@ -97,15 +98,20 @@ def _shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol
     result = RESULTS.where(ok & flat, RESULTS.spurious_root, result)
     return PeriodicOrbit(
         period=period_star, initial_state=z_star, states=states, times=ts * period_star,
-        floquet_multipliers=fl.multipliers, trivial_multiplier_error=fl.trivial_error,
-        stable=fl.stable, result=result, num_steps=shot.num_steps, residual=residual,
+        floquet_multipliers=fl.multipliers, monodromy=shot.monodromy,
+        trivial_multiplier_error=fl.trivial_error, stable=fl.stable, result=result,
+        num_steps=shot.num_steps, residual=residual,
     )
+
+
+# The integrator's default tolerances.
+RTOL, ATOL = 1e-10, 1e-12
 
 
 @with_throw
 def periodic_orbit(
     vector_field: Callable, z0, period, args=None, *, section: int, level: float = 0.0,
-    amplitude_index: int | None = None, rtol: float = 1e-10, atol: float = 1e-12,
+    amplitude_index: int | None = None, rtol: float = RTOL, atol: float = ATOL,
     newton_rtol: float = 1e-9, newton_atol: float = 1e-9, max_steps: int = 40, num_saves: int = 65,
     integrator_max_steps: int = 100_000,
 ) -> PeriodicOrbit:
@@ -171,9 +177,13 @@ def system_periodic_orbit(
     section = n if section is None else section
     # traced: a Python float would be static under jit
     speed = as_real(speed)
-    field = Frozen(system) if hasattr(system, "frozen_vector_field") else system.vector_field
-    return periodic_orbit(field, z0, period, speed, section=section,
+    return periodic_orbit(_field(system), z0, period, speed, section=section,
                           amplitude_index=amplitude_index, **kwargs)
+
+
+def _field(system):
+    """The vector field of a jaxplate system, frozen where it can be (`Frozen`)."""
+    return Frozen(system) if hasattr(system, "frozen_vector_field") else system.vector_field
 
 
 class Backbone(eqx.Module):
@@ -408,7 +418,9 @@ def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -
     until the amplitude settles to 1e-4 (`settle`) and shooting starts again.
     `guess` may be a `LimitCycle` or `PeriodicOrbit` of a nearby speed, or `(states,
     period)` in the system's nondimensional units (samples over the guessed cycle,
-    or one state on it: `HopfManifold.cycle_guess`). Where shooting from a stable
+    or one state on it: `HopfManifold.cycle_guess`). From a `LimitCycle` at another
+    speed, Newton starts from its tangent prediction at `speed` (a natural
+    continuation step: `shooting.tangent_prediction`). Where shooting from a stable
     `LimitCycle` or `PeriodicOrbit` fails, or lands on an unstable orbit of more than
     twice or less than half the guess's amplitude (a step too long for Newton, which
     then ends on another branch), the motion is settled from the guess's state as
@@ -445,9 +457,16 @@ def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -
             raise ValueError("`guess` must be a LimitCycle, a PeriodicOrbit, a tuple "
                              "(z0, period) or None.")
         z0, period = np.asarray(orbit.initial_state), float(orbit.period)
+        if z0.shape != (2 * n,):
+            raise ValueError(f"`guess` is an orbit of {z0.size} states; this model has "
+                             f"{2 * n} (guess with a cycle of the same model).")
         k = dominant_mode(orbit.states, n)
         stable = orbit if is_successful(orbit.result) and bool(orbit.stable) else None
-    orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
+    start, period0 = z0, period
+    if (isinstance(guess, LimitCycle) and is_successful(orbit.result)
+            and float(guess.speed) != float(speed)):
+        start, period0 = _predicted(rom, guess, speed, n + k, kwargs)
+    orbit = system_periodic_orbit(rom, speed, start, period0, section=n + k, **kwargs)
     # Onto the flat state (`spurious_root`): the cycle has shrunk away, as below a
     # supercritical onset, and settling would decay alike.
     if (stable is not None and result_name(orbit.result) != "spurious_root"
@@ -476,6 +495,20 @@ def _continues(orbit: PeriodicOrbit, guess: PeriodicOrbit, n: int) -> bool:
     ratio = np.max(np.abs(np.asarray(orbit.states)[:, :n])) / np.max(
         np.abs(np.asarray(guess.states)[:, :n]))
     return 1.0 / _JUMP <= ratio <= _JUMP
+
+
+def _predicted(rom, cycle: LimitCycle, speed, section: int, kwargs):
+    """`(z0, period)` of `cycle` predicted at `speed` to first order
+    (`shooting.tangent_prediction`; nondimensional)."""
+    z0 = np.asarray(cycle.orbit.initial_state, float)
+    shooting = Shooting(Flow(_field(rom), float(kwargs.get("rtol", RTOL)),
+                             float(kwargs.get("atol", ATOL))), (section,), z0.size)
+    x = np.asarray(tangent_prediction(
+        shooting, shooting.unknowns(z0, cycle.orbit.period), z0[[section]],
+        cycle.orbit.monodromy, as_real(cycle.speed), as_real(speed)))
+    start = z0.copy()
+    start[shooting.free_index] = x[:-1]
+    return start, float(x[-1])
 
 
 def _settled_cycle(rom, speed, start, settle_tol, kwargs) -> LimitCycle:

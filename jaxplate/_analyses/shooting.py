@@ -165,16 +165,41 @@ class Shooting(eqx.Module):
         zt, _ = self.flow(z0, x[-1], vf_args)
         return zt[-1] - z0
 
+    def parameter_derivative(self, x, fixed_values, p):
+        """`d r / d p` for a scalar vector-field parameter `p` (one tangent)."""
+        z0 = self.state(x, fixed_values)
+        return jax.jvp(lambda q: self.flow(z0, x[-1], q)[0][-1], (p,), (jnp.ones_like(p),))[1]
+
+    def jacobian(self, dz, dt):
+        """`d r / d x` `(m, m)` from the monodromy `dz` and `d phi_T / d T` `dt`."""
+        eye = jnp.eye(self.size, dtype=dz.dtype)
+        return jnp.concatenate([(dz - eye)[:, self.free_index], dt[:, None]], 1)
+
     def linearise(self, x, fixed_values, p, *, tol: float):
         """For a scalar vector-field parameter `p`: `d r / d (x, p)` `(m, m + 1)` and the
         `floquet` of the monodromy (`Flow.linearised`; `p` by one tangent)."""
         z0 = self.state(x, fixed_values)
         _, phi, _ = self.flow.linearised(z0, x[-1], p)
-        dp = jax.jvp(lambda q: self.flow(z0, x[-1], q)[0][-1], (p,), (jnp.ones_like(p),))[1]
-        dz = phi[:, :-1]
-        jac = jnp.concatenate([(dz - jnp.eye(self.size, dtype=x.dtype))[:, self.free_index],
-                               phi[:, -1:], dp[:, None]], 1)
-        return jac, floquet(dz, tol=tol)
+        dp = self.parameter_derivative(x, fixed_values, p)
+        jac = self.jacobian(phi[:, :-1], phi[:, -1])
+        return jnp.concatenate([jac, dp[:, None]], 1), floquet(phi[:, :-1], tol=tol)
+
+
+@eqx.filter_jit
+def tangent_prediction(shooting: Shooting, x, fixed_values, monodromy, p0, p1):
+    """The orbit at the scalar vector-field parameter `p1`, to first order in `p1 - p0`,
+    from the orbit `x` at `p0` and its monodromy: `x - (d r / d x)^{-1} d r / d p (p1 -
+    p0)` (the tangent predictor of a natural continuation step; `d phi_T / d T` is
+    `f(z0)` on the orbit). A step that is not finite, or that changes the state by more
+    than twice the orbit's size or the period by more than half, is not taken (as near
+    a fold, where `d r / d x` is singular): `x` is returned."""
+    z0 = shooting.state(x, fixed_values)
+    jac = shooting.jacobian(monodromy, shooting.flow.vector_field(0.0, z0, p0))
+    step = -jnp.linalg.solve(jac, shooting.parameter_derivative(x, fixed_values, p0)) * (p1 - p0)
+    dz = shooting.state(x + step, fixed_values) - z0
+    keep = (jnp.all(jnp.isfinite(step)) & (jnp.max(jnp.abs(dz)) <= 2 * jnp.max(jnp.abs(z0)))
+            & (jnp.abs(step[-1]) <= 0.5 * x[-1]))
+    return jnp.where(keep, x + step, x)
 
 
 def solve(shooting: Shooting, x0, args, *, family: bool = False, rtol: float,
@@ -254,8 +279,6 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
     integrations each); at (12, 3) modes `lineax.GMRES(rtol=1e-3, restart=40)` took 17
     restarts (about 700 products) for one Newton step."""
     m = shooting.size
-    free = shooting.free_index
-    eye = jnp.eye(m, dtype=x0.dtype)
     chord = (not family and m >= CHORD_SIZE) if chord is None else chord
     if chord and family:
         raise ValueError("`chord` needs an isolated orbit (a square Newton matrix).")
@@ -276,7 +299,7 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
                 states, ok = saved, True
             ok = ok & (result == diffrax.RESULTS.successful)
             dz = phi[:, :-1] if dz is None else dz
-            jac = jnp.concatenate([(phi[:, :-1] - eye)[:, free], phi[:, -1:]], axis=1)
+            jac = shooting.jacobian(phi[:, :-1], phi[:, -1])
         r = states[-1] - z0
         return Shot(x, states, jnp.linalg.norm(r), dz, jnp.zeros((), int), jnp.array(False),
                     ok, jnp.array(False)), r, jac
