@@ -12,7 +12,7 @@ with 2 x 2 modes (the README's), (6, 1) and (12, 1) modes.
 - `limit_cycle(rom, speed)` with its defaults (integrator 1e-10, Newton 1e-9), and
   at the accuracy of the baseline (integrator `rtol=1e-8`, Newton `newton_rtol=1e-5`).
 - The continuation step: `limit_cycle(rom, 1.01 speed, guess=cycle)` from the cycle
-  at `speed`, at (6, 1), (12, 1), (12, 3).
+  at `speed`, at (6, 1), (12, 1), (12, 3) (Newton from the tangent prediction).
 
 Errors are of the largest deflection, against `limit_cycle` with its defaults.
 Each method runs in a fresh process: its first call is the cold time (after the
@@ -183,13 +183,20 @@ def main():
             lines.append(f"| {case} | {name} | {r['warm_s']:.4f} | {r['cold_s']:.2f} | "
                          f"{err:.1e} | {r['extra']:.0f} | {bf['warm_s'] / r['warm_s']:.2f} | "
                          f"{bf['cold_s'] / r['cold_s']:.2f} |")
-    lines += ["", "Continuation step `limit_cycle(rom, 1.01 speed, guess=cycle)`:", "",
-              f"| modes | warm s | {commit} warm s | Newton steps |", "|---|---|---|---|"]
+    lines += ["", "Continuation step `limit_cycle(rom, 1.01 speed, guess=cycle)` (cold: the "
+              "first step in the process, after the cycle at `speed`; amplitude: the "
+              "step's largest deflection against the baseline's):", "",
+              f"| modes | warm s | {commit} warm s | cold s | {commit} cold s | Newton steps "
+              f"| {commit} Newton steps | amplitude against {commit} |",
+              "|---|---|---|---|---|---|---|---|"]
     for case in ("(6,1)", "(12,1)", "(12,3)"):
         r, b = find("new", case, "step"), find("base", case, "step")
         if r is not None:
-            lines.append(f"| {case} | {r['warm_s']:.3f} | "
-                         f"{'' if b is None else format(b['warm_s'], '.3f')} | {r['extra']} |")
+            cells = ["", "", "", ""] if b is None else [
+                format(b["warm_s"], ".3f"), format(b["cold_s"], ".2f"), str(b["extra"]),
+                format(r["amplitude_m"] / b["amplitude_m"] - 1, ".1e")]
+            lines.append(f"| {case} | {r['warm_s']:.3f} | {cells[0]} | {r['cold_s']:.2f} | "
+                         f"{cells[1]} | {r['extra']} | {cells[2]} | {cells[3]} |")
     text = "\n".join(lines) + "\n"
     print(text)
     (out / "limit_cycle.md").write_text(text)
