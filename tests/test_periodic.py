@@ -9,6 +9,7 @@ from helpers import AIR, ALU, piston_panel
 from scipy.special import ellipk
 
 import jaxplate as jp
+from jaxplate._analyses import periodic
 from jaxplate._analyses.periodic import (
     _continues,
     _shoot,
@@ -308,7 +309,7 @@ def test_newton_that_runs_off_to_ever_longer_periods_stops_at_once(panel):
     # after 4.9 s, as measured before this rule). It stops once the next period would
     # leave a factor 4 of the guess's, and `limit_cycle` returns that outcome: from
     # an unstable guess it does not settle. The guess is the orbit alone (no speed,
-    # so no tangent prediction): Newton starts from the cycle at 1.5 as it is.
+    # so no tangent prediction at any size): Newton starts from the cycle at 1.5.
     _, rom, hopf = panel
     vh = float(hopf.speed)
     c0 = jp.limit_cycle(rom, 1.5 * vh)
@@ -319,10 +320,13 @@ def test_newton_that_runs_off_to_ever_longer_periods_stops_at_once(panel):
     assert np.isnan(step.settling_time)
 
 
-def test_a_continuation_step_starts_from_the_tangent_prediction(panel):
+def test_a_continuation_step_starts_from_the_tangent_prediction(panel, monkeypatch):
     # `limit_cycle(rom, speed, guess=cycle)` starts Newton from the tangent prediction
     # `x - (dr/dx)^{-1} dr/dp dp`, from the guess's monodromy and one tangent in the
     # speed. It is first order: its error falls as dp^2 (the guess's own, dp).
+    # `limit_cycle` predicts from `_PREDICT_SIZE` states on (chord steps); here it
+    # is lowered to reach the 2 x 2 panel.
+    monkeypatch.setattr(periodic, "_PREDICT_SIZE", 0)
     _, rom, hopf = panel
     vh, n = float(hopf.speed), rom.size
     c0 = jp.limit_cycle(rom, 1.1 * vh)
@@ -361,6 +365,10 @@ def test_a_continuation_step_starts_from_the_tangent_prediction(panel):
         x = tangent_prediction(shooting, jnp.asarray(x0), np.zeros(1), monodromy,
                                as_real(1.1 * vh), as_real(p1 * vh))
         np.testing.assert_array_equal(np.asarray(x), x0)
+    # Below the size threshold (its default) a step is not predicted: as from the orbit.
+    monkeypatch.undo()
+    plain = jp.limit_cycle(rom, 1.12 * vh, guess=c0)
+    assert int(plain.orbit.num_steps) == int(unpredicted.orbit.num_steps)
     # A guess of another model's size is refused, naming the argument.
     short = eqx.tree_at(lambda c: c.orbit.initial_state, c0, c0.orbit.initial_state[:-2])
     with pytest.raises(ValueError, match="`guess` is an orbit of 6 states; this model has 8"):

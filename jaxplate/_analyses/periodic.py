@@ -20,7 +20,16 @@ from .._custom_types import as_real
 from .._physics.basis import max_deflection
 from .._solution import RESULTS, is_successful, result_name, with_throw
 from .._validation import check_count, check_finite, check_positive
-from .shooting import Flow, Frozen, Shooting, floquet, floquet_tolerance, shoot, tangent_prediction
+from .shooting import (
+    CHORD_SIZE,
+    Flow,
+    Frozen,
+    Shooting,
+    floquet,
+    floquet_tolerance,
+    shoot,
+    tangent_prediction,
+)
 from .simulate import simulate
 
 
@@ -419,12 +428,13 @@ def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -
     `guess` may be a `LimitCycle` or `PeriodicOrbit` of a nearby speed, or `(states,
     period)` in the system's nondimensional units (samples over the guessed cycle,
     or one state on it: `HopfManifold.cycle_guess`). From a `LimitCycle` at another
-    speed, Newton starts from its tangent prediction at `speed` (a natural
-    continuation step: `shooting.tangent_prediction`). Where shooting from a stable
-    `LimitCycle` or `PeriodicOrbit` fails, or lands on an unstable orbit of more than
-    twice or less than half the guess's amplitude (a step too long for Newton, which
-    then ends on another branch), the motion is settled from the guess's state as
-    above: that finds the attracting cycle that direct integration finds. A shot
+    speed, at `shooting.CHORD_SIZE` states or more, Newton starts from its tangent
+    prediction at `speed` (a natural continuation step: `shooting.tangent_prediction`).
+    Where shooting from a stable `LimitCycle` or `PeriodicOrbit` fails, or lands on an
+    unstable orbit of more than twice or less than half the guess's amplitude (a step
+    too long for Newton, which then ends on another branch), the motion is settled
+    from the guess's state as above: that finds the attracting cycle that direct
+    integration finds. A shot
     onto the flat state (`spurious_root`: the cycle has shrunk away), or one whose
     motion settles on no cycle, is returned as it is.
 
@@ -463,7 +473,7 @@ def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -
         k = dominant_mode(orbit.states, n)
         stable = orbit if is_successful(orbit.result) and bool(orbit.stable) else None
     start, period0 = z0, period
-    if (isinstance(guess, LimitCycle) and is_successful(orbit.result)
+    if (isinstance(guess, LimitCycle) and is_successful(orbit.result) and 2 * n >= _PREDICT_SIZE
             and float(guess.speed) != float(speed)):
         start, period0 = _predicted(rom, guess, speed, n + k, kwargs)
     orbit = system_periodic_orbit(rom, speed, start, period0, section=n + k, **kwargs)
@@ -495,6 +505,12 @@ def _continues(orbit: PeriodicOrbit, guess: PeriodicOrbit, n: int) -> bool:
     ratio = np.max(np.abs(np.asarray(orbit.states)[:, :n])) / np.max(
         np.abs(np.asarray(guess.states)[:, :n]))
     return 1.0 / _JUMP <= ratio <= _JUMP
+
+
+# A continuation step is predicted from this many states on, where Newton takes chord
+# steps and a step saved is dear; below, the prediction's program costs more to compile
+# than its steps save (benchmarks/results/limit_cycle.md).
+_PREDICT_SIZE = CHORD_SIZE
 
 
 def _predicted(rom, cycle: LimitCycle, speed, section: int, kwargs):
