@@ -509,7 +509,7 @@ def _continues(orbit: PeriodicOrbit, guess: PeriodicOrbit, n: int) -> bool:
 
 # A continuation step is predicted from this many states on, where Newton takes chord
 # steps and a step saved is dear; below, the prediction's program costs more to compile
-# than its steps save (benchmarks/results/limit_cycle.md).
+# than its steps save (benchmarks/results/limit_cycle_predicted_all_sizes.md).
 _PREDICT_SIZE = CHORD_SIZE
 
 
