@@ -365,6 +365,19 @@ def test_a_continuation_step_starts_from_the_tangent_prediction(panel, monkeypat
         x = tangent_prediction(shooting, jnp.asarray(x0), np.zeros(1), monodromy,
                                as_real(1.1 * vh), as_real(p1 * vh))
         np.testing.assert_array_equal(np.asarray(x), x0)
+    # Where a non-trivial multiplier lies within 0.1 of 1 (a fold or a branch point
+    # near: the Newton matrix nearly singular) no prediction is made.
+    assert periodic._regular(c0.orbit)
+    near = eqx.tree_at(lambda o: o.floquet_multipliers, c0.orbit,
+                       jnp.asarray([1.0, 0.95, 0.5, 0.5j], complex))
+    assert not periodic._regular(near)
+    # A predicted shot that fails is followed by one from the guess as it is.
+    monkeypatch.setattr(periodic, "_predicted", lambda rom, cycle, speed, section, kw: (
+        100.0 * np.asarray(cycle.orbit.initial_state), float(cycle.orbit.period)))
+    rescued = jp.limit_cycle(rom, 1.12 * vh, guess=c0)
+    assert int(rescued.orbit.num_steps) == int(unpredicted.orbit.num_steps)
+    np.testing.assert_allclose(float(rescued.max_deflection),
+                               float(unpredicted.max_deflection), rtol=1e-12)
     # Below the size threshold (its default) a step is not predicted: as from the orbit.
     monkeypatch.undo()
     plain = jp.limit_cycle(rom, 1.12 * vh, guess=c0)

@@ -429,7 +429,9 @@ def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -
     period)` in the system's nondimensional units (samples over the guessed cycle,
     or one state on it: `HopfManifold.cycle_guess`). From a `LimitCycle` at another
     speed, at `shooting.CHORD_SIZE` states or more, Newton starts from its tangent
-    prediction at `speed` (a natural continuation step: `shooting.tangent_prediction`).
+    prediction at `speed` (a natural continuation step: `shooting.tangent_prediction`),
+    unless a non-trivial multiplier lies within 0.1 of 1 (the Newton matrix nearly
+    singular), and from the guess as it is where that shot fails.
     Where shooting from a stable `LimitCycle` or `PeriodicOrbit` fails, or lands on an
     unstable orbit of more than twice or less than half the guess's amplitude (a step
     too long for Newton, which then ends on another branch), the motion is settled
@@ -472,11 +474,14 @@ def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -
                              f"{2 * n} (guess with a cycle of the same model).")
         k = dominant_mode(orbit.states, n)
         stable = orbit if is_successful(orbit.result) and bool(orbit.stable) else None
-    start, period0 = z0, period
-    if (isinstance(guess, LimitCycle) and is_successful(orbit.result) and 2 * n >= _PREDICT_SIZE
-            and float(guess.speed) != float(speed)):
-        start, period0 = _predicted(rom, guess, speed, n + k, kwargs)
-    orbit = system_periodic_orbit(rom, speed, start, period0, section=n + k, **kwargs)
+    predict = (isinstance(guess, LimitCycle) and is_successful(orbit.result)
+               and 2 * n >= _PREDICT_SIZE and float(guess.speed) != float(speed)
+               and _regular(orbit))
+    if predict:
+        orbit = system_periodic_orbit(rom, speed, *_predicted(rom, guess, speed, n + k, kwargs),
+                                      section=n + k, **kwargs)
+    if not predict or not is_successful(orbit.result):  # from the guess as it is
+        orbit = system_periodic_orbit(rom, speed, z0, period, section=n + k, **kwargs)
     # Onto the flat state (`spurious_root`): the cycle has shrunk away, as below a
     # supercritical onset, and settling would decay alike.
     if (stable is not None and result_name(orbit.result) != "spurious_root"
@@ -511,6 +516,18 @@ def _continues(orbit: PeriodicOrbit, guess: PeriodicOrbit, n: int) -> bool:
 # steps and a step saved is dear; below, the prediction's program costs more to compile
 # than its steps save (benchmarks/results/limit_cycle_predicted_all_sizes.md).
 _PREDICT_SIZE = CHORD_SIZE
+
+
+# A non-trivial multiplier within this distance of 1 makes the Newton matrix nearly
+# singular (a fold or a branch point near): the tangent prediction would amplify its
+# errors tenfold or more (as at a symmetry-breaking branch point at (12, 2) modes).
+_NEAR_SINGULAR = 0.1
+
+
+def _regular(orbit: PeriodicOrbit) -> bool:
+    """Whether no non-trivial multiplier of `orbit` lies within `_NEAR_SINGULAR` of 1."""
+    distance = np.sort(np.abs(np.asarray(orbit.floquet_multipliers) - 1.0))
+    return distance.size < 2 or bool(distance[1] >= _NEAR_SINGULAR)
 
 
 def _predicted(rom, cycle: LimitCycle, speed, section: int, kwargs):
