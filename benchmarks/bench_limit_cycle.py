@@ -12,7 +12,9 @@ with 2 x 2 modes (the README's), (6, 1) and (12, 1) modes.
 - `limit_cycle(rom, speed)` with its defaults (integrator 1e-10, Newton 1e-9), and
   at the accuracy of the baseline (integrator `rtol=1e-8`, Newton `newton_rtol=1e-5`).
 - The continuation step: `limit_cycle(rom, 1.01 speed, guess=cycle)` from the cycle
-  at `speed`, at (6, 1), (12, 1), (12, 3) (Newton from the tangent prediction).
+  at `speed`, at (6, 1), (12, 1), (12, 3) (Newton from the tangent prediction from 48
+  states on), and a branch of such steps at (12, 2) from 1.02 to 1.98 Hopf speeds,
+  through its changes of stability, against the baseline's.
 
 Errors are of the largest deflection, against `limit_cycle` with its defaults.
 Each method runs in a fresh process: its first call is the cold time (after the
@@ -35,7 +37,9 @@ import time
 
 import numpy as np
 
-CASES = {"2x2": 2, "(6,1)": (6, 1), "(12,1)": (12, 1), "(12,3)": (12, 3)}
+CASES = {"2x2": 2, "(6,1)": (6, 1), "(12,1)": (12, 1), "(12,2)": (12, 2), "(12,3)": (12, 3)}
+# The branch: natural continuation steps from 1.02 Hopf speeds (the speed above).
+BRANCH = np.arange(1.06, 2.001, 0.04) / 1.02
 MATCHED = dict(rtol=1e-8, atol=1e-10, newton_rtol=1e-5, newton_atol=1e-7)
 REPEATS = 3
 
@@ -87,13 +91,23 @@ def worker(case, method):
         def run():
             c = jp.limit_cycle(rom, 1.01 * speed, guess=c0)
             return float(c.max_deflection), int(c.orbit.num_steps)
+    elif method == "branch":
+        c0 = jp.limit_cycle(rom, speed)
+
+        def run():
+            c, found = c0, []
+            for f in BRANCH:
+                c = jp.limit_cycle(rom, f * speed, guess=c)
+                found.append([float(c.max_deflection), bool(c.stable), int(c.orbit.num_steps),
+                              bool(str(c.result).endswith("successful"))])
+            return found[-1][0], found
     else:
         run = {"brute": brute, "lc": cycle, "lc_1e4": lambda: cycle(**MATCHED)}[method]
     t = time.perf_counter()
     out = run()
     cold = time.perf_counter() - t
     warm = []
-    for _ in range(REPEATS):
+    for _ in range(1 if method == "branch" else REPEATS):
         t = time.perf_counter()
         out = run()
         warm.append(time.perf_counter() - t)
@@ -154,6 +168,9 @@ def main():
             runs["new"].append(launch(here, case, "step"))
             if base:
                 runs["base"].append(launch(base, case, "step"))
+        runs["new"].append(launch(here, "(12,2)", "branch"))
+        if base:
+            runs["base"].append(launch(base, "(12,2)", "branch"))
     load = [round(a, 2) for a in load] + [round(a, 2) for a in os.getloadavg()]
     rows = {code: least(found) for code, found in runs.items()}
 
@@ -197,6 +214,23 @@ def main():
                 format(r["amplitude_m"] / b["amplitude_m"] - 1, ".1e")]
             lines.append(f"| {case} | {r['warm_s']:.3f} | {cells[0]} | {r['cold_s']:.2f} | "
                          f"{cells[1]} | {r['extra']} | {cells[2]} | {cells[3]} |")
+    r, b = find("new", "(12,2)", "branch"), find("base", "(12,2)", "branch")
+    if r is not None:
+        lines += ["", f"A branch at (12,2) modes (48 states): {len(BRANCH)} steps "
+                  "`limit_cycle(rom, f speed, guess=previous)` from 1.02 to 1.98 Hopf speeds "
+                  "(steps of 0.04), warm (the second run in the process):", "",
+                  "| tree | warm s | Newton steps | unstable cycles | failed steps |",
+                  "|---|---|---|---|---|"]
+        for name, row in (("this tree", r), (commit, b)):
+            if row is not None:
+                steps = row["extra"]
+                lines.append(f"| {name} | {row['warm_s']:.2f} | {sum(x[2] for x in steps)} | "
+                             f"{sum(not x[1] for x in steps)} | {sum(not x[3] for x in steps)} |")
+        if b is not None:
+            diff = max(abs(x[0] / y[0] - 1) for x, y in zip(r["extra"], b["extra"]))
+            same = all(x[1] == y[1] for x, y in zip(r["extra"], b["extra"]))
+            lines += ["", f"Largest relative difference of the amplitudes along the branch: "
+                      f"{diff:.1e}; the same stability at every step: {same}."]
     text = "\n".join(lines) + "\n"
     print(text)
     (out / "limit_cycle.md").write_text(text)
