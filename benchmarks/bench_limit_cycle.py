@@ -49,6 +49,7 @@ def worker(case, method):
 
     jax.config.update("jax_enable_x64", True)
     import jaxplate as jp
+    from jaxplate._solution import result_name
 
     try:
         from jaxplate._physics.basis import max_deflection
@@ -99,7 +100,7 @@ def worker(case, method):
             for f in BRANCH:
                 c = jp.limit_cycle(rom, f * speed, guess=c)
                 found.append([float(c.max_deflection), bool(c.stable), int(c.orbit.num_steps),
-                              bool(str(c.result).endswith("successful"))])
+                              result_name(c.result) == "successful", float(c.period)])
             return found[-1][0], found
     else:
         run = {"brute": brute, "lc": cycle, "lc_1e4": lambda: cycle(**MATCHED)}[method]
@@ -227,10 +228,15 @@ def main():
                 lines.append(f"| {name} | {row['warm_s']:.2f} | {sum(x[2] for x in steps)} | "
                              f"{sum(not x[1] for x in steps)} | {sum(not x[3] for x in steps)} |")
         if b is not None:
-            diff = max(abs(x[0] / y[0] - 1) for x, y in zip(r["extra"], b["extra"]))
-            same = all(x[1] == y[1] for x, y in zip(r["extra"], b["extra"]))
-            lines += ["", f"Largest relative difference of the amplitudes along the branch: "
-                      f"{diff:.1e}; the same stability at every step: {same}."]
+            pairs = list(zip(r["extra"], b["extra"]))
+            period = max(abs(x[4] / y[4] - 1) for x, y in pairs)
+            amplitude = max(abs(x[0] / y[0] - 1) for x, y in pairs)
+            same = all(x[1] == y[1] for x, y in pairs)
+            lines += ["", f"Largest relative difference along the branch against {commit}: "
+                      f"periods {period:.1e}, largest deflections {amplitude:.1e} (sampled at "
+                      "257 states over the period from the orbit's start, one of the two "
+                      "turning points of the section: to about 7.5e-5); the same stability "
+                      f"at every step: {same}."]
     text = "\n".join(lines) + "\n"
     print(text)
     (out / "limit_cycle.md").write_text(text)
