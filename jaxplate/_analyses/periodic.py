@@ -431,14 +431,13 @@ def limit_cycle(rom, speed, guess=None, *, settle_tol: float = 1e-2, **kwargs) -
     speed, at `shooting.CHORD_SIZE` states or more, Newton starts from its tangent
     prediction at `speed` (a natural continuation step: `shooting.tangent_prediction`),
     unless a non-trivial multiplier lies within 0.1 of 1 (the Newton matrix nearly
-    singular), and from the guess as it is where that shot fails.
-    Where shooting from a stable `LimitCycle` or `PeriodicOrbit` fails, or lands on an
-    unstable orbit of more than twice or less than half the guess's amplitude (a step
-    too long for Newton, which then ends on another branch), the motion is settled
-    from the guess's state as above: that finds the attracting cycle that direct
-    integration finds. A shot
-    onto the flat state (`spurious_root`: the cycle has shrunk away), or one whose
-    motion settles on no cycle, is returned as it is.
+    singular), and from the guess as it is where that shot fails. Where shooting from
+    a stable `LimitCycle` or `PeriodicOrbit` fails, or lands on an unstable orbit of
+    more than twice or less than half the guess's amplitude (a step too long for
+    Newton, which then ends on another branch), the motion is settled from the
+    guess's state as above: that finds the attracting cycle that direct integration
+    finds. A shot onto the flat state (`spurious_root`: the cycle has shrunk away), or
+    one whose motion settles on no cycle, is returned as it is.
 
     **Returns:** a `LimitCycle`.
 
