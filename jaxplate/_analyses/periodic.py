@@ -113,8 +113,8 @@ def _shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol
     )
 
 
-# The integrator's default tolerances.
-RTOL, ATOL = 1e-10, 1e-12
+# The integrator's defaults: tolerances and steps.
+RTOL, ATOL, INTEGRATOR_MAX_STEPS = 1e-10, 1e-12, 100_000
 
 
 @with_throw
@@ -122,7 +122,7 @@ def periodic_orbit(
     vector_field: Callable, z0, period, args=None, *, section: int, level: float = 0.0,
     amplitude_index: int | None = None, rtol: float = RTOL, atol: float = ATOL,
     newton_rtol: float = 1e-9, newton_atol: float = 1e-9, max_steps: int = 40, num_saves: int = 65,
-    integrator_max_steps: int = 100_000,
+    integrator_max_steps: int = INTEGRATOR_MAX_STEPS,
 ) -> PeriodicOrbit:
     """A periodic orbit of `z' = vector_field(t, z, args)` near `(z0, period)`.
 
@@ -533,8 +533,9 @@ def _predicted(rom, cycle: LimitCycle, speed, section: int, kwargs):
     """`(z0, period)` of `cycle` predicted at `speed` to first order
     (`shooting.tangent_prediction`; nondimensional)."""
     z0 = np.asarray(cycle.orbit.initial_state, float)
-    shooting = Shooting(Flow(_field(rom), float(kwargs.get("rtol", RTOL)),
-                             float(kwargs.get("atol", ATOL))), (section,), z0.size)
+    flow = Flow(_field(rom), float(kwargs.get("rtol", RTOL)), float(kwargs.get("atol", ATOL)),
+                int(kwargs.get("integrator_max_steps", INTEGRATOR_MAX_STEPS)))
+    shooting = Shooting(flow, (section,), z0.size)  # the shot's flow
     x = np.asarray(tangent_prediction(
         shooting, shooting.unknowns(z0, cycle.orbit.period), z0[[section]],
         cycle.orbit.monodromy, as_real(cycle.speed), as_real(speed)))
