@@ -325,8 +325,10 @@ def shoot(shooting: Shooting, x0, fixed_values, args, ts, *, family: bool, rtol:
         dx = jnp.linalg.lstsq(jac, -r)[0] if family else jnp.linalg.solve(jac, -r)
         return shot, dx, lu
 
-    kept = jax.eval_shape(lambda x: integrate(x, None, shooting.flow)[0], x0)
-    kept = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), kept)
+    num_ts = 1 if ts is None else ts.shape[0]
+    kept = Shot(jnp.zeros_like(x0), jnp.zeros((num_ts, m), x0.dtype), jnp.zeros((), x0.dtype),
+                jnp.zeros((m, m), x0.dtype), jnp.zeros((), int), jnp.array(False),
+                jnp.array(False), jnp.array(False))
     lu = (jnp.zeros((m, m), x0.dtype), jnp.zeros(m, jnp.int32)) if chord else None
     # phase 0: Newton; 1: trying the candidate `ks[i]`; 2: done. `kind`: of the next
     # evaluation (`evaluate`); `last`: the last step's size; `exact`: whether the kept
