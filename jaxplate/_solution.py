@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._custom_types import to_device
 from ._thresholds import ONSET_KINDS  # noqa: F401 (re-exported)
 
 
@@ -148,7 +149,7 @@ def is_successful(item, results=None):
     success = (RESULTS if results is None else results).successful
     if any(isinstance(v, jax.core.Tracer) for v in jax.tree.leaves(item)):
         return item == success
-    return jax.device_put(np.asarray(item._value) == np.asarray(success._value))
+    return to_device(np.asarray(item._value) == np.asarray(success._value))
 
 
 def result_message(item) -> str:

@@ -23,6 +23,7 @@ from jaxplate._analyses.equilibria import EquilibriumProblem
 COMPILED = {
     "_divergence_modes", "_normal_form_terms", "_run", "_correct", "_tangent",
     "_correct_at", "_tangent_at", "_point_at", "_sweep",
+    "_transfer",  # a host scalar's transfer (`_custom_types.to_device`), once per dtype
 }
 
 # In a fresh process (nothing compiled yet, so every program is lowered once and

@@ -33,6 +33,7 @@ COMPILED = {
     "_natural_frequencies", "_sorted_dry_frequencies", "_compiled_reference_frequency",
     "_compiled_dynamic_pressure", "_mass_ratio", "_dense_build", "_scales", "_mass",
     "_damping", "_stiffness", "_nonlinear_force", "_spectrum",
+    "_transfer",  # a host scalar's transfer (`_custom_types.to_device`), once per dtype
 }
 
 # In a fresh process (nothing compiled yet, so every program is lowered once and

@@ -8,6 +8,7 @@ model by implicit differentiation (`optx.ImplicitAdjoint`); `jax.vmap` maps it
 over starts or designs.
 """
 
+import dataclasses
 import math
 from typing import Any
 
@@ -19,6 +20,7 @@ import optimistix as optx
 from jaxtyping import Array, Complex, Float
 
 from .. import _program_store
+from .._custom_types import to_device
 from .._models.linear import LinearModel
 from .._solution import RESULTS, is_successful, result_message, result_name
 from .._validation import is_concrete
@@ -305,7 +307,7 @@ def _trimmed(point: CriticalPoint) -> CriticalPoint:
     """A concrete point with its residual history cut to the steps taken (host)."""
     steps = int(point.num_steps)
     history = np.asarray(point.residual_history)[: steps + 1]
-    return eqx.tree_at(lambda p: p.residual_history, point, jax.device_put(history))
+    return dataclasses.replace(point, residual_history=to_device(history))
 
 
 def _as_guess(name: str, x, allow_traced: bool = False):

@@ -9,7 +9,7 @@ import numpy as np
 from jaxtyping import Array, Complex, Float
 
 from .. import _program_store
-from .._custom_types import as_real
+from .._custom_types import as_real, to_device
 from .._physics.basis import canonical_modes, mode_count, mode_label, mode_shape
 from .._physics.fluid.base import AbstractFluid
 from .._physics.plate import AbstractPlate, Plate
@@ -271,7 +271,7 @@ def linear_model(
         return LinearModel(ms, damping, ks, zero, zero, plate, None, modes, True, curvature)
     fm = fluid.matrices(plate, modes)
     if is_concrete((ms, fm.added_mass)):  # on the host: no eagerly dispatched program
-        mass = jnp.asarray(np.asarray(ms) + np.asarray(fm.added_mass), dtype=ms.dtype)
+        mass = to_device((np.asarray(ms) + np.asarray(fm.added_mass)).astype(ms.dtype))
     else:
         mass = ms + fm.added_mass
     return LinearModel(mass, damping, ks, fm.speed_damping, fm.speed_stiffness, plate, fluid,
