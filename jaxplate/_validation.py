@@ -43,7 +43,7 @@ def _values(name: str, value) -> np.ndarray | None:
             f"`{name}` must be a real number, got {_fmt(value)} of type "
             f"{type(value).__name__}."
         ) from None
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"`{name}` must be finite, got {_fmt(value)}.")
     return arr
 
@@ -65,7 +65,7 @@ def check_not_text(name: str, value, owner: str = "") -> None:
 def check_positive(name: str, value, unit: str = "") -> None:
     """Raise `ValueError` unless `value` is finite and > 0."""
     arr = _values(name, value)
-    if arr is not None and not np.all(arr > 0):
+    if arr is not None and not (arr > 0).all():
         u = f" {unit}" if unit else ""
         raise ValueError(
             f"`{name}` must be positive, got {_fmt(value)}{u}. Pass a value > 0 in SI "
@@ -76,7 +76,7 @@ def check_positive(name: str, value, unit: str = "") -> None:
 def check_nonnegative(name: str, value, unit: str = "") -> None:
     """Raise `ValueError` unless `value` is finite and >= 0."""
     arr = _values(name, value)
-    if arr is not None and not np.all(arr >= 0):
+    if arr is not None and not (arr >= 0).all():
         u = f" {unit}" if unit else ""
         raise ValueError(f"`{name}` must be >= 0, got {_fmt(value)}{u}.")
 
@@ -89,7 +89,7 @@ def check_finite(name: str, value) -> None:
 def check_open_interval(name: str, value, lo: float, hi: float) -> None:
     """Raise `ValueError` unless lo < value < hi."""
     arr = _values(name, value)
-    if arr is not None and not np.all((arr > lo) & (arr < hi)):
+    if arr is not None and not ((arr > lo) & (arr < hi)).all():
         raise ValueError(
             f"`{name}` must lie strictly between {lo} and {hi}, got {_fmt(value)}."
         )

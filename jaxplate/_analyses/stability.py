@@ -47,8 +47,8 @@ def _linearisations(system: AbstractSystem, speeds, states):
 def second_order(model) -> bool:
     """True for a concrete `LinearModel` with no velocity term (`C = 0`, `Cv = 0`),
     whose spectrum is that of an `n x n` matrix (`spectrum`)."""
-    return (is_concrete(model) and not np.any(np.asarray(model.damping))
-            and not np.any(np.asarray(model.speed_damping)))
+    return (is_concrete(model) and not np.asarray(model.damping).any()
+            and not np.asarray(model.speed_damping).any())
 
 
 def spectrum(system: AbstractSystem, speed, second_order: bool, blocks=None):

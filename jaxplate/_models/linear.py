@@ -94,9 +94,8 @@ class LinearModel(eqx.Module):
     def damped(self) -> bool:
         """Whether the model dissipates: structural damping, or a non-conservative speed
         damping (a conservative `Cv` is gyroscopic). A concrete model only."""
-        return bool(np.any(np.asarray(self.damping) != 0)) or (
-            not self.conservative and bool(np.any(np.asarray(self.speed_damping) != 0))
-        )
+        return bool(np.asarray(self.damping).any()) or (
+            not self.conservative and bool(np.asarray(self.speed_damping).any()))
 
     def natural_frequencies(self) -> Float[Array, " n"]:
         """Undamped natural frequencies at rest (rad/s, ascending): `Ks x = w^2 M x`."""
