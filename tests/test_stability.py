@@ -236,9 +236,10 @@ def test_assignment_is_scipys_optimal_assignment():
         np.testing.assert_array_equal(cols, linear_sum_assignment(cost)[1])
 
 
-def _resolved_one(m0, m1, near_divergence):
+def _resolved_one(m0, m1, near_divergence, collision=np.nan):
     """The per-interval test as `stability._resolved` made it before it checked
-    the intervals together (reference for the batched one; members given)."""
+    the intervals together (reference for the batched one; members given): the two
+    members nearest a located `collision` (a point, or NaN) are not checked."""
     from jaxplate._analyses.stability import (
         _DEGENERATE,
         _MOTION_FRACTION,
@@ -258,7 +259,11 @@ def _resolved_one(m0, m1, near_divergence):
         keep = (np.abs(a.imag) > IMAG_TOL) & (np.abs(b.imag) > IMAG_TOL)
         if np.any(keep):
             keep[np.flatnonzero(keep)[np.argmin(np.abs(a[keep]))]] = False
-        a, b, motion = a[keep], b[keep], motion[keep]
+    else:
+        keep = np.ones(a.size, bool)
+    if np.isfinite(collision):
+        keep[np.argsort(np.abs(a - collision))[:2]] = False
+    a, b, motion = a[keep], b[keep], motion[keep]
     reach = motion[:, None] + motion[None, :]
     for z in (a, b):
         d = np.abs(z[:, None] - z[None, :])
@@ -296,6 +301,17 @@ def test_intervals_checked_together_as_one_at_a_time(seed_model):
     want = [_resolved_one(m0, m1, n) for m0, m1, n in zip(starts, ends, near)]
     np.testing.assert_array_equal(got, want)
     assert 50 < np.sum(want) < len(want) - 50
+    # With located collisions beside a third of the intervals (near a member of the
+    # start), whose two nearest members are exempt; with labels of one set.
+    collision = np.full(len(starts), np.nan, complex)
+    for k in np.flatnonzero(rng.random(len(starts)) < 0.3):
+        if starts[k].size:
+            collision[k] = starts[k][rng.integers(starts[k].size)] + 1e-3
+    labels = ([np.zeros(m.size, int) for m in starts], [np.zeros(m.size, int) for m in ends])
+    got = _resolved(starts, ends, near, collision, labels=labels)
+    want = [_resolved_one(m0, m1, n, c) for m0, m1, n, c in zip(starts, ends, near, collision)]
+    np.testing.assert_array_equal(got, want)
+    assert not np.array_equal(want, _resolved(starts, ends, near))  # the exemption acts
     assert len({m.size for m in members}) > 1  # counts change along the sweep
 
 

@@ -623,16 +623,17 @@ def _resolved(starts, ends, near_divergence, collision=None, conservative=False,
     groups: dict[tuple, list[int]] = {}
     finite = _all_finite(starts) & _all_finite(ends)
     for k, (m0, m1) in enumerate(zip(starts, ends)):
-        key = tuple(labels[0][k].tolist()) if labels is not None else (0,) * m0.size
-        if m0.size != m1.size or (labels is not None and key != tuple(labels[1][k].tolist())):
+        # The labels' bytes as the key: equal for equal label sequences of a size.
+        key = (m0.size, labels[0][k].tobytes() if labels is not None else b"")
+        if m0.size != m1.size or (labels is not None and key[1] != labels[1][k].tobytes()):
             continue
         if not finite[k]:
             out[k] = True  # nothing to resolve; the map reports RESULTS.nonfinite
             continue
         groups.setdefault(key, []).append(k)
-    for key, ks in groups.items():
-        n = len(key)
-        same = np.equal.outer(key, key)
+    for (n, _), ks in groups.items():
+        label = labels[0][ks[0]] if labels is not None else np.zeros(n, int)
+        same = np.equal.outer(label, label)
         if n == 0:  # nothing moves
             out[ks] = True
             continue
@@ -654,8 +655,10 @@ def _resolved(starts, ends, near_divergence, collision=None, conservative=False,
             if np.any(off):  # the member nearest zero: the one that diverges
                 keep[i, np.flatnonzero(off)[np.argmin(np.abs(a[i][off]))]] = False
         if collision is not None:
-            for i in np.flatnonzero(np.isfinite(np.asarray(collision)[ks])):
-                keep[i, np.argsort(np.abs(a[i] - collision[ks[i]]))[:2]] = False
+            point = np.asarray(collision)[ks]
+            rows = np.flatnonzero(np.isfinite(point))
+            nearest = np.argsort(np.abs(a[rows] - point[rows, None]), axis=1)[:, :2]
+            keep[rows[:, None], nearest] = False
         # Two members moving along (nearly) straight paths can only meet if their
         # motions add up to their distance; a member meets its own conjugate (at a
         # divergence) only if it moves by its distance to the real axis.
@@ -689,10 +692,21 @@ def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width, todo,
     vdiv = np.array(sorted(div_pairs.values()))
     members = {}  # speed -> its spectrum's members and their labels, found once
 
-    def members_at(v):
-        if v not in members:
-            members[v] = _members(samples[v][1], omega, labels)
-        return members[v]
+    def members_at(speeds):
+        """`_members` of each of `speeds`, the new ones together (as arrays: the
+        spectra with equal numbers of members in one indexing)."""
+        new = [v for v in dict.fromkeys(speeds) if v not in members]
+        if new:
+            z = np.stack([samples[v][1] for v in new]) / omega
+            keep = z.imag >= -IMAG_TOL
+            count = keep.sum(axis=1)
+            label = np.broadcast_to(labels, z.shape)
+            for c in np.unique(count):
+                rows = np.flatnonzero(count == c)
+                at = keep[rows]
+                zs, ls = (x[rows][at].reshape(rows.size, c) for x in (z, label))
+                members.update(zip((new[r] for r in rows), zip(zs, ls)))
+        return [members[v] for v in speeds]
 
     for _ in range(_MAX_LEVELS):
         # Only the intervals made at the last level are checked again.
@@ -707,7 +721,7 @@ def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width, todo,
         point = np.full(len(check), np.nan, complex)
         for v, z in collisions:
             point[(v >= lo - width) & (v <= hi + width)] = z
-        m0, m1 = ([members_at(v) for v in ends] for ends in zip(*check))
+        m0, m1 = (members_at(ends) for ends in zip(*check))
         resolved = _resolved([m for m, _ in m0], [m for m, _ in m1], near, point,
                              conservative, ([x for _, x in m0], [x for _, x in m1]))
         split = [interval for interval, ok in zip(check, resolved) if not ok]
