@@ -12,8 +12,8 @@ def _transfer(x):
 
 def to_device(tree):
     """Host values (a pytree of NumPy arrays or numbers) as JAX arrays of their NumPy
-    dtypes. Each scalar goes through a compiled identity, whose C++ dispatch transfers
-    it in about a fifth of `jax.device_put`'s time (one trivial program per scalar
+    dtypes. Each scalar goes through a compiled identity, whose C++ dispatch is far
+    cheaper than the Python path of `jax.device_put` (one trivial program per scalar
     dtype and process); the other arrays by one `jax.device_put` of them all, which
     compiles nothing per shape."""
     leaves, treedef = jax.tree.flatten(tree)
