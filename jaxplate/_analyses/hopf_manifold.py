@@ -39,6 +39,7 @@ import jax.scipy.linalg
 import numpy as np
 
 from .. import _program_store
+from .._custom_types import to_device
 from .._physics.basis import deflection_grid, max_deflection
 from .._solution import result_name
 from .critical import CriticalPoint
@@ -152,7 +153,7 @@ def master_basis(a0, eigenvalues):
     first, each column's largest entry real) and the left basis (`U+^H V+ = I`,
     `U+^H a0 = T+ U+^H`, `U+^H` zero on the complementary invariant subspace)."""
     t, z = (np.array(x) for x in jax.scipy.linalg.schur(
-        jax.device_put(np.asarray(a0, complex)), output="complex"))
+        to_device(np.asarray(a0, complex)), output="complex"))
     r = len(eigenvalues)
     for slot, s in enumerate(eigenvalues):  # bubble each master up to its slot
         j = slot + int(np.argmin(np.abs(np.diag(t)[slot:] - s)))
@@ -241,7 +242,7 @@ def parametrise_hopf(
     # To mu^3 at least: orders 3, 5, 7 share one compiled program.
     xp = np if like is None else jnp  # traced: the host result's terms, in JAX
     if not isinstance(mu_c, jax.core.Tracer):  # transferred: a conversion is a program
-        mu_c = jax.device_put(np.asarray(mu_c, jax.dtypes.canonicalize_dtype(float)))
+        mu_c = to_device(np.asarray(mu_c, jax.dtypes.canonicalize_dtype(float)))
     taylor = [xp.asarray(t) for t in _taylor(jacobian, mu_c, max(order // 2, 3))]
     a0 = taylor[0]
     if like is None:
@@ -617,12 +618,12 @@ class _Solved:
         self.phase = np.int64(r + m._direction()[1])
         self.length = float(m.rom.length) if m.rom else 1.0
         # Host arrays transferred once (`jnp.asarray` of each would be a program).
-        grid = jax.device_put(np.asarray(deflection_grid(m.rom.linear.modes) if m.rom
-                                         else np.eye(n), float))
+        grid = to_device(np.asarray(deflection_grid(m.rom.linear.modes) if m.rom
+                                    else np.eye(n), float))
         self.basis = _basis(m.reduced_exponents, m.exponents)
-        basis = jax.device_put(self.basis[:3])
+        basis = to_device(self.basis[:3])
         for order in range(3, m.order + 1, 2):
-            self.arrays[order] = (*jax.device_put(power_arrays(
+            self.arrays[order] = (*to_device(power_arrays(
                 m, order, m.reduced_coefficients, m.coefficients, self.basis)), basis, grid)
             self.cycles[order] = []
 

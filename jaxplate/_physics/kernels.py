@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .._custom_types import as_real
+from .._custom_types import as_real, to_device
 from .._validation import check_count, check_mode_count, check_positive, is_concrete
 
 
@@ -311,7 +311,7 @@ def cached_unit_matrix(unit_matrix, beta: float, dtype, *args):
     the key: float32 and float64 results differ)."""
 
     def compute():
-        return unit_matrix(jax.device_put(np.asarray(beta, dtype=dtype)), *args)
+        return unit_matrix(to_device(np.asarray(beta, dtype=dtype)), *args)
 
     unit = compute()
     if isinstance(unit, jax.core.Tracer):
