@@ -282,13 +282,16 @@ def test_intervals_checked_together_as_one_at_a_time(seed_model):
     # many widths across divergence, restabilisation and flutter (both verdicts
     # occur, with and without the divergence exemption), with ties in the
     # matching (a degenerate pair) and with member counts that differ.
-    from jaxplate._analyses.stability import _members, _resolved
+    from jaxplate._analyses.stability import IMAG_TOL, _members, _resolved
 
     omega = float(seed_model.reference_frequency)
     rng = np.random.default_rng(3)
     speeds = np.sort(rng.uniform(0.0, 800.0, 300))
     eigs = jp.eigenvalue_sweep(seed_model, speeds)
-    members = [_members(e, omega) for e in eigs]
+    members = [z for z, _ in _members(eigs, omega, np.zeros(eigs.shape[1], int))]
+    for e, m in zip(eigs, members):  # each spectrum's upper half-plane and real ones, in order
+        z = np.asarray(e) / omega
+        np.testing.assert_array_equal(m, z[z.imag >= -IMAG_TOL])
     i = rng.integers(0, speeds.size, 600)
     j = np.minimum(i + rng.integers(1, 6, i.size), speeds.size - 1)
     starts, ends = [members[k] for k in i], [members[k] for k in j]

@@ -587,11 +587,22 @@ def assignment(cost):
             np.array([k for _, k in pairs], dtype=int))
 
 
-def _members(eigs, omega, labels=None):
-    """The upper half-plane and real eigenvalues in omega_11 (with their `labels`)."""
+def _members(eigs, omega, labels) -> list:
+    """`(members, their labels)` of each spectrum (row) of `eigs` `(S, 2n)`: the upper
+    half-plane and real eigenvalues in omega_11, in order, and their `labels` `(2n,)`;
+    the spectra with equal numbers of members in one indexing."""
     z = np.asarray(eigs) / omega
     keep = z.imag >= -IMAG_TOL
-    return z[keep] if labels is None else (z[keep], labels[keep])
+    count = keep.sum(axis=1)
+    label = np.broadcast_to(labels, z.shape)
+    out = [None] * z.shape[0]
+    for c in np.unique(count):
+        rows = np.flatnonzero(count == c)
+        at = keep[rows]
+        zs, ls = (x[rows][at].reshape(rows.size, c) for x in (z, label))
+        for r, pair in zip(rows, zip(zs, ls)):
+            out[r] = pair
+    return out
 
 
 def _all_finite(arrays) -> np.ndarray:
@@ -693,19 +704,11 @@ def _refine(samples: dict, div_pairs: dict, counts_at, omega, min_width, todo,
     members = {}  # speed -> its spectrum's members and their labels, found once
 
     def members_at(speeds):
-        """`_members` of each of `speeds`, the new ones together (as arrays: the
-        spectra with equal numbers of members in one indexing)."""
+        """`_members` of each of `speeds`, the new ones together."""
         new = [v for v in dict.fromkeys(speeds) if v not in members]
         if new:
-            z = np.stack([samples[v][1] for v in new]) / omega
-            keep = z.imag >= -IMAG_TOL
-            count = keep.sum(axis=1)
-            label = np.broadcast_to(labels, z.shape)
-            for c in np.unique(count):
-                rows = np.flatnonzero(count == c)
-                at = keep[rows]
-                zs, ls = (x[rows][at].reshape(rows.size, c) for x in (z, label))
-                members.update(zip((new[r] for r in rows), zip(zs, ls)))
+            members.update(zip(new, _members(np.stack([samples[v][1] for v in new]), omega,
+                                             labels)))
         return [members[v] for v in speeds]
 
     for _ in range(_MAX_LEVELS):
