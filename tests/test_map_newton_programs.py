@@ -45,8 +45,7 @@ def test_critical_points_reuse_the_maps_newton_program():
     assert got["converged"]
     # The map solved the flutter onset by Newton; critical_points adds the
     # divergence program only.
-    # (a single start is `solve_critical_point`'s `_solve`, several `_solve_batch`)
-    programs = ("jit(_solve)", "jit(_solve_batch)")
-    newton = [name for name in compiled if name in programs]
-    assert len([n for n in compiled[:in_map] if n in programs]) == 1, compiled
-    assert len(newton) == 2, compiled
+    # Every start, one or several of a kind, is solved by `_solve`.
+    newton = [name for name in compiled if "_solve" in name]
+    assert [n for n in compiled[:in_map] if "_solve" in n] == ["jit(_solve)"], compiled
+    assert newton == ["jit(_solve)"] * 2, compiled

@@ -295,14 +295,6 @@ def _solve(model, kind, v0, w0, rtol, atol, max_steps, verify, throw, structure)
     return point
 
 
-@_program_store.stored(compiler_options=_program_store.QUICK_COMPILE)
-def _solve_batch(model, kind, v0s, w0s, rtol, atol, max_steps, verify, structure):
-    # One point per start, each its own arrays: no slicing of a batch on the host.
-    batch = eqx.filter_vmap(lambda v, w: _critical_point(
-        model, kind, v, w, rtol, atol, max_steps, verify, structure))(v0s, w0s)
-    return tuple(jax.tree.map(lambda x: x[i], batch) for i in range(v0s.shape[0]))
-
-
 def _trimmed(point: CriticalPoint) -> CriticalPoint:
     """A concrete point with its residual history cut to the steps taken (host)."""
     steps = int(point.num_steps)
@@ -454,7 +446,7 @@ def critical_points(
     """Every divergence, flutter and Hopf point in a speed range, refined by Newton.
 
     `stability_map` finds and classifies the transitions (bisected only to a Newton
-    start); those of each defining system are solved in one batched program, and
+    start); those of each defining system are solved by one compiled program, and
     each transition moves to its point where Newton converged (a given
     `stability` map's transitions are returned as they are). Collisions off the
     imaginary axis (`real_to_complex`, ...) have no defining system.
@@ -485,26 +477,15 @@ def critical_points(
 def solve_critical_points(model: LinearModel, kind: str, speed_guesses, frequency_guesses, *,
                           rtol: float = 1e-13, atol: float = 1e-13, max_steps: int = 30,
                           verify: bool = True) -> list[CriticalPoint]:
-    """`solve_critical_point` from several starts of one kind, in one batched
-    program (concrete `model` and guesses), padded to a power of two by repeating
-    its last start so that few batch shapes are compiled; one start is
-    `solve_critical_point`'s own program. In the guesses' order."""
+    """`solve_critical_point` from several starts of one kind (concrete `model` and
+    guesses), each by `solve_critical_point`'s own program: one compiled program per
+    kind whatever the number of starts. In the guesses' order."""
     speed_guesses, frequency_guesses = list(speed_guesses), list(frequency_guesses)
     if len(speed_guesses) != len(frequency_guesses):
         raise ValueError("`speed_guesses` and `frequency_guesses` must have one entry each "
                          f"per start, got {len(speed_guesses)} and {len(frequency_guesses)}.")
     starts = [_start(model, kind, v, w, names=("speed_guesses", "frequency_guesses"))
               for v, w in zip(speed_guesses, frequency_guesses)]
-    if not starts:
-        return []
-    v0, w0 = (list(x) for x in zip(*starts))
     structure = second_order(model)
-    if len(v0) == 1:  # `solve_critical_point`'s program: it compiles faster than a batch
-        return [_trimmed(_solve(model, kind, _host(v0[0]), _host(w0[0]), rtol, atol, max_steps,
-                                verify, False, structure))]
-    size = 1 << (len(v0) - 1).bit_length()
-    pad = size - len(v0)
-    points = _solve_batch(model, kind, np.asarray(v0 + v0[-1:] * pad, float),
-                          np.asarray(w0 + w0[-1:] * pad, float), rtol, atol, max_steps, verify,
-                          structure)
-    return [_trimmed(p) for p in points[:len(v0)]]
+    return [_trimmed(_solve(model, kind, _host(v0), _host(w0), rtol, atol, max_steps, verify,
+                            False, structure)) for v0, w0 in starts]
