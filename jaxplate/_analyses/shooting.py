@@ -91,20 +91,27 @@ class Flow(eqx.Module):
         sol = self._solve(rescaled, z0, args, saveat)
         return ((sol.ts, sol.ys) if given else sol.ys), sol.result
 
-    def linearised(self, z0, period, args, ts=None):
+    def linearised(self, z0, period, args, ts=None, parameter: bool = False):
         """`(states at ts (default the end), [M, d phi_T / d T] (m, m + 1), result)`: the
         variational equations `Phi' = T J(z) Phi (+ f(z) for T)` beside the orbit, on the
         orbit's own steps (the error norm is the orbit's): forward-mode autodiff through
         the integrator (DESIGN.md section 10), with `J` formed once per stage instead of
-        each tangent pushed through `f`. States at `ts` interpolate `Phi` too (at (12, 3)
-        modes 257 of them doubled the cost): a plain `Flow` beside it is cheaper there."""
+        each tangent pushed through `f`. With `parameter`, a last column `d phi_T / d
+        args` for a scalar `args` (`+ T df/dargs`), so that one integration gives the
+        whole `[M, d phi_T / d T, d phi_T / d args]`. States at `ts` interpolate `Phi`
+        too (at (12, 3) modes 257 of them doubled the cost): a plain `Flow` beside it
+        is cheaper there."""
         field, jac = self._field(args)
 
         def rhs(s, y, a):
             z, phi = y
             f = field(s * period, z, a)
             dphi = period * (jac(s * period, z, a) @ phi)
-            return period * f, dphi.at[:, -1].add(f)
+            if parameter:
+                df = jax.jvp(lambda b: self.vector_field(s * period, z, b), (a,),
+                             (jnp.ones_like(a),))[1]
+                dphi = dphi.at[:, -1].add(period * df)
+            return period * f, dphi.at[:, m].add(f)
 
         def part(i):
             return lambda t, y, a: y[i]
@@ -113,8 +120,8 @@ class Flow(eqx.Module):
             diffrax.SubSaveAt(ts=ts, fn=part(0))
         saveat = diffrax.SaveAt(subs=[states, diffrax.SubSaveAt(t1=True, fn=part(1))])
         m = z0.shape[0]
-        sol = self._solve(rhs, (z0, jnp.eye(m, m + 1, dtype=z0.dtype)), args, saveat,
-                          norm=lambda y: optx.rms_norm(y[0]))
+        sol = self._solve(rhs, (z0, jnp.eye(m, m + 1 + parameter, dtype=z0.dtype)), args,
+                          saveat, norm=lambda y: optx.rms_norm(y[0]))
         return sol.ys[0], sol.ys[1][-1], sol.result
 
 
@@ -177,12 +184,13 @@ class Shooting(eqx.Module):
 
     def linearise(self, x, fixed_values, p, *, tol: float):
         """For a scalar vector-field parameter `p`: `d r / d (x, p)` `(m, m + 1)` and the
-        `floquet` of the monodromy (`Flow.linearised`; `p` by one tangent)."""
+        `floquet` of the monodromy, from one integration (`Flow.linearised` with its
+        `parameter` column)."""
         z0 = self.state(x, fixed_values)
-        _, phi, _ = self.flow.linearised(z0, x[-1], p)
-        dp = self.parameter_derivative(x, fixed_values, p)
-        jac = self.jacobian(phi[:, :-1], phi[:, -1])
-        return jnp.concatenate([jac, dp[:, None]], 1), floquet(phi[:, :-1], tol=tol)
+        _, phi, _ = self.flow.linearised(z0, x[-1], p, parameter=True)
+        m = self.size
+        jac = self.jacobian(phi[:, :m], phi[:, m])
+        return jnp.concatenate([jac, phi[:, -1:]], 1), floquet(phi[:, :m], tol=tol)
 
 
 @eqx.filter_jit
