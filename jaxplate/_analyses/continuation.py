@@ -185,6 +185,7 @@ class _State(eqx.Module):
     overshoot: Float[Array, " m"]  # a corrected point past a bound, else equal to x
     at_bound: Bool[Array, ""]
     start: RESULTS  # outcome of the correction of the initial point
+    first: Bool[Array, ""]  # the next step corrects the initial point
     points: Float[Array, "K m"]
     tangents: Float[Array, "K m"]
     dets: Float[Array, " K"]
@@ -305,63 +306,61 @@ class PseudoArclength(eqx.Module):
         return y, ok, ty, det, counts
 
     def init(self, problem, x0, args, direction, ds, max_points: int) -> _State:
+        """The state before the first step, which corrects `x0` on `p = x0[-1]` (by
+        Newton: the corrector's matrix at `x0`) and orients its tangent by `direction`:
+        one trace of the step serves it and the branch."""
         m = x0.shape[0]
-        e_p = jnp.zeros(m, x0.dtype).at[-1].set(1.0)
-        # the corrector's matrix from the tangent's program: one trace of each
-        jac = branch_tangent(self, problem, x0, e_p, args)[2]
-        x, ok, steps, finite = correct_on_hyperplane(self, problem, x0, e_p, x0[-1], args,
-                                                     jac, jnp.zeros((), x0.dtype))
-        t, det, jac, counts = branch_tangent(self, problem, x, direction * e_p, args)
-        start = RESULTS.where(
-            ok, RESULTS.successful, RESULTS.where(finite, RESULTS.singular_jacobian,
-                                                  RESULTS.nonfinite)
-        )
-        points = jnp.zeros((max_points, m), x0.dtype).at[0].set(x)
-        tangents = jnp.zeros((max_points, m), x0.dtype).at[0].set(t)
+        t = jnp.zeros(m, x0.dtype).at[-1].set(direction)
+        _, _, jac, counts = branch_tangent(self, problem, x0, t, args)
         return _State(
-            x=x,
+            x=x0,
             tangent=t,
             jac=jac,
             ds=jnp.asarray(ds, x0.dtype),
-            num_points=jnp.array(1),
+            num_points=jnp.array(0),
             num_rejected=jnp.array(0),
-            overshoot=x,
+            overshoot=x0,
             at_bound=jnp.array(False),
-            start=start,
-            points=points,
-            tangents=tangents,
-            dets=jnp.zeros(max_points, x0.dtype).at[0].set(det),
-            newton_steps=jnp.zeros(max_points, int).at[0].set(steps),
+            start=RESULTS.successful,
+            first=jnp.array(True),
+            points=jnp.zeros((max_points, m), x0.dtype),
+            tangents=jnp.zeros((max_points, m), x0.dtype),
+            dets=jnp.zeros(max_points, x0.dtype),
+            newton_steps=jnp.zeros(max_points, int),
             counts=None if counts is None else
-            jnp.zeros((max_points,) + counts.shape, counts.dtype).at[0].set(counts),
+            jnp.zeros((max_points,) + counts.shape, counts.dtype),
         )
 
     def step(self, problem, state: _State, args, limits: _Limits) -> _State:
-        x, t, ds = state.x, state.tangent, state.ds
+        x, t, ds, first = state.x, state.tangent, state.ds, state.first
         e_p = jnp.zeros_like(x).at[-1].set(1.0)
         # After an attempt that landed past a bound, this attempt solves on the bound
-        # (from the secant between the last point and the overshoot) instead.
-        to_bound = state.overshoot[-1] != x[-1]
+        # (from the secant between the last point and the overshoot) instead; the first
+        # corrects the initial point on its own parameter, by Newton.
+        to_bound = ~first & (state.overshoot[-1] != x[-1])
         bound = jnp.where(state.overshoot[-1] > limits.p_max, limits.p_max, limits.p_min)
         frac = (bound - x[-1]) / jnp.where(to_bound, state.overshoot[-1] - x[-1], 1.0)
-        pred = x + ds * t
+        pred = jnp.where(first, x, x + ds * t)
         guess = jnp.where(to_bound, x + frac * (state.overshoot - x), pred)
-        normal = jnp.where(to_bound, e_p, t)
-        offset = jnp.where(to_bound, bound, t @ pred)
-        y, ok, steps, _ = correct_on_hyperplane(self, problem, guess, normal, offset, args,
-                                                state.jac,
-                                                jnp.asarray(self.contraction, x.dtype))
+        normal = jnp.where(to_bound | first, e_p, t)
+        offset = jnp.where(to_bound, bound, jnp.where(first, x[-1], t @ pred))
+        y, ok, steps, finite = correct_on_hyperplane(
+            self, problem, guess, normal, offset, args, state.jac,
+            jnp.where(first, 0.0, jnp.asarray(self.contraction, x.dtype)))
         ty, det, jac, counts = branch_tangent(self, problem, y, t, args)
+        start = RESULTS.where(first, RESULTS.where(ok, RESULTS.successful, RESULTS.where(
+            finite, RESULTS.singular_jacobian, RESULTS.nonfinite)), state.start)
         # a corrector that moved farther than the step has jumped to another branch
-        ok = ok & (ty @ t >= math.cos(self.max_turn)) & (jnp.linalg.norm(y - guess) <= ds)
-        outside = ok & ~to_bound & ((y[-1] > limits.p_max) | (y[-1] < limits.p_min))
+        ok = ok & (first | ((ty @ t >= math.cos(self.max_turn))
+                            & (jnp.linalg.norm(y - guess) <= ds)))
+        outside = ok & ~first & ~to_bound & ((y[-1] > limits.p_max) | (y[-1] < limits.p_min))
         accept = ok & ~outside
-        rejected = ~ok
+        rejected = ~ok & ~first
 
         k = state.num_points
         fast = steps <= self.fast_newton_steps
         ds_next = jnp.where(
-            accept, jnp.where(fast, jnp.minimum(ds * self.growth, limits.ds_max), ds),
+            accept & ~first, jnp.where(fast, jnp.minimum(ds * self.growth, limits.ds_max), ds),
             jnp.where(rejected, 0.5 * ds, ds),
         )
 
@@ -377,7 +376,8 @@ class PseudoArclength(eqx.Module):
             num_rejected=state.num_rejected + rejected.astype(k.dtype),
             overshoot=jnp.where(outside, y, jnp.where(accept, y, x)),
             at_bound=accept & to_bound,
-            start=state.start,
+            start=start,
+            first=jnp.array(False),
             points=put(state.points, y),
             tangents=put(state.tangents, ty),
             dets=put(state.dets, det),
