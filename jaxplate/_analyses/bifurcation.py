@@ -16,7 +16,14 @@ from .equilibria import equilibrium_branch
 from .hopf_manifold import hopf_manifold
 from .nonlinear_mode import nonlinear_mode
 from .normal_form import hopf_verdict
-from .periodic import backbone, dominant_mode, limit_cycle, limit_cycle_of, settle
+from .periodic import (
+    backbone,
+    dominant_mode,
+    limit_cycle,
+    limit_cycle_of,
+    settle,
+    system_periodic_orbit,
+)
 from .stability import stability_map
 
 _NO_CYCLES_DAMPED = (
@@ -338,7 +345,11 @@ def _cycle_branch(rom, manifold, vh, targets, say, max_points: int = 200):
                 continue  # a crossing counted once
             say(f"limit cycle {len(found) + 1}/{total} at lambda = {lam:.6g}")
             w = (p - ps[i]) / (ps[i + 1] - ps[i])
-            orbit = problem.orbit((1 - w) * us[i] + w * us[i + 1], p, num_saves=257)
+            u = (1 - w) * us[i] + w * us[i + 1]
+            # `limit_cycle`'s own shooting program: the field of `rom` at the speed of `p`
+            orbit = system_periodic_orbit(rom, vh * np.sqrt(p), problem.initial_state(u),
+                                          float(u[-1]), section=problem.section,
+                                          num_saves=257)
             if result_name(orbit.result) != "successful":
                 stop = stop or (f"limit cycle at lambda = {lam:.6g}: "
                                 f"{result_message(orbit.result)}", orbit.result)

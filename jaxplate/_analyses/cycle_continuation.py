@@ -78,9 +78,14 @@ class PeriodicOrbitProblem(AbstractContinuationProblem):
             return "period_doubling"
         return "branch_point"
 
+    def initial_state(self, u) -> np.ndarray:
+        """`state` of concrete unknowns `u`, on the host."""
+        u = np.asarray(u, float)
+        return np.insert(u[:-1], self.section, self.level)
+
     def orbit(self, u, p, num_saves: int = 129) -> PeriodicOrbit:
         """The `PeriodicOrbit` at a point `(u, p)` of the branch."""
-        z0 = np.asarray(self.state(jnp.asarray(u)))
+        z0 = self.initial_state(u)
         return periodic_orbit(self.vector_field, z0, float(u[-1]), jnp.asarray(float(p)),
                               section=self.section, level=self.level, rtol=self.rtol,
                               atol=self.atol, num_saves=num_saves)
