@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _program_store
 from .._physics.basis import deflection_grid
 from .._solution import RESULTS, result_name
 from .critical import CriticalPoint
@@ -99,18 +100,62 @@ def crossing_index(lam: np.ndarray) -> int:
     return k
 
 
-def critical_pair(a: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """`(omega, q, p)` of the purely imaginary pair `i omega` of the matrix `a`:
-    `a q = i omega q` with `|q| = 1` and its largest entry real, `a^T p = -i omega p`
-    with `<p, q> = p^H q = 1`."""
-    lam, right = np.linalg.eig(a)
-    k = crossing_index(lam)
-    omega = float(lam[k].imag)
-    q = right[:, k] / np.linalg.norm(right[:, k])
-    q = q * np.conj(q[np.argmax(np.abs(q))]) / np.abs(q[np.argmax(np.abs(q))])
-    lam_l, left = np.linalg.eig(a.T)
-    p = left[:, int(np.argmin(np.abs(lam_l + 1j * omega)))]
-    return omega, q, p / np.conj(np.vdot(p, q))
+def _pair_index(lam):
+    """`crossing_index`'s choice, traceable: the eigenvalue of `lam` nearest the
+    imaginary axis with a positive imaginary part."""
+    return jnp.argmin(jnp.abs(lam.real) + jnp.where(lam.imag > 0, 0.0, jnp.inf))
+
+
+def _lyapunov_terms(vector_field: Callable, parameter, size: int):
+    """`(eigenvalues of A, omega, q, p, c1, sigma)` of `first_lyapunov_coefficient`,
+    traceable: one compiled program where the field is a pytree (`hopf_verdict`)."""
+    x0 = jnp.zeros(size)
+
+    def f(z):
+        return vector_field(z, parameter)
+
+    a = jax.jacfwd(f)(x0)
+    lam, right = jnp.linalg.eig(a)
+    k = _pair_index(lam)
+    omega = lam[k].imag
+    q = right[:, k] / jnp.linalg.norm(right[:, k])
+    big = q[jnp.argmax(jnp.abs(q))]
+    q = q * jnp.conj(big) / jnp.abs(big)
+    lam_l, left = jnp.linalg.eig(a.T)
+    p = left[:, jnp.argmin(jnp.abs(lam_l + 1j * omega))]
+    p = p / jnp.conj(jnp.vdot(p, q))
+    d = functools.partial(derivative, f, x0)  # B and C, by the number of arguments
+
+    def form(args, conj=None):
+        return complex_multilinear(d, args, conj, xp=jnp)
+
+    cqqq = form((q, q, q), (False, False, True))
+    bqq = form((q, q))
+    bqqbar = form((q, q), (False, True))
+    h11 = jnp.linalg.solve(a.astype(bqqbar.dtype), bqqbar)
+    h20 = jnp.linalg.solve(2j * omega * jnp.eye(size) - a, bqq)
+    t1 = form((q, h11))
+    t2 = form((q, h20), (True, False))
+    c1 = 0.5 * jnp.vdot(p, cqqq - 2 * t1 + t2)
+    da = jax.jacfwd(lambda mu: jax.jacfwd(lambda z: vector_field(z, mu))(x0))(
+        jnp.asarray(parameter, float))
+    sigma = jnp.vdot(p, da @ q)
+    return lam, omega, q, p, c1, sigma
+
+
+def _normal_form(terms) -> HopfNormalForm:
+    """The `HopfNormalForm` of `_lyapunov_terms`' arrays (host).
+
+    **Raises:** `ValueError` when the Jacobian has no purely imaginary pair."""
+    lam, omega, q, p, c1, sigma = (np.asarray(x) for x in terms)
+    crossing_index(lam)  # the check, on the pair `_pair_index` chose
+    c1 = complex(c1)
+    result = RESULTS.successful if np.isfinite(c1) else RESULTS.nonfinite
+    return HopfNormalForm(
+        omega=float(omega), c1=c1, lyapunov=float(c1.real / float(omega)),
+        crossing_speed=float(sigma.real), supercritical=bool(c1.real < 0), q=q, p=p,
+        result=result,
+    )
 
 
 def first_lyapunov_coefficient(
@@ -128,30 +173,7 @@ def first_lyapunov_coefficient(
 
     **Raises:** `ValueError` when the Jacobian has no purely imaginary pair.
     """
-    x0 = jnp.zeros(size)
-
-    def f(z):
-        return vector_field(z, parameter)
-
-    a = np.asarray(jax.jacfwd(f)(x0))
-    omega, q, p = critical_pair(a)
-    d = functools.partial(derivative, f, x0)  # B and C, by the number of arguments
-    cqqq = complex_multilinear(d, (q, q, q), (False, False, True))
-    bqq = complex_multilinear(d, (q, q))
-    bqqbar = complex_multilinear(d, (q, q), (False, True))
-    h11 = np.linalg.solve(a, bqqbar)
-    h20 = np.linalg.solve(2j * omega * np.eye(size) - a, bqq)
-    t1 = complex_multilinear(d, (q, h11))
-    t2 = complex_multilinear(d, (q, h20), (True, False))
-    c1 = 0.5 * np.vdot(p, cqqq - 2 * t1 + t2)
-    da = np.asarray(jax.jacfwd(lambda mu: jax.jacfwd(lambda z: vector_field(z, mu))(x0))(
-        jnp.asarray(float(parameter))))
-    sigma = np.vdot(p, da @ q)
-    result = RESULTS.successful if np.isfinite(c1) else RESULTS.nonfinite
-    return HopfNormalForm(
-        omega=omega, c1=complex(c1), lyapunov=float(c1.real / omega),
-        crossing_speed=float(sigma.real), supercritical=bool(c1.real < 0), q=q, p=p, result=result,
-    )
+    return _normal_form(_lyapunov_terms(vector_field, float(parameter), size))
 
 
 class HopfVerdict(eqx.Module):
@@ -213,11 +235,7 @@ def hopf_verdict(rom, point: CriticalPoint) -> HopfVerdict:
             "modes))` or `build(design, modes, nonlinear=True)`.")
     vh, lam_c = hopf_parameter(rom, point)
     n = rom.size
-
-    def vf(z, lam):
-        return rom.vector_field(0.0, z, vh * jnp.sqrt(lam / lam_c))
-
-    nf = first_lyapunov_coefficient(vf, lam_c, 2 * n)
+    nf = _normal_form(_verdict_terms(rom, np.asarray(vh), np.asarray(lam_c)))
     grid = deflection_grid(rom.linear.modes)
     shape = float(np.max(np.abs(grid @ nf.q[:n])))
     k = 2 * shape * float(rom.length) * np.sqrt(-nf.crossing_speed / nf.c1.real) \
@@ -225,3 +243,12 @@ def hopf_verdict(rom, point: CriticalPoint) -> HopfVerdict:
     return HopfVerdict(speed=vh, lambda_cr=lam_c, frequency=nf.omega * float(rom.time_scale),
                        normal_form=nf, supercritical=nf.supercritical,
                        amplitude_constant=float(k))
+
+
+@_program_store.stored(compiler_options=_program_store.QUICK_COMPILE)
+def _verdict_terms(rom, vh, lam_c):
+    """`_lyapunov_terms` of `rom`'s field in `lambda` at `lam_c`, one program."""
+    def vf(z, lam):
+        return rom.vector_field(0.0, z, vh * jnp.sqrt(lam / lam_c))
+
+    return _lyapunov_terms(vf, lam_c, 2 * rom.size)
