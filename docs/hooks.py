@@ -20,6 +20,8 @@ COMMANDS = {
     "peer_panels": "python benchmarks/bench_peer_panels.py --record",
     "stability_map": "python benchmarks/bench_stability_map.py --record",
     "limit_cycle": "python benchmarks/bench_limit_cycle.py --record",
+    "first_bifurcation": ("python benchmarks/bench_first_bifurcation.py "
+                          "--base /tmp/jp_base --record"),
     "vonkarman": "python benchmarks/bench_vonkarman.py --record",
     "integration": "python benchmarks/bench_integration.py --record",
     "sweep": "python benchmarks/bench_sweep.py --record",
