@@ -244,7 +244,8 @@ class PseudoArclength(eqx.Module):
                 "turns cannot be told from a reversal of the tangent."
             )
 
-    def correct(self, problem, guess, normal, offset, args, jac=None, contraction=None):
+    def correct(self, problem, guess, normal, offset, args, jac=None, contraction=None,
+                reference=None):
         """Chord Newton on `F(x) = 0`, `<normal, x> = offset` with the matrix `[[jac],
         [normal^T]]`, `jac` the `[F_u F_p]` of a nearby point (default: at `guess`;
         Allgower & Georg, sec. 2.3; Deuflhard, *Newton Methods*, 2004, sec. 2.1.4): an
@@ -252,7 +253,10 @@ class PseudoArclength(eqx.Module):
         step) after a step that shrinks by less than `contraction` (default the
         solver's; 0: Newton, for the rough start). Stops as `optimistix.Newton` does
         (step within `atol + rtol |x|`, residual within `atol`): `(x, ok, num_steps,
-        finite)`."""
+        finite, tangent)`, `tangent` the `tangent` at `x` oriented by `reference`
+        (default `normal`) where it converged, formed by the call that refreshes the
+        matrix (one trace of it in the corrector)."""
+        reference = normal if reference is None else reference
 
         def fn(x):
             return jnp.concatenate([problem.residual(*_split(x), args),
@@ -262,11 +266,11 @@ class PseudoArclength(eqx.Module):
             return jax.scipy.linalg.lu_factor(jnp.concatenate([j, normal[None, :]], axis=0))
 
         def cond(c):
-            _, _, _, n, done, finite = c
+            _, _, _, n, done, finite, _ = c
             return ~done & finite & (n < self.max_newton_steps)
 
         def body(c):
-            x, lu, prev, n, _, _ = c
+            x, lu, prev, n, _, _, tangent = c
             f = fn(x)
             dx = -jax.scipy.linalg.lu_solve(lu, f)
             y = x + dx
@@ -274,18 +278,21 @@ class PseudoArclength(eqx.Module):
             finite = jnp.all(jnp.isfinite(f)) & jnp.all(jnp.isfinite(dx))
             done = (size < 1.0) & (jnp.max(jnp.abs(f)) < self.atol)
             slow = finite & ~done & ~(size <= contraction * prev)  # 0 * inf: Newton
-            lu = jax.lax.cond(
-                slow, lambda: factor(branch_tangent(self, problem, y, normal, args)[2]),
-                lambda: lu)
-            return y, lu, size, n + 1, done, finite
+            tangent = jax.lax.cond(
+                slow | (done & finite),
+                lambda: branch_tangent(self, problem, y, reference, args), lambda: tangent)
+            lu = jax.lax.cond(slow, lambda: factor(tangent[2]), lambda: lu)
+            return y, lu, size, n + 1, done, finite, tangent
 
         jac = problem.linearise(guess, args)[0] if jac is None else jac
         contraction = self.contraction if contraction is None else contraction
+        tangent = jax.tree.map(jnp.zeros_like, jax.eval_shape(
+            lambda y: branch_tangent(self, problem, y, reference, args), guess))
         init = (guess, factor(jac), jnp.asarray(jnp.inf, guess.dtype), jnp.array(0),
-                jnp.array(False), jnp.array(True))
-        x, _, _, steps, done, finite = jax.lax.while_loop(cond, body, init)
+                jnp.array(False), jnp.array(True), tangent)
+        x, _, _, steps, done, finite, tangent = jax.lax.while_loop(cond, body, init)
         finite = finite & jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(fn(x)))
-        return x, done & finite, steps, finite
+        return x, done & finite, steps, finite, tangent
 
     def tangent(self, problem, x, reference, args):
         """The unit null vector of `[F_u F_p]` at `x` oriented by `reference`, `det [[F_u,
@@ -301,8 +308,8 @@ class PseudoArclength(eqx.Module):
         """The corrected point on `<normal, y> = offset`, its tangent, determinant and
         counts."""
         jac = branch_tangent(self, problem, guess, reference, args)[2]
-        y, ok, *_ = correct_on_hyperplane(self, problem, guess, normal, offset, args, jac)
-        ty, det, _, counts = branch_tangent(self, problem, y, reference, args)
+        y, ok, _, _, (ty, det, _, counts) = correct_on_hyperplane(
+            self, problem, guess, normal, offset, args, jac, reference=reference)
         return y, ok, ty, det, counts
 
     def init(self, problem, x0, args, direction, ds, max_points: int) -> _State:
@@ -344,10 +351,9 @@ class PseudoArclength(eqx.Module):
         guess = jnp.where(to_bound, x + frac * (state.overshoot - x), pred)
         normal = jnp.where(to_bound | first, e_p, t)
         offset = jnp.where(to_bound, bound, jnp.where(first, x[-1], t @ pred))
-        y, ok, steps, finite = correct_on_hyperplane(
+        y, ok, steps, finite, (ty, det, jac, counts) = correct_on_hyperplane(
             self, problem, guess, normal, offset, args, state.jac,
-            jnp.where(first, 0.0, jnp.asarray(self.contraction, x.dtype)))
-        ty, det, jac, counts = branch_tangent(self, problem, y, t, args)
+            jnp.where(first, 0.0, jnp.asarray(self.contraction, x.dtype)), t)
         start = RESULTS.where(first, RESULTS.where(ok, RESULTS.successful, RESULTS.where(
             finite, RESULTS.singular_jacobian, RESULTS.nonfinite)), state.start)
         # a corrector that moved farther than the step has jumped to another branch
@@ -398,8 +404,8 @@ class PseudoArclength(eqx.Module):
 # `point_at` share one trace of each.
 @_program_store.stored
 def correct_on_hyperplane(solver, problem, guess, normal, offset, args, jac=None,
-                          contraction=None):
-    return solver.correct(problem, guess, normal, offset, args, jac, contraction)
+                          contraction=None, reference=None):
+    return solver.correct(problem, guess, normal, offset, args, jac, contraction, reference)
 
 
 @_program_store.stored

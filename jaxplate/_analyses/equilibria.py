@@ -223,7 +223,7 @@ def _normal_form_start(model, x, speed, sign):
 @_program_store.stored
 def _correct_at(solver, problem, guess, speed):
     e_p = jnp.zeros_like(guess).at[-1].set(1.0)
-    x, ok, steps, _ = correct_on_hyperplane(solver, problem, guess, e_p, speed, None)
+    x, ok, steps, _, _ = correct_on_hyperplane(solver, problem, guess, e_p, speed, None)
     return x, ok, steps
 
 
