@@ -253,10 +253,11 @@ class PseudoArclength(eqx.Module):
         step) after a step that shrinks by less than `contraction` (default the
         solver's; 0: Newton, for the rough start). Stops as `optimistix.Newton` does
         (step within `atol + rtol |x|`, residual within `atol`): `(x, ok, num_steps,
-        finite, tangent)`, `tangent` the `tangent` at `x` oriented by `reference`
-        (default `normal`) where it converged, formed by the call that refreshes the
-        matrix (one trace of it in the corrector)."""
-        reference = normal if reference is None else reference
+        finite, tangent)`. With a `reference`, `tangent` is the `tangent` at `x`
+        oriented by it where it converged, formed by the call that refreshes the matrix
+        (one trace of it in the corrector); without, None."""
+        want = reference is not None
+        reference = reference if want else normal
 
         def fn(x):
             return jnp.concatenate([problem.residual(*_split(x), args),
@@ -279,7 +280,7 @@ class PseudoArclength(eqx.Module):
             done = (size < 1.0) & (jnp.max(jnp.abs(f)) < self.atol)
             slow = finite & ~done & ~(size <= contraction * prev)  # 0 * inf: Newton
             tangent = jax.lax.cond(
-                slow | (done & finite),
+                slow | (done & finite) if want else slow,
                 lambda: branch_tangent(self, problem, y, reference, args), lambda: tangent)
             lu = jax.lax.cond(slow, lambda: factor(tangent[2]), lambda: lu)
             return y, lu, size, n + 1, done, finite, tangent
@@ -292,7 +293,7 @@ class PseudoArclength(eqx.Module):
                 jnp.array(False), jnp.array(True), tangent)
         x, _, _, steps, done, finite, tangent = jax.lax.while_loop(cond, body, init)
         finite = finite & jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(fn(x)))
-        return x, done & finite, steps, finite, tangent
+        return x, done & finite, steps, finite, tangent if want else None
 
     def tangent(self, problem, x, reference, args):
         """The unit null vector of `[F_u F_p]` at `x` oriented by `reference`, `det [[F_u,
