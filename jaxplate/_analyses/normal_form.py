@@ -86,24 +86,24 @@ class HopfNormalForm(eqx.Module):
                 "supercritical": self.supercritical, "result": result_name(self.result)}
 
 
+def _pair_index(lam, xp=jnp):
+    """The index of the eigenvalue of `lam` nearest the imaginary axis with a positive
+    imaginary part (`xp`: `np` on the host, `jnp` traced)."""
+    return xp.argmin(xp.abs(lam.real) + xp.where(lam.imag > 0, 0.0, xp.inf))
+
+
 def crossing_index(lam: np.ndarray) -> int:
     """The index in the eigenvalues `lam` of the purely imaginary `i omega`, `omega > 0`.
 
     **Raises:** `ValueError` when there is none.
     """
-    k = int(np.argmin(np.abs(lam.real) + np.where(lam.imag > 0, 0.0, np.inf)))
+    k = int(_pair_index(lam, np))
     if not lam[k].imag > 0 or abs(lam[k].real) > 1e-6 * max(1.0, abs(lam[k])):
         raise ValueError(
             f"no purely imaginary pair at the given parameter (nearest {lam[k]}): pass the "
             "parameter of a converged Hopf point (e.g. from jaxplate.solve_critical_point)."
         )
     return k
-
-
-def _pair_index(lam):
-    """`crossing_index`'s choice, traceable: the eigenvalue of `lam` nearest the
-    imaginary axis with a positive imaginary part."""
-    return jnp.argmin(jnp.abs(lam.real) + jnp.where(lam.imag > 0, 0.0, jnp.inf))
 
 
 def _lyapunov_terms(vector_field: Callable, parameter, size: int):
@@ -148,7 +148,7 @@ def _normal_form(terms) -> HopfNormalForm:
 
     **Raises:** `ValueError` when the Jacobian has no purely imaginary pair."""
     lam, omega, q, p, c1, sigma = (np.asarray(x) for x in terms)
-    crossing_index(lam)  # the check, on the pair `_pair_index` chose
+    crossing_index(lam)  # the check, on the pair `_lyapunov_terms` chose
     c1 = complex(c1)
     result = RESULTS.successful if np.isfinite(c1) else RESULTS.nonfinite
     return HopfNormalForm(
