@@ -57,6 +57,32 @@ def test_hopf_normal_form_cycle_period_and_multipliers():
     assert o.to_dict()["result"] == "successful"
 
 
+def test_an_integration_that_cannot_start_fails_at_once_and_says_so():
+    # A field or a start that is not finite has every step refused. The flow fails
+    # with `dt_min_reached` (not after `max_steps` refused steps, where it had once
+    # spent seconds), and the shooting residual, its parameter derivative and the
+    # Floquet multipliers are NaN there, never the zero of a state that never moved.
+    import diffrax
+
+    flow = Flow(hopf, 1e-10, 1e-12)
+    z0, nan = jnp.array([0.4, 0.05]), float("nan")
+    healthy = flow(z0, 2 * np.pi, jnp.asarray(0.09))
+    assert healthy[1] == diffrax.RESULTS.successful
+    for z, mu in ((z0, nan), (z0 * nan, 0.09)):
+        _, result = flow(z, 2 * np.pi, jnp.asarray(mu))
+        assert result == diffrax.RESULTS.dt_min_reached
+        _, _, result = flow.linearised(z, 2 * np.pi, jnp.asarray(mu), parameter=True)
+        assert result == diffrax.RESULTS.dt_min_reached
+    shooting = Shooting(flow, (1,), 2)
+    x = shooting.unknowns(np.asarray(z0), 2 * np.pi)
+    fixed = jnp.array([0.05])
+    assert np.all(np.isfinite(np.asarray(shooting(x, (fixed, jnp.asarray(0.09))))))
+    assert np.all(np.isnan(np.asarray(shooting(x, (fixed, jnp.asarray(nan))))))
+    assert np.all(np.isnan(np.asarray(shooting.parameter_derivative(x, fixed, jnp.asarray(nan)))))
+    jac, fl = shooting.linearise(x, fixed, jnp.asarray(nan), tol=1e-6)
+    assert np.all(np.isnan(np.asarray(jac))) and not bool(fl.stable)
+
+
 def test_van_der_pol_period_matches_the_published_constant():
     # T(mu = 1) = 6.663286859323130... and the maximum amplitude 2.00861986...
     # (e.g. Grasman, *Asymptotic Methods for Relaxation Oscillations*, 1987, table 1.1).

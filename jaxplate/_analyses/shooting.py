@@ -55,6 +55,13 @@ class Frozen(eqx.Module):
         return self.system.vector_field(t, z, speed)
 
 
+# Smallest step, a fraction of the period: a step refused below it ends the solve
+# (`dt_min_reached`). A field that is not finite (a NaN parameter, a state that blew
+# up) has every step refused; without a floor the step shrinks on until `max_steps`
+# (seconds). 100_000 steps average 1e-5 of the period, far above.
+_DTMIN = 1e-10
+
+
 class Flow(eqx.Module):
     """`phi_T(z0)` by diffrax (Dopri8, PID steps) in `s = t / T`, forward-mode
     differentiable."""
@@ -71,11 +78,19 @@ class Flow(eqx.Module):
         return self.vector_field, jax.jacfwd(self.vector_field, argnums=1)
 
     def _solve(self, rhs, y0, args, saveat, norm=optx.rms_norm):
-        return diffrax.diffeqsolve(
-            diffrax.ODETerm(rhs), diffrax.Dopri8(), t0=0.0, t1=1.0, dt0=None, y0=y0, args=args,
+        # From a start that is not finite diffrax's first step is NaN, which `_DTMIN`
+        # does not catch: such a solve runs from zeros instead and fails as a field
+        # that is not finite does (`dt_min_reached`).
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(y)) for y in jax.tree.leaves(y0)]))
+        sol = diffrax.diffeqsolve(
+            diffrax.ODETerm(rhs), diffrax.Dopri8(), t0=0.0, t1=1.0, dt0=None,
+            y0=jax.tree.map(lambda y: jnp.where(finite, y, 0.0), y0), args=args,
             saveat=saveat, max_steps=self.max_steps, adjoint=diffrax.ForwardMode(), throw=False,
-            stepsize_controller=diffrax.PIDController(rtol=self.rtol, atol=self.atol, norm=norm),
+            stepsize_controller=diffrax.PIDController(
+                rtol=self.rtol, atol=self.atol, norm=norm, dtmin=_DTMIN, force_dtmin=False),
         )
+        return eqx.tree_at(lambda s: s.result, sol, diffrax.RESULTS.where(
+            finite, sol.result, diffrax.RESULTS.dt_min_reached))
 
     def __call__(self, z0, period, args, ts=None, saveat=None):
         """`(states at ts (fractions of T; default the end), diffrax result)`; with
@@ -144,6 +159,13 @@ def shorter_period(states, z0, normal, tries: int = 4):
     return jnp.where(near[first], jnp.round(1.0 / s_c[first]), 1.0)
 
 
+def _failed_nan(x, result):
+    """`x`, or NaN where the integration behind it failed (`result`): diffrax then
+    returns the last state it reached, whose residual can be anything, even the zero
+    of a solve that never left `z0`."""
+    return jnp.where(result == diffrax.RESULTS.successful, x, jnp.nan)
+
+
 class Shooting(eqx.Module):
     """`phi_T(z0) - z0` in `x = (free components of z0, T)`, `args = (fixed_values,
     vector field args)`: `z0[fixed_index]` are the section (and a family's amplitude)."""
@@ -167,15 +189,22 @@ class Shooting(eqx.Module):
         return z0.at[np.asarray(self.fixed_index, int)].set(fixed_values)
 
     def __call__(self, x, args):
+        """The residual, NaN where the integration failed (`_failed_nan`)."""
         fixed_values, vf_args = args
         z0 = self.state(x, fixed_values)
-        zt, _ = self.flow(z0, x[-1], vf_args)
-        return zt[-1] - z0
+        zt, result = self.flow(z0, x[-1], vf_args)
+        return _failed_nan(zt[-1] - z0, result)
 
     def parameter_derivative(self, x, fixed_values, p):
         """`d r / d p` for a scalar vector-field parameter `p` (one tangent)."""
         z0 = self.state(x, fixed_values)
-        return jax.jvp(lambda q: self.flow(z0, x[-1], q)[0][-1], (p,), (jnp.ones_like(p),))[1]
+
+        def end(q):
+            zt, result = self.flow(z0, x[-1], q)
+            return zt[-1], result
+
+        _, dz, result = jax.jvp(end, (p,), (jnp.ones_like(p),), has_aux=True)
+        return _failed_nan(dz, result)
 
     def jacobian(self, dz, dt):
         """`d r / d x` `(m, m)` from the monodromy `dz` and `d phi_T / d T` `dt`."""
@@ -187,7 +216,8 @@ class Shooting(eqx.Module):
         `floquet` of the monodromy, from one integration (`Flow.linearised` with its
         `parameter` column)."""
         z0 = self.state(x, fixed_values)
-        _, phi, _ = self.flow.linearised(z0, x[-1], p, parameter=True)
+        _, phi, result = self.flow.linearised(z0, x[-1], p, parameter=True)
+        phi = _failed_nan(phi, result)
         m = self.size
         jac = self.jacobian(phi[:, :m], phi[:, m])
         return jnp.concatenate([jac, phi[:, -1:]], 1), floquet(phi[:, :m], tol=tol)
@@ -414,7 +444,8 @@ class Floquet(eqx.Module):
     the trivial one(s), likewise), `trivial_error` (distance from 1 of the
     multiplier nearest 1: the accuracy check), `real_unstable`, `complex_unstable`,
     `negative_unstable` (non-trivial multipliers not inside the unit circle: real,
-    complex, real and negative), `stable` (every non-trivial multiplier inside).
+    complex, real and negative), `stable` (every non-trivial multiplier inside; False
+    when any multiplier is not finite).
     """
 
     multipliers: Complex[Array, " m"]
@@ -445,13 +476,15 @@ def floquet(monodromy_matrix, *, tol: float, num_trivial: int = 1) -> Floquet:
     return Floquet(
         multipliers=mult, nontrivial=rest, trivial_error=jnp.abs(mult[near[0]] - 1.0),
         real_unstable=jnp.sum(out & real), complex_unstable=jnp.sum(out & ~real),
-        negative_unstable=jnp.sum(out & real & (rest.real < 0)), stable=~jnp.any(out),
+        negative_unstable=jnp.sum(out & real & (rest.real < 0)),
+        stable=~jnp.any(out) & jnp.all(jnp.isfinite(mult)),
     )
 
 
 def monodromy(flow: Flow, z0, period, args):
-    """`M = d phi_T / d z0` (`Flow.linearised`)."""
-    return flow.linearised(z0, period, args)[1][:, :-1]
+    """`M = d phi_T / d z0` (`Flow.linearised`), NaN where the integration failed."""
+    _, phi, result = flow.linearised(z0, period, args)
+    return _failed_nan(phi[:, :-1], result)
 
 
 @eqx.filter_jit
