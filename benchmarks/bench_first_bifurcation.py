@@ -11,6 +11,8 @@ theory at M = 2, mass ratio 0.1), 2 x 2 modes.
   1.003 lambda_cr, `continue_periodic_orbits` from there to 1.5 lambda_cr (the
   diagram's continuation): the first call (cold: tracing and compiling the
   continuation program) and the least of 3 more (warm), with the branch it gives.
+- `branch_6x1`: the same at (6, 1) modes (the panel as a user asks for panel
+  flutter, 12 states), one warm call after the cold one, at most 60 points.
 
 The two trees run at the same time, each pinned to one core (`taskset`, one BLAS
 thread), swapping cores from round to round (`--rounds`, default 3); each time is
@@ -28,12 +30,14 @@ import sys
 import tempfile
 import time
 
+# The worker's modes for each branch measure.
+METHODS = {"branch": "2", "branch_6x1": "6,1"}
 COMMAND = ["bifurcation", "--fluid", "piston", "--a", "0.5", "--b", "0.5", "--h", "1e-3",
            "--E", "7e10", "--rho", "2700", "--air-density", "0.54", "--modes", "2",
            "--lambda-max", "900", "--quiet"]
 
 
-def branch_worker():
+def branch_worker(modes):
     t0 = time.perf_counter()
     import jax
     import numpy as np
@@ -46,7 +50,7 @@ def branch_worker():
 
     plate = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
     air = jp.PistonTheory(mach=2.0, rho=0.54)
-    rom = jp.build(jp.Design(plate=plate, fluid=air), 2, nonlinear=True)
+    rom = jp.build(jp.Design(plate=plate, fluid=air), modes, nonlinear=True)
     cps = jp.critical_points(rom.linear, float(air.speed_for_lambda(plate, 900.0)), num=41)
     vh = float([p for _, p in cps if p is not None and p.kind == "hopf"][0].speed)
     first = jp.limit_cycle(rom, vh * np.sqrt(1.003))
@@ -61,7 +65,7 @@ def branch_worker():
     branch = run()
     cold = time.perf_counter() - t
     warm = []
-    for _ in range(3):
+    for _ in range(3 if modes == 2 else 1):
         t = time.perf_counter()
         branch = run()
         warm.append(time.perf_counter() - t)
@@ -76,7 +80,7 @@ def launch(tree, method, core):
     env = dict(os.environ, PYTHONPATH=tree, OPENBLAS_NUM_THREADS="1", JAXPLATE_NO_CACHE="1")
     scratch = tempfile.mkdtemp(prefix="jaxplate-bench-")  # `-m` puts the cwd first
     args = ([sys.executable, "-m", "jaxplate", *COMMAND] if method == "command"
-            else [sys.executable, os.path.abspath(__file__), "--worker"])
+            else [sys.executable, os.path.abspath(__file__), "--worker", METHODS[method]])
     return subprocess.Popen(["taskset", "-c", str(core), *args], cwd=scratch, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
@@ -104,9 +108,9 @@ def main():
                           capture_output=True, text=True).stdout.strip()
     rounds = int(sys.argv[sys.argv.index("--rounds") + 1]) if "--rounds" in sys.argv else 3
     loads = [os.getloadavg()[0]]
-    runs = {"this": {"command": [], "branch": []}, "base": {"command": [], "branch": []}}
+    runs = {tree: {"command": [], **{m: [] for m in METHODS}} for tree in ("this", "base")}
     for k in range(rounds):
-        for method in ("command", "branch"):
+        for method in ("command", *METHODS):
             cores = {"this": k % 2, "base": 1 - k % 2}
             t = time.perf_counter()
             procs = {tree: launch(path, method, cores[tree])
@@ -114,9 +118,10 @@ def main():
             for tree, proc in procs.items():
                 runs[tree][method].append(collect(proc, method, t))
             loads.append(os.getloadavg()[0])
+            took = {tree: runs[tree][method][-1] for tree in runs}
             print(f"round {k + 1} {method}: " + ", ".join(
-                f"{tree} {runs[tree][method][-1].get('wall_s', runs[tree][method][-1].get('cold_s')):.2f} s"
-                for tree in runs), flush=True)
+                f"{tree} {r.get('wall_s', r.get('cold_s')):.2f} s" for tree, r in took.items()),
+                flush=True)
     same = all(r["lines"] == runs["base"]["command"][0]["lines"]
                for tree in runs for r in runs[tree]["command"])
 
@@ -129,7 +134,9 @@ def main():
     b_this, b_base = runs["this"]["branch"][0], runs["base"]["branch"][0]
     rows = [("`jaxplate bifurcation`, empty cache (process wall s)", "command", "wall_s"),
             ("first continuation (s)", "branch", "cold_s"),
-            ("continuation, warm (s)", "branch", "warm_s")]
+            ("continuation, warm (s)", "branch", "warm_s"),
+            ("(6, 1) modes: first continuation (s)", "branch_6x1", "cold_s"),
+            ("(6, 1) modes: continuation, warm (s)", "branch_6x1", "warm_s")]
     lines = [
         "# The first bifurcation diagram in a fresh process",
         "",
@@ -152,12 +159,18 @@ def main():
         f"{b_base['period_end']:.12g} at {commit}; the step control sampled the same "
         "curve at other points where the two differ in number).",
     ]
+    for tree in ("this", "base"):
+        b = runs[tree]["branch_6x1"][0]
+        lines.append(f"At (6, 1) modes, {this if tree == 'this' else commit}: {b['points']} "
+                     f"points to lambda / lambda_cr = {b['p_end']:.6g}, period at its end "
+                     f"{b['period_end']:.12g} ({b['result']}).")
     (out_dir / "first_bifurcation.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
 if __name__ == "__main__":
     if "--worker" in sys.argv:
-        branch_worker()
+        modes = tuple(int(x) for x in sys.argv[sys.argv.index("--worker") + 1].split(","))
+        branch_worker(modes[0] if len(modes) == 1 else modes)
     else:
         main()
