@@ -55,10 +55,9 @@ class Frozen(eqx.Module):
         return self.system.vector_field(t, z, speed)
 
 
-# Smallest step, a fraction of the period: a step refused below it ends the solve
-# (`dt_min_reached`). A field that is not finite (a NaN parameter, a state that blew
-# up) has every step refused; without a floor the step shrinks on until `max_steps`
-# (seconds). 100_000 steps average 1e-5 of the period, far above.
+# The smallest step, a fraction of the period (`Flow`'s time runs over [0, 1]): a
+# step refused below it ends the solve. 100_000 steps, the default limit, average
+# 1e-5.
 _DTMIN = 1e-10
 
 
@@ -78,9 +77,12 @@ class Flow(eqx.Module):
         return self.vector_field, jax.jacfwd(self.vector_field, argnums=1)
 
     def _solve(self, rhs, y0, args, saveat, norm=optx.rms_norm):
-        # From a start that is not finite diffrax's first step is NaN, which `_DTMIN`
-        # does not catch: such a solve runs from zeros instead and fails as a field
-        # that is not finite does (`dt_min_reached`).
+        """`(diffrax solution, result)`. Where the field is not finite (a NaN
+        parameter, a state that blew up) every step is refused: the step floor
+        `_DTMIN` ends the solve at once (`dt_min_reached`) instead of after
+        `max_steps` refused steps (seconds). From a start that is not finite
+        diffrax's first step is NaN, which no floor catches: such a solve runs from
+        zeros and reports the same result."""
         finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(y)) for y in jax.tree.leaves(y0)]))
         sol = diffrax.diffeqsolve(
             diffrax.ODETerm(rhs), diffrax.Dopri8(), t0=0.0, t1=1.0, dt0=None,
@@ -89,8 +91,7 @@ class Flow(eqx.Module):
             stepsize_controller=diffrax.PIDController(
                 rtol=self.rtol, atol=self.atol, norm=norm, dtmin=_DTMIN, force_dtmin=False),
         )
-        return eqx.tree_at(lambda s: s.result, sol, diffrax.RESULTS.where(
-            finite, sol.result, diffrax.RESULTS.dt_min_reached))
+        return sol, diffrax.RESULTS.where(finite, sol.result, diffrax.RESULTS.dt_min_reached)
 
     def __call__(self, z0, period, args, ts=None, saveat=None):
         """`(states at ts (fractions of T; default the end), diffrax result)`; with
@@ -103,8 +104,8 @@ class Flow(eqx.Module):
         given = saveat is not None
         if not given:
             saveat = diffrax.SaveAt(t1=True) if ts is None else diffrax.SaveAt(ts=ts)
-        sol = self._solve(rescaled, z0, args, saveat)
-        return ((sol.ts, sol.ys) if given else sol.ys), sol.result
+        sol, result = self._solve(rescaled, z0, args, saveat)
+        return ((sol.ts, sol.ys) if given else sol.ys), result
 
     def linearised(self, z0, period, args, ts=None, parameter: bool = False):
         """`(states at ts (default the end), [M, d phi_T / d T] (m, m + 1), result)`: the
@@ -135,9 +136,9 @@ class Flow(eqx.Module):
             diffrax.SubSaveAt(ts=ts, fn=part(0))
         saveat = diffrax.SaveAt(subs=[states, diffrax.SubSaveAt(t1=True, fn=part(1))])
         m = z0.shape[0]
-        sol = self._solve(rhs, (z0, jnp.eye(m, m + 1 + parameter, dtype=z0.dtype)), args,
-                          saveat, norm=lambda y: optx.rms_norm(y[0]))
-        return sol.ys[0], sol.ys[1][-1], sol.result
+        sol, result = self._solve(rhs, (z0, jnp.eye(m, m + 1 + parameter, dtype=z0.dtype)),
+                                  args, saveat, norm=lambda y: optx.rms_norm(y[0]))
+        return sol.ys[0], sol.ys[1][-1], result
 
 
 def shorter_period(states, z0, normal, tries: int = 4):
