@@ -28,6 +28,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 # The worker's modes for each branch measure.
@@ -47,6 +48,7 @@ def branch_worker(modes):
     from jaxplate._analyses.bifurcation import _CycleField
     from jaxplate._analyses.cycle_continuation import continue_periodic_orbits
     from jaxplate._analyses.periodic import dominant_mode
+    from jaxplate._solution import result_name
 
     plate = jp.Plate(a=0.5, b=0.5, h=1e-3, E=7e10, nu=0.3, rho=2700.0)
     air = jp.PistonTheory(mach=2.0, rho=0.54)
@@ -72,7 +74,7 @@ def branch_worker(modes):
     print("RESULT " + json.dumps({
         "cold_s": cold, "warm_s": min(warm), "process_s": time.perf_counter() - t0,
         "points": int(branch.parameter.size), "p_end": float(branch.parameter[-1]),
-        "period_end": float(branch.states[-1, -1]), "result": str(branch.result)}))
+        "period_end": float(branch.states[-1, -1]), "result": result_name(branch.result)}))
 
 
 def launch(tree, method, core):
@@ -85,14 +87,30 @@ def launch(tree, method, core):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def collect(proc, method, started):
-    out, err = proc.communicate(timeout=1800)
-    wall = time.perf_counter() - started
-    if proc.returncode != 0:
-        raise RuntimeError(f"{method} failed: {err[-2000:]}")
-    if method == "command":
-        return {"wall_s": wall, "lines": [x for x in out.splitlines() if x.strip()]}
-    return json.loads([x for x in out.splitlines() if x.startswith("RESULT ")][-1][7:])
+def collect(procs, method):
+    """Each process's output, and for the command its own wall time (from launch to
+    its exit, waited for by a thread each: the two finish at different times)."""
+    started, done = time.perf_counter(), {}
+
+    def wait(tree, proc):
+        out, err = proc.communicate(timeout=1800)
+        done[tree] = out, err, time.perf_counter() - started
+
+    threads = [threading.Thread(target=wait, args=item) for item in procs.items()]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    results = {}
+    for tree, proc in procs.items():
+        out, err, wall = done[tree]
+        if proc.returncode != 0:
+            raise RuntimeError(f"{method} failed: {err[-2000:]}")
+        lines = out.splitlines()
+        results[tree] = ({"wall_s": wall, "lines": [x for x in lines if x.strip()]}
+                         if method == "command" else
+                         json.loads([x for x in lines if x.startswith("RESULT ")][-1][7:]))
+    return results
 
 
 def main():
@@ -112,11 +130,10 @@ def main():
     for k in range(rounds):
         for method in ("command", *METHODS):
             cores = {"this": k % 2, "base": 1 - k % 2}
-            t = time.perf_counter()
             procs = {tree: launch(path, method, cores[tree])
                      for tree, path in (("this", here), ("base", base))}
-            for tree, proc in procs.items():
-                runs[tree][method].append(collect(proc, method, t))
+            for tree, result in collect(procs, method).items():
+                runs[tree][method].append(result)
             loads.append(os.getloadavg()[0])
             took = {tree: runs[tree][method][-1] for tree in runs}
             print(f"round {k + 1} {method}: " + ", ".join(
