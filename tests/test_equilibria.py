@@ -223,15 +223,33 @@ def test_app_reports_folds_and_failures(tmp_path, seed_rom):
     assert text.count("no state") == 2 and "max_steps_reached" in text
 
 
-def test_a_branch_that_falls_onto_the_flat_state_is_not_reported_as_buckled():
-    # The aluminium shell of issue 9 (ky = 0.5 1/m, 3 x 3 modes): at its transcritical
-    # divergence the continuation starts off the flat state and falls onto it (the flat
-    # state is an equilibrium at every speed). Before, every sample said converged with
-    # max |w| ~ 1e-40 h, printed as buckled states.
+def test_a_shells_branch_is_followed_from_its_divergence_through_its_fold():
+    # The aluminium shell of issue 9 (ky = 0.5 1/m, 3 x 3 modes). From its
+    # transcritical divergence the buckled branch rises to a fold, stable up to it and
+    # unstable past it, and turns back below the first speed. Each sample is an
+    # equilibrium (its static residual vanishes) off the flat state.
     plate = jp.Plate(a=0.4, b=0.8, h=0.003, E=7e10, nu=0.33, rho=2700.0)
     design = jp.Design(plate, jp.PotentialFlow(circulation_modes=8), curvature=(0.0, 0.5))
     rom = jp.build(design, 3, nonlinear=True)
     branch = jp.equilibrium_branch(rom)
-    flat = np.nanmax(np.abs(np.asarray(branch.theta)), axis=1, initial=0.0) < 1e-9 * 0.003
-    assert result_name(branch.result) == "spurious_root"
-    assert not np.any(np.asarray(branch.converged) & flat)
+    assert result_name(branch.result) == "left_parameter_range"
+    assert np.asarray(branch.converged).all()
+    theta = np.asarray(branch.theta)
+    assert np.all(np.max(np.abs(theta), axis=1) > 1e-4 * 0.003)
+    for v, th in zip(branch.speeds, theta):
+        q = jnp.asarray(th) / rom.length
+        res = np.asarray(rom.static_residual(q, v))
+        assert np.abs(res).max() < 1e-10 * np.abs(np.asarray(rom.stiffness(0.0) @ q)).max()
+    folds = [e for e in branch.to_dict()["events"] if e["kind"] == "fold"]
+    assert len(folds) == 1
+    speeds, stable = np.asarray(branch.speeds), np.asarray(branch.stable)
+    top = int(np.argmax(speeds))
+    assert folds[0]["speed"] >= speeds[top] * (1 - 1e-9)
+    assert stable[:top].all() and not stable[top + 1:].any()
+    # A first step too long for the corrector (ds = 3 m/s, seven times the default)
+    # falls onto the flat state, an equilibrium at every speed. Before, every sample
+    # said converged with max |w| ~ 1e-40 h, printed as buckled states.
+    fallen = jp.equilibrium_branch(rom, ds=3.0)
+    flat = np.nanmax(np.abs(np.asarray(fallen.theta)), axis=1, initial=0.0) < 1e-9 * 0.003
+    assert result_name(fallen.result) == "spurious_root"
+    assert not np.any(np.asarray(fallen.converged) & flat)

@@ -227,7 +227,7 @@ class PseudoArclength(eqx.Module):
     fast_newton_steps: int = eqx.field(static=True, default=12)
     growth: float = 1.5
     max_turn: float = 0.3
-    contraction: float = 0.25
+    contraction: float = 0.1
 
     def __check_init__(self):
         check_positive("rtol", self.rtol)
