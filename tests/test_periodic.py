@@ -397,9 +397,12 @@ def test_a_continuation_step_starts_from_the_tangent_prediction(panel, monkeypat
     near = eqx.tree_at(lambda o: o.floquet_multipliers, c0.orbit,
                        jnp.asarray([1.0, 0.95, 0.5, 0.5j], complex))
     assert not periodic._regular(near)
-    # A predicted shot that fails is followed by one from the guess as it is.
+    # A predicted shot that fails is followed by one from the guess as it is. (From
+    # 1e150 times the cycle the cubic force overflows and the first integration fails;
+    # from 100 times it, Newton diverges or lands on a far orbit depending on
+    # round-off.)
     monkeypatch.setattr(periodic, "_predicted", lambda rom, cycle, speed, section, kw: (
-        100.0 * np.asarray(cycle.orbit.initial_state), float(cycle.orbit.period)))
+        1e150 * np.asarray(cycle.orbit.initial_state), float(cycle.orbit.period)))
     rescued = jp.limit_cycle(rom, 1.12 * vh, guess=c0)
     assert int(rescued.orbit.num_steps) == int(unpredicted.orbit.num_steps)
     np.testing.assert_allclose(float(rescued.max_deflection),
