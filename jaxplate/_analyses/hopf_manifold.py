@@ -433,17 +433,21 @@ def _basis(*exps):
     monomials = Monomials(d, top)
     order = monomials.exponents()
     radix = (1 + monomials.top) ** np.arange(d)  # a monomial's key: its exponents' digits
-    index = np.zeros(int((order @ radix).max()) + 1, int)
-    index[order @ radix] = np.arange(order.shape[0])
+    keys = order @ radix
+    sorter = np.argsort(keys)
+
+    def index(k):  # the basis position of each key (sparse: (1 + top)^d keys in all)
+        return sorter[np.minimum(np.searchsorted(keys, k, sorter=sorter), keys.size - 1)]
+
     expansions = []
     for cols, alphas, weights in terms:
-        rows = index[alphas @ radix]
+        rows = index(alphas @ radix)
         by_row = np.argsort(rows, kind="stable")
         expansions.append((rows[by_row], cols[by_row], weights[by_row]))
     # `alpha + e_j` past the top degree is not in the basis (`B`).
     raised = (order[:, None, :] + np.eye(d, dtype=int)[None]) @ radix
     inside = (order.sum(axis=1) < monomials.top)[:, None]
-    up = np.where(inside, index[np.where(inside, raised, 0)], order.shape[0])
+    up = np.where(inside, index(np.where(inside, raised, 0)), order.shape[0])
     return monomials, order, up, expansions
 
 
