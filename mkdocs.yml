@@ -86,6 +86,7 @@ nav:
       - Sweeps: benchmarks/sweep.md
       - Optimization: benchmarks/optimize.md
       - Self-sustained vibrations: benchmarks/self_sustained.md
+      - Master pairs: benchmarks/manifold_masters.md
       - Manifold predictions: benchmarks/manifold_prediction.md
       - Linear convergence: benchmarks/convergence_linear.md
       - float32: benchmarks/float32.md

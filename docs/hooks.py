@@ -27,6 +27,7 @@ COMMANDS = {
     "sweep": "python benchmarks/bench_sweep.py --record",
     "optimize": "python benchmarks/bench_optimize.py --record",
     "self_sustained": "python benchmarks/bench_self_sustained.py --record",
+    "manifold_masters": "python benchmarks/bench_manifold_masters.py --record",
     "manifold_prediction": ("python benchmarks/bench_manifold_prediction.py "
                             "--base /tmp/jp_base --record"),
     "convergence_linear": "python benchmarks/convergence_linear.py --record",
