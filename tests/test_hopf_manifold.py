@@ -4,13 +4,21 @@ closed-form cycle, the invariance residual's order, the one-pair case against th
 Hopf normal form, and the two-pair manifold of the piston panel against exact
 limit cycles."""
 
+import math
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from helpers import AIR, ALU, piston_panel
 
 import jaxplate as jp
-from jaxplate._analyses.hopf_manifold import _PREDICTION_STEP, manifold_of, parametrise_hopf
+from jaxplate._analyses.hopf_manifold import (
+    _PREDICTION_STEP,
+    _basis,
+    basis_values,
+    manifold_of,
+    parametrise_hopf,
+)
 from jaxplate._physics.basis import deflection_grid
 
 
@@ -287,3 +295,29 @@ def test_a_pair_near_the_third_harmonic_is_a_master():
     exact = np.abs(np.asarray(orbit.states)[:, :3]).max()
     err = {k: abs(m.max_deflection(mu) / exact - 1) for k, m in modes.items()}
     assert err["default"] < 1e-3 and err["one pair"] > 0.02, err
+
+
+def test_the_real_monomial_basis_of_eight_pairs_expands_each_complex_monomial():
+    """Eight master pairs (16 real coordinates) to degree 5: a dense table of the
+    monomials' keys would hold 6^16 entries (22 TB). Each `p^m` (`p = (a, conj a)`)
+    equals its expansion in the real monomials of `y = (Re a, Im a)`."""
+    r, rng = 8, np.random.default_rng(1)
+    m = np.zeros((40, 2 * r + 1), int)
+    for row in m:  # random monomials of degree 1 to 5 in p, mu^0
+        for j in rng.integers(0, 2 * r, size=rng.integers(1, 6)):
+            row[j] += 1
+    monomials, alpha, up, ((rows, cols, weights),) = _basis(m)
+    assert alpha.shape[0] == sum(math.comb(k + 2 * r - 1, k) for k in range(6))
+    a = rng.standard_normal(r) + 1j * rng.standard_normal(r)
+    y = np.concatenate([a.real, a.imag])
+    direct = np.prod(np.concatenate([a, np.conj(a)])[None, :] ** m[:, :-1], axis=1)
+    values = np.asarray(basis_values(jnp.asarray(y[None, :]), monomials))[0]
+    expanded = np.zeros(m.shape[0], complex)
+    np.add.at(expanded, cols, weights * values[rows])
+    np.testing.assert_allclose(expanded, direct, rtol=1e-12, atol=1e-12)
+    # `up[b, j]`: the position of `alpha_b + e_j`, or `B` past the top degree
+    inside = alpha.sum(axis=1) < monomials.top
+    b = np.flatnonzero(inside)[rng.integers(0, inside.sum(), 20)]
+    j = rng.integers(0, 2 * r, 20)
+    np.testing.assert_array_equal(alpha[up[b, j]], alpha[b] + np.eye(2 * r, dtype=int)[j])
+    assert np.all(up[~inside] == alpha.shape[0])
