@@ -24,7 +24,6 @@ import itertools
 import math
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -95,15 +94,20 @@ class ReducedModel(AbstractSystem):
         n = self.size
         gamma = self.first_order_matrix(speed)
         cubic = quadratic = None
+        slopes = ()
         nl = self.nonlinear
         if isinstance(nl, DenseVonKarmanTerms):
             scale = self.mass_scale * self.length * self.time_scale**2
-            tensor = jnp.tensordot(self.mass_inv, nl.cubic_tensor, axes=(1, 0))
-            cubic = _symmetric_reduction(tensor * (self.length**3 / scale), 3)
+            tensor = jnp.tensordot(self.mass_inv, nl.cubic_tensor, axes=(1, 0)) * (
+                self.length**3 / scale)
+            cubic = _symmetric_reduction(tensor, 3)
+            slopes = (3.0 * tensor.reshape(n * n, n * n),)
             if nl.shell:
-                tensor = jnp.tensordot(self.mass_inv, nl.quadratic_tensor, axes=(1, 0))
-                quadratic = _symmetric_reduction(tensor * (self.length**2 / scale), 2)
-        return FrozenVectorField(gamma, cubic, quadratic, self, n)
+                tensor = jnp.tensordot(self.mass_inv, nl.quadratic_tensor, axes=(1, 0)) * (
+                    self.length**2 / scale)
+                quadratic = _symmetric_reduction(tensor, 2)
+                slopes = slopes + (2.0 * tensor.reshape(n * n, n),)
+        return FrozenVectorField(gamma, cubic, quadratic, slopes, self, n)
 
     def energy(self, z, speed) -> Float[Array, ""]:
         """`H = p.Mh.p/2 + q.Kh(V).q/2 + Uh(q)`; conserved when undamped and conservative."""
@@ -229,6 +233,7 @@ class FrozenVectorField(eqx.Module):
     gamma: Float[Array, "2n 2n"]
     cubic: tuple | None
     quadratic: tuple | None
+    slopes: tuple  # the dense tensors' Jacobian forms (`jacobian`), cubic then quadratic
     model: ReducedModel
     size: int = eqx.field(static=True)
 
@@ -249,9 +254,11 @@ class FrozenVectorField(eqx.Module):
         return self.gamma @ z - jnp.concatenate([jnp.zeros_like(q), force])
 
     def jacobian(self, z) -> Float[Array, "2n 2n"]:
-        """`d z' / d z`: the reduced forms' force Jacobians by one segment sum per index
-        slot (autodiff under `vmap` pays a pass over the columns per tangent), or the
-        terms' own (`nonlinear_jacobian`)."""
+        """`d z' / d z`: the dense tensors' force Jacobian `3 T q q (+ 2 Q q)` (`T`
+        symmetric in its last three indices) as one matrix-vector product on `q (x) q`
+        (autodiff under `vmap` pays a pass over the columns per tangent, and a segment
+        sum over the reduced forms a scatter per index slot), or the terms' own
+        (`nonlinear_jacobian`)."""
         n = self.size
         q = z[:n]
         model = self.model
@@ -262,9 +269,7 @@ class FrozenVectorField(eqx.Module):
             dforce = model.mass_inv @ model.nonlinear.nonlinear_jacobian(theta) / (
                 model.mass_scale * model.time_scale**2)
             return self.gamma.at[n:, :n].add(-dforce)
-        dforce = 0.0
-        for coeffs, idx in (t for t in (self.cubic, self.quadratic) if t is not None):
-            for k in range(idx.shape[0]):
-                w = coeffs * math.prod(q[i] for j, i in enumerate(idx) if j != k)[None, :]
-                dforce = dforce + jax.ops.segment_sum(w.T, idx[k], n).T
+        dforce = (self.slopes[0] @ jnp.outer(q, q).reshape(-1)).reshape(n, n)
+        if len(self.slopes) > 1:
+            dforce = dforce + (self.slopes[1] @ q).reshape(n, n)
         return self.gamma.at[n:, :n].add(-dforce)
