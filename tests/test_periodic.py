@@ -83,6 +83,27 @@ def test_an_integration_that_cannot_start_fails_at_once_and_says_so():
     assert np.all(np.isnan(np.asarray(jac))) and not bool(fl.stable)
 
 
+def test_the_monodromy_of_a_stiff_mode_the_orbit_does_not_move_is_accurate():
+    # A slow oscillation (omega = 1) beside a fast damped mode it does not excite
+    # (omega = 60, damping ratio 0.005). An error norm of the orbit alone sets the
+    # steps from the slow motion; at rtol 1e-8 those steps are long for the fast
+    # mode's tangent, whose multiplier came out as 1.0000 (neutral) instead of its
+    # exact exp(-zeta omega T) = 0.1518.
+    import scipy.linalg
+
+    w, zeta = 60.0, 0.005
+    a = jnp.array([[0.0, 1.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0],
+                   [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, -w * w, -2.0 * zeta * w]])
+    flow = Flow(lambda t, z, args: a @ z, 1e-8, 1e-10)
+    period = 2 * np.pi
+    _, phi, result = flow.linearised(jnp.array([1.0, 0.0, 0.0, 0.0]), period, None)
+    exact = scipy.linalg.expm(np.asarray(a) * period)
+    mult = np.sort(np.abs(np.linalg.eigvals(np.asarray(phi)[:, :4])))
+    assert result_name(result) == "successful"
+    np.testing.assert_allclose(mult[:2], np.exp(-zeta * w * period), rtol=1e-4)
+    np.testing.assert_allclose(np.asarray(phi)[:2, :2], exact[:2, :2], atol=1e-8)
+
+
 def test_van_der_pol_period_matches_the_published_constant():
     # T(mu = 1) = 6.663286859323130... and the maximum amplitude 2.00861986...
     # (e.g. Grasman, *Asymptotic Methods for Relaxation Oscillations*, 1987, table 1.1).

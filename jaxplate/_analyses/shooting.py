@@ -55,6 +55,8 @@ class Frozen(eqx.Module):
         return self.system.vector_field(t, z, speed)
 
 
+# The weight of the tangents in the variational equations' error norm (`Flow.linearised`).
+_TANGENTS = 1e-2
 # The smallest step, a fraction of the period (`Flow`'s time runs over [0, 1]): a
 # step refused below it ends the solve. 100_000 steps, the default limit, average
 # 1e-5.
@@ -116,7 +118,10 @@ class Flow(eqx.Module):
         args` for a scalar `args` (`+ T df/dargs`), so that one integration gives the
         whole `[M, d phi_T / d T, d phi_T / d args]`. States at `ts` interpolate `Phi`
         too (at (12, 3) modes 257 of them doubled the cost): a plain `Flow` beside it
-        is cheaper there."""
+        is cheaper there. The error norm is the orbit's, or the tangents' at
+        `1 / _TANGENTS` times the tolerances where larger: the orbit alone does not see
+        a mode it hardly moves, whose tangent then decays at the wrong rate when the
+        steps are long for it (and so would its Floquet multiplier)."""
         field, jac = self._field(args)
 
         def rhs(s, y, a):
@@ -137,7 +142,8 @@ class Flow(eqx.Module):
         saveat = diffrax.SaveAt(subs=[states, diffrax.SubSaveAt(t1=True, fn=part(1))])
         m = z0.shape[0]
         sol, result = self._solve(rhs, (z0, jnp.eye(m, m + 1 + parameter, dtype=z0.dtype)),
-                                  args, saveat, norm=lambda y: optx.rms_norm(y[0]))
+                                  args, saveat, norm=lambda y: jnp.maximum(
+                                      optx.rms_norm(y[0]), _TANGENTS * optx.rms_norm(y[1])))
         return sol.ys[0], sol.ys[1][-1], result
 
 
