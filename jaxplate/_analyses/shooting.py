@@ -10,8 +10,8 @@ sec. 7.3), `phi_T` the flow, integrated in `s = t / T` over `[0, 1]` so that `T`
 an ordinary unknown. The Poincare section `z0[k] = c` is built into the unknowns `x =
 (z0 without z0[k], T)` (a conservative family fixes an amplitude too). The Jacobian
 is the monodromy `M = d phi_T / d z0` bordered with `f(phi_T)`, from the variational
-equations on the orbit's steps (`Flow.linearised`: the exact derivative of the
-integrator's map on those steps, as forward-mode autodiff through it gives).
+equations on steps shared with the orbit (`Flow.linearised`: the exact derivative of
+the integrator's map on those steps, as forward-mode autodiff through it gives).
 
 Floquet multipliers are the eigenvalues of `M`; one is exactly 1 (two for a
 conservative family): `floquet` removes the one(s) nearest 1, reports their distance
@@ -30,8 +30,10 @@ from jaxtyping import Array, Bool, Complex, Float, Int
 
 # A multiplier carries the integrator's error accumulated over a period; the trivial
 # multiplier (exactly 1) measures it: within 1e-9 of 1 at `rtol = 1e-10`, 1e-8 near
-# folds. 1e3 `rtol` sits a decade above, so a multiplier farther than that from the
-# unit circle is inside or outside for certain.
+# folds. 1e3 `rtol` sits a decade above, so a multiplier apart from the others and
+# farther than that from the unit circle is inside or outside for certain. A cluster's
+# eigenvalues are more sensitive (those of the panel near `|mu| ~ 0.77` carry more
+# than this tolerance): that matters only for a cluster at the circle.
 _TOLERANCE_PER_RTOL = 1e3
 
 
@@ -111,17 +113,17 @@ class Flow(eqx.Module):
 
     def linearised(self, z0, period, args, ts=None, parameter: bool = False):
         """`(states at ts (default the end), [M, d phi_T / d T] (m, m + 1), result)`: the
-        variational equations `Phi' = T J(z) Phi (+ f(z) for T)` beside the orbit, on the
-        orbit's own steps (the error norm is the orbit's): forward-mode autodiff through
-        the integrator (DESIGN.md section 10), with `J` formed once per stage instead of
-        each tangent pushed through `f`. With `parameter`, a last column `d phi_T / d
-        args` for a scalar `args` (`+ T df/dargs`), so that one integration gives the
-        whole `[M, d phi_T / d T, d phi_T / d args]`. States at `ts` interpolate `Phi`
-        too (at (12, 3) modes 257 of them doubled the cost): a plain `Flow` beside it
-        is cheaper there. The error norm is the orbit's, or the tangents' at
-        `1 / _TANGENTS` times the tolerances where larger: the orbit alone does not see
-        a mode it hardly moves, whose tangent then decays at the wrong rate when the
-        steps are long for it (and so would its Floquet multiplier)."""
+        variational equations `Phi' = T J(z) Phi (+ f(z) for T)` beside the orbit, on
+        shared steps: forward-mode autodiff through the integrator (DESIGN.md section
+        10), with `J` formed once per stage instead of each tangent pushed through `f`.
+        With `parameter`, a last column `d phi_T / d args` for a scalar `args` (`+ T
+        df/dargs`), so that one integration gives the whole `[M, d phi_T / d T, d phi_T
+        / d args]`. States at `ts` interpolate `Phi` too (at (12, 3) modes 257 of them
+        doubled the cost): a plain `Flow` beside it is cheaper there. The error norm is
+        the orbit's, or the tangents' at `1 / _TANGENTS` times the tolerances where
+        larger: the orbit alone does not see a mode it hardly moves, whose tangent then
+        decays at the wrong rate when the steps are long for it (and so would its
+        Floquet multiplier)."""
         field, jac = self._field(args)
 
         def rhs(s, y, a):
