@@ -268,6 +268,41 @@ def test_a_diverged_branch_stays_the_growing_member_whatever_the_solver_order(
         assert np.all(tb.growth[c][alive] < 0)
 
 
+@pytest.mark.parametrize("root", [1e-13, -1e-13])
+def test_a_branch_through_the_double_root_of_its_divergence_continues_growing(
+        seed_model, root, monkeypatch):
+    # On a grid that holds the divergence speed, the pair is a double root there and
+    # its sign is round-off: `-1.3e-16` on one machine made the double root's
+    # frequency-ordering a tie, decided as "swap", and the default job's (1,1) then
+    # continued as -sigma (zeta +1) where the docs quoted -1. Here the solver's
+    # double root is set to one value of either sign: the branch must still continue
+    # as +sigma, and the flutter summary reads zeta 0 at the root itself.
+    import jaxplate._analyses.tracking as tracking
+    from jaxplate._app.flutter_summary import summary_rows
+
+    vd = float(seed_model.divergence_speeds()[0])
+    sweep = tracking.eigenvalue_sweep
+
+    def double_root(system, speeds, vectors=False):
+        lam, z = (np.array(x) for x in sweep(system, speeds, vectors=True))
+        for s in np.flatnonzero(np.asarray(speeds) == vd):
+            pair = np.argsort(np.abs(lam[s]))[:2]
+            assert np.all(np.abs(lam[s, pair]) < 1e-3 * np.abs(lam[s]).max())
+            lam[s, pair] = root
+        return lam, z
+
+    monkeypatch.setattr(tracking, "eigenvalue_sweep", double_root)
+    grid = np.sort(np.append(np.linspace(0.0, 520.0, 53), vd))
+    tb = track_branches(seed_model, grid)
+    k = tb.find(1, 1)
+    past = (tb.speeds > vd) & (tb.frequency_hz[k] == 0) & np.isfinite(tb.growth[k])
+    assert past.sum() >= 5 and np.all(tb.growth[k][past] > 0)
+    rows = [r for r in summary_rows(tb, points=tb.speeds.size) if r["label"] == "(1,1)"]
+    zeta = {r["speed_m_s"]: r["damping_ratio_zeta"] for r in rows}
+    assert zeta[vd] == 0.0
+    assert all(z == -1.0 for v, z in zeta.items() if v > vd and v in tb.speeds[past])
+
+
 def _window_model():
     """Two oscillators with a circulatory coupling that is complex on a window:
     `K / w^2 = [[1 + k V^2, 0.2], [-0.2, 2 - k V^2]]`, `k = 1e-4 (m/s)^-2`, has complex

@@ -228,18 +228,29 @@ def _growing_continues(cols, lam):
     return cols
 
 
+def _first(p, q, tied):
+    """Whether `p` ranks before `q`: by growth rate (larger first) where tied, else by
+    frequency (lower first); None where neither tells them apart (a double root, such
+    as the zero of a divergence)."""
+    if tied:
+        return bool(p.real > q.real)
+    return None if p.imag == q.imag else bool(p.imag < q.imag)
+
+
 def _order_tied(rows, cols, before, lam):
     """The assignment `rows -> cols` with each pair of branches tied before, after or
-    both matched by rank, not shape: by growth rate (larger first) where tied, else
-    by frequency (lower first): the collision rules of `track_branches`."""
+    both matched by rank, not shape (`_first`): the collision rules of
+    `track_branches`. A pair that was a double root ranks the older branch (the
+    lower row) first, so that at a divergence the branch continues as `+sigma`
+    whatever the round-off at the root; a pair that becomes one keeps its order."""
     cols = cols.copy()
     b = np.asarray(before)[rows]
     was, now = _tied(b), _tied(lam[cols])
     for i, j in zip(*np.nonzero(np.triu(was | now, 1))):
-        a_i, a_j = lam[cols[i]], lam[cols[j]]
-        first_before = b[i].real > b[j].real if was[i, j] else b[i].imag < b[j].imag
-        first_after = a_i.real > a_j.real if now[i, j] else a_i.imag < a_j.imag
-        if first_before != first_after:
+        first_before = _first(b[i], b[j], was[i, j])
+        first_before = True if first_before is None else first_before
+        first_after = _first(lam[cols[i]], lam[cols[j]], now[i, j])
+        if first_after is not None and first_before != first_after:
             cols[i], cols[j] = cols[j], cols[i]
     return cols
 

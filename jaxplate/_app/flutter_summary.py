@@ -6,7 +6,8 @@ For an eigenvalue `s = sigma + i omega` of a tracked branch, `g = 2 sigma / omeg
 mode grows: the p-k method's `p = omega (gamma + i)`, `g = 2 gamma`, of the MSC
 Nastran Aeroelastic Analysis User's Guide) and the ratio `zeta = -sigma / |s|`
 (positive when it decays). `g` is undefined on a real (divergence) branch; `zeta`
-is `-1` or `+1` there.
+is `-1` or `+1` there, and `0` at a root within the stability map's growth
+threshold of zero (a divergence point: the sign of `sigma` is round-off there).
 """
 
 import csv
@@ -37,10 +38,11 @@ def damping_g(eigenvalues) -> np.ndarray:
     return _ratio(2.0 * s.real, np.abs(s.imag))
 
 
-def damping_ratio(eigenvalues) -> np.ndarray:
-    """`zeta = -Re(s) / |s|` (NaN where `s = 0` or undefined)."""
+def damping_ratio(eigenvalues, zero: float = 0.0) -> np.ndarray:
+    """`zeta = -Re(s) / |s|`: 0 where `0 < |s| <= zero` (1/s), NaN where `s = 0` or
+    undefined."""
     s = np.asarray(eigenvalues)
-    return _ratio(-s.real, np.abs(s))
+    return np.where((np.abs(s) <= zero) & (np.abs(s) > 0), 0.0, _ratio(-s.real, np.abs(s)))
 
 
 def tracked_arrays(tracked) -> dict:
@@ -65,7 +67,8 @@ def tracked_arrays(tracked) -> dict:
     return {"speeds": np.asarray(tracked["speeds"], float), "frequency_hz": frequency,
             "growth": growth, "eigenvalues": growth + 2j * math.pi * frequency,
             "unstable": unstable, "labels": [b["name"] for b in branches],
-            "parent": parent, "collisions": tracked["collisions"], "roots": roots}
+            "parent": parent, "collisions": tracked["collisions"], "roots": roots,
+            "reference_frequency": float(tracked["reference_frequency"])}
 
 
 def summary_rows(tracked, points: int = 21) -> list[dict]:
@@ -78,7 +81,8 @@ def summary_rows(tracked, points: int = 21) -> list[dict]:
     rows = []
     for mode, k in enumerate(t["roots"], start=1):
         s = t["eigenvalues"][k][picks]
-        g, zeta = damping_g(s), damping_ratio(s)
+        g = damping_g(s)
+        zeta = damping_ratio(s, GROWTH_TOL * t["reference_frequency"])
         for i, j in enumerate(picks):
             if not np.isfinite(s[i]):
                 continue
