@@ -437,7 +437,10 @@ def _basis(*exps):
     sorter = np.argsort(keys)
 
     def index(k):  # the basis position of each key (sparse: (1 + top)^d keys in all)
-        return sorter[np.minimum(np.searchsorted(keys, k, sorter=sorter), keys.size - 1)]
+        pos = sorter[np.minimum(np.searchsorted(keys, k, sorter=sorter), keys.size - 1)]
+        if not np.array_equal(keys[pos], k):
+            raise AssertionError("a monomial outside the manifold's basis")
+        return pos
 
     expansions = []
     for cols, alphas, weights in terms:

@@ -93,21 +93,20 @@ class ReducedModel(AbstractSystem):
         `vector_field`."""
         n = self.size
         gamma = self.first_order_matrix(speed)
-        cubic = quadratic = None
-        slopes = ()
+        cubic = quadratic = cubic_slope = quadratic_slope = None
         nl = self.nonlinear
         if isinstance(nl, DenseVonKarmanTerms):
             scale = self.mass_scale * self.length * self.time_scale**2
             tensor = jnp.tensordot(self.mass_inv, nl.cubic_tensor, axes=(1, 0)) * (
                 self.length**3 / scale)
             cubic = _symmetric_reduction(tensor, 3)
-            slopes = (3.0 * tensor.reshape(n * n, n * n),)
+            cubic_slope = 3.0 * tensor.reshape(n * n, n * n)
             if nl.shell:
                 tensor = jnp.tensordot(self.mass_inv, nl.quadratic_tensor, axes=(1, 0)) * (
                     self.length**2 / scale)
                 quadratic = _symmetric_reduction(tensor, 2)
-                slopes = slopes + (2.0 * tensor.reshape(n * n, n),)
-        return FrozenVectorField(gamma, cubic, quadratic, slopes, self, n)
+                quadratic_slope = 2.0 * tensor.reshape(n * n, n)
+        return FrozenVectorField(gamma, cubic, quadratic, cubic_slope, quadratic_slope, self, n)
 
     def energy(self, z, speed) -> Float[Array, ""]:
         """`H = p.Mh.p/2 + q.Kh(V).q/2 + Uh(q)`; conserved when undamped and conservative."""
@@ -233,7 +232,10 @@ class FrozenVectorField(eqx.Module):
     gamma: Float[Array, "2n 2n"]
     cubic: tuple | None
     quadratic: tuple | None
-    slopes: tuple  # the dense tensors' Jacobian forms (`jacobian`), cubic then quadratic
+    # The dense tensors' Jacobian forms (`jacobian`): `3 T` as (n^2, n^2), `2 Q` as
+    # (n^2, n).
+    cubic_slope: Float[Array, "n2 n2"] | None
+    quadratic_slope: Float[Array, "n2 n"] | None
     model: ReducedModel
     size: int = eqx.field(static=True)
 
@@ -269,7 +271,7 @@ class FrozenVectorField(eqx.Module):
             dforce = model.mass_inv @ model.nonlinear.nonlinear_jacobian(theta) / (
                 model.mass_scale * model.time_scale**2)
             return self.gamma.at[n:, :n].add(-dforce)
-        dforce = (self.slopes[0] @ jnp.outer(q, q).reshape(-1)).reshape(n, n)
-        if len(self.slopes) > 1:
-            dforce = dforce + (self.slopes[1] @ q).reshape(n, n)
+        dforce = (self.cubic_slope @ jnp.outer(q, q).reshape(-1)).reshape(n, n)
+        if self.quadratic_slope is not None:
+            dforce = dforce + (self.quadratic_slope @ q).reshape(n, n)
         return self.gamma.at[n:, :n].add(-dforce)
