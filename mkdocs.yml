@@ -81,6 +81,7 @@ nav:
       - Against panels: benchmarks/peer_panels.md
       - Stability maps: benchmarks/stability_map.md
       - Limit cycles: benchmarks/limit_cycle.md
+      - Floquet accuracy: benchmarks/floquet_accuracy.md
       - von Karman terms: benchmarks/vonkarman.md
       - Time integration: benchmarks/integration.md
       - Sweeps: benchmarks/sweep.md

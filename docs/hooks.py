@@ -20,6 +20,7 @@ COMMANDS = {
     "peer_panels": "python benchmarks/bench_peer_panels.py --record",
     "stability_map": "python benchmarks/bench_stability_map.py --record",
     "limit_cycle": "python benchmarks/bench_limit_cycle.py --record",
+    "floquet_accuracy": "python benchmarks/bench_floquet_accuracy.py --record",
     "first_bifurcation": ("python benchmarks/bench_first_bifurcation.py "
                           "--base /tmp/jp_base --record"),
     "vonkarman": "python benchmarks/bench_vonkarman.py --record",
